@@ -546,6 +546,7 @@ def _estimate_liu2006(
     max_pixels: int | None, prior: Any, rng: np.random.Generator, fit_order: int = 2,
     image_shape: tuple[int, int] | None = None, extrapolate: str = "prior",
     abscissa: str = "clean", texture_z: float | None = None,
+    texture_subtract: float | None = None,
 ) -> NLF:
     t0 = time.perf_counter()
     C_in = f.shape[-1]
@@ -557,7 +558,8 @@ def _estimate_liu2006(
     samples, corr, rho = _extract(
         work, block_sizes=block_sizes, max_pixels=max_pixels, correct_correlation=True, rng=rng,
         fit_order=fit_order, image_shape=image_shape, cross=True,
-        cross_moments=texture_z is not None,
+        cross_moments=texture_z is not None or texture_subtract is not None,
+        texture_subtract=texture_subtract,
     )
     if prior is None:
         from camnoise.prior import load_prior
@@ -626,7 +628,7 @@ def _estimate_liu2006(
         "max_pixels": max_pixels, "identical_channels": bool(same),
         "fit_order": int(fit_order), "extrapolate": extrapolate, "w_smooth": float(prob.w_smooth),
         "texture_range": float(prob.texture_range), "abscissa": abscissa,
-        "texture_z": texture_z,
+        "texture_z": texture_z, "texture_subtract": texture_subtract,
     }
     diagnostics = {
         "solver": "SLSQP", "success": sol["success"], "status": sol["status"],
@@ -668,6 +670,7 @@ def estimate_nlf(
     extrapolate: str = "prior",
     abscissa: str = "clean",
     texture_z: float | None = 5.0,
+    texture_subtract: float | None = 4.0,
     prior: Any = None,
     rng: RNGLike = None,
 ) -> NLF:
@@ -734,6 +737,15 @@ def estimate_nlf(
         blocks' correlation) plus ``texture_z / sqrt(k_eff)`` is left out of
         the envelope (:func:`_texture_keep`; bins that would keep fewer than 3
         samples keep all).  None disables it.
+    texture_subtract : float or None
+        Texture subtraction (RGB only), applied before the test above: the
+        part of each block's residual variance shared by R, G and B (a
+        one-factor model of the three channels' residual covariance, after
+        removing the noise's own cross-channel correlation) is taken out of
+        σ̂ where all three channel-pair correlations exceed the noise
+        baseline by ``texture_subtract / sqrt(k_eff)``
+        (:func:`camnoise.segment._subtract_texture`).  None disables it.
+        Chosen on BSDS500 train (``tools/results/issue-3.md``, round 3).
     prior : NLFPrior or None
         Default :func:`camnoise.prior.load_prior`.
     rng : int, Generator or None
@@ -816,6 +828,10 @@ def estimate_nlf(
         msg = f"abscissa must be one of {ABSCISSAE}, got {abscissa!r}"
         raise InvalidInputError(msg)
     tz = None if texture_z is None else check_positive(texture_z, "texture_z")
+    ts = (
+        None if texture_subtract is None
+        else check_positive(texture_subtract, "texture_subtract")
+    )
     levels = _few_levels(f)
     if levels < 8:
         msg = (
@@ -829,5 +845,5 @@ def estimate_nlf(
             gamma2=g2, m=m, envelope=envelope, likelihood=likelihood,
             max_pixels=None if max_pixels is None else int(max_pixels), prior=prior,
             rng=g, fit_order=int(fit_order), image_shape=image_shape, extrapolate=extrapolate,
-            abscissa=abscissa, texture_z=tz,
+            abscissa=abscissa, texture_z=tz, texture_subtract=ts,
         )

@@ -530,6 +530,72 @@ def _correlation(
     return Correlation(area=area, area2=area2, rho=rho, n_blocks=n_used)
 
 
+
+TEXTURE_CAP = 0.65
+"""At most this fraction of a block's RSS is taken out as texture."""
+TEXTURE_BASE_PCT = 10.0
+"""Percentile of the blocks' pair correlations that estimates the noise's own
+cross-channel correlation (with :data:`TEXTURE_BASE_Z`)."""
+TEXTURE_BASE_Z = 0.64
+"""The noise baseline is the percentile above plus this many 1/√k_eff."""
+
+
+def _subtract_texture(
+    rss: np.ndarray, xr: np.ndarray, ok: np.ndarray, k_eff: float, z: float
+) -> np.ndarray:
+    """Remove the texture shared by R, G and B from each block's RSS.
+
+    One-factor model per block: residual cross products
+    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T`` (noise with the camera's own
+    cross-channel correlation ρ0, plus texture ``a_c t`` common to the
+    channels up to a gain), so the texture part of channel R is
+    ``X'_RG X'_RB / X'_GB`` with ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B):
+    three equations, three unknowns, the classic identified one-factor case.
+    ρ0 per pair is the :data:`TEXTURE_BASE_PCT` percentile of the blocks'
+    correlations plus :data:`TEXTURE_BASE_Z`/√k_eff, floored at 0 (0 for
+    independent channel noise, the colour matrix's correlation on a real
+    camera).  Only blocks whose three pair correlations all exceed
+    ``ρ0 + z/√k_eff`` are corrected (a pure-noise block's correlation is
+    within ~1/√k_eff of ρ0), and at most :data:`TEXTURE_CAP` of the RSS is
+    removed.  Chosen on BSDS500 train (tools/results/issue-3.md, round 3).
+
+    Parameters
+    ----------
+    rss : ndarray (n, 3)
+        Residual sums of squares per block and channel.
+    xr : ndarray (n, 3)
+        Residual cross products of the channel pairs :data:`_PAIRS`.
+    ok : ndarray (n, 3) of bool
+        Blocks usable per channel (the baseline uses blocks usable in all).
+    k_eff : float
+        Effective independent pixels per block.
+    z : float
+        Significance threshold in units of 1/√k_eff.
+
+    Returns
+    -------
+    ndarray (n, 3)
+        RSS with the texture part removed (≥ (1 − TEXTURE_CAP) · rss).
+    """
+    pairs_a, pairs_b = [a for a, _ in _PAIRS], [b for _, b in _PAIRS]
+    scale = np.sqrt(np.maximum(rss[:, pairs_a] * rss[:, pairs_b], 1e-300))
+    pr = xr / scale
+    usable = ok.all(axis=1)
+    base = np.zeros(len(_PAIRS))
+    if int(usable.sum()) >= 20:
+        base = np.percentile(pr[usable], TEXTURE_BASE_PCT, axis=0)
+        base = np.maximum(base + TEXTURE_BASE_Z / np.sqrt(k_eff), 0.0)
+    significant = np.all(pr > base + z / np.sqrt(k_eff), axis=1)
+    x = xr - base * scale
+    tex = np.zeros_like(rss)
+    sel = significant & np.all(x > 0, axis=1)  # then every ratio below is finite and > 0
+    xs = x[sel]
+    tex[sel, 0] = xs[:, 0] * xs[:, 1] / xs[:, 2]
+    tex[sel, 1] = xs[:, 0] * xs[:, 2] / xs[:, 1]
+    tex[sel, 2] = xs[:, 1] * xs[:, 2] / xs[:, 0]
+    return rss - np.minimum(tex, TEXTURE_CAP * rss)
+
+
 def _extract(
     f: np.ndarray,
     *,
@@ -541,6 +607,7 @@ def _extract(
     image_shape: tuple[int, int] | None = None,
     cross: bool = False,
     cross_moments: bool = True,
+    texture_subtract: float | None = None,
 ) -> tuple[Any, ...]:
     """Return samples and correlation for a validated float image (M, N, C).
 
@@ -549,6 +616,8 @@ def _extract(
     its block's channel with the two other channels (None unless C = 3) — a
     texture score where the channels' noise is independent; also None when
     ``cross_moments`` is False (the third item is then a placeholder).
+    With ``texture_subtract`` (z, RGB with cross moments only) the shared
+    texture is taken out of each block's RSS (:func:`_subtract_texture`).
     """
     C = f.shape[-1]
     if f.ndim == 4:
@@ -561,6 +630,7 @@ def _extract(
     moments = _cell_moments(tiles, lo, hi, fit_order, cross=use_cross)
     per_size = []
     rho_l: list[np.ndarray] = []
+    xr_l: list[np.ndarray] = []
     for b in sorted({int(v) for v in block_sizes}):
         parts = [_block_stats(moments, b, off, with_cross=use_cross)
                  for off in (0, _CELL * ((b // 2) // _CELL))]
@@ -575,6 +645,7 @@ def _extract(
             per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
             rho_l.extend(per_c[okc[:, c], c] for c in range(C))
+            xr_l.append(xr)
         mean = np.concatenate([p[0] for p in parts])
         rss = np.concatenate([p[1] for p in parts])
         ok = np.concatenate([p[2] for p in parts])
@@ -587,8 +658,13 @@ def _extract(
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
     n_par = 3.0 if fit_order == 1 else 6.0
-    for b, mean, rss, ok, _ in per_size:
+    for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
         k = float(b * b)
+        if texture_subtract is not None and use_cross:
+            rss = _subtract_texture(
+                rss.reshape(-1, C), xr_l[i_s], ok.reshape(-1, C), k / float(np.mean(corr.area2)),
+                texture_subtract,
+            )
         for c in range(C):
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
