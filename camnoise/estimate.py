@@ -708,12 +708,17 @@ def estimate_nlf(
     extrapolate : {"prior", "dictionary"}
         How σ is filled outside the valid bins.  ``"prior"`` (default): the
         MAP curve (the PCA prior's extrapolation), so ``sigma`` is exactly
-        the MAP curve.  ``"dictionary"``: the nearest simulated camera curves
+        the MAP curve and satisfies the prior's derivative bounds.
+        ``"dictionary"``: the nearest simulated camera curves
         (:func:`extrapolate_dictionary`, ``camnoise/data/nlf_dictionary.json``),
-        joined continuously; lower error where the image has no data (BSDS500
-        train sweep: max error 0.0129 → 0.0093, RMS 0.0054 → 0.0050).  The MAP
-        curve is kept on the valid bins; its coefficients are always in
-        ``diagnostics["map_x"]``.
+        joined continuously; the MAP curve is kept on the valid bins.
+        Measured on BSDS500 train (30 images, Table-1 camera, round 3): mean
+        max error 0.0129 → 0.0103, RMS 0.0055 → 0.0054 with the dictionary;
+        not the default because the joined curve can break the prior's
+        derivative bounds and the choice of neighbours is not smooth in the
+        data (rotation/flip invariance).  The MAP coefficients are always in
+        ``diagnostics["map_x"]``; the posterior bands follow the reported
+        curve (:func:`camnoise.posterior.sample_posterior`).
     abscissa : {"clean", "mean"}
         How the envelope's intensities are read.  A segment's mean is the mean
         of its *noisy* pixels, ``E f(clip(L + n))``, which differs from the

@@ -759,8 +759,19 @@ def _build_target(
     h = 1e-3 * np.maximum(np.abs(x_map), 1e-3)
     scale = 0.5 * _curvature_scale(lambda X: loglik(X) + logprior(X), x_map, h)
 
+    # Outside the valid bins the estimate may be extrapolated by other means than the
+    # prior (``extrapolate="dictionary"``): every draw carries the same correction, so
+    # the band is centred on the reported curve there (zero offset on valid bins).
+    sig = np.asarray(map_nlf.sigma, dtype=np.float64)[:: repeat if repeat > 1 else 1]
+    offset = np.zeros_like(sig)
+    if map_nlf.diagnostics.get("extrapolated_by") not in (None, "prior"):
+        c_map = np.maximum(prob.curves(x_map), 0.0)
+        if c_map.shape == sig.shape:
+            invalid = ~np.asarray(map_nlf.valid, dtype=bool)[:: repeat if repeat > 1 else 1]
+            offset = np.where(invalid, sig - c_map, 0.0)
+
     def curves(X: np.ndarray) -> np.ndarray:
-        c = prob.curves(X)
+        c = prob.curves(X) + offset
         return np.repeat(c, repeat, axis=-2) if repeat > 1 else c
 
     hess_lik, hess_prior = _hessians(prob, logprior, x_map)

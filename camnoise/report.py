@@ -365,7 +365,7 @@ def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | No
             if truth is not None:
                 line += f"  {truth.sigma[c, b]:9.5f}"
         lines.append(line)
-    lines.append("valid range (data support; * = extrapolated by the prior):")
+    lines.append("valid range (data support; * = extrapolated outside it):")
     for c, n in enumerate(names):
         lines.append(f"  {n}: {_ranges_text(base.valid[c], base.intensity)}")
     if truth is not None:

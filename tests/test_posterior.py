@@ -314,8 +314,13 @@ def test_split_logpost_matches_problem(scene):
     nlf = estimate_nlf(scene)
     prob, repeat = _problem_for(nlf, {})
     assert repeat == 1
-    x = _map_coefficients(prob, nlf.sigma)
-    np.testing.assert_allclose(prob.curves(x), nlf.sigma, atol=1e-9)
+    x = _map_coefficients(prob, prob.curves(np.asarray(nlf.diagnostics["map_x"])))
+    # the MAP curve is the estimate on the valid bins (outside them it may be extrapolated)
+    v = nlf.valid
+    np.testing.assert_allclose(prob.curves(x)[v], nlf.sigma[v], atol=1e-9)
+    assert nlf.diagnostics["extrapolated_by"] == "dictionary" or np.allclose(
+        prob.curves(x), nlf.sigma, atol=1e-9
+    )
     loglik, logprior, mode = _split_logpost(prob, x)
     assert mode == "likelihood"
     X = x + 0.05 * np.random.default_rng(2).standard_normal((16, x.size))
@@ -409,3 +414,23 @@ def test_grey_image_given_as_identical_rgb_uint8(scene):
     mono = sample_posterior(grey, rng=9)
     assert mono.channels == ("Y",)
     np.testing.assert_allclose(mono.median[0], p.median[0], rtol=1e-12)
+
+
+def test_bands_follow_dictionary_extrapolation(scene):
+    """With ``extrapolate="dictionary"`` the band is centred on the reported curve outside
+    the data (every draw gets the same correction) and is the PCA band inside it."""
+    from camnoise.posterior import sample_posterior
+
+    crop = scene[:, : scene.shape[1] // 2]  # part of the intensity range only
+    post = sample_posterior(crop, rng=SEED_CHAIN, max_steps=1500, extrapolate="dictionary")
+    m = post.map
+    assert m.diagnostics["extrapolated_by"] == "dictionary"
+    inv = ~m.valid
+    assert inv.any()
+    prior = sample_posterior(crop, rng=SEED_CHAIN, max_steps=1500)
+    # the reported extrapolation differs from the prior's, and the band moved with it
+    assert np.abs(m.sigma - prior.map.sigma)[inv].max() > 1e-4
+    inside = (post.lower <= m.sigma + 1e-12) & (m.sigma <= post.upper + 1e-12)
+    assert inside[inv].mean() > 0.9
+    # on the valid bins both runs are the same MAP and the same chain
+    np.testing.assert_allclose(post.lower[m.valid], prior.lower[m.valid], rtol=1e-9, atol=1e-12)
