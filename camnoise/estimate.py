@@ -72,6 +72,7 @@ from typing import Any
 
 import numpy as np
 
+from camnoise import _examine
 from camnoise._map import LIKELIHOODS, MAPProblem, prior_constraints, single_threaded_blas
 from camnoise._typing import RNGLike
 from camnoise._validate import as_rng, check_positive, check_sigma
@@ -667,6 +668,7 @@ def estimate_nlf(
     envelope: str = "mixture",
     likelihood: str = "mixture",
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
+    examine_tol: float | None = _examine.DEFAULT_TOL,
     extrapolate: str = "prior",
     abscissa: str = "clean",
     texture_z: float | None = 5.0,
@@ -705,6 +707,15 @@ def estimate_nlf(
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles from
         ``rng``); None examines the whole image.
+    examine_tol : float or None
+        Adaptive examination of images larger than ``max_pixels``
+        (:mod:`camnoise._examine`): tiles are examined in a seeded random
+        order in rounds (8 tiles, then doubling, up to ``max_pixels``), and
+        the examination stops once the curve moved by at most this relative
+        amount between rounds (mean over the bins valid in both) and the
+        valid bins changed by at most 5 %.  None examines ``max_pixels`` of
+        random tiles in one go.  Rounds, tiles, the last changes and the
+        stopping reason are in ``diagnostics["examine_*"]``.
     extrapolate : {"prior", "dictionary"}
         How σ is filled outside the valid bins.  ``"prior"`` (default): the
         MAP curve (the PCA prior's extrapolation), so ``sigma`` is exactly
@@ -810,8 +821,14 @@ def estimate_nlf(
         msg = f"max_pixels must be None or an int >= {192 * 192}, got {max_pixels!r}"
         raise InvalidInputError(msg)
     g = as_rng(rng)
-    f, image_shape = prepare_image(image, max_pixels, g)
-    _check_block_sizes(block_sizes, f.shape[-3:])
+    tol = _examine.check_tol(examine_tol)
+    plan = _examine.plan(image, max_pixels, tol, g)
+    if plan is None:
+        f, image_shape = prepare_image(image, max_pixels, g)
+        shape = f.shape[-3:]
+    else:
+        image_shape, shape = plan.image_shape, (192, 192, plan.n_channels)
+    _check_block_sizes(block_sizes, shape)
     check_fit_order(fit_order)
     bw = check_positive(bin_width, "bin_width")
     if bw > 0.5:
@@ -837,6 +854,22 @@ def estimate_nlf(
         None if texture_subtract is None
         else check_positive(texture_subtract, "texture_subtract")
     )
+    kw = {
+        "block_sizes": tuple(int(b) for b in block_sizes), "bin_width": bw, "s": s,
+        "gamma1": g1, "gamma2": g2, "m": m, "envelope": envelope, "likelihood": likelihood,
+        "max_pixels": None if max_pixels is None else int(max_pixels), "prior": prior,
+        "rng": g, "fit_order": int(fit_order), "image_shape": image_shape,
+        "extrapolate": extrapolate, "abscissa": abscissa, "texture_z": tz,
+        "texture_subtract": ts,
+    }
+    if plan is not None and tol is not None:
+        return _examine.examine(plan, functools.partial(_checked, impl, kw), tol=tol)
+    _check_levels(f)
+    with single_threaded_blas():  # small matrices: BLAS threads cost more than they save
+        return _examine.with_examine(impl(f, **kw), tol)
+
+
+def _check_levels(f: np.ndarray) -> None:
     levels = _few_levels(f)
     if levels < 8:
         msg = (
@@ -844,11 +877,10 @@ def estimate_nlf(
             "image): it carries no noise information"
         )
         raise InvalidInputError(msg)
-    with single_threaded_blas():  # small matrices: BLAS threads cost more than they save
-        return impl(
-            f, block_sizes=tuple(int(b) for b in block_sizes), bin_width=bw, s=s, gamma1=g1,
-            gamma2=g2, m=m, envelope=envelope, likelihood=likelihood,
-            max_pixels=None if max_pixels is None else int(max_pixels), prior=prior,
-            rng=g, fit_order=int(fit_order), image_shape=image_shape, extrapolate=extrapolate,
-            abscissa=abscissa, texture_z=tz, texture_subtract=ts,
-        )
+
+
+def _checked(impl: Any, kw: dict[str, Any], f: np.ndarray) -> NLF:
+    """``impl(f, **kw)`` after the distinct-levels check (one round of the examination)."""
+    _check_levels(f)
+    with single_threaded_blas():
+        return impl(f, **kw)

@@ -180,6 +180,28 @@ def prepare_image(
     ):
         f = check_image(image, min_size=MIN_SIZE, reject_constant=True)
         return f, (f.shape[0], f.shape[1])
+    a = check_tileable(a)
+    raw = _tiles(a, max_pixels, rng)
+    if raw.shape[1:3] == a.shape[:2]:  # the tiles would cover (almost) everything
+        f = check_image(a, min_size=MIN_SIZE, reject_constant=True)
+        return f, (f.shape[0], f.shape[1])
+    n, T, _, C = raw.shape
+    f = check_image(raw.reshape(n * T, T, C), reject_constant=True).reshape(n, T, T, C)
+    return f, (a.shape[0], a.shape[1])
+
+
+def check_tileable(a: np.ndarray) -> np.ndarray:
+    """Validate a large image without converting all of it; return it as (M, N, C).
+
+    Checks what :func:`camnoise._validate.check_image` checks except the
+    constant test (done on the examined tiles): shape and dtype (on a corner),
+    and for float images NaN/Inf and the [0, 1] range (one pass, no copy).
+
+    Raises
+    ------
+    InvalidInputError
+        Wrong shape or dtype, NaN/Inf, or float values outside [0, 1].
+    """
     if a.ndim == 2:
         a = a[:, :, None]
     check_image(a[:MIN_SIZE, :MIN_SIZE])  # dtype and channel-count messages
@@ -196,13 +218,25 @@ def prepare_image(
                 "(float images are in normalized units; scale or clip first)"
             )
             raise InvalidInputError(msg)
-    raw = _tiles(a, max_pixels, rng)
-    if raw.shape[1:3] == a.shape[:2]:  # the tiles would cover (almost) everything
-        f = check_image(a, min_size=MIN_SIZE, reject_constant=True)
-        return f, (f.shape[0], f.shape[1])
-    n, T, _, C = raw.shape
-    f = check_image(raw.reshape(n * T, T, C), reject_constant=True).reshape(n, T, T, C)
-    return f, (a.shape[0], a.shape[1])
+    return a
+
+
+def tile_grid(rows: int, cols: int) -> tuple[int, int]:
+    """Return the number of whole 192×192 tiles along the rows and the columns."""
+    return rows // _TILE, cols // _TILE
+
+
+def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Return the tiles ``index`` (row-major in :func:`tile_grid`), shape (n, 192, 192, C).
+
+    ``img`` has shape (M, N, C) and any dtype (a memory map is read only where
+    the tiles are); the tiles are copied, not converted.
+    """
+    H, W, _ = img.shape
+    nr, nc = tile_grid(H, W)
+    rows, cols = np.divmod(np.asarray(index, dtype=np.int64), nc)
+    grid = img[: nr * _TILE, : nc * _TILE].reshape(nr, _TILE, nc, _TILE, -1)
+    return np.ascontiguousarray(grid[rows, :, cols])
 
 
 def check_fit_order(fit_order: object) -> None:
@@ -265,9 +299,7 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
     if n_all == 0 or n_take >= n_all:
         return img[None]
     pick = np.sort(rng.choice(n_all, size=n_take, replace=False))
-    rows, cols = np.divmod(pick, nc)
-    grid = img[: nr * _TILE, : nc * _TILE].reshape(nr, _TILE, nc, _TILE, -1)
-    return np.ascontiguousarray(grid[rows, :, cols])
+    return take_tiles(img, pick)
 
 
 _CELL = 4  # moments are accumulated over 4x4 cells, then summed into blocks

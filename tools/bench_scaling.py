@@ -1,12 +1,15 @@
 """Time against image size (1, 4, 12, 24 MP) for the default and the full-image estimator.
 
-A CBSD68 image is upsampled (bicubic) to each size, then gets synthetic CCD noise
+A CBSD68 image (``--image-dir`` for others, e.g. BSDS500 train for tuning) is
+upsampled (bicubic) to each size, then gets synthetic CCD noise
 (crf row 59, σs = 0.10, σc = 0.04, RGGB demosaic, 8-bit; simulated in row
 strips to bound memory), so the true NLF is known
 (:func:`camnoise.simulate.true_nlf`).  For each size: median wall time over
 ``--repeats`` runs of ``estimate_nlf`` with its defaults and with
 ``--full KNOB=VALUE`` (default ``max_pixels=None``: every pixel examined) and
-optionally ``--sweep N ...`` (``max_pixels=N``), the RMS error against the true
+optionally ``--sweep N ...`` (``max_pixels=N``), ``--tol T ...``
+(``examine_tol=T``, the adaptive examination's stopping tolerance; ``none``:
+the fixed budget), the tiles the adaptive examination used, the RMS error against the true
 NLF averaged over ``--images``, each setting's error relative to the
 full-image error, and the time as a ratio to skimage ``estimate_sigma`` on the
 same images.  Runs are interleaved (warm-up, then rounds in shuffled order) so
@@ -91,12 +94,19 @@ def time_methods(img: np.ndarray, methods: dict, repeats: int, rng_order) -> dic
     return {m: (out[m], float(np.median(times[m]))) for m in names}
 
 
+def tiles_used(nlf) -> float:
+    """Tiles the adaptive examination used (nan when the image was examined in one go)."""
+    d = getattr(nlf, "diagnostics", {}) or {}
+    return float(d["examine_tiles"]) if "examine_tiles" in d else float("nan")
+
+
 def summarize_row(shape, per) -> dict:
     row = {"mp": shape[0] * shape[1] / 1e6, "shape": shape, "methods": {}}
     for m, v in per.items():
         row["methods"][m] = {
             "time_s": float(np.median(v["t"])), "rms": float(np.mean(v["rms"])),
             "max": float(np.mean(v["max"])), "times": v["t"], "rms_each": v["rms"],
+            "tiles": v.get("tiles", []),
         }
     row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return row
@@ -108,7 +118,7 @@ def run_interleaved(args, methods: dict, truth, order) -> list[dict]:
     imgs = {}
     for mp in args.sizes:
         for k, stem in enumerate(args.images):
-            clean = P.read_rgb(args.data / "images" / "CBSD68" / f"{stem}.png")
+            clean = read_clean(args, stem)
             imgs[(mp, k)] = make_image(clean, mp, seed=int(mp * 10) + 1000 * k)
     print(f"{len(imgs)} images generated", file=sys.stderr)
     keys = [(mp, k, m) for (mp, k) in imgs for m in methods]
@@ -127,15 +137,26 @@ def run_interleaved(args, methods: dict, truth, order) -> list[dict]:
         print(f"round {rnd} done", file=sys.stderr)
     rows = []
     for mp in args.sizes:
-        per = {m: {"t": [], "rms": [], "max": []} for m in methods}
+        per = {m: {"t": [], "rms": [], "max": [], "tiles": []} for m in methods}
         for k in range(len(args.images)):
             for m in methods:
                 e = P.nlf_errors(est[(mp, k, m)], truth)
+                per[m]["tiles"].append(tiles_used(est[(mp, k, m)]))
                 per[m]["t"].append(float(np.median(times[(mp, k, m)])))
                 per[m]["rms"].append(e["rms"])
                 per[m]["max"].append(e["max"])
         rows.append(summarize_row(imgs[(mp, 0)].shape[:2], per))
     return rows
+
+
+def read_clean(args, stem: str) -> np.ndarray:
+    """The clean image ``stem`` of ``--image-dir`` (any extension)."""
+    d = args.image_dir if args.image_dir is not None else args.data / "images" / "CBSD68"
+    hits = sorted(d.glob(f"{stem}.*"))
+    if not hits:
+        msg = f"no image {stem}.* in {d}"
+        raise OSError(msg)
+    return P.read_rgb(hits[0])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,9 +172,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="estimate_nlf keywords of the setting under test (default: none)")
     ap.add_argument("--sweep", type=int, nargs="*", default=[],
                     help="also run max_pixels=N for each N")
-    ap.add_argument("--adaptive", type=float, nargs="*", default=[],
-                    help="also run the adaptive-examination prototype (tools/_adaptive.py) "
-                         "with each stopping tolerance")
+    ap.add_argument("--tol", nargs="*", default=[],
+                    help="also run examine_tol=T for each T (a float, or 'none': the fixed "
+                         "max_pixels budget in one go)")
+    ap.add_argument("--image-dir", type=Path, default=None,
+                    help="folder of the clean images (default: CBSD68 in --data; tune on "
+                         "BSDS500 train)")
     ap.add_argument("--no-full", action="store_true", help="skip the full-image setting")
     ap.add_argument("--interleave-sizes", action="store_true",
                     help="generate every size first and interleave all sizes in each timing "
@@ -171,13 +195,11 @@ def main(argv: list[str] | None = None) -> int:
         settings["full"] = parse_kv(args.full)
     for n in args.sweep:
         settings[f"max_pixels={n}"] = {"max_pixels": n}
+    for t in args.tol:
+        tol = None if t.lower() == "none" else float(t)
+        settings[f"examine_tol={tol}"] = {"examine_tol": tol}
     methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, **kw))
                for name, kw in settings.items()}
-    for tol in args.adaptive:
-        import _adaptive
-
-        methods[f"adaptive(tol={tol})"] = (
-            lambda img, tol=tol: _adaptive.adaptive_nlf(img, tol=tol, rng=0))
     if not args.no_peer:
         methods["peer:skimage"] = _peers.skimage_nlf
     order = np.random.default_rng(0)
@@ -185,14 +207,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.interleave_sizes:
         rows = run_interleaved(args, methods, truth, order)
     for mp in [] if args.interleave_sizes else args.sizes:
-        per: dict[str, dict[str, list]] = {m: {"t": [], "rms": [], "max": []} for m in methods}
+        per: dict[str, dict[str, list]] = {
+            m: {"t": [], "rms": [], "max": [], "tiles": []} for m in methods}
         shape = None
         for k, stem in enumerate(args.images):
-            clean = P.read_rgb(args.data / "images" / "CBSD68" / f"{stem}.png")
+            clean = read_clean(args, stem)
             img = make_image(clean, mp, seed=int(mp * 10) + 1000 * k)
             shape = img.shape[:2]
             for m, (est, t) in time_methods(img, methods, args.repeats, order).items():
                 per[m]["t"].append(t)
+                per[m]["tiles"].append(tiles_used(est))
                 e = P.nlf_errors(est, truth)
                 per[m]["rms"].append(e["rms"])
                 per[m]["max"].append(e["max"])
@@ -204,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
           f"time = median over images of the median of {args.repeats} interleaved runs; "
           "RMS = mean over images")
     names = [m for m in methods if not m.startswith("peer:")]
-    hdr = "| MP | setting | time (s) | RMS | RMS / full RMS |"
+    hdr = "| MP | setting | time (s) | RMS | RMS / full RMS | tiles (median, max) |"
     if not args.no_peer:
         hdr += " time / skimage |"
     print(hdr)
@@ -214,13 +238,17 @@ def main(argv: list[str] | None = None) -> int:
         for m in names:
             v = ms[m]
             rel = v["rms"] / ms["full"]["rms"] if "full" in ms else float("nan")
-            line = f"| {r['mp']:.1f} | {m} | {v['time_s']:.3f} | {v['rms']:.4f} | {rel:.3f} |"
+            tl = np.asarray(v["tiles"], dtype=float)
+            tiles = (f"{np.median(tl):.0f}, {np.max(tl):.0f}" if tl.size and np.isfinite(tl).all()
+                     else "")
+            line = (f"| {r['mp']:.1f} | {m} | {v['time_s']:.3f} | {v['rms']:.4f} | {rel:.3f} | "
+                    f"{tiles} |")
             if not args.no_peer:
                 line += f" {v['time_s'] / ms['peer:skimage']['time_s']:.3f} |"
             print(line)
         if not args.no_peer:
             print(f"| {r['mp']:.1f} | peer:skimage | {ms['peer:skimage']['time_s']:.3f} | "
-                  f"{ms['peer:skimage']['rms']:.4f} | | 1 |")
+                  f"{ms['peer:skimage']['rms']:.4f} | | | 1 |")
     by = {round(r["mp"]): r["methods"] for r in rows}
     if 12 in by and 24 in by:
         for m in names:

@@ -67,6 +67,15 @@ CONFIGS: dict[str, dict] = {
     "max_pixels=1M": {"max_pixels": 1_000_000},
     "max_pixels=4M": {"max_pixels": 4_000_000},
     "max_pixels=120k": {"max_pixels": 120_000},
+    "texture_subtract=None": {"texture_subtract": None},
+    "bin_width=1/16,blocks=(16,24,32,48)": {"bin_width": 1 / 16,
+                                            "block_sizes": (16, 24, 32, 48)},
+    "bin_width=1/24": {"bin_width": 1 / 24},
+    "extrapolate=prior": {"extrapolate": "prior"},
+    "bin_width=1/16,extrapolate=dictionary": {"bin_width": 1 / 16, "extrapolate": "dictionary"},
+    "bin_width=1/16,extrapolate=prior": {"bin_width": 1 / 16, "extrapolate": "prior"},
+    "blocks=(16,24,32,48),extrapolate=dictionary": {"block_sizes": (16, 24, 32, 48),
+                                                    "extrapolate": "dictionary"},
 }
 
 

@@ -1,0 +1,244 @@
+"""Adaptive examination of large images: add random tiles until the estimate stops moving.
+
+The estimate needs enough low-variance segments in each intensity bin, not
+every pixel of a 24 MP image.  Images larger than the pixel budget
+(``max_pixels``) are cut into 192×192 tiles, taken in a seeded random order
+in rounds: :data:`START_TILES` tiles first, then twice as many each round, up
+to the budget or the whole image.  After every round the tiles examined so
+far are pooled and the whole estimate (samples, lower envelope, MAP) is
+rebuilt; the examination stops when, compared with the previous round,
+
+* the curve moved by at most ``tol``: the mean relative change of σ over
+  the bins valid in both rounds, and
+* the valid support changed by at most :data:`SUPPORT_TOL`: bins that became
+  valid or invalid, as a fraction of the previous round's valid bins,
+
+or when the budget or the image is exhausted.  A round without an estimate
+(every examined block clipped, constant or noise-free tiles) examines more;
+its error is raised only when nothing is left to examine.  The result is the
+last round's estimate, exactly as a fixed budget of those tiles would give;
+deterministic for a seed.
+
+Chosen on BSDS500 *train* images upsampled to 12 MP with simulated cameras
+(``tools/results/issue-8.md``, "Adaptive examination").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from camnoise._validate import check_positive, image_to_float
+from camnoise.errors import CamnoiseError, EstimationError, InvalidInputError
+from camnoise.nlf import NLF
+from camnoise.segment import _TILE, check_tileable, take_tiles, tile_grid
+
+__all__ = ["DEFAULT_TOL", "START_TILES", "SUPPORT_TOL", "Plan", "check_tol", "examine", "plan"]
+
+DEFAULT_TOL = 0.02
+"""Default ``examine_tol``: stop when σ moved by at most 2 % (mean over common valid bins)."""
+
+START_TILES = 8
+"""Tiles of the first round (8 × 192² ≈ 0.3 MP); each later round doubles the count."""
+
+SUPPORT_TOL = 0.05
+"""Stop only when at most this fraction of the valid bins appeared or disappeared."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Where and in which order a large image is examined.
+
+    Attributes
+    ----------
+    image : ndarray of shape (M, N, C)
+        The validated input (not converted; a memory map stays one).
+    order : ndarray of shape (n_all,), int
+        Tile indices (row-major over the tile grid) in examination order.
+    n_budget : int
+        At most this many tiles are examined (``max_pixels`` / 192²).
+    image_shape : tuple of int
+        (rows, columns) of the image.
+    """
+
+    image: np.ndarray
+    order: np.ndarray
+    n_budget: int
+    image_shape: tuple[int, int]
+
+    @property
+    def n_channels(self) -> int:
+        """Channels C of the image."""
+        return int(self.image.shape[2])
+
+
+def check_tol(tol: object) -> float | None:
+    """Return ``tol`` as a float in (0, 1), or None.
+
+    Raises
+    ------
+    InvalidInputError
+        Not None and not a finite number in (0, 1).
+    """
+    if tol is None:
+        return None
+    if isinstance(tol, str | bytes | bool):
+        msg = f"examine_tol must be None or a number in (0, 1), got {tol!r}"
+        raise InvalidInputError(msg)
+    v = check_positive(tol, "examine_tol")  # type: ignore[arg-type]
+    if v >= 1.0:
+        msg = f"examine_tol must be None or in (0, 1), got {tol!r}"
+        raise InvalidInputError(msg)
+    return v
+
+
+def plan(
+    image: object, max_pixels: int | None, tol: float | None, rng: np.random.Generator
+) -> Plan | None:
+    """Return the examination plan, or None when the image is examined in one go.
+
+    None (the fixed path of :func:`camnoise.segment.prepare_image`) when
+    ``tol`` or ``max_pixels`` is None, the image has at most ``max_pixels``
+    pixels or is not a 2-D/3-D array, the budget holds no more than
+    :data:`START_TILES` tiles (one round), or the budget covers every tile.
+    Otherwise the image is validated (:func:`camnoise.segment.check_tileable`)
+    and the tile order drawn from ``rng``.
+    """
+    if tol is None or max_pixels is None or image is None:
+        return None
+    a = np.asarray(image)
+    if a.ndim not in (2, 3) or a.shape[0] * a.shape[1] <= max_pixels:
+        return None
+    nr, nc = tile_grid(a.shape[0], a.shape[1])
+    n_all = nr * nc
+    n_budget = int(max(1, min(n_all, round(max_pixels / _TILE**2))))
+    if n_budget <= START_TILES or n_budget >= n_all:
+        return None
+    a = check_tileable(a)
+    return Plan(
+        image=a, order=rng.permutation(n_all), n_budget=n_budget,
+        image_shape=(int(a.shape[0]), int(a.shape[1])),
+    )
+
+
+def change(prev: NLF, cur: NLF) -> tuple[float, float]:
+    """Return (curve change, support change) from ``prev`` to ``cur``.
+
+    Curve change: mean of ``|σ − σ_prev| / σ_prev`` over the bins valid in
+    both (inf if none).  Support change: bins valid in exactly one of the two,
+    as a fraction of the bins valid in ``prev`` (at least one).
+    """
+    both = prev.valid & cur.valid
+    if both.any():
+        rel = np.abs(cur.sigma[both] - prev.sigma[both]) / np.maximum(prev.sigma[both], 1e-6)
+        curve = float(np.mean(rel))
+    else:
+        curve = float("inf")
+    support = float(np.count_nonzero(prev.valid ^ cur.valid)) / max(
+        1, int(np.count_nonzero(prev.valid))
+    )
+    return curve, support
+
+
+def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NLF:
+    """Run the rounds of ``p`` (see the module notes) and return the last estimate.
+
+    Parameters
+    ----------
+    p : Plan
+    estimate : callable
+        Maps float tiles of shape (n, 192, 192, C) to an NLF; may raise
+        :class:`~camnoise.errors.CamnoiseError` when the tiles carry no
+        estimate.
+    tol : float
+        Curve tolerance (mean relative change of σ).
+
+    Returns
+    -------
+    NLF
+        The estimate of the last round that gave one; ``params["examine_tol"]`` and the
+        ``diagnostics`` keys ``examine_rounds``, ``examine_tiles``,
+        ``examine_of_tiles``, ``examine_budget_tiles``, ``examine_change``,
+        ``examine_support_change`` (None after one round), ``examine_stop``
+        (``"converged"``, ``"budget"`` or ``"image"``), ``examine_history``
+        (tiles, curve change, support change, seconds per round) and
+        ``examine_time_s``.
+
+    Raises
+    ------
+    CamnoiseError
+        The last round's error, when no round gave an estimate.
+    """
+    t0 = time.perf_counter()
+    n_all = int(p.order.size)
+    parts: list[np.ndarray] = []
+    prev: NLF | None = None
+    nlf: NLF | None = None
+    caught: list[warnings.WarningMessage] = []
+    last_err: CamnoiseError | None = None
+    history: list[list[Any]] = []
+    taken, n_next, rounds = 0, START_TILES, 0
+    curve = support = None
+    stop = "budget"
+    while True:
+        idx = np.sort(p.order[taken:n_next])
+        parts.append(image_to_float(take_tiles(p.image, idx)))
+        taken = n_next
+        rounds += 1
+        tiles = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
+        parts = [tiles]
+        t_r = time.perf_counter()
+        cur: NLF | None = None
+        try:
+            with warnings.catch_warnings(record=True) as w:
+                warnings.simplefilter("always")
+                if float(tiles.max() - tiles.min()) == 0.0:
+                    msg = f"the {taken} tiles examined are constant"
+                    raise EstimationError(msg)
+                cur = estimate(tiles)
+        except CamnoiseError as exc:
+            last_err = exc
+        if cur is not None:
+            curve = support = None
+            if prev is not None:
+                curve, support = change(prev, cur)
+            history.append([taken, curve, support, time.perf_counter() - t_r])
+            nlf, caught, prev = cur, list(w), cur
+            if curve is not None and support is not None and curve <= tol and (
+                support <= SUPPORT_TOL
+            ):
+                stop = "converged"
+                break
+        else:
+            history.append([taken, None, None, time.perf_counter() - t_r])
+        if taken >= p.n_budget:
+            stop = "image" if taken >= n_all else "budget"
+            break
+        n_next = min(2 * taken, p.n_budget)
+    if nlf is None:
+        if last_err is None:  # unreachable: a round without an estimate sets it
+            last_err = EstimationError("no round of the examination gave an estimate")
+        raise last_err
+    for m in caught:  # the warnings of the estimate returned, pointing at the caller
+        warnings.warn(m.message, m.category, stacklevel=3)
+    info = {
+        "examine_rounds": rounds, "examine_tiles": taken, "examine_of_tiles": n_all,
+        "examine_budget_tiles": p.n_budget, "examine_change": curve,
+        "examine_support_change": support, "examine_stop": stop,
+        "examine_history": history, "examine_time_s": time.perf_counter() - t0,
+    }
+    return with_examine(nlf, tol, info)
+
+
+def with_examine(nlf: NLF, tol: float | None, info: dict[str, Any] | None = None) -> NLF:
+    """Return ``nlf`` with ``params["examine_tol"]`` and the ``info`` diagnostics added."""
+    return dataclasses.replace(
+        nlf, params={**nlf.params, "examine_tol": tol},
+        diagnostics={**nlf.diagnostics, **(info or {})},
+    )
