@@ -225,7 +225,8 @@ def test_paper_likelihood_and_min_envelope_run(camera_case):
     img, truth = camera_case
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        est = estimate_nlf(img, envelope="min", likelihood="liu2006")
+        # the paper's closeness term N(τ; σ̂, (s σ̂)²) with the s it was tuned at
+        est = estimate_nlf(img, envelope="min", likelihood="liu2006", s=0.03)
     assert est.params["envelope"] == "min"
     assert est.params["likelihood"] == "liu2006"
     d = est.sigma - truth.sigma
