@@ -3,11 +3,12 @@
 Two uses of a noise level function that remove hand-tuned noise parameters:
 
 * :func:`denoise_bilateral` — per-pixel Wiener-like shrinkage toward a local
-  smooth fit (eq. 14), then a bilateral filter per band whose range kernel is
-  ``1.95·σn(I)`` at each pixel (computed by blending ``cv2.bilateralFilter``
-  passes at a ladder of range σ, or in one pass on the variance-stabilized
-  band); ``range_noise="residual"`` makes the range σ ``1.95·σ`` of the noise
-  left after the shrinkage instead (the noise of the image step 2 filters);
+  smooth fit (eq. 14), then a bilateral filter per band whose range σ is
+  ``1.95·σ`` at each pixel, σ the noise left there after the shrinkage (the
+  noise of the image step 2 filters; ``range_noise="input"``: σn(I) of the
+  input, the literal reading), computed by interpolating between
+  ``cv2.bilateralFilter`` passes at a few range σ levels (or, for the input
+  reading, in one pass on the variance-stabilized band);
 * :func:`detect_edges` — Canny with a fixed low-pass filter and thresholds set
   from the image's average noise, ``high = 0.5·σ̄² + 2·σ̄ + 0.1``, ``low = 0.4·high``.
 
@@ -57,6 +58,11 @@ _SIGMA_FLOOR = 1e-3
 _LUT_SIZE = 2049
 #: Luma weights (ITU-R BT.601, as OpenCV's and MATLAB's rgb2gray).
 _LUMA = (0.299, 0.587, 0.114)
+#: ``method="ladder"``: largest ratio between neighbouring range-σ levels, and
+#: the degree of the interpolating polynomial in log σr (4 levels for a σr span
+#: up to 125×; see ``tools/results/issue-7.md``, Round 3).
+_LADDER_RATIO = 5.0
+_LADDER_ORDER = 3
 
 
 # --------------------------------------------------------------------------- helpers
@@ -344,6 +350,77 @@ def _bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
     return out
 
 
+def _bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                      range_scale: float, *, sr: np.ndarray | None = None,
+                      ratio: float = _LADDER_RATIO, order: int = _LADDER_ORDER,
+                      block: int = 512) -> np.ndarray:
+    """Per-pixel range σr(p) by polynomial interpolation between a few constant-σr filters.
+
+    Like :func:`_bilateral_binned`, but with few levels: ``cv2.bilateralFilter``
+    runs on the whole band at n = max(order + 1, ⌈log(σmax/σmin)/log(ratio)⌉ + 1)
+    range σ levels spread geometrically over the σr values present, and each
+    pixel's output is the Lagrange polynomial of degree ``order`` (1, 2 or 3)
+    in log σr through the ``order + 1`` levels nearest its σr (one-sided at the
+    ends of the ladder), evaluated at its σr.  Exact at the levels.  The
+    output of the filter changes slowly and smoothly with log σr, so a cubic
+    through levels up to 5× apart (the default) stays close to the exact
+    filter (see ``tools/results/issue-7.md``, Round 3).  The weights are computed in row
+    blocks of ``block`` rows.  ``sr`` (optional) is a given per-pixel range σ map.
+    """
+    import cv2
+
+    if order not in (1, 2, 3):
+        msg = f"order must be 1, 2 or 3, got {order!r}"
+        raise InvalidInputError(msg)
+    b = np.ascontiguousarray(band, np.float32)
+    if sr is None:
+        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
+    sr = np.ascontiguousarray(sr, np.float32)
+    lo, hi = float(sr.min()), float(sr.max())
+    d = 2 * _radius(spatial_sigma) + 1
+    if hi <= lo * 1.0001:
+        return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    n = max(order + 1, math.ceil(math.log(hi / lo) / math.log(ratio)) + 1)
+    step = math.log(hi / lo) / (n - 1)
+    out = np.zeros_like(b)
+    for k in range(n):
+        filt = cv2.bilateralFilter(b, d, lo * math.exp(k * step), spatial_sigma,
+                                   borderType=cv2.BORDER_REFLECT_101)
+        for r0 in range(0, b.shape[0], block):
+            rows = slice(r0, r0 + block)
+            pos = (np.log(sr[rows]) - np.float32(math.log(lo))) * np.float32(1.0 / step)
+            np.clip(pos, 0.0, n - 1, out=pos)
+            out[rows] += _lagrange_weight(pos, k, n, order) * filt[rows]
+    return out
+
+
+def _lagrange_weight(pos: np.ndarray, k: int, n: int, order: int) -> np.ndarray:
+    """Weight of level ``k`` in each pixel's Lagrange interpolation at ``pos`` (float32).
+
+    A pixel at ladder position ``pos`` (in [0, n − 1]) interpolates through the
+    ``order + 1`` consecutive levels starting at ``first`` (the nearest ones,
+    shifted inwards at the ends of the ladder); the weight of level k is the
+    Lagrange basis polynomial of node k − first, or 0 outside the stencil.
+    """
+    base = np.rint(pos) if order == 2 else np.floor(pos)
+    if order > 1:
+        base -= 1
+    first = np.clip(base, 0, n - 1 - order)
+    j = np.float32(k) - first  # node index of level k in each stencil
+    t = pos - first  # position within the stencil, in [0, order]
+    w = np.zeros_like(pos)
+    for node in range(order + 1):
+        sel = j == node
+        if not sel.any():
+            continue
+        lb = np.ones_like(pos)
+        for other in range(order + 1):
+            if other != node:
+                lb *= (t - np.float32(other)) * np.float32(1.0 / (node - other))
+        np.copyto(w, lb, where=sel)
+    return w
+
+
 def _vst_table(sigma: np.ndarray) -> np.ndarray:
     """Variance-stabilizing transform u(I) = ∫₀ᴵ dt / σn(t) on the uniform grid."""
     inv = 1.0 / np.maximum(sigma, _SIGMA_FLOOR)
@@ -374,8 +451,8 @@ def _bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float
     return _lut(o, inv)
 
 
-_BILATERAL_METHODS: dict[str, Any] = {"binned": _bilateral_binned, "vst": _bilateral_vst,
-                      "exact": _bilateral_exact}
+_BILATERAL_METHODS: dict[str, Any] = {"binned": _bilateral_binned, "ladder": _bilateral_ladder,
+                                      "vst": _bilateral_vst, "exact": _bilateral_exact}
 
 
 def denoise_bilateral(
@@ -387,7 +464,7 @@ def denoise_bilateral(
     window: int = 9,
     wiener: bool = True,
     method: str | None = None,
-    range_noise: str = "input",
+    range_noise: str = "residual",
     rng: RNGLike = None,
 ) -> FloatArray:
     """Denoise with a noise-adaptive bilateral filter (Liu et al. 2006, §6).
@@ -396,7 +473,8 @@ def denoise_bilateral(
     ``s = (Σn⁻¹ + Σs⁻¹)⁻¹ (Σn⁻¹ z + Σs⁻¹ μ)``, written as
     ``s = μ + Σs (Σs + Σn)⁻¹ (z − μ)`` so that a singular Σs is allowed.
     (2) A bilateral filter per band with spatial σ ``spatial_sigma`` and range
-    σ ``range_scale·σn(I)`` at each pixel.
+    σ ``range_scale·σ`` at each pixel, σ the noise the pixel still carries
+    after step (1) (``range_noise``).
 
     Parameters
     ----------
@@ -417,29 +495,30 @@ def denoise_bilateral(
         define the pixel's segment in step (1); odd, >= 3.
     wiener : bool
         Run step (1). False runs only the adaptive bilateral filter.
-    method : {"vst", "binned", "exact"} or None
+    method : {"ladder", "vst", "binned", "exact"} or None
         How the per-pixel range kernel is computed. None (default) means
-        ``"vst"`` with ``range_noise="input"`` and ``"binned"`` with
-        ``range_noise="residual"``. ``"vst"`` (one
-        ``cv2.bilateralFilter`` pass per band, about 3 s for 12 MP) filters
-        the variance-stabilized band u(I) = ∫ dI/σn(I) with the constant
-        range σ ``range_scale`` and transforms back, which equals the
-        per-pixel kernel where σn is locally constant. ``"binned"`` (about
-        4× slower, within 1.3 DN of exact) runs ``cv2.bilateralFilter`` at
-        range σ levels 1.25× apart and blends, per pixel, the two levels that
-        bracket its σr (linearly in log σr). ``"exact"`` evaluates the
-        per-pixel kernel directly (reference, slow).
-    range_noise : {"input", "residual"}
-        Which noise σn the range σ of step (2) is a multiple of. ``"input"``
-        (default, the paper's formula read literally): the NLF of the input
-        at the pixel's intensity. ``"residual"``: the noise left at the pixel
-        after step (1), σ_i² = Σ_j σ_j² G_ij² (1 − 1/w²) + σ_i²/w² for the
-        eq.-14 gain G and window w, i.e. the noise of the image the bilateral
-        filter actually receives (1.95·σ of *that* image). Uses
-        ``method="binned"`` (or ``"exact"``): the range σ then varies in
-        space, not only with intensity, which the one-pass ``"vst"`` cannot
-        do (about 16 s for 12 MP against 3–7 s). With ``wiener=False`` it is
-        the same as ``"input"``. See Notes.
+        ``"ladder"`` with ``range_noise="residual"`` and ``"vst"`` with
+        ``range_noise="input"``. ``"ladder"`` runs ``cv2.bilateralFilter``
+        on the whole band at 4 range σ levels up to 5× apart (more if σr
+        spans more than 125×) and interpolates each pixel's output with the
+        cubic through them in log σr, at its own σr (4 passes per band).
+        ``"vst"`` (one pass per band) filters the variance-stabilized band
+        u(I) = ∫ dI/σn(I) with the constant range σ ``range_scale`` and
+        transforms back, which equals the per-pixel kernel where σn is
+        locally constant; it handles only a range σ that is a function of
+        intensity. ``"binned"`` (near-exact, about 10 passes per band) runs
+        ``cv2.bilateralFilter`` at levels 1.25× apart and blends, per pixel,
+        the two levels that bracket its σr linearly in log σr. ``"exact"``
+        evaluates the per-pixel kernel directly (reference, slow). Accuracy
+        and 12 MP times are in Notes.
+    range_noise : {"residual", "input"}
+        Which noise σn the range σ of step (2) is a multiple of.
+        ``"residual"`` (default): the noise left at the pixel after step
+        (1), σ_i² = Σ_j σ_j² G_ij² (1 − 1/w²) + σ_i²/w² for the eq.-14 gain G
+        and window w, i.e. the noise of the image the bilateral filter
+        actually receives (1.95·σ of *that* image). ``"input"`` (the
+        paper's formula read literally): the NLF of the input at the pixel's
+        intensity. With ``wiener=False`` the two are the same. See Notes.
     rng : int, Generator or None
         Seed for the NLF estimate when ``nlf`` is None.
 
@@ -468,14 +547,17 @@ def denoise_bilateral(
     In step (2) the range σ of pixel p is ``range_scale·max(σn(Ī_p), 1e-3)``
     with Ī_p the band smoothed by the spatial Gaussian (σn is a function of
     the noise-free intensity, and the pixel's own value is noisy).
-    ``method="binned"`` is exact at the levels; against ``method="exact"`` on
-    128×128 crops at the four noise levels of ``tools/eval_apply.py`` it
-    deviates by at most 1.3 DN of 8 bits and 0.03 DN on average.
-    ``method="vst"`` deviates by up to 1.2 DN on average, 13 DN at the 99th
-    percentile and 51 DN at worst (where σn changes fast with intensity, e.g.
-    near clipping), with an RMSE against the clean image 0–4 % lower than the
-    exact filter's; it is about 4× faster at 12 MP (see
-    ``tools/results/issue-7.md``).
+    Against ``method="exact"`` (same σr map) on BSDS500 *train* images at
+    the four noise levels of ``tools/eval_apply.py``, true NLF:
+    ``"ladder"`` has the same PSNR within 0.01 dB and deviates by 0.015–0.05
+    DN of 8 bits on average and 7 DN at worst (``tools/tune_apply.py --part
+    ladder``; on crops of the 12 MP benchmark mosaic, whose σr spans 60–76×,
+    within 0.03 dB, 0.6 DN on average); ``"binned"`` deviates by at most
+    1.5 DN and 0.01 DN on average.
+    ``"vst"`` (``range_noise="input"``) deviates by up to 1.2 DN on average
+    and 51 DN at worst (where σn changes fast with intensity, e.g. near
+    clipping). Times at 12 MP are in ``tools/results/issue-7.md``
+    (``tools/bench_apply.py``).
 
     ``range_noise="residual"``: the bilateral filter's range σ is meant to be
     a multiple of the noise of the image it filters, and in the two-step
@@ -489,8 +571,8 @@ def denoise_bilateral(
     ``"input"`` reading (``tools/results/issue-7.md``, Round 2). It is also
     the calibrated reading: passing the true NLF scaled by 0.5–2, the best
     PSNR is at scale 1 for ``"residual"`` but at 0.75 for ``"input"`` (which
-    over-smooths at the true noise level). The default stays ``"input"``
-    because that is the literal formula.
+    over-smooths at the true noise level). So ``"residual"`` is the
+    default; ``"input"`` keeps the literal formula.
 
     References
     ----------
@@ -519,15 +601,16 @@ def denoise_bilateral(
         msg = f"range_noise must be 'input' or 'residual', got {range_noise!r}"
         raise InvalidInputError(msg)
     if method is None:
-        method = "binned" if range_noise == "residual" else "vst"
+        method = "ladder" if range_noise == "residual" else "vst"
     impl = _BILATERAL_METHODS.get(method)
     if impl is None:
         msg = f"unknown method {method!r}; choose one of {sorted(_BILATERAL_METHODS)}"
         raise InvalidInputError(msg)
     residual = range_noise == "residual" and wiener
     if residual and method == "vst":
-        msg = ("range_noise='residual' needs method='binned' or 'exact' (its range σ varies "
-               "in space; method='vst' only handles a range σ that is a function of intensity)")
+        msg = ("range_noise='residual' needs method='ladder', 'binned' or 'exact' (its range "
+               "σ varies in space; method='vst' only handles a range σ that is a function of "
+               "intensity)")
         raise InvalidInputError(msg)
     C = f.shape[2]
     model = _as_nlf(nlf, C, f, rng)

@@ -65,11 +65,16 @@ def test_denoise_signal_dependent_beats_fixed_settings(rng):
     clean = _pieces()
     nlf = _nlf_sqrt(0.006, 1e-5)  # σ from 0.004 (dark) to 0.077 (bright)
     noisy = _add_noise(clean, nlf, rng)
-    adaptive = _rmse(denoise_bilateral(noisy, nlf), clean)
     # The best of several fixed range σ (spanning the NLF's range) loses to the adaptive filter.
     fixed = min(_rmse(denoise_bilateral_fixed(noisy, range_sigma=r), clean)
                 for r in (0.02, 0.04, 0.08, 0.12, 0.2))
-    assert adaptive < 0.8 * fixed
+    adaptive_in = _rmse(denoise_bilateral(noisy, nlf, range_noise="input"), clean)
+    assert adaptive_in < 0.8 * fixed
+    assert adaptive_in < 0.25 * _rmse(noisy, clean)
+    # The default (range σ from the noise left after eq. 14) smooths less on purpose:
+    # this image has no texture to keep, so its margin is smaller (measured 0.91).
+    adaptive = _rmse(denoise_bilateral(noisy, nlf), clean)
+    assert adaptive < 0.95 * fixed
     assert adaptive < 0.25 * _rmse(noisy, clean)
 
 
@@ -77,13 +82,13 @@ def test_binned_matches_exact_filter(rng):
     clean = _pieces(48, 48)
     nlf = _nlf_sqrt(0.004, 0.0001)
     noisy = _add_noise(clean, nlf, rng)
-    fast = denoise_bilateral(noisy, nlf, method="binned")
-    exact = denoise_bilateral(noisy, nlf, method="exact")
+    fast = denoise_bilateral(noisy, nlf, method="binned", range_noise="input")
+    exact = denoise_bilateral(noisy, nlf, method="exact", range_noise="input")
     sig = nlf.mean_sigma()
     assert np.abs(fast - exact).max() < 0.1 * sig
     assert np.abs(fast - exact).mean() < 0.005 * sig
     # The one-pass approximation is looser but denoises as well.
-    vst = denoise_bilateral(noisy, nlf, method="vst")
+    vst = denoise_bilateral(noisy, nlf, method="vst", range_noise="input")
     assert np.abs(vst - exact).mean() < 0.1 * sig
     assert _rmse(vst, clean) < 1.15 * _rmse(exact, clean)
 
@@ -357,7 +362,7 @@ def test_residual_range_noise_denoises_better(shared_data):
     clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[:160, :160, ::-1] / 255.0
     noisy = simulate_noise(clean, crf=59, sigma_s=0.05, sigma_c=0.01, rng=3)
     nlf = true_nlf(59, 0.05, 0.01)
-    e_in = _rmse(denoise_bilateral(noisy, nlf, method="binned"), clean)
+    e_in = _rmse(denoise_bilateral(noisy, nlf, method="binned", range_noise="input"), clean)
     e_res = _rmse(denoise_bilateral(noisy, nlf, method="binned", range_noise="residual"), clean)
     e_res_x = _rmse(denoise_bilateral(noisy, nlf, method="exact", range_noise="residual"), clean)
     assert e_res < 0.95 * e_in
@@ -372,9 +377,67 @@ def test_residual_range_noise_bad_parameters():
     img = np.full((16, 16), 0.5)
     with pytest.raises(InvalidInputError, match="range_noise must be 'input' or 'residual'"):
         denoise_bilateral(img, 0.01, range_noise="output")
-    with pytest.raises(InvalidInputError, match="needs method='binned' or 'exact'"):
+    with pytest.raises(InvalidInputError, match="needs method='ladder', 'binned' or 'exact'"):
         denoise_bilateral(img, 0.01, range_noise="residual", method="vst")
-    # method=None picks binned for the residual mode.
+    # The defaults: the residual mode with the ladder filter; vst for the input mode.
+    ramp = np.clip(np.linspace(0.1, 0.9, 24)[None, :] + np.zeros((24, 1))
+                   + np.random.default_rng(2).normal(0, 0.02, (24, 24)), 0, 1)
     np.testing.assert_array_equal(
-        denoise_bilateral(img, 0.01, range_noise="residual"),
-        denoise_bilateral(img, 0.01, range_noise="residual", method="binned"))
+        denoise_bilateral(ramp, 0.02),
+        denoise_bilateral(ramp, 0.02, range_noise="residual", method="ladder"))
+    np.testing.assert_array_equal(
+        denoise_bilateral(ramp, 0.02, range_noise="input"),
+        denoise_bilateral(ramp, 0.02, range_noise="input", method="vst"))
+    with pytest.raises(InvalidInputError, match="order must be 1, 2 or 3"):
+        A._bilateral_ladder(ramp.astype(np.float32), None, 3.0, 1.95,
+                            sr=np.linspace(0.01, 0.1, 576, dtype=np.float32).reshape(24, 24),
+                            order=4)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_lagrange_weights_reproduce_polynomials(order):
+    # The ladder's per-pixel weights are Lagrange interpolation in the level
+    # index: they sum to 1 and reproduce every polynomial of degree <= order
+    # exactly, at any position (ends of the ladder included).
+    n = 6
+    pos = np.linspace(0.0, n - 1, 157).astype(np.float32)
+    W = np.stack([A._lagrange_weight(pos, k, n, order) for k in range(n)])
+    for deg in range(order + 1):
+        np.testing.assert_allclose((W * np.arange(n)[:, None] ** deg).sum(0), pos**deg,
+                                   rtol=1e-4, atol=1e-4)
+    # Only the order + 1 levels of each stencil are used, and exactly at a level
+    # the weight is 1 there.
+    assert ((W != 0).sum(0) <= order + 1).all()
+    at = np.arange(n, dtype=np.float32)
+    np.testing.assert_allclose(
+        np.stack([A._lagrange_weight(at, k, n, order) for k in range(n)]), np.eye(n), atol=1e-6)
+
+
+def test_ladder_matches_exact_filter(shared_data):
+    # On a natural crop with the residual range σ map (which varies in space),
+    # the default ladder (cubic through 4 levels) stays close to the exact
+    # per-pixel filter; the linear ladder through the same levels does worse.
+    import cv2
+
+    from camnoise.simulate import simulate_noise, true_nlf
+
+    fn = sorted((shared_data / "images" / "BSDS500_images" / "train").glob("*.jpg"))[1]
+    clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[:96, :128, ::-1] / 255.0
+    noisy = simulate_noise(clean, crf=59, sigma_s=0.10, sigma_c=0.02, rng=4)
+    nlf = true_nlf(59, 0.10, 0.02)
+    planes = np.ascontiguousarray(np.moveaxis(noisy, -1, 0), dtype=np.float32)
+    rs: list[np.ndarray] = []
+    s = np.clip(A._wiener_planes(planes, nlf, 9, residual=rs), 0, 1)
+    sr = np.float32(1.95) * np.maximum(rs[1], np.float32(A._SIGMA_FLOOR))
+    assert sr.max() / sr.min() > 3  # a real spread of range σ
+    exact = A._bilateral_exact(s[1], None, 3.0, 1.95, sr=sr)
+    cubic = A._bilateral_ladder(s[1], None, 3.0, 1.95, sr=sr, block=40)
+    linear = A._bilateral_ladder(s[1], None, 3.0, 1.95, sr=sr, order=1, ratio=5.0)
+    d3, d1 = np.abs(cubic - exact), np.abs(linear - exact)
+    # Measured: mean 0.004 DN, max 0.17 DN (linear: mean 0.067 DN).
+    assert d3.mean() < 0.02 / 255
+    assert d3.max() < 1.0 / 255
+    assert d3.mean() < 0.2 * d1.mean()
+    # The public function gives the same as the private pieces.
+    out = denoise_bilateral(noisy, nlf)
+    np.testing.assert_allclose(out[:, :, 1], np.clip(cubic, 0, 1), atol=1e-6)

@@ -12,14 +12,14 @@ Protocol
 * Denoising: PSNR and SSIM (skimage.metrics, data_range 1, channel_axis 2)
   against the clean image for
   - ``fixed``: :func:`denoise_bilateral_fixed` with the one tuned range σ,
-  - ``adaptive``: :func:`denoise_bilateral` (default ``method="vst"``, or
-    ``--method``) with the NLF estimated from the noisy image
-    (:func:`camnoise.estimate.estimate_nlf`),
-  - ``oracle``: :func:`denoise_bilateral` with the true NLF
-    (:func:`camnoise.simulate.true_nlf`),
-  - ``adaptive_res`` / ``oracle_res``: the same with
-    ``range_noise="residual", method="binned"`` (range σ = 1.95·σ of the
-    noise left after eq. 14; Round 2 of ``tools/results/issue-7.md``).
+  - ``adaptive``: :func:`denoise_bilateral` with its defaults
+    (``range_noise="residual"``: range σ = 1.95·σ of the noise left after
+    eq. 14, ``method="ladder"``; or ``--method``) and the NLF estimated from
+    the noisy image (:func:`camnoise.estimate.estimate_nlf`),
+  - ``oracle``: the same with the true NLF (:func:`camnoise.simulate.true_nlf`),
+  - ``adaptive_in`` / ``oracle_in``: ``range_noise="input"`` (range σ =
+    1.95·σn of the input, the paper's formula read literally; ``method="vst"``),
+    the default before Round 3 of ``tools/results/issue-7.md``.
 * Edges: F-measure (tolerance ``--tol`` px; one-to-one matching, each
   reference pixel matched by at most one detection, see :func:`_matched`;
   one-to-many reported too) against the edges of the clean image, for
@@ -140,8 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-tune", type=int, default=4)
     ap.add_argument("--tol", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--method", default="vst", choices=("vst", "binned"),
-                    help="denoise_bilateral method for adaptive and oracle")
+    ap.add_argument("--method", default=None, choices=("ladder", "binned", "exact"),
+                    help="denoise_bilateral method for adaptive and oracle (default: the "
+                         "function's)")
     ap.add_argument("--fixed-sigma", type=float, default=None,
                     help="skip tuning and use this range σ for the fixed baseline")
     args = ap.parse_args(argv)
@@ -166,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         fixed_sigma, tune_scores = args.fixed_sigma, {}
 
     crfs = pick_crfs(len(files), args.seed)
-    D = ["noisy", "fixed", "adaptive", "oracle", "oracle_step1", "adaptive_res", "oracle_res"]
+    D = ["noisy", "fixed", "adaptive", "oracle", "oracle_step1", "adaptive_in", "oracle_in"]
     E = ["median", "fixed", "adaptive", "oracle"]
     den = {k: np.zeros((len(LEVELS), len(files), 2)) for k in D}
     REFS = ("common", "own", "common-1:n")
@@ -200,10 +201,9 @@ def main(argv: list[str] | None = None) -> int:
                 "oracle": denoise_bilateral(noisy, true, method=args.method),
                 # Information only: eq. 14 without the bilateral step (true NLF).
                 "oracle_step1": np.clip(_wiener(noisy, true, 9), 0, 1).astype(np.float64),
-                "adaptive_res": noisy * np.nan if est is None
-                else denoise_bilateral(noisy, est, method="binned", range_noise="residual"),
-                "oracle_res": denoise_bilateral(noisy, true, method="binned",
-                                                range_noise="residual"),
+                "adaptive_in": noisy * np.nan if est is None
+                else denoise_bilateral(noisy, est, range_noise="input"),
+                "oracle_in": denoise_bilateral(noisy, true, range_noise="input"),
             }
             for k in D:
                 den[k][j, i] = np.nan if est is None and k.startswith("adaptive") else quality(
@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     # ------------------------------------------------------------------ tables
     lines = [
         f"# eval_apply: {len(files)} CBSD68 images × {len(LEVELS)} levels "
-        f"(seed {args.seed}, tolerance {args.tol} px, method {args.method})",
+        f"(seed {args.seed}, tolerance {args.tol} px, method {args.method or 'default'})",
         "",
         f"Fixed bilateral baseline: range σ = {fixed_sigma} (best mean PSNR over "
         f"{len(tune)} BSDS500-test tuning images × 4 levels, grid {FIXED_GRID}).",
@@ -247,19 +247,19 @@ def main(argv: list[str] | None = None) -> int:
         "## Denoising: mean PSNR (dB) / SSIM over images",
         "",
         "| level (σs, σc) | true σ̄ | est σ̄ | noisy | fixed | adaptive | oracle |"
-        " oracle, eq. 14 only | adaptive, residual σr | oracle, residual σr |"
+        " oracle, eq. 14 only | adaptive, input σn | oracle, input σn |"
         " adaptive − fixed (dB) | oracle − adaptive (dB) | adaptive wins (PSNR, SSIM) |"
-        " adaptive_res − fixed (dB) |",
+        " adaptive_in − fixed (dB) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    ok_den = ok_res = True
+    ok_den = ok_in = True
     for j, (ss, sc) in enumerate(LEVELS):
         m = {k: np.nanmean(den[k][j], 0) for k in D}
         wins_p = int(np.sum(den["adaptive"][j, :, 0] > den["fixed"][j, :, 0]))
         wins_s = int(np.sum(den["adaptive"][j, :, 1] > den["fixed"][j, :, 1]))
         ok_den &= bool(m["adaptive"][0] > m["fixed"][0] and m["adaptive"][1] > m["fixed"][1])
-        ok_res &= bool(m["adaptive_res"][0] > m["fixed"][0]
-                       and m["adaptive_res"][1] > m["fixed"][1])
+        ok_in &= bool(m["adaptive_in"][0] > m["fixed"][0]
+                      and m["adaptive_in"][1] > m["fixed"][1])
         lines.append(
             f"| L{j + 1} ({ss}, {sc}) | {sig[j, :, 0].mean():.4f} | "
             f"{np.nanmean(sig[j, :, 1]):.4f} | "
@@ -267,11 +267,11 @@ def main(argv: list[str] | None = None) -> int:
             + f" | {m['adaptive'][0] - m['fixed'][0]:+.2f}"
             f" | {m['oracle'][0] - m['adaptive'][0]:+.2f}"
             f" | {wins_p}/{len(files)}, {wins_s}/{len(files)}"
-            f" | {m['adaptive_res'][0] - m['fixed'][0]:+.2f} |"
+            f" | {m['adaptive_in'][0] - m['fixed'][0]:+.2f} |"
         )
     lines += ["", f"Bar (adaptive > fixed in mean PSNR and SSIM at every level): "
-              f"{'PASS' if ok_den else 'FAIL'}; with range_noise='residual': "
-              f"{'PASS' if ok_res else 'FAIL'}", ""]
+              f"{'PASS' if ok_den else 'FAIL'}; with range_noise='input': "
+              f"{'PASS' if ok_in else 'FAIL'}", ""]
     for ref, title in (
         ("common", "(A) common reference: detect_edges(clean, σ̄=0), one-to-one matching"),
         ("own", "(B) own reference: each detector on the clean image, one-to-one matching"),

@@ -10,6 +10,13 @@ scaled by 0.5, 0.75, 1, 1.5 and 2 (as an over- or underestimating estimator
 would give), mean PSNR per level for ``range_noise="input"`` (vst) and
 ``"residual"`` (binned).
 
+``--part ladder``: the fast per-pixel range kernels against ``method="exact"``
+with the same range σ map (``range_noise="residual"``, true NLF): the
+``"ladder"`` interpolation of degree 1, 2 or 3 through levels up to ``ratio``
+apart, and ``"binned"``; mean PSNR / SSIM against the clean image and the mean,
+99.9th percentile and maximum deviation from the exact filter (8-bit DN), and
+the span σmax/σmin of the range σ maps.
+
 ``--part canny``: Canny F-measure (tolerance 2 px, one-to-one matching as in
 ``eval_apply.py``) per level, true NLF, for threshold variants:
 
@@ -106,10 +113,66 @@ def _variant(name: str, img: np.ndarray, sb: float, g0: float, sg: float) -> np.
     raise SystemExit(msg)
 
 
+def _ladder(files: list[Path], crfs: list[int]) -> int:
+    cases: dict[str, dict] = {
+        "exact": {},
+        "binned (linear, 1.25×)": {"fn": A._bilateral_binned},
+        "ladder linear, 3×": {"fn": A._bilateral_ladder, "ratio": 3.0, "order": 1},
+        "ladder quadratic, 9×": {"fn": A._bilateral_ladder, "ratio": 9.0, "order": 2},
+        "ladder quadratic, 4×": {"fn": A._bilateral_ladder, "ratio": 4.0, "order": 2},
+        "ladder cubic, 5× (default)": {"fn": A._bilateral_ladder, "ratio": 5.0, "order": 3},
+    }
+    res: dict[tuple[str, int], list[tuple[float, ...]]] = {}
+    spans: list[float] = []
+    n_levels: dict[str, list[int]] = {}
+    for i, (fn, row) in enumerate(zip(files, crfs, strict=True)):
+        clean = read_rgb(fn)
+        for j, (ss, sc) in enumerate(LEVELS):
+            noisy = simulate_noise(clean, crf=row, sigma_s=ss, sigma_c=sc, rng=5000 + 10 * i + j)
+            tn = true_nlf(row, ss, sc)
+            planes = np.ascontiguousarray(np.moveaxis(noisy, -1, 0), dtype=np.float32)
+            rs: list[np.ndarray] = []
+            s = np.clip(A._wiener_planes(planes, tn, 9, residual=rs), 0, 1)
+            srs = [np.float32(1.95) * np.maximum(r, np.float32(A._SIGMA_FLOOR)) for r in rs]
+            spans += [float(x.max() / x.min()) for x in srs]
+            ex = None
+            for name, kw in cases.items():
+                kw = dict(kw)
+                f = kw.pop("fn", A._bilateral_exact)
+                o = np.clip(np.stack([f(s[c], None, 3.0, 1.95, sr=srs[c], **kw)
+                                      for c in range(3)], -1), 0, 1).astype(np.float64)
+                if ex is None:
+                    ex = o
+                if "ratio" in kw:
+                    n_levels.setdefault(name, []).extend(
+                        max(kw["order"] + 1, math.ceil(math.log(x.max() / x.min())
+                                                       / math.log(kw["ratio"])) + 1)
+                        for x in srs)
+                d = np.abs(o - ex) * 255
+                res.setdefault((name, j), []).append(
+                    (*quality(clean, o), float(d.mean()), float(np.percentile(d, 99.9)),
+                     float(d.max())))
+    print(f"range σ span σmax/σmin per band: median {np.median(spans):.0f}, "
+          f"{np.min(spans):.0f}–{np.max(spans):.0f}")
+    for name, v in n_levels.items():
+        print(f"levels per band, {name}: {min(v)}–{max(v)}")
+    print("\n| method | " + " | ".join(f"L{j + 1}: PSNR / SSIM; dev mean / p99.9 / max (DN)"
+                                       for j in range(len(LEVELS))) + " |")
+    print("|---" * (len(LEVELS) + 1) + "|")
+    for name in cases:
+        cells = []
+        for j in range(len(LEVELS)):
+            a = np.array(res[(name, j)])
+            cells.append(f"{a[:, 0].mean():.3f} / {a[:, 1].mean():.4f}; {a[:, 2].mean():.3f} / "
+                         f"{a[:, 3].max():.2f} / {a[:, 4].max():.2f}")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
-    ap.add_argument("--part", choices=("denoise", "scale", "canny"), required=True)
+    ap.add_argument("--part", choices=("denoise", "scale", "ladder", "canny"), required=True)
     ap.add_argument("--split", default="train")
     ap.add_argument("--n", type=int, default=8)
     ap.add_argument("--variants", default="relmax,fixed,ng3,ng5,ng8,mauto,median")
@@ -144,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"| {m} | {k} | "
                       + " | ".join(f"{x:.2f}" for x in res[(m, k)].mean(1)) + " |")
         return 0
+    if args.part == "ladder":
+        return _ladder(files, crfs)
     if args.part == "denoise":
         cases = {
             "eq. 14 only": None,
