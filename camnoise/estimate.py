@@ -373,7 +373,7 @@ def build_problem(
     envelope: Envelope, n_channels: int, *, prior: Any = None, m: int | None = None,
     likelihood: str = "mixture", s: float = 0.1, gamma1: float = 1e5, gamma2: float = 1e2,
     w_smooth: float = 0.9, texture_range: float = 1.0, bound_margin: float = 0.0,
-    abscissa: str = "clean",
+    abscissa: str = "clean", prior_shift: Any = None, prior_weight: float = 1.0,
 ) -> MAPProblem:
     """Assemble the :class:`~camnoise._map.MAPProblem` for an envelope and the prior.
 
@@ -384,6 +384,11 @@ def build_problem(
     (``tools/build_abscissa.py``); the curve itself stays on the clean
     abscissa.  With a prior other than the shipped one the map does not apply
     and ``"mean"`` acts as ``"clean"``.
+
+    ``prior_shift`` (whitened coefficients, length m) centres the prior on
+    ``τ̄ + B·shift`` instead of the training mean τ̄ (the ``extrapolate="local"``
+    re-solve); the parameters are then relative to that centre, and
+    ``prior_weight`` scales the prior term ``½‖z‖²``.
     """
     if abscissa not in ABSCISSAE:
         msg = f"abscissa must be one of {ABSCISSAE}, got {abscissa!r}"
@@ -395,21 +400,35 @@ def build_problem(
     basis_w = prior.basis(m)  # (m, 256)
     basis = (basis_w * np.sqrt(prior.eigenvalues[: basis_w.shape[0]])[:, None]).T
     obs = _observed_basis(prior, basis.shape[1]) if abscissa == "mean" else None
+    centre = np.asarray(prior.mean, dtype=np.float64)
+    if prior_shift is not None:
+        shift = np.asarray(prior_shift, dtype=np.float64).reshape(-1)
+        if shift.shape != (basis.shape[1],) or not np.all(np.isfinite(shift)):
+            msg = f"prior_shift must be {basis.shape[1]} finite coefficients"
+            raise InvalidInputError(msg)
+        centre = centre + basis @ shift
+        if obs is not None:
+            obs = (obs[0] + obs[1] @ shift, obs[1])
     A, b = prior_constraints(
-        prior.mean, basis, prior.b_min, prior.b_max, prior.h_min, prior.h_max,
+        centre, basis, prior.b_min, prior.b_max, prior.h_min, prior.h_max,
         margin=bound_margin,
     )
     return MAPProblem(
-        mean=np.asarray(prior.mean), basis=basis, n_channels=n_channels,
+        mean=centre, basis=basis, n_channels=n_channels,
         env_channel=envelope.channel, env_intensity=envelope.intensity,
         env_sigma=envelope.sigma, env_k=envelope.k, likelihood=likelihood, s=s,
         w_smooth=w_smooth, texture_range=texture_range, gamma1=gamma1, gamma2=gamma2,
-        A=A, b=b, obs_mean=None if obs is None else obs[0],
+        A=A, b=b, prior_weight=float(prior_weight), obs_mean=None if obs is None else obs[0],
         obs_basis=None if obs is None else obs[1],
     )
 
 
-EXTRAPOLATIONS = ("dictionary", "prior")
+EXTRAPOLATIONS = ("dictionary", "local", "prior")
+LOCAL_PRIOR_WEIGHT = 10.0
+"""Weight of the prior term in the ``extrapolate="local"`` re-solve (the prior
+centred on the nearest simulated cameras is trusted 10× the training spread's
+prior; BSDS500 train, Table-1 camera: weight 1 RMS 0.0056 / max 0.0114, 3
+0.0054 / 0.0111, 10 0.0054 / 0.0110, 30 0.0054 / 0.0109)."""
 _DICTIONARY_NAME = "nlf_dictionary.json"
 _N_NEIGHBOURS = 20
 
@@ -436,7 +455,7 @@ def _dictionary() -> np.ndarray | None:
 
 def extrapolate_dictionary(
     sigma: np.ndarray, valid: np.ndarray, curves: np.ndarray,
-    n_neighbours: int = _N_NEIGHBOURS, *, joint: bool = False,
+    n_neighbours: int = _N_NEIGHBOURS, *, joint: bool = False, targets_only: bool = False,
 ) -> np.ndarray:
     """Replace σ outside ``valid`` by the nearest simulated camera curves.
 
@@ -454,6 +473,9 @@ def extrapolate_dictionary(
     sigma, valid : ndarray of shape (C, 256)
     curves : ndarray of shape (N, 256)
     n_neighbours : int
+    targets_only : bool
+        Return, per channel with valid bins, the scaled mean of the nearest
+        curves over all 256 bins (no joining; other channels unchanged).
     joint : bool
         Choose the neighbours on the summed residual (train sweep: RMS 0.0051,
         max 0.0094) or per channel (0.0050, 0.0093; the default).
@@ -484,11 +506,14 @@ def extrapolate_dictionary(
     total = resid[has].sum(axis=0) if has.any() else None
     for c in np.flatnonzero(has):
         v = valid[c]
-        if v.all():
+        if v.all() and not targets_only:
             continue
         r = total if joint and total is not None else resid[c]
         best = np.argsort(r, kind="stable")[:n_neighbours]
         tt = (scale[c, best, None] * curves[best]).mean(axis=0)
+        if targets_only:
+            out[c] = tt
+            continue
         ratio = np.interp(grid, np.flatnonzero(v), sigma[c][v] / np.maximum(tt[v], 1e-9))
         out[c][~v] = (tt * ratio)[~v]
     return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)
@@ -614,6 +639,29 @@ def _estimate_liu2006(
         raise EstimationError(msg, partial=samples)
     valid = env.support(C)
     how = "prior"
+    shift = None
+    if extrapolate == "local" and not valid.all() and valid.any():
+        D = _dictionary()
+        if D is not None:
+            # Empirical-Bayes local prior: centre the PCA prior on the nearest simulated
+            # cameras (fitted to the valid bins) and solve again; the result is still a
+            # MAP curve of the prior's family (constraints hold, the posterior rebuilds it).
+            tt = extrapolate_dictionary(tau, valid, D, targets_only=True)
+            has = valid.any(axis=1)
+            target = tt[has].mean(axis=0)
+            B = prob.basis  # whitened (256, m)
+            shift, *_ = np.linalg.lstsq(B, target - prob.mean, rcond=None)
+            prob2 = build_problem(
+                env, C, prior=prior, m=m, likelihood=likelihood, s=s, gamma1=gamma1,
+                gamma2=gamma2, abscissa=abscissa, prior_shift=shift,
+                prior_weight=LOCAL_PRIOR_WEIGHT,
+            )
+            sol2 = prob2.solve()
+            tau2 = np.maximum(prob2.curves(sol2["x"]), 0.0)
+            if np.all(np.isfinite(tau2)):
+                prob, sol, tau, how = prob2, sol2, tau2, "local"
+            else:
+                shift = None
     if extrapolate == "dictionary" and not valid.all():
         D = _dictionary()
         if D is not None and valid.any():
@@ -637,6 +685,8 @@ def _estimate_liu2006(
         "fit_order": int(fit_order), "extrapolate": extrapolate, "w_smooth": float(prob.w_smooth),
         "texture_range": float(prob.texture_range), "abscissa": abscissa,
         "texture_z": texture_z, "texture_subtract": texture_subtract,
+        "prior_shift": None if shift is None else [float(v) for v in shift],
+        "prior_weight": float(prob.prior_weight),
     }
     diagnostics = {
         "solver": "SLSQP", "success": sol["success"], "status": sol["status"],
@@ -676,7 +726,7 @@ def estimate_nlf(
     likelihood: str = "mixture",
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
     examine_tol: float | None = _examine.DEFAULT_TOL,
-    extrapolate: str = "prior",
+    extrapolate: str = "local",
     abscissa: str = "clean",
     texture_z: float | None = 5.0,
     texture_subtract: float | None = 4.0,
@@ -723,20 +773,24 @@ def estimate_nlf(
         valid bins changed by at most 5 %.  None examines ``max_pixels`` of
         random tiles in one go.  Rounds, tiles, the last changes and the
         stopping reason are in ``diagnostics["examine_*"]``.
-    extrapolate : {"prior", "dictionary"}
-        How σ is filled outside the valid bins.  ``"prior"`` (default): the
-        MAP curve (the PCA prior's extrapolation), so ``sigma`` is exactly
-        the MAP curve and satisfies the prior's derivative bounds.
-        ``"dictionary"``: the nearest simulated camera curves
-        (:func:`extrapolate_dictionary`, ``camnoise/data/nlf_dictionary.json``),
-        joined continuously; the MAP curve is kept on the valid bins.
-        Measured on BSDS500 train (30 images, Table-1 camera, round 3): mean
-        max error 0.0129 → 0.0103, RMS 0.0055 → 0.0054 with the dictionary;
-        not the default because the joined curve can break the prior's
-        derivative bounds and the choice of neighbours is not smooth in the
-        data (rotation/flip invariance).  The MAP coefficients are always in
-        ``diagnostics["map_x"]``; the posterior bands follow the reported
-        curve (:func:`camnoise.posterior.sample_posterior`).
+    extrapolate : {"local", "prior", "dictionary"}
+        How σ is carried outside the valid bins.  ``"local"`` (default): an
+        empirical-Bayes re-solve — the nearest simulated camera curves
+        (:func:`extrapolate_dictionary`, ``camnoise/data/nlf_dictionary.json``)
+        fitted to the first MAP's valid bins give a new prior centre
+        (``params["prior_shift"]``, whitened coefficients) and the MAP is
+        solved again with the prior term weighted :data:`LOCAL_PRIOR_WEIGHT`;
+        the result is a MAP curve of the prior's family on every bin
+        (constraints hold, ``sigma`` is the curve at ``diagnostics["map_x"]``,
+        the posterior rebuilds the same problem).  ``"prior"``: the first MAP
+        (the PCA prior's extrapolation, the paper's).  ``"dictionary"``: the
+        first MAP on the valid bins, joined continuously to the scaled
+        nearest curves outside them (may break the derivative bounds).
+        Measured (round 3, BSDS500 train, 30 images, Table-1 camera crf 59 /
+        crf 140; RMS / max): prior 0.0057 / 0.0141, 0.0057 / 0.0152;
+        dictionary 0.0053 / 0.0108, 0.0048 / 0.0096; local 0.0054 / 0.0110,
+        0.0048 / 0.0093; real pairs median (worst) 19.5 % (40.8 %) prior,
+        19.3 % (28.5 %) local.
     abscissa : {"clean", "mean"}
         How the envelope's intensities are read.  A segment's mean is the mean
         of its *noisy* pixels, ``E f(clip(L + n))``, which differs from the

@@ -179,7 +179,9 @@ def problem():
     img = np.round(simulate_noise(clean, crf=59, sigma_s=0.1, sigma_c=0.04, rng=3) * 255)
     est = estimate_nlf(img.astype(np.uint8))
     env = lower_envelope(est.samples, bin_width=1 / 32, overlap=6)
-    return build_problem(env, 3), est
+    # the problem the estimator solved last (with the "local" prior centre, if any)
+    return build_problem(env, 3, prior_shift=est.params["prior_shift"],
+                         prior_weight=est.params["prior_weight"]), est
 
 
 def test_map_gradient_matches_finite_differences(problem):
@@ -252,10 +254,19 @@ def test_large_image_validated_whole_but_examined_on_tiles(rng):
 def test_extrapolation_modes(camera_case):
     img, truth = camera_case
     crop = img[:, :160]  # covers part of the intensity range only
-    a = estimate_nlf(crop)
+    a = estimate_nlf(crop, extrapolate="prior")
     b = estimate_nlf(crop, extrapolate="dictionary")
     assert b.diagnostics["extrapolated_by"] == "dictionary"
     assert a.diagnostics["extrapolated_by"] == "prior"
+    loc = estimate_nlf(crop)  # default "local": a MAP under the re-centred prior
+    assert loc.diagnostics["extrapolated_by"] == "local"
+    assert loc.params["prior_weight"] > 1 and len(loc.params["prior_shift"]) == loc.params["m"]
+    np.testing.assert_array_equal(loc.valid, a.valid)
+    err_loc = np.abs(loc.sigma - truth.sigma)[~loc.valid].max()
+    err_loc_in = np.abs(loc.sigma - truth.sigma)[loc.valid].max()
+    assert err_loc < 0.03
+    assert err_loc <= np.abs(a.sigma - truth.sigma)[~a.valid].max() + 0.005
+    assert err_loc_in <= np.abs(a.sigma - truth.sigma)[a.valid].max() + 0.005
     assert not a.valid.all()
     np.testing.assert_allclose(a.sigma[a.valid], b.sigma[b.valid])
     assert np.all(np.isfinite(b.sigma))
@@ -364,3 +375,22 @@ def test_texture_test_drops_correlated_texture(rng):
     e_test = np.median(np.abs(tested.sigma[:, mid] - 0.02))
     assert e_test <= e_plain + 1e-4
     assert e_test < 0.002
+
+
+def test_local_extrapolation_is_a_constrained_map(camera_case):
+    """The default re-solve is a MAP of a rebuilt problem: its curve is the problem's
+    curve at ``map_x`` on every bin, and it satisfies the positivity/derivative bounds."""
+    from camnoise.prior import load_prior
+
+    img, _ = camera_case
+    est = estimate_nlf(img[:, :160])
+    assert est.diagnostics["extrapolated_by"] == "local"
+    env = lower_envelope(est.samples, bin_width=est.params["bin_width"], overlap=6)
+    prob = build_problem(env, 3, prior_shift=est.params["prior_shift"],
+                         prior_weight=est.params["prior_weight"])
+    x = np.asarray(est.diagnostics["map_x"])
+    np.testing.assert_allclose(np.maximum(prob.curves(x), 0), est.sigma, atol=1e-9)
+    viol = load_prior().bound_violation(est.sigma)
+    assert np.all(viol <= 1e-6)
+    with pytest.raises(InvalidInputError, match="prior_shift"):
+        build_problem(env, 3, prior_shift=[np.nan] * est.params["m"])

@@ -427,7 +427,7 @@ def test_bands_follow_dictionary_extrapolation(scene):
     assert m.diagnostics["extrapolated_by"] == "dictionary"
     inv = ~m.valid
     assert inv.any()
-    prior = sample_posterior(crop, rng=SEED_CHAIN, max_steps=1500)
+    prior = sample_posterior(crop, rng=SEED_CHAIN, max_steps=1500, extrapolate="prior")
     # the reported extrapolation differs from the prior's, and the band moved with it
     assert np.abs(m.sigma - prior.map.sigma)[inv].max() > 1e-4
     inside = (post.lower <= m.sigma + 1e-12) & (m.sigma <= post.upper + 1e-12)
