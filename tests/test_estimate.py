@@ -260,7 +260,8 @@ def test_extrapolation_modes(camera_case):
     assert a.diagnostics["extrapolated_by"] == "prior"
     loc = estimate_nlf(crop)  # default "local": a MAP under the re-centred prior
     assert loc.diagnostics["extrapolated_by"] == "local"
-    assert loc.params["prior_weight"] > 1 and len(loc.params["prior_shift"]) == loc.params["m"]
+    assert loc.params["prior_weight"] > 1
+    assert len(loc.params["prior_shift"]) == loc.params["m"]
     np.testing.assert_array_equal(loc.valid, a.valid)
     err_loc = np.abs(loc.sigma - truth.sigma)[~loc.valid].max()
     err_loc_in = np.abs(loc.sigma - truth.sigma)[loc.valid].max()
