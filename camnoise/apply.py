@@ -364,8 +364,9 @@ def _bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
     ends of the ladder), evaluated at its σr.  Exact at the levels.  The
     output of the filter changes slowly and smoothly with log σr, so a cubic
     through levels up to 5× apart (the default) stays close to the exact
-    filter (see ``tools/results/issue-7.md``, Round 3).  The weights are computed in row
-    blocks of ``block`` rows.  ``sr`` (optional) is a given per-pixel range σ map.
+    filter (see ``tools/results/issue-7.md``, Round 3).  The levels are kept
+    (n float32 copies of the band) and combined in blocks of ``block`` rows.
+    ``sr`` (optional) is a given per-pixel range σ map.
     """
     import cv2
 
@@ -382,42 +383,66 @@ def _bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
         return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
     n = max(order + 1, math.ceil(math.log(hi / lo) / math.log(ratio)) + 1)
     step = math.log(hi / lo) / (n - 1)
-    out = np.zeros_like(b)
-    for k in range(n):
-        filt = cv2.bilateralFilter(b, d, lo * math.exp(k * step), spatial_sigma,
-                                   borderType=cv2.BORDER_REFLECT_101)
-        for r0 in range(0, b.shape[0], block):
-            rows = slice(r0, r0 + block)
-            pos = (np.log(sr[rows]) - np.float32(math.log(lo))) * np.float32(1.0 / step)
-            np.clip(pos, 0.0, n - 1, out=pos)
-            out[rows] += _lagrange_weight(pos, k, n, order) * filt[rows]
+    levels = np.stack([cv2.bilateralFilter(b, d, lo * math.exp(k * step), spatial_sigma,
+                                           borderType=cv2.BORDER_REFLECT_101)
+                       for k in range(n)])
+    out = np.empty_like(b)
+    for r0 in range(0, b.shape[0], block):
+        rows = slice(r0, r0 + block)
+        pos = (np.log(sr[rows]) - np.float32(math.log(lo))) * np.float32(1.0 / step)
+        np.clip(pos, 0.0, n - 1, out=pos)
+        first, basis = _lagrange_stencil(pos, n, order)
+        lv = levels[:, rows]
+        acc = np.zeros_like(pos)
+        for node, lb in enumerate(basis):
+            if n == order + 1:  # every stencil is the whole ladder
+                acc += lb * lv[node]
+            else:
+                acc += lb * np.take_along_axis(lv, (first + node)[None], 0)[0]
+        out[rows] = acc
     return out
 
 
-def _lagrange_weight(pos: np.ndarray, k: int, n: int, order: int) -> np.ndarray:
-    """Weight of level ``k`` in each pixel's Lagrange interpolation at ``pos`` (float32).
+def _lagrange_stencil(pos: np.ndarray, n: int,
+                      order: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Stencils and weights of Lagrange interpolation of degree ``order`` on a ladder of n levels.
 
-    A pixel at ladder position ``pos`` (in [0, n − 1]) interpolates through the
-    ``order + 1`` consecutive levels starting at ``first`` (the nearest ones,
-    shifted inwards at the ends of the ladder); the weight of level k is the
-    Lagrange basis polynomial of node k − first, or 0 outside the stencil.
+    A pixel at ladder position ``pos`` (float32, in [0, n − 1]) interpolates
+    through the ``order + 1`` consecutive levels starting at ``first`` (the
+    nearest ones, shifted inwards at the ends of the ladder).  Returns
+    ``first`` (intp) and the weights of its ``order + 1`` levels, the
+    Lagrange basis polynomials evaluated at ``pos − first``.
     """
     base = np.rint(pos) if order == 2 else np.floor(pos)
     if order > 1:
         base -= 1
     first = np.clip(base, 0, n - 1 - order)
-    j = np.float32(k) - first  # node index of level k in each stencil
     t = pos - first  # position within the stencil, in [0, order]
+    if order == 1:
+        basis = [1 - t, t]
+    elif order == 2:
+        t1, t2 = t - 1, t - 2
+        basis = [t1 * t2 * np.float32(0.5), -t * t2, t * t1 * np.float32(0.5)]
+    else:
+        t1, t2, t3 = t - 1, t - 2, t - 3
+        s = np.float32(1.0 / 6.0)
+        t12 = t1 * t2
+        t03 = t * t3
+        basis = [-t12 * t3 * s, t03 * t2 * np.float32(0.5), -t03 * t1 * np.float32(0.5),
+                 t * t12 * s]
+    return first.astype(np.intp), basis
+
+
+def _lagrange_weight(pos: np.ndarray, k: int, n: int, order: int) -> np.ndarray:
+    """Weight of level ``k`` in each pixel's interpolation at ``pos``; 0 outside its stencil.
+
+    See :func:`_lagrange_stencil`.
+    """
+    first, basis = _lagrange_stencil(pos, n, order)
+    j = k - first
     w = np.zeros_like(pos)
-    for node in range(order + 1):
-        sel = j == node
-        if not sel.any():
-            continue
-        lb = np.ones_like(pos)
-        for other in range(order + 1):
-            if other != node:
-                lb *= (t - np.float32(other)) * np.float32(1.0 / (node - other))
-        np.copyto(w, lb, where=sel)
+    for node, lb in enumerate(basis):
+        np.copyto(w, lb, where=j == node)
     return w
 
 

@@ -7,10 +7,13 @@ smoother and faster), with CCD noise at level L3 of ``eval_apply.py``
 true one, so the figures exclude the estimate; ``--with-estimate`` also times
 ``estimate_nlf`` once.
 
-Each function runs ``--repeat`` times; the report gives medians and ratios
-against peers run in the same process on the same input: one
-``cv2.bilateralFilter`` pass per band (``denoise_bilateral_fixed``) and
-``cv2.Canny`` on the uint8 luma (``detect_edges_median``).
+Each function runs ``--repeat`` times (interleaved); the report gives medians
+of the wall time and of the process CPU time (all threads; less sensitive to
+other jobs on a shared machine), and ratios against peers run in the same
+process on the same input: one ``cv2.bilateralFilter`` pass per band
+(``denoise_bilateral_fixed``) and ``cv2.Canny`` on the uint8 luma
+(``detect_edges_median``).  ``--with-binned`` adds the near-exact but slow
+``method="binned"`` rows.
 """
 
 from __future__ import annotations
@@ -62,6 +65,13 @@ def timed(fn, repeat: int) -> tuple[float, list[float]]:
     return statistics.median(ts), ts
 
 
+def timed_cpu(fn) -> tuple[float, float]:
+    """Wall and process CPU seconds of one call."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
 def accuracy(data: Path) -> int:
     """Deviation of method='binned' and 'vst' from method='exact' (8-bit DN).
 
@@ -78,7 +88,8 @@ def accuracy(data: Path) -> int:
           f"{'RMSE vs clean':>14} {'exact RMSE':>11}")
     for ss, sc in levels:
         nlf = true_nlf(59, ss, sc)
-        for method, rn in (("binned", "input"), ("vst", "input"), ("binned", "residual")):
+        for method, rn in (("binned", "input"), ("vst", "input"), ("binned", "residual"),
+                           ("ladder", "residual")):
             mx, p99, mean, rm, rme = [], [], [], [], []
             for k, f in enumerate(files):
                 clean = cv2.imread(str(f))[100:228, 100:228, ::-1] / 255.0
@@ -104,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rows", type=int, default=3000)
     ap.add_argument("--cols", type=int, default=4000)
     ap.add_argument("--with-estimate", action="store_true")
+    ap.add_argument("--with-binned", action="store_true",
+                    help="also time method='binned' (input and residual range σ; slow)")
     ap.add_argument("--accuracy", action="store_true",
                     help="only compare the fast methods with method='exact' on 128x128 crops")
     args = ap.parse_args(argv)
@@ -118,32 +131,38 @@ def main(argv: list[str] | None = None) -> int:
     mp = noisy.shape[0] * noisy.shape[1] / 1e6
     print(f"image {noisy.shape[1]}x{noisy.shape[0]} ({mp:.1f} MP), "
           f"cv2 threads {cv2.getNumThreads()}, repeat {args.repeat}", flush=True)
-    res = {}
     # Interleave so that load changes hit all of them alike.
+    fixed_key = "denoise_bilateral_fixed (peer: 3 cv2.bilateralFilter)"
+    median_key = "detect_edges_median (peer: cv2.Canny)"
     jobs = {
-        "denoise_bilateral (adaptive, method=binned)":
-            lambda: denoise_bilateral(noisy, nlf, method="binned"),
-        "denoise_bilateral (adaptive, method=vst)":
-            lambda: denoise_bilateral(noisy, nlf, method="vst"),
-        "denoise_bilateral_fixed (peer: 3 cv2.bilateralFilter)":
-            lambda: denoise_bilateral_fixed(noisy, range_sigma=0.065),
+        "denoise_bilateral (default: range_noise=residual, method=ladder)":
+            lambda: denoise_bilateral(noisy, nlf),
+        "denoise_bilateral (range_noise=input, method=vst)":
+            lambda: denoise_bilateral(noisy, nlf, range_noise="input"),
+        fixed_key: lambda: denoise_bilateral_fixed(noisy, range_sigma=0.065),
         "detect_edges (adaptive)": lambda: detect_edges(noisy, nlf),
-        "denoise_bilateral (binned, range_noise=residual)":
-            lambda: denoise_bilateral(noisy, nlf, method="binned", range_noise="residual"),
-        "detect_edges_median (peer: cv2.Canny)": lambda: detect_edges_median(noisy),
+        median_key: lambda: detect_edges_median(noisy),
     }
-    times: dict[str, list[float]] = {k: [] for k in jobs}
+    if args.with_binned:
+        jobs["denoise_bilateral (range_noise=input, method=binned)"] = \
+            lambda: denoise_bilateral(noisy, nlf, range_noise="input", method="binned")
+        jobs["denoise_bilateral (range_noise=residual, method=binned)"] = \
+            lambda: denoise_bilateral(noisy, nlf, method="binned")
+    wall: dict[str, list[float]] = {k: [] for k in jobs}
+    cpu: dict[str, list[float]] = {k: [] for k in jobs}
     for _ in range(args.repeat):
         for k, fn in jobs.items():
-            times[k].append(timed(fn, 1)[0])
-    for k, ts in times.items():
-        res[k] = statistics.median(ts)
-        print(f"{k:58s} median {res[k]:6.2f} s  runs {', '.join(f'{t:.2f}' for t in ts)}")
-    keys = list(jobs)
-    print(f"ratio adaptive binned / fixed bilateral: {res[keys[0]] / res[keys[2]]:.2f}")
-    print(f"ratio adaptive vst / fixed bilateral:    {res[keys[1]] / res[keys[2]]:.2f}")
-    print(f"ratio adaptive / median Canny:           {res[keys[3]] / res[keys[5]]:.2f}")
-    print(f"ratio binned residual / fixed bilateral: {res[keys[4]] / res[keys[2]]:.2f}")
+            w, c = timed_cpu(fn)
+            wall[k].append(w)
+            cpu[k].append(c)
+    med = {k: statistics.median(v) for k, v in wall.items()}
+    medc = {k: statistics.median(v) for k, v in cpu.items()}
+    print(f"{'function':66s} {'wall s':>7} {'cpu s':>7} {'wall/peer':>9} {'cpu/peer':>8}"
+          "  runs (wall)")
+    for k in jobs:
+        peer = median_key if k.startswith("detect_edges") else fixed_key
+        print(f"{k:66s} {med[k]:7.2f} {medc[k]:7.2f} {med[k] / med[peer]:9.2f} "
+              f"{medc[k] / medc[peer]:8.2f}  {', '.join(f'{t:.2f}' for t in wall[k])}")
     if args.with_estimate:
         from camnoise.estimate import estimate_nlf
 
