@@ -383,9 +383,10 @@ def _bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
         return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
     n = max(order + 1, math.ceil(math.log(hi / lo) / math.log(ratio)) + 1)
     step = math.log(hi / lo) / (n - 1)
-    levels = np.stack([cv2.bilateralFilter(b, d, lo * math.exp(k * step), spatial_sigma,
-                                           borderType=cv2.BORDER_REFLECT_101)
-                       for k in range(n)])
+    levels = np.empty((n, *b.shape), np.float32)
+    for k in range(n):
+        levels[k] = cv2.bilateralFilter(b, d, lo * math.exp(k * step), spatial_sigma,
+                                        borderType=cv2.BORDER_REFLECT_101)
     out = np.empty_like(b)
     for r0 in range(0, b.shape[0], block):
         rows = slice(r0, r0 + block)
