@@ -40,10 +40,12 @@ DEFAULT_TEMPERATURE = 1.0
 #: Calibration factor of the band: draws' deviations from the posterior median are
 #: scaled by it (see Notes of :func:`sample_posterior`).  Fitted by
 #: ``tools/eval_coverage.py --split train --n-images 24 --seed 101 --inflation 1
-#: --calibrate`` on BSDS500 *train* images only (6.60 gives 90.0 % pooled coverage of
-#: the nominal 90 % band there, and 61 % for the 50 % band); validated on BSDS500
-#: *test* (tools/results/issue-5.md).  Refit whenever the estimator changes.
-DEFAULT_INFLATION = 6.6
+#: --calibrate`` on BSDS500 *train* images only, as the c closest to calibrated over
+#: the 50/68/80/90/95 % bands (mean |coverage − level|; refit 2026-12-16 for the
+#: round-3 estimator: 4.47, predicted 54 % / 84 % for the 50 % / 90 % bands; the c that
+#: calibrates the 90 % band alone, 5.83, over-covers the 50 % band, 64 %); validated on
+#: BSDS500 *test* (tools/results/issue-5.md).  Refit whenever the estimator changes.
+DEFAULT_INFLATION = 4.5
 
 #: Relative model-error floor of an envelope point in the sampled likelihood
 #: (None: the estimator's ``s``, the posterior of the MAP's own problem).
@@ -656,9 +658,9 @@ def sample_posterior(
       which mixes fast (τ ≈ 3–10 steps), and each draw's deviation from the
       per-bin median is multiplied by c = :data:`DEFAULT_INFLATION` (for a
       near-Gaussian posterior, tempering by c² in the Gaussian
-      approximation).  c = 6.6 was fitted on 24 train images and validated
-      on different images (BSDS500 *test*: 95 % of valid bins in the 90 %
-      band, 61 % in the 50 % band).
+      approximation).  c = 4.5 was fitted on 24 train images and validated
+      on different images (BSDS500 *test*, figures in
+      ``tools/results/issue-5.md``).
 
     The inflated band is clipped at σ = 0; the raw draws (``inflation=1``)
     satisfy the prior's derivative bounds, inflated ones need not.

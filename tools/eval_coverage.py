@@ -202,7 +202,9 @@ def _coverage_c(records: list[dict], level: float, c: float) -> float:
 
 
 def _calibrate(records: list[dict], inflation0: float) -> dict:
-    """Fit the inflation c (relative to the run's) that makes the 90 % band cover 90 %.
+    """Fit the inflation c (relative to the run's) that makes the 90 % band cover 90 %
+    (``inflation``), and the c closest to calibrated over all levels
+    (``inflation_all_levels``, the library default since 2026-12-16).
 
     The band of draws inflated by c about the median is median + c (q - median)
     exactly, so coverage(c) is computed from the stored deviations, for every
@@ -216,9 +218,17 @@ def _calibrate(records: list[dict], inflation0: float) -> dict:
         else:
             hi = mid
     c = float(hi)
+    # The band's shape is not that of the raw posterior (one c cannot calibrate every
+    # level): also the c with the least mean |coverage − level| over all LEVELS.
+    grid = np.exp(np.linspace(np.log(1.0), np.log(20.0), 241))
+    miss = [np.mean([abs(_coverage_c(records, L, g) - L) for L in LEVELS]) for g in grid]
+    c_all = float(grid[int(np.argmin(miss))])
     return {
         "inflation_relative": c,
         "inflation": c * inflation0,
+        "inflation_all_levels": c_all * inflation0,
+        "predicted_coverage_all_levels": {str(L): _coverage_c(records, L, c_all)
+                                          for L in LEVELS},
         "predicted_coverage": {str(L): _coverage_c(records, L, c) for L in LEVELS},
         "coverage_vs_c": {f"{cc:g}": _coverage_c(records, 0.9, cc)
                           for cc in (1, 2, 3, 4, 5, 6, 8)},
