@@ -295,7 +295,7 @@ def _range_sigma(b: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
 
 def _bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                       range_scale: float, *, sr: np.ndarray | None = None,
-                      ratio: float = 1.25, tile: int = 64) -> np.ndarray:
+                      ratio: float = 1.25, tile: int = 128) -> np.ndarray:
     """Per-pixel range σr(p) = range_scale·σn(I_p) by interpolating constant-σr filters.
 
     The exact filter at a pixel whose σr equals σ_k is ``cv2.bilateralFilter``
@@ -305,7 +305,11 @@ def _bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
     changes smoothly with σr in between.  Work is done in tiles (with a halo
     of the kernel radius) so that each tile runs only the levels its own
     pixels need; neighbouring tiles of a row that need the same level share
-    one call.  ``sr`` (optional) is a given per-pixel range σ map.
+    one call.  ``sr`` (optional) is a given per-pixel range σ map.  The tile
+    size changes only the speed: on the 2-core test machine (OpenCV 5.1,
+    pthreads) ``cv2.bilateralFilter`` on strips 76 rows high and 3400 or
+    more columns wide ran about 20× slower per pixel than on 140-row strips,
+    so 64-pixel tiles made 12 MP images 3.6× slower than 128-pixel ones.
     """
     import cv2
 
