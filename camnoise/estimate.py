@@ -631,37 +631,39 @@ def _estimate_liu2006(
         env, C, prior=prior, m=m, likelihood=likelihood, s=s, gamma1=gamma1, gamma2=gamma2,
         abscissa=abscissa,
     )
-    sol = prob.solve()
-    t_map = time.perf_counter()
-    tau = np.maximum(prob.curves(sol["x"]), 0.0)
-    if not np.all(np.isfinite(tau)):
-        msg = "the MAP solver produced a non-finite curve"
-        raise EstimationError(msg, partial=samples)
     valid = env.support(C)
     how = "prior"
     shift = None
+    sol = None
     if extrapolate == "local" and not valid.all() and valid.any():
         D = _dictionary()
         if D is not None:
             # Empirical-Bayes local prior: centre the PCA prior on the nearest simulated
-            # cameras (fitted to the valid bins) and solve again; the result is still a
-            # MAP curve of the prior's family (constraints hold, the posterior rebuilds it).
-            tt = extrapolate_dictionary(tau, valid, D, targets_only=True)
-            has = valid.any(axis=1)
-            target = tt[has].mean(axis=0)
-            B = prob.basis  # whitened (256, m)
-            shift, *_ = np.linalg.lstsq(B, target - prob.mean, rcond=None)
+            # cameras, fitted to the valid bins of the regularised least-squares curve (one
+            # linear solve: the neighbours need the curve's shape, not the exact MAP), and
+            # solve once under it.  The result is a MAP curve of the prior's family
+            # (constraints hold, the posterior rebuilds the same problem).
+            tau0 = np.maximum(prob.curves(prob.initial()), 1e-6)
+            tt = extrapolate_dictionary(tau0, valid, D, targets_only=True)
+            target = tt[valid.any(axis=1)].mean(axis=0)
+            shift, *_ = np.linalg.lstsq(prob.basis, target - prob.mean, rcond=None)
             prob2 = build_problem(
                 env, C, prior=prior, m=m, likelihood=likelihood, s=s, gamma1=gamma1,
                 gamma2=gamma2, abscissa=abscissa, prior_shift=shift,
                 prior_weight=LOCAL_PRIOR_WEIGHT,
             )
             sol2 = prob2.solve()
-            tau2 = np.maximum(prob2.curves(sol2["x"]), 0.0)
-            if np.all(np.isfinite(tau2)):
-                prob, sol, tau, how = prob2, sol2, tau2, "local"
+            if np.all(np.isfinite(prob2.curves(sol2["x"]))):
+                prob, sol, how = prob2, sol2, "local"
             else:
                 shift = None
+    if sol is None:
+        sol = prob.solve()
+    t_map = time.perf_counter()
+    tau = np.maximum(prob.curves(sol["x"]), 0.0)
+    if not np.all(np.isfinite(tau)):
+        msg = "the MAP solver produced a non-finite curve"
+        raise EstimationError(msg, partial=samples)
     if extrapolate == "dictionary" and not valid.all():
         D = _dictionary()
         if D is not None and valid.any():
