@@ -1,14 +1,14 @@
-"""Train-set checks behind the Round 2 choices of issue 7 (BSDS500 *train*, not the eval set).
+"""Train-set checks behind the Round 2 and 3 choices of issue 7 (BSDS500 *train* only).
 
 ``--part denoise``: eq. 14 alone, and eq. 14 + bilateral with range σ
 ``1.95·σn`` of the input (``range_noise="input"``, vst and binned) or of the
-noise left after eq. 14 (``range_noise="residual"``, range scale 1.95 and 1.0),
-true NLF, mean PSNR / SSIM per level.
+noise left after eq. 14 (``range_noise="residual"``: binned at range scale
+1.95 and 1.0, and the default ladder), true NLF, mean PSNR / SSIM per level.
 
 ``--part scale``: sensitivity of the two readings to a wrong NLF: the true NLF
 scaled by 0.5, 0.75, 1, 1.5 and 2 (as an over- or underestimating estimator
 would give), mean PSNR per level for ``range_noise="input"`` (vst) and
-``"residual"`` (binned).
+``"residual"`` (ladder since Round 3, binned before).
 
 ``--part ladder``: the fast per-pixel range kernels against ``method="exact"``
 with the same range σ map (``range_noise="residual"``, true NLF): the
@@ -212,9 +212,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.part == "denoise":
         cases = {
             "eq. 14 only": None,
-            "input σn ×1.95, vst (default)": {"method": "vst"},
-            "input σn ×1.95, binned": {"method": "binned"},
+            "input σn ×1.95, vst": {"method": "vst", "range_noise": "input"},
+            "input σn ×1.95, binned": {"method": "binned", "range_noise": "input"},
             "residual σ ×1.95, binned": {"method": "binned", "range_noise": "residual"},
+            "residual σ ×1.95, ladder (default)": {},
             "residual σ ×1.0, binned": {"method": "binned", "range_noise": "residual",
                                          "range_scale": 1.0},
         }
