@@ -318,7 +318,9 @@ class MAPProblem:
         except np.linalg.LinAlgError:
             return np.zeros(C * m)
 
-    def solve(self, x0: np.ndarray | None = None, *, maxiter: int = 200) -> dict[str, Any]:
+    def solve(
+        self, x0: np.ndarray | None = None, *, maxiter: int = 200, ftol: float = 1e-7
+    ) -> dict[str, Any]:
         """Minimise :meth:`objective` under the constraints with SLSQP.
 
         Returns
@@ -342,17 +344,18 @@ class MAPProblem:
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
-            out = self._solve(x0, maxiter)
+            out = self._solve(x0, maxiter, ftol)
         out["time_s"] = time.perf_counter() - t0
         return out
 
-    def _solve(self, x0: np.ndarray | None, maxiter: int) -> dict[str, Any]:
+    def _solve(self, x0: np.ndarray | None, maxiter: int, ftol: float = 1e-7) -> dict[str, Any]:
         from scipy.optimize import minimize
 
         A_full, b_full = self.constraint_matrix()
         given = x0 is not None
         start = np.asarray(x0, dtype=np.float64) if given else self.initial()
-        out = self._slsqp(self._feasible_start(start, A_full, b_full), A_full, b_full, maxiter)
+        out = self._slsqp(self._feasible_start(start, A_full, b_full), A_full, b_full, maxiter,
+                          ftol)
         how = "given" if given else "least-squares"
         if not out["success"] or out["n_evals"] <= 3:
             pre = minimize(self._neg, start, jac=True, method="L-BFGS-B",
@@ -360,7 +363,7 @@ class MAPProblem:
             if np.all(np.isfinite(pre.x)):
                 alt = self._slsqp(
                     self._feasible_start(np.asarray(pre.x, dtype=np.float64), A_full, b_full),
-                    A_full, b_full, maxiter,
+                    A_full, b_full, maxiter, ftol,
                 )
                 alt["iterations"] += out["iterations"] + int(pre.nit)
                 alt["n_evals"] += out["n_evals"] + int(pre.nfev)
@@ -384,7 +387,8 @@ class MAPProblem:
         return max(0.0, 0.999 * alpha) * x
 
     def _slsqp(
-        self, start: np.ndarray, A_full: np.ndarray, b_full: np.ndarray, maxiter: int
+        self, start: np.ndarray, A_full: np.ndarray, b_full: np.ndarray, maxiter: int,
+        ftol: float = 1e-7,
     ) -> dict[str, Any]:
         from scipy.optimize import minimize
 
@@ -405,7 +409,7 @@ class MAPProblem:
                 }]
             res = minimize(
                 self._neg, x, jac=True, method="SLSQP", constraints=cons,
-                options={"maxiter": maxiter, "ftol": 1e-7},
+                options={"maxiter": maxiter, "ftol": ftol},
             )
             nit += int(getattr(res, "nit", 0))
             nfev += int(getattr(res, "nfev", 0))
