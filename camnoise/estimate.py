@@ -642,8 +642,9 @@ def _estimate_liu2006(
             # cameras, fitted to the valid bins of a coarse MAP (ftol 1e-3: the neighbours
             # need the curve's shape, not the exact optimum; BSDS500 train RMS / max equal
             # to the full solve's, the least-squares start alone was worse: crf 140
-            # 0.0048 / 0.0093 -> 0.0051 / 0.0100), and solve under it.  The result is a MAP curve of the prior's family
-            # (constraints hold, the posterior rebuilds the same problem).
+            # 0.0048 / 0.0093 -> 0.0051 / 0.0100), and solve under it.  The result is a
+            # MAP curve of the prior's family (constraints hold, the posterior rebuilds
+            # the same problem).
             coarse = prob.solve(ftol=1e-3)
             tau0 = np.maximum(prob.curves(coarse["x"]), 1e-6)
             tt = extrapolate_dictionary(tau0, valid, D, targets_only=True)
