@@ -897,10 +897,10 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "denoise":
             a.add_argument("--bits", type=int, choices=(8, 16), default=8,
                            help="output bit depth (default 8)")
-            a.add_argument("--range-noise", choices=("input", "residual"), default="input",
-                           help="bilateral range σ from the input's noise (the paper's "
-                                "1.95·σn, default) or from the noise left after the "
-                                "Wiener step (better PSNR, slower)")
+            a.add_argument("--range-noise", choices=("residual", "input"), default="residual",
+                           help="bilateral range σ 1.95·σ of the noise left after the "
+                                "Wiener step (default) or of the input's noise (the "
+                                "paper's formula read literally)")
 
     rp = add("report", "one HTML report from saved JSON results", out=True)
     rp.add_argument("documents", nargs="+", metavar="JSON")

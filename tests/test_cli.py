@@ -227,7 +227,8 @@ def test_denoise_and_edges_with_a_given_nlf(simulated, capsys, tmp_path):
     noisy = simulated / "scene.noisy.000.png"
     nlf = simulated / "scene.true_nlf.json"
     out = tmp_path / "den.png"
-    code, txt, err = run(capsys, "denoise", str(noisy), "--nlf", str(nlf), "-o", str(out))
+    code, txt, err = run(capsys, "denoise", str(noisy), "--nlf", str(nlf), "-o", str(out),
+                         "--range-noise", "input")
     assert code == 0, err
     assert f"output: {out}" in txt
     a = read_image(noisy).array
@@ -236,7 +237,7 @@ def test_denoise_and_edges_with_a_given_nlf(simulated, capsys, tmp_path):
     assert np.std(np.diff(d, axis=1)) < np.std(np.diff(a, axis=1))  # smoother
     out2 = tmp_path / "den_residual.png"
     code, txt, err = run(capsys, "denoise", str(noisy), "--nlf", str(nlf), "-o", str(out2),
-                         "--range-noise", "residual", "--json")
+                         "--json")  # the default: the library's residual range σ
     assert code == 0, err
     assert json.loads(txt)["result"]["range_noise"] == "residual"
     r = read_image(out2).array
