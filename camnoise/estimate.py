@@ -645,7 +645,7 @@ def _estimate_liu2006(
             # 0.0048 / 0.0093 -> 0.0051 / 0.0100), and solve under it.  The result is a
             # MAP curve of the prior's family (constraints hold, the posterior rebuilds
             # the same problem).
-            coarse = prob.solve(ftol=1e-3)
+            coarse = prob.solve(ftol=1e-3, maxiter=10)
             tau0 = np.maximum(prob.curves(coarse["x"]), 1e-6)
             tt = extrapolate_dictionary(tau0, valid, D, targets_only=True)
             target = tt[valid.any(axis=1)].mean(axis=0)
@@ -773,11 +773,12 @@ def estimate_nlf(
         Adaptive examination of images larger than ``max_pixels``
         (:mod:`camnoise._examine`): tiles are examined in a seeded random
         order in rounds (8 tiles, then doubling, up to ``max_pixels``), and
-        the examination stops once the curve moved by at most this relative
-        amount between rounds (mean over the bins valid in both) and the
-        valid bins changed by at most 5 %.  None examines ``max_pixels`` of
-        random tiles in one go.  Rounds, tiles, the last changes and the
-        stopping reason are in ``diagnostics["examine_*"]``.
+        the examination stops once, between two rounds, the curve moved by at
+        most this relative amount (mean over the bins valid in both) and the
+        valid bins changed by at most 5× it (10 % at the default).  None
+        examines ``max_pixels`` of random tiles in one go.  Rounds, tiles,
+        the last changes and the stopping reason are in
+        ``diagnostics["examine_*"]``.
     extrapolate : {"local", "prior", "dictionary"}
         How σ is carried outside the valid bins.  ``"local"`` (default): an
         empirical-Bayes re-solve — the nearest simulated camera curves
