@@ -319,7 +319,8 @@ class MAPProblem:
             return np.zeros(C * m)
 
     def solve(
-        self, x0: np.ndarray | None = None, *, maxiter: int = 200, ftol: float = 1e-7
+        self, x0: np.ndarray | None = None, *, maxiter: int = 200, ftol: float = 1e-7,
+        fallback: bool = True,
     ) -> dict[str, Any]:
         """Minimise :meth:`objective` under the constraints with SLSQP.
 
@@ -340,15 +341,18 @@ class MAPProblem:
         SLSQP's cost grows with their number.  When SLSQP stops at once or
         fails (it can, from a start where the objective is ~1e5), the start is
         refined by an unconstrained L-BFGS-B run and SLSQP runs again; the
-        better feasible point is kept.
+        better feasible point is kept (``fallback=False`` skips this, e.g. for
+        a deliberately coarse solve with a small ``maxiter``).
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
-            out = self._solve(x0, maxiter, ftol)
+            out = self._solve(x0, maxiter, ftol, fallback)
         out["time_s"] = time.perf_counter() - t0
         return out
 
-    def _solve(self, x0: np.ndarray | None, maxiter: int, ftol: float = 1e-7) -> dict[str, Any]:
+    def _solve(
+        self, x0: np.ndarray | None, maxiter: int, ftol: float = 1e-7, fallback: bool = True
+    ) -> dict[str, Any]:
         from scipy.optimize import minimize
 
         A_full, b_full = self.constraint_matrix()
@@ -357,7 +361,7 @@ class MAPProblem:
         out = self._slsqp(self._feasible_start(start, A_full, b_full), A_full, b_full, maxiter,
                           ftol)
         how = "given" if given else "least-squares"
-        if not out["success"] or out["n_evals"] <= 3:
+        if fallback and (not out["success"] or out["n_evals"] <= 3):
             pre = minimize(self._neg, start, jac=True, method="L-BFGS-B",
                            options={"maxiter": 300})
             if np.all(np.isfinite(pre.x)):

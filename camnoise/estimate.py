@@ -639,13 +639,14 @@ def _estimate_liu2006(
         D = _dictionary()
         if D is not None:
             # Empirical-Bayes local prior: centre the PCA prior on the nearest simulated
-            # cameras, fitted to the valid bins of a coarse MAP (ftol 1e-3: the neighbours
+            # cameras, fitted to the valid bins of a coarse MAP (ftol 1e-3, <= 25 SLSQP
+            # iterations, no L-BFGS-B fallback: the neighbours
             # need the curve's shape, not the exact optimum; BSDS500 train RMS / max equal
             # to the full solve's, the least-squares start alone was worse: crf 140
             # 0.0048 / 0.0093 -> 0.0051 / 0.0100), and solve under it.  The result is a
             # MAP curve of the prior's family (constraints hold, the posterior rebuilds
             # the same problem).
-            coarse = prob.solve(ftol=1e-3, maxiter=10)
+            coarse = prob.solve(ftol=1e-3, maxiter=25, fallback=False)
             tau0 = np.maximum(prob.curves(coarse["x"]), 1e-6)
             tt = extrapolate_dictionary(tau0, valid, D, targets_only=True)
             target = tt[valid.any(axis=1)].mean(axis=0)
