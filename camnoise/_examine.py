@@ -10,8 +10,9 @@ rebuilt; the examination stops when, compared with the previous round,
 
 * the curve moved by at most ``tol``: the mean relative change of σ over
   the bins valid in both rounds, and
-* the valid support changed by at most :data:`SUPPORT_TOL`: bins that became
-  valid or invalid, as a fraction of the previous round's valid bins,
+* the valid support changed by at most :data:`SUPPORT_FACTOR` × ``tol``: bins
+  that became valid or invalid, as a fraction of the previous round's valid
+  bins (the support moves in steps of whole envelope bins, 8 grid bins each),
 
 or when the budget or the image is exhausted.  A round without an estimate
 (every examined block clipped, constant or noise-free tiles) examines more;
@@ -39,16 +40,26 @@ from camnoise.errors import CamnoiseError, EstimationError, InvalidInputError
 from camnoise.nlf import NLF
 from camnoise.segment import _TILE, check_tileable, take_tiles, tile_grid
 
-__all__ = ["DEFAULT_TOL", "START_TILES", "SUPPORT_TOL", "Plan", "check_tol", "examine", "plan"]
+__all__ = [
+    "DEFAULT_TOL", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tol", "examine",
+    "plan", "support_tol",
+]
 
 DEFAULT_TOL = 0.02
-"""Default ``examine_tol``: stop when σ moved by at most 2 % (mean over common valid bins)."""
+"""Default ``examine_tol``: stop when σ moved by at most 2 % (mean over common valid bins)
+and the valid support by at most 10 %."""
 
 START_TILES = 8
 """Tiles of the first round (8 × 192² ≈ 0.3 MP); each later round doubles the count."""
 
-SUPPORT_TOL = 0.05
-"""Stop only when at most this fraction of the valid bins appeared or disappeared."""
+SUPPORT_FACTOR = 5.0
+"""The support tolerance is this many times ``examine_tol``: stop only when at most
+``SUPPORT_FACTOR · tol`` of the valid bins appeared or disappeared."""
+
+
+def support_tol(tol: float) -> float:
+    """Return the support tolerance that goes with the curve tolerance ``tol``."""
+    return SUPPORT_FACTOR * tol
 
 
 @dataclass(frozen=True)
@@ -211,7 +222,7 @@ def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NL
             history.append([taken, curve, support, time.perf_counter() - t_r])
             nlf, caught, prev = cur, list(w), cur
             if curve is not None and support is not None and curve <= tol and (
-                support <= SUPPORT_TOL
+                support <= support_tol(tol)
             ):
                 stop = "converged"
                 break

@@ -61,7 +61,7 @@ def test_stops_early_on_stationary_image_and_matches_truth(stationary):
     assert d["examine_tiles"] < 64  # stopped before the budget
     assert d["examine_rounds"] == len(d["examine_history"]) >= 2
     assert d["examine_change"] <= nlf.params["examine_tol"]
-    assert d["examine_support_change"] <= _examine.SUPPORT_TOL
+    assert d["examine_support_change"] <= _examine.support_tol(nlf.params["examine_tol"])
     assert nlf.samples is not None
     assert nlf.samples.image_shape == (1536, 1920)
     # the truth, inside the scene's range (measured: about 1 %)
@@ -89,7 +89,7 @@ def test_examines_more_when_support_is_sparse():
     assert d["examine_rounds"] >= 3
     # the support kept growing between the rounds it examined
     grew = [h[2] for h in d["examine_history"][1:]]
-    assert grew[0] > _examine.SUPPORT_TOL
+    assert grew[0] > _examine.support_tol(nlf.params["examine_tol"])
     assert rel_err(nlf, 0.1, 0.9) < 0.1
 
 

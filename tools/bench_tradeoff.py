@@ -13,9 +13,15 @@ Times are reported as ratios against the skimage peer (``estimate_sigma``)
 on the same images.  Prints the table, the Pareto front of each protocol, and
 writes a PNG (default ``out/bench_tradeoff.png``, gitignored).
 
+With both protocols it also prints the joint front: settings no other setting
+beats on time and on both errors at once.  ``--train`` runs protocol (a) on
+BSDS500 *train* images instead (for choosing defaults without touching the
+validation sets).
+
 Usage::
 
     OMP_NUM_THREADS=1 nice -n 10 python tools/bench_tradeoff.py --n-images 6 --n-pairs 8
+    OMP_NUM_THREADS=1 nice -n 10 python tools/bench_tradeoff.py --train --n-pairs 0
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ CONFIGS: dict[str, dict] = {
     "blocks=(24,)": {"block_sizes": (24,)},
     "blocks=(32,)": {"block_sizes": (32,)},
     "blocks=(16,32)": {"block_sizes": (16, 32)},
+    "blocks=(24,32)": {"block_sizes": (24, 32)},
     "blocks=(16,24,32,48)": {"block_sizes": (16, 24, 32, 48)},
     "m=3": {"m": 3},
     "m=5": {"m": 5},
@@ -210,6 +217,46 @@ def print_aliases(aliases: dict[str, list[str]]) -> None:
               f"{keep} = {', '.join(al)}")
 
 
+def train_cases(data: Path, n_images: int, *, seed: int = 60) -> list[P.Case]:
+    """Protocol (a) on BSDS500 *train* images (for choosing defaults; same camera and scoring)."""
+    from camnoise.simulate import simulate_noise
+
+    files = sorted((data / "images" / "BSDS500_images" / "train").glob("*.jpg"))
+    if not files:
+        msg = f"no BSDS500 train images under {data / 'images'}"
+        raise FileNotFoundError(msg)
+    order = np.random.default_rng(seed).permutation(len(files))[:n_images]
+    truth = P.table1_truth()
+    cases = []
+    for k, i in enumerate(order):
+        noisy = simulate_noise(
+            P.read_rgb(files[i]), crf=P.TABLE1_CRF_ROW, sigma_s=P.TABLE1_SIGMA_S,
+            sigma_c=P.TABLE1_SIGMA_C, demosaic=True, quantize=8, rng=seed * 1000 + k,
+        )
+        img8 = np.round(noisy * 255).astype(np.uint8)
+        cases.append(P.Case(files[i].stem, img8, lambda est, t=truth: P.nlf_errors(est, t)))
+    return cases
+
+
+def joint_front(a: dict, b: dict) -> list[str]:
+    """Settings no other setting beats on both protocols at once.
+
+    A setting is dominated when another one is at least as fast (mean of its
+    two time ratios) and at least as accurate on (a) and on (b), and strictly
+    better in one of the three.  Settings that ran on one protocol only are left out.
+    """
+    names = [m for m in a if m in b]
+    pts = {m: ((a[m]["ratio_vs_skimage"] + b[m]["ratio_vs_skimage"]) / 2, a[m]["rms"],
+               b[m]["rel"]) for m in names}
+    pts = {m: v for m, v in pts.items() if all(np.isfinite(x) for x in v)}
+
+    def beats(p: tuple, q: tuple) -> bool:
+        return all(x <= y for x, y in zip(p, q, strict=True)) and p != q
+
+    front = [m for m in pts if not any(beats(pts[o], pts[m]) for o in pts if o != m)]
+    return sorted(front, key=lambda m: pts[m][0])
+
+
 def plot(path: Path, panels: list[tuple[str, dict, str, list[str]]]) -> None:
     import matplotlib
 
@@ -257,6 +304,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--peers", nargs="*", default=["skimage", "ponomarenko"])
     ap.add_argument("--out", type=Path, default=P.REPO / "out" / "bench_tradeoff.png")
     ap.add_argument("--json", type=Path, default=None, help="also write the summary as JSON")
+    ap.add_argument("--train", action="store_true",
+                    help="protocol (a) on BSDS500 train images instead of CBSD68 (choosing "
+                         "defaults); use with --n-pairs 0")
     ap.add_argument("--list", action="store_true", help="list the knob settings and exit")
     args = ap.parse_args(argv)
 
@@ -278,13 +328,16 @@ def main(argv: list[str] | None = None) -> int:
     panels = []
     summary = {}
     if args.n_images > 0:
-        cases = P.table1_cases(args.data, args.n_images)
-        print(f"Table-1 protocol: {len(cases)} CBSD68 images, {args.repeats} repeats",
-              file=sys.stderr)
+        cases = (train_cases(args.data, args.n_images) if args.train
+                 else P.table1_cases(args.data, args.n_images))
+        print(f"Table-1 protocol: {len(cases)} {'BSDS500 train' if args.train else 'CBSD68'} "
+              f"images, {args.repeats} repeats", file=sys.stderr)
         r = run(cases, methods, args.repeats)
         al = merge_identical(r)
         s = summarize(r, "rms", "mean", "peer:skimage")
-        front = print_table(f"(a) synthetic Table 1, {len(cases)} images: mean RMS", s, "rms")
+        where = "BSDS500 train" if args.train else "CBSD68"
+        front = print_table(f"(a) synthetic Table 1, {len(cases)} {where} images: mean RMS", s,
+                            "rms")
         print_aliases(al)
         panels.append(("(a) Table 1 (mean RMS over 256 bins)", s, "rms", front))
         summary["table1"] = {"n": len(cases), "methods": s, "front": front}
@@ -298,6 +351,17 @@ def main(argv: list[str] | None = None) -> int:
         print_aliases(al)
         panels.append(("(b) real pairs (median relative error)", s, "rel", front))
         summary["real_pairs"] = {"n": len(cases), "methods": s, "front": front}
+    if "table1" in summary and "real_pairs" in summary:
+        jf = joint_front(summary["table1"]["methods"], summary["real_pairs"]["methods"])
+        summary["joint_front"] = jf
+        print("\nJoint front (not beaten on time, (a) and (b) at once; fastest first): "
+              f"{jf}")
+        for m in ("default", *jf):
+            if m in summary["table1"]["methods"] and m in summary["real_pairs"]["methods"]:
+                ta, tb = summary["table1"]["methods"][m], summary["real_pairs"]["methods"][m]
+                print(f"  {m}: time/skimage {ta['ratio_vs_skimage']:.2f} / "
+                      f"{tb['ratio_vs_skimage']:.2f}, (a) RMS {ta['rms']:.4f}, "
+                      f"(b) rel {tb['rel']:.4f}")
     if panels:
         plot(args.out, panels)
         print(f"\nwrote {args.out}")
