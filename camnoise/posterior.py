@@ -764,12 +764,12 @@ def _build_target(
     # Outside the valid bins the estimate may be extrapolated by other means than the
     # prior (``extrapolate="dictionary"``): every draw carries the same correction, so
     # the band is centred on the reported curve there (zero offset on valid bins).
-    sig = np.asarray(map_nlf.sigma, dtype=np.float64)[:: repeat if repeat > 1 else 1]
+    sig = np.asarray(map_nlf.sigma, dtype=np.float64)[::repeat]  # one row per solved channel
     offset = np.zeros_like(sig)
     if map_nlf.diagnostics.get("extrapolated_by") not in (None, "prior"):
         c_map = np.maximum(prob.curves(x_map), 0.0)
         if c_map.shape == sig.shape:
-            invalid = ~np.asarray(map_nlf.valid, dtype=bool)[:: repeat if repeat > 1 else 1]
+            invalid = ~np.asarray(map_nlf.valid, dtype=bool)[::repeat]
             offset = np.where(invalid, sig - c_map, 0.0)
 
     def curves(X: np.ndarray) -> np.ndarray:

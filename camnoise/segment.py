@@ -572,6 +572,12 @@ TEXTURE_BASE_Z = 0.64
 """The noise baseline is the percentile above plus this many 1/√k_eff."""
 
 
+def _pair_scale(rss: np.ndarray) -> np.ndarray:
+    """``√(R_a R_b)`` per block for the channel pairs :data:`_PAIRS`, shape (n, 3)."""
+    a, b = [p for p, _ in _PAIRS], [q for _, q in _PAIRS]
+    return np.sqrt(np.maximum(rss[:, a] * rss[:, b], 1e-300))
+
+
 def _subtract_texture(
     rss: np.ndarray, xr: np.ndarray, ok: np.ndarray, k_eff: float, z: float
 ) -> np.ndarray:
@@ -609,8 +615,7 @@ def _subtract_texture(
     ndarray (n, 3)
         RSS with the texture part removed (≥ (1 − TEXTURE_CAP) · rss).
     """
-    pairs_a, pairs_b = [a for a, _ in _PAIRS], [b for _, b in _PAIRS]
-    scale = np.sqrt(np.maximum(rss[:, pairs_a] * rss[:, pairs_b], 1e-300))
+    scale = _pair_scale(rss)
     pr = xr / scale
     usable = ok.all(axis=1)
     base = np.zeros(len(_PAIRS))
@@ -666,21 +671,16 @@ def _extract(
     for b in sorted({int(v) for v in block_sizes}):
         parts = [_block_stats(moments, b, off, with_cross=use_cross)
                  for off in (0, _CELL * ((b // 2) // _CELL))]
-        if use_cross:
-            xr = np.concatenate([p[4] for p in parts])
-            rs = np.concatenate([p[1] for p in parts])
-            okc = np.concatenate([p[2] for p in parts])
-            pr = np.empty_like(xr)
-            for p_i, (a, b_) in enumerate(_PAIRS):
-                pr[:, p_i] = xr[:, p_i] / np.sqrt(np.maximum(rs[:, a] * rs[:, b_], 1e-300))
-            pr = np.clip(pr, -1.0, 1.0)
-            per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
-                              (pr[:, 1] + pr[:, 2]) / 2], axis=1)
-            rho_l.extend(per_c[okc[:, c], c] for c in range(C))
-            xr_l.append(xr)
         mean = np.concatenate([p[0] for p in parts])
         rss = np.concatenate([p[1] for p in parts])
         ok = np.concatenate([p[2] for p in parts])
+        if use_cross:
+            xr = np.concatenate([p[4] for p in parts])
+            pr = np.clip(xr / _pair_scale(rss), -1.0, 1.0)
+            per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
+                              (pr[:, 1] + pr[:, 2]) / 2], axis=1)
+            rho_l.extend(per_c[ok[:, c], c] for c in range(C))
+            xr_l.append(xr)
         origin = np.concatenate([p[3] for p in parts])
         per_size.append((b, mean, rss, ok, origin))
     if correct_correlation:
@@ -694,8 +694,7 @@ def _extract(
         k = float(b * b)
         if texture_subtract is not None and use_cross:
             rss = _subtract_texture(
-                rss.reshape(-1, C), xr_l[i_s], ok.reshape(-1, C), k / float(np.mean(corr.area2)),
-                texture_subtract,
+                rss, xr_l[i_s], ok, k / float(np.mean(corr.area2)), texture_subtract
             )
         for c in range(C):
             m = ok[:, c]
