@@ -62,18 +62,25 @@ def interp_matrix(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
     return E
 
 
-def _mills(u: np.ndarray) -> np.ndarray:
+def _mills(
+    u: np.ndarray, log_cdf: np.ndarray | None = None, half_u2: np.ndarray | None = None,
+) -> np.ndarray:
     """φ(u) / Φ(u), stable for very negative u.
 
     For u < −8 the direct form cancels two huge numbers; there the asymptotic
     series ``−u / (1 − 1/u² + 3/u⁴ − 15/u⁶)`` is exact to double precision.
+    ``log_cdf`` (``log Φ(u)``) and ``half_u2`` (``u²/2``) may be passed when the
+    caller has them already.
     """
     u = np.asarray(u, dtype=np.float64)
-    out = np.empty_like(u)
+    if log_cdf is None:
+        log_cdf = log_ndtr(u)
+    if half_u2 is None:
+        half_u2 = 0.5 * u * u
+    out = np.exp(-half_u2 - _LOG_SQRT_2PI - log_cdf)
     far = u < -8.0
-    near = ~far
-    un = u[near]
-    out[near] = np.exp(-0.5 * un * un - _LOG_SQRT_2PI - log_ndtr(un))
+    if not far.any():
+        return out
     uf = u[far]
     i2 = 1.0 / (uf * uf)
     out[far] = -uf / (1.0 - i2 + 3.0 * i2 * i2 - 15.0 * i2 * i2 * i2)
@@ -145,7 +152,10 @@ class MAPProblem:
     _G: np.ndarray = field(init=False, repr=False)
     _Q: np.ndarray = field(init=False, repr=False)
     _e: np.ndarray = field(init=False, repr=False)
-    _onehot: np.ndarray = field(init=False, repr=False)
+    _Gfull: np.ndarray = field(init=False, repr=False)
+    _H: np.ndarray = field(init=False, repr=False)
+    _la0: np.ndarray = field(init=False, repr=False)
+    _lb0: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.likelihood not in LIKELIHOODS:
@@ -163,9 +173,6 @@ class MAPProblem:
             raise ValueError(msg)
         object.__setattr__(self, "_a", E @ om)
         object.__setattr__(self, "_G", E @ ob)
-        onehot = np.zeros((len(self.env_channel), self.n_channels))
-        onehot[np.arange(len(self.env_channel)), np.asarray(self.env_channel, dtype=np.int64)] = 1
-        object.__setattr__(self, "_onehot", onehot)
         n = self.mean.shape[0]
         T = np.diff(np.eye(n), n=1, axis=0) * n  # derivative per unit intensity
         K = np.diff(np.eye(n), n=2, axis=0) * n * n
@@ -178,6 +185,27 @@ class MAPProblem:
         else:
             e = sig * np.sqrt(1.0 / (2.0 * k) + self.s**2)
         object.__setattr__(self, "_e", e)
+        # The fast path of _value_grad: τ at the envelope points is one product
+        # ``a + Gfull x`` (each point's row of G placed in its channel's block),
+        # and prior + coupling together are the quadratic ``½ xᵀ H x``.
+        C, m = self.n_channels, self.m
+        ch = np.asarray(self.env_channel, dtype=np.int64)
+        Gfull = np.zeros((len(ch), C * m))
+        for c in range(C):
+            Gfull[ch == c, c * m : (c + 1) * m] = self._G[ch == c]
+        object.__setattr__(self, "_Gfull", Gfull)
+        H = self.prior_weight * np.eye(C * m)
+        if C > 1 and np.any(Q):
+            # Hessian of C Σ zᵀQz − (Σz)ᵀQ(Σz): 2C (I ⊗ Q) − 2 (11ᵀ ⊗ Q)
+            H = H + 2.0 * C * np.kron(np.eye(C), Q) - 2.0 * np.kron(np.ones((C, C)), Q)
+        object.__setattr__(self, "_H", H)
+        w = self.w_smooth
+        if self.likelihood == "mixture":
+            object.__setattr__(self, "_la0", np.log(w) - _LOG_SQRT_2PI - np.log(e))
+            object.__setattr__(self, "_lb0", np.log1p(-w) - np.log(self.texture_range * sig))
+        else:
+            object.__setattr__(self, "_la0", np.zeros(0))
+            object.__setattr__(self, "_lb0", np.zeros(0))
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -208,14 +236,14 @@ class MAPProblem:
             ll = log_ndtr(u) - 0.5 * ((tau - sig) / s_abs) ** 2
             d = -_mills(u) / e - (tau - sig) / s_abs**2
             return ll, d
-        w = self.w_smooth
-        la = np.log(w) - 0.5 * u * u - _LOG_SQRT_2PI - np.log(e)
-        lb = np.log1p(-w) - np.log(self.texture_range * sig) + log_ndtr(u)
+        half_u2 = 0.5 * u * u
+        lphi = log_ndtr(u)
+        la = self._la0 - half_u2
+        lb = self._lb0 + lphi
         ll = np.logaddexp(la, lb)
         pa = np.exp(la - ll)
-        pb = 1.0 - pa
         # d la/dτ = u/e ; d lb/dτ = -(φ/Φ)(u)/e
-        d = pa * (u / e) - pb * _mills(u) / e
+        d = (pa * u - (1.0 - pa) * _mills(u, lphi, half_u2)) / e
         return ll, d
 
     def _coupling(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -235,18 +263,13 @@ class MAPProblem:
 
     def _value_grad(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = np.asarray(X, dtype=np.float64)
-        Z = X.reshape(*X.shape[:-1], self.n_channels, self.m)
         # τ at envelope points: a_j + G_j · z_{c_j}
-        Zp = Z[..., self.env_channel, :]  # (..., n, m)
-        tau = self._a + np.einsum("...nm,nm->...n", Zp, self._G)
+        tau = self._a + X @ self._Gfull.T
         ll, dll = self._loglik_tau(tau)
-        val = np.sum(ll, axis=-1) - 0.5 * self.prior_weight * np.sum(Z * Z, axis=(-2, -1))
-        cv, cg = self._coupling(Z)
-        val = val - cv
-        # Σ over each channel's envelope points of dℓ/dτ · G_j
-        g = np.einsum("...n,nm,nc->...cm", dll, self._G, self._onehot)
-        g = g - self.prior_weight * Z - cg
-        return val, g.reshape(X.shape)
+        HX = X @ self._H  # prior (½ w ‖z‖²) and RGB coupling (eq. 12) together
+        val = np.sum(ll, axis=-1) - 0.5 * np.sum(X * HX, axis=-1)
+        g = dll @ self._Gfull - HX
+        return val, g
 
     # ------------------------------------------------------------------ public API
     def constraint_matrix(self) -> tuple[np.ndarray, np.ndarray]:
