@@ -11,7 +11,8 @@ linear inequality constraints (positivity and derivative bounds).  It offers
   negative log-posterior and its analytic gradient (constraints not included);
 * :meth:`MAPProblem.constraint_matrix` — ``A x + b >= 0`` for the optimizer;
 * :meth:`MAPProblem.curves` — parameters to NLF curves of shape (..., C, 256);
-* :meth:`MAPProblem.solve` — SLSQP from a regularised least-squares start.
+* :meth:`MAPProblem.solve` — Newton's method when no constraint binds, else
+  SLSQP, from a regularised least-squares start.
 
 Parametrisation (whitening): channel c's curve is ``τ_c = τ̄ + B z_c`` with
 ``B = W diag(sqrt(v))`` (the first ``m`` prior components scaled by the square
@@ -174,9 +175,9 @@ class MAPProblem:
         object.__setattr__(self, "_a", E @ om)
         object.__setattr__(self, "_G", E @ ob)
         n = self.mean.shape[0]
-        T = np.diff(np.eye(n), n=1, axis=0) * n  # derivative per unit intensity
-        K = np.diff(np.eye(n), n=2, axis=0) * n * n
-        TB, KB = T @ self.basis, K @ self.basis
+        # derivatives per unit intensity of the basis curves
+        TB = np.diff(self.basis, n=1, axis=0) * n
+        KB = np.diff(self.basis, n=2, axis=0) * (n * n)
         Q = self.gamma1 * (TB.T @ TB) / TB.shape[0] + self.gamma2 * (KB.T @ KB) / KB.shape[0]
         object.__setattr__(self, "_Q", Q)
         k = np.asarray(self.env_k, dtype=np.float64)
@@ -224,26 +225,38 @@ class MAPProblem:
         return self.mean + Z @ self.basis.T
 
     # ------------------------------------------------------------------ pieces
-    def _loglik_tau(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-point log-likelihood and its derivative wrt τ (τ of shape (..., n))."""
+    def _loglik_tau(self, tau: np.ndarray, *, second: bool = False) -> tuple[np.ndarray, ...]:
+        """Per-point log-likelihood and its derivative wrt τ (τ of shape (..., n)).
+
+        With ``second`` also the second derivative (for Newton's method).
+        """
         sig, e = self.env_sigma, self._e
         # σ lives in [0, 1]; far outside (an optimizer's trial step) keep the
         # arithmetic finite rather than meaningful.
         tau = np.clip(tau, -10.0, 10.0)
         u = (sig - tau) / e
-        if self.likelihood == "liu2006":
-            s_abs = self.s * sig
-            ll = log_ndtr(u) - 0.5 * ((tau - sig) / s_abs) ** 2
-            d = -_mills(u) / e - (tau - sig) / s_abs**2
-            return ll, d
         half_u2 = 0.5 * u * u
         lphi = log_ndtr(u)
+        mills = _mills(u, lphi, half_u2)
+        if self.likelihood == "liu2006":
+            s_abs = self.s * sig
+            ll = lphi - 0.5 * ((tau - sig) / s_abs) ** 2
+            d = -mills / e - (tau - sig) / s_abs**2
+            if second:
+                # d²/dτ² log Φ(u) = −M (u + M) / e², M the Mills ratio φ/Φ
+                return ll, d, -mills * (u + mills) / (e * e) - 1.0 / s_abs**2
+            return ll, d
         la = self._la0 - half_u2
         lb = self._lb0 + lphi
         ll = np.logaddexp(la, lb)
         pa = np.exp(la - ll)
+        pb = 1.0 - pa
         # d la/dτ = u/e ; d lb/dτ = -(φ/Φ)(u)/e
-        d = (pa * u - (1.0 - pa) * _mills(u, lphi, half_u2)) / e
+        d = (pa * u - pb * mills) / e
+        if second:
+            # In u: la'' = −1, lb'' = −M (u + M); the mixture adds pa pb (la' − lb')².
+            um = u + mills
+            return ll, d, (pa * pb * um * um - pa - pb * mills * um) / (e * e)
         return ll, d
 
     def _coupling(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -270,6 +283,55 @@ class MAPProblem:
         val = np.sum(ll, axis=-1) - 0.5 * np.sum(X * HX, axis=-1)
         g = dll @ self._Gfull - HX
         return val, g
+
+    def _hessian(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Negative log-posterior, its gradient and its Hessian at one ``x``."""
+        tau = self._a + self._Gfull @ x
+        ll, dll, hll = self._loglik_tau(tau, second=True)
+        Hx = self._H @ x
+        val = float(0.5 * x @ Hx - np.sum(ll))
+        g = Hx - self._Gfull.T @ dll
+        Hn = self._H - (self._Gfull.T * hll) @ self._Gfull
+        return val, g, Hn
+
+    def _newton(
+        self, x: np.ndarray, *, maxiter: int = 60, tol: float = 1e-10,
+    ) -> tuple[np.ndarray, bool, int, int]:
+        """Unconstrained minimisation of :meth:`objective` by damped Newton steps.
+
+        The Hessian is analytic (:meth:`_hessian`); where it is not positive
+        definite (the mixture likelihood is not log-concave) its eigenvalues are
+        floored at 1e-6 of the largest, and each step is backtracked until the
+        objective falls (Armijo).  Converged when the Newton decrement
+        ``½ gᵀ H⁻¹ g`` is below ``tol`` (objective units).  Returns ``(x,
+        converged, iterations, evaluations)``.
+        """
+        f, g, Hn = self._hessian(x)
+        n_eval = 1
+        for it in range(1, maxiter + 1):
+            w, V = np.linalg.eigh(0.5 * (Hn + Hn.T))
+            top = float(max(w[-1], 1e-12))
+            w = np.maximum(np.abs(w), 1e-6 * top)
+            p = -(V @ ((V.T @ g) / w))
+            dec = -float(g @ p)
+            if not np.isfinite(dec):
+                return x, False, it, n_eval
+            if 0.5 * dec < tol:
+                return x, True, it, n_eval
+            t = 1.0
+            while True:
+                xn = x + t * p
+                fn = self.objective(xn)
+                n_eval += 1
+                if np.isfinite(fn) and fn <= f - 1e-4 * t * dec:
+                    break
+                t *= 0.5
+                if t < 1e-10:
+                    return x, False, it, n_eval
+            x = xn
+            f, g, Hn = self._hessian(x)
+            n_eval += 1
+        return x, False, maxiter, n_eval
 
     # ------------------------------------------------------------------ public API
     def constraint_matrix(self) -> tuple[np.ndarray, np.ndarray]:
@@ -343,20 +405,26 @@ class MAPProblem:
 
     def solve(
         self, x0: np.ndarray | None = None, *, maxiter: int = 200, ftol: float = 1e-7,
-        fallback: bool = True,
+        fallback: bool = True, newton: bool = True,
     ) -> dict[str, Any]:
-        """Minimise :meth:`objective` under the constraints with SLSQP.
+        """Minimise :meth:`objective` under the constraints (Newton, else SLSQP).
 
         Returns
         -------
         dict
             ``x`` (best parameters), ``success``, ``status``, ``message``,
             ``objective``, ``iterations``, ``n_evals``, ``time_s``,
-            ``max_violation`` (σ units, 0 when feasible), ``start`` and
-            ``n_constraints_used``.
+            ``max_violation`` (σ units, 0 when feasible), ``start``,
+            ``n_constraints_used`` and ``method`` ("newton" or "SLSQP").
 
         Notes
         -----
+        First (``newton=True``) the unconstrained problem is solved by damped
+        Newton steps with the analytic Hessian (:meth:`_newton`, 3–6 steps on
+        typical inputs); if that minimum satisfies every constraint it is the
+        constrained minimum as well and is returned (``method="newton"``,
+        ``maxiter`` / ``ftol`` / ``fallback`` do not apply).  Otherwise SLSQP
+        runs from the same start as without the Newton step.
         The start is ``x0`` or the regularised least-squares fit, shrunk
         towards the (feasible) prior mean until it is feasible.  SLSQP works on
         a growing subset of the constraints (every 32nd row plus those found
@@ -369,21 +437,37 @@ class MAPProblem:
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
-            out = self._solve(x0, maxiter, ftol, fallback)
+            out = self._solve(x0, maxiter, ftol, fallback, newton)
         out["time_s"] = time.perf_counter() - t0
         return out
 
     def _solve(
-        self, x0: np.ndarray | None, maxiter: int, ftol: float = 1e-7, fallback: bool = True
+        self, x0: np.ndarray | None, maxiter: int, ftol: float = 1e-7, fallback: bool = True,
+        newton: bool = True,
     ) -> dict[str, Any]:
         from scipy.optimize import minimize
 
         A_full, b_full = self.constraint_matrix()
         given = x0 is not None
         start = np.asarray(x0, dtype=np.float64) if given else self.initial()
+        how = "given" if given else "least-squares"
+        if newton:
+            # Usually no constraint is active at the optimum (11 of 12 BSDS500 train
+            # images): then the unconstrained minimum is the answer and Newton's
+            # method with the analytic Hessian finds it in a few steps.
+            xn, conv, nit, nfev = self._newton(start)
+            if conv and np.all(np.isfinite(xn)) and (
+                not A_full.shape[0] or float((A_full @ xn + b_full).min()) >= 0.0
+            ):
+                return {
+                    "x": xn, "success": True, "status": 0,
+                    "message": "Newton: unconstrained optimum satisfies every constraint",
+                    "objective": float(self.objective(xn)), "iterations": nit,
+                    "n_evals": nfev, "n_constraints_used": 0, "max_violation": 0.0,
+                    "start": how, "method": "newton",
+                }
         out = self._slsqp(self._feasible_start(start, A_full, b_full), A_full, b_full, maxiter,
                           ftol)
-        how = "given" if given else "least-squares"
         if fallback and (not out["success"] or out["n_evals"] <= 3):
             pre = minimize(self._neg, start, jac=True, method="L-BFGS-B",
                            options={"maxiter": 300})
@@ -398,6 +482,7 @@ class MAPProblem:
                 if ok_alt and (alt["objective"] <= out["objective"] or not out["success"]):
                     out, how = alt, how + "+L-BFGS-B"
         out["start"] = how
+        out["method"] = "SLSQP"
         return out
 
     @staticmethod
@@ -513,13 +598,10 @@ def prior_constraints(
 
     ``margin`` widens each bound interval by that fraction of its width.
     """
-    n = mean.shape[0]
-    T = np.diff(np.eye(n), n=1, axis=0)
-    K = np.diff(np.eye(n), n=2, axis=0)
     wb = margin * (b_max - b_min)
     wh = margin * (h_max - h_min)
-    TB, KB = T @ basis, K @ basis
-    Tm, Km = T @ mean, K @ mean
+    TB, KB = np.diff(basis, n=1, axis=0), np.diff(basis, n=2, axis=0)
+    Tm, Km = np.diff(mean, n=1), np.diff(mean, n=2)
     A = np.concatenate([basis, TB, -TB, KB, -KB])
     b = np.concatenate([
         mean, Tm - (b_min - wb), (b_max + wb) - Tm, Km - (h_min - wh), (h_max + wh) - Km,

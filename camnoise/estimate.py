@@ -453,6 +453,17 @@ def _dictionary() -> np.ndarray | None:
     return D if D.shape[1] == N_BINS and D.shape[0] else None
 
 
+@functools.lru_cache(maxsize=1)
+def _dictionary_squares() -> np.ndarray | None:
+    """Return ``_dictionary() ** 2``, computed once."""
+    D = _dictionary()
+    if D is None:
+        return None
+    D2 = D * D
+    D2.flags.writeable = False
+    return D2
+
+
 def extrapolate_dictionary(
     sigma: np.ndarray, valid: np.ndarray, curves: np.ndarray,
     n_neighbours: int = _N_NEIGHBOURS, *, joint: bool = False, targets_only: bool = False,
@@ -486,23 +497,24 @@ def extrapolate_dictionary(
     """
     out = np.array(sigma, dtype=np.float64, copy=True)
     grid = np.arange(sigma.shape[1])
-    # einsum, not BLAS: these products are small, and a multi-threaded BLAS on
-    # a busy machine costs 10x more than it saves.
-    curves2 = curves * curves
+    sq = _dictionary_squares() if curves is _dictionary() else None
+    curves2 = curves * curves if sq is None else sq
     C = sigma.shape[0]
     scale = np.zeros((C, curves.shape[0]))
     resid = np.zeros((C, curves.shape[0]))
     has = np.array([bool(valid[c].any()) for c in range(C)])
+    w = np.where(valid, 1.0 / np.maximum(sigma, 1e-4) ** 2, 0.0)  # (C, 256)
+    t0 = np.where(valid, sigma, 0.0)
+    wt = w * t0
+    # best scale a = Σ w d t / Σ w d², residual Σ w t² − (Σ w d t)² / Σ w d²; one
+    # product per sum for all channels (one BLAS thread: estimate_nlf's caller
+    # limits it, a multi-threaded BLAS on a busy machine costs more than it saves)
+    with single_threaded_blas():
+        s_dt = (curves @ wt.T).T  # (C, N)
+        s_dd = np.maximum((curves2 @ w.T).T, 1e-30)
     for c in np.flatnonzero(has):
-        v = valid[c]
-        w = np.where(v, 1.0 / np.maximum(sigma[c], 1e-4) ** 2, 0.0)
-        t0 = np.where(v, sigma[c], 0.0)
-        wt = w * t0
-        # best scale a = Σ w d t / Σ w d², residual Σ w t² − (Σ w d t)² / Σ w d²
-        s_dt = np.einsum("nk,k->n", curves, wt)
-        s_dd = np.maximum(np.einsum("nk,k->n", curves2, w), 1e-30)
-        scale[c] = s_dt / s_dd
-        resid[c] = float(np.sum(wt * t0)) - s_dt * s_dt / s_dd
+        scale[c] = s_dt[c] / s_dd[c]
+        resid[c] = float(np.sum(wt[c] * t0[c])) - s_dt[c] * s_dt[c] / s_dd[c]
     total = resid[has].sum(axis=0) if has.any() else None
     for c in np.flatnonzero(has):
         v = valid[c]
@@ -565,11 +577,21 @@ def _subset(samples: NoiseSamples, keep: np.ndarray) -> NoiseSamples:
 
 
 def _few_levels(f: np.ndarray, min_levels: int = 8) -> int:
-    """Largest number of distinct values in any channel (on a pixel subsample)."""
+    """Largest number of distinct values in any channel (on a pixel subsample).
+
+    A count of at least ``min_levels`` may come from a smaller subsample (it is
+    a lower bound then): callers only compare it with ``min_levels``.
+    """
     if f.ndim == 4:
         f = f.reshape(-1, f.shape[2], f.shape[3])
     step = max(1, int(np.sqrt(f.shape[0] * f.shape[1] / 40_000)))
     sub = f[::step, ::step]
+    # Cheap first: a few hundred pixels of every channel with min_levels distinct
+    # values already answer "enough levels" (the count is a lower bound then).
+    quick = sub[:: max(1, sub.shape[0] // 16), :: max(1, sub.shape[1] // 16)]
+    n_quick = max(int(np.unique(quick[..., c]).size) for c in range(f.shape[2]))
+    if n_quick >= min_levels:
+        return n_quick
     return max(int(np.unique(sub[..., c]).size) for c in range(f.shape[2]))
 
 
@@ -695,7 +717,7 @@ def _estimate_liu2006(
         "prior_weight": float(prob.prior_weight),
     }
     diagnostics = {
-        "solver": "SLSQP", "success": sol["success"], "status": sol["status"],
+        "solver": sol.get("method", "SLSQP"), "success": sol["success"], "status": sol["status"],
         "message": sol["message"], "objective": sol["objective"],
         "iterations": sol["iterations"], "n_evals": sol["n_evals"],
         "max_violation": sol["max_violation"], "start": sol["start"],

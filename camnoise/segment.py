@@ -323,71 +323,61 @@ def _cell_moments(
     Σ t_r² x, Σ t_c² x, Σ t_r t_c x and the index-weighted sums needed to move
     them to block coordinates.  With ``cross`` (three channels) also of the
     cross products Σ x_c x_c' of the channel pairs :data:`_PAIRS` ("X2", last
-    axis the pair).
+    axis the pair).  All are views of one stacked array (key ``"_stack"``,
+    names in order under ``"_names"`` of :data:`_MOMENT_INDEX`), so that
+    :func:`_block_stats` takes every box sum in one operation.
+
+    The 16 pixels of each cell are first laid out as 16 planes (one copy of
+    the image); the position-weighted sums are then one matrix product of a
+    (6, 16) weight table with the planes, and min / max / Σ x² reductions over
+    the plane axis.
     """
     n, H, W, C = tiles.shape
     Hc, Wc = H // _CELL, W // _CELL
-    x = tiles[:, : Hc * _CELL, : Wc * _CELL].reshape(n, Hc, _CELL, Wc * _CELL * C)
+    x = tiles[:, : Hc * _CELL, : Wc * _CELL].reshape(n, Hc, _CELL, Wc, _CELL, C)
+    P = np.ascontiguousarray(x.transpose(2, 4, 0, 1, 3, 5), dtype=np.float64)
+    P = P.reshape(_CELL * _CELL, -1)  # (16, n·Hc·Wc·C)
     w = np.arange(_CELL, dtype=np.float64) - (_CELL - 1) / 2.0
-    r0, r1, r2, r3 = (x[:, :, i] for i in range(_CELL))  # (n, Hc, W*C) each
-    R = (r0 + r1) + (r2 + r3)
-    Rt = (w[0] * r0 + w[1] * r1) + (w[2] * r2 + w[3] * r3)
-    R2 = (r0 * r0 + r1 * r1) + (r2 * r2 + r3 * r3)
-    Rmin = np.minimum(np.minimum(r0, r1), np.minimum(r2, r3))
-    Rmax = np.maximum(np.maximum(r0, r1), np.maximum(r2, r3))
-
-    def cols(a: np.ndarray) -> list[np.ndarray]:
-        v = a.reshape(n, Hc, Wc, _CELL, C)
-        return [v[:, :, :, j] for j in range(_CELL)]
-
-    c = cols(R)
-    S = (c[0] + c[1]) + (c[2] + c[3])
-    Sc = (w[0] * c[0] + w[1] * c[1]) + (w[2] * c[2] + w[3] * c[3])
+    wr = np.repeat(w, _CELL)  # row offset of plane 4 i + j
+    wc = np.tile(w, _CELL)
+    rows = [np.ones(_CELL * _CELL), wr, wc]
     if order == 2:
-        Scc = (w[0] ** 2 * c[0] + w[1] ** 2 * c[1]) + (w[2] ** 2 * c[2] + w[3] ** 2 * c[3])
-        Rtt = (w[0] ** 2 * r0 + w[1] ** 2 * r1) + (w[2] ** 2 * r2 + w[3] ** 2 * r3)
-        c = cols(Rtt)
-        Srr = (c[0] + c[1]) + (c[2] + c[3])
-        del Rtt
-    c = cols(Rt)
-    Sr = (c[0] + c[1]) + (c[2] + c[3])
-    if order == 2:
-        Src = (w[0] * c[0] + w[1] * c[1]) + (w[2] * c[2] + w[3] * c[3])
-    c = cols(R2)
-    S2 = (c[0] + c[1]) + (c[2] + c[3])
-    c = cols(Rmin)
-    mn = np.minimum(np.minimum(c[0], c[1]), np.minimum(c[2], c[3]))
-    c = cols(Rmax)
-    mx = np.maximum(np.maximum(c[0], c[1]), np.maximum(c[2], c[3]))
-    del R, Rt, R2, Rmin, Rmax, c
+        rows += [wr * wr, wc * wc, wr * wc]
+    lin = np.asarray(rows) @ P
+    shape = (n, Hc, Wc, C)
+    S, Sr, Sc = (v.reshape(shape) for v in lin[:3])
+    S2 = np.einsum("km,km->m", P, P).reshape(shape)
+    mn = P.min(axis=0).reshape(shape)
+    mx = P.max(axis=0).reshape(shape)
     clip = ((mn <= lo) | (mx >= hi)).astype(np.float64)
     flat = (mx <= mn).astype(np.float64)  # a constant cell: no noise there
     ii = np.arange(Hc, dtype=np.float64)[None, :, None, None]
     jj = np.arange(Wc, dtype=np.float64)[None, None, :, None]
-
-    def integral(a: np.ndarray) -> np.ndarray:
-        out = np.zeros((n, Hc + 1, Wc + 1, C))
-        np.cumsum(a, axis=1, out=out[:, 1:, 1:])
-        np.cumsum(out[:, 1:, 1:], axis=2, out=out[:, 1:, 1:])
-        return out
-
-    out = {
-        "S": integral(S), "Sr": integral(Sr), "Sc": integral(Sc), "S2": integral(S2),
-        "iS": integral(ii * S), "jS": integral(jj * S), "clip": integral(clip),
-        "flat": integral(flat),
-    }
+    maps = {"S": S, "Sr": Sr, "Sc": Sc, "S2": S2, "iS": ii * S, "jS": jj * S, "clip": clip,
+            "flat": flat}
     if order == 2:
-        out.update({
-            "Srr": integral(Srr), "Scc": integral(Scc), "Src": integral(Src),
-            "iSr": integral(ii * Sr), "jSc": integral(jj * Sc), "jSr": integral(jj * Sr),
-            "iSc": integral(ii * Sc), "iiS": integral(ii * ii * S),
-            "jjS": integral(jj * jj * S), "ijS": integral(ii * jj * S),
+        Srr, Scc, Src = (v.reshape(shape) for v in lin[3:6])
+        maps.update({
+            "Srr": Srr, "Scc": Scc, "Src": Src, "iSr": ii * Sr, "jSc": jj * Sc,
+            "jSr": jj * Sr, "iSc": ii * Sc, "iiS": ii * ii * S, "jjS": jj * jj * S,
+            "ijS": ii * jj * S,
         })
     if cross and C == 3:
-        t = tiles[:, : Hc * _CELL, : Wc * _CELL]
-        X = np.stack([t[..., a] * t[..., b] for a, b in _PAIRS], axis=-1)
-        X = X.reshape(n, Hc, _CELL, Wc, _CELL, 3).sum(axis=(2, 4))
-        out["X2"] = integral(X)
+        P3 = P.reshape(_CELL * _CELL, -1, 3)
+        maps["X2"] = np.stack(
+            [np.einsum("km,km->m", P3[:, :, a], P3[:, :, b]) for a, b in _PAIRS], axis=-1
+        ).reshape(shape)
+    del P, lin
+    names = list(maps)
+    stack = np.zeros((len(names), n, Hc + 1, Wc + 1, C))
+    inner = stack[:, :, 1:, 1:]
+    for i, name in enumerate(names):
+        inner[i] = maps[name]
+    np.cumsum(inner, axis=2, out=inner)
+    np.cumsum(inner, axis=3, out=inner)
+    out: dict[str, Any] = {name: stack[i] for i, name in enumerate(names)}
+    out["_stack"] = stack
+    out["_names"] = {name: i for i, name in enumerate(names)}
     return out
 
 
@@ -414,9 +404,17 @@ def _block_stats(
     ja = slice(o, o + nc * m, m)
     jb = slice(o + m, o + (nc + 1) * m, m)
 
-    def box(name: str) -> np.ndarray:
-        a = moments[name]
-        return a[:, ib, jb] - a[:, ia, jb] - a[:, ib, ja] + a[:, ia, ja]
+    if "_stack" in moments:
+        st = moments["_stack"]
+        boxes = st[:, :, ib, jb] - st[:, :, ia, jb] - st[:, :, ib, ja] + st[:, :, ia, ja]
+        index = moments["_names"]
+
+        def box(name: str) -> np.ndarray:
+            return boxes[index[name]]
+    else:
+        def box(name: str) -> np.ndarray:
+            a = moments[name]
+            return a[:, ib, jb] - a[:, ia, jb] - a[:, ib, ja] + a[:, ia, ja]
 
     S = box("S")
     i0 = (o + m * np.arange(nr, dtype=np.float64))[None, :, None, None]
@@ -492,6 +490,8 @@ def _correlation(
     taken; residuals of its affine fit, normalized to unit variance, are
     correlated over a (2L+1)² lag window.
     """
+    from scipy.fft import irfft2, next_fast_len, rfft2
+
     C = tiles.shape[-1]
     L = _CORR_LAG
     t = np.arange(b, dtype=np.float64) - (b - 1) / 2.0
@@ -527,16 +527,16 @@ def _correlation(
             continue
         res = (res[keep] / np.sqrt(v[keep])[:, None]).reshape(-1, b, b)
         den = float(res.shape[0])
-        num = np.zeros((2 * L + 1, 2 * L + 1))
-        for dr in range(0, L + 1):
-            for dc in range(-L, L + 1):
-                if dr == 0 and dc < 0:
-                    continue
-                a = res[:, max(0, dr) : b + min(0, dr), max(0, dc) : b + min(0, dc)]
-                q = res[:, max(0, -dr) : b + min(0, -dr), max(0, -dc) : b + min(0, -dc)]
-                v = float(np.mean(a * q)) * den
-                num[dr + L, dc + L] = v
-                num[L - dr, L - dc] = v  # ρ(−lag) = ρ(lag)
+        # Σ over blocks and positions of res(p) res(p + lag), all lags at once: the
+        # power spectrum of the zero-padded residuals (padding ≥ L: no wrap-around),
+        # then divided by the positions each lag has, (b − |dr|)(b − |dc|).
+        n_fft = next_fast_len(b + L, real=True)
+        spec = rfft2(res, s=(n_fft, n_fft))
+        acf = irfft2(np.sum(spec.real**2 + spec.imag**2, axis=0), s=(n_fft, n_fft))
+        lags = np.arange(-L, L + 1)
+        win = acf[np.ix_(lags % n_fft, lags % n_fft)]
+        count = (b - np.abs(lags))[:, None] * (b - np.abs(lags))[None, :]
+        num = win / count
         n_used += int(den)
         r_res = num / den
         # An affine fit's residuals are correlated less than the noise: each lag
