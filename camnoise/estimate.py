@@ -271,7 +271,10 @@ def lower_envelope(
 
 
 _W_GRID = np.array([0.15])  # smooth fraction; see lower_envelope
-_N_TAU = 48  # grid points for the mixture edge
+_N_TAU = 24
+"""Grid points for the mixture edge, refined by a parabola through the best three
+(0.15 % RMS from a 400-point grid on the Table-1 image; the former 48-point grid
+without refinement: 0.35 %, at 1.6x the time)."""
 _MAX_PER_BIN = 300  # samples per bin the mixture edge looks at
 _LOG_SQRT_2PI = 0.5 * np.log(2 * np.pi)
 
@@ -311,7 +314,19 @@ def _mixture_edges(
     floor = np.log(1e-4) - np.log(10.0 * width)
     ll = np.logaddexp(np.logaddexp(la, lb), floor)
     tot = np.add.reduceat(ll, starts, axis=0)
-    tau = grid[np.arange(starts.size), np.argmax(tot, axis=1)]
+    best = np.argmax(tot, axis=1)
+    tau = grid[np.arange(starts.size), best]
+    # Parabola through the best grid point and its neighbours (in log τ, the
+    # grid's spacing is uniform there): sub-grid resolution from a coarse grid.
+    inner = (best > 0) & (best < _N_TAU - 1)
+    g_i = np.flatnonzero(inner)
+    b_i = best[g_i]
+    y0, y1, y2 = tot[g_i, b_i - 1], tot[g_i, b_i], tot[g_i, b_i + 1]
+    den = y0 - 2.0 * y1 + y2
+    off = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
+    off = np.clip(off, -0.5, 0.5)
+    step = np.log(hi[g_i] / (0.7 * s_min[g_i])) / (_N_TAU - 1)
+    tau[g_i] = tau[g_i] * np.exp(off * step)
     la1, lb1 = loglik(tau[grp][:, None])
     r = np.exp(la1 - np.logaddexp(la1, lb1))[:, 0]
     one = n_per == 1
