@@ -3,7 +3,8 @@
 Both run in the same process on the same inputs: a 481×321 CBSD68 image and a
 12 MP (4000×3000) upscale of it, each through the simulated Table-1 camera
 (crf row 59, σs = 0.10, σc = 0.04, demosaic, 8-bit).  Prints the median wall
-time of ``--repeats`` runs (after one warm-up), the ratio to estimate_sigma,
+and process-CPU time of ``--repeats`` interleaved runs (after one warm-up),
+the ratios to estimate_sigma, the load average while measuring,
 and the peak memory of one 12 MP estimate (tracemalloc peak of NumPy/Python
 allocations, and the peak RSS of a fresh child process).
 
@@ -14,10 +15,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
 import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -46,14 +49,25 @@ def make_inputs(data: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def median_time(fn, repeats: int) -> float:
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
+def median_times(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, tuple[float, float]]:
+    """Median (wall s, process CPU s) of each function, run interleaved.
+
+    Every function runs once untimed, then ``repeats`` rounds in which each runs
+    once: load from other processes hits all of them alike, so the ratio stays
+    meaningful on a shared machine.  The CPU time (this process, all threads) is
+    the figure that load from other processes distorts least.
+    """
+    for fn in fns.values():
         fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
+    walls: dict[str, list[float]] = {k: [] for k in fns}
+    cpus: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t, c = time.perf_counter(), time.process_time()
+            fn()
+            walls[k].append(time.perf_counter() - t)
+            cpus[k].append(time.process_time() - c)
+    return {k: (float(np.median(walls[k])), float(np.median(cpus[k]))) for k in fns}
 
 
 def child_peak_rss(img: np.ndarray, kw: str) -> tuple[float, float]:
@@ -108,13 +122,21 @@ def main(argv: list[str] | None = None) -> int:
     res = {}
     for name, img in inputs.items():
         rep = a.repeats if name == "481x321" else max(3, a.repeats // 2)
-        t_est = median_time(lambda img=img: estimate_nlf(img, **kwargs), rep)
-        t_sk = median_time(
-            lambda img=img: estimate_sigma(img.astype(np.float64) / 255, channel_axis=-1), rep
-        )
-        res[name] = {"estimate_nlf_s": t_est, "estimate_sigma_s": t_sk, "ratio": t_est / t_sk}
-        print(f"{name:>8}: estimate_nlf {t_est:.3f} s, skimage estimate_sigma {t_sk:.3f} s, "
-              f"ratio {t_est / t_sk:.2f} (medians of {rep})", flush=True)
+        load0 = os.getloadavg()[0]
+        t = median_times({
+            "est": lambda img=img: estimate_nlf(img, **kwargs),
+            "sk": lambda img=img: estimate_sigma(img.astype(np.float64) / 255,
+                                                 channel_axis=-1),
+        }, rep)
+        (t_est, c_est), (t_sk, c_sk) = t["est"], t["sk"]
+        load = (load0 + os.getloadavg()[0]) / 2
+        res[name] = {"estimate_nlf_s": t_est, "estimate_sigma_s": t_sk, "ratio": t_est / t_sk,
+                     "estimate_nlf_cpu_s": c_est, "estimate_sigma_cpu_s": c_sk,
+                     "cpu_ratio": c_est / c_sk, "load_average": load}
+        print(f"{name:>8}: estimate_nlf {t_est:.3f} s (CPU {c_est:.3f} s), skimage "
+              f"estimate_sigma {t_sk:.3f} s (CPU {c_sk:.3f} s), ratio {t_est / t_sk:.2f} "
+              f"(CPU {c_est / c_sk:.2f}); medians of {rep} interleaved runs, load average "
+              f"{load:.1f}", flush=True)
     img = inputs["12MP"]
     tracemalloc.start()
     estimate_nlf(img, **kwargs)
