@@ -49,7 +49,9 @@ def make_inputs(data: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def median_times(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, tuple[float, float]]:
+def median_times(
+    fns: dict[str, Callable[[], object]], repeats: int
+) -> dict[str, tuple[float, float]]:
     """Median (wall s, process CPU s) of each function, run interleaved.
 
     Every function runs once untimed, then ``repeats`` rounds in which each runs
