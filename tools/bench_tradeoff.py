@@ -14,9 +14,9 @@ on the same images.  Prints the table, the Pareto front of each protocol, and
 writes a PNG (default ``out/bench_tradeoff.png``, gitignored).
 
 With both protocols it also prints the joint front: settings no other setting
-beats on time and on both errors at once.  ``--train`` runs protocol (a) on
-BSDS500 *train* images instead (for choosing defaults without touching the
-validation sets).
+beats on time and on every error at once ((a) mean RMS and mean max, (b)).
+``--train`` runs protocol (a) on BSDS500 *train* images instead (for choosing
+defaults without touching the validation sets).
 
 Usage::
 
@@ -242,12 +242,14 @@ def joint_front(a: dict, b: dict) -> list[str]:
     """Settings no other setting beats on both protocols at once.
 
     A setting is dominated when another one is at least as fast (mean of its
-    two time ratios) and at least as accurate on (a) and on (b), and strictly
-    better in one of the three.  Settings that ran on one protocol only are left out.
+    two time ratios) and at least as accurate on (a) — both Table-1 scores, the
+    mean RMS and the mean max (L∞), as the Table-1 bar has both — and on (b),
+    and strictly better in one of the four.  Settings that ran on one protocol
+    only are left out.
     """
     names = [m for m in a if m in b]
     pts = {m: ((a[m]["ratio_vs_skimage"] + b[m]["ratio_vs_skimage"]) / 2, a[m]["rms"],
-               b[m]["rel"]) for m in names}
+               a[m].get("max", np.nan), b[m]["rel"]) for m in names}
     pts = {m: v for m, v in pts.items() if all(np.isfinite(x) for x in v)}
 
     def beats(p: tuple, q: tuple) -> bool:
@@ -354,14 +356,15 @@ def main(argv: list[str] | None = None) -> int:
     if "table1" in summary and "real_pairs" in summary:
         jf = joint_front(summary["table1"]["methods"], summary["real_pairs"]["methods"])
         summary["joint_front"] = jf
-        print("\nJoint front (not beaten on time, (a) and (b) at once; fastest first): "
-              f"{jf}")
+        print("\nJoint front (not beaten on time, (a) RMS, (a) max and (b) at once; fastest "
+              f"first): {jf}")
         for m in ("default", *jf):
             if m in summary["table1"]["methods"] and m in summary["real_pairs"]["methods"]:
                 ta, tb = summary["table1"]["methods"][m], summary["real_pairs"]["methods"][m]
                 print(f"  {m}: time/skimage {ta['ratio_vs_skimage']:.2f} / "
-                      f"{tb['ratio_vs_skimage']:.2f}, (a) RMS {ta['rms']:.4f}, "
-                      f"(b) rel {tb['rel']:.4f}")
+                      f"{tb['ratio_vs_skimage']:.2f}, (a) RMS {ta['rms']:.4f}, max "
+                      f"{ta.get('max', np.nan):.4f}, (b) rel {tb['rel']:.4f}"
+                      f"{'  (on the joint front)' if m in jf else ''}")
     if panels:
         plot(args.out, panels)
         print(f"\nwrote {args.out}")
