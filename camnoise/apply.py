@@ -63,6 +63,12 @@ _LUMA = (0.299, 0.587, 0.114)
 #: up to 125×; see ``tools/results/issue-7.md``, Round 3).
 _LADDER_RATIO = 5.0
 _LADDER_ORDER = 3
+#: ``method="anchored"`` (the default): percentiles of a band's range-σ map at
+#: which the two ``cv2.bilateralFilter`` passes run, and the percentile that
+#: sets the scale σc of the interpolation variable σr / (σr + σc) (chosen on
+#: BSDS500 train crops; ``tools/results/issue-7.md``, Round 4).
+_ANCHOR_QUANTILES = (20.0, 90.0)
+_ANCHOR_SCALE_QUANTILE = 99.9
 
 
 # --------------------------------------------------------------------------- helpers
@@ -189,20 +195,52 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
     C, M, N = z.shape
     if stride is None:
         stride = window
-    small = (max(1, math.ceil(M / stride)), max(1, math.ceil(N / stride)))
     # The covariance window is wider by the stride on each side, so that the
     # grid points around a pixel see every edge that the pixel's own window
     # (hence μ) sees: near an edge the gain then stays near 1 instead of
     # pulling the pixel to a μ blurred across the edge.
     cw = window + 2 * stride if guard else window
     mu = [_box(z[c], window) for c in range(C)]
-    mu_cw = mu if cw == window else [_box(z[c], cw) for c in range(C)]
-    mu_s = np.stack([_resize(m, small, area=True) for m in mu_cw], -1).astype(np.float64)
-    del mu_cw
     pairs = [(i, j) for i in range(C) for j in range(i, C)]
-    mom_s = np.empty((*small, len(pairs)))
-    for k, (i, j) in enumerate(pairs):
-        mom_s[:, :, k] = _resize(_box(z[i] * z[j], cw), small, area=True)
+    if cw % stride == 0:
+        # Grid of cells of exactly stride × stride pixels (the last ones padded
+        # by reflection), point k at the centre of cell k; the statistics of
+        # the cw × cw window around it are a box of cw/stride cells over the
+        # cell means (one integer-factor area resize per plane, no full-size
+        # box filter), and the upsampling maps pixel x to grid (x − (stride −
+        # 1)/2)/stride exactly.
+        import cv2
+
+        small = (math.ceil(M / stride), math.ceil(N / stride))
+        pad = (small[0] * stride - M, small[1] * stride - N)
+        up_shape = (small[0] * stride, small[1] * stride)
+        zp = [cv2.copyMakeBorder(z[c], 0, pad[0], 0, pad[1], cv2.BORDER_REFLECT)
+              for c in range(C)]
+        k = cw // stride
+
+        def coarse(a: np.ndarray) -> np.ndarray:
+            cell = cv2.resize(a, (small[1], small[0]), interpolation=cv2.INTER_AREA)
+            return _box(cell.astype(np.float64), k) if k > 1 else cell.astype(np.float64)
+
+        mu_s = np.stack([coarse(a) for a in zp], -1)
+        mom_s = np.empty((*small, len(pairs)))
+        for n, (i, j) in enumerate(pairs):
+            mom_s[:, :, n] = coarse(zp[i] * zp[j])
+        del zp
+
+        def upsample(g: np.ndarray) -> np.ndarray:
+            return _resize(np.ascontiguousarray(g, np.float32), up_shape)[:M, :N]
+    else:
+        small = (max(1, math.ceil(M / stride)), max(1, math.ceil(N / stride)))
+        mu_cw = mu if cw == window else [_box(z[c], cw) for c in range(C)]
+        mu_s = np.stack([_resize(m, small, area=True) for m in mu_cw], -1).astype(np.float64)
+        del mu_cw
+        mom_s = np.empty((*small, len(pairs)))
+        for n, (i, j) in enumerate(pairs):
+            mom_s[:, :, n] = _resize(_box(z[i] * z[j], cw), small, area=True)
+
+        def upsample(g: np.ndarray) -> np.ndarray:
+            return _resize(np.ascontiguousarray(g, np.float32), (M, N))
     # Noise σ at the local mean (the pixel's noise-free intensity estimate).
     sn = np.empty_like(mu_s)
     for c in range(C):
@@ -212,36 +250,83 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
         var_z = np.maximum(mom_s[:, :, 0] - mu_s[:, :, 0] ** 2, 0.0)
         a = var_z / sn[:, :, 0] ** 2
         g = np.where(a > 1.0, 1.0 - 1.0 / np.maximum(a, 1.0), 0.0)
-        gain = _resize(g.astype(np.float32), (M, N))
+        gain = upsample(g)
         out[0] = mu[0] + gain * (z[0] - mu[0])
         if residual is not None:
             v = sn[:, :, 0] ** 2 * (g**2 * (1.0 - 1.0 / window**2) + 1.0 / window**2)
-            residual.append(_resize(np.sqrt(v).astype(np.float32), (M, N)))
+            residual.append(upsample(np.sqrt(v)))
         return out
     cov = np.empty((*small, C, C))
-    for k, (i, j) in enumerate(pairs):
-        cov[:, :, i, j] = cov[:, :, j, i] = mom_s[:, :, k] - mu_s[:, :, i] * mu_s[:, :, j]
+    for n, (i, j) in enumerate(pairs):
+        cov[:, :, i, j] = cov[:, :, j, i] = mom_s[:, :, n] - mu_s[:, :, i] * mu_s[:, :, j]
     # Whiten by the noise: A = D⁻¹ Σz D⁻¹ with D = diag σn.
     A = cov / (sn[:, :, :, None] * sn[:, :, None, :])
-    lam, V = np.linalg.eigh(A)
-    w = np.where(lam > 1.0, 1.0 - 1.0 / np.maximum(lam, 1.0), 0.0)
-    Gw = np.einsum("...ik,...k,...jk->...ij", V, w, V)
+    Gw = _whitened_gain(A) if C == 3 else _whitened_gain_eigh(A)
     G = (Gw * (sn[:, :, :, None] / sn[:, :, None, :])).astype(np.float32)  # D Gw D⁻¹
     if residual is not None:
         w2 = float(window * window)
         var = (np.einsum("...ij,...j->...i", G.astype(np.float64) ** 2, sn**2)
                * (1.0 - 1.0 / w2) + sn**2 / w2)
-        residual.extend(_resize(np.sqrt(var[:, :, c]).astype(np.float32), (M, N))
-                        for c in range(C))
+        residual.extend(upsample(np.sqrt(var[:, :, c])) for c in range(C))
     d = [z[c] - mu[c] for c in range(C)]
     for i in range(C):
         acc = mu[i]
         for j in range(C):
-            g = _resize(np.ascontiguousarray(G[:, :, i, j]), (M, N))
+            g = upsample(G[:, :, i, j])
             np.multiply(g, d[j], out=g)
             acc += g
         out[i] = acc
     return out
+
+
+def _whitened_gain_eigh(A: np.ndarray) -> np.ndarray:
+    """Gw = V diag(max(1 − 1/λ, 0)) Vᵀ of symmetric matrices A (..., C, C), by ``eigh``."""
+    lam, V = np.linalg.eigh(A)
+    w = np.where(lam > 1.0, 1.0 - 1.0 / np.maximum(lam, 1.0), 0.0)
+    return np.einsum("...ik,...k,...jk->...ij", V, w, V)
+
+
+def _whitened_gain(A: np.ndarray, sweeps: int = 5) -> np.ndarray:
+    """:func:`_whitened_gain_eigh` for 3×3 matrices by cyclic Jacobi rotations, vectorized.
+
+    One array per matrix entry instead of a LAPACK call per matrix (about 2.5×
+    faster on the 150 000 grid points of a 12 MP image).  Four sweeps reach
+    float64 round-off on random and on (near-)degenerate matrices; five are
+    run.
+    """
+    shape = A.shape[:-2]
+    a = {(i, j): np.array(A[..., i, j], np.float64).ravel() for i in range(3)
+         for j in range(i, 3)}
+    K = a[(0, 0)].shape[0]
+    v = [[np.full(K, float(i == j)) for j in range(3)] for i in range(3)]  # v[row][col]
+    for _ in range(sweeps):
+        for p, q, r in ((0, 1, 2), (0, 2, 1), (1, 2, 0)):
+            apq, app, aqq = a[(p, q)], a[(p, p)], a[(q, q)]
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                theta = (aqq - app) / (2.0 * apq)
+                t = np.where(theta >= 0, 1.0, -1.0) / (np.abs(theta)
+                                                       + np.sqrt(theta * theta + 1.0))
+            t = np.where((apq == 0.0) | ~np.isfinite(t), 0.0, t)
+            c = 1.0 / np.sqrt(t * t + 1.0)
+            sn = t * c
+            rp, rq = (min(r, p), max(r, p)), (min(r, q), max(r, q))
+            arp, arq = a[rp], a[rq]
+            a[(p, p)] = app - t * apq
+            a[(q, q)] = aqq + t * apq
+            a[(p, q)] = np.zeros(K)
+            a[rp] = c * arp - sn * arq
+            a[rq] = sn * arp + c * arq
+            for row in v:
+                vp, vq = row[p], row[q]
+                row[p] = c * vp - sn * vq
+                row[q] = sn * vp + c * vq
+    w = [np.where(a[(k, k)] > 1.0, 1.0 - 1.0 / np.maximum(a[(k, k)], 1.0), 0.0)
+         for k in range(3)]
+    G = np.empty((K, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            G[:, i, j] = G[:, j, i] = sum(v[i][k] * w[k] * v[j][k] for k in range(3))
+    return G.reshape(*shape, 3, 3)
 
 
 # --------------------------------------------------------------------------- bilateral
@@ -408,6 +493,87 @@ def _bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
     return out
 
 
+def _bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                        range_scale: float, *, sr: np.ndarray | None = None,
+                        quantiles: tuple[float, float] = _ANCHOR_QUANTILES,
+                        scale_quantile: float = _ANCHOR_SCALE_QUANTILE,
+                        block: int = 128) -> np.ndarray:
+    """Per-pixel range σr(p) from two constant-σr filters and the filter's two limits.
+
+    As a function of its range σ, the bilateral filter at a pixel goes from
+    the pixel itself (σr → 0) to the spatial Gaussian mean (σr → ∞), smoothly
+    in x = σr / (σr + σc) ∈ [0, 1].  So each pixel's output is the cubic in
+    x through four nodes: x = 0 (the band itself), x = 1 (the band smoothed
+    by the spatial Gaussian, ``cv2.GaussianBlur`` on the (2r+1)² square), and
+    two ``cv2.bilateralFilter`` passes at the ``quantiles`` (percent) of the
+    σr map; σc is its ``scale_quantile`` percentile.  Exact at the two
+    levels (and as σr → 0).  If σr spans at most 1.5×, the two passes run at
+    its ends and are blended linearly in log σr.  2 bilateral passes per band
+    against 4 for
+    :func:`_bilateral_ladder`, at the same or better accuracy (see
+    ``tools/results/issue-7.md``, Round 4; the nodes were chosen on crops of
+    a 12 MP BSDS500-train mosaic).  The weights are evaluated in blocks of
+    ``block`` rows.  ``sr`` (optional) is a given per-pixel range σ map.
+    """
+    import cv2
+
+    b = np.ascontiguousarray(band, np.float32)
+    if sr is None:
+        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
+    sr = np.ascontiguousarray(sr, np.float32)
+    lo, hi = float(sr.min()), float(sr.max())
+    r = _radius(spatial_sigma)
+    d = 2 * r + 1
+    if hi <= lo * 1.0001:
+        return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    if hi <= 1.5 * lo:
+        # Narrow span: the two passes at its ends, linear in log σr (no extrapolation).
+        g1: np.ndarray = cv2.bilateralFilter(b, d, lo, spatial_sigma,
+                                             borderType=cv2.BORDER_REFLECT_101)
+        g2: np.ndarray = cv2.bilateralFilter(b, d, hi, spatial_sigma,
+                                             borderType=cv2.BORDER_REFLECT_101)
+        t = (np.log(sr) - np.float32(math.log(lo))) * np.float32(1.0 / math.log(hi / lo))
+        np.clip(t, 0.0, 1.0, out=t)
+        return g1 + t * (g2 - g1)
+    step = max(1, int(math.sqrt(sr.size / 1e6)))
+    sub = sr[::step, ::step]
+    s1, s2, sc = (float(v) for v in np.percentile(sub, [*quantiles, scale_quantile]))
+    # Two distinct levels, at least 1.5× apart (a narrow bulk: centred on it).
+    if s2 < 1.5 * s1:
+        g = math.sqrt(s1 * s2)
+        s1, s2 = g / math.sqrt(1.5), g * math.sqrt(1.5)
+    sc = max(sc, s2)
+    f1 = cv2.bilateralFilter(b, d, s1, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    f2 = cv2.bilateralFilter(b, d, s2, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    f3 = cv2.GaussianBlur(b, (d, d), spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    # Newton form of the cubic through (0, b), (x1, f1), (x2, f2), (1, f3).
+    x1, x2 = s1 / (s1 + sc), s2 / (s2 + sc)
+    k01, k12, k23 = (np.float32(1.0 / v) for v in (x1, x2 - x1, 1.0 - x2))
+    k02, k13 = np.float32(1.0 / x2), np.float32(1.0 / (1.0 - x1))
+    fx1, fx2, fsc = np.float32(x1), np.float32(x2), np.float32(sc)
+    out = np.empty_like(b)
+    for r0 in range(0, b.shape[0], block):
+        rows = slice(r0, r0 + block)
+        z, a1, a2, a3 = b[rows], f1[rows], f2[rows], f3[rows]
+        dd1 = (a1 - z) * k01                    # f[x0, x1]
+        dd2 = (a2 - a1) * k12                   # f[x1, x2]
+        dd3 = (a3 - a2) * k23                   # f[x2, x3]
+        dd3 -= dd2
+        dd3 *= k13                              # f[x1, x2, x3]
+        dd2 -= dd1
+        dd2 *= k02                              # f[x0, x1, x2]
+        dd3 -= dd2                              # f[x0..x3] (x3 − x0 = 1)
+        x = sr[rows] / (sr[rows] + fsc)
+        acc = dd3 * (x - fx2)
+        acc += dd2
+        acc *= x - fx1
+        acc += dd1
+        acc *= x
+        acc += z
+        out[rows] = acc
+    return out
+
+
 def _lagrange_stencil(pos: np.ndarray, n: int,
                       order: int) -> tuple[np.ndarray, list[np.ndarray]]:
     """Stencils and weights of Lagrange interpolation of degree ``order`` on a ladder of n levels.
@@ -481,8 +647,9 @@ def _bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float
     return _lut(o, inv)
 
 
-_BILATERAL_METHODS: dict[str, Any] = {"binned": _bilateral_binned, "ladder": _bilateral_ladder,
-                                      "vst": _bilateral_vst, "exact": _bilateral_exact}
+_BILATERAL_METHODS: dict[str, Any] = {"anchored": _bilateral_anchored, "binned": _bilateral_binned,
+                                      "ladder": _bilateral_ladder, "vst": _bilateral_vst,
+                                      "exact": _bilateral_exact}
 
 
 def denoise_bilateral(
@@ -631,14 +798,15 @@ def denoise_bilateral(
         msg = f"range_noise must be 'input' or 'residual', got {range_noise!r}"
         raise InvalidInputError(msg)
     if method is None:
-        method = "ladder" if range_noise == "residual" else "vst"
+        method = "anchored" if range_noise == "residual" else "vst"
     impl = _BILATERAL_METHODS.get(method)
     if impl is None:
         msg = f"unknown method {method!r}; choose one of {sorted(_BILATERAL_METHODS)}"
         raise InvalidInputError(msg)
     residual = range_noise == "residual" and wiener
     if residual and method == "vst":
-        msg = ("range_noise='residual' needs method='ladder', 'binned' or 'exact' (its range "
+        msg = ("range_noise='residual' needs method='anchored', 'ladder', 'binned' or "
+               "'exact' (its range "
                "σ varies in space; method='vst' only handles a range σ that is a function of "
                "intensity)")
         raise InvalidInputError(msg)
@@ -648,15 +816,16 @@ def denoise_bilateral(
     rs: list[np.ndarray] | None = [] if residual else None
     s = _wiener_planes(planes, model, int(window), residual=rs) if wiener else planes
     np.clip(s, 0.0, 1.0, out=s)
-    out = np.empty(f.shape, np.float64)
+    res = np.empty(s.shape, np.float32 if method != "exact" else np.float64)
     for c in range(C):
         if rs is not None:
             sr = np.float32(range_scale) * np.maximum(rs[c], np.float32(_SIGMA_FLOOR))
-            out[:, :, c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale,
-                                sr=sr)
+            res[c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale, sr=sr)
         else:
-            out[:, :, c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale)
-    np.clip(out, 0.0, 1.0, out=out)
+            res[c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale)
+    del s, rs
+    np.clip(res, 0.0, 1.0, out=res)
+    out = np.moveaxis(res, 0, -1).astype(np.float64, order="C")
     return _restore_shape(out, image)
 
 

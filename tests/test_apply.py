@@ -377,14 +377,15 @@ def test_residual_range_noise_bad_parameters():
     img = np.full((16, 16), 0.5)
     with pytest.raises(InvalidInputError, match="range_noise must be 'input' or 'residual'"):
         denoise_bilateral(img, 0.01, range_noise="output")
-    with pytest.raises(InvalidInputError, match="needs method='ladder', 'binned' or 'exact'"):
+    with pytest.raises(InvalidInputError,
+                       match="needs method='anchored', 'ladder', 'binned' or 'exact'"):
         denoise_bilateral(img, 0.01, range_noise="residual", method="vst")
-    # The defaults: the residual mode with the ladder filter; vst for the input mode.
+    # The defaults: the residual mode with the anchored filter; vst for the input mode.
     ramp = np.clip(np.linspace(0.1, 0.9, 24)[None, :] + np.zeros((24, 1))
                    + np.random.default_rng(2).normal(0, 0.02, (24, 24)), 0, 1)
     np.testing.assert_array_equal(
         denoise_bilateral(ramp, 0.02),
-        denoise_bilateral(ramp, 0.02, range_noise="residual", method="ladder"))
+        denoise_bilateral(ramp, 0.02, range_noise="residual", method="anchored"))
     np.testing.assert_array_equal(
         denoise_bilateral(ramp, 0.02, range_noise="input"),
         denoise_bilateral(ramp, 0.02, range_noise="input", method="vst"))
@@ -439,5 +440,96 @@ def test_ladder_matches_exact_filter(shared_data):
     assert d3.max() < 1.0 / 255
     assert d3.mean() < 0.2 * d1.mean()
     # The public function gives the same as the private pieces.
-    out = denoise_bilateral(noisy, nlf)
+    out = denoise_bilateral(noisy, nlf, method="ladder")
     np.testing.assert_allclose(out[:, :, 1], np.clip(cubic, 0, 1), atol=1e-6)
+
+
+def _residual_case(shared_data, level: tuple[float, float], rows: slice, cols: slice,
+                   k: int = 1) -> tuple[np.ndarray, np.ndarray, object, np.ndarray]:
+    """A BSDS500 train crop at a noise level, its eq.-14 output and residual range σ maps."""
+    import cv2
+
+    from camnoise.simulate import simulate_noise, true_nlf
+
+    fn = sorted((shared_data / "images" / "BSDS500_images" / "train").glob("*.jpg"))[k]
+    clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[rows, cols, ::-1] / 255.0
+    noisy = simulate_noise(clean, crf=59, sigma_s=level[0], sigma_c=level[1], rng=4)
+    nlf = true_nlf(59, *level)
+    planes = np.ascontiguousarray(np.moveaxis(noisy, -1, 0), dtype=np.float32)
+    rs: list[np.ndarray] = []
+    s = np.clip(A._wiener_planes(planes, nlf, 9, residual=rs), 0, 1)
+    sr = np.stack([np.float32(1.95) * np.maximum(r, np.float32(A._SIGMA_FLOOR)) for r in rs])
+    return noisy, s, nlf, sr
+
+
+@pytest.mark.parametrize("level", [(0.02, 0.005), (0.10, 0.02)])
+def test_anchored_matches_exact_filter(shared_data, level):
+    # The default per-pixel range kernel (2 bilateral passes + the σr → 0 and
+    # σr → ∞ limits, cubic in σr/(σr + σc)) against the exact per-pixel
+    # filter with the same residual range σ map, on a natural crop at a low
+    # and a high noise level (σr spans 5-6× here; on 12 MP images it spans
+    # 20-80×, where it is closer to exact than the 4-pass ladder).
+    noisy, s, nlf, sr = _residual_case(shared_data, level, slice(0, 160), slice(0, 200))
+    c = 1
+    assert sr[c].max() / sr[c].min() > 3  # a real spread of range σ
+    exact = A._bilateral_exact(s[c], None, 3.0, 1.95, sr=sr[c])
+    anch = A._bilateral_anchored(s[c], None, 3.0, 1.95, sr=sr[c], block=48)
+    d = np.abs(anch - exact) * 255
+    # Measured (DN of 8 bits): mean 0.036 / 0.077, max 0.87 / 2.7.
+    assert d.mean() < 0.1
+    assert d.max() < 4.0
+    # Without the two limits (the same two passes blended linearly in log σr,
+    # held constant outside them) it is further from exact at the high level.
+    lo, hi = (float(v) for v in np.percentile(sr[c], A._ANCHOR_QUANTILES))
+    pos = np.clip(np.log(sr[c] / lo) / math.log(hi / lo), 0, 1)
+    two = (1 - pos) * A._bilateral_anchored(s[c], None, 3.0, 1.95, sr=np.full_like(sr[c], lo)) \
+        + pos * A._bilateral_anchored(s[c], None, 3.0, 1.95, sr=np.full_like(sr[c], hi))
+    if level[0] > 0.05:
+        assert d.max() < 0.7 * (np.abs(two - exact) * 255).max()
+    # The public default is this filter on every band.
+    out = denoise_bilateral(noisy, nlf)
+    for b in range(3):
+        np.testing.assert_allclose(
+            out[:, :, b], np.clip(A._bilateral_anchored(s[b], None, 3.0, 1.95, sr=sr[b]), 0, 1),
+            atol=1e-6)
+
+
+def test_anchored_limits_and_constant_sigma(rng):
+    # A constant range σ is one exact cv2.bilateralFilter pass; a narrow
+    # spread (≤ 1.5×: two passes at its ends, linear in log σr) stays close to
+    # the exact filter; and the filter is exact at its two levels.
+    import cv2
+
+    img = np.clip(_pieces(64, 64)[:, :, 1] + rng.normal(0, 0.03, (64, 64)), 0, 1)
+    img = img.astype(np.float32)
+    const = np.full(img.shape, 0.05, np.float32)
+    np.testing.assert_allclose(
+        A._bilateral_anchored(img, None, 3.0, 1.95, sr=const),
+        cv2.bilateralFilter(img, 13, 0.05, 3.0, borderType=cv2.BORDER_REFLECT_101), atol=1e-6)
+    narrow = np.float32(0.05) * (1 + 0.05 * rng.random(img.shape, dtype=np.float32))
+    d = np.abs(A._bilateral_anchored(img, None, 3.0, 1.95, sr=narrow)
+               - A._bilateral_exact(img, None, 3.0, 1.95, sr=narrow))
+    assert d.max() < 0.05 / 255
+    two = np.where(np.arange(64)[None, :] < 32, np.float32(0.02), np.float32(0.08))
+    two = np.broadcast_to(two, img.shape).astype(np.float32)
+    # Percentiles of a two-valued map: both levels are exactly 0.02 and 0.08.
+    out = A._bilateral_anchored(img, None, 3.0, 1.95, sr=two, quantiles=(10.0, 90.0))
+    for v, cols in ((0.02, slice(0, 32)), (0.08, slice(32, 64))):
+        ref = cv2.bilateralFilter(img, 13, v, 3.0, borderType=cv2.BORDER_REFLECT_101)
+        np.testing.assert_allclose(out[:, cols], ref[:, cols], atol=2e-6)
+
+
+def test_whitened_gain_jacobi_matches_eigh(rng):
+    # The vectorized Jacobi eigen-solver behind eq. 14 gives the same gain
+    # matrix function as LAPACK eigh, on random, degenerate and near-degenerate
+    # symmetric matrices (pure noise whitens to about the identity).
+    X = rng.normal(size=(3000, 3, 3))
+    M = X @ X.transpose(0, 2, 1) * rng.uniform(0.1, 3.0, (3000, 1, 1))
+    M[:500] = np.eye(3) + 1e-9 * M[:500]
+    M[500:1000] = 2.0 * np.eye(3)
+    M[1000:1500] = np.diag([1.0, 1.0, 5.0]) + 1e-7 * M[1000:1500]
+    M[1500:1600] = 0.0
+    M = M.reshape(30, 100, 3, 3)
+    G = A._whitened_gain(M)
+    assert G.shape == M.shape
+    np.testing.assert_allclose(G, A._whitened_gain_eigh(M), atol=1e-10)

@@ -73,10 +73,10 @@ def timed_cpu(fn) -> tuple[float, float]:
 
 
 def accuracy(data: Path) -> int:
-    """Deviation of method='binned' and 'vst' from method='exact' (8-bit DN).
+    """Deviation of the fast methods from method='exact' (8-bit DN).
 
-    ``binned+res`` is ``range_noise="residual"`` against the exact filter with the
-    same residual range σ map.
+    ``binned+res``, ``ladder+res`` and ``anchored+res`` are ``range_noise="residual"``
+    against the exact filter with the same residual range σ map.
     """
     import cv2
 
@@ -84,12 +84,12 @@ def accuracy(data: Path) -> int:
     files = sorted((data / "images" / "CBSD68").glob("*.png"))[:3]
     print("crops 128x128 at rows/cols 100:228 of the first 3 CBSD68 images, DoRF row 59, "
           "true NLF; deviation from method='exact' in 8-bit DN")
-    print(f"{'level':>14} {'method':>11} {'max':>7} {'p99':>6} {'mean':>6} "
+    print(f"{'level':>14} {'method':>13} {'max':>7} {'p99':>6} {'mean':>6} "
           f"{'RMSE vs clean':>14} {'exact RMSE':>11}")
     for ss, sc in levels:
         nlf = true_nlf(59, ss, sc)
         for method, rn in (("binned", "input"), ("vst", "input"), ("binned", "residual"),
-                           ("ladder", "residual")):
+                           ("ladder", "residual"), ("anchored", "residual")):
             mx, p99, mean, rm, rme = [], [], [], [], []
             for k, f in enumerate(files):
                 clean = cv2.imread(str(f))[100:228, 100:228, ::-1] / 255.0
@@ -102,7 +102,7 @@ def accuracy(data: Path) -> int:
                 mean.append(d.mean())
                 rm.append(np.sqrt(np.mean((out - clean) ** 2)) * 255)
                 rme.append(np.sqrt(np.mean((ex - clean) ** 2)) * 255)
-            print(f"{f'({ss}, {sc})':>14} {method + ('+res' if rn == 'residual' else ''):>11}"
+            print(f"{f'({ss}, {sc})':>14} {method + ('+res' if rn == 'residual' else ''):>13}"
                   f" {max(mx):7.2f} {max(p99):6.2f} "
                   f"{np.mean(mean):6.3f} {np.mean(rm):14.3f} {np.mean(rme):11.3f}")
     return 0
@@ -135,8 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     fixed_key = "denoise_bilateral_fixed (peer: 3 cv2.bilateralFilter)"
     median_key = "detect_edges_median (peer: cv2.Canny)"
     jobs = {
-        "denoise_bilateral (default: range_noise=residual, method=ladder)":
+        "denoise_bilateral (default: range_noise=residual, method=anchored)":
             lambda: denoise_bilateral(noisy, nlf),
+        "denoise_bilateral (range_noise=residual, method=ladder; Round 3)":
+            lambda: denoise_bilateral(noisy, nlf, method="ladder"),
         "denoise_bilateral (range_noise=input, method=vst)":
             lambda: denoise_bilateral(noisy, nlf, range_noise="input"),
         fixed_key: lambda: denoise_bilateral_fixed(noisy, range_sigma=0.065),
@@ -157,11 +159,11 @@ def main(argv: list[str] | None = None) -> int:
             cpu[k].append(c)
     med = {k: statistics.median(v) for k, v in wall.items()}
     medc = {k: statistics.median(v) for k, v in cpu.items()}
-    print(f"{'function':66s} {'wall s':>7} {'cpu s':>7} {'wall/peer':>9} {'cpu/peer':>8}"
+    print(f"{'function':68s} {'wall s':>7} {'cpu s':>7} {'wall/peer':>9} {'cpu/peer':>8}"
           "  runs (wall)")
     for k in jobs:
         peer = median_key if k.startswith("detect_edges") else fixed_key
-        print(f"{k:66s} {med[k]:7.2f} {medc[k]:7.2f} {med[k] / med[peer]:9.2f} "
+        print(f"{k:68s} {med[k]:7.2f} {medc[k]:7.2f} {med[k] / med[peer]:9.2f} "
               f"{medc[k] / medc[peer]:8.2f}  {', '.join(f'{t:.2f}' for t in wall[k])}")
     if args.with_estimate:
         from camnoise.estimate import estimate_nlf

@@ -14,7 +14,8 @@ Protocol
   - ``fixed``: :func:`denoise_bilateral_fixed` with the one tuned range σ,
   - ``adaptive``: :func:`denoise_bilateral` with its defaults
     (``range_noise="residual"``: range σ = 1.95·σ of the noise left after
-    eq. 14, ``method="ladder"``; or ``--method``) and the NLF estimated from
+    eq. 14, ``method="anchored"`` since Round 4, ``"ladder"`` in Round 3; or
+    ``--method``) and the NLF estimated from
     the noisy image (:func:`camnoise.estimate.estimate_nlf`),
   - ``oracle``: the same with the true NLF (:func:`camnoise.simulate.true_nlf`),
   - ``adaptive_in`` / ``oracle_in``: ``range_noise="input"`` (range σ =
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-tune", type=int, default=4)
     ap.add_argument("--tol", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--method", default=None, choices=("ladder", "binned", "exact"),
+    ap.add_argument("--method", default=None, choices=("anchored", "ladder", "binned", "exact"),
                     help="denoise_bilateral method for adaptive and oracle (default: the "
                          "function's)")
     ap.add_argument("--fixed-sigma", type=float, default=None,

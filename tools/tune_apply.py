@@ -1,21 +1,22 @@
-"""Train-set checks behind the Round 2 and 3 choices of issue 7 (BSDS500 *train* only).
+"""Train-set checks behind the Round 2, 3 and 4 choices of issue 7 (BSDS500 *train* only).
 
 ``--part denoise``: eq. 14 alone, and eq. 14 + bilateral with range σ
 ``1.95·σn`` of the input (``range_noise="input"``, vst and binned) or of the
 noise left after eq. 14 (``range_noise="residual"``: binned at range scale
-1.95 and 1.0, and the default ladder), true NLF, mean PSNR / SSIM per level.
+1.95 and 1.0, the Round 3 ladder and the default anchored filter), true NLF, mean PSNR /
+SSIM per level.
 
 ``--part scale``: sensitivity of the two readings to a wrong NLF: the true NLF
 scaled by 0.5, 0.75, 1, 1.5 and 2 (as an over- or underestimating estimator
 would give), mean PSNR per level for ``range_noise="input"`` (vst) and
-``"residual"`` (ladder since Round 3, binned before).
+``"residual"`` (the default method: anchored since Round 4, ladder in Round 3).
 
 ``--part ladder``: the fast per-pixel range kernels against ``method="exact"``
 with the same range σ map (``range_noise="residual"``, true NLF): the
 ``"ladder"`` interpolation of degree 1, 2 or 3 through levels up to ``ratio``
-apart, and ``"binned"``; mean PSNR / SSIM against the clean image and the mean,
-99.9th percentile and maximum deviation from the exact filter (8-bit DN), and
-the span σmax/σmin of the range σ maps.
+apart, ``"binned"`` and the default ``"anchored"`` (Round 4); mean PSNR / SSIM
+against the clean image and the mean, 99.9th percentile and maximum deviation
+from the exact filter (8-bit DN), and the span σmax/σmin of the range σ maps.
 
 ``--part canny``: Canny F-measure (tolerance 2 px, one-to-one matching as in
 ``eval_apply.py``) per level, true NLF, for threshold variants:
@@ -120,7 +121,9 @@ def _ladder(files: list[Path], crfs: list[int]) -> int:
         "ladder linear, 3×": {"fn": A._bilateral_ladder, "ratio": 3.0, "order": 1},
         "ladder quadratic, 9×": {"fn": A._bilateral_ladder, "ratio": 9.0, "order": 2},
         "ladder quadratic, 4×": {"fn": A._bilateral_ladder, "ratio": 4.0, "order": 2},
-        "ladder cubic, 5× (default)": {"fn": A._bilateral_ladder, "ratio": 5.0, "order": 3},
+        "ladder cubic, 5× (Round 3 default)": {"fn": A._bilateral_ladder, "ratio": 5.0,
+                                               "order": 3},
+        "anchored, 2 levels (default)": {"fn": A._bilateral_anchored},
     }
     res: dict[tuple[str, int], list[tuple[float, ...]]] = {}
     spans: list[float] = []
@@ -215,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
             "input σn ×1.95, vst": {"method": "vst", "range_noise": "input"},
             "input σn ×1.95, binned": {"method": "binned", "range_noise": "input"},
             "residual σ ×1.95, binned": {"method": "binned", "range_noise": "residual"},
-            "residual σ ×1.95, ladder (default)": {},
+            "residual σ ×1.95, ladder (Round 3 default)": {"method": "ladder"},
+            "residual σ ×1.95, anchored (default)": {},
             "residual σ ×1.0, binned": {"method": "binned", "range_noise": "residual",
                                          "range_scale": 1.0},
         }
