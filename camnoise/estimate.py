@@ -60,6 +60,12 @@ simulated cameras; never on CBSD68 or the real pairs; figures in
 ``m``
     Prior components per channel: the prior's recommended ``m`` (held-out
     reconstruction error, :mod:`camnoise.prior`).
+``ABSCISSA_SHIFT`` = 0.8, ``ABSCISSA_MAX`` = 0.3 (round 4)
+    Dark-end abscissa correction (with ``extrapolate="local"``): sample
+    intensities below 0.3 are moved from the noisy block mean to the clean
+    intensity by ``c · τ τ′`` of the coarse MAP curve (c from the second-order
+    theory, not fitted; train RMS flat for c in 0.6–1.0).  BSDS500 train, crf
+    59 | 140: 0.0054 | 0.0048 → 0.0051 | 0.0046 (:data:`ABSCISSA_SHIFT`).
 
 Units: intensities and σ in normalized units of full scale, [0, 1].
 
@@ -519,6 +525,85 @@ def extrapolate_dictionary(
     return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)
 
 
+ABSCISSA_SHIFT = 0.8
+"""c of the dark-end abscissa correction δ = c · τ τ′ (:func:`_to_clean_abscissa`).
+
+A block's mean is the mean of its *noisy* pixels, ``E f(clip(L + n))``, while the
+NLF is indexed by the clean intensity ``f(L)``.  To second order δ = ½ f″(L) σ_L²
+= ½ τ_w τ_w′ (τ_w the photosite noise, read-noise limit); quadrature over the
+Table-1 camera and crf 140 puts the exact δ at 0.7–1.2 × ½ τ_w τ_w′ for I < 0.25
+(clipping at 0 included).  Demosaiced noise has τ ≈ 0.78 τ_w, so ½ τ_w τ_w′ ≈
+0.83 τ τ′ in the observed τ: c = 0.8.  Near black δ is +0.012–0.019 (crf row 59),
+and with τ rising steeply there the uncorrected dark envelope read 0.82–0.86 of
+the truth (a flat field: survivors of the clipping read only 4–5 % low, the rest
+is this shift).  BSDS500 train, 30 images (round 4, ``tools/results/issue-3.md``),
+RMS crf 59 | crf 140: off 0.00540 | 0.00482; c 0.6 0.00517 | 0.00468, 0.8
+0.00517 | 0.00464, 1.0 0.00518 | 0.00470 (all intensities), 0.8 with
+:data:`ABSCISSA_MAX` 0.3: 0.00514 | 0.00463 and no other camera of the sweep
+worse by more than 1 %."""
+ABSCISSA_MAX = 0.3
+"""Only samples below this intensity are moved: above it δ changes sign and the
+τ τ′ approximation is poor (0.4–2.6 × the exact δ at I = 0.3–0.5); correcting
+every intensity made crf 10, 100, 163 and 190 1–4 % worse on train."""
+
+
+def _to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:
+    """Move sample intensities from the noisy block mean to the clean intensity.
+
+    ``I ← I − c · τ(I) τ′(I)`` with c = :data:`ABSCISSA_SHIFT`, for samples below
+    :data:`ABSCISSA_MAX` (see there for the derivation); ``tau`` (C, 256) is a
+    first estimate of the curve on the bin centres (normalized units), channel
+    c of the samples uses ``tau[c]``.  σ̂, counts and channels are unchanged.
+    """
+    grid = bin_centers()
+    I = samples.intensity.copy()
+    for c in np.unique(samples.channel).tolist():
+        t = tau[c]
+        d = ABSCISSA_SHIFT * t * np.gradient(t, grid)
+        sel = (samples.channel == c) & (I < ABSCISSA_MAX)
+        I[sel] = np.clip(I[sel] - np.interp(I[sel], grid, d), 0.0, 1.0)
+    return NoiseSamples(
+        I, samples.sigma, samples.count, samples.channel, samples.k_eff,
+        channels=samples.channels, image_shape=samples.image_shape,
+    )
+
+
+def _envelope_update(
+    env: Envelope, old: NoiseSamples, new: NoiseSamples, **kw: Any
+) -> Envelope:
+    """Return ``lower_envelope(new, **kw)`` by recomputing only the groups that changed.
+
+    ``new`` differs from ``old`` only in some intensities; just the (channel, bin)
+    groups that hold a moved sample (before or after the move) are recomputed.
+    Every envelope point depends only on its own group's samples, so the result equals
+    the full recomputation; ``env`` must be ``lower_envelope(old, **kw)``.
+    """
+    n_bins = env.n_bins
+
+    def keys(smp: NoiseSamples) -> np.ndarray:
+        b = np.clip((smp.intensity * n_bins).astype(np.int64), 0, n_bins - 1)
+        return smp.channel * n_bins + b
+
+    usable = np.isfinite(new.sigma) & (new.sigma >= FLAT_SIGMA)
+    moved = usable & (new.intensity != old.intensity)
+    k_new = keys(new)
+    hit = np.union1d(keys(old)[moved], k_new[moved])
+    part = lower_envelope(_subset(new, np.isin(k_new, hit)), **kw)
+    k_env = env.channel * n_bins + env.bin
+    keep = ~np.isin(k_env, hit)
+    k_all = np.concatenate([k_env[keep], part.channel * n_bins + part.bin])
+    order = np.argsort(k_all, kind="stable")
+
+    def cat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.concatenate([a[keep], b])[order]
+
+    return Envelope(
+        channel=cat(env.channel, part.channel), intensity=cat(env.intensity, part.intensity),
+        sigma=cat(env.sigma, part.sigma), k=cat(env.k, part.k), bin=cat(env.bin, part.bin),
+        n_samples=cat(env.n_samples, part.n_samples), n_bins=n_bins,
+    )
+
+
 _FLAT_LEVELS = 3
 """An image is taken as noise-free (over 40 % of its blocks fitted exactly) only if
 its exactly-fitted blocks span more than this many 1/32 intensity bins (or make
@@ -635,6 +720,7 @@ def _estimate_liu2006(
     how = "prior"
     shift = None
     sol = None
+    shifted = False
     if extrapolate == "local" and not valid.all() and valid.any():
         D = _dictionary()
         if D is not None:
@@ -648,6 +734,16 @@ def _estimate_liu2006(
             # the same problem).
             coarse = prob.solve(ftol=1e-3, maxiter=25, fallback=False)
             tau0 = np.maximum(prob.curves(coarse["x"]), 1e-6)
+            if ABSCISSA_SHIFT > 0 and abscissa == "clean":
+                # the dark-end abscissa correction needs a first curve: the coarse MAP
+                shifted = True
+                moved = _to_clean_abscissa(env_samples, tau0)
+                env = _envelope_update(
+                    env, env_samples, moved, bin_width=bin_width, kind=envelope,
+                    overlap=2.0 * len(set(block_sizes)),
+                )
+                env_samples = moved
+                valid = env.support(C)
             tt = extrapolate_dictionary(tau0, valid, D, targets_only=True)
             target = tt[valid.any(axis=1)].mean(axis=0)
             shift, *_ = np.linalg.lstsq(prob.basis, target - prob.mean, rcond=None)
@@ -661,6 +757,11 @@ def _estimate_liu2006(
                 prob, sol, how = prob2, sol2, "local"
             else:
                 shift = None
+                if shifted:  # the plain MAP on the moved samples' envelope
+                    prob = build_problem(
+                        env, C, prior=prior, m=m, likelihood=likelihood, s=s,
+                        gamma1=gamma1, gamma2=gamma2, abscissa=abscissa,
+                    )
     if sol is None:
         sol = prob.solve()
     t_map = time.perf_counter()
@@ -693,6 +794,7 @@ def _estimate_liu2006(
         "texture_z": texture_z, "texture_subtract": texture_subtract,
         "prior_shift": None if shift is None else [float(v) for v in shift],
         "prior_weight": float(prob.prior_weight),
+        "abscissa_shift": float(ABSCISSA_SHIFT) if shifted else 0.0,
     }
     diagnostics = {
         "solver": "SLSQP", "success": sol["success"], "status": sol["status"],
@@ -803,7 +905,11 @@ def estimate_nlf(
         of its *noisy* pixels, ``E f(clip(L + n))``, which differs from the
         clean intensity ``f(L)`` where the response is curved or the noise is
         clipped.  ``"clean"`` (default, the paper's model): envelope
-        intensities are taken as clean.  ``"mean"``: the likelihood compares
+        intensities are taken as clean; with ``extrapolate="local"`` the dark
+        samples (I < :data:`ABSCISSA_MAX`) are first moved from their noisy
+        block mean to the clean intensity, ``I − c τ τ′`` of the coarse curve
+        (:func:`_to_clean_abscissa`; ``params["abscissa_shift"]`` = c, and
+        ``samples`` hold the moved intensities).  ``"mean"``: the likelihood compares
         the envelope with the prior curve re-indexed by the noisy mean (a
         linear map fitted over the prior's training cameras,
         :func:`build_problem`); the returned curve is still on the clean

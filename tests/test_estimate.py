@@ -395,3 +395,64 @@ def test_local_extrapolation_is_a_constrained_map(camera_case):
     assert np.all(viol <= 1e-6)
     with pytest.raises(InvalidInputError, match="prior_shift"):
         build_problem(env, 3, prior_shift=[np.nan] * est.params["m"])
+
+
+# --------------------------------------------------------------------------- round 4
+def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
+    """Near black a block's mean is lifted above the clean intensity (convex response
+    toe, clipping at 0); the correction I - c τ τ' with the true curve undoes most of it."""
+    from camnoise.estimate import ABSCISSA_MAX, _to_clean_abscissa
+    from camnoise.segment import extract_samples
+    from camnoise.simulate import simulate_noise, true_nlf
+
+    truth = true_nlf(59, 0.10, 0.04)
+    for level in (0.10, 0.15):
+        img = np.full((192, 192, 3), level)
+        noisy = simulate_noise(img, crf=59, sigma_s=0.10, sigma_c=0.04, quantize=8, rng=3)
+        s = extract_samples(noisy)
+        moved = _to_clean_abscissa(s, truth.sigma)
+        before = abs(np.median(s.intensity) - level)
+        after = abs(np.median(moved.intensity) - level)
+        assert before > 0.015  # the lift the correction is for
+        assert after < 0.3 * before, (level, before, after)
+        np.testing.assert_array_equal(moved.sigma, s.sigma)
+    bright = NoiseSamples(np.array([ABSCISSA_MAX + 0.1]), np.array([0.05]), np.array([256.0]),
+                          np.array([0]), np.array([70.0]), channels=("R", "G", "B"))
+    out = _to_clean_abscissa(bright, truth.sigma)
+    assert out.intensity[0] == bright.intensity[0]  # only the dark end is moved
+
+
+def test_envelope_update_equals_full_recompute(camera_case):
+    from camnoise.estimate import _envelope_update, _to_clean_abscissa
+
+    img, truth = camera_case
+    est = estimate_nlf(img)
+    old = est.samples
+    new = _to_clean_abscissa(old, truth.sigma)
+    assert np.count_nonzero(new.intensity != old.intensity) > 10
+    env = lower_envelope(old, overlap=6.0)
+    a = _envelope_update(env, old, new, overlap=6.0)
+    b = lower_envelope(new, overlap=6.0)
+    for name in ("channel", "intensity", "sigma", "k", "bin", "n_samples"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_dark_abscissa_correction_lifts_the_dark_valid_bins(camera_case, monkeypatch):
+    """Texture-free scene through the Table-1 camera: uncorrected, the valid bins below
+    I = 0.25 read 0.004 low (block means sit above the clean intensity there)."""
+    import camnoise.estimate as ce
+
+    img, truth = camera_case
+    est = estimate_nlf(img)
+    assert est.params["abscissa_shift"] == ce.ABSCISSA_SHIFT > 0
+    monkeypatch.setattr(ce, "ABSCISSA_SHIFT", 0.0)
+    off = estimate_nlf(img)
+    assert off.params["abscissa_shift"] == 0.0
+    dark = (truth.intensity < 0.25)[None, :]
+    bias_on = (est.sigma - truth.sigma)[est.valid & dark].mean()
+    bias_off = (off.sigma - truth.sigma)[off.valid & dark].mean()
+    assert bias_off < -0.003
+    assert bias_on > bias_off + 0.001, (bias_on, bias_off)
+    rms_on = np.sqrt(np.mean((est.sigma - truth.sigma) ** 2))
+    rms_off = np.sqrt(np.mean((off.sigma - truth.sigma) ** 2))
+    assert rms_on <= rms_off + 1e-4

@@ -47,7 +47,7 @@ def run_case(
     from camnoise.simulate import simulate_noise, true_nlf
 
     truth = true_nlf(crf, sigma_s, sigma_c, demosaic=demosaic, n_channels=3)
-    rms, mx, times, frac_valid = [], [], [], []
+    rms, mx, times, frac_valid, diffs, valids = [], [], [], [], [], []
     for k, f in enumerate(files):
         clean = read_rgb(f)
         noisy = simulate_noise(
@@ -62,14 +62,47 @@ def run_case(
         rms.append(float(np.sqrt(np.mean(d**2, axis=1)).mean()))
         mx.append(float(np.max(np.abs(d), axis=1).mean()))
         frac_valid.append(float(est.valid.mean()))
+        diffs.append(d)
+        valids.append(np.asarray(est.valid))
     return {
         "crf": crf, "sigma_s": sigma_s, "sigma_c": sigma_c, "demosaic": demosaic,
         "n_images": len(files),
         "rms_mean": float(np.mean(rms)), "rms_std": float(np.std(rms)),
         "max_mean": float(np.mean(mx)), "max_std": float(np.std(mx)),
         "time_median_s": float(np.median(times)), "valid_fraction": float(np.mean(frac_valid)),
-        "rms": rms, "max": mx,
+        "rms": rms, "max": mx, "bands": band_errors(np.array(diffs), np.array(valids)),
     }
+
+
+def band_errors(d: np.ndarray, valid: np.ndarray, n_bands: int = 8) -> list[dict]:
+    """Where the squared error is: per intensity band of 1/n_bands, valid vs extrapolated.
+
+    ``d`` and ``valid`` have shape (images, C, 256).  Per band and kind: the fraction of
+    bins, the signed bias and RMS over those bins, and the share of the total squared
+    error (summed over images, channels and bins).
+    """
+    total = float(np.sum(d**2))
+    band = np.arange(d.shape[-1]) * n_bands // d.shape[-1]
+    out = []
+    for k in range(n_bands):
+        inb = np.broadcast_to(band == k, d.shape)
+        for kind, sel in (("valid", inb & valid), ("extrap", inb & ~valid)):
+            x = d[sel]
+            out.append({
+                "band": k, "kind": kind, "fraction": float(sel.sum() / inb.sum()),
+                "bias": float(x.mean()) if x.size else 0.0,
+                "rms": float(np.sqrt(np.mean(x**2))) if x.size else 0.0,
+                "share": float(np.sum(x**2) / total) if total > 0 else 0.0,
+            })
+    return out
+
+
+def print_bands(bands: list[dict]) -> None:
+    print("   band        kind   frac     bias      rms  share")
+    for b in bands:
+        lo = b["band"] / 8
+        print(f"  [{lo:.3f},{lo + 0.125:.3f}) {b['kind']:>6}  {b['fraction']:5.2f}"
+              f"  {b['bias']:+.4f}  {b['rms']:.4f}  {b['share']:5.3f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--white", action="store_true", help="no mosaic/demosaic")
     ap.add_argument("--sweep", action="store_true", help="sweep CRFs, noise levels, white noise")
     ap.add_argument("--kw", default="", help="extra estimate_nlf keywords, e.g. s=0.05")
+    ap.add_argument("--bins", action="store_true",
+                    help="also print the error per 1/8 intensity band, valid vs extrapolated bins")
     ap.add_argument("--json", type=Path, help="write the results here (atomically)")
     a = ap.parse_args(argv)
 
@@ -113,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['rms_mean']:.4f} ± {r['rms_std']:.4f}"
               f"  {r['max_mean']:.4f} ± {r['max_std']:.4f}  {r['time_median_s']:6.3f}"
               f" {r['valid_fraction']:5.2f}", flush=True)
+        if a.bins:
+            print_bands(r["bands"])
     if a.json:
         from camnoise._atomic import atomic_write_json
 
