@@ -762,10 +762,11 @@ def _estimate_liu2006(
         D = _dictionary()
         if D is not None:
             # Empirical-Bayes local prior: centre the PCA prior on the nearest simulated
-            # cameras, fitted to the valid bins of a coarse MAP (ftol 1e-3, <= 25 SLSQP
-            # iterations, no L-BFGS-B fallback: the neighbours
-            # need the curve's shape, not the exact optimum; BSDS500 train RMS / max equal
-            # to the full solve's, the least-squares start alone was worse: crf 140
+            # cameras, fitted to the valid bins of a first MAP (exact when Newton's
+            # unconstrained optimum is feasible, as usual; otherwise a coarse SLSQP solve:
+            # ftol 1e-3, <= 25 iterations, no L-BFGS-B fallback — the neighbours need the
+            # curve's shape, not the exact optimum; BSDS500 train RMS / max equal to the
+            # full solve's, the least-squares start alone was worse: crf 140
             # 0.0048 / 0.0093 -> 0.0051 / 0.0100), and solve under it.  The result is a
             # MAP curve of the prior's family (constraints hold, the posterior rebuilds
             # the same problem).
