@@ -178,7 +178,8 @@ def problem():
     clean = smooth_scene(128, 192)
     img = np.round(simulate_noise(clean, crf=59, sigma_s=0.1, sigma_c=0.04, rng=3) * 255)
     est = estimate_nlf(img.astype(np.uint8))
-    env = lower_envelope(est.samples, bin_width=1 / 32, overlap=6)
+    env = lower_envelope(est.samples, bin_width=1 / 32,
+                         overlap=2 * len(est.params["block_sizes"]))
     # the problem the estimator solved last (with the "local" prior centre, if any)
     return build_problem(env, 3, prior_shift=est.params["prior_shift"],
                          prior_weight=est.params["prior_weight"]), est
