@@ -692,13 +692,18 @@ def denoise_bilateral(
         define the pixel's segment in step (1); odd, >= 3.
     wiener : bool
         Run step (1). False runs only the adaptive bilateral filter.
-    method : {"ladder", "vst", "binned", "exact"} or None
+    method : {"anchored", "ladder", "vst", "binned", "exact"} or None
         How the per-pixel range kernel is computed. None (default) means
-        ``"ladder"`` with ``range_noise="residual"`` and ``"vst"`` with
-        ``range_noise="input"``. ``"ladder"`` runs ``cv2.bilateralFilter``
-        on the whole band at 4 range σ levels up to 5× apart (more if σr
-        spans more than 125×) and interpolates each pixel's output with the
-        cubic through them in log σr, at its own σr (4 passes per band).
+        ``"anchored"`` with ``range_noise="residual"`` and ``"vst"`` with
+        ``range_noise="input"``. ``"anchored"`` (2 passes per band) runs
+        ``cv2.bilateralFilter`` on the whole band at 2 range σ levels (the
+        20th and 90th percentiles of the band's σr map) and interpolates each
+        pixel's output with the cubic in σr/(σr + σc) through them and the
+        filter's two limits, the band itself (σr → 0) and its spatial
+        Gaussian blur (σr → ∞), at its own σr. ``"ladder"`` (4 passes per
+        band; the default of Round 3) runs it at 4 range σ levels up to 5×
+        apart (more if σr spans more than 125×) and interpolates with the
+        cubic through them in log σr.
         ``"vst"`` (one pass per band) filters the variance-stabilized band
         u(I) = ∫ dI/σn(I) with the constant range σ ``range_scale`` and
         transforms back, which equals the per-pixel kernel where σn is
@@ -745,12 +750,15 @@ def denoise_bilateral(
     with Ī_p the band smoothed by the spatial Gaussian (σn is a function of
     the noise-free intensity, and the pixel's own value is noisy).
     Against ``method="exact"`` (same σr map) on BSDS500 *train* images at
-    the four noise levels of ``tools/eval_apply.py``, true NLF:
-    ``"ladder"`` has the same PSNR within 0.01 dB and deviates by 0.015–0.05
-    DN of 8 bits on average and 7 DN at worst (``tools/tune_apply.py --part
-    ladder``; on crops of the 12 MP benchmark mosaic, whose σr spans 60–76×,
-    within 0.03 dB, 0.6 DN on average); ``"binned"`` deviates by at most
-    1.5 DN and 0.01 DN on average.
+    the four noise levels of ``tools/eval_apply.py``, true NLF
+    (``tools/tune_apply.py --part ladder``; σr spans 2–10× per band):
+    ``"anchored"`` has the same PSNR within 0.02 dB and deviates by
+    0.03–0.13 DN of 8 bits on average and 16 DN at worst, ``"ladder"``
+    within 0.01 dB, 0.02–0.05 DN on average and 7 DN at worst. On crops of
+    a 12 MP BSDS500-train mosaic (σr spans 20× at the lowest level and
+    70–80× at the third) ``"anchored"`` is the closer of the two: 0.08 /
+    0.24 DN on average (``"ladder"`` 0.15 / 0.73), PSNR within 0.003 dB of
+    exact. ``"binned"`` deviates by at most 1.6 DN and 0.01 DN on average.
     ``"vst"`` (``range_noise="input"``) deviates by up to 1.2 DN on average
     and 51 DN at worst (where σn changes fast with intensity, e.g. near
     clipping). Times at 12 MP are in ``tools/results/issue-7.md``
