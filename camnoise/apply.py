@@ -214,19 +214,38 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
         small = (math.ceil(M / stride), math.ceil(N / stride))
         pad = (small[0] * stride - M, small[1] * stride - N)
         up_shape = (small[0] * stride, small[1] * stride)
-        zp = [cv2.copyMakeBorder(z[c], 0, pad[0], 0, pad[1], cv2.BORDER_REFLECT)
-              for c in range(C)]
         k = cw // stride
+        cells = np.empty((C + len(pairs), *small), np.float32)
+        # In strips of 16 cell rows, so that the padded planes and the
+        # products stay in cache; the padding is the same as padding the
+        # whole plane (BORDER_REFLECT at the bottom and right edges).
+        strip = 16 if M >= stride and N >= stride else small[0]
+        for g0 in range(0, small[0], strip):
+            g1 = min(small[0], g0 + strip)
+            r0, r1 = g0 * stride, min(M, g1 * stride)
+            zs = []
+            for c in range(C):
+                a = z[c, r0:r1]
+                if r1 == M and pad[0]:
+                    a = (np.concatenate([a, z[c, M - pad[0]:M][::-1]]) if strip < small[0]
+                         else cv2.copyMakeBorder(a, 0, pad[0], 0, 0, cv2.BORDER_REFLECT))
+                zs.append(cv2.copyMakeBorder(a, 0, 0, 0, pad[1], cv2.BORDER_REFLECT)
+                          if pad[1] else a)
+            size = (small[1], g1 - g0)
+            for c in range(C):
+                cells[c, g0:g1] = cv2.resize(zs[c], size, interpolation=cv2.INTER_AREA)
+            for n, (i, j) in enumerate(pairs):
+                cells[C + n, g0:g1] = cv2.resize(zs[i] * zs[j], size,
+                                                 interpolation=cv2.INTER_AREA)
 
-        def coarse(a: np.ndarray) -> np.ndarray:
-            cell = cv2.resize(a, (small[1], small[0]), interpolation=cv2.INTER_AREA)
+        def coarse(cell: np.ndarray) -> np.ndarray:
             return _box(cell.astype(np.float64), k) if k > 1 else cell.astype(np.float64)
 
-        mu_s = np.stack([coarse(a) for a in zp], -1)
+        mu_s = np.stack([coarse(cells[c]) for c in range(C)], -1)
         mom_s = np.empty((*small, len(pairs)))
-        for n, (i, j) in enumerate(pairs):
-            mom_s[:, :, n] = coarse(zp[i] * zp[j])
-        del zp
+        for n in range(len(pairs)):
+            mom_s[:, :, n] = coarse(cells[C + n])
+        del cells, zs
 
         def upsample(g: np.ndarray) -> np.ndarray:
             return _resize(np.ascontiguousarray(g, np.float32), up_shape)[:M, :N]
@@ -268,6 +287,9 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
         var = (np.einsum("...ij,...j->...i", G.astype(np.float64) ** 2, sn**2)
                * (1.0 - 1.0 / w2) + sn**2 / w2)
         residual.extend(upsample(np.sqrt(var[:, :, c])) for c in range(C))
+    if cw % stride == 0:
+        _apply_gain_blocked(z, mu, G, stride, out)
+        return out
     d = [z[c] - mu[c] for c in range(C)]
     for i in range(C):
         acc = mu[i]
@@ -277,6 +299,40 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
             acc += g
         out[i] = acc
     return out
+
+
+def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stride: int,
+                        out: np.ndarray, block: int = 16) -> None:
+    """out_i = μ_i + Σ_j up(G_ij)·(z_j − μ_j), in strips of ``block`` grid rows.
+
+    ``up`` is the exact ×stride bilinear upsampling of the cell grid (pixel x at
+    grid coordinate (x − (stride − 1)/2)/stride); each strip is upsampled from
+    its grid rows plus one on each side, which gives the same values as
+    upsampling the whole grid, while every operand stays in cache.
+    """
+    import cv2
+
+    C, M, N = z.shape
+    gm, gn = G.shape[:2]
+    for k0 in range(0, gm, block):
+        k1 = min(gm, k0 + block)
+        a0, a1 = max(0, k0 - 1), min(gm, k1 + 1)
+        r0, r1 = k0 * stride, min(M, k1 * stride)
+        if r0 >= M:
+            break
+        o0 = (k0 - a0) * stride
+        rows = slice(r0, r1)
+        d = [z[c, rows] - mu[c][rows] for c in range(C)]
+        for i in range(C):
+            acc = mu[i][rows]
+            for j in range(C):
+                sub = np.ascontiguousarray(G[a0:a1, :, i, j])
+                up = cv2.resize(sub, (gn * stride, (a1 - a0) * stride),
+                                interpolation=cv2.INTER_LINEAR)
+                g = up[o0:o0 + (r1 - r0), :N]
+                np.multiply(g, d[j], out=g)
+                acc += g
+            out[i, rows] = acc
 
 
 def _whitened_gain_eigh(A: np.ndarray) -> np.ndarray:
