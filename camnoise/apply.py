@@ -607,28 +607,36 @@ def _bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: 
     k01, k12, k23 = (np.float32(1.0 / v) for v in (x1, x2 - x1, 1.0 - x2))
     k02, k13 = np.float32(1.0 / x2), np.float32(1.0 / (1.0 - x1))
     fx1, fx2, fsc = np.float32(x1), np.float32(x2), np.float32(sc)
-    out = np.empty_like(b)
+    # In place, block by block: the passes become the divided differences and
+    # f3 the output.
+    xb = np.empty((min(block, b.shape[0]), b.shape[1]), np.float32)
+    tb = np.empty_like(xb)
     for r0 in range(0, b.shape[0], block):
         rows = slice(r0, r0 + block)
         z, a1, a2, a3 = b[rows], f1[rows], f2[rows], f3[rows]
-        dd1 = (a1 - z) * k01                    # f[x0, x1]
-        dd2 = (a2 - a1) * k12                   # f[x1, x2]
-        dd3 = (a3 - a2) * k23                   # f[x2, x3]
-        dd3 -= dd2
-        dd3 *= k13                              # f[x1, x2, x3]
-        dd2 -= dd1
-        dd2 *= k02                              # f[x0, x1, x2]
-        dd3 -= dd2                              # f[x0..x3] (x3 − x0 = 1)
-        x = sr[rows] / (sr[rows] + fsc)
-        acc = dd3 * (x - fx2)
-        acc += dd2
-        acc *= x - fx1
-        acc += dd1
-        acc *= x
-        acc += z
-        out[rows] = acc
-    return out
-
+        x, t = xb[:z.shape[0]], tb[:z.shape[0]]
+        np.subtract(a3, a2, out=a3)
+        a3 *= k23                               # f[x2, x3]
+        np.subtract(a2, a1, out=a2)
+        a2 *= k12                               # f[x1, x2]
+        np.subtract(a1, z, out=a1)
+        a1 *= k01                               # f[x0, x1]
+        a3 -= a2
+        a3 *= k13                               # f[x1, x2, x3]
+        a2 -= a1
+        a2 *= k02                               # f[x0, x1, x2]
+        a3 -= a2                                # f[x0..x3] (x3 − x0 = 1)
+        np.add(sr[rows], fsc, out=x)
+        np.divide(sr[rows], x, out=x)           # x = σr / (σr + σc)
+        np.subtract(x, fx2, out=t)
+        a3 *= t
+        a3 += a2
+        np.subtract(x, fx1, out=t)
+        a3 *= t
+        a3 += a1
+        a3 *= x
+        a3 += z
+    return f3
 
 def _lagrange_stencil(pos: np.ndarray, n: int,
                       order: int) -> tuple[np.ndarray, list[np.ndarray]]:
