@@ -599,9 +599,12 @@ def _bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: 
         g = math.sqrt(s1 * s2)
         s1, s2 = g / math.sqrt(1.5), g * math.sqrt(1.5)
     sc = max(sc, s2)
-    f1 = cv2.bilateralFilter(b, d, s1, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
-    f2 = cv2.bilateralFilter(b, d, s2, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
-    f3 = cv2.GaussianBlur(b, (d, d), spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    f1: np.ndarray = cv2.bilateralFilter(b, d, s1, spatial_sigma,
+                                         borderType=cv2.BORDER_REFLECT_101)
+    f2: np.ndarray = cv2.bilateralFilter(b, d, s2, spatial_sigma,
+                                         borderType=cv2.BORDER_REFLECT_101)
+    f3: np.ndarray = cv2.GaussianBlur(b, (d, d), spatial_sigma,
+                                      borderType=cv2.BORDER_REFLECT_101)
     # Newton form of the cubic through (0, b), (x1, f1), (x2, f2), (1, f3).
     x1, x2 = s1 / (s1 + sc), s2 / (s2 + sc)
     k01, k12, k23 = (np.float32(1.0 / v) for v in (x1, x2 - x1, 1.0 - x2))
