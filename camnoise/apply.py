@@ -69,6 +69,8 @@ _LADDER_ORDER = 3
 #: BSDS500 train crops; ``tools/results/issue-7.md``, Round 4).
 _ANCHOR_QUANTILES = (20.0, 90.0)
 _ANCHOR_SCALE_QUANTILE = 99.9
+#: Bands of at least this many pixels are filtered two at a time (threads).
+_THREAD_MIN_PIXELS = 1 << 20
 
 
 # --------------------------------------------------------------------------- helpers
@@ -314,12 +316,13 @@ def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stri
 
     C, M, N = z.shape
     gm, gn = G.shape[:2]
-    for k0 in range(0, gm, block):
+
+    def strip(k0: int) -> None:
         k1 = min(gm, k0 + block)
         a0, a1 = max(0, k0 - 1), min(gm, k1 + 1)
         r0, r1 = k0 * stride, min(M, k1 * stride)
         if r0 >= M:
-            break
+            return
         o0 = (k0 - a0) * stride
         rows = slice(r0, r1)
         d = [z[c, rows] - mu[c][rows] for c in range(C)]
@@ -333,6 +336,17 @@ def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stri
                 np.multiply(g, d[j], out=g)
                 acc += g
             out[i, rows] = acc
+
+    starts = range(0, gm, block)
+    if M * N >= _THREAD_MIN_PIXELS:
+        # Two strips at a time (they write disjoint rows; same output).
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(strip, starts))
+    else:
+        for k0 in starts:
+            strip(k0)
 
 
 def _whitened_gain_eigh(A: np.ndarray) -> np.ndarray:
@@ -892,13 +906,25 @@ def denoise_bilateral(
     s = _wiener_planes(planes, model, int(window), residual=rs) if wiener else planes
     np.clip(s, 0.0, 1.0, out=s)
     res = np.empty(s.shape, np.float32 if method != "exact" else np.float64)
-    for c in range(C):
+
+    def band(c: int, s: np.ndarray = s, rs: list[np.ndarray] | None = rs) -> None:
         if rs is not None:
             sr = np.float32(range_scale) * np.maximum(rs[c], np.float32(_SIGMA_FLOOR))
             res[c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale, sr=sr)
         else:
             res[c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale)
-    del s, rs
+
+    if C > 1 and s[0].size >= _THREAD_MIN_PIXELS:
+        # Two bands at a time: one band's NumPy combination overlaps the other's
+        # OpenCV passes (the bands are independent; same output).
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(band, range(C)))
+    else:
+        for c in range(C):
+            band(c)
+    del band, s, rs
     np.clip(res, 0.0, 1.0, out=res)
     out = np.moveaxis(res, 0, -1).astype(np.float64, order="C")
     return _restore_shape(out, image)

@@ -533,3 +533,13 @@ def test_whitened_gain_jacobi_matches_eigh(rng):
     G = A._whitened_gain(M)
     assert G.shape == M.shape
     np.testing.assert_allclose(G, A._whitened_gain_eigh(M), atol=1e-10)
+
+
+def test_threaded_bands_and_strips_equal_serial(rng, monkeypatch):
+    # Large images filter two bands at a time and run eq. 14's gain in two
+    # strips at a time; the output is the same as the serial path.
+    nlf = _nlf_sqrt()
+    noisy = _add_noise(_pieces(200, 230), nlf, rng)
+    serial = denoise_bilateral(noisy, nlf)
+    monkeypatch.setattr(A, "_THREAD_MIN_PIXELS", 0)
+    np.testing.assert_array_equal(denoise_bilateral(noisy, nlf), serial)
