@@ -69,6 +69,8 @@ _LADDER_ORDER = 3
 #: BSDS500 train crops; ``tools/results/issue-7.md``, Round 4).
 _ANCHOR_QUANTILES = (20.0, 90.0)
 _ANCHOR_SCALE_QUANTILE = 99.9
+#: Bands of at least this many pixels are filtered two at a time (threads).
+_THREAD_MIN_PIXELS = 1 << 20
 
 
 # --------------------------------------------------------------------------- helpers
@@ -214,19 +216,38 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
         small = (math.ceil(M / stride), math.ceil(N / stride))
         pad = (small[0] * stride - M, small[1] * stride - N)
         up_shape = (small[0] * stride, small[1] * stride)
-        zp = [cv2.copyMakeBorder(z[c], 0, pad[0], 0, pad[1], cv2.BORDER_REFLECT)
-              for c in range(C)]
         k = cw // stride
+        cells = np.empty((C + len(pairs), *small), np.float32)
+        # In strips of 16 cell rows, so that the padded planes and the
+        # products stay in cache; the padding is the same as padding the
+        # whole plane (BORDER_REFLECT at the bottom and right edges).
+        strip = 16 if M >= stride and N >= stride else small[0]
+        for g0 in range(0, small[0], strip):
+            g1 = min(small[0], g0 + strip)
+            r0, r1 = g0 * stride, min(M, g1 * stride)
+            zs = []
+            for c in range(C):
+                a = z[c, r0:r1]
+                if r1 == M and pad[0]:
+                    a = (np.concatenate([a, z[c, M - pad[0]:M][::-1]]) if strip < small[0]
+                         else cv2.copyMakeBorder(a, 0, pad[0], 0, 0, cv2.BORDER_REFLECT))
+                zs.append(cv2.copyMakeBorder(a, 0, 0, 0, pad[1], cv2.BORDER_REFLECT)
+                          if pad[1] else a)
+            size = (small[1], g1 - g0)
+            for c in range(C):
+                cells[c, g0:g1] = cv2.resize(zs[c], size, interpolation=cv2.INTER_AREA)
+            for n, (i, j) in enumerate(pairs):
+                cells[C + n, g0:g1] = cv2.resize(zs[i] * zs[j], size,
+                                                 interpolation=cv2.INTER_AREA)
 
-        def coarse(a: np.ndarray) -> np.ndarray:
-            cell = cv2.resize(a, (small[1], small[0]), interpolation=cv2.INTER_AREA)
+        def coarse(cell: np.ndarray) -> np.ndarray:
             return _box(cell.astype(np.float64), k) if k > 1 else cell.astype(np.float64)
 
-        mu_s = np.stack([coarse(a) for a in zp], -1)
+        mu_s = np.stack([coarse(cells[c]) for c in range(C)], -1)
         mom_s = np.empty((*small, len(pairs)))
-        for n, (i, j) in enumerate(pairs):
-            mom_s[:, :, n] = coarse(zp[i] * zp[j])
-        del zp
+        for n in range(len(pairs)):
+            mom_s[:, :, n] = coarse(cells[C + n])
+        del cells, zs
 
         def upsample(g: np.ndarray) -> np.ndarray:
             return _resize(np.ascontiguousarray(g, np.float32), up_shape)[:M, :N]
@@ -268,6 +289,9 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
         var = (np.einsum("...ij,...j->...i", G.astype(np.float64) ** 2, sn**2)
                * (1.0 - 1.0 / w2) + sn**2 / w2)
         residual.extend(upsample(np.sqrt(var[:, :, c])) for c in range(C))
+    if cw % stride == 0:
+        _apply_gain_blocked(z, mu, G, stride, out)
+        return out
     d = [z[c] - mu[c] for c in range(C)]
     for i in range(C):
         acc = mu[i]
@@ -277,6 +301,52 @@ def _wiener_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = No
             acc += g
         out[i] = acc
     return out
+
+
+def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stride: int,
+                        out: np.ndarray, block: int = 16) -> None:
+    """out_i = μ_i + Σ_j up(G_ij)·(z_j − μ_j), in strips of ``block`` grid rows.
+
+    ``up`` is the exact ×stride bilinear upsampling of the cell grid (pixel x at
+    grid coordinate (x − (stride − 1)/2)/stride); each strip is upsampled from
+    its grid rows plus one on each side, which gives the same values as
+    upsampling the whole grid, while every operand stays in cache.
+    """
+    import cv2
+
+    C, M, N = z.shape
+    gm, gn = G.shape[:2]
+
+    def strip(k0: int) -> None:
+        k1 = min(gm, k0 + block)
+        a0, a1 = max(0, k0 - 1), min(gm, k1 + 1)
+        r0, r1 = k0 * stride, min(M, k1 * stride)
+        if r0 >= M:
+            return
+        o0 = (k0 - a0) * stride
+        rows = slice(r0, r1)
+        d = [z[c, rows] - mu[c][rows] for c in range(C)]
+        for i in range(C):
+            acc = mu[i][rows]
+            for j in range(C):
+                sub = np.ascontiguousarray(G[a0:a1, :, i, j])
+                up = cv2.resize(sub, (gn * stride, (a1 - a0) * stride),
+                                interpolation=cv2.INTER_LINEAR)
+                g = up[o0:o0 + (r1 - r0), :N]
+                np.multiply(g, d[j], out=g)
+                acc += g
+            out[i, rows] = acc
+
+    starts = range(0, gm, block)
+    if M * N >= _THREAD_MIN_PIXELS:
+        # Two strips at a time (they write disjoint rows; same output).
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(strip, starts))
+    else:
+        for k0 in starts:
+            strip(k0)
 
 
 def _whitened_gain_eigh(A: np.ndarray) -> np.ndarray:
@@ -543,36 +613,47 @@ def _bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: 
         g = math.sqrt(s1 * s2)
         s1, s2 = g / math.sqrt(1.5), g * math.sqrt(1.5)
     sc = max(sc, s2)
-    f1 = cv2.bilateralFilter(b, d, s1, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
-    f2 = cv2.bilateralFilter(b, d, s2, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
-    f3 = cv2.GaussianBlur(b, (d, d), spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    f1: np.ndarray = cv2.bilateralFilter(b, d, s1, spatial_sigma,
+                                         borderType=cv2.BORDER_REFLECT_101)
+    f2: np.ndarray = cv2.bilateralFilter(b, d, s2, spatial_sigma,
+                                         borderType=cv2.BORDER_REFLECT_101)
+    f3: np.ndarray = cv2.GaussianBlur(b, (d, d), spatial_sigma,
+                                      borderType=cv2.BORDER_REFLECT_101)
     # Newton form of the cubic through (0, b), (x1, f1), (x2, f2), (1, f3).
     x1, x2 = s1 / (s1 + sc), s2 / (s2 + sc)
     k01, k12, k23 = (np.float32(1.0 / v) for v in (x1, x2 - x1, 1.0 - x2))
     k02, k13 = np.float32(1.0 / x2), np.float32(1.0 / (1.0 - x1))
     fx1, fx2, fsc = np.float32(x1), np.float32(x2), np.float32(sc)
-    out = np.empty_like(b)
+    # In place, block by block: the passes become the divided differences and
+    # f3 the output.
+    xb = np.empty((min(block, b.shape[0]), b.shape[1]), np.float32)
+    tb = np.empty_like(xb)
     for r0 in range(0, b.shape[0], block):
         rows = slice(r0, r0 + block)
         z, a1, a2, a3 = b[rows], f1[rows], f2[rows], f3[rows]
-        dd1 = (a1 - z) * k01                    # f[x0, x1]
-        dd2 = (a2 - a1) * k12                   # f[x1, x2]
-        dd3 = (a3 - a2) * k23                   # f[x2, x3]
-        dd3 -= dd2
-        dd3 *= k13                              # f[x1, x2, x3]
-        dd2 -= dd1
-        dd2 *= k02                              # f[x0, x1, x2]
-        dd3 -= dd2                              # f[x0..x3] (x3 − x0 = 1)
-        x = sr[rows] / (sr[rows] + fsc)
-        acc = dd3 * (x - fx2)
-        acc += dd2
-        acc *= x - fx1
-        acc += dd1
-        acc *= x
-        acc += z
-        out[rows] = acc
-    return out
-
+        x, t = xb[:z.shape[0]], tb[:z.shape[0]]
+        np.subtract(a3, a2, out=a3)
+        a3 *= k23                               # f[x2, x3]
+        np.subtract(a2, a1, out=a2)
+        a2 *= k12                               # f[x1, x2]
+        np.subtract(a1, z, out=a1)
+        a1 *= k01                               # f[x0, x1]
+        a3 -= a2
+        a3 *= k13                               # f[x1, x2, x3]
+        a2 -= a1
+        a2 *= k02                               # f[x0, x1, x2]
+        a3 -= a2                                # f[x0..x3] (x3 − x0 = 1)
+        np.add(sr[rows], fsc, out=x)
+        np.divide(sr[rows], x, out=x)           # x = σr / (σr + σc)
+        np.subtract(x, fx2, out=t)
+        a3 *= t
+        a3 += a2
+        np.subtract(x, fx1, out=t)
+        a3 *= t
+        a3 += a1
+        a3 *= x
+        a3 += z
+    return f3
 
 def _lagrange_stencil(pos: np.ndarray, n: int,
                       order: int) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -692,13 +773,18 @@ def denoise_bilateral(
         define the pixel's segment in step (1); odd, >= 3.
     wiener : bool
         Run step (1). False runs only the adaptive bilateral filter.
-    method : {"ladder", "vst", "binned", "exact"} or None
+    method : {"anchored", "ladder", "vst", "binned", "exact"} or None
         How the per-pixel range kernel is computed. None (default) means
-        ``"ladder"`` with ``range_noise="residual"`` and ``"vst"`` with
-        ``range_noise="input"``. ``"ladder"`` runs ``cv2.bilateralFilter``
-        on the whole band at 4 range σ levels up to 5× apart (more if σr
-        spans more than 125×) and interpolates each pixel's output with the
-        cubic through them in log σr, at its own σr (4 passes per band).
+        ``"anchored"`` with ``range_noise="residual"`` and ``"vst"`` with
+        ``range_noise="input"``. ``"anchored"`` (2 passes per band) runs
+        ``cv2.bilateralFilter`` on the whole band at 2 range σ levels (the
+        20th and 90th percentiles of the band's σr map) and interpolates each
+        pixel's output with the cubic in σr/(σr + σc) through them and the
+        filter's two limits, the band itself (σr → 0) and its spatial
+        Gaussian blur (σr → ∞), at its own σr. ``"ladder"`` (4 passes per
+        band; the default of Round 3) runs it at 4 range σ levels up to 5×
+        apart (more if σr spans more than 125×) and interpolates with the
+        cubic through them in log σr.
         ``"vst"`` (one pass per band) filters the variance-stabilized band
         u(I) = ∫ dI/σn(I) with the constant range σ ``range_scale`` and
         transforms back, which equals the per-pixel kernel where σn is
@@ -745,12 +831,15 @@ def denoise_bilateral(
     with Ī_p the band smoothed by the spatial Gaussian (σn is a function of
     the noise-free intensity, and the pixel's own value is noisy).
     Against ``method="exact"`` (same σr map) on BSDS500 *train* images at
-    the four noise levels of ``tools/eval_apply.py``, true NLF:
-    ``"ladder"`` has the same PSNR within 0.01 dB and deviates by 0.015–0.05
-    DN of 8 bits on average and 7 DN at worst (``tools/tune_apply.py --part
-    ladder``; on crops of the 12 MP benchmark mosaic, whose σr spans 60–76×,
-    within 0.03 dB, 0.6 DN on average); ``"binned"`` deviates by at most
-    1.5 DN and 0.01 DN on average.
+    the four noise levels of ``tools/eval_apply.py``, true NLF
+    (``tools/tune_apply.py --part ladder``; σr spans 2–10× per band):
+    ``"anchored"`` has the same PSNR within 0.02 dB and deviates by
+    0.03–0.13 DN of 8 bits on average and 16 DN at worst, ``"ladder"``
+    within 0.01 dB, 0.02–0.05 DN on average and 7 DN at worst. On crops of
+    a 12 MP BSDS500-train mosaic (σr spans 20× at the lowest level and
+    70–80× at the third) ``"anchored"`` is the closer of the two: 0.08 /
+    0.24 DN on average (``"ladder"`` 0.15 / 0.73), PSNR within 0.003 dB of
+    exact. ``"binned"`` deviates by at most 1.6 DN and 0.01 DN on average.
     ``"vst"`` (``range_noise="input"``) deviates by up to 1.2 DN on average
     and 51 DN at worst (where σn changes fast with intensity, e.g. near
     clipping). Times at 12 MP are in ``tools/results/issue-7.md``
@@ -817,13 +906,25 @@ def denoise_bilateral(
     s = _wiener_planes(planes, model, int(window), residual=rs) if wiener else planes
     np.clip(s, 0.0, 1.0, out=s)
     res = np.empty(s.shape, np.float32 if method != "exact" else np.float64)
-    for c in range(C):
+
+    def band(c: int, s: np.ndarray = s, rs: list[np.ndarray] | None = rs) -> None:
         if rs is not None:
             sr = np.float32(range_scale) * np.maximum(rs[c], np.float32(_SIGMA_FLOOR))
             res[c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale, sr=sr)
         else:
             res[c] = impl(s[c], _sigma_table(model, c), spatial_sigma, range_scale)
-    del s, rs
+
+    if C > 1 and s[0].size >= _THREAD_MIN_PIXELS:
+        # Two bands at a time: one band's NumPy combination overlaps the other's
+        # OpenCV passes (the bands are independent; same output).
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(band, range(C)))
+    else:
+        for c in range(C):
+            band(c)
+    del band, s, rs
     np.clip(res, 0.0, 1.0, out=res)
     out = np.moveaxis(res, 0, -1).astype(np.float64, order="C")
     return _restore_shape(out, image)
