@@ -468,15 +468,10 @@ def _bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
     """
     import cv2
 
-    b = np.ascontiguousarray(band, np.float32)
-    if sr is None:
-        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
-    sr = np.ascontiguousarray(sr, np.float32)
-    lo, hi = float(sr.min()), float(sr.max())
-    r = _radius(spatial_sigma)
-    d = 2 * r + 1
-    if hi <= lo * 1.0001:
-        return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
+    r = (d - 1) // 2
+    if const is not None:
+        return const
     n = math.ceil(math.log(hi / lo) / math.log(ratio)) + 1
     step = math.log(hi / lo) / (n - 1)
     pos = (np.log(sr) - np.float32(math.log(lo))) * np.float32(1.0 / step)  # in [0, n-1]
@@ -509,6 +504,29 @@ def _bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
     return out
 
 
+def _band_and_range(
+    band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float, range_scale: float,
+    sr: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, float, float, int, np.ndarray | None]:
+    """Return the float32 band, its range σ map, the map's min / max and the kernel side.
+
+    The last item is the filtered band when the range σ is constant (one exact
+    pass), else None.
+    """
+    import cv2
+
+    b = np.ascontiguousarray(band, np.float32)
+    if sr is None:
+        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
+    sr = np.ascontiguousarray(sr, np.float32)
+    lo, hi = float(sr.min()), float(sr.max())
+    d = 2 * _radius(spatial_sigma) + 1
+    const = None
+    if hi <= lo * 1.0001:
+        const = cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    return b, sr, lo, hi, d, const
+
+
 def _bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                       range_scale: float, *, sr: np.ndarray | None = None,
                       ratio: float = _LADDER_RATIO, order: int = _LADDER_ORDER,
@@ -532,14 +550,9 @@ def _bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: fl
     if order not in (1, 2, 3):
         msg = f"order must be 1, 2 or 3, got {order!r}"
         raise InvalidInputError(msg)
-    b = np.ascontiguousarray(band, np.float32)
-    if sr is None:
-        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
-    sr = np.ascontiguousarray(sr, np.float32)
-    lo, hi = float(sr.min()), float(sr.max())
-    d = 2 * _radius(spatial_sigma) + 1
-    if hi <= lo * 1.0001:
-        return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
+    if const is not None:
+        return const
     n = max(order + 1, math.ceil(math.log(hi / lo) / math.log(ratio)) + 1)
     step = math.log(hi / lo) / (n - 1)
     levels = np.empty((n, *b.shape), np.float32)
@@ -587,15 +600,9 @@ def _bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: 
     """
     import cv2
 
-    b = np.ascontiguousarray(band, np.float32)
-    if sr is None:
-        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
-    sr = np.ascontiguousarray(sr, np.float32)
-    lo, hi = float(sr.min()), float(sr.max())
-    r = _radius(spatial_sigma)
-    d = 2 * r + 1
-    if hi <= lo * 1.0001:
-        return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
+    if const is not None:
+        return const
     if hi <= 1.5 * lo:
         # Narrow span: the two passes at its ends, linear in log σr (no extrapolation).
         g1: np.ndarray = cv2.bilateralFilter(b, d, lo, spatial_sigma,
