@@ -309,7 +309,12 @@ class MAPProblem:
         f, g, Hn = self._hessian(x)
         n_eval = 1
         for it in range(1, maxiter + 1):
-            w, V = np.linalg.eigh(0.5 * (Hn + Hn.T))
+            if not (np.isfinite(f) and np.all(np.isfinite(g)) and np.all(np.isfinite(Hn))):
+                return x, False, it, n_eval
+            try:
+                w, V = np.linalg.eigh(0.5 * (Hn + Hn.T))
+            except np.linalg.LinAlgError:
+                return x, False, it, n_eval
             top = float(max(w[-1], 1e-12))
             w = np.maximum(np.abs(w), 1e-6 * top)
             p = -(V @ ((V.T @ g) / w))

@@ -215,6 +215,56 @@ def test_logpost_vectorised_and_minus_inf_outside(problem):
     assert np.isfinite(prob.hessian_condition(x))
 
 
+@pytest.mark.parametrize("likelihood", ["mixture", "liu2006"])
+def test_newton_hessian_matches_finite_differences(problem, likelihood):
+    import dataclasses
+
+    prob, _ = problem
+    kw = {f.name: getattr(prob, f.name) for f in dataclasses.fields(prob) if f.init}
+    q = MAPProblem(**{**kw, "likelihood": likelihood})
+    x = q.initial() + 0.3 * np.random.default_rng(1).standard_normal(q.n_params)
+    f, g, H = q._hessian(x)
+    assert f == pytest.approx(q.objective(x), rel=1e-12)
+    np.testing.assert_allclose(g, q.gradient(x), atol=1e-9 * np.abs(g).max())
+    eps = 1e-6
+    num = np.stack([(q.gradient(x + eps * e) - q.gradient(x - eps * e)) / (2 * eps)
+                    for e in np.eye(q.n_params)], axis=1)
+    np.testing.assert_allclose(H, num, atol=1e-5 * np.abs(num).max())
+
+
+def test_newton_agrees_with_slsqp_when_no_constraint_binds(problem):
+    prob, _ = problem
+    a = prob.solve()
+    b = prob.solve(newton=False)
+    assert a["method"] == "newton"
+    assert b["method"] == "SLSQP"
+    assert a["max_violation"] == 0.0
+    assert prob.feasible(a["x"])
+    # Newton reaches the optimum at least as well as SLSQP, and the curves agree
+    assert a["objective"] <= b["objective"] + 1e-6
+    np.testing.assert_allclose(prob.curves(a["x"]), prob.curves(b["x"]), atol=1e-5)
+
+
+def test_solve_falls_back_to_slsqp_when_a_constraint_binds(problem):
+    import dataclasses
+
+    prob, _ = problem
+    x_free = prob.solve()["x"]
+    tau = prob.curves(x_free)
+    # Rows 0..255 are positivity, τ(bin) >= 0 (A = basis row, b = mean).  Turn the
+    # one at mid-grey into τ(128) >= max over channels of the free optimum + 0.002:
+    # feasible (the curves can rise there), and the free optimum violates it.
+    b = prob.b.copy()
+    b[128] -= float(tau[:, 128].max()) + 0.002
+    tight = dataclasses.replace(prob, b=b)
+    out = tight.solve()
+    assert out["method"] == "SLSQP"
+    assert out["max_violation"] <= 1e-9
+    assert tight.feasible(out["x"], tol=1e-9)
+    # the constrained optimum costs more than the (now infeasible) free one
+    assert out["objective"] >= tight.objective(x_free) - 1e-9
+
+
 def test_map_problem_rejects_zero_sigma():
     with pytest.raises(ValueError, match="> 0"):
         MAPProblem(
