@@ -78,8 +78,10 @@ def _mills(
         log_cdf = log_ndtr(u)
     if half_u2 is None:
         half_u2 = 0.5 * u * u
-    out = np.exp(-half_u2 - _LOG_SQRT_2PI - log_cdf)
     far = u < -8.0
+    out = np.zeros_like(u)
+    # only where u >= -8: far out the two huge terms cancel badly (overflow risk)
+    np.exp(-half_u2 - _LOG_SQRT_2PI - log_cdf, out=out, where=~far)
     if not far.any():
         return out
     uf = u[far]
