@@ -261,21 +261,6 @@ class MAPProblem:
             return ll, d, (pa * pb * um * um - pa - pb * mills * um) / (e * e)
         return ll, d
 
-    def _coupling(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Σ_{c<c'} (z_c − z_c')ᵀ Q (z_c − z_c') and its gradient, Z (..., C, m)."""
-        C = self.n_channels
-        val = np.zeros(Z.shape[:-2])
-        grad = np.zeros_like(Z)
-        if C < 2 or not np.any(self._Q):
-            return val, grad
-        # Σ_{i<j} (z_i − z_j)ᵀQ(z_i − z_j) = C Σ_i z_iᵀQz_i − (Σ_i z_i)ᵀQ(Σ_i z_i)
-        QZ = Z @ self._Q
-        tot = Z.sum(axis=-2)
-        Qtot = QZ.sum(axis=-2)
-        val = C * np.sum(Z * QZ, axis=(-2, -1)) - np.sum(tot * Qtot, axis=-1)
-        grad = 2.0 * C * QZ - 2.0 * Qtot[..., None, :]
-        return val, grad
-
     def _value_grad(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = np.asarray(X, dtype=np.float64)
         # τ at envelope points: a_j + G_j · z_{c_j}
@@ -389,26 +374,14 @@ class MAPProblem:
         Minimises ``Σ ((τ_j − σ̂_j)/(s σ̂_j))² / 2 + ½‖z‖² +`` the RGB coupling,
         a quadratic: one linear solve of size C·m.
         """
-        C, m = self.n_channels, self.m
         w = 1.0 / (self.s * self.env_sigma) ** 2
-        H = np.zeros((C * m, C * m))
-        rhs = np.zeros(C * m)
-        for c in range(C):
-            sel = self.env_channel == c
-            blk = slice(c * m, (c + 1) * m)
-            H[blk, blk] += self.prior_weight * np.eye(m)
-            if sel.any():
-                G = self._G[sel]
-                H[blk, blk] += (G * w[sel, None]).T @ G
-                rhs[blk] = (G * w[sel, None]).T @ (self.env_sigma[sel] - self._a[sel])
-        if C > 1 and np.any(self._Q):
-            # Hessian of C Σ zᵀQz − (Σz)ᵀQ(Σz): 2C (I ⊗ Q) − 2 (11ᵀ ⊗ Q)
-            Q = np.asarray(self._Q, dtype=np.float64)
-            H += 2.0 * C * np.kron(np.eye(C), Q) - 2.0 * np.kron(np.ones((C, C)), Q)
+        Gw = self._Gfull * w[:, None]
+        H = self._H + Gw.T @ self._Gfull  # prior + RGB coupling + the data's curvature
+        rhs = Gw.T @ (self.env_sigma - self._a)
         try:
             return np.linalg.solve(H, rhs)
         except np.linalg.LinAlgError:
-            return np.zeros(C * m)
+            return np.zeros(self.n_params)
 
     def solve(
         self, x0: np.ndarray | None = None, *, maxiter: int = 200, ftol: float = 1e-7,

@@ -740,19 +740,21 @@ def _estimate_liu2006(
         n_textured = int(np.count_nonzero(~keep))
         if n_textured:
             env_samples = _subset(samples, keep)
-    env = lower_envelope(
-        env_samples, bin_width=bin_width, kind=envelope, overlap=2.0 * len(set(block_sizes)),
-    )
+    env_kw: dict[str, Any] = {
+        "bin_width": bin_width, "kind": envelope, "overlap": 2.0 * len(set(block_sizes)),
+    }
+    env = lower_envelope(env_samples, **env_kw)
     if env.sigma.size == 0:
         msg = (
             "no usable noise samples: every block is clipped or noise-free "
             f"({len(samples)} samples); the image carries no noise information"
         )
         raise EstimationError(msg, partial=samples)
-    prob = build_problem(
-        env, C, prior=prior, m=m, likelihood=likelihood, s=s, gamma1=gamma1, gamma2=gamma2,
-        abscissa=abscissa,
+    problem = functools.partial(
+        build_problem, n_channels=C, prior=prior, m=m, likelihood=likelihood, s=s,
+        gamma1=gamma1, gamma2=gamma2, abscissa=abscissa,
     )
+    prob = problem(env)
     valid = env.support(C)
     how = "prior"
     shift = None
@@ -776,30 +778,20 @@ def _estimate_liu2006(
                 # the dark-end abscissa correction needs a first curve: the coarse MAP
                 shifted = True
                 moved = _to_clean_abscissa(env_samples, tau0)
-                env = _envelope_update(
-                    env, env_samples, moved, bin_width=bin_width, kind=envelope,
-                    overlap=2.0 * len(set(block_sizes)),
-                )
+                env = _envelope_update(env, env_samples, moved, **env_kw)
                 env_samples = moved
                 valid = env.support(C)
             tt = extrapolate_dictionary(tau0, valid, D, targets_only=True)
             target = tt[valid.any(axis=1)].mean(axis=0)
             shift, *_ = np.linalg.lstsq(prob.basis, target - prob.mean, rcond=None)
-            prob2 = build_problem(
-                env, C, prior=prior, m=m, likelihood=likelihood, s=s, gamma1=gamma1,
-                gamma2=gamma2, abscissa=abscissa, prior_shift=shift,
-                prior_weight=LOCAL_PRIOR_WEIGHT,
-            )
+            prob2 = problem(env, prior_shift=shift, prior_weight=LOCAL_PRIOR_WEIGHT)
             sol2 = prob2.solve()
             if np.all(np.isfinite(prob2.curves(sol2["x"]))):
                 prob, sol, how = prob2, sol2, "local"
             else:
                 shift = None
                 if shifted:  # the plain MAP on the moved samples' envelope
-                    prob = build_problem(
-                        env, C, prior=prior, m=m, likelihood=likelihood, s=s,
-                        gamma1=gamma1, gamma2=gamma2, abscissa=abscissa,
-                    )
+                    prob = problem(env)
     if sol is None:
         sol = prob.solve()
     t_map = time.perf_counter()
@@ -835,7 +827,7 @@ def _estimate_liu2006(
         "abscissa_shift": float(ABSCISSA_SHIFT) if shifted else 0.0,
     }
     diagnostics = {
-        "solver": sol.get("method", "SLSQP"), "success": sol["success"], "status": sol["status"],
+        "solver": sol["method"], "success": sol["success"], "status": sol["status"],
         "message": sol["message"], "objective": sol["objective"],
         "iterations": sol["iterations"], "n_evals": sol["n_evals"],
         "max_violation": sol["max_violation"], "start": sol["start"],

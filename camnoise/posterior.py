@@ -928,7 +928,7 @@ def _map_from_samples(samples: NoiseSamples, kw: dict[str, Any]) -> tuple[NLF, A
                 "block_sizes": [int(v) for v in block_sizes], "s": float(prob.s),
                 "gamma1": float(prob.gamma1), "gamma2": float(prob.gamma2),
                 "likelihood": str(prob.likelihood)},
-        diagnostics={"solver": "SLSQP", "success": sol["success"], "message": sol["message"],
+        diagnostics={"solver": sol["method"], "success": sol["success"], "message": sol["message"],
                      "n_envelope": int(env.sigma.size)},
         samples=samples,
     )
@@ -974,23 +974,21 @@ def _split_logpost(
     returned as the likelihood (tempering then also widens the prior).
     """
     n_ch, m = int(prob.n_channels), int(prob.m)
-    pw = float(prob.prior_weight)
+    H = np.asarray(prob._H)  # prior (½ w ‖z‖²) and RGB coupling as one quadratic
 
     def logprior(X: np.ndarray) -> np.ndarray:
-        Z = np.asarray(X, dtype=np.float64).reshape(-1, n_ch, m)
-        return -0.5 * pw * np.sum(Z * Z, axis=(1, 2)) - prob._coupling(Z)[0]
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        return -0.5 * np.sum((X @ H) * X, axis=1)
 
-    G = np.asarray(prob._G)
+    G_t = np.asarray(prob._Gfull).T
     a = np.asarray(prob._a)
-    ch = np.asarray(prob.env_channel)
     A_t = np.ascontiguousarray(np.asarray(prob.A).T)
     b = np.asarray(prob.b)
     buffers: dict[int, np.ndarray] = {}
 
     def loglik(X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
-        Z = X.reshape(-1, n_ch, m)
-        tau = a + np.einsum("wnm,nm->wn", Z[:, ch, :], G)
+        tau = a + X @ G_t
         ll = np.sum(prob._loglik_tau(tau)[0], axis=1)
         if A_t.shape[0] == m and A_t.shape[1]:
             # One 2-D product into a reused buffer: fresh megabyte-sized temporaries

@@ -323,9 +323,9 @@ def _cell_moments(
     Σ t_r² x, Σ t_c² x, Σ t_r t_c x and the index-weighted sums needed to move
     them to block coordinates.  With ``cross`` (three channels) also of the
     cross products Σ x_c x_c' of the channel pairs :data:`_PAIRS` ("X2", last
-    axis the pair).  All are views of one stacked array (key ``"_stack"``,
-    names in order under ``"_names"`` of :data:`_MOMENT_INDEX`), so that
-    :func:`_block_stats` takes every box sum in one operation.
+    axis the pair).  All are views of one stacked array (key ``"_stack"``; key
+    ``"_names"`` maps each name to its index there), so that :func:`_block_stats`
+    takes every box sum in one operation.
 
     The 16 pixels of each cell are first laid out as 16 planes (one copy of
     the image); the position-weighted sums are then one matrix product of a
@@ -404,17 +404,12 @@ def _block_stats(
     ja = slice(o, o + nc * m, m)
     jb = slice(o + m, o + (nc + 1) * m, m)
 
-    if "_stack" in moments:
-        st = moments["_stack"]
-        boxes = st[:, :, ib, jb] - st[:, :, ia, jb] - st[:, :, ib, ja] + st[:, :, ia, ja]
-        index = moments["_names"]
+    st = moments["_stack"]  # every box sum at once (see _cell_moments)
+    boxes = st[:, :, ib, jb] - st[:, :, ia, jb] - st[:, :, ib, ja] + st[:, :, ia, ja]
+    index = moments["_names"]
 
-        def box(name: str) -> np.ndarray:
-            return boxes[index[name]]
-    else:
-        def box(name: str) -> np.ndarray:
-            a = moments[name]
-            return a[:, ib, jb] - a[:, ia, jb] - a[:, ib, ja] + a[:, ia, ja]
+    def box(name: str) -> np.ndarray:
+        return boxes[index[name]]
 
     S = box("S")
     i0 = (o + m * np.arange(nr, dtype=np.float64))[None, :, None, None]

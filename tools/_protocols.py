@@ -163,6 +163,13 @@ def timed(fn: Callable[[], NLF], repeats: int, *, warmup: bool = True) -> tuple[
     return out, float(np.median(ts))
 
 
+def timed_cpu(fn: Callable[[], object]) -> tuple[float, float]:
+    """Wall and process CPU seconds of one call of ``fn``."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
 def pareto(points: list[tuple[float, float]]) -> list[int]:
     """Indices of the points on the (time, error) Pareto front, fastest first."""
     order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))

@@ -29,6 +29,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from _protocols import timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
+
 from camnoise.apply import (  # noqa: E402
     denoise_bilateral,
     denoise_bilateral_fixed,
@@ -63,13 +65,6 @@ def timed(fn, repeat: int) -> tuple[float, list[float]]:
         fn()
         ts.append(time.perf_counter() - t0)
     return statistics.median(ts), ts
-
-
-def timed_cpu(fn) -> tuple[float, float]:
-    """Wall and process CPU seconds of one call."""
-    t0, c0 = time.perf_counter(), time.process_time()
-    fn()
-    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def accuracy(data: Path) -> int:

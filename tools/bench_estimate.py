@@ -18,7 +18,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +26,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+
+from _protocols import timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 DEFAULT_DATA = REPO.parent / "shared" / "data"
 
@@ -65,10 +66,9 @@ def median_times(
     cpus: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeats):
         for k, fn in fns.items():
-            t, c = time.perf_counter(), time.process_time()
-            fn()
-            walls[k].append(time.perf_counter() - t)
-            cpus[k].append(time.process_time() - c)
+            w, c = timed_cpu(fn)
+            walls[k].append(w)
+            cpus[k].append(c)
     return {k: (float(np.median(walls[k])), float(np.median(cpus[k]))) for k in fns}
 
 
