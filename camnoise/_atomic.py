@@ -1,7 +1,12 @@
 """Atomic file writes: a temporary file in the destination directory, then ``os.replace``.
 
 A reader never sees a half-written output, and an interrupted write leaves the
-previous file (if any) intact.
+previous file (if any) intact. Outputs are checked against the inputs they must
+not replace *before* anything is created: paths are compared after resolving
+symlinks and ``..`` (``nosuch/../in.png`` is ``in.png``), and by device and
+inode where both files exist (hard links). The written file gets the mode a
+plain ``open()`` would give it (the umask), or keeps the mode of the file it
+replaces.
 """
 
 from __future__ import annotations
@@ -9,40 +14,107 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+__all__ = [
+    "atomic_path",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "check_output_path",
+    "same_file",
+]
+
+
+def same_file(a: PathLike, b: PathLike) -> bool:
+    """Return True if ``a`` and ``b`` name the same file, existing or not.
+
+    Both paths are resolved (symlinks followed, ``..`` applied to what the
+    earlier components resolve to) and compared; where both exist, their device
+    and inode are compared too, so a hard link counts as the same file.
+    """
+    ra, rb = os.path.realpath(os.fspath(a)), os.path.realpath(os.fspath(b))
+    if os.path.normcase(ra) == os.path.normcase(rb):
+        return True
+    try:
+        sa, sb = os.stat(ra), os.stat(rb)
+    except OSError:
+        return False
+    return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
+
+
+def check_output_path(path: PathLike, protect: Iterable[PathLike] = ()) -> Path:
+    """Raise if ``path`` would replace one of ``protect``; create nothing.
+
+    Parameters
+    ----------
+    path : str or Path
+        Intended output file.
+    protect : iterable of paths
+        Inputs that must never be overwritten.
+
+    Returns
+    -------
+    Path
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``path`` is, or resolves to, one of the protected files, or is an
+        existing directory.
+    """
+    dest = Path(path)
+    for p in protect:
+        if same_file(p, dest):
+            msg = (f"refusing to overwrite the input file {p} (output {dest} is the same file); "
+                   "choose another output path")
+            raise InvalidInputError(msg)
+    if dest.is_dir():
+        msg = f"output {dest} is a directory; give a file name"
+        raise InvalidInputError(msg)
+    return dest
+
+
+def _new_file_mode(dest: Path) -> int:
+    """Mode for the output: that of the file it replaces, else 0o666 less the umask."""
+    try:
+        return stat.S_IMODE(os.stat(dest).st_mode)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 @contextlib.contextmanager
-def atomic_path(path: PathLike, *, protect: tuple[PathLike, ...] = ()) -> Iterator[Path]:
+def atomic_path(path: PathLike, *, protect: Iterable[PathLike] = ()) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``.
 
     Parameters
     ----------
     path : str or Path
         Final destination.
-    protect : tuple of paths
+    protect : iterable of paths
         Inputs that must never be overwritten; writing onto one raises
-        :class:`~camnoise.errors.InvalidInputError`.
+        :class:`~camnoise.errors.InvalidInputError` before any directory or
+        file is created.
     """
-    dest = Path(path)
-    for p in protect:
-        if Path(p).exists() and dest.exists() and os.path.samefile(p, dest):
-            msg = f"refusing to overwrite the input file {dest}; choose another output path"
-            raise InvalidInputError(msg)
+    dest = check_output_path(path, tuple(protect))
     dest.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        os.chmod(tmp_path, _new_file_mode(dest))
         os.replace(tmp_path, dest)
     finally:
         if tmp_path.exists():

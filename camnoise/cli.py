@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from camnoise._atomic import check_output_path
 from camnoise._version import __version__
 from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError, ReadError
 
@@ -663,9 +664,10 @@ def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
     ctx.protect.append(path)
     if args.nlf:
         ctx.protect.append(Path(args.nlf))
+    out = Path(args.output) if args.output else ctx.out_dir() / f"{path.stem}.{which}.png"
+    check_output_path(out, ctx.protect)  # before any work: never onto an input
     image = _read(path, args)
     nlf = _load_nlf_arg(args)
-    out = Path(args.output) if args.output else ctx.out_dir() / f"{path.stem}.{which}.png"
     with _about(path):
         if which == "denoised":
             res: Any = apply.denoise_bilateral(

@@ -503,3 +503,23 @@ def test_posterior_prints_bands(simulated, capsys, tmp_path):
     post = PosteriorNLF.from_dict(doc["result"])
     assert post.credibility == 0.8
     assert np.all(post.lower <= post.upper)
+
+
+@pytest.mark.parametrize("trick", ["nosuch/../in.png", "./sub/../in.png", "link.png", "hard.png"])
+def test_never_overwrites_an_input_through_another_name(simulated, capsys, tmp_path,
+                                                        monkeypatch, trick):
+    """`-o nosuch/../in.png` (and symlinks, hard links) name the input: refuse, create nothing."""
+    monkeypatch.chdir(tmp_path)
+    src = tmp_path / "in.png"
+    shutil.copy(simulated / "scene.noisy.000.png", src)
+    (tmp_path / "sub").mkdir()
+    os.symlink(src, tmp_path / "link.png")
+    os.link(src, tmp_path / "hard.png")
+    before = src.read_bytes()
+    listing = sorted(p.name for p in tmp_path.iterdir())
+    code, _, err = run(capsys, "denoise", "in.png", "--nlf",
+                       str(simulated / "scene.true_nlf.json"), "-o", trick)
+    assert code == 1
+    assert "refusing to overwrite the input" in err
+    assert src.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == listing  # no `nosuch/` created

@@ -1,3 +1,6 @@
+import os
+import stat
+
 import numpy as np
 import pytest
 
@@ -66,3 +69,29 @@ def test_atomic_write_replaces_and_protects(tmp_path):
     with pytest.raises(InvalidInputError, match="overwrite the input"):
         atomic_write_text(p, "three", protect=(p,))
     assert p.read_text() == "two"
+
+
+def test_atomic_write_refuses_an_input_behind_dotdot(tmp_path):
+    src = tmp_path / "in.txt"
+    src.write_text("precious")
+    for trick in (tmp_path / "nosuch" / ".." / "in.txt",
+                  tmp_path / "a" / "b" / ".." / ".." / "in.txt"):
+        with pytest.raises(InvalidInputError, match="overwrite the input"):
+            atomic_write_text(trick, "gone", protect=(src,))
+    assert src.read_text() == "precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.txt"]
+
+
+def test_atomic_write_honours_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        p = atomic_write_text(tmp_path / "new.json", "{}")
+        assert stat.S_IMODE(p.stat().st_mode) == 0o644
+        os.umask(0o077)
+        q = atomic_write_text(tmp_path / "private.json", "{}")
+        assert stat.S_IMODE(q.stat().st_mode) == 0o600
+        os.chmod(p, 0o640)  # a replaced file keeps its mode
+        atomic_write_text(p, "[]")
+        assert stat.S_IMODE(p.stat().st_mode) == 0o640
+    finally:
+        os.umask(old)
