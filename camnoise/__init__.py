@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from camnoise import _moved
 from camnoise._version import __version__
 from camnoise.errors import (
     CamnoiseError,
@@ -26,19 +27,21 @@ from camnoise.errors import (
 )
 from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF, StackNLF
 
+_moved.install()
+
 _LAZY = {
     "read_image": "camnoise.io",
     "read_stack": "camnoise.io",
     "read_raw": "camnoise.io",
     "Frame": "camnoise.io",
-    "measure_session": "camnoise.session",
-    "estimate_nlf": "camnoise.estimate",
-    "measure_stack_nlf": "camnoise.stack",
-    "sample_posterior": "camnoise.posterior",
-    "compare": "camnoise.compare",
-    "load_prior": "camnoise.prior",
-    "simulate_noise": "camnoise.simulate",
-    "true_nlf": "camnoise.simulate",
+    "measure_session": "camnoise.stacks.session",
+    "estimate_nlf": "camnoise.single.estimate",
+    "measure_stack_nlf": "camnoise.stacks.stack",
+    "sample_posterior": "camnoise.single.posterior",
+    "compare": "camnoise.outputs.compare",
+    "load_prior": "camnoise.model.prior",
+    "simulate_noise": "camnoise.model.simulate",
+    "true_nlf": "camnoise.model.simulate",
     "denoise_bilateral": "camnoise.apply",
     "detect_edges": "camnoise.apply",
 }
@@ -61,6 +64,8 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     module = _LAZY.get(name)
+    if module is None and f"camnoise.{name}" in _moved.MOVED:
+        return importlib.import_module(f"camnoise.{name}")  # warns: the module moved
     if module is None:
         msg = f"module 'camnoise' has no attribute {name!r}"
         raise AttributeError(msg)

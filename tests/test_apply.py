@@ -1,4 +1,4 @@
-"""Tests for camnoise.apply: noise-adaptive bilateral filtering and Canny (paper §6)."""
+"""Tests for camnoise.apply.filters: noise-adaptive bilateral filtering and Canny (paper §6)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from camnoise import apply as A
-from camnoise.apply import (
+from camnoise.apply import filters as A
+from camnoise.apply.filters import (
     canny_thresholds,
     denoise_bilateral,
     denoise_bilateral_fixed,
@@ -194,7 +194,7 @@ def test_nlf_kinds_accepted(rng):
 
 
 def test_estimates_nlf_when_none_and_is_deterministic(rng):
-    pytest.importorskip("camnoise.estimate")
+    pytest.importorskip("camnoise.single.estimate")
     clean = np.tile(np.linspace(0.1, 0.9, 128), (128, 1))
     clean = np.repeat(clean[:, :, None], 3, axis=2)
     noisy = np.clip(clean + rng.normal(0, 0.04, clean.shape), 0, 1)
@@ -356,7 +356,7 @@ def test_residual_range_noise_denoises_better(shared_data):
     # keeps texture that 1.95·σn of the input would blur: lower error.
     import cv2
 
-    from camnoise.simulate import simulate_noise, true_nlf
+    from camnoise.model.simulate import simulate_noise, true_nlf
 
     fn = sorted((shared_data / "images" / "BSDS500_images" / "train").glob("*.jpg"))[0]
     clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[:160, :160, ::-1] / 255.0
@@ -420,7 +420,7 @@ def test_ladder_matches_exact_filter(shared_data):
     # per-pixel filter; the linear ladder through the same levels does worse.
     import cv2
 
-    from camnoise.simulate import simulate_noise, true_nlf
+    from camnoise.model.simulate import simulate_noise, true_nlf
 
     fn = sorted((shared_data / "images" / "BSDS500_images" / "train").glob("*.jpg"))[1]
     clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[:96, :128, ::-1] / 255.0
@@ -449,7 +449,7 @@ def _residual_case(shared_data, level: tuple[float, float], rows: slice, cols: s
     """A BSDS500 train crop at a noise level, its eq.-14 output and residual range σ maps."""
     import cv2
 
-    from camnoise.simulate import simulate_noise, true_nlf
+    from camnoise.model.simulate import simulate_noise, true_nlf
 
     fn = sorted((shared_data / "images" / "BSDS500_images" / "train").glob("*.jpg"))[k]
     clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[rows, cols, ::-1] / 255.0

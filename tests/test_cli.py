@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from camnoise import cli, report
-from camnoise._demo import make_scene
+from camnoise import cli
 from camnoise._version import __version__
 from camnoise.nlf import NLF, StackNLF
+from camnoise.outputs import report
+from camnoise.outputs.demo import make_scene
 
 REPO = Path(__file__).resolve().parent.parent
 COMMANDS = ["estimate", "posterior", "stack", "compare", "repeatability", "simulate", "demo",
@@ -132,8 +133,8 @@ def test_broken_pipe_is_quiet(tmp_path, simulated):
 
 # --------------------------------------------------------------------------- simulate / stack
 def test_simulate_writes_frames_and_the_true_nlf(simulated, capsys, scene_png):
-    from camnoise import simulate
-    from camnoise.io import read_image
+    from camnoise.io.readers import read_image
+    from camnoise.model import simulate
 
     frames = sorted(simulated.glob("scene.noisy.*.png"))
     assert len(frames) == 6
@@ -222,7 +223,7 @@ def test_profile_fit_failure_is_exit_1(simulated, capsys, tmp_path):
 
 # --------------------------------------------------------------------------- apply / report
 def test_denoise_and_edges_with_a_given_nlf(simulated, capsys, tmp_path):
-    from camnoise.io import read_image
+    from camnoise.io.readers import read_image
 
     noisy = simulated / "scene.noisy.000.png"
     nlf = simulated / "scene.true_nlf.json"
@@ -322,7 +323,7 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
 
 @pytest.mark.slow
 def test_repeatability_same_camera_vs_other_camera(tmp_path, capsys):
-    from camnoise import simulate
+    from camnoise.model import simulate
 
     rng = np.random.default_rng(99)
     paths = []
@@ -409,7 +410,7 @@ def test_compare_image_against_session(session_dir, capsys, tmp_path):
 
 @pytest.mark.slow
 def test_estimate_on_shared_real_noisy_image(shared_data, capsys, tmp_path):
-    from camnoise.io import read_image
+    from camnoise.io.readers import read_image
 
     pairs = shared_data / "real_pairs" / "nam_cbdnet"
     noisy = pairs / "Nam_patches" / "01_noise.png"

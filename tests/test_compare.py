@@ -1,4 +1,4 @@
-"""Tests of camnoise.compare on constructed NLF / PosteriorNLF / StackNLF with known answers."""
+"""Tests of outputs.compare on constructed NLF / PosteriorNLF / StackNLF with known answers."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from camnoise.compare import Comparison, compare
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF, bin_centers
+from camnoise.outputs.compare import Comparison, compare
 
 X = bin_centers()
 
@@ -241,8 +241,8 @@ def _frames(n: int = 8, rows: int = 192, cols: int = 256, tile: int = 32):
 
 
 def test_end_to_end_single_image_posterior_against_a_measured_stack():
-    from camnoise.posterior import sample_posterior
-    from camnoise.stack import measure_stack_nlf
+    from camnoise.single.posterior import sample_posterior
+    from camnoise.stacks.stack import measure_stack_nlf
 
     frames = _frames()
     st = measure_stack_nlf(frames)

@@ -3,9 +3,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from camnoise import crf as crfmod
-from camnoise.crf import CRF, get_crf, load_crfs, paper_row, saturated_mask
 from camnoise.errors import InvalidInputError, ReadError
+from camnoise.model import crf as crfmod
+from camnoise.model.crf import CRF, get_crf, load_crfs, paper_row, saturated_mask
 
 UNSATURATED = [155, 163, 164, 165, 166, 167, 168, 169, 170, 171, 193]
 

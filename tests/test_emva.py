@@ -1,4 +1,4 @@
-"""Tests of camnoise.emva: EMVA 1288 photon transfer, known truth and the emva1288 package."""
+"""Tests of stacks.emva: EMVA 1288 photon transfer, known truth and the emva1288 package."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from camnoise.emva import measure_emva, pair_statistics, read_emva_descriptor
 from camnoise.errors import ReadError
+from camnoise.stacks.emva import measure_emva, pair_statistics, read_emva_descriptor
 
 cv2 = pytest.importorskip("cv2")
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from camnoise import NLF, estimate_nlf
-from camnoise._map import MAPProblem
 from camnoise.errors import EstimationError, InvalidInputError
-from camnoise.estimate import build_problem, lower_envelope
 from camnoise.nlf import NoiseSamples
+from camnoise.single.estimate import build_problem, lower_envelope
+from camnoise.single.mapfit import MAPProblem
 
 
 def smooth_scene(rows=256, cols=384, channels=3, seed=7):
@@ -21,7 +21,7 @@ def smooth_scene(rows=256, cols=384, channels=3, seed=7):
 
 @pytest.fixture(scope="module")
 def camera_case():
-    from camnoise.simulate import simulate_noise, true_nlf
+    from camnoise.model.simulate import simulate_noise, true_nlf
 
     clean = smooth_scene()
     noisy = simulate_noise(clean, crf=59, sigma_s=0.10, sigma_c=0.04, demosaic=True,
@@ -173,7 +173,7 @@ def test_noise_free_smooth_image_raises(rng):
 # --------------------------------------------------------------------------- MAPProblem
 @pytest.fixture(scope="module")
 def problem():
-    from camnoise.simulate import simulate_noise
+    from camnoise.model.simulate import simulate_noise
 
     clean = smooth_scene(128, 192)
     img = np.round(simulate_noise(clean, crf=59, sigma_s=0.1, sigma_c=0.04, rng=3) * 255)
@@ -332,7 +332,7 @@ def test_extrapolation_modes(camera_case):
 
 
 def test_extrapolate_dictionary_recovers_member():
-    from camnoise.estimate import _dictionary, extrapolate_dictionary
+    from camnoise.single.estimate import _dictionary, extrapolate_dictionary
 
     D = _dictionary()
     assert D is not None
@@ -349,9 +349,9 @@ def test_extrapolate_dictionary_recovers_member():
 def test_abscissa_map_reproduces_mean_abscissa_curve():
     # The shipped clean->noisy-mean map applied to a camera's clean curve gives that
     # camera's mean-abscissa curve (simulate.true_nlf(..., abscissa="mean")).
-    from camnoise.estimate import _observed_basis
-    from camnoise.prior import load_prior
-    from camnoise.simulate import true_nlf
+    from camnoise.model.prior import load_prior
+    from camnoise.model.simulate import true_nlf
+    from camnoise.single.estimate import _observed_basis
 
     prior = load_prior()
     m = prior.m_max
@@ -399,8 +399,8 @@ def test_texture_test_drops_correlated_texture(rng):
     # luminance texture shared by R, G, B: the cross-channel test flags the textured
     # blocks and keeps the plain ones.
     from camnoise._validate import check_image
-    from camnoise.estimate import _texture_keep
-    from camnoise.segment import _extract
+    from camnoise.single.estimate import _texture_keep
+    from camnoise.single.segment import _extract
 
     H, W = 192, 256
     c = np.linspace(0.2, 0.8, W)[None, :] * np.ones((H, 1))
@@ -432,7 +432,7 @@ def test_texture_test_drops_correlated_texture(rng):
 def test_local_extrapolation_is_a_constrained_map(camera_case):
     """The default re-solve is a MAP of a rebuilt problem: its curve is the problem's
     curve at ``map_x`` on every bin, and it satisfies the positivity/derivative bounds."""
-    from camnoise.prior import load_prior
+    from camnoise.model.prior import load_prior
 
     img, _ = camera_case
     est = estimate_nlf(img[:, :160])
@@ -452,9 +452,9 @@ def test_local_extrapolation_is_a_constrained_map(camera_case):
 def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
     """Near black a block's mean is lifted above the clean intensity (convex response
     toe, clipping at 0); the correction I - c τ τ' with the true curve undoes most of it."""
-    from camnoise.estimate import ABSCISSA_MAX, _to_clean_abscissa
-    from camnoise.segment import extract_samples
-    from camnoise.simulate import simulate_noise, true_nlf
+    from camnoise.model.simulate import simulate_noise, true_nlf
+    from camnoise.single.estimate import ABSCISSA_MAX, _to_clean_abscissa
+    from camnoise.single.segment import extract_samples
 
     truth = true_nlf(59, 0.10, 0.04)
     for level in (0.10, 0.15):
@@ -474,7 +474,7 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
 
 
 def test_envelope_update_equals_full_recompute(camera_case):
-    from camnoise.estimate import _envelope_update, _to_clean_abscissa
+    from camnoise.single.estimate import _envelope_update, _to_clean_abscissa
 
     img, truth = camera_case
     est = estimate_nlf(img)
@@ -491,7 +491,7 @@ def test_envelope_update_equals_full_recompute(camera_case):
 def test_dark_abscissa_correction_lifts_the_dark_valid_bins(camera_case, monkeypatch):
     """Texture-free scene through the Table-1 camera: uncorrected, the valid bins below
     I = 0.25 read 0.004 low (block means sit above the clean intensity there)."""
-    import camnoise.estimate as ce
+    import camnoise.single.estimate as ce
 
     img, truth = camera_case
     est = estimate_nlf(img)

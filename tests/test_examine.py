@@ -1,4 +1,4 @@
-"""Adaptive examination of large images (camnoise._examine, issue 8).
+"""Adaptive examination of large images (camnoise.single.examine, issue 8).
 
 The scenes are tiles of gentle affine ramps plus Gaussian noise of a known
 σ(I) = A + B·I, so the true NLF is known wherever nothing clips.  Sizes are
@@ -12,10 +12,10 @@ import warnings
 import numpy as np
 import pytest
 
-from camnoise import _examine
 from camnoise.errors import EstimationError, InvalidInputError
-from camnoise.estimate import estimate_nlf
 from camnoise.nlf import bin_centers
+from camnoise.single import examine as _examine
+from camnoise.single.estimate import estimate_nlf
 
 A_SIG, B_SIG = 0.01, 0.02
 TILE2 = 192 * 192

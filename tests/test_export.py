@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from camnoise import export
 from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import N_BINS, StackNLF, bin_centers
+from camnoise.outputs import export
 
 N_FRAMES = 16
 COUNT = 4000

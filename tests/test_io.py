@@ -1,4 +1,4 @@
-"""Tests of camnoise.io: PNG/TIFF/JPEG, OpenEXR and raw readers."""
+"""Tests of camnoise.io.readers: PNG/TIFF/JPEG, OpenEXR and raw readers."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.io import Frame, read_image, read_raw, read_stack
+from camnoise.io.readers import Frame, read_image, read_raw, read_stack
 
 cv2 = pytest.importorskip("cv2")
 

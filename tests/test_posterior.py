@@ -1,4 +1,4 @@
-"""Tests of camnoise.posterior: the emcee core on analytic targets, then real images."""
+"""Tests of camnoise.single.posterior: the emcee core on analytic targets, then real images."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from scipy import stats
 
 from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import N_BINS
-from camnoise.posterior import (
+from camnoise.single.posterior import (
     _initial_walkers,
     _sample_target,
     _Target,
@@ -202,7 +202,7 @@ def scene() -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def posterior(scene):
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     return sample_posterior(scene, rng=SEED_CHAIN)
 
@@ -261,8 +261,8 @@ def test_band_covers_true_nlf_on_a_white_noise_scene(posterior):
 
 
 def test_raw_draws_satisfy_constraints_and_inflation_is_exact(scene):
-    from camnoise.posterior import sample_posterior
-    from camnoise.prior import load_prior
+    from camnoise.model.prior import load_prior
+    from camnoise.single.posterior import sample_posterior
 
     img = scene[:128, :192]
     raw = sample_posterior(img, rng=5, inflation=1.0)
@@ -288,7 +288,7 @@ def test_narrower_band_at_lower_credibility(posterior):
 
 
 def test_seeded_reproducible_on_an_image(scene, posterior):
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     before = scene.copy()
     again = sample_posterior(scene, rng=SEED_CHAIN)
@@ -308,8 +308,8 @@ def test_json_round_trip(posterior):
 
 
 def test_split_logpost_matches_problem(scene):
-    from camnoise.estimate import estimate_nlf
-    from camnoise.posterior import _map_coefficients, _problem_for, _split_logpost
+    from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.posterior import _map_coefficients, _problem_for, _split_logpost
 
     nlf = estimate_nlf(scene)
     prob, repeat = _problem_for(nlf, {})
@@ -328,8 +328,8 @@ def test_split_logpost_matches_problem(scene):
 
 
 def test_noise_samples_input(scene):
-    from camnoise.posterior import sample_posterior
-    from camnoise.segment import extract_samples
+    from camnoise.single.posterior import sample_posterior
+    from camnoise.single.segment import extract_samples
 
     samples = extract_samples(scene)
     p = sample_posterior(samples, rng=3, keep_draws=False)
@@ -343,7 +343,7 @@ def test_noise_samples_input(scene):
 
 
 def test_progress_bar_on_stderr(scene, capsys):
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     sample_posterior(scene[:96, :128], rng=4, min_tau_multiple=10,
                      progress=True)
@@ -366,14 +366,14 @@ def test_progress_bar_on_stderr(scene, capsys):
     ],
 )
 def test_bad_options(scene, kwargs, match):
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     with pytest.raises(InvalidInputError, match=match):
         sample_posterior(scene, **kwargs)
 
 
 def test_bad_image():
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     img = np.full((64, 64, 3), 0.5)
     img[3, 3, 0] = np.nan
@@ -386,7 +386,7 @@ def test_bad_image():
 def test_short_chain_warns_at_the_caller(scene, monkeypatch):
     import warnings
 
-    import camnoise.posterior as cp
+    import camnoise.single.posterior as cp
     from camnoise.errors import CamnoiseWarning
 
     # Any budget stop counts as "too short" with this threshold.
@@ -402,7 +402,7 @@ def test_short_chain_warns_at_the_caller(scene, monkeypatch):
 
 
 def test_grey_image_given_as_identical_rgb_uint8(scene):
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     grey = np.rint(scene[:128, :192, 1] * 255).astype(np.uint8)
     rgb = np.repeat(grey[:, :, None], 3, axis=2)
@@ -419,7 +419,7 @@ def test_grey_image_given_as_identical_rgb_uint8(scene):
 def test_bands_follow_dictionary_extrapolation(scene):
     """With ``extrapolate="dictionary"`` the band is centred on the reported curve outside
     the data (every draw gets the same correction) and is the PCA band inside it."""
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     crop = scene[:, : scene.shape[1] // 2]  # part of the intensity range only
     post = sample_posterior(crop, rng=SEED_CHAIN, max_steps=1500, extrapolate="dictionary")

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from camnoise import load_prior
-from camnoise import prior as priormod
-from camnoise.crf import load_crfs
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.prior import NLFPrior, build_prior, difference_matrices, read_registry
-from camnoise.simulate import DEMOSAIC_FACTORS, tau_white
+from camnoise.model import prior as priormod
+from camnoise.model.crf import load_crfs
+from camnoise.model.prior import NLFPrior, build_prior, difference_matrices, read_registry
+from camnoise.model.simulate import DEMOSAIC_FACTORS, tau_white
 
 
 @pytest.fixture(scope="module")

@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from camnoise import repeat
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NLF, bin_centers
+from camnoise.outputs import repeat
 
 BLOCK = 16
 

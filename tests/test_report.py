@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from camnoise import report
 from camnoise._version import __version__
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.nlf import N_BINS, NLF, NoiseSamples, PosteriorNLF, StackNLF, bin_centers
+from camnoise.outputs import report
 
 CHROMIUM = shutil.which("chromium") or (
     "/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None
@@ -78,7 +78,7 @@ def test_document_is_reproducible_json_and_round_trips_the_nlf(tmp_path):
     f.write_bytes(b"\x00" * 10)
     n = _nlf()
     doc = report.make_document("estimate", n, inputs=[f], command=["estimate", str(f)])
-    assert doc["schema"] == "camnoise.report"
+    assert doc["schema"] == "camnoise.outputs.report"
     assert doc["schema_version"] == 1
     assert doc["camnoise_version"] == __version__
     assert doc["method"] == "test"
@@ -267,7 +267,7 @@ def test_load_result_from_documents(tmp_path):
 
 
 def test_repeatability_text_and_plot():
-    from camnoise import repeat
+    from camnoise.outputs import repeat
 
     nlfs = [_nlf(1) for _ in range(2)]
     rep = repeat.repeatability(nlfs, labels=["a.png", "b.png"], threshold=0.05)

@@ -3,7 +3,7 @@ import pytest
 
 from camnoise._validate import check_image
 from camnoise.errors import InvalidInputError
-from camnoise.segment import _extract, clip_levels, extract_samples
+from camnoise.single.segment import _extract, clip_levels, extract_samples
 
 
 def _ramp(shape=(128, 192), lo=0.2, hi=0.8):
@@ -106,7 +106,7 @@ def test_max_pixels_tiles_deterministic(rng):
 
 
 def test_quadratic_fit_matches_least_squares(rng):
-    from camnoise.segment import _block_stats, _cell_moments
+    from camnoise.single.segment import _block_stats, _cell_moments
 
     r, c = np.mgrid[0:96, 0:128]
     shading = 0.3 + 1e-3 * r + 2e-3 * c + 3e-5 * r * r - 2e-5 * c * c + 4e-5 * r * c
@@ -139,7 +139,7 @@ def test_quadratic_removes_curved_shading(rng):
 
 
 def test_cross_channel_residual_products_match_least_squares(rng):
-    from camnoise.segment import _PAIRS, _block_stats, _cell_moments
+    from camnoise.single.segment import _PAIRS, _block_stats, _cell_moments
 
     img = rng.random((64, 96, 3))
     img[..., 1] += 0.5 * img[..., 0]  # correlated channels

@@ -1,4 +1,4 @@
-"""Tests of camnoise.session: session.toml, MANIFEST, measure_session, resume."""
+"""Tests of camnoise.stacks.session: session.toml, MANIFEST, measure_session, resume."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.session import load_manifest, load_session, measure_session, write_manifest
-from camnoise.stack import StackInterrupted
+from camnoise.stacks.session import load_manifest, load_session, measure_session, write_manifest
+from camnoise.stacks.stack import StackInterrupted
 
 cv2 = pytest.importorskip("cv2")
 REPO = Path(__file__).resolve().parents[1]
@@ -40,7 +40,7 @@ demosaic = false
 
 @pytest.fixture
 def session_dir(tmp_path):
-    from camnoise.simulate import simulate_noise
+    from camnoise.model.simulate import simulate_noise
 
     rng = np.random.default_rng(31)
     scene = np.dstack([np.tile(np.linspace(0.15, 0.85, 256), (48, 1))] * 3)

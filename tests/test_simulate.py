@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
 
-from camnoise import simulate
-from camnoise.crf import CRF, get_crf
 from camnoise.errors import InvalidInputError
-from camnoise.nlf import bin_centers
-from camnoise.simulate import (
+from camnoise.model import simulate
+from camnoise.model.crf import CRF, get_crf
+from camnoise.model.simulate import (
     DEMOSAIC_FACTORS,
     bayer_mosaic,
     demosaic_bilinear,
@@ -14,6 +13,7 @@ from camnoise.simulate import (
     tau_white,
     true_nlf,
 )
+from camnoise.nlf import bin_centers
 
 I = bin_centers()
 

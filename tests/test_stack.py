@@ -1,4 +1,4 @@
-"""Tests of camnoise.stack.measure_stack_nlf against stacks of known NLF."""
+"""Tests of camnoise.stacks.stack.measure_stack_nlf against stacks of known NLF."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from camnoise.errors import InvalidInputError, StackMismatchError
-from camnoise.io import Frame
+from camnoise.io.readers import Frame
 from camnoise.nlf import StackNLF
-from camnoise.stack import StackInterrupted, _Accumulator, measure_stack_nlf
+from camnoise.stacks.stack import StackInterrupted, _Accumulator, measure_stack_nlf
 
 A, B = 0.002, 1e-5  # σ² = A I + B
 
@@ -67,7 +67,7 @@ def test_error_shrinks_like_inverse_sqrt_n():
 
 
 def test_correlated_demosaiced_noise_intervals_stay_honest():
-    from camnoise.simulate import DEMOSAIC_FACTORS, bayer_mosaic, demosaic_bilinear
+    from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, demosaic_bilinear
 
     rng = np.random.default_rng(7)
     scene = np.dstack([ramp(128, 512, 0.15, 0.85)] * 3)

@@ -73,7 +73,7 @@ def estimate(image, **kw) -> NLF:
     the caller something; it is allowed here, but only if the result still satisfies the
     constraints (checked by :func:`check_nlf`).  Any other warning is a leak and fails.
     """
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     kw.setdefault("rng", 0)
     with warnings.catch_warnings(record=True) as caught:
@@ -93,7 +93,7 @@ _PRIOR = None
 def _prior():
     global _PRIOR
     if _PRIOR is None:
-        from camnoise.prior import load_prior
+        from camnoise.model.prior import load_prior
 
         _PRIOR = load_prior()
     return _PRIOR
@@ -287,12 +287,12 @@ def test_posterior_not_sampled_unless_asked():
     code = textwrap.dedent(
         """
         import sys, numpy as np
-        from camnoise.estimate import estimate_nlf
+        from camnoise.single.estimate import estimate_nlf
         rng = np.random.default_rng(1)
         img = np.clip(0.5 + 0.3 * np.linspace(-1, 1, 128)[None, :] * np.ones((96, 1))
                       + 0.02 * rng.standard_normal((96, 128)), 0, 1)
         estimate_nlf(img, rng=0)
-        print("emcee" in sys.modules, "camnoise.posterior" in sys.modules)
+        print("emcee" in sys.modules, "camnoise.single.posterior" in sys.modules)
         """
     )
     env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
@@ -407,10 +407,10 @@ def test_very_high_noise_heavy_clipping(sig):
 def fit_samples(samples) -> np.ndarray:
     """The estimator's MAP on given samples (no segmentation): curves (C, 256).
 
-    Uses the public pieces of :mod:`camnoise.estimate`: ``lower_envelope`` then
+    Uses the public pieces of :mod:`camnoise.single.estimate`: ``lower_envelope`` then
     ``build_problem`` and ``MAPProblem.solve``; checks the solution is feasible.
     """
-    from camnoise.estimate import build_problem, lower_envelope
+    from camnoise.single.estimate import build_problem, lower_envelope
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -471,8 +471,8 @@ def test_samples_all_zero_sigma():
 
 def test_empty_samples_envelope():
     # lower_envelope of no samples at all is an empty envelope, not an IndexError.
-    from camnoise.estimate import lower_envelope
     from camnoise.nlf import NoiseSamples
+    from camnoise.single.estimate import lower_envelope
 
     e = np.zeros(0)
     s = NoiseSamples(e, e, e, np.zeros(0, dtype=np.int64), e, channels=("Y",))
@@ -590,7 +590,7 @@ _HUGE_SCRIPT = textwrap.dedent(
     import resource, sys, time
     import numpy as np
     path, rows, cols = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
     img = np.memmap(path, dtype=np.uint8, mode="r", shape=(rows, cols, 3))
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t = time.perf_counter()
@@ -633,7 +633,7 @@ def test_huge_memmap_image_not_copied_whole(tmp_path):
 
 # --------------------------------------------------------------------------- stacks
 def stack(frames, **kw) -> StackNLF:
-    from camnoise.stack import measure_stack_nlf
+    from camnoise.stacks.stack import measure_stack_nlf
 
     return measure_stack_nlf(frames, **kw)
 
@@ -815,7 +815,7 @@ def test_stack_stops_early_when_intervals_are_narrow(stack_scene):
 
 # --------------------------------------------------------------------------- posterior
 def posterior(x, **kw):
-    from camnoise.posterior import sample_posterior
+    from camnoise.single.posterior import sample_posterior
 
     kw.setdefault("rng", 7)
     kw.setdefault("max_steps", 300)

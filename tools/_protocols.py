@@ -3,7 +3,7 @@
 (a) Synthetic, the paper's Table 1: CBSD68 images through crf row 59 (the
     paper's crf(60) read 1-based), σs = 0.10, σc = 0.04, RGGB mosaic and
     bilinear demosaic, 8-bit; error = RMS over the 256 bins of estimated minus
-    true NLF (:func:`camnoise.simulate.true_nlf`), per channel, averaged over
+    true NLF (:func:`camnoise.model.simulate.true_nlf`), per channel, averaged over
     channels; also L∞.
 (b) Real pairs (``real_pairs/nam_cbdnet``): ground truth = std of
     (noisy − mean) binned by the mean's intensity in 32 bins, bins with ≥ 300
@@ -53,8 +53,8 @@ class Case:
 
 # --------------------------------------------------------------------------- (a) Table 1
 def table1_truth() -> NLF:
-    from camnoise.crf import get_crf
-    from camnoise.simulate import true_nlf
+    from camnoise.model.crf import get_crf
+    from camnoise.model.simulate import true_nlf
 
     return true_nlf(get_crf(TABLE1_CRF_ROW), TABLE1_SIGMA_S, TABLE1_SIGMA_C, demosaic=True)
 
@@ -69,7 +69,7 @@ def nlf_errors(est: NLF, truth: NLF) -> dict[str, float]:
 
 def table1_cases(data: Path, n_images: int, *, seed: int = 60) -> list[Case]:
     """The first ``n_images`` of a seeded random order of CBSD68, with simulated noise."""
-    from camnoise.simulate import simulate_noise
+    from camnoise.model.simulate import simulate_noise
 
     files = sorted((data / "images" / "CBSD68").glob("*.png"))
     if not files:

@@ -31,13 +31,13 @@ sys.path.insert(0, str(REPO))
 
 from _protocols import timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
 
-from camnoise.apply import (  # noqa: E402
+from camnoise.apply.filters import (  # noqa: E402
     denoise_bilateral,
     denoise_bilateral_fixed,
     detect_edges,
     detect_edges_median,
 )
-from camnoise.simulate import simulate_noise, true_nlf  # noqa: E402
+from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
 
 
 def mosaic(data: Path, rows: int = 3000, cols: int = 4000) -> np.ndarray:
@@ -161,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{k:68s} {med[k]:7.2f} {medc[k]:7.2f} {med[k] / med[peer]:9.2f} "
               f"{medc[k] / medc[peer]:8.2f}  {', '.join(f'{t:.2f}' for t in wall[k])}")
     if args.with_estimate:
-        from camnoise.estimate import estimate_nlf
+        from camnoise.single.estimate import estimate_nlf
 
         t, _ = timed(lambda: estimate_nlf(noisy, rng=0), 1)
         print(f"estimate_nlf on the same image: {t:.2f} s (once)")

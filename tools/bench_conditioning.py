@@ -1,7 +1,7 @@
 """Condition number of the MAP problem's Hessian on typical inputs (issue 8).
 
 For each input the estimator is run, its MAP problem is rebuilt from the
-returned samples with the same parameters (``camnoise.estimate.lower_envelope``
+returned samples with the same parameters (``camnoise.single.estimate.lower_envelope``
 and ``build_problem``), solved, and the Hessian of the objective at the
 solution is computed by central differences of the analytic gradient.  Three
 figures per input:
@@ -52,7 +52,7 @@ def cond(H: np.ndarray) -> tuple[float, float, float]:
 
 
 def analyse(image: np.ndarray, prior) -> dict:
-    from camnoise.estimate import build_problem, estimate_nlf, lower_envelope
+    from camnoise.single.estimate import build_problem, estimate_nlf, lower_envelope
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-stress", action="store_true", help="skip the synthetic edge cases")
     args = ap.parse_args(argv)
 
-    from camnoise.prior import load_prior
+    from camnoise.model.prior import load_prior
 
     prior = load_prior()
     cases = []

@@ -35,7 +35,7 @@ DEFAULT_DATA = REPO.parent / "shared" / "data"
 def make_inputs(data: Path) -> dict[str, np.ndarray]:
     import cv2
 
-    from camnoise.simulate import simulate_noise
+    from camnoise.model.simulate import simulate_noise
 
     f = sorted((data / "images" / "CBSD68").glob("*.png"))[0]
     clean = np.ascontiguousarray(cv2.imread(str(f), cv2.IMREAD_COLOR)[:, :, ::-1])
@@ -89,8 +89,8 @@ def child_peak_rss(img: np.ndarray, kw: str) -> tuple[float, float]:
             "        if line.startswith('VmHWM:'):\n"
             "            return float(line.split()[1])\n"
             f"sys.path.insert(0, {str(REPO)!r})\n"
-            "from camnoise.estimate import estimate_nlf\n"
-            "from camnoise.prior import load_prior\n"
+            "from camnoise.single.estimate import estimate_nlf\n"
+            "from camnoise.model.prior import load_prior\n"
             "import scipy.optimize, scipy.special\n"
             "load_prior()\n"
             f"img = np.load({str(path)!r})\n"
@@ -115,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from skimage.restoration import estimate_sigma
 
-    from camnoise.estimate import estimate_nlf
-    from camnoise.prior import load_prior
+    from camnoise.model.prior import load_prior
+    from camnoise.single.estimate import estimate_nlf
 
     load_prior()
     kwargs = eval(f"dict({a.kw})")  # a developer tool: keywords from the command line

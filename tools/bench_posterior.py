@@ -36,9 +36,9 @@ def main(argv=None) -> int:
 
     import cv2
 
-    from camnoise.estimate import estimate_nlf
-    from camnoise.posterior import sample_posterior
-    from camnoise.simulate import simulate_noise
+    from camnoise.model.simulate import simulate_noise
+    from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.posterior import sample_posterior
 
     f = args.data / "images" / "BSDS500_images" / "test" / f"{args.image}.jpg"
     clean = cv2.imread(str(f), cv2.IMREAD_COLOR)[:, :, ::-1]

@@ -4,7 +4,7 @@ A CBSD68 image (``--image-dir`` for others, e.g. BSDS500 train for tuning) is
 upsampled (bicubic) to each size, then gets synthetic CCD noise
 (crf row 59, σs = 0.10, σc = 0.04, RGGB demosaic, 8-bit; simulated in row
 strips to bound memory), so the true NLF is known
-(:func:`camnoise.simulate.true_nlf`).  For each size: median wall time over
+(:func:`camnoise.model.simulate.true_nlf`).  For each size: median wall time over
 ``--repeats`` runs of ``estimate_nlf`` with its defaults and with
 ``--full KNOB=VALUE`` (default ``max_pixels=None``: every pixel examined) and
 optionally ``--sweep N ...`` (``max_pixels=N``), ``--tol T ...``
@@ -49,7 +49,7 @@ def make_image(clean: np.ndarray, mp: float, seed: int) -> np.ndarray:
     """Upsample ``clean`` to about ``mp`` megapixels (same aspect), add CCD noise, uint8."""
     import cv2
 
-    from camnoise.simulate import simulate_noise
+    from camnoise.model.simulate import simulate_noise
 
     h, w = clean.shape[:2]
     s = np.sqrt(mp * 1e6 / (h * w))
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     truth = P.table1_truth()
     settings = {"default": parse_kv(args.default)}

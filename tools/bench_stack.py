@@ -3,7 +3,7 @@
 Generates N noisy frames of a W x H RGB scene as PNG or TIFF files in a temporary
 directory, then, in fresh child processes (so peak RSS is per run), alternately
 
-* decodes every frame with camnoise.io.read_image (the peer), and
+* decodes every frame with camnoise.io.readers.read_image (the peer), and
 * runs measure_stack_nlf(read_stack(paths)) (the default options),
 
 ``--repeat`` times each, and reports medians, the time ratio stack/decode and
@@ -62,8 +62,8 @@ def make_frames(
 
 def child(mode: str, paths: list[Path]) -> dict:
     sys.path.insert(0, str(REPO))
-    from camnoise.io import read_image, read_stack
-    from camnoise.stack import measure_stack_nlf
+    from camnoise.io.readers import read_image, read_stack
+    from camnoise.stacks.stack import measure_stack_nlf
 
     t0 = time.perf_counter()
     if mode == "decode":
@@ -92,8 +92,8 @@ def peak_rss_mib() -> float:
 def bars(seeds: int = 5) -> dict:
     """Coverage of the known NLF and error against N on simulated stacks (the issue's bars)."""
     sys.path.insert(0, str(REPO))
-    from camnoise.simulate import DEMOSAIC_FACTORS, bayer_mosaic, demosaic_bilinear
-    from camnoise.stack import measure_stack_nlf
+    from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, demosaic_bilinear
+    from camnoise.stacks.stack import measure_stack_nlf
 
     A, B = 0.002, 1e-5
     rows, cols = 64, 1024

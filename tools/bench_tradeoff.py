@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import _peers
 import _protocols as P
 
-# Knob settings.  Keys must be keyword arguments of camnoise.estimate.estimate_nlf;
+# Knob settings.  Keys must be keyword arguments of camnoise.single.estimate.estimate_nlf;
 # settings naming a knob the estimator does not have are skipped with a message.
 CONFIGS: dict[str, dict] = {
     "default": {},
@@ -87,7 +87,7 @@ CONFIGS: dict[str, dict] = {
 
 
 def usable_configs(names: list[str] | None) -> dict[str, dict]:
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     params = inspect.signature(estimate_nlf).parameters
     out = {}
@@ -219,7 +219,7 @@ def print_aliases(aliases: dict[str, list[str]]) -> None:
 
 def train_cases(data: Path, n_images: int, *, seed: int = 60) -> list[P.Case]:
     """Protocol (a) on BSDS500 *train* images (for choosing defaults; same camera and scoring)."""
-    from camnoise.simulate import simulate_noise
+    from camnoise.model.simulate import simulate_noise
 
     files = sorted((data / "images" / "BSDS500_images" / "train").glob("*.jpg"))
     if not files:
@@ -312,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="list the knob settings and exit")
     args = ap.parse_args(argv)
 
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     if args.list:
         for name, kw in CONFIGS.items():

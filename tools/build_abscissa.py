@@ -54,10 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     from camnoise._atomic import atomic_write_text
-    from camnoise.crf import load_crfs
+    from camnoise.model.crf import load_crfs
+    from camnoise.model.prior import SIGMA_C_GRID, SIGMA_S_GRID, load_prior
+    from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES, _moments
     from camnoise.nlf import bin_centers
-    from camnoise.prior import SIGMA_C_GRID, SIGMA_S_GRID, load_prior
-    from camnoise.simulate import DEMOSAIC_FACTORS, QUAD_NODES, _moments
 
     t0 = time.perf_counter()
     crfs = load_crfs(a.data / "crf")

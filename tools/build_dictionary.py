@@ -2,9 +2,9 @@
 
 The single-image estimate only sees the intensities the image contains; the
 PCA prior's Gaussian extrapolation beyond them is poor near the ends of the
-range (where clipping bends the curves).  camnoise.estimate extrapolates
+range (where clipping bends the curves).  camnoise.single.estimate extrapolates
 instead with the nearest physical curves: white-noise NLFs τ(I) of the 190
-saturated DoRF responses on a coarse (σs, σc) grid (camnoise.prior.training_set,
+saturated DoRF responses on a coarse (σs, σc) grid (camnoise.model.prior.training_set,
 exact quadrature), stored compactly as their own mean + K principal components
 + coefficients.
 
@@ -38,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
 
     from camnoise._atomic import atomic_write_text
-    from camnoise.crf import load_crfs
-    from camnoise.prior import training_set
+    from camnoise.model.crf import load_crfs
+    from camnoise.model.prior import training_set
 
     t0 = time.perf_counter()
     crfs = load_crfs()
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     rel = np.sqrt(((rec - X) ** 2).mean(axis=1)) / X.mean(axis=1)
     doc = {
         "schema_version": 1,
-        "description": "white-noise NLFs of the saturated DoRF curves (camnoise.prior."
+        "description": "white-noise NLFs of the saturated DoRF curves (camnoise.model.prior."
                        "training_set) as mean + components @ coefficients; σ units, 256 bins",
         "sigma_s": list(SIGMA_S),
         "sigma_c": list(SIGMA_C),

@@ -34,8 +34,8 @@ sys.path.insert(0, str(REPO))
 
 from camnoise import __version__  # noqa: E402
 from camnoise._atomic import atomic_write_bytes, atomic_write_text  # noqa: E402
-from camnoise.crf import load_crfs  # noqa: E402
-from camnoise.prior import PRIOR_NAME, REGISTRY_NAME, build_prior  # noqa: E402
+from camnoise.model.crf import load_crfs  # noqa: E402
+from camnoise.model.prior import PRIOR_NAME, REGISTRY_NAME, build_prior  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ Protocol
   single setting and not fitted on the test set.
 * Noise: four levels of increasing (σs, σc) (:data:`LEVELS`), CCD noise through
   a DoRF response chosen per image from the 190 saturated curves (seeded),
-  RGGB mosaic + bilinear demosaic, 8-bit (``camnoise.simulate``).
+  RGGB mosaic + bilinear demosaic, 8-bit (``camnoise.model.simulate``).
 * Denoising: PSNR and SSIM (skimage.metrics, data_range 1, channel_axis 2)
   against the clean image for
   - ``fixed``: :func:`denoise_bilateral_fixed` with the one tuned range σ,
@@ -16,8 +16,8 @@ Protocol
     (``range_noise="residual"``: range σ = 1.95·σ of the noise left after
     eq. 14, ``method="anchored"`` since Round 4, ``"ladder"`` in Round 3; or
     ``--method``) and the NLF estimated from
-    the noisy image (:func:`camnoise.estimate.estimate_nlf`),
-  - ``oracle``: the same with the true NLF (:func:`camnoise.simulate.true_nlf`),
+    the noisy image (:func:`camnoise.single.estimate.estimate_nlf`),
+  - ``oracle``: the same with the true NLF (:func:`camnoise.model.simulate.true_nlf`),
   - ``adaptive_in`` / ``oracle_in``: ``range_noise="input"`` (range σ =
     1.95·σn of the input, the paper's formula read literally; ``method="vst"``),
     the default before Round 3 of ``tools/results/issue-7.md``.
@@ -50,16 +50,16 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from camnoise.apply import (  # noqa: E402
+from camnoise.apply.filters import (  # noqa: E402
     _wiener,
     denoise_bilateral,
     denoise_bilateral_fixed,
     detect_edges,
     detect_edges_median,
 )
-from camnoise.crf import load_crfs  # noqa: E402
 from camnoise.errors import CamnoiseError  # noqa: E402
-from camnoise.simulate import simulate_noise, true_nlf  # noqa: E402
+from camnoise.model.crf import load_crfs  # noqa: E402
+from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
 
 LEVELS = [(0.02, 0.005), (0.05, 0.01), (0.10, 0.02), (0.16, 0.04)]
 FIXED_GRID = [0.01, 0.02, 0.03, 0.045, 0.065, 0.09, 0.12, 0.16]
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="skip tuning and use this range σ for the fixed baseline")
     args = ap.parse_args(argv)
 
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     img_dir = args.data / "images"
     files = sorted((img_dir / "CBSD68").glob("*.png"))[: args.n_images]

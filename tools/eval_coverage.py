@@ -2,7 +2,7 @@
 
 Synthetic mode (default): clean BSDS500 images go through a random saturated
 DoRF CRF, CCD noise of random σs, σc, RGGB mosaic + bilinear demosaic and 8-bit
-quantization (camnoise.simulate); the true NLF (camnoise.simulate.true_nlf) is
+quantization (camnoise.model.simulate); the true NLF (camnoise.model.simulate.true_nlf) is
 known.  For every image the posterior is sampled and we record, in each bin
 where the MAP is supported by data (``valid``), whether the truth lies inside
 the equal-tailed band at several credibilities.
@@ -11,7 +11,7 @@ the equal-tailed band at several credibilities.
         sample the raw posterior on BSDS500 *train* and fit the band inflation c
         that makes the pooled 90 % band cover 90 % (exact offline: the inflated
         band is median + c (q - median)); prints it and the coverage it predicts
-        at every level.  Put it in camnoise.posterior.DEFAULT_INFLATION.
+        at every level.  Put it in camnoise.single.posterior.DEFAULT_INFLATION.
   --split test
         validate the shipped defaults on BSDS500 *test* (never used for fitting).
   --temperature / --model-error / --inflation
@@ -51,7 +51,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tools"))
 
 LEVELS = (0.5, 0.68, 0.8, 0.9, 0.95)
-SIGMA_S_RANGE = (0.0, 0.16)  # the prior's training range (camnoise.prior.SIGMA_S_GRID)
+SIGMA_S_RANGE = (0.0, 0.16)  # the prior's training range (camnoise.model.prior.SIGMA_S_GRID)
 SIGMA_C_RANGE = (0.01, 0.06)
 
 
@@ -66,8 +66,8 @@ def _images(data: Path, split: str) -> list[Path]:
 
 def _cases(data: Path, split: str, n: int, seed: int):
     """Yield (name, noisy uint8 image, true NLF, params) for ``n`` seeded cases."""
-    from camnoise.crf import load_crfs
-    from camnoise.simulate import simulate_noise, true_nlf
+    from camnoise.model.crf import load_crfs
+    from camnoise.model.simulate import simulate_noise, true_nlf
 
     files = _images(data, split)
     g = np.random.default_rng(seed)
@@ -101,8 +101,8 @@ def _coverage_of(u: np.ndarray, level: float) -> np.ndarray:
 
 
 def run_synthetic(args) -> dict:
-    import camnoise.posterior as cp
-    from camnoise.posterior import DEFAULT_TEMPERATURE, sample_posterior
+    import camnoise.single.posterior as cp
+    from camnoise.single.posterior import DEFAULT_TEMPERATURE, sample_posterior
 
     cp._MAX_DRAWS = 2000  # finer PIT ranks than the library default keeps
 
@@ -239,7 +239,7 @@ def _calibrate(records: list[dict], inflation0: float) -> dict:
 def run_real(args) -> dict:
     from _protocols import read_rgb, real_pair_gt
 
-    from camnoise.posterior import DEFAULT_TEMPERATURE, sample_posterior
+    from camnoise.single.posterior import DEFAULT_TEMPERATURE, sample_posterior
 
     T = DEFAULT_TEMPERATURE if args.temperature is None else args.temperature
     root = args.data / "real_pairs" / "nam_cbdnet"

@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-peer", action="store_true", help="skip skimage estimate_sigma")
     a = ap.parse_args(argv)
 
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     root = a.data / "real_pairs" / "nam_cbdnet"
     files = sorted((root / "Nam_patches").glob("*_noise.png"))

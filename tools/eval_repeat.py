@@ -3,7 +3,7 @@
 Each trial simulates one camera (a saturated DoRF curve, σs, σc drawn at random)
 and K shots of it with *different content* (BSDS500 images from the shared data,
 or generated scenes with --scenes), then runs
-:func:`camnoise.repeat.repeatability_from_images` with the real estimator.
+:func:`camnoise.outputs.repeat.repeatability_from_images` with the real estimator.
 
 Reported:
 * false-alarm rate: fraction of same-camera pairs over the split-half threshold
@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from camnoise import repeat, simulate
-from camnoise._demo import make_scene
+from camnoise.model import simulate
+from camnoise.outputs import repeat
+from camnoise.outputs.demo import make_scene
 
 HERE = Path(__file__).resolve().parent
 
@@ -34,7 +35,7 @@ HERE = Path(__file__).resolve().parent
 def _images(data: Path | None, n: int, rng: np.random.Generator, scenes: bool) -> list:
     if scenes or data is None:
         return [make_scene((321, 481), rng=int(rng.integers(1 << 30))) for _ in range(n)]
-    from camnoise.io import read_image
+    from camnoise.io.readers import read_image
 
     files = sorted((data / "images" / "BSDS500_images" / "test").glob("*.jpg"))
     pick = rng.choice(len(files), n, replace=False)
@@ -92,7 +93,7 @@ def main() -> None:
     if args.splits == "always":
         kw["splits"] = repeat.SPLITS
         kw["min_loo"] = 10**9  # never leave-one-out
-    from camnoise.crf import load_crfs
+    from camnoise.model.crf import load_crfs
 
     saturated = np.flatnonzero(load_crfs().saturated)
     acc: dict = {"fa_pairs": [], "fa_trials": [], "thresholds": [], "same_dist": [],

@@ -2,7 +2,7 @@
 
 17 random CBSD68 images (fixed seed), CCD noise through a DoRF response with
 RGGB mosaic + bilinear demosaic and 8-bit quantization; error against the
-camera's true NLF (camnoise.simulate.true_nlf) over all 256 bins: RMS (L2) and
+camera's true NLF (camnoise.model.simulate.true_nlf) over all 256 bins: RMS (L2) and
 max (L∞) per channel, averaged over channels, then mean ± std over images.
 
     python tools/eval_table1.py                      # crf row 59 (paper's crf(60), 1-based)
@@ -43,8 +43,8 @@ def run_case(
     files: list[Path], *, crf: int, sigma_s: float, sigma_c: float, demosaic: bool,
     seed: int, kwargs: dict,
 ) -> dict:
-    from camnoise.estimate import estimate_nlf
-    from camnoise.simulate import simulate_noise, true_nlf
+    from camnoise.model.simulate import simulate_noise, true_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     truth = true_nlf(crf, sigma_s, sigma_c, demosaic=demosaic, n_channels=3)
     rms, mx, times, frac_valid, diffs, valids = [], [], [], [], [], []

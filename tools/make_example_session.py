@@ -2,7 +2,7 @@
 
 The clean scene is a smooth synthetic RGB image (gradients, soft blobs) or,
 with --image, a file (e.g. one of ../shared/data/images); every frame is the
-same scene through camnoise.simulate.simulate_noise with the parameters in the
+same scene through camnoise.model.simulate.simulate_noise with the parameters in the
 session's [truth] table, saved as 16-bit PNG under frames/.  The MANIFEST
 (name sha256) is written too.
 
@@ -55,9 +55,9 @@ def main(argv: list[str] | None = None) -> int:
 
     import cv2
 
-    from camnoise.io import read_image
-    from camnoise.session import write_manifest
-    from camnoise.simulate import simulate_noise
+    from camnoise.io.readers import read_image
+    from camnoise.model.simulate import simulate_noise
+    from camnoise.stacks.session import write_manifest
 
     toml = tomllib.loads((args.session / "session.toml").read_text(encoding="utf-8"))
     truth = toml["truth"]

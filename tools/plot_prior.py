@@ -24,9 +24,9 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from camnoise._atomic import atomic_path  # noqa: E402
-from camnoise.crf import get_crf  # noqa: E402
-from camnoise.prior import load_prior  # noqa: E402
-from camnoise.simulate import true_nlf  # noqa: E402
+from camnoise.model.crf import get_crf  # noqa: E402
+from camnoise.model.prior import load_prior  # noqa: E402
+from camnoise.model.simulate import true_nlf  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

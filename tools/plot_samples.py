@@ -39,7 +39,7 @@ def figure(est, truth=None, title: str = ""):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from camnoise.estimate import lower_envelope
+    from camnoise.single.estimate import lower_envelope
 
     p = est.params
     env = lower_envelope(
@@ -92,12 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
 
     from camnoise._atomic import atomic_path
-    from camnoise.estimate import estimate_nlf
+    from camnoise.single.estimate import estimate_nlf
 
     img = read_rgb(a.image)
     truth = None
     if a.simulate:
-        from camnoise.simulate import simulate_noise, true_nlf
+        from camnoise.model.simulate import simulate_noise, true_nlf
 
         noisy = simulate_noise(img, crf=a.crf, sigma_s=a.sigma_s, sigma_c=a.sigma_c,
                                demosaic=not a.white, quantize=8, rng=a.seed)

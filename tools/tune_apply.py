@@ -21,7 +21,7 @@ from the exact filter (8-bit DN), and the span σmax/σmin of the range σ maps.
 ``--part canny``: Canny F-measure (tolerance 2 px, one-to-one matching as in
 ``eval_apply.py``) per level, true NLF, for threshold variants:
 
-- ``relmax``: :func:`camnoise.apply.detect_edges` (paper formula, fraction of
+- ``relmax``: :func:`camnoise.apply.filters.detect_edges` (paper formula, fraction of
   the image's maximum gradient, MATLAB convention; the default);
 - ``fixed``: the paper formula as a fraction of a *fixed* gradient scale G0,
   the maximum smoothed gradient of a unit step (so noise cannot move the
@@ -32,7 +32,7 @@ from the exact filter (8-bit DN), and the span σmax/σmin of the range σ maps.
   above the noise-free one, which keeps the false-edge rate constant;
 - ``mauto``: MATLAB's automatic thresholds (high at the 70th percentile of the
   normalized gradient magnitude, low = 0.4·high);
-- ``median``: :func:`camnoise.apply.detect_edges_median`.
+- ``median``: :func:`camnoise.apply.filters.detect_edges_median`.
 
 Two references: ``own`` (the same variant on the clean image with σ̄ = 0, or
 its own automatic thresholds) and ``A`` (``detect_edges(clean, 0)`` for all).
@@ -56,8 +56,8 @@ sys.path.insert(0, str(REPO / "tools"))
 
 from eval_apply import LEVELS, fmeasure, pick_crfs, quality, read_rgb  # noqa: E402
 
-from camnoise import apply as A  # noqa: E402
-from camnoise.simulate import simulate_noise, true_nlf  # noqa: E402
+from camnoise.apply import filters as A  # noqa: E402
+from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
 
 BLUR = math.sqrt(2.0)
 

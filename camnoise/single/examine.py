@@ -38,7 +38,7 @@ import numpy as np
 from camnoise._validate import check_positive, image_to_float
 from camnoise.errors import CamnoiseError, EstimationError, InvalidInputError
 from camnoise.nlf import NLF
-from camnoise.segment import _TILE, check_tileable, take_tiles, tile_grid
+from camnoise.single.segment import _TILE, check_tileable, take_tiles, tile_grid
 
 __all__ = [
     "DEFAULT_TOL", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tol", "examine",
@@ -114,11 +114,11 @@ def plan(
 ) -> Plan | None:
     """Return the examination plan, or None when the image is examined in one go.
 
-    None (the fixed path of :func:`camnoise.segment.prepare_image`) when
+    None (the fixed path of :func:`camnoise.single.segment.prepare_image`) when
     ``tol`` or ``max_pixels`` is None, the image has at most ``max_pixels``
     pixels or is not a 2-D/3-D array, the budget holds no more than
     :data:`START_TILES` tiles (one round), or the budget covers every tile.
-    Otherwise the image is validated (:func:`camnoise.segment.check_tileable`)
+    Otherwise the image is validated (:func:`camnoise.single.segment.check_tileable`)
     and the tile order drawn from ``rng``.
     """
     if tol is None or max_pixels is None or image is None:

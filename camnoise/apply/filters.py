@@ -82,7 +82,7 @@ def _as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
     NLF is broadcast to every channel of a colour image.
     """
     if nlf is None:
-        from camnoise.estimate import estimate_nlf
+        from camnoise.single.estimate import estimate_nlf
 
         src = image[:, :, 0] if image.shape[2] == 1 else image
         nlf = estimate_nlf(src, rng=rng)
@@ -768,7 +768,7 @@ def denoise_bilateral(
     nlf : NLF, StackNLF, PosteriorNLF, float or None
         Noise level function of the image (normalized units). A float is a
         constant σ; ``None`` estimates the NLF from the image first with
-        :func:`camnoise.estimate.estimate_nlf`. A one-channel NLF is used for
+        :func:`camnoise.single.estimate.estimate_nlf`. A one-channel NLF is used for
         every channel of a colour image.
     spatial_sigma : float
         Spatial σ of the bilateral filter, in pixels (paper: 3). The kernel is
@@ -875,7 +875,7 @@ def denoise_bilateral(
     Examples
     --------
     >>> import numpy as np
-    >>> from camnoise.apply import denoise_bilateral
+    >>> from camnoise.apply.filters import denoise_bilateral
     >>> rng = np.random.default_rng(0)
     >>> clean = np.full((64, 64), 0.5)
     >>> noisy = np.clip(clean + rng.normal(0, 0.05, clean.shape), 0, 1)
@@ -1094,7 +1094,7 @@ def detect_edges(
     σ̄ is the average noise of the image the detector differentiates, the
     luma: σ_Y(p) = sqrt(Σ_c w_c² σn_c(I_c(p))²) from the NLF at each pixel's
     intensities (channels assumed to carry independent noise, as after
-    bilinear demosaicing; measured correlation < 0.02 in ``camnoise.simulate``),
+    bilinear demosaicing; measured correlation < 0.02 in ``camnoise.model.simulate``),
     averaged over the pixels, in normalized units. The thresholds
     ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` and ``low = 0.4·high`` (see
     :func:`canny_thresholds`) follow MATLAB's ``edge(I, 'canny', [low high])``
@@ -1129,7 +1129,7 @@ def detect_edges(
     Examples
     --------
     >>> import numpy as np
-    >>> from camnoise.apply import detect_edges
+    >>> from camnoise.apply.filters import detect_edges
     >>> img = np.zeros((32, 32)); img[:, 16:] = 1.0
     >>> e = detect_edges(img, 0.0)
     >>> sorted(set(np.nonzero(e)[1].tolist()))

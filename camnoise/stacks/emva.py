@@ -389,7 +389,7 @@ def measure_emva(
     Each bright pair is paired with the dark pair of the same exposure time;
     when there is none, with the dark pair of the nearest exposure time.
     """
-    from camnoise.io import read_image
+    from camnoise.io.readers import read_image
 
     d = descriptor if isinstance(descriptor, EMVADescriptor) else read_emva_descriptor(descriptor)
     if not 0 < fit_max <= 1:
@@ -505,8 +505,8 @@ def measure_emva(
 
 def _stack_spatial(step: EMVAStep, bits: int) -> tuple[float, float]:
     """Spatial variance (temporal part removed) and mean of a stack's mean image, in DN."""
-    from camnoise.io import read_stack
-    from camnoise.stack import measure_stack_nlf
+    from camnoise.io.readers import read_stack
+    from camnoise.stacks.stack import measure_stack_nlf
 
     full = float(2**bits - 1)
     res = measure_stack_nlf(read_stack(step.paths, bit_depth=bits), drift="none", min_count=1)

@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from camnoise._registry import PACKAGE_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
 
@@ -366,7 +367,7 @@ def _read_mat(data_dir: Path) -> CRFSet:
 
 def _shipped() -> CRFSet | None:
     """Curves stored in the shipped prior (None if the prior lacks them)."""
-    from camnoise import prior as _prior
+    from camnoise.model import prior as _prior
 
     data = _prior._load_npz_arrays(None, ("crf_B", "crf_names", "crf_saturated"))
     if data is None or "crf_B" not in data:
@@ -387,7 +388,7 @@ def _default_data_dirs() -> list[Path]:
     env = os.environ.get("CAMNOISE_SHARED_DATA")
     if env:
         out.append(Path(env) / "crf")
-    out.append(Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "crf")
+    out.append(PACKAGE_DIR.parent.parent / "shared" / "data" / "crf")
     return out
 
 

@@ -5,7 +5,7 @@ and channel gets a closed-form affine (plane) least-squares fit, and the
 residual standard deviation σ̂ of that fit, the block's mean intensity I and its
 pixel count k form one noise sample.  Texture and edges only add variance, so
 the smoothest blocks at each intensity bound the noise level from above (the
-lower envelope used by :mod:`camnoise.estimate`).
+lower envelope used by :mod:`camnoise.single.estimate`).
 
 Why regular blocks and not superpixels: the fit over a regular grid is a
 handful of vectorised reductions (milliseconds at 481×321, well under a second

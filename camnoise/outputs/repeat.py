@@ -448,7 +448,7 @@ def repeatability_from_images(
         msg = f"repeatability needs at least two shots, got {len(images)}"
         raise InvalidInputError(msg)
     if estimate is None:
-        from camnoise.estimate import estimate_nlf
+        from camnoise.single.estimate import estimate_nlf
 
         estimate = estimate_nlf
     gen = as_rng(rng)

@@ -65,7 +65,7 @@ __all__ = [
     "write_manifest",
 ]
 
-SESSION_SCHEMA = "camnoise.session-result"
+SESSION_SCHEMA = "camnoise.stacks.session-result"
 _KINDS = ("raw", "processed")
 _MEASURE_KEYS = frozenset(
     {
@@ -102,7 +102,7 @@ class Session:
     data_root : Path or None
     bit_depth : int or None
     measure : dict
-        Options passed to :func:`~camnoise.stack.measure_stack_nlf`.
+        Options passed to :func:`~camnoise.stacks.stack.measure_stack_nlf`.
     truth : dict
         Simulation parameters of the true NLF, if known.
     """
@@ -342,7 +342,7 @@ def measure_session(
         Write ``results/nlf.json`` and ``results/nlf.png``.
     stop_after : int, optional
         Stop after this many frames, leaving the checkpoint (raises
-        :class:`camnoise.stack.StackInterrupted`); for tests and for splitting
+        :class:`camnoise.stacks.stack.StackInterrupted`); for tests and for splitting
         long runs.
 
     Returns
@@ -356,12 +356,12 @@ def measure_session(
     InvalidInputError, StackMismatchError
         From the stack measurement.
     """
-    from camnoise.stack import measure_stack_nlf
+    from camnoise.stacks.stack import measure_stack_nlf
 
     session = load_session(path)
     emva_res = None
     if session.emva is not None:
-        from camnoise.emva import measure_emva, read_emva_descriptor
+        from camnoise.stacks.emva import measure_emva, read_emva_descriptor
 
         desc = read_emva_descriptor(session.emva)
         if verify:
@@ -428,7 +428,7 @@ class _FrameOrPath(os.PathLike):  # type: ignore[type-arg]
         return str(self.path)
 
     def read(self) -> Any:
-        from camnoise.io import read_image
+        from camnoise.io.readers import read_image
 
         return read_image(
             self.path, bit_depth=self.bit_depth, raw_mode="cfa" if self.kind == "raw" else "rgb"
@@ -501,7 +501,7 @@ def _emva_stack(res: Any, session: Session) -> StackNLF:
 def _truth(session: Session, stack: StackNLF) -> NLF | None:
     """Return the simulator's NLF as a stack sees it: σ against the *mean* noisy intensity.
 
-    :func:`camnoise.simulate.true_nlf` gives τ against the clean intensity
+    :func:`camnoise.model.simulate.true_nlf` gives τ against the clean intensity
     f(L); a stack bins pixels by their mean, E f(clip(L + n)), which differs
     where the response is curved or the noise is clipped.  Both come from
     the same integral here (a fine normal grid), and τ is re-indexed by the
@@ -510,9 +510,9 @@ def _truth(session: Session, stack: StackNLF) -> NLF | None:
     t = session.truth
     if not t:
         return None
-    from camnoise.crf import _as_crf
+    from camnoise.model.crf import _as_crf
+    from camnoise.model.simulate import DEMOSAIC_FACTORS
     from camnoise.nlf import bin_centers
-    from camnoise.simulate import DEMOSAIC_FACTORS
 
     f = _as_crf(t["crf"])
     ss, sc = float(t["sigma_s"]), float(t["sigma_c"])
@@ -588,7 +588,7 @@ def _clean(obj: Any) -> Any:
 
 
 def _plot(stack: StackNLF, truth: NLF | None, path: Path, title: str) -> Path:
-    from camnoise import report
+    from camnoise.outputs import report
 
     report.plot_stack_vs_single(
         stack,

@@ -52,8 +52,8 @@ import numpy as np
 
 from camnoise._typing import ArrayLike, FloatArray, RNGLike
 from camnoise._validate import as_rng, check_image, check_sigma
-from camnoise.crf import CRF, _as_crf
 from camnoise.errors import InvalidInputError
+from camnoise.model.crf import CRF, _as_crf
 from camnoise.nlf import N_BINS, NLF, bin_centers
 
 __all__ = [
@@ -155,8 +155,8 @@ def simulate_noise(
         Clean image: float in [0, 1] or uint8/uint16 (scaled by the dtype's
         maximum).  Not modified.
     crf : CRF, int or str
-        Camera response: a :class:`~camnoise.crf.CRF`, a 0-based DoRF row, or
-        a name accepted by :func:`~camnoise.crf.get_crf`.
+        Camera response: a :class:`~camnoise.model.crf.CRF`, a 0-based DoRF row, or
+        a name accepted by :func:`~camnoise.model.crf.get_crf`.
     sigma_s : float
         Shot-noise scale, >= 0: Var n_s = L σs² (irradiance units).
     sigma_c : float

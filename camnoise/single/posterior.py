@@ -573,7 +573,7 @@ def sample_posterior(
     ----------
     image_or_samples : ndarray of shape (M, N) or (M, N, 3), or NoiseSamples
         The image (float in [0, 1] or uint8/uint16), or noise samples already
-        extracted with :func:`camnoise.segment.extract_samples`.
+        extracted with :func:`camnoise.single.segment.extract_samples`.
     credibility : float
         Probability mass of the equal-tailed band, in (0, 1).
     rng : int, Generator or None
@@ -604,7 +604,7 @@ def sample_posterior(
     model_error : float, optional
         Relative model-error floor ``s`` of each envelope point in the sampled
         likelihood (``e = σ̂ sqrt(1/(2k) + s²)``, see
-        :class:`camnoise._map.MAPProblem`); the MAP keeps the estimator's.
+        :class:`camnoise.single.mapfit.MAPProblem`); the MAP keeps the estimator's.
         Default :data:`DEFAULT_MODEL_ERROR`.
     inflation : float, optional
         Calibration factor c >= 1: each draw's deviation from the per-bin
@@ -730,12 +730,12 @@ def _build_target(
     image_or_samples: Any, rng: np.random.Generator, estimate_kwargs: dict[str, Any],
     model_error: float | None = None,
 ) -> tuple[_Target, NLF]:
-    """Fit the MAP (camnoise.estimate), rebuild its problem, wrap it as a sampling target.
+    """Fit the MAP (camnoise.single.estimate), rebuild its problem, wrap it as a sampling target.
 
     ``model_error`` replaces the estimator's relative model-error floor ``s``
     in the likelihood that is sampled (None keeps the estimator's).
     """
-    from camnoise import estimate as est
+    from camnoise.single import estimate as est
 
     if isinstance(image_or_samples, NoiseSamples):
         map_nlf, _ = _map_from_samples(image_or_samples, estimate_kwargs)
@@ -846,13 +846,13 @@ def _hessians(
 
 
 def _problem_for(nlf: NLF, kw: dict[str, Any], *, s: float | None = None) -> tuple[Any, int]:
-    """Rebuild the MAPProblem that :func:`camnoise.estimate.estimate_nlf` solved for ``nlf``.
+    """Rebuild the MAPProblem that :func:`~camnoise.single.estimate.estimate_nlf` solved.
 
     With ``s``, the relative model-error floor is replaced.  Returns the
     problem and how many times its channels repeat (3 for a grey image given
     as identical RGB channels, else 1).
     """
-    from camnoise import estimate as est
+    from camnoise.single import estimate as est
 
     p = nlf.params
     samples = nlf.samples
@@ -867,7 +867,7 @@ def _problem_for(nlf: NLF, kw: dict[str, Any], *, s: float | None = None) -> tup
     if n_env is not None and int(n_env) != env.sigma.size:
         msg = (
             f"rebuilt envelope has {env.sigma.size} points but the MAP used {n_env}; "
-            "camnoise.posterior and camnoise.estimate are out of step"
+            "camnoise.single.posterior and camnoise.single.estimate are out of step"
         )
         raise EstimationError(msg, partial=nlf)
     identical = bool(p.get("identical_channels", False))
@@ -886,9 +886,9 @@ def _problem_for(nlf: NLF, kw: dict[str, Any], *, s: float | None = None) -> tup
 
 
 def _map_from_samples(samples: NoiseSamples, kw: dict[str, Any]) -> tuple[NLF, Any]:
-    """MAP estimate from noise samples (the envelope and solver of camnoise.estimate)."""
-    from camnoise import estimate as est
+    """MAP estimate from noise samples (the envelope and solver of camnoise.single.estimate)."""
     from camnoise.nlf import bin_centers
+    from camnoise.single import estimate as est
 
     allowed = {"bin_width", "s", "gamma1", "gamma2", "m", "envelope", "likelihood", "prior",
                "block_sizes"}
@@ -1017,7 +1017,7 @@ def _split_logpost(
     except (AttributeError, TypeError, ValueError, IndexError):  # _map internals changed
         pass
     warnings.warn(
-        "camnoise._map internals changed: tempering the whole log posterior instead of the "
+        "MAP internals changed: tempering the whole log posterior instead of the "
         "likelihood alone (slower, and the calibration may not hold)",
         CamnoiseWarning, stacklevel=4,
     )

@@ -71,7 +71,7 @@ __all__ = [
     "write_png",
 ]
 
-REPORT_SCHEMA = "camnoise.report"
+REPORT_SCHEMA = "camnoise.outputs.report"
 REPORT_SCHEMA_VERSION = 1
 
 _CHANNEL_COLOURS = {
@@ -464,7 +464,7 @@ def _fmt(v: Any) -> str:
 
 
 def format_repeatability(rep: Any, *, title: str | None = None) -> str:
-    """Render a :class:`camnoise.repeat.Repeatability` result as text."""
+    """Render a :class:`camnoise.outputs.repeat.Repeatability` result as text."""
     lines: list[str] = []
     if title:
         lines.append(title)

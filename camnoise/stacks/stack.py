@@ -208,7 +208,7 @@ def _ident_of(obj: Any, k: int) -> str:
 
 
 def _to_item(obj: Any, k: int) -> _Item:
-    from camnoise.io import Frame, read_image
+    from camnoise.io.readers import Frame, read_image
 
     if isinstance(obj, str | os.PathLike):
         reader = getattr(obj, "read", None)
@@ -480,7 +480,7 @@ def measure_stack_nlf(
     frames : iterable
         Frames of one static scene, consumed once and one at a time: ndarrays
         of shape (M, N) or (M, N, C) (uint8/uint16 scaled by the dtype's
-        maximum, float in [0, 1]), :class:`camnoise.io.Frame` objects (e.g.
+        maximum, float in [0, 1]), :class:`camnoise.io.readers.Frame` objects (e.g.
         from :func:`camnoise.read_stack`, normalized by their bit depth and
         black/white levels), or file paths (read as needed).  CFA planes of
         shape (M/2, N/2, 4) work like any 4-channel frame.  With

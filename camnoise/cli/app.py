@@ -1,7 +1,7 @@
 """Command-line interface: ``camnoise <command> ...``.
 
 Each subcommand parses its arguments, calls the library and renders the
-result with :mod:`camnoise.report`; there are no numerics here.
+result with :mod:`camnoise.outputs.report`; there are no numerics here.
 
 Conventions: results (text tables, or ``--json``) go to stdout; progress
 bars, warnings and errors go to stderr.  Exit status 0 on success, 1 on a
@@ -150,7 +150,7 @@ def _expand_images(args_paths: Sequence[str]) -> list[Path]:
 
 
 def _raw_suffixes() -> set[str]:
-    from camnoise.io import RAW_SUFFIXES
+    from camnoise.io.readers import RAW_SUFFIXES
 
     return set(RAW_SUFFIXES)
 
@@ -167,7 +167,7 @@ def _unique_stems(paths: Sequence[Path]) -> list[str]:
 
 
 def _read(path: Path, args: argparse.Namespace) -> Any:
-    from camnoise.io import read_image
+    from camnoise.io.readers import read_image
 
     raw_mode = getattr(args, "raw_mode", None) or "rgb"
     with _about(path):
@@ -177,10 +177,10 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
 
 def _estimator() -> Callable[..., Any]:
     try:
-        from camnoise.estimate import estimate_nlf
+        from camnoise.single.estimate import estimate_nlf
     except ImportError as exc:
         msg = (
-            "the single-image estimator (camnoise.estimate) is not available in this "
+            "the single-image estimator (camnoise.single.estimate) is not available in this "
             f"installation ({exc}); reinstall camnoise"
         )
         raise CamnoiseError(msg) from None
@@ -196,14 +196,14 @@ def _estimate_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- estimate
 def _cmd_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
-    from camnoise import report
+    from camnoise.outputs import report
 
     paths = _expand_images(args.images)
     ctx.protect += paths
     estimate = _estimator()
     uncertainty = bool(args.uncertainty)
     if uncertainty:
-        from camnoise.posterior import sample_posterior
+        from camnoise.single.posterior import sample_posterior
     out = None if args.no_write else ctx.out_dir()
     results: list[dict[str, Any]] = []
     texts: list[str] = []
@@ -271,7 +271,7 @@ def _cmd_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
 # --------------------------------------------------------------------------- stack
 def _session_module() -> Any:
     try:
-        from camnoise import session
+        from camnoise.stacks import session
     except ImportError:
         return None
     return session
@@ -279,7 +279,7 @@ def _session_module() -> Any:
 
 def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path], str]:
     """Measure a StackNLF from a session directory, a saved JSON, or frame files."""
-    from camnoise import report
+    from camnoise.outputs import report
 
     inputs = [Path(p) for p in args.inputs]
     ctx.protect += inputs
@@ -314,8 +314,8 @@ def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path]
                 raise InvalidInputError(msg)
         paths = inputs
         name = inputs[0].stem
-    from camnoise.io import read_stack
-    from camnoise.stack import measure_stack_nlf
+    from camnoise.io.readers import read_stack
+    from camnoise.stacks.stack import measure_stack_nlf
 
     with _about(paths[0].parent if len(paths) > 1 else paths[0]):
         st = measure_stack_nlf(read_stack(paths, bit_depth=args.bit_depth,
@@ -325,7 +325,7 @@ def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path]
 
 
 def _cmd_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
-    from camnoise import report
+    from camnoise.outputs import report
 
     st, inputs, name = _measure_stack(args, ctx)
     out = None if args.no_write else ctx.out_dir()
@@ -350,7 +350,7 @@ def _cmd_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
                 f"{emva.sigma_y_dark:.4g} DN, σ_d = {emva.sigma_d:.4g} e-, saturation at "
                 f"{emva.u_y_sat:.5g} DN")
     if args.dng or args.darktable:
-        from camnoise import export
+        from camnoise.outputs import export
 
         raw = (ctx.session is not None and ctx.session.session.kind == "raw") or (
             ctx.session is None and all(p.suffix.lower() in _raw_suffixes() for p in inputs))
@@ -416,8 +416,8 @@ def _darktable_text(dt: Any) -> str:
 
 # --------------------------------------------------------------------------- compare
 def _cmd_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
-    from camnoise import report
-    from camnoise.compare import compare
+    from camnoise.outputs import report
+    from camnoise.outputs.compare import compare
 
     image_path = Path(args.image)
     ctx.protect.append(image_path)
@@ -426,7 +426,7 @@ def _cmd_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
     image = _read(image_path, args)
     with _about(image_path):
         if args.uncertainty:
-            from camnoise.posterior import sample_posterior
+            from camnoise.single.posterior import sample_posterior
 
             single = sample_posterior(image, rng=args.seed, progress=ctx.show_progress(),
                                       **_estimate_kwargs(args))
@@ -479,7 +479,7 @@ def _comparison_summary(cmp: Any) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- repeatability
 def _cmd_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
-    from camnoise import repeat, report
+    from camnoise.outputs import repeat, report
 
     paths = _expand_images(args.images)
     if len(paths) < 2:
@@ -533,9 +533,10 @@ def _cmd_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
 
 # --------------------------------------------------------------------------- simulate
 def _cmd_simulate(args: argparse.Namespace, ctx: _Ctx) -> int:
-    from camnoise import crf as _crf
-    from camnoise import report, simulate
     from camnoise._validate import as_rng
+    from camnoise.model import crf as _crf
+    from camnoise.model import simulate
+    from camnoise.outputs import report
 
     path = Path(args.image)
     ctx.protect.append(path)
@@ -593,7 +594,8 @@ def _crf_arg(value: str) -> int | str:
 
 # --------------------------------------------------------------------------- demo
 def _cmd_demo(args: argparse.Namespace, ctx: _Ctx) -> int:
-    from camnoise import _demo, report
+    from camnoise.outputs import demo as _demo
+    from camnoise.outputs import report
 
     estimate = _estimator()
     ctx.info("generating a test scene, simulating a camera of known noise, estimating its NLF"
@@ -650,7 +652,7 @@ def _cmd_demo(args: argparse.Namespace, ctx: _Ctx) -> int:
 def _load_nlf_arg(args: argparse.Namespace) -> Any:
     if not args.nlf:
         return None
-    from camnoise import report
+    from camnoise.outputs import report
 
     p = Path(args.nlf)
     with _about(p):
@@ -658,7 +660,8 @@ def _load_nlf_arg(args: argparse.Namespace) -> Any:
 
 
 def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
-    from camnoise import apply, report
+    from camnoise.apply import filters as apply
+    from camnoise.outputs import report
 
     path = Path(args.image)
     ctx.protect.append(path)
@@ -693,8 +696,8 @@ def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
 
 # --------------------------------------------------------------------------- report
 def _cmd_report(args: argparse.Namespace, ctx: _Ctx) -> int:
-    from camnoise import report
     from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+    from camnoise.outputs import report
 
     paths = [Path(p) for p in args.documents]
     ctx.protect += paths

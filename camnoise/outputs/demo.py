@@ -2,9 +2,9 @@
 
 Nothing here needs ``../shared/data``: the scene is generated procedurally
 (seeded), the camera response is a DoRF curve shipped inside the package's
-prior file, and the noise comes from :func:`camnoise.simulate.simulate_noise`.
+prior file, and the noise comes from :func:`camnoise.model.simulate.simulate_noise`.
 The single-image estimate is then compared with the exact NLF
-(:func:`camnoise.simulate.true_nlf`).
+(:func:`camnoise.model.simulate.true_nlf`).
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def run_demo(
         Overrides of :data:`DEMO_CAMERA`.
     estimate : callable, optional
         ``estimate(image, rng=...) -> NLF``; default
-        :func:`camnoise.estimate.estimate_nlf`.
+        :func:`camnoise.single.estimate.estimate_nlf`.
     progress : callable, optional
         Called with a short message after each of the three steps.
 
@@ -158,11 +158,11 @@ def run_demo(
     """
     import time
 
-    from camnoise import crf as _crf
-    from camnoise import simulate
+    from camnoise.model import crf as _crf
+    from camnoise.model import simulate
 
     if estimate is None:
-        from camnoise.estimate import estimate_nlf as estimate
+        from camnoise.single.estimate import estimate_nlf as estimate
     cam = {**DEMO_CAMERA, **(camera or {})}
     gen = as_rng(rng)
     t: dict[str, float] = {}

@@ -14,12 +14,12 @@ and the training set bounds its first and second differences ``Tτ`` and ``Kτ``
 The curves are on the 256-bin grid (centres ``(k + 0.5) / 256``), in
 normalized units of full scale.  The prior is channel-agnostic: with bilinear
 RGGB demosaicing a colour camera's channels differ only by a constant factor
-(0.75 for R and B, 0.79 for G; :data:`camnoise.simulate.DEMOSAIC_FACTORS`), so
+(0.75 for R and B, 0.79 for G; :data:`camnoise.model.simulate.DEMOSAIC_FACTORS`), so
 every camera contributes both of its distinct channel curves to the training
 rows, and the factors are stored with the prior.
 
 ``tools/build_prior.py`` builds ``camnoise/data/nlf_prior.npz`` (which also
-carries the 201 DoRF curves, so :func:`camnoise.crf.get_crf` works without the
+carries the 201 DoRF curves, so :func:`camnoise.model.crf.get_crf` works without the
 original data) and its SHA-256 in ``camnoise/data/registry.txt`` (pooch
 registry format, ``name sha256`` per line).  :func:`load_prior` checks the hash.
 
@@ -39,13 +39,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from camnoise._registry import parse_registry, sha256_file
+from camnoise._registry import DATA_DIR, parse_registry, sha256_file
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.nlf import N_BINS, bin_centers
 
 if TYPE_CHECKING:
-    from camnoise.crf import CRFSet
+    from camnoise.model.crf import CRFSet
 
 __all__ = [
     "PRIOR_NAME",
@@ -62,7 +62,7 @@ __all__ = [
 
 PRIOR_NAME = "nlf_prior.npz"
 REGISTRY_NAME = "registry.txt"
-_DATA = Path(__file__).resolve().parent / "data"
+_DATA = DATA_DIR
 
 #: The paper's training grid of camera noise parameters.
 SIGMA_S_GRID = np.round(np.arange(0, 9) * 0.02, 10)
@@ -268,13 +268,13 @@ def training_set(
     Parameters
     ----------
     crfs : CRFSet
-        Response curves (:func:`camnoise.crf.load_crfs`).
+        Response curves (:func:`camnoise.model.crf.load_crfs`).
     rows : array_like of int, optional
         DoRF rows to use; default the saturated ones (190).
     sigma_s, sigma_c : array_like
         Parameter grids (default the paper's 9 × 6).
     n_nodes : int, optional
-        Quadrature nodes (default :data:`camnoise.simulate.QUAD_NODES`).
+        Quadrature nodes (default :data:`camnoise.model.simulate.QUAD_NODES`).
 
     Returns
     -------
@@ -283,7 +283,7 @@ def training_set(
     params : ndarray of shape (n_rows, n_s, n_c, 3)
         (row, σs, σc) of each curve.
     """
-    from camnoise.simulate import QUAD_NODES, tau_white
+    from camnoise.model.simulate import QUAD_NODES, tau_white
 
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
     ss = np.asarray(sigma_s, dtype=np.float64)
@@ -444,7 +444,7 @@ def build_prior(
     -------
     NLFPrior
     """
-    from camnoise.simulate import DEMOSAIC_FACTORS, QUAD_NODES
+    from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES
 
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
     tau, _ = training_set(crfs, rows=r, sigma_s=sigma_s, sigma_c=sigma_c)

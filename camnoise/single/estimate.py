@@ -1,10 +1,10 @@
 """Single-image noise level function by Bayesian MAP (Liu et al. 2006, §4).
 
-Pipeline: :mod:`camnoise.segment` samples (residuals of polynomial fits over
+Pipeline: :mod:`camnoise.single.segment` samples (residuals of polynomial fits over
 blocks, with correlation-corrected degrees of freedom and effective counts)
 → a lower envelope per channel and intensity bin (§4.2) → the MAP curve under
 the PCA prior with derivative bounds and RGB similarity (§4.3, eqs. 10–13),
-solved by SLSQP over whitened prior coefficients (:mod:`camnoise._map`)
+solved by SLSQP over whitened prior coefficients (:mod:`camnoise.single.mapfit`)
 → optionally, outside the data, the nearest simulated camera curves.
 
 Hyper-parameters and how they were chosen (all on BSDS500 *train* images with
@@ -52,14 +52,14 @@ simulated cameras; never on CBSD68 or the real pairs; figures in
     RGB similarity on first/second derivatives (per unit intensity) of the
     channel differences, averaged over bins; 1e5/1e2 gave the lowest error
     (1e3: 0.0062, 1e5: 0.0060, +γ2=1e2: 0.0056; γ2=1e4 worse, 0.0071).
-``w_smooth`` = 0.9 (MAP likelihood, :class:`camnoise._map.MAPProblem`)
+``w_smooth`` = 0.9 (MAP likelihood, :class:`camnoise.single.mapfit.MAPProblem`)
     Weight of the "this envelope point is on the curve" component; the rest
     lets the curve pass below textured points.  0.5, 0.8 and 0.95 gave RMS
     0.0052, 0.0054 and 0.0055 on the train sweep, but 0.5 let the curve sink
     far below sparse envelopes (dark images with few unclipped blocks).
 ``m``
     Prior components per channel: the prior's recommended ``m`` (held-out
-    reconstruction error, :mod:`camnoise.prior`).
+    reconstruction error, :mod:`camnoise.model.prior`).
 ``ABSCISSA_SHIFT`` = 0.8, ``ABSCISSA_MAX`` = 0.3 (round 4)
     Dark-end abscissa correction (with ``extrapolate="local"``): sample
     intensities below 0.3 are moved from the noisy block mean to the clean
@@ -85,13 +85,14 @@ from typing import Any
 
 import numpy as np
 
-from camnoise import _examine
-from camnoise._map import LIKELIHOODS, MAPProblem, prior_constraints, single_threaded_blas
+from camnoise._registry import DATA_DIR
 from camnoise._typing import RNGLike
 from camnoise._validate import as_rng, check_positive, check_sigma
 from camnoise.errors import CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.nlf import N_BINS, NLF, NoiseSamples, bin_centers
-from camnoise.segment import (
+from camnoise.single import examine as _examine
+from camnoise.single.mapfit import LIKELIHOODS, MAPProblem, prior_constraints, single_threaded_blas
+from camnoise.single.segment import (
     DEFAULT_BLOCK_SIZES,
     _check_block_sizes,
     _extract,
@@ -349,9 +350,8 @@ _ABSCISSA_NAME = "nlf_abscissa.json"
 def _abscissa_map() -> tuple[np.ndarray, np.ndarray] | None:
     """``(offset (256,), P (256, m_max))`` of ``camnoise/data/nlf_abscissa.json`` or None."""
     import json
-    from pathlib import Path
 
-    p = Path(__file__).resolve().parent / "data" / _ABSCISSA_NAME
+    p = DATA_DIR / _ABSCISSA_NAME
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
         off = np.asarray(doc["offset"], dtype=np.float64)
@@ -372,7 +372,7 @@ def _observed_basis(prior: Any, m: int) -> tuple[np.ndarray, np.ndarray] | None:
 
     Only for the shipped prior (the map was fitted to its components).
     """
-    from camnoise.prior import load_prior
+    from camnoise.model.prior import load_prior
 
     amap = _abscissa_map()
     if amap is None:
@@ -396,7 +396,7 @@ def build_problem(
     w_smooth: float = 0.9, texture_range: float = 1.0, bound_margin: float = 0.0,
     abscissa: str = "clean", prior_shift: Any = None, prior_weight: float = 1.0,
 ) -> MAPProblem:
-    """Assemble the :class:`~camnoise._map.MAPProblem` for an envelope and the prior.
+    """Assemble the :class:`~camnoise.single.mapfit.MAPProblem` for an envelope and the prior.
 
     ``abscissa="clean"`` (default) compares the envelope with the
     clean-abscissa curve (the paper's model).  ``"mean"`` compares it with the
@@ -415,7 +415,7 @@ def build_problem(
         msg = f"abscissa must be one of {ABSCISSAE}, got {abscissa!r}"
         raise InvalidInputError(msg)
     if prior is None:
-        from camnoise.prior import load_prior
+        from camnoise.model.prior import load_prior
 
         prior = load_prior()
     basis_w = prior.basis(m)  # (m, 256)
@@ -458,9 +458,8 @@ _N_NEIGHBOURS = 20
 def _dictionary() -> np.ndarray | None:
     """Curves (N, 256) of ``camnoise/data/nlf_dictionary.json`` (None if absent)."""
     import json
-    from pathlib import Path
 
-    p = Path(__file__).resolve().parent / "data" / _DICTIONARY_NAME
+    p = DATA_DIR / _DICTIONARY_NAME
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
         D = np.asarray(doc["mean"]) + np.asarray(doc["coefficients"]) @ np.asarray(
@@ -717,7 +716,7 @@ def _estimate_liu2006(
         texture_subtract=texture_subtract,
     )
     if prior is None:
-        from camnoise.prior import load_prior
+        from camnoise.model.prior import load_prior
 
         prior = load_prior()
     t_seg = time.perf_counter()
@@ -897,14 +896,14 @@ def estimate_nlf(
     envelope : {"mixture", "trimmed", "min"}
         Lower-envelope rule (:func:`lower_envelope`); ``"min"`` is the paper's.
     likelihood : {"mixture", "liu2006"}
-        Envelope likelihood (:class:`camnoise._map.MAPProblem`); ``"liu2006"``
+        Envelope likelihood (:class:`camnoise.single.mapfit.MAPProblem`); ``"liu2006"``
         is eq. 9.
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles from
         ``rng``); None examines the whole image.
     examine_tol : float or None
         Adaptive examination of images larger than ``max_pixels``
-        (:mod:`camnoise._examine`): tiles are examined in a seeded random
+        (:mod:`camnoise.single.examine`): tiles are examined in a seeded random
         order in rounds (8 tiles, then doubling, up to ``max_pixels``), and
         the examination stops once, between two rounds, the curve moved by at
         most this relative amount (mean over the bins valid in both) and the
@@ -943,7 +942,7 @@ def estimate_nlf(
         the envelope with the prior curve re-indexed by the noisy mean (a
         linear map fitted over the prior's training cameras,
         :func:`build_problem`); the returned curve is still on the clean
-        abscissa (:func:`camnoise.simulate.true_nlf`).  Measured (round 2,
+        abscissa (:func:`camnoise.model.simulate.true_nlf`).  Measured (round 2,
         ``tools/results/issue-3.md``): "mean" removes the −0.005 bias of the
         darkest valid bins on simulated cameras, but the remaining texture
         bias (+0.002–0.003, which the clean model happened to cancel) makes
@@ -964,10 +963,10 @@ def estimate_nlf(
         removing the noise's own cross-channel correlation) is taken out of
         σ̂ where all three channel-pair correlations exceed the noise
         baseline by ``texture_subtract / sqrt(k_eff)``
-        (:func:`camnoise.segment._subtract_texture`).  None disables it.
+        (:func:`camnoise.single.segment._subtract_texture`).  None disables it.
         Chosen on BSDS500 train (``tools/results/issue-3.md``, round 3).
     prior : NLFPrior or None
-        Default :func:`camnoise.prior.load_prior`.
+        Default :func:`camnoise.model.prior.load_prior`.
     rng : int, Generator or None
         Only used to pick tiles when the image exceeds ``max_pixels``; the
         result is otherwise deterministic.

@@ -1,0 +1,1 @@
+"""What results become: reports, camera-profile exports, comparisons, repeatability."""

@@ -1,0 +1,1 @@
+"""NLF from exposure stacks: accumulation, corrections, EMVA 1288, calibration sessions."""
