@@ -1,0 +1,93 @@
+"""``camnoise denoise`` and ``camnoise edges``: filters driven by the NLF."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from camnoise._atomic import check_output_path
+from camnoise.cli._common import (
+    _about,
+    _Ctx,
+    _finish,
+    _read,
+    add_command,
+)
+
+__all__ = ['add_parser', 'run_denoise', 'run_edges']
+
+
+def add_parser(subparsers: Any) -> None:
+    """Add ``denoise`` and ``edges`` to the top-level parser's sub-commands."""
+    for name, help_, run in (
+            ("denoise", "noise-adaptive bilateral denoising (Liu et al. §6)", run_denoise),
+            ("edges", "Canny edges with noise-adaptive thresholds", run_edges)):
+        a = add_command(subparsers, name, help_, run)
+        a.add_argument("image", metavar="IMAGE")
+        a.add_argument("--nlf", metavar="JSON",
+                       help="NLF from 'camnoise estimate' or 'stack' (default: estimate it)")
+        a.add_argument("-o", "--output", metavar="FILE", help="output PNG")
+        if name == "denoise":
+            a.add_argument("--bits", type=int, choices=(8, 16), default=8,
+                           help="output bit depth (default 8)")
+            a.add_argument("--range-noise", choices=("residual", "input"), default="residual",
+                           help="bilateral range σ 1.95·σ of the noise left after the "
+                                "Wiener step (default) or of the input's noise (the "
+                                "paper's formula read literally)")
+
+
+def run_denoise(args: argparse.Namespace, ctx: _Ctx) -> int:
+    """Run ``camnoise denoise``."""
+    return _cmd_apply(args, ctx, "denoised")
+
+
+def run_edges(args: argparse.Namespace, ctx: _Ctx) -> int:
+    """Run ``camnoise edges``."""
+    return _cmd_apply(args, ctx, "edges")
+
+
+# --------------------------------------------------------------------------- apply
+def _load_nlf_arg(args: argparse.Namespace) -> Any:
+    if not args.nlf:
+        return None
+    from camnoise.outputs import report
+
+    p = Path(args.nlf)
+    with _about(p):
+        return report.load_result(p)
+
+
+def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
+    from camnoise.apply import filters as apply
+    from camnoise.outputs import report
+
+    path = Path(args.image)
+    ctx.protect.append(path)
+    if args.nlf:
+        ctx.protect.append(Path(args.nlf))
+    out = Path(args.output) if args.output else ctx.out_dir() / f"{path.stem}.{which}.png"
+    check_output_path(out, ctx.protect)  # before any work: never onto an input
+    image = _read(path, args)
+    nlf = _load_nlf_arg(args)
+    with _about(path):
+        if which == "denoised":
+            res: Any = apply.denoise_bilateral(
+                image, nlf, range_noise=args.range_noise, rng=args.seed
+            )
+            png = report.encode_png(res, bits=16 if args.bits == 16 else 8)
+        else:
+            res = apply.detect_edges(image, nlf, rng=args.seed)
+            png = report.encode_png(res.astype(float), bits=8)
+    ctx.wrote(report.write_png(out, png, protect=ctx.protect))
+    summary: dict[str, Any] = {"input": str(path), "output": str(out),
+                               "nlf": str(args.nlf) if args.nlf else "estimated from the image"}
+    if which == "edges":
+        summary["edge_pixels"] = int(res.sum())
+        summary["edge_fraction"] = float(res.mean())
+    else:
+        summary["range_noise"] = args.range_noise
+    doc = report.make_document(which, summary, inputs=[path], command=ctx.args.argv,
+                               method=f"liu2006-{which}", params={"seed": args.seed})
+    _finish(ctx, doc, "\n".join(f"{k}: {v}" for k, v in summary.items()))
+    return 0
