@@ -119,7 +119,7 @@ def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path]
 
 def run_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
     """Run ``camnoise stack``."""
-    from camnoise.outputs import report
+    from camnoise.outputs import report, tables
 
     st, inputs, name = _measure_stack(args, ctx)
     out = None if args.no_write else ctx.out_dir()
@@ -134,7 +134,7 @@ def run_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
         if truth is not None:
             extra["truth"] = truth
         texts.append("session summary:\n" + "\n".join(
-            report._summary_lines(ctx.session.summary, indent="  ")))
+            tables.summary_lines(ctx.session.summary, indent="  ")))
         emva = ctx.session.emva
         if emva is not None:
             extra["emva"] = emva.to_dict()

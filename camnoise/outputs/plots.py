@@ -1,0 +1,296 @@
+"""PNG plots of results (matplotlib with the Agg backend, imported inside the functions).
+
+Intensities and σ are in normalized units of the input's full scale ([0, 1]).
+Files are written atomically and never onto an input.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from camnoise._atomic import atomic_write_bytes
+from camnoise._typing import PathLike
+from camnoise.errors import InvalidInputError
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.outputs.tables import valid_ranges
+
+__all__ = [
+    "plot_nlf",
+    "plot_repeatability",
+    "plot_samples",
+    "plot_stack_vs_single",
+]
+
+_CHANNEL_COLOURS = {
+    "R": "#d62728",
+    "G": "#2ca02c",
+    "G1": "#2ca02c",
+    "G2": "#17becf",
+    "Gr": "#2ca02c",
+    "Gb": "#17becf",
+    "B": "#1f77b4",
+    "Y": "#333333",
+    "L": "#333333",
+}
+
+
+def _colour(name: str, i: int) -> str:
+    return _CHANNEL_COLOURS.get(name, f"C{i % 10}")
+
+
+# --------------------------------------------------------------------------- plots
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _style_axis(ax: Any, title: str) -> None:
+    """Give one channel's NLF axis its title, the [0, 1] intensity range and a grid."""
+    ax.set_title(title)
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("intensity (normalized)")
+    ax.grid(alpha=0.3)
+
+
+def _fig_bytes(fig: Any, path: PathLike | None, protect: Sequence[PathLike]) -> bytes:
+    plt = _pyplot()
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    data = buf.getvalue()
+    if path is not None:
+        atomic_write_bytes(path, data, protect=tuple(protect))
+    return data
+
+
+def _subplots(n: int, *, title: str | None) -> tuple[Any, list[Any]]:
+    plt = _pyplot()
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False,
+                             sharey=True)
+    if title:
+        fig.suptitle(title, y=1.02)
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat[:n]
+
+
+def _shade_valid(ax: Any, valid: np.ndarray, intensity: np.ndarray, colour: str,
+                 label: str | None) -> None:
+    for k, (a, b) in enumerate(valid_ranges(valid, intensity)):
+        ax.axvspan(a, b, color=colour, alpha=0.08, lw=0, label=label if k == 0 else None)
+
+
+def _split_plot(ax: Any, x: np.ndarray, y: np.ndarray, valid: np.ndarray, colour: str,
+                label: str) -> None:
+    """Solid where valid, dashed where extrapolated."""
+    yv = np.where(valid, y, np.nan)
+    ax.plot(x, y, color=colour, lw=1.0, ls="--", alpha=0.6)
+    ax.plot(x, yv, color=colour, lw=1.8, label=label)
+
+
+def plot_nlf(
+    nlf: NLF | PosteriorNLF,
+    *,
+    path: PathLike | None = None,
+    truth: NLF | None = None,
+    title: str | None = None,
+    protect: Sequence[PathLike] = (),
+) -> bytes:
+    """Plot σ against intensity, one panel per channel, valid range shaded.
+
+    Parameters
+    ----------
+    nlf : NLF or PosteriorNLF
+        The curve; a posterior adds its credible band around the median.
+    path : path, optional
+        Where to write the PNG (atomically).
+    truth : NLF, optional
+        Known curve, drawn dotted (simulations).
+    title : str, optional
+        Figure title.
+    protect : sequence of paths
+        Inputs that ``path`` must not overwrite.
+
+    Returns
+    -------
+    bytes
+        The PNG image.
+    """
+    band: tuple[np.ndarray, np.ndarray] | None
+    if isinstance(nlf, PosteriorNLF):
+        base, centre, band = nlf.map, nlf.median, (nlf.lower, nlf.upper)
+        cred = float(nlf.credibility)
+    elif isinstance(nlf, NLF):
+        base, centre, band, cred = nlf, nlf.sigma, None, 0.0
+    else:
+        msg = f"plot_nlf expects an NLF or PosteriorNLF, got {type(nlf).__name__}"
+        raise InvalidInputError(msg)
+    x = base.intensity
+    fig, axes = _subplots(base.n_channels, title=title)
+    for c, (ax, name) in enumerate(zip(axes, base.channels, strict=True)):
+        col = _colour(name, c)
+        _shade_valid(ax, base.valid[c], x, col, "valid range")
+        if band is not None:
+            ax.fill_between(x, band[0][c], band[1][c], color=col, alpha=0.25, lw=0,
+                            label=f"{100 * cred:.0f}% band")
+        _split_plot(ax, x, centre[c], base.valid[c], col,
+                    "posterior median" if band is not None else f"estimate ({base.method})")
+        if truth is not None and c < truth.n_channels:
+            ax.plot(truth.intensity, truth.sigma[c], color="k", ls=":", lw=1.4, label="truth")
+        _style_axis(ax, name)
+    axes[0].set_ylabel("noise σ (normalized)")
+    axes[0].set_ylim(bottom=0)
+    axes[0].legend(fontsize=7, loc="best")
+    return _fig_bytes(fig, path, protect)
+
+
+def plot_samples(
+    nlf: NLF,
+    *,
+    path: PathLike | None = None,
+    title: str | None = None,
+    envelope_bins: int = 64,
+    min_samples: int = 3,
+    protect: Sequence[PathLike] = (),
+) -> bytes:
+    """Plot the noise samples, their lower envelope and the fitted NLF per channel.
+
+    The lower envelope is the minimum sample σ̂ per intensity bin (of
+    ``envelope_bins`` bins, drawn where a bin holds at least ``min_samples``
+    samples): texture only adds variance, so it bounds the NLF from above
+    where some segment is truly smooth.
+
+    Raises
+    ------
+    InvalidInputError
+        ``nlf.samples`` is None.
+    """
+    s = nlf.samples
+    if s is None:
+        msg = "this NLF carries no noise samples to plot (estimate with the samples kept)"
+        raise InvalidInputError(msg)
+    fig, axes = _subplots(nlf.n_channels, title=title)
+    edges = np.linspace(0.0, 1.0, envelope_bins + 1)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    ymax = 0.0
+    for c, (ax, name) in enumerate(zip(axes, nlf.channels, strict=True)):
+        col = _colour(name, c)
+        m = s.channel == c
+        I, sg = s.intensity[m], s.sigma[m]
+        ax.scatter(I, sg, s=4, color=col, alpha=0.25, lw=0, label=f"samples ({m.sum()})")
+        if I.size:
+            idx = np.clip(np.searchsorted(edges, I, side="right") - 1, 0, envelope_bins - 1)
+            env = np.full(envelope_bins, np.nan)
+            np.fmin.at(env, idx, sg)
+            env[np.bincount(idx, minlength=envelope_bins) < min_samples] = np.nan
+            ax.step(centres, env, where="mid", color="k", lw=1.0, label="lower envelope")
+            ymax = max(ymax, float(np.nanpercentile(sg, 90)) if sg.size else 0.0)
+        _split_plot(ax, nlf.intensity, nlf.sigma[c], nlf.valid[c], col, "NLF")
+        ymax = max(ymax, float(nlf.sigma[c].max()) * 1.3)
+        _style_axis(ax, name)
+    axes[0].set_ylabel("σ̂ (normalized)")
+    axes[0].set_ylim(0, ymax if ymax > 0 else None)
+    axes[0].legend(fontsize=7, loc="best")
+    return _fig_bytes(fig, path, protect)
+
+
+def plot_stack_vs_single(
+    stack: StackNLF,
+    single: NLF | PosteriorNLF | None = None,
+    *,
+    truth: NLF | None = None,
+    path: PathLike | None = None,
+    title: str | None = None,
+    protect: Sequence[PathLike] = (),
+) -> bytes:
+    """Plot the stack measurement with its confidence interval, and a single-image estimate.
+
+    Parameters
+    ----------
+    stack : StackNLF
+        Ground truth from repeated exposures; drawn on its valid bins with
+        the ``lower``/``upper`` interval.
+    single : NLF or PosteriorNLF, optional
+        The single-image estimate (a posterior adds its band).
+    truth : NLF, optional
+        A known curve (simulated sessions), drawn dotted.
+    """
+    names = list(stack.channels)
+    fig, axes = _subplots(len(names), title=title)
+    x = stack.intensity
+    for c, (ax, name) in enumerate(zip(axes, names, strict=True)):
+        col = _colour(name, c)
+        v = stack.valid[c] & np.isfinite(stack.sigma[c])
+        lo = np.where(v, stack.lower[c], np.nan)
+        hi = np.where(v, stack.upper[c], np.nan)
+        ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0,
+                        label=f"stack {100 * stack.confidence:.0f}% CI")
+        ax.plot(x, np.where(v, stack.sigma[c], np.nan), "k.", ms=2.5,
+                label=f"stack ({stack.n_frames} frames)")
+        if single is not None:
+            base = single.map if isinstance(single, PosteriorNLF) else single
+            sc = base.channel_index(name) if name in base.channels else (
+                c if c < base.n_channels else None)
+            if sc is not None:
+                if isinstance(single, PosteriorNLF):
+                    ax.fill_between(x, single.lower[sc], single.upper[sc], color=col, alpha=0.25,
+                                    lw=0, label="single-image band")
+                    curve = single.median[sc]
+                else:
+                    curve = base.sigma[sc]
+                _split_plot(ax, base.intensity, curve, base.valid[sc], col, "single image")
+        if truth is not None:
+            tc = truth.channel_index(name) if name in truth.channels else (
+                c if c < truth.n_channels else None)
+            if tc is not None:
+                ax.plot(truth.intensity, truth.sigma[tc], color="k", ls=":", lw=1.4,
+                        label="truth")
+        _style_axis(ax, name)
+    axes[0].set_ylabel("noise σ (normalized)")
+    axes[0].set_ylim(bottom=0)
+    axes[0].legend(fontsize=7, loc="best")
+    return _fig_bytes(fig, path, protect)
+
+
+def plot_repeatability(
+    nlfs: Sequence[NLF],
+    labels: Sequence[str],
+    *,
+    outliers: Sequence[int] = (),
+    path: PathLike | None = None,
+    title: str | None = None,
+    protect: Sequence[PathLike] = (),
+) -> bytes:
+    """Overlay the NLFs of several shots per channel; outlying shots drawn dashed in red."""
+    if not nlfs:
+        msg = "plot_repeatability needs at least one NLF"
+        raise InvalidInputError(msg)
+    names = list(nlfs[0].channels)
+    fig, axes = _subplots(len(names), title=title)
+    bad = set(outliers)
+    for c, (ax, name) in enumerate(zip(axes, names, strict=True)):
+        for i, (n, lab) in enumerate(zip(nlfs, labels, strict=True)):
+            y = np.where(n.valid[c], n.sigma[c], np.nan)
+            if i in bad:
+                ax.plot(n.intensity, y, color="#d62728", ls="--", lw=1.6, label=f"{lab} (outlier)")
+            else:
+                ax.plot(n.intensity, y, color=f"C{i % 10}", lw=1.0, alpha=0.8, label=lab)
+        _style_axis(ax, name)
+    axes[0].set_ylabel("noise σ (normalized)")
+    axes[0].set_ylim(bottom=0)
+    if len(nlfs) <= 12:
+        axes[0].legend(fontsize=6, loc="best")
+    return _fig_bytes(fig, path, protect)
