@@ -14,7 +14,7 @@ from camnoise.nlf import NLF, StackNLF
 from camnoise.outputs import report
 from camnoise.outputs.demo import make_scene
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 COMMANDS = ["estimate", "posterior", "stack", "compare", "repeatability", "simulate", "demo",
             "denoise", "edges", "report"]
 
