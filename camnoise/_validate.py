@@ -7,6 +7,7 @@ traceback from deep inside the numerics.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,14 @@ import numpy as np
 from camnoise._typing import RNGLike
 from camnoise.errors import InvalidInputError
 
-__all__ = ["as_rng", "check_image", "check_positive", "check_sigma", "image_to_float"]
+__all__ = [
+    "as_rng",
+    "check_choice",
+    "check_image",
+    "check_positive",
+    "check_sigma",
+    "image_to_float",
+]
 
 
 def as_rng(rng: RNGLike) -> np.random.Generator:
@@ -142,3 +150,38 @@ def check_positive(value: float, name: str) -> float:
         msg = f"{name} must be > 0, got {value!r}"
         raise InvalidInputError(msg)
     return v
+
+
+def check_choice(name: str, value: str, choices: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise naming the valid ones.
+
+    Parameters
+    ----------
+    name : str
+        The option's name, for the message.
+    value : str
+        The value given.
+    choices : iterable of str
+        The valid names, in the order the message lists them.
+
+    Returns
+    -------
+    str
+        ``value``.
+
+    Raises
+    ------
+    InvalidInputError
+        ``value`` is not one of ``choices`` (or not a string).
+
+    Examples
+    --------
+    >>> check_choice("method", "exact", ("anchored", "exact"))
+    'exact'
+    """
+    names = tuple(choices)
+    if not isinstance(value, str) or value not in names:
+        valid = ", ".join(repr(c) for c in names)
+        msg = f"{name} must be one of {valid}; got {value!r}"
+        raise InvalidInputError(msg)
+    return value

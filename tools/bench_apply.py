@@ -29,14 +29,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from _baselines import denoise_bilateral_fixed, detect_edges_median  # noqa: E402
 from _protocols import timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
 
-from camnoise.apply.filters import (  # noqa: E402
-    denoise_bilateral,
-    denoise_bilateral_fixed,
-    detect_edges,
-    detect_edges_median,
-)
+from camnoise.apply import denoise_bilateral, detect_edges  # noqa: E402
 from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
 
 

@@ -50,13 +50,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from camnoise.apply.filters import (  # noqa: E402
-    _wiener,
-    denoise_bilateral,
-    denoise_bilateral_fixed,
-    detect_edges,
-    detect_edges_median,
-)
+from _baselines import denoise_bilateral_fixed, detect_edges_median  # noqa: E402
+
+from camnoise.apply import denoise_bilateral, detect_edges  # noqa: E402
+from camnoise.apply.wiener import wiener_shrink  # noqa: E402
 from camnoise.errors import CamnoiseError  # noqa: E402
 from camnoise.model.crf import load_crfs  # noqa: E402
 from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
@@ -201,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
                 else denoise_bilateral(noisy, est, method=args.method),
                 "oracle": denoise_bilateral(noisy, true, method=args.method),
                 # Information only: eq. 14 without the bilateral step (true NLF).
-                "oracle_step1": np.clip(_wiener(noisy, true, 9), 0, 1).astype(np.float64),
+                "oracle_step1": np.clip(wiener_shrink(noisy, true, 9), 0, 1).astype(np.float64),
                 "adaptive_in": noisy * np.nan if est is None
                 else denoise_bilateral(noisy, est, range_noise="input"),
                 "oracle_in": denoise_bilateral(noisy, true, range_noise="input"),

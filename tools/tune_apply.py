@@ -21,7 +21,7 @@ from the exact filter (8-bit DN), and the span σmax/σmin of the range σ maps.
 ``--part canny``: Canny F-measure (tolerance 2 px, one-to-one matching as in
 ``eval_apply.py``) per level, true NLF, for threshold variants:
 
-- ``relmax``: :func:`camnoise.apply.filters.detect_edges` (paper formula, fraction of
+- ``relmax``: :func:`camnoise.apply.detect_edges` (paper formula, fraction of
   the image's maximum gradient, MATLAB convention; the default);
 - ``fixed``: the paper formula as a fraction of a *fixed* gradient scale G0,
   the maximum smoothed gradient of a unit step (so noise cannot move the
@@ -32,7 +32,7 @@ from the exact filter (8-bit DN), and the span σmax/σmin of the range σ maps.
   above the noise-free one, which keeps the false-edge rate constant;
 - ``mauto``: MATLAB's automatic thresholds (high at the 70th percentile of the
   normalized gradient magnitude, low = 0.4·high);
-- ``median``: :func:`camnoise.apply.filters.detect_edges_median`.
+- ``median``: :func:`_baselines.detect_edges_median`.
 
 Two references: ``own`` (the same variant on the clean image with σ̄ = 0, or
 its own automatic thresholds) and ``A`` (``detect_edges(clean, 0)`` for all).
@@ -54,9 +54,19 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tools"))
 
+from _baselines import detect_edges_median  # noqa: E402
 from eval_apply import LEVELS, fmeasure, pick_crfs, quality, read_rgb  # noqa: E402
 
-from camnoise.apply import filters as A  # noqa: E402
+from camnoise.apply import canny_thresholds, denoise_bilateral, detect_edges  # noqa: E402
+from camnoise.apply.bilateral import (  # noqa: E402
+    bilateral_anchored,
+    bilateral_binned,
+    bilateral_exact,
+    bilateral_ladder,
+)
+from camnoise.apply.common import SIGMA_FLOOR  # noqa: E402
+from camnoise.apply.edges import average_noise, canny_relative, luma  # noqa: E402
+from camnoise.apply.wiener import wiener_shrink, wiener_shrink_planes  # noqa: E402
 from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
 
 BLUR = math.sqrt(2.0)
@@ -92,12 +102,12 @@ def _canny_abs(gray: np.ndarray, low: float, high: float) -> np.ndarray:
 
 
 def _variant(name: str, img: np.ndarray, sb: float, g0: float, sg: float) -> np.ndarray:
-    g = A._gray(img)
+    g = luma(img)
     if name == "relmax":
-        lo, hi = A.canny_thresholds(sb)
-        return A._canny_relative(g, lo, hi, BLUR)
+        lo, hi = canny_thresholds(sb)
+        return canny_relative(g, lo, hi, BLUR)
     if name == "fixed":
-        lo, hi = A.canny_thresholds(sb)
+        lo, hi = canny_thresholds(sb)
         return _canny_abs(g, lo * g0, hi * g0)
     if name.startswith("ng"):
         hi = 0.1 * g0 + float(name[2:]) * sg * sb
@@ -107,9 +117,9 @@ def _variant(name: str, img: np.ndarray, sb: float, g0: float, sg: float) -> np.
         mag = np.hypot(dx, dy)
         hist, _ = np.histogram(mag / mag.max(), bins=64, range=(0, 1))
         hi = (np.searchsorted(np.cumsum(hist), 0.7 * mag.size) + 1) / 64
-        return A._canny_relative(g, 0.4 * hi, hi, BLUR)
+        return canny_relative(g, 0.4 * hi, hi, BLUR)
     if name == "median":
-        return A.detect_edges_median(img)
+        return detect_edges_median(img)
     msg = f"unknown variant {name}"
     raise SystemExit(msg)
 
@@ -117,13 +127,13 @@ def _variant(name: str, img: np.ndarray, sb: float, g0: float, sg: float) -> np.
 def _ladder(files: list[Path], crfs: list[int]) -> int:
     cases: dict[str, dict] = {
         "exact": {},
-        "binned (linear, 1.25×)": {"fn": A._bilateral_binned},
-        "ladder linear, 3×": {"fn": A._bilateral_ladder, "ratio": 3.0, "order": 1},
-        "ladder quadratic, 9×": {"fn": A._bilateral_ladder, "ratio": 9.0, "order": 2},
-        "ladder quadratic, 4×": {"fn": A._bilateral_ladder, "ratio": 4.0, "order": 2},
-        "ladder cubic, 5× (Round 3 default)": {"fn": A._bilateral_ladder, "ratio": 5.0,
+        "binned (linear, 1.25×)": {"fn": bilateral_binned},
+        "ladder linear, 3×": {"fn": bilateral_ladder, "ratio": 3.0, "order": 1},
+        "ladder quadratic, 9×": {"fn": bilateral_ladder, "ratio": 9.0, "order": 2},
+        "ladder quadratic, 4×": {"fn": bilateral_ladder, "ratio": 4.0, "order": 2},
+        "ladder cubic, 5× (Round 3 default)": {"fn": bilateral_ladder, "ratio": 5.0,
                                                "order": 3},
-        "anchored, 2 levels (default)": {"fn": A._bilateral_anchored},
+        "anchored, 2 levels (default)": {"fn": bilateral_anchored},
     }
     res: dict[tuple[str, int], list[tuple[float, ...]]] = {}
     spans: list[float] = []
@@ -135,13 +145,13 @@ def _ladder(files: list[Path], crfs: list[int]) -> int:
             tn = true_nlf(row, ss, sc)
             planes = np.ascontiguousarray(np.moveaxis(noisy, -1, 0), dtype=np.float32)
             rs: list[np.ndarray] = []
-            s = np.clip(A._wiener_planes(planes, tn, 9, residual=rs), 0, 1)
-            srs = [np.float32(1.95) * np.maximum(r, np.float32(A._SIGMA_FLOOR)) for r in rs]
+            s = np.clip(wiener_shrink_planes(planes, tn, 9, residual=rs), 0, 1)
+            srs = [np.float32(1.95) * np.maximum(r, np.float32(SIGMA_FLOOR)) for r in rs]
             spans += [float(x.max() / x.min()) for x in srs]
             ex = None
             for name, kw in cases.items():
                 kw = dict(kw)
-                f = kw.pop("fn", A._bilateral_exact)
+                f = kw.pop("fn", bilateral_exact)
                 o = np.clip(np.stack([f(s[c], None, 3.0, 1.95, sr=srs[c], **kw)
                                       for c in range(3)], -1), 0, 1).astype(np.float64)
                 if ex is None:
@@ -201,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                              method="scaled")
                     for m in modes:
                         res[(m, k)][j, i] = quality(
-                            clean, A.denoise_bilateral(noisy, nl, range_noise=m))[0]
+                            clean, denoise_bilateral(noisy, nl, range_noise=m))[0]
         print("| range_noise | NLF × | " + " | ".join(f"L{j + 1}" for j in range(len(LEVELS)))
               + " |")
         print("|---" * (len(LEVELS) + 2) + "|")
@@ -231,8 +241,8 @@ def main(argv: list[str] | None = None) -> int:
                                        rng=5000 + 10 * i + j)
                 tn = true_nlf(row, ss, sc)
                 for k, kw in cases.items():
-                    out = (np.clip(A._wiener(noisy, tn, 9), 0, 1).astype(np.float64)
-                           if kw is None else A.denoise_bilateral(noisy, tn, **kw))
+                    out = (np.clip(wiener_shrink(noisy, tn, 9), 0, 1).astype(np.float64)
+                           if kw is None else denoise_bilateral(noisy, tn, **kw))
                     res[k][j, i] = quality(clean, out)
         print("| case | " + " | ".join(f"L{j + 1}" for j in range(len(LEVELS))) + " |")
         print("|---" * (len(LEVELS) + 1) + "|")
@@ -248,13 +258,13 @@ def main(argv: list[str] | None = None) -> int:
     dens = {v: [] for v in names}
     for i, (fn, row) in enumerate(zip(files, crfs, strict=True)):
         clean = read_rgb(fn)
-        ref_a = A.detect_edges(clean, 0.0)
+        ref_a = detect_edges(clean, 0.0)
         own = {v: _variant(v, clean, 0.0, g0, sg) for v in names}
         for v in names:
             dens[v].append(own[v].mean())
         for j, (ss, sc) in enumerate(LEVELS):
             noisy = simulate_noise(clean, crf=row, sigma_s=ss, sigma_c=sc, rng=5000 + 10 * i + j)
-            sb = A._average_noise(noisy, true_nlf(row, ss, sc))
+            sb = average_noise(noisy, true_nlf(row, ss, sc))
             for v in names:
                 e = _variant(v, noisy, sb, g0, sg)
                 F[(v, "own")][j, i] = fmeasure(e, own[v], 2.0)[0]

@@ -660,7 +660,7 @@ def _load_nlf_arg(args: argparse.Namespace) -> Any:
 
 
 def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
-    from camnoise.apply import filters as apply
+    from camnoise import apply
     from camnoise.outputs import report
 
     path = Path(args.image)

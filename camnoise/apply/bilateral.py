@@ -1,0 +1,428 @@
+"""Bilateral filters whose range σ varies per pixel, built from ``cv2.bilateralFilter`` passes.
+
+Every filter here takes the same arguments:
+
+band : ndarray of shape (M, N)
+    One band, float in [0, 1].
+sig_table : ndarray or None
+    σn of the band on :data:`~camnoise.apply.common.LUT_SIZE` points over
+    [0, 1] (:func:`~camnoise.apply.common.sigma_table`); the range σ at p is
+    ``range_scale·max(σn(Ī_p), SIGMA_FLOOR)`` with Ī the band smoothed by the
+    spatial Gaussian. Not read when ``sr`` is given.
+spatial_sigma : float
+    Spatial σ in pixels; the kernel is the disc of radius ⌈2σ⌉.
+range_scale : float
+    Range σ as a multiple of σn.
+sr : ndarray of shape (M, N), optional
+    A given per-pixel range σ map (normalized units) instead of the one from
+    ``sig_table``.
+
+and returns the filtered band, float32 (float64 for :func:`bilateral_exact`),
+with mirrored borders (OpenCV's BORDER_REFLECT_101). They differ in how the
+per-pixel kernel is reached: exactly (:func:`bilateral_exact`, the
+reference), by blending passes at many levels (:func:`bilateral_binned`), by a
+polynomial through a few levels (:func:`bilateral_ladder`), through two levels
+and the filter's two limits (:func:`bilateral_anchored`, the default), or in
+one pass on the variance-stabilized band (:func:`bilateral_vst`). Their
+accuracy against the exact filter and their speed are measured in
+``docs/adaptive-filters.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from camnoise.apply.common import SIGMA_FLOOR, kernel_radius, lut
+from camnoise.errors import InvalidInputError
+
+__all__ = [
+    "ANCHOR_QUANTILES",
+    "ANCHOR_SCALE_QUANTILE",
+    "BILATERAL_METHODS",
+    "LADDER_ORDER",
+    "LADDER_RATIO",
+    "bilateral_anchored",
+    "bilateral_binned",
+    "bilateral_exact",
+    "bilateral_ladder",
+    "bilateral_vst",
+]
+
+#: :func:`bilateral_ladder`: largest ratio between neighbouring range-σ levels,
+#: and the degree of the interpolating polynomial in log σr (4 levels for a σr
+#: span up to 125×).
+LADDER_RATIO = 5.0
+LADDER_ORDER = 3
+#: :func:`bilateral_anchored`: percentiles of a band's range-σ map at which
+#: the two ``cv2.bilateralFilter`` passes run, and the percentile that sets the
+#: scale σc of the interpolation variable σr / (σr + σc).
+ANCHOR_QUANTILES = (20.0, 90.0)
+ANCHOR_SCALE_QUANTILE = 99.9
+
+
+def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                     range_scale: float, *, sr: np.ndarray | None = None) -> np.ndarray:
+    """Exact per-pixel-range bilateral filter (reference; slow on large images).
+
+    out(p) = Σ_q w_s(p − q) exp(−(I_q − I_p)² / (2 σr(p)²)) I_q / Σ_q (same weights),
+    over the disc of radius ⌈2σ⌉. Arguments and result: see the module docstring.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> flat = np.full((8, 8), 0.5, np.float32)
+    >>> bool(np.allclose(bilateral_exact(flat, None, 1.0, 1.95, sr=np.full((8, 8), 0.1)), 0.5))
+    True
+    """
+    b = np.asarray(band, np.float64)
+    r = kernel_radius(spatial_sigma)
+    if sr is None:
+        sr = _range_sigma(b.astype(np.float32), sig_table, spatial_sigma, range_scale)
+    sr = np.asarray(sr, np.float64)
+    k = -0.5 / sr**2
+    pad = np.pad(b, r, mode="reflect")
+    num = np.zeros_like(b)
+    den = np.zeros_like(b)
+    M, N = b.shape
+    for di in range(-r, r + 1):
+        for dj in range(-r, r + 1):
+            rr = di * di + dj * dj
+            if rr > r * r:
+                continue
+            q = pad[r + di:r + di + M, r + dj:r + dj + N]
+            w = math.exp(-rr / (2.0 * spatial_sigma**2)) * np.exp(k * (q - b) ** 2)
+            num += w * q
+            den += w
+    return num / den
+
+
+def _range_sigma(b: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                 range_scale: float) -> np.ndarray:
+    """σr(p) = range_scale·max(σn(Ī_p), floor), Ī the band smoothed by the spatial Gaussian.
+
+    σn is a function of the noise-free intensity; a pixel's own noisy value
+    would make σr as noisy as the image, Ī is a better estimate of it.
+    """
+    import cv2
+
+    smooth = cv2.GaussianBlur(b, (0, 0), spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    return np.float32(range_scale) * np.maximum(lut(smooth, sig_table),
+                                                np.float32(SIGMA_FLOOR))
+
+
+def bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                      range_scale: float, *, sr: np.ndarray | None = None,
+                      ratio: float = 1.25, tile: int = 128) -> np.ndarray:
+    """Per-pixel range σr(p) by blending constant-σr filters at many levels.
+
+    The exact filter at a pixel whose σr equals σ_k is ``cv2.bilateralFilter``
+    with range σ σ_k.  So run it at levels σ_k spaced geometrically by at most
+    ``ratio`` over the σr values present, and blend the two levels bracketing
+    each pixel's σr linearly in log σr.  Exact at the levels; the output
+    changes smoothly with σr in between.  Work is done in tiles of ``tile``
+    pixels (with a halo of the kernel radius) so that each tile runs only the
+    levels its own pixels need; neighbouring tiles of a row that need the
+    same level share one call.  The tile size changes only the speed.
+    Arguments and result: see the module docstring.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
+    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
+    >>> out = bilateral_binned(band, None, 1.0, 1.95, sr=sr)
+    >>> out.shape, bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-3)
+    ((16, 16), True)
+    """
+    import cv2
+
+    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
+    r = (d - 1) // 2
+    if const is not None:
+        return const
+    n = math.ceil(math.log(hi / lo) / math.log(ratio)) + 1
+    step = math.log(hi / lo) / (n - 1)
+    pos = (np.log(sr) - np.float32(math.log(lo))) * np.float32(1.0 / step)  # in [0, n-1]
+    np.clip(pos, 0.0, n - 1, out=pos)
+    bp = cv2.copyMakeBorder(b, r, r, r, r, cv2.BORDER_REFLECT_101)
+    out = np.empty_like(b)
+    M, N = b.shape
+    starts = np.arange(0, N, tile)
+    for r0 in range(0, M, tile):
+        r1 = min(M, r0 + tile)
+        prow = pos[r0:r1]
+        kmin = np.floor(np.minimum.reduceat(prow.min(axis=0), starts)).astype(int)
+        kmax = np.ceil(np.maximum.reduceat(prow.max(axis=0), starts)).astype(int)
+        acc = np.zeros(prow.shape, np.float32)
+        for k in range(int(kmin.min()), int(kmax.max()) + 1):
+            need = np.concatenate([[False], (kmin <= k) & (kmax >= k), [False]])
+            edges = np.flatnonzero(need[1:] != need[:-1])
+            sigma_k = lo * math.exp(k * step)
+            # One call per run of neighbouring tiles that need level k (calls
+            # on small tiles cost far more per pixel than long strips).
+            for a, e in zip(edges[::2], edges[1::2], strict=True):
+                c0, c1 = int(starts[a]), min(N, int(starts[e - 1]) + tile)
+                sub = bp[r0:r1 + 2 * r, c0:c1 + 2 * r]
+                filt = cv2.bilateralFilter(sub, d, sigma_k, spatial_sigma,
+                                           borderType=cv2.BORDER_REFLECT_101)
+                p = prow[:, c0:c1]
+                w = np.maximum(np.float32(1.0) - np.abs(p - np.float32(k)), np.float32(0.0))
+                acc[:, c0:c1] += w * filt[r:-r, r:-r]
+        out[r0:r1] = acc
+    return out
+
+
+def _band_and_range(
+    band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float, range_scale: float,
+    sr: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, float, float, int, np.ndarray | None]:
+    """Return the float32 band, its range σ map, the map's min / max and the kernel side.
+
+    The last item is the filtered band when the range σ is constant (one exact
+    pass), else None.
+    """
+    import cv2
+
+    b = np.ascontiguousarray(band, np.float32)
+    if sr is None:
+        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
+    sr = np.ascontiguousarray(sr, np.float32)
+    lo, hi = float(sr.min()), float(sr.max())
+    d = 2 * kernel_radius(spatial_sigma) + 1
+    const = None
+    if hi <= lo * 1.0001:
+        const = cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
+    return b, sr, lo, hi, d, const
+
+
+def bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                      range_scale: float, *, sr: np.ndarray | None = None,
+                      ratio: float = LADDER_RATIO, order: int = LADDER_ORDER,
+                      block: int = 512) -> np.ndarray:
+    """Per-pixel range σr(p) by polynomial interpolation between a few constant-σr filters.
+
+    Like :func:`bilateral_binned`, but with few levels: ``cv2.bilateralFilter``
+    runs on the whole band at n = max(order + 1, ⌈log(σmax/σmin)/log(ratio)⌉ + 1)
+    range σ levels spread geometrically over the σr values present, and each
+    pixel's output is the Lagrange polynomial of degree ``order`` (1, 2 or 3)
+    in log σr through the ``order + 1`` levels nearest its σr (one-sided at the
+    ends of the ladder), evaluated at its σr.  Exact at the levels.  The
+    output of the filter changes slowly and smoothly with log σr, so a cubic
+    through levels up to ``ratio`` = 5× apart stays close to the exact filter.
+    The levels are kept (n float32 copies of the band) and combined in blocks
+    of ``block`` rows. Arguments and result: see the module docstring.
+
+    Raises
+    ------
+    InvalidInputError
+        ``order`` is not 1, 2 or 3.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
+    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
+    >>> out = bilateral_ladder(band, None, 1.0, 1.95, sr=sr)
+    >>> bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-3)
+    True
+    """
+    import cv2
+
+    if order not in (1, 2, 3):
+        msg = f"order must be 1, 2 or 3, got {order!r}"
+        raise InvalidInputError(msg)
+    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
+    if const is not None:
+        return const
+    n = max(order + 1, math.ceil(math.log(hi / lo) / math.log(ratio)) + 1)
+    step = math.log(hi / lo) / (n - 1)
+    levels = np.empty((n, *b.shape), np.float32)
+    for k in range(n):
+        levels[k] = cv2.bilateralFilter(b, d, lo * math.exp(k * step), spatial_sigma,
+                                        borderType=cv2.BORDER_REFLECT_101)
+    out = np.empty_like(b)
+    for r0 in range(0, b.shape[0], block):
+        rows = slice(r0, r0 + block)
+        pos = (np.log(sr[rows]) - np.float32(math.log(lo))) * np.float32(1.0 / step)
+        np.clip(pos, 0.0, n - 1, out=pos)
+        first, basis = _lagrange_stencil(pos, n, order)
+        lv = levels[:, rows]
+        acc = np.zeros_like(pos)
+        for node, lb in enumerate(basis):
+            if n == order + 1:  # every stencil is the whole ladder
+                acc += lb * lv[node]
+            else:
+                acc += lb * np.take_along_axis(lv, (first + node)[None], 0)[0]
+        out[rows] = acc
+    return out
+
+
+def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                        range_scale: float, *, sr: np.ndarray | None = None,
+                        quantiles: tuple[float, float] = ANCHOR_QUANTILES,
+                        scale_quantile: float = ANCHOR_SCALE_QUANTILE,
+                        block: int = 128) -> np.ndarray:
+    """Per-pixel range σr(p) from two constant-σr filters and the filter's two limits.
+
+    As a function of its range σ, the bilateral filter at a pixel goes from
+    the pixel itself (σr → 0) to the spatial Gaussian mean (σr → ∞), smoothly
+    in x = σr / (σr + σc) ∈ [0, 1].  So each pixel's output is the cubic in
+    x through four nodes: x = 0 (the band itself), x = 1 (the band smoothed
+    by the spatial Gaussian, ``cv2.GaussianBlur`` on the (2r+1)² square), and
+    two ``cv2.bilateralFilter`` passes at the ``quantiles`` (percent) of the
+    σr map; σc is its ``scale_quantile`` percentile.  Exact at the two
+    levels (and as σr → 0).  If σr spans at most 1.5×, the two passes run at
+    its ends and are blended linearly in log σr.  2 bilateral passes per band
+    against 4 for :func:`bilateral_ladder`.  The weights are evaluated in
+    blocks of ``block`` rows. Arguments and result: see the module docstring.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
+    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
+    >>> out = bilateral_anchored(band, None, 1.0, 1.95, sr=sr)
+    >>> bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-2)
+    True
+    """
+    import cv2
+
+    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
+    if const is not None:
+        return const
+    if hi <= 1.5 * lo:
+        # Narrow span: the two passes at its ends, linear in log σr (no extrapolation).
+        g1: np.ndarray = cv2.bilateralFilter(b, d, lo, spatial_sigma,
+                                             borderType=cv2.BORDER_REFLECT_101)
+        g2: np.ndarray = cv2.bilateralFilter(b, d, hi, spatial_sigma,
+                                             borderType=cv2.BORDER_REFLECT_101)
+        t = (np.log(sr) - np.float32(math.log(lo))) * np.float32(1.0 / math.log(hi / lo))
+        np.clip(t, 0.0, 1.0, out=t)
+        return g1 + t * (g2 - g1)
+    step = max(1, int(math.sqrt(sr.size / 1e6)))
+    sub = sr[::step, ::step]
+    s1, s2, sc = (float(v) for v in np.percentile(sub, [*quantiles, scale_quantile]))
+    # Two distinct levels, at least 1.5× apart (a narrow bulk: centred on it).
+    if s2 < 1.5 * s1:
+        g = math.sqrt(s1 * s2)
+        s1, s2 = g / math.sqrt(1.5), g * math.sqrt(1.5)
+    sc = max(sc, s2)
+    f1: np.ndarray = cv2.bilateralFilter(b, d, s1, spatial_sigma,
+                                         borderType=cv2.BORDER_REFLECT_101)
+    f2: np.ndarray = cv2.bilateralFilter(b, d, s2, spatial_sigma,
+                                         borderType=cv2.BORDER_REFLECT_101)
+    f3: np.ndarray = cv2.GaussianBlur(b, (d, d), spatial_sigma,
+                                      borderType=cv2.BORDER_REFLECT_101)
+    # Newton form of the cubic through (0, b), (x1, f1), (x2, f2), (1, f3).
+    x1, x2 = s1 / (s1 + sc), s2 / (s2 + sc)
+    k01, k12, k23 = (np.float32(1.0 / v) for v in (x1, x2 - x1, 1.0 - x2))
+    k02, k13 = np.float32(1.0 / x2), np.float32(1.0 / (1.0 - x1))
+    fx1, fx2, fsc = np.float32(x1), np.float32(x2), np.float32(sc)
+    # In place, block by block: the passes become the divided differences and
+    # f3 the output.
+    xb = np.empty((min(block, b.shape[0]), b.shape[1]), np.float32)
+    tb = np.empty_like(xb)
+    for r0 in range(0, b.shape[0], block):
+        rows = slice(r0, r0 + block)
+        z, a1, a2, a3 = b[rows], f1[rows], f2[rows], f3[rows]
+        x, t = xb[:z.shape[0]], tb[:z.shape[0]]
+        np.subtract(a3, a2, out=a3)
+        a3 *= k23                               # f[x2, x3]
+        np.subtract(a2, a1, out=a2)
+        a2 *= k12                               # f[x1, x2]
+        np.subtract(a1, z, out=a1)
+        a1 *= k01                               # f[x0, x1]
+        a3 -= a2
+        a3 *= k13                               # f[x1, x2, x3]
+        a2 -= a1
+        a2 *= k02                               # f[x0, x1, x2]
+        a3 -= a2                                # f[x0..x3] (x3 − x0 = 1)
+        np.add(sr[rows], fsc, out=x)
+        np.divide(sr[rows], x, out=x)           # x = σr / (σr + σc)
+        np.subtract(x, fx2, out=t)
+        a3 *= t
+        a3 += a2
+        np.subtract(x, fx1, out=t)
+        a3 *= t
+        a3 += a1
+        a3 *= x
+        a3 += z
+    return f3
+
+
+def _lagrange_stencil(pos: np.ndarray, n: int,
+                      order: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Stencils and weights of Lagrange interpolation of degree ``order`` on a ladder of n levels.
+
+    A pixel at ladder position ``pos`` (float32, in [0, n − 1]) interpolates
+    through the ``order + 1`` consecutive levels starting at ``first`` (the
+    nearest ones, shifted inwards at the ends of the ladder).  Returns
+    ``first`` (intp) and the weights of its ``order + 1`` levels, the
+    Lagrange basis polynomials evaluated at ``pos − first``.
+    """
+    base = np.rint(pos) if order == 2 else np.floor(pos)
+    if order > 1:
+        base -= 1
+    first = np.clip(base, 0, n - 1 - order)
+    t = pos - first  # position within the stencil, in [0, order]
+    if order == 1:
+        basis = [1 - t, t]
+    elif order == 2:
+        t1, t2 = t - 1, t - 2
+        basis = [t1 * t2 * np.float32(0.5), -t * t2, t * t1 * np.float32(0.5)]
+    else:
+        t1, t2, t3 = t - 1, t - 2, t - 3
+        s = np.float32(1.0 / 6.0)
+        t12 = t1 * t2
+        t03 = t * t3
+        basis = [-t12 * t3 * s, t03 * t2 * np.float32(0.5), -t03 * t1 * np.float32(0.5),
+                 t * t12 * s]
+    return first.astype(np.intp), basis
+
+
+def _vst_table(sigma: np.ndarray) -> np.ndarray:
+    """Variance-stabilizing transform u(I) = ∫₀ᴵ dt / σn(t) on the uniform grid."""
+    inv = 1.0 / np.maximum(sigma, SIGMA_FLOOR)
+    dx = 1.0 / (sigma.shape[0] - 1)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (inv[1:] + inv[:-1]) * dx)])
+
+
+def bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
+                   range_scale: float) -> np.ndarray:
+    """One-pass approximation: a constant-range bilateral filter on the stabilized band.
+
+    With u(I) = ∫ dI/σn the noise of u is 1 everywhere, and
+    u_q − u_p ≈ (I_q − I_p)/σn for neighbours of similar intensity, so
+    ``cv2.bilateralFilter`` on u with range σ ``range_scale`` followed by
+    the inverse transform approximates the per-pixel kernel in one pass. It
+    handles only a range σ that is a function of intensity, so it takes no
+    ``sr`` map; ``sig_table`` is required. Otherwise as the module docstring.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> flat = np.full((8, 8), 0.5, np.float32)
+    >>> bool(np.allclose(bilateral_vst(flat, np.full(2049, 0.02), 1.0, 1.95), 0.5, atol=1e-3))
+    True
+    """
+    import cv2
+
+    b = np.ascontiguousarray(band, np.float32)
+    tab = _vst_table(sig_table)
+    u = lut(b, tab / tab[-1])  # u / u(1), in [0, 1]
+    d = 2 * kernel_radius(spatial_sigma) + 1
+    o = cv2.bilateralFilter(u, d, float(range_scale / tab[-1]), spatial_sigma,
+                            borderType=cv2.BORDER_REFLECT_101)
+    # Inverse transform: I(u) tabulated on a uniform grid of u / u(1).
+    grid = np.linspace(0.0, 1.0, tab.shape[0])
+    inv = np.interp(grid, tab / tab[-1], grid)
+    return lut(o, inv)
+
+
+#: Name of each per-pixel range kernel (``denoise_bilateral(method=...)``) → filter.
+BILATERAL_METHODS: dict[str, Callable[..., np.ndarray]] = {
+    "anchored": bilateral_anchored, "binned": bilateral_binned, "ladder": bilateral_ladder,
+    "vst": bilateral_vst, "exact": bilateral_exact}

@@ -1,0 +1,200 @@
+"""What the NLF-driven filters share: the NLF argument, σn lookup tables, the kernel radius.
+
+Images are float in [0, 1] (or uint8/uint16, scaled by the dtype's maximum);
+intensities and σ are in those normalized units, as everywhere in camnoise.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from camnoise._typing import FloatArray, RNGLike
+from camnoise._validate import check_sigma
+from camnoise.errors import InvalidInputError
+from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF, bin_centers
+
+__all__ = [
+    "LUMA_WEIGHTS",
+    "LUT_SIZE",
+    "SIGMA_FLOOR",
+    "THREAD_MIN_PIXELS",
+    "as_nlf",
+    "kernel_radius",
+    "lut",
+    "restore_shape",
+    "sigma_table",
+]
+
+#: Smallest σn used for the bilateral range kernel (normalized units, ≈ 0.26 DN
+#: of 8 bits).  Below it a range kernel is narrower than any 8-bit step anyway,
+#: and the floor keeps the variance-stabilized guide within a few thousand units.
+SIGMA_FLOOR = 1e-3
+#: Points of the lookup tables σn(I) and u(I) over [0, 1].
+LUT_SIZE = 2049
+#: Luma weights (ITU-R BT.601, as OpenCV's and MATLAB's rgb2gray).
+LUMA_WEIGHTS = (0.299, 0.587, 0.114)
+#: Bands (and eq.-14 images) of at least this many pixels are processed two
+#: pieces at a time in threads (read as ``common.THREAD_MIN_PIXELS`` at call time).
+THREAD_MIN_PIXELS = 1 << 20
+
+
+def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
+    """Return an :class:`NLF` with ``n_channels`` channels for ``image``.
+
+    Parameters
+    ----------
+    nlf : NLF, StackNLF, PosteriorNLF, float or None
+        ``None`` estimates an NLF from ``image``; a number is a constant σ; a
+        :class:`StackNLF` is converted with ``to_nlf``, a :class:`PosteriorNLF`
+        gives its median; a one-channel NLF is broadcast to every channel.
+    n_channels : int
+        Channels of the image (1 or 3).
+    image : ndarray of shape (M, N, n_channels)
+        The image, float in [0, 1] (used only when ``nlf`` is None).
+    rng : int, Generator or None
+        Seed of the estimate when ``nlf`` is None.
+
+    Returns
+    -------
+    NLF
+        With ``n_channels`` channels.
+
+    Raises
+    ------
+    InvalidInputError
+        ``nlf`` of another type, a negative σ, or a channel count that does not
+        match the image.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> model = as_nlf(0.02, 3, np.zeros((4, 4, 3)), None)
+    >>> model.channels, float(model.sigma.max())
+    (('R', 'G', 'B'), 0.02)
+    """
+    if nlf is None:
+        from camnoise.single.estimate import estimate_nlf
+
+        src = image[:, :, 0] if image.shape[2] == 1 else image
+        nlf = estimate_nlf(src, rng=rng)
+    elif isinstance(nlf, StackNLF):
+        nlf = nlf.to_nlf()
+    elif isinstance(nlf, PosteriorNLF):
+        nlf = NLF(nlf.intensity, np.maximum(nlf.median, 0.0), np.ones_like(nlf.median, bool),
+                  channels=nlf.channels, method="posterior-median")
+    elif isinstance(nlf, int | float | np.integer | np.floating) and not isinstance(nlf, bool):
+        s = check_sigma(float(nlf), "nlf")
+        return NLF(bin_centers(), np.full((n_channels, N_BINS), s),
+                   np.ones((n_channels, N_BINS), bool),
+                   channels=("Y",) if n_channels == 1 else ("R", "G", "B"), method="constant")
+    if not isinstance(nlf, NLF):
+        msg = (
+            "nlf must be an NLF, StackNLF, PosteriorNLF, a constant σ (float) or None "
+            f"(estimate from the image); got {type(nlf).__name__}"
+        )
+        raise InvalidInputError(msg)
+    if nlf.n_channels == n_channels:
+        return nlf
+    if nlf.n_channels == 1:
+        sig = np.repeat(nlf.sigma, n_channels, axis=0)
+        val = np.repeat(nlf.valid, n_channels, axis=0)
+        return NLF(nlf.intensity, sig, val, channels=("R", "G", "B")[:n_channels] if
+                   n_channels == 3 else ("Y",) * n_channels, method=nlf.method,
+                   params=dict(nlf.params))
+    msg = (
+        f"nlf has {nlf.n_channels} channel(s) {nlf.channels} but the image has {n_channels}; "
+        "pass an NLF estimated from this kind of image (or a one-channel NLF)"
+    )
+    raise InvalidInputError(msg)
+
+
+def lut(x: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``table`` (uniform over [0, 1]) at ``x``, float32.
+
+    Uses ``cv2.remap`` (sub-sample position quantized to 1/32 of a table
+    step, i.e. 1/65536 of full scale for the tables here) when the image fits
+    its 32767-pixel limit, otherwise NumPy.
+
+    Parameters
+    ----------
+    x : ndarray
+        Positions in [0, 1] (clipped to it).
+    table : ndarray of shape (K,)
+        Values at ``linspace(0, 1, K)``.
+
+    Returns
+    -------
+    ndarray, float32
+        The interpolated values, the shape of ``x``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> lut(np.array([[0.0, 0.25, 1.0]]), np.array([0.0, 2.0, 4.0])).tolist()
+    [[0.0, 1.0, 4.0]]
+    """
+    import cv2
+
+    n = table.shape[0] - 1
+    tab = np.ascontiguousarray(table, np.float32).reshape(1, -1)
+    x = np.asarray(x, np.float32)
+    if x.ndim == 2 and max(x.shape) < 32767:
+        mx = np.clip(x, 0.0, 1.0) * np.float32(n)
+        my = np.zeros_like(mx)
+        return cv2.remap(tab, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    t = np.clip(x, 0.0, 1.0) * np.float32(n)
+    i0 = np.minimum(t.astype(np.int32), n - 1)
+    frac = t - i0
+    lo = tab[0, i0]
+    return lo + frac * (tab[0, i0 + 1] - lo)
+
+
+def sigma_table(nlf: NLF, c: int) -> np.ndarray:
+    """σn of channel ``c`` on a uniform grid of :data:`LUT_SIZE` points over [0, 1].
+
+    Parameters
+    ----------
+    nlf : NLF
+        The noise level function.
+    c : int
+        Channel index.
+
+    Returns
+    -------
+    ndarray of shape (LUT_SIZE,)
+        σn at ``linspace(0, 1, LUT_SIZE)``, the table :func:`lut` reads.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = sigma_table(as_nlf(0.01, 1, np.zeros((4, 4, 1)), None), 0)
+    >>> t.shape, float(t[0])
+    ((2049,), 0.01)
+    """
+    return nlf(np.linspace(0.0, 1.0, LUT_SIZE), c)
+
+
+def restore_shape(out: np.ndarray, image: Any) -> FloatArray:
+    """Drop the channel axis of ``out`` (M, N, 1) when ``image`` was two-dimensional.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> restore_shape(np.zeros((4, 5, 1)), np.zeros((4, 5))).shape
+    (4, 5)
+    """
+    return out[:, :, 0] if np.ndim(image) == 2 else out
+
+
+def kernel_radius(spatial_sigma: float) -> int:
+    """Radius ⌈2σ⌉ (at least 1) of the disc a bilateral kernel of spatial σ covers.
+
+    Examples
+    --------
+    >>> kernel_radius(3.0), kernel_radius(0.2)
+    (6, 1)
+    """
+    return max(1, math.ceil(2.0 * spatial_sigma))

@@ -1,0 +1,184 @@
+"""Noise-adaptive denoising: eq. 14 shrinkage, then a bilateral filter per band (§6).
+
+References
+----------
+C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a Single
+Image", CVPR 2006, §6 and eq. 14. :doi:`10.1109/CVPR.2006.207`
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camnoise._typing import ArrayLike, FloatArray, RNGLike
+from camnoise._validate import check_choice, check_image, check_positive
+from camnoise.apply import common
+from camnoise.apply.bilateral import BILATERAL_METHODS
+from camnoise.apply.common import SIGMA_FLOOR, as_nlf, restore_shape, sigma_table
+from camnoise.apply.wiener import wiener_shrink_planes
+from camnoise.errors import InvalidInputError
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+
+__all__ = ["denoise_bilateral"]
+
+
+def denoise_bilateral(
+    image: ArrayLike,
+    nlf: NLF | StackNLF | PosteriorNLF | float | None = None,
+    *,
+    spatial_sigma: float = 3.0,
+    range_scale: float = 1.95,
+    window: int = 9,
+    wiener: bool = True,
+    method: str | None = None,
+    range_noise: str = "residual",
+    rng: RNGLike = None,
+) -> FloatArray:
+    """Denoise with a noise-adaptive bilateral filter (Liu et al. 2006, §6).
+
+    Two steps. (1) Per-pixel Wiener-like shrinkage, eq. 14:
+    ``s = (Σn⁻¹ + Σs⁻¹)⁻¹ (Σn⁻¹ z + Σs⁻¹ μ)``, written as
+    ``s = μ + Σs (Σs + Σn)⁻¹ (z − μ)`` so that a singular Σs is allowed.
+    (2) A bilateral filter per band with spatial σ ``spatial_sigma`` and range
+    σ ``range_scale·σ`` at each pixel, σ the noise the pixel still carries
+    after step (1) (``range_noise``).
+
+    Parameters
+    ----------
+    image : array_like of shape (M, N) or (M, N, 3)
+        Float in [0, 1], or uint8/uint16.
+    nlf : NLF, StackNLF, PosteriorNLF, float or None
+        Noise level function of the image (normalized units). A float is a
+        constant σ; ``None`` estimates the NLF from the image first with
+        :func:`camnoise.estimate_nlf`. A one-channel NLF is used for every
+        channel of a colour image.
+    spatial_sigma : float
+        Spatial σ of the bilateral filter, in pixels (paper: 3). The kernel is
+        truncated to a disc of radius ⌈2σ⌉.
+    range_scale : float
+        Range σ as a multiple of the local noise σ (paper: 1.95).
+    window : int
+        Side of the square neighbourhood whose mean μ and colour covariance Σz
+        define the pixel's segment in step (1); odd, >= 3.
+    wiener : bool
+        Run step (1). False runs only the adaptive bilateral filter.
+    method : {"anchored", "ladder", "vst", "binned", "exact"} or None
+        How the per-pixel range kernel is computed
+        (:mod:`camnoise.apply.bilateral`). None (default) means
+        ``"anchored"`` with ``range_noise="residual"`` and ``"vst"`` with
+        ``range_noise="input"``. ``"anchored"`` (2 ``cv2.bilateralFilter``
+        passes per band) interpolates each pixel's output through two range σ
+        levels and the filter's limits σr → 0 and σr → ∞; ``"ladder"`` (4
+        passes) through 4 levels up to 5× apart; ``"binned"`` (about 10
+        passes) blends the two levels 1.25× apart that bracket each pixel's
+        σr; ``"exact"`` evaluates the per-pixel kernel directly (reference,
+        slow); ``"vst"`` (one pass) filters the variance-stabilized band and
+        handles only a range σ that is a function of intensity.
+    range_noise : {"residual", "input"}
+        Which noise σ the range σ of step (2) is a multiple of.
+        ``"residual"`` (default): the noise left at the pixel after step
+        (1), σ_i² = Σ_j σ_j² G_ij² (1 − 1/w²) + σ_i²/w² for the eq.-14 gain G
+        and window w, i.e. the noise of the image the bilateral filter
+        actually receives. ``"input"`` (the paper's formula read literally):
+        the NLF of the input at the pixel's intensity. With ``wiener=False``
+        the two are the same.
+    rng : int, Generator or None
+        Seed for the NLF estimate when ``nlf`` is None.
+
+    Returns
+    -------
+    ndarray of shape (M, N) or (M, N, 3), float64
+        The denoised image in [0, 1] (the input's shape); the input is not
+        modified.
+
+    Raises
+    ------
+    InvalidInputError
+        Bad image (shape, NaN/Inf, range), NLF with the wrong number of
+        channels, or bad parameters.
+
+    Notes
+    -----
+    The pixel's segment in step (1) is its ``window``×``window`` neighbourhood
+    (a sliding window, so there are no seams): μ is its mean, Σz its 3×3 colour
+    covariance, Σn = diag σn²(μ) from the NLF at the local mean intensity and
+    Σs = Σz − Σn is kept positive semi-definite by clipping the generalized
+    eigenvalues λ of (Σz, Σn) at 1, i.e. the gain in noise-whitened
+    coordinates is ``max(1 − 1/λ, 0)``. Where the neighbourhood holds an edge
+    or texture, Σs ≫ Σn and the pixel is kept; where it is flat, it moves to μ.
+
+    In step (2) the range σ of pixel p is ``range_scale·max(σ_p, 1e-3)``;
+    with ``range_noise="input"`` σ_p = σn(Ī_p), Ī the band smoothed by the
+    spatial Gaussian (σn is a function of the noise-free intensity, and the
+    pixel's own value is noisy).
+
+    ``range_noise="residual"`` is the default because in the two-step scheme
+    the bilateral filter receives the eq.-14 output, whose noise is much lower
+    than σn where the shrinkage pulled pixels to μ; a range σ of 1.95·σn of
+    the input blurs the texture step (1) kept. The measurements behind the
+    defaults (PSNR of both readings, accuracy and speed of each ``method``
+    against ``"exact"``) are in ``docs/adaptive-filters.md``.
+
+    References
+    ----------
+    C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a
+    Single Image", CVPR 2006, §6, eq. 14. :doi:`10.1109/CVPR.2006.207`
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from camnoise.apply import denoise_bilateral
+    >>> rng = np.random.default_rng(0)
+    >>> clean = np.full((64, 64), 0.5)
+    >>> noisy = np.clip(clean + rng.normal(0, 0.05, clean.shape), 0, 1)
+    >>> out = denoise_bilateral(noisy, 0.05)
+    >>> bool(np.std(out - clean) < 0.3 * np.std(noisy - clean))
+    True
+    """
+    f = check_image(image, name="image", min_size=3)
+    spatial_sigma = check_positive(spatial_sigma, "spatial_sigma")
+    range_scale = check_positive(range_scale, "range_scale")
+    if isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 3 \
+            or window % 2 == 0:
+        msg = f"window must be an odd integer >= 3, got {window!r}"
+        raise InvalidInputError(msg)
+    check_choice("range_noise", range_noise, ("residual", "input"))
+    if method is None:
+        method = "anchored" if range_noise == "residual" else "vst"
+    impl = BILATERAL_METHODS[check_choice("method", method, BILATERAL_METHODS)]
+    residual = range_noise == "residual" and wiener
+    if residual and method == "vst":
+        msg = ("range_noise='residual' needs method='anchored', 'ladder', 'binned' or "
+               "'exact' (its range "
+               "σ varies in space; method='vst' only handles a range σ that is a function of "
+               "intensity)")
+        raise InvalidInputError(msg)
+    C = f.shape[2]
+    model = as_nlf(nlf, C, f, rng)
+    planes = np.ascontiguousarray(np.moveaxis(f, -1, 0), dtype=np.float32)
+    rs: list[np.ndarray] | None = [] if residual else None
+    s = wiener_shrink_planes(planes, model, int(window), residual=rs) if wiener else planes
+    np.clip(s, 0.0, 1.0, out=s)
+    res = np.empty(s.shape, np.float32 if method != "exact" else np.float64)
+
+    def band(c: int, s: np.ndarray = s, rs: list[np.ndarray] | None = rs) -> None:
+        if rs is not None:
+            sr = np.float32(range_scale) * np.maximum(rs[c], np.float32(SIGMA_FLOOR))
+            res[c] = impl(s[c], sigma_table(model, c), spatial_sigma, range_scale, sr=sr)
+        else:
+            res[c] = impl(s[c], sigma_table(model, c), spatial_sigma, range_scale)
+
+    if C > 1 and s[0].size >= common.THREAD_MIN_PIXELS:
+        # Two bands at a time: one band's NumPy combination overlaps the other's
+        # OpenCV passes (the bands are independent; same output).
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(band, range(C)))
+    else:
+        for c in range(C):
+            band(c)
+    del band, s, rs
+    np.clip(res, 0.0, 1.0, out=res)
+    out = np.moveaxis(res, 0, -1).astype(np.float64, order="C")
+    return restore_shape(out, image)

@@ -1,0 +1,233 @@
+"""Canny edges with thresholds set from the image's noise (Liu et al. 2006, §6).
+
+``high = 0.5·σ̄² + 2·σ̄ + 0.1``, ``low = 0.4·high``, σ̄ the image's average noise
+from its NLF, after a fixed Gaussian low-pass filter.
+
+References
+----------
+C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a Single
+Image", CVPR 2006, §6. :doi:`10.1109/CVPR.2006.207`
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from camnoise._typing import ArrayLike, BoolArray, FloatArray, RNGLike
+from camnoise._validate import check_image, check_positive, check_sigma
+from camnoise.apply.common import LUMA_WEIGHTS, as_nlf, lut, sigma_table
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+
+__all__ = ["average_noise", "canny_relative", "canny_thresholds", "detect_edges", "luma"]
+
+
+def luma(f: FloatArray) -> np.ndarray:
+    """Luma of an (M, N, C) image as float32 (M, N): BT.601 weights, or the one channel.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> round(float(luma(np.ones((2, 2, 3)))[0, 0]), 6)
+    1.0
+    """
+    if f.shape[2] == 1:
+        return f[:, :, 0].astype(np.float32)
+    w = np.asarray(LUMA_WEIGHTS, np.float32)
+    return (f.astype(np.float32) @ w).astype(np.float32)
+
+
+def average_noise(f: FloatArray, nlf: NLF) -> float:
+    """σ̄: noise σ of the luma at each pixel, averaged over the pixels.
+
+    For a colour image σ_Y(p)² = Σ_c w_c² σn_c(I_c(p))², i.e. channels with
+    independent noise (bilinear demosaicing gives that: each channel of a
+    pixel is interpolated from different photosites); for one channel σ̄ is
+    the mean of σn(I(p)).  Computed on at most about 10⁶ pixels.
+
+    Parameters
+    ----------
+    f : ndarray of shape (M, N, C)
+        The image, float in [0, 1].
+    nlf : NLF
+        Its noise level function, C channels.
+
+    Returns
+    -------
+    float
+        σ̄ in normalized units.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from camnoise.apply.common import as_nlf
+    >>> g = np.full((8, 8, 1), 0.5)
+    >>> round(average_noise(g, as_nlf(0.02, 1, g, None)), 6)
+    0.02
+    """
+    step = max(1, int(math.sqrt(f.shape[0] * f.shape[1] / 1e6)))
+    sub = f[::step, ::step]
+    if f.shape[2] == 1:
+        return float(np.mean(lut(sub[:, :, 0].astype(np.float32), sigma_table(nlf, 0))))
+    var = np.zeros(sub.shape[:2], np.float32)
+    for c, w in enumerate(LUMA_WEIGHTS):
+        var += (w * lut(sub[:, :, c].astype(np.float32), sigma_table(nlf, c))) ** 2
+    return float(np.mean(np.sqrt(var)))
+
+
+def canny_thresholds(sigma_bar: float) -> tuple[float, float]:
+    """Paper's Canny thresholds for average noise σ̄: (0.4·high, high).
+
+    ``high = 0.5·σ̄² + 2·σ̄ + 0.1``, with σ̄ in normalized units ([0, 1]) and the
+    thresholds as fractions of the image's maximum gradient magnitude (the
+    MATLAB ``edge(I, 'canny', [low high])`` convention). Capped below 1.
+
+    Parameters
+    ----------
+    sigma_bar : float
+        Average noise σ of the image, normalized units.
+
+    Returns
+    -------
+    tuple of float
+        (low, high) relative thresholds.
+
+    Examples
+    --------
+    >>> canny_thresholds(0.0)
+    (0.04, 0.1)
+    """
+    s = check_sigma(sigma_bar, "sigma_bar")
+    high = min(0.5 * s * s + 2.0 * s + 0.1, 0.99)
+    return round(0.4 * high, 12), round(high, 12)
+
+
+def canny_relative(gray: np.ndarray, low: float, high: float,
+                    blur_sigma: float) -> BoolArray:
+    """Canny on the Gaussian-smoothed image with thresholds relative to max |∇|.
+
+    Parameters
+    ----------
+    gray : ndarray of shape (M, N), float32
+        The image to differentiate (e.g. :func:`luma`).
+    low, high : float
+        Hysteresis thresholds as fractions of the maximum gradient magnitude.
+    blur_sigma : float
+        σ in pixels of the Gaussian applied first.
+
+    Returns
+    -------
+    ndarray of shape (M, N), bool
+        True on edge pixels (all False on a constant image).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> step = np.zeros((16, 16), np.float32); step[:, 8:] = 1.0
+    >>> sorted(set(np.nonzero(canny_relative(step, 0.04, 0.1, 1.0))[1].tolist()))
+    [7]
+    """
+    import cv2
+
+    sm = cv2.GaussianBlur(gray, (0, 0), blur_sigma, borderType=cv2.BORDER_REFLECT)
+    # Sobel (aperture 3) on a ramp of slope g per pixel gives 8·g; divide by 8
+    # so dx, dy are derivatives of the smoothed image in intensity units per pixel.
+    dx = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT) / 8.0
+    dy = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REFLECT) / 8.0
+    peak = float(max(np.abs(dx).max(), np.abs(dy).max()))
+    if peak <= 0.0:
+        return np.zeros(gray.shape, bool)
+    # cv2.Canny takes int16 derivatives: scale so the largest component is 2^14.
+    k = 16384.0 / peak
+    dx16 = np.rint(dx * k).astype(np.int16)
+    dy16 = np.rint(dy * k).astype(np.int16)
+    mag_max = float(np.sqrt(dx16.astype(np.float64) ** 2 + dy16.astype(np.float64) ** 2).max())
+    edges = cv2.Canny(dx16, dy16, low * mag_max, high * mag_max, L2gradient=True)
+    return edges > 0
+
+
+def detect_edges(
+    image: ArrayLike,
+    nlf: NLF | StackNLF | PosteriorNLF | float | None = None,
+    *,
+    blur_sigma: float = math.sqrt(2.0),
+    rng: RNGLike = None,
+) -> BoolArray:
+    """Canny edges with noise-adaptive thresholds (Liu et al. 2006, §6).
+
+    Parameters
+    ----------
+    image : array_like of shape (M, N) or (M, N, 3)
+        Float in [0, 1], or uint8/uint16. Colour images are converted to luma
+        (BT.601 weights).
+    nlf : NLF, StackNLF, PosteriorNLF, float or None
+        Noise level function of the image (normalized units); a float is a
+        constant σ; ``None`` estimates it from the image first.
+    blur_sigma : float
+        σ in pixels of the fixed Gaussian low-pass filter applied before the
+        gradient (default √2, MATLAB's Canny default).
+    rng : int, Generator or None
+        Seed for the NLF estimate when ``nlf`` is None.
+
+    Returns
+    -------
+    ndarray of shape (M, N), bool
+        True on edge pixels.
+
+    Raises
+    ------
+    InvalidInputError
+        Bad image, NLF or parameters.
+
+    Notes
+    -----
+    σ̄ is the average noise of the image the detector differentiates, the
+    luma: σ_Y(p) = sqrt(Σ_c w_c² σn_c(I_c(p))²) from the NLF at each pixel's
+    intensities (channels assumed to carry independent noise, as after
+    bilinear demosaicing; measured correlation < 0.02 in ``camnoise.model.simulate``),
+    averaged over the pixels, in normalized units. The thresholds
+    ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` and ``low = 0.4·high`` (see
+    :func:`canny_thresholds`) follow MATLAB's ``edge(I, 'canny', [low high])``
+    units, which the paper used: I in [0, 1] (so σ̄ ≈ 0.01–0.1), gradient
+    magnitude of the smoothed image divided by its maximum over the image, so
+    a threshold is a fraction of the strongest edge. (0.4 is also MATLAB's
+    default low/high ratio.) With σ̄ in 8-bit units the formula would exceed
+    that scale, so this is the only consistent reading.
+
+    Mapping to OpenCV: the smoothed luma is differentiated with Sobel
+    (aperture 3, gain 8 per unit slope, removed), the derivatives are scaled
+    to int16 and passed to ``cv2.Canny(dx, dy, low·G, high·G,
+    L2gradient=True)`` with G the maximum L2 magnitude in that int16 scale.
+    For reference, ``cv2.Canny`` on a uint8 image computes Sobel on 0–255
+    values, i.e. 8·255 = 2040 times the per-pixel gradient in normalized units.
+
+    How the thresholds compare with the noise: one component of the smoothed
+    gradient of white noise of std σ̄ has std ≈ 0.083·σ̄ through this blur
+    (σ_b = √2) and Sobel (analytically σ̄/(√(8π)·σ_b²) before Sobel). A
+    unit step peaks at 0.25. So at σ̄ = 0.1 the high threshold (0.3 of the
+    maximum gradient, about 0.08) is about 10 noise-gradient stds and the low
+    one about 4: edges from noise alone are rare at every level. The F-measure
+    still falls with noise because weak true edges fall below the raised
+    thresholds (``docs/adaptive-filters.md`` compares threshold variants tied
+    to the noise-gradient scale).
+
+    References
+    ----------
+    C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a
+    Single Image", CVPR 2006, §6. :doi:`10.1109/CVPR.2006.207`
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from camnoise.apply import detect_edges
+    >>> img = np.zeros((32, 32)); img[:, 16:] = 1.0
+    >>> e = detect_edges(img, 0.0)
+    >>> sorted(set(np.nonzero(e)[1].tolist()))
+    [15]
+    """
+    f = check_image(image, name="image", min_size=3)
+    blur_sigma = check_positive(blur_sigma, "blur_sigma")
+    model = as_nlf(nlf, f.shape[2], f, rng)
+    low, high = canny_thresholds(average_noise(f, model))
+    return canny_relative(luma(f), low, high, blur_sigma)

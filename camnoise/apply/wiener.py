@@ -1,0 +1,363 @@
+"""Eq. 14 of Liu et al. 2006: per-pixel Wiener-like shrinkage toward the local mean.
+
+s = μ + Σs (Σs + Σn)⁻¹ (z − μ) with μ and Σz the mean and colour covariance of
+the pixel's neighbourhood, Σn = diag σn²(μ) from the NLF and Σs = Σz − Σn kept
+positive semi-definite. The first step of :func:`camnoise.apply.denoise_bilateral`.
+
+References
+----------
+C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a Single
+Image", CVPR 2006, §6 and eq. 14. :doi:`10.1109/CVPR.2006.207`
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from camnoise._typing import FloatArray
+from camnoise.apply import common
+from camnoise.nlf import NLF
+
+__all__ = ["whitened_gain", "whitened_gain_eigh", "wiener_shrink", "wiener_shrink_planes"]
+
+
+def _box(a: np.ndarray, size: int) -> np.ndarray:
+    """Mean over the ``size``×``size`` square around each pixel (mirrored borders)."""
+    import cv2
+
+    return cv2.boxFilter(a, -1, (size, size), normalize=True, borderType=cv2.BORDER_REFLECT)
+
+
+def _resize(a: np.ndarray, shape: tuple[int, int], *, area: bool = False) -> np.ndarray:
+    """Resize (rows, columns[, K]) to ``shape``, any K (OpenCV takes <= 4 at once)."""
+    import cv2
+
+    interp = cv2.INTER_AREA if area else cv2.INTER_LINEAR
+    size = (shape[1], shape[0])
+    if a.ndim == 2:
+        return cv2.resize(a, size, interpolation=interp)
+    out = np.empty((*shape, a.shape[2]), a.dtype)
+    for k in range(a.shape[2]):
+        out[:, :, k] = cv2.resize(np.ascontiguousarray(a[:, :, k]), size, interpolation=interp)
+    return out
+
+
+def wiener_shrink(f: FloatArray, nlf: NLF, window: int, stride: int | None = None,
+                  guard: bool = True) -> np.ndarray:
+    """Eq. 14 on an (M, N, C) image: :func:`wiener_shrink_planes` on its channels.
+
+    Parameters
+    ----------
+    f : ndarray of shape (M, N, C)
+        The noisy image, float in [0, 1].
+    nlf : NLF
+        Its noise level function, C channels.
+    window, stride, guard
+        As :func:`wiener_shrink_planes`.
+
+    Returns
+    -------
+    ndarray of shape (M, N, C), float32
+        The shrunk image; ``f`` is not modified.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from camnoise.apply.common import as_nlf
+    >>> z = np.random.default_rng(0).normal(0.5, 0.05, (32, 32, 1))
+    >>> s = wiener_shrink(z, as_nlf(0.05, 1, z, None), 9)
+    >>> bool(s.std() < 0.5 * z.std())
+    True
+    """
+    planes = np.ascontiguousarray(np.moveaxis(f, -1, 0), dtype=np.float32)
+    return np.moveaxis(wiener_shrink_planes(planes, nlf, window, stride, guard), 0, -1)
+
+
+def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = None,
+                         guard: bool = True,
+                         residual: list[np.ndarray] | None = None) -> np.ndarray:
+    """Eq. 14, per pixel: s = μ + Σs (Σs + Σn)⁻¹ (z − μ), on planes (C, M, N) float32.
+
+    μ is the mean of the ``window``×``window`` neighbourhood (the pixel's
+    segment), Σz its colour covariance, Σn = diag σn²(μ) and Σs = Σz − Σn made
+    positive semi-definite by clipping the generalized eigenvalues of
+    (Σz, Σn) at 1.  The gain is computed on a grid (one point per ``stride``
+    pixels; the statistics change slowly at that scale) and interpolated
+    bilinearly.
+
+    Parameters
+    ----------
+    z : ndarray of shape (C, M, N), float32
+        The noisy planes, in [0, 1].
+    nlf : NLF
+        Noise level function with C channels.
+    window : int
+        Side of the neighbourhood of μ (odd).
+    stride : int, optional
+        Spacing of the gain grid; default ``window`` (the reason is in
+        ``docs/adaptive-filters.md``).
+    guard : bool
+        Widen the covariance window by ``stride`` on each side, so that the
+        grid points around a pixel see every edge its own window sees.
+    residual : list, optional
+        If given, the noise σ left in each output plane is appended to it
+        (float32 (M, N) per channel, on the same grid, upsampled): with
+        s = μ + G (z − μ) and μ the mean of w² pixels of independent noise,
+        var(s_i) = Σ_j σ_j² (G_ij² (1 − 1/w²)) + σ_i²/w².
+
+    Returns
+    -------
+    ndarray of shape (C, M, N), float32
+        New planes; ``z`` is not modified.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from camnoise.apply.common import as_nlf
+    >>> z = np.random.default_rng(0).normal(0.5, 0.05, (1, 32, 32)).astype(np.float32)
+    >>> left: list = []
+    >>> s = wiener_shrink_planes(z, as_nlf(0.05, 1, z[0, :, :, None], None), 9, residual=left)
+    >>> bool(float(left[0].mean()) < 0.05), s.shape
+    (True, (1, 32, 32))
+    """
+    C, M, N = z.shape
+    if stride is None:
+        stride = window
+    # The covariance window is wider by the stride on each side, so that the
+    # grid points around a pixel see every edge that the pixel's own window
+    # (hence μ) sees: near an edge the gain then stays near 1 instead of
+    # pulling the pixel to a μ blurred across the edge.
+    cw = window + 2 * stride if guard else window
+    mu = [_box(z[c], window) for c in range(C)]
+    pairs = [(i, j) for i in range(C) for j in range(i, C)]
+    if cw % stride == 0:
+        # Grid of cells of exactly stride × stride pixels (the last ones padded
+        # by reflection), point k at the centre of cell k; the statistics of
+        # the cw × cw window around it are a box of cw/stride cells over the
+        # cell means (one integer-factor area resize per plane, no full-size
+        # box filter), and the upsampling maps pixel x to grid (x − (stride −
+        # 1)/2)/stride exactly.
+        import cv2
+
+        small = (math.ceil(M / stride), math.ceil(N / stride))
+        pad = (small[0] * stride - M, small[1] * stride - N)
+        up_shape = (small[0] * stride, small[1] * stride)
+        k = cw // stride
+        cells = np.empty((C + len(pairs), *small), np.float32)
+        # In strips of 16 cell rows, so that the padded planes and the
+        # products stay in cache; the padding is the same as padding the
+        # whole plane (BORDER_REFLECT at the bottom and right edges).
+        strip = 16 if M >= stride and N >= stride else small[0]
+        for g0 in range(0, small[0], strip):
+            g1 = min(small[0], g0 + strip)
+            r0, r1 = g0 * stride, min(M, g1 * stride)
+            zs = []
+            for c in range(C):
+                a = z[c, r0:r1]
+                if r1 == M and pad[0]:
+                    a = (np.concatenate([a, z[c, M - pad[0]:M][::-1]]) if strip < small[0]
+                         else cv2.copyMakeBorder(a, 0, pad[0], 0, 0, cv2.BORDER_REFLECT))
+                zs.append(cv2.copyMakeBorder(a, 0, 0, 0, pad[1], cv2.BORDER_REFLECT)
+                          if pad[1] else a)
+            size = (small[1], g1 - g0)
+            for c in range(C):
+                cells[c, g0:g1] = cv2.resize(zs[c], size, interpolation=cv2.INTER_AREA)
+            for n, (i, j) in enumerate(pairs):
+                cells[C + n, g0:g1] = cv2.resize(zs[i] * zs[j], size,
+                                                 interpolation=cv2.INTER_AREA)
+
+        def coarse(cell: np.ndarray) -> np.ndarray:
+            return _box(cell.astype(np.float64), k) if k > 1 else cell.astype(np.float64)
+
+        mu_s = np.stack([coarse(cells[c]) for c in range(C)], -1)
+        mom_s = np.empty((*small, len(pairs)))
+        for n in range(len(pairs)):
+            mom_s[:, :, n] = coarse(cells[C + n])
+        del cells, zs
+
+        def upsample(g: np.ndarray) -> np.ndarray:
+            return _resize(np.ascontiguousarray(g, np.float32), up_shape)[:M, :N]
+    else:
+        small = (max(1, math.ceil(M / stride)), max(1, math.ceil(N / stride)))
+        mu_cw = mu if cw == window else [_box(z[c], cw) for c in range(C)]
+        mu_s = np.stack([_resize(m, small, area=True) for m in mu_cw], -1).astype(np.float64)
+        del mu_cw
+        mom_s = np.empty((*small, len(pairs)))
+        for n, (i, j) in enumerate(pairs):
+            mom_s[:, :, n] = _resize(_box(z[i] * z[j], cw), small, area=True)
+
+        def upsample(g: np.ndarray) -> np.ndarray:
+            return _resize(np.ascontiguousarray(g, np.float32), (M, N))
+    # Noise σ at the local mean (the pixel's noise-free intensity estimate).
+    sn = np.empty_like(mu_s)
+    for c in range(C):
+        sn[:, :, c] = np.maximum(nlf(mu_s[:, :, c], c), 1e-6)
+    out = np.empty_like(z)
+    if C == 1:
+        var_z = np.maximum(mom_s[:, :, 0] - mu_s[:, :, 0] ** 2, 0.0)
+        a = var_z / sn[:, :, 0] ** 2
+        g = np.where(a > 1.0, 1.0 - 1.0 / np.maximum(a, 1.0), 0.0)
+        gain = upsample(g)
+        out[0] = mu[0] + gain * (z[0] - mu[0])
+        if residual is not None:
+            v = sn[:, :, 0] ** 2 * (g**2 * (1.0 - 1.0 / window**2) + 1.0 / window**2)
+            residual.append(upsample(np.sqrt(v)))
+        return out
+    cov = np.empty((*small, C, C))
+    for n, (i, j) in enumerate(pairs):
+        cov[:, :, i, j] = cov[:, :, j, i] = mom_s[:, :, n] - mu_s[:, :, i] * mu_s[:, :, j]
+    # Whiten by the noise: A = D⁻¹ Σz D⁻¹ with D = diag σn.
+    A = cov / (sn[:, :, :, None] * sn[:, :, None, :])
+    Gw = whitened_gain(A) if C == 3 else whitened_gain_eigh(A)
+    G = (Gw * (sn[:, :, :, None] / sn[:, :, None, :])).astype(np.float32)  # D Gw D⁻¹
+    if residual is not None:
+        w2 = float(window * window)
+        var = (np.einsum("...ij,...j->...i", G.astype(np.float64) ** 2, sn**2)
+               * (1.0 - 1.0 / w2) + sn**2 / w2)
+        residual.extend(upsample(np.sqrt(var[:, :, c])) for c in range(C))
+    if cw % stride == 0:
+        _apply_gain_blocked(z, mu, G, stride, out)
+        return out
+    d = [z[c] - mu[c] for c in range(C)]
+    for i in range(C):
+        acc = mu[i]
+        for j in range(C):
+            g = upsample(G[:, :, i, j])
+            np.multiply(g, d[j], out=g)
+            acc += g
+        out[i] = acc
+    return out
+
+
+def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stride: int,
+                        out: np.ndarray, block: int = 16) -> None:
+    """out_i = μ_i + Σ_j up(G_ij)·(z_j − μ_j), in strips of ``block`` grid rows.
+
+    ``up`` is the exact ×stride bilinear upsampling of the cell grid (pixel x at
+    grid coordinate (x − (stride − 1)/2)/stride); each strip is upsampled from
+    its grid rows plus one on each side, which gives the same values as
+    upsampling the whole grid, while every operand stays in cache.
+    """
+    import cv2
+
+    C, M, N = z.shape
+    gm, gn = G.shape[:2]
+
+    def strip(k0: int) -> None:
+        k1 = min(gm, k0 + block)
+        a0, a1 = max(0, k0 - 1), min(gm, k1 + 1)
+        r0, r1 = k0 * stride, min(M, k1 * stride)
+        if r0 >= M:
+            return
+        o0 = (k0 - a0) * stride
+        rows = slice(r0, r1)
+        d = [z[c, rows] - mu[c][rows] for c in range(C)]
+        for i in range(C):
+            acc = mu[i][rows]
+            for j in range(C):
+                sub = np.ascontiguousarray(G[a0:a1, :, i, j])
+                up = cv2.resize(sub, (gn * stride, (a1 - a0) * stride),
+                                interpolation=cv2.INTER_LINEAR)
+                g = up[o0:o0 + (r1 - r0), :N]
+                np.multiply(g, d[j], out=g)
+                acc += g
+            out[i, rows] = acc
+
+    starts = range(0, gm, block)
+    if M * N >= common.THREAD_MIN_PIXELS:
+        # Two strips at a time (they write disjoint rows; same output).
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(strip, starts))
+    else:
+        for k0 in starts:
+            strip(k0)
+
+
+def whitened_gain_eigh(A: np.ndarray) -> np.ndarray:
+    """Gw = V diag(max(1 − 1/λ, 0)) Vᵀ of symmetric matrices A (..., C, C), by ``eigh``.
+
+    The eq.-14 gain in noise-whitened coordinates, for A = D⁻¹ Σz D⁻¹ with
+    D = diag σn: eigenvalues λ ≤ 1 (no signal above the noise) give gain 0.
+
+    Parameters
+    ----------
+    A : ndarray of shape (..., C, C)
+        Symmetric matrices.
+
+    Returns
+    -------
+    ndarray of shape (..., C, C)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> whitened_gain_eigh(np.diag([4.0, 0.5])).round(3).tolist()
+    [[0.75, 0.0], [0.0, 0.0]]
+    """
+    lam, V = np.linalg.eigh(A)
+    w = np.where(lam > 1.0, 1.0 - 1.0 / np.maximum(lam, 1.0), 0.0)
+    return np.einsum("...ik,...k,...jk->...ij", V, w, V)
+
+
+def whitened_gain(A: np.ndarray, sweeps: int = 5) -> np.ndarray:
+    """:func:`whitened_gain_eigh` for 3×3 matrices by cyclic Jacobi rotations, vectorized.
+
+    One array per matrix entry instead of a LAPACK call per matrix (faster on
+    the many grid points of a large image).  Four sweeps reach float64
+    round-off on random and on (near-)degenerate matrices; five are run.
+
+    Parameters
+    ----------
+    A : ndarray of shape (..., 3, 3)
+        Symmetric matrices.
+    sweeps : int
+        Jacobi sweeps over the three off-diagonal entries.
+
+    Returns
+    -------
+    ndarray of shape (..., 3, 3)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> A = np.array([[3.0, 1.0, 0.0], [1.0, 3.0, 0.0], [0.0, 0.0, 0.5]])
+    >>> bool(np.allclose(whitened_gain(A), whitened_gain_eigh(A)))
+    True
+    """
+    shape = A.shape[:-2]
+    a = {(i, j): np.array(A[..., i, j], np.float64).ravel() for i in range(3)
+         for j in range(i, 3)}
+    K = a[(0, 0)].shape[0]
+    v = [[np.full(K, float(i == j)) for j in range(3)] for i in range(3)]  # v[row][col]
+    for _ in range(sweeps):
+        for p, q, r in ((0, 1, 2), (0, 2, 1), (1, 2, 0)):
+            apq, app, aqq = a[(p, q)], a[(p, p)], a[(q, q)]
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                theta = (aqq - app) / (2.0 * apq)
+                t = np.where(theta >= 0, 1.0, -1.0) / (np.abs(theta)
+                                                       + np.sqrt(theta * theta + 1.0))
+            t = np.where((apq == 0.0) | ~np.isfinite(t), 0.0, t)
+            c = 1.0 / np.sqrt(t * t + 1.0)
+            sn = t * c
+            rp, rq = (min(r, p), max(r, p)), (min(r, q), max(r, q))
+            arp, arq = a[rp], a[rq]
+            a[(p, p)] = app - t * apq
+            a[(q, q)] = aqq + t * apq
+            a[(p, q)] = np.zeros(K)
+            a[rp] = c * arp - sn * arq
+            a[rq] = sn * arp + c * arq
+            for row in v:
+                vp, vq = row[p], row[q]
+                row[p] = c * vp - sn * vq
+                row[q] = sn * vp + c * vq
+    w = [np.where(a[(k, k)] > 1.0, 1.0 - 1.0 / np.maximum(a[(k, k)], 1.0), 0.0)
+         for k in range(3)]
+    G = np.empty((K, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            G[:, i, j] = G[:, j, i] = sum(v[i][k] * w[k] * v[j][k] for k in range(3))
+    return G.reshape(*shape, 3, 3)
