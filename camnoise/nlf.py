@@ -35,6 +35,7 @@ __all__ = [
     "StackNLF",
     "bin_centers",
     "bin_index",
+    "jsonable",
 ]
 
 N_BINS = 256
@@ -53,8 +54,28 @@ def bin_index(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- helpers
-def _jsonable(value: Any) -> Any:
-    """Convert arrays, numpy scalars, dataclasses and non-finite floats for JSON."""
+def jsonable(value: Any) -> Any:
+    """Convert ``value`` for JSON: arrays, numpy scalars, result types, non-finite floats.
+
+    Parameters
+    ----------
+    value : object
+        Arrays become lists, numpy scalars Python numbers, the result types
+        of this module their :meth:`to_dict`, dict keys strings, and NaN or
+        ±Inf ``None`` (JSON has no such numbers); containers are converted
+        recursively, anything else is returned as it is.
+
+    Returns
+    -------
+    object
+        A value :func:`json.dumps` accepts with ``allow_nan=False``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> jsonable({"a": np.array([1.5, np.nan]), 2: np.float32(0.25)})
+    {'a': [1.5, None], '2': 0.25}
+    """
     if isinstance(value, _Result):
         return value.to_dict()
     if isinstance(value, np.ndarray):
@@ -62,17 +83,17 @@ def _jsonable(value: Any) -> Any:
             return value.tolist()
         if np.issubdtype(value.dtype, np.floating):
             if value.ndim == 0:
-                return _jsonable(float(value))
-            return [_jsonable(v) for v in value.tolist()]
+                return jsonable(float(value))
+            return [jsonable(v) for v in value.tolist()]
         return value.tolist()
     if isinstance(value, np.generic):
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     return value
 
 
@@ -109,7 +130,7 @@ class _Result:
         """Return a JSON-compatible dict (arrays become lists, NaN becomes None)."""
         out: dict[str, Any] = {"type": type(self).__name__}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            out[f.name] = _jsonable(getattr(self, f.name))
+            out[f.name] = jsonable(getattr(self, f.name))
         return out
 
     @classmethod

@@ -367,9 +367,9 @@ def main(argv=None) -> int:
         print(json.dumps({k: v for k, v in out.items() if k != "records"}, indent=1))
     if args.out:
         from camnoise._atomic import atomic_write_json
-        from camnoise.nlf import _jsonable
+        from camnoise.nlf import jsonable
 
-        atomic_write_json(args.out, _jsonable(out))
+        atomic_write_json(args.out, jsonable(out))
     if args.plot and not args.real:
         plot(out, args.plot)
     return 0

@@ -65,11 +65,8 @@ class _Ctx:
         if not self.show_progress():
             yield from iterable
             return
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:  # pragma: no cover - tqdm is a dependency
-            yield from iterable
-            return
+        from tqdm.auto import tqdm
+
         with tqdm(iterable, total=total, desc=desc, file=self.stderr, leave=False) as bar:
             yield from bar
 
@@ -93,9 +90,9 @@ def _isatty(stream: TextIO) -> bool:
 
 
 def _json_out(ctx: _Ctx, document: Any) -> None:
-    from camnoise.nlf import _jsonable
+    from camnoise.nlf import jsonable
 
-    ctx.out(json.dumps(_jsonable(document), indent=2, allow_nan=False))
+    ctx.out(json.dumps(jsonable(document), indent=2, allow_nan=False))
 
 
 def _finish(ctx: _Ctx, document: dict[str, Any], text: str) -> None:
@@ -176,14 +173,8 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
 
 
 def _estimator() -> Callable[..., Any]:
-    try:
-        from camnoise.single.estimate import estimate_nlf
-    except ImportError as exc:
-        msg = (
-            "the single-image estimator (camnoise.single.estimate) is not available in this "
-            f"installation ({exc}); reinstall camnoise"
-        )
-        raise CamnoiseError(msg) from None
+    from camnoise.single.estimate import estimate_nlf
+
     return estimate_nlf
 
 
@@ -270,10 +261,8 @@ def _cmd_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
 
 # --------------------------------------------------------------------------- stack
 def _session_module() -> Any:
-    try:
-        from camnoise.stacks import session
-    except ImportError:
-        return None
+    from camnoise.stacks import session
+
     return session
 
 
@@ -295,7 +284,7 @@ def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path]
     if len(inputs) == 1 and inputs[0].is_dir():
         d = inputs[0]
         session = _session_module()
-        if session is not None and (d / "session.toml").is_file():
+        if (d / "session.toml").is_file():
             with _about(d):
                 res = session.measure_session(d, progress=ctx.show_progress(), write=False)
             ctx.session = res

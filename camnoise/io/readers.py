@@ -261,10 +261,8 @@ def _exif(p: Path, meta: dict[str, Any]) -> None:
     """Add ISO and exposure (seconds) from EXIF when Pillow can read them (best effort)."""
     if p.suffix.lower() not in _EXIF_SUFFIXES:
         return
-    try:
-        from PIL import Image
-    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
-        return
+    from PIL import Image
+
     try:
         with Image.open(p) as im:
             exif = im.getexif()

@@ -63,6 +63,7 @@ import numpy as np
 from camnoise._registry import PACKAGE_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
+from camnoise.model.datafile import load_npz_arrays
 
 __all__ = [
     "CRF",
@@ -71,6 +72,7 @@ __all__ = [
     "SATURATION_SLOPE",
     "SATURATION_WINDOW",
     "CRFSet",
+    "as_crf",
     "get_crf",
     "load_crfs",
     "paper_row",
@@ -367,9 +369,7 @@ def _read_mat(data_dir: Path) -> CRFSet:
 
 def _shipped() -> CRFSet | None:
     """Curves stored in the shipped prior (None if the prior lacks them)."""
-    from camnoise.model import prior as _prior
-
-    data = _prior._load_npz_arrays(None, ("crf_B", "crf_names", "crf_saturated"))
+    data = load_npz_arrays(None, ("crf_B", "crf_names", "crf_saturated"))
     if data is None or "crf_B" not in data:
         return None
     return CRFSet(
@@ -478,8 +478,29 @@ def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
     return load_crfs(data_dir)[int(index)]
 
 
-def _as_crf(crf: Any) -> CRF:
-    """Accept a CRF, a DoRF row or a name (see :func:`get_crf`)."""
+def as_crf(crf: Any) -> CRF:
+    """Return ``crf`` as a :class:`CRF`: a CRF itself, or the curve of a DoRF row or name.
+
+    Parameters
+    ----------
+    crf : CRF, int or str
+        A response curve, a 0-based DoRF row, or a name :func:`get_crf` knows
+        (``"linear"``, ``"gamma2.2"``, a row number as text).
+
+    Returns
+    -------
+    CRF
+
+    Raises
+    ------
+    InvalidInputError
+        Another type, or an unknown name.
+
+    Examples
+    --------
+    >>> as_crf("linear").name
+    'linear'
+    """
     if isinstance(crf, CRF):
         return crf
     if isinstance(crf, int | np.integer | str) and not isinstance(crf, bool):

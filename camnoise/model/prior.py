@@ -35,17 +35,17 @@ import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from camnoise._registry import DATA_DIR, parse_registry, sha256_file
+from camnoise._registry import DATA_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
+from camnoise.model.crf import CRFSet
+from camnoise.model.datafile import PRIOR_NAME, REGISTRY_NAME, read_registry, verify_file
+from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES, tau_white
 from camnoise.nlf import N_BINS, bin_centers
-
-if TYPE_CHECKING:
-    from camnoise.model.crf import CRFSet
 
 __all__ = [
     "PRIOR_NAME",
@@ -60,8 +60,6 @@ __all__ = [
     "training_set",
 ]
 
-PRIOR_NAME = "nlf_prior.npz"
-REGISTRY_NAME = "registry.txt"
 _DATA = DATA_DIR
 
 #: The paper's training grid of camera noise parameters.
@@ -69,51 +67,6 @@ SIGMA_S_GRID = np.round(np.arange(0, 9) * 0.02, 10)
 SIGMA_C_GRID = np.round(np.arange(1, 7) * 0.01, 10)
 SIGMA_S_GRID.flags.writeable = False
 SIGMA_C_GRID.flags.writeable = False
-
-
-# ---------------------------------------------------------------------------- registry
-def read_registry(path: PathLike) -> dict[str, str]:
-    """Parse a pooch-format registry (``name sha256`` per line, ``#`` comments).
-
-    Raises
-    ------
-    ReadError
-        The file is missing, or a line is malformed (the message names the
-        file, the line number and the entry).
-    """
-    return parse_registry(path, what="registry")
-
-
-def _verify(path: Path, registry: Path) -> None:
-    expected = read_registry(registry).get(path.name)
-    if expected is None:
-        msg = f"{registry} has no entry for {path.name}; rebuild with tools/build_prior.py"
-        raise ReadError(msg)
-    got = sha256_file(path)
-    if got != expected:
-        msg = (
-            f"{path} is corrupt or stale: sha256 {got}, expected {expected} from {registry}; "
-            "rebuild it with tools/build_prior.py or reinstall camnoise"
-        )
-        raise ReadError(msg)
-
-
-def _load_npz_arrays(path: PathLike | None, keys: tuple[str, ...]) -> dict[str, Any] | None:
-    """Read ``keys`` from the prior npz (None when the shipped file is absent)."""
-    p = _DATA / PRIOR_NAME if path is None else Path(path)
-    if not p.is_file():
-        if path is None:
-            return None
-        msg = f"prior file {p} not found"
-        raise ReadError(msg)
-    if path is None:
-        _verify(p, _DATA / REGISTRY_NAME)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            return {k: z[k] for k in keys if k in z.files}
-    except (OSError, ValueError) as exc:
-        msg = f"cannot read {p}: {exc}"
-        raise ReadError(msg) from None
 
 
 # ---------------------------------------------------------------------------- the prior
@@ -283,8 +236,6 @@ def training_set(
     params : ndarray of shape (n_rows, n_s, n_c, 3)
         (row, σs, σc) of each curve.
     """
-    from camnoise.model.simulate import QUAD_NODES, tau_white
-
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
     ss = np.asarray(sigma_s, dtype=np.float64)
     sc = np.asarray(sigma_c, dtype=np.float64)
@@ -444,8 +395,6 @@ def build_prior(
     -------
     NLFPrior
     """
-    from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES
-
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
     tau, _ = training_set(crfs, rows=r, sigma_s=sigma_s, sigma_c=sigma_c)
     factors = np.asarray(DEMOSAIC_FACTORS)
@@ -519,7 +468,7 @@ def _from_npz(path: Path) -> NLFPrior:
 def _load_cached(path: str, verify: str | None) -> NLFPrior:
     p = Path(path)
     if verify is not None:
-        _verify(p, Path(verify))
+        verify_file(p, Path(verify))
     return _from_npz(p)
 
 

@@ -53,7 +53,7 @@ import numpy as np
 from camnoise._typing import ArrayLike, FloatArray, RNGLike
 from camnoise._validate import as_rng, check_image, check_sigma
 from camnoise.errors import InvalidInputError
-from camnoise.model.crf import CRF, _as_crf
+from camnoise.model.crf import CRF, as_crf
 from camnoise.nlf import N_BINS, NLF, bin_centers
 
 __all__ = [
@@ -189,7 +189,7 @@ def simulate_noise(
     >>> out.shape, bool(0 <= out.min() and out.max() <= 1)
     ((8, 8, 3), True)
     """
-    f = _as_crf(crf)
+    f = as_crf(crf)
     ss = check_sigma(sigma_s, "sigma_s")
     sc = check_sigma(sigma_c, "sigma_c")
     dem = _check_demosaic(demosaic)
@@ -388,7 +388,7 @@ def true_nlf(
     >>> nlf.sigma.shape, nlf.channels
     ((3, 256), ('R', 'G', 'B'))
     """
-    f = _as_crf(crf)
+    f = as_crf(crf)
     ss = check_sigma(sigma_s, "sigma_s")
     sc = check_sigma(sigma_c, "sigma_c")
     dem = _check_demosaic(demosaic)
@@ -464,7 +464,7 @@ def measure_nlf_mc(
         ``abscissa="clean"``, bins outside the measured means invalid with
         ``"mean"``.
     """
-    f = _as_crf(crf)
+    f = as_crf(crf)
     absc = _check_abscissa(abscissa)
     if int(n_rows) < 4 or int(step_width) < 4:
         msg = f"n_rows and step_width must be >= 4, got {n_rows}, {step_width}"

@@ -51,7 +51,7 @@ import numpy as np
 from camnoise._atomic import atomic_write_json
 from camnoise._typing import PathLike
 from camnoise.errors import EstimationError, InvalidInputError
-from camnoise.nlf import StackNLF, _jsonable
+from camnoise.nlf import StackNLF, jsonable
 
 __all__ = [
     "DARKTABLE_VERSION",
@@ -117,7 +117,7 @@ class VarianceFit:
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict."""
-        return _jsonable(self.__dict__)
+        return jsonable(self.__dict__)
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
 from camnoise._version import __version__
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import NLF, PosteriorNLF, StackNLF, _jsonable
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF, jsonable
 
 __all__ = [
     "REPORT_SCHEMA",
@@ -190,22 +190,22 @@ def make_document(
         "command": list(command) if command is not None else None,
         "inputs": [i if isinstance(i, dict) else input_record(i) for i in inputs],
         "method": method,
-        "params": _jsonable(params),
-        "result": _jsonable(result),
+        "params": jsonable(params),
+        "result": jsonable(result),
     }
     if extra:
         for k, v in extra.items():
             if k in doc:
                 msg = f"extra key {k!r} collides with a standard report key"
                 raise InvalidInputError(msg)
-            doc[k] = _jsonable(v)
+            doc[k] = jsonable(v)
     return doc
 
 
 def write_json(path: PathLike, document: dict[str, Any], *,
                protect: Sequence[PathLike] = ()) -> Path:
     """Write a report document as indented JSON, atomically; never onto an input."""
-    return atomic_write_json(path, _jsonable(document), protect=tuple(protect))
+    return atomic_write_json(path, jsonable(document), protect=tuple(protect))
 
 
 def write_png(path: PathLike, png: bytes, *, protect: Sequence[PathLike] = ()) -> Path:

@@ -330,11 +330,11 @@ class EMVAResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible summary (scalars and per-step arrays)."""
-        from camnoise.nlf import _jsonable
+        from camnoise.nlf import jsonable
 
         out: dict[str, Any] = {"type": "EMVAResult"}
         for name in self.__dataclass_fields__:
-            out[name] = _jsonable(getattr(self, name))
+            out[name] = jsonable(getattr(self, name))
         return out
 
 
@@ -414,12 +414,9 @@ def measure_emva(
     todo: Sequence[EMVAStep] = list(dark) + list(bright)
     it: Any = todo
     if progress:
-        try:
-            from tqdm import tqdm
+        from tqdm import tqdm
 
-            it = tqdm(todo, unit="pair", desc="emva")
-        except ImportError:  # pragma: no cover
-            pass
+        it = tqdm(todo, unit="pair", desc="emva")
     cache: dict[int, tuple[float, float]] = {}
     for k, step in enumerate(it):
         cache[k] = stats(step)

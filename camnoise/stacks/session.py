@@ -510,11 +510,11 @@ def _truth(session: Session, stack: StackNLF) -> NLF | None:
     t = session.truth
     if not t:
         return None
-    from camnoise.model.crf import _as_crf
+    from camnoise.model.crf import as_crf
     from camnoise.model.simulate import DEMOSAIC_FACTORS
     from camnoise.nlf import bin_centers
 
-    f = _as_crf(t["crf"])
+    f = as_crf(t["crf"])
     ss, sc = float(t["sigma_s"]), float(t["sigma_c"])
     L = np.linspace(0.0, 1.0, 4097)
     z = np.linspace(-8.0, 8.0, 1601)

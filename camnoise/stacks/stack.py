@@ -703,10 +703,8 @@ def _check_options(**o: Any) -> dict[str, Any]:
 def _progress_bar(enabled: bool, total: int | None) -> Any:
     if not enabled:
         return None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return None
+    from tqdm import tqdm
+
     return tqdm(total=total, unit="frame", desc="stack")
 
 
