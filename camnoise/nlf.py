@@ -29,7 +29,9 @@ from camnoise.errors import InvalidInputError
 __all__ = [
     "NLF",
     "N_BINS",
+    "RESULT_TYPES",
     "SCHEMA_VERSION",
+    "FrozenResult",
     "NoiseSamples",
     "PosteriorNLF",
     "StackNLF",
@@ -76,7 +78,7 @@ def jsonable(value: Any) -> Any:
     >>> jsonable({"a": np.array([1.5, np.nan]), 2: np.float32(0.25)})
     {'a': [1.5, None], '2': 0.25}
     """
-    if isinstance(value, _Result):
+    if isinstance(value, FrozenResult):
         return value.to_dict()
     if isinstance(value, np.ndarray):
         if value.dtype == np.bool_:
@@ -107,7 +109,7 @@ def _freeze(arr: Any, dtype: Any, name: str, owner: str) -> np.ndarray:
     return a
 
 
-class _Result:
+class FrozenResult:
     """Mixin: array freezing, ``to_dict``/``from_dict``/JSON for frozen dataclasses.
 
     Subclasses list their array fields with their dtypes in ``_ARRAYS`` and
@@ -165,7 +167,7 @@ class _Result:
                     dtype=dtype,
                 ).reshape(np.shape(np.array(value, dtype=object)))
             elif name in cls._NESTED and value is not None:
-                value = _RESULT_TYPES[cls._NESTED[name]].from_dict(value)
+                value = RESULT_TYPES[cls._NESTED[name]].from_dict(value)
             kwargs[name] = value
         return cls(**kwargs)
 
@@ -181,7 +183,7 @@ class _Result:
 
 # --------------------------------------------------------------------------- types
 @dataclass(frozen=True, eq=False)
-class NoiseSamples(_Result):
+class NoiseSamples(FrozenResult):
     """Noise samples from piecewise-smooth segments (Liu et al. 2006, §4.1).
 
     One row per (segment, channel): the segment's mean intensity ``I``, the
@@ -245,7 +247,7 @@ class NoiseSamples(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class NLF(_Result):
+class NLF(FrozenResult):
     """A noise level function: σ(I) per channel on the 256-bin grid.
 
     Attributes
@@ -351,7 +353,7 @@ class NLF(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class StackNLF(_Result):
+class StackNLF(FrozenResult):
     """NLF measured from repeated exposures (per-pixel mean and variance).
 
     Attributes
@@ -425,7 +427,7 @@ class StackNLF(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class PosteriorNLF(_Result):
+class PosteriorNLF(FrozenResult):
     """Posterior over NLFs sampled with emcee: median and credible band per bin.
 
     Attributes
@@ -483,7 +485,9 @@ class PosteriorNLF(_Result):
         return lo, hi
 
 
-_RESULT_TYPES: dict[str, Any] = {
+#: Result class of each ``"type"`` written by ``to_dict`` (what ``from_dict`` of a
+#: nested field and the report reader rebuild).
+RESULT_TYPES: dict[str, Any] = {
     "NoiseSamples": NoiseSamples,
     "NLF": NLF,
     "StackNLF": StackNLF,

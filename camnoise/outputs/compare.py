@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from camnoise.errors import InvalidInputError
-from camnoise.nlf import NLF, SCHEMA_VERSION, PosteriorNLF, StackNLF, _Result
+from camnoise.nlf import NLF, SCHEMA_VERSION, FrozenResult, PosteriorNLF, StackNLF
 
 __all__ = ["VERDICTS", "Comparison", "compare"]
 
@@ -29,7 +29,7 @@ VERDICTS = ("agree", "biased", "disagree", "insufficient")
 
 
 @dataclass(frozen=True, eq=False)
-class Comparison(_Result):
+class Comparison(FrozenResult):
     """Single-image estimate against a stack measurement, per channel pair.
 
     Each row ``p`` of the arrays is one (estimate channel, stack channel) pair

@@ -52,7 +52,7 @@ import numpy as np
 from camnoise._typing import RNGLike
 from camnoise._validate import as_rng
 from camnoise.errors import EstimationError, InvalidInputError
-from camnoise.nlf import NLF, _Result
+from camnoise.nlf import NLF, FrozenResult
 
 __all__ = [
     "SPLITS",
@@ -71,7 +71,7 @@ VERDICTS = ("consistent", "inconsistent", "insufficient")
 
 
 @dataclass(frozen=True, eq=False)
-class Repeatability(_Result):
+class Repeatability(FrozenResult):
     """Pairwise agreement of the NLFs of several shots.
 
     Attributes

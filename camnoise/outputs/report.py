@@ -256,7 +256,7 @@ def load_result(path: PathLike) -> Any:
     """
     import json
 
-    from camnoise.nlf import _RESULT_TYPES
+    from camnoise.nlf import RESULT_TYPES
 
     p = Path(path)
     try:
@@ -275,10 +275,10 @@ def load_result(path: PathLike) -> Any:
     if isinstance(res, dict) and "nlf" in res and "type" not in res:
         res = res["nlf"]
     kind = res.get("type") if isinstance(res, dict) else None
-    if kind not in _RESULT_TYPES:
+    if kind not in RESULT_TYPES:
         msg = f"{p} holds no camnoise result (NLF, StackNLF, PosteriorNLF); found {kind!r}"
         raise InvalidInputError(msg)
-    return _RESULT_TYPES[kind].from_dict(res)
+    return RESULT_TYPES[kind].from_dict(res)
 
 
 # --------------------------------------------------------------------------- text

@@ -1,0 +1,108 @@
+"""tools/check_structure.py: the package's structure, and the checker finding what it checks."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPT = REPO / "tools" / "check_structure.py"
+
+
+def _checker() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("check_structure", SCRIPT)
+    assert spec is not None
+    assert spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["check_structure"] = mod  # dataclasses look the module up by name
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _package(tmp_path: Path, files: dict[str, str]) -> Path:
+    root = tmp_path / "pkg"
+    for rel, text in {"__init__.py": "", **files}.items():
+        p = root / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(textwrap.dedent(text))
+    return root
+
+
+def test_repository_passes_the_default_checks():
+    # Default: import cycles and cross-sub-package private imports fail; the
+    # other checks are printed (REPORT) while other work on them is open.
+    out = subprocess.run([sys.executable, str(SCRIPT)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "ok     cycles:" in out.stdout
+    assert "ok     private-imports:" in out.stdout
+
+
+def test_function_level_import_cycle_is_found(tmp_path):
+    # The pattern the model sub-package had: a -> b at module level, b -> c
+    # inside a function, c -> a under TYPE_CHECKING.
+    root = _package(tmp_path, {
+        "model/__init__.py": "",
+        "model/a.py": "from pkg.model import b\n",
+        "model/b.py": "def f():\n    from pkg.model.c import thing\n",
+        "model/c.py": ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                       "    from pkg.model.a import X\nthing = 1\n"),
+        "model/d.py": "from pkg.model import a\n",  # imports into the cycle, not part of it
+    })
+    res = _checker().check_cycles(_checker().load_modules(root))
+    assert len(res.problems) == 1
+    assert "pkg.model.a, pkg.model.b, pkg.model.c" in res.problems[0]
+    assert "pkg.model.d" not in res.problems[0]
+    out = subprocess.run([sys.executable, str(SCRIPT), "--package", str(root)],
+                         capture_output=True, text=True)
+    assert out.returncode == 1
+    assert "FAIL   cycles" in out.stdout
+
+
+def test_cross_subpackage_private_imports_are_found(tmp_path):
+    root = _package(tmp_path, {
+        "base.py": "_helper = 1\n",
+        "x/__init__.py": "",
+        "x/one.py": "_own = 1\n",
+        "x/two.py": "from pkg.x.one import _own\nfrom pkg import _private_module\n",
+        "_private_module.py": "",
+        "y/__init__.py": "",
+        "y/three.py": "from pkg.base import _helper\nfrom pkg.x.one import _own as own\n",
+    })
+    res = _checker().check_private_imports(_checker().load_modules(root))
+    # Within x/ a private name is fine, and so is a private module; across
+    # sub-packages (the top-level modules are a group of their own) it is not.
+    assert sorted(p.split(": ", 1)[1] for p in res.problems) == [
+        "from pkg.base import _helper", "from pkg.x.one import _own"]
+
+
+def test_size_signature_and_parameter_checks_report_and_fail_when_strict(tmp_path):
+    params = ", ".join(f"p{i}" for i in range(9))
+    root = _package(tmp_path, {
+        "big.py": "x = 1\n" * 601,
+        "est.py": (f"import inspect\ndef estimate_nlf({params}):\n"
+                   "    return inspect.signature(estimate_nlf)\n"
+                   "def measure_stack_nlf(a, *, b=1, **kw):\n    pass\n"),
+    })
+    chk = _checker()
+    results = {r.check: r for r in chk.run(root)}
+    assert results["module-size"].problems == ["pkg.big: 601 lines (> 600)"]
+    assert [p.split(":")[0] for p in results["inspect-signature"].problems] == ["pkg.est"]
+    assert results["parameters"].problems == ["pkg.est.estimate_nlf has 9 parameters (> 8)"]
+    assert "pkg.est.measure_stack_nlf: 3" in results["parameters"].summary
+    assert not results["cycles"].problems
+    assert chk.main(["--package", str(root)]) == 0  # reported, not failed
+    assert chk.main(["--package", str(root), "--strict"]) == 1
+
+
+@pytest.mark.parametrize("missing", ["estimate_nlf", "measure_stack_nlf"])
+def test_a_bounded_function_that_is_missing_is_a_problem(tmp_path, missing):
+    other = ({"estimate_nlf", "measure_stack_nlf"} - {missing}).pop()
+    root = _package(tmp_path, {"m.py": f"def {other}(a):\n    pass\n"})
+    res = _checker().check_parameters(_checker().load_modules(root), 8)
+    assert res.problems == [f"{missing} not found in the package"]
