@@ -1,4 +1,4 @@
-"""The two accuracy protocols of DESIGN.md, shared by the issue-8 benchmarks.
+"""The two accuracy protocols of DESIGN.md, shared by the speed and accuracy benchmarks.
 
 (a) Synthetic, the paper's Table 1: CBSD68 images through crf row 59 (the
     paper's crf(60) read 1-based), σs = 0.10, σc = 0.04, RGGB mosaic and

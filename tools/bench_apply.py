@@ -1,4 +1,4 @@
-"""Benchmark denoise_bilateral and detect_edges on a 12 MP image (issue 7).
+"""Benchmark denoise_bilateral and detect_edges on a 12 MP image.
 
 The test image is a 4000×3000 mosaic of native-resolution BSDS500 test photos
 (so every 128-pixel tile holds real detail; an upsampled photo would be

@@ -1,4 +1,4 @@
-"""Evaluate the noise-adaptive bilateral filter and Canny detector (issue 7, paper Fig. 9).
+"""Evaluate the noise-adaptive bilateral filter and Canny detector (paper Fig. 9).
 
 Protocol
 --------
@@ -20,7 +20,7 @@ Protocol
   - ``oracle``: the same with the true NLF (:func:`camnoise.model.simulate.true_nlf`),
   - ``adaptive_in`` / ``oracle_in``: ``range_noise="input"`` (range σ =
     1.95·σn of the input, the paper's formula read literally; ``method="vst"``),
-    the default before Round 3 of ``tools/results/issue-7.md``.
+    the default before Round 3 of ``tools/results/adaptive-filters.md``.
 * Edges: F-measure (tolerance ``--tol`` px; one-to-one matching, each
   reference pixel matched by at most one detection, see :func:`_matched`;
   one-to-many reported too) against the edges of the clean image, for

@@ -17,12 +17,12 @@ the equal-tailed band at several credibilities.
   --temperature / --model-error / --inflation
         try other calibrations (likelihood tempering, model-error floor).
 
-Reproduce the figures of tools/results/issue-5.md:
+Reproduce the figures of tools/results/posterior-coverage.md:
 
   python tools/eval_coverage.py --split train --n-images 24 --seed 101 --inflation 1 \
       --calibrate
   python tools/eval_coverage.py --split test --n-images 32 --seed 7 \
-      --plot tools/results/issue-5-coverage.png
+      --plot tools/results/posterior-coverage.png
   python tools/eval_coverage.py --real --n-images 25
 
 Real mode (--real): on real_pairs/nam_cbdnet, the fraction of measured bins

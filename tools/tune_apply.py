@@ -1,4 +1,7 @@
-"""Train-set checks behind the Round 2, 3 and 4 choices of issue 7 (BSDS500 *train* only).
+"""Train-set checks behind the defaults of the adaptive filters (BSDS500 *train* only).
+
+The "Round" labels name the sections of ``tools/results/adaptive-filters.md`` that
+report each part.
 
 ``--part denoise``: eq. 14 alone, and eq. 14 + bilateral with range σ
 ``1.95·σn`` of the input (``range_noise="input"``, vst and binned) or of the

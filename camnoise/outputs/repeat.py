@@ -35,7 +35,7 @@ shots (leave-one-out, at least ``min_loo`` = 6 distances; the (n−1)(n−2)/2
 distances among n − 1 shots are not independent, so the bound counts n − 1
 values, not that many); the split-half
 reference is used only for 2–4 shots.  Both are derived from the data at
-hand, not guessed; tools/results/issue-6.md reports how they calibrate on
+hand, not guessed; tools/results/cli-reports.md reports how they calibrate on
 simulated cameras.
 
 Units: σ in normalized units of full scale; relative distances are fractions.

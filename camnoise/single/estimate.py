@@ -9,7 +9,7 @@ solved by SLSQP over whitened prior coefficients (:mod:`camnoise.single.mapfit`)
 
 Hyper-parameters and how they were chosen (all on BSDS500 *train* images with
 simulated cameras; never on CBSD68 or the real pairs; figures in
-``tools/results/issue-3.md``):
+``tools/results/single-image-map.md``):
 
 ``fit_order`` = 2
     Quadratic fit per block (the paper's is affine): on the train sweep RMS
@@ -30,7 +30,7 @@ simulated cameras; never on CBSD68 or the real pairs; figures in
     0.03: 0.0055, 0.05: 0.0055, 0.08: 0.0056, 0.1: 0.0057, 0.12: 0.0059; the
     largest value within 5 % of the best, which is also what 2-fold
     cross-validation on the real pairs picks in both folds (out-of-fold
-    median 19.5 %; ``tools/results/issue-3.md``, round 3).
+    median 19.5 %; ``tools/results/single-image-map.md``, round 3).
 ``texture_z`` = 5 (round 2)
     Cross-channel texture test: blocks whose residuals correlate across R, G,
     B above the image's baseline are left out of the envelope
@@ -562,7 +562,7 @@ Table-1 camera and crf 140 puts the exact δ at 0.7–1.2 × ½ τ_w τ_w′ for
 0.83 τ τ′ in the observed τ: c = 0.8.  Near black δ is +0.012–0.019 (crf row 59),
 and with τ rising steeply there the uncorrected dark envelope read 0.82–0.86 of
 the truth (a flat field: survivors of the clipping read only 4–5 % low, the rest
-is this shift).  BSDS500 train, 30 images (round 4, ``tools/results/issue-3.md``),
+is this shift).  BSDS500 train, 30 images (round 4, ``tools/results/single-image-map.md``),
 RMS crf 59 | crf 140: off 0.00540 | 0.00482; c 0.6 0.00517 | 0.00468, 0.8
 0.00517 | 0.00464, 1.0 0.00518 | 0.00470 (all intensities), 0.8 with
 :data:`ABSCISSA_MAX` 0.3: 0.00514 | 0.00463 and no other camera of the sweep
@@ -943,7 +943,7 @@ def estimate_nlf(
         linear map fitted over the prior's training cameras,
         :func:`build_problem`); the returned curve is still on the clean
         abscissa (:func:`camnoise.model.simulate.true_nlf`).  Measured (round 2,
-        ``tools/results/issue-3.md``): "mean" removes the −0.005 bias of the
+        ``tools/results/single-image-map.md``): "mean" removes the −0.005 bias of the
         darkest valid bins on simulated cameras, but the remaining texture
         bias (+0.002–0.003, which the clean model happened to cancel) makes
         the overall error slightly worse, and the linear map distorts the
@@ -964,7 +964,7 @@ def estimate_nlf(
         σ̂ where all three channel-pair correlations exceed the noise
         baseline by ``texture_subtract / sqrt(k_eff)``
         (:func:`camnoise.single.segment._subtract_texture`).  None disables it.
-        Chosen on BSDS500 train (``tools/results/issue-3.md``, round 3).
+        Chosen on BSDS500 train (``tools/results/single-image-map.md``, round 3).
     prior : NLFPrior or None
         Default :func:`camnoise.model.prior.load_prior`.
     rng : int, Generator or None

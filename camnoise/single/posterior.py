@@ -44,7 +44,7 @@ DEFAULT_TEMPERATURE = 1.0
 #: the 50/68/80/90/95 % bands (mean |coverage − level|; refit 2026-12-16 for the
 #: round-3 estimator: 4.47, predicted 54 % / 84 % for the 50 % / 90 % bands; the c that
 #: calibrates the 90 % band alone, 5.83, over-covers the 50 % band, 64 %); validated on
-#: BSDS500 *test* (tools/results/issue-5.md).  Refit whenever the estimator changes.
+#: BSDS500 *test* (tools/results/posterior-coverage.md).  Refit whenever the estimator changes.
 DEFAULT_INFLATION = 4.5
 
 #: Relative model-error floor of an envelope point in the sampled likelihood
@@ -647,7 +647,7 @@ def sample_posterior(
     errors.  The raw posterior is therefore overconfident: on simulated
     BSDS500 *train* images its 90 % band covers the true NLF in 28 % of the
     valid bins.  Three calibrations were tried on *train* images only
-    (``tools/eval_coverage.py``, figures in ``tools/results/issue-5.md``):
+    (``tools/eval_coverage.py``, figures in ``tools/results/posterior-coverage.md``):
 
     - tempering the likelihood by T: coverage rises to 86 % at T = 18 and falls
       again (82 % at T = 32), because the envelope likelihood is one-sided (flat
@@ -660,7 +660,7 @@ def sample_posterior(
       near-Gaussian posterior, tempering by c² in the Gaussian
       approximation).  c = 4.5 was fitted on 24 train images and validated
       on different images (BSDS500 *test*, figures in
-      ``tools/results/issue-5.md``).
+      ``tools/results/posterior-coverage.md``).
 
     The inflated band is clipped at σ = 0; the raw draws (``inflation=1``)
     satisfy the prior's derivative bounds, inflated ones need not.

@@ -11,7 +11,7 @@ Why regular blocks and not superpixels: the fit over a regular grid is a
 handful of vectorised reductions (milliseconds at 481×321, well under a second
 at 12 MP), while SLIC/SLICO from ``cv2.ximgproc`` costs about 20× more for
 samples whose lower envelope is the same within noise (see
-``tools/results/issue-3.md``).  Overlapping grids at several block sizes give
+``tools/results/single-image-map.md``).  Overlapping grids at several block sizes give
 enough candidates that some blocks avoid the edges.
 
 Why large blocks: real and demosaiced noise is spatially correlated; a residual
@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
-"""Block sides in pixels.  Chosen on BSDS500 *train* images (tools/results/issue-3.md):
+"""Block sides in pixels.  Chosen on BSDS500 *train* images (tools/results/single-image-map.md):
 smaller blocks (8, 12) underestimate demosaiced noise and give noisier σ̂; adding 48
 changed nothing but cost time."""
 
@@ -590,7 +590,7 @@ def _subtract_texture(
     camera).  Only blocks whose three pair correlations all exceed
     ``ρ0 + z/√k_eff`` are corrected (a pure-noise block's correlation is
     within ~1/√k_eff of ρ0), and at most :data:`TEXTURE_CAP` of the RSS is
-    removed.  Chosen on BSDS500 train (tools/results/issue-3.md, round 3).
+    removed.  Chosen on BSDS500 train (tools/results/single-image-map.md, round 3).
 
     Parameters
     ----------

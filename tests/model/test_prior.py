@@ -83,7 +83,8 @@ def test_every_training_nlf_satisfies_constraints(prior, crfs):
 
 
 def test_reconstructs_offgrid_cameras(prior, crfs):
-    # Cameras not on the training grid; the error statement of tools/results/issue-2.md.
+    # Cameras not on the training grid; the error statement of
+    # tools/results/foundation-prior-simulator.md.
     errs = []
     for row in crfs.saturated_rows[::19]:
         for ss, sc in [(0.07, 0.025), (0.13, 0.035), (0.03, 0.045)]:

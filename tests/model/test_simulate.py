@@ -176,7 +176,7 @@ def test_bad_arguments():
 
 
 def test_paper_sanity_values():
-    # crf(60), sigma_s = 0.10, sigma_c = 0.04; see tools/results/issue-2.md.
+    # crf(60), sigma_s = 0.10, sigma_c = 0.04; see tools/results/foundation-prior-simulator.md.
     white59 = true_nlf(59, 0.10, 0.04, demosaic=False).sigma[0]
     white60 = true_nlf(60, 0.10, 0.04, demosaic=False).sigma[0]
     assert white59.mean() == pytest.approx(0.1024, abs=2e-4)
