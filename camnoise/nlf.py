@@ -29,12 +29,15 @@ from camnoise.errors import InvalidInputError
 __all__ = [
     "NLF",
     "N_BINS",
+    "RESULT_TYPES",
     "SCHEMA_VERSION",
+    "FrozenResult",
     "NoiseSamples",
     "PosteriorNLF",
     "StackNLF",
     "bin_centers",
     "bin_index",
+    "jsonable",
 ]
 
 N_BINS = 256
@@ -53,26 +56,46 @@ def bin_index(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- helpers
-def _jsonable(value: Any) -> Any:
-    """Convert arrays, numpy scalars, dataclasses and non-finite floats for JSON."""
-    if isinstance(value, _Result):
+def jsonable(value: Any) -> Any:
+    """Convert ``value`` for JSON: arrays, numpy scalars, result types, non-finite floats.
+
+    Parameters
+    ----------
+    value : object
+        Arrays become lists, numpy scalars Python numbers, the result types
+        of this module their :meth:`to_dict`, dict keys strings, and NaN or
+        ±Inf ``None`` (JSON has no such numbers); containers are converted
+        recursively, anything else is returned as it is.
+
+    Returns
+    -------
+    object
+        A value :func:`json.dumps` accepts with ``allow_nan=False``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> jsonable({"a": np.array([1.5, np.nan]), 2: np.float32(0.25)})
+    {'a': [1.5, None], '2': 0.25}
+    """
+    if isinstance(value, FrozenResult):
         return value.to_dict()
     if isinstance(value, np.ndarray):
         if value.dtype == np.bool_:
             return value.tolist()
         if np.issubdtype(value.dtype, np.floating):
             if value.ndim == 0:
-                return _jsonable(float(value))
-            return [_jsonable(v) for v in value.tolist()]
+                return jsonable(float(value))
+            return [jsonable(v) for v in value.tolist()]
         return value.tolist()
     if isinstance(value, np.generic):
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     return value
 
 
@@ -86,7 +109,7 @@ def _freeze(arr: Any, dtype: Any, name: str, owner: str) -> np.ndarray:
     return a
 
 
-class _Result:
+class FrozenResult:
     """Mixin: array freezing, ``to_dict``/``from_dict``/JSON for frozen dataclasses.
 
     Subclasses list their array fields with their dtypes in ``_ARRAYS`` and
@@ -109,7 +132,7 @@ class _Result:
         """Return a JSON-compatible dict (arrays become lists, NaN becomes None)."""
         out: dict[str, Any] = {"type": type(self).__name__}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            out[f.name] = _jsonable(getattr(self, f.name))
+            out[f.name] = jsonable(getattr(self, f.name))
         return out
 
     @classmethod
@@ -144,7 +167,7 @@ class _Result:
                     dtype=dtype,
                 ).reshape(np.shape(np.array(value, dtype=object)))
             elif name in cls._NESTED and value is not None:
-                value = _RESULT_TYPES[cls._NESTED[name]].from_dict(value)
+                value = RESULT_TYPES[cls._NESTED[name]].from_dict(value)
             kwargs[name] = value
         return cls(**kwargs)
 
@@ -160,7 +183,7 @@ class _Result:
 
 # --------------------------------------------------------------------------- types
 @dataclass(frozen=True, eq=False)
-class NoiseSamples(_Result):
+class NoiseSamples(FrozenResult):
     """Noise samples from piecewise-smooth segments (Liu et al. 2006, §4.1).
 
     One row per (segment, channel): the segment's mean intensity ``I``, the
@@ -224,7 +247,7 @@ class NoiseSamples(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class NLF(_Result):
+class NLF(FrozenResult):
     """A noise level function: σ(I) per channel on the 256-bin grid.
 
     Attributes
@@ -330,7 +353,7 @@ class NLF(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class StackNLF(_Result):
+class StackNLF(FrozenResult):
     """NLF measured from repeated exposures (per-pixel mean and variance).
 
     Attributes
@@ -404,7 +427,7 @@ class StackNLF(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class PosteriorNLF(_Result):
+class PosteriorNLF(FrozenResult):
     """Posterior over NLFs sampled with emcee: median and credible band per bin.
 
     Attributes
@@ -462,7 +485,9 @@ class PosteriorNLF(_Result):
         return lo, hi
 
 
-_RESULT_TYPES: dict[str, Any] = {
+#: Result class of each ``"type"`` written by ``to_dict`` (what ``from_dict`` of a
+#: nested field and the report reader rebuild).
+RESULT_TYPES: dict[str, Any] = {
     "NoiseSamples": NoiseSamples,
     "NLF": NLF,
     "StackNLF": StackNLF,

@@ -17,12 +17,12 @@ the equal-tailed band at several credibilities.
   --temperature / --model-error / --inflation
         try other calibrations (likelihood tempering, model-error floor).
 
-Reproduce the figures of tools/results/issue-5.md:
+Reproduce the figures of tools/results/posterior-coverage.md:
 
   python tools/eval_coverage.py --split train --n-images 24 --seed 101 --inflation 1 \
       --calibrate
   python tools/eval_coverage.py --split test --n-images 32 --seed 7 \
-      --plot tools/results/issue-5-coverage.png
+      --plot tools/results/posterior-coverage.png
   python tools/eval_coverage.py --real --n-images 25
 
 Real mode (--real): on real_pairs/nam_cbdnet, the fraction of measured bins
@@ -367,9 +367,9 @@ def main(argv=None) -> int:
         print(json.dumps({k: v for k, v in out.items() if k != "records"}, indent=1))
     if args.out:
         from camnoise._atomic import atomic_write_json
-        from camnoise.nlf import _jsonable
+        from camnoise.nlf import jsonable
 
-        atomic_write_json(args.out, _jsonable(out))
+        atomic_write_json(args.out, jsonable(out))
     if args.plot and not args.real:
         plot(out, args.plot)
     return 0

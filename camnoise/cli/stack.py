@@ -62,14 +62,6 @@ def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> N
 
 
 # --------------------------------------------------------------------------- stack
-def _session_module() -> Any:
-    try:
-        from camnoise.stacks import session
-    except ImportError:
-        return None
-    return session
-
-
 def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path], str]:
     """Measure a StackNLF from a session directory, a saved JSON, or frame files."""
     from camnoise.outputs import report
@@ -87,8 +79,9 @@ def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path]
         return st, inputs, inputs[0].stem
     if len(inputs) == 1 and inputs[0].is_dir():
         d = inputs[0]
-        session = _session_module()
-        if session is not None and (d / "session.toml").is_file():
+        from camnoise.stacks import session
+
+        if (d / "session.toml").is_file():
             with _about(d):
                 res = session.measure_session(d, progress=ctx.show_progress(), write=False)
             ctx.session = res

@@ -42,7 +42,7 @@ from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
 from camnoise._version import __version__
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import _jsonable
+from camnoise.nlf import jsonable
 from camnoise.outputs.html import Figure, Section, render_html
 from camnoise.outputs.plots import (
     plot_nlf,
@@ -185,22 +185,22 @@ def make_document(
         "command": list(command) if command is not None else None,
         "inputs": [i if isinstance(i, dict) else input_record(i) for i in inputs],
         "method": method,
-        "params": _jsonable(params),
-        "result": _jsonable(result),
+        "params": jsonable(params),
+        "result": jsonable(result),
     }
     if extra:
         for k, v in extra.items():
             if k in doc:
                 msg = f"extra key {k!r} collides with a standard report key"
                 raise InvalidInputError(msg)
-            doc[k] = _jsonable(v)
+            doc[k] = jsonable(v)
     return doc
 
 
 def write_json(path: PathLike, document: dict[str, Any], *,
                protect: Sequence[PathLike] = ()) -> Path:
     """Write a report document as indented JSON, atomically; never onto an input."""
-    return atomic_write_json(path, _jsonable(document), protect=tuple(protect))
+    return atomic_write_json(path, jsonable(document), protect=tuple(protect))
 
 
 def write_png(path: PathLike, png: bytes, *, protect: Sequence[PathLike] = ()) -> Path:
@@ -251,7 +251,7 @@ def load_result(path: PathLike) -> Any:
     """
     import json
 
-    from camnoise.nlf import _RESULT_TYPES
+    from camnoise.nlf import RESULT_TYPES
 
     p = Path(path)
     try:
@@ -270,7 +270,7 @@ def load_result(path: PathLike) -> Any:
     if isinstance(res, dict) and "nlf" in res and "type" not in res:
         res = res["nlf"]
     kind = res.get("type") if isinstance(res, dict) else None
-    if kind not in _RESULT_TYPES:
+    if kind not in RESULT_TYPES:
         msg = f"{p} holds no camnoise result (NLF, StackNLF, PosteriorNLF); found {kind!r}"
         raise InvalidInputError(msg)
-    return _RESULT_TYPES[kind].from_dict(res)
+    return RESULT_TYPES[kind].from_dict(res)
