@@ -7,6 +7,7 @@ traceback from deep inside the numerics.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,9 @@ import numpy as np
 from camnoise._typing import RNGLike
 from camnoise.errors import InvalidInputError
 
-__all__ = ["as_rng", "check_image", "check_positive", "check_sigma", "image_to_float"]
+__all__ = [
+    "as_rng", "check_choice", "check_image", "check_positive", "check_sigma", "image_to_float",
+]
 
 
 def as_rng(rng: RNGLike) -> np.random.Generator:
@@ -142,3 +145,37 @@ def check_positive(value: float, name: str) -> float:
         msg = f"{name} must be > 0, got {value!r}"
         raise InvalidInputError(msg)
     return v
+
+
+def check_choice(name: str, value: object, choices: Iterable[Any]) -> Any:
+    """Return ``value`` if it is one of ``choices``, else raise a clear error.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name used in the message.
+    value : object
+        The value given.
+    choices : iterable
+        The accepted values.
+
+    Returns
+    -------
+    object
+        ``value``, unchanged.
+
+    Raises
+    ------
+    InvalidInputError
+        ``value`` is not one of ``choices`` (the message lists them).
+
+    Examples
+    --------
+    >>> check_choice("envelope", "min", ("mixture", "min"))
+    'min'
+    """
+    options = tuple(choices)
+    if isinstance(value, bool) or value not in options:
+        msg = f"{name} must be one of {options}, got {value!r}"
+        raise InvalidInputError(msg)
+    return value

@@ -95,6 +95,7 @@ class _Result:
 
     _ARRAYS: ClassVar[dict[str, Any]] = {}
     _NESTED: ClassVar[dict[str, str]] = {}
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset()  # fields left out of to_dict
 
     def _freeze_arrays(self) -> None:
         for name, dtype in self._ARRAYS.items():
@@ -109,7 +110,8 @@ class _Result:
         """Return a JSON-compatible dict (arrays become lists, NaN becomes None)."""
         out: dict[str, Any] = {"type": type(self).__name__}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            out[f.name] = _jsonable(getattr(self, f.name))
+            if f.name not in self._TRANSIENT:
+                out[f.name] = _jsonable(getattr(self, f.name))
         return out
 
     @classmethod
@@ -131,7 +133,7 @@ class _Result:
             raise InvalidInputError(msg)
         kwargs: dict[str, Any] = {}
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-        for name in names:
+        for name in names - cls._TRANSIENT:
             if name not in data:
                 continue
             value = data[name]
@@ -164,7 +166,7 @@ class NoiseSamples(_Result):
     """Noise samples from piecewise-smooth segments (Liu et al. 2006, §4.1).
 
     One row per (segment, channel): the segment's mean intensity ``I``, the
-    residual standard deviation ``σ̂`` of its affine fit, its pixel count ``k``
+    residual standard deviation ``σ̂`` of its polynomial fit, its pixel count ``k``
     and its effective count ``k_eff`` (k divided by the noise's correlation area).
 
     Attributes
@@ -246,6 +248,11 @@ class NLF(_Result):
         Solver diagnostics (objective, iterations, status, timings...).
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
+    fit : MapFit or None
+        The MAP fit behind a single-image estimate
+        (:class:`camnoise.single.mapfit.MapFit`), which
+        :func:`camnoise.single.posterior.sample_posterior` samples.  Not
+        serialized: :meth:`from_dict` gives None (refit from the image).
     """
 
     intensity: np.ndarray
@@ -257,6 +264,9 @@ class NLF(_Result):
     diagnostics: dict[str, Any] = field(default_factory=dict)
     samples: NoiseSamples | None = None
     schema_version: int = SCHEMA_VERSION
+    fit: Any = field(default=None, repr=False, compare=False)
+
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset({"fit"})
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
         "intensity": np.float64,

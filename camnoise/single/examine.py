@@ -38,7 +38,7 @@ import numpy as np
 from camnoise._validate import check_positive, image_to_float
 from camnoise.errors import CamnoiseError, EstimationError, InvalidInputError
 from camnoise.nlf import NLF
-from camnoise.single.segment import _TILE, check_tileable, take_tiles, tile_grid
+from camnoise.single.segment import TILE, check_tileable, take_tiles, tile_grid
 
 __all__ = [
     "DEFAULT_TOL", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tol", "examine",
@@ -128,7 +128,7 @@ def plan(
         return None
     nr, nc = tile_grid(a.shape[0], a.shape[1])
     n_all = nr * nc
-    n_budget = int(max(1, min(n_all, round(max_pixels / _TILE**2))))
+    n_budget = int(max(1, min(n_all, round(max_pixels / TILE**2))))
     if n_budget <= START_TILES or n_budget >= n_all:
         return None
     a = check_tileable(a)

@@ -1,93 +1,57 @@
-"""The MAP problem of Liu et al. 2006, §4.2–4.3 (eqs. 9–13), reusable by the posterior.
+"""The MAP problem of Liu et al. 2006, §4.2–4.3 (eqs. 9–13), and the fit it yields.
 
 :class:`MAPProblem` holds everything the log-posterior needs: the lower-envelope
 data per channel, the whitened prior basis, the RGB similarity matrices and the
 linear inequality constraints (positivity and derivative bounds).  It offers
 
-* :meth:`MAPProblem.logpost` — the log-posterior, **vectorised** over walkers:
-  ``X`` of shape (n_walkers, n_params) gives shape (n_walkers,), ``-inf``
-  outside the constraints (what ``emcee`` wants);
+* :meth:`MAPProblem.log_likelihood`, :meth:`MAPProblem.log_prior` and
+  :meth:`MAPProblem.feasible` — the envelope likelihood (eq. 9), the prior
+  with the RGB similarity (eqs. 11–12) and the constraints (eq. 13), each
+  vectorised over rows of parameters; :meth:`MAPProblem.logpost` combines
+  them (``-inf`` outside the constraints, what ``emcee`` wants);
 * :meth:`MAPProblem.objective` and :meth:`MAPProblem.gradient` — the scalar
   negative log-posterior and its analytic gradient (constraints not included);
 * :meth:`MAPProblem.constraint_matrix` — ``A x + b >= 0`` for the optimizer;
 * :meth:`MAPProblem.curves` — parameters to NLF curves of shape (..., C, 256);
-* :meth:`MAPProblem.solve` — Newton's method when no constraint binds, else
-  SLSQP, from a regularised least-squares start.
+* :meth:`MAPProblem.solve` — Newton's method first; when its unconstrained
+  optimum violates a constraint, SLSQP from a regularised least-squares start.
+
+:class:`MapFit` is the result of the estimator's MAP step: the problem as
+solved, its coefficients, the envelope and the options.  The posterior
+(:mod:`camnoise.single.posterior`) samples exactly this problem.
 
 Parametrisation (whitening): channel c's curve is ``τ_c = τ̄ + B z_c`` with
 ``B = W diag(sqrt(v))`` (the first ``m`` prior components scaled by the square
 root of their eigenvalues), so the prior term ``x_cᵀ Λ⁻¹ x_c`` of eq. 11 is
 ``‖z_c‖²`` and the Hessian of the objective is well conditioned.  The parameter
-vector is ``x = concat(z_0, ..., z_{C-1})`` of length ``C·m``; this interface is
-stable (the posterior, issue 5, imports it).
+vector is ``x = concat(z_0, ..., z_{C-1})`` of length ``C·m``.
 
 Units: intensities and σ in normalized units of full scale, [0, 1].
+
+References
+----------
+C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
+Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
 """
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.special import log_ndtr
 
-from camnoise.nlf import N_BINS
+from camnoise._validate import check_choice
+from camnoise.single.envelope import Envelope
+from camnoise.single.likelihood import LOG_SQRT_2PI, interp_matrix, mills_ratio
+from camnoise.single.options import LIKELIHOODS, EstimateOptions
+from camnoise.single.threads import single_threaded_blas
 
-__all__ = [
-    "LIKELIHOODS",
-    "MAPProblem",
-    "interp_matrix",
-    "prior_constraints",
-    "single_threaded_blas",
-]
+__all__ = ["MAPProblem", "MapFit"]
 
-LIKELIHOODS = ("mixture", "liu2006")
-_LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
-
-
-def interp_matrix(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
-    """Dense linear-interpolation weights (n, n_bins) from the bin grid to ``intensity``."""
-    x = np.clip(np.asarray(intensity, dtype=np.float64), 0.5 / n_bins, 1 - 0.5 / n_bins)
-    pos = x * n_bins - 0.5
-    i0 = np.clip(np.floor(pos).astype(np.int64), 0, n_bins - 2)
-    t = pos - i0
-    E = np.zeros((x.size, n_bins))
-    rows = np.arange(x.size)
-    E[rows, i0] = 1.0 - t
-    E[rows, i0 + 1] += t
-    return E
-
-
-def _mills(
-    u: np.ndarray, log_cdf: np.ndarray | None = None, half_u2: np.ndarray | None = None,
-) -> np.ndarray:
-    """φ(u) / Φ(u), stable for very negative u.
-
-    For u < −8 the direct form cancels two huge numbers; there the asymptotic
-    series ``−u / (1 − 1/u² + 3/u⁴ − 15/u⁶)`` is exact to double precision.
-    ``log_cdf`` (``log Φ(u)``) and ``half_u2`` (``u²/2``) may be passed when the
-    caller has them already.
-    """
-    u = np.asarray(u, dtype=np.float64)
-    if log_cdf is None:
-        log_cdf = log_ndtr(u)
-    if half_u2 is None:
-        half_u2 = 0.5 * u * u
-    far = u < -8.0
-    out = np.zeros_like(u)
-    # only where u >= -8: far out the two huge terms cancel badly (overflow risk)
-    np.exp(-half_u2 - _LOG_SQRT_2PI - log_cdf, out=out, where=~far)
-    if not far.any():
-        return out
-    uf = u[far]
-    i2 = 1.0 / (uf * uf)
-    out[far] = -uf / (1.0 - i2 + 3.0 * i2 * i2 - 15.0 * i2 * i2 * i2)
-    return out
+_DEFAULTS = EstimateOptions()
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,12 +103,12 @@ class MAPProblem:
     env_intensity: np.ndarray
     env_sigma: np.ndarray
     env_k: np.ndarray
-    likelihood: str = "mixture"
-    s: float = 0.03
-    w_smooth: float = 0.5
-    texture_range: float = 1.0
-    gamma1: float = 0.0
-    gamma2: float = 0.0
+    likelihood: str = _DEFAULTS.likelihood
+    s: float = _DEFAULTS.envelope_closeness
+    w_smooth: float = _DEFAULTS.likelihood_smooth_fraction
+    texture_range: float = _DEFAULTS.likelihood_texture_range
+    gamma1: float = _DEFAULTS.rgb_similarity_slope
+    gamma2: float = _DEFAULTS.rgb_similarity_curvature
     prior_weight: float = 1.0
     A: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
     b: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -159,11 +123,11 @@ class MAPProblem:
     _H: np.ndarray = field(init=False, repr=False)
     _la0: np.ndarray = field(init=False, repr=False)
     _lb0: np.ndarray = field(init=False, repr=False)
+    _At: np.ndarray = field(init=False, repr=False)
+    _buffers: dict[int, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.likelihood not in LIKELIHOODS:
-            msg = f"likelihood must be one of {LIKELIHOODS}, got {self.likelihood!r}"
-            raise ValueError(msg)
+        check_choice("likelihood", self.likelihood, LIKELIHOODS)
         sig = np.asarray(self.env_sigma, dtype=np.float64)
         if np.any(~np.isfinite(sig)) or np.any(sig <= 0):
             msg = "envelope σ̂ must be finite and > 0"
@@ -202,9 +166,11 @@ class MAPProblem:
             # Hessian of C Σ zᵀQz − (Σz)ᵀQ(Σz): 2C (I ⊗ Q) − 2 (11ᵀ ⊗ Q)
             H = H + 2.0 * C * np.kron(np.eye(C), Q) - 2.0 * np.kron(np.ones((C, C)), Q)
         object.__setattr__(self, "_H", H)
+        object.__setattr__(self, "_At", np.ascontiguousarray(np.asarray(self.A).T))
+        object.__setattr__(self, "_buffers", {})
         w = self.w_smooth
         if self.likelihood == "mixture":
-            object.__setattr__(self, "_la0", np.log(w) - _LOG_SQRT_2PI - np.log(e))
+            object.__setattr__(self, "_la0", np.log(w) - LOG_SQRT_2PI - np.log(e))
             object.__setattr__(self, "_lb0", np.log1p(-w) - np.log(self.texture_range * sig))
         else:
             object.__setattr__(self, "_la0", np.zeros(0))
@@ -227,10 +193,15 @@ class MAPProblem:
         return self.mean + Z @ self.basis.T
 
     # ------------------------------------------------------------------ pieces
-    def _loglik_tau(self, tau: np.ndarray, *, second: bool = False) -> tuple[np.ndarray, ...]:
-        """Per-point log-likelihood and its derivative wrt τ (τ of shape (..., n)).
+    def point_log_likelihood(
+        self, tau: np.ndarray, *, second: bool = False
+    ) -> tuple[np.ndarray, ...]:
+        """Log-likelihood of each envelope point given the curve there, and its derivative.
 
-        With ``second`` also the second derivative (for Newton's method).
+        ``tau`` (shape (..., n)) is the curve at the n envelope points; returns
+        the per-point log-likelihood (eq. 9 or the mixture) and its derivative
+        with respect to τ, with ``second`` also the second derivative (for
+        Newton's method).
         """
         sig, e = self.env_sigma, self._e
         # σ lives in [0, 1]; far outside (an optimizer's trial step) keep the
@@ -239,7 +210,7 @@ class MAPProblem:
         u = (sig - tau) / e
         half_u2 = 0.5 * u * u
         lphi = log_ndtr(u)
-        mills = _mills(u, lphi, half_u2)
+        mills = mills_ratio(u, lphi, half_u2)
         if self.likelihood == "liu2006":
             s_abs = self.s * sig
             ll = lphi - 0.5 * ((tau - sig) / s_abs) ** 2
@@ -265,7 +236,7 @@ class MAPProblem:
         X = np.asarray(X, dtype=np.float64)
         # τ at envelope points: a_j + G_j · z_{c_j}
         tau = self._a + X @ self._Gfull.T
-        ll, dll = self._loglik_tau(tau)
+        ll, dll = self.point_log_likelihood(tau)
         HX = X @ self._H  # prior (½ w ‖z‖²) and RGB coupling (eq. 12) together
         val = np.sum(ll, axis=-1) - 0.5 * np.sum(X * HX, axis=-1)
         g = dll @ self._Gfull - HX
@@ -274,7 +245,7 @@ class MAPProblem:
     def _hessian(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """Negative log-posterior, its gradient and its Hessian at one ``x``."""
         tau = self._a + self._Gfull @ x
-        ll, dll, hll = self._loglik_tau(tau, second=True)
+        ll, dll, hll = self.point_log_likelihood(tau, second=True)
         Hx = self._H @ x
         val = float(0.5 * x @ Hx - np.sum(ll))
         g = Hx - self._Gfull.T @ dll
@@ -336,13 +307,61 @@ class MAPProblem:
         return A_full, np.tile(self.b, C)
 
     def feasible(self, X: np.ndarray, *, tol: float = 0.0) -> np.ndarray:
-        """Return True where every constraint holds (X of shape (..., C·m))."""
+        """Return True where every constraint ``A z_c + b >= -tol`` holds (eq. 13).
+
+        Parameters
+        ----------
+        X : ndarray of shape (..., C·m)
+
+        Returns
+        -------
+        ndarray of bool, shape ``X.shape[:-1]``
+        """
         X = np.asarray(X, dtype=np.float64)
-        Z = X.reshape(*X.shape[:-1], self.n_channels, self.m)
-        if self.A.shape[0] == 0:
-            return np.ones(X.shape[:-1], dtype=bool)
-        slack = Z @ self.A.T + self.b  # (..., C, n_con)
-        return np.all(slack >= -tol, axis=(-2, -1))
+        lead = X.shape[:-1]
+        m, C = self.m, self.n_channels
+        if self.A.shape[0] == 0 or self.A.shape[1] != m:
+            return np.ones(lead, dtype=bool)
+        rows = int(np.prod(lead, dtype=np.int64)) * C
+        # One 2-D product into a reused buffer: fresh megabyte-sized temporaries cost
+        # more in page faults than the product itself (the sampler calls this often).
+        buf = self._buffers.get(rows)
+        if buf is None:
+            buf = self._buffers[rows] = np.empty((rows, self.A.shape[0]))
+        np.matmul(X.reshape(rows, m), self._At, out=buf)
+        np.add(buf, self.b, out=buf)
+        return (buf.min(axis=1) >= -tol).reshape(*lead, C).all(axis=-1)
+
+    def log_likelihood(self, X: np.ndarray) -> np.ndarray:
+        """Envelope log-likelihood (eq. 9 or the mixture), vectorised; constraints not applied.
+
+        Parameters
+        ----------
+        X : ndarray of shape (n, C·m)
+
+        Returns
+        -------
+        ndarray of shape (n,)
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        tau = self._a + X @ self._Gfull.T
+        return np.sum(self.point_log_likelihood(tau)[0], axis=1)
+
+    def log_prior(self, X: np.ndarray) -> np.ndarray:
+        """Log prior (eq. 11, weighted) plus the RGB similarity (eq. 12), vectorised.
+
+        The quadratic ``-½ xᵀ H x``; constraints not applied.
+
+        Parameters
+        ----------
+        X : ndarray of shape (n, C·m)
+
+        Returns
+        -------
+        ndarray of shape (n,)
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        return -0.5 * np.sum((X @ self._H) * X, axis=1)
 
     def logpost(self, X: np.ndarray) -> np.ndarray:
         """Log-posterior (up to a constant), vectorised; ``-inf`` outside the constraints.
@@ -436,9 +455,7 @@ class MAPProblem:
             # images): then the unconstrained minimum is the answer and Newton's
             # method with the analytic Hessian finds it in a few steps.
             xn, conv, nit, nfev = self._newton(start)
-            if conv and np.all(np.isfinite(xn)) and (
-                not A_full.shape[0] or float((A_full @ xn + b_full).min()) >= 0.0
-            ):
+            if conv and np.all(np.isfinite(xn)) and bool(self.feasible(xn)):
                 return {
                     "x": xn, "success": True, "status": 0,
                     "message": "Newton: unconstrained optimum satisfies every constraint",
@@ -530,61 +547,46 @@ class MAPProblem:
         v, g = self._value_grad(x)
         return float(-v), -g
 
-    def hessian_condition(self, x: np.ndarray, *, eps: float = 1e-6) -> float:
-        """Condition number of the objective's Hessian at ``x`` (finite differences)."""
-        n = self.n_params
-        H = np.zeros((n, n))
-        for i in range(n):
-            d = np.zeros(n)
-            d[i] = eps
-            H[:, i] = (self.gradient(x + d) - self.gradient(x - d)) / (2 * eps)
-        H = 0.5 * (H + H.T)
-        ev = np.linalg.eigvalsh(H)
-        if ev[0] <= 0:
-            return float("inf")
-        return float(ev[-1] / ev[0])
 
+@dataclass(frozen=True, eq=False)
+class MapFit:
+    """The MAP fit of one image: the problem as solved and its solution.
 
-@contextlib.contextmanager
-def single_threaded_blas() -> Iterator[None]:
-    """Limit BLAS to one thread while solving (when threadpoolctl is installed).
+    Kept on the estimate (:attr:`camnoise.nlf.NLF.fit`) so that the posterior
+    samples exactly the problem the estimator solved.  Not serialized: an NLF
+    read back from JSON has no fit (refit from the image, see
+    :func:`camnoise.single.posterior.sample_posterior`).
 
-    SLSQP works on tiny matrices; a multi-threaded OpenBLAS spends far more on
-    thread hand-offs than on the arithmetic (measured: 5 ms against 0.3 ms per
-    iteration on a busy 2-core machine).
+    Attributes
+    ----------
+    problem : MAPProblem
+        The final problem (after the local-prior re-solve, when there was one).
+    x : ndarray of shape (C·m,)
+        Its solution (whitened coefficients).
+    envelope : Envelope
+        The envelope points the problem's likelihood uses.
+    options : EstimateOptions
+        The options of the estimate.
+    channel_repeat : int
+        How many output channels each solved channel stands for (3 for an RGB
+        image whose channels are identical, else 1).
     """
-    ctl = _threadpool_controller()
-    if ctl is None:
-        yield
-        return
-    with ctl.limit(limits=1, user_api="blas"):
-        yield
 
+    problem: MAPProblem
+    x: np.ndarray
+    envelope: Envelope
+    options: EstimateOptions
+    channel_repeat: int = 1
 
-@functools.lru_cache(maxsize=1)
-def _threadpool_controller() -> Any:
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:
-        return None
-    return ThreadpoolController()
+    def __post_init__(self) -> None:
+        x = np.array(self.x, dtype=np.float64, copy=True).reshape(-1)
+        if x.shape != (self.problem.n_params,):
+            msg = f"MapFit.x must have {self.problem.n_params} coefficients, got {x.shape}"
+            raise ValueError(msg)
+        x.flags.writeable = False
+        object.__setattr__(self, "x", x)
 
-
-def prior_constraints(
-    mean: np.ndarray, basis: np.ndarray, b_min: np.ndarray, b_max: np.ndarray,
-    h_min: np.ndarray, h_max: np.ndarray, *, margin: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-channel ``A z + b >= 0``: τ ≥ 0 and the prior's derivative bounds (eq. 6).
-
-    ``margin`` widens each bound interval by that fraction of its width.
-    """
-    wb = margin * (b_max - b_min)
-    wh = margin * (h_max - h_min)
-    TB, KB = np.diff(basis, n=1, axis=0), np.diff(basis, n=2, axis=0)
-    Tm, Km = np.diff(mean, n=1), np.diff(mean, n=2)
-    A = np.concatenate([basis, TB, -TB, KB, -KB])
-    b = np.concatenate([
-        mean, Tm - (b_min - wb), (b_max + wb) - Tm, Km - (h_min - wh), (h_max + wh) - Km,
-    ])
-    return A, b
-
+    def curves(self) -> np.ndarray:
+        """The MAP curves, shape (C_out, 256), clipped at 0, channels repeated."""
+        tau = np.maximum(self.problem.curves(self.x), 0.0)
+        return np.repeat(tau, self.channel_repeat, axis=0) if self.channel_repeat > 1 else tau

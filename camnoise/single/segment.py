@@ -1,8 +1,9 @@
 """Piecewise-smooth segmentation and noise samples (Liu et al. 2006, §4.1).
 
 The image is cut into square blocks at several sizes and offsets; every block
-and channel gets a closed-form affine (plane) least-squares fit, and the
-residual standard deviation σ̂ of that fit, the block's mean intensity I and its
+and channel gets a closed-form polynomial least-squares fit (quadratic by
+default, the paper's affine plane with ``fit_order=1``), and the residual
+standard deviation σ̂ of that fit, the block's mean intensity I and its
 pixel count k form one noise sample.  Texture and edges only add variance, so
 the smoothest blocks at each intensity bound the noise level from above (the
 lower envelope used by :mod:`camnoise.single.estimate`).
@@ -11,7 +12,7 @@ Why regular blocks and not superpixels: the fit over a regular grid is a
 handful of vectorised reductions (milliseconds at 481×321, well under a second
 at 12 MP), while SLIC/SLICO from ``cv2.ximgproc`` costs about 20× more for
 samples whose lower envelope is the same within noise (see
-``tools/results/issue-3.md``).  Overlapping grids at several block sizes give
+``docs/single-image-estimator.md``).  Overlapping grids at several block sizes give
 enough candidates that some blocks avoid the edges.
 
 Why large blocks: real and demosaiced noise is spatially correlated; a residual
@@ -34,26 +35,34 @@ from camnoise._typing import RNGLike
 from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
+from camnoise.single.blocks import CELL, block_stats, cell_moments
+from camnoise.single.texture import pair_scale, subtract_texture
 
 __all__ = [
     "DEFAULT_BLOCK_SIZES",
     "MIN_SIZE",
+    "TILE",
     "Correlation",
+    "check_block_sizes",
     "check_fit_order",
     "clip_levels",
+    "extract",
     "extract_samples",
     "prepare_image",
+    "subset",
 ]
 
 DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
-"""Block sides in pixels.  Chosen on BSDS500 *train* images (tools/results/issue-3.md):
+"""Block sides in pixels.  Chosen on BSDS500 *train* images (``docs/single-image-estimator.md``):
 smaller blocks (8, 12) underestimate demosaiced noise and give noisier σ̂; adding 48
 changed nothing but cost time."""
 
 MIN_SIZE = 32
 """Smallest image side (rows and columns) the estimator accepts."""
 
-_TILE = 192  # tile side for sub-sampling large images (multiple of 16, 24, 32, 48)
+TILE = 192
+"""Side in pixels of the tiles that sub-sample large images (a multiple of 16, 24, 32
+and 48, so that every block grid fits a tile)."""
 _CORR_LAG = 3  # autocorrelation window half-width in pixels
 _CORR_BLOCKS = 32  # smooth blocks pooled per channel for the correlation
 
@@ -68,7 +77,7 @@ class Correlation:
         ``Σ ρ(lag)`` over the (2L−1)² inner lag window (L = 3): the correlation
         area.  A constant offset measured on the outer ring (residual texture)
         is removed first.  A
-        residual of an affine fit loses ``3·area`` degrees of freedom.
+        residual of a fit with p parameters loses ``p·area`` degrees of freedom.
     area2 : ndarray of shape (C,)
         ``Σ ρ(lag)²``: the factor by which correlation inflates the variance of
         a sample variance; ``k_eff = k / area2``.
@@ -93,7 +102,7 @@ def extract_samples(
     fit_order: int = 2,
     rng: RNGLike = None,
 ) -> NoiseSamples:
-    """Noise samples from affine fits over blocks (Liu et al. 2006, §4.1).
+    """Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
 
     Parameters
     ----------
@@ -146,9 +155,9 @@ def extract_samples(
     """
     g = as_rng(rng)
     f, _ = prepare_image(image, max_pixels, g)
-    _check_block_sizes(block_sizes, f.shape[-3:])
+    check_block_sizes(block_sizes, f.shape[-3:])
     check_fit_order(fit_order)
-    samples, _ = _extract(
+    samples, _ = extract(
         f, block_sizes=block_sizes, max_pixels=max_pixels,
         correct_correlation=correct_correlation, rng=g, fit_order=int(fit_order),
     )
@@ -176,7 +185,7 @@ def prepare_image(
     if (
         a is None or max_pixels is None or a.ndim not in (2, 3)
         or a.shape[0] * a.shape[1] <= max_pixels
-        or a.shape[0] < _TILE or a.shape[1] < _TILE
+        or a.shape[0] < TILE or a.shape[1] < TILE
     ):
         f = check_image(image, min_size=MIN_SIZE, reject_constant=True)
         return f, (f.shape[0], f.shape[1])
@@ -223,7 +232,7 @@ def check_tileable(a: np.ndarray) -> np.ndarray:
 
 def tile_grid(rows: int, cols: int) -> tuple[int, int]:
     """Return the number of whole 192×192 tiles along the rows and the columns."""
-    return rows // _TILE, cols // _TILE
+    return rows // TILE, cols // TILE
 
 
 def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -235,7 +244,7 @@ def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
     H, W, _ = img.shape
     nr, nc = tile_grid(H, W)
     rows, cols = np.divmod(np.asarray(index, dtype=np.int64), nc)
-    grid = img[: nr * _TILE, : nc * _TILE].reshape(nr, _TILE, nc, _TILE, -1)
+    grid = img[: nr * TILE, : nc * TILE].reshape(nr, TILE, nc, TILE, -1)
     return np.ascontiguousarray(grid[rows, :, cols])
 
 
@@ -246,9 +255,19 @@ def check_fit_order(fit_order: object) -> None:
         raise InvalidInputError(msg)
 
 
-def _check_block_sizes(block_sizes: tuple[int, ...], shape: tuple[int, ...]) -> None:
+def check_block_sizes(
+    block_sizes: object, shape: tuple[int, ...] | None = None
+) -> tuple[int, ...]:
+    """Return ``block_sizes`` as a tuple of ints, checked (and against ``shape`` if given).
+
+    Raises
+    ------
+    InvalidInputError
+        Not a non-empty sequence of multiples of 4 that are ≥ 8, or (with
+        ``shape``) the smallest block is larger than the image.
+    """
     try:
-        sizes = [int(b) for b in block_sizes]
+        sizes = tuple(int(b) for b in block_sizes)  # type: ignore[attr-defined]
     except (TypeError, ValueError):
         msg = f"block_sizes must be a tuple of ints, got {block_sizes!r}"
         raise InvalidInputError(msg) from None
@@ -258,12 +277,13 @@ def _check_block_sizes(block_sizes: tuple[int, ...], shape: tuple[int, ...]) -> 
             f"got {block_sizes!r}"
         )
         raise InvalidInputError(msg)
-    if min(sizes) > min(shape[0], shape[1]):
+    if shape is not None and min(sizes) > min(shape[0], shape[1]):
         msg = (
             f"image is {shape[0]}x{shape[1]} pixels, smaller than the smallest block "
             f"({min(sizes)} px); use smaller block_sizes"
         )
         raise InvalidInputError(msg)
+    return sizes
 
 
 def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,186 +313,14 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
     H, W, _ = img.shape
     if max_pixels is None or H * W <= max_pixels:
         return img[None]
-    nr, nc = H // _TILE, W // _TILE
+    nr, nc = H // TILE, W // TILE
     n_all = nr * nc
-    n_take = int(max(1, min(n_all, round(max_pixels / _TILE**2))))
+    n_take = int(max(1, min(n_all, round(max_pixels / TILE**2))))
     if n_all == 0 or n_take >= n_all:
         return img[None]
     pick = np.sort(rng.choice(n_all, size=n_take, replace=False))
     return take_tiles(img, pick)
 
-
-_CELL = 4  # moments are accumulated over 4x4 cells, then summed into blocks
-_PART_FLAT = 0.125
-"""A block with at least this fraction (but not all) of its 4×4 cells constant is
-left out: a noise-free region covers part of it."""
-
-
-_PAIRS = ((0, 1), (0, 2), (1, 2))  # channel pairs of the cross moments (RG, RB, GB)
-
-
-def _cell_moments(
-    tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, order: int = 1, *, cross: bool = False
-) -> dict[str, np.ndarray]:
-    """Moments over 4×4 cells in one pass, as zero-padded integral images.
-
-    ``tiles`` has shape (n, rows, cols, C).  Returns integral images (shape
-    (n, rows // 4 + 1, cols // 4 + 1, C)) of the cell sums S, Σ t_r x, Σ t_c x
-    (coordinates centred on the cell), Σ x², i·S and j·S (cell row/column
-    index times S) and the clipped-cell indicator; with ``order=2`` also of
-    Σ t_r² x, Σ t_c² x, Σ t_r t_c x and the index-weighted sums needed to move
-    them to block coordinates.  With ``cross`` (three channels) also of the
-    cross products Σ x_c x_c' of the channel pairs :data:`_PAIRS` ("X2", last
-    axis the pair).  All are views of one stacked array (key ``"_stack"``; key
-    ``"_names"`` maps each name to its index there), so that :func:`_block_stats`
-    takes every box sum in one operation.
-
-    The 16 pixels of each cell are first laid out as 16 planes (one copy of
-    the image); the position-weighted sums are then one matrix product of a
-    (6, 16) weight table with the planes, and min / max / Σ x² reductions over
-    the plane axis.
-    """
-    n, H, W, C = tiles.shape
-    Hc, Wc = H // _CELL, W // _CELL
-    x = tiles[:, : Hc * _CELL, : Wc * _CELL].reshape(n, Hc, _CELL, Wc, _CELL, C)
-    P = np.ascontiguousarray(x.transpose(2, 4, 0, 1, 3, 5), dtype=np.float64)
-    P = P.reshape(_CELL * _CELL, -1)  # (16, n·Hc·Wc·C)
-    w = np.arange(_CELL, dtype=np.float64) - (_CELL - 1) / 2.0
-    wr = np.repeat(w, _CELL)  # row offset of plane 4 i + j
-    wc = np.tile(w, _CELL)
-    rows = [np.ones(_CELL * _CELL), wr, wc]
-    if order == 2:
-        rows += [wr * wr, wc * wc, wr * wc]
-    lin = np.asarray(rows) @ P
-    shape = (n, Hc, Wc, C)
-    S, Sr, Sc = (v.reshape(shape) for v in lin[:3])
-    S2 = np.einsum("km,km->m", P, P).reshape(shape)
-    mn = P.min(axis=0).reshape(shape)
-    mx = P.max(axis=0).reshape(shape)
-    clip = ((mn <= lo) | (mx >= hi)).astype(np.float64)
-    flat = (mx <= mn).astype(np.float64)  # a constant cell: no noise there
-    ii = np.arange(Hc, dtype=np.float64)[None, :, None, None]
-    jj = np.arange(Wc, dtype=np.float64)[None, None, :, None]
-    maps = {"S": S, "Sr": Sr, "Sc": Sc, "S2": S2, "iS": ii * S, "jS": jj * S, "clip": clip,
-            "flat": flat}
-    if order == 2:
-        Srr, Scc, Src = (v.reshape(shape) for v in lin[3:6])
-        maps.update({
-            "Srr": Srr, "Scc": Scc, "Src": Src, "iSr": ii * Sr, "jSc": jj * Sc,
-            "jSr": jj * Sr, "iSc": ii * Sc, "iiS": ii * ii * S, "jjS": jj * jj * S,
-            "ijS": ii * jj * S,
-        })
-    if cross and C == 3:
-        P3 = P.reshape(_CELL * _CELL, -1, 3)
-        maps["X2"] = np.stack(
-            [np.einsum("km,km->m", P3[:, :, a], P3[:, :, b]) for a, b in _PAIRS], axis=-1
-        ).reshape(shape)
-    del P, lin
-    names = list(maps)
-    stack = np.zeros((len(names), n, Hc + 1, Wc + 1, C))
-    inner = stack[:, :, 1:, 1:]
-    for i, name in enumerate(names):
-        inner[i] = maps[name]
-    np.cumsum(inner, axis=2, out=inner)
-    np.cumsum(inner, axis=3, out=inner)
-    out: dict[str, Any] = {name: stack[i] for i, name in enumerate(names)}
-    out["_stack"] = stack
-    out["_names"] = {name: i for i, name in enumerate(names)}
-    return out
-
-
-def _block_stats(
-    moments: dict[str, np.ndarray], b: int, off: int, *, with_cross: bool = False
-) -> tuple[Any, ...]:  # the cross term is None without "X2" moments
-    """Affine fits over b×b blocks at offset ``off`` (both multiples of 4 px).
-
-    Returns mean (n, C), RSS (n, C), ok (n, C) (no clipped pixel) and the block
-    origins (n, 3) = (tile, row, col) in pixels; with ``with_cross`` also the
-    residual cross products (n, 3) of the channel pairs :data:`_PAIRS` (None
-    without the "X2" moments).
-    """
-    J = moments["S"]
-    n, Hc1, Wc1, C = J.shape
-    m, o = b // _CELL, off // _CELL
-    nr, nc = (Hc1 - 1 - o) // m, (Wc1 - 1 - o) // m
-    if nr <= 0 or nc <= 0:
-        e = np.zeros((0, C))
-        empty = (e, e, e.astype(bool), np.zeros((0, 3), dtype=np.int64))
-        return (*empty, np.zeros((0, 3)) if "X2" in moments else None) if with_cross else empty
-    ia = slice(o, o + nr * m, m)
-    ib = slice(o + m, o + (nr + 1) * m, m)
-    ja = slice(o, o + nc * m, m)
-    jb = slice(o + m, o + (nc + 1) * m, m)
-
-    st = moments["_stack"]  # every box sum at once (see _cell_moments)
-    boxes = st[:, :, ib, jb] - st[:, :, ia, jb] - st[:, :, ib, ja] + st[:, :, ia, ja]
-    index = moments["_names"]
-
-    def box(name: str) -> np.ndarray:
-        return boxes[index[name]]
-
-    S = box("S")
-    i0 = (o + m * np.arange(nr, dtype=np.float64))[None, :, None, None]
-    j0 = (o + m * np.arange(nc, dtype=np.float64))[None, None, :, None]
-    # pixel coordinate relative to the block centre = t_cell + 4 (i - i0) + 1.5 - (b - 1) / 2
-    shift = (_CELL - 1) / 2.0 - (b - 1) / 2.0
-    Sr = box("Sr") + _CELL * (box("iS") - i0 * S) + shift * S
-    Sc = box("Sc") + _CELL * (box("jS") - j0 * S) + shift * S
-    S2 = box("S2")
-    ok = box("clip") < 0.5
-    # Blocks partly made of constant cells (a noise-free border, padding or
-    # overlay next to noisy pixels) have σ̂ below the noise: leave them out.
-    # Wholly constant blocks stay (σ̂ = 0; the noise-free test counts them).
-    n_flat = box("flat")
-    ok &= ~((n_flat >= _PART_FLAT * m * m) & (n_flat < m * m - 0.5))
-    k = float(b * b)
-    stt = k * (b * b - 1) / 12.0
-    rss = S2 - S * S / k - (Sr * Sr + Sc * Sc) / stt
-    if "Srr" in moments:
-        # Quadratic terms: with R = t_r + D_r, D_r = 4 i + a_r (a_r per block),
-        # Σ R² x = Σ Srr + 2 Σ D_r Sr + Σ D_r² S, and likewise for C² and R·C.
-        a_r = shift - _CELL * i0
-        a_c = shift - _CELL * j0
-        iS, jS = box("iS"), box("jS")
-        bSr, bSc = box("Sr"), box("Sc")
-        DrS = _CELL * iS + a_r * S
-        DcS = _CELL * jS + a_c * S
-        RR = (box("Srr") + 2 * (_CELL * box("iSr") + a_r * bSr)
-              + _CELL**2 * box("iiS") + 2 * _CELL * a_r * iS + a_r**2 * S)
-        CC = (box("Scc") + 2 * (_CELL * box("jSc") + a_c * bSc)
-              + _CELL**2 * box("jjS") + 2 * _CELL * a_c * jS + a_c**2 * S)
-        RC = (box("Src") + (_CELL * box("jSr") + a_c * bSr) + (_CELL * box("iSc") + a_r * bSc)
-              + _CELL**2 * box("ijS") + _CELL * a_c * iS + _CELL * a_r * jS + a_r * a_c * S)
-        del DrS, DcS
-        t = np.arange(b, dtype=np.float64) - (b - 1) / 2.0
-        mu = float(np.mean(t * t))
-        q = t * t - mu
-        qq = b * float(q @ q)
-        pp = float(t @ t) ** 2
-        Sq_r = RR - mu * S
-        Sq_c = CC - mu * S
-        rss = rss - (Sq_r * Sq_r + Sq_c * Sq_c) / qq - RC * RC / pp
-    xrss = None
-    if "X2" in moments and C == 3:
-        # Residual cross products: Σ x_c x_c' minus the fitted (orthogonal) parts.
-        X2 = box("X2")
-        xrss = np.empty_like(X2)
-        for p_i, (a, b_) in enumerate(_PAIRS):
-            v = X2[..., p_i] - S[..., a] * S[..., b_] / k
-            v = v - (Sr[..., a] * Sr[..., b_] + Sc[..., a] * Sc[..., b_]) / stt
-            if "Srr" in moments:
-                v = v - (Sq_r[..., a] * Sq_r[..., b_] + Sq_c[..., a] * Sq_c[..., b_]) / qq
-                v = v - RC[..., a] * RC[..., b_] / pp
-            xrss[..., p_i] = v
-        xrss = xrss.reshape(-1, 3)
-    ti, ri, ci = np.meshgrid(np.arange(n), np.arange(nr), np.arange(nc), indexing="ij")
-    origin = np.stack(
-        [ti.ravel(), _CELL * (o + m * ri.ravel()), _CELL * (o + m * ci.ravel())], axis=1
-    )
-    out = (
-        (S / k).reshape(-1, C), np.maximum(rss, 0.0).reshape(-1, C), ok.reshape(-1, C), origin
-    )
-    return (*out, xrss) if with_cross else out
 
 
 def _correlation(
@@ -558,77 +406,8 @@ def _correlation(
 
 
 
-TEXTURE_CAP = 0.65
-"""At most this fraction of a block's RSS is taken out as texture."""
-TEXTURE_BASE_PCT = 10.0
-"""Percentile of the blocks' pair correlations that estimates the noise's own
-cross-channel correlation (with :data:`TEXTURE_BASE_Z`)."""
-TEXTURE_BASE_Z = 0.64
-"""The noise baseline is the percentile above plus this many 1/√k_eff."""
 
-
-def _pair_scale(rss: np.ndarray) -> np.ndarray:
-    """``√(R_a R_b)`` per block for the channel pairs :data:`_PAIRS`, shape (n, 3)."""
-    a, b = [p for p, _ in _PAIRS], [q for _, q in _PAIRS]
-    return np.sqrt(np.maximum(rss[:, a] * rss[:, b], 1e-300))
-
-
-def _subtract_texture(
-    rss: np.ndarray, xr: np.ndarray, ok: np.ndarray, k_eff: float, z: float
-) -> np.ndarray:
-    """Remove the texture shared by R, G and B from each block's RSS.
-
-    One-factor model per block: residual cross products
-    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T`` (noise with the camera's own
-    cross-channel correlation ρ0, plus texture ``a_c t`` common to the
-    channels up to a gain), so the texture part of channel R is
-    ``X'_RG X'_RB / X'_GB`` with ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B):
-    three equations, three unknowns, the classic identified one-factor case.
-    ρ0 per pair is the :data:`TEXTURE_BASE_PCT` percentile of the blocks'
-    correlations plus :data:`TEXTURE_BASE_Z`/√k_eff, floored at 0 (0 for
-    independent channel noise, the colour matrix's correlation on a real
-    camera).  Only blocks whose three pair correlations all exceed
-    ``ρ0 + z/√k_eff`` are corrected (a pure-noise block's correlation is
-    within ~1/√k_eff of ρ0), and at most :data:`TEXTURE_CAP` of the RSS is
-    removed.  Chosen on BSDS500 train (tools/results/issue-3.md, round 3).
-
-    Parameters
-    ----------
-    rss : ndarray (n, 3)
-        Residual sums of squares per block and channel.
-    xr : ndarray (n, 3)
-        Residual cross products of the channel pairs :data:`_PAIRS`.
-    ok : ndarray (n, 3) of bool
-        Blocks usable per channel (the baseline uses blocks usable in all).
-    k_eff : float
-        Effective independent pixels per block.
-    z : float
-        Significance threshold in units of 1/√k_eff.
-
-    Returns
-    -------
-    ndarray (n, 3)
-        RSS with the texture part removed (≥ (1 − TEXTURE_CAP) · rss).
-    """
-    scale = _pair_scale(rss)
-    pr = xr / scale
-    usable = ok.all(axis=1)
-    base = np.zeros(len(_PAIRS))
-    if int(usable.sum()) >= 20:
-        base = np.percentile(pr[usable], TEXTURE_BASE_PCT, axis=0)
-        base = np.maximum(base + TEXTURE_BASE_Z / np.sqrt(k_eff), 0.0)
-    significant = np.all(pr > base + z / np.sqrt(k_eff), axis=1)
-    x = xr - base * scale
-    tex = np.zeros_like(rss)
-    sel = significant & np.all(x > 0, axis=1)  # then every ratio below is finite and > 0
-    xs = x[sel]
-    tex[sel, 0] = xs[:, 0] * xs[:, 1] / xs[:, 2]
-    tex[sel, 1] = xs[:, 0] * xs[:, 2] / xs[:, 1]
-    tex[sel, 2] = xs[:, 1] * xs[:, 2] / xs[:, 0]
-    return rss - np.minimum(tex, TEXTURE_CAP * rss)
-
-
-def _extract(
+def extract(
     f: np.ndarray,
     *,
     block_sizes: tuple[int, ...],
@@ -649,7 +428,7 @@ def _extract(
     texture score where the channels' noise is independent; also None when
     ``cross_moments`` is False (the third item is then a placeholder).
     With ``texture_subtract`` (z, RGB with cross moments only) the shared
-    texture is taken out of each block's RSS (:func:`_subtract_texture`).
+    texture is taken out of each block's RSS (:func:`camnoise.single.texture.subtract_texture`).
     """
     C = f.shape[-1]
     if f.ndim == 4:
@@ -659,19 +438,19 @@ def _extract(
         lo, hi = clip_levels(f)
         tiles = _tiles(f, max_pixels, rng)
     use_cross = bool(cross) and bool(cross_moments) and C == 3
-    moments = _cell_moments(tiles, lo, hi, fit_order, cross=use_cross)
+    moments = cell_moments(tiles, lo, hi, fit_order, cross=use_cross)
     per_size = []
     rho_l: list[np.ndarray] = []
     xr_l: list[np.ndarray] = []
     for b in sorted({int(v) for v in block_sizes}):
-        parts = [_block_stats(moments, b, off, with_cross=use_cross)
-                 for off in (0, _CELL * ((b // 2) // _CELL))]
+        parts = [block_stats(moments, b, off, with_cross=use_cross)
+                 for off in (0, CELL * ((b // 2) // CELL))]
         mean = np.concatenate([p[0] for p in parts])
         rss = np.concatenate([p[1] for p in parts])
         ok = np.concatenate([p[2] for p in parts])
         if use_cross:
             xr = np.concatenate([p[4] for p in parts])
-            pr = np.clip(xr / _pair_scale(rss), -1.0, 1.0)
+            pr = np.clip(xr / pair_scale(rss), -1.0, 1.0)
             per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
             rho_l.extend(per_c[ok[:, c], c] for c in range(C))
@@ -688,7 +467,7 @@ def _extract(
     for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
         k = float(b * b)
         if texture_subtract is not None and use_cross:
-            rss = _subtract_texture(
+            rss = subtract_texture(
                 rss, xr_l[i_s], ok, k / float(np.mean(corr.area2)), texture_subtract
             )
         for c in range(C):
@@ -708,3 +487,13 @@ def _extract(
     if cross:
         return samples, corr, (np.concatenate(rho_l) if use_cross else None)
     return samples, corr
+
+
+def subset(samples: NoiseSamples, keep: np.ndarray) -> NoiseSamples:
+    """Return the samples where ``keep`` (bool, one per sample) is True."""
+    return NoiseSamples(
+        samples.intensity[keep], samples.sigma[keep], samples.count[keep],
+        samples.channel[keep], samples.k_eff[keep], channels=samples.channels,
+        image_shape=samples.image_shape,
+    )
+

@@ -1,0 +1,125 @@
+"""Outside the data: the nearest simulated camera curves (local prior, dictionary).
+
+The envelope supports the curve only on the intensity bins it occupies.  Beyond
+them the PCA prior extrapolates (the paper's), or the curve borrows the shape of
+the simulated camera curves of ``camnoise/data/nlf_dictionary.json`` nearest to
+it on the supported bins (:func:`extrapolate_dictionary`): as the centre of a
+local prior for a second MAP solve (``extrapolation="local"``, the default) or
+joined to the estimate directly (``"dictionary"``).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+
+from camnoise._registry import DATA_DIR
+from camnoise.nlf import N_BINS
+from camnoise.single.threads import single_threaded_blas
+
+__all__ = ["LOCAL_PRIOR_WEIGHT", "dictionary", "extrapolate_dictionary"]
+
+LOCAL_PRIOR_WEIGHT = 10.0
+"""Weight of the prior term in the ``extrapolate="local"`` re-solve (the prior
+centred on the nearest simulated cameras is trusted 10× the training spread's
+prior; BSDS500 train, Table-1 camera: weight 1 RMS 0.0056 / max 0.0114, 3
+0.0054 / 0.0111, 10 0.0054 / 0.0110, 30 0.0054 / 0.0109)."""
+_DICTIONARY_NAME = "nlf_dictionary.json"
+_N_NEIGHBOURS = 20
+
+
+@functools.lru_cache(maxsize=1)
+def dictionary() -> np.ndarray | None:
+    """Curves (N, 256) of ``camnoise/data/nlf_dictionary.json`` (None if absent)."""
+    p = DATA_DIR / _DICTIONARY_NAME
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+        D = np.asarray(doc["mean"]) + np.asarray(doc["coefficients"]) @ np.asarray(
+            doc["components"]
+        )
+    except (OSError, ValueError, KeyError):
+        return None
+    D = np.maximum(D, 0.0)
+    D = D[np.all(np.isfinite(D), axis=1) & (D.max(axis=1) > 0)]
+    D.flags.writeable = False
+    return D if D.shape[1] == N_BINS and D.shape[0] else None
+
+
+@functools.lru_cache(maxsize=1)
+def _dictionary_squares() -> np.ndarray | None:
+    """Return ``dictionary() ** 2``, computed once."""
+    D = dictionary()
+    if D is None:
+        return None
+    D2 = D * D
+    D2.flags.writeable = False
+    return D2
+
+
+def extrapolate_dictionary(
+    sigma: np.ndarray, valid: np.ndarray, curves: np.ndarray,
+    n_neighbours: int = _N_NEIGHBOURS, *, joint: bool = False, targets_only: bool = False,
+) -> np.ndarray:
+    """Replace σ outside ``valid`` by the nearest simulated camera curves.
+
+    Every dictionary curve d is scaled to each channel's estimate on its valid
+    bins (weighted least squares, weights 1/σ²).  The ``n_neighbours`` curves
+    with the smallest residual — summed over the channels when ``joint`` (one
+    camera: channels share the response and noise parameters up to a gain,
+    so a channel with little data borrows the shape seen in the others) —
+    are scaled per channel and averaged; that fills the invalid bins, times
+    the ratio estimate/neighbour-mean interpolated from the valid bins (so the
+    curve is continuous where the data end).
+
+    Parameters
+    ----------
+    sigma, valid : ndarray of shape (C, 256)
+    curves : ndarray of shape (N, 256)
+    n_neighbours : int
+    targets_only : bool
+        Return, per channel with valid bins, the scaled mean of the nearest
+        curves over all 256 bins (no joining; other channels unchanged).
+    joint : bool
+        Choose the neighbours on the summed residual (train sweep: RMS 0.0051,
+        max 0.0094) or per channel (0.0050, 0.0093; the default; ``docs/single-image-estimator.md``).
+
+    Returns
+    -------
+    ndarray of shape (C, 256), finite and >= 0
+    """
+    out = np.array(sigma, dtype=np.float64, copy=True)
+    grid = np.arange(sigma.shape[1])
+    sq = _dictionary_squares() if curves is dictionary() else None
+    curves2 = curves * curves if sq is None else sq
+    C = sigma.shape[0]
+    scale = np.zeros((C, curves.shape[0]))
+    resid = np.zeros((C, curves.shape[0]))
+    has = np.array([bool(valid[c].any()) for c in range(C)])
+    w = np.where(valid, 1.0 / np.maximum(sigma, 1e-4) ** 2, 0.0)  # (C, 256)
+    t0 = np.where(valid, sigma, 0.0)
+    wt = w * t0
+    # best scale a = Σ w d t / Σ w d², residual Σ w t² − (Σ w d t)² / Σ w d²; one
+    # product per sum for all channels (one BLAS thread: estimate_nlf's caller
+    # limits it, a multi-threaded BLAS on a busy machine costs more than it saves)
+    with single_threaded_blas():
+        s_dt = (curves @ wt.T).T  # (C, N)
+        s_dd = np.maximum((curves2 @ w.T).T, 1e-30)
+    for c in np.flatnonzero(has):
+        scale[c] = s_dt[c] / s_dd[c]
+        resid[c] = float(np.sum(wt[c] * t0[c])) - s_dt[c] * s_dt[c] / s_dd[c]
+    total = resid[has].sum(axis=0) if has.any() else None
+    for c in np.flatnonzero(has):
+        v = valid[c]
+        if v.all() and not targets_only:
+            continue
+        r = total if joint and total is not None else resid[c]
+        best = np.argsort(r, kind="stable")[:n_neighbours]
+        tt = (scale[c, best, None] * curves[best]).mean(axis=0)
+        if targets_only:
+            out[c] = tt
+            continue
+        ratio = np.interp(grid, np.flatnonzero(v), sigma[c][v] / np.maximum(tt[v], 1e-9))
+        out[c][~v] = (tt * ratio)[~v]
+    return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)

@@ -1,0 +1,426 @@
+"""The Markov chain behind the posterior bands: emcee with an adapted independence proposal.
+
+:func:`run_chain` starts an :class:`emcee.EnsembleSampler` in a feasible ball
+around the MAP coefficients, adapts a Gaussian independence proposal during
+burn-in, and runs in chunks until the chain is at least ``min_tau_multiple``
+integrated autocorrelation times long (or a step/time budget is hit).  What
+it samples is a :class:`Target` (log likelihood, log prior, constraints);
+:mod:`camnoise.single.posterior` builds it from a MAP fit.
+
+References
+----------
+D. Foreman-Mackey, D. W. Hogg, D. Lang and J. Goodman, "emcee: The MCMC
+Hammer", PASP 125 (2013) 306, doi:10.1086/670067.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from camnoise.errors import EstimationError
+from camnoise.single.threads import single_threaded_blas
+
+__all__ = ["ChainResult", "Target", "curvature_scale", "run_chain"]
+
+_MAX_SUMMARY_DRAWS = 3000  # draws kept for the band (evenly spaced over the thinned chain)
+
+
+# --------------------------------------------------------------------------- target
+@dataclass(frozen=True)
+class Target:
+    """What the sampler needs from a problem (built by :mod:`camnoise.single.posterior`).
+
+    ``loglik`` and ``logprior`` take X of shape (n, d) and return (n,), with
+    ``-inf`` outside the constraints (either may carry the constraints).
+    ``curves`` maps X of shape (n, d) to σ curves of shape (n, C, 256).
+    ``hess_lik`` and ``hess_prior``, when known, are the Hessians of minus
+    the log likelihood and minus the log prior at ``x_map`` (Laplace
+    approximation, constraints ignored); they shape the starting ensemble.
+    """
+
+    loglik: Callable[[np.ndarray], np.ndarray]
+    logprior: Callable[[np.ndarray], np.ndarray]
+    x_map: np.ndarray
+    scale: np.ndarray
+    curves: Callable[[np.ndarray], np.ndarray]
+    hess_lik: np.ndarray | None = None
+    hess_prior: np.ndarray | None = None
+    feasible: Callable[[np.ndarray], np.ndarray] | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def laplace_cov(self, temperature: float) -> np.ndarray | None:
+        """Covariance of the tempered Laplace approximation (None when unknown)."""
+        if self.hess_lik is None:
+            return None
+        H = self.hess_lik / float(temperature)
+        if self.hess_prior is not None:
+            H = H + self.hess_prior
+        H = 0.5 * (H + H.T)
+        w, V = np.linalg.eigh(H)
+        if not np.all(np.isfinite(w)) or w.max() <= 0:
+            return None
+        # Directions where the likelihood curves the wrong way (a mixture is not
+        # log-concave) get at most the prior's own variance.
+        floor = 1e-8 * w.max()
+        if self.hess_prior is not None:
+            floor = max(floor, float(np.linalg.eigvalsh(self.hess_prior).min()))
+        w = np.maximum(w, floor)
+        return (V / w) @ V.T
+
+    @property
+    def ndim(self) -> int:
+        return int(self.x_map.shape[0])
+
+    def tempered(self, temperature: float) -> Callable[[np.ndarray], np.ndarray]:
+        """Return ``X -> loglik(X) / temperature + logprior(X)``, never NaN."""
+        beta = 1.0 / float(temperature)
+        loglik, logprior = self.loglik, self.logprior
+
+        def logp(X: np.ndarray) -> np.ndarray:
+            X = np.atleast_2d(X)
+            lp = np.asarray(logprior(X), dtype=np.float64)
+            ll = np.asarray(loglik(X), dtype=np.float64)
+            out = beta * ll + lp
+            out[~np.isfinite(out)] = -np.inf
+            return out
+
+        return logp
+
+
+@dataclass(frozen=True)
+class ChainResult:
+    samples: np.ndarray  # (n_samples, d) after burn-in, thinned
+    diagnostics: dict[str, Any]
+
+
+# --------------------------------------------------------------------------- walkers
+def _initial_walkers(
+    logp: Callable[[np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    scale: np.ndarray,
+    n_walkers: int,
+    rng: np.random.Generator,
+    *,
+    max_halvings: int = 40,
+) -> tuple[np.ndarray, int]:
+    """Draw walkers in a Gaussian ball around ``x0``; shrink each infeasible one.
+
+    ``scale`` is a per-coordinate standard deviation (shape (d,)) or a
+    covariance (shape (d, d)).  Infeasible draws are first redrawn a few times
+    (a truncated Gaussian keeps its spread), then mirrored through ``x0``,
+    then pulled toward ``x0`` by halving.  Returns the (n_walkers, d)
+    positions and the number of halvings used.  Raises
+    :class:`EstimationError` when ``x0`` itself is infeasible.
+    """
+    x0 = np.asarray(x0, dtype=np.float64)
+    lp0 = logp(x0[None])[0]
+    if not np.isfinite(lp0):
+        msg = (
+            "the MAP point has zero posterior density (it violates the constraints), so "
+            "no feasible starting ball exists; check the estimate's diagnostics"
+        )
+        raise EstimationError(msg, partial=x0)
+    scale = np.asarray(scale, dtype=np.float64)
+    d = x0.shape[0]
+    if scale.ndim == 2:
+        L = np.linalg.cholesky(scale)
+
+        def draw(n: int) -> np.ndarray:
+            return rng.standard_normal((n, d)) @ L.T
+    else:
+
+        def draw(n: int) -> np.ndarray:
+            return rng.standard_normal((n, d)) * scale
+
+    eps = draw(n_walkers)
+    f = np.ones(n_walkers)
+    pos = x0 + eps
+    bad = ~np.isfinite(logp(pos))
+    for _ in range(5):
+        if not bad.any():
+            break
+        eps[bad] = draw(int(bad.sum()))
+        pos[bad] = x0 + eps[bad]
+        bad[bad] = ~np.isfinite(logp(pos[bad]))
+    halvings = 0
+    while bad.any():
+        if halvings >= max_halvings:
+            # The ball has collapsed onto x0 (e.g. x0 on a corner of the feasible set).
+            pos[bad] = x0
+            break
+        # First try the mirror image through x0 (a half-space boundary through x0 then
+        # always passes), then halve the radius.
+        eps[bad] = -eps[bad]
+        pos[bad] = x0 + f[bad, None] * eps[bad]
+        bad[bad] = ~np.isfinite(logp(pos[bad]))
+        if not bad.any():
+            break
+        f[bad] *= 0.5
+        pos[bad] = x0 + f[bad, None] * eps[bad]
+        bad[bad] = ~np.isfinite(logp(pos[bad]))
+        halvings += 1
+    return pos, halvings
+
+
+def curvature_scale(
+    logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, h: np.ndarray
+) -> np.ndarray:
+    """Per-coordinate Laplace standard deviation by central finite differences.
+
+    Falls back to ``h`` for coordinates where the curvature is not negative
+    and finite (for example at an active constraint).
+    """
+    d = x0.shape[0]
+    X = np.repeat(x0[None], 2 * d + 1, axis=0)
+    idx = np.arange(d)
+    X[1 + idx, idx] += h
+    X[1 + d + idx, idx] -= h
+    v = logp(X)
+    curv = (v[1 : d + 1] + v[d + 1 :] - 2 * v[0]) / h**2
+    ok = np.isfinite(curv) & (curv < 0)
+    out = np.array(h, dtype=np.float64, copy=True)
+    out[ok] = 1.0 / np.sqrt(-curv[ok])
+    return out
+
+
+# --------------------------------------------------------------------------- chain
+_ADAPT_DE_STEPS = 200  # phase A: differential-evolution exploration from the ball
+_ADAPT_IND_STEPS = 300  # phase B: independence moves, to re-estimate the proposal
+_ADAPT_ROUNDS = 3  # phase B refits the proposal this many times
+_PROPOSAL_INFLATION = 1.0  # proposal scale relative to the posterior covariance
+_P_INDEPENDENCE = 0.9  # weight of the independence move in phases B and C
+_TRUNCATION_TRIES = 8  # redraw rounds for infeasible independence proposals
+
+
+def _tau(chain: np.ndarray) -> np.ndarray:
+    """Integrated autocorrelation time per parameter of a (steps, walkers, d) chain."""
+    import emcee
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = np.asarray(emcee.autocorr.integrated_time(chain, tol=0), dtype=np.float64)
+    # A parameter that never moved has no autocorrelation estimate (NaN): count it as
+    # correlated over the whole chain, so the run goes on and then reports it.
+    return np.where(np.isfinite(tau), tau, float(chain.shape[0]))
+
+
+def _gaussian_fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and a positive-definite covariance of (n, d) samples."""
+    mean = samples.mean(axis=0)
+    cov = np.atleast_2d(np.cov(samples, rowvar=False))
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    floor = max(float(w.max()), 1e-300) * 1e-10
+    w = np.maximum(w, floor)
+    return mean, (V * w) @ V.T
+
+
+def _independence_move(
+    mean: np.ndarray, cov: np.ndarray,
+    feasible: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Any:
+    """Return an emcee Metropolis–Hastings move proposing from a fixed N(mean, cov).
+
+    The proposal does not depend on the current point, so the move's log
+    factor is ``log q(x) - log q(x')``; it updates every walker with one
+    vectorised log-probability call.  With ``feasible`` (X -> bool per row)
+    the proposal is the Gaussian truncated to the feasible set, drawn by
+    rejection: its normalisation is a constant, so the factor is unchanged.
+    Draws still infeasible after :data:`_TRUNCATION_TRIES` rounds propose the
+    current point (a move that stays put, with a probability independent of
+    the current point, keeps detailed balance).  When the posterior leans on
+    an active constraint, this turns most would-be rejections into moves.
+    """
+    import emcee
+
+    d = mean.shape[0]
+    L = np.linalg.cholesky(cov)
+    Linv = np.linalg.inv(L)
+
+    def logq(X: np.ndarray) -> np.ndarray:
+        r = (X - mean) @ Linv.T
+        return -0.5 * np.sum(r * r, axis=1)
+
+    def proposal(coords: np.ndarray, random: Any) -> tuple[np.ndarray, np.ndarray]:
+        n = coords.shape[0]
+        new = mean + random.randn(n, d) @ L.T
+        if feasible is not None:
+            bad = ~feasible(new)
+            for _ in range(_TRUNCATION_TRIES):
+                if not bad.any():
+                    break
+                idx = np.flatnonzero(bad)
+                new[idx] = mean + random.randn(idx.size, d) @ L.T
+                bad[idx] = ~feasible(new[idx])
+            if bad.any():
+                new[bad] = coords[bad]
+        factor = logq(coords) - logq(new)
+        if feasible is not None and bad.any():
+            factor[bad] = 0.0
+        return new, factor
+
+    return emcee.moves.MHMove(proposal, ndim=d)
+
+
+def _production_moves(
+    mean: np.ndarray, cov: np.ndarray,
+    feasible: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> list[tuple[Any, float]]:
+    import emcee
+
+    move = _independence_move(mean, cov * _PROPOSAL_INFLATION**2, feasible)
+    return [(move, _P_INDEPENDENCE), (emcee.moves.DEMove(), 1.0 - _P_INDEPENDENCE)]
+
+
+def run_chain(
+    target: Target,
+    *,
+    temperature: float,
+    rng: np.random.Generator,
+    n_walkers: int,
+    max_steps: int,
+    max_seconds: float,
+    min_tau_multiple: float,
+    min_steps: int = 100,
+    progress: bool = False,
+) -> ChainResult:
+    """Adapt a proposal, then sample in chunks until ≥ ``min_tau_multiple`` τ or a budget.
+
+    Phase A runs emcee's differential-evolution and stretch moves from the
+    feasible ball; phase B uses an independence proposal fitted to A's second
+    half and refits it; phase C (production, the only one kept) mixes that
+    fixed proposal with differential-evolution moves.  Phases A and B are the
+    burn-in; τ, ESS and the band come from phase C alone.
+    """
+    import emcee
+
+    t_start = time.perf_counter()
+    logp = target.tempered(temperature)
+    d = target.ndim
+    # The bar's total starts at the burn-in plus one chunk and follows the estimate of
+    # the steps the chain needs (50 τ), capped by the step budget.
+    bar = _progress_bar(progress, min(max_steps, _ADAPT_IND_STEPS + 4 * d + _ADAPT_DE_STEPS))
+    with single_threaded_blas():
+        cov0 = target.laplace_cov(temperature)
+        start = target.scale if cov0 is None else cov0
+        p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
+        seed = int(rng.integers(2**32 - 1))
+        state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
+        n_b = min(_ADAPT_IND_STEPS, max_steps // 4)
+        if cov0 is None:
+            # No Laplace approximation: explore with differential evolution first.
+            n_a = min(_ADAPT_DE_STEPS, max_steps // 4)
+            explore = [(emcee.moves.DEMove(), 0.9), (emcee.moves.StretchMove(), 0.1)]
+            sa = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=explore)
+            state = sa.run_mcmc(state, n_a, progress=False, skip_initial_state_check=True)
+            mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2 :].reshape(-1, d))
+            acc_a = float(np.mean(sa.acceptance_fraction))
+        else:
+            n_a, acc_a = 0, float("nan")
+            mean, cov = np.array(target.x_map, dtype=np.float64), cov0
+        if bar is not None:
+            bar.update(n_a)
+        # Phase B: rounds of independence moves, each refitting the Gaussian to the
+        # last two rounds (the fit sharpens as the acceptance rises).
+        acc_b: list[float] = []
+        kept: list[np.ndarray] = []
+        per_round = max(n_b // _ADAPT_ROUNDS, 1)
+        for _ in range(_ADAPT_ROUNDS):
+            sb = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
+                                       moves=_production_moves(mean, cov, target.feasible))
+            state = sb.run_mcmc(state, per_round, progress=False,
+                                skip_initial_state_check=True)
+            acc_b.append(float(np.mean(sb.acceptance_fraction)))
+            kept = [*kept[-1:], sb.get_chain().reshape(-1, d)]
+            mean, cov = _gaussian_fit(np.vstack(kept))
+            if bar is not None:
+                bar.update(per_round)
+        burn = n_a + per_round * _ADAPT_ROUNDS
+        sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
+                                        moves=_production_moves(mean, cov, target.feasible))
+        budget = max_steps - burn
+        chunk = min(max(min_steps, 4 * d), budget)
+        stop_reason = "max_steps"
+        tau = np.full(d, np.nan)
+        try:
+            while True:
+                t0 = time.perf_counter()
+                state = sampler.run_mcmc(state, chunk, progress=False,
+                                         skip_initial_state_check=True)
+                step_time = (time.perf_counter() - t0) / chunk
+                n = sampler.iteration
+                if bar is not None:
+                    bar.update(chunk)
+                tau = _tau(sampler.get_chain())
+                needed = math.ceil(min_tau_multiple * float(np.max(tau)))
+                if bar is not None:
+                    bar.total = int(min(max(burn + needed, burn + n), max_steps))
+                    bar.refresh()
+                if n >= needed and n >= min_steps:
+                    stop_reason = "converged"
+                    break
+                if n >= budget:
+                    stop_reason = "max_steps"
+                    break
+                left = max_seconds - (time.perf_counter() - t_start)
+                # Aim a little past the estimate (τ grows as the chain lengthens).
+                want = max(int(1.1 * needed) - n, 20)
+                afford = (budget if not np.isfinite(left)
+                          else int(min(left / max(step_time, 1e-7), budget)))
+                if left <= 0 or afford < 10:
+                    stop_reason = "max_seconds"
+                    break
+                chunk = int(min(want, budget - n, afford))
+        finally:
+            if bar is not None:
+                bar.close()
+
+    chain = sampler.get_chain()
+    n_post = chain.shape[0]
+    tau_max = float(np.max(tau))
+    ess = n_walkers * n_post / np.maximum(tau, 1.0)
+    thin = max(1, int(np.floor(np.min(tau) / 2)))
+    flat = chain[::thin].reshape(-1, d)
+    if flat.shape[0] > _MAX_SUMMARY_DRAWS:
+        keep = np.linspace(0, flat.shape[0] - 1, _MAX_SUMMARY_DRAWS).round().astype(np.int64)
+        flat = flat[keep]
+    diagnostics: dict[str, Any] = {
+        "sampler": (
+            "emcee.EnsembleSampler(vectorize=True): burn-in DEMove+StretchMove, then "
+            f"independence MHMove (Gaussian fitted to the burn-in, scale "
+            f"{_PROPOSAL_INFLATION}) {_P_INDEPENDENCE} + DEMove {1 - _P_INDEPENDENCE:.1f}"
+        ),
+        "n_walkers": int(n_walkers),
+        "n_params": int(d),
+        "n_steps": int(burn + n_post),
+        "burn_in": int(burn),
+        "n_production": int(n_post),
+        "thin": int(thin),
+        "tau": tau,
+        "tau_max": tau_max,
+        "n_tau": float(n_post / tau_max) if tau_max > 0 else float(n_post),
+        "min_tau_multiple": float(min_tau_multiple),
+        "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
+        "acceptance_burn_in": [acc_a, *acc_b],
+        "ess": float(np.min(ess)),
+        "ess_per_param": ess,
+        "stop_reason": stop_reason,
+        "converged": stop_reason == "converged",
+        "temperature": float(temperature),
+        "init_halvings": int(halvings),
+        "seconds": time.perf_counter() - t_start,
+    }
+    return ChainResult(samples=flat, diagnostics=diagnostics)
+
+
+def _progress_bar(progress: bool, total: int) -> Any:
+    """Return a tqdm bar on stderr, or None when disabled."""
+    if not progress:
+        return None
+    return tqdm(total=total, desc="posterior", unit="step", file=sys.stderr, leave=False)

@@ -1,0 +1,124 @@
+"""Texture across colour channels: subtraction of the shared part, and the texture test.
+
+Texture is common to R, G and B (up to a gain), while camera noise is nearly
+independent between channels (or has a fixed colour-matrix correlation).  A
+block's residual cross products therefore tell texture from noise: the shared
+part can be taken out of each block's residual variance
+(:func:`subtract_texture`), and blocks still correlated above the image's
+noise baseline can be left out of the lower envelope (:func:`texture_keep`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camnoise.nlf import NoiseSamples
+from camnoise.single.blocks import PAIRS
+
+__all__ = [
+    "TEXTURE_BASE_PCT", "TEXTURE_BASE_Z", "TEXTURE_CAP", "TEXTURE_MIN_KEEP", "pair_scale",
+    "subtract_texture", "texture_keep",
+]
+
+TEXTURE_CAP = 0.65
+"""At most this fraction of a block's RSS is taken out as texture."""
+TEXTURE_BASE_PCT = 10.0
+"""Percentile of the blocks' pair correlations that estimates the noise's own
+cross-channel correlation (with :data:`TEXTURE_BASE_Z`)."""
+TEXTURE_BASE_Z = 0.64
+"""The noise baseline is the percentile above plus this many 1/√k_eff."""
+
+
+def pair_scale(rss: np.ndarray) -> np.ndarray:
+    """``√(R_a R_b)`` per block for the channel pairs :data:`PAIRS`, shape (n, 3)."""
+    a, b = [p for p, _ in PAIRS], [q for _, q in PAIRS]
+    return np.sqrt(np.maximum(rss[:, a] * rss[:, b], 1e-300))
+
+
+def subtract_texture(
+    rss: np.ndarray, xr: np.ndarray, ok: np.ndarray, k_eff: float, z: float
+) -> np.ndarray:
+    """Remove the texture shared by R, G and B from each block's RSS.
+
+    One-factor model per block: residual cross products
+    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T`` (noise with the camera's own
+    cross-channel correlation ρ0, plus texture ``a_c t`` common to the
+    channels up to a gain), so the texture part of channel R is
+    ``X'_RG X'_RB / X'_GB`` with ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B):
+    three equations, three unknowns, the classic identified one-factor case.
+    ρ0 per pair is the :data:`TEXTURE_BASE_PCT` percentile of the blocks'
+    correlations plus :data:`TEXTURE_BASE_Z`/√k_eff, floored at 0 (0 for
+    independent channel noise, the colour matrix's correlation on a real
+    camera).  Only blocks whose three pair correlations all exceed
+    ``ρ0 + z/√k_eff`` are corrected (a pure-noise block's correlation is
+    within ~1/√k_eff of ρ0), and at most :data:`TEXTURE_CAP` of the RSS is
+    removed.  Thresholds: ``docs/single-image-estimator.md``.
+
+    Parameters
+    ----------
+    rss : ndarray (n, 3)
+        Residual sums of squares per block and channel.
+    xr : ndarray (n, 3)
+        Residual cross products of the channel pairs :data:`PAIRS`.
+    ok : ndarray (n, 3) of bool
+        Blocks usable per channel (the baseline uses blocks usable in all).
+    k_eff : float
+        Effective independent pixels per block.
+    z : float
+        Significance threshold in units of 1/√k_eff.
+
+    Returns
+    -------
+    ndarray (n, 3)
+        RSS with the texture part removed (≥ (1 − TEXTURE_CAP) · rss).
+    """
+    scale = pair_scale(rss)
+    pr = xr / scale
+    usable = ok.all(axis=1)
+    base = np.zeros(len(PAIRS))
+    if int(usable.sum()) >= 20:
+        base = np.percentile(pr[usable], TEXTURE_BASE_PCT, axis=0)
+        base = np.maximum(base + TEXTURE_BASE_Z / np.sqrt(k_eff), 0.0)
+    significant = np.all(pr > base + z / np.sqrt(k_eff), axis=1)
+    x = xr - base * scale
+    tex = np.zeros_like(rss)
+    sel = significant & np.all(x > 0, axis=1)  # then every ratio below is finite and > 0
+    xs = x[sel]
+    tex[sel, 0] = xs[:, 0] * xs[:, 1] / xs[:, 2]
+    tex[sel, 1] = xs[:, 0] * xs[:, 2] / xs[:, 1]
+    tex[sel, 2] = xs[:, 1] * xs[:, 2] / xs[:, 0]
+    return rss - np.minimum(tex, TEXTURE_CAP * rss)
+
+
+TEXTURE_MIN_KEEP = 3
+"""An envelope bin keeps all its samples if fewer than this pass the texture test."""
+
+
+def texture_keep(
+    samples: NoiseSamples, rho: np.ndarray, z: float, bin_width: float
+) -> np.ndarray:
+    """Return which samples pass the cross-channel texture test.
+
+    Texture is correlated across R, G and B; a block's residual correlation
+    between channels (``rho``, mean over the two pairs) above the image's
+    noise baseline marks texture.  The baseline is the channel's 10th
+    percentile of ``rho`` (0 where channel noise is independent, the
+    colour-matrix correlation on a real camera); a sample is kept when
+    ``rho <= baseline + z / sqrt(k_eff)``.  Envelope bins where fewer than
+    :data:`TEXTURE_MIN_KEEP` samples would remain keep all of theirs.
+    """
+    keep = np.ones(len(samples), dtype=bool)
+    n_bins = max(1, round(1.0 / bin_width))
+    bins = np.clip((samples.intensity * n_bins).astype(np.int64), 0, n_bins - 1)
+    for c in np.unique(samples.channel).tolist():
+        sel = samples.channel == c
+        if sel.sum() < 20:
+            continue
+        base = float(np.percentile(rho[sel], 10))
+        keep[sel] = rho[sel] <= base + z / np.sqrt(samples.k_eff[sel])
+    key = samples.channel * n_bins + bins
+    n_all = np.bincount(key, minlength=n_bins * (int(samples.channel.max(initial=0)) + 1))
+    n_keep = np.bincount(key[keep], minlength=n_all.size)
+    restore = (n_keep < TEXTURE_MIN_KEEP)[key]
+    return keep | restore
+
