@@ -90,12 +90,13 @@ def child_peak_rss(img: np.ndarray, kw: str) -> tuple[float, float]:
             "            return float(line.split()[1])\n"
             f"sys.path.insert(0, {str(REPO)!r})\n"
             "from camnoise.single.estimate import estimate_nlf\n"
+            "from camnoise.single.options import EstimateOptions\n"
             "from camnoise.model.prior import load_prior\n"
             "import scipy.optimize, scipy.special\n"
             "load_prior()\n"
             f"img = np.load({str(path)!r})\n"
             "base = hwm()\n"
-            f"estimate_nlf(img, **dict({kw}))\n"
+            f"estimate_nlf(img, options=EstimateOptions(**dict({kw})))\n"
             "print(hwm(), base)\n"
         )
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -109,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--kw", default="", help="extra estimate_nlf keywords")
+    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. trim_width=2")
     ap.add_argument("--no-rss", action="store_true", help="skip the child-process RSS figure")
     a = ap.parse_args(argv)
 
@@ -117,16 +118,18 @@ def main(argv: list[str] | None = None) -> int:
 
     from camnoise.model.prior import load_prior
     from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.options import EstimateOptions
 
     load_prior()
     kwargs = eval(f"dict({a.kw})")  # a developer tool: keywords from the command line
+    opts = EstimateOptions(**kwargs)
     inputs = make_inputs(a.data)
     res = {}
     for name, img in inputs.items():
         rep = a.repeats if name == "481x321" else max(3, a.repeats // 2)
         load0 = os.getloadavg()[0]
         t = median_times({
-            "est": lambda img=img: estimate_nlf(img, **kwargs),
+            "est": lambda img=img: estimate_nlf(img, options=opts),
             "sk": lambda img=img: estimate_sigma(img.astype(np.float64) / 255,
                                                  channel_axis=-1),
         }, rep)
@@ -141,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{load:.1f}", flush=True)
     img = inputs["12MP"]
     tracemalloc.start()
-    estimate_nlf(img, **kwargs)
+    estimate_nlf(img, options=opts)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     res["12MP"]["tracemalloc_peak_MB"] = peak / 2**20

@@ -41,6 +41,7 @@ import sys
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -113,9 +114,8 @@ def run_synthetic(args) -> dict:
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
-            post = sample_posterior(img, rng=args.seed + len(records), temperature=T,
-                                    model_error=args.model_error, inflation=args.inflation,
-                                    max_seconds=args.max_seconds)
+            post = sample_posterior(img, rng=args.seed + len(records),
+                                    sampler=_sampler_options(args, T))
         dt = time.perf_counter() - t0
         valid = post.map.valid
         u = _pit(post, truth.sigma)
@@ -201,6 +201,17 @@ def _coverage_c(records: list[dict], level: float, c: float) -> float:
     return hit / max(n, 1)
 
 
+def _sampler_options(args: argparse.Namespace, T: float) -> Any:
+    """The sampler settings of the command line (defaults where not given)."""
+    from camnoise.single.posterior import PosteriorOptions
+
+    kw: dict[str, Any] = {"temperature": T, "max_seconds": args.max_seconds,
+                          "model_error": args.model_error}
+    if args.inflation is not None:
+        kw["inflation"] = args.inflation
+    return PosteriorOptions(**kw)
+
+
 def _calibrate(records: list[dict], inflation0: float) -> dict:
     """Fit the inflation c (relative to the run's) that makes the 90 % band cover 90 %
     (``inflation``), and the c closest to calibrated over all levels
@@ -253,9 +264,8 @@ def run_real(args) -> dict:
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
-            post = sample_posterior(noisy, rng=int(idx), temperature=T,
-                                    model_error=args.model_error, inflation=args.inflation,
-                                    max_seconds=args.max_seconds)
+            post = sample_posterior(noisy, rng=int(idx),
+                                    sampler=_sampler_options(args, T))
         dt = time.perf_counter() - t0
         nb = gt.shape[1]
         C = post.median.shape[0]

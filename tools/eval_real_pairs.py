@@ -39,11 +39,12 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--kw", default="", help="extra estimate_nlf keywords")
+    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. trim_width=2")
     ap.add_argument("--no-peer", action="store_true", help="skip skimage estimate_sigma")
     a = ap.parse_args(argv)
 
     from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.options import EstimateOptions
 
     root = a.data / "real_pairs" / "nam_cbdnet"
     files = sorted((root / "Nam_patches").glob("*_noise.png"))
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         noisy = read_rgb(f)
         mean = read_rgb(root / "Nam_patch_GT" / f"{idx}_gt.png")
         gt, cnt = real_pair_gt(noisy, mean)
-        est = estimate_nlf(noisy, **kwargs)
+        est = estimate_nlf(noisy, options=EstimateOptions(**kwargs))
         e = _rel_error(est.sigma, gt, cnt)
         errs.append(e)
         p = float("nan")

@@ -45,6 +45,7 @@ def run_case(
 ) -> dict:
     from camnoise.model.simulate import simulate_noise, true_nlf
     from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.options import EstimateOptions
 
     truth = true_nlf(crf, sigma_s, sigma_c, demosaic=demosaic, n_channels=3)
     rms, mx, times, frac_valid, diffs, valids = [], [], [], [], [], []
@@ -56,7 +57,7 @@ def run_case(
         )
         img = np.round(noisy * 255).astype(np.uint8)
         t = time.perf_counter()
-        est = estimate_nlf(img, **kwargs)
+        est = estimate_nlf(img, options=EstimateOptions(**kwargs))
         times.append(time.perf_counter() - t)
         d = est.sigma - truth.sigma
         rms.append(float(np.sqrt(np.mean(d**2, axis=1)).mean()))
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sigma-c", type=float, default=0.04)
     ap.add_argument("--white", action="store_true", help="no mosaic/demosaic")
     ap.add_argument("--sweep", action="store_true", help="sweep CRFs, noise levels, white noise")
-    ap.add_argument("--kw", default="", help="extra estimate_nlf keywords, e.g. s=0.05")
+    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. trim_width=2")
     ap.add_argument("--bins", action="store_true",
                     help="also print the error per 1/8 intensity band, valid vs extrapolated bins")
     ap.add_argument("--json", type=Path, help="write the results here (atomically)")

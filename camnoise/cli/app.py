@@ -190,7 +190,9 @@ def _estimator() -> Callable[..., Any]:
 def _estimate_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if getattr(args, "components", None) is not None:
-        kw["m"] = args.components
+        from camnoise.single.options import EstimateOptions
+
+        kw["options"] = EstimateOptions(components=args.components)
     return kw
 
 
@@ -262,7 +264,8 @@ def _cmd_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
     document = report.make_document(
         "estimate", results if len(results) > 1 else results[0]["result"], inputs=paths,
         command=ctx.args.argv, method=methods[0],
-        params={"seed": args.seed, "uncertainty": uncertainty, **_estimate_kwargs(args)},
+        params={"seed": args.seed, "uncertainty": uncertainty,
+                "components": getattr(args, "components", None)},
     )
     _finish(ctx, document, "\n\n".join(texts))
     return 1 if failed else 0

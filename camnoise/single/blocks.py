@@ -98,7 +98,7 @@ def cell_moments(
 def block_stats(
     moments: dict[str, np.ndarray], b: int, off: int, *, with_cross: bool = False
 ) -> tuple[Any, ...]:  # the cross term is None without "X2" moments
-    """Polynomial fits (``order`` of the moments) over b×b blocks at offset ``off`` (both multiples of 4 px).
+    """Polynomial fits over b×b blocks at offset ``off`` (both multiples of 4 px).
 
     Returns mean (n, C), RSS (n, C), ok (n, C) (no clipped pixel) and the block
     origins (n, 3) = (tile, row, col) in pixels; with ``with_cross`` also the

@@ -149,7 +149,8 @@ def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None
         k_starts = np.asarray(np.searchsorted(idx, starts), dtype=np.int64)
         k_ends = np.asarray(np.searchsorted(idx, ends), dtype=np.int64)
         taus, resp = _mixture_edges(
-            sg[idx], ke[idx], k_starts, k_ends, o.envelope_texture_range, o.envelope_smooth_fraction
+            sg[idx], ke[idx], k_starts, k_ends, o.envelope_texture_range,
+            o.envelope_smooth_fraction,
         )
     for g, (i0, i1) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
         s_b, k_b, I_b = sg[i0:i1], ke[i0:i1], I[i0:i1]

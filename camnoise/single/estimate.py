@@ -81,7 +81,7 @@ def _estimate(
     f: np.ndarray, o: EstimateOptions, prior: Any, rng: np.random.Generator,
     image_shape: tuple[int, int] | None,
 ) -> NLF:
-    """The estimate of a validated float image (M, N, C) or tiles (n, 192, 192, C)."""
+    """Return the estimate of a validated float image (M, N, C) or tiles (n, 192, 192, C)."""
     t0 = time.perf_counter()
     C_in = f.shape[-1]
     same = C_in == 3 and np.array_equal(f[..., 0], f[..., 1]) and np.array_equal(

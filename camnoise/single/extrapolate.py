@@ -83,7 +83,7 @@ def extrapolate_dictionary(
         curves over all 256 bins (no joining; other channels unchanged).
     joint : bool
         Choose the neighbours on the summed residual (train sweep: RMS 0.0051,
-        max 0.0094) or per channel (0.0050, 0.0093; the default; ``docs/single-image-estimator.md``).
+        max 0.0094) or per channel (0.0050, 0.0093; the default).
 
     Returns
     -------

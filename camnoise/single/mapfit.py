@@ -587,6 +587,6 @@ class MapFit:
         object.__setattr__(self, "x", x)
 
     def curves(self) -> np.ndarray:
-        """The MAP curves, shape (C_out, 256), clipped at 0, channels repeated."""
+        """Return the MAP curves, shape (C_out, 256), clipped at 0, channels repeated."""
         tau = np.maximum(self.problem.curves(self.x), 0.0)
         return np.repeat(tau, self.channel_repeat, axis=0) if self.channel_repeat > 1 else tau

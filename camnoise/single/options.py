@@ -206,7 +206,7 @@ class EstimateOptions:
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> EstimateOptions:
-        """The options recorded in an estimate's ``NLF.params`` (other keys are ignored).
+        """Return the options recorded in an estimate's ``NLF.params`` (other keys are ignored).
 
         ``sample_posterior(image, options=EstimateOptions.from_params(nlf.params))``
         refits an image with the options of a deserialized estimate.

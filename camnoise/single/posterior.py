@@ -33,7 +33,7 @@ from camnoise.errors import CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.io import Frame
 from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF
 from camnoise.single.estimate import estimate_nlf
-from camnoise.single.mapfit import MAPProblem, MapFit
+from camnoise.single.mapfit import MapFit, MAPProblem
 from camnoise.single.options import EstimateOptions, legacy_options
 from camnoise.single.sampler import Target, curvature_scale, run_chain
 from camnoise.single.threads import single_threaded_blas
@@ -125,7 +125,7 @@ class PosteriorOptions:
             if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
                 msg = f"{name} must be a finite number > 0; got {v!r}"
                 raise InvalidInputError(msg)
-            check_positive(v, name)
+            check_positive(float(v), name)
         c = self.inflation
         if isinstance(c, bool) or not isinstance(c, int | float) or not np.isfinite(c) or c < 1:
             msg = f"inflation must be a finite number >= 1; got {c!r}"
@@ -285,7 +285,7 @@ def _estimate_of(
     x: Any, rng: np.random.Generator, prior: Any, options: EstimateOptions | None,
     deprecated: dict[str, Any],
 ) -> NLF:
-    """The estimate whose fit is sampled: ``x`` itself, or the fit of the image ``x``."""
+    """Return the estimate whose fit is sampled: ``x`` itself, or the fit of the image ``x``."""
     if isinstance(x, NLF):
         if x.fit is None or not isinstance(x.fit, MapFit):
             msg = (
@@ -312,7 +312,7 @@ def _estimate_of(
 
 
 def _target(nlf: NLF, model_error: float | None) -> Target:
-    """The sampling target of an estimate's MAP fit (``model_error`` replaces its s)."""
+    """Return the sampling target of an estimate's MAP fit (``model_error`` replaces its s)."""
     fit: MapFit = nlf.fit
     prob_map = fit.problem
     repeat = fit.channel_repeat
@@ -462,7 +462,7 @@ def _hessians(
 
 
 def _inside(prob: MAPProblem, x: np.ndarray) -> np.ndarray:
-    """The MAP coefficients ``x``, moved just inside the constraints.
+    """Return the MAP coefficients ``x``, moved just inside the constraints.
 
     The solver's optimum can violate a constraint by rounding (~1e-12); the
     point is pulled toward the prior centre (z = 0, strictly feasible) until

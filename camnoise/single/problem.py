@@ -66,12 +66,13 @@ def build_problem(
     --------
     >>> import numpy as np
     >>> from camnoise.single.envelope import Envelope
-    >>> env = Envelope(channel=np.zeros(3, dtype=int), intensity=np.array([0.2, 0.5, 0.8]),
-    ...                sigma=np.array([0.01, 0.012, 0.014]), k=np.full(3, 500.0),
-    ...                bin=np.array([6, 16, 25]), n_samples=np.full(3, 40), n_bins=32)
+    >>> I = np.linspace(0.1, 0.9, 17)  # a flat envelope at σ = 0.01
+    >>> env = Envelope(channel=np.zeros(17, dtype=int), intensity=I, sigma=np.full(17, 0.01),
+    ...                k=np.full(17, 500.0), bin=(I * 32).astype(int),
+    ...                n_samples=np.full(17, 40), n_bins=32)
     >>> prob = build_problem(env, 1)
     >>> sol = prob.solve()
-    >>> bool(sol["success"]) and bool(abs(prob.curves(sol["x"])[0, 128] - 0.012) < 0.002)
+    >>> bool(sol["success"]) and bool(np.allclose(prob.curves(sol["x"])[0, 26:230], 0.01, rtol=0.1))
     True
     """
     o = EstimateOptions() if options is None else options

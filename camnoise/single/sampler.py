@@ -77,6 +77,7 @@ class Target:
 
     @property
     def ndim(self) -> int:
+        """Number of parameters d."""
         return int(self.x_map.shape[0])
 
     def tempered(self, temperature: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -97,6 +98,8 @@ class Target:
 
 @dataclass(frozen=True)
 class ChainResult:
+    """The kept draws of a chain and its diagnostics."""
+
     samples: np.ndarray  # (n_samples, d) after burn-in, thinned
     diagnostics: dict[str, Any]
 
