@@ -72,7 +72,8 @@ def build_problem(
     ...                n_samples=np.full(17, 40), n_bins=32)
     >>> prob = build_problem(env, 1)
     >>> sol = prob.solve()
-    >>> bool(sol["success"]) and bool(np.allclose(prob.curves(sol["x"])[0, 26:230], 0.01, rtol=0.1))
+    >>> tau = prob.curves(sol["x"])[0]
+    >>> bool(sol["success"]) and bool(np.allclose(tau[26:230], 0.01, rtol=0.1))
     True
     """
     o = EstimateOptions() if options is None else options
