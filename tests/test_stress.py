@@ -74,11 +74,12 @@ def estimate(image, **kw) -> NLF:
     constraints (checked by :func:`check_nlf`).  Any other warning is a leak and fails.
     """
     from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.options import EstimateOptions
 
-    kw.setdefault("rng", 0)
+    rng = kw.pop("rng", 0)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        nlf = estimate_nlf(image, **kw)
+        nlf = estimate_nlf(image, rng=rng, options=EstimateOptions(**kw))
     leaked = [w for w in caught if not issubclass(w.category, CamnoiseWarning)]
     assert not leaked, f"warnings leaked: {[str(w.message) for w in leaked]}"
     for w in caught:
@@ -183,7 +184,7 @@ def test_clipped_everywhere_raises():
     # Every pixel at 0 or 1 (noise so strong that nothing is left unclipped): no noise info.
     rng = np.random.default_rng(8102)
     img = (rng.random((64, 64, 3)) > 0.5).astype(np.float64)
-    with pytest.raises((InvalidInputError, EstimationError), match=r"\w"):
+    with pytest.raises(InvalidInputError, match="only 2 distinct levels per channel"):
         estimate(img)
 
 
@@ -195,10 +196,11 @@ def test_tiny_images_raise(size):
         estimate(img)
 
 
-def test_7x7_error_or_flagged():
+def test_7x7_raises_too_small():
     rng = np.random.default_rng(8103)
     img = noisy(np.full((7, 7, 3), 0.5), rng)
-    error_or_flagged(img)
+    with pytest.raises(InvalidInputError, match=r"too small: 7x7 pixels.*at least 32x32"):
+        estimate(img)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
@@ -238,23 +240,20 @@ def test_uint8_close_to_float(base_rgb):
     assert np.median(np.abs(u.sigma[both] - expect[both]) / expect[both]) < 0.02
 
 
-def test_one_bit_bool_image():
-    # A 1-bit image has only clipped values: a clear error, or a finite result.
+def test_one_bit_bool_image_raises():
+    # A 1-bit image has only two levels: no noise information, said as such.
     rng = np.random.default_rng(8104)
     img = noisy(scene(rng, 96, 96), rng, a=0.3, b=0.0) > 0.5
-    error_or_flagged(img)
+    with pytest.raises(InvalidInputError, match="only 2 distinct levels"):
+        estimate(img)
 
 
 @pytest.mark.parametrize("offset", [1.5, -0.25], ids=["above-1", "below-0"])
 def test_exr_like_out_of_range(base_rgb, offset):
-    # EXR-like floats outside [0, 1]: rejected naming the range, or handled (finite result).
+    # EXR-like floats outside [0, 1]: rejected, naming the range and the fix.
     img = base_rgb + offset if offset < 0 else base_rgb * offset
-    try:
-        nlf = estimate(img)
-    except InvalidInputError as exc:
-        assert "[0, 1]" in str(exc) or "range" in str(exc)  # noqa: PT017 (error or result)
-    else:
-        check_nlf(nlf, 3)
+    with pytest.raises(InvalidInputError, match=r"expected \[0, 1\].*scale or clip first"):
+        estimate(img)
 
 
 def test_grayscale_2d_and_single_channel(base_rgb):
@@ -335,7 +334,7 @@ def test_single_bin_support():
     nlf = error_or_flagged(img)
     if nlf is not None:
         # at most two envelope bins (the data straddle one bin edge), in grid bins
-        two_bins = 2 * round(256 * nlf.params["bin_width"])
+        two_bins = 2 * round(256 * nlf.params["envelope_bin_width"])
         assert nlf.valid.sum(axis=1).max() <= two_bins, "valid far beyond the data's support"
         k = int(0.501 * N_BINS)
         if nlf.valid[:, k].any():
@@ -407,10 +406,11 @@ def test_very_high_noise_heavy_clipping(sig):
 def fit_samples(samples) -> np.ndarray:
     """The estimator's MAP on given samples (no segmentation): curves (C, 256).
 
-    Uses the public pieces of :mod:`camnoise.single.estimate`: ``lower_envelope`` then
+    Uses the public pieces of :mod:`camnoise.single`: ``lower_envelope`` then
     ``build_problem`` and ``MAPProblem.solve``; checks the solution is feasible.
     """
-    from camnoise.single.estimate import build_problem, lower_envelope
+    from camnoise.single.envelope import lower_envelope
+    from camnoise.single.problem import build_problem
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -472,7 +472,7 @@ def test_samples_all_zero_sigma():
 def test_empty_samples_envelope():
     # lower_envelope of no samples at all is an empty envelope, not an IndexError.
     from camnoise.nlf import NoiseSamples
-    from camnoise.single.estimate import lower_envelope
+    from camnoise.single.envelope import lower_envelope
 
     e = np.zeros(0)
     s = NoiseSamples(e, e, e, np.zeros(0, dtype=np.int64), e, channels=("Y",))
@@ -815,14 +815,14 @@ def test_stack_stops_early_when_intervals_are_narrow(stack_scene):
 
 # --------------------------------------------------------------------------- posterior
 def posterior(x, **kw):
-    from camnoise.single.posterior import sample_posterior
+    from camnoise.single.posterior import PosteriorOptions, sample_posterior
 
-    kw.setdefault("rng", 7)
+    rng = kw.pop("rng", 7)
     kw.setdefault("max_steps", 300)
     kw.setdefault("max_seconds", 120.0)  # the step budget decides: deterministic
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        out = sample_posterior(x, **kw)
+        out = sample_posterior(x, rng=rng, sampler=PosteriorOptions(**kw))
     leaked = [w for w in caught if not issubclass(w.category, CamnoiseWarning)]
     assert not leaked, f"warnings leaked: {[str(w.message) for w in leaked]}"
     return out
@@ -865,5 +865,5 @@ def test_posterior_nan_raises(base_rgb, bad):
 
 
 def test_posterior_constant_raises():
-    with pytest.raises((InvalidInputError, EstimationError), match=r"\w"):
+    with pytest.raises(InvalidInputError, match="constant"):
         posterior(np.full((64, 64, 3), 0.5))

@@ -1,4 +1,4 @@
-"""Tests of camnoise.single.posterior: the emcee core on analytic targets, then real images."""
+"""The posterior: the emcee core on analytic targets, then the MAP fit of real images."""
 
 from __future__ import annotations
 
@@ -6,20 +6,19 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from camnoise import estimate_nlf
 from camnoise.errors import EstimationError, InvalidInputError
-from camnoise.nlf import N_BINS
-from camnoise.single.posterior import (
-    _initial_walkers,
-    _sample_target,
-    _Target,
-)
+from camnoise.nlf import N_BINS, NLF
+from camnoise.single.options import EstimateOptions
+from camnoise.single.posterior import PosteriorOptions, _sample_target, sample_posterior
+from camnoise.single.sampler import Target, _initial_walkers
 
 # Seeds drawn at random once, then fixed.
 SEED_TARGET = 5205
 SEED_CHAIN = 73911
 
 
-def _gaussian_target(d: int = 6, *, bound: float | None = None) -> tuple[_Target, dict]:
+def _gaussian_target(d: int = 6, *, bound: float | None = None) -> tuple[Target, dict]:
     """A Gaussian log likelihood and a linear map to 256-bin curves (analytic answers)."""
     g = np.random.default_rng(SEED_TARGET)
     A = g.normal(size=(d, d))
@@ -39,7 +38,7 @@ def _gaussian_target(d: int = 6, *, bound: float | None = None) -> tuple[_Target
             out[X[:, 0] < bound] = -np.inf
         return out
 
-    target = _Target(
+    target = Target(
         loglik=loglik, logprior=logprior, x_map=mu.copy(), scale=np.full(d, 0.5),
         curves=lambda X: (base + X @ W.T)[:, None, :],
     )
@@ -48,14 +47,14 @@ def _gaussian_target(d: int = 6, *, bound: float | None = None) -> tuple[_Target
     return target, truth
 
 
-def _run(target: _Target, *, seed: int = SEED_CHAIN, temperature: float = 1.0,
+def _run(target: Target, *, seed: int = SEED_CHAIN, temperature: float = 1.0,
          credibility: float = 0.9, **kw):
     opts = {"n_walkers": None, "max_steps": 20000, "max_seconds": 60.0,
-            "min_tau_multiple": 50.0, "keep_draws": True, "progress": False}
+            "min_tau_multiple": 50.0, "keep_draws": True, "inflation": 1.0}
     opts.update(kw)
     return _sample_target(
         target, credibility=credibility, rng=np.random.default_rng(seed),
-        temperature=temperature, **opts,
+        options=PosteriorOptions(temperature=temperature, **opts), progress=False,
     )
 
 
@@ -202,8 +201,6 @@ def scene() -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def posterior(scene):
-    from camnoise.single.posterior import sample_posterior
-
     return sample_posterior(scene, rng=SEED_CHAIN)
 
 
@@ -234,41 +231,78 @@ def test_posterior_diagnostics(posterior):
     assert d["n_tau"] >= 50
     assert 0.05 < d["acceptance_fraction"] < 1.0
     assert d["ess"] > 500
-    assert d["n_params"] == 3 * posterior.map.params["m"]
+    assert d["n_params"] == 3 * posterior.map.params["components"]
     assert d["tempering"] == "likelihood"
-    # The MAP is the optimum of the problem the posterior rebuilt, to within a fraction
-    # of a posterior sd (a rebuilt problem that differs gives decrements >> 1).
-    assert d["map_newton_decrement"] < 0.5
+    # the chain samples the problem the MAP solved: its solution is that problem's
+    # optimum (a converged Newton solve: decrement ≪ 1 posterior sd)
+    assert d["map_newton_decrement"] < 1e-3
 
 
-def test_band_contains_map_on_valid_bins(posterior):
-    v = posterior.map.valid
-    s = posterior.map.sigma
+def test_posterior_of_an_image_is_the_posterior_of_its_fit(scene, posterior):
+    est = estimate_nlf(scene)
+    from_fit = sample_posterior(est, rng=SEED_CHAIN)
+    np.testing.assert_array_equal(from_fit.median, posterior.median)
+    np.testing.assert_array_equal(from_fit.lower, posterior.lower)
+    np.testing.assert_array_equal(from_fit.upper, posterior.upper)
+    np.testing.assert_array_equal(from_fit.draws, posterior.draws)
+    np.testing.assert_array_equal(from_fit.map.sigma, posterior.map.sigma)
+    assert from_fit.map is est  # nothing refitted
+
+
+def test_posterior_of_a_large_image_and_its_fit_share_the_generator(scene):
+    # above max_pixels the fit draws its tiles from rng: the same generator, passed on
+    big = np.tile(scene, (2, 2, 1))
+    opts = EstimateOptions(max_pixels=192 * 192 * 2, examine_tol=None)
+    run = PosteriorOptions(max_steps=1500)
+    a = sample_posterior(big, rng=21, options=opts, sampler=run)
+    g = np.random.default_rng(21)
+    b = sample_posterior(estimate_nlf(big, rng=g, options=opts), rng=g, sampler=run)
+    np.testing.assert_array_equal(a.lower, b.lower)
+    np.testing.assert_array_equal(a.upper, b.upper)
+
+
+def test_deserialized_estimate_needs_the_image(scene):
+    est = estimate_nlf(scene[:128, :192])
+    back = NLF.from_json(est.to_json())
+    with pytest.raises(InvalidInputError, match=r"carries no MAP fit.*pass the image"):
+        sample_posterior(back, rng=1)
+    # the recorded options refit the same estimate, hence the same posterior
+    run = PosteriorOptions(max_steps=1500)
+    again = sample_posterior(scene[:128, :192], rng=1, sampler=run,
+                             options=EstimateOptions.from_params(back.params))
+    direct = sample_posterior(est, rng=1, sampler=run)
+    np.testing.assert_array_equal(again.upper, direct.upper)
+
+
+def test_fit_options_cannot_be_changed_at_sampling(scene):
+    est = estimate_nlf(scene[:128, :192])
+    with pytest.raises(InvalidInputError, match="fitted already"):
+        sample_posterior(est, options=EstimateOptions(envelope="min"))
+
+
+def test_noise_samples_are_refused_with_the_reason(scene):
+    from camnoise.single.segment import extract_samples
+
+    with pytest.raises(InvalidInputError, match="needs the image"):
+        sample_posterior(extract_samples(scene[:96, :128]))
+
+
+def test_raw_band_contains_the_map_on_valid_bins(scene):
+    raw = sample_posterior(scene, rng=SEED_CHAIN, sampler=PosteriorOptions(inflation=1.0))
+    v = raw.map.valid
     assert v.sum() > 100
-    inside = (s >= posterior.lower) & (s <= posterior.upper)
+    inside = (raw.map.sigma >= raw.lower) & (raw.map.sigma <= raw.upper)
     assert inside[v].all()
-
-
-def test_band_covers_true_nlf_on_a_white_noise_scene(posterior):
-    # White noise of known σ(I): the calibrated 90 % band should hold most valid bins.
-    truth = A_SIG + B_SIG * posterior.intensity
-    v = posterior.map.valid
-    inside = (truth >= posterior.lower) & (truth <= posterior.upper)
-    assert inside[v].mean() > 0.6
-    # and the median is within 15 % of the truth where the data support it
-    rel = np.abs(posterior.median - truth) / truth
-    assert np.median(rel[v]) < 0.15
 
 
 def test_raw_draws_satisfy_constraints_and_inflation_is_exact(scene):
     from camnoise.model.prior import load_prior
-    from camnoise.single.posterior import sample_posterior
 
     img = scene[:128, :192]
-    raw = sample_posterior(img, rng=5, inflation=1.0)
+    raw = sample_posterior(img, rng=5, sampler=PosteriorOptions(inflation=1.0))
     viol = load_prior().bound_violation(raw.draws)
     assert float(viol.max()) < 1e-9
-    wide = sample_posterior(img, rng=5, inflation=3.0)
+    wide = sample_posterior(img, rng=5, sampler=PosteriorOptions(inflation=3.0))
     np.testing.assert_allclose(wide.median, raw.median, rtol=1e-12)
     free = raw.median - 3.0 * (raw.median - raw.lower) > 0
     np.testing.assert_allclose((wide.upper - wide.median), 3.0 * (raw.upper - raw.median),
@@ -288,8 +322,6 @@ def test_narrower_band_at_lower_credibility(posterior):
 
 
 def test_seeded_reproducible_on_an_image(scene, posterior):
-    from camnoise.single.posterior import sample_posterior
-
     before = scene.copy()
     again = sample_posterior(scene, rng=SEED_CHAIN)
     np.testing.assert_array_equal(again.median, posterior.median)
@@ -307,45 +339,8 @@ def test_json_round_trip(posterior):
     assert back.diagnostics["stop_reason"] == posterior.diagnostics["stop_reason"]
 
 
-def test_split_logpost_matches_problem(scene):
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.posterior import _map_coefficients, _problem_for, _split_logpost
-
-    nlf = estimate_nlf(scene)
-    prob, repeat = _problem_for(nlf, {})
-    assert repeat == 1
-    x = _map_coefficients(prob, prob.curves(np.asarray(nlf.diagnostics["map_x"])))
-    # the MAP curve is the estimate on the valid bins (outside them it may be extrapolated)
-    v = nlf.valid
-    np.testing.assert_allclose(prob.curves(x)[v], nlf.sigma[v], atol=1e-9)
-    assert nlf.diagnostics["extrapolated_by"] == "dictionary" or np.allclose(
-        prob.curves(x), nlf.sigma, atol=1e-9
-    )
-    loglik, logprior, mode = _split_logpost(prob, x)
-    assert mode == "likelihood"
-    X = x + 0.05 * np.random.default_rng(2).standard_normal((16, x.size))
-    np.testing.assert_allclose(loglik(X) + logprior(X), prob.logpost(X), rtol=1e-10, atol=1e-8)
-
-
-def test_noise_samples_input(scene):
-    from camnoise.single.posterior import sample_posterior
-    from camnoise.single.segment import extract_samples
-
-    samples = extract_samples(scene)
-    p = sample_posterior(samples, rng=3, keep_draws=False)
-    assert p.draws is None
-    assert p.median.shape == (3, N_BINS)
-    truth = A_SIG + B_SIG * p.intensity
-    v = p.map.valid
-    assert np.median(np.abs(p.median - truth)[v] / truth[np.nonzero(v)[1]]) < 0.2
-    with pytest.raises(InvalidInputError, match="do not apply"):
-        sample_posterior(samples, max_pixels=10**6)
-
-
 def test_progress_bar_on_stderr(scene, capsys):
-    from camnoise.single.posterior import sample_posterior
-
-    sample_posterior(scene[:96, :128], rng=4, min_tau_multiple=10,
+    sample_posterior(scene[:96, :128], rng=4, sampler=PosteriorOptions(min_tau_multiple=10),
                      progress=True)
     captured = capsys.readouterr()
     assert captured.out == ""
@@ -355,31 +350,45 @@ def test_progress_bar_on_stderr(scene, capsys):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"credibility": 1.5}, "credibility"),
-        ({"credibility": 0}, "credibility"),
-        ({"max_steps": 10}, "max_steps"),
-        ({"temperature": 0.0}, "temperature"),
-        ({"max_seconds": float("nan")}, "max_seconds"),
-        ({"n_walkers": 7}, "n_walkers"),
-        ({"inflation": 0.5}, "inflation"),
-        ({"model_error": -1.0}, "model_error"),
+        ({"max_steps": 10}, "max_steps must be an integer >= 100"),
+        ({"temperature": 0.0}, "temperature must be > 0"),
+        ({"max_seconds": float("nan")}, "max_seconds must be finite"),
+        ({"n_walkers": 7}, "n_walkers must be None or an even integer"),
+        ({"inflation": 0.5}, "inflation must be a finite number >= 1"),
+        ({"model_error": -1.0}, "model_error must be finite and >= 0"),
     ],
 )
-def test_bad_options(scene, kwargs, match):
-    from camnoise.single.posterior import sample_posterior
-
+def test_bad_sampler_options(kwargs, match):
     with pytest.raises(InvalidInputError, match=match):
-        sample_posterior(scene, **kwargs)
+        PosteriorOptions(**kwargs)
+
+
+@pytest.mark.parametrize("credibility", [1.5, 0, "0.9"])
+def test_bad_credibility(scene, credibility):
+    with pytest.raises(InvalidInputError, match="credibility"):
+        sample_posterior(scene, credibility=credibility)
+
+
+def test_old_keywords_are_deprecated_but_work(scene):
+    img = scene[:96, :128]
+    new = sample_posterior(img, rng=2, sampler=PosteriorOptions(max_steps=1200),
+                           options=EstimateOptions(envelope_closeness=0.08))
+    with pytest.warns(DeprecationWarning, match="deprecated") as rec:
+        old = sample_posterior(img, rng=2, max_steps=1200, s=0.08)
+    msgs = " ".join(str(w.message) for w in rec)
+    assert "PosteriorOptions(max_steps=1200)" in msgs
+    assert "EstimateOptions(envelope_closeness=0.08)" in msgs
+    np.testing.assert_array_equal(old.upper, new.upper)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
+        sample_posterior(img, bogus=1)
 
 
 def test_bad_image():
-    from camnoise.single.posterior import sample_posterior
-
     img = np.full((64, 64, 3), 0.5)
     img[3, 3, 0] = np.nan
     with pytest.raises(InvalidInputError, match="NaN"):
         sample_posterior(img)
-    with pytest.raises(InvalidInputError):
+    with pytest.raises(InvalidInputError, match="too small"):
         sample_posterior(np.zeros((10, 10)))
 
 
@@ -393,7 +402,8 @@ def test_short_chain_warns_at_the_caller(scene, monkeypatch):
     monkeypatch.setattr(cp, "_WARN_TAU", 1e9)
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        p = cp.sample_posterior(scene[:96, :128], rng=6, max_steps=200, min_tau_multiple=1e6)
+        p = cp.sample_posterior(scene[:96, :128], rng=6,
+                                sampler=PosteriorOptions(max_steps=200, min_tau_multiple=1e6))
     hits = [x for x in w if issubclass(x.category, CamnoiseWarning)]
     assert p.diagnostics["stop_reason"] == "max_steps"
     assert len(hits) == 1
@@ -402,13 +412,11 @@ def test_short_chain_warns_at_the_caller(scene, monkeypatch):
 
 
 def test_grey_image_given_as_identical_rgb_uint8(scene):
-    from camnoise.single.posterior import sample_posterior
-
     grey = np.rint(scene[:128, :192, 1] * 255).astype(np.uint8)
     rgb = np.repeat(grey[:, :, None], 3, axis=2)
     p = sample_posterior(rgb, rng=9)
     assert p.channels == ("R", "G", "B")
-    assert p.diagnostics["n_params"] == p.map.params["m"]  # estimated once
+    assert p.diagnostics["n_params"] == p.map.params["components"]  # estimated once
     np.testing.assert_array_equal(p.lower[0], p.lower[2])
     np.testing.assert_array_equal(p.upper[1], p.upper[2])
     mono = sample_posterior(grey, rng=9)
@@ -417,20 +425,55 @@ def test_grey_image_given_as_identical_rgb_uint8(scene):
 
 
 def test_bands_follow_dictionary_extrapolation(scene):
-    """With ``extrapolate="dictionary"`` the band is centred on the reported curve outside
+    """With ``extrapolation="dictionary"`` the band is centred on the reported curve outside
     the data (every draw gets the same correction) and is the PCA band inside it."""
-    from camnoise.single.posterior import sample_posterior
-
     crop = scene[:, : scene.shape[1] // 2]  # part of the intensity range only
-    post = sample_posterior(crop, rng=SEED_CHAIN, max_steps=1500, extrapolate="dictionary")
+    run = PosteriorOptions(max_steps=1500)
+    post = sample_posterior(crop, rng=SEED_CHAIN, sampler=run,
+                            options=EstimateOptions(extrapolation="dictionary"))
     m = post.map
     assert m.diagnostics["extrapolated_by"] == "dictionary"
     inv = ~m.valid
     assert inv.any()
-    prior = sample_posterior(crop, rng=SEED_CHAIN, max_steps=1500, extrapolate="prior")
+    prior = sample_posterior(crop, rng=SEED_CHAIN, sampler=run,
+                             options=EstimateOptions(extrapolation="prior"))
     # the reported extrapolation differs from the prior's, and the band moved with it
     assert np.abs(m.sigma - prior.map.sigma)[inv].max() > 1e-4
     inside = (post.lower <= m.sigma + 1e-12) & (m.sigma <= post.upper + 1e-12)
     assert inside[inv].mean() > 0.9
     # on the valid bins both runs are the same MAP and the same chain
     np.testing.assert_allclose(post.lower[m.valid], prior.lower[m.valid], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_calibrated_coverage_on_held_out_images(shared_data, monkeypatch):
+    """The claimed calibration: over the 32 BSDS500 *test* images of the coverage protocol
+    (simulated cameras of known NLF, never used to fit the inflation), the 90 % band holds
+    the true σ in 85–95 % of the valid bins and the 50 % band in 40–60 %."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    tools = Path(__file__).resolve().parents[2] / "tools"
+    sys.path.insert(0, str(tools))
+    try:
+        ev = importlib.import_module("eval_coverage")
+    finally:
+        sys.path.remove(str(tools))
+    import camnoise.single.posterior as cp
+
+    monkeypatch.setattr(cp, "_MAX_DRAWS", 2000)  # finer ranks of the truth, as the tool
+    hits = {0.5: 0, 0.9: 0}
+    n_bins = 0
+    seed = 7  # the cases of `tools/eval_coverage.py --split test --n-images 32 --seed 7`
+    for k, (_, img, truth, _) in enumerate(ev._cases(shared_data, "test", 32, seed)):
+        post = sample_posterior(img, rng=seed + k)
+        v = post.map.valid
+        u = ev._pit(post, truth.sigma)[v]
+        n_bins += int(v.sum())
+        for level in hits:
+            hits[level] += int(ev._coverage_of(u, level).sum())
+    assert n_bins > 5000
+    assert 0.85 <= hits[0.9] / n_bins <= 0.95, hits[0.9] / n_bins
+    assert 0.40 <= hits[0.5] / n_bins <= 0.60, hits[0.5] / n_bins

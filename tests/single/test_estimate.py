@@ -1,3 +1,4 @@
+import dataclasses
 import warnings
 
 import numpy as np
@@ -5,9 +6,10 @@ import pytest
 
 from camnoise import NLF, estimate_nlf
 from camnoise.errors import EstimationError, InvalidInputError
+from camnoise.io import read_image
 from camnoise.nlf import NoiseSamples
-from camnoise.single.estimate import build_problem, lower_envelope
-from camnoise.single.mapfit import MAPProblem
+from camnoise.single.envelope import lower_envelope, update_envelope
+from camnoise.single.options import EstimateOptions
 
 
 def smooth_scene(rows=256, cols=384, channels=3, seed=7):
@@ -112,21 +114,32 @@ def test_identical_channels_estimated_once(rng):
     np.testing.assert_allclose(est.sigma[0], grey.sigma[0])
 
 
-def test_round_trip(camera_case):
+def test_round_trip_leaves_the_fit_behind(camera_case):
     est = estimate_nlf(camera_case[0][:128, :128])
+    assert est.fit is not None
+    d = est.to_dict()
+    assert "fit" not in d
     back = NLF.from_json(est.to_json())
     np.testing.assert_allclose(back.sigma, est.sigma)
     np.testing.assert_array_equal(back.valid, est.valid)
     assert back.params == est.params
     assert len(back.samples) == len(est.samples)
+    assert back.fit is None
+    # the options travel in params: a refit with them gives the same estimate
+    opts = EstimateOptions.from_params(back.params)
+    assert dataclasses.replace(opts, components=None) == est.fit.options
+    again = estimate_nlf(camera_case[0][:128, :128], options=opts)
+    np.testing.assert_array_equal(again.sigma, est.sigma)
 
 
 def test_rng_only_matters_for_large_images(rng):
     img = np.clip(smooth_scene(400, 600, 1)[..., 0] + 0.02 * rng.standard_normal((400, 600)), 0, 1)
-    a = estimate_nlf(img, max_pixels=192 * 192 * 2, rng=1)
-    b = estimate_nlf(img, max_pixels=192 * 192 * 2, rng=1)
+    few = EstimateOptions(max_pixels=192 * 192 * 2)
+    a = estimate_nlf(img, options=few, rng=1)
+    b = estimate_nlf(img, options=few, rng=1)
     np.testing.assert_array_equal(a.sigma, b.sigma)
-    assert len(a.samples) < len(estimate_nlf(img, max_pixels=None).samples)
+    whole = estimate_nlf(img, options=EstimateOptions(max_pixels=None))
+    assert len(a.samples) < len(whole.samples)
 
 
 def _two_level(rng):
@@ -142,18 +155,83 @@ def _two_level(rng):
         (lambda r: np.full((64, 64, 3), np.nan), {}, "NaN"),
         (lambda r: r.random((64, 64, 2)), {}, "shape"),
         (lambda r: r.random((64, 64)) * 2, {}, "expected \\[0, 1\\]"),
-        (lambda r: r.random((64, 64)), {"method": "nope"}, "unknown method"),
-        (lambda r: r.random((64, 64)), {"envelope": "max"}, "envelope"),
-        (lambda r: r.random((64, 64)), {"likelihood": "x"}, "likelihood"),
-        (lambda r: r.random((64, 64)), {"bin_width": 0}, "bin_width"),
-        (lambda r: r.random((64, 64)), {"s": -1}, "s must"),
-        (lambda r: r.random((64, 64)), {"block_sizes": (18,)}, "multiple of 4"),
-        (lambda r: r.random((64, 64)), {"max_pixels": 10}, "max_pixels"),
+        (lambda r: r.random((40, 40)), {"block_sizes": (48,)}, "smaller than the smallest"),
     ],
 )
 def test_bad_input(rng, make, kw, match):
     with pytest.raises(InvalidInputError, match=match):
-        estimate_nlf(make(rng), **kw)
+        estimate_nlf(make(rng), options=EstimateOptions(**kw))
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"method": "nope"}, "method must be one of \\('liu2006',\\), got 'nope'"),
+        ({"envelope": "max"}, "envelope must be one of"),
+        ({"likelihood": "x"}, "likelihood must be one of"),
+        ({"extrapolation": "linear"}, "extrapolation must be one of"),
+        ({"abscissa": "noisy"}, "abscissa must be one of"),
+        ({"envelope_bin_width": 0}, "envelope_bin_width must be > 0"),
+        ({"envelope_bin_width": 0.6}, "envelope_bin_width must be in"),
+        ({"envelope_closeness": -1}, "envelope_closeness must be finite and >= 0"),
+        ({"envelope_smooth_fraction": 1.0}, "envelope_smooth_fraction must be in \\(0, 1\\)"),
+        ({"rgb_similarity_slope": np.nan}, "rgb_similarity_slope must be finite"),
+        ({"texture_test": -1.0}, "texture_test must be"),
+        ({"components": 0}, "components must be None or an int >= 1"),
+        ({"block_sizes": (18,)}, "multiple of 4"),
+        ({"fit_order": 3}, "fit_order must be 1"),
+        ({"max_pixels": 10}, "max_pixels must be None or an int >= 36864"),
+        ({"examine_tol": 2.0}, "examine_tol must be None or in"),
+    ],
+)
+def test_options_validated_once_with_a_clear_message(kw, match):
+    with pytest.raises(InvalidInputError, match=match):
+        EstimateOptions(**kw)
+
+
+def test_options_are_frozen_and_round_trip():
+    o = EstimateOptions(block_sizes=[16, 24], texture_test=None)
+    assert o.block_sizes == (16, 24)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.envelope = "min"  # type: ignore[misc]
+    assert EstimateOptions.from_dict(o.to_dict()) == o
+    with pytest.raises(InvalidInputError, match="unknown estimator options \\['s'\\]"):
+        EstimateOptions.from_dict({"s": 0.1})
+
+
+def test_old_keyword_names_are_deprecated_but_work(camera_case):
+    img = camera_case[0][:128, :128]
+    new = estimate_nlf(img, options=EstimateOptions(envelope_closeness=0.05, components=4))
+    with pytest.warns(DeprecationWarning, match="envelope_closeness=0.05"):
+        old = estimate_nlf(img, s=0.05, m=4)
+    np.testing.assert_array_equal(old.sigma, new.sigma)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
+        estimate_nlf(img, bogus=1)
+
+
+def test_frame_input_equals_its_array(tmp_path, camera_case):
+    from PIL import Image
+
+    path = tmp_path / "scene.png"
+    Image.fromarray(camera_case[0][:160, :160]).save(path)
+    frame = read_image(path)
+    a = estimate_nlf(frame)
+    b = estimate_nlf(frame.array)
+    np.testing.assert_array_equal(a.sigma, b.sigma)
+    np.testing.assert_array_equal(a.valid, b.valid)
+
+
+def test_sixteen_bit_frame_is_normalized_by_its_bit_depth(tmp_path, camera_case):
+    # a 16-bit PNG holding 12-bit data: the Frame scales by 4095, the dtype by 65535
+    from PIL import Image
+
+    grey = (camera_case[0][:160, :160, 1].astype(np.uint16) * 16).astype(np.uint16)
+    path = tmp_path / "grey16.png"
+    Image.fromarray(grey).save(path)
+    frame = read_image(path, bit_depth=12)
+    est = estimate_nlf(frame)
+    ref = estimate_nlf(grey.astype(np.float64) / 4095.0)
+    np.testing.assert_allclose(est.sigma, ref.sigma, rtol=1e-9, atol=1e-12)
 
 
 def test_saturated_image_raises_estimation_error(rng):
@@ -170,116 +248,13 @@ def test_noise_free_smooth_image_raises(rng):
         estimate_nlf(img)
 
 
-# --------------------------------------------------------------------------- MAPProblem
-@pytest.fixture(scope="module")
-def problem():
-    from camnoise.model.simulate import simulate_noise
-
-    clean = smooth_scene(128, 192)
-    img = np.round(simulate_noise(clean, crf=59, sigma_s=0.1, sigma_c=0.04, rng=3) * 255)
-    est = estimate_nlf(img.astype(np.uint8))
-    env = lower_envelope(est.samples, bin_width=1 / 32,
-                         overlap=2 * len(est.params["block_sizes"]))
-    # the problem the estimator solved last (with the "local" prior centre, if any)
-    return build_problem(env, 3, prior_shift=est.params["prior_shift"],
-                         prior_weight=est.params["prior_weight"]), est
-
-
-def test_map_gradient_matches_finite_differences(problem):
-    prob, _ = problem
-    x = np.random.default_rng(0).normal(scale=0.3, size=prob.n_params)
-    g = prob.gradient(x)
-    eps = 1e-6
-    num = np.array([
-        (prob.objective(x + eps * e) - prob.objective(x - eps * e)) / (2 * eps)
-        for e in np.eye(prob.n_params)
-    ])
-    np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-4 * np.abs(num).max())
-
-
-def test_logpost_vectorised_and_minus_inf_outside(problem):
-    prob, est = problem
-    sol = prob.solve()
-    x = sol["x"]
-    np.testing.assert_allclose(x, est.diagnostics["map_x"], atol=1e-12)
-    np.testing.assert_allclose(prob.curves(x), est.sigma, atol=1e-9)
-    X = np.stack([x, x + 1e-3, -50 * np.ones_like(x), x])
-    lp = prob.logpost(X)
-    assert lp.shape == (4,)
-    assert np.isfinite(lp[0])
-    assert lp[0] == lp[3]
-    assert lp[2] == -np.inf  # far outside the positivity / derivative bounds
-    assert lp[0] == pytest.approx(-prob.objective(x))
-    assert prob.logpost(x).shape == ()
-    assert prob.curves(X).shape == (4, 3, 256)
-    assert np.isfinite(prob.hessian_condition(x))
-
-
-@pytest.mark.parametrize("likelihood", ["mixture", "liu2006"])
-def test_newton_hessian_matches_finite_differences(problem, likelihood):
-    import dataclasses
-
-    prob, _ = problem
-    kw = {f.name: getattr(prob, f.name) for f in dataclasses.fields(prob) if f.init}
-    q = MAPProblem(**{**kw, "likelihood": likelihood})
-    x = q.initial() + 0.3 * np.random.default_rng(1).standard_normal(q.n_params)
-    f, g, H = q._hessian(x)
-    assert f == pytest.approx(q.objective(x), rel=1e-12)
-    np.testing.assert_allclose(g, q.gradient(x), atol=1e-9 * np.abs(g).max())
-    eps = 1e-6
-    num = np.stack([(q.gradient(x + eps * e) - q.gradient(x - eps * e)) / (2 * eps)
-                    for e in np.eye(q.n_params)], axis=1)
-    np.testing.assert_allclose(H, num, atol=1e-5 * np.abs(num).max())
-
-
-def test_newton_agrees_with_slsqp_when_no_constraint_binds(problem):
-    prob, _ = problem
-    a = prob.solve()
-    b = prob.solve(newton=False)
-    assert a["method"] == "newton"
-    assert b["method"] == "SLSQP"
-    assert a["max_violation"] == 0.0
-    assert prob.feasible(a["x"])
-    # Newton reaches the optimum at least as well as SLSQP, and the curves agree
-    assert a["objective"] <= b["objective"] + 1e-6
-    np.testing.assert_allclose(prob.curves(a["x"]), prob.curves(b["x"]), atol=1e-5)
-
-
-def test_solve_falls_back_to_slsqp_when_a_constraint_binds(problem):
-    import dataclasses
-
-    prob, _ = problem
-    x_free = prob.solve()["x"]
-    tau = prob.curves(x_free)
-    # Rows 0..255 are positivity, τ(bin) >= 0 (A = basis row, b = mean).  Turn the
-    # one at mid-grey into τ(128) >= max over channels of the free optimum + 0.002:
-    # feasible (the curves can rise there), and the free optimum violates it.
-    b = prob.b.copy()
-    b[128] -= float(tau[:, 128].max()) + 0.002
-    tight = dataclasses.replace(prob, b=b)
-    out = tight.solve()
-    assert out["method"] == "SLSQP"
-    assert out["max_violation"] <= 1e-9
-    assert tight.feasible(out["x"], tol=1e-9)
-    # the constrained optimum costs more than the (now infeasible) free one
-    assert out["objective"] >= tight.objective(x_free) - 1e-9
-
-
-def test_map_problem_rejects_zero_sigma():
-    with pytest.raises(ValueError, match="> 0"):
-        MAPProblem(
-            mean=np.ones(256), basis=np.ones((256, 1)), n_channels=1,
-            env_channel=np.array([0]), env_intensity=np.array([0.5]),
-            env_sigma=np.array([0.0]), env_k=np.array([100.0]),
-        )
-
-
 def test_paper_likelihood_and_min_envelope_run(camera_case):
     img, truth = camera_case
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         # the paper's closeness term N(τ; σ̂, (s σ̂)²) with the s it was tuned at
-        est = estimate_nlf(img, envelope="min", likelihood="liu2006", s=0.03)
+        est = estimate_nlf(img, options=EstimateOptions(
+            envelope="min", likelihood="liu2006", envelope_closeness=0.03))
     assert est.params["envelope"] == "min"
     assert est.params["likelihood"] == "liu2006"
     d = est.sigma - truth.sigma
@@ -288,31 +263,32 @@ def test_paper_likelihood_and_min_envelope_run(camera_case):
 
 def test_large_image_validated_whole_but_examined_on_tiles(rng):
     img = np.clip(smooth_scene(400, 600, 1)[..., 0] + 0.02 * rng.standard_normal((400, 600)), 0, 1)
-    est = estimate_nlf(img.astype(np.float32), max_pixels=192 * 192 * 2, rng=3)
+    few = EstimateOptions(max_pixels=192 * 192 * 2)
+    est = estimate_nlf(img.astype(np.float32), options=few, rng=3)
     assert est.samples.image_shape == (400, 600)
     assert abs(np.median(est.sigma[est.valid]) - 0.02) < 0.003
     bad = img.copy()
     bad[-1, -1] = np.nan  # outside every tile: still caught
     with pytest.raises(InvalidInputError, match="NaN"):
-        estimate_nlf(bad, max_pixels=192 * 192 * 2)
+        estimate_nlf(bad, options=few)
     bad[-1, -1] = 1.5
     with pytest.raises(InvalidInputError, match="expected \\[0, 1\\]"):
-        estimate_nlf(bad, max_pixels=192 * 192 * 2)
+        estimate_nlf(bad, options=few)
     with pytest.raises(InvalidInputError, match="shape"):
-        estimate_nlf(np.zeros((400, 600, 2)), max_pixels=192 * 192 * 2)
+        estimate_nlf(np.zeros((400, 600, 2)), options=few)
 
 
 def test_extrapolation_modes(camera_case):
     img, truth = camera_case
     crop = img[:, :160]  # covers part of the intensity range only
-    a = estimate_nlf(crop, extrapolate="prior")
-    b = estimate_nlf(crop, extrapolate="dictionary")
+    a = estimate_nlf(crop, options=EstimateOptions(extrapolation="prior"))
+    b = estimate_nlf(crop, options=EstimateOptions(extrapolation="dictionary"))
     assert b.diagnostics["extrapolated_by"] == "dictionary"
     assert a.diagnostics["extrapolated_by"] == "prior"
     loc = estimate_nlf(crop)  # default "local": a MAP under the re-centred prior
     assert loc.diagnostics["extrapolated_by"] == "local"
     assert loc.params["prior_weight"] > 1
-    assert len(loc.params["prior_shift"]) == loc.params["m"]
+    assert len(loc.params["prior_shift"]) == loc.params["components"]
     np.testing.assert_array_equal(loc.valid, a.valid)
     err_loc = np.abs(loc.sigma - truth.sigma)[~loc.valid].max()
     err_loc_in = np.abs(loc.sigma - truth.sigma)[loc.valid].max()
@@ -327,14 +303,12 @@ def test_extrapolation_modes(camera_case):
     err_b = np.abs(b.sigma - truth.sigma)[~b.valid].max()
     assert err_b < 0.03
     assert err_b <= err_a + 0.005
-    with pytest.raises(InvalidInputError, match="extrapolate"):
-        estimate_nlf(crop, extrapolate="linear")
 
 
 def test_extrapolate_dictionary_recovers_member():
-    from camnoise.single.estimate import _dictionary, extrapolate_dictionary
+    from camnoise.single.extrapolate import dictionary, extrapolate_dictionary
 
-    D = _dictionary()
+    D = dictionary()
     assert D is not None
     assert D.shape[1] == 256
     truth = 0.77 * D[123]
@@ -345,17 +319,17 @@ def test_extrapolate_dictionary_recovers_member():
     np.testing.assert_allclose(out[0], truth, rtol=1e-6, atol=1e-9)
 
 
-# --------------------------------------------------------------------------- round 2 options
+# --------------------------------------------------------------------------- abscissa, texture
 def test_abscissa_map_reproduces_mean_abscissa_curve():
     # The shipped clean->noisy-mean map applied to a camera's clean curve gives that
     # camera's mean-abscissa curve (simulate.true_nlf(..., abscissa="mean")).
     from camnoise.model.prior import load_prior
     from camnoise.model.simulate import true_nlf
-    from camnoise.single.estimate import _observed_basis
+    from camnoise.single.abscissa import observed_basis
 
     prior = load_prior()
     m = prior.m_max
-    obs = _observed_basis(prior, m)
+    obs = observed_basis(prior, m)
     assert obs is not None
     clean = true_nlf(59, 0.10, 0.04, demosaic=True)
     mean = true_nlf(59, 0.10, 0.04, demosaic=True, abscissa="mean")
@@ -373,7 +347,7 @@ def test_abscissa_and_texture_options(camera_case):
     img, truth = camera_case
     base = estimate_nlf(img)
     assert base.params["abscissa"] == "clean"
-    mean = estimate_nlf(img, abscissa="mean")
+    mean = estimate_nlf(img, options=EstimateOptions(abscissa="mean"))
     assert mean.params["abscissa"] == "mean"
     assert np.all(np.isfinite(mean.sigma))
     assert np.all(mean.sigma >= 0)
@@ -384,14 +358,10 @@ def test_abscissa_and_texture_options(camera_case):
     e_base = np.mean(base.sigma[1, dark] - truth.sigma[1, dark])
     e_mean = np.mean(mean.sigma[1, dark] - truth.sigma[1, dark])
     assert e_mean > e_base
-    tex = estimate_nlf(img, texture_z=3.0)
-    assert tex.params["texture_z"] == 3.0
+    tex = estimate_nlf(img, options=EstimateOptions(texture_test=3.0))
+    assert tex.params["texture_test"] == 3.0
     assert tex.diagnostics["n_textured_dropped"] >= 0
     assert np.all(np.isfinite(tex.sigma))
-    with pytest.raises(InvalidInputError, match="abscissa"):
-        estimate_nlf(img, abscissa="noisy")
-    with pytest.raises(InvalidInputError, match="texture_z"):
-        estimate_nlf(img, texture_z=-1.0)
 
 
 def test_texture_test_drops_correlated_texture(rng):
@@ -399,8 +369,8 @@ def test_texture_test_drops_correlated_texture(rng):
     # luminance texture shared by R, G, B: the cross-channel test flags the textured
     # blocks and keeps the plain ones.
     from camnoise._validate import check_image
-    from camnoise.single.estimate import _texture_keep
-    from camnoise.single.segment import _extract
+    from camnoise.single.segment import extract
+    from camnoise.single.texture import texture_keep
 
     H, W = 192, 256
     c = np.linspace(0.2, 0.8, W)[None, :] * np.ones((H, 1))
@@ -408,19 +378,19 @@ def test_texture_test_drops_correlated_texture(rng):
     tex[H // 2 :] = 0.02 * rng.standard_normal((H - H // 2, W))
     clean = np.stack([c + tex] * 3, axis=-1)
     img = np.clip(clean + 0.02 * rng.standard_normal((H, W, 3)), 0, 1)
-    samples, _, rho = _extract(
+    samples, _, rho = extract(
         check_image(img), block_sizes=(16,), max_pixels=None, correct_correlation=False,
         rng=np.random.default_rng(0), cross=True,
     )
     assert rho.shape == samples.sigma.shape
-    keep = _texture_keep(samples, rho, 3.0, 1 / 32)
+    keep = texture_keep(samples, rho, 3.0, 1 / 32)
     textured = samples.sigma > 0.025  # σ̂ ≈ 0.028 in the textured half, 0.02 elsewhere
     assert textured.mean() > 0.3
     assert np.mean(keep[textured]) < 0.1
     assert np.mean(keep[~textured]) > 0.8
     # and the estimate with the test is at least as close to σ = 0.02
     plain = estimate_nlf(img)
-    tested = estimate_nlf(img, texture_z=3.0)
+    tested = estimate_nlf(img, options=EstimateOptions(texture_test=3.0))
     assert tested.diagnostics["n_textured_dropped"] > 0
     mid = plain.valid.all(axis=0) & (plain.intensity > 0.3) & (plain.intensity < 0.7)
     e_plain = np.median(np.abs(plain.sigma[:, mid] - 0.02))
@@ -429,31 +399,12 @@ def test_texture_test_drops_correlated_texture(rng):
     assert e_test < 0.002
 
 
-def test_local_extrapolation_is_a_constrained_map(camera_case):
-    """The default re-solve is a MAP of a rebuilt problem: its curve is the problem's
-    curve at ``map_x`` on every bin, and it satisfies the positivity/derivative bounds."""
-    from camnoise.model.prior import load_prior
-
-    img, _ = camera_case
-    est = estimate_nlf(img[:, :160])
-    assert est.diagnostics["extrapolated_by"] == "local"
-    env = lower_envelope(est.samples, bin_width=est.params["bin_width"], overlap=6)
-    prob = build_problem(env, 3, prior_shift=est.params["prior_shift"],
-                         prior_weight=est.params["prior_weight"])
-    x = np.asarray(est.diagnostics["map_x"])
-    np.testing.assert_allclose(np.maximum(prob.curves(x), 0), est.sigma, atol=1e-9)
-    viol = load_prior().bound_violation(est.sigma)
-    assert np.all(viol <= 1e-6)
-    with pytest.raises(InvalidInputError, match="prior_shift"):
-        build_problem(env, 3, prior_shift=[np.nan] * est.params["m"])
-
-
-# --------------------------------------------------------------------------- round 4
+# --------------------------------------------------------------------------- dark-end abscissa
 def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
     """Near black a block's mean is lifted above the clean intensity (convex response
     toe, clipping at 0); the correction I - c τ τ' with the true curve undoes most of it."""
     from camnoise.model.simulate import simulate_noise, true_nlf
-    from camnoise.single.estimate import ABSCISSA_MAX, _to_clean_abscissa
+    from camnoise.single.abscissa import ABSCISSA_MAX, to_clean_abscissa
     from camnoise.single.segment import extract_samples
 
     truth = true_nlf(59, 0.10, 0.04)
@@ -461,7 +412,7 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
         img = np.full((192, 192, 3), level)
         noisy = simulate_noise(img, crf=59, sigma_s=0.10, sigma_c=0.04, quantize=8, rng=3)
         s = extract_samples(noisy)
-        moved = _to_clean_abscissa(s, truth.sigma)
+        moved = to_clean_abscissa(s, truth.sigma)
         before = abs(np.median(s.intensity) - level)
         after = abs(np.median(moved.intensity) - level)
         assert before > 0.015  # the lift the correction is for
@@ -469,21 +420,22 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
         np.testing.assert_array_equal(moved.sigma, s.sigma)
     bright = NoiseSamples(np.array([ABSCISSA_MAX + 0.1]), np.array([0.05]), np.array([256.0]),
                           np.array([0]), np.array([70.0]), channels=("R", "G", "B"))
-    out = _to_clean_abscissa(bright, truth.sigma)
+    out = to_clean_abscissa(bright, truth.sigma)
     assert out.intensity[0] == bright.intensity[0]  # only the dark end is moved
 
 
 def test_envelope_update_equals_full_recompute(camera_case):
-    from camnoise.single.estimate import _envelope_update, _to_clean_abscissa
+    from camnoise.single.abscissa import to_clean_abscissa
 
     img, truth = camera_case
     est = estimate_nlf(img)
     old = est.samples
-    new = _to_clean_abscissa(old, truth.sigma)
+    new = to_clean_abscissa(old, truth.sigma)
     assert np.count_nonzero(new.intensity != old.intensity) > 10
-    env = lower_envelope(old, overlap=6.0)
-    a = _envelope_update(env, old, new, overlap=6.0)
-    b = lower_envelope(new, overlap=6.0)
+    o = EstimateOptions()
+    env = lower_envelope(old, o)
+    a = update_envelope(env, old, new, o)
+    b = lower_envelope(new, o)
     for name in ("channel", "intensity", "sigma", "k", "bin", "n_samples"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 

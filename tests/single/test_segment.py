@@ -3,7 +3,7 @@ import pytest
 
 from camnoise._validate import check_image
 from camnoise.errors import InvalidInputError
-from camnoise.single.segment import _extract, clip_levels, extract_samples
+from camnoise.single.segment import clip_levels, extract, extract_samples
 
 
 def _ramp(shape=(128, 192), lo=0.2, hi=0.8):
@@ -30,7 +30,7 @@ def test_correlated_noise_area_and_sigma(rng):
     n = rng.standard_normal((322, 482, 3))
     corr = (n[1:, 1:] + n[:-1, 1:] + n[1:, :-1] + n[:-1, :-1]) / 2
     img = 0.5 + 0.02 * corr[:320, :480]
-    s, c = _extract(check_image(img), block_sizes=(16, 24, 32), max_pixels=None,
+    s, c = extract(check_image(img), block_sizes=(16, 24, 32), max_pixels=None,
                     correct_correlation=True, rng=np.random.default_rng(0))
     np.testing.assert_allclose(c.area2, 2.25, rtol=0.12)
     np.testing.assert_allclose(c.area, 4.0, rtol=0.25)
@@ -106,15 +106,15 @@ def test_max_pixels_tiles_deterministic(rng):
 
 
 def test_quadratic_fit_matches_least_squares(rng):
-    from camnoise.single.segment import _block_stats, _cell_moments
+    from camnoise.single.blocks import block_stats, cell_moments
 
     r, c = np.mgrid[0:96, 0:128]
     shading = 0.3 + 1e-3 * r + 2e-3 * c + 3e-5 * r * r - 2e-5 * c * c + 4e-5 * r * c
     img = (shading + 0.01 * rng.standard_normal((96, 128)))[..., None]
     for order, n_par in ((1, 3), (2, 6)):
-        mom = _cell_moments(img[None], np.array([-1.0]), np.array([2.0]), order)
+        mom = cell_moments(img[None], np.array([-1.0]), np.array([2.0]), order)
         for b, off in ((16, 0), (24, 12)):
-            _, rss, _, origin = _block_stats(mom, b, off)
+            _, rss, _, origin = block_stats(mom, b, off)
             t = np.arange(b) - (b - 1) / 2
             R, C = np.meshgrid(t, t, indexing="ij")
             cols = [np.ones(b * b), R.ravel(), C.ravel(), R.ravel() ** 2, C.ravel() ** 2,
@@ -139,13 +139,13 @@ def test_quadratic_removes_curved_shading(rng):
 
 
 def test_cross_channel_residual_products_match_least_squares(rng):
-    from camnoise.single.segment import _PAIRS, _block_stats, _cell_moments
+    from camnoise.single.blocks import PAIRS, block_stats, cell_moments
 
     img = rng.random((64, 96, 3))
     img[..., 1] += 0.5 * img[..., 0]  # correlated channels
     for order, n_par in ((1, 3), (2, 6)):
-        mom = _cell_moments(img[None], np.full(3, -1.0), np.full(3, 3.0), order, cross=True)
-        _, rss, _, origin, xr = _block_stats(mom, 16, 8, with_cross=True)
+        mom = cell_moments(img[None], np.full(3, -1.0), np.full(3, 3.0), order, cross=True)
+        _, rss, _, origin, xr = block_stats(mom, 16, 8, with_cross=True)
         t = np.arange(16) - 7.5
         R, C = np.meshgrid(t, t, indexing="ij")
         D = np.stack([np.ones(256), R.ravel(), C.ravel(), R.ravel() ** 2, C.ravel() ** 2,
@@ -155,7 +155,7 @@ def test_cross_channel_residual_products_match_least_squares(rng):
             Y = img[r0 : r0 + 16, c0 : c0 + 16].reshape(-1, 3)
             res = Y - D @ np.linalg.lstsq(D, Y, rcond=None)[0]
             np.testing.assert_allclose(rss[j], (res**2).sum(axis=0), rtol=1e-8)
-            want = [res[:, a] @ res[:, b] for a, b in _PAIRS]
+            want = [res[:, a] @ res[:, b] for a, b in PAIRS]
             np.testing.assert_allclose(xr[j], want, rtol=1e-7, atol=1e-10)
 
 

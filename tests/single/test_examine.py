@@ -7,6 +7,7 @@ chosen so the image holds many more 192×192 tiles than the first round (8).
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -16,6 +17,7 @@ from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import bin_centers
 from camnoise.single import examine as _examine
 from camnoise.single.estimate import estimate_nlf
+from camnoise.single.options import EstimateOptions
 
 A_SIG, B_SIG = 0.01, 0.02
 TILE2 = 192 * 192
@@ -53,7 +55,7 @@ def rel_err(nlf, lo: float, hi: float) -> float:
 
 def test_stops_early_on_stationary_image_and_matches_truth(stationary):
     budget = 64 * TILE2
-    nlf = estimate_nlf(stationary, max_pixels=budget, rng=3)
+    nlf = estimate_nlf(stationary, options=EstimateOptions(max_pixels=budget), rng=3)
     d = nlf.diagnostics
     assert d["examine_stop"] == "converged"
     assert d["examine_of_tiles"] == 80
@@ -67,7 +69,7 @@ def test_stops_early_on_stationary_image_and_matches_truth(stationary):
     # the truth, inside the scene's range (measured: about 1 %)
     assert rel_err(nlf, 0.15, 0.85) < 0.05
     # and as good as the whole image examined
-    full = estimate_nlf(stationary, max_pixels=None)
+    full = estimate_nlf(stationary, options=EstimateOptions(max_pixels=None))
     assert rel_err(nlf, 0.15, 0.85) < rel_err(full, 0.15, 0.85) + 0.02
 
 
@@ -83,7 +85,7 @@ def test_examines_more_when_support_is_sparse():
         clean[i * 192:(i + 1) * 192, j * 192:(j + 1) * 192] = ramps(rng, 192, 192, lvl, lvl)
     img = add_noise(clean, rng)
     budget = 64 * TILE2
-    nlf = estimate_nlf(img, max_pixels=budget, rng=3)
+    nlf = estimate_nlf(img, options=EstimateOptions(max_pixels=budget), rng=3)
     d = nlf.diagnostics
     assert d["examine_tiles"] >= 32
     assert d["examine_rounds"] >= 3
@@ -103,7 +105,7 @@ def test_mostly_clipped_image_keeps_looking():
         i, j = divmod(int(k), 10)
         img[i * 192:(i + 1) * 192, j * 192:(j + 1) * 192] = add_noise(
             ramps(rng, 192, 192, 0.2, 0.8), rng)
-    nlf = estimate_nlf(img, max_pixels=64 * TILE2, rng=5)
+    nlf = estimate_nlf(img, options=EstimateOptions(max_pixels=64 * TILE2), rng=5)
     assert nlf.diagnostics["examine_tiles"] >= 16
     assert rel_err(nlf, 0.25, 0.75) < 0.1
 
@@ -113,13 +115,13 @@ def test_nothing_usable_raises_the_estimators_error():
     img[:, :, 1] = 0.999  # not constant, but every block is clipped in R and B
     img[::2, ::2, 1] = 0.998
     with pytest.raises((EstimationError, InvalidInputError)):
-        estimate_nlf(img, max_pixels=16 * TILE2, rng=0)
+        estimate_nlf(img, options=EstimateOptions(max_pixels=16 * TILE2), rng=0)
 
 
 def test_deterministic_for_a_seed(stationary):
     img = stationary[:1152, :1536]  # 6 x 8 tiles
-    a = estimate_nlf(img, max_pixels=40 * TILE2, rng=11)
-    b = estimate_nlf(img, max_pixels=40 * TILE2, rng=11)
+    a = estimate_nlf(img, options=EstimateOptions(max_pixels=40 * TILE2), rng=11)
+    b = estimate_nlf(img, options=EstimateOptions(max_pixels=40 * TILE2), rng=11)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     np.testing.assert_array_equal(a.valid, b.valid)
     assert a.diagnostics["examine_history"][0][:3] == b.diagnostics["examine_history"][0][:3]
@@ -133,8 +135,8 @@ def test_uint8_and_memmap_input(tmp_path, stationary):
     mm[:] = img8
     mm.flush()
     ro = np.memmap(path, dtype=np.uint8, mode="r", shape=img8.shape)
-    a = estimate_nlf(img8, max_pixels=40 * TILE2, rng=2)
-    b = estimate_nlf(ro, max_pixels=40 * TILE2, rng=2)
+    a = estimate_nlf(img8, options=EstimateOptions(max_pixels=40 * TILE2), rng=2)
+    b = estimate_nlf(ro, options=EstimateOptions(max_pixels=40 * TILE2), rng=2)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert "examine_tiles" in a.diagnostics
     assert rel_err(a, 0.15, 0.85) < 0.05
@@ -146,7 +148,7 @@ def test_small_images_unaffected(shape):
     rng = np.random.default_rng(80804)
     img = add_noise(ramps(rng, 672, 864, 0.1, 0.9), rng)[: shape[0], : shape[1]]
     a = estimate_nlf(img, rng=0)
-    b = estimate_nlf(img, rng=0, examine_tol=None)
+    b = estimate_nlf(img, options=EstimateOptions(examine_tol=None), rng=0)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert not any(k.startswith("examine_") for k in a.diagnostics)
     assert a.params["examine_tol"] == _examine.DEFAULT_TOL
@@ -156,16 +158,18 @@ def test_small_images_unaffected(shape):
 def test_budget_of_one_round_is_the_fixed_path(stationary):
     # A budget of at most START_TILES tiles is one round: the fixed budget exactly.
     img = stationary[:1152, :1536]
-    a = estimate_nlf(img, max_pixels=_examine.START_TILES * TILE2, rng=4)
-    b = estimate_nlf(img, max_pixels=_examine.START_TILES * TILE2, rng=4, examine_tol=None)
+    one_round = EstimateOptions(max_pixels=_examine.START_TILES * TILE2)
+    a = estimate_nlf(img, options=one_round, rng=4)
+    b = estimate_nlf(img, options=dataclasses.replace(one_round, examine_tol=None), rng=4)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert "examine_tiles" not in a.diagnostics
 
 
 def test_tolerance_controls_the_work(stationary):
     img = stationary[:1152, :1536]
-    loose = estimate_nlf(img, max_pixels=40 * TILE2, rng=6, examine_tol=0.5)
-    tight = estimate_nlf(img, max_pixels=40 * TILE2, rng=6, examine_tol=1e-6)
+    budget = EstimateOptions(max_pixels=40 * TILE2)
+    loose = estimate_nlf(img, options=dataclasses.replace(budget, examine_tol=0.5), rng=6)
+    tight = estimate_nlf(img, options=dataclasses.replace(budget, examine_tol=1e-6), rng=6)
     assert loose.diagnostics["examine_tiles"] <= tight.diagnostics["examine_tiles"]
     assert tight.diagnostics["examine_stop"] == "budget"
     assert tight.diagnostics["examine_tiles"] == 40
@@ -174,14 +178,14 @@ def test_tolerance_controls_the_work(stationary):
 def test_no_warnings_leak(stationary):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        estimate_nlf(stationary[:1152, :1536], max_pixels=40 * TILE2, rng=1)
+        estimate_nlf(stationary[:1152, :1536], options=EstimateOptions(max_pixels=40 * TILE2),
+                     rng=1)
 
 
 @pytest.mark.parametrize("bad", [0, -0.1, 1.0, 2, float("nan"), "0.1"])
 def test_bad_tolerance(bad):
-    img = np.random.default_rng(0).random((64, 64))
     with pytest.raises(InvalidInputError, match="examine_tol"):
-        estimate_nlf(img, examine_tol=bad)
+        EstimateOptions(examine_tol=bad)
 
 
 def test_change_measure():
