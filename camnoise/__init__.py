@@ -36,6 +36,8 @@ _LAZY = {
     "Frame": "camnoise.io",
     "measure_session": "camnoise.stacks.session",
     "estimate_nlf": "camnoise.single.estimate",
+    "EstimateOptions": "camnoise.single.options",
+    "PosteriorOptions": "camnoise.single.posterior",
     "measure_stack_nlf": "camnoise.stacks.stack",
     "sample_posterior": "camnoise.single.posterior",
     "compare": "camnoise.outputs.compare",

@@ -1,8 +1,8 @@
 """Condition number of the MAP problem's Hessian on typical inputs (issue 8).
 
 For each input the estimator is run, its MAP problem is rebuilt from the
-returned samples with the same parameters (``camnoise.single.estimate.lower_envelope``
-and ``build_problem``), solved, and the Hessian of the objective at the
+returned samples with the same options (``camnoise.single.envelope.lower_envelope``
+and ``camnoise.single.problem.build_problem``), solved, and the Hessian of the objective at the
 solution is computed by central differences of the analytic gradient.  Three
 figures per input:
 
@@ -52,28 +52,26 @@ def cond(H: np.ndarray) -> tuple[float, float, float]:
 
 
 def analyse(image: np.ndarray, prior) -> dict:
-    from camnoise.single.estimate import build_problem, estimate_nlf, lower_envelope
+    import dataclasses
+
+    from camnoise.single.envelope import lower_envelope
+    from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.problem import build_problem
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         nlf = estimate_nlf(image, rng=0)
-    p = nlf.params
-    C = 1 if p.get("identical_channels") else nlf.n_channels
-    env = lower_envelope(
-        nlf.samples, bin_width=p["bin_width"], kind=p["envelope"],
-        overlap=2.0 * len(set(p["block_sizes"])),
-    )
-    prob = build_problem(
-        env, C, prior=prior, m=p["m"], likelihood=p["likelihood"], s=p["s"],
-        gamma1=p["gamma1"], gamma2=p["gamma2"],
-    )
+    # the first-pass problem (training prior centre) on the estimate's samples
+    opts = dataclasses.replace(nlf.fit.options, components=nlf.params["components"])
+    env = lower_envelope(nlf.samples, opts)
+    prob = build_problem(env, nlf.fit.problem.n_channels, prior=prior, options=opts)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sol = prob.solve()
     x = sol["x"]
     H = fd_hessian(prob.gradient, x)
     cw = cond(H)
-    sq = np.tile(np.sqrt(prior.eigenvalues[: prob.m]), C)
+    sq = np.tile(np.sqrt(prior.eigenvalues[: prob.m]), prob.n_channels)
     Hx = H / np.outer(sq, sq)
     cr = cond(Hx)
     A, b = prob.constraint_matrix()

@@ -188,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.options import EstimateOptions
 
     truth = P.table1_truth()
     settings = {"default": parse_kv(args.default)}
@@ -198,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     for t in args.tol:
         tol = None if t.lower() == "none" else float(t)
         settings[f"examine_tol={tol}"] = {"examine_tol": tol}
-    methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, **kw))
+    methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, options=EstimateOptions(**kw)))
                for name, kw in settings.items()}
     if not args.no_peer:
         methods["peer:skimage"] = _peers.skimage_nlf

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import inspect
 import json
 import sys
 import time
@@ -87,16 +86,18 @@ CONFIGS: dict[str, dict] = {
 
 
 def usable_configs(names: list[str] | None) -> dict[str, dict]:
-    from camnoise.single.estimate import estimate_nlf
+    import dataclasses
 
-    params = inspect.signature(estimate_nlf).parameters
+    from camnoise.single.options import LEGACY_NAMES, EstimateOptions
+
+    params = {f.name for f in dataclasses.fields(EstimateOptions)} | set(LEGACY_NAMES)
     out = {}
     for name, kw in CONFIGS.items():
         if names and name not in names:
             continue
         missing = [k for k in kw if k not in params]
         if missing:
-            print(f"config {name!r} skipped: estimate_nlf has no {missing}", file=sys.stderr)
+            print(f"config {name!r} skipped: EstimateOptions has no {missing}", file=sys.stderr)
             continue
         out[name] = kw
     return out
@@ -313,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.options import LEGACY_NAMES, EstimateOptions
 
     if args.list:
         for name, kw in CONFIGS.items():
@@ -323,7 +325,8 @@ def main(argv: list[str] | None = None) -> int:
     if "skimage" not in peers:
         print("the skimage peer is the timing reference; it cannot be left out", file=sys.stderr)
         return 2
-    methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, **kw))
+    methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, options=EstimateOptions(
+                   **{LEGACY_NAMES.get(k, k): v for k, v in kw.items()})))
                for name, kw in configs.items()}
     methods.update({f"peer:{n}": f for n, f in peers.items()})
 

@@ -39,13 +39,7 @@ def figure(est, truth=None, title: str = ""):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from camnoise.single.estimate import lower_envelope
-
-    p = est.params
-    env = lower_envelope(
-        est.samples, bin_width=p["bin_width"], kind=p["envelope"],
-        overlap=2.0 * len(p["block_sizes"]),
-    )
+    env = est.fit.envelope
     C = est.n_channels
     colours = {"R": "tab:red", "G": "tab:green", "B": "tab:blue", "Y": "k"}
     fig, axes = plt.subplots(1, C, figsize=(4.2 * C, 3.6), squeeze=False, sharey=True)
@@ -93,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from camnoise._atomic import atomic_path
     from camnoise.single.estimate import estimate_nlf
+    from camnoise.single.options import EstimateOptions
 
     img = read_rgb(a.image)
     truth = None
@@ -103,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
                                demosaic=not a.white, quantize=8, rng=a.seed)
         img = np.round(noisy * 255).astype(np.uint8)
         truth = true_nlf(a.crf, a.sigma_s, a.sigma_c, demosaic=not a.white)
-    est = estimate_nlf(img, **eval(f"dict({a.kw})"))
+    est = estimate_nlf(img, options=EstimateOptions(**eval(f"dict({a.kw})")))
     fig = figure(est, truth, title=a.image.stem)
     with atomic_path(a.output) as tmp:
         fig.savefig(tmp, dpi=110, format=a.output.suffix.lstrip(".") or "png")

@@ -69,23 +69,14 @@ def observed_basis(prior: Any, m: int) -> tuple[np.ndarray, np.ndarray] | None:
 ABSCISSA_SHIFT = 0.8
 """c of the dark-end abscissa correction δ = c · τ τ′ (:func:`to_clean_abscissa`).
 
-A block's mean is the mean of its *noisy* pixels, ``E f(clip(L + n))``, while the
-NLF is indexed by the clean intensity ``f(L)``.  To second order δ = ½ f″(L) σ_L²
-= ½ τ_w τ_w′ (τ_w the photosite noise, read-noise limit); quadrature over the
-Table-1 camera and crf 140 puts the exact δ at 0.7–1.2 × ½ τ_w τ_w′ for I < 0.25
-(clipping at 0 included).  Demosaiced noise has τ ≈ 0.78 τ_w, so ½ τ_w τ_w′ ≈
-0.83 τ τ′ in the observed τ: c = 0.8.  Near black δ is +0.012–0.019 (crf row 59),
-and with τ rising steeply there the uncorrected dark envelope read 0.82–0.86 of
-the truth (a flat field: survivors of the clipping read only 4–5 % low, the rest
-is this shift).  BSDS500 train, 30 images (round 4, ``tools/results/issue-3.md``),
-RMS crf 59 | crf 140: off 0.00540 | 0.00482; c 0.6 0.00517 | 0.00468, 0.8
-0.00517 | 0.00464, 1.0 0.00518 | 0.00470 (all intensities), 0.8 with
-:data:`ABSCISSA_MAX` 0.3: 0.00514 | 0.00463 and no other camera of the sweep
-worse by more than 1 %."""
+To second order a block mean sits ½ f″(L) σ_L² = ½ τ_w τ_w′ above the clean
+intensity (τ_w the photosite noise); demosaiced noise has τ ≈ 0.78 τ_w, so
+½ τ_w τ_w′ ≈ 0.83 τ τ′ in the observed τ.  Measurements:
+``docs/single-image-estimator.md``."""
+
 ABSCISSA_MAX = 0.3
 """Only samples below this intensity are moved: above it δ changes sign and the
-τ τ′ approximation is poor (0.4–2.6 × the exact δ at I = 0.3–0.5); correcting
-every intensity made crf 10, 100, 163 and 190 1–4 % worse on train."""
+τ τ′ approximation is poor."""
 
 
 def to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:

@@ -27,6 +27,7 @@ Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
 from __future__ import annotations
 
 import functools
+import importlib
 import time
 import warnings
 from typing import Any
@@ -51,6 +52,31 @@ from camnoise.single.texture import texture_keep
 from camnoise.single.threads import single_threaded_blas
 
 __all__ = ["estimate_nlf"]
+
+_MOVED = {
+    "lower_envelope": "camnoise.single.envelope",
+    "Envelope": "camnoise.single.envelope",
+    "build_problem": "camnoise.single.problem",
+    "extrapolate_dictionary": "camnoise.single.extrapolate",
+    "EXTRAPOLATIONS": "camnoise.single.options",
+    "ENVELOPES": "camnoise.single.options",
+    "ABSCISSAE": "camnoise.single.options",
+    "DEFAULT_MAX_PIXELS": "camnoise.single.options",
+}
+"""Names that lived here before the estimator was split by job, and their new modules."""
+
+
+def __getattr__(name: str) -> Any:
+    new = _MOVED.get(name)
+    if new is None:
+        msg = f"module {__name__!r} has no attribute {name!r}"
+        raise AttributeError(msg)
+    warnings.warn(
+        f"camnoise.single.estimate.{name} moved to {new}.{name}; import it from there "
+        "(the old location goes in the next release)",
+        DeprecationWarning, stacklevel=2,
+    )
+    return getattr(importlib.import_module(new), name)
 
 _FLAT_LEVELS = 3
 """An image is taken as noise-free (over 40 % of its blocks fitted exactly) only if

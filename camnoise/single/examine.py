@@ -21,7 +21,7 @@ last round's estimate, exactly as a fixed budget of those tiles would give;
 deterministic for a seed.
 
 Chosen on BSDS500 *train* images upsampled to 12 MP with simulated cameras
-(``tools/results/issue-8.md``, "Adaptive examination").
+(``docs/single-image-estimator.md``, "Large images").
 """
 
 from __future__ import annotations

@@ -22,10 +22,9 @@ from camnoise.single.threads import single_threaded_blas
 __all__ = ["LOCAL_PRIOR_WEIGHT", "dictionary", "extrapolate_dictionary"]
 
 LOCAL_PRIOR_WEIGHT = 10.0
-"""Weight of the prior term in the ``extrapolate="local"`` re-solve (the prior
-centred on the nearest simulated cameras is trusted 10× the training spread's
-prior; BSDS500 train, Table-1 camera: weight 1 RMS 0.0056 / max 0.0114, 3
-0.0054 / 0.0111, 10 0.0054 / 0.0110, 30 0.0054 / 0.0109)."""
+"""Weight of the prior term in the ``extrapolation="local"`` re-solve: the prior
+centred on the nearest simulated cameras is trusted 10× the training spread's prior
+(``docs/single-image-estimator.md``)."""
 _DICTIONARY_NAME = "nlf_dictionary.json"
 _N_NEIGHBOURS = 20
 

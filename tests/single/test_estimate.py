@@ -459,3 +459,23 @@ def test_dark_abscissa_correction_lifts_the_dark_valid_bins(camera_case, monkeyp
     rms_on = np.sqrt(np.mean((est.sigma - truth.sigma) ** 2))
     rms_off = np.sqrt(np.mean((off.sigma - truth.sigma) ** 2))
     assert rms_on <= rms_off + 1e-4
+
+
+def test_names_moved_out_of_estimate_warn_and_resolve():
+    import camnoise.single.envelope as envelope
+    import camnoise.single.estimate as ce
+
+    with pytest.warns(DeprecationWarning, match="moved to camnoise.single.envelope"):
+        assert ce.lower_envelope is envelope.lower_envelope
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        ce.nothing  # noqa: B018
+
+
+def test_check_choice_names_the_choices():
+    from camnoise._validate import check_choice
+
+    assert check_choice("envelope", "min", ("mixture", "min")) == "min"
+    with pytest.raises(InvalidInputError, match=r"envelope must be one of \('mixture', 'min'\)"):
+        check_choice("envelope", "max", ("mixture", "min"))
+    with pytest.raises(InvalidInputError, match="got True"):
+        check_choice("fit", True, (1, 2))  # True == 1, but a bool is not a choice
