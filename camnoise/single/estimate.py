@@ -40,13 +40,13 @@ from camnoise.errors import CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.io import Frame
 from camnoise.model.prior import load_prior
 from camnoise.nlf import NLF, bin_centers
+from camnoise.single import envelope, extrapolate, problem
 from camnoise.single import examine as _examine
 from camnoise.single.abscissa import ABSCISSA_SHIFT, to_clean_abscissa
-from camnoise.single.envelope import FLAT_SIGMA, lower_envelope, update_envelope
-from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary, extrapolate_dictionary
+from camnoise.single.envelope import FLAT_SIGMA, update_envelope
+from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary
 from camnoise.single.mapfit import MapFit
 from camnoise.single.options import EstimateOptions, legacy_options
-from camnoise.single.problem import build_problem
 from camnoise.single.segment import TILE, check_block_sizes, extract, prepare_image, subset
 from camnoise.single.texture import texture_keep
 from camnoise.single.threads import single_threaded_blas
@@ -143,15 +143,15 @@ def _estimate(
         n_textured = int(np.count_nonzero(~keep))
         if n_textured:
             env_samples = subset(samples, keep)
-    env = lower_envelope(env_samples, o)
+    env = envelope.lower_envelope(env_samples, o)
     if env.sigma.size == 0:
         msg = (
             "no usable noise samples: every block is clipped or noise-free "
             f"({len(samples)} samples); the image carries no noise information"
         )
         raise EstimationError(msg, partial=samples)
-    problem = functools.partial(build_problem, n_channels=C, prior=prior, options=o)
-    prob = problem(env)
+    make_problem = functools.partial(problem.build_problem, n_channels=C, prior=prior, options=o)
+    prob = make_problem(env)
     valid = env.support(C)
     how = "prior"
     shift = None
@@ -176,17 +176,17 @@ def _estimate(
                 env = update_envelope(env, env_samples, moved, o)
                 env_samples = moved
                 valid = env.support(C)
-            tt = extrapolate_dictionary(tau0, valid, D, targets_only=True)
+            tt = extrapolate.extrapolate_dictionary(tau0, valid, D, targets_only=True)
             target = tt[valid.any(axis=1)].mean(axis=0)
             shift, *_ = np.linalg.lstsq(prob.basis, target - prob.mean, rcond=None)
-            prob2 = problem(env, prior_shift=shift, prior_weight=LOCAL_PRIOR_WEIGHT)
+            prob2 = make_problem(env, prior_shift=shift, prior_weight=LOCAL_PRIOR_WEIGHT)
             sol2 = prob2.solve()
             if np.all(np.isfinite(prob2.curves(sol2["x"]))):
                 prob, sol, how = prob2, sol2, "local"
             else:
                 shift = None
                 if shifted:  # the plain MAP on the moved samples' envelope
-                    prob = problem(env)
+                    prob = make_problem(env)
     if sol is None:
         sol = prob.solve()
     t_map = time.perf_counter()
@@ -197,7 +197,7 @@ def _estimate(
     if o.extrapolation == "dictionary" and not valid.all():
         D = dictionary()
         if D is not None and valid.any():
-            tau = extrapolate_dictionary(tau, valid, D)
+            tau = extrapolate.extrapolate_dictionary(tau, valid, D)
             how = "dictionary"
     if not sol["success"]:
         warnings.warn(
