@@ -173,7 +173,9 @@ def _estimator() -> Callable[..., Any]:
 def _estimate_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if getattr(args, "components", None) is not None:
-        kw["m"] = args.components
+        from camnoise.single.options import EstimateOptions
+
+        kw["options"] = EstimateOptions(components=args.components)
     return kw
 
 
