@@ -176,6 +176,7 @@ def check_choice(name: str, value: object, choices: Iterable[Any]) -> Any:
     """
     options = tuple(choices)
     if isinstance(value, bool) or value not in options:
-        msg = f"{name} must be one of {options}, got {value!r}"
+        valid = ", ".join(repr(c) for c in options)
+        msg = f"{name} must be one of {valid}; got {value!r}"
         raise InvalidInputError(msg)
     return value

@@ -166,7 +166,7 @@ def test_bad_input(rng, make, kw, match):
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
-        ({"method": "nope"}, "method must be one of \\('liu2006',\\), got 'nope'"),
+        ({"method": "nope"}, "method must be one of 'liu2006'; got 'nope'"),
         ({"envelope": "max"}, "envelope must be one of"),
         ({"likelihood": "x"}, "likelihood must be one of"),
         ({"extrapolation": "linear"}, "extrapolation must be one of"),
@@ -475,7 +475,7 @@ def test_check_choice_names_the_choices():
     from camnoise._validate import check_choice
 
     assert check_choice("envelope", "min", ("mixture", "min")) == "min"
-    with pytest.raises(InvalidInputError, match=r"envelope must be one of \('mixture', 'min'\)"):
+    with pytest.raises(InvalidInputError, match="envelope must be one of 'mixture', 'min'; got"):
         check_choice("envelope", "max", ("mixture", "min"))
     with pytest.raises(InvalidInputError, match="got True"):
         check_choice("fit", True, (1, 2))  # True == 1, but a bool is not a choice
