@@ -20,7 +20,17 @@ __all__ = [
 
 
 class CamnoiseError(Exception):
-    """Base class of every error raised by camnoise."""
+    """Base class of every error raised by camnoise.
+
+    Examples
+    --------
+    >>> from camnoise.errors import InvalidInputError
+    >>> try:
+    ...     raise InvalidInputError("window must be odd, got 4; pass an odd window")
+    ... except CamnoiseError as exc:
+    ...     print(type(exc).__name__, isinstance(exc, ValueError))
+    InvalidInputError True
+    """
 
 
 class InvalidInputError(CamnoiseError, ValueError):

@@ -45,12 +45,44 @@ SCHEMA_VERSION = 1
 
 
 def bin_centers(n_bins: int = N_BINS) -> np.ndarray:
-    """Return the NLF grid: ``n_bins`` bin centres ``(k + 0.5) / n_bins``."""
+    """Return the NLF grid: ``n_bins`` bin centres ``(k + 0.5) / n_bins``.
+
+    Parameters
+    ----------
+    n_bins : int
+        Number of bins over [0, 1] (every NLF uses :data:`N_BINS` = 256).
+
+    Returns
+    -------
+    ndarray of shape (n_bins,)
+
+    Examples
+    --------
+    >>> bin_centers(4).tolist()
+    [0.125, 0.375, 0.625, 0.875]
+    """
     return (np.arange(n_bins, dtype=np.float64) + 0.5) / n_bins
 
 
 def bin_index(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
-    """Map intensities in [0, 1] to bin indices 0..n_bins-1 (values outside are clamped)."""
+    """Map intensities in [0, 1] to bin indices 0..n_bins-1 (values outside are clamped).
+
+    Parameters
+    ----------
+    intensity : array_like
+        Intensities, normalized units.
+    n_bins : int
+        Number of bins over [0, 1].
+
+    Returns
+    -------
+    ndarray of int64, the shape of ``intensity``
+
+    Examples
+    --------
+    >>> bin_index([0.0, 0.5, 1.0, 1.7], n_bins=4).tolist()
+    [0, 2, 3, 3]
+    """
     idx = np.floor(np.asarray(intensity, dtype=np.float64) * n_bins).astype(np.int64)
     return np.clip(idx, 0, n_bins - 1)
 
@@ -114,6 +146,12 @@ class FrozenResult:
 
     Subclasses list their array fields with their dtypes in ``_ARRAYS`` and
     nested result fields with their classes in ``_NESTED``.
+
+    Examples
+    --------
+    >>> from camnoise.nlf import NLF, bin_centers
+    >>> issubclass(NLF, FrozenResult), "NLF" in RESULT_TYPES
+    (True, True)
     """
 
     _ARRAYS: ClassVar[dict[str, Any]] = {}
@@ -187,8 +225,10 @@ class NoiseSamples(FrozenResult):
     """Noise samples from piecewise-smooth segments (Liu et al. 2006, §4.1).
 
     One row per (segment, channel): the segment's mean intensity ``I``, the
-    residual standard deviation ``σ̂`` of its affine fit, its pixel count ``k``
-    and its effective count ``k_eff`` (k divided by the noise's correlation area).
+    residual standard deviation ``σ̂`` of its polynomial fit (quadratic by
+    default, affine as in the paper with ``fit_order=1``), its pixel count
+    ``k`` and its effective count ``k_eff`` (k divided by the noise's
+    correlation area).
 
     Attributes
     ----------
@@ -206,6 +246,14 @@ class NoiseSamples(FrozenResult):
         Channel names, e.g. ``("R", "G", "B")`` or ``("Y",)``.
     image_shape : tuple of int
         (rows, columns) of the image the samples came from.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = NoiseSamples(np.array([0.2, 0.6]), np.array([0.01, 0.02]), np.array([64, 64]),
+    ...                  np.array([0, 0]), np.array([60.0, 58.0]))
+    >>> NoiseSamples.from_json(s.to_json()).sigma.tolist()
+    [0.01, 0.02]
     """
 
     intensity: np.ndarray
@@ -269,6 +317,13 @@ class NLF(FrozenResult):
         Solver diagnostics (objective, iterations, status, timings...).
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> n = NLF(bin_centers(), np.full((1, N_BINS), 0.01), np.ones((1, N_BINS), bool))
+    >>> float(n(0.5, 0)), n.mean_sigma()
+    (0.01, 0.01)
     """
 
     intensity: np.ndarray
@@ -382,6 +437,14 @@ class StackNLF(FrozenResult):
         saturation).
     meta : dict
         Source metadata (camera, ISO, exposure, files).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = np.full((1, N_BINS), 0.02)
+    >>> st = StackNLF(bin_centers(), s, 0.9 * s, 1.1 * s, np.full(s.shape, 500), s > 0)
+    >>> st.to_nlf().method, float(st.to_nlf().sigma[0, 0])
+    ('stack', 0.02)
     """
 
     intensity: np.ndarray
@@ -447,6 +510,15 @@ class PosteriorNLF(FrozenResult):
         burn-in, steps, stop reason.
     draws : ndarray of shape (D, C, 256) or None
         Thinned posterior draws of the curves, when kept.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = np.full((1, N_BINS), 0.02)
+    >>> fit = NLF(bin_centers(), s, s > 0)
+    >>> post = PosteriorNLF(bin_centers(), s, 0.9 * s, 1.1 * s, 0.9, fit)
+    >>> post.credibility, round(float(post.upper[0, 0]), 6)
+    (0.9, 0.022)
     """
 
     intensity: np.ndarray

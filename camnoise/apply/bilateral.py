@@ -70,6 +70,16 @@ def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: floa
     out(p) = Σ_q w_s(p − q) exp(−(I_q − I_p)² / (2 σr(p)²)) I_q / Σ_q (same weights),
     over the disc of radius ⌈2σ⌉. Arguments and result: see the module docstring.
 
+    Parameters
+    ----------
+    band, sig_table, spatial_sigma, range_scale, sr
+        As in the module docstring.
+
+    Returns
+    -------
+    ndarray of shape (M, N), float64
+        The filtered band.
+
     Examples
     --------
     >>> import numpy as np
@@ -127,6 +137,20 @@ def bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
     levels its own pixels need; neighbouring tiles of a row that need the
     same level share one call.  The tile size changes only the speed.
     Arguments and result: see the module docstring.
+
+    Parameters
+    ----------
+    band, sig_table, spatial_sigma, range_scale, sr
+        As in the module docstring.
+    ratio : float
+        Largest ratio between neighbouring range-σ levels.
+    tile : int
+        Side of the tiles, pixels.
+
+    Returns
+    -------
+    ndarray of shape (M, N), float32
+        The filtered band.
 
     Examples
     --------
@@ -215,6 +239,22 @@ def bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
     The levels are kept (n float32 copies of the band) and combined in blocks
     of ``block`` rows. Arguments and result: see the module docstring.
 
+    Parameters
+    ----------
+    band, sig_table, spatial_sigma, range_scale, sr
+        As in the module docstring.
+    ratio : float
+        Largest ratio between neighbouring levels (:data:`LADDER_RATIO`).
+    order : {1, 2, 3}
+        Degree of the interpolating polynomial (:data:`LADDER_ORDER`).
+    block : int
+        Rows combined at a time.
+
+    Returns
+    -------
+    ndarray of shape (M, N), float32
+        The filtered band.
+
     Raises
     ------
     InvalidInputError
@@ -278,6 +318,23 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
     its ends and are blended linearly in log σr.  2 bilateral passes per band
     against 4 for :func:`bilateral_ladder`.  The weights are evaluated in
     blocks of ``block`` rows. Arguments and result: see the module docstring.
+
+    Parameters
+    ----------
+    band, sig_table, spatial_sigma, range_scale, sr
+        As in the module docstring.
+    quantiles : tuple of float
+        Percentiles of the σr map at which the two passes run
+        (:data:`ANCHOR_QUANTILES`).
+    scale_quantile : float
+        Percentile of the σr map that sets σc (:data:`ANCHOR_SCALE_QUANTILE`).
+    block : int
+        Rows combined at a time.
+
+    Returns
+    -------
+    ndarray of shape (M, N), float32
+        The filtered band.
 
     Examples
     --------
@@ -400,6 +457,16 @@ def bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
     the inverse transform approximates the per-pixel kernel in one pass. It
     handles only a range σ that is a function of intensity, so it takes no
     ``sr`` map; ``sig_table`` is required. Otherwise as the module docstring.
+
+    Parameters
+    ----------
+    band, sig_table, spatial_sigma, range_scale
+        As in the module docstring.
+
+    Returns
+    -------
+    ndarray of shape (M, N), float32
+        The filtered band.
 
     Examples
     --------

@@ -180,6 +180,18 @@ def sigma_table(nlf: NLF, c: int) -> np.ndarray:
 def restore_shape(out: np.ndarray, image: Any) -> FloatArray:
     """Drop the channel axis of ``out`` (M, N, 1) when ``image`` was two-dimensional.
 
+    Parameters
+    ----------
+    out : ndarray of shape (M, N, C)
+        A result computed on the (M, N, C) form of the image.
+    image : array_like
+        The image as the caller passed it.
+
+    Returns
+    -------
+    ndarray
+        ``out``, or ``out[:, :, 0]`` for a two-dimensional ``image``.
+
     Examples
     --------
     >>> import numpy as np
@@ -191,6 +203,15 @@ def restore_shape(out: np.ndarray, image: Any) -> FloatArray:
 
 def kernel_radius(spatial_sigma: float) -> int:
     """Radius ⌈2σ⌉ (at least 1) of the disc a bilateral kernel of spatial σ covers.
+
+    Parameters
+    ----------
+    spatial_sigma : float
+        Spatial σ, pixels.
+
+    Returns
+    -------
+    int
 
     Examples
     --------

@@ -26,6 +26,15 @@ __all__ = ["average_noise", "canny_relative", "canny_thresholds", "detect_edges"
 def luma(f: FloatArray) -> np.ndarray:
     """Luma of an (M, N, C) image as float32 (M, N): BT.601 weights, or the one channel.
 
+    Parameters
+    ----------
+    f : ndarray of shape (M, N, 1) or (M, N, 3)
+        The image, float in [0, 1].
+
+    Returns
+    -------
+    ndarray of shape (M, N), float32
+
     Examples
     --------
     >>> import numpy as np

@@ -113,6 +113,13 @@ def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarr
     ndarray of shape (K,), bool
         True for curves with ``(B[-1] - B[-1 - window]) / (window / 1023) <
         SATURATION_SLOPE`` (0.99: "below 1", robust to float32 rounding).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.linspace(0, 1, N_SAMPLES)
+    >>> saturated_mask(np.stack([x, np.minimum(1.2 * x, 1.0)])).tolist()
+    [False, True]
     """
     b = np.atleast_2d(np.asarray(B, dtype=np.float64))
     slope = (b[:, -1] - b[:, -1 - window]) / (_GRID[-1] - _GRID[-1 - window])
@@ -166,6 +173,12 @@ class CRF:
     -----
     Irradiance and brightness are both normalized to [0, 1].  See the module
     docstring for the interpolation and inversion rules.
+
+    Examples
+    --------
+    >>> f = CRF.gamma(2.2)
+    >>> round(float(f.forward(0.5)), 4), round(float(f.inverse(f.forward(0.5))), 4)
+    (0.7297, 0.5)
     """
 
     name: str
@@ -294,6 +307,12 @@ class CRFSet:
         The saturation rule's verdict (190 True).
     source : str
         Where the curves were read from.
+
+    Examples
+    --------
+    >>> crfs = load_crfs()
+    >>> len(crfs), crfs.B.shape, len(crfs.saturated_rows)
+    (201, (201, 1024), 190)
     """
 
     B: np.ndarray
@@ -413,6 +432,11 @@ def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     ------
     ReadError
         The curves cannot be found or parsed.
+
+    Examples
+    --------
+    >>> load_crfs()[59].name.startswith("dorf059")
+    True
     """
     key = "<shipped>" if data_dir is None else str(Path(data_dir).resolve())
     if key in _CACHE:

@@ -73,12 +73,23 @@ SIGMA_C_GRID.flags.writeable = False
 def difference_matrices(n_bins: int = N_BINS) -> tuple[FloatArray, FloatArray]:
     """Return the first- and second-difference matrices ``T`` and ``K`` (eq. 6).
 
+    Parameters
+    ----------
+    n_bins : int
+        Length of the curves.
+
     Returns
     -------
     T : ndarray of shape (n_bins - 1, n_bins)
         ``(Tτ)_k = τ_{k+1} - τ_k``.
     K : ndarray of shape (n_bins - 2, n_bins)
         ``(Kτ)_k = τ_{k+2} - 2 τ_{k+1} + τ_k``.
+
+    Examples
+    --------
+    >>> T, K = difference_matrices(4)
+    >>> T.tolist()[0], K.tolist()[0]
+    ([-1.0, 1.0, 0.0, 0.0], [1.0, -2.0, 1.0, 0.0])
     """
     eye = np.eye(n_bins)
     return np.diff(eye, n=1, axis=0), np.diff(eye, n=2, axis=0)
@@ -111,6 +122,13 @@ class NLFPrior:
         Std factors of bilinear RGGB demosaicing for R, G, B.
     info : dict
         Training set description, held-out table, build time, versions.
+
+    Examples
+    --------
+    >>> prior = load_prior()
+    >>> tau = prior.curve([0.0] * prior.m)
+    >>> bool(abs(tau - prior.mean).max() == 0.0), float(prior.bound_violation(tau))
+    (True, 0.0)
     """
 
     intensity: np.ndarray
@@ -299,6 +317,14 @@ def heldout_errors(
         RMS error, σ units), ``rms_p95``, ``rel_rms`` (per-curve RMS / mean τ,
         averaged), ``rel_rms_p95``, ``max_abs`` (largest bin error), and
         ``train_rms`` (in-sample mean RMS).
+
+    Examples
+    --------
+    >>> from camnoise.model.crf import load_crfs
+    >>> tau, _ = training_set(load_crfs(), rows=range(0, 60, 6), sigma_s=[0.02], sigma_c=[0.01])
+    >>> held = heldout_errors(tau, range(10), factors=[1.0], m_max=3, n_folds=2)
+    >>> held["m"], len(held["rms"])
+    ([1, 2, 3], 3)
     """
     g = np.asarray(groups)
     uniq = list(dict.fromkeys(g.tolist()))
@@ -349,6 +375,22 @@ def choose_m(heldout: dict[str, Any], *, rel_tol: float = 0.01) -> int:
     """Smallest m whose held-out mean relative RMS error is below ``rel_tol``.
 
     Falls back to the m with the smallest held-out error when none is.
+
+    Parameters
+    ----------
+    heldout : dict
+        :func:`heldout_errors` output (its ``"m"`` and ``"rel_rms"`` lists).
+    rel_tol : float
+        Largest acceptable mean relative RMS error.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> choose_m({"m": [1, 2, 3], "rel_rms": [0.05, 0.009, 0.004]})
+    2
     """
     rel = np.asarray(heldout["rel_rms"])
     ok = np.flatnonzero(rel <= rel_tol)

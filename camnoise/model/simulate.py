@@ -104,6 +104,12 @@ def bayer_mosaic(image: ArrayLike) -> FloatArray:
     ndarray of shape (M, N)
         R at even rows/even columns, G at (even, odd) and (odd, even), B at
         odd rows/odd columns.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> bayer_mosaic(np.ones((2, 2, 3)) * [0.1, 0.5, 0.9]).tolist()
+    [[0.1, 0.5], [0.5, 0.9]]
     """
     a = np.asarray(image, dtype=np.float64)
     m = np.empty(a.shape[:2], dtype=np.float64)
@@ -126,6 +132,13 @@ def demosaic_bilinear(mosaic: ArrayLike) -> FloatArray:
     -------
     ndarray of shape (M, N, 3)
         RGB, float64 in [0, 1], resolution 1/65535 (computed on uint16).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> flat = bayer_mosaic(np.ones((6, 6, 3)) * [0.1, 0.5, 0.9])
+    >>> demosaic_bilinear(flat)[3, 3].round(3).tolist()
+    [0.1, 0.5, 0.9]
     """
     import cv2
 
@@ -266,6 +279,13 @@ def tau_white(
     density.  (Plain Gauss–Hermite quadrature over the kink at the clip
     point errs by up to 10 % on steep curves such as gamma 0.2; this scheme
     stays within 0.05 % of brute-force integration at 64 nodes.)
+
+    Examples
+    --------
+    >>> from camnoise.model.crf import CRF
+    >>> tau = tau_white(CRF.linear(), 0.0, 0.01)
+    >>> tau.shape, round(float(tau[128]), 6)
+    ((256,), 0.01)
     """
     I = bin_centers() if intensity is None else np.asarray(intensity, dtype=np.float64)
     return _moments(crf, sigma_s, sigma_c, I, n_nodes)[1]
@@ -463,6 +483,13 @@ def measure_nlf_mc(
         ``method="mc"``, channels R, G, B; all bins valid with
         ``abscissa="clean"``, bins outside the measured means invalid with
         ``"mean"``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> mc = measure_nlf_mc("linear", 0.0, 0.02, rng=0, n_rows=64, demosaic=False)
+    >>> bool(abs(np.median(mc.sigma[0][mc.valid[0]]) - 0.02) < 0.001)
+    True
     """
     f = as_crf(crf)
     absc = _check_abscissa(abscissa)
