@@ -157,6 +157,9 @@ class FrozenResult:
     _ARRAYS: ClassVar[dict[str, Any]] = {}
     _NESTED: ClassVar[dict[str, str]] = {}
 
+    def __post_init__(self) -> None:
+        self._freeze_arrays()
+
     def _freeze_arrays(self) -> None:
         for name, dtype in self._ARRAYS.items():
             value = getattr(self, name)
@@ -471,9 +474,6 @@ class StackNLF(FrozenResult):
         "fpn_sigma": np.float64,
     }
 
-    def __post_init__(self) -> None:
-        self._freeze_arrays()
-
     def to_nlf(self) -> NLF:
         """Return the measurement as an :class:`NLF` (empty bins interpolated, valid=False)."""
         sig = np.array(self.sigma, dtype=np.float64)
@@ -540,9 +540,6 @@ class PosteriorNLF(FrozenResult):
         "draws": np.float64,
     }
     _NESTED: ClassVar[dict[str, str]] = {"map": "NLF"}
-
-    def __post_init__(self) -> None:
-        self._freeze_arrays()
 
     def band(self, credibility: float) -> tuple[np.ndarray, np.ndarray]:
         """Equal-tailed band at another ``credibility``, from the kept draws."""

@@ -30,25 +30,12 @@ def denoise_bilateral_fixed(
 ) -> FloatArray:
     """Bilateral filter with one fixed setting: the constant-parameter baseline.
 
-    Parameters
-    ----------
-    image : array_like of shape (M, N) or (M, N, 3)
-        Float in [0, 1], or uint8/uint16.
-    range_sigma : float
-        Range σ in normalized intensity units, the same for every pixel (and
-        every image).
-    spatial_sigma : float
-        Spatial σ in pixels; disc of radius ⌈2σ⌉, as :func:`denoise_bilateral`.
-
-    Returns
-    -------
-    ndarray of shape (M, N) or (M, N, 3), float64
-        Filtered per band, in [0, 1]; the input is not modified.
-
-    Raises
-    ------
-    InvalidInputError
-        Bad image or parameters.
+    ``cv2.bilateralFilter`` per band with range σ ``range_sigma`` (normalized
+    units, the same for every pixel and every image) and spatial σ
+    ``spatial_sigma`` (disc of radius ⌈2σ⌉, as :func:`camnoise.denoise_bilateral`).
+    Takes the images :func:`camnoise.denoise_bilateral` takes and returns the
+    float64 result in [0, 1] in the input's shape; bad input raises
+    ``InvalidInputError``.
     """
     import cv2
 
@@ -75,28 +62,13 @@ def detect_edges_median(
     """Canny with the usual median-based automatic thresholds (the baseline).
 
     The luma is quantized to 8 bits and smoothed with the same fixed Gaussian
-    as :func:`detect_edges`; with v its median, the thresholds are
+    as :func:`camnoise.detect_edges`; with v its median, the thresholds are
     ``low = max(0, (1 − spread)·v)`` and ``high = min(255, (1 + spread)·v)``
     on OpenCV's uint8 Sobel scale (the common "auto Canny" recipe).
 
-    Parameters
-    ----------
-    image : array_like of shape (M, N) or (M, N, 3)
-        Float in [0, 1], or uint8/uint16.
-    spread : float
-        Relative spread of the thresholds around the median, in (0, 1).
-    blur_sigma : float
-        σ of the fixed Gaussian low-pass filter, pixels.
-
-    Returns
-    -------
-    ndarray of shape (M, N), bool
-        True on edge pixels.
-
-    Raises
-    ------
-    InvalidInputError
-        Bad image or parameters.
+    ``spread`` is in (0, 1); ``blur_sigma`` is in pixels. Takes the images
+    :func:`camnoise.detect_edges` takes and returns its (M, N) bool edge map;
+    bad input raises ``InvalidInputError``.
     """
     import cv2
 

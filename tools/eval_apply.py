@@ -44,6 +44,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -309,6 +310,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+
+def _save_grid(fig: Any, ax: Any, path: Path) -> None:
+    """Save a grid of image panels without axis ticks, and close the figure."""
+    import matplotlib.pyplot as plt
+
+    for a in ax.ravel():
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _figures(out: Path, first, fig_rows, den, edg, D, E) -> None:
     import matplotlib
 
@@ -328,12 +342,7 @@ def _figures(out: Path, first, fig_rows, den, edg, D, E) -> None:
             ax[j, k + 1].imshow(np.clip(outs[name][crop], 0, 1))
             ax[j, k + 1].set_title(f"{name} {den[name][j, 0, 0]:.1f} dB", fontsize=8)
         ax[j, 0].set_title("clean", fontsize=8)
-    for a in ax.ravel():
-        a.set_xticks([])
-        a.set_yticks([])
-    fig.tight_layout()
-    fig.savefig(out / "fig9_denoise.png", dpi=110)
-    plt.close(fig)
+    _save_grid(fig, ax, out / "fig9_denoise.png")
 
     fig, ax = plt.subplots(nl, ne, figsize=(2.4 * ne, 2.4 * nl))
     for j, (_, edges) in enumerate(fig_rows):
@@ -343,12 +352,7 @@ def _figures(out: Path, first, fig_rows, den, edg, D, E) -> None:
         for k, name in enumerate(E):
             ax[j, k + 1].imshow(edges[name][crop], cmap="gray")
             ax[j, k + 1].set_title(f"{name} F={edg[(name, 'common')][j, 0, 0]:.2f}", fontsize=8)
-    for a in ax.ravel():
-        a.set_xticks([])
-        a.set_yticks([])
-    fig.tight_layout()
-    fig.savefig(out / "fig_edges.png", dpi=110)
-    plt.close(fig)
+    _save_grid(fig, ax, out / "fig_edges.png")
 
     x = np.arange(1, len(LEVELS) + 1)
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))

@@ -49,7 +49,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -127,6 +129,19 @@ def _variant(name: str, img: np.ndarray, sb: float, g0: float, sg: float) -> np.
     raise SystemExit(msg)
 
 
+def _noisy_cases(files: list[Path], crfs: list[int]
+                 ) -> Iterator[tuple[int, int, Any, Any, Any]]:
+    """Yield (image i, level j, clean, noisy, true NLF) for each image and level.
+
+    The noise of image i at level j is seeded 5000 + 10·i + j.
+    """
+    for i, (fn, row) in enumerate(zip(files, crfs, strict=True)):
+        clean = read_rgb(fn)
+        for j, (ss, sc) in enumerate(LEVELS):
+            noisy = simulate_noise(clean, crf=row, sigma_s=ss, sigma_c=sc, rng=5000 + 10 * i + j)
+            yield i, j, clean, noisy, true_nlf(row, ss, sc)
+
+
 def _ladder(files: list[Path], crfs: list[int]) -> int:
     cases: dict[str, dict] = {
         "exact": {},
@@ -141,33 +156,29 @@ def _ladder(files: list[Path], crfs: list[int]) -> int:
     res: dict[tuple[str, int], list[tuple[float, ...]]] = {}
     spans: list[float] = []
     n_levels: dict[str, list[int]] = {}
-    for i, (fn, row) in enumerate(zip(files, crfs, strict=True)):
-        clean = read_rgb(fn)
-        for j, (ss, sc) in enumerate(LEVELS):
-            noisy = simulate_noise(clean, crf=row, sigma_s=ss, sigma_c=sc, rng=5000 + 10 * i + j)
-            tn = true_nlf(row, ss, sc)
-            planes = np.ascontiguousarray(np.moveaxis(noisy, -1, 0), dtype=np.float32)
-            rs: list[np.ndarray] = []
-            s = np.clip(wiener_shrink_planes(planes, tn, 9, residual=rs), 0, 1)
-            srs = [np.float32(1.95) * np.maximum(r, np.float32(SIGMA_FLOOR)) for r in rs]
-            spans += [float(x.max() / x.min()) for x in srs]
-            ex = None
-            for name, kw in cases.items():
-                kw = dict(kw)
-                f = kw.pop("fn", bilateral_exact)
-                o = np.clip(np.stack([f(s[c], None, 3.0, 1.95, sr=srs[c], **kw)
-                                      for c in range(3)], -1), 0, 1).astype(np.float64)
-                if ex is None:
-                    ex = o
-                if "ratio" in kw:
-                    n_levels.setdefault(name, []).extend(
-                        max(kw["order"] + 1, math.ceil(math.log(x.max() / x.min())
-                                                       / math.log(kw["ratio"])) + 1)
-                        for x in srs)
-                d = np.abs(o - ex) * 255
-                res.setdefault((name, j), []).append(
-                    (*quality(clean, o), float(d.mean()), float(np.percentile(d, 99.9)),
-                     float(d.max())))
+    for _i, j, clean, noisy, tn in _noisy_cases(files, crfs):
+        planes = np.ascontiguousarray(np.moveaxis(noisy, -1, 0), dtype=np.float32)
+        rs: list[np.ndarray] = []
+        s = np.clip(wiener_shrink_planes(planes, tn, 9, residual=rs), 0, 1)
+        srs = [np.float32(1.95) * np.maximum(r, np.float32(SIGMA_FLOOR)) for r in rs]
+        spans += [float(x.max() / x.min()) for x in srs]
+        ex = None
+        for name, kw in cases.items():
+            kw = dict(kw)
+            f = kw.pop("fn", bilateral_exact)
+            o = np.clip(np.stack([f(s[c], None, 3.0, 1.95, sr=srs[c], **kw)
+                                  for c in range(3)], -1), 0, 1).astype(np.float64)
+            if ex is None:
+                ex = o
+            if "ratio" in kw:
+                n_levels.setdefault(name, []).extend(
+                    max(kw["order"] + 1, math.ceil(math.log(x.max() / x.min())
+                                                   / math.log(kw["ratio"])) + 1)
+                    for x in srs)
+            d = np.abs(o - ex) * 255
+            res.setdefault((name, j), []).append(
+                (*quality(clean, o), float(d.mean()), float(np.percentile(d, 99.9)),
+                 float(d.max())))
     print(f"range σ span σmax/σmin per band: median {np.median(spans):.0f}, "
           f"{np.min(spans):.0f}–{np.max(spans):.0f}")
     for name, v in n_levels.items():
@@ -203,18 +214,13 @@ def main(argv: list[str] | None = None) -> int:
         factors = (0.5, 0.75, 1.0, 1.5, 2.0)
         modes = ("input", "residual")
         res = {(m, k): np.zeros((len(LEVELS), len(files))) for m in modes for k in factors}
-        for i, (fn, row) in enumerate(zip(files, crfs, strict=True)):
-            clean = read_rgb(fn)
-            for j, (ss, sc) in enumerate(LEVELS):
-                noisy = simulate_noise(clean, crf=row, sigma_s=ss, sigma_c=sc,
-                                       rng=5000 + 10 * i + j)
-                tn = true_nlf(row, ss, sc)
-                for k in factors:
-                    nl = NLF(tn.intensity, tn.sigma * k, tn.valid, channels=tn.channels,
-                             method="scaled")
-                    for m in modes:
-                        res[(m, k)][j, i] = quality(
-                            clean, denoise_bilateral(noisy, nl, range_noise=m))[0]
+        for i, j, clean, noisy, tn in _noisy_cases(files, crfs):
+            for k in factors:
+                nl = NLF(tn.intensity, tn.sigma * k, tn.valid, channels=tn.channels,
+                         method="scaled")
+                for m in modes:
+                    res[(m, k)][j, i] = quality(
+                        clean, denoise_bilateral(noisy, nl, range_noise=m))[0]
         print("| range_noise | NLF × | " + " | ".join(f"L{j + 1}" for j in range(len(LEVELS)))
               + " |")
         print("|---" * (len(LEVELS) + 2) + "|")
@@ -237,16 +243,11 @@ def main(argv: list[str] | None = None) -> int:
                                          "range_scale": 1.0},
         }
         res = {k: np.zeros((len(LEVELS), len(files), 2)) for k in cases}
-        for i, (fn, row) in enumerate(zip(files, crfs, strict=True)):
-            clean = read_rgb(fn)
-            for j, (ss, sc) in enumerate(LEVELS):
-                noisy = simulate_noise(clean, crf=row, sigma_s=ss, sigma_c=sc,
-                                       rng=5000 + 10 * i + j)
-                tn = true_nlf(row, ss, sc)
-                for k, kw in cases.items():
-                    out = (np.clip(wiener_shrink(noisy, tn, 9), 0, 1).astype(np.float64)
-                           if kw is None else denoise_bilateral(noisy, tn, **kw))
-                    res[k][j, i] = quality(clean, out)
+        for i, j, clean, noisy, tn in _noisy_cases(files, crfs):
+            for k, kw in cases.items():
+                out = (np.clip(wiener_shrink(noisy, tn, 9), 0, 1).astype(np.float64)
+                       if kw is None else denoise_bilateral(noisy, tn, **kw))
+                res[k][j, i] = quality(clean, out)
         print("| case | " + " | ".join(f"L{j + 1}" for j in range(len(LEVELS))) + " |")
         print("|---" * (len(LEVELS) + 1) + "|")
         for k, v in res.items():

@@ -70,19 +70,8 @@ def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: floa
     out(p) = Σ_q w_s(p − q) exp(−(I_q − I_p)² / (2 σr(p)²)) I_q / Σ_q (same weights),
     over the disc of radius ⌈2σ⌉. Arguments and result: see the module docstring.
 
-    Parameters
-    ----------
-    band, sig_table, spatial_sigma, range_scale, sr
-        As in the module docstring.
-
-    Returns
-    -------
-    ndarray of shape (M, N), float64
-        The filtered band.
-
     Examples
     --------
-    >>> import numpy as np
     >>> flat = np.full((8, 8), 0.5, np.float32)
     >>> bool(np.allclose(bilateral_exact(flat, None, 1.0, 1.95, sr=np.full((8, 8), 0.1)), 0.5))
     True
@@ -140,21 +129,13 @@ def bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
 
     Parameters
     ----------
-    band, sig_table, spatial_sigma, range_scale, sr
-        As in the module docstring.
     ratio : float
         Largest ratio between neighbouring range-σ levels.
     tile : int
         Side of the tiles, pixels.
 
-    Returns
-    -------
-    ndarray of shape (M, N), float32
-        The filtered band.
-
     Examples
     --------
-    >>> import numpy as np
     >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
     >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
     >>> out = bilateral_binned(band, None, 1.0, 1.95, sr=sr)
@@ -241,19 +222,12 @@ def bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
 
     Parameters
     ----------
-    band, sig_table, spatial_sigma, range_scale, sr
-        As in the module docstring.
     ratio : float
         Largest ratio between neighbouring levels (:data:`LADDER_RATIO`).
     order : {1, 2, 3}
         Degree of the interpolating polynomial (:data:`LADDER_ORDER`).
     block : int
         Rows combined at a time.
-
-    Returns
-    -------
-    ndarray of shape (M, N), float32
-        The filtered band.
 
     Raises
     ------
@@ -262,11 +236,10 @@ def bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
 
     Examples
     --------
-    >>> import numpy as np
-    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
-    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
-    >>> out = bilateral_ladder(band, None, 1.0, 1.95, sr=sr)
-    >>> bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-3)
+    >>> noisy = np.random.default_rng(1).normal(0.5, 0.02, (16, 16)).astype(np.float32)
+    >>> sr = np.linspace(0.01, 0.1, noisy.size, dtype=np.float32).reshape(noisy.shape)
+    >>> ref = bilateral_exact(noisy, None, 1.0, 1.95, sr=sr)
+    >>> bool(np.abs(bilateral_ladder(noisy, None, 1.0, 1.95, sr=sr) - ref).max() < 2e-3)
     True
     """
     import cv2
@@ -321,8 +294,6 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
 
     Parameters
     ----------
-    band, sig_table, spatial_sigma, range_scale, sr
-        As in the module docstring.
     quantiles : tuple of float
         Percentiles of the σr map at which the two passes run
         (:data:`ANCHOR_QUANTILES`).
@@ -331,18 +302,12 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
     block : int
         Rows combined at a time.
 
-    Returns
-    -------
-    ndarray of shape (M, N), float32
-        The filtered band.
-
     Examples
     --------
-    >>> import numpy as np
-    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
-    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
-    >>> out = bilateral_anchored(band, None, 1.0, 1.95, sr=sr)
-    >>> bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-2)
+    >>> step = np.zeros((12, 12), np.float32)
+    >>> step[:, 6:] = 1.0
+    >>> edge_kept = bilateral_anchored(step, np.full(2049, 0.01), 1.0, 1.95)
+    >>> bool(np.array_equal(edge_kept, step))
     True
     """
     import cv2
@@ -458,19 +423,8 @@ def bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
     handles only a range σ that is a function of intensity, so it takes no
     ``sr`` map; ``sig_table`` is required. Otherwise as the module docstring.
 
-    Parameters
-    ----------
-    band, sig_table, spatial_sigma, range_scale
-        As in the module docstring.
-
-    Returns
-    -------
-    ndarray of shape (M, N), float32
-        The filtered band.
-
     Examples
     --------
-    >>> import numpy as np
     >>> flat = np.full((8, 8), 0.5, np.float32)
     >>> bool(np.allclose(bilateral_vst(flat, np.full(2049, 0.02), 1.0, 1.95), 0.5, atol=1e-3))
     True
