@@ -106,3 +106,25 @@ def test_a_bounded_function_that_is_missing_is_a_problem(tmp_path, missing):
     root = _package(tmp_path, {"m.py": f"def {other}(a):\n    pass\n"})
     res = _checker().check_parameters(_checker().load_modules(root), 8)
     assert res.problems == [f"{missing} not found in the package"]
+
+
+def test_every_third_party_import_of_the_package_is_declared():
+    # Pillow (imported by camnoise.io) was once used without being declared.
+    import ast
+    import tomllib
+
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
+    import_name = {"opencv-contrib-python-headless": "cv2", "pillow": "PIL",
+                   "openexr": "OpenEXR"}
+    declared = {import_name.get(n, n) for n in names}
+    used: set[str] = set()
+    for path in (REPO / "camnoise").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                used.update(a.name.split(".")[0] for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                used.add(node.module.split(".")[0])
+    third_party = used - set(sys.stdlib_module_names) - {"camnoise"}
+    assert third_party, "no third-party import found: the scan is broken"
+    assert third_party <= declared, sorted(third_party - declared)
