@@ -16,12 +16,7 @@ from camnoise._typing import RNGLike
 from camnoise.errors import InvalidInputError
 
 __all__ = [
-    "as_rng",
-    "check_choice",
-    "check_image",
-    "check_positive",
-    "check_sigma",
-    "image_to_float",
+    "as_rng", "check_choice", "check_image", "check_positive", "check_sigma", "image_to_float",
 ]
 
 
@@ -152,36 +147,35 @@ def check_positive(value: float, name: str) -> float:
     return v
 
 
-def check_choice(name: str, value: str, choices: Iterable[str]) -> str:
-    """Return ``value`` if it is one of ``choices``, else raise naming the valid ones.
+def check_choice(name: str, value: object, choices: Iterable[Any]) -> Any:
+    """Return ``value`` if it is one of ``choices``, else raise a clear error.
 
     Parameters
     ----------
     name : str
-        The option's name, for the message.
-    value : str
+        Parameter name used in the message.
+    value : object
         The value given.
-    choices : iterable of str
-        The valid names, in the order the message lists them.
+    choices : iterable
+        The accepted values.
 
     Returns
     -------
-    str
-        ``value``.
+    object
+        ``value``, unchanged.
 
     Raises
     ------
     InvalidInputError
-        ``value`` is not one of ``choices`` (or not a string).
+        ``value`` is not one of ``choices`` (the message lists them).
 
     Examples
     --------
-    >>> check_choice("method", "exact", ("anchored", "exact"))
-    'exact'
+    >>> check_choice("envelope", "min", ("mixture", "min"))
+    'min'
     """
-    names = tuple(choices)
-    if not isinstance(value, str) or value not in names:
-        valid = ", ".join(repr(c) for c in names)
-        msg = f"{name} must be one of {valid}; got {value!r}"
+    options = tuple(choices)
+    if isinstance(value, bool) or value not in options:
+        msg = f"{name} must be one of {options}, got {value!r}"
         raise InvalidInputError(msg)
     return value

@@ -156,6 +156,7 @@ class FrozenResult:
 
     _ARRAYS: ClassVar[dict[str, Any]] = {}
     _NESTED: ClassVar[dict[str, str]] = {}
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset()  # fields left out of to_dict
 
     def __post_init__(self) -> None:
         self._freeze_arrays()
@@ -173,7 +174,8 @@ class FrozenResult:
         """Return a JSON-compatible dict (arrays become lists, NaN becomes None)."""
         out: dict[str, Any] = {"type": type(self).__name__}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            out[f.name] = jsonable(getattr(self, f.name))
+            if f.name not in self._TRANSIENT:
+                out[f.name] = jsonable(getattr(self, f.name))
         return out
 
     @classmethod
@@ -195,7 +197,7 @@ class FrozenResult:
             raise InvalidInputError(msg)
         kwargs: dict[str, Any] = {}
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-        for name in names:
+        for name in names - cls._TRANSIENT:
             if name not in data:
                 continue
             value = data[name]
@@ -320,6 +322,11 @@ class NLF(FrozenResult):
         Solver diagnostics (objective, iterations, status, timings...).
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
+    fit : MapFit or None
+        The MAP fit behind a single-image estimate
+        (:class:`camnoise.single.mapfit.MapFit`), which
+        :func:`camnoise.single.posterior.sample_posterior` samples.  Not
+        serialized: :meth:`from_dict` gives None (refit from the image).
 
     Examples
     --------
@@ -338,6 +345,9 @@ class NLF(FrozenResult):
     diagnostics: dict[str, Any] = field(default_factory=dict)
     samples: NoiseSamples | None = None
     schema_version: int = SCHEMA_VERSION
+    fit: Any = field(default=None, repr=False, compare=False)
+
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset({"fit"})
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
         "intensity": np.float64,

@@ -102,9 +102,10 @@ def test_size_signature_and_parameter_checks_report_and_fail_when_strict(tmp_pat
 
 @pytest.mark.parametrize("missing", ["estimate_nlf", "measure_stack_nlf"])
 def test_a_bounded_function_that_is_missing_is_a_problem(tmp_path, missing):
-    other = ({"estimate_nlf", "measure_stack_nlf"} - {missing}).pop()
-    root = _package(tmp_path, {"m.py": f"def {other}(a):\n    pass\n"})
-    res = _checker().check_parameters(_checker().load_modules(root), 8)
+    chk = _checker()
+    present = [name for name in chk.BOUNDED_FUNCTIONS if name != missing]
+    root = _package(tmp_path, {"m.py": "".join(f"def {n}(a):\n    pass\n" for n in present)})
+    res = chk.check_parameters(chk.load_modules(root), 8)
     assert res.problems == [f"{missing} not found in the package"]
 
 
