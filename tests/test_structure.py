@@ -87,7 +87,8 @@ def test_size_signature_and_parameter_checks_report_and_fail_when_strict(tmp_pat
         "big.py": "x = 1\n" * 601,
         "est.py": (f"import inspect\ndef estimate_nlf({params}):\n"
                    "    return inspect.signature(estimate_nlf)\n"
-                   "def measure_stack_nlf(a, *, b=1, **kw):\n    pass\n"),
+                   "def measure_stack_nlf(a, *, b=1, **kw):\n    pass\n"
+                   "def sample_posterior(fit, *, rng=None):\n    pass\n"),
     })
     chk = _checker()
     results = {r.check: r for r in chk.run(root)}
