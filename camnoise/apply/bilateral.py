@@ -72,7 +72,6 @@ def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: floa
 
     Examples
     --------
-    >>> import numpy as np
     >>> flat = np.full((8, 8), 0.5, np.float32)
     >>> bool(np.allclose(bilateral_exact(flat, None, 1.0, 1.95, sr=np.full((8, 8), 0.1)), 0.5))
     True
@@ -128,9 +127,15 @@ def bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
     same level share one call.  The tile size changes only the speed.
     Arguments and result: see the module docstring.
 
+    Parameters
+    ----------
+    ratio : float
+        Largest ratio between neighbouring range-σ levels.
+    tile : int
+        Side of the tiles, pixels.
+
     Examples
     --------
-    >>> import numpy as np
     >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
     >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
     >>> out = bilateral_binned(band, None, 1.0, 1.95, sr=sr)
@@ -215,6 +220,15 @@ def bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
     The levels are kept (n float32 copies of the band) and combined in blocks
     of ``block`` rows. Arguments and result: see the module docstring.
 
+    Parameters
+    ----------
+    ratio : float
+        Largest ratio between neighbouring levels (:data:`LADDER_RATIO`).
+    order : {1, 2, 3}
+        Degree of the interpolating polynomial (:data:`LADDER_ORDER`).
+    block : int
+        Rows combined at a time.
+
     Raises
     ------
     InvalidInputError
@@ -222,11 +236,10 @@ def bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: flo
 
     Examples
     --------
-    >>> import numpy as np
-    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
-    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
-    >>> out = bilateral_ladder(band, None, 1.0, 1.95, sr=sr)
-    >>> bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-3)
+    >>> noisy = np.random.default_rng(1).normal(0.5, 0.02, (16, 16)).astype(np.float32)
+    >>> sr = np.linspace(0.01, 0.1, noisy.size, dtype=np.float32).reshape(noisy.shape)
+    >>> ref = bilateral_exact(noisy, None, 1.0, 1.95, sr=sr)
+    >>> bool(np.abs(bilateral_ladder(noisy, None, 1.0, 1.95, sr=sr) - ref).max() < 2e-3)
     True
     """
     import cv2
@@ -279,13 +292,22 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
     against 4 for :func:`bilateral_ladder`.  The weights are evaluated in
     blocks of ``block`` rows. Arguments and result: see the module docstring.
 
+    Parameters
+    ----------
+    quantiles : tuple of float
+        Percentiles of the σr map at which the two passes run
+        (:data:`ANCHOR_QUANTILES`).
+    scale_quantile : float
+        Percentile of the σr map that sets σc (:data:`ANCHOR_SCALE_QUANTILE`).
+    block : int
+        Rows combined at a time.
+
     Examples
     --------
-    >>> import numpy as np
-    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
-    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
-    >>> out = bilateral_anchored(band, None, 1.0, 1.95, sr=sr)
-    >>> bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-2)
+    >>> step = np.zeros((12, 12), np.float32)
+    >>> step[:, 6:] = 1.0
+    >>> edge_kept = bilateral_anchored(step, np.full(2049, 0.01), 1.0, 1.95)
+    >>> bool(np.array_equal(edge_kept, step))
     True
     """
     import cv2
@@ -403,7 +425,6 @@ def bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
 
     Examples
     --------
-    >>> import numpy as np
     >>> flat = np.full((8, 8), 0.5, np.float32)
     >>> bool(np.allclose(bilateral_vst(flat, np.full(2049, 0.02), 1.0, 1.95), 0.5, atol=1e-3))
     True
