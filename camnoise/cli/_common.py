@@ -12,11 +12,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
+import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from camnoise._atomic import check_output_path
 from camnoise.errors import CamnoiseError, InvalidInputError, ReadError
 
 __all__: list[str] = []
@@ -66,15 +69,73 @@ class _Ctx:
             yield from bar
 
     def out_dir(self) -> Path:
+        """Return the ``--out`` directory (default ``./camnoise-out``), checked to be writable."""
         d = Path(getattr(self.args, "out", None) or DEFAULT_OUT)
         if d.exists() and not d.is_dir():
-            msg = f"--out {d} exists and is not a directory"
+            msg = f"--out {d} exists and is not a directory; give a directory"
             raise InvalidInputError(msg)
+        _check_writable_dir(d, "--out")
         return d
+
+    def plan(self, paths: Iterable[Path], *, flag: str = "--out") -> list[Path]:
+        """Check every planned output before the work: never an input, and writable.
+
+        Parameters
+        ----------
+        paths : iterable of Path
+            The files the command will write.
+        flag : str
+            The option that chose them, named in the error message.
+
+        Raises
+        ------
+        InvalidInputError
+            An output is, or resolves to, an input, is a directory, or lies
+            in a directory that cannot be created or written.
+        """
+        planned = [Path(p) for p in paths]
+        seen: set[Path] = set()
+        for p in planned:
+            check_output_path(p, self.protect)
+            parent = p.parent
+            if parent not in seen:
+                seen.add(parent)
+                _check_writable_dir(parent, flag)
+        old = [p for p in planned if p.is_file()]
+        if old:
+            names = ", ".join(p.name for p in old[:4]) + (", ..." if len(old) > 4 else "")
+            self.info(f"replacing {len(old)} file{'s' if len(old) > 1 else ''} of an earlier "
+                      f"run in {old[0].parent}: {names}")
+        return planned
 
     def wrote(self, path: Path) -> Path:
         self.written.append(path)
         return path
+
+
+def _check_writable_dir(d: Path, flag: str) -> None:
+    """Raise unless files can be created in ``d`` (created later if missing); create nothing.
+
+    The nearest existing ancestor must be a directory in which a file can be
+    created: a probe file is made there and removed at once.
+    """
+    probe_dir = d
+    while not probe_dir.exists():
+        if probe_dir.parent == probe_dir:
+            break
+        probe_dir = probe_dir.parent
+    if probe_dir.exists() and not probe_dir.is_dir():
+        msg = (f"{flag}: cannot create {d}: {probe_dir} is a file, not a directory; "
+               f"choose another {flag}")
+        raise InvalidInputError(msg)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".camnoise-probe.", dir=probe_dir)
+    except OSError as exc:
+        msg = (f"{flag}: cannot write into {d} ({exc.strerror or exc} in {probe_dir}); "
+               f"choose a writable {flag}")
+        raise InvalidInputError(msg) from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def _isatty(stream: TextIO) -> bool:

@@ -6,7 +6,6 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from camnoise._atomic import check_output_path
 from camnoise.cli._common import (
     _about,
     _Ctx,
@@ -27,7 +26,9 @@ def add_parser(subparsers: Any) -> None:
         a.add_argument("image", metavar="IMAGE")
         a.add_argument("--nlf", metavar="JSON",
                        help="NLF from 'camnoise estimate' or 'stack' (default: estimate it)")
-        a.add_argument("-o", "--output", metavar="FILE", help="output PNG")
+        a.add_argument("-o", "--output", metavar="FILE",
+                       help="output image; its suffix picks the format (.png, .tif, .tiff, "
+                            ".jpg, .jpeg; default <image>.<kind>.png in --out)")
         if name == "denoise":
             a.add_argument("--bits", type=int, choices=(8, 16), default=8,
                            help="output bit depth (default 8)")
@@ -66,21 +67,33 @@ def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
     ctx.protect.append(path)
     if args.nlf:
         ctx.protect.append(Path(args.nlf))
-    out = Path(args.output) if args.output else ctx.out_dir() / f"{path.stem}.{which}.png"
-    check_output_path(out, ctx.protect)  # before any work: never onto an input
+    if args.output:
+        out = Path(args.output)
+        ctx.plan([out], flag="-o")
+    else:
+        out = ctx.out_dir() / f"{path.stem}.{which}.png"
+        ctx.plan([out])
+    bits = 16 if which == "denoised" and args.bits == 16 else 8
+    fmt = report.image_format(out, bits=bits)  # refuse a suffix we cannot write, before work
+    steps = iter(ctx.bar(range(3), total=3, desc=which.removesuffix("d")))
+    next(steps, None)
     image = _read(path, args)
     nlf = _load_nlf_arg(args)
+    next(steps, None)
     with _about(path):
         if which == "denoised":
             res: Any = apply.denoise_bilateral(
                 image, nlf, range_noise=args.range_noise, rng=args.seed
             )
-            png = report.encode_png(res, bits=16 if args.bits == 16 else 8)
+            data = report.encode_image(res, fmt, bits=bits)
         else:
             res = apply.detect_edges(image, nlf, rng=args.seed)
-            png = report.encode_png(res.astype(float), bits=8)
-    ctx.wrote(report.write_png(out, png, protect=ctx.protect))
-    summary: dict[str, Any] = {"input": str(path), "output": str(out),
+            data = report.encode_image(res.astype(float), fmt, bits=8)
+    next(steps, None)
+    for _ in steps:  # close the bar
+        pass
+    ctx.wrote(report.write_png(out, data, protect=ctx.protect))
+    summary: dict[str, Any] = {"input": str(path), "output": str(out), "format": fmt,
                                "nlf": str(args.nlf) if args.nlf else "estimated from the image"}
     if which == "edges":
         summary["edge_pixels"] = int(res.sum())

@@ -54,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for module in COMMAND_MODULES:
         module.add_parser(sub)
+    p.commands = dict(sub.choices)  # type: ignore[attr-defined]
     return p
 
 
@@ -75,7 +76,11 @@ def main(argv: Sequence[str] | None = None, *, stdout: TextIO | None = None,
     _Parser.stdout, _Parser.stderr = out, err
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extras = parser.parse_known_args(argv)
+        if extras:
+            # An unknown option belongs to the sub-command: show its usage, not the top one.
+            sub = getattr(parser, "commands", {}).get(getattr(args, "command", None), parser)
+            sub.error(f"unrecognized arguments: {' '.join(extras)}")
     except SystemExit as exc:  # --help, --version (0) and usage errors (2)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     if not args.command:

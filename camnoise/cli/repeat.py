@@ -46,6 +46,9 @@ def run_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
         msg = f"repeatability needs at least two images, got {len(paths)}"
         raise InvalidInputError(msg)
     ctx.protect += paths
+    out = None if args.no_write else ctx.out_dir()
+    if out is not None:
+        ctx.plan([out / f"repeatability.{k}" for k in ("json", "png", "html")])
     estimate = _estimator()
     images = [_read(p, args) for p in paths]
     labels = [p.name for p in paths]
@@ -67,7 +70,6 @@ def run_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
             rep = repeat.repeatability_from_images(images, labels=labels, estimate=est,
                                                    rng=args.seed, quantile=args.quantile)
     text = report.format_repeatability(rep, title="repeatability of the NLF across shots")
-    out = None if args.no_write else ctx.out_dir()
     if out is not None:
         doc = report.make_document("repeatability", rep, inputs=paths, command=ctx.args.argv,
                                    method="split-half", params={"seed": args.seed,
@@ -85,7 +87,7 @@ def run_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
                                                                  "quantile": args.quantile})
     _finish(ctx, document, text)
     if rep.verdict == "insufficient":
-        ctx.stderr.write(f"{PROG}: error: the shots share too few supported bins to be compared "
-                         "(need at least 8 common intensity bins)\n")
+        why = "; ".join(rep.reasons) or "the shots cannot be compared"
+        ctx.stderr.write(f"{PROG}: error: no repeatability verdict: {why}\n")
         return 1
     return 0

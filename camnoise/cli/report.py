@@ -12,7 +12,6 @@ from camnoise.cli._common import (
     _finish,
     add_command,
 )
-from camnoise.errors import InvalidInputError
 
 __all__ = ['add_parser', 'run_report']
 
@@ -28,32 +27,21 @@ def add_parser(subparsers: Any) -> None:
 # --------------------------------------------------------------------------- report
 def run_report(args: argparse.Namespace, ctx: _Ctx) -> int:
     """Run ``camnoise report``."""
-    from camnoise.nlf import NLF, PosteriorNLF, StackNLF
     from camnoise.outputs import report
 
     paths = [Path(p) for p in args.documents]
     ctx.protect += paths
+    if args.output:
+        out = Path(args.output)
+        ctx.plan([out], flag="-o")
+    else:
+        out = ctx.out_dir() / "report.html"
+        ctx.plan([out])
     sections = []
-    texts = []
     for p in paths:
         with _about(p):
-            res = report.load_result(p)
-        figs: tuple[Any, ...]
-        if isinstance(res, StackNLF):
-            table = report.format_stack_table(res, title=p.name)
-            figs = (report.Figure(report.plot_stack_vs_single(res, title=p.name), p.name),)
-        elif isinstance(res, NLF | PosteriorNLF):
-            table = report.format_nlf_table(res, title=p.name)
-            figs = (report.Figure(report.plot_nlf(res, title=p.name), p.name),)
-            base = res.map if isinstance(res, PosteriorNLF) else res
-            if base.samples is not None:
-                figs += (report.Figure(report.plot_samples(base, title=p.name), "samples"),)
-        else:
-            msg = f"{p}: cannot report a {type(res).__name__}"
-            raise InvalidInputError(msg)
-        texts.append(table)
-        sections.append(report.Section(p.name, table=table, figures=figs))
-    out = Path(args.output) if args.output else ctx.out_dir() / "report.html"
+            sections += report.document_sections(p)
+    texts = [sec.table for sec in sections]
     report.render_html(args.title, sections, path=ctx.wrote(out), protect=ctx.protect,
                        meta={"documents": len(paths)})
     summary = {"output": str(out), "documents": [str(p) for p in paths]}

@@ -58,15 +58,29 @@ def run_simulate(args: argparse.Namespace, ctx: _Ctx) -> int:
 
     path = Path(args.image)
     ctx.protect.append(path)
+    out = ctx.out_dir()
+    stem = path.stem
+    names = ([f"{stem}.noisy.png"] if args.frames == 1 else
+             [f"{stem}.noisy.{k:03d}.png" for k in range(args.frames)])
+    planned = [out / n for n in names]
+    planned += [out / f"{stem}.true_nlf.json", out / f"{stem}.true_nlf.png"]
+    if args.frames > 1:
+        planned.append(out / "session.toml")
+    ctx.plan(planned)
     image = _read(path, args)
     demosaic = not args.no_demosaic
     with _about(path):
         curve = _crf.get_crf(_crf_arg(args.crf))
         gen = as_rng(args.seed)
+        grey = image.ndim == 2 or image.shape[2] == 1
+        if grey and image.ndim == 3:
+            image = image[..., 0]
+        if grey and demosaic:
+            ctx.info(f"{path.name} is greyscale: simulating a monochrome sensor (no colour "
+                     "mosaic; pass --no-demosaic to say so)")
+            demosaic = False
         truth = simulate.true_nlf(curve, args.sigma_s, args.sigma_c, demosaic=demosaic,
-                                  n_channels=3 if image.shape[2] == 3 else 1)
-        out = ctx.out_dir()
-        stem = path.stem
+                                  n_channels=1 if grey else 3)
         frames = []
         for k in ctx.bar(range(args.frames), total=args.frames, desc="simulate"):
             noisy = simulate.simulate_noise(image, crf=curve, sigma_s=args.sigma_s,
@@ -98,7 +112,7 @@ def run_simulate(args: argparse.Namespace, ctx: _Ctx) -> int:
                                method="true", params=params, extra={"outputs": frames})
     ctx.wrote(report.write_json(out / f"{stem}.true_nlf.json", doc, protect=ctx.protect))
     report.plot_nlf(truth, path=ctx.wrote(out / f"{stem}.true_nlf.png"),
-                    title=f"true NLF: {curve.name}", protect=ctx.protect)
+                    title=f"true NLF: {curve.name}", protect=ctx.protect, is_truth=True)
     text = report.format_nlf_table(truth, rows=args.rows,
                                    title=f"true NLF of the simulated camera ({curve.name}, "
                                          f"σs={args.sigma_s:g}, σc={args.sigma_c:g})")
@@ -116,6 +130,10 @@ def run_demo(args: argparse.Namespace, ctx: _Ctx) -> int:
     from camnoise.outputs import demo as _demo
     from camnoise.outputs import report
 
+    out = ctx.out_dir()
+    # The demo's own files: rerunning it replaces them (no input can be among them).
+    ctx.plan([out / n for n in ("demo_clean.png", "demo_noisy.png", "demo.json",
+                                "demo_nlf.png", "demo_samples.png", "demo_report.html")])
     estimate = _estimator()
     ctx.info("generating a test scene, simulating a camera of known noise, estimating its NLF"
              " ...")
@@ -127,7 +145,6 @@ def run_demo(args: argparse.Namespace, ctx: _Ctx) -> int:
                          progress=lambda _msg: next(steps, None))
     for _ in steps:  # close the bar
         pass
-    out = ctx.out_dir()
     cam = res.camera
     title = (f"demo: simulated camera {cam['crf_name']} (DoRF row {cam['crf_index']}), "
              f"σs={cam['sigma_s']:g}, σc={cam['sigma_c']:g}, RGGB demosaic, 8-bit")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,8 @@ def add_parser(subparsers: Any) -> None:
                     "ground-truth NLF from an exposure stack (session directory or frames)",
                     run_stack, check=_check_stack)
     s.add_argument("inputs", nargs="+", metavar="SESSION_DIR|FRAME",
-                   help="one calibration-session directory, a saved stack JSON, or frame files")
+                   help="one calibration-session directory (results go into its results/ "
+                        "unless --out is given), a saved stack JSON, or frame files")
     s.add_argument("--dng", action="store_true",
                    help="also fit a DNG NoiseProfile (needs a linear raw stack)")
     s.add_argument("--darktable", action="store_true",
@@ -52,6 +54,25 @@ def add_parser(subparsers: Any) -> None:
     c.add_argument("image", metavar="IMAGE")
     c.add_argument("session", metavar="SESSION_DIR|STACK_JSON")
     c.add_argument("--uncertainty", action="store_true", help="compare the posterior band too")
+    c.add_argument("--channel-map", metavar="EST=REF,...", type=_channel_map, default=None,
+                   help="pair channels explicitly, e.g. R=Y,G=Y,B=Y (estimate channel = "
+                        "reference channel); default: by name, a one-channel side against "
+                        "every channel of the other, CFA sites by colour letter")
+    for p in (s, c):
+        p.add_argument("--no-resume", action="store_true",
+                       help="a session folder: ignore a checkpoint of an interrupted run and "
+                            "start over")
+
+
+def _channel_map(text: str) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for item in text.split(","):
+        a, sep, b = item.partition("=")
+        if not sep or not a.strip() or not b.strip():
+            msg = f"expected EST=REF pairs separated by commas (e.g. R=Y,G=Y,B=Y), got {text!r}"
+            raise argparse.ArgumentTypeError(msg)
+        out.setdefault(a.strip(), []).append(b.strip())
+    return out
 
 
 def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
@@ -70,8 +91,24 @@ def _session_module() -> Any:
     return session
 
 
-def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path], str]:
-    """Measure a StackNLF from a session directory, a saved JSON, or frame files."""
+@dataclasses.dataclass
+class _Source:
+    """What a stack argument names, resolved before any work.
+
+    ``kind`` is ``"result"`` (a saved JSON: a stack, or a known NLF used as
+    truth), ``"session"`` (a calibration-session folder) or ``"frames"``.
+    """
+
+    kind: str
+    name: str
+    inputs: list[Path]
+    frames: list[Path] = dataclasses.field(default_factory=list)
+    session: Any = None
+    result: Any = None
+
+
+def _stack_source(args: argparse.Namespace, ctx: _Ctx, *, allow_nlf: bool = False) -> _Source:
+    """Resolve the stack inputs (a saved JSON, a session folder or frame files); no work."""
     from camnoise.outputs import report
 
     inputs = [Path(p) for p in args.inputs]
@@ -79,50 +116,116 @@ def _measure_stack(args: argparse.Namespace, ctx: _Ctx) -> tuple[Any, list[Path]
     if len(inputs) == 1 and inputs[0].suffix.lower() == ".json" and inputs[0].is_file():
         with _about(inputs[0]):
             st = report.load_result(inputs[0])
-        from camnoise.nlf import StackNLF
+        from camnoise.nlf import NLF, StackNLF
 
-        if not isinstance(st, StackNLF):
-            msg = f"{inputs[0]} holds a {type(st).__name__}, not a stack measurement"
+        ok = (StackNLF, NLF) if allow_nlf else (StackNLF,)
+        if not isinstance(st, ok):
+            what = "a stack measurement or a known NLF" if allow_nlf else "a stack measurement"
+            msg = f"{inputs[0]} holds a {type(st).__name__}, not {what}"
             raise InvalidInputError(msg)
-        return st, inputs, inputs[0].stem
+        return _Source("result", inputs[0].stem.removesuffix(".stack"), inputs, result=st)
     if len(inputs) == 1 and inputs[0].is_dir():
         d = inputs[0]
         session = _session_module()
         if session is not None and (d / "session.toml").is_file():
             with _about(d):
-                res = session.measure_session(d, progress=ctx.show_progress(), write=False)
-            ctx.session = res
-            return res.stack, inputs, res.session.name
+                sess = session.load_session(d)
+            ctx.protect += list(sess.frames)
+            return _Source("session", sess.name, inputs, frames=list(sess.frames), session=sess)
         frames = sorted(p for p in d.iterdir() if p.suffix.lower() in _IMAGE_SUFFIXES)
         if len(frames) < 2:
             msg = f"{d}: found {len(frames)} image files; a stack needs at least 2 frames"
             raise ReadError(msg)
         ctx.protect += frames
-        paths = frames
-        name = d.name
-    else:
-        for p in inputs:
-            if p.is_dir():
-                msg = f"{p} is a directory; give one session directory or several frame files"
-                raise InvalidInputError(msg)
-        paths = inputs
-        name = inputs[0].stem
+        return _Source("frames", d.name, inputs, frames=frames)
+    for p in inputs:
+        if p.is_dir():
+            msg = f"{p} is a directory; give one session directory or several frame files"
+            raise InvalidInputError(msg)
+    return _Source("frames", inputs[0].stem, inputs, frames=inputs)
+
+
+def _resume_note(src: _Source, ctx: _Ctx) -> None:
+    """Say where an interrupted session run resumes (read from its checkpoint, if any)."""
+    ckpt = src.session.path / ".checkpoint.npz"
+    if not ckpt.is_file():
+        return
+    n_total = len(src.frames)
+    try:
+        import numpy as np
+
+        with np.load(ckpt, allow_pickle=False) as z:
+            info = json.loads(bytes(z["info"]).decode("utf-8"))
+        k = int(info["n_done"])
+        second = int(info.get("pass_no", 1)) > 1
+    except (OSError, ValueError, KeyError, TypeError):
+        ctx.info(f"{src.name}: resuming from the checkpoint {ckpt.name} "
+                 "(pass --no-resume to start over)")
+        return
+    ctx.info(f"{src.name}: resuming from frame {k} of {n_total}"
+             + (" (second pass)" if second else "") + " (pass --no-resume to start over)")
+
+
+def _measure(src: _Source, args: argparse.Namespace, ctx: _Ctx, *,
+             write_session: bool) -> Any:
+    """Measure the source's StackNLF (or return the saved one)."""
+    if src.kind == "result":
+        return src.result
+    if src.kind == "session":
+        session = _session_module()
+        resume = not getattr(args, "no_resume", False)
+        if resume:
+            _resume_note(src, ctx)
+        with _about(src.inputs[0]):
+            res = session.measure_session(src.inputs[0], progress=ctx.show_progress(),
+                                          write=write_session, resume=resume)
+        ctx.session = res
+        for p in res.written:
+            ctx.wrote(Path(p))
+        return res.stack
     from camnoise.io.readers import read_stack
     from camnoise.stacks.stack import measure_stack_nlf
 
+    paths = src.frames
     with _about(paths[0].parent if len(paths) > 1 else paths[0]):
-        st = measure_stack_nlf(read_stack(paths, bit_depth=args.bit_depth,
-                                          raw_mode=args.raw_mode or "cfa"),
-                               progress=ctx.show_progress())
-    return st, inputs, name
+        return measure_stack_nlf(read_stack(paths, bit_depth=args.bit_depth,
+                                            raw_mode=args.raw_mode or "cfa"),
+                                 progress=ctx.show_progress())
+
+
+def _stack_out_dir(args: argparse.Namespace, ctx: _Ctx, src: _Source) -> Path | None:
+    """Where a stack's outputs go: ``--out``; for a session, by default its ``results/``."""
+    if args.no_write:
+        return None
+    if src.kind == "session" and not args.out:
+        d = src.session.path / "results"
+        if d.exists() and not d.is_dir():
+            msg = f"{d} exists and is not a directory; remove it or pass --out"
+            raise InvalidInputError(msg)
+        return d
+    return ctx.out_dir()
 
 
 def run_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
     """Run ``camnoise stack``."""
     from camnoise.outputs import report, tables
 
-    st, inputs, name = _measure_stack(args, ctx)
-    out = None if args.no_write else ctx.out_dir()
+    src = _stack_source(args, ctx)
+    name = src.name
+    out = _stack_out_dir(args, ctx, src)
+    if out is not None:
+        planned = [out / f"{name}.stack.json", out / f"{name}.stack.png",
+                   out / f"{name}.report.html"]
+        if args.dng:
+            planned.append(out / f"{name}.dng_noiseprofile.json")
+        if args.darktable:
+            planned.append(out / "noiseprofiles.json")
+        into_session = src.kind == "session" and not args.out
+        if into_session:
+            planned += [out / "nlf.json", out / "nlf.png"]
+        ctx.plan(planned)
+    st = _measure(src, args, ctx, write_session=out is not None and not args.out)
+    inputs = src.inputs
     table = report.format_stack_table(st, rows=args.rows, title=f"{name}: stack NLF")
     extra: dict[str, Any] = {}
     texts = [table]
@@ -211,13 +314,21 @@ def _darktable_text(dt: Any) -> str:
 # --------------------------------------------------------------------------- compare
 def run_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
     """Run ``camnoise compare``."""
-    from camnoise.outputs import report
+    from camnoise.nlf import NLF, PosteriorNLF
+    from camnoise.outputs import report, tables
     from camnoise.outputs.compare import compare
 
     image_path = Path(args.image)
     ctx.protect.append(image_path)
     args.inputs = [args.session]
-    st, inputs, name = _measure_stack(args, ctx)
+    src = _stack_source(args, ctx, allow_nlf=True)
+    name = src.name
+    stem = image_path.stem
+    out = None if args.no_write else ctx.out_dir()
+    if out is not None:
+        ctx.plan([out / f"{stem}.compare.{k}" for k in ("json", "png", "html")])
+    st = _measure(src, args, ctx, write_session=False)
+    inputs = src.inputs
     image = _read(image_path, args)
     with _about(image_path):
         if args.uncertainty:
@@ -228,45 +339,27 @@ def run_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
         else:
             single = _estimator()(image, rng=args.seed, **_estimate_kwargs(args))
     with _about(image_path):
-        cmp = compare(single, st)
-    from camnoise.nlf import PosteriorNLF
-
+        cmp = compare(single, st, channel_map=args.channel_map)
     base = single.map if isinstance(single, PosteriorNLF) else single
-    summary = _comparison_summary(cmp)
-    table = report.format_comparison_table(base, st, summary, rows=args.rows,
-                                           title=f"{image_path.name} vs {name}")
-    out = None if args.no_write else ctx.out_dir()
-    stem = image_path.stem
+    ref_kind = "known NLF" if isinstance(st, NLF) else "stack"
+    table = tables.format_comparison(cmp, rows=args.rows,
+                                     title=f"{image_path.name} vs {name} ({ref_kind})")
     if out is not None:
         doc = report.make_document("compare", cmp, inputs=[image_path, *inputs],
                                    command=ctx.args.argv, method=base.method,
                                    params=base.params, extra={"estimate": single, "stack": st})
         ctx.wrote(report.write_json(out / f"{stem}.compare.json", doc, protect=ctx.protect))
         truth = ctx.session.truth if ctx.session is not None else None
-        png = report.plot_stack_vs_single(st, single, truth=truth,
-                                          path=ctx.wrote(out / f"{stem}.compare.png"),
-                                          title=f"{image_path.name} vs {name}",
-                                          protect=ctx.protect)
-        report.render_html(f"camnoise: {image_path.name} against stack {name}", [
-            report.Section("Single image against stack", table=table,
-                           figures=(report.Figure(png, "stack σ with CI; single-image NLF"),)),
+        png = report.plot_comparison(cmp, truth=truth,
+                                     path=ctx.wrote(out / f"{stem}.compare.png"),
+                                     title=f"{image_path.name} vs {name}", protect=ctx.protect)
+        report.render_html(f"camnoise: {image_path.name} against {ref_kind} {name}", [
+            report.Section(f"{image_path.name}: single image against {ref_kind} {name}",
+                           table=table,
+                           figures=(report.Figure(png, f"{ref_kind} σ (with its interval); "
+                                                       "single-image NLF"),)),
         ], path=ctx.wrote(out / f"{stem}.compare.html"), protect=ctx.protect)
     document = report.make_document("compare", cmp, inputs=[image_path, *inputs],
                                     command=ctx.args.argv, method=base.method, params=base.params)
     _finish(ctx, document, table)
     return 0
-
-
-def _comparison_summary(cmp: Any) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    per = cmp.per_channel() if hasattr(cmp, "per_channel") else {}
-    for k, v in per.items():
-        if isinstance(v, dict):
-            out[str(k)] = {a: b for a, b in v.items()
-                           if isinstance(b, int | float) and not isinstance(b, bool)}
-        else:
-            out[str(k)] = v
-    verdict = getattr(cmp, "verdict", None)
-    if verdict is not None:
-        out["verdict"] = verdict
-    return out

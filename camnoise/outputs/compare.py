@@ -22,7 +22,7 @@ import numpy as np
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, SCHEMA_VERSION, PosteriorNLF, StackNLF, _Result
 
-__all__ = ["VERDICTS", "Comparison", "compare"]
+__all__ = ["VERDICTS", "Comparison", "compare", "reference_from_nlf"]
 
 #: Verdicts :func:`compare` can return, from best to worst.
 VERDICTS = ("agree", "biased", "disagree", "insufficient")
@@ -251,6 +251,22 @@ def _match_channels(
 
 
 # --------------------------------------------------------------------------- compare
+def reference_from_nlf(nlf: NLF) -> StackNLF:
+    """Wrap a known NLF (e.g. a simulated camera's truth) as an exact reference.
+
+    Every bin is valid with a zero-width interval and a count of one, so a
+    comparison weights all bins equally.
+    """
+    if not isinstance(nlf, NLF):
+        msg = f"reference_from_nlf expects an NLF, got {type(nlf).__name__}"
+        raise InvalidInputError(msg)
+    sigma = np.asarray(nlf.sigma, dtype=np.float64)
+    return StackNLF(np.asarray(nlf.intensity), sigma, sigma.copy(), sigma.copy(),
+                    np.ones(sigma.shape, dtype=np.int64), np.ones(sigma.shape, dtype=bool),
+                    channels=tuple(nlf.channels), n_frames=0, confidence=1.0,
+                    meta={"reference": "known NLF", "method": nlf.method})
+
+
 def _nanstat(fn: Any, a: np.ndarray, default: float = float("nan")) -> float:
     return float(fn(a)) if a.size else default
 
@@ -273,8 +289,9 @@ def compare(
     ----------
     nlf_or_posterior : NLF or PosteriorNLF
         The single-image result.  A posterior adds the band figures.
-    stack_nlf : StackNLF
-        The ground truth from repeated exposures.
+    stack_nlf : StackNLF or NLF
+        The ground truth from repeated exposures, or a known NLF (a simulated
+        camera's truth, see :func:`reference_from_nlf`).
     point : {"median", "map"}
         For a posterior, which curve the errors are computed on.
     channel_map : mapping, optional
@@ -316,7 +333,9 @@ def compare(
 
     Verdict, from the pooled figures:
 
-    - ``"insufficient"``: fewer than ``min_bins`` common bins.
+    - ``"insufficient"``: fewer than ``min_bins`` common bins, or the
+      reference's own interval (count-weighted relative half-width) is as
+      wide as ``agree_rel_error``, so that no error could fail the check.
     - ``"agree"``: relative error ≤ ``agree_rel_error`` (15 % in σ, about
       ±30 % in variance: the level of the single-image method's errors on
       real data reported by Liu et al. and well inside the factor-of-two
@@ -342,8 +361,13 @@ def compare(
     >>> round(float(c.rel_error[0]), 3), c.verdict
     (0.1, 'agree')
     """
+    ref_notes: list[str] = []
+    if isinstance(stack_nlf, NLF):
+        stack_nlf = reference_from_nlf(stack_nlf)
+        ref_notes.append("the reference is a known NLF (exact: no interval, every bin counts "
+                         "once)")
     if not isinstance(stack_nlf, StackNLF):
-        msg = f"stack_nlf must be a StackNLF, got {type(stack_nlf).__name__}"
+        msg = f"stack_nlf must be a StackNLF or a known NLF, got {type(stack_nlf).__name__}"
         raise InvalidInputError(msg)
     if isinstance(nlf_or_posterior, PosteriorNLF):
         post: PosteriorNLF | None = nlf_or_posterior
@@ -391,6 +415,7 @@ def compare(
 
     idx_pairs, notes = _match_channels(tuple(base.channels), tuple(stack_nlf.channels),
                                        channel_map)
+    notes = [*notes, *ref_notes]
     ei = np.array([a for a, _ in idx_pairs])
     si = np.array([b for _, b in idx_pairs])
     est = np.asarray(est_curve, dtype=np.float64)[ei]
@@ -457,6 +482,16 @@ def compare(
         if post is not None:
             summary["inside"] = float(np.concatenate(in_all).mean())
             summary["overlap"] = float(np.concatenate(ov_all).mean())
+        # The comparison's own resolution: the reference's relative interval half-width
+        # (and the band's, for a posterior), count-weighted over the compared bins.
+        ref_hw = np.concatenate([0.5 * (su[p, mask[p]] - sl[p, mask[p]]) / ss[p, mask[p]]
+                                 for p in range(P)])
+        ref_hw = np.where(np.isfinite(ref_hw), ref_hw, 0.0)
+        summary["reference_rel_halfwidth"] = float(np.average(ref_hw, weights=ww))
+        if post is not None and lo is not None and hi is not None:
+            band_hw = np.concatenate([0.5 * (hi[p, mask[p]] - lo[p, mask[p]]) / ss[p, mask[p]]
+                                      for p in range(P)])
+            summary["band_rel_halfwidth"] = float(np.average(band_hw, weights=ww))
     verdict, reasons = _verdict(summary, total, post is not None, min_bins=min_bins,
                                 agree=agree_rel_error, disagree=disagree_rel_error,
                                 min_inside=min_inside)
@@ -504,13 +539,22 @@ def _verdict(
         ]
     rel, rb = s["rel_error"], s["rel_bias"]
     reasons = [f"relative error {100 * rel:.1f}% over {total} bins (bias {100 * rb:+.1f}%)"]
+    hw = s.get("reference_rel_halfwidth", 0.0)
+    if hw >= agree:
+        # The reference itself is uncertain by more than the agreement tolerance: no error
+        # could be told apart from it, so the check would always pass.
+        reasons.append(f"the reference's own interval is ±{100 * hw:.1f}% (count-weighted), "
+                       f"wider than the {100 * agree:.0f}% agreement tolerance: this "
+                       "comparison cannot tell agreement from disagreement; use more frames")
+        return "insufficient", reasons
     ok_err = rel <= agree
     ok_band = True
     if has_band:
         ok_band = s["inside"] >= min_inside
         reasons.append(f"{100 * s['inside']:.0f}% of stack bins inside the band")
     if ok_err and ok_band:
-        reasons.append(f"error within {100 * agree:.0f}%")
+        reasons.append(f"error within the {100 * agree:.0f}% agreement tolerance (the "
+                       f"reference resolves ±{100 * hw:.1f}%)")
         return "agree", reasons
     if not ok_band:
         reasons.append(f"band overconfident: fewer than {100 * min_inside:.0f}% of bins inside")

@@ -19,6 +19,7 @@ from camnoise.nlf import NLF, PosteriorNLF, StackNLF
 from camnoise.outputs.tables import valid_ranges
 
 __all__ = [
+    "plot_comparison",
     "plot_nlf",
     "plot_repeatability",
     "plot_samples",
@@ -108,6 +109,7 @@ def plot_nlf(
     truth: NLF | None = None,
     title: str | None = None,
     protect: Sequence[PathLike] = (),
+    is_truth: bool = False,
 ) -> bytes:
     """Plot σ against intensity, one panel per channel, valid range shaded.
 
@@ -123,6 +125,9 @@ def plot_nlf(
         Figure title.
     protect : sequence of paths
         Inputs that ``path`` must not overwrite.
+    is_truth : bool
+        ``nlf`` is a known curve (a simulated camera's): drawn as "true NLF"
+        over all bins, without a valid range or extrapolated parts.
 
     Returns
     -------
@@ -142,6 +147,10 @@ def plot_nlf(
     fig, axes = _subplots(base.n_channels, title=title)
     for c, (ax, name) in enumerate(zip(axes, base.channels, strict=True)):
         col = _colour(name, c)
+        if is_truth:
+            ax.plot(x, centre[c], color=col, lw=1.8, label="true NLF")
+            _style_axis(ax, name)
+            continue
         _shade_valid(ax, base.valid[c], x, col, "valid range")
         if band is not None:
             ax.fill_between(x, band[0][c], band[1][c], color=col, alpha=0.25, lw=0,
@@ -293,4 +302,43 @@ def plot_repeatability(
     axes[0].set_ylim(bottom=0)
     if len(nlfs) <= 12:
         axes[0].legend(fontsize=6, loc="best")
+    return _fig_bytes(fig, path, protect)
+
+
+def plot_comparison(
+    cmp: Any,
+    *,
+    truth: NLF | None = None,
+    path: PathLike | None = None,
+    title: str | None = None,
+    protect: Sequence[PathLike] = (),
+) -> bytes:
+    """Plot a comparison, one panel per matched channel pair (the paper's Fig. 7d).
+
+    Each panel shows the reference σ with its interval, the single-image
+    curve (solid where supported by data, dashed where extrapolated) and,
+    for a posterior, its band; a known ``truth`` is drawn dotted.
+    """
+    data = cmp.plot_data()
+    x = data["intensity"]
+    chans = data["channels"]
+    fig, axes = _subplots(len(chans), title=title)
+    for p, (ax, ch) in enumerate(zip(axes, chans, strict=True)):
+        a, b = ch["estimate_channel"], ch["stack_channel"]
+        col = _colour(a, p)
+        lo, hi = ch["stack_ci"]
+        if np.any(np.isfinite(hi) & (hi > lo)):
+            ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0, label="reference interval")
+        ax.plot(x, ch["stack"], "k.", ms=2.5, label=f"reference {b}")
+        if ch["band"] is not None:
+            ax.fill_between(x, ch["band"][0], ch["band"][1], color=col, alpha=0.25, lw=0,
+                            label="single-image band")
+        _split_plot(ax, x, ch["median"], ch["estimate_valid"], col, f"single image {a}")
+        if truth is not None and b in truth.channels:
+            ax.plot(truth.intensity, truth.sigma[truth.channel_index(b)], color="k", ls=":",
+                    lw=1.4, label="truth")
+        _style_axis(ax, a if a == b else f"{a} vs {b}")
+    axes[0].set_ylabel("noise σ (normalized)")
+    axes[0].set_ylim(bottom=0)
+    axes[0].legend(fontsize=7, loc="best")
     return _fig_bytes(fig, path, protect)

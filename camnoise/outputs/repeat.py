@@ -43,6 +43,7 @@ Units: σ in normalized units of full scale; relative distances are fractions.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -103,6 +104,8 @@ class Repeatability(_Result):
         The compared curves, when kept.
     thresholds : ndarray of shape (n,)
         Each shot's own threshold (``threshold`` is their median).
+    reasons : tuple of str
+        Why that verdict, in words (with the thresholds it used).
     """
 
     labels: tuple[str, ...]
@@ -117,6 +120,7 @@ class Repeatability(_Result):
     verdict: str = "insufficient"
     nlfs: tuple[NLF, ...] = field(default_factory=tuple)
     thresholds: np.ndarray | None = None
+    reasons: tuple[str, ...] = ()
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
         "thresholds": np.float64,
@@ -133,6 +137,7 @@ class Repeatability(_Result):
                            tuple((int(i), int(j)) for i, j in self.disagreeing_pairs))
         object.__setattr__(self, "outliers", tuple(int(i) for i in self.outliers))
         object.__setattr__(self, "nlfs", tuple(self.nlfs))
+        object.__setattr__(self, "reasons", tuple(str(r) for r in self.reasons))
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict (the curves are summarized, not repeated)."""
@@ -142,6 +147,17 @@ class Repeatability(_Result):
         for n in d["nlfs"]:
             n.pop("samples", None)
         return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Repeatability:
+        """Rebuild from :meth:`to_dict` output (the curves without their samples)."""
+        if not isinstance(data, dict):
+            msg = f"expected a dict from Repeatability.to_dict, got {type(data).__name__}"
+            raise InvalidInputError(msg)
+        curves = [{k: v for k, v in n.items() if k != "label"}
+                  for n in data.get("nlfs") or () if isinstance(n, dict)]
+        base = super().from_dict({**data, "nlfs": ()})
+        return dataclasses.replace(base, nlfs=tuple(NLF.from_dict(n) for n in curves))
 
 
 # --------------------------------------------------------------------------- distances
@@ -270,13 +286,17 @@ def repeatability(
     quantile: float = 0.95,
     min_bins: int = 8,
     min_loo: int = 6,
+    max_threshold: float = 0.5,
 ) -> Repeatability:
     """Pairwise distances, disagreeing pairs and shots, and a verdict.
 
     Parameters
     ----------
-    nlfs : sequence of NLF
-        One estimate per shot (same camera and settings expected).
+    nlfs : sequence of NLF, or of images
+        One estimate per shot (same camera and settings expected).  Images
+        (ndarray or :class:`~camnoise.io.readers.Frame`) are estimated first:
+        with neither ``threshold`` nor ``reference`` this is
+        :func:`repeatability_from_images`.
     labels : sequence of str, optional
         Shot names; default ``"0"``, ``"1"``...
     reference : iterable of float, optional
@@ -294,6 +314,12 @@ def repeatability(
         the default 6), shot i's threshold is the ``quantile`` prediction
         bound of those distances (leave-one-out); otherwise the split-half
         ``reference`` is used.
+    max_threshold : float
+        A derived threshold above this relative distance means the shots'
+        own estimates scatter so much that no shot could be found to differ:
+        the verdict is then ``"insufficient"`` instead of ``"consistent"``
+        (a check that cannot fail is not a check).  Not applied to a
+        ``threshold`` given directly.
 
     Returns
     -------
@@ -311,6 +337,22 @@ def repeatability(
         quantile.
     """
     nlfs = list(nlfs)
+    if not all(isinstance(x, NLF) for x in nlfs):
+        if nlfs and all(_is_image(x) for x in nlfs):
+            images: list[np.ndarray] = [np.asarray(getattr(x, "array", x)) for x in nlfs]
+            if threshold is None and reference is None:
+                return repeatability_from_images(images, labels=labels, quantile=quantile,
+                                                 min_bins=min_bins, min_loo=min_loo,
+                                                 max_threshold=max_threshold)
+            from camnoise.single.estimate import estimate_nlf
+
+            nlfs = [estimate_nlf(im) for im in images]
+        else:
+            kinds = sorted({type(x).__name__ for x in nlfs if not isinstance(x, NLF)})
+            msg = ("repeatability expects one NLF per shot (from estimate_nlf) or the shots' "
+                   f"images (arrays or Frames, all of one kind); got {', '.join(kinds)}; for "
+                   "images call repeatability_from_images(images)")
+            raise InvalidInputError(msg)
     n = len(nlfs)
     labs = [str(i) for i in range(n)] if labels is None else [str(s) for s in labels]
     if len(labs) != n:
@@ -371,19 +413,40 @@ def repeatability(
             over = [j for j in others if rel[i, j] > thr[i]]
             if others and len(over) > len(others) / 2:
                 outliers.append(i)
+    distinct = sorted(set(sources), key=sources.index)
+    lo, hi = float(np.min(thr)), float(np.max(thr))
+    thr_text = (f"threshold {100 * lo:.1f}%" if hi - lo < 5e-4 else
+                f"thresholds {100 * lo:.1f}% to {100 * hi:.1f}% per shot")
+    reasons = [f"{thr_text} ({'; '.join(distinct)})"]
     if not comparable:
         verdict = "insufficient"
+        reasons.append(f"no two shots share {min_bins} supported intensity bins")
     elif outliers or (len(comparable) == 1 and pairs):
         verdict = "inconsistent"
+        worst = max((rel[i, j] for i, j in pairs), default=float("nan"))
+        reasons.append(f"{len(outliers)} outlying shot(s), {len(pairs)} pair(s) over the "
+                       f"threshold (largest distance {100 * worst:.1f}%)")
+    elif given is None and hi > max_threshold:
+        verdict = "insufficient"
+        reasons.append(f"thresholds up to {100 * hi:.0f}% exceed {100 * max_threshold:.0f}%: "
+                       "the estimates scatter so much that no shot could fail; use more "
+                       "shots or plainer scenes, or give a threshold")
     else:
         verdict = "consistent"
-    distinct = sorted(set(sources), key=sources.index)
+        far = max((rel[i, j] for i, j in comparable), default=float("nan"))
+        reasons.append(f"every pairwise distance within its threshold (largest "
+                       f"{100 * far:.1f}%)")
     return Repeatability(
         labels=tuple(labs), rms=rms, relative=rel, n_bins=nb,
         threshold=float(np.median(thr)), threshold_source="; ".join(distinct), reference=ref,
         disagreeing_pairs=tuple(pairs), outliers=tuple(outliers), verdict=verdict,
-        nlfs=tuple(nlfs), thresholds=thr,
+        nlfs=tuple(nlfs), thresholds=thr, reasons=tuple(reasons),
     )
+
+
+def _is_image(x: Any) -> bool:
+    a = getattr(x, "array", x)
+    return isinstance(a, np.ndarray) and a.ndim in (2, 3)
 
 
 def _min_shots(min_loo: int) -> int:
@@ -403,6 +466,7 @@ def repeatability_from_images(
     quantile: float = 0.95,
     min_bins: int = 8,
     min_loo: int = 6,
+    max_threshold: float = 0.5,
     rng: RNGLike = None,
     progress: Callable[[str], None] | None = None,
     **estimate_kwargs: Any,
@@ -411,7 +475,7 @@ def repeatability_from_images(
 
     Parameters
     ----------
-    images : sequence of ndarray
+    images : sequence of ndarray or Frame
         Shots of one camera at one setting (float in [0, 1] or uint8/uint16).
     labels : sequence of str, optional
         Shot names.
@@ -423,7 +487,7 @@ def repeatability_from_images(
         Default: both, but only when there are too few shots for the
         leave-one-out reference (``split_needed(len(images))``); ``()``
         skips them.
-    quantile, min_bins, min_loo
+    quantile, min_bins, min_loo, max_threshold
         See :func:`repeatability`.
     rng : int, Generator or None
         Seeds every estimate; the same seed gives the same result.
@@ -457,6 +521,7 @@ def repeatability_from_images(
         splits = SPLITS if split_needed(len(images), min_loo=min_loo) else ()
     nlfs: list[NLF] = []
     reference: list[float] = []
+    images = [getattr(im, "array", im) for im in images]  # a Frame gives its array
     for lab, img in zip(labs, images, strict=True):
         nlfs.append(estimate(img, rng=gen, **estimate_kwargs))
         if progress:
@@ -472,7 +537,7 @@ def repeatability_from_images(
                "to repeatability()")
         raise EstimationError(msg, partial=nlfs)
     return repeatability(nlfs, labels=labs, reference=reference, quantile=quantile,
-                         min_bins=min_bins, min_loo=min_loo)
+                         min_bins=min_bins, min_loo=min_loo, max_threshold=max_threshold)
 
 
 def split_needed(n_shots: int, *, min_loo: int = 6) -> bool:

@@ -5,6 +5,7 @@ Intensities and σ are in normalized units of the input's full scale ([0, 1]).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -13,11 +14,15 @@ from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF
 
 __all__ = [
+    "format_comparison",
     "format_comparison_table",
     "format_nlf_table",
     "format_repeatability",
     "format_stack_table",
+    "format_summary_table",
+    "summary_csv",
     "summary_lines",
+    "summary_rows",
     "valid_ranges",
 ]
 
@@ -235,5 +240,133 @@ def format_repeatability(rep: Any, *, title: str | None = None) -> str:
     if rep.outliers:
         lines.append("shots that disagree with the others: " + ", ".join(
             labels[i] for i in rep.outliers))
+    lines += [f"why: {r}" for r in getattr(rep, "reasons", ())]
     lines.append(f"verdict: {rep.verdict}")
+    return "\n".join(lines)
+
+
+def summary_rows(entries: Sequence[tuple[str, NLF | PosteriorNLF]]) -> list[dict[str, Any]]:
+    """One summary row per image: file, result kind, method, support and σ per channel.
+
+    Parameters
+    ----------
+    entries : sequence of (str, NLF or PosteriorNLF)
+        The image's name and its result.
+
+    Returns
+    -------
+    list of dict
+        Keys ``image``, ``result`` ("NLF" or "posterior NLF"), ``method``,
+        ``valid_bins`` (bins supported by data in any channel), ``valid_from``
+        and ``valid_to`` (intensity span of that support, ``None`` without
+        support), then ``sigma_median_<ch>`` and ``sigma_max_<ch>`` per
+        channel: the median and maximum of σ (the posterior median for a
+        posterior) over the channel's supported bins, normalized units.
+    """
+    rows: list[dict[str, Any]] = []
+    for name, res in entries:
+        post = res if isinstance(res, PosteriorNLF) else None
+        base = res.map if isinstance(res, PosteriorNLF) else res
+        centre = post.median if post is not None else base.sigma
+        anyv = np.asarray(base.valid.any(axis=0), dtype=bool)
+        spans = valid_ranges(anyv, base.intensity)
+        row: dict[str, Any] = {
+            "image": name,
+            "result": "posterior NLF" if post is not None else "NLF",
+            "method": base.method,
+            "valid_bins": int(anyv.sum()),
+            "valid_from": spans[0][0] if spans else None,
+            "valid_to": spans[-1][1] if spans else None,
+        }
+        for c, ch in enumerate(base.channels):
+            v = base.valid[c]
+            row[f"sigma_median_{ch}"] = float(np.median(centre[c, v])) if v.any() else None
+            row[f"sigma_max_{ch}"] = float(np.max(centre[c, v])) if v.any() else None
+        rows.append(row)
+    return rows
+
+
+def _summary_columns(rows: Sequence[dict[str, Any]]) -> list[str]:
+    cols: list[str] = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    return cols
+
+
+def format_summary_table(rows: Sequence[dict[str, Any]], *, title: str | None = None) -> str:
+    """Render :func:`summary_rows` as a text table, one line per image."""
+    cols = _summary_columns(rows)
+    cells = [[_cell(r.get(k)) for k in cols] for r in rows]
+    widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(cols)]
+    lines = [title] if title else []
+    lines.append("  ".join(k.ljust(w) for k, w in zip(cols, widths, strict=True)))
+    for c in cells:
+        lines.append("  ".join(v.ljust(w) for v, w in zip(c, widths, strict=True)))
+    lines.append("σ over each channel's supported bins (posterior: the posterior median), "
+                 "normalized units")
+    return "\n".join(lines)
+
+
+def summary_csv(rows: Sequence[dict[str, Any]]) -> str:
+    """Render :func:`summary_rows` as CSV text (header line, one row per image)."""
+    import csv
+    import io
+
+    cols = _summary_columns(rows)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        w.writerow(["" if r.get(k) is None else
+                    (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in cols])
+    return buf.getvalue()
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.5f}"
+    return str(v)
+
+
+def format_comparison(cmp: Any, *, rows: int = 16, title: str | None = None) -> str:
+    """Render a :class:`camnoise.outputs.compare.Comparison`: σ side by side per channel pair.
+
+    Each column pair is one (estimate channel, reference channel) pair as the
+    comparison matched them; the lines below say how they were matched, the
+    figures per pair, the verdict, the thresholds it used and why.
+    """
+    lines: list[str] = [title] if title else []
+    pairs = list(cmp.pairs)
+    header = f"{'I':>7}"
+    for a, b in pairs:
+        header += f"  {'single_' + a:>10}  {'ref_' + b:>10}"
+    lines.append(header)
+    both = np.flatnonzero(np.asarray(cmp.mask).any(axis=0))
+    pick = both if both.size else np.flatnonzero(np.asarray(cmp.stack_valid).any(axis=0))
+    if pick.size > rows:
+        pick = pick[np.linspace(0, pick.size - 1, rows).round().astype(int)]
+    for b in pick:
+        line = f"{cmp.intensity[b]:7.4f}"
+        for p in range(len(pairs)):
+            e = f"{cmp.estimate[p, b]:9.5f}" + (" " if cmp.estimate_valid[p, b] else "*")
+            ok = cmp.stack_valid[p, b] and np.isfinite(cmp.stack_sigma[p, b])
+            t = f"{cmp.stack_sigma[p, b]:10.5f}" if ok else f"{'-':>10}"
+            line += f"  {e:>10}  {t}"
+        lines.append(line)
+    if cmp.point == "median":
+        lines.append("single: posterior median (* = extrapolated); ref: reference σ "
+                     "(- = not measured)")
+    else:
+        lines.append("single: estimate (* = extrapolated); ref: reference σ (- = not measured)")
+    lines.append("channels: " + "; ".join(cmp.notes))
+    lines.append("summary:")
+    lines.extend(summary_lines(cmp.per_channel(), indent="  "))
+    thr = cmp.thresholds
+    lines.append(f"thresholds: agree if relative error <= {100 * thr['agree_rel_error']:.0f}%"
+                 + (f" and at least {100 * thr['min_inside']:.0f}% of bins inside the band"
+                    if cmp.credibility is not None else "")
+                 + f"; at least {thr['min_bins']} common bins")
+    lines.append(f"verdict: {cmp.verdict}: " + "; ".join(cmp.reasons))
     return "\n".join(lines)

@@ -305,7 +305,8 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
     assert code == 0, err
     assert "scene.noisy.000.png: noise level function" in out
     assert "valid range" in out
-    for name in ("scene.noisy.000.nlf.json", "scene.noisy.000.nlf.png", "report.html"):
+    for name in ("scene.noisy.000.nlf.json", "scene.noisy.000.nlf.png",
+                 "scene.noisy.000.report.html"):
         assert (tmp_path / name).exists()
     doc = json.loads((tmp_path / "scene.noisy.000.nlf.json").read_text())
     assert doc["inputs"][0]["sha256"] == report.file_sha256(noisy)

@@ -180,8 +180,8 @@ def test_unmatchable_channels_need_a_map():
 
 def test_bad_inputs():
     truth = np.full(256, 0.01)
-    with pytest.raises(InvalidInputError, match="StackNLF"):
-        compare(_nlf(truth), _nlf(truth))
+    with pytest.raises(InvalidInputError, match="StackNLF or a known NLF"):
+        compare(_nlf(truth), truth)
     with pytest.raises(InvalidInputError, match="NLF or a PosteriorNLF"):
         compare(truth, _stack(truth))
     x64 = bin_centers(64)
@@ -258,3 +258,27 @@ def test_end_to_end_single_image_posterior_against_a_measured_stack():
     assert c.summary["inside"] > 0.6
     assert c.verdict == "agree"
     json.loads(c.to_json())
+
+
+def test_a_known_nlf_is_an_exact_reference():
+    truth = np.full(256, 0.01)
+    c = compare(_nlf(1.12 * truth), _nlf(truth))
+    assert c.rel_error[0] == pytest.approx(0.12)
+    assert c.summary["reference_rel_halfwidth"] == 0.0
+    assert c.verdict == "agree"
+    assert any("known NLF" in n for n in c.notes)
+    assert compare(_nlf(1.4 * truth), _nlf(truth)).verdict in ("biased", "disagree")
+
+
+def test_a_reference_too_uncertain_to_fail_gives_no_verdict():
+    truth = np.full(256, 0.01)
+    wide = StackNLF(bin_centers(), truth[None], 0.7 * truth[None], 1.3 * truth[None],
+                    np.full((1, 256), 1000), np.ones((1, 256), bool))
+    c = compare(_nlf(1.25 * truth), wide)
+    assert c.verdict == "insufficient"
+    assert any("cannot tell" in r for r in c.reasons)
+    tight = StackNLF(bin_centers(), truth[None], 0.98 * truth[None], 1.02 * truth[None],
+                     np.full((1, 256), 1000), np.ones((1, 256), bool))
+    c = compare(_nlf(1.05 * truth), tight)
+    assert c.verdict == "agree"
+    assert any("resolves ±2.0%" in r for r in c.reasons)
