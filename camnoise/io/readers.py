@@ -21,7 +21,12 @@ Heavy imports (``cv2``, ``rawpy``, ``OpenEXR``) happen inside the readers.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import sys
+import tempfile
+import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +36,7 @@ import numpy as np
 
 from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
-from camnoise.errors import InvalidInputError, ReadError
+from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
 
 __all__ = ["RAW_SUFFIXES", "Frame", "read_image", "read_raw", "read_stack"]
 
@@ -287,15 +292,18 @@ def _exif(p: Path, meta: dict[str, Any]) -> None:
 def _read_cv2(p: Path, *, bit_depth: int | None, nonfinite: str) -> Frame:
     import cv2
 
-    try:
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    except cv2.error as exc:  # pragma: no cover - depends on the OpenCV build
-        msg = f"cannot read {p}: OpenCV failed to decode it ({exc})"
-        raise ReadError(msg) from None
+    with _quiet_stderr() as codec_messages:
+        try:
+            img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        except cv2.error as exc:  # pragma: no cover - depends on the OpenCV build
+            img = None
+            codec_messages.append(str(exc))
     if img is None:
+        detail = " ".join(" ".join(codec_messages).split())
         msg = (
             f"cannot read {p}: not a readable image (corrupt, truncated or an unsupported "
             "format; supported: PNG, TIFF, JPEG, EXR, camera raw)"
+            + (f"; the decoder said: {detail[:200]}" if detail else "")
         )
         raise ReadError(msg)
     meta: dict[str, Any] = {"path": str(p), "format": p.suffix.lower().lstrip(".") or "unknown"}
@@ -320,14 +328,16 @@ def _read_cv2(p: Path, *, bit_depth: int | None, nonfinite: str) -> Frame:
                 "(expected uint8/uint16/float)"
             )
             raise ReadError(msg)
+        vmax = int(img.max()) if img.size else 0
         depth = container if bit_depth is None else int(bit_depth)
+        if bit_depth is None and container == 16:
+            depth = _occupied_depth(p, vmax, meta)
         if not 1 <= depth <= container:
             msg = (
                 f"bit_depth must be in 1..{container} for {p.name} ({img.dtype}), got {bit_depth}"
             )
             raise InvalidInputError(msg)
         full = float(2**depth - 1)
-        vmax = int(img.max()) if img.size else 0
         if vmax > full:
             msg = (
                 f"cannot read {p}: a sample is {vmax}, above the declared {depth}-bit full "
@@ -350,6 +360,93 @@ def _read_cv2(p: Path, *, bit_depth: int | None, nonfinite: str) -> Frame:
         return Frame(img, 0.0, 1.0, meta)
     msg = f"cannot read {p}: unsupported sample type {img.dtype}"
     raise ReadError(msg)
+
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[list[str]]:
+    """Capture what C libraries (libpng, libtiff) print on file descriptor 2.
+
+    OpenCV's codecs print messages such as ``libpng error: ...`` straight to
+    the process's stderr; the caller's one-line error says it better.  The
+    captured text is yielded (as a list filled on exit) for that message.
+    """
+    captured: list[str] = []
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        fd = 2
+    try:
+        saved = os.dup(fd)
+    except OSError:  # pragma: no cover - no stderr descriptor at all
+        yield captured
+        return
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            sys.stderr.flush()
+        except (AttributeError, OSError, ValueError):  # pragma: no cover
+            pass
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            captured.append(tmp.read(4096).decode("utf-8", "replace"))
+
+
+def _png_sbit(p: Path) -> int | None:
+    """Significant bits from a PNG's ``sBIT`` chunk (the largest over channels), if any."""
+    try:
+        with p.open("rb") as fh:
+            if fh.read(8) != b"\x89PNG\r\n\x1a\n":
+                return None
+            while True:
+                head = fh.read(8)
+                if len(head) < 8:
+                    return None
+                n = int.from_bytes(head[:4], "big")
+                kind = head[4:]
+                if kind == b"sBIT":
+                    data = fh.read(min(n, 4))
+                    return max(data) if data else None
+                if kind in (b"IDAT", b"IEND"):
+                    return None
+                fh.seek(n + 4, 1)
+    except OSError:
+        return None
+
+
+def _occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
+    """Bit depth of 16-bit integer data read without a declared ``bit_depth``.
+
+    A PNG whose ``sBIT`` chunk declares fewer significant bits and whose codes
+    all fit in them holds unscaled low-bit data: read it at that depth (with a
+    warning).  Without ``sBIT``, codes that all fit in 14 bits or fewer are
+    probably 10-, 12- or 14-bit data in a 16-bit container: warn, since a dark
+    16-bit image looks the same.
+    """
+    sbit = _png_sbit(p) if p.suffix.lower() == ".png" else None
+    if sbit is not None and 1 <= sbit < 16 and vmax <= 2**sbit - 1:
+        meta["bit_depth_source"] = "sBIT"
+        warnings.warn(
+            f"{p.name}: read as {sbit}-bit data (the PNG's sBIT chunk declares {sbit} "
+            f"significant bits and the largest code is {vmax}); pass bit_depth=16 "
+            "(--bit-depth 16 on the command line) if the data are full-range 16-bit",
+            CamnoiseWarning, stacklevel=4,
+        )
+        return sbit
+    occupied = max(1, int(vmax).bit_length())
+    if vmax > 0 and occupied <= 14:
+        guess = next(b for b in (10, 12, 14) if occupied <= b)
+        meta["bit_depth_source"] = "container"
+        warnings.warn(
+            f"{p.name}: 16-bit image whose largest code is {vmax} (only {occupied} of 16 "
+            f"bits used, intensities up to {vmax / 65535:.3f}); if it holds {guess}-bit data "
+            f"pass bit_depth={guess} (--bit-depth {guess} on the command line)",
+            CamnoiseWarning, stacklevel=4,
+        )
+    return 16
 
 
 def _nonfinite(img: np.ndarray, p: Path, policy: str, meta: dict[str, Any]) -> None:
