@@ -157,6 +157,8 @@ def _finish(ctx: _Ctx, document: dict[str, Any], text: str) -> None:
         _json_out(ctx, document)
     else:
         ctx.out(text)
+    for note in getattr(ctx.args, "notes", ()):
+        ctx.info(f"note: {note}")
     for p in ctx.written:
         ctx.info(f"wrote {p}")
 
@@ -220,12 +222,18 @@ def _unique_stems(paths: Sequence[Path]) -> list[str]:
 
 
 def _read(path: Path, args: argparse.Namespace) -> Any:
-    from camnoise.io.readers import read_image
+    from camnoise.io.readers import read_image, scene_linear_to_unit
 
     raw_mode = getattr(args, "raw_mode", None) or "rgb"
     with _about(path):
-        frame = read_image(path, bit_depth=getattr(args, "bit_depth", None), raw_mode=raw_mode)
-        return frame.array
+        frame = read_image(path, bit_depth=getattr(args, "bit_depth", None), raw_mode=raw_mode,
+                           nonfinite="keep")
+        array, notes = scene_linear_to_unit(
+            frame, scale=getattr(args, "scale", None), exposure=getattr(args, "exposure", None),
+            nonfinite=getattr(args, "nonfinite", "raise"), cli=True)
+    # Notes (white point, clipping) are shown with the result by _finish.
+    args.__dict__.setdefault("notes", []).extend(f"{path.name}: {n}" for n in notes)
+    return array
 
 
 def _estimator() -> Callable[..., Any]:
@@ -288,6 +296,26 @@ def _nonneg_float(text: str) -> float:
     return v
 
 
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        msg = f"expected a number, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if v != v or v in (float("inf"), float("-inf")):
+        msg = f"expected a finite number, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = _finite_float(text)
+    if v <= 0:
+        msg = f"expected a number > 0, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return v
+
+
 def _fraction(text: str) -> float:
     v = _nonneg_float(text)
     if not 0 < v < 1:
@@ -324,6 +352,16 @@ def _output_options() -> argparse.ArgumentParser:
     outopt.add_argument("--raw-mode", choices=("rgb", "cfa"), default=None,
                         help="camera raw files: develop to linear RGB, or keep the four CFA "
                              "sites (default: rgb for single images, cfa for stacks)")
+    lin = outopt.add_argument_group(
+        "scene-linear (float, e.g. OpenEXR) inputs",
+        "Values are mapped onto [0, 1]: by --scale and/or --exposure, else (values above 1) "
+        "by an automatic white point at the 99.9th percentile; the rest is clipped.")
+    lin.add_argument("--scale", type=_positive_float, default=None,
+                     help="multiply the input's values by this")
+    lin.add_argument("--exposure", type=_finite_float, default=None, metavar="EV",
+                     help="multiply the input's values by 2**EV")
+    lin.add_argument("--nonfinite", choices=("raise", "clip"), default="raise",
+                     help="NaN/Inf samples: fail (default) or treat them as clipped")
     return outopt
 
 
