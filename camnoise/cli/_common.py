@@ -12,11 +12,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
+import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from camnoise._atomic import check_output_path
 from camnoise.errors import CamnoiseError, InvalidInputError, ReadError
 
 __all__: list[str] = []
@@ -63,15 +66,73 @@ class _Ctx:
             yield from bar
 
     def out_dir(self) -> Path:
+        """Return the ``--out`` directory (default ``./camnoise-out``), checked to be writable."""
         d = Path(getattr(self.args, "out", None) or DEFAULT_OUT)
         if d.exists() and not d.is_dir():
-            msg = f"--out {d} exists and is not a directory"
+            msg = f"--out {d} exists and is not a directory; give a directory"
             raise InvalidInputError(msg)
+        _check_writable_dir(d, "--out")
         return d
+
+    def plan(self, paths: Iterable[Path], *, flag: str = "--out") -> list[Path]:
+        """Check every planned output before the work: never an input, and writable.
+
+        Parameters
+        ----------
+        paths : iterable of Path
+            The files the command will write.
+        flag : str
+            The option that chose them, named in the error message.
+
+        Raises
+        ------
+        InvalidInputError
+            An output is, or resolves to, an input, is a directory, or lies
+            in a directory that cannot be created or written.
+        """
+        planned = [Path(p) for p in paths]
+        seen: set[Path] = set()
+        for p in planned:
+            check_output_path(p, self.protect)
+            parent = p.parent
+            if parent not in seen:
+                seen.add(parent)
+                _check_writable_dir(parent, flag)
+        old = [p for p in planned if p.is_file()]
+        if old:
+            names = ", ".join(p.name for p in old[:4]) + (", ..." if len(old) > 4 else "")
+            self.info(f"replacing {len(old)} file{'s' if len(old) > 1 else ''} of an earlier "
+                      f"run in {old[0].parent}: {names}")
+        return planned
 
     def wrote(self, path: Path) -> Path:
         self.written.append(path)
         return path
+
+
+def _check_writable_dir(d: Path, flag: str) -> None:
+    """Raise unless files can be created in ``d`` (created later if missing); create nothing.
+
+    The nearest existing ancestor must be a directory in which a file can be
+    created: a probe file is made there and removed at once.
+    """
+    probe_dir = d
+    while not probe_dir.exists():
+        if probe_dir.parent == probe_dir:
+            break
+        probe_dir = probe_dir.parent
+    if probe_dir.exists() and not probe_dir.is_dir():
+        msg = (f"{flag}: cannot create {d}: {probe_dir} is a file, not a directory; "
+               f"choose another {flag}")
+        raise InvalidInputError(msg)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".camnoise-probe.", dir=probe_dir)
+    except OSError as exc:
+        msg = (f"{flag}: cannot write into {d} ({exc.strerror or exc} in {probe_dir}); "
+               f"choose a writable {flag}")
+        raise InvalidInputError(msg) from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def _isatty(stream: TextIO) -> bool:
@@ -93,6 +154,8 @@ def _finish(ctx: _Ctx, document: dict[str, Any], text: str) -> None:
         _json_out(ctx, document)
     else:
         ctx.out(text)
+    for note in getattr(ctx.args, "notes", ()):
+        ctx.info(f"note: {note}")
     for p in ctx.written:
         ctx.info(f"wrote {p}")
 
@@ -156,12 +219,18 @@ def _unique_stems(paths: Sequence[Path]) -> list[str]:
 
 
 def _read(path: Path, args: argparse.Namespace) -> Any:
-    from camnoise.io.readers import read_image
+    from camnoise.io.readers import read_image, scene_linear_to_unit
 
     raw_mode = getattr(args, "raw_mode", None) or "rgb"
     with _about(path):
-        frame = read_image(path, bit_depth=getattr(args, "bit_depth", None), raw_mode=raw_mode)
-        return frame.array
+        frame = read_image(path, bit_depth=getattr(args, "bit_depth", None), raw_mode=raw_mode,
+                           nonfinite="keep")
+        array, notes = scene_linear_to_unit(
+            frame, scale=getattr(args, "scale", None), exposure=getattr(args, "exposure", None),
+            nonfinite=getattr(args, "nonfinite", "raise"), cli=True)
+    # Notes (white point, clipping) are shown with the result by _finish.
+    args.__dict__.setdefault("notes", []).extend(f"{path.name}: {n}" for n in notes)
+    return array
 
 
 def _estimator() -> Callable[..., Any]:
@@ -220,6 +289,26 @@ def _nonneg_float(text: str) -> float:
     return v
 
 
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        msg = f"expected a number, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if v != v or v in (float("inf"), float("-inf")):
+        msg = f"expected a finite number, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = _finite_float(text)
+    if v <= 0:
+        msg = f"expected a number > 0, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return v
+
+
 def _fraction(text: str) -> float:
     v = _nonneg_float(text)
     if not 0 < v < 1:
@@ -256,6 +345,16 @@ def _output_options() -> argparse.ArgumentParser:
     outopt.add_argument("--raw-mode", choices=("rgb", "cfa"), default=None,
                         help="camera raw files: develop to linear RGB, or keep the four CFA "
                              "sites (default: rgb for single images, cfa for stacks)")
+    lin = outopt.add_argument_group(
+        "scene-linear (float, e.g. OpenEXR) inputs",
+        "Values are mapped onto [0, 1]: by --scale and/or --exposure, else (values above 1) "
+        "by an automatic white point at the 99.9th percentile; the rest is clipped.")
+    lin.add_argument("--scale", type=_positive_float, default=None,
+                     help="multiply the input's values by this")
+    lin.add_argument("--exposure", type=_finite_float, default=None, metavar="EV",
+                     help="multiply the input's values by 2**EV")
+    lin.add_argument("--nonfinite", choices=("raise", "clip"), default="raise",
+                     help="NaN/Inf samples: fail (default) or treat them as clipped")
     return outopt
 
 
