@@ -37,6 +37,7 @@ _LAZY = {
     "measure_session": "camnoise.stacks.session",
     "estimate_nlf": "camnoise.single.estimate",
     "measure_stack_nlf": "camnoise.stacks.stack",
+    "StackOptions": "camnoise.stacks.stack",
     "sample_posterior": "camnoise.single.posterior",
     "compare": "camnoise.outputs.compare",
     "load_prior": "camnoise.model.prior",

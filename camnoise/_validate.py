@@ -7,6 +7,7 @@ traceback from deep inside the numerics.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,14 @@ import numpy as np
 from camnoise._typing import RNGLike
 from camnoise.errors import InvalidInputError
 
-__all__ = ["as_rng", "check_image", "check_positive", "check_sigma", "image_to_float"]
+__all__ = [
+    "as_rng",
+    "check_choice",
+    "check_image",
+    "check_positive",
+    "check_sigma",
+    "image_to_float",
+]
 
 
 def as_rng(rng: RNGLike) -> np.random.Generator:
@@ -142,3 +150,18 @@ def check_positive(value: float, name: str) -> float:
         msg = f"{name} must be > 0, got {value!r}"
         raise InvalidInputError(msg)
     return v
+
+
+def check_choice(value: Any, choices: Sequence[Any], name: str) -> Any:
+    """Check that ``value`` is one of ``choices`` and return it.
+
+    Raises
+    ------
+    InvalidInputError
+        Naming the parameter, the allowed values and the value given.
+    """
+    if value not in choices:
+        allowed = ", ".join(repr(c) for c in choices)
+        msg = f"{name} must be one of {allowed}; got {value!r}"
+        raise InvalidInputError(msg)
+    return value

@@ -356,7 +356,7 @@ def session_dir(tmp_path_factory, simulated):
         shutil.copy(f, d / "frames" / f.name)
     (d / "session.toml").write_text(
         '[session]\nname = "simcam"\ncamera = "simulated"\nkind = "processed"\n'
-        'frames = ["frames/*.png"]\n\n[measure]\nmin_count = 50\n\n'
+        'frames = ["frames/*.png"]\n\n[measure]\nmin_pixels_per_bin = 50\n\n'
         '[truth]\ncrf = 50\nsigma_s = 0.03\nsigma_c = 0.006\ndemosaic = true\n'
     )
     return d

@@ -632,10 +632,10 @@ def test_huge_memmap_image_not_copied_whole(tmp_path):
 
 
 # --------------------------------------------------------------------------- stacks
-def stack(frames, **kw) -> StackNLF:
-    from camnoise.stacks.stack import measure_stack_nlf
+def stack(frames, **options) -> StackNLF:
+    from camnoise.stacks.stack import StackOptions, measure_stack_nlf
 
-    return measure_stack_nlf(frames, **kw)
+    return measure_stack_nlf(frames, StackOptions(**options))
 
 
 def check_stack(s: StackNLF, n_channels: int) -> None:
@@ -680,25 +680,21 @@ def test_stack_one_frame_raises(stack_scene):
 
 
 def test_stack_constant_frames(stack_scene):
-    # Identical frames: zero temporal noise.  A clear error, or σ = 0 (finite) everywhere valid.
+    # Identical frames: zero temporal noise, σ = 0 (finite) everywhere valid, and a warning
+    # that the same frame was given more than once.
     frames = [stack_scene.copy() for _ in range(3)]
-    try:
+    with pytest.warns(CamnoiseWarning, match="identical"):
         s = stack(frames)
-    except (InvalidInputError, EstimationError) as exc:
-        assert str(exc).strip()  # noqa: PT017 (error or result)
-        return
     check_stack(s, 3)
     assert np.all(s.sigma[s.valid] < 1e-9)
 
 
 def test_stack_flat_constant_frames():
     frames = [np.full((32, 32, 3), 0.5) for _ in range(4)]
-    try:
-        s = stack(frames)
-    except (InvalidInputError, EstimationError) as exc:
-        assert str(exc).strip()  # noqa: PT017 (error or result)
-        return
+    with pytest.warns(CamnoiseWarning, match="identical"):
+        s = stack(frames, min_pixels_per_bin=10)
     check_stack(s, 3)
+    assert s.valid.any()
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
@@ -768,7 +764,7 @@ def test_stack_property_finite_ordered(seed, n, rows, cols, channels, a, b, dtyp
         frames = [np.round(f * mx).astype(dtype) for f in frames]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        s = stack(frames, min_count=10)
+        s = stack(frames, min_pixels_per_bin=10)
     assert all(issubclass(w.category, CamnoiseWarning) for w in caught), [
         str(w.message) for w in caught
     ]
@@ -802,7 +798,7 @@ def test_stack_stops_early_when_intervals_are_narrow(stack_scene):
             consumed.append(i)
             yield noisy(stack_scene, rng)
 
-    s = stack(frames(), stop_rel_width=0.5, check_every=2)
+    s = stack(frames(), stop_relative_width=0.5, stop_check_every=2)
     check_stack(s, 3)
     assert s.n_frames < 40
     assert len(consumed) < 40

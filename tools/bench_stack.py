@@ -93,7 +93,7 @@ def bars(seeds: int = 5) -> dict:
     """Coverage of the known NLF and error against N on simulated stacks (the issue's bars)."""
     sys.path.insert(0, str(REPO))
     from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, demosaic_bilinear
-    from camnoise.stacks.stack import measure_stack_nlf
+    from camnoise.stacks.stack import StackOptions, measure_stack_nlf
 
     A, B = 0.002, 1e-5
     rows, cols = 64, 1024
@@ -105,7 +105,7 @@ def bars(seeds: int = 5) -> dict:
             rng = np.random.default_rng(1000 * n + seed)
             sig = np.sqrt(A * scene + B)
             frames = (scene + rng.standard_normal(scene.shape) * sig for _ in range(n))
-            res = measure_stack_nlf(frames, drift="none")
+            res = measure_stack_nlf(frames, StackOptions(drift="none"))
             tr = np.sqrt(A * res.intensity + B)
             v = res.valid[0]
             cov.append(float(np.mean((res.lower[0][v] <= tr[v]) & (tr[v] <= res.upper[0][v]))))
@@ -131,7 +131,7 @@ def bars(seeds: int = 5) -> dict:
                 - clean
                 for _ in range(n)
             ]
-            res = measure_stack_nlf(frames, drift="none")
+            res = measure_stack_nlf(frames, StackOptions(drift="none"))
             for c in range(3):
                 tr = DEMOSAIC_FACTORS[c] * np.sqrt(A * res.intensity + B)
                 v = res.valid[c]

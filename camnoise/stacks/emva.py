@@ -506,9 +506,11 @@ def measure_emva(
 def _stack_spatial(step: EMVAStep, bits: int) -> tuple[float, float]:
     """Spatial variance (temporal part removed) and mean of a stack's mean image, in DN."""
     from camnoise.io.readers import read_stack
-    from camnoise.stacks.stack import measure_stack_nlf
+    from camnoise.stacks.stack import StackOptions, measure_stack_nlf
 
     full = float(2**bits - 1)
-    res = measure_stack_nlf(read_stack(step.paths, bit_depth=bits), drift="none", min_count=1)
+    res = measure_stack_nlf(
+        read_stack(step.paths, bit_depth=bits), StackOptions(drift="none", min_pixels_per_bin=1)
+    )
     sp = res.meta["spatial"][res.channels[0]]
     return (sp["spatial_sigma"] * full) ** 2, sp["mean"] * full

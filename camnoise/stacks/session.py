@@ -17,7 +17,7 @@ A session folder holds
       data_root = "../../../shared/data"  # base of `emva` (env CAMNOISE_SHARED_DATA wins)
       bit_depth = 12            # optional, declared bit depth of 16-bit files
 
-      [measure]                 # optional keyword options of measure_stack_nlf
+      [measure]                 # optional: fields of camnoise.stacks.options.StackOptions
       registration = "none"
 
       [truth]                   # optional: simulated sessions, the true NLF
@@ -54,6 +54,7 @@ from camnoise._registry import parse_registry, sha256_file
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.nlf import NLF, SCHEMA_VERSION, StackNLF
+from camnoise.stacks.options import StackOptions
 
 __all__ = [
     "SESSION_SCHEMA",
@@ -67,22 +68,6 @@ __all__ = [
 
 SESSION_SCHEMA = "camnoise.stacks.session-result"
 _KINDS = ("raw", "processed")
-_MEASURE_KEYS = frozenset(
-    {
-        "confidence",
-        "min_count",
-        "registration",
-        "max_shift",
-        "drift",
-        "reject_outliers",
-        "max_clipped_fraction",
-        "stop_rel_width",
-        "check_every",
-        "min_frames",
-        "tile_rows",
-        "checkpoint_every",
-    }
-)
 
 
 @dataclass(frozen=True)
@@ -101,8 +86,8 @@ class Session:
         EMVA 1288 descriptor, when the session is an EMVA data set.
     data_root : Path or None
     bit_depth : int or None
-    measure : dict
-        Options passed to :func:`~camnoise.stacks.stack.measure_stack_nlf`.
+    measure : StackOptions
+        Options of :func:`~camnoise.stacks.measure.measure_stack_nlf` (``[measure]``).
     truth : dict
         Simulation parameters of the true NLF, if known.
     """
@@ -119,7 +104,7 @@ class Session:
     emva: Path | None = None
     data_root: Path | None = None
     bit_depth: int | None = None
-    measure: dict[str, Any] = field(default_factory=dict)
+    measure: StackOptions = field(default_factory=StackOptions)
     truth: dict[str, Any] = field(default_factory=dict)
 
     def describe(self) -> dict[str, Any]:
@@ -135,7 +120,7 @@ class Session:
             "n_frames": len(self.frames),
             "emva": None if self.emva is None else _rel(self.emva, self.path),
             "bit_depth": self.bit_depth,
-            "measure": dict(self.measure),
+            "measure": self.measure.to_dict(),
             "truth": dict(self.truth),
         }
 
@@ -222,13 +207,15 @@ def load_session(path: PathLike) -> Session:
     if kind not in _KINDS:
         msg = f"{toml}: kind must be one of {_KINDS}, got {kind!r}"
         raise InvalidInputError(msg)
-    measure = doc.get("measure", {})
-    unknown = set(measure) - _MEASURE_KEYS
-    if unknown:
-        msg = (
-            f"{toml}: unknown [measure] options {sorted(unknown)}; valid: {sorted(_MEASURE_KEYS)}"
-        )
+    table = doc.get("measure", {})
+    if not isinstance(table, dict):
+        msg = f"{toml}: [measure] must be a table of stack options"
         raise InvalidInputError(msg)
+    try:
+        measure = StackOptions.from_dict(table)
+    except InvalidInputError as exc:
+        msg = f"{toml}: [measure]: {exc}"
+        raise InvalidInputError(msg) from None
     pats = s.get("frames")
     emva = s.get("emva")
     if (pats is None) == (emva is None):
@@ -271,7 +258,7 @@ def load_session(path: PathLike) -> Session:
         emva=emva_path,
         data_root=root,
         bit_depth=None if s.get("bit_depth") is None else int(s["bit_depth"]),
-        measure=dict(measure),
+        measure=measure,
         truth=dict(doc.get("truth", {})),
     )
 
@@ -342,7 +329,7 @@ def measure_session(
         Write ``results/nlf.json`` and ``results/nlf.png``.
     stop_after : int, optional
         Stop after this many frames, leaving the checkpoint (raises
-        :class:`camnoise.stacks.stack.StackInterrupted`); for tests and for splitting
+        :class:`camnoise.stacks.measure.StackInterrupted`); for tests and for splitting
         long runs.
 
     Returns
@@ -375,11 +362,11 @@ def measure_session(
         frames = _LazyFrames(session.frames, session.bit_depth, session.kind)
         stack = measure_stack_nlf(
             frames,
+            session.measure,
             progress=progress,
             checkpoint=session.path / ".checkpoint.npz",
             resume=resume,
             stop_after=stop_after,
-            **session.measure,
         )
         stack = _with_meta(stack, session)
     truth = _truth(session, stack)

@@ -13,7 +13,7 @@ from camnoise.stacks.session import load_manifest, load_session, measure_session
 from camnoise.stacks.stack import StackInterrupted
 
 cv2 = pytest.importorskip("cv2")
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 TOML = """
 [session]
@@ -27,7 +27,7 @@ notes = "unit test"
 
 [measure]
 drift = "none"
-min_count = 20
+min_pixels_per_bin = 20
 checkpoint_every = 2
 
 [truth]

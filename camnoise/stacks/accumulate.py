@@ -1,0 +1,305 @@
+"""Per-pixel accumulators of a stack: exact integer sums and Welford/Chan updates.
+
+:class:`Accumulator` keeps, per pixel and channel, either exact integer sums
+(Σx, Σx²) of integer frames or a float64 mean with a float32 sum of squared
+deviations; :func:`accumulate_frame` adds one frame to it, tile by tile.
+
+References
+----------
+B. P. Welford, "Note on a method for calculating corrected sums of squares
+and products", Technometrics 4 (1962); T. F. Chan, G. H. Golub and R. J.
+LeVeque, "Updating formulae and a pairwise algorithm for computing sample
+variances" (1979).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from camnoise.errors import InvalidInputError
+
+__all__ = ["INT_MAX_FRAMES", "M2_DTYPE", "Accumulator", "TileBuffers", "accumulate_frame"]
+
+M2_DTYPE = np.float32  # storage of the per-pixel sum of squared deviations (see Accumulator)
+INT_MAX_FRAMES = 60000  # integer sums stay exact (uint32 Σx, uint64 n·Σx² − (Σx)²) up to here
+_INT_CHUNK = 16  # rows per integer-sum step (keeps the squares buffer in cache)
+
+
+@dataclass
+class Accumulator:
+    """Per-pixel Welford/Chan accumulator in stored units (before normalization).
+
+    The mean is float64.  The sum of squared deviations ``m2`` is stored as
+    :data:`M2_DTYPE` (float32) while every increment is computed in float64:
+    its relative rounding error stays below ~1e-7·√N, five orders of magnitude
+    under the statistical error of any variance, and a 24 MP RGB stack then
+    fits in 1.5 GB (two float64 planes alone would take 1.15 GB).
+
+    ``count`` is a scalar when every pixel saw every frame, else an int32
+    array (outlier rejection).  ``merge`` combines two accumulators (tiles,
+    processes, partial stacks) exactly as one pass over all frames would, up
+    to rounding.
+
+    Integer frames (uint8/uint16) start in an exact *integer* mode: per-pixel
+    sums ``s1 = Σx`` (uint32) and ``s2 = Σx²`` (uint64), from which the mean
+    and ``m2 = (n·s2 − s1²)/n`` follow exactly (integer arithmetic) — half the
+    memory traffic of the float update, and no rounding at all.  The first
+    time a frame needs a non-integer correction (drift), more than
+    :data:`INT_MAX_FRAMES` frames, or outlier rejection, the accumulator is
+    converted in place (``to_float``: the uint64 plane becomes the float64
+    mean, the uint32 plane the float32 m2) and continues with Welford updates.
+    """
+
+    mean: np.ndarray | None
+    m2: np.ndarray | None
+    count: Any  # int or ndarray of int32
+    s1: np.ndarray | None = None
+    s2: np.ndarray | None = None
+
+    @property
+    def is_int(self) -> bool:
+        """True in the exact integer-sum mode."""
+        return self.s1 is not None
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(rows, columns, channels) of the accumulated frames."""
+        plane = self.s1 if self.s1 is not None else self.mean
+        if plane is None:  # pragma: no cover - construction always sets one pair
+            msg = "accumulator without planes"
+            raise RuntimeError(msg)
+        return plane.shape  # type: ignore[return-value]
+
+    def int_planes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Σx, Σx²) of the integer mode."""
+        if self.s1 is None or self.s2 is None:
+            msg = "the accumulator is not in integer mode"
+            raise RuntimeError(msg)
+        return self.s1, self.s2
+
+    def float_planes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, m2) of the float mode (call :meth:`to_float` first for integer sums)."""
+        if self.mean is None or self.m2 is None:
+            msg = "the accumulator is in integer mode; call to_float() first"
+            raise RuntimeError(msg)
+        return self.mean, self.m2
+
+    @classmethod
+    def empty_int(cls, shape: tuple[int, ...]) -> Accumulator:
+        """Integer-sum accumulator for uint8/uint16 frames."""
+        return cls(None, None, 0, np.zeros(shape, np.uint32), np.zeros(shape, np.uint64))
+
+    def mean_rows(self, rows: Any = slice(None), cols: Any = slice(None)) -> np.ndarray:
+        """Per-pixel mean (float64) of a row (and column) range."""
+        if self.s1 is not None:
+            n = max(int(self.count), 1)
+            return self.s1[rows, cols].astype(np.float64) / n
+        return self.float_planes()[0][rows, cols]
+
+    def m2_rows(self, rows: Any = slice(None)) -> np.ndarray:
+        """Per-pixel sum of squared deviations (float64) of a row range."""
+        if self.s1 is not None and self.s2 is not None:
+            n = int(self.count)
+            if n == 0:
+                return np.zeros(self.s1[rows].shape)
+            a = self.s1[rows].astype(np.uint64)
+            num = self.s2[rows] * np.uint64(n) - a * a  # exact: n Σx² − (Σx)² >= 0
+            return num.astype(np.float64) / n
+        return self.float_planes()[1][rows].astype(np.float64)
+
+    def to_float(self, tile_rows: int = 128) -> None:
+        """Convert integer sums to (mean, m2) in place, reusing their memory."""
+        if self.s1 is None or self.s2 is None:
+            return
+        s1, s2 = self.s1, self.s2
+        mean = s2.view(np.float64)
+        m2 = s1.view(np.float32)
+        for r0 in range(0, s1.shape[0], tile_rows):
+            sl = slice(r0, min(r0 + tile_rows, s1.shape[0]))
+            mt = self.mean_rows(sl).copy()
+            qt = self.m2_rows(sl)
+            mean[sl] = mt
+            m2[sl] = qt
+        self.mean, self.m2, self.s1, self.s2 = mean, m2, None, None
+
+    @classmethod
+    def empty(cls, shape: tuple[int, ...], *, per_pixel: bool = False) -> Accumulator:
+        """Float accumulator; ``per_pixel`` keeps an int32 count per sample (outlier pass)."""
+        n: Any = np.zeros(shape, dtype=np.int32) if per_pixel else 0
+        return cls(np.zeros(shape), np.zeros(shape, dtype=M2_DTYPE), n)
+
+    def merge(self, other: Accumulator) -> Accumulator:
+        """Return the Chan et al. combination of ``self`` and ``other``."""
+        if self.is_int and other.is_int:
+            (a1, a2), (b1, b2) = self.int_planes(), other.int_planes()
+            return Accumulator(None, None, int(self.count) + int(other.count), a1 + b1, a2 + b2)
+        if self.is_int or other.is_int:
+            a, b = Accumulator(*vars(self).values()), Accumulator(*vars(other).values())
+            for x in (a, b):
+                if x.is_int:
+                    x.s1, x.s2 = x.s1.copy(), x.s2.copy()  # type: ignore[union-attr]
+                    x.to_float()
+            return a.merge(b)
+        (mean_a, m2_a), (mean_b, m2_b) = self.float_planes(), other.float_planes()
+        if mean_a.shape != mean_b.shape:
+            msg = f"cannot merge accumulators of shapes {mean_a.shape} and {mean_b.shape}"
+            raise InvalidInputError(msg)
+        na = np.asarray(self.count, dtype=np.float64)
+        nb = np.asarray(other.count, dtype=np.float64)
+        n = na + nb
+        with np.errstate(invalid="ignore", divide="ignore"):
+            delta = mean_b - mean_a
+            w = np.where(n > 0, nb / np.where(n > 0, n, 1), 0.0)
+            mean = mean_a + delta * w
+            m2 = m2_a + m2_b + delta**2 * na * w
+        count: Any
+        if np.ndim(self.count) == 0 and np.ndim(other.count) == 0:
+            count = int(self.count) + int(other.count)
+        else:
+            count = (np.asarray(self.count) + np.asarray(other.count)).astype(np.int32)
+        return Accumulator(mean, m2, count)
+
+    def variance(self) -> np.ndarray:
+        """Unbiased per-pixel variance (N − 1); NaN where fewer than 2 samples."""
+        n = np.asarray(self.count, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n >= 2, self.m2_rows() / np.maximum(n - 1, 1), np.nan)
+
+
+class TileBuffers:
+    """Work buffers of one tile (float value, float scratch, uint32 squares), reused per frame."""
+
+    def __init__(self) -> None:
+        self._bufs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def get(self, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Buffers of ``shape`` (rows of a tile, columns, channels)."""
+        if self._bufs is None or self._bufs[0].shape != shape:
+            self._bufs = (np.empty(shape), np.empty(shape), np.empty(shape, np.uint32))
+        return self._bufs
+
+
+def accumulate_frame(
+    acc: Accumulator,
+    data: np.ndarray,
+    *,
+    bad: np.ndarray,
+    clip: tuple[float | None, float | None],
+    offset: np.ndarray,
+    gain: float,
+    tile_rows: int,
+    buffers: TileBuffers,
+    extremes: tuple[np.ndarray, np.ndarray] | None = None,
+    inliers: Callable[[np.ndarray, slice], np.ndarray] | None = None,
+) -> tuple[int, int]:
+    """Add one frame (stored units, already registered) to ``acc``, in row tiles.
+
+    Parameters
+    ----------
+    acc : Accumulator
+        Updated in place; integer mode needs ``gain == 1``.
+    data : ndarray (H, W, C)
+        The frame in its stored dtype.
+    bad : ndarray of bool (H, W, C)
+        Clip/non-finite mask, updated in place (samples at or beyond ``clip``).
+    clip : (low, high)
+        Clip levels in stored units (None: not tested).
+    offset : ndarray (C,)
+        Black level in stored units: a drift ``gain`` scales the signal above it.
+    gain : float
+        Drift correction ``off + (x − off) · gain``.
+    tile_rows : int
+        Rows per tile.
+    buffers : TileBuffers
+    extremes : (min, max) float32 planes, optional
+        Per-pixel extremes, updated in place (outlier pass 1).
+    inliers : callable, optional
+        ``inliers(x, rows) -> bool mask`` of the samples to keep (outlier
+        pass 2, per-pixel counts); ``x`` is the corrected tile.
+
+    Returns
+    -------
+    (considered, rejected) : int
+        Samples tested and rejected by ``inliers`` (0, 0 without it).
+    """
+    H, W, C = acc.shape
+    lo, hi = clip
+    is_float = np.issubdtype(data.dtype, np.floating)
+    per_pixel = np.ndim(acc.count) > 0
+    n_new = 0 if per_pixel else int(acc.count) + 1
+    xbuf, tbuf, ibuf = buffers.get((min(tile_rows, H), W, C))
+    has_off = bool(np.any(offset != 0))
+    considered = rejected = 0
+    # clip levels in the data's own type (a float scalar would promote the comparisons)
+    lo_t = data.dtype.type(lo) if lo is not None else None
+    hi_t = data.dtype.type(hi) if hi is not None else None
+    for r0 in range(0, H, tile_rows):
+        sl = slice(r0, min(r0 + tile_rows, H))
+        xt = data[sl]
+        bad_t = bad[sl]
+        # clipped samples: test the tile's extremes first (most tiles have none)
+        if lo is not None and xt.min() <= lo_t:
+            bad_t |= xt <= lo_t
+        if hi is not None and xt.max() >= hi_t:
+            bad_t |= xt >= hi_t
+        if acc.s1 is not None and acc.s2 is not None:  # exact integer sums: Σx, Σx²
+            for c0 in range(0, xt.shape[0], _INT_CHUNK):
+                cs = slice(c0, min(c0 + _INT_CHUNK, xt.shape[0]))
+                xc = xt[cs]
+                s1t, s2t = acc.s1[sl][cs], acc.s2[sl][cs]
+                np.add(s1t, xc, out=s1t, casting="unsafe")
+                sq = ibuf[: xc.shape[0]]
+                np.copyto(sq, xc, casting="unsafe")
+                np.multiply(sq, sq, out=sq)
+                np.add(s2t, sq, out=s2t, casting="unsafe")
+            if extremes is not None:
+                np.minimum(extremes[0][sl], xt, out=extremes[0][sl], casting="unsafe")
+                np.maximum(extremes[1][sl], xt, out=extremes[1][sl], casting="unsafe")
+            continue
+        x = xbuf[: xt.shape[0]]
+        tmp = tbuf[: xt.shape[0]]
+        np.copyto(x, xt, casting="unsafe")
+        if is_float:
+            fin = np.isfinite(x)
+            if not fin.all():
+                bad_t |= ~fin
+                x[~fin] = offset[np.nonzero(~fin)[2]]
+        if gain != 1.0:  # off + (x - off) * gain
+            x *= gain
+            if has_off:
+                x += offset * (1.0 - gain)
+        mean, m2 = acc.float_planes()
+        mean = mean[sl]
+        if extremes is not None:
+            np.minimum(extremes[0][sl], x, out=extremes[0][sl], casting="unsafe")
+            np.maximum(extremes[1][sl], x, out=extremes[1][sl], casting="unsafe")
+        if not per_pixel:
+            x -= mean  # delta
+            np.multiply(x, 1.0 / n_new, out=tmp)
+            mean += tmp
+            x *= x
+            x *= (n_new - 1) / n_new
+            m2[sl] += x
+        else:
+            if inliers is None:  # pragma: no cover - per-pixel counts come with outlier pass 2
+                msg = "per-pixel accumulation needs an inlier test"
+                raise RuntimeError(msg)
+            ok = inliers(x, sl)
+            considered += int(ok.size)
+            rejected += int(ok.size - np.count_nonzero(ok))
+            cnt = acc.count[sl]
+            cnt += ok
+            x -= mean
+            x[~ok] = 0.0
+            nf = np.maximum(cnt, 1).astype(np.float64)
+            mean += x / nf
+            x *= x
+            x *= (nf - 1) / nf
+            m2[sl] += x
+    if not per_pixel:
+        acc.count = n_new
+    return considered, rejected

@@ -1,0 +1,152 @@
+"""Pooling per-pixel variances into the 256-bin NLF grid, with χ² intervals.
+
+Each pixel's unbiased variance goes to the bin of its mean intensity; a bin's
+σ is the root of the pooled variance Σ m2 / Σ(n − 1).  Its interval is a χ²
+interval whose degrees of freedom are reduced by the measured noise
+correlation (:func:`camnoise.stacks.corrections.correlation_factor`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from camnoise.nlf import N_BINS, bin_index
+from camnoise.stacks.checkpoint import StackState
+from camnoise.stacks.corrections import correlation_factor
+from camnoise.stacks.fpn import FpnSums, highpass
+from camnoise.stacks.options import StackOptions
+
+__all__ = ["Binned", "bin_stack"]
+
+FPN_SAMPLES = 8_000_000  # values used for the fixed-pattern statistics of large frames
+
+
+@dataclass(frozen=True)
+class Binned:
+    """Per-bin statistics of a stack (arrays of shape (C, 256), normalized units)."""
+
+    sigma: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    count: np.ndarray
+    valid: np.ndarray
+    rel_width: np.ndarray  # (upper − lower) / sigma
+    n_bad: np.ndarray  # excluded (clipped / non-finite) pixels per bin
+    correlation_factor: np.ndarray  # (C,)
+    site_spread: np.ndarray  # (C,)
+    dof: np.ndarray
+    n_frames: int
+    fpn_sigma: np.ndarray | None = None
+    spatial: dict[str, Any] | None = None
+
+
+def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) -> Binned:
+    """Bin the accumulated stack; with ``fpn`` also the fixed-pattern and spatial statistics."""
+    H, W, C = state.shape
+    acc = state.acc
+    per_pixel = np.ndim(acc.count) > 0
+    sum_m2 = np.zeros((C, N_BINS))
+    sum_dof: np.ndarray = np.zeros((C, N_BINS))
+    count = np.zeros((C, N_BINS), dtype=np.int64)
+    n_bad = np.zeros((C, N_BINS), dtype=np.int64)
+    sums = FpnSums(C)
+    nframes = int(np.max(acc.count)) if per_pixel else int(acc.count)
+    rows = options.tile_rows
+    NB = C * N_BINS
+    chan_off = (np.arange(C) * N_BINS)[None, None, :]
+    off = state.offset[None, None, :]
+    sc = state.scale[None, None, :]
+
+    def flat_bins(values: np.ndarray) -> np.ndarray:
+        # normalized value -> bin index + channel offset, one bincount for all channels
+        return bin_index((values - off) * sc) + chan_off
+
+    def add(acc_: np.ndarray, idx: np.ndarray, w: np.ndarray | None = None) -> None:
+        acc_ += np.bincount(
+            idx.ravel(), weights=None if w is None else w.ravel(), minlength=NB + 1
+        )[:NB].reshape(C, N_BINS)
+
+    # FPN and spatial statistics from about FPN_SAMPLES values (every k-th tile) on big
+    # frames: plenty for per-bin σ, and the final pass stays cheap.
+    fpn_every = max(1, math.ceil(H * W * C / FPN_SAMPLES))
+    for ti, r0 in enumerate(range(0, H, rows)):
+        r1 = min(r0 + rows, H)
+        mean_t = acc.mean_rows(slice(r0, r1))
+        m2_t = acc.m2_rows(slice(r0, r1))
+        bad_t = state.bad[r0:r1]
+        b = flat_bins(mean_t)
+        if per_pixel:
+            nn = acc.count[r0:r1].astype(np.float64)
+            good = ~bad_t & (nn >= 2)
+        else:
+            nn = None
+            good = ~bad_t if int(acc.count) >= 2 else np.zeros_like(bad_t)
+        bg = np.where(good, b, NB)  # bad pixels go to a dump bin
+        add(sum_m2, bg, m2_t)
+        add(count, bg)
+        add(n_bad, np.where(good, NB, b))
+        if per_pixel:
+            add(sum_dof, bg, nn - 1)
+        if fpn and ti % fpn_every == 0:
+            h0, h1 = max(r0 - 1, 0), min(r1 + 1, H)
+            resid_t, local_t = (
+                a[r0 - h0 : r0 - h0 + (r1 - r0)] for a in highpass(acc.mean_rows(slice(h0, h1)))
+            )
+            n_used = nn if per_pixel else float(acc.count)
+            v_over_n = m2_t / (np.maximum(n_used, 2) - 1) / n_used  # stored units²
+            sums.add_tile(
+                add,
+                resid=resid_t,
+                # binned by the neighbours' mean, not the pixel's own (which selects on r)
+                bins_local=np.where(good, flat_bins(local_t), NB),
+                bins_own=bg,
+                v_over_n=v_over_n,
+                norm=(mean_t - off) * sc,
+            )
+    sum_m2 *= (state.scale**2)[:, None]
+    sums.scale_to_normalized(state.scale)
+    if not per_pixel:
+        sum_dof = count * float(int(acc.count) - 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = np.where(sum_dof > 0, sum_m2 / sum_dof, np.nan)
+    sigma = np.sqrt(var)
+    F, h = correlation_factor(state.corr, state.corr_n, state.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # relative variance of the pooled variance: χ² part (inflated by F) + site mix
+        rel_var = 2.0 * F[:, None] / sum_dof + h[:, None] / np.maximum(count, 1)
+        dof = np.where(sum_dof > 0, 2.0 / rel_var, 0.0)
+    from scipy.special import chdtri  # inverse upper-tail χ² (light import)
+
+    a = 1.0 - options.confidence
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lo_q = chdtri(np.maximum(dof, 1e-9), a / 2)
+        hi_q = chdtri(np.maximum(dof, 1e-9), 1 - a / 2)
+        lower = np.where(dof > 0, np.sqrt(var * dof / lo_q), np.nan)
+        upper = np.where(dof > 0, np.sqrt(var * dof / hi_q), np.nan)
+        frac_bad = n_bad / np.maximum(n_bad + count, 1)
+    valid = (
+        (count >= options.min_pixels_per_bin)
+        & np.isfinite(sigma)
+        & (frac_bad <= options.max_clipped_fraction)
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel_width = np.where(sigma > 0, (upper - lower) / sigma, np.inf)
+    return Binned(
+        sigma=sigma,
+        lower=lower,
+        upper=upper,
+        count=count,
+        valid=valid,
+        rel_width=rel_width,
+        n_bad=n_bad,
+        correlation_factor=F,
+        site_spread=h,
+        dof=dof,
+        n_frames=nframes,
+        fpn_sigma=sums.fpn_sigma(options.min_pixels_per_bin) if fpn else None,
+        spatial=sums.spatial(state.channels) if fpn else None,
+    )

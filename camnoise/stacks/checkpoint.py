@@ -1,0 +1,175 @@
+"""The state of a stack measurement, and its checkpoint file.
+
+:class:`StackState` is everything a measurement has gathered so far: the
+accumulators, the clip mask, the references of the corrections and the list
+of consumed frames.  :meth:`StackState.save` writes it whole (``.npz`` with a
+JSON header) so that an interrupted run resumes with a bit-identical result.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camnoise._atomic import atomic_path
+from camnoise.errors import InvalidInputError
+from camnoise.stacks.accumulate import Accumulator
+
+__all__ = ["CHECKPOINT_VERSION", "StackState"]
+
+CHECKPOINT_VERSION = 1
+
+
+@dataclass
+class StackState:
+    """Everything a measurement needs to continue; saved whole in a checkpoint."""
+
+    shape: tuple[int, int, int]  # accumulator shape (after registration crop)
+    margin: int
+    offset: np.ndarray
+    scale: np.ndarray
+    clip: tuple[float | None, float | None]
+    channels: tuple[str, ...]
+    acc: Accumulator
+    bad: np.ndarray  # bool (H, W, C): clipped / non-finite in some frame
+    corr: np.ndarray  # (C, 2, 2, 2L+1, 2L+1) per-frame mean of d(p) d(p+lag) by 2x2 site
+    corr_n: int = 0
+    ref_level: float | None = None
+    ref_patch: np.ndarray | None = None
+    dtype: str = ""
+    pass_no: int = 1
+    n_done: int = 0
+    idents: list[str] = field(default_factory=list)
+    ratios: list[float] = field(default_factory=list)
+    ratio_se: list[float] = field(default_factory=list)
+    corrected: list[int] = field(default_factory=list)
+    ref_sub: np.ndarray | None = None  # every 8th row of the first frame (drift reference)
+    shifts: list[list[float]] = field(default_factory=list)
+    rejected: int = 0
+    considered: int = 0
+    pass1_mean: np.ndarray | None = None  # float32, outlier pass 2
+    pass1_sigma: np.ndarray | None = None  # (C, N_BINS) robust σ in stored units
+    pmin: np.ndarray | None = None  # float32 per-pixel extremes (outlier pass 1)
+    pmax: np.ndarray | None = None
+    float_from: int | None = None  # frame at which integer sums became float Welford
+    exposure: Any = None
+    meta0: dict[str, Any] = field(default_factory=dict)
+
+    def save(self, path: Path, config_key: str) -> None:
+        """Write the state to ``path`` (.npz, atomically), tagged with the options' key."""
+        acc = self.acc
+        acc_arrays = (
+            {"s1": acc.s1, "s2": acc.s2} if acc.is_int else {"mean": acc.mean, "m2": acc.m2}
+        )
+        arrays: dict[str, Any] = {
+            **acc_arrays,
+            "count": np.asarray(self.acc.count),
+            "bad": self.bad,
+            "corr": self.corr,
+            "offset": self.offset,
+            "scale": self.scale,
+        }
+        for name in ("ref_patch", "pass1_mean", "pass1_sigma", "pmin", "pmax", "ref_sub"):
+            v = getattr(self, name)
+            if v is not None:
+                arrays[name] = v
+        info = {
+            "version": CHECKPOINT_VERSION,
+            "config": config_key,
+            "shape": list(self.shape),
+            "margin": self.margin,
+            "clip": list(self.clip),
+            "channels": list(self.channels),
+            "ref_level": self.ref_level,
+            "dtype": self.dtype,
+            "pass_no": self.pass_no,
+            "n_done": self.n_done,
+            "float_from": self.float_from,
+            "corr_n": self.corr_n,
+            "idents": self.idents,
+            "ratios": self.ratios,
+            "ratio_se": self.ratio_se,
+            "corrected": self.corrected,
+            "shifts": self.shifts,
+            "rejected": self.rejected,
+            "considered": self.considered,
+            "exposure": self.exposure,
+            "meta0": _plain(self.meta0),
+            "per_pixel": bool(np.ndim(self.acc.count)),
+        }
+        arrays["info"] = np.frombuffer(json.dumps(info).encode("utf-8"), dtype=np.uint8)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp, tmp.open("wb") as fh:
+            np.savez(fh, **arrays)
+
+    @classmethod
+    def load(cls, path: Path, config_key: str) -> StackState:
+        """Read a checkpoint written with the same options (``config_key``).
+
+        Raises
+        ------
+        InvalidInputError
+            Unreadable, or written with other options or another version.
+        """
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                info = json.loads(bytes(z["info"]).decode("utf-8"))
+                arr = {k: z[k] for k in z.files if k != "info"}
+        except (OSError, ValueError, KeyError) as exc:
+            msg = f"checkpoint {path} is unreadable ({exc}); delete it to start over"
+            raise InvalidInputError(msg) from None
+        if info.get("version") != CHECKPOINT_VERSION or info.get("config") != config_key:
+            msg = (
+                f"checkpoint {path} was written with different settings or frames; delete it "
+                "or pass resume=False to start over"
+            )
+            raise InvalidInputError(msg)
+        count: Any = arr["count"] if info["per_pixel"] else int(arr["count"])
+        st = cls(
+            shape=tuple(info["shape"]),
+            margin=info["margin"],
+            offset=arr["offset"],
+            scale=arr["scale"],
+            clip=tuple(info["clip"]),
+            channels=tuple(info["channels"]),
+            acc=Accumulator(arr.get("mean"), arr.get("m2"), count, arr.get("s1"), arr.get("s2")),
+            bad=arr["bad"],
+            corr=arr["corr"],
+            corr_n=info["corr_n"],
+            float_from=info.get("float_from"),
+            ref_level=info["ref_level"],
+            ref_patch=arr.get("ref_patch"),
+            dtype=info["dtype"],
+            pass_no=info["pass_no"],
+            n_done=info["n_done"],
+            idents=list(info["idents"]),
+            ratios=list(info["ratios"]),
+            shifts=[list(s) for s in info["shifts"]],
+            rejected=info["rejected"],
+            considered=info["considered"],
+            pass1_mean=arr.get("pass1_mean"),
+            pass1_sigma=arr.get("pass1_sigma"),
+            ratio_se=list(info["ratio_se"]),
+            corrected=list(info["corrected"]),
+            ref_sub=arr.get("ref_sub"),
+            pmin=arr.get("pmin"),
+            pmax=arr.get("pmax"),
+            exposure=info["exposure"],
+            meta0=info["meta0"],
+        )
+        return st
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        try:
+            json.dumps(v)
+        except TypeError:
+            v = str(v)
+        out[str(k)] = v
+    return out

@@ -1,0 +1,144 @@
+"""Frames of a stack: reading each input into stored samples, one frame ahead.
+
+A stack consumes paths, :class:`camnoise.io.readers.Frame` objects or arrays;
+:func:`to_item` turns each into a :class:`StackItem` (stored samples of shape
+(H, W, C) with their black level and scale), and :func:`prefetch` decodes the
+next one in a background thread while the current one is accumulated.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from camnoise.errors import InvalidInputError
+
+__all__ = ["StackItem", "ident_of", "prefetch", "to_item"]
+
+
+@dataclass
+class StackItem:
+    """One frame as the stack sees it: stored samples plus their normalization."""
+
+    ident: str
+    data: np.ndarray  # (H, W, C) stored samples
+    offset: np.ndarray  # (C,)
+    scale: np.ndarray  # (C,)
+    clip: tuple[float | None, float | None]
+    meta: dict[str, Any]
+    channels: tuple[str, ...]
+
+
+def ident_of(obj: Any, k: int) -> str:
+    """Identity of frame ``k`` (its path, or ``#k``): checkpoints compare it on resume."""
+    if isinstance(obj, str | os.PathLike):
+        return os.fspath(obj)
+    meta = getattr(obj, "meta", None)
+    if isinstance(meta, dict) and meta.get("path"):
+        return str(meta["path"])
+    return f"#{k}"
+
+
+def to_item(obj: Any, k: int) -> StackItem:
+    """Read frame ``k`` (path, Frame or array) into a :class:`StackItem`, validated."""
+    from camnoise.io.readers import Frame, read_image
+
+    if isinstance(obj, str | os.PathLike):
+        reader = getattr(obj, "read", None)
+        obj = reader() if callable(reader) else read_image(obj)
+    if isinstance(obj, Frame):
+        data = obj.data
+        c = obj.n_channels
+        offset = np.broadcast_to(obj.offset, (c,)).astype(np.float64)
+        scale = np.broadcast_to(obj.scale, (c,)).astype(np.float64)
+        clip = (obj.meta.get("clip_low"), obj.meta.get("clip_high"))
+        meta = dict(obj.meta)
+        channels = obj.channels
+    else:
+        data = np.asarray(obj)
+        if data.dtype == np.bool_ or not (
+            np.issubdtype(data.dtype, np.unsignedinteger) or np.issubdtype(data.dtype, np.floating)
+        ):
+            msg = f"frame {k} has dtype {data.dtype}; expected uint8/uint16 or float in [0, 1]"
+            raise InvalidInputError(msg)
+        c = 1 if data.ndim == 2 else (data.shape[2] if data.ndim == 3 else 0)
+        if np.issubdtype(data.dtype, np.integer):
+            full = float(np.iinfo(data.dtype).max)
+            scale = np.full(c, 1.0 / full)
+            clip = (0.0, full)
+        else:
+            scale = np.ones(c)
+            clip = (0.0, 1.0)
+        offset = np.zeros(c)
+        meta = {}
+        channels = {1: ("Y",), 3: ("R", "G", "B"), 4: ("R", "G1", "G2", "B")}.get(
+            c, tuple(f"C{i}" for i in range(c))
+        )
+    if data.ndim == 2:
+        data = data[:, :, None]
+    if data.ndim != 3 or data.shape[0] < 2 or data.shape[1] < 2:
+        msg = (
+            f"frame {k} ({ident_of(obj, k)}) must have shape (M, N), (M, N, C) or CFA planes "
+            f"(M/2, N/2, 4) with M, N >= 2; got {np.shape(data)}"
+        )
+        raise InvalidInputError(msg)
+    return StackItem(ident_of(obj, k), data, offset, scale, clip, meta, tuple(channels))
+
+
+def prefetch(it: Iterator[Any], enabled: bool) -> Iterator[Any]:
+    """Run ``it`` one item ahead in a background thread (decoding overlaps the update).
+
+    At most two items are alive: the one the consumer holds and the one being
+    decoded (a token is handed to the worker only when the consumer takes an
+    item), so a 24 MP frame costs two frame buffers, not three.
+    """
+    if not enabled:
+        yield from it
+        return
+    q: queue.Queue[Any] = queue.Queue(maxsize=1)
+    tokens = threading.Semaphore(1)
+    stop = threading.Event()
+    done = object()
+
+    def worker() -> None:
+        try:
+            while True:
+                tokens.acquire()
+                if stop.is_set():
+                    return
+                try:
+                    x = next(it)
+                except StopIteration:
+                    q.put((True, done))
+                    return
+                q.put((True, x))
+                del x
+        except BaseException as exc:  # re-raised in the consumer
+            q.put((False, exc))
+
+    t = threading.Thread(target=worker, daemon=True)
+    t.start()
+    try:
+        while True:
+            ok, x = q.get()
+            if not ok:
+                raise x
+            if x is done:
+                return
+            tokens.release()  # decode the next item while this one is processed
+            yield x
+            x = None
+    finally:
+        stop.set()
+        tokens.release()
+        while t.is_alive():
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                t.join(timeout=0.05)

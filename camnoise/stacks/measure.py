@@ -1,0 +1,364 @@
+"""Ground-truth NLFs from exposure stacks: :func:`measure_stack_nlf`.
+
+N frames of a static scene are read one at a time; per pixel and channel a
+streaming accumulator keeps the mean and the sum of squared deviations
+(:mod:`camnoise.stacks.accumulate`), the corrections of a real stack are
+applied on the way (:mod:`camnoise.stacks.corrections`), and the per-pixel
+unbiased variances are pooled into the 256-bin NLF grid by the intensity of
+each pixel's mean (:mod:`camnoise.stacks.binning`).  Memory does not grow
+with N.
+
+References
+----------
+C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
+Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207 (§5: 29 exposures).
+EMVA Standard 1288, Release 3.0 (temporal variance from a pair: var(A − B)/2).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camnoise._typing import PathLike
+from camnoise.errors import CamnoiseWarning, InvalidInputError
+from camnoise.nlf import StackNLF, bin_centers
+from camnoise.stacks.binning import bin_stack
+from camnoise.stacks.checkpoint import StackState
+from camnoise.stacks.frames import StackItem, ident_of, to_item
+from camnoise.stacks.frames import prefetch as prefetch_items
+from camnoise.stacks.options import StackOptions
+from camnoise.stacks.run import StackRun
+
+__all__ = ["StackInterrupted", "measure_stack_nlf"]
+
+
+class StackInterrupted(Exception):
+    """Raised by ``stop_after``: the run stopped after checkpointing, on request."""
+
+    def __init__(self, n_done: int) -> None:
+        super().__init__(f"stopped after {n_done} frames (checkpoint written)")
+        self.n_done = n_done
+
+
+def measure_stack_nlf(
+    frames: Iterable[Any],
+    options: StackOptions | Mapping[str, Any] | None = None,
+    *,
+    progress: bool = False,
+    prefetch: bool = True,
+    checkpoint: PathLike | None = None,
+    resume: bool = True,
+    stop_after: int | None = None,
+) -> StackNLF:
+    """Measure the temporal NLF of a static scene from repeated exposures.
+
+    Parameters
+    ----------
+    frames : iterable
+        Frames of one static scene, consumed once and one at a time: ndarrays
+        of shape (M, N) or (M, N, C) (uint8/uint16 scaled by the dtype's
+        maximum, float in [0, 1]), :class:`camnoise.io.readers.Frame` objects
+        (e.g. from :func:`camnoise.read_stack`, normalized by their bit depth
+        and black/white levels), or file paths (read as needed).  CFA planes
+        of shape (M/2, N/2, 4) work like any 4-channel frame.  With outlier
+        rejection it must be a sequence (it is read twice).
+    options : StackOptions or mapping, optional
+        Every setting that shapes the result (drift, registration, outliers,
+        interval level, early stop); a mapping is validated into
+        :class:`StackOptions`.  Default: ``StackOptions()``.
+    progress : bool
+        Show a progress bar on stderr.
+    prefetch : bool
+        Decode the next frame in a background thread while accumulating.
+    checkpoint : str or Path, optional
+        ``.npz`` file where the accumulators and the list of consumed frames
+        are saved (atomically) every ``options.checkpoint_every`` frames.
+        With ``resume=True`` an existing checkpoint is loaded, the frames it
+        already consumed are skipped (their identities are checked) and the
+        run continues; the result is identical to an uninterrupted run.  The
+        checkpoint is deleted after success.
+    resume : bool
+        Continue from ``checkpoint`` if it exists.
+    stop_after : int, optional
+        Stop (after writing the checkpoint) once this many frames have been
+        consumed in total (both passes count), by raising
+        :class:`StackInterrupted`.  For tests and for splitting long runs.
+
+    Returns
+    -------
+    StackNLF
+        ``sigma`` (C, 256): root of the pooled unbiased variance per bin,
+        NaN where empty; ``lower``/``upper``: χ² interval with degrees of
+        freedom ``Σ(n_i − 1) / F`` where F
+        (``corrections["correlation_factor"]``) corrects for spatially
+        correlated noise; ``count``: pixels per bin; ``fpn_sigma``:
+        fixed-pattern σ per bin (exact on flat fields, inflated by scene
+        texture); ``corrections``: drift ratios, shifts, outliers, clipped
+        and non-finite pixels, early stop; ``meta``: frames, shapes,
+        EMVA-style spatial statistics (DSNU/PRNU, meaningful on flat fields).
+
+    Raises
+    ------
+    InvalidInputError
+        Bad options, fewer than ``min_frames`` frames, unusable frames, a
+        checkpoint of other frames or options.
+    StackMismatchError
+        Frames differ in shape, channels, bit depth, dtype, black/white
+        level or exposure, or a shift exceeds ``max_shift``.
+
+    Warns
+    -----
+    CamnoiseWarning
+        Every bin invalid, or a zero temporal variance everywhere (the same
+        frame given twice).
+
+    Notes
+    -----
+    Intensities and σ are in normalized units of full scale.  The per-bin σ
+    has relative standard error ≈ 1/√(2 n (N − 1)) for n independent pixels;
+    with N = 2 the per-pixel variance is the EMVA 1288 pair estimate
+    (A − B)²/2.  The inputs are never modified.  Memory: 12 bytes per sample
+    for the accumulators, a bool clip mask, and at most two frames in flight
+    (figures in ``tools/bench_stack.py``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> scene = np.tile(np.linspace(0.1, 0.9, 64), (64, 1))
+    >>> frames = [scene + rng.normal(0, 0.01, scene.shape) for _ in range(8)]
+    >>> res = measure_stack_nlf(frames, StackOptions(min_pixels_per_bin=10, drift="none"))
+    >>> bool(abs(np.nanmedian(res.sigma) - 0.01) < 0.001)
+    True
+    """
+    opts = _as_options(options)
+    if opts.passes == 2 and not isinstance(frames, Sequence):
+        msg = (
+            "outlier rejection needs two passes over the frames: pass a sequence (list of "
+            "paths, Frames or arrays), not a one-shot iterator"
+        )
+        raise InvalidInputError(msg)
+    key = opts.checkpoint_key()
+    ckpt = None if checkpoint is None else Path(checkpoint)
+    run: StackRun | None = None
+    if ckpt is not None and resume and ckpt.exists():
+        run = StackRun(StackState.load(ckpt, key), opts)
+    stopped_early = None
+    total = opts.passes * len(frames) if isinstance(frames, Sequence) else None
+    bar = _progress_bar(progress, total)
+    try:
+        while True:
+            pass_no = 1 if run is None else run.state.pass_no
+            run, stopped_early = _run_pass(
+                frames,
+                run,
+                opts,
+                ckpt=ckpt,
+                stop_after=stop_after,
+                bar=bar,
+                prefetch=prefetch,
+            )
+            if run.state.n_done < opts.min_frames:
+                msg = (
+                    f"need at least {opts.min_frames} frames for a noise estimate, "
+                    f"got {run.state.n_done}"
+                )
+                raise InvalidInputError(msg)
+            if pass_no < opts.passes:
+                run.start_outlier_pass()
+                if ckpt is not None:
+                    run.state.save(ckpt, key)
+                continue
+            break
+    finally:
+        if bar is not None:
+            bar.close()
+    result = _result(run.state, opts, stopped_early)
+    if ckpt is not None and ckpt.exists():
+        ckpt.unlink()
+    return result
+
+
+def _as_options(options: StackOptions | Mapping[str, Any] | None) -> StackOptions:
+    if options is None:
+        return StackOptions()
+    if isinstance(options, StackOptions):
+        return options
+    if isinstance(options, Mapping):
+        return StackOptions.from_dict(options)
+    msg = f"options must be a StackOptions, a mapping or None; got {type(options).__name__}"
+    raise InvalidInputError(msg)
+
+
+def _progress_bar(enabled: bool, total: int | None) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="frame", desc="stack")
+
+
+def _run_pass(
+    frames: Iterable[Any],
+    run: StackRun | None,
+    opts: StackOptions,
+    *,
+    ckpt: Path | None,
+    stop_after: int | None,
+    bar: Any,
+    prefetch: bool,
+) -> tuple[StackRun, str | None]:
+    """One pass over ``frames`` (skipping those a resumed checkpoint already consumed)."""
+    n_skip = 0 if run is None else run.state.n_done
+    skipped: list[str] = []
+    key = opts.checkpoint_key()
+
+    def items() -> Iterator[tuple[int, StackItem]]:
+        for k, obj in enumerate(frames):
+            if k < n_skip:
+                skipped.append(ident_of(obj, k))
+                continue
+            yield k, to_item(obj, k)
+
+    stopped = None
+    for k, item in prefetch_items(items(), prefetch):
+        if run is None:
+            run = StackRun.start(item, opts)
+        st = run.state
+        if skipped:
+            done = st.idents[: len(skipped)]
+            if skipped != done:
+                msg = (
+                    "the frames do not match the checkpoint: it consumed "
+                    f"{done[:3]}... but the stack starts with {skipped[:3]}...; delete the "
+                    "checkpoint or pass resume=False"
+                )
+                raise InvalidInputError(msg)
+            skipped.clear()
+        run.check_match(item, k)
+        run.add_frame(item, k)
+        del item  # free the frame before the next one is taken (peak memory)
+        if bar is not None:
+            bar.update(1)
+        if ckpt is not None and st.n_done % opts.checkpoint_every == 0:
+            st.save(ckpt, key)
+        if stop_after is not None and run.total_done >= stop_after:
+            if ckpt is not None:
+                st.save(ckpt, key)
+            raise StackInterrupted(st.n_done)
+        if (
+            opts.stop_relative_width is not None
+            and st.pass_no == opts.passes
+            and st.n_done >= opts.min_frames
+            and st.n_done % opts.stop_check_every == 0
+        ):
+            binned = bin_stack(st, opts)
+            w = binned.rel_width[binned.valid]
+            if w.size and float(w.max()) <= opts.stop_relative_width:
+                stopped = (
+                    f"relative interval width {float(w.max()):.4g} <= "
+                    f"{opts.stop_relative_width} after {st.n_done} frames"
+                )
+                break
+    if run is None:
+        msg = "the stack is empty: no frames were given"
+        raise InvalidInputError(msg)
+    if skipped:
+        msg = (
+            f"the checkpoint has consumed {n_skip} frames but only {len(skipped)} were given; "
+            "delete the checkpoint or pass resume=False"
+        )
+        raise InvalidInputError(msg)
+    return run, stopped
+
+
+def _result(state: StackState, opts: StackOptions, stopped: str | None) -> StackNLF:
+    """Build the StackNLF of a finished run, with its corrections and metadata."""
+    binned = bin_stack(state, opts, fpn=True)
+    per_pixel = np.ndim(state.acc.count) > 0
+    H, W, C = state.shape
+    n_bad_total = int(np.count_nonzero(state.bad))
+    corrections: dict[str, Any] = {
+        "clipped_or_nonfinite_pixels": n_bad_total,
+        "clipped_fraction": n_bad_total / float(H * W * C),
+        "correlation_factor": [float(f) for f in binned.correlation_factor],
+        "site_variance_spread": [float(v) for v in binned.site_spread],
+        "registration": opts.registration,
+        "drift": opts.drift,
+    }
+    if opts.drift != "none" and state.ratios:
+        r = np.array(state.ratios)
+        corrections["drift_ratios"] = [float(v) for v in r]
+        corrections["drift_max_abs"] = float(np.max(np.abs(r - 1.0)))
+        corrections["drift_ratio_stderr"] = [float(v) for v in state.ratio_se]
+        corrections["drift_corrected_frames"] = list(state.corrected)
+        corrections["drift_note"] = (
+            "ratios differing from 1 by more than max(1e-4, 4 standard errors) are divided out"
+            if opts.drift == "correct"
+            else "measured only"
+        )
+        if state.ref_level is not None and state.ref_level < 0.02:
+            corrections["drift_note"] = "first frame too dark (< 2 % of full scale): not corrected"
+    if opts.registration == "phase":
+        corrections["shifts"] = state.shifts
+        corrections["max_shift_measured"] = float(
+            max((max(abs(a), abs(b)) for a, b in state.shifts), default=0.0)
+        )
+    if state.float_from is not None:
+        corrections["accumulator_float_from_frame"] = state.float_from
+    if per_pixel:
+        corrections["outlier_threshold_sigma"] = opts.outlier_sigma
+        corrections["outliers_rejected"] = state.rejected
+        corrections["outlier_fraction"] = state.rejected / max(state.considered, 1)
+    if stopped:
+        corrections["stopped_early"] = stopped
+    meta = dict(state.meta0)
+    meta.update(
+        frames=list(state.idents),
+        shape=[H, W, C],
+        margin=state.margin,
+        spatial=binned.spatial,
+        spatial_note="spatial_sigma/PRNU are EMVA-style fixed-pattern figures; meaningful "
+        "only for a uniformly lit (flat) or dark scene",
+    )
+    if not binned.valid.any():
+        warnings.warn(
+            "no intensity bin has enough unclipped pixels; every bin is valid=False "
+            f"(min_pixels_per_bin={opts.min_pixels_per_bin})",
+            CamnoiseWarning,
+            stacklevel=3,
+        )
+    _warn_if_no_temporal_noise(binned.sigma, binned.count, state.idents)
+    return StackNLF(
+        bin_centers(),
+        binned.sigma,
+        binned.lower,
+        binned.upper,
+        binned.count,
+        binned.valid,
+        channels=state.channels,
+        n_frames=binned.n_frames,
+        confidence=opts.confidence,
+        fpn_sigma=binned.fpn_sigma,
+        corrections=corrections,
+        meta=meta,
+    )
+
+
+def _warn_if_no_temporal_noise(sigma: np.ndarray, count: np.ndarray, idents: list[str]) -> None:
+    """Warn when every populated bin has σ = 0: the frames are copies of one another."""
+    filled = (count > 0) & np.isfinite(sigma)
+    if filled.any() and not np.any(sigma[filled] > 0):
+        same = ", ".join(idents[:3]) + (", ..." if len(idents) > 3 else "")
+        warnings.warn(
+            f"the temporal variance is zero in every bin: the frames ({same}) are identical, "
+            "which means the same file (or array) was given more than once; a stack needs "
+            "separate exposures",
+            CamnoiseWarning,
+            stacklevel=4,
+        )
