@@ -190,6 +190,7 @@ def accumulate_frame(
     bad: np.ndarray,
     clip: tuple[float | None, float | None],
     offset: np.ndarray,
+    pivot: np.ndarray,
     gain: float,
     tile_rows: int,
     buffers: TileBuffers,
@@ -209,9 +210,11 @@ def accumulate_frame(
     clip : (low, high)
         Clip levels in stored units (None: not tested).
     offset : ndarray (C,)
-        Black level in stored units: a drift ``gain`` scales the signal above it.
+        Black level of the normalization in stored units (fills non-finite samples).
+    pivot : ndarray (C,)
+        Black level of the drift correction in stored units.
     gain : float
-        Drift correction ``off + (x − off) · gain``.
+        Drift correction ``pivot + (x − pivot) · gain``.
     tile_rows : int
         Rows per tile.
     buffers : TileBuffers
@@ -232,7 +235,7 @@ def accumulate_frame(
     per_pixel = np.ndim(acc.count) > 0
     n_new = 0 if per_pixel else int(acc.count) + 1
     xbuf, tbuf, ibuf = buffers.get((min(tile_rows, H), W, C))
-    has_off = bool(np.any(offset != 0))
+    has_pivot = bool(np.any(pivot != 0))
     considered = rejected = 0
     # clip levels in the data's own type (a float scalar would promote the comparisons)
     lo_t = data.dtype.type(lo) if lo is not None else None
@@ -268,10 +271,10 @@ def accumulate_frame(
             if not fin.all():
                 bad_t |= ~fin
                 x[~fin] = offset[np.nonzero(~fin)[2]]
-        if gain != 1.0:  # off + (x - off) * gain
+        if gain != 1.0:  # pivot + (x - pivot) * gain
             x *= gain
-            if has_off:
-                x += offset * (1.0 - gain)
+            if has_pivot:
+                x += pivot * (1.0 - gain)
         mean, m2 = acc.float_planes()
         mean = mean[sl]
         if extremes is not None:

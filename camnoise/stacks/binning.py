@@ -20,7 +20,7 @@ from camnoise.stacks.corrections import correlation_factor
 from camnoise.stacks.fpn import FpnSums, highpass
 from camnoise.stacks.options import StackOptions
 
-__all__ = ["Binned", "bin_stack"]
+__all__ = ["Binned", "bin_stack", "drift_pivot", "level_scale"]
 
 FPN_SAMPLES = 8_000_000  # values used for the fixed-pattern statistics of large frames
 
@@ -44,6 +44,27 @@ class Binned:
     spatial: dict[str, Any] | None = None
 
 
+def level_scale(state: StackState) -> float:
+    """Mean level of the frames relative to the first one, after drift correction.
+
+    Corrected frames were scaled to the first frame's level; their mean
+    (1 for uncorrected frames) brings the stack back to the average
+    brightness, so that a bright or dark first frame does not scale the
+    measured noise.  Exactly 1 when no frame was corrected.
+    """
+    if not state.corrected:
+        return 1.0
+    applied = np.ones(len(state.ratios))
+    applied[state.corrected] = np.asarray(state.ratios)[state.corrected]
+    return float(np.mean(applied))
+
+
+def drift_pivot(state: StackState, options: StackOptions) -> np.ndarray:
+    """Black level of the drift correction in stored units, per channel."""
+    black = 0.0 if options.black_level is None else options.black_level
+    return state.offset + black / state.scale
+
+
 def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) -> Binned:
     """Bin the accumulated stack; with ``fpn`` also the fixed-pattern and spatial statistics."""
     H, W, C = state.shape
@@ -60,6 +81,13 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
     chan_off = (np.arange(C) * N_BINS)[None, None, :]
     off = state.offset[None, None, :]
     sc = state.scale[None, None, :]
+    c_level = level_scale(state)
+    black = drift_pivot(state, options)[None, None, :]
+
+    def mean_of(rows: slice) -> np.ndarray:
+        m = acc.mean_rows(rows)
+        # frames were drift-corrected to the first frame's level: rescale to their mean level
+        return m if c_level == 1.0 else black + (m - black) * c_level
 
     def flat_bins(values: np.ndarray) -> np.ndarray:
         # normalized value -> bin index + channel offset, one bincount for all channels
@@ -75,8 +103,10 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
     fpn_every = max(1, math.ceil(H * W * C / FPN_SAMPLES))
     for ti, r0 in enumerate(range(0, H, rows)):
         r1 = min(r0 + rows, H)
-        mean_t = acc.mean_rows(slice(r0, r1))
+        mean_t = mean_of(slice(r0, r1))
         m2_t = acc.m2_rows(slice(r0, r1))
+        if c_level != 1.0:
+            m2_t = m2_t * c_level**2
         bad_t = state.bad[r0:r1]
         b = flat_bins(mean_t)
         if per_pixel:
@@ -94,7 +124,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         if fpn and ti % fpn_every == 0:
             h0, h1 = max(r0 - 1, 0), min(r1 + 1, H)
             resid_t, local_t = (
-                a[r0 - h0 : r0 - h0 + (r1 - r0)] for a in highpass(acc.mean_rows(slice(h0, h1)))
+                a[r0 - h0 : r0 - h0 + (r1 - r0)] for a in highpass(mean_of(slice(h0, h1)))
             )
             n_used = nn if per_pixel else float(acc.count)
             v_over_n = m2_t / (np.maximum(n_used, 2) - 1) / n_used  # stored units²

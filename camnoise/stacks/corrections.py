@@ -26,8 +26,11 @@ __all__ = [
     "correlation_crop",
     "correlation_factor",
     "correlation_products",
+    "drift_is_significant",
     "drift_ratio",
     "drift_sample",
+    "level_is_measurable",
+    "mean_level",
     "outlier_reference",
     "phase_shift",
     "registration_patch",
@@ -37,6 +40,8 @@ CORR_LAG = 3  # noise correlation measured over lags |dr|, |dc| <= 3
 CORR_CROP = 256  # ... on a central crop of this many rows and columns
 CORR_FRAMES = 8  # ... from the deviations of frames 2..9 (enough for the lags that matter)
 DRIFT_SAMPLES = 1_000_000  # samples (whole rows) used to measure a frame's brightness
+DRIFT_Z = 4.0  # a drift ratio is corrected when it is this many standard errors from 1 ...
+DRIFT_TOL = 1e-4  # ... and at least this far (smaller drifts change no variance measurably)
 
 
 # --------------------------------------------------------------------------- registration
@@ -62,11 +67,15 @@ def phase_shift(ref: np.ndarray, patch: np.ndarray) -> tuple[float, float]:
 # --------------------------------------------------------------------------- drift
 def drift_sample(
     data: np.ndarray,
-    offset: np.ndarray,
+    pivot: np.ndarray,
     scale: np.ndarray,
     clip: tuple[float | None, float | None],
 ) -> np.ndarray:
-    """Every k-th whole row (~1e6 samples), normalized, clipped/non-finite set to NaN."""
+    """Every k-th whole row (~1e6 samples) as signal above black, normalized.
+
+    ``pivot`` is the black level in stored units (per channel); clipped and
+    non-finite samples are set to NaN.
+    """
     H, W, C = data.shape
     step = max(1, math.ceil(H * W * C / DRIFT_SAMPLES))
     sub = data[::step].astype(np.float32)
@@ -76,35 +85,61 @@ def drift_sample(
         ok &= sub > lo
     if hi is not None:
         ok &= sub < hi
-    norm = (sub - offset.astype(np.float32)) * scale.astype(np.float32)
+    norm = (sub - pivot.astype(np.float32)) * scale.astype(np.float32)
     norm[~ok] = np.nan
     return norm
 
 
-def mean_level(sample: np.ndarray) -> float:
-    """Mean of the finite values of a drift sample (0 if none)."""
-    good = np.isfinite(sample)
-    return float(np.mean(sample[good], dtype=np.float64)) if good.any() else 0.0
+def mean_level(sample: np.ndarray) -> tuple[float, float]:
+    """Mean of the finite values of a drift sample and its standard error (0, 0 if none)."""
+    v = sample[np.isfinite(sample)]
+    if v.size < 2:
+        return 0.0, 0.0
+    return float(np.mean(v, dtype=np.float64)), float(np.std(v, dtype=np.float64)) / math.sqrt(
+        v.size
+    )
+
+
+def level_is_measurable(level: float, level_se: float) -> bool:
+    """Tell whether a signal above black is significantly positive (> 4 standard errors)."""
+    return level > DRIFT_Z * level_se and level > 0
 
 
 def drift_ratio(sample: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
-    """Brightness ratio of a frame's drift sample to the first frame's, and its standard error.
+    """Ratio of a frame's signal above black to the first frame's, and its standard error.
 
-    The standard error comes from the spread of the difference to the
-    (ratio-scaled) first frame, in which the scene cancels.  Frames too dark
-    to measure (first-frame mean below 2 % of full scale) give (1, 0).
+    Both are means over the same samples (finite and unclipped in both
+    frames).  The standard error comes from the spread of the difference to
+    the ratio-scaled first frame, in which the scene cancels: it is the
+    ratio's own noise, so it decides whether the drift is real at any signal
+    level.  When the first frame has no measurable signal above black (a dark
+    frame) the ratio is undefined and (1, 0) is returned.
     """
     good = np.isfinite(sample) & np.isfinite(ref)
-    if not good.any():
+    n = int(np.count_nonzero(good))
+    if n < 2:
         return 1.0, 0.0
-    level = float(np.mean(sample[good], dtype=np.float64))
-    base = float(np.mean(ref[good], dtype=np.float64))
-    if base < 0.02 or level <= 0:  # too dark to measure a gain
+    x = sample[good].astype(np.float64)
+    y = ref[good].astype(np.float64)
+    level = float(np.mean(x))
+    base = float(np.mean(y))
+    if not level_is_measurable(base, float(np.std(y)) / math.sqrt(n)) or level <= 0:
         return 1.0, 0.0
     r = level / base
-    d = sample[good].astype(np.float64) - r * ref[good]
-    se = float(np.std(d)) / math.sqrt(d.size) / base
+    se = float(np.std(x - r * y)) / math.sqrt(n) / base
     return r, se
+
+
+def drift_is_significant(ratio: float, se: float) -> bool:
+    """Correct a ratio only when it differs from 1 by more than its noise allows.
+
+    The threshold is :data:`DRIFT_Z` standard errors (a false alarm has
+    probability ~6e-5 per frame, and a wrongly applied correction adds only
+    σ²/n to the variance), with a floor of :data:`DRIFT_TOL` below which the
+    effect on any variance is < 1e-8 of full scale² and integer frames keep
+    their exact integer sums.
+    """
+    return abs(ratio - 1.0) > max(DRIFT_TOL, DRIFT_Z * se)
 
 
 # --------------------------------------------------------------------------- correlation

@@ -27,8 +27,9 @@ import numpy as np
 from camnoise._typing import PathLike
 from camnoise.errors import CamnoiseWarning, InvalidInputError
 from camnoise.nlf import StackNLF, bin_centers
-from camnoise.stacks.binning import bin_stack
+from camnoise.stacks.binning import bin_stack, level_scale
 from camnoise.stacks.checkpoint import StackState
+from camnoise.stacks.corrections import DRIFT_TOL, DRIFT_Z, level_is_measurable, mean_level
 from camnoise.stacks.frames import StackItem, ident_of, to_item
 from camnoise.stacks.frames import prefetch as prefetch_items
 from camnoise.stacks.options import StackOptions
@@ -297,13 +298,19 @@ def _result(state: StackState, opts: StackOptions, stopped: str | None) -> Stack
         corrections["drift_max_abs"] = float(np.max(np.abs(r - 1.0)))
         corrections["drift_ratio_stderr"] = [float(v) for v in state.ratio_se]
         corrections["drift_corrected_frames"] = list(state.corrected)
+        corrections["drift_level_scale"] = level_scale(state)
+        corrections["drift_black_level"] = 0.0 if opts.black_level is None else opts.black_level
         corrections["drift_note"] = (
-            "ratios differing from 1 by more than max(1e-4, 4 standard errors) are divided out"
+            f"ratios of the signal above black differing from 1 by more than "
+            f"max({DRIFT_TOL:g}, {DRIFT_Z:g} standard errors) are divided out"
             if opts.drift == "correct"
             else "measured only"
         )
-        if state.ref_level is not None and state.ref_level < 0.02:
-            corrections["drift_note"] = "first frame too dark (< 2 % of full scale): not corrected"
+        if state.ref_sub is not None and not level_is_measurable(*mean_level(state.ref_sub)):
+            corrections["drift_note"] = (
+                "first frame has no measurable signal above black (dark frame): the ratios "
+                "are undefined and nothing was corrected"
+            )
     if opts.registration == "phase":
         corrections["shifts"] = state.shifts
         corrections["max_shift_measured"] = float(

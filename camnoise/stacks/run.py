@@ -14,6 +14,7 @@ import numpy as np
 
 from camnoise.errors import InvalidInputError, StackMismatchError
 from camnoise.stacks.accumulate import INT_MAX_FRAMES, Accumulator, TileBuffers, accumulate_frame
+from camnoise.stacks.binning import drift_pivot
 from camnoise.stacks.checkpoint import StackState
 from camnoise.stacks.corrections import (
     CORR_FRAMES,
@@ -21,6 +22,7 @@ from camnoise.stacks.corrections import (
     OutlierTest,
     correlation_crop,
     correlation_products,
+    drift_is_significant,
     drift_ratio,
     drift_sample,
     mean_level,
@@ -31,9 +33,7 @@ from camnoise.stacks.corrections import (
 from camnoise.stacks.frames import StackItem
 from camnoise.stacks.options import StackOptions
 
-__all__ = ["DRIFT_TOL", "StackRun"]
-
-DRIFT_TOL = 1e-4  # drift ratios closer to 1 than this are not corrected (integer path kept)
+__all__ = ["StackRun"]
 
 
 class StackRun:
@@ -50,6 +50,9 @@ class StackRun:
         self.state = state
         self.options = options
         self._buffers = TileBuffers()
+        # black level in stored units: the drift ratio is of the signal above it, and a
+        # correction scales the signal about it
+        self.pivot = drift_pivot(state, options)
 
     @classmethod
     def start(cls, item: StackItem, options: StackOptions) -> StackRun:
@@ -143,6 +146,7 @@ class StackRun:
             bad=st.bad,
             clip=st.clip,
             offset=st.offset,
+            pivot=self.pivot,
             gain=gain,
             tile_rows=opts.tile_rows,
             buffers=self._buffers,
@@ -187,20 +191,16 @@ class StackRun:
         if st.pass_no == 2:
             ratio = st.ratios[st.n_done]
         else:
-            sample = drift_sample(data, st.offset, st.scale, st.clip)
+            sample = drift_sample(data, self.pivot, st.scale, st.clip)
             if st.ref_sub is None:
                 st.ref_sub = sample
-                st.ref_level = mean_level(sample)
+                st.ref_level = mean_level(sample)[0]
                 ratio, se = 1.0, 0.0
             else:
                 ratio, se = drift_ratio(sample, st.ref_sub)
             st.ratios.append(ratio)
             st.ratio_se.append(se)
-        if opts.drift == "correct" and abs(ratio - 1.0) > max(
-            DRIFT_TOL, 4.0 * st.ratio_se[st.n_done]
-        ):
-            # significant: corrected (smaller drifts are within the ratio's own noise, and
-            # keep integer frames on the exact integer path)
+        if opts.drift == "correct" and drift_is_significant(ratio, st.ratio_se[st.n_done]):
             if st.pass_no == 1:
                 st.corrected.append(st.n_done)
             return 1.0 / ratio
@@ -211,7 +211,7 @@ class StackRun:
         rs, cs = correlation_crop(st.shape)
         x = data[rs, cs].astype(np.float64)
         if gain != 1.0:
-            x = (x - st.offset) * gain + st.offset
+            x = (x - self.pivot) * gain + self.pivot
         dev = x - st.acc.mean_rows(rs, cs)
         st.corr += correlation_products(dev, st.bad[rs, cs])
         st.corr_n += 1
