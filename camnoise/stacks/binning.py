@@ -40,6 +40,7 @@ class Binned:
     site_spread: np.ndarray  # (C,)
     dof: np.ndarray
     n_frames: int
+    mean_intensity: np.ndarray  # mean normalized level of the pixels in each bin (NaN: empty)
     fpn_sigma: np.ndarray | None = None
     spatial: dict[str, Any] | None = None
 
@@ -74,6 +75,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
     sum_dof: np.ndarray = np.zeros((C, N_BINS))
     count = np.zeros((C, N_BINS), dtype=np.int64)
     n_bad = np.zeros((C, N_BINS), dtype=np.int64)
+    sum_level = np.zeros((C, N_BINS))
     sums = FpnSums(C)
     nframes = int(np.max(acc.count)) if per_pixel else int(acc.count)
     rows = options.tile_rows
@@ -118,6 +120,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         bg = np.where(good, b, NB)  # bad pixels go to a dump bin
         add(sum_m2, bg, m2_t)
         add(count, bg)
+        add(sum_level, bg, (mean_t - off) * sc)
         add(n_bad, np.where(good, NB, b))
         if per_pixel:
             add(sum_dof, bg, nn - 1)
@@ -165,6 +168,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
     )
     with np.errstate(invalid="ignore", divide="ignore"):
         rel_width = np.where(sigma > 0, (upper - lower) / sigma, np.inf)
+        mean_intensity = np.where(count > 0, sum_level / count, np.nan)
     return Binned(
         sigma=sigma,
         lower=lower,
@@ -177,6 +181,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         site_spread=h,
         dof=dof,
         n_frames=nframes,
+        mean_intensity=mean_intensity,
         fpn_sigma=sums.fpn_sigma(options.min_pixels_per_bin) if fpn else None,
         spatial=sums.spatial(state.channels) if fpn else None,
     )
