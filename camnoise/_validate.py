@@ -7,7 +7,7 @@ traceback from deep inside the numerics.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -152,16 +152,36 @@ def check_positive(value: float, name: str) -> float:
     return v
 
 
-def check_choice(value: Any, choices: Sequence[Any], name: str) -> Any:
-    """Check that ``value`` is one of ``choices`` and return it.
+def check_choice(name: str, value: str, choices: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise naming the valid ones.
+
+    Parameters
+    ----------
+    name : str
+        The option's name, for the message.
+    value : str
+        The value given.
+    choices : iterable of str
+        The valid names, in the order the message lists them.
+
+    Returns
+    -------
+    str
+        ``value``.
 
     Raises
     ------
     InvalidInputError
-        Naming the parameter, the allowed values and the value given.
+        ``value`` is not one of ``choices`` (or not a string).
+
+    Examples
+    --------
+    >>> check_choice("method", "exact", ("anchored", "exact"))
+    'exact'
     """
-    if value not in choices:
-        allowed = ", ".join(repr(c) for c in choices)
-        msg = f"{name} must be one of {allowed}; got {value!r}"
+    names = tuple(choices)
+    if not isinstance(value, str) or value not in names:
+        valid = ", ".join(repr(c) for c in names)
+        msg = f"{name} must be one of {valid}; got {value!r}"
         raise InvalidInputError(msg)
     return value

@@ -107,8 +107,8 @@ class StackOptions:
     checkpoint_every: int = 4
 
     def __post_init__(self) -> None:
-        check_choice(self.registration, REGISTRATION_MODES, "registration")
-        check_choice(self.drift, DRIFT_MODES, "drift")
+        check_choice("registration", self.registration, REGISTRATION_MODES)
+        check_choice("drift", self.drift, DRIFT_MODES)
         conf = _number(self.confidence, "confidence")
         if not 0 < conf < 1:
             msg = f"confidence must be in (0, 1), got {self.confidence!r}"
