@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from camnoise._version import __version__
-from camnoise.cli import apply, estimate, repeat, report, simulate, stack
+from camnoise.cli import apply, estimate, profile, repeat, report, simulate, stack
 from camnoise.cli._common import PROG, _Ctx, _one_line, _Parser
 from camnoise.errors import CamnoiseError, CamnoiseWarning
 
@@ -33,6 +33,7 @@ __all__ = ["COMMAND_MODULES", "build_parser", "main"]
 COMMAND_MODULES: tuple[Any, ...] = (
     estimate,
     stack,
+    profile,
     repeat,
     simulate,
     apply,

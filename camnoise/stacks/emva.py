@@ -328,6 +328,25 @@ class EMVAResult:
             diagnostics={"u_e_sat": self.u_e_sat, "sigma_d": self.sigma_d},
         )
 
+    def photon_transfer_points(self) -> Any:
+        """Return the pairs as photon-transfer points above black (dark offset subtracted).
+
+        The levels are ``(μ_y − μ_y.dark) / (full − μ_y.dark)`` per bright step
+        (each at its own mean, not a bin centre) and 0 for the dark pairs, the
+        variances σ_y² in the same units; each pair gives one degree of freedom
+        per pixel.  These are the units of a DNG ``NoiseProfile`` with the black
+        level at the dark offset.
+        """
+        from camnoise.stacks.ptc import PTCPoints
+
+        fs = self.full_scale - self.dark_offset
+        n_pix = float(self.meta.get("width", 1) * self.meta.get("height", 1))
+        x = np.concatenate([np.zeros(1), (self.mean - self.dark_mean) / fs])
+        var = np.concatenate([[float(np.mean(self.dark_var))], self.var]) / fs**2
+        exposure = np.concatenate([[np.nan], self.exposure_ns * 1e-9])
+        n = x.size
+        return PTCPoints(x, var, np.full(n, n_pix), exposure, np.arange(n, dtype=np.float64))
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible summary (scalars and per-step arrays)."""
         from camnoise.nlf import jsonable

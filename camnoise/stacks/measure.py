@@ -331,7 +331,7 @@ def _result(state: StackState, opts: StackOptions, stopped: str | None) -> Stack
         margin=state.margin,
         spatial=binned.spatial,
         bin_mean=[
-            [None if not np.isfinite(v) else float(v) for v in row] for row in binned.mean_intensity
+            [float(v) if np.isfinite(v) else None for v in row] for row in binned.mean_intensity
         ],
         spatial_note="spatial_sigma/PRNU are EMVA-style fixed-pattern figures; meaningful "
         "only for a uniformly lit (flat) or dark scene",

@@ -14,6 +14,7 @@ normalized units of ``white − black`` that is the photon-transfer line
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from camnoise._typing import RNGLike
 from camnoise._validate import as_rng
 from camnoise.io.readers import Frame
 
-__all__ = ["RawCamera", "flat_field_stack"]
+__all__ = ["RawCamera", "flat_field_stack", "photon_transfer_series"]
 
 _PLANES = ("R", "G1", "G2", "B")
 
@@ -47,15 +48,36 @@ class RawCamera:
 
     @property
     def full_scale(self) -> float:
-        """white − black, DN."""
+        """Return white − black, DN."""
         return float(self.white - self.black)
 
     def line(self) -> tuple[np.ndarray, np.ndarray]:
-        """True (a, b) per plane of σ² = a·x + b in normalized units."""
+        """Return the true (a, b) per plane of σ² = a·x + b in normalized units.
+
+        ``b`` includes the rounding to whole DN (1/12 DN²), which the frames carry.
+        """
         fs = self.full_scale
         a = np.asarray(self.gain, dtype=np.float64) / fs
-        b = (np.asarray(self.read_noise, dtype=np.float64) / fs) ** 2
+        b = (np.asarray(self.read_noise, dtype=np.float64) ** 2 + 1.0 / 12.0) / fs**2
         return a, b
+
+    def at_iso(
+        self, iso: float, *, base_iso: float = 100.0, post_gain_noise: float = 1.0
+    ) -> RawCamera:
+        """Return the camera at another ISO.
+
+        The gain scales with ``iso / base_iso``; so does the read noise before the
+        gain, while ``post_gain_noise`` (DN) after it stays.
+        """
+        f = float(iso) / base_iso
+        pre = np.sqrt(np.maximum(np.asarray(self.read_noise) ** 2 - post_gain_noise**2, 0.0))
+        rn = np.sqrt((pre * f) ** 2 + post_gain_noise**2)
+        return RawCamera(
+            gain=tuple(float(g) * f for g in self.gain),  # type: ignore[arg-type]
+            read_noise=tuple(float(v) for v in rn),  # type: ignore[arg-type]
+            black=self.black,
+            white=self.white,
+        )
 
 
 def flat_field_stack(
@@ -69,7 +91,7 @@ def flat_field_stack(
     rng: RNGLike = None,
     z: np.ndarray | None = None,
 ) -> list[Frame]:
-    """A stack of flat-field raw frames at ``level`` (normalized units above black).
+    """Simulate a stack of flat-field raw frames at ``level`` (normalized units above black).
 
     Parameters
     ----------
@@ -118,3 +140,50 @@ def flat_field_stack(
             meta["exposure"] = float(exposure)
         frames.append(Frame(data, float(camera.black), 1.0 / fs, meta))
     return frames
+
+
+def photon_transfer_series(
+    camera: RawCamera,
+    isos: tuple[float, ...] = (100.0, 400.0, 1600.0),
+    *,
+    levels: tuple[float, ...] | None = None,
+    n_frames: int = 4,
+    plane_shape: tuple[int, int] = (32, 32),
+    rng: RNGLike = None,
+) -> tuple[list[Any], dict[float, RawCamera]]:
+    """Simulate a flat-field photon-transfer series: exposure steps × ISOs.
+
+    Parameters
+    ----------
+    camera : RawCamera
+        The camera at ISO 100 (see :meth:`RawCamera.at_iso`).
+    isos : tuple of float
+    levels : tuple of float, optional
+        Mean levels (fraction of full scale) of the exposure steps; default
+        12 steps from 0.5 % to 120 % (the last ones clip).
+    n_frames, plane_shape : stack size
+    rng : int, Generator or None
+
+    Returns
+    -------
+    stacks : list of SeriesStack
+        Exposure time proportional to the level (linear sensor).
+    cameras : dict
+        ISO -> the RawCamera at that ISO (its ``line()`` is the truth).
+    """
+    from camnoise.stacks.series import SeriesStack
+
+    g = as_rng(rng)
+    steps = levels or tuple(float(v) for v in np.geomspace(0.005, 1.2, 12))
+    out = []
+    cams = {}
+    for iso in isos:
+        cam = camera.at_iso(iso)
+        cams[float(iso)] = cam
+        for lv in steps:
+            t = lv * 100.0 / float(iso) / 100.0  # seconds: the light needs 1/ISO the time
+            frames = flat_field_stack(
+                cam, lv, n_frames=n_frames, plane_shape=plane_shape, exposure=t, rng=g
+            )
+            out.append(SeriesStack(float(iso), t, frames, label=f"iso{iso:g}_L{lv:.4f}"))
+    return out, cams

@@ -1,0 +1,191 @@
+"""The programs that read camnoise's profiles: darktable and exiftool.
+
+* :func:`darktable_verify` loads a ``noiseprofiles.json`` the way darktable
+  does (``darktable-cli … --core --noiseprofiles FILE -d control``) and
+  reads its verdict from the log.
+* :func:`write_dng_noise_profile` writes the DNG ``NoiseProfile`` tag into a
+  *copy* of a DNG with exiftool (the source is never opened for writing),
+  and :func:`read_dng_noise_profile` reads it back with exiftool.
+
+Both programs are optional: :func:`find_tool` says whether they are
+installed (Debian packages ``darktable`` and ``libimage-exiftool-perl``).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from camnoise._atomic import atomic_path, check_output_path
+from camnoise._typing import PathLike
+from camnoise.errors import InvalidInputError, ReadError
+
+__all__ = [
+    "DarktableVerdict",
+    "darktable_verify",
+    "find_tool",
+    "read_dng_noise_profile",
+    "write_dng_noise_profile",
+]
+
+_DT_DONE = re.compile(r"verifying noiseprofile completed")
+_DT_TOTAL = re.compile(r"found (\d+) profiles total")
+_DT_ERROR = re.compile(r"\[noiseprofile\] error: (.*)")
+
+
+def find_tool(name: str) -> str | None:
+    """Path of an installed program (``darktable-cli``, ``exiftool``), or None."""
+    return shutil.which(name)
+
+
+@dataclass(frozen=True)
+class DarktableVerdict:
+    """What darktable said about a noise-profile file.
+
+    Attributes
+    ----------
+    ok : bool
+        darktable completed the verification.
+    n_profiles : int
+        Profiles it found in total (0 when it rejected the file).
+    errors : tuple of str
+        Its error lines.
+    log : str
+        The ``[noiseprofile]`` lines of its log.
+    """
+
+    ok: bool
+    n_profiles: int
+    errors: tuple[str, ...]
+    log: str
+
+
+def darktable_verify(profile_file: PathLike, *, timeout: float = 300.0) -> DarktableVerdict:
+    """Have darktable load and verify a ``noiseprofiles.json``.
+
+    darktable-cli exports a tiny generated PNG with ``--core --noiseprofiles
+    FILE -d control`` in a throw-away configuration directory; the
+    ``[noiseprofile]`` lines of its log carry the verdict.
+
+    Raises
+    ------
+    ReadError
+        darktable-cli is not installed, or produced no verification at all.
+    """
+    exe = find_tool("darktable-cli")
+    if exe is None:
+        msg = "darktable-cli not found; install the Debian package 'darktable'"
+        raise ReadError(msg)
+    src = Path(profile_file).resolve()
+    if not src.is_file():
+        msg = f"{src}: no such noise-profile file"
+        raise ReadError(msg)
+    import numpy as np
+    from PIL import Image
+
+    with tempfile.TemporaryDirectory(prefix="camnoise-dt-") as tmp:
+        t = Path(tmp)
+        img = t / "probe.png"
+        Image.fromarray(np.full((16, 16, 3), 128, np.uint8)).save(img)
+        cmd = [
+            exe,
+            str(img),
+            str(t / "out.jpg"),
+            "--core",
+            "--noiseprofiles",
+            str(src),
+            "-d",
+            "control",
+            "--configdir",
+            str(t / "config"),
+            "--cachedir",
+            str(t / "cache"),
+        ]
+        proc = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=timeout, check=False, cwd=t
+        )
+    text = proc.stdout + proc.stderr
+    lines = [ln.strip() for ln in text.splitlines() if "noiseprofile" in ln]
+    log = "\n".join(lines)
+    if not lines:
+        msg = f"darktable-cli printed no noise-profile verification (exit {proc.returncode})"
+        raise ReadError(msg)
+    errors = tuple(m.group(1).strip() for m in _DT_ERROR.finditer(text))
+    total = _DT_TOTAL.search(text)
+    ok = bool(_DT_DONE.search(text)) and not errors
+    return DarktableVerdict(ok, int(total.group(1)) if total and ok else 0, errors, log)
+
+
+def write_dng_noise_profile(
+    source: PathLike,
+    dest: PathLike,
+    values: Sequence[float],
+    *,
+    protect: Sequence[PathLike] = (),
+) -> Path:
+    """Write ``NoiseProfile`` (S0 O0 S1 O1 …) into a copy of a DNG.
+
+    ``source`` is copied to a temporary file beside ``dest``, exiftool sets
+    the tag in the copy, and the copy is renamed onto ``dest``; the source
+    is only read.
+
+    Raises
+    ------
+    InvalidInputError
+        ``dest`` is the source or a protected input, or the values are not
+        pairs of finite numbers with S > 0 and O >= 0.
+    ReadError
+        exiftool is not installed or failed.
+    """
+    exe = find_tool("exiftool")
+    if exe is None:
+        msg = "exiftool not found; install the Debian package 'libimage-exiftool-perl'"
+        raise ReadError(msg)
+    vals = [float(v) for v in values]
+    if not vals or len(vals) % 2 or not all(v == v and abs(v) != float("inf") for v in vals):
+        msg = f"NoiseProfile needs pairs of finite numbers (S, O) per plane; got {values!r}"
+        raise InvalidInputError(msg)
+    if any(v < 0 for v in vals[1::2]) or any(v <= 0 for v in vals[0::2]):
+        msg = f"NoiseProfile needs S > 0 and O >= 0 in every plane; got {vals}"
+        raise InvalidInputError(msg)
+    src = Path(source)
+    if not src.is_file():
+        msg = f"{src}: no such DNG file"
+        raise ReadError(msg)
+    out = check_output_path(dest, (src, *protect))
+    arg = " ".join(f"{v:.9g}" for v in vals)
+    with atomic_path(out, protect=(src, *protect)) as tmp:
+        shutil.copyfile(src, tmp)
+        proc = subprocess.run(
+            [exe, "-q", "-m", "-overwrite_original", f"-NoiseProfile={arg}", str(tmp)],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if proc.returncode != 0:
+            msg = f"exiftool could not write NoiseProfile into a copy of {src}: {proc.stderr}"
+            raise ReadError(msg)
+    return out
+
+
+def read_dng_noise_profile(path: PathLike) -> tuple[float, ...]:
+    """Read the ``NoiseProfile`` tag with exiftool (empty when the file has none)."""
+    exe = find_tool("exiftool")
+    if exe is None:
+        msg = "exiftool not found; install the Debian package 'libimage-exiftool-perl'"
+        raise ReadError(msg)
+    proc = subprocess.run(
+        [exe, "-n", "-s3", "-NoiseProfile", str(path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if proc.returncode != 0:
+        msg = f"exiftool could not read {path}: {proc.stderr}"
+        raise ReadError(msg)
+    return tuple(float(v) for v in proc.stdout.split())

@@ -1,0 +1,358 @@
+"""Photon transfer from a series of stacks: σ² = a·x + b per CFA plane and ISO.
+
+Every stack of a series (exposure steps of a flat field or a gradient
+target) contributes its populated bins as points (x = mean level above
+black, σ² = pooled temporal variance, ν = degrees of freedom), per plane.
+:func:`fit_photon_transfer` fits the line with the EMVA 1288 rules:
+
+* saturation is where the variance peaks (it collapses beyond, as pixels
+  clip); the fit uses the points below 70 % of that level;
+* the weights are the sampling variances of the pooled variances,
+  Var(σ̂²) = 2 m² / ν with m the model value (iteratively reweighted), and
+  the standard errors of a and b come from the weighted least-squares
+  covariance, scaled up by the reduced χ² when the scatter exceeds the
+  sampling model;
+* linearity: where the stacks' exposure times are known, the mean level
+  against exposure time is fitted by a line through the origin in 5–95 % of
+  saturation, and the linearity error is half the spread of the relative
+  deviations (EMVA 1288 R3.0 §6.5), in per cent.
+
+References
+----------
+EMVA Standard 1288, Release 3.0 (2010), §6.3 (photon transfer), §6.5
+(linearity).  J. R. Janesick, *Photon Transfer* (SPIE, 2007).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from camnoise.errors import EstimationError, InvalidInputError
+from camnoise.nlf import FrozenResult, StackNLF
+
+__all__ = ["PTCPoints", "PhotonTransferFit", "fit_photon_transfer", "photon_transfer_points"]
+
+SATURATION_FRACTION = 0.7  # EMVA 1288: fit below 70 % of the saturation level
+LINEARITY_RANGE = (0.05, 0.95)  # EMVA 1288: linearity from 5 % to 95 % of saturation
+
+
+@dataclass(frozen=True)
+class PTCPoints:
+    """Photon-transfer points of one plane (1-D arrays of equal length).
+
+    Attributes
+    ----------
+    x : mean level above black, normalized units.
+    var : temporal variance, normalized units².
+    dof : degrees of freedom of each variance.
+    exposure : exposure time of the stack (NaN where unknown).
+    stack : index of the stack in the series.
+    """
+
+    x: np.ndarray
+    var: np.ndarray
+    dof: np.ndarray
+    exposure: np.ndarray
+    stack: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.x.size)
+
+    def concat(self, other: PTCPoints) -> PTCPoints:
+        """Both point sets in one (e.g. the two green sites of a Bayer CFA)."""
+        return PTCPoints(
+            *(np.concatenate([getattr(self, n), getattr(other, n)]) for n in _POINT_FIELDS)
+        )
+
+
+_POINT_FIELDS = ("x", "var", "dof", "exposure", "stack")
+
+
+def photon_transfer_points(
+    stacks: Sequence[StackNLF],
+    *,
+    exposures: Sequence[float | None] | None = None,
+    min_pixels: int = 100,
+) -> dict[str, PTCPoints]:
+    """Collect the photon-transfer points of a series, per channel (CFA plane).
+
+    Parameters
+    ----------
+    stacks : sequence of StackNLF
+        Stacks of linear raw data (normalized units above black), with the
+        same channels.  Each bin's level is the mean of its pixels
+        (``meta["bin_mean"]``), not the bin centre.
+    exposures : sequence of float or None, optional
+        Exposure time of each stack (for the linearity check); default from
+        each stack's ``meta["exposure"]``.
+    min_pixels : int
+        Fewest pixels per point: neighbouring bins of a stack are pooled
+        until they hold this many (a flat field becomes one point).
+
+    Returns
+    -------
+    dict
+        Channel name -> :class:`PTCPoints`.
+
+    Raises
+    ------
+    InvalidInputError
+        No stacks, stacks with different channels, or stacks without per-bin
+        levels (measured before ``meta["bin_mean"]`` existed).
+    """
+    if not stacks:
+        msg = "a photon-transfer series needs at least one stack"
+        raise InvalidInputError(msg)
+    channels = tuple(stacks[0].channels)
+    cols: dict[str, dict[str, list[np.ndarray]]] = {
+        c: {n: [] for n in _POINT_FIELDS} for c in channels
+    }
+    for k, st in enumerate(stacks):
+        if tuple(st.channels) != channels:
+            msg = f"stack {k} has channels {tuple(st.channels)}, the first has {channels}"
+            raise InvalidInputError(msg)
+        levels = st.meta.get("bin_mean")
+        if levels is None:
+            msg = (
+                f"stack {k} has no per-bin mean levels (meta['bin_mean']); measure it again "
+                "with this version of camnoise"
+            )
+            raise InvalidInputError(msg)
+        exp = exposures[k] if exposures is not None else st.meta.get("exposure")
+        F = st.corrections.get("correlation_factor", [1.0] * len(channels))
+        for c, name in enumerate(channels):
+            lv = np.array([np.nan if v is None else v for v in levels[c]], dtype=np.float64)
+            ok = st.valid[c] & np.isfinite(st.sigma[c]) & np.isfinite(lv) & (st.count[c] > 0)
+            x, var, cnt = _merge_bins(lv[ok], st.sigma[c][ok] ** 2, st.count[c][ok], min_pixels)
+            n = x.size
+            cols[name]["x"].append(x)
+            cols[name]["var"].append(var)
+            cols[name]["dof"].append(cnt * (st.n_frames - 1) / max(float(F[c]), 1.0))
+            cols[name]["exposure"].append(np.full(n, np.nan if exp is None else float(exp)))
+            cols[name]["stack"].append(np.full(n, k))
+    return {
+        c: PTCPoints(*(np.concatenate(cols[c][n]).astype(np.float64) for n in _POINT_FIELDS))
+        for c in channels
+    }
+
+
+def _merge_bins(
+    x: np.ndarray, var: np.ndarray, count: np.ndarray, min_pixels: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pool neighbouring bins (in level order) until each point holds ``min_pixels`` pixels.
+
+    A flat field spreads its pixels over a few bins by their noise; pooled,
+    they give one point at the stack's mean level.  Bins of a gradient target
+    that are populated enough stay single points.  Pooling is exact: the
+    variance is the count-weighted mean of the bins' unbiased variances.
+    """
+    xs, vs, ns = [], [], []
+    sx = sv = sn = 0.0
+    for xi, vi, ni in zip(x, var, count, strict=True):
+        sx += xi * ni
+        sv += vi * ni
+        sn += ni
+        if sn >= min_pixels:
+            xs.append(sx / sn)
+            vs.append(sv / sn)
+            ns.append(sn)
+            sx = sv = sn = 0.0
+    if sn > 0 and ns:  # a remainder joins the last point
+        tot = ns[-1] + sn
+        xs[-1] = (xs[-1] * ns[-1] + sx) / tot
+        vs[-1] = (vs[-1] * ns[-1] + sv) / tot
+        ns[-1] = tot
+    elif sn > 0 and sn >= 2:
+        xs.append(sx / sn)
+        vs.append(sv / sn)
+        ns.append(sn)
+    return np.array(xs), np.array(vs), np.array(ns)
+
+
+@dataclass(frozen=True)
+class PhotonTransferFit(FrozenResult):
+    """σ² = a·x + b for one plane (and ISO), in normalized units.
+
+    Attributes
+    ----------
+    plane : str
+    a, b : float
+        Slope (gain: variance per unit signal) and intercept (read-noise
+        variance at black).
+    a_se, b_se : float
+        Standard errors.
+    cov_ab : float
+        Covariance of a and b.
+    dof : int
+        Points − 2.
+    n_points : int
+        Points used in the fit.
+    fit_range : (float, float)
+        Lowest and highest level used.
+    saturation : float
+        Level at the variance peak (the EMVA saturation point), or the
+        highest level when the series does not reach saturation.
+    saturated : bool
+        True when the variance collapses beyond the peak (saturation reached).
+    chi2_reduced : float
+    rel_residual_rms : float
+        RMS of (measured − fitted) / fitted variance over the points used.
+    linearity_error_percent : float or None
+        EMVA 1288 linearity error, where exposure times are known.
+    iso : float or None
+    """
+
+    plane: str
+    a: float
+    b: float
+    a_se: float
+    b_se: float
+    cov_ab: float
+    dof: int
+    n_points: int
+    fit_range: tuple[float, float]
+    saturation: float
+    saturated: bool
+    chi2_reduced: float
+    rel_residual_rms: float = 0.0
+    linearity_error_percent: float | None = None
+    iso: float | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def variance(self, x: Any) -> np.ndarray:
+        """Fitted variance at level ``x``."""
+        return self.a * np.asarray(x, dtype=np.float64) + self.b
+
+    def intervals(self, level: float = 0.95) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Two-sided ``level`` intervals of a and b (Student t with ``dof``)."""
+        from scipy.stats import t as student_t
+
+        q = float(student_t.ppf(0.5 + level / 2, max(self.dof, 1)))
+        return (
+            (self.a - q * self.a_se, self.a + q * self.a_se),
+            (self.b - q * self.b_se, self.b + q * self.b_se),
+        )
+
+
+def _wls(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    A = np.stack([x, np.ones_like(x)], axis=1)
+    AtW = A.T * w
+    cov = np.linalg.inv(AtW @ A)
+    return cov @ (AtW @ y), cov
+
+
+def _saturation(x: np.ndarray, var: np.ndarray) -> tuple[float, bool]:
+    """Level of the variance peak, and whether the variance falls clearly beyond it."""
+    order = np.argsort(x)
+    xs, vs = x[order], var[order]
+    p = int(np.argmax(vs))  # EMVA 1288: saturation at the maximum of the variance
+    falls = p < xs.size - 1 and float(np.min(vs[p:])) < 0.8 * float(vs[p])
+    return float(xs[p]), bool(falls)
+
+
+def linearity_error(
+    x: np.ndarray, exposure: np.ndarray, saturation: float
+) -> tuple[float | None, np.ndarray | None]:
+    """EMVA 1288 linearity error (%) of level against exposure time, and the deviations.
+
+    One point per exposure (the mean level of its points); a line through
+    the origin is fitted in 5–95 % of saturation.  None when fewer than 3
+    exposures are known in that range.
+    """
+    ok = np.isfinite(exposure) & (exposure > 0)
+    if not ok.any():
+        return None, None
+    t = np.unique(exposure[ok])
+    mu = np.array([float(np.mean(x[ok][exposure[ok] == v])) for v in t])
+    lo, hi = LINEARITY_RANGE
+    sel = (mu >= lo * saturation) & (mu <= hi * saturation)
+    if sel.sum() < 3:
+        return None, None
+    r = float(np.dot(t[sel], mu[sel]) / np.dot(t[sel], t[sel]))
+    dev = 100.0 * (mu[sel] - r * t[sel]) / (r * t[sel])
+    return float((dev.max() - dev.min()) / 2.0), dev
+
+
+def fit_photon_transfer(
+    points: PTCPoints,
+    *,
+    plane: str = "",
+    iso: float | None = None,
+    saturation_fraction: float = SATURATION_FRACTION,
+) -> PhotonTransferFit:
+    """Fit σ² = a·x + b to one plane's photon-transfer points (EMVA 1288 range).
+
+    Parameters
+    ----------
+    points : PTCPoints
+    plane : str
+        Name for the result.
+    iso : float, optional
+        Stored on the result.
+    saturation_fraction : float
+        Fit below this fraction of the saturation level (EMVA: 0.7).
+
+    Returns
+    -------
+    PhotonTransferFit
+
+    Raises
+    ------
+    EstimationError
+        Fewer than 3 points in the fit range, or a range too short to
+        separate slope and intercept.
+    """
+    if not 0 < saturation_fraction <= 1:
+        msg = f"saturation_fraction must be in (0, 1], got {saturation_fraction}"
+        raise InvalidInputError(msg)
+    if len(points) < 3:
+        msg = f"plane {plane}: {len(points)} photon-transfer points; need at least 3"
+        raise EstimationError(msg)
+    sat, saturated = _saturation(points.x, points.var)
+    notes = []
+    if not saturated:
+        notes.append(
+            "the series does not reach saturation: the fit range ends at 70 % of the "
+            "highest level measured"
+        )
+    use = points.x <= saturation_fraction * sat
+    x, y, nu = points.x[use], points.var[use], points.dof[use]
+    if x.size < 3 or np.ptp(x) <= 0:
+        msg = (
+            f"plane {plane}: {x.size} points below {saturation_fraction:.0%} of saturation "
+            f"({sat:.4g}); need at least 3 at different levels"
+        )
+        raise EstimationError(msg)
+    floor = 1e-12 * float(np.max(y))
+    coef, cov = _wls(x, y, nu / np.maximum(y, floor) ** 2)
+    for _ in range(5):  # IRLS on the model values
+        m = np.maximum(coef[0] * x + coef[1], floor)
+        coef, cov = _wls(x, y, nu / (2.0 * m * m))
+    m = np.maximum(coef[0] * x + coef[1], floor)
+    dof = x.size - 2
+    chi2 = float(np.sum((y - m) ** 2 * nu / (2.0 * m * m)) / max(dof, 1))
+    cov = cov * max(chi2, 1.0)
+    le, _dev = linearity_error(points.x, points.exposure, sat)
+    return PhotonTransferFit(
+        plane=plane,
+        a=float(coef[0]),
+        b=float(coef[1]),
+        a_se=math.sqrt(max(float(cov[0, 0]), 0.0)),
+        b_se=math.sqrt(max(float(cov[1, 1]), 0.0)),
+        cov_ab=float(cov[0, 1]),
+        dof=int(dof),
+        n_points=int(x.size),
+        fit_range=(float(x.min()), float(x.max())),
+        saturation=sat,
+        saturated=saturated,
+        chi2_reduced=chi2,
+        rel_residual_rms=float(np.sqrt(np.mean(((y - m) / m) ** 2))),
+        linearity_error_percent=le,
+        iso=iso,
+        notes=tuple(notes),
+    )

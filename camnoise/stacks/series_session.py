@@ -1,0 +1,255 @@
+"""Photon-transfer series described in a session folder's ``session.toml``.
+
+A series session holds many stacks (exposure steps × ISOs)::
+
+    [session]
+    name = "d7000_ptc"
+    maker = "NIKON CORPORATION"     # as the raw files' EXIF has it (darktable matches it)
+    model = "NIKON D7000"
+    kind = "raw"                    # "raw" (CFA planes) or "processed"
+    bit_depth = 14                  # optional
+
+    [series]
+    group_by = "exif"               # stacks = files with the same ISO and exposure time
+    frames = ["raw/*.NEF"]          # read from the files themselves
+
+    # or one table per stack (group_by = "stack", the default):
+    [[series.stack]]
+    frames = ["iso100/t0010_*.dng"]
+    iso = 100                       # optional: else from the first file's EXIF
+    exposure = 0.001                # seconds; optional likewise
+
+    [measure]                       # optional: StackOptions of every stack
+
+An EMVA 1288 session (``emva = ...``, see :mod:`camnoise.stacks.session`) is a
+one-ISO series of pairs; its ``iso`` defaults to 100.
+"""
+
+from __future__ import annotations
+
+import glob
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from camnoise._typing import PathLike
+from camnoise.errors import InvalidInputError, ReadError
+from camnoise.stacks.options import StackOptions
+from camnoise.stacks.series import SeriesResult, SeriesStack, measure_series
+
+__all__ = ["SeriesSession", "load_series_session", "measure_series_session"]
+
+_GROUP_BY = ("stack", "exif")
+
+
+@dataclass(frozen=True)
+class SeriesSession:
+    """A parsed series ``session.toml``.
+
+    Attributes
+    ----------
+    path : Path
+    name, camera, maker, model, kind : str
+    bit_depth : int or None
+    stacks : tuple of SeriesStack
+        Frames as paths (read when measured).
+    options : StackOptions
+    emva : Path or None
+        EMVA 1288 descriptor (a pair series) instead of stacks.
+    iso : float or None
+    """
+
+    path: Path
+    name: str
+    camera: str = ""
+    maker: str = ""
+    model: str = ""
+    kind: str = "raw"
+    bit_depth: int | None = None
+    stacks: tuple[SeriesStack, ...] = ()
+    options: StackOptions = field(default_factory=StackOptions)
+    emva: Path | None = None
+    iso: float | None = None
+
+
+def _glob(folder: Path, pats: Any, where: str) -> list[Path]:
+    if isinstance(pats, str):
+        pats = [pats]
+    if not isinstance(pats, list) or not pats:
+        msg = f"{where}: 'frames' must be a glob or a list of globs"
+        raise InvalidInputError(msg)
+    out: list[Path] = []
+    for pat in pats:
+        hits = sorted(glob.glob(str(folder / str(pat))))
+        if not hits:
+            msg = f"{where}: frame pattern {pat!r} matches no file in {folder}"
+            raise ReadError(msg)
+        out += [Path(h) for h in hits]
+    return out
+
+
+def _reader(bit_depth: int | None, kind: str) -> Callable[[Path], Any]:
+    from camnoise.io.readers import read_image
+
+    def read(p: Path) -> Any:
+        return read_image(p, bit_depth=bit_depth, raw_mode="cfa" if kind == "raw" else "rgb")
+
+    return read
+
+
+def _exif_of(read: Callable[[Path], Any], p: Path) -> tuple[float | None, float | None]:
+    meta = read(p).meta
+    iso = meta.get("iso")
+    exp = meta.get("exposure")
+    return (None if iso is None else float(iso)), (None if exp is None else float(exp))
+
+
+def load_series_session(path: PathLike) -> SeriesSession:
+    """Read a series session (``[series]`` or ``emva``) from its folder.
+
+    Raises
+    ------
+    ReadError
+        No ``session.toml``, invalid TOML, frames not found or unreadable.
+    InvalidInputError
+        No ``[series]`` (nor ``emva``), unknown ``group_by``, stacks without
+        an ISO in the table or the files, bad ``[measure]`` options.
+    """
+    from camnoise.stacks.session import load_session
+
+    p = Path(path)
+    folder = p.parent if p.name == "session.toml" else p
+    toml = folder / "session.toml"
+    if not toml.is_file():
+        msg = f"{folder} is not a calibration session: no session.toml"
+        raise ReadError(msg)
+    try:
+        doc = tomllib.loads(toml.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        msg = f"{toml}: invalid TOML ({exc})"
+        raise ReadError(msg) from None
+    s = doc.get("session", {})
+    try:
+        options = StackOptions.from_dict(doc.get("measure", {}))
+    except InvalidInputError as exc:
+        msg = f"{toml}: [measure]: {exc}"
+        raise InvalidInputError(msg) from None
+    common: dict[str, Any] = {
+        "path": folder,
+        "name": str(s.get("name", folder.name)),
+        "camera": str(s.get("camera", "")),
+        "maker": str(s.get("maker", "")),
+        "model": str(s.get("model", "")),
+        "kind": str(s.get("kind", "raw")),
+        "bit_depth": None if s.get("bit_depth") is None else int(s["bit_depth"]),
+        "options": options,
+        "iso": None if s.get("iso") is None else float(s["iso"]),
+    }
+    series = doc.get("series")
+    if series is None:
+        if s.get("emva") is not None:
+            return SeriesSession(**common, emva=load_session(folder).emva)
+        msg = (
+            f"{toml}: no [series] table; a photon-transfer series lists its stacks in "
+            '[series] (group_by = "exif" with frames = [...], or [[series.stack]] tables)'
+        )
+        raise InvalidInputError(msg)
+    group_by = series.get("group_by", "stack")
+    if group_by not in _GROUP_BY:
+        msg = f"{toml}: [series] group_by must be one of {_GROUP_BY}, got {group_by!r}"
+        raise InvalidInputError(msg)
+    read = _reader(common["bit_depth"], common["kind"])
+    stacks: list[SeriesStack] = []
+    if group_by == "exif":
+        groups: dict[tuple[float, float | None], list[Path]] = {}
+        for f in _glob(folder, series.get("frames"), f"{toml} [series]"):
+            iso, exp = _exif_of(read, f)
+            if iso is None:
+                msg = f"{f}: no ISO in the file's EXIF; list this stack in [[series.stack]]"
+                raise InvalidInputError(msg)
+            groups.setdefault((iso, exp), []).append(f)
+        for (iso, exp), files in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0)):
+            label = f"ISO {iso:g}, {exp:g} s" if exp is not None else f"ISO {iso:g}"
+            stacks.append(SeriesStack(iso, exp, tuple(files), label=label))
+    else:
+        tables = series.get("stack", [])
+        if not isinstance(tables, list) or not tables:
+            msg = f"{toml}: [series] lists no [[series.stack]] tables"
+            raise InvalidInputError(msg)
+        for k, t in enumerate(tables):
+            where = f"{toml} [[series.stack]] #{k + 1}"
+            files = _glob(folder, t.get("frames"), where)
+            iso, exp = t.get("iso"), t.get("exposure")
+            if iso is None or exp is None:
+                iso0, exp0 = _exif_of(read, files[0])
+                iso = iso if iso is not None else iso0
+                exp = exp if exp is not None else exp0
+            if iso is None:
+                msg = f"{where}: no 'iso' and none in the EXIF of {files[0].name}"
+                raise InvalidInputError(msg)
+            label = str(t.get("label", t.get("frames")))
+            stacks.append(
+                SeriesStack(float(iso), None if exp is None else float(exp), tuple(files), label)
+            )
+    return SeriesSession(**common, stacks=tuple(stacks))
+
+
+def measure_series_session(
+    session: SeriesSession | PathLike, *, progress: bool = False
+) -> SeriesResult:
+    """Measure a series session (or an EMVA pair set as a one-ISO series)."""
+    ss = session if isinstance(session, SeriesSession) else load_series_session(session)
+    if ss.emva is not None:
+        return _emva_series(ss)
+    from camnoise.stacks.session import _LazyFrames
+
+    stacks = tuple(
+        SeriesStack(
+            s.iso, s.exposure, _LazyFrames(tuple(s.frames), ss.bit_depth, ss.kind), s.label
+        )
+        for s in ss.stacks
+    )
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(stacks), unit="stack", desc="series")
+
+    def tick(k: int, n: int, s: SeriesStack) -> None:
+        if bar is not None and k:
+            bar.update(1)
+
+    try:
+        return measure_series(stacks, ss.options, progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _emva_series(ss: SeriesSession) -> SeriesResult:
+    """Measure an EMVA 1288 pair set as a one-ISO, one-plane photon-transfer series."""
+    from camnoise.stacks.emva import measure_emva
+    from camnoise.stacks.ptc import fit_photon_transfer
+
+    if ss.emva is None:  # pragma: no cover - guarded by the caller
+        msg = "not an EMVA session"
+        raise InvalidInputError(msg)
+    res = measure_emva(ss.emva, spatial=False)
+    iso = ss.iso if ss.iso is not None else 100.0
+    pts = res.photon_transfer_points()
+    fit = fit_photon_transfer(pts, plane="Y", iso=iso)
+    note = (
+        f"EMVA 1288 pairs: levels above the dark offset {res.dark_offset:.2f} DN, normalized "
+        f"to {res.full_scale - res.dark_offset:.2f} DN; sigma_y.dark {res.sigma_y_dark:.4g} DN"
+    )
+    return SeriesResult(
+        (iso,),
+        {iso: {"Y": fit}},
+        {iso: {"Y": fit}},
+        {iso: {"Y": pts}},
+        (),
+        ("Y",),
+        notes=(note,),
+    )
