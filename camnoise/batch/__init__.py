@@ -1,0 +1,59 @@
+"""Batch runs on Dask: many images or sessions into one resumable results table.
+
+``camnoise.batch.run(inputs, out=...)`` measures every input on a Dask cluster
+(a LocalCluster by default, or a ``distributed.Client`` you pass) and writes a
+Parquet dataset with one row per input; :func:`read_results` reads it back,
+:func:`repeatability_by_group` finds the shots that disagree with the rest of
+their camera/ISO group, and :func:`write_group_report` writes one page per
+group.  Dask and pyarrow are imported only when these are used.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = [
+    "BatchInterrupted",
+    "BatchOptions",
+    "BatchSummary",
+    "GroupRepeatability",
+    "InputSpec",
+    "expand_inputs",
+    "read_results",
+    "repeatability_by_group",
+    "run",
+    "write_group_report",
+]
+
+_LAZY = {
+    "BatchInterrupted": "camnoise.batch.engine",
+    "BatchSummary": "camnoise.batch.engine",
+    "run": "camnoise.batch.engine",
+    "BatchOptions": "camnoise.batch.jobs",
+    "InputSpec": "camnoise.batch.inputs",
+    "expand_inputs": "camnoise.batch.inputs",
+    "read_results": "camnoise.batch.table",
+    "GroupRepeatability": "camnoise.batch.group",
+    "repeatability_by_group": "camnoise.batch.group",
+    "write_group_report": "camnoise.batch.group",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        msg = f"module 'camnoise.batch' has no attribute {name!r}"
+        raise AttributeError(msg)
+    try:
+        value = getattr(importlib.import_module(module), name)
+    except ImportError as exc:
+        msg = (f"camnoise.batch.{name} needs the batch extra ({exc}); install it with "
+               "pip install 'camnoise[batch]'")
+        raise ImportError(msg) from exc
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

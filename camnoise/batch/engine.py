@@ -1,0 +1,436 @@
+"""Run a batch on Dask: a LocalCluster, an existing cluster, or in process.
+
+The driver expands the inputs, drops those the results table already holds,
+and keeps a bounded window of tasks in flight on the cluster (paths go to the
+workers; images are read there).  Rows are written as they arrive, in whole
+partitions (:class:`~camnoise.batch.table.ResultsWriter`).  Dask reschedules
+the tasks of a worker that dies; an input that kills workers repeatedly
+becomes an error row (``KilledWorker``).  On an interrupt the tasks in flight
+are cancelled, every finished row is written, and the run can be repeated to
+finish: nothing finished is computed again and no key is written twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from distributed import Client, LocalCluster, as_completed
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from camnoise._atomic import atomic_write_json
+from camnoise._typing import PathLike
+from camnoise.batch.inputs import InputSpec, expand_inputs
+from camnoise.batch.jobs import BatchOptions, run_task, warm_up
+from camnoise.batch.table import ResultsWriter, existing_keys, new_run_id
+from camnoise.errors import InvalidInputError
+
+__all__ = ["BatchInterrupted", "BatchSummary", "run", "sigterm_as_interrupt"]
+
+SYNCHRONOUS = "synchronous"
+_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    """What a batch run did.
+
+    Attributes
+    ----------
+    out : str
+        The results folder.
+    run_id : str
+        Identifier of this run (its partitions start with it).
+    job, options_hash : str
+        What was computed, and the key half shared by this run's rows.
+    engine : str
+        ``"local cluster"``, ``"client <address>"`` or ``"synchronous"``.
+    n_workers : int
+        Worker threads available to the run.
+    n_inputs : int
+        Inputs after expansion.
+    n_skipped : int
+        Inputs that already had a row (by path and stat, or by content hash).
+    n_done : int
+        Rows written by this run with status ``ok``.
+    n_failed : int
+        Rows written with status ``error``.
+    n_duplicates : int
+        Results not written because their key was written earlier in the run
+        (identical files under two names).
+    n_lost : int
+        Tasks in flight when the run was interrupted (not written; a re-run
+        computes them).
+    interrupted : bool
+        The run stopped early (SIGINT/SIGTERM).
+    partitions : int
+        Partition files written.
+    wall_s : float
+        Wall time of the run, cluster start-up included.
+    compute_s : float
+        Wall time from the first submitted task to the last result.
+    driver_busy_s : float
+        Time the driver spent turning results into rows and writing them.
+    task_s_median : float or None
+        Median task time inside the workers.
+    """
+
+    out: str
+    run_id: str
+    job: str
+    options_hash: str
+    engine: str
+    n_workers: int
+    n_inputs: int
+    n_skipped: int
+    n_done: int
+    n_failed: int
+    n_duplicates: int
+    n_lost: int
+    interrupted: bool
+    partitions: int
+    wall_s: float
+    compute_s: float
+    driver_busy_s: float
+    task_s_median: float | None
+
+    @property
+    def throughput(self) -> float:
+        """Rows written per second of ``compute_s`` (0 when nothing ran)."""
+        n = self.n_done + self.n_failed
+        return n / self.compute_s if self.compute_s > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-compatible dict (with ``throughput``)."""
+        return {**asdict(self), "throughput": self.throughput}
+
+    def text(self) -> str:
+        """Return a short human-readable summary."""
+        lines = [
+            f"batch {self.job} -> {self.out} (run {self.run_id}, {self.engine}, "
+            f"{self.n_workers} worker{'s' if self.n_workers != 1 else ''})",
+            f"  inputs {self.n_inputs}: {self.n_done} done, {self.n_failed} failed, "
+            f"{self.n_skipped} already in the table"
+            + (f", {self.n_duplicates} duplicate content" if self.n_duplicates else ""),
+        ]
+        if self.interrupted:
+            left = self.n_inputs - self.n_skipped - self.n_done - self.n_failed \
+                - self.n_duplicates
+            lines.append(f"  interrupted: {self.n_lost} tasks in flight were dropped, {left} "
+                         "inputs remain; run the same command again to finish")
+        t = f"  {self.wall_s:.1f} s wall, {self.partitions} partitions"
+        if self.n_done + self.n_failed:
+            t += f", {self.throughput:.2f} inputs/s"
+        if self.task_s_median is not None:
+            t += f", median task {self.task_s_median:.3f} s"
+        lines.append(t)
+        return "\n".join(lines)
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """The batch stopped on SIGINT/SIGTERM; ``summary`` says what was written."""
+
+    def __init__(self, summary: BatchSummary) -> None:
+        super().__init__("batch interrupted")
+        self.summary = summary
+
+
+class WarmUp(WorkerPlugin):
+    """Worker plugin: one native thread, prior loaded, before the first task."""
+
+    name = "camnoise-batch-warm-up"
+
+    def setup(self, worker: Any) -> None:
+        """Run :func:`camnoise.batch.jobs.warm_up` in the worker process."""
+        warm_up()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt like SIGINT (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def default_workers() -> int:
+    """Worker processes of the default LocalCluster: the CPUs this process may use."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(os.cpu_count() or 1, 1)
+
+
+@contextlib.contextmanager
+def _engine(client: Client | None, scheduler: str | None, workers: int | None
+            ) -> Iterator[tuple[Client | None, str]]:
+    if client is not None:
+        if scheduler is not None:
+            msg = "give either client= or scheduler=, not both"
+            raise InvalidInputError(msg)
+        client.register_plugin(WarmUp())
+        yield client, f"client {getattr(client.scheduler, 'address', '?')}"
+        return
+    if scheduler == SYNCHRONOUS:
+        warm_up()
+        yield None, SYNCHRONOUS
+        return
+    if scheduler is not None:
+        if workers is not None:
+            msg = "--workers sizes a local cluster; it cannot be used with a scheduler address"
+            raise InvalidInputError(msg)
+        with Client(scheduler) as c:
+            c.register_plugin(WarmUp())
+            yield c, f"client {scheduler}"
+        return
+    n = default_workers() if workers is None else int(workers)
+    if n < 1:
+        msg = f"workers must be >= 1, got {workers!r}"
+        raise InvalidInputError(msg)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR,
+                           env=dict(_THREAD_ENV))
+    try:
+        with Client(cluster) as c:
+            c.register_plugin(WarmUp())
+            yield c, "local cluster"
+    finally:
+        cluster.close()
+
+
+def _lost_row(spec: InputSpec, options: BatchOptions, exc: BaseException) -> dict[str, Any]:
+    """Row for a task whose worker died more often than Dask allows."""
+    from camnoise.batch.jobs import _failed, _now
+
+    r: dict[str, Any] = {**spec.to_dict(), "job": options.job,
+                         "options_hash": options.options_hash(), "status": "ok",
+                         "started_at": _now(), "finished_at": _now()}
+    _failed(r, exc)
+    r["error"] = ("the worker process died while processing this input, repeatedly "
+                  f"({r['error']}); the input may need more memory than a worker has")
+    return r
+
+
+def _key(row: Mapping[str, Any]) -> tuple[str, str]:
+    sha = row.get("sha256")
+    return (str(sha) if sha is not None else f"path:{row['path']}", str(row["options_hash"]))
+
+
+def run(
+    inputs: Iterable[PathLike],
+    *,
+    out: PathLike,
+    job: str = "estimate",
+    options: BatchOptions | None = None,
+    client: Client | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    retry_errors: bool = False,
+    partition_rows: int = 256,
+    flush_seconds: float = 10.0,
+    window: int | None = None,
+    progress: bool = False,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> BatchSummary:
+    """Measure the NLF of many inputs on Dask and write a resumable results table.
+
+    Parameters
+    ----------
+    inputs : iterable of str or Path
+        Files, folders, globs, list files, calibration sessions (see
+        :func:`camnoise.batch.inputs.expand_inputs`).
+    out : str or Path
+        The results folder (a Parquet dataset; created if missing).  Rows it
+        already holds for the same options are not computed again.
+    job : {"estimate", "posterior", "stack", "session"}
+        What to compute per input (ignored when ``options`` is given).
+    options : BatchOptions, optional
+        Full options (job, seed, estimator keywords...).
+    client : distributed.Client, optional
+        Run on this client's cluster (it is left open).
+    scheduler : str, optional
+        ``"tcp://HOST:PORT"`` of a running Dask scheduler, or
+        ``"synchronous"`` to run every task in this process (debugging).
+        Default: a LocalCluster of ``workers`` processes, one thread each,
+        BLAS and OpenCV threads pinned to one.
+    workers : int, optional
+        Worker processes of the LocalCluster (default: the usable CPUs).
+    retry_errors : bool
+        Compute inputs whose earlier row is an error again.
+    partition_rows, flush_seconds : int, float
+        A partition is written every ``partition_rows`` rows or
+        ``flush_seconds`` seconds, whichever comes first.
+    window : int, optional
+        Tasks kept in flight (default four per worker thread, at least 8).
+    progress : bool
+        A tqdm bar over completed tasks on stderr.
+    on_row : callable, optional
+        Called in the driver with each row as it is taken into the table.
+
+    Returns
+    -------
+    BatchSummary
+
+    Raises
+    ------
+    BatchInterrupted
+        On SIGINT (or SIGTERM inside :func:`sigterm_as_interrupt`), after
+        every finished row was written; ``.summary`` tells what remains.
+    InvalidInputError
+        Bad options, or inputs that expand to nothing.
+
+    Notes
+    -----
+    Workers must see the inputs at the same absolute paths (a shared file
+    system) and have camnoise installed.
+    """
+    t_start = time.perf_counter()
+    opts = options if options is not None else BatchOptions(job=job)
+    out_dir = Path(out)
+    specs = expand_inputs(inputs, job=opts.job)
+    protect = [Path(s.path) for s in specs if s.kind == "image"]
+    writer = ResultsWriter(out_dir, new_run_id(), partition_rows=partition_rows,
+                           flush_seconds=flush_seconds, protect=protect)
+    ohash = opts.options_hash()
+    have = existing_keys(out_dir, ohash, retry_errors=retry_errors)
+    todo = [s for s in specs
+            if not (s.size is not None and s.mtime_ns is not None
+                    and (s.path, s.size, s.mtime_ns) in have.stat)
+            and not (s.size is None and s.path in have.unreadable)]
+    n_skipped = len(specs) - len(todo)
+    seen: set[tuple[str, str]] = set()
+    counts = {"done": 0, "failed": 0, "dup": 0, "skipped": n_skipped, "lost": 0}
+    task_times: list[float] = []
+    interrupted = False
+    engine_name = SYNCHRONOUS
+    n_workers = 1
+    t_first = t_last = time.perf_counter()
+    bar = _progress_bar(progress, len(todo))
+
+    def take(row: dict[str, Any]) -> None:
+        t = time.perf_counter()
+        if row.get("status") == "skipped":
+            counts["skipped"] += 1
+        elif _key(row) in seen:
+            counts["dup"] += 1
+        else:
+            seen.add(_key(row))
+            writer.add(row)
+            counts["failed" if row.get("status") == "error" else "done"] += 1
+            if row.get("t_task_s") is not None:
+                task_times.append(float(row["t_task_s"]))
+            if on_row is not None:
+                on_row(row)
+        writer.busy_s += time.perf_counter() - t
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        with _engine(client, scheduler, workers) as (c, engine_name):
+            known = have.sha256 if have.sha256.size else None
+            t_first = time.perf_counter()
+            if c is None:
+                for spec in todo:
+                    take(run_task(spec, opts, known))
+            else:
+                n_workers = max(sum(c.nthreads().values()), 1)
+                try:
+                    _drive(c, todo, opts, known, writer.run_id, window or max(4 * n_workers, 8),
+                           take, counts)
+                except KeyboardInterrupt:
+                    interrupted = True
+            t_last = time.perf_counter()
+    except KeyboardInterrupt:
+        interrupted = True
+        t_last = time.perf_counter()
+    finally:
+        writer.flush()
+        if bar is not None:
+            bar.close()
+    summary = BatchSummary(
+        out=str(out_dir), run_id=writer.run_id, job=opts.job, options_hash=ohash,
+        engine=engine_name, n_workers=n_workers, n_inputs=len(specs),
+        n_skipped=counts["skipped"], n_done=counts["done"], n_failed=counts["failed"],
+        n_duplicates=counts["dup"], n_lost=counts["lost"], interrupted=interrupted,
+        partitions=len(writer.partitions), wall_s=time.perf_counter() - t_start,
+        compute_s=max(t_last - t_first, 0.0), driver_busy_s=writer.busy_s,
+        task_s_median=float(np.median(task_times)) if task_times else None,
+    )
+    if writer.partitions or interrupted:
+        atomic_write_json(out_dir / "_runs" / f"{writer.run_id}.json",
+                          {**summary.to_dict(), "options": opts.to_dict()}, protect=protect)
+    if interrupted:
+        raise BatchInterrupted(summary)
+    return summary
+
+
+def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarray | None,
+           run_id: str, window: int, take: Callable[[dict[str, Any]], None],
+           counts: dict[str, int]) -> None:
+    """Keep ``window`` tasks in flight and hand each result to ``take``."""
+    from distributed import KilledWorker
+
+    known_f = c.scatter(known, broadcast=True) if known is not None else None
+    queue = iter(enumerate(todo))
+    inflight: dict[Any, InputSpec] = {}
+    futures: dict[Any, Any] = {}
+    ac = as_completed()
+
+    def submit_next() -> None:
+        item = next(queue, None)
+        if item is None:
+            return
+        i, spec = item
+        fut = c.submit(run_task, spec, opts, known_f, key=f"camnoise-batch-{run_id}-{i}",
+                       pure=False)
+        inflight[fut.key] = spec
+        futures[fut.key] = fut
+        ac.add(fut)
+
+    for _ in range(window):
+        submit_next()
+    try:
+        for fut in ac:
+            spec = inflight.pop(fut.key)
+            futures.pop(fut.key, None)
+            try:
+                row = fut.result()
+            except KilledWorker as exc:
+                row = _lost_row(spec, opts, exc)
+            fut.release()
+            take(row)
+            submit_next()
+    except KeyboardInterrupt:
+        counts["lost"] = len(inflight)
+        with contextlib.suppress(Exception):
+            c.cancel(list(futures.values()))
+        raise
+
+
+def _progress_bar(progress: bool, total: int) -> Any:
+    if not progress:
+        return None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        return None
+    return tqdm(total=total, desc="batch", unit="input", leave=False)

@@ -1,0 +1,469 @@
+"""What one batch task does inside a worker: hash, read, measure, summarise as a row.
+
+A task receives an :class:`~camnoise.batch.inputs.InputSpec` (a path, never
+pixels) and the run's :class:`BatchOptions`, and returns one table row (a
+plain dict, see :mod:`camnoise.batch.table`).  It never raises for a bad
+input: the error becomes the row's ``error`` column, so one corrupt file
+cannot stop a batch.  Nothing here imports Dask.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import os
+import socket
+import time
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camnoise._version import __version__
+from camnoise.batch.inputs import InputSpec, frame_paths
+from camnoise.errors import CamnoiseError, InvalidInputError
+
+__all__ = [
+    "CONFIDENCE_RULE",
+    "JOBS",
+    "SIGMA_AT",
+    "BatchOptions",
+    "hash_input",
+    "read_metadata",
+    "run_task",
+    "warm_up",
+]
+
+JOBS = ("estimate", "posterior", "stack", "session")
+"""Batch jobs: single-image MAP, posterior bands, exposure stacks (``session`` = ``stack``)."""
+SIGMA_AT = (0.1, 0.25, 0.5, 0.75, 0.9)
+"""Intensities (normalized units) of the table's flat σ columns."""
+FLAT_CHANNELS = ("R", "G", "B", "Y")
+"""Channels that get flat σ columns (other channel names are in the full curves only)."""
+CONFIDENCE_RULE = (
+    "low: the solver failed or under 20 % of the (channel, bin) cells are supported by data; "
+    "high: at least 50 % supported and, where measured, relative uncertainty below 10 %; "
+    "medium otherwise"
+)
+_ESTIMATE_KEYS = frozenset({"m", "max_pixels", "examine_tol", "block_sizes", "bin_width",
+                            "envelope", "likelihood", "extrapolate"})
+_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class BatchOptions:
+    """What every task of a batch computes; its hash keys the results table.
+
+    Parameters
+    ----------
+    job : {"estimate", "posterior", "stack", "session"}
+        ``estimate``: :func:`camnoise.estimate_nlf` per image; ``posterior``:
+        :func:`camnoise.sample_posterior` per image (credible bands);
+        ``stack``/``session``: :func:`camnoise.measure_session` per
+        calibration-session folder, or :func:`camnoise.measure_stack_nlf` per
+        folder of frames.
+    seed : int
+        Seed of every estimate (the same seed gives the same rows).
+    estimate : mapping
+        Keyword arguments for :func:`camnoise.estimate_nlf` (and the
+        posterior's MAP), e.g. ``{"m": 6}``; only plain JSON values.
+    credibility : float
+        Credible band mass of the posterior job, in (0, 1).
+    max_steps : int
+        Step budget of the posterior chain.
+    split_half : bool
+        Also estimate the left and right halves of each image and store their
+        relative distance (``split_half`` column): the estimator's own
+        same-camera spread, which gives repeatability thresholds for groups of
+        2–4 shots.  Doubles the cost of the estimate job.
+    raw_mode : {"rgb", "cfa"}
+        Camera raw files: develop to linear RGB or keep the CFA sites.
+    bit_depth : int or None
+        Declared bit depth of integer images (None: the container's).
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown job, keyword or value.
+    """
+
+    job: str = "estimate"
+    seed: int = 0
+    estimate: Mapping[str, Any] = field(default_factory=dict)
+    credibility: float = 0.9
+    max_steps: int = 5000
+    split_half: bool = False
+    raw_mode: str = "rgb"
+    bit_depth: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.job not in JOBS:
+            msg = f"unknown job {self.job!r}; valid jobs: {list(JOBS)}"
+            raise InvalidInputError(msg)
+        unknown = sorted(set(self.estimate) - _ESTIMATE_KEYS)
+        if unknown:
+            msg = (f"unknown estimate options {unknown}; valid ones: {sorted(_ESTIMATE_KEYS)}")
+            raise InvalidInputError(msg)
+        try:
+            est = json.loads(json.dumps(dict(self.estimate), sort_keys=True))
+        except (TypeError, ValueError):
+            msg = f"estimate options must be plain JSON values, got {dict(self.estimate)!r}"
+            raise InvalidInputError(msg) from None
+        object.__setattr__(self, "estimate", est)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
+            msg = f"seed must be an int, got {self.seed!r}"
+            raise InvalidInputError(msg)
+        if not 0 < float(self.credibility) < 1:
+            msg = f"credibility must be in (0, 1), got {self.credibility!r}"
+            raise InvalidInputError(msg)
+        if int(self.max_steps) < 1:
+            msg = f"max_steps must be >= 1, got {self.max_steps!r}"
+            raise InvalidInputError(msg)
+        if self.raw_mode not in ("rgb", "cfa"):
+            msg = f"raw_mode must be 'rgb' or 'cfa', got {self.raw_mode!r}"
+            raise InvalidInputError(msg)
+        if self.bit_depth is not None and not 1 <= int(self.bit_depth) <= 32:
+            msg = f"bit_depth must be None or in 1..32, got {self.bit_depth!r}"
+            raise InvalidInputError(msg)
+
+    @property
+    def stack_job(self) -> bool:
+        """Whether inputs are sessions or frame folders rather than images."""
+        return self.job in ("stack", "session")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the options that decide the result (JSON-compatible)."""
+        d: dict[str, Any] = {"job": "stack" if self.stack_job else self.job,
+                             "seed": int(self.seed)}
+        if self.stack_job:
+            d["bit_depth"] = self.bit_depth
+            return d
+        d.update(estimate=dict(self.estimate), raw_mode=self.raw_mode,
+                 bit_depth=self.bit_depth, split_half=bool(self.split_half))
+        if self.job == "posterior":
+            d.update(credibility=float(self.credibility), max_steps=int(self.max_steps))
+        return d
+
+    def options_hash(self) -> str:
+        """SHA-256 (16 hex digits) of :meth:`to_dict` as canonical JSON.
+
+        The camnoise version is not part of it: a re-run after an upgrade
+        skips finished inputs (the version is kept in each row).
+        """
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------- hashing
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def hash_input(spec: InputSpec) -> str:
+    """SHA-256 of an input: of the file, or of a folder's files (names and contents).
+
+    A folder's hash covers every visible file below it, by relative name and
+    content, except the ``results/`` folder a session writes into.
+    """
+    p = Path(spec.path)
+    if spec.kind == "image":
+        return _file_sha256(p)
+    h = hashlib.sha256()
+    files = sorted(q for q in p.rglob("*") if q.is_file()
+                   and not any(s.startswith(".") for s in q.relative_to(p).parts)
+                   and q.relative_to(p).parts[0] != "results")
+    if not files:
+        msg = f"{p}: folder holds no files"
+        raise InvalidInputError(msg)
+    for q in files:
+        h.update(q.relative_to(p).as_posix().encode("utf-8") + b"\0")
+        h.update(_file_sha256(q).encode("ascii") + b"\n")
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------- metadata
+def _clean_text(v: Any) -> str | None:
+    if v is None:
+        return None
+    if isinstance(v, bytes):
+        v = v.decode("utf-8", "replace")
+    s = str(v).replace("\x00", "").strip()
+    return s or None
+
+
+def read_metadata(path: str | os.PathLike[str], frame_meta: Mapping[str, Any] | None = None
+                  ) -> dict[str, Any]:
+    """Camera maker, model, ISO and exposure (seconds) of an image file, where present.
+
+    Parameters
+    ----------
+    path : str or Path
+        JPEG, TIFF, PNG or a TIFF-based raw file (DNG, NEF...); Pillow reads
+        the EXIF tags (0th IFD ``Make``/``Model``, Exif IFD ``ISOSpeedRatings``,
+        ``ExposureTime``).
+    frame_meta : mapping, optional
+        The reader's ``Frame.meta``; its ``iso``/``exposure`` (from EXIF or
+        the raw metadata) take precedence.
+
+    Returns
+    -------
+    dict
+        ``maker``, ``model`` (str or None), ``iso``, ``exposure`` (float or
+        None).  Missing or unreadable metadata gives None, never an error.
+    """
+    out: dict[str, Any] = {"maker": None, "model": None, "iso": None, "exposure": None}
+    try:
+        from PIL import Image, UnidentifiedImageError
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        Image = None  # type: ignore[assignment]
+    if Image is not None:
+        try:
+            with Image.open(path) as im:
+                exif = im.getexif()
+                sub = exif.get_ifd(0x8769)
+                out["maker"] = _clean_text(exif.get(0x010F))
+                out["model"] = _clean_text(exif.get(0x0110))
+                iso = sub.get(0x8827, exif.get(0x8827))
+                if isinstance(iso, tuple | list):
+                    iso = iso[0] if iso else None
+                exposure = sub.get(0x829A, exif.get(0x829A))
+                for key, v in (("iso", iso), ("exposure", exposure)):
+                    if v is not None and np.isfinite(float(v)) and float(v) > 0:
+                        out[key] = float(v)
+        except (OSError, ValueError, SyntaxError, TypeError, ZeroDivisionError,
+                UnidentifiedImageError):
+            pass  # no readable EXIF: the columns stay null
+    for key in ("iso", "exposure"):
+        v = (frame_meta or {}).get(key)
+        if v is not None:
+            out[key] = float(v)
+    return out
+
+
+# --------------------------------------------------------------------------- rows
+def _now() -> _dt.datetime:
+    return _dt.datetime.now(_dt.UTC)
+
+
+def _flat_sigma(row: dict[str, Any], nlf: Any) -> None:
+    """σ at :data:`SIGMA_AT` per channel; null where the nearest bin is not supported."""
+    k = np.clip(np.round(np.asarray(SIGMA_AT) * nlf.intensity.size - 0.5).astype(int), 0,
+                nlf.intensity.size - 1)
+    for c, name in enumerate(nlf.channels):
+        if name not in FLAT_CHANNELS:
+            continue
+        values = np.interp(SIGMA_AT, nlf.intensity, nlf.sigma[c])
+        for x, v, b in zip(SIGMA_AT, values, k, strict=True):
+            row[sigma_column(name, x)] = float(v) if bool(nlf.valid[c, b]) else None
+
+
+def sigma_column(channel: str, intensity: float) -> str:
+    """Name of the flat σ column of ``channel`` at ``intensity`` (e.g. ``sigma_G_050``)."""
+    return f"sigma_{channel}_{round(100 * intensity):03d}"
+
+
+def _confidence(success: bool, valid_fraction: float, uncertainty: float | None) -> str:
+    if not success or valid_fraction < 0.2:
+        return "low"
+    if valid_fraction >= 0.5 and (uncertainty is None or uncertainty < 0.1):
+        return "high"
+    return "medium"
+
+
+def _curves(row: dict[str, Any], nlf: Any) -> None:
+    row["channels"] = list(nlf.channels)
+    row["sigma"] = np.asarray(nlf.sigma, dtype=np.float64).tolist()
+    row["valid"] = np.asarray(nlf.valid, dtype=bool).tolist()
+    row["valid_fraction"] = float(np.mean(nlf.valid))
+    row["n_channels"] = len(nlf.channels)
+    _flat_sigma(row, nlf)
+
+
+def _band_uncertainty(median: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      valid: np.ndarray) -> float | None:
+    """Median over supported bins of the band's half width relative to the median."""
+    m = valid & np.isfinite(lower) & np.isfinite(upper) & (median > 0)
+    if not m.any():
+        return None
+    return float(np.median(0.5 * (upper[m] - lower[m]) / median[m]))
+
+
+def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any]) -> None:
+    import camnoise
+
+    t = time.perf_counter()
+    frame = camnoise.read_image(spec.path, bit_depth=options.bit_depth,
+                                raw_mode=options.raw_mode)
+    image = frame.array
+    row.update(read_metadata(spec.path, frame.meta))
+    row["height"], row["width"] = int(image.shape[0]), int(image.shape[1])
+    row["t_read_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    kw = dict(options.estimate)
+    if "block_sizes" in kw:
+        kw["block_sizes"] = tuple(kw["block_sizes"])
+    uncertainty = None
+    source = None
+    if options.job == "posterior":
+        post = camnoise.sample_posterior(image, credibility=options.credibility,
+                                         rng=options.seed, max_steps=options.max_steps, **kw)
+        nlf = post.map
+        _curves(row, nlf)
+        # The table's curve is the posterior median; its validity is the MAP's.
+        row["sigma"] = np.asarray(post.median, dtype=np.float64).tolist()
+        row["lower"] = np.asarray(post.lower, dtype=np.float64).tolist()
+        row["upper"] = np.asarray(post.upper, dtype=np.float64).tolist()
+        uncertainty = _band_uncertainty(post.median, post.lower, post.upper, nlf.valid)
+        source = f"posterior {100 * options.credibility:g}% band half width / median"
+    else:
+        nlf = camnoise.estimate_nlf(image, rng=options.seed, **kw)
+        _curves(row, nlf)
+    if options.split_half:
+        from camnoise import repeat
+
+        d = repeat.split_half_distances(image, estimate=camnoise.estimate_nlf,
+                                        splits=("columns",), rng=options.seed, **kw)
+        row["split_half"] = [float(v) for v in d]
+        if d and uncertainty is None:
+            # Two half images differ by √2 times the full-image spread (see camnoise.repeat).
+            uncertainty = float(d[0] / np.sqrt(2.0))
+            source = "split-half relative distance / sqrt(2)"
+    row["method"] = nlf.method
+    success = bool(nlf.diagnostics.get("success", True))
+    row["solver_success"] = success
+    n = nlf.diagnostics.get("n_samples")
+    row["n_samples"] = None if n is None else int(n)
+    row["uncertainty"] = uncertainty
+    row["uncertainty_source"] = source
+    row["confidence"] = _confidence(success, row["valid_fraction"], uncertainty)
+    row["t_compute_s"] = time.perf_counter() - t
+
+
+def _measure_stack(spec: InputSpec, options: BatchOptions, row: dict[str, Any]) -> None:
+    import camnoise
+
+    t = time.perf_counter()
+    if spec.kind == "session":
+        # write=False: the session folder is an input and stays as it is (the stack
+        # measurement keeps its own resumable checkpoint there while it runs).
+        res = camnoise.measure_session(spec.path, write=False)
+        st = res.stack
+        sess = res.session
+        row.update(maker=None, model=_clean_text(sess.camera), iso=sess.iso,
+                   exposure=sess.exposure)
+    else:
+        paths = frame_paths(spec.path)
+        st = camnoise.measure_stack_nlf(camnoise.read_stack(paths, bit_depth=options.bit_depth,
+                                                            raw_mode="cfa"))
+        row.update(read_metadata(paths[0]))
+    nlf = st.to_nlf()
+    _curves(row, nlf)
+    row["lower"] = np.asarray(st.lower, dtype=np.float64).tolist()
+    row["upper"] = np.asarray(st.upper, dtype=np.float64).tolist()
+    row["method"] = "stack"
+    row["solver_success"] = True
+    row["n_samples"] = int(st.n_frames)
+    row["uncertainty"] = _band_uncertainty(np.nan_to_num(np.asarray(st.sigma)),
+                                           np.asarray(st.lower), np.asarray(st.upper),
+                                           np.asarray(st.valid))
+    row["uncertainty_source"] = f"stack {100 * st.confidence:g}% chi-square interval"
+    row["confidence"] = _confidence(True, row["valid_fraction"], row["uncertainty"])
+    row["t_compute_s"] = time.perf_counter() - t
+
+
+def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = None
+             ) -> dict[str, Any]:
+    """Process one input and return its table row; never raises for a bad input.
+
+    Parameters
+    ----------
+    spec : InputSpec
+        The input (a path; the pixels are read here).
+    options : BatchOptions
+        What to compute.
+    known : ndarray of dtype ``S64``, sorted, optional
+        SHA-256 digests (hex) that already have a row for these options; an
+        input whose hash is among them is not computed again and the row
+        comes back with ``status = "skipped"``.
+
+    Returns
+    -------
+    dict
+        One row of :data:`camnoise.batch.table.SCHEMA` (missing keys are null).
+    """
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {
+        **spec.to_dict(), "job": options.job, "options_hash": options.options_hash(),
+        "options": json.dumps(options.to_dict(), sort_keys=True),
+        "camnoise_version": __version__, "started_at": _now(),
+        "worker": f"{socket.gethostname()}:{os.getpid()}", "status": "ok",
+    }
+    try:
+        t = time.perf_counter()
+        row["sha256"] = hash_input(spec)
+        row["t_hash_s"] = time.perf_counter() - t
+        if known is not None and known.size:
+            i = int(np.searchsorted(known, row["sha256"].encode("ascii")))
+            if i < known.size and known[i] == row["sha256"].encode("ascii"):
+                row["status"] = "skipped"
+                return row
+        if options.stack_job:
+            _measure_stack(spec, options, row)
+        else:
+            _estimate_image(spec, options, row)
+    except CamnoiseError as exc:
+        _failed(row, exc)
+    except (OSError, MemoryError, ValueError) as exc:
+        _failed(row, exc)
+    except Exception as exc:  # a batch records any failure and goes on
+        _failed(row, exc, with_traceback=True)
+    row["finished_at"] = _now()
+    row["t_task_s"] = time.perf_counter() - t0
+    return row
+
+
+def _failed(row: dict[str, Any], exc: BaseException, *, with_traceback: bool = False) -> None:
+    row["status"] = "error"
+    row["error_type"] = type(exc).__name__
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if with_traceback:
+        tb = traceback.extract_tb(exc.__traceback__)
+        if tb:
+            last = tb[-1]
+            text += f" (at {Path(last.filename).name}:{last.lineno})"
+    row["error"] = text
+
+
+def warm_up() -> None:
+    """Pin native threads to one and load what the first estimate would load.
+
+    Run once per worker process, so the first task's time is not the import
+    and prior loading time (the in-process peer of the benchmark does the same).
+    """
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+    except ImportError:  # pragma: no cover - OpenCV is a dependency
+        pass
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        pass
+    import camnoise
+
+    rng = np.random.default_rng(5)
+    ramp = np.linspace(0.2, 0.8, 96)[None, :, None] * np.ones((96, 1, 3))
+    img = np.clip(ramp + 0.02 * rng.standard_normal(ramp.shape), 0, 1)
+    camnoise.estimate_nlf(img, rng=0)

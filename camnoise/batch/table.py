@@ -1,0 +1,328 @@
+"""The batch results table: a Parquet dataset written in whole partitions.
+
+Layout: ``RESULTS/part-<run id>-<sequence>.parquet``, one row per input.  Each
+partition is written to a hidden temporary file in ``RESULTS`` and renamed into
+place (:func:`camnoise._atomic.atomic_path`), so a killed run leaves only whole
+partitions; readers (pyarrow's dataset reader too) ignore hidden and ``_``
+files.  The key of a row is (``sha256``, ``options_hash``); the writer never
+writes a key twice, and :func:`read_results` keeps one row per key as a
+safety net (an ``ok`` row over an ``error`` row, then the latest).
+
+Units: intensities and σ in normalized units of full scale, [0, 1].
+"""
+
+from __future__ import annotations
+
+import secrets
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from camnoise._atomic import atomic_path
+from camnoise._typing import PathLike
+from camnoise.batch.jobs import FLAT_CHANNELS, SIGMA_AT, sigma_column
+from camnoise.errors import InvalidInputError, ReadError
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+__all__ = ["ResultsWriter", "existing_keys", "new_run_id", "read_results", "schema"]
+
+PART_PREFIX = "part-"
+TABLE_SCHEMA_VERSION = 1
+
+
+def _pa() -> Any:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq  # noqa: F401 - loaded for callers of _pa
+    except ImportError:
+        msg = ("the batch results table needs pyarrow; install it with "
+               "pip install 'camnoise[batch]'")
+        raise InvalidInputError(msg) from None
+    return pa
+
+
+def schema() -> pa.Schema:
+    """Return the pyarrow schema of the results table (one row per input).
+
+    Columns: input (``path``, ``kind``, ``size``, ``mtime_ns``, ``sha256``);
+    run (``job``, ``options_hash``, ``options`` JSON, ``camnoise_version``,
+    ``run_id``, ``worker``, ``started_at``, ``finished_at``, ``t_hash_s``,
+    ``t_read_s``, ``t_compute_s``, ``t_task_s``); outcome (``status``
+    ``ok``/``error``, ``error``, ``error_type``); metadata (``maker``,
+    ``model``, ``iso``, ``exposure`` seconds, ``height``, ``width``); the
+    result (``channels``, ``sigma`` and ``valid`` as C lists of 256 bins,
+    ``lower``/``upper`` for posterior bands and stack intervals, flat
+    ``sigma_<channel>_<intensity × 100>`` columns, null where that bin is not
+    supported, ``valid_fraction``, ``confidence``, ``uncertainty`` relative,
+    ``uncertainty_source``, ``split_half``, ``method``, ``solver_success``,
+    ``n_samples``).
+    """
+    pa = _pa()
+    curves = pa.list_(pa.list_(pa.float64()))
+    fields = [
+        ("path", pa.string()), ("kind", pa.string()), ("size", pa.int64()),
+        ("mtime_ns", pa.int64()), ("sha256", pa.string()),
+        ("job", pa.string()), ("options_hash", pa.string()), ("options", pa.string()),
+        ("camnoise_version", pa.string()), ("run_id", pa.string()), ("worker", pa.string()),
+        ("status", pa.string()), ("error", pa.string()), ("error_type", pa.string()),
+        ("maker", pa.string()), ("model", pa.string()), ("iso", pa.float64()),
+        ("exposure", pa.float64()), ("height", pa.int32()), ("width", pa.int32()),
+        ("n_channels", pa.int32()), ("channels", pa.list_(pa.string())),
+    ]
+    fields += [(sigma_column(c, x), pa.float64()) for c in FLAT_CHANNELS for x in SIGMA_AT]
+    fields += [
+        ("sigma", curves), ("valid", pa.list_(pa.list_(pa.bool_()))), ("lower", curves),
+        ("upper", curves), ("valid_fraction", pa.float64()), ("confidence", pa.string()),
+        ("uncertainty", pa.float64()), ("uncertainty_source", pa.string()),
+        ("split_half", pa.list_(pa.float64())), ("method", pa.string()),
+        ("solver_success", pa.bool_()), ("n_samples", pa.int64()),
+        ("t_hash_s", pa.float64()), ("t_read_s", pa.float64()),
+        ("t_compute_s", pa.float64()), ("t_task_s", pa.float64()),
+        ("started_at", pa.timestamp("us", tz="UTC")),
+        ("finished_at", pa.timestamp("us", tz="UTC")),
+    ]
+    return pa.schema(fields, metadata={"camnoise.table_schema_version":
+                                       str(TABLE_SCHEMA_VERSION)})
+
+
+def new_run_id() -> str:
+    """Return a run identifier that sorts by start time: ``YYYYmmddTHHMMSS-<8 hex>``."""
+    return time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + "-" + secrets.token_hex(4)
+
+
+def _check_dir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        msg = f"results {out} exists and is not a directory (a results table is a folder)"
+        raise InvalidInputError(msg)
+
+
+def partition_files(out: PathLike) -> list[Path]:
+    """Return the whole partitions of a results folder, sorted (temporary files excluded)."""
+    d = Path(out)
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.glob(f"{PART_PREFIX}*.parquet") if p.is_file())
+
+
+@dataclass(frozen=True)
+class Partition:
+    """One written partition: its file and number of rows."""
+
+    path: Path
+    rows: int
+
+
+class ResultsWriter:
+    """Buffer rows and write them as whole Parquet partitions.
+
+    Parameters
+    ----------
+    out : str or Path
+        The results folder (created if missing).
+    run_id : str
+        Partition names start with it.
+    partition_rows : int
+        Write a partition once this many rows are buffered.
+    flush_seconds : float
+        ... or once the oldest buffered row is this old (bounds what a hard
+        kill of the driving process can lose).
+    protect : iterable of paths
+        Inputs that no partition may overwrite.
+    """
+
+    def __init__(self, out: PathLike, run_id: str, *, partition_rows: int = 256,
+                 flush_seconds: float = 10.0, protect: Iterable[PathLike] = ()) -> None:
+        self.out = Path(out)
+        _check_dir(self.out)
+        if int(partition_rows) < 1:
+            msg = f"partition_rows must be >= 1, got {partition_rows!r}"
+            raise InvalidInputError(msg)
+        self.run_id = run_id
+        self.partition_rows = int(partition_rows)
+        self.flush_seconds = float(flush_seconds)
+        self.protect = tuple(protect)
+        self._rows: list[dict[str, Any]] = []
+        self._since: float | None = None
+        self._seq = 0
+        self.partitions: list[Partition] = []
+        self.busy_s = 0.0
+
+    @property
+    def pending(self) -> int:
+        """Rows buffered and not yet written."""
+        return len(self._rows)
+
+    @property
+    def rows_written(self) -> int:
+        """Rows in the partitions written so far."""
+        return sum(p.rows for p in self.partitions)
+
+    def add(self, row: dict[str, Any]) -> None:
+        """Buffer one row; write a partition when the buffer is full or old."""
+        t = time.perf_counter()
+        row = dict(row, run_id=self.run_id)
+        self._rows.append(row)
+        if self._since is None:
+            self._since = time.monotonic()
+        self.busy_s += time.perf_counter() - t
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        """Write the buffer if it is full or older than ``flush_seconds``."""
+        if len(self._rows) >= self.partition_rows or (
+                self._since is not None and time.monotonic() - self._since
+                >= self.flush_seconds):
+            self.flush()
+
+    def flush(self) -> Partition | None:
+        """Write the buffered rows as one partition (atomically); None if empty."""
+        if not self._rows:
+            return None
+        t = time.perf_counter()
+        pa = _pa()
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pylist(self._rows, schema=schema())
+        path = self.out / f"{PART_PREFIX}{self.run_id}-{self._seq:06d}.parquet"
+        with atomic_path(path, protect=self.protect) as tmp:
+            pq.write_table(table, tmp, compression="zstd")
+        self._seq += 1
+        part = Partition(path, table.num_rows)
+        self.partitions.append(part)
+        self._rows = []
+        self._since = None
+        self.busy_s += time.perf_counter() - t
+        return part
+
+
+def _read_table(out: PathLike, columns: Sequence[str] | None = None) -> pa.Table:
+    pa = _pa()
+    import pyarrow.parquet as pq
+
+    d = Path(out)
+    if not d.exists():
+        msg = f"results {d} do not exist (run camnoise batch ... --out {d} first)"
+        raise ReadError(msg)
+    _check_dir(d)
+    files = partition_files(d)
+    sch = schema()
+    if not files:
+        return sch.empty_table() if columns is None else pa.schema(
+            [sch.field(c) for c in columns]).empty_table()
+    tables = []
+    for f in files:
+        try:
+            t = pq.read_table(f, columns=list(columns) if columns is not None else None)
+        except (OSError, ValueError) as exc:
+            msg = f"{f}: unreadable results partition ({exc})"
+            raise ReadError(msg) from None
+        tables.append(t)
+    return pa.concat_tables(tables, promote_options="default")
+
+
+def _row_key(sha: Any, path: Any, opts: Any) -> tuple[str, str]:
+    return (str(sha) if sha is not None else f"path:{path}", str(opts))
+
+
+def read_results(out: PathLike, *, columns: Sequence[str] | None = None,
+                 dedupe: bool = True) -> pa.Table:
+    """Read a results folder into one pyarrow Table.
+
+    Parameters
+    ----------
+    out : str or Path
+        The results folder written by :func:`camnoise.batch.run`.
+    columns : sequence of str, optional
+        Only these columns (the key columns are read as well when deduping).
+    dedupe : bool
+        Keep one row per (sha256, options_hash): an ``ok`` row before an
+        ``error`` row, then the most recently finished.  Rows without a hash
+        (the input could not be read) are keyed by path.
+
+    Returns
+    -------
+    pyarrow.Table
+
+    Raises
+    ------
+    ReadError
+        Missing folder or unreadable partition.
+    """
+    cols = None if columns is None else list(dict.fromkeys(
+        [*columns, *(("sha256", "path", "options_hash", "status", "finished_at")
+                     if dedupe else ())]))
+    table = _read_table(out, cols)
+    if not dedupe or table.num_rows == 0:
+        return table if columns is None else table.select(list(columns))
+    sha = table.column("sha256").to_pylist()
+    path = table.column("path").to_pylist()
+    opts = table.column("options_hash").to_pylist()
+    ok = [s == "ok" for s in table.column("status").to_pylist()]
+    fin = table.column("finished_at").cast("int64").to_pylist()
+    best: dict[tuple[str, str], int] = {}
+    for i in range(table.num_rows):
+        k = _row_key(sha[i], path[i], opts[i])
+        j = best.get(k)
+        if j is None or (ok[i], fin[i] or 0) > (ok[j], fin[j] or 0):
+            best[k] = i
+    # A row without a hash (the input was unreadable then) gives way to a row of the
+    # same path that has one (the input was readable later).
+    hashed = {(path[i], opts[i]) for i in best.values() if sha[i] is not None}
+    keep = np.array(sorted(i for i in best.values()
+                           if sha[i] is not None or (path[i], opts[i]) not in hashed),
+                    dtype=np.int64)
+    table = table.take(keep)
+    return table if columns is None else table.select(list(columns))
+
+
+@dataclass(frozen=True)
+class ExistingKeys:
+    """What a results folder already holds for one options hash.
+
+    Attributes
+    ----------
+    sha256 : ndarray of dtype S64, sorted
+        Hashes with a row (``ok`` rows, plus ``error`` rows unless retried).
+    stat : frozenset of (path, size, mtime_ns)
+        The same rows by path and ``stat`` facts, to skip inputs without
+        hashing them again.
+    unreadable : frozenset of str
+        Paths of ``error`` rows without a hash (the input could not be read).
+    rows : int
+        Rows read.
+    """
+
+    sha256: np.ndarray
+    stat: frozenset[tuple[str, int, int]]
+    unreadable: frozenset[str]
+    rows: int
+
+
+def existing_keys(out: PathLike, options_hash: str, *, retry_errors: bool = False
+                  ) -> ExistingKeys:
+    """Keys already in ``out`` for ``options_hash`` (empty when ``out`` does not exist)."""
+    if not Path(out).exists():
+        return ExistingKeys(np.array([], dtype="S64"), frozenset(), frozenset(), 0)
+    t = _read_table(out, ["sha256", "path", "size", "mtime_ns", "options_hash", "status"])
+    shas: set[bytes] = set()
+    stat: set[tuple[str, int, int]] = set()
+    unreadable: set[str] = set()
+    cols = [t.column(c).to_pylist() for c in
+            ("sha256", "path", "size", "mtime_ns", "options_hash", "status")]
+    for sha, path, size, mtime, opts, status in zip(*cols, strict=True):
+        if opts != options_hash or (retry_errors and status != "ok"):
+            continue
+        if sha is not None:
+            shas.add(str(sha).encode("ascii"))
+        elif path is not None:
+            unreadable.add(str(path))
+        if path is not None and size is not None and mtime is not None:
+            stat.add((str(path), int(size), int(mtime)))
+    arr = np.array(sorted(shas), dtype="S64")
+    return ExistingKeys(arr, frozenset(stat), frozenset(unreadable), t.num_rows)
