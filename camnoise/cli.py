@@ -25,6 +25,7 @@ from typing import Any, TextIO
 
 from camnoise._atomic import check_output_path
 from camnoise._version import __version__
+from camnoise.batch import cli as batch_cli
 from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError, ReadError
 
 __all__ = ["main"]
@@ -479,6 +480,8 @@ def _comparison_summary(cmp: Any) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- repeatability
 def _cmd_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
+    if args.from_results:
+        return batch_cli.cmd_repeatability(args, ctx)
     from camnoise import repeat, report
 
     paths = _expand_images(args.images)
@@ -693,6 +696,8 @@ def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
 
 # --------------------------------------------------------------------------- report
 def _cmd_report(args: argparse.Namespace, ctx: _Ctx) -> int:
+    if batch_cli.is_results(args.documents):
+        return batch_cli.cmd_report(args, ctx)
     from camnoise import report
     from camnoise.nlf import NLF, PosteriorNLF, StackNLF
 
@@ -863,12 +868,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = add("repeatability", "do shots of one camera and setting give the same NLF? "
             "(exit 0 with a verdict, 1 if they cannot be compared)", estimator=True)
-    r.add_argument("images", nargs="+", metavar="IMAGE",
+    r.add_argument("images", nargs="*", metavar="IMAGE",
                    help="shots (files or directories) of one camera at one setting")
     r.add_argument("--threshold", type=_fraction, default=None,
                    help="relative distance threshold (default: derived from split halves)")
     r.add_argument("--quantile", type=_fraction, default=0.95,
                    help="level of the split-half prediction bound (default 0.95)")
+    batch_cli.add_repeatability_options(r)
 
     si = add("simulate", "add the noise of a simulated camera to a clean image (or a stack)")
     si.add_argument("image", metavar="IMAGE")
@@ -908,6 +914,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("documents", nargs="+", metavar="JSON")
     rp.add_argument("-o", "--output", metavar="FILE", help="output HTML file")
     rp.add_argument("--title", default="camnoise report", help="report title")
+    batch_cli.add_report_options(rp)
+    batch_cli.add_parser(sub, parents=[common, estopt])
     return p
 
 
@@ -922,12 +930,15 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace, _Ctx], int]] = {
     "denoise": lambda a, c: _cmd_apply(a, c, "denoised"),
     "edges": lambda a, c: _cmd_apply(a, c, "edges"),
     "report": _cmd_report,
+    "batch": batch_cli.cmd_batch,
 }
 
 
 def _check_usage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     if args.command == "posterior":
         args.uncertainty = True
+    if args.command == "repeatability" and (usage := batch_cli.repeatability_usage(args)):
+        parser.error(usage)
     if args.command == "stack" and args.darktable:
         missing = [f"--{k}" for k in ("maker", "model", "iso") if getattr(args, k) in (None, "")]
         if missing:

@@ -344,8 +344,11 @@ def run(
         if bar is not None:
             bar.update(1)
 
+    # Nothing to compute: do not start a cluster.
+    engine_ctx = _engine(client, scheduler, workers) if todo else contextlib.nullcontext(
+        (None, "none (nothing to compute)"))
     try:
-        with _engine(client, scheduler, workers) as (c, engine_name):
+        with engine_ctx as (c, engine_name):
             known = have.sha256 if have.sha256.size else None
             t_first = time.perf_counter()
             if c is None:
