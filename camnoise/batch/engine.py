@@ -34,7 +34,7 @@ from camnoise.batch.jobs import BatchOptions, run_task, warm_up
 from camnoise.batch.table import ResultsWriter, existing_keys, new_run_id
 from camnoise.errors import InvalidInputError
 
-__all__ = ["BatchInterrupted", "BatchSummary", "run", "sigterm_as_interrupt"]
+__all__ = ["BatchInterrupted", "BatchSummary", "make_local_cluster", "run", "sigterm_as_interrupt"]
 
 SYNCHRONOUS = "synchronous"
 _THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -180,6 +180,22 @@ def default_workers() -> int:
         return max(os.cpu_count() or 1, 1)
 
 
+def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
+    """Start the batch's LocalCluster: processes with one thread each, BLAS threads at one.
+
+    No dashboard, and the scheduler's HTTP endpoint on a free port (the default
+    8787 may belong to another user's cluster on a shared machine).  ``kwargs``
+    go to :class:`distributed.LocalCluster`.
+    """
+    opts: dict[str, Any] = {
+        "n_workers": int(n_workers), "threads_per_worker": 1, "processes": True,
+        "dashboard_address": None, "scheduler_kwargs": {"dashboard_address": ":0"},
+        "silence_logs": logging.ERROR, "env": dict(_THREAD_ENV),
+    }
+    opts.update(kwargs)
+    return LocalCluster(**opts)
+
+
 @contextlib.contextmanager
 def _engine(client: Client | None, scheduler: str | None, workers: int | None
             ) -> Iterator[tuple[Client | None, str]]:
@@ -206,9 +222,7 @@ def _engine(client: Client | None, scheduler: str | None, workers: int | None
     if n < 1:
         msg = f"workers must be >= 1, got {workers!r}"
         raise InvalidInputError(msg)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
-                           env=dict(_THREAD_ENV))
+    cluster = make_local_cluster(n)
     try:
         with Client(cluster) as c:
             c.register_plugin(WarmUp())
