@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import dask
 import numpy as np
 from distributed import Client, LocalCluster, as_completed
 from distributed.diagnostics.plugin import WorkerPlugin
@@ -193,7 +194,16 @@ def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
         "silence_logs": logging.ERROR, "env": dict(_THREAD_ENV),
     }
     opts.update(kwargs)
-    return LocalCluster(**opts)
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in new workers; setting it turns off
+    # glibc's adaptive mmap threshold, so every large NumPy temporary becomes a fresh
+    # mmap and page faults: the estimator ran about 20 % slower with it (tools/results/
+    # batch-scaling.md).  A batch worker holds one image at a time, so trimming buys
+    # nothing here.
+    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ",
+                                                 {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    environ.update(_THREAD_ENV)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        return LocalCluster(**opts)
 
 
 @contextlib.contextmanager
