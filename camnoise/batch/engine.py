@@ -39,6 +39,17 @@ __all__ = ["BatchInterrupted", "BatchSummary", "make_local_cluster", "run", "sig
 
 SYNCHRONOUS = "synchronous"
 _THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+# Worker threads that wake many times a second (the statistical profiler every 10 ms,
+# the event-loop tick every 20 ms, the memory monitor every 100 ms) take the GIL from
+# the task thread; on a loaded machine each hand-back waits for the OS scheduler.  With
+# these off or slowed, a 1-worker batch went from 1.4-1.9 s to 0.7-1.3 s per 481x321
+# image at load 18-20 (in-process loop 0.7-0.9 s; tools/results/batch-scaling.md).
+_QUIET_WORKER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 @dataclass(frozen=True)
@@ -202,7 +213,7 @@ def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
     environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ",
                                                  {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
     environ.update(_THREAD_ENV)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, **_QUIET_WORKER}):
         return LocalCluster(**opts)
 
 
