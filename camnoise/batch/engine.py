@@ -336,7 +336,17 @@ def run(
     Notes
     -----
     Workers must see the inputs at the same absolute paths (a shared file
-    system) and have camnoise installed.
+    system) and have camnoise installed.  The default LocalCluster turns off
+    the workers' statistical profiler and slows their timers (see
+    :func:`make_local_cluster`); on a cluster of your own, the same Dask
+    settings (``distributed.worker.profile.enabled: false``,
+    ``distributed.admin.tick.interval: 1s``) and no ``MALLOC_TRIM_THRESHOLD_``
+    in ``distributed.nanny.pre-spawn-environ`` give the same per-task cost.
+
+    Interrupts: SIGINT (and SIGTERM within :func:`sigterm_as_interrupt`, as
+    the command line does) cancel the tasks in flight and write every finished
+    row.  A hard kill of this driving process loses the rows not yet written:
+    at most ``partition_rows`` rows or ``flush_seconds`` of results.
     """
     t_start = time.perf_counter()
     opts = options if options is not None else BatchOptions(job=job)
