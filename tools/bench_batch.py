@@ -81,13 +81,20 @@ def make_images(d: Path, n: int, shape: tuple[int, int], *, fmt: str = "png",
     return out
 
 
-def inproc(paths: list[Path]) -> float:
+def _cpu_s() -> float:
+    """CPU seconds (user + system, all threads) of the calling process so far."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def inproc(paths: list[Path]) -> tuple[float, float]:
+    """Wall and CPU seconds of the plain loop."""
     import camnoise
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), _cpu_s()
     for p in paths:
         camnoise.estimate_nlf(camnoise.read_image(p, raw_mode="rgb").array, rng=0)
-    return time.perf_counter() - t
+    return time.perf_counter() - t, _cpu_s() - c
 
 
 def cluster_run(paths: list[Path], workers: int, out: Path) -> dict[str, float]:
@@ -100,11 +107,17 @@ def cluster_run(paths: list[Path], workers: int, out: Path) -> dict[str, float]:
     with make_local_cluster(workers) as cluster, Client(cluster) as c:
         c.register_plugin(WarmUp())
         startup = time.perf_counter() - t
+        # CPU of everything the run uses: this process (driver and, in a LocalCluster,
+        # the scheduler's thread), the workers and their nannies.
+        cpu0 = _cpu_s() + sum(c.run(_cpu_s).values()) + sum(c.run(_cpu_s, nanny=True).values())
         s = batch.run([str(p) for p in paths], out=out, client=c)
+        cpu = (_cpu_s() + sum(c.run(_cpu_s).values())
+               + sum(c.run(_cpu_s, nanny=True).values()) - cpu0)
     if s.n_done != len(paths):
         msg = f"batch wrote {s.n_done} of {len(paths)} rows: {s.text()}"
         raise RuntimeError(msg)
-    return {"compute_s": s.compute_s, "startup_s": startup, "task_s": s.task_s_median or 0,
+    return {"compute_s": s.compute_s, "cpu_s": cpu, "startup_s": startup,
+            "task_s": s.task_s_median or 0,
             "driver_busy_s": s.driver_busy_s, "wall_s": s.wall_s}
 
 
@@ -117,22 +130,25 @@ def throughput(args: argparse.Namespace, tmp: Path) -> dict[str, object]:
     warm_up()
     peers = ["inproc", "w1", "w2"]
     times: dict[str, list[float]] = {p: [] for p in peers}
+    cpus: dict[str, list[float]] = {p: [] for p in peers}
     extra: dict[str, list[dict[str, float]]] = {"w1": [], "w2": []}
     for r in range(args.repeats):
         order = peers[r % 3:] + peers[: r % 3]
         for peer in order:
             before = load()
             if peer == "inproc":
-                dt = inproc(paths)
+                dt, cpu = inproc(paths)
             else:
                 out = tmp / f"res-{peer}-{r}"
                 m = cluster_run(paths, int(peer[1]), out)
-                dt = m["compute_s"]
+                dt, cpu = m["compute_s"], m["cpu_s"]
                 extra[peer].append(m)
                 shutil.rmtree(out)
             times[peer].append(dt)
+            cpus[peer].append(cpu)
             print(f"round {r} {peer:6s} {dt:7.2f} s  {len(paths) / dt:6.2f} img/s  "
-                  f"load {before} -> {load()}", flush=True)
+                  f"CPU {1000 * cpu / len(paths):6.1f} ms/img  load {before} -> {load()}",
+                  flush=True)
     med = {p: statistics.median(v) for p, v in times.items()}
     ratios = {p: statistics.median(times["inproc"][r] / times[p][r]
                                    for r in range(args.repeats)) for p in ("w1", "w2")}
@@ -141,6 +157,11 @@ def throughput(args: argparse.Namespace, tmp: Path) -> dict[str, object]:
         "median_s": med, "throughput_img_s": {p: len(paths) / v for p, v in med.items()},
         "paired_speedup_vs_inproc": ratios,
         "per_image_inproc_s": med["inproc"] / len(paths),
+        # CPU per image of each peer, all its processes: with n idle cores, n workers
+        # would reach n * inproc_cpu / w_cpu of the loop's throughput (the scheduler
+        # and driver run beside them).
+        "cpu_ms_per_image": {p: 1000 * statistics.median(v) / len(paths)
+                             for p, v in cpus.items()},
         "median_task_in_worker_s": {p: statistics.median(m["task_s"] for m in extra[p])
                                     for p in extra},
         "cluster_startup_s": {p: statistics.median(m["startup_s"] for m in extra[p])
@@ -149,6 +170,7 @@ def throughput(args: argparse.Namespace, tmp: Path) -> dict[str, object]:
                                                                for m in extra[p]) / len(paths)
                                    for p in extra},
         "all_s": times,
+        "all_cpu_s": cpus,
     }
     print(json.dumps(res, indent=2), flush=True)
     return res
