@@ -127,9 +127,10 @@ def _parse_group_by(group_by: str | Sequence[str]) -> tuple[str, ...]:
 def _rows(results: Any, cols: Sequence[str]) -> list[dict[str, Any]]:
     from camnoise.batch.table import read_results
 
-    table = read_results(results) if isinstance(results, str | Path) else results
     need = ["path", "status", "sigma", "valid", "channels", "split_half", "options_hash",
             "job", *cols]
+    table = (read_results(results, columns=list(dict.fromkeys(need)))
+             if isinstance(results, str | Path) else results)
     missing = [c for c in need if c not in table.column_names]
     if missing:
         msg = f"the results table lacks the columns {missing}"
