@@ -52,8 +52,13 @@ def load() -> str:
 
 
 def make_images(d: Path, n: int, shape: tuple[int, int], *, fmt: str = "png",
-                scenes: int | None = None) -> list[Path]:
-    """``n`` distinct noisy images (different scenes and noise draws)."""
+                big: bool = False) -> list[Path]:
+    """``n`` distinct noisy images (different scenes and noise draws).
+
+    ``big``: one scene made at a quarter of the size and upscaled (the procedural
+    scene does not scale to 12 MP), one noise draw, and image ``i`` shifted by
+    ``37 i`` columns (distinct files, same statistics).
+    """
     import cv2
 
     from camnoise._demo import make_scene
@@ -62,11 +67,17 @@ def make_images(d: Path, n: int, shape: tuple[int, int], *, fmt: str = "png",
 
     d.mkdir(parents=True, exist_ok=True)
     out = []
-    n_scenes = scenes or n
-    clean = [make_scene(shape, rng=k) for k in range(n_scenes)]
+    if big:
+        small = make_scene((shape[0] // 4, shape[1] // 4), rng=0)
+        clean = np.clip(cv2.resize(small, (shape[1], shape[0]),
+                                   interpolation=cv2.INTER_LINEAR), 0, 1)
+        base = simulate_noise(clean, crf=CRF, sigma_s=SIGMA_S, sigma_c=SIGMA_C, rng=50_000)
     for i in range(n):
-        noisy = simulate_noise(clean[i % n_scenes], crf=CRF, sigma_s=SIGMA_S,
-                               sigma_c=SIGMA_C, rng=50_000 + i)
+        if big:
+            noisy = np.roll(base, 37 * i, axis=1)
+        else:
+            noisy = simulate_noise(make_scene(shape, rng=i), crf=CRF, sigma_s=SIGMA_S,
+                                   sigma_c=SIGMA_C, rng=50_000 + i)
         p = d / f"img{i:05d}.{fmt}"
         if fmt == "png":
             p.write_bytes(encode_png(noisy))
@@ -238,7 +249,7 @@ def memory(args: argparse.Namespace, tmp: Path) -> dict[str, object]:
     from camnoise.batch.engine import WarmUp, make_local_cluster
 
     t = time.perf_counter()
-    paths = make_images(tmp / "big", args.big_images, (3000, 4000), fmt="jpg", scenes=1)
+    paths = make_images(tmp / "big", args.big_images, (3000, 4000), fmt="jpg", big=True)
     print(f"made {len(paths)} 12 MP JPEGs in {time.perf_counter() - t:.1f} s", flush=True)
     env = dict(os.environ, OMP_NUM_THREADS="1")
     r = subprocess.run([sys.executable, "-c", _CHILD, str(paths[0])], capture_output=True,
