@@ -219,21 +219,30 @@ def overhead(args: argparse.Namespace) -> dict[str, object]:
     return out
 
 
+# Peak RSS as VmHWM (per address space): getrusage's ru_maxrss survives execve, so a
+# child started from a large parent would report the parent's peak.
 _CHILD = """
-import resource, sys, time
+import sys, time
 from camnoise.batch.jobs import warm_up
+def hwm():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1])
 warm_up()
 import camnoise
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+base = hwm()
 t = time.perf_counter()
 camnoise.estimate_nlf(camnoise.read_image(sys.argv[1], raw_mode="rgb").array, rng=0)
 dt = time.perf_counter() - t
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(base, peak, dt)
+print(base, hwm(), dt)
 """
 
 
 def _maxrss_kib() -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
