@@ -115,7 +115,13 @@ def test_every_third_party_import_of_the_package_is_declared():
     import ast
     import tomllib
 
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    # Optional extras count as declared (their imports sit inside the functions that
+    # need them), except the test and dev extras, which the package never imports.
+    deps = list(project["dependencies"])
+    for extra, reqs in project.get("optional-dependencies", {}).items():
+        if extra not in ("test", "dev"):
+            deps += reqs
     names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
     import_name = {"opencv-contrib-python-headless": "cv2", "pillow": "PIL",
                    "openexr": "OpenEXR"}
