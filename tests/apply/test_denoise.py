@@ -99,7 +99,7 @@ def test_estimates_nlf_when_none_and_is_deterministic(rng):
     [
         ({"window": 4}, "window must be an odd integer"),
         ({"window": 1}, "window must be an odd integer"),
-        ({"method": "fast"}, r"method must be one of \('anchored', .*\), got 'fast'"),
+        ({"method": "fast"}, r"method must be one of .*'anchored'.*'exact'.*got 'fast'"),
         ({"spatial_sigma": 0}, "spatial_sigma must be > 0"),
         ({"range_scale": -1}, "range_scale must be finite and >= 0"),
     ],
@@ -152,7 +152,7 @@ def test_residual_range_noise_denoises_better(shared_data):
 def test_residual_range_noise_bad_parameters():
     img = np.full((16, 16), 0.5)
     with pytest.raises(InvalidInputError,
-                       match=r"range_noise must be one of \('residual', 'input'\), got 'output'"):
+                       match=r"range_noise must be one of .*'residual'.*'input'.*got 'output'"):
         denoise_bilateral(img, 0.01, range_noise="output")
     with pytest.raises(InvalidInputError,
                        match="needs method='anchored', 'ladder', 'binned' or 'exact'"):
