@@ -378,10 +378,7 @@ def _quiet_stderr() -> Iterator[list[str]]:
     captured text is yielded (as a list filled on exit) for that message.
     """
     captured: list[str] = []
-    try:
-        fd = sys.stderr.fileno()
-    except (AttributeError, OSError, ValueError):
-        fd = 2
+    fd = 2  # C libraries write to descriptor 2 whatever sys.stderr is
     try:
         saved = os.dup(fd)
     except OSError:  # pragma: no cover - no stderr descriptor at all

@@ -100,6 +100,9 @@ def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | No
         if truth is not None:
             header += f"  {'true_' + n:>9}"
     lines.append(header)
+    if post is not None:
+        lines.append(f"  (σ: posterior median; band: equal-tailed {100 * post.credibility:.0f}% "
+                     "credible band)")
     for b in _row_bins(base.intensity.shape[0], rows):
         line = f"{base.intensity[b]:7.4f}"
         for c in range(len(names)):
