@@ -224,3 +224,73 @@ def test_jpeg_exif_iso_and_exposure(tmp_path):
     f = read_image(p)
     assert f.meta["iso"] == 400
     assert f.meta["exposure"] == pytest.approx(0.005)
+
+
+def _png16_with_sbit(path, img, sbit):
+    """A 16-bit greyscale PNG with an sBIT chunk (OpenCV cannot write one)."""
+    import struct
+    import zlib
+
+    def chunk(t, d):
+        return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d))
+
+    rows = b"".join(b"\x00" + r.astype(">u2").tobytes() for r in img)
+    ihdr = struct.pack(">IIBBBBB", img.shape[1], img.shape[0], 16, 0, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"sBIT", bytes([sbit]))
+                     + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+    return path
+
+
+def test_12_bit_data_in_a_16_bit_png_is_detected(tmp_path):
+    import warnings
+
+    import cv2
+
+    from camnoise.errors import CamnoiseWarning
+
+    img = np.array([[0, 1000, 4095], [17, 2048, 3000]], dtype=np.uint16)
+    p = _png16_with_sbit(tmp_path / "sbit.png", img, 12)
+    with pytest.warns(CamnoiseWarning, match="read as 12-bit") as rec:
+        f = read_image(p)
+    assert rec[0].filename == __file__  # the warning points at the caller
+    assert f.meta["bit_depth"] == 12
+    assert f.array.max() == 1.0
+    plain = tmp_path / "plain.png"
+    cv2.imwrite(str(plain), img)
+    with pytest.warns(CamnoiseWarning, match=r"pass bit_depth=12 \(--bit-depth 12"):
+        f = read_image(plain)
+    assert f.meta["bit_depth"] == 16  # no sBIT: only warned, a dark 16-bit image looks alike
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert read_image(plain, bit_depth=12).array.max() == 1.0  # declared: no warning
+        full = tmp_path / "full.png"
+        cv2.imwrite(str(full), np.array([[0, 40000]], dtype=np.uint16))
+        assert read_image(full).meta["bit_depth"] == 16
+
+
+def test_scene_linear_to_unit():
+    from camnoise.io.readers import scene_linear_to_unit
+
+    data = np.linspace(0, 8, 1001, dtype=np.float32).reshape(1, -1)
+    f = Frame(data, 0.0, 1.0, {"path": "x.exr"})
+    a, notes = scene_linear_to_unit(f)
+    assert a.max() == 1.0
+    assert "white point" in notes[0]
+    np.testing.assert_allclose(a[0, :900], data[0, :900] / np.percentile(data, 99.9))
+    a, notes = scene_linear_to_unit(f, exposure=-3)
+    np.testing.assert_allclose(a, data / 8)
+    assert not any("white point" in n for n in notes)
+    a, _ = scene_linear_to_unit(f, scale=0.25)
+    np.testing.assert_allclose(a, np.clip(data / 4, 0, 1))
+    bad = data.copy()
+    bad[0, :3] = [np.nan, np.inf, -np.inf]
+    fb = Frame(bad, 0.0, 1.0, {"path": "nan.exr"})
+    with pytest.raises(ReadError, match="nonfinite='clip'"):
+        scene_linear_to_unit(fb)
+    with pytest.raises(ReadError, match="--nonfinite clip"):
+        scene_linear_to_unit(fb, cli=True)
+    a, notes = scene_linear_to_unit(fb, nonfinite="clip", scale=1 / 8)
+    assert a[0, :3].tolist() == [0.0, 1.0, 0.0]
+    assert np.isfinite(a).all()
+    with pytest.raises(InvalidInputError, match="scale"):
+        scene_linear_to_unit(f, scale=-1)

@@ -164,3 +164,46 @@ def test_split_skips_halves_that_cannot_be_estimated():
     d = repeat.split_half_distances(img, estimate=flaky)
     assert len(d) == 1  # only the left/right split
     assert len(calls) == 3
+
+
+def test_images_are_accepted_or_the_error_says_what_is_wanted(rng, monkeypatch):
+    import camnoise.single.estimate as est
+
+    monkeypatch.setattr(est, "estimate_nlf", lambda image, **kw: _block_estimator(image))
+    shots = [_shot(rng, a=0.002, b=1e-4) for _ in range(3)]
+    rep = repeat.repeatability(shots, threshold=0.3)
+    assert len(rep.nlfs) == 3
+    assert rep.verdict == "consistent"
+    from camnoise.io.readers import Frame
+
+    frames = [Frame(s.astype(np.float32), 0.0, 1.0, {}) for s in shots]
+    assert repeat.repeatability(frames, threshold=0.3).verdict == "consistent"
+    with pytest.raises(InvalidInputError, match=r"one NLF per shot.*got ndarray"):
+        repeat.repeatability([_nlf(), shots[0]], threshold=0.3)
+
+
+def test_a_check_that_cannot_fail_gives_no_verdict():
+    # Six shots whose curves scatter by factors of up to 3: the leave-one-out thresholds
+    # then exceed 50 %, and "consistent" would pass almost anything.
+    scales = [1.0, 1.6, 0.6, 2.2, 0.8, 3.0]
+    rep = repeat.repeatability([_nlf(s) for s in scales])
+    assert rep.verdict == "insufficient"
+    assert any("no shot could fail" in r for r in rep.reasons)
+    assert float(np.max(rep.thresholds)) > 0.5
+    tight = repeat.repeatability([_nlf(1 + 0.01 * k) for k in range(6)])
+    assert tight.verdict == "consistent"
+    assert any("threshold" in r for r in tight.reasons)
+    from camnoise.outputs import report
+
+    text = report.format_repeatability(rep)
+    assert "why: thresholds" in text
+
+
+def test_repeatability_round_trips_through_json():
+    rep = repeat.repeatability([_nlf(1.0), _nlf(1.02), _nlf(0.99)], threshold=0.1)
+    back = repeat.Repeatability.from_dict(json.loads(json.dumps(rep.to_dict())))
+    assert back.labels == rep.labels
+    assert back.verdict == rep.verdict
+    np.testing.assert_array_equal(back.relative, rep.relative)
+    assert len(back.nlfs) == 3
+    np.testing.assert_array_equal(back.nlfs[1].sigma, rep.nlfs[1].sigma)
