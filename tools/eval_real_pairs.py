@@ -51,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no pairs under {root}", file=sys.stderr)
         return 1
     kwargs = eval(f"dict({a.kw})")
+    if not a.no_peer:
+        missing = _missing_peer()
+        if missing:
+            print(f"skipping the skimage estimate_sigma peer: {missing}", file=sys.stderr)
+            a.no_peer = True
     errs, peer = [], []
     print(f"{'pair':>5} {'rel err':>8} {'skimage':>8}  gt σ (DN, median bin)")
     for f in files:
@@ -74,6 +79,16 @@ def main(argv: list[str] | None = None) -> int:
           + (f", skimage estimate_sigma {100 * np.median(peer):.1f}%" if peer else "")
           + f"  (mean {100 * np.mean(errs):.1f}%, worst {100 * np.max(errs):.1f}%)")
     return 0
+
+
+def _missing_peer() -> str | None:
+    """Why the skimage peer cannot run (it needs scikit-image and PyWavelets), or None."""
+    for module, package in (("skimage.restoration", "scikit-image"), ("pywt", "PyWavelets")):
+        try:
+            __import__(module)
+        except ImportError:
+            return f"{package} is not installed (pip install {package})"
+    return None
 
 
 if __name__ == "__main__":
