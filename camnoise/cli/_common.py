@@ -15,12 +15,13 @@ import json
 import os
 import sys
 import tempfile
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
 from camnoise._atomic import check_output_path
-from camnoise.errors import CamnoiseError, InvalidInputError, ReadError
+from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError, ReadError
 
 __all__: list[str] = []
 
@@ -231,6 +232,13 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
         array, notes = scene_linear_to_unit(
             frame, scale=getattr(args, "scale", None), exposure=getattr(args, "exposure", None),
             nonfinite=getattr(args, "nonfinite", "raise"), cli=True)
+    occupied = frame.meta.get("occupied_bits")
+    if getattr(args, "bit_depth", None) is None and occupied is not None and occupied <= 14:
+        guess = next(b for b in (10, 12, 14) if occupied <= b)
+        warnings.warn(
+            f"{path.name}: 16-bit image whose largest code is {int(frame.data.max())} (only "
+            f"{occupied} of 16 bits used, intensities up to {float(array.max()):.3f}); if it "
+            f"holds {guess}-bit data pass --bit-depth {guess}", CamnoiseWarning, stacklevel=2)
     # Notes (white point, clipping) are shown with the result by _finish.
     args.__dict__.setdefault("notes", []).extend(f"{path.name}: {n}" for n in notes)
     return array

@@ -215,7 +215,7 @@ def run_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
     out = _stack_out_dir(args, ctx, src)
     if out is not None:
         planned = [out / f"{name}.stack.json", out / f"{name}.stack.png",
-                   out / f"{name}.report.html"]
+                   out / f"{name}.report.html", out / f"{name}.emva.png"]
         if args.dng:
             planned.append(out / f"{name}.dng_noiseprofile.json")
         if args.darktable:
@@ -281,9 +281,16 @@ def run_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
         png = report.plot_stack_vs_single(st, truth=truth,
                                           path=ctx.wrote(out / f"{name}.stack.png"),
                                           title=name, protect=ctx.protect)
+        figures = [report.Figure(png, "σ per bin with confidence interval")]
+        emva = ctx.session.emva if ctx.session is not None else None
+        if emva is not None:
+            figures.append(report.Figure(
+                report.plot_emva(emva, path=ctx.wrote(out / f"{name}.emva.png"), title=name,
+                                 protect=ctx.protect),
+                "EMVA 1288: photon transfer and signal-to-noise ratio"))
         report.render_html(f"camnoise: stack measurement {name}", [
-            report.Section("Stack NLF", table="\n\n".join(texts),
-                           figures=(report.Figure(png, "σ per bin with confidence interval"),)),
+            report.Section(f"{name}: stack NLF", table="\n\n".join(texts),
+                           figures=tuple(figures)),
         ], path=ctx.wrote(out / f"{name}.report.html"), protect=ctx.protect,
             meta={"frames": st.n_frames})
     _finish(ctx, document, "\n\n".join(texts))

@@ -426,9 +426,9 @@ def _occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
 
     A PNG whose ``sBIT`` chunk declares fewer significant bits and whose codes
     all fit in them holds unscaled low-bit data: read it at that depth (with a
-    warning).  Without ``sBIT``, codes that all fit in 14 bits or fewer are
-    probably 10-, 12- or 14-bit data in a 16-bit container: warn, since a dark
-    16-bit image looks the same.
+    warning).  Without ``sBIT`` the data are read as 16-bit and
+    ``meta["occupied_bits"]`` records the bits the largest code needs, for the
+    caller to judge (the command line warns when it is 14 or fewer).
     """
     sbit = _png_sbit(p) if p.suffix.lower() == ".png" else None
     if sbit is not None and 1 <= sbit < 16 and vmax <= 2**sbit - 1:
@@ -440,16 +440,9 @@ def _occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
             CamnoiseWarning, stacklevel=4,
         )
         return sbit
-    occupied = max(1, int(vmax).bit_length())
-    if vmax > 0 and occupied <= 14:
-        guess = next(b for b in (10, 12, 14) if occupied <= b)
-        meta["bit_depth_source"] = "container"
-        warnings.warn(
-            f"{p.name}: 16-bit image whose largest code is {vmax} (only {occupied} of 16 "
-            f"bits used, intensities up to {vmax / 65535:.3f}); if it holds {guess}-bit data "
-            f"pass bit_depth={guess} (--bit-depth {guess} on the command line)",
-            CamnoiseWarning, stacklevel=4,
-        )
+    # Without sBIT only record what is occupied: a dark 16-bit image looks the same, and
+    # callers that know the depth (stacks, EMVA sets) read such files on purpose.
+    meta["occupied_bits"] = max(1, int(vmax).bit_length())
     return 16
 
 

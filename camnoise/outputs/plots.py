@@ -20,6 +20,7 @@ from camnoise.outputs.tables import valid_ranges
 
 __all__ = [
     "plot_comparison",
+    "plot_emva",
     "plot_nlf",
     "plot_repeatability",
     "plot_samples",
@@ -96,9 +97,11 @@ def _shade_valid(ax: Any, valid: np.ndarray, intensity: np.ndarray, colour: str,
 
 def _split_plot(ax: Any, x: np.ndarray, y: np.ndarray, valid: np.ndarray, colour: str,
                 label: str) -> None:
-    """Solid where valid, dashed where extrapolated."""
+    """Solid where valid, dashed where extrapolated (named in the legend when present)."""
     yv = np.where(valid, y, np.nan)
-    ax.plot(x, y, color=colour, lw=1.0, ls="--", alpha=0.6)
+    extrapolated = not bool(np.all(valid))
+    ax.plot(x, y, color=colour, lw=1.0, ls="--", alpha=0.6,
+            label="extrapolated (no data support)" if extrapolated else None)
     ax.plot(x, yv, color=colour, lw=1.8, label=label)
 
 
@@ -195,6 +198,7 @@ def plot_samples(
     edges = np.linspace(0.0, 1.0, envelope_bins + 1)
     centres = 0.5 * (edges[1:] + edges[:-1])
     ymax = 0.0
+    envs: list[tuple[Any, np.ndarray]] = []
     for c, (ax, name) in enumerate(zip(axes, nlf.channels, strict=True)):
         col = _colour(name, c)
         m = s.channel == c
@@ -205,13 +209,24 @@ def plot_samples(
             env = np.full(envelope_bins, np.nan)
             np.fmin.at(env, idx, sg)
             env[np.bincount(idx, minlength=envelope_bins) < min_samples] = np.nan
-            ax.step(centres, env, where="mid", color="k", lw=1.0, label="lower envelope")
             ymax = max(ymax, float(np.nanpercentile(sg, 90)) if sg.size else 0.0)
+            # The axis shows most samples, not the largest; an envelope bin above it (a bin
+            # with no smooth segment) is drawn at the top edge with a marker, not off the axis.
+            envs.append((ax, env))
         _split_plot(ax, nlf.intensity, nlf.sigma[c], nlf.valid[c], col, "NLF")
         ymax = max(ymax, float(nlf.sigma[c].max()) * 1.3)
         _style_axis(ax, name)
+    top = ymax if ymax > 0 else max((float(np.nanmax(e)) for _, e in envs
+                                     if np.isfinite(e).any()), default=1.0) * 1.1
+    for ax, env in envs:
+        over = np.isfinite(env) & (env > top)
+        ax.step(centres, np.where(over, top, env), where="mid", color="k", lw=1.0,
+                label="lower envelope")
+        if over.any():
+            ax.plot(centres[over], np.full(int(over.sum()), top), "k^", ms=4, clip_on=False,
+                    label="envelope above the axis")
     axes[0].set_ylabel("σ̂ (normalized)")
-    axes[0].set_ylim(0, ymax if ymax > 0 else None)
+    axes[0].set_ylim(0, top)
     axes[0].legend(fontsize=7, loc="best")
     return _fig_bytes(fig, path, protect)
 
@@ -341,4 +356,67 @@ def plot_comparison(
     axes[0].set_ylabel("noise σ (normalized)")
     axes[0].set_ylim(bottom=0)
     axes[0].legend(fontsize=7, loc="best")
+    return _fig_bytes(fig, path, protect)
+
+
+def plot_emva(
+    emva: Any,
+    *,
+    path: PathLike | None = None,
+    title: str | None = None,
+    protect: Sequence[PathLike] = (),
+) -> bytes:
+    """Plot the EMVA 1288 figures: photon transfer and signal-to-noise ratio.
+
+    Left, the photon transfer curve: temporal variance σ²_y − σ²_y.dark
+    against mean μ_y − μ_y.dark (DN), the fitted line of slope K over the
+    fit range and the saturation point.  Right, SNR against irradiance
+    (photons per pixel) on log axes, with the ideal (shot-noise only) SNR
+    √(η μ_p) for comparison.
+
+    Parameters
+    ----------
+    emva : camnoise.stacks.emva.EMVAResult
+        The measurement.
+    path, title, protect
+        As for :func:`plot_nlf`.
+    """
+    plt = _pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.5, 3.9))
+    if title:
+        fig.suptitle(title, y=1.02)
+    mu = np.asarray(emva.mean) - np.asarray(emva.dark_mean)
+    var = np.asarray(emva.var) - np.asarray(emva.dark_var)
+    a, b = (int(v) for v in emva.fit_range)
+    used = np.zeros(mu.shape, bool)
+    used[a:b + 1] = True
+    ax1.plot(mu[~used], var[~used], "o", mfc="none", color="0.5", ms=4, label="steps")
+    ax1.plot(mu[used], var[used], "o", color="C0", ms=4, label="steps in the fit")
+    xs = np.array([0.0, float(np.max(mu[used])) if used.any() else float(np.max(mu))])
+    ax1.plot(xs, emva.K * xs, "k-", lw=1.2,
+             label=f"K = {emva.K:.4g} ± {emva.K_stderr:.2g} DN/e⁻")
+    ax1.axvline(emva.u_y_sat, color="C3", ls="--", lw=1.0,
+                label=f"saturation {emva.u_y_sat:.4g} DN")
+    ax1.set_xlabel("μ_y − μ_y.dark (DN)")
+    ax1.set_ylabel("σ²_y − σ²_y.dark (DN²)")
+    ax1.set_title("photon transfer")
+    ax1.grid(alpha=0.3)
+    ax1.legend(fontsize=7, loc="best")
+    photons = np.asarray(emva.photons)
+    total = np.sqrt(np.maximum(np.asarray(emva.var), 0))
+    ok = (photons > 0) & (mu > 0) & (total > 0)
+    ax2.loglog(photons[ok], mu[ok] / total[ok], "o", color="C0", ms=4, label="measured SNR")
+    if ok.any():
+        grid = np.geomspace(float(photons[ok].min()), float(photons[ok].max()), 100)
+        eta = float(emva.quantum_efficiency)
+        ax2.loglog(grid, np.sqrt(eta * grid), "k:", lw=1.2, label="ideal √(η μ_p)")
+        sd = float(emva.sigma_d)
+        model = eta * grid / np.sqrt(sd**2 + eta * grid)
+        ax2.loglog(grid, model, "C1-", lw=1.0, label=f"model (σ_d = {sd:.3g} e⁻)")
+    ax2.axvline(emva.u_p_sat, color="C3", ls="--", lw=1.0, label="saturation")
+    ax2.set_xlabel("irradiance μ_p (photons/pixel)")
+    ax2.set_ylabel("SNR")
+    ax2.set_title("signal-to-noise ratio")
+    ax2.grid(alpha=0.3, which="both")
+    ax2.legend(fontsize=7, loc="best")
     return _fig_bytes(fig, path, protect)

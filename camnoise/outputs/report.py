@@ -47,6 +47,7 @@ from camnoise.nlf import NLF, PosteriorNLF, StackNLF, _jsonable
 from camnoise.outputs.html import Figure, Section, render_html
 from camnoise.outputs.plots import (
     plot_comparison,
+    plot_emva,
     plot_nlf,
     plot_repeatability,
     plot_samples,
@@ -82,6 +83,7 @@ __all__ = [
     "load_results",
     "make_document",
     "plot_comparison",
+    "plot_emva",
     "plot_nlf",
     "plot_repeatability",
     "plot_samples",

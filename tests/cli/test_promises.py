@@ -274,6 +274,20 @@ def test_scene_linear_exr_from_the_cli(shared_data, capsys, fake_estimator):
     assert code == 0, err
 
 
+def test_12_bit_data_in_a_16_bit_png_names_the_flag(capsys, tmp_path, fake_estimator):
+    import cv2
+
+    img = np.rint(make_scene((64, 64), rng=4)[..., 1] * 4095).astype(np.uint16)
+    p = tmp_path / "twelve.png"
+    cv2.imwrite(str(p), img)
+    code, _, err = run(capsys, "estimate", p, "--no-write")
+    assert code == 0, err
+    assert "pass --bit-depth 12" in err
+    code, _, err = run(capsys, "estimate", p, "--no-write", "--bit-depth", "12")
+    assert code == 0, err
+    assert "warning" not in err
+
+
 # --------------------------------------------------------------------------- report
 def test_report_renders_every_json_camnoise_writes(sim, docs, capsys, tmp_path,
                                                    fake_estimator):

@@ -257,15 +257,15 @@ def test_12_bit_data_in_a_16_bit_png_is_detected(tmp_path):
     assert f.array.max() == 1.0
     plain = tmp_path / "plain.png"
     cv2.imwrite(str(plain), img)
-    with pytest.warns(CamnoiseWarning, match=r"pass bit_depth=12 \(--bit-depth 12"):
-        f = read_image(plain)
-    assert f.meta["bit_depth"] == 16  # no sBIT: only warned, a dark 16-bit image looks alike
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert read_image(plain, bit_depth=12).array.max() == 1.0  # declared: no warning
+        f = read_image(plain)  # no sBIT: a dark 16-bit image looks alike, so no guess
+        assert f.meta["bit_depth"] == 16
+        assert f.meta["occupied_bits"] == 12
+        assert read_image(plain, bit_depth=12).array.max() == 1.0
         full = tmp_path / "full.png"
         cv2.imwrite(str(full), np.array([[0, 40000]], dtype=np.uint16))
-        assert read_image(full).meta["bit_depth"] == 16
+        assert read_image(full).meta["occupied_bits"] == 16
 
 
 def test_scene_linear_to_unit():
