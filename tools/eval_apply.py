@@ -1,4 +1,4 @@
-"""Evaluate the noise-adaptive bilateral filter and Canny detector (issue 7, paper Fig. 9).
+"""Evaluate the noise-adaptive bilateral filter and Canny detector (paper Fig. 9).
 
 Protocol
 --------
@@ -20,7 +20,7 @@ Protocol
   - ``oracle``: the same with the true NLF (:func:`camnoise.model.simulate.true_nlf`),
   - ``adaptive_in`` / ``oracle_in``: ``range_noise="input"`` (range σ =
     1.95·σn of the input, the paper's formula read literally; ``method="vst"``),
-    the default before Round 3 of ``tools/results/issue-7.md``.
+    the default before Round 3 of ``tools/results/adaptive-filters.md``.
 * Edges: F-measure (tolerance ``--tol`` px; one-to-one matching, each
   reference pixel matched by at most one detection, see :func:`_matched`;
   one-to-many reported too) against the edges of the clean image, for
@@ -44,19 +44,17 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from camnoise.apply.filters import (  # noqa: E402
-    _wiener,
-    denoise_bilateral,
-    denoise_bilateral_fixed,
-    detect_edges,
-    detect_edges_median,
-)
+from _baselines import denoise_bilateral_fixed, detect_edges_median  # noqa: E402
+
+from camnoise.apply import denoise_bilateral, detect_edges  # noqa: E402
+from camnoise.apply.wiener import wiener_shrink  # noqa: E402
 from camnoise.errors import CamnoiseError  # noqa: E402
 from camnoise.model.crf import load_crfs  # noqa: E402
 from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
@@ -201,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
                 else denoise_bilateral(noisy, est, method=args.method),
                 "oracle": denoise_bilateral(noisy, true, method=args.method),
                 # Information only: eq. 14 without the bilateral step (true NLF).
-                "oracle_step1": np.clip(_wiener(noisy, true, 9), 0, 1).astype(np.float64),
+                "oracle_step1": np.clip(wiener_shrink(noisy, true, 9), 0, 1).astype(np.float64),
                 "adaptive_in": noisy * np.nan if est is None
                 else denoise_bilateral(noisy, est, range_noise="input"),
                 "oracle_in": denoise_bilateral(noisy, true, range_noise="input"),
@@ -312,6 +310,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+
+def _save_grid(fig: Any, ax: Any, path: Path) -> None:
+    """Save a grid of image panels without axis ticks, and close the figure."""
+    import matplotlib.pyplot as plt
+
+    for a in ax.ravel():
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _figures(out: Path, first, fig_rows, den, edg, D, E) -> None:
     import matplotlib
 
@@ -331,12 +342,7 @@ def _figures(out: Path, first, fig_rows, den, edg, D, E) -> None:
             ax[j, k + 1].imshow(np.clip(outs[name][crop], 0, 1))
             ax[j, k + 1].set_title(f"{name} {den[name][j, 0, 0]:.1f} dB", fontsize=8)
         ax[j, 0].set_title("clean", fontsize=8)
-    for a in ax.ravel():
-        a.set_xticks([])
-        a.set_yticks([])
-    fig.tight_layout()
-    fig.savefig(out / "fig9_denoise.png", dpi=110)
-    plt.close(fig)
+    _save_grid(fig, ax, out / "fig9_denoise.png")
 
     fig, ax = plt.subplots(nl, ne, figsize=(2.4 * ne, 2.4 * nl))
     for j, (_, edges) in enumerate(fig_rows):
@@ -346,12 +352,7 @@ def _figures(out: Path, first, fig_rows, den, edg, D, E) -> None:
         for k, name in enumerate(E):
             ax[j, k + 1].imshow(edges[name][crop], cmap="gray")
             ax[j, k + 1].set_title(f"{name} F={edg[(name, 'common')][j, 0, 0]:.2f}", fontsize=8)
-    for a in ax.ravel():
-        a.set_xticks([])
-        a.set_yticks([])
-    fig.tight_layout()
-    fig.savefig(out / "fig_edges.png", dpi=110)
-    plt.close(fig)
+    _save_grid(fig, ax, out / "fig_edges.png")
 
     x = np.arange(1, len(LEVELS) + 1)
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))

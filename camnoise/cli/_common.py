@@ -61,11 +61,8 @@ class _Ctx:
         if not self.show_progress():
             yield from iterable
             return
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:  # pragma: no cover - tqdm is a dependency
-            yield from iterable
-            return
+        from tqdm.auto import tqdm
+
         with tqdm(iterable, total=total, desc=desc, file=self.stderr, leave=False) as bar:
             yield from bar
 
@@ -147,9 +144,9 @@ def _isatty(stream: TextIO) -> bool:
 
 
 def _json_out(ctx: _Ctx, document: Any) -> None:
-    from camnoise.nlf import _jsonable
+    from camnoise.nlf import jsonable
 
-    ctx.out(json.dumps(_jsonable(document), indent=2, allow_nan=False))
+    ctx.out(json.dumps(jsonable(document), indent=2, allow_nan=False))
 
 
 def _finish(ctx: _Ctx, document: dict[str, Any], text: str) -> None:
@@ -245,21 +242,17 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
 
 
 def _estimator() -> Callable[..., Any]:
-    try:
-        from camnoise.single.estimate import estimate_nlf
-    except ImportError as exc:
-        msg = (
-            "the single-image estimator (camnoise.single.estimate) is not available in this "
-            f"installation ({exc}); reinstall camnoise"
-        )
-        raise CamnoiseError(msg) from None
+    from camnoise.single.estimate import estimate_nlf
+
     return estimate_nlf
 
 
 def _estimate_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if getattr(args, "components", None) is not None:
-        kw["m"] = args.components
+        from camnoise.single.options import EstimateOptions
+
+        kw["options"] = EstimateOptions(components=args.components)
     return kw
 
 

@@ -168,7 +168,8 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
     document = report.make_document(
         "estimate", results if len(results) > 1 else results[0]["result"], inputs=paths,
         command=ctx.args.argv, method=methods[0],
-        params={"seed": args.seed, "uncertainty": uncertainty, **_estimate_kwargs(args)},
+        params={"seed": args.seed, "uncertainty": uncertainty,
+                "components": getattr(args, "components", None)},
         extra={"summary": rows} if len(rows) > 1 else None,
     )
     _finish(ctx, document, "\n\n".join(texts))

@@ -83,14 +83,6 @@ def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> N
 
 
 # --------------------------------------------------------------------------- stack
-def _session_module() -> Any:
-    try:
-        from camnoise.stacks import session
-    except ImportError:
-        return None
-    return session
-
-
 @dataclasses.dataclass
 class _Source:
     """What a stack argument names, resolved before any work.
@@ -126,8 +118,9 @@ def _stack_source(args: argparse.Namespace, ctx: _Ctx, *, allow_nlf: bool = Fals
         return _Source("result", inputs[0].stem.removesuffix(".stack"), inputs, result=st)
     if len(inputs) == 1 and inputs[0].is_dir():
         d = inputs[0]
-        session = _session_module()
-        if session is not None and (d / "session.toml").is_file():
+        from camnoise.stacks import session
+
+        if (d / "session.toml").is_file():
             with _about(d):
                 sess = session.load_session(d)
             ctx.protect += list(sess.frames)
@@ -172,7 +165,8 @@ def _measure(src: _Source, args: argparse.Namespace, ctx: _Ctx, *,
     if src.kind == "result":
         return src.result
     if src.kind == "session":
-        session = _session_module()
+        from camnoise.stacks import session
+
         resume = not getattr(args, "no_resume", False)
         if resume:
             _resume_note(src, ctx)

@@ -63,6 +63,7 @@ import numpy as np
 from camnoise._registry import PACKAGE_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
+from camnoise.model.datafile import load_npz_arrays
 
 __all__ = [
     "CRF",
@@ -71,6 +72,7 @@ __all__ = [
     "SATURATION_SLOPE",
     "SATURATION_WINDOW",
     "CRFSet",
+    "as_crf",
     "get_crf",
     "load_crfs",
     "paper_row",
@@ -111,6 +113,13 @@ def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarr
     ndarray of shape (K,), bool
         True for curves with ``(B[-1] - B[-1 - window]) / (window / 1023) <
         SATURATION_SLOPE`` (0.99: "below 1", robust to float32 rounding).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.linspace(0, 1, N_SAMPLES)
+    >>> saturated_mask(np.stack([x, np.minimum(1.2 * x, 1.0)])).tolist()
+    [False, True]
     """
     b = np.atleast_2d(np.asarray(B, dtype=np.float64))
     slope = (b[:, -1] - b[:, -1 - window]) / (_GRID[-1] - _GRID[-1 - window])
@@ -164,6 +173,12 @@ class CRF:
     -----
     Irradiance and brightness are both normalized to [0, 1].  See the module
     docstring for the interpolation and inversion rules.
+
+    Examples
+    --------
+    >>> f = CRF.gamma(2.2)
+    >>> round(float(f.forward(0.5)), 4), round(float(f.inverse(f.forward(0.5))), 4)
+    (0.7297, 0.5)
     """
 
     name: str
@@ -292,6 +307,12 @@ class CRFSet:
         The saturation rule's verdict (190 True).
     source : str
         Where the curves were read from.
+
+    Examples
+    --------
+    >>> crfs = load_crfs()
+    >>> len(crfs), crfs.B.shape, len(crfs.saturated_rows)
+    (201, (201, 1024), 190)
     """
 
     B: np.ndarray
@@ -367,9 +388,7 @@ def _read_mat(data_dir: Path) -> CRFSet:
 
 def _shipped() -> CRFSet | None:
     """Curves stored in the shipped prior (None if the prior lacks them)."""
-    from camnoise.model import prior as _prior
-
-    data = _prior._load_npz_arrays(None, ("crf_B", "crf_names", "crf_saturated"))
+    data = load_npz_arrays(None, ("crf_B", "crf_names", "crf_saturated"))
     if data is None or "crf_B" not in data:
         return None
     return CRFSet(
@@ -413,6 +432,11 @@ def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     ------
     ReadError
         The curves cannot be found or parsed.
+
+    Examples
+    --------
+    >>> load_crfs()[59].name.startswith("dorf059")
+    True
     """
     key = "<shipped>" if data_dir is None else str(Path(data_dir).resolve())
     if key in _CACHE:
@@ -478,8 +502,29 @@ def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
     return load_crfs(data_dir)[int(index)]
 
 
-def _as_crf(crf: Any) -> CRF:
-    """Accept a CRF, a DoRF row or a name (see :func:`get_crf`)."""
+def as_crf(crf: Any) -> CRF:
+    """Return ``crf`` as a :class:`CRF`: a CRF itself, or the curve of a DoRF row or name.
+
+    Parameters
+    ----------
+    crf : CRF, int or str
+        A response curve, a 0-based DoRF row, or a name :func:`get_crf` knows
+        (``"linear"``, ``"gamma2.2"``, a row number as text).
+
+    Returns
+    -------
+    CRF
+
+    Raises
+    ------
+    InvalidInputError
+        Another type, or an unknown name.
+
+    Examples
+    --------
+    >>> as_crf("linear").name
+    'linear'
+    """
     if isinstance(crf, CRF):
         return crf
     if isinstance(crf, int | np.integer | str) and not isinstance(crf, bool):

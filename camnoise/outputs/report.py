@@ -43,7 +43,7 @@ from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
 from camnoise._version import __version__
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import NLF, PosteriorNLF, StackNLF, _jsonable
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF, jsonable
 from camnoise.outputs.html import Figure, Section, render_html
 from camnoise.outputs.plots import (
     plot_comparison,
@@ -198,22 +198,22 @@ def make_document(
         "command": list(command) if command is not None else None,
         "inputs": [i if isinstance(i, dict) else input_record(i) for i in inputs],
         "method": method,
-        "params": _jsonable(params),
-        "result": _jsonable(result),
+        "params": jsonable(params),
+        "result": jsonable(result),
     }
     if extra:
         for k, v in extra.items():
             if k in doc:
                 msg = f"extra key {k!r} collides with a standard report key"
                 raise InvalidInputError(msg)
-            doc[k] = _jsonable(v)
+            doc[k] = jsonable(v)
     return doc
 
 
 def write_json(path: PathLike, document: dict[str, Any], *,
                protect: Sequence[PathLike] = ()) -> Path:
     """Write a report document as indented JSON, atomically; never onto an input."""
-    return atomic_write_json(path, _jsonable(document), protect=tuple(protect))
+    return atomic_write_json(path, jsonable(document), protect=tuple(protect))
 
 
 def write_png(path: PathLike, png: bytes, *, protect: Sequence[PathLike] = ()) -> Path:
@@ -324,7 +324,7 @@ def load_result(path: PathLike) -> Any:
     """
     import json
 
-    from camnoise.nlf import _RESULT_TYPES
+    from camnoise.nlf import RESULT_TYPES
 
     p = Path(path)
     try:
@@ -343,10 +343,10 @@ def load_result(path: PathLike) -> Any:
     if isinstance(res, dict) and "nlf" in res and "type" not in res:
         res = res["nlf"]
     kind = res.get("type") if isinstance(res, dict) else None
-    if kind not in _RESULT_TYPES:
+    if kind not in RESULT_TYPES:
         msg = f"{p} holds no camnoise result (NLF, StackNLF, PosteriorNLF); found {kind!r}"
         raise InvalidInputError(msg)
-    out = _RESULT_TYPES[kind].from_dict(res)
+    out = RESULT_TYPES[kind].from_dict(res)
     side = data.get("draws_file") if isinstance(data, dict) else None
     if kind == "PosteriorNLF" and isinstance(side, str) and (p.parent / side).is_file():
         import dataclasses
@@ -396,9 +396,9 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
     """
     import json
 
-    from camnoise.nlf import _RESULT_TYPES
+    from camnoise.nlf import RESULT_TYPES
 
-    types = {**_RESULT_TYPES, **_other_types()}
+    types = {**RESULT_TYPES, **_other_types()}
     p = Path(path)
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
@@ -429,7 +429,7 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
                      if isinstance(r, dict) else (f"#{i}", r) for i, r in enumerate(res)]
         else:
             one = build(res)
-            if kind == "estimate" and isinstance(one, _RESULT_TYPES["PosteriorNLF"]):
+            if kind == "estimate" and isinstance(one, RESULT_TYPES["PosteriorNLF"]):
                 one = load_result(p)  # with its draws side file, if any
             items = [(p.name, one)]
         return kind, items, extra
@@ -496,6 +496,6 @@ def document_sections(path: PathLike) -> list[Section]:
                                                   outliers=res.outliers, title=name), what),)
         else:
             what = {"export": "camera-profile export"}.get(kind, f"{kind} summary")
-            table = f"{name}: {what}\n" + json.dumps(_jsonable(res), indent=2)
+            table = f"{name}: {what}\n" + json.dumps(jsonable(res), indent=2)
         out.append(Section(f"{name}: {what}", table=table, figures=figs))
     return out

@@ -1,0 +1,481 @@
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from camnoise import NLF, estimate_nlf
+from camnoise.errors import EstimationError, InvalidInputError
+from camnoise.io import read_image
+from camnoise.nlf import NoiseSamples
+from camnoise.single.envelope import lower_envelope, update_envelope
+from camnoise.single.options import EstimateOptions
+
+
+def smooth_scene(rows=256, cols=384, channels=3, seed=7):
+    """A texture-free scene: broad smooth colour gradients spanning most of [0, 1]."""
+    r = np.linspace(0, 1, rows)[:, None]
+    c = np.linspace(0, 1, cols)[None, :]
+    base = [0.05 + 0.9 * (0.5 + 0.5 * np.sin(2.2 * c + 1.3 * r + k)) for k in (0.0, 0.7, 1.4)]
+    img = np.stack(base[:channels], axis=-1)
+    return img
+
+
+@pytest.fixture(scope="module")
+def camera_case():
+    from camnoise.model.simulate import simulate_noise, true_nlf
+
+    clean = smooth_scene()
+    noisy = simulate_noise(clean, crf=59, sigma_s=0.10, sigma_c=0.04, demosaic=True,
+                           quantize=8, rng=11)
+    img = np.round(noisy * 255).astype(np.uint8)
+    return img, true_nlf(59, 0.10, 0.04, demosaic=True)
+
+
+def test_recovers_simulated_camera(camera_case):
+    img, truth = camera_case
+    est = estimate_nlf(img)
+    assert isinstance(est, NLF)
+    assert est.sigma.shape == (3, 256)
+    assert est.channels == ("R", "G", "B")
+    d = est.sigma - truth.sigma
+    rms = np.sqrt(np.mean(d**2, axis=1))
+    # texture-free scene: within 0.008 RMS over all 256 bins (σ peaks near 0.11),
+    # and a median 10 % where the samples support the curve (the default envelope
+    # assumes few blocks are smooth, so it sits low on a texture-free scene)
+    assert rms.max() < 0.008, rms
+    rel = np.abs(d[est.valid]) / truth.sigma[est.valid]
+    assert np.median(rel) < 0.10
+    assert rel.max() < 0.3
+    assert est.valid.mean() > 0.6
+    assert est.diagnostics["success"]
+    assert est.diagnostics["max_violation"] < 1e-8
+
+
+def test_white_gaussian_noise_constant_sigma(rng):
+    ramp = np.linspace(0.15, 0.85, 384)[None, :] * np.ones((256, 1))
+    img = np.clip(ramp + 0.02 * rng.standard_normal(ramp.shape), 0, 1)
+    est = estimate_nlf(img)
+    assert est.channels == ("Y",)
+    assert est.sigma.shape == (1, 256)
+    v = est.valid[0]
+    assert v[60:200].all()
+    assert not v[:20].any()
+    assert not v[-20:].any()
+    np.testing.assert_allclose(est.sigma[0][v], 0.02, rtol=0.08)
+
+
+def test_invalid_outside_samples_and_finite(rng):
+    ramp = np.linspace(0.35, 0.6, 256)[None, :] * np.ones((192, 1))
+    img = np.clip(ramp + 0.03 * rng.standard_normal(ramp.shape), 0, 1)
+    est = estimate_nlf(img)
+    assert not est.valid[0, :64].any()
+    assert not est.valid[0, 192:].any()
+    assert est.valid[0, 100:140].all()
+    assert np.all(np.isfinite(est.sigma))
+    assert np.all(est.sigma >= 0)
+
+
+@pytest.mark.parametrize(
+    ("dtype", "shape"),
+    [(np.uint8, (96, 128, 3)), (np.uint16, (96, 128)), (np.float32, (96, 128, 1)),
+     (np.float64, (96, 128, 3))],
+)
+def test_shapes_dtypes_unchanged_deterministic(dtype, shape):
+    rng = np.random.default_rng(4)
+    clean = smooth_scene(shape[0], shape[1], channels=shape[2] if len(shape) == 3 else 1)
+    clean = clean.reshape(shape)
+    img = np.clip(clean + 0.03 * rng.standard_normal(shape), 0, 1)
+    if np.issubdtype(dtype, np.integer):
+        img = np.round(img * np.iinfo(dtype).max).astype(dtype)
+    else:
+        img = img.astype(dtype)
+    before = img.copy()
+    a = estimate_nlf(img)
+    b = estimate_nlf(img)
+    np.testing.assert_array_equal(img, before)
+    np.testing.assert_array_equal(a.sigma, b.sigma)
+    C = 3 if len(shape) == 3 and shape[2] == 3 else 1
+    assert a.sigma.shape == (C, 256)
+    assert a.valid.shape == (C, 256)
+    assert np.all(np.isfinite(a.sigma))
+    assert np.all(a.sigma >= 0)
+    assert abs(np.median(a.sigma[a.valid]) - 0.03) < 0.004
+
+
+def test_identical_channels_estimated_once(rng):
+    g = np.clip(smooth_scene(128, 160, 1)[..., 0] + 0.02 * rng.standard_normal((128, 160)), 0, 1)
+    rgb = np.stack([g, g, g], axis=-1)
+    est = estimate_nlf(rgb)
+    assert est.params["identical_channels"]
+    np.testing.assert_array_equal(est.sigma[0], est.sigma[1])
+    np.testing.assert_array_equal(est.sigma[1], est.sigma[2])
+    grey = estimate_nlf(g)
+    np.testing.assert_allclose(est.sigma[0], grey.sigma[0])
+
+
+def test_round_trip_leaves_the_fit_behind(camera_case):
+    est = estimate_nlf(camera_case[0][:128, :128])
+    assert est.fit is not None
+    d = est.to_dict()
+    assert "fit" not in d
+    back = NLF.from_json(est.to_json())
+    np.testing.assert_allclose(back.sigma, est.sigma)
+    np.testing.assert_array_equal(back.valid, est.valid)
+    assert back.params == est.params
+    assert len(back.samples) == len(est.samples)
+    assert back.fit is None
+    # the options travel in params: a refit with them gives the same estimate
+    opts = EstimateOptions.from_params(back.params)
+    assert dataclasses.replace(opts, components=None) == est.fit.options
+    again = estimate_nlf(camera_case[0][:128, :128], options=opts)
+    np.testing.assert_array_equal(again.sigma, est.sigma)
+
+
+def test_rng_only_matters_for_large_images(rng):
+    img = np.clip(smooth_scene(400, 600, 1)[..., 0] + 0.02 * rng.standard_normal((400, 600)), 0, 1)
+    few = EstimateOptions(max_pixels=192 * 192 * 2)
+    a = estimate_nlf(img, options=few, rng=1)
+    b = estimate_nlf(img, options=few, rng=1)
+    np.testing.assert_array_equal(a.sigma, b.sigma)
+    whole = estimate_nlf(img, options=EstimateOptions(max_pixels=None))
+    assert len(a.samples) < len(whole.samples)
+
+
+def _two_level(rng):
+    return np.where(rng.random((64, 64)) > 0.5, 0.8, 0.2)
+
+
+@pytest.mark.parametrize(
+    ("make", "kw", "match"),
+    [
+        (lambda r: np.full((64, 64), 0.4), {}, "constant"),
+        (lambda r: r.random((16, 16)), {}, "too small"),
+        (_two_level, {}, "distinct levels"),
+        (lambda r: np.full((64, 64, 3), np.nan), {}, "NaN"),
+        (lambda r: r.random((64, 64, 2)), {}, "shape"),
+        (lambda r: r.random((64, 64)) * 2, {}, "expected \\[0, 1\\]"),
+        (lambda r: r.random((40, 40)), {"block_sizes": (48,)}, "smaller than the smallest"),
+    ],
+)
+def test_bad_input(rng, make, kw, match):
+    with pytest.raises(InvalidInputError, match=match):
+        estimate_nlf(make(rng), options=EstimateOptions(**kw))
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"method": "nope"}, "method must be one of 'liu2006'; got 'nope'"),
+        ({"envelope": "max"}, "envelope must be one of"),
+        ({"likelihood": "x"}, "likelihood must be one of"),
+        ({"extrapolation": "linear"}, "extrapolation must be one of"),
+        ({"abscissa": "noisy"}, "abscissa must be one of"),
+        ({"envelope_bin_width": 0}, "envelope_bin_width must be > 0"),
+        ({"envelope_bin_width": 0.6}, "envelope_bin_width must be in"),
+        ({"envelope_closeness": -1}, "envelope_closeness must be finite and >= 0"),
+        ({"envelope_smooth_fraction": 1.0}, "envelope_smooth_fraction must be in \\(0, 1\\)"),
+        ({"rgb_similarity_slope": np.nan}, "rgb_similarity_slope must be finite"),
+        ({"texture_test": -1.0}, "texture_test must be"),
+        ({"components": 0}, "components must be None or an int >= 1"),
+        ({"block_sizes": (18,)}, "multiple of 4"),
+        ({"fit_order": 3}, "fit_order must be 1"),
+        ({"max_pixels": 10}, "max_pixels must be None or an int >= 36864"),
+        ({"examine_tol": 2.0}, "examine_tol must be None or in"),
+    ],
+)
+def test_options_validated_once_with_a_clear_message(kw, match):
+    with pytest.raises(InvalidInputError, match=match):
+        EstimateOptions(**kw)
+
+
+def test_options_are_frozen_and_round_trip():
+    o = EstimateOptions(block_sizes=[16, 24], texture_test=None)
+    assert o.block_sizes == (16, 24)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.envelope = "min"  # type: ignore[misc]
+    assert EstimateOptions.from_dict(o.to_dict()) == o
+    with pytest.raises(InvalidInputError, match="unknown estimator options \\['s'\\]"):
+        EstimateOptions.from_dict({"s": 0.1})
+
+
+def test_old_keyword_names_are_deprecated_but_work(camera_case):
+    img = camera_case[0][:128, :128]
+    new = estimate_nlf(img, options=EstimateOptions(envelope_closeness=0.05, components=4))
+    with pytest.warns(DeprecationWarning, match="envelope_closeness=0.05"):
+        old = estimate_nlf(img, s=0.05, m=4)
+    np.testing.assert_array_equal(old.sigma, new.sigma)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
+        estimate_nlf(img, bogus=1)
+
+
+def test_frame_input_equals_its_array(tmp_path, camera_case):
+    from PIL import Image
+
+    path = tmp_path / "scene.png"
+    Image.fromarray(camera_case[0][:160, :160]).save(path)
+    frame = read_image(path)
+    a = estimate_nlf(frame)
+    b = estimate_nlf(frame.array)
+    np.testing.assert_array_equal(a.sigma, b.sigma)
+    np.testing.assert_array_equal(a.valid, b.valid)
+
+
+def test_sixteen_bit_frame_is_normalized_by_its_bit_depth(tmp_path, camera_case):
+    # a 16-bit PNG holding 12-bit data: the Frame scales by 4095, the dtype by 65535
+    from PIL import Image
+
+    grey = (camera_case[0][:160, :160, 1].astype(np.uint16) * 16).astype(np.uint16)
+    path = tmp_path / "grey16.png"
+    Image.fromarray(grey).save(path)
+    frame = read_image(path, bit_depth=12)
+    est = estimate_nlf(frame)
+    ref = estimate_nlf(grey.astype(np.float64) / 4095.0)
+    np.testing.assert_allclose(est.sigma, ref.sigma, rtol=1e-9, atol=1e-12)
+
+
+def test_saturated_image_raises_estimation_error(rng):
+    img = np.clip(0.97 + 0.05 * rng.standard_normal((96, 96)), 0, 1)  # nearly all clipped
+    with pytest.raises(EstimationError, match="no usable noise samples") as info:
+        estimate_nlf(img)
+    assert isinstance(info.value.partial, NoiseSamples)
+
+
+def test_noise_free_smooth_image_raises(rng):
+    img = np.linspace(0.1, 0.9, 96)[:, None] + np.linspace(0, 0.05, 128)[None, :]
+    # a noise-free plane: every affine fit is exact
+    with pytest.raises(EstimationError, match="noise"):
+        estimate_nlf(img)
+
+
+def test_paper_likelihood_and_min_envelope_run(camera_case):
+    img, truth = camera_case
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # the paper's closeness term N(τ; σ̂, (s σ̂)²) with the s it was tuned at
+        est = estimate_nlf(img, options=EstimateOptions(
+            envelope="min", likelihood="liu2006", envelope_closeness=0.03))
+    assert est.params["envelope"] == "min"
+    assert est.params["likelihood"] == "liu2006"
+    d = est.sigma - truth.sigma
+    assert np.sqrt(np.mean(d**2)) < 0.015
+
+
+def test_large_image_validated_whole_but_examined_on_tiles(rng):
+    img = np.clip(smooth_scene(400, 600, 1)[..., 0] + 0.02 * rng.standard_normal((400, 600)), 0, 1)
+    few = EstimateOptions(max_pixels=192 * 192 * 2)
+    est = estimate_nlf(img.astype(np.float32), options=few, rng=3)
+    assert est.samples.image_shape == (400, 600)
+    assert abs(np.median(est.sigma[est.valid]) - 0.02) < 0.003
+    bad = img.copy()
+    bad[-1, -1] = np.nan  # outside every tile: still caught
+    with pytest.raises(InvalidInputError, match="NaN"):
+        estimate_nlf(bad, options=few)
+    bad[-1, -1] = 1.5
+    with pytest.raises(InvalidInputError, match="expected \\[0, 1\\]"):
+        estimate_nlf(bad, options=few)
+    with pytest.raises(InvalidInputError, match="shape"):
+        estimate_nlf(np.zeros((400, 600, 2)), options=few)
+
+
+def test_extrapolation_modes(camera_case):
+    img, truth = camera_case
+    crop = img[:, :160]  # covers part of the intensity range only
+    a = estimate_nlf(crop, options=EstimateOptions(extrapolation="prior"))
+    b = estimate_nlf(crop, options=EstimateOptions(extrapolation="dictionary"))
+    assert b.diagnostics["extrapolated_by"] == "dictionary"
+    assert a.diagnostics["extrapolated_by"] == "prior"
+    loc = estimate_nlf(crop)  # default "local": a MAP under the re-centred prior
+    assert loc.diagnostics["extrapolated_by"] == "local"
+    assert loc.params["prior_weight"] > 1
+    assert len(loc.params["prior_shift"]) == loc.params["components"]
+    np.testing.assert_array_equal(loc.valid, a.valid)
+    err_loc = np.abs(loc.sigma - truth.sigma)[~loc.valid].max()
+    err_loc_in = np.abs(loc.sigma - truth.sigma)[loc.valid].max()
+    assert err_loc < 0.03
+    assert err_loc <= np.abs(a.sigma - truth.sigma)[~a.valid].max() + 0.005
+    assert err_loc_in <= np.abs(a.sigma - truth.sigma)[a.valid].max() + 0.005
+    assert not a.valid.all()
+    np.testing.assert_allclose(a.sigma[a.valid], b.sigma[b.valid])
+    assert np.all(np.isfinite(b.sigma))
+    assert np.all(b.sigma >= 0)
+    err_a = np.abs(a.sigma - truth.sigma)[~a.valid].max()
+    err_b = np.abs(b.sigma - truth.sigma)[~b.valid].max()
+    assert err_b < 0.03
+    assert err_b <= err_a + 0.005
+
+
+def test_extrapolate_dictionary_recovers_member():
+    from camnoise.single.extrapolate import dictionary, extrapolate_dictionary
+
+    D = dictionary()
+    assert D is not None
+    assert D.shape[1] == 256
+    truth = 0.77 * D[123]
+    valid = np.zeros((1, 256), dtype=bool)
+    valid[0, 60:180] = True
+    sig = np.where(valid, truth, 0.0)
+    out = extrapolate_dictionary(sig, valid, D, n_neighbours=1)
+    np.testing.assert_allclose(out[0], truth, rtol=1e-6, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- abscissa, texture
+def test_abscissa_map_reproduces_mean_abscissa_curve():
+    # The shipped clean->noisy-mean map applied to a camera's clean curve gives that
+    # camera's mean-abscissa curve (simulate.true_nlf(..., abscissa="mean")).
+    from camnoise.model.prior import load_prior
+    from camnoise.model.simulate import true_nlf
+    from camnoise.single.abscissa import observed_basis
+
+    prior = load_prior()
+    m = prior.m_max
+    obs = observed_basis(prior, m)
+    assert obs is not None
+    clean = true_nlf(59, 0.10, 0.04, demosaic=True)
+    mean = true_nlf(59, 0.10, 0.04, demosaic=True, abscissa="mean")
+    B = (prior.basis(m) * np.sqrt(prior.eigenvalues[:m])[:, None]).T
+    z = np.linalg.lstsq(B, clean.sigma[1] - prior.mean, rcond=None)[0]
+    pred = obs[0] + obs[1] @ z
+    mid = slice(16, 240)
+    shift = np.sqrt(np.mean((clean.sigma[1, mid] - mean.sigma[1, mid]) ** 2))
+    err = np.sqrt(np.mean((pred[mid] - mean.sigma[1, mid]) ** 2))
+    assert shift > 0.002  # the two abscissae differ for this camera
+    assert err < 0.5 * shift, (err, shift)
+
+
+def test_abscissa_and_texture_options(camera_case):
+    img, truth = camera_case
+    base = estimate_nlf(img)
+    assert base.params["abscissa"] == "clean"
+    mean = estimate_nlf(img, options=EstimateOptions(abscissa="mean"))
+    assert mean.params["abscissa"] == "mean"
+    assert np.all(np.isfinite(mean.sigma))
+    assert np.all(mean.sigma >= 0)
+    # on the texture-free scene the mean-abscissa model lifts the dark valid bins
+    # towards the truth (the clean model reads them low)
+    dark = base.valid[1] & (truth.intensity < 0.25)
+    assert dark.any()
+    e_base = np.mean(base.sigma[1, dark] - truth.sigma[1, dark])
+    e_mean = np.mean(mean.sigma[1, dark] - truth.sigma[1, dark])
+    assert e_mean > e_base
+    tex = estimate_nlf(img, options=EstimateOptions(texture_test=3.0))
+    assert tex.params["texture_test"] == 3.0
+    assert tex.diagnostics["n_textured_dropped"] >= 0
+    assert np.all(np.isfinite(tex.sigma))
+
+
+def test_texture_test_drops_correlated_texture(rng):
+    # Independent channel noise (σ = 0.02) on a ramp whose bottom half carries a
+    # luminance texture shared by R, G, B: the cross-channel test flags the textured
+    # blocks and keeps the plain ones.
+    from camnoise._validate import check_image
+    from camnoise.single.segment import extract
+    from camnoise.single.texture import texture_keep
+
+    H, W = 192, 256
+    c = np.linspace(0.2, 0.8, W)[None, :] * np.ones((H, 1))
+    tex = np.zeros((H, W))
+    tex[H // 2 :] = 0.02 * rng.standard_normal((H - H // 2, W))
+    clean = np.stack([c + tex] * 3, axis=-1)
+    img = np.clip(clean + 0.02 * rng.standard_normal((H, W, 3)), 0, 1)
+    samples, _, rho = extract(
+        check_image(img), block_sizes=(16,), max_pixels=None, correct_correlation=False,
+        rng=np.random.default_rng(0), cross=True,
+    )
+    assert rho.shape == samples.sigma.shape
+    keep = texture_keep(samples, rho, 3.0, 1 / 32)
+    textured = samples.sigma > 0.025  # σ̂ ≈ 0.028 in the textured half, 0.02 elsewhere
+    assert textured.mean() > 0.3
+    assert np.mean(keep[textured]) < 0.1
+    assert np.mean(keep[~textured]) > 0.8
+    # and the estimate with the test is at least as close to σ = 0.02
+    plain = estimate_nlf(img)
+    tested = estimate_nlf(img, options=EstimateOptions(texture_test=3.0))
+    assert tested.diagnostics["n_textured_dropped"] > 0
+    mid = plain.valid.all(axis=0) & (plain.intensity > 0.3) & (plain.intensity < 0.7)
+    e_plain = np.median(np.abs(plain.sigma[:, mid] - 0.02))
+    e_test = np.median(np.abs(tested.sigma[:, mid] - 0.02))
+    assert e_test <= e_plain + 1e-4
+    assert e_test < 0.002
+
+
+# --------------------------------------------------------------------------- dark-end abscissa
+def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
+    """Near black a block's mean is lifted above the clean intensity (convex response
+    toe, clipping at 0); the correction I - c τ τ' with the true curve undoes most of it."""
+    from camnoise.model.simulate import simulate_noise, true_nlf
+    from camnoise.single.abscissa import ABSCISSA_MAX, to_clean_abscissa
+    from camnoise.single.segment import extract_samples
+
+    truth = true_nlf(59, 0.10, 0.04)
+    for level in (0.10, 0.15):
+        img = np.full((192, 192, 3), level)
+        noisy = simulate_noise(img, crf=59, sigma_s=0.10, sigma_c=0.04, quantize=8, rng=3)
+        s = extract_samples(noisy)
+        moved = to_clean_abscissa(s, truth.sigma)
+        before = abs(np.median(s.intensity) - level)
+        after = abs(np.median(moved.intensity) - level)
+        assert before > 0.015  # the lift the correction is for
+        assert after < 0.3 * before, (level, before, after)
+        np.testing.assert_array_equal(moved.sigma, s.sigma)
+    bright = NoiseSamples(np.array([ABSCISSA_MAX + 0.1]), np.array([0.05]), np.array([256.0]),
+                          np.array([0]), np.array([70.0]), channels=("R", "G", "B"))
+    out = to_clean_abscissa(bright, truth.sigma)
+    assert out.intensity[0] == bright.intensity[0]  # only the dark end is moved
+
+
+def test_envelope_update_equals_full_recompute(camera_case):
+    from camnoise.single.abscissa import to_clean_abscissa
+
+    img, truth = camera_case
+    est = estimate_nlf(img)
+    old = est.samples
+    new = to_clean_abscissa(old, truth.sigma)
+    assert np.count_nonzero(new.intensity != old.intensity) > 10
+    o = EstimateOptions()
+    env = lower_envelope(old, o)
+    a = update_envelope(env, old, new, o)
+    b = lower_envelope(new, o)
+    for name in ("channel", "intensity", "sigma", "k", "bin", "n_samples"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_dark_abscissa_correction_lifts_the_dark_valid_bins(camera_case, monkeypatch):
+    """Texture-free scene through the Table-1 camera: uncorrected, the valid bins below
+    I = 0.25 read 0.004 low (block means sit above the clean intensity there)."""
+    import camnoise.single.estimate as ce
+
+    img, truth = camera_case
+    est = estimate_nlf(img)
+    assert est.params["abscissa_shift"] == ce.ABSCISSA_SHIFT > 0
+    monkeypatch.setattr(ce, "ABSCISSA_SHIFT", 0.0)
+    off = estimate_nlf(img)
+    assert off.params["abscissa_shift"] == 0.0
+    dark = (truth.intensity < 0.25)[None, :]
+    bias_on = (est.sigma - truth.sigma)[est.valid & dark].mean()
+    bias_off = (off.sigma - truth.sigma)[off.valid & dark].mean()
+    assert bias_off < -0.003
+    assert bias_on > bias_off + 0.001, (bias_on, bias_off)
+    rms_on = np.sqrt(np.mean((est.sigma - truth.sigma) ** 2))
+    rms_off = np.sqrt(np.mean((off.sigma - truth.sigma) ** 2))
+    assert rms_on <= rms_off + 1e-4
+
+
+def test_names_moved_out_of_estimate_warn_and_resolve():
+    import camnoise.single.envelope as envelope
+    import camnoise.single.estimate as ce
+
+    with pytest.warns(DeprecationWarning, match="moved to camnoise.single.envelope"):
+        assert ce.lower_envelope is envelope.lower_envelope
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        ce.nothing  # noqa: B018
+
+
+def test_check_choice_names_the_choices():
+    from camnoise._validate import check_choice
+
+    assert check_choice("envelope", "min", ("mixture", "min")) == "min"
+    with pytest.raises(InvalidInputError, match="envelope must be one of 'mixture', 'min'; got"):
+        check_choice("envelope", "max", ("mixture", "min"))
+    with pytest.raises(InvalidInputError, match="got True"):
+        check_choice("fit", True, (1, 2))  # True == 1, but a bool is not a choice
