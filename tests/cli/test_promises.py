@@ -38,7 +38,8 @@ def _fake_nlf(image, *, rng=None, **_kw):
                channels=("Y",) if c == 1 else ("R", "G", "B"), method="fake")
 
 
-def _fake_posterior(image, *, credibility=0.9, keep_draws=True, **kw):
+def _fake_posterior(image, *, credibility=0.9, sampler=None, **kw):
+    keep_draws = True if sampler is None else sampler.keep_draws
     m = _fake_nlf(image)
     draws = np.stack([m.sigma * f for f in np.linspace(0.9, 1.1, 40)])
     return PosteriorNLF(m.intensity, m.sigma, 0.9 * m.sigma, 1.1 * m.sigma, credibility, m,
@@ -100,7 +101,7 @@ COMMANDS = ["estimate", "posterior", "stack", "compare", "repeatability", "simul
 
 def _no_work(monkeypatch):
     """Make every command's work fail loudly: nothing may run before outputs are checked."""
-    import camnoise.apply.filters as filters
+    import camnoise.apply as filters
     import camnoise.model.simulate as simulate
     import camnoise.outputs.demo as demo
     import camnoise.single.estimate as est
