@@ -116,7 +116,7 @@ def _no_work(monkeypatch):
                       (stack, "measure_stack_nlf"), (simulate, "simulate_noise"),
                       (demo, "run_demo"), (filters, "denoise_bilateral"),
                       (filters, "detect_edges"), (report, "render_html")):
-        monkeypatch.setattr(mod, name, boom)
+        monkeypatch.setattr(mod, name, boom, raising=False)
 
 
 # --------------------------------------------------------------------------- outputs first
