@@ -225,8 +225,7 @@ def write_draws(path: PathLike, draws: np.ndarray, *,
                 protect: Sequence[PathLike] = ()) -> Path:
     """Write posterior draws (D, C, 256) as a compressed ``.npz`` (float32), atomically.
 
-    float32 keeps σ to 7 significant digits, far below the spread of the
-    draws; the file is about a sixth of the same draws as JSON text.
+    The sizes and the precision lost are in ``docs/cli-outputs.md``.
     """
     buf = io.BytesIO()
     np.savez_compressed(buf, draws=np.asarray(draws, dtype=np.float32))
