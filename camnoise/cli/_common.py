@@ -220,7 +220,8 @@ def _unique_stems(paths: Sequence[Path]) -> list[str]:
 
 
 def _read(path: Path, args: argparse.Namespace) -> Any:
-    from camnoise.io.readers import read_image, scene_linear_to_unit
+    from camnoise.io.readers import read_image
+    from camnoise.io.scaling import scene_linear_to_unit
 
     raw_mode = getattr(args, "raw_mode", None) or "rgb"
     with _about(path):

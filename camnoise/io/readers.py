@@ -21,12 +21,7 @@ Heavy imports (``cv2``, ``rawpy``, ``OpenEXR``) happen inside the readers.
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import os
-import sys
-import tempfile
-import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +31,7 @@ import numpy as np
 
 from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
-from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
+from camnoise.errors import InvalidInputError, ReadError
 
 __all__ = [
     "RAW_SUFFIXES",
@@ -44,8 +39,9 @@ __all__ = [
     "read_image",
     "read_raw",
     "read_stack",
-    "scene_linear_to_unit",
 ]
+
+from camnoise.io._codecs import _occupied_depth, _quiet_stderr
 
 RAW_SUFFIXES = frozenset(
     {
@@ -367,177 +363,6 @@ def _read_cv2(p: Path, *, bit_depth: int | None, nonfinite: str) -> Frame:
     raise ReadError(msg)
 
 
-@contextlib.contextmanager
-def _quiet_stderr() -> Iterator[list[str]]:
-    """Capture what C libraries (libpng, libtiff) print on file descriptor 2.
-
-    OpenCV's codecs print messages such as ``libpng error: ...`` straight to
-    the process's stderr; the caller's one-line error says it better.  The
-    captured text is yielded (as a list filled on exit) for that message.
-    """
-    captured: list[str] = []
-    fd = 2  # C libraries write to descriptor 2 whatever sys.stderr is
-    try:
-        saved = os.dup(fd)
-    except OSError:  # pragma: no cover - no stderr descriptor at all
-        yield captured
-        return
-    with tempfile.TemporaryFile() as tmp:
-        try:
-            sys.stderr.flush()
-        except (AttributeError, OSError, ValueError):  # pragma: no cover
-            pass
-        os.dup2(tmp.fileno(), fd)
-        try:
-            yield captured
-        finally:
-            os.dup2(saved, fd)
-            os.close(saved)
-            tmp.seek(0)
-            captured.append(tmp.read(4096).decode("utf-8", "replace"))
-
-
-def _png_sbit(p: Path) -> int | None:
-    """Significant bits from a PNG's ``sBIT`` chunk (the largest over channels), if any."""
-    try:
-        with p.open("rb") as fh:
-            if fh.read(8) != b"\x89PNG\r\n\x1a\n":
-                return None
-            while True:
-                head = fh.read(8)
-                if len(head) < 8:
-                    return None
-                n = int.from_bytes(head[:4], "big")
-                kind = head[4:]
-                if kind == b"sBIT":
-                    data = fh.read(min(n, 4))
-                    return max(data) if data else None
-                if kind in (b"IDAT", b"IEND"):
-                    return None
-                fh.seek(n + 4, 1)
-    except OSError:
-        return None
-
-
-def _occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
-    """Bit depth of 16-bit integer data read without a declared ``bit_depth``.
-
-    A PNG whose ``sBIT`` chunk declares fewer significant bits and whose codes
-    all fit in them holds unscaled low-bit data: read it at that depth (with a
-    warning).  Without ``sBIT`` the data are read as 16-bit and
-    ``meta["occupied_bits"]`` records the bits the largest code needs, for the
-    caller to judge (the command line warns when it is 14 or fewer).
-    """
-    sbit = _png_sbit(p) if p.suffix.lower() == ".png" else None
-    if sbit is not None and 1 <= sbit < 16 and vmax <= 2**sbit - 1:
-        meta["bit_depth_source"] = "sBIT"
-        warnings.warn(
-            f"{p.name}: read as {sbit}-bit data (the PNG's sBIT chunk declares {sbit} "
-            f"significant bits and the largest code is {vmax}); pass bit_depth=16 "
-            "(--bit-depth 16 on the command line) if the data are full-range 16-bit",
-            CamnoiseWarning, stacklevel=4,
-        )
-        return sbit
-    # Without sBIT only record what is occupied: a dark 16-bit image looks the same, and
-    # callers that know the depth (stacks, EMVA sets) read such files on purpose.
-    meta["occupied_bits"] = max(1, int(vmax).bit_length())
-    return 16
-
-
-def scene_linear_to_unit(
-    frame: Frame,
-    *,
-    scale: float | None = None,
-    exposure: float | None = None,
-    nonfinite: str = "raise",
-    white_percentile: float = 99.9,
-    cli: bool = False,
-) -> tuple[np.ndarray, list[str]]:
-    """Map a float (scene-linear, e.g. OpenEXR) frame onto [0, 1] for the estimators.
-
-    Parameters
-    ----------
-    frame : Frame
-        A float frame (integer frames are returned as they are).
-    scale : float, optional
-        Multiply the values by this.
-    exposure : float, optional
-        Multiply the values by ``2**exposure`` (stops).
-    nonfinite : {"raise", "clip"}
-        NaN or Inf samples: raise, or set NaN and -Inf to 0 and +Inf to 1
-        (clipped samples carry no noise information and are excluded).
-    white_percentile : float
-        With neither ``scale`` nor ``exposure`` and values above 1, the
-        white point is this percentile of the finite values (a note says so).
-    cli : bool
-        Name the command-line flags (``--scale`` ...) in messages instead of
-        the keywords.
-
-    Returns
-    -------
-    array : ndarray
-        float64 in [0, 1]; values outside are clipped.
-    notes : list of str
-        What was done (white point, clipped and non-finite counts).
-
-    Raises
-    ------
-    ReadError
-        Non-finite samples with ``nonfinite="raise"``.
-    InvalidInputError
-        Bad ``scale``, ``exposure`` or ``nonfinite``.
-    """
-    name = {"scale": "--scale" if cli else "scale=",
-            "exposure": "--exposure" if cli else "exposure=",
-            "clip": "--nonfinite clip" if cli else "nonfinite='clip'"}
-    if nonfinite not in ("raise", "clip"):
-        msg = f"nonfinite must be 'raise' or 'clip', got {nonfinite!r}"
-        raise InvalidInputError(msg)
-    a = np.array(frame.array, dtype=np.float64)
-    if not np.issubdtype(frame.data.dtype, np.floating) and scale is None and exposure is None:
-        return a, []
-    notes: list[str] = []
-    path = frame.meta.get("path", "the image")
-    bad = ~np.isfinite(a)
-    n_bad = int(bad.sum())
-    if n_bad and nonfinite == "raise":
-        msg = (f"{path} contains {n_bad} NaN or Inf samples; pass {name['clip']} to treat "
-               "them as clipped (excluded from the estimate)")
-        raise ReadError(msg)
-    factor = 1.0
-    for what, v in (("scale", scale), ("exposure", exposure)):
-        if v is not None and not np.isfinite(v):
-            msg = f"{name[what]} must be a finite number, got {v!r}"
-            raise InvalidInputError(msg)
-    if scale is not None:
-        if scale <= 0:
-            msg = f"{name['scale']} must be > 0, got {scale!r}"
-            raise InvalidInputError(msg)
-        factor *= float(scale)
-    if exposure is not None:
-        factor *= 2.0 ** float(exposure)
-    finite = a[~bad]
-    if scale is None and exposure is None and finite.size and float(finite.max()) > 1.0:
-        white = float(np.percentile(finite, white_percentile))
-        if white > 0:
-            factor = 1.0 / white
-            notes.append(f"scene-linear values up to {float(finite.max()):.4g}: white point "
-                         f"{white:.4g} (the {white_percentile:g}th percentile) mapped to 1; "
-                         f"pass {name['scale']} or {name['exposure']} to choose it")
-    if factor != 1.0:
-        a *= factor
-    if n_bad:
-        a[np.isnan(a) | (a == -np.inf)] = 0.0
-        a[a == np.inf] = 1.0
-        notes.append(f"{n_bad} NaN/Inf samples set to the clip levels")
-    n_clip = int(np.count_nonzero((a < 0) | (a > 1)))
-    if n_clip:
-        notes.append(f"{n_clip} samples ({100 * n_clip / a.size:.2f}%) outside [0, 1] after "
-                     "scaling were clipped (excluded from the estimate)")
-    np.clip(a, 0.0, 1.0, out=a)
-    return a, notes
-
-
 def _nonfinite(img: np.ndarray, p: Path, policy: str, meta: dict[str, Any]) -> None:
     bad = int(np.count_nonzero(~np.isfinite(img)))
     meta["n_nonfinite"] = bad
@@ -767,3 +592,4 @@ def read_stack(
         )
         frame.meta["index"] = k
         yield frame
+

@@ -269,7 +269,7 @@ def test_12_bit_data_in_a_16_bit_png_is_detected(tmp_path):
 
 
 def test_scene_linear_to_unit():
-    from camnoise.io.readers import scene_linear_to_unit
+    from camnoise.io.scaling import scene_linear_to_unit
 
     data = np.linspace(0, 8, 1001, dtype=np.float32).reshape(1, -1)
     f = Frame(data, 0.0, 1.0, {"path": "x.exr"})

@@ -1,0 +1,93 @@
+"""What the image codecs leave out or say: bit depth from ``sBIT``, messages on stderr."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from camnoise.errors import CamnoiseWarning
+
+__all__: list[str] = []
+
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[list[str]]:
+    """Capture what C libraries (libpng, libtiff) print on file descriptor 2.
+
+    OpenCV's codecs print messages such as ``libpng error: ...`` straight to
+    the process's stderr; the caller's one-line error says it better.  The
+    captured text is yielded (as a list filled on exit) for that message.
+    """
+    captured: list[str] = []
+    fd = 2  # C libraries write to descriptor 2 whatever sys.stderr is
+    try:
+        saved = os.dup(fd)
+    except OSError:  # pragma: no cover - no stderr descriptor at all
+        yield captured
+        return
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            sys.stderr.flush()
+        except (AttributeError, OSError, ValueError):  # pragma: no cover
+            pass
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            captured.append(tmp.read(4096).decode("utf-8", "replace"))
+
+
+def _png_sbit(p: Path) -> int | None:
+    """Significant bits from a PNG's ``sBIT`` chunk (the largest over channels), if any."""
+    try:
+        with p.open("rb") as fh:
+            if fh.read(8) != b"\x89PNG\r\n\x1a\n":
+                return None
+            while True:
+                head = fh.read(8)
+                if len(head) < 8:
+                    return None
+                n = int.from_bytes(head[:4], "big")
+                kind = head[4:]
+                if kind == b"sBIT":
+                    data = fh.read(min(n, 4))
+                    return max(data) if data else None
+                if kind in (b"IDAT", b"IEND"):
+                    return None
+                fh.seek(n + 4, 1)
+    except OSError:
+        return None
+
+
+def _occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
+    """Bit depth of 16-bit integer data read without a declared ``bit_depth``.
+
+    A PNG whose ``sBIT`` chunk declares fewer significant bits and whose codes
+    all fit in them holds unscaled low-bit data: read it at that depth (with a
+    warning).  Without ``sBIT`` the data are read as 16-bit and
+    ``meta["occupied_bits"]`` records the bits the largest code needs, for the
+    caller to judge (the command line warns when it is 14 or fewer).
+    """
+    sbit = _png_sbit(p) if p.suffix.lower() == ".png" else None
+    if sbit is not None and 1 <= sbit < 16 and vmax <= 2**sbit - 1:
+        meta["bit_depth_source"] = "sBIT"
+        warnings.warn(
+            f"{p.name}: read as {sbit}-bit data (the PNG's sBIT chunk declares {sbit} "
+            f"significant bits and the largest code is {vmax}); pass bit_depth=16 "
+            "(--bit-depth 16 on the command line) if the data are full-range 16-bit",
+            CamnoiseWarning, stacklevel=4,
+        )
+        return sbit
+    # Without sBIT only record what is occupied: a dark 16-bit image looks the same, and
+    # callers that know the depth (stacks, EMVA sets) read such files on purpose.
+    meta["occupied_bits"] = max(1, int(vmax).bit_length())
+    return 16
