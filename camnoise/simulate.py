@@ -13,29 +13,34 @@ All intensities and σ are in normalized units of full scale, [0, 1].
 
 Demosaicing (Fig. 2b)
 ---------------------
-With ``demosaic=True`` the noise goes through a colour filter array: the
-clean and the noisy image are both sampled with a Bayer **RGGB** mosaic (R at
-row 0, column 0), both mosaics are demosaiced, and the difference of the two
-demosaiced images is added to the clean image.  The demosaicer is OpenCV's
-**bilinear** Bayer interpolation, run on uint16 data scaled by 65535 (OpenCV's
-VNG and edge-aware variants accept 8-bit data only, which would quantize the
-noise).  Note OpenCV names Bayer patterns after the second row: an RGGB mosaic
-is converted with ``COLOR_BayerBG2RGB`` (alias ``COLOR_BayerRGGB2RGB``);
-``COLOR_BayerRG2RGB`` would swap R and B.  (The paper used a gradient-based
-demosaicer.)
+With ``demosaic=True`` the noise goes through a colour filter array, in the
+order of the paper's camera model: the clean image is sampled with a Bayer
+**RGGB** mosaic (R at row 0, column 0) and taken to irradiance by ``f^-1``;
+noise is added and clipped per site; the noisy and the noise-free linear
+mosaics are both demosaiced and both mapped by ``f``, and their difference
+(the noise this camera adds) is added to the clean image.  The demosaicer is
+OpenCV's **bilinear** Bayer interpolation, run on uint16 data scaled by 65535
+(OpenCV's VNG and edge-aware variants accept 8-bit data only, which would
+quantize the noise).  Note OpenCV names Bayer patterns after the second row:
+an RGGB mosaic is converted with ``COLOR_BayerBG2RGB`` (alias
+``COLOR_BayerRGGB2RGB``); ``COLOR_BayerRG2RGB`` would swap R and B.  (The
+paper used a gradient-based demosaicer.)
 
 Demosaic variance factor
 ------------------------
-Bilinear interpolation is linear, so on a smooth region the demosaiced noise
-of a channel is a weighted sum of independent mosaic samples.  For R (and B):
-a quarter of the pixels are R sites (weight 1), half take the mean of 2 R
-neighbours (variance 1/2), a quarter the mean of 4 (variance 1/4), so the
-pooled variance is ``(1/4)(1) + (1/2)(1/2) + (1/4)(1/4) = 9/16`` of the white
-noise variance: std factor ``0.75``.  For G: half are G sites, half the mean
-of 4 neighbours: ``(1/2)(1) + (1/2)(1/4) = 5/8``, std factor ``0.7906``.
-:data:`DEMOSAIC_FACTORS` holds these; :func:`measure_nlf_mc` confirms them by
-simulation.  The demosaiced noise is spatially correlated (a measurement that
-only looks at the highest frequencies sees less).
+Bilinear interpolation is linear, so on a smooth region the demosaiced
+linear noise of a channel is a weighted sum of independent mosaic samples.
+For R (and B): a quarter of the pixels are R sites (weight 1), half take the
+mean of 2 R neighbours (variance 1/2), a quarter the mean of 4 (variance
+1/4), so the pooled variance is ``(1/4)(1) + (1/2)(1/2) + (1/4)(1/4) = 9/16``
+of the white noise variance: std factor ``0.75``.  For G: half are G sites,
+half the mean of 4 neighbours: ``(1/2)(1) + (1/2)(1/4) = 5/8``, std factor
+``0.7906``.  :data:`DEMOSAIC_FACTORS` holds these.  They are the small-noise
+limit: the averaged linear values then pass through the curved, clipped
+response, and :func:`true_nlf` computes the demosaiced NLF exactly
+(:mod:`camnoise.demosaic_truth`).  The demosaiced noise is spatially
+correlated (a measurement that only looks at the highest frequencies sees
+less).
 
 References
 ----------
@@ -53,6 +58,7 @@ import numpy as np
 from camnoise._typing import ArrayLike, FloatArray, RNGLike
 from camnoise._validate import as_rng, check_image, check_sigma
 from camnoise.crf import CRF, _as_crf
+from camnoise.demosaic_truth import QUAD_NODES, clipped_moments, demosaic_moments
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NLF, bin_centers
 
@@ -67,11 +73,9 @@ __all__ = [
     "true_nlf",
 ]
 
-#: Std factors of bilinear RGGB demosaicing on smooth regions, per channel R, G, B.
+#: Std factors of bilinear RGGB demosaicing on smooth regions, per channel R, G, B,
+#: in the small-noise limit (:func:`true_nlf` is exact).
 DEMOSAIC_FACTORS: tuple[float, float, float] = (0.75, math.sqrt(0.625), 0.75)
-#: Quadrature nodes used by :func:`true_nlf` (see :func:`tau_white`).
-QUAD_NODES = 64
-_ZMAX = 8.0
 
 _QUANT = {8: 255.0, 16: 65535.0, None: None}
 
@@ -204,17 +208,19 @@ def simulate_noise(
         )
         raise InvalidInputError(msg)
 
-    def _noisy(clean: FloatArray) -> FloatArray:
+    def _noisy_linear(clean: FloatArray) -> tuple[FloatArray, FloatArray]:
         L = f.inverse(clean)
         std = np.sqrt(L * ss * ss + sc * sc)
-        return f.forward(np.clip(L + std * gen.standard_normal(L.shape), 0.0, 1.0))
+        return L, np.clip(L + std * gen.standard_normal(L.shape), 0.0, 1.0)
 
     if dem:
-        mosaic = bayer_mosaic(img)
-        diff = demosaic_bilinear(_noisy(mosaic)) - demosaic_bilinear(mosaic)
+        # The camera interpolates its linear mosaic, then applies f; the noise is
+        # its noisy output minus its noise-free output.
+        L, noisy = _noisy_linear(bayer_mosaic(img))
+        diff = f.forward(demosaic_bilinear(noisy)) - f.forward(demosaic_bilinear(L))
         out = img + diff
     else:
-        out = _noisy(img)
+        out = f.forward(_noisy_linear(img)[1])
     out = np.clip(out, 0.0, 1.0)
     if q is not None:
         out = np.rint(out * q) / q
@@ -222,10 +228,6 @@ def simulate_noise(
 
 
 # ------------------------------------------------------------------------- true NLF
-def _quadrature(n_nodes: int) -> tuple[FloatArray, FloatArray]:
-    return np.polynomial.legendre.leggauss(n_nodes)
-
-
 def tau_white(
     crf: CRF,
     sigma_s: ArrayLike,
@@ -275,33 +277,11 @@ def _moments(
     crf: CRF, sigma_s: ArrayLike, sigma_c: ArrayLike, I: FloatArray, n_nodes: int
 ) -> tuple[FloatArray, FloatArray]:
     """Mean and std of ``f(clip(L + n))`` at clean intensities ``I`` (see tau_white)."""
-    from scipy.special import ndtr
-
     ss, sc = np.broadcast_arrays(np.asarray(sigma_s, float), np.asarray(sigma_c, float))
-    x, wl = _quadrature(n_nodes)
     L = crf.inverse(I)
-    s = np.maximum(np.sqrt(L * ss[..., None] ** 2 + sc[..., None] ** 2), 1e-300)  # P + (K,)
-    c0 = -L / s
-    c1 = (1.0 - L) / s
-    z0 = np.maximum(c0, -_ZMAX)
-    z1 = np.minimum(c1, _ZMAX)
-    half = 0.5 * (z1 - z0)
-    zz = (0.5 * (z1 + z0))[..., None] + half[..., None] * x  # P + (K, n)
-    ww = half[..., None] * wl * np.exp(-0.5 * zz * zz) / math.sqrt(2.0 * math.pi)
-    # Clipped masses; tails beyond 8 sigma that are not clipped are dropped.
-    p0 = np.where(c0 >= -_ZMAX, ndtr(c0), 0.0)
-    p1 = np.where(c1 <= _ZMAX, ndtr(-c1), 0.0)
-    f0 = float(crf.forward(0.0))
-    f1 = float(crf.forward(1.0))
-    Y = crf.forward(L[..., None] + s[..., None] * zz)
-    W = ww.sum(axis=-1) + p0 + p1
-    mean = ((Y * ww).sum(axis=-1) + f0 * p0 + f1 * p1) / W
-    var = (
-        (((Y - mean[..., None]) ** 2) * ww).sum(axis=-1)
-        + (f0 - mean) ** 2 * p0
-        + (f1 - mean) ** 2 * p1
-    ) / W
-    return mean, np.sqrt(np.maximum(var, 0.0))
+    s = np.sqrt(L * ss[..., None] ** 2 + sc[..., None] ** 2)  # P + (K,)
+    mean, var = clipped_moments(crf, L, s, n_nodes=n_nodes)
+    return mean, np.sqrt(var)
 
 
 def _on_mean_abscissa(mean: FloatArray, tau: FloatArray) -> tuple[FloatArray, np.ndarray]:
@@ -353,18 +333,20 @@ def true_nlf(
     sigma_s, sigma_c : float
         Noise parameters, >= 0, as in :func:`simulate_noise`.
     demosaic : bool
-        Include the bilinear RGGB demosaic factor per channel
-        (:data:`DEMOSAIC_FACTORS`); needs ``n_channels=3``.
+        The camera of :func:`simulate_noise` with bilinear RGGB demosaicing
+        (exact, :func:`camnoise.demosaic_truth.demosaic_moments`); needs
+        ``n_channels=3``.  ``False``: white noise.
     n_channels : {3, 1}
         3 gives channels R, G, B; 1 gives ``("Y",)`` (white noise only).
     abscissa : {"clean", "mean"}
         ``"clean"`` (the paper's definition): bin k holds τ at the clean
         intensity ``I = f(L)``.  ``"mean"``: bin k holds τ at the *noisy mean*
-        intensity ``E f(clip(L + n)) = I_k``, which is what a measurement that
-        bins pixels by their observed mean (a stack, or a segment mean) sees;
-        the two differ where f is curved or the noise is clipped (near 0 and
-        1, and for large noise).  Bins whose mean no pixel can reach (clipping
-        lifts the darkest mean above 0) repeat the end values and are marked
+        intensity ``E f(clip(L + n)) = I_k`` (with demosaicing: the mean over
+        the channel's pixels), which is what a measurement that bins pixels
+        by their observed mean (a stack, or a segment mean) sees; the two
+        differ where f is curved or the noise is clipped (near 0 and 1, and
+        for large noise).  Bins whose mean no pixel can reach (clipping lifts
+        the darkest mean above 0) repeat the end values and are marked
         ``valid=False``.
 
     Returns
@@ -376,11 +358,16 @@ def true_nlf(
 
     Notes
     -----
-    τ(I) = sqrt(Var f(clip(L + n_s + n_c))) with L = f^-1(I), computed by
-    quadrature (:func:`tau_white`; within 0.05 % of brute-force integration),
-    times the demosaic factor.  The demosaiced image is clipped to [0, 1] once
-    more in :func:`simulate_noise`; that second clip, which matters only in
-    the first and last few bins, is not modelled.
+    White noise: τ(I) = sqrt(Var f(clip(L + n_s + n_c))) with L = f^-1(I),
+    by quadrature (:func:`tau_white`; within 0.05 % of brute-force
+    integration).  Demosaiced: per channel, the variance of ``f`` of the
+    linear value each CFA site type interpolates (the mean of 1, 2 or 4
+    clipped samples), pooled over the site types with their pixel fractions,
+    ``σ² = Σ_t w_t Var f(X̄_t)`` (:mod:`camnoise.demosaic_truth`); for small
+    noise this is :data:`DEMOSAIC_FACTORS` times the white τ.  The 16-bit
+    rounding of the linear mosaic inside :func:`demosaic_bilinear` and the
+    final clip of the demosaiced image in :func:`simulate_noise` are not
+    modelled (the clip matters only in the first and last few bins).
 
     Examples
     --------
@@ -396,18 +383,30 @@ def true_nlf(
     if dem and n_channels != 3:
         msg = "demosaic=True needs n_channels=3 (a grey camera has no colour filter array)"
         raise InvalidInputError(msg)
-    inside = np.ones(N_BINS, dtype=bool)
-    if _check_abscissa(abscissa) == "clean":
-        tau = tau_white(f, ss, sc)
+    absc = _check_abscissa(abscissa)
+    inside = np.ones((n_channels, N_BINS), dtype=bool)
+    if dem:
+        grid = bin_centers() if absc == "clean" else np.linspace(0.0, 1.0, 4097)
+        mean_c, var_c, _ = demosaic_moments(f, ss, sc, intensity=grid)
+        std_c = np.sqrt(var_c)
+        if absc == "clean":
+            sigma = std_c
+        else:
+            pairs = [_on_mean_abscissa(mean_c[c], std_c[c]) for c in range(3)]
+            sigma = np.stack([p[0] for p in pairs])
+            inside = np.stack([p[1] for p in pairs])
     else:
-        mean, std = _moments(f, ss, sc, np.linspace(0.0, 1.0, 4097), QUAD_NODES)
-        tau, inside = _on_mean_abscissa(mean, std)
-    factors = np.array(DEMOSAIC_FACTORS if dem else (1.0,) * n_channels)
-    sigma = factors[:, None] * tau[None, :]
+        if absc == "clean":
+            tau = tau_white(f, ss, sc)
+        else:
+            mean, std = _moments(f, ss, sc, np.linspace(0.0, 1.0, 4097), QUAD_NODES)
+            tau, inside1 = _on_mean_abscissa(mean, std)
+            inside = np.broadcast_to(inside1, (n_channels, N_BINS))
+        sigma = np.broadcast_to(tau, (n_channels, N_BINS)).copy()
     return NLF(
         bin_centers(),
         sigma,
-        np.broadcast_to(inside, sigma.shape),
+        inside,
         channels=channels,
         method="true",
         params={
@@ -416,7 +415,7 @@ def true_nlf(
             "sigma_s": ss,
             "sigma_c": sc,
             "demosaic": dem,
-            "demosaic_factors": factors.tolist(),
+            "demosaic_model": "bilinear RGGB, linear domain, exact" if dem else None,
             "quadrature_nodes": QUAD_NODES,
             "abscissa": abscissa,
         },
