@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import functools
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,7 +50,9 @@ if TYPE_CHECKING:
 
 __all__ = [
     "PRIOR_NAME",
+    "SIGMA_C_EXTENDED",
     "SIGMA_C_GRID",
+    "SIGMA_S_EXTENDED",
     "SIGMA_S_GRID",
     "NLFPrior",
     "build_prior",
@@ -58,6 +61,7 @@ __all__ = [
     "load_prior",
     "read_registry",
     "training_set",
+    "training_set_demosaiced",
 ]
 
 PRIOR_NAME = "nlf_prior.npz"
@@ -69,6 +73,14 @@ SIGMA_S_GRID = np.round(np.arange(0, 9) * 0.02, 10)
 SIGMA_C_GRID = np.round(np.arange(1, 7) * 0.01, 10)
 SIGMA_S_GRID.flags.writeable = False
 SIGMA_C_GRID.flags.writeable = False
+#: The shipped prior's grid: the paper's, plus log-spaced low-noise cameras
+#: (σs down to 0.001, σc down to 0.0001 of full scale); every combination.
+SIGMA_S_EXTENDED = np.union1d(SIGMA_S_GRID, [0.001, 0.0015, 0.0025, 0.004, 0.006, 0.01,
+                                             0.015, 0.03])
+SIGMA_C_EXTENDED = np.union1d(SIGMA_C_GRID, [0.0001, 0.0002, 0.0005, 0.001, 0.002, 0.005])
+SIGMA_S_EXTENDED.flags.writeable = False
+SIGMA_C_EXTENDED.flags.writeable = False
+_DEMOSAIC_MODELS = ("exact", "factor")
 
 
 # ---------------------------------------------------------------------------- registry
@@ -300,6 +312,53 @@ def training_set(
     return tau, params
 
 
+def training_set_demosaiced(
+    crfs: CRFSet,
+    *,
+    rows: ArrayLike | None = None,
+    sigma_s: ArrayLike = SIGMA_S_EXTENDED,
+    sigma_c: ArrayLike = SIGMA_C_EXTENDED,
+    n_cells: int = 33,
+) -> tuple[FloatArray, FloatArray]:
+    """Exact demosaiced NLFs (R/B and G curves) of every (CRF, σs, σc) combination.
+
+    Parameters
+    ----------
+    crfs : CRFSet
+        Response curves (:func:`camnoise.crf.load_crfs`).
+    rows : array_like of int, optional
+        DoRF rows to use; default the saturated ones (190).
+    sigma_s, sigma_c : array_like
+        Parameter grids (default the extended grid of the shipped prior).
+    n_cells : int
+        Grid points of the clipped-mean distributions
+        (:func:`camnoise.demosaic_truth.mean_sample_moments`).
+
+    Returns
+    -------
+    tau : ndarray of shape (n_rows, n_s, n_c, 2, 256)
+        σ(I) of the R (= B) and G channels of the bilinear-demosaiced camera
+        (:func:`camnoise.demosaic_truth.tau_demosaic`), normalized units.
+    params : ndarray of shape (n_rows, n_s, n_c, 3)
+        (row, σs, σc) of each camera.
+    """
+    from camnoise.demosaic_truth import tau_demosaic
+
+    r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
+    ss = np.asarray(sigma_s, dtype=np.float64)
+    sc = np.asarray(sigma_c, dtype=np.float64)
+    SS, SC = np.meshgrid(ss, sc, indexing="ij")
+    tau = np.empty((len(r), len(ss), len(sc), 2, N_BINS))
+    params = np.empty((len(r), len(ss), len(sc), 3))
+    for i, row in enumerate(r):
+        t = tau_demosaic(crfs[int(row)], SS, SC, channels=("R", "G"), n_cells=n_cells)
+        tau[i] = np.moveaxis(t, 0, -2)
+        params[i, ..., 0] = row
+        params[i, ..., 1] = SS
+        params[i, ..., 2] = SC
+    return tau, params
+
+
 def _channel_rows(tau: FloatArray, factors: ArrayLike) -> FloatArray:
     """Stack each camera's distinct channel curves: shape (n_factors * n, 256)."""
     fac = np.unique(np.round(np.asarray(factors, dtype=np.float64), 12))
@@ -324,6 +383,7 @@ def heldout_errors(
     factors: ArrayLike,
     m_max: int = 16,
     n_folds: int = 5,
+    subsets: Mapping[str, ArrayLike] | None = None,
 ) -> dict[str, Any]:
     """Held-out reconstruction error of the PCA prior, holding out whole CRFs.
 
@@ -340,14 +400,18 @@ def heldout_errors(
         Largest number of components tried.
     n_folds : int
         Folds; groups are dealt to folds in order (contiguous blocks).
+    subsets : dict, optional
+        Named boolean masks of shape ``tau.shape[1:-1]`` (one entry per curve
+        of a CRF) whose held-out relative errors are also reported.
 
     Returns
     -------
     dict
         ``m`` (1..m_max), ``rms`` (mean over held-out curves of the per-curve
         RMS error, σ units), ``rms_p95``, ``rel_rms`` (per-curve RMS / mean τ,
-        averaged), ``rel_rms_p95``, ``max_abs`` (largest bin error), and
-        ``train_rms`` (in-sample mean RMS).
+        averaged), ``rel_rms_p95``, ``max_abs`` (largest bin error),
+        ``train_rms`` (in-sample mean RMS), and ``subsets``: per name,
+        ``rel_rms``, ``rel_rms_p95`` and ``n_curves``.
     """
     g = np.asarray(groups)
     uniq = list(dict.fromkeys(g.tolist()))
@@ -356,11 +420,16 @@ def heldout_errors(
     ms = np.arange(1, m_max + 1)
     errs: list[FloatArray] = []
     rels: list[FloatArray] = []
+    masks: dict[str, list[np.ndarray]] = {name: [] for name in (subsets or {})}
+    n_fac = np.unique(np.round(np.asarray(factors, dtype=np.float64), 12)).size
     maxabs = np.zeros(len(ms))
     for k in range(n_folds):
         test = fold == k
         if not test.any() or test.all():
             continue
+        for name, msk in (subsets or {}).items():
+            b = np.broadcast_to(np.asarray(msk, dtype=bool), tau[test].shape[:-1])
+            masks[name].append(np.tile(b.reshape(-1), n_fac))
         Xtr = _channel_rows(tau[~test], factors)
         Xte = _channel_rows(tau[test], factors)
         mean, comps, _, _ = _pca(Xtr, m_max)
@@ -374,6 +443,13 @@ def heldout_errors(
         rels.append(e_fold / Xte.mean(axis=1))
     E = np.concatenate(errs, axis=1)
     Rl = np.concatenate(rels, axis=1)
+    sub: dict[str, Any] = {}
+    for name, parts in masks.items():
+        sel = np.concatenate(parts)
+        if sel.any():
+            sub[name] = {"rel_rms": Rl[:, sel].mean(axis=1).tolist(),
+                         "rel_rms_p95": np.percentile(Rl[:, sel], 95, axis=1).tolist(),
+                         "n_curves": int(sel.sum())}
     X = _channel_rows(tau, factors)
     mean, comps, _, _ = _pca(X, m_max)
     C = X - mean
@@ -391,15 +467,22 @@ def heldout_errors(
         "train_rms": train,
         "n_folds": int(n_folds),
         "n_groups": len(uniq),
+        "subsets": sub,
     }
 
 
-def choose_m(heldout: dict[str, Any], *, rel_tol: float = 0.01) -> int:
+def choose_m(
+    heldout: dict[str, Any], *, rel_tol: float = 0.01, subset: str | None = None
+) -> int:
     """Smallest m whose held-out mean relative RMS error is below ``rel_tol``.
 
-    Falls back to the m with the smallest held-out error when none is.
+    ``subset`` names one of ``heldout["subsets"]`` to judge on (default, or
+    when it is absent: all held-out curves).  Falls back to the m with the
+    smallest held-out error when none is.
     """
-    rel = np.asarray(heldout["rel_rms"])
+    subs = heldout.get("subsets") or {}
+    src = subs[subset] if subset is not None and subset in subs else heldout
+    rel = np.asarray(src["rel_rms"])
     ok = np.flatnonzero(rel <= rel_tol)
     idx = int(ok[0]) if ok.size else int(np.argmin(rel))
     return int(heldout["m"][idx])
@@ -409,10 +492,13 @@ def build_prior(
     crfs: CRFSet,
     *,
     rows: ArrayLike | None = None,
-    sigma_s: ArrayLike = SIGMA_S_GRID,
-    sigma_c: ArrayLike = SIGMA_C_GRID,
+    sigma_s: ArrayLike = SIGMA_S_EXTENDED,
+    sigma_c: ArrayLike = SIGMA_C_EXTENDED,
+    demosaic: str = "exact",
+    curves: ArrayLike | None = None,
     m_max: int = 16,
     m: int | None = None,
+    m_subset: str | None = "paper",
     n_folds: int = 5,
     rel_tol: float = 0.01,
     info: dict[str, Any] | None = None,
@@ -426,12 +512,28 @@ def build_prior(
     rows : array_like of int, optional
         Rows to train on (default: the 190 saturated curves).
     sigma_s, sigma_c : array_like
-        Noise parameter grids (default: the paper's).
+        Noise parameter grids, every combination a camera (default: the
+        extended grid; :data:`SIGMA_S_GRID` × :data:`SIGMA_C_GRID` is the
+        paper's).  A camera with σs = σc = 0 has no noise and is rejected.
+    demosaic : {"exact", "factor"}
+        Training curves per camera: ``"exact"``, the R/B and G NLFs of the
+        bilinear-demosaiced camera (:func:`training_set_demosaiced`);
+        ``"factor"``, the white NLF times the two small-noise demosaic
+        factors (the paper's construction, faster).
+    curves : array_like, optional
+        Precomputed training curves for ``rows`` and the grids, as returned
+        by :func:`training_set_demosaiced` (``demosaic="exact"``) or
+        :func:`training_set` (``"factor"``); computed when omitted.
     m_max : int
         Components stored.
     m : int, optional
         Recommended number of components; default chosen by held-out error
         (:func:`choose_m` with ``rel_tol``).
+    m_subset : {"paper", "low_noise", "other"} or None
+        Cameras on which the held-out rule for ``m`` is judged: ``"paper"``,
+        the paper's grid (what the estimator's defaults were tuned on);
+        ``"low_noise"``, σs <= 0.006 and σc <= 0.001; ``"other"``, the rest;
+        None, all.  Every subset's errors are stored in ``info["heldout"]``.
     n_folds : int
         Folds of the held-out evaluation (whole CRFs held out); 0 skips it
         (then ``m`` must be given and ``info["heldout"]`` is None).
@@ -443,43 +545,77 @@ def build_prior(
     Returns
     -------
     NLFPrior
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown ``demosaic``, a noise-free camera in the grid, or neither
+        ``n_folds >= 2`` nor ``m``.
     """
     from camnoise.simulate import DEMOSAIC_FACTORS, QUAD_NODES
 
+    if demosaic not in _DEMOSAIC_MODELS:
+        msg = f"demosaic must be one of {_DEMOSAIC_MODELS}, got {demosaic!r}"
+        raise InvalidInputError(msg)
+    ss = np.asarray(sigma_s, dtype=np.float64)
+    sc = np.asarray(sigma_c, dtype=np.float64)
+    if np.any(ss == 0) and np.any(sc == 0):
+        msg = ("the grid contains the noise-free camera σs = σc = 0; "
+               "drop 0 from sigma_s or from sigma_c")
+        raise InvalidInputError(msg)
+    if n_folds < 2 and m is None:
+        msg = "build_prior needs n_folds >= 2 to choose m, or an explicit m"
+        raise InvalidInputError(msg)
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
-    tau, _ = training_set(crfs, rows=r, sigma_s=sigma_s, sigma_c=sigma_c)
     factors = np.asarray(DEMOSAIC_FACTORS)
-    X = _channel_rows(tau, factors)
+    shape = (len(r), ss.size, sc.size) + ((2,) if demosaic == "exact" else ()) + (N_BINS,)
+    if curves is not None:
+        tau = np.asarray(curves, dtype=np.float64)
+        if tau.shape != shape:
+            msg = f"curves must have shape {shape} for these rows and grids, got {tau.shape}"
+            raise InvalidInputError(msg)
+    elif demosaic == "exact":
+        tau = training_set_demosaiced(crfs, rows=r, sigma_s=ss, sigma_c=sc)[0]
+    else:
+        tau = training_set(crfs, rows=r, sigma_s=ss, sigma_c=sc)[0]
+    row_factors: ArrayLike = (1.0,) if demosaic == "exact" else factors
+    SS, SC = np.meshgrid(ss, sc, indexing="ij")
+    paper = np.isin(SS, SIGMA_S_GRID) & np.isin(SC, SIGMA_C_GRID)
+    low = (SS <= 0.006) & (SC <= 0.001)
+    subsets = {"paper": paper, "low_noise": low, "other": ~paper & ~low}
+    if demosaic == "exact":
+        subsets = {k: v[..., None] for k, v in subsets.items()}  # both channel curves
+    X = _channel_rows(tau, row_factors)
     mean, comps, ev, total = _pca(X, m_max)
     # Groups for held-out evaluation: identical curves share a group; neighbours
     # (R/G/B triplets of one film are consecutive rows) fall in the same fold.
     B = np.asarray(crfs.B)[r]
     first: dict[bytes, int] = {}
     groups = np.array([first.setdefault(B[i].tobytes(), i) for i in range(len(r))])
+    held: dict[str, Any] | None = None
     if n_folds >= 2:
-        held: dict[str, Any] | None = heldout_errors(
-            tau, groups, factors=factors, m_max=m_max, n_folds=n_folds
-        )
-    elif m is None:
-        msg = "build_prior needs n_folds >= 2 to choose m, or an explicit m"
-        raise InvalidInputError(msg)
+        held = heldout_errors(tau, groups, factors=row_factors, m_max=m_max,
+                              n_folds=n_folds, subsets=subsets)
+    if m is None:
+        m_use = choose_m(held, rel_tol=rel_tol, subset=m_subset)  # type: ignore[arg-type]
     else:
-        held = None
-    m_use = choose_m(held, rel_tol=rel_tol) if m is None else int(m)  # type: ignore[arg-type]
+        m_use = int(m)
     d1 = np.diff(X, n=1, axis=1)
     d2 = np.diff(X, n=2, axis=1)
     meta = {
-        "n_cameras": int(tau.shape[0] * tau.shape[1] * tau.shape[2]),
+        "n_cameras": int(len(r) * ss.size * sc.size),
         "n_rows": int(X.shape[0]),
         "crf_rows": r.tolist(),
-        "sigma_s": np.asarray(sigma_s, dtype=float).tolist(),
-        "sigma_c": np.asarray(sigma_c, dtype=float).tolist(),
+        "sigma_s": ss.tolist(),
+        "sigma_c": sc.tolist(),
+        "demosaic": demosaic,
         "channel_factors": np.unique(np.round(factors, 12)).tolist(),
         "quadrature_nodes": QUAD_NODES,
         "total_variance": total,
         "explained_fraction": (np.cumsum(ev) / total).tolist(),
         "heldout": held,
-        "m_rule": f"smallest m with held-out mean relative RMS error <= {rel_tol}",
+        "m_rule": f"smallest m with held-out mean relative RMS error <= {rel_tol}"
+                  + (f" on the {m_subset!r} cameras" if m_subset else ""),
     }
     meta.update(info or {})
     return NLFPrior(

@@ -386,7 +386,7 @@ def true_nlf(
     absc = _check_abscissa(abscissa)
     inside = np.ones((n_channels, N_BINS), dtype=bool)
     if dem:
-        grid = bin_centers() if absc == "clean" else np.linspace(0.0, 1.0, 4097)
+        grid = bin_centers() if absc == "clean" else np.linspace(0.0, 1.0, 1025)
         mean_c, var_c, _ = demosaic_moments(f, ss, sc, intensity=grid)
         std_c = np.sqrt(var_c)
         if absc == "clean":

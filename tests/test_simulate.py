@@ -55,10 +55,16 @@ def test_true_nlf_fields():
     assert nlf.channels == ("R", "G", "B")
     assert nlf.sigma.shape == (3, 256)
     assert nlf.valid.all()
-    assert np.allclose(nlf.sigma[0] / nlf.sigma[1], 0.75 / np.sqrt(0.625))
     assert np.array_equal(nlf.sigma[0], nlf.sigma[2])
+    # Exact demosaiced NLF: the constant factors hold only for small noise.
     white = true_nlf(59, 0.07, 0.025, demosaic=False)
-    assert np.allclose(nlf.sigma, np.array(DEMOSAIC_FACTORS)[:, None] * white.sigma)
+    factor = np.array(DEMOSAIC_FACTORS)[:, None] * white.sigma
+    assert 0.01 < np.abs(nlf.sigma / factor - 1).max() < 0.2
+    small = true_nlf(59, 0.002, 0.0005)
+    white_small = true_nlf(59, 0.002, 0.0005, demosaic=False)
+    mid = slice(8, 248)
+    ratio = small.sigma[:, mid] / white_small.sigma[:, mid]
+    assert np.allclose(ratio, np.array(DEMOSAIC_FACTORS)[:, None], rtol=2e-3)
     assert np.all(np.isfinite(nlf.sigma))
     assert np.all(nlf.sigma > 0)
     assert true_nlf("gamma2.2", 0.0, 0.0).sigma.max() < 1e-12  # no noise, no NLF
