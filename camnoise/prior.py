@@ -50,6 +50,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "PRIOR_NAME",
+    "RATIO_BINS",
     "SIGMA_C_EXTENDED",
     "SIGMA_C_GRID",
     "SIGMA_S_EXTENDED",
@@ -81,6 +82,12 @@ SIGMA_C_EXTENDED = np.union1d(SIGMA_C_GRID, [0.0001, 0.0002, 0.0005, 0.001, 0.00
 SIGMA_S_EXTENDED.flags.writeable = False
 SIGMA_C_EXTENDED.flags.writeable = False
 _DEMOSAIC_MODELS = ("exact", "factor")
+#: Bins where :func:`training_set_demosaiced` computes the exact curves by default.
+RATIO_BINS = np.unique(np.concatenate([np.arange(0, 8), np.arange(8, 32, 3),
+                                       np.arange(32, 224, 8), np.arange(224, 248, 3),
+                                       np.arange(248, 256)]))
+RATIO_BINS.flags.writeable = False
+_QUIET = 0.01  # sqrt(σs² + σc²) below which every bin is computed exactly
 
 
 # ---------------------------------------------------------------------------- registry
@@ -318,7 +325,8 @@ def training_set_demosaiced(
     rows: ArrayLike | None = None,
     sigma_s: ArrayLike = SIGMA_S_EXTENDED,
     sigma_c: ArrayLike = SIGMA_C_EXTENDED,
-    n_cells: int = 33,
+    n_cells: int = 17,
+    ratio_bins: ArrayLike | None = RATIO_BINS,
 ) -> tuple[FloatArray, FloatArray]:
     """Exact demosaiced NLFs (R/B and G curves) of every (CRF, σs, σc) combination.
 
@@ -333,6 +341,12 @@ def training_set_demosaiced(
     n_cells : int
         Grid points of the clipped-mean distributions
         (:func:`camnoise.demosaic_truth.mean_sample_moments`).
+    ratio_bins : array_like of int, optional
+        Bins where the exact curves are computed; in between, their ratio to
+        the small-noise curves (:data:`camnoise.simulate.DEMOSAIC_FACTORS`
+        times the white NLF, exact at every bin) is interpolated linearly.
+        Default :data:`RATIO_BINS` (dense near both ends, where the ratio
+        changes fastest); None computes every bin.
 
     Returns
     -------
@@ -343,6 +357,7 @@ def training_set_demosaiced(
         (row, σs, σc) of each camera.
     """
     from camnoise.demosaic_truth import tau_demosaic
+    from camnoise.simulate import DEMOSAIC_FACTORS, tau_white
 
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
     ss = np.asarray(sigma_s, dtype=np.float64)
@@ -350,8 +365,28 @@ def training_set_demosaiced(
     SS, SC = np.meshgrid(ss, sc, indexing="ij")
     tau = np.empty((len(r), len(ss), len(sc), 2, N_BINS))
     params = np.empty((len(r), len(ss), len(sc), 3))
+    x = bin_centers()
+    kb = None if ratio_bins is None else np.unique(np.asarray(ratio_bins, dtype=np.int64))
+    fac = np.array([DEMOSAIC_FACTORS[0], DEMOSAIC_FACTORS[1]])[:, None, None]
     for i, row in enumerate(r):
-        t = tau_demosaic(crfs[int(row)], SS, SC, channels=("R", "G"), n_cells=n_cells)
+        f = crfs[int(row)]
+        if kb is None:
+            t = tau_demosaic(f, SS, SC, channels=("R", "G"), n_cells=n_cells)
+        else:
+            # Quiet cameras: few bins near a clip point, so every bin is cheap; their
+            # ratio to the small-noise curve is jagged (kinks of the response).
+            # Noisy cameras: many bins near a clip point, and a smooth ratio.
+            quiet = np.hypot(SS, SC) < _QUIET
+            t = np.empty((2,) + SS.shape + (N_BINS,))
+            t[:, quiet] = tau_demosaic(f, SS[quiet], SC[quiet], channels=("R", "G"),
+                                       n_cells=n_cells)
+            small = fac * tau_white(f, SS[~quiet], SC[~quiet])[None]
+            ex = tau_demosaic(f, SS[~quiet], SC[~quiet], intensity=x[kb],
+                              channels=("R", "G"), n_cells=n_cells)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratio = np.where(small[..., kb] > 0, ex / small[..., kb], 1.0)
+            t[:, ~quiet] = small * np.apply_along_axis(
+                lambda q: np.interp(np.arange(N_BINS), kb, q), -1, ratio)
         tau[i] = np.moveaxis(t, 0, -2)
         params[i, ..., 0] = row
         params[i, ..., 1] = SS
