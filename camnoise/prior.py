@@ -83,9 +83,8 @@ SIGMA_S_EXTENDED.flags.writeable = False
 SIGMA_C_EXTENDED.flags.writeable = False
 _DEMOSAIC_MODELS = ("exact", "factor")
 #: Bins where :func:`training_set_demosaiced` computes the exact curves by default.
-RATIO_BINS = np.unique(np.concatenate([np.arange(0, 8), np.arange(8, 32, 3),
-                                       np.arange(32, 224, 8), np.arange(224, 248, 3),
-                                       np.arange(248, 256)]))
+RATIO_BINS = np.array([0, 1, 2, 3, 5, 8, 12, 17, 24, 32, 48, 64, 96, 128, 160, 192, 208,
+                       224, 232, 240, 245, 249, 252, 254, 255])
 RATIO_BINS.flags.writeable = False
 _QUIET = 0.01  # sqrt(σs² + σc²) below which every bin is computed exactly
 
@@ -325,7 +324,7 @@ def training_set_demosaiced(
     rows: ArrayLike | None = None,
     sigma_s: ArrayLike = SIGMA_S_EXTENDED,
     sigma_c: ArrayLike = SIGMA_C_EXTENDED,
-    n_cells: int = 17,
+    n_cells: int = 9,
     ratio_bins: ArrayLike | None = RATIO_BINS,
 ) -> tuple[FloatArray, FloatArray]:
     """Exact demosaiced NLFs (R/B and G curves) of every (CRF, σs, σc) combination.
@@ -342,11 +341,13 @@ def training_set_demosaiced(
         Grid points of the clipped-mean distributions
         (:func:`camnoise.demosaic_truth.mean_sample_moments`).
     ratio_bins : array_like of int, optional
-        Bins where the exact curves are computed; in between, their ratio to
-        the small-noise curves (:data:`camnoise.simulate.DEMOSAIC_FACTORS`
-        times the white NLF, exact at every bin) is interpolated linearly.
-        Default :data:`RATIO_BINS` (dense near both ends, where the ratio
-        changes fastest); None computes every bin.
+        Bins where the exact curves of noisy cameras (``sqrt(σs² + σc²)`` >=
+        0.01) are computed; in between, their ratio to the small-noise curves
+        (:data:`camnoise.simulate.DEMOSAIC_FACTORS` times the white NLF,
+        exact at every bin) is interpolated linearly; quieter cameras are
+        exact at every bin.  Default :data:`RATIO_BINS` (dense near both
+        ends, where the ratio changes fastest); None computes every bin of
+        every camera exactly.
 
     Returns
     -------
@@ -367,25 +368,27 @@ def training_set_demosaiced(
     params = np.empty((len(r), len(ss), len(sc), 3))
     x = bin_centers()
     kb = None if ratio_bins is None else np.unique(np.asarray(ratio_bins, dtype=np.int64))
-    fac = np.array([DEMOSAIC_FACTORS[0], DEMOSAIC_FACTORS[1]])[:, None, None]
+    fac = np.array([DEMOSAIC_FACTORS[0], DEMOSAIC_FACTORS[1]])[:, None, None, None]
     for i, row in enumerate(r):
         f = crfs[int(row)]
         if kb is None:
             t = tau_demosaic(f, SS, SC, channels=("R", "G"), n_cells=n_cells)
         else:
-            # Quiet cameras: few bins near a clip point, so every bin is cheap; their
-            # ratio to the small-noise curve is jagged (kinks of the response).
-            # Noisy cameras: many bins near a clip point, and a smooth ratio.
-            quiet = np.hypot(SS, SC) < _QUIET
-            t = np.empty((2,) + SS.shape + (N_BINS,))
-            t[:, quiet] = tau_demosaic(f, SS[quiet], SC[quiet], channels=("R", "G"),
-                                       n_cells=n_cells)
-            small = fac * tau_white(f, SS[~quiet], SC[~quiet])[None]
-            ex = tau_demosaic(f, SS[~quiet], SC[~quiet], intensity=x[kb],
+            # Noisy cameras: the exact curve at the ratio bins, its ratio to the
+            # small-noise curve interpolated in between (it is smooth there).  Quiet
+            # cameras (sqrt(σs² + σc²) < _QUIET): exact at every bin, which is cheap
+            # (few bins near a clip point); their ratio is jagged where the noise
+            # straddles kinks of the piecewise-linear response.
+            t = fac * tau_white(f, SS, SC)[None]  # (2, n_s, n_c, 256)
+            noisy = np.hypot(SS, SC) >= _QUIET
+            t[:, ~noisy] = tau_demosaic(f, SS[~noisy], SC[~noisy], channels=("R", "G"),
+                                        n_cells=n_cells)
+            small = t[:, noisy]
+            ex = tau_demosaic(f, SS[noisy], SC[noisy], intensity=x[kb],
                               channels=("R", "G"), n_cells=n_cells)
             with np.errstate(invalid="ignore", divide="ignore"):
                 ratio = np.where(small[..., kb] > 0, ex / small[..., kb], 1.0)
-            t[:, ~quiet] = small * np.apply_along_axis(
+            t[:, noisy] = small * np.apply_along_axis(
                 lambda q: np.interp(np.arange(N_BINS), kb, q), -1, ratio)
         tau[i] = np.moveaxis(t, 0, -2)
         params[i, ..., 0] = row

@@ -10,6 +10,7 @@ from camnoise import prior as priormod
 from camnoise.crf import load_crfs
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.prior import NLFPrior, build_prior, difference_matrices, read_registry
+from camnoise.demosaic_truth import tau_demosaic
 from camnoise.simulate import DEMOSAIC_FACTORS, tau_white
 
 
@@ -37,16 +38,23 @@ def test_shipped_prior_structure(prior):
     assert np.all(prior.b_min <= prior.b_max)
     assert np.all(prior.h_min <= prior.h_max)
     assert np.allclose(prior.demosaic_factors, DEMOSAIC_FACTORS)
-    assert prior.info["n_cameras"] == 10260
-    assert prior.info["n_rows"] == 2 * 10260  # R/B and G curves of every camera
+    n_cam = 190 * priormod.SIGMA_S_EXTENDED.size * priormod.SIGMA_C_EXTENDED.size
+    assert prior.info["n_cameras"] == n_cam
+    assert prior.info["n_rows"] == 2 * n_cam  # R/B and G curves of every camera
+    assert prior.info["demosaic"] == "exact"
     assert len(prior.info["crf_rows"]) == 190
+    # The paper's grid is a subset of the training grid; real low-ISO cameras are inside.
+    assert set(priormod.SIGMA_S_GRID) <= set(prior.info["sigma_s"])
+    assert set(priormod.SIGMA_C_GRID) <= set(prior.info["sigma_c"])
+    assert min(prior.info["sigma_s"][1:]) <= 0.0015
+    assert min(prior.info["sigma_c"]) <= 0.0001
     assert prior.mean.min() > 0
     assert prior.tau_min.min() > 0  # every training NLF is positive
 
 
 def test_npz_small_and_registered():
     npz = priormod._DATA / priormod.PRIOR_NAME
-    assert npz.stat().st_size < 1.5e6
+    assert npz.stat().st_size < 2e6
     reg = read_registry(priormod._DATA / "registry.txt")
     assert reg[npz.name] == hashlib.sha256(npz.read_bytes()).hexdigest()
 
@@ -64,7 +72,8 @@ def test_load_is_fast(prior):
 
 def test_chosen_m_meets_heldout_rule(prior):
     held = prior.info["heldout"]
-    rel = np.asarray(held["rel_rms"])
+    assert set(held["subsets"]) == {"paper", "low_noise", "other"}
+    rel = np.asarray(held["subsets"]["paper"]["rel_rms"])
     assert rel[prior.m - 1] <= 0.01
     assert prior.m == 1 or rel[prior.m - 2] > 0.01
     assert np.all(np.diff(held["rms"]) < 0)  # more components, smaller held-out error
@@ -72,26 +81,41 @@ def test_chosen_m_meets_heldout_rule(prior):
 
 @pytest.mark.slow
 def test_every_training_nlf_satisfies_constraints(prior, crfs):
-    # Recompute the 10,260 training NLFs (x2 channel factors) with today's code.
-    tau, params = priormod.training_set(crfs)
-    assert params.shape == (190, 9, 6, 3)
-    X = priormod._channel_rows(tau, DEMOSAIC_FACTORS)
-    assert X.shape == (20520, 256)
+    # Recompute the training NLFs of every 19th CRF with today's code.
+    rows = crfs.saturated_rows[::19]
+    tau, params = priormod.training_set_demosaiced(crfs, rows=rows)
+    n_s, n_c = priormod.SIGMA_S_EXTENDED.size, priormod.SIGMA_C_EXTENDED.size
+    assert params.shape == (rows.size, n_s, n_c, 3)
+    X = tau.reshape(-1, 256)
+    assert X.shape == (rows.size * n_s * n_c * 2, 256)
     assert X.min() > 0
     # Stored float32 rounding is the only slack allowed.
     assert prior.bound_violation(X).max() < 1e-6
 
 
 def test_reconstructs_offgrid_cameras(prior, crfs):
-    # Cameras not on the training grid; the error statement of tools/results/issue-2.md.
+    # Cameras not on the training grid (exact demosaiced G curves).
     errs = []
     for row in crfs.saturated_rows[::19]:
         for ss, sc in [(0.07, 0.025), (0.13, 0.035), (0.03, 0.045)]:
-            t = DEMOSAIC_FACTORS[1] * tau_white(crfs[row], ss, sc)
+            t = tau_demosaic(crfs[row], ss, sc, channels="G")[0]
             r = prior.reconstruct(t)
             errs.append(np.sqrt(np.mean((r - t) ** 2)) / t.mean())
     assert np.mean(errs) < 0.01
     assert np.max(errs) < 0.04
+
+
+def test_reconstructs_offgrid_low_noise_cameras(prior, crfs):
+    # Low- and mid-ISO cameras between the grid points: with all stored components
+    # the RMS error stays below a quarter of the 8-bit quantization noise.
+    sigma_q = 1 / (255 * np.sqrt(12))
+    errs = []
+    for row in crfs.saturated_rows[::19]:
+        for ss, sc in [(0.002, 0.00015), (0.005, 0.0007), (0.012, 0.0015)]:
+            t = tau_demosaic(crfs[row], ss, sc, channels="G")[0]
+            r = prior.reconstruct(t, m=prior.m_max)
+            errs.append(np.sqrt(np.mean((r - t) ** 2)))
+    assert np.max(errs) < 0.25 * sigma_q
 
 
 def test_reconstructs_heldout_crfs(crfs):
@@ -99,7 +123,8 @@ def test_reconstructs_heldout_crfs(crfs):
     rows = crfs.saturated_rows
     train, test = rows[rows < 100][::2], rows[rows >= 100][::6]
     small = build_prior(crfs, rows=train, sigma_s=[0, 0.04, 0.08, 0.12, 0.16],
-                        sigma_c=[0.01, 0.03, 0.06], m_max=12, m=12, n_folds=0)
+                        sigma_c=[0.01, 0.03, 0.06], demosaic="factor", m_max=12, m=12,
+                        n_folds=0)
     assert small.info["heldout"] is None
     errs = []
     for row in test:
@@ -118,6 +143,32 @@ def test_reconstructs_heldout_crfs(crfs):
 def test_build_prior_needs_folds_or_m(crfs):
     with pytest.raises(InvalidInputError, match="n_folds"):
         build_prior(crfs, rows=[0, 1], sigma_s=[0.1], sigma_c=[0.02], m_max=1, n_folds=0)
+    with pytest.raises(InvalidInputError, match="noise-free"):
+        build_prior(crfs, rows=[0, 1], sigma_s=[0, 0.1], sigma_c=[0, 0.02], m=1, n_folds=0)
+    with pytest.raises(InvalidInputError, match="demosaic"):
+        build_prior(crfs, rows=[0, 1], sigma_s=[0.1], sigma_c=[0.02], demosaic="vng", m=1,
+                    n_folds=0)
+
+
+def test_build_prior_exact_curves(crfs):
+    rows = [0, 59, 100, 140]
+    grid = {"sigma_s": [0.003, 0.04, 0.12], "sigma_c": [0.0005, 0.02]}
+    tau, params = priormod.training_set_demosaiced(crfs, rows=rows, **grid)
+    assert tau.shape == (4, 3, 2, 2, 256)
+    # Noisy cameras: exact at RATIO_BINS, the interpolated ratio elsewhere, against
+    # the exact curve at every bin.
+    full = tau_demosaic(crfs[59], 0.12, 0.02, channels="RG", n_cells=65)
+    assert np.max(np.abs(tau[1, 2, 1] / full - 1)) < 5e-3
+    quiet = tau_demosaic(crfs[59], 0.003, 0.0005, channels="RG")
+    assert np.allclose(tau[1, 0, 0], quiet, rtol=1e-3)
+    p = build_prior(crfs, rows=rows, curves=tau, m=3, n_folds=2, **grid)
+    assert p.info["demosaic"] == "exact"
+    assert p.info["n_rows"] == 4 * 3 * 2 * 2
+    assert set(p.info["heldout"]["subsets"]) == {"low_noise", "other"}
+    X = tau.reshape(-1, 256)
+    assert np.allclose(p.tau_min, X.min(axis=0))
+    with pytest.raises(InvalidInputError, match="curves must have shape"):
+        build_prior(crfs, rows=rows, curves=tau[:3], m=3, n_folds=0, **grid)
 
 
 def test_projection_algebra(prior):

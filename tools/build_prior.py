@@ -5,10 +5,18 @@ Usage::
     python tools/build_prior.py [--data ../shared/data] [--out camnoise/data/nlf_prior.npz]
 
 Reads the DoRF curves from ``<data>/crf/201_CRF_data.mat``, computes the
-10,260 training NLFs (190 saturated CRFs x 9 sigma_s x 6 sigma_c) by
-Gaussian quadrature, runs PCA, chooses m by held-out reconstruction error
-(whole CRFs held out), and writes the prior (float32 curves, compressed) plus
-the 201 DoRF curves, atomically, then its sha256 to the registry.
+training NLFs (190 saturated CRFs x the extended (sigma_s, sigma_c) grid of
+camnoise.prior, 17 x 12 = 204 cameras, the paper's 9 x 6 among them; the
+exact R/B and G curves of the bilinear-demosaiced camera), runs PCA, chooses
+m by held-out reconstruction error (whole CRFs held out) on the paper's
+cameras, and writes the prior (float32 curves, compressed) plus the 201 DoRF
+curves, atomically, then its sha256 to the registry.
+
+    python tools/build_prior.py --data ../shared/data [--curves curves.npy]
+
+``--curves`` reads (or, if the file does not exist, writes) the training
+curves as an .npy, so a rebuild with other PCA settings skips their
+computation.
 """
 
 from __future__ import annotations
@@ -35,7 +43,12 @@ sys.path.insert(0, str(REPO))
 from camnoise import __version__  # noqa: E402
 from camnoise._atomic import atomic_write_bytes, atomic_write_text  # noqa: E402
 from camnoise.crf import load_crfs  # noqa: E402
-from camnoise.prior import PRIOR_NAME, REGISTRY_NAME, build_prior  # noqa: E402
+from camnoise.prior import (  # noqa: E402
+    PRIOR_NAME,
+    REGISTRY_NAME,
+    build_prior,
+    training_set_demosaiced,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,13 +60,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--rel-tol", type=float, default=0.01,
                     help="held-out mean relative RMS error that picks m")
+    ap.add_argument("--curves", type=Path, default=None,
+                    help="training curves cache (.npy): read if present, else written")
     args = ap.parse_args(argv)
 
     t0 = time.perf_counter()
     crfs = load_crfs(args.data / "crf")
+    curves = None
+    if args.curves is not None and args.curves.is_file():
+        curves = np.load(args.curves)
+    elif args.curves is not None:
+        curves = training_set_demosaiced(crfs)[0]
+        np.save(args.curves, curves)
     t1 = time.perf_counter()
     prior = build_prior(
-        crfs, m_max=args.m_max, n_folds=args.folds, rel_tol=args.rel_tol,
+        crfs, curves=curves, m_max=args.m_max, n_folds=args.folds, rel_tol=args.rel_tol,
         info={"camnoise_version": __version__, "numpy": np.__version__,
               "python": platform.python_version()},
     )
@@ -89,6 +110,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{held['rms_p95'][j]:.6f}         {held['rel_rms'][j]:.4f}   "
               f"{held['rel_rms_p95'][j]:.4f}       {held['max_abs'][j]:.5f}  "
               f"{held['train_rms'][j]:.6f}")
+    subs = held.get("subsets") or {}
+    if subs:
+        print("held-out relative RMS error per camera subset, mean / p95 (curves):")
+        heads = [f"{name} ({s['n_curves']})".ljust(22) for name, s in subs.items()]
+        print(" m  " + "  ".join(heads))
+        for j, m in enumerate(held["m"]):
+            print(f"{m:2d}  " + "  ".join(
+                f"{s['rel_rms'][j]:.4f} / {s['rel_rms_p95'][j]:.4f}".ljust(22)
+                for s in subs.values()))
     return 0
 
 
