@@ -64,7 +64,9 @@ def test_true_nlf_fields():
     white_small = true_nlf(59, 0.002, 0.0005, demosaic=False)
     mid = slice(8, 248)
     ratio = small.sigma[:, mid] / white_small.sigma[:, mid]
-    assert np.allclose(ratio, np.array(DEMOSAIC_FACTORS)[:, None], rtol=2e-3)
+    dev = np.abs(ratio / np.array(DEMOSAIC_FACTORS)[:, None] - 1)
+    assert np.median(dev) < 5e-4  # kinks of the sampled response: 0.23 % at most
+    assert dev.max() < 5e-3
     assert np.all(np.isfinite(nlf.sigma))
     assert np.all(nlf.sigma > 0)
     assert true_nlf("gamma2.2", 0.0, 0.0).sigma.max() < 1e-12  # no noise, no NLF

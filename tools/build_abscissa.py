@@ -19,7 +19,11 @@ using only the cameras for which bin k is reachable by a mean.  The MAP uses
 ``a + P[:, :m] β_m`` at the envelope points and reports ``τ̄ + W β`` on the
 clean abscissa.
 
-    python tools/build_abscissa.py [--data ../shared/data]
+    python tools/build_abscissa.py [--data ../shared/data] [--cache moments.npz]
+
+``--cache`` reads (or, if the file does not exist, writes) the quadrature
+moments, which do not depend on the prior, so a rebuild after a new prior
+only refits the maps.
 """
 
 from __future__ import annotations
@@ -49,6 +53,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="shared data folder (default: the repo's ../shared/data)")
     ap.add_argument("-o", "--output", type=Path,
                     default=REPO / "camnoise" / "data" / "nlf_abscissa.json")
+    ap.add_argument("--crf-step", type=int, default=1,
+                    help="use every n-th saturated CRF (the fit has 17 unknowns per bin)")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="moments cache (.npz): read if present, else written")
     a = ap.parse_args(argv)
 
     import json
@@ -65,8 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     x = bin_centers()
     fine = (np.arange(_FINE) + 0.5) / _FINE
     SS, SC = np.meshgrid(SIGMA_S_GRID, SIGMA_C_GRID, indexing="ij")
-    clean_rows, obs_rows, reach_rows = [], [], []
-    for row in crfs.saturated_rows:
+    clean_rows: list = []
+    obs_rows: list = []
+    reach_rows: list = []
+    if a.cache is not None and a.cache.is_file():
+        with np.load(a.cache) as z:
+            clean_rows, obs_rows, reach_rows = list(z["clean"]), list(z["obs"]), list(z["reach"])
+    for row in crfs.saturated_rows[:: a.crf_step] if not clean_rows else []:
         f = crfs[int(row)]
         tau_c = _moments(f, SS, SC, x, QUAD_NODES)[1].reshape(-1, x.size)
         mu, sd = _moments(f, SS, SC, fine, QUAD_NODES)
@@ -79,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
             clean_rows.append(tau_c[j])
             obs_rows.append(obs)
             reach_rows.append(reach)
+    if a.cache is not None and not a.cache.is_file():
+        np.savez(a.cache, clean=np.asarray(clean_rows), obs=np.asarray(obs_rows),
+                 reach=np.asarray(reach_rows))
     fac = np.unique(np.round(np.asarray(DEMOSAIC_FACTORS, dtype=np.float64), 12))
     Xc = np.concatenate([p * np.asarray(clean_rows) for p in fac])
     Xo = np.concatenate([p * np.asarray(obs_rows) for p in fac])
