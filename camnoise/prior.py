@@ -1,9 +1,12 @@
 """The learnt prior over noise level functions (Liu et al. 2006, §3, eqs. 4-6).
 
-The NLFs of the 190 saturated DoRF response curves with σs ∈ {0, 0.02, …,
-0.16} and σc ∈ {0.01, …, 0.06} (10,260 cameras, :func:`training_set`) span a
-low-dimensional space.  An NLF is written as the mean plus a combination of
-the first ``m`` principal components (eq. 4)::
+The NLFs of the 190 saturated DoRF response curves over a grid of camera
+noise parameters span a low-dimensional space.  The shipped prior's grid
+(:data:`SIGMA_S_EXTENDED` × :data:`SIGMA_C_EXTENDED`) is the paper's
+(σs ∈ {0, 0.02, …, 0.16}, σc ∈ {0.01, …, 0.06}; :data:`SIGMA_S_GRID`,
+:data:`SIGMA_C_GRID`) plus log-spaced low-noise cameras down to σs = 0.001
+and σc = 0.0001 of full scale, every combination.  An NLF is written as the
+mean plus a combination of the first ``m`` principal components (eq. 4)::
 
     τ = τ̄ + Σ_i β_i w_i,
 
@@ -12,11 +15,12 @@ and the training set bounds its first and second differences ``Tτ`` and ``Kτ``
 (eq. 6): ``b_min <= Tτ <= b_max``, ``h_min <= Kτ <= h_max``.
 
 The curves are on the 256-bin grid (centres ``(k + 0.5) / 256``), in
-normalized units of full scale.  The prior is channel-agnostic: with bilinear
-RGGB demosaicing a colour camera's channels differ only by a constant factor
-(0.75 for R and B, 0.79 for G; :data:`camnoise.simulate.DEMOSAIC_FACTORS`), so
-every camera contributes both of its distinct channel curves to the training
-rows, and the factors are stored with the prior.
+normalized units of full scale, without quantization noise.  The prior is
+channel-agnostic: every camera contributes the NLFs of its R (= B) and G
+channels after bilinear RGGB demosaicing (:func:`training_set_demosaiced`,
+exact: :mod:`camnoise.demosaic_truth`); for small noise they are the white
+NLF times constant factors (0.75, 0.79; :data:`camnoise.simulate.DEMOSAIC_FACTORS`,
+stored with the prior), the paper's construction (``demosaic="factor"``).
 
 ``tools/build_prior.py`` builds ``camnoise/data/nlf_prior.npz`` (which also
 carries the 201 DoRF curves, so :func:`camnoise.crf.get_crf` works without the

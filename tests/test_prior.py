@@ -8,9 +8,9 @@ import pytest
 from camnoise import load_prior
 from camnoise import prior as priormod
 from camnoise.crf import load_crfs
+from camnoise.demosaic_truth import tau_demosaic
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.prior import NLFPrior, build_prior, difference_matrices, read_registry
-from camnoise.demosaic_truth import tau_demosaic
 from camnoise.simulate import DEMOSAIC_FACTORS, tau_white
 
 

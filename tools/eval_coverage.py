@@ -51,7 +51,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tools"))
 
 LEVELS = (0.5, 0.68, 0.8, 0.9, 0.95)
-SIGMA_S_RANGE = (0.0, 0.16)  # the prior's training range (camnoise.prior.SIGMA_S_GRID)
+SIGMA_S_RANGE = (0.0, 0.16)  # the paper's grid range (camnoise.prior.SIGMA_S_GRID)
 SIGMA_C_RANGE = (0.01, 0.06)
 
 
