@@ -153,7 +153,7 @@ def test_build_prior_needs_folds_or_m(crfs):
 def test_build_prior_exact_curves(crfs):
     rows = [0, 59, 100, 140]
     grid = {"sigma_s": [0.003, 0.04, 0.12], "sigma_c": [0.0005, 0.02]}
-    tau, params = priormod.training_set_demosaiced(crfs, rows=rows, **grid)
+    tau, _ = priormod.training_set_demosaiced(crfs, rows=rows, **grid)
     assert tau.shape == (4, 3, 2, 2, 256)
     # Noisy cameras: exact at RATIO_BINS, the interpolated ratio elsewhere, against
     # the exact curve at every bin.
