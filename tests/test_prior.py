@@ -164,7 +164,11 @@ def test_build_prior_exact_curves(crfs):
     p = build_prior(crfs, rows=rows, curves=tau, m=3, n_folds=2, **grid)
     assert p.info["demosaic"] == "exact"
     assert p.info["n_rows"] == 4 * 3 * 2 * 2
-    assert set(p.info["heldout"]["subsets"]) == {"low_noise", "other"}
+    subs = p.info["heldout"]["subsets"]
+    # Curves per subset, over 4 CRFs x 2 channels: paper (0.04 | 0.12, 0.02), low noise
+    # (0.003, 0.0005), the other three.
+    assert {k: v["n_curves"] for k, v in subs.items()} == {"paper": 16, "low_noise": 8,
+                                                          "other": 24}
     X = tau.reshape(-1, 256)
     assert np.allclose(p.tau_min, X.min(axis=0))
     with pytest.raises(InvalidInputError, match="curves must have shape"):
