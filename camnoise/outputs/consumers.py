@@ -35,6 +35,7 @@ __all__ = [
 
 _DT_DONE = re.compile(r"verifying noiseprofile completed")
 _DT_TOTAL = re.compile(r"found (\d+) profiles total")
+_DT_MODEL = re.compile(r"\[noiseprofile\] found (\d+) profiles$", re.MULTILINE)
 _DT_ERROR = re.compile(r"\[noiseprofile\] error: (.*)")
 
 
@@ -52,7 +53,11 @@ class DarktableVerdict:
     ok : bool
         darktable completed the verification.
     n_profiles : int
-        Profiles it found in total (0 when it rejected the file).
+        Profiles it found, summed over its per-model "found N profiles" lines
+        (0 when it rejected the file).
+    reported_total : int
+        Its closing "found N profiles total" figure (darktable 4.2 prints the
+        number of models there, not of profiles).
     errors : tuple of str
         Its error lines.
     log : str
@@ -61,6 +66,7 @@ class DarktableVerdict:
 
     ok: bool
     n_profiles: int
+    reported_total: int
     errors: tuple[str, ...]
     log: str
 
@@ -118,7 +124,8 @@ def darktable_verify(profile_file: PathLike, *, timeout: float = 300.0) -> Darkt
     errors = tuple(m.group(1).strip() for m in _DT_ERROR.finditer(text))
     total = _DT_TOTAL.search(text)
     ok = bool(_DT_DONE.search(text)) and not errors
-    return DarktableVerdict(ok, int(total.group(1)) if total and ok else 0, errors, log)
+    n = sum(int(m.group(1)) for m in _DT_MODEL.finditer(text)) if ok else 0
+    return DarktableVerdict(ok, n, int(total.group(1)) if total and ok else 0, errors, log)
 
 
 def write_dng_noise_profile(
@@ -161,14 +168,23 @@ def write_dng_noise_profile(
     arg = " ".join(f"{v:.9g}" for v in vals)
     with atomic_path(out, protect=(src, *protect)) as tmp:
         shutil.copyfile(src, tmp)
-        proc = subprocess.run(
-            [exe, "-q", "-m", "-overwrite_original", f"-NoiseProfile={arg}", str(tmp)],
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-        if proc.returncode != 0:
-            msg = f"exiftool could not write NoiseProfile into a copy of {src}: {proc.stderr}"
+        tmp.chmod(0o600)  # the copy of a read-only source must be writable
+        # exiftool's default place is the raw SubIFD; a DNG whose raw image is IFD0 has none,
+        # and then the tag goes into IFD0 (the DNG spec: the IFD of the raw data).
+        for tag in ("NoiseProfile", "IFD0:NoiseProfile"):
+            proc = subprocess.run(
+                [exe, "-q", "-m", "-overwrite_original", f"-{tag}={arg}", str(tmp)],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            if proc.returncode != 0:
+                msg = f"exiftool could not write {tag} into a copy of {src}: {proc.stderr}"
+                raise ReadError(msg)
+            if read_dng_noise_profile(tmp):
+                break
+        else:
+            msg = f"exiftool wrote no NoiseProfile into a copy of {src} (is it a DNG?)"
             raise ReadError(msg)
     return out
 

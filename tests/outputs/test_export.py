@@ -27,8 +27,16 @@ def _stack(params, names, *, rng, lo=8, hi=240, saturate_from=None, n_frames=N_F
         sigma[c, lo:hi] = np.sqrt(vhat[lo:hi])
         count[c, lo:hi] = COUNT
         valid[c, lo:hi] = True
-    return StackNLF(x, sigma, sigma * 0.95, sigma * 1.05, count, valid, channels=tuple(names),
-                    n_frames=n_frames)
+    return StackNLF(
+        x,
+        sigma,
+        sigma * 0.95,
+        sigma * 1.05,
+        count,
+        valid,
+        channels=tuple(names),
+        n_frames=n_frames,
+    )
 
 
 def _darktable_verify(doc):
@@ -70,8 +78,9 @@ def test_fit_rejects_saturated_and_sparse_bins(rng):
     # defective bins (e.g. a hot region) are rejected as outliers
     sig = np.array(st.sigma)
     sig[0, 100:106] *= 2.0
-    bad = StackNLF(st.intensity, sig, sig, sig, st.count, st.valid, channels=st.channels,
-                   n_frames=st.n_frames)
+    bad = StackNLF(
+        st.intensity, sig, sig, sig, st.count, st.valid, channels=st.channels, n_frames=st.n_frames
+    )
     g = export.fit_variance_line(bad)
     assert g.rejected_bins >= 6
     assert abs(g.slope - S) / S < 0.02
@@ -111,8 +120,9 @@ def test_dng_offset_never_negative(rng):
 
 def test_darktable_document_structure(tmp_path, rng):
     st = _stack([(1e-4, 2e-6), (5e-5, 1e-6), (8e-5, 1.5e-6)], ["R", "G", "B"], rng=rng)
-    p800 = export.darktable_profile(st, maker="Canon", model="EOS 5D", iso=800,
-                                    comment="camnoise test")
+    p800 = export.darktable_profile(
+        st, maker="Canon", model="EOS 5D", iso=800, comment="camnoise test"
+    )
     p100 = export.darktable_profile(st, maker="Canon", model="EOS 5D", iso=100)
     other = export.darktable_profile(st, maker="Nikon", model="D7000", iso=200, name="custom")
     doc = export.darktable_document([p800, p100, other])
@@ -145,3 +155,22 @@ def test_darktable_mono_and_bad_input(rng):
         export.fit_variance_line(object())
     with pytest.raises(InvalidInputError, match="unknown channel"):
         export.fit_variance_line(st, ["Q"])
+
+
+@pytest.mark.skipif(
+    __import__("shutil").which("darktable-cli") is None,
+    reason="darktable-cli not installed (Debian package 'darktable'); .ci/run installs it",
+)
+def test_darktable_accepts_what_write_darktable_writes(tmp_path, rng):
+    from camnoise.outputs.consumers import darktable_verify
+
+    # RGB profiles at two ISOs of one model, and a monochrome one (a fit repeated for R, G, B)
+    st = _stack([(1e-4, 2e-6), (5e-5, 1e-6), (8e-5, 1.5e-6)], ["R", "G", "B"], rng=rng)
+    mono = _stack([(1e-4, 2e-6)], ["Y"], rng=rng)
+    profiles = [
+        export.darktable_profile(st, maker="Canon", model="EOS 5D", iso=iso) for iso in (100, 800)
+    ]
+    profiles.append(export.darktable_profile(mono, maker="Basler", model="acA", iso=100))
+    verdict = darktable_verify(export.write_darktable(tmp_path / "noiseprofiles.json", profiles))
+    assert verdict.ok, verdict.log
+    assert verdict.n_profiles == 3

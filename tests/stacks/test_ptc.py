@@ -65,9 +65,7 @@ def test_fit_range_stops_below_70_percent_of_saturation():
     assert f.a == pytest.approx(2e-4, rel=1e-9)
     assert f.b == pytest.approx(1e-6, rel=1e-6)
     with pytest.raises(EstimationError, match="need at least 3"):
-        fit_photon_transfer(
-            PTCPoints(x[:2], var[:2], np.ones(2), np.full(2, np.nan), np.zeros(2))
-        )
+        fit_photon_transfer(PTCPoints(x[:2], var[:2], np.ones(2), np.full(2, np.nan), np.zeros(2)))
 
 
 def test_linearity_error_is_half_the_spread_of_deviations():
