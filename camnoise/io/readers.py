@@ -37,6 +37,7 @@ import numpy as np
 from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
 from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
+from camnoise.io.fits import FITS_SUFFIXES, decode_fits
 
 __all__ = [
     "RAW_SUFFIXES",
@@ -259,6 +260,10 @@ def read_image(
         frame = read_raw(p, mode=raw_mode)
     elif suffix in _EXR_SUFFIXES:
         frame = _read_exr(p, nonfinite=nonfinite)
+    elif suffix in FITS_SUFFIXES:
+        data, scale, meta = decode_fits(p, bit_depth=bit_depth, raw_mode=raw_mode,
+                                        nonfinite=nonfinite)
+        frame = Frame(data, 0.0, scale, meta)
     else:
         frame = _read_cv2(p, bit_depth=bit_depth, nonfinite=nonfinite)
     if sha256:
