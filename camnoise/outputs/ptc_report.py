@@ -63,7 +63,7 @@ def plot_series(result: SeriesResult, path: PathLike, *, title: str = "", **kwar
         for ci, (plane, pts) in enumerate(pts_all.items()):
             fit = result.colours[iso][colour_of(plane)]
             label = f"ISO {iso:g}" if ci == 0 else None
-            ok = pts.x > 0
+            ok = (pts.x > 0) & (pts.var > 0)
             ax_ptc.loglog(pts.x[ok], pts.var[ok], ".", color=colour, ms=3, label=label)
             snr = pts.x[ok] / np.sqrt(pts.var[ok])
             ax_snr.loglog(pts.x[ok], snr, ".", color=colour, ms=3, label=label)

@@ -424,7 +424,7 @@ def measure_emva(
         raise EstimationError(msg)
 
     def stats(step: EMVAStep) -> tuple[float, float]:
-        a, b = (read_image(q).data for q in step.paths)
+        a, b = (read_image(q, bit_depth=d.bits).data for q in step.paths)
         if a.shape != (d.height, d.width):
             msg = f"{step.paths[0]}: shape {a.shape}, the descriptor says {d.height}x{d.width}"
             raise ReadError(msg)
