@@ -115,7 +115,12 @@ def test_every_third_party_import_of_the_package_is_declared():
     import ast
     import tomllib
 
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    # required dependencies, and the optional extras the package itself imports (not test/dev)
+    extras = project.get("optional-dependencies", {})
+    deps = project["dependencies"] + [
+        d for k, v in extras.items() if k not in ("test", "dev") for d in v
+    ]
     names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
     import_name = {"opencv-contrib-python-headless": "cv2", "pillow": "PIL",
                    "openexr": "OpenEXR"}
