@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from camnoise.batch import cli as batch_cli
 from camnoise.cli._common import (
     _about,
     _Ctx,
@@ -22,11 +23,14 @@ def add_parser(subparsers: Any) -> None:
     rp.add_argument("documents", nargs="+", metavar="JSON")
     rp.add_argument("-o", "--output", metavar="FILE", help="output HTML file")
     rp.add_argument("--title", default="camnoise report", help="report title")
+    batch_cli.add_report_options(rp)
 
 
 # --------------------------------------------------------------------------- report
 def run_report(args: argparse.Namespace, ctx: _Ctx) -> int:
-    """Run ``camnoise report``."""
+    """Run ``camnoise report`` (on saved JSON results, or a batch results table)."""
+    if batch_cli.is_results(args.documents):
+        return batch_cli.cmd_report(args, ctx)
     from camnoise.outputs import report
 
     paths = [Path(p) for p in args.documents]
