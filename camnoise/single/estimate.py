@@ -203,7 +203,7 @@ def _estimate(
         warnings.warn(
             f"MAP solver did not converge ({sol['message']}); the curve is the best "
             f"point found (max constraint violation {sol['max_violation']:.2g})",
-            CamnoiseWarning, stacklevel=3,
+            CamnoiseWarning, stacklevel=4,  # _estimate <- run <- estimate_nlf <- caller
         )
     if same:
         tau = np.repeat(tau, 3, axis=0)

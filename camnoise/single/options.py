@@ -252,7 +252,8 @@ LEGACY_NAMES = {
 
 
 def legacy_options(
-    options: EstimateOptions | None, legacy: dict[str, Any], *, caller: str
+    options: EstimateOptions | None, legacy: dict[str, Any], *, caller: str,
+    stacklevel: int = 3,
 ) -> EstimateOptions:
     """Fold keyword arguments of the old signature into ``options`` (deprecated path).
 
@@ -284,7 +285,7 @@ def legacy_options(
     warnings.warn(
         f"{caller}({', '.join(legacy)}=...) is deprecated and will be removed in the next "
         f"release; pass options=EstimateOptions({hint})",
-        DeprecationWarning, stacklevel=3,
+        DeprecationWarning, stacklevel=stacklevel,
     )
     if "block_sizes" in new:
         new["block_sizes"] = tuple(new["block_sizes"])

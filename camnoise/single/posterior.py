@@ -307,7 +307,7 @@ def _estimate_of(
             "texture test and dark-end correction work on the image, not on NoiseSamples"
         )
         raise InvalidInputError(msg)
-    o = legacy_options(options, deprecated, caller="sample_posterior")
+    o = legacy_options(options, deprecated, caller="sample_posterior", stacklevel=4)
     return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior, options=o)
 
 

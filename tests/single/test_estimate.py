@@ -202,8 +202,9 @@ def test_options_are_frozen_and_round_trip():
 def test_old_keyword_names_are_deprecated_but_work(camera_case):
     img = camera_case[0][:128, :128]
     new = estimate_nlf(img, options=EstimateOptions(envelope_closeness=0.05, components=4))
-    with pytest.warns(DeprecationWarning, match="envelope_closeness=0.05"):
+    with pytest.warns(DeprecationWarning, match="envelope_closeness=0.05") as rec:
         old = estimate_nlf(img, s=0.05, m=4)
+    assert rec[0].filename == __file__
     np.testing.assert_array_equal(old.sigma, new.sigma)
     with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
         estimate_nlf(img, bogus=1)

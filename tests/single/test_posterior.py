@@ -376,6 +376,7 @@ def test_old_keywords_are_deprecated_but_work(scene):
     with pytest.warns(DeprecationWarning, match="deprecated") as rec:
         old = sample_posterior(img, rng=2, max_steps=1200, s=0.08)
     msgs = " ".join(str(w.message) for w in rec)
+    assert {w.filename for w in rec} == {__file__}  # both point at the caller
     assert "PosteriorOptions(max_steps=1200)" in msgs
     assert "EstimateOptions(envelope_closeness=0.08)" in msgs
     np.testing.assert_array_equal(old.upper, new.upper)
