@@ -36,7 +36,7 @@ REPO = Path(__file__).resolve().parent.parent
 #: Checks that fail without --strict.
 ALWAYS_FAIL = ("cycles", "private-imports")
 #: Public functions whose parameter count is bounded.
-BOUNDED_FUNCTIONS = ("estimate_nlf", "measure_stack_nlf")
+BOUNDED_FUNCTIONS = ("estimate_nlf", "sample_posterior", "measure_stack_nlf")
 
 
 @dataclass
