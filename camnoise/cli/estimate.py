@@ -76,7 +76,7 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
     estimate = _estimator()
     uncertainty = bool(args.uncertainty)
     if uncertainty:
-        from camnoise.single.posterior import sample_posterior
+        from camnoise.single.posterior import PosteriorOptions, sample_posterior
     stems = _unique_stems(paths)
     keep_draws = bool(getattr(args, "keep_draws", False))
     out = None if args.no_write else ctx.out_dir()
@@ -103,7 +103,8 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
             with _about(path):
                 if uncertainty:
                     res = sample_posterior(image, credibility=args.credibility, rng=args.seed,
-                                           progress=ctx.show_progress(), keep_draws=keep_draws,
+                                           progress=ctx.show_progress(),
+                                           sampler=PosteriorOptions(keep_draws=keep_draws),
                                            **_estimate_kwargs(args))
                     nlf = res.map
                 else:
