@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from camnoise._version import __version__
-from camnoise.cli import apply, estimate, profile, repeat, report, simulate, stack
+from camnoise.cli import apply, batch, estimate, profile, repeat, report, simulate, stack
 from camnoise.cli._common import PROG, _Ctx, _one_line, _Parser
 from camnoise.errors import CamnoiseError, CamnoiseWarning
 
@@ -38,6 +38,7 @@ COMMAND_MODULES: tuple[Any, ...] = (
     simulate,
     apply,
     report,
+    batch,
 )
 
 
