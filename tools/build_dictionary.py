@@ -4,7 +4,7 @@ The single-image estimate only sees the intensities the image contains; the
 PCA prior's Gaussian extrapolation beyond them is poor near the ends of the
 range (where clipping bends the curves).  camnoise.single.estimate extrapolates
 instead with the nearest physical curves: white-noise NLFs τ(I) of the 190
-saturated DoRF responses on a coarse (σs, σc) grid (camnoise.model.prior.training_set,
+saturated DoRF responses on a coarse (σs, σc) grid (camnoise.model.prior_build.training_set,
 exact quadrature), stored compactly as their own mean + K principal components
 + coefficients.
 
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from camnoise._atomic import atomic_write_text
     from camnoise.model.crf import load_crfs
-    from camnoise.model.prior import training_set
+    from camnoise.model.prior_build import training_set
 
     t0 = time.perf_counter()
     crfs = load_crfs()

@@ -43,12 +43,8 @@ sys.path.insert(0, str(REPO))
 from camnoise import __version__  # noqa: E402
 from camnoise._atomic import atomic_write_bytes, atomic_write_text  # noqa: E402
 from camnoise.model.crf import load_crfs  # noqa: E402
-from camnoise.model.prior import (  # noqa: E402
-    PRIOR_NAME,
-    REGISTRY_NAME,
-    build_prior,
-    training_set_demosaiced,
-)
+from camnoise.model.prior import PRIOR_NAME, REGISTRY_NAME  # noqa: E402
+from camnoise.model.prior_build import build_prior, training_set_demosaiced  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

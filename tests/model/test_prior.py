@@ -8,9 +8,11 @@ import pytest
 from camnoise import load_prior
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.model import prior as priormod
+from camnoise.model import prior_build
 from camnoise.model.crf import load_crfs
 from camnoise.model.demosaic_truth import tau_demosaic
-from camnoise.model.prior import NLFPrior, build_prior, difference_matrices, read_registry
+from camnoise.model.prior import NLFPrior, difference_matrices, read_registry
+from camnoise.model.prior_build import build_prior
 from camnoise.model.simulate import DEMOSAIC_FACTORS, tau_white
 
 
@@ -83,7 +85,7 @@ def test_chosen_m_meets_heldout_rule(prior):
 def test_every_training_nlf_satisfies_constraints(prior, crfs):
     # Recompute the training NLFs of every 19th CRF with today's code.
     rows = crfs.saturated_rows[::19]
-    tau, params = priormod.training_set_demosaiced(crfs, rows=rows)
+    tau, params = prior_build.training_set_demosaiced(crfs, rows=rows)
     n_s, n_c = priormod.SIGMA_S_EXTENDED.size, priormod.SIGMA_C_EXTENDED.size
     assert params.shape == (rows.size, n_s, n_c, 3)
     X = tau.reshape(-1, 256)
@@ -153,7 +155,7 @@ def test_build_prior_needs_folds_or_m(crfs):
 def test_build_prior_exact_curves(crfs):
     rows = [0, 59, 100, 140]
     grid = {"sigma_s": [0.003, 0.04, 0.12], "sigma_c": [0.0005, 0.02]}
-    tau, _ = priormod.training_set_demosaiced(crfs, rows=rows, **grid)
+    tau, _ = prior_build.training_set_demosaiced(crfs, rows=rows, **grid)
     assert tau.shape == (4, 3, 2, 2, 256)
     # Noisy cameras: exact at RATIO_BINS, the interpolated ratio elsewhere, against
     # the exact curve at every bin.
