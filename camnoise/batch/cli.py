@@ -84,12 +84,17 @@ def add_parser(subparsers: Any, *, parents: list[argparse.ArgumentParser]) -> An
     b.add_argument("--bit-depth", type=_positive_int, default=None,
                    help="declared bit depth of integer inputs")
     b.add_argument("--raw-mode", choices=("rgb", "cfa"), default="rgb",
-                   help="camera raw files: linear RGB (default) or CFA sites")
+                   help="camera raw files: linear RGB (default) or CFA sites (stack and "
+                        "session jobs only)")
     return b
 
 
 def cmd_batch(args: argparse.Namespace, ctx: Any) -> int:
     """Run ``camnoise batch``; print the summary (text or ``--json``)."""
+    if args.raw_mode == "cfa" and args.job in ("estimate", "posterior"):
+        ctx.stderr.write("camnoise batch: error: --raw-mode cfa is for --job stack/session; "
+                         "single-image estimates need developed RGB (--raw-mode rgb)\n")
+        return 2
     if args.scheduler is not None and args.workers is not None:
         ctx.stderr.write("camnoise batch: error: --workers sizes the local cluster; it cannot "
                          "be combined with --scheduler\n")

@@ -223,9 +223,8 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
     from camnoise.io.readers import read_image
     from camnoise.io.scaling import scene_linear_to_unit
 
-    raw_mode = getattr(args, "raw_mode", None) or "rgb"
     with _about(path):
-        frame = read_image(path, bit_depth=getattr(args, "bit_depth", None), raw_mode=raw_mode,
+        frame = read_image(path, bit_depth=getattr(args, "bit_depth", None), raw_mode="rgb",
                            nonfinite="keep")
         array, notes = scene_linear_to_unit(
             frame, scale=getattr(args, "scale", None), exposure=getattr(args, "exposure", None),
@@ -342,7 +341,7 @@ def _common_options() -> argparse.ArgumentParser:
     return common
 
 
-def _output_options() -> argparse.ArgumentParser:
+def _output_options(*, raw_cfa: bool = False) -> argparse.ArgumentParser:
     outopt = _Parser(add_help=False)
     outopt.add_argument("--out", metavar="DIR",
                         help=f"directory for JSON, PNG and HTML outputs (default ./{DEFAULT_OUT})")
@@ -351,9 +350,13 @@ def _output_options() -> argparse.ArgumentParser:
     outopt.add_argument("--bit-depth", type=_positive_int, default=None,
                         help="declared bit depth of integer inputs (e.g. 12 for 12-bit data "
                              "in 16-bit PNGs)")
-    outopt.add_argument("--raw-mode", choices=("rgb", "cfa"), default=None,
-                        help="camera raw files: develop to linear RGB, or keep the four CFA "
-                             "sites (default: rgb for single images, cfa for stacks)")
+    if raw_cfa:
+        # Only stacks measure CFA sites: the single-image estimator's prior is for
+        # developed (demosaiced, tone-mapped) images, so it is not offered there.
+        outopt.add_argument("--raw-mode", choices=("rgb", "cfa"), default=None,
+                            help="camera raw frames of a stack: keep the four CFA sites "
+                                 "(default) or develop them to linear RGB; single images "
+                                 "are always developed to RGB")
     lin = outopt.add_argument_group(
         "scene-linear (float, e.g. OpenEXR) inputs",
         "Values are mapped onto [0, 1]: by --scale and/or --exposure, else (values above 1) "
@@ -382,7 +385,7 @@ UsageCheck = Callable[[argparse.Namespace, argparse.ArgumentParser], None]
 
 
 def add_command(subparsers: Any, name: str, help_: str, run: Command, *, out: bool = True,
-                estimator: bool = False,
+                estimator: bool = False, raw_cfa: bool = False,
                 check: UsageCheck | None = None) -> argparse.ArgumentParser:
     """Add sub-command ``name`` with the shared options; ``run`` executes it.
 
@@ -396,14 +399,17 @@ def add_command(subparsers: Any, name: str, help_: str, run: Command, *, out: bo
         ``run(args, ctx) -> int``, stored as ``args.run``.
     out : bool
         Add the output and input options (``--out``, ``--no-write``,
-        ``--bit-depth``, ``--raw-mode``).
+        ``--bit-depth``, the scene-linear options).
+    raw_cfa : bool
+        Add ``--raw-mode`` (commands that measure stacks of raw frames).
     estimator : bool
         Add the single-image estimator's options (``--components``).
     check : callable, optional
         ``check(args, parser)``, run after parsing; it reports a usage error
         with ``parser.error`` (exit status 2).
     """
-    parents = [_common_options(), _output_options()] if out else [_common_options()]
+    parents = ([_common_options(), _output_options(raw_cfa=raw_cfa)] if out
+               else [_common_options()])
     if estimator:
         parents.append(_estimator_options())
     p = subparsers.add_parser(name, help=help_, description=help_, parents=parents)

@@ -32,7 +32,7 @@ def add_parser(subparsers: Any) -> None:
     """Add ``stack`` and ``compare`` to the top-level parser's sub-commands."""
     s = add_command(subparsers, "stack",
                     "ground-truth NLF from an exposure stack (session directory or frames)",
-                    run_stack, check=_check_stack)
+                    run_stack, raw_cfa=True, check=_check_stack)
     s.add_argument("inputs", nargs="+", metavar="SESSION_DIR|FRAME",
                    help="one calibration-session directory (results go into its results/ "
                         "unless --out is given), a saved stack JSON, or frame files")
@@ -50,7 +50,7 @@ def add_parser(subparsers: Any) -> None:
 
     c = add_command(subparsers, "compare",
                     "compare a single-image estimate with a stack measurement",
-                    run_compare, estimator=True)
+                    run_compare, estimator=True, raw_cfa=True)
     c.add_argument("image", metavar="IMAGE")
     c.add_argument("session", metavar="SESSION_DIR|STACK_JSON")
     c.add_argument("--uncertainty", action="store_true", help="compare the posterior band too")

@@ -479,3 +479,22 @@ def test_stack_json_reference_type_is_checked(docs, capsys, tmp_path):
     assert "not a stack measurement" in err
     st = report.load_result(docs["stack"])
     assert isinstance(st, StackNLF)
+
+
+@pytest.mark.parametrize("command", ["estimate", "posterior", "repeatability", "denoise"])
+def test_raw_cfa_mode_is_not_offered_to_single_image_commands(capsys, command, tmp_path):
+    # The single-image estimator takes developed RGB; `--raw-mode cfa` always failed there.
+    code, _, err = run(capsys, command, str(tmp_path / "a.dng"), "--raw-mode", "cfa")
+    assert code == 2
+    assert "--raw-mode" in err
+
+
+def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path):
+    dng = shared_data / "raw" / "Blackmagic.dng"
+    code, out, err = run(capsys, "stack", str(dng), str(dng), "--raw-mode", "cfa", "--json",
+                         "--no-write", "-q")
+    # Two reads of one file: the stack is measured per CFA site (and warns that the
+    # frames are identical), it does not fail on the four planes.
+    assert code == 0, err
+    doc = json.loads(out)
+    assert len(doc["result"]["channels"]) == 4
