@@ -14,6 +14,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from camnoise._argtypes import fraction as _fraction
+from camnoise._argtypes import positive_int as _positive_int
+
 __all__ = [
     "add_parser",
     "add_repeatability_options",
@@ -29,28 +32,6 @@ _DESCRIPTION = (
     "measure the NLF of many inputs on Dask into a resumable Parquet results table "
     "(one row per input; a re-run skips finished inputs)"
 )
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        v = 0
-    if v < 1:
-        msg = f"expected a positive integer, got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = -1.0
-    if not 0 < v < 1:
-        msg = f"expected a number in (0, 1), got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
 
 
 def add_parser(subparsers: Any, *, parents: list[argparse.ArgumentParser]) -> Any:

@@ -20,6 +20,11 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from camnoise._argtypes import finite_float as _finite_float
+from camnoise._argtypes import fraction as _fraction  # noqa: F401 (used by subcommands)
+from camnoise._argtypes import nonneg_float as _nonneg_float  # noqa: F401 (used by subcommands)
+from camnoise._argtypes import positive_float as _positive_float
+from camnoise._argtypes import positive_int as _positive_int
 from camnoise._atomic import check_output_path
 from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError, ReadError
 
@@ -271,58 +276,6 @@ class _Parser(argparse.ArgumentParser):
         elif file is sys.stderr:
             file = _Parser.stderr or sys.stderr
         file.write(message)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        msg = f"expected a positive integer, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if v < 1:
-        msg = f"expected a positive integer, got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        msg = f"expected a number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not v >= 0 or v == float("inf"):
-        msg = f"expected a finite number >= 0, got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
-def _finite_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        msg = f"expected a number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if v != v or v in (float("inf"), float("-inf")):
-        msg = f"expected a finite number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
-def _positive_float(text: str) -> float:
-    v = _finite_float(text)
-    if v <= 0:
-        msg = f"expected a number > 0, got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
-def _fraction(text: str) -> float:
-    v = _nonneg_float(text)
-    if not 0 < v < 1:
-        msg = f"expected a number in (0, 1), got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
 
 
 # --------------------------------------------------------------------------- shared options
