@@ -28,7 +28,6 @@ one-ISO series of pairs; its ``iso`` defaults to 100.
 from __future__ import annotations
 
 import glob
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -117,25 +116,11 @@ def load_series_session(path: PathLike) -> SeriesSession:
         No ``[series]`` (nor ``emva``), unknown ``group_by``, stacks without
         an ISO in the table or the files, bad ``[measure]`` options.
     """
-    from camnoise.stacks.session import load_session
+    from camnoise.stacks.session import load_session, measure_options, read_session_toml
 
-    p = Path(path)
-    folder = p.parent if p.name == "session.toml" else p
-    toml = folder / "session.toml"
-    if not toml.is_file():
-        msg = f"{folder} is not a calibration session: no session.toml"
-        raise ReadError(msg)
-    try:
-        doc = tomllib.loads(toml.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        msg = f"{toml}: invalid TOML ({exc})"
-        raise ReadError(msg) from None
+    folder, toml, doc = read_session_toml(path)
     s = doc.get("session", {})
-    try:
-        options = StackOptions.from_dict(doc.get("measure", {}))
-    except InvalidInputError as exc:
-        msg = f"{toml}: [measure]: {exc}"
-        raise InvalidInputError(msg) from None
+    options = measure_options(toml, doc.get("measure", {}))
     common: dict[str, Any] = {
         "path": folder,
         "name": str(s.get("name", folder.name)),

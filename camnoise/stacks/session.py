@@ -168,6 +168,34 @@ def _data_root(folder: Path, declared: str | None) -> Path | None:
     return None
 
 
+def read_session_toml(path: PathLike) -> tuple[Path, Path, dict[str, Any]]:
+    """Return ``(folder, toml, doc)``: a session folder, its ``session.toml``, the parsed TOML.
+
+    Raises :class:`ReadError` when there is no ``session.toml`` or it is invalid TOML.
+    """
+    p = Path(path)
+    folder = p.parent if p.name == "session.toml" else p
+    toml = folder / "session.toml"
+    if not toml.is_file():
+        msg = f"{folder} is not a calibration session: no session.toml"
+        raise ReadError(msg)
+    try:
+        doc = tomllib.loads(toml.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        msg = f"{toml}: invalid TOML ({exc})"
+        raise ReadError(msg) from None
+    return folder, toml, doc
+
+
+def measure_options(toml: Path, table: Any) -> StackOptions:
+    """Parse a ``[measure]`` table; an :class:`InvalidInputError` names ``toml``."""
+    try:
+        return StackOptions.from_dict(table)
+    except InvalidInputError as exc:
+        msg = f"{toml}: [measure]: {exc}"
+        raise InvalidInputError(msg) from None
+
+
 def load_session(path: PathLike) -> Session:
     """Read a session folder's ``session.toml``.
 
@@ -188,17 +216,7 @@ def load_session(path: PathLike) -> Session:
         Invalid entries (unknown kind or measure option, both or neither of
         ``frames`` and ``emva``).
     """
-    p = Path(path)
-    folder = p.parent if p.name == "session.toml" else p
-    toml = folder / "session.toml"
-    if not toml.is_file():
-        msg = f"{folder} is not a calibration session: no session.toml"
-        raise ReadError(msg)
-    try:
-        doc = tomllib.loads(toml.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        msg = f"{toml}: invalid TOML ({exc})"
-        raise ReadError(msg) from None
+    folder, toml, doc = read_session_toml(path)
     s = doc.get("session", {})
     if not isinstance(s, dict):
         msg = f"{toml}: [session] must be a table"
@@ -211,11 +229,7 @@ def load_session(path: PathLike) -> Session:
     if not isinstance(table, dict):
         msg = f"{toml}: [measure] must be a table of stack options"
         raise InvalidInputError(msg)
-    try:
-        measure = StackOptions.from_dict(table)
-    except InvalidInputError as exc:
-        msg = f"{toml}: [measure]: {exc}"
-        raise InvalidInputError(msg) from None
+    measure = measure_options(toml, table)
     pats = s.get("frames")
     emva = s.get("emva")
     if (pats is None) == (emva is None):
