@@ -46,6 +46,21 @@ _QUIET = 0.01  # sqrt(σs² + σc²) below which every bin is computed exactly
 
 
 # ---------------------------------------------------------------------------- building
+def _grid(
+    crfs: CRFSet, rows: ArrayLike | None, sigma_s: ArrayLike, sigma_c: ArrayLike
+) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray]:
+    """DoRF rows, the (σs, σc) meshgrid and the (row, σs, σc) parameters of each curve."""
+    r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
+    ss = np.asarray(sigma_s, dtype=np.float64)
+    sc = np.asarray(sigma_c, dtype=np.float64)
+    SS, SC = np.meshgrid(ss, sc, indexing="ij")
+    params = np.empty((len(r), len(ss), len(sc), 3))
+    params[..., 0] = np.asarray(r)[:, None, None]
+    params[..., 1] = SS
+    params[..., 2] = SC
+    return r, SS, SC, params
+
+
 def training_set(
     crfs: CRFSet,
     *,
@@ -74,18 +89,11 @@ def training_set(
     params : ndarray of shape (n_rows, n_s, n_c, 3)
         (row, σs, σc) of each curve.
     """
-    r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
-    ss = np.asarray(sigma_s, dtype=np.float64)
-    sc = np.asarray(sigma_c, dtype=np.float64)
-    SS, SC = np.meshgrid(ss, sc, indexing="ij")
+    r, SS, SC, params = _grid(crfs, rows, sigma_s, sigma_c)
     nodes = QUAD_NODES if n_nodes is None else int(n_nodes)
-    tau = np.empty((len(r), len(ss), len(sc), N_BINS))
-    params = np.empty((len(r), len(ss), len(sc), 3))
+    tau = np.empty((len(r), *SS.shape, N_BINS))
     for i, row in enumerate(r):
         tau[i] = tau_white(crfs[int(row)], SS, SC, n_nodes=nodes)
-        params[i, ..., 0] = row
-        params[i, ..., 1] = SS
-        params[i, ..., 2] = SC
     return tau, params
 
 
@@ -128,12 +136,8 @@ def training_set_demosaiced(
     params : ndarray of shape (n_rows, n_s, n_c, 3)
         (row, σs, σc) of each camera.
     """
-    r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
-    ss = np.asarray(sigma_s, dtype=np.float64)
-    sc = np.asarray(sigma_c, dtype=np.float64)
-    SS, SC = np.meshgrid(ss, sc, indexing="ij")
-    tau = np.empty((len(r), len(ss), len(sc), 2, N_BINS))
-    params = np.empty((len(r), len(ss), len(sc), 3))
+    r, SS, SC, params = _grid(crfs, rows, sigma_s, sigma_c)
+    tau = np.empty((len(r), *SS.shape, 2, N_BINS))
     x = bin_centers()
     kb = None if ratio_bins is None else np.unique(np.asarray(ratio_bins, dtype=np.int64))
     fac = np.array([DEMOSAIC_FACTORS[0], DEMOSAIC_FACTORS[1]])[:, None, None, None]
@@ -159,9 +163,6 @@ def training_set_demosaiced(
             t[:, noisy] = small * np.apply_along_axis(
                 lambda q: np.interp(np.arange(N_BINS), kb, q), -1, ratio)
         tau[i] = np.moveaxis(t, 0, -2)
-        params[i, ..., 0] = row
-        params[i, ..., 1] = SS
-        params[i, ..., 2] = SC
     return tau, params
 
 
