@@ -304,6 +304,21 @@ def _encode(image: np.ndarray, ext: str, *, bits: int) -> bytes:
     return bytes(buf)
 
 
+def _read_json(path: PathLike) -> Any:
+    """Parse a JSON file; a :class:`ReadError` when it cannot be read or is not JSON."""
+    import json
+
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        msg = f"cannot read {p}: {exc.strerror or exc}"
+        raise ReadError(msg) from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        msg = f"{p} is not a JSON file: {exc}"
+        raise ReadError(msg) from None
+
+
 def load_result(path: PathLike) -> Any:
     """Load a camnoise result from a report, session or bare ``to_dict`` JSON file.
 
@@ -321,19 +336,10 @@ def load_result(path: PathLike) -> Any:
     InvalidInputError
         It holds no camnoise result.
     """
-    import json
-
     from camnoise.nlf import RESULT_TYPES
 
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        msg = f"cannot read {p}: {exc.strerror or exc}"
-        raise ReadError(msg) from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        msg = f"{p} is not a JSON file: {exc}"
-        raise ReadError(msg) from None
+    data = _read_json(p)
     if isinstance(data, dict) and "result" not in data and isinstance(data.get("stack"), dict):
         data = {"result": data["stack"]}  # a session's results/nlf.json
     res = data.get("result", data) if isinstance(data, dict) else data
@@ -393,20 +399,11 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
     InvalidInputError
         It is JSON but not one camnoise wrote.
     """
-    import json
-
     from camnoise.nlf import RESULT_TYPES
 
     types = {**RESULT_TYPES, **_other_types()}
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        msg = f"cannot read {p}: {exc.strerror or exc}"
-        raise ReadError(msg) from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        msg = f"{p} is not a JSON file: {exc}"
-        raise ReadError(msg) from None
+    data = _read_json(p)
 
     def build(obj: Any) -> Any:
         if isinstance(obj, dict) and obj.get("type") in types:
