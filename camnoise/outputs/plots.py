@@ -105,6 +105,20 @@ def _split_plot(ax: Any, x: np.ndarray, y: np.ndarray, valid: np.ndarray, colour
     ax.plot(x, yv, color=colour, lw=1.8, label=label)
 
 
+def _plot_truth(ax: Any, truth: NLF, c: int) -> None:
+    """Draw channel ``c`` of the true NLF as a dotted black line."""
+    ax.plot(truth.intensity, truth.sigma[c], color="k", ls=":", lw=1.4, label="truth")
+
+
+def _finish_sigma(fig: Any, axes: list[Any], path: PathLike | None,
+                  protect: Sequence[PathLike]) -> bytes:
+    """Label the σ axis of the first panel, add its legend and render the figure."""
+    axes[0].set_ylabel("noise σ (normalized)")
+    axes[0].set_ylim(bottom=0)
+    axes[0].legend(fontsize=7, loc="best")
+    return _fig_bytes(fig, path, protect)
+
+
 def plot_nlf(
     nlf: NLF | PosteriorNLF,
     *,
@@ -161,12 +175,9 @@ def plot_nlf(
         _split_plot(ax, x, centre[c], base.valid[c], col,
                     "posterior median" if band is not None else f"estimate ({base.method})")
         if truth is not None and c < truth.n_channels:
-            ax.plot(truth.intensity, truth.sigma[c], color="k", ls=":", lw=1.4, label="truth")
+            _plot_truth(ax, truth, c)
         _style_axis(ax, name)
-    axes[0].set_ylabel("noise σ (normalized)")
-    axes[0].set_ylim(bottom=0)
-    axes[0].legend(fontsize=7, loc="best")
-    return _fig_bytes(fig, path, protect)
+    return _finish_sigma(fig, axes, path, protect)
 
 
 def plot_samples(
@@ -280,13 +291,9 @@ def plot_stack_vs_single(
             tc = truth.channel_index(name) if name in truth.channels else (
                 c if c < truth.n_channels else None)
             if tc is not None:
-                ax.plot(truth.intensity, truth.sigma[tc], color="k", ls=":", lw=1.4,
-                        label="truth")
+                _plot_truth(ax, truth, tc)
         _style_axis(ax, name)
-    axes[0].set_ylabel("noise σ (normalized)")
-    axes[0].set_ylim(bottom=0)
-    axes[0].legend(fontsize=7, loc="best")
-    return _fig_bytes(fig, path, protect)
+    return _finish_sigma(fig, axes, path, protect)
 
 
 def plot_repeatability(
@@ -350,13 +357,9 @@ def plot_comparison(
                             label="single-image band")
         _split_plot(ax, x, ch["median"], ch["estimate_valid"], col, f"single image {a}")
         if truth is not None and b in truth.channels:
-            ax.plot(truth.intensity, truth.sigma[truth.channel_index(b)], color="k", ls=":",
-                    lw=1.4, label="truth")
+            _plot_truth(ax, truth, truth.channel_index(b))
         _style_axis(ax, a if a == b else f"{a} vs {b}")
-    axes[0].set_ylabel("noise σ (normalized)")
-    axes[0].set_ylim(bottom=0)
-    axes[0].legend(fontsize=7, loc="best")
-    return _fig_bytes(fig, path, protect)
+    return _finish_sigma(fig, axes, path, protect)
 
 
 def plot_emva(
