@@ -1,0 +1,507 @@
+"""In-camera processing simulator: processed noise, and its truth measured like a stack.
+
+A camera does not hand over the sensor's white noise.  Between the sensor and
+the JPEG it demosaics, white-balances and colour-corrects (which correlates the
+channels), denoises (most in flat areas), applies a tone curve, sharpens (most
+in textured areas) and compresses (JPEG quantizes high frequencies per 8x8
+block, flat blocks lose the most).  After that the noise at one intensity
+depends on where in the image it is, and no analytic NLF describes it.
+
+Pipeline (:func:`render`)
+-------------------------
+1. Linear scene: ``L = f^-1(clean)`` with the pipeline's camera response f
+   (a DoRF row, see :mod:`camnoise.model.crf`).
+2. Raw: ``raw = clip(M^-1 L / wb, 0, 1)`` (undo the colour matrix M and the
+   white-balance gains wb, both optional), sampled with an RGGB mosaic when a
+   demosaicer is set.
+3. Sensor noise in linear raw: ``raw + N(0, raw σs² + σc²)``, clipped to [0, 1]
+   (Liu et al. 2006, eq. 1).
+4. Demosaic (``"bilinear"``, ``"ea"``: OpenCV's edge-aware, both on 16 bits;
+   ``"vng"``: OpenCV's variable number of gradients, which accepts 8-bit data
+   only, so the mosaic is square-root companded to 8 bits first, as many raw
+   formats store it), or none (independent noise per pixel and channel).
+5. ``lin = M (wb · raw)``, clipped to [0, 1]; tone curve ``f``.
+6. Spatially adaptive denoising (a Lee / local Wiener filter): each channel
+   moves towards its local mean by ``denoise · min(1, τ²/v)``, where v is the
+   local variance and τ the camera's own noise level at that intensity (a
+   camera's denoiser is tuned with its noise profile): full strength in flat
+   areas, almost none on texture and edges.
+7. Unsharp mask with gain ``sharpen · (1 − min(1, τ²/v))``: none in flat areas,
+   full strength on texture.
+8. 8-bit output, through JPEG at ``jpeg_quality`` (OpenCV, 4:2:0 chroma
+   subsampling) when set.
+
+Truth (:func:`measure_processed_truth`)
+---------------------------------------
+Once denoising, sharpening or JPEG are on, the truth is measured, not derived:
+the same clean image is rendered with N independent noise draws and σ per
+intensity bin is taken from (frame − mean over frames), pooled over frames
+and pixels with the (N − 1) correction, binned by the mean's intensity (32
+bins, bins with at least 300 pixels: the project's real-pairs protocol), so
+simulator figures and real-pair figures mean the same thing.  With every
+processing step off this agrees with :func:`camnoise.model.simulate.true_nlf`
+(plus 8-bit quantization) within its sampling error where the response is
+locally linear over the noise: this simulator demosaics in linear raw, as
+cameras do, while the Liu et al. model (and ``true_nlf``) demosaics after the
+response, which differs by several per cent in the darks of a gamma curve at
+high noise.
+
+Note OpenCV names Bayer patterns after the second row: the RGGB mosaic of
+:func:`camnoise.model.simulate.bayer_mosaic` is converted with the ``BayerBG``
+codes (``COLOR_BayerBG2RGB``, ``_EA``, ``_VNG``); the ``BayerRG`` codes would
+swap R and B.
+
+References
+----------
+C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
+Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from camnoise._typing import ArrayLike, FloatArray, RNGLike
+from camnoise._validate import as_rng, check_image, check_sigma
+from camnoise.errors import InvalidInputError
+from camnoise.model.crf import CRF, _as_crf
+from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, tau_white
+from camnoise.nlf import SCHEMA_VERSION, _Result
+
+__all__ = [
+    "DEMOSAICERS",
+    "TYPICAL_COLOR_MATRIX",
+    "QUANTIZATION_SIGMA",
+    "ProcessedTruth",
+    "ProcessingPipeline",
+    "measure_processed_truth",
+    "render",
+]
+
+#: Demosaicers of :class:`ProcessingPipeline` (None: no colour filter array).
+DEMOSAICERS: tuple[str, ...] = ("bilinear", "ea", "vng")
+
+#: A camera-to-sRGB-like colour matrix (rows sum to 1, so grey stays grey);
+#: of the size of real cameras' matrices (off-diagonal terms up to −0.5).
+TYPICAL_COLOR_MATRIX: tuple[tuple[float, float, float], ...] = (
+    (1.6, -0.5, -0.1),
+    (-0.25, 1.45, -0.2),
+    (0.0, -0.5, 1.5),
+)
+
+#: Std of 8-bit rounding in normalized units, 1 / (255 √12).
+QUANTIZATION_SIGMA = 1.0 / (255.0 * math.sqrt(12.0))
+
+_DENOISE_SIGMA = 1.5  # Gaussian σ (pixels) of the local mean and variance windows
+
+
+def _as_matrix(value: Any, name: str) -> tuple[tuple[float, float, float], ...] | None:
+    if value is None:
+        return None
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = np.zeros(0)
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)):
+        msg = f"{name} must be a finite 3x3 matrix (or None); got {value!r}"
+        raise InvalidInputError(msg)
+    if abs(np.linalg.det(a)) < 1e-6:
+        msg = f"{name} must be invertible; got determinant {np.linalg.det(a):.3g}"
+        raise InvalidInputError(msg)
+    return tuple(tuple(float(x) for x in row) for row in a)  # type: ignore[return-value]
+
+
+def _as_gains(value: Any) -> tuple[float, float, float] | None:
+    if value is None:
+        return None
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = np.zeros(0)
+    if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(a < 1.0):
+        msg = (
+            "white_balance must be three finite gains >= 1 (R, G, B; the raw channel is "
+            f"divided by its gain, as a sensor sees less of it); got {value!r}"
+        )
+        raise InvalidInputError(msg)
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+@dataclass(frozen=True, eq=False)
+class ProcessingPipeline(_Result):
+    """Settings of the simulated camera: sensor noise and in-camera processing.
+
+    Every processing step is optional; with ``demosaic="bilinear"`` and every
+    other step off the output is that of
+    :func:`camnoise.model.simulate.simulate_noise` with ``demosaic=True`` (but
+    rendered through the mosaic, not added as a difference).
+
+    Attributes
+    ----------
+    crf : int or str
+        Camera response: a 0-based DoRF row or a name accepted by
+        :func:`camnoise.model.crf.get_crf` (e.g. ``"gamma2.2"``).
+    sigma_s, sigma_c : float
+        Shot-noise scale and independent noise std, >= 0, in linear raw
+        units (as in :func:`camnoise.model.simulate.simulate_noise`).
+    demosaic : {"bilinear", "ea", "vng"} or None
+        RGGB demosaicer, or None for independent noise per pixel and channel.
+    white_balance : tuple of 3 float or None
+        Gains >= 1 per R, G, B applied to the raw channels.
+    color_matrix : 3x3 tuple or None
+        Raw (white-balanced) to output linear RGB; see
+        :data:`TYPICAL_COLOR_MATRIX`.
+    denoise : float
+        Strength of the adaptive denoiser in [0, 1] (0: off; 1: flat areas
+        are replaced by their local mean).
+    sharpen : float
+        Unsharp-mask amount >= 0 on textured areas (0: off; 1 doubles the
+        detail above the blur).
+    sharpen_radius : float
+        Gaussian σ of the unsharp mask, pixels.
+    jpeg_quality : int or None
+        JPEG quality 1-100, or None for plain 8-bit rounding.
+    """
+
+    crf: int | str = 59
+    sigma_s: float = 0.06
+    sigma_c: float = 0.01
+    demosaic: str | None = "bilinear"
+    white_balance: tuple[float, float, float] | None = None
+    color_matrix: tuple[tuple[float, float, float], ...] | None = None
+    denoise: float = 0.0
+    sharpen: float = 0.0
+    sharpen_radius: float = 1.0
+    jpeg_quality: int | None = None
+    schema_version: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        if isinstance(self.crf, bool) or not isinstance(self.crf, int | str | np.integer):
+            msg = f"crf must be a DoRF row (int) or a curve name (str); got {self.crf!r}"
+            raise InvalidInputError(msg)
+        if isinstance(self.crf, np.integer):
+            object.__setattr__(self, "crf", int(self.crf))
+        _as_crf(self.crf)  # raises on an unknown curve
+        object.__setattr__(self, "sigma_s", check_sigma(self.sigma_s, "sigma_s"))
+        object.__setattr__(self, "sigma_c", check_sigma(self.sigma_c, "sigma_c"))
+        if self.demosaic is not None and self.demosaic not in DEMOSAICERS:
+            msg = f"demosaic must be one of {DEMOSAICERS} or None; got {self.demosaic!r}"
+            raise InvalidInputError(msg)
+        object.__setattr__(self, "white_balance", _as_gains(self.white_balance))
+        object.__setattr__(self, "color_matrix", _as_matrix(self.color_matrix, "color_matrix"))
+        for name, hi in (("denoise", 1.0), ("sharpen", 10.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v <= hi:
+                msg = f"{name} must be a number in [0, {hi:g}]; got {v!r}"
+                raise InvalidInputError(msg)
+            object.__setattr__(self, name, float(v))
+        r = self.sharpen_radius
+        if isinstance(r, bool) or not isinstance(r, int | float) or not 0.3 <= r <= 10:
+            msg = f"sharpen_radius must be a number of pixels in [0.3, 10]; got {r!r}"
+            raise InvalidInputError(msg)
+        object.__setattr__(self, "sharpen_radius", float(r))
+        q = self.jpeg_quality
+        if q is not None and (isinstance(q, bool) or not isinstance(q, int | np.integer)
+                              or not 1 <= q <= 100):
+            msg = f"jpeg_quality must be an integer in [1, 100] or None; got {q!r}"
+            raise InvalidInputError(msg)
+        if q is not None:
+            object.__setattr__(self, "jpeg_quality", int(q))
+
+    @property
+    def is_unprocessed(self) -> bool:
+        """Whether no step beyond bilinear demosaicing (or none) and 8-bit rounding is on."""
+        return (self.demosaic in (None, "bilinear") and self.white_balance is None
+                and self.color_matrix is None and self.denoise == 0 and self.sharpen == 0
+                and self.jpeg_quality is None)
+
+    def label(self) -> str:
+        """A short human-readable name of the settings, for tables."""
+        parts = [self.demosaic or "nocfa"]
+        if self.color_matrix is not None or self.white_balance is not None:
+            parts.append("ccm")
+        if self.denoise:
+            parts.append(f"dn{self.denoise:g}")
+        if self.sharpen:
+            parts.append(f"sh{self.sharpen:g}")
+        if self.jpeg_quality is not None:
+            parts.append(f"q{self.jpeg_quality}")
+        return "+".join(parts)
+
+
+@dataclass(frozen=True, eq=False)
+class ProcessedTruth(_Result):
+    """NLF of a processed camera measured from N renders of one scene.
+
+    Attributes
+    ----------
+    edges : ndarray of shape (n_bins + 1,)
+        Intensity bin edges of the mean image, normalized units.
+    sigma : ndarray of shape (3, n_bins)
+        σ of (frame − mean over frames) per bin, pooled over frames and
+        pixels with the (N − 1) correction; NaN in bins with fewer than
+        ``min_count`` pixels.
+    count : ndarray of shape (3, n_bins), int
+        Pixels of the mean image per bin.
+    n_frames : int
+        Renders N.
+    min_count : int
+        Fewest pixels of a reported bin.
+    pipeline : ProcessingPipeline
+        The settings rendered.
+    """
+
+    edges: np.ndarray
+    sigma: np.ndarray
+    count: np.ndarray
+    n_frames: int
+    min_count: int
+    pipeline: ProcessingPipeline
+    channels: tuple[str, ...] = ("R", "G", "B")
+    schema_version: int = SCHEMA_VERSION
+
+    _ARRAYS: ClassVar[dict[str, Any]] = {
+        "edges": np.float64, "sigma": np.float64, "count": np.int64,
+    }
+
+    def __post_init__(self) -> None:
+        self._freeze_arrays()
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Any:
+        """Rebuild an instance from :meth:`to_dict` output."""
+        d = dict(data)
+        if isinstance(d.get("pipeline"), dict):
+            d["pipeline"] = ProcessingPipeline.from_dict(d["pipeline"])
+        return super().from_dict(d)
+
+
+# ------------------------------------------------------------------------- steps
+def _demosaic(mosaic: FloatArray, method: str) -> FloatArray:
+    import cv2
+
+    m = np.clip(mosaic, 0.0, 1.0)
+    if method == "vng":
+        m8 = np.rint(np.sqrt(m) * 255.0).astype(np.uint8)
+        rgb8 = cv2.cvtColor(m8, cv2.COLOR_BayerBG2RGB_VNG)
+        return np.square(rgb8.astype(np.float64) / 255.0)
+    code = cv2.COLOR_BayerBG2RGB_EA if method == "ea" else cv2.COLOR_BayerBG2RGB
+    m16 = np.rint(m * 65535.0).astype(np.uint16)
+    return cv2.cvtColor(m16, code).astype(np.float64) / 65535.0
+
+
+def _blur(a: FloatArray, sigma: float) -> FloatArray:
+    import cv2
+
+    return cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                            borderType=cv2.BORDER_REFLECT)
+
+
+def _flatness(img: FloatArray, tau_of: Any) -> tuple[FloatArray, FloatArray]:
+    """Local mean and min(1, τ²/v) per pixel and channel (1 in flat areas, → 0 on texture)."""
+    mean = _blur(img, _DENOISE_SIGMA)
+    var = np.maximum(_blur(img * img, _DENOISE_SIGMA) - mean * mean, 0.0)
+    tau2 = np.square(tau_of(mean))
+    flat = np.minimum(1.0, tau2 / np.maximum(var, 1e-12))
+    return mean, flat
+
+
+def _jpeg(img8: np.ndarray, quality: int) -> np.ndarray:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(img8[:, :, ::-1]),
+                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 BGR image
+        msg = "OpenCV failed to encode the JPEG"
+        raise InvalidInputError(msg)
+    dec = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    return np.ascontiguousarray(dec[:, :, ::-1])
+
+
+def _noise_profile(p: ProcessingPipeline, f: CRF) -> Any:
+    """τ(I) of the camera before processing (what its denoiser is tuned with)."""
+    tau = tau_white(f, p.sigma_s, p.sigma_c)
+    if p.demosaic is not None:
+        tau = tau * float(np.mean(DEMOSAIC_FACTORS))
+    grid = (np.arange(tau.size) + 0.5) / tau.size
+
+    def tau_of(i: FloatArray) -> FloatArray:
+        return np.interp(i, grid, tau)
+
+    return tau_of
+
+
+def _render_one(clean: FloatArray, p: ProcessingPipeline, f: CRF, tau_of: Any,
+                gen: np.random.Generator) -> np.ndarray:
+    L = f.inverse(clean)
+    M = np.array(p.color_matrix) if p.color_matrix is not None else None
+    wb = np.array(p.white_balance) if p.white_balance is not None else None
+    raw = L
+    if M is not None:
+        raw = raw @ np.linalg.inv(M).T
+    if wb is not None:
+        raw = raw / wb
+    raw = np.clip(raw, 0.0, 1.0)
+    if p.demosaic is not None:
+        raw = bayer_mosaic(raw)
+    std = np.sqrt(raw * p.sigma_s**2 + p.sigma_c**2)
+    noisy = np.clip(raw + std * gen.standard_normal(raw.shape), 0.0, 1.0)
+    lin = _demosaic(noisy, p.demosaic) if p.demosaic is not None else noisy
+    if wb is not None:
+        lin = lin * wb
+    if M is not None:
+        lin = lin @ M.T
+    out = f.forward(np.clip(lin, 0.0, 1.0))
+    if p.denoise > 0:
+        mean, flat = _flatness(out, tau_of)
+        out = out + p.denoise * flat * (mean - out)
+    if p.sharpen > 0:
+        _, flat = _flatness(out, tau_of)
+        detail = out - _blur(out, p.sharpen_radius)
+        out = out + p.sharpen * (1.0 - flat) * detail
+    img8 = np.rint(np.clip(out, 0.0, 1.0) * 255.0).astype(np.uint8)
+    if p.jpeg_quality is not None:
+        img8 = _jpeg(img8, p.jpeg_quality)
+    return img8
+
+
+def _check_clean(image: ArrayLike) -> FloatArray:
+    shape_in = np.shape(image)
+    img = check_image(image, min_size=16)
+    if img.ndim != 3 or img.shape[2] != 3:
+        msg = f"the clean image must be RGB of shape (M, N, 3); got shape {shape_in}"
+        raise InvalidInputError(msg)
+    return np.ascontiguousarray(img, dtype=np.float64)
+
+
+def render(image: ArrayLike, *, pipeline: ProcessingPipeline,
+           rng: RNGLike = None) -> np.ndarray:
+    """Render a clean image through the simulated camera: one noisy 8-bit frame.
+
+    Parameters
+    ----------
+    image : array_like of shape (M, N, 3)
+        Clean RGB image (float in [0, 1] or uint8/uint16), M, N >= 16.
+    pipeline : ProcessingPipeline
+        Camera noise and processing settings.
+    rng : int, Generator or None
+        Random generator or seed of the noise draw.
+
+    Returns
+    -------
+    ndarray of shape (M, N, 3), uint8
+        The processed noisy frame.
+
+    Raises
+    ------
+    InvalidInputError
+        A clean image that is not RGB, too small, non-finite or out of range;
+        ``pipeline`` not a :class:`ProcessingPipeline`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> img = np.full((32, 32, 3), 0.5)
+    >>> p = ProcessingPipeline(crf="gamma2.2", denoise=0.5, jpeg_quality=90)
+    >>> render(img, pipeline=p, rng=1).dtype
+    dtype('uint8')
+    """
+    if not isinstance(pipeline, ProcessingPipeline):
+        msg = f"pipeline must be a ProcessingPipeline; got {type(pipeline).__name__}"
+        raise InvalidInputError(msg)
+    clean = _check_clean(image)
+    f = _as_crf(pipeline.crf)
+    return _render_one(clean, pipeline, f, _noise_profile(pipeline, f), as_rng(rng))
+
+
+def measure_processed_truth(
+    image: ArrayLike,
+    *,
+    pipeline: ProcessingPipeline,
+    n_frames: int = 16,
+    n_bins: int = 32,
+    min_count: int = 300,
+    rng: RNGLike = None,
+) -> tuple[np.ndarray, ProcessedTruth]:
+    """Render a scene ``n_frames`` times and measure its NLF the way a stack does.
+
+    Parameters
+    ----------
+    image : array_like of shape (M, N, 3)
+        Clean RGB image (float in [0, 1] or uint8/uint16).
+    pipeline : ProcessingPipeline
+        Camera noise and processing settings.
+    n_frames : int
+        Independent renders N >= 2 (16-32 keeps the truth's own noise at a
+        few per cent).
+    n_bins : int
+        Intensity bins of the mean image (32: the real-pairs protocol).
+    min_count : int
+        Bins with fewer pixels are NaN (300: the real-pairs protocol).
+    rng : int, Generator or None
+        Random generator or seed: the same seed gives the same frames.
+
+    Returns
+    -------
+    frame : ndarray of shape (M, N, 3), uint8
+        The first render (a member of the stack: what a single-image
+        estimator is given).
+    truth : ProcessedTruth
+        σ per bin of (frame − mean over frames), pooled over all frames with
+        the (N − 1) correction, binned by the mean's intensity.
+
+    Raises
+    ------
+    InvalidInputError
+        Bad image or settings, ``n_frames < 2``, ``n_bins < 1``,
+        ``min_count < 2``.
+
+    Notes
+    -----
+    Per pixel p and channel, with frames x_1..x_N and their mean m_p, the bin
+    variance is ``Σ_p Σ_k (x_k − m_p)² / (n_bin (N − 1))``: unbiased for the
+    per-pixel temporal variance, averaged over the bin's pixels.  Pixels are
+    binned by m_p.  Everything is in normalized 8-bit units (DN / 255), and
+    includes the 8-bit (or JPEG) quantization, as real data does.
+    """
+    if not isinstance(pipeline, ProcessingPipeline):
+        msg = f"pipeline must be a ProcessingPipeline; got {type(pipeline).__name__}"
+        raise InvalidInputError(msg)
+    for name, v, lo in (("n_frames", n_frames, 2), ("n_bins", n_bins, 1),
+                        ("min_count", min_count, 2)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
+            msg = f"{name} must be an integer >= {lo}; got {v!r}"
+            raise InvalidInputError(msg)
+    clean = _check_clean(image)
+    f = _as_crf(pipeline.crf)
+    tau_of = _noise_profile(pipeline, f)
+    gen = as_rng(rng)
+    first = _render_one(clean, pipeline, f, tau_of, gen)
+    s1 = first.astype(np.float64) / 255.0
+    s2 = s1 * s1
+    for _ in range(int(n_frames) - 1):
+        x = _render_one(clean, pipeline, f, tau_of, gen).astype(np.float64) / 255.0
+        s1 += x
+        s2 += x * x
+    N = int(n_frames)
+    mean = s1 / N
+    ss = np.maximum(s2 - N * mean * mean, 0.0)  # Σ_k (x_k − m)² per pixel
+    nb = int(n_bins)
+    sigma = np.full((3, nb), np.nan)
+    count = np.zeros((3, nb), dtype=np.int64)
+    for c in range(3):
+        b = np.clip((mean[:, :, c].ravel() * nb).astype(np.int64), 0, nb - 1)
+        count[c] = np.bincount(b, minlength=nb)
+        tot = np.bincount(b, ss[:, :, c].ravel(), minlength=nb)
+        ok = count[c] >= min_count
+        sigma[c, ok] = np.sqrt(tot[ok] / (count[c][ok] * (N - 1)))
+    truth = ProcessedTruth(
+        edges=np.linspace(0.0, 1.0, nb + 1), sigma=sigma, count=count, n_frames=N,
+        min_count=int(min_count), pipeline=pipeline,
+    )
+    return first, truth
+
