@@ -322,22 +322,35 @@ def _jpeg(img8: np.ndarray, quality: int) -> np.ndarray:
     return np.ascontiguousarray(dec[:, :, ::-1])
 
 
+def _uniform_interp(x: FloatArray, table: np.ndarray, lo: float, hi: float) -> FloatArray:
+    """Piecewise-linear ``table`` sampled uniformly on [lo, hi], at ``x`` (clipped).
+
+    What ``np.interp`` gives on a uniform grid, by direct indexing instead of a
+    binary search (the renders evaluate it on every pixel many times).
+    """
+    n = table.size - 1
+    t = (np.clip(x, lo, hi) - lo) * (n / (hi - lo))
+    i = np.minimum(t.astype(np.int64), n - 1)
+    w = t - i
+    return table[i] * (1.0 - w) + table[i + 1] * w
+
+
 def _noise_profile(p: ProcessingPipeline, f: CRF) -> Any:
     """τ(I) of the camera before processing (what its denoiser is tuned with)."""
     tau = tau_white(f, p.sigma_s, p.sigma_c)
     if p.demosaic is not None:
         tau = tau * float(np.mean(DEMOSAIC_FACTORS))
-    grid = (np.arange(tau.size) + 0.5) / tau.size
+    half = 0.5 / tau.size
 
     def tau_of(i: FloatArray) -> FloatArray:
-        return np.interp(i, grid, tau)
+        return _uniform_interp(i, tau, half, 1.0 - half)
 
     return tau_of
 
 
-def _render_one(clean: FloatArray, p: ProcessingPipeline, f: CRF, tau_of: Any,
+def _render_one(L: FloatArray, p: ProcessingPipeline, f: CRF, tau_of: Any,
                 gen: np.random.Generator) -> np.ndarray:
-    L = f.inverse(clean)
+    """One frame from the linear scene ``L = f^-1(clean)``."""
     M = np.array(p.color_matrix) if p.color_matrix is not None else None
     wb = np.array(p.white_balance) if p.white_balance is not None else None
     raw = L
@@ -355,7 +368,7 @@ def _render_one(clean: FloatArray, p: ProcessingPipeline, f: CRF, tau_of: Any,
         lin = lin * wb
     if M is not None:
         lin = lin @ M.T
-    out = f.forward(np.clip(lin, 0.0, 1.0))
+    out = _uniform_interp(lin, f.samples, 0.0, 1.0)  # f.forward, by direct indexing
     if p.denoise > 0:
         mean, flat = _flatness(out, tau_of)
         out = out + p.denoise * flat * (mean - out)
@@ -415,7 +428,8 @@ def render(image: ArrayLike, *, pipeline: ProcessingPipeline,
         raise InvalidInputError(msg)
     clean = _check_clean(image)
     f = _as_crf(pipeline.crf)
-    return _render_one(clean, pipeline, f, _noise_profile(pipeline, f), as_rng(rng))
+    return _render_one(f.inverse(clean), pipeline, f, _noise_profile(pipeline, f),
+                       as_rng(rng))
 
 
 def measure_processed_truth(
@@ -480,11 +494,12 @@ def measure_processed_truth(
     f = _as_crf(pipeline.crf)
     tau_of = _noise_profile(pipeline, f)
     gen = as_rng(rng)
-    first = _render_one(clean, pipeline, f, tau_of, gen)
+    L = f.inverse(clean)
+    first = _render_one(L, pipeline, f, tau_of, gen)
     s1 = first.astype(np.float64) / 255.0
     s2 = s1 * s1
     for _ in range(int(n_frames) - 1):
-        x = _render_one(clean, pipeline, f, tau_of, gen).astype(np.float64) / 255.0
+        x = _render_one(L, pipeline, f, tau_of, gen).astype(np.float64) / 255.0
         s1 += x
         s2 += x * x
     N = int(n_frames)

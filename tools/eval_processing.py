@@ -1,0 +1,345 @@
+"""Today's estimator on processed noise: the simulator grid and the real pairs by camera.
+
+Two modes, one protocol (DESIGN.md "How the bars are measured", real pairs):
+truth = σ per intensity bin of (noisy − mean), 32 bins, bins with ≥ 300 pixels;
+the 256-bin estimate is rebinned to 32 by averaging; relative error = the
+pixel-count-weighted mean of |est − gt| / gt over the truth bins; median over
+images.  Band figures: the fraction of truth bins inside the 90 % posterior
+band (``camnoise.sample_posterior``, rebinned the same way) and the band's
+median relative width (upper − lower) / gt over those bins.
+
+  --sim   clean BSDS500 images (``--split train`` for tuning, ``--split val``
+          = CBSD68 for validation) rendered through
+          ``camnoise.model.processing`` over a grid of settings (demosaic ×
+          colour matrix × denoise × sharpen × JPEG quality); the truth is
+          measured from ``--n-frames`` renders of the same scene.  Each image
+          gets one random camera (saturated DoRF curve, σs, σc of real sensors
+          at high ISO: 2-8 DN at mid grey), the same for every setting.
+  --real  ``real_pairs/nam_cbdnet`` (25 pairs, camera unknown) and
+          ``real_pairs/cc60_xu2018`` (54 pairs, camera and ISO in the names),
+          figures split by camera.
+
+Methods scored in the same run (``--methods``):
+  today       the posterior median / MAP and band of ``camnoise.sample_posterior``.
+  blockmed    prototype model of processed noise: the envelope curve (today's
+              MAP) rescaled, per channel, by the median over intensity bins of
+              (median block σ̂ in the bin / MAP), using only blocks with
+              σ̂ ≤ 2 × MAP there (the texture test); the band is today's band
+              rescaled the same way and widened by the bins' spread of that
+              ratio (robust sd of its log, ±1.645 of it).
+
+    python tools/eval_processing.py --sim --split train --n-images 8 --out sim.json
+    python tools/eval_processing.py --real --out real.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tools"))
+
+N_BINS = 32
+MIN_COUNT = 300
+LEVEL = 0.9
+
+
+def _grid():
+    """The simulator settings: a dozen cameras' worth of processing."""
+    from camnoise.model.processing import TYPICAL_COLOR_MATRIX as M
+
+    wb = (2.0, 1.0, 1.6)
+    rows = [
+        {"demosaic": "bilinear"},
+        {"demosaic": "ea"},
+        {"demosaic": "vng"},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "denoise": 0.3},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "denoise": 0.7},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "sharpen": 0.8},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "denoise": 0.5,
+         "sharpen": 0.6},
+        {"demosaic": "bilinear", "jpeg_quality": 95},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "jpeg_quality": 85},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "jpeg_quality": 70},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "denoise": 0.5,
+         "sharpen": 0.6, "jpeg_quality": 90},
+        {"demosaic": "vng", "color_matrix": M, "white_balance": wb, "denoise": 0.6,
+         "sharpen": 0.8, "jpeg_quality": 80},
+        {"demosaic": "ea", "color_matrix": M, "white_balance": wb, "denoise": 0.8,
+         "jpeg_quality": 75},
+    ]
+    return rows
+
+
+# --------------------------------------------------------------------------- scoring
+def _reb(a: np.ndarray) -> np.ndarray:
+    return a.reshape(a.shape[0], N_BINS, -1).mean(axis=2)
+
+
+def _figures(est: np.ndarray, lo: np.ndarray | None, hi: np.ndarray | None,
+             gt: np.ndarray, cnt: np.ndarray) -> dict:
+    ok = np.isfinite(gt) & (gt > 0)
+    w = cnt[ok].astype(float)
+    e = _reb(est)
+    out = {"rel": float(np.sum(w * np.abs(e[ok] - gt[ok]) / gt[ok]) / np.sum(w)),
+           "bias": float(np.sum(w * (e[ok] - gt[ok]) / gt[ok]) / np.sum(w)),
+           "n_bins": int(ok.sum())}
+    if lo is not None and hi is not None:
+        L, H = _reb(lo), _reb(hi)
+        out["inside"] = float(((gt[ok] >= L[ok]) & (gt[ok] <= H[ok])).mean())
+        out["above"] = float((gt[ok] > H[ok]).mean())
+        out["width"] = float(np.median((H[ok] - L[ok]) / gt[ok]))
+    return out
+
+
+def _blockmed(samples, mapsig: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Prototype: rescale today's curve and band by the blocks' central σ̂ (see module doc)."""
+    C = mapsig.shape[0]
+    est, L, H = mapsig.copy(), lo.copy(), hi.copy()
+    scales, spreads = [], []
+    for c in range(C):
+        sel = samples.channel == c
+        I, s = samples.intensity[sel], samples.sigma[sel]
+        b = np.clip((I * N_BINS).astype(np.int64), 0, N_BINS - 1)
+        env = _reb(mapsig[c:c + 1])[0]
+        ratios, wts = [], []
+        for k in range(N_BINS):
+            m = (b == k) & (s <= 2.0 * env[k]) & (env[k] > 0)
+            if m.sum() >= 8:
+                ratios.append(np.median(s[m]) / env[k])
+                wts.append(m.sum())
+        if len(ratios) >= 2:
+            lr = np.log(np.asarray(ratios))
+            order = np.argsort(lr)
+            cw = np.cumsum(np.asarray(wts, dtype=float)[order])
+            r = float(np.exp(lr[order][np.searchsorted(cw, cw[-1] / 2)]))
+            sd = float(1.4826 * np.median(np.abs(lr - np.log(r))))
+        else:
+            r, sd = 1.0, 0.0
+        scales.append(r)
+        spreads.append(sd)
+        est[c] *= r
+        L[c] *= r * np.exp(-1.645 * sd)
+        H[c] *= r * np.exp(1.645 * sd)
+    return est, L, H, {"scale": scales, "spread": spreads}
+
+
+def score(img8: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int,
+          methods: tuple[str, ...]) -> dict:
+    """All methods' figures on one image against its truth bins."""
+    from camnoise import sample_posterior
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        post = sample_posterior(img8, rng=seed, credibility=LEVEL)
+    rec: dict = {"seconds": time.perf_counter() - t0,
+                 "warnings": sorted({type(w.message).__name__ for w in caught})}
+    valid = _reb(post.map.valid.astype(float)) > 0.5
+    ok = np.isfinite(gt) & (gt > 0)
+    rec["valid_frac"] = float(valid[ok].mean())
+    if "today" in methods:
+        rec["today_map"] = _figures(post.map.sigma, None, None, gt, cnt)
+        rec["today"] = _figures(post.median, post.lower, post.upper, gt, cnt)
+    if "blockmed" in methods:
+        from camnoise.single.segment import extract_samples
+
+        samples = extract_samples(img8, rng=seed)
+        est, L, H, info = _blockmed(samples, post.map.sigma, post.lower, post.upper)
+        rec["blockmed"] = {**_figures(est, L, H, gt, cnt), **info}
+    return rec
+
+
+# --------------------------------------------------------------------------- cases
+def _read_rgb(path: Path) -> np.ndarray:
+    from _protocols import read_rgb
+
+    return read_rgb(path)
+
+
+def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
+              configs: list[int] | None):
+    from camnoise.model.crf import load_crfs
+    from camnoise.model.processing import ProcessingPipeline, measure_processed_truth
+
+    if split == "val":
+        files = sorted((data / "images" / "CBSD68").glob("*.png"))
+    else:
+        files = sorted((data / "images" / "BSDS500_images" / split).glob("*.jpg"))
+    if not files:
+        msg = f"no {split} images under {data / 'images'}"
+        raise SystemExit(msg)
+    g = np.random.default_rng(seed)
+    order = g.permutation(len(files))[:n_images]
+    rows = load_crfs().saturated_rows
+    grid = _grid()
+    picks = range(len(grid)) if configs is None else configs
+    for k, i in enumerate(order):
+        cam = {"crf": int(g.choice(rows)), "sigma_s": float(g.uniform(0.01, 0.05)),
+               "sigma_c": float(g.uniform(0.001, 0.006))}
+        clean = _read_rgb(files[i])
+        for j in picks:
+            p = ProcessingPipeline(**cam, **grid[j])
+            t0 = time.perf_counter()
+            frame, truth = measure_processed_truth(
+                clean, pipeline=p, n_frames=n_frames, n_bins=N_BINS, min_count=MIN_COUNT,
+                rng=seed * 100003 + k * 101 + j)
+            yield ({"image": files[i].stem, "config": j, "label": p.label(), **cam,
+                    "truth_seconds": time.perf_counter() - t0,
+                    "gt_median_dn": float(255 * np.nanmedian(truth.sigma))},
+                   frame, truth.sigma, truth.count)
+
+
+def real_cases(data: Path, sets: tuple[str, ...]):
+    from _protocols import real_pair_gt
+
+    root = data / "real_pairs"
+    if "nam" in sets:
+        for f in sorted((root / "nam_cbdnet" / "Nam_patches").glob("*_noise.png")):
+            idx = f.name.split("_")[0]
+            noisy = _read_rgb(f)
+            mean = _read_rgb(root / "nam_cbdnet" / "Nam_patch_GT" / f"{idx}_gt.png")
+            gt, cnt = real_pair_gt(noisy, mean, n_bins=N_BINS, min_count=MIN_COUNT)
+            yield {"set": "nam", "camera": "nam (camera unknown)", "name": idx}, noisy, gt, cnt
+    if "cc60" in sets:
+        for f in sorted((root / "cc60_xu2018" / "noisy").glob("*.png")):
+            noisy = _read_rgb(f)
+            mean = _read_rgb(root / "cc60_xu2018" / "mean" / f.name)
+            gt, cnt = real_pair_gt(noisy, mean, n_bins=N_BINS, min_count=MIN_COUNT)
+            parts = f.stem.split("_")
+            iso = parts.index("ISO")
+            cam = " ".join(parts[:iso]) + f" ISO{parts[iso + 1]}"
+            yield ({"set": "cc60", "camera": cam, "scene": "_".join(parts[:iso + 3]),
+                    "name": f.stem}, noisy, gt, cnt)
+
+
+# --------------------------------------------------------------------------- tables
+def _summary(recs: list[dict], methods: tuple[str, ...]) -> dict:
+    out: dict = {"n": len(recs),
+                 "valid_frac": float(np.median([r["valid_frac"] for r in recs]))}
+    for m in methods:
+        keys = [m] + (["today_map"] if m == "today" else [])
+        for key in keys:
+            rs = [r[key] for r in recs]
+            d = {"rel": float(np.median([x["rel"] for x in rs])),
+                 "bias": float(np.median([x["bias"] for x in rs]))}
+            if "inside" in rs[0]:
+                n = np.array([x["n_bins"] for x in rs], dtype=float)
+                d["inside_pooled"] = float(np.sum(n * [x["inside"] for x in rs]) / n.sum())
+                d["inside_median"] = float(np.median([x["inside"] for x in rs]))
+                d["above_pooled"] = float(np.sum(n * [x["above"] for x in rs]) / n.sum())
+                d["width"] = float(np.median([x["width"] for x in rs]))
+            out[key] = d
+    return out
+
+
+def _print_table(groups: dict[str, list[dict]], methods: tuple[str, ...], title: str) -> str:
+    lines = [f"### {title}", ""]
+    head = "| group | n | valid | MAP rel | median rel | bias | in 90 % band | above | width |"
+    cols = "|---|---|---|---|---|---|---|---|---|"
+    if "blockmed" in methods:
+        head += " blockmed rel | blockmed in band | blockmed width |"
+        cols += "---|---|---|"
+    lines += [head, cols]
+    for name, recs in groups.items():
+        s = _summary(recs, methods)
+        t, tm = s.get("today", {}), s.get("today_map", {})
+        row = (f"| {name} | {s['n']} | {s['valid_frac']:.2f} | {tm.get('rel', np.nan):.3f} | "
+               f"{t.get('rel', np.nan):.3f} | {t.get('bias', np.nan):+.3f} | "
+               f"{t.get('inside_pooled', np.nan):.2f} | {t.get('above_pooled', np.nan):.2f} | "
+               f"{t.get('width', np.nan):.2f} |")
+        if "blockmed" in methods:
+            b = s["blockmed"]
+            row += f" {b['rel']:.3f} | {b['inside_pooled']:.2f} | {b['width']:.2f} |"
+        lines.append(row)
+    lines.append("")
+    txt = "\n".join(lines)
+    print(txt, flush=True)
+    return txt
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawTextHelpFormatter)
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--sim", action="store_true")
+    mode.add_argument("--real", action="store_true")
+    ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    ap.add_argument("--split", default="train", choices=("train", "val", "test"))
+    ap.add_argument("--n-images", type=int, default=8)
+    ap.add_argument("--n-frames", type=int, default=16)
+    ap.add_argument("--seed", type=int, default=15)
+    ap.add_argument("--configs", default=None, help="comma-separated grid rows (default all)")
+    ap.add_argument("--images", default=None,
+                    help="with --sim: 'k/n' scores only the k-th of n slices of the images")
+    ap.add_argument("--sets", default="nam,cc60")
+    ap.add_argument("--methods", default="today,blockmed")
+    ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")
+    a = ap.parse_args(argv)
+    methods = tuple(a.methods.split(","))
+    t_all = time.perf_counter()
+    print(f"# load {os.getloadavg()[0]:.2f} "
+          f"(1 min) at start; cpus {os.cpu_count()}", flush=True)
+    records = []
+    if a.sim:
+        configs = None if a.configs is None else [int(x) for x in a.configs.split(",")]
+        cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs)
+        sl = None if a.images is None else tuple(int(x) for x in a.images.split("/"))
+        for k, (meta, frame, gt, cnt) in enumerate(cases):
+            if sl is not None and (k // (len(_grid()) if configs is None else len(configs))
+                                   ) % sl[1] != sl[0]:
+                continue
+            rec = {**meta, **score(frame, gt, cnt, a.seed + k, methods)}
+            records.append(rec)
+            t = rec.get("today", {})
+            print(f"{meta['image']:>8} {meta['label']:<28} gt {meta['gt_median_dn']:.2f} DN "
+                  f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f} "
+                  f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f} "
+                  f"{rec['seconds']:.0f}+{meta['truth_seconds']:.0f}s", flush=True)
+        groups: dict[str, list[dict]] = {}
+        for r in records:
+            groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
+        groups = dict(sorted(groups.items()))
+        groups["all settings"] = records
+        _print_table(groups, methods, f"simulator, {a.split} split, "
+                     f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
+    else:
+        for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(","))):
+            rec = {**meta, **score(noisy, gt, cnt, a.seed, methods)}
+            records.append(rec)
+            t = rec.get("today", {})
+            print(f"{meta['set']:>4} {meta['name']:<40} rel {t.get('rel', np.nan):.3f} "
+                  f"in {t.get('inside', np.nan):.2f} "
+                  f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f} "
+                  f"{rec['seconds']:.0f}s", flush=True)
+        groups = {}
+        for r in records:
+            groups.setdefault(r["camera"], []).append(r)
+        groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
+        groups["nam + cc60, all"] = records
+        _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
+    print(f"# {time.perf_counter() - t_all:.0f} s; load {os.getloadavg()[0]:.2f} at end",
+          flush=True)
+    if a.out:
+        from camnoise._atomic import atomic_write_json
+        from camnoise.nlf import _jsonable
+
+        atomic_write_json(a.out, _jsonable({"args": {k: str(v) for k, v in vars(a).items()},
+                                            "records": records}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
