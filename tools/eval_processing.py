@@ -35,7 +35,6 @@ Methods scored in the same run (``--methods``):
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -170,7 +169,7 @@ def _read_rgb(path: Path) -> np.ndarray:
 
 
 def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
-              configs: list[int] | None):
+              configs: list[int] | None, part: tuple[int, int] | None = None):
     from camnoise.model.crf import load_crfs
     from camnoise.model.processing import ProcessingPipeline, measure_processed_truth
 
@@ -189,6 +188,8 @@ def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
     for k, i in enumerate(order):
         cam = {"crf": int(g.choice(rows)), "sigma_s": float(g.uniform(0.01, 0.05)),
                "sigma_c": float(g.uniform(0.001, 0.006))}
+        if part is not None and k % part[1] != part[0]:
+            continue
         clean = _read_rgb(files[i])
         for j in picks:
             p = ProcessingPipeline(**cam, **grid[j])
@@ -295,12 +296,10 @@ def main(argv: list[str] | None = None) -> int:
     records = []
     if a.sim:
         configs = None if a.configs is None else [int(x) for x in a.configs.split(",")]
-        cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs)
         sl = None if a.images is None else tuple(int(x) for x in a.images.split("/"))
+        part = None if sl is None else (sl[0], sl[1])
+        cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs, part)
         for k, (meta, frame, gt, cnt) in enumerate(cases):
-            if sl is not None and (k // (len(_grid()) if configs is None else len(configs))
-                                   ) % sl[1] != sl[0]:
-                continue
             rec = {**meta, **score(frame, gt, cnt, a.seed + k, methods)}
             records.append(rec)
             t = rec.get("today", {})

@@ -74,8 +74,8 @@ from camnoise.nlf import SCHEMA_VERSION, _Result
 
 __all__ = [
     "DEMOSAICERS",
-    "TYPICAL_COLOR_MATRIX",
     "QUANTIZATION_SIGMA",
+    "TYPICAL_COLOR_MATRIX",
     "ProcessedTruth",
     "ProcessingPipeline",
     "measure_processed_truth",
@@ -112,7 +112,8 @@ def _as_matrix(value: Any, name: str) -> tuple[tuple[float, float, float], ...] 
     if abs(np.linalg.det(a)) < 1e-6:
         msg = f"{name} must be invertible; got determinant {np.linalg.det(a):.3g}"
         raise InvalidInputError(msg)
-    return tuple(tuple(float(x) for x in row) for row in a)  # type: ignore[return-value]
+    r0, r1, r2 = ((float(r[0]), float(r[1]), float(r[2])) for r in a)
+    return (r0, r1, r2)
 
 
 def _as_gains(value: Any) -> tuple[float, float, float] | None:
@@ -220,7 +221,7 @@ class ProcessingPipeline(_Result):
                 and self.jpeg_quality is None)
 
     def label(self) -> str:
-        """A short human-readable name of the settings, for tables."""
+        """Return a short human-readable name of the settings, for tables."""
         parts = [self.demosaic or "nocfa"]
         if self.color_matrix is not None or self.white_balance is not None:
             parts.append("ccm")
@@ -297,8 +298,9 @@ def _demosaic(mosaic: FloatArray, method: str) -> FloatArray:
 def _blur(a: FloatArray, sigma: float) -> FloatArray:
     import cv2
 
-    return cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
-                            borderType=cv2.BORDER_REFLECT)
+    out = cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                           borderType=cv2.BORDER_REFLECT)
+    return np.asarray(out, dtype=np.float64)
 
 
 def _flatness(img: FloatArray, tau_of: Any) -> tuple[FloatArray, FloatArray]:
@@ -319,6 +321,9 @@ def _jpeg(img8: np.ndarray, quality: int) -> np.ndarray:
         msg = "OpenCV failed to encode the JPEG"
         raise InvalidInputError(msg)
     dec = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    if dec is None:  # pragma: no cover - decoding what OpenCV just encoded
+        msg = "OpenCV failed to decode the JPEG"
+        raise InvalidInputError(msg)
     return np.ascontiguousarray(dec[:, :, ::-1])
 
 
