@@ -35,6 +35,7 @@ Methods scored in the same run (``--methods``):
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -169,7 +170,8 @@ def _read_rgb(path: Path) -> np.ndarray:
 
 
 def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
-              configs: list[int] | None, part: tuple[int, int] | None = None):
+              configs: list[int] | None, part: tuple[int, int] | None = None,
+              half: bool = False):
     from camnoise.model.crf import load_crfs
     from camnoise.model.processing import ProcessingPipeline, measure_processed_truth
 
@@ -192,6 +194,8 @@ def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
             continue
         clean = _read_rgb(files[i])
         for j in picks:
+            if half and j % 2 != k % 2:
+                continue
             p = ProcessingPipeline(**cam, **grid[j])
             t0 = time.perf_counter()
             frame, truth = measure_processed_truth(
@@ -271,12 +275,42 @@ def _print_table(groups: dict[str, list[dict]], methods: tuple[str, ...], title:
     return txt
 
 
+def _append(path: Path | None, rec: dict) -> None:
+    if path is None:
+        return
+    from camnoise.nlf import _jsonable
+
+    with open(path, "a") as fh:
+        fh.write(json.dumps(_jsonable(rec)) + "\n")
+
+
+def tables_from_jsonl(path: Path, methods: tuple[str, ...]) -> None:
+    """Print the tables of a (possibly partial) --jsonl run."""
+    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if "config" in records[0]:
+        groups: dict[str, list[dict]] = {}
+        for r in records:
+            groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
+        groups = dict(sorted(groups.items()))
+        groups["all settings"] = records
+        _print_table(groups, methods, f"simulator, {len({r['image'] for r in records})} images")
+    else:
+        groups = {}
+        for r in records:
+            groups.setdefault(r["camera"], []).append(r)
+        groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
+        groups["nam + cc60, all"] = records
+        _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawTextHelpFormatter)
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--sim", action="store_true")
     mode.add_argument("--real", action="store_true")
+    mode.add_argument("--tables", type=Path, default=None,
+                      help="print the tables of a previous --jsonl file and exit")
     ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     ap.add_argument("--split", default="train", choices=("train", "val", "test"))
     ap.add_argument("--n-images", type=int, default=8)
@@ -288,8 +322,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sets", default="nam,cc60")
     ap.add_argument("--methods", default="today,blockmed")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")
+    ap.add_argument("--jsonl", type=Path, default=None,
+                    help="also append each record to this JSON-lines file as it is made")
+    ap.add_argument("--half-grid", action="store_true",
+                    help="with --sim: image k gets only the grid rows j with j %% 2 == k %% 2")
     a = ap.parse_args(argv)
     methods = tuple(a.methods.split(","))
+    if a.tables:
+        tables_from_jsonl(a.tables, methods)
+        return 0
     t_all = time.perf_counter()
     print(f"# load {os.getloadavg()[0]:.2f} "
           f"(1 min) at start; cpus {os.cpu_count()}", flush=True)
@@ -298,10 +339,12 @@ def main(argv: list[str] | None = None) -> int:
         configs = None if a.configs is None else [int(x) for x in a.configs.split(",")]
         sl = None if a.images is None else tuple(int(x) for x in a.images.split("/"))
         part = None if sl is None else (sl[0], sl[1])
-        cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs, part)
+        cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs, part,
+                          a.half_grid)
         for k, (meta, frame, gt, cnt) in enumerate(cases):
             rec = {**meta, **score(frame, gt, cnt, a.seed + k, methods)}
             records.append(rec)
+            _append(a.jsonl, rec)
             t = rec.get("today", {})
             print(f"{meta['image']:>8} {meta['label']:<28} gt {meta['gt_median_dn']:.2f} DN "
                   f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f} "
@@ -318,6 +361,7 @@ def main(argv: list[str] | None = None) -> int:
         for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(","))):
             rec = {**meta, **score(noisy, gt, cnt, a.seed, methods)}
             records.append(rec)
+            _append(a.jsonl, rec)
             t = rec.get("today", {})
             print(f"{meta['set']:>4} {meta['name']:<40} rel {t.get('rel', np.nan):.3f} "
                   f"in {t.get('inside', np.nan):.2f} "
