@@ -207,19 +207,29 @@ def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
                    frame, truth.sigma, truth.count)
 
 
-def real_cases(data: Path, sets: tuple[str, ...]):
+def real_cases(data: Path, sets: tuple[str, ...], part: tuple[int, ...] | None = None):
     from _protocols import real_pair_gt
 
     root = data / "real_pairs"
+    nam = sorted((root / "nam_cbdnet" / "Nam_patches").glob("*_noise.png"))
+    cc60 = sorted((root / "cc60_xu2018" / "noisy").glob("*.png"))
+
+    def mine(k: int) -> bool:
+        return part is None or k % part[1] == part[0]
+
     if "nam" in sets:
-        for f in sorted((root / "nam_cbdnet" / "Nam_patches").glob("*_noise.png")):
+        for k, f in enumerate(nam):
+            if not mine(k):
+                continue
             idx = f.name.split("_")[0]
             noisy = _read_rgb(f)
             mean = _read_rgb(root / "nam_cbdnet" / "Nam_patch_GT" / f"{idx}_gt.png")
             gt, cnt = real_pair_gt(noisy, mean, n_bins=N_BINS, min_count=MIN_COUNT)
             yield {"set": "nam", "camera": "nam (camera unknown)", "name": idx}, noisy, gt, cnt
     if "cc60" in sets:
-        for f in sorted((root / "cc60_xu2018" / "noisy").glob("*.png")):
+        for k, f in enumerate(cc60):
+            if not mine(len(nam) + k):
+                continue
             noisy = _read_rgb(f)
             mean = _read_rgb(root / "cc60_xu2018" / "mean" / f.name)
             gt, cnt = real_pair_gt(noisy, mean, n_bins=N_BINS, min_count=MIN_COUNT)
@@ -318,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=15)
     ap.add_argument("--configs", default=None, help="comma-separated grid rows (default all)")
     ap.add_argument("--images", default=None,
-                    help="with --sim: 'k/n' scores only the k-th of n slices of the images")
+                    help="'k/n' scores only the k-th of n slices of the images (or pairs)")
     ap.add_argument("--sets", default="nam,cc60")
     ap.add_argument("--methods", default="today,blockmed")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")
@@ -358,7 +368,9 @@ def main(argv: list[str] | None = None) -> int:
         _print_table(groups, methods, f"simulator, {a.split} split, "
                      f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
     else:
-        for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(","))):
+        sl = None if a.images is None else tuple(int(x) for x in a.images.split("/"))
+        for k, (meta, noisy, gt, cnt) in enumerate(real_cases(a.data, tuple(a.sets.split(",")),
+                                                              sl)):
             rec = {**meta, **score(noisy, gt, cnt, a.seed, methods)}
             records.append(rec)
             _append(a.jsonl, rec)
