@@ -369,8 +369,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
     else:
         sl = None if a.images is None else tuple(int(x) for x in a.images.split("/"))
-        for k, (meta, noisy, gt, cnt) in enumerate(real_cases(a.data, tuple(a.sets.split(",")),
-                                                              sl)):
+        for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(",")), sl):
             rec = {**meta, **score(noisy, gt, cnt, a.seed, methods)}
             records.append(rec)
             _append(a.jsonl, rec)
