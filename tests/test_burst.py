@@ -12,10 +12,16 @@ import pytest
 
 import camnoise
 
-pytestmark = [pytest.mark.shared_data, pytest.mark.slow]
+burst = [pytest.mark.shared_data, pytest.mark.slow]
 
 BURST = "stacks/jpeg_burst_canon_s95_iso3200"
 CROP = 1024
+
+
+def _marked(fn):
+    for m in burst:
+        fn = m(fn)
+    return fn
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +43,7 @@ def stack(crops):
     return camnoise.measure_stack_nlf(crops, registration="phase", drift="correct")
 
 
+@_marked
 def test_stack_nlf_is_finite_and_positive(stack):
     assert stack.n_frames == 9
     assert stack.channels == ("R", "G", "B")
@@ -44,12 +51,15 @@ def test_stack_nlf_is_finite_and_positive(stack):
         v = stack.valid[c]
         assert v.sum() >= 30
         s = stack.sigma[c][v]
-        assert np.all(np.isfinite(s)) and np.all(s > 0)
+        assert np.all(np.isfinite(s))
+        assert np.all(s > 0)
         # ISO 3200 JPEG noise: a few DN, far above 8-bit rounding and below 30 DN.
         assert 1.0 / 255 < np.median(s) < 30.0 / 255
-        assert np.all(stack.lower[c][v] <= s) and np.all(s <= stack.upper[c][v])
+        assert np.all(stack.lower[c][v] <= s)
+        assert np.all(s <= stack.upper[c][v])
 
 
+@_marked
 def test_registration_finds_the_one_pixel_shifts(stack):
     shifts = np.asarray(stack.corrections["shifts"], dtype=float)
     assert shifts.shape == (9, 2)
@@ -60,6 +70,7 @@ def test_registration_finds_the_one_pixel_shifts(stack):
     np.testing.assert_array_equal(whole[:6], np.zeros((6, 2)))
 
 
+@_marked
 def test_registration_lowers_the_stack_sigma(crops, stack):
     # A one-pixel misregistration adds scene texture to the temporal variance.
     raw = camnoise.measure_stack_nlf(crops, registration="none", drift="correct")
@@ -68,9 +79,11 @@ def test_registration_lowers_the_stack_sigma(crops, stack):
     assert np.median(ratio) > 1.03
 
 
+@_marked
 def test_drift_is_measured_and_corrected(crops, stack):
     ratios = np.asarray(stack.corrections["drift_ratios"], dtype=float)
-    assert ratios.shape == (9,) and ratios[0] == 1.0
+    assert ratios.shape == (9,)
+    assert ratios[0] == 1.0
     # Independent measurement: ratio of each frame's mean to the first frame's, on
     # unclipped pixels of the registered region (frame brightness varies by up to 7 %).
     def mean_of(a):
@@ -85,6 +98,7 @@ def test_drift_is_measured_and_corrected(crops, stack):
     assert {k for k in range(9) if abs(ratios[k] - 1) > 0.01} <= corrected
 
 
+@_marked
 def test_each_frame_compared_with_the_stack(crops, stack):
     curves = []
     for img in crops:
@@ -101,12 +115,48 @@ def test_each_frame_compared_with_the_stack(crops, stack):
     assert spread < 0.1
 
 
+@_marked
 def test_frame_band_against_the_stack(crops, stack):
     post = camnoise.sample_posterior(crops[0], rng=0, max_steps=1500)
     cmp_ = camnoise.compare(post, stack)
-    assert cmp_.inside is not None and cmp_.lower is not None and cmp_.upper is not None
+    assert cmp_.inside is not None
+    assert cmp_.lower is not None
+    assert cmp_.upper is not None
     assert np.all((cmp_.inside >= 0) & (cmp_.inside <= 1))
     m = cmp_.mask
     assert np.all(cmp_.lower[m] <= cmp_.upper[m])
     assert np.all(cmp_.lower[m] >= 0)
     assert 0.0 <= cmp_.summary["inside"] <= 1.0
+
+
+# Gaps met on the way, kept as strict xfails so that the fix turns them into passes
+# (and the marker is then removed): cheap synthetic inputs, no shared data.
+@pytest.mark.xfail(strict=True, reason="camnoise stack has no --registration option yet")
+def test_cli_stack_takes_registration(tmp_path):
+    import cv2
+
+    from camnoise import cli
+
+    g = np.random.default_rng(0)
+    scene = np.clip(0.5 + 0.2 * g.standard_normal((64, 64, 3)), 0, 1)
+    paths = []
+    for k in range(3):
+        fr = np.clip(scene + 0.02 * g.standard_normal(scene.shape), 0, 1)
+        p = tmp_path / f"f{k}.png"
+        cv2.imwrite(str(p), np.rint(255 * fr).astype(np.uint8))
+        paths.append(str(p))
+    rc = cli.main(["stack", *paths, "--registration", "phase", "--no-write", "-q"])
+    assert rc == 0
+
+
+@pytest.mark.xfail(strict=True, raises=camnoise.InvalidInputError,
+                   reason="estimate_nlf does not take the Frame that read_image returns")
+def test_estimate_takes_what_read_image_returns(tmp_path):
+    import cv2
+
+    g = np.random.default_rng(1)
+    img = np.clip(0.5 + 0.05 * g.standard_normal((96, 96, 3)), 0, 1)
+    p = tmp_path / "img.png"
+    cv2.imwrite(str(p), np.rint(255 * img).astype(np.uint8))
+    est = camnoise.estimate_nlf(camnoise.read_image(str(p)), rng=0)
+    assert est.sigma.shape == (3, 256)
