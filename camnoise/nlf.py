@@ -29,12 +29,15 @@ from camnoise.errors import InvalidInputError
 __all__ = [
     "NLF",
     "N_BINS",
+    "RESULT_TYPES",
     "SCHEMA_VERSION",
+    "FrozenResult",
     "NoiseSamples",
     "PosteriorNLF",
     "StackNLF",
     "bin_centers",
     "bin_index",
+    "jsonable",
 ]
 
 N_BINS = 256
@@ -42,37 +45,89 @@ SCHEMA_VERSION = 1
 
 
 def bin_centers(n_bins: int = N_BINS) -> np.ndarray:
-    """Return the NLF grid: ``n_bins`` bin centres ``(k + 0.5) / n_bins``."""
+    """Return the NLF grid: ``n_bins`` bin centres ``(k + 0.5) / n_bins``.
+
+    Parameters
+    ----------
+    n_bins : int
+        Number of bins over [0, 1] (every NLF uses :data:`N_BINS` = 256).
+
+    Returns
+    -------
+    ndarray of shape (n_bins,)
+
+    Examples
+    --------
+    >>> bin_centers(4).tolist()
+    [0.125, 0.375, 0.625, 0.875]
+    """
     return (np.arange(n_bins, dtype=np.float64) + 0.5) / n_bins
 
 
 def bin_index(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
-    """Map intensities in [0, 1] to bin indices 0..n_bins-1 (values outside are clamped)."""
+    """Map intensities in [0, 1] to bin indices 0..n_bins-1 (values outside are clamped).
+
+    Parameters
+    ----------
+    intensity : array_like
+        Intensities, normalized units.
+    n_bins : int
+        Number of bins over [0, 1].
+
+    Returns
+    -------
+    ndarray of int64, the shape of ``intensity``
+
+    Examples
+    --------
+    >>> bin_index([0.0, 0.5, 1.0, 1.7], n_bins=4).tolist()
+    [0, 2, 3, 3]
+    """
     idx = np.floor(np.asarray(intensity, dtype=np.float64) * n_bins).astype(np.int64)
     return np.clip(idx, 0, n_bins - 1)
 
 
 # --------------------------------------------------------------------------- helpers
-def _jsonable(value: Any) -> Any:
-    """Convert arrays, numpy scalars, dataclasses and non-finite floats for JSON."""
-    if isinstance(value, _Result):
+def jsonable(value: Any) -> Any:
+    """Convert ``value`` for JSON: arrays, numpy scalars, result types, non-finite floats.
+
+    Parameters
+    ----------
+    value : object
+        Arrays become lists, numpy scalars Python numbers, the result types
+        of this module their :meth:`to_dict`, dict keys strings, and NaN or
+        ±Inf ``None`` (JSON has no such numbers); containers are converted
+        recursively, anything else is returned as it is.
+
+    Returns
+    -------
+    object
+        A value :func:`json.dumps` accepts with ``allow_nan=False``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> jsonable({"a": np.array([1.5, np.nan]), 2: np.float32(0.25)})
+    {'a': [1.5, None], '2': 0.25}
+    """
+    if isinstance(value, FrozenResult):
         return value.to_dict()
     if isinstance(value, np.ndarray):
         if value.dtype == np.bool_:
             return value.tolist()
         if np.issubdtype(value.dtype, np.floating):
             if value.ndim == 0:
-                return _jsonable(float(value))
-            return [_jsonable(v) for v in value.tolist()]
+                return jsonable(float(value))
+            return [jsonable(v) for v in value.tolist()]
         return value.tolist()
     if isinstance(value, np.generic):
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     return value
 
 
@@ -86,15 +141,25 @@ def _freeze(arr: Any, dtype: Any, name: str, owner: str) -> np.ndarray:
     return a
 
 
-class _Result:
+class FrozenResult:
     """Mixin: array freezing, ``to_dict``/``from_dict``/JSON for frozen dataclasses.
 
     Subclasses list their array fields with their dtypes in ``_ARRAYS`` and
     nested result fields with their classes in ``_NESTED``.
+
+    Examples
+    --------
+    >>> from camnoise.nlf import NLF, bin_centers
+    >>> issubclass(NLF, FrozenResult), "NLF" in RESULT_TYPES
+    (True, True)
     """
 
     _ARRAYS: ClassVar[dict[str, Any]] = {}
     _NESTED: ClassVar[dict[str, str]] = {}
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset()  # fields left out of to_dict
+
+    def __post_init__(self) -> None:
+        self._freeze_arrays()
 
     def _freeze_arrays(self) -> None:
         for name, dtype in self._ARRAYS.items():
@@ -109,7 +174,8 @@ class _Result:
         """Return a JSON-compatible dict (arrays become lists, NaN becomes None)."""
         out: dict[str, Any] = {"type": type(self).__name__}
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            out[f.name] = _jsonable(getattr(self, f.name))
+            if f.name not in self._TRANSIENT:
+                out[f.name] = jsonable(getattr(self, f.name))
         return out
 
     @classmethod
@@ -131,7 +197,7 @@ class _Result:
             raise InvalidInputError(msg)
         kwargs: dict[str, Any] = {}
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-        for name in names:
+        for name in names - cls._TRANSIENT:
             if name not in data:
                 continue
             value = data[name]
@@ -144,7 +210,7 @@ class _Result:
                     dtype=dtype,
                 ).reshape(np.shape(np.array(value, dtype=object)))
             elif name in cls._NESTED and value is not None:
-                value = _RESULT_TYPES[cls._NESTED[name]].from_dict(value)
+                value = RESULT_TYPES[cls._NESTED[name]].from_dict(value)
             kwargs[name] = value
         return cls(**kwargs)
 
@@ -160,12 +226,14 @@ class _Result:
 
 # --------------------------------------------------------------------------- types
 @dataclass(frozen=True, eq=False)
-class NoiseSamples(_Result):
+class NoiseSamples(FrozenResult):
     """Noise samples from piecewise-smooth segments (Liu et al. 2006, §4.1).
 
     One row per (segment, channel): the segment's mean intensity ``I``, the
-    residual standard deviation ``σ̂`` of its affine fit, its pixel count ``k``
-    and its effective count ``k_eff`` (k divided by the noise's correlation area).
+    residual standard deviation ``σ̂`` of its polynomial fit (quadratic by
+    default, affine as in the paper with ``fit_order=1``), its pixel count
+    ``k`` and its effective count ``k_eff`` (k divided by the noise's
+    correlation area).
 
     Attributes
     ----------
@@ -183,6 +251,14 @@ class NoiseSamples(_Result):
         Channel names, e.g. ``("R", "G", "B")`` or ``("Y",)``.
     image_shape : tuple of int
         (rows, columns) of the image the samples came from.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = NoiseSamples(np.array([0.2, 0.6]), np.array([0.01, 0.02]), np.array([64, 64]),
+    ...                  np.array([0, 0]), np.array([60.0, 58.0]))
+    >>> NoiseSamples.from_json(s.to_json()).sigma.tolist()
+    [0.01, 0.02]
     """
 
     intensity: np.ndarray
@@ -224,7 +300,7 @@ class NoiseSamples(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class NLF(_Result):
+class NLF(FrozenResult):
     """A noise level function: σ(I) per channel on the 256-bin grid.
 
     Attributes
@@ -246,6 +322,18 @@ class NLF(_Result):
         Solver diagnostics (objective, iterations, status, timings...).
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
+    fit : MapFit or None
+        The MAP fit behind a single-image estimate
+        (:class:`camnoise.single.mapfit.MapFit`), which
+        :func:`camnoise.single.posterior.sample_posterior` samples.  Not
+        serialized: :meth:`from_dict` gives None (refit from the image).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> n = NLF(bin_centers(), np.full((1, N_BINS), 0.01), np.ones((1, N_BINS), bool))
+    >>> float(n(0.5, 0)), n.mean_sigma()
+    (0.01, 0.01)
     """
 
     intensity: np.ndarray
@@ -257,6 +345,9 @@ class NLF(_Result):
     diagnostics: dict[str, Any] = field(default_factory=dict)
     samples: NoiseSamples | None = None
     schema_version: int = SCHEMA_VERSION
+    fit: Any = field(default=None, repr=False, compare=False)
+
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset({"fit"})
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
         "intensity": np.float64,
@@ -330,7 +421,7 @@ class NLF(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class StackNLF(_Result):
+class StackNLF(FrozenResult):
     """NLF measured from repeated exposures (per-pixel mean and variance).
 
     Attributes
@@ -359,6 +450,14 @@ class StackNLF(_Result):
         saturation).
     meta : dict
         Source metadata (camera, ISO, exposure, files).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = np.full((1, N_BINS), 0.02)
+    >>> st = StackNLF(bin_centers(), s, 0.9 * s, 1.1 * s, np.full(s.shape, 500), s > 0)
+    >>> st.to_nlf().method, float(st.to_nlf().sigma[0, 0])
+    ('stack', 0.02)
     """
 
     intensity: np.ndarray
@@ -385,9 +484,6 @@ class StackNLF(_Result):
         "fpn_sigma": np.float64,
     }
 
-    def __post_init__(self) -> None:
-        self._freeze_arrays()
-
     def to_nlf(self) -> NLF:
         """Return the measurement as an :class:`NLF` (empty bins interpolated, valid=False)."""
         sig = np.array(self.sigma, dtype=np.float64)
@@ -404,7 +500,7 @@ class StackNLF(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class PosteriorNLF(_Result):
+class PosteriorNLF(FrozenResult):
     """Posterior over NLFs sampled with emcee: median and credible band per bin.
 
     Attributes
@@ -424,6 +520,15 @@ class PosteriorNLF(_Result):
         burn-in, steps, stop reason.
     draws : ndarray of shape (D, C, 256) or None
         Thinned posterior draws of the curves, when kept.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> s = np.full((1, N_BINS), 0.02)
+    >>> fit = NLF(bin_centers(), s, s > 0)
+    >>> post = PosteriorNLF(bin_centers(), s, 0.9 * s, 1.1 * s, 0.9, fit)
+    >>> post.credibility, round(float(post.upper[0, 0]), 6)
+    (0.9, 0.022)
     """
 
     intensity: np.ndarray
@@ -446,9 +551,6 @@ class PosteriorNLF(_Result):
     }
     _NESTED: ClassVar[dict[str, str]] = {"map": "NLF"}
 
-    def __post_init__(self) -> None:
-        self._freeze_arrays()
-
     def band(self, credibility: float) -> tuple[np.ndarray, np.ndarray]:
         """Equal-tailed band at another ``credibility``, from the kept draws."""
         if self.draws is None:
@@ -462,7 +564,9 @@ class PosteriorNLF(_Result):
         return lo, hi
 
 
-_RESULT_TYPES: dict[str, Any] = {
+#: Result class of each ``"type"`` written by ``to_dict`` (what ``from_dict`` of a
+#: nested field and the report reader rebuild).
+RESULT_TYPES: dict[str, Any] = {
     "NoiseSamples": NoiseSamples,
     "NLF": NLF,
     "StackNLF": StackNLF,

@@ -35,17 +35,17 @@ import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from camnoise._registry import DATA_DIR, parse_registry, sha256_file
+from camnoise._registry import DATA_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
+from camnoise.model.crf import CRFSet
+from camnoise.model.datafile import PRIOR_NAME, REGISTRY_NAME, read_registry, verify_file
+from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES, tau_white
 from camnoise.nlf import N_BINS, bin_centers
-
-if TYPE_CHECKING:
-    from camnoise.model.crf import CRFSet
 
 __all__ = [
     "PRIOR_NAME",
@@ -60,8 +60,6 @@ __all__ = [
     "training_set",
 ]
 
-PRIOR_NAME = "nlf_prior.npz"
-REGISTRY_NAME = "registry.txt"
 _DATA = DATA_DIR
 
 #: The paper's training grid of camera noise parameters.
@@ -71,54 +69,14 @@ SIGMA_S_GRID.flags.writeable = False
 SIGMA_C_GRID.flags.writeable = False
 
 
-# ---------------------------------------------------------------------------- registry
-def read_registry(path: PathLike) -> dict[str, str]:
-    """Parse a pooch-format registry (``name sha256`` per line, ``#`` comments).
-
-    Raises
-    ------
-    ReadError
-        The file is missing, or a line is malformed (the message names the
-        file, the line number and the entry).
-    """
-    return parse_registry(path, what="registry")
-
-
-def _verify(path: Path, registry: Path) -> None:
-    expected = read_registry(registry).get(path.name)
-    if expected is None:
-        msg = f"{registry} has no entry for {path.name}; rebuild with tools/build_prior.py"
-        raise ReadError(msg)
-    got = sha256_file(path)
-    if got != expected:
-        msg = (
-            f"{path} is corrupt or stale: sha256 {got}, expected {expected} from {registry}; "
-            "rebuild it with tools/build_prior.py or reinstall camnoise"
-        )
-        raise ReadError(msg)
-
-
-def _load_npz_arrays(path: PathLike | None, keys: tuple[str, ...]) -> dict[str, Any] | None:
-    """Read ``keys`` from the prior npz (None when the shipped file is absent)."""
-    p = _DATA / PRIOR_NAME if path is None else Path(path)
-    if not p.is_file():
-        if path is None:
-            return None
-        msg = f"prior file {p} not found"
-        raise ReadError(msg)
-    if path is None:
-        _verify(p, _DATA / REGISTRY_NAME)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            return {k: z[k] for k in keys if k in z.files}
-    except (OSError, ValueError) as exc:
-        msg = f"cannot read {p}: {exc}"
-        raise ReadError(msg) from None
-
-
 # ---------------------------------------------------------------------------- the prior
 def difference_matrices(n_bins: int = N_BINS) -> tuple[FloatArray, FloatArray]:
     """Return the first- and second-difference matrices ``T`` and ``K`` (eq. 6).
+
+    Parameters
+    ----------
+    n_bins : int
+        Length of the curves.
 
     Returns
     -------
@@ -126,6 +84,12 @@ def difference_matrices(n_bins: int = N_BINS) -> tuple[FloatArray, FloatArray]:
         ``(Tτ)_k = τ_{k+1} - τ_k``.
     K : ndarray of shape (n_bins - 2, n_bins)
         ``(Kτ)_k = τ_{k+2} - 2 τ_{k+1} + τ_k``.
+
+    Examples
+    --------
+    >>> T, K = difference_matrices(4)
+    >>> T.tolist()[0], K.tolist()[0]
+    ([-1.0, 1.0, 0.0, 0.0], [1.0, -2.0, 1.0, 0.0])
     """
     eye = np.eye(n_bins)
     return np.diff(eye, n=1, axis=0), np.diff(eye, n=2, axis=0)
@@ -158,6 +122,13 @@ class NLFPrior:
         Std factors of bilinear RGGB demosaicing for R, G, B.
     info : dict
         Training set description, held-out table, build time, versions.
+
+    Examples
+    --------
+    >>> prior = load_prior()
+    >>> tau = prior.curve([0.0] * prior.m)
+    >>> bool(abs(tau - prior.mean).max() == 0.0), float(prior.bound_violation(tau))
+    (True, 0.0)
     """
 
     intensity: np.ndarray
@@ -283,8 +254,6 @@ def training_set(
     params : ndarray of shape (n_rows, n_s, n_c, 3)
         (row, σs, σc) of each curve.
     """
-    from camnoise.model.simulate import QUAD_NODES, tau_white
-
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
     ss = np.asarray(sigma_s, dtype=np.float64)
     sc = np.asarray(sigma_c, dtype=np.float64)
@@ -348,6 +317,14 @@ def heldout_errors(
         RMS error, σ units), ``rms_p95``, ``rel_rms`` (per-curve RMS / mean τ,
         averaged), ``rel_rms_p95``, ``max_abs`` (largest bin error), and
         ``train_rms`` (in-sample mean RMS).
+
+    Examples
+    --------
+    >>> from camnoise.model.crf import load_crfs
+    >>> tau, _ = training_set(load_crfs(), rows=range(0, 60, 6), sigma_s=[0.02], sigma_c=[0.01])
+    >>> held = heldout_errors(tau, range(10), factors=[1.0], m_max=3, n_folds=2)
+    >>> held["m"], len(held["rms"])
+    ([1, 2, 3], 3)
     """
     g = np.asarray(groups)
     uniq = list(dict.fromkeys(g.tolist()))
@@ -398,6 +375,22 @@ def choose_m(heldout: dict[str, Any], *, rel_tol: float = 0.01) -> int:
     """Smallest m whose held-out mean relative RMS error is below ``rel_tol``.
 
     Falls back to the m with the smallest held-out error when none is.
+
+    Parameters
+    ----------
+    heldout : dict
+        :func:`heldout_errors` output (its ``"m"`` and ``"rel_rms"`` lists).
+    rel_tol : float
+        Largest acceptable mean relative RMS error.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> choose_m({"m": [1, 2, 3], "rel_rms": [0.05, 0.009, 0.004]})
+    2
     """
     rel = np.asarray(heldout["rel_rms"])
     ok = np.flatnonzero(rel <= rel_tol)
@@ -444,8 +437,6 @@ def build_prior(
     -------
     NLFPrior
     """
-    from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES
-
     r = crfs.saturated_rows if rows is None else np.asarray(rows, dtype=np.int64)
     tau, _ = training_set(crfs, rows=r, sigma_s=sigma_s, sigma_c=sigma_c)
     factors = np.asarray(DEMOSAIC_FACTORS)
@@ -519,7 +510,7 @@ def _from_npz(path: Path) -> NLFPrior:
 def _load_cached(path: str, verify: str | None) -> NLFPrior:
     p = Path(path)
     if verify is not None:
-        _verify(p, Path(verify))
+        verify_file(p, Path(verify))
     return _from_npz(p)
 
 
