@@ -117,7 +117,8 @@ def test_each_frame_compared_with_the_stack(crops, stack):
 
 @_marked
 def test_frame_band_against_the_stack(crops, stack):
-    post = camnoise.sample_posterior(crops[0], rng=0, max_steps=1500)
+    post = camnoise.sample_posterior(crops[0], rng=0,
+                                     sampler=camnoise.PosteriorOptions(max_steps=1500))
     cmp_ = camnoise.compare(post, stack)
     assert cmp_.inside is not None
     assert cmp_.lower is not None
@@ -129,8 +130,8 @@ def test_frame_band_against_the_stack(crops, stack):
     assert 0.0 <= cmp_.summary["inside"] <= 1.0
 
 
-# Gaps met on the way, kept as strict xfails so that the fix turns them into passes
-# (and the marker is then removed): cheap synthetic inputs, no shared data.
+# Gaps met on the way (cheap synthetic inputs, no shared data).  A gap still open is a
+# strict xfail, so that its fix turns it into a failure that asks to drop the marker.
 @pytest.mark.xfail(strict=True, reason="camnoise stack has no --registration option yet")
 def test_cli_stack_takes_registration(tmp_path):
     import cv2
@@ -149,8 +150,6 @@ def test_cli_stack_takes_registration(tmp_path):
     assert rc == 0
 
 
-@pytest.mark.xfail(strict=True, raises=camnoise.InvalidInputError,
-                   reason="estimate_nlf does not take the Frame that read_image returns")
 def test_estimate_takes_what_read_image_returns(tmp_path):
     import cv2
 

@@ -288,10 +288,10 @@ def _print_table(groups: dict[str, list[dict]], methods: tuple[str, ...], title:
 def _append(path: Path | None, rec: dict) -> None:
     if path is None:
         return
-    from camnoise.nlf import _jsonable
+    from camnoise.nlf import jsonable
 
     with open(path, "a") as fh:
-        fh.write(json.dumps(_jsonable(rec)) + "\n")
+        fh.write(json.dumps(jsonable(rec)) + "\n")
 
 
 def tables_from_jsonl(path: Path, methods: tuple[str, ...]) -> None:
@@ -388,9 +388,9 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     if a.out:
         from camnoise._atomic import atomic_write_json
-        from camnoise.nlf import _jsonable
+        from camnoise.nlf import jsonable
 
-        atomic_write_json(a.out, _jsonable({"args": {k: str(v) for k, v in vars(a).items()},
+        atomic_write_json(a.out, jsonable({"args": {k: str(v) for k, v in vars(a).items()},
                                             "records": records}))
     return 0
 

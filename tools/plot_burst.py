@@ -9,8 +9,7 @@ compared with the stack (``camnoise.compare``): relative error and the fraction 
 stack's bins inside the band, per frame.
 
 ``camnoise stack`` has no ``--registration`` option, so the stack is measured through
-the Python API here; ``camnoise.read_image`` returns a Frame that the estimators do not
-take, so frames are passed as ``Frame.array``.
+the Python API here.
 
     python tools/plot_burst.py [--data ../shared/data] [--out tools/results/burst-canon-s95.png]
         [--json burst.json] [--from-json burst.json]
@@ -138,9 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"# load {os.getloadavg()[0]:.2f} at end", flush=True)
         if a.json:
             from camnoise._atomic import atomic_write_json
-            from camnoise.nlf import _jsonable
+            from camnoise.nlf import jsonable
 
-            atomic_write_json(a.json, _jsonable(out))
+            atomic_write_json(a.json, jsonable(out))
     ins = [r["inside"] for r in out["frames"]]
     rel = [r["rel_error"] for r in out["frames"]]
     print(f"inside the band: median {np.median(ins):.3f} (min {min(ins):.3f}, max "

@@ -68,9 +68,9 @@ import numpy as np
 from camnoise._typing import ArrayLike, FloatArray, RNGLike
 from camnoise._validate import as_rng, check_image, check_sigma
 from camnoise.errors import InvalidInputError
-from camnoise.model.crf import CRF, _as_crf
+from camnoise.model.crf import CRF, as_crf
 from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, tau_white
-from camnoise.nlf import SCHEMA_VERSION, _Result
+from camnoise.nlf import SCHEMA_VERSION, FrozenResult
 
 __all__ = [
     "DEMOSAICERS",
@@ -133,7 +133,7 @@ def _as_gains(value: Any) -> tuple[float, float, float] | None:
 
 
 @dataclass(frozen=True, eq=False)
-class ProcessingPipeline(_Result):
+class ProcessingPipeline(FrozenResult):
     """Settings of the simulated camera: sensor noise and in-camera processing.
 
     Every processing step is optional; with ``demosaic="bilinear"`` and every
@@ -186,7 +186,7 @@ class ProcessingPipeline(_Result):
             raise InvalidInputError(msg)
         if isinstance(self.crf, np.integer):
             object.__setattr__(self, "crf", int(self.crf))
-        _as_crf(self.crf)  # raises on an unknown curve
+        as_crf(self.crf)  # raises on an unknown curve
         object.__setattr__(self, "sigma_s", check_sigma(self.sigma_s, "sigma_s"))
         object.__setattr__(self, "sigma_c", check_sigma(self.sigma_c, "sigma_c"))
         if self.demosaic is not None and self.demosaic not in DEMOSAICERS:
@@ -235,7 +235,7 @@ class ProcessingPipeline(_Result):
 
 
 @dataclass(frozen=True, eq=False)
-class ProcessedTruth(_Result):
+class ProcessedTruth(FrozenResult):
     """NLF of a processed camera measured from N renders of one scene.
 
     Attributes
@@ -432,7 +432,7 @@ def render(image: ArrayLike, *, pipeline: ProcessingPipeline,
         msg = f"pipeline must be a ProcessingPipeline; got {type(pipeline).__name__}"
         raise InvalidInputError(msg)
     clean = _check_clean(image)
-    f = _as_crf(pipeline.crf)
+    f = as_crf(pipeline.crf)
     return _render_one(f.inverse(clean), pipeline, f, _noise_profile(pipeline, f),
                        as_rng(rng))
 
@@ -496,7 +496,7 @@ def measure_processed_truth(
             msg = f"{name} must be an integer >= {lo}; got {v!r}"
             raise InvalidInputError(msg)
     clean = _check_clean(image)
-    f = _as_crf(pipeline.crf)
+    f = as_crf(pipeline.crf)
     tau_of = _noise_profile(pipeline, f)
     gen = as_rng(rng)
     L = f.inverse(clean)
