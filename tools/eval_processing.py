@@ -215,6 +215,8 @@ def real_cases(data: Path, sets: tuple[str, ...], part: tuple[int, ...] | None =
     cc60 = sorted((root / "cc60_xu2018" / "noisy").glob("*.png"))
 
     def mine(k: int) -> bool:
+        if part is not None and len(part) == 1:  # 'K+': every pair from index K on
+            return k >= part[0]
         return part is None or k % part[1] == part[0]
 
     if "nam" in sets:
@@ -296,7 +298,13 @@ def _append(path: Path | None, rec: dict) -> None:
 
 def tables_from_jsonl(path: Path, methods: tuple[str, ...]) -> None:
     """Print the tables of a (possibly partial) --jsonl run."""
-    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    records, seen = [], set()
+    for line in path.read_text().splitlines():
+        r = json.loads(line) if line.strip() else None
+        key = None if r is None else (r.get("image"), r.get("config"), r.get("name"))
+        if r is not None and key not in seen:  # concatenated slices may overlap
+            seen.add(key)
+            records.append(r)
     if "config" in records[0]:
         groups: dict[str, list[dict]] = {}
         for r in records:
@@ -328,7 +336,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=15)
     ap.add_argument("--configs", default=None, help="comma-separated grid rows (default all)")
     ap.add_argument("--images", default=None,
-                    help="'k/n' scores only the k-th of n slices of the images (or pairs)")
+                    help="'k/n' scores only the k-th of n slices of the images (or pairs); "
+                    "with --real, 'K+' the pairs from index K on")
     ap.add_argument("--sets", default="nam,cc60")
     ap.add_argument("--methods", default="today,blockmed")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")
@@ -368,7 +377,9 @@ def main(argv: list[str] | None = None) -> int:
         _print_table(groups, methods, f"simulator, {a.split} split, "
                      f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
     else:
-        sl = None if a.images is None else tuple(int(x) for x in a.images.split("/"))
+        sl = None if a.images is None else (
+            (int(a.images[:-1]),) if a.images.endswith("+")
+            else tuple(int(x) for x in a.images.split("/")))
         for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(",")), sl):
             rec = {**meta, **score(noisy, gt, cnt, a.seed, methods)}
             records.append(rec)
