@@ -39,6 +39,7 @@ _LAZY = {
     "EstimateOptions": "camnoise.single.options",
     "PosteriorOptions": "camnoise.single.posterior",
     "measure_stack_nlf": "camnoise.stacks.stack",
+    "StackOptions": "camnoise.stacks.stack",
     "sample_posterior": "camnoise.single.posterior",
     "compare": "camnoise.outputs.compare",
     "load_prior": "camnoise.model.prior",
