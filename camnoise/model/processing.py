@@ -213,13 +213,6 @@ class ProcessingPipeline(FrozenResult):
         if q is not None:
             object.__setattr__(self, "jpeg_quality", int(q))
 
-    @property
-    def is_unprocessed(self) -> bool:
-        """Whether no step beyond bilinear demosaicing (or none) and 8-bit rounding is on."""
-        return (self.demosaic in (None, "bilinear") and self.white_balance is None
-                and self.color_matrix is None and self.denoise == 0 and self.sharpen == 0
-                and self.jpeg_quality is None)
-
     def label(self) -> str:
         """Return a short human-readable name of the settings, for tables."""
         parts = [self.demosaic or "nocfa"]

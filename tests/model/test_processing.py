@@ -140,8 +140,9 @@ def test_deterministic_for_a_seed():
 def test_round_trip():
     p = ProcessingPipeline(crf=12, demosaic="vng", jpeg_quality=90,
                            color_matrix=TYPICAL_COLOR_MATRIX)
-    assert ProcessingPipeline.from_json(p.to_json()) == p or (
-        ProcessingPipeline.from_json(p.to_json()).to_dict() == p.to_dict())
+    back = ProcessingPipeline.from_json(p.to_json())
+    assert back.to_dict() == p.to_dict()
+    assert back.color_matrix == TYPICAL_COLOR_MATRIX
     _, t = measure_processed_truth(_ramp(32, 64), pipeline=p, n_frames=2, min_count=10, rng=0)
     t2 = ProcessedTruth.from_json(t.to_json())
     np.testing.assert_array_equal(t2.sigma, t.sigma)
