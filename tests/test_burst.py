@@ -40,7 +40,8 @@ def crops(shared_data):
 
 @pytest.fixture(scope="module")
 def stack(crops):
-    return camnoise.measure_stack_nlf(crops, registration="phase", drift="correct")
+    return camnoise.measure_stack_nlf(
+        crops, camnoise.StackOptions(registration="phase", drift="correct"))
 
 
 @_marked
@@ -73,7 +74,8 @@ def test_registration_finds_the_one_pixel_shifts(stack):
 @_marked
 def test_registration_lowers_the_stack_sigma(crops, stack):
     # A one-pixel misregistration adds scene texture to the temporal variance.
-    raw = camnoise.measure_stack_nlf(crops, registration="none", drift="correct")
+    raw = camnoise.measure_stack_nlf(
+        crops, camnoise.StackOptions(registration="none", drift="correct"))
     ok = stack.valid & raw.valid
     ratio = raw.sigma[ok] / stack.sigma[ok]
     assert np.median(ratio) > 1.03

@@ -3,7 +3,7 @@
 The paper's multi-frame experiment (Liu et al. 2006, §5) on real in-camera-processed
 noise: the 9 JPEG frames of ``stacks/jpeg_burst_canon_s95_iso3200`` (Canon PowerShot
 S95, ISO 3200; frames drift in brightness and three are shifted by about 1 px) give the
-ground truth with ``camnoise.measure_stack_nlf(registration="phase", drift="correct")``;
+ground truth with ``camnoise.measure_stack_nlf`` (``registration="phase"``, ``drift="correct"``);
 every frame is then estimated alone (``camnoise.sample_posterior``, 90 % band) and
 compared with the stack (``camnoise.compare``): relative error and the fraction of the
 stack's bins inside the band, per frame.
@@ -43,8 +43,8 @@ def measure(data: Path, seed: int) -> dict:
         msg = f"no burst frames under {data / BURST}"
         raise SystemExit(msg)
     t0 = time.perf_counter()
-    stack = camnoise.measure_stack_nlf([str(f) for f in files], registration="phase",
-                                       drift="correct")
+    stack = camnoise.measure_stack_nlf(
+        [str(f) for f in files], camnoise.StackOptions(registration="phase", drift="correct"))
     out: dict = {"stack": stack.to_dict(), "stack_seconds": time.perf_counter() - t0,
                  "frames": []}
     print(f"stack: {len(files)} frames, {out['stack_seconds']:.0f} s, shifts "
