@@ -41,10 +41,8 @@ bins, bins with at least 300 pixels: the project's real-pairs protocol), so
 simulator figures and real-pair figures mean the same thing.  With every
 processing step off this agrees with :func:`camnoise.model.simulate.true_nlf`
 (plus 8-bit quantization) within its sampling error where the response is
-locally linear over the noise: this simulator demosaics in linear raw, as
-cameras do, while the Liu et al. model (and ``true_nlf``) demosaics after the
-response, which differs by several per cent in the darks of a gamma curve at
-high noise.
+locally linear over the noise (both demosaic the linear mosaic before the
+response).
 
 Note OpenCV names Bayer patterns after the second row: the RGGB mosaic of
 :func:`camnoise.model.simulate.bayer_mosaic` is converted with the ``BayerBG``

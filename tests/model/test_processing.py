@@ -35,9 +35,10 @@ def _expected(demosaic: bool, crf: str = CRF, ss: float = SS, sc: float = SC,
     return np.sqrt(var + QUANTIZATION_SIGMA**2)
 
 
-# The simulator demosaics in linear raw, as cameras do; true_nlf (Liu et al.) demosaics
-# after the response.  The two agree where f is locally linear over the noise: a linear
-# response, or noise small against the curvature of f.
+# With bilinear demosaicing the comparison holds where f is locally linear over the
+# noise (a linear response, or small noise); at σs = 0.05, σc = 0.01 on gamma 2.2 the
+# darkest bins (I ≈ 0.12-0.28) still differ by 1-5 % (the ramp's gradient across a
+# demosaic neighbourhood where f is steep is one candidate; not resolved).
 @pytest.mark.parametrize(
     ("demosaic", "crf", "ss", "sc"),
     [(None, CRF, SS, SC), ("bilinear", "linear", SS, SC), ("bilinear", CRF, 0.02, 0.002)],
