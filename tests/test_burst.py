@@ -7,6 +7,8 @@ drift are those of the whole frames (``tools/plot_burst.py`` runs the full frame
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -134,8 +136,7 @@ def test_frame_band_against_the_stack(crops, stack):
 
 # Gaps met on the way (cheap synthetic inputs, no shared data).  A gap still open is a
 # strict xfail, so that its fix turns it into a failure that asks to drop the marker.
-@pytest.mark.xfail(strict=True, reason="camnoise stack has no --registration option yet")
-def test_cli_stack_takes_registration(tmp_path):
+def test_cli_stack_takes_registration(tmp_path, capsys):
     import cv2
 
     from camnoise import cli
@@ -148,8 +149,14 @@ def test_cli_stack_takes_registration(tmp_path):
         p = tmp_path / f"f{k}.png"
         cv2.imwrite(str(p), np.rint(255 * fr).astype(np.uint8))
         paths.append(str(p))
-    rc = cli.main(["stack", *paths, "--registration", "phase", "--no-write", "-q"])
-    assert rc == 0
+    rc = cli.main(["stack", *paths, "--registration", "phase", "--drift", "measure",
+                   "--no-write", "-q", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    corrections = json.loads(out)["result"]["corrections"]
+    assert corrections["registration"] == "phase"
+    assert corrections["drift"] == "measure"
+    assert corrections["drift_corrected_frames"] == []
 
 
 def test_estimate_takes_what_read_image_returns(tmp_path):

@@ -43,6 +43,7 @@ def add_parser(subparsers: Any) -> None:
     s.add_argument("--maker", help="camera maker for --darktable")
     s.add_argument("--model", help="camera model for --darktable")
     s.add_argument("--iso", type=_nonneg_float, help="ISO for --darktable")
+    _add_stack_options(s)
     s.add_argument("--min-count", type=_positive_int, default=1000,
                    help="profile fits use bins with at least this many pixels (default 1000)")
     s.add_argument("--max-intensity", type=_fraction, default=0.9,
@@ -53,6 +54,7 @@ def add_parser(subparsers: Any) -> None:
                     run_compare, estimator=True, raw_cfa=True)
     c.add_argument("image", metavar="IMAGE")
     c.add_argument("session", metavar="SESSION_DIR|STACK_JSON")
+    _add_stack_options(c)
     c.add_argument("--uncertainty", action="store_true", help="compare the posterior band too")
     c.add_argument("--channel-map", metavar="EST=REF,...", type=_channel_map, default=None,
                    help="pair channels explicitly, e.g. R=Y,G=Y,B=Y (estimate channel = "
@@ -73,6 +75,26 @@ def _channel_map(text: str) -> dict[str, list[str]]:
             raise argparse.ArgumentTypeError(msg)
         out.setdefault(a.strip(), []).append(b.strip())
     return out
+
+
+def _add_stack_options(p: argparse.ArgumentParser) -> None:
+    from camnoise.stacks.options import DRIFT_MODES, REGISTRATION_MODES
+
+    p.add_argument("--registration", choices=REGISTRATION_MODES, default=None,
+                   help="align frames to the first by phase correlation before measuring "
+                        "(frame inputs; a session sets it in session.toml; default none)")
+    p.add_argument("--drift", choices=DRIFT_MODES, default=None,
+                   help="frame-to-frame brightness drift: correct it where significant "
+                        "(default), only measure it, or ignore it (frame inputs)")
+
+
+def _stack_options(args: argparse.Namespace) -> Any:
+    """StackOptions from --registration/--drift (None: the defaults)."""
+    from camnoise.stacks.options import StackOptions
+
+    given: dict[str, Any] = {k: getattr(args, k) for k in ("registration", "drift")
+                             if getattr(args, k, None) is not None}
+    return StackOptions(**given) if given else None
 
 
 def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
@@ -167,6 +189,11 @@ def _measure(src: _Source, args: argparse.Namespace, ctx: _Ctx, *,
     if src.kind == "session":
         from camnoise.stacks import session
 
+        if _stack_options(args) is not None:
+            msg = ("--registration and --drift apply to frame inputs; a session sets them "
+                   "in its session.toml ([stack] registration = ..., drift = ...)")
+            raise InvalidInputError(msg)
+
         resume = not getattr(args, "no_resume", False)
         if resume:
             _resume_note(src, ctx)
@@ -184,7 +211,7 @@ def _measure(src: _Source, args: argparse.Namespace, ctx: _Ctx, *,
     with _about(paths[0].parent if len(paths) > 1 else paths[0]):
         return measure_stack_nlf(read_stack(paths, bit_depth=args.bit_depth,
                                             raw_mode=args.raw_mode or "cfa"),
-                                 progress=ctx.show_progress())
+                                 _stack_options(args), progress=ctx.show_progress())
 
 
 def _stack_out_dir(args: argparse.Namespace, ctx: _Ctx, src: _Source) -> Path | None:
