@@ -8,8 +8,8 @@ every frame is then estimated alone (``camnoise.sample_posterior``, 90 % band) a
 compared with the stack (``camnoise.compare``): relative error and the fraction of the
 stack's bins inside the band, per frame.
 
-``camnoise stack`` has no ``--registration`` option, so the stack is measured through
-the Python API here.
+The stack is measured through the Python API (``camnoise stack FRAMES...
+--registration phase`` gives the same).
 
     python tools/plot_burst.py [--data ../shared/data] [--out tools/results/burst-canon-s95.png]
         [--json burst.json] [--from-json burst.json]
