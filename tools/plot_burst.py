@@ -9,7 +9,7 @@ compared with the stack (``camnoise.compare``): relative error and the fraction 
 stack's bins inside the band, per frame.
 
 The stack is measured through the Python API (``camnoise stack FRAMES...
---registration phase`` gives the same).
+--registration phase`` is the command-line equivalent; not re-run here).
 
     python tools/plot_burst.py [--data ../shared/data] [--out tools/results/burst-canon-s95.png]
         [--json burst.json] [--from-json burst.json]
