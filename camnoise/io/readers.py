@@ -242,13 +242,11 @@ def read_image(
         msg = f"nonfinite must be one of {_NONFINITE}, got {nonfinite!r}"
         raise InvalidInputError(msg)
     p = _check_path(path)
-    suffix = p.suffix.lower()
-    if suffix in RAW_SUFFIXES:
-        frame = read_raw(p, mode=raw_mode)
-    elif suffix in _EXR_SUFFIXES:
-        frame = _read_exr(p, nonfinite=nonfinite)
-    else:
-        frame = _read_cv2(p, bit_depth=bit_depth, nonfinite=nonfinite)
+    # The reader plugins (camnoise's own raster/EXR/raw ones and any installed) pick the file.
+    from camnoise.io.registry import read_with_plugin
+
+    frame = read_with_plugin(p, Frame, bit_depth=bit_depth, raw_mode=raw_mode,
+                             nonfinite=nonfinite)
     if sha256:
         frame.meta["sha256"] = sha256_file(p)
     return frame

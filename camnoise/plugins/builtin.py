@@ -1,0 +1,117 @@
+"""camnoise's own estimator and exporters as plugin objects.
+
+They are registered in camnoise's ``pyproject.toml`` like any third-party
+plugin (``liu2006``; ``darktable``, ``dng``) and only wrap the public
+functions of :mod:`camnoise.single` and :mod:`camnoise.outputs.export`.
+The built-in readers are in :mod:`camnoise.io.formats`, the peers in
+:mod:`camnoise.plugins.peers`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from camnoise._typing import RNGLike
+from camnoise.errors import InvalidInputError
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+
+__all__ = ["DarktableExporter", "DngExporter", "Liu2006", "darktable", "dng", "liu2006"]
+
+
+class Liu2006:
+    """Liu et al. 2006 single-image MAP under the PCA prior, with emcee posterior."""
+
+    api_version = 1
+    summary = "Liu et al. (CVPR 2006) single-image MAP under a PCA prior; posterior by emcee"
+
+    def __call__(self, image: Any, /, *, rng: RNGLike = None, options: Any = None) -> NLF:
+        """Run :func:`camnoise.estimate_nlf` (``options``: an ``EstimateOptions``)."""
+        from camnoise.single.estimate import estimate_nlf
+
+        return estimate_nlf(image, rng=rng, options=options)
+
+    def posterior(self, image: Any, /, *, rng: RNGLike = None, options: Any = None,
+                  credibility: float = 0.9, progress: bool = False) -> PosteriorNLF:
+        """Run :func:`camnoise.sample_posterior` on the image."""
+        from camnoise.single.posterior import sample_posterior
+
+        return sample_posterior(image, credibility=credibility, rng=rng, options=options,
+                                progress=progress)
+
+
+def _fit_options(meta: dict[str, Any]) -> dict[str, Any]:
+    return {k: meta.pop(k) for k in ("min_count", "max_intensity") if k in meta}
+
+
+def _no_extra(name: str, meta: dict[str, Any]) -> None:
+    if meta:
+        msg = (f"the {name} exporter takes no option(s) {', '.join(sorted(meta))}; "
+               "it takes maker, model, iso (darktable), min_count, max_intensity, protect")
+        raise InvalidInputError(msg)
+
+
+class DarktableExporter:
+    """darktable ``noiseprofiles.json`` (σ² = a·x + b per channel) from a stack."""
+
+    api_version = 1
+    summary = "darktable noiseprofiles.json (sigma^2 = a*x + b per channel)"
+    kinds = ("StackNLF", "profile")
+    suffix = ".json"
+
+    def __call__(self, result: Any, path: Path, /, **meta: Any) -> Path:
+        """Fit (a StackNLF, with ``maker``, ``model``, ``iso``) and write the profile."""
+        from camnoise.outputs import export
+
+        meta = dict(meta)
+        protect = tuple(meta.pop("protect", ()))
+        if isinstance(result, StackNLF):
+            missing = [k for k in ("maker", "model", "iso") if meta.get(k) in (None, "")]
+            if missing:
+                msg = (f"the darktable exporter needs {', '.join(missing)} for a stack "
+                       "(e.g. --maker Canon --model 'EOS 5D' --iso 800)")
+                raise InvalidInputError(msg)
+            fit = _fit_options(meta)
+            prof = export.darktable_profile(result, maker=meta.pop("maker"),
+                                            model=meta.pop("model"),
+                                            iso=float(meta.pop("iso")), **fit)
+        elif isinstance(result, export.DarktableProfile):
+            prof = result
+        else:
+            msg = f"the darktable exporter takes a StackNLF or DarktableProfile, got {result!r}"
+            raise InvalidInputError(msg)
+        _no_extra("darktable", meta)
+        return export.write_darktable(path, [prof], protect=protect)
+
+
+class DngExporter:
+    """DNG ``NoiseProfile`` tag values (N(x)² = S·x + O per plane) as JSON, from a raw stack."""
+
+    api_version = 1
+    summary = "DNG NoiseProfile tag (N(x)^2 = S*x + O per plane) as JSON"
+    kinds = ("StackNLF", "profile")
+    suffix = ".json"
+
+    def __call__(self, result: Any, path: Path, /, **meta: Any) -> Path:
+        """Fit (a StackNLF) and write the profile's ``to_dict`` as JSON."""
+        from camnoise._atomic import atomic_write_json
+        from camnoise.outputs import export
+
+        meta = dict(meta)
+        protect = tuple(meta.pop("protect", ()))
+        for k in ("maker", "model", "iso"):
+            meta.pop(k, None)  # camera identity belongs in the DNG, not in the tag
+        if isinstance(result, StackNLF):
+            prof = export.dng_noise_profile(result, **_fit_options(meta))
+        elif isinstance(result, export.DNGNoiseProfile):
+            prof = result
+        else:
+            msg = f"the dng exporter takes a StackNLF or DNGNoiseProfile, got {result!r}"
+            raise InvalidInputError(msg)
+        _no_extra("dng", meta)
+        return atomic_write_json(path, prof.to_dict(), protect=protect)
+
+
+liu2006 = Liu2006()
+darktable = DarktableExporter()
+dng = DngExporter()
