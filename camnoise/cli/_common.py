@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -164,14 +165,58 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
         return frame.array
 
 
-def _estimator() -> Callable[..., Any]:
-    from camnoise.single.estimate import estimate_nlf
+#: The estimator plugin ``--method`` selects by default.
+DEFAULT_METHOD = "liu2006"
 
-    return estimate_nlf
+
+def _estimator() -> Callable[..., Any]:
+    """``estimate(image, *, rng, method, options) -> NLF`` through the estimator plugins."""
+    from camnoise.plugins import run_estimator
+
+    def estimate(image: Any, *, rng: Any = None, method: str = DEFAULT_METHOD,
+                 options: Any = None) -> Any:
+        return run_estimator(method, image, rng=rng, options=options)
+
+    return estimate
+
+
+def _posterior() -> Callable[..., Any]:
+    """``posterior(image, *, credibility, rng, progress, method, options) -> PosteriorNLF``."""
+    from camnoise.plugins import run_posterior
+
+    def posterior(image: Any, *, credibility: float = 0.9, rng: Any = None,
+                  progress: bool = False, method: str = DEFAULT_METHOD,
+                  options: Any = None) -> Any:
+        return run_posterior(method, image, rng=rng, options=options,
+                             credibility=credibility, progress=progress)
+
+    return posterior
+
+
+def _load_method(run: Command) -> Command:
+    """Wrap ``run`` so that the ``--method`` plugin is loaded before any work.
+
+    A missing or broken plugin is one error line (exit 1), not one per image.
+    """
+
+    @functools.wraps(run)
+    def wrapped(args: argparse.Namespace, ctx: _Ctx) -> int:
+        from camnoise.plugins import get_estimator
+
+        method = getattr(args, "method", None) or DEFAULT_METHOD
+        if method != DEFAULT_METHOD and getattr(args, "components", None) is not None:
+            msg = f"--components applies to --method {DEFAULT_METHOD} only, not {method!r}"
+            raise InvalidInputError(msg)
+        get_estimator(method)
+        return run(args, ctx)
+
+    return wrapped
 
 
 def _estimate_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     kw: dict[str, Any] = {}
+    if getattr(args, "method", None) not in (None, DEFAULT_METHOD):
+        kw["method"] = args.method
     if getattr(args, "components", None) is not None:
         from camnoise.single.options import EstimateOptions
 
@@ -264,6 +309,9 @@ def _estimator_options() -> argparse.ArgumentParser:
     estopt.add_argument("--components", type=_positive_int, default=None, metavar="M",
                         help="prior components per channel for the estimator (default: the "
                              "shipped prior's; fewer is faster and coarser)")
+    estopt.add_argument("--method", default=DEFAULT_METHOD, metavar="NAME",
+                        help=f"estimator plugin (default {DEFAULT_METHOD}; others: skimage, "
+                             "colom-buades, any installed; list them with 'camnoise plugins')")
     return estopt
 
 
@@ -298,6 +346,7 @@ def add_command(subparsers: Any, name: str, help_: str, run: Command, *, out: bo
     parents = [_common_options(), _output_options()] if out else [_common_options()]
     if estimator:
         parents.append(_estimator_options())
+        run = _load_method(run)
     p = subparsers.add_parser(name, help=help_, description=help_, parents=parents)
     p.set_defaults(run=run, check=check)
     return p

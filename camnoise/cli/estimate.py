@@ -16,6 +16,7 @@ from camnoise.cli._common import (
     _finish,
     _fraction,
     _one_line,
+    _posterior,
     _read,
     _unique_stems,
     add_command,
@@ -55,7 +56,7 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
     estimate = _estimator()
     uncertainty = bool(args.uncertainty)
     if uncertainty:
-        from camnoise.single.posterior import sample_posterior
+        sample_posterior = _posterior()
     out = None if args.no_write else ctx.out_dir()
     results: list[dict[str, Any]] = []
     texts: list[str] = []

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from camnoise._version import __version__
-from camnoise.cli import apply, estimate, repeat, report, simulate, stack
+from camnoise.cli import apply, estimate, export, plugins, repeat, report, simulate, stack
 from camnoise.cli._common import PROG, _Ctx, _one_line, _Parser
 from camnoise.errors import CamnoiseError, CamnoiseWarning
 
@@ -37,6 +37,8 @@ COMMAND_MODULES: tuple[Any, ...] = (
     simulate,
     apply,
     report,
+    export,
+    plugins,
 )
 
 

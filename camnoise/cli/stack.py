@@ -16,6 +16,7 @@ from camnoise.cli._common import (
     _estimator,
     _finish,
     _fraction,
+    _posterior,
     _nonneg_float,
     _positive_int,
     _raw_suffixes,
@@ -214,9 +215,7 @@ def run_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
     image = _read(image_path, args)
     with _about(image_path):
         if args.uncertainty:
-            from camnoise.single.posterior import sample_posterior
-
-            single = sample_posterior(image, rng=args.seed, progress=ctx.show_progress(),
+            single = _posterior()(image, rng=args.seed, progress=ctx.show_progress(),
                                       **_estimate_kwargs(args))
         else:
             single = _estimator()(image, rng=args.seed, **_estimate_kwargs(args))

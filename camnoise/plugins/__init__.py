@@ -60,6 +60,7 @@ __all__ = [
     "load_plugin",
     "names",
     "readers",
+    "result_kind",
     "run_estimator",
     "run_exporter",
     "run_posterior",

@@ -70,8 +70,13 @@ class Skimage:
 
     def __call__(self, image: Any, /, *, rng: RNGLike = None, options: Any = None) -> NLF:
         """Estimate one σ per channel (``rng`` and ``options`` are not used)."""
-        from skimage.restoration import estimate_sigma
-
+        try:
+            import pywt  # noqa: F401  (estimate_sigma needs it but scikit-image does not require it)
+            from skimage.restoration import estimate_sigma
+        except ImportError as exc:
+            msg = (f"the skimage estimator needs scikit-image and PyWavelets ({exc}); install "
+                   "them with: pip install scikit-image PyWavelets")
+            raise PluginError(msg) from None
         if options is not None:
             msg = f"the skimage estimator takes no options, got {options!r}"
             raise InvalidInputError(msg)

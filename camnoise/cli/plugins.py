@@ -1,0 +1,40 @@
+"""``camnoise plugins``: every estimator, reader and exporter plugin, and whether it loads."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from camnoise.cli._common import _Ctx, _finish, add_command
+
+__all__ = ["add_parser", "run_plugins"]
+
+
+def add_parser(subparsers: Any) -> None:
+    """Add ``plugins`` to the top-level parser's sub-commands."""
+    p = add_command(subparsers, "plugins",
+                    "list the estimator, reader and exporter plugins (group, version, "
+                    "package, whether each loads); exit 1 if one does not load",
+                    run_plugins, out=False)
+    p.add_argument("--kind", choices=("estimator", "reader", "exporter"), action="append",
+                   help="only this kind (repeatable; default all)")
+
+
+def run_plugins(args: argparse.Namespace, ctx: _Ctx) -> int:
+    """Run ``camnoise plugins``."""
+    from camnoise import plugins
+
+    kinds = tuple(args.kind) if args.kind else tuple(plugins.GROUPS)
+    infos = plugins.list_plugins(kinds)
+    rows = [("NAME", "GROUP", "VERSION", "PACKAGE", "LOADED")]
+    rows += [(i.name, i.group, i.version, i.package, "yes" if i.loaded else "NO")
+             for i in infos]
+    widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+             for r in rows]
+    lines += [f"  {i.name}: {i.error}" for i in infos if not i.loaded]
+    lines.append(f"plugin API version {plugins.PLUGIN_API_VERSION}")
+    doc = {"command": "plugins", "api_version": plugins.PLUGIN_API_VERSION,
+           "plugins": [i.to_dict() for i in infos]}
+    _finish(ctx, doc, "\n".join(lines))
+    return 0 if all(i.loaded for i in infos) else 1
