@@ -5,8 +5,8 @@
     finest diagonal sub-band): one σ per channel, so the curve is flat.  The
     NLF says so: ``diagnostics["flat"]`` is True, ``diagnostics["sigma"]``
     holds the one σ per channel, and ``valid`` marks only the intensity bins
-    that hold pixels of the image (the σ is an average over them, not a
-    measurement per bin).
+    between the image's 0.5th and 99.5th percentiles (the σ is an average over
+    those pixels, not a measurement per bin).
 ``colom-buades``
     The Colom–Buades extension of Ponomarenko et al. (IPOL 2013,
     doi:10.5201/ipol.2013.45): a noise curve per channel from the
@@ -84,12 +84,11 @@ class Skimage:
         x = bin_centers()
         sig = np.empty((a.shape[2], x.size))
         valid = np.zeros(sig.shape, dtype=bool)
-        edges = np.linspace(0.0, 1.0, x.size + 1)
         for c in range(a.shape[2]):
             s = float(estimate_sigma(a[:, :, c], channel_axis=None))
             sig[c] = s if np.isfinite(s) and s >= 0 else 0.0
-            counts, _ = np.histogram(np.clip(a[:, :, c], 0.0, 1.0), bins=edges)
-            valid[c] = counts > 0
+            lo, hi = np.percentile(a[:, :, c], [0.5, 99.5])
+            valid[c] = (x >= lo) & (x <= hi)
         return NLF(x, sig, valid, channels=_channels(a.shape[2]),
                    method="skimage.estimate_sigma",
                    diagnostics={"flat": True, "sigma": [float(v) for v in sig[:, 0]],

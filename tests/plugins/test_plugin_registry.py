@@ -1,0 +1,242 @@
+"""camnoise.plugins: discovery, the built-ins, broken plugins, readers and exporters."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from plugin_cases import install_fake, noisy_png, run_cli, run_json
+
+from camnoise import plugins
+from camnoise.errors import CamnoiseError
+from camnoise.io import read_image
+from camnoise.nlf import StackNLF, bin_centers
+
+BUILTINS = {
+    "estimator": {"liu2006", "skimage", "colom-buades"},
+    "reader": {"raster", "exr", "raw"},
+    "exporter": {"darktable", "dng"},
+}
+
+BROKEN_EPS = """
+    [camnoise.estimators]
+    importfails = broken_missing_dep:est
+    wrongtype = broken_mod:wrong
+    raises = broken_mod:raising
+    [camnoise.readers]
+    badreader = broken_mod:bad_reader
+    [camnoise.exporters]
+    badexport = broken_mod:bad_exporter
+"""
+BROKEN_MODULES = {
+    "broken_missing_dep": "import a_dependency_that_is_not_installed\nest = None\n",
+    "broken_mod": """
+        def wrong(image, *, rng=None, options=None):
+            return {"sigma": 0.01}
+
+        def raising(image, *, rng=None, options=None):
+            raise ZeroDivisionError("the plugin divided by zero")
+
+        class BadReader:
+            suffixes = (".bad",)
+            magic = ()
+            def __call__(self, path, **options):
+                return [[0.5]]
+
+        bad_reader = BadReader()
+
+        class BadExporter:
+            kinds = ("StackNLF",)
+            suffix = ".txt"
+            def __call__(self, result, path, **meta):
+                raise RuntimeError("exporter bug")
+
+        bad_exporter = BadExporter()
+    """,
+}
+
+
+@pytest.fixture(autouse=True)
+def _fresh_registry():
+    plugins.clear_cache()
+    yield
+    plugins.clear_cache()
+
+
+@pytest.fixture
+def broken(tmp_path, monkeypatch):
+    install_fake(tmp_path / "site", monkeypatch, "broken-plugins", "0.3", BROKEN_EPS,
+                 BROKEN_MODULES)
+
+
+@pytest.fixture
+def png(tmp_path):
+    p = tmp_path / "ramp.png"
+    noisy_png(p)
+    return p
+
+
+def test_builtins_are_registered_through_entry_points():
+    for kind, want in BUILTINS.items():
+        assert want <= set(plugins.names(kind))
+    infos = {(i.kind, i.name): i for i in plugins.list_plugins()}
+    for kind, want in BUILTINS.items():
+        for name in want:
+            assert infos[kind, name].package == "camnoise"
+            assert infos[kind, name].loaded, infos[kind, name].error
+    # The entry points are exactly the ones camnoise's pyproject declares.
+    assert plugins.get_estimator("liu2006").__class__.__name__ == "Liu2006"
+
+
+def test_import_camnoise_reads_no_entry_points():
+    code = ("import sys, importlib.metadata as m; calls = []; orig = m.entry_points; "
+            "m.entry_points = lambda *a, **k: calls.append(1) or orig(*a, **k); "
+            "import camnoise; camnoise.NLF; "
+            "print(len(calls), 'camnoise.plugins' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["0", "False"]
+
+
+def test_liu2006_through_the_plugin_equals_estimate_nlf(png):
+    from camnoise.single.estimate import estimate_nlf
+
+    img = read_image(png).array
+    a = plugins.run_estimator("liu2006", img, rng=3)
+    b = estimate_nlf(img, rng=3)
+    np.testing.assert_array_equal(a.sigma, b.sigma)
+    doc = run_json("estimate", str(png), "--no-write", "--seed", "3")
+    np.testing.assert_allclose(doc["result"]["sigma"], b.sigma, rtol=0, atol=1e-15)
+
+
+def test_plugins_command_lists_broken_ones_and_the_rest(broken):
+    rc, out, err = run_cli("plugins")
+    assert rc == 1
+    for name in ("liu2006", "skimage", "raster", "darktable", "wrongtype", "raises"):
+        assert name in out
+    assert "importfails" in out and "broken-plugins 0.3" in out
+    assert "a_dependency_that_is_not_installed" in out
+    rc, out, _ = run_cli("plugins", "--kind", "estimator", "--json")
+    assert rc == 1
+    by = {p["name"]: p for p in json.loads(out)["plugins"]}
+    assert set(by) >= {"liu2006", "skimage", "importfails"}
+    assert by["importfails"]["loaded"] is False
+    assert by["wrongtype"]["loaded"] is True and by["liu2006"]["loaded"] is True
+    assert by["raises"]["package"] == "broken-plugins" and by["raises"]["version"] == "0.3"
+
+
+@pytest.mark.parametrize(("method", "needle"), [
+    ("importfails", "failed to import: ModuleNotFoundError"),
+    ("wrongtype", "returned a dict, expected an NLF"),
+    ("raises", "raised ZeroDivisionError: the plugin divided by zero"),
+])
+def test_broken_estimator_is_one_error_line_naming_it(broken, png, method, needle):
+    rc, out, err = run_cli("estimate", "--method", method, str(png), "--no-write")
+    assert rc == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert f"estimator plugin '{method}' (package broken-plugins 0.3)" in lines[0]
+    assert needle in lines[0]
+    assert out == ""
+
+
+def test_broken_plugins_do_not_break_other_commands(broken, png, tmp_path):
+    # The built-in estimator, the raster reader and --method of another plugin still work.
+    doc = run_json("estimate", "--method", "skimage", str(png), "--no-write")
+    assert doc["result"]["method"] == "skimage.estimate_sigma"
+    assert read_image(png).shape == (96, 128, 3)
+    # In a batch the plugin is loaded once, before any image: one line, not one per image.
+    rc, _, err = run_cli("estimate", "--method", "importfails", str(png), str(png), "--no-write")
+    assert rc == 1 and len(err.strip().splitlines()) == 1
+
+
+def test_unknown_method_names_the_installed_ones(png):
+    rc, _, err = run_cli("repeatability", "--method", "nope", str(png), str(png), "--no-write")
+    assert rc == 1
+    assert "no estimator plugin named 'nope'" in err and "liu2006" in err
+
+
+def test_method_without_posterior_and_liu_options_are_refused(png):
+    rc, _, err = run_cli("posterior", "--method", "skimage", str(png), "--no-write")
+    assert rc == 1 and "offers no posterior" in err
+    rc, _, err = run_cli("estimate", "--method", "skimage", "--components", "3", str(png),
+                         "--no-write")
+    assert rc == 1 and "--components applies to --method liu2006 only" in err
+
+
+def test_reader_returning_wrong_type_names_it(broken, tmp_path):
+    p = tmp_path / "x.bad"
+    p.write_bytes(b"whatever")
+    with pytest.raises(plugins.PluginError, match=r"reader plugin 'badreader' \(package "
+                       r"broken-plugins 0.3\) returned a list .*expected a Frame"):
+        read_image(p)
+    rc, _, err = run_cli("estimate", str(p), "--no-write")
+    assert rc == 1 and len(err.strip().splitlines()) == 1 and "badreader" in err
+
+
+def test_reader_is_chosen_by_magic_when_the_suffix_is_unknown(png, tmp_path):
+    other = tmp_path / "ramp.data"
+    other.write_bytes(png.read_bytes())
+    np.testing.assert_array_equal(read_image(other).array, read_image(png).array)
+
+
+def _stack(seed=0):
+    x = bin_centers()
+    rng = np.random.default_rng(seed)
+    S, O = np.array([2e-4, 1.5e-4, 2.5e-4]), np.array([4e-6, 3e-6, 5e-6])
+    var = S[:, None] * x[None, :] + O[:, None]
+    sig = np.sqrt(var * rng.chisquare(4000, var.shape) / 4000)
+    count = np.full(sig.shape, 4000)
+    valid = np.zeros(sig.shape, bool)
+    valid[:, 8:240] = True
+    return StackNLF(x, sig, 0.95 * sig, 1.05 * sig, count, valid, channels=("R", "G", "B"),
+                    n_frames=16)
+
+
+def test_export_format_darktable_and_dng_equal_the_export_module(tmp_path):
+    from camnoise.outputs import export, report
+
+    st = _stack()
+    src = tmp_path / "cam.stack.json"
+    report.write_json(src, report.make_document("stack", st, inputs=[], command=[],
+                                                method="stack"))
+    rc, _, err = run_cli("export", str(src), "--format", "darktable", "--maker", "Acme",
+                         "--model", "X1", "--iso", "400", "-o", str(tmp_path / "dt.json"))
+    assert rc == 0, err
+    ref = export.write_darktable(tmp_path / "ref.json", [export.darktable_profile(
+        st, maker="Acme", model="X1", iso=400.0)])
+    assert json.loads((tmp_path / "dt.json").read_text()) == json.loads(ref.read_text())
+    rc, _, err = run_cli("export", str(src), "--format", "dng")
+    assert rc == 0, err
+    got = json.loads((tmp_path / "cam.stack.dng.json").read_text())
+    assert got["values"] == pytest.approx(export.dng_noise_profile(st).tag_values(), abs=0)
+    # A stack's darktable export needs the camera; the input is never overwritten.
+    rc, _, err = run_cli("export", str(src), "--format", "darktable", "-o", str(src))
+    assert rc == 1 and "needs maker, model, iso" in err
+    rc, _, err = run_cli("export", str(src), "--format", "dng", "-o", str(src))
+    assert rc == 1
+    assert json.loads(src.read_text())["kind"] == "stack"
+
+
+def test_exporter_refuses_a_kind_it_does_not_declare_and_names_a_raising_one(broken, tmp_path):
+    from camnoise.nlf import NLF
+
+    x = bin_centers()
+    nlf = NLF(x, np.full((1, x.size), 0.01), np.ones((1, x.size), bool), channels=("Y",))
+    with pytest.raises(plugins.PluginError, match="takes StackNLF, profile, got a NLF"):
+        plugins.run_exporter("darktable", nlf, tmp_path / "o.json")
+    with pytest.raises(plugins.PluginError,
+                       match=r"exporter plugin 'badexport' \(package broken-plugins 0.3\) "
+                             r"raised RuntimeError: exporter bug"):
+        plugins.run_exporter("badexport", _stack(), tmp_path / "o.txt")
+
+
+def test_newer_plugin_api_is_refused(tmp_path, monkeypatch):
+    install_fake(tmp_path / "site", monkeypatch, "future-plugin", "9.0",
+                 "[camnoise.estimators]\nfuture = future_mod:est\n",
+                 {"future_mod": "class E:\n    api_version = 99\n    def __call__(self, i, *, "
+                                "rng=None, options=None):\n        return None\nest = E()\n"})
+    with pytest.raises(CamnoiseError, match="needs plugin API 99; this camnoise provides 1"):
+        plugins.get_estimator("future")
