@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, options=EstimateOptions(**kw)))
                for name, kw in settings.items()}
     if not args.no_peer:
-        methods["peer:skimage"] = _peers.skimage_nlf
+        methods["peer:skimage"] = _peers.available_peers(["skimage"])["skimage"]
     order = np.random.default_rng(0)
     rows = []
     if args.interleave_sizes:

@@ -304,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-pairs", type=int, default=8, help="real pairs (of 25)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--configs", nargs="*", default=None, help="subset of config names")
-    ap.add_argument("--peers", nargs="*", default=["skimage", "ponomarenko"])
+    ap.add_argument("--peers", nargs="*", default=["skimage", "ponomarenko"],
+                    help="peers (tools/_peers.PEERS) or any estimator plugin name")
     ap.add_argument("--out", type=Path, default=P.REPO / "out" / "bench_tradeoff.png")
     ap.add_argument("--json", type=Path, default=None, help="also write the summary as JSON")
     ap.add_argument("--train", action="store_true",
