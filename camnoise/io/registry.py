@@ -29,7 +29,7 @@ def _head(path: Path) -> bytes:
 
 
 def choose_reader(path: Path) -> tuple[PluginInfo, Reader]:
-    """The reader plugin for ``path``; :class:`PluginError` if there is none."""
+    """Return the reader plugin for ``path``; :class:`PluginError` if there is none."""
     found = sorted(readers(), key=lambda r: (r[0].package == "camnoise", r[0].name))
     suffix = path.suffix.lower()
     for info, reader in found:

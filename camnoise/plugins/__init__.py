@@ -280,7 +280,7 @@ def _check_type(kind: str, name: str, value: Any, expected: Any, what: str) -> A
 
 
 def get_estimator(name: str) -> Estimator:
-    """The estimator plugin ``name`` (e.g. ``"liu2006"``)."""
+    """Return the estimator plugin ``name`` (e.g. ``"liu2006"``)."""
     return _load("estimator", name)  # type: ignore[no-any-return]
 
 
@@ -321,12 +321,12 @@ def run_posterior(name: str, image: Any, *, rng: RNGLike = None, options: Any = 
 
 
 def get_exporter(name: str) -> Exporter:
-    """The exporter plugin ``name`` (e.g. ``"darktable"``)."""
+    """Return the exporter plugin ``name`` (e.g. ``"darktable"``)."""
     return _load("exporter", name)  # type: ignore[no-any-return]
 
 
 def result_kind(result: Any) -> str:
-    """The kind of ``result`` among :data:`RESULT_KINDS`."""
+    """Return the kind of ``result`` among :data:`RESULT_KINDS`."""
     from camnoise.nlf import StackNLF
 
     if isinstance(result, StackNLF):
@@ -350,7 +350,7 @@ def run_exporter(name: str, result: Any, path: Path, **meta: Any) -> Path:
 
 
 def readers() -> list[tuple[PluginInfo, Reader]]:
-    """The reader plugins that load, with their info; broken ones are skipped.
+    """Return the reader plugins that load, with their info; broken ones are skipped.
 
     A broken reader must not stop camnoise from reading the formats other
     readers handle; :func:`list_plugins` reports it.

@@ -62,13 +62,15 @@ def test_colom_buades_without_the_package_gives_the_install_hint(png, monkeypatc
 
     def no_ponomarenko(name, *a, **k):
         if name == "ponomarenko":
-            raise ImportError("No module named 'ponomarenko'")
+            msg = "No module named 'ponomarenko'"
+            raise ImportError(msg)
         return real(name, *a, **k)
 
     monkeypatch.setattr(builtins, "__import__", no_ponomarenko)
     rc, _, err = run_cli("estimate", "--method", "colom-buades", str(png[0]), "--no-write")
     assert rc == 1
-    assert "pip install ponomarenko" in err and "libfftw3-dev" in err
+    assert "pip install ponomarenko" in err
+    assert "libfftw3-dev" in err
     assert len(err.strip().splitlines()) == 1
 
 
@@ -79,7 +81,8 @@ def test_tools_peers_run_through_the_plugins(png):
     pytest.importorskip("pywt", reason="skimage.restoration.estimate_sigma needs PyWavelets")
     tools = Path(__file__).resolve().parents[2] / "tools" / "_peers.py"
     spec = importlib.util.spec_from_file_location("_peers_under_test", tools)
-    assert spec is not None and spec.loader is not None
+    assert spec is not None
+    assert spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     img = png[1]

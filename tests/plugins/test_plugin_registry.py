@@ -112,19 +112,22 @@ def test_liu2006_through_the_plugin_equals_estimate_nlf(png):
 
 
 def test_plugins_command_lists_broken_ones_and_the_rest(broken):
-    rc, out, err = run_cli("plugins")
+    rc, out, _err = run_cli("plugins")
     assert rc == 1
     for name in ("liu2006", "skimage", "raster", "darktable", "wrongtype", "raises"):
         assert name in out
-    assert "importfails" in out and "broken-plugins 0.3" in out
+    assert "importfails" in out
+    assert "broken-plugins 0.3" in out
     assert "a_dependency_that_is_not_installed" in out
     rc, out, _ = run_cli("plugins", "--kind", "estimator", "--json")
     assert rc == 1
     by = {p["name"]: p for p in json.loads(out)["plugins"]}
     assert set(by) >= {"liu2006", "skimage", "importfails"}
     assert by["importfails"]["loaded"] is False
-    assert by["wrongtype"]["loaded"] is True and by["liu2006"]["loaded"] is True
-    assert by["raises"]["package"] == "broken-plugins" and by["raises"]["version"] == "0.3"
+    assert by["wrongtype"]["loaded"] is True
+    assert by["liu2006"]["loaded"] is True
+    assert by["raises"]["package"] == "broken-plugins"
+    assert by["raises"]["version"] == "0.3"
 
 
 @pytest.mark.parametrize(("method", "needle"), [
@@ -149,21 +152,25 @@ def test_broken_plugins_do_not_break_other_commands(broken, png, tmp_path):
     assert read_image(png).shape == (96, 128, 3)
     # In a batch the plugin is loaded once, before any image: one line, not one per image.
     rc, _, err = run_cli("estimate", "--method", "importfails", str(png), str(png), "--no-write")
-    assert rc == 1 and len(err.strip().splitlines()) == 1
+    assert rc == 1
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_unknown_method_names_the_installed_ones(png):
     rc, _, err = run_cli("repeatability", "--method", "nope", str(png), str(png), "--no-write")
     assert rc == 1
-    assert "no estimator plugin named 'nope'" in err and "liu2006" in err
+    assert "no estimator plugin named 'nope'" in err
+    assert "liu2006" in err
 
 
 def test_method_without_posterior_and_liu_options_are_refused(png):
     rc, _, err = run_cli("posterior", "--method", "skimage", str(png), "--no-write")
-    assert rc == 1 and "offers no posterior" in err
+    assert rc == 1
+    assert "offers no posterior" in err
     rc, _, err = run_cli("estimate", "--method", "skimage", "--components", "3", str(png),
                          "--no-write")
-    assert rc == 1 and "--components applies to --method liu2006 only" in err
+    assert rc == 1
+    assert "--components applies to --method liu2006 only" in err
 
 
 def test_reader_returning_wrong_type_names_it(broken, tmp_path):
@@ -173,7 +180,9 @@ def test_reader_returning_wrong_type_names_it(broken, tmp_path):
                        r"broken-plugins 0.3\) returned a list .*expected a Frame"):
         read_image(p)
     rc, _, err = run_cli("estimate", str(p), "--no-write")
-    assert rc == 1 and len(err.strip().splitlines()) == 1 and "badreader" in err
+    assert rc == 1
+    assert len(err.strip().splitlines()) == 1
+    assert "badreader" in err
 
 
 def test_reader_is_chosen_by_magic_when_the_suffix_is_unknown(png, tmp_path):
@@ -214,7 +223,8 @@ def test_export_format_darktable_and_dng_equal_the_export_module(tmp_path):
     assert got["values"] == pytest.approx(export.dng_noise_profile(st).tag_values(), abs=0)
     # A stack's darktable export needs the camera; the input is never overwritten.
     rc, _, err = run_cli("export", str(src), "--format", "darktable", "-o", str(src))
-    assert rc == 1 and "needs maker, model, iso" in err
+    assert rc == 1
+    assert "needs maker, model, iso" in err
     rc, _, err = run_cli("export", str(src), "--format", "dng", "-o", str(src))
     assert rc == 1
     assert json.loads(src.read_text())["kind"] == "stack"

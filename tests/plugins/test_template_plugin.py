@@ -15,7 +15,8 @@ from camnoise.io import read_image
 
 template = pytest.importorskip(
     "camnoise_plugin_template",
-    reason="the template plugin is not installed (pip install ./examples/camnoise-plugin-template)")
+    reason="the template plugin is not installed "
+           "(pip install ./examples/camnoise-plugin-template)")
 
 
 @pytest.fixture(autouse=True)
@@ -26,7 +27,7 @@ def _installed():
 
 
 def test_template_is_listed_with_its_package():
-    rc, out, err = run_cli("plugins", "--json")
+    _rc, out, _err = run_cli("plugins", "--json")
     import json
 
     by = {(p["group"], p["name"]): p for p in json.loads(out)["plugins"]}
@@ -73,4 +74,5 @@ def test_corrupt_made_up_file_is_a_read_error(tmp_path):
     p = tmp_path / "bad.toyimg"
     p.write_bytes(template.MAGIC + b"4 4 3\n" + b"\x00" * 7)
     rc, _, err = run_cli("estimate", str(p), "--no-write")
-    assert rc == 1 and "corrupt .toyimg" in err
+    assert rc == 1
+    assert "corrupt .toyimg" in err
