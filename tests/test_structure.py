@@ -87,7 +87,8 @@ def test_size_signature_and_parameter_checks_report_and_fail_when_strict(tmp_pat
         "big.py": "x = 1\n" * 601,
         "est.py": (f"import inspect\ndef estimate_nlf({params}):\n"
                    "    return inspect.signature(estimate_nlf)\n"
-                   "def measure_stack_nlf(a, *, b=1, **kw):\n    pass\n"),
+                   "def measure_stack_nlf(a, *, b=1, **kw):\n    pass\n"
+                   "def sample_posterior(fit, *, rng=None):\n    pass\n"),
     })
     chk = _checker()
     results = {r.check: r for r in chk.run(root)}
@@ -102,7 +103,30 @@ def test_size_signature_and_parameter_checks_report_and_fail_when_strict(tmp_pat
 
 @pytest.mark.parametrize("missing", ["estimate_nlf", "measure_stack_nlf"])
 def test_a_bounded_function_that_is_missing_is_a_problem(tmp_path, missing):
-    other = ({"estimate_nlf", "measure_stack_nlf"} - {missing}).pop()
-    root = _package(tmp_path, {"m.py": f"def {other}(a):\n    pass\n"})
-    res = _checker().check_parameters(_checker().load_modules(root), 8)
+    chk = _checker()
+    present = [name for name in chk.BOUNDED_FUNCTIONS if name != missing]
+    root = _package(tmp_path, {"m.py": "".join(f"def {n}(a):\n    pass\n" for n in present)})
+    res = chk.check_parameters(chk.load_modules(root), 8)
     assert res.problems == [f"{missing} not found in the package"]
+
+
+def test_every_third_party_import_of_the_package_is_declared():
+    # Pillow (imported by camnoise.io) was once used without being declared.
+    import ast
+    import tomllib
+
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
+    import_name = {"opencv-contrib-python-headless": "cv2", "pillow": "PIL",
+                   "openexr": "OpenEXR"}
+    declared = {import_name.get(n, n) for n in names}
+    used: set[str] = set()
+    for path in (REPO / "camnoise").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                used.update(a.name.split(".")[0] for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                used.add(node.module.split(".")[0])
+    third_party = used - set(sys.stdlib_module_names) - {"camnoise"}
+    assert third_party, "no third-party import found: the scan is broken"
+    assert third_party <= declared, sorted(third_party - declared)
