@@ -129,4 +129,17 @@ def test_every_third_party_import_of_the_package_is_declared():
                 used.add(node.module.split(".")[0])
     third_party = used - set(sys.stdlib_module_names) - {"camnoise"}
     assert third_party, "no third-party import found: the scan is broken"
-    assert third_party <= declared, sorted(third_party - declared)
+    # The peer estimator plugins' packages are optional: the "peers" extra, and the GPL
+    # ponomarenko, never declared. They may only be imported inside functions.
+    extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]["peers"]
+    optional = {{"scikit-image": "skimage", "pywavelets": "pywt"}[
+        d.split(">")[0].strip().lower()] for d in extras} | {"ponomarenko"}
+    assert third_party - optional <= declared, sorted(third_party - optional - declared)
+    for path in (REPO / "camnoise").rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        top = {a.name.split(".")[0] for n in tree.body if isinstance(n, ast.Import)
+               for a in n.names}
+        top |= {n.module.split(".")[0] for n in tree.body
+                if isinstance(n, ast.ImportFrom) and n.module and not n.level}
+        assert not top & optional, (path, sorted(top & optional))

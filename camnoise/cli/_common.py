@@ -255,9 +255,9 @@ def _posterior() -> Callable[..., Any]:
 
     def posterior(image: Any, *, credibility: float = 0.9, rng: Any = None,
                   progress: bool = False, method: str = DEFAULT_METHOD,
-                  options: Any = None) -> Any:
+                  options: Any = None, **extra: Any) -> Any:
         return run_posterior(method, image, rng=rng, options=options,
-                             credibility=credibility, progress=progress)
+                             credibility=credibility, progress=progress, **extra)
 
     return posterior
 

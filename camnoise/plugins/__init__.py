@@ -5,8 +5,9 @@ camnoise looks for three entry-point groups (``importlib.metadata``):
 ``camnoise.estimators``
     ``NAME = module:object``; the object is an :class:`Estimator`, called as
     ``estimator(image, *, rng, options) -> NLF`` and optionally offering
-    ``estimator.posterior(image, *, rng, options, credibility, progress)
-    -> PosteriorNLF``.  ``NAME`` is what ``--method NAME`` selects.
+    ``estimator.posterior(image, *, rng, options, credibility, progress,
+    **extra) -> PosteriorNLF`` (the CLI passes ``keep_draws`` in ``extra``).
+    ``NAME`` is what ``--method NAME`` selects.
 ``camnoise.readers``
     A :class:`Reader`: it claims file ``suffixes`` and/or leading ``magic``
     bytes and is called as ``reader(path, **options) -> Frame``.
@@ -94,7 +95,7 @@ class Estimator(Protocol):
     defaults.  The NLF is on the shared 256-bin grid
     (:func:`camnoise.nlf.bin_centers`); ``valid`` marks the bins the data
     support.  An estimator may also define ``posterior(image, *, rng,
-    options, credibility, progress) -> PosteriorNLF``.
+    options, credibility, progress, **extra) -> PosteriorNLF``.
     """
 
     def __call__(self, image: Any, /, *, rng: RNGLike, options: Any) -> NLF:
@@ -305,8 +306,13 @@ def run_estimator(name: str, image: Any, *, rng: RNGLike = None, options: Any = 
 
 
 def run_posterior(name: str, image: Any, *, rng: RNGLike = None, options: Any = None,
-                  credibility: float = 0.9, progress: bool = False) -> PosteriorNLF:
-    """Run the posterior of estimator ``name``; :class:`PluginError` if it has none."""
+                  credibility: float = 0.9, progress: bool = False,
+                  **extra: Any) -> PosteriorNLF:
+    """Run the posterior of estimator ``name``; :class:`PluginError` if it has none.
+
+    ``extra`` keywords (e.g. ``keep_draws=True``) go to the plugin's
+    ``posterior`` as they are.
+    """
     est = get_estimator(name)
     post = getattr(est, "posterior", None)
     if post is None:
@@ -315,7 +321,7 @@ def run_posterior(name: str, image: Any, *, rng: RNGLike = None, options: Any = 
                "or --method liu2006")
         raise PluginError(msg)
     res = _call("estimator", name, post, image, rng=rng, options=options,
-                credibility=credibility, progress=progress)
+                credibility=credibility, progress=progress, **extra)
     return _check_type("estimator", name, res, PosteriorNLF,  # type: ignore[no-any-return]
                        "a PosteriorNLF")
 

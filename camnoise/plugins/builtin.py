@@ -32,12 +32,21 @@ class Liu2006:
         return estimate_nlf(image, rng=rng, options=options)
 
     def posterior(self, image: Any, /, *, rng: RNGLike = None, options: Any = None,
-                  credibility: float = 0.9, progress: bool = False) -> PosteriorNLF:
-        """Run :func:`camnoise.sample_posterior` on the image."""
-        from camnoise.single.posterior import sample_posterior
+                  credibility: float = 0.9, progress: bool = False,
+                  keep_draws: bool | None = None, sampler: Any = None) -> PosteriorNLF:
+        """Run :func:`camnoise.sample_posterior` on the image.
 
+        ``keep_draws`` (what the CLI passes) sets ``PosteriorOptions.keep_draws``
+        of ``sampler`` (default ``PosteriorOptions()``).
+        """
+        from dataclasses import replace
+
+        from camnoise.single.posterior import PosteriorOptions, sample_posterior
+
+        if keep_draws is not None:
+            sampler = replace(sampler or PosteriorOptions(), keep_draws=bool(keep_draws))
         return sample_posterior(image, credibility=credibility, rng=rng, options=options,
-                                progress=progress)
+                                sampler=sampler, progress=progress)
 
 
 def _fit_options(meta: dict[str, Any]) -> dict[str, Any]:
