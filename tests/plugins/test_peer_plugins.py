@@ -89,3 +89,26 @@ def test_tools_peers_run_through_the_plugins(png):
     a = mod.peer_nlf("skimage", img)
     b = plugins.run_estimator("skimage", img)
     np.testing.assert_array_equal(a.sigma, b.sigma)
+
+
+def test_repeatability_and_compare_take_method(tmp_path):
+    pytest.importorskip("pywt", reason="skimage.restoration.estimate_sigma needs PyWavelets")
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    img_a = noisy_png(a, seed=2)
+    noisy_png(b, seed=3)
+    rep = run_json("repeatability", "--method", "skimage", str(a), str(b), "--threshold", "0.5",
+                   "--no-write")["result"]
+    assert [n["method"] for n in rep["nlfs"]] == ["skimage.estimate_sigma"] * 2
+    assert rep["verdict"] == "consistent"
+    want = plugins.run_estimator("skimage", img_a)
+    np.testing.assert_allclose(rep["nlfs"][0]["sigma"], want.sigma, rtol=0, atol=1e-12)
+    # compare against a saved known NLF: the estimate is the skimage plugin's.
+    from camnoise.outputs import report
+
+    ref = tmp_path / "truth.json"
+    report.write_json(ref, report.make_document("estimate", want, inputs=[], command=[],
+                                                method="truth"))
+    rc, out, err = run_cli("compare", "--method", "skimage", str(a), str(ref), "--no-write",
+                           "--json")
+    assert rc == 0, err
+    assert "skimage.estimate_sigma" in out
