@@ -115,11 +115,24 @@ def test_every_third_party_import_of_the_package_is_declared():
     import ast
     import tomllib
 
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
-    names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    # Optional extras count as declared (their imports sit inside the functions that
+    # need them), except the test and dev extras, which the package never imports.
+    deps = list(project["dependencies"])
+    optional_reqs: list[str] = []
+    for extra, reqs in project.get("optional-dependencies", {}).items():
+        if extra not in ("test", "dev"):
+            optional_reqs += reqs
     import_name = {"opencv-contrib-python-headless": "cv2", "pillow": "PIL",
-                   "openexr": "OpenEXR"}
-    declared = {import_name.get(n, n) for n in names}
+                   "openexr": "OpenEXR", "scikit-image": "skimage", "pywavelets": "pywt"}
+
+    def imported(reqs):
+        names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in reqs}
+        return {import_name.get(n, n) for n in names}
+
+    # The GPL 'ponomarenko' (the colom-buades estimator plugin) is never declared.
+    optional = imported(optional_reqs) | {"ponomarenko"}
+    declared = imported(deps) | optional
     used: set[str] = set()
     for path in (REPO / "camnoise").rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
@@ -129,13 +142,8 @@ def test_every_third_party_import_of_the_package_is_declared():
                 used.add(node.module.split(".")[0])
     third_party = used - set(sys.stdlib_module_names) - {"camnoise"}
     assert third_party, "no third-party import found: the scan is broken"
-    # The peer estimator plugins' packages are optional: the "peers" extra, and the GPL
-    # ponomarenko, never declared. They may only be imported inside functions.
-    extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"][
-        "optional-dependencies"]["peers"]
-    optional = {{"scikit-image": "skimage", "pywavelets": "pywt"}[
-        d.split(">")[0].strip().lower()] for d in extras} | {"ponomarenko"}
-    assert third_party - optional <= declared, sorted(third_party - optional - declared)
+    assert third_party <= declared, sorted(third_party - declared)
+    # Optional packages may only be imported inside the functions that need them.
     for path in (REPO / "camnoise").rglob("*.py"):
         tree = ast.parse(path.read_text(encoding="utf-8"))
         top = {a.name.split(".")[0] for n in tree.body if isinstance(n, ast.Import)

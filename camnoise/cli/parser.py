@@ -25,6 +25,7 @@ from typing import Any, TextIO
 from camnoise._version import __version__
 from camnoise.cli import (
     apply,
+    batch,
     estimate,
     export,
     plugins,
@@ -48,6 +49,7 @@ COMMAND_MODULES: tuple[Any, ...] = (
     simulate,
     apply,
     report,
+    batch,
     export,
     plugins,
 )

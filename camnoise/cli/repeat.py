@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from camnoise.batch import cli as batch_cli
 from camnoise.cli._common import (
     PROG,
     _about,
@@ -27,18 +28,27 @@ def add_parser(subparsers: Any) -> None:
     r = add_command(subparsers, "repeatability",
                     "do shots of one camera and setting give the same NLF? "
                     "(exit 0 with a verdict, 1 if they cannot be compared)",
-                    run_repeatability, estimator=True)
-    r.add_argument("images", nargs="+", metavar="IMAGE",
+                    run_repeatability, estimator=True, check=_check_sources)
+    r.add_argument("images", nargs="*", metavar="IMAGE",
                    help="shots (files or directories) of one camera at one setting")
     r.add_argument("--threshold", type=_fraction, default=None,
                    help="relative distance threshold (default: derived from split halves)")
     r.add_argument("--quantile", type=_fraction, default=0.95,
                    help="level of the split-half prediction bound (default 0.95)")
+    batch_cli.add_repeatability_options(r)
+
+
+def _check_sources(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    usage = batch_cli.repeatability_usage(args)
+    if usage:
+        parser.error(usage)
 
 
 # --------------------------------------------------------------------------- repeatability
 def run_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
-    """Run ``camnoise repeatability``."""
+    """Run ``camnoise repeatability`` (on images, or on a batch results table)."""
+    if args.from_results:
+        return batch_cli.cmd_repeatability(args, ctx)
     from camnoise.outputs import repeat, report
 
     paths = _expand_images(args.images)
