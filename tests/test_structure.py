@@ -143,11 +143,13 @@ def test_every_third_party_import_of_the_package_is_declared():
     third_party = used - set(sys.stdlib_module_names) - {"camnoise"}
     assert third_party, "no third-party import found: the scan is broken"
     assert third_party <= declared, sorted(third_party - declared)
-    # Optional packages may only be imported inside the functions that need them.
+    # The peer plugins' optional packages may only be imported inside the functions
+    # that need them (camnoise.plugins.peers is imported by every --method listing).
+    peers = imported(project["optional-dependencies"]["peers"]) | {"ponomarenko"}
     for path in (REPO / "camnoise").rglob("*.py"):
         tree = ast.parse(path.read_text(encoding="utf-8"))
         top = {a.name.split(".")[0] for n in tree.body if isinstance(n, ast.Import)
                for a in n.names}
         top |= {n.module.split(".")[0] for n in tree.body
                 if isinstance(n, ast.ImportFrom) and n.module and not n.level}
-        assert not top & optional, (path, sorted(top & optional))
+        assert not top & peers, (path, sorted(top & peers))

@@ -57,8 +57,8 @@ def read_with_plugin(path: Path, frame_type: type, **options: Any) -> Any:
     info, reader = choose_reader(path)
     try:
         frame = reader(path, **options)
-    except CamnoiseError:
-        raise
+    except (CamnoiseError, Warning):
+        raise  # bad files keep their own message; a warning turned error stays one
     except Exception as exc:
         msg = f"{info.label()} raised {type(exc).__name__} on {path}: {exc}"
         raise PluginError(msg) from exc

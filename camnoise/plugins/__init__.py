@@ -264,8 +264,8 @@ def _replace(info: PluginInfo, **kw: Any) -> PluginInfo:
 def _call(kind: str, name: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     try:
         return fn(*args, **kwargs)
-    except CamnoiseError:
-        raise  # bad data and failed estimates keep their own message
+    except (CamnoiseError, Warning):
+        raise  # bad data and failed estimates keep their own message; so do warnings as errors
     except Exception as exc:
         _, info = _info(kind, name)
         msg = f"{info.label()} raised {type(exc).__name__}: {exc}"
