@@ -250,3 +250,18 @@ def test_newer_plugin_api_is_refused(tmp_path, monkeypatch):
                                 "rng=None, options=None):\n        return None\nest = E()\n"})
     with pytest.raises(CamnoiseError, match="needs plugin API 99; this camnoise provides 1"):
         plugins.get_estimator("future")
+
+
+def test_a_warning_turned_error_in_a_builtin_reader_stays_a_warning(tmp_path):
+    import warnings
+
+    import cv2
+
+    from camnoise.errors import CamnoiseWarning
+
+    p = tmp_path / "dim.png"
+    cv2.imwrite(str(p), np.full((16, 16), 111, np.uint16))  # 7 of 16 bits used: warns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CamnoiseWarning)
+        with pytest.raises(CamnoiseWarning, match="largest code is 111"):
+            read_image(p)
