@@ -8,6 +8,7 @@ reader, which lets OpenCV decode by content (as before readers were plugins).
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -56,12 +57,18 @@ def read_with_plugin(path: Path, frame_type: type, **options: Any) -> Any:
 
     info, reader = choose_reader(path)
     try:
-        frame = reader(path, **options)
+        # The readers' warnings are re-issued here so that they point at the caller of
+        # read_image, as they did before a plugin call sat between the two.
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            frame = reader(path, **options)
     except (CamnoiseError, Warning):
-        raise  # bad files keep their own message; a warning turned error stays one
+        raise  # bad files keep their own message
     except Exception as exc:
         msg = f"{info.label()} raised {type(exc).__name__} on {path}: {exc}"
         raise PluginError(msg) from exc
+    for w in caught:
+        warnings.warn(w.message, w.category, stacklevel=3)
     if not isinstance(frame, frame_type):
         msg = f"{info.label()} returned a {type(frame).__name__} for {path}, expected a Frame"
         raise PluginError(msg)

@@ -28,6 +28,7 @@ BROKEN_EPS = """
     raises = broken_mod:raising
     [camnoise.readers]
     badreader = broken_mod:bad_reader
+    warnreader = broken_mod:warn_reader
     [camnoise.exporters]
     badexport = broken_mod:bad_exporter
 """
@@ -47,6 +48,22 @@ BROKEN_MODULES = {
                 return [[0.5]]
 
         bad_reader = BadReader()
+
+        class WarnReader:
+            suffixes = (".warn",)
+            magic = ()
+            def __call__(self, path, **options):
+                import warnings
+
+                import numpy as np
+
+                from camnoise.errors import CamnoiseWarning
+                from camnoise.io import Frame
+
+                warnings.warn(f"{path.name}: dim data", CamnoiseWarning, stacklevel=2)
+                return Frame(np.zeros((4, 4), np.uint16), 0.0, 1 / 65535, {})
+
+        warn_reader = WarnReader()
 
         class BadExporter:
             kinds = ("StackNLF",)
@@ -252,16 +269,18 @@ def test_newer_plugin_api_is_refused(tmp_path, monkeypatch):
         plugins.get_estimator("future")
 
 
-def test_a_warning_turned_error_in_a_builtin_reader_stays_a_warning(tmp_path):
+def test_a_reader_warning_points_at_the_caller_and_stays_a_warning(broken, tmp_path):
     import warnings
-
-    import cv2
 
     from camnoise.errors import CamnoiseWarning
 
-    p = tmp_path / "dim.png"
-    cv2.imwrite(str(p), np.full((16, 16), 111, np.uint16))  # 7 of 16 bits used: warns
+    p = tmp_path / "x.warn"
+    p.write_bytes(b"anything")
+    with pytest.warns(CamnoiseWarning, match="dim data") as rec:
+        frame = read_image(p)
+    assert frame.shape == (4, 4)
+    assert rec[0].filename == __file__  # as for the built-in readers' own warnings
     with warnings.catch_warnings():
         warnings.simplefilter("error", CamnoiseWarning)
-        with pytest.raises(CamnoiseWarning, match="largest code is 111"):
+        with pytest.raises(CamnoiseWarning, match="dim data"):  # not a PluginError
             read_image(p)
