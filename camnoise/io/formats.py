@@ -1,4 +1,4 @@
-"""camnoise's own readers as reader plugins: raster (OpenCV), OpenEXR, camera raw (rawpy).
+"""camnoise's own readers as reader plugins: raster (OpenCV), OpenEXR, raw (rawpy), FITS.
 
 Registered in camnoise's ``pyproject.toml`` under ``camnoise.readers`` like
 any third-party reader; :func:`camnoise.io.read_image` dispatches to them
@@ -10,9 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from camnoise.io.fits import FITS_SUFFIXES, decode_fits
 from camnoise.io.readers import RAW_SUFFIXES, Frame, _read_cv2, _read_exr, read_raw
 
-__all__ = ["ExrReader", "RasterReader", "RawReader", "exr", "raster", "raw"]
+__all__ = ["ExrReader", "FitsReader", "RasterReader", "RawReader", "exr", "fits", "raster",
+           "raw"]
 
 
 class RasterReader:
@@ -55,6 +57,23 @@ class RawReader:
         return read_raw(path, mode=options.get("raw_mode", "cfa"))
 
 
+class FitsReader:
+    """FITS frames (first image HDU) through astropy, the optional ``fits`` extra."""
+
+    api_version = 1
+    summary = "FITS frames through astropy (the optional 'fits' extra)"
+    suffixes = tuple(sorted(FITS_SUFFIXES))
+    magic = (b"SIMPLE  =",)
+
+    def __call__(self, path: Path, /, **options: Any) -> Frame:
+        """Read ``path`` (options used: ``bit_depth``, ``raw_mode``, ``nonfinite``)."""
+        data, scale, meta = decode_fits(path, bit_depth=options.get("bit_depth"),
+                                        raw_mode=options.get("raw_mode", "cfa"),
+                                        nonfinite=options.get("nonfinite", "raise"))
+        return Frame(data, 0.0, scale, meta)
+
+
 raster = RasterReader()
 exr = ExrReader()
 raw = RawReader()
+fits = FitsReader()
