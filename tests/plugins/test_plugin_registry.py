@@ -17,7 +17,7 @@ from camnoise.nlf import StackNLF, bin_centers
 
 BUILTINS = {
     "estimator": {"liu2006", "skimage", "colom-buades"},
-    "reader": {"raster", "exr", "raw"},
+    "reader": {"raster", "exr", "raw", "fits"},
     "exporter": {"darktable", "dng"},
 }
 
