@@ -119,13 +119,20 @@ def test_every_third_party_import_of_the_package_is_declared():
     # Optional extras count as declared (their imports sit inside the functions that
     # need them), except the test and dev extras, which the package never imports.
     deps = list(project["dependencies"])
+    optional_reqs: list[str] = []
     for extra, reqs in project.get("optional-dependencies", {}).items():
         if extra not in ("test", "dev"):
-            deps += reqs
-    names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
+            optional_reqs += reqs
     import_name = {"opencv-contrib-python-headless": "cv2", "pillow": "PIL",
-                   "openexr": "OpenEXR"}
-    declared = {import_name.get(n, n) for n in names}
+                   "openexr": "OpenEXR", "scikit-image": "skimage", "pywavelets": "pywt"}
+
+    def imported(reqs):
+        names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in reqs}
+        return {import_name.get(n, n) for n in names}
+
+    # The GPL 'ponomarenko' (the colom-buades estimator plugin) is never declared.
+    optional = imported(optional_reqs) | {"ponomarenko"}
+    declared = imported(deps) | optional
     used: set[str] = set()
     for path in (REPO / "camnoise").rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
@@ -136,3 +143,13 @@ def test_every_third_party_import_of_the_package_is_declared():
     third_party = used - set(sys.stdlib_module_names) - {"camnoise"}
     assert third_party, "no third-party import found: the scan is broken"
     assert third_party <= declared, sorted(third_party - declared)
+    # The peer plugins' optional packages may only be imported inside the functions
+    # that need them (camnoise.plugins.peers is imported by every --method listing).
+    peers = imported(project["optional-dependencies"]["peers"]) | {"ponomarenko"}
+    for path in (REPO / "camnoise").rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        top = {a.name.split(".")[0] for n in tree.body if isinstance(n, ast.Import)
+               for a in n.names}
+        top |= {n.module.split(".")[0] for n in tree.body
+                if isinstance(n, ast.ImportFrom) and n.module and not n.level}
+        assert not top & peers, (path, sorted(top & peers))

@@ -23,7 +23,18 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from camnoise._version import __version__
-from camnoise.cli import apply, batch, estimate, profile, repeat, report, simulate, stack
+from camnoise.cli import (
+    apply,
+    batch,
+    estimate,
+    export,
+    plugins,
+    profile,
+    repeat,
+    report,
+    simulate,
+    stack,
+)
 from camnoise.cli._common import PROG, _Ctx, _one_line, _Parser
 from camnoise.errors import CamnoiseError, CamnoiseWarning
 
@@ -39,6 +50,8 @@ COMMAND_MODULES: tuple[Any, ...] = (
     apply,
     report,
     batch,
+    export,
+    plugins,
 )
 
 

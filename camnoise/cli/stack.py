@@ -19,6 +19,7 @@ from camnoise.cli._common import (
     _fraction,
     _nonneg_float,
     _positive_int,
+    _posterior,
     _raw_suffixes,
     _read,
     add_command,
@@ -360,9 +361,7 @@ def run_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
     image = _read(image_path, args)
     with _about(image_path):
         if args.uncertainty:
-            from camnoise.single.posterior import sample_posterior
-
-            single = sample_posterior(image, rng=args.seed, progress=ctx.show_progress(),
+            single = _posterior()(image, rng=args.seed, progress=ctx.show_progress(),
                                       **_estimate_kwargs(args))
         else:
             single = _estimator()(image, rng=args.seed, **_estimate_kwargs(args))
