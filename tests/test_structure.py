@@ -34,13 +34,15 @@ def _package(tmp_path: Path, files: dict[str, str]) -> Path:
     return root
 
 
-def test_repository_passes_the_default_checks():
-    # Default: import cycles and cross-sub-package private imports fail; the
-    # other checks are printed (REPORT) while other work on them is open.
-    out = subprocess.run([sys.executable, str(SCRIPT)], capture_output=True, text=True)
+def test_repository_passes_every_check_strictly():
+    # No cycle, no private name across sub-packages, no module over 600 lines, no
+    # inspect.signature, and the bounded public functions within their parameter limit.
+    out = subprocess.run([sys.executable, str(SCRIPT), "--strict"], capture_output=True,
+                         text=True)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "ok     cycles:" in out.stdout
-    assert "ok     private-imports:" in out.stdout
+    for check in ("cycles", "private-imports", "module-size", "inspect-signature",
+                  "parameters"):
+        assert f"ok     {check}:" in out.stdout, out.stdout
 
 
 def test_function_level_import_cycle_is_found(tmp_path):
