@@ -34,13 +34,15 @@ def _package(tmp_path: Path, files: dict[str, str]) -> Path:
     return root
 
 
-def test_repository_passes_the_default_checks():
-    # Default: import cycles and cross-sub-package private imports fail; the
-    # other checks are printed (REPORT) while other work on them is open.
-    out = subprocess.run([sys.executable, str(SCRIPT)], capture_output=True, text=True)
+def test_repository_passes_every_check_strictly():
+    # No cycle, no private name across sub-packages, no module over 600 lines, no
+    # inspect.signature, and the bounded public functions within their parameter limit.
+    out = subprocess.run([sys.executable, str(SCRIPT), "--strict"], capture_output=True,
+                         text=True)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "ok     cycles:" in out.stdout
-    assert "ok     private-imports:" in out.stdout
+    for check in ("cycles", "private-imports", "module-size", "inspect-signature",
+                  "parameters"):
+        assert f"ok     {check}:" in out.stdout, out.stdout
 
 
 def test_function_level_import_cycle_is_found(tmp_path):
@@ -119,13 +121,20 @@ def test_every_third_party_import_of_the_package_is_declared():
     # Optional extras count as declared (their imports sit inside the functions that
     # need them), except the test and dev extras, which the package never imports.
     deps = list(project["dependencies"])
+    optional_reqs: list[str] = []
     for extra, reqs in project.get("optional-dependencies", {}).items():
         if extra not in ("test", "dev"):
-            deps += reqs
-    names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
+            optional_reqs += reqs
     import_name = {"opencv-contrib-python-headless": "cv2", "pillow": "PIL",
-                   "openexr": "OpenEXR"}
-    declared = {import_name.get(n, n) for n in names}
+                   "openexr": "OpenEXR", "scikit-image": "skimage", "pywavelets": "pywt"}
+
+    def imported(reqs):
+        names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in reqs}
+        return {import_name.get(n, n) for n in names}
+
+    # The GPL 'ponomarenko' (the colom-buades estimator plugin) is never declared.
+    optional = imported(optional_reqs) | {"ponomarenko"}
+    declared = imported(deps) | optional
     used: set[str] = set()
     for path in (REPO / "camnoise").rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
@@ -136,3 +145,13 @@ def test_every_third_party_import_of_the_package_is_declared():
     third_party = used - set(sys.stdlib_module_names) - {"camnoise"}
     assert third_party, "no third-party import found: the scan is broken"
     assert third_party <= declared, sorted(third_party - declared)
+    # The peer plugins' optional packages may only be imported inside the functions
+    # that need them (camnoise.plugins.peers is imported by every --method listing).
+    peers = imported(project["optional-dependencies"]["peers"]) | {"ponomarenko"}
+    for path in (REPO / "camnoise").rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        top = {a.name.split(".")[0] for n in tree.body if isinstance(n, ast.Import)
+               for a in n.names}
+        top |= {n.module.split(".")[0] for n in tree.body
+                if isinstance(n, ast.ImportFrom) and n.module and not n.level}
+        assert not top & peers, (path, sorted(top & peers))

@@ -19,6 +19,7 @@ from camnoise.cli._common import (
     _finish,
     _fraction,
     _one_line,
+    _posterior,
     _read,
     _unique_stems,
     add_command,
@@ -76,7 +77,9 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
     estimate = _estimator()
     uncertainty = bool(args.uncertainty)
     if uncertainty:
-        from camnoise.single.posterior import PosteriorOptions, sample_posterior
+        from camnoise.single.posterior import PosteriorOptions
+
+        sample_posterior = _posterior()
     stems = _unique_stems(paths)
     keep_draws = bool(getattr(args, "keep_draws", False))
     out = None if args.no_write else ctx.out_dir()
