@@ -33,19 +33,29 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
     ap.add_argument("--components", type=int, default=16)
+    ap.add_argument("--white", action="store_true",
+                    help="white-noise curves (no demosaic), as before the linear-domain "
+                         "demosaic camera")
     ap.add_argument("-o", "--output", type=Path,
                     default=REPO / "camnoise" / "data" / "nlf_dictionary.json")
     a = ap.parse_args(argv)
 
     from camnoise._atomic import atomic_write_text
     from camnoise.model.crf import load_crfs
-    from camnoise.model.prior_build import training_set
+    from camnoise.model.prior_build import training_set, training_set_demosaiced
 
     t0 = time.perf_counter()
     crfs = load_crfs()
-    tau, params = training_set(crfs, sigma_s=SIGMA_S, sigma_c=SIGMA_C)
-    X = tau.reshape(-1, tau.shape[-1])
-    P = params.reshape(-1, 3)
+    if a.white:
+        tau, params = training_set(crfs, sigma_s=SIGMA_S, sigma_c=SIGMA_C)
+        X = tau.reshape(-1, tau.shape[-1])
+        P = params.reshape(-1, 3)
+    else:
+        # The R (= B) and G curves of the bilinear-demosaiced camera, the camera of
+        # simulate_noise: both are candidates for any channel's neighbours.
+        tau, params = training_set_demosaiced(crfs, sigma_s=SIGMA_S, sigma_c=SIGMA_C)
+        X = tau.reshape(-1, tau.shape[-1])
+        P = np.repeat(params.reshape(-1, 3), 2, axis=0)
     keep = np.all(np.isfinite(X), axis=1) & (X.max(axis=1) > 0)
     X, P = X[keep], P[keep]
     mean = X.mean(axis=0)
@@ -57,8 +67,12 @@ def main(argv: list[str] | None = None) -> int:
     rel = np.sqrt(((rec - X) ** 2).mean(axis=1)) / X.mean(axis=1)
     doc = {
         "schema_version": 1,
-        "description": "white-noise NLFs of the saturated DoRF curves (camnoise.model.prior."
-                       "training_set) as mean + components @ coefficients; σ units, 256 bins",
+        "description": ("white-noise NLFs of the saturated DoRF curves (camnoise.model."
+                        "prior_build.training_set)" if a.white else
+                        "R/B and G NLFs of the bilinear-demosaiced camera on the saturated "
+                        "DoRF curves (camnoise.model.prior_build.training_set_demosaiced)")
+                       + " as mean + components @ coefficients; σ units, 256 bins",
+        "demosaic": not a.white,
         "sigma_s": list(SIGMA_S),
         "sigma_c": list(SIGMA_C),
         "n_curves": int(X.shape[0]),
