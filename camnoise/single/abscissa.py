@@ -66,12 +66,13 @@ def observed_basis(prior: Any, m: int) -> tuple[np.ndarray, np.ndarray] | None:
     return off, P[:, :m] * np.sqrt(np.asarray(prior.eigenvalues[:m]))[None, :]
 
 
-ABSCISSA_SHIFT = 0.8
+ABSCISSA_SHIFT = 0.5
 """c of the dark-end abscissa correction δ = c · τ τ′ (:func:`to_clean_abscissa`).
 
-To second order a block mean sits ½ f″(L) σ_L² = ½ τ_w τ_w′ above the clean
-intensity (τ_w the photosite noise); demosaiced noise has τ ≈ 0.78 τ_w, so
-½ τ_w τ_w′ ≈ 0.83 τ τ′ in the observed τ.  Measurements:
+The camera demosaics linear values, so a block mean is ``E f(X̄)`` with X̄ the
+demosaiced linear value (variance σ_d²) and sits ½ f″(L) σ_d² above the clean
+intensity to second order; with τ = f′ σ_d, τ τ′ = f″ σ_d² + f′ σ_d σ_d′, so
+δ = ½ τ τ′ less a small shot-noise term: c = ½.  Measurements:
 ``docs/single-image-estimator.md``."""
 
 ABSCISSA_MAX = 0.3

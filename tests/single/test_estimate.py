@@ -407,16 +407,11 @@ def test_texture_test_drops_correlated_texture(rng):
 
 
 # --------------------------------------------------------------------------- dark-end abscissa
-@pytest.mark.xfail(
-    strict=True,
-    reason="ABSCISSA_SHIFT = 0.8 was derived for a simulator that demosaiced after the "
-    "response; with linear-domain demosaicing the lift is smaller and the second-order "
-    "shift is 1/2 tau tau' (c = 0.5 leaves -0.001 / +0.002, c = 0.8 -0.009 / -0.005): "
-    "the estimator's constant needs refitting on the train set",
-)
 def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
     """Near black a block's mean is lifted above the clean intensity (convex response
     toe, clipping at 0); the correction I - c τ τ' with the true curve undoes most of it."""
+    from camnoise.model.crf import get_crf
+    from camnoise.model.demosaic_truth import demosaic_moments
     from camnoise.model.simulate import simulate_noise, true_nlf
     from camnoise.single.abscissa import ABSCISSA_MAX, to_clean_abscissa
     from camnoise.single.segment import extract_samples
@@ -429,7 +424,11 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
         moved = to_clean_abscissa(s, truth.sigma)
         before = abs(np.median(s.intensity) - level)
         after = abs(np.median(moved.intensity) - level)
-        assert before > 0.015  # the lift the correction is for
+        # the lift the correction is for: the exact E f(X̄) - f(L) of the demosaiced camera
+        mean = demosaic_moments(get_crf(59), 0.10, 0.04, intensity=[level])[0]
+        lift = float(mean.mean()) - level
+        assert lift > 0.008
+        assert abs(before - lift) < 0.3 * lift, (level, before, lift)
         assert after < 0.3 * before, (level, before, after)
         np.testing.assert_array_equal(moved.sigma, s.sigma)
     bright = NoiseSamples(np.array([ABSCISSA_MAX + 0.1]), np.array([0.05]), np.array([256.0]),
