@@ -46,6 +46,9 @@ from camnoise.model.crf import load_crfs  # noqa: E402
 from camnoise.model.prior import PRIOR_NAME, REGISTRY_NAME  # noqa: E402
 from camnoise.model.prior_build import build_prior, training_set_demosaiced  # noqa: E402
 
+#: PCA weight exponent of the shipped prior (tools/results/prior-camera-grid.md).
+WEIGHT_POWER = 0.0
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -56,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--rel-tol", type=float, default=0.01,
                     help="held-out mean relative RMS error that picks m")
+    ap.add_argument("--weight-power", type=float, default=WEIGHT_POWER,
+                    help="PCA weight (mean sigma)^-p per training curve (0: plain PCA)")
     ap.add_argument("--curves", type=Path, default=None,
                     help="training curves cache (.npy): read if present, else written")
     args = ap.parse_args(argv)
@@ -71,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     prior = build_prior(
         crfs, curves=curves, m_max=args.m_max, n_folds=args.folds, rel_tol=args.rel_tol,
+        weight_power=args.weight_power,
         info={"camnoise_version": __version__, "numpy": np.__version__,
               "python": platform.python_version()},
     )

@@ -173,14 +173,33 @@ def _channel_rows(tau: FloatArray, factors: ArrayLike) -> FloatArray:
     return np.concatenate([f * flat for f in fac], axis=0)
 
 
-def _pca(X: FloatArray, m_max: int) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-    mean = X.mean(axis=0)
-    _, s, vt = np.linalg.svd(X - mean, full_matrices=False)
-    ev = s**2 / max(X.shape[0] - 1, 1)
+def _pca(
+    X: FloatArray, m_max: int, weight_power: float = 0.0
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """Mean, components (m_max, 256), eigenvalues and total variance of the rows of X.
+
+    ``weight_power`` p > 0 divides each curve by its mean σ to the power p before
+    the SVD (and weights the mean alike), so that quiet cameras, whose curves are
+    small in absolute σ, count in the choice of the subspace; the eigenvalues are
+    then the unweighted variances of the scores (what the MAP's Gaussian prior on
+    the coefficients needs), in the weighted components' order.
+    """
+    if weight_power == 0:
+        mean = X.mean(axis=0)
+        _, s, vt = np.linalg.svd(X - mean, full_matrices=False)
+        ev = s**2 / max(X.shape[0] - 1, 1)
+        total = float(ev.sum())
+    else:
+        w = np.maximum(X.mean(axis=1), 1e-12) ** weight_power
+        mean = (X / w[:, None]).sum(axis=0) / (1.0 / w).sum()
+        vt = np.linalg.svd((X - mean) / w[:, None], full_matrices=False)[2]
+        scores = (X - mean) @ vt[:m_max].T
+        ev = (scores**2).sum(axis=0) / max(X.shape[0] - 1, 1)
+        total = float(((X - mean) ** 2).sum() / max(X.shape[0] - 1, 1))
     # Fix the sign of each component (largest |entry| positive) for reproducibility.
     sign = np.sign(vt[np.arange(vt.shape[0]), np.abs(vt).argmax(axis=1)])
     vt = vt * sign[:, None]
-    return mean, vt[:m_max], ev[:m_max], float(ev.sum())
+    return mean, vt[:m_max], ev[:m_max], total
 
 
 def heldout_errors(
@@ -191,6 +210,7 @@ def heldout_errors(
     m_max: int = 16,
     n_folds: int = 5,
     subsets: Mapping[str, ArrayLike] | None = None,
+    weight_power: float = 0.0,
 ) -> dict[str, Any]:
     """Held-out reconstruction error of the PCA prior, holding out whole CRFs.
 
@@ -210,6 +230,8 @@ def heldout_errors(
     subsets : dict, optional
         Named boolean masks of shape ``tau.shape[1:-1]`` (one entry per curve
         of a CRF) whose held-out relative errors are also reported.
+    weight_power : float
+        Curve weighting of the PCA (see :func:`build_prior`); 0 is the plain PCA.
 
     Returns
     -------
@@ -247,7 +269,7 @@ def heldout_errors(
             masks[name].append(np.tile(b.reshape(-1), n_fac))
         Xtr = _channel_rows(tau[~test], factors)
         Xte = _channel_rows(tau[test], factors)
-        mean, comps, _, _ = _pca(Xtr, m_max)
+        mean, comps, _, _ = _pca(Xtr, m_max, weight_power)
         C = Xte - mean
         e_fold = np.empty((len(ms), Xte.shape[0]))
         for j, m in enumerate(ms):
@@ -266,7 +288,7 @@ def heldout_errors(
                          "rel_rms_p95": np.percentile(Rl[:, sel], 95, axis=1).tolist(),
                          "n_curves": int(sel.sum())}
     X = _channel_rows(tau, factors)
-    mean, comps, _, _ = _pca(X, m_max)
+    mean, comps, _, _ = _pca(X, m_max, weight_power)
     C = X - mean
     train = [
         float(np.sqrt(((C - (C @ comps[:m].T) @ comps[:m]) ** 2).mean(axis=1)).mean())
@@ -334,6 +356,7 @@ def build_prior(
     m_subset: str | None = "paper",
     n_folds: int = 5,
     rel_tol: float = 0.01,
+    weight_power: float = 0.0,
     info: dict[str, Any] | None = None,
 ) -> NLFPrior:
     """Build the PCA prior from response curves (what ``tools/build_prior.py`` runs).
@@ -372,6 +395,11 @@ def build_prior(
         (then ``m`` must be given and ``info["heldout"]`` is None).
     rel_tol : float
         Target held-out mean relative RMS reconstruction error.
+    weight_power : float
+        p >= 0: the PCA weights each training curve by (its mean σ)^-p, so
+        the subspace serves quiet cameras too (p = 1: relative error, every
+        curve alike; 0: the plain PCA of the paper, dominated by the noisiest
+        curves).  Measured: ``tools/results/prior-camera-grid.md``.
     info : dict, optional
         Extra information to store.
 
@@ -393,6 +421,9 @@ def build_prior(
     if np.any(ss == 0) and np.any(sc == 0):
         msg = ("the grid contains the noise-free camera σs = σc = 0; "
                "drop 0 from sigma_s or from sigma_c")
+        raise InvalidInputError(msg)
+    if not (np.isfinite(weight_power) and weight_power >= 0):
+        msg = f"weight_power must be a finite number >= 0, got {weight_power!r}"
         raise InvalidInputError(msg)
     if n_folds < 2 and m is None:
         msg = "build_prior needs n_folds >= 2 to choose m, or an explicit m"
@@ -417,7 +448,7 @@ def build_prior(
     if demosaic == "exact":
         subsets = {k: v[..., None] for k, v in subsets.items()}  # both channel curves
     X = _channel_rows(tau, row_factors)
-    mean, comps, ev, total = _pca(X, m_max)
+    mean, comps, ev, total = _pca(X, m_max, weight_power)
     # Groups for held-out evaluation: identical curves share a group; neighbours
     # (R/G/B triplets of one film are consecutive rows) fall in the same fold.
     B = np.asarray(crfs.B)[r]
@@ -426,7 +457,7 @@ def build_prior(
     held: dict[str, Any] | None = None
     if n_folds >= 2:
         held = heldout_errors(tau, groups, factors=row_factors, m_max=m_max,
-                              n_folds=n_folds, subsets=subsets)
+                              n_folds=n_folds, subsets=subsets, weight_power=weight_power)
     if m is None:
         m_use = choose_m(held, rel_tol=rel_tol, subset=m_subset)  # type: ignore[arg-type]
     else:
@@ -440,6 +471,7 @@ def build_prior(
         "sigma_s": ss.tolist(),
         "sigma_c": sc.tolist(),
         "demosaic": demosaic,
+        "pca_weight_power": float(weight_power),
         "channel_factors": np.unique(np.round(factors, 12)).tolist(),
         "quadrature_nodes": QUAD_NODES,
         "total_variance": total,

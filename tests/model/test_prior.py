@@ -177,6 +177,35 @@ def test_build_prior_exact_curves(crfs):
         build_prior(crfs, rows=rows, curves=tau[:3], m=3, n_folds=0, **grid)
 
 
+def test_weighted_pca_serves_quiet_cameras(crfs):
+    # Quiet and noisy cameras on 24 CRFs, whole CRFs held out: weighting each curve by
+    # 1 / its mean σ lowers the quiet cameras' relative error at the same m.
+    rows = crfs.saturated_rows[::8]
+    grid = {"sigma_s": [0.003, 0.12], "sigma_c": [0.0005, 0.04]}
+    low = {}
+    for p in (0.0, 1.0):
+        pr = build_prior(crfs, rows=rows, demosaic="factor", m=4, m_max=4, n_folds=3,
+                         weight_power=p, **grid)
+        low[p] = pr.info["heldout"]["subsets"]["low_noise"]["rel_rms"][-1]
+        assert pr.info["pca_weight_power"] == p
+        # The MAP's Gaussian prior needs the unweighted variance of each coefficient.
+        X = _factor_rows(crfs, rows, grid)
+        scores = (X - pr.mean) @ pr.components.T
+        np.testing.assert_allclose(pr.eigenvalues, (scores**2).sum(0) / (len(X) - 1),
+                                   rtol=1e-6)
+    assert low[1.0] < 0.7 * low[0.0], low
+    with pytest.raises(InvalidInputError, match="weight_power"):
+        build_prior(crfs, rows=rows, demosaic="factor", m=1, n_folds=0,
+                    weight_power=-1.0, **grid)
+
+
+def _factor_rows(crfs, rows, grid):
+    tau, _ = prior_build.training_set(crfs, rows=rows, **grid)
+    flat = tau.reshape(-1, 256)
+    fac = np.unique(np.round(np.asarray(prior_build.DEMOSAIC_FACTORS), 12))
+    return np.concatenate([f * flat for f in fac])
+
+
 def test_projection_algebra(prior):
     assert np.allclose(prior.reconstruct(prior.mean), prior.mean)
     beta = np.array([0.01, -0.02, 0.005])
