@@ -9,6 +9,7 @@ max (L∞) per channel, averaged over channels, then mean ± std over images.
     python tools/eval_table1.py --crf 60             # 0-based reading
     python tools/eval_table1.py --sweep              # other CRFs / noise levels / white noise
     python tools/eval_table1.py --images train       # BSDS500 train (for tuning)
+    python tools/eval_table1.py --resize 768x512     # clean images upsampled (bicubic)
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def image_files(data: Path, which: str) -> list[Path]:
 
 def run_case(
     files: list[Path], *, crf: int, sigma_s: float, sigma_c: float, demosaic: bool,
-    seed: int, kwargs: dict,
+    seed: int, kwargs: dict, resize: tuple[int, int] | None = None,
 ) -> dict:
     from camnoise.model.simulate import simulate_noise, true_nlf
     from camnoise.single.estimate import estimate_nlf
@@ -51,6 +52,8 @@ def run_case(
     rms, mx, times, frac_valid, diffs, valids = [], [], [], [], [], []
     for k, f in enumerate(files):
         clean = read_rgb(f)
+        if resize is not None:
+            clean = upsample(clean, resize)
         noisy = simulate_noise(
             clean, crf=crf, sigma_s=sigma_s, sigma_c=sigma_c, demosaic=demosaic, quantize=8,
             rng=seed * 1000 + k,
@@ -73,6 +76,16 @@ def run_case(
         "time_median_s": float(np.median(times)), "valid_fraction": float(np.mean(frac_valid)),
         "rms": rms, "max": mx, "bands": band_errors(np.array(diffs), np.array(valids)),
     }
+
+
+def upsample(clean: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Bicubic resize of a uint8 image to (long side, short side), keeping its orientation."""
+    import cv2
+
+    long_, short = max(size), min(size)
+    h, w = clean.shape[:2]
+    dsize = (long_, short) if w >= h else (short, long_)  # cv2 takes (width, height)
+    return cv2.resize(clean, dsize, interpolation=cv2.INTER_CUBIC)
 
 
 def band_errors(d: np.ndarray, valid: np.ndarray, n_bands: int = 8) -> list[dict]:
@@ -122,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. trim_width=2")
     ap.add_argument("--bins", action="store_true",
                     help="also print the error per 1/8 intensity band, valid vs extrapolated bins")
+    ap.add_argument("--resize", default=None,
+                    help="upsample the clean images to WxH (bicubic), e.g. 768x512")
     ap.add_argument("--json", type=Path, help="write the results here (atomically)")
     a = ap.parse_args(argv)
 
@@ -129,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     order = np.random.default_rng(a.seed).permutation(len(files))[: a.n]
     chosen = [files[i] for i in order]
     kwargs = eval(f"dict({a.kw})")
+    resize = None if a.resize is None else tuple(int(v) for v in a.resize.lower().split("x"))
     if a.sweep:
         cases = [(a.crf, a.sigma_s, a.sigma_c, True), (a.crf, a.sigma_s, a.sigma_c, False)]
         for row in (10, 49, 60, 100, 140, 163, 190):
@@ -143,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
           f"  {'t_med':>6} {'valid':>5}")
     for crf, ss, sc, dem in cases:
         r = run_case(chosen, crf=crf, sigma_s=ss, sigma_c=sc, demosaic=dem, seed=a.seed,
-                     kwargs=kwargs)
+                     kwargs=kwargs, resize=resize)
         out.append(r)
         print(f"{crf:4d} {ss:5.2f} {sc:5.2f} {int(dem):3d}  "
               f"{r['rms_mean']:.4f} ± {r['rms_std']:.4f}"
