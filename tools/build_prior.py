@@ -48,6 +48,8 @@ from camnoise.model.prior_build import build_prior, training_set_demosaiced  # n
 
 #: PCA weight exponent of the shipped prior (tools/results/prior-camera-grid.md).
 WEIGHT_POWER = 0.0
+#: Low-noise components appended after the main ones (same note).
+QUIET_COMPONENTS = 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="held-out mean relative RMS error that picks m")
     ap.add_argument("--weight-power", type=float, default=WEIGHT_POWER,
                     help="PCA weight (mean sigma)^-p per training curve (0: plain PCA)")
+    ap.add_argument("--quiet-components", type=int, default=QUIET_COMPONENTS,
+                    help="components of the low-noise cameras appended after --m-max")
     ap.add_argument("--curves", type=Path, default=None,
                     help="training curves cache (.npy): read if present, else written")
     args = ap.parse_args(argv)
@@ -76,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     prior = build_prior(
         crfs, curves=curves, m_max=args.m_max, n_folds=args.folds, rel_tol=args.rel_tol,
-        weight_power=args.weight_power,
+        weight_power=args.weight_power, quiet_components=args.quiet_components,
         info={"camnoise_version": __version__, "numpy": np.__version__,
               "python": platform.python_version()},
     )

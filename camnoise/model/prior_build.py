@@ -202,6 +202,33 @@ def _pca(
     return mean, vt[:m_max], ev[:m_max], total
 
 
+def _row_mask(mask: ArrayLike | None, tau: FloatArray, n_fac: int) -> np.ndarray:
+    """Return a per-curve mask (broadcast to ``tau.shape[1:-1]``) as a mask of the rows."""
+    b = np.broadcast_to(np.asarray(mask, dtype=bool), tau.shape[:-1])
+    return np.tile(b.reshape(-1), n_fac)
+
+
+def _append_quiet(
+    X: FloatArray, quiet: np.ndarray, mean: FloatArray, comps: FloatArray, p: int
+) -> FloatArray:
+    """``comps`` plus p orthonormal components of the quiet rows' relative residuals.
+
+    The residual of each quiet curve after the main components, divided by the
+    curve's mean σ, so that every quiet camera counts alike; the new directions
+    are made orthogonal to the main ones (the first components are unchanged).
+    """
+    if p <= 0 or not quiet.any():
+        return comps
+    L = X[quiet]
+    R = (L - mean) - ((L - mean) @ comps.T) @ comps
+    R = R / np.maximum(L.mean(axis=1), 1e-12)[:, None]
+    v = np.linalg.svd(R, full_matrices=False)[2][:p]
+    v = v - (v @ comps.T) @ comps
+    q = np.linalg.qr(v.T)[0].T
+    q = q * np.sign(q[np.arange(q.shape[0]), np.abs(q).argmax(axis=1)])[:, None]
+    return np.vstack([comps, q])
+
+
 def heldout_errors(
     tau: FloatArray,
     groups: ArrayLike,
@@ -211,6 +238,8 @@ def heldout_errors(
     n_folds: int = 5,
     subsets: Mapping[str, ArrayLike] | None = None,
     weight_power: float = 0.0,
+    quiet: ArrayLike | None = None,
+    quiet_components: int = 0,
 ) -> dict[str, Any]:
     """Held-out reconstruction error of the PCA prior, holding out whole CRFs.
 
@@ -232,6 +261,12 @@ def heldout_errors(
         of a CRF) whose held-out relative errors are also reported.
     weight_power : float
         Curve weighting of the PCA (see :func:`build_prior`); 0 is the plain PCA.
+    quiet : array_like of bool, optional
+        Mask like a ``subsets`` entry: the curves whose relative residuals give
+        the ``quiet_components`` appended after the ``m_max`` main ones (see
+        :func:`build_prior`); ``m`` then runs to ``m_max + quiet_components``.
+    quiet_components : int
+        Number of appended components (0: none).
 
     Returns
     -------
@@ -254,7 +289,8 @@ def heldout_errors(
     uniq = list(dict.fromkeys(g.tolist()))
     fold_of_group = {u: (k * n_folds) // len(uniq) for k, u in enumerate(uniq)}
     fold = np.array([fold_of_group[v] for v in g.tolist()])
-    ms = np.arange(1, m_max + 1)
+    n_quiet = int(quiet_components) if quiet is not None else 0
+    ms = np.arange(1, m_max + n_quiet + 1)
     errs: list[FloatArray] = []
     rels: list[FloatArray] = []
     masks: dict[str, list[np.ndarray]] = {name: [] for name in (subsets or {})}
@@ -270,6 +306,9 @@ def heldout_errors(
         Xtr = _channel_rows(tau[~test], factors)
         Xte = _channel_rows(tau[test], factors)
         mean, comps, _, _ = _pca(Xtr, m_max, weight_power)
+        if n_quiet:
+            comps = _append_quiet(Xtr, _row_mask(quiet, tau[~test], n_fac), mean, comps,
+                                  n_quiet)
         C = Xte - mean
         e_fold = np.empty((len(ms), Xte.shape[0]))
         for j, m in enumerate(ms):
@@ -289,6 +328,8 @@ def heldout_errors(
                          "n_curves": int(sel.sum())}
     X = _channel_rows(tau, factors)
     mean, comps, _, _ = _pca(X, m_max, weight_power)
+    if n_quiet:
+        comps = _append_quiet(X, _row_mask(quiet, tau, n_fac), mean, comps, n_quiet)
     C = X - mean
     train = [
         float(np.sqrt(((C - (C @ comps[:m].T) @ comps[:m]) ** 2).mean(axis=1)).mean())
@@ -357,6 +398,7 @@ def build_prior(
     n_folds: int = 5,
     rel_tol: float = 0.01,
     weight_power: float = 0.0,
+    quiet_components: int = 0,
     info: dict[str, Any] | None = None,
 ) -> NLFPrior:
     """Build the PCA prior from response curves (what ``tools/build_prior.py`` runs).
@@ -400,6 +442,13 @@ def build_prior(
         the subspace serves quiet cameras too (p = 1: relative error, every
         curve alike; 0: the plain PCA of the paper, dominated by the noisiest
         curves).  Measured: ``tools/results/prior-camera-grid.md``.
+    quiet_components : int
+        Components appended after the ``m_max`` main ones: the principal
+        directions of the low-noise cameras' (σs <= 0.006, σc <= 0.001)
+        residuals relative to their mean σ, orthogonal to the main
+        components, which they leave unchanged; ``m`` is still chosen among
+        the first ``m_max``.  Their eigenvalues are the variances of the
+        scores over all training curves.
     info : dict, optional
         Extra information to store.
 
@@ -425,6 +474,9 @@ def build_prior(
     if not (np.isfinite(weight_power) and weight_power >= 0):
         msg = f"weight_power must be a finite number >= 0, got {weight_power!r}"
         raise InvalidInputError(msg)
+    if int(quiet_components) != quiet_components or quiet_components < 0:
+        msg = f"quiet_components must be an integer >= 0, got {quiet_components!r}"
+        raise InvalidInputError(msg)
     if n_folds < 2 and m is None:
         msg = "build_prior needs n_folds >= 2 to choose m, or an explicit m"
         raise InvalidInputError(msg)
@@ -449,6 +501,12 @@ def build_prior(
         subsets = {k: v[..., None] for k, v in subsets.items()}  # both channel curves
     X = _channel_rows(tau, row_factors)
     mean, comps, ev, total = _pca(X, m_max, weight_power)
+    if quiet_components:
+        n_fac = np.unique(np.round(np.asarray(row_factors, dtype=np.float64), 12)).size
+        comps = _append_quiet(X, _row_mask(subsets["low_noise"], tau, n_fac), mean, comps,
+                              int(quiet_components))
+        extra = (X - mean) @ comps[m_max:].T
+        ev = np.r_[ev, (extra**2).sum(axis=0) / max(X.shape[0] - 1, 1)]
     # Groups for held-out evaluation: identical curves share a group; neighbours
     # (R/G/B triplets of one film are consecutive rows) fall in the same fold.
     B = np.asarray(crfs.B)[r]
@@ -457,9 +515,15 @@ def build_prior(
     held: dict[str, Any] | None = None
     if n_folds >= 2:
         held = heldout_errors(tau, groups, factors=row_factors, m_max=m_max,
-                              n_folds=n_folds, subsets=subsets, weight_power=weight_power)
+                              n_folds=n_folds, subsets=subsets, weight_power=weight_power,
+                              quiet=subsets["low_noise"], quiet_components=quiet_components)
     if m is None:
-        m_use = choose_m(held, rel_tol=rel_tol, subset=m_subset)  # type: ignore[arg-type]
+        # m is chosen among the main components (the appended ones are for quiet cameras)
+        h: dict[str, Any] = held or {}
+        m_held = {"m": h["m"][:m_max], "rel_rms": h["rel_rms"][:m_max],
+                  "subsets": {k: {"rel_rms": v["rel_rms"][:m_max]}
+                              for k, v in h["subsets"].items()}}
+        m_use = choose_m(m_held, rel_tol=rel_tol, subset=m_subset)
     else:
         m_use = int(m)
     d1 = np.diff(X, n=1, axis=1)
@@ -472,6 +536,7 @@ def build_prior(
         "sigma_c": sc.tolist(),
         "demosaic": demosaic,
         "pca_weight_power": float(weight_power),
+        "quiet_components": int(quiet_components),
         "channel_factors": np.unique(np.round(factors, 12)).tolist(),
         "quadrature_nodes": QUAD_NODES,
         "total_variance": total,

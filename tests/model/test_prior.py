@@ -199,6 +199,30 @@ def test_weighted_pca_serves_quiet_cameras(crfs):
                     weight_power=-1.0, **grid)
 
 
+def test_quiet_components_append_and_leave_the_main_ones(crfs):
+    rows = crfs.saturated_rows[::8]
+    grid = {"sigma_s": [0.003, 0.12], "sigma_c": [0.0005, 0.04]}
+    base = build_prior(crfs, rows=rows, demosaic="factor", m=4, m_max=4, n_folds=3, **grid)
+    ext = build_prior(crfs, rows=rows, demosaic="factor", m=4, m_max=4, n_folds=3,
+                      quiet_components=3, **grid)
+    assert (ext.m_max, ext.m) == (7, 4)
+    assert ext.info["quiet_components"] == 3
+    np.testing.assert_array_equal(ext.components[:4], base.components)
+    np.testing.assert_array_equal(ext.eigenvalues[:4], base.eigenvalues)
+    W = ext.components
+    np.testing.assert_allclose(W @ W.T, np.eye(7), atol=1e-10)
+    low = ext.info["heldout"]["subsets"]["low_noise"]["rel_rms"]
+    assert len(low) == 7
+    assert low[6] < 0.5 * low[3], low  # held-out quiet cameras: 3 more components help
+    X = _factor_rows(crfs, rows, grid)
+    scores = (X - ext.mean) @ W[4:].T
+    np.testing.assert_allclose(ext.eigenvalues[4:], (scores**2).sum(0) / (len(X) - 1),
+                               rtol=1e-6)
+    with pytest.raises(InvalidInputError, match="quiet_components"):
+        build_prior(crfs, rows=rows, demosaic="factor", m=1, n_folds=0,
+                    quiet_components=-1, **grid)
+
+
 def _factor_rows(crfs, rows, grid):
     tau, _ = prior_build.training_set(crfs, rows=rows, **grid)
     flat = tau.reshape(-1, 256)
