@@ -49,7 +49,7 @@ from camnoise.model.prior_build import build_prior, training_set_demosaiced  # n
 #: PCA weight exponent of the shipped prior (tools/results/prior-camera-grid.md).
 WEIGHT_POWER = 0.0
 #: Low-noise components appended after the main ones (same note).
-QUIET_COMPONENTS = 0
+QUIET_COMPONENTS = 8
 
 
 def main(argv: list[str] | None = None) -> int:
