@@ -50,6 +50,9 @@ def add_parser(subparsers: Any, *, parents: list[argparse.ArgumentParser]) -> An
                         "in this process (default: a local cluster)")
     b.add_argument("--workers", type=_positive_int, default=None,
                    help="worker processes of the local cluster (default: the usable CPUs)")
+    b.add_argument("--inputs-per-task", type=_positive_int, default=None, metavar="N",
+                   help="inputs grouped into one Dask task (default: automatic, about "
+                        "0.5 s of work per task)")
     b.add_argument("--split-half", action="store_true",
                    help="also estimate each image's halves (repeatability thresholds for "
                         "groups of 2-4 shots; doubles the cost)")
@@ -101,7 +104,8 @@ def cmd_batch(args: argparse.Namespace, ctx: Any) -> int:
         with sigterm_as_interrupt():
             summary = run(args.inputs, out=args.out, options=options, scheduler=args.scheduler,
                           workers=args.workers, retry_errors=args.retry_errors,
-                          partition_rows=args.partition_rows, progress=ctx.show_progress())
+                          partition_rows=args.partition_rows, group=args.inputs_per_task,
+                          progress=ctx.show_progress())
     except BatchInterrupted as exc:
         _print_summary(ctx, exc.summary)
         ctx.stderr.write("camnoise: interrupted; finished rows are in the table, run the same "

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import signal
 import threading
@@ -31,11 +32,12 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from camnoise._atomic import atomic_write_json
 from camnoise._typing import PathLike
 from camnoise.batch.inputs import InputSpec, expand_inputs
-from camnoise.batch.jobs import BatchOptions, run_task, warm_up
+from camnoise.batch.jobs import BatchOptions, run_task, run_tasks, warm_up
 from camnoise.batch.table import ResultsWriter, existing_keys, new_run_id
 from camnoise.errors import InvalidInputError
 
-__all__ = ["BatchInterrupted", "BatchSummary", "make_local_cluster", "run", "sigterm_as_interrupt"]
+__all__ = ["BatchInterrupted", "BatchSummary", "group_size", "make_local_cluster", "run",
+           "sigterm_as_interrupt"]
 
 SYNCHRONOUS = "synchronous"
 _THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -49,6 +51,9 @@ _QUIET_WORKER = {
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
+    # Work stealing rebalances every 100 ms; a batch's tasks are alike and queued on
+    # the scheduler, so there is nothing to rebalance.
+    "distributed.scheduler.work-stealing": False,
 }
 
 
@@ -283,6 +288,7 @@ def run(
     partition_rows: int = 256,
     flush_seconds: float = 10.0,
     window: int | None = None,
+    group: int | None = None,
     progress: bool = False,
     on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> BatchSummary:
@@ -315,7 +321,11 @@ def run(
         A partition is written every ``partition_rows`` rows or
         ``flush_seconds`` seconds, whichever comes first.
     window : int, optional
-        Tasks kept in flight (default four per worker thread, at least 8).
+        Tasks kept in flight (default two per worker thread, at least 4).
+    group : int, optional
+        Inputs per task.  Default: automatic (:func:`group_size`): one until
+        each worker has finished an input, then about half a second of work
+        per task, so the per-task cost of Dask is spread over short inputs.
     progress : bool
         A tqdm bar over completed tasks on stderr.
     on_row : callable, optional
@@ -402,8 +412,8 @@ def run(
             else:
                 n_workers = max(sum(c.nthreads().values()), 1)
                 try:
-                    _drive(c, todo, opts, known, writer.run_id, window or max(4 * n_workers, 8),
-                           take, counts)
+                    _drive(c, todo, opts, known, writer.run_id, window or max(2 * n_workers, 4),
+                           take, counts, group)
                 except KeyboardInterrupt:
                     interrupted = True
             t_last = time.perf_counter()
@@ -431,26 +441,85 @@ def run(
     return summary
 
 
+# Short inputs go to the workers in groups: one task's fixed cost (scheduler
+# transitions, the result's transfer, the driver's bookkeeping) was 20-40 ms of CPU
+# per 481x321 image on two cores, a quarter to a half of the estimate itself.  Groups
+# aim at TARGET_TASK_S of work, measured on the first single-input tasks, and shrink
+# as the queue drains so the last tasks still spread over every worker.
+TARGET_TASK_S = 0.5
+MAX_GROUP = 16
+
+
+def group_size(task_s: list[float], remaining: int, n_threads: int,
+               fixed: int | None = None) -> int:
+    """Choose how many inputs go into the next task.
+
+    Parameters
+    ----------
+    task_s : list of float
+        Per-input compute times of the rows finished so far.
+    remaining : int
+        Inputs not yet submitted.
+    n_threads : int
+        Worker threads of the cluster.
+    fixed : int, optional
+        A size chosen by the caller (used as it is, at least 1).
+
+    Returns
+    -------
+    int
+        1 until every worker thread has finished an input; then enough inputs
+        for :data:`TARGET_TASK_S` seconds of work, at most :data:`MAX_GROUP`
+        and at most a quarter of the remaining inputs per worker thread.
+
+    Examples
+    --------
+    >>> group_size([0.1, 0.1], remaining=200, n_threads=2)
+    5
+    >>> group_size([0.1, 0.1], remaining=10, n_threads=2)
+    1
+    >>> group_size([], remaining=200, n_threads=2)
+    1
+    """
+    if fixed is not None:
+        return max(int(fixed), 1)
+    if len(task_s) < n_threads:
+        return 1
+    typical = float(np.median(task_s[-64:]))
+    want = math.ceil(TARGET_TASK_S / max(typical, 1e-3))
+    tail = max(remaining // (4 * max(n_threads, 1)), 1)
+    return int(max(min(want, MAX_GROUP, tail), 1))
+
+
 def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarray | None,
            run_id: str, window: int, take: Callable[[dict[str, Any]], None],
-           counts: dict[str, int]) -> None:
-    """Keep ``window`` tasks in flight and hand each result to ``take``."""
+           counts: dict[str, int], group: int | None = None) -> None:
+    """Keep ``window`` tasks in flight and hand each result row to ``take``."""
     from distributed import KilledWorker
 
     known_f = c.scatter(known, broadcast=True) if known is not None else None
-    queue = iter(enumerate(todo))
-    inflight: dict[Any, InputSpec] = {}
+    n_threads = max(sum(c.nthreads().values()), 1)
+    pending = list(reversed(todo))  # popped from the end: submission in input order
+    retry: list[InputSpec] = []  # inputs of a lost group, resubmitted one by one
+    task_s: list[float] = []
+    inflight: dict[Any, list[InputSpec]] = {}
     futures: dict[Any, Any] = {}
     ac = as_completed()
+    seq = 0
 
     def submit_next() -> None:
-        item = next(queue, None)
-        if item is None:
+        nonlocal seq
+        if retry:
+            specs = [retry.pop()]
+        elif pending:
+            k = group_size(task_s, len(pending), n_threads, group)
+            specs = [pending.pop() for _ in range(min(k, len(pending)))]
+        else:
             return
-        i, spec = item
-        fut = c.submit(run_task, spec, opts, known_f, key=f"camnoise-batch-{run_id}-{i}",
+        fut = c.submit(run_tasks, specs, opts, known_f, key=f"camnoise-batch-{run_id}-{seq}",
                        pure=False)
-        inflight[fut.key] = spec
+        seq += 1
+        inflight[fut.key] = specs
         futures[fut.key] = fut
         ac.add(fut)
 
@@ -458,17 +527,28 @@ def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarr
         submit_next()
     try:
         for fut in ac:
-            spec = inflight.pop(fut.key)
+            specs = inflight.pop(fut.key)
             futures.pop(fut.key, None)
             try:
-                row = fut.result()
+                rows = fut.result()
             except KilledWorker as exc:
-                row = _lost_row(spec, opts, exc)
+                if len(specs) > 1:
+                    # Which input of the group killed its workers is unknown: each is
+                    # tried alone, so only that one becomes an error row.
+                    retry.extend(reversed(specs))
+                    rows = []
+                else:
+                    rows = [_lost_row(specs[0], opts, exc)]
             fut.release()
-            take(row)
+            for row in rows:
+                if row.get("t_task_s") is not None and row.get("status") == "ok":
+                    task_s.append(float(row["t_task_s"]))
+                take(row)
             submit_next()
+            while len(inflight) < window and (retry or pending):
+                submit_next()
     except KeyboardInterrupt:
-        counts["lost"] = len(inflight)
+        counts["lost"] = sum(len(v) for v in inflight.values())
         with contextlib.suppress(Exception):
             c.cancel(list(futures.values()))
         raise

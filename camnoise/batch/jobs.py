@@ -16,7 +16,7 @@ import os
 import socket
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -37,6 +37,7 @@ __all__ = [
     "hash_input",
     "read_metadata",
     "run_task",
+    "run_tasks",
     "warm_up",
 ]
 
@@ -235,17 +236,12 @@ def read_metadata(path: str | os.PathLike[str], frame_meta: Mapping[str, Any] | 
     if Image is not None:
         try:
             with Image.open(path) as im:
-                exif = im.getexif()
-                sub = exif.get_ifd(0x8769)
-                out["maker"] = _clean_text(exif.get(0x010F))
-                out["model"] = _clean_text(exif.get(0x0110))
-                iso = sub.get(0x8827, exif.get(0x8827))
-                if isinstance(iso, tuple | list):
-                    iso = iso[0] if iso else None
-                exposure = sub.get(0x829A, exif.get(0x829A))
-                for key, v in (("iso", iso), ("exposure", exposure)):
-                    if v is not None and np.isfinite(float(v)) and float(v) > 0:
-                        out[key] = float(v)
+                # Pillow decodes every pixel of a PNG to look for an eXIf chunk behind
+                # the image data (12 ms of an 85 ms task at 481x321); the PNG
+                # specification places eXIf before IDAT, so a header without it is
+                # taken as no EXIF.
+                if im.format != "PNG" or "exif" in im.info:
+                    _exif_fields(im.getexif(), out)
         except (OSError, ValueError, SyntaxError, TypeError, ZeroDivisionError,
                 UnidentifiedImageError):
             pass  # no readable EXIF: the columns stay null
@@ -254,6 +250,20 @@ def read_metadata(path: str | os.PathLike[str], frame_meta: Mapping[str, Any] | 
         if v is not None:
             out[key] = float(v)
     return out
+
+
+def _exif_fields(exif: Any, out: dict[str, Any]) -> None:
+    """Fill maker, model, ISO and exposure of ``out`` from a Pillow ``Exif``."""
+    sub = exif.get_ifd(0x8769)
+    out["maker"] = _clean_text(exif.get(0x010F))
+    out["model"] = _clean_text(exif.get(0x0110))
+    iso = sub.get(0x8827, exif.get(0x8827))
+    if isinstance(iso, tuple | list):
+        iso = iso[0] if iso else None
+    exposure = sub.get(0x829A, exif.get(0x829A))
+    for key, v in (("iso", iso), ("exposure", exposure)):
+        if v is not None and np.isfinite(float(v)) and float(v) > 0:
+            out[key] = float(v)
 
 
 # --------------------------------------------------------------------------- rows
@@ -435,6 +445,22 @@ def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = 
     row["finished_at"] = _now()
     row["t_task_s"] = time.perf_counter() - t0
     return row
+
+
+def run_tasks(specs: Sequence[InputSpec], options: BatchOptions,
+              known: np.ndarray | None = None) -> list[dict[str, Any]]:
+    """Process several inputs in one task: :func:`run_task` on each, in order.
+
+    One Dask task costs a few milliseconds of scheduler, transfer and driver
+    time whatever it computes; grouping short inputs spreads that cost over
+    the group (``tools/results/batch-scaling.md``).
+
+    Returns
+    -------
+    list of dict
+        One row per input, in the order of ``specs``.
+    """
+    return [run_task(spec, options, known) for spec in specs]
 
 
 def _failed(row: dict[str, Any], exc: BaseException, *, with_traceback: bool = False) -> None:

@@ -195,7 +195,34 @@ def test_identical_new_files_in_one_run_are_written_once(tmp_path: Path, images:
     assert read_results(tmp_path / "res", dedupe=False).num_rows == 1
 
 
-def test_killed_worker_table_complete_without_duplicates(tmp_path: Path, client) -> None:
+def test_grouped_tasks_give_the_rows_of_single_tasks(tmp_path: Path, images: Path,
+                                                     client) -> None:
+    one = batch.run([images], out=tmp_path / "one", client=client, group=1)
+    three = batch.run([images], out=tmp_path / "three", client=client, group=3)
+    assert (three.n_done, three.n_failed) == (one.n_done, one.n_failed) == (N_GOOD, 1)
+    a = {r["sha256"]: r for r in read_results(tmp_path / "one").to_pylist()}
+    b = {r["sha256"]: r for r in read_results(tmp_path / "three").to_pylist()}
+    assert a.keys() == b.keys()
+    for k in a:
+        assert (a[k]["status"], a[k]["sigma"], a[k]["valid"]) == (
+            b[k]["status"], b[k]["sigma"], b[k]["valid"])
+
+
+def test_group_size_waits_for_a_measure_then_fills_half_a_second() -> None:
+    from camnoise.batch.engine import MAX_GROUP, group_size
+
+    assert group_size([0.1], remaining=500, n_threads=2) == 1  # one worker not heard from
+    assert group_size([0.1, 0.1], remaining=500, n_threads=2) == 5
+    assert group_size([0.001] * 4, remaining=10_000, n_threads=2) == MAX_GROUP
+    assert group_size([5.0, 5.0], remaining=500, n_threads=2) == 1  # long inputs alone
+    # The tail: never more than a quarter of what is left per worker thread.
+    assert group_size([0.1, 0.1], remaining=16, n_threads=2) == 2
+    assert group_size([0.1, 0.1], remaining=500, n_threads=2, fixed=7) == 7
+
+
+@pytest.mark.parametrize("group", [None, 4])
+def test_killed_worker_table_complete_without_duplicates(tmp_path: Path, client,
+                                                         group: int | None) -> None:
     d = tmp_path / "imgs"
     d.mkdir()
     n = 8
@@ -213,7 +240,8 @@ def test_killed_worker_table_complete_without_duplicates(tmp_path: Path, client)
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 
-    s = batch.run([d], out=tmp_path / "res", client=client, on_row=kill_one, window=6)
+    s = batch.run([d], out=tmp_path / "res", client=client, on_row=kill_one, window=6,
+                  group=group)
     assert killed
     t = read_results(tmp_path / "res", dedupe=False)
     assert (s.n_done, s.n_failed) == (n, 0)
