@@ -18,6 +18,8 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 import camnoise
 from camnoise import batch
 from camnoise.batch.engine import make_local_cluster
@@ -435,3 +437,50 @@ def test_import_camnoise_does_not_import_dask() -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        check=False)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+class _ExitOnBoom(WorkerPlugin):
+    """Worker plugin: the worker process dies on any input named ``boom*``."""
+
+    name = "camnoise-test-exit-on-boom"
+
+    def setup(self, worker) -> None:
+        import camnoise.batch.jobs as jobs
+
+        real = jobs.run_task
+
+        def run_task(spec, options, known=None):
+            if Path(spec.path).name.startswith("boom"):
+                os._exit(3)
+            return real(spec, options, known)
+
+        jobs.run_task = run_task
+
+
+def test_an_input_that_kills_its_worker_fails_alone_not_its_group(tmp_path: Path) -> None:
+    import cloudpickle
+    import dask
+    from distributed import Client
+
+    d = tmp_path / "imgs"
+    d.mkdir()
+    names = ["a0.png", "a1.png", "boom.png", "a2.png", "a3.png"]
+    for i, name in enumerate(names):
+        (d / name).write_bytes(encode_png(_noisy(300 + i, shape=(96, 128))))
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+            cluster = make_local_cluster(1)
+        with cluster, Client(cluster) as c:
+            c.register_plugin(_ExitOnBoom())
+            # One task in flight: an innocent input is never on the worker when it dies
+            # (Dask blames every task the dead worker held).
+            s = batch.run([d], out=tmp_path / "res", client=c, group=len(names), window=1)
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    rows = {Path(r["path"]).name: r for r in read_results(tmp_path / "res").to_pylist()}
+    assert set(rows) == set(names)
+    assert rows["boom.png"]["status"] == "error"
+    assert rows["boom.png"]["error_type"] == "KilledWorker"
+    assert {rows[n]["status"] for n in names if n != "boom.png"} == {"ok"}
+    assert (s.n_done, s.n_failed, s.n_duplicates) == (4, 1, 0)
