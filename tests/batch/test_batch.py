@@ -231,6 +231,7 @@ def test_killed_worker_table_complete_without_duplicates(tmp_path: Path, client,
     for i in range(n):
         (d / f"k{i:02d}.png").write_bytes(encode_png(_noisy(100 + i)))
     killed: list[int] = []
+    client.wait_for_workers(2, timeout=120)  # the nanny restarts a worker killed before
 
     def kill_one(row: dict) -> None:
         # After the first row, SIGKILL the worker that did *not* just finish (it holds
@@ -274,9 +275,12 @@ def test_interrupt_then_rerun_completes_without_recomputation(tmp_path: Path, si
                                                                client) -> None:
     d = tmp_path / "imgs"
     d.mkdir()
-    n = 10
+    # Enough inputs that the run cannot finish between the second partition and the
+    # signal, however fast the workers are.
+    n = 40
     for i in range(n):
         (d / f"s{i:02d}.png").write_bytes(encode_png(_noisy(200 + i)))
+    client.wait_for_workers(2, timeout=120)
     out = tmp_path / "res"
     # The command drives the test's cluster through --scheduler (the driver is the
     # process that gets the signal).
