@@ -27,11 +27,6 @@ stored with the prior), the paper's construction (``demosaic="factor"``).
 carries the 201 DoRF curves, so :func:`camnoise.model.crf.get_crf` works without the
 original data) and its SHA-256 in ``camnoise/data/registry.txt`` (pooch
 registry format, ``name sha256`` per line).  :func:`load_prior` checks the hash.
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
-Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
 """
 
 from __future__ import annotations

@@ -110,10 +110,8 @@ def training_set_demosaiced(
 
     Parameters
     ----------
-    crfs : CRFSet
-        Response curves (:func:`camnoise.model.crf.load_crfs`).
-    rows : array_like of int, optional
-        DoRF rows to use; default the saturated ones (190).
+    crfs, rows
+        As in :func:`training_set`.
     sigma_s, sigma_c : array_like
         Parameter grids (default the extended grid of the shipped prior).
     n_cells : int

@@ -48,11 +48,6 @@ Note OpenCV names Bayer patterns after the second row: the RGGB mosaic of
 :func:`camnoise.model.simulate.bayer_mosaic` is converted with the ``BayerBG``
 codes (``COLOR_BayerBG2RGB``, ``_EA``, ``_VNG``); the ``BayerRG`` codes would
 swap R and B.
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
-Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
 """
 
 from __future__ import annotations
@@ -97,13 +92,18 @@ QUANTIZATION_SIGMA = 1.0 / (255.0 * math.sqrt(12.0))
 _DENOISE_SIGMA = 1.5  # Gaussian σ (pixels) of the local mean and variance windows
 
 
+def _float_array(value: Any) -> np.ndarray:
+    """``value`` as a float array; an empty one when it is not numeric (caller reports)."""
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return np.zeros(0)
+
+
 def _as_matrix(value: Any, name: str) -> tuple[tuple[float, float, float], ...] | None:
     if value is None:
         return None
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        a = np.zeros(0)
+    a = _float_array(value)
     if a.shape != (3, 3) or not np.all(np.isfinite(a)):
         msg = f"{name} must be a finite 3x3 matrix (or None); got {value!r}"
         raise InvalidInputError(msg)
@@ -117,10 +117,7 @@ def _as_matrix(value: Any, name: str) -> tuple[tuple[float, float, float], ...] 
 def _as_gains(value: Any) -> tuple[float, float, float] | None:
     if value is None:
         return None
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        a = np.zeros(0)
+    a = _float_array(value)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(a < 1.0):
         msg = (
             "white_balance must be three finite gains >= 1 (R, G, B; the raw channel is "

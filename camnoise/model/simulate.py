@@ -41,11 +41,6 @@ response, and :func:`true_nlf` computes the demosaiced NLF exactly
 (:mod:`camnoise.model.demosaic_truth`).  The demosaiced noise is spatially
 correlated (a measurement that only looks at the highest frequencies sees
 less).
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
-Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
 """
 
 from __future__ import annotations

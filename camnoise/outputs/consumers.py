@@ -149,10 +149,7 @@ def write_dng_noise_profile(
     ReadError
         exiftool is not installed or failed.
     """
-    exe = find_tool("exiftool")
-    if exe is None:
-        msg = "exiftool not found; install the Debian package 'libimage-exiftool-perl'"
-        raise ReadError(msg)
+    exe = _find_exiftool()
     vals = [float(v) for v in values]
     if not vals or len(vals) % 2 or not all(v == v and abs(v) != float("inf") for v in vals):
         msg = f"NoiseProfile needs pairs of finite numbers (S, O) per plane; got {values!r}"
@@ -172,15 +169,8 @@ def write_dng_noise_profile(
         # exiftool's default place is the raw SubIFD; a DNG whose raw image is IFD0 has none,
         # and then the tag goes into IFD0 (the DNG spec: the IFD of the raw data).
         for tag in ("NoiseProfile", "IFD0:NoiseProfile"):
-            proc = subprocess.run(
-                [exe, "-q", "-m", "-overwrite_original", f"-{tag}={arg}", str(tmp)],
-                capture_output=True,
-                text=True,
-                check=False,
-            )
-            if proc.returncode != 0:
-                msg = f"exiftool could not write {tag} into a copy of {src}: {proc.stderr}"
-                raise ReadError(msg)
+            _run_exiftool(exe, ["-q", "-m", "-overwrite_original", f"-{tag}={arg}", str(tmp)],
+                          f"write {tag} into a copy of {src}")
             if read_dng_noise_profile(tmp):
                 break
         else:
@@ -191,17 +181,23 @@ def write_dng_noise_profile(
 
 def read_dng_noise_profile(path: PathLike) -> tuple[float, ...]:
     """Read the ``NoiseProfile`` tag with exiftool (empty when the file has none)."""
+    exe = _find_exiftool()
+    out = _run_exiftool(exe, ["-n", "-s3", "-NoiseProfile", str(path)], f"read {path}")
+    return tuple(float(v) for v in out.split())
+
+
+def _find_exiftool() -> str:
     exe = find_tool("exiftool")
     if exe is None:
         msg = "exiftool not found; install the Debian package 'libimage-exiftool-perl'"
         raise ReadError(msg)
-    proc = subprocess.run(
-        [exe, "-n", "-s3", "-NoiseProfile", str(path)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    return exe
+
+
+def _run_exiftool(exe: str, args: list[str], what: str) -> str:
+    """Run exiftool with ``args``; its stdout, or a ReadError saying it could not ``what``."""
+    proc = subprocess.run([exe, *args], capture_output=True, text=True, check=False)
     if proc.returncode != 0:
-        msg = f"exiftool could not read {path}: {proc.stderr}"
+        msg = f"exiftool could not {what}: {proc.stderr}"
         raise ReadError(msg)
-    return tuple(float(v) for v in proc.stdout.split())
+    return proc.stdout

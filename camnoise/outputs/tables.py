@@ -60,6 +60,13 @@ def _row_bins(n_bins: int, rows: int) -> np.ndarray:
     return np.arange(step // 2, n_bins, step)[:rows]
 
 
+def _spread(bins: np.ndarray, rows: int) -> np.ndarray:
+    """At most ``rows`` of ``bins``, evenly spaced, first and last included."""
+    if bins.size > rows:
+        return bins[np.linspace(0, bins.size - 1, rows).round().astype(int)]
+    return bins
+
+
 def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | None = None,
                      truth: NLF | None = None) -> str:
     """Render an NLF as a text table: intensity, σ per channel, valid range.
@@ -88,9 +95,7 @@ def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | No
         msg = f"format_nlf_table expects an NLF or PosteriorNLF, got {type(nlf).__name__}"
         raise InvalidInputError(msg)
     centre = post.median if post is not None else base.sigma
-    lines: list[str] = []
-    if title:
-        lines.append(title)
+    lines = [title] if title else []
     names = list(base.channels)
     header = f"{'I':>7}"
     for n in names:
@@ -130,9 +135,7 @@ def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | No
 
 def format_stack_table(stack: StackNLF, *, rows: int = 16, title: str | None = None) -> str:
     """Render a stack measurement: intensity, σ with its confidence interval, pixel count."""
-    lines: list[str] = []
-    if title:
-        lines.append(title)
+    lines = [title] if title else []
     names = list(stack.channels)
     nb = stack.intensity.shape[0]
     header = f"{'I':>7}"
@@ -141,9 +144,7 @@ def format_stack_table(stack: StackNLF, *, rows: int = 16, title: str | None = N
     lines.append(header)
     # Rows: evenly spaced among valid bins of any channel, else all bins.
     anyv = np.flatnonzero(stack.valid.any(axis=0))
-    pick = anyv if anyv.size else np.arange(nb)
-    if pick.size > rows:
-        pick = pick[np.linspace(0, pick.size - 1, rows).round().astype(int)]
+    pick = _spread(anyv if anyv.size else np.arange(nb), rows)
     for b in pick:
         line = f"{stack.intensity[b]:7.4f}"
         for c in range(len(names)):
@@ -168,18 +169,14 @@ def format_comparison_table(single: NLF, stack: StackNLF, summary: dict[str, Any
     ``summary`` holds per-channel figures, e.g. ``{"R": {"rel_error": ...}}``,
     or scalar entries; it is printed as ``key: value`` lines.
     """
-    lines: list[str] = []
-    if title:
-        lines.append(title)
+    lines = [title] if title else []
     names = list(single.channels)
     header = f"{'I':>7}"
     for n in names:
         header += f"  {'single_' + n:>10}  {'stack_' + n:>10}"
     lines.append(header)
     both = np.flatnonzero((single.valid & stack.valid[: single.n_channels]).any(axis=0))
-    pick = both if both.size else np.flatnonzero(stack.valid.any(axis=0))
-    if pick.size > rows:
-        pick = pick[np.linspace(0, pick.size - 1, rows).round().astype(int)]
+    pick = _spread(both if both.size else np.flatnonzero(stack.valid.any(axis=0)), rows)
     for b in pick:
         line = f"{single.intensity[b]:7.4f}"
         for c in range(len(names)):
@@ -215,9 +212,7 @@ def _fmt(v: Any) -> str:
 
 def format_repeatability(rep: Any, *, title: str | None = None) -> str:
     """Render a :class:`camnoise.outputs.repeat.Repeatability` result as text."""
-    lines: list[str] = []
-    if title:
-        lines.append(title)
+    lines = [title] if title else []
     labels = list(rep.labels)
     width = max(8, *(len(s) for s in labels))
     lines.append(f"shots: {len(labels)}; distance = relative RMS difference of σ on the bins "
@@ -347,9 +342,8 @@ def format_comparison(cmp: Any, *, rows: int = 16, title: str | None = None) -> 
         header += f"  {'single_' + a:>10}  {'ref_' + b:>10}"
     lines.append(header)
     both = np.flatnonzero(np.asarray(cmp.mask).any(axis=0))
-    pick = both if both.size else np.flatnonzero(np.asarray(cmp.stack_valid).any(axis=0))
-    if pick.size > rows:
-        pick = pick[np.linspace(0, pick.size - 1, rows).round().astype(int)]
+    pick = _spread(both if both.size
+                   else np.flatnonzero(np.asarray(cmp.stack_valid).any(axis=0)), rows)
     for b in pick:
         line = f"{cmp.intensity[b]:7.4f}"
         for p in range(len(pairs)):

@@ -54,6 +54,11 @@ __all__ = ["MAPProblem", "MapFit"]
 _DEFAULTS = EstimateOptions()
 
 
+def as_rows(X: Any) -> np.ndarray:
+    """Parameter vectors as float rows, shape (n, C·m) (one vector becomes one row)."""
+    return np.atleast_2d(np.asarray(X, dtype=np.float64))
+
+
 @dataclass(frozen=True, eq=False)
 class MAPProblem:
     """Negative log-posterior of eqs. 9–13 over whitened prior coefficients.
@@ -343,24 +348,17 @@ class MAPProblem:
         -------
         ndarray of shape (n,)
         """
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        X = as_rows(X)
         tau = self._a + X @ self._Gfull.T
         return np.sum(self.point_log_likelihood(tau)[0], axis=1)
 
     def log_prior(self, X: np.ndarray) -> np.ndarray:
         """Log prior (eq. 11, weighted) plus the RGB similarity (eq. 12), vectorised.
 
-        The quadratic ``-½ xᵀ H x``; constraints not applied.
-
-        Parameters
-        ----------
-        X : ndarray of shape (n, C·m)
-
-        Returns
-        -------
-        ndarray of shape (n,)
+        The quadratic ``-½ xᵀ H x``; constraints not applied.  ``X`` and the
+        result have the shapes of :meth:`log_likelihood`'s.
         """
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        X = as_rows(X)
         return -0.5 * np.sum((X @ self._H) * X, axis=1)
 
     def logpost(self, X: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ from camnoise.errors import CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.io import Frame
 from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF
 from camnoise.single.estimate import estimate_nlf
-from camnoise.single.mapfit import MapFit, MAPProblem
+from camnoise.single.mapfit import MapFit, MAPProblem, as_rows
 from camnoise.single.options import EstimateOptions, legacy_options
 from camnoise.single.sampler import Target, curvature_scale, run_chain
 from camnoise.single.threads import single_threaded_blas
@@ -327,7 +327,7 @@ def _target(nlf: NLF, model_error: float | None) -> Target:
         prob = dataclasses.replace(prob_map, s=float(model_error))
 
     def loglik(X: np.ndarray) -> np.ndarray:
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        X = as_rows(X)
         return np.where(prob.feasible(X, tol=1e-12), prob.log_likelihood(X), -np.inf)
 
     def feasible(X: np.ndarray) -> np.ndarray:
