@@ -35,6 +35,10 @@ from camnoise.nlf import N_BINS, NLF, StackNLF, bin_centers
 
 REPO = Path(__file__).resolve().parent.parent
 X = bin_centers()
+# The property tests run the whole estimator or stack per example: a few examples each.
+_FEW_SLOW_EXAMPLES = settings(max_examples=6, deadline=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+_SEEDS = st.integers(0, 2**31 - 1)
 
 # Noise used by the synthetic scenes: σ(I) = A + B·I (normalized units).
 A_SIG, B_SIG = 0.01, 0.02
@@ -508,9 +512,9 @@ def test_rotation_flip_invariance(base_rgb, base_nlf, op):
     assert float(d.max()) < 0.10
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@_FEW_SLOW_EXAMPLES
 @given(
-    seed=st.integers(0, 2**31 - 1),
+    seed=_SEEDS,
     rows=st.integers(48, 160),
     cols=st.integers(48, 160),
     channels=st.sampled_from([1, 3]),
@@ -562,9 +566,9 @@ def test_max_pixels_near_image_size(max_pixels):
     assert rel_err_valid(nlf, true_sigma(X)) < 0.1
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@_FEW_SLOW_EXAMPLES
 @given(
-    seed=st.integers(0, 2**31 - 1),
+    seed=_SEEDS,
     rows=st.integers(192, 420),
     cols=st.integers(192, 420),
     frac=st.floats(0.0, 1.2),
@@ -744,9 +748,9 @@ def test_stack_mismatched_frames_raise(stack_scene):
         stack([frames[0], f8, frames[2]])
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@_FEW_SLOW_EXAMPLES
 @given(
-    seed=st.integers(0, 2**31 - 1),
+    seed=_SEEDS,
     n=st.integers(2, 6),
     rows=st.integers(16, 96),
     cols=st.integers(16, 96),

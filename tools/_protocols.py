@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +52,41 @@ class Case:
 
 
 # --------------------------------------------------------------------------- (a) Table 1
+def write_json(path: Path | None, obj: object, *, compact: bool = False) -> None:
+    """Write ``obj`` as JSON to ``path`` (atomically; nothing when ``path`` is None).
+
+    Readable (indented) by default; ``compact`` for the shipped data files.  Numpy
+    scalars become numbers, anything else JSON does not know its ``str``.
+    """
+    if path is None:
+        return
+    import json
+
+    from camnoise._atomic import atomic_write_text
+
+    def plain(v: object) -> object:
+        item = getattr(v, "item", None)
+        return item() if callable(item) else str(v)
+
+    if compact:
+        text = json.dumps(obj, separators=(",", ":"), default=plain)
+    else:
+        text = json.dumps(obj, indent=1, default=plain)
+    atomic_write_text(path, text + "\n")
+
+
+def image_files(data: Path, which: str) -> list[Path]:
+    """The clean images of ``which``: "cbsd68", or a BSDS500 split ("train", "val", "test")."""
+    if which == "cbsd68":
+        files = sorted((data / "images" / "CBSD68").glob("*.png"))
+    else:
+        files = sorted((data / "images" / "BSDS500_images" / which).glob("*.jpg"))
+    if not files:
+        msg = f"no images for {which!r} under {data / 'images'}"
+        raise FileNotFoundError(msg)
+    return files
+
+
 def table1_truth() -> NLF:
     from camnoise.model.crf import get_crf
     from camnoise.model.simulate import true_nlf
@@ -128,23 +163,27 @@ def real_pair_error(est: NLF, gt: np.ndarray, cnt: np.ndarray) -> float:
     return float(np.sum(w * np.abs(reb[ok] - gt[ok]) / gt[ok]) / np.sum(w))
 
 
-def real_pair_cases(data: Path, n_pairs: int) -> list[Case]:
+def real_pairs(
+    data: Path, n_pairs: int,
+) -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """The first ``n_pairs`` real pairs: ``(index, noisy, gt, count)`` (:func:`real_pair_gt`)."""
     root = data / "real_pairs" / "nam_cbdnet"
     noisy_files = sorted((root / "Nam_patches").glob("*_noise.png"))[:n_pairs]
     if not noisy_files:
         msg = f"no real pairs under {root}"
         raise FileNotFoundError(msg)
-    cases = []
     for f in noisy_files:
         idx = f.name.split("_")[0]
         noisy = read_rgb(f)
-        mean = read_rgb(root / "Nam_patch_GT" / f"{idx}_gt.png")
-        gt, cnt = real_pair_gt(noisy, mean)
-        cases.append(
-            Case(f"pair{idx}", noisy,
-                 lambda est, g=gt, c=cnt: {"rel": real_pair_error(est, g, c)})
-        )
-    return cases
+        gt, cnt = real_pair_gt(noisy, read_rgb(root / "Nam_patch_GT" / f"{idx}_gt.png"))
+        yield idx, noisy, gt, cnt
+
+
+def real_pair_cases(data: Path, n_pairs: int) -> list[Case]:
+    return [
+        Case(f"pair{idx}", noisy, lambda est, g=gt, c=cnt: {"rel": real_pair_error(est, g, c)})
+        for idx, noisy, gt, cnt in real_pairs(data, n_pairs)
+    ]
 
 
 # --------------------------------------------------------------------------- timing

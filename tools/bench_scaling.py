@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import json
 import resource
 import sys
 import time
@@ -264,8 +263,7 @@ def main(argv: list[str] | None = None) -> int:
                 line += f", RMS / full-image RMS = {rel:.3f} (bar <= 1.05)"
             print(line)
     print(f"peak RSS {max(r['peak_rss_mb'] for r in rows):.0f} MB")
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1, default=str))
+    P.write_json(args.json, rows)
     return 0
 
 

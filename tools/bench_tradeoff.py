@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import sys
 import time
 import warnings
@@ -372,8 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     if panels:
         plot(args.out, panels)
         print(f"\nwrote {args.out}")
-    if args.json:
-        args.json.write_text(json.dumps(summary, indent=1, default=float))
+    P.write_json(args.json, summary)
     return 0
 
 

@@ -29,13 +29,13 @@ only refits the maps.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from _blas import one_blas_thread  # tools/ is on sys.path when run as a script
+
+one_blas_thread()
 
 import numpy as np  # noqa: E402
 
@@ -59,9 +59,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="moments cache (.npz): read if present, else written")
     a = ap.parse_args(argv)
 
-    import json
+    from _protocols import write_json
 
-    from camnoise._atomic import atomic_write_text
     from camnoise.model.crf import load_crfs
     from camnoise.model.prior import SIGMA_C_GRID, SIGMA_S_GRID, load_prior
     from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES, _moments
@@ -126,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         "offset": [float(f"{v:.8g}") for v in coef[0]],
         "P": [[float(f"{v:.8g}") for v in coef[1:, k]] for k in range(x.size)],
     }
-    atomic_write_text(a.output, json.dumps(doc, separators=(",", ":")) + "\n")
+    write_json(a.output, doc, compact=True)
     a.output.chmod(0o644)
     print(f"wrote {a.output}: {Xc.shape[0]} rows; clean->mean shift RMS {shift:.5f}; "
           f"linear-map residual RMS median {np.median(rms):.2e}, max {rms.max():.2e} "

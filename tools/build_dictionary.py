@@ -14,7 +14,6 @@ exact quadrature), stored compactly as their own mean + K principal components
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -37,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
                     default=REPO / "camnoise" / "data" / "nlf_dictionary.json")
     a = ap.parse_args(argv)
 
-    from camnoise._atomic import atomic_write_text
+    from _protocols import write_json
+
     from camnoise.model.crf import load_crfs
     from camnoise.model.prior_build import training_set
 
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         "coefficients": [[float(f"{v:.6g}") for v in row] for row in coef],
         "params": [[int(r), float(ss), float(sc)] for r, ss, sc in P],
     }
-    atomic_write_text(a.output, json.dumps(doc, separators=(",", ":")) + "\n")
+    write_json(a.output, doc, compact=True)
     print(f"wrote {a.output}: {X.shape[0]} curves, {K} components, reconstruction "
           f"rel RMS median {np.median(rel):.2e} max {rel.max():.2e} "
           f"({time.perf_counter() - t0:.1f} s)")

@@ -24,16 +24,14 @@ from __future__ import annotations
 import argparse
 import hashlib
 import io
-import os
 import platform
 import sys
 import time
 from pathlib import Path
 
-# Many small BLAS calls: threads only contend on a shared 2-core machine
-# (measured: 132 s with default threads vs 27 s single-threaded under load).
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from _blas import one_blas_thread  # tools/ is on sys.path when run as a script
+
+one_blas_thread()
 
 import numpy as np  # noqa: E402
 

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from _blas import one_blas_thread  # tools/ is on sys.path when run as a script
+
+one_blas_thread()
 
 import numpy as np  # noqa: E402
 

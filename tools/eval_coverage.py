@@ -248,19 +248,13 @@ def _calibrate(records: list[dict], inflation0: float) -> dict:
 
 # --------------------------------------------------------------------------- real pairs
 def run_real(args) -> dict:
-    from _protocols import read_rgb, real_pair_gt
+    from _protocols import real_pairs
 
     from camnoise.single.posterior import DEFAULT_TEMPERATURE, sample_posterior
 
     T = DEFAULT_TEMPERATURE if args.temperature is None else args.temperature
-    root = args.data / "real_pairs" / "nam_cbdnet"
-    files = sorted((root / "Nam_patches").glob("*_noise.png"))[: args.n_images]
     records = []
-    for f in files:
-        idx = f.name.split("_")[0]
-        noisy = read_rgb(f)
-        mean = read_rgb(root / "Nam_patch_GT" / f"{idx}_gt.png")
-        gt, cnt = real_pair_gt(noisy, mean)
+    for idx, noisy, gt, cnt in real_pairs(args.data, args.n_images):
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")

@@ -172,16 +172,13 @@ def _read_rgb(path: Path) -> np.ndarray:
 def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
               configs: list[int] | None, part: tuple[int, int] | None = None,
               half: bool = False):
+    from _protocols import image_files
+
     from camnoise.model.crf import load_crfs
     from camnoise.model.processing import ProcessingPipeline, measure_processed_truth
 
-    if split == "val":
-        files = sorted((data / "images" / "CBSD68").glob("*.png"))
-    else:
-        files = sorted((data / "images" / "BSDS500_images" / split).glob("*.jpg"))
-    if not files:
-        msg = f"no {split} images under {data / 'images'}"
-        raise SystemExit(msg)
+    # this tool's "val" split is CBSD68 (held out from the BSDS500 train/test images)
+    files = image_files(data, "cbsd68" if split == "val" else split)
     g = np.random.default_rng(seed)
     order = g.permutation(len(files))[:n_images]
     rows = load_crfs().saturated_rows
@@ -287,6 +284,20 @@ def _print_table(groups: dict[str, list[dict]], methods: tuple[str, ...], title:
     return txt
 
 
+def _keep(records: list[dict], jsonl: Path | None, meta: dict, scores: dict) -> dict:
+    """One case's record (its meta and scores), kept in ``records`` and appended to ``jsonl``."""
+    rec = {**meta, **scores}
+    records.append(rec)
+    _append(jsonl, rec)
+    return rec
+
+
+def _scores_text(rec: dict) -> str:
+    t = rec.get("today", {})
+    return (f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f} "
+            f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f}")
+
+
 def _append(path: Path | None, rec: dict) -> None:
     if path is None:
         return
@@ -361,13 +372,9 @@ def main(argv: list[str] | None = None) -> int:
         cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs, part,
                           a.half_grid)
         for k, (meta, frame, gt, cnt) in enumerate(cases):
-            rec = {**meta, **score(frame, gt, cnt, a.seed + k, methods)}
-            records.append(rec)
-            _append(a.jsonl, rec)
-            t = rec.get("today", {})
+            rec = _keep(records, a.jsonl, meta, score(frame, gt, cnt, a.seed + k, methods))
             print(f"{meta['image']:>8} {meta['label']:<28} gt {meta['gt_median_dn']:.2f} DN "
-                  f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f} "
-                  f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f} "
+                  f"{_scores_text(rec)} "
                   f"{rec['seconds']:.0f}+{meta['truth_seconds']:.0f}s", flush=True)
         groups: dict[str, list[dict]] = {}
         for r in records:
@@ -381,13 +388,8 @@ def main(argv: list[str] | None = None) -> int:
             (int(a.images[:-1]),) if a.images.endswith("+")
             else tuple(int(x) for x in a.images.split("/")))
         for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(",")), sl):
-            rec = {**meta, **score(noisy, gt, cnt, a.seed, methods)}
-            records.append(rec)
-            _append(a.jsonl, rec)
-            t = rec.get("today", {})
-            print(f"{meta['set']:>4} {meta['name']:<40} rel {t.get('rel', np.nan):.3f} "
-                  f"in {t.get('inside', np.nan):.2f} "
-                  f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f} "
+            rec = _keep(records, a.jsonl, meta, score(noisy, gt, cnt, a.seed, methods))
+            print(f"{meta['set']:>4} {meta['name']:<40} {_scores_text(rec)} "
                   f"{rec['seconds']:.0f}s", flush=True)
         groups = {}
         for r in records:

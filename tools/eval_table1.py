@@ -25,18 +25,7 @@ sys.path.insert(0, str(REPO))
 
 DEFAULT_DATA = REPO.parent / "shared" / "data"
 
-from _protocols import read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
-
-
-def image_files(data: Path, which: str) -> list[Path]:
-    if which == "cbsd68":
-        files = sorted((data / "images" / "CBSD68").glob("*.png"))
-    else:
-        files = sorted((data / "images" / "BSDS500_images" / which).glob("*.jpg"))
-    if not files:
-        msg = f"no images for {which!r} under {data / 'images'}"
-        raise FileNotFoundError(msg)
-    return files
+from _protocols import image_files, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 
 def run_case(

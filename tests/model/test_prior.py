@@ -212,17 +212,20 @@ def test_corrupt_prior_is_rejected(tmp_path):
         load_prior(dst)
 
 
-def test_registry_parse_errors(tmp_path):
+@pytest.mark.parametrize(("text", "match"), [
+    ("# comment\nnlf_prior.npz abc123\n", r"registry.txt, line 2: entry 'nlf_prior.npz'"),
+    ("just-a-name\n", "line 1"),
+])
+def test_registry_parse_errors(tmp_path, text, match):
     reg = tmp_path / "registry.txt"
-    reg.write_text("# comment\nnlf_prior.npz abc123\n")
-    with pytest.raises(ReadError, match=r"registry.txt, line 2: entry 'nlf_prior.npz'"):
+    reg.write_text(text)
+    with pytest.raises(ReadError, match=match):
         read_registry(reg)
-    reg.write_text("just-a-name\n")
-    with pytest.raises(ReadError, match="line 1"):
-        read_registry(reg)
+
+
+def test_unreadable_prior_files(tmp_path):
     with pytest.raises(ReadError, match="not found"):
         load_prior(tmp_path / "missing.npz")
-    reg.unlink()
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(ReadError, match="cannot read"):
         load_prior(tmp_path / "junk.npz")

@@ -76,18 +76,20 @@ def test_simulated_set_recovers_gain_and_dark_noise(tmp_path):
     np.testing.assert_allclose(nlf.sigma[0][nlf.valid[0]], expect, rtol=0.03)
 
 
-def test_descriptor_errors(tmp_path):
+def test_missing_descriptor(tmp_path):
     with pytest.raises(ReadError, match="no such file"):
         read_emva_descriptor(tmp_path / "none.txt")
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("n 12 4 4\nb 10 oops\ni a.png\ni b.png\n", r"d\.txt:2: malformed"),
+    ("n 12 4 4\nb 10 5\ni a.png\n", "at least 2 images"),
+    ("i a.png\n", "before any"),
+])
+def test_descriptor_errors(tmp_path, text, match):
     p = tmp_path / "d.txt"
-    p.write_text("n 12 4 4\nb 10 oops\ni a.png\ni b.png\n")
-    with pytest.raises(ReadError, match=r"d\.txt:2: malformed"):
-        read_emva_descriptor(p)
-    p.write_text("n 12 4 4\nb 10 5\ni a.png\n")
-    with pytest.raises(ReadError, match="at least 2 images"):
-        read_emva_descriptor(p)
-    p.write_text("i a.png\n")
-    with pytest.raises(ReadError, match="before any"):
+    p.write_text(text)
+    with pytest.raises(ReadError, match=match):
         read_emva_descriptor(p)
 
 

@@ -89,7 +89,7 @@ def test_interrupted_session_resumes_identically(session_dir, tmp_path_factory):
     assert resumed.stack.n_frames == 7  # nothing lost or counted twice
 
 
-def test_manifest_mismatch_and_parse_errors(session_dir):
+def test_manifest_mismatch(session_dir):
     man = session_dir / "MANIFEST"
     reg = load_manifest(man)
     assert len(reg) == 7
@@ -97,32 +97,34 @@ def test_manifest_mismatch_and_parse_errors(session_dir):
     man.write_text(man.read_text().replace(reg[first], "0" * 64))
     with pytest.raises(ReadError, match="does not match MANIFEST"):
         measure_session(session_dir)
-    man.write_text("frames/f00.png abc\n")
-    with pytest.raises(ReadError, match=r"MANIFEST, line 1: entry 'frames/f00.png' has an"):
-        load_manifest(man)
-    man.write_text("# c\nonly-one-field\n")
-    with pytest.raises(ReadError, match="MANIFEST, line 2"):
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("frames/f00.png abc\n", r"MANIFEST, line 1: entry 'frames/f00.png' has an"),
+    ("# c\nonly-one-field\n", "MANIFEST, line 2"),
+])
+def test_manifest_parse_errors(tmp_path, text, match):
+    man = tmp_path / "MANIFEST"
+    man.write_text(text)
+    with pytest.raises(ReadError, match=match):
         load_manifest(man)
 
 
-def test_session_toml_errors(tmp_path):
+def test_missing_session_toml(tmp_path):
     with pytest.raises(ReadError, match=r"no session\.toml"):
         load_session(tmp_path)
-    t = tmp_path / "session.toml"
-    t.write_text("[session\n")
-    with pytest.raises(ReadError, match="invalid TOML"):
-        load_session(tmp_path)
-    t.write_text('[session]\nkind = "jpeg"\nframes = ["*.png"]\n')
-    with pytest.raises(InvalidInputError, match="kind"):
-        load_session(tmp_path)
-    t.write_text('[session]\nframes = ["*.png"]\nemva = "x.txt"\n')
-    with pytest.raises(InvalidInputError, match="exactly one"):
-        load_session(tmp_path)
-    t.write_text('[session]\nframes = ["*.png"]\n[measure]\nspeed = 3\n')
-    with pytest.raises(InvalidInputError, match="unknown"):
-        load_session(tmp_path)
-    t.write_text('[session]\nframes = ["frames/*.png"]\n')
-    with pytest.raises(ReadError, match="matches no file"):
+
+
+@pytest.mark.parametrize(("text", "error", "match"), [
+    ("[session\n", ReadError, "invalid TOML"),
+    ('[session]\nkind = "jpeg"\nframes = ["*.png"]\n', InvalidInputError, "kind"),
+    ('[session]\nframes = ["*.png"]\nemva = "x.txt"\n', InvalidInputError, "exactly one"),
+    ('[session]\nframes = ["*.png"]\n[measure]\nspeed = 3\n', InvalidInputError, "unknown"),
+    ('[session]\nframes = ["frames/*.png"]\n', ReadError, "matches no file"),
+])
+def test_session_toml_errors(tmp_path, text, error, match):
+    (tmp_path / "session.toml").write_text(text)
+    with pytest.raises(error, match=match):
         load_session(tmp_path)
 
 
