@@ -16,6 +16,7 @@ import importlib
 from typing import Any
 
 from camnoise import _moved
+from camnoise._lazy import lazy_attributes
 from camnoise._version import __version__
 from camnoise.errors import (
     CamnoiseError,
@@ -65,17 +66,10 @@ __all__ = [
 ]
 
 
+_lazy_getattr, __dir__ = lazy_attributes(__name__, _LAZY)
+
+
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None and f"camnoise.{name}" in _moved.MOVED:
+    if name not in _LAZY and f"camnoise.{name}" in _moved.MOVED:
         return importlib.import_module(f"camnoise.{name}")  # warns: the module moved
-    if module is None:
-        msg = f"module 'camnoise' has no attribute {name!r}"
-        raise AttributeError(msg)
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return _lazy_getattr(name)

@@ -38,3 +38,15 @@ def shared_data() -> Path:
 def rng() -> np.random.Generator:
     # Seed drawn at random once, then fixed.
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture
+def text_file(tmp_path: Path):
+    """Write a file of known content: ``text_file(name, text)`` returns ``tmp_path / name``."""
+
+    def write(name: str, text: str) -> Path:
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return write

@@ -317,19 +317,30 @@ def tables_from_jsonl(path: Path, methods: tuple[str, ...]) -> None:
             seen.add(key)
             records.append(r)
     if "config" in records[0]:
-        groups: dict[str, list[dict]] = {}
-        for r in records:
-            groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
-        groups = dict(sorted(groups.items()))
-        groups["all settings"] = records
-        _print_table(groups, methods, f"simulator, {len({r['image'] for r in records})} images")
+        _print_sim_tables(records, methods, f"simulator, {len({r['image'] for r in records})} "
+                          "images")
     else:
-        groups = {}
-        for r in records:
-            groups.setdefault(r["camera"], []).append(r)
-        groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
-        groups["nam + cc60, all"] = records
-        _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
+        _print_real_tables(records, methods)
+
+
+def _print_sim_tables(records: list[dict], methods: tuple[str, ...], title: str) -> None:
+    """Simulator records: one row per processing setting, then all of them."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
+    groups = dict(sorted(groups.items()))
+    groups["all settings"] = records
+    _print_table(groups, methods, title)
+
+
+def _print_real_tables(records: list[dict], methods: tuple[str, ...]) -> None:
+    """Real-pair records: one row per camera, then the cc60 cameras, then all."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(r["camera"], []).append(r)
+    groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
+    groups["nam + cc60, all"] = records
+    _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -376,13 +387,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{meta['image']:>8} {meta['label']:<28} gt {meta['gt_median_dn']:.2f} DN "
                   f"{_scores_text(rec)} "
                   f"{rec['seconds']:.0f}+{meta['truth_seconds']:.0f}s", flush=True)
-        groups: dict[str, list[dict]] = {}
-        for r in records:
-            groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
-        groups = dict(sorted(groups.items()))
-        groups["all settings"] = records
-        _print_table(groups, methods, f"simulator, {a.split} split, "
-                     f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
+        _print_sim_tables(records, methods, f"simulator, {a.split} split, "
+                          f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
     else:
         sl = None if a.images is None else (
             (int(a.images[:-1]),) if a.images.endswith("+")
@@ -391,12 +397,7 @@ def main(argv: list[str] | None = None) -> int:
             rec = _keep(records, a.jsonl, meta, score(noisy, gt, cnt, a.seed, methods))
             print(f"{meta['set']:>4} {meta['name']:<40} {_scores_text(rec)} "
                   f"{rec['seconds']:.0f}s", flush=True)
-        groups = {}
-        for r in records:
-            groups.setdefault(r["camera"], []).append(r)
-        groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
-        groups["nam + cc60, all"] = records
-        _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
+        _print_real_tables(records, methods)
     print(f"# {time.perf_counter() - t_all:.0f} s; load {os.getloadavg()[0]:.2f} at end",
           flush=True)
     if a.out:

@@ -10,8 +10,7 @@ group.  Dask and pyarrow are imported only when these are used.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from camnoise._lazy import lazy_attributes
 
 __all__ = [
     "BatchInterrupted",
@@ -40,20 +39,4 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        msg = f"module 'camnoise.batch' has no attribute {name!r}"
-        raise AttributeError(msg)
-    try:
-        value = getattr(importlib.import_module(module), name)
-    except ImportError as exc:
-        msg = (f"camnoise.batch.{name} needs the batch extra ({exc}); install it with "
-               "pip install 'camnoise[batch]'")
-        raise ImportError(msg) from exc
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, extra="batch")

@@ -22,8 +22,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from camnoise._argtypes import finite_float as _finite_float
-from camnoise._argtypes import fraction as _fraction  # noqa: F401 (used by subcommands)
-from camnoise._argtypes import nonneg_float as _nonneg_float  # noqa: F401 (used by subcommands)
 from camnoise._argtypes import positive_float as _positive_float
 from camnoise._argtypes import positive_int as _positive_int
 from camnoise._atomic import check_output_path
@@ -116,6 +114,17 @@ class _Ctx:
         self.written.append(path)
         return path
 
+    def finish(self, document: dict[str, Any], text: str) -> None:
+        """Print the result (table or JSON) and list written files on stderr."""
+        if self.args.json:
+            _json_out(self, document)
+        else:
+            self.out(text)
+        for note in getattr(self.args, "notes", ()):
+            self.info(f"note: {note}")
+        for p in self.written:
+            self.info(f"wrote {p}")
+
 
 def _check_writable_dir(d: Path, flag: str) -> None:
     """Raise unless files can be created in ``d`` (created later if missing); create nothing.
@@ -153,18 +162,6 @@ def _json_out(ctx: _Ctx, document: Any) -> None:
     from camnoise.nlf import jsonable
 
     ctx.out(json.dumps(jsonable(document), indent=2, allow_nan=False))
-
-
-def _finish(ctx: _Ctx, document: dict[str, Any], text: str) -> None:
-    """Print the result (table or JSON) and list written files on stderr."""
-    if ctx.args.json:
-        _json_out(ctx, document)
-    else:
-        ctx.out(text)
-    for note in getattr(ctx.args, "notes", ()):
-        ctx.info(f"note: {note}")
-    for p in ctx.written:
-        ctx.info(f"wrote {p}")
 
 
 def _with_file(path: Any, exc: CamnoiseError) -> CamnoiseError:
@@ -242,7 +239,7 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
             f"{path.name}: 16-bit image whose largest code is {int(frame.data.max())} (only "
             f"{occupied} of 16 bits used, intensities up to {float(array.max()):.3f}); if it "
             f"holds {guess}-bit data pass --bit-depth {guess}", CamnoiseWarning, stacklevel=2)
-    # Notes (white point, clipping) are shown with the result by _finish.
+    # Notes (white point, clipping) are shown with the result by _Ctx.finish.
     args.__dict__.setdefault("notes", []).extend(f"{path.name}: {n}" for n in notes)
     return array
 
@@ -251,24 +248,26 @@ def _read(path: Path, args: argparse.Namespace) -> Any:
 DEFAULT_METHOD = "liu2006"
 
 
-def _estimator() -> Callable[..., Any]:
-    """``estimate(image, *, rng, method, options) -> NLF`` through the estimator plugins."""
+def _estimator(args: argparse.Namespace) -> Callable[..., Any]:
+    """``estimate(image, *, rng) -> NLF``: the ``--method`` plugin with the run's options."""
     from camnoise.plugins import run_estimator
 
-    def estimate(image: Any, *, rng: Any = None, method: str = DEFAULT_METHOD,
-                 options: Any = None) -> Any:
+    method, options = _method_options(args)
+
+    def estimate(image: Any, *, rng: Any = None) -> Any:
         return run_estimator(method, image, rng=rng, options=options)
 
     return estimate
 
 
-def _posterior() -> Callable[..., Any]:
-    """``posterior(image, *, credibility, rng, progress, method, options) -> PosteriorNLF``."""
+def _posterior(args: argparse.Namespace) -> Callable[..., Any]:
+    """``posterior(image, *, credibility, rng, progress, **extra) -> PosteriorNLF``, likewise."""
     from camnoise.plugins import run_posterior
 
+    method, options = _method_options(args)
+
     def posterior(image: Any, *, credibility: float = 0.9, rng: Any = None,
-                  progress: bool = False, method: str = DEFAULT_METHOD,
-                  options: Any = None, **extra: Any) -> Any:
+                  progress: bool = False, **extra: Any) -> Any:
         return run_posterior(method, image, rng=rng, options=options,
                              credibility=credibility, progress=progress, **extra)
 
@@ -295,15 +294,15 @@ def _load_method(run: Command) -> Command:
     return wrapped
 
 
-def _estimate_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    kw: dict[str, Any] = {}
-    if getattr(args, "method", None) not in (None, DEFAULT_METHOD):
-        kw["method"] = args.method
+def _method_options(args: argparse.Namespace) -> tuple[str, Any]:
+    """Return the run's estimator plugin (``--method``) and its options (``--components``)."""
+    method = getattr(args, "method", None) or DEFAULT_METHOD
+    options = None
     if getattr(args, "components", None) is not None:
         from camnoise.single.options import EstimateOptions
 
-        kw["options"] = EstimateOptions(components=args.components)
-    return kw
+        options = EstimateOptions(components=args.components)
+    return method, options
 
 
 # --------------------------------------------------------------------------- parser

@@ -6,13 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from camnoise.cli._common import (
-    _about,
-    _Ctx,
-    _finish,
-    _read,
-    add_command,
-)
+from camnoise.cli._common import _about, _Ctx, _read, add_command
 
 __all__ = ['add_parser', 'run_denoise', 'run_edges']
 
@@ -102,5 +96,5 @@ def _cmd_apply(args: argparse.Namespace, ctx: _Ctx, which: str) -> int:
         summary["range_noise"] = args.range_noise
     doc = report.make_document(which, summary, inputs=[path], command=ctx.args.argv,
                                method=f"liu2006-{which}", params={"seed": args.seed})
-    _finish(ctx, doc, "\n".join(f"{k}: {v}" for k, v in summary.items()))
+    ctx.finish(doc, "\n".join(f"{k}: {v}" for k, v in summary.items()))
     return 0

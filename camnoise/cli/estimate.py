@@ -8,16 +8,14 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from camnoise._argtypes import fraction as _fraction
 from camnoise._atomic import atomic_write_text
 from camnoise.cli._common import (
     PROG,
     _about,
     _Ctx,
-    _estimate_kwargs,
     _estimator,
     _expand_images,
-    _finish,
-    _fraction,
     _one_line,
     _posterior,
     _read,
@@ -74,12 +72,12 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
 
     paths = _expand_images(args.images)
     ctx.protect += paths
-    estimate = _estimator()
+    estimate = _estimator(args)
     uncertainty = bool(args.uncertainty)
     if uncertainty:
         from camnoise.single.posterior import PosteriorOptions
 
-        sample_posterior = _posterior()
+        sample_posterior = _posterior(args)
     stems = _unique_stems(paths)
     keep_draws = bool(getattr(args, "keep_draws", False))
     out = None if args.no_write else ctx.out_dir()
@@ -107,11 +105,10 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
                 if uncertainty:
                     res = sample_posterior(image, credibility=args.credibility, rng=args.seed,
                                            progress=ctx.show_progress(),
-                                           sampler=PosteriorOptions(keep_draws=keep_draws),
-                                           **_estimate_kwargs(args))
+                                           sampler=PosteriorOptions(keep_draws=keep_draws))
                     nlf = res.map
                 else:
-                    res = estimate(image, rng=args.seed, **_estimate_kwargs(args))
+                    res = estimate(image, rng=args.seed)
                     nlf = res
         except CamnoiseError as exc:
             if len(paths) == 1:
@@ -176,5 +173,5 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
                 "components": getattr(args, "components", None)},
         extra={"summary": rows} if len(rows) > 1 else None,
     )
-    _finish(ctx, document, "\n\n".join(texts))
+    ctx.finish(document, "\n\n".join(texts))
     return 1 if failed else 0

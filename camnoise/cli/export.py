@@ -6,15 +6,10 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from camnoise.cli._common import (
-    _about,
-    _Ctx,
-    _finish,
-    _fraction,
-    _nonneg_float,
-    _positive_int,
-    add_command,
-)
+from camnoise._argtypes import fraction as _fraction
+from camnoise._argtypes import nonneg_float as _nonneg_float
+from camnoise._argtypes import positive_int as _positive_int
+from camnoise.cli._common import _about, _Ctx, add_command
 
 __all__ = ["add_parser", "run_export"]
 
@@ -58,5 +53,5 @@ def run_export(args: argparse.Namespace, ctx: _Ctx) -> int:
     ctx.wrote(written)
     doc = {"command": "export", "format": args.format, "input": str(src),
            "output": str(written), "kind": plugins.result_kind(result)}
-    _finish(ctx, doc, f"{args.format}: wrote {written}")
+    ctx.finish(doc, f"{args.format}: wrote {written}")
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from camnoise.cli._common import _Ctx, _finish, add_command
+from camnoise.cli._common import _Ctx, add_command
 
 __all__ = ["add_parser", "run_plugins"]
 
@@ -36,5 +36,5 @@ def run_plugins(args: argparse.Namespace, ctx: _Ctx) -> int:
     lines.append(f"plugin API version {plugins.PLUGIN_API_VERSION}")
     doc = {"command": "plugins", "api_version": plugins.PLUGIN_API_VERSION,
            "plugins": [i.to_dict() for i in infos]}
-    _finish(ctx, doc, "\n".join(lines))
+    ctx.finish(doc, "\n".join(lines))
     return 0 if all(i.loaded for i in infos) else 1

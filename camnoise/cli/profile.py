@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from camnoise.cli._common import _about, _Ctx, _finish, add_command
+from camnoise.cli._common import _about, _Ctx, add_command
 
 __all__ = ["add_parser", "run_profile"]
 
@@ -79,7 +79,7 @@ def run_profile(args: argparse.Namespace, ctx: _Ctx) -> int:
             table += (f"\ndarktable: {'accepted' if verdict.ok else 'REJECTED'} "
                       f"({verdict.n_profiles} profiles)")
             if not verdict.ok:
-                _finish(ctx, document, table)
+                ctx.finish(document, table)
                 return 1
-    _finish(ctx, document, table)
+    ctx.finish(document, table)
     return 0

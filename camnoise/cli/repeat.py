@@ -5,19 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from camnoise._argtypes import fraction as _fraction
 from camnoise.batch import cli as batch_cli
-from camnoise.cli._common import (
-    PROG,
-    _about,
-    _Ctx,
-    _estimate_kwargs,
-    _estimator,
-    _expand_images,
-    _finish,
-    _fraction,
-    _read,
-    add_command,
-)
+from camnoise.cli._common import PROG, _about, _Ctx, _estimator, _expand_images, _read, add_command
 from camnoise.errors import InvalidInputError
 
 __all__ = ['add_parser', 'run_repeatability']
@@ -59,18 +49,16 @@ def run_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
     out = None if args.no_write else ctx.out_dir()
     if out is not None:
         ctx.plan([out / f"repeatability.{k}" for k in ("json", "png", "html")])
-    estimate = _estimator()
+    estimate = _estimator(args)
     images = [_read(p, args) for p in paths]
     labels = [p.name for p in paths]
     split = args.threshold is None and repeat.split_needed(len(paths))
     steps = 5 * len(paths) if split else len(paths)
     bar = iter(ctx.bar(range(steps), total=steps, desc="repeatability"))
 
-    est_kw = _estimate_kwargs(args)
-
     def est(image: Any, **kw: Any) -> Any:
         next(bar, None)
-        return estimate(image, **kw, **est_kw)
+        return estimate(image, **kw)
 
     with _about(", ".join(labels)):
         if args.threshold is not None:
@@ -95,7 +83,7 @@ def run_repeatability(args: argparse.Namespace, ctx: _Ctx) -> int:
     document = report.make_document("repeatability", rep, inputs=paths, command=ctx.args.argv,
                                     method="split-half", params={"seed": args.seed,
                                                                  "quantile": args.quantile})
-    _finish(ctx, document, text)
+    ctx.finish(document, text)
     if rep.verdict == "insufficient":
         why = "; ".join(rep.reasons) or "the shots cannot be compared"
         ctx.stderr.write(f"{PROG}: error: no repeatability verdict: {why}\n")

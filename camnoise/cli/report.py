@@ -7,12 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from camnoise.batch import cli as batch_cli
-from camnoise.cli._common import (
-    _about,
-    _Ctx,
-    _finish,
-    add_command,
-)
+from camnoise.cli._common import _about, _Ctx, add_command
 
 __all__ = ['add_parser', 'run_report']
 
@@ -51,5 +46,5 @@ def run_report(args: argparse.Namespace, ctx: _Ctx) -> int:
     summary = {"output": str(out), "documents": [str(p) for p in paths]}
     doc = report.make_document("report", summary, inputs=paths, command=ctx.args.argv,
                                method="html")
-    _finish(ctx, doc, "\n\n".join(texts))
+    ctx.finish(doc, "\n\n".join(texts))
     return 0

@@ -7,18 +7,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from camnoise.cli._common import (
-    DEFAULT_OUT,
-    _about,
-    _Ctx,
-    _estimate_kwargs,
-    _estimator,
-    _finish,
-    _nonneg_float,
-    _positive_int,
-    _read,
-    add_command,
-)
+from camnoise._argtypes import nonneg_float as _nonneg_float
+from camnoise._argtypes import positive_int as _positive_int
+from camnoise.cli._common import DEFAULT_OUT, _about, _Ctx, _estimator, _read, add_command
 
 __all__ = ['add_parser', 'run_demo', 'run_simulate']
 
@@ -116,7 +107,7 @@ def run_simulate(args: argparse.Namespace, ctx: _Ctx) -> int:
     text = report.format_nlf_table(truth, rows=args.rows,
                                    title=f"true NLF of the simulated camera ({curve.name}, "
                                          f"σs={args.sigma_s:g}, σc={args.sigma_c:g})")
-    _finish(ctx, doc, text)
+    ctx.finish(doc, text)
     return 0
 
 
@@ -134,14 +125,13 @@ def run_demo(args: argparse.Namespace, ctx: _Ctx) -> int:
     # The demo's own files: rerunning it replaces them (no input can be among them).
     ctx.plan([out / n for n in ("demo_clean.png", "demo_noisy.png", "demo.json",
                                 "demo_nlf.png", "demo_samples.png", "demo_report.html")])
-    estimate = _estimator()
+    estimate = _estimator(args)
     ctx.info("generating a test scene, simulating a camera of known noise, estimating its NLF"
              " ...")
-    est_kw = _estimate_kwargs(args)
     steps = iter(ctx.bar(range(3), total=3, desc="demo"))
     next(steps, None)
     res = _demo.run_demo(rng=args.seed,
-                         estimate=lambda image, **kw: estimate(image, **kw, **est_kw),
+                         estimate=estimate,
                          progress=lambda _msg: next(steps, None))
     for _ in steps:  # close the bar
         pass
@@ -180,5 +170,5 @@ def run_demo(args: argparse.Namespace, ctx: _Ctx) -> int:
         report.Section("Estimate against truth", text="\n\n".join(err_lines), table=table,
                        figures=tuple(figs)),
     ], path=wrote(out / "demo_report.html"), meta={"seed": args.seed})
-    _finish(ctx, doc, table)
+    ctx.finish(doc, table)
     return 0

@@ -8,17 +8,15 @@ import json
 from pathlib import Path
 from typing import Any
 
+from camnoise._argtypes import fraction as _fraction
+from camnoise._argtypes import nonneg_float as _nonneg_float
+from camnoise._argtypes import positive_int as _positive_int
 from camnoise.cli._common import (
     _IMAGE_SUFFIXES,
     PROG,
     _about,
     _Ctx,
-    _estimate_kwargs,
     _estimator,
-    _finish,
-    _fraction,
-    _nonneg_float,
-    _positive_int,
     _posterior,
     _raw_suffixes,
     _read,
@@ -315,7 +313,7 @@ def run_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
                            figures=tuple(figures)),
         ], path=ctx.wrote(out / f"{name}.report.html"), protect=ctx.protect,
             meta={"frames": st.n_frames})
-    _finish(ctx, document, "\n\n".join(texts))
+    ctx.finish(document, "\n\n".join(texts))
     return 0
 
 
@@ -361,10 +359,9 @@ def run_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
     image = _read(image_path, args)
     with _about(image_path):
         if args.uncertainty:
-            single = _posterior()(image, rng=args.seed, progress=ctx.show_progress(),
-                                      **_estimate_kwargs(args))
+            single = _posterior(args)(image, rng=args.seed, progress=ctx.show_progress())
         else:
-            single = _estimator()(image, rng=args.seed, **_estimate_kwargs(args))
+            single = _estimator(args)(image, rng=args.seed)
     with _about(image_path):
         cmp = compare(single, st, channel_map=args.channel_map)
     base = single.map if isinstance(single, PosteriorNLF) else single
@@ -388,5 +385,5 @@ def run_compare(args: argparse.Namespace, ctx: _Ctx) -> int:
         ], path=ctx.wrote(out / f"{stem}.compare.html"), protect=ctx.protect)
     document = report.make_document("compare", cmp, inputs=[image_path, *inputs],
                                     command=ctx.args.argv, method=base.method, params=base.params)
-    _finish(ctx, document, table)
+    ctx.finish(document, table)
     return 0

@@ -60,64 +60,93 @@ def _no_extra(name: str, meta: dict[str, Any]) -> None:
         raise InvalidInputError(msg)
 
 
-class DarktableExporter:
-    """darktable ``noiseprofiles.json`` (σ² = a·x + b per channel) from a stack."""
+class _ProfileExporter:
+    """What the two exporters share: the plugin attributes and the steps of a call.
+
+    A call copies the options, takes ``protect`` out, turns the result into the
+    exporter's profile (:meth:`profile`: a StackNLF is fitted, a profile is
+    taken as it is), refuses any option left over and writes the profile.
+    """
 
     api_version = 1
-    summary = "darktable noiseprofiles.json (sigma^2 = a*x + b per channel)"
     kinds = ("StackNLF", "profile")
     suffix = ".json"
+    label = ""
 
     def __call__(self, result: Any, path: Path, /, **meta: Any) -> Path:
-        """Fit (a StackNLF, with ``maker``, ``model``, ``iso``) and write the profile."""
-        from camnoise.outputs import export
-
+        """Write ``result`` (a StackNLF, or the exporter's profile) to ``path``."""
         meta = dict(meta)
         protect = tuple(meta.pop("protect", ()))
-        if isinstance(result, StackNLF):
-            missing = [k for k in ("maker", "model", "iso") if meta.get(k) in (None, "")]
-            if missing:
-                msg = (f"the darktable exporter needs {', '.join(missing)} for a stack "
-                       "(e.g. --maker Canon --model 'EOS 5D' --iso 800)")
-                raise InvalidInputError(msg)
-            fit = _fit_options(meta)
-            prof = export.darktable_profile(result, maker=meta.pop("maker"),
-                                            model=meta.pop("model"),
-                                            iso=float(meta.pop("iso")), **fit)
-        elif isinstance(result, export.DarktableProfile):
-            prof = result
-        else:
-            msg = f"the darktable exporter takes a StackNLF or DarktableProfile, got {result!r}"
+        prof = self.profile(result, meta)
+        _no_extra(self.label, meta)
+        return self.write(path, prof, protect)
+
+    def profile(self, result: Any, meta: dict[str, Any]) -> Any:
+        """Return the profile of ``result``, taking the options it uses out of ``meta``."""
+        raise NotImplementedError
+
+    def write(self, path: Path, prof: Any, protect: tuple[Any, ...]) -> Path:
+        """Write ``prof`` to ``path`` (never onto ``protect``); return the path."""
+        raise NotImplementedError
+
+    @staticmethod
+    def _wrong_type(label: str, profile_type: str, result: Any) -> InvalidInputError:
+        msg = f"the {label} exporter takes a StackNLF or {profile_type}, got {result!r}"
+        return InvalidInputError(msg)
+
+
+class DarktableExporter(_ProfileExporter):
+    """darktable ``noiseprofiles.json`` (σ² = a·x + b per channel) from a stack."""
+
+    summary = "darktable noiseprofiles.json (sigma^2 = a*x + b per channel)"
+    label = "darktable"
+
+    def profile(self, result: Any, meta: dict[str, Any]) -> Any:
+        """Fit a StackNLF (with ``maker``, ``model``, ``iso``) or take a DarktableProfile."""
+        from camnoise.outputs import export
+
+        if isinstance(result, export.DarktableProfile):
+            return result
+        if not isinstance(result, StackNLF):
+            raise self._wrong_type(self.label, "DarktableProfile", result)
+        missing = [k for k in ("maker", "model", "iso") if meta.get(k) in (None, "")]
+        if missing:
+            msg = (f"the darktable exporter needs {', '.join(missing)} for a stack "
+                   "(e.g. --maker Canon --model 'EOS 5D' --iso 800)")
             raise InvalidInputError(msg)
-        _no_extra("darktable", meta)
+        fit = _fit_options(meta)
+        return export.darktable_profile(result, maker=meta.pop("maker"), model=meta.pop("model"),
+                                        iso=float(meta.pop("iso")), **fit)
+
+    def write(self, path: Path, prof: Any, protect: tuple[Any, ...]) -> Path:
+        """Write the profile as a darktable ``noiseprofiles.json``."""
+        from camnoise.outputs import export
+
         return export.write_darktable(path, [prof], protect=protect)
 
 
-class DngExporter:
+class DngExporter(_ProfileExporter):
     """DNG ``NoiseProfile`` tag values (N(x)² = S·x + O per plane) as JSON, from a raw stack."""
 
-    api_version = 1
     summary = "DNG NoiseProfile tag (N(x)^2 = S*x + O per plane) as JSON"
-    kinds = ("StackNLF", "profile")
-    suffix = ".json"
+    label = "dng"
 
-    def __call__(self, result: Any, path: Path, /, **meta: Any) -> Path:
-        """Fit (a StackNLF) and write the profile's ``to_dict`` as JSON."""
-        from camnoise._atomic import atomic_write_json
+    def profile(self, result: Any, meta: dict[str, Any]) -> Any:
+        """Fit a StackNLF or take a DNGNoiseProfile (camera identity options are ignored)."""
         from camnoise.outputs import export
 
-        meta = dict(meta)
-        protect = tuple(meta.pop("protect", ()))
         for k in ("maker", "model", "iso"):
             meta.pop(k, None)  # camera identity belongs in the DNG, not in the tag
-        if isinstance(result, StackNLF):
-            prof = export.dng_noise_profile(result, **_fit_options(meta))
-        elif isinstance(result, export.DNGNoiseProfile):
-            prof = result
-        else:
-            msg = f"the dng exporter takes a StackNLF or DNGNoiseProfile, got {result!r}"
-            raise InvalidInputError(msg)
-        _no_extra("dng", meta)
+        if isinstance(result, export.DNGNoiseProfile):
+            return result
+        if not isinstance(result, StackNLF):
+            raise self._wrong_type(self.label, "DNGNoiseProfile", result)
+        return export.dng_noise_profile(result, **_fit_options(meta))
+
+    def write(self, path: Path, prof: Any, protect: tuple[Any, ...]) -> Path:
+        """Write the profile's ``to_dict`` as JSON."""
+        from camnoise._atomic import atomic_write_json
+
         return atomic_write_json(path, prof.to_dict(), protect=protect)
 
 

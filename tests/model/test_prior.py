@@ -212,15 +212,14 @@ def test_corrupt_prior_is_rejected(tmp_path):
         load_prior(dst)
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("# comment\nnlf_prior.npz abc123\n", r"registry.txt, line 2: entry 'nlf_prior.npz'"),
-    ("just-a-name\n", "line 1"),
-])
-def test_registry_parse_errors(tmp_path, text, match):
-    reg = tmp_path / "registry.txt"
-    reg.write_text(text)
-    with pytest.raises(ReadError, match=match):
-        read_registry(reg)
+def test_registry_parse_errors(text_file):
+    cases = {
+        "# comment\nnlf_prior.npz abc123\n": r"registry.txt, line 2: entry 'nlf_prior.npz'",
+        "just-a-name\n": "line 1",
+    }
+    for text, match in cases.items():
+        with pytest.raises(ReadError, match=match):
+            read_registry(text_file("registry.txt", text))
 
 
 def test_unreadable_prior_files(tmp_path):

@@ -86,11 +86,9 @@ def test_missing_descriptor(tmp_path):
     ("n 12 4 4\nb 10 5\ni a.png\n", "at least 2 images"),
     ("i a.png\n", "before any"),
 ])
-def test_descriptor_errors(tmp_path, text, match):
-    p = tmp_path / "d.txt"
-    p.write_text(text)
+def test_descriptor_errors(text_file, text, match):
     with pytest.raises(ReadError, match=match):
-        read_emva_descriptor(p)
+        read_emva_descriptor(text_file("d.txt", text))
 
 
 @pytest.mark.shared_data

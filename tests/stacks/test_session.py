@@ -103,11 +103,9 @@ def test_manifest_mismatch(session_dir):
     ("frames/f00.png abc\n", r"MANIFEST, line 1: entry 'frames/f00.png' has an"),
     ("# c\nonly-one-field\n", "MANIFEST, line 2"),
 ])
-def test_manifest_parse_errors(tmp_path, text, match):
-    man = tmp_path / "MANIFEST"
-    man.write_text(text)
+def test_manifest_parse_errors(text_file, text, match):
     with pytest.raises(ReadError, match=match):
-        load_manifest(man)
+        load_manifest(text_file("MANIFEST", text))
 
 
 def test_missing_session_toml(tmp_path):
@@ -122,10 +120,9 @@ def test_missing_session_toml(tmp_path):
     ('[session]\nframes = ["*.png"]\n[measure]\nspeed = 3\n', InvalidInputError, "unknown"),
     ('[session]\nframes = ["frames/*.png"]\n', ReadError, "matches no file"),
 ])
-def test_session_toml_errors(tmp_path, text, error, match):
-    (tmp_path / "session.toml").write_text(text)
+def test_session_toml_errors(text_file, text, error, match):
     with pytest.raises(error, match=match):
-        load_session(tmp_path)
+        load_session(text_file("session.toml", text).parent)
 
 
 def test_shipped_sessions_parse():
