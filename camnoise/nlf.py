@@ -37,6 +37,7 @@ __all__ = [
     "StackNLF",
     "bin_centers",
     "bin_index",
+    "expect_dict",
     "jsonable",
 ]
 
@@ -141,6 +142,14 @@ def _freeze(arr: Any, dtype: Any, name: str, owner: str) -> np.ndarray:
     return a
 
 
+def expect_dict(data: Any, reader: str) -> dict[str, Any]:
+    """Return ``data`` if it is a dict, else raise InvalidInputError naming ``reader``."""
+    if not isinstance(data, dict):
+        msg = f"{reader} expects a dict, got {type(data).__name__}"
+        raise InvalidInputError(msg)
+    return data
+
+
 class FrozenResult:
     """Mixin: array freezing, ``to_dict``/``from_dict``/JSON for frozen dataclasses.
 
@@ -181,9 +190,7 @@ class FrozenResult:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Any:
         """Rebuild an instance from :meth:`to_dict` output."""
-        if not isinstance(data, dict):
-            msg = f"{cls.__name__}.from_dict expects a dict, got {type(data).__name__}"
-            raise InvalidInputError(msg)
+        expect_dict(data, f"{cls.__name__}.from_dict")
         kind = data.get("type", cls.__name__)
         if kind != cls.__name__:
             msg = f"expected a serialized {cls.__name__}, got type {kind!r}"

@@ -18,11 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from camnoise._atomic import atomic_write_json
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
+from camnoise.nlf import jsonable
 from camnoise.outputs.export import (
     DarktableProfile,
     DNGNoiseProfile,
@@ -185,7 +184,7 @@ def write_camera_profile(
         atomic_write_json(out / "noiseprofiles.json", profile.darktable_document(), protect=guard),
         atomic_write_json(
             out / "dng_noiseprofile.json",
-            {f"{iso:g}": _finite(p.to_dict()) for iso, p in profile.dng.items()},
+            {f"{iso:g}": jsonable(p.to_dict()) for iso, p in profile.dng.items()},
             protect=guard,
         ),
     ]
@@ -200,14 +199,3 @@ def write_camera_profile(
                 )
             )
     return written
-
-
-def _finite(obj: Any) -> Any:
-    """Replace non-finite floats by None (JSON without NaN)."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj

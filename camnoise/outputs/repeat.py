@@ -53,7 +53,7 @@ import numpy as np
 from camnoise._typing import RNGLike
 from camnoise._validate import as_rng
 from camnoise.errors import EstimationError, InvalidInputError
-from camnoise.nlf import NLF, FrozenResult
+from camnoise.nlf import NLF, FrozenResult, expect_dict
 
 __all__ = [
     "SPLITS",
@@ -151,9 +151,7 @@ class Repeatability(FrozenResult):
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Repeatability:
         """Rebuild from :meth:`to_dict` output (the curves without their samples)."""
-        if not isinstance(data, dict):
-            msg = f"expected a dict from Repeatability.to_dict, got {type(data).__name__}"
-            raise InvalidInputError(msg)
+        expect_dict(data, "Repeatability.from_dict")
         curves = [{k: v for k, v in n.items() if k != "label"}
                   for n in data.get("nlfs") or () if isinstance(n, dict)]
         base = super().from_dict({**data, "nlfs": ()})

@@ -39,7 +39,6 @@ description, the :class:`~camnoise.nlf.StackNLF`, EMVA figures) and
 from __future__ import annotations
 
 import glob
-import math
 import os
 import tomllib
 from collections.abc import Sequence
@@ -53,7 +52,7 @@ from camnoise._atomic import atomic_write_json
 from camnoise._registry import parse_registry, sha256_file
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import NLF, SCHEMA_VERSION, StackNLF
+from camnoise.nlf import NLF, SCHEMA_VERSION, StackNLF, jsonable
 from camnoise.stacks.options import StackOptions
 
 __all__ = [
@@ -397,7 +396,7 @@ def measure_session(
             "emva": None if emva_res is None else emva_res.to_dict(),
             "truth": None if truth is None else truth.to_dict(),
         }
-        written.append(atomic_write_json(res_dir / "nlf.json", _clean(doc)))
+        written.append(atomic_write_json(res_dir / "nlf.json", jsonable(doc)))
         written.append(_plot(stack, truth, res_dir / "nlf.png", session.name))
     return SessionResult(stack, session, emva_res, truth, summary, tuple(written))
 
@@ -576,16 +575,6 @@ def _summary(stack: StackNLF, truth: NLF | None, emva: Any) -> dict[str, Any]:
     return out
 
 
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, np.generic):
-        return _clean(obj.item())
-    return obj
 
 
 def _plot(stack: StackNLF, truth: NLF | None, path: Path, title: str) -> Path:
