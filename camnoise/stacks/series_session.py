@@ -27,14 +27,13 @@ one-ISO series of pairs; its ``iso`` defaults to 100.
 
 from __future__ import annotations
 
-import glob
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from camnoise._typing import PathLike
-from camnoise.errors import InvalidInputError, ReadError
+from camnoise.errors import InvalidInputError
 from camnoise.stacks.options import StackOptions
 from camnoise.stacks.series import SeriesResult, SeriesStack, measure_series
 
@@ -73,31 +72,6 @@ class SeriesSession:
     iso: float | None = None
 
 
-def _glob(folder: Path, pats: Any, where: str) -> list[Path]:
-    if isinstance(pats, str):
-        pats = [pats]
-    if not isinstance(pats, list) or not pats:
-        msg = f"{where}: 'frames' must be a glob or a list of globs"
-        raise InvalidInputError(msg)
-    out: list[Path] = []
-    for pat in pats:
-        hits = sorted(glob.glob(str(folder / str(pat))))
-        if not hits:
-            msg = f"{where}: frame pattern {pat!r} matches no file in {folder}"
-            raise ReadError(msg)
-        out += [Path(h) for h in hits]
-    return out
-
-
-def _reader(bit_depth: int | None, kind: str) -> Callable[[Path], Any]:
-    from camnoise.io.readers import read_image
-
-    def read(p: Path) -> Any:
-        return read_image(p, bit_depth=bit_depth, raw_mode="cfa" if kind == "raw" else "rgb")
-
-    return read
-
-
 def _exif_of(read: Callable[[Path], Any], p: Path) -> tuple[float | None, float | None]:
     meta = read(p).meta
     iso = meta.get("iso")
@@ -116,7 +90,13 @@ def load_series_session(path: PathLike) -> SeriesSession:
         No ``[series]`` (nor ``emva``), unknown ``group_by``, stacks without
         an ISO in the table or the files, bad ``[measure]`` options.
     """
-    from camnoise.stacks.session import load_session, measure_options, read_session_toml
+    from camnoise.stacks.session import (
+        glob_frames,
+        load_session,
+        measure_options,
+        read_frame,
+        read_session_toml,
+    )
 
     folder, toml, doc = read_session_toml(path)
     s = doc.get("session", {})
@@ -145,11 +125,13 @@ def load_series_session(path: PathLike) -> SeriesSession:
     if group_by not in _GROUP_BY:
         msg = f"{toml}: [series] group_by must be one of {_GROUP_BY}, got {group_by!r}"
         raise InvalidInputError(msg)
-    read = _reader(common["bit_depth"], common["kind"])
+    def read(p: Path) -> Any:
+        return read_frame(p, common["bit_depth"], common["kind"])
+
     stacks: list[SeriesStack] = []
     if group_by == "exif":
         groups: dict[tuple[float, float | None], list[Path]] = {}
-        for f in _glob(folder, series.get("frames"), f"{toml} [series]"):
+        for f in glob_frames(folder, series.get("frames"), f"{toml} [series]"):
             iso, exp = _exif_of(read, f)
             if iso is None:
                 msg = f"{f}: no ISO in the file's EXIF; list this stack in [[series.stack]]"
@@ -165,7 +147,7 @@ def load_series_session(path: PathLike) -> SeriesSession:
             raise InvalidInputError(msg)
         for k, t in enumerate(tables):
             where = f"{toml} [[series.stack]] #{k + 1}"
-            files = _glob(folder, t.get("frames"), where)
+            files = glob_frames(folder, t.get("frames"), where)
             iso, exp = t.get("iso"), t.get("exposure")
             if iso is None or exp is None:
                 iso0, exp0 = _exif_of(read, files[0])

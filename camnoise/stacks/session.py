@@ -167,6 +167,34 @@ def _data_root(folder: Path, declared: str | None) -> Path | None:
     return None
 
 
+def glob_frames(folder: Path, pats: Any, where: str, *, hint: str = "") -> list[Path]:
+    """Return the files of a session's ``frames`` (a glob or globs relative to ``folder``).
+
+    Every pattern must match; ``where`` (the TOML and table) and ``hint`` go
+    into the error messages.
+    """
+    if isinstance(pats, str):
+        pats = [pats]
+    if not isinstance(pats, list) or not pats:
+        msg = f"{where}: 'frames' must be a glob or a list of globs"
+        raise InvalidInputError(msg)
+    out: list[Path] = []
+    for pat in pats:
+        hits = sorted(glob.glob(str(folder / str(pat))))
+        if not hits:
+            msg = f"{where}: frame pattern {pat!r} matches no file in {folder}{hint}"
+            raise ReadError(msg)
+        out += [Path(h) for h in hits]
+    return out
+
+
+def read_frame(path: Path, bit_depth: int | None, kind: str) -> Any:
+    """Read one frame of a session: CFA planes of a ``"raw"`` session, else RGB."""
+    from camnoise.io.readers import read_image
+
+    return read_image(path, bit_depth=bit_depth, raw_mode="cfa" if kind == "raw" else "rgb")
+
+
 def read_session_toml(path: PathLike) -> tuple[Path, Path, dict[str, Any]]:
     """Return ``(folder, toml, doc)``: a session folder, its ``session.toml``, the parsed TOML.
 
@@ -238,17 +266,8 @@ def load_session(path: PathLike) -> Session:
     frames: list[Path] = []
     emva_path = None
     if pats is not None:
-        if isinstance(pats, str):
-            pats = [pats]
-        for pat in pats:
-            hits = sorted(glob.glob(str(folder / pat)))
-            if not hits:
-                msg = (
-                    f"{toml}: frame pattern {pat!r} matches no file in {folder}"
-                    " (generated sessions: run their tool first, see README.md)"
-                )
-                raise ReadError(msg)
-            frames += [Path(h) for h in hits]
+        frames = glob_frames(folder, pats, str(toml),
+                             hint=" (generated sessions: run their tool first, see README.md)")
     else:
         base = root if root is not None else folder
         emva_path = (base / str(emva)).resolve()
@@ -428,11 +447,7 @@ class _FrameOrPath(os.PathLike):  # type: ignore[type-arg]
         return str(self.path)
 
     def read(self) -> Any:
-        from camnoise.io.readers import read_image
-
-        return read_image(
-            self.path, bit_depth=self.bit_depth, raw_mode="cfa" if self.kind == "raw" else "rgb"
-        )
+        return read_frame(self.path, self.bit_depth, self.kind)
 
 
 def _with_meta(stack: StackNLF, session: Session) -> StackNLF:
