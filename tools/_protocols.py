@@ -75,6 +75,13 @@ def write_json(path: Path | None, obj: object, *, compact: bool = False) -> None
     atomic_write_text(path, text + "\n")
 
 
+def write_data_file(path: Path, doc: object, summary: str, t0: float) -> None:
+    """Write a shipped data file (compact JSON, world-readable); print what it holds."""
+    write_json(path, doc, compact=True)
+    path.chmod(0o644)
+    print(f"wrote {path}: {summary} ({time.perf_counter() - t0:.1f} s)")
+
+
 def image_files(data: Path, which: str) -> list[Path]:
     """The clean images of ``which``: "cbsd68", or a BSDS500 split ("train", "val", "test")."""
     if which == "cbsd68":

@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="moments cache (.npz): read if present, else written")
     a = ap.parse_args(argv)
 
-    from _protocols import write_json
+    from _protocols import write_data_file
 
     from camnoise.model.crf import load_crfs
     from camnoise.model.prior import SIGMA_C_GRID, SIGMA_S_GRID, load_prior
@@ -125,11 +125,9 @@ def main(argv: list[str] | None = None) -> int:
         "offset": [float(f"{v:.8g}") for v in coef[0]],
         "P": [[float(f"{v:.8g}") for v in coef[1:, k]] for k in range(x.size)],
     }
-    write_json(a.output, doc, compact=True)
-    a.output.chmod(0o644)
-    print(f"wrote {a.output}: {Xc.shape[0]} rows; clean->mean shift RMS {shift:.5f}; "
-          f"linear-map residual RMS median {np.median(rms):.2e}, max {rms.max():.2e} "
-          f"({time.perf_counter() - t0:.1f} s)")
+    write_data_file(a.output, doc, f"{Xc.shape[0]} rows; clean->mean shift RMS {shift:.5f}; "
+                    f"linear-map residual RMS median {np.median(rms):.2e}, max {rms.max():.2e}",
+                    t0)
     return 0
 
 

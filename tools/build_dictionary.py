@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
                     default=REPO / "camnoise" / "data" / "nlf_dictionary.json")
     a = ap.parse_args(argv)
 
-    from _protocols import write_json
+    from _protocols import write_data_file
 
     from camnoise.model.crf import load_crfs
     from camnoise.model.prior_build import training_set
@@ -69,10 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         "coefficients": [[float(f"{v:.6g}") for v in row] for row in coef],
         "params": [[int(r), float(ss), float(sc)] for r, ss, sc in P],
     }
-    write_json(a.output, doc, compact=True)
-    print(f"wrote {a.output}: {X.shape[0]} curves, {K} components, reconstruction "
-          f"rel RMS median {np.median(rel):.2e} max {rel.max():.2e} "
-          f"({time.perf_counter() - t0:.1f} s)")
+    write_data_file(a.output, doc, f"{X.shape[0]} curves, {K} components, reconstruction "
+                    f"rel RMS median {np.median(rel):.2e} max {rel.max():.2e}", t0)
     return 0
 
 
