@@ -334,6 +334,11 @@ class NLF(FrozenResult):
         (:class:`camnoise.single.mapfit.MapFit`), which
         :func:`camnoise.single.posterior.sample_posterior` samples.  Not
         serialized: :meth:`from_dict` gives None (refit from the image).
+    confidence : dict or None
+        Per-channel confidence of a single-image estimate
+        (:meth:`camnoise.single.confidence.Confidence.to_dict`: ``score``,
+        ``labels``, ``label``, ``measures``, ``reasons``); None for other methods
+        and for results written before it existed.
 
     Examples
     --------
@@ -353,6 +358,7 @@ class NLF(FrozenResult):
     samples: NoiseSamples | None = None
     schema_version: int = SCHEMA_VERSION
     fit: Any = field(default=None, repr=False, compare=False)
+    confidence: dict[str, Any] | None = None
 
     _TRANSIENT: ClassVar[frozenset[str]] = frozenset({"fit"})
 

@@ -278,12 +278,25 @@ def sigma_column(channel: str, intensity: float) -> str:
     return f"sigma_{channel}_{round(100 * intensity):03d}"
 
 
-def _confidence(success: bool, valid_fraction: float, uncertainty: float | None) -> str:
+_LABELS = ("high", "medium", "low")
+
+
+def _confidence(success: bool, valid_fraction: float, uncertainty: float | None,
+                measured: str | None = None) -> str:
+    """Return the row's confidence: the lower of the solver/support/spread rule and ``measured``.
+
+    ``measured`` is the estimate's own label (:mod:`camnoise.single.confidence`:
+    texture against noise), None when the estimator gives none.
+    """
     if not success or valid_fraction < 0.2:
-        return "low"
-    if valid_fraction >= 0.5 and (uncertainty is None or uncertainty < 0.1):
-        return "high"
-    return "medium"
+        rule = "low"
+    elif valid_fraction >= 0.5 and (uncertainty is None or uncertainty < 0.1):
+        rule = "high"
+    else:
+        rule = "medium"
+    if measured not in _LABELS:
+        return rule
+    return max(rule, str(measured), key=_LABELS.index)
 
 
 def _curves(row: dict[str, Any], nlf: Any) -> None:
@@ -350,7 +363,8 @@ def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any])
     row["n_samples"] = None if n is None else int(n)
     row["uncertainty"] = uncertainty
     row["uncertainty_source"] = source
-    row["confidence"] = _confidence(success, row["valid_fraction"], uncertainty)
+    measured = (nlf.confidence or {}).get("label")
+    row["confidence"] = _confidence(success, row["valid_fraction"], uncertainty, measured)
     row["t_compute_s"] = time.perf_counter() - t
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import traceback
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ from camnoise.cli._common import (
     _unique_stems,
     add_command,
 )
-from camnoise.errors import CamnoiseError
+from camnoise.errors import CamnoiseError, CamnoiseWarning
 
 __all__ = ["add_parser", "run_estimate"]
 
@@ -64,6 +65,15 @@ def _report_stem(args: argparse.Namespace, stems: list[str]) -> str:
         p = Path(args.images[0])
         return (p.name if p.is_dir() else p.stem) or "report"
     return f"{stems[0]}+{len(stems) - 1}"
+
+
+def _warn_confidence(path: Path, nlf: Any) -> None:
+    """One warning line on stderr when a channel's estimate may be texture, not noise."""
+    from camnoise.single.confidence import confidence_warning
+
+    line = confidence_warning(getattr(nlf, "confidence", None))
+    if line is not None:
+        warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=2)
 
 
 def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
@@ -120,6 +130,7 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
             ctx.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
             continue
         methods.append(nlf.method)
+        _warn_confidence(path, nlf)
         kind = (f"posterior NLF, {100 * res.credibility:.0f}% band" if uncertainty
                 else "noise level function")
         title = f"{path.name}: {kind} ({nlf.method})"

@@ -122,6 +122,9 @@ def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | No
     lines.append("valid range (data support; * = extrapolated outside it):")
     for c, n in enumerate(names):
         lines.append(f"  {n}: {_ranges_text(base.valid[c], base.intensity)}")
+    from camnoise.single.confidence import confidence_lines
+
+    lines.extend(confidence_lines(base.confidence))
     if truth is not None:
         d = centre - truth.sigma
         lines.append("error against truth over all bins (normalized units):")

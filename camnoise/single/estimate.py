@@ -43,6 +43,7 @@ from camnoise.nlf import NLF, bin_centers
 from camnoise.single import envelope, extrapolate, problem
 from camnoise.single import examine as _examine
 from camnoise.single.abscissa import ABSCISSA_SHIFT, to_clean_abscissa
+from camnoise.single.confidence import assess_confidence
 from camnoise.single.envelope import FLAT_SIGMA, update_envelope
 from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary
 from camnoise.single.mapfit import MapFit
@@ -205,10 +206,13 @@ def _estimate(
             f"point found (max constraint violation {sol['max_violation']:.2g})",
             CamnoiseWarning, stacklevel=4,  # _estimate <- run <- estimate_nlf <- caller
         )
+    channels = ("R", "G", "B") if C_in == 3 else ("Y",)
+    conf = assess_confidence(samples, env_samples, tau, valid, channels[:C],
+                             block_sizes=o.block_sizes, rho=rho)
     if same:
         tau = np.repeat(tau, 3, axis=0)
         valid = np.repeat(valid, 3, axis=0)
-    channels = ("R", "G", "B") if C_in == 3 else ("Y",)
+        conf = conf.repeated(channels)
     params = {
         **o.to_dict(), "components": int(prob.m), "identical_channels": bool(same),
         "prior_shift": None if shift is None else [float(v) for v in shift],
@@ -232,7 +236,7 @@ def _estimate(
                  channel_repeat=3 if same else 1)
     return NLF(
         bin_centers(), tau, valid, channels=channels, method="liu2006", params=params,
-        diagnostics=diagnostics, samples=env_samples, fit=fit,
+        diagnostics=diagnostics, samples=env_samples, fit=fit, confidence=conf.to_dict(),
     )
 
 

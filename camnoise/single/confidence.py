@@ -1,0 +1,257 @@
+"""How far a single-image estimate can be trusted: texture is not noise.
+
+The lower envelope of the block σ̂ is the noise only where some blocks are
+smooth.  A clean photograph of fine texture has no smooth blocks: the envelope
+is then the weakest texture, and the estimator reports a noisy camera.  The
+image itself shows when this can happen, per channel:
+
+* ``support`` -- fraction of the 256 bins with envelope points (the rest is
+  extrapolated by the prior);
+* ``texture`` -- fraction of the channel's blocks the cross-channel texture
+  test removed from the envelope (:func:`camnoise.single.texture.texture_keep`);
+* ``excess`` -- median over the envelope's blocks of σ̂ / σ(I): noise-dominated
+  blocks scatter around the curve (about 1), texture-dominated blocks lie far
+  above it;
+* ``scale`` -- the same median for the largest blocks over that of the
+  smallest: noise does not depend on the block size, texture grows with it;
+* ``shared`` -- how correlated across R, G and B even the least correlated
+  blocks are (the texture test's noise baseline): camera noise is weakly
+  correlated between channels, a texture common to them correlates every
+  block (0 for a grey image, where it cannot be told).
+
+Each becomes a factor in [0, 1] (:data:`LIMITS`); the score is their product
+and the label ``"high"`` / ``"medium"`` / ``"low"`` follows
+:data:`HIGH` / :data:`LOW`.  The reasons name the factors that pulled the score
+down.  Thresholds and their measurement: ``tools/results/single-image-confidence.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from camnoise.errors import InvalidInputError
+from camnoise.nlf import NoiseSamples, bin_centers, expect_dict
+from camnoise.single.segment import DEFAULT_BLOCK_SIZES
+
+__all__ = [
+    "HIGH", "LABELS", "LIMITS", "LOW", "Confidence", "assess_confidence", "confidence_lines",
+    "confidence_warning",
+]
+
+LABELS = ("high", "medium", "low")
+
+#: Per measure, the value where its factor starts to fall below 1 and the value
+#: where it reaches 0 (linear in between).  ``support`` rises instead of falls.
+LIMITS: dict[str, tuple[float, float]] = {
+    "support": (0.20, 0.02),
+    "texture": (0.60, 1.00),
+    "excess": (1.30, 2.50),
+    "scale": (1.30, 2.00),
+    "shared": (0.60, 0.90),
+}
+HIGH = 0.6
+"""Scores at or above this are ``"high"``."""
+LOW = 0.25
+"""Scores below this are ``"low"``: the image cannot tell its texture from noise."""
+
+_WHY = {
+    "support": "few intensities measured ({:.0%} of bins)",
+    "texture": "{:.0%} of blocks textured across channels",
+    "excess": "blocks lie {:.2f}x above the curve (texture, not noise)",
+    "scale": "larger blocks read {:.2f}x the noise of smaller ones",
+    "shared": "even the least textured blocks are {:.2f} correlated across channels",
+}
+
+
+@dataclass(frozen=True)
+class Confidence:
+    """Per-channel confidence of a single-image NLF.
+
+    Attributes
+    ----------
+    channels : tuple of str
+    score : tuple of float
+        In [0, 1] per channel, the product of the factors of ``measures``.
+    labels : tuple of str
+        ``"high"``, ``"medium"`` or ``"low"`` per channel.
+    measures : dict of str to tuple of float
+        ``support``, ``texture``, ``excess`` and ``scale`` per channel (see
+        the module docstring); NaN-free (a measure without data is neutral).
+    reasons : tuple of tuple of str
+        Per channel, what lowered the score.
+    """
+
+    channels: tuple[str, ...]
+    score: tuple[float, ...]
+    labels: tuple[str, ...]
+    measures: dict[str, tuple[float, ...]]
+    reasons: tuple[tuple[str, ...], ...]
+
+    @property
+    def label(self) -> str:
+        """The lowest label over the channels."""
+        return max(self.labels, key=LABELS.index) if self.labels else "low"
+
+    def warning(self) -> str | None:
+        """One line when a channel is ``"low"``, else None."""
+        low = [c for c, lab in zip(self.channels, self.labels, strict=True) if lab == "low"]
+        if not low:
+            return None
+        k = self.channels.index(low[0])
+        why = "; ".join(self.reasons[k]) or "little evidence of noise"
+        return (f"low confidence in channel{'s' if len(low) > 1 else ''} {', '.join(low)}: "
+                f"{why}; the image may show texture rather than noise")
+
+    def repeated(self, channels: tuple[str, ...]) -> Confidence:
+        """Return this confidence for identical ``channels`` that one solved channel stands for."""
+        n = len(channels)
+        return Confidence(
+            channels=tuple(channels), score=self.score * n, labels=self.labels * n,
+            measures={k: v * n for k, v in self.measures.items()}, reasons=self.reasons * n,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-compatible dict."""
+        return {
+            "channels": list(self.channels), "score": list(self.score),
+            "labels": list(self.labels), "label": self.label,
+            "measures": {k: list(v) for k, v in self.measures.items()},
+            "reasons": [list(r) for r in self.reasons],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> Confidence:
+        """Rebuild from :meth:`to_dict` output."""
+        data = expect_dict(data, "Confidence.from_dict")
+        try:
+            return cls(
+                channels=tuple(str(c) for c in data["channels"]),
+                score=tuple(float(v) for v in data["score"]),
+                labels=tuple(str(v) for v in data["labels"]),
+                measures={str(k): tuple(float(x) for x in v)
+                          for k, v in data["measures"].items()},
+                reasons=tuple(tuple(str(x) for x in r) for r in data["reasons"]),
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            msg = f"Confidence.from_dict: expected the keys of Confidence.to_dict; {exc!r}"
+            raise InvalidInputError(msg) from None
+
+
+def _factor(name: str, value: float) -> float:
+    good, bad = LIMITS[name]
+    return float(np.clip((value - bad) / (good - bad), 0.0, 1.0))
+
+
+def _median_ratio(s: NoiseSamples, sel: np.ndarray, tau: np.ndarray) -> float:
+    """Median of σ̂ / σ(I) over the selected samples (NaN without any)."""
+    if not sel.any():
+        return float("nan")
+    curve = np.interp(s.intensity[sel], bin_centers(), tau)
+    ok = curve > 0
+    if not ok.any():
+        return float("nan")
+    return float(np.median(s.sigma[sel][ok] / curve[ok]))
+
+
+def channel_measures(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray,
+                     valid: np.ndarray, c: int, block_sizes: tuple[int, ...],
+                     rho: np.ndarray | None = None) -> dict[str, float]:
+    """Return the four measures of channel ``c`` (see the module docstring)."""
+    n_all = int(np.count_nonzero(samples.channel == c))
+    mine = kept.channel == c
+    n_kept = int(np.count_nonzero(mine))
+    excess = _median_ratio(kept, mine, tau)
+    scale = 1.0
+    if n_kept and max(block_sizes) > min(block_sizes):
+        # Blocks of the smallest size (or smaller, clipped) against blocks of the
+        # largest size with at most a tenth of their pixels clipped.
+        small = mine & (kept.count <= min(block_sizes) ** 2)
+        large = mine & (kept.count >= 0.9 * max(block_sizes) ** 2)
+        r = _median_ratio(kept, large, tau) / _median_ratio(kept, small, tau)
+        scale = float(r) if np.isfinite(r) else 1.0
+    shared = 0.0
+    if rho is not None and n_all:
+        # The channel's noise baseline of the texture test: its 10th percentile of the
+        # blocks' cross-channel residual correlation.  Camera noise is weakly correlated
+        # between channels; a texture shared by R, G and B correlates every block.
+        shared = float(np.percentile(rho[samples.channel == c], 10))
+    return {
+        "support": float(np.mean(valid)),
+        "texture": 1.0 - n_kept / n_all if n_all else 0.0,
+        "excess": excess if np.isfinite(excess) else 1.0,
+        "scale": scale,
+        "shared": shared,
+    }
+
+
+def assess_confidence(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray,
+                      valid: np.ndarray, channels: tuple[str, ...], *,
+                      block_sizes: tuple[int, ...] = DEFAULT_BLOCK_SIZES,
+                      rho: np.ndarray | None = None) -> Confidence:
+    """Confidence of an estimate from the data the estimator used.
+
+    Parameters
+    ----------
+    samples : NoiseSamples
+        Every block sample of the image.
+    kept : NoiseSamples
+        The samples the envelope was made of (after the texture test).
+    tau : ndarray of shape (C, 256)
+        The estimated curves (C solved channels).
+    valid : ndarray of shape (C, 256), bool
+        Bins with envelope support.
+    channels : tuple of str
+        Names of the C channels.
+    block_sizes : tuple of int
+        The block sides of the samples (the scale measure compares the smallest
+        with the largest).
+    rho : ndarray of shape (n,), optional
+        Per sample of ``samples``, its block's residual correlation with the
+        other two channels (RGB only).
+
+    Returns
+    -------
+    Confidence
+    """
+    tau = np.atleast_2d(np.asarray(tau, dtype=np.float64))
+    valid = np.atleast_2d(np.asarray(valid, dtype=bool))
+    scores, labels, reasons = [], [], []
+    measures: dict[str, list[float]] = {k: [] for k in LIMITS}
+    for c in range(tau.shape[0]):
+        m = channel_measures(samples, kept, tau[c], valid[c], c, tuple(block_sizes), rho)
+        factors = {}
+        for k, v in m.items():
+            measures[k].append(v)
+            factors[k] = _factor(k, v)
+        score = float(np.prod(list(factors.values())))
+        scores.append(score)
+        labels.append("high" if score >= HIGH else "low" if score < LOW else "medium")
+        reasons.append(tuple(_WHY[k].format(m[k]) for k, f in factors.items() if f < 1.0))
+    return Confidence(
+        channels=tuple(channels), score=tuple(scores), labels=tuple(labels),
+        measures={k: tuple(v) for k, v in measures.items()}, reasons=tuple(reasons),
+    )
+
+
+def confidence_warning(confidence: dict[str, Any] | None) -> str | None:
+    """Return the one-line warning of an ``NLF.confidence`` dict, or None."""
+    if not confidence:
+        return None
+    return Confidence.from_dict(confidence).warning()
+
+
+def confidence_lines(confidence: dict[str, Any] | None) -> list[str]:
+    """Lines for a text table: the label and score per channel, then any warning."""
+    if not confidence:
+        return []
+    conf = Confidence.from_dict(confidence)
+    cells = ", ".join(f"{c} {lab} ({s:.2f})"
+                      for c, lab, s in zip(conf.channels, conf.labels, conf.score, strict=True))
+    lines = [f"confidence (texture vs noise): {cells}"]
+    why = conf.warning()
+    if why is not None:
+        lines.append(f"warning: {why}")
+    return lines
