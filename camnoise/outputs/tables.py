@@ -12,6 +12,7 @@ import numpy as np
 
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.single.confidence import confidence_lines
 
 __all__ = [
     "format_comparison",
@@ -122,8 +123,6 @@ def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | No
     lines.append("valid range (data support; * = extrapolated outside it):")
     for c, n in enumerate(names):
         lines.append(f"  {n}: {_ranges_text(base.valid[c], base.intensity)}")
-    from camnoise.single.confidence import confidence_lines
-
     lines.extend(confidence_lines(base.confidence))
     if truth is not None:
         d = centre - truth.sigma

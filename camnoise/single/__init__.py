@@ -13,6 +13,7 @@ One job per module, imports pointing down this list:
 * :mod:`~camnoise.single.mapfit` — the MAP problem (eqs. 9–13) and :class:`MapFit`;
 * :mod:`~camnoise.single.abscissa`, :mod:`~camnoise.single.problem`,
   :mod:`~camnoise.single.extrapolate` — the problem assembled, outside the data;
+* :mod:`~camnoise.single.confidence` — how far an estimate can be trusted (texture vs noise);
 * :mod:`~camnoise.single.estimate` — :func:`estimate_nlf`;
 * :mod:`~camnoise.single.sampler`, :mod:`~camnoise.single.posterior` —
   :func:`sample_posterior` on the estimate's fit.

@@ -36,6 +36,7 @@ from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 from camnoise.stacks.options import StackOptions
 from camnoise.stacks.series import SeriesResult, SeriesStack, measure_series
+from camnoise.stacks.session_frames import glob_frames, read_frame
 
 __all__ = ["SeriesSession", "load_series_session", "measure_series_session"]
 
@@ -90,13 +91,7 @@ def load_series_session(path: PathLike) -> SeriesSession:
         No ``[series]`` (nor ``emva``), unknown ``group_by``, stacks without
         an ISO in the table or the files, bad ``[measure]`` options.
     """
-    from camnoise.stacks.session import (
-        glob_frames,
-        load_session,
-        measure_options,
-        read_frame,
-        read_session_toml,
-    )
+    from camnoise.stacks.session import load_session, measure_options, read_session_toml
 
     folder, toml, doc = read_session_toml(path)
     s = doc.get("session", {})

@@ -38,7 +38,6 @@ description, the :class:`~camnoise.nlf.StackNLF`, EMVA figures) and
 
 from __future__ import annotations
 
-import glob
 import os
 import tomllib
 from collections.abc import Sequence
@@ -54,6 +53,7 @@ from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.nlf import NLF, SCHEMA_VERSION, StackNLF, jsonable
 from camnoise.stacks.options import StackOptions
+from camnoise.stacks.session_frames import glob_frames, read_frame
 
 __all__ = [
     "SESSION_SCHEMA",
@@ -165,34 +165,6 @@ def _data_root(folder: Path, declared: str | None) -> Path | None:
     if declared:
         return (folder / declared).resolve()
     return None
-
-
-def glob_frames(folder: Path, pats: Any, where: str, *, hint: str = "") -> list[Path]:
-    """Return the files of a session's ``frames`` (a glob or globs relative to ``folder``).
-
-    Every pattern must match; ``where`` (the TOML and table) and ``hint`` go
-    into the error messages.
-    """
-    if isinstance(pats, str):
-        pats = [pats]
-    if not isinstance(pats, list) or not pats:
-        msg = f"{where}: 'frames' must be a glob or a list of globs"
-        raise InvalidInputError(msg)
-    out: list[Path] = []
-    for pat in pats:
-        hits = sorted(glob.glob(str(folder / str(pat))))
-        if not hits:
-            msg = f"{where}: frame pattern {pat!r} matches no file in {folder}{hint}"
-            raise ReadError(msg)
-        out += [Path(h) for h in hits]
-    return out
-
-
-def read_frame(path: Path, bit_depth: int | None, kind: str) -> Any:
-    """Read one frame of a session: CFA planes of a ``"raw"`` session, else RGB."""
-    from camnoise.io.readers import read_image
-
-    return read_image(path, bit_depth=bit_depth, raw_mode="cfa" if kind == "raw" else "rgb")
 
 
 def read_session_toml(path: PathLike) -> tuple[Path, Path, dict[str, Any]]:
