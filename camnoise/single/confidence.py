@@ -159,7 +159,7 @@ def _median_ratio(s: NoiseSamples, sel: np.ndarray, tau: np.ndarray) -> float:
 def channel_measures(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray,
                      valid: np.ndarray, c: int, block_sizes: tuple[int, ...],
                      rho: np.ndarray | None = None) -> dict[str, float]:
-    """Return the four measures of channel ``c`` (see the module docstring)."""
+    """Return the measures of channel ``c`` (see the module docstring)."""
     n_all = int(np.count_nonzero(samples.channel == c))
     mine = kept.channel == c
     n_kept = int(np.count_nonzero(mine))
@@ -170,8 +170,10 @@ def channel_measures(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray,
         # largest size with at most a tenth of their pixels clipped.
         small = mine & (kept.count <= min(block_sizes) ** 2)
         large = mine & (kept.count >= 0.9 * max(block_sizes) ** 2)
-        r = _median_ratio(kept, large, tau) / _median_ratio(kept, small, tau)
-        scale = float(r) if np.isfinite(r) else 1.0
+        num, den = _median_ratio(kept, large, tau), _median_ratio(kept, small, tau)
+        # no evidence (no blocks of a size, or flat ones of σ̂ = 0) leaves the measure neutral
+        if np.isfinite(num) and np.isfinite(den) and den > 0:
+            scale = num / den
     shared = 0.0
     if rho is not None and n_all:
         # The channel's noise baseline of the texture test: its 10th percentile of the

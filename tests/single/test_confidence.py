@@ -9,10 +9,11 @@ from camnoise import NLF, cli, estimate_nlf
 from camnoise.batch.jobs import _confidence
 from camnoise.errors import InvalidInputError
 from camnoise.model.simulate import simulate_noise, true_nlf
+from camnoise.nlf import NoiseSamples
 from camnoise.outputs import report
 from camnoise.outputs.demo import make_scene
 from camnoise.outputs.tables import format_nlf_table
-from camnoise.single.confidence import Confidence, confidence_warning
+from camnoise.single.confidence import Confidence, channel_measures, confidence_warning
 
 
 def fine_texture(rows=256, cols=384):
@@ -94,6 +95,17 @@ def test_old_json_without_confidence_loads(texture_estimate):
     assert back.confidence is None
     assert confidence_warning(back.confidence) is None
     assert "confidence" not in format_nlf_table(back)
+
+
+def test_scale_is_neutral_when_small_blocks_are_flat():
+    # the smallest blocks all flat (σ̂ = 0, a noise-free border): no ratio, no division by 0
+    n = 8
+    count = np.array([256.0] * n + [1024.0] * n)
+    sigma = np.array([0.0] * n + [0.02] * n)
+    s = NoiseSamples(np.full(2 * n, 0.5), sigma, count, np.zeros(2 * n, int), count / 2)
+    m = channel_measures(s, s, np.full(256, 0.02), np.ones(256, bool), 0, (16, 24, 32))
+    assert m["scale"] == 1.0
+    assert np.isfinite(list(m.values())).all()
 
 
 @pytest.mark.parametrize("bad", [[], {"channels": ["R"]}, {"channels": ["R"], "score": "x"}])
