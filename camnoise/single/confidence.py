@@ -78,8 +78,9 @@ class Confidence:
     labels : tuple of str
         ``"high"``, ``"medium"`` or ``"low"`` per channel.
     measures : dict of str to tuple of float
-        ``support``, ``texture``, ``excess`` and ``scale`` per channel (see
-        the module docstring); NaN-free (a measure without data is neutral).
+        ``support``, ``texture``, ``excess``, ``scale`` and ``shared`` per
+        channel (see the module docstring); NaN-free (a measure without data
+        is neutral).
     reasons : tuple of tuple of str
         Per channel, what lowered the score.
     """
