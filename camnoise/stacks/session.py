@@ -38,8 +38,6 @@ description, the :class:`~camnoise.nlf.StackNLF`, EMVA figures) and
 
 from __future__ import annotations
 
-import glob
-import math
 import os
 import tomllib
 from collections.abc import Sequence
@@ -53,8 +51,9 @@ from camnoise._atomic import atomic_write_json
 from camnoise._registry import parse_registry, sha256_file
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import NLF, SCHEMA_VERSION, StackNLF
+from camnoise.nlf import NLF, SCHEMA_VERSION, StackNLF, jsonable
 from camnoise.stacks.options import StackOptions
+from camnoise.stacks.session_frames import glob_frames, read_frame
 
 __all__ = [
     "SESSION_SCHEMA",
@@ -239,17 +238,8 @@ def load_session(path: PathLike) -> Session:
     frames: list[Path] = []
     emva_path = None
     if pats is not None:
-        if isinstance(pats, str):
-            pats = [pats]
-        for pat in pats:
-            hits = sorted(glob.glob(str(folder / pat)))
-            if not hits:
-                msg = (
-                    f"{toml}: frame pattern {pat!r} matches no file in {folder}"
-                    " (generated sessions: run their tool first, see README.md)"
-                )
-                raise ReadError(msg)
-            frames += [Path(h) for h in hits]
+        frames = glob_frames(folder, pats, str(toml),
+                             hint=" (generated sessions: run their tool first, see README.md)")
     else:
         base = root if root is not None else folder
         emva_path = (base / str(emva)).resolve()
@@ -397,7 +387,7 @@ def measure_session(
             "emva": None if emva_res is None else emva_res.to_dict(),
             "truth": None if truth is None else truth.to_dict(),
         }
-        written.append(atomic_write_json(res_dir / "nlf.json", _clean(doc)))
+        written.append(atomic_write_json(res_dir / "nlf.json", jsonable(doc)))
         written.append(_plot(stack, truth, res_dir / "nlf.png", session.name))
     return SessionResult(stack, session, emva_res, truth, summary, tuple(written))
 
@@ -429,11 +419,7 @@ class _FrameOrPath(os.PathLike):  # type: ignore[type-arg]
         return str(self.path)
 
     def read(self) -> Any:
-        from camnoise.io.readers import read_image
-
-        return read_image(
-            self.path, bit_depth=self.bit_depth, raw_mode="cfa" if self.kind == "raw" else "rgb"
-        )
+        return read_frame(self.path, self.bit_depth, self.kind)
 
 
 def _with_meta(stack: StackNLF, session: Session) -> StackNLF:
@@ -576,16 +562,6 @@ def _summary(stack: StackNLF, truth: NLF | None, emva: Any) -> dict[str, Any]:
     return out
 
 
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, np.generic):
-        return _clean(obj.item())
-    return obj
 
 
 def _plot(stack: StackNLF, truth: NLF | None, path: Path, title: str) -> Path:
