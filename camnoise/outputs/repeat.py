@@ -275,6 +275,71 @@ def _prediction_bound(d: np.ndarray, quantile: float, *, n_independent: int | No
     return float(np.exp(logd.mean() + t * logd.std(ddof=1) * np.sqrt(1.0 + 1.0 / k)))
 
 
+def _distance_matrices(nlfs: Sequence[NLF], min_bins: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`nlf_distance` of every pair, one shot against all later ones at a time."""
+    n = len(nlfs)
+    rms = np.full((n, n), np.nan)
+    rel = np.full((n, n), np.nan)
+    nb = np.zeros((n, n), np.int64)
+    if n == 0:
+        return rms, rel, nb
+    for x in nlfs[1:]:
+        nlf_distance(nlfs[0], x, min_bins=min_bins)  # same checks and messages
+    sig = np.stack([np.asarray(x.sigma, np.float64).reshape(-1) for x in nlfs])
+    val = np.stack([np.asarray(x.valid, bool).reshape(-1) for x in nlfs])
+    need = max(int(min_bins), 1)
+    for i in range(n):
+        rms[i, i] = rel[i, i] = 0.0
+        nb[i, i] = int(val[i].sum())
+        if i + 1 == n:
+            break
+        m = val[i] & val[i + 1:]
+        k = m.sum(axis=1)
+        d = np.where(m, sig[i] - sig[i + 1:], 0.0)
+        mean = np.maximum(0.5 * (sig[i] + sig[i + 1:]), 1e-12)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r = np.sqrt((d**2).sum(axis=1) / k)
+            q = np.sqrt((np.where(m, d / mean, 0.0) ** 2).sum(axis=1) / k)
+        ok = k >= need
+        r, q = np.where(ok, r, np.nan), np.where(ok, q, np.nan)
+        rms[i, i + 1:] = rms[i + 1:, i] = r
+        rel[i, i + 1:] = rel[i + 1:, i] = q
+        nb[i, i + 1:] = nb[i + 1:, i] = k
+    return rms, rel, nb
+
+
+def _leave_one_out_bounds(rel: np.ndarray, quantile: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each shot's prediction bound from the distances among the other shots.
+
+    The same statistic as :func:`_prediction_bound` on the pairs not involving
+    shot i (``n_independent = n - 1``), from the sums over all pairs less row
+    i's: O(n²) instead of O(n³).  Returns the bounds (NaN where fewer than 2
+    distances remain) and the number of distances each used.
+    """
+    from scipy import stats
+
+    n = rel.shape[0]
+    iu = np.triu(np.ones((n, n), bool), 1)
+    fin = iu & np.isfinite(rel)
+    logd = np.where(fin, np.log(np.maximum(np.where(fin, rel, 1.0), 1e-12)), 0.0)
+    full = logd + logd.T
+    cnt_pair = (fin | fin.T).sum(axis=1)
+    count = int(fin.sum()) - cnt_pair
+    s1 = logd.sum() - full.sum(axis=1)
+    s2 = (logd**2).sum() - (full**2).sum(axis=1)
+    bound = np.full(n, np.nan)
+    ok = count >= 2
+    if ok.any():
+        c = count[ok].astype(np.float64)
+        mean = s1[ok] / c
+        var = np.maximum((s2[ok] - c * mean**2) / (c - 1.0), 0.0)
+        k = np.maximum(np.minimum(float(n - 1), c), 2.0)
+        t = stats.t.ppf(quantile, k - 1.0)
+        bound[ok] = np.exp(mean + t * np.sqrt(var) * np.sqrt(1.0 + 1.0 / k))
+    return bound, count
+
+
 def repeatability(
     nlfs: Sequence[NLF],
     *,
@@ -366,32 +431,21 @@ def repeatability(
         if not np.isfinite(given) or given <= 0:
             msg = f"threshold must be a positive relative distance, got {threshold!r}"
             raise InvalidInputError(msg)
-    rms = np.full((n, n), np.nan)
-    rel = np.full((n, n), np.nan)
-    nb = np.zeros((n, n), np.int64)
-    for i in range(n):
-        rms[i, i] = rel[i, i] = 0.0
-        nb[i, i] = int(nlfs[i].valid.sum())
-        for j in range(i + 1, n):
-            r, q, k = nlf_distance(nlfs[i], nlfs[j], min_bins=min_bins)
-            rms[i, j] = rms[j, i] = r
-            rel[i, j] = rel[j, i] = q
-            nb[i, j] = nb[j, i] = k
+    rms, rel, nb = _distance_matrices(nlfs, min_bins)
     # Per-shot thresholds: the distances among the *other* shots when there are enough
     # of them (same camera, different content), else the split-half reference.
     thr = np.full(n, np.nan)
     sources: list[str] = []
+    loo_bound, loo_count = _leave_one_out_bounds(rel, quantile)
     for i in range(n):
         if given is not None:
             thr[i] = given
             sources.append("given")
             continue
-        loo = [rel[j, k] for j in range(n) for k in range(j + 1, n)
-               if i not in (j, k) and np.isfinite(rel[j, k])]
-        if len(loo) >= min_loo:
-            thr[i] = _prediction_bound(np.array(loo), quantile, n_independent=n - 1)
+        if loo_count[i] >= min_loo:
+            thr[i] = loo_bound[i]
             sources.append(f"leave-one-out: {100 * quantile:g}% prediction bound from the "
-                           f"{len(loo)} distances among the other shots")
+                           f"{loo_count[i]} distances among the other shots")
         elif ref.size >= 3:
             thr[i] = _prediction_bound(ref / np.sqrt(2.0), quantile)
             sources.append(f"split-half: {100 * quantile:g}% prediction bound from {ref.size} "
@@ -401,16 +455,16 @@ def repeatability(
                    f"3 split-half distances, see split_half_distances; got {ref.size}), use at "
                    f"least {_min_shots(min_loo)} shots, or pass threshold=")
             raise InvalidInputError(msg)
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)
-             if np.isfinite(rel[i, j]) and rel[i, j] > min(thr[i], thr[j])]
-    comparable = [(i, j) for i in range(n) for j in range(i + 1, n) if np.isfinite(rel[i, j])]
+    upper = np.triu(np.isfinite(rel), 1)
+    comparable = [(int(i), int(j)) for i, j in zip(*np.nonzero(upper), strict=True)]
+    over_pair = upper & (rel > np.minimum(thr[:, None], thr[None, :]))
+    pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(over_pair), strict=True)]
     outliers: list[int] = []
     if n >= 3:
-        for i in range(n):
-            others = [j for j in range(n) if j != i and np.isfinite(rel[i, j])]
-            over = [j for j in others if rel[i, j] > thr[i]]
-            if others and len(over) > len(others) / 2:
-                outliers.append(i)
+        others = np.isfinite(rel) & ~np.eye(n, dtype=bool)
+        n_others = others.sum(axis=1)
+        n_over = (others & (rel > thr[:, None])).sum(axis=1)
+        outliers = [int(i) for i in np.nonzero((n_others > 0) & (n_over > n_others / 2))[0]]
     distinct = sorted(set(sources), key=sources.index)
     lo, hi = float(np.min(thr)), float(np.max(thr))
     thr_text = (f"threshold {100 * lo:.1f}%" if hi - lo < 5e-4 else

@@ -6,6 +6,7 @@ import pytest
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NLF, bin_centers
 from camnoise.outputs import repeat
+from camnoise.outputs.repeat import repeatability
 
 BLOCK = 16
 
@@ -207,3 +208,30 @@ def test_repeatability_round_trips_through_json():
     np.testing.assert_array_equal(back.relative, rep.relative)
     assert len(back.nlfs) == 3
     np.testing.assert_array_equal(back.nlfs[1].sigma, rep.nlfs[1].sigma)
+
+
+def test_matrices_and_leave_one_out_equal_their_pairwise_definitions():
+    """The O(n²) distances and thresholds equal the pair-by-pair, shot-by-shot ones."""
+    rng = np.random.default_rng(11)
+    x = bin_centers()
+    nlfs = []
+    for _ in range(9):
+        scale = rng.uniform(0.7, 1.3)
+        sigma = (0.01 + 0.02 * x) * scale * (1 + 0.05 * rng.standard_normal(N_BINS))
+        valid = np.zeros(N_BINS, bool)
+        lo = int(rng.integers(0, 120))
+        valid[lo:lo + int(rng.integers(4, 200))] = True
+        nlfs.append(NLF(x, sigma, valid))
+    r = repeatability(nlfs, quantile=0.9)
+    n = len(nlfs)
+    for i in range(n):
+        for j in range(n):
+            want = (0.0, 0.0, int(nlfs[i].valid.sum())) if i == j else \
+                repeat.nlf_distance(nlfs[i], nlfs[j])
+            np.testing.assert_allclose([r.rms[i, j], r.relative[i, j]], want[:2], rtol=1e-12)
+            assert r.n_bins[i, j] == want[2]
+    for i in range(n):
+        loo = [r.relative[j, k] for j in range(n) for k in range(j + 1, n)
+               if i not in (j, k) and np.isfinite(r.relative[j, k])]
+        want = repeat._prediction_bound(np.array(loo), 0.9, n_independent=n - 1)
+        assert r.thresholds[i] == pytest.approx(want, rel=1e-10)
