@@ -48,7 +48,8 @@ def _abscissa_map() -> tuple[np.ndarray, np.ndarray] | None:
 def observed_basis(prior: Any, m: int) -> tuple[np.ndarray, np.ndarray] | None:
     """Return the prior's curves on the noisy-mean abscissa: (obs_mean, obs_basis (256, m)).
 
-    Only for the shipped prior (the map was fitted to its components).
+    Only for the shipped prior (the map was fitted to its components), and for m
+    up to the map's columns (its 16 main components; None beyond).
     """
     amap = _abscissa_map()
     if amap is None:

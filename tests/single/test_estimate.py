@@ -329,9 +329,11 @@ def test_abscissa_map_reproduces_mean_abscissa_curve():
     from camnoise.single.abscissa import observed_basis
 
     prior = load_prior()
-    m = prior.m_max
+    # the map covers the main components (not the appended low-noise ones)
+    m = prior.m_max - prior.info.get("quiet_components", 0)
     obs = observed_basis(prior, m)
     assert obs is not None
+    assert observed_basis(prior, prior.m_max) is None  # beyond the map's columns
     # The map is fitted to the small-noise demosaic model (constant factor x white
     # NLF, tools/build_abscissa.py); against the exact demosaiced camera's mean-abscissa
     # curve (a smaller shift, 0.0019) it errs by 0.0011.
