@@ -98,6 +98,21 @@ def _cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def _pid_cpu_s() -> tuple[int, float]:
+    return os.getpid(), _cpu_s()
+
+
+def _session_cpu_s(c: object) -> float:
+    """CPU seconds of every process of the run, each counted once.
+
+    A LocalCluster's nannies (and its scheduler) live in this process, so the
+    nannies' figures are this process's and must not be added again.
+    """
+    per_pid = dict([_pid_cpu_s(), *c.run(_pid_cpu_s).values(),  # type: ignore[attr-defined]
+                    *c.run(_pid_cpu_s, nanny=True).values()])  # type: ignore[attr-defined]
+    return float(sum(per_pid.values()))
+
+
 def inproc(paths: list[Path]) -> tuple[float, float]:
     """Wall and CPU seconds of the plain loop."""
     import camnoise
@@ -118,12 +133,11 @@ def cluster_run(paths: list[Path], workers: int, out: Path) -> dict[str, float]:
     with make_local_cluster(workers) as cluster, Client(cluster) as c:
         c.register_plugin(WarmUp())
         startup = time.perf_counter() - t
-        # CPU of everything the run uses: this process (driver and, in a LocalCluster,
-        # the scheduler's thread), the workers and their nannies.
-        cpu0 = _cpu_s() + sum(c.run(_cpu_s).values()) + sum(c.run(_cpu_s, nanny=True).values())
+        # CPU of everything the run uses: this process (driver, scheduler and nannies of
+        # a LocalCluster) and the workers.
+        cpu0 = _session_cpu_s(c)
         s = batch.run([str(p) for p in paths], out=out, client=c)
-        cpu = (_cpu_s() + sum(c.run(_cpu_s).values())
-               + sum(c.run(_cpu_s, nanny=True).values()) - cpu0)
+        cpu = _session_cpu_s(c) - cpu0
     if s.n_done != len(paths):
         msg = f"batch wrote {s.n_done} of {len(paths)} rows: {s.text()}"
         raise RuntimeError(msg)
