@@ -45,6 +45,7 @@ from camnoise.single import examine as _examine
 from camnoise.single.abscissa import ABSCISSA_SHIFT, to_clean_abscissa
 from camnoise.single.envelope import FLAT_SIGMA, update_envelope
 from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary
+from camnoise.single.finescale import quantization_variance
 from camnoise.single.mapfit import MapFit
 from camnoise.single.options import EstimateOptions, legacy_options
 from camnoise.single.segment import TILE, check_block_sizes, extract, prepare_image, subset
@@ -119,7 +120,8 @@ def _estimate(
         work, block_sizes=o.block_sizes, max_pixels=o.max_pixels, correct_correlation=True,
         rng=rng, fit_order=o.fit_order, image_shape=image_shape, cross=True,
         cross_moments=o.texture_test is not None or o.texture_subtraction is not None,
-        texture_subtract=o.texture_subtraction,
+        texture_subtract=o.texture_subtraction, fine=o.fine_scale_samples,
+        quant_var=quantization_variance(work) if o.remove_quantization else 0.0,
     )
     if prior is None:
         prior = load_prior()

@@ -105,6 +105,15 @@ class EstimateOptions:
         z of the texture subtraction (RGB only): the residual variance shared
         by R, G and B is taken out of blocks whose pair correlations all
         exceed the baseline by ``z / sqrt(k_eff)``; None disables it.
+    fine_scale_samples : bool
+        Also take a fine-scale noise sample per block and channel: the 3×3
+        high-pass residual of Immerkær (1996) divided by its noise gain from
+        the measured correlation (:mod:`camnoise.single.finescale`); made only
+        where the gain is at least 0.5 (white-ish noise).
+    remove_quantization : bool
+        When the data lie on the 8-bit grid, take the rounding's Δ²/12 out
+        of every sample's variance (the NLF is the camera's noise before the
+        output is rounded).
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
         examines the whole image.
@@ -147,6 +156,8 @@ class EstimateOptions:
     abscissa: str = "clean"
     texture_test: float | None = 5.0
     texture_subtraction: float | None = 4.0
+    fine_scale_samples: bool = True
+    remove_quantization: bool = True
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
 
@@ -178,6 +189,11 @@ class EstimateOptions:
         for name in ("texture_test", "texture_subtraction"):
             v = getattr(self, name)
             put(self, name, None if v is None else check_positive(v, name))
+        for name in ("fine_scale_samples", "remove_quantization"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                msg = f"{name} must be True or False, got {getattr(self, name)!r}"
+                raise InvalidInputError(msg)
+            put(self, name, bool(getattr(self, name)))
         if self.components is not None:
             if isinstance(self.components, bool) or not isinstance(
                 self.components, int | np.integer

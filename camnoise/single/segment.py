@@ -36,6 +36,7 @@ from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import CELL, block_stats, cell_moments
+from camnoise.single.finescale import MIN_FINE_GAIN, fine_gain, fine_moments, fine_sums
 from camnoise.single.texture import pair_scale, subtract_texture
 
 __all__ = [
@@ -65,6 +66,9 @@ TILE = 192
 and 48, so that every block grid fits a tile)."""
 _CORR_LAG = 3  # autocorrelation window half-width in pixels
 _CORR_BLOCKS = 32  # smooth blocks pooled per channel for the correlation
+_CORR_POOL = 4
+"""With fine-scale samples, the correlation blocks are picked among this many times
+as many lowest-σ̂ candidates per bin (the least texture-dominated of them)."""
 
 
 @dataclass(frozen=True)
@@ -325,13 +329,18 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
 
 def _correlation(
     tiles: np.ndarray, origins: np.ndarray, b: int, mean: np.ndarray, rss: np.ndarray,
-    ok: np.ndarray,
+    ok: np.ndarray, fine_ratio: np.ndarray | None = None,
 ) -> Correlation:
     """Residual autocorrelation pooled over the smoothest blocks of side ``b``.
 
     Per channel and intensity bin (32 bins) the block with the lowest σ̂ is
     taken; residuals of its affine fit, normalized to unit variance, are
-    correlated over a (2L+1)² lag window.
+    correlated over a (2L+1)² lag window.  With ``fine_ratio`` (n, C), the
+    fine-scale energy of each block over its residual energy, the blocks are
+    the :data:`_CORR_POOL` × as many lowest-σ̂ candidates, of which those with
+    the highest ratio are taken: texture lowers the ratio (the fine operator
+    sees little of it), so these are the blocks least dominated by texture,
+    whatever the noise's own correlation.
     """
     from scipy.fft import irfft2, next_fast_len, rfft2
 
@@ -357,13 +366,24 @@ def _correlation(
         start = np.r_[0, np.flatnonzero(sb[1:] != sb[:-1]) + 1]
         rank = np.arange(sb.size) - np.repeat(start, np.diff(np.r_[start, sb.size]))
         per_bin = max(1, -(-_CORR_BLOCKS // start.size))
-        chosen = idx[order[rank < per_bin]]
+        if fine_ratio is None:
+            chosen = idx[order[rank < per_bin]]
+        else:
+            cand = order[rank < per_bin * _CORR_POOL]
+            cb = bins[cand]
+            order2 = np.lexsort((-fine_ratio[idx[cand], c], cb))
+            sb2 = cb[order2]
+            start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
+            rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
+            chosen = idx[cand[order2[rank2 < per_bin]]]
         o = origins[chosen]
         rr_i = o[:, 1, None] + np.arange(b)[None, :]
         cc_i = o[:, 2, None] + np.arange(b)[None, :]
         patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
         flat = patches.reshape(len(chosen), -1)
         res = flat - (flat @ pinv.T) @ design.T
+        if fine_ratio is not None and C == 3:
+            res = _less_shared(res, tiles, o, rr_i, cc_i, c, pinv, design)
         v = res.var(axis=1)
         keep = v > 0
         if not keep.any():
@@ -407,6 +427,30 @@ def _correlation(
 
 
 
+def _less_shared(
+    res: np.ndarray, tiles: np.ndarray, o: np.ndarray, rr_i: np.ndarray, cc_i: np.ndarray,
+    c: int, pinv: np.ndarray, design: np.ndarray,
+) -> np.ndarray:
+    """Residuals of channel ``c`` with the part the other two channels explain taken out.
+
+    Texture is shared by R, G and B (up to a gain) and camera noise is nearly
+    independent between channels, so a least-squares fit of each block's residual
+    on the other channels' residuals removes texture, not noise (it costs the
+    noise 2 of the block's k degrees of freedom).
+    """
+    others = [d for d in range(3) if d != c]
+    X = []
+    for d in others:
+        p = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], d]
+        fl = p.reshape(len(o), -1)
+        X.append(fl - (fl @ pinv.T) @ design.T)
+    Xs = np.stack(X, axis=2)  # (n, k, 2)
+    xtx = np.einsum("nki,nkj->nij", Xs, Xs) + 1e-300 * np.eye(2)
+    xty = np.einsum("nki,nk->ni", Xs, res)
+    beta = np.linalg.solve(xtx, xty[..., None])[..., 0]
+    return res - np.einsum("nki,ni->nk", Xs, beta)
+
+
 def extract(
     f: np.ndarray,
     *,
@@ -419,6 +463,8 @@ def extract(
     cross: bool = False,
     cross_moments: bool = True,
     texture_subtract: float | None = None,
+    fine: bool = False,
+    quant_var: float = 0.0,
 ) -> tuple[Any, ...]:
     """Return samples and correlation for a validated float image (M, N, C).
 
@@ -429,6 +475,10 @@ def extract(
     ``cross_moments`` is False (the third item is then a placeholder).
     With ``texture_subtract`` (z, RGB with cross moments only) the shared
     texture is taken out of each block's RSS (:func:`camnoise.single.texture.subtract_texture`).
+    With ``fine`` every block also gives a fine-scale sample per channel whose
+    noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`
+    (:mod:`camnoise.single.finescale`); ``quant_var`` (Δ²/12 of the data's
+    rounding) is taken out of every sample's variance.
     """
     C = f.shape[-1]
     if f.ndim == 4:
@@ -441,6 +491,9 @@ def extract(
     moments = cell_moments(tiles, lo, hi, fit_order, cross=use_cross)
     per_size = []
     rho_l: list[np.ndarray] = []
+    per_c_l: list[np.ndarray] = []
+    fine_l: list[tuple[np.ndarray, np.ndarray]] = []
+    J_fine = fine_moments(tiles) if fine else None
     xr_l: list[np.ndarray] = []
     for b in sorted({int(v) for v in block_sizes}):
         parts = [block_stats(moments, b, off, with_cross=use_cross)
@@ -453,17 +506,26 @@ def extract(
             pr = np.clip(xr / pair_scale(rss), -1.0, 1.0)
             per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
-            rho_l.extend(per_c[ok[:, c], c] for c in range(C))
+            per_c_l.append(per_c)
             xr_l.append(xr)
+        if J_fine is not None:
+            fparts = [fine_sums(J_fine, b, off) for off in (0, CELL * ((b // 2) // CELL))]
+            fine_l.append((np.concatenate([p[0] for p in fparts]),
+                           np.concatenate([p[1] for p in fparts])))
         origin = np.concatenate([p[3] for p in parts])
         per_size.append((b, mean, rss, ok, origin))
     if correct_correlation:
         b, mean, rss, ok, origin = per_size[-1]
-        corr = _correlation(tiles, origin, b, mean, rss, ok)
+        ratio = None
+        if fine_l:
+            y2, cnt = fine_l[-1]
+            ratio = (y2 / np.maximum(cnt, 1.0)) / np.maximum(rss / (b * b), 1e-300)
+        corr = _correlation(tiles, origin, b, mean, rss, ok, ratio)
     else:
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
     n_par = 3.0 if fit_order == 1 else 6.0
+    gains = [fine_gain(corr.rho[c]) if fine else (0.0, 1.0) for c in range(C)]
     for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
         k = float(b * b)
         if texture_subtract is not None and use_cross:
@@ -474,10 +536,22 @@ def extract(
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
             I_l.append(mean[m, c])
-            s_l.append(np.sqrt(rss[m, c] / dof))
+            s_l.append(np.sqrt(_less_rounding(rss[m, c] / dof, quant_var)))
             k_l.append(np.full(int(m.sum()), k))
             ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
             ke_l.append(np.full(int(m.sum()), k / corr.area2[c]))
+            if use_cross:
+                rho_l.append(per_c_l[i_s][m, c])
+            G, a2 = gains[c]
+            if fine_l and G >= MIN_FINE_GAIN:
+                y2, cnt = fine_l[i_s][0][m, c], fine_l[i_s][1][m, c]
+                I_l.append(mean[m, c])
+                s_l.append(np.sqrt(_less_rounding(y2 / cnt, quant_var) / G))
+                k_l.append(cnt)
+                ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
+                ke_l.append(cnt / a2)
+                if use_cross:
+                    rho_l.append(per_c_l[i_s][m, c])
     names = ("R", "G", "B") if C == 3 else ("Y",)
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
@@ -487,6 +561,17 @@ def extract(
     if cross:
         return samples, corr, (np.concatenate(rho_l) if use_cross else None)
     return samples, corr
+
+
+def _less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:
+    """Variance with the rounding's Δ²/12 taken out, at least a quarter of the measured one.
+
+    Below σ ≈ Δ/2 the rounding of an undithered signal removes noise rather than
+    adding Δ²/12, so the correction is capped there.
+    """
+    if quant_var <= 0:
+        return var
+    return np.maximum(var - quant_var, 0.25 * var)
 
 
 def subset(samples: NoiseSamples, keep: np.ndarray) -> NoiseSamples:

@@ -1,0 +1,145 @@
+"""Fine-scale noise samples: a 3×3 high-pass residual per block, and the output rounding.
+
+A block's polynomial-fit residual (:mod:`camnoise.single.blocks`) sees all of
+the noise, correlated or not, but also every texture the fit cannot follow;
+at low noise the texture of the smoothest blocks is as large as the noise.
+The 3×3 operator of Immerkær (1996), ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6``
+(a fourth-order mixed difference: it annihilates every quadratic, and
+smooth texture falls off as the fourth power of its frequency), sees
+texture far less; it sees the fraction ``G = Σ_u A(u) ρ(u)`` of the noise
+variance, where ``A`` is the autocorrelation of ``M`` (support ±2 px) and
+``ρ`` the noise correlation measured by :mod:`camnoise.single.segment`
+(``G = 1`` for white noise, small where demosaicing smooths the noise).
+A block's fine sample is ``σ̂² = mean((M ∗ x)²) / G`` over its pixels.
+
+Quantization: an image rounded to a grid of step Δ carries the rounding's
+variance Δ²/12 (white, independent of the signal for σ ≳ Δ/2) on top of
+the camera's noise; the NLF is the camera's noise before rounding
+(:func:`camnoise.model.simulate.true_nlf`), so :func:`quantization_variance`
+detects the 8-bit grid and the samples have Δ²/12 taken out.
+
+References
+----------
+J. Immerkær, "Fast noise variance estimation", Computer Vision and Image
+Understanding 64(2), 300–302, 1996, doi:10.1006/cviu.1996.0060.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camnoise.single.blocks import CELL
+
+__all__ = [
+    "FINE_KERNEL",
+    "MIN_FINE_GAIN",
+    "fine_gain",
+    "fine_moments",
+    "fine_sums",
+    "quantization_variance",
+]
+
+FINE_KERNEL = np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0]) / 6.0
+"""Immerkær's operator normalized to unit noise gain on white noise (Σ M² = 1)."""
+
+MIN_FINE_GAIN = 0.5
+"""Fine samples are made only for channels whose measured gain G is at least this:
+below it the operator sees less than half of the noise and ``1/G`` amplifies the
+texture it does see (``docs/single-image-estimator.md``)."""
+
+_GRID_8BIT = 255.0
+
+
+def _autocorr(k: np.ndarray) -> np.ndarray:
+    from scipy.signal import correlate2d
+
+    return correlate2d(k, k, mode="full")
+
+
+def fine_gain(rho: np.ndarray) -> tuple[float, float]:
+    """Noise gain G of :data:`FINE_KERNEL` and the variance factor of its output.
+
+    Parameters
+    ----------
+    rho : ndarray of shape (2L+1, 2L+1), L ≥ 2
+        Noise correlation by lag (centre = lag 0), as
+        :attr:`camnoise.single.segment.Correlation.rho`.
+
+    Returns
+    -------
+    (G, area2)
+        ``G = Σ_u A(u) ρ(u)``, the fraction of the noise variance the operator
+        passes, and ``Σ ρ_y(u)²`` of its output's correlation ``ρ_y = (A ∗ ρ) / G``
+        (``k_eff = k / area2``; 70²/36² ≈ 3.78 for white noise).
+    """
+    from scipy.signal import convolve2d
+
+    A = _autocorr(FINE_KERNEL)  # (5, 5), A[2, 2] = 1
+    L = rho.shape[0] // 2
+    if L < 2:
+        return 1.0, float(np.sum(A**2))
+    r = rho[L - 2: L + 3, L - 2: L + 3]
+    G = float(np.sum(A * r))
+    if G <= 0:
+        return 0.0, float("inf")
+    ry = convolve2d(A, rho, mode="full") / G
+    return G, float(np.sum(ry**2))
+
+
+def fine_moments(tiles: np.ndarray) -> np.ndarray:
+    """Integral images of ``(M ∗ x)²`` over 4×4 cells, shape (n, rows//4 + 1, cols//4 + 1, C).
+
+    The outermost pixel ring of each tile (where the 3×3 operator does not fit)
+    counts 0; :func:`fine_sums` divides by the pixels that do count.
+    """
+    n, H, W, C = tiles.shape
+    x = tiles
+    y = np.zeros((n, H, W, C))
+    inner = y[:, 1:-1, 1:-1]
+    for a in range(3):
+        for b in range(3):
+            w = FINE_KERNEL[a, b]
+            inner += w * x[:, a: H - 2 + a, b: W - 2 + b]
+    Hc, Wc = H // CELL, W // CELL
+    y2 = (y[:, : Hc * CELL, : Wc * CELL] ** 2).reshape(n, Hc, CELL, Wc, CELL, C).sum(axis=(2, 4))
+    cnt = np.zeros((H, W))
+    cnt[1:-1, 1:-1] = 1.0
+    cnt = cnt[: Hc * CELL, : Wc * CELL].reshape(Hc, CELL, Wc, CELL).sum(axis=(1, 3))
+    out = np.zeros((2, n, Hc + 1, Wc + 1, C))
+    out[0, :, 1:, 1:] = y2
+    out[1, :, 1:, 1:] = cnt[None, :, :, None]
+    np.cumsum(out, axis=2, out=out)
+    np.cumsum(out, axis=3, out=out)
+    return out
+
+
+def fine_sums(J: np.ndarray, b: int, off: int) -> tuple[np.ndarray, np.ndarray]:
+    """Σ (M ∗ x)² and the pixel count per b×b block at offset ``off``, each (n_blocks, C).
+
+    The blocks are in the order of :func:`camnoise.single.blocks.block_stats`.
+    """
+    _, n, Hc1, Wc1, C = J.shape
+    m, o = b // CELL, off // CELL
+    nr, nc = (Hc1 - 1 - o) // m, (Wc1 - 1 - o) // m
+    if nr <= 0 or nc <= 0:
+        return np.zeros((0, C)), np.zeros((0, C))
+    ia = slice(o, o + nr * m, m)
+    ib = slice(o + m, o + (nr + 1) * m, m)
+    ja = slice(o, o + nc * m, m)
+    jb = slice(o + m, o + (nc + 1) * m, m)
+    box = J[:, :, ib, jb] - J[:, :, ia, jb] - J[:, :, ib, ja] + J[:, :, ia, ja]
+    return box[0].reshape(-1, C), box[1].reshape(-1, C)
+
+
+def quantization_variance(f: np.ndarray) -> float:
+    """Δ²/12 if the data lie on the 8-bit grid (Δ = 1/255), else 0.
+
+    Checked on a subsample of at most about 40 000 values per channel; a 16-bit
+    grid's Δ²/12 (σ ≈ 4.4e-6) is negligible and not removed.
+    """
+    flat = f.reshape(-1, f.shape[-1])
+    step = max(1, flat.shape[0] // 40_000)
+    sub = flat[::step] * _GRID_8BIT
+    if np.all(np.abs(sub - np.rint(sub)) < 1e-6):
+        return 1.0 / (12.0 * _GRID_8BIT**2)
+    return 0.0
