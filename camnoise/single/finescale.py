@@ -28,10 +28,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from camnoise.single.blocks import CELL
+from camnoise.single.blocks import CELL, PAIRS
 
 __all__ = [
     "FINE_KERNEL",
+    "FINE_SCALES",
     "MIN_FINE_GAIN",
     "fine_gain",
     "fine_moments",
@@ -42,7 +43,13 @@ __all__ = [
 FINE_KERNEL = np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0]) / 6.0
 """Immerkær's operator normalized to unit noise gain on white noise (Σ M² = 1)."""
 
-MIN_FINE_GAIN = 0.5
+FINE_SCALES = (1, 2)
+"""Tap spacings of the operator tried per channel, finest first: spacing 1 sees
+almost none of the noise of a bilinear-demosaiced red or blue channel (G ≈ 0.03:
+the noise there is a smooth interpolation of samples two pixels apart), spacing 2
+sees about 0.6 of it (its taps fall on the same colour-filter sites)."""
+
+MIN_FINE_GAIN = 0.4
 """Fine samples are made only for channels whose measured gain G is at least this:
 below it the operator sees less than half of the noise and ``1/G`` amplifies the
 texture it does see (``docs/single-image-estimator.md``)."""
@@ -56,14 +63,24 @@ def _autocorr(k: np.ndarray) -> np.ndarray:
     return correlate2d(k, k, mode="full")
 
 
-def fine_gain(rho: np.ndarray) -> tuple[float, float]:
-    """Noise gain G of :data:`FINE_KERNEL` and the variance factor of its output.
+def _kernel(scale: int) -> np.ndarray:
+    """:data:`FINE_KERNEL` with its taps ``scale`` pixels apart."""
+    k = np.zeros((2 * scale + 1, 2 * scale + 1))
+    k[::scale, ::scale] = FINE_KERNEL
+    return k
+
+
+def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
+    """Noise gain G of :data:`FINE_KERNEL` (taps ``scale`` apart) and its output's area2.
 
     Parameters
     ----------
     rho : ndarray of shape (2L+1, 2L+1), L ≥ 2
         Noise correlation by lag (centre = lag 0), as
-        :attr:`camnoise.single.segment.Correlation.rho`.
+        :attr:`camnoise.single.segment.Correlation.rho`; lags outside the
+        window count as uncorrelated.
+    scale : int
+        Tap spacing in pixels.
 
     Returns
     -------
@@ -74,61 +91,71 @@ def fine_gain(rho: np.ndarray) -> tuple[float, float]:
     """
     from scipy.signal import convolve2d
 
-    A = _autocorr(FINE_KERNEL)  # (5, 5), A[2, 2] = 1
+    A = _autocorr(_kernel(scale))  # (4s + 1)², centre 1
+    h = A.shape[0] // 2
     L = rho.shape[0] // 2
-    if L < 2:
-        return 1.0, float(np.sum(A**2))
-    r = rho[L - 2: L + 3, L - 2: L + 3]
-    G = float(np.sum(A * r))
+    w = min(h, L)
+    G = float(np.sum(A[h - w: h + w + 1, h - w: h + w + 1] * rho[L - w: L + w + 1, L - w: L + w + 1]))
     if G <= 0:
         return 0.0, float("inf")
     ry = convolve2d(A, rho, mode="full") / G
     return G, float(np.sum(ry**2))
 
 
-def fine_moments(tiles: np.ndarray) -> np.ndarray:
-    """Integral images of ``(M ∗ x)²`` over 4×4 cells, shape (n, rows//4 + 1, cols//4 + 1, C).
+def fine_moments(tiles: np.ndarray, scale: int = 1) -> np.ndarray:
+    """Integral images of ``(M ∗ x)²`` over 4×4 cells, shape (2, n, rows//4 + 1, cols//4 + 1, C).
 
-    The outermost pixel ring of each tile (where the 3×3 operator does not fit)
-    counts 0; :func:`fine_sums` divides by the pixels that do count.
+    ``M`` is :data:`FINE_KERNEL` with taps ``scale`` apart.  The outermost
+    ``scale`` pixels of each tile (where the operator does not fit) count 0; the
+    second image counts the pixels that do, which :func:`fine_sums` divides by;
+    with three channels a third holds the cross products of the channel pairs
+    :data:`camnoise.single.blocks.PAIRS` (last axis the pair), K = 3.
     """
     n, H, W, C = tiles.shape
     x = tiles
+    s = scale
     y = np.zeros((n, H, W, C))
-    inner = y[:, 1:-1, 1:-1]
+    inner = y[:, s:-s, s:-s]
     for a in range(3):
         for b in range(3):
             w = FINE_KERNEL[a, b]
-            inner += w * x[:, a: H - 2 + a, b: W - 2 + b]
+            inner += w * x[:, a * s: H - 2 * s + a * s, b * s: W - 2 * s + b * s]
     Hc, Wc = H // CELL, W // CELL
-    y2 = (y[:, : Hc * CELL, : Wc * CELL] ** 2).reshape(n, Hc, CELL, Wc, CELL, C).sum(axis=(2, 4))
+    yc = y[:, : Hc * CELL, : Wc * CELL]
+    y2 = (yc**2).reshape(n, Hc, CELL, Wc, CELL, C).sum(axis=(2, 4))
     cnt = np.zeros((H, W))
-    cnt[1:-1, 1:-1] = 1.0
+    cnt[s:-s, s:-s] = 1.0
     cnt = cnt[: Hc * CELL, : Wc * CELL].reshape(Hc, CELL, Wc, CELL).sum(axis=(1, 3))
-    out = np.zeros((2, n, Hc + 1, Wc + 1, C))
+    out = np.zeros((3 if C == 3 else 2, n, Hc + 1, Wc + 1, C))
     out[0, :, 1:, 1:] = y2
     out[1, :, 1:, 1:] = cnt[None, :, :, None]
+    if C == 3:
+        for p_i, (a, b) in enumerate(PAIRS):
+            out[2, :, 1:, 1:, p_i] = (yc[..., a] * yc[..., b]).reshape(
+                n, Hc, CELL, Wc, CELL).sum(axis=(2, 4))
     np.cumsum(out, axis=2, out=out)
     np.cumsum(out, axis=3, out=out)
     return out
 
 
-def fine_sums(J: np.ndarray, b: int, off: int) -> tuple[np.ndarray, np.ndarray]:
-    """Σ (M ∗ x)² and the pixel count per b×b block at offset ``off``, each (n_blocks, C).
+def fine_sums(J: np.ndarray, b: int, off: int) -> tuple[np.ndarray, ...]:
+    """Σ (M ∗ x)², the pixel count (and the pair cross sums) per b×b block, each (n_blocks, C).
 
-    The blocks are in the order of :func:`camnoise.single.blocks.block_stats`.
+    The blocks are at offset ``off`` in the order of
+    :func:`camnoise.single.blocks.block_stats`; the cross sums come third when
+    ``J`` has them.
     """
     _, n, Hc1, Wc1, C = J.shape
     m, o = b // CELL, off // CELL
     nr, nc = (Hc1 - 1 - o) // m, (Wc1 - 1 - o) // m
     if nr <= 0 or nc <= 0:
-        return np.zeros((0, C)), np.zeros((0, C))
+        return tuple(np.zeros((0, C)) for _ in range(J.shape[0]))
     ia = slice(o, o + nr * m, m)
     ib = slice(o + m, o + (nr + 1) * m, m)
     ja = slice(o, o + nc * m, m)
     jb = slice(o + m, o + (nc + 1) * m, m)
     box = J[:, :, ib, jb] - J[:, :, ia, jb] - J[:, :, ib, ja] + J[:, :, ia, ja]
-    return box[0].reshape(-1, C), box[1].reshape(-1, C)
+    return tuple(v.reshape(-1, C) for v in box)
 
 
 def quantization_variance(f: np.ndarray) -> float:

@@ -36,7 +36,13 @@ from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import CELL, block_stats, cell_moments
-from camnoise.single.finescale import MIN_FINE_GAIN, fine_gain, fine_moments, fine_sums
+from camnoise.single.finescale import (
+    FINE_SCALES,
+    MIN_FINE_GAIN,
+    fine_gain,
+    fine_moments,
+    fine_sums,
+)
 from camnoise.single.texture import pair_scale, subtract_texture
 
 __all__ = [
@@ -492,8 +498,8 @@ def extract(
     per_size = []
     rho_l: list[np.ndarray] = []
     per_c_l: list[np.ndarray] = []
-    fine_l: list[tuple[np.ndarray, np.ndarray]] = []
-    J_fine = fine_moments(tiles) if fine else None
+    fine_l: dict[int, list[tuple[np.ndarray, ...]]] = {}
+    J_fine = {s: fine_moments(tiles, s) for s in FINE_SCALES} if fine else {}
     xr_l: list[np.ndarray] = []
     for b in sorted({int(v) for v in block_sizes}):
         parts = [block_stats(moments, b, off, with_cross=use_cross)
@@ -508,24 +514,43 @@ def extract(
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
             per_c_l.append(per_c)
             xr_l.append(xr)
-        if J_fine is not None:
-            fparts = [fine_sums(J_fine, b, off) for off in (0, CELL * ((b // 2) // CELL))]
-            fine_l.append((np.concatenate([p[0] for p in fparts]),
-                           np.concatenate([p[1] for p in fparts])))
+        for sc, J in J_fine.items():
+            fparts = [fine_sums(J, b, off) for off in (0, CELL * ((b // 2) // CELL))]
+            fine_l.setdefault(sc, []).append(
+                tuple(np.concatenate([p[i] for p in fparts]) for i in range(len(fparts[0]))))
         origin = np.concatenate([p[3] for p in parts])
         per_size.append((b, mean, rss, ok, origin))
     if correct_correlation:
         b, mean, rss, ok, origin = per_size[-1]
         ratio = None
         if fine_l:
-            y2, cnt = fine_l[-1]
+            y2, cnt = fine_l[FINE_SCALES[0]][-1][:2]
             ratio = (y2 / np.maximum(cnt, 1.0)) / np.maximum(rss / (b * b), 1e-300)
         corr = _correlation(tiles, origin, b, mean, rss, ok, ratio)
     else:
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
     n_par = 3.0 if fit_order == 1 else 6.0
-    gains = [fine_gain(corr.rho[c]) if fine else (0.0, 1.0) for c in range(C)]
+    # per channel the finest operator that sees at least MIN_FINE_GAIN of the noise
+    gains: list[tuple[int, float, float] | None] = []
+    for c in range(C):
+        pick = None
+        for sc in FINE_SCALES if fine else ():
+            G, a2 = fine_gain(corr.rho[c], sc)
+            if G >= MIN_FINE_GAIN:
+                pick = (sc, G, a2)
+                break
+        gains.append(pick)
+    fine_y2: dict[tuple[int, int], np.ndarray] = {}
+    for sc, per in fine_l.items():
+        a2_sc = float(np.mean([fine_gain(corr.rho[c], sc)[1] for c in range(C)]))
+        for i_s, parts_f in enumerate(per):
+            y2 = parts_f[0]
+            if texture_subtract is not None and len(parts_f) > 2 and use_cross:
+                ok_s = per_size[i_s][3]
+                k_f = float(per_size[i_s][0]) ** 2 / a2_sc
+                y2 = subtract_texture(y2, parts_f[2], ok_s, k_f, texture_subtract)
+            fine_y2[sc, i_s] = y2
     for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
         k = float(b * b)
         if texture_subtract is not None and use_cross:
@@ -542,9 +567,10 @@ def extract(
             ke_l.append(np.full(int(m.sum()), k / corr.area2[c]))
             if use_cross:
                 rho_l.append(per_c_l[i_s][m, c])
-            G, a2 = gains[c]
-            if fine_l and G >= MIN_FINE_GAIN:
-                y2, cnt = fine_l[i_s][0][m, c], fine_l[i_s][1][m, c]
+            g_c = gains[c]
+            if g_c is not None:
+                sc, G, a2 = g_c
+                y2, cnt = fine_y2[sc, i_s][m, c], fine_l[sc][i_s][1][m, c]
                 I_l.append(mean[m, c])
                 s_l.append(np.sqrt(_less_rounding(y2 / cnt, quant_var) / G))
                 k_l.append(cnt)
