@@ -451,7 +451,10 @@ def _less_shared(
         fl = p.reshape(len(o), -1)
         X.append(fl - (fl @ pinv.T) @ design.T)
     Xs = np.stack(X, axis=2)  # (n, k, 2)
-    xtx = np.einsum("nki,nkj->nij", Xs, Xs) + 1e-300 * np.eye(2)
+    xtx = np.einsum("nki,nkj->nij", Xs, Xs)
+    # a ridge of 1e-9 of the trace keeps flat (noise-free) channels solvable: β = 0 there
+    ridge = 1e-9 * np.trace(xtx, axis1=1, axis2=2) + 1e-300
+    xtx = xtx + ridge[:, None, None] * np.eye(2)
     xty = np.einsum("nki,nk->ni", Xs, res)
     beta = np.linalg.solve(xtx, xty[..., None])[..., 0]
     return res - np.einsum("nki,ni->nk", Xs, beta)
@@ -543,7 +546,8 @@ def extract(
         gains.append(pick)
     fine_y2: dict[tuple[int, int], np.ndarray] = {}
     for sc, per in fine_l.items():
-        a2_sc = float(np.mean([fine_gain(corr.rho[c], sc)[1] for c in range(C)]))
+        a2s = [fine_gain(corr.rho[c], sc)[1] for c in range(C)]
+        a2_sc = float(np.mean([v for v in a2s if np.isfinite(v)] or [1.0]))
         for i_s, parts_f in enumerate(per):
             y2 = parts_f[0]
             if texture_subtract is not None and len(parts_f) > 2 and use_cross:
@@ -571,13 +575,15 @@ def extract(
             if g_c is not None:
                 sc, G, a2 = g_c
                 y2, cnt = fine_y2[sc, i_s][m, c], fine_l[sc][i_s][1][m, c]
-                I_l.append(mean[m, c])
-                s_l.append(np.sqrt(_less_rounding(y2 / cnt, quant_var) / G))
-                k_l.append(cnt)
-                ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
-                ke_l.append(cnt / a2)
+                good = (cnt > 0) & np.isfinite(y2)
+                var = _less_rounding(y2[good] / cnt[good], quant_var) / G
+                I_l.append(mean[m, c][good])
+                s_l.append(np.sqrt(np.maximum(var, 0.0)))
+                k_l.append(cnt[good])
+                ch_l.append(np.full(int(good.sum()), c, dtype=np.int64))
+                ke_l.append(cnt[good] / a2)
                 if use_cross:
-                    rho_l.append(per_c_l[i_s][m, c])
+                    rho_l.append(per_c_l[i_s][m, c][good])
     names = ("R", "G", "B") if C == 3 else ("Y",)
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
