@@ -33,6 +33,7 @@ from camnoise.single.blocks import CELL, PAIRS
 __all__ = [
     "FINE_KERNEL",
     "FINE_SCALES",
+    "FINE_SWITCH_Z",
     "MIN_FINE_GAIN",
     "fine_gain",
     "fine_moments",
@@ -53,6 +54,10 @@ MIN_FINE_GAIN = 0.4
 """Fine samples are made only for channels whose measured gain G is at least this:
 below it the operator sees less than half of the noise and ``1/G`` amplifies the
 texture it does see (``docs/single-image-estimator.md``)."""
+
+FINE_SWITCH_Z: float | None = 2.0
+"""A block's fine sample replaces its block sample where lower by more than this many
+joint standard errors (None: both samples are kept)."""
 
 _GRID_8BIT = 255.0
 

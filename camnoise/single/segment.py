@@ -38,6 +38,7 @@ from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import CELL, block_stats, cell_moments
 from camnoise.single.finescale import (
     FINE_SCALES,
+    FINE_SWITCH_Z,
     MIN_FINE_GAIN,
     fine_gain,
     fine_moments,
@@ -564,14 +565,34 @@ def extract(
         for c in range(C):
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
+            var_b = _less_rounding(rss[m, c] / dof, quant_var)
+            ke_b = np.full(int(m.sum()), k / corr.area2[c])
+            cnt_b = np.full(int(m.sum()), k)
+            g_c = gains[c]
+            if g_c is not None and FINE_SWITCH_Z is not None:
+                # A block's fine sample replaces its block sample where it is lower by
+                # more than FINE_SWITCH_Z of their joint sampling error: texture the
+                # polynomial missed; elsewhere the block sample (more dof) stays.
+                sc, G, a2 = g_c
+                y2, cnt = fine_y2[sc, i_s][m, c], fine_l[sc][i_s][1][m, c]
+                good = (cnt > 0) & np.isfinite(y2)
+                var_f = np.where(
+                    good, _less_rounding(y2 / np.maximum(cnt, 1.0), quant_var) / G, np.inf
+                )
+                ke_f = np.maximum(cnt, 1.0) / a2
+                sd = np.sqrt(1.0 / (2.0 * ke_f) + 1.0 / (2.0 * ke_b))
+                use = good & (np.sqrt(var_f) < np.sqrt(var_b) * (1.0 - FINE_SWITCH_Z * sd))
+                var_b = np.where(use, var_f, var_b)
+                ke_b = np.where(use, ke_f, ke_b)
+                cnt_b = np.where(use, cnt, cnt_b)
+                g_c = None
             I_l.append(mean[m, c])
-            s_l.append(np.sqrt(_less_rounding(rss[m, c] / dof, quant_var)))
-            k_l.append(np.full(int(m.sum()), k))
+            s_l.append(np.sqrt(var_b))
+            k_l.append(cnt_b)
             ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
-            ke_l.append(np.full(int(m.sum()), k / corr.area2[c]))
+            ke_l.append(ke_b)
             if use_cross:
                 rho_l.append(per_c_l[i_s][m, c])
-            g_c = gains[c]
             if g_c is not None:
                 sc, G, a2 = g_c
                 y2, cnt = fine_y2[sc, i_s][m, c], fine_l[sc][i_s][1][m, c]
