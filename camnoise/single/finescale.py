@@ -55,7 +55,7 @@ MIN_FINE_GAIN = 0.4
 below it the operator sees less than half of the noise and ``1/G`` amplifies the
 texture it does see (``docs/single-image-estimator.md``)."""
 
-FINE_SWITCH_Z: float | None = 2.0
+FINE_SWITCH_Z: float | None = 3.0
 """A block's fine sample replaces its block sample where lower by more than this many
 joint standard errors (None: both samples are kept)."""
 
