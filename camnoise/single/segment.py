@@ -74,8 +74,8 @@ and 48, so that every block grid fits a tile)."""
 _CORR_LAG = 3  # autocorrelation window half-width in pixels
 _CORR_BLOCKS = 32  # smooth blocks pooled per channel for the correlation
 _CORR_POOL = 4
-"""With fine-scale samples, the correlation blocks are picked among this many times
-as many lowest-σ̂ candidates per bin (the least texture-dominated of them)."""
+"""With fine samples, the correlation blocks are the least texture-dominated of this
+many times as many lowest-σ̂ candidates per intensity bin."""
 
 
 @dataclass(frozen=True)
@@ -336,18 +336,20 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
 
 def _correlation(
     tiles: np.ndarray, origins: np.ndarray, b: int, mean: np.ndarray, rss: np.ndarray,
-    ok: np.ndarray, fine_ratio: np.ndarray | None = None,
+    ok: np.ndarray, fine: bool = False, fine_ratio: np.ndarray | None = None,
 ) -> Correlation:
     """Residual autocorrelation pooled over the smoothest blocks of side ``b``.
 
     Per channel and intensity bin (32 bins) the block with the lowest σ̂ is
     taken; residuals of its affine fit, normalized to unit variance, are
-    correlated over a (2L+1)² lag window.  With ``fine_ratio`` (n, C), the
-    fine-scale energy of each block over its residual energy, the blocks are
-    the :data:`_CORR_POOL` × as many lowest-σ̂ candidates, of which those with
-    the highest ratio are taken: texture lowers the ratio (the fine operator
-    sees little of it), so these are the blocks least dominated by texture,
-    whatever the noise's own correlation.
+    correlated over a (2L+1)² lag window.  With ``fine`` (three channels),
+    each residual first has the part the other channels' residuals explain
+    taken out (texture, shared by R, G and B).  With
+    ``fine_ratio`` (n, C: each block's spacing-1 fine energy over its residual
+    energy) the blocks are, per bin, those of the :data:`_CORR_POOL` × as many
+    lowest-σ̂ candidates with the highest ratio (the least texture-dominated;
+    on a texture-free field this choice reads the gain of white noise 2–8 %
+    high, see ``docs/single-image-estimator.md``).
     """
     from scipy.fft import irfft2, next_fast_len, rfft2
 
@@ -376,6 +378,9 @@ def _correlation(
         if fine_ratio is None:
             chosen = idx[order[rank < per_bin]]
         else:
+            # among _CORR_POOL x as many lowest-σ̂ candidates, those with the highest
+            # fine-to-residual energy ratio: texture lowers it (the fine operator sees
+            # little of it), so these are the least texture-dominated
             cand = order[rank < per_bin * _CORR_POOL]
             cb = bins[cand]
             order2 = np.lexsort((-fine_ratio[idx[cand], c], cb))
@@ -389,7 +394,7 @@ def _correlation(
         patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
         flat = patches.reshape(len(chosen), -1)
         res = flat - (flat @ pinv.T) @ design.T
-        if fine_ratio is not None and C == 3:
+        if fine and C == 3:
             res = _less_shared(res, tiles, o, rr_i, cc_i, c, pinv, design)
         v = res.var(axis=1)
         keep = v > 0
@@ -503,7 +508,6 @@ def extract(
     rho_l: list[np.ndarray] = []
     per_c_l: list[np.ndarray] = []
     fine_l: dict[int, list[tuple[np.ndarray, ...]]] = {}
-    J_fine = {s: fine_moments(tiles, s) for s in FINE_SCALES} if fine else {}
     xr_l: list[np.ndarray] = []
     for b in sorted({int(v) for v in block_sizes}):
         parts = [block_stats(moments, b, off, with_cross=use_cross)
@@ -518,19 +522,18 @@ def extract(
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
             per_c_l.append(per_c)
             xr_l.append(xr)
-        for sc, J in J_fine.items():
-            fparts = [fine_sums(J, b, off) for off in (0, CELL * ((b // 2) // CELL))]
-            fine_l.setdefault(sc, []).append(
-                tuple(np.concatenate([p[i] for p in fparts]) for i in range(len(fparts[0]))))
         origin = np.concatenate([p[3] for p in parts])
         per_size.append((b, mean, rss, ok, origin))
     if correct_correlation:
         b, mean, rss, ok, origin = per_size[-1]
         ratio = None
-        if fine_l:
-            y2, cnt = fine_l[FINE_SCALES[0]][-1][:2]
+        if fine:
+            J1 = fine_moments(tiles, FINE_SCALES[0])
+            fparts = [fine_sums(J1, b, off)[:2] for off in (0, CELL * ((b // 2) // CELL))]
+            y2 = np.concatenate([p[0] for p in fparts])
+            cnt = np.concatenate([p[1] for p in fparts])
             ratio = (y2 / np.maximum(cnt, 1.0)) / np.maximum(rss / (b * b), 1e-300)
-        corr = _correlation(tiles, origin, b, mean, rss, ok, ratio)
+        corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine), fine_ratio=ratio)
     else:
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
@@ -545,6 +548,13 @@ def extract(
                 pick = (sc, G, a2)
                 break
         gains.append(pick)
+    for sc in sorted({g[0] for g in gains if g is not None}):
+        J = fine_moments(tiles, sc)
+        for b_s, *_ in per_size:
+            fparts = [fine_sums(J, b_s, off) for off in (0, CELL * ((b_s // 2) // CELL))]
+            fine_l.setdefault(sc, []).append(
+                tuple(np.concatenate([p[i] for p in fparts]) for i in range(len(fparts[0]))))
+        del J
     fine_y2: dict[tuple[int, int], np.ndarray] = {}
     for sc, per in fine_l.items():
         a2s = [fine_gain(corr.rho[c], sc)[1] for c in range(C)]
