@@ -3,11 +3,14 @@
 Clean images through the simulated camera (:func:`camnoise.model.simulate.simulate_noise`,
 crf row 59 by default) at σs ∈ {0.005, 0.01, 0.02, 0.04} × σc ∈ {0.001, 0.002,
 0.005, 0.01}, 8-bit and 16-bit output, RGGB mosaic + bilinear demosaic ("dem") and
-white noise ("white").  Truth: :func:`camnoise.model.simulate.true_nlf` of the
-camera, which is the noise before the output is rounded to 8 or 16 bits; the
-estimator removes the rounding's Δ²/12 itself (``docs/single-image-estimator.md``,
-"Quantized data"), so an estimate is compared with the camera's NLF at either bit
-depth.
+white noise ("white").  Truth: the noise of the delivered file.
+:func:`camnoise.model.simulate.true_nlf` is the camera's noise before its output is
+rounded; at 8 bits the rounding is added exactly (:func:`rounded_sigma`: the
+simulator's clean values lie on the 8-bit grid, so the delivered value is the clean
+one plus the noise rounded to whole DN; ≈ √(σ² + Δ²/12) for σ ≳ Δ/2), at 16 bits
+it is negligible.  This is the NLF the estimator reports by default
+(``EstimateOptions.remove_quantization=False``) and what the real-pair ground
+truth measures (``docs/single-image-estimator.md``, "Quantized data").
 
 Per cell and method: ``ratio`` = median over images of the image's median
 estimate/true over its valid bins, ``relRMS`` = root mean square over images
@@ -74,6 +77,23 @@ def image_files(data: Path, which: str, n: int, seed: int) -> list[Path]:
     return out
 
 
+def rounded_sigma(sigma: np.ndarray, step: float) -> np.ndarray:
+    """Std of ``step · round(n / step)`` for ``n ~ N(0, σ²)``: noise rounded on a grid.
+
+    Exact sum over the grid cells (|k| ≤ 60 cells, beyond which the mass is nil
+    for σ ≤ 10 steps; larger σ use σ² + step²/12).
+    """
+    from scipy.special import ndtr
+
+    s = np.maximum(np.asarray(sigma, dtype=np.float64), 1e-12) / step
+    k = np.arange(-60, 61, dtype=np.float64)
+    z = s[..., None]
+    p = ndtr((k + 0.5) / z) - ndtr((k - 0.5) / z)
+    var = np.sum(p * k**2, axis=-1)
+    var = np.where(s > 10, s**2 + 1 / 12, var)
+    return np.sqrt(var) * step
+
+
 def _curve_errors(sigma: np.ndarray, valid: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """(median ratio, relative RMS) of a curve over its valid bins."""
     v = valid & (truth > 0)
@@ -101,6 +121,8 @@ def run_cell(
     from camnoise.single.estimate import estimate_nlf
 
     truth = true_nlf(crf, sigma_s, sigma_c, demosaic=demosaic, n_channels=3).sigma
+    if bits == 8:
+        truth = rounded_sigma(truth, 1 / 255)
     scale = 255 if bits == 8 else 65535
     dtype = np.uint8 if bits == 8 else np.uint16
     res: dict[str, dict[str, list[float]]] = {
@@ -178,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     bits = [int(b) for b in a.bits.split(",")]
     modes = [m == "dem" for m in a.modes.split(",")]
     print(f"{len(files)} images ({a.images}), crf {a.crf}, options {a.kw or 'default'}")
-    head = f"{'σs':>6} {'σc':>6} {'mode':>5} {'bit':>3} {'σ̄ true':>7} | camnoise ratio relRMS worst"
+    head = (f"{'σs':>6} {'σc':>6} {'mode':>5} {'bit':>3} {'σ̄ true':>7}"
+            " | camnoise ratio relRMS worst")
     for p in peers:
         head += f" | {p[:5]} ratio relRMS"
     print(head, flush=True)

@@ -112,8 +112,10 @@ class EstimateOptions:
         where the gain is at least 0.5 (white-ish noise).
     remove_quantization : bool
         When the data lie on the 8-bit grid, take the rounding's Δ²/12 out
-        of every sample's variance (the NLF is the camera's noise before the
-        output is rounded).
+        of every sample's variance, i.e. estimate the camera's noise before
+        its output was rounded.  Default False: the NLF is the noise of the
+        data as delivered, rounding included (what a multi-frame ground
+        truth of the same file measures).
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
         examines the whole image.
@@ -157,7 +159,7 @@ class EstimateOptions:
     texture_test: float | None = 5.0
     texture_subtraction: float | None = 4.0
     fine_scale_samples: bool = True
-    remove_quantization: bool = True
+    remove_quantization: bool = False
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
 
