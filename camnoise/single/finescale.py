@@ -100,7 +100,8 @@ def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
     h = A.shape[0] // 2
     L = rho.shape[0] // 2
     w = min(h, L)
-    G = float(np.sum(A[h - w: h + w + 1, h - w: h + w + 1] * rho[L - w: L + w + 1, L - w: L + w + 1]))
+    a_in = A[h - w: h + w + 1, h - w: h + w + 1]
+    G = float(np.sum(a_in * rho[L - w: L + w + 1, L - w: L + w + 1]))
     if G <= 0:
         return 0.0, float("inf")
     ry = convolve2d(A, rho, mode="full") / G
@@ -150,7 +151,7 @@ def fine_sums(J: np.ndarray, b: int, off: int) -> tuple[np.ndarray, ...]:
     :func:`camnoise.single.blocks.block_stats`; the cross sums come third when
     ``J`` has them.
     """
-    _, n, Hc1, Wc1, C = J.shape
+    _, _, Hc1, Wc1, C = J.shape
     m, o = b // CELL, off // CELL
     nr, nc = (Hc1 - 1 - o) // m, (Wc1 - 1 - o) // m
     if nr <= 0 or nc <= 0:
