@@ -10,13 +10,22 @@ texture far less; it sees the fraction ``G = Σ_u A(u) ρ(u)`` of the noise
 variance, where ``A`` is the autocorrelation of ``M`` (support ±2 px) and
 ``ρ`` the noise correlation measured by :mod:`camnoise.single.segment`
 (``G = 1`` for white noise, small where demosaicing smooths the noise).
-A block's fine sample is ``σ̂² = mean((M ∗ x)²) / G`` over its pixels.
+A block's fine sample is ``σ̂² = mean((M ∗ x)²) / G`` over its pixels, with
+the finest tap spacing of :data:`FINE_SCALES` whose G is at least
+:data:`MIN_FINE_GAIN`; it replaces the block's polynomial sample only where it
+is lower by more than :data:`FINE_SWITCH_Z` joint standard errors (texture the
+polynomial missed), so on noise-dominated blocks the block sample, with its
+larger effective count, stays.  Texture shared by R, G and B is taken out of
+the fine energy as out of the block RSS
+(:func:`camnoise.single.texture.subtract_texture`).
 
 Quantization: an image rounded to a grid of step Δ carries the rounding's
 variance Δ²/12 (white, independent of the signal for σ ≳ Δ/2) on top of
-the camera's noise; the NLF is the camera's noise before rounding
-(:func:`camnoise.model.simulate.true_nlf`), so :func:`quantization_variance`
-detects the 8-bit grid and the samples have Δ²/12 taken out.
+the camera's noise.  By default the NLF is the noise of the data as
+delivered, rounding included; with ``EstimateOptions.remove_quantization``
+:func:`quantization_variance` detects the 8-bit grid and Δ²/12 is taken out
+of every sample (the camera's noise before rounding, as
+:func:`camnoise.model.simulate.true_nlf`).
 
 References
 ----------
