@@ -121,7 +121,11 @@ def run_cell(
     from camnoise.single.estimate import estimate_nlf
 
     truth = true_nlf(crf, sigma_s, sigma_c, demosaic=demosaic, n_channels=3).sigma
+    scored = np.ones(truth.shape, dtype=bool)
     if bits == 8:
+        # below half a step the rounding of on-grid clean values removes the noise
+        # (the file's σ falls towards 0 there): those bins are not scored
+        scored = truth >= 0.5 / 255
         truth = rounded_sigma(truth, 1 / 255)
     scale = 255 if bits == 8 else 65535
     dtype = np.uint8 if bits == 8 else np.uint16
@@ -136,18 +140,19 @@ def run_cell(
         t = time.perf_counter()
         est = estimate_nlf(img, options=options)
         times.append(time.perf_counter() - t)
-        r, e = _curve_errors(est.sigma, np.asarray(est.valid), truth)
+        r, e = _curve_errors(est.sigma, np.asarray(est.valid) & scored, truth)
         res["camnoise"]["ratio"].append(r)
         res["camnoise"]["rel"].append(e)
         for name, fn in peers.items():
             p = fn(img)
             if name == "skimage":
-                r, e = _flat_errors(p.sigma, np.asarray(p.valid), truth)
+                r, e = _flat_errors(p.sigma, np.asarray(p.valid) & scored, truth)
             else:
-                r, e = _curve_errors(p.sigma, np.asarray(p.valid), truth)
+                r, e = _curve_errors(p.sigma, np.asarray(p.valid) & scored, truth)
             res[name]["ratio"].append(r)
             res[name]["rel"].append(e)
     out = {"sigma_s": sigma_s, "sigma_c": sigma_c, "demosaic": demosaic, "bits": bits,
+           "scored_fraction": float(scored.mean()),
            "truth_mean": float(truth.mean()), "time_median_s": float(np.median(times))}
     for m, d in res.items():
         ratio = np.asarray(d["ratio"])

@@ -586,6 +586,7 @@ def extract(
                 sc, G, a2 = g_c
                 y2, cnt = fine_y2[sc, i_s][m, c], fine_l[sc][i_s][1][m, c]
                 good = (cnt > 0) & np.isfinite(y2)
+                y2 = np.maximum(y2, 0.0)  # box sums of integral images: ±rounding at 0
                 var_f = np.where(
                     good, _less_rounding(y2 / np.maximum(cnt, 1.0), quant_var) / G, np.inf
                 )
