@@ -359,11 +359,16 @@ def test_abscissa_and_texture_options(camera_case):
     assert np.all(np.isfinite(mean.sigma))
     assert np.all(mean.sigma >= 0)
     # on the texture-free scene the mean-abscissa model lifts the dark valid bins
-    # towards the truth (the clean model reads them low)
-    dark = base.valid[1] & (truth.intensity < 0.25)
+    # towards the truth (the clean model reads them low); compared on the block
+    # samples alone: the two models differ there by 3e-5, less than the fine
+    # samples move both
+    blocks = EstimateOptions(fine_scale_samples=False)
+    base_b = estimate_nlf(img, options=blocks)
+    mean_b = estimate_nlf(img, options=dataclasses.replace(blocks, abscissa="mean"))
+    dark = base_b.valid[1] & (truth.intensity < 0.25)
     assert dark.any()
-    e_base = np.mean(base.sigma[1, dark] - truth.sigma[1, dark])
-    e_mean = np.mean(mean.sigma[1, dark] - truth.sigma[1, dark])
+    e_base = np.mean(base_b.sigma[1, dark] - truth.sigma[1, dark])
+    e_mean = np.mean(mean_b.sigma[1, dark] - truth.sigma[1, dark])
     assert e_mean > e_base
     tex = estimate_nlf(img, options=EstimateOptions(texture_test=3.0))
     assert tex.params["texture_test"] == 3.0
