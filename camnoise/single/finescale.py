@@ -127,27 +127,33 @@ def fine_moments(tiles: np.ndarray, scale: int = 1) -> np.ndarray:
     :data:`camnoise.single.blocks.PAIRS` (last axis the pair), K = 3.
     """
     n, H, W, C = tiles.shape
-    x = tiles
     s = scale
-    y = np.zeros((n, H, W, C))
-    inner = y[:, s:-s, s:-s]
-    for a in range(3):
-        for b in range(3):
-            w = FINE_KERNEL[a, b]
-            inner += w * x[:, a * s: H - 2 * s + a * s, b * s: W - 2 * s + b * s]
     Hc, Wc = H // CELL, W // CELL
-    yc = y[:, : Hc * CELL, : Wc * CELL]
-    y2 = (yc**2).reshape(n, Hc, CELL, Wc, CELL, C).sum(axis=(2, 4))
-    cnt = np.zeros((H, W))
-    cnt[s:-s, s:-s] = 1.0
-    cnt = cnt[: Hc * CELL, : Wc * CELL].reshape(Hc, CELL, Wc, CELL).sum(axis=(1, 3))
+    x = tiles[:, : Hc * CELL, : Wc * CELL].astype(np.float32)  # the cell sums stay float64
+    h, w = x.shape[1], x.shape[2]
+    y = np.zeros((n, h, w, C), dtype=np.float32)
+    # the operator is separable: a second difference along the columns, then the rows
+    d = x[:, :, : w - 2 * s] + x[:, :, 2 * s:]
+    d -= 2.0 * x[:, :, s: w - s]
+    inner = y[:, s: h - s, s: w - s]
+    np.add(d[:, : h - 2 * s], d[:, 2 * s:], out=inner)
+    inner -= 2.0 * d[:, s: h - s]
+    inner /= 6.0
+    del d, x
+
+    def cells(v: np.ndarray) -> np.ndarray:
+        # sum over 4×4 cells as two single-axis reductions: columns, then rows
+        v = v.reshape(n, h, Wc, CELL, -1).sum(axis=3, dtype=np.float64)
+        return v.reshape(n, Hc, CELL, Wc, -1).sum(axis=2)
+
+    cnt = np.zeros((h, w))
+    cnt[s: h - s, s: w - s] = 1.0
+    cnt = cnt.reshape(Hc, CELL, Wc, CELL).sum(axis=(1, 3))
     out = np.zeros((3 if C == 3 else 2, n, Hc + 1, Wc + 1, C))
-    out[0, :, 1:, 1:] = y2
+    out[0, :, 1:, 1:] = cells(y * y)
     out[1, :, 1:, 1:] = cnt[None, :, :, None]
     if C == 3:
-        for p_i, (a, b) in enumerate(PAIRS):
-            out[2, :, 1:, 1:, p_i] = (yc[..., a] * yc[..., b]).reshape(
-                n, Hc, CELL, Wc, CELL).sum(axis=(2, 4))
+        out[2, :, 1:, 1:] = cells(np.stack([y[..., a] * y[..., b] for a, b in PAIRS], axis=-1))
     np.cumsum(out, axis=2, out=out)
     np.cumsum(out, axis=3, out=out)
     return out

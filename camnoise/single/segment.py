@@ -336,7 +336,7 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
 
 def _correlation(
     tiles: np.ndarray, origins: np.ndarray, b: int, mean: np.ndarray, rss: np.ndarray,
-    ok: np.ndarray, fine: bool = False, fine_ratio: np.ndarray | None = None,
+    ok: np.ndarray, fine: bool = False,
 ) -> Correlation:
     """Residual autocorrelation pooled over the smoothest blocks of side ``b``.
 
@@ -344,12 +344,12 @@ def _correlation(
     taken; residuals of its affine fit, normalized to unit variance, are
     correlated over a (2L+1)² lag window.  With ``fine`` (three channels),
     each residual first has the part the other channels' residuals explain
-    taken out (texture, shared by R, G and B).  With
-    ``fine_ratio`` (n, C: each block's spacing-1 fine energy over its residual
-    energy) the blocks are, per bin, those of the :data:`_CORR_POOL` × as many
-    lowest-σ̂ candidates with the highest ratio (the least texture-dominated;
-    on a texture-free field this choice reads the gain of white noise 2–8 %
-    high, see ``docs/single-image-estimator.md``).
+    taken out (texture, shared by R, G and B), and the blocks are, per bin,
+    those of :data:`_CORR_POOL` × as many lowest-σ̂ candidates with the
+    highest spacing-1 fine energy over residual energy (texture lowers that
+    ratio: these are the least texture-dominated; on a texture-free field the
+    choice reads the gain of demosaiced noise 5–15 % high, see
+    ``docs/single-image-estimator.md``).
     """
     from scipy.fft import irfft2, next_fast_len, rfft2
 
@@ -375,7 +375,7 @@ def _correlation(
         start = np.r_[0, np.flatnonzero(sb[1:] != sb[:-1]) + 1]
         rank = np.arange(sb.size) - np.repeat(start, np.diff(np.r_[start, sb.size]))
         per_bin = max(1, -(-_CORR_BLOCKS // start.size))
-        if fine_ratio is None:
+        if not fine:
             chosen = idx[order[rank < per_bin]]
         else:
             # among _CORR_POOL x as many lowest-σ̂ candidates, those with the highest
@@ -383,7 +383,14 @@ def _correlation(
             # little of it), so these are the least texture-dominated
             cand = order[rank < per_bin * _CORR_POOL]
             cb = bins[cand]
-            order2 = np.lexsort((-fine_ratio[idx[cand], c], cb))
+            oc = origins[idx[cand]]
+            pr = oc[:, 1, None] + np.arange(b)[None, :]
+            pc = oc[:, 2, None] + np.arange(b)[None, :]
+            pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :], c]
+            d = pt[:, :, :-2] - 2.0 * pt[:, :, 1:-1] + pt[:, :, 2:]
+            y = (d[:, :-2] - 2.0 * d[:, 1:-1] + d[:, 2:]) / 6.0
+            ratio = np.mean(y * y, axis=(1, 2)) / np.maximum(rss[idx[cand], c] / (b * b), 1e-300)
+            order2 = np.lexsort((-ratio, cb))
             sb2 = cb[order2]
             start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
             rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
@@ -526,14 +533,7 @@ def extract(
         per_size.append((b, mean, rss, ok, origin))
     if correct_correlation:
         b, mean, rss, ok, origin = per_size[-1]
-        ratio = None
-        if fine:
-            J1 = fine_moments(tiles, FINE_SCALES[0])
-            fparts = [fine_sums(J1, b, off)[:2] for off in (0, CELL * ((b // 2) // CELL))]
-            y2 = np.concatenate([p[0] for p in fparts])
-            cnt = np.concatenate([p[1] for p in fparts])
-            ratio = (y2 / np.maximum(cnt, 1.0)) / np.maximum(rss / (b * b), 1e-300)
-        corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine), fine_ratio=ratio)
+        corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine))
     else:
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []

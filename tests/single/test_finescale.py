@@ -70,8 +70,11 @@ def test_fine_operator_annihilates_quadratics():
     r, c = np.mgrid[0:64, 0:64].astype(float)
     q = (0.1 + 0.01 * r + 0.02 * c + 1e-4 * r * r - 2e-4 * r * c + 3e-4 * c * c)
     J = fine_moments(q[None, :, :, None], 1)
-    y2, _ = fine_sums(J, 32, 0)[:2]
-    assert np.all(y2 < 1e-20)
+    y2, cnt = fine_sums(J, 32, 0)[:2]
+    # nothing left but float32 rounding (rms < 1e-6, 0.0003 DN at 8 bits)
+    assert np.all(y2 / cnt < 1e-12)
+    lin = fine_moments(q[None, :, :, None] + 1e-3 * np.sin(r)[None, :, :, None], 1)
+    assert np.all(fine_sums(lin, 32, 0)[0] / cnt > 1e-8)  # a ripple is seen
     assert np.sum(FINE_KERNEL**2) == pytest.approx(1.0)
 
 
