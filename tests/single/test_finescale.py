@@ -73,7 +73,7 @@ def test_fine_operator_annihilates_quadratics():
     y2, cnt = fine_sums(J, 32, 0)[:2]
     # nothing left but float32 rounding (rms < 1e-6, 0.0003 DN at 8 bits)
     assert np.all(y2 / cnt < 1e-12)
-    lin = fine_moments(q[None, :, :, None] + 1e-3 * np.sin(r)[None, :, :, None], 1)
+    lin = fine_moments(q[None, :, :, None] + 1e-3 * np.sin(r + c)[None, :, :, None], 1)
     assert np.all(fine_sums(lin, 32, 0)[0] / cnt > 1e-8)  # a ripple is seen
     assert np.sum(FINE_KERNEL**2) == pytest.approx(1.0)
 
