@@ -74,7 +74,8 @@ def test_fine_operator_annihilates_quadratics():
     # nothing left but float32 rounding (rms < 1e-6, 0.0003 DN at 8 bits)
     assert np.all(y2 / cnt < 1e-12)
     lin = fine_moments(q[None, :, :, None] + 1e-3 * np.sin(r + c)[None, :, :, None], 1)
-    assert np.all(fine_sums(lin, 32, 0)[0] / cnt > 1e-8)  # a ripple is seen
+    # a ripple is seen: (2 cos 1 − 2)² / 6 · 1e-3 · sin → mean square 0.99e-8
+    assert np.allclose(fine_sums(lin, 32, 0)[0] / cnt, 0.99e-8, rtol=0.05)
     assert np.sum(FINE_KERNEL**2) == pytest.approx(1.0)
 
 
