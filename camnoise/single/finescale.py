@@ -35,6 +35,9 @@ Understanding 64(2), 300–302, 1996, doi:10.1006/cviu.1996.0060.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
 from camnoise.single.blocks import CELL, PAIRS
@@ -44,9 +47,15 @@ __all__ = [
     "FINE_SCALES",
     "FINE_SWITCH_Z",
     "MIN_FINE_GAIN",
+    "FineChannel",
+    "fine_block_sums",
     "fine_gain",
     "fine_moments",
+    "fine_replace",
     "fine_sums",
+    "less_rounding",
+    "less_shared",
+    "patch_fine_ratio",
     "quantization_variance",
 ]
 
@@ -64,9 +73,9 @@ MIN_FINE_GAIN = 0.4
 below it the operator sees less than half of the noise and ``1/G`` amplifies the
 texture it does see (``docs/single-image-estimator.md``)."""
 
-FINE_SWITCH_Z: float | None = 3.0
+FINE_SWITCH_Z = 3.0
 """A block's fine sample replaces its block sample where lower by more than this many
-joint standard errors (None: both samples are kept)."""
+joint standard errors (``docs/single-image-estimator.md``)."""
 
 _GRID_8BIT = 255.0
 
@@ -191,3 +200,143 @@ def quantization_variance(f: np.ndarray) -> float:
     if np.all(np.abs(sub - np.rint(sub)) < 1e-6):
         return 1.0 / (12.0 * _GRID_8BIT**2)
     return 0.0
+
+
+def patch_fine_ratio(patches: np.ndarray, rss: np.ndarray) -> np.ndarray:
+    """Spacing-1 fine energy over residual energy of square blocks (n, b, b).
+
+    ``rss`` (n,) is each block's polynomial-fit residual sum of squares.  Texture
+    lowers the ratio (the fine operator sees little of it); pure noise gives G.
+    """
+    b = patches.shape[-1]
+    d = patches[:, :, :-2] - 2.0 * patches[:, :, 1:-1] + patches[:, :, 2:]
+    y = (d[:, :-2] - 2.0 * d[:, 1:-1] + d[:, 2:]) / 6.0
+    return np.mean(y * y, axis=(1, 2)) / np.maximum(rss / (b * b), 1e-300)
+
+
+def less_shared(
+    res: np.ndarray, tiles: np.ndarray, o: np.ndarray, rr_i: np.ndarray, cc_i: np.ndarray,
+    c: int, pinv: np.ndarray, design: np.ndarray,
+) -> np.ndarray:
+    """Residuals of channel ``c`` with the part the other two channels explain taken out.
+
+    ``res`` (n, k) are the affine-fit residuals of blocks at origins ``o`` (pixel
+    rows ``rr_i``, columns ``cc_i`` of ``tiles``); ``pinv`` and ``design`` are the
+    fit's.  Texture is shared by R, G and B (up to a gain) and camera noise is
+    nearly independent between channels, so a least-squares fit of each block's
+    residual on the other channels' residuals removes texture, not noise (it
+    costs the noise 2 of the block's k degrees of freedom).
+    """
+    X = []
+    for d in (d for d in range(3) if d != c):
+        p = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], d]
+        fl = p.reshape(len(o), -1)
+        X.append(fl - (fl @ pinv.T) @ design.T)
+    Xs = np.stack(X, axis=2)  # (n, k, 2)
+    xtx = np.einsum("nki,nkj->nij", Xs, Xs)
+    # a ridge of 1e-9 of the trace keeps flat (noise-free) channels solvable: β = 0 there
+    ridge = 1e-9 * np.trace(xtx, axis1=1, axis2=2) + 1e-300
+    xtx = xtx + ridge[:, None, None] * np.eye(2)
+    xty = np.einsum("nki,nk->ni", Xs, res)
+    beta = np.linalg.solve(xtx, xty[..., None])[..., 0]
+    return res - np.einsum("nki,ni->nk", Xs, beta)
+
+
+def less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:
+    """Variance with the rounding's Δ²/12 taken out, at least a quarter of the measured one.
+
+    Below σ ≈ Δ/2 the rounding of an undithered signal removes noise rather than
+    adding Δ²/12, so the correction is capped there.
+    """
+    if quant_var <= 0:
+        return var
+    return np.maximum(var - quant_var, 0.25 * var)
+
+
+@dataclass(frozen=True)
+class FineChannel:
+    """The fine samples of one channel: operator spacing, gain, and per-block sums.
+
+    ``energy[i]`` and ``count[i]`` are Σ (M ∗ x)² (shared texture removed) and
+    the pixel count of every block of the i-th block size, in the order of
+    :func:`camnoise.single.blocks.block_stats` (both grid offsets).
+    """
+
+    scale: int
+    gain: float
+    area2: float
+    energy: list[np.ndarray]
+    count: list[np.ndarray]
+
+
+def fine_block_sums(
+    tiles: np.ndarray, rho: np.ndarray, per_size: list[tuple[Any, ...]],
+    texture_subtract: float | None, *, fine: bool,
+) -> list[FineChannel | None]:
+    """Per channel, the fine sums of the finest spacing seeing ≥ :data:`MIN_FINE_GAIN`.
+
+    ``rho`` (C, 2L+1, 2L+1) is the measured noise correlation; ``per_size``
+    holds (b, mean, rss, ok, origin) per block size as in
+    :func:`camnoise.single.segment.extract`; with ``texture_subtract`` (z) the
+    energy shared by R, G and B is taken out
+    (:func:`camnoise.single.texture.subtract_texture`).  None for a channel
+    without fine samples (``fine`` False, or no spacing passes enough noise).
+    """
+    from camnoise.single.texture import subtract_texture
+
+    C = tiles.shape[-1]
+    picks: list[tuple[int, float, float] | None] = []
+    for c in range(C):
+        pick = None
+        for sc in FINE_SCALES if fine else ():
+            G, a2 = fine_gain(rho[c], sc)
+            if G >= MIN_FINE_GAIN:
+                pick = (sc, G, a2)
+                break
+        picks.append(pick)
+    sums: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+    for sc in sorted({p[0] for p in picks if p is not None}):
+        J = fine_moments(tiles, sc)
+        a2s = [fine_gain(rho[c], sc)[1] for c in range(C)]
+        a2_sc = float(np.mean([v for v in a2s if np.isfinite(v)] or [1.0]))
+        energy, count = [], []
+        for b, _, _, ok, _ in per_size:
+            parts = [fine_sums(J, b, off) for off in (0, CELL * ((b // 2) // CELL))]
+            cat = [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
+            y2 = cat[0]
+            if texture_subtract is not None and len(cat) > 2:
+                y2 = subtract_texture(y2, cat[2], ok, float(b) ** 2 / a2_sc, texture_subtract)
+            energy.append(y2)
+            count.append(cat[1])
+        sums[sc] = (energy, count)
+        del J
+    out: list[FineChannel | None] = []
+    for c, p in enumerate(picks):
+        if p is None:
+            out.append(None)
+            continue
+        energy, count = sums[p[0]]
+        out.append(FineChannel(p[0], p[1], p[2], [e[:, c] for e in energy],
+                               [n[:, c] for n in count]))
+    return out
+
+
+def fine_replace(
+    var: np.ndarray, k_eff: np.ndarray, count: np.ndarray, fc: FineChannel, i_size: int,
+    m: np.ndarray, quant_var: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Block samples (variance, k_eff, count of the blocks ``m``) with fine ones where lower.
+
+    A block's fine sample replaces its block sample where it is lower by more
+    than :data:`FINE_SWITCH_Z` joint sampling errors (texture the polynomial
+    missed); elsewhere the block sample, with its larger effective count, stays.
+    """
+    y2, cnt = fc.energy[i_size][m], fc.count[i_size][m]
+    good = (cnt > 0) & np.isfinite(y2)
+    y2 = np.maximum(np.where(good, y2, 0.0), 0.0)  # box sums of integral images: ±rounding
+    n = np.maximum(cnt, 1.0)
+    var_f = np.where(good, less_rounding(y2 / n, quant_var) / fc.gain, np.inf)
+    ke_f = n / fc.area2
+    sd = np.sqrt(1.0 / (2.0 * ke_f) + 1.0 / (2.0 * k_eff))
+    use = good & (np.sqrt(var_f) < np.sqrt(var) * (1.0 - FINE_SWITCH_Z * sd))
+    return np.where(use, var_f, var), np.where(use, ke_f, k_eff), np.where(use, cnt, count)

@@ -37,12 +37,11 @@ from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import CELL, block_stats, cell_moments
 from camnoise.single.finescale import (
-    FINE_SCALES,
-    FINE_SWITCH_Z,
-    MIN_FINE_GAIN,
-    fine_gain,
-    fine_moments,
-    fine_sums,
+    fine_block_sums,
+    fine_replace,
+    less_rounding,
+    less_shared,
+    patch_fine_ratio,
 )
 from camnoise.single.texture import pair_scale, subtract_texture
 
@@ -387,10 +386,7 @@ def _correlation(
             pr = oc[:, 1, None] + np.arange(b)[None, :]
             pc = oc[:, 2, None] + np.arange(b)[None, :]
             pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :], c]
-            d = pt[:, :, :-2] - 2.0 * pt[:, :, 1:-1] + pt[:, :, 2:]
-            y = (d[:, :-2] - 2.0 * d[:, 1:-1] + d[:, 2:]) / 6.0
-            ratio = np.mean(y * y, axis=(1, 2)) / np.maximum(rss[idx[cand], c] / (b * b), 1e-300)
-            order2 = np.lexsort((-ratio, cb))
+            order2 = np.lexsort((-patch_fine_ratio(pt, rss[idx[cand], c]), cb))
             sb2 = cb[order2]
             start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
             rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
@@ -402,7 +398,7 @@ def _correlation(
         flat = patches.reshape(len(chosen), -1)
         res = flat - (flat @ pinv.T) @ design.T
         if fine and C == 3:
-            res = _less_shared(res, tiles, o, rr_i, cc_i, c, pinv, design)
+            res = less_shared(res, tiles, o, rr_i, cc_i, c, pinv, design)
         v = res.var(axis=1)
         keep = v > 0
         if not keep.any():
@@ -446,33 +442,6 @@ def _correlation(
 
 
 
-def _less_shared(
-    res: np.ndarray, tiles: np.ndarray, o: np.ndarray, rr_i: np.ndarray, cc_i: np.ndarray,
-    c: int, pinv: np.ndarray, design: np.ndarray,
-) -> np.ndarray:
-    """Residuals of channel ``c`` with the part the other two channels explain taken out.
-
-    Texture is shared by R, G and B (up to a gain) and camera noise is nearly
-    independent between channels, so a least-squares fit of each block's residual
-    on the other channels' residuals removes texture, not noise (it costs the
-    noise 2 of the block's k degrees of freedom).
-    """
-    others = [d for d in range(3) if d != c]
-    X = []
-    for d in others:
-        p = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], d]
-        fl = p.reshape(len(o), -1)
-        X.append(fl - (fl @ pinv.T) @ design.T)
-    Xs = np.stack(X, axis=2)  # (n, k, 2)
-    xtx = np.einsum("nki,nkj->nij", Xs, Xs)
-    # a ridge of 1e-9 of the trace keeps flat (noise-free) channels solvable: β = 0 there
-    ridge = 1e-9 * np.trace(xtx, axis1=1, axis2=2) + 1e-300
-    xtx = xtx + ridge[:, None, None] * np.eye(2)
-    xty = np.einsum("nki,nk->ni", Xs, res)
-    beta = np.linalg.solve(xtx, xty[..., None])[..., 0]
-    return res - np.einsum("nki,ni->nk", Xs, beta)
-
-
 def extract(
     f: np.ndarray,
     *,
@@ -514,7 +483,6 @@ def extract(
     per_size = []
     rho_l: list[np.ndarray] = []
     per_c_l: list[np.ndarray] = []
-    fine_l: dict[int, list[tuple[np.ndarray, ...]]] = {}
     xr_l: list[np.ndarray] = []
     for b in sorted({int(v) for v in block_sizes}):
         parts = [block_stats(moments, b, off, with_cross=use_cross)
@@ -538,34 +506,8 @@ def extract(
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
     n_par = 3.0 if fit_order == 1 else 6.0
-    # per channel the finest operator that sees at least MIN_FINE_GAIN of the noise
-    gains: list[tuple[int, float, float] | None] = []
-    for c in range(C):
-        pick = None
-        for sc in FINE_SCALES if fine else ():
-            G, a2 = fine_gain(corr.rho[c], sc)
-            if G >= MIN_FINE_GAIN:
-                pick = (sc, G, a2)
-                break
-        gains.append(pick)
-    for sc in sorted({g[0] for g in gains if g is not None}):
-        J = fine_moments(tiles, sc)
-        for b_s, *_ in per_size:
-            fparts = [fine_sums(J, b_s, off) for off in (0, CELL * ((b_s // 2) // CELL))]
-            fine_l.setdefault(sc, []).append(
-                tuple(np.concatenate([p[i] for p in fparts]) for i in range(len(fparts[0]))))
-        del J
-    fine_y2: dict[tuple[int, int], np.ndarray] = {}
-    for sc, per in fine_l.items():
-        a2s = [fine_gain(corr.rho[c], sc)[1] for c in range(C)]
-        a2_sc = float(np.mean([v for v in a2s if np.isfinite(v)] or [1.0]))
-        for i_s, parts_f in enumerate(per):
-            y2 = parts_f[0]
-            if texture_subtract is not None and len(parts_f) > 2 and use_cross:
-                ok_s = per_size[i_s][3]
-                k_f = float(per_size[i_s][0]) ** 2 / a2_sc
-                y2 = subtract_texture(y2, parts_f[2], ok_s, k_f, texture_subtract)
-            fine_y2[sc, i_s] = y2
+    fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_subtract if use_cross else None,
+                              fine=bool(fine))
     for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
         k = float(b * b)
         if texture_subtract is not None and use_cross:
@@ -575,47 +517,19 @@ def extract(
         for c in range(C):
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
-            var_b = _less_rounding(rss[m, c] / dof, quant_var)
-            ke_b = np.full(int(m.sum()), k / corr.area2[c])
-            cnt_b = np.full(int(m.sum()), k)
-            g_c = gains[c]
-            if g_c is not None and FINE_SWITCH_Z is not None:
-                # A block's fine sample replaces its block sample where it is lower by
-                # more than FINE_SWITCH_Z of their joint sampling error: texture the
-                # polynomial missed; elsewhere the block sample (more dof) stays.
-                sc, G, a2 = g_c
-                y2, cnt = fine_y2[sc, i_s][m, c], fine_l[sc][i_s][1][m, c]
-                good = (cnt > 0) & np.isfinite(y2)
-                y2 = np.maximum(y2, 0.0)  # box sums of integral images: ±rounding at 0
-                var_f = np.where(
-                    good, _less_rounding(y2 / np.maximum(cnt, 1.0), quant_var) / G, np.inf
-                )
-                ke_f = np.maximum(cnt, 1.0) / a2
-                sd = np.sqrt(1.0 / (2.0 * ke_f) + 1.0 / (2.0 * ke_b))
-                use = good & (np.sqrt(var_f) < np.sqrt(var_b) * (1.0 - FINE_SWITCH_Z * sd))
-                var_b = np.where(use, var_f, var_b)
-                ke_b = np.where(use, ke_f, ke_b)
-                cnt_b = np.where(use, cnt, cnt_b)
-                g_c = None
+            var = less_rounding(rss[m, c] / dof, quant_var)
+            ke = np.full(int(m.sum()), k / corr.area2[c])
+            cnt = np.full(int(m.sum()), k)
+            fc = fine_at[c]
+            if fc is not None:
+                var, ke, cnt = fine_replace(var, ke, cnt, fc, i_s, m, quant_var)
             I_l.append(mean[m, c])
-            s_l.append(np.sqrt(var_b))
-            k_l.append(cnt_b)
+            s_l.append(np.sqrt(var))
+            k_l.append(cnt)
             ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
-            ke_l.append(ke_b)
+            ke_l.append(ke)
             if use_cross:
                 rho_l.append(per_c_l[i_s][m, c])
-            if g_c is not None:
-                sc, G, a2 = g_c
-                y2, cnt = fine_y2[sc, i_s][m, c], fine_l[sc][i_s][1][m, c]
-                good = (cnt > 0) & np.isfinite(y2)
-                var = _less_rounding(y2[good] / cnt[good], quant_var) / G
-                I_l.append(mean[m, c][good])
-                s_l.append(np.sqrt(np.maximum(var, 0.0)))
-                k_l.append(cnt[good])
-                ch_l.append(np.full(int(good.sum()), c, dtype=np.int64))
-                ke_l.append(cnt[good] / a2)
-                if use_cross:
-                    rho_l.append(per_c_l[i_s][m, c][good])
     names = ("R", "G", "B") if C == 3 else ("Y",)
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
@@ -625,17 +539,6 @@ def extract(
     if cross:
         return samples, corr, (np.concatenate(rho_l) if use_cross else None)
     return samples, corr
-
-
-def _less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:
-    """Variance with the rounding's Δ²/12 taken out, at least a quarter of the measured one.
-
-    Below σ ≈ Δ/2 the rounding of an undithered signal removes noise rather than
-    adding Δ²/12, so the correction is capped there.
-    """
-    if quant_var <= 0:
-        return var
-    return np.maximum(var - quant_var, 0.25 * var)
 
 
 def subset(samples: NoiseSamples, keep: np.ndarray) -> NoiseSamples:
