@@ -151,9 +151,11 @@ def fine_moments(tiles: np.ndarray, scale: int = 1) -> np.ndarray:
     del d, x
 
     def cells(v: np.ndarray) -> np.ndarray:
-        # sum over 4×4 cells as two single-axis reductions: columns, then rows
-        v = v.reshape(n, h, Wc, CELL, -1).sum(axis=3, dtype=np.float64)
-        return v.reshape(n, Hc, CELL, Wc, -1).sum(axis=2)
+        # sums over 4×4 cells as strided adds (much faster than reductions over a
+        # length-4 axis): columns in float32, then rows in float64
+        u = v[:, :, 0::CELL] + v[:, :, 1::CELL] + v[:, :, 2::CELL] + v[:, :, 3::CELL]
+        u64 = u.astype(np.float64)
+        return u64[:, 0::CELL] + u64[:, 1::CELL] + u64[:, 2::CELL] + u64[:, 3::CELL]
 
     cnt = np.zeros((h, w))
     cnt[s: h - s, s: w - s] = 1.0
@@ -214,32 +216,22 @@ def patch_fine_ratio(patches: np.ndarray, rss: np.ndarray) -> np.ndarray:
     return np.mean(y * y, axis=(1, 2)) / np.maximum(rss / (b * b), 1e-300)
 
 
-def less_shared(
-    res: np.ndarray, tiles: np.ndarray, o: np.ndarray, rr_i: np.ndarray, cc_i: np.ndarray,
-    c: int, pinv: np.ndarray, design: np.ndarray,
-) -> np.ndarray:
-    """Residuals of channel ``c`` with the part the other two channels explain taken out.
+def less_shared(res: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Residuals ``res`` (n, k) with the part the other channels' residuals explain taken out.
 
-    ``res`` (n, k) are the affine-fit residuals of blocks at origins ``o`` (pixel
-    rows ``rr_i``, columns ``cc_i`` of ``tiles``); ``pinv`` and ``design`` are the
-    fit's.  Texture is shared by R, G and B (up to a gain) and camera noise is
-    nearly independent between channels, so a least-squares fit of each block's
+    ``others`` (n, k, 2) are the same blocks' residuals in the two other channels.
+    Texture is shared by R, G and B (up to a gain) and camera noise is nearly
+    independent between channels, so a least-squares fit of each block's
     residual on the other channels' residuals removes texture, not noise (it
     costs the noise 2 of the block's k degrees of freedom).
     """
-    X = []
-    for d in (d for d in range(3) if d != c):
-        p = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], d]
-        fl = p.reshape(len(o), -1)
-        X.append(fl - (fl @ pinv.T) @ design.T)
-    Xs = np.stack(X, axis=2)  # (n, k, 2)
-    xtx = np.einsum("nki,nkj->nij", Xs, Xs)
+    xtx = np.einsum("nki,nkj->nij", others, others)
     # a ridge of 1e-9 of the trace keeps flat (noise-free) channels solvable: β = 0 there
     ridge = 1e-9 * np.trace(xtx, axis1=1, axis2=2) + 1e-300
     xtx = xtx + ridge[:, None, None] * np.eye(2)
-    xty = np.einsum("nki,nk->ni", Xs, res)
+    xty = np.einsum("nki,nk->ni", others, res)
     beta = np.linalg.solve(xtx, xty[..., None])[..., 0]
-    return res - np.einsum("nki,ni->nk", Xs, beta)
+    return res - np.einsum("nki,ni->nk", others, beta)
 
 
 def less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:

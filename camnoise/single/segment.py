@@ -385,20 +385,27 @@ def _correlation(
             oc = origins[idx[cand]]
             pr = oc[:, 1, None] + np.arange(b)[None, :]
             pc = oc[:, 2, None] + np.arange(b)[None, :]
-            pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :], c]
-            order2 = np.lexsort((-patch_fine_ratio(pt, rss[idx[cand], c]), cb))
+            pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # all channels
+            order2 = np.lexsort((-patch_fine_ratio(pt[..., c], rss[idx[cand], c]), cb))
             sb2 = cb[order2]
             start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
             rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
-            chosen = idx[cand[order2[rank2 < per_bin]]]
-        o = origins[chosen]
-        rr_i = o[:, 1, None] + np.arange(b)[None, :]
-        cc_i = o[:, 2, None] + np.arange(b)[None, :]
-        patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
-        flat = patches.reshape(len(chosen), -1)
-        res = flat - (flat @ pinv.T) @ design.T
-        if fine and C == 3:
-            res = less_shared(res, tiles, o, rr_i, cc_i, c, pinv, design)
+            sel = order2[rank2 < per_bin]
+            chosen = idx[cand[sel]]
+            cand_patches = pt[sel]
+        if fine:
+            flat3 = cand_patches.reshape(len(chosen), b * b, C)
+            res3 = flat3 - np.einsum("kp,npc->nkc", design, np.einsum("pk,nkc->npc", pinv, flat3))
+            res = res3[..., c]
+            if C == 3:
+                res = less_shared(res, res3[..., [d for d in range(3) if d != c]])
+        else:
+            o = origins[chosen]
+            rr_i = o[:, 1, None] + np.arange(b)[None, :]
+            cc_i = o[:, 2, None] + np.arange(b)[None, :]
+            patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
+            flat = patches.reshape(len(chosen), -1)
+            res = flat - (flat @ pinv.T) @ design.T
         v = res.var(axis=1)
         keep = v > 0
         if not keep.any():
