@@ -225,13 +225,13 @@ def less_shared(res: np.ndarray, others: np.ndarray) -> np.ndarray:
     residual on the other channels' residuals removes texture, not noise (it
     costs the noise 2 of the block's k degrees of freedom).
     """
-    xtx = np.einsum("nki,nkj->nij", others, others)
+    xt = others.transpose(0, 2, 1)
+    xtx = xt @ others
     # a ridge of 1e-9 of the trace keeps flat (noise-free) channels solvable: β = 0 there
     ridge = 1e-9 * np.trace(xtx, axis1=1, axis2=2) + 1e-300
     xtx = xtx + ridge[:, None, None] * np.eye(2)
-    xty = np.einsum("nki,nk->ni", others, res)
-    beta = np.linalg.solve(xtx, xty[..., None])[..., 0]
-    return res - np.einsum("nki,ni->nk", others, beta)
+    beta = np.linalg.solve(xtx, xt @ res[..., None])
+    return res - (others @ beta)[..., 0]
 
 
 def less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:

@@ -395,7 +395,7 @@ def _correlation(
             cand_patches = pt[sel]
         if fine:
             flat3 = cand_patches.reshape(len(chosen), b * b, C)
-            res3 = flat3 - np.einsum("kp,npc->nkc", design, np.einsum("pk,nkc->npc", pinv, flat3))
+            res3 = flat3 - design @ (pinv @ flat3)
             res = res3[..., c]
             if C == 3:
                 res = less_shared(res, res3[..., [d for d in range(3) if d != c]])
