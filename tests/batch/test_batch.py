@@ -18,6 +18,8 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 import camnoise
 from camnoise import batch
 from camnoise.batch.engine import make_local_cluster
@@ -195,13 +197,41 @@ def test_identical_new_files_in_one_run_are_written_once(tmp_path: Path, images:
     assert read_results(tmp_path / "res", dedupe=False).num_rows == 1
 
 
-def test_killed_worker_table_complete_without_duplicates(tmp_path: Path, client) -> None:
+def test_grouped_tasks_give_the_rows_of_single_tasks(tmp_path: Path, images: Path,
+                                                     client) -> None:
+    one = batch.run([images], out=tmp_path / "one", client=client, group=1)
+    three = batch.run([images], out=tmp_path / "three", client=client, group=3)
+    assert (three.n_done, three.n_failed) == (one.n_done, one.n_failed) == (N_GOOD, 1)
+    a = {r["sha256"]: r for r in read_results(tmp_path / "one").to_pylist()}
+    b = {r["sha256"]: r for r in read_results(tmp_path / "three").to_pylist()}
+    assert a.keys() == b.keys()
+    for k in a:
+        assert (a[k]["status"], a[k]["sigma"], a[k]["valid"]) == (
+            b[k]["status"], b[k]["sigma"], b[k]["valid"])
+
+
+def test_group_size_waits_for_a_measure_then_fills_half_a_second() -> None:
+    from camnoise.batch.engine import MAX_GROUP, group_size
+
+    assert group_size([0.1], remaining=500, n_threads=2) == 1  # one worker not heard from
+    assert group_size([0.1, 0.1], remaining=500, n_threads=2) == 5
+    assert group_size([0.001] * 4, remaining=10_000, n_threads=2) == MAX_GROUP
+    assert group_size([5.0, 5.0], remaining=500, n_threads=2) == 1  # long inputs alone
+    # The tail: never more than a quarter of what is left per worker thread.
+    assert group_size([0.1, 0.1], remaining=16, n_threads=2) == 2
+    assert group_size([0.1, 0.1], remaining=500, n_threads=2, fixed=7) == 7
+
+
+@pytest.mark.parametrize("group", [None, 4])
+def test_killed_worker_table_complete_without_duplicates(tmp_path: Path, client,
+                                                         group: int | None) -> None:
     d = tmp_path / "imgs"
     d.mkdir()
     n = 8
     for i in range(n):
         (d / f"k{i:02d}.png").write_bytes(encode_png(_noisy(100 + i)))
     killed: list[int] = []
+    client.wait_for_workers(2, timeout=120)  # the nanny restarts a worker killed before
 
     def kill_one(row: dict) -> None:
         # After the first row, SIGKILL the worker that did *not* just finish (it holds
@@ -213,7 +243,8 @@ def test_killed_worker_table_complete_without_duplicates(tmp_path: Path, client)
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 
-    s = batch.run([d], out=tmp_path / "res", client=client, on_row=kill_one, window=6)
+    s = batch.run([d], out=tmp_path / "res", client=client, on_row=kill_one, window=6,
+                  group=group)
     assert killed
     t = read_results(tmp_path / "res", dedupe=False)
     assert (s.n_done, s.n_failed) == (n, 0)
@@ -244,9 +275,12 @@ def test_interrupt_then_rerun_completes_without_recomputation(tmp_path: Path, si
                                                                client) -> None:
     d = tmp_path / "imgs"
     d.mkdir()
-    n = 10
+    # Enough inputs that the run cannot finish between the second partition and the
+    # signal, however fast the workers are.
+    n = 40
     for i in range(n):
         (d / f"s{i:02d}.png").write_bytes(encode_png(_noisy(200 + i)))
+    client.wait_for_workers(2, timeout=120)
     out = tmp_path / "res"
     # The command drives the test's cluster through --scheduler (the driver is the
     # process that gets the signal).
@@ -407,3 +441,50 @@ def test_import_camnoise_does_not_import_dask() -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        check=False)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+class _ExitOnBoom(WorkerPlugin):
+    """Worker plugin: the worker process dies on any input named ``boom*``."""
+
+    name = "camnoise-test-exit-on-boom"
+
+    def setup(self, worker) -> None:
+        import camnoise.batch.jobs as jobs
+
+        real = jobs.run_task
+
+        def run_task(spec, options, known=None):
+            if Path(spec.path).name.startswith("boom"):
+                os._exit(3)
+            return real(spec, options, known)
+
+        jobs.run_task = run_task
+
+
+def test_an_input_that_kills_its_worker_fails_alone_not_its_group(tmp_path: Path) -> None:
+    import cloudpickle
+    import dask
+    from distributed import Client
+
+    d = tmp_path / "imgs"
+    d.mkdir()
+    names = ["a0.png", "a1.png", "boom.png", "a2.png", "a3.png"]
+    for i, name in enumerate(names):
+        (d / name).write_bytes(encode_png(_noisy(300 + i, shape=(96, 128))))
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+            cluster = make_local_cluster(1)
+        with cluster, Client(cluster) as c:
+            c.register_plugin(_ExitOnBoom())
+            # One task in flight: an innocent input is never on the worker when it dies
+            # (Dask blames every task the dead worker held).
+            s = batch.run([d], out=tmp_path / "res", client=c, group=len(names), window=1)
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    rows = {Path(r["path"]).name: r for r in read_results(tmp_path / "res").to_pylist()}
+    assert set(rows) == set(names)
+    assert rows["boom.png"]["status"] == "error"
+    assert rows["boom.png"]["error_type"] == "KilledWorker"
+    assert {rows[n]["status"] for n in names if n != "boom.png"} == {"ok"}
+    assert (s.n_done, s.n_failed, s.n_duplicates) == (4, 1, 0)
