@@ -28,12 +28,13 @@ def crfs():
 
 def test_shipped_prior_structure(prior):
     assert prior.mean.shape == (256,)
-    assert 12 <= prior.m_max <= 16
+    n_quiet = prior.info["quiet_components"]
+    assert 12 <= prior.m_max - n_quiet <= 16
     assert prior.components.shape == (prior.m_max, 256)
     assert 1 <= prior.m <= prior.m_max
     W = prior.components
     assert np.allclose(W @ W.T, np.eye(prior.m_max), atol=1e-5)
-    assert np.all(np.diff(prior.eigenvalues) <= 0)
+    assert np.all(np.diff(prior.eigenvalues[: prior.m_max - n_quiet]) <= 0)  # main ones
     assert prior.eigenvalues.min() > 0
     assert prior.b_min.shape == prior.b_max.shape == (255,)
     assert prior.h_min.shape == prior.h_max.shape == (254,)
@@ -111,13 +112,20 @@ def test_reconstructs_offgrid_low_noise_cameras(prior, crfs):
     # Low- and mid-ISO cameras between the grid points: with all stored components
     # the RMS error stays below a quarter of the 8-bit quantization noise.
     sigma_q = 1 / (255 * np.sqrt(12))
-    errs = []
+    n_main = prior.m_max - prior.info["quiet_components"]
+    errs, rel, rel_main = [], [], []
     for row in crfs.saturated_rows[::19]:
         for ss, sc in [(0.002, 0.00015), (0.005, 0.0007), (0.012, 0.0015)]:
             t = tau_demosaic(crfs[row], ss, sc, channels="G")[0]
             r = prior.reconstruct(t, m=prior.m_max)
             errs.append(np.sqrt(np.mean((r - t) ** 2)))
-    assert np.max(errs) < 0.25 * sigma_q
+            rel.append(errs[-1] / t.mean())
+            r16 = prior.reconstruct(t, m=n_main)
+            rel_main.append(np.sqrt(np.mean((r16 - t) ** 2)) / t.mean())
+    assert np.max(errs) < 0.1 * sigma_q
+    # the appended low-noise components: about 1 % where the main ones leave 2-5 %
+    assert np.mean(rel) < 0.01
+    assert np.mean(rel) < 0.5 * np.mean(rel_main)
 
 
 def test_reconstructs_heldout_crfs(crfs):
@@ -175,6 +183,59 @@ def test_build_prior_exact_curves(crfs):
     assert np.allclose(p.tau_min, X.min(axis=0))
     with pytest.raises(InvalidInputError, match="curves must have shape"):
         build_prior(crfs, rows=rows, curves=tau[:3], m=3, n_folds=0, **grid)
+
+
+def test_weighted_pca_serves_quiet_cameras(crfs):
+    # Quiet and noisy cameras on 24 CRFs, whole CRFs held out: weighting each curve by
+    # 1 / its mean σ lowers the quiet cameras' relative error at the same m.
+    rows = crfs.saturated_rows[::8]
+    grid = {"sigma_s": [0.003, 0.12], "sigma_c": [0.0005, 0.04]}
+    low = {}
+    for p in (0.0, 1.0):
+        pr = build_prior(crfs, rows=rows, demosaic="factor", m=4, m_max=4, n_folds=3,
+                         weight_power=p, **grid)
+        low[p] = pr.info["heldout"]["subsets"]["low_noise"]["rel_rms"][-1]
+        assert pr.info["pca_weight_power"] == p
+        # The MAP's Gaussian prior needs the unweighted variance of each coefficient.
+        X = _factor_rows(crfs, rows, grid)
+        scores = (X - pr.mean) @ pr.components.T
+        np.testing.assert_allclose(pr.eigenvalues, (scores**2).sum(0) / (len(X) - 1),
+                                   rtol=1e-6)
+    assert low[1.0] < 0.7 * low[0.0], low
+    with pytest.raises(InvalidInputError, match="weight_power"):
+        build_prior(crfs, rows=rows, demosaic="factor", m=1, n_folds=0,
+                    weight_power=-1.0, **grid)
+
+
+def test_quiet_components_append_and_leave_the_main_ones(crfs):
+    rows = crfs.saturated_rows[::8]
+    grid = {"sigma_s": [0.003, 0.12], "sigma_c": [0.0005, 0.04]}
+    base = build_prior(crfs, rows=rows, demosaic="factor", m=4, m_max=4, n_folds=3, **grid)
+    ext = build_prior(crfs, rows=rows, demosaic="factor", m=4, m_max=4, n_folds=3,
+                      quiet_components=3, **grid)
+    assert (ext.m_max, ext.m) == (7, 4)
+    assert ext.info["quiet_components"] == 3
+    np.testing.assert_array_equal(ext.components[:4], base.components)
+    np.testing.assert_array_equal(ext.eigenvalues[:4], base.eigenvalues)
+    W = ext.components
+    np.testing.assert_allclose(W @ W.T, np.eye(7), atol=1e-10)
+    low = ext.info["heldout"]["subsets"]["low_noise"]["rel_rms"]
+    assert len(low) == 7
+    assert low[6] < 0.5 * low[3], low  # held-out quiet cameras: 3 more components help
+    X = _factor_rows(crfs, rows, grid)
+    scores = (X - ext.mean) @ W[4:].T
+    np.testing.assert_allclose(ext.eigenvalues[4:], (scores**2).sum(0) / (len(X) - 1),
+                               rtol=1e-6)
+    with pytest.raises(InvalidInputError, match="quiet_components"):
+        build_prior(crfs, rows=rows, demosaic="factor", m=1, n_folds=0,
+                    quiet_components=-1, **grid)
+
+
+def _factor_rows(crfs, rows, grid):
+    tau, _ = prior_build.training_set(crfs, rows=rows, **grid)
+    flat = tau.reshape(-1, 256)
+    fac = np.unique(np.round(np.asarray(prior_build.DEMOSAIC_FACTORS), 12))
+    return np.concatenate([f * flat for f in fac])
 
 
 def test_projection_algebra(prior):
