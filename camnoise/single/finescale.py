@@ -1,0 +1,334 @@
+"""Fine-scale noise samples: a 3×3 high-pass residual per block, and the output rounding.
+
+A block's polynomial-fit residual (:mod:`camnoise.single.blocks`) sees all of
+the noise, correlated or not, but also every texture the fit cannot follow;
+at low noise the texture of the smoothest blocks is as large as the noise.
+The 3×3 operator of Immerkær (1996), ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6``
+(a fourth-order mixed difference: it annihilates every quadratic, and
+smooth texture falls off as the fourth power of its frequency), sees
+texture far less; it sees the fraction ``G = Σ_u A(u) ρ(u)`` of the noise
+variance, where ``A`` is the autocorrelation of ``M`` (support ±2 px) and
+``ρ`` the noise correlation measured by :mod:`camnoise.single.segment`
+(``G = 1`` for white noise, small where demosaicing smooths the noise).
+A block's fine sample is ``σ̂² = mean((M ∗ x)²) / G`` over its pixels, with
+the finest tap spacing of :data:`FINE_SCALES` whose G is at least
+:data:`MIN_FINE_GAIN`; it replaces the block's polynomial sample only where it
+is lower by more than :data:`FINE_SWITCH_Z` joint standard errors (texture the
+polynomial missed), so on noise-dominated blocks the block sample, with its
+larger effective count, stays.  Texture shared by R, G and B is taken out of
+the fine energy as out of the block RSS
+(:func:`camnoise.single.texture.subtract_texture`).
+
+Quantization: an image rounded to a grid of step Δ carries the rounding's
+variance Δ²/12 (white, independent of the signal for σ ≳ Δ/2) on top of
+the camera's noise.  By default the NLF is the noise of the data as
+delivered, rounding included; with ``EstimateOptions.remove_quantization``
+:func:`quantization_variance` detects the 8-bit grid and Δ²/12 is taken out
+of every sample (the camera's noise before rounding, as
+:func:`camnoise.model.simulate.true_nlf`).
+
+References
+----------
+J. Immerkær, "Fast noise variance estimation", Computer Vision and Image
+Understanding 64(2), 300–302, 1996, doi:10.1006/cviu.1996.0060.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from camnoise.single.blocks import CELL, PAIRS
+
+__all__ = [
+    "FINE_KERNEL",
+    "FINE_SCALES",
+    "FINE_SWITCH_Z",
+    "MIN_FINE_GAIN",
+    "FineChannel",
+    "fine_block_sums",
+    "fine_gain",
+    "fine_moments",
+    "fine_replace",
+    "fine_sums",
+    "less_rounding",
+    "less_shared",
+    "patch_fine_ratio",
+    "quantization_variance",
+]
+
+FINE_KERNEL = np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0]) / 6.0
+"""Immerkær's operator normalized to unit noise gain on white noise (Σ M² = 1)."""
+
+FINE_SCALES = (1, 2)
+"""Tap spacings of the operator tried per channel, finest first: spacing 1 sees
+almost none of the noise of a bilinear-demosaiced red or blue channel (G ≈ 0.03:
+the noise there is a smooth interpolation of samples two pixels apart), spacing 2
+sees about 0.6 of it (its taps fall on the same colour-filter sites)."""
+
+MIN_FINE_GAIN = 0.4
+"""Fine samples are made only for channels whose measured gain G is at least this:
+below it the operator sees less than half of the noise and ``1/G`` amplifies the
+texture it does see (``docs/single-image-estimator.md``)."""
+
+FINE_SWITCH_Z = 3.0
+"""A block's fine sample replaces its block sample where lower by more than this many
+joint standard errors (``docs/single-image-estimator.md``)."""
+
+_GRID_8BIT = 255.0
+
+
+def _autocorr(k: np.ndarray) -> np.ndarray:
+    from scipy.signal import correlate2d
+
+    return correlate2d(k, k, mode="full")
+
+
+def _kernel(scale: int) -> np.ndarray:
+    """:data:`FINE_KERNEL` with its taps ``scale`` pixels apart."""
+    k = np.zeros((2 * scale + 1, 2 * scale + 1))
+    k[::scale, ::scale] = FINE_KERNEL
+    return k
+
+
+def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
+    """Noise gain G of :data:`FINE_KERNEL` (taps ``scale`` apart) and its output's area2.
+
+    Parameters
+    ----------
+    rho : ndarray of shape (2L+1, 2L+1), L ≥ 2
+        Noise correlation by lag (centre = lag 0), as
+        :attr:`camnoise.single.segment.Correlation.rho`; lags outside the
+        window count as uncorrelated.
+    scale : int
+        Tap spacing in pixels.
+
+    Returns
+    -------
+    (G, area2)
+        ``G = Σ_u A(u) ρ(u)``, the fraction of the noise variance the operator
+        passes, and ``Σ ρ_y(u)²`` of its output's correlation ``ρ_y = (A ∗ ρ) / G``
+        (``k_eff = k / area2``; 70²/36² ≈ 3.78 for white noise).
+    """
+    from scipy.signal import convolve2d
+
+    A = _autocorr(_kernel(scale))  # (4s + 1)², centre 1
+    h = A.shape[0] // 2
+    L = rho.shape[0] // 2
+    w = min(h, L)
+    a_in = A[h - w: h + w + 1, h - w: h + w + 1]
+    G = float(np.sum(a_in * rho[L - w: L + w + 1, L - w: L + w + 1]))
+    if G <= 0:
+        return 0.0, float("inf")
+    ry = convolve2d(A, rho, mode="full") / G
+    return G, float(np.sum(ry**2))
+
+
+def fine_moments(tiles: np.ndarray, scale: int = 1) -> np.ndarray:
+    """Integral images of ``(M ∗ x)²`` over 4×4 cells, shape (2, n, rows//4 + 1, cols//4 + 1, C).
+
+    ``M`` is :data:`FINE_KERNEL` with taps ``scale`` apart.  The outermost
+    ``scale`` pixels of each tile (where the operator does not fit) count 0; the
+    second image counts the pixels that do, which :func:`fine_sums` divides by;
+    with three channels a third holds the cross products of the channel pairs
+    :data:`camnoise.single.blocks.PAIRS` (last axis the pair), K = 3.
+    """
+    n, H, W, C = tiles.shape
+    s = scale
+    Hc, Wc = H // CELL, W // CELL
+    x = tiles[:, : Hc * CELL, : Wc * CELL].astype(np.float32)  # the cell sums stay float64
+    h, w = x.shape[1], x.shape[2]
+    y = np.zeros((n, h, w, C), dtype=np.float32)
+    # the operator is separable: a second difference along the columns, then the rows
+    d = x[:, :, : w - 2 * s] + x[:, :, 2 * s:]
+    d -= 2.0 * x[:, :, s: w - s]
+    inner = y[:, s: h - s, s: w - s]
+    np.add(d[:, : h - 2 * s], d[:, 2 * s:], out=inner)
+    inner -= 2.0 * d[:, s: h - s]
+    inner /= 6.0
+    del d, x
+
+    def cells(v: np.ndarray) -> np.ndarray:
+        # sums over 4×4 cells as strided adds (much faster than reductions over a
+        # length-4 axis): columns in float32, then rows in float64
+        u = v[:, :, 0::CELL] + v[:, :, 1::CELL] + v[:, :, 2::CELL] + v[:, :, 3::CELL]
+        u64 = u.astype(np.float64)
+        return u64[:, 0::CELL] + u64[:, 1::CELL] + u64[:, 2::CELL] + u64[:, 3::CELL]
+
+    cnt = np.zeros((h, w))
+    cnt[s: h - s, s: w - s] = 1.0
+    cnt = cnt.reshape(Hc, CELL, Wc, CELL).sum(axis=(1, 3))
+    out = np.zeros((3 if C == 3 else 2, n, Hc + 1, Wc + 1, C))
+    out[0, :, 1:, 1:] = cells(y * y)
+    out[1, :, 1:, 1:] = cnt[None, :, :, None]
+    if C == 3:
+        out[2, :, 1:, 1:] = cells(np.stack([y[..., a] * y[..., b] for a, b in PAIRS], axis=-1))
+    np.cumsum(out, axis=2, out=out)
+    np.cumsum(out, axis=3, out=out)
+    return out
+
+
+def fine_sums(J: np.ndarray, b: int, off: int) -> tuple[np.ndarray, ...]:
+    """Σ (M ∗ x)², the pixel count (and the pair cross sums) per b×b block, each (n_blocks, C).
+
+    The blocks are at offset ``off`` in the order of
+    :func:`camnoise.single.blocks.block_stats`; the cross sums come third when
+    ``J`` has them.
+    """
+    _, _, Hc1, Wc1, C = J.shape
+    m, o = b // CELL, off // CELL
+    nr, nc = (Hc1 - 1 - o) // m, (Wc1 - 1 - o) // m
+    if nr <= 0 or nc <= 0:
+        return tuple(np.zeros((0, C)) for _ in range(J.shape[0]))
+    ia = slice(o, o + nr * m, m)
+    ib = slice(o + m, o + (nr + 1) * m, m)
+    ja = slice(o, o + nc * m, m)
+    jb = slice(o + m, o + (nc + 1) * m, m)
+    box = J[:, :, ib, jb] - J[:, :, ia, jb] - J[:, :, ib, ja] + J[:, :, ia, ja]
+    return tuple(v.reshape(-1, C) for v in box)
+
+
+def quantization_variance(f: np.ndarray) -> float:
+    """Δ²/12 if the data lie on the 8-bit grid (Δ = 1/255), else 0.
+
+    Checked on a subsample of at most about 40 000 values per channel; a 16-bit
+    grid's Δ²/12 (σ ≈ 4.4e-6) is negligible and not removed.
+    """
+    flat = f.reshape(-1, f.shape[-1])
+    step = max(1, flat.shape[0] // 40_000)
+    sub = flat[::step] * _GRID_8BIT
+    if np.all(np.abs(sub - np.rint(sub)) < 1e-6):
+        return 1.0 / (12.0 * _GRID_8BIT**2)
+    return 0.0
+
+
+def patch_fine_ratio(patches: np.ndarray, rss: np.ndarray) -> np.ndarray:
+    """Spacing-1 fine energy over residual energy of square blocks (n, b, b).
+
+    ``rss`` (n,) is each block's polynomial-fit residual sum of squares.  Texture
+    lowers the ratio (the fine operator sees little of it); pure noise gives G.
+    """
+    b = patches.shape[-1]
+    d = patches[:, :, :-2] - 2.0 * patches[:, :, 1:-1] + patches[:, :, 2:]
+    y = (d[:, :-2] - 2.0 * d[:, 1:-1] + d[:, 2:]) / 6.0
+    return np.mean(y * y, axis=(1, 2)) / np.maximum(rss / (b * b), 1e-300)
+
+
+def less_shared(res: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Residuals ``res`` (n, k) with the part the other channels' residuals explain taken out.
+
+    ``others`` (n, k, 2) are the same blocks' residuals in the two other channels.
+    Texture is shared by R, G and B (up to a gain) and camera noise is nearly
+    independent between channels, so a least-squares fit of each block's
+    residual on the other channels' residuals removes texture, not noise (it
+    costs the noise 2 of the block's k degrees of freedom).
+    """
+    xt = others.transpose(0, 2, 1)
+    xtx = xt @ others
+    # a ridge of 1e-9 of the trace keeps flat (noise-free) channels solvable: β = 0 there
+    ridge = 1e-9 * np.trace(xtx, axis1=1, axis2=2) + 1e-300
+    xtx = xtx + ridge[:, None, None] * np.eye(2)
+    beta = np.linalg.solve(xtx, xt @ res[..., None])
+    return res - (others @ beta)[..., 0]
+
+
+def less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:
+    """Variance with the rounding's Δ²/12 taken out, at least a quarter of the measured one.
+
+    Below σ ≈ Δ/2 the rounding of an undithered signal removes noise rather than
+    adding Δ²/12, so the correction is capped there.
+    """
+    if quant_var <= 0:
+        return var
+    return np.maximum(var - quant_var, 0.25 * var)
+
+
+@dataclass(frozen=True)
+class FineChannel:
+    """The fine samples of one channel: operator spacing, gain, and per-block sums.
+
+    ``energy[i]`` and ``count[i]`` are Σ (M ∗ x)² (shared texture removed) and
+    the pixel count of every block of the i-th block size, in the order of
+    :func:`camnoise.single.blocks.block_stats` (both grid offsets).
+    """
+
+    scale: int
+    gain: float
+    area2: float
+    energy: list[np.ndarray]
+    count: list[np.ndarray]
+
+
+def fine_block_sums(
+    tiles: np.ndarray, rho: np.ndarray, per_size: list[tuple[Any, ...]],
+    texture_subtract: float | None, *, fine: bool,
+) -> list[FineChannel | None]:
+    """Per channel, the fine sums of the finest spacing seeing ≥ :data:`MIN_FINE_GAIN`.
+
+    ``rho`` (C, 2L+1, 2L+1) is the measured noise correlation; ``per_size``
+    holds (b, mean, rss, ok, origin) per block size as in
+    :func:`camnoise.single.segment.extract`; with ``texture_subtract`` (z) the
+    energy shared by R, G and B is taken out
+    (:func:`camnoise.single.texture.subtract_texture`).  None for a channel
+    without fine samples (``fine`` False, or no spacing passes enough noise).
+    """
+    from camnoise.single.texture import subtract_texture
+
+    C = tiles.shape[-1]
+    picks: list[tuple[int, float, float] | None] = []
+    for c in range(C):
+        pick = None
+        for sc in FINE_SCALES if fine else ():
+            G, a2 = fine_gain(rho[c], sc)
+            if G >= MIN_FINE_GAIN:
+                pick = (sc, G, a2)
+                break
+        picks.append(pick)
+    sums: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+    for sc in sorted({p[0] for p in picks if p is not None}):
+        J = fine_moments(tiles, sc)
+        a2s = [fine_gain(rho[c], sc)[1] for c in range(C)]
+        a2_sc = float(np.mean([v for v in a2s if np.isfinite(v)] or [1.0]))
+        energy, count = [], []
+        for b, _, _, ok, _ in per_size:
+            parts = [fine_sums(J, b, off) for off in (0, CELL * ((b // 2) // CELL))]
+            cat = [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
+            y2 = cat[0]
+            if texture_subtract is not None and len(cat) > 2:
+                y2 = subtract_texture(y2, cat[2], ok, float(b) ** 2 / a2_sc, texture_subtract)
+            energy.append(y2)
+            count.append(cat[1])
+        sums[sc] = (energy, count)
+        del J
+    out: list[FineChannel | None] = []
+    for c, p in enumerate(picks):
+        if p is None:
+            out.append(None)
+            continue
+        energy, count = sums[p[0]]
+        out.append(FineChannel(p[0], p[1], p[2], [e[:, c] for e in energy],
+                               [n[:, c] for n in count]))
+    return out
+
+
+def fine_replace(
+    var: np.ndarray, k_eff: np.ndarray, count: np.ndarray, fc: FineChannel, i_size: int,
+    m: np.ndarray, quant_var: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Block samples (variance, k_eff, count of the blocks ``m``) with fine ones where lower.
+
+    A block's fine sample replaces its block sample where it is lower by more
+    than :data:`FINE_SWITCH_Z` joint sampling errors (texture the polynomial
+    missed); elsewhere the block sample, with its larger effective count, stays.
+    """
+    y2, cnt = fc.energy[i_size][m], fc.count[i_size][m]
+    good = (cnt > 0) & np.isfinite(y2)
+    y2 = np.maximum(np.where(good, y2, 0.0), 0.0)  # box sums of integral images: ±rounding
+    n = np.maximum(cnt, 1.0)
+    var_f = np.where(good, less_rounding(y2 / n, quant_var) / fc.gain, np.inf)
+    ke_f = n / fc.area2
+    sd = np.sqrt(1.0 / (2.0 * ke_f) + 1.0 / (2.0 * k_eff))
+    use = good & (np.sqrt(var_f) < np.sqrt(var) * (1.0 - FINE_SWITCH_Z * sd))
+    return np.where(use, var_f, var), np.where(use, ke_f, k_eff), np.where(use, cnt, count)
