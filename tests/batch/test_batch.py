@@ -275,9 +275,10 @@ def test_interrupt_then_rerun_completes_without_recomputation(tmp_path: Path, si
                                                                client) -> None:
     d = tmp_path / "imgs"
     d.mkdir()
-    # Enough inputs that the run cannot finish between the second partition and the
-    # signal, however fast the workers are.
-    n = 40
+    # The posterior job (about a second an input) leaves seconds between the second
+    # partition and the end of the run, so the signal lands mid-run even when this
+    # test process is starved of CPU by a loaded machine.
+    n = 12
     for i in range(n):
         (d / f"s{i:02d}.png").write_bytes(encode_png(_noisy(200 + i)))
     client.wait_for_workers(2, timeout=120)
@@ -285,7 +286,8 @@ def test_interrupt_then_rerun_completes_without_recomputation(tmp_path: Path, si
     # The command drives the test's cluster through --scheduler (the driver is the
     # process that gets the signal).
     cmd = [sys.executable, "-m", "camnoise", "batch", str(d), "--out", str(out),
-           "--scheduler", client.scheduler.address, "--partition-rows", "1", "-q"]
+           "--scheduler", client.scheduler.address, "--partition-rows", "1", "--job",
+           "posterior", "--max-steps", "2000", "-q"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             text=True)
