@@ -448,6 +448,10 @@ def run(
 # as the queue drains so the last tasks still spread over every worker.
 TARGET_TASK_S = 0.5
 MAX_GROUP = 16
+# Driver-side CPU of one task round trip (scheduler, gather, bookkeeping), measured
+# 10-12 ms here: on a large cluster tasks must be long enough that the driver keeps
+# up, so the target grows with the worker threads (half the driver's capacity).
+DRIVER_S_PER_TASK = 0.01
 
 
 def group_size(task_s: list[float], remaining: int, n_threads: int,
@@ -469,7 +473,9 @@ def group_size(task_s: list[float], remaining: int, n_threads: int,
     -------
     int
         1 until every worker thread has finished an input; then enough inputs
-        for :data:`TARGET_TASK_S` seconds of work, at most :data:`MAX_GROUP`
+        for :data:`TARGET_TASK_S` seconds of work (more on a cluster so large
+        that the driver's per-task cost would bind: twice
+        :data:`DRIVER_S_PER_TASK` per worker thread), at most :data:`MAX_GROUP`
         and at most a quarter of the remaining inputs per worker thread.
 
     Examples
@@ -480,13 +486,16 @@ def group_size(task_s: list[float], remaining: int, n_threads: int,
     1
     >>> group_size([], remaining=200, n_threads=2)
     1
+    >>> group_size([0.6] * 100, remaining=10**6, n_threads=100)  # 12 MP on 100 workers
+    4
     """
     if fixed is not None:
         return max(int(fixed), 1)
     if len(task_s) < n_threads:
         return 1
     typical = float(np.median(task_s[-64:]))
-    want = math.ceil(TARGET_TASK_S / max(typical, 1e-3))
+    target = max(TARGET_TASK_S, 2.0 * DRIVER_S_PER_TASK * n_threads)
+    want = math.ceil(target / max(typical, 1e-3))
     tail = max(remaining // (4 * max(n_threads, 1)), 1)
     return int(max(min(want, MAX_GROUP, tail), 1))
 

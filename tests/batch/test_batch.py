@@ -220,6 +220,8 @@ def test_group_size_waits_for_a_measure_then_fills_half_a_second() -> None:
     # The tail: never more than a quarter of what is left per worker thread.
     assert group_size([0.1, 0.1], remaining=16, n_threads=2) == 2
     assert group_size([0.1, 0.1], remaining=500, n_threads=2, fixed=7) == 7
+    # 100 worker threads: tasks of 2 s keep the driver at half its capacity.
+    assert group_size([0.6] * 100, remaining=10**6, n_threads=100) == 4
 
 
 @pytest.mark.parametrize("group", [None, 4])
