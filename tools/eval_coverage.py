@@ -1,35 +1,37 @@
-"""Calibration and validation of the posterior bands (issue 5).
+"""Calibration and validation of the posterior bands.
 
-Synthetic mode (default): clean BSDS500 images go through a random saturated
-DoRF CRF, CCD noise of random σs, σc, RGGB mosaic + bilinear demosaic and 8-bit
-quantization (camnoise.model.simulate); the true NLF (camnoise.model.simulate.true_nlf) is
-known.  For every image the posterior is sampled and we record, in each bin
-where the MAP is supported by data (``valid``), whether the truth lies inside
-the equal-tailed band at several credibilities.
+Synthetic cases: clean BSDS500 images go through a random saturated DoRF CRF,
+CCD noise of random σs, σc, RGGB mosaic + bilinear demosaic and 8-bit
+quantization (camnoise.model.simulate); the true NLF (camnoise.model.simulate.true_nlf)
+is known.  Real cases: the pairs of real_pairs/nam_cbdnet and real_pairs/cc60_xu2018
+(σ of noisy − mean per intensity bin, 32 bins with ≥ 300 px; the band rebinned to
+32 by averaging), grouped by camera.
 
-  --split train --inflation 1 --calibrate
-        sample the raw posterior on BSDS500 *train* and fit the band inflation c
-        that makes the pooled 90 % band cover 90 % (exact offline: the inflated
-        band is median + c (q - median)); prints it and the coverage it predicts
-        at every level.  Put it in camnoise.single.posterior.DEFAULT_INFLATION.
-  --split test
-        validate the shipped defaults on BSDS500 *test* (never used for fitting).
-  --temperature / --model-error / --inflation
-        try other calibrations (likelihood tempering, model-error floor).
+The one calibration command (re-run it whenever the estimator changes):
 
-Reproduce the figures of tools/results/posterior-coverage.md:
+  python tools/eval_coverage.py --calibrate --cache CACHE_DIR
 
-  python tools/eval_coverage.py --split train --n-images 24 --seed 101 --inflation 1 \
-      --calibrate
-  python tools/eval_coverage.py --split test --n-images 32 --seed 7 \
-      --plot tools/results/posterior-coverage.png
-  python tools/eval_coverage.py --real --n-images 25
+samples the posterior with every calibrated term of the band model off
+(``inflation=1``, ``discrepancy_gain=0``, ``extrapolation_growth=0``; the
+effective counts of ``error_correlation`` stay on, they are part of the
+sampled likelihood) on 24 BSDS500 *train* cases (seed 101) and on every real
+pair, caches the draws in CACHE_DIR (a re-run reuses them), then fits offline,
+exactly (the band model acts on the draws):
 
-Real mode (--real): on real_pairs/nam_cbdnet, the fraction of measured bins
-(σ of noisy − mean per intensity bin, 32 bins with ≥ 300 px) inside the 90 %
-band rebinned to 32 bins by averaging.
+  1. the processing discrepancy (gain λ₁, reference area A₀) on the real pairs,
+     cross-validated by camera (each camera's coverage from a fit on the others);
+  2. the inflation c on the synthetic train cases (the c closest to calibrated
+     over the 50/68/80/90/95 % bands, on measured bins), with 1. applied;
+  3. the extrapolation growth g on the synthetic train cases' unmeasured bins.
 
-Writes a JSON of the per-image records and (with --plot) a PNG.
+It prints the values to put in camnoise.single.posterior (DEFAULT_*).
+
+Validation of the shipped defaults (never used for fitting):
+
+  python tools/eval_coverage.py --split test --n-images 32 --seed 7
+  python tools/eval_coverage.py --real            # by camera, all 79 pairs
+
+Writes a JSON of the per-image records (--out) and (with --plot) a PNG.
 """
 
 from __future__ import annotations
@@ -161,8 +163,6 @@ def run_synthetic(args) -> dict:
            "n_images": len(records), "seconds_total": time.perf_counter() - t_all,
            "records": records}
     out["table"] = _table(records)
-    if args.calibrate:
-        out["calibration"] = _calibrate(records, out["inflation"])
     return out
 
 
@@ -187,20 +187,6 @@ def _table(records: list[dict]) -> dict:
     return tab
 
 
-def _coverage_c(records: list[dict], level: float, c: float) -> float:
-    """Pooled coverage of the band of draws inflated by c about the median."""
-    hit, n = 0, 0
-    for r in records:
-        if not r["n_valid"]:
-            continue
-        e = np.asarray(r["err"])
-        dl = np.asarray(r["dev_levels"][str(level)]["dl"])
-        du = np.asarray(r["dev_levels"][str(level)]["du"])
-        hit += int(np.sum((e >= -c * dl) & (e <= c * du)))
-        n += e.size
-    return hit / max(n, 1)
-
-
 def _sampler_options(args: argparse.Namespace, T: float) -> Any:
     """The sampler settings of the command line (defaults where not given)."""
     from camnoise.single.posterior import PosteriorOptions
@@ -212,101 +198,278 @@ def _sampler_options(args: argparse.Namespace, T: float) -> Any:
     return PosteriorOptions(**kw)
 
 
-def _calibrate(records: list[dict], inflation0: float) -> dict:
-    """Fit the inflation c (relative to the run's) that makes the 90 % band cover 90 %
-    (``inflation``), and the c closest to calibrated over all levels
-    (``inflation_all_levels``, the library default since 2026-12-16).
-
-    The band of draws inflated by c about the median is median + c (q - median)
-    exactly, so coverage(c) is computed from the stored deviations, for every
-    level; bisection on c for the pooled 90 % coverage.
-    """
-    lo, hi = 0.5, 50.0
-    for _ in range(50):
-        mid = np.sqrt(lo * hi)
-        if _coverage_c(records, 0.9, mid) < 0.9:
-            lo = mid
-        else:
-            hi = mid
-    c = float(hi)
-    # The band's shape is not that of the raw posterior (one c cannot calibrate every
-    # level): also the c with the least mean |coverage − level| over all LEVELS.
-    grid = np.exp(np.linspace(np.log(1.0), np.log(20.0), 241))
-    miss = [np.mean([abs(_coverage_c(records, L, g) - L) for L in LEVELS]) for g in grid]
-    c_all = float(grid[int(np.argmin(miss))])
-    return {
-        "inflation_relative": c,
-        "inflation": c * inflation0,
-        "inflation_all_levels": c_all * inflation0,
-        "predicted_coverage_all_levels": {str(L): _coverage_c(records, L, c_all)
-                                          for L in LEVELS},
-        "predicted_coverage": {str(L): _coverage_c(records, L, c) for L in LEVELS},
-        "coverage_vs_c": {f"{cc:g}": _coverage_c(records, 0.9, cc)
-                          for cc in (1, 2, 3, 4, 5, 6, 8)},
-    }
-
-
 # --------------------------------------------------------------------------- real pairs
+def camera_of(meta: dict) -> str:
+    """The camera body of a real pair (the cross-validation fold): ISO dropped."""
+    cam = str(meta.get("camera", "?"))
+    return cam.split(" ISO")[0]
+
+
 def run_real(args) -> dict:
-    from _protocols import read_rgb, real_pair_gt
+    """The shipped defaults on every real pair, grouped by camera."""
+    from eval_processing import real_cases
 
     from camnoise.single.posterior import DEFAULT_TEMPERATURE, sample_posterior
 
     T = DEFAULT_TEMPERATURE if args.temperature is None else args.temperature
-    root = args.data / "real_pairs" / "nam_cbdnet"
-    files = sorted((root / "Nam_patches").glob("*_noise.png"))[: args.n_images]
     records = []
-    for f in files:
-        idx = f.name.split("_")[0]
-        noisy = read_rgb(f)
-        mean = read_rgb(root / "Nam_patch_GT" / f"{idx}_gt.png")
-        gt, cnt = real_pair_gt(noisy, mean)
+    for meta, noisy, gt, cnt in real_cases(args.data, ("nam", "cc60")):
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
-            post = sample_posterior(noisy, rng=int(idx),
-                                    sampler=_sampler_options(args, T))
+            post = sample_posterior(noisy, rng=15, sampler=_sampler_options(args, T))
         dt = time.perf_counter() - t0
-        nb = gt.shape[1]
-        C = post.median.shape[0]
-
-        def reb(a, C=C, nb=nb):
-            return a.reshape(C, nb, -1).mean(axis=2)
-
-        lo, hi, med, mp = reb(post.lower), reb(post.upper), reb(post.median), reb(post.map.sigma)
-        ok = np.isfinite(gt) & (gt > 0)
-        ins = (gt >= lo) & (gt <= hi)
-        wgt = cnt.astype(float)
-        rec = {
-            "pair": idx, "seconds": dt, "n_bins": int(ok.sum()),
-            "inside_90": float(ins[ok].mean()),
-            "inside_90_weighted": float(np.sum(wgt[ok] * ins[ok]) / np.sum(wgt[ok])),
-            "below": float((gt[ok] < lo[ok]).mean()),
-            "above": float((gt[ok] > hi[ok]).mean()),
-            "median_rel_err": float(np.sum(wgt[ok] * np.abs(med[ok] - gt[ok]) / gt[ok])
-                                    / np.sum(wgt[ok])),
-            "map_rel_err": float(np.sum(wgt[ok] * np.abs(mp[ok] - gt[ok]) / gt[ok])
-                                 / np.sum(wgt[ok])),
-            "stop_reason": post.diagnostics["stop_reason"],
-            "n_tau": post.diagnostics["n_tau"],
-            "tau_max": post.diagnostics["tau_max"],
-            "acceptance": post.diagnostics["acceptance_fraction"],
-            "warnings": [str(x.message) for x in w],
-        }
+        rec = {**meta, "fold": camera_of(meta), "seconds": dt,
+               **_real_figures(post.median, post.lower, post.upper, gt, cnt),
+               "stop_reason": post.diagnostics["stop_reason"],
+               "n_tau": post.diagnostics["n_tau"],
+               "processing_excess": post.diagnostics.get("processing_excess"),
+               "warnings": [str(x.message) for x in w]}
         records.append(rec)
-        print(f"pair {idx}: bins={rec['n_bins']} inside90={rec['inside_90']:.2f} "
-              f"below={rec['below']:.2f} above={rec['above']:.2f} "
+        print(f"{meta['name']:>40}: bins={rec['n_bins']} inside90={rec['inside_90']:.2f} "
+              f"above={rec['above']:.2f} below={rec['below']:.2f} "
               f"rel(median)={rec['median_rel_err']:.3f} {dt:.1f}s", flush=True)
-    n_in = sum(r["inside_90"] * r["n_bins"] for r in records)
-    n_all = sum(r["n_bins"] for r in records)
-    return {
-        "mode": "real", "temperature": T, "n_pairs": len(records), "records": records,
-        "pooled_inside_90": n_in / max(n_all, 1),
-        "median_inside_90": float(np.median([r["inside_90"] for r in records])),
-        "pooled_below": sum(r["below"] * r["n_bins"] for r in records) / max(n_all, 1),
-        "pooled_above": sum(r["above"] * r["n_bins"] for r in records) / max(n_all, 1),
-        "median_rel_err_median": float(np.median([r["median_rel_err"] for r in records])),
+    return {"mode": "real", "temperature": T, "n_pairs": len(records), "records": records,
+            "by_camera": _by_fold(records)}
+
+
+def _reb(a: np.ndarray, nb: int = 32) -> np.ndarray:
+    return a.reshape(a.shape[0], nb, -1).mean(axis=2)
+
+
+def _real_figures(med, lo, hi, gt, cnt) -> dict:
+    """Band figures of one real pair on its truth bins (32-bin protocol)."""
+    L, H, M = _reb(lo), _reb(hi), _reb(med)
+    ok = np.isfinite(gt) & (gt > 0)
+    w = cnt[ok].astype(float)
+    ins = (gt[ok] >= L[ok]) & (gt[ok] <= H[ok])
+    return {"n_bins": int(ok.sum()), "inside_90": float(ins.mean()),
+            "below": float((gt[ok] < L[ok]).mean()), "above": float((gt[ok] > H[ok]).mean()),
+            "width": float(np.median((H[ok] - L[ok]) / gt[ok])),
+            "median_rel_err": float(np.sum(w * np.abs(M[ok] - gt[ok]) / gt[ok]) / np.sum(w))}
+
+
+def _by_fold(records: list[dict]) -> dict:
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(r["fold"], []).append(r)
+    groups["all"] = records
+    out = {}
+    for k, rs in groups.items():
+        n = np.array([r["n_bins"] for r in rs], dtype=float)
+        out[k] = {"n": len(rs),
+                  "inside_90": float(np.sum(n * [r["inside_90"] for r in rs]) / n.sum()),
+                  "above": float(np.sum(n * [r["above"] for r in rs]) / n.sum()),
+                  "below": float(np.sum(n * [r["below"] for r in rs]) / n.sum()),
+                  "width": float(np.median([r["width"] for r in rs])),
+                  "median_rel_err": float(np.median([r["median_rel_err"] for r in rs]))}
+    return out
+
+
+# --------------------------------------------------------------------------- calibration
+RAW = {"inflation": 1.0, "discrepancy_gain": 0.0, "extrapolation_growth": 0.0}
+"""The band-model terms that the calibration fits, off while the draws are cached."""
+_CACHE_DRAWS = 400
+
+
+def harvest(args: argparse.Namespace) -> list[Path]:
+    """Cache raw posterior draws of the calibration cases under ``args.cache``."""
+    from eval_processing import real_cases
+
+    import camnoise.single.posterior as cp
+    from camnoise.nlf import jsonable
+    from camnoise.single.posterior import PosteriorOptions, sample_posterior
+
+    cp._MAX_DRAWS = _CACHE_DRAWS
+    cache: Path = args.cache
+    cache.mkdir(parents=True, exist_ok=True)
+    opts = PosteriorOptions(**RAW)
+    paths = []
+
+    def keep(name: str, img, seed: int, truth, cnt, meta: dict) -> None:
+        path = cache / f"{name}.npz"
+        paths.append(path)
+        if path.exists():
+            return
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            post = sample_posterior(img, rng=seed, sampler=opts)
+        d = post.diagnostics
+        tmp = cache / f".{name}.tmp.npz"
+        np.savez_compressed(
+            tmp, draws=post.draws.astype(np.float32), valid=post.map.valid, truth=truth,
+            cnt=np.zeros(0) if cnt is None else cnt,
+            correlation_area=np.asarray(post.map.diagnostics.get("correlation_area", [0.0])),
+            bits=-1 if d.get("bit_depth") is None else int(d["bit_depth"]),
+            meta=json.dumps(jsonable(meta)))
+        os.replace(tmp, path)
+        print(f"cached {name} ({d['time_total_s']:.1f} s)", flush=True)
+
+    for k, (name, img, truth, params) in enumerate(
+            _cases(args.data, "train", args.n_images, args.seed)):
+        keep(f"syn_train_{args.seed}_{k:02d}_{name}", img, args.seed + k, truth.sigma, None,
+             {"kind": "syn", **params})
+    for meta, noisy, gt, cnt in real_cases(args.data, ("nam", "cc60")):
+        keep(f"real_{meta['set']}_{meta['name']}", noisy, 15, gt, cnt,
+             {"kind": "real", "fold": camera_of(meta), **meta})
+    return paths
+
+
+class Cached:
+    """One cached case: raw draws and what the band model needs."""
+
+    def __init__(self, path: Path) -> None:
+        from camnoise.single import bands
+
+        z = np.load(path)
+        self.name = path.stem
+        self.meta = json.loads(str(z["meta"]))
+        self.kind = self.meta["kind"]
+        self.fold = self.meta.get("fold")
+        self.draws = z["draws"].astype(np.float64)
+        self.med = np.median(self.draws, axis=0)
+        self.valid = z["valid"].astype(bool)
+        self.truth, self.cnt = z["truth"], z["cnt"]
+        self.area = z["correlation_area"]
+        bits = int(z["bits"])
+        self.floor = bands.quantization_floor(None if bits < 0 else bits)
+        self.dist = bands.distance_to_measured(self.valid)
+
+    def band(self, p: dict, levels=LEVELS) -> dict:
+        """Quantiles of the band-model draws at every level (C, 256)."""
+        from camnoise.single import bands
+
+        lam = p["gain"] * bands.processing_excess(self.area, p["reference"])
+        d = bands.apply_band_model(
+            self.draws, self.med, inflation=p["c"], distance=self.dist,
+            extrapolation_growth=p["g"], discrepancy=lam, floor=self.floor,
+            rng=np.random.default_rng(0))
+        d.sort(axis=0)  # one sort serves every quantile (linear interpolation, as np.quantile)
+        n = d.shape[0]
+
+        def q(a: float) -> np.ndarray:
+            pos = a * (n - 1)
+            i = int(np.floor(pos))
+            j = min(i + 1, n - 1)
+            return d[i] + (pos - i) * (d[j] - d[i])
+
+        out = {"median": q(0.5)}
+        for L in levels:
+            a = (1 - L) / 2
+            out[L] = (q(a), q(1 - a))
+        return out
+
+
+def _score(cases: list[Cached], p: dict, *, where: str = "measured") -> dict:
+    """Pooled coverage per level, width and misses of ``cases`` under band parameters p."""
+    hits = {L: [] for L in LEVELS}
+    above, below, widths = [], [], []
+    for cs in cases:
+        b = cs.band(p)
+        if cs.kind == "syn":
+            t = cs.truth
+            m = cs.valid if where == "measured" else (~cs.valid & (t > 0))
+            for L in LEVELS:
+                lo, hi = b[L]
+                hits[L].append(((t >= lo) & (t <= hi))[m])
+            lo, hi = b[0.9]
+            above.append((t > hi)[m])
+            below.append((t < lo)[m])
+            if m.any():
+                widths.append(float(np.median(((hi - lo) / t)[m])))
+        else:
+            gt = cs.truth
+            ok = np.isfinite(gt) & (gt > 0)
+            for L in LEVELS:
+                lo, hi = (_reb(x) for x in b[L])
+                hits[L].append(((gt >= lo) & (gt <= hi))[ok])
+            lo, hi = (_reb(x) for x in b[0.9])
+            above.append((gt > hi)[ok])
+            below.append((gt < lo)[ok])
+            widths.append(float(np.median(((hi - lo) / gt)[ok])))
+    cat = np.concatenate
+    out = {str(L): float(cat(hits[L]).mean()) for L in LEVELS}
+    out.update({"above_90": float(cat(above).mean()), "below_90": float(cat(below).mean()),
+                "width_90": float(np.median(widths)), "n_bins": int(cat(hits[0.9]).size)})
+    return out
+
+
+_GAINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
+_REFERENCES = (6.0, 7.0, 8.0, 9.0)
+_INFLATIONS = tuple(np.round(np.exp(np.linspace(0.0, np.log(8.0), 29)), 3))
+_GROWTHS = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0)
+
+
+def _fit_discrepancy(real: list[Cached], base: dict) -> dict:
+    """(gain, reference) whose pooled 90 % coverage of ``real`` is closest to 90 %,
+    the narrower band breaking near-ties (0.5 % of coverage per unit of width)."""
+    best, arg = np.inf, {"gain": 0.0, "reference": base["reference"]}
+    for A0 in _REFERENCES:
+        for lam in _GAINS:
+            sc = _score(real, {**base, "gain": lam, "reference": A0})
+            loss = abs(sc["0.9"] - 0.9) + 0.005 * sc["width_90"]
+            if loss < best:
+                best, arg = loss, {"gain": lam, "reference": A0}
+    return arg
+
+
+def _fit_inflation(syn: list[Cached], base: dict) -> float:
+    """The c closest to calibrated over all levels on the measured bins of ``syn``."""
+    miss = []
+    for c in _INFLATIONS:
+        sc = _score(syn, {**base, "c": float(c)})
+        miss.append(np.mean([abs(sc[str(L)] - L) for L in LEVELS]))
+    return float(_INFLATIONS[int(np.argmin(miss))])
+
+
+def _fit_growth(syn: list[Cached], base: dict) -> float:
+    """The g whose 90 % band covers 90 % of the unmeasured bins of ``syn``."""
+    cov = [_score(syn, {**base, "g": g}, where="extrapolated")["0.9"] for g in _GROWTHS]
+    return float(_GROWTHS[int(np.argmin([abs(x - 0.9) for x in cov]))])
+
+
+def calibrate(args: argparse.Namespace) -> dict:
+    """Fit the band model on the cached cases (see the module docstring)."""
+    from camnoise.single import posterior as cp
+
+    cases = [Cached(p) for p in harvest(args)]
+    syn = [c for c in cases if c.kind == "syn"]
+    real = [c for c in cases if c.kind == "real"]
+    p = {"c": cp.DEFAULT_INFLATION, "gain": 0.0, "reference": cp.DEFAULT_DISCREPANCY_REFERENCE,
+         "g": 0.0}
+    # c and the discrepancy interact (the discrepancy also shifts some synthetic
+    # images' bands): two rounds of c on synthetic train, discrepancy on the real pairs.
+    p["c"] = _fit_inflation(syn, p)
+    for _ in range(2):
+        p.update(_fit_discrepancy(real, p))
+        p["c"] = _fit_inflation(syn, p)
+    p["g"] = _fit_growth(syn, p)
+    # Cross-validation by camera: each fold's coverage under a discrepancy fitted on
+    # the other folds (c and g come from synthetic images only).
+    folds = sorted({c.fold for c in real})
+    cv = {}
+    for f in folds:
+        held = [c for c in real if c.fold == f]
+        rest = [c for c in real if c.fold != f]
+        q = {**p, **_fit_discrepancy(rest, p)}
+        cv[f] = {"fit_on_others": {"gain": q["gain"], "reference": q["reference"]},
+                 **_score(held, q)}
+    held_hits = sum(cv[f]["0.9"] * cv[f]["n_bins"] for f in folds)
+    cv["all (out of fold)"] = {"0.9": held_hits / sum(cv[f]["n_bins"] for f in folds)}
+    out = {
+        "fitted": p,
+        "defaults": {"DEFAULT_INFLATION": p["c"], "DEFAULT_DISCREPANCY_GAIN": p["gain"],
+                     "DEFAULT_DISCREPANCY_REFERENCE": p["reference"],
+                     "DEFAULT_EXTRAPOLATION_GROWTH": p["g"]},
+        "train_synthetic_measured": _score(syn, p),
+        "train_synthetic_extrapolated": _score(syn, p, where="extrapolated"),
+        "train_synthetic_without_band_model": _score(
+            syn, {"c": 1.0, "gain": 0.0, "reference": p["reference"], "g": 0.0}),
+        "real_in_sample": _score(real, p),
+        "real_cv_by_camera": cv,
+        "n_synthetic": len(syn), "n_real": len(real),
     }
+    return out
 
 
 # --------------------------------------------------------------------------- plot
@@ -363,24 +526,38 @@ def main(argv=None) -> int:
     p.add_argument("--inflation", type=float, default=None)
     p.add_argument("--max-seconds", type=float, default=None,
                    help="wall-clock budget of each chain (default: none, reproducible)")
-    p.add_argument("--calibrate", action="store_true")
+    p.add_argument("--calibrate", action="store_true",
+                   help="fit the band model (train synthetic + real pairs by camera)")
+    p.add_argument("--cache", type=Path, default=None,
+                   help="with --calibrate: directory of cached raw draws (reused)")
     p.add_argument("--real", action="store_true")
     p.add_argument("--out", type=Path, default=None, help="JSON output")
     p.add_argument("--plot", type=Path, default=None, help="PNG output (synthetic mode)")
     args = p.parse_args(argv)
-    out = run_real(args) if args.real else run_synthetic(args)
-    if not args.real:
-        print(json.dumps(out["table"], indent=1))
-        if args.calibrate:
-            print("calibration:", json.dumps(out["calibration"]))
+    print(f"# load {os.getloadavg()[0]:.2f} (1 min) at start; cpus {os.cpu_count()}",
+          flush=True)
+    if args.calibrate:
+        if args.cache is None:
+            p.error("--calibrate needs --cache DIR (the raw draws are cached there)")
+        if args.seed == p.get_default("seed"):
+            args.seed = 101
+        if args.n_images == p.get_default("n_images"):
+            args.n_images = 24
+        out = calibrate(args)
+        print(json.dumps(out, indent=1))
+    elif args.real:
+        out = run_real(args)
+        print(json.dumps(out["by_camera"], indent=1))
     else:
-        print(json.dumps({k: v for k, v in out.items() if k != "records"}, indent=1))
+        out = run_synthetic(args)
+        print(json.dumps(out["table"], indent=1))
+    print(f"# load {os.getloadavg()[0]:.2f} (1 min) at end", flush=True)
     if args.out:
         from camnoise._atomic import atomic_write_json
         from camnoise.nlf import jsonable
 
         atomic_write_json(args.out, jsonable(out))
-    if args.plot and not args.real:
+    if args.plot and not args.real and not args.calibrate:
         plot(out, args.plot)
     return 0
 

@@ -43,6 +43,7 @@ from camnoise.nlf import NLF, bin_centers
 from camnoise.single import envelope, extrapolate, problem
 from camnoise.single import examine as _examine
 from camnoise.single.abscissa import ABSCISSA_SHIFT, to_clean_abscissa
+from camnoise.single.bands import measured_bins
 from camnoise.single.envelope import FLAT_SIGMA, update_envelope
 from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary
 from camnoise.single.mapfit import MapFit
@@ -205,6 +206,9 @@ def _estimate(
             f"point found (max constraint violation {sol['max_violation']:.2g})",
             CamnoiseWarning, stacklevel=4,  # _estimate <- run <- estimate_nlf <- caller
         )
+    # Reported support: bins measured by envelope points of a few blocks at least (a
+    # bin with one or two blocks is a bound, and the curve there is the prior's).
+    valid = valid & measured_bins(env, C)
     if same:
         tau = np.repeat(tau, 3, axis=0)
         valid = np.repeat(valid, 3, axis=0)

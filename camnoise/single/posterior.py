@@ -1,12 +1,16 @@
 """Posterior NLF bands by Markov chain Monte Carlo, calibrated on held-out images.
 
-:func:`sample_posterior` samples the posterior of the very problem the MAP
+:func:`sample_posterior` samples the posterior of the problem the MAP
 estimator solved (the :class:`~camnoise.single.mapfit.MapFit` kept on the
-estimate), with the chain of :mod:`camnoise.single.sampler`, and returns a
+estimate), with its envelope points counted by their effective sample size
+(:func:`camnoise.single.bands.effective_counts`), with the chain of
+:mod:`camnoise.single.sampler`; the band model of :mod:`camnoise.single.bands`
+adds what the envelope does not see (a one-sided processing discrepancy read
+from the image, wider bands where the curve is extrapolated, the quantization
+floor) and a calibrated scale.  The result is a
 :class:`~camnoise.nlf.PosteriorNLF` with the median and a calibrated
-equal-tailed credible band per channel and bin.  The calibration
-(:data:`DEFAULT_INFLATION`) and why it is not tempering are described in
-``docs/single-image-estimator.md``.
+equal-tailed credible band per channel and bin.  The calibration and why it
+is not tempering are described in ``docs/single-image-estimator.md``.
 
 Units: intensities and σ are in normalized units of the input's full scale.
 
@@ -32,6 +36,7 @@ from camnoise._validate import as_rng, check_positive
 from camnoise.errors import CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.io import Frame
 from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF
+from camnoise.single import bands
 from camnoise.single.estimate import estimate_nlf
 from camnoise.single.mapfit import MapFit, MAPProblem
 from camnoise.single.options import EstimateOptions, legacy_options
@@ -39,8 +44,9 @@ from camnoise.single.sampler import Target, curvature_scale, run_chain
 from camnoise.single.threads import single_threaded_blas
 
 __all__ = [
-    "DEFAULT_INFLATION", "DEFAULT_MODEL_ERROR", "DEFAULT_TEMPERATURE", "PosteriorOptions",
-    "sample_posterior",
+    "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_ERROR_CORRELATION",
+    "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION", "DEFAULT_MODEL_ERROR",
+    "DEFAULT_TEMPERATURE", "PosteriorOptions", "sample_posterior",
 ]
 
 DEFAULT_TEMPERATURE = 1.0
@@ -50,7 +56,25 @@ DEFAULT_TEMPERATURE = 1.0
 DEFAULT_INFLATION = 4.5
 """Calibration factor c of the band: each draw's deviation from the per-bin posterior
 median is scaled by c.  Fitted on BSDS500 *train* images, validated on *test*
-(``docs/single-image-estimator.md``); refit whenever the estimator changes."""
+(``docs/single-image-estimator.md``); refit whenever the estimator changes
+(``tools/eval_coverage.py --calibrate``)."""
+
+DEFAULT_ERROR_CORRELATION = 0.15
+"""ℓ: intensity range (normalized units) over which envelope points share their model
+error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
+
+DEFAULT_DISCREPANCY_GAIN = 0.0
+"""λ₁ of the one-sided processing discrepancy: draws are multiplied by ``exp(λ |z|)``,
+``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
+(:func:`camnoise.single.bands.processing_excess`)."""
+
+DEFAULT_DISCREPANCY_REFERENCE = 7.0
+"""A₀: the correlation area below which no processing discrepancy is assumed (that of
+demosaiced, otherwise unprocessed noise)."""
+
+DEFAULT_EXTRAPOLATION_GROWTH = 0.0
+"""g: outside the measured bins a draw's deviation from the median is scaled by
+``1 + g d``, d the intensity distance to the nearest measured bin."""
 
 DEFAULT_MODEL_ERROR: float | None = None
 """Relative model-error floor s of an envelope point in the sampled likelihood
@@ -86,7 +110,23 @@ class PosteriorOptions:
         estimator's.
     inflation : float
         c ≥ 1: each draw's deviation from the per-bin median is multiplied by
-        c before the band is taken; 1 gives the raw posterior.
+        c before the band is taken; 1 (with the band-model terms below at 0)
+        gives the raw posterior.
+    error_correlation : float
+        ℓ ≥ 0, intensity range (normalized units) over which envelope points
+        share their model error: each point's model-error variance is
+        multiplied by the number of points of its channel within ℓ.
+    discrepancy_gain, discrepancy_reference : float
+        λ₁ ≥ 0 and A₀ > 0 of the one-sided processing discrepancy: every draw
+        is multiplied by ``exp(λ |z|)``, ``λ = λ₁ max(0, ln(A / A₀))``, A the
+        noise correlation area the estimator measured.
+    extrapolation_growth : float
+        g ≥ 0: a draw's deviation from the median is scaled by ``1 + g d`` in
+        bins at intensity distance d from the nearest measured bin.
+    bit_depth : int or None
+        Bit depth of the input for the quantization floor of the band; None:
+        from the image (its dtype, or the integer grid a float image lies on),
+        no floor for an NLF input.
 
     Raises
     ------
@@ -107,6 +147,11 @@ class PosteriorOptions:
     temperature: float = DEFAULT_TEMPERATURE
     model_error: float | None = DEFAULT_MODEL_ERROR
     inflation: float = DEFAULT_INFLATION
+    error_correlation: float = DEFAULT_ERROR_CORRELATION
+    discrepancy_gain: float = DEFAULT_DISCREPANCY_GAIN
+    discrepancy_reference: float = DEFAULT_DISCREPANCY_REFERENCE
+    extrapolation_growth: float = DEFAULT_EXTRAPOLATION_GROWTH
+    bit_depth: int | None = None
 
     def __post_init__(self) -> None:
         nw = self.n_walkers
@@ -129,6 +174,22 @@ class PosteriorOptions:
         c = self.inflation
         if isinstance(c, bool) or not isinstance(c, int | float) or not np.isfinite(c) or c < 1:
             msg = f"inflation must be a finite number >= 1; got {c!r}"
+            raise InvalidInputError(msg)
+        for name in ("error_correlation", "discrepancy_gain", "extrapolation_growth"):
+            v = getattr(self, name)
+            if (isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer)
+                    or not np.isfinite(v) or v < 0):
+                msg = f"{name} must be a finite number >= 0, e.g. 0; got {v!r}"
+                raise InvalidInputError(msg)
+        a0 = self.discrepancy_reference
+        if (isinstance(a0, bool) or not isinstance(a0, int | float | np.floating | np.integer)
+                or not np.isfinite(a0) or a0 <= 0):
+            msg = f"discrepancy_reference must be a finite number > 0, e.g. 7; got {a0!r}"
+            raise InvalidInputError(msg)
+        b = self.bit_depth
+        if b is not None and (isinstance(b, bool) or not isinstance(b, int | np.integer)
+                              or not 1 <= b <= 32):
+            msg = f"bit_depth must be None or an integer in 1..32, e.g. 8; got {b!r}"
             raise InvalidInputError(msg)
 
 
@@ -240,13 +301,17 @@ def sample_posterior(
     gen = as_rng(rng)
     t0 = time.perf_counter()
     map_nlf = _estimate_of(estimate_or_image, gen, prior, options, deprecated)
+    bits = sopts.bit_depth if sopts.bit_depth is not None else _input_bits(estimate_or_image)
     t_map = time.perf_counter() - t0
     with single_threaded_blas():
-        target = _target(map_nlf, sopts.model_error)
+        target = _target(map_nlf, sopts.model_error, sopts.error_correlation)
+        model, band_info = _band_model(map_nlf, sopts, bits, gen)
         med, lo, hi, draws, diag = _sample_target(
             target, credibility=float(credibility), rng=gen, options=sopts, progress=progress,
+            band_model=model,
         )
     diag.update(target.info)
+    diag.update(band_info)
     diag["time_map_s"] = t_map
     diag["time_total_s"] = time.perf_counter() - t0
     if not diag["converged"] and diag["n_tau"] < _WARN_TAU:
@@ -311,8 +376,12 @@ def _estimate_of(
     return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior, options=o)
 
 
-def _target(nlf: NLF, model_error: float | None) -> Target:
-    """Return the sampling target of an estimate's MAP fit (``model_error`` replaces its s)."""
+def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Target:
+    """Return the sampling target of an estimate's MAP fit.
+
+    ``model_error`` replaces its s; ``correlation`` (ℓ > 0) lowers each envelope
+    point's effective count for the model error it shares with its neighbours.
+    """
     fit: MapFit = nlf.fit
     prob_map = fit.problem
     repeat = fit.channel_repeat
@@ -321,10 +390,14 @@ def _target(nlf: NLF, model_error: float | None) -> Target:
     # practice); the gradient and Newton decrement below report how far off it is.
     grad = np.asarray(prob_map.gradient(x_map), dtype=np.float64)
     s_map = float(prob_map.s)
-    if model_error is None or float(model_error) == s_map:
-        prob = prob_map
-    else:
-        prob = dataclasses.replace(prob_map, s=float(model_error))
+    prob = prob_map
+    if model_error is not None and float(model_error) != s_map:
+        prob = dataclasses.replace(prob, s=float(model_error))
+    n_corr = np.ones(prob.env_k.shape)
+    if correlation > 0:
+        k_eff, n_corr = bands.effective_counts(prob.env_channel, prob.env_intensity,
+                                               prob.env_k, float(prob.s), float(correlation))
+        prob = dataclasses.replace(prob, env_k=k_eff)
 
     def loglik(X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
@@ -364,7 +437,9 @@ def _target(nlf: NLF, model_error: float | None) -> Target:
             decrement = float("nan")
     info = {"map_gradient_norm": float(np.linalg.norm(grad)), "map_newton_decrement": decrement,
             "n_envelope": int(prob.env_sigma.size), "tempering": "likelihood",
-            "model_error": float(prob.s), "model_error_map": s_map}
+            "model_error": float(prob.s), "model_error_map": s_map,
+            "error_correlation": float(correlation),
+            "envelope_points_per_correlation": float(np.median(n_corr)) if n_corr.size else 1.0}
     return Target(loglik=loglik, logprior=logprior, x_map=x_map, scale=scale, curves=curves,
                   hess_lik=hess_lik, hess_prior=hess_prior, feasible=feasible, info=info)
 
@@ -385,11 +460,14 @@ def _sample_target(
     rng: np.random.Generator,
     options: PosteriorOptions,
     progress: bool,
+    band_model: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, dict[str, Any]]:
     """Sample ``target`` and summarize its curves (the emcee-facing core).
 
-    ``inflation`` c scales every curve draw's deviation from the per-bin
-    posterior median by c (then clips at 0) before the band is taken.
+    Without ``band_model``, ``inflation`` c scales every curve draw's deviation
+    from the per-bin posterior median by c (then clips at 0) before the band
+    is taken.  ``band_model(curves, median)`` instead maps the draws of shape
+    (n, C, 256) to the band's draws, whose median and quantiles are returned.
     """
     d = target.ndim
     o = options
@@ -410,6 +488,10 @@ def _sample_target(
         raise EstimationError(msg, partial=res.diagnostics)
     med, lo, hi = _summarize(curves, credibility)
     draws = None
+    if band_model is not None:
+        curves = band_model(curves, med)
+        med, lo, hi = _summarize(curves, credibility)
+        inflation = 1.0  # the band model carries it
     if o.keep_draws:
         n = curves.shape[0]
         keep = np.linspace(0, n - 1, min(n, _MAX_DRAWS)).round().astype(np.int64)
@@ -423,8 +505,60 @@ def _sample_target(
             draws = np.maximum(med + inflation * (draws - med), 0.0)
     diag = dict(res.diagnostics)
     diag["n_draws_summarized"] = int(curves.shape[0])
-    diag["inflation"] = float(inflation)
+    diag["inflation"] = float(o.inflation)
     return med, lo, hi, draws, diag
+
+
+def _band_model(
+    nlf: NLF, o: PosteriorOptions, bits: int | None, rng: np.random.Generator,
+) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
+    """Return the map from envelope-curve draws to band draws, and its diagnostics."""
+    fit: MapFit = nlf.fit
+    C = int(np.asarray(nlf.sigma).shape[0])
+    measured = bands.measured_bins(fit.envelope, C // fit.channel_repeat, fit.channel_repeat)
+    measured &= np.asarray(nlf.valid, dtype=bool)
+    dist = bands.distance_to_measured(measured)
+    excess = bands.processing_excess(nlf.diagnostics.get("correlation_area"),
+                                     float(o.discrepancy_reference))
+    lam = float(o.discrepancy_gain) * excess
+    floor = bands.quantization_floor(bits)
+    seed = int(rng.integers(2**63 - 1))
+
+    def model(curves: np.ndarray, median: np.ndarray) -> np.ndarray:
+        return bands.apply_band_model(
+            curves, median, inflation=float(o.inflation), distance=dist,
+            extrapolation_growth=float(o.extrapolation_growth), discrepancy=lam, floor=floor,
+            rng=np.random.default_rng(seed),
+        )
+
+    info = {"n_measured_bins": int(measured.sum()), "processing_excess": excess,
+            "discrepancy_scale": lam, "quantization_floor": float(floor), "bit_depth": bits,
+            "extrapolation_growth": float(o.extrapolation_growth)}
+    return model, info
+
+
+def _input_bits(x: Any) -> int | None:
+    """Bit depth of an image input (dtype, Frame metadata, or the grid a float lies on)."""
+    if isinstance(x, NLF):
+        return None
+    if isinstance(x, Frame):
+        b = x.meta.get("bit_depth")
+        if isinstance(b, int | np.integer) and not isinstance(b, bool):
+            return int(b)
+        x = x.array
+    a = np.asarray(x)
+    if a.dtype == np.uint8:
+        return 8
+    if a.dtype == np.uint16:
+        return 16
+    if not np.issubdtype(a.dtype, np.floating) or a.size == 0:
+        return None
+    sub = a.reshape(-1)[:: max(1, a.size // 20000)].astype(np.float64)
+    for b in (8, 10, 12, 14, 16):
+        q = sub * (2.0**b - 1.0)
+        if np.all(np.abs(q - np.rint(q)) < 1e-3):
+            return b
+    return None
 
 
 def _default_walkers(d: int) -> int:

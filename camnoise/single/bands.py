@@ -1,0 +1,192 @@
+"""What the envelope posterior does not know: the band model of :mod:`~camnoise.single.posterior`.
+
+The posterior of the MAP's problem (:mod:`camnoise.single.mapfit`) is the
+posterior of the *envelope curve* given envelope points that it takes to be
+independent.  Four pieces turn it into a band for the NLF a stack measures:
+
+* **Dependent envelope points** (:func:`effective_counts`): neighbouring
+  envelope points share the same texture, demosaicing and JPEG errors, so the
+  model-error part of their variance is correlated over a correlation length
+  ℓ of intensity.  Each point counts as ``1 / n_ℓ`` of an independent one,
+  ``n_ℓ`` the number of envelope points of its channel within ℓ: its model
+  error variance is multiplied by ``n_ℓ`` (the sampled likelihood's
+  effective count is lowered to match).
+* **Processing discrepancy** (:func:`processing_excess`): a lower envelope
+  measures the quietest blocks; in-camera denoising and JPEG make the pixel
+  average noisier than those.  Every draw is multiplied by ``exp(η)``,
+  η ≥ 0 one-sided, half-normal with a scale read from the image: how much
+  more spatially correlated its noise is than demosaicing alone makes it
+  (the estimator's measured correlation area), times a calibrated gain.
+* **Extrapolation** (:func:`measured_bins`, :func:`distance_to_measured`): bins
+  with no measured envelope point carry the prior's continuation; their
+  deviation from the median grows with the distance to the nearest measured
+  bin.
+* **Quantization floor** (:func:`quantization_floor`): an image of bit depth b
+  cannot show less noise than rounding, ``1 / ((2^b − 1) √12)``; no draw goes
+  below it.
+
+Units: intensities and σ in normalized units of the input's full scale.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from camnoise.nlf import N_BINS, bin_centers, bin_index
+from camnoise.single.envelope import Envelope
+
+__all__ = [
+    "MIN_MEASURED_SAMPLES", "apply_band_model", "distance_to_measured", "effective_counts",
+    "measured_bins", "processing_excess", "quantization_floor",
+]
+
+MIN_MEASURED_SAMPLES = 3
+"""An envelope point counts as measured when its bin holds at least this many blocks
+(a lone block is a bound, not a measurement: the point then follows the prior)."""
+
+
+def effective_counts(
+    env_channel: np.ndarray, env_intensity: np.ndarray, env_k: np.ndarray, s: float,
+    correlation: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Effective counts of envelope points whose model error is shared over ``correlation``.
+
+    Parameters
+    ----------
+    env_channel, env_intensity, env_k : ndarray of shape (n,)
+        Channel, intensity (normalized units) and effective sample count of the
+        envelope points.
+    s : float
+        Relative model-error floor of one point (``e = σ̂ √(1/(2k) + s²)``).
+    correlation : float
+        ℓ, intensity range (normalized units) over which points share their
+        model error; 0 leaves the counts as they are.
+
+    Returns
+    -------
+    k : ndarray of shape (n,)
+        The count ``k'`` with ``1/(2k') + s² = 1/(2k) + n_ℓ s²``.
+    n_corr : ndarray of shape (n,)
+        n_ℓ: envelope points of the same channel within ``±ℓ/2`` (itself included).
+    """
+    k = np.asarray(env_k, dtype=np.float64)
+    ch = np.asarray(env_channel)
+    I = np.asarray(env_intensity, dtype=np.float64)
+    if correlation <= 0 or k.size == 0:
+        return k.copy(), np.ones_like(k)
+    same = ch[:, None] == ch[None, :]
+    near = np.abs(I[:, None] - I[None, :]) <= 0.5 * correlation + 1e-12
+    n_corr = np.sum(same & near, axis=1).astype(np.float64)
+    k_new = 1.0 / (1.0 / k + 2.0 * (n_corr - 1.0) * s * s)
+    return k_new, n_corr
+
+
+def measured_bins(envelope: Envelope, n_channels: int, repeat: int = 1) -> np.ndarray:
+    """Grid bins (C, 256) that hold an envelope point of at least :data:`MIN_MEASURED_SAMPLES`.
+
+    ``repeat`` > 1 repeats each solved channel (an RGB image of identical channels).
+    """
+    n_samples = np.asarray(envelope.n_samples)
+    keep = n_samples >= MIN_MEASURED_SAMPLES
+    grid_bin = bin_index(bin_centers(), envelope.n_bins)
+    out = np.zeros((n_channels, N_BINS), dtype=bool)
+    for c in range(n_channels):
+        occupied = np.zeros(envelope.n_bins, dtype=bool)
+        occupied[np.asarray(envelope.bin)[keep & (np.asarray(envelope.channel) == c)]] = True
+        out[c] = occupied[grid_bin]
+    return np.repeat(out, repeat, axis=0) if repeat > 1 else out
+
+
+def distance_to_measured(measured: np.ndarray) -> np.ndarray:
+    """Intensity distance (normalized units) of every bin to the nearest measured bin.
+
+    0 on measured bins; a channel with no measured bin gets 1 everywhere.
+    """
+    x = bin_centers()
+    out = np.ones(measured.shape, dtype=np.float64)
+    for c in range(measured.shape[0]):
+        m = np.flatnonzero(measured[c])
+        if m.size:
+            out[c] = np.min(np.abs(x[:, None] - x[m][None, :]), axis=1)
+    return out
+
+
+def processing_excess(correlation_area: Any, reference: float) -> float:
+    """Log excess of the noise's correlation area over that of demosaicing alone (≥ 0).
+
+    ``correlation_area`` is the per-channel area the estimator measured from its
+    residuals' autocorrelation (``NLF.diagnostics["correlation_area"]``);
+    ``reference`` the area of bilinear-demosaiced noise.  In-camera denoising,
+    sharpening and JPEG correlate the noise further, and they are what makes
+    the lower envelope read the quietest pixels: ``max(0, ln(A / reference))``
+    with A the mean over channels; 0 when the area is unknown.
+    """
+    try:
+        A = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
+    except (TypeError, ValueError):
+        return 0.0
+    if not np.isfinite(A) or A <= 0 or reference <= 0:
+        return 0.0
+    return float(max(0.0, np.log(A / reference)))
+
+
+def quantization_floor(bits: int | None) -> float:
+    """σ of rounding to ``bits`` bits in normalized units, ``1 / ((2^b − 1) √12)`` (0: None)."""
+    if bits is None:
+        return 0.0
+    return 1.0 / ((2.0 ** int(bits) - 1.0) * np.sqrt(12.0))
+
+
+def apply_band_model(
+    curves: np.ndarray,
+    median: np.ndarray,
+    *,
+    inflation: float,
+    distance: np.ndarray,
+    extrapolation_growth: float,
+    discrepancy: float,
+    floor: float,
+    rng: np.random.Generator,
+    discrepancy_weight: float = 1.0,
+) -> np.ndarray:
+    """Return the band's draws from the envelope posterior's draws.
+
+    Parameters
+    ----------
+    curves : ndarray of shape (n, C, 256)
+        Draws of the envelope curve (σ, normalized units).
+    median : ndarray of shape (C, 256)
+        Their per-bin median.
+    inflation : float
+        c ≥ 1: the calibrated scale of each draw's deviation from the median.
+    distance : ndarray of shape (C, 256)
+        Distance of each bin to the nearest measured bin (:func:`distance_to_measured`).
+    extrapolation_growth : float
+        g: the deviation of a bin at distance d is further scaled by ``1 + g d``.
+    discrepancy : float
+        Scale λ of the one-sided processing discrepancy: every draw is multiplied
+        by ``exp(η)``, ``η = λ |z|``, z standard normal, one per draw (shared by
+        the channels: one camera pipeline processes them all).
+    floor : float
+        No draw below this σ (the quantization floor).
+    rng : Generator
+        For the discrepancy draws.
+    discrepancy_weight : float
+        p in [0, 1]: the prior probability that the image's average noise lies
+        above its envelope; a draw gets ``η = 0`` with probability ``1 − p``.
+
+    Returns
+    -------
+    ndarray of shape (n, C, 256)
+    """
+    scale = inflation * (1.0 + extrapolation_growth * distance)
+    out = median + scale * (curves - median)
+    if discrepancy > 0:
+        n = curves.shape[0]
+        eta = discrepancy * np.abs(rng.standard_normal((n, 1, 1)))
+        if discrepancy_weight < 1.0:
+            eta = eta * (rng.random((n, 1, 1)) < discrepancy_weight)
+        out = out * np.exp(eta)
+    return np.maximum(out, max(floor, 0.0))
