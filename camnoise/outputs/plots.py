@@ -327,6 +327,16 @@ def plot_repeatability(
     return _fig_bytes(fig, path, protect)
 
 
+def _band_label(cmp: Any, p: int) -> str:
+    """Legend of the single-image band: its credibility and the reference bins inside it."""
+    cred = getattr(cmp, "credibility", None)
+    inside = getattr(cmp, "inside", None)
+    label = "single-image band" if cred is None else f"single-image {100 * cred:.0f} % band"
+    if inside is not None and np.isfinite(inside[p]):
+        label += f" ({100 * float(inside[p]):.0f} % of reference bins inside)"
+    return label
+
+
 def plot_comparison(
     cmp: Any,
     *,
@@ -339,7 +349,8 @@ def plot_comparison(
 
     Each panel shows the reference σ with its interval, the single-image
     curve (solid where supported by data, dashed where extrapolated) and,
-    for a posterior, its band; a known ``truth`` is drawn dotted.
+    for a posterior, its band, labelled with the fraction of the reference's
+    bins inside it; a known ``truth`` is drawn dotted.
     """
     data = cmp.plot_data()
     x = data["intensity"]
@@ -354,7 +365,7 @@ def plot_comparison(
         ax.plot(x, ch["stack"], "k.", ms=2.5, label=f"reference {b}")
         if ch["band"] is not None:
             ax.fill_between(x, ch["band"][0], ch["band"][1], color=col, alpha=0.25, lw=0,
-                            label="single-image band")
+                            label=_band_label(cmp, p))
         _split_plot(ax, x, ch["median"], ch["estimate_valid"], col, f"single image {a}")
         if truth is not None and b in truth.channels:
             _plot_truth(ax, truth, truth.channel_index(b))

@@ -38,7 +38,8 @@ from camnoise.nlf import N_BINS, bin_centers, bin_index
 from camnoise.single.envelope import Envelope
 
 __all__ = [
-    "MIN_MEASURED_SAMPLES", "apply_band_model", "distance_to_measured", "effective_counts",
+    "MIN_MEASURED_SAMPLES", "apply_band_model", "bit_depth_of", "distance_to_measured",
+    "effective_counts",
     "measured_bins", "processing_excess", "quantization_floor",
 ]
 
@@ -130,6 +131,27 @@ def processing_excess(correlation_area: Any, reference: float) -> float:
     if not np.isfinite(A) or A <= 0 or reference <= 0:
         return 0.0
     return float(max(0.0, np.log(A / reference)))
+
+
+def bit_depth_of(image: np.ndarray) -> int | None:
+    """Bit depth of an image array (None when unknown).
+
+    8 / 16 for uint8 / uint16; for floats, the first of 8, 10, 12, 14, 16 bits
+    whose integer grid holds every (subsampled) value.
+    """
+    a = np.asarray(image)
+    if a.dtype == np.uint8:
+        return 8
+    if a.dtype == np.uint16:
+        return 16
+    if not np.issubdtype(a.dtype, np.floating) or a.size == 0:
+        return None
+    sub = a.reshape(-1)[:: max(1, a.size // 20000)].astype(np.float64)
+    for b in (8, 10, 12, 14, 16):
+        q = sub * (2.0**b - 1.0)
+        if np.all(np.abs(q - np.rint(q)) < 1e-3):
+            return b
+    return None
 
 
 def quantization_floor(bits: int | None) -> float:

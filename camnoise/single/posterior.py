@@ -538,7 +538,7 @@ def _band_model(
 
 
 def _input_bits(x: Any) -> int | None:
-    """Bit depth of an image input (dtype, Frame metadata, or the grid a float lies on)."""
+    """Bit depth of an image input (Frame metadata, dtype, or the grid a float lies on)."""
     if isinstance(x, NLF):
         return None
     if isinstance(x, Frame):
@@ -546,19 +546,7 @@ def _input_bits(x: Any) -> int | None:
         if isinstance(b, int | np.integer) and not isinstance(b, bool):
             return int(b)
         x = x.array
-    a = np.asarray(x)
-    if a.dtype == np.uint8:
-        return 8
-    if a.dtype == np.uint16:
-        return 16
-    if not np.issubdtype(a.dtype, np.floating) or a.size == 0:
-        return None
-    sub = a.reshape(-1)[:: max(1, a.size // 20000)].astype(np.float64)
-    for b in (8, 10, 12, 14, 16):
-        q = sub * (2.0**b - 1.0)
-        if np.all(np.abs(q - np.rint(q)) < 1e-3):
-            return b
-    return None
+    return bands.bit_depth_of(np.asarray(x))
 
 
 def _default_walkers(d: int) -> int:
