@@ -366,9 +366,12 @@ def _score(cases: list[Cached], p: dict, *, where: str = "measured") -> dict:
     above, below, widths = [], [], []
     for cs in cases:
         b = cs.band(p)
-        if cs.kind == "syn":
+        if cs.kind in ("syn", "burst"):
+            # synthetic: the true NLF; burst: the stack's σ on its valid bins (``cnt``)
             t = cs.truth
             m = cs.valid if where == "measured" else (~cs.valid & (t > 0))
+            if cs.kind == "burst":
+                m = m & (cs.cnt > 0) & np.isfinite(t)
             for L in LEVELS:
                 lo, hi = b[L]
                 hits[L].append(((t >= lo) & (t <= hi))[m])
@@ -394,8 +397,8 @@ def _score(cases: list[Cached], p: dict, *, where: str = "measured") -> dict:
     return out
 
 
-_GAINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
-_REFERENCES = (6.0, 7.0, 8.0, 9.0)
+_GAINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25)
+_REFERENCES = (6.0, 7.0, 8.0)
 _INFLATIONS = tuple(np.round(np.exp(np.linspace(0.0, np.log(8.0), 29)), 3))
 _GROWTHS = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0)
 
@@ -428,21 +431,51 @@ def _fit_growth(syn: list[Cached], base: dict) -> float:
     return float(_GROWTHS[int(np.argmin([abs(x - 0.9) for x in cov]))])
 
 
+def score_cache(cache: Path, p: dict | None = None) -> dict:
+    """Figures of every cached case under band parameters ``p`` (default: the shipped ones),
+    grouped by kind and by camera: the band model applied offline to the cached draws."""
+    from camnoise.single import posterior as cp
+
+    if p is None:
+        p = {"c": cp.DEFAULT_INFLATION, "gain": cp.DEFAULT_DISCREPANCY_GAIN,
+             "reference": cp.DEFAULT_DISCREPANCY_REFERENCE,
+             "g": cp.DEFAULT_EXTRAPOLATION_GROWTH}
+    cases = [Cached(f) for f in sorted(cache.glob("*.npz"))]
+    groups: dict[str, list[Cached]] = {}
+    for c in cases:
+        key = c.name.rsplit("_", 2)[0] if c.kind == "syn" else c.kind
+        groups.setdefault(key, []).append(c)
+        if c.kind == "real":
+            groups.setdefault(f"real: {c.fold}", []).append(c)
+    out: dict = {"params": p}
+    for k, cs in sorted(groups.items()):
+        out[k] = {"n": len(cs), **_score(cs, p)}
+        if cs[0].kind == "syn":
+            out[k + " (extrapolated bins)"] = {"n": len(cs), **_score(cs, p, where="x")}
+    return out
+
+
 def calibrate(args: argparse.Namespace) -> dict:
     """Fit the band model on the cached cases (see the module docstring)."""
     from camnoise.single import posterior as cp
 
-    cases = [Cached(p) for p in harvest(args)]
+    if args.cached_only:
+        paths = sorted(args.cache.glob("syn_train_*.npz")) + sorted(args.cache.glob("real_*.npz"))
+    else:
+        paths = harvest(args)
+    cases = [Cached(p) for p in paths]
     syn = [c for c in cases if c.kind == "syn"]
     real = [c for c in cases if c.kind == "real"]
     p = {"c": cp.DEFAULT_INFLATION, "gain": 0.0, "reference": cp.DEFAULT_DISCREPANCY_REFERENCE,
          "g": 0.0}
-    # c and the discrepancy interact (the discrepancy also shifts some synthetic
-    # images' bands): two rounds of c on synthetic train, discrepancy on the real pairs.
-    p["c"] = _fit_inflation(syn, p)
+    # c, g and the discrepancy interact (the discrepancy also shifts some synthetic
+    # images' bands, g widens the real pairs' unmeasured bins): two rounds of c and g
+    # on synthetic train and the discrepancy on the real pairs, then c and g again.
     for _ in range(2):
-        p.update(_fit_discrepancy(real, p))
         p["c"] = _fit_inflation(syn, p)
+        p["g"] = _fit_growth(syn, p)
+        p.update(_fit_discrepancy(real, p))
+    p["c"] = _fit_inflation(syn, p)
     p["g"] = _fit_growth(syn, p)
     # Cross-validation by camera: each fold's coverage under a discrepancy fitted on
     # the other folds (c and g come from synthetic images only).
@@ -530,12 +563,19 @@ def main(argv=None) -> int:
                    help="fit the band model (train synthetic + real pairs by camera)")
     p.add_argument("--cache", type=Path, default=None,
                    help="with --calibrate: directory of cached raw draws (reused)")
+    p.add_argument("--cached-only", action="store_true",
+                   help="with --calibrate: fit on what the cache holds, sample nothing")
+    p.add_argument("--score-cache", type=Path, default=None,
+                   help="score the cached draws of a directory under the shipped band model")
     p.add_argument("--real", action="store_true")
     p.add_argument("--out", type=Path, default=None, help="JSON output")
     p.add_argument("--plot", type=Path, default=None, help="PNG output (synthetic mode)")
     args = p.parse_args(argv)
     print(f"# load {os.getloadavg()[0]:.2f} (1 min) at start; cpus {os.cpu_count()}",
           flush=True)
+    if args.score_cache is not None:
+        print(json.dumps(score_cache(args.score_cache), indent=1))
+        return 0
     if args.calibrate:
         if args.cache is None:
             p.error("--calibrate needs --cache DIR (the raw draws are cached there)")
