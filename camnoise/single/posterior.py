@@ -53,26 +53,26 @@ DEFAULT_TEMPERATURE = 1.0
 """Tempering factor T of the log likelihood: 1, none (the band is calibrated by
 :data:`DEFAULT_INFLATION`; tempering was tried and rejected)."""
 
-DEFAULT_INFLATION = 4.5
+DEFAULT_INFLATION = 3.53
 """Calibration factor c of the band: each draw's deviation from the per-bin posterior
-median is scaled by c.  Fitted on BSDS500 *train* images, validated on *test*
-(``docs/single-image-estimator.md``); refit whenever the estimator changes
-(``tools/eval_coverage.py --calibrate``)."""
+median is scaled by c.  Fitted on BSDS500 *train* images with the other band terms,
+validated on *test* (``docs/single-image-estimator.md``); refit whenever the estimator
+changes (``tools/eval_coverage.py --calibrate``)."""
 
 DEFAULT_ERROR_CORRELATION = 0.15
 """ℓ: intensity range (normalized units) over which envelope points share their model
 error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
 
-DEFAULT_DISCREPANCY_GAIN = 0.0
+DEFAULT_DISCREPANCY_GAIN = 0.5
 """λ₁ of the one-sided processing discrepancy: draws are multiplied by ``exp(λ |z|)``,
 ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
 (:func:`camnoise.single.bands.processing_excess`)."""
 
-DEFAULT_DISCREPANCY_REFERENCE = 7.0
+DEFAULT_DISCREPANCY_REFERENCE = 8.0
 """A₀: the correlation area below which no processing discrepancy is assumed (that of
 demosaiced, otherwise unprocessed noise)."""
 
-DEFAULT_EXTRAPOLATION_GROWTH = 0.0
+DEFAULT_EXTRAPOLATION_GROWTH = 4.0
 """g: outside the measured bins a draw's deviation from the median is scaled by
 ``1 + g d``, d the intensity distance to the nearest measured bin."""
 
@@ -136,7 +136,7 @@ class PosteriorOptions:
     Examples
     --------
     >>> PosteriorOptions(max_steps=2000).inflation
-    4.5
+    3.53
     """
 
     n_walkers: int | None = None
@@ -268,11 +268,17 @@ def sample_posterior(
     The sampled density is minus the objective of eq. 10 of Liu et al.: the
     lower-envelope likelihood (eq. 9), the PCA prior and the RGB similarity
     (eqs. 11–12), with the constraints (eq. 13: σ ≥ 0 and the derivative
-    bounds) giving ``-inf``.  The raw posterior is overconfident (the envelope
-    points are not independent samples); the band is calibrated by scaling
-    each draw's deviation from the per-bin median by
-    :data:`DEFAULT_INFLATION` and clipped at σ = 0 (inflated draws need not
-    satisfy the derivative bounds).
+    bounds) giving ``-inf``; each envelope point's model error is shared with
+    its neighbours within ``error_correlation`` (effective counts).  The band
+    is a calibrated band: every draw goes through the band model of
+    :mod:`camnoise.single.bands` — its deviation from the per-bin median
+    scaled by ``inflation`` (and by ``1 + g d`` at distance d outside the
+    measured bins), a one-sided processing discrepancy ``exp(λ |z|)`` read
+    from the noise correlation area, the quantization floor of the input's
+    bit depth — and the median and band are those of the resulting draws
+    (``diagnostics``: ``processing_excess``, ``discrepancy_scale``,
+    ``quantization_floor``, ``n_measured_bins``).  The constants are fitted by
+    ``tools/eval_coverage.py --calibrate`` (``docs/single-image-estimator.md``).
 
     References
     ----------
@@ -429,9 +435,11 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     # Newton decrement sqrt(gᵀ H⁻¹ g): the distance from the MAP to the optimum of
     # its problem in posterior standard deviations (≪ 1 at a converged solve).
     decrement = float("nan")
-    if prob is prob_map and hess_lik is not None and hess_prior is not None:
+    h_map = (hess_lik, hess_prior) if prob is prob_map else _hessians(
+        prob_map, prob_map.log_prior, x_map)
+    if h_map[0] is not None and h_map[1] is not None:
         try:
-            quad = float(grad @ np.linalg.solve(hess_lik + hess_prior, grad))
+            quad = float(grad @ np.linalg.solve(h_map[0] + h_map[1], grad))
             decrement = float(np.sqrt(max(quad, 0.0)))
         except np.linalg.LinAlgError:
             decrement = float("nan")

@@ -288,7 +288,8 @@ def test_noise_samples_are_refused_with_the_reason(scene):
 
 
 def test_raw_band_contains_the_map_on_valid_bins(scene):
-    raw = sample_posterior(scene, rng=SEED_CHAIN, sampler=PosteriorOptions(inflation=1.0))
+    raw = sample_posterior(scene, rng=SEED_CHAIN, sampler=PosteriorOptions(
+        inflation=1.0, discrepancy_gain=0.0, extrapolation_growth=0.0))
     v = raw.map.valid
     assert v.sum() > 100
     inside = (raw.map.sigma >= raw.lower) & (raw.map.sigma <= raw.upper)
@@ -299,10 +300,11 @@ def test_raw_draws_satisfy_constraints_and_inflation_is_exact(scene):
     from camnoise.model.prior import load_prior
 
     img = scene[:128, :192]
-    raw = sample_posterior(img, rng=5, sampler=PosteriorOptions(inflation=1.0))
+    off = {"discrepancy_gain": 0.0, "extrapolation_growth": 0.0}  # the other band terms
+    raw = sample_posterior(img, rng=5, sampler=PosteriorOptions(inflation=1.0, **off))
     viol = load_prior().bound_violation(raw.draws)
     assert float(viol.max()) < 1e-9
-    wide = sample_posterior(img, rng=5, sampler=PosteriorOptions(inflation=3.0))
+    wide = sample_posterior(img, rng=5, sampler=PosteriorOptions(inflation=3.0, **off))
     np.testing.assert_allclose(wide.median, raw.median, rtol=1e-12)
     free = raw.median - 3.0 * (raw.median - raw.lower) > 0
     np.testing.assert_allclose((wide.upper - wide.median), 3.0 * (raw.upper - raw.median),
