@@ -390,10 +390,14 @@ def _score(cases: list[Cached], p: dict, *, where: str = "measured") -> dict:
             above.append((gt > hi)[ok])
             below.append((gt < lo)[ok])
             widths.append(float(np.median(((hi - lo) / gt)[ok])))
-    cat = np.concatenate
-    out = {str(L): float(cat(hits[L]).mean()) for L in LEVELS}
-    out.update({"above_90": float(cat(above).mean()), "below_90": float(cat(below).mean()),
-                "width_90": float(np.median(widths)), "n_bins": int(cat(hits[0.9]).size)})
+    def frac(parts: list[np.ndarray]) -> float:
+        x = np.concatenate(parts) if parts else np.zeros(0, dtype=bool)
+        return float(x.mean()) if x.size else float("nan")
+
+    out = {str(L): frac(hits[L]) for L in LEVELS}
+    out.update({"above_90": frac(above), "below_90": frac(below),
+                "width_90": float(np.median(widths)) if widths else float("nan"),
+                "n_bins": int(sum(h.size for h in hits[0.9]))})
     return out
 
 

@@ -258,6 +258,13 @@ def test_end_to_end_single_image_posterior_against_a_measured_stack():
     assert c.summary["inside"] > 0.6
     assert c.verdict == "agree"
     json.loads(c.to_json())
+    # The figure names the band and the fraction of the stack's bins inside it.
+    from camnoise.outputs.plots import _band_label
+
+    for p in range(3):
+        label = _band_label(c, p)
+        assert label == (f"single-image 90 % band ({100 * c.inside[p]:.0f} % of reference "
+                         "bins inside)")
 
 
 def test_a_known_nlf_is_an_exact_reference():
