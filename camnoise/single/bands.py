@@ -30,6 +30,7 @@ Units: intensities and σ in normalized units of the input's full scale.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,8 @@ from camnoise.nlf import N_BINS, bin_centers, bin_index
 from camnoise.single.envelope import Envelope
 
 __all__ = [
-    "MIN_MEASURED_SAMPLES", "apply_band_model", "bit_depth_of", "distance_to_measured",
+    "MIN_MEASURED_SAMPLES", "apply_band_model", "band_model", "bit_depth_of",
+    "distance_to_measured",
     "effective_counts",
     "measured_bins", "processing_excess", "quantization_floor",
 ]
@@ -212,3 +214,33 @@ def apply_band_model(
             eta = eta * (rng.random((n, 1, 1)) < discrepancy_weight)
         out = out * np.exp(eta)
     return np.maximum(out, max(floor, 0.0))
+
+
+def band_model(
+    nlf: Any, *, inflation: float, gain: float, reference: float, growth: float,
+    bits: int | None, seed: int,
+) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
+    """Return the band model of one estimate (an NLF with its MapFit) as a map of draws.
+
+    Returns ``model(curves, median) -> draws`` (:func:`apply_band_model` with
+    the estimate's measured bins, its processing excess and the floor of
+    ``bits``) and the diagnostics it adds to the posterior.
+    """
+    fit = nlf.fit
+    C = int(np.asarray(nlf.sigma).shape[0])
+    measured = measured_bins(fit.envelope, C // fit.channel_repeat, fit.channel_repeat)
+    measured &= np.asarray(nlf.valid, dtype=bool)
+    dist = distance_to_measured(measured)
+    excess = processing_excess(nlf.diagnostics.get("correlation_area"), reference)
+    lam = gain * excess
+    floor = quantization_floor(bits)
+
+    def model(curves: np.ndarray, median: np.ndarray) -> np.ndarray:
+        return apply_band_model(
+            curves, median, inflation=inflation, distance=dist, extrapolation_growth=growth,
+            discrepancy=lam, floor=floor, rng=np.random.default_rng(seed))
+
+    info = {"n_measured_bins": int(measured.sum()), "processing_excess": excess,
+            "discrepancy_scale": lam, "quantization_floor": float(floor), "bit_depth": bits,
+            "extrapolation_growth": growth}
+    return model, info

@@ -521,28 +521,10 @@ def _band_model(
     nlf: NLF, o: PosteriorOptions, bits: int | None, rng: np.random.Generator,
 ) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
     """Return the map from envelope-curve draws to band draws, and its diagnostics."""
-    fit: MapFit = nlf.fit
-    C = int(np.asarray(nlf.sigma).shape[0])
-    measured = bands.measured_bins(fit.envelope, C // fit.channel_repeat, fit.channel_repeat)
-    measured &= np.asarray(nlf.valid, dtype=bool)
-    dist = bands.distance_to_measured(measured)
-    excess = bands.processing_excess(nlf.diagnostics.get("correlation_area"),
-                                     float(o.discrepancy_reference))
-    lam = float(o.discrepancy_gain) * excess
-    floor = bands.quantization_floor(bits)
-    seed = int(rng.integers(2**63 - 1))
-
-    def model(curves: np.ndarray, median: np.ndarray) -> np.ndarray:
-        return bands.apply_band_model(
-            curves, median, inflation=float(o.inflation), distance=dist,
-            extrapolation_growth=float(o.extrapolation_growth), discrepancy=lam, floor=floor,
-            rng=np.random.default_rng(seed),
-        )
-
-    info = {"n_measured_bins": int(measured.sum()), "processing_excess": excess,
-            "discrepancy_scale": lam, "quantization_floor": float(floor), "bit_depth": bits,
-            "extrapolation_growth": float(o.extrapolation_growth)}
-    return model, info
+    return bands.band_model(
+        nlf, inflation=float(o.inflation), gain=float(o.discrepancy_gain),
+        reference=float(o.discrepancy_reference), growth=float(o.extrapolation_growth),
+        bits=bits, seed=int(rng.integers(2**63 - 1)))
 
 
 def _input_bits(x: Any) -> int | None:
