@@ -358,9 +358,11 @@ def test_abscissa_and_texture_options(camera_case):
     assert mean.params["abscissa"] == "mean"
     assert np.all(np.isfinite(mean.sigma))
     assert np.all(mean.sigma >= 0)
-    # on the texture-free scene the mean-abscissa model lifts the dark valid bins
-    # towards the truth (the clean model reads them low)
-    dark = base.valid[1] & (truth.intensity < 0.25)
+    # on the texture-free scene the mean-abscissa model lifts the dark bins that hold
+    # envelope points towards the truth (the clean model reads them low); the points of
+    # one or two blocks count too (they are not "valid", i.e. measured, but they are
+    # where the two abscissae differ most)
+    dark = base.fit.envelope.support(3)[1] & (truth.intensity < 0.25)
     assert dark.any()
     e_base = np.mean(base.sigma[1, dark] - truth.sigma[1, dark])
     e_mean = np.mean(mean.sigma[1, dark] - truth.sigma[1, dark])
