@@ -396,7 +396,10 @@ def test_very_high_noise_heavy_clipping(sig):
     if nlf is None:
         return
     check_nlf(nlf, 3)
-    mid = nlf.valid & ((X > 0.3) & (X < 0.7))[None, :]
+    # Heavy clipping leaves one or two blocks per envelope bin: bins that are not
+    # "valid" (measured by >= 3 blocks) but hold the points the curve rests on.
+    held = nlf.fit.envelope.support(3)
+    mid = held & ((X > 0.3) & (X < 0.7))[None, :]
     assert mid.any()
     # Clipping only lowers the observed σ (measured: 0.0997 at σ = 0.1, 0.188 at 0.2).
     med = float(np.median(nlf.sigma[mid]))
