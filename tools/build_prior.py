@@ -24,16 +24,14 @@ from __future__ import annotations
 import argparse
 import hashlib
 import io
-import os
 import platform
 import sys
 import time
 from pathlib import Path
 
-# Many small BLAS calls: threads only contend on a shared 2-core machine
-# (measured: 132 s with default threads vs 27 s single-threaded under load).
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from _blas import one_blas_thread  # tools/ is on sys.path when run as a script
+
+one_blas_thread()
 
 import numpy as np  # noqa: E402
 
@@ -46,6 +44,11 @@ from camnoise.model.crf import load_crfs  # noqa: E402
 from camnoise.model.prior import PRIOR_NAME, REGISTRY_NAME  # noqa: E402
 from camnoise.model.prior_build import build_prior, training_set_demosaiced  # noqa: E402
 
+#: PCA weight exponent of the shipped prior (tools/results/prior-camera-grid.md).
+WEIGHT_POWER = 0.0
+#: Low-noise components appended after the main ones (same note).
+QUIET_COMPONENTS = 8
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -56,6 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--rel-tol", type=float, default=0.01,
                     help="held-out mean relative RMS error that picks m")
+    ap.add_argument("--weight-power", type=float, default=WEIGHT_POWER,
+                    help="PCA weight (mean sigma)^-p per training curve (0: plain PCA)")
+    ap.add_argument("--quiet-components", type=int, default=QUIET_COMPONENTS,
+                    help="components of the low-noise cameras appended after --m-max")
     ap.add_argument("--curves", type=Path, default=None,
                     help="training curves cache (.npy): read if present, else written")
     args = ap.parse_args(argv)
@@ -71,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     prior = build_prior(
         crfs, curves=curves, m_max=args.m_max, n_folds=args.folds, rel_tol=args.rel_tol,
+        weight_power=args.weight_power, quiet_components=args.quiet_components,
         info={"camnoise_version": __version__, "numpy": np.__version__,
               "python": platform.python_version()},
     )

@@ -172,16 +172,13 @@ def _read_rgb(path: Path) -> np.ndarray:
 def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
               configs: list[int] | None, part: tuple[int, int] | None = None,
               half: bool = False):
+    from _protocols import image_files
+
     from camnoise.model.crf import load_crfs
     from camnoise.model.processing import ProcessingPipeline, measure_processed_truth
 
-    if split == "val":
-        files = sorted((data / "images" / "CBSD68").glob("*.png"))
-    else:
-        files = sorted((data / "images" / "BSDS500_images" / split).glob("*.jpg"))
-    if not files:
-        msg = f"no {split} images under {data / 'images'}"
-        raise SystemExit(msg)
+    # this tool's "val" split is CBSD68 (held out from the BSDS500 train/test images)
+    files = image_files(data, "cbsd68" if split == "val" else split)
     g = np.random.default_rng(seed)
     order = g.permutation(len(files))[:n_images]
     rows = load_crfs().saturated_rows
@@ -287,6 +284,20 @@ def _print_table(groups: dict[str, list[dict]], methods: tuple[str, ...], title:
     return txt
 
 
+def _keep(records: list[dict], jsonl: Path | None, meta: dict, scores: dict) -> dict:
+    """One case's record (its meta and scores), kept in ``records`` and appended to ``jsonl``."""
+    rec = {**meta, **scores}
+    records.append(rec)
+    _append(jsonl, rec)
+    return rec
+
+
+def _scores_text(rec: dict) -> str:
+    t = rec.get("today", {})
+    return (f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f} "
+            f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f}")
+
+
 def _append(path: Path | None, rec: dict) -> None:
     if path is None:
         return
@@ -306,19 +317,30 @@ def tables_from_jsonl(path: Path, methods: tuple[str, ...]) -> None:
             seen.add(key)
             records.append(r)
     if "config" in records[0]:
-        groups: dict[str, list[dict]] = {}
-        for r in records:
-            groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
-        groups = dict(sorted(groups.items()))
-        groups["all settings"] = records
-        _print_table(groups, methods, f"simulator, {len({r['image'] for r in records})} images")
+        _print_sim_tables(records, methods, f"simulator, {len({r['image'] for r in records})} "
+                          "images")
     else:
-        groups = {}
-        for r in records:
-            groups.setdefault(r["camera"], []).append(r)
-        groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
-        groups["nam + cc60, all"] = records
-        _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
+        _print_real_tables(records, methods)
+
+
+def _print_sim_tables(records: list[dict], methods: tuple[str, ...], title: str) -> None:
+    """Simulator records: one row per processing setting, then all of them."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
+    groups = dict(sorted(groups.items()))
+    groups["all settings"] = records
+    _print_table(groups, methods, title)
+
+
+def _print_real_tables(records: list[dict], methods: tuple[str, ...]) -> None:
+    """Real-pair records: one row per camera, then the cc60 cameras, then all."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(r["camera"], []).append(r)
+    groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
+    groups["nam + cc60, all"] = records
+    _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -361,40 +383,21 @@ def main(argv: list[str] | None = None) -> int:
         cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs, part,
                           a.half_grid)
         for k, (meta, frame, gt, cnt) in enumerate(cases):
-            rec = {**meta, **score(frame, gt, cnt, a.seed + k, methods)}
-            records.append(rec)
-            _append(a.jsonl, rec)
-            t = rec.get("today", {})
+            rec = _keep(records, a.jsonl, meta, score(frame, gt, cnt, a.seed + k, methods))
             print(f"{meta['image']:>8} {meta['label']:<28} gt {meta['gt_median_dn']:.2f} DN "
-                  f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f} "
-                  f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f} "
+                  f"{_scores_text(rec)} "
                   f"{rec['seconds']:.0f}+{meta['truth_seconds']:.0f}s", flush=True)
-        groups: dict[str, list[dict]] = {}
-        for r in records:
-            groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
-        groups = dict(sorted(groups.items()))
-        groups["all settings"] = records
-        _print_table(groups, methods, f"simulator, {a.split} split, "
-                     f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
+        _print_sim_tables(records, methods, f"simulator, {a.split} split, "
+                          f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
     else:
         sl = None if a.images is None else (
             (int(a.images[:-1]),) if a.images.endswith("+")
             else tuple(int(x) for x in a.images.split("/")))
         for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(",")), sl):
-            rec = {**meta, **score(noisy, gt, cnt, a.seed, methods)}
-            records.append(rec)
-            _append(a.jsonl, rec)
-            t = rec.get("today", {})
-            print(f"{meta['set']:>4} {meta['name']:<40} rel {t.get('rel', np.nan):.3f} "
-                  f"in {t.get('inside', np.nan):.2f} "
-                  f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f} "
+            rec = _keep(records, a.jsonl, meta, score(noisy, gt, cnt, a.seed, methods))
+            print(f"{meta['set']:>4} {meta['name']:<40} {_scores_text(rec)} "
                   f"{rec['seconds']:.0f}s", flush=True)
-        groups = {}
-        for r in records:
-            groups.setdefault(r["camera"], []).append(r)
-        groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
-        groups["nam + cc60, all"] = records
-        _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
+        _print_real_tables(records, methods)
     print(f"# {time.perf_counter() - t_all:.0f} s; load {os.getloadavg()[0]:.2f} at end",
           flush=True)
     if a.out:

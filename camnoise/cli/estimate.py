@@ -5,26 +5,25 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import traceback
+import warnings
 from pathlib import Path
 from typing import Any
 
+from camnoise._argtypes import fraction as _fraction
 from camnoise._atomic import atomic_write_text
 from camnoise.cli._common import (
     PROG,
     _about,
     _Ctx,
-    _estimate_kwargs,
     _estimator,
     _expand_images,
-    _finish,
-    _fraction,
     _one_line,
     _posterior,
     _read,
     _unique_stems,
     add_command,
 )
-from camnoise.errors import CamnoiseError
+from camnoise.errors import CamnoiseError, CamnoiseWarning
 
 __all__ = ["add_parser", "run_estimate"]
 
@@ -68,18 +67,27 @@ def _report_stem(args: argparse.Namespace, stems: list[str]) -> str:
     return f"{stems[0]}+{len(stems) - 1}"
 
 
+def _warn_confidence(path: Path, nlf: Any) -> None:
+    """One warning line on stderr when a channel's estimate may be texture, not noise."""
+    from camnoise.single.confidence import confidence_warning
+
+    line = confidence_warning(getattr(nlf, "confidence", None))
+    if line is not None:
+        warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=2)
+
+
 def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
     """Run ``camnoise estimate`` (and ``posterior``, with ``args.uncertainty``)."""
     from camnoise.outputs import report, tables
 
     paths = _expand_images(args.images)
     ctx.protect += paths
-    estimate = _estimator()
+    estimate = _estimator(args)
     uncertainty = bool(args.uncertainty)
     if uncertainty:
         from camnoise.single.posterior import PosteriorOptions
 
-        sample_posterior = _posterior()
+        sample_posterior = _posterior(args)
     stems = _unique_stems(paths)
     keep_draws = bool(getattr(args, "keep_draws", False))
     out = None if args.no_write else ctx.out_dir()
@@ -107,11 +115,10 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
                 if uncertainty:
                     res = sample_posterior(image, credibility=args.credibility, rng=args.seed,
                                            progress=ctx.show_progress(),
-                                           sampler=PosteriorOptions(keep_draws=keep_draws),
-                                           **_estimate_kwargs(args))
+                                           sampler=PosteriorOptions(keep_draws=keep_draws))
                     nlf = res.map
                 else:
-                    res = estimate(image, rng=args.seed, **_estimate_kwargs(args))
+                    res = estimate(image, rng=args.seed)
                     nlf = res
         except CamnoiseError as exc:
             if len(paths) == 1:
@@ -123,6 +130,7 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
             ctx.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
             continue
         methods.append(nlf.method)
+        _warn_confidence(path, nlf)
         kind = (f"posterior NLF, {100 * res.credibility:.0f}% band" if uncertainty
                 else "noise level function")
         title = f"{path.name}: {kind} ({nlf.method})"
@@ -176,5 +184,5 @@ def run_estimate(args: argparse.Namespace, ctx: _Ctx) -> int:
                 "components": getattr(args, "components", None)},
         extra={"summary": rows} if len(rows) > 1 else None,
     )
-    _finish(ctx, document, "\n\n".join(texts))
+    ctx.finish(document, "\n\n".join(texts))
     return 1 if failed else 0
