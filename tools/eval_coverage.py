@@ -267,8 +267,10 @@ def _by_fold(records: list[dict]) -> dict:
 
 
 # --------------------------------------------------------------------------- calibration
-RAW = {"inflation": 1.0, "discrepancy_gain": 0.0, "extrapolation_growth": 0.0}
-"""The band-model terms that the calibration fits, off while the draws are cached."""
+RAW = {"inflation": 1.0, "discrepancy_gain": 0.0, "extrapolation_growth": 0.0,
+       "bit_depth": 32}
+"""The band-model terms that the calibration fits, off while the draws are cached (a
+32-bit floor is none; the input's own bit depth is cached and applied offline)."""
 _CACHE_DRAWS = 400
 
 
@@ -278,6 +280,7 @@ def harvest(args: argparse.Namespace) -> list[Path]:
 
     import camnoise.single.posterior as cp
     from camnoise.nlf import jsonable
+    from camnoise.single import bands
     from camnoise.single.posterior import PosteriorOptions, sample_posterior
 
     cp._MAX_DRAWS = _CACHE_DRAWS
@@ -295,12 +298,13 @@ def harvest(args: argparse.Namespace) -> list[Path]:
             warnings.simplefilter("ignore")
             post = sample_posterior(img, rng=seed, sampler=opts)
         d = post.diagnostics
+        bits = bands.bit_depth_of(img)
         tmp = cache / f".{name}.tmp.npz"
         np.savez_compressed(
             tmp, draws=post.draws.astype(np.float32), valid=post.map.valid, truth=truth,
             cnt=np.zeros(0) if cnt is None else cnt,
             correlation_area=np.asarray(post.map.diagnostics.get("correlation_area", [0.0])),
-            bits=-1 if d.get("bit_depth") is None else int(d["bit_depth"]),
+            bits=-1 if bits is None else int(bits),
             meta=json.dumps(jsonable(meta)))
         os.replace(tmp, path)
         print(f"cached {name} ({d['time_total_s']:.1f} s)", flush=True)
