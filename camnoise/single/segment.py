@@ -36,6 +36,13 @@ from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import CELL, block_stats, cell_moments
+from camnoise.single.finescale import (
+    fine_block_sums,
+    fine_replace,
+    less_rounding,
+    less_shared,
+    patch_fine_ratio,
+)
 from camnoise.single.texture import pair_scale, subtract_texture
 
 __all__ = [
@@ -65,6 +72,9 @@ TILE = 192
 and 48, so that every block grid fits a tile)."""
 _CORR_LAG = 3  # autocorrelation window half-width in pixels
 _CORR_BLOCKS = 32  # smooth blocks pooled per channel for the correlation
+_CORR_POOL = 4
+"""With fine samples, the correlation blocks are the least texture-dominated of this
+many times as many lowest-σ̂ candidates per intensity bin."""
 
 
 @dataclass(frozen=True)
@@ -325,13 +335,20 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
 
 def _correlation(
     tiles: np.ndarray, origins: np.ndarray, b: int, mean: np.ndarray, rss: np.ndarray,
-    ok: np.ndarray,
+    ok: np.ndarray, fine: bool = False,
 ) -> Correlation:
     """Residual autocorrelation pooled over the smoothest blocks of side ``b``.
 
     Per channel and intensity bin (32 bins) the block with the lowest σ̂ is
     taken; residuals of its affine fit, normalized to unit variance, are
-    correlated over a (2L+1)² lag window.
+    correlated over a (2L+1)² lag window.  With ``fine`` (three channels),
+    each residual first has the part the other channels' residuals explain
+    taken out (texture, shared by R, G and B), and the blocks are, per bin,
+    those of :data:`_CORR_POOL` × as many lowest-σ̂ candidates with the
+    highest spacing-1 fine energy over residual energy (texture lowers that
+    ratio: these are the least texture-dominated; on a texture-free field the
+    choice reads the gain of demosaiced noise 5–15 % high, see
+    ``docs/single-image-estimator.md``).
     """
     from scipy.fft import irfft2, next_fast_len, rfft2
 
@@ -357,13 +374,38 @@ def _correlation(
         start = np.r_[0, np.flatnonzero(sb[1:] != sb[:-1]) + 1]
         rank = np.arange(sb.size) - np.repeat(start, np.diff(np.r_[start, sb.size]))
         per_bin = max(1, -(-_CORR_BLOCKS // start.size))
-        chosen = idx[order[rank < per_bin]]
-        o = origins[chosen]
-        rr_i = o[:, 1, None] + np.arange(b)[None, :]
-        cc_i = o[:, 2, None] + np.arange(b)[None, :]
-        patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
-        flat = patches.reshape(len(chosen), -1)
-        res = flat - (flat @ pinv.T) @ design.T
+        if not fine:
+            chosen = idx[order[rank < per_bin]]
+        else:
+            # among _CORR_POOL x as many lowest-σ̂ candidates, those with the highest
+            # fine-to-residual energy ratio: texture lowers it (the fine operator sees
+            # little of it), so these are the least texture-dominated
+            cand = order[rank < per_bin * _CORR_POOL]
+            cb = bins[cand]
+            oc = origins[idx[cand]]
+            pr = oc[:, 1, None] + np.arange(b)[None, :]
+            pc = oc[:, 2, None] + np.arange(b)[None, :]
+            pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # all channels
+            order2 = np.lexsort((-patch_fine_ratio(pt[..., c], rss[idx[cand], c]), cb))
+            sb2 = cb[order2]
+            start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
+            rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
+            sel = order2[rank2 < per_bin]
+            chosen = idx[cand[sel]]
+            cand_patches = pt[sel]
+        if fine:
+            flat3 = cand_patches.reshape(len(chosen), b * b, C)
+            res3 = flat3 - design @ (pinv @ flat3)
+            res = res3[..., c]
+            if C == 3:
+                res = less_shared(res, res3[..., [d for d in range(3) if d != c]])
+        else:
+            o = origins[chosen]
+            rr_i = o[:, 1, None] + np.arange(b)[None, :]
+            cc_i = o[:, 2, None] + np.arange(b)[None, :]
+            patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
+            flat = patches.reshape(len(chosen), -1)
+            res = flat - (flat @ pinv.T) @ design.T
         v = res.var(axis=1)
         keep = v > 0
         if not keep.any():
@@ -419,6 +461,8 @@ def extract(
     cross: bool = False,
     cross_moments: bool = True,
     texture_subtract: float | None = None,
+    fine: bool = False,
+    quant_var: float = 0.0,
 ) -> tuple[Any, ...]:
     """Return samples and correlation for a validated float image (M, N, C).
 
@@ -429,6 +473,10 @@ def extract(
     ``cross_moments`` is False (the third item is then a placeholder).
     With ``texture_subtract`` (z, RGB with cross moments only) the shared
     texture is taken out of each block's RSS (:func:`camnoise.single.texture.subtract_texture`).
+    With ``fine`` every block also gives a fine-scale sample per channel whose
+    noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`
+    (:mod:`camnoise.single.finescale`); ``quant_var`` (Δ²/12 of the data's
+    rounding) is taken out of every sample's variance.
     """
     C = f.shape[-1]
     if f.ndim == 4:
@@ -441,6 +489,7 @@ def extract(
     moments = cell_moments(tiles, lo, hi, fit_order, cross=use_cross)
     per_size = []
     rho_l: list[np.ndarray] = []
+    per_c_l: list[np.ndarray] = []
     xr_l: list[np.ndarray] = []
     for b in sorted({int(v) for v in block_sizes}):
         parts = [block_stats(moments, b, off, with_cross=use_cross)
@@ -453,17 +502,19 @@ def extract(
             pr = np.clip(xr / pair_scale(rss), -1.0, 1.0)
             per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
-            rho_l.extend(per_c[ok[:, c], c] for c in range(C))
+            per_c_l.append(per_c)
             xr_l.append(xr)
         origin = np.concatenate([p[3] for p in parts])
         per_size.append((b, mean, rss, ok, origin))
     if correct_correlation:
         b, mean, rss, ok, origin = per_size[-1]
-        corr = _correlation(tiles, origin, b, mean, rss, ok)
+        corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine))
     else:
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
     n_par = 3.0 if fit_order == 1 else 6.0
+    fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_subtract if use_cross else None,
+                              fine=bool(fine))
     for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
         k = float(b * b)
         if texture_subtract is not None and use_cross:
@@ -473,11 +524,19 @@ def extract(
         for c in range(C):
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
+            var = less_rounding(rss[m, c] / dof, quant_var)
+            ke = np.full(int(m.sum()), k / corr.area2[c])
+            cnt = np.full(int(m.sum()), k)
+            fc = fine_at[c]
+            if fc is not None:
+                var, ke, cnt = fine_replace(var, ke, cnt, fc, i_s, m, quant_var)
             I_l.append(mean[m, c])
-            s_l.append(np.sqrt(rss[m, c] / dof))
-            k_l.append(np.full(int(m.sum()), k))
+            s_l.append(np.sqrt(var))
+            k_l.append(cnt)
             ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
-            ke_l.append(np.full(int(m.sum()), k / corr.area2[c]))
+            ke_l.append(ke)
+            if use_cross:
+                rho_l.append(per_c_l[i_s][m, c])
     names = ("R", "G", "B") if C == 3 else ("Y",)
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
