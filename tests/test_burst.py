@@ -131,13 +131,13 @@ def test_frame_band_against_the_stack(crops, stack):
     m = cmp_.mask
     assert np.all(cmp_.lower[m] <= cmp_.upper[m])
     assert np.all(cmp_.lower[m] >= 1 / (255 * np.sqrt(12)))  # the 8-bit quantization floor
-    # Measured (tools/results/posterior-coverage.md, "Band model"): 2.5 % of the stack's
-    # bins inside this frame's 90 % band (0 % with the former flat inflation; the bar,
-    # 80 %, is not reached), every miss above the band: the frame reads low and its
-    # noise correlation area (≈ 7) is below the discrepancy's reference (8).
-    assert cmp_.summary["inside"] >= 0.01
-    above = (cmp_.stack_sigma > cmp_.upper)[m]
-    assert above.mean() >= 0.9
+    # Measured (tools/results/posterior-coverage.md, "Band model", after the refit on
+    # the merged estimator): 72.5 % of the stack's bins inside this frame's 90 % band
+    # (0 % with the former flat inflation; the bar, 80 %, is not reached), every miss
+    # above the band: the frame still reads low.
+    assert cmp_.summary["inside"] >= 0.6
+    below = (cmp_.stack_sigma < cmp_.lower)[m]
+    assert below.mean() <= 0.02
 
 
 # Gaps met on the way (cheap synthetic inputs, no shared data).  A gap still open is a

@@ -53,7 +53,7 @@ DEFAULT_TEMPERATURE = 1.0
 """Tempering factor T of the log likelihood: 1, none (the band is calibrated by
 :data:`DEFAULT_INFLATION`; tempering was tried and rejected)."""
 
-DEFAULT_INFLATION = 3.53
+DEFAULT_INFLATION = 2.26
 """Calibration factor c of the band: each draw's deviation from the per-bin posterior
 median is scaled by c.  Fitted on BSDS500 *train* images with the other band terms,
 validated on *test* (``docs/single-image-estimator.md``); refit whenever the estimator
@@ -68,11 +68,11 @@ DEFAULT_DISCREPANCY_GAIN = 0.5
 ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
 (:func:`camnoise.single.bands.processing_excess`)."""
 
-DEFAULT_DISCREPANCY_REFERENCE = 8.0
+DEFAULT_DISCREPANCY_REFERENCE = 6.0
 """A₀: the correlation area below which no processing discrepancy is assumed (that of
 demosaiced, otherwise unprocessed noise)."""
 
-DEFAULT_EXTRAPOLATION_GROWTH = 4.0
+DEFAULT_EXTRAPOLATION_GROWTH = 8.0
 """g: outside the measured bins a draw's deviation from the median is scaled by
 ``1 + g d``, d the intensity distance to the nearest measured bin."""
 
@@ -136,7 +136,7 @@ class PosteriorOptions:
     Examples
     --------
     >>> PosteriorOptions(max_steps=2000).inflation
-    3.53
+    2.26
     """
 
     n_walkers: int | None = None
