@@ -1,12 +1,16 @@
 """Posterior NLF bands by Markov chain Monte Carlo, calibrated on held-out images.
 
-:func:`sample_posterior` samples the posterior of the very problem the MAP
+:func:`sample_posterior` samples the posterior of the problem the MAP
 estimator solved (the :class:`~camnoise.single.mapfit.MapFit` kept on the
-estimate), with the chain of :mod:`camnoise.single.sampler`, and returns a
+estimate), with its envelope points counted by their effective sample size
+(:func:`camnoise.single.bands.effective_counts`), with the chain of
+:mod:`camnoise.single.sampler`; the band model of :mod:`camnoise.single.bands`
+adds what the envelope does not see (a one-sided processing discrepancy read
+from the image, wider bands where the curve is extrapolated, the quantization
+floor) and a calibrated scale.  The result is a
 :class:`~camnoise.nlf.PosteriorNLF` with the median and a calibrated
-equal-tailed credible band per channel and bin.  The calibration
-(:data:`DEFAULT_INFLATION`) and why it is not tempering are described in
-``docs/single-image-estimator.md``.
+equal-tailed credible band per channel and bin.  The calibration and why it
+is not tempering are described in ``docs/single-image-estimator.md``.
 
 Units: intensities and σ are in normalized units of the input's full scale.
 
@@ -32,6 +36,7 @@ from camnoise._validate import as_rng, check_positive
 from camnoise.errors import CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.io import Frame
 from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF
+from camnoise.single import bands
 from camnoise.single.estimate import estimate_nlf
 from camnoise.single.mapfit import MapFit, MAPProblem, as_rows
 from camnoise.single.options import EstimateOptions, legacy_options
@@ -39,18 +44,37 @@ from camnoise.single.sampler import Target, curvature_scale, run_chain
 from camnoise.single.threads import single_threaded_blas
 
 __all__ = [
-    "DEFAULT_INFLATION", "DEFAULT_MODEL_ERROR", "DEFAULT_TEMPERATURE", "PosteriorOptions",
-    "sample_posterior",
+    "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_ERROR_CORRELATION",
+    "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION", "DEFAULT_MODEL_ERROR",
+    "DEFAULT_TEMPERATURE", "PosteriorOptions", "sample_posterior",
 ]
 
 DEFAULT_TEMPERATURE = 1.0
 """Tempering factor T of the log likelihood: 1, none (the band is calibrated by
 :data:`DEFAULT_INFLATION`; tempering was tried and rejected)."""
 
-DEFAULT_INFLATION = 4.5
+DEFAULT_INFLATION = 2.26
 """Calibration factor c of the band: each draw's deviation from the per-bin posterior
-median is scaled by c.  Fitted on BSDS500 *train* images, validated on *test*
-(``docs/single-image-estimator.md``); refit whenever the estimator changes."""
+median is scaled by c.  Fitted on BSDS500 *train* images with the other band terms,
+validated on *test* (``docs/single-image-estimator.md``); refit whenever the estimator
+changes (``tools/eval_coverage.py --calibrate``)."""
+
+DEFAULT_ERROR_CORRELATION = 0.15
+"""ℓ: intensity range (normalized units) over which envelope points share their model
+error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
+
+DEFAULT_DISCREPANCY_GAIN = 0.5
+"""λ₁ of the one-sided processing discrepancy: draws are multiplied by ``exp(λ |z|)``,
+``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
+(:func:`camnoise.single.bands.processing_excess`)."""
+
+DEFAULT_DISCREPANCY_REFERENCE = 6.0
+"""A₀: the correlation area below which no processing discrepancy is assumed (that of
+demosaiced, otherwise unprocessed noise)."""
+
+DEFAULT_EXTRAPOLATION_GROWTH = 8.0
+"""g: outside the measured bins a draw's deviation from the median is scaled by
+``1 + g d``, d the intensity distance to the nearest measured bin."""
 
 DEFAULT_MODEL_ERROR: float | None = None
 """Relative model-error floor s of an envelope point in the sampled likelihood
@@ -86,7 +110,23 @@ class PosteriorOptions:
         estimator's.
     inflation : float
         c ≥ 1: each draw's deviation from the per-bin median is multiplied by
-        c before the band is taken; 1 gives the raw posterior.
+        c before the band is taken; 1 (with the band-model terms below at 0)
+        gives the raw posterior.
+    error_correlation : float
+        ℓ ≥ 0, intensity range (normalized units) over which envelope points
+        share their model error: each point's model-error variance is
+        multiplied by the number of points of its channel within ℓ.
+    discrepancy_gain, discrepancy_reference : float
+        λ₁ ≥ 0 and A₀ > 0 of the one-sided processing discrepancy: every draw
+        is multiplied by ``exp(λ |z|)``, ``λ = λ₁ max(0, ln(A / A₀))``, A the
+        noise correlation area the estimator measured.
+    extrapolation_growth : float
+        g ≥ 0: a draw's deviation from the median is scaled by ``1 + g d`` in
+        bins at intensity distance d from the nearest measured bin.
+    bit_depth : int or None
+        Bit depth of the input for the quantization floor of the band; None:
+        from the image (its dtype, or the integer grid a float image lies on),
+        no floor for an NLF input.
 
     Raises
     ------
@@ -96,7 +136,7 @@ class PosteriorOptions:
     Examples
     --------
     >>> PosteriorOptions(max_steps=2000).inflation
-    4.5
+    2.26
     """
 
     n_walkers: int | None = None
@@ -107,6 +147,11 @@ class PosteriorOptions:
     temperature: float = DEFAULT_TEMPERATURE
     model_error: float | None = DEFAULT_MODEL_ERROR
     inflation: float = DEFAULT_INFLATION
+    error_correlation: float = DEFAULT_ERROR_CORRELATION
+    discrepancy_gain: float = DEFAULT_DISCREPANCY_GAIN
+    discrepancy_reference: float = DEFAULT_DISCREPANCY_REFERENCE
+    extrapolation_growth: float = DEFAULT_EXTRAPOLATION_GROWTH
+    bit_depth: int | None = None
 
     def __post_init__(self) -> None:
         nw = self.n_walkers
@@ -129,6 +174,22 @@ class PosteriorOptions:
         c = self.inflation
         if isinstance(c, bool) or not isinstance(c, int | float) or not np.isfinite(c) or c < 1:
             msg = f"inflation must be a finite number >= 1; got {c!r}"
+            raise InvalidInputError(msg)
+        for name in ("error_correlation", "discrepancy_gain", "extrapolation_growth"):
+            v = getattr(self, name)
+            if (isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer)
+                    or not np.isfinite(v) or v < 0):
+                msg = f"{name} must be a finite number >= 0, e.g. 0; got {v!r}"
+                raise InvalidInputError(msg)
+        a0 = self.discrepancy_reference
+        if (isinstance(a0, bool) or not isinstance(a0, int | float | np.floating | np.integer)
+                or not np.isfinite(a0) or a0 <= 0):
+            msg = f"discrepancy_reference must be a finite number > 0, e.g. 7; got {a0!r}"
+            raise InvalidInputError(msg)
+        b = self.bit_depth
+        if b is not None and (isinstance(b, bool) or not isinstance(b, int | np.integer)
+                              or not 1 <= b <= 32):
+            msg = f"bit_depth must be None or an integer in 1..32, e.g. 8; got {b!r}"
             raise InvalidInputError(msg)
 
 
@@ -207,11 +268,17 @@ def sample_posterior(
     The sampled density is minus the objective of eq. 10 of Liu et al.: the
     lower-envelope likelihood (eq. 9), the PCA prior and the RGB similarity
     (eqs. 11–12), with the constraints (eq. 13: σ ≥ 0 and the derivative
-    bounds) giving ``-inf``.  The raw posterior is overconfident (the envelope
-    points are not independent samples); the band is calibrated by scaling
-    each draw's deviation from the per-bin median by
-    :data:`DEFAULT_INFLATION` and clipped at σ = 0 (inflated draws need not
-    satisfy the derivative bounds).
+    bounds) giving ``-inf``; each envelope point's model error is shared with
+    its neighbours within ``error_correlation`` (effective counts).  The band
+    is a calibrated band: every draw goes through the band model of
+    :mod:`camnoise.single.bands` — its deviation from the per-bin median
+    scaled by ``inflation`` (and by ``1 + g d`` at distance d outside the
+    measured bins), a one-sided processing discrepancy ``exp(λ |z|)`` read
+    from the noise correlation area, the quantization floor of the input's
+    bit depth — and the median and band are those of the resulting draws
+    (``diagnostics``: ``processing_excess``, ``discrepancy_scale``,
+    ``quantization_floor``, ``n_measured_bins``).  The constants are fitted by
+    ``tools/eval_coverage.py --calibrate`` (``docs/single-image-estimator.md``).
 
     References
     ----------
@@ -240,13 +307,17 @@ def sample_posterior(
     gen = as_rng(rng)
     t0 = time.perf_counter()
     map_nlf = _estimate_of(estimate_or_image, gen, prior, options, deprecated)
+    bits = sopts.bit_depth if sopts.bit_depth is not None else _input_bits(estimate_or_image)
     t_map = time.perf_counter() - t0
     with single_threaded_blas():
-        target = _target(map_nlf, sopts.model_error)
+        target = _target(map_nlf, sopts.model_error, sopts.error_correlation)
+        model, band_info = _band_model(map_nlf, sopts, bits, gen)
         med, lo, hi, draws, diag = _sample_target(
             target, credibility=float(credibility), rng=gen, options=sopts, progress=progress,
+            band_model=model,
         )
     diag.update(target.info)
+    diag.update(band_info)
     diag["time_map_s"] = t_map
     diag["time_total_s"] = time.perf_counter() - t0
     if not diag["converged"] and diag["n_tau"] < _WARN_TAU:
@@ -311,8 +382,12 @@ def _estimate_of(
     return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior, options=o)
 
 
-def _target(nlf: NLF, model_error: float | None) -> Target:
-    """Return the sampling target of an estimate's MAP fit (``model_error`` replaces its s)."""
+def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Target:
+    """Return the sampling target of an estimate's MAP fit.
+
+    ``model_error`` replaces its s; ``correlation`` (ℓ > 0) lowers each envelope
+    point's effective count for the model error it shares with its neighbours.
+    """
     fit: MapFit = nlf.fit
     prob_map = fit.problem
     repeat = fit.channel_repeat
@@ -321,10 +396,14 @@ def _target(nlf: NLF, model_error: float | None) -> Target:
     # practice); the gradient and Newton decrement below report how far off it is.
     grad = np.asarray(prob_map.gradient(x_map), dtype=np.float64)
     s_map = float(prob_map.s)
-    if model_error is None or float(model_error) == s_map:
-        prob = prob_map
-    else:
-        prob = dataclasses.replace(prob_map, s=float(model_error))
+    prob = prob_map
+    if model_error is not None and float(model_error) != s_map:
+        prob = dataclasses.replace(prob, s=float(model_error))
+    n_corr = np.ones(prob.env_k.shape)
+    if correlation > 0:
+        k_eff, n_corr = bands.effective_counts(prob.env_channel, prob.env_intensity,
+                                               prob.env_k, float(prob.s), float(correlation))
+        prob = dataclasses.replace(prob, env_k=k_eff)
 
     def loglik(X: np.ndarray) -> np.ndarray:
         X = as_rows(X)
@@ -356,15 +435,19 @@ def _target(nlf: NLF, model_error: float | None) -> Target:
     # Newton decrement sqrt(gᵀ H⁻¹ g): the distance from the MAP to the optimum of
     # its problem in posterior standard deviations (≪ 1 at a converged solve).
     decrement = float("nan")
-    if prob is prob_map and hess_lik is not None and hess_prior is not None:
+    h_map = (hess_lik, hess_prior) if prob is prob_map else _hessians(
+        prob_map, prob_map.log_prior, x_map)
+    if h_map[0] is not None and h_map[1] is not None:
         try:
-            quad = float(grad @ np.linalg.solve(hess_lik + hess_prior, grad))
+            quad = float(grad @ np.linalg.solve(h_map[0] + h_map[1], grad))
             decrement = float(np.sqrt(max(quad, 0.0)))
         except np.linalg.LinAlgError:
             decrement = float("nan")
     info = {"map_gradient_norm": float(np.linalg.norm(grad)), "map_newton_decrement": decrement,
             "n_envelope": int(prob.env_sigma.size), "tempering": "likelihood",
-            "model_error": float(prob.s), "model_error_map": s_map}
+            "model_error": float(prob.s), "model_error_map": s_map,
+            "error_correlation": float(correlation),
+            "envelope_points_per_correlation": float(np.median(n_corr)) if n_corr.size else 1.0}
     return Target(loglik=loglik, logprior=logprior, x_map=x_map, scale=scale, curves=curves,
                   hess_lik=hess_lik, hess_prior=hess_prior, feasible=feasible, info=info)
 
@@ -385,11 +468,14 @@ def _sample_target(
     rng: np.random.Generator,
     options: PosteriorOptions,
     progress: bool,
+    band_model: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, dict[str, Any]]:
     """Sample ``target`` and summarize its curves (the emcee-facing core).
 
-    ``inflation`` c scales every curve draw's deviation from the per-bin
-    posterior median by c (then clips at 0) before the band is taken.
+    Without ``band_model``, ``inflation`` c scales every curve draw's deviation
+    from the per-bin posterior median by c (then clips at 0) before the band
+    is taken.  ``band_model(curves, median)`` instead maps the draws of shape
+    (n, C, 256) to the band's draws, whose median and quantiles are returned.
     """
     d = target.ndim
     o = options
@@ -410,6 +496,10 @@ def _sample_target(
         raise EstimationError(msg, partial=res.diagnostics)
     med, lo, hi = _summarize(curves, credibility)
     draws = None
+    if band_model is not None:
+        curves = band_model(curves, med)
+        med, lo, hi = _summarize(curves, credibility)
+        inflation = 1.0  # the band model carries it
     if o.keep_draws:
         n = curves.shape[0]
         keep = np.linspace(0, n - 1, min(n, _MAX_DRAWS)).round().astype(np.int64)
@@ -423,8 +513,30 @@ def _sample_target(
             draws = np.maximum(med + inflation * (draws - med), 0.0)
     diag = dict(res.diagnostics)
     diag["n_draws_summarized"] = int(curves.shape[0])
-    diag["inflation"] = float(inflation)
+    diag["inflation"] = float(o.inflation)
     return med, lo, hi, draws, diag
+
+
+def _band_model(
+    nlf: NLF, o: PosteriorOptions, bits: int | None, rng: np.random.Generator,
+) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
+    """Return the map from envelope-curve draws to band draws, and its diagnostics."""
+    return bands.band_model(
+        nlf, inflation=float(o.inflation), gain=float(o.discrepancy_gain),
+        reference=float(o.discrepancy_reference), growth=float(o.extrapolation_growth),
+        bits=bits, seed=int(rng.integers(2**63 - 1)))
+
+
+def _input_bits(x: Any) -> int | None:
+    """Bit depth of an image input (Frame metadata, dtype, or the grid a float lies on)."""
+    if isinstance(x, NLF):
+        return None
+    if isinstance(x, Frame):
+        b = x.meta.get("bit_depth")
+        if isinstance(b, int | np.integer) and not isinstance(b, bool):
+            return int(b)
+        x = x.array
+    return bands.bit_depth_of(np.asarray(x))
 
 
 def _default_walkers(d: int) -> int:

@@ -360,14 +360,15 @@ def test_abscissa_and_texture_options(camera_case):
     assert mean.params["abscissa"] == "mean"
     assert np.all(np.isfinite(mean.sigma))
     assert np.all(mean.sigma >= 0)
-    # on the texture-free scene the mean-abscissa model lifts the dark valid bins
-    # towards the truth (the clean model reads them low); compared on the block
-    # samples alone: the two models differ there by 3e-5, less than the fine
-    # samples move both
+    # on the texture-free scene the mean-abscissa model lifts the dark bins that hold
+    # envelope points towards the truth (the clean model reads them low); compared on
+    # the block samples alone: the two models differ there by 3e-5, less than the fine
+    # samples move both.  The points of one or two blocks count too (they are not
+    # "valid", i.e. measured, but they are where the two abscissae differ most).
     blocks = EstimateOptions(fine_scale_samples=False)
     base_b = estimate_nlf(img, options=blocks)
     mean_b = estimate_nlf(img, options=dataclasses.replace(blocks, abscissa="mean"))
-    dark = base_b.valid[1] & (truth.intensity < 0.25)
+    dark = base_b.fit.envelope.support(3)[1] & (truth.intensity < 0.25)
     assert dark.any()
     e_base = np.mean(base_b.sigma[1, dark] - truth.sigma[1, dark])
     e_mean = np.mean(mean_b.sigma[1, dark] - truth.sigma[1, dark])
