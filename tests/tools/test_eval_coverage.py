@@ -1,25 +1,16 @@
 """tools/eval_coverage.py: the offline calibration recovers known band parameters."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from camnoise.nlf import N_BINS
 
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
-
 
 @pytest.fixture
-def tool(monkeypatch):
-    monkeypatch.syspath_prepend(str(TOOLS))
-    spec = importlib.util.spec_from_file_location("eval_coverage_under_test",
-                                                  TOOLS / "eval_coverage.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def tool(load_tool):
+    return load_tool("eval_coverage")
 
 
 def _cache(tmp_path, *, n_cases=12, sd=0.05, c_true=3.0, seed=0):

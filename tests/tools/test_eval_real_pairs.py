@@ -1,8 +1,6 @@
 """tools/eval_real_pairs.py without its optional peer."""
 
-import importlib.util
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,17 +8,10 @@ import pytest
 from camnoise.nlf import NLF, bin_centers
 from camnoise.outputs import report
 
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
-
 
 @pytest.fixture
-def tool(monkeypatch):
-    monkeypatch.syspath_prepend(str(TOOLS))
-    spec = importlib.util.spec_from_file_location("eval_real_pairs_under_test",
-                                                  TOOLS / "eval_real_pairs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def tool(load_tool):
+    return load_tool("eval_real_pairs")
 
 
 def test_missing_pywavelets_skips_the_peer_with_a_message(tool, tmp_path, monkeypatch,
