@@ -272,6 +272,14 @@ def test_retry_errors_keeps_one_row_per_key(tmp_path: Path, images: Path) -> Non
     assert bad[0]["run_id"] == s.run_id
 
 
+# A process started in the background by a non-interactive shell (CI runners, nohup
+# jobs) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler;
+# the command under test gets Python's default handler back, as in a terminal.
+_CLI_WITH_SIGINT = ("import runpy, signal; "
+                    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+                    "runpy.run_module('camnoise', run_name='__main__', alter_sys=True)")
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_then_rerun_completes_without_recomputation(tmp_path: Path, sig,
                                                                client) -> None:
@@ -287,7 +295,7 @@ def test_interrupt_then_rerun_completes_without_recomputation(tmp_path: Path, si
     out = tmp_path / "res"
     # The command drives the test's cluster through --scheduler (the driver is the
     # process that gets the signal).
-    cmd = [sys.executable, "-m", "camnoise", "batch", str(d), "--out", str(out),
+    cmd = [sys.executable, "-c", _CLI_WITH_SIGINT, "batch", str(d), "--out", str(out),
            "--scheduler", client.scheduler.address, "--partition-rows", "1", "--job",
            "posterior", "--max-steps", "2000", "-q"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
