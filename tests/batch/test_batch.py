@@ -391,6 +391,29 @@ def test_metadata_columns_from_exif(grouped: Path) -> None:
     assert (r["maker"], r["model"], r["iso"], r["exposure"]) == ("Acme", "X1", 800.0, 0.002)
 
 
+def test_png_metadata_reads_the_header_not_the_pixels(tmp_path: Path, monkeypatch) -> None:
+    from PIL import ImageFile
+
+    from camnoise.batch.jobs import read_metadata
+
+    plain, tagged = tmp_path / "plain.png", tmp_path / "tagged.png"
+    plain.write_bytes(encode_png(_noisy(7)))
+    _png_with_exif(tagged, _noisy(8), maker="Acme", model="X1", iso=400, exposure=0.01)
+    loads: list[str] = []
+    real_load = ImageFile.ImageFile.load
+
+    def counting_load(self):
+        loads.append(str(getattr(self, "filename", "")))
+        return real_load(self)
+
+    monkeypatch.setattr(ImageFile.ImageFile, "load", counting_load)
+    assert read_metadata(plain) == {"maker": None, "model": None, "iso": None,
+                                    "exposure": None}
+    assert read_metadata(tagged) == {"maker": "Acme", "model": "X1", "iso": 400.0,
+                                     "exposure": 0.01}
+    assert loads == []  # no pixel decoded just to look for EXIF
+
+
 def test_repeatability_by_group_flags_the_odd_shot(grouped: Path) -> None:
     groups = batch.repeatability_by_group(grouped, group_by="maker,model,iso")
     by_iso = {dict(g.key)["iso"]: g for g in groups}
