@@ -511,33 +511,29 @@ def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarr
     pending = list(reversed(todo))  # popped from the end: submission in input order
     retry: list[InputSpec] = []  # inputs of a lost group, resubmitted one by one
     task_s: list[float] = []
-    inflight: dict[Any, list[InputSpec]] = {}
-    futures: dict[Any, Any] = {}
+    inflight: dict[Any, tuple[list[InputSpec], Any]] = {}  # key -> (inputs, future)
     ac = as_completed()
     seq = 0
 
-    def submit_next() -> None:
+    def fill() -> None:
+        """Submit tasks until ``window`` are in flight or nothing is left."""
         nonlocal seq
-        if retry:
-            specs = [retry.pop()]
-        elif pending:
-            k = group_size(task_s, len(pending), n_threads, group)
-            specs = [pending.pop() for _ in range(min(k, len(pending)))]
-        else:
-            return
-        fut = c.submit(run_tasks, specs, opts, known_f, key=f"camnoise-batch-{run_id}-{seq}",
-                       pure=False)
-        seq += 1
-        inflight[fut.key] = specs
-        futures[fut.key] = fut
-        ac.add(fut)
+        while len(inflight) < window and (retry or pending):
+            if retry:
+                specs = [retry.pop()]
+            else:
+                k = group_size(task_s, len(pending), n_threads, group)
+                specs = [pending.pop() for _ in range(min(k, len(pending)))]
+            fut = c.submit(run_tasks, specs, opts, known_f,
+                           key=f"camnoise-batch-{run_id}-{seq}", pure=False)
+            seq += 1
+            inflight[fut.key] = (specs, fut)
+            ac.add(fut)
 
-    for _ in range(window):
-        submit_next()
+    fill()
     try:
         for fut in ac:
-            specs = inflight.pop(fut.key)
-            futures.pop(fut.key, None)
+            specs, _ = inflight.pop(fut.key)
             try:
                 rows = fut.result()
             except KilledWorker as exc:
@@ -553,13 +549,11 @@ def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarr
                 if row.get("t_task_s") is not None and row.get("status") == "ok":
                     task_s.append(float(row["t_task_s"]))
                 take(row)
-            submit_next()
-            while len(inflight) < window and (retry or pending):
-                submit_next()
+            fill()
     except KeyboardInterrupt:
-        counts["lost"] = sum(len(v) for v in inflight.values())
+        counts["lost"] = sum(len(v) for v, _ in inflight.values())
         with contextlib.suppress(Exception):
-            c.cancel(list(futures.values()))
+            c.cancel([f for _, f in inflight.values()])
         raise
 
 
