@@ -159,6 +159,17 @@ class Repeatability(FrozenResult):
 
 
 # --------------------------------------------------------------------------- distances
+def _check_comparable(a: Any, b: Any) -> None:
+    """Raise InvalidInputError unless ``a`` and ``b`` are NLFs on the same channels and grid."""
+    for name, n in (("a", a), ("b", b)):
+        if not isinstance(n, NLF):
+            msg = f"{name} must be an NLF, got {type(n).__name__}"
+            raise InvalidInputError(msg)
+    if a.channels != b.channels or a.sigma.shape != b.sigma.shape:
+        msg = f"cannot compare NLFs with channels {a.channels} and {b.channels}"
+        raise InvalidInputError(msg)
+
+
 def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, int]:
     """Distance of two NLFs on the (channel, bin) cells both support.
 
@@ -183,13 +194,7 @@ def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, in
     InvalidInputError
         Not NLFs, or different channels or grids.
     """
-    for name, n in (("a", a), ("b", b)):
-        if not isinstance(n, NLF):
-            msg = f"{name} must be an NLF, got {type(n).__name__}"
-            raise InvalidInputError(msg)
-    if a.channels != b.channels or a.sigma.shape != b.sigma.shape:
-        msg = f"cannot compare NLFs with channels {a.channels} and {b.channels}"
-        raise InvalidInputError(msg)
+    _check_comparable(a, b)
     mask = a.valid & b.valid
     k = int(mask.sum())
     if k < max(int(min_bins), 1):
@@ -285,7 +290,7 @@ def _distance_matrices(nlfs: Sequence[NLF], min_bins: int
     if n == 0:
         return rms, rel, nb
     for x in nlfs[1:]:
-        nlf_distance(nlfs[0], x, min_bins=min_bins)  # same checks and messages
+        _check_comparable(nlfs[0], x)
     sig = np.stack([np.asarray(x.sigma, np.float64).reshape(-1) for x in nlfs])
     val = np.stack([np.asarray(x.valid, bool).reshape(-1) for x in nlfs])
     need = max(int(min_bins), 1)
