@@ -315,12 +315,10 @@ def _distance_matrices(nlfs: Sequence[NLF], min_bins: int
 
 
 def _leave_one_out_bounds(rel: np.ndarray, quantile: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each shot's prediction bound from the distances among the other shots.
+    """Return each shot's leave-one-out bound and the number of distances it used.
 
-    The same statistic as :func:`_prediction_bound` on the pairs not involving
-    shot i (``n_independent = n - 1``), from the sums over all pairs less row
-    i's: O(n²) instead of O(n³).  Returns the bounds (NaN where fewer than 2
-    distances remain) and the number of distances each used.
+    :func:`_prediction_bound` (``n_independent = n - 1``) of the pairs not
+    involving the shot, from the sums over all pairs less its row: O(n²).
     """
     from scipy import stats
 
