@@ -14,11 +14,16 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr
 
+from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NoiseSamples, bin_centers, bin_index
 from camnoise.single.options import EstimateOptions
 from camnoise.single.segment import subset
+from camnoise.single.weaktex import WeakTexture
 
-__all__ = ["FLAT_SIGMA", "Envelope", "lower_envelope", "update_envelope"]
+__all__ = [
+    "FLAT_SIGMA", "WT_SWITCH_Z", "Envelope", "lower_envelope", "update_envelope",
+    "with_weak_texture",
+]
 
 FLAT_SIGMA = 1e-5
 """Blocks with σ̂ below this (normalized units; 0.0026 DN at 8 bits) are fitted
@@ -67,7 +72,53 @@ class Envelope:
         return valid
 
 
-def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None) -> Envelope:
+WT_SWITCH_Z = 2.0
+"""With ``weak_texture_combine="lower"`` a weak-texture level replaces its envelope
+point where lower by more than this many joint standard errors
+(``tools/results/low-noise.md``)."""
+
+
+def with_weak_texture(env: Envelope, weak: WeakTexture | None, combine: str) -> Envelope:
+    """Return ``env`` with the weak-texture levels ``weak`` in its points.
+
+    A point whose (channel, bin) has a weak-texture level takes that level and its
+    count ``k`` — everywhere (``combine="replace"``) or only where the level is
+    below the point by more than :data:`WT_SWITCH_Z` joint standard errors
+    (``"lower"``: the envelope is an upper bound of the noise, texture only adds).
+    The point's intensity and the bins the envelope supports are unchanged.
+    """
+    if weak is None or weak.sigma.size == 0 or env.sigma.size == 0:
+        return env
+    n_bins = env.n_bins
+    if weak.n_bins != n_bins:
+        msg = (f"weak-texture levels on {weak.n_bins} bins cannot enter an envelope of "
+               f"{n_bins} bins; compute them with n_bins={n_bins}")
+        raise InvalidInputError(msg)
+    key_w = weak.channel * n_bins + weak.bin
+    key_e = env.channel * n_bins + env.bin
+    order = np.argsort(key_w)
+    pos = np.searchsorted(key_w[order], key_e)
+    pos = np.minimum(pos, key_w.size - 1)
+    hit = key_w[order][pos] == key_e
+    j = order[pos]
+    s_w = np.where(hit, weak.sigma[j], np.inf)
+    k_w = np.where(hit, weak.k[j], 1.0)
+    if combine == "replace":
+        use = hit
+    else:
+        sd = np.sqrt(1.0 / (2.0 * k_w) + 1.0 / (2.0 * np.maximum(env.k, 1.0)))
+        use = hit & (s_w < env.sigma * (1.0 - WT_SWITCH_Z * sd))
+    return Envelope(
+        channel=env.channel, intensity=env.intensity,
+        sigma=np.where(use, s_w, env.sigma), k=np.where(use, k_w, env.k), bin=env.bin,
+        n_samples=env.n_samples, n_bins=n_bins,
+    )
+
+
+def lower_envelope(
+    samples: NoiseSamples, options: EstimateOptions | None = None, *,
+    weak: WeakTexture | None = None,
+) -> Envelope:
     """Per channel and intensity bin, the lower edge of the σ̂ samples (§4.2).
 
     Parameters
@@ -79,6 +130,9 @@ def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None
         ``envelope_smooth_fraction`` (w), ``envelope_texture_range`` (R),
         ``trim_width`` and ``block_sizes`` (how many samples cover each
         pixel); default :class:`~camnoise.single.options.EstimateOptions`.
+    weak : WeakTexture or None
+        Weak-texture levels (:mod:`camnoise.single.weaktex`) combined into the
+        points by :func:`with_weak_texture` with ``options.weak_texture_combine``.
 
     Returns
     -------
@@ -181,12 +235,13 @@ def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None
         out["k"].append(kk)
         out["b"].append(bins[i0])
         out["n"].append(i1 - i0)
-    return Envelope(
+    env = Envelope(
         channel=np.asarray(out["c"], dtype=np.int64), intensity=np.asarray(out["I"], float),
         sigma=np.asarray(out["s"], float), k=np.asarray(out["k"], float),
         bin=np.asarray(out["b"], dtype=np.int64), n_samples=np.asarray(out["n"], dtype=np.int64),
         n_bins=n_bins,
     )
+    return with_weak_texture(env, weak, o.weak_texture_combine)
 
 
 _N_TAU = 24
@@ -252,14 +307,15 @@ def _mixture_edges(
 
 
 def update_envelope(
-    env: Envelope, old: NoiseSamples, new: NoiseSamples, options: EstimateOptions
+    env: Envelope, old: NoiseSamples, new: NoiseSamples, options: EstimateOptions, *,
+    weak: WeakTexture | None = None,
 ) -> Envelope:
     """Return ``lower_envelope(new, options)`` by recomputing only the groups that changed.
 
     ``new`` differs from ``old`` only in some intensities; just the (channel, bin)
     groups that hold a moved sample (before or after the move) are recomputed.
     Every envelope point depends only on its own group's samples, so the result equals
-    the full recomputation; ``env`` must be ``lower_envelope(old, options)``.
+    the full recomputation; ``env`` must be ``lower_envelope(old, options, weak=weak)``.
     """
     n_bins = env.n_bins
 
@@ -270,7 +326,7 @@ def update_envelope(
     moved = usable & (new.intensity != old.intensity)
     k_new = keys(new)
     hit = np.union1d(keys(old)[moved], k_new[moved])
-    part = lower_envelope(subset(new, np.isin(k_new, hit)), options)
+    part = lower_envelope(subset(new, np.isin(k_new, hit)), options, weak=weak)
     k_env = env.channel * n_bins + env.bin
     keep = ~np.isin(k_env, hit)
     k_all = np.concatenate([k_env[keep], part.channel * n_bins + part.bin])

@@ -53,6 +53,7 @@ from camnoise.single.options import EstimateOptions, legacy_options
 from camnoise.single.segment import TILE, check_block_sizes, extract, prepare_image, subset
 from camnoise.single.texture import texture_keep
 from camnoise.single.threads import single_threaded_blas
+from camnoise.single.weaktex import weak_texture_for
 
 __all__ = ["estimate_nlf"]
 
@@ -124,6 +125,7 @@ def _estimate(
         cross_moments=o.texture_test is not None or o.texture_subtraction is not None,
         texture_subtract=o.texture_subtraction, fine=o.fine_scale_samples,
         quant_var=quantization_variance(work) if o.remove_quantization else 0.0,
+        weak_correlation=o.weak_texture_correlation,
     )
     if prior is None:
         prior = load_prior()
@@ -147,7 +149,8 @@ def _estimate(
         n_textured = int(np.count_nonzero(~keep))
         if n_textured:
             env_samples = subset(samples, keep)
-    env = envelope.lower_envelope(env_samples, o)
+    weak = weak_texture_for(work, corr.rho, o)  # a second estimator family, optional
+    env = envelope.lower_envelope(env_samples, o, weak=weak)
     if env.sigma.size == 0:
         msg = (
             "no usable noise samples: every block is clipped or noise-free "
@@ -177,7 +180,7 @@ def _estimate(
                 # the dark-end abscissa correction needs a first curve: the coarse MAP
                 shifted = True
                 moved = to_clean_abscissa(env_samples, tau0)
-                env = update_envelope(env, env_samples, moved, o)
+                env = update_envelope(env, env_samples, moved, o, weak=weak)
                 env_samples = moved
                 valid = env.support(C)
             tt = extrapolate.extrapolate_dictionary(tau0, valid, D, targets_only=True)

@@ -20,6 +20,7 @@ from camnoise._validate import check_choice, check_positive, check_sigma
 from camnoise.errors import InvalidInputError
 from camnoise.single.examine import DEFAULT_TOL, check_tol
 from camnoise.single.segment import DEFAULT_BLOCK_SIZES, TILE, check_block_sizes, check_fit_order
+from camnoise.single.weaktex import WEAK_TEXTURE_METHODS
 
 __all__ = [
     "ABSCISSAE",
@@ -36,6 +37,7 @@ ENVELOPES = ("mixture", "trimmed", "min")
 LIKELIHOODS = ("mixture", "liu2006")
 EXTRAPOLATIONS = ("local", "prior", "dictionary")
 ABSCISSAE = ("clean", "mean")
+WEAK_TEXTURE_COMBINES = ("lower", "replace")
 
 DEFAULT_MAX_PIXELS = 2_000_000
 """Images above this many pixels are examined on random 192×192 tiles."""
@@ -116,6 +118,24 @@ class EstimateOptions:
         its output was rounded.  Default False: the NLF is the noise of the
         data as delivered, rounding included (what a multi-frame ground
         truth of the same file measures).
+    weak_texture_correlation : bool
+        Where the block measurement reads the noise as white-ish (the fine
+        operator at spacing 1 sees at least 0.4 of it), also measure the noise
+        correlation on weak-texture patches and keep, per channel, the reading
+        of higher fine-operator gain (texture only lowers it); it sets the
+        fine samples' gain and the blocks' degrees of freedom
+        (:func:`camnoise.single.weaktex.weak_texture_correlation`).
+    weak_texture : {None, "lto", "pca"}
+        A second estimator family per channel and envelope bin
+        (:mod:`camnoise.single.weaktex`): ``"lto"`` selects weak-texture patches
+        whose gradient energy is below the pure-noise quantile at the current
+        σ, iterated to a fixed point (Liu, Tanaka & Okutomi 2013); ``"pca"``
+        takes the noise eigenvalues of whitened fine-residual patches (Chen,
+        Zhu & Heng 2015).  None (default) uses the block envelope alone.
+    weak_texture_combine : {"lower", "replace"}
+        How a weak-texture level enters its envelope point: ``"lower"``
+        replaces the point only where significantly lower, ``"replace"``
+        wherever the bin has one.
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
         examines the whole image.
@@ -160,6 +180,9 @@ class EstimateOptions:
     texture_subtraction: float | None = 4.0
     fine_scale_samples: bool = True
     remove_quantization: bool = False
+    weak_texture_correlation: bool = True
+    weak_texture: str | None = None
+    weak_texture_combine: str = "lower"
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
 
@@ -170,6 +193,9 @@ class EstimateOptions:
         check_choice("extrapolation", self.extrapolation, EXTRAPOLATIONS)
         check_choice("abscissa", self.abscissa, ABSCISSAE)
         check_fit_order(self.fit_order)
+        if self.weak_texture is not None:
+            check_choice("weak_texture", self.weak_texture, WEAK_TEXTURE_METHODS)
+        check_choice("weak_texture_combine", self.weak_texture_combine, WEAK_TEXTURE_COMBINES)
         sizes = check_block_sizes(self.block_sizes)
         put = object.__setattr__
         put(self, "block_sizes", sizes)
@@ -191,7 +217,7 @@ class EstimateOptions:
         for name in ("texture_test", "texture_subtraction"):
             v = getattr(self, name)
             put(self, name, None if v is None else check_positive(v, name))
-        for name in ("fine_scale_samples", "remove_quantization"):
+        for name in ("fine_scale_samples", "remove_quantization", "weak_texture_correlation"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 msg = f"{name} must be True or False, got {getattr(self, name)!r}"
                 raise InvalidInputError(msg)

@@ -44,6 +44,7 @@ from camnoise.single.finescale import (
     patch_fine_ratio,
 )
 from camnoise.single.texture import pair_scale, subtract_texture
+from camnoise.single.weaktex import weak_texture_correlation
 
 __all__ = [
     "DEFAULT_BLOCK_SIZES",
@@ -463,6 +464,7 @@ def extract(
     texture_subtract: float | None = None,
     fine: bool = False,
     quant_var: float = 0.0,
+    weak_correlation: bool = False,
 ) -> tuple[Any, ...]:
     """Return samples and correlation for a validated float image (M, N, C).
 
@@ -476,7 +478,9 @@ def extract(
     With ``fine`` every block also gives a fine-scale sample per channel whose
     noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`
     (:mod:`camnoise.single.finescale`); ``quant_var`` (Δ²/12 of the data's
-    rounding) is taken out of every sample's variance.
+    rounding) is taken out of every sample's variance.  With ``weak_correlation``
+    the noise correlation is measured on weak-texture patches
+    (:func:`camnoise.single.weaktex.weak_texture_correlation`).
     """
     C = f.shape[-1]
     if f.ndim == 4:
@@ -509,6 +513,8 @@ def extract(
     if correct_correlation:
         b, mean, rss, ok, origin = per_size[-1]
         corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine))
+        if weak_correlation:  # re-measured on weak-texture patches (camnoise.single.weaktex)
+            corr = weak_texture_correlation(tiles, lo, hi, corr)
     else:
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []

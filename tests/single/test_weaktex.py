@@ -1,0 +1,214 @@
+"""Weak-texture patches: pure-noise statistics, the noise correlation, per-band levels."""
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+from scipy.signal import correlate2d
+
+from camnoise.errors import InvalidInputError
+from camnoise.single import weaktex
+from camnoise.single.envelope import Envelope, with_weak_texture
+from camnoise.single.finescale import fine_gain
+from camnoise.single.options import EstimateOptions
+from camnoise.single.segment import Correlation, extract
+from camnoise.single.weaktex import (
+    WeakTexture,
+    quadratic_stats,
+    weak_texture_correlation,
+    weak_texture_levels,
+)
+
+L = 3
+
+
+def white_rho():
+    rho = np.zeros((2 * L + 1, 2 * L + 1))
+    rho[L, L] = 1.0
+    return rho
+
+
+BLUR = 0.7
+
+
+def blur_rho():
+    """Exact correlation of white noise blurred by scipy's Gaussian of σ = BLUR px."""
+    impulse = np.zeros((41, 41))
+    impulse[20, 20] = 1.0
+    k = gaussian_filter(impulse, BLUR)
+    a = correlate2d(k, k, mode="same")
+    a = a[20 - L: 21 + L, 20 - L: 21 + L]
+    return a / a[L, L]
+
+
+def blurred(rng, shape):
+    """Unit-variance noise of correlation :func:`blur_rho` over the two axes before the last."""
+    m = 8  # margin: the filter's reflected border is cut off
+    big = list(shape)
+    big[-3] += 2 * m
+    big[-2] += 2 * m
+    n = gaussian_filter(rng.standard_normal(big), BLUR, axes=(-3, -2))
+    n = n[..., m:-m, m:-m, :]
+    return n / n.std()
+
+
+def ripples(rows=256, cols=384, seed=3, amplitude=0.004):
+    """A smooth colour gradient plus 6–12 px ripples shared by R, G and B."""
+    g = np.random.default_rng(seed)
+    r = np.arange(rows)[:, None]
+    c = np.arange(cols)[None, :]
+    base = np.stack([0.2 + 0.6 * (0.5 + 0.5 * np.sin(0.004 * c + 0.003 * r + k))
+                     for k in (0.0, 0.7, 1.4)], axis=-1)
+    tex = np.zeros((rows, cols))
+    for _ in range(6):
+        fr, fc = g.uniform(-1, 1, 2) * 2 * np.pi / g.uniform(6, 12)
+        tex += np.sin(fr * r + fc * c + g.uniform(0, 2 * np.pi))
+    return base + (amplitude / tex.std()) * tex[:, :, None]
+
+
+@pytest.mark.parametrize("kind", ["white", "blur"])
+def test_quadratic_stats_match_monte_carlo(rng, kind):
+    rho = white_rho() if kind == "white" else blur_rho()
+    kx, ky = weaktex._grad_kernels(1)
+    mean, var = quadratic_stats([kx, ky], rho)
+    p = 32
+    shape = (600, p + 1, p + 1, 1)
+    x = (rng.standard_normal(shape) if kind == "white" else blurred(rng, shape))[..., 0]
+    gx = x[:, :p, 1:] - x[:, :p, :p]
+    gy = x[:, 1:, :p] - x[:, :p, :p]
+    T = (gx**2 + gy**2).sum(axis=(1, 2))
+    assert T.mean() == pytest.approx(mean * p * p, rel=0.02)
+    # the infinite-patch variance: exact up to the patch border (a few % at 32 px)
+    assert T.var() == pytest.approx(var * p * p, rel=0.15)
+
+
+def test_fit_bias_matrix_predicts_the_residual_lag_products(rng):
+    rho = blur_rho()
+    K = weaktex._fit_bias_matrix(weaktex.WT_CORR_PATCH, L)
+    pred = K @ rho.ravel()
+    p = weaktex.WT_CORR_PATCH
+    x = blurred(rng, (20_000, p, p, 1))[..., 0].reshape(-1, p * p)
+    t = np.arange(p) - (p - 1) / 2.0
+    rr, cc = np.meshgrid(t, t, indexing="ij")
+    D = weaktex._design(rr, cc)
+    res = (x - x @ np.linalg.pinv(D).T @ D.T).reshape(-1, p, p)
+    meas = []
+    for a, b in weaktex._lags(L).tolist():
+        x0 = res[:, max(0, a): p + min(0, a), max(0, b): p + min(0, b)]
+        x1 = res[:, max(0, -a): p + min(0, -a), max(0, -b): p + min(0, -b)]
+        meas.append(np.mean(x0 * x1))
+    np.testing.assert_allclose(meas, pred, atol=0.01)
+    # and the fit's bias is real: the residual lag-1 product is far below ρ(1)
+    assert pred[L * (2 * L + 1) + L + 1] < rho[L, L + 1] - 0.2
+
+
+def flat_correlation(noise):
+    """The weak-texture correlation of ``noise`` (σ 0.01) on a flat grey field, every channel."""
+    C = noise.shape[-1]
+    x = 0.5 + 0.01 * noise
+    rho, _ = weaktex._weak_rho(x[None], np.zeros(C), np.ones(C), L, 32, list(range(C)))
+    return rho
+
+
+def test_weak_correlation_of_white_noise_on_a_flat_field(rng):
+    rho = flat_correlation(rng.standard_normal((256, 384, 3)))
+    for c in range(3):
+        assert fine_gain(rho[c], 1)[0] == pytest.approx(1.0, abs=0.02)
+        assert np.sum(rho[c, 1:-1, 1:-1]) == pytest.approx(1.0, abs=0.2)
+
+
+def test_weak_correlation_of_correlated_noise_without_channel_regression(rng, monkeypatch):
+    # the affine fit's bias is undone exactly; the cross-channel regression (off
+    # here) is what leaves correlated noise read a little whiter
+    monkeypatch.setattr(weaktex, "WT_CORR_SHARED", False)
+    rho = flat_correlation(blurred(rng, (256, 384, 3)))
+    truth = blur_rho()
+    for c in range(3):
+        # spacing 1: 0.08 against 0.072; spacing 2 reads 0.71-0.73 against 0.68 (the
+        # window ends at lag 3 while this noise still correlates 0.1 there)
+        assert fine_gain(rho[c], 1)[0] == pytest.approx(fine_gain(truth, 1)[0], abs=0.015)
+        assert fine_gain(rho[c], 2)[0] == pytest.approx(fine_gain(truth, 2)[0], abs=0.06)
+
+
+def test_the_reading_of_higher_gain_is_kept_where_the_block_reading_is_white_ish(rng):
+    x = 0.5 + 0.01 * rng.standard_normal((1, 256, 384, 3))
+    low = np.tile(white_rho(), (3, 1, 1))
+    low[:, L, L - 1] = low[:, L, L + 1] = 0.15  # a texture-lowered reading: G ≈ 0.8
+    assert 0.4 < fine_gain(low[0], 1)[0] < 0.9
+    block = Correlation(area=np.full(3, 1.3), area2=np.full(3, 1.05), rho=low, n_blocks=1)
+    out = weak_texture_correlation(x, np.zeros(3), np.ones(3), block)
+    for c in range(3):  # replaced by the weak-texture reading of the white noise
+        assert fine_gain(out.rho[c], 1)[0] == pytest.approx(1.0, abs=0.02)
+        assert out.area[c] == pytest.approx(1.0, abs=0.2)
+    high = np.tile(white_rho(), (3, 1, 1))
+    high[:, L, L - 1] = high[:, L, L + 1] = -0.05  # a reading above white: kept
+    block = Correlation(area=np.ones(3), area2=np.ones(3), rho=high, n_blocks=1)
+    out = weak_texture_correlation(x, np.zeros(3), np.ones(3), block)
+    np.testing.assert_array_equal(out.rho, high)
+    # correlated (demosaiced-like) readings are left alone, without re-measuring
+    smooth = np.tile(blur_rho(), (3, 1, 1))
+    block = Correlation(area=np.full(3, 3.0), area2=np.full(3, 2.0), rho=smooth, n_blocks=1)
+    assert weak_texture_correlation(x, np.zeros(3), np.ones(3), block) is block
+
+
+def test_adopted_correlation_on_texture_reads_white_noise_gain(rng):
+    """Ripples as large as the noise pull the weak-texture reading alone to G ≈ 0.75
+    (texture is smoother than noise); the adopted rule keeps the whiter of the two."""
+    o = EstimateOptions()
+    img = ripples(amplitude=0.004)
+    x = np.clip(img + 0.004 * rng.standard_normal(img.shape), 0, 1)
+    _, corr, _ = extract(x, block_sizes=o.block_sizes, max_pixels=None,
+                         correct_correlation=True, rng=np.random.default_rng(0),
+                         fit_order=o.fit_order, cross=True,
+                         texture_subtract=o.texture_subtraction, fine=True,
+                         weak_correlation=True)
+    for c in range(3):
+        assert fine_gain(corr.rho[c], 1)[0] == pytest.approx(1.0, abs=0.05)
+
+
+@pytest.mark.parametrize("method", ["lto", "pca"])
+def test_levels_on_a_textured_background_match_the_noise(rng, method):
+    rows, cols = 256, 384
+    r, c = np.mgrid[:rows, :cols]
+    base = 0.3 + 0.4 * c / cols
+    busy = (c > cols // 2) & (r > rows // 2)  # a quarter of strong texture
+    img = base + 0.05 * np.sin(c / 2.0) * np.cos(r / 3.0) * busy
+    sigma = 0.01
+    x = np.clip(img + sigma * rng.standard_normal(img.shape), 0, 1)[None, ..., None]
+    wt = weak_texture_levels(x, white_rho()[None], method=method, n_bins=32,
+                             lo=np.zeros(1), hi=np.ones(1))
+    assert wt.sigma.size >= 8
+    assert np.all(wt.scale == 1)
+    # Chen's noise-eigenvalue tail of a few hundred 5×5 patches per band reads ~5 % low
+    assert np.median(wt.sigma) == pytest.approx(sigma, rel=0.05 if method == "lto" else 0.08)
+    assert np.all(wt.k > 0)
+
+
+def test_with_weak_texture_lower_and_replace():
+    env = Envelope(channel=np.array([0, 0, 1]), intensity=np.array([0.1, 0.5, 0.5]),
+                   sigma=np.array([0.02, 0.02, 0.02]), k=np.full(3, 400.0),
+                   bin=np.array([3, 16, 16]), n_samples=np.full(3, 10), n_bins=32)
+    wt = WeakTexture(channel=np.array([0, 0]), bin=np.array([3, 16]),
+                     intensity=np.array([0.1, 0.5]), sigma=np.array([0.019, 0.012]),
+                     k=np.full(2, 400.0), n_patches=np.full(2, 50),
+                     scale=np.array([1, 1]), n_bins=32)
+    low = with_weak_texture(env, wt, "lower")
+    # 0.019 is within the sampling error of 0.02 (kept); 0.012 is far below (taken)
+    np.testing.assert_allclose(low.sigma, [0.02, 0.012, 0.02])
+    rep = with_weak_texture(env, wt, "replace")
+    np.testing.assert_allclose(rep.sigma, [0.019, 0.012, 0.02])
+    np.testing.assert_array_equal(rep.bin, env.bin)
+    assert with_weak_texture(env, None, "lower") is env
+    other = WeakTexture(**{**wt.__dict__, "n_bins": 16})
+    with pytest.raises(InvalidInputError, match="n_bins=32"):
+        with_weak_texture(env, other, "lower")
+
+
+def test_options_validate_the_weak_texture_fields():
+    with pytest.raises(InvalidInputError, match="weak_texture"):
+        EstimateOptions(weak_texture="chen")
+    with pytest.raises(InvalidInputError, match="weak_texture_combine"):
+        EstimateOptions(weak_texture_combine="mean")
+    with pytest.raises(InvalidInputError, match="weak_texture_correlation"):
+        EstimateOptions(weak_texture_correlation="yes")
+    o = EstimateOptions(weak_texture="lto", weak_texture_combine="replace")
+    assert EstimateOptions.from_dict(o.to_dict()) == o
