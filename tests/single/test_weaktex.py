@@ -212,3 +212,28 @@ def test_options_validate_the_weak_texture_fields():
         EstimateOptions(weak_texture_correlation="yes")
     o = EstimateOptions(weak_texture="lto", weak_texture_combine="replace")
     assert EstimateOptions.from_dict(o.to_dict()) == o
+
+
+def test_white_noise_on_a_photograph_reads_whiter_than_the_block_reading(shared_data):
+    """BSDS500 train photographs carry fine texture that the lowest-σ̂ blocks read as
+    correlated noise (white noise at 2 DN read as G ≈ 0.8–0.9): the adopted reading
+    is nearer the truth, G = 1, in every channel."""
+    from camnoise.io import read_image
+
+    files = sorted((shared_data / "images" / "BSDS500_images" / "train").glob("*.jpg"))
+    if not files:
+        pytest.skip("no BSDS500 train images in the shared data")
+    img = read_image(files[0]).array[..., :3]
+    x = np.rint(np.clip(img + 0.008 * np.random.default_rng(5).standard_normal(img.shape),
+                        0, 1) * 255) / 255
+    o = EstimateOptions()
+    kw = dict(block_sizes=o.block_sizes, max_pixels=None, correct_correlation=True,
+              rng=np.random.default_rng(0), fit_order=o.fit_order, cross=True,
+              texture_subtract=o.texture_subtraction, fine=True)
+    _, block, _ = extract(x, **kw)
+    _, adopted, _ = extract(x, **kw, weak_correlation=True)
+    g_block = np.array([fine_gain(block.rho[c], 1)[0] for c in range(3)])
+    g_adopted = np.array([fine_gain(adopted.rho[c], 1)[0] for c in range(3)])
+    assert np.all(g_block < 0.97)  # the texture-lowered reading this guards against
+    assert np.all(np.abs(g_adopted - 1) <= np.abs(g_block - 1))
+    assert np.mean(np.abs(g_block - 1)) - np.mean(np.abs(g_adopted - 1)) > 0.02
