@@ -23,6 +23,10 @@ with a message.
 
     python tools/eval_low_noise.py --images train -n 8 --quick      # tuning
     python tools/eval_low_noise.py --images cbsd68+mcmaster -n 24   # the bar figures
+
+``--downsample 2`` is a diagnostic, not the bar's protocol: the clean images are first
+averaged over 2×2 pixels, which halves the σ of their own noise and texture, to tell
+the estimator's error from the images' floor.
 """
 
 from __future__ import annotations
@@ -75,6 +79,16 @@ def image_files(data: Path, which: str, n: int, seed: int) -> list[Path]:
         msg = f"no images for {which!r} under {root}"
         raise SystemExit(msg)
     return out
+
+
+def area_downsample(im: np.ndarray, f: int) -> np.ndarray:
+    """Mean over f×f pixel cells of a uint8 image (its own noise variance falls by about f²).
+
+    The result is rounded back to uint8 like the clean images it replaces.
+    """
+    h, w = (im.shape[0] // f) * f, (im.shape[1] // f) * f
+    m = im[:h, :w].reshape(h // f, f, w // f, f, -1).mean(axis=(1, 3))
+    return np.rint(m).astype(np.uint8)
 
 
 def rounded_sigma(sigma: np.ndarray, step: float) -> np.ndarray:
@@ -190,6 +204,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated peers, or 'none'")
     ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. fit_order=1")
     ap.add_argument("--json", type=Path, help="write the results here (atomically)")
+    ap.add_argument("--downsample", type=int, default=1,
+                    help="diagonal only: average the clean images over f×f pixels first "
+                         "(halves their own noise at f=2); not the bar's protocol")
     a = ap.parse_args(argv)
 
     from _peers import available_peers
@@ -198,13 +215,17 @@ def main(argv: list[str] | None = None) -> int:
 
     files = image_files(a.data, a.images, a.n, a.seed)
     clean = [read_rgb(f) for f in files]
+    if a.downsample > 1:
+        clean = [area_downsample(im, a.downsample) for im in clean]
     names = [f.name for f in files]
     options = EstimateOptions(**eval(f"dict({a.kw})"))
     peers = {} if a.peers == "none" else available_peers(a.peers.split(","))
     cells = QUICK if a.quick else tuple((s, c) for s in SIGMA_S for c in SIGMA_C)
     bits = [int(b) for b in a.bits.split(",")]
     modes = [m == "dem" for m in a.modes.split(",")]
-    print(f"{len(files)} images ({a.images}), crf {a.crf}, options {a.kw or 'default'}")
+    print(f"{len(files)} images ({a.images}), crf {a.crf}, options {a.kw or 'default'}"
+          + (f", DIAGNOSTIC: clean images averaged over {a.downsample}×{a.downsample} px"
+             if a.downsample > 1 else ""))
     head = (f"{'σs':>6} {'σc':>6} {'mode':>5} {'bit':>3} {'σ̄ true':>7}"
             " | camnoise ratio relRMS worst")
     for p in peers:
