@@ -30,7 +30,14 @@ of the noise: demosaiced noise is low-pass (spacing 1 passes ≈ 3 % of a red
 or blue channel's noise variance, spacing 2 ≈ 60 %).  The result per
 (channel, bin) is a σ with an effective count ``k`` (pixels over the
 residual's ``Σ ρ_y²``) that :func:`camnoise.single.envelope.with_weak_texture`
-combines with the envelope point.  Measured figures and the reasons for the
+combines with the envelope point (``EstimateOptions.weak_texture``, off by
+default: on photographs these levels are no lower than the envelope).
+
+The same weak-texture selection re-measures the noise correlation
+(:func:`weak_texture_correlation`, ``EstimateOptions.weak_texture_correlation``,
+on by default): the lowest-σ̂ blocks of a photograph carry fine texture that
+reads as correlated noise and lowers the fine operator's gain, the largest
+error left at low white noise.  Measured figures and the reasons for the
 defaults: ``tools/results/low-noise.md``.
 
 References
@@ -50,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from camnoise.errors import InvalidInputError
 from camnoise.single.finescale import (
     FINE_KERNEL,
     FINE_SCALES,
@@ -60,11 +68,17 @@ from camnoise.single.finescale import (
 
 __all__ = [
     "WEAK_TEXTURE_METHODS",
+    "WT_CORR_FIT",
+    "WT_CORR_MIN",
+    "WT_CORR_PATCH",
+    "WT_CORR_SHARED",
     "WT_MIN_PATCHES",
     "WT_PATCH",
     "WT_QUANTILE",
     "WeakTexture",
+    "noise_quantile",
     "quadratic_stats",
+    "weak_texture_correlation",
     "weak_texture_for",
     "weak_texture_levels",
 ]
@@ -286,6 +300,10 @@ def weak_texture_levels(
     WeakTexture
         One entry per channel and bin with enough patches.
     """
+    if method not in WEAK_TEXTURE_METHODS:
+        msg = (f"method must be one of {', '.join(WEAK_TEXTURE_METHODS)}, got {method!r}; "
+               "pass one of those names")
+        raise InvalidInputError(msg)
     n, H, W, C = tiles.shape
     out: dict[str, list[float]] = {k: [] for k in ("c", "b", "I", "s", "k", "n")}
     scales = np.zeros(C, dtype=np.int64)

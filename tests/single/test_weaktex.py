@@ -210,6 +210,9 @@ def test_options_validate_the_weak_texture_fields():
         EstimateOptions(weak_texture_combine="mean")
     with pytest.raises(InvalidInputError, match="weak_texture_correlation"):
         EstimateOptions(weak_texture_correlation="yes")
+    with pytest.raises(InvalidInputError, match="lto, pca"):
+        weak_texture_levels(np.zeros((1, 64, 64, 1)), white_rho()[None], method="chen",
+                            n_bins=32, lo=np.zeros(1), hi=np.ones(1))
     o = EstimateOptions(weak_texture="lto", weak_texture_combine="replace")
     assert EstimateOptions.from_dict(o.to_dict()) == o
 
