@@ -16,12 +16,14 @@ from scipy.special import ndtr
 
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NoiseSamples, bin_centers, bin_index
+from camnoise.single.finescale import quantization_variance
 from camnoise.single.options import EstimateOptions
-from camnoise.single.segment import subset
-from camnoise.single.weaktex import WeakTexture
+from camnoise.single.segment import clip_levels, subset
+from camnoise.single.weaktex import WeakTexture, weak_texture_levels
 
 __all__ = [
     "FLAT_SIGMA", "WT_SWITCH_Z", "Envelope", "lower_envelope", "update_envelope",
+    "weak_texture_for",
     "with_weak_texture",
 ]
 
@@ -76,6 +78,25 @@ WT_SWITCH_Z = 2.0
 """With ``weak_texture_combine="lower"`` a weak-texture level replaces its envelope
 point where lower by more than this many joint standard errors
 (``tools/results/low-noise.md``)."""
+
+
+def weak_texture_for(
+    work: np.ndarray, rho: np.ndarray, options: EstimateOptions
+) -> WeakTexture | None:
+    """Return the weak-texture levels ``options.weak_texture`` asks for, on the envelope's bins.
+
+    ``work`` is the validated image (M, N, C) or its tiles (n, rows, cols, C);
+    None when ``options.weak_texture`` is None.
+    """
+    if options.weak_texture is None:
+        return None
+    tiles = work if work.ndim == 4 else work[None]
+    lo, hi = clip_levels(tiles.reshape(-1, tiles.shape[2], tiles.shape[3]))
+    qv = quantization_variance(work) if options.remove_quantization else 0.0
+    return weak_texture_levels(
+        tiles, rho, method=options.weak_texture,
+        n_bins=max(1, round(1.0 / options.envelope_bin_width)), lo=lo, hi=hi, quant_var=qv,
+    )
 
 
 def with_weak_texture(env: Envelope, weak: WeakTexture | None, combine: str) -> Envelope:

@@ -45,7 +45,7 @@ from camnoise.single import examine as _examine
 from camnoise.single.abscissa import ABSCISSA_SHIFT, to_clean_abscissa
 from camnoise.single.bands import measured_bins
 from camnoise.single.confidence import assess_confidence
-from camnoise.single.envelope import FLAT_SIGMA, update_envelope
+from camnoise.single.envelope import FLAT_SIGMA, update_envelope, weak_texture_for
 from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary
 from camnoise.single.finescale import quantization_variance
 from camnoise.single.mapfit import MapFit
@@ -53,7 +53,6 @@ from camnoise.single.options import EstimateOptions, legacy_options
 from camnoise.single.segment import TILE, check_block_sizes, extract, prepare_image, subset
 from camnoise.single.texture import texture_keep
 from camnoise.single.threads import single_threaded_blas
-from camnoise.single.weaktex import weak_texture_for
 
 __all__ = ["estimate_nlf"]
 

@@ -514,7 +514,9 @@ def extract(
         b, mean, rss, ok, origin = per_size[-1]
         corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine))
         if weak_correlation:  # re-measured on weak-texture patches (camnoise.single.weaktex)
-            corr = weak_texture_correlation(tiles, lo, hi, corr)
+            r_w, a_w, a2_w, n_w = weak_texture_correlation(tiles, lo, hi, corr.rho, corr.area,
+                                                          corr.area2)
+            corr = Correlation(area=a_w, area2=a2_w, rho=r_w, n_blocks=corr.n_blocks + n_w)
     else:
         corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
     I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []

@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -79,7 +78,6 @@ __all__ = [
     "noise_quantile",
     "quadratic_stats",
     "weak_texture_correlation",
-    "weak_texture_for",
     "weak_texture_levels",
 ]
 
@@ -370,26 +368,6 @@ def weak_texture_levels(
     )
 
 
-def weak_texture_for(work: np.ndarray, rho: np.ndarray, options: Any) -> WeakTexture | None:
-    """Return the weak-texture levels ``options.weak_texture`` asks for, on the envelope's bins.
-
-    ``work`` is the validated image (M, N, C) or its tiles (n, rows, cols, C);
-    None when ``options.weak_texture`` is None.
-    """
-    if options.weak_texture is None:
-        return None
-    from camnoise.single.finescale import quantization_variance
-    from camnoise.single.segment import clip_levels
-
-    tiles = work if work.ndim == 4 else work[None]
-    lo, hi = clip_levels(tiles.reshape(-1, tiles.shape[2], tiles.shape[3]))
-    qv = quantization_variance(work) if options.remove_quantization else 0.0
-    return weak_texture_levels(
-        tiles, rho, method=options.weak_texture,
-        n_bins=max(1, round(1.0 / options.envelope_bin_width)), lo=lo, hi=hi, quant_var=qv,
-    )
-
-
 WT_CORR_PATCH = 8
 """Side of the patches the weak-texture noise correlation is measured on."""
 
@@ -458,9 +436,10 @@ def _fit_bias_matrix(p: int, L: int) -> np.ndarray:
 
 
 def weak_texture_correlation(
-    tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, corr: Any, *, n_bins: int = 32,
-) -> Any:
-    """Return the block correlation ``corr``, re-measured on weak-texture patches if white-ish.
+    tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, rho: np.ndarray, area: np.ndarray,
+    area2: np.ndarray, *, n_bins: int = 32,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Return the block correlation, re-measured on weak-texture patches where white-ish.
 
     Only channels whose block reading passes the spacing-1 fine operator at least
     :data:`camnoise.single.finescale.MIN_FINE_GAIN` (white-ish noise) are
@@ -484,39 +463,38 @@ def weak_texture_correlation(
     tiles : ndarray (n, H, W, C)
     lo, hi : ndarray (C,)
         Clipping levels: patches touching them are left out.
-    corr : camnoise.single.segment.Correlation
-        The block-based measurement: its lag window, and what is returned when
-        no channel is white-ish or a re-measured channel has fewer than
-        :data:`WT_CORR_MIN` weak-texture patches.
+    rho, area, area2 : ndarray (C, 2L+1, 2L+1), (C,), (C,)
+        The block-based measurement
+        (:class:`camnoise.single.segment.Correlation`): its lag window, and what
+        is returned when no channel is white-ish or a re-measured channel has
+        fewer than :data:`WT_CORR_MIN` weak-texture patches.
 
     Returns
     -------
-    camnoise.single.segment.Correlation
-        ``rho`` (C, 2L+1, 2L+1) with lag 0 = 1; ``area``/``area2`` of a replaced
-        channel over the inner (2L−1)² window, as the block measurement's.
+    (rho, area, area2, n_patches)
+        ``rho`` with lag 0 = 1; ``area``/``area2`` of a replaced channel over the
+        inner (2L−1)² window, as the block measurement's; the patches used (0
+        when nothing was re-measured).
     """
-    from camnoise.single.segment import Correlation
-
-    C = corr.rho.shape[0]
-    L = corr.rho.shape[-1] // 2
-    white = [c for c in range(C) if fine_gain(corr.rho[c], 1)[0] >= MIN_FINE_GAIN]
+    C = rho.shape[0]
+    L = rho.shape[-1] // 2
+    white = [c for c in range(C) if fine_gain(rho[c], 1)[0] >= MIN_FINE_GAIN]
     if not white:
-        return corr
+        return rho, area, area2, 0
     got = _weak_rho(tiles, lo, hi, L, n_bins, white)
     if got is None:
-        return corr
+        return rho, area, area2, 0
     rho_w, n_used = got
-    rho = corr.rho.copy()
-    area, area2 = corr.area.copy(), corr.area2.copy()
+    rho, area, area2 = rho.copy(), area.copy(), area2.copy()
     for c in white:
         # texture is smoother than noise and only lowers the fine operator's gain:
         # of the two readings the one with the higher gain is the less textured
-        if fine_gain(rho_w[c], 1)[0] > fine_gain(corr.rho[c], 1)[0]:
+        if fine_gain(rho_w[c], 1)[0] > fine_gain(rho[c], 1)[0]:
             rho[c] = rho_w[c]
             inner = rho_w[c, 1:-1, 1:-1]
             area[c] = max(1.0, float(inner.sum()))
             area2[c] = max(1.0, float((inner**2).sum()))
-    return Correlation(area=area, area2=area2, rho=rho, n_blocks=corr.n_blocks + n_used)
+    return rho, area, area2, n_used
 
 
 def _weak_rho(

@@ -10,7 +10,7 @@ from camnoise.single import weaktex
 from camnoise.single.envelope import Envelope, with_weak_texture
 from camnoise.single.finescale import fine_gain
 from camnoise.single.options import EstimateOptions
-from camnoise.single.segment import Correlation, extract
+from camnoise.single.segment import extract
 from camnoise.single.weaktex import (
     WeakTexture,
     quadratic_stats,
@@ -131,23 +131,24 @@ def test_weak_correlation_of_correlated_noise_without_channel_regression(rng, mo
 
 def test_the_reading_of_higher_gain_is_kept_where_the_block_reading_is_white_ish(rng):
     x = 0.5 + 0.01 * rng.standard_normal((1, 256, 384, 3))
+    clip = (np.zeros(3), np.ones(3))
     low = np.tile(white_rho(), (3, 1, 1))
     low[:, L, L - 1] = low[:, L, L + 1] = 0.15  # a texture-lowered reading: G ≈ 0.8
     assert 0.4 < fine_gain(low[0], 1)[0] < 0.9
-    block = Correlation(area=np.full(3, 1.3), area2=np.full(3, 1.05), rho=low, n_blocks=1)
-    out = weak_texture_correlation(x, np.zeros(3), np.ones(3), block)
+    rho, area, _, n = weak_texture_correlation(x, *clip, low, np.full(3, 1.3), np.full(3, 1.05))
+    assert n > 0
     for c in range(3):  # replaced by the weak-texture reading of the white noise
-        assert fine_gain(out.rho[c], 1)[0] == pytest.approx(1.0, abs=0.02)
-        assert out.area[c] == pytest.approx(1.0, abs=0.2)
+        assert fine_gain(rho[c], 1)[0] == pytest.approx(1.0, abs=0.02)
+        assert area[c] == pytest.approx(1.0, abs=0.2)
     high = np.tile(white_rho(), (3, 1, 1))
     high[:, L, L - 1] = high[:, L, L + 1] = -0.05  # a reading above white: kept
-    block = Correlation(area=np.ones(3), area2=np.ones(3), rho=high, n_blocks=1)
-    out = weak_texture_correlation(x, np.zeros(3), np.ones(3), block)
-    np.testing.assert_array_equal(out.rho, high)
+    rho, _, _, _ = weak_texture_correlation(x, *clip, high, np.ones(3), np.ones(3))
+    np.testing.assert_array_equal(rho, high)
     # correlated (demosaiced-like) readings are left alone, without re-measuring
     smooth = np.tile(blur_rho(), (3, 1, 1))
-    block = Correlation(area=np.full(3, 3.0), area2=np.full(3, 2.0), rho=smooth, n_blocks=1)
-    assert weak_texture_correlation(x, np.zeros(3), np.ones(3), block) is block
+    out = weak_texture_correlation(x, *clip, smooth, np.full(3, 3.0), np.full(3, 2.0))
+    assert out[0] is smooth
+    assert out[3] == 0
 
 
 def test_adopted_correlation_on_texture_reads_white_noise_gain(rng):
