@@ -15,6 +15,7 @@ max (L∞) per channel, averaged over channels, then mean ± std over images.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,7 +25,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-DEFAULT_DATA = REPO.parent / "shared" / "data"
+DEFAULT_DATA = Path(os.environ.get("CAMNOISE_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 from _protocols import image_files, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
 

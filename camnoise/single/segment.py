@@ -345,10 +345,10 @@ def _correlation(
     each residual first has the part the other channels' residuals explain
     taken out (texture, shared by R, G and B), and the blocks are, per bin,
     those of :data:`_CORR_POOL` × as many lowest-σ̂ candidates with the
-    highest spacing-1 fine energy over residual energy (texture lowers that
-    ratio: these are the least texture-dominated; on a texture-free field the
-    choice reads the gain of demosaiced noise 5–15 % high, see
-    ``docs/single-image-estimator.md``).
+    highest spacing-1 fine energy over residual energy in the *other* channels
+    (texture, shared by the channels, lowers that ratio; ranking by the
+    channel's own ratio read the gain of demosaiced noise 12–21 % high on a
+    texture-free field, see :func:`_least_textured_blocks`).
     """
     from scipy.fft import irfft2, next_fast_len, rfft2
 
@@ -376,42 +376,25 @@ def _correlation(
         per_bin = max(1, -(-_CORR_BLOCKS // start.size))
         if not fine:
             chosen = idx[order[rank < per_bin]]
-        else:
-            # among _CORR_POOL x as many lowest-σ̂ candidates, those with the highest
-            # fine-to-residual energy ratio: texture lowers it (the fine operator sees
-            # little of it), so these are the least texture-dominated
-            cand = order[rank < per_bin * _CORR_POOL]
-            cb = bins[cand]
-            oc = origins[idx[cand]]
-            pr = oc[:, 1, None] + np.arange(b)[None, :]
-            pc = oc[:, 2, None] + np.arange(b)[None, :]
-            pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # all channels
-            order2 = np.lexsort((-patch_fine_ratio(pt[..., c], rss[idx[cand], c]), cb))
-            sb2 = cb[order2]
-            start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
-            rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
-            sel = order2[rank2 < per_bin]
-            chosen = idx[cand[sel]]
-            cand_patches = pt[sel]
-        if fine:
-            flat3 = cand_patches.reshape(len(chosen), b * b, C)
-            res3 = flat3 - design @ (pinv @ flat3)
-            res = res3[..., c]
-            if C == 3:
-                res = less_shared(res, res3[..., [d for d in range(3) if d != c]])
-        else:
             o = origins[chosen]
             rr_i = o[:, 1, None] + np.arange(b)[None, :]
             cc_i = o[:, 2, None] + np.arange(b)[None, :]
             patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
             flat = patches.reshape(len(chosen), -1)
-            res = flat - (flat @ pinv.T) @ design.T
+            res = (flat - (flat @ pinv.T) @ design.T).reshape(-1, b, b)
+        else:
+            res = _least_textured_blocks(tiles, origins, idx, order, rank, bins, b, c,
+                                         per_bin, design, pinv, rss)
+        if not len(res):
+            continue
+        res = res.reshape(len(res), -1)
         v = res.var(axis=1)
         keep = v > 0
         if not keep.any():
             continue
         res = (res[keep] / np.sqrt(v[keep])[:, None]).reshape(-1, b, b)
         den = float(res.shape[0])
+        n_used += int(den)
         # Σ over blocks and positions of res(p) res(p + lag), all lags at once: the
         # power spectrum of the zero-padded residuals (padding ≥ L: no wrap-around),
         # then divided by the positions each lag has, (b − |dr|)(b − |dc|).
@@ -422,7 +405,6 @@ def _correlation(
         win = acf[np.ix_(lags % n_fft, lags % n_fft)]
         count = (b - np.abs(lags))[:, None] * (b - np.abs(lags))[None, :]
         num = win / count
-        n_used += int(den)
         r_res = num / den
         # An affine fit's residuals are correlated less than the noise: each lag
         # loses about 3·A/k (A the correlation area, k = b²).  Undo that bias.
@@ -447,6 +429,45 @@ def _correlation(
     return Correlation(area=area, area2=area2, rho=rho, n_blocks=n_used)
 
 
+def _least_textured_blocks(
+    tiles: np.ndarray, origins: np.ndarray, idx: np.ndarray, order: np.ndarray,
+    rank: np.ndarray, bins: np.ndarray, b: int, c: int, per_bin: int,
+    design: np.ndarray, pinv: np.ndarray, rss: np.ndarray,
+) -> np.ndarray:
+    """Affine-fit residuals (n, b, b) of channel ``c`` for the correlation, texture-robust.
+
+    Among :data:`_CORR_POOL` × ``per_bin`` lowest-σ̂ candidate blocks per intensity
+    bin, the ``per_bin`` with the highest spacing-1 fine-to-residual energy ratio
+    are the least texture-dominated (texture lowers the ratio).  The ratio is
+    taken in the *other* two channels: texture is shared by R, G and B, the
+    noise is not, so the choice avoids texture without preferring, on pure
+    noise, the realisations of channel ``c`` with the most high-frequency energy
+    (the least correlated ones, which read the gain of correlated noise high).
+    Each residual has the part the other channels' residuals explain taken out
+    (:func:`~camnoise.single.finescale.less_shared`).
+    """
+    cand = order[rank < per_bin * _CORR_POOL]
+    cb = bins[cand]
+    oc = origins[idx[cand]]
+    pr = oc[:, 1, None] + np.arange(b)[None, :]
+    pc = oc[:, 2, None] + np.arange(b)[None, :]
+    pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # (n, b, b, C)
+    C = pt.shape[-1]
+    others = [d for d in range(C) if d != c] or [c]
+    score = np.zeros(len(cand))
+    for d in others:
+        score += patch_fine_ratio(pt[..., d], rss[idx[cand], d])
+    o2 = np.lexsort((-score, cb))
+    sb2 = cb[o2]
+    start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
+    rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
+    sel = o2[rank2 < per_bin]
+    flat3 = pt[sel].reshape(len(sel), b * b, C)
+    res3 = flat3 - design @ (pinv @ flat3)
+    res = res3[..., c]
+    if C == 3:
+        res = less_shared(res, res3[..., others])
+    return res.reshape(-1, b, b)
 
 
 def extract(

@@ -168,3 +168,39 @@ def test_partly_flat_blocks_are_left_out(rng):
     assert noisy.size > 0
     assert np.min(noisy) > 0.015  # no half-flat block (σ̂ ≈ 0.014 or lower)
     assert abs(np.median(noisy) - 0.02) < 0.002
+
+
+def _noise_correlation(x, L=3):
+    """Empirical correlation coefficients of a noise field by lag, (2L+1)²."""
+    x = x - x.mean()
+    v = x.var()
+    H, W = x.shape
+    r = np.zeros((2 * L + 1, 2 * L + 1))
+    for dr in range(-L, L + 1):
+        for dc in range(-L, L + 1):
+            a = x[max(0, dr):H + min(0, dr), max(0, dc):W + min(0, dc)]
+            b = x[max(0, -dr):H + min(0, -dr), max(0, -dc):W + min(0, -dc)]
+            r[dr + L, dc + L] = np.mean(a * b) / v
+    return r
+
+
+def test_fine_gain_of_demosaiced_noise_is_not_read_high():
+    # Texture-free field through the demosaicing camera: the fine operator's noise
+    # gain from the estimator's correlation must match the gain of the noise's own
+    # correlation.  Choosing the correlation blocks by their own fine-to-residual
+    # ratio preferred the least correlated realisations (gain 12-21 % high).
+    from camnoise.model.simulate import simulate_noise
+    from camnoise.single.finescale import fine_gain
+
+    ratios = []
+    for seed in (2, 3, 4):
+        clean = 0.5 * np.linspace(0.8, 1.2, 384)[None, :, None] * np.ones((384, 1, 3))
+        noisy = simulate_noise(clean, crf=59, sigma_s=0.06, sigma_c=0.02, demosaic=True,
+                               quantize=None, rng=seed)
+        _, corr = extract(check_image(noisy), block_sizes=(16, 24, 32), max_pixels=None,
+                          correct_correlation=True, rng=np.random.default_rng(0), fine=True)
+        for c in range(3):
+            truth = fine_gain(_noise_correlation(noisy[..., c] - clean[..., c]), 2)[0]
+            ratios.append(fine_gain(corr.rho[c], 2)[0] / truth)
+    assert 0.95 < float(np.mean(ratios)) < 1.05
+    assert max(ratios) < 1.12
