@@ -345,7 +345,7 @@ def _correlation(
     each residual first has the part the other channels' residuals explain
     taken out (texture, shared by R, G and B), and the blocks are, per bin,
     those of :data:`_CORR_POOL` × as many lowest-σ̂ candidates with the
-    highest spacing-1 fine energy over residual energy in the *other* channels
+    highest spacing-1 fine energy over residual energy in another channel
     (texture, shared by the channels, lowers that ratio; ranking by the
     channel's own ratio read the gain of demosaiced noise 12–21 % high on a
     texture-free field, see :func:`_least_textured_blocks`).
@@ -439,10 +439,12 @@ def _least_textured_blocks(
     Among :data:`_CORR_POOL` × ``per_bin`` lowest-σ̂ candidate blocks per intensity
     bin, the ``per_bin`` with the highest spacing-1 fine-to-residual energy ratio
     are the least texture-dominated (texture lowers the ratio).  The ratio is
-    taken in the *other* two channels: texture is shared by R, G and B, the
-    noise is not, so the choice avoids texture without preferring, on pure
-    noise, the realisations of channel ``c`` with the most high-frequency energy
-    (the least correlated ones, which read the gain of correlated noise high).
+    taken in *another* channel (G for R and B, R for G): texture is shared by
+    R, G and B, the noise is not, so the choice avoids texture without
+    preferring, on pure noise, the realisations of channel ``c`` with the most
+    high-frequency energy (the least correlated ones, which read the gain of
+    correlated noise high).  Both other channels together gave the same
+    accuracy at twice the cost; a grey image ranks by its own ratio.
     Each residual has the part the other channels' residuals explain taken out
     (:func:`~camnoise.single.finescale.less_shared`).
     """
@@ -454,9 +456,8 @@ def _least_textured_blocks(
     pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # (n, b, b, C)
     C = pt.shape[-1]
     others = [d for d in range(C) if d != c] or [c]
-    score = np.zeros(len(cand))
-    for d in others:
-        score += patch_fine_ratio(pt[..., d], rss[idx[cand], d])
+    rank_by = 1 if C == 3 and c != 1 else others[0]
+    score = patch_fine_ratio(pt[..., rank_by], rss[idx[cand], rank_by])
     o2 = np.lexsort((-score, cb))
     sb2 = cb[o2]
     start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
