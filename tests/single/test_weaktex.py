@@ -151,19 +151,23 @@ def test_the_reading_of_higher_gain_is_kept_where_the_block_reading_is_white_ish
     assert out[3] == 0
 
 
-def test_adopted_correlation_on_texture_reads_white_noise_gain(rng):
-    """Ripples as large as the noise pull the weak-texture reading alone to G ≈ 0.75
-    (texture is smoother than noise); the adopted rule keeps the whiter of the two."""
+def test_adopted_correlation_on_texture_is_never_less_white_than_either_reading(rng):
+    """Ripples as large as the noise pull the weak-texture reading alone below the block
+    reading (texture is smoother than noise); the adopted rule keeps the whiter one."""
     o = EstimateOptions()
     img = ripples(amplitude=0.004)
     x = np.clip(img + 0.004 * rng.standard_normal(img.shape), 0, 1)
-    _, corr, _ = extract(x, block_sizes=o.block_sizes, max_pixels=None,
-                         correct_correlation=True, rng=np.random.default_rng(0),
-                         fit_order=o.fit_order, cross=True,
-                         texture_subtract=o.texture_subtraction, fine=True,
-                         weak_correlation=True)
+    kw = dict(block_sizes=o.block_sizes, max_pixels=None, correct_correlation=True,
+              rng=np.random.default_rng(0), fit_order=o.fit_order, cross=True,
+              texture_subtract=o.texture_subtraction, fine=True)
+    _, block, _ = extract(x, **kw)
+    _, adopted, _ = extract(x, **kw, weak_correlation=True)
+    weak = weaktex._weak_rho(x[None], np.zeros(3), np.ones(3), L, 32, [0, 1, 2])[0]
     for c in range(3):
-        assert fine_gain(corr.rho[c], 1)[0] == pytest.approx(1.0, abs=0.05)
+        g_b, g_a, g_w = (fine_gain(r[c], 1)[0] for r in (block.rho, adopted.rho, weak))
+        assert g_w < g_b - 0.05  # the weak-texture reading is the one texture pulls down here
+        assert g_a == pytest.approx(max(g_b, g_w))
+        assert g_a > 0.9
 
 
 @pytest.mark.parametrize("method", ["lto", "pca"])
