@@ -209,7 +209,7 @@ def apply_band_model(
     out = median + scale * (curves - median)
     if discrepancy > 0:
         n = curves.shape[0]
-        eta = discrepancy * np.abs(rng.standard_normal((n, 1, 1)))
+        eta = discrepancy * rng.standard_normal((n, 1, 1))
         if discrepancy_weight < 1.0:
             eta = eta * (rng.random((n, 1, 1)) < discrepancy_weight)
         out = out * np.exp(eta)

@@ -50,6 +50,7 @@ from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary
 from camnoise.single.finescale import quantization_variance
 from camnoise.single.mapfit import MapFit
 from camnoise.single.options import EstimateOptions, legacy_options
+from camnoise.single.processed import processed_noise
 from camnoise.single.segment import TILE, check_block_sizes, extract, prepare_image, subset
 from camnoise.single.texture import texture_keep
 from camnoise.single.threads import single_threaded_blas
@@ -215,6 +216,11 @@ def _estimate(
     channels = ("R", "G", "B") if C_in == 3 else ("Y",)
     conf = assess_confidence(samples, env_samples, tau, valid, channels[:C],
                              block_sizes=o.block_sizes, rho=rho)
+    # the envelope reads the quietest blocks; processed noise averages higher (the fit
+    # keeps the envelope curve, the posterior carries the same factor)
+    proc = processed_noise(corr.area) if o.processed_noise else None
+    if proc is not None:
+        tau = tau * proc.ratio()
     if same:
         tau = np.repeat(tau, 3, axis=0)
         valid = np.repeat(valid, 3, axis=0)
@@ -234,6 +240,7 @@ def _estimate(
         "n_constraints_used": sol["n_constraints_used"], "n_samples": len(samples),
         "n_textured_dropped": n_textured,
         "n_envelope": int(env.sigma.size),
+        "processed_noise": None if proc is None else proc.to_dict(),
         "correlation_area": corr.area.tolist(), "correlation_area2": corr.area2.tolist(),
         "time_segment_s": t_seg - t0, "time_envelope_map_s": t_map - t_seg,
         "time_total_s": time.perf_counter() - t0,

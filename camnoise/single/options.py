@@ -124,6 +124,12 @@ class EstimateOptions:
         (:mod:`camnoise.single.examine`): stop once σ moved by at most this
         relative amount between two rounds; None takes ``max_pixels`` of
         tiles in one go.
+    processed_noise : bool
+        Correct the envelope curve for in-camera processing
+        (:mod:`camnoise.single.processed`): where the noise's correlation area
+        shows JPEG-like processing, the curve is raised toward the
+        pixel-average noise a stack measures; plain demosaiced noise is left
+        as it is.
 
     Raises
     ------
@@ -162,6 +168,7 @@ class EstimateOptions:
     remove_quantization: bool = False
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
+    processed_noise: bool = True
 
     def __post_init__(self) -> None:
         check_choice("method", self.method, METHODS)
@@ -191,7 +198,7 @@ class EstimateOptions:
         for name in ("texture_test", "texture_subtraction"):
             v = getattr(self, name)
             put(self, name, None if v is None else check_positive(v, name))
-        for name in ("fine_scale_samples", "remove_quantization"):
+        for name in ("fine_scale_samples", "remove_quantization", "processed_noise"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 msg = f"{name} must be True or False, got {getattr(self, name)!r}"
                 raise InvalidInputError(msg)

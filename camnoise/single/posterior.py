@@ -40,6 +40,7 @@ from camnoise.single import bands
 from camnoise.single.estimate import estimate_nlf
 from camnoise.single.mapfit import MapFit, MAPProblem, as_rows
 from camnoise.single.options import EstimateOptions, legacy_options
+from camnoise.single.processed import ratio_of
 from camnoise.single.sampler import Target, curvature_scale, run_chain
 from camnoise.single.threads import single_threaded_blas
 
@@ -420,6 +421,10 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     # prior (``extrapolation="dictionary"``): every draw carries the same correction, so
     # the band is centred on the reported curve there (zero offset on valid bins).
     sig = np.asarray(nlf.sigma, dtype=np.float64)[::repeat]  # one row per solved channel
+    # the estimate is the envelope curve times its processed-noise factor: draws of the
+    # envelope curve carry the same factor
+    ratio = ratio_of(nlf, sig.shape[0])
+    sig = sig / ratio
     offset = np.zeros_like(sig)
     if nlf.diagnostics.get("extrapolated_by") not in (None, "prior"):
         c_map = np.maximum(prob.curves(x_map), 0.0)
@@ -428,7 +433,7 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
             offset = np.where(invalid, sig - c_map, 0.0)
 
     def curves(X: np.ndarray) -> np.ndarray:
-        c = prob.curves(X) + offset
+        c = (prob.curves(X) + offset) * ratio
         return np.repeat(c, repeat, axis=-2) if repeat > 1 else c
 
     hess_lik, hess_prior = _hessians(prob, logprior, x_map)

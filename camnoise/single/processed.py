@@ -1,0 +1,152 @@
+"""In-camera-processed noise: the ratio of the pixel-average σ to the lower envelope's.
+
+A lower envelope reads the quietest blocks at each intensity.  In an image of
+plain (demosaiced) sensor noise every block carries the same noise, and the
+envelope curve is the noise level function.  In-camera processing (JPEG's
+quantizer, denoising that is strongest in flat areas, tone curves) makes the
+noise at one intensity vary across the image: the envelope then reads a low
+quantile of that spread while a stack of repeated exposures averages all
+pixels, so the envelope curve reads low.
+
+The correction multiplies the envelope curve of channel c by
+``exp(w · ρ_c(I))`` with
+
+* ``w`` in [0, 1], the *processing weight*: a ramp in the log of the noise's
+  correlation area A (mean over channels) that the estimator measured from its
+  residuals, 0 up to :data:`AREA_START` (demosaiced sensor noise, whose area
+  stays below it), 1 from ``AREA_START + AREA_WIDTH`` (JPEG-processed noise);
+* ``ρ_c(I) = b₀ + b₁ I + b₂ I² + b₃ (ln A_c − mean_c ln A_c)``: a level and an
+  intensity profile (the tone curve compresses the dark and bright ends), and
+  the channel's disagreement in correlation area (a channel whose noise is
+  less correlated, typically green, is less smoothed and needs less
+  correction), clipped to ``[RHO_MIN, RHO_MAX]``.
+
+The constants are fitted on real noisy / multi-frame-mean pairs (a weighted
+least-absolute fit of log(truth / envelope curve) per bin, cross-validated by
+camera, with synthetic demosaiced images as a fold that must stay unchanged);
+the fit and what it gives are in ``tools/results/processing-simulator.md``.
+
+Units: intensities in normalized units of the input's full scale; the ratio
+is dimensionless.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from camnoise.errors import InvalidInputError
+from camnoise.nlf import bin_centers
+
+__all__ = [
+    "AREA_START", "AREA_WIDTH", "COEFFICIENTS", "RHO_MAX", "RHO_MIN", "ProcessedNoise",
+    "processed_noise", "processing_weight", "ratio_of",
+]
+
+AREA_START = 2.05
+"""ln A below which the noise is taken as unprocessed (A ≈ 7.8 px²; demosaiced sensor
+noise of the simulator measures ln A ≤ 1.95, the real JPEG pairs 2.0–2.6)."""
+
+AREA_WIDTH = 0.25
+"""Width in ln A of the ramp of the processing weight from 0 to 1."""
+
+COEFFICIENTS = (0.258, -0.979, 1.268, 1.031)
+"""b₀, b₁, b₂, b₃ of ρ_c(I) (log ratio of the pixel-average σ to the envelope σ at full
+processing weight)."""
+
+RHO_MIN, RHO_MAX = -0.4, 0.7
+"""Bounds of ρ_c(I): the correction stays within a factor 0.67–2."""
+
+
+@dataclass(frozen=True)
+class ProcessedNoise:
+    """The processed-noise correction of one estimate.
+
+    Attributes
+    ----------
+    weight : float
+        w in [0, 1], the processing weight read from the correlation area.
+    log_area : tuple of float
+        ln A_c per solved channel (A: the noise correlation area, px²).
+    coefficients : tuple of float
+        b₀..b₃ of ρ_c(I).
+
+    Examples
+    --------
+    >>> p = processed_noise([6.0, 6.0, 6.0])
+    >>> p.weight, float(p.ratio().max())
+    (0.0, 1.0)
+    >>> ProcessedNoise.from_dict(p.to_dict()) == p
+    True
+    """
+
+    weight: float
+    log_area: tuple[float, ...]
+    coefficients: tuple[float, ...] = COEFFICIENTS
+
+    def log_ratio(self, intensity: np.ndarray | None = None) -> np.ndarray:
+        """``w · ρ_c(I)`` of shape (C, n) on ``intensity`` (default the 256 bin centres)."""
+        x = bin_centers() if intensity is None else np.asarray(intensity, dtype=np.float64)
+        b0, b1, b2, b3 = self.coefficients
+        la = np.asarray(self.log_area, dtype=np.float64)
+        dev = la - la.mean() if la.size else la
+        rho = b0 + b1 * x[None, :] + b2 * x[None, :] ** 2 + b3 * dev[:, None]
+        return self.weight * np.clip(rho, RHO_MIN, RHO_MAX)
+
+    def ratio(self, intensity: np.ndarray | None = None) -> np.ndarray:
+        """The factor ``exp(w ρ_c(I))`` of shape (C, n) applied to the envelope curve."""
+        return np.exp(self.log_ratio(intensity))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-compatible dict."""
+        return {"weight": float(self.weight), "log_area": [float(v) for v in self.log_area],
+                "coefficients": [float(v) for v in self.coefficients]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ProcessedNoise:
+        """Rebuild from :meth:`to_dict` output.
+
+        Raises
+        ------
+        InvalidInputError
+            ``data`` lacks a key or holds a value of the wrong kind.
+        """
+        try:
+            return cls(float(data["weight"]), tuple(float(v) for v in data["log_area"]),
+                       tuple(float(v) for v in data["coefficients"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            msg = (f"ProcessedNoise.from_dict expects weight, log_area and coefficients; got "
+                   f"{data!r} ({exc})")
+            raise InvalidInputError(msg) from exc
+
+
+def processing_weight(correlation_area: Any) -> float:
+    """w in [0, 1]: the ramp of ln(mean correlation area) from :data:`AREA_START` (0 if unknown)."""
+    try:
+        a = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
+    except (TypeError, ValueError):
+        return 0.0
+    if not np.isfinite(a) or a <= 0:
+        return 0.0
+    return float(np.clip((np.log(a) - AREA_START) / AREA_WIDTH, 0.0, 1.0))
+
+
+def processed_noise(correlation_area: Any) -> ProcessedNoise:
+    """The correction for an estimate whose residuals measured ``correlation_area`` (per channel)."""
+    a = np.atleast_1d(np.asarray(correlation_area, dtype=np.float64))
+    if a.size == 0 or not np.all(np.isfinite(a)) or np.any(a <= 0):
+        return ProcessedNoise(0.0, tuple(0.0 for _ in range(a.size)))
+    return ProcessedNoise(processing_weight(a), tuple(float(v) for v in np.log(a)))
+
+
+def ratio_of(nlf: Any, n_channels: int) -> np.ndarray:
+    """The factor (n_channels, 256) an estimate's curve carries (ones when uncorrected)."""
+    info = getattr(nlf, "diagnostics", {}).get("processed_noise")
+    if not info:
+        return np.ones((n_channels, bin_centers().size))
+    r = ProcessedNoise.from_dict(info).ratio()
+    if r.shape[0] != n_channels:
+        return np.ones((n_channels, bin_centers().size))
+    return r
