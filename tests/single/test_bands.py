@@ -88,14 +88,16 @@ def test_band_model_pieces_act_as_documented():
     np.testing.assert_allclose(grown[:, :, :200], plain[:, :, :200])
     np.testing.assert_allclose(grown[:, :, 200:] - med[:, 200:],
                                2.0 * (plain[:, :, 200:] - med[:, 200:]))
-    # One-sided discrepancy: every draw scaled up by exp(λ|z|), the lower tail kept
-    # where the weight leaves draws at η = 0; half-normal: median exp(0.674 λ).
+    # Two-sided discrepancy: every draw scaled by exp(λ z), z standard normal, so the
+    # median is kept (the estimator's processed-noise correction already centres it)
+    # and the band widens both ways: log-ratio quantiles ±1.645 λ at 90 %.
     up = bands.apply_band_model(curves, med, inflation=1.0, extrapolation_growth=0.0,
                                 discrepancy=0.3, distance=dist, floor=0.0,
                                 rng=np.random.default_rng(1))
-    ratio = up[:, 0, 0] / curves[:, 0, 0]
-    assert np.all(ratio >= 1.0)
-    assert np.median(np.log(ratio)) == pytest.approx(0.3 * 0.6745, rel=0.05)
+    lr = np.log(up[:, 0, 0] / curves[:, 0, 0])
+    assert np.median(lr) == pytest.approx(0.0, abs=0.02)
+    np.testing.assert_allclose(np.quantile(lr, [0.05, 0.95]), [-0.3 * 1.645, 0.3 * 1.645],
+                               atol=0.03)
     half = bands.apply_band_model(curves, med, inflation=1.0, extrapolation_growth=0.0,
                                   discrepancy=0.3, distance=dist, floor=0.0,
                                   rng=np.random.default_rng(1), discrepancy_weight=0.5)
@@ -191,10 +193,17 @@ def test_processing_discrepancy_follows_the_noise_correlation():
     assert pw.diagnostics["processing_excess"] == 0.0
     assert pw.diagnostics["discrepancy_scale"] == 0.0
     assert pb.diagnostics["processing_excess"] > 0.3
-    v = pb.map.valid
-    up = ((pb.upper - pb.median) / pb.median)[v]
-    down = ((pb.median - pb.lower) / pb.median)[v]
-    assert np.median(up / down) > 1.5  # one-sided: the band reaches up, not down
+    v = pb.map.valid & (pb.lower > 0)
+    assert v.sum() > 100
+    up = np.log(pb.upper[v] / pb.median[v])
+    down = np.log(pb.median[v] / pb.lower[v])
+    # two-sided in log space: the band reaches up and down alike, and the median stays
+    # on the estimate instead of being lifted above it
+    assert 0.7 < np.median(up / down) < 1.4
+    assert np.median(pb.median[v] / pb.map.sigma[v]) == pytest.approx(1.0, abs=0.05)
+    vw = pw.map.valid & (pw.lower > 0)
+    wide_w = np.median(np.log(pw.upper[vw] / pw.lower[vw]))
+    assert np.median(up + down) > 1.5 * wide_w
 
 
 @pytest.mark.parametrize(("kw", "match"), [
