@@ -13,10 +13,13 @@ independent.  Four pieces turn it into a band for the NLF a stack measures:
   effective count is lowered to match).
 * **Processing discrepancy** (:func:`processing_excess`): a lower envelope
   measures the quietest blocks; in-camera denoising and JPEG make the pixel
-  average noisier than those.  Every draw is multiplied by ``exp(η)``,
-  η ≥ 0 one-sided, half-normal with a scale read from the image: how much
-  more spatially correlated its noise is than demosaicing alone makes it
-  (the estimator's measured correlation area), times a calibrated gain.
+  average noisier than those.  The estimator corrects its curve for that
+  (:mod:`camnoise.single.processed`); what the correction does not know is
+  two-sided: every draw is multiplied by ``exp(η)``, η normal with mean 0
+  and a scale read from the image (how much more spatially correlated its
+  noise is than demosaicing alone makes it, the estimator's measured
+  correlation area) times a calibrated gain, so the band widens both ways
+  where the image shows processing and its median stays on the estimate.
 * **Extrapolation** (:func:`measured_bins`, :func:`distance_to_measured`): bins
   with no measured envelope point carry the prior's continuation; their
   deviation from the median grows with the distance to the nearest measured
@@ -190,16 +193,16 @@ def apply_band_model(
     extrapolation_growth : float
         g: the deviation of a bin at distance d is further scaled by ``1 + g d``.
     discrepancy : float
-        Scale λ of the one-sided processing discrepancy: every draw is multiplied
-        by ``exp(η)``, ``η = λ |z|``, z standard normal, one per draw (shared by
+        Scale λ of the two-sided processing discrepancy: every draw is multiplied
+        by ``exp(η)``, ``η = λ z``, z standard normal, one per draw (shared by
         the channels: one camera pipeline processes them all).
     floor : float
         No draw below this σ (the quantization floor).
     rng : Generator
         For the discrepancy draws.
     discrepancy_weight : float
-        p in [0, 1]: the prior probability that the image's average noise lies
-        above its envelope; a draw gets ``η = 0`` with probability ``1 − p``.
+        p in [0, 1]: the probability that a draw carries the discrepancy; a draw
+        gets ``η = 0`` with probability ``1 − p``.
 
     Returns
     -------

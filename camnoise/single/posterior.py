@@ -5,8 +5,8 @@ estimator solved (the :class:`~camnoise.single.mapfit.MapFit` kept on the
 estimate), with its envelope points counted by their effective sample size
 (:func:`camnoise.single.bands.effective_counts`), with the chain of
 :mod:`camnoise.single.sampler`; the band model of :mod:`camnoise.single.bands`
-adds what the envelope does not see (a one-sided processing discrepancy read
-from the image, wider bands where the curve is extrapolated, the quantization
+adds what the envelope does not see (a two-sided processing discrepancy read
+from the image around the estimator's processed-noise correction, wider bands where the curve is extrapolated, the quantization
 floor) and a calibrated scale.  The result is a
 :class:`~camnoise.nlf.PosteriorNLF` with the median and a calibrated
 equal-tailed credible band per channel and bin.  The calibration and why it
@@ -65,11 +65,11 @@ DEFAULT_ERROR_CORRELATION = 0.15
 error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
 
 DEFAULT_DISCREPANCY_GAIN = 0.5
-"""λ₁ of the one-sided processing discrepancy: draws are multiplied by ``exp(λ |z|)``,
+"""λ₁ of the two-sided processing discrepancy: draws are multiplied by ``exp(λ z)``,
 ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
 (:func:`camnoise.single.bands.processing_excess`)."""
 
-DEFAULT_DISCREPANCY_REFERENCE = 6.0
+DEFAULT_DISCREPANCY_REFERENCE = 8.0
 """A₀: the correlation area below which no processing discrepancy is assumed (that of
 demosaiced, otherwise unprocessed noise)."""
 
@@ -118,8 +118,8 @@ class PosteriorOptions:
         share their model error: each point's model-error variance is
         multiplied by the number of points of its channel within ℓ.
     discrepancy_gain, discrepancy_reference : float
-        λ₁ ≥ 0 and A₀ > 0 of the one-sided processing discrepancy: every draw
-        is multiplied by ``exp(λ |z|)``, ``λ = λ₁ max(0, ln(A / A₀))``, A the
+        λ₁ ≥ 0 and A₀ > 0 of the two-sided processing discrepancy: every draw
+        is multiplied by ``exp(λ z)``, z standard normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the
         noise correlation area the estimator measured.
     extrapolation_growth : float
         g ≥ 0: a draw's deviation from the median is scaled by ``1 + g d`` in
@@ -274,7 +274,7 @@ def sample_posterior(
     is a calibrated band: every draw goes through the band model of
     :mod:`camnoise.single.bands` — its deviation from the per-bin median
     scaled by ``inflation`` (and by ``1 + g d`` at distance d outside the
-    measured bins), a one-sided processing discrepancy ``exp(λ |z|)`` read
+    measured bins), a two-sided processing discrepancy ``exp(λ z)`` read
     from the noise correlation area, the quantization floor of the input's
     bit depth — and the median and band are those of the resulting draws
     (``diagnostics``: ``processing_excess``, ``discrepancy_scale``,
