@@ -6,8 +6,8 @@ estimate), with its envelope points counted by their effective sample size
 (:func:`camnoise.single.bands.effective_counts`), with the chain of
 :mod:`camnoise.single.sampler`; the band model of :mod:`camnoise.single.bands`
 adds what the envelope does not see (a two-sided processing discrepancy read
-from the image around the estimator's processed-noise correction, wider bands where the curve is extrapolated, the quantization
-floor) and a calibrated scale.  The result is a
+from the image, around the estimator's processed-noise correction; wider bands
+where the curve is extrapolated; the quantization floor) and a calibrated scale.  The result is a
 :class:`~camnoise.nlf.PosteriorNLF` with the median and a calibrated
 equal-tailed credible band per channel and bin.  The calibration and why it
 is not tempering are described in ``docs/single-image-estimator.md``.

@@ -96,7 +96,7 @@ class ProcessedNoise:
         return self.weight * np.clip(rho, RHO_MIN, RHO_MAX)
 
     def ratio(self, intensity: np.ndarray | None = None) -> np.ndarray:
-        """The factor ``exp(w ρ_c(I))`` of shape (C, n) applied to the envelope curve."""
+        """Return the factor ``exp(w ρ_c(I))`` (C, n) that multiplies the envelope curve."""
         return np.exp(self.log_ratio(intensity))
 
     def to_dict(self) -> dict[str, Any]:
@@ -123,7 +123,7 @@ class ProcessedNoise:
 
 
 def processing_weight(correlation_area: Any) -> float:
-    """w in [0, 1]: the ramp of ln(mean correlation area) from :data:`AREA_START` (0 if unknown)."""
+    """Return w in [0, 1], the ramp of ln(mean correlation area) (0 if unknown)."""
     try:
         a = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
     except (TypeError, ValueError):
@@ -134,7 +134,7 @@ def processing_weight(correlation_area: Any) -> float:
 
 
 def processed_noise(correlation_area: Any) -> ProcessedNoise:
-    """The correction for an estimate whose residuals measured ``correlation_area`` (per channel)."""
+    """Return the correction of an estimate whose residuals measured ``correlation_area``."""
     a = np.atleast_1d(np.asarray(correlation_area, dtype=np.float64))
     if a.size == 0 or not np.all(np.isfinite(a)) or np.any(a <= 0):
         return ProcessedNoise(0.0, tuple(0.0 for _ in range(a.size)))
@@ -142,7 +142,7 @@ def processed_noise(correlation_area: Any) -> ProcessedNoise:
 
 
 def ratio_of(nlf: Any, n_channels: int) -> np.ndarray:
-    """The factor (n_channels, 256) an estimate's curve carries (ones when uncorrected)."""
+    """Return the factor (n_channels, 256) an estimate's curve carries (1 if uncorrected)."""
     info = getattr(nlf, "diagnostics", {}).get("processed_noise")
     if not info:
         return np.ones((n_channels, bin_centers().size))

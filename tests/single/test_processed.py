@@ -1,4 +1,4 @@
-"""The processed-noise correction: off for plain demosaiced noise, toward the stack truth on JPEG."""
+"""The processed-noise correction: off on demosaiced noise, toward the stack truth on JPEG."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ import pytest
 
 import camnoise
 from camnoise.errors import InvalidInputError
-from camnoise.model.processing import TYPICAL_COLOR_MATRIX, ProcessingPipeline
-from camnoise.model.processing import measure_processed_truth
+from camnoise.model.processing import (
+    TYPICAL_COLOR_MATRIX,
+    ProcessingPipeline,
+    measure_processed_truth,
+)
 from camnoise.single import processed
 from camnoise.single.options import EstimateOptions
 from camnoise.single.posterior import PosteriorOptions
@@ -52,7 +55,8 @@ def test_round_trip_and_bad_dict():
 
 def test_ratio_of_an_uncorrected_estimate_is_one():
     class Bare:
-        diagnostics: dict = {}
+        def __init__(self) -> None:
+            self.diagnostics: dict = {}
 
     np.testing.assert_array_equal(processed.ratio_of(Bare(), 3), np.ones((3, 256)))
 
