@@ -18,8 +18,11 @@ sampled likelihood) on 24 BSDS500 *train* cases (seed 101) and on every real
 pair, caches the draws in CACHE_DIR (a re-run reuses them), then fits offline,
 exactly (the band model acts on the draws):
 
-  1. the processing discrepancy (gain λ₁, reference area A₀) on the real pairs,
-     cross-validated by camera (each camera's coverage from a fit on the others);
+  1. the two-sided processing discrepancy (gain λ₁, reference area A₀) on the real
+     pairs, cross-validated by camera (each camera's coverage from a fit on the
+     others); the draws already carry the estimator's processed-noise correction
+     (camnoise.single.processed), whose own constants are fitted outside this tool
+     (tools/results/processing-simulator.md);
   2. the inflation c on the synthetic train cases (the c closest to calibrated
      over the 50/68/80/90/95 % bands, on measured bins), with 1. applied;
   3. the extrapolation growth g on the synthetic train cases' unmeasured bins.
