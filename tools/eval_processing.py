@@ -30,6 +30,16 @@ Methods scored in the same run (``--methods``):
 
     python tools/eval_processing.py --sim --split train --n-images 8 --out sim.json
     python tools/eval_processing.py --real --out real.json
+
+The fit of the processed-noise correction (camnoise.single.processed): dump per-case
+features of ``estimate_nlf`` with the correction off (``--features FILE``, with --real,
+--sim or --syn), then fit log(truth / envelope curve) per bin, cross-validated by
+camera with the synthetic images as a fold (``--fit-correction FILE...``):
+
+    python tools/eval_processing.py --real --features real.jsonl
+    python tools/eval_processing.py --syn --features syn.jsonl     # eval_coverage's 24 train cases
+    python tools/eval_processing.py --sim --half-grid --features sim.jsonl
+    python tools/eval_processing.py --fit-correction real.jsonl syn.jsonl --check sim.jsonl
 """
 
 from __future__ import annotations
@@ -160,6 +170,100 @@ def score(img8: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int,
         est, L, H, info = _blockmed(samples, post.map.sigma, post.lower, post.upper)
         rec["blockmed"] = {**_figures(est, L, H, gt, cnt), **info}
     return rec
+
+
+# --------------------------------------------------------------------------- correction fit
+def features(img: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int) -> dict:
+    """What the correction is fitted on: the uncorrected MAP at 32 bins and its areas."""
+    from camnoise import EstimateOptions, estimate_nlf
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        nlf = estimate_nlf(img, rng=seed, options=EstimateOptions(processed_noise=False))
+    C = nlf.sigma.shape[0]
+    return {"map": _reb(nlf.sigma).tolist(), "gt": np.asarray(gt).reshape(C, -1).tolist(),
+            "cnt": np.asarray(cnt).reshape(C, -1).tolist(),
+            "area": list(nlf.diagnostics["correlation_area"])}
+
+
+def _design(rec: dict, start: float, width: float) -> np.ndarray:
+    """Per (channel, bin) regressors of log(truth / envelope): w, w I, w I², w Δln A_c."""
+    la = np.log(np.maximum(np.asarray(rec["area"], dtype=float), 1e-12))
+    w = float(np.clip((np.log(np.mean(np.asarray(rec["area"], dtype=float))) - start)
+                      / width, 0.0, 1.0))
+    x = (np.arange(N_BINS) + 0.5) / N_BINS
+    return np.array([np.stack([np.full(N_BINS, w), w * x, w * x * x,
+                               np.full(N_BINS, w * (la[c] - la.mean()))], -1)
+                     for c in range(la.size)])
+
+
+def _l1_fit(X: np.ndarray, y: np.ndarray, wt: np.ndarray) -> np.ndarray:
+    """Weighted least-absolute fit (iteratively reweighted least squares)."""
+    b = np.zeros(X.shape[1])
+    for _ in range(30):
+        w = wt / np.maximum(np.abs(y - X @ b), 0.02)
+        A = X * np.sqrt(w)[:, None]
+        b = np.linalg.solve(A.T @ A, A.T @ (y * np.sqrt(w)))
+    return b
+
+
+def _corrected_error(rec: dict, b: np.ndarray, start: float, width: float) -> float:
+    from camnoise.single.processed import RHO_MAX, RHO_MIN
+
+    X = _design(rec, start, width)
+    w = X[0, 0, 0]
+    lr = np.clip(X @ b / max(w, 1e-12), RHO_MIN, RHO_MAX) * w if w > 0 else np.zeros(X.shape[:2])
+    est = np.asarray(rec["map"]) * np.exp(lr)
+    gt, cnt = np.asarray(rec["gt"], dtype=float), np.asarray(rec["cnt"], dtype=float)
+    return _figures(np.repeat(est, 256 // N_BINS, axis=1), None, None, gt, cnt)["rel"]
+
+
+def fit_correction(paths: list[Path], check: list[Path], start: float, width: float) -> dict:
+    """Fit the correction on ``paths`` (folds: camera, or "synthetic"), score it out of fold."""
+    from eval_coverage import camera_of
+
+    def load(ps: list[Path]) -> list[dict]:
+        out = []
+        for p in ps:
+            out += [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
+        return out
+
+    recs = load(paths)
+    rows = []
+    for r in recs:
+        r["fold"] = camera_of(r) if r.get("set") else "synthetic"
+        X = _design(r, start, width)
+        gt, m = np.asarray(r["gt"], dtype=float), np.asarray(r["map"], dtype=float)
+        cnt = np.asarray(r["cnt"], dtype=float)
+        ok = np.isfinite(gt) & (gt > 0) & (m > 0)
+        wt = np.where(ok, cnt, 0.0)
+        wt = wt / max(wt.sum(), 1.0)  # each image counts once
+        rows.append((X[ok], np.log(gt[ok] / m[ok]), wt[ok], r["fold"]))
+    folds = sorted({r["fold"] for r in recs})
+
+    def fit(skip: str | None) -> np.ndarray:
+        sel = [x for x in rows if x[3] != skip]
+        return _l1_fit(np.concatenate([x[0] for x in sel]), np.concatenate([x[1] for x in sel]),
+                       np.concatenate([x[2] for x in sel]))
+
+    out: dict = {"coefficients": fit(None).tolist(), "area_start": start, "area_width": width}
+    for f in folds:
+        b = fit(f)
+        held = [r for r in recs if r["fold"] == f]
+        out[f] = {"n": len(held), "coefficients": b.tolist(),
+                  "rel_uncorrected": float(np.median([_corrected_error(r, 0 * b, start, width)
+                                                      for r in held])),
+                  "rel_out_of_fold": float(np.median([_corrected_error(r, b, start, width)
+                                                      for r in held]))}
+    if check:
+        b = np.asarray(out["coefficients"])
+        chk = load(check)
+        out["check"] = {"n": len(chk),
+                        "rel_uncorrected": float(np.median(
+                            [_corrected_error(r, 0 * b, start, width) for r in chk])),
+                        "rel_corrected": float(np.median(
+                            [_corrected_error(r, b, start, width) for r in chk]))}
+    return out
 
 
 # --------------------------------------------------------------------------- cases
@@ -349,8 +453,16 @@ def main(argv: list[str] | None = None) -> int:
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--sim", action="store_true")
     mode.add_argument("--real", action="store_true")
+    mode.add_argument("--syn", action="store_true",
+                      help="eval_coverage.py's synthetic calibration cases (with --features)")
     mode.add_argument("--tables", type=Path, default=None,
                       help="print the tables of a previous --jsonl file and exit")
+    mode.add_argument("--fit-correction", type=Path, nargs="+", default=None,
+                      help="fit the processed-noise correction on --features files")
+    ap.add_argument("--features", type=Path, default=None,
+                    help="append the correction's features of every case to this file")
+    ap.add_argument("--check", type=Path, nargs="*", default=[],
+                    help="with --fit-correction: feature files scored, not fitted")
     ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     ap.add_argument("--split", default="train", choices=("train", "val", "test"))
     ap.add_argument("--n-images", type=int, default=8)
@@ -372,6 +484,14 @@ def main(argv: list[str] | None = None) -> int:
     if a.tables:
         tables_from_jsonl(a.tables, methods)
         return 0
+    if a.fit_correction:
+        from camnoise.single.processed import AREA_START, AREA_WIDTH
+
+        print(json.dumps(fit_correction(a.fit_correction, a.check, AREA_START, AREA_WIDTH),
+                         indent=1))
+        return 0
+    if a.features is not None:
+        return _dump_features(a)
     t_all = time.perf_counter()
     print(f"# load {os.getloadavg()[0]:.2f} "
           f"(1 min) at start; cpus {os.cpu_count()}", flush=True)
@@ -406,6 +526,30 @@ def main(argv: list[str] | None = None) -> int:
 
         atomic_write_json(a.out, jsonable({"args": {k: str(v) for k, v in vars(a).items()},
                                             "records": records}))
+    return 0
+
+
+def _dump_features(a: argparse.Namespace) -> int:
+    """``--features``: the correction's features of every case, one JSON line each."""
+    if a.real:
+        cases = ((meta, img, gt, cnt, a.seed) for meta, img, gt, cnt
+                 in real_cases(a.data, tuple(a.sets.split(","))))
+    elif a.sim:
+        cases = ((meta, img, gt, cnt, a.seed + k) for k, (meta, img, gt, cnt) in enumerate(
+            sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, None, None,
+                      a.half_grid)))
+    else:
+        from eval_coverage import _cases
+
+        def syn():
+            for k, (name, img, truth, params) in enumerate(_cases(a.data, "train", 24, 101)):
+                gt = _reb(truth.sigma)
+                yield {"name": name, **params}, img, gt, np.full(gt.shape, 1000), 101 + k
+
+        cases = syn()
+    for meta, img, gt, cnt, seed in cases:
+        _append(a.features, {**meta, **features(img, gt, cnt, seed)})
+        print(meta.get("name", meta.get("image")), flush=True)
     return 0
 
 
