@@ -421,8 +421,7 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     # prior (``extrapolation="dictionary"``): every draw carries the same correction, so
     # the band is centred on the reported curve there (zero offset on valid bins).
     sig = np.asarray(nlf.sigma, dtype=np.float64)[::repeat]  # one row per solved channel
-    # the estimate is the envelope curve times its processed-noise factor: draws of the
-    # envelope curve carry the same factor
+    # the estimate is the envelope curve times its processed-noise factor; so are the draws
     ratio = ratio_of(nlf, sig.shape[0])
     sig = sig / ratio
     offset = np.zeros_like(sig)
