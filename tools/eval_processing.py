@@ -146,15 +146,20 @@ def _blockmed(samples, mapsig: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     return est, L, H, {"scale": scales, "spread": spreads}
 
 
+SAMPLER_KW: dict = {}
+"""PosteriorOptions fields of every posterior (``--sampler-kw``)."""
+
+
 def score(img8: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int,
           methods: tuple[str, ...]) -> dict:
     """All methods' figures on one image against its truth bins."""
-    from camnoise import sample_posterior
+    from camnoise import PosteriorOptions, sample_posterior
 
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        post = sample_posterior(img8, rng=seed, credibility=LEVEL)
+        post = sample_posterior(img8, rng=seed, credibility=LEVEL,
+                                sampler=PosteriorOptions(**SAMPLER_KW))
     rec: dict = {"seconds": time.perf_counter() - t0,
                  "warnings": sorted({type(w.message).__name__ for w in caught})}
     valid = _reb(post.map.valid.astype(float)) > 0.5
@@ -474,6 +479,8 @@ def main(argv: list[str] | None = None) -> int:
                     "with --real, 'K+' the pairs from index K on")
     ap.add_argument("--sets", default="nam,cc60")
     ap.add_argument("--methods", default="today,blockmed")
+    ap.add_argument("--sampler-kw", default="",
+                    help="PosteriorOptions fields, e.g. discrepancy_skew=2")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")
     ap.add_argument("--jsonl", type=Path, default=None,
                     help="also append each record to this JSON-lines file as it is made")
@@ -481,6 +488,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --sim: image k gets only the grid rows j with j %% 2 == k %% 2")
     a = ap.parse_args(argv)
     methods = tuple(a.methods.split(","))
+    SAMPLER_KW.update(eval(f"dict({a.sampler_kw})"))
     if a.tables:
         tables_from_jsonl(a.tables, methods)
         return 0

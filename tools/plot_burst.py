@@ -24,6 +24,7 @@ import sys
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -35,7 +36,7 @@ sys.path.insert(0, str(REPO))
 BURST = "stacks/jpeg_burst_canon_s95_iso3200"
 
 
-def measure(data: Path, seed: int) -> dict:
+def measure(data: Path, seed: int, sampler: Any = None) -> dict:
     import camnoise
 
     files = sorted((data / BURST).glob("*.JPG"))
@@ -54,7 +55,7 @@ def measure(data: Path, seed: int) -> dict:
         t1 = time.perf_counter()
         with warnings.catch_warnings(record=True):
             warnings.simplefilter("always")
-            post = camnoise.sample_posterior(img, rng=seed + k)
+            post = camnoise.sample_posterior(img, rng=seed + k, sampler=sampler)
         cmp_ = camnoise.compare(post, stack)
         rec = {"frame": f.name, "seconds": time.perf_counter() - t1,
                "rel_error": float(cmp_.summary["rel_error"]),
@@ -128,12 +129,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from-json", type=Path, default=None,
                     help="plot a previous --json instead of measuring")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sampler-kw", default="",
+                    help="PosteriorOptions fields, e.g. discrepancy_skew=2")
     a = ap.parse_args(argv)
     if a.from_json:
         out = json.loads(a.from_json.read_text())
     else:
         print(f"# load {os.getloadavg()[0]:.2f} (1 min) at start", flush=True)
-        out = measure(a.data, a.seed)
+        from camnoise import PosteriorOptions
+
+        sampler = PosteriorOptions(**eval(f"dict({a.sampler_kw})"))
+        out = measure(a.data, a.seed, sampler)
         print(f"# load {os.getloadavg()[0]:.2f} at end", flush=True)
         if a.json:
             from camnoise._atomic import atomic_write_json

@@ -177,6 +177,7 @@ def apply_band_model(
     floor: float,
     rng: np.random.Generator,
     discrepancy_weight: float = 1.0,
+    discrepancy_skew: float = 1.0,
 ) -> np.ndarray:
     """Return the band's draws from the envelope posterior's draws.
 
@@ -203,6 +204,11 @@ def apply_band_model(
     discrepancy_weight : float
         p in [0, 1]: the probability that a draw carries the discrepancy; a draw
         gets ``η = 0`` with probability ``1 − p``.
+    discrepancy_skew : float
+        κ ≥ 1: the upper half of η has scale κλ (a split normal: the median draw
+        is unchanged, the band reaches further up than down, because processing
+        that lowers the quiet blocks the envelope reads is more common than
+        processing that raises them).
 
     Returns
     -------
@@ -212,7 +218,8 @@ def apply_band_model(
     out = median + scale * (curves - median)
     if discrepancy > 0:
         n = curves.shape[0]
-        eta = discrepancy * rng.standard_normal((n, 1, 1))
+        z = rng.standard_normal((n, 1, 1))
+        eta = discrepancy * np.where(z > 0, discrepancy_skew * z, z)
         if discrepancy_weight < 1.0:
             eta = eta * (rng.random((n, 1, 1)) < discrepancy_weight)
         out = out * np.exp(eta)
@@ -221,7 +228,7 @@ def apply_band_model(
 
 def band_model(
     nlf: Any, *, inflation: float, gain: float, reference: float, growth: float,
-    bits: int | None, seed: int,
+    bits: int | None, seed: int, skew: float = 1.0,
 ) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
     """Return the band model of one estimate (an NLF with its MapFit) as a map of draws.
 
@@ -241,9 +248,11 @@ def band_model(
     def model(curves: np.ndarray, median: np.ndarray) -> np.ndarray:
         return apply_band_model(
             curves, median, inflation=inflation, distance=dist, extrapolation_growth=growth,
-            discrepancy=lam, floor=floor, rng=np.random.default_rng(seed))
+            discrepancy=lam, floor=floor, rng=np.random.default_rng(seed),
+            discrepancy_skew=skew)
 
     info = {"n_measured_bins": int(measured.sum()), "processing_excess": excess,
-            "discrepancy_scale": lam, "quantization_floor": float(floor), "bit_depth": bits,
+            "discrepancy_scale": lam, "discrepancy_skew": skew,
+            "quantization_floor": float(floor), "bit_depth": bits,
             "extrapolation_growth": growth}
     return model, info

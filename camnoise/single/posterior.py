@@ -1,16 +1,12 @@
 """Posterior NLF bands by Markov chain Monte Carlo, calibrated on held-out images.
 
-:func:`sample_posterior` samples the posterior of the problem the MAP
-estimator solved (the :class:`~camnoise.single.mapfit.MapFit` kept on the
-estimate), with its envelope points counted by their effective sample size
-(:func:`camnoise.single.bands.effective_counts`), with the chain of
-:mod:`camnoise.single.sampler`; the band model of :mod:`camnoise.single.bands`
-adds what the envelope does not see (a two-sided processing discrepancy read
-from the image, around the estimator's processed-noise correction; wider bands
-where the curve is extrapolated; the quantization floor) and a calibrated scale.  The result is a
-:class:`~camnoise.nlf.PosteriorNLF` with the median and a calibrated
-equal-tailed credible band per channel and bin.  The calibration and why it
-is not tempering are described in ``docs/single-image-estimator.md``.
+:func:`sample_posterior` samples the posterior of the MAP's problem (the
+:class:`~camnoise.single.mapfit.MapFit` kept on the estimate), its envelope points
+counted by their effective sample size, with the chain of :mod:`camnoise.single.sampler`;
+the band model of :mod:`camnoise.single.bands` adds what the envelope does not see
+(processing discrepancy, extrapolation, quantization floor) and a calibrated scale.
+The result is a :class:`~camnoise.nlf.PosteriorNLF`: the median and an equal-tailed
+credible band per channel and bin (calibration: ``docs/single-image-estimator.md``).
 
 Units: intensities and σ are in normalized units of the input's full scale.
 
@@ -45,8 +41,8 @@ from camnoise.single.sampler import Target, curvature_scale, run_chain
 from camnoise.single.threads import single_threaded_blas
 
 __all__ = [
-    "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_ERROR_CORRELATION",
-    "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION", "DEFAULT_MODEL_ERROR",
+    "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_DISCREPANCY_SKEW",
+    "DEFAULT_ERROR_CORRELATION", "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION", "DEFAULT_MODEL_ERROR",
     "DEFAULT_TEMPERATURE", "PosteriorOptions", "sample_posterior",
 ]
 
@@ -72,6 +68,9 @@ DEFAULT_DISCREPANCY_GAIN = 0.5
 DEFAULT_DISCREPANCY_REFERENCE = 8.0
 """A₀: the correlation area below which no processing discrepancy is assumed (that of
 demosaiced, otherwise unprocessed noise)."""
+
+DEFAULT_DISCREPANCY_SKEW = 1.0
+"""κ: the upper half of the discrepancy has scale κλ (split normal; the median is kept)."""
 
 DEFAULT_EXTRAPOLATION_GROWTH = 8.0
 """g: outside the measured bins a draw's deviation from the median is scaled by
@@ -121,6 +120,8 @@ class PosteriorOptions:
         λ₁ ≥ 0 and A₀ > 0 of the two-sided processing discrepancy: every draw
         is multiplied by ``exp(λ z)``, z standard normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the
         noise correlation area the estimator measured.
+    discrepancy_skew : float
+        κ ≥ 1: z > 0 is scaled by κ (the band reaches further up than down).
     extrapolation_growth : float
         g ≥ 0: a draw's deviation from the median is scaled by ``1 + g d`` in
         bins at intensity distance d from the nearest measured bin.
@@ -151,6 +152,7 @@ class PosteriorOptions:
     error_correlation: float = DEFAULT_ERROR_CORRELATION
     discrepancy_gain: float = DEFAULT_DISCREPANCY_GAIN
     discrepancy_reference: float = DEFAULT_DISCREPANCY_REFERENCE
+    discrepancy_skew: float = DEFAULT_DISCREPANCY_SKEW
     extrapolation_growth: float = DEFAULT_EXTRAPOLATION_GROWTH
     bit_depth: int | None = None
 
@@ -164,7 +166,7 @@ class PosteriorOptions:
         if isinstance(ms, bool) or not isinstance(ms, int | np.integer) or ms < 100:
             msg = f"max_steps must be an integer >= 100; got {ms!r}"
             raise InvalidInputError(msg)
-        names = ["min_tau_multiple", "temperature"]
+        names = ["min_tau_multiple", "temperature", "discrepancy_reference"]
         names += [n for n in ("max_seconds", "model_error") if getattr(self, n) is not None]
         for name in names:
             v = getattr(self, name)
@@ -172,21 +174,18 @@ class PosteriorOptions:
                 msg = f"{name} must be a finite number > 0; got {v!r}"
                 raise InvalidInputError(msg)
             check_positive(float(v), name)
-        c = self.inflation
-        if isinstance(c, bool) or not isinstance(c, int | float) or not np.isfinite(c) or c < 1:
-            msg = f"inflation must be a finite number >= 1; got {c!r}"
-            raise InvalidInputError(msg)
+        for name in ("inflation", "discrepancy_skew"):
+            c = getattr(self, name)
+            if (isinstance(c, bool) or not isinstance(c, int | float)
+                    or not np.isfinite(c) or c < 1):
+                msg = f"{name} must be a finite number >= 1; got {c!r}"
+                raise InvalidInputError(msg)
         for name in ("error_correlation", "discrepancy_gain", "extrapolation_growth"):
             v = getattr(self, name)
             if (isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer)
                     or not np.isfinite(v) or v < 0):
                 msg = f"{name} must be a finite number >= 0, e.g. 0; got {v!r}"
                 raise InvalidInputError(msg)
-        a0 = self.discrepancy_reference
-        if (isinstance(a0, bool) or not isinstance(a0, int | float | np.floating | np.integer)
-                or not np.isfinite(a0) or a0 <= 0):
-            msg = f"discrepancy_reference must be a finite number > 0, e.g. 7; got {a0!r}"
-            raise InvalidInputError(msg)
         b = self.bit_depth
         if b is not None and (isinstance(b, bool) or not isinstance(b, int | np.integer)
                               or not 1 <= b <= 32):
@@ -528,7 +527,7 @@ def _band_model(
     return bands.band_model(
         nlf, inflation=float(o.inflation), gain=float(o.discrepancy_gain),
         reference=float(o.discrepancy_reference), growth=float(o.extrapolation_growth),
-        bits=bits, seed=int(rng.integers(2**63 - 1)))
+        bits=bits, seed=int(rng.integers(2**63 - 1)), skew=float(o.discrepancy_skew))
 
 
 def _input_bits(x: Any) -> int | None:

@@ -98,6 +98,14 @@ def test_band_model_pieces_act_as_documented():
     assert np.median(lr) == pytest.approx(0.0, abs=0.02)
     np.testing.assert_allclose(np.quantile(lr, [0.05, 0.95]), [-0.3 * 1.645, 0.3 * 1.645],
                                atol=0.03)
+    # Split normal: κ scales the upper half only; the median draw is still the curve.
+    skew = bands.apply_band_model(curves, med, inflation=1.0, extrapolation_growth=0.0,
+                                  discrepancy=0.3, distance=dist, floor=0.0,
+                                  rng=np.random.default_rng(1), discrepancy_skew=2.5)
+    ls = np.log(skew[:, 0, 0] / curves[:, 0, 0])
+    assert np.median(ls) == pytest.approx(0.0, abs=0.02)
+    np.testing.assert_allclose(np.quantile(ls, [0.05, 0.95]),
+                               [-0.3 * 1.645, 2.5 * 0.3 * 1.645], atol=0.04)
     half = bands.apply_band_model(curves, med, inflation=1.0, extrapolation_growth=0.0,
                                   discrepancy=0.3, distance=dist, floor=0.0,
                                   rng=np.random.default_rng(1), discrepancy_weight=0.5)
@@ -187,7 +195,7 @@ def test_processing_discrepancy_follows_the_noise_correlation():
     # that of demosaiced noise, as in-camera denoising and JPEG make it.
     n = cv2.GaussianBlur(g.standard_normal(ramp.shape), (0, 0), 1.5)
     blurred = ramp + 0.02 * n / n.std()
-    opts = PosteriorOptions(discrepancy_gain=1.0, max_steps=1500)
+    opts = PosteriorOptions(discrepancy_gain=1.0, discrepancy_skew=1.0, max_steps=1500)
     pw = sample_posterior(np.clip(white, 0, 1), rng=1, sampler=opts)
     pb = sample_posterior(np.clip(blurred, 0, 1), rng=1, sampler=opts)
     assert pw.diagnostics["processing_excess"] == 0.0
@@ -210,7 +218,8 @@ def test_processing_discrepancy_follows_the_noise_correlation():
     ({"error_correlation": -0.1}, "error_correlation must be a finite number >= 0"),
     ({"discrepancy_gain": float("nan")}, "discrepancy_gain must be a finite number >= 0"),
     ({"extrapolation_growth": "1"}, "extrapolation_growth must be a finite number >= 0"),
-    ({"discrepancy_reference": 0.0}, "discrepancy_reference must be a finite number > 0"),
+    ({"discrepancy_reference": 0.0}, "discrepancy_reference must be > 0"),
+    ({"discrepancy_skew": 0.5}, "discrepancy_skew must be a finite number >= 1"),
     ({"bit_depth": 0}, "bit_depth must be None or an integer in 1..32"),
     ({"bit_depth": True}, "bit_depth must be None or an integer in 1..32"),
 ])
