@@ -10,21 +10,36 @@ joined to the estimate directly (``"dictionary"``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from camnoise._registry import DATA_DIR
+from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS
 from camnoise.single.threads import single_threaded_blas
 
-__all__ = ["LOCAL_PRIOR_WEIGHT", "dictionary", "extrapolate_dictionary"]
+if TYPE_CHECKING:
+    from camnoise.single.mapfit import MAPProblem
+
+__all__ = [
+    "COARSE_CLOSENESS_FACTOR",
+    "LOCAL_PRIOR_WEIGHT",
+    "coarse_problem",
+    "dictionary",
+    "extrapolate_dictionary",
+]
 
 LOCAL_PRIOR_WEIGHT = 10.0
 """Weight of the prior term in the ``extrapolation="local"`` re-solve: the prior
 centred on the nearest simulated cameras is trusted 10× the training spread's prior
 (``docs/single-image-estimator.md``)."""
+COARSE_CLOSENESS_FACTOR = 0.5
+"""The coarse MAP the neighbours are fitted to uses the closeness width s times this
+(:func:`coarse_problem`; measured in ``tools/results/single-image-map.md``)."""
 _DICTIONARY_NAME = "nlf_dictionary.json"
 _N_NEIGHBOURS = 20
 
@@ -55,6 +70,42 @@ def _dictionary_squares() -> np.ndarray | None:
     D2 = D * D
     D2.flags.writeable = False
     return D2
+
+
+def coarse_problem(prob: MAPProblem, factor: float | None = None) -> MAPProblem:
+    """Return the MAP problem whose coarse solution the dictionary neighbours are fitted to.
+
+    ``prob`` with the closeness width s (the model-error floor of every
+    envelope point, in units of σ̂) times ``factor`` (default
+    :data:`COARSE_CLOSENESS_FACTOR`).  Each point's error is then closer to its
+    own sampling error σ̂/√(2k): the well-sampled bulk of the envelope weighs
+    more against the global PCA prior than the sparse bins at the data's ends,
+    so the prior's shape pulls the bulk less and the ends keep their larger
+    uncertainty.  The prior and the constraints are unchanged.
+
+    Parameters
+    ----------
+    prob : MAPProblem
+    factor : float, optional
+        > 0.
+
+    Returns
+    -------
+    MAPProblem
+
+    Raises
+    ------
+    InvalidInputError
+        ``factor`` not finite or not > 0.
+    """
+    f = COARSE_CLOSENESS_FACTOR if factor is None else float(factor)
+    if not (np.isfinite(f) and f > 0):
+        msg = (f"the closeness factor must be a finite number > 0, got {factor!r}; pass "
+               f"None for the default {COARSE_CLOSENESS_FACTOR}")
+        raise InvalidInputError(msg)
+    if f == 1.0:
+        return prob
+    return dataclasses.replace(prob, s=prob.s * f)
 
 
 def extrapolate_dictionary(
