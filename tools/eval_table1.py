@@ -10,6 +10,7 @@ max (L∞) per channel, averaged over channels, then mean ± std over images.
     python tools/eval_table1.py --sweep              # other CRFs / noise levels / white noise
     python tools/eval_table1.py --images train       # BSDS500 train (for tuning)
     python tools/eval_table1.py --resize 768x512     # clean images upsampled (bicubic)
+    python tools/eval_table1.py --coarse-factor 0.5  # coarse MAP for the neighbours, s × 0.5
 """
 
 from __future__ import annotations
@@ -128,7 +129,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resize", default=None,
                     help="upsample the clean images to WxH (bicubic), e.g. 768x512")
     ap.add_argument("--json", type=Path, help="write the results here (atomically)")
+    ap.add_argument("--coarse-factor", type=float, default=None,
+                    help="closeness-width factor of the coarse MAP the dictionary neighbours "
+                         "are fitted to (camnoise.single.extrapolate.COARSE_CLOSENESS_FACTOR)")
     a = ap.parse_args(argv)
+    if a.coarse_factor is not None:
+        import camnoise.single.extrapolate as extrapolate
+
+        if not (np.isfinite(a.coarse_factor) and a.coarse_factor > 0):
+            ap.error(f"--coarse-factor must be a finite number > 0, got {a.coarse_factor}")
+        extrapolate.COARSE_CLOSENESS_FACTOR = a.coarse_factor
 
     files = image_files(a.data, a.images)
     order = np.random.default_rng(a.seed).permutation(len(files))[: a.n]

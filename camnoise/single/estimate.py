@@ -170,9 +170,8 @@ def _estimate(
             # ftol 1e-3, <= 25 iterations, no L-BFGS-B fallback — the neighbours need the
             # curve's shape, not the exact optimum; measured in
             # docs/single-image-estimator.md), and solve under it.  The result is a MAP
-            # curve of the prior's family (constraints hold).  The first MAP has a
-            # smaller model-error floor, so the prior's shape pulls the well-sampled
-            # envelope bins less (extrapolate.coarse_problem).
+            # curve of the prior's family (constraints hold).  The first MAP's problem
+            # comes from extrapolate.coarse_problem (the same problem by default).
             prob_c = extrapolate.coarse_problem(prob)
             coarse = prob_c.solve(ftol=1e-3, maxiter=25, fallback=False)
             tau0 = np.maximum(prob_c.curves(coarse["x"]), 1e-6)

@@ -37,9 +37,10 @@ LOCAL_PRIOR_WEIGHT = 10.0
 """Weight of the prior term in the ``extrapolation="local"`` re-solve: the prior
 centred on the nearest simulated cameras is trusted 10× the training spread's prior
 (``docs/single-image-estimator.md``)."""
-COARSE_CLOSENESS_FACTOR = 0.5
+COARSE_CLOSENESS_FACTOR = 1.0
 """The coarse MAP the neighbours are fitted to uses the closeness width s times this
-(:func:`coarse_problem`; measured in ``tools/results/single-image-map.md``)."""
+(:func:`coarse_problem`).  1 (the estimator's own problem): a smaller factor helps
+some cameras and hurts others (``tools/results/single-image-map.md``)."""
 _DICTIONARY_NAME = "nlf_dictionary.json"
 _N_NEIGHBOURS = 20
 
@@ -77,11 +78,12 @@ def coarse_problem(prob: MAPProblem, factor: float | None = None) -> MAPProblem:
 
     ``prob`` with the closeness width s (the model-error floor of every
     envelope point, in units of σ̂) times ``factor`` (default
-    :data:`COARSE_CLOSENESS_FACTOR`).  Each point's error is then closer to its
-    own sampling error σ̂/√(2k): the well-sampled bulk of the envelope weighs
-    more against the global PCA prior than the sparse bins at the data's ends,
-    so the prior's shape pulls the bulk less and the ends keep their larger
-    uncertainty.  The prior and the constraints are unchanged.
+    :data:`COARSE_CLOSENESS_FACTOR`; 1 returns ``prob`` itself).  With a factor
+    below 1 each point's error is closer to its own sampling error σ̂/√(2k):
+    the well-sampled bulk of the envelope weighs more against the global PCA
+    prior than the sparse bins at the data's ends, so the prior's shape pulls
+    the bulk less and the ends keep their larger uncertainty.  The prior and
+    the constraints are unchanged.
 
     Parameters
     ----------

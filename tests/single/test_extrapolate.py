@@ -39,15 +39,15 @@ def shape_error(prob, valid, truth):
 @pytest.mark.parametrize("crf", [59, 140])
 def test_coarse_curve_follows_the_shape_of_a_well_sampled_envelope(crf):
     # An unbiased envelope of a known curve: the coarse MAP under the global prior
-    # bends the curve towards the prior's shape; the coarse problem of the estimator
-    # lets the well-sampled bins hold their own shape (the ends keep their error).
+    # bends the curve towards the prior's shape; half the closeness width lets the
+    # well-sampled bins hold their own shape (the ends keep their error).
     ratios = []
     for seed in range(3):
         env, truth = known_envelope(crf, seed)
         prob = build_problem(env, 3)
         valid = env.support(3)
         plain = shape_error(prob, valid, truth)
-        coarse = shape_error(extrapolate.coarse_problem(prob), valid, truth)
+        coarse = shape_error(extrapolate.coarse_problem(prob, 0.5), valid, truth)
         ratios.append(coarse / plain)
     assert np.mean(ratios) < 0.85
     assert max(ratios) < 0.95
