@@ -45,11 +45,12 @@ from camnoise.single import examine as _examine
 from camnoise.single.abscissa import ABSCISSA_SHIFT, to_clean_abscissa
 from camnoise.single.bands import measured_bins
 from camnoise.single.confidence import assess_confidence
-from camnoise.single.envelope import FLAT_SIGMA, update_envelope
+from camnoise.single.envelope import FLAT_SIGMA, update_envelope, weak_texture_for
 from camnoise.single.extrapolate import LOCAL_PRIOR_WEIGHT, dictionary
 from camnoise.single.finescale import quantization_variance
 from camnoise.single.mapfit import MapFit
 from camnoise.single.options import EstimateOptions, legacy_options
+from camnoise.single.processed import processed_noise
 from camnoise.single.segment import TILE, check_block_sizes, extract, prepare_image, subset
 from camnoise.single.texture import texture_keep
 from camnoise.single.threads import single_threaded_blas
@@ -124,6 +125,7 @@ def _estimate(
         cross_moments=o.texture_test is not None or o.texture_subtraction is not None,
         texture_subtract=o.texture_subtraction, fine=o.fine_scale_samples,
         quant_var=quantization_variance(work) if o.remove_quantization else 0.0,
+        weak_correlation=o.weak_texture_correlation,
     )
     if prior is None:
         prior = load_prior()
@@ -147,7 +149,8 @@ def _estimate(
         n_textured = int(np.count_nonzero(~keep))
         if n_textured:
             env_samples = subset(samples, keep)
-    env = envelope.lower_envelope(env_samples, o)
+    weak = weak_texture_for(work, corr.rho, o)  # a second estimator family, optional
+    env = envelope.lower_envelope(env_samples, o, weak=weak)
     if env.sigma.size == 0:
         msg = (
             "no usable noise samples: every block is clipped or noise-free "
@@ -179,7 +182,7 @@ def _estimate(
                 # the dark-end abscissa correction needs a first curve: the coarse MAP
                 shifted = True
                 moved = to_clean_abscissa(env_samples, tau0)
-                env = update_envelope(env, env_samples, moved, o)
+                env = update_envelope(env, env_samples, moved, o, weak=weak)
                 env_samples = moved
                 valid = env.support(C)
             tt = extrapolate.extrapolate_dictionary(tau0, valid, D, targets_only=True)
@@ -217,6 +220,11 @@ def _estimate(
     channels = ("R", "G", "B") if C_in == 3 else ("Y",)
     conf = assess_confidence(samples, env_samples, tau, valid, channels[:C],
                              block_sizes=o.block_sizes, rho=rho)
+    # the envelope reads the quietest blocks; processed noise averages higher (the fit
+    # keeps the envelope curve, the posterior carries the same factor)
+    proc = processed_noise(corr.area) if o.processed_noise else None
+    if proc is not None:
+        tau = tau * proc.ratio()
     if same:
         tau = np.repeat(tau, 3, axis=0)
         valid = np.repeat(valid, 3, axis=0)
@@ -236,6 +244,7 @@ def _estimate(
         "n_constraints_used": sol["n_constraints_used"], "n_samples": len(samples),
         "n_textured_dropped": n_textured,
         "n_envelope": int(env.sigma.size),
+        "processed_noise": None if proc is None else proc.to_dict(),
         "correlation_area": corr.area.tolist(), "correlation_area2": corr.area2.tolist(),
         "time_segment_s": t_seg - t0, "time_envelope_map_s": t_map - t_seg,
         "time_total_s": time.perf_counter() - t0,

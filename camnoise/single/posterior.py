@@ -5,9 +5,9 @@ estimator solved (the :class:`~camnoise.single.mapfit.MapFit` kept on the
 estimate), with its envelope points counted by their effective sample size
 (:func:`camnoise.single.bands.effective_counts`), with the chain of
 :mod:`camnoise.single.sampler`; the band model of :mod:`camnoise.single.bands`
-adds what the envelope does not see (a one-sided processing discrepancy read
-from the image, wider bands where the curve is extrapolated, the quantization
-floor) and a calibrated scale.  The result is a
+adds what the envelope does not see (a two-sided processing discrepancy read
+from the image, around the estimator's processed-noise correction; wider bands
+where the curve is extrapolated; the quantization floor) and a calibrated scale.  The result is a
 :class:`~camnoise.nlf.PosteriorNLF` with the median and a calibrated
 equal-tailed credible band per channel and bin.  The calibration and why it
 is not tempering are described in ``docs/single-image-estimator.md``.
@@ -40,6 +40,7 @@ from camnoise.single import bands
 from camnoise.single.estimate import estimate_nlf
 from camnoise.single.mapfit import MapFit, MAPProblem, as_rows
 from camnoise.single.options import EstimateOptions, legacy_options
+from camnoise.single.processed import ratio_of
 from camnoise.single.sampler import Target, curvature_scale, run_chain
 from camnoise.single.threads import single_threaded_blas
 
@@ -64,11 +65,11 @@ DEFAULT_ERROR_CORRELATION = 0.15
 error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
 
 DEFAULT_DISCREPANCY_GAIN = 0.5
-"""λ₁ of the one-sided processing discrepancy: draws are multiplied by ``exp(λ |z|)``,
+"""λ₁ of the two-sided processing discrepancy: draws are multiplied by ``exp(λ z)``,
 ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
 (:func:`camnoise.single.bands.processing_excess`)."""
 
-DEFAULT_DISCREPANCY_REFERENCE = 6.0
+DEFAULT_DISCREPANCY_REFERENCE = 8.0
 """A₀: the correlation area below which no processing discrepancy is assumed (that of
 demosaiced, otherwise unprocessed noise)."""
 
@@ -117,8 +118,8 @@ class PosteriorOptions:
         share their model error: each point's model-error variance is
         multiplied by the number of points of its channel within ℓ.
     discrepancy_gain, discrepancy_reference : float
-        λ₁ ≥ 0 and A₀ > 0 of the one-sided processing discrepancy: every draw
-        is multiplied by ``exp(λ |z|)``, ``λ = λ₁ max(0, ln(A / A₀))``, A the
+        λ₁ ≥ 0 and A₀ > 0 of the two-sided processing discrepancy: every draw
+        is multiplied by ``exp(λ z)``, z standard normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the
         noise correlation area the estimator measured.
     extrapolation_growth : float
         g ≥ 0: a draw's deviation from the median is scaled by ``1 + g d`` in
@@ -273,7 +274,7 @@ def sample_posterior(
     is a calibrated band: every draw goes through the band model of
     :mod:`camnoise.single.bands` — its deviation from the per-bin median
     scaled by ``inflation`` (and by ``1 + g d`` at distance d outside the
-    measured bins), a one-sided processing discrepancy ``exp(λ |z|)`` read
+    measured bins), a two-sided processing discrepancy ``exp(λ z)`` read
     from the noise correlation area, the quantization floor of the input's
     bit depth — and the median and band are those of the resulting draws
     (``diagnostics``: ``processing_excess``, ``discrepancy_scale``,
@@ -420,6 +421,9 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     # prior (``extrapolation="dictionary"``): every draw carries the same correction, so
     # the band is centred on the reported curve there (zero offset on valid bins).
     sig = np.asarray(nlf.sigma, dtype=np.float64)[::repeat]  # one row per solved channel
+    # the estimate is the envelope curve times its processed-noise factor; so are the draws
+    ratio = ratio_of(nlf, sig.shape[0])
+    sig = sig / ratio
     offset = np.zeros_like(sig)
     if nlf.diagnostics.get("extrapolated_by") not in (None, "prior"):
         c_map = np.maximum(prob.curves(x_map), 0.0)
@@ -428,7 +432,7 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
             offset = np.where(invalid, sig - c_map, 0.0)
 
     def curves(X: np.ndarray) -> np.ndarray:
-        c = prob.curves(X) + offset
+        c = (prob.curves(X) + offset) * ratio
         return np.repeat(c, repeat, axis=-2) if repeat > 1 else c
 
     hess_lik, hess_prior = _hessians(prob, logprior, x_map)
