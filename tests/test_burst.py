@@ -131,11 +131,11 @@ def test_frame_band_against_the_stack(crops, stack):
     m = cmp_.mask
     assert np.all(cmp_.lower[m] <= cmp_.upper[m])
     assert np.all(cmp_.lower[m] >= 1 / (255 * np.sqrt(12)))  # the 8-bit quantization floor
-    # Measured (tools/results/burst-canon-s95.md, "With the processed-noise correction"):
-    # 44.8 % of the stack's bins inside this crop's 90 % band (72.5 % with the former
-    # one-sided discrepancy, which lifted the band; 0 % with the flat inflation; the
-    # bar, 80 %, is not reached), the misses above the band: the frame still reads low.
-    assert cmp_.summary["inside"] >= 0.35
+    # Measured (tools/results/burst-canon-s95.md, "Split-normal discrepancy"): 96 % of the
+    # stack's bins inside this crop's 90 % band with κ = 3 (44.8 % with a symmetric
+    # discrepancy, which left the frame's low reading outside; 0 % with the flat
+    # inflation); the bar is 80 %.
+    assert cmp_.summary["inside"] >= 0.8
     below = (cmp_.stack_sigma < cmp_.lower)[m]
     assert below.mean() <= 0.02
 

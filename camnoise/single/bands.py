@@ -15,11 +15,13 @@ independent.  Four pieces turn it into a band for the NLF a stack measures:
   measures the quietest blocks; in-camera denoising and JPEG make the pixel
   average noisier than those.  The estimator corrects its curve for that
   (:mod:`camnoise.single.processed`); what the correction does not know is
-  two-sided: every draw is multiplied by ``exp(η)``, η normal with mean 0
-  and a scale read from the image (how much more spatially correlated its
-  noise is than demosaicing alone makes it, the estimator's measured
-  correlation area) times a calibrated gain, so the band widens both ways
-  where the image shows processing and its median stays on the estimate.
+  a split normal: every draw is multiplied by ``exp(η)``, η with median 0,
+  scale λ below and κλ above, λ read from the image (how much more spatially
+  correlated its noise is than demosaicing alone makes it, the estimator's
+  measured correlation area) times a calibrated gain, so the band widens
+  where the image shows processing, further up than down (processing that
+  quiets the blocks the envelope reads is the common case), and its median
+  stays on the estimate.
 * **Extrapolation** (:func:`measured_bins`, :func:`distance_to_measured`): bins
   with no measured envelope point carry the prior's continuation; their
   deviation from the median grows with the distance to the nearest measured
@@ -194,7 +196,7 @@ def apply_band_model(
     extrapolation_growth : float
         g: the deviation of a bin at distance d is further scaled by ``1 + g d``.
     discrepancy : float
-        Scale λ of the two-sided processing discrepancy: every draw is multiplied
+        Scale λ of the processing discrepancy (split normal): every draw is multiplied
         by ``exp(η)``, ``η = λ z``, z standard normal, one per draw (shared by
         the channels: one camera pipeline processes them all).
     floor : float

@@ -42,8 +42,8 @@ from camnoise.single.threads import single_threaded_blas
 
 __all__ = [
     "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_DISCREPANCY_SKEW",
-    "DEFAULT_ERROR_CORRELATION", "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION", "DEFAULT_MODEL_ERROR",
-    "DEFAULT_TEMPERATURE", "PosteriorOptions", "sample_posterior",
+    "DEFAULT_ERROR_CORRELATION", "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION",
+    "DEFAULT_MODEL_ERROR", "DEFAULT_TEMPERATURE", "PosteriorOptions", "sample_posterior",
 ]
 
 DEFAULT_TEMPERATURE = 1.0
@@ -61,7 +61,7 @@ DEFAULT_ERROR_CORRELATION = 0.15
 error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
 
 DEFAULT_DISCREPANCY_GAIN = 0.5
-"""λ₁ of the two-sided processing discrepancy: draws are multiplied by ``exp(λ z)``,
+"""λ₁ of the processing discrepancy: draws are multiplied by ``exp(λ z)`` (z > 0 × κ),
 ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
 (:func:`camnoise.single.bands.processing_excess`)."""
 
@@ -69,7 +69,7 @@ DEFAULT_DISCREPANCY_REFERENCE = 8.0
 """A₀: the correlation area below which no processing discrepancy is assumed (that of
 demosaiced, otherwise unprocessed noise)."""
 
-DEFAULT_DISCREPANCY_SKEW = 1.0
+DEFAULT_DISCREPANCY_SKEW = 3.0
 """κ: the upper half of the discrepancy has scale κλ (split normal; the median is kept)."""
 
 DEFAULT_EXTRAPOLATION_GROWTH = 8.0
@@ -117,7 +117,7 @@ class PosteriorOptions:
         share their model error: each point's model-error variance is
         multiplied by the number of points of its channel within ℓ.
     discrepancy_gain, discrepancy_reference : float
-        λ₁ ≥ 0 and A₀ > 0 of the two-sided processing discrepancy: every draw
+        λ₁ ≥ 0 and A₀ > 0 of the processing discrepancy: every draw
         is multiplied by ``exp(λ z)``, z standard normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the
         noise correlation area the estimator measured.
     discrepancy_skew : float
@@ -273,9 +273,9 @@ def sample_posterior(
     is a calibrated band: every draw goes through the band model of
     :mod:`camnoise.single.bands` — its deviation from the per-bin median
     scaled by ``inflation`` (and by ``1 + g d`` at distance d outside the
-    measured bins), a two-sided processing discrepancy ``exp(λ z)`` read
+    measured bins), a split-normal processing discrepancy ``exp(λ z)`` read
     from the noise correlation area, the quantization floor of the input's
-    bit depth — and the median and band are those of the resulting draws
+    bit depth — and the band is that of the resulting draws, the median the envelope posterior's
     (``diagnostics``: ``processing_excess``, ``discrepancy_scale``,
     ``quantization_floor``, ``n_measured_bins``).  The constants are fitted by
     ``tools/eval_coverage.py --calibrate`` (``docs/single-image-estimator.md``).
@@ -478,7 +478,7 @@ def _sample_target(
     Without ``band_model``, ``inflation`` c scales every curve draw's deviation
     from the per-bin posterior median by c (then clips at 0) before the band
     is taken.  ``band_model(curves, median)`` instead maps the draws of shape
-    (n, C, 256) to the band's draws, whose median and quantiles are returned.
+    (n, C, 256) to the band's draws, whose quantiles are returned with the median.
     """
     d = target.ndim
     o = options
@@ -501,12 +501,13 @@ def _sample_target(
     draws = None
     if band_model is not None:
         curves = band_model(curves, med)
-        med, lo, hi = _summarize(curves, credibility)
+        # the band model's terms are median-zero: the median stays the envelope posterior's
+        _, lo, hi = _summarize(curves, credibility)
+        med = np.clip(med, lo, hi)
         inflation = 1.0  # the band model carries it
     if o.keep_draws:
         n = curves.shape[0]
-        keep = np.linspace(0, n - 1, min(n, _MAX_DRAWS)).round().astype(np.int64)
-        draws = curves[keep]
+        draws = curves[np.linspace(0, n - 1, min(n, _MAX_DRAWS)).round().astype(np.int64)]
     if inflation != 1.0:
         # Quantiles commute with the monotone map x -> max(0, med + c (x - med)), so the
         # band of the inflated draws is the inflated band (no second pass over the draws).
