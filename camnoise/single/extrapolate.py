@@ -94,11 +94,8 @@ def coarse_problem(prob: MAPProblem, factor: float | None = None) -> MAPProblem:
     Returns
     -------
     MAPProblem
-
-    Raises
-    ------
-    InvalidInputError
-        ``factor`` not finite or not > 0.
+        ``prob`` with ``s`` scaled by the factor (``prob`` itself for 1); raises
+        :class:`~camnoise.errors.InvalidInputError` for a factor not finite and > 0.
     """
     f = COARSE_CLOSENESS_FACTOR if factor is None else float(factor)
     if not (np.isfinite(f) and f > 0):
