@@ -228,3 +228,21 @@ def test_band_options_are_validated(kw, match):
 
     with pytest.raises(InvalidInputError, match=match):
         PosteriorOptions(**kw)
+
+
+def test_skewed_discrepancy_widens_upward_and_keeps_the_median():
+    import cv2
+
+    g = np.random.default_rng(8)
+    ramp = np.linspace(0.2, 0.8, 320)[None, :] * np.ones((240, 1))
+    n = cv2.GaussianBlur(g.standard_normal(ramp.shape), (0, 0), 1.5)
+    img = np.clip(ramp + 0.02 * n / n.std(), 0, 1)
+    opts = PosteriorOptions(discrepancy_gain=1.0, discrepancy_skew=3.0, max_steps=1500)
+    p = sample_posterior(img, rng=1, sampler=opts)
+    assert p.diagnostics["discrepancy_skew"] == 3.0
+    v = p.map.valid & (p.lower > 0)
+    up = np.log(p.upper[v] / p.median[v])
+    down = np.log(p.median[v] / p.lower[v])
+    assert np.median(up / down) > 1.8
+    # the band model's terms are median-zero: the median is the envelope posterior's
+    assert np.median(p.median[v] / p.map.sigma[v]) == pytest.approx(1.0, abs=0.05)
