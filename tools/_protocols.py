@@ -31,6 +31,14 @@ TABLE1_SIGMA_S = 0.10
 TABLE1_SIGMA_C = 0.04
 
 
+def keywords(text: str) -> dict:
+    """Keyword arguments typed on a tool's command line (``"a=1, b='x'"``) as a dict.
+
+    Developer tools only: the text is evaluated as the arguments of ``dict(...)``.
+    """
+    return eval(f"dict({text})") if text.strip() else {}
+
+
 def read_rgb(path: Path) -> np.ndarray:
     """Read an 8-bit image as uint8 RGB (M, N, 3)."""
     import cv2

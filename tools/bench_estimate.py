@@ -27,7 +27,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from _protocols import timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
+from _protocols import keywords, timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 DEFAULT_DATA = REPO.parent / "shared" / "data"
 
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     from camnoise.single.options import EstimateOptions
 
     load_prior()
-    kwargs = eval(f"dict({a.kw})")  # a developer tool: keywords from the command line
+    kwargs = keywords(a.kw)
     opts = EstimateOptions(**kwargs)
     inputs = make_inputs(a.data)
     res = {}

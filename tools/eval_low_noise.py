@@ -45,7 +45,7 @@ sys.path.insert(0, str(REPO / "tools"))
 
 DEFAULT_DATA = Path(os.environ.get("CAMNOISE_SHARED_DATA", REPO.parent / "shared" / "data"))
 
-from _protocols import read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
+from _protocols import keywords, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 SIGMA_S = (0.005, 0.01, 0.02, 0.04)
 SIGMA_C = (0.001, 0.002, 0.005, 0.01)
@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.downsample > 1:
         clean = [area_downsample(im, a.downsample) for im in clean]
     names = [f.name for f in files]
-    options = EstimateOptions(**eval(f"dict({a.kw})"))
+    options = EstimateOptions(**keywords(a.kw))
     peers = {} if a.peers == "none" else available_peers(a.peers.split(","))
     cells = QUICK if a.quick else tuple((s, c) for s in SIGMA_S for c in SIGMA_C)
     bits = [int(b) for b in a.bits.split(",")]

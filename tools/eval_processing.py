@@ -488,7 +488,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --sim: image k gets only the grid rows j with j %% 2 == k %% 2")
     a = ap.parse_args(argv)
     methods = tuple(a.methods.split(","))
-    SAMPLER_KW.update(eval(f"dict({a.sampler_kw})"))
+    from _protocols import keywords
+
+    SAMPLER_KW.update(keywords(a.sampler_kw))
     if a.tables:
         tables_from_jsonl(a.tables, methods)
         return 0

@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO))
 
 DEFAULT_DATA = REPO.parent / "shared" / "data"
 
-from _protocols import read_rgb, real_pair_error, real_pair_gt  # noqa: E402  (tools/ is on sys.path when run as a script)
+from _protocols import keywords, read_rgb, real_pair_error, real_pair_gt  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 
 def _rel_error(sigma: np.ndarray, gt: np.ndarray, cnt: np.ndarray) -> float:
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     if not files:
         print(f"no pairs under {root}", file=sys.stderr)
         return 1
-    kwargs = eval(f"dict({a.kw})")
+    kwargs = keywords(a.kw)
     if not a.no_peer:
         missing = _missing_peer()
         if missing:

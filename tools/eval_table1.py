@@ -28,7 +28,7 @@ sys.path.insert(0, str(REPO))
 
 DEFAULT_DATA = Path(os.environ.get("CAMNOISE_SHARED_DATA", REPO.parent / "shared" / "data"))
 
-from _protocols import image_files, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
+from _protocols import image_files, keywords, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 
 def run_case(
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     files = image_files(a.data, a.images)
     order = np.random.default_rng(a.seed).permutation(len(files))[: a.n]
     chosen = [files[i] for i in order]
-    kwargs = eval(f"dict({a.kw})")
+    kwargs = keywords(a.kw)
     resize = None if a.resize is None else tuple(int(v) for v in a.resize.lower().split("x"))
     if a.sweep:
         cases = [(a.crf, a.sigma_s, a.sigma_c, True), (a.crf, a.sigma_s, a.sigma_c, False)]

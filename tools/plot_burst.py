@@ -136,9 +136,11 @@ def main(argv: list[str] | None = None) -> int:
         out = json.loads(a.from_json.read_text())
     else:
         print(f"# load {os.getloadavg()[0]:.2f} (1 min) at start", flush=True)
+        from _protocols import keywords
+
         from camnoise import PosteriorOptions
 
-        sampler = PosteriorOptions(**eval(f"dict({a.sampler_kw})"))
+        sampler = PosteriorOptions(**keywords(a.sampler_kw))
         out = measure(a.data, a.seed, sampler)
         print(f"# load {os.getloadavg()[0]:.2f} at end", flush=True)
         if a.json:

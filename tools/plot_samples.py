@@ -98,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
                                demosaic=not a.white, quantize=8, rng=a.seed)
         img = np.round(noisy * 255).astype(np.uint8)
         truth = true_nlf(a.crf, a.sigma_s, a.sigma_c, demosaic=not a.white)
-    est = estimate_nlf(img, options=EstimateOptions(**eval(f"dict({a.kw})")))
+    from _protocols import keywords
+
+    est = estimate_nlf(img, options=EstimateOptions(**keywords(a.kw)))
     fig = figure(est, truth, title=a.image.stem)
     with atomic_path(a.output) as tmp:
         fig.savefig(tmp, dpi=110, format=a.output.suffix.lstrip(".") or "png")
