@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from camnoise.errors import CamnoiseError, CamnoiseWarning, EstimationError, InvalidInputError
@@ -104,11 +104,26 @@ def _prior():
     return _PRIOR
 
 
+# The processed-noise correction multiplies the MAP curve by exp(w·ρ(I)), ρ clipped to
+# [-0.4, 0.7] and w in [0, 1] (camnoise.single.processed): a factor within [0.67, 2.01].
+_RATIO_MIN, _RATIO_MAX = np.exp(-0.4), np.exp(0.7)
+
+
+def map_curve(nlf: NLF) -> np.ndarray:
+    """The MAP curve τ the optimizer returned (C, 256), before the processed-noise factor."""
+    return nlf.fit.curves() if nlf.fit is not None else nlf.sigma
+
+
 def check_nlf(nlf: NLF, n_channels: int, *, constraints: bool = True) -> None:
     """The invariants every returned NLF must satisfy.
 
-    With ``constraints``: the curve satisfies the optimizer's constraints, τ >= 0 and the
-    prior's bounds on the 1st/2nd differences (eqs. 11-13), within 1e-3 of the bound scale.
+    With ``constraints``: the MAP curve τ satisfies the optimizer's constraints, τ >= 0
+    and the prior's bounds on the 1st/2nd differences (eqs. 11-13), within 1e-3 of the
+    bound scale; the reported σ is τ times the processed-noise factor r(I) in
+    [0.67, 2.01].  The bounds hold for τ, not for σ = r·τ: Δσ_k = r_{k+1}·Δτ_k + τ_k·Δr_k,
+    so a factor r > 1 that varies with I moves the differences past the bounds (a 64×48
+    grey tile scene reads its correlation area as processed noise, r = 1.07-1.72, and
+    σ exceeds b_max by up to 4× the tolerance while τ meets every bound exactly).
     """
     assert isinstance(nlf, NLF)
     assert nlf.sigma.shape == (n_channels, N_BINS)
@@ -119,11 +134,18 @@ def check_nlf(nlf: NLF, n_channels: int, *, constraints: bool = True) -> None:
     np.testing.assert_allclose(nlf.intensity, X)
     if constraints:
         p = _prior()
+        tau = map_curve(nlf)
         scale = float(np.max(np.abs(np.r_[p.b_min, p.b_max])))
-        viol = np.asarray(p.bound_violation(nlf.sigma))
+        viol = np.asarray(p.bound_violation(tau))
         assert np.all(viol <= 1e-3 * scale + 1e-9), (
             f"constraints violated by {viol.max():.3g} (bound scale {scale:.3g}); "
             f"solver: {nlf.diagnostics.get('message')}"
+        )
+        pos = tau > 0
+        ratio = nlf.sigma[pos] / tau[pos]
+        inside = (ratio >= _RATIO_MIN * (1 - 1e-12)) & (ratio <= _RATIO_MAX * (1 + 1e-12))
+        assert np.all(inside), (
+            f"σ/τ outside the processed-noise factor's range: {ratio.min():.4g}-{ratio.max():.4g}"
         )
 
 
@@ -525,6 +547,10 @@ def test_rotation_flip_invariance(base_rgb, base_nlf, op):
     b=st.floats(0.0, 0.08),
     dtype=st.sampled_from(["f8", "f4", "u1", "u2"]),
 )
+# Found by Hypothesis: 64×48 grey, σ = 0.0625·I; σ broke the prior's bounds (3.8e-5 and
+# 1.2e-4 against 2.8e-5) through the processed-noise factor, while τ met them (check_nlf).
+@example(seed=7, rows=64, cols=48, channels=1, a=0.0, b=0.0625, dtype="u1")
+@example(seed=27, rows=64, cols=48, channels=1, a=0.0, b=0.0625, dtype="f4")
 def test_property_finite_nonnegative_deterministic(seed, rows, cols, channels, a, b, dtype):
     rng = np.random.default_rng(seed)
     img = noisy(scene(rng, rows, cols, channels, tile=24), rng, a=a, b=b)
@@ -548,7 +574,7 @@ def test_result_satisfies_prior_constraints(base_rgb, base_nlf):
     for nlf in (base_nlf, estimate(base_rgb[:, :, 1])):
         assert nlf.diagnostics.get("max_violation", 0.0) <= 1e-6
         for c in range(nlf.n_channels):
-            tau = nlf.sigma[c]
+            tau = map_curve(nlf)[c]
             assert np.all(tau >= 0)
             d1, d2 = np.diff(tau), np.diff(tau, 2)
             tol = 1e-6
