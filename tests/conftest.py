@@ -1,4 +1,9 @@
-"""Shared fixtures: seeded generators, synthetic images of known NLF, shared data."""
+"""Shared fixtures: seeded generators, synthetic images of known NLF, shared data.
+
+Hypothesis profiles: "ci" draws the same examples on every run (``derandomize``, no
+example database), "dev" (the default) draws new ones. ``HYPOTHESIS_PROFILE`` picks one;
+without it, "ci" when ``CI`` is set (``.ci/run`` sets ``HYPOTHESIS_PROFILE=ci``).
+"""
 
 from __future__ import annotations
 
@@ -7,8 +12,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 _HERE = Path(__file__).resolve().parent
+
+settings.register_profile("ci", parent=settings.get_profile("default"), derandomize=True,
+                          database=None, print_blob=True)
+settings.register_profile("dev", parent=settings.get_profile("default"))
+_DEFAULT_PROFILE = "ci" if os.environ.get("CI") else "dev"
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or _DEFAULT_PROFILE)
 
 
 def shared_data_dir() -> Path | None:
