@@ -30,6 +30,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+import camnoise
 from camnoise.errors import CamnoiseError, CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.nlf import N_BINS, NLF, StackNLF, bin_centers
 
@@ -77,13 +78,10 @@ def estimate(image, **kw) -> NLF:
     the caller something; it is allowed here, but only if the result still satisfies the
     constraints (checked by :func:`check_nlf`).  Any other warning is a leak and fails.
     """
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.options import EstimateOptions
-
     rng = kw.pop("rng", 0)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        nlf = estimate_nlf(image, rng=rng, options=EstimateOptions(**kw))
+        nlf = camnoise.estimate_nlf(image, rng=rng, options=camnoise.EstimateOptions(**kw))
     leaked = [w for w in caught if not issubclass(w.category, CamnoiseWarning)]
     assert not leaked, f"warnings leaked: {[str(w.message) for w in leaked]}"
     for w in caught:
@@ -98,9 +96,7 @@ _PRIOR = None
 def _prior():
     global _PRIOR
     if _PRIOR is None:
-        from camnoise.model.prior import load_prior
-
-        _PRIOR = load_prior()
+        _PRIOR = camnoise.load_prior()
     return _PRIOR
 
 
@@ -312,7 +308,7 @@ def test_posterior_not_sampled_unless_asked():
     code = textwrap.dedent(
         """
         import sys, numpy as np
-        from camnoise.single.estimate import estimate_nlf
+        from camnoise import estimate_nlf
         rng = np.random.default_rng(1)
         img = np.clip(0.5 + 0.3 * np.linspace(-1, 1, 128)[None, :] * np.ones((96, 1))
                       + 0.02 * rng.standard_normal((96, 128)), 0, 1)
@@ -623,7 +619,7 @@ _HUGE_SCRIPT = textwrap.dedent(
     import resource, sys, time
     import numpy as np
     path, rows, cols = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    from camnoise.single.estimate import estimate_nlf
+    from camnoise import estimate_nlf
     img = np.memmap(path, dtype=np.uint8, mode="r", shape=(rows, cols, 3))
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t = time.perf_counter()
@@ -666,9 +662,7 @@ def test_huge_memmap_image_not_copied_whole(tmp_path):
 
 # --------------------------------------------------------------------------- stacks
 def stack(frames, **options) -> StackNLF:
-    from camnoise.stacks.stack import StackOptions, measure_stack_nlf
-
-    return measure_stack_nlf(frames, StackOptions(**options))
+    return camnoise.measure_stack_nlf(frames, camnoise.StackOptions(**options))
 
 
 def check_stack(s: StackNLF, n_channels: int) -> None:
@@ -844,14 +838,12 @@ def test_stack_stops_early_when_intervals_are_narrow(stack_scene):
 
 # --------------------------------------------------------------------------- posterior
 def posterior(x, **kw):
-    from camnoise.single.posterior import PosteriorOptions, sample_posterior
-
     rng = kw.pop("rng", 7)
     kw.setdefault("max_steps", 300)
     kw.setdefault("max_seconds", 120.0)  # the step budget decides: deterministic
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        out = sample_posterior(x, rng=rng, sampler=PosteriorOptions(**kw))
+        out = camnoise.sample_posterior(x, rng=rng, sampler=camnoise.PosteriorOptions(**kw))
     leaked = [w for w in caught if not issubclass(w.category, CamnoiseWarning)]
     assert not leaked, f"warnings leaked: {[str(w.message) for w in leaked]}"
     return out
