@@ -52,45 +52,18 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.files import atomic_path, plain, write_json
+from lab.protocols import DEFAULT_DATA, camera_of, coverage_cases, real_cases
+
+import camnoise
+from camnoise.single import bands
+from camnoise.single import posterior as cp
 
 LEVELS = (0.5, 0.68, 0.8, 0.9, 0.95)
-SIGMA_S_RANGE = (0.0, 0.16)  # the paper's grid range (camnoise.model.prior.SIGMA_S_GRID)
-SIGMA_C_RANGE = (0.01, 0.06)
-
-
-def _images(data: Path, split: str) -> list[Path]:
-    d = data / "images" / "BSDS500_images" / split
-    files = sorted(d.glob("*.jpg"))
-    if not files:
-        msg = f"no images under {d}"
-        raise SystemExit(msg)
-    return files
-
-
-def _cases(data: Path, split: str, n: int, seed: int):
-    """Yield (name, noisy uint8 image, true NLF, params) for ``n`` seeded cases."""
-    from camnoise.model.crf import load_crfs
-    from camnoise.model.simulate import simulate_noise, true_nlf
-
-    files = _images(data, split)
-    g = np.random.default_rng(seed)
-    order = g.permutation(len(files))[:n]
-    rows = load_crfs().saturated_rows
-    for k, i in enumerate(order):
-        crf = int(g.choice(rows))
-        ss = float(g.uniform(*SIGMA_S_RANGE))
-        sc = float(g.uniform(*SIGMA_C_RANGE))
-        from _protocols import read_rgb
-
-        clean = read_rgb(files[i])
-        noisy = simulate_noise(clean, crf=crf, sigma_s=ss, sigma_c=sc, demosaic=True,
-                               quantize=8, rng=seed * 10007 + k)
-        img8 = np.rint(noisy * 255).astype(np.uint8)
-        truth = true_nlf(crf, ss, sc, demosaic=True)
-        yield files[i].stem, img8, truth, {"crf": crf, "sigma_s": ss, "sigma_c": sc}
+#: Curve draws kept per posterior for the PIT ranks (finer than the library's default).
+PIT_DRAWS = 2000
 
 
 def _pit(post, truth_sigma: np.ndarray) -> np.ndarray:
@@ -107,20 +80,15 @@ def _coverage_of(u: np.ndarray, level: float) -> np.ndarray:
 
 
 def run_synthetic(args) -> dict:
-    import camnoise.single.posterior as cp
-    from camnoise.single.posterior import DEFAULT_TEMPERATURE, sample_posterior
-
-    cp._MAX_DRAWS = 2000  # finer PIT ranks than the library default keeps
-
-    T = DEFAULT_TEMPERATURE if args.temperature is None else args.temperature
     records = []
     t_all = time.perf_counter()
-    for name, img, truth, params in _cases(args.data, args.split, args.n_images, args.seed):
+    for name, img, truth, params in coverage_cases(args.data, args.split, args.n_images,
+                                                   args.seed):
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
-            post = sample_posterior(img, rng=args.seed + len(records),
-                                    sampler=_sampler_options(args, T))
+            post = camnoise.sample_posterior(img, rng=args.seed + len(records),
+                                             sampler=_sampler_options(args, PIT_DRAWS))
         dt = time.perf_counter() - t0
         valid = post.map.valid
         u = _pit(post, truth.sigma)
@@ -158,7 +126,7 @@ def run_synthetic(args) -> dict:
               f"sc={params['sigma_c']:.3f} valid={rec['n_valid']:3d} "
               f"cov50={cov['0.5']} cov90={cov['0.9']} maprel={rec['map_rel_err']} "
               f"{rec['stop_reason']} ntau={rec['n_tau']:.0f} {dt:.1f}s", flush=True)
-    out = {"mode": "synthetic", "split": args.split, "temperature": T,
+    out = {"mode": "synthetic", "split": args.split,
            "model_error": args.model_error if args.model_error is not None
            else cp.DEFAULT_MODEL_ERROR,
            "inflation": args.inflation if args.inflation is not None else cp.DEFAULT_INFLATION,
@@ -190,37 +158,25 @@ def _table(records: list[dict]) -> dict:
     return tab
 
 
-def _sampler_options(args: argparse.Namespace, T: float) -> Any:
+def _sampler_options(args: argparse.Namespace, n_draws: int | None = None) -> Any:
     """The sampler settings of the command line (defaults where not given)."""
-    from camnoise.single.posterior import PosteriorOptions
-
-    kw: dict[str, Any] = {"temperature": T, "max_seconds": args.max_seconds,
-                          "model_error": args.model_error}
+    kw: dict[str, Any] = {"max_seconds": args.max_seconds, "model_error": args.model_error}
     if args.inflation is not None:
         kw["inflation"] = args.inflation
-    return PosteriorOptions(**kw)
+    if n_draws is not None:
+        kw["n_draws"] = n_draws
+    return camnoise.PosteriorOptions(**kw)
 
 
 # --------------------------------------------------------------------------- real pairs
-def camera_of(meta: dict) -> str:
-    """The camera body of a real pair (the cross-validation fold): ISO dropped."""
-    cam = str(meta.get("camera", "?"))
-    return cam.split(" ISO")[0]
-
-
 def run_real(args) -> dict:
     """The shipped defaults on every real pair, grouped by camera."""
-    from eval_processing import real_cases
-
-    from camnoise.single.posterior import DEFAULT_TEMPERATURE, sample_posterior
-
-    T = DEFAULT_TEMPERATURE if args.temperature is None else args.temperature
     records = []
     for meta, noisy, gt, cnt in real_cases(args.data, ("nam", "cc60")):
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
-            post = sample_posterior(noisy, rng=15, sampler=_sampler_options(args, T))
+            post = camnoise.sample_posterior(noisy, rng=15, sampler=_sampler_options(args))
         dt = time.perf_counter() - t0
         rec = {**meta, "fold": camera_of(meta), "seconds": dt,
                **_real_figures(post.median, post.lower, post.upper, gt, cnt),
@@ -232,7 +188,7 @@ def run_real(args) -> dict:
         print(f"{meta['name']:>40}: bins={rec['n_bins']} inside90={rec['inside_90']:.2f} "
               f"above={rec['above']:.2f} below={rec['below']:.2f} "
               f"rel(median)={rec['median_rel_err']:.3f} {dt:.1f}s", flush=True)
-    return {"mode": "real", "temperature": T, "n_pairs": len(records), "records": records,
+    return {"mode": "real", "n_pairs": len(records), "records": records,
             "by_camera": _by_fold(records)}
 
 
@@ -279,17 +235,9 @@ _CACHE_DRAWS = 400
 
 def harvest(args: argparse.Namespace) -> list[Path]:
     """Cache raw posterior draws of the calibration cases under ``args.cache``."""
-    from eval_processing import real_cases
-
-    import camnoise.single.posterior as cp
-    from camnoise.nlf import jsonable
-    from camnoise.single import bands
-    from camnoise.single.posterior import PosteriorOptions, sample_posterior
-
-    cp._MAX_DRAWS = _CACHE_DRAWS
     cache: Path = args.cache
     cache.mkdir(parents=True, exist_ok=True)
-    opts = PosteriorOptions(**RAW)
+    opts = camnoise.PosteriorOptions(**RAW, n_draws=_CACHE_DRAWS)
     paths = []
 
     def keep(name: str, img, seed: int, truth, cnt, meta: dict) -> None:
@@ -299,21 +247,21 @@ def harvest(args: argparse.Namespace) -> list[Path]:
             return
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            post = sample_posterior(img, rng=seed, sampler=opts)
+            post = camnoise.sample_posterior(img, rng=seed, sampler=opts)
         d = post.diagnostics
         bits = bands.bit_depth_of(img)
-        tmp = cache / f".{name}.tmp.npz"
-        np.savez_compressed(
-            tmp, draws=post.draws.astype(np.float32), valid=post.map.valid, truth=truth,
-            cnt=np.zeros(0) if cnt is None else cnt,
-            correlation_area=np.asarray(post.map.diagnostics.get("correlation_area", [0.0])),
-            bits=-1 if bits is None else int(bits),
-            meta=json.dumps(jsonable(meta)))
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(
+                fh, draws=post.draws.astype(np.float32), valid=post.map.valid, truth=truth,
+                cnt=np.zeros(0) if cnt is None else cnt,
+                correlation_area=np.asarray(post.map.diagnostics.get("correlation_area",
+                                                                     [0.0])),
+                bits=-1 if bits is None else int(bits),
+                meta=json.dumps(plain(meta)))
         print(f"cached {name} ({d['time_total_s']:.1f} s)", flush=True)
 
     for k, (name, img, truth, params) in enumerate(
-            _cases(args.data, "train", args.n_images, args.seed)):
+            coverage_cases(args.data, "train", args.n_images, args.seed)):
         keep(f"syn_train_{args.seed}_{k:02d}_{name}", img, args.seed + k, truth.sigma, None,
              {"kind": "syn", **params})
     for meta, noisy, gt, cnt in real_cases(args.data, ("nam", "cc60")):
@@ -326,8 +274,6 @@ class Cached:
     """One cached case: raw draws and what the band model needs."""
 
     def __init__(self, path: Path) -> None:
-        from camnoise.single import bands
-
         z = np.load(path)
         self.name = path.stem
         self.meta = json.loads(str(z["meta"]))
@@ -344,8 +290,6 @@ class Cached:
 
     def band(self, p: dict, levels=LEVELS) -> dict:
         """Quantiles of the band-model draws at every level (C, 256)."""
-        from camnoise.single import bands
-
         lam = p["gain"] * bands.processing_excess(self.area, p["reference"])
         d = bands.apply_band_model(
             self.draws, self.med, inflation=p["c"], distance=self.dist,
@@ -445,8 +389,6 @@ def _fit_growth(syn: list[Cached], base: dict) -> float:
 def score_cache(cache: Path, p: dict | None = None) -> dict:
     """Figures of every cached case under band parameters ``p`` (default: the shipped ones),
     grouped by kind and by camera: the band model applied offline to the cached draws."""
-    from camnoise.single import posterior as cp
-
     if p is None:
         p = {"c": cp.DEFAULT_INFLATION, "gain": cp.DEFAULT_DISCREPANCY_GAIN,
              "reference": cp.DEFAULT_DISCREPANCY_REFERENCE,
@@ -468,8 +410,6 @@ def score_cache(cache: Path, p: dict | None = None) -> dict:
 
 def calibrate(args: argparse.Namespace) -> dict:
     """Fit the band model on the cached cases (see the module docstring)."""
-    from camnoise.single import posterior as cp
-
     if args.cached_only:
         paths = sorted(args.cache.glob("syn_train_*.npz")) + sorted(args.cache.glob("real_*.npz"))
     else:
@@ -523,8 +463,6 @@ def plot(out: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from camnoise._atomic import atomic_path
-
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     tab = out["table"]
     nom = np.array(LEVELS)
@@ -561,11 +499,10 @@ def plot(out: dict, path: Path) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    p.add_argument("--data", type=Path, default=DEFAULT_DATA)
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--n-images", type=int, default=30)
     p.add_argument("--seed", type=int, default=5)
-    p.add_argument("--temperature", type=float, default=None)
     p.add_argument("--model-error", type=float, default=None)
     p.add_argument("--inflation", type=float, default=None)
     p.add_argument("--max-seconds", type=float, default=None,
@@ -603,11 +540,7 @@ def main(argv=None) -> int:
         out = run_synthetic(args)
         print(json.dumps(out["table"], indent=1))
     print(f"# load {os.getloadavg()[0]:.2f} (1 min) at end", flush=True)
-    if args.out:
-        from camnoise._atomic import atomic_write_json
-        from camnoise.nlf import jsonable
-
-        atomic_write_json(args.out, jsonable(out))
+    write_json(args.out, out)
     if args.plot and not args.real and not args.calibrate:
         plot(out, args.plot)
     return 0

@@ -9,8 +9,8 @@ band (``camnoise.sample_posterior``, rebinned the same way) and the band's
 median relative width (upper − lower) / gt over those bins.
 
   --sim   clean BSDS500 images (``--split train`` for tuning, ``--split val``
-          = CBSD68 for validation) rendered through
-          ``camnoise.model.processing`` over a grid of settings (demosaic ×
+          = CBSD68 for validation) rendered through the processing simulator
+          (``tools/lab/processing.py``) over a grid of settings (demosaic ×
           colour matrix × denoise × sharpen × JPEG quality); the truth is
           measured from ``--n-frames`` renders of the same scene.  Each image
           gets one random camera (saturated DoRF curve, σs, σc of real sensors
@@ -19,14 +19,9 @@ median relative width (upper − lower) / gt over those bins.
           ``real_pairs/cc60_xu2018`` (54 pairs, camera and ISO in the names),
           figures split by camera.
 
-Methods scored in the same run (``--methods``):
-  today       the posterior median / MAP and band of ``camnoise.sample_posterior``.
-  blockmed    prototype model of processed noise: the envelope curve (today's
-              MAP) rescaled, per channel, by the median over intensity bins of
-              (median block σ̂ in the bin / MAP), using only blocks with
-              σ̂ ≤ 2 × MAP there (the texture test); the band is today's band
-              rescaled the same way and widened by the bins' spread of that
-              ratio (robust sd of its log, ±1.645 of it).
+Scored: the posterior median / MAP and band of ``camnoise.sample_posterior``
+(the "blockmed" prototype once scored beside it was rejected:
+tools/results/processing-simulator.md).
 
     python tools/eval_processing.py --sim --split train --n-images 8 --out sim.json
     python tools/eval_processing.py --real --out real.json
@@ -37,7 +32,7 @@ features of ``estimate_nlf`` with the correction off (``--features FILE``, with 
 camera with the synthetic images as a fold (``--fit-correction FILE...``):
 
     python tools/eval_processing.py --real --features real.jsonl
-    python tools/eval_processing.py --syn --features syn.jsonl     # eval_coverage's 24 train cases
+    python tools/eval_processing.py --syn --features syn.jsonl     # coverage's 24 train cases
     python tools/eval_processing.py --sim --half-grid --features sim.jsonl
     python tools/eval_processing.py --fit-correction real.jsonl syn.jsonl --check sim.jsonl
 """
@@ -56,9 +51,23 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.files import plain, write_json
+from lab.processing import TYPICAL_COLOR_MATRIX, ProcessingPipeline, measure_processed_truth
+from lab.protocols import (
+    DEFAULT_DATA,
+    camera_of,
+    coverage_cases,
+    image_files,
+    keywords,
+    read_rgb,
+    real_cases,
+)
+
+import camnoise
+from camnoise.model.crf import load_crfs
+from camnoise.single.processed import AREA_START, AREA_WIDTH, RHO_MAX, RHO_MIN
 
 N_BINS = 32
 MIN_COUNT = 300
@@ -67,8 +76,7 @@ LEVEL = 0.9
 
 def _grid():
     """The simulator settings: a dozen cameras' worth of processing."""
-    from camnoise.model.processing import TYPICAL_COLOR_MATRIX as M
-
+    M = TYPICAL_COLOR_MATRIX
     wb = (2.0, 1.0, 1.6)
     rows = [
         {"demosaic": "bilinear"},
@@ -114,77 +122,34 @@ def _figures(est: np.ndarray, lo: np.ndarray | None, hi: np.ndarray | None,
     return out
 
 
-def _blockmed(samples, mapsig: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """Prototype: rescale today's curve and band by the blocks' central σ̂ (see module doc)."""
-    C = mapsig.shape[0]
-    est, L, H = mapsig.copy(), lo.copy(), hi.copy()
-    scales, spreads = [], []
-    for c in range(C):
-        sel = samples.channel == c
-        I, s = samples.intensity[sel], samples.sigma[sel]
-        b = np.clip((I * N_BINS).astype(np.int64), 0, N_BINS - 1)
-        env = _reb(mapsig[c:c + 1])[0]
-        ratios, wts = [], []
-        for k in range(N_BINS):
-            m = (b == k) & (s <= 2.0 * env[k]) & (env[k] > 0)
-            if m.sum() >= 8:
-                ratios.append(np.median(s[m]) / env[k])
-                wts.append(m.sum())
-        if len(ratios) >= 2:
-            lr = np.log(np.asarray(ratios))
-            order = np.argsort(lr)
-            cw = np.cumsum(np.asarray(wts, dtype=float)[order])
-            r = float(np.exp(lr[order][np.searchsorted(cw, cw[-1] / 2)]))
-            sd = float(1.4826 * np.median(np.abs(lr - np.log(r))))
-        else:
-            r, sd = 1.0, 0.0
-        scales.append(r)
-        spreads.append(sd)
-        est[c] *= r
-        L[c] *= r * np.exp(-1.645 * sd)
-        H[c] *= r * np.exp(1.645 * sd)
-    return est, L, H, {"scale": scales, "spread": spreads}
-
-
 SAMPLER_KW: dict = {}
 """PosteriorOptions fields of every posterior (``--sampler-kw``)."""
 
 
-def score(img8: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int,
-          methods: tuple[str, ...]) -> dict:
-    """All methods' figures on one image against its truth bins."""
-    from camnoise import PosteriorOptions, sample_posterior
-
+def score(img8: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int) -> dict:
+    """The posterior's figures on one image against its truth bins."""
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        post = sample_posterior(img8, rng=seed, credibility=LEVEL,
-                                sampler=PosteriorOptions(**SAMPLER_KW))
+        post = camnoise.sample_posterior(img8, rng=seed, credibility=LEVEL,
+                                         sampler=camnoise.PosteriorOptions(**SAMPLER_KW))
     rec: dict = {"seconds": time.perf_counter() - t0,
                  "warnings": sorted({type(w.message).__name__ for w in caught})}
     valid = _reb(post.map.valid.astype(float)) > 0.5
     ok = np.isfinite(gt) & (gt > 0)
     rec["valid_frac"] = float(valid[ok].mean())
-    if "today" in methods:
-        rec["today_map"] = _figures(post.map.sigma, None, None, gt, cnt)
-        rec["today"] = _figures(post.median, post.lower, post.upper, gt, cnt)
-    if "blockmed" in methods:
-        from camnoise.single.segment import extract_samples
-
-        samples = extract_samples(img8, rng=seed)
-        est, L, H, info = _blockmed(samples, post.map.sigma, post.lower, post.upper)
-        rec["blockmed"] = {**_figures(est, L, H, gt, cnt), **info}
+    rec["today_map"] = _figures(post.map.sigma, None, None, gt, cnt)
+    rec["today"] = _figures(post.median, post.lower, post.upper, gt, cnt)
     return rec
 
 
 # --------------------------------------------------------------------------- correction fit
 def features(img: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int) -> dict:
     """What the correction is fitted on: the uncorrected MAP at 32 bins and its areas."""
-    from camnoise import EstimateOptions, estimate_nlf
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        nlf = estimate_nlf(img, rng=seed, options=EstimateOptions(processed_noise=False))
+        nlf = camnoise.estimate_nlf(img, rng=seed,
+                                    options=camnoise.EstimateOptions(processed_noise=False))
     C = nlf.sigma.shape[0]
     return {"map": _reb(nlf.sigma).tolist(), "gt": np.asarray(gt).reshape(C, -1).tolist(),
             "cnt": np.asarray(cnt).reshape(C, -1).tolist(),
@@ -213,8 +178,6 @@ def _l1_fit(X: np.ndarray, y: np.ndarray, wt: np.ndarray) -> np.ndarray:
 
 
 def _corrected_error(rec: dict, b: np.ndarray, start: float, width: float) -> float:
-    from camnoise.single.processed import RHO_MAX, RHO_MIN
-
     X = _design(rec, start, width)
     w = X[0, 0, 0]
     lr = np.clip(X @ b / max(w, 1e-12), RHO_MIN, RHO_MAX) * w if w > 0 else np.zeros(X.shape[:2])
@@ -225,8 +188,6 @@ def _corrected_error(rec: dict, b: np.ndarray, start: float, width: float) -> fl
 
 def fit_correction(paths: list[Path], check: list[Path], start: float, width: float) -> dict:
     """Fit the correction on ``paths`` (folds: camera, or "synthetic"), score it out of fold."""
-    from eval_coverage import camera_of
-
     def load(ps: list[Path]) -> list[dict]:
         out = []
         for p in ps:
@@ -272,20 +233,9 @@ def fit_correction(paths: list[Path], check: list[Path], start: float, width: fl
 
 
 # --------------------------------------------------------------------------- cases
-def _read_rgb(path: Path) -> np.ndarray:
-    from _protocols import read_rgb
-
-    return read_rgb(path)
-
-
 def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
               configs: list[int] | None, part: tuple[int, int] | None = None,
               half: bool = False):
-    from _protocols import image_files
-
-    from camnoise.model.crf import load_crfs
-    from camnoise.model.processing import ProcessingPipeline, measure_processed_truth
-
     # this tool's "val" split is CBSD68 (held out from the BSDS500 train/test images)
     files = image_files(data, "cbsd68" if split == "val" else split)
     g = np.random.default_rng(seed)
@@ -298,7 +248,7 @@ def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
                "sigma_c": float(g.uniform(0.001, 0.006))}
         if part is not None and k % part[1] != part[0]:
             continue
-        clean = _read_rgb(files[i])
+        clean = read_rgb(files[i])
         for j in picks:
             if half and j % 2 != k % 2:
                 continue
@@ -313,48 +263,12 @@ def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
                    frame, truth.sigma, truth.count)
 
 
-def real_cases(data: Path, sets: tuple[str, ...], part: tuple[int, ...] | None = None):
-    from _protocols import real_pair_gt
-
-    root = data / "real_pairs"
-    nam = sorted((root / "nam_cbdnet" / "Nam_patches").glob("*_noise.png"))
-    cc60 = sorted((root / "cc60_xu2018" / "noisy").glob("*.png"))
-
-    def mine(k: int) -> bool:
-        if part is not None and len(part) == 1:  # 'K+': every pair from index K on
-            return k >= part[0]
-        return part is None or k % part[1] == part[0]
-
-    if "nam" in sets:
-        for k, f in enumerate(nam):
-            if not mine(k):
-                continue
-            idx = f.name.split("_")[0]
-            noisy = _read_rgb(f)
-            mean = _read_rgb(root / "nam_cbdnet" / "Nam_patch_GT" / f"{idx}_gt.png")
-            gt, cnt = real_pair_gt(noisy, mean, n_bins=N_BINS, min_count=MIN_COUNT)
-            yield {"set": "nam", "camera": "nam (camera unknown)", "name": idx}, noisy, gt, cnt
-    if "cc60" in sets:
-        for k, f in enumerate(cc60):
-            if not mine(len(nam) + k):
-                continue
-            noisy = _read_rgb(f)
-            mean = _read_rgb(root / "cc60_xu2018" / "mean" / f.name)
-            gt, cnt = real_pair_gt(noisy, mean, n_bins=N_BINS, min_count=MIN_COUNT)
-            parts = f.stem.split("_")
-            iso = parts.index("ISO")
-            cam = " ".join(parts[:iso]) + f" ISO{parts[iso + 1]}"
-            yield ({"set": "cc60", "camera": cam, "scene": "_".join(parts[:iso + 3]),
-                    "name": f.stem}, noisy, gt, cnt)
-
-
 # --------------------------------------------------------------------------- tables
-def _summary(recs: list[dict], methods: tuple[str, ...]) -> dict:
+def _summary(recs: list[dict]) -> dict:
     out: dict = {"n": len(recs),
                  "valid_frac": float(np.median([r["valid_frac"] for r in recs]))}
-    for m in methods:
-        keys = [m] + (["today_map"] if m == "today" else [])
-        for key in keys:
+    for key in ("today", "today_map"):
+        if key in recs[0]:
             rs = [r[key] for r in recs]
             d = {"rel": float(np.median([x["rel"] for x in rs])),
                  "bias": float(np.median([x["bias"] for x in rs]))}
@@ -368,24 +282,17 @@ def _summary(recs: list[dict], methods: tuple[str, ...]) -> dict:
     return out
 
 
-def _print_table(groups: dict[str, list[dict]], methods: tuple[str, ...], title: str) -> str:
-    lines = [f"### {title}", ""]
-    head = "| group | n | valid | MAP rel | median rel | bias | in 90 % band | above | width |"
-    cols = "|---|---|---|---|---|---|---|---|---|"
-    if "blockmed" in methods:
-        head += " blockmed rel | blockmed in band | blockmed width |"
-        cols += "---|---|---|"
-    lines += [head, cols]
+def _print_table(groups: dict[str, list[dict]], title: str) -> str:
+    lines = [f"### {title}", "",
+             "| group | n | valid | MAP rel | median rel | bias | in 90 % band | above | width |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, recs in groups.items():
-        s = _summary(recs, methods)
+        s = _summary(recs)
         t, tm = s.get("today", {}), s.get("today_map", {})
         row = (f"| {name} | {s['n']} | {s['valid_frac']:.2f} | {tm.get('rel', np.nan):.3f} | "
                f"{t.get('rel', np.nan):.3f} | {t.get('bias', np.nan):+.3f} | "
                f"{t.get('inside_pooled', np.nan):.2f} | {t.get('above_pooled', np.nan):.2f} | "
                f"{t.get('width', np.nan):.2f} |")
-        if "blockmed" in methods:
-            b = s["blockmed"]
-            row += f" {b['rel']:.3f} | {b['inside_pooled']:.2f} | {b['width']:.2f} |"
         lines.append(row)
     lines.append("")
     txt = "\n".join(lines)
@@ -403,20 +310,17 @@ def _keep(records: list[dict], jsonl: Path | None, meta: dict, scores: dict) -> 
 
 def _scores_text(rec: dict) -> str:
     t = rec.get("today", {})
-    return (f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f} "
-            f"bm {rec.get('blockmed', {}).get('rel', np.nan):.3f}")
+    return f"rel {t.get('rel', np.nan):.3f} in {t.get('inside', np.nan):.2f}"
 
 
 def _append(path: Path | None, rec: dict) -> None:
     if path is None:
         return
-    from camnoise.nlf import jsonable
-
     with open(path, "a") as fh:
-        fh.write(json.dumps(jsonable(rec)) + "\n")
+        fh.write(json.dumps(plain(rec)) + "\n")
 
 
-def tables_from_jsonl(path: Path, methods: tuple[str, ...]) -> None:
+def tables_from_jsonl(path: Path) -> None:
     """Print the tables of a (possibly partial) --jsonl run."""
     records, seen = [], set()
     for line in path.read_text().splitlines():
@@ -426,30 +330,29 @@ def tables_from_jsonl(path: Path, methods: tuple[str, ...]) -> None:
             seen.add(key)
             records.append(r)
     if "config" in records[0]:
-        _print_sim_tables(records, methods, f"simulator, {len({r['image'] for r in records})} "
-                          "images")
+        _print_sim_tables(records, f"simulator, {len({r['image'] for r in records})} images")
     else:
-        _print_real_tables(records, methods)
+        _print_real_tables(records)
 
 
-def _print_sim_tables(records: list[dict], methods: tuple[str, ...], title: str) -> None:
+def _print_sim_tables(records: list[dict], title: str) -> None:
     """Simulator records: one row per processing setting, then all of them."""
     groups: dict[str, list[dict]] = {}
     for r in records:
         groups.setdefault(f"{r['config']:02d} {r['label']}", []).append(r)
     groups = dict(sorted(groups.items()))
     groups["all settings"] = records
-    _print_table(groups, methods, title)
+    _print_table(groups, title)
 
 
-def _print_real_tables(records: list[dict], methods: tuple[str, ...]) -> None:
+def _print_real_tables(records: list[dict]) -> None:
     """Real-pair records: one row per camera, then the cc60 cameras, then all."""
     groups: dict[str, list[dict]] = {}
     for r in records:
         groups.setdefault(r["camera"], []).append(r)
     groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
     groups["nam + cc60, all"] = records
-    _print_table({k: v for k, v in groups.items() if v}, methods, "real pairs by camera")
+    _print_table({k: v for k, v in groups.items() if v}, "real pairs by camera")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -459,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument("--sim", action="store_true")
     mode.add_argument("--real", action="store_true")
     mode.add_argument("--syn", action="store_true",
-                      help="eval_coverage.py's synthetic calibration cases (with --features)")
+                      help="the coverage calibration's synthetic cases (with --features)")
     mode.add_argument("--tables", type=Path, default=None,
                       help="print the tables of a previous --jsonl file and exit")
     mode.add_argument("--fit-correction", type=Path, nargs="+", default=None,
@@ -468,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="append the correction's features of every case to this file")
     ap.add_argument("--check", type=Path, nargs="*", default=[],
                     help="with --fit-correction: feature files scored, not fitted")
-    ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--split", default="train", choices=("train", "val", "test"))
     ap.add_argument("--n-images", type=int, default=8)
     ap.add_argument("--n-frames", type=int, default=16)
@@ -478,7 +381,6 @@ def main(argv: list[str] | None = None) -> int:
                     help="'k/n' scores only the k-th of n slices of the images (or pairs); "
                     "with --real, 'K+' the pairs from index K on")
     ap.add_argument("--sets", default="nam,cc60")
-    ap.add_argument("--methods", default="today,blockmed")
     ap.add_argument("--sampler-kw", default="",
                     help="PosteriorOptions fields, e.g. discrepancy_skew=2")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")
@@ -487,16 +389,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--half-grid", action="store_true",
                     help="with --sim: image k gets only the grid rows j with j %% 2 == k %% 2")
     a = ap.parse_args(argv)
-    methods = tuple(a.methods.split(","))
-    from _protocols import keywords
-
     SAMPLER_KW.update(keywords(a.sampler_kw))
     if a.tables:
-        tables_from_jsonl(a.tables, methods)
+        tables_from_jsonl(a.tables)
         return 0
     if a.fit_correction:
-        from camnoise.single.processed import AREA_START, AREA_WIDTH
-
         print(json.dumps(fit_correction(a.fit_correction, a.check, AREA_START, AREA_WIDTH),
                          indent=1))
         return 0
@@ -513,29 +410,24 @@ def main(argv: list[str] | None = None) -> int:
         cases = sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, configs, part,
                           a.half_grid)
         for k, (meta, frame, gt, cnt) in enumerate(cases):
-            rec = _keep(records, a.jsonl, meta, score(frame, gt, cnt, a.seed + k, methods))
+            rec = _keep(records, a.jsonl, meta, score(frame, gt, cnt, a.seed + k))
             print(f"{meta['image']:>8} {meta['label']:<28} gt {meta['gt_median_dn']:.2f} DN "
                   f"{_scores_text(rec)} "
                   f"{rec['seconds']:.0f}+{meta['truth_seconds']:.0f}s", flush=True)
-        _print_sim_tables(records, methods, f"simulator, {a.split} split, "
+        _print_sim_tables(records, f"simulator, {a.split} split, "
                           f"{len({r['image'] for r in records})} images, N = {a.n_frames}")
     else:
         sl = None if a.images is None else (
             (int(a.images[:-1]),) if a.images.endswith("+")
             else tuple(int(x) for x in a.images.split("/")))
-        for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(",")), sl):
-            rec = _keep(records, a.jsonl, meta, score(noisy, gt, cnt, a.seed, methods))
+        for meta, noisy, gt, cnt in real_cases(a.data, tuple(a.sets.split(",")), part=sl):
+            rec = _keep(records, a.jsonl, meta, score(noisy, gt, cnt, a.seed))
             print(f"{meta['set']:>4} {meta['name']:<40} {_scores_text(rec)} "
                   f"{rec['seconds']:.0f}s", flush=True)
-        _print_real_tables(records, methods)
+        _print_real_tables(records)
     print(f"# {time.perf_counter() - t_all:.0f} s; load {os.getloadavg()[0]:.2f} at end",
           flush=True)
-    if a.out:
-        from camnoise._atomic import atomic_write_json
-        from camnoise.nlf import jsonable
-
-        atomic_write_json(a.out, jsonable({"args": {k: str(v) for k, v in vars(a).items()},
-                                            "records": records}))
+    write_json(a.out, {"args": {k: str(v) for k, v in vars(a).items()}, "records": records})
     return 0
 
 
@@ -549,10 +441,9 @@ def _dump_features(a: argparse.Namespace) -> int:
             sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, None, None,
                       a.half_grid)))
     else:
-        from eval_coverage import _cases
-
         def syn():
-            for k, (name, img, truth, params) in enumerate(_cases(a.data, "train", 24, 101)):
+            for k, (name, img, truth, params) in enumerate(
+                    coverage_cases(a.data, "train", 24, 101)):
                 gt = _reb(truth.sigma)
                 yield {"name": name, **params}, img, gt, np.full(gt.shape, 1000), 101 + k
 

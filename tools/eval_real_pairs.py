@@ -7,7 +7,7 @@ pixel-count-weighted mean of |est − gt| / gt over the GT bins; the bar is on
 the median over pairs.  skimage.restoration.estimate_sigma (a constant per
 channel) is scored the same way for context.
 
-    python tools/eval_real_pairs.py [--data ../shared/data] [--kw 'bin_width=1/32']
+    python tools/eval_real_pairs.py [--data ../shared/data] [--kw 'max_pixels=None']
 """
 
 from __future__ import annotations
@@ -18,20 +18,19 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-DEFAULT_DATA = REPO.parent / "shared" / "data"
+from lab import peers
+from lab.protocols import DEFAULT_DATA, keywords, read_rgb, real_pair_error, real_pair_gt
 
-from _protocols import keywords, read_rgb, real_pair_error, real_pair_gt  # noqa: E402  (tools/ is on sys.path when run as a script)
+import camnoise
+from camnoise.nlf import bin_centers
 
 
 def _rel_error(sigma: np.ndarray, gt: np.ndarray, cnt: np.ndarray) -> float:
     """Pixel-weighted relative error of curves ``sigma`` (C, 256) against the GT bins."""
-    from camnoise.nlf import NLF, bin_centers
-
     valid = np.ones(sigma.shape, dtype=bool)
-    return real_pair_error(NLF(bin_centers(), sigma, valid, channels="RGB"[: len(sigma)]), gt, cnt)
+    return real_pair_error(camnoise.NLF(bin_centers(), sigma, valid, channels="RGB"[: len(sigma)]), gt, cnt)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,12 +38,9 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. trim_width=2")
+    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. max_pixels=None")
     ap.add_argument("--no-peer", action="store_true", help="skip skimage estimate_sigma")
     a = ap.parse_args(argv)
-
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.options import EstimateOptions
 
     root = a.data / "real_pairs" / "nam_cbdnet"
     files = sorted((root / "Nam_patches").glob("*_noise.png"))
@@ -64,15 +60,12 @@ def main(argv: list[str] | None = None) -> int:
         noisy = read_rgb(f)
         mean = read_rgb(root / "Nam_patch_GT" / f"{idx}_gt.png")
         gt, cnt = real_pair_gt(noisy, mean)
-        est = estimate_nlf(noisy, options=EstimateOptions(**kwargs))
+        est = camnoise.estimate_nlf(noisy, options=camnoise.EstimateOptions(**kwargs))
         e = _rel_error(est.sigma, gt, cnt)
         errs.append(e)
         p = float("nan")
         if not a.no_peer:
-            from skimage.restoration import estimate_sigma
-
-            s = np.asarray(estimate_sigma(noisy.astype(np.float64) / 255, channel_axis=-1))
-            p = _rel_error(np.repeat(s[:, None], 256, axis=1), gt, cnt)
+            p = _rel_error(peers.skimage(noisy).sigma, gt, cnt)
             peer.append(p)
         print(f"{idx:>5} {100 * e:7.1f}% {100 * p:7.1f}%  {255 * np.nanmedian(gt):.2f}",
               flush=True)

@@ -10,35 +10,30 @@ max (L∞) per channel, averaged over channels, then mean ± std over images.
     python tools/eval_table1.py --sweep              # other CRFs / noise levels / white noise
     python tools/eval_table1.py --images train       # BSDS500 train (for tuning)
     python tools/eval_table1.py --resize 768x512     # clean images upsampled (bicubic)
-    python tools/eval_table1.py --coarse-factor 0.5  # coarse MAP for the neighbours, s × 0.5
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-DEFAULT_DATA = Path(os.environ.get("CAMNOISE_SHARED_DATA", REPO.parent / "shared" / "data"))
+from lab.files import write_json
+from lab.protocols import DEFAULT_DATA, image_files, keywords, read_rgb
 
-from _protocols import image_files, keywords, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
+import camnoise
+from camnoise.model.simulate import simulate_noise, true_nlf
 
 
 def run_case(
     files: list[Path], *, crf: int, sigma_s: float, sigma_c: float, demosaic: bool,
     seed: int, kwargs: dict, resize: tuple[int, int] | None = None,
 ) -> dict:
-    from camnoise.model.simulate import simulate_noise, true_nlf
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.options import EstimateOptions
-
     truth = true_nlf(crf, sigma_s, sigma_c, demosaic=demosaic, n_channels=3)
     rms, mx, times, frac_valid, diffs, valids = [], [], [], [], [], []
     for k, f in enumerate(files):
@@ -51,7 +46,7 @@ def run_case(
         )
         img = np.round(noisy * 255).astype(np.uint8)
         t = time.perf_counter()
-        est = estimate_nlf(img, options=EstimateOptions(**kwargs))
+        est = camnoise.estimate_nlf(img, options=camnoise.EstimateOptions(**kwargs))
         times.append(time.perf_counter() - t)
         d = est.sigma - truth.sigma
         rms.append(float(np.sqrt(np.mean(d**2, axis=1)).mean()))
@@ -123,22 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sigma-c", type=float, default=0.04)
     ap.add_argument("--white", action="store_true", help="no mosaic/demosaic")
     ap.add_argument("--sweep", action="store_true", help="sweep CRFs, noise levels, white noise")
-    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. trim_width=2")
+    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. max_pixels=None")
     ap.add_argument("--bins", action="store_true",
                     help="also print the error per 1/8 intensity band, valid vs extrapolated bins")
     ap.add_argument("--resize", default=None,
                     help="upsample the clean images to WxH (bicubic), e.g. 768x512")
     ap.add_argument("--json", type=Path, help="write the results here (atomically)")
-    ap.add_argument("--coarse-factor", type=float, default=None,
-                    help="closeness-width factor of the coarse MAP the dictionary neighbours "
-                         "are fitted to (camnoise.single.extrapolate.COARSE_CLOSENESS_FACTOR)")
     a = ap.parse_args(argv)
-    if a.coarse_factor is not None:
-        import camnoise.single.extrapolate as extrapolate
-
-        if not (np.isfinite(a.coarse_factor) and a.coarse_factor > 0):
-            ap.error(f"--coarse-factor must be a finite number > 0, got {a.coarse_factor}")
-        extrapolate.COARSE_CLOSENESS_FACTOR = a.coarse_factor
 
     files = image_files(a.data, a.images)
     order = np.random.default_rng(a.seed).permutation(len(files))[: a.n]
@@ -167,11 +153,7 @@ def main(argv: list[str] | None = None) -> int:
               f" {r['valid_fraction']:5.2f}", flush=True)
         if a.bins:
             print_bands(r["bands"])
-    if a.json:
-        from camnoise._atomic import atomic_write_json
-
-        atomic_write_json(a.json, {"images": [f.name for f in chosen], "kwargs": a.kw,
-                                   "cases": out})
+    write_json(a.json, {"images": [f.name for f in chosen], "kwargs": a.kw, "cases": out})
     return 0
 
 

@@ -1,7 +1,7 @@
 """The camera model: response curves (DoRF), the CCD simulator with its exact NLF, the prior.
 
-"Liu et al. 2006" in the modules of this package (the noise model, the prior,
-the processing simulator) is the paper below.
+"Liu et al. 2006" in the modules of this package (the noise model, the prior) is
+the paper below.
 
 References
 ----------

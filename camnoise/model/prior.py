@@ -17,8 +17,7 @@ and the training set bounds its first and second differences ``Tτ`` and ``Kτ``
 The curves are on the 256-bin grid (centres ``(k + 0.5) / 256``), in
 normalized units of full scale, without quantization noise.  The prior is
 channel-agnostic: every camera contributes the NLFs of its R (= B) and G
-channels after bilinear RGGB demosaicing
-(:func:`camnoise.model.prior_build.training_set_demosaiced`, exact:
+channels after bilinear RGGB demosaicing (exact:
 :mod:`camnoise.model.demosaic_truth`); for small noise they are the white
 NLF times constant factors (0.75, 0.79; :data:`camnoise.model.simulate.DEMOSAIC_FACTORS`,
 stored with the prior), the paper's construction (``demosaic="factor"``).

@@ -3,8 +3,7 @@
 They are registered in camnoise's ``pyproject.toml`` like any third-party
 plugin (``liu2006``; ``darktable``, ``dng``) and only wrap the public
 functions of :mod:`camnoise.single` and :mod:`camnoise.outputs.export`.
-The built-in readers are in :mod:`camnoise.io.formats`, the peers in
-:mod:`camnoise.plugins.peers`.
+The built-in readers are in :mod:`camnoise.io.formats`.
 """
 
 from __future__ import annotations

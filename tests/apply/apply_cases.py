@@ -14,8 +14,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def baselines() -> ModuleType:
-    """``tools/_baselines.py`` (the constant-parameter filters the benchmarks compare with)."""
-    spec = importlib.util.spec_from_file_location("_baselines", REPO / "tools" / "_baselines.py")
+    """``tools/lab/baselines.py`` (the constant-parameter filters the benchmarks compare with)."""
+    path = REPO / "tools" / "lab" / "baselines.py"
+    spec = importlib.util.spec_from_file_location("_baselines", path)
     assert spec is not None
     assert spec.loader is not None
     mod = importlib.util.module_from_spec(spec)

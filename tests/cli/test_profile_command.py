@@ -8,9 +8,9 @@ import shutil
 
 import numpy as np
 import pytest
+from lab.synthetic import RawCamera, photon_transfer_series
 
 from camnoise.cli import main
-from camnoise.stacks.synthetic import RawCamera, photon_transfer_series
 
 
 def write_series_session(folder, *, rng=3):

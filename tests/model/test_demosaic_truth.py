@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
+from lab.montecarlo import measure_demosaic_mc
 
 from camnoise.errors import InvalidInputError
 from camnoise.model import demosaic_truth as dt
 from camnoise.model.crf import CRF, get_crf
-from camnoise.model.simulate import DEMOSAIC_FACTORS, measure_demosaic_mc, tau_white, true_nlf
+from camnoise.model.simulate import DEMOSAIC_FACTORS, tau_white, true_nlf
 from camnoise.nlf import bin_centers
 
 I = bin_centers()
@@ -111,8 +112,6 @@ def test_bad_arguments():
         dt.mean_sample_moments(c, 0.5, 0.1, 2, n_cells=3)
     with pytest.raises(InvalidInputError, match="channels"):
         dt.tau_demosaic(c, 0.1, 0.01, channels="RX")
-    with pytest.raises(InvalidInputError, match="n_side"):
-        measure_demosaic_mc(c, 0.1, 0.01, [0.5], n_side=30)
 
 
 def test_module_all():

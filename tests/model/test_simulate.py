@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from lab.montecarlo import measure_nlf_mc
 
 from camnoise.errors import InvalidInputError
 from camnoise.model import simulate
@@ -8,7 +9,6 @@ from camnoise.model.simulate import (
     DEMOSAIC_FACTORS,
     bayer_mosaic,
     demosaic_bilinear,
-    measure_nlf_mc,
     simulate_noise,
     tau_white,
     true_nlf,

@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+from lab.synthetic import RawCamera, photon_transfer_series
 
 from camnoise.errors import InvalidInputError
 from camnoise.outputs.consumers import (
@@ -24,7 +25,6 @@ from camnoise.outputs.consumers import (
 from camnoise.outputs.profile import camera_profile, write_camera_profile
 from camnoise.stacks.ptc import PhotonTransferFit
 from camnoise.stacks.series import measure_series
-from camnoise.stacks.synthetic import RawCamera, photon_transfer_series
 
 needs_darktable = pytest.mark.skipif(
     find_tool("darktable-cli") is None,

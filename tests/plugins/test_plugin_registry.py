@@ -16,13 +16,14 @@ from camnoise.io import read_image
 from camnoise.nlf import StackNLF, bin_centers
 
 BUILTINS = {
-    "estimator": {"liu2006", "skimage", "colom-buades"},
+    "estimator": {"liu2006"},
     "reader": {"raster", "exr", "raw", "fits"},
     "exporter": {"darktable", "dng"},
 }
 
 BROKEN_EPS = """
     [camnoise.estimators]
+    flat = broken_mod:flat
     importfails = broken_missing_dep:est
     wrongtype = broken_mod:wrong
     raises = broken_mod:raising
@@ -35,6 +36,18 @@ BROKEN_EPS = """
 BROKEN_MODULES = {
     "broken_missing_dep": "import a_dependency_that_is_not_installed\nest = None\n",
     "broken_mod": """
+        def flat(image, *, rng=None, options=None):
+            # a working estimator of the same package: one sigma per channel
+            import numpy as np
+
+            from camnoise.nlf import NLF, bin_centers
+
+            a = np.asarray(getattr(image, "array", image), dtype=float)
+            s = np.diff(a, axis=1).reshape(-1, a.shape[2]).std(axis=0) / np.sqrt(2.0)
+            sig = np.repeat(s[:, None], 256, axis=1)
+            return NLF(bin_centers(), sig, np.ones(sig.shape, bool), channels=("R", "G", "B"),
+                       method="flat.diff")
+
         def wrong(image, *, rng=None, options=None):
             return {"sigma": 0.01}
 
@@ -131,7 +144,7 @@ def test_liu2006_through_the_plugin_equals_estimate_nlf(png):
 def test_plugins_command_lists_broken_ones_and_the_rest(broken):
     rc, out, _err = run_cli("plugins")
     assert rc == 1
-    for name in ("liu2006", "skimage", "raster", "darktable", "wrongtype", "raises"):
+    for name in ("liu2006", "flat", "raster", "darktable", "wrongtype", "raises"):
         assert name in out
     assert "importfails" in out
     assert "broken-plugins 0.3" in out
@@ -139,7 +152,7 @@ def test_plugins_command_lists_broken_ones_and_the_rest(broken):
     rc, out, _ = run_cli("plugins", "--kind", "estimator", "--json")
     assert rc == 1
     by = {p["name"]: p for p in json.loads(out)["plugins"]}
-    assert set(by) >= {"liu2006", "skimage", "importfails"}
+    assert set(by) >= {"liu2006", "flat", "importfails"}
     assert by["importfails"]["loaded"] is False
     assert by["wrongtype"]["loaded"] is True
     assert by["liu2006"]["loaded"] is True
@@ -164,8 +177,8 @@ def test_broken_estimator_is_one_error_line_naming_it(broken, png, method, needl
 
 def test_broken_plugins_do_not_break_other_commands(broken, png, tmp_path):
     # The built-in estimator, the raster reader and --method of another plugin still work.
-    doc = run_json("estimate", "--method", "skimage", str(png), "--no-write")
-    assert doc["result"]["method"] == "skimage.estimate_sigma"
+    doc = run_json("estimate", "--method", "flat", str(png), "--no-write")
+    assert doc["result"]["method"] == "flat.diff"
     assert read_image(png).shape == (96, 128, 3)
     # In a batch the plugin is loaded once, before any image: one line, not one per image.
     rc, _, err = run_cli("estimate", "--method", "importfails", str(png), str(png), "--no-write")
@@ -180,14 +193,36 @@ def test_unknown_method_names_the_installed_ones(png):
     assert "liu2006" in err
 
 
-def test_method_without_posterior_and_liu_options_are_refused(png):
-    rc, _, err = run_cli("posterior", "--method", "skimage", str(png), "--no-write")
+def test_method_without_posterior_and_liu_options_are_refused(broken, png):
+    rc, _, err = run_cli("posterior", "--method", "flat", str(png), "--no-write")
     assert rc == 1
     assert "offers no posterior" in err
-    rc, _, err = run_cli("estimate", "--method", "skimage", "--components", "3", str(png),
+    rc, _, err = run_cli("estimate", "--method", "flat", "--components", "3", str(png),
                          "--no-write")
     assert rc == 1
     assert "--components applies to --method liu2006 only" in err
+
+
+def test_repeatability_and_compare_take_method(broken, tmp_path):
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    img_a = noisy_png(a, seed=2)
+    noisy_png(b, seed=3)
+    rep = run_json("repeatability", "--method", "flat", str(a), str(b), "--threshold", "0.5",
+                   "--no-write")["result"]
+    assert [n["method"] for n in rep["nlfs"]] == ["flat.diff"] * 2
+    assert rep["verdict"] == "consistent"
+    want = plugins.run_estimator("flat", img_a)
+    np.testing.assert_allclose(rep["nlfs"][0]["sigma"], want.sigma, rtol=0, atol=1e-12)
+    # compare against a saved known NLF: the estimate is the plugin's.
+    from camnoise.outputs import report
+
+    ref = tmp_path / "truth.json"
+    report.write_json(ref, report.make_document("estimate", want, inputs=[], command=[],
+                                                method="truth"))
+    rc, out, err = run_cli("compare", "--method", "flat", str(a), str(ref), "--no-write",
+                           "--json")
+    assert rc == 0, err
+    assert "flat.diff" in out
 
 
 def test_reader_returning_wrong_type_names_it(broken, tmp_path):

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from lab.processing import TYPICAL_COLOR_MATRIX, ProcessingPipeline, measure_processed_truth
 
 import camnoise
 from camnoise.errors import InvalidInputError
-from camnoise.model.processing import (
-    TYPICAL_COLOR_MATRIX,
-    ProcessingPipeline,
-    measure_processed_truth,
-)
 from camnoise.single import processed
 from camnoise.single.options import EstimateOptions
 from camnoise.single.posterior import PosteriorOptions

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from lab.synthetic import RawCamera, flat_field_stack
 
 from camnoise.stacks.stack import StackOptions, measure_stack_nlf
-from camnoise.stacks.synthetic import RawCamera, flat_field_stack
 
 CAMERA = RawCamera(gain=(0.45, 0.5, 0.5, 0.55), read_noise=(3.0, 2.8, 2.8, 3.2))
 

@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from lab.synthetic import RawCamera, photon_transfer_series
 
 from camnoise.errors import EstimationError
 from camnoise.stacks.ptc import PTCPoints, fit_photon_transfer, linearity_error
 from camnoise.stacks.series import coverage_hits, measure_series
-from camnoise.stacks.synthetic import RawCamera, photon_transfer_series
 
 CAMERA = RawCamera(gain=(0.45, 0.5, 0.5, 0.55), read_noise=(3.0, 2.8, 2.8, 3.2))
 LEVELS = tuple(float(v) for v in np.geomspace(0.005, 1.2, 10))

@@ -16,7 +16,7 @@ def tool(load_tool):
 
 def test_missing_pywavelets_skips_the_peer_with_a_message(tool, tmp_path, monkeypatch,
                                                          capsys, rng):
-    import camnoise.single.estimate as est
+    import camnoise
 
     root = tmp_path / "real_pairs" / "nam_cbdnet"
     (root / "Nam_patches").mkdir(parents=True)
@@ -31,7 +31,7 @@ def test_missing_pywavelets_skips_the_peer_with_a_message(tool, tmp_path, monkey
         s = np.full((3, 256), 0.02)
         return NLF(x, s, np.ones(s.shape, bool), channels=("R", "G", "B"))
 
-    monkeypatch.setattr(est, "estimate_nlf", fake)
+    monkeypatch.setattr(camnoise, "estimate_nlf", fake)
     monkeypatch.setitem(sys.modules, "pywt", None)  # import pywt now raises ImportError
     assert tool.main(["--data", str(tmp_path)]) == 0
     out, err = capsys.readouterr()

@@ -1,4 +1,4 @@
-"""The two accuracy protocols of DESIGN.md, shared by the speed and accuracy benchmarks.
+"""The accuracy protocols of DESIGN.md and their cases, shared by the benchmarks.
 
 (a) Synthetic, the paper's Table 1: CBSD68 images through crf row 59 (the
     paper's crf(60) read 1-based), σs = 0.10, σc = 0.04, RGGB mosaic and
@@ -9,34 +9,53 @@
     (noisy − mean) binned by the mean's intensity in 32 bins, bins with ≥ 300
     pixels; the 256-bin estimate is rebinned to 32 by averaging; error = the
     pixel-count-weighted mean of |est − gt| / gt; the protocol reports the
-    median over pairs.
+    median over pairs.  :func:`real_cases` adds ``real_pairs/cc60_xu2018`` and
+    the camera of each pair.
+(c) Posterior coverage: BSDS500 images through random saturated DoRF cameras
+    (:func:`coverage_cases`), scored against their true NLF.
 """
 
 from __future__ import annotations
 
+import ast
+import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from camnoise.nlf import NLF
+from camnoise import NLF
+from camnoise.model.crf import get_crf, load_crfs
+from camnoise.model.simulate import simulate_noise, true_nlf
+from lab.files import write_json
 
-REPO = Path(__file__).resolve().parent.parent
-DEFAULT_DATA = REPO.parent / "shared" / "data"
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_DATA = Path(os.environ.get("CAMNOISE_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 TABLE1_CRF_ROW = 59
 TABLE1_SIGMA_S = 0.10
 TABLE1_SIGMA_C = 0.04
 
 
-def keywords(text: str) -> dict:
+def keywords(text: str) -> dict[str, Any]:
     """Keyword arguments typed on a tool's command line (``"a=1, b='x'"``) as a dict.
 
-    Developer tools only: the text is evaluated as the arguments of ``dict(...)``.
+    Each value is a Python literal (number, string, tuple, None, True/False), read by
+    :func:`ast.literal_eval`; ``1/32`` and other arithmetic are not literals.
+
+    >>> keywords("max_pixels=None, block_sizes=(16, 32)")
+    {'max_pixels': None, 'block_sizes': (16, 32)}
     """
-    return eval(f"dict({text})") if text.strip() else {}
+    if not text.strip():
+        return {}
+    call = ast.parse(f"f({text})", mode="eval").body
+    if not isinstance(call, ast.Call) or call.args:
+        msg = f"expected k=v pairs separated by commas, got {text!r}"
+        raise ValueError(msg)
+    return {kw.arg: ast.literal_eval(kw.value) for kw in call.keywords if kw.arg}
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -59,30 +78,7 @@ class Case:
     score: Callable[[NLF], dict[str, float]]
 
 
-# --------------------------------------------------------------------------- (a) Table 1
-def write_json(path: Path | None, obj: object, *, compact: bool = False) -> None:
-    """Write ``obj`` as JSON to ``path`` (atomically; nothing when ``path`` is None).
-
-    Readable (indented) by default; ``compact`` for the shipped data files.  Numpy
-    scalars become numbers, anything else JSON does not know its ``str``.
-    """
-    if path is None:
-        return
-    import json
-
-    from camnoise._atomic import atomic_write_text
-
-    def plain(v: object) -> object:
-        item = getattr(v, "item", None)
-        return item() if callable(item) else str(v)
-
-    if compact:
-        text = json.dumps(obj, separators=(",", ":"), default=plain)
-    else:
-        text = json.dumps(obj, indent=1, default=plain)
-    atomic_write_text(path, text + "\n")
-
-
+# --------------------------------------------------------------------------- files
 def write_data_file(path: Path, doc: object, summary: str, t0: float) -> None:
     """Write a shipped data file (compact JSON, world-readable); print what it holds."""
     write_json(path, doc, compact=True)
@@ -102,10 +98,9 @@ def image_files(data: Path, which: str) -> list[Path]:
     return files
 
 
+# --------------------------------------------------------------------------- (a) Table 1
 def table1_truth() -> NLF:
-    from camnoise.model.crf import get_crf
-    from camnoise.model.simulate import true_nlf
-
+    """The true NLF of the Table-1 camera (crf row 59, σs 0.10, σc 0.04, demosaiced)."""
     return true_nlf(get_crf(TABLE1_CRF_ROW), TABLE1_SIGMA_S, TABLE1_SIGMA_C, demosaic=True)
 
 
@@ -119,8 +114,6 @@ def nlf_errors(est: NLF, truth: NLF) -> dict[str, float]:
 
 def table1_cases(data: Path, n_images: int, *, seed: int = 60) -> list[Case]:
     """The first ``n_images`` of a seeded random order of CBSD68, with simulated noise."""
-    from camnoise.model.simulate import simulate_noise
-
     files = sorted((data / "images" / "CBSD68").glob("*.png"))
     if not files:
         msg = f"no CBSD68 images under {data / 'images' / 'CBSD68'}"
@@ -200,6 +193,82 @@ def real_pair_cases(data: Path, n_pairs: int) -> list[Case]:
         for idx, noisy, gt, cnt in real_pairs(data, n_pairs)
     ]
 
+
+
+def real_cases(data: Path, sets: tuple[str, ...] = ("nam", "cc60"), *, n_bins: int = 32,
+               min_count: int = 300, part: tuple[int, ...] | None = None
+               ) -> Iterator[tuple[dict[str, str], np.ndarray, np.ndarray, np.ndarray]]:
+    """Every real pair of ``sets``: ``(meta, noisy, gt, count)`` (:func:`real_pair_gt`).
+
+    ``"nam"``: ``real_pairs/nam_cbdnet`` (25 pairs, camera unknown); ``"cc60"``:
+    ``real_pairs/cc60_xu2018`` (54 pairs, camera and ISO in the names).  ``part``
+    ``(k, n)`` keeps the k-th of n slices of the pairs, ``(K,)`` the pairs from index
+    K on (both sets counted together, Nam first).
+    """
+    root = data / "real_pairs"
+    nam = sorted((root / "nam_cbdnet" / "Nam_patches").glob("*_noise.png"))
+    cc60 = sorted((root / "cc60_xu2018" / "noisy").glob("*.png"))
+
+    def mine(k: int) -> bool:
+        if part is not None and len(part) == 1:
+            return k >= part[0]
+        return part is None or k % part[1] == part[0]
+
+    if "nam" in sets:
+        for k, f in enumerate(nam):
+            if not mine(k):
+                continue
+            idx = f.name.split("_")[0]
+            noisy = read_rgb(f)
+            mean = read_rgb(root / "nam_cbdnet" / "Nam_patch_GT" / f"{idx}_gt.png")
+            gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
+            yield {"set": "nam", "camera": "nam (camera unknown)", "name": idx}, noisy, gt, cnt
+    if "cc60" in sets:
+        for k, f in enumerate(cc60):
+            if not mine(len(nam) + k):
+                continue
+            noisy = read_rgb(f)
+            mean = read_rgb(root / "cc60_xu2018" / "mean" / f.name)
+            gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
+            parts = f.stem.split("_")
+            iso = parts.index("ISO")
+            cam = " ".join(parts[:iso]) + f" ISO{parts[iso + 1]}"
+            yield ({"set": "cc60", "camera": cam, "scene": "_".join(parts[:iso + 3]),
+                    "name": f.stem}, noisy, gt, cnt)
+
+
+def camera_of(meta: dict[str, Any]) -> str:
+    """The camera body of a real pair (the cross-validation fold): ISO dropped."""
+    return str(meta.get("camera", "?")).split(" ISO")[0]
+
+
+# --------------------------------------------------------------------------- (c) coverage
+#: σs and σc ranges of the coverage cases: the paper's grid (camnoise.model.prior).
+COVERAGE_SIGMA_S = (0.0, 0.16)
+COVERAGE_SIGMA_C = (0.01, 0.06)
+
+
+def coverage_cases(data: Path, split: str, n: int, seed: int
+                   ) -> Iterator[tuple[str, np.ndarray, NLF, dict[str, Any]]]:
+    """``n`` seeded synthetic cases: ``(name, noisy uint8 image, true NLF, camera)``.
+
+    Clean BSDS500 ``split`` images through a random saturated DoRF curve and random
+    σs, σc (:data:`COVERAGE_SIGMA_S`, :data:`COVERAGE_SIGMA_C`), RGGB mosaic, bilinear
+    demosaic, 8-bit.
+    """
+    files = image_files(data, split)
+    g = np.random.default_rng(seed)
+    order = g.permutation(len(files))[:n]
+    rows = load_crfs().saturated_rows
+    for k, i in enumerate(order):
+        crf = int(g.choice(rows))
+        ss = float(g.uniform(*COVERAGE_SIGMA_S))
+        sc = float(g.uniform(*COVERAGE_SIGMA_C))
+        noisy = simulate_noise(read_rgb(files[i]), crf=crf, sigma_s=ss, sigma_c=sc,
+                               demosaic=True, quantize=8, rng=seed * 10007 + k)
+        img8 = np.rint(noisy * 255).astype(np.uint8)
+        truth = true_nlf(crf, ss, sc, demosaic=True)
+        yield files[i].stem, img8, truth, {"crf": crf, "sigma_s": ss, "sigma_c": sc}
 
 # --------------------------------------------------------------------------- timing
 def timed(fn: Callable[[], NLF], repeats: int, *, warmup: bool = True) -> tuple[NLF, float]:

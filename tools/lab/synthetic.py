@@ -6,7 +6,7 @@ read noise), rounded to integers and clipped at the white level.  In
 normalized units of ``white − black`` that is the photon-transfer line
 σ² = a·x + b with ``a = K / (white − black)`` and
 ``b = (σ_read / (white − black))²``.  Frames come as
-:class:`camnoise.io.readers.Frame` objects of four CFA planes, like
+:class:`camnoise.io.Frame` objects of four CFA planes, like
 ``read_stack(..., raw_mode="cfa")``.  Flicker multiplies each frame's light
 (not its read noise) by a random gain.
 """
@@ -14,13 +14,12 @@ normalized units of ``white − black`` that is the photon-transfer line
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from camnoise._typing import RNGLike
-from camnoise._validate import as_rng
-from camnoise.io.readers import Frame
+from camnoise.io import Frame
+from camnoise.stacks.series import SeriesStack
+from lab.arrays import RNGLike
 
 __all__ = ["RawCamera", "flat_field_stack", "photon_transfer_series"]
 
@@ -115,7 +114,7 @@ def flat_field_stack(
     list of Frame
         uint16 frames with ``offset = black`` and ``scale = 1 / (white − black)``.
     """
-    g = as_rng(rng)
+    g = np.random.default_rng(rng)
     shape = (n_frames, *plane_shape, 4)
     if z is None:
         z = g.standard_normal(shape)
@@ -150,7 +149,7 @@ def photon_transfer_series(
     n_frames: int = 4,
     plane_shape: tuple[int, int] = (32, 32),
     rng: RNGLike = None,
-) -> tuple[list[Any], dict[float, RawCamera]]:
+) -> tuple[list[SeriesStack], dict[float, RawCamera]]:
     """Simulate a flat-field photon-transfer series: exposure steps × ISOs.
 
     Parameters
@@ -171,9 +170,7 @@ def photon_transfer_series(
     cameras : dict
         ISO -> the RawCamera at that ISO (its ``line()`` is the truth).
     """
-    from camnoise.stacks.series import SeriesStack
-
-    g = as_rng(rng)
+    g = np.random.default_rng(rng)
     steps = levels or tuple(float(v) for v in np.geomspace(0.005, 1.2, 12))
     out = []
     cams = {}

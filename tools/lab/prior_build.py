@@ -3,8 +3,8 @@
 Training curves for every camera of the grid (the exact NLF after bilinear
 demosaicing, :mod:`camnoise.model.demosaic_truth`), the PCA with held-out
 errors per camera subset, the choice of the dimension m, and the derivative
-bounds; ``tools/build_prior.py`` runs it and ships the result.  Loading and
-using the prior is :mod:`camnoise.model.prior`.
+bounds; ``tools/build_prior.py`` runs it and ships the result as package data.
+Loading and using the prior is :mod:`camnoise.model.prior`.
 """
 
 from __future__ import annotations
@@ -14,8 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from camnoise._typing import ArrayLike, FloatArray
-from camnoise.errors import InvalidInputError
+from camnoise import InvalidInputError
 from camnoise.model.crf import CRFSet
 from camnoise.model.demosaic_truth import tau_demosaic
 from camnoise.model.prior import (
@@ -27,6 +26,7 @@ from camnoise.model.prior import (
 )
 from camnoise.model.simulate import DEMOSAIC_FACTORS, QUAD_NODES, tau_white
 from camnoise.nlf import N_BINS, bin_centers
+from lab.arrays import ArrayLike, FloatArray
 
 __all__ = [
     "RATIO_BINS",

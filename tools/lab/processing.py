@@ -54,16 +54,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
-from camnoise._typing import ArrayLike, FloatArray, RNGLike
-from camnoise._validate import as_rng, check_image, check_sigma
-from camnoise.errors import InvalidInputError
+from camnoise import InvalidInputError
 from camnoise.model.crf import CRF, as_crf
 from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, tau_white
-from camnoise.nlf import SCHEMA_VERSION, FrozenResult
+from lab.arrays import ArrayLike, FloatArray, RNGLike, as_float3
 
 __all__ = [
     "DEMOSAICERS",
@@ -90,6 +88,18 @@ TYPICAL_COLOR_MATRIX: tuple[tuple[float, float, float], ...] = (
 QUANTIZATION_SIGMA = 1.0 / (255.0 * math.sqrt(12.0))
 
 _DENOISE_SIGMA = 1.5  # Gaussian σ (pixels) of the local mean and variance windows
+
+
+def _sigma(value: Any, name: str) -> float:
+    """A noise parameter: a finite number >= 0."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and v >= 0):
+        msg = f"{name} must be a finite number >= 0, got {value!r}"
+        raise InvalidInputError(msg)
+    return v
 
 
 def _float_array(value: Any) -> np.ndarray:
@@ -127,8 +137,8 @@ def _as_gains(value: Any) -> tuple[float, float, float] | None:
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
-@dataclass(frozen=True, eq=False)
-class ProcessingPipeline(FrozenResult):
+@dataclass(frozen=True)
+class ProcessingPipeline:
     """Settings of the simulated camera: sensor noise and in-camera processing.
 
     Every processing step is optional; with ``demosaic="bilinear"`` and every
@@ -173,7 +183,6 @@ class ProcessingPipeline(FrozenResult):
     sharpen: float = 0.0
     sharpen_radius: float = 1.0
     jpeg_quality: int | None = None
-    schema_version: int = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
         if isinstance(self.crf, bool) or not isinstance(self.crf, int | str | np.integer):
@@ -182,8 +191,8 @@ class ProcessingPipeline(FrozenResult):
         if isinstance(self.crf, np.integer):
             object.__setattr__(self, "crf", int(self.crf))
         as_crf(self.crf)  # raises on an unknown curve
-        object.__setattr__(self, "sigma_s", check_sigma(self.sigma_s, "sigma_s"))
-        object.__setattr__(self, "sigma_c", check_sigma(self.sigma_c, "sigma_c"))
+        object.__setattr__(self, "sigma_s", _sigma(self.sigma_s, "sigma_s"))
+        object.__setattr__(self, "sigma_c", _sigma(self.sigma_c, "sigma_c"))
         if self.demosaic is not None and self.demosaic not in DEMOSAICERS:
             msg = f"demosaic must be one of {DEMOSAICERS} or None; got {self.demosaic!r}"
             raise InvalidInputError(msg)
@@ -223,7 +232,7 @@ class ProcessingPipeline(FrozenResult):
 
 
 @dataclass(frozen=True, eq=False)
-class ProcessedTruth(FrozenResult):
+class ProcessedTruth:
     """NLF of a processed camera measured from N renders of one scene.
 
     Attributes
@@ -251,22 +260,12 @@ class ProcessedTruth(FrozenResult):
     min_count: int
     pipeline: ProcessingPipeline
     channels: tuple[str, ...] = ("R", "G", "B")
-    schema_version: int = SCHEMA_VERSION
-
-    _ARRAYS: ClassVar[dict[str, Any]] = {
-        "edges": np.float64, "sigma": np.float64, "count": np.int64,
-    }
 
     def __post_init__(self) -> None:
-        self._freeze_arrays()
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> Any:
-        """Rebuild an instance from :meth:`to_dict` output."""
-        d = dict(data)
-        if isinstance(d.get("pipeline"), dict):
-            d["pipeline"] = ProcessingPipeline.from_dict(d["pipeline"])
-        return super().from_dict(d)
+        for name in ("edges", "sigma", "count"):
+            a = np.array(getattr(self, name))
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
 
 
 # ------------------------------------------------------------------------- steps
@@ -376,12 +375,14 @@ def _render_one(L: FloatArray, p: ProcessingPipeline, f: CRF, tau_of: Any,
 
 
 def _check_clean(image: ArrayLike) -> FloatArray:
-    shape_in = np.shape(image)
-    img = check_image(image, min_size=16)
-    if img.ndim != 3 or img.shape[2] != 3:
-        msg = f"the clean image must be RGB of shape (M, N, 3); got shape {shape_in}"
+    img = as_float3(image, min_size=16, name="the clean image")
+    if img.shape[2] != 3:
+        msg = f"the clean image must be RGB of shape (M, N, 3); got shape {np.shape(image)}"
         raise InvalidInputError(msg)
-    return np.ascontiguousarray(img, dtype=np.float64)
+    if img.min() < 0 or img.max() > 1:
+        msg = f"the clean image must lie in [0, 1], got [{img.min():.4g}, {img.max():.4g}]"
+        raise InvalidInputError(msg)
+    return np.ascontiguousarray(img)
 
 
 def render(image: ArrayLike, *, pipeline: ProcessingPipeline,
@@ -422,7 +423,7 @@ def render(image: ArrayLike, *, pipeline: ProcessingPipeline,
     clean = _check_clean(image)
     f = as_crf(pipeline.crf)
     return _render_one(f.inverse(clean), pipeline, f, _noise_profile(pipeline, f),
-                       as_rng(rng))
+                       np.random.default_rng(rng))
 
 
 def measure_processed_truth(
@@ -486,7 +487,7 @@ def measure_processed_truth(
     clean = _check_clean(image)
     f = as_crf(pipeline.crf)
     tau_of = _noise_profile(pipeline, f)
-    gen = as_rng(rng)
+    gen = np.random.default_rng(rng)
     L = f.inverse(clean)
     first = _render_one(L, pipeline, f, tau_of, gen)
     s1 = first.astype(np.float64) / 255.0

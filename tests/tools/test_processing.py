@@ -5,16 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from camnoise.errors import InvalidInputError
-from camnoise.model.processing import (
+from lab.processing import (
     QUANTIZATION_SIGMA,
     TYPICAL_COLOR_MATRIX,
-    ProcessedTruth,
     ProcessingPipeline,
     measure_processed_truth,
     render,
 )
+
+from camnoise.errors import InvalidInputError
 from camnoise.model.simulate import true_nlf
 
 CRF = "gamma2.2"
@@ -136,18 +135,7 @@ def test_deterministic_for_a_seed():
     np.testing.assert_array_equal(t1.sigma, t2.sigma)
     assert not np.array_equal(f1, f3)
     np.testing.assert_array_equal(render(img, pipeline=p, rng=9), f1)
-
-
-def test_round_trip():
-    p = ProcessingPipeline(crf=12, demosaic="vng", jpeg_quality=90,
-                           color_matrix=TYPICAL_COLOR_MATRIX)
-    back = ProcessingPipeline.from_json(p.to_json())
-    assert back.to_dict() == p.to_dict()
-    assert back.color_matrix == TYPICAL_COLOR_MATRIX
-    _, t = measure_processed_truth(_ramp(32, 64), pipeline=p, n_frames=2, min_count=10, rng=0)
-    t2 = ProcessedTruth.from_json(t.to_json())
-    np.testing.assert_array_equal(t2.sigma, t.sigma)
-    assert t2.pipeline.to_dict() == p.to_dict()
+    assert not t1.sigma.flags.writeable
 
 
 @pytest.mark.parametrize(
