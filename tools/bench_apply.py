@@ -26,14 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-from _baselines import denoise_bilateral_fixed, detect_edges_median  # noqa: E402
-from _protocols import timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
+from lab.baselines import denoise_bilateral_fixed, detect_edges_median
+from lab.protocols import DEFAULT_DATA, timed_cpu
 
-from camnoise.apply import denoise_bilateral, detect_edges  # noqa: E402
-from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
+import camnoise
+from camnoise.apply import denoise_bilateral, detect_edges
+from camnoise.model.simulate import simulate_noise, true_nlf
 
 
 def mosaic(data: Path, rows: int = 3000, cols: int = 4000) -> np.ndarray:
@@ -101,7 +101,7 @@ def accuracy(data: Path) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--rows", type=int, default=3000)
     ap.add_argument("--cols", type=int, default=4000)
@@ -157,9 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{k:68s} {med[k]:7.2f} {medc[k]:7.2f} {med[k] / med[peer]:9.2f} "
               f"{medc[k] / medc[peer]:8.2f}  {', '.join(f'{t:.2f}' for t in wall[k])}")
     if args.with_estimate:
-        from camnoise.single.estimate import estimate_nlf
-
-        t, _ = timed(lambda: estimate_nlf(noisy, rng=0), 1)
+        t, _ = timed(lambda: camnoise.estimate_nlf(noisy, rng=0), 1)
         print(f"estimate_nlf on the same image: {t:.2f} s (once)")
     return 0
 

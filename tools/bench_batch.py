@@ -43,6 +43,16 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.files import write_json
+
+import camnoise
+from camnoise.model.simulate import simulate_noise
+from camnoise.outputs.demo import make_scene
+from camnoise.outputs.report import encode_png
+
+# camnoise.batch (Dask, distributed) is imported where it is used, as the package does.
 CRF, SIGMA_S, SIGMA_C = 59, 0.10, 0.04
 
 
@@ -60,10 +70,6 @@ def make_images(d: Path, n: int, shape: tuple[int, int], *, fmt: str = "png",
     ``37 i`` columns (distinct files, same statistics).
     """
     import cv2
-
-    from camnoise.model.simulate import simulate_noise
-    from camnoise.outputs.demo import make_scene
-    from camnoise.outputs.report import encode_png
 
     d.mkdir(parents=True, exist_ok=True)
     out = []
@@ -115,8 +121,6 @@ def _session_cpu_s(c: object) -> float:
 
 def inproc(paths: list[Path]) -> tuple[float, float]:
     """Wall and CPU seconds of the plain loop."""
-    import camnoise
-
     t, c = time.perf_counter(), _cpu_s()
     for p in paths:
         camnoise.estimate_nlf(camnoise.read_image(p, raw_mode="rgb").array, rng=0)
@@ -307,7 +311,7 @@ def memory(args: argparse.Namespace, tmp: Path) -> dict[str, object]:
     return {"single_process": single, "worker": workers}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--images", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=3)
@@ -317,7 +321,7 @@ def main() -> None:
     ap.add_argument("--memory", action="store_true")
     ap.add_argument("--big-images", type=int, default=4)
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     print(f"camnoise batch benchmark; OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
           f"{os.cpu_count()} CPUs, load {load()}", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="camnoise-bench-batch-"))
@@ -332,9 +336,9 @@ def main() -> None:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     figures["load_end"] = load()
-    if args.json:
-        Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
+    write_json(args.json, figures)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

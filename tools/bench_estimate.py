@@ -24,18 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-from _protocols import keywords, timed_cpu  # noqa: E402  (tools/ is on sys.path when run as a script)
+from lab.protocols import DEFAULT_DATA, REPO, keywords, timed_cpu
 
-DEFAULT_DATA = REPO.parent / "shared" / "data"
+import camnoise
+from camnoise.model.simulate import simulate_noise
 
 
 def make_inputs(data: Path) -> dict[str, np.ndarray]:
     import cv2
-
-    from camnoise.model.simulate import simulate_noise
 
     f = sorted((data / "images" / "CBSD68").glob("*.png"))[0]
     clean = np.ascontiguousarray(cv2.imread(str(f), cv2.IMREAD_COLOR)[:, :, ::-1])
@@ -72,9 +70,10 @@ def median_times(
     return {k: (float(np.median(walls[k])), float(np.median(cpus[k]))) for k in fns}
 
 
-def child_peak_rss(img: np.ndarray, kw: str) -> tuple[float, float]:
-    """Peak RSS (MB) of a fresh process that loads ``img`` and estimates once, and its
-    RSS just before the estimate (imports, prior and the input loaded)."""
+def child_peak_rss(img: np.ndarray, kwargs: dict) -> tuple[float, float]:
+    """Peak RSS (MB) of a fresh process that loads ``img`` and estimates once with the
+    EstimateOptions fields ``kwargs``, and its RSS just before the estimate (imports,
+    prior and the input loaded)."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
@@ -83,24 +82,23 @@ def child_peak_rss(img: np.ndarray, kw: str) -> tuple[float, float]:
         # VmHWM (peak RSS of this address space) rather than ru_maxrss, which on
         # Linux keeps the forked parent's peak across exec.
         code = (
-            "import sys, numpy as np\n"
+            "import ast, sys, numpy as np\n"
             "def hwm():\n"
             "    for line in open('/proc/self/status'):\n"
             "        if line.startswith('VmHWM:'):\n"
             "            return float(line.split()[1])\n"
             f"sys.path.insert(0, {str(REPO)!r})\n"
-            "from camnoise.single.estimate import estimate_nlf\n"
-            "from camnoise.single.options import EstimateOptions\n"
-            "from camnoise.model.prior import load_prior\n"
+            "import camnoise\n"
             "import scipy.optimize, scipy.special\n"
-            "load_prior()\n"
+            "camnoise.load_prior()\n"
             f"img = np.load({str(path)!r})\n"
+            "options = camnoise.EstimateOptions(**ast.literal_eval(sys.argv[1]))\n"
             "base = hwm()\n"
-            f"estimate_nlf(img, options=EstimateOptions(**dict({kw})))\n"
+            "camnoise.estimate_nlf(img, options=options)\n"
             "print(hwm(), base)\n"
         )
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             check=True).stdout.split()
+        out = subprocess.run([sys.executable, "-c", code, repr(kwargs)], capture_output=True,
+                             text=True, check=True).stdout.split()
     return float(out[0]) / 1024, float(out[1]) / 1024
 
 
@@ -110,26 +108,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. trim_width=2")
+    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. max_pixels=None")
     ap.add_argument("--no-rss", action="store_true", help="skip the child-process RSS figure")
     a = ap.parse_args(argv)
+    from skimage.restoration import estimate_sigma  # the peer: the bare call, timed
 
-    from skimage.restoration import estimate_sigma
-
-    from camnoise.model.prior import load_prior
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.options import EstimateOptions
-
-    load_prior()
+    camnoise.load_prior()
     kwargs = keywords(a.kw)
-    opts = EstimateOptions(**kwargs)
+    opts = camnoise.EstimateOptions(**kwargs)
     inputs = make_inputs(a.data)
     res = {}
     for name, img in inputs.items():
         rep = a.repeats if name == "481x321" else max(3, a.repeats // 2)
         load0 = os.getloadavg()[0]
         t = median_times({
-            "est": lambda img=img: estimate_nlf(img, options=opts),
+            "est": lambda img=img: camnoise.estimate_nlf(img, options=opts),
             "sk": lambda img=img: estimate_sigma(img.astype(np.float64) / 255,
                                                  channel_axis=-1),
         }, rep)
@@ -144,13 +137,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{load:.1f}", flush=True)
     img = inputs["12MP"]
     tracemalloc.start()
-    estimate_nlf(img, options=opts)
+    camnoise.estimate_nlf(img, options=opts)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     res["12MP"]["tracemalloc_peak_MB"] = peak / 2**20
     print(f"12MP peak traced allocation during estimate_nlf: {peak / 2**20:.0f} MB")
     if not a.no_rss:
-        p, b = child_peak_rss(img, a.kw)
+        p, b = child_peak_rss(img, kwargs)
         res["12MP"]["child_peak_rss_MB"] = p
         res["12MP"]["child_before_MB"] = b
         print(f"12MP fresh process: peak RSS {p:.0f} MB (before the estimate, with the input "

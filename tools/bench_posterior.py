@@ -19,13 +19,17 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.protocols import DEFAULT_DATA
+
+from camnoise import estimate_nlf, sample_posterior
+from camnoise.model.simulate import simulate_noise
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    p.add_argument("--data", type=Path, default=DEFAULT_DATA)
     p.add_argument("--image", default="100007", help="BSDS500 test image id")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--crf", type=int, default=59)
@@ -35,10 +39,6 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     import cv2
-
-    from camnoise.model.simulate import simulate_noise
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.posterior import sample_posterior
 
     f = args.data / "images" / "BSDS500_images" / "test" / f"{args.image}.jpg"
     clean = cv2.imread(str(f), cv2.IMREAD_COLOR)[:, :, ::-1]

@@ -35,11 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-import _peers
-import _protocols as P
+from lab import peers
+from lab import protocols as P
+from lab.files import write_json
+
+import camnoise
+from camnoise.model.simulate import simulate_noise
 
 SIZES_MP = (1, 4, 12, 24)
 
@@ -47,8 +50,6 @@ SIZES_MP = (1, 4, 12, 24)
 def make_image(clean: np.ndarray, mp: float, seed: int) -> np.ndarray:
     """Upsample ``clean`` to about ``mp`` megapixels (same aspect), add CCD noise, uint8."""
     import cv2
-
-    from camnoise.model.simulate import simulate_noise
 
     h, w = clean.shape[:2]
     s = np.sqrt(mp * 1e6 / (h * w))
@@ -186,9 +187,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.options import EstimateOptions
-
     truth = P.table1_truth()
     settings = {"default": parse_kv(args.default)}
     if not args.no_full:
@@ -198,10 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     for t in args.tol:
         tol = None if t.lower() == "none" else float(t)
         settings[f"examine_tol={tol}"] = {"examine_tol": tol}
-    methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, options=EstimateOptions(**kw)))
+    methods = {name: (lambda img, kw=kw: camnoise.estimate_nlf(
+                   img, rng=0, options=camnoise.EstimateOptions(**kw)))
                for name, kw in settings.items()}
     if not args.no_peer:
-        methods["peer:skimage"] = _peers.available_peers(["skimage"])["skimage"]
+        methods["peer:skimage"] = peers.available_peers(["skimage"])["skimage"]
     order = np.random.default_rng(0)
     rows = []
     if args.interleave_sizes:
@@ -263,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
                 line += f", RMS / full-image RMS = {rel:.3f} (bar <= 1.05)"
             print(line)
     print(f"peak RSS {max(r['peak_rss_mb'] for r in rows):.0f} MB")
-    P.write_json(args.json, rows)
+    write_json(args.json, rows)
     return 0
 
 

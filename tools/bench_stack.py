@@ -28,7 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # camnoise of this checkout
+
+from lab.protocols import REPO
+
+from camnoise import StackOptions, measure_stack_nlf, read_image, read_stack
+from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, demosaic_bilinear
 
 
 def make_frames(
@@ -61,10 +66,6 @@ def make_frames(
 
 
 def child(mode: str, paths: list[Path]) -> dict:
-    sys.path.insert(0, str(REPO))
-    from camnoise.io.readers import read_image, read_stack
-    from camnoise.stacks.stack import measure_stack_nlf
-
     t0 = time.perf_counter()
     if mode == "decode":
         for p in paths:
@@ -91,10 +92,6 @@ def peak_rss_mib() -> float:
 
 def bars(seeds: int = 5) -> dict:
     """Coverage of the known NLF and error against N on simulated stacks (the issue's bars)."""
-    sys.path.insert(0, str(REPO))
-    from camnoise.model.simulate import DEMOSAIC_FACTORS, bayer_mosaic, demosaic_bilinear
-    from camnoise.stacks.stack import StackOptions, measure_stack_nlf
-
     A, B = 0.002, 1e-5
     rows, cols = 64, 1024
     scene = np.tile(np.linspace(0.1, 0.9, cols), (rows, 1))

@@ -10,8 +10,11 @@ runs per image and the NLF error on
     pixel-weighted mean relative error; median over pairs).
 
 Times are reported as ratios against the skimage peer (``estimate_sigma``)
-on the same images.  Prints the table, the Pareto front of each protocol, and
-writes a PNG (default ``out/bench_tradeoff.png``, gitignored).
+on the same images.  The knobs are EstimateOptions fields; the variants measured
+and removed (envelope bin widths, the trimmed envelope, the dictionary
+extrapolation, the mean abscissa) are in tools/results/speed-accuracy-tradeoff.md.
+Prints the table, the Pareto front of each protocol, and writes a PNG (default
+``out/bench_tradeoff.png``, gitignored).
 
 With both protocols it also prints the joint front: settings no other setting
 beats on time and on every error at once ((a) mean RMS and mean max, (b)).
@@ -35,14 +38,17 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-import _peers
-import _protocols as P
+from lab import peers
+from lab import protocols as P
+from lab.files import write_json
 
-# Knob settings.  Keys must be keyword arguments of camnoise.single.estimate.estimate_nlf;
-# settings naming a knob the estimator does not have are skipped with a message.
+import camnoise
+from camnoise.model.simulate import simulate_noise
+
+# Knob settings: EstimateOptions fields.  A setting naming a field EstimateOptions does
+# not have is skipped with a message.
 CONFIGS: dict[str, dict] = {
     "default": {},
     "full-image": {"max_pixels": None},
@@ -52,44 +58,28 @@ CONFIGS: dict[str, dict] = {
     "blocks=(16,32)": {"block_sizes": (16, 32)},
     "blocks=(24,32)": {"block_sizes": (24, 32)},
     "blocks=(16,24,32,48)": {"block_sizes": (16, 24, 32, 48)},
-    "m=3": {"m": 3},
-    "m=5": {"m": 5},
-    "m=7": {"m": 7},
-    "m=12": {"m": 12},
-    "bin_width=1/16": {"bin_width": 1 / 16},
-    "bin_width=1/128": {"bin_width": 1 / 128},
+    "m=3": {"components": 3},
+    "m=5": {"components": 5},
+    "m=7": {"components": 7},
+    "m=12": {"components": 12},
     "envelope=min": {"envelope": "min"},
     "likelihood=liu2006": {"likelihood": "liu2006"},
-    "m=5,blocks=(16,32)": {"m": 5, "block_sizes": (16, 32)},
-    "m=5,bin_width=1/16": {"m": 5, "bin_width": 1 / 16},
-    "envelope=trimmed": {"envelope": "trimmed"},
+    "m=5,blocks=(16,32)": {"components": 5, "block_sizes": (16, 32)},
     "fit_order=1": {"fit_order": 1},
-    "extrapolate=dictionary": {"extrapolate": "dictionary"},
-    "abscissa=clean": {"abscissa": "clean"},
-    "abscissa=mean": {"abscissa": "mean"},
     "max_pixels=40k": {"max_pixels": 40_000},
     "max_pixels=80k": {"max_pixels": 80_000},
+    "max_pixels=120k": {"max_pixels": 120_000},
     "max_pixels=1M": {"max_pixels": 1_000_000},
     "max_pixels=4M": {"max_pixels": 4_000_000},
-    "max_pixels=120k": {"max_pixels": 120_000},
-    "texture_subtract=None": {"texture_subtract": None},
-    "bin_width=1/16,blocks=(16,24,32,48)": {"bin_width": 1 / 16,
-                                            "block_sizes": (16, 24, 32, 48)},
-    "bin_width=1/24": {"bin_width": 1 / 24},
-    "extrapolate=prior": {"extrapolate": "prior"},
-    "bin_width=1/16,extrapolate=dictionary": {"bin_width": 1 / 16, "extrapolate": "dictionary"},
-    "bin_width=1/16,extrapolate=prior": {"bin_width": 1 / 16, "extrapolate": "prior"},
-    "blocks=(16,24,32,48),extrapolate=dictionary": {"block_sizes": (16, 24, 32, 48),
-                                                    "extrapolate": "dictionary"},
+    "texture_subtraction=None": {"texture_subtraction": None},
+    "extrapolation=prior": {"extrapolation": "prior"},
 }
 
 
 def usable_configs(names: list[str] | None) -> dict[str, dict]:
     import dataclasses
 
-    from camnoise.single.options import LEGACY_NAMES, EstimateOptions
-
-    params = {f.name for f in dataclasses.fields(EstimateOptions)} | set(LEGACY_NAMES)
+    params = {f.name for f in dataclasses.fields(camnoise.EstimateOptions)}
     out = {}
     for name, kw in CONFIGS.items():
         if names and name not in names:
@@ -219,8 +209,6 @@ def print_aliases(aliases: dict[str, list[str]]) -> None:
 
 def train_cases(data: Path, n_images: int, *, seed: int = 60) -> list[P.Case]:
     """Protocol (a) on BSDS500 *train* images (for choosing defaults; same camera and scoring)."""
-    from camnoise.model.simulate import simulate_noise
-
     files = sorted((data / "images" / "BSDS500_images" / "train").glob("*.jpg"))
     if not files:
         msg = f"no BSDS500 train images under {data / 'images'}"
@@ -303,8 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-pairs", type=int, default=8, help="real pairs (of 25)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--configs", nargs="*", default=None, help="subset of config names")
-    ap.add_argument("--peers", nargs="*", default=["skimage", "ponomarenko"],
-                    help="peers (tools/_peers.PEERS) or any estimator plugin name")
+    ap.add_argument("--peers", nargs="*", default=list(peers.PEERS),
+                    help=f"peers of tools/lab/peers.py ({', '.join(peers.PEERS)})")
     ap.add_argument("--out", type=Path, default=P.REPO / "out" / "bench_tradeoff.png")
     ap.add_argument("--json", type=Path, default=None, help="also write the summary as JSON")
     ap.add_argument("--train", action="store_true",
@@ -313,22 +301,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="list the knob settings and exit")
     args = ap.parse_args(argv)
 
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.options import LEGACY_NAMES, EstimateOptions
-
     if args.list:
         for name, kw in CONFIGS.items():
             print(f"{name}: {kw}")
         return 0
     configs = usable_configs(args.configs)
-    peers = _peers.available_peers(args.peers)
-    if "skimage" not in peers:
+    runnable = peers.available_peers(args.peers)
+    if "skimage" not in runnable:
         print("the skimage peer is the timing reference; it cannot be left out", file=sys.stderr)
         return 2
-    methods = {name: (lambda img, kw=kw: estimate_nlf(img, rng=0, options=EstimateOptions(
-                   **{LEGACY_NAMES.get(k, k): v for k, v in kw.items()})))
+    methods = {name: (lambda img, kw=kw: camnoise.estimate_nlf(
+                   img, rng=0, options=camnoise.EstimateOptions(**kw)))
                for name, kw in configs.items()}
-    methods.update({f"peer:{n}": f for n, f in peers.items()})
+    methods.update({f"peer:{n}": f for n, f in runnable.items()})
 
     panels = []
     summary = {}
@@ -371,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     if panels:
         plot(args.out, panels)
         print(f"\nwrote {args.out}")
-    P.write_json(args.json, summary)
+    write_json(args.json, summary)
     return 0
 
 

@@ -3,10 +3,10 @@
 The single-image estimate only sees the intensities the image contains; the
 PCA prior's Gaussian extrapolation beyond them is poor near the ends of the
 range (where clipping bends the curves).  camnoise.single.estimate extrapolates
-instead with the nearest physical curves: white-noise NLFs τ(I) of the 190
-saturated DoRF responses on a coarse (σs, σc) grid (camnoise.model.prior_build.training_set,
-exact quadrature), stored compactly as their own mean + K principal components
-+ coefficients.
+instead with the nearest physical curves: the exact R/B and G NLFs of the
+bilinear-demosaiced camera (the camera of simulate_noise) for the 190 saturated
+DoRF responses on a coarse (σs, σc) grid (lab.prior_build.training_set_demosaiced),
+stored compactly as their own mean + K principal components + coefficients.
 
     python tools/build_dictionary.py [--components 16]
 """
@@ -20,8 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.prior_build import training_set_demosaiced
+from lab.protocols import REPO, write_data_file
+
+from camnoise.model.crf import load_crfs
 
 SIGMA_S = (0.02, 0.05, 0.08, 0.11, 0.14)
 SIGMA_C = (0.01, 0.025, 0.04, 0.055)
@@ -32,30 +36,15 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
     ap.add_argument("--components", type=int, default=16)
-    ap.add_argument("--white", action="store_true",
-                    help="white-noise curves (no demosaic), as before the linear-domain "
-                         "demosaic camera")
     ap.add_argument("-o", "--output", type=Path,
                     default=REPO / "camnoise" / "data" / "nlf_dictionary.json")
     a = ap.parse_args(argv)
 
-    from _protocols import write_data_file
-
-    from camnoise.model.crf import load_crfs
-    from camnoise.model.prior_build import training_set, training_set_demosaiced
-
     t0 = time.perf_counter()
-    crfs = load_crfs()
-    if a.white:
-        tau, params = training_set(crfs, sigma_s=SIGMA_S, sigma_c=SIGMA_C)
-        X = tau.reshape(-1, tau.shape[-1])
-        P = params.reshape(-1, 3)
-    else:
-        # The R (= B) and G curves of the bilinear-demosaiced camera, the camera of
-        # simulate_noise: both are candidates for any channel's neighbours.
-        tau, params = training_set_demosaiced(crfs, sigma_s=SIGMA_S, sigma_c=SIGMA_C)
-        X = tau.reshape(-1, tau.shape[-1])
-        P = np.repeat(params.reshape(-1, 3), 2, axis=0)
+    # The R (= B) and G curves are both candidates for any channel's neighbours.
+    tau, params = training_set_demosaiced(load_crfs(), sigma_s=SIGMA_S, sigma_c=SIGMA_C)
+    X = tau.reshape(-1, tau.shape[-1])
+    P = np.repeat(params.reshape(-1, 3), 2, axis=0)
     keep = np.all(np.isfinite(X), axis=1) & (X.max(axis=1) > 0)
     X, P = X[keep], P[keep]
     mean = X.mean(axis=0)
@@ -67,12 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     rel = np.sqrt(((rec - X) ** 2).mean(axis=1)) / X.mean(axis=1)
     doc = {
         "schema_version": 1,
-        "description": ("white-noise NLFs of the saturated DoRF curves (camnoise.model."
-                        "prior_build.training_set)" if a.white else
-                        "R/B and G NLFs of the bilinear-demosaiced camera on the saturated "
-                        "DoRF curves (camnoise.model.prior_build.training_set_demosaiced)")
-                       + " as mean + components @ coefficients; σ units, 256 bins",
-        "demosaic": not a.white,
+        "description": ("R/B and G NLFs of the bilinear-demosaiced camera on the saturated "
+                        "DoRF curves (tools/lab/prior_build.py, training_set_demosaiced) as "
+                        "mean + components @ coefficients; σ units, 256 bins"),
+        "demosaic": True,
         "sigma_s": list(SIGMA_S),
         "sigma_c": list(SIGMA_C),
         "n_curves": int(X.shape[0]),

@@ -29,20 +29,22 @@ import sys
 import time
 from pathlib import Path
 
-from _blas import one_blas_thread  # tools/ is on sys.path when run as a script
+from lab.blas import one_blas_thread  # tools/ is sys.path[0] when run as a script
 
 one_blas_thread()
 
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO))  # camnoise of this checkout
+
+from lab.files import write_bytes, write_text  # noqa: E402
+from lab.prior_build import build_prior, training_set_demosaiced  # noqa: E402
+from lab.protocols import DEFAULT_DATA  # noqa: E402
 
 from camnoise import __version__  # noqa: E402
-from camnoise._atomic import atomic_write_bytes, atomic_write_text  # noqa: E402
 from camnoise.model.crf import load_crfs  # noqa: E402
-from camnoise.model.prior import PRIOR_NAME, REGISTRY_NAME  # noqa: E402
-from camnoise.model.prior_build import build_prior, training_set_demosaiced  # noqa: E402
+from camnoise.model.datafile import PRIOR_NAME, REGISTRY_NAME  # noqa: E402
 
 #: PCA weight exponent of the shipped prior (tools/results/prior-camera-grid.md).
 WEIGHT_POWER = 0.0
@@ -52,8 +54,8 @@ QUIET_COMPONENTS = 8
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data",
-                    help="shared data folder (default: the repo's ../shared/data)")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA,
+                    help="shared data folder (default: $CAMNOISE_SHARED_DATA or ../shared/data)")
     ap.add_argument("--out", type=Path, default=REPO / "camnoise" / "data" / PRIOR_NAME)
     ap.add_argument("--m-max", type=int, default=16)
     ap.add_argument("--folds", type=int, default=5)
@@ -93,12 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     data = buf.getvalue()
-    atomic_write_bytes(args.out, data)
+    write_bytes(args.out, data)  # world-readable, as package data must be
     digest = hashlib.sha256(data).hexdigest()
     reg = args.out.parent / REGISTRY_NAME
-    atomic_write_text(reg, f"# name sha256 (pooch registry format)\n{args.out.name} {digest}\n")
-    for path in (args.out, reg):
-        path.chmod(0o644)  # mkstemp creates 0600; package data must be world-readable
+    write_text(reg, f"# name sha256 (pooch registry format)\n{args.out.name} {digest}\n")
     t3 = time.perf_counter()
 
     info = prior.info

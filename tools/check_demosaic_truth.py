@@ -4,7 +4,7 @@ For each of the 256 bin centres (or every ``--step``-th), a flat patch goes
 through ``camnoise.model.simulate.simulate_noise`` (RGGB mosaic, bilinear demosaic
 in the linear domain, the response, no quantization); the interior pixels'
 noise is pooled over the four CFA position classes
-(``camnoise.model.simulate.measure_demosaic_mc``) and compared with
+(``lab.montecarlo.measure_demosaic_mc``) and compared with
 ``camnoise.model.demosaic_truth.tau_demosaic`` (which ``true_nlf`` returns) and with
 the constant-factor curve (``DEMOSAIC_FACTORS`` x the white NLF).
 
@@ -24,14 +24,21 @@ import sys
 import time
 from pathlib import Path
 
-from _blas import one_blas_thread  # tools/ is on sys.path when run as a script
+from lab.blas import one_blas_thread  # tools/ is sys.path[0] when run as a script
 
 one_blas_thread()
 
 import numpy as np  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.files import write_text  # noqa: E402
+from lab.montecarlo import measure_demosaic_mc  # noqa: E402
+
+from camnoise.model.crf import get_crf  # noqa: E402
+from camnoise.model.demosaic_truth import demosaic_moments  # noqa: E402
+from camnoise.model.simulate import DEMOSAIC_FACTORS, tau_white  # noqa: E402
+from camnoise.nlf import bin_centers  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,12 +55,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-repeats", type=int, default=4)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
-
-    from camnoise._atomic import atomic_write_text
-    from camnoise.model.crf import get_crf
-    from camnoise.model.demosaic_truth import demosaic_moments
-    from camnoise.model.simulate import DEMOSAIC_FACTORS, measure_demosaic_mc, tau_white
-    from camnoise.nlf import bin_centers
 
     f = get_crf(a.crf)
     idx = np.arange(0, 256, a.step)
@@ -120,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         doc = {"summary": summary, "intensity": I.tolist(), "exact": exact.tolist(),
                "mc_within": within.tolist(), "mc_total": total.tolist(),
                "mc_se": se.tolist(), "factor": factor.tolist()}
-        atomic_write_text(a.json, json.dumps(doc) + "\n")
+        write_text(a.json, json.dumps(doc) + "\n")
     return 0
 
 

@@ -16,7 +16,7 @@ Protocol
     (``range_noise="residual"``: range σ = 1.95·σ of the noise left after
     eq. 14, ``method="anchored"`` since Round 4, ``"ladder"`` in Round 3; or
     ``--method``) and the NLF estimated from
-    the noisy image (:func:`camnoise.single.estimate.estimate_nlf`),
+    the noisy image (:func:`camnoise.estimate_nlf`),
   - ``oracle``: the same with the true NLF (:func:`camnoise.model.simulate.true_nlf`),
   - ``adaptive_in`` / ``oracle_in``: ``range_noise="input"`` (range σ =
     1.95·σn of the input, the paper's formula read literally; ``method="vst"``),
@@ -48,16 +48,16 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-from _baselines import denoise_bilateral_fixed, detect_edges_median  # noqa: E402
+from lab.baselines import denoise_bilateral_fixed, detect_edges_median
+from lab.protocols import DEFAULT_DATA, REPO
 
-from camnoise.apply import denoise_bilateral, detect_edges  # noqa: E402
-from camnoise.apply.wiener import wiener_shrink  # noqa: E402
-from camnoise.errors import CamnoiseError  # noqa: E402
-from camnoise.model.crf import load_crfs  # noqa: E402
-from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
+from camnoise import CamnoiseError, estimate_nlf
+from camnoise.apply import denoise_bilateral, detect_edges
+from camnoise.apply.wiener import wiener_shrink
+from camnoise.model.crf import load_crfs
+from camnoise.model.simulate import simulate_noise, true_nlf
 
 LEVELS = [(0.02, 0.005), (0.05, 0.01), (0.10, 0.02), (0.16, 0.04)]
 FIXED_GRID = [0.01, 0.02, 0.03, 0.045, 0.065, 0.09, 0.12, 0.16]
@@ -133,7 +133,7 @@ def tune_fixed(files: list[Path], seed: int) -> tuple[float, dict[float, float]]
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--out", type=Path, default=REPO / "out" / "apply")
     ap.add_argument("--n-images", type=int, default=12)
     ap.add_argument("--n-tune", type=int, default=4)
@@ -145,8 +145,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fixed-sigma", type=float, default=None,
                     help="skip tuning and use this range σ for the fixed baseline")
     args = ap.parse_args(argv)
-
-    from camnoise.single.estimate import estimate_nlf
 
     img_dir = args.data / "images"
     files = sorted((img_dir / "CBSD68").glob("*.png"))[: args.n_images]

@@ -23,14 +23,19 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-from _protocols import DEFAULT_DATA, image_files, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
+from lab.protocols import DEFAULT_DATA, image_files, read_rgb
+
+from camnoise import CamnoiseError, CamnoiseWarning, estimate_nlf
+from camnoise.model.simulate import simulate_noise, true_nlf
+from camnoise.outputs.demo import make_scene
+from camnoise.single.confidence import HIGH, LABELS, LIMITS, LOW
 
 CAMERAS = {"t1": (59, 0.10, 0.04), "quiet": (59, 0.05, 0.01)}
 ACCURATE = 0.25
@@ -43,9 +48,6 @@ def _rel_error(est, truth) -> float:
 
 
 def cases(files: list[Path], seed: int):
-    from camnoise.model.simulate import simulate_noise, true_nlf
-    from camnoise.outputs.demo import make_scene
-
     truths = {k: true_nlf(*v, demosaic=True) for k, v in CAMERAS.items()}
     for k, f in enumerate(files):
         clean = read_rgb(f).astype(np.float64) / 255.0
@@ -59,11 +61,6 @@ def cases(files: list[Path], seed: int):
 
 
 def run(files: list[Path], seed: int, jsonl: Path | None) -> list[dict]:
-    import warnings
-
-    from camnoise import estimate_nlf
-    from camnoise.errors import CamnoiseError, CamnoiseWarning
-
     records = []
     for name, kind, image, truth in cases(files, seed):
         t0 = time.perf_counter()
@@ -94,10 +91,14 @@ def run(files: list[Path], seed: int, jsonl: Path | None) -> list[dict]:
     return records
 
 
+def _factor(name: str, value: float) -> float:
+    """A measure's factor of the score: 0 at its "bad" limit, 1 at its "good" one."""
+    good, bad = LIMITS[name]
+    return float(np.clip((value - bad) / (good - bad), 0.0, 1.0))
+
+
 def rescore(rec: dict) -> str:
     """The overall label of a record under the current LIMITS/HIGH/LOW."""
-    from camnoise.single.confidence import HIGH, LABELS, LOW, _factor
-
     labels = []
     m = rec["measures"]
     for c in range(len(m["support"])):

@@ -32,20 +32,20 @@ the estimator's error from the images' floor.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-DEFAULT_DATA = Path(os.environ.get("CAMNOISE_SHARED_DATA", REPO.parent / "shared" / "data"))
+from lab.files import write_json
+from lab.peers import available_peers
+from lab.protocols import DEFAULT_DATA, keywords, read_rgb
 
-from _protocols import keywords, read_rgb  # noqa: E402  (tools/ is on sys.path when run as a script)
+import camnoise
+from camnoise.model.simulate import simulate_noise, true_nlf
 
 SIGMA_S = (0.005, 0.01, 0.02, 0.04)
 SIGMA_C = (0.001, 0.002, 0.005, 0.01)
@@ -131,9 +131,6 @@ def run_cell(
     clean: list[np.ndarray], names: list[str], *, crf: int, sigma_s: float, sigma_c: float,
     demosaic: bool, bits: int, seed: int, options: object, peers: dict,
 ) -> dict:
-    from camnoise.model.simulate import simulate_noise, true_nlf
-    from camnoise.single.estimate import estimate_nlf
-
     truth = true_nlf(crf, sigma_s, sigma_c, demosaic=demosaic, n_channels=3).sigma
     scored = np.ones(truth.shape, dtype=bool)
     if bits == 8:
@@ -152,7 +149,7 @@ def run_cell(
                                demosaic=demosaic, quantize=bits, rng=seed * 100_000 + k)
         img = np.rint(noisy * scale).astype(dtype)
         t = time.perf_counter()
-        est = estimate_nlf(img, options=options)
+        est = camnoise.estimate_nlf(img, options=options)
         times.append(time.perf_counter() - t)
         r, e = _curve_errors(est.sigma, np.asarray(est.valid) & scored, truth)
         res["camnoise"]["ratio"].append(r)
@@ -209,16 +206,12 @@ def main(argv: list[str] | None = None) -> int:
                          "(halves their own noise at f=2); not the bar's protocol")
     a = ap.parse_args(argv)
 
-    from _peers import available_peers
-
-    from camnoise.single.options import EstimateOptions
-
     files = image_files(a.data, a.images, a.n, a.seed)
     clean = [read_rgb(f) for f in files]
     if a.downsample > 1:
         clean = [area_downsample(im, a.downsample) for im in clean]
     names = [f.name for f in files]
-    options = EstimateOptions(**keywords(a.kw))
+    options = camnoise.EstimateOptions(**keywords(a.kw))
     peers = {} if a.peers == "none" else available_peers(a.peers.split(","))
     cells = QUICK if a.quick else tuple((s, c) for s in SIGMA_S for c in SIGMA_C)
     bits = [int(b) for b in a.bits.split(",")]
@@ -256,10 +249,7 @@ def main(argv: list[str] | None = None) -> int:
         beat = [r["camnoise"]["rel_rms"] < r[p]["rel_rms"] for r in out if not r["demosaic"]]
         if beat:
             print(f"white cells where camnoise beats {p}: {sum(beat)} of {len(beat)}")
-    if a.json:
-        from camnoise._atomic import atomic_write_json
-
-        atomic_write_json(a.json, {"images": names, "kw": a.kw, "crf": a.crf, "cells": out})
+    write_json(a.json, {"images": names, "kw": a.kw, "crf": a.crf, "cells": out})
     return 0
 
 

@@ -1,6 +1,6 @@
 """Coverage of the photon-transfer fit on simulated series of known gain and read noise.
 
-Each run simulates a flat-field series (camnoise.stacks.synthetic): STEPS
+Each run simulates a flat-field series (lab.synthetic): STEPS
 exposure levels from 0.5 % to 120 % of full scale (the last ones clip) × 3
 ISOs (100, 400, 1600; gain ∝ ISO, read noise partly before the gain), FRAMES
 raw frames of PLANE² pixels per CFA plane, measured with the default stack
@@ -22,7 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # camnoise of this checkout
+
+from lab.synthetic import RawCamera, photon_transfer_series
+
+from camnoise.stacks.series import coverage_hits, measure_series
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,9 +36,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=4)
     ap.add_argument("--plane", type=int, default=32)
     args = ap.parse_args(argv)
-
-    from camnoise.stacks.series import coverage_hits, measure_series
-    from camnoise.stacks.synthetic import RawCamera, photon_transfer_series
 
     cam = RawCamera(gain=(0.45, 0.5, 0.5, 0.55), read_noise=(3.0, 2.8, 2.8, 3.2))
     levels = tuple(float(v) for v in np.geomspace(0.005, 1.2, args.steps))

@@ -30,7 +30,8 @@ from camnoise.nlf import bin_centers
 def _rel_error(sigma: np.ndarray, gt: np.ndarray, cnt: np.ndarray) -> float:
     """Pixel-weighted relative error of curves ``sigma`` (C, 256) against the GT bins."""
     valid = np.ones(sigma.shape, dtype=bool)
-    return real_pair_error(camnoise.NLF(bin_centers(), sigma, valid, channels="RGB"[: len(sigma)]), gt, cnt)
+    nlf = camnoise.NLF(bin_centers(), sigma, valid, channels="RGB"[: len(sigma)])
+    return real_pair_error(nlf, gt, cnt)
 
 
 def main(argv: list[str] | None = None) -> int:

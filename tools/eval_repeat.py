@@ -20,26 +20,29 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # camnoise of this checkout
+
+from lab.protocols import DEFAULT_DATA
+
+import camnoise
 from camnoise.model import simulate
+from camnoise.model.crf import load_crfs
 from camnoise.outputs import repeat
 from camnoise.outputs.demo import make_scene
-
-HERE = Path(__file__).resolve().parent
 
 
 def _images(data: Path | None, n: int, rng: np.random.Generator, scenes: bool) -> list:
     if scenes or data is None:
         return [make_scene((321, 481), rng=int(rng.integers(1 << 30))) for _ in range(n)]
-    from camnoise.io.readers import read_image
-
     files = sorted((data / "images" / "BSDS500_images" / "test").glob("*.jpg"))
     pick = rng.choice(len(files), n, replace=False)
-    return [read_image(files[i]).array for i in pick]
+    return [camnoise.read_image(files[i]).array for i in pick]
 
 
 def _trial(t: int, args: argparse.Namespace, rng: np.random.Generator, data: Path | None,
@@ -74,9 +77,9 @@ def _trial(t: int, args: argparse.Namespace, rng: np.random.Generator, data: Pat
           flush=True)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=HERE.parent.parent / "shared" / "data")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--trials", type=int, default=12)
     ap.add_argument("--shots", type=int, default=5)
     ap.add_argument("--components", type=int, default=None, help="estimator m (default prior's)")
@@ -86,15 +89,14 @@ def main() -> None:
     ap.add_argument("--splits", choices=("auto", "always"), default="auto",
                     help="'always': split-half reference even with enough shots for "
                          "leave-one-out (the 2-4 shot mode)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     data = args.data if args.data.is_dir() else None
     rng = np.random.default_rng(args.seed)
-    kw: dict = {} if args.components is None else {"m": args.components}
+    kw: dict = ({} if args.components is None
+                else {"options": camnoise.EstimateOptions(components=args.components)})
     if args.splits == "always":
         kw["splits"] = repeat.SPLITS
         kw["min_loo"] = 10**9  # never leave-one-out
-    from camnoise.model.crf import load_crfs
-
     saturated = np.flatnonzero(load_crfs().saturated)
     acc: dict = {"fa_pairs": [], "fa_trials": [], "thresholds": [], "same_dist": [],
                  "det": {f: [] for f in args.factors}, "det_crf": []}
@@ -123,7 +125,8 @@ def main() -> None:
         print(f"detection, noise x{f}: {np.sum(d)}/{len(d)} trials flag exactly the odd shot")
     print(f"detection, other CRF: {np.sum(acc['det_crf'])}/{len(acc['det_crf'])}")
     print(f"elapsed {el:.0f} s")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

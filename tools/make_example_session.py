@@ -19,8 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # camnoise of this checkout
+
+from lab.protocols import REPO
+
+import camnoise
+from camnoise.stacks.session import write_manifest
 
 
 def smooth_scene(rows: int, cols: int, rng: np.random.Generator) -> np.ndarray:
@@ -55,15 +59,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import cv2
 
-    from camnoise.io.readers import read_image
-    from camnoise.model.simulate import simulate_noise
-    from camnoise.stacks.session import write_manifest
-
     toml = tomllib.loads((args.session / "session.toml").read_text(encoding="utf-8"))
     truth = toml["truth"]
     rng = np.random.default_rng(args.seed)
     if args.image is not None:
-        scene = read_image(args.image).array
+        scene = camnoise.read_image(args.image).array
         if scene.ndim == 2:
             scene = np.dstack([scene] * 3)
         scene = np.clip(scene[: args.rows, : args.cols, :3], 0.0, 1.0)
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         old.unlink()
     files = []
     for k in range(args.frames):
-        noisy = simulate_noise(
+        noisy = camnoise.simulate_noise(
             scene,
             crf=truth["crf"],
             sigma_s=truth["sigma_s"],

@@ -30,15 +30,17 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.files import atomic_path, write_json
+from lab.protocols import DEFAULT_DATA, REPO, keywords
+
+import camnoise
 
 BURST = "stacks/jpeg_burst_canon_s95_iso3200"
 
 
 def measure(data: Path, seed: int, sampler: Any = None) -> dict:
-    import camnoise
-
     files = sorted((data / BURST).glob("*.JPG"))
     if len(files) < 2:
         msg = f"no burst frames under {data / BURST}"
@@ -80,10 +82,7 @@ def plot(out: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from camnoise._atomic import atomic_path
-    from camnoise.nlf import StackNLF
-
-    st = StackNLF.from_dict(out["stack"])
+    st = camnoise.StackNLF.from_dict(out["stack"])
     x = st.intensity
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
     cmap = plt.get_cmap("viridis")
@@ -122,7 +121,7 @@ def plot(out: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--out", type=Path, default=REPO / "tools" / "results" /
                     "burst-canon-s95.png")
     ap.add_argument("--json", type=Path, default=None, help="write the measurements here")
@@ -136,18 +135,10 @@ def main(argv: list[str] | None = None) -> int:
         out = json.loads(a.from_json.read_text())
     else:
         print(f"# load {os.getloadavg()[0]:.2f} (1 min) at start", flush=True)
-        from _protocols import keywords
-
-        from camnoise import PosteriorOptions
-
-        sampler = PosteriorOptions(**keywords(a.sampler_kw))
+        sampler = camnoise.PosteriorOptions(**keywords(a.sampler_kw))
         out = measure(a.data, a.seed, sampler)
         print(f"# load {os.getloadavg()[0]:.2f} at end", flush=True)
-        if a.json:
-            from camnoise._atomic import atomic_write_json
-            from camnoise.nlf import jsonable
-
-            atomic_write_json(a.json, jsonable(out))
+        write_json(a.json, out)
     ins = [r["inside"] for r in out["frames"]]
     rel = [r["rel_error"] for r in out["frames"]]
     print(f"inside the band: median {np.median(ins):.3f} (min {min(ins):.3f}, max "

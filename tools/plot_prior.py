@@ -20,13 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-from camnoise._atomic import atomic_path  # noqa: E402
-from camnoise.model.crf import get_crf  # noqa: E402
-from camnoise.model.prior import load_prior  # noqa: E402
-from camnoise.model.simulate import true_nlf  # noqa: E402
+from lab.files import atomic_path
+from lab.protocols import REPO
+
+from camnoise import load_prior, true_nlf
+from camnoise.model.crf import get_crf
 
 
 def main(argv: list[str] | None = None) -> int:

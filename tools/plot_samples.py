@@ -17,8 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
+
+from lab.files import atomic_path
+from lab.protocols import keywords
+
+import camnoise
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -82,25 +86,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sigma-c", type=float, default=0.04)
     ap.add_argument("--white", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--kw", default="", help="extra estimate_nlf keywords")
+    ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. components=5")
     a = ap.parse_args(argv)
-
-    from camnoise._atomic import atomic_path
-    from camnoise.single.estimate import estimate_nlf
-    from camnoise.single.options import EstimateOptions
 
     img = read_rgb(a.image)
     truth = None
     if a.simulate:
-        from camnoise.model.simulate import simulate_noise, true_nlf
-
-        noisy = simulate_noise(img, crf=a.crf, sigma_s=a.sigma_s, sigma_c=a.sigma_c,
+        noisy = camnoise.simulate_noise(img, crf=a.crf, sigma_s=a.sigma_s, sigma_c=a.sigma_c,
                                demosaic=not a.white, quantize=8, rng=a.seed)
         img = np.round(noisy * 255).astype(np.uint8)
-        truth = true_nlf(a.crf, a.sigma_s, a.sigma_c, demosaic=not a.white)
-    from _protocols import keywords
-
-    est = estimate_nlf(img, options=EstimateOptions(**keywords(a.kw)))
+        truth = camnoise.true_nlf(a.crf, a.sigma_s, a.sigma_c, demosaic=not a.white)
+    est = camnoise.estimate_nlf(img, options=camnoise.EstimateOptions(**keywords(a.kw)))
     fig = figure(est, truth, title=a.image.stem)
     with atomic_path(a.output) as tmp:
         fig.savefig(tmp, dpi=110, format=a.output.suffix.lstrip(".") or "png")

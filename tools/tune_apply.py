@@ -35,7 +35,7 @@ from the exact filter (8-bit DN), and the span σmax/σmin of the range σ maps.
   above the noise-free one, which keeps the false-edge rate constant;
 - ``mauto``: MATLAB's automatic thresholds (high at the 70th percentile of the
   normalized gradient magnitude, low = 0.4·high);
-- ``median``: :func:`_baselines.detect_edges_median`.
+- ``median``: :func:`lab.baselines.detect_edges_median`.
 
 Two references: ``own`` (the same variant on the clean image with σ̄ = 0, or
 its own automatic thresholds) and ``A`` (``detect_edges(clean, 0)`` for all).
@@ -55,24 +55,24 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-from _baselines import detect_edges_median  # noqa: E402
-from eval_apply import LEVELS, fmeasure, pick_crfs, quality, read_rgb  # noqa: E402
+from eval_apply import LEVELS, fmeasure, pick_crfs, quality, read_rgb
+from lab.baselines import detect_edges_median
+from lab.protocols import DEFAULT_DATA
 
-from camnoise.apply import canny_thresholds, denoise_bilateral, detect_edges  # noqa: E402
-from camnoise.apply.bilateral import (  # noqa: E402
+from camnoise import NLF
+from camnoise.apply import canny_thresholds, denoise_bilateral, detect_edges
+from camnoise.apply.bilateral import (
     bilateral_anchored,
     bilateral_binned,
     bilateral_exact,
     bilateral_ladder,
 )
-from camnoise.apply.common import SIGMA_FLOOR  # noqa: E402
-from camnoise.apply.edges import average_noise, canny_relative, luma  # noqa: E402
-from camnoise.apply.wiener import wiener_shrink, wiener_shrink_planes  # noqa: E402
-from camnoise.model.simulate import simulate_noise, true_nlf  # noqa: E402
+from camnoise.apply.common import SIGMA_FLOOR
+from camnoise.apply.edges import average_noise, canny_relative, luma
+from camnoise.apply.wiener import wiener_shrink, wiener_shrink_planes
+from camnoise.model.simulate import simulate_noise, true_nlf
 
 BLUR = math.sqrt(2.0)
 
@@ -198,7 +198,7 @@ def _ladder(files: list[Path], crfs: list[int]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--part", choices=("denoise", "scale", "ladder", "canny"), required=True)
     ap.add_argument("--split", default="train")
     ap.add_argument("--n", type=int, default=8)
@@ -209,8 +209,6 @@ def main(argv: list[str] | None = None) -> int:
     crfs = pick_crfs(len(files), 99)
     print(f"{len(files)} BSDS500 {args.split} images, true NLF")
     if args.part == "scale":
-        from camnoise.nlf import NLF
-
         factors = (0.5, 0.75, 1.0, 1.5, 2.0)
         modes = ("input", "residual")
         res = {(m, k): np.zeros((len(LEVELS), len(files))) for m in modes for k in factors}
