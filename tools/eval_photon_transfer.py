@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # camnoise of this
 
 from lab.synthetic import RawCamera, photon_transfer_series
 
-from camnoise.stacks.series import coverage_hits, measure_series
+from camnoise.stacks.series import measure_series
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         for iso in res.isos:
             a, b = cams[iso].line()
             for i, (plane, fit) in enumerate(res.planes[iso].items()):
-                hits.setdefault((iso, plane), []).append(coverage_hits(fit, a[i], b[i]))
+                (a0, a1), (b0, b1) = fit.intervals(0.95)
+                hits.setdefault((iso, plane), []).append((a0 <= a[i] <= a1, b0 <= b[i] <= b1))
                 rel["a"].append(abs(fit.a / a[i] - 1))
                 rel["b"].append(abs(fit.b / b[i] - 1))
                 rel["a_se"].append(fit.a_se / a[i])

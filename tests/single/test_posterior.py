@@ -464,13 +464,15 @@ def test_calibrated_coverage_on_held_out_images(shared_data, monkeypatch):
         ev = importlib.import_module("eval_coverage")
     finally:
         sys.path.remove(str(tools))
+    from lab.protocols import coverage_cases
+
     import camnoise.single.posterior as cp
 
     monkeypatch.setattr(cp, "_MAX_DRAWS", 2000)  # finer ranks of the truth, as the tool
     hits = {0.5: 0, 0.9: 0}
     n_bins = 0
     seed = 7  # the cases of `tools/eval_coverage.py --split test --n-images 32 --seed 7`
-    for k, (_, img, truth, _) in enumerate(ev._cases(shared_data, "test", 32, seed)):
+    for k, (_, img, truth, _) in enumerate(coverage_cases(shared_data, "test", 32, seed)):
         post = sample_posterior(img, rng=seed + k)
         v = post.map.valid
         u = ev._pit(post, truth.sigma)[v]
