@@ -12,8 +12,7 @@ of the wall time and of the process CPU time (all threads; less sensitive to
 other jobs on a shared machine), and ratios against peers run in the same
 process on the same input: one ``cv2.bilateralFilter`` pass per band
 (``denoise_bilateral_fixed``) and ``cv2.Canny`` on the uint8 luma
-(``detect_edges_median``).  ``--with-binned`` adds the near-exact but slow
-``method="binned"`` rows.
+(``detect_edges_median``).
 """
 
 from __future__ import annotations
@@ -66,7 +65,7 @@ def timed(fn, repeat: int) -> tuple[float, list[float]]:
 def accuracy(data: Path) -> int:
     """Deviation of the fast methods from method='exact' (8-bit DN).
 
-    ``binned+res``, ``ladder+res`` and ``anchored+res`` are ``range_noise="residual"``
+    ``anchored+res`` is ``range_noise="residual"``
     against the exact filter with the same residual range σ map.
     """
     import cv2
@@ -79,8 +78,7 @@ def accuracy(data: Path) -> int:
           f"{'RMSE vs clean':>14} {'exact RMSE':>11}")
     for ss, sc in levels:
         nlf = true_nlf(59, ss, sc)
-        for method, rn in (("binned", "input"), ("vst", "input"), ("binned", "residual"),
-                           ("ladder", "residual"), ("anchored", "residual")):
+        for method, rn in (("vst", "input"), ("anchored", "residual")):
             mx, p99, mean, rm, rme = [], [], [], [], []
             for k, f in enumerate(files):
                 clean = cv2.imread(str(f))[100:228, 100:228, ::-1] / 255.0
@@ -106,8 +104,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rows", type=int, default=3000)
     ap.add_argument("--cols", type=int, default=4000)
     ap.add_argument("--with-estimate", action="store_true")
-    ap.add_argument("--with-binned", action="store_true",
-                    help="also time method='binned' (input and residual range σ; slow)")
     ap.add_argument("--accuracy", action="store_true",
                     help="only compare the fast methods with method='exact' on 128x128 crops")
     args = ap.parse_args(argv)
@@ -128,19 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     jobs = {
         "denoise_bilateral (default: range_noise=residual, method=anchored)":
             lambda: denoise_bilateral(noisy, nlf),
-        "denoise_bilateral (range_noise=residual, method=ladder; Round 3)":
-            lambda: denoise_bilateral(noisy, nlf, method="ladder"),
         "denoise_bilateral (range_noise=input, method=vst)":
             lambda: denoise_bilateral(noisy, nlf, range_noise="input"),
         fixed_key: lambda: denoise_bilateral_fixed(noisy, range_sigma=0.065),
         "detect_edges (adaptive)": lambda: detect_edges(noisy, nlf),
         median_key: lambda: detect_edges_median(noisy),
     }
-    if args.with_binned:
-        jobs["denoise_bilateral (range_noise=input, method=binned)"] = \
-            lambda: denoise_bilateral(noisy, nlf, range_noise="input", method="binned")
-        jobs["denoise_bilateral (range_noise=residual, method=binned)"] = \
-            lambda: denoise_bilateral(noisy, nlf, method="binned")
     wall: dict[str, list[float]] = {k: [] for k in jobs}
     cpu: dict[str, list[float]] = {k: [] for k in jobs}
     for _ in range(args.repeat):

@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-tune", type=int, default=4)
     ap.add_argument("--tol", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--method", default=None, choices=("anchored", "ladder", "binned", "exact"),
+    ap.add_argument("--method", default=None, choices=("anchored", "vst", "exact"),
                     help="denoise_bilateral method for adaptive and oracle (default: the "
                          "function's)")
     ap.add_argument("--fixed-sigma", type=float, default=None,

@@ -4,20 +4,20 @@ The "Round" labels name the sections of ``tools/results/adaptive-filters.md`` th
 report each part.
 
 ``--part denoise``: eq. 14 alone, and eq. 14 + bilateral with range σ
-``1.95·σn`` of the input (``range_noise="input"``, vst and binned) or of the
-noise left after eq. 14 (``range_noise="residual"``: binned at range scale
-1.95 and 1.0, the Round 3 ladder and the default anchored filter), true NLF, mean PSNR /
-SSIM per level.
+``1.95·σn`` of the input (``range_noise="input"``, vst and exact) or of the
+noise left after eq. 14 (``range_noise="residual"``: exact at range scale
+1.95 and 1.0, and the default anchored filter), true NLF, mean PSNR / SSIM
+per level. (The ``ladder`` and ``binned`` kernels of Rounds 2-4 left the
+package; their figures are in ``tools/results/adaptive-filters.md``.)
 
 ``--part scale``: sensitivity of the two readings to a wrong NLF: the true NLF
 scaled by 0.5, 0.75, 1, 1.5 and 2 (as an over- or underestimating estimator
 would give), mean PSNR per level for ``range_noise="input"`` (vst) and
 ``"residual"`` (the default method: anchored since Round 4, ladder in Round 3).
 
-``--part ladder``: the fast per-pixel range kernels against ``method="exact"``
-with the same range σ map (``range_noise="residual"``, true NLF): the
-``"ladder"`` interpolation of degree 1, 2 or 3 through levels up to ``ratio``
-apart, ``"binned"`` and the default ``"anchored"`` (Round 4); mean PSNR / SSIM
+``--part ladder``: the default per-pixel range kernel ``"anchored"`` against
+``method="exact"`` with the same range σ map (``range_noise="residual"``, true
+NLF; Round 4); mean PSNR / SSIM
 against the clean image and the mean, 99.9th percentile and maximum deviation
 from the exact filter (8-bit DN), and the span σmax/σmin of the range σ maps.
 
@@ -63,12 +63,7 @@ from _baselines import detect_edges_median  # noqa: E402
 from eval_apply import LEVELS, fmeasure, pick_crfs, quality, read_rgb  # noqa: E402
 
 from camnoise.apply import canny_thresholds, denoise_bilateral, detect_edges  # noqa: E402
-from camnoise.apply.bilateral import (  # noqa: E402
-    bilateral_anchored,
-    bilateral_binned,
-    bilateral_exact,
-    bilateral_ladder,
-)
+from camnoise.apply.bilateral import bilateral_anchored, bilateral_exact  # noqa: E402
 from camnoise.apply.common import SIGMA_FLOOR  # noqa: E402
 from camnoise.apply.edges import average_noise, canny_relative, luma  # noqa: E402
 from camnoise.apply.wiener import wiener_shrink, wiener_shrink_planes  # noqa: E402
@@ -145,12 +140,6 @@ def _noisy_cases(files: list[Path], crfs: list[int]
 def _ladder(files: list[Path], crfs: list[int]) -> int:
     cases: dict[str, dict] = {
         "exact": {},
-        "binned (linear, 1.25×)": {"fn": bilateral_binned},
-        "ladder linear, 3×": {"fn": bilateral_ladder, "ratio": 3.0, "order": 1},
-        "ladder quadratic, 9×": {"fn": bilateral_ladder, "ratio": 9.0, "order": 2},
-        "ladder quadratic, 4×": {"fn": bilateral_ladder, "ratio": 4.0, "order": 2},
-        "ladder cubic, 5× (Round 3 default)": {"fn": bilateral_ladder, "ratio": 5.0,
-                                               "order": 3},
         "anchored, 2 levels (default)": {"fn": bilateral_anchored},
     }
     res: dict[tuple[str, int], list[tuple[float, ...]]] = {}
@@ -235,12 +224,11 @@ def main(argv: list[str] | None = None) -> int:
         cases = {
             "eq. 14 only": None,
             "input σn ×1.95, vst": {"method": "vst", "range_noise": "input"},
-            "input σn ×1.95, binned": {"method": "binned", "range_noise": "input"},
-            "residual σ ×1.95, binned": {"method": "binned", "range_noise": "residual"},
-            "residual σ ×1.95, ladder (Round 3 default)": {"method": "ladder"},
+            "input σn ×1.95, exact": {"method": "exact", "range_noise": "input"},
+            "residual σ ×1.95, exact": {"method": "exact", "range_noise": "residual"},
             "residual σ ×1.95, anchored (default)": {},
-            "residual σ ×1.0, binned": {"method": "binned", "range_noise": "residual",
-                                         "range_scale": 1.0},
+            "residual σ ×1.0, exact": {"method": "exact", "range_noise": "residual",
+                                        "range_scale": 1.0},
         }
         res = {k: np.zeros((len(LEVELS), len(files), 2)) for k in cases}
         for i, j, clean, noisy, tn in _noisy_cases(files, crfs):

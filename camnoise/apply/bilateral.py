@@ -17,15 +17,12 @@ sr : ndarray of shape (M, N), optional
     A given per-pixel range σ map (normalized units) instead of the one from
     ``sig_table``.
 
-and returns the filtered band, float32 (float64 for :func:`bilateral_exact`),
-with mirrored borders (OpenCV's BORDER_REFLECT_101). They differ in how the
-per-pixel kernel is reached: exactly (:func:`bilateral_exact`, the
-reference), by blending passes at many levels (:func:`bilateral_binned`), by a
-polynomial through a few levels (:func:`bilateral_ladder`), through two levels
-and the filter's two limits (:func:`bilateral_anchored`, the default), or in
-one pass on the variance-stabilized band (:func:`bilateral_vst`). Their
-accuracy against the exact filter and their speed are measured in
-``docs/adaptive-filters.md``.
+and returns the filtered band, float32, with mirrored borders (OpenCV's
+BORDER_REFLECT_101). :data:`BILATERAL_METHODS` names them: ``"anchored"``
+(two passes and the filter's two limits; the default), ``"vst"`` (one pass on
+the variance-stabilized band; range σ a function of intensity only) and
+``"exact"`` (the per-pixel kernel evaluated directly: the reference, slow).
+Their accuracy and speed are in ``docs/adaptive-filters.md``.
 """
 
 from __future__ import annotations
@@ -36,31 +33,22 @@ from collections.abc import Callable
 import numpy as np
 
 from camnoise.apply.common import SIGMA_FLOOR, kernel_radius, lut
-from camnoise.errors import InvalidInputError
 
 __all__ = [
     "ANCHOR_QUANTILES",
     "ANCHOR_SCALE_QUANTILE",
     "BILATERAL_METHODS",
-    "LADDER_ORDER",
-    "LADDER_RATIO",
     "bilateral_anchored",
-    "bilateral_binned",
     "bilateral_exact",
-    "bilateral_ladder",
     "bilateral_vst",
 ]
 
-#: :func:`bilateral_ladder`: largest ratio between neighbouring range-σ levels,
-#: and the degree of the interpolating polynomial in log σr (4 levels for a σr
-#: span up to 125×).
-LADDER_RATIO = 5.0
-LADDER_ORDER = 3
 #: :func:`bilateral_anchored`: percentiles of a band's range-σ map at which
 #: the two ``cv2.bilateralFilter`` passes run, and the percentile that sets the
 #: scale σc of the interpolation variable σr / (σr + σc).
 ANCHOR_QUANTILES = (20.0, 90.0)
 ANCHOR_SCALE_QUANTILE = 99.9
+_BLOCK = 128  # rows combined at a time by bilateral_anchored
 
 
 def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
@@ -68,7 +56,8 @@ def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: floa
     """Exact per-pixel-range bilateral filter (reference; slow on large images).
 
     out(p) = Σ_q w_s(p − q) exp(−(I_q − I_p)² / (2 σr(p)²)) I_q / Σ_q (same weights),
-    over the disc of radius ⌈2σ⌉. Arguments and result: see the module docstring.
+    over the disc of radius ⌈2σ⌉, in float64. Arguments and result: see the module
+    docstring.
 
     Examples
     --------
@@ -95,7 +84,7 @@ def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: floa
             w = math.exp(-rr / (2.0 * spatial_sigma**2)) * np.exp(k * (q - b) ** 2)
             num += w * q
             den += w
-    return num / den
+    return (num / den).astype(np.float32)
 
 
 def _range_sigma(b: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
@@ -112,172 +101,10 @@ def _range_sigma(b: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                                                 np.float32(SIGMA_FLOOR))
 
 
-def bilateral_binned(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
-                      range_scale: float, *, sr: np.ndarray | None = None,
-                      ratio: float = 1.25, tile: int = 128) -> np.ndarray:
-    """Per-pixel range σr(p) by blending constant-σr filters at many levels.
-
-    The exact filter at a pixel whose σr equals σ_k is ``cv2.bilateralFilter``
-    with range σ σ_k.  So run it at levels σ_k spaced geometrically by at most
-    ``ratio`` over the σr values present, and blend the two levels bracketing
-    each pixel's σr linearly in log σr.  Exact at the levels; the output
-    changes smoothly with σr in between.  Work is done in tiles of ``tile``
-    pixels (with a halo of the kernel radius) so that each tile runs only the
-    levels its own pixels need; neighbouring tiles of a row that need the
-    same level share one call.  The tile size changes only the speed.
-    Arguments and result: see the module docstring.
-
-    Parameters
-    ----------
-    ratio : float
-        Largest ratio between neighbouring range-σ levels.
-    tile : int
-        Side of the tiles, pixels.
-
-    Examples
-    --------
-    >>> band = np.tile(np.linspace(0.2, 0.8, 16, dtype=np.float32), (16, 1))
-    >>> sr = np.where(band > 0.5, 0.05, 0.02).astype(np.float32)
-    >>> out = bilateral_binned(band, None, 1.0, 1.95, sr=sr)
-    >>> out.shape, bool(np.abs(out - bilateral_exact(band, None, 1.0, 1.95, sr=sr)).max() < 1e-3)
-    ((16, 16), True)
-    """
-    import cv2
-
-    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
-    r = (d - 1) // 2
-    if const is not None:
-        return const
-    n = math.ceil(math.log(hi / lo) / math.log(ratio)) + 1
-    step = math.log(hi / lo) / (n - 1)
-    pos = (np.log(sr) - np.float32(math.log(lo))) * np.float32(1.0 / step)  # in [0, n-1]
-    np.clip(pos, 0.0, n - 1, out=pos)
-    bp = cv2.copyMakeBorder(b, r, r, r, r, cv2.BORDER_REFLECT_101)
-    out = np.empty_like(b)
-    M, N = b.shape
-    starts = np.arange(0, N, tile)
-    for r0 in range(0, M, tile):
-        r1 = min(M, r0 + tile)
-        prow = pos[r0:r1]
-        kmin = np.floor(np.minimum.reduceat(prow.min(axis=0), starts)).astype(int)
-        kmax = np.ceil(np.maximum.reduceat(prow.max(axis=0), starts)).astype(int)
-        acc = np.zeros(prow.shape, np.float32)
-        for k in range(int(kmin.min()), int(kmax.max()) + 1):
-            need = np.concatenate([[False], (kmin <= k) & (kmax >= k), [False]])
-            edges = np.flatnonzero(need[1:] != need[:-1])
-            sigma_k = lo * math.exp(k * step)
-            # One call per run of neighbouring tiles that need level k (calls
-            # on small tiles cost far more per pixel than long strips).
-            for a, e in zip(edges[::2], edges[1::2], strict=True):
-                c0, c1 = int(starts[a]), min(N, int(starts[e - 1]) + tile)
-                sub = bp[r0:r1 + 2 * r, c0:c1 + 2 * r]
-                filt = cv2.bilateralFilter(sub, d, sigma_k, spatial_sigma,
-                                           borderType=cv2.BORDER_REFLECT_101)
-                p = prow[:, c0:c1]
-                w = np.maximum(np.float32(1.0) - np.abs(p - np.float32(k)), np.float32(0.0))
-                acc[:, c0:c1] += w * filt[r:-r, r:-r]
-        out[r0:r1] = acc
-    return out
-
-
-def _band_and_range(
-    band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float, range_scale: float,
-    sr: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray, float, float, int, np.ndarray | None]:
-    """Return the float32 band, its range σ map, the map's min / max and the kernel side.
-
-    The last item is the filtered band when the range σ is constant (one exact
-    pass), else None.
-    """
-    import cv2
-
-    b = np.ascontiguousarray(band, np.float32)
-    if sr is None:
-        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
-    sr = np.ascontiguousarray(sr, np.float32)
-    lo, hi = float(sr.min()), float(sr.max())
-    d = 2 * kernel_radius(spatial_sigma) + 1
-    const = None
-    if hi <= lo * 1.0001:
-        const = cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
-    return b, sr, lo, hi, d, const
-
-
-def bilateral_ladder(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
-                      range_scale: float, *, sr: np.ndarray | None = None,
-                      ratio: float = LADDER_RATIO, order: int = LADDER_ORDER,
-                      block: int = 512) -> np.ndarray:
-    """Per-pixel range σr(p) by polynomial interpolation between a few constant-σr filters.
-
-    Like :func:`bilateral_binned`, but with few levels: ``cv2.bilateralFilter``
-    runs on the whole band at n = max(order + 1, ⌈log(σmax/σmin)/log(ratio)⌉ + 1)
-    range σ levels spread geometrically over the σr values present, and each
-    pixel's output is the Lagrange polynomial of degree ``order`` (1, 2 or 3)
-    in log σr through the ``order + 1`` levels nearest its σr (one-sided at the
-    ends of the ladder), evaluated at its σr.  Exact at the levels.  The
-    output of the filter changes slowly and smoothly with log σr, so a cubic
-    through levels up to ``ratio`` = 5× apart stays close to the exact filter.
-    The levels are kept (n float32 copies of the band) and combined in blocks
-    of ``block`` rows. Arguments and result: see the module docstring.
-
-    Parameters
-    ----------
-    ratio : float
-        Largest ratio between neighbouring levels (:data:`LADDER_RATIO`).
-    order : {1, 2, 3}
-        Degree of the interpolating polynomial (:data:`LADDER_ORDER`).
-    block : int
-        Rows combined at a time.
-
-    Raises
-    ------
-    InvalidInputError
-        ``order`` is not 1, 2 or 3.
-
-    Examples
-    --------
-    >>> noisy = np.random.default_rng(1).normal(0.5, 0.02, (16, 16)).astype(np.float32)
-    >>> sr = np.linspace(0.01, 0.1, noisy.size, dtype=np.float32).reshape(noisy.shape)
-    >>> ref = bilateral_exact(noisy, None, 1.0, 1.95, sr=sr)
-    >>> bool(np.abs(bilateral_ladder(noisy, None, 1.0, 1.95, sr=sr) - ref).max() < 2e-3)
-    True
-    """
-    import cv2
-
-    if order not in (1, 2, 3):
-        msg = f"order must be 1, 2 or 3, got {order!r}"
-        raise InvalidInputError(msg)
-    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
-    if const is not None:
-        return const
-    n = max(order + 1, math.ceil(math.log(hi / lo) / math.log(ratio)) + 1)
-    step = math.log(hi / lo) / (n - 1)
-    levels = np.empty((n, *b.shape), np.float32)
-    for k in range(n):
-        levels[k] = cv2.bilateralFilter(b, d, lo * math.exp(k * step), spatial_sigma,
-                                        borderType=cv2.BORDER_REFLECT_101)
-    out = np.empty_like(b)
-    for r0 in range(0, b.shape[0], block):
-        rows = slice(r0, r0 + block)
-        pos = (np.log(sr[rows]) - np.float32(math.log(lo))) * np.float32(1.0 / step)
-        np.clip(pos, 0.0, n - 1, out=pos)
-        first, basis = _lagrange_stencil(pos, n, order)
-        lv = levels[:, rows]
-        acc = np.zeros_like(pos)
-        for node, lb in enumerate(basis):
-            if n == order + 1:  # every stencil is the whole ladder
-                acc += lb * lv[node]
-            else:
-                acc += lb * np.take_along_axis(lv, (first + node)[None], 0)[0]
-        out[rows] = acc
-    return out
-
-
 def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                         range_scale: float, *, sr: np.ndarray | None = None,
                         quantiles: tuple[float, float] = ANCHOR_QUANTILES,
-                        scale_quantile: float = ANCHOR_SCALE_QUANTILE,
-                        block: int = 128) -> np.ndarray:
+                        scale_quantile: float = ANCHOR_SCALE_QUANTILE) -> np.ndarray:
     """Per-pixel range σr(p) from two constant-σr filters and the filter's two limits.
 
     As a function of its range σ, the bilateral filter at a pixel goes from
@@ -288,9 +115,8 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
     two ``cv2.bilateralFilter`` passes at the ``quantiles`` (percent) of the
     σr map; σc is its ``scale_quantile`` percentile.  Exact at the two
     levels (and as σr → 0).  If σr spans at most 1.5×, the two passes run at
-    its ends and are blended linearly in log σr.  2 bilateral passes per band
-    against 4 for :func:`bilateral_ladder`.  The weights are evaluated in
-    blocks of ``block`` rows. Arguments and result: see the module docstring.
+    its ends and are blended linearly in log σr.  Arguments and result: see the
+    module docstring.
 
     Parameters
     ----------
@@ -299,8 +125,6 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
         (:data:`ANCHOR_QUANTILES`).
     scale_quantile : float
         Percentile of the σr map that sets σc (:data:`ANCHOR_SCALE_QUANTILE`).
-    block : int
-        Rows combined at a time.
 
     Examples
     --------
@@ -312,9 +136,14 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
     """
     import cv2
 
-    b, sr, lo, hi, d, const = _band_and_range(band, sig_table, spatial_sigma, range_scale, sr)
-    if const is not None:
-        return const
+    b = np.ascontiguousarray(band, np.float32)
+    if sr is None:
+        sr = _range_sigma(b, sig_table, spatial_sigma, range_scale)
+    sr = np.ascontiguousarray(sr, np.float32)
+    lo, hi = float(sr.min()), float(sr.max())
+    d = 2 * kernel_radius(spatial_sigma) + 1
+    if hi <= lo * 1.0001:  # constant range σ: one exact pass
+        return cv2.bilateralFilter(b, d, lo, spatial_sigma, borderType=cv2.BORDER_REFLECT_101)
     if hi <= 1.5 * lo:
         # Narrow span: the two passes at its ends, linear in log σr (no extrapolation).
         g1: np.ndarray = cv2.bilateralFilter(b, d, lo, spatial_sigma,
@@ -345,10 +174,10 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
     fx1, fx2, fsc = np.float32(x1), np.float32(x2), np.float32(sc)
     # In place, block by block: the passes become the divided differences and
     # f3 the output.
-    xb = np.empty((min(block, b.shape[0]), b.shape[1]), np.float32)
+    xb = np.empty((min(_BLOCK, b.shape[0]), b.shape[1]), np.float32)
     tb = np.empty_like(xb)
-    for r0 in range(0, b.shape[0], block):
-        rows = slice(r0, r0 + block)
+    for r0 in range(0, b.shape[0], _BLOCK):
+        rows = slice(r0, r0 + _BLOCK)
         z, a1, a2, a3 = b[rows], f1[rows], f2[rows], f3[rows]
         x, t = xb[:z.shape[0]], tb[:z.shape[0]]
         np.subtract(a3, a2, out=a3)
@@ -373,36 +202,6 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
         a3 *= x
         a3 += z
     return f3
-
-
-def _lagrange_stencil(pos: np.ndarray, n: int,
-                      order: int) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Stencils and weights of Lagrange interpolation of degree ``order`` on a ladder of n levels.
-
-    A pixel at ladder position ``pos`` (float32, in [0, n − 1]) interpolates
-    through the ``order + 1`` consecutive levels starting at ``first`` (the
-    nearest ones, shifted inwards at the ends of the ladder).  Returns
-    ``first`` (intp) and the weights of its ``order + 1`` levels, the
-    Lagrange basis polynomials evaluated at ``pos − first``.
-    """
-    base = np.rint(pos) if order == 2 else np.floor(pos)
-    if order > 1:
-        base -= 1
-    first = np.clip(base, 0, n - 1 - order)
-    t = pos - first  # position within the stencil, in [0, order]
-    if order == 1:
-        basis = [1 - t, t]
-    elif order == 2:
-        t1, t2 = t - 1, t - 2
-        basis = [t1 * t2 * np.float32(0.5), -t * t2, t * t1 * np.float32(0.5)]
-    else:
-        t1, t2, t3 = t - 1, t - 2, t - 3
-        s = np.float32(1.0 / 6.0)
-        t12 = t1 * t2
-        t03 = t * t3
-        basis = [-t12 * t3 * s, t03 * t2 * np.float32(0.5), -t03 * t1 * np.float32(0.5),
-                 t * t12 * s]
-    return first.astype(np.intp), basis
 
 
 def _vst_table(sigma: np.ndarray) -> np.ndarray:
@@ -445,5 +244,4 @@ def bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
 
 #: Name of each per-pixel range kernel (``denoise_bilateral(method=...)``) → filter.
 BILATERAL_METHODS: dict[str, Callable[..., np.ndarray]] = {
-    "anchored": bilateral_anchored, "binned": bilateral_binned, "ladder": bilateral_ladder,
-    "vst": bilateral_vst, "exact": bilateral_exact}
+    "anchored": bilateral_anchored, "vst": bilateral_vst, "exact": bilateral_exact}

@@ -15,6 +15,7 @@ from camnoise._typing import FloatArray, RNGLike
 from camnoise._validate import check_sigma
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF, bin_centers
+from camnoise.single.estimate import estimate_nlf
 
 __all__ = [
     "LUMA_WEIGHTS",
@@ -76,8 +77,6 @@ def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
     (('R', 'G', 'B'), 0.02)
     """
     if nlf is None:
-        from camnoise.single.estimate import estimate_nlf
-
         src = image[:, :, 0] if image.shape[2] == 1 else image
         nlf = estimate_nlf(src, rng=rng)
     elif isinstance(nlf, StackNLF):

@@ -8,6 +8,8 @@ Image", CVPR 2006, §6 and eq. 14. :doi:`10.1109/CVPR.2006.207`
 
 from __future__ import annotations
 
+import concurrent.futures
+
 import numpy as np
 
 from camnoise._typing import ArrayLike, FloatArray, RNGLike
@@ -62,18 +64,16 @@ def denoise_bilateral(
         define the pixel's segment in step (1); odd, >= 3.
     wiener : bool
         Run step (1). False runs only the adaptive bilateral filter.
-    method : {"anchored", "ladder", "vst", "binned", "exact"} or None
+    method : {"anchored", "vst", "exact"} or None
         How the per-pixel range kernel is computed
-        (:mod:`camnoise.apply.bilateral`). None (default) means
-        ``"anchored"`` with ``range_noise="residual"`` and ``"vst"`` with
+        (:data:`camnoise.apply.bilateral.BILATERAL_METHODS`). None (default)
+        means ``"anchored"`` with ``range_noise="residual"`` and ``"vst"`` with
         ``range_noise="input"``. ``"anchored"`` (2 ``cv2.bilateralFilter``
         passes per band) interpolates each pixel's output through two range σ
-        levels and the filter's limits σr → 0 and σr → ∞; ``"ladder"`` (4
-        passes) through 4 levels up to 5× apart; ``"binned"`` (about 10
-        passes) blends the two levels 1.25× apart that bracket each pixel's
-        σr; ``"exact"`` evaluates the per-pixel kernel directly (reference,
-        slow); ``"vst"`` (one pass) filters the variance-stabilized band and
-        handles only a range σ that is a function of intensity.
+        levels and the filter's limits σr → 0 and σr → ∞; ``"vst"`` (one
+        pass) filters the variance-stabilized band and handles only a range σ
+        that is a function of intensity; ``"exact"`` evaluates the per-pixel
+        kernel directly (the reference, slow).
     range_noise : {"residual", "input"}
         Which noise σ the range σ of step (2) is a multiple of.
         ``"residual"`` (default): the noise left at the pixel after step
@@ -110,14 +110,8 @@ def denoise_bilateral(
     In step (2) the range σ of pixel p is ``range_scale·max(σ_p, 1e-3)``;
     with ``range_noise="input"`` σ_p = σn(Ī_p), Ī the band smoothed by the
     spatial Gaussian (σn is a function of the noise-free intensity, and the
-    pixel's own value is noisy).
-
-    ``range_noise="residual"`` is the default because in the two-step scheme
-    the bilateral filter receives the eq.-14 output, whose noise is much lower
-    than σn where the shrinkage pulled pixels to μ; a range σ of 1.95·σn of
-    the input blurs the texture step (1) kept. The measurements behind the
-    defaults (PSNR of both readings, accuracy and speed of each ``method``
-    against ``"exact"``) are in ``docs/adaptive-filters.md``.
+    pixel's own value is noisy). Why the defaults are what they are:
+    ``docs/adaptive-filters.md``.
 
     References
     ----------
@@ -148,9 +142,8 @@ def denoise_bilateral(
     impl = BILATERAL_METHODS[check_choice("method", method, BILATERAL_METHODS)]
     residual = range_noise == "residual" and wiener
     if residual and method == "vst":
-        msg = ("range_noise='residual' needs method='anchored', 'ladder', 'binned' or "
-               "'exact' (its range "
-               "σ varies in space; method='vst' only handles a range σ that is a function of "
+        msg = ("range_noise='residual' needs method='anchored' or 'exact' (its range σ "
+               "varies in space; method='vst' only handles a range σ that is a function of "
                "intensity)")
         raise InvalidInputError(msg)
     C = f.shape[2]
@@ -159,7 +152,7 @@ def denoise_bilateral(
     rs: list[np.ndarray] | None = [] if residual else None
     s = wiener_shrink_planes(planes, model, int(window), residual=rs) if wiener else planes
     np.clip(s, 0.0, 1.0, out=s)
-    res = np.empty(s.shape, np.float32 if method != "exact" else np.float64)
+    res = np.empty(s.shape, np.float32)
 
     def band(c: int, s: np.ndarray = s, rs: list[np.ndarray] | None = rs) -> None:
         if rs is not None:
@@ -171,9 +164,7 @@ def denoise_bilateral(
     if C > 1 and s[0].size >= common.THREAD_MIN_PIXELS:
         # Two bands at a time: one band's NumPy combination overlaps the other's
         # OpenCV passes (the bands are independent; same output).
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=2) as pool:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
             list(pool.map(band, range(C)))
     else:
         for c in range(C):

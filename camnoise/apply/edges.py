@@ -194,32 +194,18 @@ def detect_edges(
     σ̄ is the average noise of the image the detector differentiates, the
     luma: σ_Y(p) = sqrt(Σ_c w_c² σn_c(I_c(p))²) from the NLF at each pixel's
     intensities (channels assumed to carry independent noise, as after
-    bilinear demosaicing; measured correlation < 0.02 in ``camnoise.model.simulate``),
-    averaged over the pixels, in normalized units. The thresholds
-    ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` and ``low = 0.4·high`` (see
-    :func:`canny_thresholds`) follow MATLAB's ``edge(I, 'canny', [low high])``
-    units, which the paper used: I in [0, 1] (so σ̄ ≈ 0.01–0.1), gradient
-    magnitude of the smoothed image divided by its maximum over the image, so
-    a threshold is a fraction of the strongest edge. (0.4 is also MATLAB's
-    default low/high ratio.) With σ̄ in 8-bit units the formula would exceed
-    that scale, so this is the only consistent reading.
+    bilinear demosaicing), averaged over the pixels, in normalized units. The
+    thresholds ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` and ``low = 0.4·high`` (see
+    :func:`canny_thresholds`) are in MATLAB's ``edge(I, 'canny', [low high])``
+    units, which the paper used: I in [0, 1] and fractions of the maximum
+    gradient magnitude of the smoothed image (with σ̄ in 8-bit units the
+    formula would exceed that scale).
 
     Mapping to OpenCV: the smoothed luma is differentiated with Sobel
     (aperture 3, gain 8 per unit slope, removed), the derivatives are scaled
     to int16 and passed to ``cv2.Canny(dx, dy, low·G, high·G,
     L2gradient=True)`` with G the maximum L2 magnitude in that int16 scale.
-    For reference, ``cv2.Canny`` on a uint8 image computes Sobel on 0–255
-    values, i.e. 8·255 = 2040 times the per-pixel gradient in normalized units.
-
-    How the thresholds compare with the noise: one component of the smoothed
-    gradient of white noise of std σ̄ has std ≈ 0.083·σ̄ through this blur
-    (σ_b = √2) and Sobel (analytically σ̄/(√(8π)·σ_b²) before Sobel). A
-    unit step peaks at 0.25. So at σ̄ = 0.1 the high threshold (0.3 of the
-    maximum gradient, about 0.08) is about 10 noise-gradient stds and the low
-    one about 4: edges from noise alone are rare at every level. The F-measure
-    still falls with noise because weak true edges fall below the raised
-    thresholds (``docs/adaptive-filters.md`` compares threshold variants tied
-    to the noise-gradient scale).
+    How the thresholds compare with the noise gradient: ``docs/adaptive-filters.md``.
 
     References
     ----------

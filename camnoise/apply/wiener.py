@@ -12,6 +12,7 @@ Image", CVPR 2006, §6 and eq. 14. :doi:`10.1109/CVPR.2006.207`
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 
 import numpy as np
@@ -20,7 +21,7 @@ from camnoise._typing import FloatArray
 from camnoise.apply import common
 from camnoise.nlf import NLF
 
-__all__ = ["whitened_gain", "whitened_gain_eigh", "wiener_shrink", "wiener_shrink_planes"]
+__all__ = ["whitened_gain", "wiener_shrink", "wiener_shrink_planes"]
 
 
 def _box(a: np.ndarray, size: int) -> np.ndarray:
@@ -44,68 +45,54 @@ def _resize(a: np.ndarray, shape: tuple[int, int], *, area: bool = False) -> np.
     return out
 
 
-def wiener_shrink(f: FloatArray, nlf: NLF, window: int, stride: int | None = None,
-                  guard: bool = True) -> np.ndarray:
+def wiener_shrink(f: FloatArray, nlf: NLF, window: int) -> np.ndarray:
     """Eq. 14 on an (M, N, C) image: :func:`wiener_shrink_planes` on its channels.
 
     Parameters
     ----------
     f : ndarray of shape (M, N, C)
-        The noisy image, float in [0, 1].
+        The noisy image, float in [0, 1]; C is 1 or 3.
     nlf : NLF
         Its noise level function, C channels.
-    window, stride, guard
+    window : int
         As :func:`wiener_shrink_planes`.
 
     Returns
     -------
     ndarray of shape (M, N, C), float32
         The shrunk image; ``f`` is not modified.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from camnoise.apply.common import as_nlf
-    >>> z = np.random.default_rng(0).normal(0.5, 0.05, (32, 32, 1))
-    >>> s = wiener_shrink(z, as_nlf(0.05, 1, z, None), 9)
-    >>> bool(s.std() < 0.5 * z.std())
-    True
     """
     planes = np.ascontiguousarray(np.moveaxis(f, -1, 0), dtype=np.float32)
-    return np.moveaxis(wiener_shrink_planes(planes, nlf, window, stride, guard), 0, -1)
+    return np.moveaxis(wiener_shrink_planes(planes, nlf, window), 0, -1)
 
 
-def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | None = None,
-                         guard: bool = True,
+def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
                          residual: list[np.ndarray] | None = None) -> np.ndarray:
     """Eq. 14, per pixel: s = μ + Σs (Σs + Σn)⁻¹ (z − μ), on planes (C, M, N) float32.
 
     μ is the mean of the ``window``×``window`` neighbourhood (the pixel's
     segment), Σz its colour covariance, Σn = diag σn²(μ) and Σs = Σz − Σn made
     positive semi-definite by clipping the generalized eigenvalues of
-    (Σz, Σn) at 1.  The gain is computed on a grid (one point per ``stride``
-    pixels; the statistics change slowly at that scale) and interpolated
-    bilinearly.
+    (Σz, Σn) at 1.  The gain is computed on a grid of cells of ``window``
+    pixels (the statistics change slowly at that scale) and interpolated
+    bilinearly; its covariance window is wider by a cell on each side, so that
+    the grid points around a pixel see every edge its own window sees (near an
+    edge the gain then stays near 1 instead of pulling the pixel to a μ
+    blurred across the edge).
 
     Parameters
     ----------
     z : ndarray of shape (C, M, N), float32
-        The noisy planes, in [0, 1].
+        The noisy planes, in [0, 1]; C is 1 or 3.
     nlf : NLF
         Noise level function with C channels.
     window : int
         Side of the neighbourhood of μ (odd).
-    stride : int, optional
-        Spacing of the gain grid; default ``window`` (the reason is in
-        ``docs/adaptive-filters.md``).
-    guard : bool
-        Widen the covariance window by ``stride`` on each side, so that the
-        grid points around a pixel see every edge its own window sees.
     residual : list, optional
         If given, the noise σ left in each output plane is appended to it
-        (float32 (M, N) per channel, on the same grid, upsampled): with
-        s = μ + G (z − μ) and μ the mean of w² pixels of independent noise,
-        var(s_i) = Σ_j σ_j² (G_ij² (1 − 1/w²)) + σ_i²/w².
+        (float32 (M, N) per channel): with s = μ + G (z − μ) and μ the mean of
+        w² pixels of independent noise, var(s_i) = Σ_j σ_j² G_ij² (1 − 1/w²)
+        + σ_i²/w².
 
     Returns
     -------
@@ -122,74 +109,54 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | Non
     >>> bool(float(left[0].mean()) < 0.05), s.shape
     (True, (1, 32, 32))
     """
+    import cv2
+
     C, M, N = z.shape
-    if stride is None:
-        stride = window
-    # The covariance window is wider by the stride on each side, so that the
-    # grid points around a pixel see every edge that the pixel's own window
-    # (hence μ) sees: near an edge the gain then stays near 1 instead of
-    # pulling the pixel to a μ blurred across the edge.
-    cw = window + 2 * stride if guard else window
+    stride = window
     mu = [_box(z[c], window) for c in range(C)]
     pairs = [(i, j) for i in range(C) for j in range(i, C)]
-    if cw % stride == 0:
-        # Grid of cells of exactly stride × stride pixels (the last ones padded
-        # by reflection), point k at the centre of cell k; the statistics of
-        # the cw × cw window around it are a box of cw/stride cells over the
-        # cell means (one integer-factor area resize per plane, no full-size
-        # box filter), and the upsampling maps pixel x to grid (x − (stride −
-        # 1)/2)/stride exactly.
-        import cv2
-
-        small = (math.ceil(M / stride), math.ceil(N / stride))
-        pad = (small[0] * stride - M, small[1] * stride - N)
-        up_shape = (small[0] * stride, small[1] * stride)
-        k = cw // stride
-        cells = np.empty((C + len(pairs), *small), np.float32)
-        # In strips of 16 cell rows, so that the padded planes and the
-        # products stay in cache; the padding is the same as padding the
-        # whole plane (BORDER_REFLECT at the bottom and right edges).
-        strip = 16 if M >= stride and N >= stride else small[0]
-        for g0 in range(0, small[0], strip):
-            g1 = min(small[0], g0 + strip)
-            r0, r1 = g0 * stride, min(M, g1 * stride)
-            zs = []
-            for c in range(C):
-                a = z[c, r0:r1]
-                if r1 == M and pad[0]:
-                    a = (np.concatenate([a, z[c, M - pad[0]:M][::-1]]) if strip < small[0]
-                         else cv2.copyMakeBorder(a, 0, pad[0], 0, 0, cv2.BORDER_REFLECT))
-                zs.append(cv2.copyMakeBorder(a, 0, 0, 0, pad[1], cv2.BORDER_REFLECT)
-                          if pad[1] else a)
-            size = (small[1], g1 - g0)
-            for c in range(C):
-                cells[c, g0:g1] = cv2.resize(zs[c], size, interpolation=cv2.INTER_AREA)
-            for n, (i, j) in enumerate(pairs):
-                cells[C + n, g0:g1] = cv2.resize(zs[i] * zs[j], size,
-                                                 interpolation=cv2.INTER_AREA)
-
-        def coarse(cell: np.ndarray) -> np.ndarray:
-            return _box(cell.astype(np.float64), k) if k > 1 else cell.astype(np.float64)
-
-        mu_s = np.stack([coarse(cells[c]) for c in range(C)], -1)
-        mom_s = np.empty((*small, len(pairs)))
-        for n in range(len(pairs)):
-            mom_s[:, :, n] = coarse(cells[C + n])
-        del cells, zs
-
-        def upsample(g: np.ndarray) -> np.ndarray:
-            return _resize(np.ascontiguousarray(g, np.float32), up_shape)[:M, :N]
-    else:
-        small = (max(1, math.ceil(M / stride)), max(1, math.ceil(N / stride)))
-        mu_cw = mu if cw == window else [_box(z[c], cw) for c in range(C)]
-        mu_s = np.stack([_resize(m, small, area=True) for m in mu_cw], -1).astype(np.float64)
-        del mu_cw
-        mom_s = np.empty((*small, len(pairs)))
+    # Grid of cells of exactly stride × stride pixels (the last ones padded by
+    # reflection), point k at the centre of cell k; the statistics of the
+    # 3·stride window around it are a box of 3 cells over the cell means (one
+    # integer-factor area resize per plane, no full-size box filter), and the
+    # upsampling maps pixel x to grid (x − (stride − 1)/2)/stride exactly.
+    small = (math.ceil(M / stride), math.ceil(N / stride))
+    pad = (small[0] * stride - M, small[1] * stride - N)
+    up_shape = (small[0] * stride, small[1] * stride)
+    cells = np.empty((C + len(pairs), *small), np.float32)
+    # In strips of 16 cell rows, so that the padded planes and the products
+    # stay in cache; the padding is the same as padding the whole plane
+    # (BORDER_REFLECT at the bottom and right edges).
+    strip = 16 if M >= stride and N >= stride else small[0]
+    for g0 in range(0, small[0], strip):
+        g1 = min(small[0], g0 + strip)
+        r0, r1 = g0 * stride, min(M, g1 * stride)
+        zs = []
+        for c in range(C):
+            a = z[c, r0:r1]
+            if r1 == M and pad[0]:
+                a = (np.concatenate([a, z[c, M - pad[0]:M][::-1]]) if strip < small[0]
+                     else cv2.copyMakeBorder(a, 0, pad[0], 0, 0, cv2.BORDER_REFLECT))
+            zs.append(cv2.copyMakeBorder(a, 0, 0, 0, pad[1], cv2.BORDER_REFLECT)
+                      if pad[1] else a)
+        size = (small[1], g1 - g0)
+        for c in range(C):
+            cells[c, g0:g1] = cv2.resize(zs[c], size, interpolation=cv2.INTER_AREA)
         for n, (i, j) in enumerate(pairs):
-            mom_s[:, :, n] = _resize(_box(z[i] * z[j], cw), small, area=True)
+            cells[C + n, g0:g1] = cv2.resize(zs[i] * zs[j], size, interpolation=cv2.INTER_AREA)
 
-        def upsample(g: np.ndarray) -> np.ndarray:
-            return _resize(np.ascontiguousarray(g, np.float32), (M, N))
+    def coarse(cell: np.ndarray) -> np.ndarray:
+        return _box(cell.astype(np.float64), 3)
+
+    mu_s = np.stack([coarse(cells[c]) for c in range(C)], -1)
+    mom_s = np.empty((*small, len(pairs)))
+    for n in range(len(pairs)):
+        mom_s[:, :, n] = coarse(cells[C + n])
+    del cells, zs
+
+    def upsample(g: np.ndarray) -> np.ndarray:
+        return _resize(np.ascontiguousarray(g, np.float32), up_shape)[:M, :N]
+
     # Noise σ at the local mean (the pixel's noise-free intensity estimate).
     sn = np.empty_like(mu_s)
     for c in range(C):
@@ -210,24 +177,13 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int, stride: int | Non
         cov[:, :, i, j] = cov[:, :, j, i] = mom_s[:, :, n] - mu_s[:, :, i] * mu_s[:, :, j]
     # Whiten by the noise: A = D⁻¹ Σz D⁻¹ with D = diag σn.
     A = cov / (sn[:, :, :, None] * sn[:, :, None, :])
-    Gw = whitened_gain(A) if C == 3 else whitened_gain_eigh(A)
-    G = (Gw * (sn[:, :, :, None] / sn[:, :, None, :])).astype(np.float32)  # D Gw D⁻¹
+    G = (whitened_gain(A) * (sn[:, :, :, None] / sn[:, :, None, :])).astype(np.float32)
     if residual is not None:
         w2 = float(window * window)
         var = (np.einsum("...ij,...j->...i", G.astype(np.float64) ** 2, sn**2)
                * (1.0 - 1.0 / w2) + sn**2 / w2)
         residual.extend(upsample(np.sqrt(var[:, :, c])) for c in range(C))
-    if cw % stride == 0:
-        _apply_gain_blocked(z, mu, G, stride, out)
-        return out
-    d = [z[c] - mu[c] for c in range(C)]
-    for i in range(C):
-        acc = mu[i]
-        for j in range(C):
-            g = upsample(G[:, :, i, j])
-            np.multiply(g, d[j], out=g)
-            acc += g
-        out[i] = acc
+    _apply_gain_blocked(z, mu, G, stride, out)
     return out
 
 
@@ -268,47 +224,21 @@ def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stri
     starts = range(0, gm, block)
     if M * N >= common.THREAD_MIN_PIXELS:
         # Two strips at a time (they write disjoint rows; same output).
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=2) as pool:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
             list(pool.map(strip, starts))
     else:
         for k0 in starts:
             strip(k0)
 
 
-def whitened_gain_eigh(A: np.ndarray) -> np.ndarray:
-    """Gw = V diag(max(1 − 1/λ, 0)) Vᵀ of symmetric matrices A (..., C, C), by ``eigh``.
+def whitened_gain(A: np.ndarray, sweeps: int = 5) -> np.ndarray:
+    """Gw = V diag(max(1 − 1/λ, 0)) Vᵀ of symmetric 3×3 matrices A, by cyclic Jacobi rotations.
 
     The eq.-14 gain in noise-whitened coordinates, for A = D⁻¹ Σz D⁻¹ with
     D = diag σn: eigenvalues λ ≤ 1 (no signal above the noise) give gain 0.
-
-    Parameters
-    ----------
-    A : ndarray of shape (..., C, C)
-        Symmetric matrices.
-
-    Returns
-    -------
-    ndarray of shape (..., C, C)
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> whitened_gain_eigh(np.diag([4.0, 0.5])).round(3).tolist()
-    [[0.75, 0.0], [0.0, 0.0]]
-    """
-    lam, V = np.linalg.eigh(A)
-    w = np.where(lam > 1.0, 1.0 - 1.0 / np.maximum(lam, 1.0), 0.0)
-    return np.einsum("...ik,...k,...jk->...ij", V, w, V)
-
-
-def whitened_gain(A: np.ndarray, sweeps: int = 5) -> np.ndarray:
-    """:func:`whitened_gain_eigh` for 3×3 matrices by cyclic Jacobi rotations, vectorized.
-
-    One array per matrix entry instead of a LAPACK call per matrix (faster on
-    the many grid points of a large image).  Four sweeps reach float64
-    round-off on random and on (near-)degenerate matrices; five are run.
+    Vectorized: one array per matrix entry instead of a LAPACK call per
+    matrix.  Four sweeps reach float64 round-off on random and on
+    (near-)degenerate matrices; five are run.
 
     Parameters
     ----------
@@ -324,9 +254,8 @@ def whitened_gain(A: np.ndarray, sweeps: int = 5) -> np.ndarray:
     Examples
     --------
     >>> import numpy as np
-    >>> A = np.array([[3.0, 1.0, 0.0], [1.0, 3.0, 0.0], [0.0, 0.0, 0.5]])
-    >>> bool(np.allclose(whitened_gain(A), whitened_gain_eigh(A)))
-    True
+    >>> whitened_gain(np.diag([4.0, 2.0, 0.5])).round(3).tolist()[0]
+    [0.75, 0.0, 0.0]
     """
     shape = A.shape[:-2]
     a = {(i, j): np.array(A[..., i, j], np.float64).ravel() for i in range(3)

@@ -9,28 +9,19 @@ import pytest
 from apply_cases import add_noise, nlf_sqrt, pieces, rmse
 
 from camnoise.apply import denoise_bilateral
-from camnoise.apply.bilateral import (
-    ANCHOR_QUANTILES,
-    bilateral_anchored,
-    bilateral_exact,
-    bilateral_ladder,
-)
-from camnoise.apply.bilateral import _lagrange_stencil as lagrange_stencil
+from camnoise.apply.bilateral import ANCHOR_QUANTILES, bilateral_anchored, bilateral_exact
 from camnoise.apply.common import LUT_SIZE, SIGMA_FLOOR, kernel_radius
 from camnoise.apply.wiener import wiener_shrink_planes
-from camnoise.errors import InvalidInputError
 
 
-def test_binned_matches_exact_filter(rng):
+def test_vst_close_to_exact_filter(rng):
+    # The one-pass approximation of the input mode is looser than the exact
+    # per-pixel kernel but denoises as well.
     clean = pieces(48, 48)
     nlf = nlf_sqrt(0.004, 0.0001)
     noisy = add_noise(clean, nlf, rng)
-    fast = denoise_bilateral(noisy, nlf, method="binned", range_noise="input")
     exact = denoise_bilateral(noisy, nlf, method="exact", range_noise="input")
     sig = nlf.mean_sigma()
-    assert np.abs(fast - exact).max() < 0.1 * sig
-    assert np.abs(fast - exact).mean() < 0.005 * sig
-    # The one-pass approximation is looser but denoises as well.
     vst = denoise_bilateral(noisy, nlf, method="vst", range_noise="input")
     assert np.abs(vst - exact).mean() < 0.1 * sig
     assert rmse(vst, clean) < 1.15 * rmse(exact, clean)
@@ -53,65 +44,6 @@ def test_exact_bilateral_analytic_constant_kernel():
                 num += w * pad[r + di:r + di + 20, r + dj:r + dj + 20]
                 den += w
     np.testing.assert_allclose(out, num / den, atol=1e-9)
-
-
-def _lagrange_weight(pos: np.ndarray, k: int, n: int, order: int) -> np.ndarray:
-    """Weight of level ``k`` in each pixel's interpolation at ``pos``; 0 outside its stencil."""
-    first, basis = lagrange_stencil(pos, n, order)
-    j = k - first
-    w = np.zeros_like(pos)
-    for node, lb in enumerate(basis):
-        np.copyto(w, lb, where=j == node)
-    return w
-
-
-@pytest.mark.parametrize("order", [1, 2, 3])
-def test_lagrange_weights_reproduce_polynomials(order):
-    # The ladder's per-pixel weights are Lagrange interpolation in the level
-    # index: they sum to 1 and reproduce every polynomial of degree <= order
-    # exactly, at any position (ends of the ladder included).
-    n = 6
-    pos = np.linspace(0.0, n - 1, 157).astype(np.float32)
-    W = np.stack([_lagrange_weight(pos, k, n, order) for k in range(n)])
-    for deg in range(order + 1):
-        np.testing.assert_allclose((W * np.arange(n)[:, None] ** deg).sum(0), pos**deg,
-                                   rtol=1e-4, atol=1e-4)
-    # Only the order + 1 levels of each stencil are used, and exactly at a level
-    # the weight is 1 there.
-    assert ((W != 0).sum(0) <= order + 1).all()
-    at = np.arange(n, dtype=np.float32)
-    np.testing.assert_allclose(
-        np.stack([_lagrange_weight(at, k, n, order) for k in range(n)]), np.eye(n), atol=1e-6)
-
-
-def test_ladder_matches_exact_filter(shared_data):
-    # On a natural crop with the residual range σ map (which varies in space),
-    # the default ladder (cubic through 4 levels) stays close to the exact
-    # per-pixel filter; the linear ladder through the same levels does worse.
-    import cv2
-
-    from camnoise.model.simulate import simulate_noise, true_nlf
-
-    fn = sorted((shared_data / "images" / "BSDS500_images" / "train").glob("*.jpg"))[1]
-    clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[:96, :128, ::-1] / 255.0
-    noisy = simulate_noise(clean, crf=59, sigma_s=0.10, sigma_c=0.02, rng=4)
-    nlf = true_nlf(59, 0.10, 0.02)
-    planes = np.ascontiguousarray(np.moveaxis(noisy, -1, 0), dtype=np.float32)
-    rs: list[np.ndarray] = []
-    s = np.clip(wiener_shrink_planes(planes, nlf, 9, residual=rs), 0, 1)
-    sr = np.float32(1.95) * np.maximum(rs[1], np.float32(SIGMA_FLOOR))
-    assert sr.max() / sr.min() > 3  # a real spread of range σ
-    exact = bilateral_exact(s[1], None, 3.0, 1.95, sr=sr)
-    cubic = bilateral_ladder(s[1], None, 3.0, 1.95, sr=sr, block=40)
-    linear = bilateral_ladder(s[1], None, 3.0, 1.95, sr=sr, order=1, ratio=5.0)
-    d3, d1 = np.abs(cubic - exact), np.abs(linear - exact)
-    # Measured: mean 0.004 DN, max 0.17 DN (linear: mean 0.067 DN).
-    assert d3.mean() < 0.02 / 255
-    assert d3.max() < 1.0 / 255
-    assert d3.mean() < 0.2 * d1.mean()
-    # The public function gives the same as the private pieces.
-    out = denoise_bilateral(noisy, nlf, method="ladder")
-    np.testing.assert_allclose(out[:, :, 1], np.clip(cubic, 0, 1), atol=1e-6)
 
 
 def _residual_case(shared_data, level: tuple[float, float], rows: slice, cols: slice,
@@ -137,13 +69,12 @@ def test_anchored_matches_exact_filter(shared_data, level):
     # The default per-pixel range kernel (2 bilateral passes + the σr → 0 and
     # σr → ∞ limits, cubic in σr/(σr + σc)) against the exact per-pixel
     # filter with the same residual range σ map, on a natural crop at a low
-    # and a high noise level (σr spans 5-6× here; on 12 MP images it spans
-    # 20-80×, where it is closer to exact than the 4-pass ladder).
+    # and a high noise level (σr spans 5-6× here).
     noisy, s, nlf, sr = _residual_case(shared_data, level, slice(0, 160), slice(0, 200))
     c = 1
     assert sr[c].max() / sr[c].min() > 3  # a real spread of range σ
     exact = bilateral_exact(s[c], None, 3.0, 1.95, sr=sr[c])
-    anch = bilateral_anchored(s[c], None, 3.0, 1.95, sr=sr[c], block=48)
+    anch = bilateral_anchored(s[c], None, 3.0, 1.95, sr=sr[c])
     d = np.abs(anch - exact) * 255
     # Measured (DN of 8 bits): mean 0.036 / 0.077, max 0.87 / 2.7.
     assert d.mean() < 0.1
@@ -188,9 +119,3 @@ def test_anchored_limits_and_constant_sigma(rng):
         ref = cv2.bilateralFilter(img, 13, v, 3.0, borderType=cv2.BORDER_REFLECT_101)
         np.testing.assert_allclose(out[:, cols], ref[:, cols], atol=2e-6)
 
-
-def test_ladder_order_must_be_1_to_3():
-    band = np.full((24, 24), 0.5, np.float32)
-    sr = np.linspace(0.01, 0.1, 576, dtype=np.float32).reshape(24, 24)
-    with pytest.raises(InvalidInputError, match="order must be 1, 2 or 3"):
-        bilateral_ladder(band, None, 3.0, 1.95, sr=sr, order=4)

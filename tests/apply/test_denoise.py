@@ -138,14 +138,14 @@ def test_residual_range_noise_denoises_better(shared_data):
     clean = cv2.imread(str(fn), cv2.IMREAD_COLOR)[:160, :160, ::-1] / 255.0
     noisy = simulate_noise(clean, crf=59, sigma_s=0.05, sigma_c=0.01, rng=3)
     nlf = true_nlf(59, 0.05, 0.01)
-    e_in = rmse(denoise_bilateral(noisy, nlf, method="binned", range_noise="input"), clean)
-    e_res = rmse(denoise_bilateral(noisy, nlf, method="binned", range_noise="residual"), clean)
+    e_in = rmse(denoise_bilateral(noisy, nlf, method="exact", range_noise="input"), clean)
+    e_res = rmse(denoise_bilateral(noisy, nlf, range_noise="residual"), clean)
     e_res_x = rmse(denoise_bilateral(noisy, nlf, method="exact", range_noise="residual"), clean)
     assert e_res < 0.95 * e_in
     assert abs(e_res - e_res_x) < 0.02 * e_res
     # Without step (1) there is no residual: same as the input σn.
-    a = denoise_bilateral(noisy, nlf, method="binned", wiener=False)
-    b = denoise_bilateral(noisy, nlf, method="binned", wiener=False, range_noise="residual")
+    a = denoise_bilateral(noisy, nlf, method="exact", wiener=False, range_noise="input")
+    b = denoise_bilateral(noisy, nlf, method="exact", wiener=False, range_noise="residual")
     np.testing.assert_array_equal(a, b)
 
 
@@ -155,7 +155,7 @@ def test_residual_range_noise_bad_parameters():
                        match=r"range_noise must be one of .*'residual'.*'input'.*got 'output'"):
         denoise_bilateral(img, 0.01, range_noise="output")
     with pytest.raises(InvalidInputError,
-                       match="needs method='anchored', 'ladder', 'binned' or 'exact'"):
+                       match="needs method='anchored' or 'exact'"):
         denoise_bilateral(img, 0.01, range_noise="residual", method="vst")
     # The defaults: the residual mode with the anchored filter; vst for the input mode.
     ramp = np.clip(np.linspace(0.1, 0.9, 24)[None, :] + np.zeros((24, 1))
@@ -166,7 +166,6 @@ def test_residual_range_noise_bad_parameters():
     np.testing.assert_array_equal(
         denoise_bilateral(ramp, 0.02, range_noise="input"),
         denoise_bilateral(ramp, 0.02, range_noise="input", method="vst"))
-
 
 
 def test_threaded_bands_and_strips_equal_serial(rng, monkeypatch):

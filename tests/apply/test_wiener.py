@@ -7,12 +7,14 @@ import math
 import numpy as np
 
 from camnoise.apply.common import as_nlf
-from camnoise.apply.wiener import (
-    whitened_gain,
-    whitened_gain_eigh,
-    wiener_shrink,
-    wiener_shrink_planes,
-)
+from camnoise.apply.wiener import whitened_gain, wiener_shrink, wiener_shrink_planes
+
+
+def whitened_gain_eigh(A: np.ndarray) -> np.ndarray:
+    """The reference: Gw = V diag(max(1 − 1/λ, 0)) Vᵀ by LAPACK ``eigh``."""
+    lam, V = np.linalg.eigh(A)
+    w = np.where(lam > 1.0, 1.0 - 1.0 / np.maximum(lam, 1.0), 0.0)
+    return np.einsum("...ik,...k,...jk->...ij", V, w, V)
 
 
 def test_wiener_flat_and_edge(rng):
