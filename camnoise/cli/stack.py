@@ -245,6 +245,12 @@ def run_stack(args: argparse.Namespace, ctx: _Ctx) -> int:
             planned += [out / "nlf.json", out / "nlf.png"]
         ctx.plan(planned)
     st = _measure(src, args, ctx, write_session=out is not None and not args.out)
+    if ctx.session is not None and ctx.session.written:  # the session's own figure
+        sess = ctx.session
+        report.plot_stack_vs_single(
+            st, sess.truth, path=ctx.wrote(sess.session.path / "results" / "nlf.png"),
+            title=f"{sess.session.name}: stack NLF"
+            + (" (line: true NLF)" if sess.truth is not None else ""), protect=ctx.protect)
     inputs = src.inputs
     table = report.format_stack_table(st, rows=args.rows, title=f"{name}: stack NLF")
     extra: dict[str, Any] = {}

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import chdtri  # inverse upper-tail χ²
 
 from camnoise.nlf import N_BINS, bin_index
 from camnoise.stacks.accumulate import Accumulator
@@ -250,8 +251,6 @@ def outlier_reference(
     sigma : ndarray (C, 256)
         Robust σ per bin, stored units.
     """
-    from scipy.special import chdtri  # inverse upper-tail χ² (light import)
-
     var = acc.variance()
     C = acc.shape[2]
     sig = np.zeros((C, N_BINS))

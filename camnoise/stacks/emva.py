@@ -38,7 +38,11 @@ import numpy as np
 
 from camnoise._typing import PathLike
 from camnoise.errors import EstimationError, InvalidInputError, ReadError
-from camnoise.nlf import NLF, bin_centers
+from camnoise.io.readers import read_image, read_stack
+from camnoise.nlf import NLF, bin_centers, jsonable
+from camnoise.stacks.measure import measure_stack_nlf
+from camnoise.stacks.options import StackOptions
+from camnoise.stacks.ptc import PTCPoints
 
 __all__ = [
     "EMVADescriptor",
@@ -328,7 +332,7 @@ class EMVAResult:
             diagnostics={"u_e_sat": self.u_e_sat, "sigma_d": self.sigma_d},
         )
 
-    def photon_transfer_points(self) -> Any:
+    def photon_transfer_points(self) -> PTCPoints:
         """Return the pairs as photon-transfer points above black (dark offset subtracted).
 
         The levels are ``(μ_y − μ_y.dark) / (full − μ_y.dark)`` per bright step
@@ -337,8 +341,6 @@ class EMVAResult:
         per pixel.  These are the units of a DNG ``NoiseProfile`` with the black
         level at the dark offset.
         """
-        from camnoise.stacks.ptc import PTCPoints
-
         fs = self.full_scale - self.dark_offset
         n_pix = float(self.meta.get("width", 1) * self.meta.get("height", 1))
         x = np.concatenate([np.zeros(1), (self.mean - self.dark_mean) / fs])
@@ -349,8 +351,6 @@ class EMVAResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible summary (scalars and per-step arrays)."""
-        from camnoise.nlf import jsonable
-
         out: dict[str, Any] = {"type": "EMVAResult"}
         for name in self.__dataclass_fields__:
             out[name] = jsonable(getattr(self, name))
@@ -408,8 +408,6 @@ def measure_emva(
     Each bright pair is paired with the dark pair of the same exposure time;
     when there is none, with the dark pair of the nearest exposure time.
     """
-    from camnoise.io.readers import read_image
-
     d = descriptor if isinstance(descriptor, EMVADescriptor) else read_emva_descriptor(descriptor)
     if not 0 < fit_max <= 1:
         msg = f"fit_max must be in (0, 1], got {fit_max}"
@@ -521,9 +519,6 @@ def measure_emva(
 
 def _stack_spatial(step: EMVAStep, bits: int) -> tuple[float, float]:
     """Spatial variance (temporal part removed) and mean of a stack's mean image, in DN."""
-    from camnoise.io.readers import read_stack
-    from camnoise.stacks.stack import StackOptions, measure_stack_nlf
-
     full = float(2**bits - 1)
     res = measure_stack_nlf(
         read_stack(step.paths, bit_depth=bits), StackOptions(drift="none", min_pixels_per_bin=1)

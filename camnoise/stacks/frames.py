@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from camnoise.errors import InvalidInputError
+from camnoise.io.readers import Frame, read_image
 
 __all__ = ["StackItem", "ident_of", "prefetch", "to_item"]
 
@@ -47,8 +48,6 @@ def ident_of(obj: Any, k: int) -> str:
 
 def to_item(obj: Any, k: int) -> StackItem:
     """Read frame ``k`` (path, Frame or array) into a :class:`StackItem`, validated."""
-    from camnoise.io.readers import Frame, read_image
-
     if isinstance(obj, str | os.PathLike):
         reader = getattr(obj, "read", None)
         obj = reader() if callable(reader) else read_image(obj)

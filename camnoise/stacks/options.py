@@ -25,13 +25,6 @@ __all__ = ["DRIFT_MODES", "REGISTRATION_MODES", "StackOptions"]
 REGISTRATION_MODES = ("none", "phase")
 DRIFT_MODES = ("none", "measure", "correct")
 
-# Names of earlier releases, so that an old session.toml gets a precise error.
-_RENAMED = {
-    "min_count": "min_pixels_per_bin",
-    "reject_outliers": "outlier_sigma",
-    "stop_rel_width": "stop_relative_width",
-    "check_every": "stop_check_every",
-}
 # Settings that change how the work is split, not the result (left out of the checkpoint key).
 _WORK_ONLY = ("tile_rows", "checkpoint_every")
 
@@ -57,7 +50,7 @@ class StackOptions:
         Global brightness drift (flicker, source instability): the ratio of
         each frame's signal above black to the first frame's is measured
         with its standard error; ``"correct"`` divides it out when it is
-        statistically significant (see ``docs/stack-drift.md``).
+        statistically significant (see ``tools/results/stack-drift.md``).
     black_level : float, optional
         Black level in normalized units used by the drift ratio; by default
         the frames' own black level (``Frame.offset``; 0 for plain arrays).
@@ -159,9 +152,6 @@ class StackOptions:
         """Options from a mapping (e.g. a ``[measure]`` TOML table); unknown names raise."""
         known = {f.name for f in fields(cls)}
         for k in d:
-            if k in _RENAMED:
-                msg = f"stack option {k!r} was renamed {_RENAMED[k]!r}; use the new name"
-                raise InvalidInputError(msg)
             if k not in known:
                 msg = f"unknown stack option {k!r}; expected one of {sorted(known)}"
                 raise InvalidInputError(msg)

@@ -34,9 +34,12 @@ from typing import Any
 
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
+from camnoise.stacks.emva import measure_emva
 from camnoise.stacks.options import StackOptions
+from camnoise.stacks.ptc import fit_photon_transfer
 from camnoise.stacks.series import SeriesResult, SeriesStack, measure_series
-from camnoise.stacks.session_frames import glob_frames, read_frame
+from camnoise.stacks.session import load_session, measure_options, read_session_toml
+from camnoise.stacks.session_frames import SessionFrames, glob_frames, read_frame
 
 __all__ = ["SeriesSession", "load_series_session", "measure_series_session"]
 
@@ -91,8 +94,6 @@ def load_series_session(path: PathLike) -> SeriesSession:
         No ``[series]`` (nor ``emva``), unknown ``group_by``, stacks without
         an ISO in the table or the files, bad ``[measure]`` options.
     """
-    from camnoise.stacks.session import load_session, measure_options, read_session_toml
-
     folder, toml, doc = read_session_toml(path)
     s = doc.get("session", {})
     options = measure_options(toml, doc.get("measure", {}))
@@ -165,12 +166,8 @@ def measure_series_session(
     ss = session if isinstance(session, SeriesSession) else load_series_session(session)
     if ss.emva is not None:
         return _emva_series(ss)
-    from camnoise.stacks.session import _LazyFrames
-
     stacks = tuple(
-        SeriesStack(
-            s.iso, s.exposure, _LazyFrames(tuple(s.frames), ss.bit_depth, ss.kind), s.label
-        )
+        SeriesStack(s.iso, s.exposure, SessionFrames(s.frames, ss.bit_depth, ss.kind), s.label)
         for s in ss.stacks
     )
     bar = None
@@ -192,12 +189,6 @@ def measure_series_session(
 
 def _emva_series(ss: SeriesSession) -> SeriesResult:
     """Measure an EMVA 1288 pair set as a one-ISO, one-plane photon-transfer series."""
-    from camnoise.stacks.emva import measure_emva
-    from camnoise.stacks.ptc import fit_photon_transfer
-
-    if ss.emva is None:  # pragma: no cover - guarded by the caller
-        msg = "not an EMVA session"
-        raise InvalidInputError(msg)
     res = measure_emva(ss.emva, spatial=False)
     iso = ss.iso if ss.iso is not None else 100.0
     pts = res.photon_transfer_points()

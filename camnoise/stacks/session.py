@@ -30,30 +30,37 @@ A session folder holds
 * ``MANIFEST``: ``name sha256`` per line (pooch registry format) for the
   frames (names relative to the session folder or to ``data_root`` for EMVA).
 
-:func:`measure_session` writes ``results/nlf.json`` (schema version, session
-description, the :class:`~camnoise.nlf.StackNLF`, EMVA figures) and
-``results/nlf.png`` atomically.  Long stacks are checkpointed in
-``.checkpoint.npz`` so that an interrupted run resumes with an identical result.
+:func:`measure_session` returns a :class:`SessionResult` and writes
+``results/nlf.json`` (:meth:`SessionResult.to_dict`: schema version, session
+description, the :class:`~camnoise.nlf.StackNLF`, EMVA figures) atomically; the
+figure ``results/nlf.png`` is drawn by whoever renders the result (``camnoise
+stack``).  Long stacks are checkpointed in ``.checkpoint.npz`` so that an
+interrupted run resumes with an identical result.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tomllib
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.special import chdtri  # inverse upper-tail χ²
 
-from camnoise._atomic import atomic_write_json
+from camnoise._atomic import atomic_write_json, atomic_write_text
 from camnoise._registry import parse_registry, sha256_file
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import NLF, SCHEMA_VERSION, StackNLF, jsonable
+from camnoise.model.crf import as_crf
+from camnoise.model.simulate import DEMOSAIC_FACTORS
+from camnoise.nlf import N_BINS, NLF, SCHEMA_VERSION, StackNLF, bin_centers, bin_index, jsonable
+from camnoise.stacks.emva import EMVAResult, measure_emva, read_emva_descriptor
+from camnoise.stacks.measure import measure_stack_nlf
 from camnoise.stacks.options import StackOptions
-from camnoise.stacks.session_frames import glob_frames, read_frame
+from camnoise.stacks.session_frames import SessionFrames, glob_frames
 
 __all__ = [
     "SESSION_SCHEMA",
@@ -145,10 +152,22 @@ class SessionResult:
 
     stack: StackNLF
     session: Session
-    emva: Any = None
+    emva: EMVAResult | None = None
     truth: NLF | None = None
     summary: dict[str, Any] = field(default_factory=dict)
     written: tuple[Path, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the ``results/nlf.json`` document (JSON-compatible)."""
+        return jsonable({
+            "schema": SESSION_SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "session": self.session.describe(),
+            "summary": self.summary,
+            "stack": self.stack.to_dict(),
+            "emva": None if self.emva is None else self.emva.to_dict(),
+            "truth": None if self.truth is None else self.truth.to_dict(),
+        })
 
 
 def _rel(p: Path, base: Path) -> str:
@@ -281,8 +300,6 @@ def load_manifest(path: PathLike) -> dict[str, str]:
 
 def write_manifest(path: PathLike, files: list[Path], base: Path, *, header: str = "") -> Path:
     """Write a ``name sha256`` registry of ``files`` (names relative to ``base``), atomically."""
-    from camnoise._atomic import atomic_write_text
-
     lines = [f"# {line}" for line in header.splitlines()] if header else []
     lines += [f"{_rel(f, base)} {sha256_file(f)}" for f in files]
     return atomic_write_text(path, "\n".join(lines) + "\n")
@@ -330,7 +347,7 @@ def measure_session(
     verify : bool
         Check the frames against ``MANIFEST`` (entries that are listed).
     write : bool
-        Write ``results/nlf.json`` and ``results/nlf.png``.
+        Write ``results/nlf.json``.
     stop_after : int, optional
         Stop after this many frames, leaving the checkpoint (raises
         :class:`camnoise.stacks.measure.StackInterrupted`); for tests and for splitting
@@ -347,13 +364,9 @@ def measure_session(
     InvalidInputError, StackMismatchError
         From the stack measurement.
     """
-    from camnoise.stacks.stack import measure_stack_nlf
-
     session = load_session(path)
     emva_res = None
     if session.emva is not None:
-        from camnoise.stacks.emva import measure_emva, read_emva_descriptor
-
         desc = read_emva_descriptor(session.emva)
         if verify:
             files = [f for s in desc.steps for f in s.paths]
@@ -363,7 +376,7 @@ def measure_session(
     else:
         if verify:
             _verify(session, list(session.frames), session.path)
-        frames = _LazyFrames(session.frames, session.bit_depth, session.kind)
+        frames = SessionFrames(session.frames, session.bit_depth, session.kind)
         stack = measure_stack_nlf(
             frames,
             session.measure,
@@ -375,56 +388,14 @@ def measure_session(
         stack = _with_meta(stack, session)
     truth = _truth(session, stack)
     summary = _summary(stack, truth, emva_res)
-    written: list[Path] = []
-    if write:
-        res_dir = session.path / "results"
-        doc = {
-            "schema": SESSION_SCHEMA,
-            "schema_version": SCHEMA_VERSION,
-            "session": session.describe(),
-            "summary": summary,
-            "stack": stack.to_dict(),
-            "emva": None if emva_res is None else emva_res.to_dict(),
-            "truth": None if truth is None else truth.to_dict(),
-        }
-        written.append(atomic_write_json(res_dir / "nlf.json", jsonable(doc)))
-        written.append(_plot(stack, truth, res_dir / "nlf.png", session.name))
-    return SessionResult(stack, session, emva_res, truth, summary, tuple(written))
-
-
-class _LazyFrames(Sequence):  # type: ignore[type-arg]
-    """A sequence of frame paths read on access (skipping on resume costs nothing)."""
-
-    def __init__(self, paths: tuple[Path, ...], bit_depth: int | None, kind: str) -> None:
-        self.paths = paths
-        self.bit_depth = bit_depth
-        self.kind = kind
-
-    def __len__(self) -> int:
-        return len(self.paths)
-
-    def __getitem__(self, k: Any) -> Any:
-        return _FrameOrPath(self.paths[k], self.bit_depth, self.kind)
-
-
-class _FrameOrPath(os.PathLike):  # type: ignore[type-arg]
-    """A path that the stack reads with the session's bit depth and raw mode."""
-
-    def __init__(self, path: Path, bit_depth: int | None, kind: str) -> None:
-        self.path = path
-        self.bit_depth = bit_depth
-        self.kind = kind
-
-    def __fspath__(self) -> str:
-        return str(self.path)
-
-    def read(self) -> Any:
-        return read_frame(self.path, self.bit_depth, self.kind)
+    res = SessionResult(stack, session, emva_res, truth, summary)
+    if not write:
+        return res
+    path = atomic_write_json(session.path / "results" / "nlf.json", res.to_dict())
+    return dataclasses.replace(res, written=(path,))
 
 
 def _with_meta(stack: StackNLF, session: Session) -> StackNLF:
-    import dataclasses
-
     meta = dict(stack.meta)
     meta["frames"] = [_rel(Path(f), session.path) for f in meta.get("frames", [])]
     meta.update(
@@ -437,12 +408,8 @@ def _with_meta(stack: StackNLF, session: Session) -> StackNLF:
     return dataclasses.replace(stack, meta=meta)
 
 
-def _emva_stack(res: Any, session: Session) -> StackNLF:
+def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
     """Build a StackNLF from the EMVA pairs: each unsaturated bright step in its bin."""
-    from scipy.special import chdtri  # inverse upper-tail χ² (light import)
-
-    from camnoise.nlf import N_BINS, bin_centers, bin_index
-
     full = res.full_scale
     n_pix = int(res.meta["width"] * res.meta["height"])
     sum_v = np.zeros(N_BINS)
@@ -497,10 +464,6 @@ def _truth(session: Session, stack: StackNLF) -> NLF | None:
     t = session.truth
     if not t:
         return None
-    from camnoise.model.crf import as_crf
-    from camnoise.model.simulate import DEMOSAIC_FACTORS
-    from camnoise.nlf import bin_centers
-
     f = as_crf(t["crf"])
     ss, sc = float(t["sigma_s"]), float(t["sigma_c"])
     L = np.linspace(0.0, 1.0, 4097)
@@ -530,7 +493,7 @@ def _truth(session: Session, stack: StackNLF) -> NLF | None:
     )
 
 
-def _summary(stack: StackNLF, truth: NLF | None, emva: Any) -> dict[str, Any]:
+def _summary(stack: StackNLF, truth: NLF | None, emva: EMVAResult | None) -> dict[str, Any]:
     out: dict[str, Any] = {
         "n_frames": stack.n_frames,
         "channels": list(stack.channels),
@@ -560,17 +523,3 @@ def _summary(stack: StackNLF, truth: NLF | None, emva: Any) -> dict[str, Any]:
             "prnu_percent": emva.prnu_percent,
         }
     return out
-
-
-
-
-def _plot(stack: StackNLF, truth: NLF | None, path: Path, title: str) -> Path:
-    from camnoise.outputs import report
-
-    report.plot_stack_vs_single(
-        stack,
-        truth,
-        path=path,
-        title=f"{title}: stack NLF" + (" (line: true NLF)" if truth is not None else ""),
-    )
-    return path

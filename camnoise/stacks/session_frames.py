@@ -7,12 +7,15 @@ series (:mod:`camnoise.stacks.series_session`).
 from __future__ import annotations
 
 import glob
+import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from camnoise.errors import InvalidInputError, ReadError
+from camnoise.io.readers import Frame, read_image
 
-__all__ = ["glob_frames", "read_frame"]
+__all__ = ["SessionFrames", "glob_frames", "read_frame"]
 
 
 def glob_frames(folder: Path, pats: Any, where: str, *, hint: str = "") -> list[Path]:
@@ -36,8 +39,41 @@ def glob_frames(folder: Path, pats: Any, where: str, *, hint: str = "") -> list[
     return out
 
 
-def read_frame(path: Path, bit_depth: int | None, kind: str) -> Any:
+def read_frame(path: Path, bit_depth: int | None, kind: str) -> Frame:
     """Read one frame of a session: CFA planes of a ``"raw"`` session, else RGB."""
-    from camnoise.io.readers import read_image
-
     return read_image(path, bit_depth=bit_depth, raw_mode="cfa" if kind == "raw" else "rgb")
+
+
+class SessionFrames(Sequence):  # type: ignore[type-arg]
+    """A session's frame paths as a sequence the stack reads on access.
+
+    Each item is a path (its identity in a checkpoint) that
+    :func:`camnoise.measure_stack_nlf` reads with the session's bit depth and
+    raw mode, so skipping frames on resume reads nothing.
+    """
+
+    def __init__(self, paths: Sequence[Path], bit_depth: int | None, kind: str) -> None:
+        self.paths = tuple(paths)
+        self.bit_depth = bit_depth
+        self.kind = kind
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def __getitem__(self, k: Any) -> Any:
+        return _SessionPath(self.paths[k], self.bit_depth, self.kind)
+
+
+class _SessionPath(os.PathLike):  # type: ignore[type-arg]
+    """A path that the stack reads with the session's bit depth and raw mode."""
+
+    def __init__(self, path: Path, bit_depth: int | None, kind: str) -> None:
+        self.path = path
+        self.bit_depth = bit_depth
+        self.kind = kind
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+    def read(self) -> Frame:
+        return read_frame(self.path, self.bit_depth, self.kind)

@@ -71,7 +71,8 @@ def test_measure_session_writes_results(session_dir):
     assert doc["session"]["camera"] == "test cam"
     assert doc["stack"]["type"] == "StackNLF"
     assert doc["stack"]["n_frames"] == 7
-    assert (session_dir / "results" / "nlf.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert res.written == (session_dir / "results" / "nlf.json",)  # the figure is the CLI's
+    assert res.to_dict() == doc
     assert res.stack.meta["frames"][0] == "frames/f00.png"
     assert res.summary["truth_coverage"] > 0.85
     assert res.summary["truth_median_rel_error"] < 0.03

@@ -446,7 +446,7 @@ def test_options_are_validated_once_with_clear_errors():
         StackOptions(min_frames=1)
     with pytest.raises(InvalidInputError, match="max_clipped_fraction"):
         StackOptions(max_clipped_fraction=1.5)
-    with pytest.raises(InvalidInputError, match="renamed 'min_pixels_per_bin'"):
+    with pytest.raises(InvalidInputError, match="unknown stack option 'min_count'"):
         StackOptions.from_dict({"min_count": 3})
     with pytest.raises(InvalidInputError, match="unknown stack option 'speed'"):
         measure_stack_nlf([np.zeros((4, 4))] * 2, {"speed": 3})
