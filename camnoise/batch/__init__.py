@@ -19,6 +19,7 @@ __all__ = [
     "GroupRepeatability",
     "InputSpec",
     "expand_inputs",
+    "format_groups",
     "read_results",
     "repeatability_by_group",
     "run",
@@ -34,6 +35,7 @@ _LAZY = {
     "expand_inputs": "camnoise.batch.inputs",
     "read_results": "camnoise.batch.table",
     "GroupRepeatability": "camnoise.batch.group",
+    "format_groups": "camnoise.batch.group",
     "repeatability_by_group": "camnoise.batch.group",
     "write_group_report": "camnoise.batch.group",
 }

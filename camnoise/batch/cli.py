@@ -1,21 +1,28 @@
 """Command line of the batch tools: ``camnoise batch``, ``repeatability --from``, ``report``.
 
 The main parser (:mod:`camnoise.cli`) registers these with one call each; the
-functions here parse nothing else, call :mod:`camnoise.batch` and print.  Dask
-and pyarrow are imported only when a batch command runs.  Exit status: 0 on
-success, 1 when some inputs failed (their rows hold the errors) or a data
-error, 2 on a usage error, 130 when interrupted (finished rows are kept).
+functions here parse nothing else, call :mod:`camnoise.batch` (through its lazy
+names, so that Dask, pyarrow and the estimator are imported only when a batch
+command runs) and print.  Exit status: 0 on success, 1 when some inputs failed
+(their rows hold the errors) or a data error, 2 on a usage error, 130 when
+interrupted (finished rows are kept).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from camnoise import batch
 from camnoise._argtypes import fraction as _fraction
 from camnoise._argtypes import positive_int as _positive_int
+from camnoise.errors import CamnoiseError
 
 __all__ = [
     "add_parser",
@@ -43,7 +50,7 @@ def add_parser(subparsers: Any, *, parents: list[argparse.ArgumentParser]) -> An
                         "calibration-session folders for --job stack")
     b.add_argument("--out", required=True, metavar="RESULTS",
                    help="results folder (Parquet dataset); rows already there are kept")
-    b.add_argument("--job", choices=("estimate", "posterior", "stack", "session"),
+    b.add_argument("--job", choices=("estimate", "posterior", "stack"),
                    default="estimate", help="what to compute per input (default estimate)")
     b.add_argument("--scheduler", metavar="ADDRESS",
                    help="tcp://HOST:PORT of a running Dask scheduler, or 'synchronous' to run "
@@ -84,19 +91,15 @@ def cmd_batch(args: argparse.Namespace, ctx: Any) -> int:
                          "be combined with --scheduler\n")
         return 2
     try:
-        from camnoise.batch.engine import BatchInterrupted, run, sigterm_as_interrupt
+        run, interrupted = batch.run, batch.BatchInterrupted
     except ImportError as exc:
-        from camnoise.errors import CamnoiseError
-
         msg = (f"camnoise batch needs Dask ({exc}); install it with "
                "pip install 'camnoise[batch]'")
         raise CamnoiseError(msg) from None
-    from camnoise.batch.jobs import BatchOptions
-
     est: dict[str, Any] = {}
     if getattr(args, "components", None) is not None:
         est["components"] = args.components
-    options = BatchOptions(job=args.job, seed=args.seed, estimate=est,
+    options = batch.BatchOptions(job=args.job, seed=args.seed, estimate=est,
                            credibility=args.credibility, max_steps=args.max_steps,
                            split_half=args.split_half, raw_mode=args.raw_mode,
                            bit_depth=args.bit_depth)
@@ -106,13 +109,31 @@ def cmd_batch(args: argparse.Namespace, ctx: Any) -> int:
                           workers=args.workers, retry_errors=args.retry_errors,
                           partition_rows=args.partition_rows, group=args.inputs_per_task,
                           progress=ctx.show_progress())
-    except BatchInterrupted as exc:
+    except interrupted as exc:
         _print_summary(ctx, exc.summary)
         ctx.stderr.write("camnoise: interrupted; finished rows are in the table, run the same "
                          "command again to finish\n")
         return 130
     _print_summary(ctx, summary)
     return 1 if summary.n_failed else 0
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt like SIGINT (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _print_summary(ctx: Any, summary: Any) -> None:
@@ -144,15 +165,13 @@ def repeatability_usage(args: argparse.Namespace) -> str | None:
 
 def cmd_repeatability(args: argparse.Namespace, ctx: Any) -> int:
     """Run ``camnoise repeatability --from RESULTS``; print each group's verdict (exit 0)."""
-    from camnoise.batch.group import format_groups, repeatability_by_group
-
-    groups = repeatability_by_group(args.from_results, group_by=args.group_by,
+    groups = batch.repeatability_by_group(args.from_results, group_by=args.group_by,
                                     quantile=args.quantile)
     if ctx.args.json:
         ctx.out(json.dumps({"groups": [g.to_dict() for g in groups]}, indent=2,
                            allow_nan=False))
     else:
-        ctx.out(format_groups(groups))
+        ctx.out(batch.format_groups(groups))
     return 0
 
 
@@ -174,11 +193,9 @@ def add_report_options(parser: argparse.ArgumentParser) -> None:
 
 def cmd_report(args: argparse.Namespace, ctx: Any) -> int:
     """Write ``camnoise report RESULTS``: an index page and one page per group."""
-    from camnoise.batch.group import write_group_report
-
     results = Path(args.documents[0])
     index = Path(args.output) if args.output else ctx.out_dir() / "batch-report" / "index.html"
-    files = write_group_report(results, index, group_by=args.group_by,
+    files = batch.write_group_report(results, index, group_by=args.group_by,
                                title=args.title, protect=[results])
     doc = {"output": str(index), "pages": [str(p) for p in files[1:]],
            "results": str(results)}

@@ -16,8 +16,6 @@ import contextlib
 import logging
 import math
 import os
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass
@@ -26,18 +24,18 @@ from typing import Any
 
 import dask
 import numpy as np
-from distributed import Client, LocalCluster, as_completed
+from distributed import Client, KilledWorker, LocalCluster, as_completed
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from camnoise._atomic import atomic_write_json
 from camnoise._typing import PathLike
 from camnoise.batch.inputs import InputSpec, expand_inputs
-from camnoise.batch.jobs import BatchOptions, run_task, run_tasks, warm_up
-from camnoise.batch.table import ResultsWriter, existing_keys, new_run_id
+from camnoise.batch.jobs import BatchOptions, new_row, run_task, run_tasks, warm_up
+from camnoise.batch.table import ResultsWriter, existing_keys, new_run_id, row_key
 from camnoise.errors import InvalidInputError
 
-__all__ = ["BatchInterrupted", "BatchSummary", "group_size", "make_local_cluster", "run",
-           "sigterm_as_interrupt"]
+__all__ = ["BatchInterrupted", "BatchSummary", "WarmUp", "group_size", "make_local_cluster",
+           "run"]
 
 SYNCHRONOUS = "synchronous"
 _THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -171,24 +169,6 @@ class WarmUp(WorkerPlugin):
         warm_up()
 
 
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises KeyboardInterrupt like SIGINT (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.getsignal(signal.SIGTERM)
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def default_workers() -> int:
     """Worker processes of the default LocalCluster: the CPUs this process may use."""
     try:
@@ -259,20 +239,16 @@ def _engine(client: Client | None, scheduler: str | None, workers: int | None
 
 def _lost_row(spec: InputSpec, options: BatchOptions, exc: BaseException) -> dict[str, Any]:
     """Row for a task whose worker died more often than Dask allows."""
-    from camnoise.batch.jobs import _failed, _now
-
-    r: dict[str, Any] = {**spec.to_dict(), "job": options.job,
-                         "options_hash": options.options_hash(), "status": "ok",
-                         "started_at": _now(), "finished_at": _now()}
-    _failed(r, exc)
-    r["error"] = ("the worker process died while processing this input, repeatedly "
-                  f"({r['error']}); the input may need more memory than a worker has")
-    return r
+    row = new_row(spec, options)
+    why = " ".join(str(exc).split()) or type(exc).__name__
+    return {**row, "worker": None, "finished_at": row["started_at"], "status": "error",
+            "error_type": type(exc).__name__,
+            "error": f"the worker process died while processing this input, repeatedly "
+                     f"({why}); the input may need more memory than a worker has"}
 
 
 def _key(row: Mapping[str, Any]) -> tuple[str, str]:
-    sha = row.get("sha256")
-    return (str(sha) if sha is not None else f"path:{row['path']}", str(row["options_hash"]))
+    return row_key(row.get("sha256"), row["path"], row["options_hash"])
 
 
 def run(
@@ -302,7 +278,7 @@ def run(
     out : str or Path
         The results folder (a Parquet dataset; created if missing).  Rows it
         already holds for the same options are not computed again.
-    job : {"estimate", "posterior", "stack", "session"}
+    job : {"estimate", "posterior", "stack"}
         What to compute per input (ignored when ``options`` is given).
     options : BatchOptions, optional
         Full options (job, seed, estimator keywords...).
@@ -338,7 +314,8 @@ def run(
     Raises
     ------
     BatchInterrupted
-        On SIGINT (or SIGTERM inside :func:`sigterm_as_interrupt`), after
+        On SIGINT (or SIGTERM where it raises KeyboardInterrupt, as in the
+        command line), after
         every finished row was written; ``.summary`` tells what remains.
     InvalidInputError
         Bad options, or inputs that expand to nothing.
@@ -353,10 +330,10 @@ def run(
     ``distributed.admin.tick.interval: 1s``) and no ``MALLOC_TRIM_THRESHOLD_``
     in ``distributed.nanny.pre-spawn-environ`` give the same per-task cost.
 
-    Interrupts: SIGINT (and SIGTERM within :func:`sigterm_as_interrupt`, as
-    the command line does) cancel the tasks in flight and write every finished
-    row.  A hard kill of this driving process loses the rows not yet written:
-    at most ``partition_rows`` rows or ``flush_seconds`` of results.
+    Interrupts: SIGINT (and SIGTERM in the command line) cancel the tasks in
+    flight and write every finished row.  A hard kill of this driving process
+    loses the rows not yet written: at most ``partition_rows`` rows or
+    ``flush_seconds`` of results.
     """
     t_start = time.perf_counter()
     opts = options if options is not None else BatchOptions(job=job)
@@ -504,8 +481,6 @@ def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarr
            run_id: str, window: int, take: Callable[[dict[str, Any]], None],
            counts: dict[str, int], group: int | None = None) -> None:
     """Keep ``window`` tasks in flight and hand each result row to ``take``."""
-    from distributed import KilledWorker
-
     known_f = c.scatter(known, broadcast=True) if known is not None else None
     n_threads = max(sum(c.nthreads().values()), 1)
     pending = list(reversed(todo))  # popped from the end: submission in input order
@@ -560,8 +535,6 @@ def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarr
 def _progress_bar(progress: bool, total: int) -> Any:
     if not progress:
         return None
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return None
+    from tqdm.auto import tqdm
+
     return tqdm(total=total, desc="batch", unit="input", leave=False)

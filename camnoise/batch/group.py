@@ -24,15 +24,17 @@ from typing import Any
 import numpy as np
 
 from camnoise._typing import PathLike
+from camnoise.batch.table import read_results
 from camnoise.errors import InvalidInputError
+from camnoise.nlf import NLF, bin_centers
+from camnoise.outputs import repeat, report
 
-__all__ = ["DEFAULT_GROUP_BY", "GroupRepeatability", "repeatability_by_group",
+__all__ = ["DEFAULT_GROUP_BY", "GroupRepeatability", "format_groups", "repeatability_by_group",
            "write_group_report"]
 
 DEFAULT_GROUP_BY = ("maker", "model", "iso")
 _GROUPABLE = ("maker", "model", "iso", "exposure", "job", "options_hash", "method", "kind",
               "height", "width", "n_channels", "camnoise_version")
-_N_BINS = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,8 +127,6 @@ def _parse_group_by(group_by: str | Sequence[str]) -> tuple[str, ...]:
 
 
 def _rows(results: Any, cols: Sequence[str]) -> list[dict[str, Any]]:
-    from camnoise.batch.table import read_results
-
     need = ["path", "status", "sigma", "valid", "channels", "split_half", "options_hash",
             "job", *cols]
     table = (read_results(results, columns=list(dict.fromkeys(need)))
@@ -140,11 +140,9 @@ def _rows(results: Any, cols: Sequence[str]) -> list[dict[str, Any]]:
             and r["job"] in ("estimate", "posterior")]
 
 
-def _nlf(row: dict[str, Any]) -> Any:
-    from camnoise import NLF
-
+def _nlf(row: dict[str, Any]) -> NLF:
     sigma = np.asarray(row["sigma"], dtype=np.float64)
-    return NLF(intensity=(np.arange(sigma.shape[1]) + 0.5) / sigma.shape[1], sigma=sigma,
+    return NLF(intensity=bin_centers(), sigma=sigma,
                valid=np.asarray(row["valid"], dtype=bool), channels=tuple(row["channels"]),
                method=str(row["job"]))
 
@@ -183,8 +181,6 @@ def repeatability_by_group(
     InvalidInputError
         Unknown columns or a bad quantile.
     """
-    from camnoise.outputs import repeat
-
     if not 0 < quantile < 1:
         msg = f"quantile must be in (0, 1), got {quantile!r}"
         raise InvalidInputError(msg)
@@ -289,8 +285,6 @@ def write_group_report(
     tuple of Path
         The index, then the group pages.
     """
-    from camnoise.outputs import report
-
     groups = repeatability_by_group(results, group_by=group_by, quantile=quantile)
     index = Path(out)
     pages: list[Path] = []

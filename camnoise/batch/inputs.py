@@ -15,18 +15,18 @@ from pathlib import Path
 
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
+from camnoise.io import RAW_SUFFIXES
 
 __all__ = ["IMAGE_SUFFIXES", "LIST_SUFFIXES", "InputSpec", "expand_inputs", "frame_paths"]
 
 IMAGE_SUFFIXES = frozenset(
-    {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".pgm", ".ppm", ".bmp"}
+    {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".pgm", ".ppm", ".bmp", *RAW_SUFFIXES}
 )
-"""Suffixes treated as images when a folder is searched (raw suffixes are added)."""
+"""Suffixes treated as images when a folder is searched (camera raw included)."""
 LIST_SUFFIXES = frozenset({".txt", ".lst", ".list"})
 """A file with one of these suffixes is a list of inputs, one per line."""
 _GLOB_CHARS = frozenset("*?[")
 SESSION_FILE = "session.toml"
-_JOBS_ON_SESSIONS = ("stack", "session")
 
 
 @dataclass(frozen=True)
@@ -58,28 +58,21 @@ class InputSpec:
                 "mtime_ns": self.mtime_ns}
 
 
-def _image_suffixes() -> frozenset[str]:
-    from camnoise.io import RAW_SUFFIXES
-
-    return IMAGE_SUFFIXES | frozenset(RAW_SUFFIXES)
-
-
 def _visible(p: Path, root: Path) -> bool:
     """Return False for hidden files or files inside hidden folders below ``root``."""
     return not any(part.startswith(".") for part in p.relative_to(root).parts)
 
 
 def _images_in(folder: Path) -> list[Path]:
-    kinds = _image_suffixes()
     return sorted(p for p in folder.rglob("*")
-                  if p.is_file() and p.suffix.lower() in kinds and _visible(p, folder))
+                  if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and _visible(p, folder))
 
 
 def frame_paths(folder: PathLike) -> list[Path]:
     """Return the frame files of a stack folder (images directly inside it, sorted by name)."""
-    kinds = _image_suffixes()
     return sorted(q for q in Path(folder).iterdir()
-                  if q.is_file() and q.suffix.lower() in kinds and not q.name.startswith("."))
+                  if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES
+                  and not q.name.startswith("."))
 
 
 def _sessions_in(folder: Path) -> list[Path]:
@@ -157,7 +150,7 @@ def expand_inputs(inputs: Iterable[PathLike], *, job: str = "estimate") -> list[
     InvalidInputError
         No inputs, a folder or glob without any input, an unreadable list.
     """
-    sessions = job in _JOBS_ON_SESSIONS
+    sessions = job == "stack"
     out: list[InputSpec] = []
     seen: set[str] = set()
 

@@ -22,38 +22,40 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
+from camnoise._registry import sha256_file
 from camnoise._version import __version__
 from camnoise.batch.inputs import InputSpec, frame_paths
 from camnoise.errors import CamnoiseError, InvalidInputError
+from camnoise.io import read_image, read_stack
+from camnoise.nlf import NLF
+from camnoise.outputs import repeat
+from camnoise.single.estimate import estimate_nlf
 from camnoise.single.options import EstimateOptions
-from camnoise.single.posterior import PosteriorOptions
+from camnoise.single.posterior import PosteriorOptions, sample_posterior
+from camnoise.stacks.measure import measure_stack_nlf
+from camnoise.stacks.session import measure_session
 
 __all__ = [
-    "CONFIDENCE_RULE",
     "JOBS",
     "SIGMA_AT",
     "BatchOptions",
     "hash_input",
+    "new_row",
     "read_metadata",
+    "row_failed",
     "run_task",
     "run_tasks",
     "warm_up",
 ]
 
-JOBS = ("estimate", "posterior", "stack", "session")
-"""Batch jobs: single-image MAP, posterior bands, exposure stacks (``session`` = ``stack``)."""
+JOBS = ("estimate", "posterior", "stack")
+"""Batch jobs: single-image MAP, posterior bands, exposure stacks (sessions or frame folders)."""
 SIGMA_AT = (0.1, 0.25, 0.5, 0.75, 0.9)
 """Intensities (normalized units) of the table's flat σ columns."""
 FLAT_CHANNELS = ("R", "G", "B", "Y")
 """Channels that get flat σ columns (other channel names are in the full curves only)."""
-CONFIDENCE_RULE = (
-    "low: the solver failed or under 20 % of the (channel, bin) cells are supported by data; "
-    "high: at least 50 % supported and, where measured, relative uncertainty below 10 %; "
-    "medium otherwise"
-)
-
-_CHUNK = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -62,12 +64,11 @@ class BatchOptions:
 
     Parameters
     ----------
-    job : {"estimate", "posterior", "stack", "session"}
+    job : {"estimate", "posterior", "stack"}
         ``estimate``: :func:`camnoise.estimate_nlf` per image; ``posterior``:
         :func:`camnoise.sample_posterior` per image (credible bands);
-        ``stack``/``session``: :func:`camnoise.measure_session` per
-        calibration-session folder, or :func:`camnoise.measure_stack_nlf` per
-        folder of frames.
+        ``stack``: :func:`camnoise.measure_session` per calibration-session
+        folder, or :func:`camnoise.measure_stack_nlf` per folder of frames.
     seed : int
         Seed of every estimate (the same seed gives the same rows).
     estimate : mapping
@@ -133,16 +134,10 @@ class BatchOptions:
             msg = f"bit_depth must be None or in 1..32, got {self.bit_depth!r}"
             raise InvalidInputError(msg)
 
-    @property
-    def stack_job(self) -> bool:
-        """Whether inputs are sessions or frame folders rather than images."""
-        return self.job in ("stack", "session")
-
     def to_dict(self) -> dict[str, Any]:
         """Return the options that decide the result (JSON-compatible)."""
-        d: dict[str, Any] = {"job": "stack" if self.stack_job else self.job,
-                             "seed": int(self.seed)}
-        if self.stack_job:
+        d: dict[str, Any] = {"job": self.job, "seed": int(self.seed)}
+        if self.job == "stack":
             d["bit_depth"] = self.bit_depth
             return d
         d.update(estimate=dict(self.estimate), raw_mode=self.raw_mode,
@@ -168,14 +163,6 @@ class BatchOptions:
 
 
 # --------------------------------------------------------------------------- hashing
-def _file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while chunk := fh.read(_CHUNK):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def hash_input(spec: InputSpec) -> str:
     """SHA-256 of an input: of the file, or of a folder's files (names and contents).
 
@@ -184,7 +171,7 @@ def hash_input(spec: InputSpec) -> str:
     """
     p = Path(spec.path)
     if spec.kind == "image":
-        return _file_sha256(p)
+        return sha256_file(p)
     h = hashlib.sha256()
     files = sorted(q for q in p.rglob("*") if q.is_file()
                    and not any(s.startswith(".") for s in q.relative_to(p).parts)
@@ -194,7 +181,7 @@ def hash_input(spec: InputSpec) -> str:
         raise InvalidInputError(msg)
     for q in files:
         h.update(q.relative_to(p).as_posix().encode("utf-8") + b"\0")
-        h.update(_file_sha256(q).encode("ascii") + b"\n")
+        h.update(sha256_file(q).encode("ascii") + b"\n")
     return h.hexdigest()
 
 
@@ -228,23 +215,19 @@ def read_metadata(path: str | os.PathLike[str], frame_meta: Mapping[str, Any] | 
         ``maker``, ``model`` (str or None), ``iso``, ``exposure`` (float or
         None).  Missing or unreadable metadata gives None, never an error.
     """
+    from PIL import Image, UnidentifiedImageError
+
     out: dict[str, Any] = {"maker": None, "model": None, "iso": None, "exposure": None}
     try:
-        from PIL import Image, UnidentifiedImageError
-    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
-        Image = None  # type: ignore[assignment]
-    if Image is not None:
-        try:
-            with Image.open(path) as im:
-                # Pillow decodes every pixel of a PNG to look for an eXIf chunk behind
-                # the image data (12 ms of an 85 ms task at 481x321); the PNG
-                # specification places eXIf before IDAT, so a header without it is
-                # taken as no EXIF.
-                if im.format != "PNG" or "exif" in im.info:
-                    _exif_fields(im.getexif(), out)
-        except (OSError, ValueError, SyntaxError, TypeError, ZeroDivisionError,
-                UnidentifiedImageError):
-            pass  # no readable EXIF: the columns stay null
+        with Image.open(path) as im:
+            # Pillow decodes every pixel of a PNG to look for an eXIf chunk behind the
+            # image data; the PNG specification places eXIf before IDAT, so a header
+            # without it is taken as no EXIF.
+            if im.format != "PNG" or "exif" in im.info:
+                _exif_fields(im.getexif(), out)
+    except (OSError, ValueError, SyntaxError, TypeError, ZeroDivisionError,
+            UnidentifiedImageError):
+        pass  # no readable EXIF: the columns stay null
     for key in ("iso", "exposure"):
         v = (frame_meta or {}).get(key)
         if v is not None:
@@ -271,7 +254,7 @@ def _now() -> _dt.datetime:
     return _dt.datetime.now(_dt.UTC)
 
 
-def _flat_sigma(row: dict[str, Any], nlf: Any) -> None:
+def _flat_sigma(row: dict[str, Any], nlf: NLF) -> None:
     """σ at :data:`SIGMA_AT` per channel; null where the nearest bin is not supported."""
     k = np.clip(np.round(np.asarray(SIGMA_AT) * nlf.intensity.size - 0.5).astype(int), 0,
                 nlf.intensity.size - 1)
@@ -295,8 +278,11 @@ def _confidence(success: bool, valid_fraction: float, uncertainty: float | None,
                 measured: str | None = None) -> str:
     """Return the row's confidence: the lower of the solver/support/spread rule and ``measured``.
 
-    ``measured`` is the estimate's own label (:mod:`camnoise.single.confidence`:
-    texture against noise), None when the estimator gives none.
+    The rule: low when the solver failed or under 20 % of the (channel, bin)
+    cells are supported by data; high with at least 50 % supported and, where
+    measured, relative uncertainty below 10 %; medium otherwise.  ``measured``
+    is the estimate's own label (:mod:`camnoise.single.confidence`: texture
+    against noise), None when the estimator gives none.
     """
     if not success or valid_fraction < 0.2:
         rule = "low"
@@ -309,7 +295,7 @@ def _confidence(success: bool, valid_fraction: float, uncertainty: float | None,
     return max(rule, str(measured), key=_LABELS.index)
 
 
-def _curves(row: dict[str, Any], nlf: Any) -> None:
+def _curves(row: dict[str, Any], nlf: NLF) -> None:
     row["channels"] = list(nlf.channels)
     row["sigma"] = np.asarray(nlf.sigma, dtype=np.float64).tolist()
     row["valid"] = np.asarray(nlf.valid, dtype=bool).tolist()
@@ -328,10 +314,8 @@ def _band_uncertainty(median: np.ndarray, lower: np.ndarray, upper: np.ndarray,
 
 
 def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any]) -> None:
-    import camnoise
-
     t = time.perf_counter()
-    frame = camnoise.read_image(spec.path, bit_depth=options.bit_depth,
+    frame = read_image(spec.path, bit_depth=options.bit_depth,
                                 raw_mode=options.raw_mode)
     image = frame.array
     row.update(read_metadata(spec.path, frame.meta))
@@ -342,7 +326,7 @@ def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any])
     uncertainty = None
     source = None
     if options.job == "posterior":
-        post = camnoise.sample_posterior(image, credibility=options.credibility,
+        post = sample_posterior(image, credibility=options.credibility,
                                          rng=options.seed, options=est,
                                          sampler=PosteriorOptions(max_steps=options.max_steps))
         nlf = post.map
@@ -354,12 +338,10 @@ def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any])
         uncertainty = _band_uncertainty(post.median, post.lower, post.upper, nlf.valid)
         source = f"posterior {100 * options.credibility:g}% band half width / median"
     else:
-        nlf = camnoise.estimate_nlf(image, rng=options.seed, options=est)
+        nlf = estimate_nlf(image, rng=options.seed, options=est)
         _curves(row, nlf)
     if options.split_half:
-        from camnoise.outputs import repeat
-
-        d = repeat.split_half_distances(image, estimate=camnoise.estimate_nlf,
+        d = repeat.split_half_distances(image, estimate=estimate_nlf,
                                         splits=("columns",), rng=options.seed, options=est)
         row["split_half"] = [float(v) for v in d]
         if d and uncertainty is None:
@@ -379,21 +361,18 @@ def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any])
 
 
 def _measure_stack(spec: InputSpec, options: BatchOptions, row: dict[str, Any]) -> None:
-    import camnoise
-
     t = time.perf_counter()
     if spec.kind == "session":
         # write=False: the session folder is an input and stays as it is (the stack
         # measurement keeps its own resumable checkpoint there while it runs).
-        res = camnoise.measure_session(spec.path, write=False)
+        res = measure_session(spec.path, write=False)
         st = res.stack
         sess = res.session
         row.update(maker=None, model=_clean_text(sess.camera), iso=sess.iso,
                    exposure=sess.exposure)
     else:
         paths = frame_paths(spec.path)
-        st = camnoise.measure_stack_nlf(camnoise.read_stack(paths, bit_depth=options.bit_depth,
-                                                            raw_mode="cfa"))
+        st = measure_stack_nlf(read_stack(paths, bit_depth=options.bit_depth, raw_mode="cfa"))
         row.update(read_metadata(paths[0]))
     nlf = st.to_nlf()
     _curves(row, nlf)
@@ -431,12 +410,7 @@ def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = 
         One row of :data:`camnoise.batch.table.SCHEMA` (missing keys are null).
     """
     t0 = time.perf_counter()
-    row: dict[str, Any] = {
-        **spec.to_dict(), "job": options.job, "options_hash": options.options_hash(),
-        "options": json.dumps(options.to_dict(), sort_keys=True),
-        "camnoise_version": __version__, "started_at": _now(),
-        "worker": f"{socket.gethostname()}:{os.getpid()}", "status": "ok",
-    }
+    row = new_row(spec, options)
     try:
         t = time.perf_counter()
         row["sha256"] = hash_input(spec)
@@ -446,16 +420,12 @@ def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = 
             if i < known.size and known[i] == row["sha256"].encode("ascii"):
                 row["status"] = "skipped"
                 return row
-        if options.stack_job:
+        if options.job == "stack":
             _measure_stack(spec, options, row)
         else:
             _estimate_image(spec, options, row)
-    except CamnoiseError as exc:
-        _failed(row, exc)
-    except (OSError, MemoryError, ValueError) as exc:
-        _failed(row, exc)
     except Exception as exc:  # a batch records any failure and goes on
-        _failed(row, exc, with_traceback=True)
+        row_failed(row, exc)
     row["finished_at"] = _now()
     row["t_task_s"] = time.perf_counter() - t0
     return row
@@ -477,15 +447,28 @@ def run_tasks(specs: Sequence[InputSpec], options: BatchOptions,
     return [run_task(spec, options, known) for spec in specs]
 
 
-def _failed(row: dict[str, Any], exc: BaseException, *, with_traceback: bool = False) -> None:
+def new_row(spec: InputSpec, options: BatchOptions) -> dict[str, Any]:
+    """Return the columns of a row that are known before the input is read."""
+    return {
+        **spec.to_dict(), "job": options.job, "options_hash": options.options_hash(),
+        "options": json.dumps(options.to_dict(), sort_keys=True),
+        "camnoise_version": __version__, "started_at": _now(),
+        "worker": f"{socket.gethostname()}:{os.getpid()}", "status": "ok",
+    }
+
+
+def row_failed(row: dict[str, Any], exc: BaseException) -> None:
+    """Turn ``row`` into an error row for ``exc``.
+
+    Errors of the data (camnoise's own, I/O, memory, values) are stated as
+    they are; any other exception is a bug and names the line it came from.
+    """
     row["status"] = "error"
     row["error_type"] = type(exc).__name__
     text = " ".join(str(exc).split()) or type(exc).__name__
-    if with_traceback:
-        tb = traceback.extract_tb(exc.__traceback__)
-        if tb:
-            last = tb[-1]
-            text += f" (at {Path(last.filename).name}:{last.lineno})"
+    tb = traceback.extract_tb(exc.__traceback__)
+    if tb and not isinstance(exc, CamnoiseError | OSError | MemoryError | ValueError):
+        text += f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})"
     row["error"] = text
 
 
@@ -495,22 +478,12 @@ def warm_up() -> None:
     Run once per worker process, so the first task's time is not the import
     and prior loading time (the in-process peer of the benchmark does the same).
     """
+    import cv2
+
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import cv2
-
-        cv2.setNumThreads(1)
-    except ImportError:  # pragma: no cover - OpenCV is a dependency
-        pass
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-        pass
-    import camnoise
-
+    cv2.setNumThreads(1)
+    threadpool_limits(1)
     rng = np.random.default_rng(5)
     ramp = np.linspace(0.2, 0.8, 96)[None, :, None] * np.ones((96, 1, 3))
     img = np.clip(ramp + 0.02 * rng.standard_normal(ramp.shape), 0, 1)
-    camnoise.estimate_nlf(img, rng=0)
+    estimate_nlf(img, rng=0)

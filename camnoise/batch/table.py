@@ -30,7 +30,7 @@ from camnoise.errors import InvalidInputError, ReadError
 if TYPE_CHECKING:
     import pyarrow as pa
 
-__all__ = ["ResultsWriter", "existing_keys", "new_run_id", "read_results", "schema"]
+__all__ = ["ResultsWriter", "existing_keys", "new_run_id", "read_results", "row_key", "schema"]
 
 PART_PREFIX = "part-"
 TABLE_SCHEMA_VERSION = 1
@@ -226,8 +226,9 @@ def _read_table(out: PathLike, columns: Sequence[str] | None = None) -> pa.Table
     return pa.concat_tables(tables, promote_options="default")
 
 
-def _row_key(sha: Any, path: Any, opts: Any) -> tuple[str, str]:
-    return (str(sha) if sha is not None else f"path:{path}", str(opts))
+def row_key(sha: Any, path: Any, options_hash: Any) -> tuple[str, str]:
+    """Key of a row: its content hash (its path when unreadable) and options hash."""
+    return (str(sha) if sha is not None else f"path:{path}", str(options_hash))
 
 
 def read_results(out: PathLike, *, columns: Sequence[str] | None = None,
@@ -267,7 +268,7 @@ def read_results(out: PathLike, *, columns: Sequence[str] | None = None,
     fin = table.column("finished_at").cast("int64").to_pylist()
     best: dict[tuple[str, str], int] = {}
     for i in range(table.num_rows):
-        k = _row_key(sha[i], path[i], opts[i])
+        k = row_key(sha[i], path[i], opts[i])
         j = best.get(k)
         if j is None or (ok[i], fin[i] or 0) > (ok[j], fin[j] or 0):
             best[k] = i
