@@ -69,12 +69,6 @@ def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
         ``nlf`` of another type, a negative σ, or a channel count that does not
         match the image.
 
-    Examples
-    --------
-    >>> import numpy as np
-    >>> model = as_nlf(0.02, 3, np.zeros((4, 4, 3)), None)
-    >>> model.channels, float(model.sigma.max())
-    (('R', 'G', 'B'), 0.02)
     """
     if nlf is None:
         src = image[:, :, 0] if image.shape[2] == 1 else image
@@ -111,29 +105,10 @@ def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
 
 
 def lut(x: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Linear interpolation of ``table`` (uniform over [0, 1]) at ``x``, float32.
+    """Linear interpolation of ``table`` (uniform over [0, 1]) at ``x`` (clipped), float32.
 
-    Uses ``cv2.remap`` (sub-sample position quantized to 1/32 of a table
-    step, i.e. 1/65536 of full scale for the tables here) when the image fits
-    its 32767-pixel limit, otherwise NumPy.
-
-    Parameters
-    ----------
-    x : ndarray
-        Positions in [0, 1] (clipped to it).
-    table : ndarray of shape (K,)
-        Values at ``linspace(0, 1, K)``.
-
-    Returns
-    -------
-    ndarray, float32
-        The interpolated values, the shape of ``x``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> lut(np.array([[0.0, 0.25, 1.0]]), np.array([0.0, 2.0, 4.0])).tolist()
-    [[0.0, 1.0, 4.0]]
+    Uses ``cv2.remap`` (positions quantized to 1/32 of a table step) when the
+    image fits its 32767-pixel limit, otherwise NumPy.
     """
     import cv2
 
@@ -152,69 +127,15 @@ def lut(x: np.ndarray, table: np.ndarray) -> np.ndarray:
 
 
 def sigma_table(nlf: NLF, c: int) -> np.ndarray:
-    """σn of channel ``c`` on a uniform grid of :data:`LUT_SIZE` points over [0, 1].
-
-    Parameters
-    ----------
-    nlf : NLF
-        The noise level function.
-    c : int
-        Channel index.
-
-    Returns
-    -------
-    ndarray of shape (LUT_SIZE,)
-        σn at ``linspace(0, 1, LUT_SIZE)``, the table :func:`lut` reads.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> t = sigma_table(as_nlf(0.01, 1, np.zeros((4, 4, 1)), None), 0)
-    >>> t.shape, float(t[0])
-    ((2049,), 0.01)
-    """
+    """σn of channel ``c`` at ``linspace(0, 1, LUT_SIZE)``: the table :func:`lut` reads."""
     return nlf(np.linspace(0.0, 1.0, LUT_SIZE), c)
 
 
 def restore_shape(out: np.ndarray, image: Any) -> FloatArray:
-    """Drop the channel axis of ``out`` (M, N, 1) when ``image`` was two-dimensional.
-
-    Parameters
-    ----------
-    out : ndarray of shape (M, N, C)
-        A result computed on the (M, N, C) form of the image.
-    image : array_like
-        The image as the caller passed it.
-
-    Returns
-    -------
-    ndarray
-        ``out``, or ``out[:, :, 0]`` for a two-dimensional ``image``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> restore_shape(np.zeros((4, 5, 1)), np.zeros((4, 5))).shape
-    (4, 5)
-    """
+    """Drop the channel axis of ``out`` (M, N, 1) when ``image`` was two-dimensional."""
     return out[:, :, 0] if np.ndim(image) == 2 else out
 
 
 def kernel_radius(spatial_sigma: float) -> int:
-    """Radius ⌈2σ⌉ (at least 1) of the disc a bilateral kernel of spatial σ covers.
-
-    Parameters
-    ----------
-    spatial_sigma : float
-        Spatial σ, pixels.
-
-    Returns
-    -------
-    int
-
-    Examples
-    --------
-    >>> kernel_radius(3.0), kernel_radius(0.2)
-    (6, 1)
-    """
+    """Radius ⌈2σ⌉ (at least 1) of the disc a bilateral kernel of spatial σ (pixels) covers."""
     return max(1, math.ceil(2.0 * spatial_sigma))

@@ -24,23 +24,7 @@ __all__ = ["average_noise", "canny_relative", "canny_thresholds", "detect_edges"
 
 
 def luma(f: FloatArray) -> np.ndarray:
-    """Luma of an (M, N, C) image as float32 (M, N): BT.601 weights, or the one channel.
-
-    Parameters
-    ----------
-    f : ndarray of shape (M, N, 1) or (M, N, 3)
-        The image, float in [0, 1].
-
-    Returns
-    -------
-    ndarray of shape (M, N), float32
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> round(float(luma(np.ones((2, 2, 3)))[0, 0]), 6)
-    1.0
-    """
+    """Luma (M, N) float32 of an (M, N, C) image: BT.601 weights, or its one channel."""
     if f.shape[2] == 1:
         return f[:, :, 0].astype(np.float32)
     w = np.asarray(LUMA_WEIGHTS, np.float32)
@@ -48,32 +32,10 @@ def luma(f: FloatArray) -> np.ndarray:
 
 
 def average_noise(f: FloatArray, nlf: NLF) -> float:
-    """σ̄: noise σ of the luma at each pixel, averaged over the pixels.
+    """σ̄ (normalized units): the noise σ of the luma at each pixel, averaged over pixels.
 
-    For a colour image σ_Y(p)² = Σ_c w_c² σn_c(I_c(p))², i.e. channels with
-    independent noise (bilinear demosaicing gives that: each channel of a
-    pixel is interpolated from different photosites); for one channel σ̄ is
-    the mean of σn(I(p)).  Computed on at most about 10⁶ pixels.
-
-    Parameters
-    ----------
-    f : ndarray of shape (M, N, C)
-        The image, float in [0, 1].
-    nlf : NLF
-        Its noise level function, C channels.
-
-    Returns
-    -------
-    float
-        σ̄ in normalized units.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from camnoise.apply.common import as_nlf
-    >>> g = np.full((8, 8, 1), 0.5)
-    >>> round(average_noise(g, as_nlf(0.02, 1, g, None)), 6)
-    0.02
+    For a colour image σ_Y(p)² = Σ_c w_c² σn_c(I_c(p))² (channels of independent
+    noise, as after bilinear demosaicing); computed on at most about 10⁶ pixels.
     """
     step = max(1, int(math.sqrt(f.shape[0] * f.shape[1] / 1e6)))
     sub = f[::step, ::step]
@@ -114,28 +76,11 @@ def canny_thresholds(sigma_bar: float) -> tuple[float, float]:
 
 def canny_relative(gray: np.ndarray, low: float, high: float,
                     blur_sigma: float) -> BoolArray:
-    """Canny on the Gaussian-smoothed image with thresholds relative to max |∇|.
+    """Canny edges (bool (M, N)) of the Gaussian-smoothed ``gray``, thresholds relative to max |∇|.
 
-    Parameters
-    ----------
-    gray : ndarray of shape (M, N), float32
-        The image to differentiate (e.g. :func:`luma`).
-    low, high : float
-        Hysteresis thresholds as fractions of the maximum gradient magnitude.
-    blur_sigma : float
-        σ in pixels of the Gaussian applied first.
-
-    Returns
-    -------
-    ndarray of shape (M, N), bool
-        True on edge pixels (all False on a constant image).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> step = np.zeros((16, 16), np.float32); step[:, 8:] = 1.0
-    >>> sorted(set(np.nonzero(canny_relative(step, 0.04, 0.1, 1.0))[1].tolist()))
-    [7]
+    ``low`` and ``high`` are fractions of the maximum gradient magnitude;
+    ``blur_sigma`` is the σ in pixels of the Gaussian applied first.  All
+    False on a constant image.
     """
     import cv2
 

@@ -31,20 +31,6 @@ def _box(a: np.ndarray, size: int) -> np.ndarray:
     return cv2.boxFilter(a, -1, (size, size), normalize=True, borderType=cv2.BORDER_REFLECT)
 
 
-def _resize(a: np.ndarray, shape: tuple[int, int], *, area: bool = False) -> np.ndarray:
-    """Resize (rows, columns[, K]) to ``shape``, any K (OpenCV takes <= 4 at once)."""
-    import cv2
-
-    interp = cv2.INTER_AREA if area else cv2.INTER_LINEAR
-    size = (shape[1], shape[0])
-    if a.ndim == 2:
-        return cv2.resize(a, size, interpolation=interp)
-    out = np.empty((*shape, a.shape[2]), a.dtype)
-    for k in range(a.shape[2]):
-        out[:, :, k] = cv2.resize(np.ascontiguousarray(a[:, :, k]), size, interpolation=interp)
-    return out
-
-
 def wiener_shrink(f: FloatArray, nlf: NLF, window: int) -> np.ndarray:
     """Eq. 14 on an (M, N, C) image: :func:`wiener_shrink_planes` on its channels.
 
@@ -155,7 +141,8 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
     del cells, zs
 
     def upsample(g: np.ndarray) -> np.ndarray:
-        return _resize(np.ascontiguousarray(g, np.float32), up_shape)[:M, :N]
+        return cv2.resize(np.ascontiguousarray(g, np.float32), up_shape[::-1],
+                          interpolation=cv2.INTER_LINEAR)[:M, :N]
 
     # Noise σ at the local mean (the pixel's noise-free intensity estimate).
     sn = np.empty_like(mu_s)

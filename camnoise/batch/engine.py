@@ -39,18 +39,13 @@ __all__ = ["BatchInterrupted", "BatchSummary", "WarmUp", "group_size", "make_loc
 
 SYNCHRONOUS = "synchronous"
 _THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-# Worker threads that wake many times a second (the statistical profiler every 10 ms,
-# the event-loop tick every 20 ms, the memory monitor every 100 ms) take the GIL from
-# the task thread; on a loaded machine each hand-back waits for the OS scheduler.  With
-# these off or slowed, a 1-worker batch went from 1.4-1.9 s to 0.7-1.3 s per 481x321
-# image at load 18-20 (in-process loop 0.7-0.9 s; tools/results/batch-scaling.md).
+# Worker threads that wake many times a second take the GIL from the task thread, and
+# work stealing has nothing to rebalance in a batch (tools/results/batch-scaling.md).
 _QUIET_WORKER = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
-    # Work stealing rebalances every 100 ms; a batch's tasks are alike and queued on
-    # the scheduler, so there is nothing to rebalance.
     "distributed.scheduler.work-stealing": False,
 }
 
@@ -59,44 +54,15 @@ _QUIET_WORKER = {
 class BatchSummary:
     """What a batch run did.
 
-    Attributes
-    ----------
-    out : str
-        The results folder.
-    run_id : str
-        Identifier of this run (its partitions start with it).
-    job, options_hash : str
-        What was computed, and the key half shared by this run's rows.
-    engine : str
-        ``"local cluster"``, ``"client <address>"`` or ``"synchronous"``.
-    n_workers : int
-        Worker threads available to the run.
-    n_inputs : int
-        Inputs after expansion.
-    n_skipped : int
-        Inputs that already had a row (by path and stat, or by content hash).
-    n_done : int
-        Rows written by this run with status ``ok``.
-    n_failed : int
-        Rows written with status ``error``.
-    n_duplicates : int
-        Results not written because their key was written earlier in the run
-        (identical files under two names).
-    n_lost : int
-        Tasks in flight when the run was interrupted (not written; a re-run
-        computes them).
-    interrupted : bool
-        The run stopped early (SIGINT/SIGTERM).
-    partitions : int
-        Partition files written.
-    wall_s : float
-        Wall time of the run, cluster start-up included.
-    compute_s : float
-        Wall time from the first submitted task to the last result.
-    driver_busy_s : float
-        Time the driver spent turning results into rows and writing them.
-    task_s_median : float or None
-        Median task time inside the workers.
+    ``n_inputs`` counts the inputs after expansion: ``n_skipped`` already had a
+    row (by path and stat, or by content hash), ``n_done``/``n_failed`` rows
+    were written with status ``ok``/``error``, ``n_duplicates`` were identical
+    to a file written earlier in the run, ``n_lost`` were in flight when the run
+    was ``interrupted``.  Times in seconds: ``wall_s`` (cluster start-up
+    included), ``compute_s`` (first task submitted to last result),
+    ``driver_busy_s`` (turning results into rows and writing them) and the
+    median task time inside the workers.  ``engine`` is ``"local cluster"``,
+    ``"client <address>"`` or ``"synchronous"``.
     """
 
     out: str
@@ -169,14 +135,6 @@ class WarmUp(WorkerPlugin):
         warm_up()
 
 
-def default_workers() -> int:
-    """Worker processes of the default LocalCluster: the CPUs this process may use."""
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except AttributeError:  # pragma: no cover - not on Linux
-        return max(os.cpu_count() or 1, 1)
-
-
 def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
     """Start the batch's LocalCluster: processes with one thread each, BLAS threads at one.
 
@@ -190,11 +148,8 @@ def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
         "silence_logs": logging.ERROR, "env": dict(_THREAD_ENV),
     }
     opts.update(kwargs)
-    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in new workers; setting it turns off
-    # glibc's adaptive mmap threshold, so every large NumPy temporary becomes a fresh
-    # mmap and page faults: the estimator ran about 20 % slower with it (tools/results/
-    # batch-scaling.md).  A batch worker holds one image at a time, so trimming buys
-    # nothing here.
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which turns off glibc's adaptive mmap
+    # threshold: the estimator ran about 20 % slower (tools/results/batch-scaling.md).
     environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ",
                                                  {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
     environ.update(_THREAD_ENV)
@@ -224,7 +179,7 @@ def _engine(client: Client | None, scheduler: str | None, workers: int | None
             c.register_plugin(WarmUp())
             yield c, f"client {scheduler}"
         return
-    n = default_workers() if workers is None else int(workers)
+    n = len(os.sched_getaffinity(0)) if workers is None else int(workers)
     if n < 1:
         msg = f"workers must be >= 1, got {workers!r}"
         raise InvalidInputError(msg)

@@ -110,14 +110,6 @@ def partition_files(out: PathLike) -> list[Path]:
     return sorted(p for p in d.glob(f"{PART_PREFIX}*.parquet") if p.is_file())
 
 
-@dataclass(frozen=True)
-class Partition:
-    """One written partition: its file and number of rows."""
-
-    path: Path
-    rows: int
-
-
 class ResultsWriter:
     """Buffer rows and write them as whole Parquet partitions.
 
@@ -150,40 +142,24 @@ class ResultsWriter:
         self._rows: list[dict[str, Any]] = []
         self._since: float | None = None
         self._seq = 0
-        self.partitions: list[Partition] = []
-        self.busy_s = 0.0
-
-    @property
-    def pending(self) -> int:
-        """Rows buffered and not yet written."""
-        return len(self._rows)
-
-    @property
-    def rows_written(self) -> int:
-        """Rows in the partitions written so far."""
-        return sum(p.rows for p in self.partitions)
+        self.partitions: list[Path] = []
+        self.busy_s = 0.0  # time spent buffering and writing
 
     def add(self, row: dict[str, Any]) -> None:
         """Buffer one row; write a partition when the buffer is full or old."""
         t = time.perf_counter()
-        row = dict(row, run_id=self.run_id)
-        self._rows.append(row)
+        self._rows.append(dict(row, run_id=self.run_id))
         if self._since is None:
             self._since = time.monotonic()
         self.busy_s += time.perf_counter() - t
-        self.maybe_flush()
-
-    def maybe_flush(self) -> None:
-        """Write the buffer if it is full or older than ``flush_seconds``."""
-        if len(self._rows) >= self.partition_rows or (
-                self._since is not None and time.monotonic() - self._since
-                >= self.flush_seconds):
+        if (len(self._rows) >= self.partition_rows
+                or time.monotonic() - self._since >= self.flush_seconds):
             self.flush()
 
-    def flush(self) -> Partition | None:
-        """Write the buffered rows as one partition (atomically); None if empty."""
+    def flush(self) -> None:
+        """Write the buffered rows as one partition (atomically), if any."""
         if not self._rows:
-            return None
+            return
         t = time.perf_counter()
         pa = _pa()
         import pyarrow.parquet as pq
@@ -193,12 +169,10 @@ class ResultsWriter:
         with atomic_path(path, protect=self.protect) as tmp:
             pq.write_table(table, tmp, compression="zstd")
         self._seq += 1
-        part = Partition(path, table.num_rows)
-        self.partitions.append(part)
+        self.partitions.append(path)
         self._rows = []
         self._since = None
         self.busy_s += time.perf_counter() - t
-        return part
 
 
 def _read_table(out: PathLike, columns: Sequence[str] | None = None) -> pa.Table:
@@ -295,21 +269,18 @@ class ExistingKeys:
         hashing them again.
     unreadable : frozenset of str
         Paths of ``error`` rows without a hash (the input could not be read).
-    rows : int
-        Rows read.
     """
 
     sha256: np.ndarray
     stat: frozenset[tuple[str, int, int]]
     unreadable: frozenset[str]
-    rows: int
 
 
 def existing_keys(out: PathLike, options_hash: str, *, retry_errors: bool = False
                   ) -> ExistingKeys:
     """Keys already in ``out`` for ``options_hash`` (empty when ``out`` does not exist)."""
     if not Path(out).exists():
-        return ExistingKeys(np.array([], dtype="S64"), frozenset(), frozenset(), 0)
+        return ExistingKeys(np.array([], dtype="S64"), frozenset(), frozenset())
     t = _read_table(out, ["sha256", "path", "size", "mtime_ns", "options_hash", "status"])
     shas: set[bytes] = set()
     stat: set[tuple[str, int, int]] = set()
@@ -326,4 +297,4 @@ def existing_keys(out: PathLike, options_hash: str, *, retry_errors: bool = Fals
         if path is not None and size is not None and mtime is not None:
             stat.add((str(path), int(size), int(mtime)))
     arr = np.array(sorted(shas), dtype="S64")
-    return ExistingKeys(arr, frozenset(stat), frozenset(unreadable), t.num_rows)
+    return ExistingKeys(arr, frozenset(stat), frozenset(unreadable))

@@ -1,4 +1,4 @@
-"""Per-pixel accumulators of a stack: exact integer sums and Welford/Chan updates.
+"""Per-pixel accumulators of a stack: exact integer sums and Welford updates.
 
 :class:`Accumulator` keeps, per pixel and channel, either exact integer sums
 (Σx, Σx²) of integer frames or a float64 mean with a float32 sum of squared
@@ -7,9 +7,7 @@ deviations; :func:`accumulate_frame` adds one frame to it, tile by tile.
 References
 ----------
 B. P. Welford, "Note on a method for calculating corrected sums of squares
-and products", Technometrics 4 (1962); T. F. Chan, G. H. Golub and R. J.
-LeVeque, "Updating formulae and a pairwise algorithm for computing sample
-variances" (1979).
+and products", Technometrics 4 (1962).
 """
 
 from __future__ import annotations
@@ -20,8 +18,6 @@ from typing import Any
 
 import numpy as np
 
-from camnoise.errors import InvalidInputError
-
 __all__ = ["INT_MAX_FRAMES", "M2_DTYPE", "Accumulator", "TileBuffers", "accumulate_frame"]
 
 M2_DTYPE = np.float32  # storage of the per-pixel sum of squared deviations (see Accumulator)
@@ -31,27 +27,19 @@ _INT_CHUNK = 16  # rows per integer-sum step (keeps the squares buffer in cache)
 
 @dataclass
 class Accumulator:
-    """Per-pixel Welford/Chan accumulator in stored units (before normalization).
+    """Per-pixel Welford accumulator in stored units (before normalization).
 
-    The mean is float64.  The sum of squared deviations ``m2`` is stored as
-    :data:`M2_DTYPE` (float32) while every increment is computed in float64:
-    its relative rounding error stays below ~1e-7·√N, five orders of magnitude
-    under the statistical error of any variance, and a 24 MP RGB stack then
-    fits in 1.5 GB (two float64 planes alone would take 1.15 GB).
+    The mean is float64; the sum of squared deviations ``m2`` is stored as
+    :data:`M2_DTYPE` (float32) while every increment is computed in float64
+    (relative rounding error below ~1e-7·√N, far under the statistical error;
+    a 24 MP RGB stack then fits in 1.5 GB).  ``count`` is a scalar when every
+    pixel saw every frame, else an int32 array (outlier rejection).
 
-    ``count`` is a scalar when every pixel saw every frame, else an int32
-    array (outlier rejection).  ``merge`` combines two accumulators (tiles,
-    processes, partial stacks) exactly as one pass over all frames would, up
-    to rounding.
-
-    Integer frames (uint8/uint16) start in an exact *integer* mode: per-pixel
-    sums ``s1 = Σx`` (uint32) and ``s2 = Σx²`` (uint64), from which the mean
-    and ``m2 = (n·s2 − s1²)/n`` follow exactly (integer arithmetic) — half the
-    memory traffic of the float update, and no rounding at all.  The first
-    time a frame needs a non-integer correction (drift), more than
-    :data:`INT_MAX_FRAMES` frames, or outlier rejection, the accumulator is
-    converted in place (``to_float``: the uint64 plane becomes the float64
-    mean, the uint32 plane the float32 m2) and continues with Welford updates.
+    Integer frames (uint8/uint16) start in an exact *integer* mode: sums
+    ``s1 = Σx`` (uint32) and ``s2 = Σx²`` (uint64), from which the mean and
+    ``m2 = (n·s2 − s1²)/n`` follow exactly.  The first frame that needs a
+    non-integer correction (drift), more than :data:`INT_MAX_FRAMES` frames,
+    or outlier rejection converts it in place (:meth:`to_float`).
     """
 
     mean: np.ndarray | None
@@ -73,13 +61,6 @@ class Accumulator:
             msg = "accumulator without planes"
             raise RuntimeError(msg)
         return plane.shape  # type: ignore[return-value]
-
-    def int_planes(self) -> tuple[np.ndarray, np.ndarray]:
-        """(Σx, Σx²) of the integer mode."""
-        if self.s1 is None or self.s2 is None:
-            msg = "the accumulator is not in integer mode"
-            raise RuntimeError(msg)
-        return self.s1, self.s2
 
     def float_planes(self) -> tuple[np.ndarray, np.ndarray]:
         """(mean, m2) of the float mode (call :meth:`to_float` first for integer sums)."""
@@ -131,37 +112,6 @@ class Accumulator:
         """Float accumulator; ``per_pixel`` keeps an int32 count per sample (outlier pass)."""
         n: Any = np.zeros(shape, dtype=np.int32) if per_pixel else 0
         return cls(np.zeros(shape), np.zeros(shape, dtype=M2_DTYPE), n)
-
-    def merge(self, other: Accumulator) -> Accumulator:
-        """Return the Chan et al. combination of ``self`` and ``other``."""
-        if self.is_int and other.is_int:
-            (a1, a2), (b1, b2) = self.int_planes(), other.int_planes()
-            return Accumulator(None, None, int(self.count) + int(other.count), a1 + b1, a2 + b2)
-        if self.is_int or other.is_int:
-            a, b = Accumulator(*vars(self).values()), Accumulator(*vars(other).values())
-            for x in (a, b):
-                if x.is_int:
-                    x.s1, x.s2 = x.s1.copy(), x.s2.copy()  # type: ignore[union-attr]
-                    x.to_float()
-            return a.merge(b)
-        (mean_a, m2_a), (mean_b, m2_b) = self.float_planes(), other.float_planes()
-        if mean_a.shape != mean_b.shape:
-            msg = f"cannot merge accumulators of shapes {mean_a.shape} and {mean_b.shape}"
-            raise InvalidInputError(msg)
-        na = np.asarray(self.count, dtype=np.float64)
-        nb = np.asarray(other.count, dtype=np.float64)
-        n = na + nb
-        with np.errstate(invalid="ignore", divide="ignore"):
-            delta = mean_b - mean_a
-            w = np.where(n > 0, nb / np.where(n > 0, n, 1), 0.0)
-            mean = mean_a + delta * w
-            m2 = m2_a + m2_b + delta**2 * na * w
-        count: Any
-        if np.ndim(self.count) == 0 and np.ndim(other.count) == 0:
-            count = int(self.count) + int(other.count)
-        else:
-            count = (np.asarray(self.count) + np.asarray(other.count)).astype(np.int32)
-        return Accumulator(mean, m2, count)
 
     def variance(self) -> np.ndarray:
         """Unbiased per-pixel variance (N − 1); NaN where fewer than 2 samples."""

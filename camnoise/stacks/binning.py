@@ -36,10 +36,8 @@ class Binned:
     count: np.ndarray
     valid: np.ndarray
     rel_width: np.ndarray  # (upper − lower) / sigma
-    n_bad: np.ndarray  # excluded (clipped / non-finite) pixels per bin
     correlation_factor: np.ndarray  # (C,)
     site_spread: np.ndarray  # (C,)
-    dof: np.ndarray
     n_frames: int
     mean_intensity: np.ndarray  # mean normalized level of the pixels in each bin (NaN: empty)
     fpn_sigma: np.ndarray | None = None
@@ -175,10 +173,8 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         count=count,
         valid=valid,
         rel_width=rel_width,
-        n_bad=n_bad,
         correlation_factor=F,
         site_spread=h,
-        dof=dof,
         n_frames=nframes,
         mean_intensity=mean_intensity,
         fpn_sigma=sums.fpn_sigma(options.min_pixels_per_bin) if fpn else None,

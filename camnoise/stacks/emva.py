@@ -1,24 +1,13 @@
 """EMVA 1288 photon transfer: system gain K, dark noise, saturation, implied NLF.
 
 Reads an EMVA 1288 descriptor (``EMVA1288_Data.txt``) and computes what the
-standard (Release 3.0, §6) computes for temporal noise from the bright and
-dark pairs at each exposure step:
-
-* mean ``μ_y = (μ_A + μ_B) / 2`` and temporal variance
-  ``σ_y² = 1/(2 n) Σ ((A − μ_A) − (B − μ_B))²`` (the pair estimate var(A − B)/2),
-  for the bright frames and the dark frames of the same exposure time;
-* the photon transfer fit ``σ_y² − σ_y.dark² = K (μ_y − μ_y.dark)`` through
-  the origin, over the standard's range: from the first step up to 70 % of
-  the dark-corrected saturation signal (saturation: the step where σ_y² peaks);
-* responsivity ``R`` (DN/photon, fit through the origin over the same range),
-  quantum efficiency ``η = R / K``;
-* temporal dark noise ``σ_y.dark`` in DN (intercept of a linear fit of the
-  dark variance against exposure time when there are more than two exposure
-  times, else the first dark variance; floored at 0.24 DN², as the
-  quantization limit) and ``σ_d = √(σ_y.dark² − 1/12) / K`` in e⁻;
-* saturation capacity ``μ_e.sat = η μ_p.sat`` (e⁻) and ``μ_y.sat`` (DN);
-* the NLF this implies: ``σ(μ) = √(K (μ − μ_y.dark) + σ_y.dark²)`` in DN,
-  returned in normalized units of ``2**bits − 1`` on the 256-bin grid.
+standard (Release 3.0, §6) computes for temporal noise from the bright and dark
+pairs at each exposure step: the pair mean and variance var(A − B)/2, the fit
+σ_y² − σ_y.dark² = K (μ_y − μ_y.dark) through the origin up to 70 % of the
+dark-corrected saturation (where σ_y² peaks), responsivity R and quantum
+efficiency η = R / K, dark noise σ_y.dark (DN, floored at the 0.24 DN²
+quantization limit) and σ_d (e⁻), saturation capacity, DSNU/PRNU from the
+spatial stacks, and the NLF σ(μ) = √(K (μ − μ_y.dark) + σ_y.dark²) this implies.
 
 References
 ----------
@@ -29,7 +18,6 @@ Cameras", Release 3.0, European Machine Vision Association (2010).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,15 +46,8 @@ __all__ = [
 class EMVAStep:
     """One measurement point of a descriptor.
 
-    Attributes
-    ----------
-    kind : {"bright", "dark"}
-    exposure_ns : float
-        Exposure time in nanoseconds.
-    photons : float
-        Mean photons per pixel (0 for dark steps).
-    paths : tuple of Path
-        Image files (2 for a temporal pair, more for a spatial stack).
+    ``kind`` is "bright" or "dark"; ``photons`` the mean photons per pixel (0
+    when dark); ``paths`` the images (2 for a pair, more for a spatial stack).
     """
 
     kind: str
@@ -77,19 +58,7 @@ class EMVAStep:
 
 @dataclass(frozen=True)
 class EMVADescriptor:
-    """A parsed ``EMVA1288_Data.txt``.
-
-    Attributes
-    ----------
-    path : Path
-        The descriptor file.
-    bits, width, height : int
-        From the ``n`` line.
-    version : str or None
-        From the ``v`` line.
-    steps : tuple of EMVAStep
-        In file order.
-    """
+    """A parsed ``EMVA1288_Data.txt``: bits, size (``n`` line), version, steps in file order."""
 
     path: Path
     bits: int
@@ -194,21 +163,7 @@ def read_emva_descriptor(path: PathLike) -> EMVADescriptor:
 
 
 def pair_statistics(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Mean and temporal variance of a pair of frames (EMVA 1288 R3.0 eq. 31-32).
-
-    Parameters
-    ----------
-    a, b : ndarray of the same shape
-        Two frames of the same exposure, in DN.
-
-    Returns
-    -------
-    mean : float
-        ``(μ_A + μ_B) / 2``.
-    var : float
-        ``1/(2 n) Σ ((A − μ_A) − (B − μ_B))²``, i.e. the population
-        variance of ``A − B`` divided by 2.
-    """
+    """Mean (μ_A + μ_B)/2 and temporal variance var(A − B)/2 of a pair, DN (EMVA eq. 31-32)."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.shape != b.shape:
@@ -220,45 +175,31 @@ def pair_statistics(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 
 @dataclass(frozen=True, eq=False)
 class EMVAResult:
-    """EMVA 1288 temporal-noise results (all in DN and electrons).
+    """EMVA 1288 temporal-noise results, in DN and electrons.
 
     Attributes
     ----------
-    K : float
-        Overall system gain, DN/e⁻.
-    K_stderr : float
-        Standard error of K from the fit residuals.
-    sigma_y_dark : float
-        Temporal dark noise, DN.
-    sigma_d : float
-        Temporal dark noise, e⁻.
-    responsivity : float
-        R, DN per photon.
-    quantum_efficiency : float
-        η = R / K (fraction, not %).
+    K, K_stderr : float
+        System gain (DN/e⁻) and its standard error from the fit residuals.
+    sigma_y_dark, sigma_d : float
+        Temporal dark noise in DN and in e⁻.
+    responsivity, quantum_efficiency : float
+        R (DN per photon) and η = R / K (a fraction).
     saturation_index : int
         Index (into the bright steps sorted by photons) of the saturation point.
-    u_y_sat : float
-        Dark-corrected mean at saturation, DN.
-    u_p_sat : float
-        Photons at saturation.
-    u_e_sat : float
-        Saturation capacity η μ_p.sat, e⁻.
+    u_y_sat, u_p_sat, u_e_sat : float
+        Dark-corrected mean (DN), photons and capacity η μ_p.sat (e⁻) at saturation.
     fit_range : tuple of int
-        First and last step index used in the fits (inclusive).
+        First and last step index of the fits (inclusive).
     exposure_ns, photons, mean, var, dark_mean, dark_var : ndarray
-        Per bright step (sorted by photons): exposure, photons, μ_y, σ_y²,
-        and the dark pair's μ_y.dark, σ_y.dark² at the same exposure.
+        Per bright step (sorted by photons): exposure, photons, μ_y, σ_y², and
+        the dark pair's μ_y.dark, σ_y.dark² at the same exposure.
     bits : int
-        Bit depth; the full scale is ``2**bits - 1`` DN.
+        Bit depth; full scale ``2**bits - 1`` DN.
     meta : dict
         Descriptor path, size, version.
-    dsnu_dn, dsnu_e : float or None
-        Dark signal non-uniformity (spatial σ of the dark stack's mean image,
-        temporal part removed), DN and e⁻, when the set has a dark stack.
-    prnu_percent : float or None
-        Photo response non-uniformity, % (EMVA 1288 R3.0 eq. 41), when the
-        set has a bright and a dark stack.
+    dsnu_dn, dsnu_e, prnu_percent : float or None
+        DSNU (DN, e⁻) and PRNU (%, eq. 41) from the spatial stacks, when present.
     """
 
     K: float
@@ -307,11 +248,9 @@ class EMVAResult:
         return np.sqrt(self.K * signal + self.sigma_y_dark**2)
 
     def to_nlf(self) -> NLF:
-        """Return the implied NLF on the 256-bin grid, normalized units of ``2**bits - 1``.
+        """Return the photon-transfer NLF on the 256-bin grid, units of ``2**bits - 1``.
 
-        Bins between the dark level and the saturation mean are ``valid``; the
-        curve is the photon-transfer model (it is extended flat below the dark
-        level and marked invalid beyond saturation).
+        Valid between the dark level and the saturation mean.
         """
         full = self.full_scale
         x = bin_centers()
@@ -333,13 +272,11 @@ class EMVAResult:
         )
 
     def photon_transfer_points(self) -> PTCPoints:
-        """Return the pairs as photon-transfer points above black (dark offset subtracted).
+        """Return the pairs as photon-transfer points above the dark offset.
 
-        The levels are ``(μ_y − μ_y.dark) / (full − μ_y.dark)`` per bright step
-        (each at its own mean, not a bin centre) and 0 for the dark pairs, the
-        variances σ_y² in the same units; each pair gives one degree of freedom
-        per pixel.  These are the units of a DNG ``NoiseProfile`` with the black
-        level at the dark offset.
+        Levels ``(μ_y − μ_y.dark) / (full − μ_y.dark)`` per bright step and 0 for
+        the dark pairs, σ_y² in the same units, one degree of freedom per pixel
+        and pair (the units of a DNG ``NoiseProfile`` with black at the dark offset).
         """
         fs = self.full_scale - self.dark_offset
         n_pix = float(self.meta.get("width", 1) * self.meta.get("height", 1))
@@ -385,10 +322,9 @@ def measure_emva(
         Upper end of the fit range as a fraction of the dark-corrected
         saturation signal (the standard: 0.7).
     spatial : bool
-        Also measure DSNU and PRNU from the spatial stacks (the steps with
-        more than two images) with :func:`camnoise.measure_stack_nlf`
-        (``drift="none"``): the spatial variance of each stack's mean image
-        minus its temporal part σ²_stack / L (EMVA 1288 R3.0 eqs. 36-41).
+        Also measure DSNU and PRNU from the spatial stacks (steps of more
+        than two images): the spatial variance of each stack's mean image
+        minus its temporal part (EMVA 1288 R3.0 eqs. 36-41).
     progress : bool
         Show a tqdm bar over the pairs.
 
@@ -428,33 +364,21 @@ def measure_emva(
             raise ReadError(msg)
         return pair_statistics(a, b)
 
-    todo: Sequence[EMVAStep] = list(dark) + list(bright)
-    it: Any = todo
+    todo: Any = [*dark, *bright]
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(todo, unit="pair", desc="emva")
-    cache: dict[int, tuple[float, float]] = {}
-    for k, step in enumerate(it):
-        cache[k] = stats(step)
-    dark_stats = {s.exposure_ns: cache[k] for k, s in enumerate(dark)}
+        todo = tqdm(todo, unit="pair", desc="emva")
+    measured = [stats(step) for step in todo]
+    dark_stats = {s.exposure_ns: measured[k] for k, s in enumerate(dark)}
     dark_t = np.array(sorted(dark_stats))
-    n_d = len(dark)
-    u_p, u_y, s2_y, u_yd, s2_yd, texp = [], [], [], [], [], []
-    for j, step in enumerate(bright):
-        m, v = cache[n_d + j]
-        t = step.exposure_ns
-        if t not in dark_stats:
-            t = float(dark_t[np.argmin(np.abs(dark_t - t))])
-        md, vd = dark_stats[t]
-        u_p.append(step.photons)
-        u_y.append(m)
-        s2_y.append(v)
-        u_yd.append(md)
-        s2_yd.append(vd)
-        texp.append(step.exposure_ns)
-    u_p_a, u_y_a, s2_y_a = np.array(u_p), np.array(u_y), np.array(s2_y)
-    u_yd_a, s2_yd_a, texp_a = np.array(u_yd), np.array(s2_yd), np.array(texp)
+    # each bright pair with the dark pair of the same (else the nearest) exposure time
+    paired = [dark_stats[t if t in dark_stats else float(dark_t[np.argmin(np.abs(dark_t - t))])]
+              for t in (s.exposure_ns for s in bright)]
+    u_p_a = np.array([s.photons for s in bright])
+    texp_a = np.array([s.exposure_ns for s in bright])
+    u_y_a, s2_y_a = (np.array(v) for v in zip(*measured[len(dark):], strict=True))
+    u_yd_a, s2_yd_a = (np.array(v) for v in zip(*paired, strict=True))
 
     Y = u_y_a - u_yd_a
     S = s2_y_a - s2_yd_a
@@ -509,7 +433,7 @@ def measure_emva(
             "height": d.height,
             "version": d.version,
             "n_bright_pairs": len(bright),
-            "n_dark_pairs": n_d,
+            "n_dark_pairs": len(dark),
         },
         dsnu_dn=dsnu_dn,
         dsnu_e=dsnu_e,

@@ -8,7 +8,6 @@ import pytest
 from camnoise.errors import CamnoiseWarning, InvalidInputError, StackMismatchError
 from camnoise.io.readers import Frame
 from camnoise.nlf import StackNLF
-from camnoise.stacks.accumulate import Accumulator
 from camnoise.stacks.stack import StackInterrupted, StackOptions, measure_stack_nlf
 
 A, B = 0.002, 1e-5  # σ² = A I + B
@@ -100,25 +99,6 @@ def test_pair_is_emva_pair_estimate():
     expect = np.sqrt(np.mean(((a - b)[inbin]) ** 2 / 2))
     assert res.sigma[0, k] == pytest.approx(expect, rel=1e-9)
     assert res.n_frames == 2
-
-
-def test_accumulator_merge_equals_one_pass():
-    rng = np.random.default_rng(5)
-    xs = rng.normal(size=(10, 6, 7))
-    one = Accumulator.empty((6, 7))
-    parts = [Accumulator.empty((6, 7)), Accumulator.empty((6, 7))]
-    for k, x in enumerate(xs):
-        for acc in (one, parts[k >= 4]):
-            n = int(acc.count) + 1
-            d = x - acc.mean
-            acc.mean = acc.mean + d / n
-            acc.m2 = acc.m2 + d * (x - acc.mean)
-            acc.count = n
-    merged = parts[0].merge(parts[1])
-    assert merged.count == 10
-    np.testing.assert_allclose(merged.mean, xs.mean(axis=0), rtol=1e-12)
-    np.testing.assert_allclose(merged.variance(), xs.var(axis=0, ddof=1), rtol=1e-12)
-    np.testing.assert_allclose(one.variance(), merged.variance(), rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- inputs
