@@ -127,7 +127,7 @@ class TileBuffers:
         self._bufs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def get(self, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Buffers of ``shape`` (rows of a tile, columns, channels)."""
+        """Return the buffers of ``shape`` (rows of a tile, columns, channels)."""
         if self._bufs is None or self._bufs[0].shape != shape:
             self._bufs = (np.empty(shape), np.empty(shape), np.empty(shape, np.uint32))
         return self._bufs
@@ -149,35 +149,13 @@ def accumulate_frame(
 ) -> tuple[int, int]:
     """Add one frame (stored units, already registered) to ``acc``, in row tiles.
 
-    Parameters
-    ----------
-    acc : Accumulator
-        Updated in place; integer mode needs ``gain == 1``.
-    data : ndarray (H, W, C)
-        The frame in its stored dtype.
-    bad : ndarray of bool (H, W, C)
-        Clip/non-finite mask, updated in place (samples at or beyond ``clip``).
-    clip : (low, high)
-        Clip levels in stored units (None: not tested).
-    offset : ndarray (C,)
-        Black level of the normalization in stored units (fills non-finite samples).
-    pivot : ndarray (C,)
-        Black level of the drift correction in stored units.
-    gain : float
-        Drift correction ``pivot + (x − pivot) · gain``.
-    tile_rows : int
-        Rows per tile.
-    buffers : TileBuffers
-    extremes : (min, max) float32 planes, optional
-        Per-pixel extremes, updated in place (outlier pass 1).
-    inliers : callable, optional
-        ``inliers(x, rows) -> bool mask`` of the samples to keep (outlier
-        pass 2, per-pixel counts); ``x`` is the corrected tile.
-
-    Returns
-    -------
-    (considered, rejected) : int
-        Samples tested and rejected by ``inliers`` (0, 0 without it).
+    ``bad`` (the clip/non-finite mask: samples at or beyond ``clip``, levels in
+    stored units) and ``extremes`` (per-pixel min/max of outlier pass 1) are
+    updated in place; non-finite samples are filled with ``offset``.  The drift
+    correction is ``pivot + (x − pivot)·gain`` (integer mode needs gain 1).
+    ``inliers(x, rows)`` (outlier pass 2, per-pixel counts) masks the samples
+    of the corrected tile to keep.  Returns the samples tested and rejected by
+    ``inliers`` (0, 0 without it).
     """
     H, W, C = acc.shape
     lo, hi = clip

@@ -41,6 +41,8 @@ __all__ = [
     "read_emva_descriptor",
 ]
 
+FIT_MAX = 0.7  # EMVA 1288: the fits end at 70 % of the dark-corrected saturation signal
+
 
 @dataclass(frozen=True)
 class EMVAStep:
@@ -308,7 +310,6 @@ def _fit_origin(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
 def measure_emva(
     descriptor: EMVADescriptor | PathLike,
     *,
-    fit_max: float = 0.7,
     spatial: bool = True,
     progress: bool = False,
 ) -> EMVAResult:
@@ -318,9 +319,6 @@ def measure_emva(
     ----------
     descriptor : EMVADescriptor or path
         The data set.
-    fit_max : float
-        Upper end of the fit range as a fraction of the dark-corrected
-        saturation signal (the standard: 0.7).
     spatial : bool
         Also measure DSNU and PRNU from the spatial stacks (steps of more
         than two images): the spatial variance of each stack's mean image
@@ -345,9 +343,6 @@ def measure_emva(
     when there is none, with the dark pair of the nearest exposure time.
     """
     d = descriptor if isinstance(descriptor, EMVADescriptor) else read_emva_descriptor(descriptor)
-    if not 0 < fit_max <= 1:
-        msg = f"fit_max must be in (0, 1], got {fit_max}"
-        raise InvalidInputError(msg)
     bright = sorted(d.pairs("bright"), key=lambda s: (s.photons, s.exposure_ns))
     dark = d.pairs("dark")
     if len(bright) < 2 or not dark:
@@ -383,7 +378,7 @@ def measure_emva(
     Y = u_y_a - u_yd_a
     S = s2_y_a - s2_yd_a
     i_sat = int(np.argmax(s2_y_a))
-    i_max = int(np.nonzero(fit_max * Y[i_sat] >= Y)[0].max())
+    i_max = int(np.nonzero(FIT_MAX * Y[i_sat] >= Y)[0].max())
     if i_max < 1:
         msg = "photon transfer fit range holds fewer than 2 steps below 70 % of saturation"
         raise EstimationError(msg)

@@ -8,9 +8,8 @@ next one in a background thread while the current one is accumulated.
 
 from __future__ import annotations
 
+import concurrent.futures
 import os
-import queue
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -21,6 +20,8 @@ from camnoise.errors import InvalidInputError
 from camnoise.io.readers import Frame, read_image
 
 __all__ = ["StackItem", "ident_of", "prefetch", "to_item"]
+
+_DONE = object()
 
 
 @dataclass
@@ -94,50 +95,13 @@ def prefetch(it: Iterator[Any], enabled: bool) -> Iterator[Any]:
     """Run ``it`` one item ahead in a background thread (decoding overlaps the update).
 
     At most two items are alive: the one the consumer holds and the one being
-    decoded (a token is handed to the worker only when the consumer takes an
-    item), so a 24 MP frame costs two frame buffers, not three.
+    decoded, so a 24 MP frame costs two frame buffers, not three.
     """
     if not enabled:
         yield from it
         return
-    q: queue.Queue[Any] = queue.Queue(maxsize=1)
-    tokens = threading.Semaphore(1)
-    stop = threading.Event()
-    done = object()
-
-    def worker() -> None:
-        try:
-            while True:
-                tokens.acquire()
-                if stop.is_set():
-                    return
-                try:
-                    x = next(it)
-                except StopIteration:
-                    q.put((True, done))
-                    return
-                q.put((True, x))
-                del x
-        except BaseException as exc:  # re-raised in the consumer
-            q.put((False, exc))
-
-    t = threading.Thread(target=worker, daemon=True)
-    t.start()
-    try:
-        while True:
-            ok, x = q.get()
-            if not ok:
-                raise x
-            if x is done:
-                return
-            tokens.release()  # decode the next item while this one is processed
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="camnoise-stack") as pool:
+        ahead = pool.submit(next, it, _DONE)
+        while (x := ahead.result()) is not _DONE:
+            ahead = pool.submit(next, it, _DONE)
             yield x
-            x = None
-    finally:
-        stop.set()
-        tokens.release()
-        while t.is_alive():
-            try:
-                q.get_nowait()
-            except queue.Empty:
-                t.join(timeout=0.05)

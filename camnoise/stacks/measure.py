@@ -1,12 +1,10 @@
 """Ground-truth NLFs from exposure stacks: :func:`measure_stack_nlf`.
 
-N frames of a static scene are read one at a time; per pixel and channel a
-streaming accumulator keeps the mean and the sum of squared deviations
-(:mod:`camnoise.stacks.accumulate`), the corrections of a real stack are
-applied on the way (:mod:`camnoise.stacks.corrections`), and the per-pixel
-unbiased variances are pooled into the 256-bin NLF grid by the intensity of
-each pixel's mean (:mod:`camnoise.stacks.binning`).  Memory does not grow
-with N.
+N frames of a static scene are read one at a time into per-pixel streaming
+accumulators (:mod:`~camnoise.stacks.accumulate`), corrected on the way
+(:mod:`~camnoise.stacks.corrections`), and the per-pixel unbiased variances
+are pooled into the 256-bin grid by the intensity of each pixel's mean
+(:mod:`~camnoise.stacks.binning`).  Memory does not grow with N.
 
 References
 ----------
@@ -155,15 +153,8 @@ def measure_stack_nlf(
     try:
         while True:
             pass_no = 1 if run is None else run.state.pass_no
-            run, stopped_early = _run_pass(
-                frames,
-                run,
-                opts,
-                ckpt=ckpt,
-                stop_after=stop_after,
-                bar=bar,
-                prefetch=prefetch,
-            )
+            run, stopped_early = _run_pass(frames, run, opts, ckpt=ckpt, stop_after=stop_after,
+                                           bar=bar, prefetch=prefetch)
             if run.state.n_done < opts.min_frames:
                 msg = (
                     f"need at least {opts.min_frames} frames for a noise estimate, "
@@ -186,10 +177,8 @@ def measure_stack_nlf(
 
 
 def _as_options(options: StackOptions | Mapping[str, Any] | None) -> StackOptions:
-    if options is None:
-        return StackOptions()
-    if isinstance(options, StackOptions):
-        return options
+    if isinstance(options, StackOptions | None):
+        return options or StackOptions()
     if isinstance(options, Mapping):
         return StackOptions.from_dict(options)
     msg = f"options must be a StackOptions, a mapping or None; got {type(options).__name__}"
@@ -204,16 +193,9 @@ def _progress_bar(enabled: bool, total: int | None) -> Any:
     return tqdm(total=total, unit="frame", desc="stack")
 
 
-def _run_pass(
-    frames: Iterable[Any],
-    run: StackRun | None,
-    opts: StackOptions,
-    *,
-    ckpt: Path | None,
-    stop_after: int | None,
-    bar: Any,
-    prefetch: bool,
-) -> tuple[StackRun, str | None]:
+def _run_pass(frames: Iterable[Any], run: StackRun | None, opts: StackOptions, *,
+              ckpt: Path | None, stop_after: int | None, bar: Any, prefetch: bool,
+              ) -> tuple[StackRun, str | None]:
     """One pass over ``frames`` (skipping those a resumed checkpoint already consumed)."""
     n_skip = 0 if run is None else run.state.n_done
     skipped: list[str] = []
@@ -326,37 +308,21 @@ def _result(state: StackState, opts: StackOptions, stopped: str | None) -> Stack
         corrections["stopped_early"] = stopped
     meta = dict(state.meta0)
     meta.update(
-        frames=list(state.idents),
-        shape=[H, W, C],
-        margin=state.margin,
-        spatial=binned.spatial,
-        bin_mean=[
-            [float(v) if np.isfinite(v) else None for v in row] for row in binned.mean_intensity
-        ],
+        frames=list(state.idents), shape=[H, W, C], margin=state.margin, spatial=binned.spatial,
+        bin_mean=[[float(v) if np.isfinite(v) else None for v in row]
+                  for row in binned.mean_intensity],
         spatial_note="spatial_sigma/PRNU are EMVA-style fixed-pattern figures; meaningful "
         "only for a uniformly lit (flat) or dark scene",
     )
     if not binned.valid.any():
-        warnings.warn(
-            "no intensity bin has enough unclipped pixels; every bin is valid=False "
-            f"(min_pixels_per_bin={opts.min_pixels_per_bin})",
-            CamnoiseWarning,
-            stacklevel=3,
-        )
+        warnings.warn("no intensity bin has enough unclipped pixels; every bin is valid=False "
+                      f"(min_pixels_per_bin={opts.min_pixels_per_bin})", CamnoiseWarning,
+                      stacklevel=3)
     _warn_if_no_temporal_noise(binned.sigma, binned.count, state.idents)
     return StackNLF(
-        bin_centers(),
-        binned.sigma,
-        binned.lower,
-        binned.upper,
-        binned.count,
-        binned.valid,
-        channels=state.channels,
-        n_frames=binned.n_frames,
-        confidence=opts.confidence,
-        fpn_sigma=binned.fpn_sigma,
-        corrections=corrections,
-        meta=meta,
+        bin_centers(), binned.sigma, binned.lower, binned.upper, binned.count, binned.valid,
+        channels=state.channels, n_frames=binned.n_frames, confidence=opts.confidence,
+        fpn_sigma=binned.fpn_sigma, corrections=corrections, meta=meta,
     )
 
 
@@ -368,7 +334,4 @@ def _warn_if_no_temporal_noise(sigma: np.ndarray, count: np.ndarray, idents: lis
         warnings.warn(
             f"the temporal variance is zero in every bin: the frames ({same}) are identical, "
             "which means the same file (or array) was given more than once; a stack needs "
-            "separate exposures",
-            CamnoiseWarning,
-            stacklevel=4,
-        )
+            "separate exposures", CamnoiseWarning, stacklevel=4)

@@ -1,21 +1,12 @@
 """Photon transfer from a series of stacks: σ² = a·x + b per CFA plane and ISO.
 
-Every stack of a series (exposure steps of a flat field or a gradient
-target) contributes its populated bins as points (x = mean level above
-black, σ² = pooled temporal variance, ν = degrees of freedom), per plane.
-:func:`fit_photon_transfer` fits the line with the EMVA 1288 rules:
-
-* saturation is where the variance peaks (it collapses beyond, as pixels
-  clip); the fit uses the points below 70 % of that level;
-* the weights are the sampling variances of the pooled variances,
-  Var(σ̂²) = 2 m² / ν with m the model value (iteratively reweighted), and
-  the standard errors of a and b come from the weighted least-squares
-  covariance, scaled up by the reduced χ² when the scatter exceeds the
-  sampling model;
-* linearity: where the stacks' exposure times are known, the mean level
-  against exposure time is fitted by a line through the origin in 5–95 % of
-  saturation, and the linearity error is half the spread of the relative
-  deviations (EMVA 1288 R3.0 §6.5), in per cent.
+Every stack of a series contributes its populated bins as points (x = mean
+level above black, σ² = pooled temporal variance, ν = degrees of freedom), per
+plane.  :func:`fit_photon_transfer` fits the line with the EMVA 1288 rules:
+saturation where the variance peaks, the fit below 70 % of it, weights
+ν / (2 m²) of the model value m (iteratively reweighted), standard errors
+scaled up by the reduced χ² when the scatter exceeds the sampling model, and
+the linearity error of level against exposure time (5–95 % of saturation).
 
 References
 ----------
@@ -46,13 +37,9 @@ LINEARITY_RANGE = (0.05, 0.95)  # EMVA 1288: linearity from 5 % to 95 % of satur
 class PTCPoints:
     """Photon-transfer points of one plane (1-D arrays of equal length).
 
-    Attributes
-    ----------
-    x : mean level above black, normalized units.
-    var : temporal variance, normalized units².
-    dof : degrees of freedom of each variance.
-    exposure : exposure time of the stack (NaN where unknown).
-    stack : index of the stack in the series.
+    ``x`` mean level above black and ``var`` temporal variance (normalized
+    units), ``dof`` degrees of freedom of each variance, ``exposure`` of its
+    stack (NaN where unknown), ``stack`` its index in the series.
     """
 
     x: np.ndarray
@@ -147,10 +134,8 @@ def _merge_bins(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pool neighbouring bins (in level order) until each point holds ``min_pixels`` pixels.
 
-    A flat field spreads its pixels over a few bins by their noise; pooled,
-    they give one point at the stack's mean level.  Bins of a gradient target
-    that are populated enough stay single points.  Pooling is exact: the
-    variance is the count-weighted mean of the bins' unbiased variances.
+    A flat field becomes one point at its mean level; the variance is the
+    count-weighted mean of the bins' unbiased variances.
     """
     xs, vs, ns = [], [], []
     sx = sv = sn = 0.0
@@ -181,31 +166,20 @@ class PhotonTransferFit(FrozenResult):
 
     Attributes
     ----------
-    plane : str
-    a, b : float
-        Slope (gain: variance per unit signal) and intercept (read-noise
-        variance at black).
-    a_se, b_se : float
-        Standard errors.
-    cov_ab : float
-        Covariance of a and b.
-    dof : int
-        Points − 2.
-    n_points : int
-        Points used in the fit.
+    a, b, a_se, b_se, cov_ab : float
+        Slope (variance per unit signal), intercept (read-noise variance at
+        black), their standard errors and covariance.
+    dof, n_points : int
+        Points − 2, and points used.
     fit_range : (float, float)
         Lowest and highest level used.
     saturation : float
-        Level at the variance peak (the EMVA saturation point), or the
-        highest level when the series does not reach saturation.
-    saturated : bool
-        True when the variance collapses beyond the peak (saturation reached).
-    chi2_reduced : float
-    rel_residual_rms : float
-        RMS of (measured − fitted) / fitted variance over the points used.
+        Level at the variance peak (or the highest level when not ``saturated``,
+        i.e. when the variance does not collapse beyond the peak).
+    chi2_reduced, rel_residual_rms : float
+        Reduced χ² and RMS of (measured − fitted) / fitted variance.
     linearity_error_percent : float or None
         EMVA 1288 linearity error, where exposure times are known.
-    iso : float or None
     """
 
     plane: str
@@ -259,9 +233,8 @@ def linearity_error(
 ) -> tuple[float | None, np.ndarray | None]:
     """EMVA 1288 linearity error (%) of level against exposure time, and the deviations.
 
-    One point per exposure (the mean level of its points); a line through
-    the origin is fitted in 5–95 % of saturation.  None when fewer than 3
-    exposures are known in that range.
+    One point per exposure; a line through the origin in 5–95 % of saturation;
+    half the spread of the relative deviations.  None with fewer than 3 exposures.
     """
     ok = np.isfinite(exposure) & (exposure > 0)
     if not ok.any():
@@ -278,37 +251,18 @@ def linearity_error(
 
 
 def fit_photon_transfer(
-    points: PTCPoints,
-    *,
-    plane: str = "",
-    iso: float | None = None,
-    saturation_fraction: float = SATURATION_FRACTION,
+    points: PTCPoints, *, plane: str = "", iso: float | None = None
 ) -> PhotonTransferFit:
     """Fit σ² = a·x + b to one plane's photon-transfer points (EMVA 1288 range).
 
-    Parameters
-    ----------
-    points : PTCPoints
-    plane : str
-        Name for the result.
-    iso : float, optional
-        Stored on the result.
-    saturation_fraction : float
-        Fit below this fraction of the saturation level (EMVA: 0.7).
-
-    Returns
-    -------
-    PhotonTransferFit
+    ``plane`` and ``iso`` are stored on the result.
 
     Raises
     ------
     EstimationError
-        Fewer than 3 points in the fit range, or a range too short to
-        separate slope and intercept.
+        Fewer than 3 points in the fit range (below :data:`SATURATION_FRACTION`
+        of saturation), or a range too short to separate slope and intercept.
     """
-    if not 0 < saturation_fraction <= 1:
-        msg = f"saturation_fraction must be in (0, 1], got {saturation_fraction}"
-        raise InvalidInputError(msg)
     if len(points) < 3:
         msg = f"plane {plane}: {len(points)} photon-transfer points; need at least 3"
         raise EstimationError(msg)
@@ -319,11 +273,11 @@ def fit_photon_transfer(
             "the series does not reach saturation: the fit range ends at 70 % of the "
             "highest level measured"
         )
-    use = points.x <= saturation_fraction * sat
+    use = points.x <= SATURATION_FRACTION * sat
     x, y, nu = points.x[use], points.var[use], points.dof[use]
     if x.size < 3 or np.ptp(x) <= 0:
         msg = (
-            f"plane {plane}: {x.size} points below {saturation_fraction:.0%} of saturation "
+            f"plane {plane}: {x.size} points below {SATURATION_FRACTION:.0%} of saturation "
             f"({sat:.4g}); need at least 3 at different levels"
         )
         raise EstimationError(msg)

@@ -1,28 +1,13 @@
 """Photon-transfer series described in a session folder's ``session.toml``.
 
-A series session holds many stacks (exposure steps × ISOs)::
-
-    [session]
-    name = "d7000_ptc"
-    maker = "NIKON CORPORATION"     # as the raw files' EXIF has it (darktable matches it)
-    model = "NIKON D7000"
-    kind = "raw"                    # "raw" (CFA planes) or "processed"
-    bit_depth = 14                  # optional
-
-    [series]
-    group_by = "exif"               # stacks = files with the same ISO and exposure time
-    frames = ["raw/*.NEF"]          # read from the files themselves
-
-    # or one table per stack (group_by = "stack", the default):
-    [[series.stack]]
-    frames = ["iso100/t0010_*.dng"]
-    iso = 100                       # optional: else from the first file's EXIF
-    exposure = 0.001                # seconds; optional likewise
-
-    [measure]                       # optional: StackOptions of every stack
-
-An EMVA 1288 session (``emva = ...``, see :mod:`camnoise.stacks.session`) is a
-one-ISO series of pairs; its ``iso`` defaults to 100.
+A series session holds many stacks (exposure steps × ISOs): ``[session]``
+gives ``maker`` and ``model`` as the raw files' EXIF has them, ``kind`` and
+``bit_depth``; ``[series]`` either groups ``frames`` by the ISO and exposure in
+each file (``group_by = "exif"``) or lists one ``[[series.stack]]`` table per
+stack (``frames``, optional ``iso``, ``exposure``, ``label``); ``[measure]``
+gives the :class:`~camnoise.stacks.options.StackOptions` of every stack.  An
+EMVA 1288 session (``emva = ...``) is a one-ISO series of pairs (ISO 100 unless
+given).  See ``calib_sessions/README.md``.
 """
 
 from __future__ import annotations
@@ -48,20 +33,7 @@ _GROUP_BY = ("stack", "exif")
 
 @dataclass(frozen=True)
 class SeriesSession:
-    """A parsed series ``session.toml``.
-
-    Attributes
-    ----------
-    path : Path
-    name, camera, maker, model, kind : str
-    bit_depth : int or None
-    stacks : tuple of SeriesStack
-        Frames as paths (read when measured).
-    options : StackOptions
-    emva : Path or None
-        EMVA 1288 descriptor (a pair series) instead of stacks.
-    iso : float or None
-    """
+    """A parsed series ``session.toml``: its stacks (frames as paths), or an EMVA descriptor."""
 
     path: Path
     name: str
@@ -98,15 +70,11 @@ def load_series_session(path: PathLike) -> SeriesSession:
     s = doc.get("session", {})
     options = measure_options(toml, doc.get("measure", {}))
     common: dict[str, Any] = {
-        "path": folder,
-        "name": str(s.get("name", folder.name)),
-        "camera": str(s.get("camera", "")),
-        "maker": str(s.get("maker", "")),
-        "model": str(s.get("model", "")),
+        "path": folder, "name": str(s.get("name", folder.name)),
+        **{k: str(s.get(k, "")) for k in ("camera", "maker", "model")},
         "kind": str(s.get("kind", "raw")),
         "bit_depth": None if s.get("bit_depth") is None else int(s["bit_depth"]),
-        "options": options,
-        "iso": None if s.get("iso") is None else float(s["iso"]),
+        "options": options, "iso": None if s.get("iso") is None else float(s["iso"]),
     }
     series = doc.get("series")
     if series is None:
@@ -153,9 +121,8 @@ def load_series_session(path: PathLike) -> SeriesSession:
                 msg = f"{where}: no 'iso' and none in the EXIF of {files[0].name}"
                 raise InvalidInputError(msg)
             label = str(t.get("label", t.get("frames")))
-            stacks.append(
-                SeriesStack(float(iso), None if exp is None else float(exp), tuple(files), label)
-            )
+            stacks.append(SeriesStack(float(iso), None if exp is None else float(exp),
+                                      tuple(files), label))
     return SeriesSession(**common, stacks=tuple(stacks))
 
 
@@ -197,12 +164,5 @@ def _emva_series(ss: SeriesSession) -> SeriesResult:
         f"EMVA 1288 pairs: levels above the dark offset {res.dark_offset:.2f} DN, normalized "
         f"to {res.full_scale - res.dark_offset:.2f} DN; sigma_y.dark {res.sigma_y_dark:.4g} DN"
     )
-    return SeriesResult(
-        (iso,),
-        {iso: {"Y": fit}},
-        {iso: {"Y": fit}},
-        {iso: {"Y": pts}},
-        (),
-        ("Y",),
-        notes=(note,),
-    )
+    return SeriesResult((iso,), {iso: {"Y": fit}}, {iso: {"Y": fit}}, {iso: {"Y": pts}}, (),
+                        ("Y",), notes=(note,))

@@ -1,41 +1,15 @@
 """Calibration sessions: a folder with ``session.toml``, measured into ``results/``.
 
-A session folder holds
-
-* ``session.toml``: what was shot and where the frames are::
-
-      [session]
-      name = "my_camera_iso400"
-      camera = "..."            # free text
-      lens = "..."
-      iso = 400
-      exposure = 0.01           # seconds
-      kind = "raw"              # "raw" (CFA planes) or "processed"
-      notes = "..."
-      frames = ["frames/*.png"] # globs relative to the session folder
-      # or: emva = "stacks/EMVA1288_ReferenceSet_001_CCD_12Bit/EMVA1288_Data.txt"
-      data_root = "../../../shared/data"  # base of `emva` (env CAMNOISE_SHARED_DATA wins)
-      bit_depth = 12            # optional, declared bit depth of 16-bit files
-
-      [measure]                 # optional: fields of camnoise.stacks.options.StackOptions
-      registration = "none"
-
-      [truth]                   # optional: simulated sessions, the true NLF
-      crf = 0
-      sigma_s = 0.04
-      sigma_c = 0.01
-      demosaic = false
-
-* ``README.md``: camera, settings, source, licence.
-* ``MANIFEST``: ``name sha256`` per line (pooch registry format) for the
-  frames (names relative to the session folder or to ``data_root`` for EMVA).
-
-:func:`measure_session` returns a :class:`SessionResult` and writes
-``results/nlf.json`` (:meth:`SessionResult.to_dict`: schema version, session
-description, the :class:`~camnoise.nlf.StackNLF`, EMVA figures) atomically; the
-figure ``results/nlf.png`` is drawn by whoever renders the result (``camnoise
-stack``).  Long stacks are checkpointed in ``.checkpoint.npz`` so that an
-interrupted run resumes with an identical result.
+A session folder holds ``session.toml`` (``[session]``: name, camera, lens,
+iso, exposure, kind ``"raw"``/``"processed"``, notes, bit_depth, and either
+``frames`` globs or an ``emva`` descriptor below ``data_root``; optional
+``[measure]``: :class:`~camnoise.stacks.options.StackOptions` fields;
+``[truth]``: crf, sigma_s, sigma_c, demosaic of a simulated session), a
+README and a ``MANIFEST`` (``name sha256`` per line); the format is described
+in ``calib_sessions/README.md``.  :func:`measure_session` returns a
+:class:`SessionResult` and writes ``results/nlf.json``
+(:meth:`SessionResult.to_dict`) atomically; long stacks are checkpointed in
+``.checkpoint.npz`` and resume with an identical result.
 """
 
 from __future__ import annotations
@@ -78,24 +52,12 @@ _KINDS = ("raw", "processed")
 
 @dataclass(frozen=True)
 class Session:
-    """A parsed ``session.toml``.
+    """A parsed ``session.toml`` of the folder ``path``.
 
-    Attributes
-    ----------
-    path : Path
-        The session folder.
-    name, camera, lens, kind, notes : str
-    iso, exposure : float or None
-    frames : tuple of Path
-        Frame files, in glob order (sorted within each pattern).
-    emva : Path or None
-        EMVA 1288 descriptor, when the session is an EMVA data set.
-    data_root : Path or None
-    bit_depth : int or None
-    measure : StackOptions
-        Options of :func:`~camnoise.stacks.measure.measure_stack_nlf` (``[measure]``).
-    truth : dict
-        Simulation parameters of the true NLF, if known.
+    ``frames`` are the frame files in glob order (sorted within each pattern),
+    ``emva`` the EMVA 1288 descriptor of an EMVA data set, ``measure`` the
+    ``[measure]`` options and ``truth`` the simulation parameters of the true
+    NLF, if known.
     """
 
     path: Path
@@ -135,19 +97,10 @@ class Session:
 class SessionResult:
     """What :func:`measure_session` measured and wrote.
 
-    Attributes
-    ----------
-    stack : StackNLF
-        The temporal NLF (for an EMVA session: one bin per bright step, from the pairs).
-    session : Session
-    emva : EMVAResult or None
-        EMVA 1288 figures (K, dark noise, saturation), for EMVA sessions.
-    truth : NLF or None
-        The simulator's true NLF, when the session declares one.
-    summary : dict
-        Headline figures (coverage of the truth, EMVA K...).
-    written : tuple of Path
-        Files written into ``results/``.
+    ``stack`` is the temporal NLF (for an EMVA session: one bin per bright step,
+    from the pairs), ``emva`` the EMVA 1288 figures of an EMVA session,
+    ``truth`` the simulator's true NLF when the session declares one,
+    ``summary`` the headline figures, ``written`` the files written.
     """
 
     stack: StackNLF
@@ -215,16 +168,7 @@ def measure_options(toml: Path, table: Any) -> StackOptions:
 
 
 def load_session(path: PathLike) -> Session:
-    """Read a session folder's ``session.toml``.
-
-    Parameters
-    ----------
-    path : str or Path
-        The session folder (or its ``session.toml``).
-
-    Returns
-    -------
-    Session
+    """Read a session folder's (or its ``session.toml``'s) description.
 
     Raises
     ------
@@ -269,32 +213,22 @@ def load_session(path: PathLike) -> Session:
             )
             raise ReadError(msg)
     return Session(
-        path=folder,
-        name=str(s.get("name", folder.name)),
-        camera=str(s.get("camera", "")),
-        lens=str(s.get("lens", "")),
-        kind=kind,
-        notes=str(s.get("notes", "")),
-        iso=None if s.get("iso") is None else float(s["iso"]),
-        exposure=None if s.get("exposure") is None else float(s["exposure"]),
-        frames=tuple(frames),
-        emva=emva_path,
-        data_root=root,
+        path=folder, name=str(s.get("name", folder.name)), camera=str(s.get("camera", "")),
+        lens=str(s.get("lens", "")), kind=kind, notes=str(s.get("notes", "")),
+        iso=_float(s.get("iso")), exposure=_float(s.get("exposure")), frames=tuple(frames),
+        emva=emva_path, data_root=root,
         bit_depth=None if s.get("bit_depth") is None else int(s["bit_depth"]),
-        measure=measure,
-        truth=dict(doc.get("truth", {})),
+        measure=measure, truth=dict(doc.get("truth", {})),
     )
+
+
+def _float(v: Any) -> float | None:
+    return None if v is None else float(v)
 
 
 # --------------------------------------------------------------------------- manifest
 def load_manifest(path: PathLike) -> dict[str, str]:
-    """Parse a pooch-style registry: one ``name sha256`` per line, ``#`` comments.
-
-    Raises
-    ------
-    ReadError
-        Missing file, or a malformed line (file, line number and entry named).
-    """
+    """Parse a ``MANIFEST`` (``name sha256`` per line); a malformed line raises ReadError."""
     return parse_registry(path, what="manifest")
 
 
@@ -305,22 +239,15 @@ def write_manifest(path: PathLike, files: list[Path], base: Path, *, header: str
     return atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-def _verify(session: Session, files: list[Path], base: Path) -> int:
+def _verify(session: Session, files: list[Path], base: Path) -> None:
+    """Check the files that the session's ``MANIFEST`` lists."""
     man = session.path / "MANIFEST"
-    if not man.is_file():
-        return 0
-    reg = load_manifest(man)
-    n = 0
+    reg = load_manifest(man) if man.is_file() else {}
     for f in files:
         name = _rel(f, base)
-        if name not in reg:
-            continue
-        got = sha256_file(f)
-        if got != reg[name]:
+        if name in reg and (got := sha256_file(f)) != reg[name]:
             msg = f"{f}: sha256 {got} does not match MANIFEST entry {name!r} ({reg[name]})"
             raise ReadError(msg)
-        n += 1
-    return n
 
 
 # --------------------------------------------------------------------------- measuring
@@ -333,7 +260,7 @@ def measure_session(
     write: bool = True,
     stop_after: int | None = None,
 ) -> SessionResult:
-    """Measure a calibration session and write its results into ``results/``.
+    """Measure a calibration session and write ``results/nlf.json``.
 
     Parameters
     ----------
@@ -342,16 +269,14 @@ def measure_session(
     progress : bool
         Progress bar on stderr.
     resume : bool
-        Continue from ``.checkpoint.npz`` if an earlier run was interrupted
-        (the result is identical to an uninterrupted run).
+        Continue from ``.checkpoint.npz`` if an earlier run was interrupted.
     verify : bool
-        Check the frames against ``MANIFEST`` (entries that are listed).
+        Check the frames against the entries ``MANIFEST`` lists.
     write : bool
         Write ``results/nlf.json``.
     stop_after : int, optional
         Stop after this many frames, leaving the checkpoint (raises
-        :class:`camnoise.stacks.measure.StackInterrupted`); for tests and for splitting
-        long runs.
+        :class:`~camnoise.stacks.measure.StackInterrupted`).
 
     Returns
     -------
@@ -377,15 +302,10 @@ def measure_session(
         if verify:
             _verify(session, list(session.frames), session.path)
         frames = SessionFrames(session.frames, session.bit_depth, session.kind)
-        stack = measure_stack_nlf(
-            frames,
-            session.measure,
-            progress=progress,
-            checkpoint=session.path / ".checkpoint.npz",
-            resume=resume,
-            stop_after=stop_after,
-        )
-        stack = _with_meta(stack, session)
+        stack = _with_meta(measure_stack_nlf(
+            frames, session.measure, progress=progress,
+            checkpoint=session.path / ".checkpoint.npz", resume=resume, stop_after=stop_after,
+        ), session)
     truth = _truth(session, stack)
     summary = _summary(stack, truth, emva_res)
     res = SessionResult(stack, session, emva_res, truth, summary)
@@ -398,13 +318,8 @@ def measure_session(
 def _with_meta(stack: StackNLF, session: Session) -> StackNLF:
     meta = dict(stack.meta)
     meta["frames"] = [_rel(Path(f), session.path) for f in meta.get("frames", [])]
-    meta.update(
-        camera=session.camera,
-        lens=session.lens,
-        iso=session.iso,
-        exposure=session.exposure,
-        session=session.name,
-    )
+    meta.update(camera=session.camera, lens=session.lens, iso=session.iso,
+                exposure=session.exposure, session=session.name)
     return dataclasses.replace(stack, meta=meta)
 
 
@@ -429,37 +344,22 @@ def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
         hi = np.where(cnt > 0, np.sqrt(var * dof / chdtri(np.maximum(dof, 1), 0.975)), np.nan)
     sigma = np.sqrt(var)
     return StackNLF(
-        bin_centers(),
-        sigma[None],
-        lo[None],
-        hi[None],
-        cnt[None],
-        (cnt > 0)[None],
-        channels=("Y",),
-        n_frames=2,
-        confidence=0.95,
-        corrections={
-            "source": "EMVA 1288 pairs (var(A-B)/2, dark pair of the first exposure "
-            "and bright pairs up to saturation)",
-            "steps_per_bin": steps.tolist(),
-        },
-        meta={
-            "camera": session.camera,
-            "session": session.name,
-            "bits": res.bits,
-            "descriptor": _rel(Path(res.meta["descriptor"]), session.path),
-        },
+        bin_centers(), sigma[None], lo[None], hi[None], cnt[None], (cnt > 0)[None],
+        channels=("Y",), n_frames=2, confidence=0.95,
+        corrections={"source": "EMVA 1288 pairs (var(A-B)/2, dark pair of the first exposure "
+                               "and bright pairs up to saturation)",
+                     "steps_per_bin": steps.tolist()},
+        meta={"camera": session.camera, "session": session.name, "bits": res.bits,
+              "descriptor": _rel(Path(res.meta["descriptor"]), session.path)},
     )
 
 
 def _truth(session: Session, stack: StackNLF) -> NLF | None:
     """Return the simulator's NLF as a stack sees it: σ against the *mean* noisy intensity.
 
-    :func:`camnoise.model.simulate.true_nlf` gives τ against the clean intensity
-    f(L); a stack bins pixels by their mean, E f(clip(L + n)), which differs
-    where the response is curved or the noise is clipped.  Both come from
-    the same integral here (a fine normal grid), and τ is re-indexed by the
-    mean.
+    A stack bins pixels by their mean E f(clip(L + n)), not by the clean f(L)
+    of :func:`camnoise.model.simulate.true_nlf`; both moments come from one
+    integral on a fine normal grid, and τ is re-indexed by the mean.
     """
     t = session.truth
     if not t:
@@ -478,19 +378,10 @@ def _truth(session: Session, stack: StackNLF) -> NLF | None:
     x = bin_centers()
     base = np.interp(x, mu[order], tau[order])
     C = len(stack.channels)
-    if t.get("demosaic", False):
-        factors = np.asarray(DEMOSAIC_FACTORS, dtype=np.float64)[:C]
-    else:
-        factors = np.ones(C)
+    factors = np.asarray(DEMOSAIC_FACTORS, np.float64)[:C] if t.get("demosaic") else np.ones(C)
     sigma = factors[:, None] * base[None, :]
-    return NLF(
-        x,
-        sigma,
-        np.ones_like(sigma, dtype=bool),
-        channels=stack.channels,
-        method="true",
-        params={**{k: t[k] for k in t}, "abscissa": "mean intensity"},
-    )
+    return NLF(x, sigma, np.ones_like(sigma, dtype=bool), channels=stack.channels,
+               method="true", params={**t, "abscissa": "mean intensity"})
 
 
 def _summary(stack: StackNLF, truth: NLF | None, emva: EMVAResult | None) -> dict[str, Any]:
@@ -498,12 +389,8 @@ def _summary(stack: StackNLF, truth: NLF | None, emva: EMVAResult | None) -> dic
         "n_frames": stack.n_frames,
         "channels": list(stack.channels),
         "valid_bins": [int(v) for v in stack.valid.sum(axis=1)],
-        "median_sigma": [
-            float(np.nanmedian(np.where(stack.valid[c], stack.sigma[c], np.nan)))
-            if stack.valid[c].any()
-            else None
-            for c in range(len(stack.channels))
-        ],
+        "median_sigma": [float(np.nanmedian(stack.sigma[c][stack.valid[c]]))
+                         if stack.valid[c].any() else None for c in range(len(stack.channels))],
     }
     if truth is not None:
         v = stack.valid
@@ -513,13 +400,7 @@ def _summary(stack: StackNLF, truth: NLF | None, emva: EMVAResult | None) -> dic
         out["truth_coverage"] = float(inside.sum() / max(v.sum(), 1))
         out["truth_median_rel_error"] = float(np.nanmedian(np.where(v, rel, np.nan)))
     if emva is not None:
-        out["emva"] = {
-            "K": emva.K,
-            "sigma_y_dark": emva.sigma_y_dark,
-            "sigma_d": emva.sigma_d,
-            "u_e_sat": emva.u_e_sat,
-            "quantum_efficiency": emva.quantum_efficiency,
-            "dsnu_dn": emva.dsnu_dn,
-            "prnu_percent": emva.prnu_percent,
-        }
+        out["emva"] = {k: getattr(emva, k) for k in (
+            "K", "sigma_y_dark", "sigma_d", "u_e_sat", "quantum_efficiency", "dsnu_dn",
+            "prnu_percent")}
     return out
