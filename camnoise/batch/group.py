@@ -41,28 +41,14 @@ _GROUPABLE = ("maker", "model", "iso", "exposure", "job", "options_hash", "metho
 class GroupRepeatability:
     """Repeatability verdict of one group of shots.
 
-    Attributes
-    ----------
-    key : tuple of (str, object)
-        The group's column values (None where the metadata is missing).
-    paths : tuple of str
-        The shots, in table order.
-    verdict : {"consistent", "inconsistent", "insufficient"}
-        See :class:`camnoise.outputs.repeat.Repeatability`.
-    reason : str
-        Why a group is ``insufficient`` (empty otherwise).
-    threshold : float or None
-        Median of the shots' thresholds (relative distance).
-    threshold_source : str
-        How the thresholds were derived.
-    thresholds : ndarray of shape (n,)
-        Each shot's threshold (NaN where none could be derived).
-    median_distance : ndarray of shape (n,)
-        Each shot's median relative distance to the other shots.
-    outliers : tuple of str
-        Paths of the flagged shots.
-    repeatability : Repeatability or None
-        The full result (pairwise matrices, curves).
+    ``key`` holds the group's column values (None where the metadata is
+    missing), ``paths`` the shots in table order; ``verdict`` is "consistent",
+    "inconsistent" or "insufficient" (see
+    :class:`camnoise.outputs.repeat.Repeatability`; ``reason`` says why a group
+    is insufficient).  Per shot (arrays of shape (n,), relative distances):
+    ``thresholds`` (NaN where none could be derived) and ``median_distance`` to
+    the other shots; ``threshold`` is their median.  ``outliers`` are the
+    flagged paths, ``repeatability`` the full result (pairwise matrices, curves).
     """
 
     key: tuple[tuple[str, Any], ...]
@@ -266,24 +252,10 @@ def write_group_report(
 ) -> tuple[Path, ...]:
     """Write one HTML page per group (curves, thresholds, flagged shots) and an index.
 
-    Parameters
-    ----------
-    results : str, Path or pyarrow.Table
-        A results folder or its table.
-    out : str or Path
-        The index file (``…/index.html``); group pages are written beside it
-        as ``group-NNN.html``.
-    group_by, quantile
-        See :func:`repeatability_by_group`.
-    title : str
-        Title of the index page.
-    protect : sequence of paths
-        Files no page may overwrite.
-
-    Returns
-    -------
-    tuple of Path
-        The index, then the group pages.
+    ``out`` is the index file; group pages are written beside it as
+    ``group-NNN.html`` (never over a ``protect`` path).  ``results``,
+    ``group_by`` and ``quantile`` as :func:`repeatability_by_group`.  Returns
+    the index, then the group pages.
     """
     groups = repeatability_by_group(results, group_by=group_by, quantile=quantile)
     index = Path(out)
