@@ -210,14 +210,12 @@ def run(
     inputs: Iterable[PathLike],
     *,
     out: PathLike,
-    job: str = "estimate",
     options: BatchOptions | None = None,
     client: Client | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
     retry_errors: bool = False,
     partition_rows: int = 256,
-    flush_seconds: float = 10.0,
     window: int | None = None,
     group: int | None = None,
     progress: bool = False,
@@ -233,10 +231,9 @@ def run(
     out : str or Path
         The results folder (a Parquet dataset; created if missing).  Rows it
         already holds for the same options are not computed again.
-    job : {"estimate", "posterior", "stack"}
-        What to compute per input (ignored when ``options`` is given).
     options : BatchOptions, optional
-        Full options (job, seed, estimator keywords...).
+        What to compute (job, seed, estimator keywords...); default
+        ``BatchOptions()``: the MAP estimate of each image.
     client : distributed.Client, optional
         Run on this client's cluster (it is left open).
     scheduler : str, optional
@@ -248,9 +245,9 @@ def run(
         Worker processes of the LocalCluster (default: the usable CPUs).
     retry_errors : bool
         Compute inputs whose earlier row is an error again.
-    partition_rows, flush_seconds : int, float
-        A partition is written every ``partition_rows`` rows or
-        ``flush_seconds`` seconds, whichever comes first.
+    partition_rows : int
+        A partition is written every ``partition_rows`` rows or 10 seconds,
+        whichever comes first.
     window : int, optional
         Tasks kept in flight (default two per worker thread, at least 4).
     group : int, optional
@@ -287,16 +284,16 @@ def run(
 
     Interrupts: SIGINT (and SIGTERM in the command line) cancel the tasks in
     flight and write every finished row.  A hard kill of this driving process
-    loses the rows not yet written: at most ``partition_rows`` rows or
-    ``flush_seconds`` of results.
+    loses the rows not yet written: at most ``partition_rows`` rows or 10 s of
+    results.
     """
     t_start = time.perf_counter()
-    opts = options if options is not None else BatchOptions(job=job)
+    opts = options if options is not None else BatchOptions()
     out_dir = Path(out)
     specs = expand_inputs(inputs, job=opts.job)
     protect = [Path(s.path) for s in specs if s.kind == "image"]
     writer = ResultsWriter(out_dir, new_run_id(), partition_rows=partition_rows,
-                           flush_seconds=flush_seconds, protect=protect)
+                           protect=protect)
     ohash = opts.options_hash()
     have = existing_keys(out_dir, ohash, retry_errors=retry_errors)
     todo = [s for s in specs

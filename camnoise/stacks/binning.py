@@ -45,12 +45,11 @@ class Binned:
 
 
 def level_scale(state: StackState) -> float:
-    """Mean level of the frames relative to the first one, after drift correction.
+    """Mean level of the frames relative to the first one (1 when nothing was corrected).
 
-    Corrected frames were scaled to the first frame's level; their mean
-    (1 for uncorrected frames) brings the stack back to the average
-    brightness, so that a bright or dark first frame does not scale the
-    measured noise.  Exactly 1 when no frame was corrected.
+    Corrected frames were scaled to the first frame's level; this brings the
+    stack back to the average brightness, so a bright or dark first frame does
+    not scale the measured noise.
     """
     if not state.corrected:
         return 1.0

@@ -109,12 +109,9 @@ def level_is_measurable(level: float, level_se: float) -> bool:
 def drift_ratio(sample: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     """Ratio of a frame's signal above black to the first frame's, and its standard error.
 
-    Both are means over the same samples (finite and unclipped in both
-    frames).  The standard error comes from the spread of the difference to
-    the ratio-scaled first frame, in which the scene cancels: it is the
-    ratio's own noise, so it decides whether the drift is real at any signal
-    level.  When the first frame has no measurable signal above black (a dark
-    frame) the ratio is undefined and (1, 0) is returned.
+    Means over the samples finite and unclipped in both frames; the standard
+    error is the spread of the difference to the ratio-scaled first frame (the
+    scene cancels).  (1, 0) when the first frame has no measurable signal.
     """
     good = np.isfinite(sample) & np.isfinite(ref)
     n = int(np.count_nonzero(good))
@@ -132,13 +129,11 @@ def drift_ratio(sample: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
 
 
 def drift_is_significant(ratio: float, se: float) -> bool:
-    """Correct a ratio only when it differs from 1 by more than its noise allows.
+    """Correct a ratio only beyond :data:`DRIFT_Z` standard errors and :data:`DRIFT_TOL`.
 
-    The threshold is :data:`DRIFT_Z` standard errors (a false alarm has
-    probability ~6e-5 per frame, and a wrongly applied correction adds only
-    σ²/n to the variance), with a floor of :data:`DRIFT_TOL` below which the
-    effect on any variance is < 1e-8 of full scale² and integer frames keep
-    their exact integer sums.
+    A false alarm has probability ~6e-5 per frame (and costs only σ²/n); below
+    the floor the effect on any variance is < 1e-8 of full scale², and integer
+    frames keep their exact sums.
     """
     return abs(ratio - 1.0) > max(DRIFT_TOL, DRIFT_Z * se)
 
@@ -153,17 +148,12 @@ def correlation_crop(shape: tuple[int, int, int]) -> tuple[slice, slice]:
 
 
 def correlation_products(dev: np.ndarray, bad: np.ndarray) -> np.ndarray:
-    """Mean products d(p)·d(p+lag) per channel, 2x2 site and lag, of one frame's deviations.
+    """Mean products d(p)·d(p+lag), shape (C, 2, 2, 2L+1, 2L+1), of one frame's deviations.
 
-    ``dev`` are the deviations from the running mean on the crop (stored
-    units), ``bad`` the clip mask there.  Each channel is normalized by a
-    local (15x15) noise level so that the scene's intensity range does not
-    pass for heteroscedasticity; the 2x2 phases are kept apart (a demosaiced
-    image has a different variance at each site of the Bayer pattern).
-
-    Returns
-    -------
-    ndarray of shape (C, 2, 2, 2L+1, 2L+1)
+    ``dev`` are the deviations from the running mean on the crop, ``bad`` its
+    clip mask.  Each channel is normalized by a local (15x15) noise level (so
+    the scene's range does not pass for heteroscedasticity); the 2x2 sites are
+    kept apart (a demosaiced image has a different variance at each).
     """
     import cv2
 
@@ -235,21 +225,13 @@ def outlier_reference(
     scale: np.ndarray,
     extremes: tuple[np.ndarray, np.ndarray] | None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pass-1 reference of the outlier test: per-pixel mean and a robust per-bin σ.
+    """Pass-1 reference of the outlier test: per-pixel mean (float32) and robust σ per bin.
 
-    The σ of each bin is the median per-pixel variance divided by the median
-    of χ²_{n−1}/(n−1), so a few contaminated pixels do not raise it; empty
-    bins take the nearest value, and σ has a floor of 0.1 % of full scale.
-    Where a pixel's variance is implausibly high for its bin, its reference is
-    the mean without its most extreme sample (a passing object contaminates
-    the mean).
-
-    Returns
-    -------
-    ref : ndarray float32 (H, W, C)
-        Reference value per pixel, stored units.
-    sigma : ndarray (C, 256)
-        Robust σ per bin, stored units.
+    A bin's σ is its median per-pixel variance over the median of
+    χ²_{n−1}/(n−1) (a few contaminated pixels do not raise it); empty bins
+    take the nearest value, with a floor of 0.1 % of full scale.  Where a
+    pixel's variance is implausibly high for its bin, its reference is the mean
+    without its most extreme sample.  Both in stored units.
     """
     var = acc.variance()
     C = acc.shape[2]

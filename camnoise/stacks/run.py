@@ -37,14 +37,7 @@ __all__ = ["StackRun"]
 
 
 class StackRun:
-    """A measurement in progress.
-
-    Parameters
-    ----------
-    state : StackState
-        What has been gathered so far (fresh, or loaded from a checkpoint).
-    options : StackOptions
-    """
+    """A measurement in progress: its ``state`` (fresh, or from a checkpoint) and options."""
 
     def __init__(self, state: StackState, options: StackOptions) -> None:
         self.state = state
@@ -68,21 +61,12 @@ class StackRun:
         state = StackState(
             pmin=np.full(shape, np.inf, dtype=np.float32) if track else None,
             pmax=np.full(shape, -np.inf, dtype=np.float32) if track else None,
-            shape=shape,
-            margin=m,
-            offset=item.offset.copy(),
-            scale=item.scale.copy(),
-            clip=item.clip,
-            channels=item.channels,
-            acc=(
-                Accumulator.empty_int(shape)
-                if item.data.dtype in (np.uint8, np.uint16)
-                else Accumulator.empty(shape, per_pixel=False)
-            ),
-            bad=np.zeros(shape, dtype=bool),
-            corr=np.zeros((C, 2, 2, L, L)),
-            dtype=str(item.data.dtype),
-            exposure=item.meta.get("exposure"),
+            shape=shape, margin=m, offset=item.offset.copy(), scale=item.scale.copy(),
+            clip=item.clip, channels=item.channels,
+            acc=(Accumulator.empty_int(shape) if item.data.dtype in (np.uint8, np.uint16)
+                 else Accumulator.empty(shape, per_pixel=False)),
+            bad=np.zeros(shape, dtype=bool), corr=np.zeros((C, 2, 2, L, L)),
+            dtype=str(item.data.dtype), exposure=item.meta.get("exposure"),
             meta0={k: v for k, v in item.meta.items() if k not in ("path", "index", "sha256")},
         )
         return cls(state, options)
@@ -141,16 +125,8 @@ class StackRun:
         if st.pmin is not None and st.pmax is not None and st.pass_no == 1:
             extremes = (st.pmin, st.pmax)
         considered, rejected = accumulate_frame(
-            acc,
-            data,
-            bad=st.bad,
-            clip=st.clip,
-            offset=st.offset,
-            pivot=self.pivot,
-            gain=gain,
-            tile_rows=opts.tile_rows,
-            buffers=self._buffers,
-            extremes=extremes,
+            acc, data, bad=st.bad, clip=st.clip, offset=st.offset, pivot=self.pivot, gain=gain,
+            tile_rows=opts.tile_rows, buffers=self._buffers, extremes=extremes,
             inliers=self._outlier_test() if per_pixel else None,
         )
         st.considered += considered
@@ -221,14 +197,8 @@ class StackRun:
         if st.pass1_mean is None or st.pass1_sigma is None or self.options.outlier_sigma is None:
             msg = "outlier pass 2 started without pass-1 statistics"  # pragma: no cover
             raise RuntimeError(msg)
-        return OutlierTest(
-            st.pass1_mean,
-            st.pass1_sigma,
-            st.offset,
-            st.scale,
-            self.options.outlier_sigma,
-            len(st.idents),
-        )
+        return OutlierTest(st.pass1_mean, st.pass1_sigma, st.offset, st.scale,
+                           self.options.outlier_sigma, len(st.idents))
 
     # ------------------------------------------------------------------ passes
     def start_outlier_pass(self) -> None:

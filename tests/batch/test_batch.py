@@ -351,8 +351,8 @@ def test_stack_job_on_a_session_folder(tmp_path: Path) -> None:
                  "0.04", "--frames", "4", "--out", str(sess), "-q"],
                 stdout=io.StringIO()) == 0
     before = _digest(sorted(sess.iterdir()))
-    s = batch.run([tmp_path / "sessions"], out=tmp_path / "res", job="stack",
-                  scheduler="synchronous")
+    s = batch.run([tmp_path / "sessions"], out=tmp_path / "res",
+                  options=BatchOptions(job="stack"), scheduler="synchronous")
     assert (s.n_inputs, s.n_done) == (1, 1)
     r = read_results(tmp_path / "res").to_pylist()[0]
     assert r["kind"] == "session"
