@@ -58,12 +58,6 @@ def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: floa
     out(p) = Σ_q w_s(p − q) exp(−(I_q − I_p)² / (2 σr(p)²)) I_q / Σ_q (same weights),
     over the disc of radius ⌈2σ⌉, in float64. Arguments and result: see the module
     docstring.
-
-    Examples
-    --------
-    >>> flat = np.full((8, 8), 0.5, np.float32)
-    >>> bool(np.allclose(bilateral_exact(flat, None, 1.0, 1.95, sr=np.full((8, 8), 0.1)), 0.5))
-    True
     """
     b = np.asarray(band, np.float64)
     r = kernel_radius(spatial_sigma)
@@ -103,8 +97,7 @@ def _range_sigma(b: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
 
 def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                         range_scale: float, *, sr: np.ndarray | None = None,
-                        quantiles: tuple[float, float] = ANCHOR_QUANTILES,
-                        scale_quantile: float = ANCHOR_SCALE_QUANTILE) -> np.ndarray:
+                        quantiles: tuple[float, float] = ANCHOR_QUANTILES) -> np.ndarray:
     """Per-pixel range σr(p) from two constant-σr filters and the filter's two limits.
 
     As a function of its range σ, the bilateral filter at a pixel goes from
@@ -113,26 +106,10 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
     x through four nodes: x = 0 (the band itself), x = 1 (the band smoothed
     by the spatial Gaussian, ``cv2.GaussianBlur`` on the (2r+1)² square), and
     two ``cv2.bilateralFilter`` passes at the ``quantiles`` (percent) of the
-    σr map; σc is its ``scale_quantile`` percentile.  Exact at the two
-    levels (and as σr → 0).  If σr spans at most 1.5×, the two passes run at
-    its ends and are blended linearly in log σr.  Arguments and result: see the
-    module docstring.
-
-    Parameters
-    ----------
-    quantiles : tuple of float
-        Percentiles of the σr map at which the two passes run
-        (:data:`ANCHOR_QUANTILES`).
-    scale_quantile : float
-        Percentile of the σr map that sets σc (:data:`ANCHOR_SCALE_QUANTILE`).
-
-    Examples
-    --------
-    >>> step = np.zeros((12, 12), np.float32)
-    >>> step[:, 6:] = 1.0
-    >>> edge_kept = bilateral_anchored(step, np.full(2049, 0.01), 1.0, 1.95)
-    >>> bool(np.array_equal(edge_kept, step))
-    True
+    σr map (:data:`ANCHOR_QUANTILES`); σc is its :data:`ANCHOR_SCALE_QUANTILE`
+    percentile.  Exact at the two levels (and as σr → 0).  If σr spans at most
+    1.5×, the two passes run at its ends and are blended linearly in log σr.
+    Arguments and result: see the module docstring.
     """
     import cv2
 
@@ -155,7 +132,7 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
         return g1 + t * (g2 - g1)
     step = max(1, int(math.sqrt(sr.size / 1e6)))
     sub = sr[::step, ::step]
-    s1, s2, sc = (float(v) for v in np.percentile(sub, [*quantiles, scale_quantile]))
+    s1, s2, sc = (float(v) for v in np.percentile(sub, [*quantiles, ANCHOR_SCALE_QUANTILE]))
     # Two distinct levels, at least 1.5× apart (a narrow bulk: centred on it).
     if s2 < 1.5 * s1:
         g = math.sqrt(s1 * s2)
@@ -221,12 +198,6 @@ def bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
     the inverse transform approximates the per-pixel kernel in one pass. It
     handles only a range σ that is a function of intensity, so it takes no
     ``sr`` map; ``sig_table`` is required. Otherwise as the module docstring.
-
-    Examples
-    --------
-    >>> flat = np.full((8, 8), 0.5, np.float32)
-    >>> bool(np.allclose(bilateral_vst(flat, np.full(2049, 0.02), 1.0, 1.95), 0.5, atol=1e-3))
-    True
     """
     import cv2
 

@@ -43,32 +43,18 @@ THREAD_MIN_PIXELS = 1 << 20
 
 
 def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
-    """Return an :class:`NLF` with ``n_channels`` channels for ``image``.
+    """Return an :class:`NLF` with ``n_channels`` (1 or 3) channels for ``image`` (M, N, C).
 
-    Parameters
-    ----------
-    nlf : NLF, StackNLF, PosteriorNLF, float or None
-        ``None`` estimates an NLF from ``image``; a number is a constant σ; a
-        :class:`StackNLF` is converted with ``to_nlf``, a :class:`PosteriorNLF`
-        gives its median; a one-channel NLF is broadcast to every channel.
-    n_channels : int
-        Channels of the image (1 or 3).
-    image : ndarray of shape (M, N, n_channels)
-        The image, float in [0, 1] (used only when ``nlf`` is None).
-    rng : int, Generator or None
-        Seed of the estimate when ``nlf`` is None.
-
-    Returns
-    -------
-    NLF
-        With ``n_channels`` channels.
+    ``nlf`` None estimates one from ``image`` (seed ``rng``); a number is a
+    constant σ; a :class:`StackNLF` is converted with ``to_nlf``, a
+    :class:`PosteriorNLF` gives its median; a one-channel NLF is broadcast to
+    every channel.
 
     Raises
     ------
     InvalidInputError
         ``nlf`` of another type, a negative σ, or a channel count that does not
         match the image.
-
     """
     if nlf is None:
         src = image[:, :, 0] if image.shape[2] == 1 else image

@@ -48,21 +48,11 @@ def average_noise(f: FloatArray, nlf: NLF) -> float:
 
 
 def canny_thresholds(sigma_bar: float) -> tuple[float, float]:
-    """Paper's Canny thresholds for average noise σ̄: (0.4·high, high).
+    """Paper's Canny thresholds (0.4·high, high) for the image's average noise σ̄.
 
-    ``high = 0.5·σ̄² + 2·σ̄ + 0.1``, with σ̄ in normalized units ([0, 1]) and the
-    thresholds as fractions of the image's maximum gradient magnitude (the
-    MATLAB ``edge(I, 'canny', [low high])`` convention). Capped below 1.
-
-    Parameters
-    ----------
-    sigma_bar : float
-        Average noise σ of the image, normalized units.
-
-    Returns
-    -------
-    tuple of float
-        (low, high) relative thresholds.
+    ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` (capped below 1), with σ̄ in normalized units
+    and the thresholds as fractions of the image's maximum gradient magnitude
+    (the MATLAB ``edge(I, 'canny', [low high])`` convention).
 
     Examples
     --------

@@ -32,21 +32,9 @@ def _box(a: np.ndarray, size: int) -> np.ndarray:
 
 
 def wiener_shrink(f: FloatArray, nlf: NLF, window: int) -> np.ndarray:
-    """Eq. 14 on an (M, N, C) image: :func:`wiener_shrink_planes` on its channels.
+    """Eq. 14 on an (M, N, C) image, C = 1 or 3: :func:`wiener_shrink_planes` on its channels.
 
-    Parameters
-    ----------
-    f : ndarray of shape (M, N, C)
-        The noisy image, float in [0, 1]; C is 1 or 3.
-    nlf : NLF
-        Its noise level function, C channels.
-    window : int
-        As :func:`wiener_shrink_planes`.
-
-    Returns
-    -------
-    ndarray of shape (M, N, C), float32
-        The shrunk image; ``f`` is not modified.
+    Returns a new float32 (M, N, C) image; ``f`` is not modified.
     """
     planes = np.ascontiguousarray(np.moveaxis(f, -1, 0), dtype=np.float32)
     return np.moveaxis(wiener_shrink_planes(planes, nlf, window), 0, -1)
@@ -84,16 +72,6 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
     -------
     ndarray of shape (C, M, N), float32
         New planes; ``z`` is not modified.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from camnoise.apply.common import as_nlf
-    >>> z = np.random.default_rng(0).normal(0.5, 0.05, (1, 32, 32)).astype(np.float32)
-    >>> left: list = []
-    >>> s = wiener_shrink_planes(z, as_nlf(0.05, 1, z[0, :, :, None], None), 9, residual=left)
-    >>> bool(float(left[0].mean()) < 0.05), s.shape
-    (True, (1, 32, 32))
     """
     import cv2
 
@@ -218,38 +196,21 @@ def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stri
             strip(k0)
 
 
-def whitened_gain(A: np.ndarray, sweeps: int = 5) -> np.ndarray:
+def whitened_gain(A: np.ndarray) -> np.ndarray:
     """Gw = V diag(max(1 − 1/λ, 0)) Vᵀ of symmetric 3×3 matrices A, by cyclic Jacobi rotations.
 
     The eq.-14 gain in noise-whitened coordinates, for A = D⁻¹ Σz D⁻¹ with
     D = diag σn: eigenvalues λ ≤ 1 (no signal above the noise) give gain 0.
     Vectorized: one array per matrix entry instead of a LAPACK call per
     matrix.  Four sweeps reach float64 round-off on random and on
-    (near-)degenerate matrices; five are run.
-
-    Parameters
-    ----------
-    A : ndarray of shape (..., 3, 3)
-        Symmetric matrices.
-    sweeps : int
-        Jacobi sweeps over the three off-diagonal entries.
-
-    Returns
-    -------
-    ndarray of shape (..., 3, 3)
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> whitened_gain(np.diag([4.0, 2.0, 0.5])).round(3).tolist()[0]
-    [0.75, 0.0, 0.0]
+    (near-)degenerate matrices; five are run.  A and the result have shape (..., 3, 3).
     """
     shape = A.shape[:-2]
     a = {(i, j): np.array(A[..., i, j], np.float64).ravel() for i in range(3)
          for j in range(i, 3)}
     K = a[(0, 0)].shape[0]
     v = [[np.full(K, float(i == j)) for j in range(3)] for i in range(3)]  # v[row][col]
-    for _ in range(sweeps):
+    for _ in range(5):
         for p, q, r in ((0, 1, 2), (0, 2, 1), (1, 2, 0)):
             apq, app, aqq = a[(p, q)], a[(p, p)], a[(q, q)]
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

@@ -406,17 +406,6 @@ def group_size(task_s: list[float], remaining: int, n_threads: int,
         that the driver's per-task cost would bind: twice
         :data:`DRIVER_S_PER_TASK` per worker thread), at most :data:`MAX_GROUP`
         and at most a quarter of the remaining inputs per worker thread.
-
-    Examples
-    --------
-    >>> group_size([0.1, 0.1], remaining=200, n_threads=2)
-    5
-    >>> group_size([0.1, 0.1], remaining=10, n_threads=2)
-    1
-    >>> group_size([], remaining=200, n_threads=2)
-    1
-    >>> group_size([0.6] * 100, remaining=10**6, n_threads=100)  # 12 MP on 100 workers
-    4
     """
     if fixed is not None:
         return max(int(fixed), 1)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import glob
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from camnoise._typing import PathLike
@@ -33,18 +33,10 @@ SESSION_FILE = "session.toml"
 class InputSpec:
     """One input of a batch, as shipped to a worker.
 
-    Attributes
-    ----------
-    path : str
-        Absolute path of the image file or of the session folder.
-    kind : {"image", "session", "frames"}
-        An image file, a calibration session (folder with ``session.toml``) or
-        a folder of frames of one exposure stack.
-    size : int or None
-        Bytes (the sum of the frames' sizes for folders); None when the path
-        cannot be read (the worker then records the error).
-    mtime_ns : int or None
-        Modification time (the latest over a folder's files).
+    ``path`` is absolute; ``kind`` is "image", "session" (a folder with
+    ``session.toml``) or "frames" (a folder of one stack's frames); ``size``
+    (bytes, summed over a folder) and ``mtime_ns`` (the latest) are None when
+    the path cannot be read (the worker then records the error).
     """
 
     path: str
@@ -54,8 +46,7 @@ class InputSpec:
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-compatible dict."""
-        return {"path": self.path, "kind": self.kind, "size": self.size,
-                "mtime_ns": self.mtime_ns}
+        return asdict(self)
 
 
 def _visible(p: Path, root: Path) -> bool:
@@ -131,8 +122,8 @@ def expand_inputs(inputs: Iterable[PathLike], *, job: str = "estimate") -> list[
     ----------
     inputs : iterable of str or Path
         Image files; folders (searched recursively for images, hidden files
-        skipped; for the ``stack``/``session`` jobs, for ``session.toml``
-        folders, or the folder itself is one stack of frames); glob patterns
+        skipped; for the ``stack`` job, for ``session.toml`` folders, or the
+        folder itself is one stack of frames); glob patterns
         (``**`` recurses); list files (``@list`` or a ``.txt``/``.lst``/
         ``.list`` file: one path per line, relative to the list's folder, ``#``
         comments).  A named file that does not exist is kept: its row will

@@ -72,8 +72,8 @@ class BatchOptions:
     seed : int
         Seed of every estimate (the same seed gives the same rows).
     estimate : mapping
-        Keyword arguments for :func:`camnoise.estimate_nlf` (and the
-        posterior's MAP), e.g. ``{"m": 6}``; only plain JSON values.
+        Fields of :class:`camnoise.EstimateOptions` for the estimate (and the
+        posterior's MAP), e.g. ``{"components": 6}``; plain JSON values.
     credibility : float
         Credible band mass of the posterior job, in (0, 1).
     max_steps : int
@@ -197,23 +197,11 @@ def _clean_text(v: Any) -> str | None:
 
 def read_metadata(path: str | os.PathLike[str], frame_meta: Mapping[str, Any] | None = None
                   ) -> dict[str, Any]:
-    """Camera maker, model, ISO and exposure (seconds) of an image file, where present.
+    """Return the camera ``maker``, ``model``, ``iso`` and ``exposure`` (s) of an image file.
 
-    Parameters
-    ----------
-    path : str or Path
-        JPEG, TIFF, PNG or a TIFF-based raw file (DNG, NEF...); Pillow reads
-        the EXIF tags (0th IFD ``Make``/``Model``, Exif IFD ``ISOSpeedRatings``,
-        ``ExposureTime``).
-    frame_meta : mapping, optional
-        The reader's ``Frame.meta``; its ``iso``/``exposure`` (from EXIF or
-        the raw metadata) take precedence.
-
-    Returns
-    -------
-    dict
-        ``maker``, ``model`` (str or None), ``iso``, ``exposure`` (float or
-        None).  Missing or unreadable metadata gives None, never an error.
+    Pillow reads the EXIF of JPEG, TIFF, PNG and TIFF-based raw files; the
+    ``iso``/``exposure`` of the reader's ``frame_meta`` take precedence.
+    Missing or unreadable metadata gives None, never an error.
     """
     from PIL import Image, UnidentifiedImageError
 
@@ -391,23 +379,13 @@ def _measure_stack(spec: InputSpec, options: BatchOptions, row: dict[str, Any]) 
 
 def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = None
              ) -> dict[str, Any]:
-    """Process one input and return its table row; never raises for a bad input.
+    """Process one input (read here from its path) and return its table row.
 
-    Parameters
-    ----------
-    spec : InputSpec
-        The input (a path; the pixels are read here).
-    options : BatchOptions
-        What to compute.
-    known : ndarray of dtype ``S64``, sorted, optional
-        SHA-256 digests (hex) that already have a row for these options; an
-        input whose hash is among them is not computed again and the row
-        comes back with ``status = "skipped"``.
-
-    Returns
-    -------
-    dict
-        One row of :data:`camnoise.batch.table.SCHEMA` (missing keys are null).
+    Never raises for a bad input: the error becomes the row's.  ``known``
+    (sorted ``S64`` hex SHA-256 digests) are the inputs that already have a row
+    for these options: such an input comes back with ``status = "skipped"``.
+    The row holds the columns of :func:`camnoise.batch.table.schema` (missing
+    ones are null).
     """
     t0 = time.perf_counter()
     row = new_row(spec, options)
@@ -433,16 +411,10 @@ def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = 
 
 def run_tasks(specs: Sequence[InputSpec], options: BatchOptions,
               known: np.ndarray | None = None) -> list[dict[str, Any]]:
-    """Process several inputs in one task: :func:`run_task` on each, in order.
+    """Process several inputs in one task (:func:`run_task` on each, rows in order).
 
-    One Dask task costs a few milliseconds of scheduler, transfer and driver
-    time whatever it computes; grouping short inputs spreads that cost over
-    the group (``tools/results/batch-scaling.md``).
-
-    Returns
-    -------
-    list of dict
-        One row per input, in the order of ``specs``.
+    A Dask task costs milliseconds whatever it computes; grouping short inputs
+    spreads that cost (``tools/results/batch-scaling.md``).
     """
     return [run_task(spec, options, known) for spec in specs]
 

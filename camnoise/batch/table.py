@@ -111,21 +111,11 @@ def partition_files(out: PathLike) -> list[Path]:
 
 
 class ResultsWriter:
-    """Buffer rows and write them as whole Parquet partitions.
+    """Buffer rows and write them as whole Parquet partitions into ``out``.
 
-    Parameters
-    ----------
-    out : str or Path
-        The results folder (created if missing).
-    run_id : str
-        Partition names start with it.
-    partition_rows : int
-        Write a partition once this many rows are buffered.
-    flush_seconds : float
-        ... or once the oldest buffered row is this old (bounds what a hard
-        kill of the driving process can lose).
-    protect : iterable of paths
-        Inputs that no partition may overwrite.
+    A partition (named after ``run_id``) is written once ``partition_rows``
+    rows are buffered or the oldest is ``flush_seconds`` old (which bounds what
+    a hard kill of the driving process can lose), never over a ``protect`` path.
     """
 
     def __init__(self, out: PathLike, run_id: str, *, partition_rows: int = 256,

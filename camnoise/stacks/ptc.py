@@ -67,31 +67,18 @@ def photon_transfer_points(
     exposures: Sequence[float | None] | None = None,
     min_pixels: int = 100,
 ) -> dict[str, PTCPoints]:
-    """Collect the photon-transfer points of a series, per channel (CFA plane).
+    """Collect the photon-transfer points of a series: channel (CFA plane) -> PTCPoints.
 
-    Parameters
-    ----------
-    stacks : sequence of StackNLF
-        Stacks of linear raw data (normalized units above black), with the
-        same channels.  Each bin's level is the mean of its pixels
-        (``meta["bin_mean"]``), not the bin centre.
-    exposures : sequence of float or None, optional
-        Exposure time of each stack (for the linearity check); default from
-        each stack's ``meta["exposure"]``.
-    min_pixels : int
-        Fewest pixels per point: neighbouring bins of a stack are pooled
-        until they hold this many (a flat field becomes one point).
-
-    Returns
-    -------
-    dict
-        Channel name -> :class:`PTCPoints`.
+    ``stacks`` hold linear raw data (normalized units above black) with the
+    same channels; each bin's level is the mean of its pixels
+    (``meta["bin_mean"]``).  ``exposures`` (s, for the linearity check) default
+    to each stack's ``meta["exposure"]``.  Neighbouring bins of a stack are
+    pooled until a point holds ``min_pixels`` pixels.
 
     Raises
     ------
     InvalidInputError
-        No stacks, stacks with different channels, or stacks without per-bin
-        levels (measured before ``meta["bin_mean"]`` existed).
+        No stacks, stacks with different channels, or without per-bin levels.
     """
     if not stacks:
         msg = "a photon-transfer series needs at least one stack"

@@ -40,18 +40,10 @@ def colour_of(channel: str) -> str:
 
 @dataclass(frozen=True)
 class SeriesStack:
-    """Frames of one exposure setting at one ISO.
+    """Frames of one exposure setting (``exposure`` in s, or None) at one ISO.
 
-    Attributes
-    ----------
-    iso : float
-    exposure : float or None
-        Seconds (for the linearity check).
-    frames : sequence
-        Anything :func:`camnoise.measure_stack_nlf` accepts (paths, Frames,
-        arrays); a sequence, so that it can be read more than once.
-    label : str
-        Name in reports (e.g. the glob or the first file).
+    ``frames`` is a sequence (read more than once) of anything
+    :func:`camnoise.measure_stack_nlf` accepts; ``label`` names it in reports.
     """
 
     iso: float
@@ -62,22 +54,12 @@ class SeriesStack:
 
 @dataclass(frozen=True, eq=False)
 class SeriesResult:
-    """Photon transfer of a series.
+    """Photon transfer of a series, per ISO (``isos`` ascending).
 
-    Attributes
-    ----------
-    isos : tuple of float
-        ISOs, ascending.
-    planes : dict
-        ISO -> {CFA plane name -> PhotonTransferFit}.
-    colours : dict
-        ISO -> {colour (R, G, B or the channel name) -> PhotonTransferFit}.
-    points : dict
-        ISO -> {CFA plane -> PTCPoints} (every point, also those above the
-        fit range).
-    stacks : tuple of (SeriesStack, StackNLF)
-        Each stack and its measurement.
-    channels : tuple of str
+    ``planes`` maps ISO -> {CFA plane -> PhotonTransferFit}, ``colours`` ISO ->
+    {colour (R, G, B, the greens pooled; other names as they are) -> fit},
+    ``points`` ISO -> {CFA plane -> PTCPoints} (every point, also those above
+    the fit range); ``stacks`` pairs each stack with its measurement.
     """
 
     isos: tuple[float, ...]
@@ -127,25 +109,14 @@ def measure_series(
     stacks: Sequence[SeriesStack],
     options: StackOptions | None = None,
     *,
-    min_pixels: int = 100,
     progress: Callable[[int, int, SeriesStack], None] | None = None,
 ) -> SeriesResult:
     """Measure every stack of a series and fit photon transfer per ISO and plane.
 
-    Parameters
-    ----------
-    stacks : sequence of SeriesStack
-    options : StackOptions, optional
-        Options of each stack measurement; default ``StackOptions(min_pixels_per_bin=1)``
-        (every unclipped bin counts: the points pool bins up to ``min_pixels``).
-    min_pixels : int
-        Fewest pixels per photon-transfer point (neighbouring bins pooled).
-    progress : callable, optional
-        Called as ``progress(k, n, stack)`` before stack ``k`` of ``n``.
-
-    Returns
-    -------
-    SeriesResult
+    ``options`` of each stack measurement default to
+    ``StackOptions(min_pixels_per_bin=1)`` (every unclipped bin counts: the
+    photon-transfer points pool neighbouring bins); ``progress(k, n, stack)``
+    is called before stack ``k`` of ``n``.
 
     Raises
     ------
@@ -180,11 +151,8 @@ def measure_series(
     channels = tuple(measured[0][1].channels)
     for iso in isos:
         group = [(s, r) for s, r in measured if float(s.iso) == iso]
-        pts = photon_transfer_points(
-            [r for _s, r in group],
-            exposures=[s.exposure for s, _r in group],
-            min_pixels=min_pixels,
-        )
+        pts = photon_transfer_points([r for _s, r in group],
+                                     exposures=[s.exposure for s, _r in group])
         points[iso] = pts
         try:
             planes[iso] = {c: fit_photon_transfer(p, plane=c, iso=iso) for c, p in pts.items()}
