@@ -266,9 +266,10 @@ def run(
     Raises
     ------
     BatchInterrupted
-        On SIGINT (or SIGTERM where it raises KeyboardInterrupt, as in the
-        command line), after
-        every finished row was written; ``.summary`` tells what remains.
+        On SIGINT (or SIGTERM in the command line): the tasks in flight are
+        cancelled and every finished row is written; ``.summary`` tells what
+        remains.  A hard kill of the driving process loses the rows not yet
+        written (at most ``partition_rows`` rows or 10 s of results).
     InvalidInputError
         Bad options, or inputs that expand to nothing.
 
@@ -281,11 +282,6 @@ def run(
     settings (``distributed.worker.profile.enabled: false``,
     ``distributed.admin.tick.interval: 1s``) and no ``MALLOC_TRIM_THRESHOLD_``
     in ``distributed.nanny.pre-spawn-environ`` give the same per-task cost.
-
-    Interrupts: SIGINT (and SIGTERM in the command line) cancel the tasks in
-    flight and write every finished row.  A hard kill of this driving process
-    loses the rows not yet written: at most ``partition_rows`` rows or 10 s of
-    results.
     """
     t_start = time.perf_counter()
     opts = options if options is not None else BatchOptions()
@@ -387,25 +383,12 @@ def group_size(task_s: list[float], remaining: int, n_threads: int,
                fixed: int | None = None) -> int:
     """Choose how many inputs go into the next task.
 
-    Parameters
-    ----------
-    task_s : list of float
-        Per-input compute times of the rows finished so far.
-    remaining : int
-        Inputs not yet submitted.
-    n_threads : int
-        Worker threads of the cluster.
-    fixed : int, optional
-        A size chosen by the caller (used as it is, at least 1).
-
-    Returns
-    -------
-    int
-        1 until every worker thread has finished an input; then enough inputs
-        for :data:`TARGET_TASK_S` seconds of work (more on a cluster so large
-        that the driver's per-task cost would bind: twice
-        :data:`DRIVER_S_PER_TASK` per worker thread), at most :data:`MAX_GROUP`
-        and at most a quarter of the remaining inputs per worker thread.
+    ``fixed`` (the caller's choice) is used as it is.  Otherwise 1 until every
+    worker thread has finished an input (``task_s``: per-input times so far);
+    then enough inputs for :data:`TARGET_TASK_S` seconds of work (more on a
+    cluster so large that the driver's per-task cost would bind: twice
+    :data:`DRIVER_S_PER_TASK` per worker thread), at most :data:`MAX_GROUP` and
+    at most a quarter of the ``remaining`` inputs per worker thread.
     """
     if fixed is not None:
         return max(int(fixed), 1)

@@ -27,6 +27,7 @@ from threadpoolctl import threadpool_limits
 from camnoise._registry import sha256_file
 from camnoise._version import __version__
 from camnoise.batch.inputs import InputSpec, frame_paths
+from camnoise.batch.table import FLAT_CHANNELS, SIGMA_AT, sigma_column
 from camnoise.errors import CamnoiseError, InvalidInputError
 from camnoise.io import read_image, read_stack
 from camnoise.nlf import NLF
@@ -39,7 +40,6 @@ from camnoise.stacks.session import measure_session
 
 __all__ = [
     "JOBS",
-    "SIGMA_AT",
     "BatchOptions",
     "hash_input",
     "new_row",
@@ -52,10 +52,6 @@ __all__ = [
 
 JOBS = ("estimate", "posterior", "stack")
 """Batch jobs: single-image MAP, posterior bands, exposure stacks (sessions or frame folders)."""
-SIGMA_AT = (0.1, 0.25, 0.5, 0.75, 0.9)
-"""Intensities (normalized units) of the table's flat σ columns."""
-FLAT_CHANNELS = ("R", "G", "B", "Y")
-"""Channels that get flat σ columns (other channel names are in the full curves only)."""
 
 
 @dataclass(frozen=True)
@@ -252,11 +248,6 @@ def _flat_sigma(row: dict[str, Any], nlf: NLF) -> None:
         values = np.interp(SIGMA_AT, nlf.intensity, nlf.sigma[c])
         for x, v, b in zip(SIGMA_AT, values, k, strict=True):
             row[sigma_column(name, x)] = float(v) if bool(nlf.valid[c, b]) else None
-
-
-def sigma_column(channel: str, intensity: float) -> str:
-    """Name of the flat σ column of ``channel`` at ``intensity`` (e.g. ``sigma_G_050``)."""
-    return f"sigma_{channel}_{round(100 * intensity):03d}"
 
 
 _LABELS = ("high", "medium", "low")

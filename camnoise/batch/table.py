@@ -24,16 +24,25 @@ import numpy as np
 
 from camnoise._atomic import atomic_path
 from camnoise._typing import PathLike
-from camnoise.batch.jobs import FLAT_CHANNELS, SIGMA_AT, sigma_column
 from camnoise.errors import InvalidInputError, ReadError
 
 if TYPE_CHECKING:
     import pyarrow as pa
 
-__all__ = ["ResultsWriter", "existing_keys", "new_run_id", "read_results", "row_key", "schema"]
+__all__ = ["SIGMA_AT", "ResultsWriter", "existing_keys", "new_run_id", "read_results", "row_key",
+           "schema", "sigma_column"]
 
 PART_PREFIX = "part-"
 TABLE_SCHEMA_VERSION = 1
+SIGMA_AT = (0.1, 0.25, 0.5, 0.75, 0.9)
+"""Intensities (normalized units) of the table's flat σ columns."""
+FLAT_CHANNELS = ("R", "G", "B", "Y")
+"""Channels that get flat σ columns (other channel names are in the full curves only)."""
+
+
+def sigma_column(channel: str, intensity: float) -> str:
+    """Return the name of the flat σ column of ``channel`` at ``intensity`` (``sigma_G_050``)."""
+    return f"sigma_{channel}_{round(100 * intensity):03d}"
 
 
 def _pa() -> Any:

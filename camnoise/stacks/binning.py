@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.special import chdtri  # inverse upper-tail χ²
 
 from camnoise.nlf import N_BINS, bin_index
 from camnoise.stacks.checkpoint import StackState
@@ -150,6 +149,8 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         # relative variance of the pooled variance: χ² part (inflated by F) + site mix
         rel_var = 2.0 * F[:, None] / sum_dof + h[:, None] / np.maximum(count, 1)
         dof = np.where(sum_dof > 0, 2.0 / rel_var, 0.0)
+    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
+
     a = 1.0 - options.confidence
     with np.errstate(invalid="ignore", divide="ignore"):
         lo_q = chdtri(np.maximum(dof, 1e-9), a / 2)

@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtri  # inverse upper-tail χ²
 
 from camnoise.nlf import N_BINS, bin_index
 from camnoise.stacks.accumulate import Accumulator
@@ -233,6 +232,8 @@ def outlier_reference(
     pixel's variance is implausibly high for its bin, its reference is the mean
     without its most extreme sample.  Both in stored units.
     """
+    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
+
     var = acc.variance()
     C = acc.shape[2]
     sig = np.zeros((C, N_BINS))

@@ -79,19 +79,11 @@ class EMVADescriptor:
 
 
 def read_emva_descriptor(path: PathLike) -> EMVADescriptor:
-    """Parse an EMVA 1288 descriptor file.
+    """Parse an EMVA 1288 descriptor file (``EMVA1288_Data.txt``).
 
-    Parameters
-    ----------
-    path : str or Path
-        ``EMVA1288_Data.txt``.  Lines: ``v <version>``, ``n <bits> <width>
-        <height>``, ``b <exposure ns> <photons>`` or ``d <exposure ns>``
-        followed by ``i <image path>`` lines (relative to the descriptor;
-        Windows backslashes are accepted); ``#`` starts a comment.
-
-    Returns
-    -------
-    EMVADescriptor
+    Lines: ``v <version>``, ``n <bits> <width> <height>``, ``b <exposure ns>
+    <photons>`` or ``d <exposure ns>`` followed by ``i <image path>`` lines
+    (relative to the descriptor; Windows backslashes accepted); ``#`` comments.
 
     Raises
     ------
@@ -135,13 +127,8 @@ def read_emva_descriptor(path: PathLike) -> EMVADescriptor:
                     close(lineno)
                     exposure = float(args[0])
                     photons = float(args[1]) if tag == "b" else 0.0
-                    cur = {
-                        "kind": "bright" if tag == "b" else "dark",
-                        "exposure": exposure,
-                        "photons": photons,
-                        "paths": [],
-                        "line": lineno,
-                    }
+                    cur = {"kind": "bright" if tag == "b" else "dark", "exposure": exposure,
+                           "photons": photons, "paths": [], "line": lineno}
                 elif tag == "i":
                     if cur is None:
                         msg = f"{p}:{lineno}: image line before any 'b' or 'd' line"
@@ -258,20 +245,10 @@ class EMVAResult:
         x = bin_centers()
         sig = self.sigma_dn(x * full) / full
         valid = (x * full >= self.dark_offset) & (x * full <= self.u_y_sat + self.dark_offset)
-        return NLF(
-            x,
-            sig[None],
-            valid[None],
-            channels=("Y",),
-            method="emva1288",
-            params={
-                "K": self.K,
-                "sigma_y_dark": self.sigma_y_dark,
-                "dark_offset": self.dark_offset,
-                "bits": self.bits,
-            },
-            diagnostics={"u_e_sat": self.u_e_sat, "sigma_d": self.sigma_d},
-        )
+        return NLF(x, sig[None], valid[None], channels=("Y",), method="emva1288",
+                   params={"K": self.K, "sigma_y_dark": self.sigma_y_dark,
+                           "dark_offset": self.dark_offset, "bits": self.bits},
+                   diagnostics={"u_e_sat": self.u_e_sat, "sigma_d": self.sigma_d})
 
     def photon_transfer_points(self) -> PTCPoints:
         """Return the pairs as photon-transfer points above the dark offset.
@@ -404,35 +381,14 @@ def measure_emva(
             if mu_b > mu_dark:
                 prnu = 100.0 * math.sqrt(max(s2_b - s2_dark, 0.0)) / (mu_b - mu_dark)
     return EMVAResult(
-        K=K,
-        K_stderr=K_err,
-        sigma_y_dark=sigma_y_dark,
-        sigma_d=sigma_d,
-        responsivity=R,
-        quantum_efficiency=qe,
-        saturation_index=i_sat,
-        u_y_sat=float(Y[i_sat]),
-        u_p_sat=float(u_p_a[i_sat]),
-        u_e_sat=float(qe * u_p_a[i_sat]),
-        fit_range=(0, i_max),
-        exposure_ns=texp_a,
-        photons=u_p_a,
-        mean=u_y_a,
-        var=s2_y_a,
-        dark_mean=u_yd_a,
-        dark_var=s2_yd_a,
-        bits=d.bits,
-        meta={
-            "descriptor": str(d.path),
-            "width": d.width,
-            "height": d.height,
-            "version": d.version,
-            "n_bright_pairs": len(bright),
-            "n_dark_pairs": len(dark),
-        },
-        dsnu_dn=dsnu_dn,
-        dsnu_e=dsnu_e,
-        prnu_percent=prnu,
+        K=K, K_stderr=K_err, sigma_y_dark=sigma_y_dark, sigma_d=sigma_d, responsivity=R,
+        quantum_efficiency=qe, saturation_index=i_sat, u_y_sat=float(Y[i_sat]),
+        u_p_sat=float(u_p_a[i_sat]), u_e_sat=float(qe * u_p_a[i_sat]), fit_range=(0, i_max),
+        exposure_ns=texp_a, photons=u_p_a, mean=u_y_a, var=s2_y_a, dark_mean=u_yd_a,
+        dark_var=s2_yd_a, bits=d.bits,
+        meta={"descriptor": str(d.path), "width": d.width, "height": d.height,
+              "version": d.version, "n_bright_pairs": len(bright), "n_dark_pairs": len(dark)},
+        dsnu_dn=dsnu_dn, dsnu_e=dsnu_e, prnu_percent=prnu,
     )
 
 

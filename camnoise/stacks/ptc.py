@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.special import stdtrit  # Student t quantile
 
 from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import FrozenResult, StackNLF
@@ -192,6 +191,8 @@ class PhotonTransferFit(FrozenResult):
 
     def intervals(self, level: float = 0.95) -> tuple[tuple[float, float], tuple[float, float]]:
         """Two-sided ``level`` intervals of a and b (Student t with ``dof``)."""
+        from scipy.special import stdtrit  # Student t quantile (imported when needed)
+
         q = float(stdtrit(max(self.dof, 1), 0.5 + level / 2))
         return (
             (self.a - q * self.a_se, self.a + q * self.a_se),

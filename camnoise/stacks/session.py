@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.special import chdtri  # inverse upper-tail χ²
 
 from camnoise._atomic import atomic_write_json, atomic_write_text
 from camnoise._registry import parse_registry, sha256_file
@@ -325,6 +324,8 @@ def _with_meta(stack: StackNLF, session: Session) -> StackNLF:
 
 def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
     """Build a StackNLF from the EMVA pairs: each unsaturated bright step in its bin."""
+    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
+
     full = res.full_scale
     n_pix = int(res.meta["width"] * res.meta["height"])
     sum_v = np.zeros(N_BINS)
