@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+import camnoise
 from camnoise._typing import FloatArray, RNGLike
 from camnoise._validate import check_sigma
 from camnoise.errors import InvalidInputError
@@ -42,44 +43,22 @@ THREAD_MIN_PIXELS = 1 << 20
 
 
 def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
-    """Return an :class:`NLF` with ``n_channels`` channels for ``image``.
+    """Return an :class:`NLF` with ``n_channels`` (1 or 3) channels for ``image`` (M, N, C).
 
-    Parameters
-    ----------
-    nlf : NLF, StackNLF, PosteriorNLF, float or None
-        ``None`` estimates an NLF from ``image``; a number is a constant σ; a
-        :class:`StackNLF` is converted with ``to_nlf``, a :class:`PosteriorNLF`
-        gives its median; a one-channel NLF is broadcast to every channel.
-    n_channels : int
-        Channels of the image (1 or 3).
-    image : ndarray of shape (M, N, n_channels)
-        The image, float in [0, 1] (used only when ``nlf`` is None).
-    rng : int, Generator or None
-        Seed of the estimate when ``nlf`` is None.
-
-    Returns
-    -------
-    NLF
-        With ``n_channels`` channels.
+    ``nlf`` None estimates one from ``image`` (seed ``rng``); a number is a
+    constant σ; a :class:`StackNLF` is converted with ``to_nlf``, a
+    :class:`PosteriorNLF` gives its median; a one-channel NLF is broadcast to
+    every channel.
 
     Raises
     ------
     InvalidInputError
         ``nlf`` of another type, a negative σ, or a channel count that does not
         match the image.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> model = as_nlf(0.02, 3, np.zeros((4, 4, 3)), None)
-    >>> model.channels, float(model.sigma.max())
-    (('R', 'G', 'B'), 0.02)
     """
     if nlf is None:
-        from camnoise.single.estimate import estimate_nlf
-
         src = image[:, :, 0] if image.shape[2] == 1 else image
-        nlf = estimate_nlf(src, rng=rng)
+        nlf = camnoise.estimate_nlf(src, rng=rng)  # loads the estimator only when used
     elif isinstance(nlf, StackNLF):
         nlf = nlf.to_nlf()
     elif isinstance(nlf, PosteriorNLF):
@@ -112,29 +91,10 @@ def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
 
 
 def lut(x: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Linear interpolation of ``table`` (uniform over [0, 1]) at ``x``, float32.
+    """Linear interpolation of ``table`` (uniform over [0, 1]) at ``x`` (clipped), float32.
 
-    Uses ``cv2.remap`` (sub-sample position quantized to 1/32 of a table
-    step, i.e. 1/65536 of full scale for the tables here) when the image fits
-    its 32767-pixel limit, otherwise NumPy.
-
-    Parameters
-    ----------
-    x : ndarray
-        Positions in [0, 1] (clipped to it).
-    table : ndarray of shape (K,)
-        Values at ``linspace(0, 1, K)``.
-
-    Returns
-    -------
-    ndarray, float32
-        The interpolated values, the shape of ``x``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> lut(np.array([[0.0, 0.25, 1.0]]), np.array([0.0, 2.0, 4.0])).tolist()
-    [[0.0, 1.0, 4.0]]
+    Uses ``cv2.remap`` (positions quantized to 1/32 of a table step) when the
+    image fits its 32767-pixel limit, otherwise NumPy.
     """
     import cv2
 
@@ -153,69 +113,15 @@ def lut(x: np.ndarray, table: np.ndarray) -> np.ndarray:
 
 
 def sigma_table(nlf: NLF, c: int) -> np.ndarray:
-    """σn of channel ``c`` on a uniform grid of :data:`LUT_SIZE` points over [0, 1].
-
-    Parameters
-    ----------
-    nlf : NLF
-        The noise level function.
-    c : int
-        Channel index.
-
-    Returns
-    -------
-    ndarray of shape (LUT_SIZE,)
-        σn at ``linspace(0, 1, LUT_SIZE)``, the table :func:`lut` reads.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> t = sigma_table(as_nlf(0.01, 1, np.zeros((4, 4, 1)), None), 0)
-    >>> t.shape, float(t[0])
-    ((2049,), 0.01)
-    """
+    """σn of channel ``c`` at ``linspace(0, 1, LUT_SIZE)``: the table :func:`lut` reads."""
     return nlf(np.linspace(0.0, 1.0, LUT_SIZE), c)
 
 
 def restore_shape(out: np.ndarray, image: Any) -> FloatArray:
-    """Drop the channel axis of ``out`` (M, N, 1) when ``image`` was two-dimensional.
-
-    Parameters
-    ----------
-    out : ndarray of shape (M, N, C)
-        A result computed on the (M, N, C) form of the image.
-    image : array_like
-        The image as the caller passed it.
-
-    Returns
-    -------
-    ndarray
-        ``out``, or ``out[:, :, 0]`` for a two-dimensional ``image``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> restore_shape(np.zeros((4, 5, 1)), np.zeros((4, 5))).shape
-    (4, 5)
-    """
+    """Drop the channel axis of ``out`` (M, N, 1) when ``image`` was two-dimensional."""
     return out[:, :, 0] if np.ndim(image) == 2 else out
 
 
 def kernel_radius(spatial_sigma: float) -> int:
-    """Radius ⌈2σ⌉ (at least 1) of the disc a bilateral kernel of spatial σ covers.
-
-    Parameters
-    ----------
-    spatial_sigma : float
-        Spatial σ, pixels.
-
-    Returns
-    -------
-    int
-
-    Examples
-    --------
-    >>> kernel_radius(3.0), kernel_radius(0.2)
-    (6, 1)
-    """
+    """Radius ⌈2σ⌉ (at least 1) of the disc a bilateral kernel of spatial σ (pixels) covers."""
     return max(1, math.ceil(2.0 * spatial_sigma))

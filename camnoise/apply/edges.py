@@ -24,23 +24,7 @@ __all__ = ["average_noise", "canny_relative", "canny_thresholds", "detect_edges"
 
 
 def luma(f: FloatArray) -> np.ndarray:
-    """Luma of an (M, N, C) image as float32 (M, N): BT.601 weights, or the one channel.
-
-    Parameters
-    ----------
-    f : ndarray of shape (M, N, 1) or (M, N, 3)
-        The image, float in [0, 1].
-
-    Returns
-    -------
-    ndarray of shape (M, N), float32
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> round(float(luma(np.ones((2, 2, 3)))[0, 0]), 6)
-    1.0
-    """
+    """Luma (M, N) float32 of an (M, N, C) image: BT.601 weights, or its one channel."""
     if f.shape[2] == 1:
         return f[:, :, 0].astype(np.float32)
     w = np.asarray(LUMA_WEIGHTS, np.float32)
@@ -48,32 +32,10 @@ def luma(f: FloatArray) -> np.ndarray:
 
 
 def average_noise(f: FloatArray, nlf: NLF) -> float:
-    """σ̄: noise σ of the luma at each pixel, averaged over the pixels.
+    """σ̄ (normalized units): the noise σ of the luma at each pixel, averaged over pixels.
 
-    For a colour image σ_Y(p)² = Σ_c w_c² σn_c(I_c(p))², i.e. channels with
-    independent noise (bilinear demosaicing gives that: each channel of a
-    pixel is interpolated from different photosites); for one channel σ̄ is
-    the mean of σn(I(p)).  Computed on at most about 10⁶ pixels.
-
-    Parameters
-    ----------
-    f : ndarray of shape (M, N, C)
-        The image, float in [0, 1].
-    nlf : NLF
-        Its noise level function, C channels.
-
-    Returns
-    -------
-    float
-        σ̄ in normalized units.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from camnoise.apply.common import as_nlf
-    >>> g = np.full((8, 8, 1), 0.5)
-    >>> round(average_noise(g, as_nlf(0.02, 1, g, None)), 6)
-    0.02
+    For a colour image σ_Y(p)² = Σ_c w_c² σn_c(I_c(p))² (channels of independent
+    noise, as after bilinear demosaicing); computed on at most about 10⁶ pixels.
     """
     step = max(1, int(math.sqrt(f.shape[0] * f.shape[1] / 1e6)))
     sub = f[::step, ::step]
@@ -86,21 +48,11 @@ def average_noise(f: FloatArray, nlf: NLF) -> float:
 
 
 def canny_thresholds(sigma_bar: float) -> tuple[float, float]:
-    """Paper's Canny thresholds for average noise σ̄: (0.4·high, high).
+    """Paper's Canny thresholds (0.4·high, high) for the image's average noise σ̄.
 
-    ``high = 0.5·σ̄² + 2·σ̄ + 0.1``, with σ̄ in normalized units ([0, 1]) and the
-    thresholds as fractions of the image's maximum gradient magnitude (the
-    MATLAB ``edge(I, 'canny', [low high])`` convention). Capped below 1.
-
-    Parameters
-    ----------
-    sigma_bar : float
-        Average noise σ of the image, normalized units.
-
-    Returns
-    -------
-    tuple of float
-        (low, high) relative thresholds.
+    ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` (capped below 1), with σ̄ in normalized units
+    and the thresholds as fractions of the image's maximum gradient magnitude
+    (the MATLAB ``edge(I, 'canny', [low high])`` convention).
 
     Examples
     --------
@@ -114,28 +66,11 @@ def canny_thresholds(sigma_bar: float) -> tuple[float, float]:
 
 def canny_relative(gray: np.ndarray, low: float, high: float,
                     blur_sigma: float) -> BoolArray:
-    """Canny on the Gaussian-smoothed image with thresholds relative to max |∇|.
+    """Canny edges (bool (M, N)) of the Gaussian-smoothed ``gray``, thresholds relative to max |∇|.
 
-    Parameters
-    ----------
-    gray : ndarray of shape (M, N), float32
-        The image to differentiate (e.g. :func:`luma`).
-    low, high : float
-        Hysteresis thresholds as fractions of the maximum gradient magnitude.
-    blur_sigma : float
-        σ in pixels of the Gaussian applied first.
-
-    Returns
-    -------
-    ndarray of shape (M, N), bool
-        True on edge pixels (all False on a constant image).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> step = np.zeros((16, 16), np.float32); step[:, 8:] = 1.0
-    >>> sorted(set(np.nonzero(canny_relative(step, 0.04, 0.1, 1.0))[1].tolist()))
-    [7]
+    ``low`` and ``high`` are fractions of the maximum gradient magnitude;
+    ``blur_sigma`` is the σ in pixels of the Gaussian applied first.  All
+    False on a constant image.
     """
     import cv2
 
@@ -194,32 +129,18 @@ def detect_edges(
     σ̄ is the average noise of the image the detector differentiates, the
     luma: σ_Y(p) = sqrt(Σ_c w_c² σn_c(I_c(p))²) from the NLF at each pixel's
     intensities (channels assumed to carry independent noise, as after
-    bilinear demosaicing; measured correlation < 0.02 in ``camnoise.model.simulate``),
-    averaged over the pixels, in normalized units. The thresholds
-    ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` and ``low = 0.4·high`` (see
-    :func:`canny_thresholds`) follow MATLAB's ``edge(I, 'canny', [low high])``
-    units, which the paper used: I in [0, 1] (so σ̄ ≈ 0.01–0.1), gradient
-    magnitude of the smoothed image divided by its maximum over the image, so
-    a threshold is a fraction of the strongest edge. (0.4 is also MATLAB's
-    default low/high ratio.) With σ̄ in 8-bit units the formula would exceed
-    that scale, so this is the only consistent reading.
+    bilinear demosaicing), averaged over the pixels, in normalized units. The
+    thresholds ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` and ``low = 0.4·high`` (see
+    :func:`canny_thresholds`) are in MATLAB's ``edge(I, 'canny', [low high])``
+    units, which the paper used: I in [0, 1] and fractions of the maximum
+    gradient magnitude of the smoothed image (with σ̄ in 8-bit units the
+    formula would exceed that scale).
 
     Mapping to OpenCV: the smoothed luma is differentiated with Sobel
     (aperture 3, gain 8 per unit slope, removed), the derivatives are scaled
     to int16 and passed to ``cv2.Canny(dx, dy, low·G, high·G,
     L2gradient=True)`` with G the maximum L2 magnitude in that int16 scale.
-    For reference, ``cv2.Canny`` on a uint8 image computes Sobel on 0–255
-    values, i.e. 8·255 = 2040 times the per-pixel gradient in normalized units.
-
-    How the thresholds compare with the noise: one component of the smoothed
-    gradient of white noise of std σ̄ has std ≈ 0.083·σ̄ through this blur
-    (σ_b = √2) and Sobel (analytically σ̄/(√(8π)·σ_b²) before Sobel). A
-    unit step peaks at 0.25. So at σ̄ = 0.1 the high threshold (0.3 of the
-    maximum gradient, about 0.08) is about 10 noise-gradient stds and the low
-    one about 4: edges from noise alone are rare at every level. The F-measure
-    still falls with noise because weak true edges fall below the raised
-    thresholds (``docs/adaptive-filters.md`` compares threshold variants tied
-    to the noise-gradient scale).
+    How the thresholds compare with the noise gradient: ``docs/adaptive-filters.md``.
 
     References
     ----------

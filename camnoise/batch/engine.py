@@ -16,8 +16,6 @@ import contextlib
 import logging
 import math
 import os
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass
@@ -26,33 +24,28 @@ from typing import Any
 
 import dask
 import numpy as np
-from distributed import Client, LocalCluster, as_completed
+from distributed import Client, KilledWorker, LocalCluster, as_completed
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from camnoise._atomic import atomic_write_json
 from camnoise._typing import PathLike
 from camnoise.batch.inputs import InputSpec, expand_inputs
-from camnoise.batch.jobs import BatchOptions, run_task, run_tasks, warm_up
-from camnoise.batch.table import ResultsWriter, existing_keys, new_run_id
+from camnoise.batch.jobs import BatchOptions, new_row, run_task, run_tasks, warm_up
+from camnoise.batch.table import ResultsWriter, existing_keys, new_run_id, row_key
 from camnoise.errors import InvalidInputError
 
-__all__ = ["BatchInterrupted", "BatchSummary", "group_size", "make_local_cluster", "run",
-           "sigterm_as_interrupt"]
+__all__ = ["BatchInterrupted", "BatchSummary", "WarmUp", "group_size", "make_local_cluster",
+           "run"]
 
 SYNCHRONOUS = "synchronous"
 _THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-# Worker threads that wake many times a second (the statistical profiler every 10 ms,
-# the event-loop tick every 20 ms, the memory monitor every 100 ms) take the GIL from
-# the task thread; on a loaded machine each hand-back waits for the OS scheduler.  With
-# these off or slowed, a 1-worker batch went from 1.4-1.9 s to 0.7-1.3 s per 481x321
-# image at load 18-20 (in-process loop 0.7-0.9 s; tools/results/batch-scaling.md).
+# Worker threads that wake many times a second take the GIL from the task thread, and
+# work stealing has nothing to rebalance in a batch (tools/results/batch-scaling.md).
 _QUIET_WORKER = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
-    # Work stealing rebalances every 100 ms; a batch's tasks are alike and queued on
-    # the scheduler, so there is nothing to rebalance.
     "distributed.scheduler.work-stealing": False,
 }
 
@@ -61,44 +54,15 @@ _QUIET_WORKER = {
 class BatchSummary:
     """What a batch run did.
 
-    Attributes
-    ----------
-    out : str
-        The results folder.
-    run_id : str
-        Identifier of this run (its partitions start with it).
-    job, options_hash : str
-        What was computed, and the key half shared by this run's rows.
-    engine : str
-        ``"local cluster"``, ``"client <address>"`` or ``"synchronous"``.
-    n_workers : int
-        Worker threads available to the run.
-    n_inputs : int
-        Inputs after expansion.
-    n_skipped : int
-        Inputs that already had a row (by path and stat, or by content hash).
-    n_done : int
-        Rows written by this run with status ``ok``.
-    n_failed : int
-        Rows written with status ``error``.
-    n_duplicates : int
-        Results not written because their key was written earlier in the run
-        (identical files under two names).
-    n_lost : int
-        Tasks in flight when the run was interrupted (not written; a re-run
-        computes them).
-    interrupted : bool
-        The run stopped early (SIGINT/SIGTERM).
-    partitions : int
-        Partition files written.
-    wall_s : float
-        Wall time of the run, cluster start-up included.
-    compute_s : float
-        Wall time from the first submitted task to the last result.
-    driver_busy_s : float
-        Time the driver spent turning results into rows and writing them.
-    task_s_median : float or None
-        Median task time inside the workers.
+    ``n_inputs`` counts the inputs after expansion: ``n_skipped`` already had a
+    row (by path and stat, or by content hash), ``n_done``/``n_failed`` rows
+    were written with status ``ok``/``error``, ``n_duplicates`` were identical
+    to a file written earlier in the run, ``n_lost`` were in flight when the run
+    was ``interrupted``.  Times in seconds: ``wall_s`` (cluster start-up
+    included), ``compute_s`` (first task submitted to last result),
+    ``driver_busy_s`` (turning results into rows and writing them) and the
+    median task time inside the workers.  ``engine`` is ``"local cluster"``,
+    ``"client <address>"`` or ``"synchronous"``.
     """
 
     out: str
@@ -171,32 +135,6 @@ class WarmUp(WorkerPlugin):
         warm_up()
 
 
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises KeyboardInterrupt like SIGINT (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.getsignal(signal.SIGTERM)
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def default_workers() -> int:
-    """Worker processes of the default LocalCluster: the CPUs this process may use."""
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except AttributeError:  # pragma: no cover - not on Linux
-        return max(os.cpu_count() or 1, 1)
-
-
 def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
     """Start the batch's LocalCluster: processes with one thread each, BLAS threads at one.
 
@@ -210,11 +148,8 @@ def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
         "silence_logs": logging.ERROR, "env": dict(_THREAD_ENV),
     }
     opts.update(kwargs)
-    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in new workers; setting it turns off
-    # glibc's adaptive mmap threshold, so every large NumPy temporary becomes a fresh
-    # mmap and page faults: the estimator ran about 20 % slower with it (tools/results/
-    # batch-scaling.md).  A batch worker holds one image at a time, so trimming buys
-    # nothing here.
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which turns off glibc's adaptive mmap
+    # threshold: the estimator ran about 20 % slower (tools/results/batch-scaling.md).
     environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ",
                                                  {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
     environ.update(_THREAD_ENV)
@@ -244,7 +179,7 @@ def _engine(client: Client | None, scheduler: str | None, workers: int | None
             c.register_plugin(WarmUp())
             yield c, f"client {scheduler}"
         return
-    n = default_workers() if workers is None else int(workers)
+    n = len(os.sched_getaffinity(0)) if workers is None else int(workers)
     if n < 1:
         msg = f"workers must be >= 1, got {workers!r}"
         raise InvalidInputError(msg)
@@ -259,34 +194,28 @@ def _engine(client: Client | None, scheduler: str | None, workers: int | None
 
 def _lost_row(spec: InputSpec, options: BatchOptions, exc: BaseException) -> dict[str, Any]:
     """Row for a task whose worker died more often than Dask allows."""
-    from camnoise.batch.jobs import _failed, _now
-
-    r: dict[str, Any] = {**spec.to_dict(), "job": options.job,
-                         "options_hash": options.options_hash(), "status": "ok",
-                         "started_at": _now(), "finished_at": _now()}
-    _failed(r, exc)
-    r["error"] = ("the worker process died while processing this input, repeatedly "
-                  f"({r['error']}); the input may need more memory than a worker has")
-    return r
+    row = new_row(spec, options)
+    why = " ".join(str(exc).split()) or type(exc).__name__
+    return {**row, "worker": None, "finished_at": row["started_at"], "status": "error",
+            "error_type": type(exc).__name__,
+            "error": f"the worker process died while processing this input, repeatedly "
+                     f"({why}); the input may need more memory than a worker has"}
 
 
 def _key(row: Mapping[str, Any]) -> tuple[str, str]:
-    sha = row.get("sha256")
-    return (str(sha) if sha is not None else f"path:{row['path']}", str(row["options_hash"]))
+    return row_key(row.get("sha256"), row["path"], row["options_hash"])
 
 
 def run(
     inputs: Iterable[PathLike],
     *,
     out: PathLike,
-    job: str = "estimate",
     options: BatchOptions | None = None,
     client: Client | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
     retry_errors: bool = False,
     partition_rows: int = 256,
-    flush_seconds: float = 10.0,
     window: int | None = None,
     group: int | None = None,
     progress: bool = False,
@@ -302,10 +231,9 @@ def run(
     out : str or Path
         The results folder (a Parquet dataset; created if missing).  Rows it
         already holds for the same options are not computed again.
-    job : {"estimate", "posterior", "stack", "session"}
-        What to compute per input (ignored when ``options`` is given).
     options : BatchOptions, optional
-        Full options (job, seed, estimator keywords...).
+        What to compute (job, seed, estimator keywords...); default
+        ``BatchOptions()``: the MAP estimate of each image.
     client : distributed.Client, optional
         Run on this client's cluster (it is left open).
     scheduler : str, optional
@@ -317,9 +245,9 @@ def run(
         Worker processes of the LocalCluster (default: the usable CPUs).
     retry_errors : bool
         Compute inputs whose earlier row is an error again.
-    partition_rows, flush_seconds : int, float
-        A partition is written every ``partition_rows`` rows or
-        ``flush_seconds`` seconds, whichever comes first.
+    partition_rows : int
+        A partition is written every ``partition_rows`` rows or 10 seconds,
+        whichever comes first.
     window : int, optional
         Tasks kept in flight (default two per worker thread, at least 4).
     group : int, optional
@@ -338,8 +266,10 @@ def run(
     Raises
     ------
     BatchInterrupted
-        On SIGINT (or SIGTERM inside :func:`sigterm_as_interrupt`), after
-        every finished row was written; ``.summary`` tells what remains.
+        On SIGINT (or SIGTERM in the command line): the tasks in flight are
+        cancelled and every finished row is written; ``.summary`` tells what
+        remains.  A hard kill of the driving process loses the rows not yet
+        written (at most ``partition_rows`` rows or 10 s of results).
     InvalidInputError
         Bad options, or inputs that expand to nothing.
 
@@ -352,19 +282,14 @@ def run(
     settings (``distributed.worker.profile.enabled: false``,
     ``distributed.admin.tick.interval: 1s``) and no ``MALLOC_TRIM_THRESHOLD_``
     in ``distributed.nanny.pre-spawn-environ`` give the same per-task cost.
-
-    Interrupts: SIGINT (and SIGTERM within :func:`sigterm_as_interrupt`, as
-    the command line does) cancel the tasks in flight and write every finished
-    row.  A hard kill of this driving process loses the rows not yet written:
-    at most ``partition_rows`` rows or ``flush_seconds`` of results.
     """
     t_start = time.perf_counter()
-    opts = options if options is not None else BatchOptions(job=job)
+    opts = options if options is not None else BatchOptions()
     out_dir = Path(out)
     specs = expand_inputs(inputs, job=opts.job)
     protect = [Path(s.path) for s in specs if s.kind == "image"]
     writer = ResultsWriter(out_dir, new_run_id(), partition_rows=partition_rows,
-                           flush_seconds=flush_seconds, protect=protect)
+                           protect=protect)
     ohash = opts.options_hash()
     have = existing_keys(out_dir, ohash, retry_errors=retry_errors)
     todo = [s for s in specs
@@ -458,36 +383,12 @@ def group_size(task_s: list[float], remaining: int, n_threads: int,
                fixed: int | None = None) -> int:
     """Choose how many inputs go into the next task.
 
-    Parameters
-    ----------
-    task_s : list of float
-        Per-input compute times of the rows finished so far.
-    remaining : int
-        Inputs not yet submitted.
-    n_threads : int
-        Worker threads of the cluster.
-    fixed : int, optional
-        A size chosen by the caller (used as it is, at least 1).
-
-    Returns
-    -------
-    int
-        1 until every worker thread has finished an input; then enough inputs
-        for :data:`TARGET_TASK_S` seconds of work (more on a cluster so large
-        that the driver's per-task cost would bind: twice
-        :data:`DRIVER_S_PER_TASK` per worker thread), at most :data:`MAX_GROUP`
-        and at most a quarter of the remaining inputs per worker thread.
-
-    Examples
-    --------
-    >>> group_size([0.1, 0.1], remaining=200, n_threads=2)
-    5
-    >>> group_size([0.1, 0.1], remaining=10, n_threads=2)
-    1
-    >>> group_size([], remaining=200, n_threads=2)
-    1
-    >>> group_size([0.6] * 100, remaining=10**6, n_threads=100)  # 12 MP on 100 workers
-    4
+    ``fixed`` (the caller's choice) is used as it is.  Otherwise 1 until every
+    worker thread has finished an input (``task_s``: per-input times so far);
+    then enough inputs for :data:`TARGET_TASK_S` seconds of work (more on a
+    cluster so large that the driver's per-task cost would bind: twice
+    :data:`DRIVER_S_PER_TASK` per worker thread), at most :data:`MAX_GROUP` and
+    at most a quarter of the ``remaining`` inputs per worker thread.
     """
     if fixed is not None:
         return max(int(fixed), 1)
@@ -504,8 +405,6 @@ def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarr
            run_id: str, window: int, take: Callable[[dict[str, Any]], None],
            counts: dict[str, int], group: int | None = None) -> None:
     """Keep ``window`` tasks in flight and hand each result row to ``take``."""
-    from distributed import KilledWorker
-
     known_f = c.scatter(known, broadcast=True) if known is not None else None
     n_threads = max(sum(c.nthreads().values()), 1)
     pending = list(reversed(todo))  # popped from the end: submission in input order
@@ -560,8 +459,6 @@ def _drive(c: Client, todo: list[InputSpec], opts: BatchOptions, known: np.ndarr
 def _progress_bar(progress: bool, total: int) -> Any:
     if not progress:
         return None
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return None
+    from tqdm.auto import tqdm
+
     return tqdm(total=total, desc="batch", unit="input", leave=False)

@@ -24,43 +24,31 @@ from typing import Any
 import numpy as np
 
 from camnoise._typing import PathLike
+from camnoise.batch.table import read_results
 from camnoise.errors import InvalidInputError
+from camnoise.nlf import NLF, bin_centers
+from camnoise.outputs import repeat, report
 
-__all__ = ["DEFAULT_GROUP_BY", "GroupRepeatability", "repeatability_by_group",
+__all__ = ["DEFAULT_GROUP_BY", "GroupRepeatability", "format_groups", "repeatability_by_group",
            "write_group_report"]
 
 DEFAULT_GROUP_BY = ("maker", "model", "iso")
 _GROUPABLE = ("maker", "model", "iso", "exposure", "job", "options_hash", "method", "kind",
               "height", "width", "n_channels", "camnoise_version")
-_N_BINS = 256
 
 
 @dataclass(frozen=True, eq=False)
 class GroupRepeatability:
     """Repeatability verdict of one group of shots.
 
-    Attributes
-    ----------
-    key : tuple of (str, object)
-        The group's column values (None where the metadata is missing).
-    paths : tuple of str
-        The shots, in table order.
-    verdict : {"consistent", "inconsistent", "insufficient"}
-        See :class:`camnoise.outputs.repeat.Repeatability`.
-    reason : str
-        Why a group is ``insufficient`` (empty otherwise).
-    threshold : float or None
-        Median of the shots' thresholds (relative distance).
-    threshold_source : str
-        How the thresholds were derived.
-    thresholds : ndarray of shape (n,)
-        Each shot's threshold (NaN where none could be derived).
-    median_distance : ndarray of shape (n,)
-        Each shot's median relative distance to the other shots.
-    outliers : tuple of str
-        Paths of the flagged shots.
-    repeatability : Repeatability or None
-        The full result (pairwise matrices, curves).
+    ``key`` holds the group's column values (None where the metadata is
+    missing), ``paths`` the shots in table order; ``verdict`` is "consistent",
+    "inconsistent" or "insufficient" (see
+    :class:`camnoise.outputs.repeat.Repeatability`; ``reason`` says why a group
+    is insufficient).  Per shot (arrays of shape (n,), relative distances):
+    ``thresholds`` (NaN where none could be derived) and ``median_distance`` to
+    the other shots; ``threshold`` is their median.  ``outliers`` are the
+    flagged paths, ``repeatability`` the full result (pairwise matrices, curves).
     """
 
     key: tuple[tuple[str, Any], ...]
@@ -125,8 +113,6 @@ def _parse_group_by(group_by: str | Sequence[str]) -> tuple[str, ...]:
 
 
 def _rows(results: Any, cols: Sequence[str]) -> list[dict[str, Any]]:
-    from camnoise.batch.table import read_results
-
     need = ["path", "status", "sigma", "valid", "channels", "split_half", "options_hash",
             "job", *cols]
     table = (read_results(results, columns=list(dict.fromkeys(need)))
@@ -140,11 +126,9 @@ def _rows(results: Any, cols: Sequence[str]) -> list[dict[str, Any]]:
             and r["job"] in ("estimate", "posterior")]
 
 
-def _nlf(row: dict[str, Any]) -> Any:
-    from camnoise import NLF
-
+def _nlf(row: dict[str, Any]) -> NLF:
     sigma = np.asarray(row["sigma"], dtype=np.float64)
-    return NLF(intensity=(np.arange(sigma.shape[1]) + 0.5) / sigma.shape[1], sigma=sigma,
+    return NLF(intensity=bin_centers(), sigma=sigma,
                valid=np.asarray(row["valid"], dtype=bool), channels=tuple(row["channels"]),
                method=str(row["job"]))
 
@@ -183,8 +167,6 @@ def repeatability_by_group(
     InvalidInputError
         Unknown columns or a bad quantile.
     """
-    from camnoise.outputs import repeat
-
     if not 0 < quantile < 1:
         msg = f"quantile must be in (0, 1), got {quantile!r}"
         raise InvalidInputError(msg)
@@ -270,27 +252,11 @@ def write_group_report(
 ) -> tuple[Path, ...]:
     """Write one HTML page per group (curves, thresholds, flagged shots) and an index.
 
-    Parameters
-    ----------
-    results : str, Path or pyarrow.Table
-        A results folder or its table.
-    out : str or Path
-        The index file (``…/index.html``); group pages are written beside it
-        as ``group-NNN.html``.
-    group_by, quantile
-        See :func:`repeatability_by_group`.
-    title : str
-        Title of the index page.
-    protect : sequence of paths
-        Files no page may overwrite.
-
-    Returns
-    -------
-    tuple of Path
-        The index, then the group pages.
+    ``out`` is the index file; group pages are written beside it as
+    ``group-NNN.html`` (never over a ``protect`` path).  ``results``,
+    ``group_by`` and ``quantile`` as :func:`repeatability_by_group`.  Returns
+    the index, then the group pages.
     """
-    from camnoise.outputs import report
-
     groups = repeatability_by_group(results, group_by=group_by, quantile=quantile)
     index = Path(out)
     pages: list[Path] = []

@@ -10,41 +10,33 @@ from __future__ import annotations
 import glob
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
+from camnoise.io import RAW_SUFFIXES
 
 __all__ = ["IMAGE_SUFFIXES", "LIST_SUFFIXES", "InputSpec", "expand_inputs", "frame_paths"]
 
 IMAGE_SUFFIXES = frozenset(
-    {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".pgm", ".ppm", ".bmp"}
+    {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".pgm", ".ppm", ".bmp", *RAW_SUFFIXES}
 )
-"""Suffixes treated as images when a folder is searched (raw suffixes are added)."""
+"""Suffixes treated as images when a folder is searched (camera raw included)."""
 LIST_SUFFIXES = frozenset({".txt", ".lst", ".list"})
 """A file with one of these suffixes is a list of inputs, one per line."""
 _GLOB_CHARS = frozenset("*?[")
 SESSION_FILE = "session.toml"
-_JOBS_ON_SESSIONS = ("stack", "session")
 
 
 @dataclass(frozen=True)
 class InputSpec:
     """One input of a batch, as shipped to a worker.
 
-    Attributes
-    ----------
-    path : str
-        Absolute path of the image file or of the session folder.
-    kind : {"image", "session", "frames"}
-        An image file, a calibration session (folder with ``session.toml``) or
-        a folder of frames of one exposure stack.
-    size : int or None
-        Bytes (the sum of the frames' sizes for folders); None when the path
-        cannot be read (the worker then records the error).
-    mtime_ns : int or None
-        Modification time (the latest over a folder's files).
+    ``path`` is absolute; ``kind`` is "image", "session" (a folder with
+    ``session.toml``) or "frames" (a folder of one stack's frames); ``size``
+    (bytes, summed over a folder) and ``mtime_ns`` (the latest) are None when
+    the path cannot be read (the worker then records the error).
     """
 
     path: str
@@ -54,14 +46,7 @@ class InputSpec:
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-compatible dict."""
-        return {"path": self.path, "kind": self.kind, "size": self.size,
-                "mtime_ns": self.mtime_ns}
-
-
-def _image_suffixes() -> frozenset[str]:
-    from camnoise.io import RAW_SUFFIXES
-
-    return IMAGE_SUFFIXES | frozenset(RAW_SUFFIXES)
+        return asdict(self)
 
 
 def _visible(p: Path, root: Path) -> bool:
@@ -70,16 +55,15 @@ def _visible(p: Path, root: Path) -> bool:
 
 
 def _images_in(folder: Path) -> list[Path]:
-    kinds = _image_suffixes()
     return sorted(p for p in folder.rglob("*")
-                  if p.is_file() and p.suffix.lower() in kinds and _visible(p, folder))
+                  if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and _visible(p, folder))
 
 
 def frame_paths(folder: PathLike) -> list[Path]:
     """Return the frame files of a stack folder (images directly inside it, sorted by name)."""
-    kinds = _image_suffixes()
     return sorted(q for q in Path(folder).iterdir()
-                  if q.is_file() and q.suffix.lower() in kinds and not q.name.startswith("."))
+                  if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES
+                  and not q.name.startswith("."))
 
 
 def _sessions_in(folder: Path) -> list[Path]:
@@ -138,8 +122,8 @@ def expand_inputs(inputs: Iterable[PathLike], *, job: str = "estimate") -> list[
     ----------
     inputs : iterable of str or Path
         Image files; folders (searched recursively for images, hidden files
-        skipped; for the ``stack``/``session`` jobs, for ``session.toml``
-        folders, or the folder itself is one stack of frames); glob patterns
+        skipped; for the ``stack`` job, for ``session.toml`` folders, or the
+        folder itself is one stack of frames); glob patterns
         (``**`` recurses); list files (``@list`` or a ``.txt``/``.lst``/
         ``.list`` file: one path per line, relative to the list's folder, ``#``
         comments).  A named file that does not exist is kept: its row will
@@ -157,7 +141,7 @@ def expand_inputs(inputs: Iterable[PathLike], *, job: str = "estimate") -> list[
     InvalidInputError
         No inputs, a folder or glob without any input, an unreadable list.
     """
-    sessions = job in _JOBS_ON_SESSIONS
+    sessions = job == "stack"
     out: list[InputSpec] = []
     seen: set[str] = set()
 

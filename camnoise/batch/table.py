@@ -24,16 +24,25 @@ import numpy as np
 
 from camnoise._atomic import atomic_path
 from camnoise._typing import PathLike
-from camnoise.batch.jobs import FLAT_CHANNELS, SIGMA_AT, sigma_column
 from camnoise.errors import InvalidInputError, ReadError
 
 if TYPE_CHECKING:
     import pyarrow as pa
 
-__all__ = ["ResultsWriter", "existing_keys", "new_run_id", "read_results", "schema"]
+__all__ = ["SIGMA_AT", "ResultsWriter", "existing_keys", "new_run_id", "read_results", "row_key",
+           "schema", "sigma_column"]
 
 PART_PREFIX = "part-"
 TABLE_SCHEMA_VERSION = 1
+SIGMA_AT = (0.1, 0.25, 0.5, 0.75, 0.9)
+"""Intensities (normalized units) of the table's flat σ columns."""
+FLAT_CHANNELS = ("R", "G", "B", "Y")
+"""Channels that get flat σ columns (other channel names are in the full curves only)."""
+
+
+def sigma_column(channel: str, intensity: float) -> str:
+    """Return the name of the flat σ column of ``channel`` at ``intensity`` (``sigma_G_050``)."""
+    return f"sigma_{channel}_{round(100 * intensity):03d}"
 
 
 def _pa() -> Any:
@@ -110,30 +119,12 @@ def partition_files(out: PathLike) -> list[Path]:
     return sorted(p for p in d.glob(f"{PART_PREFIX}*.parquet") if p.is_file())
 
 
-@dataclass(frozen=True)
-class Partition:
-    """One written partition: its file and number of rows."""
-
-    path: Path
-    rows: int
-
-
 class ResultsWriter:
-    """Buffer rows and write them as whole Parquet partitions.
+    """Buffer rows and write them as whole Parquet partitions into ``out``.
 
-    Parameters
-    ----------
-    out : str or Path
-        The results folder (created if missing).
-    run_id : str
-        Partition names start with it.
-    partition_rows : int
-        Write a partition once this many rows are buffered.
-    flush_seconds : float
-        ... or once the oldest buffered row is this old (bounds what a hard
-        kill of the driving process can lose).
-    protect : iterable of paths
-        Inputs that no partition may overwrite.
+    A partition (named after ``run_id``) is written once ``partition_rows``
+    rows are buffered or the oldest is ``flush_seconds`` old (which bounds what
+    a hard kill of the driving process can lose), never over a ``protect`` path.
     """
 
     def __init__(self, out: PathLike, run_id: str, *, partition_rows: int = 256,
@@ -150,40 +141,24 @@ class ResultsWriter:
         self._rows: list[dict[str, Any]] = []
         self._since: float | None = None
         self._seq = 0
-        self.partitions: list[Partition] = []
-        self.busy_s = 0.0
-
-    @property
-    def pending(self) -> int:
-        """Rows buffered and not yet written."""
-        return len(self._rows)
-
-    @property
-    def rows_written(self) -> int:
-        """Rows in the partitions written so far."""
-        return sum(p.rows for p in self.partitions)
+        self.partitions: list[Path] = []
+        self.busy_s = 0.0  # time spent buffering and writing
 
     def add(self, row: dict[str, Any]) -> None:
         """Buffer one row; write a partition when the buffer is full or old."""
         t = time.perf_counter()
-        row = dict(row, run_id=self.run_id)
-        self._rows.append(row)
+        self._rows.append(dict(row, run_id=self.run_id))
         if self._since is None:
             self._since = time.monotonic()
         self.busy_s += time.perf_counter() - t
-        self.maybe_flush()
-
-    def maybe_flush(self) -> None:
-        """Write the buffer if it is full or older than ``flush_seconds``."""
-        if len(self._rows) >= self.partition_rows or (
-                self._since is not None and time.monotonic() - self._since
-                >= self.flush_seconds):
+        if (len(self._rows) >= self.partition_rows
+                or time.monotonic() - self._since >= self.flush_seconds):
             self.flush()
 
-    def flush(self) -> Partition | None:
-        """Write the buffered rows as one partition (atomically); None if empty."""
+    def flush(self) -> None:
+        """Write the buffered rows as one partition (atomically), if any."""
         if not self._rows:
-            return None
+            return
         t = time.perf_counter()
         pa = _pa()
         import pyarrow.parquet as pq
@@ -193,12 +168,10 @@ class ResultsWriter:
         with atomic_path(path, protect=self.protect) as tmp:
             pq.write_table(table, tmp, compression="zstd")
         self._seq += 1
-        part = Partition(path, table.num_rows)
-        self.partitions.append(part)
+        self.partitions.append(path)
         self._rows = []
         self._since = None
         self.busy_s += time.perf_counter() - t
-        return part
 
 
 def _read_table(out: PathLike, columns: Sequence[str] | None = None) -> pa.Table:
@@ -226,8 +199,9 @@ def _read_table(out: PathLike, columns: Sequence[str] | None = None) -> pa.Table
     return pa.concat_tables(tables, promote_options="default")
 
 
-def _row_key(sha: Any, path: Any, opts: Any) -> tuple[str, str]:
-    return (str(sha) if sha is not None else f"path:{path}", str(opts))
+def row_key(sha: Any, path: Any, options_hash: Any) -> tuple[str, str]:
+    """Key of a row: its content hash (its path when unreadable) and options hash."""
+    return (str(sha) if sha is not None else f"path:{path}", str(options_hash))
 
 
 def read_results(out: PathLike, *, columns: Sequence[str] | None = None,
@@ -267,7 +241,7 @@ def read_results(out: PathLike, *, columns: Sequence[str] | None = None,
     fin = table.column("finished_at").cast("int64").to_pylist()
     best: dict[tuple[str, str], int] = {}
     for i in range(table.num_rows):
-        k = _row_key(sha[i], path[i], opts[i])
+        k = row_key(sha[i], path[i], opts[i])
         j = best.get(k)
         if j is None or (ok[i], fin[i] or 0) > (ok[j], fin[j] or 0):
             best[k] = i
@@ -294,21 +268,18 @@ class ExistingKeys:
         hashing them again.
     unreadable : frozenset of str
         Paths of ``error`` rows without a hash (the input could not be read).
-    rows : int
-        Rows read.
     """
 
     sha256: np.ndarray
     stat: frozenset[tuple[str, int, int]]
     unreadable: frozenset[str]
-    rows: int
 
 
 def existing_keys(out: PathLike, options_hash: str, *, retry_errors: bool = False
                   ) -> ExistingKeys:
     """Keys already in ``out`` for ``options_hash`` (empty when ``out`` does not exist)."""
     if not Path(out).exists():
-        return ExistingKeys(np.array([], dtype="S64"), frozenset(), frozenset(), 0)
+        return ExistingKeys(np.array([], dtype="S64"), frozenset(), frozenset())
     t = _read_table(out, ["sha256", "path", "size", "mtime_ns", "options_hash", "status"])
     shas: set[bytes] = set()
     stat: set[tuple[str, int, int]] = set()
@@ -325,4 +296,4 @@ def existing_keys(out: PathLike, options_hash: str, *, retry_errors: bool = Fals
         if path is not None and size is not None and mtime is not None:
             stat.add((str(path), int(size), int(mtime)))
     arr = np.array(sorted(shas), dtype="S64")
-    return ExistingKeys(arr, frozenset(stat), frozenset(unreadable), t.num_rows)
+    return ExistingKeys(arr, frozenset(stat), frozenset(unreadable))

@@ -35,10 +35,8 @@ class Binned:
     count: np.ndarray
     valid: np.ndarray
     rel_width: np.ndarray  # (upper − lower) / sigma
-    n_bad: np.ndarray  # excluded (clipped / non-finite) pixels per bin
     correlation_factor: np.ndarray  # (C,)
     site_spread: np.ndarray  # (C,)
-    dof: np.ndarray
     n_frames: int
     mean_intensity: np.ndarray  # mean normalized level of the pixels in each bin (NaN: empty)
     fpn_sigma: np.ndarray | None = None
@@ -46,12 +44,11 @@ class Binned:
 
 
 def level_scale(state: StackState) -> float:
-    """Mean level of the frames relative to the first one, after drift correction.
+    """Mean level of the frames relative to the first one (1 when nothing was corrected).
 
-    Corrected frames were scaled to the first frame's level; their mean
-    (1 for uncorrected frames) brings the stack back to the average
-    brightness, so that a bright or dark first frame does not scale the
-    measured noise.  Exactly 1 when no frame was corrected.
+    Corrected frames were scaled to the first frame's level; this brings the
+    stack back to the average brightness, so a bright or dark first frame does
+    not scale the measured noise.
     """
     if not state.corrected:
         return 1.0
@@ -152,7 +149,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         # relative variance of the pooled variance: χ² part (inflated by F) + site mix
         rel_var = 2.0 * F[:, None] / sum_dof + h[:, None] / np.maximum(count, 1)
         dof = np.where(sum_dof > 0, 2.0 / rel_var, 0.0)
-    from scipy.special import chdtri  # inverse upper-tail χ² (light import)
+    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
 
     a = 1.0 - options.confidence
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -176,10 +173,8 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         count=count,
         valid=valid,
         rel_width=rel_width,
-        n_bad=n_bad,
         correlation_factor=F,
         site_spread=h,
-        dof=dof,
         n_frames=nframes,
         mean_intensity=mean_intensity,
         fpn_sigma=sums.fpn_sigma(options.min_pixels_per_bin) if fpn else None,

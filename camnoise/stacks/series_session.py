@@ -1,28 +1,13 @@
 """Photon-transfer series described in a session folder's ``session.toml``.
 
-A series session holds many stacks (exposure steps × ISOs)::
-
-    [session]
-    name = "d7000_ptc"
-    maker = "NIKON CORPORATION"     # as the raw files' EXIF has it (darktable matches it)
-    model = "NIKON D7000"
-    kind = "raw"                    # "raw" (CFA planes) or "processed"
-    bit_depth = 14                  # optional
-
-    [series]
-    group_by = "exif"               # stacks = files with the same ISO and exposure time
-    frames = ["raw/*.NEF"]          # read from the files themselves
-
-    # or one table per stack (group_by = "stack", the default):
-    [[series.stack]]
-    frames = ["iso100/t0010_*.dng"]
-    iso = 100                       # optional: else from the first file's EXIF
-    exposure = 0.001                # seconds; optional likewise
-
-    [measure]                       # optional: StackOptions of every stack
-
-An EMVA 1288 session (``emva = ...``, see :mod:`camnoise.stacks.session`) is a
-one-ISO series of pairs; its ``iso`` defaults to 100.
+A series session holds many stacks (exposure steps × ISOs): ``[session]``
+gives ``maker`` and ``model`` as the raw files' EXIF has them, ``kind`` and
+``bit_depth``; ``[series]`` either groups ``frames`` by the ISO and exposure in
+each file (``group_by = "exif"``) or lists one ``[[series.stack]]`` table per
+stack (``frames``, optional ``iso``, ``exposure``, ``label``); ``[measure]``
+gives the :class:`~camnoise.stacks.options.StackOptions` of every stack.  An
+EMVA 1288 session (``emva = ...``) is a one-ISO series of pairs (ISO 100 unless
+given).  See ``calib_sessions/README.md``.
 """
 
 from __future__ import annotations
@@ -34,9 +19,12 @@ from typing import Any
 
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
+from camnoise.stacks.emva import measure_emva
 from camnoise.stacks.options import StackOptions
+from camnoise.stacks.ptc import fit_photon_transfer
 from camnoise.stacks.series import SeriesResult, SeriesStack, measure_series
-from camnoise.stacks.session_frames import glob_frames, read_frame
+from camnoise.stacks.session import load_session, measure_options, read_session_toml
+from camnoise.stacks.session_frames import SessionFrames, glob_frames, read_frame
 
 __all__ = ["SeriesSession", "load_series_session", "measure_series_session"]
 
@@ -45,20 +33,7 @@ _GROUP_BY = ("stack", "exif")
 
 @dataclass(frozen=True)
 class SeriesSession:
-    """A parsed series ``session.toml``.
-
-    Attributes
-    ----------
-    path : Path
-    name, camera, maker, model, kind : str
-    bit_depth : int or None
-    stacks : tuple of SeriesStack
-        Frames as paths (read when measured).
-    options : StackOptions
-    emva : Path or None
-        EMVA 1288 descriptor (a pair series) instead of stacks.
-    iso : float or None
-    """
+    """A parsed series ``session.toml``: its stacks (frames as paths), or an EMVA descriptor."""
 
     path: Path
     name: str
@@ -91,21 +66,15 @@ def load_series_session(path: PathLike) -> SeriesSession:
         No ``[series]`` (nor ``emva``), unknown ``group_by``, stacks without
         an ISO in the table or the files, bad ``[measure]`` options.
     """
-    from camnoise.stacks.session import load_session, measure_options, read_session_toml
-
     folder, toml, doc = read_session_toml(path)
     s = doc.get("session", {})
     options = measure_options(toml, doc.get("measure", {}))
     common: dict[str, Any] = {
-        "path": folder,
-        "name": str(s.get("name", folder.name)),
-        "camera": str(s.get("camera", "")),
-        "maker": str(s.get("maker", "")),
-        "model": str(s.get("model", "")),
+        "path": folder, "name": str(s.get("name", folder.name)),
+        **{k: str(s.get(k, "")) for k in ("camera", "maker", "model")},
         "kind": str(s.get("kind", "raw")),
         "bit_depth": None if s.get("bit_depth") is None else int(s["bit_depth"]),
-        "options": options,
-        "iso": None if s.get("iso") is None else float(s["iso"]),
+        "options": options, "iso": None if s.get("iso") is None else float(s["iso"]),
     }
     series = doc.get("series")
     if series is None:
@@ -152,9 +121,8 @@ def load_series_session(path: PathLike) -> SeriesSession:
                 msg = f"{where}: no 'iso' and none in the EXIF of {files[0].name}"
                 raise InvalidInputError(msg)
             label = str(t.get("label", t.get("frames")))
-            stacks.append(
-                SeriesStack(float(iso), None if exp is None else float(exp), tuple(files), label)
-            )
+            stacks.append(SeriesStack(float(iso), None if exp is None else float(exp),
+                                      tuple(files), label))
     return SeriesSession(**common, stacks=tuple(stacks))
 
 
@@ -165,12 +133,8 @@ def measure_series_session(
     ss = session if isinstance(session, SeriesSession) else load_series_session(session)
     if ss.emva is not None:
         return _emva_series(ss)
-    from camnoise.stacks.session import _LazyFrames
-
     stacks = tuple(
-        SeriesStack(
-            s.iso, s.exposure, _LazyFrames(tuple(s.frames), ss.bit_depth, ss.kind), s.label
-        )
+        SeriesStack(s.iso, s.exposure, SessionFrames(s.frames, ss.bit_depth, ss.kind), s.label)
         for s in ss.stacks
     )
     bar = None
@@ -192,12 +156,6 @@ def measure_series_session(
 
 def _emva_series(ss: SeriesSession) -> SeriesResult:
     """Measure an EMVA 1288 pair set as a one-ISO, one-plane photon-transfer series."""
-    from camnoise.stacks.emva import measure_emva
-    from camnoise.stacks.ptc import fit_photon_transfer
-
-    if ss.emva is None:  # pragma: no cover - guarded by the caller
-        msg = "not an EMVA session"
-        raise InvalidInputError(msg)
     res = measure_emva(ss.emva, spatial=False)
     iso = ss.iso if ss.iso is not None else 100.0
     pts = res.photon_transfer_points()
@@ -206,12 +164,5 @@ def _emva_series(ss: SeriesSession) -> SeriesResult:
         f"EMVA 1288 pairs: levels above the dark offset {res.dark_offset:.2f} DN, normalized "
         f"to {res.full_scale - res.dark_offset:.2f} DN; sigma_y.dark {res.sigma_y_dark:.4g} DN"
     )
-    return SeriesResult(
-        (iso,),
-        {iso: {"Y": fit}},
-        {iso: {"Y": fit}},
-        {iso: {"Y": pts}},
-        (),
-        ("Y",),
-        notes=(note,),
-    )
+    return SeriesResult((iso,), {iso: {"Y": fit}}, {iso: {"Y": fit}}, {iso: {"Y": pts}}, (),
+                        ("Y",), notes=(note,))
