@@ -5,17 +5,14 @@ from a single image by Bayesian MAP (Liu, Freeman, Szeliski & Kang, CVPR 2006),
 measure ground-truth NLFs from exposure stacks, and sample the posterior for
 credible bands.
 
-The public names are resolved lazily, so ``import camnoise`` stays fast and
-heavy dependencies (OpenCV, rawpy, OpenEXR, emcee, matplotlib) load only when
-used.
+``__all__`` is the top-level API; ``docs/api.md`` lists it with the public
+modules.  The functions and options are imported on first use, which keeps
+``import camnoise`` at about a quarter of the time of importing them all
+(SciPy and the estimator load only when used).
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
-from camnoise import _moved
 from camnoise._lazy import lazy_attributes
 from camnoise._version import __version__
 from camnoise.errors import (
@@ -26,26 +23,22 @@ from camnoise.errors import (
     ReadError,
     StackMismatchError,
 )
-from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF, StackNLF
-
-_moved.install()
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF
 
 _LAZY = {
-    "read_image": "camnoise.io",
-    "read_stack": "camnoise.io",
-    "read_raw": "camnoise.io",
     "Frame": "camnoise.io",
-    "measure_session": "camnoise.stacks.session",
-    "estimate_nlf": "camnoise.single.estimate",
+    "read_image": "camnoise.io",
+    "read_raw": "camnoise.io",
+    "read_stack": "camnoise.io",
     "EstimateOptions": "camnoise.single.options",
+    "estimate_nlf": "camnoise.single.estimate",
     "PosteriorOptions": "camnoise.single.posterior",
-    "measure_stack_nlf": "camnoise.stacks.stack",
-    "StackOptions": "camnoise.stacks.stack",
     "sample_posterior": "camnoise.single.posterior",
+    "StackOptions": "camnoise.stacks.stack",
+    "measure_stack_nlf": "camnoise.stacks.stack",
+    "measure_session": "camnoise.stacks.session",
     "compare": "camnoise.outputs.compare",
     "load_prior": "camnoise.model.prior",
-    "simulate_noise": "camnoise.model.simulate",
-    "true_nlf": "camnoise.model.simulate",
     "denoise_bilateral": "camnoise.apply",
     "detect_edges": "camnoise.apply",
 }
@@ -54,22 +47,28 @@ __all__ = [
     "NLF",
     "CamnoiseError",
     "CamnoiseWarning",
+    "EstimateOptions",
     "EstimationError",
+    "Frame",
     "InvalidInputError",
-    "NoiseSamples",
     "PosteriorNLF",
+    "PosteriorOptions",
     "ReadError",
     "StackMismatchError",
     "StackNLF",
+    "StackOptions",
     "__version__",
-    *sorted(_LAZY),
+    "compare",
+    "denoise_bilateral",
+    "detect_edges",
+    "estimate_nlf",
+    "load_prior",
+    "measure_session",
+    "measure_stack_nlf",
+    "read_image",
+    "read_raw",
+    "read_stack",
+    "sample_posterior",
 ]
 
-
-_lazy_getattr, __dir__ = lazy_attributes(__name__, _LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _LAZY and f"camnoise.{name}" in _moved.MOVED:
-        return importlib.import_module(f"camnoise.{name}")  # warns: the module moved
-    return _lazy_getattr(name)
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY)

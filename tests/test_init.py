@@ -1,56 +1,46 @@
+"""camnoise's public API: ``camnoise.__all__`` and docs/api.md agree, and every name imports."""
+
 import importlib
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 import camnoise
-from camnoise import _moved
+
+API_MD = Path(__file__).resolve().parent.parent / "docs" / "api.md"
 
 
-def test_every_public_name_resolves():
-    # Each lazy name is the object its home module defines, not a stand-in.
-    for name, home in camnoise._LAZY.items():
-        assert getattr(camnoise, name) is getattr(importlib.import_module(home), name), name
+def _table(section: str) -> list[str]:
+    """First cells (in backticks) of the table under ``## section`` in docs/api.md."""
+    text = API_MD.read_text(encoding="utf-8")
+    body = text.split(f"\n## {section}\n", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^\| `([^`]+)` \|", body, flags=re.MULTILINE)
+
+
+def test_all_is_what_docs_api_lists():
+    listed = _table("`camnoise`")
+    assert len(listed) == len(set(listed))
+    assert sorted(listed) == sorted(camnoise.__all__)
+
+
+def test_every_top_level_name_is_the_object_of_its_home_module():
+    for name in camnoise.__all__:
+        value = getattr(camnoise, name)
+        home = camnoise._LAZY.get(name)
+        if home is not None:
+            assert value is getattr(importlib.import_module(home), name), name
     assert set(camnoise.__all__) <= set(dir(camnoise))
 
 
-def test_compare_is_the_function_after_importing_its_module():
-    # `from camnoise.outputs.compare import Comparison` must not shadow camnoise.compare.
-    from camnoise.outputs.compare import Comparison  # noqa: F401
-
-    assert callable(camnoise.compare)
-    assert camnoise.compare is importlib.import_module("camnoise.outputs.compare").compare
-
-
-@pytest.mark.parametrize(("old", "new"), sorted(_moved.MOVED.items()))
-def test_old_module_paths_warn_and_alias_the_new_module(old, new):
-    code = (
-        "import warnings, importlib, sys\n"
-        "warnings.simplefilter('always')\n"
-        "with warnings.catch_warnings(record=True) as w:\n"
-        f"    old = importlib.import_module({old!r})\n"
-        f"new = importlib.import_module({new!r})\n"
-        "assert old is new, (old, new)\n"
-        "assert any(issubclass(x.category, DeprecationWarning) and 'moved to' in str(x.message)"
-        " for x in w), [str(x.message) for x in w]\n"
-        f"assert getattr(sys.modules['camnoise'], {old.rsplit('.', 1)[1]!r}) is new\n"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)
-
-
-def test_moved_module_warning_points_at_the_importer(tmp_path):
-    script = tmp_path / "user_script.py"
-    script.write_text(
-        "import warnings\n"
-        "with warnings.catch_warnings(record=True) as w:\n"
-        "    warnings.simplefilter('always')\n"
-        "    from camnoise.simulate import true_nlf\n"
-        "print(w[0].filename)\n"
-    )
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                         check=True)
-    assert out.stdout.strip() == str(script)
+@pytest.mark.parametrize("module", _table("Public modules"))
+def test_every_public_module_imports_with_its_all(module):
+    mod = importlib.import_module(module)
+    assert mod.__all__, module
+    for name in mod.__all__:
+        assert hasattr(mod, name), f"{module}.{name}"
 
 
 def test_import_is_light():
@@ -67,3 +57,6 @@ def test_import_is_light():
 def test_unknown_attribute_raises_attribute_error():
     with pytest.raises(AttributeError, match="no_such_name"):
         camnoise.no_such_name  # noqa: B018
+    # Old module paths from before the sub-packages are gone, not aliased.
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("camnoise.simulate")
