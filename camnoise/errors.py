@@ -14,6 +14,7 @@ __all__ = [
     "CamnoiseWarning",
     "EstimationError",
     "InvalidInputError",
+    "PluginError",
     "ReadError",
     "StackMismatchError",
 ]
@@ -60,6 +61,10 @@ class EstimationError(CamnoiseError):
     def __init__(self, msg: str, partial: Any = None) -> None:
         super().__init__(msg)
         self.partial = partial
+
+
+class PluginError(CamnoiseError):
+    """A plugin is missing, cannot be loaded, or misbehaved (the message names it)."""
 
 
 class CamnoiseWarning(UserWarning):

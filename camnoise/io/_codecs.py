@@ -1,4 +1,4 @@
-"""What the image codecs leave out or say: bit depth from ``sBIT``, messages on stderr."""
+"""What the readers share: bit depth from ``sBIT``, codec messages, NaN checks, CFA names."""
 
 from __future__ import annotations
 
@@ -11,13 +11,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from camnoise.errors import CamnoiseWarning
+import numpy as np
 
-__all__: list[str] = []
+from camnoise.errors import CamnoiseWarning, ReadError
+
+__all__ = ["check_nonfinite", "number_repeated", "occupied_depth", "quiet_stderr"]
 
 
 @contextlib.contextmanager
-def _quiet_stderr() -> Iterator[list[str]]:
+def quiet_stderr() -> Iterator[list[str]]:
     """Capture what C libraries (libpng, libtiff) print on file descriptor 2.
 
     OpenCV's codecs print messages such as ``libpng error: ...`` straight to
@@ -68,7 +70,7 @@ def _png_sbit(p: Path) -> int | None:
         return None
 
 
-def _occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
+def occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
     """Bit depth of 16-bit integer data read without a declared ``bit_depth``.
 
     A PNG whose ``sBIT`` chunk declares fewer significant bits and whose codes
@@ -84,10 +86,31 @@ def _occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
             f"{p.name}: read as {sbit}-bit data (the PNG's sBIT chunk declares {sbit} "
             f"significant bits and the largest code is {vmax}); pass bit_depth=16 "
             "(--bit-depth 16 on the command line) if the data are full-range 16-bit",
-            CamnoiseWarning, stacklevel=4,
+            CamnoiseWarning, stacklevel=2,  # read_image warns it again at its caller
         )
         return sbit
     # Without sBIT only record what is occupied: a dark 16-bit image looks the same, and
     # callers that know the depth (stacks, EMVA sets) read such files on purpose.
     meta["occupied_bits"] = max(1, int(vmax).bit_length())
     return 16
+
+
+def check_nonfinite(img: np.ndarray, p: Path, policy: str, meta: dict[str, Any]) -> None:
+    """Count NaN/Inf samples into ``meta["n_nonfinite"]``; raise with ``policy="raise"``."""
+    bad = int(np.count_nonzero(~np.isfinite(img)))
+    meta["n_nonfinite"] = bad
+    if bad and policy == "raise":
+        msg = (
+            f"{p} contains {bad} NaN or Inf samples; pass nonfinite='keep' to read them and "
+            "mask them yourself"
+        )
+        raise ReadError(msg)
+
+
+def number_repeated(letters: list[str]) -> tuple[str, ...]:
+    """Number the letters of a CFA pattern that repeat, in order: ``RGGB`` -> R, G1, G2, B."""
+    out, seen = [], dict.fromkeys(letters, 0)
+    for n in letters:
+        seen[n] += 1
+        out.append(f"{n}{seen[n]}" if letters.count(n) > 1 else n)
+    return tuple(out)

@@ -31,11 +31,11 @@ from typing import Any
 import numpy as np
 
 from camnoise.errors import InvalidInputError, ReadError
+from camnoise.io._codecs import check_nonfinite, number_repeated
 
 __all__ = ["FITS_SUFFIXES", "decode_fits"]
 
 FITS_SUFFIXES = frozenset({".fits", ".fit", ".fts"})
-_RAW_MODES = ("cfa", "rgb")
 
 
 def _astropy_fits() -> Any:
@@ -75,7 +75,7 @@ def decode_fits(
     Parameters
     ----------
     p : Path
-        An existing file (checked by the caller).
+        An existing file (the caller checks it and the options).
     bit_depth : int, optional
         Bit depth of the sensor data (normalization by ``2**bit_depth − 1``).
     raw_mode : {"cfa", "rgb"}
@@ -101,9 +101,6 @@ def decode_fits(
         astropy missing, no image HDU, an unsupported shape, negative
         integer samples, non-finite values, or samples above ``bit_depth``.
     """
-    if raw_mode not in _RAW_MODES:
-        msg = f"raw_mode must be one of {_RAW_MODES}, got {raw_mode!r}"
-        raise InvalidInputError(msg)
     fits = _astropy_fits()
     try:
         with fits.open(p, memmap=False, do_not_scale_image_data=True) as hdul:
@@ -145,13 +142,7 @@ def decode_fits(
     else:
         data = raw.astype(np.float64) * bscale + bzero if (bscale, bzero) != (1, 0) else raw
     if np.issubdtype(data.dtype, np.floating):
-        bad = ~np.isfinite(data)
-        if bad.any():
-            if nonfinite == "raise":
-                n_bad = int(bad.sum())
-                msg = f"cannot read {p}: {n_bad} NaN/Inf samples (nonfinite='keep' keeps them)"
-                raise ReadError(msg)
-            meta["n_nonfinite"] = int(bad.sum())
+        check_nonfinite(data, p, nonfinite, meta)
         full = _float_full_scale(p, data, header, bit_depth)
         scale = 1.0 / full
         meta["clip_high"] = full if full != 1.0 else None
@@ -205,13 +196,5 @@ def _cfa_planes(
     dy = int(header.get("YBAYROFF", 0)) % 2
     rows, cols = ((data.shape[0] - dy) // 2) * 2, ((data.shape[1] - dx) // 2) * 2
     mosaic = data[dy : dy + rows, dx : dx + cols]
-    names = list(pattern)
-    for letter in set(names):
-        if names.count(letter) > 1:
-            k = 0
-            for i, n in enumerate(names):
-                if n == letter:
-                    k += 1
-                    names[i] = f"{letter}{k}"
     planes = [mosaic[i::2, j::2] for i in range(2) for j in range(2)]
-    return np.stack(planes, axis=-1), tuple(names)
+    return np.stack(planes, axis=-1), number_repeated(list(pattern))

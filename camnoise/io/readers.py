@@ -16,12 +16,16 @@ float64 image in normalized units of the input's full scale:
 Keeping ``data`` in its stored dtype lets :func:`camnoise.measure_stack_nlf`
 stream a 24 MP stack without a float64 copy of every frame.
 
-Heavy imports (``cv2``, ``rawpy``, ``OpenEXR``) happen inside the readers.
+The built-in readers are the plain dict :data:`READERS`; a reader plugin
+(entry-point group ``camnoise.readers``) adds a format or replaces a built-in
+(:mod:`camnoise._entrypoints`, ``docs/plugins.md``).  Heavy imports (``cv2``,
+``rawpy``, ``OpenEXR``, ``astropy``) happen inside the readers.
 """
 
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,48 +33,22 @@ from typing import Any
 
 import numpy as np
 
+from camnoise._entrypoints import Builtin, PluginInfo, usable
 from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
-from camnoise.errors import InvalidInputError, ReadError
+from camnoise.errors import CamnoiseError, InvalidInputError, PluginError, ReadError
+from camnoise.io._codecs import check_nonfinite, number_repeated, occupied_depth, quiet_stderr
+from camnoise.io.fits import FITS_SUFFIXES, decode_fits
 
-__all__ = [
-    "RAW_SUFFIXES",
-    "Frame",
-    "read_image",
-    "read_raw",
-    "read_stack",
-]
+__all__ = ["RAW_SUFFIXES", "READERS", "Frame", "read_image", "read_raw", "read_stack"]
 
-from camnoise.io._codecs import _occupied_depth, _quiet_stderr
-
-RAW_SUFFIXES = frozenset(
-    {
-        ".dng",
-        ".nef",
-        ".nrw",
-        ".cr2",
-        ".cr3",
-        ".crw",
-        ".arw",
-        ".srf",
-        ".sr2",
-        ".raf",
-        ".orf",
-        ".rw2",
-        ".pef",
-        ".srw",
-        ".3fr",
-        ".iiq",
-        ".erf",
-        ".kdc",
-        ".mos",
-        ".mrw",
-        ".x3f",
-        ".raw",
-    }
-)
-_EXR_SUFFIXES = frozenset({".exr"})
+RAW_SUFFIXES = frozenset({
+    ".dng", ".nef", ".nrw", ".cr2", ".cr3", ".crw", ".arw", ".srf", ".sr2", ".raf", ".orf",
+    ".rw2", ".pef", ".srw", ".3fr", ".iiq", ".erf", ".kdc", ".mos", ".mrw", ".x3f", ".raw",
+})
 _NONFINITE = ("raise", "keep")
+_RAW_MODES = ("cfa", "rgb")
+_MAGIC_BYTES = 32
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,7 +171,7 @@ def _check_path(path: PathLike) -> Path:
     return p
 
 
-# --------------------------------------------------------------------------- readers
+# --------------------------------------------------------------------------- read_image
 def read_image(
     path: PathLike,
     *,
@@ -207,8 +185,9 @@ def read_image(
     Parameters
     ----------
     path : str or Path
-        PNG, TIFF, JPEG (OpenCV), ``.exr`` (OpenEXR) or a camera raw file
-        (rawpy; see :func:`read_raw`).
+        PNG, TIFF, JPEG (OpenCV), ``.exr`` (OpenEXR), a camera raw file
+        (rawpy; see :func:`read_raw`), FITS (astropy), or a format a reader
+        plugin claims.
     bit_depth : int, optional
         Declared bit depth of integer data, e.g. 12 for 12-bit samples stored
         in a 16-bit PNG (EMVA 1288 descriptors give it as ``n bits``).  Values
@@ -235,6 +214,16 @@ def read_image(
         names the file.
     InvalidInputError
         Bad option values.
+    PluginError
+        A reader plugin raised something other than a camnoise error, or
+        returned something other than a :class:`Frame`.
+
+    Notes
+    -----
+    The reader is the first that claims the file's suffix (installed reader
+    plugins before the built-ins of :data:`READERS`), else the first whose
+    ``magic`` bytes start the file, else the built-in ``raster`` reader, which
+    lets OpenCV decode by content.
 
     Examples
     --------
@@ -249,17 +238,84 @@ def read_image(
     if nonfinite not in _NONFINITE:
         msg = f"nonfinite must be one of {_NONFINITE}, got {nonfinite!r}"
         raise InvalidInputError(msg)
+    if raw_mode not in _RAW_MODES:
+        msg = f"raw_mode must be one of {_RAW_MODES}, got {raw_mode!r}"
+        raise InvalidInputError(msg)
     p = _check_path(path)
-    # The reader plugins (camnoise's own raster/EXR/raw ones and any installed) pick the file.
-    from camnoise.io.registry import read_with_plugin
-
-    frame = read_with_plugin(p, Frame, bit_depth=bit_depth, raw_mode=raw_mode,
-                             nonfinite=nonfinite)
+    info, reader = _reader_for(p)
+    try:
+        # Recorded and warned again here, so that a reader's warnings point at our caller.
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            frame = reader(p, bit_depth=bit_depth, raw_mode=raw_mode, nonfinite=nonfinite)
+    except (CamnoiseError, Warning):
+        raise  # bad files keep their own message; so do warnings turned into errors
+    except Exception as exc:
+        msg = f"{info.label()} raised {type(exc).__name__} on {p}: {exc}"
+        raise PluginError(msg) from exc
+    for w in caught:
+        warnings.warn(w.message, w.category, stacklevel=2)
+    if not isinstance(frame, Frame):
+        msg = f"{info.label()} returned a {type(frame).__name__} for {p}, expected a Frame"
+        raise PluginError(msg)
     if sha256:
         frame.meta["sha256"] = sha256_file(p)
     return frame
 
 
+def _reader_for(p: Path) -> tuple[PluginInfo, Any]:
+    found = usable("reader", READERS)
+    suffix = p.suffix.lower()
+    for info, reader in found:
+        if suffix and suffix in tuple(reader.suffixes):
+            return info, reader
+    try:
+        with p.open("rb") as fh:
+            head = fh.read(_MAGIC_BYTES)
+    except OSError:
+        head = b""
+    for info, reader in found:
+        if any(m and head.startswith(m) for m in tuple(reader.magic)):
+            return info, reader
+    return next(r for r in found if r[1] is READERS["raster"])
+
+
+def read_stack(
+    paths: Iterable[PathLike],
+    *,
+    bit_depth: int | None = None,
+    raw_mode: str = "cfa",
+    nonfinite: str = "raise",
+    sha256: bool = False,
+) -> Iterator[Frame]:
+    """Read frames one at a time (a generator: never all frames in memory).
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Frame files in order.
+    bit_depth, raw_mode, nonfinite, sha256
+        As in :func:`read_image`.
+
+    Yields
+    ------
+    Frame
+        One per path, with ``meta["index"]`` its position in the stack.
+
+    Raises
+    ------
+    ReadError
+        When a file cannot be read (raised when that frame is reached).
+    """
+    for k, path in enumerate(paths):
+        frame = read_image(
+            path, bit_depth=bit_depth, raw_mode=raw_mode, nonfinite=nonfinite, sha256=sha256
+        )
+        frame.meta["index"] = k
+        yield frame
+
+
+# --------------------------------------------------------------------------- raster
 _EXIF_SUFFIXES = frozenset({".jpg", ".jpeg", ".tif", ".tiff"})
 
 
@@ -288,10 +344,12 @@ def _exif(p: Path, meta: dict[str, Any]) -> None:
         return
 
 
-def _read_cv2(p: Path, *, bit_depth: int | None, nonfinite: str) -> Frame:
+def _read_raster(p: Path, *, bit_depth: int | None = None, nonfinite: str = "raise",
+                 **_: Any) -> Frame:
+    """PNG, TIFF, JPEG, PNM and BMP through OpenCV (8/16-bit integer or float TIFF)."""
     import cv2
 
-    with _quiet_stderr() as codec_messages:
+    with quiet_stderr() as codec_messages:
         try:
             img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
         except cv2.error as exc:  # pragma: no cover - depends on the OpenCV build
@@ -315,64 +373,38 @@ def _read_cv2(p: Path, *, bit_depth: int | None, nonfinite: str) -> Frame:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB, dst=img)  # in place: no second buffer
         elif img.shape[2] == 1:
             img = img[:, :, 0]
-    if img.ndim == 2:
-        meta["channels"] = ("Y",)
-    else:
-        meta["channels"] = _default_channel_names(img.shape[2])
-    if np.issubdtype(img.dtype, np.integer):
-        container = int(img.dtype.itemsize * 8)
-        if img.dtype not in (np.uint8, np.uint16):
-            msg = (
-                f"cannot read {p}: unsupported sample type {img.dtype} "
-                "(expected uint8/uint16/float)"
-            )
-            raise ReadError(msg)
-        vmax = int(img.max()) if img.size else 0
-        depth = container if bit_depth is None else int(bit_depth)
-        if bit_depth is None and container == 16:
-            depth = _occupied_depth(p, vmax, meta)
-        if not 1 <= depth <= container:
-            msg = (
-                f"bit_depth must be in 1..{container} for {p.name} ({img.dtype}), got {bit_depth}"
-            )
-            raise InvalidInputError(msg)
-        full = float(2**depth - 1)
-        if vmax > full:
-            msg = (
-                f"cannot read {p}: a sample is {vmax}, above the declared {depth}-bit full "
-                f"scale {int(full)}; check bit_depth"
-            )
-            raise ReadError(msg)
-        meta.update(
-            bit_depth=depth,
-            container_bits=container,
-            clip_low=0.0,
-            clip_high=full,
-            white_level=full,
-            black_level=0.0,
-        )
-        return Frame(img, 0.0, 1.0 / full, meta)
+    meta["channels"] = _default_channel_names(1 if img.ndim == 2 else img.shape[2])
     if np.issubdtype(img.dtype, np.floating):
         img = img.astype(np.float32, copy=False)
         meta.update(bit_depth=int(img.dtype.itemsize * 8), clip_low=None, clip_high=None)
-        _nonfinite(img, p, nonfinite, meta)
+        check_nonfinite(img, p, nonfinite, meta)
         return Frame(img, 0.0, 1.0, meta)
-    msg = f"cannot read {p}: unsupported sample type {img.dtype}"
-    raise ReadError(msg)
-
-
-def _nonfinite(img: np.ndarray, p: Path, policy: str, meta: dict[str, Any]) -> None:
-    bad = int(np.count_nonzero(~np.isfinite(img)))
-    meta["n_nonfinite"] = bad
-    if bad and policy == "raise":
+    if img.dtype not in (np.uint8, np.uint16):
+        msg = f"cannot read {p}: unsupported sample type {img.dtype} (expected uint8/uint16/float)"
+        raise ReadError(msg)
+    container = int(img.dtype.itemsize * 8)
+    vmax = int(img.max()) if img.size else 0
+    depth = container if bit_depth is None else int(bit_depth)
+    if bit_depth is None and container == 16:
+        depth = occupied_depth(p, vmax, meta)
+    if not 1 <= depth <= container:
+        msg = f"bit_depth must be in 1..{container} for {p.name} ({img.dtype}), got {bit_depth}"
+        raise InvalidInputError(msg)
+    full = float(2**depth - 1)
+    if vmax > full:
         msg = (
-            f"{p} contains {bad} NaN or Inf samples; pass nonfinite='keep' to read them and "
-            "mask them yourself"
+            f"cannot read {p}: a sample is {vmax}, above the declared {depth}-bit full "
+            f"scale {int(full)}; check bit_depth"
         )
         raise ReadError(msg)
+    meta.update(bit_depth=depth, container_bits=container, clip_low=0.0, clip_high=full,
+                white_level=full, black_level=0.0)
+    return Frame(img, 0.0, 1.0 / full, meta)
 
 
-def _read_exr(p: Path, *, nonfinite: str) -> Frame:
+# --------------------------------------------------------------------------- OpenEXR
+def _read_exr(p: Path, *, nonfinite: str = "raise", **_: Any) -> Frame:
+    """OpenEXR (half or float; RGB, Y or one channel), scene-referred values as stored."""
     import OpenEXR
 
     try:
@@ -417,10 +449,11 @@ def _read_exr(p: Path, *, nonfinite: str) -> Frame:
         meta["level_mode"] = str(getattr(tiles, "mode", ""))
     if use == ["Y"] and any(n in chans for n in ("RY", "BY")):
         meta["chroma_dropped"] = True
-    _nonfinite(img, p, nonfinite, meta)
+    check_nonfinite(img, p, nonfinite, meta)
     return Frame(img, 0.0, 1.0, meta)
 
 
+# --------------------------------------------------------------------------- camera raw
 def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Frame:
     """Read a camera raw file with rawpy, as CFA planes or developed linear RGB.
 
@@ -458,12 +491,20 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
     but its quantization step may vary with level.  ``raw_image`` is copied
     while the file is open, as rawpy requires.
     """
-    import rawpy
-
-    if mode not in ("cfa", "rgb"):
+    if mode not in _RAW_MODES:
         msg = f"mode must be 'cfa' or 'rgb', got {mode!r}"
         raise InvalidInputError(msg)
     p = _check_path(path)
+    frame = _read_raw(p, raw_mode=mode)
+    if sha256:
+        frame.meta["sha256"] = sha256_file(p)
+    return frame
+
+
+def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
+    """Camera raw files through rawpy/LibRaw, as CFA planes or developed linear RGB."""
+    import rawpy
+
     try:
         raw = rawpy.imread(str(p))
     except (rawpy.LibRawError, OSError, ValueError) as exc:
@@ -485,7 +526,7 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
         desc = raw.color_desc.decode("ascii", "replace")
         meta["color_desc"] = desc
         meta["raw_type"] = str(raw.raw_type)
-        if mode == "rgb":
+        if raw_mode == "rgb":
             try:
                 rgb = raw.postprocess(
                     gamma=(1, 1), no_auto_bright=True, output_bps=16, use_camera_wb=True
@@ -493,17 +534,9 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
             except rawpy.LibRawError as exc:
                 msg = f"cannot develop {p}: {exc}"
                 raise ReadError(msg) from None
-            rgb = np.array(rgb, dtype=np.uint16, copy=True)
-            meta.update(
-                channels=("R", "G", "B"),
-                bit_depth=16,
-                black_level=0.0,
-                white_level=65535.0,
-                clip_low=0.0,
-                clip_high=65535.0,
-                developed=True,
-            )
-            return Frame(rgb, 0.0, 1.0 / 65535.0, meta)
+            meta.update(channels=("R", "G", "B"), bit_depth=16, black_level=0.0,
+                        white_level=65535.0, clip_low=0.0, clip_high=65535.0, developed=True)
+            return Frame(np.array(rgb, dtype=np.uint16, copy=True), 0.0, 1.0 / 65535.0, meta)
         pattern = raw.raw_pattern
         if raw.raw_type != rawpy.RawType.Flat or pattern is None or np.shape(pattern) != (2, 2):
             msg = (
@@ -513,37 +546,20 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
                 "read it with mode='rgb'"
             )
             raise ReadError(msg)
-        pattern = np.array(pattern)
+        sites = [int(c) for c in np.array(pattern).ravel()]
         img = np.array(raw.raw_image_visible, copy=True)  # view valid only while open
         blacks = [float(b) for b in raw.black_level_per_channel]
         white = float(raw.white_level)
     rows, cols = (img.shape[0] // 2) * 2, (img.shape[1] // 2) * 2
-    img = img[:rows, :cols]
-    names: list[str] = []
-    planes = []
-    site_black = []
-    counts: dict[str, int] = {}
-    for i in range(2):
-        for j in range(2):
-            ci = int(pattern[i, j])
-            letter = desc[ci] if ci < len(desc) else f"C{ci}"
-            counts[letter] = counts.get(letter, 0) + 1
-            names.append(letter)
-            planes.append(img[i::2, j::2])
-            site_black.append(blacks[ci] if ci < len(blacks) else blacks[0])
-    # Number repeated letters (G -> G1, G2).
-    seen: dict[str, int] = {}
-    for k, n in enumerate(names):
-        if counts[n] > 1:
-            seen[n] = seen.get(n, 0) + 1
-            names[k] = f"{n}{seen[n]}"
-    data = np.stack(planes, axis=-1)
+    data = np.stack([img[i:rows:2, j:cols:2] for i in range(2) for j in range(2)], axis=-1)
+    names = number_repeated([desc[c] if c < len(desc) else f"C{c}" for c in sites])
+    site_black = [blacks[c] if c < len(blacks) else blacks[0] for c in sites]
     black = np.array(site_black)
     if np.any(white <= black):
         msg = f"cannot read {p}: white level {white} is not above the black levels {site_black}"
         raise ReadError(msg)
     meta.update(
-        channels=tuple(names),
+        channels=names,
         cfa_pattern="".join(n[0] for n in names),
         black_level=site_black,
         white_level=white,
@@ -551,43 +567,30 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
         clip_low=0.0,
         clip_high=white,
     )
-    frame = Frame(data, black, 1.0 / (white - black), meta)
-    if sha256:
-        frame.meta["sha256"] = sha256_file(p)
-    return frame
+    return Frame(data, black, 1.0 / (white - black), meta)
 
 
-def read_stack(
-    paths: Iterable[PathLike],
-    *,
-    bit_depth: int | None = None,
-    raw_mode: str = "cfa",
-    nonfinite: str = "raise",
-    sha256: bool = False,
-) -> Iterator[Frame]:
-    """Read frames one at a time (a generator: never all frames in memory).
+# --------------------------------------------------------------------------- FITS
+def _read_fits(p: Path, *, bit_depth: int | None = None, raw_mode: str = "cfa",
+               nonfinite: str = "raise") -> Frame:
+    """FITS frames (first image HDU) through astropy, the optional ``fits`` extra."""
+    data, scale, meta = decode_fits(p, bit_depth=bit_depth, raw_mode=raw_mode,
+                                    nonfinite=nonfinite)
+    return Frame(data, 0.0, scale, meta)
 
-    Parameters
-    ----------
-    paths : iterable of str or Path
-        Frame files in order.
-    bit_depth, raw_mode, nonfinite, sha256
-        As in :func:`read_image`.
 
-    Yields
-    ------
-    Frame
-        One per path, with ``meta["index"]`` its position in the stack.
-
-    Raises
-    ------
-    ReadError
-        When a file cannot be read (raised when that frame is reached).
-    """
-    for k, path in enumerate(paths):
-        frame = read_image(
-            path, bit_depth=bit_depth, raw_mode=raw_mode, nonfinite=nonfinite, sha256=sha256
-        )
-        frame.meta["index"] = k
-        yield frame
-
+#: The built-in readers by name; reader plugins add to them or replace one.
+READERS: dict[str, Builtin] = {
+    "raster": Builtin(
+        _read_raster, "PNG, TIFF, JPEG, PNM, BMP through OpenCV",
+        suffixes=(".png", ".tif", ".tiff", ".jpg", ".jpeg", ".pgm", ".ppm", ".pnm", ".pbm",
+                  ".bmp"),
+        magic=(b"\x89PNG\r\n\x1a\n", b"II*\x00", b"MM\x00*", b"\xff\xd8\xff", b"BM")),
+    "exr": Builtin(_read_exr, "OpenEXR through the OpenEXR bindings", suffixes=(".exr",),
+                   magic=(b"v/1\x01",)),
+    # Raw containers are TIFF-like or vendor-specific: claimed by suffix only.
+    "raw": Builtin(_read_raw, "camera raw (DNG, NEF, CR2, ARW, ...) through rawpy/LibRaw",
+                   suffixes=tuple(sorted(RAW_SUFFIXES))),
+    "fits": Builtin(_read_fits, "FITS frames through astropy (the optional 'fits' extra)",
+                    suffixes=tuple(sorted(FITS_SUFFIXES)), magic=(b"SIMPLE  =",)),
+}

@@ -1,288 +1,173 @@
-"""Plugins: estimators, readers and exporters found through entry points.
+"""Estimator, reader and exporter plugins: camnoise's own, and those installed by entry point.
 
-camnoise looks for three entry-point groups (``importlib.metadata``):
+camnoise's own are plain dicts in code: :data:`ESTIMATORS` (``liu2006``),
+:data:`camnoise.io.readers.READERS` (``raster``, ``exr``, ``raw``, ``fits``) and
+:data:`EXPORTERS` (``darktable``, ``dng``).  An installed distribution adds a
+plugin, or replaces a built-in of the same name, by an entry point
+``NAME = module:object`` in one of three groups:
 
 ``camnoise.estimators``
-    ``NAME = module:object``; the object is an :class:`Estimator`, called as
-    ``estimator(image, *, rng, options) -> NLF`` and optionally offering
+    ``estimator(image, *, rng, options) -> NLF``, optionally with
     ``estimator.posterior(image, *, rng, options, credibility, progress,
     **extra) -> PosteriorNLF`` (the CLI passes ``keep_draws`` in ``extra``).
     ``NAME`` is what ``--method NAME`` selects.
 ``camnoise.readers``
-    A :class:`Reader`: it claims file ``suffixes`` and/or leading ``magic``
-    bytes and is called as ``reader(path, **options) -> Frame``.
+    ``reader(path, **options) -> Frame`` with ``suffixes`` (lower case, with
+    the dot) and ``magic`` (leading bytes) saying which files it claims;
+    ``options`` are ``bit_depth``, ``raw_mode`` and ``nonfinite`` of
+    :func:`camnoise.io.read_image`.
 ``camnoise.exporters``
-    An :class:`Exporter`: it declares the result ``kinds`` it takes (among
-    :data:`RESULT_KINDS`) and is called as ``exporter(result, path, **meta)
-    -> Path``.
+    ``exporter(result, path, **meta) -> Path`` with ``kinds`` (the result
+    kinds it takes, among :data:`RESULT_KINDS`) and ``suffix`` (of the file it
+    writes by default); it writes atomically and never onto ``meta["protect"]``.
 
-camnoise's own estimator, readers and exporters are registered the same way,
-in its ``pyproject.toml``.  Discovery is lazy: the entry points are read the
-first time a plugin is asked for, never at ``import camnoise``, and a plugin's
-module is imported only when that plugin is used (or listed by
-:func:`list_plugins`).  A plugin that cannot be imported, declares a newer
-plugin API, returns the wrong type or raises something other than a
-:class:`~camnoise.errors.CamnoiseError` gives a :class:`PluginError` naming
-the plugin and its package; the other plugins are unaffected.
-
-Every plugin object may set ``api_version`` (default 1); one above
-:data:`PLUGIN_API_VERSION` is refused.  ``summary`` (one line) is shown by
-``camnoise plugins``.
+A plugin may set ``api_version`` (default 1; one above
+:data:`PLUGIN_API_VERSION` is refused) and ``summary`` (one line, shown by
+``camnoise plugins``).  A plugin that cannot be imported, is not of its kind,
+returns the wrong type or raises something other than a
+:class:`~camnoise.errors.CamnoiseError` gives a :class:`PluginError` naming it
+and its package; the other plugins are unaffected.  See ``docs/plugins.md``.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
-from dataclasses import dataclass
-from importlib import metadata
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
+from camnoise import _entrypoints
+from camnoise._atomic import atomic_write_json
+from camnoise._entrypoints import GROUPS, PLUGIN_API_VERSION, Builtin, PluginInfo, clear_cache
 from camnoise._typing import RNGLike
-from camnoise.errors import CamnoiseError
-from camnoise.nlf import NLF, PosteriorNLF
+from camnoise.errors import CamnoiseError, InvalidInputError, PluginError
+from camnoise.io.readers import READERS
+from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.outputs import export
+from camnoise.single import estimate, posterior
 
 __all__ = [
+    "ESTIMATORS",
+    "EXPORTERS",
     "GROUPS",
     "PLUGIN_API_VERSION",
     "RESULT_KINDS",
-    "Estimator",
-    "Exporter",
     "PluginError",
     "PluginInfo",
-    "Reader",
     "clear_cache",
     "get_estimator",
     "get_exporter",
     "list_plugins",
-    "load_plugin",
     "names",
-    "readers",
     "result_kind",
     "run_estimator",
     "run_exporter",
     "run_posterior",
 ]
 
-#: The plugin API this camnoise provides; plugins declaring a higher one are refused.
-PLUGIN_API_VERSION = 1
-#: The entry-point groups, by short name.
-GROUPS = {
-    "estimator": "camnoise.estimators",
-    "reader": "camnoise.readers",
-    "exporter": "camnoise.exporters",
-}
 #: Result kinds an exporter may declare: a stack measurement, a single-image
 #: NLF, or an already fitted camera profile (e.g. a ``DarktableProfile``).
 RESULT_KINDS = ("StackNLF", "NLF", "profile")
 
 
-class PluginError(CamnoiseError):
-    """A plugin is missing, cannot be loaded, or misbehaved (the message names it)."""
+# --------------------------------------------------------------------------- built-ins
+def _liu2006(image: Any, /, *, rng: RNGLike = None, options: Any = None) -> NLF:
+    return estimate.estimate_nlf(image, rng=rng, options=options)
 
 
-# --------------------------------------------------------------------------- protocols
-@runtime_checkable
-class Estimator(Protocol):
-    """An NLF estimator: ``estimator(image, *, rng, options) -> NLF``.
-
-    ``image`` is a float array in normalized units (``(M, N)`` or
-    ``(M, N, C)``) or a :class:`camnoise.io.Frame`; ``rng`` an int, Generator
-    or None; ``options`` the estimator's own options object or None for its
-    defaults.  The NLF is on the shared 256-bin grid
-    (:func:`camnoise.nlf.bin_centers`); ``valid`` marks the bins the data
-    support.  An estimator may also define ``posterior(image, *, rng,
-    options, credibility, progress, **extra) -> PosteriorNLF``.
-    """
-
-    def __call__(self, image: Any, /, *, rng: RNGLike, options: Any) -> NLF:
-        """Estimate the NLF of ``image``."""
-        ...
+def _liu2006_posterior(image: Any, /, *, rng: RNGLike = None, options: Any = None,
+                       credibility: float = 0.9, progress: bool = False,
+                       keep_draws: bool | None = None, sampler: Any = None) -> PosteriorNLF:
+    if keep_draws is not None:  # what the CLI passes: PosteriorOptions.keep_draws
+        sampler = replace(sampler or posterior.PosteriorOptions(), keep_draws=bool(keep_draws))
+    return posterior.sample_posterior(image, credibility=credibility, rng=rng, options=options,
+                            sampler=sampler, progress=progress)
 
 
-@runtime_checkable
-class Reader(Protocol):
-    """An image reader: ``reader(path, **options) -> Frame``.
-
-    ``suffixes`` (lower case, with the dot) and ``magic`` (leading bytes of
-    the file) say which files it claims.  ``options`` are those of
-    :func:`camnoise.io.read_image` (``bit_depth``, ``raw_mode``,
-    ``nonfinite``); a reader ignores the ones that do not apply to it.
-    """
-
-    suffixes: tuple[str, ...]
-    magic: tuple[bytes, ...]
-
-    def __call__(self, path: Path, /, **options: Any) -> Any:
-        """Read ``path`` into a :class:`camnoise.io.Frame`."""
-        ...
+def _profile_of(name: str, result: Any, profile_type: type) -> Any:
+    if isinstance(result, profile_type | StackNLF):
+        return result
+    msg = f"the {name} exporter takes a StackNLF or {profile_type.__name__}, got {result!r}"
+    raise InvalidInputError(msg)
 
 
-@runtime_checkable
-class Exporter(Protocol):
-    """An exporter: ``exporter(result, path, **meta) -> Path`` (the file written).
-
-    ``kinds`` lists the result kinds it takes (:data:`RESULT_KINDS`);
-    ``suffix`` is the file suffix it writes by default.  It writes atomically
-    and never onto an input (:mod:`camnoise._atomic`).
-    """
-
-    kinds: tuple[str, ...]
-    suffix: str
-
-    def __call__(self, result: Any, path: Path, /, **meta: Any) -> Path:
-        """Write ``result`` to ``path``."""
-        ...
+def _darktable(result: Any, path: Path, /, *, protect: Any = (), maker: str | None = None,
+               model: str | None = None, iso: float | None = None, **fit: Any) -> Path:
+    prof = _profile_of("darktable", result, export.DarktableProfile)
+    if isinstance(prof, StackNLF):
+        camera = {"maker": maker, "model": model, "iso": iso}
+        missing = [k for k, v in camera.items() if v in (None, "")]
+        if missing:
+            msg = (f"the darktable exporter needs {', '.join(missing)} for a stack "
+                   "(e.g. --maker Canon --model 'EOS 5D' --iso 800)")
+            raise InvalidInputError(msg)
+        prof = export.darktable_profile(prof, maker=str(maker), model=str(model),
+                                        iso=float(iso), **fit)  # type: ignore[arg-type]
+    return export.write_darktable(path, [prof], protect=tuple(protect))
 
 
-_PROTOCOLS: dict[str, Any] = {"estimator": Estimator, "reader": Reader, "exporter": Exporter}
+def _dng(result: Any, path: Path, /, *, protect: Any = (), maker: Any = None, model: Any = None,
+         iso: Any = None, **fit: Any) -> Path:
+    # The camera's identity belongs in the DNG, not in its NoiseProfile tag: ignored.
+    prof = _profile_of("dng", result, export.DNGNoiseProfile)
+    if isinstance(prof, StackNLF):
+        prof = export.dng_noise_profile(prof, **fit)
+    return atomic_write_json(path, prof.to_dict(), protect=tuple(protect))
 
 
-# --------------------------------------------------------------------------- discovery
-@dataclass(frozen=True)
-class PluginInfo:
-    """One registered plugin: where it comes from and whether it loads."""
-
-    name: str
-    kind: str
-    value: str
-    package: str
-    version: str
-    loaded: bool | None = None
-    error: str = ""
-    summary: str = ""
-
-    @property
-    def group(self) -> str:
-        """The entry-point group, e.g. ``camnoise.estimators``."""
-        return GROUPS[self.kind]
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-type dict for JSON."""
-        return {"name": self.name, "group": self.group, "value": self.value,
-                "package": self.package, "version": self.version, "loaded": self.loaded,
-                "error": self.error, "summary": self.summary}
-
-    def label(self) -> str:
-        """``'NAME' (package PKG VERSION)`` for messages."""
-        return f"{self.kind} plugin {self.name!r} (package {self.package} {self.version})"
+#: The built-in estimators by name; estimator plugins add to them or replace one.
+ESTIMATORS: dict[str, Builtin] = {
+    "liu2006": Builtin(
+        _liu2006, "Liu et al. (CVPR 2006) single-image MAP under a PCA prior; posterior by emcee",
+        posterior=_liu2006_posterior),
+}
+#: The built-in exporters by name; exporter plugins add to them or replace one.
+EXPORTERS: dict[str, Builtin] = {
+    "darktable": Builtin(_darktable, "darktable noiseprofiles.json (sigma^2 = a*x + b per "
+                         "channel)", kinds=("StackNLF", "profile"), suffix=".json"),
+    "dng": Builtin(_dng, "DNG NoiseProfile tag (N(x)^2 = S*x + O per plane) as JSON",
+                   kinds=("StackNLF", "profile"), suffix=".json"),
+}
+_BUILTINS = {"estimator": ESTIMATORS, "reader": READERS, "exporter": EXPORTERS}
 
 
-def _kind(kind: str) -> str:
-    if kind not in GROUPS:
-        msg = f"plugin kind must be one of {tuple(GROUPS)}, got {kind!r}"
-        raise ValueError(msg)
-    return kind
-
-
-@functools.cache
-def _entry_points(kind: str) -> dict[str, tuple[metadata.EntryPoint, PluginInfo]]:
-    out: dict[str, tuple[metadata.EntryPoint, PluginInfo]] = {}
-    for ep in sorted(metadata.entry_points(group=GROUPS[kind]), key=lambda e: e.name):
-        dist = getattr(ep, "dist", None)
-        package = dist.metadata["Name"] if dist is not None else "unknown"
-        version = dist.version if dist is not None else "unknown"
-        if ep.name in out:
-            # Two distributions claim one name (e.g. a stale copy): keep the first, sorted.
-            continue
-        out[ep.name] = (ep, PluginInfo(ep.name, kind, ep.value, str(package), str(version)))
-    return out
-
-
-def clear_cache() -> None:
-    """Forget discovered entry points and loaded plugins (after installing one)."""
-    _entry_points.cache_clear()
-    _load.cache_clear()
-
-
+# --------------------------------------------------------------------------- lookup
 def names(kind: str) -> list[str]:
-    """Names of the registered plugins of ``kind`` (nothing is imported)."""
-    return list(_entry_points(_kind(kind)))
-
-
-def _info(kind: str, name: str) -> tuple[metadata.EntryPoint, PluginInfo]:
-    eps = _entry_points(_kind(kind))
-    if name not in eps:
-        have = ", ".join(eps) or "none"
-        msg = (f"no {kind} plugin named {name!r}; installed: {have} "
-               "(list them with 'camnoise plugins')")
-        raise PluginError(msg)
-    return eps[name]
-
-
-@functools.cache
-def _load(kind: str, name: str) -> Any:
-    ep, info = _info(kind, name)
-    try:
-        obj = ep.load()
-    except Exception as exc:
-        msg = f"{info.label()} failed to import: {type(exc).__name__}: {exc}"
-        raise PluginError(msg) from exc
-    api = getattr(obj, "api_version", 1)
-    if not isinstance(api, int) or api > PLUGIN_API_VERSION:
-        msg = (f"{info.label()} needs plugin API {api!r}; this camnoise provides "
-               f"{PLUGIN_API_VERSION} (upgrade camnoise or install an older plugin)")
-        raise PluginError(msg)
-    if not isinstance(obj, _PROTOCOLS[kind]):
-        msg = (f"{info.label()} is a {type(obj).__name__}, not a {kind}: it must match "
-               f"camnoise.plugins.{_PROTOCOLS[kind].__name__}")
-        raise PluginError(msg)
-    return obj
-
-
-def load_plugin(kind: str, name: str) -> Any:
-    """Import and return plugin ``name`` of ``kind``; :class:`PluginError` if it fails."""
-    return _load(_kind(kind), name)
+    """Names of the plugins of ``kind`` (``"estimator"``, ``"reader"``, ``"exporter"``)."""
+    return _entrypoints.names(kind, _BUILTINS.get(kind, {}))
 
 
 def list_plugins(kinds: tuple[str, ...] = tuple(GROUPS)) -> list[PluginInfo]:
-    """Every registered plugin, each loaded to say whether it works."""
-    out = []
-    for kind in kinds:
-        for name, (_, info) in _entry_points(_kind(kind)).items():
-            try:
-                obj = _load(kind, name)
-            except PluginError as exc:
-                out.append(_replace(info, loaded=False, error=str(exc)))
-                continue
-            doc = getattr(obj, "summary", None) or (getattr(obj, "__doc__", None) or "")
-            line = doc.strip().splitlines()[0] if doc.strip() else ""
-            out.append(_replace(info, loaded=True, summary=line))
-    return out
+    """Every plugin of ``kinds``, built in or installed, each loaded to say whether it works."""
+    return [info for kind in kinds for info in _entrypoints.infos(kind, _BUILTINS.get(kind, {}))]
 
 
-def _replace(info: PluginInfo, **kw: Any) -> PluginInfo:
-    from dataclasses import replace
-
-    return replace(info, **kw)
+def _find(kind: str, name: str) -> tuple[PluginInfo, Any]:
+    return _entrypoints.find(kind, name, _BUILTINS[kind])
 
 
-# --------------------------------------------------------------------------- use
-def _call(kind: str, name: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+def _call(info: PluginInfo, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     try:
         return fn(*args, **kwargs)
     except (CamnoiseError, Warning):
         raise  # bad data and failed estimates keep their own message; so do warnings as errors
     except Exception as exc:
-        _, info = _info(kind, name)
         msg = f"{info.label()} raised {type(exc).__name__}: {exc}"
         raise PluginError(msg) from exc
 
 
-def _check_type(kind: str, name: str, value: Any, expected: Any, what: str) -> Any:
+def _returned(info: PluginInfo, value: Any, expected: type, what: str) -> Any:
     if not isinstance(value, expected):
-        _, info = _info(kind, name)
         msg = f"{info.label()} returned a {type(value).__name__}, expected {what}"
         raise PluginError(msg)
     return value
 
 
-def get_estimator(name: str) -> Estimator:
-    """Return the estimator plugin ``name`` (e.g. ``"liu2006"``)."""
-    return _load("estimator", name)  # type: ignore[no-any-return]
+def get_estimator(name: str) -> Any:
+    """Return the estimator ``name`` (e.g. ``"liu2006"``); :class:`PluginError` if none loads."""
+    return _find("estimator", name)[1]
 
 
 def run_estimator(name: str, image: Any, *, rng: RNGLike = None, options: Any = None) -> NLF:
@@ -295,14 +180,12 @@ def run_estimator(name: str, image: Any, *, rng: RNGLike = None, options: Any = 
         not a :class:`~camnoise.errors.CamnoiseError`, or returns anything but
         an :class:`~camnoise.nlf.NLF` with finite σ.
     """
-    est = get_estimator(name)
-    nlf = _check_type("estimator", name, _call("estimator", name, est, image, rng=rng,
-                                               options=options), NLF, "an NLF")
+    info, est = _find("estimator", name)
+    nlf = _returned(info, _call(info, est, image, rng=rng, options=options), NLF, "an NLF")
     if not np.all(np.isfinite(nlf.sigma)):
-        _, info = _info("estimator", name)
         msg = f"{info.label()} returned an NLF with non-finite σ"
         raise PluginError(msg)
-    return nlf
+    return nlf  # type: ignore[no-any-return]
 
 
 def run_posterior(name: str, image: Any, *, rng: RNGLike = None, options: Any = None,
@@ -313,58 +196,36 @@ def run_posterior(name: str, image: Any, *, rng: RNGLike = None, options: Any = 
     ``extra`` keywords (e.g. ``keep_draws=True``) go to the plugin's
     ``posterior`` as they are.
     """
-    est = get_estimator(name)
-    post = getattr(est, "posterior", None)
-    if post is None:
-        _, info = _info("estimator", name)
+    info, est = _find("estimator", name)
+    sample = getattr(est, "posterior", None)
+    if sample is None:
         msg = (f"{info.label()} offers no posterior; use 'estimate' without --uncertainty, "
                "or --method liu2006")
         raise PluginError(msg)
-    res = _call("estimator", name, post, image, rng=rng, options=options,
-                credibility=credibility, progress=progress, **extra)
-    return _check_type("estimator", name, res, PosteriorNLF,  # type: ignore[no-any-return]
-                       "a PosteriorNLF")
+    res = _call(info, sample, image, rng=rng, options=options, credibility=credibility,
+                progress=progress, **extra)
+    return _returned(info, res, PosteriorNLF, "a PosteriorNLF")  # type: ignore[no-any-return]
 
 
-def get_exporter(name: str) -> Exporter:
-    """Return the exporter plugin ``name`` (e.g. ``"darktable"``)."""
-    return _load("exporter", name)  # type: ignore[no-any-return]
+def get_exporter(name: str) -> Any:
+    """Return the exporter ``name`` (e.g. ``"darktable"``); :class:`PluginError` if none loads."""
+    return _find("exporter", name)[1]
 
 
 def result_kind(result: Any) -> str:
     """Return the kind of ``result`` among :data:`RESULT_KINDS`."""
-    from camnoise.nlf import StackNLF
-
     if isinstance(result, StackNLF):
         return "StackNLF"
-    if isinstance(result, NLF):
-        return "NLF"
-    return "profile"
+    return "NLF" if isinstance(result, NLF) else "profile"
 
 
 def run_exporter(name: str, result: Any, path: Path, **meta: Any) -> Path:
     """Write ``result`` with exporter ``name``; refuses a kind it does not declare."""
-    exp = get_exporter(name)
+    info, exp = _find("exporter", name)
     kind = result_kind(result)
     if kind not in tuple(exp.kinds):
-        _, info = _info("exporter", name)
         msg = (f"{info.label()} takes {', '.join(exp.kinds)}, got a {kind} "
                f"({type(result).__name__})")
         raise PluginError(msg)
-    out = _call("exporter", name, exp, result, Path(path), **meta)
-    return _check_type("exporter", name, out, Path, "the Path written")  # type: ignore[no-any-return]
-
-
-def readers() -> list[tuple[PluginInfo, Reader]]:
-    """Return the reader plugins that load, with their info; broken ones are skipped.
-
-    A broken reader must not stop camnoise from reading the formats other
-    readers handle; :func:`list_plugins` reports it.
-    """
-    out = []
-    for name, (_, info) in _entry_points("reader").items():
-        try:
-            out.append((info, _load("reader", name)))
-        except PluginError:
-            continue
-    return out
+    out = _call(info, exp, result, Path(path), **meta)
+    return _returned(info, out, Path, "the Path written")  # type: ignore[no-any-return]

@@ -1,10 +1,12 @@
-"""camnoise.plugins: discovery, the built-ins, broken plugins, readers and exporters."""
+"""camnoise.plugins: the built-ins, entry points that add or override, broken plugins."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +17,9 @@ from camnoise.errors import CamnoiseError
 from camnoise.io import read_image
 from camnoise.nlf import StackNLF, bin_centers
 
+REPO = Path(__file__).resolve().parents[2]
 BUILTINS = {
-    "estimator": {"liu2006", "skimage", "colom-buades"},
+    "estimator": {"liu2006"},
     "reader": {"raster", "exr", "raw", "fits"},
     "exporter": {"darktable", "dng"},
 }
@@ -26,6 +29,7 @@ BROKEN_EPS = """
     importfails = broken_missing_dep:est
     wrongtype = broken_mod:wrong
     raises = broken_mod:raising
+    flat = broken_mod:flat
     [camnoise.readers]
     badreader = broken_mod:bad_reader
     warnreader = broken_mod:warn_reader
@@ -40,6 +44,15 @@ BROKEN_MODULES = {
 
         def raising(image, *, rng=None, options=None):
             raise ZeroDivisionError("the plugin divided by zero")
+
+        def flat(image, *, rng=None, options=None):
+            import numpy as np
+
+            from camnoise.nlf import NLF, bin_centers
+
+            x = bin_centers()
+            return NLF(x, np.full((3, x.size), 0.02), np.ones((3, x.size), bool),
+                       channels=("R", "G", "B"), method="flat")
 
         class BadReader:
             suffixes = (".bad",)
@@ -96,16 +109,77 @@ def png(tmp_path):
     return p
 
 
-def test_builtins_are_registered_through_entry_points():
+def test_builtins_are_in_code_and_listed_with_camnoise_as_their_package():
     for kind, want in BUILTINS.items():
         assert want <= set(plugins.names(kind))
     infos = {(i.kind, i.name): i for i in plugins.list_plugins()}
     for kind, want in BUILTINS.items():
         for name in want:
             assert infos[kind, name].package == "camnoise"
+            assert infos[kind, name].value.startswith("camnoise."), infos[kind, name].value
             assert infos[kind, name].loaded, infos[kind, name].error
-    # The entry points are exactly the ones camnoise's pyproject declares.
-    assert plugins.get_estimator("liu2006").__class__.__name__ == "Liu2006"
+    assert plugins.get_estimator("liu2006") is plugins.ESTIMATORS["liu2006"]
+    assert plugins.get_exporter("dng") is plugins.EXPORTERS["dng"]
+
+
+def test_an_entry_point_adds_a_plugin_and_overrides_a_builtin_of_its_name(tmp_path, monkeypatch,
+                                                                          png):
+    install_fake(tmp_path / "site", monkeypatch, "override-plugins", "2.0", """
+        [camnoise.estimators]
+        liu2006 = over_mod:est
+        [camnoise.readers]
+        raster = over_mod:reader
+        extra = over_mod:reader
+    """, {"over_mod": """
+        import numpy as np
+
+        from camnoise.io import Frame
+        from camnoise.nlf import NLF, bin_centers
+
+        def est(image, *, rng=None, options=None):
+            x = bin_centers()
+            return NLF(x, np.full((1, x.size), 0.5), np.ones((1, x.size), bool),
+                       channels=("Y",), method="override")
+
+        class Reader:
+            suffixes = (".png",)
+            magic = ()
+            def __call__(self, path, **options):
+                return Frame(np.zeros((2, 3), np.uint8), 0.0, 1 / 255, {"format": "mine"})
+
+        reader = Reader()
+    """})
+    infos = {(i.kind, i.name): i for i in plugins.list_plugins()}
+    assert infos["estimator", "liu2006"].package == "override-plugins"
+    assert infos["reader", "raster"].package == "override-plugins"
+    assert infos["reader", "extra"].version == "2.0"
+    assert infos["reader", "exr"].package == "camnoise"
+    assert plugins.run_estimator("liu2006", np.zeros((4, 4))).method == "override"
+    assert read_image(png).meta["format"] == "mine"
+
+
+def test_a_plain_checkout_estimates_and_reads_without_install_metadata(png, tmp_path):
+    # Run from the source tree with PYTHONPATH only, in a scratch directory, with
+    # importlib.metadata finding no entry point at all: nothing needs install metadata.
+    code = (
+        "import importlib.metadata as m, runpy, sys\n"
+        "m.entry_points = lambda **kw: m.EntryPoints(())\n"
+        "import camnoise\n"
+        f"assert camnoise.__file__.startswith({str(REPO)!r}), camnoise.__file__\n"
+        f"print(camnoise.read_image({str(png)!r}).shape)\n"
+        f"sys.argv = ['camnoise', 'estimate', {str(png)!r}, '--json', '--no-write']\n"
+        "runpy.run_module('camnoise', run_name='__main__')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env["PYTHONPATH"] = str(REPO)
+    for argv in ([sys.executable, "-c", code],
+                 [sys.executable, "-m", "camnoise", "estimate", str(png), "--json",
+                  "--no-write"]):
+        out = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path, env=env,
+                             check=False)
+        assert out.returncode == 0, out.stderr
+        doc = json.loads(out.stdout[out.stdout.index("{"):])
+        assert doc["result"]["method"].startswith("liu2006"), doc["result"]["method"]
 
 
 def test_import_camnoise_reads_no_entry_points():
@@ -131,7 +205,7 @@ def test_liu2006_through_the_plugin_equals_estimate_nlf(png):
 def test_plugins_command_lists_broken_ones_and_the_rest(broken):
     rc, out, _err = run_cli("plugins")
     assert rc == 1
-    for name in ("liu2006", "skimage", "raster", "darktable", "wrongtype", "raises"):
+    for name in ("liu2006", "raster", "darktable", "wrongtype", "raises"):
         assert name in out
     assert "importfails" in out
     assert "broken-plugins 0.3" in out
@@ -139,7 +213,7 @@ def test_plugins_command_lists_broken_ones_and_the_rest(broken):
     rc, out, _ = run_cli("plugins", "--kind", "estimator", "--json")
     assert rc == 1
     by = {p["name"]: p for p in json.loads(out)["plugins"]}
-    assert set(by) >= {"liu2006", "skimage", "importfails"}
+    assert set(by) >= {"liu2006", "flat", "importfails"}
     assert by["importfails"]["loaded"] is False
     assert by["wrongtype"]["loaded"] is True
     assert by["liu2006"]["loaded"] is True
@@ -164,8 +238,8 @@ def test_broken_estimator_is_one_error_line_naming_it(broken, png, method, needl
 
 def test_broken_plugins_do_not_break_other_commands(broken, png, tmp_path):
     # The built-in estimator, the raster reader and --method of another plugin still work.
-    doc = run_json("estimate", "--method", "skimage", str(png), "--no-write")
-    assert doc["result"]["method"] == "skimage.estimate_sigma"
+    doc = run_json("estimate", "--method", "flat", str(png), "--no-write")
+    assert doc["result"]["method"] == "flat"
     assert read_image(png).shape == (96, 128, 3)
     # In a batch the plugin is loaded once, before any image: one line, not one per image.
     rc, _, err = run_cli("estimate", "--method", "importfails", str(png), str(png), "--no-write")
@@ -180,11 +254,11 @@ def test_unknown_method_names_the_installed_ones(png):
     assert "liu2006" in err
 
 
-def test_method_without_posterior_and_liu_options_are_refused(png):
-    rc, _, err = run_cli("posterior", "--method", "skimage", str(png), "--no-write")
+def test_method_without_posterior_and_liu_options_are_refused(broken, png):
+    rc, _, err = run_cli("posterior", "--method", "flat", str(png), "--no-write")
     assert rc == 1
     assert "offers no posterior" in err
-    rc, _, err = run_cli("estimate", "--method", "skimage", "--components", "3", str(png),
+    rc, _, err = run_cli("estimate", "--method", "flat", "--components", "3", str(png),
                          "--no-write")
     assert rc == 1
     assert "--components applies to --method liu2006 only" in err

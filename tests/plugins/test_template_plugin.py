@@ -65,8 +65,8 @@ def test_made_up_format_is_read_through_the_template_reader(tmp_path):
 
     q16 = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)[:, :, ::-1].copy()
     toy = template.write_toyimg(tmp_path / "ramp.toyimg", q16)
-    a = run_json("estimate", "--method", "skimage", str(toy), "--no-write")["result"]
-    b = run_json("estimate", "--method", "skimage", str(png), "--no-write")["result"]
+    a = run_json("estimate", "--method", "template", str(toy), "--no-write")["result"]
+    b = run_json("estimate", "--method", "template", str(png), "--no-write")["result"]
     assert a["sigma"] == b["sigma"]
 
 
