@@ -169,7 +169,7 @@ def infos(kind: str, builtins: Mapping[str, Any]) -> list[PluginInfo]:
 
 
 def usable(kind: str, builtins: Mapping[str, Any]) -> list[tuple[PluginInfo, Any]]:
-    """The plugins of ``kind`` that load: installed ones first, then the other built-ins.
+    """Return the plugins of ``kind`` that load: installed ones first, then the built-ins.
 
     A plugin that fails to load is left out (:func:`infos` reports it), and
     the built-in it would have replaced stays.

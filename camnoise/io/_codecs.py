@@ -108,7 +108,7 @@ def check_nonfinite(img: np.ndarray, p: Path, policy: str, meta: dict[str, Any])
 
 
 def number_repeated(letters: list[str]) -> tuple[str, ...]:
-    """Number the letters of a CFA pattern that repeat, in order: ``RGGB`` -> R, G1, G2, B."""
+    """Return CFA letters with the repeated ones numbered: ``RGGB`` -> R, G1, G2, B."""
     out, seen = [], dict.fromkeys(letters, 0)
     for n in letters:
         seen[n] += 1

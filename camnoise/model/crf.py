@@ -366,7 +366,7 @@ def _read_names(data_dir: Path) -> list[str]:
 
 
 def _read_mat(data_dir: Path) -> CRFSet:
-    import scipy.io
+    import scipy.io  # 0.4 s (it loads scipy.sparse); only reading the original DoRF file needs it
 
     path = data_dir / _MAT_NAME
     if not path.is_file():

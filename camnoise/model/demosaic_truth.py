@@ -60,6 +60,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.fft import irfft, next_fast_len, rfft
+from scipy.special import ndtr
 
 from camnoise._typing import ArrayLike, FloatArray
 from camnoise.errors import InvalidInputError
@@ -123,8 +125,6 @@ def clipped_moments(
     ``n_nodes`` Gauss–Legendre nodes against the normal density.  Tails beyond
     8 σ that are not clipped are dropped (the weights are renormalized).
     """
-    from scipy.special import ndtr
-
     La, sa = np.broadcast_arrays(np.asarray(L, dtype=np.float64),
                                  np.asarray(s, dtype=np.float64))
     x, wl = np.polynomial.legendre.leggauss(int(n_nodes))
@@ -155,9 +155,6 @@ def _grid_moments(
     crf: CRF, L: FloatArray, s: FloatArray, k: int, n_cells: int
 ) -> tuple[FloatArray, FloatArray]:
     """Moments of ``f(mean of k clipped samples)`` on one grid (1-D ``L``, ``s``)."""
-    from scipy.fft import irfft, next_fast_len, rfft
-    from scipy.special import ndtr
-
     n_out = k * (n_cells - 1) + 1
     n_fft = next_fast_len(n_out, real=True)
     mean = np.empty(L.shape)

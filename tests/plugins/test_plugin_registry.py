@@ -17,7 +17,6 @@ from camnoise.errors import CamnoiseError
 from camnoise.io import read_image
 from camnoise.nlf import StackNLF, bin_centers
 
-REPO = Path(__file__).resolve().parents[2]
 BUILTINS = {
     "estimator": {"liu2006"},
     "reader": {"raster", "exr", "raw", "fits"},
@@ -26,10 +25,10 @@ BUILTINS = {
 
 BROKEN_EPS = """
     [camnoise.estimators]
+    flat = broken_mod:flat
     importfails = broken_missing_dep:est
     wrongtype = broken_mod:wrong
     raises = broken_mod:raising
-    flat = broken_mod:flat
     [camnoise.readers]
     badreader = broken_mod:bad_reader
     warnreader = broken_mod:warn_reader
@@ -39,20 +38,23 @@ BROKEN_EPS = """
 BROKEN_MODULES = {
     "broken_missing_dep": "import a_dependency_that_is_not_installed\nest = None\n",
     "broken_mod": """
+        def flat(image, *, rng=None, options=None):
+            # a working estimator of the same package: one sigma per channel
+            import numpy as np
+
+            from camnoise.nlf import NLF, bin_centers
+
+            a = np.asarray(getattr(image, "array", image), dtype=float)
+            s = np.diff(a, axis=1).reshape(-1, a.shape[2]).std(axis=0) / np.sqrt(2.0)
+            sig = np.repeat(s[:, None], 256, axis=1)
+            return NLF(bin_centers(), sig, np.ones(sig.shape, bool), channels=("R", "G", "B"),
+                       method="flat.diff")
+
         def wrong(image, *, rng=None, options=None):
             return {"sigma": 0.01}
 
         def raising(image, *, rng=None, options=None):
             raise ZeroDivisionError("the plugin divided by zero")
-
-        def flat(image, *, rng=None, options=None):
-            import numpy as np
-
-            from camnoise.nlf import NLF, bin_centers
-
-            x = bin_centers()
-            return NLF(x, np.full((3, x.size), 0.02), np.ones((3, x.size), bool),
-                       channels=("R", "G", "B"), method="flat")
 
         class BadReader:
             suffixes = (".bad",)
@@ -161,17 +163,18 @@ def test_an_entry_point_adds_a_plugin_and_overrides_a_builtin_of_its_name(tmp_pa
 def test_a_plain_checkout_estimates_and_reads_without_install_metadata(png, tmp_path):
     # Run from the source tree with PYTHONPATH only, in a scratch directory, with
     # importlib.metadata finding no entry point at all: nothing needs install metadata.
+    repo = Path(__file__).resolve().parents[2]
     code = (
         "import importlib.metadata as m, runpy, sys\n"
         "m.entry_points = lambda **kw: m.EntryPoints(())\n"
         "import camnoise\n"
-        f"assert camnoise.__file__.startswith({str(REPO)!r}), camnoise.__file__\n"
+        f"assert camnoise.__file__.startswith({str(repo)!r}), camnoise.__file__\n"
         f"print(camnoise.read_image({str(png)!r}).shape)\n"
         f"sys.argv = ['camnoise', 'estimate', {str(png)!r}, '--json', '--no-write']\n"
         "runpy.run_module('camnoise', run_name='__main__')\n"
     )
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
-    env["PYTHONPATH"] = str(REPO)
+    env["PYTHONPATH"] = str(repo)
     for argv in ([sys.executable, "-c", code],
                  [sys.executable, "-m", "camnoise", "estimate", str(png), "--json",
                   "--no-write"]):
@@ -239,7 +242,7 @@ def test_broken_estimator_is_one_error_line_naming_it(broken, png, method, needl
 def test_broken_plugins_do_not_break_other_commands(broken, png, tmp_path):
     # The built-in estimator, the raster reader and --method of another plugin still work.
     doc = run_json("estimate", "--method", "flat", str(png), "--no-write")
-    assert doc["result"]["method"] == "flat"
+    assert doc["result"]["method"] == "flat.diff"
     assert read_image(png).shape == (96, 128, 3)
     # In a batch the plugin is loaded once, before any image: one line, not one per image.
     rc, _, err = run_cli("estimate", "--method", "importfails", str(png), str(png), "--no-write")
