@@ -21,8 +21,7 @@ Indexing
 --------
 Curves are referred to by their **0-based DoRF row** 0..200, in the order of
 ``dorfCurves.txt``.  The paper writes ``crf(i)``; read as a 1-based (MATLAB)
-index it means row ``i - 1``, read as 0-based it means row ``i``
-(:func:`paper_row`).  All 11 unsaturated curves have rows >= 155, so for
+index it means row ``i - 1``.  All 11 unsaturated curves have rows >= 155, so for
 ``i < 155`` it does not matter whether the paper counted among the 201 curves or
 among the 190 saturated ones.
 
@@ -75,7 +74,6 @@ __all__ = [
     "as_crf",
     "get_crf",
     "load_crfs",
-    "paper_row",
     "saturated_mask",
 ]
 
@@ -124,36 +122,6 @@ def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarr
     b = np.atleast_2d(np.asarray(B, dtype=np.float64))
     slope = (b[:, -1] - b[:, -1 - window]) / (_GRID[-1] - _GRID[-1 - window])
     return slope < SATURATION_SLOPE
-
-
-def paper_row(i: int, *, one_based: bool = True) -> int:
-    """Map the paper's ``crf(i)`` to a 0-based DoRF row.
-
-    Parameters
-    ----------
-    i : int
-        Index as written in Liu et al. (2006), e.g. 60 for ``crf(60)``.
-    one_based : bool
-        Read ``i`` as a 1-based (MATLAB) index (row ``i - 1``); otherwise as
-        0-based (row ``i``).
-
-    Returns
-    -------
-    int
-        The 0-based row among the 201 DoRF curves.  For ``i < 155`` the row is
-        the same whether the paper counted within the 201 or the 190 saturated
-        curves.
-
-    Examples
-    --------
-    >>> paper_row(60), paper_row(60, one_based=False)
-    (59, 60)
-    """
-    row = int(i) - 1 if one_based else int(i)
-    if not 0 <= row < N_DORF:
-        msg = f"paper index crf({i}) maps to row {row}, outside 0..{N_DORF - 1}"
-        raise InvalidInputError(msg)
-    return row
 
 
 @dataclass(frozen=True, eq=False)
@@ -283,11 +251,6 @@ class CRF:
     def __call__(self, x: ArrayLike) -> FloatArray:
         """Evaluate :meth:`forward`."""
         return self.forward(x)
-
-    @property
-    def is_saturated(self) -> bool:
-        """Whether the curve passes the saturation rule (top-end slope < 1)."""
-        return bool(saturated_mask(self.samples)[0])
 
     def __repr__(self) -> str:
         return f"CRF(name={self.name!r}, index={self.index})"

@@ -43,7 +43,6 @@ from camnoise._registry import DATA_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.model.datafile import PRIOR_NAME, REGISTRY_NAME, read_registry, verify_file
-from camnoise.nlf import N_BINS
 
 __all__ = [
     "PRIOR_NAME",
@@ -52,7 +51,6 @@ __all__ = [
     "SIGMA_S_EXTENDED",
     "SIGMA_S_GRID",
     "NLFPrior",
-    "difference_matrices",
     "load_prior",
     "read_registry",
 ]
@@ -74,31 +72,6 @@ SIGMA_C_EXTENDED.flags.writeable = False
 
 
 # ---------------------------------------------------------------------------- the prior
-def difference_matrices(n_bins: int = N_BINS) -> tuple[FloatArray, FloatArray]:
-    """Return the first- and second-difference matrices ``T`` and ``K`` (eq. 6).
-
-    Parameters
-    ----------
-    n_bins : int
-        Length of the curves.
-
-    Returns
-    -------
-    T : ndarray of shape (n_bins - 1, n_bins)
-        ``(Tτ)_k = τ_{k+1} - τ_k``.
-    K : ndarray of shape (n_bins - 2, n_bins)
-        ``(Kτ)_k = τ_{k+2} - 2 τ_{k+1} + τ_k``.
-
-    Examples
-    --------
-    >>> T, K = difference_matrices(4)
-    >>> T.tolist()[0], K.tolist()[0]
-    ([-1.0, 1.0, 0.0, 0.0], [1.0, -2.0, 1.0, 0.0])
-    """
-    eye = np.eye(n_bins)
-    return np.diff(eye, n=1, axis=0), np.diff(eye, n=2, axis=0)
-
-
 @dataclass(frozen=True, eq=False)
 class NLFPrior:
     """PCA prior over NLFs with derivative bounds (Liu et al. 2006, eqs. 4-6).

@@ -338,7 +338,6 @@ def true_nlf(
     *,
     demosaic: bool = True,
     n_channels: int = 3,
-    abscissa: str = "clean",
 ) -> NLF:
     """Compute the exact NLF of a simulated camera (Liu et al. 2006, eqs. 2-3).
 
@@ -354,22 +353,12 @@ def true_nlf(
         ``n_channels=3``.  ``False``: white noise.
     n_channels : {3, 1}
         3 gives channels R, G, B; 1 gives ``("Y",)`` (white noise only).
-    abscissa : {"clean", "mean"}
-        ``"clean"`` (the paper's definition): bin k holds τ at the clean
-        intensity ``I = f(L)``.  ``"mean"``: bin k holds τ at the *noisy mean*
-        intensity ``E f(clip(L + n)) = I_k`` (with demosaicing: the mean over
-        the channel's pixels), which is what a measurement that bins pixels
-        by their observed mean (a stack, or a segment mean) sees; the two
-        differ where f is curved or the noise is clipped (near 0 and 1, and
-        for large noise).  Bins whose mean no pixel can reach (clipping lifts
-        the darkest mean above 0) repeat the end values and are marked
-        ``valid=False``.
 
     Returns
     -------
     NLF
-        ``method="true"``, σ of shape (n_channels, 256) on the bin centres,
-        all bins valid (except unreachable end bins with ``abscissa="mean"``).
+        ``method="true"``, σ of shape (n_channels, 256) at the clean intensities
+        ``I = f(L)`` of the bin centres (the paper's definition), all bins valid.
         Quantization noise is not included.
 
     Notes
@@ -399,30 +388,14 @@ def true_nlf(
     if dem and n_channels != 3:
         msg = "demosaic=True needs n_channels=3 (a grey camera has no colour filter array)"
         raise InvalidInputError(msg)
-    absc = _check_abscissa(abscissa)
-    inside = np.ones((n_channels, N_BINS), dtype=bool)
     if dem:
-        grid = bin_centers() if absc == "clean" else np.linspace(0.0, 1.0, 1025)
-        mean_c, var_c, _ = demosaic_moments(f, ss, sc, intensity=grid)
-        std_c = np.sqrt(var_c)
-        if absc == "clean":
-            sigma = std_c
-        else:
-            pairs = [_on_mean_abscissa(mean_c[c], std_c[c]) for c in range(3)]
-            sigma = np.stack([p[0] for p in pairs])
-            inside = np.stack([p[1] for p in pairs])
+        sigma = np.sqrt(demosaic_moments(f, ss, sc)[1])
     else:
-        if absc == "clean":
-            tau = tau_white(f, ss, sc)
-        else:
-            mean, std = _moments(f, ss, sc, np.linspace(0.0, 1.0, 4097), QUAD_NODES)
-            tau, inside1 = _on_mean_abscissa(mean, std)
-            inside = np.broadcast_to(inside1, (n_channels, N_BINS))
-        sigma = np.broadcast_to(tau, (n_channels, N_BINS)).copy()
+        sigma = np.broadcast_to(tau_white(f, ss, sc), (n_channels, N_BINS)).copy()
     return NLF(
         bin_centers(),
         sigma,
-        inside,
+        np.ones((n_channels, N_BINS), dtype=bool),
         channels=channels,
         method="true",
         params={
@@ -433,7 +406,6 @@ def true_nlf(
             "demosaic": dem,
             "demosaic_model": "bilinear RGGB, linear domain, exact" if dem else None,
             "quadrature_nodes": QUAD_NODES,
-            "abscissa": abscissa,
         },
     )
 

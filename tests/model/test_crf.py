@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.model import crf as crfmod
-from camnoise.model.crf import CRF, get_crf, load_crfs, paper_row, saturated_mask
+from camnoise.model.crf import CRF, get_crf, load_crfs, saturated_mask
 
 UNSATURATED = [155, 163, 164, 165, 166, 167, 168, 169, 170, 171, 193]
 
@@ -100,8 +100,8 @@ def test_parametric_curves():
     assert np.allclose(lin.forward(x), x)
     assert np.allclose(lin.inverse(x), x)
     assert np.allclose(lin.derivative(x), 1.0)
-    assert g.is_saturated
-    assert not lin.is_saturated
+    assert saturated_mask(g.samples)[0]
+    assert not saturated_mask(lin.samples)[0]
     assert get_crf("gamma2.2").name == "gamma2.2"
     assert get_crf("linear").index == -1
     assert get_crf("59").index == 59
@@ -114,16 +114,6 @@ def test_derivative_matches_finite_difference(crfs):
     fd = (c.forward(x + h) - c.forward(x - h)) / (2 * h)
     assert np.allclose(c.derivative(x), fd, rtol=0.05, atol=0.02)
     assert np.all(c.derivative(np.linspace(0, 1, 999)) >= 0)
-
-
-def test_paper_row_mapping():
-    assert paper_row(60) == 59
-    assert paper_row(60, one_based=False) == 60
-    assert paper_row(50) == 49
-    with pytest.raises(InvalidInputError, match="outside"):
-        paper_row(0)
-    with pytest.raises(InvalidInputError, match="outside"):
-        paper_row(201, one_based=False)
 
 
 def test_bad_arguments(crfs):

@@ -82,9 +82,7 @@ def test_true_nlf_uses_the_exact_curves():
     nlf = true_nlf(c, 0.1, 0.04)
     assert np.allclose(nlf.sigma, dt.tau_demosaic(c, 0.1, 0.04))
     assert nlf.params["demosaic_model"].startswith("bilinear")
-    mean = true_nlf(c, 0.1, 0.04, abscissa="mean")
-    assert not mean.valid[:, 0].any()
-    assert mean.valid[:, 20:-20].all()
+    assert nlf.valid.all()
 
 
 def test_vectorized_over_cameras_and_channels():

@@ -11,7 +11,7 @@ from camnoise.model import prior as priormod
 from camnoise.model import prior_build
 from camnoise.model.crf import load_crfs
 from camnoise.model.demosaic_truth import tau_demosaic
-from camnoise.model.prior import NLFPrior, difference_matrices, read_registry
+from camnoise.model.prior import NLFPrior, read_registry
 from camnoise.model.prior_build import build_prior
 from camnoise.model.simulate import DEMOSAIC_FACTORS, tau_white
 
@@ -254,9 +254,6 @@ def test_bound_violation(prior):
     bad[100] += 0.05  # a spike: second difference far outside the bounds
     assert prior.bound_violation(bad) > 0.01
     assert prior.bound_violation(-prior.mean) > 0
-    T, K = difference_matrices()
-    assert np.allclose(T @ prior.mean, np.diff(prior.mean))
-    assert np.allclose(K @ prior.mean, np.diff(prior.mean, 2))
 
 
 def test_corrupt_prior_is_rejected(tmp_path):

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from camnoise.errors import InvalidInputError
+from camnoise.model.crf import as_crf
+from camnoise.model.demosaic_truth import clipped_moments, demosaic_moments
 from camnoise.model.processing import (
     QUANTIZATION_SIGMA,
     TYPICAL_COLOR_MATRIX,
@@ -15,7 +17,7 @@ from camnoise.model.processing import (
     measure_processed_truth,
     render,
 )
-from camnoise.model.simulate import true_nlf
+from camnoise.nlf import bin_centers
 
 CRF = "gamma2.2"
 SS, SC = 0.05, 0.01
@@ -27,11 +29,25 @@ def _ramp(rows: int = 128, cols: int = 256, lo: float = 0.04, hi: float = 0.96) 
     return np.repeat(np.repeat(r[None, :, None], rows, axis=0), 3, axis=2)
 
 
+def _on_mean_abscissa(crf: str, ss: float, sc: float, demosaic: bool) -> np.ndarray:
+    """Exact τ of shape (3, 256) binned by the noisy mean E f(clip(L + n)), as a stack sees it."""
+    f = as_crf(crf)
+    if demosaic:
+        mean, var, _ = demosaic_moments(f, ss, sc, intensity=np.linspace(0.0, 1.0, 1025))
+    else:
+        L = f.inverse(np.linspace(0.0, 1.0, 4097))
+        mean, var = clipped_moments(f, L, np.sqrt(L * ss * ss + sc * sc))
+        mean, var = np.broadcast_to(mean, (3, mean.size)), np.broadcast_to(var, (3, var.size))
+    order = [np.argsort(m, kind="stable") for m in mean]
+    return np.stack([np.interp(bin_centers(), m[o], np.sqrt(v)[o])
+                     for m, v, o in zip(mean, var, order, strict=True)])
+
+
 def _expected(demosaic: bool, crf: str = CRF, ss: float = SS, sc: float = SC,
               n_bins: int = 32) -> np.ndarray:
     """Analytic σ per 32-bin: τ on the mean abscissa, variance-averaged, plus 8-bit rounding."""
-    t = true_nlf(crf, ss, sc, demosaic=demosaic, abscissa="mean")
-    var = np.square(t.sigma).reshape(3, n_bins, -1).mean(axis=2)
+    sigma = _on_mean_abscissa(crf, ss, sc, demosaic)
+    var = np.square(sigma).reshape(3, n_bins, -1).mean(axis=2)
     return np.sqrt(var + QUANTIZATION_SIGMA**2)
 
 

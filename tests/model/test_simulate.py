@@ -198,29 +198,3 @@ def test_module_all():
         assert hasattr(simulate, name)
 
 
-def test_mean_abscissa_matches_mc():
-    # Binning by the noisy mean (what stacks and segment means see) differs from the
-    # clean-intensity NLF by tens of percent near the ends; MC agrees with each definition.
-    clean = true_nlf(59, 0.16, 0.06, demosaic=False)
-    mean = true_nlf(59, 0.16, 0.06, demosaic=False, abscissa="mean")
-    assert mean.params["abscissa"] == "mean"
-    assert np.abs(mean.sigma / clean.sigma - 1).max() > 0.2
-    mc = measure_nlf_mc(59, 0.16, 0.06, demosaic=False, abscissa="mean", rng=91, n_rows=200,
-                        step_width=14)
-    # Clipping lifts the darkest reachable mean: those end bins are marked invalid.
-    assert not mean.valid[:, 0].any()
-    assert mean.valid[:, 10:-10].all()
-    both = mean.valid & mc.valid
-    rel = (mc.sigma / mean.sigma - 1)[both]
-    assert np.sqrt(np.mean(rel**2)) < 0.025
-    rel_clean = (mc.sigma / clean.sigma - 1)[both]
-    assert np.sqrt(np.mean(rel_clean**2)) > 0.05
-    with pytest.raises(InvalidInputError, match="abscissa"):
-        true_nlf(59, 0.1, 0.02, abscissa="noisy")
-
-
-def test_linear_crf_mean_abscissa_is_clean_away_from_clipping():
-    a = true_nlf(CRF.linear(), 0.05, 0.01, demosaic=False, n_channels=1)
-    b = true_nlf(CRF.linear(), 0.05, 0.01, demosaic=False, n_channels=1, abscissa="mean")
-    mid = (I > 0.15) & (I < 0.7)
-    assert np.allclose(a.sigma[0, mid], b.sigma[0, mid], rtol=1e-4)
