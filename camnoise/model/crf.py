@@ -29,13 +29,10 @@ Saturated curves
 ----------------
 The paper keeps the 190 "saturated" curves.  The rule used here (it yields
 exactly 190): a curve is saturated when its mean slope over the top
-``w = 20`` samples is below 1, ``(B[-1] - B[-1 - w]) / (I[-1] - I[-1 - w]) <
-1``: the curve has a shoulder and compresses highlights.  (Numerically the
-threshold is 0.99, :data:`SATURATION_SLOPE`, because the linear row 163
-rounds to just below 1 in float32; the next largest slope is 0.80, so the set
-is unambiguous.)  The 11 curves that fail it are the linear or convex ones:
-rows 155 (``kaf2001CD``), 163 (gamma 1.0), 164-171 (gamma 1.2 to 2.6) and
-193 (``Sony-DXC-9000``).
+``w = 20`` samples is below 1 (:data:`SATURATION_SLOPE`): the curve has a
+shoulder and compresses highlights.  The 11 curves that fail it are the linear
+or convex ones: rows 155 (``kaf2001CD``), 163 (gamma 1.0), 164-171 (gamma 1.2
+to 2.6) and 193 (``Sony-DXC-9000``).
 
 Interpolation
 -------------
@@ -351,7 +348,7 @@ def _read_mat(data_dir: Path) -> CRFSet:
 
 def _shipped() -> CRFSet | None:
     """Curves stored in the shipped prior (None if the prior lacks them)."""
-    data = load_npz_arrays(None, ("crf_B", "crf_names", "crf_saturated"))
+    data = load_npz_arrays(("crf_B", "crf_names", "crf_saturated"))
     if data is None or "crf_B" not in data:
         return None
     return CRFSet(

@@ -1,32 +1,12 @@
-"""Estimator, reader and exporter plugins: camnoise's own, and those installed by entry point.
+"""Estimator and exporter plugins: camnoise's own, and those installed by entry point.
 
-camnoise's own are plain dicts in code: :data:`ESTIMATORS` (``liu2006``),
-:data:`camnoise.io.readers.READERS` (``raster``, ``exr``, ``raw``, ``fits``) and
-:data:`EXPORTERS` (``darktable``, ``dng``).  An installed distribution adds a
-plugin, or replaces a built-in of the same name, by an entry point
-``NAME = module:object`` in one of three groups:
-
-``camnoise.estimators``
-    ``estimator(image, *, rng, options) -> NLF``, optionally with
-    ``estimator.posterior(image, *, rng, options, credibility, progress,
-    **extra) -> PosteriorNLF`` (the CLI passes ``keep_draws`` in ``extra``).
-    ``NAME`` is what ``--method NAME`` selects.
-``camnoise.readers``
-    ``reader(path, **options) -> Frame`` with ``suffixes`` (lower case, with
-    the dot) and ``magic`` (leading bytes) saying which files it claims;
-    ``options`` are ``bit_depth``, ``raw_mode`` and ``nonfinite`` of
-    :func:`camnoise.io.read_image`.
-``camnoise.exporters``
-    ``exporter(result, path, **meta) -> Path`` with ``kinds`` (the result
-    kinds it takes, among :data:`RESULT_KINDS`) and ``suffix`` (of the file it
-    writes by default); it writes atomically and never onto ``meta["protect"]``.
-
-A plugin may set ``api_version`` (default 1; one above
-:data:`PLUGIN_API_VERSION` is refused) and ``summary`` (one line, shown by
-``camnoise plugins``).  A plugin that cannot be imported, is not of its kind,
-returns the wrong type or raises something other than a
-:class:`~camnoise.errors.CamnoiseError` gives a :class:`PluginError` naming it
-and its package; the other plugins are unaffected.  See ``docs/plugins.md``.
+The built-ins are plain dicts, :data:`ESTIMATORS` (``liu2006``) and
+:data:`EXPORTERS` (``darktable``, ``dng``); the readers' is
+:data:`camnoise.io.readers.READERS`.  An entry point ``NAME = module:object`` in
+the group ``camnoise.estimators``, ``camnoise.readers`` or ``camnoise.exporters``
+adds a plugin or replaces the built-in of its name.  What a plugin object
+provides, and how a failing one is reported (:class:`PluginError`, naming it and
+its package), is in ``docs/plugins.md``.
 """
 
 from __future__ import annotations
