@@ -45,14 +45,12 @@ from camnoise.errors import InvalidInputError, ReadError
 from camnoise.model.datafile import PRIOR_NAME, REGISTRY_NAME, read_registry, verify_file
 
 __all__ = [
-    "PRIOR_NAME",
     "SIGMA_C_EXTENDED",
     "SIGMA_C_GRID",
     "SIGMA_S_EXTENDED",
     "SIGMA_S_GRID",
     "NLFPrior",
     "load_prior",
-    "read_registry",
 ]
 
 _DATA = DATA_DIR

@@ -10,8 +10,9 @@ from camnoise.errors import InvalidInputError, ReadError
 from camnoise.model import prior as priormod
 from camnoise.model import prior_build
 from camnoise.model.crf import load_crfs
+from camnoise.model.datafile import read_registry
 from camnoise.model.demosaic_truth import tau_demosaic
-from camnoise.model.prior import NLFPrior, read_registry
+from camnoise.model.prior import NLFPrior
 from camnoise.model.prior_build import build_prior
 from camnoise.model.simulate import DEMOSAIC_FACTORS, tau_white
 
