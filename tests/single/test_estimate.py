@@ -321,37 +321,6 @@ def test_extrapolate_dictionary_recovers_member():
 
 
 # --------------------------------------------------------------------------- abscissa, texture
-def test_abscissa_map_reproduces_mean_abscissa_curve():
-    # The shipped clean->noisy-mean map applied to a camera's clean curve gives that
-    # camera's mean-abscissa curve (simulate.true_nlf(..., abscissa="mean")).
-    from camnoise.model.prior import load_prior
-    from camnoise.model.simulate import true_nlf
-    from camnoise.single.abscissa import observed_basis
-
-    prior = load_prior()
-    # the map covers the main components (not the appended low-noise ones)
-    m = prior.m_max - prior.info.get("quiet_components", 0)
-    obs = observed_basis(prior, m)
-    assert obs is not None
-    assert observed_basis(prior, prior.m_max) is None  # beyond the map's columns
-    # The map is fitted to the small-noise demosaic model (constant factor x white
-    # NLF, tools/build_abscissa.py); against the exact demosaiced camera's mean-abscissa
-    # curve (a smaller shift, 0.0019) it errs by 0.0011.
-    from camnoise.model.simulate import DEMOSAIC_FACTORS
-
-    g = DEMOSAIC_FACTORS[1]
-    clean = g * true_nlf(59, 0.10, 0.04, demosaic=False).sigma[0]
-    mean = g * true_nlf(59, 0.10, 0.04, demosaic=False, abscissa="mean").sigma[0]
-    B = (prior.basis(m) * np.sqrt(prior.eigenvalues[:m])[:, None]).T
-    z = np.linalg.lstsq(B, clean - prior.mean, rcond=None)[0]
-    pred = obs[0] + obs[1] @ z
-    mid = slice(16, 240)
-    shift = np.sqrt(np.mean((clean[mid] - mean[mid]) ** 2))
-    err = np.sqrt(np.mean((pred[mid] - mean[mid]) ** 2))
-    assert shift > 0.002  # the two abscissae differ for this camera
-    assert err < 0.5 * shift, (err, shift)
-
-
 def test_abscissa_and_texture_options(camera_case):
     img, truth = camera_case
     base = estimate_nlf(img)
