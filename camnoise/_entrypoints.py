@@ -12,13 +12,14 @@ plugin's module is imported only when that plugin is used or listed.
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from importlib import metadata
 from typing import Any
 
 from camnoise._version import __version__
-from camnoise.errors import PluginError
+from camnoise.errors import CamnoiseWarning, PluginError
 
 __all__ = ["GROUPS", "PLUGIN_API_VERSION", "Builtin", "PluginInfo", "clear_cache", "find",
            "infos", "names", "usable"]
@@ -138,6 +139,9 @@ def names(kind: str, builtins: Mapping[str, Any]) -> list[str]:
 def find(kind: str, name: str, builtins: Mapping[str, Any]) -> tuple[PluginInfo, Any]:
     """Return the info and object of plugin ``name``: an entry point's, else the built-in.
 
+    An entry point that fails to load while a built-in of its name exists
+    gives a :class:`~camnoise.errors.CamnoiseWarning` and the built-in.
+
     Raises
     ------
     PluginError
@@ -146,7 +150,13 @@ def find(kind: str, name: str, builtins: Mapping[str, Any]) -> tuple[PluginInfo,
     """
     eps = _entry_points(_kind(kind))
     if name in eps:
-        return eps[name][1], _load(kind, name)
+        try:
+            return eps[name][1], _load(kind, name)
+        except PluginError as exc:
+            if name not in builtins:
+                raise
+            warnings.warn(f"{exc}; using camnoise's own {kind} {name!r}", CamnoiseWarning,
+                          stacklevel=4)  # the caller of camnoise.plugins.run_estimator etc.
     if name in builtins:
         return _builtin_info(kind, name, builtins[name]), builtins[name]
     msg = (f"no {kind} plugin named {name!r}; installed: {', '.join(names(kind, builtins))} "
@@ -155,14 +165,22 @@ def find(kind: str, name: str, builtins: Mapping[str, Any]) -> tuple[PluginInfo,
 
 
 def infos(kind: str, builtins: Mapping[str, Any]) -> list[PluginInfo]:
-    """Every plugin of ``kind``, each loaded to say whether it works, by name."""
+    """Every plugin of ``kind``, each loaded to say whether it works, by name.
+
+    An installed plugin that replaces a built-in is the one listed.
+    """
     out = []
+    eps = _entry_points(_kind(kind))
     for name in names(kind, builtins):
-        try:
-            info, obj = find(kind, name, builtins)
-        except PluginError as exc:
-            out.append(replace(_entry_points(kind)[name][1], loaded=False, error=str(exc)))
-            continue
+        if name not in eps:
+            info, obj = _builtin_info(kind, name, builtins[name]), builtins[name]
+        else:
+            info = eps[name][1]
+            try:
+                obj = _load(kind, name)
+            except PluginError as exc:  # listed as broken even where a built-in stands in
+                out.append(replace(info, loaded=False, error=str(exc)))
+                continue
         doc = (getattr(obj, "summary", None) or getattr(obj, "__doc__", None) or "").strip()
         out.append(replace(info, loaded=True, summary=doc.splitlines()[0] if doc else ""))
     return out
@@ -175,9 +193,9 @@ def usable(kind: str, builtins: Mapping[str, Any]) -> list[tuple[PluginInfo, Any
     the built-in it would have replaced stays.
     """
     out = []
-    for name in _entry_points(_kind(kind)):
+    for name, (_, info) in _entry_points(_kind(kind)).items():
         try:
-            out.append(find(kind, name, builtins))
+            out.append((info, _load(kind, name)))
         except PluginError:
             continue
     taken = {info.name for info, _ in out}

@@ -160,6 +160,24 @@ def test_an_entry_point_adds_a_plugin_and_overrides_a_builtin_of_its_name(tmp_pa
     assert read_image(png).meta["format"] == "mine"
 
 
+def test_a_broken_override_is_listed_and_the_builtin_stands_in(tmp_path, monkeypatch, png):
+    # E.g. the entry points a stale install of camnoise itself left behind.
+    install_fake(tmp_path / "site", monkeypatch, "stale", "0.0", """
+        [camnoise.estimators]
+        liu2006 = gone_module:liu2006
+        [camnoise.readers]
+        raster = gone_module:raster
+    """, {})
+    from camnoise.errors import CamnoiseWarning
+
+    infos = {(i.kind, i.name): i for i in plugins.list_plugins()}
+    assert infos["estimator", "liu2006"].loaded is False
+    assert "gone_module" in infos["estimator", "liu2006"].error
+    with pytest.warns(CamnoiseWarning, match="using camnoise's own estimator 'liu2006'"):
+        assert plugins.get_estimator("liu2006") is plugins.ESTIMATORS["liu2006"]
+    assert read_image(png).shape == (96, 128, 3)  # the built-in raster reader, silently
+
+
 def test_a_plain_checkout_estimates_and_reads_without_install_metadata(png, tmp_path):
     # Run from the source tree with PYTHONPATH only, in a scratch directory, with
     # importlib.metadata finding no entry point at all: nothing needs install metadata.
