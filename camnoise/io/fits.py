@@ -147,8 +147,9 @@ def decode_fits(
         scale = 1.0 / full
         meta["clip_high"] = full if full != 1.0 else None
     else:
-        depth = bit_depth or int(np.iinfo(data.dtype).bits)
-        if depth < 1 or depth > np.iinfo(data.dtype).bits:
+        bits = 8 * data.dtype.itemsize  # uint8/uint16/uint32
+        depth = bit_depth or bits
+        if depth < 1 or depth > bits:
             msg = f"bit_depth {depth} does not fit {data.dtype} FITS data"
             raise InvalidInputError(msg)
         top = int(data.max()) if data.size else 0
