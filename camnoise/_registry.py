@@ -11,11 +11,10 @@ from pathlib import Path
 from camnoise._typing import PathLike
 from camnoise.errors import ReadError
 
-__all__ = ["DATA_DIR", "PACKAGE_DIR", "parse_registry", "sha256_file"]
+__all__ = ["DATA_DIR", "parse_registry", "sha256_file"]
 
-#: The installed package, and its generated data (prior, dictionary, abscissa correction).
-PACKAGE_DIR = Path(__file__).resolve().parent
-DATA_DIR = PACKAGE_DIR / "data"
+#: The package's generated data (the prior and the curves the estimator ships with).
+DATA_DIR = Path(__file__).resolve().parent / "data"
 
 
 def sha256_file(path: PathLike, *, chunk: int = 1 << 20) -> str:

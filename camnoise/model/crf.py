@@ -49,14 +49,12 @@ outside [0, 1] are clipped to [0, 1] first.
 from __future__ import annotations
 
 import csv
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from camnoise._registry import PACKAGE_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.model.datafile import load_npz_arrays
@@ -362,15 +360,6 @@ def _shipped() -> CRFSet | None:
 _CACHE: dict[str, CRFSet] = {}
 
 
-def _default_data_dirs() -> list[Path]:
-    out = []
-    env = os.environ.get("CAMNOISE_SHARED_DATA")
-    if env:
-        out.append(Path(env) / "crf")
-    out.append(PACKAGE_DIR.parent.parent / "shared" / "data" / "crf")
-    return out
-
-
 def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     """Load the 201 DoRF response curves.
 
@@ -378,9 +367,7 @@ def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     ----------
     data_dir : str or Path, optional
         Folder holding ``201_CRF_data.mat`` (e.g. ``../shared/data/crf``).
-        When omitted, the copy shipped in ``camnoise/data/nlf_prior.npz`` is
-        used; if the package was built without it, ``$CAMNOISE_SHARED_DATA/crf``
-        and the repository's ``../shared/data/crf`` are tried.
+        When omitted, the copy shipped in ``camnoise/data/nlf_prior.npz``.
 
     Returns
     -------
@@ -399,30 +386,17 @@ def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     True
     """
     key = "<shipped>" if data_dir is None else str(Path(data_dir).resolve())
-    if key in _CACHE:
-        return _CACHE[key]
-    if data_dir is not None:
-        out = _read_mat(Path(data_dir))
-    else:
-        shipped = _shipped()
-        if shipped is not None:
-            out = shipped
-        else:
-            for d in _default_data_dirs():
-                if (d / _MAT_NAME).is_file():
-                    out = _read_mat(d)
-                    break
-            else:
-                msg = (
-                    "no DoRF curves available: the shipped prior has none and "
-                    f"{_MAT_NAME} was not found; pass data_dir= or set CAMNOISE_SHARED_DATA"
-                )
-                raise ReadError(msg)
-    _CACHE[key] = out
-    return out
+    if key not in _CACHE:
+        out = _shipped() if data_dir is None else _read_mat(Path(data_dir))
+        if out is None:
+            msg = ("no DoRF curves available: the shipped prior has none; pass data_dir= "
+                   f"(the folder of {_MAT_NAME})")
+            raise ReadError(msg)
+        _CACHE[key] = out
+    return _CACHE[key]
 
 
-def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
+def get_crf(index: int | str) -> CRF:
     """Return one response curve.
 
     Parameters
@@ -431,8 +405,6 @@ def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
         0-based DoRF row (0..200), or ``"linear"``, or ``"gammaG"`` (e.g.
         ``"gamma2.2"``, see :meth:`CRF.gamma`).  Digits in a string are read as
         a row.
-    data_dir : str or Path, optional
-        See :func:`load_crfs`.
 
     Returns
     -------
@@ -453,13 +425,13 @@ def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
             except ValueError:
                 pass
         elif s.isdigit():
-            return get_crf(int(s), data_dir=data_dir)
+            return get_crf(int(s))
         msg = f"unknown CRF {index!r}: give a DoRF row 0..200, 'linear' or 'gamma<g>'"
         raise InvalidInputError(msg)
     if isinstance(index, bool) or not isinstance(index, int | np.integer):
         msg = f"CRF index must be an int (0-based DoRF row), got {type(index).__name__}"
         raise InvalidInputError(msg)
-    return load_crfs(data_dir)[int(index)]
+    return load_crfs()[int(index)]
 
 
 def as_crf(crf: Any) -> CRF:
