@@ -31,7 +31,8 @@ def test_template_is_listed_with_its_package():
     import json
 
     by = {(p["group"], p["name"]): p for p in json.loads(out)["plugins"]}
-    for key in (("camnoise.estimators", "template"), ("camnoise.readers", "toyimg")):
+    for key in (("camnoise.estimators", "template"), ("camnoise.readers", "toyimg"),
+                ("camnoise.exporters", "csv")):
         assert by[key]["package"] == "camnoise-plugin-template"
         assert by[key]["loaded"] is True
         assert by[key]["version"] == "0.1.0"
@@ -76,3 +77,21 @@ def test_corrupt_made_up_file_is_a_read_error(tmp_path):
     rc, _, err = run_cli("estimate", str(p), "--no-write")
     assert rc == 1
     assert "corrupt .toyimg" in err
+
+
+def test_csv_exporter_writes_a_saved_estimate(tmp_path):
+    p = tmp_path / "ramp.png"
+    noisy_png(p, sigma=0.03, shape=(128, 160))
+    rc, _, err = run_cli("estimate", "--method", "template", str(p), "--out", str(tmp_path),
+                         "-q")
+    assert rc == 0, err
+    (src,) = tmp_path.glob("*.nlf.json")
+    rc, _, err = run_cli("export", str(src), "--format", "csv", "-o", str(tmp_path / "n.csv"))
+    assert rc == 0, err
+    rows = (tmp_path / "n.csv").read_text().splitlines()
+    assert rows[0] == "intensity,R,G,B"
+    assert len(rows) == 257  # the flat curve is valid in every bin
+    np.testing.assert_allclose([float(v) for v in rows[1].split(",")[1:]], 0.03, rtol=0.06)
+    rc, _, err = run_cli("export", str(src), "--format", "csv", "-o", str(src))
+    assert rc == 1
+    assert "refusing to overwrite" in err

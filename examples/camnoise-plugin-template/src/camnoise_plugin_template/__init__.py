@@ -1,18 +1,20 @@
-"""Template camnoise plugin: a toy estimator and a reader for a made-up format.
+"""Template camnoise plugin: a toy estimator, a reader for a made-up format, a CSV exporter.
 
 Entry points (see ``pyproject.toml``): ``camnoise.estimators`` ``template``
--> :data:`estimator`, ``camnoise.readers`` ``toyimg`` -> :data:`reader`.
+-> :data:`estimator`, ``camnoise.readers`` ``toyimg`` -> :data:`reader`,
+``camnoise.exporters`` ``csv`` -> :data:`exporter`.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["MAGIC", "ToyImageReader", "ToyLaplacianEstimator", "estimator", "reader",
-           "write_toyimg"]
+__all__ = ["MAGIC", "CsvExporter", "ToyImageReader", "ToyLaplacianEstimator", "estimator",
+           "exporter", "reader", "write_toyimg"]
 
 MAGIC = b"TOYIMG1\n"
 
@@ -85,5 +87,29 @@ def write_toyimg(path: Path, data: np.ndarray) -> Path:
     return Path(path)
 
 
+class CsvExporter:
+    """Exporter: an NLF or a stack's NLF as CSV, one row per valid bin (intensity, σ...)."""
+
+    api_version = 1
+    summary = "template: an NLF as CSV (intensity and sigma per channel, valid bins)"
+    kinds = ("NLF", "StackNLF")
+    suffix = ".csv"
+
+    def __call__(self, result: Any, path: Path, /, *, protect: Any = (), **meta: Any) -> Path:
+        """Write ``result`` to ``path`` atomically, never onto a ``protect`` file."""
+        path = Path(path)
+        if any(path.resolve() == Path(p).resolve() for p in protect):
+            msg = f"refusing to overwrite the input {path}"
+            raise ValueError(msg)
+        rows = [",".join(["intensity", *result.channels])]
+        for k in np.flatnonzero(np.asarray(result.valid).all(axis=0)):
+            rows.append(",".join(f"{v:.6g}" for v in (result.intensity[k], *result.sigma[:, k])))
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text("\n".join(rows) + "\n")
+        os.replace(tmp, path)
+        return path
+
+
 estimator = ToyLaplacianEstimator()
 reader = ToyImageReader()
+exporter = CsvExporter()
