@@ -200,14 +200,19 @@ def test_every_module_is_imported_by_the_package_or_is_an_entry(tmp_path):
             [project.entry-points."pkg.things"]
             one = "pkg.plug:thing"
         """,
-        "pkg/__init__.py": '_LAZY = {"f": "pkg.lazy"}\n',
+        "pkg/__init__.py": ('_LAZY = {"f": "pkg.lazy"}\nimport importlib\n'
+                            'def __getattr__(name):\n'
+                            '    return importlib.import_module(f"pkg.{name}")\n'),
         "pkg/__main__.py": "from pkg.cli import main\n",
-        "pkg/cli.py": "from pkg.single.used import f\n",
+        "pkg/cli.py": ("import importlib\nfrom pkg.single.used import f\n"
+                       'def run(name):\n    importlib.import_module(f"pkg.stacks.{name}")\n'),
         "pkg/plug.py": "",
         "pkg/lazy.py": "",
         "pkg/single/__init__.py": "",
         "pkg/single/used.py": "",
         "pkg/single/lab_only.py": "from pkg.single import used\n",
+        "pkg/stacks/__init__.py": "",
+        "pkg/stacks/command.py": "",  # imported by name, f"pkg.stacks.{name}"
     })
     assert _problems(root, "orphans") == [
         "pkg.single.lab_only: imported by no module of the package and not an entry"]

@@ -28,8 +28,10 @@ use):
   comment or string of the package exists.
 - ``module-size``: no module over :data:`MAX_LINES` lines unless the first
   line of its docstring says why, with the words "long because".
-- ``orphans``: every module is imported by another module of the package or
-  is an entry: the package itself, ``__main__``, or a module named by
+- ``orphans``: every module is imported by another module of the package (an
+  ``importlib.import_module`` of a literal name, or of an f-string starting
+  with a sub-package's name ``"pkg.sub."``, imports those modules) or is an
+  entry: the package itself, ``__main__``, ``cli``, or a module named by
   ``[project.scripts]`` or ``[project.entry-points.*]`` in pyproject.toml (a
   module only tools/ or tests use belongs in tools/).
 - ``inspect-signature``: no ``inspect.signature`` in the package.
@@ -293,10 +295,12 @@ def check_layers(modules: dict[str, Module]) -> Result:
         if here is None:
             res.problems.append(f"{mod.name}: in no layer (add it to LAYERS and ARCHITECTURE.md)")
             continue
+        seen: set[tuple[int, str]] = set()
         for imp in package_imports(mod, modules):
             target = _owner(imp.target, modules)
-            if target is None or target == mod.name:
+            if target is None or target == mod.name or (imp.line, target) in seen:
                 continue
+            seen.add((imp.line, target))
             n += 1
             there = layer(target)
             if there is not None and there > here:
@@ -400,9 +404,31 @@ def check_module_size(modules: dict[str, Module], max_lines: int = MAX_LINES) ->
     return res
 
 
+def dynamic_prefixes(mod: Module) -> Iterator[str]:
+    """Module names ``importlib.import_module`` is called with in ``mod``: a literal name, or
+    the literal start of an f-string naming a sub-package (``f"camnoise.cli.{name}"`` gives
+    ``camnoise.cli.``)."""
+    for node in ast.walk(mod.tree):
+        if not isinstance(node, ast.Call) or not node.args:
+            continue
+        func = node.func
+        name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+        arg = node.args[0]
+        if name != "import_module":
+            continue
+        if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+            yield arg.value
+        elif isinstance(arg, ast.JoinedStr) and arg.values:
+            head = arg.values[0]
+            # Only a sub-package's modules (``pkg.sub.``): a bare ``pkg.`` would be all of them.
+            if isinstance(head, ast.Constant) and re.fullmatch(r"\w+(\.\w+)+\.", head.value):
+                yield str(head.value)
+
+
 def entry_modules(pyproject: Path, package: str) -> set[str]:
-    """The package itself, ``__main__`` and the modules pyproject's scripts and plugins name."""
-    out = {package, f"{package}.__main__"}
+    """The package itself, ``__main__``, ``cli`` and the modules pyproject's scripts and plugins
+    name."""
+    out = {package, f"{package}.__main__", f"{package}.cli"}
     if pyproject.is_file():
         project = tomllib.loads(pyproject.read_text(encoding="utf-8")).get("project", {})
         values = list(project.get("scripts", {}).values())
@@ -417,9 +443,12 @@ def check_orphans(modules: dict[str, Module], pyproject: Path) -> Result:
     package = min(modules, key=len) if modules else ""
     imported: set[str] = set()
     for mod in modules.values():
-        for imp in package_imports(mod, modules):
-            target = _owner(imp.target, modules)
-            parts = (target or "").split(".")
+        targets = {_owner(imp.target, modules) for imp in package_imports(mod, modules)}
+        for prefix in dynamic_prefixes(mod):
+            targets |= {n for n in modules if n == prefix or (prefix.endswith(".")
+                                                              and n.startswith(prefix))}
+        for target in targets - {None, mod.name}:
+            parts = str(target).split(".")
             # Importing a.b.c imports the packages a and a.b too.
             imported |= {".".join(parts[:k]) for k in range(1, len(parts) + 1)} - {mod.name}
     entries = entry_modules(pyproject, package)
