@@ -15,7 +15,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "tools" / "check_structure.py"
-#: Checks that fail today in areas still being reworked (issue 24), with whose they are.
+#: Checks that fail today in areas still being reworked, and where.
 #: xfail is strict: a check that starts passing fails here until it is taken off this list.
 PENDING = {
     "layers": "stacks/session.py imports outputs; batch imports the camnoise package",
