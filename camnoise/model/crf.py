@@ -21,8 +21,7 @@ Indexing
 --------
 Curves are referred to by their **0-based DoRF row** 0..200, in the order of
 ``dorfCurves.txt``.  The paper writes ``crf(i)``; read as a 1-based (MATLAB)
-index it means row ``i - 1``, read as 0-based it means row ``i``
-(:func:`paper_row`).  All 11 unsaturated curves have rows >= 155, so for
+index it means row ``i - 1``.  All 11 unsaturated curves have rows >= 155, so for
 ``i < 155`` it does not matter whether the paper counted among the 201 curves or
 among the 190 saturated ones.
 
@@ -30,13 +29,10 @@ Saturated curves
 ----------------
 The paper keeps the 190 "saturated" curves.  The rule used here (it yields
 exactly 190): a curve is saturated when its mean slope over the top
-``w = 20`` samples is below 1, ``(B[-1] - B[-1 - w]) / (I[-1] - I[-1 - w]) <
-1``: the curve has a shoulder and compresses highlights.  (Numerically the
-threshold is 0.99, :data:`SATURATION_SLOPE`, because the linear row 163
-rounds to just below 1 in float32; the next largest slope is 0.80, so the set
-is unambiguous.)  The 11 curves that fail it are the linear or convex ones:
-rows 155 (``kaf2001CD``), 163 (gamma 1.0), 164-171 (gamma 1.2 to 2.6) and
-193 (``Sony-DXC-9000``).
+``w = 20`` samples is below 1 (:data:`SATURATION_SLOPE`): the curve has a
+shoulder and compresses highlights.  The 11 curves that fail it are the linear
+or convex ones: rows 155 (``kaf2001CD``), 163 (gamma 1.0), 164-171 (gamma 1.2
+to 2.6) and 193 (``Sony-DXC-9000``).
 
 Interpolation
 -------------
@@ -53,14 +49,12 @@ outside [0, 1] are clipped to [0, 1] first.
 from __future__ import annotations
 
 import csv
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from camnoise._registry import PACKAGE_DIR
 from camnoise._typing import ArrayLike, FloatArray, PathLike
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.model.datafile import load_npz_arrays
@@ -75,7 +69,6 @@ __all__ = [
     "as_crf",
     "get_crf",
     "load_crfs",
-    "paper_row",
     "saturated_mask",
 ]
 
@@ -124,36 +117,6 @@ def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarr
     b = np.atleast_2d(np.asarray(B, dtype=np.float64))
     slope = (b[:, -1] - b[:, -1 - window]) / (_GRID[-1] - _GRID[-1 - window])
     return slope < SATURATION_SLOPE
-
-
-def paper_row(i: int, *, one_based: bool = True) -> int:
-    """Map the paper's ``crf(i)`` to a 0-based DoRF row.
-
-    Parameters
-    ----------
-    i : int
-        Index as written in Liu et al. (2006), e.g. 60 for ``crf(60)``.
-    one_based : bool
-        Read ``i`` as a 1-based (MATLAB) index (row ``i - 1``); otherwise as
-        0-based (row ``i``).
-
-    Returns
-    -------
-    int
-        The 0-based row among the 201 DoRF curves.  For ``i < 155`` the row is
-        the same whether the paper counted within the 201 or the 190 saturated
-        curves.
-
-    Examples
-    --------
-    >>> paper_row(60), paper_row(60, one_based=False)
-    (59, 60)
-    """
-    row = int(i) - 1 if one_based else int(i)
-    if not 0 <= row < N_DORF:
-        msg = f"paper index crf({i}) maps to row {row}, outside 0..{N_DORF - 1}"
-        raise InvalidInputError(msg)
-    return row
 
 
 @dataclass(frozen=True, eq=False)
@@ -284,11 +247,6 @@ class CRF:
         """Evaluate :meth:`forward`."""
         return self.forward(x)
 
-    @property
-    def is_saturated(self) -> bool:
-        """Whether the curve passes the saturation rule (top-end slope < 1)."""
-        return bool(saturated_mask(self.samples)[0])
-
     def __repr__(self) -> str:
         return f"CRF(name={self.name!r}, index={self.index})"
 
@@ -366,7 +324,7 @@ def _read_names(data_dir: Path) -> list[str]:
 
 
 def _read_mat(data_dir: Path) -> CRFSet:
-    import scipy.io
+    import scipy.io  # 0.4 s (it loads scipy.sparse); only reading the original DoRF file needs it
 
     path = data_dir / _MAT_NAME
     if not path.is_file():
@@ -388,7 +346,7 @@ def _read_mat(data_dir: Path) -> CRFSet:
 
 def _shipped() -> CRFSet | None:
     """Curves stored in the shipped prior (None if the prior lacks them)."""
-    data = load_npz_arrays(None, ("crf_B", "crf_names", "crf_saturated"))
+    data = load_npz_arrays(("crf_B", "crf_names", "crf_saturated"))
     if data is None or "crf_B" not in data:
         return None
     return CRFSet(
@@ -402,15 +360,6 @@ def _shipped() -> CRFSet | None:
 _CACHE: dict[str, CRFSet] = {}
 
 
-def _default_data_dirs() -> list[Path]:
-    out = []
-    env = os.environ.get("CAMNOISE_SHARED_DATA")
-    if env:
-        out.append(Path(env) / "crf")
-    out.append(PACKAGE_DIR.parent.parent / "shared" / "data" / "crf")
-    return out
-
-
 def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     """Load the 201 DoRF response curves.
 
@@ -418,9 +367,7 @@ def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     ----------
     data_dir : str or Path, optional
         Folder holding ``201_CRF_data.mat`` (e.g. ``../shared/data/crf``).
-        When omitted, the copy shipped in ``camnoise/data/nlf_prior.npz`` is
-        used; if the package was built without it, ``$CAMNOISE_SHARED_DATA/crf``
-        and the repository's ``../shared/data/crf`` are tried.
+        When omitted, the copy shipped in ``camnoise/data/nlf_prior.npz``.
 
     Returns
     -------
@@ -439,30 +386,17 @@ def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     True
     """
     key = "<shipped>" if data_dir is None else str(Path(data_dir).resolve())
-    if key in _CACHE:
-        return _CACHE[key]
-    if data_dir is not None:
-        out = _read_mat(Path(data_dir))
-    else:
-        shipped = _shipped()
-        if shipped is not None:
-            out = shipped
-        else:
-            for d in _default_data_dirs():
-                if (d / _MAT_NAME).is_file():
-                    out = _read_mat(d)
-                    break
-            else:
-                msg = (
-                    "no DoRF curves available: the shipped prior has none and "
-                    f"{_MAT_NAME} was not found; pass data_dir= or set CAMNOISE_SHARED_DATA"
-                )
-                raise ReadError(msg)
-    _CACHE[key] = out
-    return out
+    if key not in _CACHE:
+        out = _shipped() if data_dir is None else _read_mat(Path(data_dir))
+        if out is None:
+            msg = ("no DoRF curves available: the shipped prior has none; pass data_dir= "
+                   f"(the folder of {_MAT_NAME})")
+            raise ReadError(msg)
+        _CACHE[key] = out
+    return _CACHE[key]
 
 
-def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
+def get_crf(index: int | str) -> CRF:
     """Return one response curve.
 
     Parameters
@@ -471,8 +405,6 @@ def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
         0-based DoRF row (0..200), or ``"linear"``, or ``"gammaG"`` (e.g.
         ``"gamma2.2"``, see :meth:`CRF.gamma`).  Digits in a string are read as
         a row.
-    data_dir : str or Path, optional
-        See :func:`load_crfs`.
 
     Returns
     -------
@@ -493,13 +425,13 @@ def get_crf(index: int | str, *, data_dir: PathLike | None = None) -> CRF:
             except ValueError:
                 pass
         elif s.isdigit():
-            return get_crf(int(s), data_dir=data_dir)
+            return get_crf(int(s))
         msg = f"unknown CRF {index!r}: give a DoRF row 0..200, 'linear' or 'gamma<g>'"
         raise InvalidInputError(msg)
     if isinstance(index, bool) or not isinstance(index, int | np.integer):
         msg = f"CRF index must be an int (0-based DoRF row), got {type(index).__name__}"
         raise InvalidInputError(msg)
-    return load_crfs(data_dir)[int(index)]
+    return load_crfs()[int(index)]
 
 
 def as_crf(crf: Any) -> CRF:

@@ -1,10 +1,12 @@
-"""camnoise.plugins: discovery, the built-ins, broken plugins, readers and exporters."""
+"""camnoise.plugins: the built-ins, entry points that add or override, broken plugins."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,16 +111,96 @@ def png(tmp_path):
     return p
 
 
-def test_builtins_are_registered_through_entry_points():
+def test_builtins_are_in_code_and_listed_with_camnoise_as_their_package():
     for kind, want in BUILTINS.items():
         assert want <= set(plugins.names(kind))
     infos = {(i.kind, i.name): i for i in plugins.list_plugins()}
     for kind, want in BUILTINS.items():
         for name in want:
             assert infos[kind, name].package == "camnoise"
+            assert infos[kind, name].value.startswith("camnoise."), infos[kind, name].value
             assert infos[kind, name].loaded, infos[kind, name].error
-    # The entry points are exactly the ones camnoise's pyproject declares.
-    assert plugins.get_estimator("liu2006").__class__.__name__ == "Liu2006"
+    assert plugins.get_estimator("liu2006") is plugins.ESTIMATORS["liu2006"]
+    assert plugins.get_exporter("dng") is plugins.EXPORTERS["dng"]
+
+
+def test_an_entry_point_adds_a_plugin_and_overrides_a_builtin_of_its_name(tmp_path, monkeypatch,
+                                                                          png):
+    install_fake(tmp_path / "site", monkeypatch, "override-plugins", "2.0", """
+        [camnoise.estimators]
+        liu2006 = over_mod:est
+        [camnoise.readers]
+        raster = over_mod:reader
+        extra = over_mod:reader
+    """, {"over_mod": """
+        import numpy as np
+
+        from camnoise.io import Frame
+        from camnoise.nlf import NLF, bin_centers
+
+        def est(image, *, rng=None, options=None):
+            x = bin_centers()
+            return NLF(x, np.full((1, x.size), 0.5), np.ones((1, x.size), bool),
+                       channels=("Y",), method="override")
+
+        class Reader:
+            suffixes = (".png",)
+            magic = ()
+            def __call__(self, path, **options):
+                return Frame(np.zeros((2, 3), np.uint8), 0.0, 1 / 255, {"format": "mine"})
+
+        reader = Reader()
+    """})
+    infos = {(i.kind, i.name): i for i in plugins.list_plugins()}
+    assert infos["estimator", "liu2006"].package == "override-plugins"
+    assert infos["reader", "raster"].package == "override-plugins"
+    assert infos["reader", "extra"].version == "2.0"
+    assert infos["reader", "exr"].package == "camnoise"
+    assert plugins.run_estimator("liu2006", np.zeros((4, 4))).method == "override"
+    assert read_image(png).meta["format"] == "mine"
+
+
+def test_a_broken_override_is_listed_and_the_builtin_stands_in(tmp_path, monkeypatch, png):
+    # E.g. the entry points a stale install of camnoise itself left behind.
+    install_fake(tmp_path / "site", monkeypatch, "stale", "0.0", """
+        [camnoise.estimators]
+        liu2006 = gone_module:liu2006
+        [camnoise.readers]
+        raster = gone_module:raster
+    """, {})
+    from camnoise.errors import CamnoiseWarning
+
+    infos = {(i.kind, i.name): i for i in plugins.list_plugins()}
+    assert infos["estimator", "liu2006"].loaded is False
+    assert "gone_module" in infos["estimator", "liu2006"].error
+    with pytest.warns(CamnoiseWarning, match="using camnoise's own estimator 'liu2006'"):
+        assert plugins.get_estimator("liu2006") is plugins.ESTIMATORS["liu2006"]
+    assert read_image(png).shape == (96, 128, 3)  # the built-in raster reader, silently
+
+
+def test_a_plain_checkout_estimates_and_reads_without_install_metadata(png, tmp_path):
+    # Run from the source tree with PYTHONPATH only, in a scratch directory, with
+    # importlib.metadata finding no entry point at all: nothing needs install metadata.
+    repo = Path(__file__).resolve().parents[2]
+    code = (
+        "import importlib.metadata as m, runpy, sys\n"
+        "m.entry_points = lambda **kw: m.EntryPoints(())\n"
+        "import camnoise\n"
+        f"assert camnoise.__file__.startswith({str(repo)!r}), camnoise.__file__\n"
+        f"print(camnoise.read_image({str(png)!r}).shape)\n"
+        f"sys.argv = ['camnoise', 'estimate', {str(png)!r}, '--json', '--no-write']\n"
+        "runpy.run_module('camnoise', run_name='__main__')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env["PYTHONPATH"] = str(repo)
+    for argv in ([sys.executable, "-c", code],
+                 [sys.executable, "-m", "camnoise", "estimate", str(png), "--json",
+                  "--no-write"]):
+        out = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path, env=env,
+                             check=False)
+        assert out.returncode == 0, out.stderr
+        doc = json.loads(out.stdout[out.stdout.index("{"):])
+        assert doc["result"]["method"].startswith("liu2006"), doc["result"]["method"]
 
 
 def test_import_camnoise_reads_no_entry_points():
