@@ -18,15 +18,7 @@ SCRIPT = REPO / "tools" / "check_structure.py"
 #: Checks that fail today in areas still being reworked, and where.
 #: xfail is strict: a check that starts passing fails here until it is taken off this list.
 PENDING = {
-    "layers": "stacks/session.py imports outputs; batch imports the camnoise package",
-    "function-imports": "camnoise modules imported inside functions (cli, batch, stacks, single, "
-                        "outputs, apply)",
-    "doc-paths": "stacks/options.py cites docs/stack-drift.md",
-    "orphans": "model/prior_build.py, model/processing.py, stacks/synthetic.py move to tools/lab",
-    "tools-assign": "eval_coverage, eval_table1, eval_stack_drift assign package attributes",
-    "tools-private": "tools import camnoise._atomic, _typing, _validate and private names",
-    "tools-eval": "tools/_protocols.py",
-    "tools-cycles": "eval_coverage <-> eval_processing",
+    "function-imports": "camnoise modules imported inside functions (cli, outputs, single)",
 }
 CHECKS = ("layers", "cycles", "function-imports", "private-imports", "doc-paths", "module-size",
           "orphans", "inspect-signature", "parameters", "tools-assign", "tools-private",

@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-import camnoise
 from camnoise._typing import FloatArray, RNGLike
 from camnoise._validate import check_sigma
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF, bin_centers
+from camnoise.single.estimate import estimate_nlf
 
 __all__ = [
     "LUMA_WEIGHTS",
@@ -58,7 +58,7 @@ def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
     """
     if nlf is None:
         src = image[:, :, 0] if image.shape[2] == 1 else image
-        nlf = camnoise.estimate_nlf(src, rng=rng)  # loads the estimator only when used
+        nlf = estimate_nlf(src, rng=rng)
     elif isinstance(nlf, StackNLF):
         nlf = nlf.to_nlf()
     elif isinstance(nlf, PosteriorNLF):
