@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # camnoise of this
 from lab.protocols import REPO
 
 import camnoise
+from camnoise.model.simulate import simulate_noise
 from camnoise.stacks.session import write_manifest
 
 
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         old.unlink()
     files = []
     for k in range(args.frames):
-        noisy = camnoise.simulate_noise(
+        noisy = simulate_noise(
             scene,
             crf=truth["crf"],
             sigma_s=truth["sigma_s"],

@@ -25,8 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of t
 from lab.files import atomic_path
 from lab.protocols import REPO
 
-from camnoise import load_prior, true_nlf
+from camnoise import load_prior
 from camnoise.model.crf import get_crf
+from camnoise.model.simulate import true_nlf
 
 
 def main(argv: list[str] | None = None) -> int:

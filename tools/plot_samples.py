@@ -23,6 +23,7 @@ from lab.files import atomic_path
 from lab.protocols import keywords
 
 import camnoise
+from camnoise.model.simulate import simulate_noise, true_nlf
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -92,10 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     img = read_rgb(a.image)
     truth = None
     if a.simulate:
-        noisy = camnoise.simulate_noise(img, crf=a.crf, sigma_s=a.sigma_s, sigma_c=a.sigma_c,
+        noisy = simulate_noise(img, crf=a.crf, sigma_s=a.sigma_s, sigma_c=a.sigma_c,
                                demosaic=not a.white, quantize=8, rng=a.seed)
         img = np.round(noisy * 255).astype(np.uint8)
-        truth = camnoise.true_nlf(a.crf, a.sigma_s, a.sigma_c, demosaic=not a.white)
+        truth = true_nlf(a.crf, a.sigma_s, a.sigma_c, demosaic=not a.white)
     est = camnoise.estimate_nlf(img, options=camnoise.EstimateOptions(**keywords(a.kw)))
     fig = figure(est, truth, title=a.image.stem)
     with atomic_path(a.output) as tmp:
