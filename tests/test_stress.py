@@ -338,7 +338,7 @@ def test_single_bin_support():
     nlf = error_or_flagged(img)
     if nlf is not None:
         # at most two envelope bins (the data straddle one bin edge), in grid bins
-        two_bins = 2 * round(256 * nlf.params["envelope_bin_width"])
+        two_bins = 2 * round(256 / nlf.fit.envelope.n_bins)
         assert nlf.valid.sum(axis=1).max() <= two_bins, "valid far beyond the data's support"
         k = int(0.501 * N_BINS)
         if nlf.valid[:, k].any():

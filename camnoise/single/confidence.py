@@ -34,7 +34,7 @@ import numpy as np
 
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples, bin_centers, expect_dict
-from camnoise.single.segment import DEFAULT_BLOCK_SIZES
+from camnoise.single.options import DEFAULT_BLOCK_SIZES
 
 __all__ = [
     "HIGH", "LABELS", "LIMITS", "LOW", "Confidence", "assess_confidence", "confidence_lines",

@@ -3,35 +3,45 @@
 Texture and edges only add variance to a block's residual, so per channel and
 intensity bin the smoothest blocks bound the noise from above: the lower edge
 of the σ̂ samples is what the MAP fit (:mod:`camnoise.single.mapfit`) compares
-the curve with.
+the curve with.  The rule is one of :data:`ENVELOPE_METHODS`; the constants'
+measured reasons are in ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.special import ndtr
 
-from camnoise.errors import InvalidInputError
+from camnoise.errors import EstimationError
 from camnoise.nlf import N_BINS, NoiseSamples, bin_centers, bin_index
-from camnoise.single.finescale import quantization_variance
 from camnoise.single.options import EstimateOptions
-from camnoise.single.segment import clip_levels, subset
-from camnoise.single.weaktex import WeakTexture, weak_texture_levels
+from camnoise.single.segment import BlockSamples, subset
+from camnoise.single.texture import texture_keep
 
 __all__ = [
-    "FLAT_SIGMA", "WT_SWITCH_Z", "Envelope", "lower_envelope", "update_envelope",
-    "weak_texture_for",
-    "with_weak_texture",
+    "ENVELOPE_BIN_WIDTH", "ENVELOPE_METHODS", "FLAT_SIGMA", "MIXTURE_SMOOTH_FRACTION",
+    "MIXTURE_TEXTURE_RANGE", "Envelope", "EnvelopeSelection", "lower_envelope",
+    "select_envelope", "update_envelope",
 ]
 
 FLAT_SIGMA = 1e-5
 """Blocks with σ̂ below this (normalized units; 0.0026 DN at 8 bits) are fitted
-exactly: they carry no noise information and are left out of the envelope.  An
-image where more than 40 % of the unclipped blocks are like that is taken to be
-noise-free (EstimationError)."""
+exactly: they carry no noise information and are left out of the envelope."""
+
+ENVELOPE_BIN_WIDTH = 1 / 32
+"""Width h of an envelope bin in intensity."""
+
+MIXTURE_SMOOTH_FRACTION = 0.15
+"""w of the mixture envelope: the fraction of a bin's samples taken as smooth."""
+
+MIXTURE_TEXTURE_RANGE = 1.5
+"""R of the mixture envelope: a textured sample's excess is uniform on
+[0, R · median σ̂ of the bin]."""
+
+N_ENVELOPE_BINS = max(1, round(1.0 / ENVELOPE_BIN_WIDTH))
 
 
 @dataclass(frozen=True)
@@ -74,72 +84,109 @@ class Envelope:
         return valid
 
 
-WT_SWITCH_Z = 2.0
-"""With ``weak_texture_combine="lower"`` a weak-texture level replaces its envelope
-point where lower by more than this many joint standard errors
-(``tools/results/low-noise.md``)."""
+@dataclass(frozen=True)
+class EnvelopeSelection:
+    """The second step of the estimator: the envelope and the samples it was made of.
 
-
-def weak_texture_for(
-    work: np.ndarray, rho: np.ndarray, options: EstimateOptions
-) -> WeakTexture | None:
-    """Return the weak-texture levels ``options.weak_texture`` asks for, on the envelope's bins.
-
-    ``work`` is the validated image (M, N, C) or its tiles (n, rows, cols, C);
-    None when ``options.weak_texture`` is None.
+    Attributes
+    ----------
+    envelope : Envelope
+    samples : NoiseSamples
+        The samples that passed the texture test (all of them without it).
+    all_samples : NoiseSamples
+        Every block sample of the image.
+    n_textured : int
+        Samples the texture test left out.
     """
-    if options.weak_texture is None:
-        return None
-    tiles = work if work.ndim == 4 else work[None]
-    lo, hi = clip_levels(tiles.reshape(-1, tiles.shape[2], tiles.shape[3]))
-    qv = quantization_variance(work) if options.remove_quantization else 0.0
-    return weak_texture_levels(
-        tiles, rho, method=options.weak_texture,
-        n_bins=max(1, round(1.0 / options.envelope_bin_width)), lo=lo, hi=hi, quant_var=qv,
-    )
+
+    envelope: Envelope
+    samples: NoiseSamples
+    all_samples: NoiseSamples
+    n_textured: int
 
 
-def with_weak_texture(env: Envelope, weak: WeakTexture | None, combine: str) -> Envelope:
-    """Return ``env`` with the weak-texture levels ``weak`` in its points.
+def select_envelope(blocks: BlockSamples, options: EstimateOptions) -> EnvelopeSelection:
+    """Leave out the samples the texture test marks, and take the lower envelope of the rest.
 
-    A point whose (channel, bin) has a weak-texture level takes that level and its
-    count ``k`` — everywhere (``combine="replace"``) or only where the level is
-    below the point by more than :data:`WT_SWITCH_Z` joint standard errors
-    (``"lower"``: the envelope is an upper bound of the noise, texture only adds).
-    The point's intensity and the bins the envelope supports are unchanged.
+    Raises
+    ------
+    EstimationError
+        No usable sample (every block clipped or noise-free); ``partial`` holds
+        the samples.
     """
-    if weak is None or weak.sigma.size == 0 or env.sigma.size == 0:
-        return env
-    n_bins = env.n_bins
-    if weak.n_bins != n_bins:
-        msg = (f"weak-texture levels on {weak.n_bins} bins cannot enter an envelope of "
-               f"{n_bins} bins; compute them with n_bins={n_bins}")
-        raise InvalidInputError(msg)
-    key_w = weak.channel * n_bins + weak.bin
-    key_e = env.channel * n_bins + env.bin
-    order = np.argsort(key_w)
-    pos = np.searchsorted(key_w[order], key_e)
-    pos = np.minimum(pos, key_w.size - 1)
-    hit = key_w[order][pos] == key_e
-    j = order[pos]
-    s_w = np.where(hit, weak.sigma[j], np.inf)
-    k_w = np.where(hit, weak.k[j], 1.0)
-    if combine == "replace":
-        use = hit
-    else:
-        sd = np.sqrt(1.0 / (2.0 * k_w) + 1.0 / (2.0 * np.maximum(env.k, 1.0)))
-        use = hit & (s_w < env.sigma * (1.0 - WT_SWITCH_Z * sd))
-    return Envelope(
-        channel=env.channel, intensity=env.intensity,
-        sigma=np.where(use, s_w, env.sigma), k=np.where(use, k_w, env.k), bin=env.bin,
-        n_samples=env.n_samples, n_bins=n_bins,
-    )
+    samples = kept = blocks.samples
+    n_textured = 0
+    if options.texture_test is not None and blocks.cross_channel is not None:
+        keep = texture_keep(samples, blocks.cross_channel, options.texture_test,
+                            ENVELOPE_BIN_WIDTH)
+        n_textured = int(np.count_nonzero(~keep))
+        if n_textured:
+            kept = subset(samples, keep)
+    env = lower_envelope(kept, options)
+    if env.sigma.size == 0:
+        msg = (
+            "no usable noise samples: every block is clipped or noise-free "
+            f"({len(samples)} samples); the image carries no noise information"
+        )
+        raise EstimationError(msg, partial=samples)
+    return EnvelopeSelection(env, kept, samples, n_textured)
 
 
-def lower_envelope(
-    samples: NoiseSamples, options: EstimateOptions | None = None, *,
-    weak: WeakTexture | None = None,
-) -> Envelope:
+_Groups = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""Sorted samples (σ̂ ascending within each (channel, bin) group): σ̂, k_eff, intensity,
+group starts and ends."""
+
+
+def _envelope_liu2006(groups: _Groups, overlap: float) -> tuple[list, list, list]:
+    """The paper's envelope: per group the minimum-σ̂ sample, its ``k_eff`` and intensity."""
+    sg, ke, I, starts, _ = groups
+    return list(sg[starts]), list(ke[starts]), list(I[starts])
+
+
+def _envelope_mixture(groups: _Groups, overlap: float) -> tuple[list, list, list]:
+    """Per group the maximum-likelihood lower edge of a smooth/textured mixture.
+
+    A fraction :data:`MIXTURE_SMOOTH_FRACTION` of the samples are smooth,
+    ``σ̂ ~ N(τ, τ²/(2 k_eff))``; the rest carry texture, ``σ̂ = τ + excess`` with
+    the excess uniform on [0, R·median(σ̂)] (R = :data:`MIXTURE_TEXTURE_RANGE`),
+    blurred by the same noise.  The point's count is ``Σ k_eff / overlap`` over
+    its smooth samples (weighted by their responsibility), its intensity their
+    weighted mean.  Groups of more than :data:`_MAX_PER_BIN` samples are
+    thinned to evenly spaced ranks (the empirical distribution is kept).
+    """
+    sg, ke, I, starts, ends = groups
+    n_per = ends - starts
+    keep = np.ones(sg.size, dtype=bool)
+    thin = np.ones(starts.size)
+    for gi in np.flatnonzero(n_per > _MAX_PER_BIN).tolist():
+        a0, e0 = int(starts[gi]), int(ends[gi])
+        keep[a0:e0] = False
+        keep[a0 + np.round(np.linspace(0, e0 - a0 - 1, _MAX_PER_BIN)).astype(np.int64)] = True
+        thin[gi] = (e0 - a0) / _MAX_PER_BIN
+    idx = np.flatnonzero(keep)
+    k_starts = np.asarray(np.searchsorted(idx, starts), dtype=np.int64)
+    k_ends = np.asarray(np.searchsorted(idx, ends), dtype=np.int64)
+    taus, resp = _mixture_edges(sg[idx], ke[idx], k_starts, k_ends, MIXTURE_TEXTURE_RANGE,
+                                MIXTURE_SMOOTH_FRACTION)
+    out_s, out_k, out_I = [], [], []
+    for g in range(starts.size):
+        sub = idx[k_starts[g] : k_ends[g]]
+        k_b, I_b = ke[sub], I[sub]
+        wk = resp[k_starts[g] : k_ends[g]] * k_b
+        out_s.append(float(taus[g]))
+        out_k.append(max(float(thin[g] * np.sum(wk) / overlap), float(k_b[0])))
+        out_I.append(float(np.sum(wk * I_b) / np.sum(wk)) if np.sum(wk) > 0 else float(I_b.mean()))
+    return out_s, out_k, out_I
+
+
+ENVELOPE_METHODS: dict[str, Callable[[_Groups, float], tuple[list, list, list]]] = {
+    "mixture": _envelope_mixture,
+    "min": _envelope_liu2006,
+}
+"""The lower-envelope rules of ``EstimateOptions.envelope``, by name."""
+
+
+def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None) -> Envelope:
     """Per channel and intensity bin, the lower edge of the σ̂ samples (§4.2).
 
     Parameters
@@ -147,33 +194,23 @@ def lower_envelope(
     samples : NoiseSamples
         Noise samples (:func:`camnoise.single.segment.extract_samples`).
     options : EstimateOptions, optional
-        ``envelope`` (the rule), ``envelope_bin_width`` (h),
-        ``envelope_smooth_fraction`` (w), ``envelope_texture_range`` (R),
-        ``trim_width`` and ``block_sizes`` (how many samples cover each
-        pixel); default :class:`~camnoise.single.options.EstimateOptions`.
-    weak : WeakTexture or None
-        Weak-texture levels (:mod:`camnoise.single.weaktex`) combined into the
-        points by :func:`with_weak_texture` with ``options.weak_texture_combine``.
+        ``envelope`` (the rule, :data:`ENVELOPE_METHODS`) and ``block_sizes``
+        (how many samples cover each pixel: two grid offsets per size);
+        default :class:`~camnoise.single.options.EstimateOptions`.
 
     Returns
     -------
     Envelope
-        One point per channel and occupied bin; empty when no sample is usable.
+        One point per channel and occupied bin (bins :data:`ENVELOPE_BIN_WIDTH`
+        wide); empty when no sample is usable.  Samples with σ̂ below
+        :data:`FLAT_SIGMA` are left out.
 
     Notes
     -----
-    ``"min"`` is the paper's envelope: the minimum-σ̂ sample and its
-    ``k_eff``; the minimum of n noisy σ̂ is biased low by about
-    ``z_n / sqrt(2 k_eff)`` (−20 % for 100 blocks of 16×16 demosaiced
-    pixels).  ``"mixture"`` (default) is the maximum-likelihood lower edge of
-    a two-part model of the bin's samples: a fraction w are smooth,
-    ``σ̂ ~ N(τ, τ²/(2 k_eff))``, the rest carry texture, ``σ̂ = τ + excess``
-    with the excess uniform on [0, R·median(σ̂)], blurred by the same noise;
-    τ by grid search refined by a parabola.  ``"trimmed"`` starts at the
-    minimum and iterates to the ``k``-weighted mean of the samples with
-    ``σ̂ <= τ (1 + trim_width / sqrt(2 k_eff))``.  A mixture or trimmed
-    point's count is ``Σ k_eff / overlap`` over its smooth samples.  Samples
-    with σ̂ below :data:`FLAT_SIGMA` are left out.
+    ``"min"`` is the paper's envelope: the minimum-σ̂ sample, biased low by
+    about ``z_n / sqrt(2 k_eff)`` for n samples.  ``"mixture"`` (default) is
+    the maximum-likelihood lower edge of a two-part model of the bin's
+    samples (:func:`_envelope_mixture`).
 
     References
     ----------
@@ -191,8 +228,7 @@ def lower_envelope(
     ([0.02], [16])
     """
     o = EstimateOptions() if options is None else options
-    kind, overlap, z_cut = o.envelope, o.block_overlap, o.trim_width
-    n_bins = max(1, round(1.0 / o.envelope_bin_width))
+    n_bins = N_ENVELOPE_BINS
     ok = np.isfinite(samples.sigma) & (samples.sigma >= FLAT_SIGMA)
     ch = samples.channel[ok]
     I = samples.intensity[ok]
@@ -208,61 +244,14 @@ def lower_envelope(
     key, I, sg, ke, ch, bins = key[order], I[order], sg[order], ke[order], ch[order], bins[order]
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     ends = np.r_[starts[1:], key.size]
-    out: dict[str, list[Any]] = {k: [] for k in ("c", "I", "s", "k", "b", "n")}
-    if kind == "mixture":
-        # Bins with more than _MAX_PER_BIN samples are thinned by taking evenly
-        # spaced ranks of the sorted σ̂ (the empirical distribution is kept).
-        n_per = ends - starts
-        keep = np.ones(sg.size, dtype=bool)
-        thin = np.ones(starts.size)
-        for gi in np.flatnonzero(n_per > _MAX_PER_BIN).tolist():
-            a0, e0 = int(starts[gi]), int(ends[gi])
-            keep[a0:e0] = False
-            keep[a0 + np.round(np.linspace(0, e0 - a0 - 1, _MAX_PER_BIN)).astype(np.int64)] = True
-            thin[gi] = (e0 - a0) / _MAX_PER_BIN
-        idx = np.flatnonzero(keep)
-        k_starts = np.asarray(np.searchsorted(idx, starts), dtype=np.int64)
-        k_ends = np.asarray(np.searchsorted(idx, ends), dtype=np.int64)
-        taus, resp = _mixture_edges(
-            sg[idx], ke[idx], k_starts, k_ends, o.envelope_texture_range,
-            o.envelope_smooth_fraction,
-        )
-    for g, (i0, i1) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
-        s_b, k_b, I_b = sg[i0:i1], ke[i0:i1], I[i0:i1]
-        if kind == "min":
-            tau, kk, ii = s_b[0], k_b[0], I_b[0]
-        elif kind == "mixture":
-            tau = float(taus[g])
-            sub = idx[k_starts[g] : k_ends[g]]
-            s_b, k_b, I_b = sg[sub], ke[sub], I[sub]
-            wk = resp[k_starts[g] : k_ends[g]] * k_b
-            kk = max(float(thin[g] * np.sum(wk) / overlap), float(k_b[0]))
-            ii = float(np.sum(wk * I_b) / np.sum(wk)) if np.sum(wk) > 0 else float(I_b.mean())
-        else:
-            tau = s_b[0]
-            inc = np.zeros(s_b.size, dtype=bool)
-            for _ in range(8):
-                new = s_b <= tau * (1.0 + z_cut / np.sqrt(2.0 * k_b))
-                new[0] = True
-                if np.array_equal(new, inc):
-                    break
-                inc = new
-                tau = float(np.sum(k_b[inc] * s_b[inc]) / np.sum(k_b[inc]))
-            kk = max(float(np.sum(k_b[inc]) / overlap), float(k_b[0]))
-            ii = float(np.sum(k_b[inc] * I_b[inc]) / np.sum(k_b[inc]))
-        out["c"].append(ch[i0])
-        out["I"].append(ii)
-        out["s"].append(tau)
-        out["k"].append(kk)
-        out["b"].append(bins[i0])
-        out["n"].append(i1 - i0)
-    env = Envelope(
-        channel=np.asarray(out["c"], dtype=np.int64), intensity=np.asarray(out["I"], float),
-        sigma=np.asarray(out["s"], float), k=np.asarray(out["k"], float),
-        bin=np.asarray(out["b"], dtype=np.int64), n_samples=np.asarray(out["n"], dtype=np.int64),
-        n_bins=n_bins,
+    overlap = 2.0 * len(set(o.block_sizes))
+    sigma, k, intensity = ENVELOPE_METHODS[o.envelope]((sg, ke, I, starts, ends), overlap)
+    return Envelope(
+        channel=np.asarray(ch[starts], dtype=np.int64), intensity=np.asarray(intensity, float),
+        sigma=np.asarray(sigma, float), k=np.asarray(k, float),
+        bin=np.asarray(bins[starts], dtype=np.int64),
+        n_samples=np.asarray(ends - starts, dtype=np.int64), n_bins=n_bins,
     )
-    return with_weak_texture(env, weak, o.weak_texture_combine)
 
 
 _N_TAU = 24
@@ -326,17 +315,15 @@ def _mixture_edges(
     return tau, r
 
 
-
 def update_envelope(
-    env: Envelope, old: NoiseSamples, new: NoiseSamples, options: EstimateOptions, *,
-    weak: WeakTexture | None = None,
+    env: Envelope, old: NoiseSamples, new: NoiseSamples, options: EstimateOptions,
 ) -> Envelope:
     """Return ``lower_envelope(new, options)`` by recomputing only the groups that changed.
 
     ``new`` differs from ``old`` only in some intensities; just the (channel, bin)
     groups that hold a moved sample (before or after the move) are recomputed.
     Every envelope point depends only on its own group's samples, so the result equals
-    the full recomputation; ``env`` must be ``lower_envelope(old, options, weak=weak)``.
+    the full recomputation; ``env`` must be ``lower_envelope(old, options)``.
     """
     n_bins = env.n_bins
 
@@ -347,7 +334,7 @@ def update_envelope(
     moved = usable & (new.intensity != old.intensity)
     k_new = keys(new)
     hit = np.union1d(keys(old)[moved], k_new[moved])
-    part = lower_envelope(subset(new, np.isin(k_new, hit)), options, weak=weak)
+    part = lower_envelope(subset(new, np.isin(k_new, hit)), options)
     k_env = env.channel * n_bins + env.bin
     keep = ~np.isin(k_env, hit)
     k_all = np.concatenate([k_env[keep], part.channel * n_bins + part.bin])

@@ -35,19 +35,16 @@ from typing import Any
 
 import numpy as np
 
-from camnoise._validate import check_positive, image_to_float
-from camnoise.errors import CamnoiseError, EstimationError, InvalidInputError
+from camnoise._validate import image_to_float
+from camnoise.errors import CamnoiseError, EstimationError
 from camnoise.nlf import NLF
-from camnoise.single.segment import TILE, check_tileable, take_tiles, tile_grid
+from camnoise.single.options import TILE
+from camnoise.single.segment import check_tileable, take_tiles, tile_grid
 
 __all__ = [
-    "DEFAULT_TOL", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tol", "examine",
-    "plan", "support_tol",
+    "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "examine", "plan", "support_tol",
+    "with_examine",
 ]
-
-DEFAULT_TOL = 0.02
-"""Default ``examine_tol``: stop when σ moved by at most 2 % (mean over common valid bins)
-and the valid support by at most 10 %."""
 
 START_TILES = 8
 """Tiles of the first round (8 × 192² ≈ 0.3 MP); each later round doubles the count."""
@@ -87,26 +84,6 @@ class Plan:
     def n_channels(self) -> int:
         """Channels C of the image."""
         return int(self.image.shape[2])
-
-
-def check_tol(tol: object) -> float | None:
-    """Return ``tol`` as a float in (0, 1), or None.
-
-    Raises
-    ------
-    InvalidInputError
-        Not None and not a finite number in (0, 1).
-    """
-    if tol is None:
-        return None
-    if isinstance(tol, str | bytes | bool):
-        msg = f"examine_tol must be None or a number in (0, 1), got {tol!r}"
-        raise InvalidInputError(msg)
-    v = check_positive(tol, "examine_tol")  # type: ignore[arg-type]
-    if v >= 1.0:
-        msg = f"examine_tol must be None or in (0, 1), got {tol!r}"
-        raise InvalidInputError(msg)
-    return v
 
 
 def plan(

@@ -1,48 +1,192 @@
-"""Outside the data: the nearest simulated camera curves (local prior, dictionary).
+"""The MAP fit, and σ outside the data: the PCA prior, or a prior centred on the nearest cameras.
 
 The envelope supports the curve only on the intensity bins it occupies.  Beyond
-them the PCA prior extrapolates (the paper's), or the curve borrows the shape of
-the simulated camera curves of ``camnoise/data/nlf_dictionary.json`` nearest to
-it on the supported bins (:func:`extrapolate_dictionary`): as the centre of a
-local prior for a second MAP solve (``extrapolation="local"``, the default) or
-joined to the estimate directly (``"dictionary"``).
+them the curve is what the prior makes of it.  :data:`EXTRAPOLATION_METHODS`
+holds the two ways of ``EstimateOptions.extrapolation``:
+
+* ``"prior"`` (the paper's): one MAP solve under the PCA prior;
+* ``"local"`` (default, empirical Bayes): a coarse MAP under the PCA prior,
+  the dark-end abscissa correction of the samples on that curve
+  (:func:`to_clean_abscissa`), the nearest simulated camera curves of
+  ``camnoise/data/nlf_dictionary.json`` on the supported bins
+  (:func:`nearest_cameras`), and a second MAP solve under the prior centred on
+  them (:data:`LOCAL_PRIOR_WEIGHT`).  The result is a MAP curve of the prior's
+  family (the constraints hold).
+
+Measured reasons for the constants: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
 from camnoise._registry import DATA_DIR
-from camnoise.errors import InvalidInputError
-from camnoise.nlf import N_BINS
-from camnoise.single.threads import single_threaded_blas
-
-if TYPE_CHECKING:
-    from camnoise.single.mapfit import MAPProblem
+from camnoise.nlf import N_BINS, NoiseSamples, bin_centers
+from camnoise.single.envelope import Envelope, EnvelopeSelection, update_envelope
+from camnoise.single.mapfit import MAPProblem
+from camnoise.single.options import EstimateOptions
+from camnoise.single.problem import build_problem
 
 __all__ = [
-    "COARSE_CLOSENESS_FACTOR",
+    "ABSCISSA_MAX",
+    "ABSCISSA_SHIFT",
+    "EXTRAPOLATION_METHODS",
     "LOCAL_PRIOR_WEIGHT",
-    "coarse_problem",
+    "MapResult",
     "dictionary",
-    "extrapolate_dictionary",
+    "fit_map",
+    "nearest_cameras",
+    "to_clean_abscissa",
 ]
 
 LOCAL_PRIOR_WEIGHT = 10.0
-"""Weight of the prior term in the ``extrapolation="local"`` re-solve: the prior
-centred on the nearest simulated cameras is trusted 10× the training spread's prior
-(``docs/single-image-estimator.md``)."""
-COARSE_CLOSENESS_FACTOR = 1.0
-"""The coarse MAP the neighbours are fitted to uses the closeness width s times this
-(:func:`coarse_problem`).  1 (the estimator's own problem): a smaller factor helps
-some cameras and hurts others (``tools/results/single-image-map.md``)."""
+"""Weight of the prior term in the ``"local"`` re-solve: the prior centred on the nearest
+simulated cameras is trusted 10× the training spread's prior."""
+
+COARSE_SOLVE = MappingProxyType({"ftol": 1e-3, "maxiter": 25, "fallback": False})
+"""Settings of the first MAP solve of ``"local"`` when Newton's optimum is infeasible: the
+neighbours need the curve's shape, not the exact optimum."""
+
+ABSCISSA_SHIFT = 0.5
+"""c of the dark-end abscissa correction δ = c · τ τ′ (:func:`to_clean_abscissa`): a block
+mean sits ½ f″ σ_d² above the clean intensity, which is ½ τ τ′ to second order."""
+
+ABSCISSA_MAX = 0.3
+"""Only samples below this intensity are moved: above it δ changes sign and the τ τ′
+approximation is poor."""
+
+N_NEIGHBOURS = 20
+"""Nearest camera curves averaged per channel."""
+
 _DICTIONARY_NAME = "nlf_dictionary.json"
-_N_NEIGHBOURS = 20
+
+
+@dataclass(frozen=True)
+class MapResult:
+    """The third step of the estimator: the MAP fit, carried outside the data.
+
+    Attributes
+    ----------
+    problem : MAPProblem
+        The problem solved last (under the local prior, when there was one).
+    solution : dict
+        Its :meth:`~camnoise.single.mapfit.MAPProblem.solve` output.
+    envelope : Envelope
+        The envelope points of ``problem``.
+    samples : NoiseSamples
+        The samples the envelope was made of (dark ones moved to the clean
+        abscissa by ``"local"``).
+    support : ndarray of shape (C, 256), bool
+        Grid bins that hold an envelope point.
+    extrapolated_by : {"prior", "local"}
+        What carries the curve outside ``support``.
+    prior_shift : ndarray of shape (m,) or None
+        The local prior's centre (whitened coefficients), None under the PCA prior.
+    abscissa_shift : float
+        c of the abscissa correction applied to the samples (0: none).
+    """
+
+    problem: MAPProblem
+    solution: dict[str, Any]
+    envelope: Envelope
+    samples: NoiseSamples
+    support: np.ndarray
+    extrapolated_by: str
+    prior_shift: np.ndarray | None = None
+    abscissa_shift: float = 0.0
+
+    def curves(self) -> np.ndarray:
+        """The MAP curves (C, 256), not clipped."""
+        return self.problem.curves(self.solution["x"])
+
+
+def fit_map(
+    selection: EnvelopeSelection, n_channels: int, *, prior: Any, options: EstimateOptions,
+) -> MapResult:
+    """Solve the MAP problem of ``selection`` and carry it outside the data.
+
+    ``options.extrapolation`` picks the way (:data:`EXTRAPOLATION_METHODS`);
+    ``prior`` is the :class:`~camnoise.model.prior.NLFPrior`.
+    """
+    problem = build_problem(selection.envelope, n_channels, prior=prior, options=options)
+    return EXTRAPOLATION_METHODS[options.extrapolation](problem, selection, prior, options)
+
+
+def _fit_prior(
+    problem: MAPProblem, selection: EnvelopeSelection, prior: Any, options: EstimateOptions,
+) -> MapResult:
+    """The paper's: one MAP solve under the PCA prior, which also extrapolates."""
+    env = selection.envelope
+    return MapResult(problem, problem.solve(), env, selection.samples,
+                     env.support(problem.n_channels), "prior")
+
+
+def _fit_local(
+    problem: MAPProblem, selection: EnvelopeSelection, prior: Any, options: EstimateOptions,
+) -> MapResult:
+    """Coarse MAP → clean abscissa → nearest cameras → MAP under the local prior.
+
+    Falls back to :func:`_fit_prior` when the envelope supports every bin or
+    none, or the dictionary is missing; to the PCA prior's MAP on the moved
+    samples when the local solve is not finite.
+    """
+    env, samples = selection.envelope, selection.samples
+    C = problem.n_channels
+    support = env.support(C)
+    D = dictionary()
+    if support.all() or not support.any() or D is None:
+        return _fit_prior(problem, selection, prior, options)
+    coarse = problem.solve(**COARSE_SOLVE)
+    tau0 = np.maximum(problem.curves(coarse["x"]), 1e-6)
+    moved = to_clean_abscissa(samples, tau0)
+    env = update_envelope(env, samples, moved, options)
+    support = env.support(C)
+    target = nearest_cameras(tau0, support, D)[support.any(axis=1)].mean(axis=0)
+    shift, *_ = np.linalg.lstsq(problem.basis, target - problem.mean, rcond=None)
+    local = build_problem(env, C, prior=prior, options=options, prior_shift=shift,
+                          prior_weight=LOCAL_PRIOR_WEIGHT)
+    solution = local.solve()
+    if np.all(np.isfinite(local.curves(solution["x"]))):
+        return MapResult(local, solution, env, moved, support, "local", shift, ABSCISSA_SHIFT)
+    plain = build_problem(env, C, prior=prior, options=options)
+    return MapResult(plain, plain.solve(), env, moved, support, "prior", None, ABSCISSA_SHIFT)
+
+
+EXTRAPOLATION_METHODS: dict[str, Callable[..., MapResult]] = {
+    "local": _fit_local,
+    "prior": _fit_prior,
+}
+"""The ways of ``EstimateOptions.extrapolation``, by name."""
+
+
+def to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:
+    """Move sample intensities from the noisy block mean to the clean intensity.
+
+    A block's mean is the mean of its *noisy* pixels while the NLF is indexed
+    by the clean intensity; they differ where the response is curved (the dark
+    end).  ``I ← I − c · τ(I) τ′(I)`` with c = :data:`ABSCISSA_SHIFT`, for
+    samples below :data:`ABSCISSA_MAX`; ``tau`` (C, 256) is a first estimate of
+    the curve on the bin centres, channel c of the samples uses ``tau[c]``.
+    σ̂, counts and channels are unchanged.
+    """
+    grid = bin_centers()
+    I = samples.intensity.copy()
+    for c in np.unique(samples.channel).tolist():
+        t = tau[c]
+        d = ABSCISSA_SHIFT * t * np.gradient(t, grid)
+        sel = (samples.channel == c) & (I < ABSCISSA_MAX)
+        I[sel] = np.clip(I[sel] - np.interp(I[sel], grid, d), 0.0, 1.0)
+    return NoiseSamples(
+        I, samples.sigma, samples.count, samples.channel, samples.k_eff,
+        channels=samples.channels, image_shape=samples.image_shape,
+    )
 
 
 @functools.lru_cache(maxsize=1)
@@ -73,102 +217,41 @@ def _dictionary_squares() -> np.ndarray | None:
     return D2
 
 
-def coarse_problem(prob: MAPProblem, factor: float | None = None) -> MAPProblem:
-    """Return the MAP problem whose coarse solution the dictionary neighbours are fitted to.
-
-    ``prob`` with the closeness width s (the model-error floor of every
-    envelope point, in units of σ̂) times ``factor`` (default
-    :data:`COARSE_CLOSENESS_FACTOR`; 1 returns ``prob`` itself).  With a factor
-    below 1 each point's error is closer to its own sampling error σ̂/√(2k):
-    the well-sampled bulk of the envelope weighs more against the global PCA
-    prior than the sparse bins at the data's ends, so the prior's shape pulls
-    the bulk less and the ends keep their larger uncertainty.  The prior and
-    the constraints are unchanged.
-
-    Parameters
-    ----------
-    prob : MAPProblem
-    factor : float, optional
-        > 0.
-
-    Returns
-    -------
-    MAPProblem
-        ``prob`` with ``s`` scaled by the factor (``prob`` itself for 1); raises
-        :class:`~camnoise.errors.InvalidInputError` for a factor not finite and > 0.
-    """
-    f = COARSE_CLOSENESS_FACTOR if factor is None else float(factor)
-    if not (np.isfinite(f) and f > 0):
-        msg = (f"the closeness factor must be a finite number > 0, got {factor!r}; pass "
-               f"None for the default {COARSE_CLOSENESS_FACTOR}")
-        raise InvalidInputError(msg)
-    if f == 1.0:
-        return prob
-    return dataclasses.replace(prob, s=prob.s * f)
-
-
-def extrapolate_dictionary(
-    sigma: np.ndarray, valid: np.ndarray, curves: np.ndarray,
-    n_neighbours: int = _N_NEIGHBOURS, *, joint: bool = False, targets_only: bool = False,
+def nearest_cameras(
+    sigma: np.ndarray, valid: np.ndarray, curves: np.ndarray, n_neighbours: int = N_NEIGHBOURS,
 ) -> np.ndarray:
-    """Replace σ outside ``valid`` by the nearest simulated camera curves.
+    """Per channel, the mean of the camera curves nearest to ``sigma`` on its ``valid`` bins.
 
-    Every dictionary curve d is scaled to each channel's estimate on its valid
-    bins (weighted least squares, weights 1/σ²).  The ``n_neighbours`` curves
-    with the smallest residual — summed over the channels when ``joint`` (one
-    camera: channels share the response and noise parameters up to a gain,
-    so a channel with little data borrows the shape seen in the others) —
-    are scaled per channel and averaged; that fills the invalid bins, times
-    the ratio estimate/neighbour-mean interpolated from the valid bins (so the
-    curve is continuous where the data end).
+    Every curve d is scaled to the channel's σ on its valid bins (weighted least
+    squares, weights 1/σ²); the ``n_neighbours`` curves of smallest residual,
+    scaled, are averaged over all 256 bins.  Channels without valid bins keep
+    ``sigma``.
 
     Parameters
     ----------
     sigma, valid : ndarray of shape (C, 256)
     curves : ndarray of shape (N, 256)
     n_neighbours : int
-    targets_only : bool
-        Return, per channel with valid bins, the scaled mean of the nearest
-        curves over all 256 bins (no joining; other channels unchanged).
-    joint : bool
-        Choose the neighbours on the summed residual (train sweep: RMS 0.0051,
-        max 0.0094) or per channel (0.0050, 0.0093; the default).
 
     Returns
     -------
     ndarray of shape (C, 256), finite and >= 0
     """
     out = np.array(sigma, dtype=np.float64, copy=True)
-    grid = np.arange(sigma.shape[1])
     sq = _dictionary_squares() if curves is dictionary() else None
     curves2 = curves * curves if sq is None else sq
-    C = sigma.shape[0]
-    scale = np.zeros((C, curves.shape[0]))
-    resid = np.zeros((C, curves.shape[0]))
-    has = np.array([bool(valid[c].any()) for c in range(C)])
     w = np.where(valid, 1.0 / np.maximum(sigma, 1e-4) ** 2, 0.0)  # (C, 256)
     t0 = np.where(valid, sigma, 0.0)
     wt = w * t0
     # best scale a = Σ w d t / Σ w d², residual Σ w t² − (Σ w d t)² / Σ w d²; one
-    # product per sum for all channels (one BLAS thread: estimate_nlf's caller
-    # limits it, a multi-threaded BLAS on a busy machine costs more than it saves)
-    with single_threaded_blas():
-        s_dt = (curves @ wt.T).T  # (C, N)
-        s_dd = np.maximum((curves2 @ w.T).T, 1e-30)
-    for c in np.flatnonzero(has):
-        scale[c] = s_dt[c] / s_dd[c]
-        resid[c] = float(np.sum(wt[c] * t0[c])) - s_dt[c] * s_dt[c] / s_dd[c]
-    total = resid[has].sum(axis=0) if has.any() else None
-    for c in np.flatnonzero(has):
-        v = valid[c]
-        if v.all() and not targets_only:
+    # product per sum for all channels
+    s_dt = (curves @ wt.T).T  # (C, N)
+    s_dd = np.maximum((curves2 @ w.T).T, 1e-30)
+    for c in range(sigma.shape[0]):
+        if not valid[c].any():
             continue
-        r = total if joint and total is not None else resid[c]
-        best = np.argsort(r, kind="stable")[:n_neighbours]
-        tt = (scale[c, best, None] * curves[best]).mean(axis=0)
-        if targets_only:
-            out[c] = tt
-            continue
-        ratio = np.interp(grid, np.flatnonzero(v), sigma[c][v] / np.maximum(tt[v], 1e-9))
-        out[c][~v] = (tt * ratio)[~v]
+        scale = s_dt[c] / s_dd[c]
+        resid = float(np.sum(wt[c] * t0[c])) - s_dt[c] * s_dt[c] / s_dd[c]
+        best = np.argsort(resid, kind="stable")[:n_neighbours]
+        out[c] = (scale[best, None] * curves[best]).mean(axis=0)
     return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)

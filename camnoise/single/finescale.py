@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from camnoise.single.blocks import CELL, PAIRS
+from camnoise.single.texture import subtract_texture
 
 __all__ = [
     "FINE_KERNEL",
@@ -274,8 +275,6 @@ def fine_block_sums(
     (:func:`camnoise.single.texture.subtract_texture`).  None for a channel
     without fine samples (``fine`` False, or no spacing passes enough noise).
     """
-    from camnoise.single.texture import subtract_texture
-
     C = tiles.shape[-1]
     picks: list[tuple[int, float, float] | None] = []
     for c in range(C):

@@ -36,22 +36,102 @@ Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.special import log_ndtr
+from threadpoolctl import ThreadpoolController
 
 from camnoise._validate import check_choice
+from camnoise.nlf import N_BINS
 from camnoise.single.envelope import Envelope
-from camnoise.single.likelihood import LOG_SQRT_2PI, interp_matrix, mills_ratio
-from camnoise.single.options import LIKELIHOODS, EstimateOptions
-from camnoise.single.threads import single_threaded_blas
+from camnoise.single.options import EstimateOptions
 
-__all__ = ["MAPProblem", "MapFit"]
+__all__ = [
+    "ENVELOPE_CLOSENESS", "LIKELIHOOD_METHODS", "LIKELIHOOD_SMOOTH_FRACTION",
+    "LIKELIHOOD_TEXTURE_RANGE", "MAPProblem", "MapFit", "single_threaded_blas",
+]
 
-_DEFAULTS = EstimateOptions()
+ENVELOPE_CLOSENESS = 0.1
+"""s of eq. 9: the closeness width of an envelope point to the curve, in units of σ̂ (in
+the mixture likelihood, a relative model-error floor, ``e = σ̂ √(1/(2k) + s²)``)."""
+
+LIKELIHOOD_SMOOTH_FRACTION = 0.9
+"""w of the mixture likelihood: the weight of "this envelope point is on the curve"."""
+
+LIKELIHOOD_TEXTURE_RANGE = 1.0
+"""R of the mixture likelihood: a textured point lies up to R · σ̂ above the curve."""
+
+_DEFAULT_RGB_SIMILARITY = EstimateOptions().rgb_similarity
+LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
+
+
+@functools.lru_cache(maxsize=1)
+def _controller() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Limit BLAS to one thread inside the block.
+
+    The MAP solver and the sampler multiply matrices of a few hundred entries;
+    a multi-threaded OpenBLAS spends far more on thread hand-offs than on the
+    arithmetic.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> with single_threaded_blas():
+    ...     float(np.ones((2, 2)) @ np.ones(2) @ np.ones(2))
+    4.0
+    """
+    with _controller().limit(limits=1, user_api="blas"):
+        yield
+
+
+def interp_matrix(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
+    """Dense linear-interpolation weights (n, n_bins) from the bin grid to ``intensity``."""
+    x = np.clip(np.asarray(intensity, dtype=np.float64), 0.5 / n_bins, 1 - 0.5 / n_bins)
+    pos = x * n_bins - 0.5
+    i0 = np.clip(np.floor(pos).astype(np.int64), 0, n_bins - 2)
+    t = pos - i0
+    E = np.zeros((x.size, n_bins))
+    rows = np.arange(x.size)
+    E[rows, i0] = 1.0 - t
+    E[rows, i0 + 1] += t
+    return E
+
+
+def mills_ratio(
+    u: np.ndarray, log_cdf: np.ndarray | None = None, half_u2: np.ndarray | None = None,
+) -> np.ndarray:
+    """φ(u) / Φ(u), stable for very negative u.
+
+    For u < −8 the direct form cancels two huge numbers; there the asymptotic
+    series ``−u / (1 − 1/u² + 3/u⁴ − 15/u⁶)`` is exact to double precision.
+    ``log_cdf`` (``log Φ(u)``) and ``half_u2`` (``u²/2``) may be passed when the
+    caller has them already.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    if log_cdf is None:
+        log_cdf = log_ndtr(u)
+    if half_u2 is None:
+        half_u2 = 0.5 * u * u
+    far = u < -8.0
+    out = np.zeros_like(u)
+    np.exp(-half_u2 - LOG_SQRT_2PI - log_cdf, out=out, where=~far)
+    if not far.any():
+        return out
+    uf = u[far]
+    i2 = 1.0 / (uf * uf)
+    out[far] = -uf / (1.0 - i2 + 3.0 * i2 * i2 - 15.0 * i2 * i2 * i2)
+    return out
 
 
 def as_rows(X: Any) -> np.ndarray:
@@ -59,6 +139,65 @@ def as_rows(X: Any) -> np.ndarray:
     return np.atleast_2d(np.asarray(X, dtype=np.float64))
 
 
+# --------------------------------------------------------------------------- likelihoods
+@dataclass(frozen=True)
+class _Pieces:
+    """What both likelihoods share at the envelope points: ``u = (σ̂ − τ)/e``, ``u²/2``,
+    ``log Φ(u)`` and the Mills ratio φ(u)/Φ(u)."""
+
+    tau: np.ndarray
+    u: np.ndarray
+    half_u2: np.ndarray
+    lphi: np.ndarray
+    mills: np.ndarray
+
+
+def _point_liu2006(p: MAPProblem, q: _Pieces, second: bool) -> tuple[np.ndarray, ...]:
+    """Eq. 9: ``Φ(√(2k)(σ̂−τ)/σ̂) · N(τ; σ̂, (sσ̂)²)``, its log and derivatives in τ."""
+    sig, e = p.env_sigma, p._e
+    s_abs = p.envelope_closeness * sig
+    ll = q.lphi - 0.5 * ((q.tau - sig) / s_abs) ** 2
+    d = -q.mills / e - (q.tau - sig) / s_abs**2
+    if second:
+        # d²/dτ² log Φ(u) = −M (u + M) / e², M the Mills ratio φ/Φ
+        return ll, d, -q.mills * (q.u + q.mills) / (e * e) - 1.0 / s_abs**2
+    return ll, d
+
+
+def _point_mixture(p: MAPProblem, q: _Pieces, second: bool) -> tuple[np.ndarray, ...]:
+    """Smooth (σ̂ ~ N(τ, e²), weight w) or textured (σ̂ = τ + excess, uniform on [0, Rσ̂])."""
+    e = p._e
+    la = p._la0 - q.half_u2
+    lb = p._lb0 + q.lphi
+    ll = np.logaddexp(la, lb)
+    pa = np.exp(la - ll)
+    pb = 1.0 - pa
+    # d la/dτ = u/e ; d lb/dτ = -(φ/Φ)(u)/e
+    d = (pa * q.u - pb * q.mills) / e
+    if second:
+        # In u: la'' = −1, lb'' = −M (u + M); the mixture adds pa pb (la' − lb')².
+        um = q.u + q.mills
+        return ll, d, (pa * pb * um * um - pa - pb * q.mills * um) / (e * e)
+    return ll, d
+
+
+@dataclass(frozen=True)
+class Likelihood:
+    """An envelope likelihood: the error width ``e(σ̂, k, s)`` of a point and its log-likelihood."""
+
+    width: Callable[[np.ndarray, np.ndarray, float], np.ndarray]
+    point: Callable[[MAPProblem, _Pieces, bool], tuple[np.ndarray, ...]]
+
+
+LIKELIHOOD_METHODS: dict[str, Likelihood] = {
+    "mixture": Likelihood(lambda sig, k, s: sig * np.sqrt(1.0 / (2.0 * k) + s**2),
+                          _point_mixture),
+    "liu2006": Likelihood(lambda sig, k, s: sig / np.sqrt(2.0 * k), _point_liu2006),
+}
+"""The envelope likelihoods of ``EstimateOptions.likelihood``, by name."""
+
+
+# --------------------------------------------------------------------------- problem
 @dataclass(frozen=True, eq=False)
 class MAPProblem:
     """Negative log-posterior of eqs. 9–13 over whitened prior coefficients.
@@ -76,29 +215,19 @@ class MAPProblem:
     env_intensity, env_sigma, env_k : ndarray of shape (n,)
         Envelope points: intensity, σ̂ (> 0) and effective sample count.
     likelihood : {"mixture", "liu2006"}
-        ``"liu2006"`` is eq. 9: ``Φ(√(2k)(σ̂−τ)/σ̂) · N(τ; σ̂, (sσ̂)²)``.
-        ``"mixture"``: a point is either smooth (σ̂ ~ N(τ, e²)) with
-        probability ``w_smooth``, or textured (σ̂ = τ + excess, excess uniform
-        on [0, R·σ̂], blurred by e), i.e. ``w·φ(u)/e + (1−w)·Φ(u)/(Rσ̂)`` with
-        ``u = (σ̂−τ)/e`` and ``e = σ̂·sqrt(1/(2k) + s²)``.
-    s : float
-        Relative closeness width / model-error floor (units of σ̂).
-    w_smooth, texture_range : float
-        Mixture weight of the smooth component and R.
-    gamma1, gamma2 : float
-        RGB similarity weights on first / second derivatives (per unit
-        intensity) of the channel differences, averaged over bins (eq. 12).
+        One of :data:`LIKELIHOOD_METHODS`.
+    envelope_closeness : float
+        s: relative closeness width / model-error floor (units of σ̂).
+    likelihood_smooth_fraction, likelihood_texture_range : float
+        w and R of the mixture likelihood.
+    rgb_similarity : tuple of float
+        (γ1, γ2): weights on first / second derivatives (per unit intensity) of
+        the channel differences, averaged over bins (eq. 12).
     prior_weight : float
         Multiplies ``½‖z‖²`` (1 is the Bayesian prior of eq. 11).
     A, b : ndarray of shape (n_con, m), (n_con,)
         Per-channel constraints ``A z_c + b >= 0`` (positivity, derivative
         bounds), applied to every channel.
-    obs_mean, obs_basis : ndarray of shape (256,), (256, m), optional
-        The curve *as the envelope measures it* (indexed by the noisy mean
-        intensity of the segments): ``τ_obs = obs_mean + obs_basis z`` is what
-        the likelihood compares with the envelope points, while
-        :meth:`curves` (and the constraints) stay on the clean abscissa
-        ``τ = mean + basis z``.  Default: the same as ``mean`` / ``basis``.
     """
 
     mean: np.ndarray
@@ -108,17 +237,14 @@ class MAPProblem:
     env_intensity: np.ndarray
     env_sigma: np.ndarray
     env_k: np.ndarray
-    likelihood: str = _DEFAULTS.likelihood
-    s: float = _DEFAULTS.envelope_closeness
-    w_smooth: float = _DEFAULTS.likelihood_smooth_fraction
-    texture_range: float = _DEFAULTS.likelihood_texture_range
-    gamma1: float = _DEFAULTS.rgb_similarity_slope
-    gamma2: float = _DEFAULTS.rgb_similarity_curvature
+    likelihood: str = "mixture"
+    envelope_closeness: float = ENVELOPE_CLOSENESS
+    likelihood_smooth_fraction: float = LIKELIHOOD_SMOOTH_FRACTION
+    likelihood_texture_range: float = LIKELIHOOD_TEXTURE_RANGE
+    rgb_similarity: tuple[float, float] = _DEFAULT_RGB_SIMILARITY
     prior_weight: float = 1.0
     A: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
     b: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    obs_mean: np.ndarray | None = None
-    obs_basis: np.ndarray | None = None
     # derived in __post_init__
     _a: np.ndarray = field(init=False, repr=False)
     _G: np.ndarray = field(init=False, repr=False)
@@ -132,31 +258,25 @@ class MAPProblem:
     _buffers: dict[int, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        check_choice("likelihood", self.likelihood, LIKELIHOODS)
+        method = LIKELIHOOD_METHODS[check_choice("likelihood", self.likelihood, LIKELIHOOD_METHODS)]
         sig = np.asarray(self.env_sigma, dtype=np.float64)
         if np.any(~np.isfinite(sig)) or np.any(sig <= 0):
             msg = "envelope σ̂ must be finite and > 0"
             raise ValueError(msg)
+        put = object.__setattr__
         E = interp_matrix(self.env_intensity, self.mean.shape[0])
-        om = self.mean if self.obs_mean is None else np.asarray(self.obs_mean, dtype=np.float64)
-        ob = self.basis if self.obs_basis is None else np.asarray(self.obs_basis, dtype=np.float64)
-        if om.shape != np.shape(self.mean) or ob.shape != np.shape(self.basis):
-            msg = "obs_mean / obs_basis must have the shapes of mean / basis"
-            raise ValueError(msg)
-        object.__setattr__(self, "_a", E @ om)
-        object.__setattr__(self, "_G", E @ ob)
+        put(self, "_a", E @ self.mean)
+        put(self, "_G", E @ self.basis)
         n = self.mean.shape[0]
         # derivatives per unit intensity of the basis curves
         TB = np.diff(self.basis, n=1, axis=0) * n
         KB = np.diff(self.basis, n=2, axis=0) * (n * n)
-        Q = self.gamma1 * (TB.T @ TB) / TB.shape[0] + self.gamma2 * (KB.T @ KB) / KB.shape[0]
-        object.__setattr__(self, "_Q", Q)
+        g1, g2 = self.rgb_similarity
+        Q = g1 * (TB.T @ TB) / TB.shape[0] + g2 * (KB.T @ KB) / KB.shape[0]
+        put(self, "_Q", Q)
         k = np.asarray(self.env_k, dtype=np.float64)
-        if self.likelihood == "liu2006":
-            e = sig / np.sqrt(2.0 * k)
-        else:
-            e = sig * np.sqrt(1.0 / (2.0 * k) + self.s**2)
-        object.__setattr__(self, "_e", e)
+        e = method.width(sig, k, self.envelope_closeness)
+        put(self, "_e", e)
         # The fast path of _value_grad: τ at the envelope points is one product
         # ``a + Gfull x`` (each point's row of G placed in its channel's block),
         # and prior + coupling together are the quadratic ``½ xᵀ H x``.
@@ -165,21 +285,17 @@ class MAPProblem:
         Gfull = np.zeros((len(ch), C * m))
         for c in range(C):
             Gfull[ch == c, c * m : (c + 1) * m] = self._G[ch == c]
-        object.__setattr__(self, "_Gfull", Gfull)
+        put(self, "_Gfull", Gfull)
         H = self.prior_weight * np.eye(C * m)
         if C > 1 and np.any(Q):
             # Hessian of C Σ zᵀQz − (Σz)ᵀQ(Σz): 2C (I ⊗ Q) − 2 (11ᵀ ⊗ Q)
             H = H + 2.0 * C * np.kron(np.eye(C), Q) - 2.0 * np.kron(np.ones((C, C)), Q)
-        object.__setattr__(self, "_H", H)
-        object.__setattr__(self, "_At", np.ascontiguousarray(np.asarray(self.A).T))
-        object.__setattr__(self, "_buffers", {})
-        w = self.w_smooth
-        if self.likelihood == "mixture":
-            object.__setattr__(self, "_la0", np.log(w) - LOG_SQRT_2PI - np.log(e))
-            object.__setattr__(self, "_lb0", np.log1p(-w) - np.log(self.texture_range * sig))
-        else:
-            object.__setattr__(self, "_la0", np.zeros(0))
-            object.__setattr__(self, "_lb0", np.zeros(0))
+        put(self, "_H", H)
+        put(self, "_At", np.ascontiguousarray(np.asarray(self.A).T))
+        put(self, "_buffers", {})
+        w = self.likelihood_smooth_fraction
+        put(self, "_la0", np.log(w) - LOG_SQRT_2PI - np.log(e))
+        put(self, "_lb0", np.log1p(-w) - np.log(self.likelihood_texture_range * sig))
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -204,38 +320,18 @@ class MAPProblem:
         """Log-likelihood of each envelope point given the curve there, and its derivative.
 
         ``tau`` (shape (..., n)) is the curve at the n envelope points; returns
-        the per-point log-likelihood (eq. 9 or the mixture) and its derivative
-        with respect to τ, with ``second`` also the second derivative (for
-        Newton's method).
+        the per-point log-likelihood (:data:`LIKELIHOOD_METHODS`) and its
+        derivative with respect to τ, with ``second`` also the second
+        derivative (for Newton's method).
         """
-        sig, e = self.env_sigma, self._e
         # σ lives in [0, 1]; far outside (an optimizer's trial step) keep the
         # arithmetic finite rather than meaningful.
         tau = np.clip(tau, -10.0, 10.0)
-        u = (sig - tau) / e
+        u = (self.env_sigma - tau) / self._e
         half_u2 = 0.5 * u * u
         lphi = log_ndtr(u)
-        mills = mills_ratio(u, lphi, half_u2)
-        if self.likelihood == "liu2006":
-            s_abs = self.s * sig
-            ll = lphi - 0.5 * ((tau - sig) / s_abs) ** 2
-            d = -mills / e - (tau - sig) / s_abs**2
-            if second:
-                # d²/dτ² log Φ(u) = −M (u + M) / e², M the Mills ratio φ/Φ
-                return ll, d, -mills * (u + mills) / (e * e) - 1.0 / s_abs**2
-            return ll, d
-        la = self._la0 - half_u2
-        lb = self._lb0 + lphi
-        ll = np.logaddexp(la, lb)
-        pa = np.exp(la - ll)
-        pb = 1.0 - pa
-        # d la/dτ = u/e ; d lb/dτ = -(φ/Φ)(u)/e
-        d = (pa * u - pb * mills) / e
-        if second:
-            # In u: la'' = −1, lb'' = −M (u + M); the mixture adds pa pb (la' − lb')².
-            um = u + mills
-            return ll, d, (pa * pb * um * um - pa - pb * mills * um) / (e * e)
-        return ll, d
+        pieces = _Pieces(tau, u, half_u2, lphi, mills_ratio(u, lphi, half_u2))
+        return LIKELIHOOD_METHODS[self.likelihood].point(self, pieces, second)
 
     def _value_grad(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = np.asarray(X, dtype=np.float64)
@@ -391,7 +487,7 @@ class MAPProblem:
         Minimises ``Σ ((τ_j − σ̂_j)/(s σ̂_j))² / 2 + ½‖z‖² +`` the RGB coupling,
         a quadratic: one linear solve of size C·m.
         """
-        w = 1.0 / (self.s * self.env_sigma) ** 2
+        w = 1.0 / (self.envelope_closeness * self.env_sigma) ** 2
         Gw = self._Gfull * w[:, None]
         H = self._H + Gw.T @ self._Gfull  # prior + RGB coupling + the data's curvature
         rhs = Gw.T @ (self.env_sigma - self._a)

@@ -1,16 +1,16 @@
-"""The options of the single-image estimator, in one frozen, validated object.
+"""The settings of the single-image estimator: plain, validated data at the bottom of single/.
 
-:class:`EstimateOptions` holds every setting of
-:func:`camnoise.single.estimate.estimate_nlf` with its one default; each is
-checked once, when the object is made.  The paper's symbols (Liu et al. 2006)
-are given beside the names; the measured reasons for the defaults are in
+:class:`EstimateOptions` holds what a user of
+:func:`camnoise.single.estimate.estimate_nlf` may choose, each checked once when
+the object is made; every stage takes the object as it is.  This module imports
+no stage: the constants and validators the options need live here and the
+stages import them.  The measured reason for each default is in
 ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,138 +18,176 @@ import numpy as np
 
 from camnoise._validate import check_choice, check_positive, check_sigma
 from camnoise.errors import InvalidInputError
-from camnoise.single.examine import DEFAULT_TOL, check_tol
-from camnoise.single.segment import DEFAULT_BLOCK_SIZES, TILE, check_block_sizes, check_fit_order
-from camnoise.single.weaktex import WEAK_TEXTURE_METHODS
 
 __all__ = [
-    "ABSCISSAE",
+    "DEFAULT_BLOCK_SIZES",
     "DEFAULT_MAX_PIXELS",
+    "DEFAULT_TOL",
     "ENVELOPES",
     "EXTRAPOLATIONS",
     "LIKELIHOODS",
-    "METHODS",
+    "TILE",
     "EstimateOptions",
+    "check_block_sizes",
+    "check_fit_order",
+    "check_tol",
 ]
 
-METHODS = ("liu2006",)
-ENVELOPES = ("mixture", "trimmed", "min")
+ENVELOPES = ("mixture", "min")
+"""Lower-envelope rules (:data:`camnoise.single.envelope.ENVELOPE_METHODS`)."""
 LIKELIHOODS = ("mixture", "liu2006")
-EXTRAPOLATIONS = ("local", "prior", "dictionary")
-ABSCISSAE = ("clean", "mean")
-WEAK_TEXTURE_COMBINES = ("lower", "replace")
+"""Envelope likelihoods (:data:`camnoise.single.mapfit.LIKELIHOOD_METHODS`)."""
+EXTRAPOLATIONS = ("local", "prior")
+"""Ways past the data (:data:`camnoise.single.extrapolate.EXTRAPOLATION_METHODS`)."""
+
+DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
+"""Block sides in pixels (chosen on BSDS500 train images)."""
+
+TILE = 192
+"""Side in pixels of the tiles that sub-sample large images (a multiple of 16, 24, 32
+and 48, so that every block grid fits a tile)."""
 
 DEFAULT_MAX_PIXELS = 2_000_000
 """Images above this many pixels are examined on random 192×192 tiles."""
 
+DEFAULT_TOL = 0.02
+"""Default ``examine_tol``: stop when σ moved by at most 2 % (mean over common valid bins)
+and the valid support by at most 10 %."""
+
+
+def check_fit_order(fit_order: object) -> int:
+    """Return ``fit_order`` as an int; raise unless it is 1 or 2."""
+    if fit_order not in (1, 2) or isinstance(fit_order, bool):
+        msg = f"fit_order must be 1 (affine) or 2 (quadratic), got {fit_order!r}"
+        raise InvalidInputError(msg)
+    return int(fit_order)  # type: ignore[call-overload]
+
+
+def check_block_sizes(
+    block_sizes: object, shape: tuple[int, ...] | None = None
+) -> tuple[int, ...]:
+    """Return ``block_sizes`` as a tuple of ints, checked (and against ``shape`` if given).
+
+    Raises
+    ------
+    InvalidInputError
+        Not a non-empty sequence of multiples of 4 that are ≥ 8, or (with
+        ``shape``) the smallest block is larger than the image.
+    """
+    try:
+        sizes = tuple(int(b) for b in block_sizes)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        msg = f"block_sizes must be a tuple of ints, got {block_sizes!r}"
+        raise InvalidInputError(msg) from None
+    if not sizes or any(b < 8 or b % 4 for b in sizes):
+        msg = (
+            f"block_sizes must be non-empty, every size a multiple of 4 and >= 8 px; "
+            f"got {block_sizes!r}"
+        )
+        raise InvalidInputError(msg)
+    if shape is not None and min(sizes) > min(shape[0], shape[1]):
+        msg = (
+            f"image is {shape[0]}x{shape[1]} pixels, smaller than the smallest block "
+            f"({min(sizes)} px); use smaller block_sizes"
+        )
+        raise InvalidInputError(msg)
+    return sizes
+
+
+def check_tol(tol: object) -> float | None:
+    """Return ``tol`` as a float in (0, 1), or None.
+
+    Raises
+    ------
+    InvalidInputError
+        Not None and not a finite number in (0, 1).
+    """
+    if tol is None:
+        return None
+    if isinstance(tol, str | bytes | bool):
+        msg = f"examine_tol must be None or a number in (0, 1), got {tol!r}"
+        raise InvalidInputError(msg)
+    v = check_positive(tol, "examine_tol")  # type: ignore[arg-type]
+    if v >= 1.0:
+        msg = f"examine_tol must be None or in (0, 1), got {tol!r}"
+        raise InvalidInputError(msg)
+    return v
+
+
+def _check_count(name: str, value: object, minimum: int) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        msg = f"{name} must be None or an int >= {minimum}, got {value!r}"
+        raise InvalidInputError(msg)
+    return int(value)
 
 
 @dataclass(frozen=True)
 class EstimateOptions:
     """Settings of the single-image MAP estimator (Liu et al. 2006, §4).
 
-    Every field has one default; the object validates itself when made and
-    is immutable (use :func:`dataclasses.replace` for a variant).
+    Every field has one default; the object validates itself when made and is
+    immutable (use :func:`dataclasses.replace` for a variant).
 
     Attributes
     ----------
-    method : {"liu2006"}
-        Estimator.
     block_sizes : tuple of int
-        Segment (block) sides in pixels, multiples of 4, each ≥ 8 (§4.1).
+        Block sides in pixels, multiples of 4, each ≥ 8 (§4.1).  Smaller blocks
+        for small images or fine detail; blocks much larger than the noise's
+        correlation length see all of its variance.
     fit_order : {1, 2}
-        Polynomial fitted per block: 1 is the paper's affine fit, 2 (default)
-        a quadratic, which removes more smooth shading.
-    envelope : {"mixture", "trimmed", "min"}
-        Lower-envelope rule (§4.2; :func:`camnoise.single.envelope.lower_envelope`);
-        ``"min"`` is the paper's.
-    envelope_bin_width : float
-        Bin width h of the envelope in intensity, in (0, 0.5].
-    envelope_smooth_fraction : float
-        w of the mixture envelope: the fraction of a bin's samples taken as
-        smooth, in (0, 1).
-    envelope_texture_range : float
-        R of the mixture envelope: a textured sample's excess is uniform on
-        [0, R · median σ̂ of the bin].
-    trim_width : float
-        Window of the ``"trimmed"`` envelope, in standard errors.
+        Polynomial fitted per block: 2 (default) removes more smooth shading,
+        1 is the paper's affine fit (for comparison with the paper).
+    envelope : {"mixture", "min"}
+        Lower-envelope rule (§4.2): ``"mixture"`` the maximum-likelihood lower
+        edge of a smooth/textured model of each bin; ``"min"`` the paper's
+        minimum (biased low; for comparison with the paper).
     likelihood : {"mixture", "liu2006"}
-        Envelope likelihood; ``"liu2006"`` is eq. 9.
-    envelope_closeness : float
-        s in eq. 9: the closeness width of an envelope point to the curve, in
-        units of σ̂ (in the mixture likelihood, a relative model-error floor).
-    likelihood_smooth_fraction : float
-        w of the mixture likelihood: the weight of "this envelope point is on
-        the curve", in (0, 1).
-    likelihood_texture_range : float
-        R of the mixture likelihood: a textured point lies up to R · σ̂ above
-        the curve.
-    rgb_similarity_slope, rgb_similarity_curvature : float
-        γ1 and γ2 of eq. 12: weights of the first and second derivatives of
-        the channel differences (RGB similarity), ≥ 0; ignored for one channel.
-    components : int or None
-        m, the prior components per channel (eq. 11); None: the prior's own.
-    extrapolation : {"local", "prior", "dictionary"}
-        How σ is carried outside the bins the data support: ``"local"``
-        re-solves the MAP with the prior centred on the nearest simulated
-        cameras; ``"prior"`` is the paper's (the PCA prior extrapolates);
-        ``"dictionary"`` joins the nearest camera curves outside the data.
-    abscissa : {"clean", "mean"}
-        ``"clean"``: envelope intensities are read as clean intensities (the
-        paper's model; with ``"local"`` the dark samples are first moved from
-        their noisy block mean).  ``"mean"``: the likelihood compares the
-        envelope with the prior curve re-indexed by the noisy mean.
+        Envelope likelihood: ``"liu2006"`` is eq. 9 (for comparison with the
+        paper); ``"mixture"`` lets a point lie above the curve by texture.
+    extrapolation : {"local", "prior"}
+        How σ is carried outside the intensities the image covers: ``"local"``
+        re-solves under a prior centred on the nearest simulated cameras;
+        ``"prior"`` lets the PCA prior extrapolate (the paper's).
     texture_test : float or None
         z of the cross-channel texture test (RGB only): a block whose residuals
         correlate across channels above the image's noise baseline by more
-        than ``z / sqrt(k_eff)`` is left out of the envelope; None disables it.
+        than ``z / sqrt(k_eff)`` is left out of the envelope.  None keeps every
+        block (e.g. a camera whose channel noise is strongly correlated).
     texture_subtraction : float or None
         z of the texture subtraction (RGB only): the residual variance shared
-        by R, G and B is taken out of blocks whose pair correlations all
-        exceed the baseline by ``z / sqrt(k_eff)``; None disables it.
+        by R, G and B is taken out of blocks whose pair correlations all exceed
+        the baseline by ``z / sqrt(k_eff)``; None keeps the residuals whole.
     fine_scale_samples : bool
-        Also take a fine-scale noise sample per block and channel: the 3×3
-        high-pass residual of Immerkær (1996) divided by its noise gain from
-        the measured correlation (:mod:`camnoise.single.finescale`); made only
-        where the gain is at least 0.5 (white-ish noise).
+        Also take a 3×3 high-pass noise sample per block and channel where the
+        noise is white-ish enough (:mod:`camnoise.single.finescale`); it helps
+        at low noise, where texture is as large as the noise.  False: block
+        residuals only.
+    processed_noise : bool
+        Raise the envelope curve where the noise's correlation shows JPEG-like
+        processing, toward the pixel-average noise a stack measures
+        (:mod:`camnoise.single.processed`).  False for the lower envelope's
+        curve as measured.
     remove_quantization : bool
-        When the data lie on the 8-bit grid, take the rounding's Δ²/12 out
-        of every sample's variance, i.e. estimate the camera's noise before
-        its output was rounded.  Default False: the NLF is the noise of the
-        data as delivered, rounding included (what a multi-frame ground
-        truth of the same file measures).
-    weak_texture_correlation : bool
-        Where the block measurement reads the noise as white-ish (the fine
-        operator at spacing 1 sees at least 0.4 of it), also measure the noise
-        correlation on weak-texture patches and keep, per channel, the reading
-        of higher fine-operator gain (texture only lowers it); it sets the
-        fine samples' gain and the blocks' degrees of freedom
-        (:func:`camnoise.single.weaktex.weak_texture_correlation`).
-    weak_texture : {None, "lto", "pca"}
-        A second estimator family per channel and envelope bin
-        (:mod:`camnoise.single.weaktex`): ``"lto"`` selects weak-texture patches
-        whose gradient energy is below the pure-noise quantile at the current
-        σ, iterated to a fixed point (Liu, Tanaka & Okutomi 2013); ``"pca"``
-        takes the noise eigenvalues of whitened fine-residual patches (Chen,
-        Zhu & Heng 2015).  None (default) uses the block envelope alone.
-    weak_texture_combine : {"lower", "replace"}
-        How a weak-texture level enters its envelope point: ``"lower"``
-        replaces the point only where significantly lower, ``"replace"``
-        wherever the bin has one.
+        When the data lie on the 8-bit grid, take the rounding's Δ²/12 out of
+        every sample's variance: the camera's noise before rounding.  Default
+        False: the noise of the data as delivered, rounding included.
+    components : int or None
+        m, the prior components per channel (eq. 11); None: the prior's own.
+        Fewer for a stiffer curve.
+    rgb_similarity : tuple of float
+        (γ1, γ2) of eq. 12, ≥ 0: weights of the first and second derivatives of
+        the channel differences; (0, 0) fits the channels independently.
+        Ignored for one channel.
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
-        examines the whole image.
+        examines the whole image (slower on large images).
     examine_tol : float or None
         Adaptive examination of images above ``max_pixels``
         (:mod:`camnoise.single.examine`): stop once σ moved by at most this
-        relative amount between two rounds; None takes ``max_pixels`` of
-        tiles in one go.
-    processed_noise : bool
-        Correct the envelope curve for in-camera processing
-        (:mod:`camnoise.single.processed`): where the noise's correlation area
-        shows JPEG-like processing, the curve is raised toward the
-        pixel-average noise a stack measures; plain demosaiced noise is left
-        as it is.
+        relative amount between two rounds; None takes ``max_pixels`` of tiles
+        in one go.
 
     Raises
     ------
@@ -159,101 +197,58 @@ class EstimateOptions:
     Examples
     --------
     >>> opts = EstimateOptions(extrapolation="prior", envelope="min")
-    >>> opts.envelope_closeness
-    0.1
+    >>> opts.rgb_similarity
+    (100000.0, 100.0)
     >>> EstimateOptions.from_dict(opts.to_dict()) == opts
     True
     """
 
-    method: str = "liu2006"
     block_sizes: tuple[int, ...] = DEFAULT_BLOCK_SIZES
     fit_order: int = 2
     envelope: str = "mixture"
-    envelope_bin_width: float = 1 / 32
-    envelope_smooth_fraction: float = 0.15
-    envelope_texture_range: float = 1.5
-    trim_width: float = 1.0
     likelihood: str = "mixture"
-    envelope_closeness: float = 0.1
-    likelihood_smooth_fraction: float = 0.9
-    likelihood_texture_range: float = 1.0
-    rgb_similarity_slope: float = 1e5
-    rgb_similarity_curvature: float = 1e2
-    components: int | None = None
     extrapolation: str = "local"
-    abscissa: str = "clean"
     texture_test: float | None = 5.0
     texture_subtraction: float | None = 4.0
     fine_scale_samples: bool = True
+    processed_noise: bool = True
     remove_quantization: bool = False
-    weak_texture_correlation: bool = True
-    weak_texture: str | None = None
-    weak_texture_combine: str = "lower"
+    components: int | None = None
+    rgb_similarity: tuple[float, float] = (1e5, 1e2)
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
-    processed_noise: bool = True
 
     def __post_init__(self) -> None:
-        check_choice("method", self.method, METHODS)
         check_choice("envelope", self.envelope, ENVELOPES)
         check_choice("likelihood", self.likelihood, LIKELIHOODS)
         check_choice("extrapolation", self.extrapolation, EXTRAPOLATIONS)
-        check_choice("abscissa", self.abscissa, ABSCISSAE)
-        check_fit_order(self.fit_order)
-        if self.weak_texture is not None:
-            check_choice("weak_texture", self.weak_texture, WEAK_TEXTURE_METHODS)
-        check_choice("weak_texture_combine", self.weak_texture_combine, WEAK_TEXTURE_COMBINES)
-        sizes = check_block_sizes(self.block_sizes)
         put = object.__setattr__
-        put(self, "block_sizes", sizes)
-        put(self, "fit_order", int(self.fit_order))
-        for name in ("envelope_bin_width", "envelope_texture_range", "trim_width",
-                     "envelope_closeness", "likelihood_texture_range"):
-            put(self, name, check_positive(getattr(self, name), name))
-        if self.envelope_bin_width > 0.5:
-            msg = f"envelope_bin_width must be in (0, 0.5], got {self.envelope_bin_width!r}"
-            raise InvalidInputError(msg)
-        for name in ("envelope_smooth_fraction", "likelihood_smooth_fraction"):
-            v = check_positive(getattr(self, name), name)
-            if v >= 1.0:
-                msg = f"{name} must be in (0, 1), got {getattr(self, name)!r}"
-                raise InvalidInputError(msg)
-            put(self, name, v)
-        for name in ("rgb_similarity_slope", "rgb_similarity_curvature"):
-            put(self, name, check_sigma(getattr(self, name), name))
+        put(self, "block_sizes", check_block_sizes(self.block_sizes))
+        put(self, "fit_order", check_fit_order(self.fit_order))
         for name in ("texture_test", "texture_subtraction"):
             v = getattr(self, name)
             put(self, name, None if v is None else check_positive(v, name))
-        for name in ("fine_scale_samples", "remove_quantization", "weak_texture_correlation",
-                     "processed_noise"):
+        for name in ("fine_scale_samples", "processed_noise", "remove_quantization"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 msg = f"{name} must be True or False, got {getattr(self, name)!r}"
                 raise InvalidInputError(msg)
             put(self, name, bool(getattr(self, name)))
-        if self.components is not None:
-            if isinstance(self.components, bool) or not isinstance(
-                self.components, int | np.integer
-            ) or int(self.components) < 1:
-                msg = f"components must be None or an int >= 1, got {self.components!r}"
-                raise InvalidInputError(msg)
-            put(self, "components", int(self.components))
-        mp = self.max_pixels
-        if mp is not None:
-            if isinstance(mp, bool) or not isinstance(mp, int | np.integer) or mp < TILE * TILE:
-                msg = f"max_pixels must be None or an int >= {TILE * TILE}, got {mp!r}"
-                raise InvalidInputError(msg)
-            put(self, "max_pixels", int(mp))
+        put(self, "components", _check_count("components", self.components, 1))
+        try:
+            slope, curvature = self.rgb_similarity
+        except (TypeError, ValueError):
+            msg = f"rgb_similarity must be a pair (slope, curvature), got {self.rgb_similarity!r}"
+            raise InvalidInputError(msg) from None
+        put(self, "rgb_similarity", (check_sigma(slope, "rgb_similarity slope"),
+                                     check_sigma(curvature, "rgb_similarity curvature")))
+        put(self, "max_pixels", _check_count("max_pixels", self.max_pixels, TILE * TILE))
         put(self, "examine_tol", check_tol(self.examine_tol))
-
-    @property
-    def block_overlap(self) -> float:
-        """How many samples cover each pixel: two grid offsets per block size."""
-        return 2.0 * len(set(self.block_sizes))
 
     def to_dict(self) -> dict[str, Any]:
         """Return the options as a JSON-compatible dict."""
         out = dataclasses.asdict(self)
         out["block_sizes"] = [int(b) for b in self.block_sizes]
+        out["rgb_similarity"] = [float(v) for v in self.rgb_similarity]
         return out
 
     @classmethod
@@ -284,61 +279,7 @@ class EstimateOptions:
             msg = f"unknown estimator options {bad}; valid: {sorted(names)}"
             raise InvalidInputError(msg)
         kw = dict(data)
-        if "block_sizes" in kw:
-            kw["block_sizes"] = tuple(kw["block_sizes"])
+        for name in ("block_sizes", "rgb_similarity"):
+            if name in kw:
+                kw[name] = tuple(kw[name])
         return cls(**kw)
-
-
-LEGACY_NAMES = {
-    "bin_width": "envelope_bin_width",
-    "s": "envelope_closeness",
-    "gamma1": "rgb_similarity_slope",
-    "gamma2": "rgb_similarity_curvature",
-    "m": "components",
-    "extrapolate": "extrapolation",
-    "texture_z": "texture_test",
-    "texture_subtract": "texture_subtraction",
-}
-"""Keyword names of ``estimate_nlf`` before :class:`EstimateOptions`, and their new names
-(names that did not change map to themselves, see :func:`legacy_options`)."""
-
-
-def legacy_options(
-    options: EstimateOptions | None, legacy: dict[str, Any], *, caller: str,
-    stacklevel: int = 3,
-) -> EstimateOptions:
-    """Fold keyword arguments of the old signature into ``options`` (deprecated path).
-
-    Old names (``s``, ``m``, ``gamma1``, ``bin_width``...) and the option names
-    themselves are accepted for one release with a :class:`DeprecationWarning`
-    saying what to write instead; anything else is a ``TypeError``, as for any
-    unknown keyword.
-
-    Raises
-    ------
-    TypeError
-        A keyword that is neither an option nor an old name.
-    """
-    base = EstimateOptions() if options is None else options
-    if not legacy:
-        return base
-    fields = {f.name for f in dataclasses.fields(EstimateOptions)}
-    new: dict[str, Any] = {}
-    for key, value in legacy.items():
-        name = LEGACY_NAMES.get(key, key)
-        if name not in fields:
-            msg = (
-                f"{caller}() got an unexpected keyword argument {key!r}; estimator settings "
-                f"go in options=EstimateOptions(...) (fields: {sorted(fields)})"
-            )
-            raise TypeError(msg)
-        new[name] = value
-    hint = ", ".join(f"{n}={v!r}" for n, v in new.items())
-    warnings.warn(
-        f"{caller}({', '.join(legacy)}=...) is deprecated and will be removed in the next "
-        f"release; pass options=EstimateOptions({hint})",
-        DeprecationWarning, stacklevel=stacklevel,
-    )
-    if "block_sizes" in new:
-        new["block_sizes"] = tuple(new["block_sizes"])
-    return dataclasses.replace(base, **new)

@@ -34,21 +34,16 @@ from camnoise.io import Frame
 from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF
 from camnoise.single import bands
 from camnoise.single.estimate import estimate_nlf
-from camnoise.single.mapfit import MapFit, MAPProblem, as_rows
-from camnoise.single.options import EstimateOptions, legacy_options
+from camnoise.single.mapfit import MapFit, MAPProblem, as_rows, single_threaded_blas
+from camnoise.single.options import EstimateOptions
 from camnoise.single.processed import ratio_of
 from camnoise.single.sampler import Target, curvature_scale, run_chain
-from camnoise.single.threads import single_threaded_blas
 
 __all__ = [
     "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_DISCREPANCY_SKEW",
     "DEFAULT_ERROR_CORRELATION", "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION",
-    "DEFAULT_MODEL_ERROR", "DEFAULT_TEMPERATURE", "PosteriorOptions", "sample_posterior",
+    "DEFAULT_MODEL_ERROR", "PosteriorOptions", "sample_posterior",
 ]
-
-DEFAULT_TEMPERATURE = 1.0
-"""Tempering factor T of the log likelihood: 1, none (the band is calibrated by
-:data:`DEFAULT_INFLATION`; tempering was tried and rejected)."""
 
 DEFAULT_INFLATION = 2.26
 """Calibration factor c of the band: each draw's deviation from the per-bin posterior
@@ -78,9 +73,8 @@ DEFAULT_EXTRAPOLATION_GROWTH = 8.0
 
 DEFAULT_MODEL_ERROR: float | None = None
 """Relative model-error floor s of an envelope point in the sampled likelihood
-(None: the estimator's ``envelope_closeness``, the posterior of the MAP's own problem)."""
+(None: the problem's own ``envelope_closeness``, the posterior of the MAP's problem)."""
 
-_MAX_DRAWS = 200
 _WARN_TAU = 10  # warn when a budget stopped the chain before this many τ
 
 
@@ -102,9 +96,10 @@ class PosteriorOptions:
         The chain stops once its post-burn-in length is at least this many
         integrated autocorrelation times τ of the slowest parameter.
     keep_draws : bool
-        Keep up to 200 thinned curve draws (for :meth:`PosteriorNLF.band`).
-    temperature : float
-        T: the chain samples ``loglik / T + logprior``.
+        Keep ``n_draws`` thinned curve draws (for :meth:`PosteriorNLF.band`).
+    n_draws : int
+        How many curve draws to keep (evenly spaced over the chain), ≥ 1; more
+        for finer quantiles of the band, at the cost of memory.
     model_error : float or None
         s of the sampled likelihood, ``e = σ̂ sqrt(1/(2k) + s²)``; None: the
         estimator's.
@@ -146,7 +141,7 @@ class PosteriorOptions:
     max_seconds: float | None = None
     min_tau_multiple: float = 50.0
     keep_draws: bool = True
-    temperature: float = DEFAULT_TEMPERATURE
+    n_draws: int = 200
     model_error: float | None = DEFAULT_MODEL_ERROR
     inflation: float = DEFAULT_INFLATION
     error_correlation: float = DEFAULT_ERROR_CORRELATION
@@ -166,7 +161,11 @@ class PosteriorOptions:
         if isinstance(ms, bool) or not isinstance(ms, int | np.integer) or ms < 100:
             msg = f"max_steps must be an integer >= 100; got {ms!r}"
             raise InvalidInputError(msg)
-        names = ["min_tau_multiple", "temperature", "discrepancy_reference"]
+        nd = self.n_draws
+        if isinstance(nd, bool) or not isinstance(nd, int | np.integer) or nd < 1:
+            msg = f"n_draws must be an integer >= 1; got {nd!r}"
+            raise InvalidInputError(msg)
+        names = ["min_tau_multiple", "discrepancy_reference"]
         names += [n for n in ("max_seconds", "model_error") if getattr(self, n) is not None]
         for name in names:
             v = getattr(self, name)
@@ -193,9 +192,6 @@ class PosteriorOptions:
             raise InvalidInputError(msg)
 
 
-_SAMPLER_FIELDS = frozenset(f.name for f in dataclasses.fields(PosteriorOptions))
-
-
 def sample_posterior(
     estimate_or_image: Any,
     *,
@@ -205,7 +201,6 @@ def sample_posterior(
     options: EstimateOptions | None = None,
     sampler: PosteriorOptions | None = None,
     progress: bool = False,
-    **deprecated: Any,
 ) -> PosteriorNLF:
     """Sample the posterior over NLFs of one image and return credible bands.
 
@@ -234,9 +229,6 @@ def sample_posterior(
         Chain and calibration settings; default ``PosteriorOptions()``.
     progress : bool
         Show a progress bar on stderr.
-    **deprecated
-        The former keywords (``max_steps``, ``inflation``, ... and the
-        estimator's) are accepted for one release with a DeprecationWarning.
 
     Returns
     -------
@@ -300,13 +292,13 @@ def sample_posterior(
     >>> bool(lo < 0.02 < hi)
     True
     """
-    sopts = _sampler_options(sampler, deprecated)
+    sopts = PosteriorOptions() if sampler is None else sampler
     if not isinstance(credibility, int | float) or not 0.0 < float(credibility) < 1.0:
         msg = f"credibility must be a number in (0, 1), e.g. 0.9; got {credibility!r}"
         raise InvalidInputError(msg)
     gen = as_rng(rng)
     t0 = time.perf_counter()
-    map_nlf = _estimate_of(estimate_or_image, gen, prior, options, deprecated)
+    map_nlf = _estimate_of(estimate_or_image, gen, prior, options)
     bits = sopts.bit_depth if sopts.bit_depth is not None else _input_bits(estimate_or_image)
     t_map = time.perf_counter() - t0
     with single_threaded_blas():
@@ -333,28 +325,8 @@ def sample_posterior(
     )
 
 
-def _sampler_options(sampler: PosteriorOptions | None, deprecated: dict[str, Any]) -> Any:
-    """``sampler`` with the former sampler keywords folded in (removed from ``deprecated``)."""
-    base = PosteriorOptions() if sampler is None else sampler
-    old = {k: deprecated.pop(k) for k in list(deprecated) if k in _SAMPLER_FIELDS}
-    if not old:
-        return base
-    hint = ", ".join(f"{k}={v!r}" for k, v in old.items())
-    warnings.warn(
-        f"sample_posterior({', '.join(old)}=...) is deprecated and will be removed in the "
-        f"next release; pass sampler=PosteriorOptions({hint})",
-        DeprecationWarning, stacklevel=3,
-    )
-    # None meant "the default" in the former signature
-    return dataclasses.replace(base, **{
-        k: getattr(PosteriorOptions, k) if v is None and k in ("temperature", "inflation") else v
-        for k, v in old.items()
-    })
-
-
 def _estimate_of(
     x: Any, rng: np.random.Generator, prior: Any, options: EstimateOptions | None,
-    deprecated: dict[str, Any],
 ) -> NLF:
     """Return the estimate whose fit is sampled: ``x`` itself, or the fit of the image ``x``."""
     if isinstance(x, NLF):
@@ -365,7 +337,7 @@ def _estimate_of(
                 "sample_posterior(image, options=EstimateOptions.from_params(nlf.params))"
             )
             raise InvalidInputError(msg)
-        if prior is not None or options is not None or deprecated:
+        if prior is not None or options is not None:
             msg = (
                 "prior and options apply when an image is fitted; this estimate was fitted "
                 "already (its options are in nlf.fit.options): pass the image to refit"
@@ -378,8 +350,8 @@ def _estimate_of(
             "texture test and dark-end correction work on the image, not on NoiseSamples"
         )
         raise InvalidInputError(msg)
-    o = legacy_options(options, deprecated, caller="sample_posterior", stacklevel=4)
-    return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior, options=o)
+    return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior,
+                        options=options)
 
 
 def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Target:
@@ -395,14 +367,14 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     # The MAP should be a stationary point of its problem (no constraint is active in
     # practice); the gradient and Newton decrement below report how far off it is.
     grad = np.asarray(prob_map.gradient(x_map), dtype=np.float64)
-    s_map = float(prob_map.s)
+    s_map = float(prob_map.envelope_closeness)
     prob = prob_map
     if model_error is not None and float(model_error) != s_map:
-        prob = dataclasses.replace(prob, s=float(model_error))
+        prob = dataclasses.replace(prob, envelope_closeness=float(model_error))
     n_corr = np.ones(prob.env_k.shape)
     if correlation > 0:
-        k_eff, n_corr = bands.effective_counts(prob.env_channel, prob.env_intensity,
-                                               prob.env_k, float(prob.s), float(correlation))
+        k_eff, n_corr = bands.effective_counts(prob.env_channel, prob.env_intensity, prob.env_k,
+                                               float(prob.envelope_closeness), float(correlation))
         prob = dataclasses.replace(prob, env_k=k_eff)
 
     def loglik(X: np.ndarray) -> np.ndarray:
@@ -416,9 +388,9 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     h = 1e-3 * np.maximum(np.abs(x_map), 1e-3)
     scale = 0.5 * curvature_scale(lambda X: loglik(X) + logprior(X), x_map, h)
 
-    # Outside the valid bins the estimate may be extrapolated by other means than the
-    # prior (``extrapolation="dictionary"``): every draw carries the same correction, so
-    # the band is centred on the reported curve there (zero offset on valid bins).
+    # Outside the valid bins of a "local" estimate every draw carries the reported curve's
+    # difference from the MAP curve of x_map (the rounding of the processed-noise factor,
+    # or x_map moved inside the constraints), so the band is centred on the reported curve.
     sig = np.asarray(nlf.sigma, dtype=np.float64)[::repeat]  # one row per solved channel
     # the estimate is the envelope curve times its processed-noise factor; so are the draws
     ratio = ratio_of(nlf, sig.shape[0])
@@ -447,8 +419,8 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
         except np.linalg.LinAlgError:
             decrement = float("nan")
     info = {"map_gradient_norm": float(np.linalg.norm(grad)), "map_newton_decrement": decrement,
-            "n_envelope": int(prob.env_sigma.size), "tempering": "likelihood",
-            "model_error": float(prob.s), "model_error_map": s_map,
+            "n_envelope": int(prob.env_sigma.size),
+            "model_error": float(prob.envelope_closeness), "model_error_map": s_map,
             "error_correlation": float(correlation),
             "envelope_points_per_correlation": float(np.median(n_corr)) if n_corr.size else 1.0}
     return Target(loglik=loglik, logprior=logprior, x_map=x_map, scale=scale, curves=curves,
@@ -488,7 +460,7 @@ def _sample_target(
         raise InvalidInputError(msg)
     inflation = float(o.inflation)
     res = run_chain(
-        target, temperature=float(o.temperature), rng=rng, n_walkers=nw,
+        target, rng=rng, n_walkers=nw,
         max_steps=int(o.max_steps),
         max_seconds=float("inf") if o.max_seconds is None else float(o.max_seconds),
         min_tau_multiple=float(o.min_tau_multiple), progress=progress,
@@ -507,7 +479,7 @@ def _sample_target(
         inflation = 1.0  # the band model carries it
     if o.keep_draws:
         n = curves.shape[0]
-        draws = curves[np.linspace(0, n - 1, min(n, _MAX_DRAWS)).round().astype(np.int64)]
+        draws = curves[np.linspace(0, n - 1, min(n, o.n_draws)).round().astype(np.int64)]
     if inflation != 1.0:
         # Quantiles commute with the monotone map x -> max(0, med + c (x - med)), so the
         # band of the inflated draws is the inflated band (no second pass over the draws).

@@ -26,7 +26,6 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from camnoise.errors import EstimationError
-from camnoise.single.threads import single_threaded_blas
 
 __all__ = ["ChainResult", "Target", "curvature_scale", "run_chain"]
 
@@ -56,11 +55,11 @@ class Target:
     feasible: Callable[[np.ndarray], np.ndarray] | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
-    def laplace_cov(self, temperature: float) -> np.ndarray | None:
-        """Covariance of the tempered Laplace approximation (None when unknown)."""
+    def laplace_cov(self) -> np.ndarray | None:
+        """Covariance of the Laplace approximation (None when unknown)."""
         if self.hess_lik is None:
             return None
-        H = self.hess_lik / float(temperature)
+        H = self.hess_lik
         if self.hess_prior is not None:
             H = H + self.hess_prior
         H = 0.5 * (H + H.T)
@@ -80,16 +79,15 @@ class Target:
         """Number of parameters d."""
         return int(self.x_map.shape[0])
 
-    def tempered(self, temperature: float) -> Callable[[np.ndarray], np.ndarray]:
-        """Return ``X -> loglik(X) / temperature + logprior(X)``, never NaN."""
-        beta = 1.0 / float(temperature)
+    def logpost(self) -> Callable[[np.ndarray], np.ndarray]:
+        """Return ``X -> loglik(X) + logprior(X)``, never NaN."""
         loglik, logprior = self.loglik, self.logprior
 
         def logp(X: np.ndarray) -> np.ndarray:
             X = np.atleast_2d(X)
             lp = np.asarray(logprior(X), dtype=np.float64)
             ll = np.asarray(loglik(X), dtype=np.float64)
-            out = beta * ll + lp
+            out = ll + lp
             out[~np.isfinite(out)] = -np.inf
             return out
 
@@ -284,7 +282,6 @@ def _production_moves(
 def run_chain(
     target: Target,
     *,
-    temperature: float,
     rng: np.random.Generator,
     n_walkers: int,
     max_steps: int,
@@ -304,85 +301,84 @@ def run_chain(
     import emcee
 
     t_start = time.perf_counter()
-    logp = target.tempered(temperature)
+    logp = target.logpost()
     d = target.ndim
     # The bar's total starts at the burn-in plus one chunk and follows the estimate of
     # the steps the chain needs (50 τ), capped by the step budget.
     bar = _progress_bar(progress, min(max_steps, _ADAPT_IND_STEPS + 4 * d + _ADAPT_DE_STEPS))
-    with single_threaded_blas():
-        cov0 = target.laplace_cov(temperature)
-        start = target.scale if cov0 is None else cov0
-        p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
-        seed = int(rng.integers(2**32 - 1))
-        state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
-        n_b = min(_ADAPT_IND_STEPS, max_steps // 4)
-        if cov0 is None:
-            # No Laplace approximation: explore with differential evolution first.
-            n_a = min(_ADAPT_DE_STEPS, max_steps // 4)
-            explore = [(emcee.moves.DEMove(), 0.9), (emcee.moves.StretchMove(), 0.1)]
-            sa = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=explore)
-            state = sa.run_mcmc(state, n_a, progress=False, skip_initial_state_check=True)
-            mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2 :].reshape(-1, d))
-            acc_a = float(np.mean(sa.acceptance_fraction))
-        else:
-            n_a, acc_a = 0, float("nan")
-            mean, cov = np.array(target.x_map, dtype=np.float64), cov0
+    cov0 = target.laplace_cov()
+    start = target.scale if cov0 is None else cov0
+    p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
+    seed = int(rng.integers(2**32 - 1))
+    state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
+    n_b = min(_ADAPT_IND_STEPS, max_steps // 4)
+    if cov0 is None:
+        # No Laplace approximation: explore with differential evolution first.
+        n_a = min(_ADAPT_DE_STEPS, max_steps // 4)
+        explore = [(emcee.moves.DEMove(), 0.9), (emcee.moves.StretchMove(), 0.1)]
+        sa = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=explore)
+        state = sa.run_mcmc(state, n_a, progress=False, skip_initial_state_check=True)
+        mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2 :].reshape(-1, d))
+        acc_a = float(np.mean(sa.acceptance_fraction))
+    else:
+        n_a, acc_a = 0, float("nan")
+        mean, cov = np.array(target.x_map, dtype=np.float64), cov0
+    if bar is not None:
+        bar.update(n_a)
+    # Phase B: rounds of independence moves, each refitting the Gaussian to the
+    # last two rounds (the fit sharpens as the acceptance rises).
+    acc_b: list[float] = []
+    kept: list[np.ndarray] = []
+    per_round = max(n_b // _ADAPT_ROUNDS, 1)
+    for _ in range(_ADAPT_ROUNDS):
+        sb = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
+                                   moves=_production_moves(mean, cov, target.feasible))
+        state = sb.run_mcmc(state, per_round, progress=False,
+                            skip_initial_state_check=True)
+        acc_b.append(float(np.mean(sb.acceptance_fraction)))
+        kept = [*kept[-1:], sb.get_chain().reshape(-1, d)]
+        mean, cov = _gaussian_fit(np.vstack(kept))
         if bar is not None:
-            bar.update(n_a)
-        # Phase B: rounds of independence moves, each refitting the Gaussian to the
-        # last two rounds (the fit sharpens as the acceptance rises).
-        acc_b: list[float] = []
-        kept: list[np.ndarray] = []
-        per_round = max(n_b // _ADAPT_ROUNDS, 1)
-        for _ in range(_ADAPT_ROUNDS):
-            sb = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
-                                       moves=_production_moves(mean, cov, target.feasible))
-            state = sb.run_mcmc(state, per_round, progress=False,
-                                skip_initial_state_check=True)
-            acc_b.append(float(np.mean(sb.acceptance_fraction)))
-            kept = [*kept[-1:], sb.get_chain().reshape(-1, d)]
-            mean, cov = _gaussian_fit(np.vstack(kept))
+            bar.update(per_round)
+    burn = n_a + per_round * _ADAPT_ROUNDS
+    sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
+                                    moves=_production_moves(mean, cov, target.feasible))
+    budget = max_steps - burn
+    chunk = min(max(min_steps, 4 * d), budget)
+    stop_reason = "max_steps"
+    tau = np.full(d, np.nan)
+    try:
+        while True:
+            t0 = time.perf_counter()
+            state = sampler.run_mcmc(state, chunk, progress=False,
+                                     skip_initial_state_check=True)
+            step_time = (time.perf_counter() - t0) / chunk
+            n = sampler.iteration
             if bar is not None:
-                bar.update(per_round)
-        burn = n_a + per_round * _ADAPT_ROUNDS
-        sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
-                                        moves=_production_moves(mean, cov, target.feasible))
-        budget = max_steps - burn
-        chunk = min(max(min_steps, 4 * d), budget)
-        stop_reason = "max_steps"
-        tau = np.full(d, np.nan)
-        try:
-            while True:
-                t0 = time.perf_counter()
-                state = sampler.run_mcmc(state, chunk, progress=False,
-                                         skip_initial_state_check=True)
-                step_time = (time.perf_counter() - t0) / chunk
-                n = sampler.iteration
-                if bar is not None:
-                    bar.update(chunk)
-                tau = _tau(sampler.get_chain())
-                needed = math.ceil(min_tau_multiple * float(np.max(tau)))
-                if bar is not None:
-                    bar.total = int(min(max(burn + needed, burn + n), max_steps))
-                    bar.refresh()
-                if n >= needed and n >= min_steps:
-                    stop_reason = "converged"
-                    break
-                if n >= budget:
-                    stop_reason = "max_steps"
-                    break
-                left = max_seconds - (time.perf_counter() - t_start)
-                # Aim a little past the estimate (τ grows as the chain lengthens).
-                want = max(int(1.1 * needed) - n, 20)
-                afford = (budget if not np.isfinite(left)
-                          else int(min(left / max(step_time, 1e-7), budget)))
-                if left <= 0 or afford < 10:
-                    stop_reason = "max_seconds"
-                    break
-                chunk = int(min(want, budget - n, afford))
-        finally:
+                bar.update(chunk)
+            tau = _tau(sampler.get_chain())
+            needed = math.ceil(min_tau_multiple * float(np.max(tau)))
             if bar is not None:
-                bar.close()
+                bar.total = int(min(max(burn + needed, burn + n), max_steps))
+                bar.refresh()
+            if n >= needed and n >= min_steps:
+                stop_reason = "converged"
+                break
+            if n >= budget:
+                stop_reason = "max_steps"
+                break
+            left = max_seconds - (time.perf_counter() - t_start)
+            # Aim a little past the estimate (τ grows as the chain lengthens).
+            want = max(int(1.1 * needed) - n, 20)
+            afford = (budget if not np.isfinite(left)
+                      else int(min(left / max(step_time, 1e-7), budget)))
+            if left <= 0 or afford < 10:
+                stop_reason = "max_seconds"
+                break
+            chunk = int(min(want, budget - n, afford))
+    finally:
+        if bar is not None:
+            bar.close()
 
     chain = sampler.get_chain()
     n_post = chain.shape[0]
@@ -415,7 +411,6 @@ def run_chain(
         "ess_per_param": ess,
         "stop_reason": stop_reason,
         "converged": stop_reason == "converged",
-        "temperature": float(temperature),
         "init_halvings": int(halvings),
         "seconds": time.perf_counter() - t_start,
     }

@@ -1,33 +1,21 @@
-"""Piecewise-smooth segmentation and noise samples (Liu et al. 2006, §4.1).
+"""Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
 
-The image is cut into square blocks at several sizes and offsets; every block
-and channel gets a closed-form polynomial least-squares fit (quadratic by
-default, the paper's affine plane with ``fit_order=1``), and the residual
-standard deviation σ̂ of that fit, the block's mean intensity I and its
-pixel count k form one noise sample.  Texture and edges only add variance, so
-the smoothest blocks at each intensity bound the noise level from above (the
-lower envelope used by :mod:`camnoise.single.estimate`).
-
-Why regular blocks and not superpixels: the fit over a regular grid is a
-handful of vectorised reductions (milliseconds at 481×321, well under a second
-at 12 MP), while SLIC/SLICO from ``cv2.ximgproc`` costs about 20× more for
-samples whose lower envelope is the same within noise (see
-``docs/single-image-estimator.md``).  Overlapping grids at several block sizes give
-enough candidates that some blocks avoid the edges.
-
-Why large blocks: real and demosaiced noise is spatially correlated; a residual
-of a fit over a region much larger than the correlation length sees the whole
-variance (high-pass estimators see a fraction of it).  The default sizes
-(16, 24, 32 px) are ≥ 5× the correlation length of demosaiced noise.
+The image is cut into square blocks at several sizes and two offsets; every
+block and channel gets a closed-form polynomial least-squares fit
+(:mod:`camnoise.single.blocks`), and the residual σ̂ of that fit, the block's
+mean intensity I and its pixel count k form one noise sample.  Texture and
+edges only add variance, so the smoothest blocks at each intensity bound the
+noise from above (:mod:`camnoise.single.envelope`).  The noise's spatial
+correlation, measured on the smoothest blocks' residuals, sets each sample's
+degrees of freedom and effective count.
 
 Units: intensities and σ̂ are in normalized units of the input's full scale,
-[0, 1].
+[0, 1].  Why regular blocks and these sizes: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -42,35 +30,29 @@ from camnoise.single.finescale import (
     less_rounding,
     less_shared,
     patch_fine_ratio,
+    quantization_variance,
 )
+from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
 from camnoise.single.texture import pair_scale, subtract_texture
 from camnoise.single.weaktex import weak_texture_correlation
 
 __all__ = [
-    "DEFAULT_BLOCK_SIZES",
     "MIN_SIZE",
-    "TILE",
+    "BlockSamples",
     "Correlation",
-    "check_block_sizes",
-    "check_fit_order",
+    "check_tileable",
     "clip_levels",
     "extract",
     "extract_samples",
     "prepare_image",
     "subset",
+    "take_tiles",
+    "tile_grid",
 ]
-
-DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
-"""Block sides in pixels.  Chosen on BSDS500 *train* images (``docs/single-image-estimator.md``):
-smaller blocks (8, 12) underestimate demosaiced noise and give noisier σ̂; adding 48
-changed nothing but cost time."""
 
 MIN_SIZE = 32
 """Smallest image side (rows and columns) the estimator accepts."""
 
-TILE = 192
-"""Side in pixels of the tiles that sub-sample large images (a multiple of 16, 24, 32
-and 48, so that every block grid fits a tile)."""
 _CORR_LAG = 3  # autocorrelation window half-width in pixels
 _CORR_BLOCKS = 32  # smooth blocks pooled per channel for the correlation
 _CORR_POOL = 4
@@ -85,17 +67,16 @@ class Correlation:
     Attributes
     ----------
     area : ndarray of shape (C,)
-        ``Σ ρ(lag)`` over the (2L−1)² inner lag window (L = 3): the correlation
-        area.  A constant offset measured on the outer ring (residual texture)
-        is removed first.  A
-        residual of a fit with p parameters loses ``p·area`` degrees of freedom.
+        ``Σ ρ(lag)`` over the (2L−1)² inner lag window (L = 3), after a
+        constant offset measured on the outer ring (residual texture) is
+        removed: a fit with p parameters loses ``p·area`` degrees of freedom.
     area2 : ndarray of shape (C,)
         ``Σ ρ(lag)²``: the factor by which correlation inflates the variance of
         a sample variance; ``k_eff = k / area2``.
     rho : ndarray of shape (C, 2L+1, 2L+1)
         The correlation coefficients per lag (rows, columns).
     n_blocks : int
-        Blocks the estimate pooled.
+        Blocks (and weak-texture patches) the estimate pooled.
     """
 
     area: np.ndarray
@@ -104,14 +85,29 @@ class Correlation:
     n_blocks: int
 
 
+@dataclass(frozen=True)
+class BlockSamples:
+    """The first step of the estimator: the noise samples of an image.
+
+    Attributes
+    ----------
+    samples : NoiseSamples
+        One sample per (block, channel) without clipped pixels.
+    correlation : Correlation
+        The noise's spatial correlation per channel.
+    cross_channel : ndarray of shape (n,) or None
+        Per sample, the mean residual correlation of its block's channel with
+        the two other channels (a texture score: the channels' noise is nearly
+        independent); None unless the image is RGB and a texture option is on.
+    """
+
+    samples: NoiseSamples
+    correlation: Correlation
+    cross_channel: np.ndarray | None
+
+
 def extract_samples(
-    image: np.ndarray,
-    *,
-    block_sizes: tuple[int, ...] = DEFAULT_BLOCK_SIZES,
-    max_pixels: int | None = None,
-    correct_correlation: bool = True,
-    fit_order: int = 2,
-    rng: RNGLike = None,
+    image: np.ndarray, options: EstimateOptions | None = None, *, rng: RNGLike = None,
 ) -> NoiseSamples:
     """Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
 
@@ -119,22 +115,11 @@ def extract_samples(
     ----------
     image : ndarray of shape (M, N), (M, N, 1) or (M, N, 3)
         Float in [0, 1], or uint8/uint16 scaled by the dtype's maximum.
-    block_sizes : tuple of int
-        Block sides in pixels (multiples of 4, each ≥ 8); every size is used at offsets 0 and
-        half a block.
-    max_pixels : int or None
-        Examine at most about this many pixels: larger images are covered by a
-        random (``rng``) subset of 192×192 tiles.  None examines everything.
-    correct_correlation : bool
-        Measure the noise's spatial correlation and use it for the degrees of
-        freedom of σ̂ and for ``k_eff``; when False, ``dof = k − p`` and
-        ``k_eff = k``.
-    fit_order : {1, 2}
-        Polynomial fitted per block: 1 is the paper's affine fit (p = 3
-        parameters), 2 adds r², c², r·c (p = 6) and removes more smooth
-        shading; with correlated noise the residual loses ``p · area``
-        degrees of freedom.  2 lowered the texture bias on BSDS500 train
-        images (Table-1 protocol RMS 0.0056 → 0.0052).
+    options : EstimateOptions, optional
+        ``block_sizes``, ``fit_order``, ``max_pixels`` (larger images are
+        covered by a random subset of 192×192 tiles), ``fine_scale_samples``,
+        ``texture_subtraction`` and ``remove_quantization``, as the estimator
+        uses them; default ``EstimateOptions()``.
     rng : int, Generator or None
         Seeds the tile choice when ``max_pixels`` applies.
 
@@ -152,9 +137,9 @@ def extract_samples(
 
     Notes
     -----
-    Intensity and σ̂ are in normalized units of full scale, [0, 1].  Pixels at
-    the ends of the range (0, 1, or a saturation level shared by ≥ 0.1 % of the
-    pixels) carry no noise; blocks containing one are dropped for that channel.
+    Pixels at the ends of the range (0, 1, or a saturation level shared by
+    ≥ 0.1 % of the pixels) carry no noise; blocks containing one are dropped
+    for that channel.
 
     Examples
     --------
@@ -164,15 +149,10 @@ def extract_samples(
     >>> bool(abs(np.median(s.sigma) - 0.01) < 0.001)
     True
     """
-    g = as_rng(rng)
-    f, _ = prepare_image(image, max_pixels, g)
-    check_block_sizes(block_sizes, f.shape[-3:])
-    check_fit_order(fit_order)
-    samples, _ = extract(
-        f, block_sizes=block_sizes, max_pixels=max_pixels,
-        correct_correlation=correct_correlation, rng=g, fit_order=int(fit_order),
-    )
-    return samples
+    o = EstimateOptions() if options is None else options
+    f, shape = prepare_image(image, o.max_pixels, as_rng(rng))
+    check_block_sizes(o.block_sizes, f.shape[-3:])
+    return extract(f, o, image_shape=shape).samples
 
 
 # --------------------------------------------------------------------------- internals
@@ -259,44 +239,6 @@ def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(grid[rows, :, cols])
 
 
-def check_fit_order(fit_order: object) -> None:
-    """Raise unless ``fit_order`` is 1 or 2."""
-    if fit_order not in (1, 2) or isinstance(fit_order, bool):
-        msg = f"fit_order must be 1 (affine) or 2 (quadratic), got {fit_order!r}"
-        raise InvalidInputError(msg)
-
-
-def check_block_sizes(
-    block_sizes: object, shape: tuple[int, ...] | None = None
-) -> tuple[int, ...]:
-    """Return ``block_sizes`` as a tuple of ints, checked (and against ``shape`` if given).
-
-    Raises
-    ------
-    InvalidInputError
-        Not a non-empty sequence of multiples of 4 that are ≥ 8, or (with
-        ``shape``) the smallest block is larger than the image.
-    """
-    try:
-        sizes = tuple(int(b) for b in block_sizes)  # type: ignore[attr-defined]
-    except (TypeError, ValueError):
-        msg = f"block_sizes must be a tuple of ints, got {block_sizes!r}"
-        raise InvalidInputError(msg) from None
-    if not sizes or any(b < 8 or b % 4 for b in sizes):
-        msg = (
-            f"block_sizes must be non-empty, every size a multiple of 4 and >= 8 px; "
-            f"got {block_sizes!r}"
-        )
-        raise InvalidInputError(msg)
-    if shape is not None and min(sizes) > min(shape[0], shape[1]):
-        msg = (
-            f"image is {shape[0]}x{shape[1]} pixels, smaller than the smallest block "
-            f"({min(sizes)} px); use smaller block_sizes"
-        )
-        raise InvalidInputError(msg)
-    return sizes
-
-
 def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-channel clip levels: values ≤ lo or ≥ hi count as clipped.
 
@@ -331,7 +273,6 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
         return img[None]
     pick = np.sort(rng.choice(n_all, size=n_take, replace=False))
     return take_tiles(img, pick)
-
 
 
 def _correlation(
@@ -473,51 +414,34 @@ def _least_textured_blocks(
 
 
 def extract(
-    f: np.ndarray,
-    *,
-    block_sizes: tuple[int, ...],
-    max_pixels: int | None,
-    correct_correlation: bool,
-    rng: np.random.Generator,
-    fit_order: int = 2,
-    image_shape: tuple[int, int] | None = None,
-    cross: bool = False,
-    cross_moments: bool = True,
-    texture_subtract: float | None = None,
-    fine: bool = False,
-    quant_var: float = 0.0,
-    weak_correlation: bool = False,
-) -> tuple[Any, ...]:
-    """Return samples and correlation for a validated float image (M, N, C).
+    f: np.ndarray, options: EstimateOptions, *, image_shape: tuple[int, int] | None = None,
+) -> BlockSamples:
+    """Return the noise samples and correlation of a validated float image.
 
-    ``f`` may also be tiles of shape (n, rows, cols, C) from :func:`prepare_image`.
-    With ``cross`` a third item: per sample, the mean residual correlation of
-    its block's channel with the two other channels (None unless C = 3) — a
-    texture score where the channels' noise is independent; also None when
-    ``cross_moments`` is False (the third item is then a placeholder).
-    With ``texture_subtract`` (z, RGB with cross moments only) the shared
-    texture is taken out of each block's RSS (:func:`camnoise.single.texture.subtract_texture`).
-    With ``fine`` every block also gives a fine-scale sample per channel whose
-    noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`
-    (:mod:`camnoise.single.finescale`); ``quant_var`` (Δ²/12 of the data's
-    rounding) is taken out of every sample's variance.  With ``weak_correlation``
-    the noise correlation is measured on weak-texture patches
-    (:func:`camnoise.single.weaktex.weak_texture_correlation`).
+    ``f`` has shape (M, N, C), or (n, rows, cols, C) for tiles from
+    :func:`prepare_image`; ``image_shape`` is the whole image's (rows,
+    columns), default ``f.shape[:2]``.  The options used: ``block_sizes``,
+    ``fit_order``; ``texture_test`` / ``texture_subtraction`` (RGB: the
+    channels' residual cross moments, and the shared texture taken out of each
+    block's RSS, :func:`camnoise.single.texture.subtract_texture`);
+    ``fine_scale_samples`` (a fine-scale sample per block and channel where
+    the noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`);
+    ``remove_quantization`` (the 8-bit rounding's Δ²/12 out of every sample).
+    The correlation is re-measured on weak-texture patches where the block
+    reading is white-ish (:func:`camnoise.single.weaktex.weak_texture_correlation`).
     """
     C = f.shape[-1]
-    if f.ndim == 4:
-        tiles = f
-        lo, hi = clip_levels(f.reshape(-1, f.shape[2], C))
-    else:
-        lo, hi = clip_levels(f)
-        tiles = _tiles(f, max_pixels, rng)
-    use_cross = bool(cross) and bool(cross_moments) and C == 3
-    moments = cell_moments(tiles, lo, hi, fit_order, cross=use_cross)
+    tiles = f if f.ndim == 4 else f[None]
+    lo, hi = clip_levels(tiles.reshape(-1, tiles.shape[2], C))
+    quant_var = quantization_variance(f) if options.remove_quantization else 0.0
+    texture_z = options.texture_subtraction
+    use_cross = C == 3 and (options.texture_test is not None or texture_z is not None)
+    fine = options.fine_scale_samples
+    moments = cell_moments(tiles, lo, hi, options.fit_order, cross=use_cross)
     per_size = []
-    rho_l: list[np.ndarray] = []
     per_c_l: list[np.ndarray] = []
     xr_l: list[np.ndarray] = []
-    for b in sorted({int(v) for v in block_sizes}):
+    for b in sorted({int(v) for v in options.block_sizes}):
         parts = [block_stats(moments, b, off, with_cross=use_cross)
                  for off in (0, CELL * ((b // 2) // CELL))]
         mean = np.concatenate([p[0] for p in parts])
@@ -532,25 +456,18 @@ def extract(
             xr_l.append(xr)
         origin = np.concatenate([p[3] for p in parts])
         per_size.append((b, mean, rss, ok, origin))
-    if correct_correlation:
-        b, mean, rss, ok, origin = per_size[-1]
-        corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine))
-        if weak_correlation:  # re-measured on weak-texture patches (camnoise.single.weaktex)
-            r_w, a_w, a2_w, n_w = weak_texture_correlation(tiles, lo, hi, corr.rho, corr.area,
-                                                          corr.area2)
-            corr = Correlation(area=a_w, area2=a2_w, rho=r_w, n_blocks=corr.n_blocks + n_w)
-    else:
-        corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
-    I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
-    n_par = 3.0 if fit_order == 1 else 6.0
-    fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_subtract if use_cross else None,
-                              fine=bool(fine))
+    b, mean, rss, ok, origin = per_size[-1]
+    corr = _correlation(tiles, origin, b, mean, rss, ok, fine=fine)
+    r_w, a_w, a2_w, n_w = weak_texture_correlation(tiles, lo, hi, corr.rho, corr.area, corr.area2)
+    corr = Correlation(area=a_w, area2=a2_w, rho=r_w, n_blocks=corr.n_blocks + n_w)
+    I_l, s_l, k_l, ch_l, ke_l, rho_l = [], [], [], [], [], []
+    n_par = 3.0 if options.fit_order == 1 else 6.0
+    fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_z if use_cross else None,
+                              fine=fine)
     for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
         k = float(b * b)
-        if texture_subtract is not None and use_cross:
-            rss = subtract_texture(
-                rss, xr_l[i_s], ok, k / float(np.mean(corr.area2)), texture_subtract
-            )
+        if texture_z is not None and use_cross:
+            rss = subtract_texture(rss, xr_l[i_s], ok, k / float(np.mean(corr.area2)), texture_z)
         for c in range(C):
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
@@ -567,15 +484,12 @@ def extract(
             ke_l.append(ke)
             if use_cross:
                 rho_l.append(per_c_l[i_s][m, c])
-    names = ("R", "G", "B") if C == 3 else ("Y",)
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
-        np.concatenate(ch_l), np.concatenate(ke_l), channels=names,
+        np.concatenate(ch_l), np.concatenate(ke_l), channels=("R", "G", "B") if C == 3 else ("Y",),
         image_shape=image_shape if image_shape is not None else f.shape[:2],
     )
-    if cross:
-        return samples, corr, (np.concatenate(rho_l) if use_cross else None)
-    return samples, corr
+    return BlockSamples(samples, corr, np.concatenate(rho_l) if use_cross else None)
 
 
 def subset(samples: NoiseSamples, keep: np.ndarray) -> NoiseSamples:

@@ -166,16 +166,13 @@ def test_bad_input(rng, make, kw, match):
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
-        ({"method": "nope"}, "method must be one of 'liu2006'; got 'nope'"),
-        ({"envelope": "max"}, "envelope must be one of"),
+        ({"envelope": "trimmed"}, "envelope must be one of 'mixture', 'min'; got 'trimmed'"),
         ({"likelihood": "x"}, "likelihood must be one of"),
-        ({"extrapolation": "linear"}, "extrapolation must be one of"),
-        ({"abscissa": "noisy"}, "abscissa must be one of"),
-        ({"envelope_bin_width": 0}, "envelope_bin_width must be > 0"),
-        ({"envelope_bin_width": 0.6}, "envelope_bin_width must be in"),
-        ({"envelope_closeness": -1}, "envelope_closeness must be finite and >= 0"),
-        ({"envelope_smooth_fraction": 1.0}, "envelope_smooth_fraction must be in \\(0, 1\\)"),
-        ({"rgb_similarity_slope": np.nan}, "rgb_similarity_slope must be finite"),
+        ({"extrapolation": "dictionary"}, "extrapolation must be one of 'local', 'prior'"),
+        ({"rgb_similarity": (np.nan, 1.0)}, "rgb_similarity slope must be finite"),
+        ({"rgb_similarity": (1.0, -1.0)}, "rgb_similarity curvature must be finite and >= 0"),
+        ({"rgb_similarity": 3.0}, "rgb_similarity must be a pair"),
+        ({"fine_scale_samples": "yes"}, "fine_scale_samples must be True or False"),
         ({"texture_test": -1.0}, "texture_test must be"),
         ({"components": 0}, "components must be None or an int >= 1"),
         ({"block_sizes": (18,)}, "multiple of 4"),
@@ -190,24 +187,14 @@ def test_options_validated_once_with_a_clear_message(kw, match):
 
 
 def test_options_are_frozen_and_round_trip():
-    o = EstimateOptions(block_sizes=[16, 24], texture_test=None)
+    o = EstimateOptions(block_sizes=[16, 24], texture_test=None, rgb_similarity=[1, 0])
     assert o.block_sizes == (16, 24)
+    assert o.rgb_similarity == (1.0, 0.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         o.envelope = "min"  # type: ignore[misc]
     assert EstimateOptions.from_dict(o.to_dict()) == o
     with pytest.raises(InvalidInputError, match="unknown estimator options \\['s'\\]"):
         EstimateOptions.from_dict({"s": 0.1})
-
-
-def test_old_keyword_names_are_deprecated_but_work(camera_case):
-    img = camera_case[0][:128, :128]
-    new = estimate_nlf(img, options=EstimateOptions(envelope_closeness=0.05, components=4))
-    with pytest.warns(DeprecationWarning, match="envelope_closeness=0.05") as rec:
-        old = estimate_nlf(img, s=0.05, m=4)
-    assert rec[0].filename == __file__
-    np.testing.assert_array_equal(old.sigma, new.sigma)
-    with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
-        estimate_nlf(img, bogus=1)
 
 
 def test_frame_input_equals_its_array(tmp_path, camera_case):
@@ -253,13 +240,11 @@ def test_paper_likelihood_and_min_envelope_run(camera_case):
     img, truth = camera_case
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        # the paper's closeness term N(τ; σ̂, (s σ̂)²) with the s it was tuned at
-        est = estimate_nlf(img, options=EstimateOptions(
-            envelope="min", likelihood="liu2006", envelope_closeness=0.03))
+        est = estimate_nlf(img, options=EstimateOptions(envelope="min", likelihood="liu2006"))
     assert est.params["envelope"] == "min"
     assert est.params["likelihood"] == "liu2006"
     d = est.sigma - truth.sigma
-    assert np.sqrt(np.mean(d**2)) < 0.015
+    assert np.sqrt(np.mean(d**2)) < 0.02  # measured 0.0163 (0.0150 at s = 0.03)
 
 
 def test_large_image_validated_whole_but_examined_on_tiles(rng):
@@ -283,8 +268,6 @@ def test_extrapolation_modes(camera_case):
     img, truth = camera_case
     crop = img[:, :160]  # covers part of the intensity range only
     a = estimate_nlf(crop, options=EstimateOptions(extrapolation="prior"))
-    b = estimate_nlf(crop, options=EstimateOptions(extrapolation="dictionary"))
-    assert b.diagnostics["extrapolated_by"] == "dictionary"
     assert a.diagnostics["extrapolated_by"] == "prior"
     loc = estimate_nlf(crop)  # default "local": a MAP under the re-centred prior
     assert loc.diagnostics["extrapolated_by"] == "local"
@@ -297,82 +280,11 @@ def test_extrapolation_modes(camera_case):
     assert err_loc <= np.abs(a.sigma - truth.sigma)[~a.valid].max() + 0.005
     assert err_loc_in <= np.abs(a.sigma - truth.sigma)[a.valid].max() + 0.005
     assert not a.valid.all()
-    np.testing.assert_allclose(a.sigma[a.valid], b.sigma[b.valid])
-    assert np.all(np.isfinite(b.sigma))
-    assert np.all(b.sigma >= 0)
-    err_a = np.abs(a.sigma - truth.sigma)[~a.valid].max()
-    err_b = np.abs(b.sigma - truth.sigma)[~b.valid].max()
-    assert err_b < 0.03
-    assert err_b <= err_a + 0.005
 
 
-def test_extrapolate_dictionary_recovers_member():
-    from camnoise.single.extrapolate import dictionary, extrapolate_dictionary
-
-    D = dictionary()
-    assert D is not None
-    assert D.shape[1] == 256
-    truth = 0.77 * D[123]
-    valid = np.zeros((1, 256), dtype=bool)
-    valid[0, 60:180] = True
-    sig = np.where(valid, truth, 0.0)
-    out = extrapolate_dictionary(sig, valid, D, n_neighbours=1)
-    np.testing.assert_allclose(out[0], truth, rtol=1e-6, atol=1e-9)
-
-
-# --------------------------------------------------------------------------- abscissa, texture
-def test_abscissa_map_reproduces_mean_abscissa_curve():
-    # The shipped clean->noisy-mean map applied to a camera's clean curve gives that
-    # camera's mean-abscissa curve (simulate.true_nlf(..., abscissa="mean")).
-    from camnoise.model.prior import load_prior
-    from camnoise.model.simulate import true_nlf
-    from camnoise.single.abscissa import observed_basis
-
-    prior = load_prior()
-    # the map covers the main components (not the appended low-noise ones)
-    m = prior.m_max - prior.info.get("quiet_components", 0)
-    obs = observed_basis(prior, m)
-    assert obs is not None
-    assert observed_basis(prior, prior.m_max) is None  # beyond the map's columns
-    # The map is fitted to the small-noise demosaic model (constant factor x white
-    # NLF, tools/build_abscissa.py); against the exact demosaiced camera's mean-abscissa
-    # curve (a smaller shift, 0.0019) it errs by 0.0011.
-    from camnoise.model.simulate import DEMOSAIC_FACTORS
-
-    g = DEMOSAIC_FACTORS[1]
-    clean = g * true_nlf(59, 0.10, 0.04, demosaic=False).sigma[0]
-    mean = g * true_nlf(59, 0.10, 0.04, demosaic=False, abscissa="mean").sigma[0]
-    B = (prior.basis(m) * np.sqrt(prior.eigenvalues[:m])[:, None]).T
-    z = np.linalg.lstsq(B, clean - prior.mean, rcond=None)[0]
-    pred = obs[0] + obs[1] @ z
-    mid = slice(16, 240)
-    shift = np.sqrt(np.mean((clean[mid] - mean[mid]) ** 2))
-    err = np.sqrt(np.mean((pred[mid] - mean[mid]) ** 2))
-    assert shift > 0.002  # the two abscissae differ for this camera
-    assert err < 0.5 * shift, (err, shift)
-
-
-def test_abscissa_and_texture_options(camera_case):
-    img, truth = camera_case
-    base = estimate_nlf(img)
-    assert base.params["abscissa"] == "clean"
-    mean = estimate_nlf(img, options=EstimateOptions(abscissa="mean"))
-    assert mean.params["abscissa"] == "mean"
-    assert np.all(np.isfinite(mean.sigma))
-    assert np.all(mean.sigma >= 0)
-    # on the texture-free scene the mean-abscissa model lifts the dark bins that hold
-    # envelope points towards the truth (the clean model reads them low); compared on
-    # the block samples alone: the two models differ there by 3e-5, less than the fine
-    # samples move both.  The points of one or two blocks count too (they are not
-    # "valid", i.e. measured, but they are where the two abscissae differ most).
-    blocks = EstimateOptions(fine_scale_samples=False)
-    base_b = estimate_nlf(img, options=blocks)
-    mean_b = estimate_nlf(img, options=dataclasses.replace(blocks, abscissa="mean"))
-    dark = base_b.fit.envelope.support(3)[1] & (truth.intensity < 0.25)
-    assert dark.any()
-    e_base = np.mean(base_b.sigma[1, dark] - truth.sigma[1, dark])
-    e_mean = np.mean(mean_b.sigma[1, dark] - truth.sigma[1, dark])
-    assert e_mean > e_base
+# --------------------------------------------------------------------------- texture
+def test_texture_test_option(camera_case):
+    img, _ = camera_case
     tex = estimate_nlf(img, options=EstimateOptions(texture_test=3.0))
     assert tex.params["texture_test"] == 3.0
     assert tex.diagnostics["n_textured_dropped"] >= 0
@@ -393,10 +305,9 @@ def test_texture_test_drops_correlated_texture(rng):
     tex[H // 2 :] = 0.02 * rng.standard_normal((H - H // 2, W))
     clean = np.stack([c + tex] * 3, axis=-1)
     img = np.clip(clean + 0.02 * rng.standard_normal((H, W, 3)), 0, 1)
-    samples, _, rho = extract(
-        check_image(img), block_sizes=(16,), max_pixels=None, correct_correlation=False,
-        rng=np.random.default_rng(0), cross=True,
-    )
+    blocks = extract(check_image(img), EstimateOptions(
+        block_sizes=(16,), fine_scale_samples=False, texture_subtraction=None))
+    samples, rho = blocks.samples, blocks.cross_channel
     assert rho.shape == samples.sigma.shape
     keep = texture_keep(samples, rho, 3.0, 1 / 32)
     textured = samples.sigma > 0.025  # σ̂ ≈ 0.028 in the textured half, 0.02 elsewhere
@@ -421,7 +332,7 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
     from camnoise.model.crf import get_crf
     from camnoise.model.demosaic_truth import demosaic_moments
     from camnoise.model.simulate import simulate_noise, true_nlf
-    from camnoise.single.abscissa import ABSCISSA_MAX, to_clean_abscissa
+    from camnoise.single.extrapolate import ABSCISSA_MAX, to_clean_abscissa
     from camnoise.single.segment import extract_samples
 
     truth = true_nlf(59, 0.10, 0.04)
@@ -446,7 +357,7 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
 
 
 def test_envelope_update_equals_full_recompute(camera_case):
-    from camnoise.single.abscissa import to_clean_abscissa
+    from camnoise.single.extrapolate import to_clean_abscissa
 
     img, truth = camera_case
     est = estimate_nlf(img)
@@ -464,7 +375,7 @@ def test_envelope_update_equals_full_recompute(camera_case):
 def test_dark_abscissa_correction_lifts_the_dark_valid_bins(camera_case, monkeypatch):
     """Texture-free scene through the Table-1 camera: uncorrected, the valid bins below
     I = 0.25 read 0.004 low (block means sit above the clean intensity there)."""
-    import camnoise.single.estimate as ce
+    import camnoise.single.extrapolate as ce
 
     img, truth = camera_case
     est = estimate_nlf(img)
@@ -480,16 +391,6 @@ def test_dark_abscissa_correction_lifts_the_dark_valid_bins(camera_case, monkeyp
     rms_on = np.sqrt(np.mean((est.sigma - truth.sigma) ** 2))
     rms_off = np.sqrt(np.mean((off.sigma - truth.sigma) ** 2))
     assert rms_on <= rms_off + 1e-4
-
-
-def test_names_moved_out_of_estimate_warn_and_resolve():
-    import camnoise.single.envelope as envelope
-    import camnoise.single.estimate as ce
-
-    with pytest.warns(DeprecationWarning, match="moved to camnoise.single.envelope"):
-        assert ce.lower_envelope is envelope.lower_envelope
-    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
-        ce.nothing  # noqa: B018
 
 
 def test_check_choice_names_the_choices():

@@ -17,7 +17,7 @@ from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import bin_centers
 from camnoise.single import examine as _examine
 from camnoise.single.estimate import estimate_nlf
-from camnoise.single.options import EstimateOptions
+from camnoise.single.options import DEFAULT_TOL, EstimateOptions
 
 A_SIG, B_SIG = 0.01, 0.02
 TILE2 = 192 * 192
@@ -151,7 +151,7 @@ def test_small_images_unaffected(shape):
     b = estimate_nlf(img, options=EstimateOptions(examine_tol=None), rng=0)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert not any(k.startswith("examine_") for k in a.diagnostics)
-    assert a.params["examine_tol"] == _examine.DEFAULT_TOL
+    assert a.params["examine_tol"] == DEFAULT_TOL
     assert b.params["examine_tol"] is None
 
 

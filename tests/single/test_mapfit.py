@@ -7,8 +7,8 @@ import pytest
 
 from camnoise import estimate_nlf
 from camnoise.errors import InvalidInputError
-from camnoise.single.mapfit import MapFit, MAPProblem
-from camnoise.single.options import EstimateOptions
+from camnoise.single.mapfit import ENVELOPE_CLOSENESS, LIKELIHOOD_METHODS, MapFit, MAPProblem
+from camnoise.single.options import LIKELIHOODS, EstimateOptions
 from camnoise.single.problem import build_problem
 
 
@@ -132,6 +132,10 @@ def test_solve_falls_back_to_slsqp_when_a_constraint_binds(problem):
     assert out["objective"] >= tight.objective(x_free) - 1e-9
 
 
+def test_every_likelihood_option_has_its_method():
+    assert tuple(LIKELIHOOD_METHODS) == LIKELIHOODS
+
+
 def test_map_problem_rejects_zero_sigma_and_bad_likelihood():
     kw = {"mean": np.ones(256), "basis": np.ones((256, 1)), "n_channels": 1,
           "env_channel": np.array([0]), "env_intensity": np.array([0.5]),
@@ -144,11 +148,10 @@ def test_map_problem_rejects_zero_sigma_and_bad_likelihood():
 
 def test_build_problem_follows_the_options(estimate):
     env = estimate.fit.envelope
-    o = EstimateOptions(envelope_closeness=0.05, rgb_similarity_slope=0.0, components=3)
+    o = EstimateOptions(likelihood="liu2006", rgb_similarity=(0.0, 5.0), components=3)
     prob = build_problem(env, 3, options=o)
-    assert (prob.s, prob.gamma1, prob.m) == (0.05, 0.0, 3)
-    assert prob.w_smooth == o.likelihood_smooth_fraction
-    assert prob.texture_range == o.likelihood_texture_range
+    assert (prob.likelihood, prob.rgb_similarity, prob.m) == ("liu2006", (0.0, 5.0), 3)
+    assert prob.envelope_closeness == ENVELOPE_CLOSENESS
     with pytest.raises(InvalidInputError, match="prior_shift"):
         build_problem(env, 3, prior_shift=[np.nan] * estimate.params["components"])
 

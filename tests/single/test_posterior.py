@@ -47,14 +47,13 @@ def _gaussian_target(d: int = 6, *, bound: float | None = None) -> tuple[Target,
     return target, truth
 
 
-def _run(target: Target, *, seed: int = SEED_CHAIN, temperature: float = 1.0,
-         credibility: float = 0.9, **kw):
+def _run(target: Target, *, seed: int = SEED_CHAIN, credibility: float = 0.9, **kw):
     opts = {"n_walkers": None, "max_steps": 20000, "max_seconds": 60.0,
             "min_tau_multiple": 50.0, "keep_draws": True, "inflation": 1.0}
     opts.update(kw)
     return _sample_target(
         target, credibility=credibility, rng=np.random.default_rng(seed),
-        options=PosteriorOptions(temperature=temperature, **opts), progress=False,
+        options=PosteriorOptions(**opts), progress=False,
     )
 
 
@@ -84,12 +83,10 @@ def test_fifty_percent_band_matches_gaussian():
     assert abs(float(np.mean(mass)) - 0.50) < 0.04
 
 
-def test_temperature_widens_by_sqrt_t():
+def test_kept_draws_follow_n_draws():
     target, _ = _gaussian_target()
-    _, lo1, hi1, _, _ = _run(target, temperature=1.0)
-    _, lo4, hi4, _, _ = _run(target, temperature=4.0)
-    ratio = np.median((hi4 - lo4) / (hi1 - lo1))
-    assert ratio == pytest.approx(2.0, rel=0.1)
+    assert _run(target, n_draws=17, max_steps=1000)[3].shape == (17, 1, N_BINS)
+    assert _run(target, keep_draws=False, max_steps=1000)[3] is None
 
 
 def test_seeded_reproducible_and_seed_matters():
@@ -116,7 +113,7 @@ def test_walkers_feasible_near_a_constraint():
     target, truth = _gaussian_target(bound=0.0)
     x_map = truth["mu"].copy()
     x_map[0] = 1e-4
-    logp = target.tempered(1.0)
+    logp = target.logpost()
     pos, _ = _initial_walkers(logp, x_map, np.full(6, 1.0), 64, np.random.default_rng(3))
     assert np.all(np.isfinite(logp(pos)))
     assert len(np.unique(pos[:, 0])) == 64  # not collapsed onto one point
@@ -148,7 +145,7 @@ def test_constrained_chain_stays_feasible_and_finite():
 
 def test_infeasible_map_raises():
     target, truth = _gaussian_target(bound=10.0)
-    logp = target.tempered(1.0)
+    logp = target.logpost()
     with pytest.raises(EstimationError, match="MAP point"):
         _initial_walkers(logp, truth["mu"], np.ones(6), 32, np.random.default_rng(0))
 
@@ -225,14 +222,13 @@ def test_posterior_shapes_finite_and_ordered(posterior):
 def test_posterior_diagnostics(posterior):
     d = posterior.diagnostics
     for key in ("tau", "tau_max", "n_tau", "acceptance_fraction", "ess", "burn_in",
-                "n_steps", "stop_reason", "converged", "temperature", "seconds"):
+                "n_steps", "stop_reason", "converged", "seconds"):
         assert key in d
     assert d["stop_reason"] == "converged"
     assert d["n_tau"] >= 50
     assert 0.05 < d["acceptance_fraction"] < 1.0
     assert d["ess"] > 500
     assert d["n_params"] == 3 * posterior.map.params["components"]
-    assert d["tempering"] == "likelihood"
     # the chain samples the problem the MAP solved: its solution is that problem's
     # optimum (a converged Newton solve: decrement ≪ 1 posterior sd)
     assert d["map_newton_decrement"] < 1e-3
@@ -353,7 +349,7 @@ def test_progress_bar_on_stderr(scene, capsys):
     ("kwargs", "match"),
     [
         ({"max_steps": 10}, "max_steps must be an integer >= 100"),
-        ({"temperature": 0.0}, "temperature must be > 0"),
+        ({"n_draws": 0}, "n_draws must be an integer >= 1"),
         ({"max_seconds": float("nan")}, "max_seconds must be finite"),
         ({"n_walkers": 7}, "n_walkers must be None or an even integer"),
         ({"inflation": 0.5}, "inflation must be a finite number >= 1"),
@@ -369,21 +365,6 @@ def test_bad_sampler_options(kwargs, match):
 def test_bad_credibility(scene, credibility):
     with pytest.raises(InvalidInputError, match="credibility"):
         sample_posterior(scene, credibility=credibility)
-
-
-def test_old_keywords_are_deprecated_but_work(scene):
-    img = scene[:96, :128]
-    new = sample_posterior(img, rng=2, sampler=PosteriorOptions(max_steps=1200),
-                           options=EstimateOptions(envelope_closeness=0.08))
-    with pytest.warns(DeprecationWarning, match="deprecated") as rec:
-        old = sample_posterior(img, rng=2, max_steps=1200, s=0.08)
-    msgs = " ".join(str(w.message) for w in rec)
-    assert {w.filename for w in rec} == {__file__}  # both point at the caller
-    assert "PosteriorOptions(max_steps=1200)" in msgs
-    assert "EstimateOptions(envelope_closeness=0.08)" in msgs
-    np.testing.assert_array_equal(old.upper, new.upper)
-    with pytest.raises(TypeError, match="unexpected keyword argument 'bogus'"):
-        sample_posterior(img, bogus=1)
 
 
 def test_bad_image():
@@ -427,30 +408,9 @@ def test_grey_image_given_as_identical_rgb_uint8(scene):
     np.testing.assert_allclose(mono.median[0], p.median[0], rtol=1e-12)
 
 
-def test_bands_follow_dictionary_extrapolation(scene):
-    """With ``extrapolation="dictionary"`` the band is centred on the reported curve outside
-    the data (every draw gets the same correction) and is the PCA band inside it."""
-    crop = scene[:, : scene.shape[1] // 2]  # part of the intensity range only
-    run = PosteriorOptions(max_steps=1500)
-    post = sample_posterior(crop, rng=SEED_CHAIN, sampler=run,
-                            options=EstimateOptions(extrapolation="dictionary"))
-    m = post.map
-    assert m.diagnostics["extrapolated_by"] == "dictionary"
-    inv = ~m.valid
-    assert inv.any()
-    prior = sample_posterior(crop, rng=SEED_CHAIN, sampler=run,
-                             options=EstimateOptions(extrapolation="prior"))
-    # the reported extrapolation differs from the prior's, and the band moved with it
-    assert np.abs(m.sigma - prior.map.sigma)[inv].max() > 1e-4
-    inside = (post.lower <= m.sigma + 1e-12) & (m.sigma <= post.upper + 1e-12)
-    assert inside[inv].mean() > 0.9
-    # on the valid bins both runs are the same MAP and the same chain
-    np.testing.assert_allclose(post.lower[m.valid], prior.lower[m.valid], rtol=1e-9, atol=1e-12)
-
-
 @pytest.mark.slow
 @pytest.mark.shared_data
-def test_calibrated_coverage_on_held_out_images(shared_data, monkeypatch):
+def test_calibrated_coverage_on_held_out_images(shared_data):
     """The claimed calibration: over the 32 BSDS500 *test* images of the coverage protocol
     (simulated cameras of known NLF, never used to fit the inflation), the 90 % band holds
     the true σ in 85–95 % of the valid bins and the 50 % band in 40–60 %."""
@@ -464,14 +424,12 @@ def test_calibrated_coverage_on_held_out_images(shared_data, monkeypatch):
         ev = importlib.import_module("eval_coverage")
     finally:
         sys.path.remove(str(tools))
-    import camnoise.single.posterior as cp
-
-    monkeypatch.setattr(cp, "_MAX_DRAWS", 2000)  # finer ranks of the truth, as the tool
+    fine_ranks = PosteriorOptions(n_draws=2000)  # finer ranks of the truth, as the tool
     hits = {0.5: 0, 0.9: 0}
     n_bins = 0
     seed = 7  # the cases of `tools/eval_coverage.py --split test --n-images 32 --seed 7`
     for k, (_, img, truth, _) in enumerate(ev._cases(shared_data, "test", 32, seed)):
-        post = sample_posterior(img, rng=seed + k)
+        post = sample_posterior(img, rng=seed + k, sampler=fine_ranks)
         v = post.map.valid
         u = ev._pit(post, truth.sigma)[v]
         n_bins += int(v.sum())

@@ -3,7 +3,12 @@ import pytest
 
 from camnoise._validate import check_image
 from camnoise.errors import InvalidInputError
+from camnoise.single.options import EstimateOptions
 from camnoise.single.segment import clip_levels, extract, extract_samples
+
+BLOCKS_ONLY = EstimateOptions(fine_scale_samples=False, texture_test=None,
+                              texture_subtraction=None)
+"""Polynomial-fit samples alone (no fine-scale samples, no texture subtraction)."""
 
 
 def _ramp(shape=(128, 192), lo=0.2, hi=0.8):
@@ -30,8 +35,9 @@ def test_correlated_noise_area_and_sigma(rng):
     n = rng.standard_normal((322, 482, 3))
     corr = (n[1:, 1:] + n[:-1, 1:] + n[1:, :-1] + n[:-1, :-1]) / 2
     img = 0.5 + 0.02 * corr[:320, :480]
-    s, c = extract(check_image(img), block_sizes=(16, 24, 32), max_pixels=None,
-                    correct_correlation=True, rng=np.random.default_rng(0))
+    blocks = extract(check_image(img), BLOCKS_ONLY)
+    s, c = blocks.samples, blocks.correlation
+    assert blocks.cross_channel is None  # no texture option asks for the cross moments
     np.testing.assert_allclose(c.area2, 2.25, rtol=0.12)
     np.testing.assert_allclose(c.area, 4.0, rtol=0.25)
     for ch in range(3):
@@ -40,17 +46,11 @@ def test_correlated_noise_area_and_sigma(rng):
         np.testing.assert_allclose(s.k_eff[m], s.count[m] / c.area2[ch])
 
 
-def test_correlation_off_gives_k(rng):
-    img = 0.5 + 0.01 * rng.standard_normal((64, 64))
-    s = extract_samples(img, correct_correlation=False)
-    np.testing.assert_array_equal(s.k_eff, s.count)
-
-
 def test_clipped_blocks_dropped(rng):
     img = 0.5 + 0.03 * rng.standard_normal((96, 192))
     img[:, 96:] = 1.0  # saturated half
     img = np.clip(img, 0, 1)
-    s = extract_samples(img, block_sizes=(16,))
+    s = extract_samples(img, EstimateOptions(block_sizes=(16,)))
     assert len(s) > 0
     assert s.intensity.max() < 0.7  # no sample from the saturated half
 
@@ -92,13 +92,13 @@ def test_shapes_and_dtypes(rng, dtype, scale, shape):
 )
 def test_bad_input(image, kw, match):
     with pytest.raises(InvalidInputError, match=match):
-        extract_samples(image, **kw)
+        extract_samples(image, EstimateOptions(**kw))
 
 
 def test_max_pixels_tiles_deterministic(rng):
     img = np.clip(0.5 + 0.02 * rng.standard_normal((400, 600)), 0, 1)
-    a = extract_samples(img, max_pixels=192 * 192, rng=5)
-    b = extract_samples(img, max_pixels=192 * 192, rng=5)
+    a = extract_samples(img, EstimateOptions(max_pixels=192 * 192), rng=5)
+    b = extract_samples(img, EstimateOptions(max_pixels=192 * 192), rng=5)
     full = extract_samples(img)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert len(a) < len(full)
@@ -130,12 +130,12 @@ def test_quadratic_fit_matches_least_squares(rng):
 def test_quadratic_removes_curved_shading(rng):
     r, c = np.mgrid[0:128, 0:192]
     img = 0.5 + 0.3 * np.sin(r / 40.0) * np.cos(c / 50.0) + 0.01 * rng.standard_normal((128, 192))
-    s1 = extract_samples(img, fit_order=1)
-    s2 = extract_samples(img, fit_order=2)
+    s1 = extract_samples(img, EstimateOptions(fit_order=1, fine_scale_samples=False))
+    s2 = extract_samples(img, EstimateOptions(fit_order=2, fine_scale_samples=False))
     assert np.median(s2.sigma) < np.median(s1.sigma)
     assert abs(np.median(s2.sigma) / 0.01 - 1) < 0.05
     with pytest.raises(InvalidInputError, match="fit_order"):
-        extract_samples(img, fit_order=3)
+        EstimateOptions(fit_order=3)
 
 
 def test_cross_channel_residual_products_match_least_squares(rng):
@@ -163,7 +163,7 @@ def test_partly_flat_blocks_are_left_out(rng):
     # A noise-free flat strip next to noise: blocks straddling it would read ~σ/√2.
     img = np.clip(0.5 + 0.02 * rng.standard_normal((96, 128)), 0, 1)
     img[:, :52] = 0.5
-    s = extract_samples(img, block_sizes=(16,))
+    s = extract_samples(img, EstimateOptions(block_sizes=(16,)))
     noisy = s.sigma[s.sigma > 1e-5]
     assert noisy.size > 0
     assert np.min(noisy) > 0.015  # no half-flat block (σ̂ ≈ 0.014 or lower)
@@ -197,8 +197,8 @@ def test_fine_gain_of_demosaiced_noise_is_not_read_high():
         clean = 0.5 * np.linspace(0.8, 1.2, 384)[None, :, None] * np.ones((384, 1, 3))
         noisy = simulate_noise(clean, crf=59, sigma_s=0.06, sigma_c=0.02, demosaic=True,
                                quantize=None, rng=seed)
-        _, corr = extract(check_image(noisy), block_sizes=(16, 24, 32), max_pixels=None,
-                          correct_correlation=True, rng=np.random.default_rng(0), fine=True)
+        corr = extract(check_image(noisy), EstimateOptions(texture_test=None,
+                                                           texture_subtraction=None)).correlation
         for c in range(3):
             truth = fine_gain(_noise_correlation(noisy[..., c] - clean[..., c]), 2)[0]
             ratios.append(fine_gain(corr.rho[c], 2)[0] / truth)

@@ -1,22 +1,15 @@
-"""Weak-texture patches: pure-noise statistics, the noise correlation, per-band levels."""
+"""Weak-texture patches: pure-noise statistics and the noise correlation measured on them."""
 
 import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter
 from scipy.signal import correlate2d
 
-from camnoise.errors import InvalidInputError
-from camnoise.single import weaktex
-from camnoise.single.envelope import Envelope, with_weak_texture
+from camnoise.single import segment, weaktex
 from camnoise.single.finescale import fine_gain
 from camnoise.single.options import EstimateOptions
 from camnoise.single.segment import extract
-from camnoise.single.weaktex import (
-    WeakTexture,
-    quadratic_stats,
-    weak_texture_correlation,
-    weak_texture_levels,
-)
+from camnoise.single.weaktex import quadratic_stats, weak_texture_correlation
 
 L = 3
 
@@ -116,17 +109,15 @@ def test_weak_correlation_of_white_noise_on_a_flat_field(rng):
         assert np.sum(rho[c, 1:-1, 1:-1]) == pytest.approx(1.0, abs=0.2)
 
 
-def test_weak_correlation_of_correlated_noise_without_channel_regression(rng, monkeypatch):
-    # the affine fit's bias is undone exactly; the cross-channel regression (off
-    # here) is what leaves correlated noise read a little whiter
-    monkeypatch.setattr(weaktex, "WT_CORR_SHARED", False)
-    rho = flat_correlation(blurred(rng, (256, 384, 3)))
+def test_weak_correlation_of_correlated_grey_noise(rng):
+    # the fit's bias is undone exactly; the cross-channel regression (none for one
+    # channel) is what leaves correlated colour noise read a little whiter
+    rho = flat_correlation(blurred(rng, (256, 384, 1)))[0]
     truth = blur_rho()
-    for c in range(3):
-        # spacing 1: 0.08 against 0.072; spacing 2 reads 0.71-0.73 against 0.68 (the
-        # window ends at lag 3 while this noise still correlates 0.1 there)
-        assert fine_gain(rho[c], 1)[0] == pytest.approx(fine_gain(truth, 1)[0], abs=0.015)
-        assert fine_gain(rho[c], 2)[0] == pytest.approx(fine_gain(truth, 2)[0], abs=0.06)
+    # spacing 1: 0.08 against 0.072; spacing 2 reads 0.71-0.73 against 0.68 (the
+    # window ends at lag 3 while this noise still correlates 0.1 there)
+    assert fine_gain(rho, 1)[0] == pytest.approx(fine_gain(truth, 1)[0], abs=0.015)
+    assert fine_gain(rho, 2)[0] == pytest.approx(fine_gain(truth, 2)[0], abs=0.06)
 
 
 def test_the_reading_of_higher_gain_is_kept_where_the_block_reading_is_white_ish(rng):
@@ -151,17 +142,21 @@ def test_the_reading_of_higher_gain_is_kept_where_the_block_reading_is_white_ish
     assert out[3] == 0
 
 
-def test_adopted_correlation_on_texture_is_never_less_white_than_either_reading(rng):
+def both_readings(x, monkeypatch):
+    """The block correlation alone, and the one the estimator adopts, of the image ``x``."""
+    adopted = extract(x, EstimateOptions()).correlation
+    monkeypatch.setattr(segment, "weak_texture_correlation",
+                        lambda tiles, lo, hi, rho, area, area2: (rho, area, area2, 0))
+    return extract(x, EstimateOptions()).correlation, adopted
+
+
+def test_adopted_correlation_on_texture_is_never_less_white_than_either_reading(rng,
+                                                                               monkeypatch):
     """Ripples as large as the noise pull the weak-texture reading alone below the block
     reading (texture is smoother than noise); the adopted rule keeps the whiter one."""
-    o = EstimateOptions()
     img = ripples(amplitude=0.004)
     x = np.clip(img + 0.004 * rng.standard_normal(img.shape), 0, 1)
-    kw = dict(block_sizes=o.block_sizes, max_pixels=None, correct_correlation=True,
-              rng=np.random.default_rng(0), fit_order=o.fit_order, cross=True,
-              texture_subtract=o.texture_subtraction, fine=True)
-    _, block, _ = extract(x, **kw)
-    _, adopted, _ = extract(x, **kw, weak_correlation=True)
+    block, adopted = both_readings(x, monkeypatch)
     weak = weaktex._weak_rho(x[None], np.zeros(3), np.ones(3), L, 32, [0, 1, 2])[0]
     for c in range(3):
         g_b, g_a, g_w = (fine_gain(r[c], 1)[0] for r in (block.rho, adopted.rho, weak))
@@ -170,59 +165,8 @@ def test_adopted_correlation_on_texture_is_never_less_white_than_either_reading(
         assert g_a > 0.9
 
 
-@pytest.mark.parametrize("method", ["lto", "pca"])
-def test_levels_on_a_textured_background_match_the_noise(rng, method):
-    rows, cols = 256, 384
-    r, c = np.mgrid[:rows, :cols]
-    base = 0.3 + 0.4 * c / cols
-    busy = (c > cols // 2) & (r > rows // 2)  # a quarter of strong texture
-    img = base + 0.05 * np.sin(c / 2.0) * np.cos(r / 3.0) * busy
-    sigma = 0.01
-    x = np.clip(img + sigma * rng.standard_normal(img.shape), 0, 1)[None, ..., None]
-    wt = weak_texture_levels(x, white_rho()[None], method=method, n_bins=32,
-                             lo=np.zeros(1), hi=np.ones(1))
-    assert wt.sigma.size >= 8
-    assert np.all(wt.scale == 1)
-    # Chen's noise-eigenvalue tail of a few hundred 5×5 patches per band reads ~5 % low
-    assert np.median(wt.sigma) == pytest.approx(sigma, rel=0.05 if method == "lto" else 0.08)
-    assert np.all(wt.k > 0)
-
-
-def test_with_weak_texture_lower_and_replace():
-    env = Envelope(channel=np.array([0, 0, 1]), intensity=np.array([0.1, 0.5, 0.5]),
-                   sigma=np.array([0.02, 0.02, 0.02]), k=np.full(3, 400.0),
-                   bin=np.array([3, 16, 16]), n_samples=np.full(3, 10), n_bins=32)
-    wt = WeakTexture(channel=np.array([0, 0]), bin=np.array([3, 16]),
-                     intensity=np.array([0.1, 0.5]), sigma=np.array([0.019, 0.012]),
-                     k=np.full(2, 400.0), n_patches=np.full(2, 50),
-                     scale=np.array([1, 1]), n_bins=32)
-    low = with_weak_texture(env, wt, "lower")
-    # 0.019 is within the sampling error of 0.02 (kept); 0.012 is far below (taken)
-    np.testing.assert_allclose(low.sigma, [0.02, 0.012, 0.02])
-    rep = with_weak_texture(env, wt, "replace")
-    np.testing.assert_allclose(rep.sigma, [0.019, 0.012, 0.02])
-    np.testing.assert_array_equal(rep.bin, env.bin)
-    assert with_weak_texture(env, None, "lower") is env
-    other = WeakTexture(**{**wt.__dict__, "n_bins": 16})
-    with pytest.raises(InvalidInputError, match="n_bins=32"):
-        with_weak_texture(env, other, "lower")
-
-
-def test_options_validate_the_weak_texture_fields():
-    with pytest.raises(InvalidInputError, match="weak_texture"):
-        EstimateOptions(weak_texture="chen")
-    with pytest.raises(InvalidInputError, match="weak_texture_combine"):
-        EstimateOptions(weak_texture_combine="mean")
-    with pytest.raises(InvalidInputError, match="weak_texture_correlation"):
-        EstimateOptions(weak_texture_correlation="yes")
-    with pytest.raises(InvalidInputError, match="lto, pca"):
-        weak_texture_levels(np.zeros((1, 64, 64, 1)), white_rho()[None], method="chen",
-                            n_bins=32, lo=np.zeros(1), hi=np.ones(1))
-    o = EstimateOptions(weak_texture="lto", weak_texture_combine="replace")
-    assert EstimateOptions.from_dict(o.to_dict()) == o
-
-
-def test_white_noise_on_a_photograph_reads_whiter_than_the_block_reading(shared_data):
+def test_white_noise_on_a_photograph_reads_whiter_than_the_block_reading(shared_data,
+                                                                       monkeypatch):
     """BSDS500 train photographs carry fine texture that the lowest-σ̂ blocks read as
     correlated noise (white noise at 2 DN read as G ≈ 0.8–0.9): the adopted reading
     is nearer the truth, G = 1, in every channel."""
@@ -234,12 +178,7 @@ def test_white_noise_on_a_photograph_reads_whiter_than_the_block_reading(shared_
     img = read_image(files[0]).array[..., :3]
     x = np.rint(np.clip(img + 0.008 * np.random.default_rng(5).standard_normal(img.shape),
                         0, 1) * 255) / 255
-    o = EstimateOptions()
-    kw = dict(block_sizes=o.block_sizes, max_pixels=None, correct_correlation=True,
-              rng=np.random.default_rng(0), fit_order=o.fit_order, cross=True,
-              texture_subtract=o.texture_subtraction, fine=True)
-    _, block, _ = extract(x, **kw)
-    _, adopted, _ = extract(x, **kw, weak_correlation=True)
+    block, adopted = both_readings(x, monkeypatch)
     g_block = np.array([fine_gain(block.rho[c], 1)[0] for c in range(3)])
     g_adopted = np.array([fine_gain(adopted.rho[c], 1)[0] for c in range(3)])
     assert np.all(g_block < 0.97)  # the texture-lowered reading this guards against
