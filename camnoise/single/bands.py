@@ -1,36 +1,21 @@
-"""What the envelope posterior does not know: the band model of :mod:`~camnoise.single.posterior`.
+"""The band model of :mod:`~camnoise.single.posterior`: what the envelope posterior does not know.
 
-The posterior of the MAP's problem (:mod:`camnoise.single.mapfit`) is the
-posterior of the *envelope curve* given envelope points that it takes to be
-independent.  Four pieces turn it into a band for the NLF a stack measures:
+The posterior of the MAP's problem is that of the *envelope curve* given
+envelope points it takes as independent.  Four pieces turn it into a band for
+the NLF a stack measures:
 
-* **Dependent envelope points** (:func:`effective_counts`): neighbouring
-  envelope points share the same texture, demosaicing and JPEG errors, so the
-  model-error part of their variance is correlated over a correlation length
-  ℓ of intensity.  Each point counts as ``1 / n_ℓ`` of an independent one,
-  ``n_ℓ`` the number of envelope points of its channel within ℓ: its model
-  error variance is multiplied by ``n_ℓ`` (the sampled likelihood's
-  effective count is lowered to match).
-* **Processing discrepancy** (:func:`processing_excess`): a lower envelope
-  measures the quietest blocks; in-camera denoising and JPEG make the pixel
-  average noisier than those.  The estimator corrects its curve for that
-  (:mod:`camnoise.single.processed`); what the correction does not know is
-  a split normal: every draw is multiplied by ``exp(η)``, η with median 0,
-  scale λ below and κλ above, λ read from the image (how much more spatially
-  correlated its noise is than demosaicing alone makes it, the estimator's
-  measured correlation area) times a calibrated gain, so the band widens
-  where the image shows processing, further up than down (processing that
-  quiets the blocks the envelope reads is the common case), and its median
-  stays on the estimate.
-* **Extrapolation** (:func:`measured_bins`, :func:`distance_to_measured`): bins
-  with no measured envelope point carry the prior's continuation; their
-  deviation from the median grows with the distance to the nearest measured
-  bin.
-* **Quantization floor** (:func:`quantization_floor`): an image of bit depth b
-  cannot show less noise than rounding, ``1 / ((2^b − 1) √12)``; no draw goes
-  below it.
+* dependent envelope points (:func:`effective_counts`): neighbours share
+  texture, demosaicing and JPEG errors, so each point's model-error variance is
+  multiplied by the points of its channel within ℓ of intensity;
+* processing discrepancy (:func:`processing_excess`): a split normal factor
+  ``exp(η)`` per draw, median 0, scale λ below and κλ above, λ read from how
+  much more correlated the image's noise is than demosaicing alone makes it;
+* extrapolation (:func:`distance_to_measured`): deviations from the median grow
+  with the distance to the nearest measured bin;
+* quantization floor (:func:`quantization_floor`): no draw below the rounding's σ.
 
 Units: intensities and σ in normalized units of the input's full scale.
+Calibration: ``docs/single-image-estimator.md``, "Posterior bands".
 """
 
 from __future__ import annotations
@@ -56,8 +41,8 @@ MIN_MEASURED_SAMPLES = 3
 
 
 def effective_counts(
-    env_channel: np.ndarray, env_intensity: np.ndarray, env_k: np.ndarray, s: float,
-    correlation: float,
+    env_channel: np.ndarray, env_intensity: np.ndarray, env_k: np.ndarray,
+    envelope_closeness: float, correlation: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Effective counts of envelope points whose model error is shared over ``correlation``.
 
@@ -66,8 +51,8 @@ def effective_counts(
     env_channel, env_intensity, env_k : ndarray of shape (n,)
         Channel, intensity (normalized units) and effective sample count of the
         envelope points.
-    s : float
-        Relative model-error floor of one point (``e = σ̂ √(1/(2k) + s²)``).
+    envelope_closeness : float
+        s, the relative model-error floor of one point (``e = σ̂ √(1/(2k) + s²)``).
     correlation : float
         ℓ, intensity range (normalized units) over which points share their
         model error; 0 leaves the counts as they are.
@@ -87,6 +72,7 @@ def effective_counts(
     same = ch[:, None] == ch[None, :]
     near = np.abs(I[:, None] - I[None, :]) <= 0.5 * correlation + 1e-12
     n_corr = np.sum(same & near, axis=1).astype(np.float64)
+    s = envelope_closeness
     k_new = 1.0 / (1.0 / k + 2.0 * (n_corr - 1.0) * s * s)
     return k_new, n_corr
 
@@ -122,14 +108,11 @@ def distance_to_measured(measured: np.ndarray) -> np.ndarray:
 
 
 def processing_excess(correlation_area: Any, reference: float) -> float:
-    """Log excess of the noise's correlation area over that of demosaicing alone (≥ 0).
+    """Log excess ``max(0, ln(A / reference))`` of the noise's correlation area (≥ 0).
 
-    ``correlation_area`` is the per-channel area the estimator measured from its
-    residuals' autocorrelation (``NLF.diagnostics["correlation_area"]``);
-    ``reference`` the area of bilinear-demosaiced noise.  In-camera denoising,
-    sharpening and JPEG correlate the noise further, and they are what makes
-    the lower envelope read the quietest pixels: ``max(0, ln(A / reference))``
-    with A the mean over channels; 0 when the area is unknown.
+    A is the mean over channels of the area the estimator measured
+    (``NLF.diagnostics["correlation_area"]``), ``reference`` that of demosaiced
+    noise; 0 when the area is unknown.
     """
     try:
         A = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
@@ -178,7 +161,6 @@ def apply_band_model(
     discrepancy: float,
     floor: float,
     rng: np.random.Generator,
-    discrepancy_weight: float = 1.0,
     discrepancy_skew: float = 1.0,
 ) -> np.ndarray:
     """Return the band's draws from the envelope posterior's draws.
@@ -203,14 +185,9 @@ def apply_band_model(
         No draw below this σ (the quantization floor).
     rng : Generator
         For the discrepancy draws.
-    discrepancy_weight : float
-        p in [0, 1]: the probability that a draw carries the discrepancy; a draw
-        gets ``η = 0`` with probability ``1 − p``.
     discrepancy_skew : float
         κ ≥ 1: the upper half of η has scale κλ (a split normal: the median draw
-        is unchanged, the band reaches further up than down, because processing
-        that lowers the quiet blocks the envelope reads is more common than
-        processing that raises them).
+        is unchanged, the band reaches further up than down).
 
     Returns
     -------
@@ -222,8 +199,6 @@ def apply_band_model(
         n = curves.shape[0]
         z = rng.standard_normal((n, 1, 1))
         eta = discrepancy * np.where(z > 0, discrepancy_skew * z, z)
-        if discrepancy_weight < 1.0:
-            eta = eta * (rng.random((n, 1, 1)) < discrepancy_weight)
         out = out * np.exp(eta)
     return np.maximum(out, max(floor, 0.0))
 

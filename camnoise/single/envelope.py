@@ -138,13 +138,13 @@ group starts and ends."""
 
 
 def _envelope_liu2006(groups: _Groups, overlap: float) -> tuple[list, list, list]:
-    """The paper's envelope: per group the minimum-σ̂ sample, its ``k_eff`` and intensity."""
+    """Return the paper's envelope: per group the minimum-σ̂ sample, its k_eff and intensity."""
     sg, ke, I, starts, _ = groups
     return list(sg[starts]), list(ke[starts]), list(I[starts])
 
 
 def _envelope_mixture(groups: _Groups, overlap: float) -> tuple[list, list, list]:
-    """Per group the maximum-likelihood lower edge of a smooth/textured mixture.
+    """Return per group the maximum-likelihood lower edge of a smooth/textured mixture.
 
     A fraction :data:`MIXTURE_SMOOTH_FRACTION` of the samples are smooth,
     ``σ̂ ~ N(τ, τ²/(2 k_eff))``; the rest carry texture, ``σ̂ = τ + excess`` with

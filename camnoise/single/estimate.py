@@ -209,7 +209,7 @@ def _estimate(
 
 
 def _params(o: EstimateOptions, fit: MapResult, same: bool) -> dict[str, Any]:
-    """The options and what the fit derived from them."""
+    """Return the options and what the fit derived from them."""
     shift = fit.prior_shift
     return {
         **o.to_dict(), "components": int(fit.problem.m), "identical_channels": bool(same),

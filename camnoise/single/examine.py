@@ -1,27 +1,14 @@
 """Adaptive examination of large images: add random tiles until the estimate stops moving.
 
-The estimate needs enough low-variance segments in each intensity bin, not
-every pixel of a 24 MP image.  Images larger than the pixel budget
-(``max_pixels``) are cut into 192×192 tiles, taken in a seeded random order
-in rounds: :data:`START_TILES` tiles first, then twice as many each round, up
-to the budget or the whole image.  After every round the tiles examined so
-far are pooled and the whole estimate (samples, lower envelope, MAP) is
-rebuilt; the examination stops when, compared with the previous round,
-
-* the curve moved by at most ``tol``: the mean relative change of σ over
-  the bins valid in both rounds, and
-* the valid support changed by at most :data:`SUPPORT_FACTOR` × ``tol``: bins
-  that became valid or invalid, as a fraction of the previous round's valid
-  bins (the support moves in steps of whole envelope bins, 8 grid bins each),
-
-or when the budget or the image is exhausted.  A round without an estimate
-(every examined block clipped, constant or noise-free tiles) examines more;
-its error is raised only when nothing is left to examine.  The result is the
-last round's estimate, exactly as a fixed budget of those tiles would give;
-deterministic for a seed.
-
-Chosen on BSDS500 *train* images upsampled to 12 MP with simulated cameras
-(``docs/single-image-estimator.md``, "Large images").
+Images above the pixel budget (``max_pixels``) are cut into 192×192 tiles taken
+in a seeded random order in rounds: :data:`START_TILES` first, then twice as
+many each round, up to the budget or the whole image.  After every round the
+whole estimate is rebuilt from the tiles so far; the examination stops when,
+against the previous round, the curve moved by at most ``tol`` (mean relative
+change of σ over the bins valid in both) and the valid support by at most
+:data:`SUPPORT_FACTOR` × ``tol``, or when the budget or the image is exhausted.
+A round without an estimate examines more.  The result is the last round's
+estimate, as a fixed budget of those tiles would give; deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -47,11 +34,10 @@ __all__ = [
 ]
 
 START_TILES = 8
-"""Tiles of the first round (8 × 192² ≈ 0.3 MP); each later round doubles the count."""
+"""Tiles of the first round (≈ 0.3 MP); each later round doubles the count."""
 
 SUPPORT_FACTOR = 5.0
-"""The support tolerance is this many times ``examine_tol``: stop only when at most
-``SUPPORT_FACTOR · tol`` of the valid bins appeared or disappeared."""
+"""The support tolerance is this many times ``examine_tol``."""
 
 
 def support_tol(tol: float) -> float:

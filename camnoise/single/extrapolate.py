@@ -103,7 +103,7 @@ class MapResult:
     abscissa_shift: float = 0.0
 
     def curves(self) -> np.ndarray:
-        """The MAP curves (C, 256), not clipped."""
+        """Return the MAP curves (C, 256), not clipped."""
         return self.problem.curves(self.solution["x"])
 
 
@@ -122,7 +122,7 @@ def fit_map(
 def _fit_prior(
     problem: MAPProblem, selection: EnvelopeSelection, prior: Any, options: EstimateOptions,
 ) -> MapResult:
-    """The paper's: one MAP solve under the PCA prior, which also extrapolates."""
+    """Solve the MAP once under the PCA prior, which also extrapolates (the paper's)."""
     env = selection.envelope
     return MapResult(problem, problem.solve(), env, selection.samples,
                      env.support(problem.n_channels), "prior")
@@ -131,7 +131,7 @@ def _fit_prior(
 def _fit_local(
     problem: MAPProblem, selection: EnvelopeSelection, prior: Any, options: EstimateOptions,
 ) -> MapResult:
-    """Coarse MAP → clean abscissa → nearest cameras → MAP under the local prior.
+    """Solve a coarse MAP, move the samples to the clean abscissa, re-solve under a local prior.
 
     Falls back to :func:`_fit_prior` when the envelope supports every bin or
     none, or the dictionary is missing; to the PCA prior's MAP on the moved

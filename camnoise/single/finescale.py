@@ -1,31 +1,15 @@
 """Fine-scale noise samples: a 3×3 high-pass residual per block, and the output rounding.
 
-A block's polynomial-fit residual (:mod:`camnoise.single.blocks`) sees all of
-the noise, correlated or not, but also every texture the fit cannot follow;
-at low noise the texture of the smoothest blocks is as large as the noise.
-The 3×3 operator of Immerkær (1996), ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6``
-(a fourth-order mixed difference: it annihilates every quadratic, and
-smooth texture falls off as the fourth power of its frequency), sees
-texture far less; it sees the fraction ``G = Σ_u A(u) ρ(u)`` of the noise
-variance, where ``A`` is the autocorrelation of ``M`` (support ±2 px) and
-``ρ`` the noise correlation measured by :mod:`camnoise.single.segment`
-(``G = 1`` for white noise, small where demosaicing smooths the noise).
-A block's fine sample is ``σ̂² = mean((M ∗ x)²) / G`` over its pixels, with
-the finest tap spacing of :data:`FINE_SCALES` whose G is at least
-:data:`MIN_FINE_GAIN`; it replaces the block's polynomial sample only where it
-is lower by more than :data:`FINE_SWITCH_Z` joint standard errors (texture the
-polynomial missed), so on noise-dominated blocks the block sample, with its
-larger effective count, stays.  Texture shared by R, G and B is taken out of
-the fine energy as out of the block RSS
-(:func:`camnoise.single.texture.subtract_texture`).
-
-Quantization: an image rounded to a grid of step Δ carries the rounding's
-variance Δ²/12 (white, independent of the signal for σ ≳ Δ/2) on top of
-the camera's noise.  By default the NLF is the noise of the data as
-delivered, rounding included; with ``EstimateOptions.remove_quantization``
-:func:`quantization_variance` detects the 8-bit grid and Δ²/12 is taken out
-of every sample (the camera's noise before rounding, as
-:func:`camnoise.model.simulate.true_nlf`).
+A block's polynomial-fit residual sees all of the noise but also every texture
+the fit cannot follow.  Immerkær's operator ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6``
+annihilates quadratics and sees smooth texture only as the fourth power of its
+frequency; it sees the fraction ``G = Σ_u A(u) ρ(u)`` of the noise variance
+(``A`` the autocorrelation of ``M``, ``ρ`` the measured noise correlation; 1 for
+white noise).  A block's fine sample ``σ̂² = mean((M ∗ x)²) / G`` (the finest
+spacing of :data:`FINE_SCALES` with G ≥ :data:`MIN_FINE_GAIN`) replaces its
+polynomial sample where lower by more than :data:`FINE_SWITCH_Z` joint standard
+errors.  :func:`quantization_variance` detects the 8-bit grid, whose rounding
+adds Δ²/12 (``EstimateOptions.remove_quantization``).
 
 References
 ----------
@@ -44,39 +28,25 @@ from camnoise.single.blocks import CELL, PAIRS
 from camnoise.single.texture import subtract_texture
 
 __all__ = [
-    "FINE_KERNEL",
-    "FINE_SCALES",
-    "FINE_SWITCH_Z",
-    "MIN_FINE_GAIN",
-    "FineChannel",
-    "fine_block_sums",
-    "fine_gain",
-    "fine_moments",
-    "fine_replace",
-    "fine_sums",
-    "less_rounding",
-    "less_shared",
-    "patch_fine_ratio",
-    "quantization_variance",
+    "FINE_KERNEL", "FINE_SCALES", "FINE_SWITCH_Z", "MIN_FINE_GAIN", "FineChannel",
+    "fine_block_sums", "fine_gain", "fine_moments", "fine_replace", "fine_sums",
+    "less_rounding", "less_shared", "patch_fine_ratio", "quantization_variance",
 ]
 
 FINE_KERNEL = np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0]) / 6.0
 """Immerkær's operator normalized to unit noise gain on white noise (Σ M² = 1)."""
 
 FINE_SCALES = (1, 2)
-"""Tap spacings of the operator tried per channel, finest first: spacing 1 sees
-almost none of the noise of a bilinear-demosaiced red or blue channel (G ≈ 0.03:
-the noise there is a smooth interpolation of samples two pixels apart), spacing 2
-sees about 0.6 of it (its taps fall on the same colour-filter sites)."""
+"""Tap spacings of the operator tried per channel, finest first (spacing 1 sees almost
+none of a bilinear-demosaiced red or blue channel's noise, spacing 2 about 0.6)."""
 
 MIN_FINE_GAIN = 0.4
-"""Fine samples are made only for channels whose measured gain G is at least this:
-below it the operator sees less than half of the noise and ``1/G`` amplifies the
-texture it does see (``docs/single-image-estimator.md``)."""
+"""Fine samples only for channels whose gain G is at least this (``1/G`` amplifies the
+texture the operator sees)."""
 
 FINE_SWITCH_Z = 3.0
-"""A block's fine sample replaces its block sample where lower by more than this many
-joint standard errors (``docs/single-image-estimator.md``)."""
+"""A fine sample replaces its block sample where lower by more than this many joint
+standard errors."""
 
 _GRID_8BIT = 255.0
 

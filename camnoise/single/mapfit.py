@@ -1,30 +1,17 @@
 """The MAP problem of Liu et al. 2006, §4.2–4.3 (eqs. 9–13), and the fit it yields.
 
-:class:`MAPProblem` holds everything the log-posterior needs: the lower-envelope
-data per channel, the whitened prior basis, the RGB similarity matrices and the
-linear inequality constraints (positivity and derivative bounds).  It offers
-
-* :meth:`MAPProblem.log_likelihood`, :meth:`MAPProblem.log_prior` and
-  :meth:`MAPProblem.feasible` — the envelope likelihood (eq. 9), the prior
-  with the RGB similarity (eqs. 11–12) and the constraints (eq. 13), each
-  vectorised over rows of parameters; :meth:`MAPProblem.logpost` combines
-  them (``-inf`` outside the constraints, what ``emcee`` wants);
-* :meth:`MAPProblem.objective` and :meth:`MAPProblem.gradient` — the scalar
-  negative log-posterior and its analytic gradient (constraints not included);
-* :meth:`MAPProblem.constraint_matrix` — ``A x + b >= 0`` for the optimizer;
-* :meth:`MAPProblem.curves` — parameters to NLF curves of shape (..., C, 256);
-* :meth:`MAPProblem.solve` — Newton's method first; when its unconstrained
-  optimum violates a constraint, SLSQP from a regularised least-squares start.
-
-:class:`MapFit` is the result of the estimator's MAP step: the problem as
-solved, its coefficients, the envelope and the options.  The posterior
-(:mod:`camnoise.single.posterior`) samples exactly this problem.
+:class:`MAPProblem` holds what the log-posterior needs: the envelope points, the
+whitened prior basis, the RGB similarity and the linear constraints
+(positivity and derivative bounds).  It evaluates the likelihood
+(:data:`LIKELIHOOD_METHODS`), prior and constraints vectorised over rows of
+parameters (what ``emcee`` wants), and :meth:`MAPProblem.solve` minimises the
+objective: Newton's method, SLSQP when a constraint binds.  :class:`MapFit` is
+the problem as solved with its solution; the posterior samples exactly it.
 
 Parametrisation (whitening): channel c's curve is ``τ_c = τ̄ + B z_c`` with
 ``B = W diag(sqrt(v))`` (the first ``m`` prior components scaled by the square
-root of their eigenvalues), so the prior term ``x_cᵀ Λ⁻¹ x_c`` of eq. 11 is
-``‖z_c‖²`` and the Hessian of the objective is well conditioned.  The parameter
-vector is ``x = concat(z_0, ..., z_{C-1})`` of length ``C·m``.
+root of their eigenvalues), so the prior term of eq. 11 is ``‖z_c‖²``; the
+parameter vector is ``x = concat(z_0, ..., z_{C-1})`` of length ``C·m``.
 
 Units: intensities and σ in normalized units of full scale, [0, 1].
 
@@ -142,8 +129,10 @@ def as_rows(X: Any) -> np.ndarray:
 # --------------------------------------------------------------------------- likelihoods
 @dataclass(frozen=True)
 class _Pieces:
-    """What both likelihoods share at the envelope points: ``u = (σ̂ − τ)/e``, ``u²/2``,
-    ``log Φ(u)`` and the Mills ratio φ(u)/Φ(u)."""
+    """What both likelihoods share at the envelope points.
+
+    ``u = (σ̂ − τ)/e``, ``u²/2``, ``log Φ(u)`` and the Mills ratio φ(u)/Φ(u).
+    """
 
     tau: np.ndarray
     u: np.ndarray
@@ -258,7 +247,8 @@ class MAPProblem:
     _buffers: dict[int, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        method = LIKELIHOOD_METHODS[check_choice("likelihood", self.likelihood, LIKELIHOOD_METHODS)]
+        name = check_choice("likelihood", self.likelihood, LIKELIHOOD_METHODS)
+        method = LIKELIHOOD_METHODS[name]
         sig = np.asarray(self.env_sigma, dtype=np.float64)
         if np.any(~np.isfinite(sig)) or np.any(sig <= 0):
             msg = "envelope σ̂ must be finite and > 0"
@@ -457,22 +447,6 @@ class MAPProblem:
         X = as_rows(X)
         return -0.5 * np.sum((X @ self._H) * X, axis=1)
 
-    def logpost(self, X: np.ndarray) -> np.ndarray:
-        """Log-posterior (up to a constant), vectorised; ``-inf`` outside the constraints.
-
-        Parameters
-        ----------
-        X : ndarray of shape (n_walkers, C·m) or (C·m,)
-
-        Returns
-        -------
-        ndarray of shape (n_walkers,) (or a 0-d array for one vector)
-        """
-        X = np.asarray(X, dtype=np.float64)
-        val, _ = self._value_grad(X)
-        ok = self.feasible(X, tol=1e-12)
-        return np.where(ok & np.isfinite(val), val, -np.inf)
-
     def objective(self, x: np.ndarray) -> float:
         """Negative log-posterior of one parameter vector (constraints not applied)."""
         return float(-self._value_grad(x)[0])
@@ -512,21 +486,14 @@ class MAPProblem:
 
         Notes
         -----
-        First (``newton=True``) the unconstrained problem is solved by damped
-        Newton steps with the analytic Hessian (:meth:`_newton`, 3–6 steps on
-        typical inputs); if that minimum satisfies every constraint it is the
-        constrained minimum as well and is returned (``method="newton"``,
-        ``maxiter`` / ``ftol`` / ``fallback`` do not apply).  Otherwise SLSQP
-        runs from the same start as without the Newton step.
-        The start is ``x0`` or the regularised least-squares fit, shrunk
-        towards the (feasible) prior mean until it is feasible.  SLSQP works on
-        a growing subset of the constraints (every 32nd row plus those found
-        violated): most of the ~1300 rows per channel are far from active and
-        SLSQP's cost grows with their number.  When SLSQP stops at once or
-        fails (it can, from a start where the objective is ~1e5), the start is
-        refined by an unconstrained L-BFGS-B run and SLSQP runs again; the
-        better feasible point is kept (``fallback=False`` skips this, e.g. for
-        a deliberately coarse solve with a small ``maxiter``).
+        Newton's method with the analytic Hessian first (:meth:`_newton`, 3–6
+        steps); if its unconstrained minimum satisfies every constraint it is
+        returned (``method="newton"``; the other settings do not apply).
+        Otherwise SLSQP runs from the start (``x0`` or :meth:`initial`, shrunk
+        towards the feasible prior mean) on a growing subset of the constraints
+        (every 32nd row plus those found violated).  When SLSQP stops at once
+        or fails, an unconstrained L-BFGS-B run refines the start and SLSQP runs
+        again; the better feasible point is kept (``fallback=False`` skips this).
         """
         t0 = time.perf_counter()
         with single_threaded_blas():

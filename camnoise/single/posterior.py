@@ -1,12 +1,12 @@
 """Posterior NLF bands by Markov chain Monte Carlo, calibrated on held-out images.
 
 :func:`sample_posterior` samples the posterior of the MAP's problem (the
-:class:`~camnoise.single.mapfit.MapFit` kept on the estimate), its envelope points
-counted by their effective sample size, with the chain of :mod:`camnoise.single.sampler`;
-the band model of :mod:`camnoise.single.bands` adds what the envelope does not see
-(processing discrepancy, extrapolation, quantization floor) and a calibrated scale.
-The result is a :class:`~camnoise.nlf.PosteriorNLF`: the median and an equal-tailed
-credible band per channel and bin (calibration: ``docs/single-image-estimator.md``).
+:class:`~camnoise.single.mapfit.MapFit` kept on the estimate) with the chain of
+:mod:`camnoise.single.sampler`, then maps every draw through the band model of
+:mod:`camnoise.single.bands`.  The result is a :class:`~camnoise.nlf.PosteriorNLF`:
+the median and an equal-tailed credible band per channel and bin.  The
+calibration of the ``DEFAULT_*`` constants (``tools/eval_coverage.py --calibrate``;
+refit whenever the estimator changes): ``docs/single-image-estimator.md``.
 
 Units: intensities and σ are in normalized units of the input's full scale.
 
@@ -14,6 +14,8 @@ References
 ----------
 C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
 Single Image", CVPR 2006, eqs. 9–13, doi:10.1109/CVPR.2006.207.
+D. Foreman-Mackey et al., "emcee: The MCMC Hammer", PASP 125, 2013,
+doi:10.1086/670067.
 """
 
 from __future__ import annotations
@@ -46,34 +48,19 @@ __all__ = [
 ]
 
 DEFAULT_INFLATION = 2.26
-"""Calibration factor c of the band: each draw's deviation from the per-bin posterior
-median is scaled by c.  Fitted on BSDS500 *train* images with the other band terms,
-validated on *test* (``docs/single-image-estimator.md``); refit whenever the estimator
-changes (``tools/eval_coverage.py --calibrate``)."""
-
+"""c: the calibrated scale of each draw's deviation from the per-bin median."""
 DEFAULT_ERROR_CORRELATION = 0.15
-"""ℓ: intensity range (normalized units) over which envelope points share their model
-error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
-
+"""ℓ: intensity range over which envelope points share their model error."""
 DEFAULT_DISCREPANCY_GAIN = 0.5
-"""λ₁ of the processing discrepancy: draws are multiplied by ``exp(λ z)`` (z > 0 × κ),
-``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
-(:func:`camnoise.single.bands.processing_excess`)."""
-
+"""λ₁ of the processing discrepancy ``λ = λ₁ max(0, ln(A / A₀))``."""
 DEFAULT_DISCREPANCY_REFERENCE = 8.0
-"""A₀: the correlation area below which no processing discrepancy is assumed (that of
-demosaiced, otherwise unprocessed noise)."""
-
+"""A₀: the correlation area of demosaiced, otherwise unprocessed noise."""
 DEFAULT_DISCREPANCY_SKEW = 3.0
-"""κ: the upper half of the discrepancy has scale κλ (split normal; the median is kept)."""
-
+"""κ: the upper half of the discrepancy has scale κλ."""
 DEFAULT_EXTRAPOLATION_GROWTH = 8.0
-"""g: outside the measured bins a draw's deviation from the median is scaled by
-``1 + g d``, d the intensity distance to the nearest measured bin."""
-
+"""g: outside the measured bins deviations are scaled by ``1 + g d``."""
 DEFAULT_MODEL_ERROR: float | None = None
-"""Relative model-error floor s of an envelope point in the sampled likelihood
-(None: the problem's own ``envelope_closeness``, the posterior of the MAP's problem)."""
+"""s of the sampled likelihood; None: the MAP problem's own ``envelope_closeness``."""
 
 _WARN_TAU = 10  # warn when a budget stopped the chain before this many τ
 
@@ -96,34 +83,32 @@ class PosteriorOptions:
         The chain stops once its post-burn-in length is at least this many
         integrated autocorrelation times τ of the slowest parameter.
     keep_draws : bool
-        Keep ``n_draws`` thinned curve draws (for :meth:`PosteriorNLF.band`).
+        Keep ``n_draws`` curve draws (for :meth:`PosteriorNLF.band`).
     n_draws : int
         How many curve draws to keep (evenly spaced over the chain), ≥ 1; more
-        for finer quantiles of the band, at the cost of memory.
+        for finer quantiles of other bands, at the cost of memory.
     model_error : float or None
         s of the sampled likelihood, ``e = σ̂ sqrt(1/(2k) + s²)``; None: the
         estimator's.
     inflation : float
         c ≥ 1: each draw's deviation from the per-bin median is multiplied by
-        c before the band is taken; 1 (with the band-model terms below at 0)
-        gives the raw posterior.
+        c; 1 (with the band-model terms below at 0) gives the raw posterior.
     error_correlation : float
-        ℓ ≥ 0, intensity range (normalized units) over which envelope points
-        share their model error: each point's model-error variance is
-        multiplied by the number of points of its channel within ℓ.
+        ℓ ≥ 0 (normalized intensity): each envelope point's model-error
+        variance is multiplied by the number of points of its channel within ℓ.
     discrepancy_gain, discrepancy_reference : float
-        λ₁ ≥ 0 and A₀ > 0 of the processing discrepancy: every draw
-        is multiplied by ``exp(λ z)``, z standard normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the
-        noise correlation area the estimator measured.
+        λ₁ ≥ 0 and A₀ > 0: every draw is multiplied by ``exp(λ z)``, z standard
+        normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the
+        estimator measured.
     discrepancy_skew : float
         κ ≥ 1: z > 0 is scaled by κ (the band reaches further up than down).
     extrapolation_growth : float
-        g ≥ 0: a draw's deviation from the median is scaled by ``1 + g d`` in
-        bins at intensity distance d from the nearest measured bin.
+        g ≥ 0: deviations are scaled by ``1 + g d`` at intensity distance d from
+        the nearest measured bin.
     bit_depth : int or None
-        Bit depth of the input for the quantization floor of the band; None:
-        from the image (its dtype, or the integer grid a float image lies on),
-        no floor for an NLF input.
+        Bit depth of the input for the band's quantization floor; None: from
+        the image (its dtype, or the integer grid a float image lies on), no
+        floor for an NLF input.
 
     Raises
     ------
@@ -152,42 +137,38 @@ class PosteriorOptions:
     bit_depth: int | None = None
 
     def __post_init__(self) -> None:
+        def integer(v: object) -> bool:
+            return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+        def number(v: object) -> bool:
+            return isinstance(v, int | float | np.floating | np.integer) and not isinstance(
+                v, bool)
+
         nw = self.n_walkers
-        if nw is not None and (isinstance(nw, bool) or not isinstance(nw, int | np.integer)
-                               or nw < 2 or nw % 2):
+        if nw is not None and (not integer(nw) or nw < 2 or nw % 2):
             msg = f"n_walkers must be None or an even integer >= 2; got {nw!r}"
             raise InvalidInputError(msg)
-        ms = self.max_steps
-        if isinstance(ms, bool) or not isinstance(ms, int | np.integer) or ms < 100:
-            msg = f"max_steps must be an integer >= 100; got {ms!r}"
-            raise InvalidInputError(msg)
-        nd = self.n_draws
-        if isinstance(nd, bool) or not isinstance(nd, int | np.integer) or nd < 1:
-            msg = f"n_draws must be an integer >= 1; got {nd!r}"
-            raise InvalidInputError(msg)
+        for name, least in (("max_steps", 100), ("n_draws", 1)):
+            v = getattr(self, name)
+            if not integer(v) or v < least:
+                msg = f"{name} must be an integer >= {least}; got {v!r}"
+                raise InvalidInputError(msg)
         names = ["min_tau_multiple", "discrepancy_reference"]
         names += [n for n in ("max_seconds", "model_error") if getattr(self, n) is not None]
         for name in names:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
+            if not number(v):
                 msg = f"{name} must be a finite number > 0; got {v!r}"
                 raise InvalidInputError(msg)
             check_positive(float(v), name)
-        for name in ("inflation", "discrepancy_skew"):
-            c = getattr(self, name)
-            if (isinstance(c, bool) or not isinstance(c, int | float)
-                    or not np.isfinite(c) or c < 1):
-                msg = f"{name} must be a finite number >= 1; got {c!r}"
-                raise InvalidInputError(msg)
-        for name in ("error_correlation", "discrepancy_gain", "extrapolation_growth"):
+        for name, least in (("inflation", 1), ("discrepancy_skew", 1), ("error_correlation", 0),
+                            ("discrepancy_gain", 0), ("extrapolation_growth", 0)):
             v = getattr(self, name)
-            if (isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer)
-                    or not np.isfinite(v) or v < 0):
-                msg = f"{name} must be a finite number >= 0, e.g. 0; got {v!r}"
+            if not number(v) or not np.isfinite(v) or v < least:
+                msg = f"{name} must be a finite number >= {least}, e.g. {least}; got {v!r}"
                 raise InvalidInputError(msg)
         b = self.bit_depth
-        if b is not None and (isinstance(b, bool) or not isinstance(b, int | np.integer)
-                              or not 1 <= b <= 32):
+        if b is not None and (not integer(b) or not 1 <= b <= 32):
             msg = f"bit_depth must be None or an integer in 1..32, e.g. 8; got {b!r}"
             raise InvalidInputError(msg)
 
@@ -257,27 +238,15 @@ def sample_posterior(
 
     Notes
     -----
-    The sampled density is minus the objective of eq. 10 of Liu et al.: the
-    lower-envelope likelihood (eq. 9), the PCA prior and the RGB similarity
-    (eqs. 11–12), with the constraints (eq. 13: σ ≥ 0 and the derivative
-    bounds) giving ``-inf``; each envelope point's model error is shared with
-    its neighbours within ``error_correlation`` (effective counts).  The band
-    is a calibrated band: every draw goes through the band model of
-    :mod:`camnoise.single.bands` — its deviation from the per-bin median
-    scaled by ``inflation`` (and by ``1 + g d`` at distance d outside the
-    measured bins), a split-normal processing discrepancy ``exp(λ z)`` read
-    from the noise correlation area, the quantization floor of the input's
-    bit depth — and the band is that of the resulting draws, the median the envelope posterior's
-    (``diagnostics``: ``processing_excess``, ``discrepancy_scale``,
-    ``quantization_floor``, ``n_measured_bins``).  The constants are fitted by
-    ``tools/eval_coverage.py --calibrate`` (``docs/single-image-estimator.md``).
-
-    References
-    ----------
-    C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a
-    Single Image", CVPR 2006, eqs. 9–13, doi:10.1109/CVPR.2006.207.
-    D. Foreman-Mackey et al., "emcee: The MCMC Hammer", PASP 125, 2013,
-    doi:10.1086/670067.
+    The sampled density is minus the objective of eq. 10 of Liu et al. (the
+    envelope likelihood, the PCA prior and the RGB similarity; ``-inf`` outside
+    the constraints of eq. 13), each envelope point's model error shared with
+    its neighbours within ``error_correlation``.  Every draw then goes through
+    the band model (:mod:`camnoise.single.bands`): its deviation from the
+    per-bin median scaled by ``inflation`` and by ``1 + g d`` outside the
+    measured bins, a split-normal processing discrepancy, the quantization
+    floor.  The band is that of the resulting draws; the median stays the
+    envelope posterior's.
 
     Examples
     --------
@@ -303,7 +272,11 @@ def sample_posterior(
     t_map = time.perf_counter() - t0
     with single_threaded_blas():
         target = _target(map_nlf, sopts.model_error, sopts.error_correlation)
-        model, band_info = _band_model(map_nlf, sopts, bits, gen)
+        model, band_info = bands.band_model(
+            map_nlf, inflation=float(sopts.inflation), gain=float(sopts.discrepancy_gain),
+            reference=float(sopts.discrepancy_reference),
+            growth=float(sopts.extrapolation_growth), bits=bits,
+            seed=int(gen.integers(2**63 - 1)), skew=float(sopts.discrepancy_skew))
         med, lo, hi, draws, diag = _sample_target(
             target, credibility=float(credibility), rng=gen, options=sopts, progress=progress,
             band_model=model,
@@ -443,14 +416,13 @@ def _sample_target(
     rng: np.random.Generator,
     options: PosteriorOptions,
     progress: bool,
-    band_model: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    band_model: Callable[[np.ndarray, np.ndarray], np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, dict[str, Any]]:
-    """Sample ``target`` and summarize its curves (the emcee-facing core).
+    """Sample ``target``; return the median, band, kept draws and diagnostics.
 
-    Without ``band_model``, ``inflation`` c scales every curve draw's deviation
-    from the per-bin posterior median by c (then clips at 0) before the band
-    is taken.  ``band_model(curves, median)`` instead maps the draws of shape
-    (n, C, 256) to the band's draws, whose quantiles are returned with the median.
+    ``band_model(curves, median)`` maps the curve draws of shape (n, C, 256) to
+    the band's draws; its terms are median-zero, so the median stays the
+    envelope posterior's.
     """
     d = target.ndim
     o = options
@@ -458,10 +430,8 @@ def _sample_target(
     if nw < 2 * d or nw % 2:
         msg = f"n_walkers must be even and >= 2 * n_params = {2 * d}; got {o.n_walkers}"
         raise InvalidInputError(msg)
-    inflation = float(o.inflation)
     res = run_chain(
-        target, rng=rng, n_walkers=nw,
-        max_steps=int(o.max_steps),
+        target, rng=rng, n_walkers=nw, max_steps=int(o.max_steps),
         max_seconds=float("inf") if o.max_seconds is None else float(o.max_seconds),
         min_tau_multiple=float(o.min_tau_multiple), progress=progress,
     )
@@ -469,38 +439,18 @@ def _sample_target(
     if not np.all(np.isfinite(curves)):
         msg = "posterior draws produced non-finite NLF curves"
         raise EstimationError(msg, partial=res.diagnostics)
-    med, lo, hi = _summarize(curves, credibility)
+    med, _, _ = _summarize(curves, credibility)
+    curves = band_model(curves, med)
+    _, lo, hi = _summarize(curves, credibility)
+    med = np.clip(med, lo, hi)
     draws = None
-    if band_model is not None:
-        curves = band_model(curves, med)
-        # the band model's terms are median-zero: the median stays the envelope posterior's
-        _, lo, hi = _summarize(curves, credibility)
-        med = np.clip(med, lo, hi)
-        inflation = 1.0  # the band model carries it
     if o.keep_draws:
         n = curves.shape[0]
         draws = curves[np.linspace(0, n - 1, min(n, o.n_draws)).round().astype(np.int64)]
-    if inflation != 1.0:
-        # Quantiles commute with the monotone map x -> max(0, med + c (x - med)), so the
-        # band of the inflated draws is the inflated band (no second pass over the draws).
-        lo = np.maximum(med + inflation * (lo - med), 0.0)
-        hi = med + inflation * (hi - med)
-        if draws is not None:
-            draws = np.maximum(med + inflation * (draws - med), 0.0)
     diag = dict(res.diagnostics)
     diag["n_draws_summarized"] = int(curves.shape[0])
     diag["inflation"] = float(o.inflation)
     return med, lo, hi, draws, diag
-
-
-def _band_model(
-    nlf: NLF, o: PosteriorOptions, bits: int | None, rng: np.random.Generator,
-) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
-    """Return the map from envelope-curve draws to band draws, and its diagnostics."""
-    return bands.band_model(
-        nlf, inflation=float(o.inflation), gain=float(o.discrepancy_gain),
-        reference=float(o.discrepancy_reference), growth=float(o.extrapolation_growth),
-        bits=bits, seed=int(rng.integers(2**63 - 1)), skew=float(o.discrepancy_skew))
 
 
 def _input_bits(x: Any) -> int | None:
@@ -518,7 +468,6 @@ def _input_bits(x: Any) -> int | None:
 def _default_walkers(d: int) -> int:
     n = max(32, 2 * d + 2)
     return n + (n % 2)
-
 
 
 def _hessians(
@@ -546,7 +495,6 @@ def _hessians(
     if not (np.all(np.isfinite(Ho)) and np.all(np.isfinite(Hp))):
         return None, None
     return Ho - Hp, Hp
-
 
 
 def _inside(prob: MAPProblem, x: np.ndarray) -> np.ndarray:

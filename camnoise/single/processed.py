@@ -1,33 +1,17 @@
 """In-camera-processed noise: the ratio of the pixel-average σ to the lower envelope's.
 
-A lower envelope reads the quietest blocks at each intensity.  In an image of
-plain (demosaiced) sensor noise every block carries the same noise, and the
-envelope curve is the noise level function.  In-camera processing (JPEG's
-quantizer, denoising that is strongest in flat areas, tone curves) makes the
-noise at one intensity vary across the image: the envelope then reads a low
-quantile of that spread while a stack of repeated exposures averages all
-pixels, so the envelope curve reads low.
+A lower envelope reads the quietest blocks at each intensity.  In-camera
+processing (JPEG, denoising strongest in flat areas, tone curves) makes the
+noise at one intensity vary across the image, so the envelope curve reads low
+against the pixel average a stack of exposures measures.  The correction
+multiplies channel c's curve by ``exp(w · ρ_c(I))``: ``w`` in [0, 1] a ramp in
+the log of the noise's mean correlation area A (0 up to :data:`AREA_START`,
+demosaiced sensor noise; 1 from ``AREA_START + AREA_WIDTH``, JPEG-processed
+noise), ``ρ_c(I) = b₀ + b₁ I + b₂ I² + b₃ (ln A_c − mean_c ln A_c)`` clipped to
+``[RHO_MIN, RHO_MAX]``.  The constants are fitted on real noisy / multi-frame-mean
+pairs, cross-validated by camera (``tools/results/processing-simulator.md``).
 
-The correction multiplies the envelope curve of channel c by
-``exp(w · ρ_c(I))`` with
-
-* ``w`` in [0, 1], the *processing weight*: a ramp in the log of the noise's
-  correlation area A (mean over channels) that the estimator measured from its
-  residuals, 0 up to :data:`AREA_START` (demosaiced sensor noise, whose area
-  stays below it), 1 from ``AREA_START + AREA_WIDTH`` (JPEG-processed noise);
-* ``ρ_c(I) = b₀ + b₁ I + b₂ I² + b₃ (ln A_c − mean_c ln A_c)``: a level and an
-  intensity profile (the tone curve compresses the dark and bright ends), and
-  the channel's disagreement in correlation area (a channel whose noise is
-  less correlated, typically green, is less smoothed and needs less
-  correction), clipped to ``[RHO_MIN, RHO_MAX]``.
-
-The constants are fitted on real noisy / multi-frame-mean pairs (a weighted
-least-absolute fit of log(truth / envelope curve) per bin, cross-validated by
-camera, with synthetic demosaiced images as a fold that must stay unchanged);
-the fit and what it gives are in ``tools/results/processing-simulator.md``.
-
-Units: intensities in normalized units of the input's full scale; the ratio
-is dimensionless.
+Units: intensities in normalized units of the input's full scale.
 """
 
 from __future__ import annotations
@@ -46,15 +30,13 @@ __all__ = [
 ]
 
 AREA_START = 2.05
-"""ln A below which the noise is taken as unprocessed (A ≈ 7.8 px²; demosaiced sensor
-noise of the simulator measures ln A ≤ 1.95, the real JPEG pairs 2.0–2.6)."""
+"""ln A below which the noise is taken as unprocessed (A ≈ 7.8 px²)."""
 
 AREA_WIDTH = 0.25
 """Width in ln A of the ramp of the processing weight from 0 to 1."""
 
 COEFFICIENTS = (0.258, -0.979, 1.268, 1.031)
-"""b₀, b₁, b₂, b₃ of ρ_c(I) (log ratio of the pixel-average σ to the envelope σ at full
-processing weight)."""
+"""b₀, b₁, b₂, b₃ of ρ_c(I)."""
 
 RHO_MIN, RHO_MAX = -0.4, 0.7
 """Bounds of ρ_c(I): the correction stays within a factor 0.67–2."""

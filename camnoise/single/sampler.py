@@ -1,11 +1,9 @@
 """The Markov chain behind the posterior bands: emcee with an adapted independence proposal.
 
-:func:`run_chain` starts an :class:`emcee.EnsembleSampler` in a feasible ball
-around the MAP coefficients, adapts a Gaussian independence proposal during
-burn-in, and runs in chunks until the chain is at least ``min_tau_multiple``
-integrated autocorrelation times long (or a step/time budget is hit).  What
-it samples is a :class:`Target` (log likelihood, log prior, constraints);
-:mod:`camnoise.single.posterior` builds it from a MAP fit.
+:func:`run_chain` samples a :class:`Target` (built by
+:mod:`camnoise.single.posterior` from a MAP fit) from a feasible ball around the
+MAP coefficients, until the chain is ``min_tau_multiple`` autocorrelation times
+long or a step/time budget is hit.
 
 References
 ----------
@@ -32,17 +30,15 @@ __all__ = ["ChainResult", "Target", "curvature_scale", "run_chain"]
 _MAX_SUMMARY_DRAWS = 3000  # draws kept for the band (evenly spaced over the thinned chain)
 
 
-# --------------------------------------------------------------------------- target
 @dataclass(frozen=True)
 class Target:
-    """What the sampler needs from a problem (built by :mod:`camnoise.single.posterior`).
+    """What the sampler needs from a problem.
 
     ``loglik`` and ``logprior`` take X of shape (n, d) and return (n,), with
-    ``-inf`` outside the constraints (either may carry the constraints).
-    ``curves`` maps X of shape (n, d) to σ curves of shape (n, C, 256).
-    ``hess_lik`` and ``hess_prior``, when known, are the Hessians of minus
-    the log likelihood and minus the log prior at ``x_map`` (Laplace
-    approximation, constraints ignored); they shape the starting ensemble.
+    ``-inf`` outside the constraints (either may carry them); ``curves`` maps X
+    to σ curves of shape (n, C, 256); ``hess_lik`` and ``hess_prior``, when
+    known, are the Hessians of minus the log likelihood and minus the log prior
+    at ``x_map`` (Laplace approximation): they shape the starting ensemble.
     """
 
     loglik: Callable[[np.ndarray], np.ndarray]
@@ -102,7 +98,6 @@ class ChainResult:
     diagnostics: dict[str, Any]
 
 
-# --------------------------------------------------------------------------- walkers
 def _initial_walkers(
     logp: Callable[[np.ndarray], np.ndarray],
     x0: np.ndarray,
@@ -192,11 +187,9 @@ def curvature_scale(
     return out
 
 
-# --------------------------------------------------------------------------- chain
 _ADAPT_DE_STEPS = 200  # phase A: differential-evolution exploration from the ball
 _ADAPT_IND_STEPS = 300  # phase B: independence moves, to re-estimate the proposal
 _ADAPT_ROUNDS = 3  # phase B refits the proposal this many times
-_PROPOSAL_INFLATION = 1.0  # proposal scale relative to the posterior covariance
 _P_INDEPENDENCE = 0.9  # weight of the independence move in phases B and C
 _TRUNCATION_TRIES = 8  # redraw rounds for infeasible independence proposals
 
@@ -275,7 +268,7 @@ def _production_moves(
 ) -> list[tuple[Any, float]]:
     import emcee
 
-    move = _independence_move(mean, cov * _PROPOSAL_INFLATION**2, feasible)
+    move = _independence_move(mean, cov, feasible)
     return [(move, _P_INDEPENDENCE), (emcee.moves.DEMove(), 1.0 - _P_INDEPENDENCE)]
 
 
@@ -392,8 +385,8 @@ def run_chain(
     diagnostics: dict[str, Any] = {
         "sampler": (
             "emcee.EnsembleSampler(vectorize=True): burn-in DEMove+StretchMove, then "
-            f"independence MHMove (Gaussian fitted to the burn-in, scale "
-            f"{_PROPOSAL_INFLATION}) {_P_INDEPENDENCE} + DEMove {1 - _P_INDEPENDENCE:.1f}"
+            f"independence MHMove (Gaussian fitted to the burn-in) {_P_INDEPENDENCE} + "
+            f"DEMove {1 - _P_INDEPENDENCE:.1f}"
         ),
         "n_walkers": int(n_walkers),
         "n_params": int(d),

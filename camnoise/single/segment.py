@@ -24,66 +24,23 @@ from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import CELL, block_stats, cell_moments
+from camnoise.single.correlation import Correlation, measure_correlation, weak_texture_correlation
 from camnoise.single.finescale import (
     fine_block_sums,
     fine_replace,
     less_rounding,
-    less_shared,
-    patch_fine_ratio,
     quantization_variance,
 )
 from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
 from camnoise.single.texture import pair_scale, subtract_texture
-from camnoise.single.weaktex import weak_texture_correlation
 
 __all__ = [
-    "MIN_SIZE",
-    "BlockSamples",
-    "Correlation",
-    "check_tileable",
-    "clip_levels",
-    "extract",
-    "extract_samples",
-    "prepare_image",
-    "subset",
-    "take_tiles",
-    "tile_grid",
+    "MIN_SIZE", "BlockSamples", "check_tileable", "clip_levels", "extract", "extract_samples",
+    "prepare_image", "subset", "take_tiles", "tile_grid",
 ]
 
 MIN_SIZE = 32
 """Smallest image side (rows and columns) the estimator accepts."""
-
-_CORR_LAG = 3  # autocorrelation window half-width in pixels
-_CORR_BLOCKS = 32  # smooth blocks pooled per channel for the correlation
-_CORR_POOL = 4
-"""With fine samples, the correlation blocks are the least texture-dominated of this
-many times as many lowest-σ̂ candidates per intensity bin."""
-
-
-@dataclass(frozen=True)
-class Correlation:
-    """Spatial correlation of the noise, measured on the smoothest blocks' residuals.
-
-    Attributes
-    ----------
-    area : ndarray of shape (C,)
-        ``Σ ρ(lag)`` over the (2L−1)² inner lag window (L = 3), after a
-        constant offset measured on the outer ring (residual texture) is
-        removed: a fit with p parameters loses ``p·area`` degrees of freedom.
-    area2 : ndarray of shape (C,)
-        ``Σ ρ(lag)²``: the factor by which correlation inflates the variance of
-        a sample variance; ``k_eff = k / area2``.
-    rho : ndarray of shape (C, 2L+1, 2L+1)
-        The correlation coefficients per lag (rows, columns).
-    n_blocks : int
-        Blocks (and weak-texture patches) the estimate pooled.
-    """
-
-    area: np.ndarray
-    area2: np.ndarray
-    rho: np.ndarray
-    n_blocks: int
-
 
 @dataclass(frozen=True)
 class BlockSamples:
@@ -275,144 +232,6 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
     return take_tiles(img, pick)
 
 
-def _correlation(
-    tiles: np.ndarray, origins: np.ndarray, b: int, mean: np.ndarray, rss: np.ndarray,
-    ok: np.ndarray, fine: bool = False,
-) -> Correlation:
-    """Residual autocorrelation pooled over the smoothest blocks of side ``b``.
-
-    Per channel and intensity bin (32 bins) the block with the lowest σ̂ is
-    taken; residuals of its affine fit, normalized to unit variance, are
-    correlated over a (2L+1)² lag window.  With ``fine`` (three channels),
-    each residual first has the part the other channels' residuals explain
-    taken out (texture, shared by R, G and B), and the blocks are, per bin,
-    those of :data:`_CORR_POOL` × as many lowest-σ̂ candidates with the
-    highest spacing-1 fine energy over residual energy in another channel
-    (texture, shared by the channels, lowers that ratio; ranking by the
-    channel's own ratio read the gain of demosaiced noise 12–21 % high on a
-    texture-free field, see :func:`_least_textured_blocks`).
-    """
-    from scipy.fft import irfft2, next_fast_len, rfft2
-
-    C = tiles.shape[-1]
-    L = _CORR_LAG
-    t = np.arange(b, dtype=np.float64) - (b - 1) / 2.0
-    rr, cc = np.meshgrid(t, t, indexing="ij")
-    design = np.stack([np.ones_like(rr).ravel(), rr.ravel(), cc.ravel()], axis=1)
-    pinv = np.linalg.pinv(design)
-    rho = np.zeros((C, 2 * L + 1, 2 * L + 1))
-    area = np.ones(C)
-    area2 = np.ones(C)
-    n_used = 0
-    sig = np.sqrt(rss / (b * b - 3))
-    for c in range(C):
-        good = ok[:, c] & (sig[:, c] > 0)
-        if not good.any():
-            continue
-        idx = np.flatnonzero(good)
-        bins = np.minimum((mean[idx, c] * 32).astype(int), 31)
-        order = np.lexsort((sig[idx, c], bins))
-        sb = bins[order]
-        start = np.r_[0, np.flatnonzero(sb[1:] != sb[:-1]) + 1]
-        rank = np.arange(sb.size) - np.repeat(start, np.diff(np.r_[start, sb.size]))
-        per_bin = max(1, -(-_CORR_BLOCKS // start.size))
-        if not fine:
-            chosen = idx[order[rank < per_bin]]
-            o = origins[chosen]
-            rr_i = o[:, 1, None] + np.arange(b)[None, :]
-            cc_i = o[:, 2, None] + np.arange(b)[None, :]
-            patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
-            flat = patches.reshape(len(chosen), -1)
-            res = (flat - (flat @ pinv.T) @ design.T).reshape(-1, b, b)
-        else:
-            res = _least_textured_blocks(tiles, origins, idx, order, rank, bins, b, c,
-                                         per_bin, design, pinv, rss)
-        if not len(res):
-            continue
-        res = res.reshape(len(res), -1)
-        v = res.var(axis=1)
-        keep = v > 0
-        if not keep.any():
-            continue
-        res = (res[keep] / np.sqrt(v[keep])[:, None]).reshape(-1, b, b)
-        den = float(res.shape[0])
-        n_used += int(den)
-        # Σ over blocks and positions of res(p) res(p + lag), all lags at once: the
-        # power spectrum of the zero-padded residuals (padding ≥ L: no wrap-around),
-        # then divided by the positions each lag has, (b − |dr|)(b − |dc|).
-        n_fft = next_fast_len(b + L, real=True)
-        spec = rfft2(res, s=(n_fft, n_fft))
-        acf = irfft2(np.sum(spec.real**2 + spec.imag**2, axis=0), s=(n_fft, n_fft))
-        lags = np.arange(-L, L + 1)
-        win = acf[np.ix_(lags % n_fft, lags % n_fft)]
-        count = (b - np.abs(lags))[:, None] * (b - np.abs(lags))[None, :]
-        num = win / count
-        r_res = num / den
-        # An affine fit's residuals are correlated less than the noise: each lag
-        # loses about 3·A/k (A the correlation area, k = b²).  Undo that bias.
-        k = float(b * b)
-        n_lag = r_res.size
-        a_res = float(r_res.sum())
-        a_true = a_res / max(1.0 - (3.0 * n_lag - 3.0 * a_res) / k, 0.5)
-        beta = 3.0 * a_true / k
-        r = r_res * (1.0 - beta) + beta
-        # Residual texture in the "smooth" blocks adds a roughly constant
-        # correlation at every lag; measure it on the outer ring (lag L, where
-        # demosaicing leaves none) and remove it from the inner window.
-        ring = np.ones_like(r, dtype=bool)
-        ring[1:-1, 1:-1] = False
-        base = max(0.0, float(r[ring].mean()))
-        r = (r - base) / (1.0 - base)
-        r[L, L] = 1.0
-        rho[c] = r
-        inner = r[1:-1, 1:-1]
-        area[c] = max(1.0, float(inner.sum()))
-        area2[c] = max(1.0, float((inner**2).sum()))
-    return Correlation(area=area, area2=area2, rho=rho, n_blocks=n_used)
-
-
-def _least_textured_blocks(
-    tiles: np.ndarray, origins: np.ndarray, idx: np.ndarray, order: np.ndarray,
-    rank: np.ndarray, bins: np.ndarray, b: int, c: int, per_bin: int,
-    design: np.ndarray, pinv: np.ndarray, rss: np.ndarray,
-) -> np.ndarray:
-    """Affine-fit residuals (n, b, b) of channel ``c`` for the correlation, texture-robust.
-
-    Among :data:`_CORR_POOL` × ``per_bin`` lowest-σ̂ candidate blocks per intensity
-    bin, the ``per_bin`` with the highest spacing-1 fine-to-residual energy ratio
-    are the least texture-dominated (texture lowers the ratio).  The ratio is
-    taken in *another* channel (G for R and B, R for G): texture is shared by
-    R, G and B, the noise is not, so the choice avoids texture without
-    preferring, on pure noise, the realisations of channel ``c`` with the most
-    high-frequency energy (the least correlated ones, which read the gain of
-    correlated noise high).  Both other channels together gave the same
-    accuracy at twice the cost; a grey image ranks by its own ratio.
-    Each residual has the part the other channels' residuals explain taken out
-    (:func:`~camnoise.single.finescale.less_shared`).
-    """
-    cand = order[rank < per_bin * _CORR_POOL]
-    cb = bins[cand]
-    oc = origins[idx[cand]]
-    pr = oc[:, 1, None] + np.arange(b)[None, :]
-    pc = oc[:, 2, None] + np.arange(b)[None, :]
-    pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # (n, b, b, C)
-    C = pt.shape[-1]
-    others = [d for d in range(C) if d != c] or [c]
-    rank_by = 1 if C == 3 and c != 1 else others[0]
-    score = patch_fine_ratio(pt[..., rank_by], rss[idx[cand], rank_by])
-    o2 = np.lexsort((-score, cb))
-    sb2 = cb[o2]
-    start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
-    rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
-    sel = o2[rank2 < per_bin]
-    flat3 = pt[sel].reshape(len(sel), b * b, C)
-    res3 = flat3 - design @ (pinv @ flat3)
-    res = res3[..., c]
-    if C == 3:
-        res = less_shared(res, res3[..., others])
-    return res.reshape(-1, b, b)
-
-
 def extract(
     f: np.ndarray, options: EstimateOptions, *, image_shape: tuple[int, int] | None = None,
 ) -> BlockSamples:
@@ -428,7 +247,7 @@ def extract(
     the noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`);
     ``remove_quantization`` (the 8-bit rounding's Δ²/12 out of every sample).
     The correlation is re-measured on weak-texture patches where the block
-    reading is white-ish (:func:`camnoise.single.weaktex.weak_texture_correlation`).
+    reading is white-ish (:func:`camnoise.single.correlation.weak_texture_correlation`).
     """
     C = f.shape[-1]
     tiles = f if f.ndim == 4 else f[None]
@@ -457,9 +276,8 @@ def extract(
         origin = np.concatenate([p[3] for p in parts])
         per_size.append((b, mean, rss, ok, origin))
     b, mean, rss, ok, origin = per_size[-1]
-    corr = _correlation(tiles, origin, b, mean, rss, ok, fine=fine)
-    r_w, a_w, a2_w, n_w = weak_texture_correlation(tiles, lo, hi, corr.rho, corr.area, corr.area2)
-    corr = Correlation(area=a_w, area2=a2_w, rho=r_w, n_blocks=corr.n_blocks + n_w)
+    corr = weak_texture_correlation(
+        tiles, lo, hi, measure_correlation(tiles, origin, b, mean, rss, ok, fine=fine))
     I_l, s_l, k_l, ch_l, ke_l, rho_l = [], [], [], [], [], []
     n_par = 3.0 if options.fit_order == 1 else 6.0
     fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_z if use_cross else None,

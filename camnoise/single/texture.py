@@ -1,11 +1,10 @@
 """Texture across colour channels: subtraction of the shared part, and the texture test.
 
-Texture is common to R, G and B (up to a gain), while camera noise is nearly
-independent between channels (or has a fixed colour-matrix correlation).  A
-block's residual cross products therefore tell texture from noise: the shared
-part can be taken out of each block's residual variance
-(:func:`subtract_texture`), and blocks still correlated above the image's
-noise baseline can be left out of the lower envelope (:func:`texture_keep`).
+Texture is common to R, G and B (up to a gain), camera noise nearly independent
+between channels, so a block's residual cross products tell texture from noise:
+the shared part can be taken out of the residual variance
+(:func:`subtract_texture`), and blocks still correlated above the image's noise
+baseline left out of the envelope (:func:`texture_keep`).
 """
 
 from __future__ import annotations
@@ -41,25 +40,20 @@ def subtract_texture(
     """Remove the texture shared by R, G and B from each block's RSS.
 
     One-factor model per block: residual cross products
-    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T`` (noise with the camera's own
-    cross-channel correlation ρ0, plus texture ``a_c t`` common to the
-    channels up to a gain), so the texture part of channel R is
-    ``X'_RG X'_RB / X'_GB`` with ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B):
-    three equations, three unknowns, the classic identified one-factor case.
-    ρ0 per pair is the :data:`TEXTURE_BASE_PCT` percentile of the blocks'
-    correlations plus :data:`TEXTURE_BASE_Z`/√k_eff, floored at 0 (0 for
-    independent channel noise, the colour matrix's correlation on a real
-    camera).  Only blocks whose three pair correlations all exceed
-    ``ρ0 + z/√k_eff`` are corrected (a pure-noise block's correlation is
-    within ~1/√k_eff of ρ0), and at most :data:`TEXTURE_CAP` of the RSS is
-    removed.  Thresholds: ``docs/single-image-estimator.md``.
+    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T`` (noise of the camera's own
+    cross-channel correlation ρ0, plus texture common to the channels up to a
+    gain), so channel R's texture part is ``X'_RG X'_RB / X'_GB`` with
+    ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B).  ρ0 per pair is the
+    :data:`TEXTURE_BASE_PCT` percentile of the blocks' correlations plus
+    :data:`TEXTURE_BASE_Z`/√k_eff, floored at 0.  Only blocks whose three pair
+    correlations all exceed ``ρ0 + z/√k_eff`` are corrected, by at most
+    :data:`TEXTURE_CAP` of the RSS.
 
     Parameters
     ----------
-    rss : ndarray (n, 3)
-        Residual sums of squares per block and channel.
-    xr : ndarray (n, 3)
-        Residual cross products of the channel pairs :data:`PAIRS`.
+    rss, xr : ndarray (n, 3)
+        Residual sums of squares per block and channel; cross products of the
+        channel pairs :data:`PAIRS`.
     ok : ndarray (n, 3) of bool
         Blocks usable per channel (the baseline uses blocks usable in all).
     k_eff : float

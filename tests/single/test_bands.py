@@ -106,10 +106,6 @@ def test_band_model_pieces_act_as_documented():
     assert np.median(ls) == pytest.approx(0.0, abs=0.02)
     np.testing.assert_allclose(np.quantile(ls, [0.05, 0.95]),
                                [-0.3 * 1.645, 2.5 * 0.3 * 1.645], atol=0.04)
-    half = bands.apply_band_model(curves, med, inflation=1.0, extrapolation_growth=0.0,
-                                  discrepancy=0.3, distance=dist, floor=0.0,
-                                  rng=np.random.default_rng(1), discrepancy_weight=0.5)
-    assert np.mean(half[:, 0, 0] == curves[:, 0, 0]) == pytest.approx(0.5, abs=0.03)
     floored = bands.apply_band_model(curves, med, inflation=30.0, extrapolation_growth=0.0,
                                      discrepancy=0.0, distance=dist, floor=0.004,
                                      rng=np.random.default_rng(0))

@@ -1,4 +1,4 @@
-"""Outside the data: the nearest camera curves and the local prior (camnoise.single.extrapolate)."""
+"""Outside the data: the nearest camera curves (camnoise.single.extrapolate)."""
 
 import numpy as np
 

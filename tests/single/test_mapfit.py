@@ -69,23 +69,18 @@ def test_gradient_matches_finite_differences(problem):
     np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-4 * np.abs(num).max())
 
 
-def test_logpost_is_likelihood_plus_prior_inside_the_constraints(problem, estimate):
+def test_likelihood_plus_prior_is_minus_the_objective(problem, estimate):
     x = estimate.fit.x
     X = np.stack([x, x + 1e-3, -50 * np.ones_like(x), x])
-    lp = problem.logpost(X)
-    assert lp.shape == (4,)
-    assert np.isfinite(lp[0])
-    assert lp[0] == lp[3]
-    assert lp[2] == -np.inf  # far outside the positivity / derivative bounds
-    assert lp[0] == pytest.approx(-problem.objective(x))
-    ok = problem.feasible(X, tol=1e-12)
-    np.testing.assert_array_equal(ok, [True, True, False, True])
     parts = problem.log_likelihood(X) + problem.log_prior(X)
-    np.testing.assert_allclose(lp[ok], parts[ok], rtol=1e-12)
+    assert parts.shape == (4,)
+    assert parts[0] == parts[3]
+    assert parts[0] == pytest.approx(-problem.objective(x))
+    ok = problem.feasible(X, tol=1e-12)
+    np.testing.assert_array_equal(ok, [True, True, False, True])  # far outside the bounds
     # the prior is the quadratic -½‖z‖² w plus the RGB similarity: ≤ 0, 0 at the centre
     assert problem.log_prior(np.zeros((1, x.size)))[0] == 0.0
     assert np.all(problem.log_prior(X) <= 0)
-    assert problem.logpost(x).shape == ()
     assert problem.curves(X).shape == (4, 3, 256)
 
 

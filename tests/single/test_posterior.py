@@ -54,6 +54,7 @@ def _run(target: Target, *, seed: int = SEED_CHAIN, credibility: float = 0.9, **
     return _sample_target(
         target, credibility=credibility, rng=np.random.default_rng(seed),
         options=PosteriorOptions(**opts), progress=False,
+        band_model=lambda curves, median: curves,  # the raw posterior
     )
 
 

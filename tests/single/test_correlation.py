@@ -1,15 +1,15 @@
-"""Weak-texture patches: pure-noise statistics and the noise correlation measured on them."""
+"""The noise correlation: pure-noise statistics of patches, weak-texture re-measurement."""
 
 import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter
 from scipy.signal import correlate2d
 
-from camnoise.single import segment, weaktex
+from camnoise.single import correlation, segment
+from camnoise.single.correlation import Correlation, quadratic_stats, weak_texture_correlation
 from camnoise.single.finescale import fine_gain
 from camnoise.single.options import EstimateOptions
 from camnoise.single.segment import extract
-from camnoise.single.weaktex import quadratic_stats, weak_texture_correlation
 
 L = 3
 
@@ -61,7 +61,7 @@ def ripples(rows=256, cols=384, seed=3, amplitude=0.004):
 @pytest.mark.parametrize("kind", ["white", "blur"])
 def test_quadratic_stats_match_monte_carlo(rng, kind):
     rho = white_rho() if kind == "white" else blur_rho()
-    kx, ky = weaktex._grad_kernels(1)
+    kx, ky = correlation._grad_kernels(1)
     mean, var = quadratic_stats([kx, ky], rho)
     p = 32
     shape = (600, p + 1, p + 1, 1)
@@ -76,16 +76,16 @@ def test_quadratic_stats_match_monte_carlo(rng, kind):
 
 def test_fit_bias_matrix_predicts_the_residual_lag_products(rng):
     rho = blur_rho()
-    K = weaktex._fit_bias_matrix(weaktex.WT_CORR_PATCH, L)
+    K = correlation._fit_bias_matrix(correlation.WT_CORR_PATCH, L)
     pred = K @ rho.ravel()
-    p = weaktex.WT_CORR_PATCH
+    p = correlation.WT_CORR_PATCH
     x = blurred(rng, (20_000, p, p, 1))[..., 0].reshape(-1, p * p)
     t = np.arange(p) - (p - 1) / 2.0
     rr, cc = np.meshgrid(t, t, indexing="ij")
-    D = weaktex._design(rr, cc)
+    D = correlation._design(rr, cc)
     res = (x - x @ np.linalg.pinv(D).T @ D.T).reshape(-1, p, p)
     meas = []
-    for a, b in weaktex._lags(L).tolist():
+    for a, b in correlation._lags(L).tolist():
         x0 = res[:, max(0, a): p + min(0, a), max(0, b): p + min(0, b)]
         x1 = res[:, max(0, -a): p + min(0, -a), max(0, -b): p + min(0, -b)]
         meas.append(np.mean(x0 * x1))
@@ -98,7 +98,7 @@ def flat_correlation(noise):
     """The weak-texture correlation of ``noise`` (σ 0.01) on a flat grey field, every channel."""
     C = noise.shape[-1]
     x = 0.5 + 0.01 * noise
-    rho, _ = weaktex._weak_rho(x[None], np.zeros(C), np.ones(C), L, 32, list(range(C)))
+    rho, _ = correlation._weak_rho(x[None], np.zeros(C), np.ones(C), L, 32, list(range(C)))
     return rho
 
 
@@ -126,27 +126,25 @@ def test_the_reading_of_higher_gain_is_kept_where_the_block_reading_is_white_ish
     low = np.tile(white_rho(), (3, 1, 1))
     low[:, L, L - 1] = low[:, L, L + 1] = 0.15  # a texture-lowered reading: G ≈ 0.8
     assert 0.4 < fine_gain(low[0], 1)[0] < 0.9
-    rho, area, _, n = weak_texture_correlation(x, *clip, low, np.full(3, 1.3), np.full(3, 1.05))
-    assert n > 0
+    block = Correlation(np.full(3, 1.3), np.full(3, 1.05), low, 7)
+    got = weak_texture_correlation(x, *clip, block)
+    assert got.n_blocks > 7
     for c in range(3):  # replaced by the weak-texture reading of the white noise
-        assert fine_gain(rho[c], 1)[0] == pytest.approx(1.0, abs=0.02)
-        assert area[c] == pytest.approx(1.0, abs=0.2)
+        assert fine_gain(got.rho[c], 1)[0] == pytest.approx(1.0, abs=0.02)
+        assert got.area[c] == pytest.approx(1.0, abs=0.2)
     high = np.tile(white_rho(), (3, 1, 1))
     high[:, L, L - 1] = high[:, L, L + 1] = -0.05  # a reading above white: kept
-    rho, _, _, _ = weak_texture_correlation(x, *clip, high, np.ones(3), np.ones(3))
-    np.testing.assert_array_equal(rho, high)
+    got = weak_texture_correlation(x, *clip, Correlation(np.ones(3), np.ones(3), high, 7))
+    np.testing.assert_array_equal(got.rho, high)
     # correlated (demosaiced-like) readings are left alone, without re-measuring
-    smooth = np.tile(blur_rho(), (3, 1, 1))
-    out = weak_texture_correlation(x, *clip, smooth, np.full(3, 3.0), np.full(3, 2.0))
-    assert out[0] is smooth
-    assert out[3] == 0
+    smooth = Correlation(np.full(3, 3.0), np.full(3, 2.0), np.tile(blur_rho(), (3, 1, 1)), 7)
+    assert weak_texture_correlation(x, *clip, smooth) is smooth
 
 
 def both_readings(x, monkeypatch):
     """The block correlation alone, and the one the estimator adopts, of the image ``x``."""
     adopted = extract(x, EstimateOptions()).correlation
-    monkeypatch.setattr(segment, "weak_texture_correlation",
-                        lambda tiles, lo, hi, rho, area, area2: (rho, area, area2, 0))
+    monkeypatch.setattr(segment, "weak_texture_correlation", lambda tiles, lo, hi, block: block)
     return extract(x, EstimateOptions()).correlation, adopted
 
 
@@ -157,7 +155,7 @@ def test_adopted_correlation_on_texture_is_never_less_white_than_either_reading(
     img = ripples(amplitude=0.004)
     x = np.clip(img + 0.004 * rng.standard_normal(img.shape), 0, 1)
     block, adopted = both_readings(x, monkeypatch)
-    weak = weaktex._weak_rho(x[None], np.zeros(3), np.ones(3), L, 32, [0, 1, 2])[0]
+    weak = correlation._weak_rho(x[None], np.zeros(3), np.ones(3), L, 32, [0, 1, 2])[0]
     for c in range(3):
         g_b, g_a, g_w = (fine_gain(r[c], 1)[0] for r in (block.rho, adopted.rho, weak))
         assert g_w < g_b - 0.05  # the weak-texture reading is the one texture pulls down here
