@@ -23,7 +23,7 @@ from camnoise.single.texture import texture_keep
 
 __all__ = [
     "ENVELOPE_BIN_WIDTH", "ENVELOPE_METHODS", "FLAT_SIGMA", "MIXTURE_SMOOTH_FRACTION",
-    "MIXTURE_TEXTURE_RANGE", "Envelope", "EnvelopeSelection", "lower_envelope",
+    "MIXTURE_TEXTURE_RANGE", "N_ENVELOPE_BINS", "Envelope", "EnvelopeSelection", "lower_envelope",
     "select_envelope", "update_envelope",
 ]
 
@@ -42,6 +42,10 @@ MIXTURE_TEXTURE_RANGE = 1.5
 [0, R · median σ̂ of the bin]."""
 
 N_ENVELOPE_BINS = max(1, round(1.0 / ENVELOPE_BIN_WIDTH))
+
+_N_TAU = 24  # grid points of the mixture edge, refined by a parabola through the best three
+_MAX_PER_BIN = 300  # samples per bin the mixture edge looks at
+_LOG_SQRT_2PI = 0.5 * np.log(2 * np.pi)
 
 
 @dataclass(frozen=True)
@@ -252,14 +256,6 @@ def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None
         bin=np.asarray(bins[starts], dtype=np.int64),
         n_samples=np.asarray(ends - starts, dtype=np.int64), n_bins=n_bins,
     )
-
-
-_N_TAU = 24
-"""Grid points for the mixture edge, refined by a parabola through the best three
-(0.15 % RMS from a 400-point grid on the Table-1 image; the former 48-point grid
-without refinement: 0.35 %, at 1.6x the time)."""
-_MAX_PER_BIN = 300  # samples per bin the mixture edge looks at
-_LOG_SQRT_2PI = 0.5 * np.log(2 * np.pi)
 
 
 def _mixture_edges(
