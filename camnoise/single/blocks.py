@@ -10,11 +10,12 @@ offset from them.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["CELL", "PAIRS", "block_stats", "cell_moments"]
+__all__ = ["CELL", "PAIRS", "BlockFits", "block_fits", "block_stats", "cell_moments"]
 
 CELL = 4  # moments are accumulated over 4x4 cells, then summed into blocks
 _PART_FLAT = 0.125
@@ -95,24 +96,54 @@ def cell_moments(
     return out
 
 
-def block_stats(
-    moments: dict[str, np.ndarray], b: int, off: int, *, with_cross: bool = False
-) -> tuple[Any, ...]:  # the cross term is None without "X2" moments
-    """Polynomial fits over b×b blocks at offset ``off`` (both multiples of 4 px).
+@dataclass(frozen=True)
+class BlockFits:
+    """Polynomial fits over the b×b blocks of a grid.
 
-    Returns mean (n, C), RSS (n, C), ok (n, C) (no clipped pixel) and the block
-    origins (n, 3) = (tile, row, col) in pixels; with ``with_cross`` also the
-    residual cross products (n, 3) of the channel pairs :data:`PAIRS` (None
-    without the "X2" moments).
+    Attributes
+    ----------
+    size : int
+        b, the block side in pixels.
+    mean, rss : ndarray of shape (n, C)
+        Mean and residual sum of squares per block and channel.
+    ok : ndarray of shape (n, C), bool
+        No clipped pixel, and not partly made of constant cells.
+    origin : ndarray of shape (n, 3), int
+        (tile, row, col) of each block in pixels.
+    cross : ndarray of shape (n, 3) or None
+        Residual cross products of the channel pairs :data:`PAIRS` (None
+        without the cross moments).
     """
+
+    size: int
+    mean: np.ndarray
+    rss: np.ndarray
+    ok: np.ndarray
+    origin: np.ndarray
+    cross: np.ndarray | None
+
+
+def block_fits(moments: dict[str, np.ndarray], b: int) -> BlockFits:
+    """Fits over b×b blocks at the two grid offsets 0 and b/2 (rounded to whole cells)."""
+    parts = [block_stats(moments, b, off) for off in (0, CELL * ((b // 2) // CELL))]
+
+    def cat(name: str) -> Any:
+        got = [getattr(p, name) for p in parts]
+        return None if got[0] is None else np.concatenate(got)
+
+    return BlockFits(b, cat("mean"), cat("rss"), cat("ok"), cat("origin"), cat("cross"))
+
+
+def block_stats(moments: dict[str, np.ndarray], b: int, off: int) -> BlockFits:
+    """Polynomial fits over b×b blocks at offset ``off`` (both multiples of 4 px)."""
     J = moments["S"]
     n, Hc1, Wc1, C = J.shape
     m, o = b // CELL, off // CELL
     nr, nc = (Hc1 - 1 - o) // m, (Wc1 - 1 - o) // m
     if nr <= 0 or nc <= 0:
         e = np.zeros((0, C))
-        empty = (e, e, e.astype(bool), np.zeros((0, 3), dtype=np.int64))
-        return (*empty, np.zeros((0, 3)) if "X2" in moments else None) if with_cross else empty
+        return BlockFits(b, e, e, e.astype(bool), np.zeros((0, 3), dtype=np.int64),
+                         np.zeros((0, 3)) if "X2" in moments and C == 3 else None)
     ia = slice(o, o + nr * m, m)
     ib = slice(o + m, o + (nr + 1) * m, m)
     ja = slice(o, o + nc * m, m)
@@ -180,8 +211,6 @@ def block_stats(
     origin = np.stack(
         [ti.ravel(), CELL * (o + m * ri.ravel()), CELL * (o + m * ci.ravel())], axis=1
     )
-    out = (
-        (S / k).reshape(-1, C), np.maximum(rss, 0.0).reshape(-1, C), ok.reshape(-1, C), origin
-    )
-    return (*out, xrss) if with_cross else out
+    return BlockFits(b, (S / k).reshape(-1, C), np.maximum(rss, 0.0).reshape(-1, C),
+                     ok.reshape(-1, C), origin, xrss)
 

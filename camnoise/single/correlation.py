@@ -28,6 +28,7 @@ import numpy as np
 from scipy.fft import irfft2, next_fast_len, rfft2
 from scipy.special import gammaincinv
 
+from camnoise.single.blocks import BlockFits
 from camnoise.single.finescale import MIN_FINE_GAIN, fine_gain, less_shared, patch_fine_ratio
 
 __all__ = [
@@ -80,11 +81,8 @@ class Correlation:
     n_blocks: int
 
 
-def measure_correlation(
-    tiles: np.ndarray, origins: np.ndarray, b: int, mean: np.ndarray, rss: np.ndarray,
-    ok: np.ndarray, fine: bool = False,
-) -> Correlation:
-    """Residual autocorrelation pooled over the smoothest blocks of side ``b``.
+def measure_correlation(tiles: np.ndarray, fits: BlockFits, *, fine: bool = False) -> Correlation:
+    """Residual autocorrelation pooled over the smoothest of the blocks ``fits``.
 
     Per channel and intensity bin (32 bins) the lowest-σ̂ blocks are taken; the
     residuals of their affine fit, normalized to unit variance, are correlated
@@ -93,6 +91,7 @@ def measure_correlation(
     """
     C = tiles.shape[-1]
     L = _CORR_LAG
+    b, origins, mean, rss, ok = fits.size, fits.origin, fits.mean, fits.rss, fits.ok
     t = np.arange(b, dtype=np.float64) - (b - 1) / 2.0
     rr, cc = np.meshgrid(t, t, indexing="ij")
     design = np.stack([np.ones_like(rr).ravel(), rr.ravel(), cc.ravel()], axis=1)

@@ -54,19 +54,12 @@ class Envelope:
 
     Attributes
     ----------
-    channel : ndarray of shape (n,), int
-    intensity : ndarray of shape (n,)
-        Mean intensity of the samples that make the point.
-    sigma : ndarray of shape (n,)
-        Envelope σ̂ (> 0).
-    k : ndarray of shape (n,)
-        Effective sample count behind the point.
-    bin : ndarray of shape (n,), int
-        Envelope bin index.
-    n_samples : ndarray of shape (n,), int
-        Samples in the bin.
+    channel, bin, n_samples : ndarray of shape (n,), int
+        Channel, envelope bin (of ``n_bins`` over [0, 1]) and samples in the bin.
+    intensity, sigma, k : ndarray of shape (n,)
+        Mean intensity of the samples that make the point, the envelope σ̂ (> 0)
+        and the effective sample count behind it.
     n_bins : int
-        Number of envelope bins over [0, 1].
     """
 
     channel: np.ndarray
@@ -198,9 +191,9 @@ def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None
     samples : NoiseSamples
         Noise samples (:func:`camnoise.single.segment.extract_samples`).
     options : EstimateOptions, optional
-        ``envelope`` (the rule, :data:`ENVELOPE_METHODS`) and ``block_sizes``
-        (how many samples cover each pixel: two grid offsets per size);
-        default :class:`~camnoise.single.options.EstimateOptions`.
+        ``envelope`` (the rule, :data:`ENVELOPE_METHODS`: the paper's minimum
+        ``"min"``, or the maximum-likelihood edge ``"mixture"``) and
+        ``block_sizes`` (two grid offsets per size cover each pixel).
 
     Returns
     -------
@@ -208,13 +201,6 @@ def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None
         One point per channel and occupied bin (bins :data:`ENVELOPE_BIN_WIDTH`
         wide); empty when no sample is usable.  Samples with σ̂ below
         :data:`FLAT_SIGMA` are left out.
-
-    Notes
-    -----
-    ``"min"`` is the paper's envelope: the minimum-σ̂ sample, biased low by
-    about ``z_n / sqrt(2 k_eff)`` for n samples.  ``"mixture"`` (default) is
-    the maximum-likelihood lower edge of a two-part model of the bin's
-    samples (:func:`_envelope_mixture`).
 
     References
     ----------

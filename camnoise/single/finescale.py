@@ -20,11 +20,10 @@ Understanding 64(2), 300–302, 1996, doi:10.1006/cviu.1996.0060.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from camnoise.single.blocks import CELL, PAIRS
+from camnoise.single.blocks import CELL, PAIRS, BlockFits
 from camnoise.single.texture import subtract_texture
 
 __all__ = [
@@ -233,14 +232,13 @@ class FineChannel:
 
 
 def fine_block_sums(
-    tiles: np.ndarray, rho: np.ndarray, per_size: list[tuple[Any, ...]],
+    tiles: np.ndarray, rho: np.ndarray, per_size: list[BlockFits],
     texture_subtract: float | None, *, fine: bool,
 ) -> list[FineChannel | None]:
     """Per channel, the fine sums of the finest spacing seeing ≥ :data:`MIN_FINE_GAIN`.
 
     ``rho`` (C, 2L+1, 2L+1) is the measured noise correlation; ``per_size``
-    holds (b, mean, rss, ok, origin) per block size as in
-    :func:`camnoise.single.segment.extract`; with ``texture_subtract`` (z) the
+    holds the fits of every block size; with ``texture_subtract`` (z) the
     energy shared by R, G and B is taken out
     (:func:`camnoise.single.texture.subtract_texture`).  None for a channel
     without fine samples (``fine`` False, or no spacing passes enough noise).
@@ -261,12 +259,14 @@ def fine_block_sums(
         a2s = [fine_gain(rho[c], sc)[1] for c in range(C)]
         a2_sc = float(np.mean([v for v in a2s if np.isfinite(v)] or [1.0]))
         energy, count = [], []
-        for b, _, _, ok, _ in per_size:
+        for fits in per_size:
+            b = fits.size
             parts = [fine_sums(J, b, off) for off in (0, CELL * ((b // 2) // CELL))]
             cat = [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
             y2 = cat[0]
             if texture_subtract is not None and len(cat) > 2:
-                y2 = subtract_texture(y2, cat[2], ok, float(b) ** 2 / a2_sc, texture_subtract)
+                y2 = subtract_texture(y2, cat[2], fits.ok, float(b) ** 2 / a2_sc,
+                                      texture_subtract)
             energy.append(y2)
             count.append(cat[1])
         sums[sc] = (energy, count)

@@ -95,21 +95,12 @@ def interp_matrix(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
     return E
 
 
-def mills_ratio(
-    u: np.ndarray, log_cdf: np.ndarray | None = None, half_u2: np.ndarray | None = None,
-) -> np.ndarray:
-    """φ(u) / Φ(u), stable for very negative u.
+def mills_ratio(u: np.ndarray, log_cdf: np.ndarray, half_u2: np.ndarray) -> np.ndarray:
+    """φ(u) / Φ(u) from ``log Φ(u)`` and ``u²/2``, stable for very negative u.
 
     For u < −8 the direct form cancels two huge numbers; there the asymptotic
     series ``−u / (1 − 1/u² + 3/u⁴ − 15/u⁶)`` is exact to double precision.
-    ``log_cdf`` (``log Φ(u)``) and ``half_u2`` (``u²/2``) may be passed when the
-    caller has them already.
     """
-    u = np.asarray(u, dtype=np.float64)
-    if log_cdf is None:
-        log_cdf = log_ndtr(u)
-    if half_u2 is None:
-        half_u2 = 0.5 * u * u
     far = u < -8.0
     out = np.zeros_like(u)
     np.exp(-half_u2 - LOG_SQRT_2PI - log_cdf, out=out, where=~far)
@@ -471,8 +462,8 @@ class MAPProblem:
             return np.zeros(self.n_params)
 
     def solve(
-        self, x0: np.ndarray | None = None, *, maxiter: int = 200, ftol: float = 1e-7,
-        fallback: bool = True, newton: bool = True,
+        self, *, maxiter: int = 200, ftol: float = 1e-7, fallback: bool = True,
+        newton: bool = True,
     ) -> dict[str, Any]:
         """Minimise :meth:`objective` under the constraints (Newton, else SLSQP).
 
@@ -489,32 +480,25 @@ class MAPProblem:
         Newton's method with the analytic Hessian first (:meth:`_newton`, 3–6
         steps); if its unconstrained minimum satisfies every constraint it is
         returned (``method="newton"``; the other settings do not apply).
-        Otherwise SLSQP runs from the start (``x0`` or :meth:`initial`, shrunk
-        towards the feasible prior mean) on a growing subset of the constraints
+        Otherwise SLSQP runs from :meth:`initial`, shrunk towards the feasible
+        prior mean, on a growing subset of the constraints
         (every 32nd row plus those found violated).  When SLSQP stops at once
         or fails, an unconstrained L-BFGS-B run refines the start and SLSQP runs
         again; the better feasible point is kept (``fallback=False`` skips this).
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
-            out = self._solve(x0, maxiter, ftol, fallback, newton)
+            out = self._solve(maxiter, ftol, fallback, newton)
         out["time_s"] = time.perf_counter() - t0
         return out
 
-    def _solve(
-        self, x0: np.ndarray | None, maxiter: int, ftol: float = 1e-7, fallback: bool = True,
-        newton: bool = True,
-    ) -> dict[str, Any]:
+    def _solve(self, maxiter: int, ftol: float, fallback: bool, newton: bool) -> dict[str, Any]:
         from scipy.optimize import minimize
 
         A_full, b_full = self.constraint_matrix()
-        given = x0 is not None
-        start = np.asarray(x0, dtype=np.float64) if given else self.initial()
-        how = "given" if given else "least-squares"
-        if newton:
-            # Usually no constraint is active at the optimum (11 of 12 BSDS500 train
-            # images): then the unconstrained minimum is the answer and Newton's
-            # method with the analytic Hessian finds it in a few steps.
+        start = self.initial()
+        how = "least-squares"
+        if newton:  # usually no constraint is active at the optimum
             xn, conv, nit, nfev = self._newton(start)
             if conv and np.all(np.isfinite(xn)) and bool(self.feasible(xn)):
                 return {

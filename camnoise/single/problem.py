@@ -34,14 +34,9 @@ def build_problem(
         ``likelihood``, ``rgb_similarity`` (γ1, γ2) and ``components`` (m).
     prior_shift : array_like of shape (m,), optional
         Whitened coefficients that centre the prior on ``τ̄ + B·shift`` instead
-        of the training mean τ̄ (the local-prior re-solve); the parameters are
-        then relative to that centre.
+        of the training mean τ̄ (the parameters are then relative to it).
     prior_weight : float
         Multiplies the prior term ``½‖z‖²`` (1: eq. 11).
-
-    Returns
-    -------
-    MAPProblem
 
     Raises
     ------

@@ -23,7 +23,7 @@ from camnoise._typing import RNGLike
 from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
-from camnoise.single.blocks import CELL, block_stats, cell_moments
+from camnoise.single.blocks import block_fits, cell_moments
 from camnoise.single.correlation import Correlation, measure_correlation, weak_texture_correlation
 from camnoise.single.finescale import (
     fine_block_sums,
@@ -257,35 +257,23 @@ def extract(
     use_cross = C == 3 and (options.texture_test is not None or texture_z is not None)
     fine = options.fine_scale_samples
     moments = cell_moments(tiles, lo, hi, options.fit_order, cross=use_cross)
-    per_size = []
-    per_c_l: list[np.ndarray] = []
-    xr_l: list[np.ndarray] = []
-    for b in sorted({int(v) for v in options.block_sizes}):
-        parts = [block_stats(moments, b, off, with_cross=use_cross)
-                 for off in (0, CELL * ((b // 2) // CELL))]
-        mean = np.concatenate([p[0] for p in parts])
-        rss = np.concatenate([p[1] for p in parts])
-        ok = np.concatenate([p[2] for p in parts])
-        if use_cross:
-            xr = np.concatenate([p[4] for p in parts])
-            pr = np.clip(xr / pair_scale(rss), -1.0, 1.0)
-            per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
-                              (pr[:, 1] + pr[:, 2]) / 2], axis=1)
-            per_c_l.append(per_c)
-            xr_l.append(xr)
-        origin = np.concatenate([p[3] for p in parts])
-        per_size.append((b, mean, rss, ok, origin))
-    b, mean, rss, ok, origin = per_size[-1]
-    corr = weak_texture_correlation(
-        tiles, lo, hi, measure_correlation(tiles, origin, b, mean, rss, ok, fine=fine))
+    per_size = [block_fits(moments, b) for b in sorted({int(v) for v in options.block_sizes})]
+    corr = weak_texture_correlation(tiles, lo, hi, measure_correlation(tiles, per_size[-1],
+                                                                       fine=fine))
     I_l, s_l, k_l, ch_l, ke_l, rho_l = [], [], [], [], [], []
     n_par = 3.0 if options.fit_order == 1 else 6.0
     fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_z if use_cross else None,
                               fine=fine)
-    for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
+    for i_s, fits in enumerate(per_size):
+        b, mean, rss, ok = fits.size, fits.mean, fits.rss, fits.ok
         k = float(b * b)
-        if texture_z is not None and use_cross:
-            rss = subtract_texture(rss, xr_l[i_s], ok, k / float(np.mean(corr.area2)), texture_z)
+        if use_cross:
+            pr = np.clip(fits.cross / pair_scale(rss), -1.0, 1.0)
+            per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
+                              (pr[:, 1] + pr[:, 2]) / 2], axis=1)
+            if texture_z is not None:
+                rss = subtract_texture(rss, fits.cross, ok, k / float(np.mean(corr.area2)),
+                                       texture_z)
         for c in range(C):
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
@@ -301,7 +289,7 @@ def extract(
             ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
             ke_l.append(ke)
             if use_cross:
-                rho_l.append(per_c_l[i_s][m, c])
+                rho_l.append(per_c[m, c])
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
         np.concatenate(ch_l), np.concatenate(ke_l), channels=("R", "G", "B") if C == 3 else ("Y",),

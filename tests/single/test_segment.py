@@ -114,7 +114,9 @@ def test_quadratic_fit_matches_least_squares(rng):
     for order, n_par in ((1, 3), (2, 6)):
         mom = cell_moments(img[None], np.array([-1.0]), np.array([2.0]), order)
         for b, off in ((16, 0), (24, 12)):
-            _, rss, _, origin = block_stats(mom, b, off)
+            fits = block_stats(mom, b, off)
+            rss, origin = fits.rss, fits.origin
+            assert fits.cross is None  # no cross moments asked for
             t = np.arange(b) - (b - 1) / 2
             R, C = np.meshgrid(t, t, indexing="ij")
             cols = [np.ones(b * b), R.ravel(), C.ravel(), R.ravel() ** 2, C.ravel() ** 2,
@@ -145,7 +147,8 @@ def test_cross_channel_residual_products_match_least_squares(rng):
     img[..., 1] += 0.5 * img[..., 0]  # correlated channels
     for order, n_par in ((1, 3), (2, 6)):
         mom = cell_moments(img[None], np.full(3, -1.0), np.full(3, 3.0), order, cross=True)
-        _, rss, _, origin, xr = block_stats(mom, 16, 8, with_cross=True)
+        fits = block_stats(mom, 16, 8)
+        rss, origin, xr = fits.rss, fits.origin, fits.cross
         t = np.arange(16) - 7.5
         R, C = np.meshgrid(t, t, indexing="ij")
         D = np.stack([np.ones(256), R.ravel(), C.ravel(), R.ravel() ** 2, C.ravel() ** 2,
