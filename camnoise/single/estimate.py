@@ -74,9 +74,8 @@ def estimate_nlf(
     ----------
     image : ndarray of shape (M, N), (M, N, 1) or (M, N, 3), or Frame
         Float in [0, 1], or uint8/uint16 scaled by the dtype's maximum; RGB
-        order; at least 32×32 pixels.  A :class:`camnoise.io.Frame` (from
-        :func:`camnoise.io.read_image`) is read through its ``array``, i.e.
-        normalized by its bit depth or white level.
+        order; at least 32×32 pixels.  A :class:`camnoise.io.Frame` is read
+        through its ``array`` (normalized by its bit depth or white level).
     rng : int, Generator or None
         Only used to pick tiles when the image exceeds ``options.max_pixels``;
         the result is otherwise deterministic.
@@ -113,9 +112,7 @@ def estimate_nlf(
 
     Notes
     -----
-    An RGB image whose three channels are identical is estimated once.  Images
-    above ``options.max_pixels`` are examined on random tiles in rounds until
-    the curve stops moving (:mod:`camnoise.single.examine`).
+    An RGB image whose three channels are identical is estimated once.
 
     References
     ----------

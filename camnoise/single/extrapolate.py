@@ -74,21 +74,18 @@ class MapResult:
 
     Attributes
     ----------
-    problem : MAPProblem
-        The problem solved last (under the local prior, when there was one).
-    solution : dict
-        Its :meth:`~camnoise.single.mapfit.MAPProblem.solve` output.
-    envelope : Envelope
-        The envelope points of ``problem``.
-    samples : NoiseSamples
-        The samples the envelope was made of (dark ones moved to the clean
-        abscissa by ``"local"``).
+    problem, solution : MAPProblem, dict
+        The problem solved last and its :meth:`~camnoise.single.mapfit.MAPProblem.solve`
+        output.
+    envelope, samples : Envelope, NoiseSamples
+        The envelope points of ``problem`` and the samples they were made of
+        (dark ones moved to the clean abscissa by ``"local"``).
     support : ndarray of shape (C, 256), bool
         Grid bins that hold an envelope point.
     extrapolated_by : {"prior", "local"}
         What carries the curve outside ``support``.
     prior_shift : ndarray of shape (m,) or None
-        The local prior's centre (whitened coefficients), None under the PCA prior.
+        The local prior's centre (whitened coefficients); None: the PCA prior's.
     abscissa_shift : float
         c of the abscissa correction applied to the samples (0: none).
     """
@@ -222,20 +219,10 @@ def nearest_cameras(
 ) -> np.ndarray:
     """Per channel, the mean of the camera curves nearest to ``sigma`` on its ``valid`` bins.
 
-    Every curve d is scaled to the channel's σ on its valid bins (weighted least
-    squares, weights 1/σ²); the ``n_neighbours`` curves of smallest residual,
-    scaled, are averaged over all 256 bins.  Channels without valid bins keep
-    ``sigma``.
-
-    Parameters
-    ----------
-    sigma, valid : ndarray of shape (C, 256)
-    curves : ndarray of shape (N, 256)
-    n_neighbours : int
-
-    Returns
-    -------
-    ndarray of shape (C, 256), finite and >= 0
+    Every curve d (of ``curves``, (N, 256)) is scaled to the channel's σ on its
+    valid bins (weighted least squares, weights 1/σ²); the ``n_neighbours``
+    curves of smallest residual, scaled, are averaged over all 256 bins.
+    Returns (C, 256), finite and ≥ 0; channels without valid bins keep ``sigma``.
     """
     out = np.array(sigma, dtype=np.float64, copy=True)
     sq = _dictionary_squares() if curves is dictionary() else None

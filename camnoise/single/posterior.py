@@ -197,14 +197,11 @@ def sample_posterior(
         Probability mass of the equal-tailed band, in (0, 1).
     rng : int, Generator or None
         Seeds the MAP fit's tile choice (image input), the starting ball and
-        emcee's moves.  The same seed gives the same result, bit for bit,
-        unless ``sampler.max_seconds`` stops the chain.  An image and its
-        estimate give the same posterior when the estimate was made with the
-        same generator: ``g = default_rng(s); sample_posterior(estimate_nlf(img,
-        rng=g), rng=g)`` equals ``sample_posterior(img, rng=s)``.
-    prior : NLFPrior, optional
-        For image input (see :func:`camnoise.estimate_nlf`).
-    options : EstimateOptions, optional
+        emcee's moves; the same seed gives the same result unless
+        ``sampler.max_seconds`` stops the chain.  ``g = default_rng(s);
+        sample_posterior(estimate_nlf(img, rng=g), rng=g)`` equals
+        ``sample_posterior(img, rng=s)``.
+    prior, options : NLFPrior, EstimateOptions, optional
         For image input (see :func:`camnoise.estimate_nlf`).
     sampler : PosteriorOptions, optional
         Chain and calibration settings; default ``PosteriorOptions()``.
@@ -222,19 +219,16 @@ def sample_posterior(
     Raises
     ------
     InvalidInputError
-        Bad image or options; an NLF without a fit (deserialized, or not a
-        single-image estimate): pass the image, e.g. with
-        ``options=EstimateOptions.from_params(nlf.params)``; ``prior`` or
-        ``options`` given with an estimate (they apply to fitting);
-        :class:`~camnoise.nlf.NoiseSamples` (the estimator needs the image).
+        Bad image or options; an NLF without a fit (deserialized: pass the
+        image, with ``options=EstimateOptions.from_params(nlf.params)``);
+        ``prior`` or ``options`` with an estimate; :class:`~camnoise.nlf.NoiseSamples`.
     EstimationError
         The MAP fit failed or its solution is infeasible.
 
     Warns
     -----
     CamnoiseWarning
-        When the chain stopped on a budget shorter than 10 τ (the band is then
-        a rough estimate).
+        The chain stopped on a budget shorter than 10 τ (the band is rough).
 
     Notes
     -----
@@ -330,8 +324,8 @@ def _estimate_of(
 def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Target:
     """Return the sampling target of an estimate's MAP fit.
 
-    ``model_error`` replaces its s; ``correlation`` (ℓ > 0) lowers each envelope
-    point's effective count for the model error it shares with its neighbours.
+    ``model_error`` replaces its s, ``correlation`` ℓ lowers each envelope
+    point's effective count.
     """
     fit: MapFit = nlf.fit
     prob_map = fit.problem

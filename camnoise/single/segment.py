@@ -54,8 +54,8 @@ class BlockSamples:
         The noise's spatial correlation per channel.
     cross_channel : ndarray of shape (n,) or None
         Per sample, the mean residual correlation of its block's channel with
-        the two other channels (a texture score: the channels' noise is nearly
-        independent); None unless the image is RGB and a texture option is on.
+        the two others (a texture score); None unless the image is RGB and a
+        texture option is on.
     """
 
     samples: NoiseSamples
@@ -116,18 +116,13 @@ def extract_samples(
 def prepare_image(
     image: object, max_pixels: int | None, rng: np.random.Generator
 ) -> tuple[np.ndarray, tuple[int, int]]:
-    """Validate ``image`` and return float data: the whole image or a tile subset.
+    """Validate ``image``; return float data (the whole image or a tile subset) and its shape.
 
-    Returns an array of shape (M, N, C), or (n, 192, 192, C) when the image has
-    more than ``max_pixels`` pixels (random tiles from ``rng``), and the image's
-    (rows, columns).  Only the examined tiles are converted to float64; the
-    whole image is still checked for shape, dtype, NaN/Inf and range.
-
-    Raises
-    ------
-    InvalidInputError
-        As :func:`camnoise._validate.check_image` (shape, dtype, NaN/Inf, out of
-        range, constant, smaller than 32×32).
+    The data have shape (M, N, C), or (n, 192, 192, C) when the image has more
+    than ``max_pixels`` pixels (random tiles from ``rng``); only those are
+    converted to float64, the whole image is still checked
+    (:func:`camnoise._validate.check_image`: shape, dtype, NaN/Inf, range,
+    constant, smaller than 32×32; raises :class:`InvalidInputError`).
     """
     a = np.asarray(image) if image is not None else None
     if (
@@ -150,14 +145,10 @@ def prepare_image(
 def check_tileable(a: np.ndarray) -> np.ndarray:
     """Validate a large image without converting all of it; return it as (M, N, C).
 
-    Checks what :func:`camnoise._validate.check_image` checks except the
-    constant test (done on the examined tiles): shape and dtype (on a corner),
-    and for float images NaN/Inf and the [0, 1] range (one pass, no copy).
-
-    Raises
-    ------
-    InvalidInputError
-        Wrong shape or dtype, NaN/Inf, or float values outside [0, 1].
+    What :func:`camnoise._validate.check_image` checks but the constant test
+    (done on the examined tiles): shape and dtype on a corner, and for float
+    images NaN/Inf and the [0, 1] range in one pass (raises
+    :class:`InvalidInputError`).
     """
     if a.ndim == 2:
         a = a[:, :, None]
@@ -238,16 +229,11 @@ def extract(
     """Return the noise samples and correlation of a validated float image.
 
     ``f`` has shape (M, N, C), or (n, rows, cols, C) for tiles from
-    :func:`prepare_image`; ``image_shape`` is the whole image's (rows,
-    columns), default ``f.shape[:2]``.  The options used: ``block_sizes``,
-    ``fit_order``; ``texture_test`` / ``texture_subtraction`` (RGB: the
-    channels' residual cross moments, and the shared texture taken out of each
-    block's RSS, :func:`camnoise.single.texture.subtract_texture`);
-    ``fine_scale_samples`` (a fine-scale sample per block and channel where
-    the noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`);
-    ``remove_quantization`` (the 8-bit rounding's Δ²/12 out of every sample).
-    The correlation is re-measured on weak-texture patches where the block
-    reading is white-ish (:func:`camnoise.single.correlation.weak_texture_correlation`).
+    :func:`prepare_image`; ``image_shape`` is the whole image's, default
+    ``f.shape[:2]``.  Uses ``block_sizes``, ``fit_order``, ``texture_test`` /
+    ``texture_subtraction`` (RGB: the residual cross moments; the shared
+    texture out of each block's RSS), ``fine_scale_samples`` and
+    ``remove_quantization``.
     """
     C = f.shape[-1]
     tiles = f if f.ndim == 4 else f[None]
