@@ -117,7 +117,6 @@ def as_rows(X: Any) -> np.ndarray:
     return np.atleast_2d(np.asarray(X, dtype=np.float64))
 
 
-# --------------------------------------------------------------------------- likelihoods
 @dataclass(frozen=True)
 class _Pieces:
     """What both likelihoods share at the envelope points.
@@ -177,37 +176,29 @@ LIKELIHOOD_METHODS: dict[str, Likelihood] = {
 """The envelope likelihoods of ``EstimateOptions.likelihood``, by name."""
 
 
-# --------------------------------------------------------------------------- problem
 @dataclass(frozen=True, eq=False)
 class MAPProblem:
     """Negative log-posterior of eqs. 9–13 over whitened prior coefficients.
 
     Attributes
     ----------
-    mean : ndarray of shape (256,)
-        Prior mean curve τ̄.
-    basis : ndarray of shape (256, m)
-        Whitened basis ``B = W diag(sqrt(v))``.
+    mean, basis : ndarray of shape (256,), (256, m)
+        Prior mean curve τ̄ and whitened basis ``B = W diag(sqrt(v))``.
     n_channels : int
         Number of channels C.
-    env_channel : ndarray of shape (n,), int
-        Channel of each envelope point.
-    env_intensity, env_sigma, env_k : ndarray of shape (n,)
-        Envelope points: intensity, σ̂ (> 0) and effective sample count.
+    env_channel, env_intensity, env_sigma, env_k : ndarray of shape (n,)
+        Envelope points: channel, intensity, σ̂ (> 0) and effective sample count.
     likelihood : {"mixture", "liu2006"}
         One of :data:`LIKELIHOOD_METHODS`.
-    envelope_closeness : float
-        s: relative closeness width / model-error floor (units of σ̂).
-    likelihood_smooth_fraction, likelihood_texture_range : float
-        w and R of the mixture likelihood.
+    envelope_closeness, likelihood_smooth_fraction, likelihood_texture_range : float
+        s (units of σ̂), and w and R of the mixture likelihood.
     rgb_similarity : tuple of float
-        (γ1, γ2): weights on first / second derivatives (per unit intensity) of
-        the channel differences, averaged over bins (eq. 12).
+        (γ1, γ2) of eq. 12: weights on the first / second derivatives (per unit
+        intensity) of the channel differences, averaged over bins.
     prior_weight : float
         Multiplies ``½‖z‖²`` (1 is the Bayesian prior of eq. 11).
     A, b : ndarray of shape (n_con, m), (n_con,)
-        Per-channel constraints ``A z_c + b >= 0`` (positivity, derivative
-        bounds), applied to every channel.
+        Constraints ``A z_c + b >= 0`` (positivity, derivative bounds) of every channel.
     """
 
     mean: np.ndarray
@@ -278,7 +269,6 @@ class MAPProblem:
         put(self, "_la0", np.log(w) - LOG_SQRT_2PI - np.log(e))
         put(self, "_lb0", np.log1p(-w) - np.log(self.likelihood_texture_range * sig))
 
-    # ------------------------------------------------------------------ shapes
     @property
     def m(self) -> int:
         """Components per channel."""
@@ -294,7 +284,6 @@ class MAPProblem:
         Z = np.asarray(X, dtype=np.float64).reshape(*np.shape(X)[:-1], self.n_channels, self.m)
         return self.mean + Z @ self.basis.T
 
-    # ------------------------------------------------------------------ pieces
     def point_log_likelihood(
         self, tau: np.ndarray, *, second: bool = False
     ) -> tuple[np.ndarray, ...]:
@@ -378,7 +367,6 @@ class MAPProblem:
             n_eval += 1
         return x, False, maxiter, n_eval
 
-    # ------------------------------------------------------------------ public API
     def constraint_matrix(self) -> tuple[np.ndarray, np.ndarray]:
         """Block-diagonal constraints on the full vector: ``A_full x + b_full >= 0``."""
         C, m = self.n_channels, self.m
@@ -389,16 +377,7 @@ class MAPProblem:
         return A_full, np.tile(self.b, C)
 
     def feasible(self, X: np.ndarray, *, tol: float = 0.0) -> np.ndarray:
-        """Return True where every constraint ``A z_c + b >= -tol`` holds (eq. 13).
-
-        Parameters
-        ----------
-        X : ndarray of shape (..., C·m)
-
-        Returns
-        -------
-        ndarray of bool, shape ``X.shape[:-1]``
-        """
+        """Return, per row of X (..., C·m), whether every ``A z_c + b >= -tol`` holds (eq. 13)."""
         X = np.asarray(X, dtype=np.float64)
         lead = X.shape[:-1]
         m, C = self.m, self.n_channels
@@ -415,26 +394,13 @@ class MAPProblem:
         return (buf.min(axis=1) >= -tol).reshape(*lead, C).all(axis=-1)
 
     def log_likelihood(self, X: np.ndarray) -> np.ndarray:
-        """Envelope log-likelihood (eq. 9 or the mixture), vectorised; constraints not applied.
-
-        Parameters
-        ----------
-        X : ndarray of shape (n, C·m)
-
-        Returns
-        -------
-        ndarray of shape (n,)
-        """
+        """Envelope log-likelihood (n,) of parameters X (n, C·m); constraints not applied."""
         X = as_rows(X)
         tau = self._a + X @ self._Gfull.T
         return np.sum(self.point_log_likelihood(tau)[0], axis=1)
 
     def log_prior(self, X: np.ndarray) -> np.ndarray:
-        """Log prior (eq. 11, weighted) plus the RGB similarity (eq. 12), vectorised.
-
-        The quadratic ``-½ xᵀ H x``; constraints not applied.  ``X`` and the
-        result have the shapes of :meth:`log_likelihood`'s.
-        """
+        """Log prior (eq. 11, weighted) plus the RGB similarity (eq. 12): ``-½ xᵀ H x``, (n,)."""
         X = as_rows(X)
         return -0.5 * np.sum((X @ self._H) * X, axis=1)
 
@@ -597,17 +563,13 @@ class MAPProblem:
 class MapFit:
     """The MAP fit of one image: the problem as solved and its solution.
 
-    Kept on the estimate (:attr:`camnoise.nlf.NLF.fit`) so that the posterior
-    samples exactly the problem the estimator solved.  Not serialized: an NLF
-    read back from JSON has no fit (refit from the image, see
-    :func:`camnoise.single.posterior.sample_posterior`).
+    Kept on the estimate (:attr:`camnoise.nlf.NLF.fit`, not serialized) so that
+    the posterior samples exactly the problem the estimator solved.
 
     Attributes
     ----------
-    problem : MAPProblem
-        The final problem (after the local-prior re-solve, when there was one).
-    x : ndarray of shape (C·m,)
-        Its solution (whitened coefficients).
+    problem, x : MAPProblem, ndarray of shape (C·m,)
+        The final problem and its solution (whitened coefficients).
     envelope : Envelope
         The envelope points the problem's likelihood uses.
     options : EstimateOptions
