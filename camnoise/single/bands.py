@@ -167,31 +167,22 @@ def apply_band_model(
 
     Parameters
     ----------
-    curves : ndarray of shape (n, C, 256)
-        Draws of the envelope curve (σ, normalized units).
-    median : ndarray of shape (C, 256)
-        Their per-bin median.
+    curves, median : ndarray of shape (n, C, 256), (C, 256)
+        Draws of the envelope curve (σ, normalized units) and their per-bin median.
     inflation : float
         c ≥ 1: the calibrated scale of each draw's deviation from the median.
     distance : ndarray of shape (C, 256)
         Distance of each bin to the nearest measured bin (:func:`distance_to_measured`).
     extrapolation_growth : float
         g: the deviation of a bin at distance d is further scaled by ``1 + g d``.
-    discrepancy : float
-        Scale λ of the processing discrepancy (split normal): every draw is multiplied
-        by ``exp(η)``, ``η = λ z``, z standard normal, one per draw (shared by
-        the channels: one camera pipeline processes them all).
+    discrepancy, discrepancy_skew : float
+        λ and κ ≥ 1 of the processing discrepancy: every draw is multiplied by
+        ``exp(η)``, ``η = λ z`` (κ λ z for z > 0), z standard normal, one per
+        draw (shared by the channels); the median draw is unchanged.
     floor : float
         No draw below this σ (the quantization floor).
     rng : Generator
         For the discrepancy draws.
-    discrepancy_skew : float
-        κ ≥ 1: the upper half of η has scale κλ (a split normal: the median draw
-        is unchanged, the band reaches further up than down).
-
-    Returns
-    -------
-    ndarray of shape (n, C, 256)
     """
     scale = inflation * (1.0 + extrapolation_growth * distance)
     out = median + scale * (curves - median)

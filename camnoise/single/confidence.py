@@ -1,28 +1,20 @@
 """How far a single-image estimate can be trusted: texture is not noise.
 
-The lower envelope of the block σ̂ is the noise only where some blocks are
-smooth.  A clean photograph of fine texture has no smooth blocks: the envelope
-is then the weakest texture, and the estimator reports a noisy camera.  The
-image itself shows when this can happen, per channel:
+The lower envelope is the noise only where some blocks are smooth; on a clean
+photograph of fine texture it is the weakest texture.  Per channel the image
+shows when this can happen:
 
-* ``support`` -- fraction of the 256 bins with envelope points (the rest is
-  extrapolated by the prior);
-* ``texture`` -- fraction of the channel's blocks the cross-channel texture
-  test removed from the envelope (:func:`camnoise.single.texture.texture_keep`);
-* ``excess`` -- median over the envelope's blocks of σ̂ / σ(I): noise-dominated
-  blocks scatter around the curve (about 1), texture-dominated blocks lie far
-  above it;
-* ``scale`` -- the same median for the largest blocks over that of the
-  smallest: noise does not depend on the block size, texture grows with it;
-* ``shared`` -- how correlated across R, G and B even the least correlated
-  blocks are (the texture test's noise baseline): camera noise is weakly
-  correlated between channels, a texture common to them correlates every
-  block (0 for a grey image, where it cannot be told).
+* ``support``: fraction of the 256 bins with envelope points;
+* ``texture``: fraction of the blocks the cross-channel texture test removed;
+* ``excess``: median of σ̂ / σ(I) over the envelope's blocks (about 1 for noise);
+* ``scale``: that median for the largest blocks over the smallest (texture grows
+  with the block, noise does not);
+* ``shared``: the texture test's noise baseline, how correlated across R, G and
+  B even the least correlated blocks are (0 for a grey image).
 
-Each becomes a factor in [0, 1] (:data:`LIMITS`); the score is their product
-and the label ``"high"`` / ``"medium"`` / ``"low"`` follows
-:data:`HIGH` / :data:`LOW`.  The reasons name the factors that pulled the score
-down.  Thresholds and their measurement: ``tools/results/single-image-confidence.md``.
+Each becomes a factor in [0, 1] (:data:`LIMITS`); the score is their product,
+labelled by :data:`HIGH` / :data:`LOW`; the reasons name the factors below 1.
+Thresholds and their measurement: ``tools/results/single-image-confidence.md``.
 """
 
 from __future__ import annotations
@@ -198,26 +190,17 @@ def assess_confidence(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray
 
     Parameters
     ----------
-    samples : NoiseSamples
-        Every block sample of the image.
-    kept : NoiseSamples
-        The samples the envelope was made of (after the texture test).
-    tau : ndarray of shape (C, 256)
-        The estimated curves (C solved channels).
-    valid : ndarray of shape (C, 256), bool
-        Bins with envelope support.
+    samples, kept : NoiseSamples
+        Every block sample of the image, and those the envelope was made of.
+    tau, valid : ndarray of shape (C, 256)
+        The estimated curves (C solved channels) and the bins with support.
     channels : tuple of str
         Names of the C channels.
     block_sizes : tuple of int
-        The block sides of the samples (the scale measure compares the smallest
-        with the largest).
+        The block sides of the samples.
     rho : ndarray of shape (n,), optional
         Per sample of ``samples``, its block's residual correlation with the
         other two channels (RGB only).
-
-    Returns
-    -------
-    Confidence
     """
     tau = np.atleast_2d(np.asarray(tau, dtype=np.float64))
     valid = np.atleast_2d(np.asarray(valid, dtype=bool))

@@ -68,11 +68,8 @@ def check_block_sizes(
 ) -> tuple[int, ...]:
     """Return ``block_sizes`` as a tuple of ints, checked (and against ``shape`` if given).
 
-    Raises
-    ------
-    InvalidInputError
-        Not a non-empty sequence of multiples of 4 that are ≥ 8, or (with
-        ``shape``) the smallest block is larger than the image.
+    Raises InvalidInputError unless a non-empty sequence of multiples of 4 that
+    are ≥ 8 whose smallest fits in ``shape``.
     """
     try:
         sizes = tuple(int(b) for b in block_sizes)  # type: ignore[attr-defined]
@@ -95,13 +92,7 @@ def check_block_sizes(
 
 
 def check_tol(tol: object) -> float | None:
-    """Return ``tol`` as a float in (0, 1), or None.
-
-    Raises
-    ------
-    InvalidInputError
-        Not None and not a finite number in (0, 1).
-    """
+    """Return ``tol`` as a float in (0, 1), or None; raise InvalidInputError otherwise."""
     if tol is None:
         return None
     if isinstance(tol, str | bytes | bool):

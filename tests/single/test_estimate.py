@@ -186,6 +186,14 @@ def test_options_validated_once_with_a_clear_message(kw, match):
         EstimateOptions(**kw)
 
 
+def test_every_envelope_option_has_its_method():
+    from camnoise.single.envelope import ENVELOPE_METHODS
+    from camnoise.single.options import ENVELOPES
+
+    assert tuple(ENVELOPE_METHODS) == ENVELOPES
+    assert len(dataclasses.fields(EstimateOptions)) <= 14
+
+
 def test_options_are_frozen_and_round_trip():
     o = EstimateOptions(block_sizes=[16, 24], texture_test=None, rgb_similarity=[1, 0])
     assert o.block_sizes == (16, 24)
