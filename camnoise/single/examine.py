@@ -1,27 +1,14 @@
 """Adaptive examination of large images: add random tiles until the estimate stops moving.
 
-The estimate needs enough low-variance segments in each intensity bin, not
-every pixel of a 24 MP image.  Images larger than the pixel budget
-(``max_pixels``) are cut into 192×192 tiles, taken in a seeded random order
-in rounds: :data:`START_TILES` tiles first, then twice as many each round, up
-to the budget or the whole image.  After every round the tiles examined so
-far are pooled and the whole estimate (samples, lower envelope, MAP) is
-rebuilt; the examination stops when, compared with the previous round,
-
-* the curve moved by at most ``tol``: the mean relative change of σ over
-  the bins valid in both rounds, and
-* the valid support changed by at most :data:`SUPPORT_FACTOR` × ``tol``: bins
-  that became valid or invalid, as a fraction of the previous round's valid
-  bins (the support moves in steps of whole envelope bins, 8 grid bins each),
-
-or when the budget or the image is exhausted.  A round without an estimate
-(every examined block clipped, constant or noise-free tiles) examines more;
-its error is raised only when nothing is left to examine.  The result is the
-last round's estimate, exactly as a fixed budget of those tiles would give;
-deterministic for a seed.
-
-Chosen on BSDS500 *train* images upsampled to 12 MP with simulated cameras
-(``docs/single-image-estimator.md``, "Large images").
+Images above the pixel budget (``max_pixels``) are cut into 192×192 tiles taken
+in a seeded random order in rounds: :data:`START_TILES` first, then twice as
+many each round, up to the budget or the whole image.  After every round the
+whole estimate is rebuilt from the tiles so far; the examination stops when,
+against the previous round, the curve moved by at most ``tol`` (mean relative
+change of σ over the bins valid in both) and the valid support by at most
+:data:`SUPPORT_FACTOR` × ``tol``, or when the budget or the image is exhausted.
+A round without an estimate examines more.  The result is the last round's
+estimate, as a fixed budget of those tiles would give; deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -35,26 +22,22 @@ from typing import Any
 
 import numpy as np
 
-from camnoise._validate import check_positive, image_to_float
-from camnoise.errors import CamnoiseError, EstimationError, InvalidInputError
+from camnoise._validate import image_to_float
+from camnoise.errors import CamnoiseError, EstimationError
 from camnoise.nlf import NLF
-from camnoise.single.segment import TILE, check_tileable, take_tiles, tile_grid
+from camnoise.single.options import TILE
+from camnoise.single.segment import check_tileable, take_tiles, tile_grid
 
 __all__ = [
-    "DEFAULT_TOL", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tol", "examine",
-    "plan", "support_tol",
+    "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "examine", "plan", "support_tol",
+    "with_examine",
 ]
 
-DEFAULT_TOL = 0.02
-"""Default ``examine_tol``: stop when σ moved by at most 2 % (mean over common valid bins)
-and the valid support by at most 10 %."""
-
 START_TILES = 8
-"""Tiles of the first round (8 × 192² ≈ 0.3 MP); each later round doubles the count."""
+"""Tiles of the first round (≈ 0.3 MP); each later round doubles the count."""
 
 SUPPORT_FACTOR = 5.0
-"""The support tolerance is this many times ``examine_tol``: stop only when at most
-``SUPPORT_FACTOR · tol`` of the valid bins appeared or disappeared."""
+"""The support tolerance is this many times ``examine_tol``."""
 
 
 def support_tol(tol: float) -> float:
@@ -87,26 +70,6 @@ class Plan:
     def n_channels(self) -> int:
         """Channels C of the image."""
         return int(self.image.shape[2])
-
-
-def check_tol(tol: object) -> float | None:
-    """Return ``tol`` as a float in (0, 1), or None.
-
-    Raises
-    ------
-    InvalidInputError
-        Not None and not a finite number in (0, 1).
-    """
-    if tol is None:
-        return None
-    if isinstance(tol, str | bytes | bool):
-        msg = f"examine_tol must be None or a number in (0, 1), got {tol!r}"
-        raise InvalidInputError(msg)
-    v = check_positive(tol, "examine_tol")  # type: ignore[arg-type]
-    if v >= 1.0:
-        msg = f"examine_tol must be None or in (0, 1), got {tol!r}"
-        raise InvalidInputError(msg)
-    return v
 
 
 def plan(

@@ -1,12 +1,12 @@
 """Posterior NLF bands by Markov chain Monte Carlo, calibrated on held-out images.
 
 :func:`sample_posterior` samples the posterior of the MAP's problem (the
-:class:`~camnoise.single.mapfit.MapFit` kept on the estimate), its envelope points
-counted by their effective sample size, with the chain of :mod:`camnoise.single.sampler`;
-the band model of :mod:`camnoise.single.bands` adds what the envelope does not see
-(processing discrepancy, extrapolation, quantization floor) and a calibrated scale.
-The result is a :class:`~camnoise.nlf.PosteriorNLF`: the median and an equal-tailed
-credible band per channel and bin (calibration: ``docs/single-image-estimator.md``).
+:class:`~camnoise.single.mapfit.MapFit` kept on the estimate) with the chain of
+:mod:`camnoise.single.sampler`, then maps every draw through the band model of
+:mod:`camnoise.single.bands`.  The result is a :class:`~camnoise.nlf.PosteriorNLF`:
+the median and an equal-tailed credible band per channel and bin.  The
+calibration of the ``DEFAULT_*`` constants (``tools/eval_coverage.py --calibrate``;
+refit whenever the estimator changes): ``docs/single-image-estimator.md``.
 
 Units: intensities and σ are in normalized units of the input's full scale.
 
@@ -14,6 +14,8 @@ References
 ----------
 C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
 Single Image", CVPR 2006, eqs. 9–13, doi:10.1109/CVPR.2006.207.
+D. Foreman-Mackey et al., "emcee: The MCMC Hammer", PASP 125, 2013,
+doi:10.1086/670067.
 """
 
 from __future__ import annotations
@@ -34,53 +36,32 @@ from camnoise.io import Frame
 from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF
 from camnoise.single import bands
 from camnoise.single.estimate import estimate_nlf
-from camnoise.single.mapfit import MapFit, MAPProblem, as_rows
-from camnoise.single.options import EstimateOptions, legacy_options
+from camnoise.single.mapfit import MapFit, MAPProblem, as_rows, single_threaded_blas
+from camnoise.single.options import EstimateOptions
 from camnoise.single.processed import ratio_of
 from camnoise.single.sampler import Target, curvature_scale, run_chain
-from camnoise.single.threads import single_threaded_blas
 
 __all__ = [
     "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_DISCREPANCY_SKEW",
     "DEFAULT_ERROR_CORRELATION", "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION",
-    "DEFAULT_MODEL_ERROR", "DEFAULT_TEMPERATURE", "PosteriorOptions", "sample_posterior",
+    "DEFAULT_MODEL_ERROR", "PosteriorOptions", "sample_posterior",
 ]
 
-DEFAULT_TEMPERATURE = 1.0
-"""Tempering factor T of the log likelihood: 1, none (the band is calibrated by
-:data:`DEFAULT_INFLATION`; tempering was tried and rejected)."""
-
 DEFAULT_INFLATION = 2.26
-"""Calibration factor c of the band: each draw's deviation from the per-bin posterior
-median is scaled by c.  Fitted on BSDS500 *train* images with the other band terms,
-validated on *test* (``docs/single-image-estimator.md``); refit whenever the estimator
-changes (``tools/eval_coverage.py --calibrate``)."""
-
+"""c: the calibrated scale of each draw's deviation from the per-bin median."""
 DEFAULT_ERROR_CORRELATION = 0.15
-"""ℓ: intensity range (normalized units) over which envelope points share their model
-error (:func:`camnoise.single.bands.effective_counts`); 0 counts them as independent."""
-
+"""ℓ: intensity range over which envelope points share their model error."""
 DEFAULT_DISCREPANCY_GAIN = 0.5
-"""λ₁ of the processing discrepancy: draws are multiplied by ``exp(λ z)`` (z > 0 × κ),
-``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the estimator measured
-(:func:`camnoise.single.bands.processing_excess`)."""
-
+"""λ₁ of the processing discrepancy ``λ = λ₁ max(0, ln(A / A₀))``."""
 DEFAULT_DISCREPANCY_REFERENCE = 8.0
-"""A₀: the correlation area below which no processing discrepancy is assumed (that of
-demosaiced, otherwise unprocessed noise)."""
-
+"""A₀: the correlation area of demosaiced, otherwise unprocessed noise."""
 DEFAULT_DISCREPANCY_SKEW = 3.0
-"""κ: the upper half of the discrepancy has scale κλ (split normal; the median is kept)."""
-
+"""κ: the upper half of the discrepancy has scale κλ."""
 DEFAULT_EXTRAPOLATION_GROWTH = 8.0
-"""g: outside the measured bins a draw's deviation from the median is scaled by
-``1 + g d``, d the intensity distance to the nearest measured bin."""
-
+"""g: outside the measured bins deviations are scaled by ``1 + g d``."""
 DEFAULT_MODEL_ERROR: float | None = None
-"""Relative model-error floor s of an envelope point in the sampled likelihood
-(None: the estimator's ``envelope_closeness``, the posterior of the MAP's own problem)."""
+"""s of the sampled likelihood; None: the MAP problem's own ``envelope_closeness``."""
 
-_MAX_DRAWS = 200
 _WARN_TAU = 10  # warn when a budget stopped the chain before this many τ
 
 
@@ -102,33 +83,32 @@ class PosteriorOptions:
         The chain stops once its post-burn-in length is at least this many
         integrated autocorrelation times τ of the slowest parameter.
     keep_draws : bool
-        Keep up to 200 thinned curve draws (for :meth:`PosteriorNLF.band`).
-    temperature : float
-        T: the chain samples ``loglik / T + logprior``.
+        Keep ``n_draws`` curve draws (for :meth:`PosteriorNLF.band`).
+    n_draws : int
+        How many curve draws to keep (evenly spaced over the chain), ≥ 1; more
+        for finer quantiles of other bands, at the cost of memory.
     model_error : float or None
         s of the sampled likelihood, ``e = σ̂ sqrt(1/(2k) + s²)``; None: the
         estimator's.
     inflation : float
         c ≥ 1: each draw's deviation from the per-bin median is multiplied by
-        c before the band is taken; 1 (with the band-model terms below at 0)
-        gives the raw posterior.
+        c; 1 (with the band-model terms below at 0) gives the raw posterior.
     error_correlation : float
-        ℓ ≥ 0, intensity range (normalized units) over which envelope points
-        share their model error: each point's model-error variance is
-        multiplied by the number of points of its channel within ℓ.
+        ℓ ≥ 0 (normalized intensity): each envelope point's model-error
+        variance is multiplied by the number of points of its channel within ℓ.
     discrepancy_gain, discrepancy_reference : float
-        λ₁ ≥ 0 and A₀ > 0 of the processing discrepancy: every draw
-        is multiplied by ``exp(λ z)``, z standard normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the
-        noise correlation area the estimator measured.
+        λ₁ ≥ 0 and A₀ > 0: every draw is multiplied by ``exp(λ z)``, z standard
+        normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the
+        estimator measured.
     discrepancy_skew : float
         κ ≥ 1: z > 0 is scaled by κ (the band reaches further up than down).
     extrapolation_growth : float
-        g ≥ 0: a draw's deviation from the median is scaled by ``1 + g d`` in
-        bins at intensity distance d from the nearest measured bin.
+        g ≥ 0: deviations are scaled by ``1 + g d`` at intensity distance d from
+        the nearest measured bin.
     bit_depth : int or None
-        Bit depth of the input for the quantization floor of the band; None:
-        from the image (its dtype, or the integer grid a float image lies on),
-        no floor for an NLF input.
+        Bit depth of the input for the band's quantization floor; None: from
+        the image (its dtype, or the integer grid a float image lies on), no
+        floor for an NLF input.
 
     Raises
     ------
@@ -146,7 +126,7 @@ class PosteriorOptions:
     max_seconds: float | None = None
     min_tau_multiple: float = 50.0
     keep_draws: bool = True
-    temperature: float = DEFAULT_TEMPERATURE
+    n_draws: int = 200
     model_error: float | None = DEFAULT_MODEL_ERROR
     inflation: float = DEFAULT_INFLATION
     error_correlation: float = DEFAULT_ERROR_CORRELATION
@@ -157,43 +137,40 @@ class PosteriorOptions:
     bit_depth: int | None = None
 
     def __post_init__(self) -> None:
+        def integer(v: object) -> bool:
+            return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+        def number(v: object) -> bool:
+            return isinstance(v, int | float | np.floating | np.integer) and not isinstance(
+                v, bool)
+
         nw = self.n_walkers
-        if nw is not None and (isinstance(nw, bool) or not isinstance(nw, int | np.integer)
-                               or nw < 2 or nw % 2):
+        if nw is not None and (not integer(nw) or nw < 2 or nw % 2):
             msg = f"n_walkers must be None or an even integer >= 2; got {nw!r}"
             raise InvalidInputError(msg)
-        ms = self.max_steps
-        if isinstance(ms, bool) or not isinstance(ms, int | np.integer) or ms < 100:
-            msg = f"max_steps must be an integer >= 100; got {ms!r}"
-            raise InvalidInputError(msg)
-        names = ["min_tau_multiple", "temperature", "discrepancy_reference"]
+        for name, least in (("max_steps", 100), ("n_draws", 1)):
+            v = getattr(self, name)
+            if not integer(v) or v < least:
+                msg = f"{name} must be an integer >= {least}; got {v!r}"
+                raise InvalidInputError(msg)
+        names = ["min_tau_multiple", "discrepancy_reference"]
         names += [n for n in ("max_seconds", "model_error") if getattr(self, n) is not None]
         for name in names:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
+            if not number(v):
                 msg = f"{name} must be a finite number > 0; got {v!r}"
                 raise InvalidInputError(msg)
             check_positive(float(v), name)
-        for name in ("inflation", "discrepancy_skew"):
-            c = getattr(self, name)
-            if (isinstance(c, bool) or not isinstance(c, int | float)
-                    or not np.isfinite(c) or c < 1):
-                msg = f"{name} must be a finite number >= 1; got {c!r}"
-                raise InvalidInputError(msg)
-        for name in ("error_correlation", "discrepancy_gain", "extrapolation_growth"):
+        for name, least in (("inflation", 1), ("discrepancy_skew", 1), ("error_correlation", 0),
+                            ("discrepancy_gain", 0), ("extrapolation_growth", 0)):
             v = getattr(self, name)
-            if (isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer)
-                    or not np.isfinite(v) or v < 0):
-                msg = f"{name} must be a finite number >= 0, e.g. 0; got {v!r}"
+            if not number(v) or not np.isfinite(v) or v < least:
+                msg = f"{name} must be a finite number >= {least}, e.g. {least}; got {v!r}"
                 raise InvalidInputError(msg)
         b = self.bit_depth
-        if b is not None and (isinstance(b, bool) or not isinstance(b, int | np.integer)
-                              or not 1 <= b <= 32):
+        if b is not None and (not integer(b) or not 1 <= b <= 32):
             msg = f"bit_depth must be None or an integer in 1..32, e.g. 8; got {b!r}"
             raise InvalidInputError(msg)
-
-
-_SAMPLER_FIELDS = frozenset(f.name for f in dataclasses.fields(PosteriorOptions))
 
 
 def sample_posterior(
@@ -205,7 +182,6 @@ def sample_posterior(
     options: EstimateOptions | None = None,
     sampler: PosteriorOptions | None = None,
     progress: bool = False,
-    **deprecated: Any,
 ) -> PosteriorNLF:
     """Sample the posterior over NLFs of one image and return credible bands.
 
@@ -221,22 +197,16 @@ def sample_posterior(
         Probability mass of the equal-tailed band, in (0, 1).
     rng : int, Generator or None
         Seeds the MAP fit's tile choice (image input), the starting ball and
-        emcee's moves.  The same seed gives the same result, bit for bit,
-        unless ``sampler.max_seconds`` stops the chain.  An image and its
-        estimate give the same posterior when the estimate was made with the
-        same generator: ``g = default_rng(s); sample_posterior(estimate_nlf(img,
-        rng=g), rng=g)`` equals ``sample_posterior(img, rng=s)``.
-    prior : NLFPrior, optional
-        For image input (see :func:`camnoise.estimate_nlf`).
-    options : EstimateOptions, optional
+        emcee's moves; the same seed gives the same result unless
+        ``sampler.max_seconds`` stops the chain.  ``g = default_rng(s);
+        sample_posterior(estimate_nlf(img, rng=g), rng=g)`` equals
+        ``sample_posterior(img, rng=s)``.
+    prior, options : NLFPrior, EstimateOptions, optional
         For image input (see :func:`camnoise.estimate_nlf`).
     sampler : PosteriorOptions, optional
         Chain and calibration settings; default ``PosteriorOptions()``.
     progress : bool
         Show a progress bar on stderr.
-    **deprecated
-        The former keywords (``max_steps``, ``inflation``, ... and the
-        estimator's) are accepted for one release with a DeprecationWarning.
 
     Returns
     -------
@@ -249,43 +219,28 @@ def sample_posterior(
     Raises
     ------
     InvalidInputError
-        Bad image or options; an NLF without a fit (deserialized, or not a
-        single-image estimate): pass the image, e.g. with
-        ``options=EstimateOptions.from_params(nlf.params)``; ``prior`` or
-        ``options`` given with an estimate (they apply to fitting);
-        :class:`~camnoise.nlf.NoiseSamples` (the estimator needs the image).
+        Bad image or options; an NLF without a fit (deserialized: pass the
+        image, with ``options=EstimateOptions.from_params(nlf.params)``);
+        ``prior`` or ``options`` with an estimate; :class:`~camnoise.nlf.NoiseSamples`.
     EstimationError
         The MAP fit failed or its solution is infeasible.
 
     Warns
     -----
     CamnoiseWarning
-        When the chain stopped on a budget shorter than 10 τ (the band is then
-        a rough estimate).
+        The chain stopped on a budget shorter than 10 τ (the band is rough).
 
     Notes
     -----
-    The sampled density is minus the objective of eq. 10 of Liu et al.: the
-    lower-envelope likelihood (eq. 9), the PCA prior and the RGB similarity
-    (eqs. 11–12), with the constraints (eq. 13: σ ≥ 0 and the derivative
-    bounds) giving ``-inf``; each envelope point's model error is shared with
-    its neighbours within ``error_correlation`` (effective counts).  The band
-    is a calibrated band: every draw goes through the band model of
-    :mod:`camnoise.single.bands` — its deviation from the per-bin median
-    scaled by ``inflation`` (and by ``1 + g d`` at distance d outside the
-    measured bins), a split-normal processing discrepancy ``exp(λ z)`` read
-    from the noise correlation area, the quantization floor of the input's
-    bit depth — and the band is that of the resulting draws, the median the envelope posterior's
-    (``diagnostics``: ``processing_excess``, ``discrepancy_scale``,
-    ``quantization_floor``, ``n_measured_bins``).  The constants are fitted by
-    ``tools/eval_coverage.py --calibrate`` (``docs/single-image-estimator.md``).
-
-    References
-    ----------
-    C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a
-    Single Image", CVPR 2006, eqs. 9–13, doi:10.1109/CVPR.2006.207.
-    D. Foreman-Mackey et al., "emcee: The MCMC Hammer", PASP 125, 2013,
-    doi:10.1086/670067.
+    The sampled density is minus the objective of eq. 10 of Liu et al. (the
+    envelope likelihood, the PCA prior and the RGB similarity; ``-inf`` outside
+    the constraints of eq. 13), each envelope point's model error shared with
+    its neighbours within ``error_correlation``.  Every draw then goes through
+    the band model (:mod:`camnoise.single.bands`): its deviation from the
+    per-bin median scaled by ``inflation`` and by ``1 + g d`` outside the
+    measured bins, a split-normal processing discrepancy, the quantization
+    floor.  The band is that of the resulting draws; the median stays the
+    envelope posterior's.
 
     Examples
     --------
@@ -300,18 +255,22 @@ def sample_posterior(
     >>> bool(lo < 0.02 < hi)
     True
     """
-    sopts = _sampler_options(sampler, deprecated)
+    sopts = PosteriorOptions() if sampler is None else sampler
     if not isinstance(credibility, int | float) or not 0.0 < float(credibility) < 1.0:
         msg = f"credibility must be a number in (0, 1), e.g. 0.9; got {credibility!r}"
         raise InvalidInputError(msg)
     gen = as_rng(rng)
     t0 = time.perf_counter()
-    map_nlf = _estimate_of(estimate_or_image, gen, prior, options, deprecated)
+    map_nlf = _estimate_of(estimate_or_image, gen, prior, options)
     bits = sopts.bit_depth if sopts.bit_depth is not None else _input_bits(estimate_or_image)
     t_map = time.perf_counter() - t0
     with single_threaded_blas():
         target = _target(map_nlf, sopts.model_error, sopts.error_correlation)
-        model, band_info = _band_model(map_nlf, sopts, bits, gen)
+        model, band_info = bands.band_model(
+            map_nlf, inflation=float(sopts.inflation), gain=float(sopts.discrepancy_gain),
+            reference=float(sopts.discrepancy_reference),
+            growth=float(sopts.extrapolation_growth), bits=bits,
+            seed=int(gen.integers(2**63 - 1)), skew=float(sopts.discrepancy_skew))
         med, lo, hi, draws, diag = _sample_target(
             target, credibility=float(credibility), rng=gen, options=sopts, progress=progress,
             band_model=model,
@@ -333,28 +292,8 @@ def sample_posterior(
     )
 
 
-def _sampler_options(sampler: PosteriorOptions | None, deprecated: dict[str, Any]) -> Any:
-    """``sampler`` with the former sampler keywords folded in (removed from ``deprecated``)."""
-    base = PosteriorOptions() if sampler is None else sampler
-    old = {k: deprecated.pop(k) for k in list(deprecated) if k in _SAMPLER_FIELDS}
-    if not old:
-        return base
-    hint = ", ".join(f"{k}={v!r}" for k, v in old.items())
-    warnings.warn(
-        f"sample_posterior({', '.join(old)}=...) is deprecated and will be removed in the "
-        f"next release; pass sampler=PosteriorOptions({hint})",
-        DeprecationWarning, stacklevel=3,
-    )
-    # None meant "the default" in the former signature
-    return dataclasses.replace(base, **{
-        k: getattr(PosteriorOptions, k) if v is None and k in ("temperature", "inflation") else v
-        for k, v in old.items()
-    })
-
-
 def _estimate_of(
     x: Any, rng: np.random.Generator, prior: Any, options: EstimateOptions | None,
-    deprecated: dict[str, Any],
 ) -> NLF:
     """Return the estimate whose fit is sampled: ``x`` itself, or the fit of the image ``x``."""
     if isinstance(x, NLF):
@@ -365,7 +304,7 @@ def _estimate_of(
                 "sample_posterior(image, options=EstimateOptions.from_params(nlf.params))"
             )
             raise InvalidInputError(msg)
-        if prior is not None or options is not None or deprecated:
+        if prior is not None or options is not None:
             msg = (
                 "prior and options apply when an image is fitted; this estimate was fitted "
                 "already (its options are in nlf.fit.options): pass the image to refit"
@@ -378,15 +317,15 @@ def _estimate_of(
             "texture test and dark-end correction work on the image, not on NoiseSamples"
         )
         raise InvalidInputError(msg)
-    o = legacy_options(options, deprecated, caller="sample_posterior", stacklevel=4)
-    return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior, options=o)
+    return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior,
+                        options=options)
 
 
 def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Target:
     """Return the sampling target of an estimate's MAP fit.
 
-    ``model_error`` replaces its s; ``correlation`` (ℓ > 0) lowers each envelope
-    point's effective count for the model error it shares with its neighbours.
+    ``model_error`` replaces its s, ``correlation`` ℓ lowers each envelope
+    point's effective count.
     """
     fit: MapFit = nlf.fit
     prob_map = fit.problem
@@ -395,14 +334,14 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     # The MAP should be a stationary point of its problem (no constraint is active in
     # practice); the gradient and Newton decrement below report how far off it is.
     grad = np.asarray(prob_map.gradient(x_map), dtype=np.float64)
-    s_map = float(prob_map.s)
+    s_map = float(prob_map.envelope_closeness)
     prob = prob_map
     if model_error is not None and float(model_error) != s_map:
-        prob = dataclasses.replace(prob, s=float(model_error))
+        prob = dataclasses.replace(prob, envelope_closeness=float(model_error))
     n_corr = np.ones(prob.env_k.shape)
     if correlation > 0:
-        k_eff, n_corr = bands.effective_counts(prob.env_channel, prob.env_intensity,
-                                               prob.env_k, float(prob.s), float(correlation))
+        k_eff, n_corr = bands.effective_counts(prob.env_channel, prob.env_intensity, prob.env_k,
+                                               float(prob.envelope_closeness), float(correlation))
         prob = dataclasses.replace(prob, env_k=k_eff)
 
     def loglik(X: np.ndarray) -> np.ndarray:
@@ -416,9 +355,9 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
     h = 1e-3 * np.maximum(np.abs(x_map), 1e-3)
     scale = 0.5 * curvature_scale(lambda X: loglik(X) + logprior(X), x_map, h)
 
-    # Outside the valid bins the estimate may be extrapolated by other means than the
-    # prior (``extrapolation="dictionary"``): every draw carries the same correction, so
-    # the band is centred on the reported curve there (zero offset on valid bins).
+    # Outside the valid bins of a "local" estimate every draw carries the reported curve's
+    # difference from the MAP curve of x_map (the rounding of the processed-noise factor,
+    # or x_map moved inside the constraints), so the band is centred on the reported curve.
     sig = np.asarray(nlf.sigma, dtype=np.float64)[::repeat]  # one row per solved channel
     # the estimate is the envelope curve times its processed-noise factor; so are the draws
     ratio = ratio_of(nlf, sig.shape[0])
@@ -447,8 +386,8 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
         except np.linalg.LinAlgError:
             decrement = float("nan")
     info = {"map_gradient_norm": float(np.linalg.norm(grad)), "map_newton_decrement": decrement,
-            "n_envelope": int(prob.env_sigma.size), "tempering": "likelihood",
-            "model_error": float(prob.s), "model_error_map": s_map,
+            "n_envelope": int(prob.env_sigma.size),
+            "model_error": float(prob.envelope_closeness), "model_error_map": s_map,
             "error_correlation": float(correlation),
             "envelope_points_per_correlation": float(np.median(n_corr)) if n_corr.size else 1.0}
     return Target(loglik=loglik, logprior=logprior, x_map=x_map, scale=scale, curves=curves,
@@ -471,14 +410,13 @@ def _sample_target(
     rng: np.random.Generator,
     options: PosteriorOptions,
     progress: bool,
-    band_model: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    band_model: Callable[[np.ndarray, np.ndarray], np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, dict[str, Any]]:
-    """Sample ``target`` and summarize its curves (the emcee-facing core).
+    """Sample ``target``; return the median, band, kept draws and diagnostics.
 
-    Without ``band_model``, ``inflation`` c scales every curve draw's deviation
-    from the per-bin posterior median by c (then clips at 0) before the band
-    is taken.  ``band_model(curves, median)`` instead maps the draws of shape
-    (n, C, 256) to the band's draws, whose quantiles are returned with the median.
+    ``band_model(curves, median)`` maps the curve draws of shape (n, C, 256) to
+    the band's draws; its terms are median-zero, so the median stays the
+    envelope posterior's.
     """
     d = target.ndim
     o = options
@@ -486,10 +424,8 @@ def _sample_target(
     if nw < 2 * d or nw % 2:
         msg = f"n_walkers must be even and >= 2 * n_params = {2 * d}; got {o.n_walkers}"
         raise InvalidInputError(msg)
-    inflation = float(o.inflation)
     res = run_chain(
-        target, temperature=float(o.temperature), rng=rng, n_walkers=nw,
-        max_steps=int(o.max_steps),
+        target, rng=rng, n_walkers=nw, max_steps=int(o.max_steps),
         max_seconds=float("inf") if o.max_seconds is None else float(o.max_seconds),
         min_tau_multiple=float(o.min_tau_multiple), progress=progress,
     )
@@ -497,38 +433,18 @@ def _sample_target(
     if not np.all(np.isfinite(curves)):
         msg = "posterior draws produced non-finite NLF curves"
         raise EstimationError(msg, partial=res.diagnostics)
-    med, lo, hi = _summarize(curves, credibility)
+    med, _, _ = _summarize(curves, credibility)
+    curves = band_model(curves, med)
+    _, lo, hi = _summarize(curves, credibility)
+    med = np.clip(med, lo, hi)
     draws = None
-    if band_model is not None:
-        curves = band_model(curves, med)
-        # the band model's terms are median-zero: the median stays the envelope posterior's
-        _, lo, hi = _summarize(curves, credibility)
-        med = np.clip(med, lo, hi)
-        inflation = 1.0  # the band model carries it
     if o.keep_draws:
         n = curves.shape[0]
-        draws = curves[np.linspace(0, n - 1, min(n, _MAX_DRAWS)).round().astype(np.int64)]
-    if inflation != 1.0:
-        # Quantiles commute with the monotone map x -> max(0, med + c (x - med)), so the
-        # band of the inflated draws is the inflated band (no second pass over the draws).
-        lo = np.maximum(med + inflation * (lo - med), 0.0)
-        hi = med + inflation * (hi - med)
-        if draws is not None:
-            draws = np.maximum(med + inflation * (draws - med), 0.0)
+        draws = curves[np.linspace(0, n - 1, min(n, o.n_draws)).round().astype(np.int64)]
     diag = dict(res.diagnostics)
     diag["n_draws_summarized"] = int(curves.shape[0])
     diag["inflation"] = float(o.inflation)
     return med, lo, hi, draws, diag
-
-
-def _band_model(
-    nlf: NLF, o: PosteriorOptions, bits: int | None, rng: np.random.Generator,
-) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
-    """Return the map from envelope-curve draws to band draws, and its diagnostics."""
-    return bands.band_model(
-        nlf, inflation=float(o.inflation), gain=float(o.discrepancy_gain),
-        reference=float(o.discrepancy_reference), growth=float(o.extrapolation_growth),
-        bits=bits, seed=int(rng.integers(2**63 - 1)), skew=float(o.discrepancy_skew))
 
 
 def _input_bits(x: Any) -> int | None:
@@ -546,7 +462,6 @@ def _input_bits(x: Any) -> int | None:
 def _default_walkers(d: int) -> int:
     n = max(32, 2 * d + 2)
     return n + (n % 2)
-
 
 
 def _hessians(
@@ -574,7 +489,6 @@ def _hessians(
     if not (np.all(np.isfinite(Ho)) and np.all(np.isfinite(Hp))):
         return None, None
     return Ho - Hp, Hp
-
 
 
 def _inside(prob: MAPProblem, x: np.ndarray) -> np.ndarray:

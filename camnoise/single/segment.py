@@ -1,33 +1,21 @@
-"""Piecewise-smooth segmentation and noise samples (Liu et al. 2006, §4.1).
+"""Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
 
-The image is cut into square blocks at several sizes and offsets; every block
-and channel gets a closed-form polynomial least-squares fit (quadratic by
-default, the paper's affine plane with ``fit_order=1``), and the residual
-standard deviation σ̂ of that fit, the block's mean intensity I and its
-pixel count k form one noise sample.  Texture and edges only add variance, so
-the smoothest blocks at each intensity bound the noise level from above (the
-lower envelope used by :mod:`camnoise.single.estimate`).
-
-Why regular blocks and not superpixels: the fit over a regular grid is a
-handful of vectorised reductions (milliseconds at 481×321, well under a second
-at 12 MP), while SLIC/SLICO from ``cv2.ximgproc`` costs about 20× more for
-samples whose lower envelope is the same within noise (see
-``docs/single-image-estimator.md``).  Overlapping grids at several block sizes give
-enough candidates that some blocks avoid the edges.
-
-Why large blocks: real and demosaiced noise is spatially correlated; a residual
-of a fit over a region much larger than the correlation length sees the whole
-variance (high-pass estimators see a fraction of it).  The default sizes
-(16, 24, 32 px) are ≥ 5× the correlation length of demosaiced noise.
+The image is cut into square blocks at several sizes and two offsets; every
+block and channel gets a closed-form polynomial least-squares fit
+(:mod:`camnoise.single.blocks`), and the residual σ̂ of that fit, the block's
+mean intensity I and its pixel count k form one noise sample.  Texture and
+edges only add variance, so the smoothest blocks at each intensity bound the
+noise from above (:mod:`camnoise.single.envelope`).  The noise's spatial
+correlation, measured on the smoothest blocks' residuals, sets each sample's
+degrees of freedom and effective count.
 
 Units: intensities and σ̂ are in normalized units of the input's full scale,
-[0, 1].
+[0, 1].  Why regular blocks and these sizes: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -35,83 +23,48 @@ from camnoise._typing import RNGLike
 from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
-from camnoise.single.blocks import CELL, block_stats, cell_moments
+from camnoise.single.blocks import block_fits, cell_moments
+from camnoise.single.correlation import Correlation, measure_correlation, weak_texture_correlation
 from camnoise.single.finescale import (
     fine_block_sums,
     fine_replace,
     less_rounding,
-    less_shared,
-    patch_fine_ratio,
+    quantization_variance,
 )
+from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
 from camnoise.single.texture import pair_scale, subtract_texture
-from camnoise.single.weaktex import weak_texture_correlation
 
 __all__ = [
-    "DEFAULT_BLOCK_SIZES",
-    "MIN_SIZE",
-    "TILE",
-    "Correlation",
-    "check_block_sizes",
-    "check_fit_order",
-    "clip_levels",
-    "extract",
-    "extract_samples",
-    "prepare_image",
-    "subset",
+    "MIN_SIZE", "BlockSamples", "check_tileable", "clip_levels", "extract", "extract_samples",
+    "prepare_image", "subset", "take_tiles", "tile_grid",
 ]
-
-DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
-"""Block sides in pixels.  Chosen on BSDS500 *train* images (``docs/single-image-estimator.md``):
-smaller blocks (8, 12) underestimate demosaiced noise and give noisier σ̂; adding 48
-changed nothing but cost time."""
 
 MIN_SIZE = 32
 """Smallest image side (rows and columns) the estimator accepts."""
 
-TILE = 192
-"""Side in pixels of the tiles that sub-sample large images (a multiple of 16, 24, 32
-and 48, so that every block grid fits a tile)."""
-_CORR_LAG = 3  # autocorrelation window half-width in pixels
-_CORR_BLOCKS = 32  # smooth blocks pooled per channel for the correlation
-_CORR_POOL = 4
-"""With fine samples, the correlation blocks are the least texture-dominated of this
-many times as many lowest-σ̂ candidates per intensity bin."""
-
-
 @dataclass(frozen=True)
-class Correlation:
-    """Spatial correlation of the noise, measured on the smoothest blocks' residuals.
+class BlockSamples:
+    """The first step of the estimator: the noise samples of an image.
 
     Attributes
     ----------
-    area : ndarray of shape (C,)
-        ``Σ ρ(lag)`` over the (2L−1)² inner lag window (L = 3): the correlation
-        area.  A constant offset measured on the outer ring (residual texture)
-        is removed first.  A
-        residual of a fit with p parameters loses ``p·area`` degrees of freedom.
-    area2 : ndarray of shape (C,)
-        ``Σ ρ(lag)²``: the factor by which correlation inflates the variance of
-        a sample variance; ``k_eff = k / area2``.
-    rho : ndarray of shape (C, 2L+1, 2L+1)
-        The correlation coefficients per lag (rows, columns).
-    n_blocks : int
-        Blocks the estimate pooled.
+    samples : NoiseSamples
+        One sample per (block, channel) without clipped pixels.
+    correlation : Correlation
+        The noise's spatial correlation per channel.
+    cross_channel : ndarray of shape (n,) or None
+        Per sample, the mean residual correlation of its block's channel with
+        the two others (a texture score); None unless the image is RGB and a
+        texture option is on.
     """
 
-    area: np.ndarray
-    area2: np.ndarray
-    rho: np.ndarray
-    n_blocks: int
+    samples: NoiseSamples
+    correlation: Correlation
+    cross_channel: np.ndarray | None
 
 
 def extract_samples(
-    image: np.ndarray,
-    *,
-    block_sizes: tuple[int, ...] = DEFAULT_BLOCK_SIZES,
-    max_pixels: int | None = None,
-    correct_correlation: bool = True,
-    fit_order: int = 2,
-    rng: RNGLike = None,
+    image: np.ndarray, options: EstimateOptions | None = None, *, rng: RNGLike = None,
 ) -> NoiseSamples:
     """Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
 
@@ -119,22 +72,11 @@ def extract_samples(
     ----------
     image : ndarray of shape (M, N), (M, N, 1) or (M, N, 3)
         Float in [0, 1], or uint8/uint16 scaled by the dtype's maximum.
-    block_sizes : tuple of int
-        Block sides in pixels (multiples of 4, each ≥ 8); every size is used at offsets 0 and
-        half a block.
-    max_pixels : int or None
-        Examine at most about this many pixels: larger images are covered by a
-        random (``rng``) subset of 192×192 tiles.  None examines everything.
-    correct_correlation : bool
-        Measure the noise's spatial correlation and use it for the degrees of
-        freedom of σ̂ and for ``k_eff``; when False, ``dof = k − p`` and
-        ``k_eff = k``.
-    fit_order : {1, 2}
-        Polynomial fitted per block: 1 is the paper's affine fit (p = 3
-        parameters), 2 adds r², c², r·c (p = 6) and removes more smooth
-        shading; with correlated noise the residual loses ``p · area``
-        degrees of freedom.  2 lowered the texture bias on BSDS500 train
-        images (Table-1 protocol RMS 0.0056 → 0.0052).
+    options : EstimateOptions, optional
+        ``block_sizes``, ``fit_order``, ``max_pixels`` (larger images are
+        covered by a random subset of 192×192 tiles), ``fine_scale_samples``,
+        ``texture_subtraction`` and ``remove_quantization``, as the estimator
+        uses them; default ``EstimateOptions()``.
     rng : int, Generator or None
         Seeds the tile choice when ``max_pixels`` applies.
 
@@ -152,9 +94,9 @@ def extract_samples(
 
     Notes
     -----
-    Intensity and σ̂ are in normalized units of full scale, [0, 1].  Pixels at
-    the ends of the range (0, 1, or a saturation level shared by ≥ 0.1 % of the
-    pixels) carry no noise; blocks containing one are dropped for that channel.
+    Pixels at the ends of the range (0, 1, or a saturation level shared by
+    ≥ 0.1 % of the pixels) carry no noise; blocks containing one are dropped
+    for that channel.
 
     Examples
     --------
@@ -164,33 +106,23 @@ def extract_samples(
     >>> bool(abs(np.median(s.sigma) - 0.01) < 0.001)
     True
     """
-    g = as_rng(rng)
-    f, _ = prepare_image(image, max_pixels, g)
-    check_block_sizes(block_sizes, f.shape[-3:])
-    check_fit_order(fit_order)
-    samples, _ = extract(
-        f, block_sizes=block_sizes, max_pixels=max_pixels,
-        correct_correlation=correct_correlation, rng=g, fit_order=int(fit_order),
-    )
-    return samples
+    o = EstimateOptions() if options is None else options
+    f, shape = prepare_image(image, o.max_pixels, as_rng(rng))
+    check_block_sizes(o.block_sizes, f.shape[-3:])
+    return extract(f, o, image_shape=shape).samples
 
 
 # --------------------------------------------------------------------------- internals
 def prepare_image(
     image: object, max_pixels: int | None, rng: np.random.Generator
 ) -> tuple[np.ndarray, tuple[int, int]]:
-    """Validate ``image`` and return float data: the whole image or a tile subset.
+    """Validate ``image``; return float data (the whole image or a tile subset) and its shape.
 
-    Returns an array of shape (M, N, C), or (n, 192, 192, C) when the image has
-    more than ``max_pixels`` pixels (random tiles from ``rng``), and the image's
-    (rows, columns).  Only the examined tiles are converted to float64; the
-    whole image is still checked for shape, dtype, NaN/Inf and range.
-
-    Raises
-    ------
-    InvalidInputError
-        As :func:`camnoise._validate.check_image` (shape, dtype, NaN/Inf, out of
-        range, constant, smaller than 32×32).
+    The data have shape (M, N, C), or (n, 192, 192, C) when the image has more
+    than ``max_pixels`` pixels (random tiles from ``rng``); only those are
+    converted to float64, the whole image is still checked
+    (:func:`camnoise._validate.check_image`: shape, dtype, NaN/Inf, range,
+    constant, smaller than 32×32; raises :class:`InvalidInputError`).
     """
     a = np.asarray(image) if image is not None else None
     if (
@@ -213,14 +145,10 @@ def prepare_image(
 def check_tileable(a: np.ndarray) -> np.ndarray:
     """Validate a large image without converting all of it; return it as (M, N, C).
 
-    Checks what :func:`camnoise._validate.check_image` checks except the
-    constant test (done on the examined tiles): shape and dtype (on a corner),
-    and for float images NaN/Inf and the [0, 1] range (one pass, no copy).
-
-    Raises
-    ------
-    InvalidInputError
-        Wrong shape or dtype, NaN/Inf, or float values outside [0, 1].
+    What :func:`camnoise._validate.check_image` checks but the constant test
+    (done on the examined tiles): shape and dtype on a corner, and for float
+    images NaN/Inf and the [0, 1] range in one pass (raises
+    :class:`InvalidInputError`).
     """
     if a.ndim == 2:
         a = a[:, :, None]
@@ -259,44 +187,6 @@ def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(grid[rows, :, cols])
 
 
-def check_fit_order(fit_order: object) -> None:
-    """Raise unless ``fit_order`` is 1 or 2."""
-    if fit_order not in (1, 2) or isinstance(fit_order, bool):
-        msg = f"fit_order must be 1 (affine) or 2 (quadratic), got {fit_order!r}"
-        raise InvalidInputError(msg)
-
-
-def check_block_sizes(
-    block_sizes: object, shape: tuple[int, ...] | None = None
-) -> tuple[int, ...]:
-    """Return ``block_sizes`` as a tuple of ints, checked (and against ``shape`` if given).
-
-    Raises
-    ------
-    InvalidInputError
-        Not a non-empty sequence of multiples of 4 that are ≥ 8, or (with
-        ``shape``) the smallest block is larger than the image.
-    """
-    try:
-        sizes = tuple(int(b) for b in block_sizes)  # type: ignore[attr-defined]
-    except (TypeError, ValueError):
-        msg = f"block_sizes must be a tuple of ints, got {block_sizes!r}"
-        raise InvalidInputError(msg) from None
-    if not sizes or any(b < 8 or b % 4 for b in sizes):
-        msg = (
-            f"block_sizes must be non-empty, every size a multiple of 4 and >= 8 px; "
-            f"got {block_sizes!r}"
-        )
-        raise InvalidInputError(msg)
-    if shape is not None and min(sizes) > min(shape[0], shape[1]):
-        msg = (
-            f"image is {shape[0]}x{shape[1]} pixels, smaller than the smallest block "
-            f"({min(sizes)} px); use smaller block_sizes"
-        )
-        raise InvalidInputError(msg)
-    return sizes
-
-
 def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-channel clip levels: values ≤ lo or ≥ hi count as clipped.
 
@@ -333,224 +223,43 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
     return take_tiles(img, pick)
 
 
-
-def _correlation(
-    tiles: np.ndarray, origins: np.ndarray, b: int, mean: np.ndarray, rss: np.ndarray,
-    ok: np.ndarray, fine: bool = False,
-) -> Correlation:
-    """Residual autocorrelation pooled over the smoothest blocks of side ``b``.
-
-    Per channel and intensity bin (32 bins) the block with the lowest σ̂ is
-    taken; residuals of its affine fit, normalized to unit variance, are
-    correlated over a (2L+1)² lag window.  With ``fine`` (three channels),
-    each residual first has the part the other channels' residuals explain
-    taken out (texture, shared by R, G and B), and the blocks are, per bin,
-    those of :data:`_CORR_POOL` × as many lowest-σ̂ candidates with the
-    highest spacing-1 fine energy over residual energy in another channel
-    (texture, shared by the channels, lowers that ratio; ranking by the
-    channel's own ratio read the gain of demosaiced noise 12–21 % high on a
-    texture-free field, see :func:`_least_textured_blocks`).
-    """
-    from scipy.fft import irfft2, next_fast_len, rfft2
-
-    C = tiles.shape[-1]
-    L = _CORR_LAG
-    t = np.arange(b, dtype=np.float64) - (b - 1) / 2.0
-    rr, cc = np.meshgrid(t, t, indexing="ij")
-    design = np.stack([np.ones_like(rr).ravel(), rr.ravel(), cc.ravel()], axis=1)
-    pinv = np.linalg.pinv(design)
-    rho = np.zeros((C, 2 * L + 1, 2 * L + 1))
-    area = np.ones(C)
-    area2 = np.ones(C)
-    n_used = 0
-    sig = np.sqrt(rss / (b * b - 3))
-    for c in range(C):
-        good = ok[:, c] & (sig[:, c] > 0)
-        if not good.any():
-            continue
-        idx = np.flatnonzero(good)
-        bins = np.minimum((mean[idx, c] * 32).astype(int), 31)
-        order = np.lexsort((sig[idx, c], bins))
-        sb = bins[order]
-        start = np.r_[0, np.flatnonzero(sb[1:] != sb[:-1]) + 1]
-        rank = np.arange(sb.size) - np.repeat(start, np.diff(np.r_[start, sb.size]))
-        per_bin = max(1, -(-_CORR_BLOCKS // start.size))
-        if not fine:
-            chosen = idx[order[rank < per_bin]]
-            o = origins[chosen]
-            rr_i = o[:, 1, None] + np.arange(b)[None, :]
-            cc_i = o[:, 2, None] + np.arange(b)[None, :]
-            patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
-            flat = patches.reshape(len(chosen), -1)
-            res = (flat - (flat @ pinv.T) @ design.T).reshape(-1, b, b)
-        else:
-            res = _least_textured_blocks(tiles, origins, idx, order, rank, bins, b, c,
-                                         per_bin, design, pinv, rss)
-        if not len(res):
-            continue
-        res = res.reshape(len(res), -1)
-        v = res.var(axis=1)
-        keep = v > 0
-        if not keep.any():
-            continue
-        res = (res[keep] / np.sqrt(v[keep])[:, None]).reshape(-1, b, b)
-        den = float(res.shape[0])
-        n_used += int(den)
-        # Σ over blocks and positions of res(p) res(p + lag), all lags at once: the
-        # power spectrum of the zero-padded residuals (padding ≥ L: no wrap-around),
-        # then divided by the positions each lag has, (b − |dr|)(b − |dc|).
-        n_fft = next_fast_len(b + L, real=True)
-        spec = rfft2(res, s=(n_fft, n_fft))
-        acf = irfft2(np.sum(spec.real**2 + spec.imag**2, axis=0), s=(n_fft, n_fft))
-        lags = np.arange(-L, L + 1)
-        win = acf[np.ix_(lags % n_fft, lags % n_fft)]
-        count = (b - np.abs(lags))[:, None] * (b - np.abs(lags))[None, :]
-        num = win / count
-        r_res = num / den
-        # An affine fit's residuals are correlated less than the noise: each lag
-        # loses about 3·A/k (A the correlation area, k = b²).  Undo that bias.
-        k = float(b * b)
-        n_lag = r_res.size
-        a_res = float(r_res.sum())
-        a_true = a_res / max(1.0 - (3.0 * n_lag - 3.0 * a_res) / k, 0.5)
-        beta = 3.0 * a_true / k
-        r = r_res * (1.0 - beta) + beta
-        # Residual texture in the "smooth" blocks adds a roughly constant
-        # correlation at every lag; measure it on the outer ring (lag L, where
-        # demosaicing leaves none) and remove it from the inner window.
-        ring = np.ones_like(r, dtype=bool)
-        ring[1:-1, 1:-1] = False
-        base = max(0.0, float(r[ring].mean()))
-        r = (r - base) / (1.0 - base)
-        r[L, L] = 1.0
-        rho[c] = r
-        inner = r[1:-1, 1:-1]
-        area[c] = max(1.0, float(inner.sum()))
-        area2[c] = max(1.0, float((inner**2).sum()))
-    return Correlation(area=area, area2=area2, rho=rho, n_blocks=n_used)
-
-
-def _least_textured_blocks(
-    tiles: np.ndarray, origins: np.ndarray, idx: np.ndarray, order: np.ndarray,
-    rank: np.ndarray, bins: np.ndarray, b: int, c: int, per_bin: int,
-    design: np.ndarray, pinv: np.ndarray, rss: np.ndarray,
-) -> np.ndarray:
-    """Affine-fit residuals (n, b, b) of channel ``c`` for the correlation, texture-robust.
-
-    Among :data:`_CORR_POOL` × ``per_bin`` lowest-σ̂ candidate blocks per intensity
-    bin, the ``per_bin`` with the highest spacing-1 fine-to-residual energy ratio
-    are the least texture-dominated (texture lowers the ratio).  The ratio is
-    taken in *another* channel (G for R and B, R for G): texture is shared by
-    R, G and B, the noise is not, so the choice avoids texture without
-    preferring, on pure noise, the realisations of channel ``c`` with the most
-    high-frequency energy (the least correlated ones, which read the gain of
-    correlated noise high).  Both other channels together gave the same
-    accuracy at twice the cost; a grey image ranks by its own ratio.
-    Each residual has the part the other channels' residuals explain taken out
-    (:func:`~camnoise.single.finescale.less_shared`).
-    """
-    cand = order[rank < per_bin * _CORR_POOL]
-    cb = bins[cand]
-    oc = origins[idx[cand]]
-    pr = oc[:, 1, None] + np.arange(b)[None, :]
-    pc = oc[:, 2, None] + np.arange(b)[None, :]
-    pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # (n, b, b, C)
-    C = pt.shape[-1]
-    others = [d for d in range(C) if d != c] or [c]
-    rank_by = 1 if C == 3 and c != 1 else others[0]
-    score = patch_fine_ratio(pt[..., rank_by], rss[idx[cand], rank_by])
-    o2 = np.lexsort((-score, cb))
-    sb2 = cb[o2]
-    start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]
-    rank2 = np.arange(sb2.size) - np.repeat(start2, np.diff(np.r_[start2, sb2.size]))
-    sel = o2[rank2 < per_bin]
-    flat3 = pt[sel].reshape(len(sel), b * b, C)
-    res3 = flat3 - design @ (pinv @ flat3)
-    res = res3[..., c]
-    if C == 3:
-        res = less_shared(res, res3[..., others])
-    return res.reshape(-1, b, b)
-
-
 def extract(
-    f: np.ndarray,
-    *,
-    block_sizes: tuple[int, ...],
-    max_pixels: int | None,
-    correct_correlation: bool,
-    rng: np.random.Generator,
-    fit_order: int = 2,
-    image_shape: tuple[int, int] | None = None,
-    cross: bool = False,
-    cross_moments: bool = True,
-    texture_subtract: float | None = None,
-    fine: bool = False,
-    quant_var: float = 0.0,
-    weak_correlation: bool = False,
-) -> tuple[Any, ...]:
-    """Return samples and correlation for a validated float image (M, N, C).
+    f: np.ndarray, options: EstimateOptions, *, image_shape: tuple[int, int] | None = None,
+) -> BlockSamples:
+    """Return the noise samples and correlation of a validated float image.
 
-    ``f`` may also be tiles of shape (n, rows, cols, C) from :func:`prepare_image`.
-    With ``cross`` a third item: per sample, the mean residual correlation of
-    its block's channel with the two other channels (None unless C = 3) — a
-    texture score where the channels' noise is independent; also None when
-    ``cross_moments`` is False (the third item is then a placeholder).
-    With ``texture_subtract`` (z, RGB with cross moments only) the shared
-    texture is taken out of each block's RSS (:func:`camnoise.single.texture.subtract_texture`).
-    With ``fine`` every block also gives a fine-scale sample per channel whose
-    noise gain is at least :data:`camnoise.single.finescale.MIN_FINE_GAIN`
-    (:mod:`camnoise.single.finescale`); ``quant_var`` (Δ²/12 of the data's
-    rounding) is taken out of every sample's variance.  With ``weak_correlation``
-    the noise correlation is measured on weak-texture patches
-    (:func:`camnoise.single.weaktex.weak_texture_correlation`).
+    ``f`` has shape (M, N, C), or (n, rows, cols, C) for tiles from
+    :func:`prepare_image`; ``image_shape`` is the whole image's, default
+    ``f.shape[:2]``.  Uses ``block_sizes``, ``fit_order``, ``texture_test`` /
+    ``texture_subtraction`` (RGB: the residual cross moments; the shared
+    texture out of each block's RSS), ``fine_scale_samples`` and
+    ``remove_quantization``.
     """
     C = f.shape[-1]
-    if f.ndim == 4:
-        tiles = f
-        lo, hi = clip_levels(f.reshape(-1, f.shape[2], C))
-    else:
-        lo, hi = clip_levels(f)
-        tiles = _tiles(f, max_pixels, rng)
-    use_cross = bool(cross) and bool(cross_moments) and C == 3
-    moments = cell_moments(tiles, lo, hi, fit_order, cross=use_cross)
-    per_size = []
-    rho_l: list[np.ndarray] = []
-    per_c_l: list[np.ndarray] = []
-    xr_l: list[np.ndarray] = []
-    for b in sorted({int(v) for v in block_sizes}):
-        parts = [block_stats(moments, b, off, with_cross=use_cross)
-                 for off in (0, CELL * ((b // 2) // CELL))]
-        mean = np.concatenate([p[0] for p in parts])
-        rss = np.concatenate([p[1] for p in parts])
-        ok = np.concatenate([p[2] for p in parts])
+    tiles = f if f.ndim == 4 else f[None]
+    lo, hi = clip_levels(tiles.reshape(-1, tiles.shape[2], C))
+    quant_var = quantization_variance(f) if options.remove_quantization else 0.0
+    texture_z = options.texture_subtraction
+    use_cross = C == 3 and (options.texture_test is not None or texture_z is not None)
+    fine = options.fine_scale_samples
+    moments = cell_moments(tiles, lo, hi, options.fit_order, cross=use_cross)
+    per_size = [block_fits(moments, b) for b in sorted({int(v) for v in options.block_sizes})]
+    corr = weak_texture_correlation(tiles, lo, hi, measure_correlation(tiles, per_size[-1],
+                                                                       fine=fine))
+    I_l, s_l, k_l, ch_l, ke_l, rho_l = [], [], [], [], [], []
+    n_par = 3.0 if options.fit_order == 1 else 6.0
+    fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_z if use_cross else None,
+                              fine=fine)
+    for i_s, fits in enumerate(per_size):
+        b, mean, rss, ok = fits.size, fits.mean, fits.rss, fits.ok
+        k = float(b * b)
         if use_cross:
-            xr = np.concatenate([p[4] for p in parts])
-            pr = np.clip(xr / pair_scale(rss), -1.0, 1.0)
+            pr = np.clip(fits.cross / pair_scale(rss), -1.0, 1.0)
             per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
-            per_c_l.append(per_c)
-            xr_l.append(xr)
-        origin = np.concatenate([p[3] for p in parts])
-        per_size.append((b, mean, rss, ok, origin))
-    if correct_correlation:
-        b, mean, rss, ok, origin = per_size[-1]
-        corr = _correlation(tiles, origin, b, mean, rss, ok, fine=bool(fine))
-        if weak_correlation:  # re-measured on weak-texture patches (camnoise.single.weaktex)
-            r_w, a_w, a2_w, n_w = weak_texture_correlation(tiles, lo, hi, corr.rho, corr.area,
-                                                          corr.area2)
-            corr = Correlation(area=a_w, area2=a2_w, rho=r_w, n_blocks=corr.n_blocks + n_w)
-    else:
-        corr = Correlation(area=np.ones(C), area2=np.ones(C), rho=np.zeros((C, 1, 1)), n_blocks=0)
-    I_l, s_l, k_l, ch_l, ke_l = [], [], [], [], []
-    n_par = 3.0 if fit_order == 1 else 6.0
-    fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_subtract if use_cross else None,
-                              fine=bool(fine))
-    for i_s, (b, mean, rss, ok, _) in enumerate(per_size):
-        k = float(b * b)
-        if texture_subtract is not None and use_cross:
-            rss = subtract_texture(
-                rss, xr_l[i_s], ok, k / float(np.mean(corr.area2)), texture_subtract
-            )
+            if texture_z is not None:
+                rss = subtract_texture(rss, fits.cross, ok, k / float(np.mean(corr.area2)),
+                                       texture_z)
         for c in range(C):
             m = ok[:, c]
             dof = max(k - n_par * corr.area[c], float(n_par))
@@ -566,16 +275,13 @@ def extract(
             ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
             ke_l.append(ke)
             if use_cross:
-                rho_l.append(per_c_l[i_s][m, c])
-    names = ("R", "G", "B") if C == 3 else ("Y",)
+                rho_l.append(per_c[m, c])
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
-        np.concatenate(ch_l), np.concatenate(ke_l), channels=names,
+        np.concatenate(ch_l), np.concatenate(ke_l), channels=("R", "G", "B") if C == 3 else ("Y",),
         image_shape=image_shape if image_shape is not None else f.shape[:2],
     )
-    if cross:
-        return samples, corr, (np.concatenate(rho_l) if use_cross else None)
-    return samples, corr
+    return BlockSamples(samples, corr, np.concatenate(rho_l) if use_cross else None)
 
 
 def subset(samples: NoiseSamples, keep: np.ndarray) -> NoiseSamples:

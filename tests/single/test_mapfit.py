@@ -7,8 +7,8 @@ import pytest
 
 from camnoise import estimate_nlf
 from camnoise.errors import InvalidInputError
-from camnoise.single.mapfit import MapFit, MAPProblem
-from camnoise.single.options import EstimateOptions
+from camnoise.single.mapfit import ENVELOPE_CLOSENESS, LIKELIHOOD_METHODS, MapFit, MAPProblem
+from camnoise.single.options import LIKELIHOODS, EstimateOptions
 from camnoise.single.problem import build_problem
 
 
@@ -69,23 +69,18 @@ def test_gradient_matches_finite_differences(problem):
     np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-4 * np.abs(num).max())
 
 
-def test_logpost_is_likelihood_plus_prior_inside_the_constraints(problem, estimate):
+def test_likelihood_plus_prior_is_minus_the_objective(problem, estimate):
     x = estimate.fit.x
     X = np.stack([x, x + 1e-3, -50 * np.ones_like(x), x])
-    lp = problem.logpost(X)
-    assert lp.shape == (4,)
-    assert np.isfinite(lp[0])
-    assert lp[0] == lp[3]
-    assert lp[2] == -np.inf  # far outside the positivity / derivative bounds
-    assert lp[0] == pytest.approx(-problem.objective(x))
-    ok = problem.feasible(X, tol=1e-12)
-    np.testing.assert_array_equal(ok, [True, True, False, True])
     parts = problem.log_likelihood(X) + problem.log_prior(X)
-    np.testing.assert_allclose(lp[ok], parts[ok], rtol=1e-12)
+    assert parts.shape == (4,)
+    assert parts[0] == parts[3]
+    assert parts[0] == pytest.approx(-problem.objective(x))
+    ok = problem.feasible(X, tol=1e-12)
+    np.testing.assert_array_equal(ok, [True, True, False, True])  # far outside the bounds
     # the prior is the quadratic -½‖z‖² w plus the RGB similarity: ≤ 0, 0 at the centre
     assert problem.log_prior(np.zeros((1, x.size)))[0] == 0.0
     assert np.all(problem.log_prior(X) <= 0)
-    assert problem.logpost(x).shape == ()
     assert problem.curves(X).shape == (4, 3, 256)
 
 
@@ -132,6 +127,10 @@ def test_solve_falls_back_to_slsqp_when_a_constraint_binds(problem):
     assert out["objective"] >= tight.objective(x_free) - 1e-9
 
 
+def test_every_likelihood_option_has_its_method():
+    assert tuple(LIKELIHOOD_METHODS) == LIKELIHOODS
+
+
 def test_map_problem_rejects_zero_sigma_and_bad_likelihood():
     kw = {"mean": np.ones(256), "basis": np.ones((256, 1)), "n_channels": 1,
           "env_channel": np.array([0]), "env_intensity": np.array([0.5]),
@@ -144,11 +143,10 @@ def test_map_problem_rejects_zero_sigma_and_bad_likelihood():
 
 def test_build_problem_follows_the_options(estimate):
     env = estimate.fit.envelope
-    o = EstimateOptions(envelope_closeness=0.05, rgb_similarity_slope=0.0, components=3)
+    o = EstimateOptions(likelihood="liu2006", rgb_similarity=(0.0, 5.0), components=3)
     prob = build_problem(env, 3, options=o)
-    assert (prob.s, prob.gamma1, prob.m) == (0.05, 0.0, 3)
-    assert prob.w_smooth == o.likelihood_smooth_fraction
-    assert prob.texture_range == o.likelihood_texture_range
+    assert (prob.likelihood, prob.rgb_similarity, prob.m) == ("liu2006", (0.0, 5.0), 3)
+    assert prob.envelope_closeness == ENVELOPE_CLOSENESS
     with pytest.raises(InvalidInputError, match="prior_shift"):
         build_problem(env, 3, prior_shift=[np.nan] * estimate.params["components"])
 
