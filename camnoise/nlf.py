@@ -1,9 +1,12 @@
 """Shared frozen result types: :class:`NLF`, :class:`NoiseSamples`, :class:`StackNLF`, ...
 
-Every pipeline module imports its types from here and none imports another
-pipeline module, so this is the one place where the data flow is written down::
+Every pipeline module imports its types from here::
 
     Frame -> NoiseSamples -> NLF -> PosteriorNLF ;  frames -> StackNLF
+
+Each type checks its shapes, its grid and its dtypes on construction (an
+:class:`~camnoise.errors.InvalidInputError` says which field is wrong), so
+code that takes one needs not check them again.
 
 Units
 -----
@@ -46,16 +49,7 @@ SCHEMA_VERSION = 1
 
 
 def bin_centers(n_bins: int = N_BINS) -> np.ndarray:
-    """Return the NLF grid: ``n_bins`` bin centres ``(k + 0.5) / n_bins``.
-
-    Parameters
-    ----------
-    n_bins : int
-        Number of bins over [0, 1] (every NLF uses :data:`N_BINS` = 256).
-
-    Returns
-    -------
-    ndarray of shape (n_bins,)
+    """Return the NLF grid: ``n_bins`` bin centres ``(k + 0.5) / n_bins``, shape (n_bins,).
 
     Examples
     --------
@@ -66,18 +60,7 @@ def bin_centers(n_bins: int = N_BINS) -> np.ndarray:
 
 
 def bin_index(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
-    """Map intensities in [0, 1] to bin indices 0..n_bins-1 (values outside are clamped).
-
-    Parameters
-    ----------
-    intensity : array_like
-        Intensities, normalized units.
-    n_bins : int
-        Number of bins over [0, 1].
-
-    Returns
-    -------
-    ndarray of int64, the shape of ``intensity``
+    """Map intensities in [0, 1] to bin indices 0..n_bins-1 (int64; outside values clamped).
 
     Examples
     --------
@@ -88,22 +71,17 @@ def bin_index(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
     return np.clip(idx, 0, n_bins - 1)
 
 
+_GRID = bin_centers()
+_GRID.flags.writeable = False
+
+
 # --------------------------------------------------------------------------- helpers
 def jsonable(value: Any) -> Any:
-    """Convert ``value`` for JSON: arrays, numpy scalars, result types, non-finite floats.
+    """Convert ``value`` for :func:`json.dumps` with ``allow_nan=False``.
 
-    Parameters
-    ----------
-    value : object
-        Arrays become lists, numpy scalars Python numbers, the result types
-        of this module their :meth:`to_dict`, dict keys strings, and NaN or
-        ±Inf ``None`` (JSON has no such numbers); containers are converted
-        recursively, anything else is returned as it is.
-
-    Returns
-    -------
-    object
-        A value :func:`json.dumps` accepts with ``allow_nan=False``.
+    Arrays become lists, numpy scalars Python numbers, result types their
+    ``to_dict()``, dict keys strings, and NaN or ±Inf ``None``; containers are
+    converted recursively, anything else is returned as it is.
 
     Examples
     --------
@@ -114,12 +92,8 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, FrozenResult):
         return value.to_dict()
     if isinstance(value, np.ndarray):
-        if value.dtype == np.bool_:
-            return value.tolist()
         if np.issubdtype(value.dtype, np.floating):
-            if value.ndim == 0:
-                return jsonable(float(value))
-            return [jsonable(v) for v in value.tolist()]
+            return jsonable(value.tolist())
         return value.tolist()
     if isinstance(value, np.generic):
         return jsonable(value.item())
@@ -151,33 +125,61 @@ def expect_dict(data: Any, reader: str) -> dict[str, Any]:
 
 
 class FrozenResult:
-    """Mixin: array freezing, ``to_dict``/``from_dict``/JSON for frozen dataclasses.
+    """Mixin of the frozen result dataclasses: frozen arrays, checked shapes, JSON.
 
-    Subclasses list their array fields with their dtypes in ``_ARRAYS`` and
-    nested result fields with their classes in ``_NESTED``.
+    Subclasses list their array fields with their dtypes in ``_ARRAYS``, the
+    shapes of those fields in ``_SHAPES``, nested result fields with their
+    type names in ``_NESTED`` and fields left out of :meth:`to_dict` in
+    ``_TRANSIENT``.  A shape is a tuple of dimension names: ``"C"`` is
+    ``len(channels)``, ``"B"`` the :data:`N_BINS` grid (a field ``intensity``
+    of shape ``("B",)`` must hold :func:`bin_centers`), and any other name
+    stands for a size that must agree wherever that name appears.
 
     Examples
     --------
-    >>> from camnoise.nlf import NLF, bin_centers
     >>> issubclass(NLF, FrozenResult), "NLF" in RESULT_TYPES
     (True, True)
     """
 
     _ARRAYS: ClassVar[dict[str, Any]] = {}
+    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = {}
     _NESTED: ClassVar[dict[str, str]] = {}
-    _TRANSIENT: ClassVar[frozenset[str]] = frozenset()  # fields left out of to_dict
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset()
 
     def __post_init__(self) -> None:
         self._freeze_arrays()
+        self._check_shapes()
 
     def _freeze_arrays(self) -> None:
+        owner = type(self).__name__
         for name, dtype in self._ARRAYS.items():
             value = getattr(self, name)
             if value is not None:
-                object.__setattr__(self, name, _freeze(value, dtype, name, type(self).__name__))
-        for name in ("channels",):
-            if hasattr(self, name) and getattr(self, name) is not None:
-                object.__setattr__(self, name, tuple(str(c) for c in getattr(self, name)))
+                object.__setattr__(self, name, _freeze(value, dtype, name, owner))
+        channels = getattr(self, "channels", None)
+        if channels is not None:
+            object.__setattr__(self, "channels", tuple(str(c) for c in channels))
+
+    def _check_shapes(self) -> None:
+        owner = type(self).__name__
+        sizes: dict[str, int] = {"B": N_BINS}
+        channels = getattr(self, "channels", None)
+        if channels is not None:
+            sizes["C"] = len(channels)
+        for name, dims in self._SHAPES.items():
+            a = getattr(self, name)
+            if a is None:
+                continue
+            if a.ndim != len(dims) or any(sizes.setdefault(d, n) != n
+                                          for d, n in zip(dims, a.shape, strict=True)):
+                want = ", ".join(str(sizes.get(d, d)) for d in dims) + "," * (len(dims) == 1)
+                msg = (f"{owner}.{name} must have shape ({want}) (C = len(channels) = "
+                       f"{sizes.get('C')}, {N_BINS} intensity bins), got {a.shape}")
+                raise InvalidInputError(msg)
+            if name == "intensity" and dims == ("B",) and not np.allclose(a, _GRID, atol=1e-9):
+                msg = (f"{owner}.intensity must be the shared grid of {N_BINS} bin centres "
+                       "(k + 0.5) / 256 (camnoise.nlf.bin_centers())")
+                raise InvalidInputError(msg)
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict (arrays become lists, NaN becomes None)."""
@@ -197,25 +199,22 @@ class FrozenResult:
             raise InvalidInputError(msg)
         version = data.get("schema_version", SCHEMA_VERSION)
         if version > SCHEMA_VERSION:
-            msg = (
-                f"{cls.__name__} has schema_version {version}, newer than this camnoise "
-                f"understands ({SCHEMA_VERSION}); upgrade camnoise"
-            )
+            msg = (f"{cls.__name__} has schema_version {version}, newer than this camnoise "
+                   f"understands ({SCHEMA_VERSION}); upgrade camnoise")
             raise InvalidInputError(msg)
         kwargs: dict[str, Any] = {}
-        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-        for name in names - cls._TRANSIENT:
-            if name not in data:
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            name = f.name
+            if name in cls._TRANSIENT or name not in data:
                 continue
             value = data[name]
             if name in cls._ARRAYS and value is not None:
-                dtype = cls._ARRAYS[name]
-                value = np.array(
-                    [np.nan if v is None else v for v in np.ravel(np.array(value, dtype=object))]
-                    if np.issubdtype(np.dtype(dtype), np.floating)
-                    else value,
-                    dtype=dtype,
-                ).reshape(np.shape(np.array(value, dtype=object)))
+                dtype = np.dtype(cls._ARRAYS[name])
+                raw = np.array(value, dtype=object)
+                if np.issubdtype(dtype, np.floating):  # JSON null is NaN
+                    flat = [np.nan if v is None else v for v in raw.ravel()]
+                    raw = np.array(flat, dtype=object).reshape(raw.shape)
+                value = raw.astype(dtype)
             elif name in cls._NESTED and value is not None:
                 value = RESULT_TYPES[cls._NESTED[name]].from_dict(value)
             kwargs[name] = value
@@ -236,24 +235,21 @@ class FrozenResult:
 class NoiseSamples(FrozenResult):
     """Noise samples from piecewise-smooth segments (Liu et al. 2006, §4.1).
 
-    One row per (segment, channel): the segment's mean intensity ``I``, the
-    residual standard deviation ``σ̂`` of its polynomial fit (quadratic by
-    default, affine as in the paper with ``fit_order=1``), its pixel count
-    ``k`` and its effective count ``k_eff`` (k divided by the noise's
-    correlation area).
+    One row per (segment, channel).
 
     Attributes
     ----------
     intensity : ndarray of shape (n,)
         Segment mean intensity, normalized units in [0, 1].
     sigma : ndarray of shape (n,)
-        Residual standard deviation σ̂ (same units), >= 0.
+        Residual standard deviation σ̂ of the segment's polynomial fit (same units), >= 0.
     count : ndarray of shape (n,)
         Number of unclipped pixels k used in the fit.
     channel : ndarray of shape (n,), int
-        Channel index of each sample.
+        Channel index of each sample, in ``range(len(channels))``.
     k_eff : ndarray of shape (n,)
-        Effective number of independent samples (<= count).
+        Effective number of independent samples (k divided by the noise's
+        correlation area; <= count).
     channels : tuple of str
         Channel names, e.g. ``("R", "G", "B")`` or ``("Y",)``.
     image_shape : tuple of int
@@ -278,32 +274,22 @@ class NoiseSamples(FrozenResult):
     schema_version: int = SCHEMA_VERSION
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
-        "intensity": np.float64,
-        "sigma": np.float64,
-        "count": np.float64,
-        "channel": np.int64,
-        "k_eff": np.float64,
+        "intensity": np.float64, "sigma": np.float64, "count": np.float64,
+        "channel": np.int64, "k_eff": np.float64,
     }
+    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = dict.fromkeys(_ARRAYS, ("n",))
 
     def __post_init__(self) -> None:
-        self._freeze_arrays()
+        super().__post_init__()
         object.__setattr__(self, "image_shape", tuple(int(v) for v in self.image_shape))
-        n = self.intensity.shape
-        for name in self._ARRAYS:
-            if getattr(self, name).shape != n or len(n) != 1:
-                msg = f"NoiseSamples.{name} must have shape (n,) like intensity {n}"
-                raise InvalidInputError(msg)
+        if self.channel.size and not 0 <= self.channel.min() <= self.channel.max() < len(
+                self.channels):
+            msg = (f"NoiseSamples.channel must index channels {self.channels}, got values "
+                   f"{self.channel.min()}..{self.channel.max()}")
+            raise InvalidInputError(msg)
 
     def __len__(self) -> int:
         return int(self.intensity.shape[0])
-
-    def select(self, channel: int) -> NoiseSamples:
-        """Return the samples of one channel."""
-        m = self.channel == channel
-        return NoiseSamples(
-            self.intensity[m], self.sigma[m], self.count[m], self.channel[m], self.k_eff[m],
-            channels=self.channels, image_shape=self.image_shape,
-        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,7 +301,8 @@ class NLF(FrozenResult):
     intensity : ndarray of shape (256,)
         Bin centres ``(k + 0.5) / 256``, normalized units.
     sigma : ndarray of shape (C, 256)
-        Noise standard deviation per channel and bin, same units, >= 0, finite.
+        Noise standard deviation per channel and bin, same units, >= 0, finite
+        (shape (256,) is taken as one channel).
     valid : ndarray of shape (C, 256), bool
         True where the data support the estimate; elsewhere the prior
         extrapolates.
@@ -330,15 +317,11 @@ class NLF(FrozenResult):
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
     fit : MapFit or None
-        The MAP fit behind a single-image estimate
-        (:class:`camnoise.single.mapfit.MapFit`), which
-        :func:`camnoise.single.posterior.sample_posterior` samples.  Not
-        serialized: :meth:`from_dict` gives None (refit from the image).
+        The MAP fit behind a single-image estimate, which
+        :func:`camnoise.sample_posterior` samples.  Not serialized.
     confidence : dict or None
-        Per-channel confidence of a single-image estimate
-        (:meth:`camnoise.single.confidence.Confidence.to_dict`: ``score``,
-        ``labels``, ``label``, ``measures``, ``reasons``); None for other methods
-        and for results written before it existed.
+        Per-channel confidence of a single-image estimate (``score``,
+        ``labels``, ``label``, ``measures``, ``reasons``); None otherwise.
 
     Examples
     --------
@@ -360,30 +343,22 @@ class NLF(FrozenResult):
     fit: Any = field(default=None, repr=False, compare=False)
     confidence: dict[str, Any] | None = None
 
-    _TRANSIENT: ClassVar[frozenset[str]] = frozenset({"fit"})
-
     _ARRAYS: ClassVar[dict[str, Any]] = {
-        "intensity": np.float64,
-        "sigma": np.float64,
-        "valid": np.bool_,
+        "intensity": np.float64, "sigma": np.float64, "valid": np.bool_,
+    }
+    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = {
+        "intensity": ("B",), "sigma": ("C", "B"), "valid": ("C", "B"),
     }
     _NESTED: ClassVar[dict[str, str]] = {"samples": "NoiseSamples"}
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset({"fit"})
 
     def __post_init__(self) -> None:
         self._freeze_arrays()
-        if self.sigma.ndim == 1:
-            sig = _freeze(self.sigma[None], np.float64, "sigma", "NLF")
-            object.__setattr__(self, "sigma", sig)
-        if self.valid.ndim == 1:
-            object.__setattr__(self, "valid", _freeze(self.valid[None], np.bool_, "valid", "NLF"))
-        nb = self.intensity.shape[0]
-        if self.sigma.shape != (len(self.channels), nb) or self.valid.shape != self.sigma.shape:
-            msg = (
-                f"NLF.sigma and NLF.valid must have shape (C, {nb}) with C = "
-                f"len(channels) = {len(self.channels)}; got {self.sigma.shape} and "
-                f"{self.valid.shape}"
-            )
-            raise InvalidInputError(msg)
+        for name in ("sigma", "valid"):
+            a = getattr(self, name)
+            if a.ndim == 1:
+                object.__setattr__(self, name, _freeze(a[None], a.dtype, name, "NLF"))
+        self._check_shapes()
         if not np.all(np.isfinite(self.sigma)) or np.any(self.sigma < 0):
             msg = "NLF.sigma must be finite and >= 0 everywhere"
             raise InvalidInputError(msg)
@@ -394,24 +369,13 @@ class NLF(FrozenResult):
         return len(self.channels)
 
     def __call__(self, intensity: Any, channel: int | str = 0) -> np.ndarray:
-        """Evaluate σ at arbitrary intensities by linear interpolation.
+        """σ of ``channel`` (index or name) at ``intensity``, linearly interpolated.
 
-        Parameters
-        ----------
-        intensity : array_like
-            Intensities in normalized units; values beyond the first/last bin
-            centre take the end values.
-        channel : int or str
-            Channel index or name.
-
-        Returns
-        -------
-        ndarray
-            σ with the shape of ``intensity``.
+        Intensities beyond the first/last bin centre take the end values.
         """
         c = self.channel_index(channel)
-        x = np.asarray(intensity, dtype=np.float64)
-        return np.interp(x, self.intensity, self.sigma[c])
+        return np.interp(np.asarray(intensity, dtype=np.float64), self.intensity,
+                         self.sigma[c])
 
     def channel_index(self, channel: int | str) -> int:
         """Return the index of ``channel`` (an index or a name)."""
@@ -453,9 +417,9 @@ class StackNLF(FrozenResult):
     channels : tuple of str
         Channel or CFA-site names.
     n_frames : int
-        Frames used.
+        Frames used (0 for a known NLF used as a reference).
     confidence : float
-        Confidence level of ``lower``/``upper``.
+        Confidence level of ``lower``/``upper``, in (0, 1].
     fpn_sigma : ndarray of shape (C, 256) or None
         Spatial (fixed-pattern) σ of the mean image per bin, where measured.
     corrections : dict
@@ -488,28 +452,29 @@ class StackNLF(FrozenResult):
     schema_version: int = SCHEMA_VERSION
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
-        "intensity": np.float64,
-        "sigma": np.float64,
-        "lower": np.float64,
-        "upper": np.float64,
-        "count": np.int64,
-        "valid": np.bool_,
-        "fpn_sigma": np.float64,
+        "intensity": np.float64, "sigma": np.float64, "lower": np.float64,
+        "upper": np.float64, "count": np.int64, "valid": np.bool_, "fpn_sigma": np.float64,
     }
+    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = {
+        "intensity": ("B",), **dict.fromkeys(list(_ARRAYS)[1:], ("C", "B")),
+    }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        n = self.n_frames
+        if not 0 < self.confidence <= 1 or n < 0 or int(n) != n:
+            msg = (f"StackNLF needs 0 < confidence <= 1 and n_frames >= 0, got "
+                   f"{self.confidence!r} and {self.n_frames!r}")
+            raise InvalidInputError(msg)
 
     def to_nlf(self) -> NLF:
         """Return the measurement as an :class:`NLF` (empty bins interpolated, valid=False)."""
         sig = np.array(self.sigma, dtype=np.float64)
         for c in range(sig.shape[0]):
             ok = self.valid[c] & np.isfinite(sig[c])
-            if ok.any():
-                sig[c] = np.interp(self.intensity, self.intensity[ok], sig[c][ok])
-            else:
-                sig[c] = 0.0
-        return NLF(
-            self.intensity, np.maximum(sig, 0.0), self.valid, channels=self.channels,
-            method="stack", params={"n_frames": self.n_frames},
-        )
+            sig[c] = np.interp(self.intensity, self.intensity[ok], sig[c][ok]) if ok.any() else 0
+        return NLF(self.intensity, np.maximum(sig, 0.0), self.valid, channels=self.channels,
+                   method="stack", params={"n_frames": self.n_frames})
 
 
 @dataclass(frozen=True, eq=False)
@@ -523,9 +488,9 @@ class PosteriorNLF(FrozenResult):
     median, lower, upper : ndarray of shape (C, 256)
         Posterior median and the equal-tailed band at ``credibility``.
     credibility : float
-        Probability mass inside [lower, upper].
+        Probability mass inside [lower, upper], in (0, 1).
     map : NLF
-        The MAP estimate the chain started from.
+        The MAP estimate the chain started from (same channels).
     channels : tuple of str
         Channel names.
     diagnostics : dict
@@ -556,13 +521,24 @@ class PosteriorNLF(FrozenResult):
     schema_version: int = SCHEMA_VERSION
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
-        "intensity": np.float64,
-        "median": np.float64,
-        "lower": np.float64,
-        "upper": np.float64,
-        "draws": np.float64,
+        "intensity": np.float64, "median": np.float64, "lower": np.float64,
+        "upper": np.float64, "draws": np.float64,
+    }
+    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = {
+        "intensity": ("B",), "median": ("C", "B"), "lower": ("C", "B"), "upper": ("C", "B"),
+        "draws": ("D", "C", "B"),
     }
     _NESTED: ClassVar[dict[str, str]] = {"map": "NLF"}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.map, NLF) or self.map.channels != self.channels:
+            got = self.map.channels if isinstance(self.map, NLF) else type(self.map).__name__
+            msg = f"PosteriorNLF.map must be an NLF with channels {self.channels}, got {got}"
+            raise InvalidInputError(msg)
+        if not 0 < self.credibility < 1:
+            msg = f"PosteriorNLF.credibility must be in (0, 1), got {self.credibility!r}"
+            raise InvalidInputError(msg)
 
     def band(self, credibility: float) -> tuple[np.ndarray, np.ndarray]:
         """Equal-tailed band at another ``credibility``, from the kept draws."""
@@ -577,8 +553,7 @@ class PosteriorNLF(FrozenResult):
         return lo, hi
 
 
-#: Result class of each ``"type"`` written by ``to_dict`` (what ``from_dict`` of a
-#: nested field and the report reader rebuild).
+#: Result class of each ``"type"`` written by ``to_dict``.
 RESULT_TYPES: dict[str, Any] = {
     "NoiseSamples": NoiseSamples,
     "NLF": NLF,

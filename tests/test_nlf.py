@@ -80,7 +80,11 @@ def test_nested_samples_round_trip():
     assert len(m.samples) == 2
     np.testing.assert_array_equal(m.samples.channel, [0, 1])
     assert m.samples.image_shape == (10, 20)
-    assert len(s.select(1)) == 1
+    with pytest.raises(InvalidInputError, match=r"channel must index channels \('R', 'G'\)"):
+        NoiseSamples(s.intensity, s.sigma, s.count, np.array([0, 2]), s.k_eff,
+                     channels=("R", "G"))
+    with pytest.raises(InvalidInputError, match=r"NoiseSamples.k_eff must have shape \(2,\)"):
+        NoiseSamples(s.intensity, s.sigma, s.count, s.channel, np.ones(3))
 
 
 def test_stack_to_nlf_fills_empty_bins_and_round_trips_nan():
@@ -120,3 +124,40 @@ def test_from_dict_rejects_wrong_type_and_future_schema():
     d["schema_version"] = 999
     with pytest.raises(InvalidInputError, match="upgrade"):
         NLF.from_dict(d)
+
+
+def _stack(c=1, n=256, **kw):
+    x = bin_centers(n)
+    s = np.full((c, n), 0.02)
+    return StackNLF(x, s, 0.9 * s, 1.1 * s, np.full(s.shape, 500), s > 0,
+                    channels=("R", "G", "B")[:c] if c > 1 else ("Y",), **kw)
+
+
+def test_results_check_their_shapes_grid_and_fields():
+    """A result that exists is well formed: users of it need not check again."""
+    st = _stack(3, fpn_sigma=np.zeros((3, 256)))
+    assert st.count.dtype == np.int64
+    with pytest.raises(InvalidInputError, match=r"StackNLF.intensity must have shape \(256,\)"):
+        _stack(1, 64)
+    with pytest.raises(InvalidInputError, match=r"StackNLF.lower must have shape \(1, 256\)"):
+        StackNLF(st.intensity, st.sigma[:1], st.lower[:2], st.upper[:1], st.count[:1],
+                 st.valid[:1])
+    with pytest.raises(InvalidInputError, match=r"fpn_sigma must have shape \(3, 256\)"):
+        _stack(3, fpn_sigma=np.zeros((1, 256)))
+    with pytest.raises(InvalidInputError, match="confidence"):
+        _stack(1, confidence=0.0)
+    with pytest.raises(InvalidInputError, match="n_frames"):
+        _stack(1, n_frames=-1)
+    with pytest.raises(InvalidInputError, match="count must be array-like of int64"):
+        StackNLF(st.intensity, st.sigma, st.lower, st.upper, [["x"] * 256] * 3, st.valid,
+                 channels=st.channels)
+    with pytest.raises(InvalidInputError, match=r"NLF\.intensity must be the shared grid"):
+        NLF(np.linspace(0, 1, 256), np.zeros((1, 256)), np.ones((1, 256), bool))
+    m = _nlf(3)
+    with pytest.raises(InvalidInputError, match=r"map must be an NLF with channels \('Y',\)"):
+        PosteriorNLF(m.intensity, m.sigma[:1], m.sigma[:1], m.sigma[:1], 0.9, m)
+    with pytest.raises(InvalidInputError, match=r"credibility must be in \(0, 1\)"):
+        PosteriorNLF(m.intensity, m.sigma, m.sigma, m.sigma, 1.0, m, channels=m.channels)
+    with pytest.raises(InvalidInputError, match=r"draws must have shape \(5, 3, 256\)"):
+        PosteriorNLF(m.intensity, m.sigma, m.sigma, m.sigma, 0.9, m, channels=m.channels,
+                     draws=np.zeros((5, 1, 256)))

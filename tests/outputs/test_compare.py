@@ -184,11 +184,6 @@ def test_bad_inputs():
         compare(_nlf(truth), truth)
     with pytest.raises(InvalidInputError, match="NLF or a PosteriorNLF"):
         compare(truth, _stack(truth))
-    x64 = bin_centers(64)
-    st64 = StackNLF(x64, np.full((1, 64), 0.01), np.full((1, 64), 0.009),
-                    np.full((1, 64), 0.011), np.full((1, 64), 10), np.ones((1, 64), bool))
-    with pytest.raises(InvalidInputError, match="intensity grids"):
-        compare(_nlf(truth), st64)
     with pytest.raises(InvalidInputError, match="min_bins"):
         compare(_nlf(truth), _stack(truth), min_bins=0)
 
