@@ -16,6 +16,7 @@ from camnoise._atomic import atomic_write_bytes
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.outputs.compare import Comparison
 from camnoise.outputs.tables import valid_ranges
 
 __all__ = [
@@ -327,18 +328,16 @@ def plot_repeatability(
     return _fig_bytes(fig, path, protect)
 
 
-def _band_label(cmp: Any, p: int) -> str:
+def _band_label(cmp: Comparison, p: int) -> str:
     """Legend of the single-image band: its credibility and the reference bins inside it."""
-    cred = getattr(cmp, "credibility", None)
-    inside = getattr(cmp, "inside", None)
-    label = "single-image band" if cred is None else f"single-image {100 * cred:.0f} % band"
-    if inside is not None and np.isfinite(inside[p]):
-        label += f" ({100 * float(inside[p]):.0f} % of reference bins inside)"
+    label = f"single-image {100 * (cmp.credibility or 0):.0f} % band"
+    if cmp.inside is not None and np.isfinite(cmp.inside[p]):
+        label += f" ({100 * float(cmp.inside[p]):.0f} % of reference bins inside)"
     return label
 
 
 def plot_comparison(
-    cmp: Any,
+    cmp: Comparison,
     *,
     truth: NLF | None = None,
     path: PathLike | None = None,
@@ -352,21 +351,19 @@ def plot_comparison(
     for a posterior, its band, labelled with the fraction of the reference's
     bins inside it; a known ``truth`` is drawn dotted.
     """
-    data = cmp.plot_data()
-    x = data["intensity"]
-    chans = data["channels"]
-    fig, axes = _subplots(len(chans), title=title)
-    for p, (ax, ch) in enumerate(zip(axes, chans, strict=True)):
-        a, b = ch["estimate_channel"], ch["stack_channel"]
+    x = cmp.intensity
+    fig, axes = _subplots(len(cmp.pairs), title=title)
+    for p, (ax, (a, b)) in enumerate(zip(axes, cmp.pairs, strict=True)):
         col = _colour(a, p)
-        lo, hi = ch["stack_ci"]
+        v = cmp.stack_valid[p]
+        lo, hi = (np.where(v, y[p], np.nan) for y in (cmp.stack_lower, cmp.stack_upper))
         if np.any(np.isfinite(hi) & (hi > lo)):
             ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0, label="reference interval")
-        ax.plot(x, ch["stack"], "k.", ms=2.5, label=f"reference {b}")
-        if ch["band"] is not None:
-            ax.fill_between(x, ch["band"][0], ch["band"][1], color=col, alpha=0.25, lw=0,
+        ax.plot(x, np.where(v, cmp.stack_sigma[p], np.nan), "k.", ms=2.5, label=f"reference {b}")
+        if cmp.lower is not None and cmp.upper is not None:
+            ax.fill_between(x, cmp.lower[p], cmp.upper[p], color=col, alpha=0.25, lw=0,
                             label=_band_label(cmp, p))
-        _split_plot(ax, x, ch["median"], ch["estimate_valid"], col, f"single image {a}")
+        _split_plot(ax, x, cmp.estimate[p], cmp.estimate_valid[p], col, f"single image {a}")
         if truth is not None and b in truth.channels:
             _plot_truth(ax, truth, truth.channel_index(b))
         _style_axis(ax, a if a == b else f"{a} vs {b}")

@@ -213,9 +213,8 @@ def test_inputs_unchanged_and_round_trip():
     np.testing.assert_allclose(back.rel_error, c.rel_error)
     assert back.pairs == c.pairs
     assert back.verdict == c.verdict
-    pd = c.plot_data()
-    assert pd["channels"][0]["band"][0].shape == (256,)
-    assert pd["credibility"] == 0.9
+    assert c.lower.shape == (1, 256)
+    assert c.credibility == 0.9
     with pytest.raises(ValueError, match="read-only"):
         c.estimate[0, 0] = 1.0
 
