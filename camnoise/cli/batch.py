@@ -9,12 +9,12 @@ from __future__ import annotations
 from typing import Any
 
 from camnoise.batch import cli as batch_cli
-from camnoise.cli._common import _common_options, _estimator_options
+from camnoise.cli._common import common_options, estimator_options
 
 __all__ = ["add_parser"]
 
 
-def add_parser(subparsers: Any) -> None:
-    """Add ``batch`` to the top-level parser's sub-commands."""
-    b = batch_cli.add_parser(subparsers, parents=[_common_options(), _estimator_options()])
+def add_parser(subparsers: Any, name: str, help_: str) -> None:
+    """Add ``batch`` to the top-level parser's sub-commands (its help is batch.cli's)."""
+    b = batch_cli.add_parser(subparsers, parents=[common_options(), estimator_options()])
     b.set_defaults(run=batch_cli.cmd_batch, check=None)

@@ -1,10 +1,11 @@
-"""The top-level parser, the command registry and ``main(argv) -> int``.
+"""The top-level parser, the table of commands and ``main(argv) -> int``.
 
-Each sub-command lives in its own module of :mod:`camnoise.cli`, which
-exposes ``add_parser(subparsers)``; the module adds its commands with
-:func:`camnoise.cli._common.add_command`, which stores the function that runs
-each one.  A new command is one new module and one line in
-:data:`COMMAND_MODULES`.
+Each command lives in a module of :mod:`camnoise.cli` whose
+``add_parser(subparsers, name, help_)`` adds it with
+:func:`camnoise.cli._common.add_command`; :data:`COMMANDS` names that module.
+As in pip, only the module of the command that runs is imported, so
+``camnoise --help`` and each command load only what they use: a new command
+is one new module and one line in :data:`COMMANDS`.
 
 Exit status: 0 on success, 1 on a data or estimation failure (one
 ``camnoise: error: ...`` line; ``--debug`` shows the traceback), 2 on a usage
@@ -13,8 +14,8 @@ error, 130 when interrupted.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
+import importlib
 import os
 import sys
 import traceback
@@ -23,41 +24,43 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from camnoise._version import __version__
-from camnoise.cli import (
-    apply,
-    batch,
-    estimate,
-    export,
-    plugins,
-    profile,
-    repeat,
-    report,
-    simulate,
-    stack,
-)
-from camnoise.cli._common import PROG, _Ctx, _one_line, _Parser
+from camnoise.cli._context import PROG, Context, Parser, one_line
 from camnoise.errors import CamnoiseError, CamnoiseWarning
 
-__all__ = ["COMMAND_MODULES", "build_parser", "main"]
+__all__ = ["COMMANDS", "build_parser", "main"]
 
-#: The command modules, in the order ``camnoise --help`` lists their commands.
-COMMAND_MODULES: tuple[Any, ...] = (
-    estimate,
-    stack,
-    profile,
-    repeat,
-    simulate,
-    apply,
-    report,
-    batch,
-    export,
-    plugins,
-)
+#: Command -> (module of camnoise.cli that implements it, one-line help), in the
+#: order ``camnoise --help`` lists them.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "estimate": ("estimate", "estimate the NLF of each image; print a table, write JSON + "
+                             "plots"),
+    "posterior": ("estimate", "estimate with credible bands (same as estimate --uncertainty)"),
+    "stack": ("stack", "ground-truth NLF from an exposure stack (session directory or "
+                       "frames)"),
+    "compare": ("stack", "compare a single-image estimate with a stack measurement"),
+    "profile": ("profile", "camera noise profile from a photon-transfer series (all ISOs): "
+                           "darktable noiseprofiles.json, DNG NoiseProfile per ISO, "
+                           "EMVA-style report"),
+    "repeatability": ("repeat", "do shots of one camera and setting give the same NLF? (exit "
+                                "0 with a verdict, 1 if they cannot be compared)"),
+    "simulate": ("simulate", "add the noise of a simulated camera to a clean image (or a "
+                             "stack)"),
+    "demo": ("simulate", "run the whole job on a generated example and write a report"),
+    "denoise": ("apply", "noise-adaptive bilateral denoising (Liu et al. §6)"),
+    "edges": ("apply", "Canny edges with noise-adaptive thresholds"),
+    "report": ("report", "one HTML report from saved JSON results"),
+    "batch": ("batch", "measure the NLF of many inputs on Dask into a resumable Parquet "
+                       "results table (one row per input; a re-run skips finished inputs)"),
+    "export": ("export", "write a saved result (stack or NLF JSON) with an exporter plugin, "
+                         "e.g. --format darktable or --format dng"),
+    "plugins": ("plugins", "list the estimator, reader and exporter plugins (group, version, "
+                           "package, whether each loads); exit 1 if one does not load"),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Return the argument parser (subcommands and their options)."""
-    p = _Parser(
+def build_parser(command: str | None = None) -> Parser:
+    """Return the argument parser, with the options of ``command`` (the others by name only)."""
+    p = Parser(
         prog=PROG,
         description="Camera noise level functions (noise σ against intensity per channel): "
                     "single-image estimation (Liu et al., CVPR 2006), ground truth from "
@@ -66,14 +69,16 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Start with:  camnoise demo",
     )
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for module in COMMAND_MODULES:
-        module.add_parser(sub)
-    p.commands = dict(sub.choices)  # type: ignore[attr-defined]
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    for name, (module, help_) in COMMANDS.items():
+        if name == command:
+            importlib.import_module(f"camnoise.cli.{module}").add_parser(sub, name, help_)
+        else:
+            sub.add_parser(name, help=help_)
+    p.commands = dict(sub.choices)
     return p
 
 
-# --------------------------------------------------------------------------- main
 def main(argv: Sequence[str] | None = None, *, stdout: TextIO | None = None,
          stderr: TextIO | None = None) -> int:
     """Run the command line; return the exit status (0 ok, 1 failure, 2 usage).
@@ -88,54 +93,42 @@ def main(argv: Sequence[str] | None = None, *, stdout: TextIO | None = None,
     out = stdout or sys.stdout
     err = stderr or sys.stderr
     argv = list(sys.argv[1:] if argv is None else argv)
-    _Parser.stdout, _Parser.stderr = out, err
-    parser = build_parser()
+    Parser.stdout, Parser.stderr = out, err
+    parser = build_parser(next((a for a in argv if not a.startswith("-")), None))
     try:
         args, extras = parser.parse_known_args(argv)
-        if extras:
-            # An unknown option belongs to the sub-command: show its usage, not the top one.
-            sub = getattr(parser, "commands", {}).get(getattr(args, "command", None), parser)
-            sub.error(f"unrecognized arguments: {' '.join(extras)}")
-    except SystemExit as exc:  # --help, --version (0) and usage errors (2)
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    if not args.command:
-        parser.print_usage(err)
-        err.write(f"{PROG}: error: a command is required (see camnoise --help)\n")
-        return 2
-    try:
+        if extras:  # an unknown option belongs to the sub-command: show its usage
+            parser.commands.get(args.command, parser).error(
+                f"unrecognized arguments: {' '.join(extras)}")
+        if not args.command:
+            parser.print_usage(err)
+            err.write(f"{PROG}: error: a command is required (see camnoise --help)\n")
+            return 2
         if args.check is not None:
             args.check(args, parser)
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else 2
-    args.argv = ["camnoise", *argv]
-    ctx = _Ctx(args, out, err)
+    except SystemExit as exc:  # --help, --version (0) and usage errors (2)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    ctx = Context(args, [PROG, *argv], out, err)
 
-    def _show(message: Any, category: Any, filename: str, lineno: int, file: Any = None,
-              line: Any = None) -> None:
+    def show(message: Any, category: Any, filename: str, lineno: int, file: Any = None,
+             line: Any = None) -> None:
         err.write(f"{PROG}: warning: {message}\n")
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always", CamnoiseWarning)
-            warnings.showwarning = _show
+            warnings.showwarning = show
             return int(args.run(args, ctx))
-    except CamnoiseError as exc:
+    except (CamnoiseError, OSError, MemoryError) as exc:
+        if isinstance(exc, BrokenPipeError):
+            # The reader went away (e.g. `camnoise estimate x.png | head -3`): stop quietly.
+            with contextlib.suppress(Exception):
+                os.dup2(os.open(os.devnull, os.O_WRONLY), out.fileno())
+            return 1
         if args.debug:
             traceback.print_exc(file=err)
-        err.write(f"{PROG}: error: {_one_line(exc)}\n")
-        return 1
-    except BrokenPipeError:
-        # The reader went away (e.g. `camnoise estimate x.png | head -3`): stop quietly.
-        with contextlib.suppress(Exception):
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, out.fileno())
+        err.write(f"{PROG}: error: {one_line(exc)}\n")
         return 1
     except KeyboardInterrupt:
         err.write(f"{PROG}: interrupted\n")
         return 130
-    except (OSError, MemoryError) as exc:
-        if args.debug:
-            traceback.print_exc(file=err)
-        err.write(f"{PROG}: error: {_one_line(exc)}\n")
-        return 1
-

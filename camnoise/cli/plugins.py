@@ -5,27 +5,23 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from camnoise.cli._common import _Ctx, add_command
+from camnoise import plugins
+from camnoise.cli._common import add_command
+from camnoise.cli._context import Context, Output
 
 __all__ = ["add_parser", "run_plugins"]
 
 
-def add_parser(subparsers: Any) -> None:
+def add_parser(subparsers: Any, name: str, help_: str) -> None:
     """Add ``plugins`` to the top-level parser's sub-commands."""
-    p = add_command(subparsers, "plugins",
-                    "list the estimator, reader and exporter plugins (group, version, "
-                    "package, whether each loads); exit 1 if one does not load",
-                    run_plugins, out=False)
+    p = add_command(subparsers, name, help_, run_plugins, out=False)
     p.add_argument("--kind", choices=("estimator", "reader", "exporter"), action="append",
                    help="only this kind (repeatable; default all)")
 
 
-def run_plugins(args: argparse.Namespace, ctx: _Ctx) -> int:
+def run_plugins(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``camnoise plugins``."""
-    from camnoise import plugins
-
-    kinds = tuple(args.kind) if args.kind else tuple(plugins.GROUPS)
-    infos = plugins.list_plugins(kinds)
+    infos = plugins.list_plugins(tuple(args.kind or plugins.GROUPS))
     rows = [("NAME", "GROUP", "VERSION", "PACKAGE", "LOADED")]
     rows += [(i.name, i.group, i.version, i.package, "yes" if i.loaded else "NO")
              for i in infos]
@@ -36,5 +32,5 @@ def run_plugins(args: argparse.Namespace, ctx: _Ctx) -> int:
     lines.append(f"plugin API version {plugins.PLUGIN_API_VERSION}")
     doc = {"command": "plugins", "api_version": plugins.PLUGIN_API_VERSION,
            "plugins": [i.to_dict() for i in infos]}
-    ctx.finish(doc, "\n".join(lines))
-    return 0 if all(i.loaded for i in infos) else 1
+    return ctx.emit(Output(doc, "\n".join(lines), status=0 if all(i.loaded for i in infos)
+                           else 1))

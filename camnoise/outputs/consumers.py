@@ -13,6 +13,7 @@ installed (Debian packages ``darktable`` and ``libimage-exiftool-perl``).
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -20,6 +21,9 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from camnoise._atomic import atomic_path, check_output_path
 from camnoise._typing import PathLike
@@ -71,8 +75,9 @@ class DarktableVerdict:
     log: str
 
 
-def darktable_verify(profile_file: PathLike, *, timeout: float = 300.0) -> DarktableVerdict:
-    """Have darktable load and verify a ``noiseprofiles.json``.
+def darktable_verify(profiles: PathLike | dict[str, Any], *,
+                     timeout: float = 300.0) -> DarktableVerdict:
+    """Have darktable load and verify a ``noiseprofiles.json`` (a file, or its document).
 
     darktable-cli exports a tiny generated PNG with ``--core --noiseprofiles
     FILE -d control`` in a throw-away configuration directory; the
@@ -87,15 +92,18 @@ def darktable_verify(profile_file: PathLike, *, timeout: float = 300.0) -> Darkt
     if exe is None:
         msg = "darktable-cli not found; install the Debian package 'darktable'"
         raise ReadError(msg)
-    src = Path(profile_file).resolve()
-    if not src.is_file():
-        msg = f"{src}: no such noise-profile file"
-        raise ReadError(msg)
-    import numpy as np
     from PIL import Image
 
     with tempfile.TemporaryDirectory(prefix="camnoise-dt-") as tmp:
         t = Path(tmp)
+        if isinstance(profiles, dict):
+            src = t / "noiseprofiles.json"
+            src.write_text(json.dumps(profiles, indent=2), encoding="utf-8")
+        else:
+            src = Path(profiles).resolve()
+            if not src.is_file():
+                msg = f"{src}: no such noise-profile file"
+                raise ReadError(msg)
         img = t / "probe.png"
         Image.fromarray(np.full((16, 16, 3), 128, np.uint8)).save(img)
         cmd = [

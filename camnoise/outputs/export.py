@@ -480,23 +480,39 @@ def darktable_profile(
         msg = f"iso must be a positive number, got {iso!r}"
         raise InvalidInputError(msg)
     groups = dict(_group_planes(stack))
-    notes: list[str] = []
-    if set(groups) >= {"R", "G", "B"}:
-        fits = tuple(fit_variance_line(stack, groups[p], plane=p, **fit_options)
-                     for p in ("R", "G", "B"))
-    elif len(stack.channels) == 1:
-        f = fit_variance_line(stack, [0], plane="R", **fit_options)
-        fits = (f, dataclasses.replace(f, plane="G"), dataclasses.replace(f, plane="B"))
-        notes.append(f"monochrome stack (channel {stack.channels[0]!r}): one fit repeated for "
-                     "R, G and B")
-    else:
+    if len(stack.channels) == 1:
+        groups = {stack.channels[0]: [0]}
+    elif not {"R", "G", "B"} <= set(groups):
         msg = (f"darktable profiles need R, G and B channels (or one monochrome channel); "
                f"this stack has {tuple(stack.channels)}")
         raise InvalidInputError(msg)
-    iso_txt = f"{int(iso_v)}" if iso_v.is_integer() else f"{iso_v:g}"
+    fits, notes = rgb_fits({p: fit_variance_line(stack, idx, plane=p, **fit_options)
+                            for p, idx in groups.items()
+                            if len(groups) == 1 or p in ("R", "G", "B")})
     return DarktableProfile(maker=str(maker), model=str(model),
-                            name=name or f"{model} iso {iso_txt}", iso=iso_v, fits=fits,
-                            comment=comment, notes=tuple(notes))
+                            name=name or profile_name(model, iso_v), iso=iso_v, fits=fits,
+                            comment=comment, notes=notes)
+
+
+def rgb_fits(fits: dict[str, Any], what: str = "") -> tuple[tuple[Any, ...], tuple[str, ...]]:
+    """Return the R, G, B fits of ``fits`` (colour -> fit), or its one mono fit as R, G, B.
+
+    Returns the three fits and a note when one was repeated; raises
+    :class:`InvalidInputError` (prefixed with ``what``) for other colours.
+    """
+    if {"R", "G", "B"} <= set(fits):
+        return tuple(fits[c] for c in "RGB"), ()
+    if len(fits) == 1:
+        ((name, f),) = fits.items()
+        return (tuple(dataclasses.replace(f, plane=c) for c in "RGB"),
+                (f"monochrome ({name}): one fit repeated for R, G and B",))
+    msg = f"{what}fits for {sorted(fits)}; expected R, G, B or one channel"
+    raise InvalidInputError(msg)
+
+
+def profile_name(model: str, iso: float) -> str:
+    """Return darktable's profile name, ``"<model> iso <iso>"``."""
+    return f"{model} iso {int(iso) if float(iso).is_integer() else f'{iso:g}'}"
 
 
 def darktable_document(profiles: Sequence[DarktableProfile]) -> dict[str, Any]:

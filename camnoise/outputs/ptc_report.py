@@ -9,13 +9,12 @@ deviation from a line through the origin), and the fitted a and b against ISO.
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
-from camnoise._atomic import atomic_path
 from camnoise._typing import PathLike
+from camnoise.outputs.plots import _fig_bytes, _pyplot
 from camnoise.stacks.ptc import linearity_error
 from camnoise.stacks.series import SeriesResult, colour_of
 
@@ -43,16 +42,10 @@ def format_series_table(result: SeriesResult, *, title: str = "photon transfer")
     return "\n".join(lines)
 
 
-def plot_series(result: SeriesResult, path: PathLike, *, title: str = "", **kwargs: Any) -> Path:
-    """Write the EMVA-style figure (PNG) of a series, atomically.
-
-    ``kwargs`` go to :func:`camnoise._atomic.atomic_path` (``protect``).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot_series(result: SeriesResult, path: PathLike | None = None, *, title: str = "",
+                protect: Sequence[PathLike] = ()) -> bytes:
+    """Plot the EMVA-style figure of a series; PNG bytes (also written to ``path``)."""
+    plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
     ax_ptc, ax_snr, ax_lin, ax_iso = axes.ravel()
     cmap = plt.get_cmap("viridis")
@@ -104,8 +97,4 @@ def plot_series(result: SeriesResult, path: PathLike, *, title: str = "", **kwar
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    dest = Path(path)
-    with atomic_path(dest, **kwargs) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return dest
+    return _fig_bytes(fig, path, protect)

@@ -16,7 +16,6 @@ from camnoise.single.confidence import confidence_lines
 
 __all__ = [
     "format_comparison",
-    "format_comparison_table",
     "format_nlf_table",
     "format_repeatability",
     "format_stack_table",
@@ -161,34 +160,6 @@ def format_stack_table(stack: StackNLF, *, rows: int = 16, title: str | None = N
     for c, n in enumerate(names):
         lines.append(f"  {n}: {_ranges_text(stack.valid[c], stack.intensity)}")
     lines.append("σ and I in normalized units of full scale")
-    return "\n".join(lines)
-
-
-def format_comparison_table(single: NLF, stack: StackNLF, summary: dict[str, Any], *,
-                            rows: int = 16, title: str | None = None) -> str:
-    """Render single-image vs stack σ side by side, with a summary dict below.
-
-    ``summary`` holds per-channel figures, e.g. ``{"R": {"rel_error": ...}}``,
-    or scalar entries; it is printed as ``key: value`` lines.
-    """
-    lines = [title] if title else []
-    names = list(single.channels)
-    header = f"{'I':>7}"
-    for n in names:
-        header += f"  {'single_' + n:>10}  {'stack_' + n:>10}"
-    lines.append(header)
-    both = np.flatnonzero((single.valid & stack.valid[: single.n_channels]).any(axis=0))
-    pick = _spread(both if both.size else np.flatnonzero(stack.valid.any(axis=0)), rows)
-    for b in pick:
-        line = f"{single.intensity[b]:7.4f}"
-        for c in range(len(names)):
-            s = f"{single.sigma[c, b]:9.5f}" + (" " if single.valid[c, b] else "*")
-            ok = c < stack.sigma.shape[0] and stack.valid[c, b] and np.isfinite(stack.sigma[c, b])
-            t = f"{stack.sigma[c, b]:10.5f}" if ok else f"{'-':>10}"
-            line += f"  {s:>10}  {t}"
-        lines.append(line)
-    lines.append("summary:")
-    lines.extend(summary_lines(summary, indent="  "))
     return "\n".join(lines)
 
 

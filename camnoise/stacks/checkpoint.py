@@ -4,11 +4,14 @@
 accumulators, the clip mask, the references of the corrections and the list
 of consumed frames.  :meth:`StackState.save` writes it whole (``.npz`` with a
 JSON header) so that an interrupted run resumes with a bit-identical result.
+:func:`read_progress` says how far the run behind a checkpoint got, and
+whether a run over given frames and options would resume from it.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,10 +19,13 @@ from typing import Any
 import numpy as np
 
 from camnoise._atomic import atomic_path
+from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 from camnoise.stacks.accumulate import Accumulator
+from camnoise.stacks.frames import ident_of
+from camnoise.stacks.options import StackOptions
 
-__all__ = ["CHECKPOINT_VERSION", "StackState"]
+__all__ = ["CHECKPOINT_VERSION", "CheckpointProgress", "StackState", "read_progress"]
 
 CHECKPOINT_VERSION = 1
 
@@ -115,13 +121,7 @@ class StackState:
         InvalidInputError
             Unreadable, or written with other options or another version.
         """
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                info = json.loads(bytes(z["info"]).decode("utf-8"))
-                arr = {k: z[k] for k in z.files if k != "info"}
-        except (OSError, ValueError, KeyError) as exc:
-            msg = f"checkpoint {path} is unreadable ({exc}); delete it to start over"
-            raise InvalidInputError(msg) from None
+        info, arr = _read(Path(path))
         if info.get("version") != CHECKPOINT_VERSION or info.get("config") != config_key:
             msg = (
                 f"checkpoint {path} was written with different settings or frames; delete it "
@@ -162,6 +162,66 @@ class StackState:
             meta0=info["meta0"],
         )
         return st
+
+
+@dataclass(frozen=True)
+class CheckpointProgress:
+    """How far the interrupted measurement behind a checkpoint got.
+
+    Attributes
+    ----------
+    n_done : int
+        Frames consumed in the current pass.
+    pass_no : int
+        1, or 2 in the second pass of outlier rejection.
+    frames : tuple of str
+        Identities (paths, or ``#k``) of the frames the first pass consumed.
+    """
+
+    n_done: int
+    pass_no: int
+    frames: tuple[str, ...]
+    config: str = field(repr=False)
+    version: int = field(repr=False)
+
+    def matches(self, frames: Sequence[Any], options: StackOptions) -> bool:
+        """Whether measuring ``frames`` with ``options`` resumes from this checkpoint."""
+        idents = [ident_of(f, k) for k, f in enumerate(frames[: len(self.frames)])]
+        return (self.version == CHECKPOINT_VERSION and idents == list(self.frames)
+                and self.config == options.checkpoint_key())
+
+
+def read_progress(path: PathLike) -> CheckpointProgress | None:
+    """Read the progress recorded in the checkpoint ``path`` (None when there is none).
+
+    Raises
+    ------
+    InvalidInputError
+        The file exists but is no readable checkpoint.
+    """
+    p = Path(path)
+    if not p.is_file():
+        return None
+    info, _ = _read(p, arrays=False)
+    try:
+        return CheckpointProgress(int(info["n_done"]), int(info["pass_no"]),
+                                  tuple(str(f) for f in info["idents"]), str(info["config"]),
+                                  int(info["version"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        msg = f"checkpoint {p} is unreadable ({exc!r}); delete it to start over"
+        raise InvalidInputError(msg) from None
+
+
+def _read(path: Path, *, arrays: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The JSON header and (with ``arrays``) the arrays of a checkpoint file."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            info = json.loads(bytes(z["info"]).decode("utf-8"))
+            arr = {k: z[k] for k in z.files if k != "info"} if arrays else {}
+    except (OSError, ValueError, KeyError) as exc:
+        msg = f"checkpoint {path} is unreadable ({exc}); delete it to start over"
+        raise InvalidInputError(msg) from None
+    return info, arr
 
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:

@@ -140,16 +140,17 @@ def test_nlf_table_content():
 
 
 def test_stack_and_comparison_tables():
+    from camnoise.outputs.compare import compare
+
     s = _stack(1)
     t = report.format_stack_table(s)
     assert "frames: 50" in t
     assert "Y: [0.039, 0.898]" in t
-    single = _nlf(1)
-    c = report.format_comparison_table(single, s, {"Y": {"rel_error": 0.1234}, "bins": 180})
+    c = report.format_comparison(compare(_nlf(1), s), title="C")
     assert "single_Y" in c
-    assert "stack_Y" in c
-    assert "Y: rel_error=0.1234" in c
-    assert "bins: 180" in c
+    assert "ref_Y" in c
+    assert "Y: n_bins=180, l2=" in c
+    assert "verdict: " in c
 
 
 # --------------------------------------------------------------------------- plots
