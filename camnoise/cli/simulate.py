@@ -118,8 +118,9 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
     ctx.info("generating a test scene, simulating a camera of known noise, estimating its NLF"
              " ...")
     with ctx.steps(3, "demo") as step:
-        res = demo.run_demo(rng=args.seed, progress=step, estimate=functools.partial(
-            run_estimator, method.name, options=method.options))
+        res = demo.run_demo(functools.partial(run_estimator, method.name,
+                                              options=method.options),
+                            rng=args.seed, progress=step)
     cam = res.camera
     title = (f"demo: simulated camera {cam['crf_name']} (DoRF row {cam['crf_index']}), "
              f"σs={cam['sigma_s']:g}, σc={cam['sigma_c']:g}, RGGB demosaic, 8-bit")

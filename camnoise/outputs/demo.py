@@ -2,13 +2,14 @@
 
 Nothing here needs ``../shared/data``: the scene is generated procedurally
 (seeded), the camera response is a DoRF curve shipped inside the package's
-prior file, and the noise comes from :func:`camnoise.model.simulate.simulate_noise`.
-The single-image estimate is then compared with the exact NLF
+prior file, and the single-image estimate is compared with the exact NLF
 (:func:`camnoise.model.simulate.true_nlf`).
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,6 +18,8 @@ import numpy as np
 from camnoise._typing import RNGLike
 from camnoise._validate import as_rng
 from camnoise.errors import InvalidInputError
+from camnoise.model.crf import get_crf
+from camnoise.model.simulate import simulate_noise, true_nlf
 from camnoise.nlf import NLF
 
 __all__ = ["DEMO_CAMERA", "DemoResult", "make_scene", "nlf_errors", "run_demo"]
@@ -129,53 +132,39 @@ class DemoResult:
 
 
 def run_demo(
+    estimate: Callable[..., NLF],
     *,
     rng: RNGLike = 0,
     shape: tuple[int, int] = (384, 512),
     camera: dict[str, Any] | None = None,
-    estimate: Any = None,
-    progress: Any = None,
+    progress: Callable[[str], Any] | None = None,
 ) -> DemoResult:
     """Generate the scene, simulate the camera, estimate the NLF and compare with the truth.
 
     Parameters
     ----------
+    estimate : callable
+        ``estimate(image, rng=...) -> NLF``, e.g. :func:`camnoise.estimate_nlf`.
     rng : int, Generator or None
         Seed for the scene, the noise and the estimator.
     shape : (rows, columns)
         Scene size.
     camera : dict, optional
         Overrides of :data:`DEMO_CAMERA`.
-    estimate : callable, optional
-        ``estimate(image, rng=...) -> NLF``; default
-        :func:`camnoise.single.estimate.estimate_nlf`.
     progress : callable, optional
         Called with a short message after each of the three steps.
-
-    Returns
-    -------
-    DemoResult
     """
-    import time
-
-    from camnoise.model import crf as _crf
-    from camnoise.model import simulate
-
-    if estimate is None:
-        from camnoise.single.estimate import estimate_nlf as estimate
     cam = {**DEMO_CAMERA, **(camera or {})}
     gen = as_rng(rng)
-    t: dict[str, float] = {}
     t0 = time.perf_counter()
-    curve = _crf.get_crf(cam["crf"])
+    curve = get_crf(cam["crf"])
     clean = make_scene(shape, rng=gen)
     if progress:
         progress("scene generated")
-    noisy = simulate.simulate_noise(clean, crf=curve, sigma_s=cam["sigma_s"],
-                                    sigma_c=cam["sigma_c"], demosaic=cam["demosaic"],
-                                    quantize=cam["quantize"], rng=gen)
-    truth = simulate.true_nlf(curve, cam["sigma_s"], cam["sigma_c"], demosaic=cam["demosaic"])
-    t["simulate"] = time.perf_counter() - t0
+    noisy = simulate_noise(clean, crf=curve, sigma_s=cam["sigma_s"], sigma_c=cam["sigma_c"],
+                           demosaic=cam["demosaic"], quantize=cam["quantize"], rng=gen)
+    truth = true_nlf(curve, cam["sigma_s"], cam["sigma_c"], demosaic=cam["demosaic"])
+    t = {"simulate": time.perf_counter() - t0}
     if progress:
         progress("camera simulated")
     t0 = time.perf_counter()

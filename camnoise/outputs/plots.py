@@ -245,49 +245,26 @@ def plot_samples(
 
 def plot_stack_vs_single(
     stack: StackNLF,
-    single: NLF | PosteriorNLF | None = None,
-    *,
     truth: NLF | None = None,
+    *,
     path: PathLike | None = None,
     title: str | None = None,
     protect: Sequence[PathLike] = (),
 ) -> bytes:
-    """Plot the stack measurement with its confidence interval, and a single-image estimate.
+    """Plot a stack measurement on its valid bins with its interval, and a known NLF dotted.
 
-    Parameters
-    ----------
-    stack : StackNLF
-        Ground truth from repeated exposures; drawn on its valid bins with
-        the ``lower``/``upper`` interval.
-    single : NLF or PosteriorNLF, optional
-        The single-image estimate (a posterior adds its band).
-    truth : NLF, optional
-        A known curve (simulated sessions), drawn dotted.
+    ``truth`` (simulated sessions) is matched to the stack's channels by name,
+    else by index.
     """
-    names = list(stack.channels)
-    fig, axes = _subplots(len(names), title=title)
+    fig, axes = _subplots(len(stack.channels), title=title)
     x = stack.intensity
-    for c, (ax, name) in enumerate(zip(axes, names, strict=True)):
-        col = _colour(name, c)
+    for c, (ax, name) in enumerate(zip(axes, stack.channels, strict=True)):
         v = stack.valid[c] & np.isfinite(stack.sigma[c])
-        lo = np.where(v, stack.lower[c], np.nan)
-        hi = np.where(v, stack.upper[c], np.nan)
+        lo, hi = (np.where(v, y[c], np.nan) for y in (stack.lower, stack.upper))
         ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0,
                         label=f"stack {100 * stack.confidence:.0f}% CI")
         ax.plot(x, np.where(v, stack.sigma[c], np.nan), "k.", ms=2.5,
                 label=f"stack ({stack.n_frames} frames)")
-        if single is not None:
-            base = single.map if isinstance(single, PosteriorNLF) else single
-            sc = base.channel_index(name) if name in base.channels else (
-                c if c < base.n_channels else None)
-            if sc is not None:
-                if isinstance(single, PosteriorNLF):
-                    ax.fill_between(x, single.lower[sc], single.upper[sc], color=col, alpha=0.25,
-                                    lw=0, label="single-image band")
-                    curve = single.median[sc]
-                else:
-                    curve = base.sigma[sc]
-                _split_plot(ax, base.intensity, curve, base.valid[sc], col, "single image")
         if truth is not None:
             tc = truth.channel_index(name) if name in truth.channels else (
                 c if c < truth.n_channels else None)

@@ -1,42 +1,17 @@
 """Repeatability: shots of one camera at one setting should give the same NLF.
 
 The NLF belongs to the camera and its settings, not to the scene (Liu et al.
-2006, Fig. 8), so single-image estimates from different shots should agree
-within the estimator's own sampling spread.  This module measures
+2006, Fig. 8), so estimates from different shots should agree within the
+estimator's own spread.  :func:`nlf_distance` measures two NLFs on the bins
+both support; :func:`repeatability` judges every pair and shot against a
+threshold derived from the data (see ``docs/cli-outputs.md``):
 
-* the pairwise distance of the NLFs on the bins both shots support
-  (:func:`nlf_distance`: RMS and relative RMS difference of σ);
-* the estimator's spread on *one* camera, from the images themselves: each
-  image is split into halves (left/right, top/bottom), each half is
-  estimated, and the distance between the two halves -- same camera,
-  different content -- is recorded (:func:`split_half_distances`);
-* a verdict (:func:`repeatability`): a pair disagrees when its distance
-  exceeds the threshold, a shot disagrees when it is over the threshold with
-  most other shots.
-
-Threshold
----------
-A half image carries half the noise samples, so (for errors that scale as
-``1/√n``) the difference of two half-image estimates has twice the variance of
-the difference of two full-image estimates: split-half distances divided by
-√2 are draws of the same-camera full-image distance.  The threshold is the
-one-sided ``quantile`` (default 0.95) *prediction bound* for a new such draw,
-treating log-distances as normal with the k reference values' mean and
-standard deviation: ``exp(mean + t_{q, k-1} · sd · √(1 + 1/k))``.  Two full
-images of the same camera exceed it with probability about ``1 - quantile``
-(an empirical quantile of k ≈ 10 values would be exceeded far more often).
-
-With five or more shots a better reference exists: the distances among the
-*other* shots (same camera, different content, so they include the
-estimator's content-dependent errors, which two halves of one image share
-and therefore under-represent).  Each shot i then gets its own threshold, the
-same prediction bound computed from the distances among the other n − 1
-shots (leave-one-out, at least ``min_loo`` = 6 distances; the (n−1)(n−2)/2
-distances among n − 1 shots are not independent, so the bound counts n − 1
-values, not that many); the split-half
-reference is used only for 2–4 shots.  Both are derived from the data at
-hand, not guessed; tools/results/cli-reports.md reports how they calibrate on
-simulated cameras.
+* with five or more shots, shot i's threshold is the one-sided ``quantile``
+  log-normal *prediction bound* ``exp(mean + t_{q, k-1} · sd · √(1 + 1/k))``
+  of the distances among the other shots (leave-one-out);
+* with 2–4 shots, the bound of split-half distances (the two halves of one
+  image, estimated apart: :func:`split_half_distances`) divided by √2, since
+  a half image carries half the noise samples.
 
 Units: σ in normalized units of full scale; relative distances are fractions.
 """
@@ -68,8 +43,6 @@ __all__ = [
 SPLITS = ("columns", "rows")
 """How an image is halved: ``columns`` = left/right halves, ``rows`` = top/bottom."""
 
-VERDICTS = ("consistent", "inconsistent", "insufficient")
-
 
 @dataclass(frozen=True, eq=False)
 class Repeatability(FrozenResult):
@@ -87,7 +60,7 @@ class Repeatability(FrozenResult):
     n_bins : ndarray of shape (n, n), int
         Shared (channel, bin) cells per pair.
     threshold : float
-        Relative distance above which a pair disagrees.
+        Relative distance above which a pair disagrees (median of ``thresholds``).
     threshold_source : str
         How the threshold was obtained.
     reference : ndarray of shape (k,)
@@ -95,15 +68,16 @@ class Repeatability(FrozenResult):
     disagreeing_pairs : tuple of (int, int)
         Pairs (i < j) whose relative distance exceeds the threshold.
     outliers : tuple of int
-        Shots over the threshold with more than half of the shots they can be
-        compared with (needs at least 3 shots).
+        Shots over their threshold with more than half of the shots they can
+        be compared with (needs at least 3 shots).
     verdict : str
         ``"consistent"``, ``"inconsistent"`` (an outlier, or the only pair
-        disagrees) or ``"insufficient"`` (fewer than two comparable shots).
+        disagrees) or ``"insufficient"`` (nothing comparable, or a check that
+        could not fail).
     nlfs : tuple of NLF
-        The compared curves, when kept.
+        The compared curves.
     thresholds : ndarray of shape (n,)
-        Each shot's own threshold (``threshold`` is their median).
+        Each shot's own threshold.
     reasons : tuple of str
         Why that verdict, in words (with the thresholds it used).
     """
@@ -123,78 +97,61 @@ class Repeatability(FrozenResult):
     reasons: tuple[str, ...] = ()
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
-        "thresholds": np.float64,
-        "rms": np.float64,
-        "relative": np.float64,
-        "n_bins": np.int64,
-        "reference": np.float64,
+        "thresholds": np.float64, "rms": np.float64, "relative": np.float64,
+        "n_bins": np.int64, "reference": np.float64,
+    }
+    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = {
+        "rms": ("n", "n"), "relative": ("n", "n"), "n_bins": ("n", "n"), "thresholds": ("n",),
+        "reference": ("k",),
     }
 
     def __post_init__(self) -> None:
-        self._freeze_arrays()
-        object.__setattr__(self, "labels", tuple(str(s) for s in self.labels))
+        super().__post_init__()
+        for name, conv in (("labels", str), ("outliers", int), ("reasons", str),
+                           ("nlfs", lambda n: n)):
+            object.__setattr__(self, name, tuple(conv(v) for v in getattr(self, name)))
         object.__setattr__(self, "disagreeing_pairs",
                            tuple((int(i), int(j)) for i, j in self.disagreeing_pairs))
-        object.__setattr__(self, "outliers", tuple(int(i) for i in self.outliers))
-        object.__setattr__(self, "nlfs", tuple(self.nlfs))
-        object.__setattr__(self, "reasons", tuple(str(r) for r in self.reasons))
 
     def to_dict(self) -> dict[str, Any]:
-        """Return a JSON-compatible dict (the curves are summarized, not repeated)."""
+        """Return a JSON-compatible dict (the curves without their samples)."""
         d = super().to_dict()
-        d["nlfs"] = [{"label": lab, **n.to_dict()} for lab, n in
-                     zip(self.labels, self.nlfs, strict=False)]
-        for n in d["nlfs"]:
-            n.pop("samples", None)
+        d["nlfs"] = [{"label": lab, **{k: v for k, v in n.to_dict().items() if k != "samples"}}
+                     for lab, n in zip(self.labels, self.nlfs, strict=False)]
         return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Repeatability:
         """Rebuild from :meth:`to_dict` output (the curves without their samples)."""
         expect_dict(data, "Repeatability.from_dict")
-        curves = [{k: v for k, v in n.items() if k != "label"}
+        curves = [NLF.from_dict({k: v for k, v in n.items() if k != "label"})
                   for n in data.get("nlfs") or () if isinstance(n, dict)]
-        base = super().from_dict({**data, "nlfs": ()})
-        return dataclasses.replace(base, nlfs=tuple(NLF.from_dict(n) for n in curves))
+        return dataclasses.replace(super().from_dict({**data, "nlfs": ()}), nlfs=tuple(curves))
 
 
 # --------------------------------------------------------------------------- distances
-def _check_comparable(a: Any, b: Any) -> None:
-    """Raise InvalidInputError unless ``a`` and ``b`` are NLFs on the same channels and grid."""
-    for name, n in (("a", a), ("b", b)):
-        if not isinstance(n, NLF):
-            msg = f"{name} must be an NLF, got {type(n).__name__}"
-            raise InvalidInputError(msg)
-    if a.channels != b.channels or a.sigma.shape != b.sigma.shape:
-        msg = f"cannot compare NLFs with channels {a.channels} and {b.channels}"
-        raise InvalidInputError(msg)
-
-
 def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, int]:
     """Distance of two NLFs on the (channel, bin) cells both support.
-
-    Parameters
-    ----------
-    a, b : NLF
-        Curves with the same channels.
-    min_bins : int
-        Fewer shared cells than this gives NaN distances.
 
     Returns
     -------
     rms : float
-        RMS of ``a.sigma - b.sigma`` (normalized units).
+        RMS of ``a.sigma - b.sigma`` (normalized units); NaN with fewer than
+        ``min_bins`` shared cells.
     relative : float
-        RMS of ``(a - b) / ((a + b) / 2)`` (fraction).
+        RMS of ``(a - b) / ((a + b) / 2)`` (fraction); NaN likewise.
     n : int
         Number of shared cells.
 
     Raises
     ------
     InvalidInputError
-        Not NLFs, or different channels or grids.
+        Not NLFs of the same channels.
     """
-    _check_comparable(a, b)
+    if not (isinstance(a, NLF) and isinstance(b, NLF)) or a.channels != b.channels:
+        what = [n.channels if isinstance(n, NLF) else type(n).__name__ for n in (a, b)]
+        msg = f"cannot compare NLFs with channels {what[0]} and {what[1]}"
+        raise InvalidInputError(msg)
     mask = a.valid & b.valid
     k = int(mask.sum())
     if k < max(int(min_bins), 1):
@@ -204,26 +161,9 @@ def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, in
     return float(np.sqrt(np.mean(d**2))), float(np.sqrt(np.mean((d / mean) ** 2))), k
 
 
-def _halves(image: np.ndarray, split: str) -> tuple[np.ndarray, np.ndarray]:
-    if split == "columns":
-        h = image.shape[1] // 2
-        return image[:, :h], image[:, h:]
-    if split == "rows":
-        h = image.shape[0] // 2
-        return image[:h], image[h:]
-    msg = f"unknown split {split!r}; valid splits are {SPLITS}"
-    raise InvalidInputError(msg)
-
-
-def split_half_distances(
-    image: np.ndarray,
-    *,
-    estimate: Callable[..., NLF],
-    splits: Sequence[str] = SPLITS,
-    min_bins: int = 8,
-    rng: RNGLike = None,
-    **estimate_kwargs: Any,
-) -> list[float]:
+def split_half_distances(image: np.ndarray, *, estimate: Callable[..., NLF],
+                         splits: Sequence[str] = SPLITS, min_bins: int = 8, rng: RNGLike = None,
+                         **estimate_kwargs: Any) -> list[float]:
     """Relative distances between NLF estimates of the two halves of one image.
 
     Parameters
@@ -250,55 +190,59 @@ def split_half_distances(
     arr = np.asarray(image)
     out: list[float] = []
     for split in splits:
-        a, b = _halves(arr, split)
+        if split not in SPLITS:
+            msg = f"unknown split {split!r}; valid splits are {SPLITS}"
+            raise InvalidInputError(msg)
+        axis = 1 if split == "columns" else 0
+        h = arr.shape[axis] // 2
+        a, b = (arr[:, :h], arr[:, h:]) if axis else (arr[:h], arr[h:])
         try:
             na = estimate(a, rng=gen, **estimate_kwargs)
             nb = estimate(b, rng=gen, **estimate_kwargs)
         except EstimationError:
             continue  # a half too poor to estimate gives no reference distance
-        _, rel, _ = nlf_distance(na, nb, min_bins=min_bins)
+        rel = nlf_distance(na, nb, min_bins=min_bins)[1]
         if np.isfinite(rel):
             out.append(rel)
     return out
 
 
 # --------------------------------------------------------------------------- verdict
+def _bound(mean: Any, sd: Any, k: Any, quantile: float) -> Any:
+    """One-sided log-normal prediction bound ``exp(mean + t_{q, k-1} sd √(1 + 1/k))``."""
+    from scipy.special import stdtrit  # the t quantile (scipy.stats.t.ppf calls it)
+
+    return np.exp(mean + stdtrit(k - 1.0, quantile) * sd * np.sqrt(1.0 + 1.0 / k))
+
+
 def _prediction_bound(d: np.ndarray, quantile: float, *, n_independent: int | None = None
                       ) -> float:
-    """One-sided log-normal prediction bound for a new draw like ``d`` (k >= 3 values).
+    """Prediction bound for a new draw like ``d`` (k >= 3 values).
 
-    ``n_independent`` is the number of independent values the ``d`` carry when
-    they are not independent: the m(m-1)/2 pairwise distances among m shots
-    carry only m - 1 degrees of freedom, so the t quantile and the
-    ``√(1 + 1/n)`` factor use ``n = m`` values, not ``m(m-1)/2``.
+    ``n_independent`` is the number of independent values ``d`` carries: the
+    m(m-1)/2 pairwise distances among m shots carry only m - 1 degrees of
+    freedom, so the bound uses ``n = m`` values, not ``m(m-1)/2``.
     """
-    from scipy import stats
-
     logd = np.log(np.maximum(d, 1e-12))
     k = logd.size if n_independent is None else max(min(int(n_independent), logd.size), 2)
-    t = float(stats.t.ppf(quantile, k - 1))
-    return float(np.exp(logd.mean() + t * logd.std(ddof=1) * np.sqrt(1.0 + 1.0 / k)))
+    return float(_bound(logd.mean(), logd.std(ddof=1), float(k), quantile))
 
 
 def _distance_matrices(nlfs: Sequence[NLF], min_bins: int
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`nlf_distance` of every pair, one shot against all later ones at a time."""
     n = len(nlfs)
-    rms = np.full((n, n), np.nan)
-    rel = np.full((n, n), np.nan)
+    rms, rel = np.full((n, n), np.nan), np.full((n, n), np.nan)
     nb = np.zeros((n, n), np.int64)
     if n == 0:
         return rms, rel, nb
     for x in nlfs[1:]:
-        _check_comparable(nlfs[0], x)
-    sig = np.stack([np.asarray(x.sigma, np.float64).reshape(-1) for x in nlfs])
-    val = np.stack([np.asarray(x.valid, bool).reshape(-1) for x in nlfs])
-    need = max(int(min_bins), 1)
+        nlf_distance(nlfs[0], x)  # same channels, or the error
+    sig = np.stack([x.sigma.reshape(-1) for x in nlfs])
+    val = np.stack([x.valid.reshape(-1) for x in nlfs])
     for i in range(n):
         rms[i, i] = rel[i, i] = 0.0
         nb[i, i] = int(val[i].sum())
-        if i + 1 == n:
-            break
         m = val[i] & val[i + 1:]
         k = m.sum(axis=1)
         d = np.where(m, sig[i] - sig[i + 1:], 0.0)
@@ -306,29 +250,23 @@ def _distance_matrices(nlfs: Sequence[NLF], min_bins: int
         with np.errstate(invalid="ignore", divide="ignore"):
             r = np.sqrt((d**2).sum(axis=1) / k)
             q = np.sqrt((np.where(m, d / mean, 0.0) ** 2).sum(axis=1) / k)
-        ok = k >= need
-        r, q = np.where(ok, r, np.nan), np.where(ok, q, np.nan)
-        rms[i, i + 1:] = rms[i + 1:, i] = r
-        rel[i, i + 1:] = rel[i + 1:, i] = q
+        ok = k >= max(int(min_bins), 1)
+        rms[i, i + 1:] = rms[i + 1:, i] = np.where(ok, r, np.nan)
+        rel[i, i + 1:] = rel[i + 1:, i] = np.where(ok, q, np.nan)
         nb[i, i + 1:] = nb[i + 1:, i] = k
     return rms, rel, nb
 
 
 def _leave_one_out_bounds(rel: np.ndarray, quantile: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return each shot's leave-one-out bound and the number of distances it used.
+    """Each shot's bound from the pairs not involving it (``n_independent = n - 1``), O(n²).
 
-    :func:`_prediction_bound` (``n_independent = n - 1``) of the pairs not
-    involving the shot, from the sums over all pairs less its row: O(n²).
+    Returns the bounds and the number of distances each used.
     """
-    from scipy import stats
-
     n = rel.shape[0]
-    iu = np.triu(np.ones((n, n), bool), 1)
-    fin = iu & np.isfinite(rel)
+    fin = np.triu(np.ones((n, n), bool), 1) & np.isfinite(rel)
     logd = np.where(fin, np.log(np.maximum(np.where(fin, rel, 1.0), 1e-12)), 0.0)
     full = logd + logd.T
-    cnt_pair = (fin | fin.T).sum(axis=1)
-    count = int(fin.sum()) - cnt_pair
+    count = int(fin.sum()) - (fin | fin.T).sum(axis=1)
     s1 = logd.sum() - full.sum(axis=1)
     s2 = (logd**2).sum() - (full**2).sum(axis=1)
     bound = np.full(n, np.nan)
@@ -337,9 +275,8 @@ def _leave_one_out_bounds(rel: np.ndarray, quantile: float) -> tuple[np.ndarray,
         c = count[ok].astype(np.float64)
         mean = s1[ok] / c
         var = np.maximum((s2[ok] - c * mean**2) / (c - 1.0), 0.0)
-        k = np.maximum(np.minimum(float(n - 1), c), 2.0)
-        t = stats.t.ppf(quantile, k - 1.0)
-        bound[ok] = np.exp(mean + t * np.sqrt(var) * np.sqrt(1.0 + 1.0 / k))
+        bound[ok] = _bound(mean, np.sqrt(var), np.maximum(np.minimum(float(n - 1), c), 2.0),
+                           quantile)
     return bound, count
 
 
@@ -358,17 +295,15 @@ def repeatability(
 
     Parameters
     ----------
-    nlfs : sequence of NLF, or of images
-        One estimate per shot (same camera and settings expected).  Images
-        (ndarray or :class:`~camnoise.io.readers.Frame`) are estimated first:
-        with neither ``threshold`` nor ``reference`` this is
-        :func:`repeatability_from_images`.
+    nlfs : sequence of NLF
+        One estimate per shot (same camera and settings expected); for the
+        shots' images use :func:`repeatability_from_images`.
     labels : sequence of str, optional
         Shot names; default ``"0"``, ``"1"``...
     reference : iterable of float, optional
         At least 3 same-camera split-half distances
         (:func:`split_half_distances`); the threshold is the ``quantile``
-        prediction bound of their values divided by √2 (see the module notes).
+        prediction bound of their values divided by √2.
     threshold : float, optional
         A relative distance given directly (overrides ``reference``).
     quantile : float
@@ -377,102 +312,79 @@ def repeatability(
         Minimum shared cells for a pair to be compared.
     min_loo : int
         With at least this many distances among the other shots (n >= 5 for
-        the default 6), shot i's threshold is the ``quantile`` prediction
-        bound of those distances (leave-one-out); otherwise the split-half
-        ``reference`` is used.
+        the default 6), shot i's threshold is the leave-one-out bound;
+        otherwise the split-half ``reference`` is used.
     max_threshold : float
-        A derived threshold above this relative distance means the shots'
-        own estimates scatter so much that no shot could be found to differ:
-        the verdict is then ``"insufficient"`` instead of ``"consistent"``
-        (a check that cannot fail is not a check).  Not applied to a
-        ``threshold`` given directly.
+        A derived threshold above this means the shots' own estimates scatter
+        so much that no shot could be found to differ: the verdict is then
+        ``"insufficient"`` (not applied to a ``threshold`` given directly).
 
     Returns
     -------
     Repeatability
-        ``thresholds`` holds each shot's threshold; a shot is an outlier
-        when it exceeds its own threshold with more than half of the shots
-        it can be compared with; a pair disagrees when its distance exceeds
-        the smaller of the two shots' thresholds (the one whose reference
-        does not contain the other shot if that one is odd).
+        A shot is an outlier when it exceeds its own threshold with more than
+        half of the shots it can be compared with; a pair disagrees when its
+        distance exceeds the smaller of the two shots' thresholds.
 
     Raises
     ------
     InvalidInputError
-        Neither ``threshold`` nor a non-empty ``reference``; bad labels or
-        quantile.
+        Not NLFs, no threshold (neither ``threshold``, enough shots nor a
+        ``reference``), bad labels or quantile.
     """
     nlfs = list(nlfs)
     if not all(isinstance(x, NLF) for x in nlfs):
-        if nlfs and all(_is_image(x) for x in nlfs):
-            images: list[np.ndarray] = [np.asarray(getattr(x, "array", x)) for x in nlfs]
-            if threshold is None and reference is None:
-                return repeatability_from_images(images, labels=labels, quantile=quantile,
-                                                 min_bins=min_bins, min_loo=min_loo,
-                                                 max_threshold=max_threshold)
-            from camnoise.single.estimate import estimate_nlf
-
-            nlfs = [estimate_nlf(im) for im in images]
-        else:
-            kinds = sorted({type(x).__name__ for x in nlfs if not isinstance(x, NLF)})
-            msg = ("repeatability expects one NLF per shot (from estimate_nlf) or the shots' "
-                   f"images (arrays or Frames, all of one kind); got {', '.join(kinds)}; for "
-                   "images call repeatability_from_images(images)")
-            raise InvalidInputError(msg)
+        kinds = sorted({type(x).__name__ for x in nlfs if not isinstance(x, NLF)})
+        msg = (f"repeatability expects one NLF per shot (from estimate_nlf), got "
+               f"{', '.join(kinds)}; for the shots' images call repeatability_from_images")
+        raise InvalidInputError(msg)
     n = len(nlfs)
     labs = [str(i) for i in range(n)] if labels is None else [str(s) for s in labels]
-    if len(labs) != n:
-        msg = f"got {len(labs)} labels for {n} NLFs"
+    if len(labs) != n or not 0 < quantile < 1:
+        msg = f"got {len(labs)} labels for {n} NLFs and quantile {quantile} (need 0 < q < 1)"
         raise InvalidInputError(msg)
-    if not 0 < quantile < 1:
-        msg = f"quantile must be in (0, 1), got {quantile}"
+    if threshold is not None and (not np.isfinite(threshold) or threshold <= 0):
+        msg = f"threshold must be a positive relative distance, got {threshold!r}"
         raise InvalidInputError(msg)
     ref = np.array([r for r in (reference or ()) if np.isfinite(r)], dtype=np.float64)
-    given = None
-    if threshold is not None:
-        given = float(threshold)
-        if not np.isfinite(given) or given <= 0:
-            msg = f"threshold must be a positive relative distance, got {threshold!r}"
-            raise InvalidInputError(msg)
     rms, rel, nb = _distance_matrices(nlfs, min_bins)
     # Per-shot thresholds: the distances among the *other* shots when there are enough
     # of them (same camera, different content), else the split-half reference.
+    loo_bound, loo_count = _leave_one_out_bounds(rel, quantile)
     thr = np.full(n, np.nan)
     sources: list[str] = []
-    loo_bound, loo_count = _leave_one_out_bounds(rel, quantile)
     for i in range(n):
-        if given is not None:
-            thr[i] = given
-            sources.append("given")
-            continue
-        if loo_count[i] >= min_loo:
-            thr[i] = loo_bound[i]
-            sources.append(f"leave-one-out: {100 * quantile:g}% prediction bound from the "
-                           f"{loo_count[i]} distances among the other shots")
+        if threshold is not None:
+            thr[i], source = threshold, "given"
+        elif loo_count[i] >= min_loo:
+            thr[i], source = loo_bound[i], (
+                f"leave-one-out: {100 * quantile:g}% prediction bound from the "
+                f"{loo_count[i]} distances among the other shots")
         elif ref.size >= 3:
-            thr[i] = _prediction_bound(ref / np.sqrt(2.0), quantile)
-            sources.append(f"split-half: {100 * quantile:g}% prediction bound from {ref.size} "
-                           "same-camera half-image distances / √2")
+            thr[i], source = _prediction_bound(ref / np.sqrt(2.0), quantile), (
+                f"split-half: {100 * quantile:g}% prediction bound from {ref.size} "
+                "same-camera half-image distances / √2")
         else:
             msg = (f"repeatability needs a threshold: with {n} shots pass reference= (at least "
                    f"3 split-half distances, see split_half_distances; got {ref.size}), use at "
                    f"least {_min_shots(min_loo)} shots, or pass threshold=")
             raise InvalidInputError(msg)
+        if source not in sources:
+            sources.append(source)
     upper = np.triu(np.isfinite(rel), 1)
-    comparable = [(int(i), int(j)) for i, j in zip(*np.nonzero(upper), strict=True)]
-    over_pair = upper & (rel > np.minimum(thr[:, None], thr[None, :]))
-    pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(over_pair), strict=True)]
+    comparable = list(zip(*np.nonzero(upper), strict=True))
+    pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(
+        upper & (rel > np.minimum(thr[:, None], thr[None, :]))), strict=True)]
     outliers: list[int] = []
     if n >= 3:
         others = np.isfinite(rel) & ~np.eye(n, dtype=bool)
         n_others = others.sum(axis=1)
         n_over = (others & (rel > thr[:, None])).sum(axis=1)
         outliers = [int(i) for i in np.nonzero((n_others > 0) & (n_over > n_others / 2))[0]]
-    distinct = sorted(set(sources), key=sources.index)
     lo, hi = float(np.min(thr)), float(np.max(thr))
-    thr_text = (f"threshold {100 * lo:.1f}%" if hi - lo < 5e-4 else
+    reasons = [(f"threshold {100 * lo:.1f}%" if hi - lo < 5e-4 else
                 f"thresholds {100 * lo:.1f}% to {100 * hi:.1f}% per shot")
-    reasons = [f"{thr_text} ({'; '.join(distinct)})"]
+               + f" ({'; '.join(sources)})"]
     if not comparable:
         verdict = "insufficient"
         reasons.append(f"no two shots share {min_bins} supported intensity bins")
@@ -481,27 +393,22 @@ def repeatability(
         worst = max((rel[i, j] for i, j in pairs), default=float("nan"))
         reasons.append(f"{len(outliers)} outlying shot(s), {len(pairs)} pair(s) over the "
                        f"threshold (largest distance {100 * worst:.1f}%)")
-    elif given is None and hi > max_threshold:
+    elif threshold is None and hi > max_threshold:
         verdict = "insufficient"
         reasons.append(f"thresholds up to {100 * hi:.0f}% exceed {100 * max_threshold:.0f}%: "
                        "the estimates scatter so much that no shot could fail; use more "
                        "shots or plainer scenes, or give a threshold")
     else:
         verdict = "consistent"
-        far = max((rel[i, j] for i, j in comparable), default=float("nan"))
+        far = max(rel[i, j] for i, j in comparable)
         reasons.append(f"every pairwise distance within its threshold (largest "
                        f"{100 * far:.1f}%)")
     return Repeatability(
         labels=tuple(labs), rms=rms, relative=rel, n_bins=nb,
-        threshold=float(np.median(thr)), threshold_source="; ".join(distinct), reference=ref,
+        threshold=float(np.median(thr)), threshold_source="; ".join(sources), reference=ref,
         disagreeing_pairs=tuple(pairs), outliers=tuple(outliers), verdict=verdict,
         nlfs=tuple(nlfs), thresholds=thr, reasons=tuple(reasons),
     )
-
-
-def _is_image(x: Any) -> bool:
-    a = getattr(x, "array", x)
-    return isinstance(a, np.ndarray) and a.ndim in (2, 3)
 
 
 def _min_shots(min_loo: int) -> int:
@@ -512,11 +419,16 @@ def _min_shots(min_loo: int) -> int:
     return k + 1
 
 
+def split_needed(n_shots: int, *, min_loo: int = 6) -> bool:
+    """Whether ``n_shots`` shots are too few for leave-one-out thresholds."""
+    return (n_shots - 1) * (n_shots - 2) // 2 < min_loo
+
+
 def repeatability_from_images(
     images: Sequence[np.ndarray],
     *,
+    estimate: Callable[..., NLF],
     labels: Sequence[str] | None = None,
-    estimate: Callable[..., NLF] | None = None,
     splits: Sequence[str] | None = None,
     quantile: float = 0.95,
     min_bins: int = 8,
@@ -526,30 +438,27 @@ def repeatability_from_images(
     progress: Callable[[str], None] | None = None,
     **estimate_kwargs: Any,
 ) -> Repeatability:
-    """Estimate each shot's NLF, the split-half reference, and judge repeatability.
+    """Estimate each shot's NLF, the split-half reference if needed, and judge repeatability.
 
     Parameters
     ----------
     images : sequence of ndarray or Frame
         Shots of one camera at one setting (float in [0, 1] or uint8/uint16).
+    estimate : callable
+        ``estimate(image, rng=..., **estimate_kwargs) -> NLF``, e.g.
+        :func:`camnoise.estimate_nlf`.
     labels : sequence of str, optional
         Shot names.
-    estimate : callable, optional
-        ``estimate(image, rng=..., **kw) -> NLF``; default
-        :func:`camnoise.estimate_nlf`.
     splits : sequence of str, optional
         Halvings used for the split-half reference (see :data:`SPLITS`).
         Default: both, but only when there are too few shots for the
-        leave-one-out reference (``split_needed(len(images))``); ``()``
-        skips them.
+        leave-one-out reference (:func:`split_needed`); ``()`` skips them.
     quantile, min_bins, min_loo, max_threshold
         See :func:`repeatability`.
     rng : int, Generator or None
         Seeds every estimate; the same seed gives the same result.
     progress : callable, optional
-        Called with a short message after each estimate (for progress bars).
-    **estimate_kwargs
-        Passed to ``estimate``.
+        Called with a short message after each image's estimates.
 
     Returns
     -------
@@ -561,23 +470,19 @@ def repeatability_from_images(
     InvalidInputError
         Fewer than two images.
     EstimationError
-        No image gave a split-half reference distance.
+        The halves gave fewer than 3 reference distances.
     """
     if len(images) < 2:
         msg = f"repeatability needs at least two shots, got {len(images)}"
         raise InvalidInputError(msg)
-    if estimate is None:
-        from camnoise.single.estimate import estimate_nlf
-
-        estimate = estimate_nlf
     gen = as_rng(rng)
     labs = [str(i) for i in range(len(images))] if labels is None else list(labels)
     if splits is None:
         splits = SPLITS if split_needed(len(images), min_loo=min_loo) else ()
     nlfs: list[NLF] = []
     reference: list[float] = []
-    images = [getattr(im, "array", im) for im in images]  # a Frame gives its array
-    for lab, img in zip(labs, images, strict=True):
+    for lab, im in zip(labs, images, strict=True):
+        img = getattr(im, "array", im)  # a Frame gives its array
         nlfs.append(estimate(img, rng=gen, **estimate_kwargs))
         if progress:
             progress(f"{lab}: estimated")
@@ -593,8 +498,3 @@ def repeatability_from_images(
         raise EstimationError(msg, partial=nlfs)
     return repeatability(nlfs, labels=labs, reference=reference, quantile=quantile,
                          min_bins=min_bins, min_loo=min_loo, max_threshold=max_threshold)
-
-
-def split_needed(n_shots: int, *, min_loo: int = 6) -> bool:
-    """Whether ``n_shots`` shots are too few for leave-one-out thresholds."""
-    return (n_shots - 1) * (n_shots - 2) // 2 < min_loo

@@ -213,7 +213,7 @@ def read_progress(path: PathLike) -> CheckpointProgress | None:
 
 
 def _read(path: Path, *, arrays: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The JSON header and (with ``arrays``) the arrays of a checkpoint file."""
+    """Read the JSON header and (with ``arrays``) the arrays of a checkpoint file."""
     try:
         with np.load(path, allow_pickle=False) as z:
             info = json.loads(bytes(z["info"]).decode("utf-8"))

@@ -167,20 +167,17 @@ def test_split_skips_halves_that_cannot_be_estimated():
     assert len(calls) == 3
 
 
-def test_images_are_accepted_or_the_error_says_what_is_wanted(rng, monkeypatch):
-    import camnoise.single.estimate as est
-
-    monkeypatch.setattr(est, "estimate_nlf", lambda image, **kw: _block_estimator(image))
+def test_images_go_to_repeatability_from_images_and_the_error_says_so(rng):
     shots = [_shot(rng, a=0.002, b=1e-4) for _ in range(3)]
-    rep = repeat.repeatability(shots, threshold=0.3)
-    assert len(rep.nlfs) == 3
-    assert rep.verdict == "consistent"
+    with pytest.raises(InvalidInputError, match=r"one NLF per shot.*got ndarray.*from_images"):
+        repeat.repeatability([_nlf(), shots[0]], threshold=0.3)
     from camnoise.io.readers import Frame
 
     frames = [Frame(s.astype(np.float32), 0.0, 1.0, {}) for s in shots]
-    assert repeat.repeatability(frames, threshold=0.3).verdict == "consistent"
-    with pytest.raises(InvalidInputError, match=r"one NLF per shot.*got ndarray"):
-        repeat.repeatability([_nlf(), shots[0]], threshold=0.3)
+    with pytest.raises(InvalidInputError, match="needs a threshold"):  # 3 shots, no halves
+        repeat.repeatability_from_images(frames, estimate=_block_estimator, splits=())
+    rep = repeat.repeatability_from_images(frames, estimate=_block_estimator)
+    assert len(rep.nlfs) == 3  # the halves' reference gives the threshold
 
 
 def test_a_check_that_cannot_fail_gives_no_verdict():
