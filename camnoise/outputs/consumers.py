@@ -38,7 +38,6 @@ __all__ = [
 ]
 
 _DT_DONE = re.compile(r"verifying noiseprofile completed")
-_DT_TOTAL = re.compile(r"found (\d+) profiles total")
 _DT_MODEL = re.compile(r"\[noiseprofile\] found (\d+) profiles$", re.MULTILINE)
 _DT_ERROR = re.compile(r"\[noiseprofile\] error: (.*)")
 
@@ -58,10 +57,7 @@ class DarktableVerdict:
         darktable completed the verification.
     n_profiles : int
         Profiles it found, summed over its per-model "found N profiles" lines
-        (0 when it rejected the file).
-    reported_total : int
-        Its closing "found N profiles total" figure (darktable 4.2 prints the
-        number of models there, not of profiles).
+        (0 when it rejected the file; its "found N profiles total" counts models).
     errors : tuple of str
         Its error lines.
     log : str
@@ -70,7 +66,6 @@ class DarktableVerdict:
 
     ok: bool
     n_profiles: int
-    reported_total: int
     errors: tuple[str, ...]
     log: str
 
@@ -106,23 +101,10 @@ def darktable_verify(profiles: PathLike | dict[str, Any], *,
                 raise ReadError(msg)
         img = t / "probe.png"
         Image.fromarray(np.full((16, 16, 3), 128, np.uint8)).save(img)
-        cmd = [
-            exe,
-            str(img),
-            str(t / "out.jpg"),
-            "--core",
-            "--noiseprofiles",
-            str(src),
-            "-d",
-            "control",
-            "--configdir",
-            str(t / "config"),
-            "--cachedir",
-            str(t / "cache"),
-        ]
-        proc = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=timeout, check=False, cwd=t
-        )
+        cmd = [exe, str(img), str(t / "out.jpg"), "--core", "--noiseprofiles", str(src), "-d",
+               "control", "--configdir", str(t / "config"), "--cachedir", str(t / "cache")]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                              check=False, cwd=t)
     text = proc.stdout + proc.stderr
     lines = [ln.strip() for ln in text.splitlines() if "noiseprofile" in ln]
     log = "\n".join(lines)
@@ -130,10 +112,9 @@ def darktable_verify(profiles: PathLike | dict[str, Any], *,
         msg = f"darktable-cli printed no noise-profile verification (exit {proc.returncode})"
         raise ReadError(msg)
     errors = tuple(m.group(1).strip() for m in _DT_ERROR.finditer(text))
-    total = _DT_TOTAL.search(text)
     ok = bool(_DT_DONE.search(text)) and not errors
     n = sum(int(m.group(1)) for m in _DT_MODEL.finditer(text)) if ok else 0
-    return DarktableVerdict(ok, n, int(total.group(1)) if total and ok else 0, errors, log)
+    return DarktableVerdict(ok, n, errors, log)
 
 
 def write_dng_noise_profile(

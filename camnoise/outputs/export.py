@@ -1,34 +1,24 @@
 """Camera-profile exports: Adobe DNG ``NoiseProfile`` and darktable ``noiseprofiles.json``.
 
-Both formats describe raw sensor noise with a signal-dependent Gaussian
-(Poisson–Gaussian) model of the variance, linear in the signal::
+Both formats model raw sensor noise with a variance linear in the signal::
 
     DNG NoiseProfile (tag 51041):  N(x)² = S · x + O   per colour plane
     darktable noiseprofiles.json:  σ²(x) = a · x + b   per channel R, G, B
 
 where ``x`` is the *linear* raw signal normalized to [0, 1] (black level
-subtracted, divided by white − black) and the noise is in the same units.
-The fits here take a :class:`~camnoise.nlf.StackNLF` measured from a raw stack
-or calibration session (whose intensities are already in those units) and fit
-the line to the per-bin variance ``σ²`` by weighted least squares.
-
-Only bins that are valid, well populated (``count >= min_count``) and
-unsaturated (below ``max_intensity``, and not part of the variance collapse
-near clipping, removed by iterative outlier rejection) enter the fit.  Each
-fit reports its residual.
+subtracted, divided by white − black), the units of a
+:class:`~camnoise.nlf.StackNLF` measured from a raw stack.  The line is fitted
+to the per-bin variance σ² of the valid, well-populated (``count >=
+min_count``), unsaturated bins by weighted least squares.
 
 Notes
 -----
-The weights follow the sampling variance of a pooled variance estimate: a bin
-of ``n`` pixels from ``N`` frames has ``n (N − 1)`` degrees of freedom, so
-``Var(σ̂²) ≈ 2 m² / (n (N − 1))`` for model value ``m``; the fit is iterated
-with the model values (IRLS).  Without ``n_frames`` only relative weights are
-known and the reduced χ² is not reported.
-
-CFA sites of the same colour (the two greens of an RGGB mosaic) are pooled
-into one plane, as the DNG ``ColorPlanes`` and darktable's three channels
-expect.  A monochrome stack gives one DNG plane; for darktable, whose format
-requires three channels, its fit is repeated for R, G and B.
+A bin of ``n`` pixels from ``N`` frames has ``n (N − 1)`` degrees of freedom,
+so ``Var(σ̂²) ≈ 2 m² / (n (N − 1))`` for model value ``m``: the weights, with
+the fit iterated on the model values (IRLS).  Without ``n_frames`` only
+relative weights are known and the reduced χ² is not reported.  CFA sites of
+one colour (the two greens of RGGB) are pooled into one plane; a monochrome
+stack gives one DNG plane, and its fit is repeated for darktable's R, G, B.
 
 References
 ----------
@@ -111,10 +101,6 @@ class VarianceFit:
     chi2_reduced: float | None
     offset_clamped: bool = False
 
-    def variance(self, x: Any) -> np.ndarray:
-        """Fitted variance at linear normalized signal ``x``."""
-        return self.slope * np.asarray(x, dtype=np.float64) + self.offset
-
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict."""
         return jsonable(self.__dict__)
@@ -135,10 +121,7 @@ class DNGNoiseProfile:
 
     def tag_values(self) -> tuple[float, ...]:
         """Return the tag's doubles ``S0, O0, S1, O1, ...`` (count 2 × ColorPlanes)."""
-        out: list[float] = []
-        for p in self.planes:
-            out += [float(p.slope), float(p.offset)]
-        return tuple(out)
+        return tuple(float(v) for p in self.planes for v in (p.slope, p.offset))
 
     def exiftool_argument(self) -> str:
         """Return the value as ``exiftool -NoiseProfile=...`` accepts it (space separated)."""
@@ -146,14 +129,10 @@ class DNGNoiseProfile:
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict with the tag values and the fits."""
-        return {
-            "tag": "NoiseProfile",
-            "tag_id": 51041,
-            "model": "N(x)^2 = S*x + O, x linear raw normalized to [0, 1]",
-            "planes": [p.plane for p in self.planes],
-            "values": list(self.tag_values()),
-            "fits": [p.to_dict() for p in self.planes],
-        }
+        return {"tag": "NoiseProfile", "tag_id": 51041,
+                "model": "N(x)^2 = S*x + O, x linear raw normalized to [0, 1]",
+                "planes": [p.plane for p in self.planes], "values": list(self.tag_values()),
+                "fits": [p.to_dict() for p in self.planes]}
 
 
 @dataclass(frozen=True)
@@ -186,12 +165,8 @@ class DarktableProfile:
     def entry(self) -> dict[str, Any]:
         """Return the profile entry: ``{"name", "iso", "a": [3], "b": [3]}``."""
         iso: float | int = int(self.iso) if float(self.iso).is_integer() else float(self.iso)
-        return {
-            "name": self.name,
-            "iso": iso,
-            "a": [float(f.slope) for f in self.fits],
-            "b": [float(f.offset) for f in self.fits],
-        }
+        return {"name": self.name, "iso": iso, "a": [float(f.slope) for f in self.fits],
+                "b": [float(f.offset) for f in self.fits]}
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict with the entry and the fits."""
@@ -210,8 +185,7 @@ def _wls_line(x: np.ndarray, y: np.ndarray, w: np.ndarray, *, through_zero: bool
         return s, 0.0, np.array([[1.0 / sw, 0.0], [0.0, 0.0]])
     A = np.stack([x, np.ones_like(x)], axis=1)
     AtW = A.T * w
-    M = AtW @ A
-    cov = np.linalg.inv(M)
+    cov = np.linalg.inv(AtW @ A)
     s, o = cov @ (AtW @ y)
     return float(s), float(o), cov
 
@@ -295,49 +269,31 @@ def fit_variance_line(
         msg = (f"need 0 <= min_intensity < max_intensity <= 1, got {min_intensity} and "
                f"{max_intensity}")
         raise InvalidInputError(msg)
-    names = list(stack.channels)
-    if channels is None:
-        idx = list(range(len(names)))
-    else:
-        idx = []
-        for c in channels:
-            if isinstance(c, str):
-                if c not in names:
-                    msg = f"unknown channel {c!r}; this stack has {tuple(names)}"
-                    raise InvalidInputError(msg)
-                idx.append(names.index(c))
-            else:
-                if not 0 <= int(c) < len(names):
-                    msg = f"channel index {c} out of range for {len(names)} channel(s)"
-                    raise InvalidInputError(msg)
-                idx.append(int(c))
+    names = tuple(stack.channels)
+    idx = [names.index(c) if c in names else c for c in channels or range(len(names))]
+    if not all(isinstance(i, int) and 0 <= i < len(names) for i in idx):
+        msg = f"unknown channel in {channels!r}; this stack has {names}"
+        raise InvalidInputError(msg)
     used_names = tuple(names[i] for i in idx)
     pname = plane or (_plane_of(used_names[0]) if used_names else "?")
     xs, ys, ns = [], [], []
     sat_drop = 0
     for i in idx:
-        sig = np.asarray(stack.sigma[i], dtype=np.float64)
-        cnt = np.asarray(stack.count[i], dtype=np.float64)
-        ok = (
-            stack.valid[i] & np.isfinite(sig) & (sig > 0) & (cnt >= min_count)
-            & (stack.intensity >= min_intensity) & (stack.intensity <= max_intensity)
-        )
+        sig, cnt = stack.sigma[i], stack.count[i].astype(np.float64)
+        ok = (stack.valid[i] & np.isfinite(sig) & (sig > 0) & (cnt >= min_count)
+              & (stack.intensity >= min_intensity) & (stack.intensity <= max_intensity))
         sat_drop += int(ok.sum())
         ok &= _below_saturation(stack.intensity, sig, ok)
         sat_drop -= int(ok.sum())
         xs.append(stack.intensity[ok])
         ys.append(sig[ok] ** 2)
         ns.append(cnt[ok])
-    x = np.concatenate(xs) if xs else np.empty(0)
-    y = np.concatenate(ys) if ys else np.empty(0)
-    n = np.concatenate(ns) if ns else np.empty(0)
+    x, y, n = (np.concatenate(v) if v else np.empty(0) for v in (xs, ys, ns))
     if x.size < 3 or np.ptp(x) < 0.05:
-        msg = (
-            f"plane {pname}: only {x.size} usable bins (valid, count >= {min_count}, "
-            f"{min_intensity} <= I <= {max_intensity}) spanning {np.ptp(x) if x.size else 0:.3f}; "
-            "need at least 3 bins over 0.05 of the range -- use more frames, more illumination "
-            "levels, or lower min_count"
-        )
+        msg = (f"plane {pname}: only {x.size} usable bins (valid, count >= {min_count}, "
+               f"{min_intensity} <= I <= {max_intensity}) spanning "
+               f"{np.ptp(x) if x.size else 0:.3f}; need at least 3 bins over 0.05 of the range "
+               "-- use more frames, more illumination levels, or lower min_count")
         raise EstimationError(msg)
     dof_frames = max(stack.n_frames - 1, 0)
     nu = n * (dof_frames if dof_frames > 0 else 1.0)
@@ -383,20 +339,12 @@ def fit_variance_line(
     else:
         scale = max(chi2 or 1.0, 1.0)
     se = np.sqrt(np.maximum(np.diag(cov) * scale, 0.0))
-    return VarianceFit(
-        plane=pname,
-        channels=used_names,
-        slope=s,
-        offset=o,
-        slope_se=float(se[0]),
-        offset_se=float(se[1]),
-        n_bins=int(keep.sum()),
-        rejected_bins=int((~keep).sum()) + sat_drop,
-        intensity_range=(float(x[keep].min()), float(x[keep].max())),
-        rel_residual_rms=float(np.sqrt(np.mean(rel**2))),
-        chi2_reduced=chi2,
-        offset_clamped=clamped,
-    )
+    return VarianceFit(plane=pname, channels=used_names, slope=s, offset=o,
+                       slope_se=float(se[0]), offset_se=float(se[1]), n_bins=int(keep.sum()),
+                       rejected_bins=int((~keep).sum()) + sat_drop,
+                       intensity_range=(float(x[keep].min()), float(x[keep].max())),
+                       rel_residual_rms=float(np.sqrt(np.mean(rel**2))), chi2_reduced=chi2,
+                       offset_clamped=clamped)
 
 
 def _group_planes(stack: StackNLF) -> list[tuple[str, list[int]]]:

@@ -29,16 +29,8 @@ class Figure:
 class Section:
     """One section of an HTML report.
 
-    Attributes
-    ----------
-    heading : str
-        Section title.
-    text : str
-        Paragraph text (plain; escaped, blank lines start paragraphs).
-    table : str
-        Preformatted text (e.g. from :func:`format_nlf_table`).
-    figures : tuple of Figure
-        Images, inlined as base64 PNG.
+    A heading, plain text (blank lines start paragraphs), preformatted text
+    (a table) and figures (inlined as base64 PNG).
     """
 
     heading: str
@@ -67,35 +59,16 @@ def render_html(
 ) -> str:
     """Render a self-contained HTML report (one file, images inline as base64 PNG).
 
-    Parameters
-    ----------
-    title : str
-        Page title and first heading.
-    sections : sequence of Section
-        The content.
-    path : path, optional
-        Where to write the file (atomically).
-    meta : dict, optional
-        Key/value lines shown under the title (version, inputs...).
-    protect : sequence of paths
-        Inputs that ``path`` must not overwrite.
-
-    Returns
-    -------
-    str
-        The HTML text.
+    ``title`` is the page title and first heading, ``meta`` key/value lines
+    shown under it; with ``path`` the page is also written there, atomically
+    and never over ``protect``.  Returns the HTML text.
     """
     esc = html.escape
-    parts = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        f"<title>{esc(title)}</title>",
-        f"<style>{_CSS}</style></head><body>",
-        f"<h1>{esc(title)}</h1>",
-    ]
-    info = {"camnoise": __version__,
-            "created (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")}
-    info.update(meta or {})
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             f"<title>{esc(title)}</title>", f"<style>{_CSS}</style></head><body>",
+             f"<h1>{esc(title)}</h1>"]
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
+    info = {"camnoise": __version__, "created (UTC)": now, **(meta or {})}
     parts.append('<p class="meta">' + "<br>".join(
         f"{esc(str(k))}: {esc(str(v))}" for k, v in info.items()) + "</p>")
     for k, sec in enumerate(sections):

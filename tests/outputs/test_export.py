@@ -65,7 +65,6 @@ def test_fit_recovers_known_line_with_honest_errors(rng):
     assert f.rel_residual_rms == pytest.approx(np.sqrt(2 / (COUNT * (N_FRAMES - 1))), rel=0.25)
     assert f.chi2_reduced == pytest.approx(1.0, abs=0.35)
     assert f.intensity_range[1] <= 0.9
-    np.testing.assert_allclose(f.variance([0.0, 1.0]), [f.offset, f.slope + f.offset])
 
 
 def test_fit_rejects_saturated_and_sparse_bins(rng):
