@@ -28,55 +28,42 @@ __all__ = ["VERDICTS", "Comparison", "compare", "metrics", "pair_channels",
 #: Verdicts :func:`compare` can return, from best to worst.
 VERDICTS = ("agree", "biased", "disagree", "insufficient")
 
-_PAIRED = ("estimate", "lower", "upper", "map", "estimate_valid", "stack_sigma",
+_PAIRED = ("estimate", "lower", "upper", "estimate_valid", "stack_sigma",
            "stack_lower", "stack_upper", "stack_valid", "mask")
 _PER_PAIR = ("n_bins", "l2", "linf", "rel_error", "bias", "rel_bias", "inside", "overlap")
 
 
 @dataclass(frozen=True, eq=False)
 class Comparison(FrozenResult):
-    """Single-image estimate against a stack measurement, one row per channel pair.
+    """Single-image estimate against a stack measurement, one row ``p`` per channel pair.
 
     Attributes
     ----------
     pairs : tuple of (str, str)
-        (estimate channel, stack channel) names, one per row ``p``.
+        (estimate channel, stack channel) names, one per row.
     intensity : ndarray of shape (256,)
         Bin centres, normalized units.
-    estimate : ndarray of shape (P, 256)
-        The compared point estimate (posterior median or MAP, or the NLF's σ).
-    lower, upper : ndarray of shape (P, 256) or None
-        The posterior band at ``credibility`` (None for a plain NLF).
-    map : ndarray of shape (P, 256)
-        The MAP curve (equal to ``estimate`` for a plain NLF).
-    estimate_valid : ndarray of shape (P, 256), bool
-        Bins where the single-image estimate is supported by data.
+    estimate, lower, upper : ndarray of shape (P, 256)
+        The compared curve (posterior median or MAP, or the NLF's σ) and the
+        posterior band at ``credibility`` (None for a plain NLF).
+    estimate_valid, stack_valid, mask : ndarray of shape (P, 256), bool
+        Bins the estimate's data support, bins the stack measured (valid, σ
+        finite and > 0), and both: the bins every figure is computed on.
     stack_sigma, stack_lower, stack_upper : ndarray of shape (P, 256)
         The stack σ and its confidence interval (NaN where not measured).
-    stack_valid : ndarray of shape (P, 256), bool
-        Bins the stack measured (valid, with a finite σ > 0).
-    mask : ndarray of shape (P, 256), bool
-        Bins both support: the ones every figure below is computed on.
-    n_bins : ndarray of shape (P,), int
-        Number of bins in ``mask`` per pair.
-    l2, linf : ndarray of shape (P,)
-        RMS and maximum absolute error ``estimate - stack_sigma`` over ``mask``
-        (NaN for a pair without common bins).
-    rel_error : ndarray of shape (P,)
-        Pixel-count-weighted mean of ``|estimate - stack| / stack`` over ``mask``.
-    bias, rel_bias : ndarray of shape (P,)
-        Mean signed error and count-weighted mean signed relative error.
+    n_bins, l2, linf, bias : ndarray of shape (P,)
+        Bins in ``mask``; RMS, maximum absolute and mean signed error
+        ``estimate - stack_sigma`` over them (NaN without common bins).
+    rel_error, rel_bias : ndarray of shape (P,)
+        Pixel-count-weighted mean of ``|estimate - stack| / stack`` and of the
+        signed ratio.
     inside, overlap : ndarray of shape (P,) or None
         For a posterior: fraction of masked bins whose stack σ lies inside
         [lower, upper], and whose confidence interval overlaps it.
     summary : dict
-        The figures pooled over all pairs (``n_bins``, ``l2``, ``linf``,
-        ``rel_error``, ``rel_bias``, ``inside``, ``overlap``, and the
-        reference's and the band's count-weighted relative half-widths).
-    verdict : str
-        One of :data:`VERDICTS`.
-    reasons : tuple of str
-        Why that verdict, in words.
+        The figures pooled over all pairs (see :func:`metrics`).
+    verdict, reasons : str, tuple of str
+        One of :data:`VERDICTS`, and why, in words.
     credibility : float or None
         Credibility of the band (None for a plain NLF).
     point : str
@@ -92,7 +79,6 @@ class Comparison(FrozenResult):
     estimate: np.ndarray
     lower: np.ndarray | None
     upper: np.ndarray | None
-    map: np.ndarray
     estimate_valid: np.ndarray
     stack_sigma: np.ndarray
     stack_lower: np.ndarray
@@ -148,29 +134,14 @@ class Comparison(FrozenResult):
 def pair_channels(est: tuple[str, ...], ref: tuple[str, ...],
                   channel_map: Mapping[Any, Any] | None = None
                   ) -> tuple[list[tuple[int, int]], str]:
-    """Which estimate channel is compared with which reference channel.
+    """Pair the estimate's channels ``est`` with the reference's ``ref``.
 
-    Parameters
-    ----------
-    est, ref : tuple of str
-        Channel names of the estimate and of the reference.
-    channel_map : mapping, optional
-        ``{estimate channel: reference channel (or list of them)}`` by name
-        or index.  By default channels pair by name; a one-channel side is
-        compared with every channel of the other; CFA sites (``Gr``,
-        ``Gb``...) pair with the estimate channel of their colour letter.
-
-    Returns
-    -------
-    pairs : list of (int, int)
-        (estimate index, reference index) per compared pair.
-    note : str
-        How they were paired, in words.
-
-    Raises
-    ------
-    InvalidInputError
-        A map naming unknown channels, or channels no rule pairs.
+    ``channel_map`` is ``{estimate channel: reference channel (or a list)}``
+    by name or index.  By default channels pair by name; a one-channel side
+    is compared with every channel of the other; CFA sites (``Gr``, ``Gb``...)
+    pair with the estimate channel of their colour letter.  Returns the
+    (estimate index, reference index) pairs and how they were paired, in
+    words; an :class:`InvalidInputError` when no rule pairs them.
     """
 
     def index(name: Any, names: tuple[str, ...], what: str) -> int:
@@ -216,27 +187,16 @@ def pair_channels(est: tuple[str, ...], ref: tuple[str, ...],
 def metrics(estimate: np.ndarray, ref: np.ndarray, ref_lower: np.ndarray,
             ref_upper: np.ndarray, count: np.ndarray, mask: np.ndarray,
             band: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
-    """Errors of ``estimate`` against ``ref`` on ``mask``, per pair and pooled.
+    """Score ``estimate`` against ``ref`` on ``mask``, per pair and pooled.
 
-    Parameters
-    ----------
-    estimate, ref, ref_lower, ref_upper, count : ndarray of shape (P, B)
-        Paired curves: the estimate, the reference σ with its interval and
-        its pixel counts (the weights of the relative errors; 1 where not
-        positive).
-    mask : ndarray of shape (P, B), bool
-        The bins to score (finite, positive ``ref`` there).
-    band : (lower, upper) of shape (P, B), optional
-        The estimate's credible band.
-
-    Returns
-    -------
-    dict
-        Per pair, arrays of shape (P,): ``n_bins``, ``l2``, ``linf``,
-        ``rel_error``, ``bias``, ``rel_bias`` and, with a band, ``inside`` and
-        ``overlap`` (NaN without common bins); ``"summary"``: the same pooled
-        over all pairs, with ``reference_rel_halfwidth`` (and
-        ``band_rel_halfwidth``), count-weighted.
+    All arrays are (P, B): the paired estimate, reference σ with its interval,
+    its pixel counts (the weights of relative errors; 1 where not positive),
+    the bins to score (``ref`` finite and > 0 there) and optionally the
+    estimate's credible band.  Returns per-pair arrays of shape (P,)
+    ``n_bins``, ``l2``, ``linf``, ``rel_error``, ``bias``, ``rel_bias`` and,
+    with a band, ``inside`` and ``overlap`` (NaN without common bins), and
+    ``"summary"``: the same pooled over all pairs, with the count-weighted
+    ``reference_rel_halfwidth`` (and ``band_rel_halfwidth``).
     """
     n = mask.sum(axis=1)
     total = int(n.sum())
@@ -359,24 +319,16 @@ def compare(
     point : {"median", "map"}
         For a posterior, which curve the errors are computed on.
     channel_map : mapping, optional
-        ``{estimate channel: stack channel (or list of them)}``; see
-        :func:`pair_channels` for the default pairing.
+        See :func:`pair_channels`.
     valid_only : bool
-        Use only bins where the estimate is supported by data (``valid``);
-        with False, bins the prior extrapolates count too.
-    min_bins : int
-        Fewer common bins than this (over all pairs) gives ``"insufficient"``.
-    agree_rel_error, disagree_rel_error : float
-        Verdict thresholds on the count-weighted relative error (see Notes).
-    min_inside : float
-        For a posterior, the fraction of stack bins inside the band below
-        which the band is called overconfident (the verdict is then not
-        ``"agree"``).
+        Score only bins the estimate's data support; with False, bins the
+        prior extrapolates count too.
+    min_bins, agree_rel_error, disagree_rel_error, min_inside
+        The verdict's thresholds (see Notes).
 
     Returns
     -------
     Comparison
-        Errors, bias, band coverage and verdict, with the curves for plotting.
 
     Raises
     ------
@@ -385,25 +337,22 @@ def compare(
 
     Notes
     -----
-    Errors are taken on the bins both curves support: stack bins marked
-    ``valid`` with a finite σ > 0, intersected with the estimate's ``valid``
-    bins.  ``rel_error`` weights each bin by its stack pixel count, as in the
-    project's real-pair protocol.  Verdict, from the pooled figures:
+    Errors are taken on the stack bins marked ``valid`` with a finite σ > 0,
+    intersected with the estimate's ``valid`` bins; ``rel_error`` weights
+    each bin by its stack pixel count, as the real-pair protocol does.  The
+    verdict, from the pooled figures:
 
     - ``"insufficient"``: fewer than ``min_bins`` common bins, or the
-      reference's own interval (count-weighted relative half-width) is as
-      wide as ``agree_rel_error``, so that no error could fail the check.
-    - ``"agree"``: relative error ≤ ``agree_rel_error`` (15 % in σ, about
-      ±30 % in variance: the level of the single-image method's errors on
-      real data reported by Liu et al.) and, for a posterior, at least
-      ``min_inside`` of the stack bins inside the band (below one half a
-      90 % band is overconfident even allowing for the strong bin-to-bin
-      correlation of one curve's errors).
-    - ``"biased"``: not agree, and the error is mostly one-signed
-      (|relative bias| ≥ 0.8 × relative error), the typical signature of
-      correlated noise or in-camera denoising.
-    - ``"disagree"``: everything else; also when the relative error exceeds
-      ``disagree_rel_error`` with mixed signs.
+      reference's own count-weighted relative half-width is as wide as
+      ``agree_rel_error``, so that no error could fail the check.
+    - ``"agree"``: relative error ≤ ``agree_rel_error`` (15 % in σ: the level
+      of the method's errors on real data in Liu et al.) and, for a
+      posterior, at least ``min_inside`` of the stack bins inside the band.
+    - ``"biased"``: not agree, with a mostly one-signed error (|relative
+      bias| ≥ 0.8 × relative error), the signature of correlated noise or
+      in-camera denoising.
+    - ``"disagree"``: everything else (noted when the error exceeds
+      ``disagree_rel_error``).
 
     Examples
     --------
@@ -462,7 +411,7 @@ def compare(
         pairs=tuple((base.channels[a], stack_nlf.channels[b]) for a, b in pairs),
         intensity=base.intensity, estimate=est[ei],
         lower=None if band is None else band[0], upper=None if band is None else band[1],
-        map=base.sigma[ei], estimate_valid=base.valid[ei], stack_sigma=ss,
+        estimate_valid=base.valid[ei], stack_sigma=ss,
         stack_lower=stack_nlf.lower[si], stack_upper=stack_nlf.upper[si], stack_valid=sv,
         mask=mask, **per, summary=m["summary"], verdict=judged,
         reasons=tuple(reasons), credibility=None if post is None else float(post.credibility),

@@ -270,10 +270,11 @@ def fit_variance_line(
                f"{max_intensity}")
         raise InvalidInputError(msg)
     names = tuple(stack.channels)
-    idx = [names.index(c) if c in names else c for c in channels or range(len(names))]
-    if not all(isinstance(i, int) and 0 <= i < len(names) for i in idx):
+    given = [names.index(c) if c in names else c for c in channels or range(len(names))]
+    if not all(isinstance(i, int) and 0 <= i < len(names) for i in given):
         msg = f"unknown channel in {channels!r}; this stack has {names}"
         raise InvalidInputError(msg)
+    idx = [int(i) for i in given]
     used_names = tuple(names[i] for i in idx)
     pname = plane or (_plane_of(used_names[0]) if used_names else "?")
     xs, ys, ns = [], [], []

@@ -52,34 +52,29 @@ class Repeatability(FrozenResult):
     ----------
     labels : tuple of str
         One label per shot (file names).
-    rms : ndarray of shape (n, n)
+    rms, relative : ndarray of shape (n, n)
         RMS difference of σ over the bins both shots support (normalized
-        units); NaN where fewer than ``min_bins`` bins are shared.
-    relative : ndarray of shape (n, n)
-        RMS of the difference divided by the pair's mean σ, per bin.
+        units), and RMS of the difference over the pair's mean σ; NaN where
+        fewer than ``min_bins`` bins are shared.
     n_bins : ndarray of shape (n, n), int
         Shared (channel, bin) cells per pair.
-    threshold : float
-        Relative distance above which a pair disagrees (median of ``thresholds``).
+    threshold, thresholds : float, ndarray of shape (n,)
+        The median of the shots' thresholds, and each shot's own.
     threshold_source : str
-        How the threshold was obtained.
+        How the thresholds were obtained.
     reference : ndarray of shape (k,)
-        Same-camera reference distances (split halves, relative), if any.
+        Same-camera split-half distances (relative), if any.
     disagreeing_pairs : tuple of (int, int)
-        Pairs (i < j) whose relative distance exceeds the threshold.
+        Pairs (i < j) whose relative distance exceeds their threshold.
     outliers : tuple of int
         Shots over their threshold with more than half of the shots they can
         be compared with (needs at least 3 shots).
-    verdict : str
+    verdict, reasons : str, tuple of str
         ``"consistent"``, ``"inconsistent"`` (an outlier, or the only pair
         disagrees) or ``"insufficient"`` (nothing comparable, or a check that
-        could not fail).
+        could not fail), and why, with the thresholds it used.
     nlfs : tuple of NLF
         The compared curves.
-    thresholds : ndarray of shape (n,)
-        Each shot's own threshold.
-    reasons : tuple of str
-        Why that verdict, in words (with the thresholds it used).
     """
 
     labels: tuple[str, ...]
@@ -131,22 +126,11 @@ class Repeatability(FrozenResult):
 
 # --------------------------------------------------------------------------- distances
 def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, int]:
-    """Distance of two NLFs on the (channel, bin) cells both support.
+    """Distance of two NLFs of the same channels on the (channel, bin) cells both support.
 
-    Returns
-    -------
-    rms : float
-        RMS of ``a.sigma - b.sigma`` (normalized units); NaN with fewer than
-        ``min_bins`` shared cells.
-    relative : float
-        RMS of ``(a - b) / ((a + b) / 2)`` (fraction); NaN likewise.
-    n : int
-        Number of shared cells.
-
-    Raises
-    ------
-    InvalidInputError
-        Not NLFs of the same channels.
+    Returns the RMS of ``a.sigma - b.sigma`` (normalized units), the RMS of
+    ``(a - b) / ((a + b) / 2)`` (a fraction), both NaN with fewer than
+    ``min_bins`` shared cells, and the number of shared cells.
     """
     if not (isinstance(a, NLF) and isinstance(b, NLF)) or a.channels != b.channels:
         what = [n.channels if isinstance(n, NLF) else type(n).__name__ for n in (a, b)]
@@ -166,25 +150,11 @@ def split_half_distances(image: np.ndarray, *, estimate: Callable[..., NLF],
                          **estimate_kwargs: Any) -> list[float]:
     """Relative distances between NLF estimates of the two halves of one image.
 
-    Parameters
-    ----------
-    image : ndarray of shape (M, N) or (M, N, C)
-        The image (not modified).
-    estimate : callable
-        ``estimate(image, rng=..., **estimate_kwargs) -> NLF``.
-    splits : sequence of {"columns", "rows"}
-        Which halvings to use; each gives one distance.
-    min_bins : int
-        See :func:`nlf_distance`; halves sharing fewer bins give no distance.
-    rng : int, Generator or None
-        Seeds the estimates.
-
-    Returns
-    -------
-    list of float
-        One relative distance per split with enough shared bins (a split
-        whose halves raise :class:`~camnoise.errors.EstimationError` gives
-        none).
+    ``estimate(half, rng=..., **estimate_kwargs) -> NLF`` is run on both
+    halves of each of ``splits`` (:data:`SPLITS`); each split with
+    ``min_bins`` shared bins gives one distance (:func:`nlf_distance`), one
+    whose halves raise :class:`~camnoise.errors.EstimationError` none.  The
+    image, (M, N) or (M, N, C), is not modified.
     """
     gen = as_rng(rng)
     arr = np.asarray(image)
@@ -296,28 +266,24 @@ def repeatability(
     Parameters
     ----------
     nlfs : sequence of NLF
-        One estimate per shot (same camera and settings expected); for the
-        shots' images use :func:`repeatability_from_images`.
+        One estimate per shot of one camera and setting (for the images, see
+        :func:`repeatability_from_images`).
     labels : sequence of str, optional
         Shot names; default ``"0"``, ``"1"``...
     reference : iterable of float, optional
-        At least 3 same-camera split-half distances
-        (:func:`split_half_distances`); the threshold is the ``quantile``
-        prediction bound of their values divided by √2.
+        At least 3 same-camera split-half distances (:func:`split_half_distances`).
     threshold : float, optional
-        A relative distance given directly (overrides ``reference``).
+        A relative distance given directly (overrides the derived ones).
     quantile : float
-        Level of the prediction bound, in (0, 1).
+        Level of the prediction bounds, in (0, 1).
     min_bins : int
         Minimum shared cells for a pair to be compared.
     min_loo : int
-        With at least this many distances among the other shots (n >= 5 for
-        the default 6), shot i's threshold is the leave-one-out bound;
-        otherwise the split-half ``reference`` is used.
+        Shot i's threshold is the leave-one-out bound when the other shots
+        give at least this many distances (n >= 5 for 6), else the reference's.
     max_threshold : float
-        A derived threshold above this means the shots' own estimates scatter
-        so much that no shot could be found to differ: the verdict is then
-        ``"insufficient"`` (not applied to a ``threshold`` given directly).
+        A derived threshold above this means no shot could be found to
+        differ: the verdict is then ``"insufficient"``.
 
     Returns
     -------
@@ -447,13 +413,10 @@ def repeatability_from_images(
     estimate : callable
         ``estimate(image, rng=..., **estimate_kwargs) -> NLF``, e.g.
         :func:`camnoise.estimate_nlf`.
-    labels : sequence of str, optional
-        Shot names.
     splits : sequence of str, optional
-        Halvings used for the split-half reference (see :data:`SPLITS`).
-        Default: both, but only when there are too few shots for the
-        leave-one-out reference (:func:`split_needed`); ``()`` skips them.
-    quantile, min_bins, min_loo, max_threshold
+        Halvings for the split-half reference (:data:`SPLITS`); default both
+        when there are too few shots for leave-one-out (:func:`split_needed`).
+    labels, quantile, min_bins, min_loo, max_threshold
         See :func:`repeatability`.
     rng : int, Generator or None
         Seeds every estimate; the same seed gives the same result.
@@ -463,7 +426,6 @@ def repeatability_from_images(
     Returns
     -------
     Repeatability
-        With the full-image NLFs in ``nlfs``.
 
     Raises
     ------

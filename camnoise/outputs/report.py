@@ -140,15 +140,12 @@ def make_document(
     kind : str
         What the document holds (``"estimate"``, ``"stack"``, ``"compare"``...).
     result : object
-        A camnoise result type (serialized with ``to_dict``), a dict, a list
-        of those, or anything :func:`json.dumps` accepts after conversion of
-        arrays and non-finite floats (which become ``null``).
+        A result type (serialized with ``to_dict``), a dict, a list of those,
+        or anything :func:`json.dumps` takes after :func:`~camnoise.nlf.jsonable`.
     inputs : iterable of path or dict
         Input files (hashed with :func:`input_record`) or ready records.
-    method : str, optional
-        Method name; defaults to ``result.method`` when it has one.
-    params : dict, optional
-        The parameters the method was called with (default ``result.params``).
+    method, params : optional
+        The method and its parameters (default ``result.method``, ``.params``).
     command : sequence of str, optional
         The command line that produced the document.
     extra : dict, optional
@@ -157,9 +154,9 @@ def make_document(
     Returns
     -------
     dict
-        With keys ``schema``, ``schema_version``, ``camnoise_version``,
-        ``created_utc``, ``environment``, ``kind``, ``command``, ``inputs``,
-        ``method``, ``params`` and ``result`` (plus ``extra``'s keys).
+        ``schema``, ``schema_version``, ``camnoise_version``, ``created_utc``,
+        ``environment``, ``kind``, ``command``, ``inputs``, ``method``,
+        ``params``, ``result`` and ``extra``'s keys.
     """
     doc: dict[str, Any] = {
         "schema": REPORT_SCHEMA,
@@ -272,24 +269,18 @@ def encode_png(image: np.ndarray, *, bits: int = 8) -> bytes:
 def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, Any]]:
     """Load every result a JSON file camnoise wrote holds, whatever its kind.
 
-    Parameters
-    ----------
-    path : str or Path
-        A report document (``estimate``, ``posterior``, ``stack``,
-        ``compare``, ``repeatability``, ``simulate``, ``demo``, ``denoise``,
-        ``edges``, ``report``), a session's ``results/nlf.json``, a bare
-        ``to_dict`` result, or an export (DNG NoiseProfile, darktable
-        ``noiseprofiles.json``).
+    ``path`` is a report document of any command, a session's
+    ``results/nlf.json``, a bare ``to_dict`` result, or an export (DNG
+    NoiseProfile, darktable ``noiseprofiles.json``).
 
     Returns
     -------
     kind : str
-        The document's ``kind`` (``"session"``, ``"export"`` or the result
-        type for files without one).
+        The document's ``kind`` (``"session"``, ``"export"``, or the result
+        type of a bare result).
     results : list of (str, object)
         (label, result) pairs: NLF, PosteriorNLF (with the draws of its side
-        file, if any), StackNLF, Comparison or Repeatability objects, or
-        plain dicts (summaries, exports).
+        file, if any), StackNLF, Comparison, Repeatability, or plain dicts.
     extra : dict
         Other top-level results a rendering may use (``truth``...).
 

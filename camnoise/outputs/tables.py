@@ -5,6 +5,8 @@ Intensities and σ are in normalized units of the input's full scale ([0, 1]).
 
 from __future__ import annotations
 
+import csv
+import io
 from collections.abc import Sequence
 from typing import Any
 
@@ -12,6 +14,8 @@ import numpy as np
 
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.outputs.compare import Comparison
+from camnoise.outputs.repeat import Repeatability
 from camnoise.single.confidence import confidence_lines
 
 __all__ = [
@@ -165,14 +169,8 @@ def format_stack_table(stack: StackNLF, *, rows: int = 16, title: str | None = N
 
 def summary_lines(summary: dict[str, Any], indent: str) -> list[str]:
     """Render a summary dict as ``key: value`` lines (nested dicts as ``a=b, ...``)."""
-    out: list[str] = []
-    for k, v in summary.items():
-        if isinstance(v, dict):
-            inner = ", ".join(f"{a}={_fmt(b)}" for a, b in v.items())
-            out.append(f"{indent}{k}: {inner}")
-        else:
-            out.append(f"{indent}{k}: {_fmt(v)}")
-    return out
+    return [f"{indent}{k}: " + (", ".join(f"{a}={_fmt(b)}" for a, b in v.items())
+                                 if isinstance(v, dict) else _fmt(v)) for k, v in summary.items()]
 
 
 def _fmt(v: Any) -> str:
@@ -183,10 +181,11 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def format_repeatability(rep: Any, *, title: str | None = None) -> str:
-    """Render a :class:`camnoise.outputs.repeat.Repeatability` result as text."""
+def format_repeatability(rep: Repeatability, *, title: str | None = None) -> str:
+    """Render a :class:`~camnoise.outputs.repeat.Repeatability` result as text."""
     lines = [title] if title else []
     labels = list(rep.labels)
+    thr = rep.thresholds if rep.thresholds is not None else np.full(len(labels), rep.threshold)
     width = max(8, *(len(s) for s in labels))
     lines.append(f"shots: {len(labels)}; distance = relative RMS difference of σ on the bins "
                  "both shots support")
@@ -196,12 +195,9 @@ def format_repeatability(rep: Any, *, title: str | None = None) -> str:
         for j in range(len(labels)):
             v = rep.relative[i, j]
             row += f"{'-':>9}" if i == j or not np.isfinite(v) else f"{100 * v:8.2f}%"
-        thr_i = rep.thresholds[i] if rep.thresholds is not None else rep.threshold
-        row += f"   threshold {100 * thr_i:.2f}%"
-        lines.append(row)
-    if rep.thresholds is not None and len(rep.thresholds) and np.ptp(rep.thresholds) > 0:
-        lo, hi = float(np.min(rep.thresholds)), float(np.max(rep.thresholds))
-        lines.append(f"thresholds: {100 * lo:.2f}% to {100 * hi:.2f}% per shot "
+        lines.append(row + f"   threshold {100 * thr[i]:.2f}%")
+    if thr.size and np.ptp(thr) > 0:
+        lines.append(f"thresholds: {100 * thr.min():.2f}% to {100 * thr.max():.2f}% per shot "
                      f"({rep.threshold_source})")
     else:
         lines.append(f"threshold: {100 * rep.threshold:.2f}% ({rep.threshold_source})")
@@ -211,28 +207,19 @@ def format_repeatability(rep: Any, *, title: str | None = None) -> str:
     if rep.outliers:
         lines.append("shots that disagree with the others: " + ", ".join(
             labels[i] for i in rep.outliers))
-    lines += [f"why: {r}" for r in getattr(rep, "reasons", ())]
+    lines += [f"why: {r}" for r in rep.reasons]
     lines.append(f"verdict: {rep.verdict}")
     return "\n".join(lines)
 
 
 def summary_rows(entries: Sequence[tuple[str, NLF | PosteriorNLF]]) -> list[dict[str, Any]]:
-    """One summary row per image: file, result kind, method, support and σ per channel.
+    """One summary row per (image name, result): a dict of ``image``, ``result``.
 
-    Parameters
-    ----------
-    entries : sequence of (str, NLF or PosteriorNLF)
-        The image's name and its result.
-
-    Returns
-    -------
-    list of dict
-        Keys ``image``, ``result`` ("NLF" or "posterior NLF"), ``method``,
-        ``valid_bins`` (bins supported by data in any channel), ``valid_from``
-        and ``valid_to`` (intensity span of that support, ``None`` without
-        support), then ``sigma_median_<ch>`` and ``sigma_max_<ch>`` per
-        channel: the median and maximum of σ (the posterior median for a
-        posterior) over the channel's supported bins, normalized units.
+    The keys that follow are ``method``, ``valid_bins`` (bins supported by
+    data in any channel), ``valid_from`` and ``valid_to`` (their intensity
+    span, ``None`` without support), then per channel ``sigma_median_<ch>``
+    and ``sigma_max_<ch>``: the median and maximum of σ (a posterior's
+    median) over the channel's supported bins, normalized units.
     """
     rows: list[dict[str, Any]] = []
     for name, res in entries:
@@ -242,13 +229,10 @@ def summary_rows(entries: Sequence[tuple[str, NLF | PosteriorNLF]]) -> list[dict
         anyv = np.asarray(base.valid.any(axis=0), dtype=bool)
         spans = valid_ranges(anyv, base.intensity)
         row: dict[str, Any] = {
-            "image": name,
-            "result": "posterior NLF" if post is not None else "NLF",
-            "method": base.method,
-            "valid_bins": int(anyv.sum()),
+            "image": name, "result": "posterior NLF" if post is not None else "NLF",
+            "method": base.method, "valid_bins": int(anyv.sum()),
             "valid_from": spans[0][0] if spans else None,
-            "valid_to": spans[-1][1] if spans else None,
-        }
+            "valid_to": spans[-1][1] if spans else None}
         for c, ch in enumerate(base.channels):
             v = base.valid[c]
             row[f"sigma_median_{ch}"] = float(np.median(centre[c, v])) if v.any() else None
@@ -267,7 +251,8 @@ def _summary_columns(rows: Sequence[dict[str, Any]]) -> list[str]:
 def format_summary_table(rows: Sequence[dict[str, Any]], *, title: str | None = None) -> str:
     """Render :func:`summary_rows` as a text table, one line per image."""
     cols = _summary_columns(rows)
-    cells = [[_cell(r.get(k)) for k in cols] for r in rows]
+    cells = [["-" if r.get(k) is None else f"{r[k]:.5f}" if isinstance(r[k], float) else
+              str(r[k]) for k in cols] for r in rows]
     widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(cols)]
     lines = [title] if title else []
     lines.append("  ".join(k.ljust(w) for k, w in zip(cols, widths, strict=True)))
@@ -280,9 +265,6 @@ def format_summary_table(rows: Sequence[dict[str, Any]], *, title: str | None = 
 
 def summary_csv(rows: Sequence[dict[str, Any]]) -> str:
     """Render :func:`summary_rows` as CSV text (header line, one row per image)."""
-    import csv
-    import io
-
     cols = _summary_columns(rows)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -293,16 +275,8 @@ def summary_csv(rows: Sequence[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def _cell(v: Any) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.5f}"
-    return str(v)
-
-
-def format_comparison(cmp: Any, *, rows: int = 16, title: str | None = None) -> str:
-    """Render a :class:`camnoise.outputs.compare.Comparison`: σ side by side per channel pair.
+def format_comparison(cmp: Comparison, *, rows: int = 16, title: str | None = None) -> str:
+    """Render a :class:`~camnoise.outputs.compare.Comparison`: σ side by side per pair.
 
     Each column pair is one (estimate channel, reference channel) pair as the
     comparison matched them; the lines below say how they were matched, the
@@ -314,9 +288,8 @@ def format_comparison(cmp: Any, *, rows: int = 16, title: str | None = None) -> 
     for a, b in pairs:
         header += f"  {'single_' + a:>10}  {'ref_' + b:>10}"
     lines.append(header)
-    both = np.flatnonzero(np.asarray(cmp.mask).any(axis=0))
-    pick = _spread(both if both.size
-                   else np.flatnonzero(np.asarray(cmp.stack_valid).any(axis=0)), rows)
+    both = np.flatnonzero(cmp.mask.any(axis=0))
+    pick = _spread(both if both.size else np.flatnonzero(cmp.stack_valid.any(axis=0)), rows)
     for b in pick:
         line = f"{cmp.intensity[b]:7.4f}"
         for p in range(len(pairs)):

@@ -5,6 +5,7 @@ command line and not about estimation (``fake_estimator``); stacks, the
 simulator and the readers are the real ones.
 """
 
+import importlib
 import io
 import json
 import os
@@ -16,11 +17,24 @@ import numpy as np
 import pytest
 
 from camnoise import cli
+from camnoise.cli.parser import COMMANDS
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF, bin_centers
 from camnoise.outputs import report
 from camnoise.outputs.demo import make_scene
 
 REPO = Path(__file__).resolve().parents[2]
+# Every command module now, so that the stand-ins below replace what each has imported.
+for _module, _help in COMMANDS.values():
+    importlib.import_module(f"camnoise.cli.{_module}")
+
+
+def _replace(monkeypatch, module, name, fn):
+    """Replace ``module.name`` and every camnoise module's binding of the same function."""
+    old = getattr(module, name)
+    for mod in [m for k, m in sys.modules.items() if k.startswith("camnoise") and m]:
+        for attr, value in list(vars(mod).items()):
+            if value is old:
+                monkeypatch.setattr(mod, attr, fn)
 
 
 def run(capsys, *argv):
@@ -51,8 +65,8 @@ def fake_estimator(monkeypatch):
     import camnoise.single.estimate as est
     import camnoise.single.posterior as post
 
-    monkeypatch.setattr(est, "estimate_nlf", _fake_nlf)
-    monkeypatch.setattr(post, "sample_posterior", _fake_posterior)
+    _replace(monkeypatch, est, "estimate_nlf", _fake_nlf)
+    _replace(monkeypatch, post, "sample_posterior", _fake_posterior)
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +130,7 @@ def _no_work(monkeypatch):
                       (stack, "measure_stack_nlf"), (simulate, "simulate_noise"),
                       (demo, "run_demo"), (filters, "denoise_bilateral"),
                       (filters, "detect_edges"), (report, "render_html")):
-        monkeypatch.setattr(mod, name, boom, raising=False)
+        _replace(monkeypatch, mod, name, boom)
 
 
 # --------------------------------------------------------------------------- outputs first
