@@ -31,22 +31,12 @@ prior), shot-noise scale σs and independent noise σc in irradiance units, RGGB
 
 
 def make_scene(shape: tuple[int, int] = (384, 512), *, rng: RNGLike = 0) -> np.ndarray:
-    """Generate a piecewise-smooth colour test scene, float64 in [0.02, 0.98].
+    """Generate a piecewise-smooth colour scene of ``shape`` (rows, columns) >= 64 x 64.
 
     Voronoi regions, each with its own colour and a gentle linear shading,
-    overlaid with a few discs; region intensities spread over the whole
-    range so that the NLF is supported almost everywhere.
-
-    Parameters
-    ----------
-    shape : (rows, columns)
-        Size, at least 64 x 64.
-    rng : int, Generator or None
-        Seed; the same seed gives the same scene.
-
-    Returns
-    -------
-    ndarray of shape (rows, columns, 3)
+    and a few discs, their intensities spread over the whole range so that
+    the NLF is supported almost everywhere.  Returns float64 of shape
+    (rows, columns, 3) in [0.02, 0.98]; the same ``rng`` gives the same scene.
     """
     rows, cols = (int(v) for v in shape)
     if rows < 64 or cols < 64:
@@ -77,14 +67,11 @@ def make_scene(shape: tuple[int, int] = (384, 512), *, rng: RNGLike = 0) -> np.n
 
 
 def nlf_errors(estimate: NLF, truth: NLF) -> dict[str, Any]:
-    """Error of an estimate against the true NLF, per channel (normalized units).
+    """Error of an estimate against the true NLF, per channel name (normalized units).
 
-    Returns
-    -------
-    dict
-        ``rms`` and ``max`` over all 256 bins (the paper's Table 1 measure),
-        ``rms_valid`` and ``rel_valid`` (mean |est − true| / true) over the
-        bins the estimate supports, per channel name.
+    ``rms`` and ``max`` over all 256 bins (the paper's Table 1 measure),
+    ``rms_valid``, ``rel_valid`` (mean |est − true| / true) and
+    ``valid_bins`` over the bins the estimate supports.
     """
     if estimate.channels != truth.channels:
         msg = f"channels differ: estimate {estimate.channels}, truth {truth.channels}"
@@ -108,18 +95,9 @@ def nlf_errors(estimate: NLF, truth: NLF) -> dict[str, Any]:
 class DemoResult:
     """What :func:`run_demo` produced.
 
-    Attributes
-    ----------
-    clean, noisy : ndarray of shape (M, N, 3)
-        The generated scene and the simulated camera's image, in [0, 1].
-    truth, estimate : NLF
-        The exact NLF of the simulated camera and the single-image estimate.
-    errors : dict
-        :func:`nlf_errors` of the estimate.
-    camera : dict
-        The simulated camera's parameters (CRF row and name, σs, σc...).
-    timings : dict
-        Seconds per step.
+    The scene and the camera's image (M, N, 3) in [0, 1], the exact NLF and
+    the estimate, :func:`nlf_errors`, the camera's parameters (CRF row and
+    name, σs, σc...) and seconds per step.
     """
 
     clean: np.ndarray
@@ -141,18 +119,9 @@ def run_demo(
 ) -> DemoResult:
     """Generate the scene, simulate the camera, estimate the NLF and compare with the truth.
 
-    Parameters
-    ----------
-    estimate : callable
-        ``estimate(image, rng=...) -> NLF``, e.g. :func:`camnoise.estimate_nlf`.
-    rng : int, Generator or None
-        Seed for the scene, the noise and the estimator.
-    shape : (rows, columns)
-        Scene size.
-    camera : dict, optional
-        Overrides of :data:`DEMO_CAMERA`.
-    progress : callable, optional
-        Called with a short message after each of the three steps.
+    ``estimate(image, rng=...) -> NLF`` is e.g. :func:`camnoise.estimate_nlf`;
+    ``rng`` seeds the scene, the noise and the estimator; ``camera`` overrides
+    :data:`DEMO_CAMERA`; ``progress`` is called with a message after each step.
     """
     cam = {**DEMO_CAMERA, **(camera or {})}
     gen = as_rng(rng)

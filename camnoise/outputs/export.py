@@ -65,19 +65,13 @@ class VarianceFit:
 
     Attributes
     ----------
-    plane : str
-        Plane (colour) name.
-    channels : tuple of str
-        The stack channels (CFA sites) pooled into this plane.
-    slope, offset : float
-        S (DNG) / a (darktable), and O / b; variance per unit signal and
-        variance at zero signal, normalized units.
-    slope_se, offset_se : float
-        Standard errors of slope and offset.
-    n_bins : int
-        Bins used in the fit.
-    rejected_bins : int
-        Eligible bins removed as outliers (saturation, clipping, defects).
+    plane, channels : str, tuple of str
+        Plane (colour) name and the stack channels (CFA sites) pooled into it.
+    slope, offset, slope_se, offset_se : float
+        S (DNG) or a (darktable), O or b, and their standard errors: variance
+        per unit signal and at zero signal, normalized units.
+    n_bins, rejected_bins : int
+        Bins used, and eligible bins removed as outliers (saturation, defects).
     intensity_range : tuple of float
         Lowest and highest bin centre used.
     rel_residual_rms : float
@@ -108,14 +102,7 @@ class VarianceFit:
 
 @dataclass(frozen=True)
 class DNGNoiseProfile:
-    """DNG ``NoiseProfile``: one (S, O) pair per colour plane.
-
-    Attributes
-    ----------
-    planes : tuple of VarianceFit
-        In DNG ``ColorPlanes`` order (R, G, B for an RGB CFA; one plane for
-        monochrome).
-    """
+    """DNG ``NoiseProfile``: one (S, O) fit per colour plane, in ``ColorPlanes`` order."""
 
     planes: tuple[VarianceFit, ...]
 
@@ -139,19 +126,10 @@ class DNGNoiseProfile:
 class DarktableProfile:
     """One darktable noise profile with the fits it came from.
 
-    Attributes
-    ----------
-    maker, model : str
-        Camera maker and model exactly as darktable matches them (EXIF maker
-        substring, model string).
-    name : str
-        Profile name, e.g. ``"EOS 5D iso 800"``.
-    iso : float
-        ISO speed.
-    fits : tuple of VarianceFit
-        R, G, B.
-    comment : str
-        Free text stored next to the model.
+    ``maker`` and ``model`` as darktable matches them (EXIF maker substring,
+    model string), the profile ``name`` (e.g. ``"EOS 5D iso 800"``), the
+    ``iso``, the R, G, B ``fits``, a ``comment`` stored next to the model and
+    ``notes`` on how the fits were made.
     """
 
     maker: str
@@ -239,13 +217,13 @@ def fit_variance_line(
     channels : sequence of int or str, optional
         Channels (CFA sites) pooled into this fit; all when omitted.
     min_count : int
-        Minimum pixels per bin ("well populated").
+        Minimum pixels per bin.
     min_intensity, max_intensity : float
-        Bin-centre range admitted (``max_intensity`` keeps away from
-        saturation; the outlier rejection removes any collapse below it).
+        Bin-centre range admitted (the outlier rejection and the variance
+        peak remove any collapse towards saturation below it).
     clip : float
-        Bins whose standardized residual exceeds ``clip`` are rejected and the
-        fit repeated (at most half of the bins are rejected).
+        Bins whose standardized residual exceeds this are rejected, one at a
+        time and refitting, down to half of the bins.
     nonnegative_offset : bool
         Refit through the origin when the offset comes out negative.
     plane : str, optional
@@ -260,7 +238,7 @@ def fit_variance_line(
     InvalidInputError
         Not a StackNLF, unknown channel, or bad limits.
     EstimationError
-        Fewer than 3 usable bins, or an intensity span too short to fit.
+        Fewer than 3 usable bins, or a span under 0.05 of the range.
     """
     if not isinstance(stack, StackNLF):
         msg = f"expected a StackNLF (from a raw stack or session), got {type(stack).__name__}"
@@ -360,21 +338,10 @@ def _group_planes(stack: StackNLF) -> list[tuple[str, list[int]]]:
 def dng_noise_profile(stack: StackNLF, **fit_options: Any) -> DNGNoiseProfile:
     """Fit a DNG ``NoiseProfile`` (per colour plane ``N(x)² = S·x + O``) from a raw stack.
 
-    Parameters
-    ----------
-    stack : StackNLF
-        Stack measurement of linear raw data (normalized units); CFA sites of
-        the same colour are pooled.
-    **fit_options
-        Passed to :func:`fit_variance_line` (``min_count``, ``max_intensity``,
-        ...).  ``nonnegative_offset`` defaults to True: the DNG model is
-        a variance, so a negative O (which would make N imaginary at black)
-        is replaced by a fit through the origin.
-
-    Returns
-    -------
-    DNGNoiseProfile
-        Planes in R, G, B order for an RGB CFA, one plane for monochrome.
+    CFA sites of one colour are pooled; the planes come in R, G, B order (one
+    for monochrome).  ``fit_options`` go to :func:`fit_variance_line`, with
+    ``nonnegative_offset`` True by default: a negative O would make N
+    imaginary at black.
     """
     fit_options.setdefault("nonnegative_offset", True)
     fits = tuple(fit_variance_line(stack, idx, plane=p, **fit_options)
@@ -394,37 +361,17 @@ def darktable_profile(
 ) -> DarktableProfile:
     """Fit a darktable noise profile (``σ² = a·x + b`` for R, G, B) from a raw stack.
 
-    Parameters
-    ----------
-    stack : StackNLF
-        Stack measurement of linear raw data (normalized units).  Its
-        channels must be R, G, B (or CFA sites of those colours), or a single
-        monochrome channel (then repeated for R, G and B, with a note).
-    maker, model : str
-        Camera maker and model as darktable reads them from EXIF.
-    iso : float
-        ISO speed (> 0).
-    name : str, optional
-        Profile name; default ``"<model> iso <iso>"`` as in darktable's file.
-    comment : str
-        Stored as the model's ``comment``.
-    **fit_options
-        Passed to :func:`fit_variance_line`.
-
-    Raises
-    ------
-    InvalidInputError
-        Empty maker/model, non-positive ISO, or channels that are neither
-        R/G/B nor one monochrome channel.
+    The stack's channels must be R, G, B (or CFA sites of those colours), or
+    one monochrome channel (its fit then repeated for R, G and B, with a
+    note).  ``maker`` and ``model`` as darktable reads them from EXIF; the
+    ``name`` defaults to ``"<model> iso <iso>"``; ``fit_options`` go to
+    :func:`fit_variance_line`.  An :class:`InvalidInputError` for an empty
+    maker/model, a non-positive ISO or other channels.
     """
     if not str(maker).strip() or not str(model).strip():
         msg = "darktable profiles need a non-empty maker and model (as in the camera's EXIF)"
         raise InvalidInputError(msg)
-    try:
-        iso_v = float(iso)
-    except (TypeError, ValueError):
-        msg = f"iso must be a number, got {iso!r}"
-        raise InvalidInputError(msg) from None
+    iso_v = float(iso) if isinstance(iso, int | float) else float("nan")
     if not np.isfinite(iso_v) or iso_v <= 0:
         msg = f"iso must be a positive number, got {iso!r}"
         raise InvalidInputError(msg)

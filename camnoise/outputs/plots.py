@@ -1,7 +1,8 @@
 """PNG plots of results (matplotlib with the Agg backend, imported inside the functions).
 
-Intensities and σ are in normalized units of the input's full scale ([0, 1]).
-Files are written atomically and never onto an input.
+Each plot returns the PNG bytes; given ``path`` it also writes them there,
+atomically and never over one of ``protect``.  Intensities and σ are in
+normalized units of the input's full scale ([0, 1]).
 """
 
 from __future__ import annotations
@@ -28,17 +29,9 @@ __all__ = [
     "plot_stack_vs_single",
 ]
 
-_CHANNEL_COLOURS = {
-    "R": "#d62728",
-    "G": "#2ca02c",
-    "G1": "#2ca02c",
-    "G2": "#17becf",
-    "Gr": "#2ca02c",
-    "Gb": "#17becf",
-    "B": "#1f77b4",
-    "Y": "#333333",
-    "L": "#333333",
-}
+_CHANNEL_COLOURS = {"R": "#d62728", "G": "#2ca02c", "G1": "#2ca02c", "G2": "#17becf",
+                    "Gr": "#2ca02c", "Gb": "#17becf", "B": "#1f77b4", "Y": "#333333",
+                    "L": "#333333"}
 
 
 def _colour(name: str, i: int) -> str:
@@ -131,26 +124,9 @@ def plot_nlf(
 ) -> bytes:
     """Plot σ against intensity, one panel per channel, valid range shaded.
 
-    Parameters
-    ----------
-    nlf : NLF or PosteriorNLF
-        The curve; a posterior adds its credible band around the median.
-    path : path, optional
-        Where to write the PNG (atomically).
-    truth : NLF, optional
-        Known curve, drawn dotted (simulations).
-    title : str, optional
-        Figure title.
-    protect : sequence of paths
-        Inputs that ``path`` must not overwrite.
-    is_truth : bool
-        ``nlf`` is a known curve (a simulated camera's): drawn as "true NLF"
-        over all bins, without a valid range or extrapolated parts.
-
-    Returns
-    -------
-    bytes
-        The PNG image.
+    A posterior adds its credible band around the median; a ``truth`` is
+    drawn dotted.  With ``is_truth``, ``nlf`` is itself a known curve (a
+    simulated camera's), drawn over all bins without a valid range.
     """
     band: tuple[np.ndarray, np.ndarray] | None
     if isinstance(nlf, PosteriorNLF):
@@ -354,20 +330,11 @@ def plot_emva(
     title: str | None = None,
     protect: Sequence[PathLike] = (),
 ) -> bytes:
-    """Plot the EMVA 1288 figures: photon transfer and signal-to-noise ratio.
+    """Plot the EMVA 1288 figures of a :class:`~camnoise.stacks.emva.EMVAResult`.
 
-    Left, the photon transfer curve: temporal variance σ²_y − σ²_y.dark
-    against mean μ_y − μ_y.dark (DN), the fitted line of slope K over the
-    fit range and the saturation point.  Right, SNR against irradiance
-    (photons per pixel) on log axes, with the ideal (shot-noise only) SNR
-    √(η μ_p) for comparison.
-
-    Parameters
-    ----------
-    emva : camnoise.stacks.emva.EMVAResult
-        The measurement.
-    path, title, protect
-        As for :func:`plot_nlf`.
+    Left, photon transfer: σ²_y − σ²_y.dark against μ_y − μ_y.dark (DN) with
+    the fitted line of slope K and the saturation point.  Right, SNR against
+    irradiance (photons per pixel), with the shot-noise limit √(η μ_p).
     """
     plt = _pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.5, 3.9))
