@@ -239,17 +239,14 @@ class NoiseSamples(FrozenResult):
 
     Attributes
     ----------
-    intensity : ndarray of shape (n,)
-        Segment mean intensity, normalized units in [0, 1].
-    sigma : ndarray of shape (n,)
-        Residual standard deviation σ̂ of the segment's polynomial fit (same units), >= 0.
-    count : ndarray of shape (n,)
-        Number of unclipped pixels k used in the fit.
+    intensity, sigma : ndarray of shape (n,)
+        Segment mean intensity in [0, 1], and the residual standard deviation
+        σ̂ >= 0 of the segment's polynomial fit (same normalized units).
+    count, k_eff : ndarray of shape (n,)
+        Unclipped pixels k in the fit, and the effective number of independent
+        samples (k divided by the noise's correlation area).
     channel : ndarray of shape (n,), int
         Channel index of each sample, in ``range(len(channels))``.
-    k_eff : ndarray of shape (n,)
-        Effective number of independent samples (k divided by the noise's
-        correlation area; <= count).
     channels : tuple of str
         Channel names, e.g. ``("R", "G", "B")`` or ``("Y",)``.
     image_shape : tuple of int
@@ -308,12 +305,9 @@ class NLF(FrozenResult):
         extrapolates.
     channels : tuple of str
         Channel names, length C.
-    method : str
-        How the curve was obtained (``"liu2006"``, ``"true"``, ``"stack"``...).
-    params : dict
-        The method's parameters (enough to reproduce).
-    diagnostics : dict
-        Solver diagnostics (objective, iterations, status, timings...).
+    method, params, diagnostics : str, dict, dict
+        How the curve was obtained (``"liu2006"``, ``"true"``, ``"stack"``...),
+        with the parameters to reproduce it and the solver's diagnostics.
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
     fit : MapFit or None
@@ -409,24 +403,18 @@ class StackNLF(FrozenResult):
         Temporal noise σ per bin (root of the pooled unbiased variance); NaN
         in empty bins.
     lower, upper : ndarray of shape (C, 256)
-        Confidence interval of ``sigma`` (χ² based) at ``confidence``.
-    count : ndarray of shape (C, 256), int
-        Number of pixels that fell in each bin.
-    valid : ndarray of shape (C, 256), bool
-        Bins with enough pixels to report.
+        Confidence interval of ``sigma`` (χ² based) at ``confidence`` in (0, 1].
+    count, valid : ndarray of shape (C, 256)
+        Pixels that fell in each bin, and the bins with enough of them to report.
     channels : tuple of str
         Channel or CFA-site names.
     n_frames : int
         Frames used (0 for a known NLF used as a reference).
-    confidence : float
-        Confidence level of ``lower``/``upper``, in (0, 1].
     fpn_sigma : ndarray of shape (C, 256) or None
         Spatial (fixed-pattern) σ of the mean image per bin, where measured.
-    corrections : dict
+    corrections, meta : dict
         What was detected, corrected or rejected (drift, shifts, outliers,
-        saturation).
-    meta : dict
-        Source metadata (camera, ISO, exposure, files).
+        saturation), and the source (camera, ISO, exposure, files).
 
     Examples
     --------
@@ -486,16 +474,13 @@ class PosteriorNLF(FrozenResult):
     intensity : ndarray of shape (256,)
         Bin centres, normalized units.
     median, lower, upper : ndarray of shape (C, 256)
-        Posterior median and the equal-tailed band at ``credibility``.
-    credibility : float
-        Probability mass inside [lower, upper], in (0, 1).
+        Posterior median and the equal-tailed band holding ``credibility``,
+        in (0, 1), of the probability.
     map : NLF
-        The MAP estimate the chain started from (same channels).
-    channels : tuple of str
-        Channel names.
+        The MAP estimate the chain started from (same ``channels``).
     diagnostics : dict
-        Autocorrelation times, acceptance fraction, effective sample size,
-        burn-in, steps, stop reason.
+        Autocorrelation times, acceptance, effective sample size, burn-in,
+        steps, stop reason.
     draws : ndarray of shape (D, C, 256) or None
         Thinned posterior draws of the curves, when kept.
 

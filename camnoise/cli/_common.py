@@ -161,24 +161,10 @@ def add_command(subparsers: Any, name: str, help_: str, run: Command, *, out: bo
                 check: UsageCheck | None = None) -> argparse.ArgumentParser:
     """Add sub-command ``name`` with the shared options; ``run(args, ctx)`` executes it.
 
-    Parameters
-    ----------
-    subparsers : argparse subparsers action
-        From ``add_subparsers`` of the top-level parser.
-    name, help_ : str
-        Command name and one-line description.
-    run : callable
-        ``run(args, ctx) -> int``, stored as ``args.run``.
-    out : bool
-        Add the output and input options (``--out``, ``--no-write``,
-        ``--bit-depth``, the scene-linear options).
-    estimator : bool
-        Add the single-image estimator's options (``--components``, ``--method``).
-    raw_cfa : bool
-        Add ``--raw-mode`` (commands that measure stacks of raw frames).
-    check : callable, optional
-        ``check(args, parser)``, run after parsing; it reports a usage error
-        with ``parser.error`` (exit status 2).
+    ``out`` adds the output and input options (``--out``, ``--no-write``,
+    ``--bit-depth``, scene-linear scaling), ``raw_cfa`` ``--raw-mode`` (stacks
+    of raw frames), ``estimator`` ``--components`` and ``--method``;
+    ``check(args, parser)`` runs after parsing and may call ``parser.error``.
     """
     parents = [common_options()]
     if out:

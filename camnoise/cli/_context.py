@@ -39,18 +39,9 @@ Content = bytes | str | dict[str, Any] | Callable[[Path, tuple[Path, ...]], Any]
 class Output:
     """What a command produced.
 
-    Attributes
-    ----------
-    document : dict
-        The JSON document ``--json`` prints.
-    text : str
-        What is printed otherwise.
-    files : dict
-        Path -> :data:`Content`, written in this order.
-    status : int
-        Exit status.
-    error : str, optional
-        Printed as one ``camnoise: error:`` line after the result.
+    The ``document`` that ``--json`` prints, the ``text`` printed otherwise,
+    the ``files`` to write (path -> :data:`Content`, in order), the exit
+    ``status`` and an ``error`` line printed after them.
     """
 
     document: dict[str, Any]
@@ -118,13 +109,9 @@ class Context:
         return d
 
     def plan(self, paths: Iterable[Path], *, flag: str = "--out") -> None:
-        """Check every planned output before the work: never an input, and writable.
+        """Check every planned output before the work; an error names ``flag``.
 
-        Raises
-        ------
-        InvalidInputError
-            An output is, or resolves to, an input, is a directory, or lies
-            in a directory that cannot be created or written (named by ``flag``).
+        Not an input, not a directory, in a directory that can be created and written.
         """
         planned = [Path(p) for p in paths]
         for p in planned:
@@ -164,10 +151,9 @@ class Context:
 
 
 def _check_writable_dir(d: Path, flag: str) -> None:
-    """Raise unless files can be created in ``d`` (created later if missing); create nothing.
+    """Raise unless files can be created in ``d`` (made later if missing); create nothing.
 
-    The nearest existing ancestor must be a directory in which a file can be
-    created: a probe file is made there and removed at once.
+    A probe file is made in the nearest existing ancestor and removed at once.
     """
     probe_dir = d
     while not probe_dir.exists() and probe_dir.parent != probe_dir:

@@ -117,9 +117,9 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
     texts, sections, results = [], [], []
     for e in done:
         nlf = e.nlf
-        table = report.format_nlf_table(e.result, rows=args.rows,
-                                        title=f"{e.path.name}: {e.kind} ({nlf.method})")
-        texts.append(table)
+        sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
+                                    name=e.path.name, rows=args.rows)
+        texts.append(sec.table)
         saved, extra = e.result, {}
         if isinstance(e.result, PosteriorNLF) and e.result.draws is not None:
             # The draws go to a compact side file; the JSON keeps the bands.
@@ -133,15 +133,9 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
         files[out / f"{e.stem}.nlf.json"] = report.make_document(
             "estimate", saved, inputs=[e.path], command=ctx.argv, method=nlf.method,
             params=nlf.params, extra=extra)
-        figs = [report.Figure(report.plot_nlf(e.result, title=e.path.name),
-                              "σ per channel; shaded: range supported by data")]
-        files[out / f"{e.stem}.nlf.png"] = figs[0].png
-        if nlf.samples is not None:
-            figs.append(report.Figure(report.plot_samples(nlf, title=e.path.name),
-                                      "noise samples, their lower envelope and the NLF"))
-            files[out / f"{e.stem}.samples.png"] = figs[1].png
-        sections.append(report.Section(f"{e.path.name}: {e.kind}", table=table,
-                                       figures=tuple(figs)))
+        for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
+            files[out / f"{e.stem}.{kind}.png"] = fig.png
+        sections.append(sec)
     rows = tables.summary_rows([(e.path.name, e.result) for e in done])
     summary = None
     if len(rows) > 1:

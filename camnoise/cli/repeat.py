@@ -65,18 +65,17 @@ def run_repeatability(args: argparse.Namespace, ctx: Context) -> int:
             rep = repeat.repeatability_from_images(images, labels=labels, estimate=estimate,
                                                    rng=args.seed, quantile=args.quantile,
                                                    progress=step)
-    text = report.format_repeatability(rep, title="repeatability of the NLF across shots")
+    sec = report.result_section(rep, "repeatability of the NLF across shots")
     document = report.make_document("repeatability", rep, inputs=paths, command=ctx.argv,
                                     method="split-half",
                                     params={"seed": args.seed, "quantile": args.quantile})
     files: dict[Any, Any] = {}
     if out is not None:
-        png = report.plot_repeatability(list(rep.nlfs), labels, outliers=rep.outliers)
-        files = {out / "repeatability.json": document, out / "repeatability.png": png,
-                 out / "repeatability.html": report.render_html("camnoise: repeatability", [
-                     report.Section("Pairwise NLF distances", table=text,
-                                    figures=(report.Figure(png, "NLF of each shot"),))])}
+        files = {out / "repeatability.json": document,
+                 out / "repeatability.png": sec.figures[0].png,
+                 out / "repeatability.html": report.render_html("camnoise: repeatability",
+                                                                [sec])}
     why = "; ".join(rep.reasons) or "the shots cannot be compared"
     insufficient = rep.verdict == "insufficient"
-    return ctx.emit(Output(document, text, files, status=int(insufficient),
+    return ctx.emit(Output(document, sec.table, files, status=int(insufficient),
                            error=f"no repeatability verdict: {why}" if insufficient else None))

@@ -75,9 +75,9 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
               "frames": n, "seed": args.seed}
     doc = report.make_document("simulate", truth, inputs=[path], command=ctx.argv,
                                method="true", params=params, extra={"outputs": names})
-    text = report.format_nlf_table(truth, rows=args.rows,
-                                   title=f"true NLF of the simulated camera ({curve.name}, "
-                                         f"σs={args.sigma_s:g}, σc={args.sigma_c:g})")
+    sec = report.result_section(truth, f"true NLF of the simulated camera ({curve.name}, "
+                                       f"σs={args.sigma_s:g}, σc={args.sigma_c:g})",
+                                name=f"true NLF: {curve.name}", rows=args.rows, is_truth=True)
     with ctx.steps(n, "simulate") as step:
 
         def frame(dest: Path, protect: tuple[Path, ...]) -> Path:
@@ -101,9 +101,8 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
                 f"[truth]\ncrf = {crf}\nsigma_s = {args.sigma_s!r}\n"
                 f"sigma_c = {args.sigma_c!r}\ndemosaic = {str(demosaic).lower()}\n")
         files[out / f"{stem}.true_nlf.json"] = doc
-        files[out / f"{stem}.true_nlf.png"] = report.plot_nlf(
-            truth, title=f"true NLF: {curve.name}", is_truth=True)
-        return ctx.emit(Output(doc, text, files))
+        files[out / f"{stem}.true_nlf.png"] = sec.figures[0].png
+        return ctx.emit(Output(doc, sec.table, files))
 
 
 # --------------------------------------------------------------------------- demo
@@ -124,7 +123,8 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
     cam = res.camera
     title = (f"demo: simulated camera {cam['crf_name']} (DoRF row {cam['crf_index']}), "
              f"σs={cam['sigma_s']:g}, σc={cam['sigma_c']:g}, RGGB demosaic, 8-bit")
-    table = report.format_nlf_table(res.estimate, rows=args.rows, title=title, truth=res.truth)
+    sec = report.result_section(res.estimate, title, name="estimate vs truth", truth=res.truth,
+                                rows=args.rows)
     noisy = report.encode_png(res.noisy)
     files: dict[Path, Any] = {out / "demo_clean.png": report.encode_png(res.clean),
                               out / "demo_noisy.png": noisy}
@@ -133,15 +133,8 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
         command=ctx.argv, extra={"truth": res.truth, "errors": res.errors, "camera": cam,
                                  "timings_s": res.timings, "seed": args.seed})
     files[out / "demo.json"] = doc
-    figs = [report.Figure(noisy, "the simulated camera's image"),
-            report.Figure(report.plot_nlf(res.estimate, truth=res.truth,
-                                          title="estimate vs truth"),
-                          "estimated NLF (solid where supported by data) vs truth (dotted)")]
-    files[out / "demo_nlf.png"] = figs[1].png
-    if res.estimate.samples is not None:
-        figs.append(report.Figure(report.plot_samples(res.estimate),
-                                  "noise samples and their lower envelope"))
-        files[out / "demo_samples.png"] = figs[2].png
+    for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
+        files[out / f"demo_{kind}.png"] = fig.png
     errors = [f"{k}: RMS {v['rms']:.5f}, max {v['max']:.5f} over all bins; mean relative "
               f"error {100 * (v['rel_valid'] or 0):.1f}% over {v['valid_bins']} supported bins"
               for k, v in res.errors.items()]
@@ -153,7 +146,8 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
                 "from the DoRF database, RGGB mosaic and bilinear demosaicing, 8-bit output). "
                 "camnoise estimated the noise level function from the single noisy image "
                 "(Liu et al., CVPR 2006) and compares it here with the exact one.")),
-            report.Section("Estimate against truth", text="\n\n".join(errors), table=table,
-                           figures=tuple(figs))],
+            report.Section("Estimate against truth", text="\n\n".join(errors), table=sec.table,
+                           figures=(report.Figure(noisy, "the simulated camera's image"),
+                                    *sec.figures))],
         meta={"seed": args.seed})
-    return ctx.emit(Output(doc, table, files))
+    return ctx.emit(Output(doc, sec.table, files))

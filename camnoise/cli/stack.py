@@ -94,11 +94,10 @@ def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> N
 class _Source:
     """What a stack argument names, resolved before any work.
 
-    ``kind`` is ``"result"`` (a saved JSON: a stack, or a known NLF used as
-    truth), ``"session"`` (a calibration-session folder) or ``"frames"``.
+    Frame files, a calibration session, or a saved ``result`` (a stack, or a
+    known NLF used as truth).
     """
 
-    kind: str
     name: str
     inputs: list[Path]
     frames: list[Path] = dataclasses.field(default_factory=list)
@@ -125,24 +124,24 @@ def _source(inputs: list[Path], ctx: Context, *, allow_nlf: bool = False) -> _So
             what = "a stack measurement or a known NLF" if allow_nlf else "a stack measurement"
             msg = f"{one} holds a {type(st).__name__}, not {what}"
             raise InvalidInputError(msg)
-        return _Source("result", one.stem.removesuffix(".stack"), inputs, result=st)
+        return _Source(one.stem.removesuffix(".stack"), inputs, result=st)
     if len(inputs) == 1 and one.is_dir():
         if (one / "session.toml").is_file():
             with about(one):
                 sess = load_session(one)
             ctx.protect += sess.frames
-            return _Source("session", sess.name, inputs, list(sess.frames), session=sess)
+            return _Source(sess.name, inputs, list(sess.frames), session=sess)
         frames = sorted(p for p in one.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if len(frames) < 2:
             msg = f"{one}: found {len(frames)} image files; a stack needs at least 2 frames"
             raise ReadError(msg)
         ctx.protect += frames
-        return _Source("frames", one.name, inputs, frames)
+        return _Source(one.name, inputs, frames)
     for p in inputs:
         if p.is_dir():
             msg = f"{p} is a directory; give one session directory or several frame files"
             raise InvalidInputError(msg)
-    return _Source("frames", one.stem, inputs, inputs)
+    return _Source(one.stem, inputs, inputs)
 
 
 def _measure(src: _Source, args: argparse.Namespace, ctx: Context, *,
@@ -205,12 +204,14 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
                  + ([out / "nlf.json", out / "nlf.png"] if into else []))
     m = _measure(src, args, ctx, write_session=out is not None and into is not None)
     st = cast(StackNLF, m.stack)  # _source took a stack measurement only
-    texts = [report.format_stack_table(st, rows=args.rows, title=f"{name}: stack NLF")]
+    truth = m.session.truth if m.session is not None else None
+    emva = m.session.emva if m.session is not None else None
+    sec = report.result_section(st, f"{name}: stack NLF", name=name, truth=truth,
+                                rows=args.rows)
+    texts = [sec.table]
     extra: dict[str, Any] = {}
     files: dict[Path, Any] = {}
-    truth = emva = None
     if m.session is not None:
-        truth, emva = m.session.truth, m.session.emva
         extra.update(session=m.session.session.describe(), summary=m.session.summary)
         if truth is not None:
             extra["truth"] = truth
@@ -251,17 +252,15 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     text = "\n\n".join(texts)
     if out is not None:
         files[out / f"{name}.stack.json"] = document
-        figs = [report.Figure(report.plot_stack_vs_single(st, truth=truth, title=name),
-                              "σ per bin with confidence interval")]
-        files[out / f"{name}.stack.png"] = figs[0].png
+        files[out / f"{name}.stack.png"] = sec.figures[0].png
+        figs = sec.figures
         if emva is not None:
-            figs.append(report.Figure(report.plot_emva(emva, title=name),
-                                      "EMVA 1288: photon transfer and signal-to-noise ratio"))
+            figs += (report.Figure(report.plot_emva(emva, title=name),
+                                   "EMVA 1288: photon transfer and signal-to-noise ratio"),)
             files[out / f"{name}.emva.png"] = figs[1].png
         files[out / f"{name}.report.html"] = report.render_html(
             f"camnoise: stack measurement {name}",
-            [report.Section(f"{name}: stack NLF", table=text, figures=tuple(figs))],
-            meta={"frames": st.n_frames})
+            [dataclasses.replace(sec, table=text, figures=figs)], meta={"frames": st.n_frames})
     return ctx.emit(Output(document, text, files))
 
 
@@ -305,22 +304,18 @@ def run_compare(args: argparse.Namespace, ctx: Context) -> int:
         cmp = compare(single, m.stack, channel_map=args.channel_map)
     base = single.map if isinstance(single, PosteriorNLF) else single
     ref_kind = "known NLF" if isinstance(m.stack, NLF) else "stack"
-    table = tables.format_comparison(cmp, rows=args.rows,
-                                     title=f"{image_path.name} vs {src.name} ({ref_kind})")
+    sec = report.result_section(cmp, f"{image_path.name} vs {src.name} ({ref_kind})",
+                                truth=m.session.truth if m.session is not None else None,
+                                rows=args.rows)
     inputs = [image_path, *src.inputs]
     files: dict[Path, Any] = {}
     if out is not None:
         files[out / f"{stem}.compare.json"] = report.make_document(
             "compare", cmp, inputs=inputs, command=ctx.argv, method=base.method,
             params=base.params, extra={"estimate": single, "stack": m.stack})
-        truth = m.session.truth if m.session is not None else None
-        png = report.plot_comparison(cmp, truth=truth, title=f"{image_path.name} vs {src.name}")
-        files[out / f"{stem}.compare.png"] = png
+        files[out / f"{stem}.compare.png"] = sec.figures[0].png
         files[out / f"{stem}.compare.html"] = report.render_html(
-            f"camnoise: {image_path.name} against {ref_kind} {src.name}",
-            [report.Section(f"{image_path.name}: single image against {ref_kind} {src.name}",
-                            table=table, figures=(report.Figure(
-                                png, f"{ref_kind} σ (with its interval); single-image NLF"),))])
+            f"camnoise: {image_path.name} against {ref_kind} {src.name}", [sec])
     document = report.make_document("compare", cmp, inputs=inputs, command=ctx.argv,
                                     method=base.method, params=base.params)
-    return ctx.emit(Output(document, table, files))
+    return ctx.emit(Output(document, sec.table, files))

@@ -79,6 +79,7 @@ __all__ = [
     "plot_samples",
     "plot_stack_vs_single",
     "render_html",
+    "result_section",
     "valid_ranges",
     "write_json",
 ]
@@ -357,46 +358,72 @@ def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
     return res
 
 
-def document_sections(path: PathLike) -> list[Section]:
-    """Sections (table and figures) for every result in a JSON file camnoise wrote.
+def result_section(result: Any, title: str, *, name: str | None = None,
+                   truth: NLF | None = None, rows: int = 16, is_truth: bool = False) -> Section:
+    """Build the report section of one result: its table (titled ``title``), its figures.
 
-    Each section is named by the file and the kind of result; see
-    :func:`load_results` for the files understood.
+    ``result`` is an NLF, PosteriorNLF, StackNLF, Comparison or Repeatability
+    (anything else is shown as JSON); ``name`` titles the figures (default
+    ``title``), ``truth`` is a known NLF drawn with it, ``is_truth`` says the
+    NLF is itself one (a simulated camera's).
+    """
+    name = name or title
+    base = result.map if isinstance(result, PosteriorNLF) else result
+    figs: tuple[Figure, ...] = ()
+    if isinstance(result, StackNLF):
+        table = format_stack_table(result, rows=rows, title=title)
+        figs = (Figure(plot_stack_vs_single(result, truth, title=name),
+                       "σ per bin with confidence interval"),)
+    elif isinstance(base, NLF):
+        table = format_nlf_table(result, rows=rows, title=title, truth=truth)
+        figs = (Figure(plot_nlf(result, truth=truth, title=name, is_truth=is_truth),
+                       "σ per channel; shaded: range supported by data"),)
+        if base.samples is not None:
+            figs += (Figure(plot_samples(base, title=name),
+                            "noise samples, their lower envelope and the NLF"),)
+    elif isinstance(result, Comparison):
+        table = format_comparison(result, rows=rows, title=title)
+        figs = (Figure(plot_comparison(result, truth=truth, title=name),
+                       "reference σ (with its interval); single-image NLF"),)
+    elif isinstance(result, Repeatability):
+        table = format_repeatability(result, title=title)
+        if result.nlfs:
+            figs = (Figure(plot_repeatability(list(result.nlfs), list(result.labels),
+                                              outliers=result.outliers, title=name),
+                           "NLF of each shot"),)
+    else:
+        table = f"{title}\n" + json.dumps(jsonable(result), indent=2)
+    return Section(title, table=table, figures=figs)
+
+
+def document_sections(path: PathLike) -> list[Section]:
+    """Sections (:func:`result_section`) for every result in a JSON file camnoise wrote.
+
+    Each is named by the file and the kind of result; see :func:`load_results`
+    for the files understood.
     """
     p = Path(path)
     kind, items, extra = load_results(p)
     truth = extra.get("truth") if isinstance(extra.get("truth"), NLF) else None
-    out: list[Section] = []
+    out = []
     for label, res in items:
         name = label if label == p.name else f"{p.name}: {Path(label).name}"
-        figs: tuple[Figure, ...] = ()
-        base = res.map if isinstance(res, PosteriorNLF) else res
-        if isinstance(res, StackNLF):
-            what = "stack NLF"
-            table = format_stack_table(res, title=f"{name}: {what}")
-            figs = (Figure(plot_stack_vs_single(res, truth=truth, title=name), what),)
-        elif isinstance(base, NLF):
-            is_truth = kind == "simulate"
-            what = ("true NLF (simulated camera)" if is_truth else
-                    f"posterior NLF, {100 * res.credibility:.0f}% band"
-                    if isinstance(res, PosteriorNLF) else f"NLF ({res.method})")
-            ref = None if is_truth else truth
-            table = format_nlf_table(res, title=f"{name}: {what}", truth=ref)
-            figs = (Figure(plot_nlf(res, truth=ref, title=name, is_truth=is_truth), what),)
-            if base.samples is not None:
-                figs += (Figure(plot_samples(base, title=name), "noise samples"),)
-        elif isinstance(res, Comparison):
-            what = "comparison with a reference"
-            table = format_comparison(res, title=f"{name}: {what}")
-            figs = (Figure(plot_comparison(res, title=name), what),)
-        elif isinstance(res, Repeatability):
-            what = "repeatability across shots"
-            table = format_repeatability(res, title=f"{name}: {what}")
-            if res.nlfs:
-                figs = (Figure(plot_repeatability(list(res.nlfs), list(res.labels),
-                                                  outliers=res.outliers, title=name), what),)
-        else:
-            what = "camera-profile export" if kind == "export" else f"{kind} summary"
-            table = f"{name}: {what}\n" + json.dumps(jsonable(res), indent=2)
-        out.append(Section(f"{name}: {what}", table=table, figures=figs))
+        is_truth = kind == "simulate" and isinstance(res, NLF)
+        out.append(result_section(res, f"{name}: {_what(res, kind, is_truth)}", name=name,
+                                  is_truth=is_truth, truth=None if is_truth else truth))
     return out
+
+
+def _what(res: Any, kind: str, is_truth: bool) -> str:
+    """Name what a result of a document of ``kind`` is, for its heading."""
+    if is_truth:
+        return "true NLF (simulated camera)"
+    if isinstance(res, PosteriorNLF):
+        return f"posterior NLF, {100 * res.credibility:.0f}% band"
+    if isinstance(res, NLF):
+        return f"NLF ({res.method})"
+    for t, what in ((StackNLF, "stack NLF"), (Comparison, "comparison with a reference"),
+                    (Repeatability, "repeatability across shots")):
+        if isinstance(res, t):
+            return what
+    return "camera-profile export" if kind == "export" else f"{kind} summary"
