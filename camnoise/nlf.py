@@ -134,11 +134,6 @@ class FrozenResult:
     ``len(channels)``, ``"B"`` the :data:`N_BINS` grid (a field ``intensity``
     of shape ``("B",)`` must hold :func:`bin_centers`), and any other name
     stands for a size that must agree wherever that name appears.
-
-    Examples
-    --------
-    >>> issubclass(NLF, FrozenResult), "NLF" in RESULT_TYPES
-    (True, True)
     """
 
     _ARRAYS: ClassVar[dict[str, Any]] = {}
@@ -311,11 +306,9 @@ class NLF(FrozenResult):
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
     fit : MapFit or None
-        The MAP fit behind a single-image estimate, which
-        :func:`camnoise.sample_posterior` samples.  Not serialized.
+        The MAP fit :func:`camnoise.sample_posterior` samples (not serialized).
     confidence : dict or None
-        Per-channel confidence of a single-image estimate (``score``,
-        ``labels``, ``label``, ``measures``, ``reasons``); None otherwise.
+        Per-channel confidence of a single-image estimate (``score``, ``labels``...).
 
     Examples
     --------

@@ -1,14 +1,10 @@
 """Compare a single-image NLF (or posterior band) with a stack-measured NLF.
 
 :func:`compare` runs three steps: :func:`pair_channels` (which estimate
-channel goes with which reference channel), :func:`metrics` (errors, bias
-and band coverage on the bins both curves support) and :func:`verdict`.  The
-result, a frozen :class:`Comparison`, also carries the curves side by side for
-the paper's Fig. 7d with uncertainty.
-
-Units
------
-Intensities and σ are in normalized units of the input's full scale ([0, 1]).
+channel goes with which reference channel), :func:`metrics` (errors, bias and
+band coverage on the bins both curves support) and :func:`verdict`.  Its
+:class:`Comparison` carries the curves side by side for the paper's Fig. 7d.
+Intensities and σ are in normalized units of full scale ([0, 1]).
 """
 
 from __future__ import annotations

@@ -1,14 +1,10 @@
 """The programs that read camnoise's profiles: darktable and exiftool.
 
-* :func:`darktable_verify` loads a ``noiseprofiles.json`` the way darktable
-  does (``darktable-cli … --core --noiseprofiles FILE -d control``) and
-  reads its verdict from the log.
-* :func:`write_dng_noise_profile` writes the DNG ``NoiseProfile`` tag into a
-  *copy* of a DNG with exiftool (the source is never opened for writing),
-  and :func:`read_dng_noise_profile` reads it back with exiftool.
-
-Both programs are optional: :func:`find_tool` says whether they are
-installed (Debian packages ``darktable`` and ``libimage-exiftool-perl``).
+:func:`darktable_verify` has darktable load a ``noiseprofiles.json`` and reads
+its verdict; :func:`write_dng_noise_profile` sets the DNG ``NoiseProfile`` tag
+in a *copy* of a DNG with exiftool, :func:`read_dng_noise_profile` reads it.
+Both programs are optional (Debian packages ``darktable`` and
+``libimage-exiftool-perl``): :func:`find_tool` says whether they are installed.
 """
 
 from __future__ import annotations
@@ -51,17 +47,10 @@ def find_tool(name: str) -> str | None:
 class DarktableVerdict:
     """What darktable said about a noise-profile file.
 
-    Attributes
-    ----------
-    ok : bool
-        darktable completed the verification.
-    n_profiles : int
-        Profiles it found, summed over its per-model "found N profiles" lines
-        (0 when it rejected the file; its "found N profiles total" counts models).
-    errors : tuple of str
-        Its error lines.
-    log : str
-        The ``[noiseprofile]`` lines of its log.
+    ``ok``: it completed the verification; ``n_profiles``: the profiles it
+    found, summed over its per-model "found N profiles" lines (0 when it
+    rejected the file; its "found N profiles total" counts models); ``errors``
+    and ``log``: its error lines and the ``[noiseprofile]`` lines of its log.
     """
 
     ok: bool

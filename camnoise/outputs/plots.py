@@ -352,9 +352,8 @@ def plot_emva(
              label=f"K = {emva.K:.4g} ± {emva.K_stderr:.2g} DN/e⁻")
     ax1.axvline(emva.u_y_sat, color="C3", ls="--", lw=1.0,
                 label=f"saturation {emva.u_y_sat:.4g} DN")
-    ax1.set_xlabel("μ_y − μ_y.dark (DN)")
-    ax1.set_ylabel("σ²_y − σ²_y.dark (DN²)")
-    ax1.set_title("photon transfer")
+    ax1.set(xlabel="μ_y − μ_y.dark (DN)", ylabel="σ²_y − σ²_y.dark (DN²)",
+            title="photon transfer")
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=7, loc="best")
     photons = np.asarray(emva.photons)
@@ -363,15 +362,13 @@ def plot_emva(
     ax2.loglog(photons[ok], mu[ok] / total[ok], "o", color="C0", ms=4, label="measured SNR")
     if ok.any():
         grid = np.geomspace(float(photons[ok].min()), float(photons[ok].max()), 100)
-        eta = float(emva.quantum_efficiency)
+        eta, sd = float(emva.quantum_efficiency), float(emva.sigma_d)
         ax2.loglog(grid, np.sqrt(eta * grid), "k:", lw=1.2, label="ideal √(η μ_p)")
-        sd = float(emva.sigma_d)
-        model = eta * grid / np.sqrt(sd**2 + eta * grid)
-        ax2.loglog(grid, model, "C1-", lw=1.0, label=f"model (σ_d = {sd:.3g} e⁻)")
+        ax2.loglog(grid, eta * grid / np.sqrt(sd**2 + eta * grid), "C1-", lw=1.0,
+                   label=f"model (σ_d = {sd:.3g} e⁻)")
     ax2.axvline(emva.u_p_sat, color="C3", ls="--", lw=1.0, label="saturation")
-    ax2.set_xlabel("irradiance μ_p (photons/pixel)")
-    ax2.set_ylabel("SNR")
-    ax2.set_title("signal-to-noise ratio")
+    ax2.set(xlabel="irradiance μ_p (photons/pixel)", ylabel="SNR",
+            title="signal-to-noise ratio")
     ax2.grid(alpha=0.3, which="both")
     ax2.legend(fontsize=7, loc="best")
     return _fig_bytes(fig, path, protect)

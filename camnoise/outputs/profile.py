@@ -1,11 +1,9 @@
 """A camera's noise profile from a photon-transfer series: darktable and DNG.
 
-:func:`camera_profile` turns the per-ISO, per-colour photon-transfer fits of
-a :class:`~camnoise.stacks.series.SeriesResult` into one darktable
-``noiseprofiles.json`` entry (maker, model, one profile per ISO) and one DNG
-``NoiseProfile`` per ISO; :func:`write_camera_profile` writes them (and, given
-a DNG, a tagged copy per ISO).  Both formats use σ²(x) = a·x + b with x the
-linear raw signal above black, normalized to ``white − black``.
+:func:`camera_profile` turns the per-ISO, per-colour fits of a
+:class:`~camnoise.stacks.series.SeriesResult` into one darktable
+``noiseprofiles.json`` entry and one DNG ``NoiseProfile`` per ISO (σ²(x) =
+a·x + b, x the linear raw signal above black over ``white − black``).
 """
 
 from __future__ import annotations
@@ -45,18 +43,10 @@ def variance_fit(fit: PhotonTransferFit, *, nonnegative: bool = False) -> Varian
 
 @dataclass(frozen=True, eq=False)
 class CameraProfile:
-    """Noise profiles of one camera at every ISO of a series.
+    """Noise profiles of one camera (``maker``, ``model`` as in EXIF) at every ISO.
 
-    Attributes
-    ----------
-    maker, model : str
-        As darktable matches them (EXIF maker and model).
-    darktable : tuple of DarktableProfile
-        One per ISO, ascending.
-    dng : dict
-        ISO -> DNGNoiseProfile.
-    fits : dict
-        ISO -> {colour -> PhotonTransferFit}.
+    ``darktable`` holds one DarktableProfile per ISO, ascending; ``dng`` and
+    ``fits`` map each ISO to its DNGNoiseProfile and {colour -> PhotonTransferFit}.
     """
 
     maker: str
@@ -82,20 +72,11 @@ def camera_profile(colours: dict[float, dict[str, PhotonTransferFit]], *, maker:
                    model: str, comment: str = "") -> CameraProfile:
     """Build darktable and DNG profiles from per-ISO colour fits.
 
-    Parameters
-    ----------
-    colours : dict
-        ISO -> {"R", "G", "B" (or one monochrome channel) -> PhotonTransferFit},
-        e.g. :attr:`camnoise.stacks.series.SeriesResult.colours`.
-    maker, model : str
-        Camera maker and model exactly as in the raw files' EXIF.
-    comment : str
-        Stored with the darktable model.
-
-    Raises
-    ------
-    InvalidInputError
-        Empty maker/model, no ISO, or fits that are neither R/G/B nor one channel.
+    ``colours`` maps ISO -> {"R", "G", "B" (or one monochrome channel) ->
+    PhotonTransferFit}, e.g. :attr:`camnoise.stacks.series.SeriesResult.colours`;
+    ``maker`` and ``model`` are as in the raw files' EXIF, ``comment`` is
+    stored with the darktable model.  An :class:`InvalidInputError` for an
+    empty maker/model, no ISO, or other colours.
     """
     if not str(maker).strip() or not str(model).strip() or not colours:
         msg = ("a camera profile needs the maker and model as the raw files' EXIF has them, "

@@ -1,17 +1,9 @@
 """Rendering of results: JSON documents, text tables, PNG plots and HTML reports.
 
-Everything the command line shows or writes is produced here or in the
-modules this one re-exports (:mod:`~camnoise.outputs.tables`,
-:mod:`~camnoise.outputs.plots`, :mod:`~camnoise.outputs.html`), so that the
-CLI only parses arguments, calls the library and hands the results on;
-:func:`load_result` and :func:`load_results` read back what it wrote.
-
-Units
------
-Intensities and σ are in normalized units of the input's full scale ([0, 1]);
-multiply by 255 for 8-bit code values.  Files are written atomically
-(:mod:`camnoise._atomic`), and an output path that is one of the inputs is
-refused.
+Everything the command line shows or writes is made here or in the modules
+this one re-exports (:mod:`~camnoise.outputs.tables`, :mod:`~camnoise.outputs.plots`,
+:mod:`~camnoise.outputs.html`); :func:`load_result` and :func:`load_results`
+read it back.  Intensities and σ are in normalized units of full scale ([0, 1]).
 """
 
 from __future__ import annotations
