@@ -195,7 +195,7 @@ def about(path: Any) -> Iterator[None]:
             raise
         named = type(exc).__new__(type(exc))
         named.args = (f"{name}: {text}",)
-        named.__dict__.update(getattr(exc, "__dict__", {}))
+        named.__dict__.update(vars(exc))
         raise named from exc
 
 

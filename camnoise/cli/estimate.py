@@ -118,7 +118,7 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
     for e in done:
         nlf = e.nlf
         sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
-                                    name=e.path.name, rows=args.rows)
+                                    name=e.path.name, rows=args.rows, figures=out is not None)
         texts.append(sec.table)
         saved, extra = e.result, {}
         if isinstance(e.result, PosteriorNLF) and e.result.draws is not None:

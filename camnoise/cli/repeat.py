@@ -65,7 +65,8 @@ def run_repeatability(args: argparse.Namespace, ctx: Context) -> int:
             rep = repeat.repeatability_from_images(images, labels=labels, estimate=estimate,
                                                    rng=args.seed, quantile=args.quantile,
                                                    progress=step)
-    sec = report.result_section(rep, "repeatability of the NLF across shots")
+    sec = report.result_section(rep, "repeatability of the NLF across shots",
+                                figures=out is not None)
     document = report.make_document("repeatability", rep, inputs=paths, command=ctx.argv,
                                     method="split-half",
                                     params={"seed": args.seed, "quantile": args.quantile})

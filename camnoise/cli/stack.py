@@ -207,7 +207,7 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     truth = m.session.truth if m.session is not None else None
     emva = m.session.emva if m.session is not None else None
     sec = report.result_section(st, f"{name}: stack NLF", name=name, truth=truth,
-                                rows=args.rows)
+                                rows=args.rows, figures=out is not None)
     texts = [sec.table]
     extra: dict[str, Any] = {}
     files: dict[Path, Any] = {}
@@ -306,7 +306,7 @@ def run_compare(args: argparse.Namespace, ctx: Context) -> int:
     ref_kind = "known NLF" if isinstance(m.stack, NLF) else "stack"
     sec = report.result_section(cmp, f"{image_path.name} vs {src.name} ({ref_kind})",
                                 truth=m.session.truth if m.session is not None else None,
-                                rows=args.rows)
+                                rows=args.rows, figures=out is not None)
     inputs = [image_path, *src.inputs]
     files: dict[Path, Any] = {}
     if out is not None:

@@ -351,41 +351,44 @@ def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
 
 
 def result_section(result: Any, title: str, *, name: str | None = None,
-                   truth: NLF | None = None, rows: int = 16, is_truth: bool = False) -> Section:
+                   truth: NLF | None = None, rows: int = 16, is_truth: bool = False,
+                   figures: bool = True) -> Section:
     """Build the report section of one result: its table (titled ``title``), its figures.
 
     ``result`` is an NLF, PosteriorNLF, StackNLF, Comparison or Repeatability
     (anything else is shown as JSON); ``name`` titles the figures (default
     ``title``), ``truth`` is a known NLF drawn with it, ``is_truth`` says the
-    NLF is itself one (a simulated camera's).
+    NLF is itself one (a simulated camera's).  ``figures=False`` plots nothing.
     """
     name = name or title
     base = result.map if isinstance(result, PosteriorNLF) else result
-    figs: tuple[Figure, ...] = ()
+    plots: list[tuple[Any, str]] = []  # (plot, caption), drawn only if figures are wanted
     if isinstance(result, StackNLF):
         table = format_stack_table(result, rows=rows, title=title)
-        figs = (Figure(plot_stack_vs_single(result, truth, title=name),
-                       "σ per bin with confidence interval"),)
+        plots.append((lambda: plot_stack_vs_single(result, truth, title=name),
+                      "σ per bin with confidence interval"))
     elif isinstance(base, NLF):
         table = format_nlf_table(result, rows=rows, title=title, truth=truth)
-        figs = (Figure(plot_nlf(result, truth=truth, title=name, is_truth=is_truth),
-                       "σ per channel; shaded: range supported by data"),)
+        plots.append((lambda: plot_nlf(result, truth=truth, title=name, is_truth=is_truth),
+                      "σ per channel; shaded: range supported by data"))
         if base.samples is not None:
-            figs += (Figure(plot_samples(base, title=name),
-                            "noise samples, their lower envelope and the NLF"),)
+            plots.append((lambda: plot_samples(base, title=name),
+                          "noise samples, their lower envelope and the NLF"))
     elif isinstance(result, Comparison):
         table = format_comparison(result, rows=rows, title=title)
-        figs = (Figure(plot_comparison(result, truth=truth, title=name),
-                       "reference σ (with its interval); single-image NLF"),)
+        plots.append((lambda: plot_comparison(result, truth=truth, title=name),
+                      "reference σ (with its interval); single-image NLF"))
     elif isinstance(result, Repeatability):
         table = format_repeatability(result, title=title)
         if result.nlfs:
-            figs = (Figure(plot_repeatability(list(result.nlfs), list(result.labels),
-                                              outliers=result.outliers, title=name),
-                           "NLF of each shot"),)
+            plots.append((lambda: plot_repeatability(list(result.nlfs), list(result.labels),
+                                                     outliers=result.outliers, title=name),
+                          "NLF of each shot"))
     else:
         table = f"{title}\n" + json.dumps(jsonable(result), indent=2)
-    return Section(title, table=table, figures=figs)
+    return Section(title, table=table,
+                   figures=tuple(Figure(plot(), caption) for plot, caption in plots)
+                   if figures else ())
 
 
 def document_sections(path: PathLike) -> list[Section]:
