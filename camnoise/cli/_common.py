@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,11 +12,9 @@ import numpy as np
 
 from camnoise._argtypes import finite_float, positive_float, positive_int
 from camnoise.cli._context import DEFAULT_OUT, Context, Parser, about
-from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
+from camnoise.errors import CamnoiseWarning, ReadError
 from camnoise.io.readers import RAW_SUFFIXES, read_image
 from camnoise.io.scaling import scene_linear_to_unit
-from camnoise.plugins import get_estimator
-from camnoise.single.options import EstimateOptions
 
 __all__: list[str] = []
 
@@ -25,14 +22,6 @@ __all__: list[str] = []
 DEFAULT_METHOD = "liu2006"
 IMAGE_SUFFIXES = frozenset({".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".pgm", ".ppm",
                             ".bmp"}) | RAW_SUFFIXES
-
-
-@dataclass(frozen=True)
-class Method:
-    """The estimator plugin ``--method`` names, with the options ``--components`` sets."""
-
-    name: str
-    options: EstimateOptions | None
 
 
 def read(ctx: Context, path: Path) -> np.ndarray:
@@ -82,16 +71,6 @@ def unique_stems(paths: Sequence[Path]) -> list[str]:
         seen[stem] = k + 1
         out.append(stem if k == 0 else f"{stem}-{k}")
     return out
-
-
-def method_of(args: argparse.Namespace) -> Method:
-    """Return the run's estimator plugin, loaded now: a missing one fails before any work."""
-    if args.method != DEFAULT_METHOD and args.components is not None:
-        msg = f"--components applies to --method {DEFAULT_METHOD} only, not {args.method!r}"
-        raise InvalidInputError(msg)
-    get_estimator(args.method)
-    options = None if args.components is None else EstimateOptions(components=args.components)
-    return Method(args.method, options)
 
 
 def common_options() -> argparse.ArgumentParser:

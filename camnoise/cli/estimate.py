@@ -10,15 +10,22 @@ from pathlib import Path
 from typing import Any
 
 from camnoise._argtypes import fraction
-from camnoise.cli._common import add_command, expand_images, method_of, read, unique_stems
+from camnoise.cli._common import (
+    DEFAULT_METHOD,
+    add_command,
+    expand_images,
+    read,
+    unique_stems,
+)
 from camnoise.cli._context import Context, Output, about, one_line
-from camnoise.errors import CamnoiseError, CamnoiseWarning
+from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF
 from camnoise.outputs import report, tables
-from camnoise.plugins import run_estimator, run_posterior
+from camnoise.plugins import get_estimator, run_estimator, run_posterior
 from camnoise.single.confidence import confidence_warning
+from camnoise.single.options import EstimateOptions
 
-__all__ = ["add_parser", "run_estimate"]
+__all__ = ["Method", "add_parser", "method_of", "run_estimate"]
 
 
 def add_parser(subparsers: Any, name: str, help_: str) -> None:
@@ -37,6 +44,24 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
                         "<image>.draws.npz (the JSON holds the bands, not the draws)")
     p.add_argument("--csv", action="store_true",
                    help="also write the summary table (one row per image) as CSV")
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """The estimator plugin ``--method`` names, with the options ``--components`` sets."""
+
+    name: str
+    options: EstimateOptions | None
+
+
+def method_of(args: argparse.Namespace) -> Method:
+    """Return the run's estimator plugin, loaded now: a missing one fails before any work."""
+    if args.method != DEFAULT_METHOD and args.components is not None:
+        msg = f"--components applies to --method {DEFAULT_METHOD} only, not {args.method!r}"
+        raise InvalidInputError(msg)
+    get_estimator(args.method)
+    options = None if args.components is None else EstimateOptions(components=args.components)
+    return Method(args.method, options)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -37,7 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "posterior": ("estimate", "estimate with credible bands (same as estimate --uncertainty)"),
     "stack": ("stack", "ground-truth NLF from an exposure stack (session directory or "
                        "frames)"),
-    "compare": ("stack", "compare a single-image estimate with a stack measurement"),
+    "compare": ("compare", "compare a single-image estimate with a stack measurement"),
     "profile": ("profile", "camera noise profile from a photon-transfer series (all ISOs): "
                            "darktable noiseprofiles.json, DNG NoiseProfile per ISO, "
                            "EMVA-style report"),
@@ -45,7 +45,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                                 "0 with a verdict, 1 if they cannot be compared)"),
     "simulate": ("simulate", "add the noise of a simulated camera to a clean image (or a "
                              "stack)"),
-    "demo": ("simulate", "run the whole job on a generated example and write a report"),
+    "demo": ("demo", "run the whole job on a generated example and write a report"),
     "denoise": ("apply", "noise-adaptive bilateral denoising (Liu et al. §6)"),
     "edges": ("apply", "Canny edges with noise-adaptive thresholds"),
     "report": ("report", "one HTML report from saved JSON results"),

@@ -8,8 +8,9 @@ from typing import Any
 
 from camnoise._argtypes import fraction
 from camnoise.batch import cli as batch_cli
-from camnoise.cli._common import add_command, expand_images, method_of, read
+from camnoise.cli._common import add_command, expand_images, read
 from camnoise.cli._context import Context, Output, about
+from camnoise.cli.estimate import method_of
 from camnoise.errors import InvalidInputError
 from camnoise.outputs import repeat, report
 from camnoise.plugins import run_estimator

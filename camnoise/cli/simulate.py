@@ -1,9 +1,8 @@
-"""``camnoise simulate`` and ``camnoise demo``: a simulated camera of known noise."""
+"""``camnoise simulate``: the noise of a simulated camera of known NLF on a clean image."""
 
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 from pathlib import Path
 from typing import Any
@@ -11,23 +10,17 @@ from typing import Any
 from camnoise._argtypes import nonneg_float, positive_int
 from camnoise._atomic import atomic_write_bytes
 from camnoise._validate import as_rng
-from camnoise.cli._common import add_command, method_of, read
-from camnoise.cli._context import DEFAULT_OUT, Context, Output, about
+from camnoise.cli._common import add_command, read
+from camnoise.cli._context import Context, Output, about
 from camnoise.model.crf import get_crf
 from camnoise.model.simulate import simulate_noise, true_nlf
-from camnoise.outputs import demo, report
-from camnoise.plugins import run_estimator
+from camnoise.outputs import report
 
-__all__ = ["add_parser", "run_demo", "run_simulate"]
+__all__ = ["add_parser", "run_simulate"]
 
 
 def add_parser(subparsers: Any, name: str, help_: str) -> None:
-    """Add ``simulate`` or ``demo`` (``name``) to the top-level parser's sub-commands."""
-    if name == "demo":
-        d = add_command(subparsers, name, help_, run_demo, out=False, estimator=True)
-        d.add_argument("--out", metavar="DIR",
-                       help=f"output directory (default ./{DEFAULT_OUT})")
-        return
+    """Add ``simulate`` to the top-level parser's sub-commands."""
     si = add_command(subparsers, name, help_, run_simulate)
     si.add_argument("image", metavar="IMAGE")
     si.add_argument("--crf", required=True,
@@ -103,51 +96,3 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
         files[out / f"{stem}.true_nlf.json"] = doc
         files[out / f"{stem}.true_nlf.png"] = sec.figures[0].png
         return ctx.emit(Output(doc, sec.table, files))
-
-
-# --------------------------------------------------------------------------- demo
-def run_demo(args: argparse.Namespace, ctx: Context) -> int:
-    """Run ``camnoise demo``."""
-    method = method_of(args)
-    out = ctx.out_dir()
-    # The demo's own files: rerunning it replaces them (no input can be among them).
-    names = ("demo_clean.png", "demo_noisy.png", "demo.json", "demo_nlf.png",
-             "demo_samples.png", "demo_report.html")
-    ctx.plan([out / n for n in names])
-    ctx.info("generating a test scene, simulating a camera of known noise, estimating its NLF"
-             " ...")
-    with ctx.steps(3, "demo") as step:
-        res = demo.run_demo(functools.partial(run_estimator, method.name,
-                                              options=method.options),
-                            rng=args.seed, progress=step)
-    cam = res.camera
-    title = (f"demo: simulated camera {cam['crf_name']} (DoRF row {cam['crf_index']}), "
-             f"σs={cam['sigma_s']:g}, σc={cam['sigma_c']:g}, RGGB demosaic, 8-bit")
-    sec = report.result_section(res.estimate, title, name="estimate vs truth", truth=res.truth,
-                                rows=args.rows)
-    noisy = report.encode_png(res.noisy)
-    files: dict[Path, Any] = {out / "demo_clean.png": report.encode_png(res.clean),
-                              out / "demo_noisy.png": noisy}
-    doc = report.make_document(
-        "demo", res.estimate, inputs=[report.input_record(out / "demo_noisy.png", data=noisy)],
-        command=ctx.argv, extra={"truth": res.truth, "errors": res.errors, "camera": cam,
-                                 "timings_s": res.timings, "seed": args.seed})
-    files[out / "demo.json"] = doc
-    for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
-        files[out / f"demo_{kind}.png"] = fig.png
-    errors = [f"{k}: RMS {v['rms']:.5f}, max {v['max']:.5f} over all bins; mean relative "
-              f"error {100 * (v['rel_valid'] or 0):.1f}% over {v['valid_bins']} supported bins"
-              for k, v in res.errors.items()]
-    files[out / "demo_report.html"] = report.render_html(
-        "camnoise demo: noise level function from one image", [
-            report.Section("What this is", text=(
-                "A procedurally generated piecewise-smooth scene was put through a simulated "
-                "camera of known noise (CCD shot and read noise, a real camera response curve "
-                "from the DoRF database, RGGB mosaic and bilinear demosaicing, 8-bit output). "
-                "camnoise estimated the noise level function from the single noisy image "
-                "(Liu et al., CVPR 2006) and compares it here with the exact one.")),
-            report.Section("Estimate against truth", text="\n\n".join(errors), table=sec.table,
-                           figures=(report.Figure(noisy, "the simulated camera's image"),
-                                    *sec.figures))],
-        meta={"seed": args.seed})
-    return ctx.emit(Output(doc, sec.table, files))

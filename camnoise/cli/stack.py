@@ -1,4 +1,4 @@
-"""``camnoise stack`` and ``camnoise compare``: exposure stacks, and one image against one."""
+"""``camnoise stack``: the NLF of an exposure stack (frames, a session or a saved one)."""
 
 from __future__ import annotations
 
@@ -10,37 +10,23 @@ from pathlib import Path
 from typing import Any, cast
 
 from camnoise._argtypes import fraction, nonneg_float, positive_int
-from camnoise.cli._common import IMAGE_SUFFIXES, add_command, method_of, read
+from camnoise.cli._common import IMAGE_SUFFIXES, add_command
 from camnoise.cli._context import Context, Output, about
 from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
 from camnoise.io.readers import RAW_SUFFIXES, read_stack
-from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.nlf import NLF, StackNLF
 from camnoise.outputs import export, report, tables
-from camnoise.outputs.compare import compare
-from camnoise.plugins import run_estimator, run_posterior
 from camnoise.stacks.checkpoint import read_progress
 from camnoise.stacks.options import DRIFT_MODES, REGISTRATION_MODES, StackOptions
 from camnoise.stacks.session import Session, SessionResult, load_session, measure_session
 from camnoise.stacks.stack import measure_stack_nlf
 
-__all__ = ["add_parser", "run_compare", "run_stack"]
+__all__ = ["Measured", "Source", "add_parser", "add_stack_options", "measure", "run_stack",
+           "source"]
 
 
 def add_parser(subparsers: Any, name: str, help_: str) -> None:
-    """Add ``stack`` or ``compare`` (``name``) to the top-level parser's sub-commands."""
-    p = (_add_stack if name == "stack" else _add_compare)(subparsers, name, help_)
-    p.add_argument("--registration", choices=REGISTRATION_MODES, default=None,
-                   help="align frames to the first by phase correlation before measuring "
-                        "(frame inputs; a session sets it in session.toml; default none)")
-    p.add_argument("--drift", choices=DRIFT_MODES, default=None,
-                   help="frame-to-frame brightness drift: correct it where significant "
-                        "(default), only measure it, or ignore it (frame inputs)")
-    p.add_argument("--no-resume", action="store_true",
-                   help="a session folder: ignore a checkpoint of an interrupted run and "
-                        "start over")
-
-
-def _add_stack(subparsers: Any, name: str, help_: str) -> argparse.ArgumentParser:
+    """Add ``stack`` to the top-level parser's sub-commands."""
     s = add_command(subparsers, name, help_, run_stack, raw_cfa=True, check=_check_stack)
     s.add_argument("inputs", nargs="+", metavar="SESSION_DIR|FRAME",
                    help="one calibration-session directory (results go into its results/ "
@@ -56,30 +42,20 @@ def _add_stack(subparsers: Any, name: str, help_: str) -> argparse.ArgumentParse
                    help="profile fits use bins with at least this many pixels (default 1000)")
     s.add_argument("--max-intensity", type=fraction, default=0.9,
                    help="profile fits use bins below this intensity (default 0.9)")
-    return s
+    add_stack_options(s)
 
 
-def _add_compare(subparsers: Any, name: str, help_: str) -> argparse.ArgumentParser:
-    c = add_command(subparsers, name, help_, run_compare, estimator=True, raw_cfa=True)
-    c.add_argument("image", metavar="IMAGE")
-    c.add_argument("session", metavar="SESSION_DIR|STACK_JSON")
-    c.add_argument("--uncertainty", action="store_true", help="compare the posterior band too")
-    c.add_argument("--channel-map", metavar="EST=REF,...", type=_channel_map, default=None,
-                   help="pair channels explicitly, e.g. R=Y,G=Y,B=Y (estimate channel = "
-                        "reference channel); default: by name, a one-channel side against "
-                        "every channel of the other, CFA sites by colour letter")
-    return c
-
-
-def _channel_map(text: str) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {}
-    for item in text.split(","):
-        a, sep, b = item.partition("=")
-        if not sep or not a.strip() or not b.strip():
-            msg = f"expected EST=REF pairs separated by commas (e.g. R=Y,G=Y,B=Y), got {text!r}"
-            raise argparse.ArgumentTypeError(msg)
-        out.setdefault(a.strip(), []).append(b.strip())
-    return out
+def add_stack_options(p: argparse.ArgumentParser) -> None:
+    """Add ``--registration``, ``--drift`` and ``--no-resume`` (commands that measure stacks)."""
+    p.add_argument("--registration", choices=REGISTRATION_MODES, default=None,
+                   help="align frames to the first by phase correlation before measuring "
+                        "(frame inputs; a session sets it in session.toml; default none)")
+    p.add_argument("--drift", choices=DRIFT_MODES, default=None,
+                   help="frame-to-frame brightness drift: correct it where significant "
+                        "(default), only measure it, or ignore it (frame inputs)")
+    p.add_argument("--no-resume", action="store_true",
+                   help="a session folder: ignore a checkpoint of an interrupted run and "
+                        "start over")
 
 
 def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
@@ -91,7 +67,7 @@ def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> N
 
 # --------------------------------------------------------------------------- sources
 @dataclasses.dataclass
-class _Source:
+class Source:
     """What a stack argument names, resolved before any work.
 
     Frame files, a calibration session, or a saved ``result`` (a stack, or a
@@ -106,14 +82,14 @@ class _Source:
 
 
 @dataclasses.dataclass
-class _Measured:
+class Measured:
     """A stack measurement, with what measuring a session gave besides."""
 
     stack: StackNLF | NLF
     session: SessionResult | None = None
 
 
-def _source(inputs: list[Path], ctx: Context, *, allow_nlf: bool = False) -> _Source:
+def source(inputs: list[Path], ctx: Context, *, allow_nlf: bool = False) -> Source:
     """Resolve the stack inputs (a saved JSON, a session folder or frame files); no work."""
     ctx.protect += inputs
     one = inputs[0]
@@ -124,33 +100,33 @@ def _source(inputs: list[Path], ctx: Context, *, allow_nlf: bool = False) -> _So
             what = "a stack measurement or a known NLF" if allow_nlf else "a stack measurement"
             msg = f"{one} holds a {type(st).__name__}, not {what}"
             raise InvalidInputError(msg)
-        return _Source(one.stem.removesuffix(".stack"), inputs, result=st)
+        return Source(one.stem.removesuffix(".stack"), inputs, result=st)
     if len(inputs) == 1 and one.is_dir():
         if (one / "session.toml").is_file():
             with about(one):
                 sess = load_session(one)
             ctx.protect += sess.frames
-            return _Source(sess.name, inputs, list(sess.frames), session=sess)
+            return Source(sess.name, inputs, list(sess.frames), session=sess)
         frames = sorted(p for p in one.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if len(frames) < 2:
             msg = f"{one}: found {len(frames)} image files; a stack needs at least 2 frames"
             raise ReadError(msg)
         ctx.protect += frames
-        return _Source(one.name, inputs, frames)
+        return Source(one.name, inputs, frames)
     for p in inputs:
         if p.is_dir():
             msg = f"{p} is a directory; give one session directory or several frame files"
             raise InvalidInputError(msg)
-    return _Source(one.stem, inputs, inputs)
+    return Source(one.stem, inputs, inputs)
 
 
-def _measure(src: _Source, args: argparse.Namespace, ctx: Context, *,
-             write_session: bool) -> _Measured:
+def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
+             write_session: bool) -> Measured:
     """Measure the source's StackNLF (or return the saved one)."""
     given = {k: v for k, v in (("registration", args.registration), ("drift", args.drift))
              if v is not None}
     if src.result is not None:
-        return _Measured(src.result)
+        return Measured(src.result)
     if src.session is not None:
         if given:
             msg = ("--registration and --drift apply to frame inputs; a session sets them "
@@ -162,10 +138,10 @@ def _measure(src: _Source, args: argparse.Namespace, ctx: Context, *,
             res = measure_session(src.inputs[0], progress=ctx.show_progress(),
                                   write=write_session, resume=not args.no_resume)
         ctx.written += res.written
-        return _Measured(res.stack, res)
+        return Measured(res.stack, res)
     paths = src.frames
     with about(paths[0].parent if len(paths) > 1 else paths[0]):
-        return _Measured(measure_stack_nlf(read_stack(paths, bit_depth=args.bit_depth,
+        return Measured(measure_stack_nlf(read_stack(paths, bit_depth=args.bit_depth,
                                                       raw_mode=args.raw_mode),
                                            StackOptions(**given), progress=ctx.show_progress()))
 
@@ -189,7 +165,7 @@ def _say_where_it_resumes(session: Session, ctx: Context) -> None:
 # --------------------------------------------------------------------------- stack
 def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``camnoise stack``."""
-    src = _source([Path(p) for p in args.inputs], ctx)
+    src = source([Path(p) for p in args.inputs], ctx)
     name = src.name
     into = src.session if src.session is not None and not args.out else None
     out = None if args.no_write else into.path / "results" if into else ctx.out_dir()
@@ -202,7 +178,7 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
                  + ([out / f"{name}.dng_noiseprofile.json"] if args.dng else [])
                  + ([out / "noiseprofiles.json"] if args.darktable else [])
                  + ([out / "nlf.json", out / "nlf.png"] if into else []))
-    m = _measure(src, args, ctx, write_session=out is not None and into is not None)
+    m = measure(src, args, ctx, write_session=out is not None and into is not None)
     st = cast(StackNLF, m.stack)  # _source took a stack measurement only
     truth = m.session.truth if m.session is not None else None
     emva = m.session.emva if m.session is not None else None
@@ -211,6 +187,12 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     texts = [sec.table]
     extra: dict[str, Any] = {}
     files: dict[Path, Any] = {}
+    written = m.session.written if m.session is not None else ()
+    if into is not None and out is not None and out / "nlf.png" not in written:
+        # The session's own figure, beside the results/nlf.json measure_session wrote.
+        files[out / "nlf.png"] = report.plot_stack_vs_single(
+            st, truth, title=f"{into.name}: stack NLF"
+            + (" (line: true NLF)" if truth is not None else ""))
     if m.session is not None:
         extra.update(session=m.session.session.describe(), summary=m.session.summary)
         if truth is not None:
@@ -281,41 +263,3 @@ def _darktable_text(dt: export.DarktableProfile) -> str:
               for f in dt.fits]
     lines += [f"  note: {n}" for n in dt.notes]
     return "\n".join(lines)
-
-
-# --------------------------------------------------------------------------- compare
-def run_compare(args: argparse.Namespace, ctx: Context) -> int:
-    """Run ``camnoise compare``."""
-    method = method_of(args)
-    image_path = Path(args.image)
-    ctx.protect.append(image_path)
-    src = _source([Path(args.session)], ctx, allow_nlf=True)
-    stem = image_path.stem
-    out = None if args.no_write else ctx.out_dir()
-    if out is not None:
-        ctx.plan([out / f"{stem}.compare.{k}" for k in ("json", "png", "html")])
-    m = _measure(src, args, ctx, write_session=False)
-    image = read(ctx, image_path)
-    with about(image_path):
-        single: NLF | PosteriorNLF = (
-            run_posterior(method.name, image, rng=args.seed, options=method.options,
-                          progress=ctx.show_progress()) if args.uncertainty else
-            run_estimator(method.name, image, rng=args.seed, options=method.options))
-        cmp = compare(single, m.stack, channel_map=args.channel_map)
-    base = single.map if isinstance(single, PosteriorNLF) else single
-    ref_kind = "known NLF" if isinstance(m.stack, NLF) else "stack"
-    sec = report.result_section(cmp, f"{image_path.name} vs {src.name} ({ref_kind})",
-                                truth=m.session.truth if m.session is not None else None,
-                                rows=args.rows, figures=out is not None)
-    inputs = [image_path, *src.inputs]
-    files: dict[Path, Any] = {}
-    if out is not None:
-        files[out / f"{stem}.compare.json"] = report.make_document(
-            "compare", cmp, inputs=inputs, command=ctx.argv, method=base.method,
-            params=base.params, extra={"estimate": single, "stack": m.stack})
-        files[out / f"{stem}.compare.png"] = sec.figures[0].png
-        files[out / f"{stem}.compare.html"] = report.render_html(
-            f"camnoise: {image_path.name} against {ref_kind} {src.name}", [sec])
-    document = report.make_document("compare", cmp, inputs=inputs, command=ctx.argv,
-                                    method=base.method, params=base.params)
-    return ctx.emit(Output(document, sec.table, files))
