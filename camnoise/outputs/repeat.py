@@ -180,7 +180,7 @@ def split_half_distances(image: np.ndarray, *, estimate: Callable[..., NLF],
 # --------------------------------------------------------------------------- verdict
 def _bound(mean: Any, sd: Any, k: Any, quantile: float) -> Any:
     """One-sided log-normal prediction bound ``exp(mean + t_{q, k-1} sd √(1 + 1/k))``."""
-    from scipy.special import stdtrit  # the t quantile (scipy.stats.t.ppf calls it)
+    from scipy.special import stdtrit  # t quantile (what stats.t.ppf calls); 16 MB: when needed
 
     return np.exp(mean + stdtrit(k - 1.0, quantile) * sd * np.sqrt(1.0 + 1.0 / k))
 
