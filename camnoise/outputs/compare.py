@@ -291,18 +291,10 @@ def reference_from_nlf(nlf: NLF) -> StackNLF:
                     meta={"reference": "known NLF", "method": nlf.method})
 
 
-def compare(
-    nlf_or_posterior: NLF | PosteriorNLF,
-    stack_nlf: StackNLF | NLF,
-    *,
-    point: str = "median",
-    channel_map: Mapping[Any, Any] | None = None,
-    valid_only: bool = True,
-    min_bins: int = 8,
-    agree_rel_error: float = 0.15,
-    disagree_rel_error: float = 0.30,
-    min_inside: float = 0.5,
-) -> Comparison:
+def compare(nlf_or_posterior: NLF | PosteriorNLF, stack_nlf: StackNLF | NLF, *,
+            point: str = "median", channel_map: Mapping[Any, Any] | None = None,
+            valid_only: bool = True, min_bins: int = 8, agree_rel_error: float = 0.15,
+            disagree_rel_error: float = 0.30, min_inside: float = 0.5) -> Comparison:
     """Compare a single-image NLF or posterior with a stack-measured NLF.
 
     Parameters

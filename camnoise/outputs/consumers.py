@@ -106,13 +106,8 @@ def darktable_verify(profiles: PathLike | dict[str, Any], *,
     return DarktableVerdict(ok, n, errors, log)
 
 
-def write_dng_noise_profile(
-    source: PathLike,
-    dest: PathLike,
-    values: Sequence[float],
-    *,
-    protect: Sequence[PathLike] = (),
-) -> Path:
+def write_dng_noise_profile(source: PathLike, dest: PathLike, values: Sequence[float], *,
+                            protect: Sequence[PathLike] = ()) -> Path:
     """Write ``NoiseProfile`` (S0 O0 S1 O1 …) into a copy of a DNG.
 
     ``source`` is copied to a temporary file beside ``dest``, exiftool sets

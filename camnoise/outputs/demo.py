@@ -109,14 +109,9 @@ class DemoResult:
     timings: dict[str, float] = field(default_factory=dict)
 
 
-def run_demo(
-    estimate: Callable[..., NLF],
-    *,
-    rng: RNGLike = 0,
-    shape: tuple[int, int] = (384, 512),
-    camera: dict[str, Any] | None = None,
-    progress: Callable[[str], Any] | None = None,
-) -> DemoResult:
+def run_demo(estimate: Callable[..., NLF], *, rng: RNGLike = 0,
+             shape: tuple[int, int] = (384, 512), camera: dict[str, Any] | None = None,
+             progress: Callable[[str], Any] | None = None) -> DemoResult:
     """Generate the scene, simulate the camera, estimate the NLF and compare with the truth.
 
     ``estimate(image, rng=...) -> NLF`` is e.g. :func:`camnoise.estimate_nlf`;

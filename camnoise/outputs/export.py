@@ -197,17 +197,10 @@ def _below_saturation(x: np.ndarray, sigma: np.ndarray, ok: np.ndarray) -> np.nd
     return out
 
 
-def fit_variance_line(
-    stack: StackNLF,
-    channels: Sequence[int | str] | None = None,
-    *,
-    min_count: int = 1000,
-    min_intensity: float = 0.0,
-    max_intensity: float = 0.9,
-    clip: float = 5.0,
-    nonnegative_offset: bool = False,
-    plane: str | None = None,
-) -> VarianceFit:
+def fit_variance_line(stack: StackNLF, channels: Sequence[int | str] | None = None, *,
+                      min_count: int = 1000, min_intensity: float = 0.0,
+                      max_intensity: float = 0.9, clip: float = 5.0,
+                      nonnegative_offset: bool = False, plane: str | None = None) -> VarianceFit:
     """Fit ``σ² = slope · x + offset`` to a stack measurement's bins.
 
     Parameters
@@ -349,16 +342,9 @@ def dng_noise_profile(stack: StackNLF, **fit_options: Any) -> DNGNoiseProfile:
     return DNGNoiseProfile(fits)
 
 
-def darktable_profile(
-    stack: StackNLF,
-    *,
-    maker: str,
-    model: str,
-    iso: float,
-    name: str | None = None,
-    comment: str = "",
-    **fit_options: Any,
-) -> DarktableProfile:
+def darktable_profile(stack: StackNLF, *, maker: str, model: str, iso: float,
+                      name: str | None = None, comment: str = "", **fit_options: Any
+                     ) -> DarktableProfile:
     """Fit a darktable noise profile (``σ² = a·x + b`` for R, G, B) from a raw stack.
 
     The stack's channels must be R, G, B (or CFA sites of those colours), or

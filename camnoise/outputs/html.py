@@ -49,14 +49,8 @@ figcaption{font-size:.85em;color:#555}.meta{font-size:.8em;color:#666}
 """
 
 
-def render_html(
-    title: str,
-    sections: Sequence[Section],
-    *,
-    path: PathLike | None = None,
-    meta: dict[str, Any] | None = None,
-    protect: Sequence[PathLike] = (),
-) -> str:
+def render_html(title: str, sections: Sequence[Section], *, path: PathLike | None = None,
+                meta: dict[str, Any] | None = None, protect: Sequence[PathLike] = ()) -> str:
     """Render a self-contained HTML report (one file, images inline as base64 PNG).
 
     ``title`` is the page title and first heading, ``meta`` key/value lines

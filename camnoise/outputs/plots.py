@@ -113,15 +113,9 @@ def _finish_sigma(fig: Any, axes: list[Any], path: PathLike | None,
     return _fig_bytes(fig, path, protect)
 
 
-def plot_nlf(
-    nlf: NLF | PosteriorNLF,
-    *,
-    path: PathLike | None = None,
-    truth: NLF | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-    is_truth: bool = False,
-) -> bytes:
+def plot_nlf(nlf: NLF | PosteriorNLF, *, path: PathLike | None = None, truth: NLF | None = None,
+             title: str | None = None, protect: Sequence[PathLike] = (), is_truth: bool = False
+            ) -> bytes:
     """Plot σ against intensity, one panel per channel, valid range shaded.
 
     A posterior adds its credible band around the median; a ``truth`` is
@@ -157,15 +151,9 @@ def plot_nlf(
     return _finish_sigma(fig, axes, path, protect)
 
 
-def plot_samples(
-    nlf: NLF,
-    *,
-    path: PathLike | None = None,
-    title: str | None = None,
-    envelope_bins: int = 64,
-    min_samples: int = 3,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_samples(nlf: NLF, *, path: PathLike | None = None, title: str | None = None,
+                 envelope_bins: int = 64, min_samples: int = 3, protect: Sequence[PathLike] = ()
+                ) -> bytes:
     """Plot the noise samples, their lower envelope and the fitted NLF per channel.
 
     The lower envelope is the minimum sample σ̂ per intensity bin (of
@@ -219,14 +207,9 @@ def plot_samples(
     return _fig_bytes(fig, path, protect)
 
 
-def plot_stack_vs_single(
-    stack: StackNLF,
-    truth: NLF | None = None,
-    *,
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_stack_vs_single(stack: StackNLF, truth: NLF | None = None, *,
+                         path: PathLike | None = None, title: str | None = None,
+                         protect: Sequence[PathLike] = ()) -> bytes:
     """Plot a stack measurement on its valid bins with its interval, and a known NLF dotted.
 
     ``truth`` (simulated sessions) is matched to the stack's channels by name,
@@ -250,15 +233,9 @@ def plot_stack_vs_single(
     return _finish_sigma(fig, axes, path, protect)
 
 
-def plot_repeatability(
-    nlfs: Sequence[NLF],
-    labels: Sequence[str],
-    *,
-    outliers: Sequence[int] = (),
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_repeatability(nlfs: Sequence[NLF], labels: Sequence[str], *, outliers: Sequence[int] = (),
+                       path: PathLike | None = None, title: str | None = None,
+                       protect: Sequence[PathLike] = ()) -> bytes:
     """Overlay the NLFs of several shots per channel; outlying shots drawn dashed in red."""
     if not nlfs:
         msg = "plot_repeatability needs at least one NLF"
@@ -289,14 +266,8 @@ def _band_label(cmp: Comparison, p: int) -> str:
     return label
 
 
-def plot_comparison(
-    cmp: Comparison,
-    *,
-    truth: NLF | None = None,
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_comparison(cmp: Comparison, *, truth: NLF | None = None, path: PathLike | None = None,
+                    title: str | None = None, protect: Sequence[PathLike] = ()) -> bytes:
     """Plot a comparison, one panel per matched channel pair (the paper's Fig. 7d).
 
     Each panel shows the reference σ with its interval, the single-image
@@ -323,13 +294,8 @@ def plot_comparison(
     return _finish_sigma(fig, axes, path, protect)
 
 
-def plot_emva(
-    emva: Any,
-    *,
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_emva(emva: Any, *, path: PathLike | None = None, title: str | None = None,
+              protect: Sequence[PathLike] = ()) -> bytes:
     """Plot the EMVA 1288 figures of a :class:`~camnoise.stacks.emva.EMVAResult`.
 
     Left, photon transfer: σ²_y − σ²_y.dark against μ_y − μ_y.dark (DN) with

@@ -250,17 +250,10 @@ def _leave_one_out_bounds(rel: np.ndarray, quantile: float) -> tuple[np.ndarray,
     return bound, count
 
 
-def repeatability(
-    nlfs: Sequence[NLF],
-    *,
-    labels: Sequence[str] | None = None,
-    reference: Iterable[float] | None = None,
-    threshold: float | None = None,
-    quantile: float = 0.95,
-    min_bins: int = 8,
-    min_loo: int = 6,
-    max_threshold: float = 0.5,
-) -> Repeatability:
+def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
+                  reference: Iterable[float] | None = None, threshold: float | None = None,
+                  quantile: float = 0.95, min_bins: int = 8, min_loo: int = 6,
+                  max_threshold: float = 0.5) -> Repeatability:
     """Pairwise distances, disagreeing pairs and shots, and a verdict.
 
     Parameters
@@ -390,20 +383,12 @@ def split_needed(n_shots: int, *, min_loo: int = 6) -> bool:
     return (n_shots - 1) * (n_shots - 2) // 2 < min_loo
 
 
-def repeatability_from_images(
-    images: Sequence[np.ndarray],
-    *,
-    estimate: Callable[..., NLF],
-    labels: Sequence[str] | None = None,
-    splits: Sequence[str] | None = None,
-    quantile: float = 0.95,
-    min_bins: int = 8,
-    min_loo: int = 6,
-    max_threshold: float = 0.5,
-    rng: RNGLike = None,
-    progress: Callable[[str], None] | None = None,
-    **estimate_kwargs: Any,
-) -> Repeatability:
+def repeatability_from_images(images: Sequence[np.ndarray], *, estimate: Callable[..., NLF],
+                              labels: Sequence[str] | None = None,
+                              splits: Sequence[str] | None = None, quantile: float = 0.95,
+                              min_bins: int = 8, min_loo: int = 6, max_threshold: float = 0.5,
+                              rng: RNGLike = None, progress: Callable[[str], None] | None = None,
+                              **estimate_kwargs: Any) -> Repeatability:
     """Estimate each shot's NLF, the split-half reference if needed, and judge repeatability.
 
     Parameters

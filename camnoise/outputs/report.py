@@ -116,16 +116,10 @@ def input_record(path: PathLike, *, data: bytes | None = None) -> dict[str, Any]
             "sha256": hashlib.sha256(data).hexdigest() if data is not None else file_sha256(p)}
 
 
-def make_document(
-    kind: str,
-    result: Any,
-    *,
-    inputs: Iterable[PathLike | dict[str, Any]] = (),
-    method: str | None = None,
-    params: dict[str, Any] | None = None,
-    command: Sequence[str] | None = None,
-    extra: dict[str, Any] | None = None,
-) -> dict[str, Any]:
+def make_document(kind: str, result: Any, *, inputs: Iterable[PathLike | dict[str, Any]] = (),
+                  method: str | None = None, params: dict[str, Any] | None = None,
+                  command: Sequence[str] | None = None, extra: dict[str, Any] | None = None
+                 ) -> dict[str, Any]:
     """Build a reproducible JSON-compatible report document.
 
     Parameters
