@@ -457,6 +457,36 @@ def test_a_session_writes_into_itself_and_says_where_it_resumes(sim, capsys, tmp
     np.testing.assert_array_equal(first.sigma, again.sigma)
 
 
+def test_a_checkpoint_of_another_run_is_one_error_naming_no_resume(sim, capsys, tmp_path):
+    import shutil
+
+    from camnoise.errors import InvalidInputError
+    from camnoise.stacks.checkpoint import read_progress
+    from camnoise.stacks.session import load_session, measure_session
+    from camnoise.stacks.stack import StackInterrupted
+
+    d = tmp_path / "session"
+    shutil.copytree(sim, d)
+    assert read_progress(d / ".checkpoint.npz") is None
+    with pytest.raises(StackInterrupted):
+        measure_session(d, stop_after=3, write=False)
+    progress, sess = read_progress(d / ".checkpoint.npz"), load_session(d)
+    assert (progress.n_done, progress.pass_no, len(progress.frames)) == (3, 1, 3)
+    assert progress.matches(sess.frames, sess.measure)
+    assert not progress.matches(sess.frames[::-1], sess.measure)
+    with open(d / "session.toml", "a") as fh:  # other settings: another run's checkpoint
+        fh.write("\n[measure]\nconfidence = 0.9\n")
+    code, out, err = run(capsys, "stack", d, "--no-write")
+    assert code == 1
+    assert out == ""
+    assert "checkpoint of another run" in err
+    assert "--no-resume" in err
+    assert run(capsys, "stack", d, "--no-write", "--no-resume")[0] == 0
+    (d / ".checkpoint.npz").write_bytes(b"not a checkpoint")
+    with pytest.raises(InvalidInputError, match="unreadable"):
+        read_progress(d / ".checkpoint.npz")
+
+
 # --------------------------------------------------------------------------- conventions
 def test_camnoise_out_is_ignored_by_git():
     lines = (REPO / ".gitignore").read_text().splitlines()
