@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from camnoise import EstimateOptions, estimate_nlf
 from camnoise.model import simulate
 from camnoise.outputs import repeat
 from camnoise.outputs.demo import make_scene
@@ -89,7 +90,9 @@ def main() -> None:
     args = ap.parse_args()
     data = args.data if args.data.is_dir() else None
     rng = np.random.default_rng(args.seed)
-    kw: dict = {} if args.components is None else {"m": args.components}
+    kw: dict = {"estimate": estimate_nlf}
+    if args.components is not None:
+        kw["options"] = EstimateOptions(components=args.components)
     if args.splits == "always":
         kw["splits"] = repeat.SPLITS
         kw["min_loo"] = 10**9  # never leave-one-out
