@@ -1,4 +1,4 @@
-"""What the command modules share: reading inputs, the estimator, the shared options."""
+"""What the command modules share: reading and naming inputs, the shared options."""
 
 from __future__ import annotations
 
