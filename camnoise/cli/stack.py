@@ -121,7 +121,7 @@ def source(inputs: list[Path], ctx: Context, *, allow_nlf: bool = False) -> Sour
 
 
 def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
-             write_session: bool) -> Measured:
+            write_session: bool) -> Measured:
     """Measure the source's StackNLF (or return the saved one)."""
     given = {k: v for k, v in (("registration", args.registration), ("drift", args.drift))
              if v is not None}
