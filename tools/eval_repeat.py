@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # camnoise of this
 
 from lab.protocols import DEFAULT_DATA
 
-import camnoise
+from camnoise import EstimateOptions, estimate_nlf, read_image
 from camnoise.model import simulate
 from camnoise.model.crf import load_crfs
 from camnoise.outputs import repeat
@@ -42,7 +42,7 @@ def _images(data: Path | None, n: int, rng: np.random.Generator, scenes: bool) -
         return [make_scene((321, 481), rng=int(rng.integers(1 << 30))) for _ in range(n)]
     files = sorted((data / "images" / "BSDS500_images" / "test").glob("*.jpg"))
     pick = rng.choice(len(files), n, replace=False)
-    return [camnoise.read_image(files[i]).array for i in pick]
+    return [read_image(files[i]).array for i in pick]
 
 
 def _trial(t: int, args: argparse.Namespace, rng: np.random.Generator, data: Path | None,
@@ -92,8 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     data = args.data if args.data.is_dir() else None
     rng = np.random.default_rng(args.seed)
-    kw: dict = ({} if args.components is None
-                else {"options": camnoise.EstimateOptions(components=args.components)})
+    kw: dict = {"estimate": estimate_nlf}
+    if args.components is not None:
+        kw["options"] = EstimateOptions(components=args.components)
     if args.splits == "always":
         kw["splits"] = repeat.SPLITS
         kw["min_loo"] = 10**9  # never leave-one-out

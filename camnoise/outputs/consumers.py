@@ -1,18 +1,15 @@
 """The programs that read camnoise's profiles: darktable and exiftool.
 
-* :func:`darktable_verify` loads a ``noiseprofiles.json`` the way darktable
-  does (``darktable-cli … --core --noiseprofiles FILE -d control``) and
-  reads its verdict from the log.
-* :func:`write_dng_noise_profile` writes the DNG ``NoiseProfile`` tag into a
-  *copy* of a DNG with exiftool (the source is never opened for writing),
-  and :func:`read_dng_noise_profile` reads it back with exiftool.
-
-Both programs are optional: :func:`find_tool` says whether they are
-installed (Debian packages ``darktable`` and ``libimage-exiftool-perl``).
+:func:`darktable_verify` has darktable load a ``noiseprofiles.json`` and reads
+its verdict; :func:`write_dng_noise_profile` sets the DNG ``NoiseProfile`` tag
+in a *copy* of a DNG with exiftool, :func:`read_dng_noise_profile` reads it.
+Both programs are optional (Debian packages ``darktable`` and
+``libimage-exiftool-perl``): :func:`find_tool` says whether they are installed.
 """
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -20,6 +17,9 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from camnoise._atomic import atomic_path, check_output_path
 from camnoise._typing import PathLike
@@ -34,7 +34,6 @@ __all__ = [
 ]
 
 _DT_DONE = re.compile(r"verifying noiseprofile completed")
-_DT_TOTAL = re.compile(r"found (\d+) profiles total")
 _DT_MODEL = re.compile(r"\[noiseprofile\] found (\d+) profiles$", re.MULTILINE)
 _DT_ERROR = re.compile(r"\[noiseprofile\] error: (.*)")
 
@@ -48,31 +47,21 @@ def find_tool(name: str) -> str | None:
 class DarktableVerdict:
     """What darktable said about a noise-profile file.
 
-    Attributes
-    ----------
-    ok : bool
-        darktable completed the verification.
-    n_profiles : int
-        Profiles it found, summed over its per-model "found N profiles" lines
-        (0 when it rejected the file).
-    reported_total : int
-        Its closing "found N profiles total" figure (darktable 4.2 prints the
-        number of models there, not of profiles).
-    errors : tuple of str
-        Its error lines.
-    log : str
-        The ``[noiseprofile]`` lines of its log.
+    ``ok``: it completed the verification; ``n_profiles``: the profiles it
+    found, summed over its per-model "found N profiles" lines (0 when it
+    rejected the file; its "found N profiles total" counts models); ``errors``
+    and ``log``: its error lines and the ``[noiseprofile]`` lines of its log.
     """
 
     ok: bool
     n_profiles: int
-    reported_total: int
     errors: tuple[str, ...]
     log: str
 
 
-def darktable_verify(profile_file: PathLike, *, timeout: float = 300.0) -> DarktableVerdict:
-    """Have darktable load and verify a ``noiseprofiles.json``.
+def darktable_verify(profiles: PathLike | dict[str, Any], *,
+                     timeout: float = 300.0) -> DarktableVerdict:
+    """Have darktable load and verify a ``noiseprofiles.json`` (a file, or its document).
 
     darktable-cli exports a tiny generated PNG with ``--core --noiseprofiles
     FILE -d control`` in a throw-away configuration directory; the
@@ -87,34 +76,24 @@ def darktable_verify(profile_file: PathLike, *, timeout: float = 300.0) -> Darkt
     if exe is None:
         msg = "darktable-cli not found; install the Debian package 'darktable'"
         raise ReadError(msg)
-    src = Path(profile_file).resolve()
-    if not src.is_file():
-        msg = f"{src}: no such noise-profile file"
-        raise ReadError(msg)
-    import numpy as np
     from PIL import Image
 
     with tempfile.TemporaryDirectory(prefix="camnoise-dt-") as tmp:
         t = Path(tmp)
+        if isinstance(profiles, dict):
+            src = t / "noiseprofiles.json"
+            src.write_text(json.dumps(profiles, indent=2), encoding="utf-8")
+        else:
+            src = Path(profiles).resolve()
+            if not src.is_file():
+                msg = f"{src}: no such noise-profile file"
+                raise ReadError(msg)
         img = t / "probe.png"
         Image.fromarray(np.full((16, 16, 3), 128, np.uint8)).save(img)
-        cmd = [
-            exe,
-            str(img),
-            str(t / "out.jpg"),
-            "--core",
-            "--noiseprofiles",
-            str(src),
-            "-d",
-            "control",
-            "--configdir",
-            str(t / "config"),
-            "--cachedir",
-            str(t / "cache"),
-        ]
-        proc = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=timeout, check=False, cwd=t
-        )
+        cmd = [exe, str(img), str(t / "out.jpg"), "--core", "--noiseprofiles", str(src), "-d",
+               "control", "--configdir", str(t / "config"), "--cachedir", str(t / "cache")]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                              check=False, cwd=t)
     text = proc.stdout + proc.stderr
     lines = [ln.strip() for ln in text.splitlines() if "noiseprofile" in ln]
     log = "\n".join(lines)
@@ -122,19 +101,13 @@ def darktable_verify(profile_file: PathLike, *, timeout: float = 300.0) -> Darkt
         msg = f"darktable-cli printed no noise-profile verification (exit {proc.returncode})"
         raise ReadError(msg)
     errors = tuple(m.group(1).strip() for m in _DT_ERROR.finditer(text))
-    total = _DT_TOTAL.search(text)
     ok = bool(_DT_DONE.search(text)) and not errors
     n = sum(int(m.group(1)) for m in _DT_MODEL.finditer(text)) if ok else 0
-    return DarktableVerdict(ok, n, int(total.group(1)) if total and ok else 0, errors, log)
+    return DarktableVerdict(ok, n, errors, log)
 
 
-def write_dng_noise_profile(
-    source: PathLike,
-    dest: PathLike,
-    values: Sequence[float],
-    *,
-    protect: Sequence[PathLike] = (),
-) -> Path:
+def write_dng_noise_profile(source: PathLike, dest: PathLike, values: Sequence[float], *,
+                            protect: Sequence[PathLike] = ()) -> Path:
     """Write ``NoiseProfile`` (S0 O0 S1 O1 …) into a copy of a DNG.
 
     ``source`` is copied to a temporary file beside ``dest``, exiftool sets

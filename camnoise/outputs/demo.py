@@ -2,13 +2,14 @@
 
 Nothing here needs ``../shared/data``: the scene is generated procedurally
 (seeded), the camera response is a DoRF curve shipped inside the package's
-prior file, and the noise comes from :func:`camnoise.model.simulate.simulate_noise`.
-The single-image estimate is then compared with the exact NLF
+prior file, and the single-image estimate is compared with the exact NLF
 (:func:`camnoise.model.simulate.true_nlf`).
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,6 +18,8 @@ import numpy as np
 from camnoise._typing import RNGLike
 from camnoise._validate import as_rng
 from camnoise.errors import InvalidInputError
+from camnoise.model.crf import get_crf
+from camnoise.model.simulate import simulate_noise, true_nlf
 from camnoise.nlf import NLF
 
 __all__ = ["DEMO_CAMERA", "DemoResult", "make_scene", "nlf_errors", "run_demo"]
@@ -28,22 +31,12 @@ prior), shot-noise scale σs and independent noise σc in irradiance units, RGGB
 
 
 def make_scene(shape: tuple[int, int] = (384, 512), *, rng: RNGLike = 0) -> np.ndarray:
-    """Generate a piecewise-smooth colour test scene, float64 in [0.02, 0.98].
+    """Generate a piecewise-smooth colour scene of ``shape`` (rows, columns) >= 64 x 64.
 
     Voronoi regions, each with its own colour and a gentle linear shading,
-    overlaid with a few discs; region intensities spread over the whole
-    range so that the NLF is supported almost everywhere.
-
-    Parameters
-    ----------
-    shape : (rows, columns)
-        Size, at least 64 x 64.
-    rng : int, Generator or None
-        Seed; the same seed gives the same scene.
-
-    Returns
-    -------
-    ndarray of shape (rows, columns, 3)
+    and a few discs, their intensities spread over the whole range so that
+    the NLF is supported almost everywhere.  Returns float64 of shape
+    (rows, columns, 3) in [0.02, 0.98]; the same ``rng`` gives the same scene.
     """
     rows, cols = (int(v) for v in shape)
     if rows < 64 or cols < 64:
@@ -74,14 +67,11 @@ def make_scene(shape: tuple[int, int] = (384, 512), *, rng: RNGLike = 0) -> np.n
 
 
 def nlf_errors(estimate: NLF, truth: NLF) -> dict[str, Any]:
-    """Error of an estimate against the true NLF, per channel (normalized units).
+    """Error of an estimate against the true NLF, per channel name (normalized units).
 
-    Returns
-    -------
-    dict
-        ``rms`` and ``max`` over all 256 bins (the paper's Table 1 measure),
-        ``rms_valid`` and ``rel_valid`` (mean |est − true| / true) over the
-        bins the estimate supports, per channel name.
+    ``rms`` and ``max`` over all 256 bins (the paper's Table 1 measure),
+    ``rms_valid``, ``rel_valid`` (mean |est − true| / true) and
+    ``valid_bins`` over the bins the estimate supports.
     """
     if estimate.channels != truth.channels:
         msg = f"channels differ: estimate {estimate.channels}, truth {truth.channels}"
@@ -105,18 +95,9 @@ def nlf_errors(estimate: NLF, truth: NLF) -> dict[str, Any]:
 class DemoResult:
     """What :func:`run_demo` produced.
 
-    Attributes
-    ----------
-    clean, noisy : ndarray of shape (M, N, 3)
-        The generated scene and the simulated camera's image, in [0, 1].
-    truth, estimate : NLF
-        The exact NLF of the simulated camera and the single-image estimate.
-    errors : dict
-        :func:`nlf_errors` of the estimate.
-    camera : dict
-        The simulated camera's parameters (CRF row and name, σs, σc...).
-    timings : dict
-        Seconds per step.
+    The scene and the camera's image (M, N, 3) in [0, 1], the exact NLF and
+    the estimate, :func:`nlf_errors`, the camera's parameters (CRF row and
+    name, σs, σc...) and seconds per step.
     """
 
     clean: np.ndarray
@@ -128,54 +109,26 @@ class DemoResult:
     timings: dict[str, float] = field(default_factory=dict)
 
 
-def run_demo(
-    *,
-    rng: RNGLike = 0,
-    shape: tuple[int, int] = (384, 512),
-    camera: dict[str, Any] | None = None,
-    estimate: Any = None,
-    progress: Any = None,
-) -> DemoResult:
+def run_demo(estimate: Callable[..., NLF], *, rng: RNGLike = 0,
+             shape: tuple[int, int] = (384, 512), camera: dict[str, Any] | None = None,
+             progress: Callable[[str], Any] | None = None) -> DemoResult:
     """Generate the scene, simulate the camera, estimate the NLF and compare with the truth.
 
-    Parameters
-    ----------
-    rng : int, Generator or None
-        Seed for the scene, the noise and the estimator.
-    shape : (rows, columns)
-        Scene size.
-    camera : dict, optional
-        Overrides of :data:`DEMO_CAMERA`.
-    estimate : callable, optional
-        ``estimate(image, rng=...) -> NLF``; default
-        :func:`camnoise.single.estimate.estimate_nlf`.
-    progress : callable, optional
-        Called with a short message after each of the three steps.
-
-    Returns
-    -------
-    DemoResult
+    ``estimate(image, rng=...) -> NLF`` is e.g. :func:`camnoise.estimate_nlf`;
+    ``rng`` seeds the scene, the noise and the estimator; ``camera`` overrides
+    :data:`DEMO_CAMERA`; ``progress`` is called with a message after each step.
     """
-    import time
-
-    from camnoise.model import crf as _crf
-    from camnoise.model import simulate
-
-    if estimate is None:
-        from camnoise.single.estimate import estimate_nlf as estimate
     cam = {**DEMO_CAMERA, **(camera or {})}
     gen = as_rng(rng)
-    t: dict[str, float] = {}
     t0 = time.perf_counter()
-    curve = _crf.get_crf(cam["crf"])
+    curve = get_crf(cam["crf"])
     clean = make_scene(shape, rng=gen)
     if progress:
         progress("scene generated")
-    noisy = simulate.simulate_noise(clean, crf=curve, sigma_s=cam["sigma_s"],
-                                    sigma_c=cam["sigma_c"], demosaic=cam["demosaic"],
-                                    quantize=cam["quantize"], rng=gen)
-    truth = simulate.true_nlf(curve, cam["sigma_s"], cam["sigma_c"], demosaic=cam["demosaic"])
-    t["simulate"] = time.perf_counter() - t0
+    noisy = simulate_noise(clean, crf=curve, sigma_s=cam["sigma_s"], sigma_c=cam["sigma_c"],
+                           demosaic=cam["demosaic"], quantize=cam["quantize"], rng=gen)
+    truth = true_nlf(curve, cam["sigma_s"], cam["sigma_c"], demosaic=cam["demosaic"])
+    t = {"simulate": time.perf_counter() - t0}
     if progress:
         progress("camera simulated")
     t0 = time.perf_counter()

@@ -1,34 +1,24 @@
 """Camera-profile exports: Adobe DNG ``NoiseProfile`` and darktable ``noiseprofiles.json``.
 
-Both formats describe raw sensor noise with a signal-dependent Gaussian
-(Poisson–Gaussian) model of the variance, linear in the signal::
+Both formats model raw sensor noise with a variance linear in the signal::
 
     DNG NoiseProfile (tag 51041):  N(x)² = S · x + O   per colour plane
     darktable noiseprofiles.json:  σ²(x) = a · x + b   per channel R, G, B
 
 where ``x`` is the *linear* raw signal normalized to [0, 1] (black level
-subtracted, divided by white − black) and the noise is in the same units.
-The fits here take a :class:`~camnoise.nlf.StackNLF` measured from a raw stack
-or calibration session (whose intensities are already in those units) and fit
-the line to the per-bin variance ``σ²`` by weighted least squares.
-
-Only bins that are valid, well populated (``count >= min_count``) and
-unsaturated (below ``max_intensity``, and not part of the variance collapse
-near clipping, removed by iterative outlier rejection) enter the fit.  Each
-fit reports its residual.
+subtracted, divided by white − black), the units of a
+:class:`~camnoise.nlf.StackNLF` measured from a raw stack.  The line is fitted
+to the per-bin variance σ² of the valid, well-populated (``count >=
+min_count``), unsaturated bins by weighted least squares.
 
 Notes
 -----
-The weights follow the sampling variance of a pooled variance estimate: a bin
-of ``n`` pixels from ``N`` frames has ``n (N − 1)`` degrees of freedom, so
-``Var(σ̂²) ≈ 2 m² / (n (N − 1))`` for model value ``m``; the fit is iterated
-with the model values (IRLS).  Without ``n_frames`` only relative weights are
-known and the reduced χ² is not reported.
-
-CFA sites of the same colour (the two greens of an RGGB mosaic) are pooled
-into one plane, as the DNG ``ColorPlanes`` and darktable's three channels
-expect.  A monochrome stack gives one DNG plane; for darktable, whose format
-requires three channels, its fit is repeated for R, G and B.
+A bin of ``n`` pixels from ``N`` frames has ``n (N − 1)`` degrees of freedom,
+so ``Var(σ̂²) ≈ 2 m² / (n (N − 1))`` for model value ``m``: the weights, with
+the fit iterated on the model values (IRLS).  Without ``n_frames`` only
+relative weights are known and the reduced χ² is not reported.  CFA sites of
+one colour (the two greens of RGGB) are pooled into one plane; a monochrome
+stack gives one DNG plane, and its fit is repeated for darktable's R, G, B.
 
 References
 ----------
@@ -75,19 +65,13 @@ class VarianceFit:
 
     Attributes
     ----------
-    plane : str
-        Plane (colour) name.
-    channels : tuple of str
-        The stack channels (CFA sites) pooled into this plane.
-    slope, offset : float
-        S (DNG) / a (darktable), and O / b; variance per unit signal and
-        variance at zero signal, normalized units.
-    slope_se, offset_se : float
-        Standard errors of slope and offset.
-    n_bins : int
-        Bins used in the fit.
-    rejected_bins : int
-        Eligible bins removed as outliers (saturation, clipping, defects).
+    plane, channels : str, tuple of str
+        Plane (colour) name and the stack channels (CFA sites) pooled into it.
+    slope, offset, slope_se, offset_se : float
+        S (DNG) or a (darktable), O or b, and their standard errors: variance
+        per unit signal and at zero signal, normalized units.
+    n_bins, rejected_bins : int
+        Bins used, and eligible bins removed as outliers (saturation, defects).
     intensity_range : tuple of float
         Lowest and highest bin centre used.
     rel_residual_rms : float
@@ -111,10 +95,6 @@ class VarianceFit:
     chi2_reduced: float | None
     offset_clamped: bool = False
 
-    def variance(self, x: Any) -> np.ndarray:
-        """Fitted variance at linear normalized signal ``x``."""
-        return self.slope * np.asarray(x, dtype=np.float64) + self.offset
-
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict."""
         return jsonable(self.__dict__)
@@ -122,23 +102,13 @@ class VarianceFit:
 
 @dataclass(frozen=True)
 class DNGNoiseProfile:
-    """DNG ``NoiseProfile``: one (S, O) pair per colour plane.
-
-    Attributes
-    ----------
-    planes : tuple of VarianceFit
-        In DNG ``ColorPlanes`` order (R, G, B for an RGB CFA; one plane for
-        monochrome).
-    """
+    """DNG ``NoiseProfile``: one (S, O) fit per colour plane, in ``ColorPlanes`` order."""
 
     planes: tuple[VarianceFit, ...]
 
     def tag_values(self) -> tuple[float, ...]:
         """Return the tag's doubles ``S0, O0, S1, O1, ...`` (count 2 × ColorPlanes)."""
-        out: list[float] = []
-        for p in self.planes:
-            out += [float(p.slope), float(p.offset)]
-        return tuple(out)
+        return tuple(float(v) for p in self.planes for v in (p.slope, p.offset))
 
     def exiftool_argument(self) -> str:
         """Return the value as ``exiftool -NoiseProfile=...`` accepts it (space separated)."""
@@ -146,33 +116,20 @@ class DNGNoiseProfile:
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict with the tag values and the fits."""
-        return {
-            "tag": "NoiseProfile",
-            "tag_id": 51041,
-            "model": "N(x)^2 = S*x + O, x linear raw normalized to [0, 1]",
-            "planes": [p.plane for p in self.planes],
-            "values": list(self.tag_values()),
-            "fits": [p.to_dict() for p in self.planes],
-        }
+        return {"tag": "NoiseProfile", "tag_id": 51041,
+                "model": "N(x)^2 = S*x + O, x linear raw normalized to [0, 1]",
+                "planes": [p.plane for p in self.planes], "values": list(self.tag_values()),
+                "fits": [p.to_dict() for p in self.planes]}
 
 
 @dataclass(frozen=True)
 class DarktableProfile:
     """One darktable noise profile with the fits it came from.
 
-    Attributes
-    ----------
-    maker, model : str
-        Camera maker and model exactly as darktable matches them (EXIF maker
-        substring, model string).
-    name : str
-        Profile name, e.g. ``"EOS 5D iso 800"``.
-    iso : float
-        ISO speed.
-    fits : tuple of VarianceFit
-        R, G, B.
-    comment : str
-        Free text stored next to the model.
+    ``maker`` and ``model`` as darktable matches them (EXIF maker substring,
+    model string), the profile ``name`` (e.g. ``"EOS 5D iso 800"``), the
+    ``iso``, the R, G, B ``fits``, a ``comment`` stored next to the model and
+    ``notes`` on how the fits were made.
     """
 
     maker: str
@@ -186,12 +143,8 @@ class DarktableProfile:
     def entry(self) -> dict[str, Any]:
         """Return the profile entry: ``{"name", "iso", "a": [3], "b": [3]}``."""
         iso: float | int = int(self.iso) if float(self.iso).is_integer() else float(self.iso)
-        return {
-            "name": self.name,
-            "iso": iso,
-            "a": [float(f.slope) for f in self.fits],
-            "b": [float(f.offset) for f in self.fits],
-        }
+        return {"name": self.name, "iso": iso, "a": [float(f.slope) for f in self.fits],
+                "b": [float(f.offset) for f in self.fits]}
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict with the entry and the fits."""
@@ -210,8 +163,7 @@ def _wls_line(x: np.ndarray, y: np.ndarray, w: np.ndarray, *, through_zero: bool
         return s, 0.0, np.array([[1.0 / sw, 0.0], [0.0, 0.0]])
     A = np.stack([x, np.ones_like(x)], axis=1)
     AtW = A.T * w
-    M = AtW @ A
-    cov = np.linalg.inv(M)
+    cov = np.linalg.inv(AtW @ A)
     s, o = cov @ (AtW @ y)
     return float(s), float(o), cov
 
@@ -245,17 +197,10 @@ def _below_saturation(x: np.ndarray, sigma: np.ndarray, ok: np.ndarray) -> np.nd
     return out
 
 
-def fit_variance_line(
-    stack: StackNLF,
-    channels: Sequence[int | str] | None = None,
-    *,
-    min_count: int = 1000,
-    min_intensity: float = 0.0,
-    max_intensity: float = 0.9,
-    clip: float = 5.0,
-    nonnegative_offset: bool = False,
-    plane: str | None = None,
-) -> VarianceFit:
+def fit_variance_line(stack: StackNLF, channels: Sequence[int | str] | None = None, *,
+                      min_count: int = 1000, min_intensity: float = 0.0,
+                      max_intensity: float = 0.9, clip: float = 5.0,
+                      nonnegative_offset: bool = False, plane: str | None = None) -> VarianceFit:
     """Fit ``σ² = slope · x + offset`` to a stack measurement's bins.
 
     Parameters
@@ -265,13 +210,13 @@ def fit_variance_line(
     channels : sequence of int or str, optional
         Channels (CFA sites) pooled into this fit; all when omitted.
     min_count : int
-        Minimum pixels per bin ("well populated").
+        Minimum pixels per bin.
     min_intensity, max_intensity : float
-        Bin-centre range admitted (``max_intensity`` keeps away from
-        saturation; the outlier rejection removes any collapse below it).
+        Bin-centre range admitted (the outlier rejection and the variance
+        peak remove any collapse towards saturation below it).
     clip : float
-        Bins whose standardized residual exceeds ``clip`` are rejected and the
-        fit repeated (at most half of the bins are rejected).
+        Bins whose standardized residual exceeds this are rejected, one at a
+        time and refitting, down to half of the bins.
     nonnegative_offset : bool
         Refit through the origin when the offset comes out negative.
     plane : str, optional
@@ -286,7 +231,7 @@ def fit_variance_line(
     InvalidInputError
         Not a StackNLF, unknown channel, or bad limits.
     EstimationError
-        Fewer than 3 usable bins, or an intensity span too short to fit.
+        Fewer than 3 usable bins, or a span under 0.05 of the range.
     """
     if not isinstance(stack, StackNLF):
         msg = f"expected a StackNLF (from a raw stack or session), got {type(stack).__name__}"
@@ -295,49 +240,32 @@ def fit_variance_line(
         msg = (f"need 0 <= min_intensity < max_intensity <= 1, got {min_intensity} and "
                f"{max_intensity}")
         raise InvalidInputError(msg)
-    names = list(stack.channels)
-    if channels is None:
-        idx = list(range(len(names)))
-    else:
-        idx = []
-        for c in channels:
-            if isinstance(c, str):
-                if c not in names:
-                    msg = f"unknown channel {c!r}; this stack has {tuple(names)}"
-                    raise InvalidInputError(msg)
-                idx.append(names.index(c))
-            else:
-                if not 0 <= int(c) < len(names):
-                    msg = f"channel index {c} out of range for {len(names)} channel(s)"
-                    raise InvalidInputError(msg)
-                idx.append(int(c))
+    names = tuple(stack.channels)
+    given = [names.index(c) if c in names else c for c in channels or range(len(names))]
+    if not all(isinstance(i, int) and 0 <= i < len(names) for i in given):
+        msg = f"unknown channel in {channels!r}; this stack has {names}"
+        raise InvalidInputError(msg)
+    idx = [int(i) for i in given]
     used_names = tuple(names[i] for i in idx)
     pname = plane or (_plane_of(used_names[0]) if used_names else "?")
     xs, ys, ns = [], [], []
     sat_drop = 0
     for i in idx:
-        sig = np.asarray(stack.sigma[i], dtype=np.float64)
-        cnt = np.asarray(stack.count[i], dtype=np.float64)
-        ok = (
-            stack.valid[i] & np.isfinite(sig) & (sig > 0) & (cnt >= min_count)
-            & (stack.intensity >= min_intensity) & (stack.intensity <= max_intensity)
-        )
+        sig, cnt = stack.sigma[i], stack.count[i].astype(np.float64)
+        ok = (stack.valid[i] & np.isfinite(sig) & (sig > 0) & (cnt >= min_count)
+              & (stack.intensity >= min_intensity) & (stack.intensity <= max_intensity))
         sat_drop += int(ok.sum())
         ok &= _below_saturation(stack.intensity, sig, ok)
         sat_drop -= int(ok.sum())
         xs.append(stack.intensity[ok])
         ys.append(sig[ok] ** 2)
         ns.append(cnt[ok])
-    x = np.concatenate(xs) if xs else np.empty(0)
-    y = np.concatenate(ys) if ys else np.empty(0)
-    n = np.concatenate(ns) if ns else np.empty(0)
+    x, y, n = (np.concatenate(v) if v else np.empty(0) for v in (xs, ys, ns))
     if x.size < 3 or np.ptp(x) < 0.05:
-        msg = (
-            f"plane {pname}: only {x.size} usable bins (valid, count >= {min_count}, "
-            f"{min_intensity} <= I <= {max_intensity}) spanning {np.ptp(x) if x.size else 0:.3f}; "
-            "need at least 3 bins over 0.05 of the range -- use more frames, more illumination "
-            "levels, or lower min_count"
-        )
+        msg = (f"plane {pname}: only {x.size} usable bins (valid, count >= {min_count}, "
+               f"{min_intensity} <= I <= {max_intensity}) spanning "
+               f"{np.ptp(x) if x.size else 0:.3f}; need at least 3 bins over 0.05 of the range "
+               "-- use more frames, more illumination levels, or lower min_count")
         raise EstimationError(msg)
     dof_frames = max(stack.n_frames - 1, 0)
     nu = n * (dof_frames if dof_frames > 0 else 1.0)
@@ -383,20 +311,12 @@ def fit_variance_line(
     else:
         scale = max(chi2 or 1.0, 1.0)
     se = np.sqrt(np.maximum(np.diag(cov) * scale, 0.0))
-    return VarianceFit(
-        plane=pname,
-        channels=used_names,
-        slope=s,
-        offset=o,
-        slope_se=float(se[0]),
-        offset_se=float(se[1]),
-        n_bins=int(keep.sum()),
-        rejected_bins=int((~keep).sum()) + sat_drop,
-        intensity_range=(float(x[keep].min()), float(x[keep].max())),
-        rel_residual_rms=float(np.sqrt(np.mean(rel**2))),
-        chi2_reduced=chi2,
-        offset_clamped=clamped,
-    )
+    return VarianceFit(plane=pname, channels=used_names, slope=s, offset=o,
+                       slope_se=float(se[0]), offset_se=float(se[1]), n_bins=int(keep.sum()),
+                       rejected_bins=int((~keep).sum()) + sat_drop,
+                       intensity_range=(float(x[keep].min()), float(x[keep].max())),
+                       rel_residual_rms=float(np.sqrt(np.mean(rel**2))), chi2_reduced=chi2,
+                       offset_clamped=clamped)
 
 
 def _group_planes(stack: StackNLF) -> list[tuple[str, list[int]]]:
@@ -411,21 +331,10 @@ def _group_planes(stack: StackNLF) -> list[tuple[str, list[int]]]:
 def dng_noise_profile(stack: StackNLF, **fit_options: Any) -> DNGNoiseProfile:
     """Fit a DNG ``NoiseProfile`` (per colour plane ``N(x)² = S·x + O``) from a raw stack.
 
-    Parameters
-    ----------
-    stack : StackNLF
-        Stack measurement of linear raw data (normalized units); CFA sites of
-        the same colour are pooled.
-    **fit_options
-        Passed to :func:`fit_variance_line` (``min_count``, ``max_intensity``,
-        ...).  ``nonnegative_offset`` defaults to True: the DNG model is
-        a variance, so a negative O (which would make N imaginary at black)
-        is replaced by a fit through the origin.
-
-    Returns
-    -------
-    DNGNoiseProfile
-        Planes in R, G, B order for an RGB CFA, one plane for monochrome.
+    CFA sites of one colour are pooled; the planes come in R, G, B order (one
+    for monochrome).  ``fit_options`` go to :func:`fit_variance_line`, with
+    ``nonnegative_offset`` True by default: a negative O would make N
+    imaginary at black.
     """
     fit_options.setdefault("nonnegative_offset", True)
     fits = tuple(fit_variance_line(stack, idx, plane=p, **fit_options)
@@ -433,70 +342,59 @@ def dng_noise_profile(stack: StackNLF, **fit_options: Any) -> DNGNoiseProfile:
     return DNGNoiseProfile(fits)
 
 
-def darktable_profile(
-    stack: StackNLF,
-    *,
-    maker: str,
-    model: str,
-    iso: float,
-    name: str | None = None,
-    comment: str = "",
-    **fit_options: Any,
-) -> DarktableProfile:
+def darktable_profile(stack: StackNLF, *, maker: str, model: str, iso: float,
+                      name: str | None = None, comment: str = "", **fit_options: Any
+                     ) -> DarktableProfile:
     """Fit a darktable noise profile (``σ² = a·x + b`` for R, G, B) from a raw stack.
 
-    Parameters
-    ----------
-    stack : StackNLF
-        Stack measurement of linear raw data (normalized units).  Its
-        channels must be R, G, B (or CFA sites of those colours), or a single
-        monochrome channel (then repeated for R, G and B, with a note).
-    maker, model : str
-        Camera maker and model as darktable reads them from EXIF.
-    iso : float
-        ISO speed (> 0).
-    name : str, optional
-        Profile name; default ``"<model> iso <iso>"`` as in darktable's file.
-    comment : str
-        Stored as the model's ``comment``.
-    **fit_options
-        Passed to :func:`fit_variance_line`.
-
-    Raises
-    ------
-    InvalidInputError
-        Empty maker/model, non-positive ISO, or channels that are neither
-        R/G/B nor one monochrome channel.
+    The stack's channels must be R, G, B (or CFA sites of those colours), or
+    one monochrome channel (its fit then repeated for R, G and B, with a
+    note).  ``maker`` and ``model`` as darktable reads them from EXIF; the
+    ``name`` defaults to ``"<model> iso <iso>"``; ``fit_options`` go to
+    :func:`fit_variance_line`.  An :class:`InvalidInputError` for an empty
+    maker/model, a non-positive ISO or other channels.
     """
     if not str(maker).strip() or not str(model).strip():
         msg = "darktable profiles need a non-empty maker and model (as in the camera's EXIF)"
         raise InvalidInputError(msg)
-    try:
-        iso_v = float(iso)
-    except (TypeError, ValueError):
-        msg = f"iso must be a number, got {iso!r}"
-        raise InvalidInputError(msg) from None
+    iso_v = float(iso) if isinstance(iso, int | float) else float("nan")
     if not np.isfinite(iso_v) or iso_v <= 0:
         msg = f"iso must be a positive number, got {iso!r}"
         raise InvalidInputError(msg)
     groups = dict(_group_planes(stack))
-    notes: list[str] = []
-    if set(groups) >= {"R", "G", "B"}:
-        fits = tuple(fit_variance_line(stack, groups[p], plane=p, **fit_options)
-                     for p in ("R", "G", "B"))
-    elif len(stack.channels) == 1:
-        f = fit_variance_line(stack, [0], plane="R", **fit_options)
-        fits = (f, dataclasses.replace(f, plane="G"), dataclasses.replace(f, plane="B"))
-        notes.append(f"monochrome stack (channel {stack.channels[0]!r}): one fit repeated for "
-                     "R, G and B")
-    else:
+    if len(stack.channels) == 1:
+        groups = {stack.channels[0]: [0]}
+    elif not {"R", "G", "B"} <= set(groups):
         msg = (f"darktable profiles need R, G and B channels (or one monochrome channel); "
                f"this stack has {tuple(stack.channels)}")
         raise InvalidInputError(msg)
-    iso_txt = f"{int(iso_v)}" if iso_v.is_integer() else f"{iso_v:g}"
+    fits, notes = rgb_fits({p: fit_variance_line(stack, idx, plane=p, **fit_options)
+                            for p, idx in groups.items()
+                            if len(groups) == 1 or p in ("R", "G", "B")})
     return DarktableProfile(maker=str(maker), model=str(model),
-                            name=name or f"{model} iso {iso_txt}", iso=iso_v, fits=fits,
-                            comment=comment, notes=tuple(notes))
+                            name=name or profile_name(model, iso_v), iso=iso_v, fits=fits,
+                            comment=comment, notes=notes)
+
+
+def rgb_fits(fits: dict[str, Any], what: str = "") -> tuple[tuple[Any, ...], tuple[str, ...]]:
+    """Return the R, G, B fits of ``fits`` (colour -> fit), or its one mono fit as R, G, B.
+
+    Returns the three fits and a note when one was repeated; raises
+    :class:`InvalidInputError` (prefixed with ``what``) for other colours.
+    """
+    if {"R", "G", "B"} <= set(fits):
+        return tuple(fits[c] for c in "RGB"), ()
+    if len(fits) == 1:
+        ((name, f),) = fits.items()
+        return (tuple(dataclasses.replace(f, plane=c) for c in "RGB"),
+                (f"monochrome ({name}): one fit repeated for R, G and B",))
+    msg = f"{what}fits for {sorted(fits)}; expected R, G, B or one channel"
+    raise InvalidInputError(msg)
+
+
+def profile_name(model: str, iso: float) -> str:
+    """Return darktable's profile name, ``"<model> iso <iso>"``."""
+    return f"{model} iso {int(iso) if float(iso).is_integer() else f'{iso:g}'}"
 
 
 def darktable_document(profiles: Sequence[DarktableProfile]) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """PNG plots of results (matplotlib with the Agg backend, imported inside the functions).
 
-Intensities and σ are in normalized units of the input's full scale ([0, 1]).
-Files are written atomically and never onto an input.
+Each plot returns the PNG bytes; given ``path`` it also writes them there,
+atomically and never over one of ``protect``.  Intensities and σ are in
+normalized units of the input's full scale ([0, 1]).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from camnoise._atomic import atomic_write_bytes
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.outputs.compare import Comparison
 from camnoise.outputs.tables import valid_ranges
 
 __all__ = [
@@ -27,17 +29,9 @@ __all__ = [
     "plot_stack_vs_single",
 ]
 
-_CHANNEL_COLOURS = {
-    "R": "#d62728",
-    "G": "#2ca02c",
-    "G1": "#2ca02c",
-    "G2": "#17becf",
-    "Gr": "#2ca02c",
-    "Gb": "#17becf",
-    "B": "#1f77b4",
-    "Y": "#333333",
-    "L": "#333333",
-}
+_CHANNEL_COLOURS = {"R": "#d62728", "G": "#2ca02c", "G1": "#2ca02c", "G2": "#17becf",
+                    "Gr": "#2ca02c", "Gb": "#17becf", "B": "#1f77b4", "Y": "#333333",
+                    "L": "#333333"}
 
 
 def _colour(name: str, i: int) -> str:
@@ -119,37 +113,14 @@ def _finish_sigma(fig: Any, axes: list[Any], path: PathLike | None,
     return _fig_bytes(fig, path, protect)
 
 
-def plot_nlf(
-    nlf: NLF | PosteriorNLF,
-    *,
-    path: PathLike | None = None,
-    truth: NLF | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-    is_truth: bool = False,
-) -> bytes:
+def plot_nlf(nlf: NLF | PosteriorNLF, *, path: PathLike | None = None, truth: NLF | None = None,
+             title: str | None = None, protect: Sequence[PathLike] = (), is_truth: bool = False
+            ) -> bytes:
     """Plot σ against intensity, one panel per channel, valid range shaded.
 
-    Parameters
-    ----------
-    nlf : NLF or PosteriorNLF
-        The curve; a posterior adds its credible band around the median.
-    path : path, optional
-        Where to write the PNG (atomically).
-    truth : NLF, optional
-        Known curve, drawn dotted (simulations).
-    title : str, optional
-        Figure title.
-    protect : sequence of paths
-        Inputs that ``path`` must not overwrite.
-    is_truth : bool
-        ``nlf`` is a known curve (a simulated camera's): drawn as "true NLF"
-        over all bins, without a valid range or extrapolated parts.
-
-    Returns
-    -------
-    bytes
-        The PNG image.
+    A posterior adds its credible band around the median; a ``truth`` is
+    drawn dotted.  With ``is_truth``, ``nlf`` is itself a known curve (a
+    simulated camera's), drawn over all bins without a valid range.
     """
     band: tuple[np.ndarray, np.ndarray] | None
     if isinstance(nlf, PosteriorNLF):
@@ -180,15 +151,9 @@ def plot_nlf(
     return _finish_sigma(fig, axes, path, protect)
 
 
-def plot_samples(
-    nlf: NLF,
-    *,
-    path: PathLike | None = None,
-    title: str | None = None,
-    envelope_bins: int = 64,
-    min_samples: int = 3,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_samples(nlf: NLF, *, path: PathLike | None = None, title: str | None = None,
+                 envelope_bins: int = 64, min_samples: int = 3, protect: Sequence[PathLike] = ()
+                ) -> bytes:
     """Plot the noise samples, their lower envelope and the fitted NLF per channel.
 
     The lower envelope is the minimum sample σ̂ per intensity bin (of
@@ -242,51 +207,23 @@ def plot_samples(
     return _fig_bytes(fig, path, protect)
 
 
-def plot_stack_vs_single(
-    stack: StackNLF,
-    single: NLF | PosteriorNLF | None = None,
-    *,
-    truth: NLF | None = None,
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
-    """Plot the stack measurement with its confidence interval, and a single-image estimate.
+def plot_stack_vs_single(stack: StackNLF, truth: NLF | None = None, *,
+                         path: PathLike | None = None, title: str | None = None,
+                         protect: Sequence[PathLike] = ()) -> bytes:
+    """Plot a stack measurement on its valid bins with its interval, and a known NLF dotted.
 
-    Parameters
-    ----------
-    stack : StackNLF
-        Ground truth from repeated exposures; drawn on its valid bins with
-        the ``lower``/``upper`` interval.
-    single : NLF or PosteriorNLF, optional
-        The single-image estimate (a posterior adds its band).
-    truth : NLF, optional
-        A known curve (simulated sessions), drawn dotted.
+    ``truth`` (simulated sessions) is matched to the stack's channels by name,
+    else by index.
     """
-    names = list(stack.channels)
-    fig, axes = _subplots(len(names), title=title)
+    fig, axes = _subplots(len(stack.channels), title=title)
     x = stack.intensity
-    for c, (ax, name) in enumerate(zip(axes, names, strict=True)):
-        col = _colour(name, c)
+    for c, (ax, name) in enumerate(zip(axes, stack.channels, strict=True)):
         v = stack.valid[c] & np.isfinite(stack.sigma[c])
-        lo = np.where(v, stack.lower[c], np.nan)
-        hi = np.where(v, stack.upper[c], np.nan)
+        lo, hi = (np.where(v, y[c], np.nan) for y in (stack.lower, stack.upper))
         ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0,
                         label=f"stack {100 * stack.confidence:.0f}% CI")
         ax.plot(x, np.where(v, stack.sigma[c], np.nan), "k.", ms=2.5,
                 label=f"stack ({stack.n_frames} frames)")
-        if single is not None:
-            base = single.map if isinstance(single, PosteriorNLF) else single
-            sc = base.channel_index(name) if name in base.channels else (
-                c if c < base.n_channels else None)
-            if sc is not None:
-                if isinstance(single, PosteriorNLF):
-                    ax.fill_between(x, single.lower[sc], single.upper[sc], color=col, alpha=0.25,
-                                    lw=0, label="single-image band")
-                    curve = single.median[sc]
-                else:
-                    curve = base.sigma[sc]
-                _split_plot(ax, base.intensity, curve, base.valid[sc], col, "single image")
         if truth is not None:
             tc = truth.channel_index(name) if name in truth.channels else (
                 c if c < truth.n_channels else None)
@@ -296,15 +233,9 @@ def plot_stack_vs_single(
     return _finish_sigma(fig, axes, path, protect)
 
 
-def plot_repeatability(
-    nlfs: Sequence[NLF],
-    labels: Sequence[str],
-    *,
-    outliers: Sequence[int] = (),
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_repeatability(nlfs: Sequence[NLF], labels: Sequence[str], *, outliers: Sequence[int] = (),
+                       path: PathLike | None = None, title: str | None = None,
+                       protect: Sequence[PathLike] = ()) -> bytes:
     """Overlay the NLFs of several shots per channel; outlying shots drawn dashed in red."""
     if not nlfs:
         msg = "plot_repeatability needs at least one NLF"
@@ -327,24 +258,16 @@ def plot_repeatability(
     return _fig_bytes(fig, path, protect)
 
 
-def _band_label(cmp: Any, p: int) -> str:
+def _band_label(cmp: Comparison, p: int) -> str:
     """Legend of the single-image band: its credibility and the reference bins inside it."""
-    cred = getattr(cmp, "credibility", None)
-    inside = getattr(cmp, "inside", None)
-    label = "single-image band" if cred is None else f"single-image {100 * cred:.0f} % band"
-    if inside is not None and np.isfinite(inside[p]):
-        label += f" ({100 * float(inside[p]):.0f} % of reference bins inside)"
+    label = f"single-image {100 * (cmp.credibility or 0):.0f} % band"
+    if cmp.inside is not None and np.isfinite(cmp.inside[p]):
+        label += f" ({100 * float(cmp.inside[p]):.0f} % of reference bins inside)"
     return label
 
 
-def plot_comparison(
-    cmp: Any,
-    *,
-    truth: NLF | None = None,
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
+def plot_comparison(cmp: Comparison, *, truth: NLF | None = None, path: PathLike | None = None,
+                    title: str | None = None, protect: Sequence[PathLike] = ()) -> bytes:
     """Plot a comparison, one panel per matched channel pair (the paper's Fig. 7d).
 
     Each panel shows the reference σ with its interval, the single-image
@@ -352,48 +275,32 @@ def plot_comparison(
     for a posterior, its band, labelled with the fraction of the reference's
     bins inside it; a known ``truth`` is drawn dotted.
     """
-    data = cmp.plot_data()
-    x = data["intensity"]
-    chans = data["channels"]
-    fig, axes = _subplots(len(chans), title=title)
-    for p, (ax, ch) in enumerate(zip(axes, chans, strict=True)):
-        a, b = ch["estimate_channel"], ch["stack_channel"]
+    x = cmp.intensity
+    fig, axes = _subplots(len(cmp.pairs), title=title)
+    for p, (ax, (a, b)) in enumerate(zip(axes, cmp.pairs, strict=True)):
         col = _colour(a, p)
-        lo, hi = ch["stack_ci"]
+        v = cmp.stack_valid[p]
+        lo, hi = (np.where(v, y[p], np.nan) for y in (cmp.stack_lower, cmp.stack_upper))
         if np.any(np.isfinite(hi) & (hi > lo)):
             ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0, label="reference interval")
-        ax.plot(x, ch["stack"], "k.", ms=2.5, label=f"reference {b}")
-        if ch["band"] is not None:
-            ax.fill_between(x, ch["band"][0], ch["band"][1], color=col, alpha=0.25, lw=0,
+        ax.plot(x, np.where(v, cmp.stack_sigma[p], np.nan), "k.", ms=2.5, label=f"reference {b}")
+        if cmp.lower is not None and cmp.upper is not None:
+            ax.fill_between(x, cmp.lower[p], cmp.upper[p], color=col, alpha=0.25, lw=0,
                             label=_band_label(cmp, p))
-        _split_plot(ax, x, ch["median"], ch["estimate_valid"], col, f"single image {a}")
+        _split_plot(ax, x, cmp.estimate[p], cmp.estimate_valid[p], col, f"single image {a}")
         if truth is not None and b in truth.channels:
             _plot_truth(ax, truth, truth.channel_index(b))
         _style_axis(ax, a if a == b else f"{a} vs {b}")
     return _finish_sigma(fig, axes, path, protect)
 
 
-def plot_emva(
-    emva: Any,
-    *,
-    path: PathLike | None = None,
-    title: str | None = None,
-    protect: Sequence[PathLike] = (),
-) -> bytes:
-    """Plot the EMVA 1288 figures: photon transfer and signal-to-noise ratio.
+def plot_emva(emva: Any, *, path: PathLike | None = None, title: str | None = None,
+              protect: Sequence[PathLike] = ()) -> bytes:
+    """Plot the EMVA 1288 figures of a :class:`~camnoise.stacks.emva.EMVAResult`.
 
-    Left, the photon transfer curve: temporal variance σ²_y − σ²_y.dark
-    against mean μ_y − μ_y.dark (DN), the fitted line of slope K over the
-    fit range and the saturation point.  Right, SNR against irradiance
-    (photons per pixel) on log axes, with the ideal (shot-noise only) SNR
-    √(η μ_p) for comparison.
-
-    Parameters
-    ----------
-    emva : camnoise.stacks.emva.EMVAResult
-        The measurement.
-    path, title, protect
-        As for :func:`plot_nlf`.
+    Left, photon transfer: σ²_y − σ²_y.dark against μ_y − μ_y.dark (DN) with
+    the fitted line of slope K and the saturation point.  Right, SNR against
+    irradiance (photons per pixel), with the shot-noise limit √(η μ_p).
     """
     plt = _pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.5, 3.9))
@@ -411,9 +318,8 @@ def plot_emva(
              label=f"K = {emva.K:.4g} ± {emva.K_stderr:.2g} DN/e⁻")
     ax1.axvline(emva.u_y_sat, color="C3", ls="--", lw=1.0,
                 label=f"saturation {emva.u_y_sat:.4g} DN")
-    ax1.set_xlabel("μ_y − μ_y.dark (DN)")
-    ax1.set_ylabel("σ²_y − σ²_y.dark (DN²)")
-    ax1.set_title("photon transfer")
+    ax1.set(xlabel="μ_y − μ_y.dark (DN)", ylabel="σ²_y − σ²_y.dark (DN²)",
+            title="photon transfer")
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=7, loc="best")
     photons = np.asarray(emva.photons)
@@ -422,15 +328,13 @@ def plot_emva(
     ax2.loglog(photons[ok], mu[ok] / total[ok], "o", color="C0", ms=4, label="measured SNR")
     if ok.any():
         grid = np.geomspace(float(photons[ok].min()), float(photons[ok].max()), 100)
-        eta = float(emva.quantum_efficiency)
+        eta, sd = float(emva.quantum_efficiency), float(emva.sigma_d)
         ax2.loglog(grid, np.sqrt(eta * grid), "k:", lw=1.2, label="ideal √(η μ_p)")
-        sd = float(emva.sigma_d)
-        model = eta * grid / np.sqrt(sd**2 + eta * grid)
-        ax2.loglog(grid, model, "C1-", lw=1.0, label=f"model (σ_d = {sd:.3g} e⁻)")
+        ax2.loglog(grid, eta * grid / np.sqrt(sd**2 + eta * grid), "C1-", lw=1.0,
+                   label=f"model (σ_d = {sd:.3g} e⁻)")
     ax2.axvline(emva.u_p_sat, color="C3", ls="--", lw=1.0, label="saturation")
-    ax2.set_xlabel("irradiance μ_p (photons/pixel)")
-    ax2.set_ylabel("SNR")
-    ax2.set_title("signal-to-noise ratio")
+    ax2.set(xlabel="irradiance μ_p (photons/pixel)", ylabel="SNR",
+            title="signal-to-noise ratio")
     ax2.grid(alpha=0.3, which="both")
     ax2.legend(fontsize=7, loc="best")
     return _fig_bytes(fig, path, protect)

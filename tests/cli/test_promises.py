@@ -5,6 +5,7 @@ command line and not about estimation (``fake_estimator``); stacks, the
 simulator and the readers are the real ones.
 """
 
+import importlib
 import io
 import json
 import os
@@ -16,11 +17,24 @@ import numpy as np
 import pytest
 
 from camnoise import cli
+from camnoise.cli.parser import COMMANDS
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF, bin_centers
 from camnoise.outputs import report
 from camnoise.outputs.demo import make_scene
 
 REPO = Path(__file__).resolve().parents[2]
+# Every command module now, so that the stand-ins below replace what each has imported.
+for _module, _help in COMMANDS.values():
+    importlib.import_module(f"camnoise.cli.{_module}")
+
+
+def _replace(monkeypatch, module, name, fn):
+    """Replace ``module.name`` and every camnoise module's binding of the same function."""
+    old = getattr(module, name)
+    for mod in [m for k, m in sys.modules.items() if k.startswith("camnoise") and m]:
+        for attr, value in list(vars(mod).items()):
+            if value is old:
+                monkeypatch.setattr(mod, attr, fn)
 
 
 def run(capsys, *argv):
@@ -51,8 +65,8 @@ def fake_estimator(monkeypatch):
     import camnoise.single.estimate as est
     import camnoise.single.posterior as post
 
-    monkeypatch.setattr(est, "estimate_nlf", _fake_nlf)
-    monkeypatch.setattr(post, "sample_posterior", _fake_posterior)
+    _replace(monkeypatch, est, "estimate_nlf", _fake_nlf)
+    _replace(monkeypatch, post, "sample_posterior", _fake_posterior)
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +130,7 @@ def _no_work(monkeypatch):
                       (stack, "measure_stack_nlf"), (simulate, "simulate_noise"),
                       (demo, "run_demo"), (filters, "denoise_bilateral"),
                       (filters, "detect_edges"), (report, "render_html")):
-        monkeypatch.setattr(mod, name, boom, raising=False)
+        _replace(monkeypatch, mod, name, boom)
 
 
 # --------------------------------------------------------------------------- outputs first
@@ -441,6 +455,36 @@ def test_a_session_writes_into_itself_and_says_where_it_resumes(sim, capsys, tmp
     assert not (d / ".checkpoint.npz").exists()
     again = report.load_result(d / "results" / "nlf.json")
     np.testing.assert_array_equal(first.sigma, again.sigma)
+
+
+def test_a_checkpoint_of_another_run_is_one_error_naming_no_resume(sim, capsys, tmp_path):
+    import shutil
+
+    from camnoise.errors import InvalidInputError
+    from camnoise.stacks.checkpoint import read_progress
+    from camnoise.stacks.session import load_session, measure_session
+    from camnoise.stacks.stack import StackInterrupted
+
+    d = tmp_path / "session"
+    shutil.copytree(sim, d)
+    assert read_progress(d / ".checkpoint.npz") is None
+    with pytest.raises(StackInterrupted):
+        measure_session(d, stop_after=3, write=False)
+    progress, sess = read_progress(d / ".checkpoint.npz"), load_session(d)
+    assert (progress.n_done, progress.pass_no, len(progress.frames)) == (3, 1, 3)
+    assert progress.matches(sess.frames, sess.measure)
+    assert not progress.matches(sess.frames[::-1], sess.measure)
+    with open(d / "session.toml", "a") as fh:  # other settings: another run's checkpoint
+        fh.write("\n[measure]\nconfidence = 0.9\n")
+    code, out, err = run(capsys, "stack", d, "--no-write")
+    assert code == 1
+    assert out == ""
+    assert "checkpoint of another run" in err
+    assert "--no-resume" in err
+    assert run(capsys, "stack", d, "--no-write", "--no-resume")[0] == 0
+    (d / ".checkpoint.npz").write_bytes(b"not a checkpoint")
+    with pytest.raises(InvalidInputError, match="unreadable"):
+        read_progress(d / ".checkpoint.npz")
 
 
 # --------------------------------------------------------------------------- conventions
