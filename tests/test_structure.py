@@ -17,9 +17,7 @@ REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "tools" / "check_structure.py"
 #: Checks that fail today in areas still being reworked, and where.
 #: xfail is strict: a check that starts passing fails here until it is taken off this list.
-PENDING = {
-    "function-imports": "camnoise modules imported inside functions (cli, outputs, single)",
-}
+PENDING: dict[str, str] = {}
 CHECKS = ("layers", "cycles", "function-imports", "private-imports", "doc-paths", "module-size",
           "orphans", "inspect-signature", "parameters", "tools-assign", "tools-private",
           "tools-eval", "tools-cycles")
@@ -127,7 +125,7 @@ def test_function_level_imports_only_of_heavy_optional_dependencies(tmp_path):
             class C:
                 def m(self):
                     import rawpy
-                    from scipy.special import ndtr
+                    from scipy.fft import rfft
         """,
     })
     problems = [p.split(": ", 1)[1] for p in _problems(root, "function-imports")]
@@ -136,7 +134,7 @@ def test_function_level_imports_only_of_heavy_optional_dependencies(tmp_path):
         "import scipy (not a heavy optional dependency: import it at the top of the module)",
         "from collections import OrderedDict (not a heavy optional dependency: import it at the "
         "top of the module)",
-        "from scipy.special import ndtr (not a heavy optional dependency: import it at the top "
+        "from scipy.fft import rfft (not a heavy optional dependency: import it at the top "
         "of the module)",
     ]
 

@@ -78,8 +78,12 @@ LAYERS = {"errors": 0, "nlf": 1, "model": 2, "io": 2, "single": 3, "stacks": 3, 
 TOP_LAYER = 7
 #: Third-party modules a function may import, so that importing the modules that use them
 #: stays fast (``scipy.io`` alone takes 0.4 s: it loads ``scipy.sparse``).
+#: Dependencies a function may import where it needs them: each costs start-up time or memory
+#: that most commands never use (scipy.special: 0.26 s of CPU at start-up of ``stack``,
+#: ``report`` and ``simulate``, and 16 MB of every stack's peak memory, for a few quantiles).
 HEAVY = ("cv2", "rawpy", "OpenEXR", "emcee", "matplotlib", "scipy.signal", "scipy.optimize",
-         "scipy.ndimage", "scipy.io", "dask", "distributed", "pyarrow", "astropy", "tqdm", "PIL")
+         "scipy.ndimage", "scipy.io", "scipy.special", "dask", "distributed", "pyarrow",
+         "astropy", "tqdm", "PIL")
 MAX_LINES = 800
 #: Public functions whose parameter count is bounded.
 BOUNDED_FUNCTIONS = ("estimate_nlf", "sample_posterior", "measure_stack_nlf")
