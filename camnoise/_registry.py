@@ -64,10 +64,8 @@ def parse_registry(path: PathLike, *, what: str = "registry") -> dict[str, str]:
             raise ReadError(msg)
         name, digest = parts
         if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest.lower()):
-            msg = (
-                f"{p}, line {lineno}: entry {name!r} has an invalid sha256 {digest!r} "
-                "(expected 64 hex digits)"
-            )
+            msg = (f"{p}, line {lineno}: entry {name!r} has an invalid sha256 {digest!r} "
+                   "(expected 64 hex digits)")
             raise ReadError(msg)
         if name in out:
             msg = f"{p}, line {lineno}: entry {name!r} is listed twice"

@@ -1,8 +1,6 @@
-"""Validation at the public boundary: images, stacks, random generators.
+"""Validation at the public boundary: bad input fails with a clear InvalidInputError.
 
-Every public function validates its data argument once, here, so that bad
-input fails with a clear :class:`~camnoise.errors.InvalidInputError` instead of a
-traceback from deep inside the numerics.
+Every public function validates its data argument once, here, not deep in the numerics.
 """
 
 from __future__ import annotations
@@ -29,22 +27,15 @@ def as_rng(rng: RNGLike) -> np.random.Generator:
 
 
 def image_to_float(image: np.ndarray) -> np.ndarray:
-    """Return ``image`` as float64 in normalized units of its full scale.
-
-    Integer images are divided by their dtype's maximum (uint8 by 255, uint16
-    by 65535); float images are returned as float64 unchanged.  The input is
-    never modified: a new array is always returned.
-    """
+    """Return a new float64 copy of ``image``, unsigned integers divided by their dtype's max."""
     a = np.asarray(image)
     if a.dtype == np.bool_:
         return a.astype(np.float64)
     if np.issubdtype(a.dtype, np.integer):
         info = np.iinfo(a.dtype)
         if info.min < 0:
-            msg = (
-                f"signed integer images are not supported (got {a.dtype}); "
-                "use uint8/uint16 or float"
-            )
+            msg = (f"signed integer images are not supported (got {a.dtype}); "
+                   "use uint8/uint16 or float")
             raise InvalidInputError(msg)
         return a.astype(np.float64) / float(info.max)
     if np.issubdtype(a.dtype, np.floating):
@@ -53,39 +44,11 @@ def image_to_float(image: np.ndarray) -> np.ndarray:
     raise InvalidInputError(msg)
 
 
-def check_image(
-    image: Any,
-    *,
-    name: str = "image",
-    min_size: int = 1,
-    allow_out_of_range: bool = False,
-    reject_constant: bool = False,
-) -> np.ndarray:
-    """Validate an image and return it as float64 of shape (M, N, C).
+def check_image(image: Any, *, name: str = "image", min_size: int = 1,
+                reject_constant: bool = False) -> np.ndarray:
+    """Validate an image ((M, N), (M, N, 1) or (M, N, 3); float in [0, 1] or unsigned integer).
 
-    Parameters
-    ----------
-    image : array_like of shape (M, N), (M, N, 1) or (M, N, 3)
-        Float in [0, 1], or uint8/uint16 scaled by the dtype's maximum.
-    name : str
-        Parameter name used in error messages.
-    min_size : int
-        Minimum number of rows and of columns.
-    allow_out_of_range : bool
-        Accept float values outside [0, 1] (EXR-like data).
-    reject_constant : bool
-        Raise if every pixel of every channel has the same value.
-
-    Returns
-    -------
-    ndarray of shape (M, N, C), float64
-        A new array in normalized units; the input is never modified.
-
-    Raises
-    ------
-    InvalidInputError
-        Wrong number of dimensions or channels, too small, NaN/Inf, out of
-        range, or constant when ``reject_constant``.
+    Returns a new float64 array of shape (M, N, C) in normalized units.
     """
     if image is None:
         msg = f"{name} is None; expected an array of shape (M, N) or (M, N, 3)"
@@ -94,33 +57,25 @@ def check_image(
     if a.ndim == 2:
         a = a[:, :, None]
     if a.ndim != 3 or a.shape[2] not in (1, 3):
-        msg = (
-            f"{name} must have shape (M, N), (M, N, 1) or (M, N, 3) with RGB last; "
-            f"got shape {np.shape(image)}"
-        )
+        msg = (f"{name} must have shape (M, N), (M, N, 1) or (M, N, 3) with RGB last; "
+               f"got shape {np.shape(image)}")
         raise InvalidInputError(msg)
     if a.shape[0] < min_size or a.shape[1] < min_size:
-        msg = (
-            f"{name} is too small: {a.shape[0]}x{a.shape[1]} pixels, the method needs at "
-            f"least {min_size}x{min_size}"
-        )
+        msg = (f"{name} is too small: {a.shape[0]}x{a.shape[1]} pixels, the method needs at "
+               f"least {min_size}x{min_size}")
         raise InvalidInputError(msg)
     f = image_to_float(a)
     if not np.all(np.isfinite(f)):
         bad = int(np.count_nonzero(~np.isfinite(f)))
         msg = f"{name} contains {bad} NaN or Inf values; replace or mask them first"
         raise InvalidInputError(msg)
-    if not allow_out_of_range and (f.min() < 0.0 or f.max() > 1.0):
-        msg = (
-            f"{name} has values in [{f.min():.4g}, {f.max():.4g}], expected [0, 1] "
-            "(float images are in normalized units; scale or clip first)"
-        )
+    if f.min() < 0.0 or f.max() > 1.0:
+        msg = (f"{name} has values in [{f.min():.4g}, {f.max():.4g}], expected [0, 1] "
+               "(float images are in normalized units; scale or clip first)")
         raise InvalidInputError(msg)
     if reject_constant and float(f.max() - f.min()) == 0.0:
-        msg = (
-            f"{name} is constant (every pixel is {f.flat[0]:.4g}): "
-            "it carries no noise information"
-        )
+        msg = (f"{name} is constant (every pixel is {f.flat[0]:.4g}): "
+               "it carries no noise information")
         raise InvalidInputError(msg)
     return f
 
@@ -148,32 +103,7 @@ def check_positive(value: float, name: str) -> float:
 
 
 def check_choice(name: str, value: object, choices: Iterable[Any]) -> Any:
-    """Return ``value`` if it is one of ``choices``, else raise a clear error.
-
-    Parameters
-    ----------
-    name : str
-        Parameter name used in the message.
-    value : object
-        The value given.
-    choices : iterable
-        The accepted values.
-
-    Returns
-    -------
-    object
-        ``value``, unchanged.
-
-    Raises
-    ------
-    InvalidInputError
-        ``value`` is not one of ``choices`` (the message lists them).
-
-    Examples
-    --------
-    >>> check_choice("envelope", "min", ("mixture", "min"))
-    'min'
-    """
+    """Return ``value`` if it is one of ``choices``, else raise an error that lists them."""
     options = tuple(choices)
     if isinstance(value, bool) or value not in options:
         valid = ", ".join(repr(c) for c in options)

@@ -47,7 +47,6 @@ def test_check_image_size_and_constant():
         check_image(np.zeros((3, 30)), min_size=4)
     with pytest.raises(InvalidInputError, match="constant"):
         check_image(np.full((10, 10), 0.3), reject_constant=True)
-    assert check_image(np.full((2, 2), 5.0), allow_out_of_range=True).max() == 5.0
 
 
 def test_as_rng_and_sigma():

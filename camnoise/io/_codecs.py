@@ -20,11 +20,9 @@ __all__ = ["check_nonfinite", "number_repeated", "occupied_depth", "quiet_stderr
 
 @contextlib.contextmanager
 def quiet_stderr() -> Iterator[list[str]]:
-    """Capture what C libraries (libpng, libtiff) print on file descriptor 2.
+    """Capture what C libraries (libpng, libtiff) print on descriptor 2, into the list yielded.
 
-    OpenCV's codecs print messages such as ``libpng error: ...`` straight to
-    the process's stderr; the caller's one-line error says it better.  The
-    captured text is yielded (as a list filled on exit) for that message.
+    The caller's one-line error says it better; the list is filled on exit.
     """
     captured: list[str] = []
     fd = 2  # C libraries write to descriptor 2 whatever sys.stderr is
@@ -71,13 +69,10 @@ def _png_sbit(p: Path) -> int | None:
 
 
 def occupied_depth(p: Path, vmax: int, meta: dict[str, Any]) -> int:
-    """Bit depth of 16-bit integer data read without a declared ``bit_depth``.
+    """Bit depth of 16-bit data read without a declared ``bit_depth`` (docs/cli-outputs.md).
 
-    A PNG whose ``sBIT`` chunk declares fewer significant bits and whose codes
-    all fit in them holds unscaled low-bit data: read it at that depth (with a
-    warning).  Without ``sBIT`` the data are read as 16-bit and
-    ``meta["occupied_bits"]`` records the bits the largest code needs, for the
-    caller to judge (the command line warns when it is 14 or fewer).
+    A PNG ``sBIT`` that all codes fit gives that depth (with a warning); else 16, with
+    ``meta["occupied_bits"]`` the bits the largest code needs.
     """
     sbit = _png_sbit(p) if p.suffix.lower() == ".png" else None
     if sbit is not None and 1 <= sbit < 16 and vmax <= 2**sbit - 1:
@@ -100,10 +95,8 @@ def check_nonfinite(img: np.ndarray, p: Path, policy: str, meta: dict[str, Any])
     bad = int(np.count_nonzero(~np.isfinite(img)))
     meta["n_nonfinite"] = bad
     if bad and policy == "raise":
-        msg = (
-            f"{p} contains {bad} NaN or Inf samples; pass nonfinite='keep' to read them and "
-            "mask them yourself"
-        )
+        msg = (f"{p} contains {bad} NaN or Inf samples; pass nonfinite='keep' to read them and "
+               "mask them yourself")
         raise ReadError(msg)
 
 

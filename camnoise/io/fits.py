@@ -1,8 +1,5 @@
 """FITS frames (astro and lab cameras) through ``astropy.io.fits`` (optional extra).
 
-:func:`camnoise.read_image` reads ``.fits``/``.fit``/``.fts`` files with
-:func:`decode_fits`, which returns the samples, their scale and metadata.
-
 The first HDU that holds an image is read.  Integer data keep their exact
 values: BITPIX 8 is uint8, BITPIX 16/32 with the unsigned convention
 (BZERO = 2¹⁵ / 2³¹, BSCALE = 1) become uint16/uint32 (uint32 data that fit
@@ -42,10 +39,8 @@ def _astropy_fits() -> Any:
     try:
         from astropy.io import fits
     except ImportError:
-        msg = (
-            "reading FITS needs astropy (optional): pip install 'camnoise[fits]' or "
-            "pip install astropy"
-        )
+        msg = ("reading FITS needs astropy (optional): pip install 'camnoise[fits]' or "
+               "pip install astropy")
         raise ReadError(msg) from None
     return fits
 
@@ -63,43 +58,11 @@ def _integer_data(raw: np.ndarray, bzero: float, bscale: float) -> np.ndarray | 
     return phys.astype(np.uint16 if top <= 0xFFFF else np.uint32)
 
 
-def decode_fits(
-    p: Path,
-    *,
-    bit_depth: int | None = None,
-    raw_mode: str = "cfa",
-    nonfinite: str = "raise",
-) -> tuple[np.ndarray, float, dict[str, Any]]:
-    """Decode the first image HDU of a FITS file.
+def decode_fits(p: Path, *, bit_depth: int | None = None, raw_mode: str = "cfa",
+                nonfinite: str = "raise") -> tuple[np.ndarray, float, dict[str, Any]]:
+    """Decode an existing FITS file: the samples, their scale to normalized units, metadata.
 
-    Parameters
-    ----------
-    p : Path
-        An existing file (the caller checks it and the options).
-    bit_depth : int, optional
-        Bit depth of the sensor data (normalization by ``2**bit_depth − 1``).
-    raw_mode : {"cfa", "rgb"}
-        With ``BAYERPAT``: four CFA planes (``"cfa"``), or the mosaic as one
-        channel (``"rgb"``: FITS frames are not demosaiced here).
-    nonfinite : {"raise", "keep"}
-        Float data with NaN/Inf: raise, or keep them (counted in
-        ``meta["n_nonfinite"]``).
-
-    Returns
-    -------
-    data : ndarray (M, N), (M, N, C) or CFA planes (M/2, N/2, 4)
-        uint8/uint16/uint32 samples or float64.
-    scale : float
-        Factor to normalized units (the offset is 0).
-    meta : dict
-        ``channels``, ``bit_depth``, ``clip_low``/``clip_high``, ``cfa_pattern``,
-        ``exposure``, ``iso`` where the header has them.
-
-    Raises
-    ------
-    ReadError
-        astropy missing, no image HDU, an unsupported shape, negative
-        integer samples, non-finite values, or samples above ``bit_depth``.
+    ``raw_mode="rgb"`` keeps a mosaic as one channel (FITS is not demosaiced here).
     """
     fits = _astropy_fits()
     try:
@@ -133,10 +96,8 @@ def decode_fits(
     if np.issubdtype(raw.dtype, np.integer):
         ints = _integer_data(raw, bzero, bscale)
         if ints is None and bscale == 1 and float(bzero).is_integer():
-            msg = (
-                f"cannot read {p}: negative sample values (BZERO {bzero:g}); "
-                "expected unsigned data"
-            )
+            msg = (f"cannot read {p}: negative sample values (BZERO {bzero:g}); "
+                   "expected unsigned data")
             raise ReadError(msg)
         data = ints if ints is not None else raw.astype(np.float64) * bscale + bzero
     else:
@@ -186,9 +147,8 @@ def _float_full_scale(p: Path, data: np.ndarray, header: Any, bit_depth: int | N
     raise ReadError(msg)
 
 
-def _cfa_planes(
-    p: Path, data: np.ndarray, pattern: str, header: Any
-) -> tuple[np.ndarray, tuple[str, ...]]:
+def _cfa_planes(p: Path, data: np.ndarray, pattern: str, header: Any
+                ) -> tuple[np.ndarray, tuple[str, ...]]:
     """Split a mosaic into its four CFA planes (raster order of the 2x2 pattern)."""
     if len(pattern) != 4 or set(pattern) - set("RGB"):
         msg = f"cannot read {p}: BAYERPAT {pattern!r}; expected four of R, G, B (e.g. RGGB)"

@@ -1,25 +1,16 @@
-"""Image readers: PNG/TIFF/JPEG (OpenCV), OpenEXR, camera raw (rawpy) -> :class:`Frame`.
+"""Image readers: PNG/TIFF/JPEG (OpenCV), OpenEXR, camera raw (rawpy), FITS -> :class:`Frame`.
 
-Every reader returns a :class:`Frame`: the decoded samples exactly as stored
-(``Frame.data``, e.g. uint16), the affine map to normalized units
-(``Frame.offset``, ``Frame.scale``) and metadata.  ``Frame.array`` gives the
-float64 image in normalized units of the input's full scale:
+A Frame keeps the samples as stored (so a stack streams without a float64 copy
+of every frame) and the affine map to normalized units; ``Frame.array`` is:
 
-* 8/16-bit PNG, TIFF, JPEG: ``data / (2**bit_depth - 1)`` with ``bit_depth``
-  the declared depth (e.g. 12 for 12-bit data in a 16-bit PNG) or the
-  container's (8 or 16);
+* 8/16-bit PNG, TIFF, JPEG: ``data / (2**bit_depth - 1)``, ``bit_depth`` the
+  declared depth (e.g. 12 for 12-bit data in a 16-bit PNG) or the container's;
 * camera raw: ``(data - black[site]) / (white - black[site])`` per CFA site,
   after LibRaw's linearization table (values below black stay negative);
-* float TIFF and OpenEXR: the stored values as they are (scene-referred, may
-  exceed 1).
+* float TIFF and OpenEXR: the stored values (scene-referred, may exceed 1).
 
-Keeping ``data`` in its stored dtype lets :func:`camnoise.measure_stack_nlf`
-stream a 24 MP stack without a float64 copy of every frame.
-
-The built-in readers are the plain dict :data:`READERS`; a reader plugin
-(entry-point group ``camnoise.readers``) adds a format or replaces a built-in
-(:mod:`camnoise._entrypoints`, ``docs/plugins.md``).  Heavy imports (``cv2``,
-``rawpy``, ``OpenEXR``, ``astropy``) happen inside the readers.
+The built-ins are :data:`READERS`; a reader plugin (entry-point group
+``camnoise.readers``, ``docs/plugins.md``) adds a format or replaces one.
 """
 
 from __future__ import annotations
@@ -70,11 +61,6 @@ class Frame:
         ``white_level``, ``cfa_pattern``, ``iso``, ``exposure`` (seconds) where
         the file has them, ``clip_low``/``clip_high`` (stored values that mean
         clipped), ``n_nonfinite`` for float data, ``sha256`` when requested.
-
-    Notes
-    -----
-    ``array`` (computed on first access, then cached) is float64 in normalized
-    units: [0, 1] for integer images and normalized raw data.
     """
 
     data: np.ndarray
@@ -93,10 +79,8 @@ class Frame:
         for name in ("offset", "scale"):
             v = np.array(getattr(self, name), dtype=np.float64)
             if v.ndim > 1 or (v.ndim == 1 and v.shape[0] != self.n_channels):
-                msg = (
-                    f"Frame.{name} must be a scalar or have one value per channel "
-                    f"({self.n_channels})"
-                )
+                msg = (f"Frame.{name} must be a scalar or have one value per channel "
+                       f"({self.n_channels})")
                 raise InvalidInputError(msg)
             v.flags.writeable = False
             object.__setattr__(self, name, v)
@@ -152,8 +136,7 @@ class Frame:
 
 def _default_channel_names(c: int) -> tuple[str, ...]:
     return {1: ("Y",), 3: ("R", "G", "B"), 4: ("R", "G1", "G2", "B")}.get(
-        c, tuple(f"C{i}" for i in range(c))
-    )
+        c, tuple(f"C{i}" for i in range(c)))
 
 
 def _check_path(path: PathLike) -> Path:
@@ -172,14 +155,8 @@ def _check_path(path: PathLike) -> Path:
 
 
 # --------------------------------------------------------------------------- read_image
-def read_image(
-    path: PathLike,
-    *,
-    bit_depth: int | None = None,
-    raw_mode: str = "cfa",
-    nonfinite: str = "raise",
-    sha256: bool = False,
-) -> Frame:
+def read_image(path: PathLike, *, bit_depth: int | None = None, raw_mode: str = "cfa",
+               nonfinite: str = "raise", sha256: bool = False) -> Frame:
     """Read an image file into a :class:`Frame`.
 
     Parameters
@@ -280,14 +257,8 @@ def _reader_for(p: Path) -> tuple[PluginInfo, Any]:
     return next(r for r in found if r[1] is READERS["raster"])
 
 
-def read_stack(
-    paths: Iterable[PathLike],
-    *,
-    bit_depth: int | None = None,
-    raw_mode: str = "cfa",
-    nonfinite: str = "raise",
-    sha256: bool = False,
-) -> Iterator[Frame]:
+def read_stack(paths: Iterable[PathLike], *, bit_depth: int | None = None, raw_mode: str = "cfa",
+               nonfinite: str = "raise", sha256: bool = False) -> Iterator[Frame]:
     """Read frames one at a time (a generator: never all frames in memory).
 
     Parameters
@@ -308,9 +279,8 @@ def read_stack(
         When a file cannot be read (raised when that frame is reached).
     """
     for k, path in enumerate(paths):
-        frame = read_image(
-            path, bit_depth=bit_depth, raw_mode=raw_mode, nonfinite=nonfinite, sha256=sha256
-        )
+        frame = read_image(path, bit_depth=bit_depth, raw_mode=raw_mode, nonfinite=nonfinite,
+                           sha256=sha256)
         frame.meta["index"] = k
         yield frame
 
@@ -357,11 +327,9 @@ def _read_raster(p: Path, *, bit_depth: int | None = None, nonfinite: str = "rai
             codec_messages.append(str(exc))
     if img is None:
         detail = " ".join(" ".join(codec_messages).split())
-        msg = (
-            f"cannot read {p}: not a readable image (corrupt, truncated or an unsupported "
-            "format; supported: PNG, TIFF, JPEG, EXR, camera raw)"
-            + (f"; the decoder said: {detail[:200]}" if detail else "")
-        )
+        msg = (f"cannot read {p}: not a readable image (corrupt, truncated or an unsupported "
+               "format; supported: PNG, TIFF, JPEG, EXR, camera raw)"
+               + (f"; the decoder said: {detail[:200]}" if detail else ""))
         raise ReadError(msg)
     meta: dict[str, Any] = {"path": str(p), "format": p.suffix.lower().lstrip(".") or "unknown"}
     _exif(p, meta)
@@ -392,10 +360,8 @@ def _read_raster(p: Path, *, bit_depth: int | None = None, nonfinite: str = "rai
         raise InvalidInputError(msg)
     full = float(2**depth - 1)
     if vmax > full:
-        msg = (
-            f"cannot read {p}: a sample is {vmax}, above the declared {depth}-bit full "
-            f"scale {int(full)}; check bit_depth"
-        )
+        msg = (f"cannot read {p}: a sample is {vmax}, above the declared {depth}-bit full "
+               f"scale {int(full)}; check bit_depth")
         raise ReadError(msg)
     meta.update(bit_depth=depth, container_bits=container, clip_low=0.0, clip_high=full,
                 white_level=full, black_level=0.0)
@@ -433,16 +399,12 @@ def _read_exr(p: Path, *, nonfinite: str = "raise", **_: Any) -> Frame:
     dw = header.get("dataWindow")
     disp = header.get("displayWindow")
     meta: dict[str, Any] = {
-        "path": str(p),
-        "format": "exr",
-        "channels": tuple(use),
+        "path": str(p), "format": "exr", "channels": tuple(use),
         "exr_channels": tuple(sorted(names)),
         "bit_depth": 16 if chans[use[0]].dtype == np.float16 else 32,
         "data_window": None if dw is None else [[int(v) for v in w] for w in dw],
         "display_window": None if disp is None else [[int(v) for v in w] for w in disp],
-        "clip_low": None,
-        "clip_high": None,
-    }
+        "clip_low": None, "clip_high": None}
     tiles = header.get("tiles")
     if tiles is not None:
         meta["tiled"] = True
@@ -508,10 +470,8 @@ def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
     try:
         raw = rawpy.imread(str(p))
     except (rawpy.LibRawError, OSError, ValueError) as exc:
-        msg = (
-            f"cannot read {p}: not a raw file rawpy/LibRaw can decode "
-            f"({type(exc).__name__}: {exc})"
-        )
+        msg = (f"cannot read {p}: not a raw file rawpy/LibRaw can decode "
+               f"({type(exc).__name__}: {exc})")
         raise ReadError(msg) from None
     with raw:
         meta: dict[str, Any] = {"path": str(p), "format": p.suffix.lower().lstrip(".")}
@@ -528,9 +488,8 @@ def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
         meta["raw_type"] = str(raw.raw_type)
         if raw_mode == "rgb":
             try:
-                rgb = raw.postprocess(
-                    gamma=(1, 1), no_auto_bright=True, output_bps=16, use_camera_wb=True
-                )
+                rgb = raw.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16,
+                                      use_camera_wb=True)
             except rawpy.LibRawError as exc:
                 msg = f"cannot develop {p}: {exc}"
                 raise ReadError(msg) from None
@@ -539,12 +498,10 @@ def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
             return Frame(np.array(rgb, dtype=np.uint16, copy=True), 0.0, 1.0 / 65535.0, meta)
         pattern = raw.raw_pattern
         if raw.raw_type != rawpy.RawType.Flat or pattern is None or np.shape(pattern) != (2, 2):
-            msg = (
-                f"cannot read {p} as CFA planes: it is not a 2x2 Bayer mosaic "
-                f"(raw type {raw.raw_type}, pattern "
-                f"{None if pattern is None else np.shape(pattern)}); "
-                "read it with mode='rgb'"
-            )
+            msg = (f"cannot read {p} as CFA planes: it is not a 2x2 Bayer mosaic "
+                   f"(raw type {raw.raw_type}, pattern "
+                   f"{None if pattern is None else np.shape(pattern)}); "
+                   "read it with mode='rgb'")
             raise ReadError(msg)
         sites = [int(c) for c in np.array(pattern).ravel()]
         img = np.array(raw.raw_image_visible, copy=True)  # view valid only while open
@@ -558,15 +515,9 @@ def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
     if np.any(white <= black):
         msg = f"cannot read {p}: white level {white} is not above the black levels {site_black}"
         raise ReadError(msg)
-    meta.update(
-        channels=names,
-        cfa_pattern="".join(n[0] for n in names),
-        black_level=site_black,
-        white_level=white,
-        bit_depth=int(np.ceil(np.log2(white + 1))),
-        clip_low=0.0,
-        clip_high=white,
-    )
+    meta.update(channels=names, cfa_pattern="".join(n[0] for n in names), black_level=site_black,
+                white_level=white, bit_depth=int(np.ceil(np.log2(white + 1))), clip_low=0.0,
+                clip_high=white)
     return Frame(data, black, 1.0 / (white - black), meta)
 
 

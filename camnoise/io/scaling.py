@@ -10,15 +10,10 @@ from camnoise.io.readers import Frame
 __all__ = ["scene_linear_to_unit"]
 
 
-def scene_linear_to_unit(
-    frame: Frame,
-    *,
-    scale: float | None = None,
-    exposure: float | None = None,
-    nonfinite: str = "raise",
-    white_percentile: float = 99.9,
-    cli: bool = False,
-) -> tuple[np.ndarray, list[str]]:
+def scene_linear_to_unit(frame: Frame, *, scale: float | None = None,
+                         exposure: float | None = None, nonfinite: str = "raise",
+                         white_percentile: float = 99.9, cli: bool = False
+                         ) -> tuple[np.ndarray, list[str]]:
     """Map a float (scene-linear, e.g. OpenEXR) frame onto [0, 1] for the estimators.
 
     Parameters

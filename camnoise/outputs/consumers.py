@@ -25,13 +25,8 @@ from camnoise._atomic import atomic_path, check_output_path
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError, ReadError
 
-__all__ = [
-    "DarktableVerdict",
-    "darktable_verify",
-    "find_tool",
-    "read_dng_noise_profile",
-    "write_dng_noise_profile",
-]
+__all__ = ["DarktableVerdict", "darktable_verify", "find_tool", "read_dng_noise_profile",
+           "write_dng_noise_profile"]
 
 _DT_DONE = re.compile(r"verifying noiseprofile completed")
 _DT_MODEL = re.compile(r"\[noiseprofile\] found (\d+) profiles$", re.MULTILINE)
@@ -63,14 +58,8 @@ def darktable_verify(profiles: PathLike | dict[str, Any], *,
                      timeout: float = 300.0) -> DarktableVerdict:
     """Have darktable load and verify a ``noiseprofiles.json`` (a file, or its document).
 
-    darktable-cli exports a tiny generated PNG with ``--core --noiseprofiles
-    FILE -d control`` in a throw-away configuration directory; the
-    ``[noiseprofile]`` lines of its log carry the verdict.
-
-    Raises
-    ------
-    ReadError
-        darktable-cli is not installed, or produced no verification at all.
+    darktable-cli exports a tiny PNG in a throw-away configuration directory;
+    the ``[noiseprofile]`` lines of its log carry the verdict.
     """
     exe = find_tool("darktable-cli")
     if exe is None:
@@ -108,19 +97,9 @@ def darktable_verify(profiles: PathLike | dict[str, Any], *,
 
 def write_dng_noise_profile(source: PathLike, dest: PathLike, values: Sequence[float], *,
                             protect: Sequence[PathLike] = ()) -> Path:
-    """Write ``NoiseProfile`` (S0 O0 S1 O1 …) into a copy of a DNG.
+    """Write ``NoiseProfile`` (S0 O0 S1 O1 …) into a copy of a DNG with exiftool.
 
-    ``source`` is copied to a temporary file beside ``dest``, exiftool sets
-    the tag in the copy, and the copy is renamed onto ``dest``; the source
-    is only read.
-
-    Raises
-    ------
-    InvalidInputError
-        ``dest`` is the source or a protected input, or the values are not
-        pairs of finite numbers with S > 0 and O >= 0.
-    ReadError
-        exiftool is not installed or failed.
+    The source is only read; the tagged copy is renamed onto ``dest``.
     """
     exe = _find_exiftool()
     vals = [float(v) for v in values]

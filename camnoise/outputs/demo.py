@@ -1,9 +1,7 @@
 """The ``camnoise demo`` example: a generated scene through a simulated camera of known NLF.
 
-Nothing here needs ``../shared/data``: the scene is generated procedurally
-(seeded), the camera response is a DoRF curve shipped inside the package's
-prior file, and the single-image estimate is compared with the exact NLF
-(:func:`camnoise.model.simulate.true_nlf`).
+Needs no data outside the package: the scene is procedural (seeded) and the
+response a DoRF curve shipped with the prior.
 """
 
 from __future__ import annotations
@@ -31,12 +29,10 @@ prior), shot-noise scale σs and independent noise σc in irradiance units, RGGB
 
 
 def make_scene(shape: tuple[int, int] = (384, 512), *, rng: RNGLike = 0) -> np.ndarray:
-    """Generate a piecewise-smooth colour scene of ``shape`` (rows, columns) >= 64 x 64.
+    """Piecewise-smooth colour scene (rows, columns, 3) in [0.02, 0.98], shape >= 64 x 64.
 
-    Voronoi regions, each with its own colour and a gentle linear shading,
-    and a few discs, their intensities spread over the whole range so that
-    the NLF is supported almost everywhere.  Returns float64 of shape
-    (rows, columns, 3) in [0.02, 0.98]; the same ``rng`` gives the same scene.
+    Shaded Voronoi regions and discs whose levels span the range, so the NLF is
+    supported almost everywhere.
     """
     rows, cols = (int(v) for v in shape)
     if rows < 64 or cols < 64:
@@ -67,12 +63,7 @@ def make_scene(shape: tuple[int, int] = (384, 512), *, rng: RNGLike = 0) -> np.n
 
 
 def nlf_errors(estimate: NLF, truth: NLF) -> dict[str, Any]:
-    """Error of an estimate against the true NLF, per channel name (normalized units).
-
-    ``rms`` and ``max`` over all 256 bins (the paper's Table 1 measure),
-    ``rms_valid``, ``rel_valid`` (mean |est − true| / true) and
-    ``valid_bins`` over the bins the estimate supports.
-    """
+    """Error against the true NLF per channel: over all bins, and over the supported ones."""
     if estimate.channels != truth.channels:
         msg = f"channels differ: estimate {estimate.channels}, truth {truth.channels}"
         raise InvalidInputError(msg)
@@ -93,12 +84,7 @@ def nlf_errors(estimate: NLF, truth: NLF) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class DemoResult:
-    """What :func:`run_demo` produced.
-
-    The scene and the camera's image (M, N, 3) in [0, 1], the exact NLF and
-    the estimate, :func:`nlf_errors`, the camera's parameters (CRF row and
-    name, σs, σc...) and seconds per step.
-    """
+    """What :func:`run_demo` produced (images (M, N, 3) in [0, 1]; timings in seconds)."""
 
     clean: np.ndarray
     noisy: np.ndarray
@@ -112,11 +98,9 @@ class DemoResult:
 def run_demo(estimate: Callable[..., NLF], *, rng: RNGLike = 0,
              shape: tuple[int, int] = (384, 512), camera: dict[str, Any] | None = None,
              progress: Callable[[str], Any] | None = None) -> DemoResult:
-    """Generate the scene, simulate the camera, estimate the NLF and compare with the truth.
+    """Generate the scene, simulate the camera, ``estimate(image, rng=...)`` and compare.
 
-    ``estimate(image, rng=...) -> NLF`` is e.g. :func:`camnoise.estimate_nlf`;
-    ``rng`` seeds the scene, the noise and the estimator; ``camera`` overrides
-    :data:`DEMO_CAMERA`; ``progress`` is called with a message after each step.
+    ``camera`` overrides :data:`DEMO_CAMERA`; ``progress`` gets a message per step.
     """
     cam = {**DEMO_CAMERA, **(camera or {})}
     gen = as_rng(rng)

@@ -1,24 +1,10 @@
 """Camera-profile exports: Adobe DNG ``NoiseProfile`` and darktable ``noiseprofiles.json``.
 
-Both formats model raw sensor noise with a variance linear in the signal::
-
-    DNG NoiseProfile (tag 51041):  N(x)² = S · x + O   per colour plane
-    darktable noiseprofiles.json:  σ²(x) = a · x + b   per channel R, G, B
-
-where ``x`` is the *linear* raw signal normalized to [0, 1] (black level
-subtracted, divided by white − black), the units of a
-:class:`~camnoise.nlf.StackNLF` measured from a raw stack.  The line is fitted
-to the per-bin variance σ² of the valid, well-populated (``count >=
-min_count``), unsaturated bins by weighted least squares.
-
-Notes
------
-A bin of ``n`` pixels from ``N`` frames has ``n (N − 1)`` degrees of freedom,
-so ``Var(σ̂²) ≈ 2 m² / (n (N − 1))`` for model value ``m``: the weights, with
-the fit iterated on the model values (IRLS).  Without ``n_frames`` only
-relative weights are known and the reduced χ² is not reported.  CFA sites of
-one colour (the two greens of RGGB) are pooled into one plane; a monochrome
-stack gives one DNG plane, and its fit is repeated for darktable's R, G, B.
+Both model raw noise as a variance linear in the signal: ``N(x)² = S·x + O``
+per DNG colour plane (tag 51041), ``σ²(x) = a·x + b`` per darktable channel R,
+G, B, with ``x`` the linear raw signal normalized to [0, 1] (black subtracted,
+over white − black), the units of a StackNLF from a raw stack.  CFA sites of
+one colour are pooled into one plane; a monochrome fit is repeated for R, G, B.
 
 References
 ----------
@@ -43,17 +29,9 @@ from camnoise._typing import PathLike
 from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import StackNLF, jsonable
 
-__all__ = [
-    "DARKTABLE_VERSION",
-    "DNGNoiseProfile",
-    "DarktableProfile",
-    "VarianceFit",
-    "darktable_document",
-    "darktable_profile",
-    "dng_noise_profile",
-    "fit_variance_line",
-    "write_darktable",
-]
+__all__ = ["DARKTABLE_VERSION", "DNGNoiseProfile", "DarktableProfile", "VarianceFit",
+           "darktable_document", "darktable_profile", "dng_noise_profile", "fit_variance_line",
+           "write_darktable"]
 
 DARKTABLE_VERSION = 0
 """File version darktable's ``noiseprofiles.c`` accepts (``DT_NOISE_PROFILE_VERSION``)."""
@@ -201,7 +179,7 @@ def fit_variance_line(stack: StackNLF, channels: Sequence[int | str] | None = No
                       min_count: int = 1000, min_intensity: float = 0.0,
                       max_intensity: float = 0.9, clip: float = 5.0,
                       nonnegative_offset: bool = False, plane: str | None = None) -> VarianceFit:
-    """Fit ``σ² = slope · x + offset`` to a stack measurement's bins.
+    """Fit ``σ² = slope · x + offset`` to a stack measurement's bins by weighted least squares.
 
     Parameters
     ----------
@@ -232,6 +210,12 @@ def fit_variance_line(stack: StackNLF, channels: Sequence[int | str] | None = No
         Not a StackNLF, unknown channel, or bad limits.
     EstimationError
         Fewer than 3 usable bins, or a span under 0.05 of the range.
+
+    Notes
+    -----
+    A bin of ``n`` pixels from ``N`` frames has ``Var(σ̂²) ≈ 2 m² / (n (N − 1))``
+    for model value ``m``: the weights, iterated on the model values (IRLS).
+    Without ``n_frames`` only relative weights are known (no reduced χ²).
     """
     if not isinstance(stack, StackNLF):
         msg = f"expected a StackNLF (from a raw stack or session), got {type(stack).__name__}"

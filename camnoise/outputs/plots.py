@@ -20,14 +20,8 @@ from camnoise.nlf import NLF, PosteriorNLF, StackNLF
 from camnoise.outputs.compare import Comparison
 from camnoise.outputs.tables import valid_ranges
 
-__all__ = [
-    "plot_comparison",
-    "plot_emva",
-    "plot_nlf",
-    "plot_repeatability",
-    "plot_samples",
-    "plot_stack_vs_single",
-]
+__all__ = ["plot_comparison", "plot_emva", "plot_nlf", "plot_repeatability", "plot_samples",
+           "plot_stack_vs_single"]
 
 _CHANNEL_COLOURS = {"R": "#d62728", "G": "#2ca02c", "G1": "#2ca02c", "G2": "#17becf",
                     "Gr": "#2ca02c", "Gb": "#17becf", "B": "#1f77b4", "Y": "#333333",

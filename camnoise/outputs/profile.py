@@ -1,9 +1,6 @@
-"""A camera's noise profile from a photon-transfer series: darktable and DNG.
+"""A camera's noise profile from a photon-transfer series: darktable and DNG, per ISO.
 
-:func:`camera_profile` turns the per-ISO, per-colour fits of a
-:class:`~camnoise.stacks.series.SeriesResult` into one darktable
-``noiseprofiles.json`` entry and one DNG ``NoiseProfile`` per ISO (σ²(x) =
-a·x + b, x the linear raw signal above black over ``white − black``).
+σ²(x) = a·x + b, x the linear raw signal above black over ``white − black``.
 """
 
 from __future__ import annotations
@@ -70,13 +67,9 @@ class CameraProfile:
 
 def camera_profile(colours: dict[float, dict[str, PhotonTransferFit]], *, maker: str,
                    model: str, comment: str = "") -> CameraProfile:
-    """Build darktable and DNG profiles from per-ISO colour fits.
+    """Build darktable and DNG profiles from ISO -> {colour (R, G, B or mono) -> fit}.
 
-    ``colours`` maps ISO -> {"R", "G", "B" (or one monochrome channel) ->
-    PhotonTransferFit}, e.g. :attr:`camnoise.stacks.series.SeriesResult.colours`;
-    ``maker`` and ``model`` are as in the raw files' EXIF, ``comment`` is
-    stored with the darktable model.  An :class:`InvalidInputError` for an
-    empty maker/model, no ISO, or other colours.
+    ``maker`` and ``model`` as in the raw files' EXIF.
     """
     if not str(maker).strip() or not str(model).strip() or not colours:
         msg = ("a camera profile needs the maker and model as the raw files' EXIF has them, "
@@ -98,11 +91,9 @@ def camera_profile(colours: dict[float, dict[str, PhotonTransferFit]], *, maker:
 def write_camera_profile(profile: CameraProfile, out_dir: PathLike, *,
                          dng_template: PathLike | None = None,
                          protect: Sequence[PathLike] = ()) -> list[Path]:
-    """Write ``noiseprofiles.json``, ``dng_noiseprofile.json`` and, given a DNG, tagged copies.
+    """Write ``noiseprofiles.json``, ``dng_noiseprofile.json`` and tagged DNG copies; the paths.
 
-    ``dng_template`` is copied once per ISO as ``<stem>.iso<ISO>.dng`` with the
-    ``NoiseProfile`` tag set (needs exiftool); the template is only read, and
-    nothing is written over ``protect``.  Returns the files written.
+    ``dng_template`` is copied per ISO as ``<stem>.iso<ISO>.dng`` (needs exiftool).
     """
     out = Path(out_dir)
     guard = (*protect, *(() if dng_template is None else (dng_template,)))

@@ -1,10 +1,6 @@
-"""EMVA-style report of a photon-transfer series: curves, table, figure.
+"""EMVA-style report of a photon-transfer series: table, and the standard's plots per ISO.
 
-The figure has the standard's plots per ISO: the photon-transfer curve
-(temporal variance against mean level, with the fitted line and its fit
-range), the SNR curve (mean over σ, with the model and the shot-noise
-limit), linearity (mean level against exposure time and the relative
-deviation from a line through the origin), and the fitted a and b against ISO.
+Photon transfer, SNR, linearity, and the fitted a and b against ISO.
 """
 
 from __future__ import annotations

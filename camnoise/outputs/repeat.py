@@ -1,19 +1,10 @@
 """Repeatability: shots of one camera at one setting should give the same NLF.
 
-The NLF belongs to the camera and its settings, not to the scene (Liu et al.
-2006, Fig. 8), so estimates from different shots should agree within the
-estimator's own spread.  :func:`nlf_distance` measures two NLFs on the bins
-both support; :func:`repeatability` judges every pair and shot against a
-threshold derived from the data (see ``docs/cli-outputs.md``):
-
-* with five or more shots, shot i's threshold is the one-sided ``quantile``
-  log-normal *prediction bound* ``exp(mean + t_{q, k-1} · sd · √(1 + 1/k))``
-  of the distances among the other shots (leave-one-out);
-* with 2–4 shots, the bound of split-half distances (the two halves of one
-  image, estimated apart: :func:`split_half_distances`) divided by √2, since
-  a half image carries half the noise samples.
-
-Units: σ in normalized units of full scale; relative distances are fractions.
+The NLF belongs to the camera, not the scene (Liu et al. 2006, Fig. 8), so
+every pair and shot is judged against a threshold derived from the data: a
+leave-one-out prediction bound with five or more shots, else split-half
+distances / √2 (``docs/cli-outputs.md``).  σ in normalized units; relative
+distances are fractions.
 """
 
 from __future__ import annotations
@@ -30,15 +21,8 @@ from camnoise._validate import as_rng
 from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import NLF, FrozenResult, expect_dict
 
-__all__ = [
-    "SPLITS",
-    "Repeatability",
-    "nlf_distance",
-    "repeatability",
-    "repeatability_from_images",
-    "split_half_distances",
-    "split_needed",
-]
+__all__ = ["SPLITS", "Repeatability", "nlf_distance", "repeatability",
+           "repeatability_from_images", "split_half_distances", "split_needed"]
 
 SPLITS = ("columns", "rows")
 """How an image is halved: ``columns`` = left/right halves, ``rows`` = top/bottom."""
@@ -46,35 +30,12 @@ SPLITS = ("columns", "rows")
 
 @dataclass(frozen=True, eq=False)
 class Repeatability(FrozenResult):
-    """Pairwise agreement of the NLFs of several shots.
+    """Pairwise agreement of the NLFs of n shots.
 
-    Attributes
-    ----------
-    labels : tuple of str
-        One label per shot (file names).
-    rms, relative : ndarray of shape (n, n)
-        RMS difference of σ over the bins both shots support (normalized
-        units), and RMS of the difference over the pair's mean σ; NaN where
-        fewer than ``min_bins`` bins are shared.
-    n_bins : ndarray of shape (n, n), int
-        Shared (channel, bin) cells per pair.
-    threshold, thresholds : float, ndarray of shape (n,)
-        The median of the shots' thresholds, and each shot's own.
-    threshold_source : str
-        How the thresholds were obtained.
-    reference : ndarray of shape (k,)
-        Same-camera split-half distances (relative), if any.
-    disagreeing_pairs : tuple of (int, int)
-        Pairs (i < j) whose relative distance exceeds their threshold.
-    outliers : tuple of int
-        Shots over their threshold with more than half of the shots they can
-        be compared with (needs at least 3 shots).
-    verdict, reasons : str, tuple of str
-        ``"consistent"``, ``"inconsistent"`` (an outlier, or the only pair
-        disagrees) or ``"insufficient"`` (nothing comparable, or a check that
-        could not fail), and why, with the thresholds it used.
-    nlfs : tuple of NLF
-        The compared curves.
+    ``rms`` (normalized units) and ``relative`` (over the pair's mean σ) are
+    (n, n), NaN where fewer than ``min_bins`` cells are shared; ``thresholds``
+    is each shot's, ``threshold`` their median; ``verdict`` is
+    ``"consistent"``, ``"inconsistent"`` or ``"insufficient"``, ``reasons`` why.
     """
 
     labels: tuple[str, ...]
@@ -126,11 +87,9 @@ class Repeatability(FrozenResult):
 
 # --------------------------------------------------------------------------- distances
 def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, int]:
-    """Distance of two NLFs of the same channels on the (channel, bin) cells both support.
+    """RMS of ``a - b`` and of ``(a - b) / mean`` over the shared valid cells, and their count.
 
-    Returns the RMS of ``a.sigma - b.sigma`` (normalized units), the RMS of
-    ``(a - b) / ((a + b) / 2)`` (a fraction), both NaN with fewer than
-    ``min_bins`` shared cells, and the number of shared cells.
+    Both distances are NaN with fewer than ``min_bins`` shared cells.
     """
     if not (isinstance(a, NLF) and isinstance(b, NLF)) or a.channels != b.channels:
         what = [n.channels if isinstance(n, NLF) else type(n).__name__ for n in (a, b)]
@@ -148,13 +107,9 @@ def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, in
 def split_half_distances(image: np.ndarray, *, estimate: Callable[..., NLF],
                          splits: Sequence[str] = SPLITS, min_bins: int = 8, rng: RNGLike = None,
                          **estimate_kwargs: Any) -> list[float]:
-    """Relative distances between NLF estimates of the two halves of one image.
+    """Relative distances between the NLFs ``estimate`` gives the two halves of one image.
 
-    ``estimate(half, rng=..., **estimate_kwargs) -> NLF`` is run on both
-    halves of each of ``splits`` (:data:`SPLITS`); each split with
-    ``min_bins`` shared bins gives one distance (:func:`nlf_distance`), one
-    whose halves raise :class:`~camnoise.errors.EstimationError` none.  The
-    image, (M, N) or (M, N, C), is not modified.
+    One per split of ``splits`` whose halves share ``min_bins`` cells and estimate.
     """
     gen = as_rng(rng)
     arr = np.asarray(image)
@@ -189,9 +144,8 @@ def _prediction_bound(d: np.ndarray, quantile: float, *, n_independent: int | No
                       ) -> float:
     """Prediction bound for a new draw like ``d`` (k >= 3 values).
 
-    ``n_independent`` is the number of independent values ``d`` carries: the
-    m(m-1)/2 pairwise distances among m shots carry only m - 1 degrees of
-    freedom, so the bound uses ``n = m`` values, not ``m(m-1)/2``.
+    ``n_independent``: the independent values ``d`` carries (m(m-1)/2 pairwise
+    distances among m shots carry only m - 1 degrees of freedom).
     """
     logd = np.log(np.maximum(d, 1e-12))
     k = logd.size if n_independent is None else max(min(int(n_independent), logd.size), 2)
@@ -228,10 +182,7 @@ def _distance_matrices(nlfs: Sequence[NLF], min_bins: int
 
 
 def _leave_one_out_bounds(rel: np.ndarray, quantile: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each shot's bound from the pairs not involving it (``n_independent = n - 1``), O(n²).
-
-    Returns the bounds and the number of distances each used.
-    """
+    """Each shot's bound from the pairs not involving it, and how many distances it used."""
     n = rel.shape[0]
     fin = np.triu(np.ones((n, n), bool), 1) & np.isfinite(rel)
     logd = np.where(fin, np.log(np.maximum(np.where(fin, rel, 1.0), 1e-12)), 0.0)
@@ -254,42 +205,13 @@ def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
                   reference: Iterable[float] | None = None, threshold: float | None = None,
                   quantile: float = 0.95, min_bins: int = 8, min_loo: int = 6,
                   max_threshold: float = 0.5) -> Repeatability:
-    """Pairwise distances, disagreeing pairs and shots, and a verdict.
+    """Judge the NLFs of several shots: pairwise distances, disagreeing pairs, outliers.
 
-    Parameters
-    ----------
-    nlfs : sequence of NLF
-        One estimate per shot of one camera and setting (for the images, see
-        :func:`repeatability_from_images`).
-    labels : sequence of str, optional
-        Shot names; default ``"0"``, ``"1"``...
-    reference : iterable of float, optional
-        At least 3 same-camera split-half distances (:func:`split_half_distances`).
-    threshold : float, optional
-        A relative distance given directly (overrides the derived ones).
-    quantile : float
-        Level of the prediction bounds, in (0, 1).
-    min_bins : int
-        Minimum shared cells for a pair to be compared.
-    min_loo : int
-        Shot i's threshold is the leave-one-out bound when the other shots
-        give at least this many distances (n >= 5 for 6), else the reference's.
-    max_threshold : float
-        A derived threshold above this means no shot could be found to
-        differ: the verdict is then ``"insufficient"``.
-
-    Returns
-    -------
-    Repeatability
-        A shot is an outlier when it exceeds its own threshold with more than
-        half of the shots it can be compared with; a pair disagrees when its
-        distance exceeds the smaller of the two shots' thresholds.
-
-    Raises
-    ------
-    InvalidInputError
-        Not NLFs, no threshold (neither ``threshold``, enough shots nor a
-        ``reference``), bad labels or quantile.
+    A shot's threshold is ``threshold`` if given, else the leave-one-out bound
+    when the others give ``min_loo`` distances, else the bound of the split-half
+    ``reference`` (>= 3 distances).  An outlier exceeds its threshold with over
+    half of the shots it can be compared with; a derived threshold above
+    ``max_threshold`` gives ``"insufficient"``.
     """
     nlfs = list(nlfs)
     if not all(isinstance(x, NLF) for x in nlfs):
@@ -389,35 +311,11 @@ def repeatability_from_images(images: Sequence[np.ndarray], *, estimate: Callabl
                               min_bins: int = 8, min_loo: int = 6, max_threshold: float = 0.5,
                               rng: RNGLike = None, progress: Callable[[str], None] | None = None,
                               **estimate_kwargs: Any) -> Repeatability:
-    """Estimate each shot's NLF, the split-half reference if needed, and judge repeatability.
+    """Estimate each shot's NLF (and split halves when too few shots), then :func:`repeatability`.
 
-    Parameters
-    ----------
-    images : sequence of ndarray or Frame
-        Shots of one camera at one setting (float in [0, 1] or uint8/uint16).
-    estimate : callable
-        ``estimate(image, rng=..., **estimate_kwargs) -> NLF``, e.g.
-        :func:`camnoise.estimate_nlf`.
-    splits : sequence of str, optional
-        Halvings for the split-half reference (:data:`SPLITS`); default both
-        when there are too few shots for leave-one-out (:func:`split_needed`).
-    labels, quantile, min_bins, min_loo, max_threshold
-        See :func:`repeatability`.
-    rng : int, Generator or None
-        Seeds every estimate; the same seed gives the same result.
-    progress : callable, optional
-        Called with a short message after each image's estimates.
-
-    Returns
-    -------
-    Repeatability
-
-    Raises
-    ------
-    InvalidInputError
-        Fewer than two images.
-    EstimationError
-        The halves gave fewer than 3 reference distances.
+    ``estimate(image, rng=..., **estimate_kwargs) -> NLF``; ``progress`` is
+    called with a message after each image.  An EstimationError when the halves
+    give fewer than 3 reference distances.
     """
     if len(images) < 2:
         msg = f"repeatability needs at least two shots, got {len(images)}"

@@ -18,17 +18,8 @@ from camnoise.outputs.compare import Comparison
 from camnoise.outputs.repeat import Repeatability
 from camnoise.single.confidence import confidence_lines
 
-__all__ = [
-    "format_comparison",
-    "format_nlf_table",
-    "format_repeatability",
-    "format_stack_table",
-    "format_summary_table",
-    "summary_csv",
-    "summary_lines",
-    "summary_rows",
-    "valid_ranges",
-]
+__all__ = ["format_comparison", "format_nlf_table", "format_repeatability", "format_stack_table",
+           "format_summary_table", "summary_csv", "summary_lines", "summary_rows", "valid_ranges"]
 
 
 # --------------------------------------------------------------------------- text
@@ -213,13 +204,9 @@ def format_repeatability(rep: Repeatability, *, title: str | None = None) -> str
 
 
 def summary_rows(entries: Sequence[tuple[str, NLF | PosteriorNLF]]) -> list[dict[str, Any]]:
-    """One summary row per (image name, result): a dict of ``image``, ``result``.
+    """One summary row per (image name, result): span of the supported bins, σ median and max.
 
-    The keys that follow are ``method``, ``valid_bins`` (bins supported by
-    data in any channel), ``valid_from`` and ``valid_to`` (their intensity
-    span, ``None`` without support), then per channel ``sigma_median_<ch>``
-    and ``sigma_max_<ch>``: the median and maximum of σ (a posterior's
-    median) over the channel's supported bins, normalized units.
+    σ (a posterior's median) over each channel's supported bins, normalized units.
     """
     rows: list[dict[str, Any]] = []
     for name, res in entries:
