@@ -5,10 +5,8 @@ from a single image by Bayesian MAP (Liu, Freeman, Szeliski & Kang, CVPR 2006),
 measure ground-truth NLFs from exposure stacks, and sample the posterior for
 credible bands.
 
-``__all__`` is the top-level API; ``docs/api.md`` lists it with the public
-modules.  The functions and options are imported on first use, which keeps
-``import camnoise`` at about a quarter of the time of importing them all
-(SciPy and the estimator load only when used).
+``__all__`` is the top-level API (``docs/api.md``); the functions and options
+are imported on first use, so that ``import camnoise`` stays light.
 """
 
 from __future__ import annotations
@@ -44,31 +42,11 @@ _LAZY = {
 }
 
 __all__ = [
-    "NLF",
-    "CamnoiseError",
-    "CamnoiseWarning",
-    "EstimateOptions",
-    "EstimationError",
-    "Frame",
-    "InvalidInputError",
-    "PosteriorNLF",
-    "PosteriorOptions",
-    "ReadError",
-    "StackMismatchError",
-    "StackNLF",
-    "StackOptions",
-    "__version__",
-    "compare",
-    "denoise_bilateral",
-    "detect_edges",
-    "estimate_nlf",
-    "load_prior",
-    "measure_session",
-    "measure_stack_nlf",
-    "read_image",
-    "read_raw",
-    "read_stack",
-    "sample_posterior",
+    "NLF", "CamnoiseError", "CamnoiseWarning", "EstimateOptions", "EstimationError", "Frame",
+    "InvalidInputError", "PosteriorNLF", "PosteriorOptions", "ReadError", "StackMismatchError",
+    "StackNLF", "StackOptions", "__version__", "compare", "denoise_bilateral", "detect_edges",
+    "estimate_nlf", "load_prior", "measure_session", "measure_stack_nlf", "read_image",
+    "read_raw", "read_stack", "sample_posterior",
 ]
 
 __getattr__, __dir__ = lazy_attributes(__name__, _LAZY)

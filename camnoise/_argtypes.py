@@ -1,8 +1,6 @@
 """Argparse ``type=`` converters shared by the CLI and the batch subcommand.
 
-Each takes the option's text and returns the parsed value, or raises
-:class:`argparse.ArgumentTypeError` with a message saying what was expected
-and what was given (argparse turns it into a usage error).
+Each raises :class:`argparse.ArgumentTypeError` saying what was expected and given.
 """
 
 from __future__ import annotations

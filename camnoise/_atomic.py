@@ -1,12 +1,8 @@
 """Atomic file writes: a temporary file in the destination directory, then ``os.replace``.
 
-A reader never sees a half-written output, and an interrupted write leaves the
-previous file (if any) intact. Outputs are checked against the inputs they must
-not replace *before* anything is created: paths are compared after resolving
-symlinks and ``..`` (``nosuch/../in.png`` is ``in.png``), and by device and
-inode where both files exist (hard links). The written file gets the mode a
-plain ``open()`` would give it (the umask), or keeps the mode of the file it
-replaces.
+A reader never sees a half-written output; an interrupted write leaves the old
+file intact.  Outputs are checked against the inputs they must not replace
+before anything is created.
 """
 
 from __future__ import annotations
@@ -23,22 +19,14 @@ from typing import Any
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 
-__all__ = [
-    "atomic_path",
-    "atomic_write_bytes",
-    "atomic_write_json",
-    "atomic_write_text",
-    "check_output_path",
-    "same_file",
-]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_json", "atomic_write_text",
+           "check_output_path", "same_file"]
 
 
 def same_file(a: PathLike, b: PathLike) -> bool:
-    """Return True if ``a`` and ``b`` name the same file, existing or not.
+    """Whether ``a`` and ``b`` name one file: resolved paths equal, or (both existing) one inode.
 
-    Both paths are resolved (symlinks followed, ``..`` applied to what the
-    earlier components resolve to) and compared; where both exist, their device
-    and inode are compared too, so a hard link counts as the same file.
+    ``nosuch/../in.png`` is ``in.png``; a hard link counts as the same file.
     """
     ra, rb = os.path.realpath(os.fspath(a)), os.path.realpath(os.fspath(b))
     if os.path.normcase(ra) == os.path.normcase(rb):
@@ -51,26 +39,7 @@ def same_file(a: PathLike, b: PathLike) -> bool:
 
 
 def check_output_path(path: PathLike, protect: Iterable[PathLike] = ()) -> Path:
-    """Raise if ``path`` would replace one of ``protect``; create nothing.
-
-    Parameters
-    ----------
-    path : str or Path
-        Intended output file.
-    protect : iterable of paths
-        Inputs that must never be overwritten.
-
-    Returns
-    -------
-    Path
-        ``path`` as a :class:`~pathlib.Path`.
-
-    Raises
-    ------
-    InvalidInputError
-        If ``path`` is, or resolves to, one of the protected files, or is an
-        existing directory.
-    """
+    """Return ``path`` as a Path; InvalidInputError if it is one of ``protect`` or a directory."""
     dest = Path(path)
     for p in protect:
         if same_file(p, dest):
@@ -98,14 +67,7 @@ def _new_file_mode(dest: Path) -> int:
 def atomic_path(path: PathLike, *, protect: Iterable[PathLike] = ()) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``.
 
-    Parameters
-    ----------
-    path : str or Path
-        Final destination.
-    protect : iterable of paths
-        Inputs that must never be overwritten; writing onto one raises
-        :class:`~camnoise.errors.InvalidInputError` before any directory or
-        file is created.
+    Onto one of ``protect`` raises InvalidInputError before anything is created.
     """
     dest = check_output_path(path, tuple(protect))
     dest.parent.mkdir(parents=True, exist_ok=True)

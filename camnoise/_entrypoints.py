@@ -1,12 +1,8 @@
 """Plugins: camnoise's built-ins, and the entry points that add to or override them.
 
-Each kind of plugin has a plain dict of built-ins in the module that uses it
-(readers: :data:`camnoise.io.readers.READERS`; estimators and exporters:
-:data:`camnoise.plugins.ESTIMATORS`, :data:`camnoise.plugins.EXPORTERS`).  An
-installed distribution's entry point in the kind's group (:data:`GROUPS`)
-adds a plugin, or replaces the built-in of the same name.  Entry points are
-read the first time a plugin is asked for, never at ``import camnoise``, and a
-plugin's module is imported only when that plugin is used or listed.
+Each kind has a dict of built-ins in the module that uses it; an entry point in
+the kind's group (:data:`GROUPS`) adds a plugin or replaces the built-in of its
+name.  Entry points are read when a plugin is first asked for, never at import.
 """
 
 from __future__ import annotations
@@ -139,14 +135,7 @@ def names(kind: str, builtins: Mapping[str, Any]) -> list[str]:
 def find(kind: str, name: str, builtins: Mapping[str, Any]) -> tuple[PluginInfo, Any]:
     """Return the info and object of plugin ``name``: an entry point's, else the built-in.
 
-    An entry point that fails to load while a built-in of its name exists
-    gives a :class:`~camnoise.errors.CamnoiseWarning` and the built-in.
-
-    Raises
-    ------
-    PluginError
-        No such plugin, or it fails to import, declares a newer API or is not
-        of its kind.
+    A broken entry point with a built-in of its name warns and gives the built-in.
     """
     eps = _entry_points(_kind(kind))
     if name in eps:
@@ -165,10 +154,7 @@ def find(kind: str, name: str, builtins: Mapping[str, Any]) -> tuple[PluginInfo,
 
 
 def infos(kind: str, builtins: Mapping[str, Any]) -> list[PluginInfo]:
-    """Every plugin of ``kind``, each loaded to say whether it works, by name.
-
-    An installed plugin that replaces a built-in is the one listed.
-    """
+    """Every plugin of ``kind`` by name (an installed one over its built-in), each loaded."""
     out = []
     eps = _entry_points(_kind(kind))
     for name in names(kind, builtins):
@@ -187,11 +173,7 @@ def infos(kind: str, builtins: Mapping[str, Any]) -> list[PluginInfo]:
 
 
 def usable(kind: str, builtins: Mapping[str, Any]) -> list[tuple[PluginInfo, Any]]:
-    """Return the plugins of ``kind`` that load: installed ones first, then the built-ins.
-
-    A plugin that fails to load is left out (:func:`infos` reports it), and
-    the built-in it would have replaced stays.
-    """
+    """Return the plugins of ``kind`` that load: installed ones first, then the built-ins."""
     out = []
     for name, (_, info) in _entry_points(_kind(kind)).items():
         try:

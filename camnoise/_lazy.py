@@ -18,17 +18,9 @@ __all__ = ["lazy_attributes"]
 def lazy_attributes(
     package: str, table: Mapping[str, str], *, extra: str | None = None,
 ) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
-    """Return the ``__getattr__`` and ``__dir__`` of a package with lazy names.
+    """Return the ``__getattr__`` and ``__dir__`` of a package whose ``table`` maps name -> module.
 
-    Parameters
-    ----------
-    package : str
-        The package's ``__name__``.
-    table : mapping of str to str
-        Public name → the module that defines it.  A name is imported on first
-        use and then kept in the package's namespace.
-    extra : str, optional
-        The pip extra the modules need: an ImportError then says how to install it.
+    A name is imported on first use and kept; ``extra`` names the pip extra to suggest.
     """
 
     def __getattr__(name: str) -> Any:

@@ -27,25 +27,9 @@ def sha256_file(path: PathLike, *, chunk: int = 1 << 20) -> str:
 
 
 def parse_registry(path: PathLike, *, what: str = "registry") -> dict[str, str]:
-    """Parse a pooch-format registry: one ``name sha256`` per line, ``#`` comments.
+    """Entry name -> lower-case sha256 of a registry (``name sha256`` lines, ``#`` comments).
 
-    Parameters
-    ----------
-    path : str or Path
-        The registry file.
-    what : str
-        What the file is, for error messages (``"registry"``, ``"manifest"``).
-
-    Returns
-    -------
-    dict
-        Entry name to lower-case hex digest.
-
-    Raises
-    ------
-    ReadError
-        The file is missing or unreadable, or a line is malformed or repeated
-        (the message names the file, the line number and the entry).
+    ReadError, naming the file (``what`` it is) and line, for a bad or repeated line.
     """
     p = Path(path)
     try:

@@ -9,15 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = [
-    "CamnoiseError",
-    "CamnoiseWarning",
-    "EstimationError",
-    "InvalidInputError",
-    "PluginError",
-    "ReadError",
-    "StackMismatchError",
-]
+__all__ = ["CamnoiseError", "CamnoiseWarning", "EstimationError", "InvalidInputError",
+           "PluginError", "ReadError", "StackMismatchError"]
 
 
 class CamnoiseError(Exception):

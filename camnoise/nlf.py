@@ -1,20 +1,10 @@
 """Shared frozen result types: :class:`NLF`, :class:`NoiseSamples`, :class:`StackNLF`, ...
 
-Every pipeline module imports its types from here::
-
-    Frame -> NoiseSamples -> NLF -> PosteriorNLF ;  frames -> StackNLF
-
-Each type checks its shapes, its grid and its dtypes on construction (an
-:class:`~camnoise.errors.InvalidInputError` says which field is wrong), so
-code that takes one needs not check them again.
-
-Units
------
-Intensities and noise standard deviations are in normalized units of the
-input's full scale: [0, 1] for 8/16-bit images and for raw data after
-black/white-level normalization.  Every NLF lives on the same grid of
-``N_BINS = 256`` bins with centres ``(k + 0.5) / 256``, so curves from the MAP
-estimate, the posterior and a stack measurement compare bin for bin.
+Each type checks its shapes, grid and dtypes on construction (an
+InvalidInputError names the field).  Intensities and σ are in normalized units
+of the input's full scale ([0, 1]; raw data after black/white normalization),
+and every NLF lives on one grid of ``N_BINS = 256`` bins with centres
+``(k + 0.5) / 256``, so MAP, posterior and stack curves compare bin for bin.
 """
 
 from __future__ import annotations
@@ -29,20 +19,8 @@ import numpy as np
 
 from camnoise.errors import InvalidInputError
 
-__all__ = [
-    "NLF",
-    "N_BINS",
-    "RESULT_TYPES",
-    "SCHEMA_VERSION",
-    "FrozenResult",
-    "NoiseSamples",
-    "PosteriorNLF",
-    "StackNLF",
-    "bin_centers",
-    "bin_index",
-    "expect_dict",
-    "jsonable",
-]
+__all__ = ["NLF", "N_BINS", "RESULT_TYPES", "SCHEMA_VERSION", "FrozenResult", "NoiseSamples",
+           "PosteriorNLF", "StackNLF", "bin_centers", "bin_index", "expect_dict", "jsonable"]
 
 N_BINS = 256
 SCHEMA_VERSION = 1
@@ -75,7 +53,6 @@ _GRID = bin_centers()
 _GRID.flags.writeable = False
 
 
-# --------------------------------------------------------------------------- helpers
 def jsonable(value: Any) -> Any:
     """Convert ``value`` for :func:`json.dumps` with ``allow_nan=False``.
 
@@ -225,7 +202,6 @@ class FrozenResult:
         return cls.from_dict(json.loads(text))
 
 
-# --------------------------------------------------------------------------- types
 @dataclass(frozen=True, eq=False)
 class NoiseSamples(FrozenResult):
     """Noise samples from piecewise-smooth segments (Liu et al. 2006, §4.1).

@@ -51,7 +51,6 @@ class Output:
     error: str | None = None
 
 
-# --------------------------------------------------------------------------- context
 class Context:
     """One run of a command: its arguments, streams and the paths outputs must not replace."""
 

@@ -37,7 +37,6 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
                     help="output bit depth (default 8)")
 
 
-# --------------------------------------------------------------------------- simulate
 def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``camnoise simulate``."""
     path = Path(args.image)

@@ -65,7 +65,6 @@ def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> N
         parser.error(f"stack --darktable needs {', '.join(missing)}")
 
 
-# --------------------------------------------------------------------------- sources
 @dataclasses.dataclass
 class Source:
     """What a stack argument names, resolved before any work.
@@ -162,7 +161,6 @@ def _say_where_it_resumes(session: Session, ctx: Context) -> None:
              f"{second} (pass --no-resume to start over)")
 
 
-# --------------------------------------------------------------------------- stack
 def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``camnoise stack``."""
     src = source([Path(p) for p in args.inputs], ctx)

@@ -154,7 +154,6 @@ def _check_path(path: PathLike) -> Path:
     return p
 
 
-# --------------------------------------------------------------------------- read_image
 def read_image(path: PathLike, *, bit_depth: int | None = None, raw_mode: str = "cfa",
                nonfinite: str = "raise", sha256: bool = False) -> Frame:
     """Read an image file into a :class:`Frame`.
@@ -285,7 +284,6 @@ def read_stack(paths: Iterable[PathLike], *, bit_depth: int | None = None, raw_m
         yield frame
 
 
-# --------------------------------------------------------------------------- raster
 _EXIF_SUFFIXES = frozenset({".jpg", ".jpeg", ".tif", ".tiff"})
 
 
@@ -368,7 +366,6 @@ def _read_raster(p: Path, *, bit_depth: int | None = None, nonfinite: str = "rai
     return Frame(img, 0.0, 1.0 / full, meta)
 
 
-# --------------------------------------------------------------------------- OpenEXR
 def _read_exr(p: Path, *, nonfinite: str = "raise", **_: Any) -> Frame:
     """OpenEXR (half or float; RGB, Y or one channel), scene-referred values as stored."""
     import OpenEXR
@@ -415,7 +412,6 @@ def _read_exr(p: Path, *, nonfinite: str = "raise", **_: Any) -> Frame:
     return Frame(img, 0.0, 1.0, meta)
 
 
-# --------------------------------------------------------------------------- camera raw
 def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Frame:
     """Read a camera raw file with rawpy, as CFA planes or developed linear RGB.
 
@@ -521,7 +517,6 @@ def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
     return Frame(data, black, 1.0 / (white - black), meta)
 
 
-# --------------------------------------------------------------------------- FITS
 def _read_fits(p: Path, *, bit_depth: int | None = None, raw_mode: str = "cfa",
                nonfinite: str = "raise") -> Frame:
     """FITS frames (first image HDU) through astropy, the optional ``fits`` extra."""

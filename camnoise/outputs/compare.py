@@ -126,7 +126,6 @@ class Comparison(FrozenResult):
                 for p, (a, b) in enumerate(self.pairs)}
 
 
-# --------------------------------------------------------------------------- pairing
 def pair_channels(est: tuple[str, ...], ref: tuple[str, ...],
                   channel_map: Mapping[Any, Any] | None = None
                   ) -> tuple[list[tuple[int, int]], str]:
@@ -179,7 +178,6 @@ def pair_channels(est: tuple[str, ...], ref: tuple[str, ...],
     raise InvalidInputError(msg)
 
 
-# --------------------------------------------------------------------------- metrics
 def metrics(estimate: np.ndarray, ref: np.ndarray, ref_lower: np.ndarray,
             ref_upper: np.ndarray, count: np.ndarray, mask: np.ndarray,
             band: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
@@ -239,7 +237,6 @@ def metrics(estimate: np.ndarray, ref: np.ndarray, ref_lower: np.ndarray,
     return out
 
 
-# --------------------------------------------------------------------------- verdict
 def verdict(summary: dict[str, Any], *, has_band: bool, min_bins: int = 8,
             agree: float = 0.15, disagree: float = 0.30, min_inside: float = 0.5
             ) -> tuple[str, list[str]]:
@@ -278,7 +275,6 @@ def verdict(summary: dict[str, Any], *, has_band: bool, min_bins: int = 8,
     return "disagree", reasons
 
 
-# --------------------------------------------------------------------------- compare
 def reference_from_nlf(nlf: NLF) -> StackNLF:
     """Wrap a known NLF (e.g. a simulated camera's truth) as an exact reference.
 

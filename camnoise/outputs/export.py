@@ -131,7 +131,6 @@ class DarktableProfile:
                 "notes": list(self.notes)}
 
 
-# --------------------------------------------------------------------------- fitting
 def _wls_line(x: np.ndarray, y: np.ndarray, w: np.ndarray, *, through_zero: bool
               ) -> tuple[float, float, np.ndarray]:
     """Weighted least squares y = s x + o; returns (s, o, covariance)."""

@@ -16,7 +16,6 @@ from camnoise._version import __version__
 __all__ = ["Figure", "Section", "render_html"]
 
 
-# --------------------------------------------------------------------------- HTML
 @dataclass(frozen=True)
 class Figure:
     """A PNG image for an HTML report."""

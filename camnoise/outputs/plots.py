@@ -32,7 +32,6 @@ def _colour(name: str, i: int) -> str:
     return _CHANNEL_COLOURS.get(name, f"C{i % 10}")
 
 
-# --------------------------------------------------------------------------- plots
 def _pyplot() -> Any:
     import matplotlib
 

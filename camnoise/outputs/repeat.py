@@ -85,7 +85,6 @@ class Repeatability(FrozenResult):
         return dataclasses.replace(super().from_dict({**data, "nlfs": ()}), nlfs=tuple(curves))
 
 
-# --------------------------------------------------------------------------- distances
 def nlf_distance(a: NLF, b: NLF, *, min_bins: int = 8) -> tuple[float, float, int]:
     """RMS of ``a - b`` and of ``(a - b) / mean`` over the shared valid cells, and their count.
 
@@ -132,7 +131,6 @@ def split_half_distances(image: np.ndarray, *, estimate: Callable[..., NLF],
     return out
 
 
-# --------------------------------------------------------------------------- verdict
 def _bound(mean: Any, sd: Any, k: Any, quantile: float) -> Any:
     """One-sided log-normal prediction bound ``exp(mean + t_{q, k-1} sd √(1 + 1/k))``."""
     from scipy.special import stdtrit  # t quantile (what stats.t.ppf calls); 16 MB: when needed

@@ -62,7 +62,6 @@ _TYPES: dict[str, Any] = {**RESULT_TYPES, "Comparison": Comparison,
                           "Repeatability": Repeatability}
 
 
-# --------------------------------------------------------------------------- JSON
 def file_sha256(path: PathLike) -> str:
     """Return the hexadecimal SHA-256 of a file's bytes (:class:`ReadError` if unreadable)."""
     try:
@@ -163,7 +162,6 @@ def encode_draws(draws: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-# --------------------------------------------------------------------------- images
 #: Output image formats by file suffix: (format name, OpenCV extension, bit depths).
 _IMAGE_FORMATS: dict[str, tuple[str, str, tuple[int, ...]]] = {
     ".png": ("png", ".png", (8, 16)),
@@ -231,7 +229,6 @@ def encode_png(image: np.ndarray, *, bits: int = 8) -> bytes:
     return encode_image(image, "png", bits=bits)
 
 
-# --------------------------------------------------------------------------- reading back
 def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, Any]]:
     """Load every result a JSON file camnoise wrote holds, whatever its kind.
 

@@ -22,7 +22,6 @@ __all__ = ["format_comparison", "format_nlf_table", "format_repeatability", "for
            "format_summary_table", "summary_csv", "summary_lines", "summary_rows", "valid_ranges"]
 
 
-# --------------------------------------------------------------------------- text
 def valid_ranges(valid: np.ndarray, intensity: np.ndarray) -> list[tuple[float, float]]:
     """Return the runs of True bins as (low, high) intensity intervals.
 

@@ -1,12 +1,9 @@
 """Estimator and exporter plugins: camnoise's own, and those installed by entry point.
 
-The built-ins are plain dicts, :data:`ESTIMATORS` (``liu2006``) and
-:data:`EXPORTERS` (``darktable``, ``dng``); the readers' is
-:data:`camnoise.io.readers.READERS`.  An entry point ``NAME = module:object`` in
-the group ``camnoise.estimators``, ``camnoise.readers`` or ``camnoise.exporters``
-adds a plugin or replaces the built-in of its name.  What a plugin object
-provides, and how a failing one is reported (:class:`PluginError`, naming it and
-its package), is in ``docs/plugins.md``.
+The built-ins are :data:`ESTIMATORS` (``liu2006``) and :data:`EXPORTERS`
+(``darktable``, ``dng``); an entry point ``NAME = module:object`` in the group
+``camnoise.estimators``, ``camnoise.readers`` or ``camnoise.exporters`` adds a
+plugin or replaces the built-in of its name (``docs/plugins.md``).
 """
 
 from __future__ import annotations
@@ -28,31 +25,16 @@ from camnoise.nlf import NLF, PosteriorNLF, StackNLF
 from camnoise.outputs import export
 from camnoise.single import estimate, posterior
 
-__all__ = [
-    "ESTIMATORS",
-    "EXPORTERS",
-    "GROUPS",
-    "PLUGIN_API_VERSION",
-    "RESULT_KINDS",
-    "PluginError",
-    "PluginInfo",
-    "clear_cache",
-    "get_estimator",
-    "get_exporter",
-    "list_plugins",
-    "names",
-    "result_kind",
-    "run_estimator",
-    "run_exporter",
-    "run_posterior",
-]
+__all__ = ["ESTIMATORS", "EXPORTERS", "GROUPS", "PLUGIN_API_VERSION", "RESULT_KINDS",
+           "PluginError", "PluginInfo", "clear_cache", "get_estimator", "get_exporter",
+           "list_plugins", "names", "result_kind", "run_estimator", "run_exporter",
+           "run_posterior"]
 
 #: Result kinds an exporter may declare: a stack measurement, a single-image
 #: NLF, or an already fitted camera profile (e.g. a ``DarktableProfile``).
 RESULT_KINDS = ("StackNLF", "NLF", "profile")
 
 
-# --------------------------------------------------------------------------- built-ins
 def _liu2006(image: Any, /, *, rng: RNGLike = None, options: Any = None) -> NLF:
     return estimate.estimate_nlf(image, rng=rng, options=options)
 
@@ -113,7 +95,6 @@ EXPORTERS: dict[str, Builtin] = {
 _BUILTINS = {"estimator": ESTIMATORS, "reader": READERS, "exporter": EXPORTERS}
 
 
-# --------------------------------------------------------------------------- lookup
 def names(kind: str) -> list[str]:
     """Names of the plugins of ``kind`` (``"estimator"``, ``"reader"``, ``"exporter"``)."""
     return _entrypoints.names(kind, _BUILTINS.get(kind, {}))
