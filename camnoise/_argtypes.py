@@ -12,8 +12,6 @@ from typing import TypeVar
 
 _T = TypeVar("_T")
 
-_INF = float("inf")
-
 
 def _convert(text: str, conv: Callable[[str], _T], expected: str) -> _T:
     try:
@@ -46,7 +44,7 @@ def finite_float(text: str) -> float:
 def nonneg_float(text: str) -> float:
     """Parse a finite number >= 0."""
     v = _convert(text, float, "a number")
-    _require(v >= 0 and v != _INF, text, "a finite number >= 0")
+    _require(v >= 0 and math.isfinite(v), text, "a finite number >= 0")
     return v
 
 

@@ -25,10 +25,7 @@ IMAGE_SUFFIXES = frozenset({".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".
 
 
 def read(ctx: Context, path: Path) -> np.ndarray:
-    """Read an image for the single-image commands: in [0, 1], developed RGB if raw.
-
-    Notes of the scaling (white point, clipping) are shown with the result.
-    """
+    """Read an image for the single-image commands: in [0, 1], developed RGB if raw."""
     args = ctx.args
     with about(path):
         frame = read_image(path, bit_depth=args.bit_depth, raw_mode="rgb", nonfinite="keep")
@@ -140,10 +137,8 @@ def add_command(subparsers: Any, name: str, help_: str, run: Command, *, out: bo
                 check: UsageCheck | None = None) -> argparse.ArgumentParser:
     """Add sub-command ``name`` with the shared options; ``run(args, ctx)`` executes it.
 
-    ``out`` adds the output and input options (``--out``, ``--no-write``,
-    ``--bit-depth``, scene-linear scaling), ``raw_cfa`` ``--raw-mode`` (stacks
-    of raw frames), ``estimator`` ``--components`` and ``--method``;
-    ``check(args, parser)`` runs after parsing and may call ``parser.error``.
+    ``out``: output and input options; ``raw_cfa``: ``--raw-mode``; ``estimator``:
+    ``--components`` and ``--method``.
     """
     parents = [common_options()]
     if out:

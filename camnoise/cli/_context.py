@@ -1,11 +1,9 @@
 """The run of a command: its context (streams, protected paths), its output, its parser.
 
-A command checks its planned outputs (:meth:`Context.plan`), does its work by
-calling the library, and returns :meth:`Context.emit` of an :class:`Output`:
-the one place where files are written and the result (a text table, or the
-JSON document with ``--json``) is printed.  Results go to stdout; progress
-bars, notes, warnings and errors to stderr.  Outputs are written atomically
-and never onto an input.  This module stays light: ``camnoise --help`` loads it.
+A command checks its planned outputs (:meth:`Context.plan`), calls the library,
+and returns :meth:`Context.emit` of an :class:`Output`, the one place where files
+are written (atomically, never onto an input) and the result printed.  Results
+go to stdout, messages to stderr.  This module stays light: ``--help`` loads it.
 """
 
 from __future__ import annotations
@@ -37,12 +35,7 @@ Content = bytes | str | dict[str, Any] | Callable[[Path, tuple[Path, ...]], Any]
 
 @dataclass
 class Output:
-    """What a command produced.
-
-    The ``document`` that ``--json`` prints, the ``text`` printed otherwise,
-    the ``files`` to write (path -> :data:`Content`, in order), the exit
-    ``status`` and an ``error`` line printed after them.
-    """
+    """What a command produced: the ``--json`` document, else the text; the files, in order."""
 
     document: dict[str, Any]
     text: str
@@ -150,10 +143,7 @@ class Context:
 
 
 def _check_writable_dir(d: Path, flag: str) -> None:
-    """Raise unless files can be created in ``d`` (made later if missing); create nothing.
-
-    A probe file is made in the nearest existing ancestor and removed at once.
-    """
+    """Raise unless files can be created in ``d`` (a probe in its nearest existing ancestor)."""
     probe_dir = d
     while not probe_dir.exists() and probe_dir.parent != probe_dir:
         probe_dir = probe_dir.parent

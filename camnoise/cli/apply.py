@@ -11,12 +11,12 @@ from camnoise.cli._common import add_command, read
 from camnoise.cli._context import Context, Output, about
 from camnoise.outputs import report
 
-__all__ = ["add_parser", "run_denoise", "run_edges"]
+__all__ = ["add_parser", "run_filter"]
 
 
 def add_parser(subparsers: Any, name: str, help_: str) -> None:
     """Add ``denoise`` or ``edges`` (``name``) to the top-level parser's sub-commands."""
-    a = add_command(subparsers, name, help_, run_denoise if name == "denoise" else run_edges)
+    a = add_command(subparsers, name, help_, run_filter)
     a.add_argument("image", metavar="IMAGE")
     a.add_argument("--nlf", metavar="JSON",
                    help="NLF from 'camnoise estimate' or 'stack' (default: estimate it)")
@@ -32,17 +32,9 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
                             "read literally)")
 
 
-def run_denoise(args: argparse.Namespace, ctx: Context) -> int:
-    """Run ``camnoise denoise``."""
-    return _run(args, ctx, "denoised")
-
-
-def run_edges(args: argparse.Namespace, ctx: Context) -> int:
-    """Run ``camnoise edges``."""
-    return _run(args, ctx, "edges")
-
-
-def _run(args: argparse.Namespace, ctx: Context, which: str) -> int:
+def run_filter(args: argparse.Namespace, ctx: Context) -> int:
+    """Run ``camnoise denoise`` or ``camnoise edges``."""
+    which = "denoised" if args.command == "denoise" else "edges"
     path = Path(args.image)
     nlf_path = Path(args.nlf) if args.nlf else None
     ctx.protect += [path] if nlf_path is None else [path, nlf_path]

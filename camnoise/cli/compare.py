@@ -31,7 +31,6 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     add_stack_options(c)
 
 
-
 def _channel_map(text: str) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
     for item in text.split(","):
@@ -41,7 +40,6 @@ def _channel_map(text: str) -> dict[str, list[str]]:
             raise argparse.ArgumentTypeError(msg)
         out.setdefault(a.strip(), []).append(b.strip())
     return out
-
 
 
 def run_compare(args: argparse.Namespace, ctx: Context) -> int:

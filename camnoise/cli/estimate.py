@@ -10,13 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from camnoise._argtypes import fraction
-from camnoise.cli._common import (
-    DEFAULT_METHOD,
-    add_command,
-    expand_images,
-    read,
-    unique_stems,
-)
+from camnoise.cli._common import DEFAULT_METHOD, add_command, expand_images, read, unique_stems
 from camnoise.cli._context import Context, Output, about, one_line
 from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF

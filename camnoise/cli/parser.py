@@ -1,15 +1,9 @@
 """The top-level parser, the table of commands and ``main(argv) -> int``.
 
-Each command lives in a module of :mod:`camnoise.cli` whose
-``add_parser(subparsers, name, help_)`` adds it with
-:func:`camnoise.cli._common.add_command`; :data:`COMMANDS` names that module.
-As in pip, only the module of the command that runs is imported, so
-``camnoise --help`` and each command load only what they use: a new command
-is one new module and one line in :data:`COMMANDS`.
-
-Exit status: 0 on success, 1 on a data or estimation failure (one
-``camnoise: error: ...`` line; ``--debug`` shows the traceback), 2 on a usage
-error, 130 when interrupted.
+As in pip, only the module (``add_parser(subparsers, name, help_)``) of the
+command that runs is imported: a new command is one module and one line in
+:data:`COMMANDS`.  Exit status: 0 on success, 1 on a data or estimation failure
+(one ``camnoise: error: ...`` line), 2 on a usage error, 130 when interrupted.
 """
 
 from __future__ import annotations

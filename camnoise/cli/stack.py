@@ -67,11 +67,7 @@ def _check_stack(args: argparse.Namespace, parser: argparse.ArgumentParser) -> N
 
 @dataclasses.dataclass
 class Source:
-    """What a stack argument names, resolved before any work.
-
-    Frame files, a calibration session, or a saved ``result`` (a stack, or a
-    known NLF used as truth).
-    """
+    """What a stack argument names, resolved before any work: frames, a session or a result."""
 
     name: str
     inputs: list[Path]

@@ -42,10 +42,8 @@ def find_tool(name: str) -> str | None:
 class DarktableVerdict:
     """What darktable said about a noise-profile file.
 
-    ``ok``: it completed the verification; ``n_profiles``: the profiles it
-    found, summed over its per-model "found N profiles" lines (0 when it
-    rejected the file; its "found N profiles total" counts models); ``errors``
-    and ``log``: its error lines and the ``[noiseprofile]`` lines of its log.
+    ``n_profiles`` sums its per-model "found N profiles" lines (its "total" line
+    counts models); 0 when it rejected the file.
     """
 
     ok: bool

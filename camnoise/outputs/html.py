@@ -26,11 +26,7 @@ class Figure:
 
 @dataclass(frozen=True)
 class Section:
-    """One section of an HTML report.
-
-    A heading, plain text (blank lines start paragraphs), preformatted text
-    (a table) and figures (inlined as base64 PNG).
-    """
+    """An HTML report section: heading, text (blank lines start paragraphs), table, figures."""
 
     heading: str
     text: str = ""
