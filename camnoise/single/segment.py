@@ -1,16 +1,10 @@
 """Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
 
-The image is cut into square blocks at several sizes and two offsets; every
-block and channel gets a closed-form polynomial least-squares fit
-(:mod:`camnoise.single.blocks`), and the residual σ̂ of that fit, the block's
-mean intensity I and its pixel count k form one noise sample.  Texture and
-edges only add variance, so the smoothest blocks at each intensity bound the
-noise from above (:mod:`camnoise.single.envelope`).  The noise's spatial
-correlation, measured on the smoothest blocks' residuals, sets each sample's
-degrees of freedom and effective count.
-
-Units: intensities and σ̂ are in normalized units of the input's full scale,
-[0, 1].  Why regular blocks and these sizes: ``docs/single-image-estimator.md``.
+Every block of several sizes and two offsets gets a closed-form polynomial fit per
+channel (:mod:`camnoise.single.blocks`); the residual σ̂, the block's mean intensity
+and its pixel count form one sample, whose degrees of freedom and effective count
+follow from the noise's spatial correlation.  Units: normalized, [0, 1].  Why
+regular blocks and these sizes: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
@@ -19,8 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from camnoise._typing import RNGLike
-from camnoise._validate import as_rng, check_image
+from camnoise._validate import check_image
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import block_fits, cell_moments
@@ -31,12 +24,12 @@ from camnoise.single.finescale import (
     less_rounding,
     quantization_variance,
 )
-from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
+from camnoise.single.options import TILE, EstimateOptions
 from camnoise.single.texture import pair_scale, subtract_texture
 
 __all__ = [
-    "MIN_SIZE", "BlockSamples", "check_tileable", "clip_levels", "extract", "extract_samples",
-    "prepare_image", "subset", "take_tiles", "tile_grid",
+    "MIN_SIZE", "BlockSamples", "check_tileable", "clip_levels", "extract", "prepare_image",
+    "subset", "take_tiles", "tile_grid",
 ]
 
 MIN_SIZE = 32
@@ -44,18 +37,10 @@ MIN_SIZE = 32
 
 @dataclass(frozen=True)
 class BlockSamples:
-    """The first step of the estimator: the noise samples of an image.
+    """The estimator's first step: one noise sample per unclipped (block, channel).
 
-    Attributes
-    ----------
-    samples : NoiseSamples
-        One sample per (block, channel) without clipped pixels.
-    correlation : Correlation
-        The noise's spatial correlation per channel.
-    cross_channel : ndarray of shape (n,) or None
-        Per sample, the mean residual correlation of its block's channel with
-        the two others (a texture score); None unless the image is RGB and a
-        texture option is on.
+    ``cross_channel`` (n,): per sample, its block's mean residual correlation with the
+    other two channels (a texture score); None unless RGB with a texture option on.
     """
 
     samples: NoiseSamples
@@ -63,66 +48,13 @@ class BlockSamples:
     cross_channel: np.ndarray | None
 
 
-def extract_samples(
-    image: np.ndarray, options: EstimateOptions | None = None, *, rng: RNGLike = None,
-) -> NoiseSamples:
-    """Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
-
-    Parameters
-    ----------
-    image : ndarray of shape (M, N), (M, N, 1) or (M, N, 3)
-        Float in [0, 1], or uint8/uint16 scaled by the dtype's maximum.
-    options : EstimateOptions, optional
-        ``block_sizes``, ``fit_order``, ``max_pixels`` (larger images are
-        covered by a random subset of 192×192 tiles), ``fine_scale_samples``,
-        ``texture_subtraction`` and ``remove_quantization``, as the estimator
-        uses them; default ``EstimateOptions()``.
-    rng : int, Generator or None
-        Seeds the tile choice when ``max_pixels`` applies.
-
-    Returns
-    -------
-    NoiseSamples
-        One sample per (block, channel) without clipped pixels: mean
-        intensity, residual σ̂, pixel count k and effective count ``k_eff``.
-
-    Raises
-    ------
-    InvalidInputError
-        Bad shape, dtype, NaN/Inf, out of range, constant, or smaller than
-        32×32 pixels.
-
-    Notes
-    -----
-    Pixels at the ends of the range (0, 1, or a saturation level shared by
-    ≥ 0.1 % of the pixels) carry no noise; blocks containing one are dropped
-    for that channel.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> img = 0.5 + 0.01 * np.random.default_rng(0).standard_normal((64, 64))
-    >>> s = extract_samples(img)
-    >>> bool(abs(np.median(s.sigma) - 0.01) < 0.001)
-    True
-    """
-    o = EstimateOptions() if options is None else options
-    f, shape = prepare_image(image, o.max_pixels, as_rng(rng))
-    check_block_sizes(o.block_sizes, f.shape[-3:])
-    return extract(f, o, image_shape=shape).samples
-
-
-# --------------------------------------------------------------------------- internals
 def prepare_image(
     image: object, max_pixels: int | None, rng: np.random.Generator
 ) -> tuple[np.ndarray, tuple[int, int]]:
-    """Validate ``image``; return float data (the whole image or a tile subset) and its shape.
+    """Validate ``image``; return float data and the image's shape.
 
-    The data have shape (M, N, C), or (n, 192, 192, C) when the image has more
-    than ``max_pixels`` pixels (random tiles from ``rng``); only those are
-    converted to float64, the whole image is still checked
-    (:func:`camnoise._validate.check_image`: shape, dtype, NaN/Inf, range,
-    constant, smaller than 32×32; raises :class:`InvalidInputError`).
+    The data are (M, N, C), or (n, 192, 192, C) random tiles from ``rng`` above
+    ``max_pixels`` (only those converted; the whole image is still checked).
     """
     a = np.asarray(image) if image is not None else None
     if (
@@ -143,12 +75,9 @@ def prepare_image(
 
 
 def check_tileable(a: np.ndarray) -> np.ndarray:
-    """Validate a large image without converting all of it; return it as (M, N, C).
+    """Validate a large image as ``check_image`` does, without converting it; return (M, N, C).
 
-    What :func:`camnoise._validate.check_image` checks but the constant test
-    (done on the examined tiles): shape and dtype on a corner, and for float
-    images NaN/Inf and the [0, 1] range in one pass (raises
-    :class:`InvalidInputError`).
+    The constant test is left to the examined tiles.
     """
     if a.ndim == 2:
         a = a[:, :, None]
@@ -175,11 +104,7 @@ def tile_grid(rows: int, cols: int) -> tuple[int, int]:
 
 
 def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """Return the tiles ``index`` (row-major in :func:`tile_grid`), shape (n, 192, 192, C).
-
-    ``img`` has shape (M, N, C) and any dtype (a memory map is read only where
-    the tiles are); the tiles are copied, not converted.
-    """
+    """Return copies (not converted) of the tiles ``index`` (row-major), (n, 192, 192, C)."""
     H, W, _ = img.shape
     nr, nc = tile_grid(H, W)
     rows, cols = np.divmod(np.asarray(index, dtype=np.int64), nc)
@@ -188,10 +113,9 @@ def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
 
 
 def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-channel clip levels: values ≤ lo or ≥ hi count as clipped.
+    """Return per-channel clip levels (lo, hi).
 
-    The ends of the range always count; a channel whose minimum (maximum) is
-    shared by ≥ 0.1 % of its pixels is taken to saturate there.
+    The range's ends, or a minimum (maximum) shared by ≥ 0.1 % of the pixels.
     """
     C = img.shape[-1]
     lo = np.zeros(C)
@@ -210,7 +134,7 @@ def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) -> np.ndarray:
-    """Return an array of shape (n, rows, cols, C): the whole image or a tile subset."""
+    """Return the whole image (1, M, N, C) or a random tile subset (n, 192, 192, C)."""
     H, W, _ = img.shape
     if max_pixels is None or H * W <= max_pixels:
         return img[None]
@@ -226,14 +150,9 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
 def extract(
     f: np.ndarray, options: EstimateOptions, *, image_shape: tuple[int, int] | None = None,
 ) -> BlockSamples:
-    """Return the noise samples and correlation of a validated float image.
+    """Return the noise samples and correlation of a float image (M, N, C) or tiles (n, T, T, C).
 
-    ``f`` has shape (M, N, C), or (n, rows, cols, C) for tiles from
-    :func:`prepare_image`; ``image_shape`` is the whole image's, default
-    ``f.shape[:2]``.  Uses ``block_sizes``, ``fit_order``, ``texture_test`` /
-    ``texture_subtraction`` (RGB: the residual cross moments; the shared
-    texture out of each block's RSS), ``fine_scale_samples`` and
-    ``remove_quantization``.
+    ``image_shape`` is the whole image's (default ``f.shape[:2]``).
     """
     C = f.shape[-1]
     tiles = f if f.ndim == 4 else f[None]

@@ -341,13 +341,13 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
     from camnoise.model.demosaic_truth import demosaic_moments
     from camnoise.model.simulate import simulate_noise, true_nlf
     from camnoise.single.extrapolate import ABSCISSA_MAX, to_clean_abscissa
-    from camnoise.single.segment import extract_samples
+    from camnoise.single.segment import extract
 
     truth = true_nlf(59, 0.10, 0.04)
     for level in (0.10, 0.15):
         img = np.full((192, 192, 3), level)
         noisy = simulate_noise(img, crf=59, sigma_s=0.10, sigma_c=0.04, quantize=8, rng=3)
-        s = extract_samples(noisy)
+        s = extract(noisy, EstimateOptions()).samples
         moved = to_clean_abscissa(s, truth.sigma)
         before = abs(np.median(s.intensity) - level)
         after = abs(np.median(moved.intensity) - level)

@@ -278,10 +278,10 @@ def test_fit_options_cannot_be_changed_at_sampling(scene):
 
 
 def test_noise_samples_are_refused_with_the_reason(scene):
-    from camnoise.single.segment import extract_samples
+    from camnoise.single.segment import extract
 
     with pytest.raises(InvalidInputError, match="needs the image"):
-        sample_posterior(extract_samples(scene[:96, :128]))
+        sample_posterior(extract(scene[:96, :128], EstimateOptions()).samples)
 
 
 def test_raw_band_contains_the_map_on_valid_bins(scene):

@@ -1,14 +1,22 @@
 import numpy as np
 import pytest
 
-from camnoise._validate import check_image
+from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
-from camnoise.single.options import EstimateOptions
-from camnoise.single.segment import clip_levels, extract, extract_samples
+from camnoise.single.options import EstimateOptions, check_block_sizes
+from camnoise.single.segment import clip_levels, extract, prepare_image
 
 BLOCKS_ONLY = EstimateOptions(fine_scale_samples=False, texture_test=None,
                               texture_subtraction=None)
 """Polynomial-fit samples alone (no fine-scale samples, no texture subtraction)."""
+
+
+def extract_samples(image, options=None, *, rng=None):
+    """The estimator's noise samples of ``image``, as its first step makes them."""
+    o = EstimateOptions() if options is None else options
+    f, shape = prepare_image(image, o.max_pixels, as_rng(rng))
+    check_block_sizes(o.block_sizes, f.shape[-3:])
+    return extract(f, o, image_shape=shape).samples
 
 
 def _ramp(shape=(128, 192), lo=0.2, hi=0.8):
