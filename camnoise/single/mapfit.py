@@ -1,24 +1,11 @@
 """The MAP problem of Liu et al. 2006, §4.2–4.3 (eqs. 9–13), and the fit it yields.
 
-:class:`MAPProblem` holds what the log-posterior needs: the envelope points, the
-whitened prior basis, the RGB similarity and the linear constraints
-(positivity and derivative bounds).  It evaluates the likelihood
-(:data:`LIKELIHOOD_METHODS`), prior and constraints vectorised over rows of
-parameters (what ``emcee`` wants), and :meth:`MAPProblem.solve` minimises the
-objective: Newton's method, SLSQP when a constraint binds.  :class:`MapFit` is
-the problem as solved with its solution; the posterior samples exactly it.
-
-Parametrisation (whitening): channel c's curve is ``τ_c = τ̄ + B z_c`` with
-``B = W diag(sqrt(v))`` (the first ``m`` prior components scaled by the square
-root of their eigenvalues), so the prior term of eq. 11 is ``‖z_c‖²``; the
-parameter vector is ``x = concat(z_0, ..., z_{C-1})`` of length ``C·m``.
-
-Units: intensities and σ in normalized units of full scale, [0, 1].
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
-Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207.
+:class:`MAPProblem` evaluates the envelope likelihood, the prior and the linear
+constraints vectorised over rows of parameters (as ``emcee`` wants) and minimises the
+objective (Newton, SLSQP when a constraint binds); :class:`MapFit` is the problem as
+solved with its solution, what the posterior samples.  Whitened parameters: channel
+c's curve is ``τ_c = τ̄ + B z_c``, ``B = W diag(sqrt(v))``, so the prior term of
+eq. 11 is ``‖z_c‖²``; ``x = concat(z_0, ..., z_{C-1})``.  Units: normalized, [0, 1].
 """
 
 from __future__ import annotations
@@ -65,11 +52,7 @@ def _controller() -> ThreadpoolController:
 
 @contextlib.contextmanager
 def single_threaded_blas() -> Iterator[None]:
-    """Limit BLAS to one thread inside the block.
-
-    The MAP solver and the sampler multiply matrices of a few hundred entries;
-    a multi-threaded OpenBLAS spends far more on thread hand-offs than on the
-    arithmetic.
+    """Limit BLAS to one thread inside the block (matrices this small lose on thread hand-offs).
 
     Examples
     --------
@@ -96,10 +79,10 @@ def interp_matrix(intensity: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
 
 
 def mills_ratio(u: np.ndarray, log_cdf: np.ndarray, half_u2: np.ndarray) -> np.ndarray:
-    """φ(u) / Φ(u) from ``log Φ(u)`` and ``u²/2``, stable for very negative u.
+    """Return φ(u) / Φ(u) from ``log Φ(u)`` and ``u²/2``, stable for very negative u.
 
-    For u < −8 the direct form cancels two huge numbers; there the asymptotic
-    series ``−u / (1 − 1/u² + 3/u⁴ − 15/u⁶)`` is exact to double precision.
+    Below u = −8 the direct form cancels two huge numbers; the asymptotic series
+    ``−u / (1 − 1/u² + 3/u⁴ − 15/u⁶)`` is exact to double precision there.
     """
     far = u < -8.0
     out = np.zeros_like(u)
@@ -119,10 +102,7 @@ def as_rows(X: Any) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Pieces:
-    """What both likelihoods share at the envelope points.
-
-    ``u = (σ̂ − τ)/e``, ``u²/2``, ``log Φ(u)`` and the Mills ratio φ(u)/Φ(u).
-    """
+    """What both likelihoods share: τ, ``u = (σ̂ − τ)/e``, u²/2, log Φ(u) and φ/Φ(u)."""
 
     tau: np.ndarray
     u: np.ndarray
@@ -180,25 +160,12 @@ LIKELIHOOD_METHODS: dict[str, Likelihood] = {
 class MAPProblem:
     """Negative log-posterior of eqs. 9–13 over whitened prior coefficients.
 
-    Attributes
-    ----------
-    mean, basis : ndarray of shape (256,), (256, m)
-        Prior mean curve τ̄ and whitened basis ``B = W diag(sqrt(v))``.
-    n_channels : int
-        Number of channels C.
-    env_channel, env_intensity, env_sigma, env_k : ndarray of shape (n,)
-        Envelope points: channel, intensity, σ̂ (> 0) and effective sample count.
-    likelihood : {"mixture", "liu2006"}
-        One of :data:`LIKELIHOOD_METHODS`.
-    envelope_closeness, likelihood_smooth_fraction, likelihood_texture_range : float
-        s (units of σ̂), and w and R of the mixture likelihood.
-    rgb_similarity : tuple of float
-        (γ1, γ2) of eq. 12: weights on the first / second derivatives (per unit
-        intensity) of the channel differences, averaged over bins.
-    prior_weight : float
-        Multiplies ``½‖z‖²`` (1 is the Bayesian prior of eq. 11).
-    A, b : ndarray of shape (n_con, m), (n_con,)
-        Constraints ``A z_c + b >= 0`` (positivity, derivative bounds) of every channel.
+    ``mean`` (256,) and ``basis`` (256, m) are τ̄ and B; the ``env_*`` arrays (n,) the
+    envelope points' channel, intensity, σ̂ > 0 and effective count; ``likelihood`` one of
+    :data:`LIKELIHOOD_METHODS`, with s (σ̂ units), w and R; ``rgb_similarity`` (γ1, γ2) of
+    eq. 12 (weights of the channel differences' first and second derivatives per unit
+    intensity, bin-averaged); ``prior_weight`` multiplies ``½‖z‖²``; ``A z_c + b >= 0``
+    are each channel's constraints (positivity, derivative bounds).
     """
 
     mean: np.ndarray
@@ -287,12 +254,9 @@ class MAPProblem:
     def point_log_likelihood(
         self, tau: np.ndarray, *, second: bool = False
     ) -> tuple[np.ndarray, ...]:
-        """Log-likelihood of each envelope point given the curve there, and its derivative.
+        """Return the points' log-likelihood at curve values ``tau`` (..., n), and its derivative.
 
-        ``tau`` (shape (..., n)) is the curve at the n envelope points; returns
-        the per-point log-likelihood (:data:`LIKELIHOOD_METHODS`) and its
-        derivative with respect to τ, with ``second`` also the second
-        derivative (for Newton's method).
+        With ``second`` also the second derivative in τ (for Newton's method).
         """
         # σ lives in [0, 1]; far outside (an optimizer's trial step) keep the
         # arithmetic finite rather than meaningful.
@@ -326,14 +290,11 @@ class MAPProblem:
     def _newton(
         self, x: np.ndarray, *, maxiter: int = 60, tol: float = 1e-10,
     ) -> tuple[np.ndarray, bool, int, int]:
-        """Unconstrained minimisation of :meth:`objective` by damped Newton steps.
+        """Minimise :meth:`objective` by damped Newton steps; return (x, converged, nit, nfev).
 
-        The Hessian is analytic (:meth:`_hessian`); where it is not positive
-        definite (the mixture likelihood is not log-concave) its eigenvalues are
-        floored at 1e-6 of the largest, and each step is backtracked until the
-        objective falls (Armijo).  Converged when the Newton decrement
-        ``½ gᵀ H⁻¹ g`` is below ``tol`` (objective units).  Returns ``(x,
-        converged, iterations, evaluations)``.
+        The analytic Hessian's eigenvalues are floored at 1e-6 of the largest (the mixture is
+        not log-concave) and steps are backtracked (Armijo); converged when the Newton
+        decrement ``½ gᵀ H⁻¹ g`` is below ``tol``.
         """
         f, g, Hn = self._hessian(x)
         n_eval = 1
@@ -413,11 +374,7 @@ class MAPProblem:
         return -self._value_grad(x)[1]
 
     def initial(self) -> np.ndarray:
-        """Regularised least-squares fit of the curves to the envelope (a start).
-
-        Minimises ``Σ ((τ_j − σ̂_j)/(s σ̂_j))² / 2 + ½‖z‖² +`` the RGB coupling,
-        a quadratic: one linear solve of size C·m.
-        """
+        """Return a start: the regularised least-squares fit of the curves to the envelope."""
         w = 1.0 / (self.envelope_closeness * self.env_sigma) ** 2
         Gw = self._Gfull * w[:, None]
         H = self._H + Gw.T @ self._Gfull  # prior + RGB coupling + the data's curvature
@@ -431,26 +388,15 @@ class MAPProblem:
         self, *, maxiter: int = 200, ftol: float = 1e-7, fallback: bool = True,
         newton: bool = True,
     ) -> dict[str, Any]:
-        """Minimise :meth:`objective` under the constraints (Newton, else SLSQP).
+        """Minimise :meth:`objective` under the constraints; return the solution as a dict.
 
-        Returns
-        -------
-        dict
-            ``x`` (best parameters), ``success``, ``status``, ``message``,
-            ``objective``, ``iterations``, ``n_evals``, ``time_s``,
-            ``max_violation`` (σ units, 0 when feasible), ``start``,
-            ``n_constraints_used`` and ``method`` ("newton" or "SLSQP").
-
-        Notes
-        -----
-        Newton's method with the analytic Hessian first (:meth:`_newton`, 3–6
-        steps); if its unconstrained minimum satisfies every constraint it is
-        returned (``method="newton"``; the other settings do not apply).
-        Otherwise SLSQP runs from :meth:`initial`, shrunk towards the feasible
-        prior mean, on a growing subset of the constraints
-        (every 32nd row plus those found violated).  When SLSQP stops at once
-        or fails, an unconstrained L-BFGS-B run refines the start and SLSQP runs
-        again; the better feasible point is kept (``fallback=False`` skips this).
+        Newton first (``method="newton"``) when its unconstrained optimum is feasible;
+        otherwise SLSQP from :meth:`initial` shrunk towards the feasible prior mean, on a
+        growing subset of the constraints (every 32nd row plus those found violated), and
+        with ``fallback`` a second SLSQP from an L-BFGS-B refinement when the first stops at
+        once or fails.  Keys: ``x``, ``success``, ``status``, ``message``, ``objective``,
+        ``iterations``, ``n_evals``, ``time_s``, ``max_violation`` (σ units), ``start``,
+        ``n_constraints_used``, ``method``.
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
@@ -561,22 +507,10 @@ class MAPProblem:
 
 @dataclass(frozen=True, eq=False)
 class MapFit:
-    """The MAP fit of one image: the problem as solved and its solution.
+    """The MAP fit of one image, kept on the estimate (not serialized) for the posterior to sample.
 
-    Kept on the estimate (:attr:`camnoise.nlf.NLF.fit`, not serialized) so that
-    the posterior samples exactly the problem the estimator solved.
-
-    Attributes
-    ----------
-    problem, x : MAPProblem, ndarray of shape (C·m,)
-        The final problem and its solution (whitened coefficients).
-    envelope : Envelope
-        The envelope points the problem's likelihood uses.
-    options : EstimateOptions
-        The options of the estimate.
-    channel_repeat : int
-        How many output channels each solved channel stands for (3 for an RGB
-        image whose channels are identical, else 1).
+    ``x`` (C·m,) solves ``problem``, whose likelihood uses ``envelope``; each solved
+    channel stands for ``channel_repeat`` output channels (3 for identical RGB channels).
     """
 
     problem: MAPProblem
