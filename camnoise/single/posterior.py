@@ -1,14 +1,10 @@
 """Posterior NLF bands by Markov chain Monte Carlo, calibrated on held-out images.
 
-:func:`sample_posterior` samples the posterior of the MAP's problem (the
-:class:`~camnoise.single.mapfit.MapFit` kept on the estimate) with the chain of
-:mod:`camnoise.single.sampler`, then maps every draw through the band model of
-:mod:`camnoise.single.bands`.  The result is a :class:`~camnoise.nlf.PosteriorNLF`:
-the median and an equal-tailed credible band per channel and bin.  The
-calibration of the ``DEFAULT_*`` constants (``tools/eval_coverage.py --calibrate``;
-refit whenever the estimator changes): ``docs/single-image-estimator.md``.
-
-Units: intensities and σ are in normalized units of the input's full scale.
+:func:`sample_posterior` samples the posterior of the estimate's MAP problem (its
+:class:`~camnoise.single.mapfit.MapFit`) with :mod:`camnoise.single.sampler` and maps
+every draw through the band model of :mod:`camnoise.single.bands`.  The calibration
+of the ``DEFAULT_*`` constants (``tools/eval_coverage.py --calibrate``; refit whenever
+the estimator changes): ``docs/single-image-estimator.md``.  Units: normalized, [0, 1].
 
 References
 ----------
@@ -232,14 +228,10 @@ def sample_posterior(
 
     Notes
     -----
-    The sampled density is minus the objective of eq. 10 of Liu et al. (the
-    envelope likelihood, the PCA prior and the RGB similarity; ``-inf`` outside
-    the constraints of eq. 13), each envelope point's model error shared with
-    its neighbours within ``error_correlation``.  Every draw then goes through
-    the band model (:mod:`camnoise.single.bands`): its deviation from the
-    per-bin median scaled by ``inflation`` and by ``1 + g d`` outside the
-    measured bins, a split-normal processing discrepancy, the quantization
-    floor.  The band is that of the resulting draws; the median stays the
+    The sampled density is minus the objective of eq. 10 of Liu et al. (``-inf``
+    outside the constraints of eq. 13), each envelope point's model error shared
+    within ``error_correlation``; every draw then goes through the band model
+    (:mod:`camnoise.single.bands`; the ``sampler`` fields).  The median stays the
     envelope posterior's.
 
     Examples
@@ -324,8 +316,7 @@ def _estimate_of(
 def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Target:
     """Return the sampling target of an estimate's MAP fit.
 
-    ``model_error`` replaces its s, ``correlation`` ℓ lowers each envelope
-    point's effective count.
+    ``model_error`` replaces its s; ``correlation`` ℓ lowers each envelope point's count.
     """
     fit: MapFit = nlf.fit
     prob_map = fit.problem
@@ -414,9 +405,8 @@ def _sample_target(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, dict[str, Any]]:
     """Sample ``target``; return the median, band, kept draws and diagnostics.
 
-    ``band_model(curves, median)`` maps the curve draws of shape (n, C, 256) to
-    the band's draws; its terms are median-zero, so the median stays the
-    envelope posterior's.
+    ``band_model(curves, median)`` maps draws (n, C, 256) to the band's; its terms are
+    median-zero, so the median stays the envelope posterior's.
     """
     d = target.ndim
     o = options
@@ -467,12 +457,10 @@ def _default_walkers(d: int) -> int:
 def _hessians(
     prob: MAPProblem, logprior: Callable[[np.ndarray], np.ndarray], x: np.ndarray
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Hessians of minus the log likelihood and minus the log prior at ``x``.
+    """Return the Hessians of minus the log likelihood and minus the log prior at ``x``.
 
-    The prior is quadratic, so unit-step second differences are exact; the
-    whole objective's Hessian comes from central differences of the analytic
-    gradient (``prob.gradient``); the likelihood's is their difference.
-    Returns (None, None) if either is not finite.
+    The quadratic prior's from unit-step second differences (exact), the objective's from
+    central differences of ``prob.gradient``; (None, None) if either is not finite.
     """
     d = x.size
     E = np.eye(d)
@@ -492,11 +480,9 @@ def _hessians(
 
 
 def _inside(prob: MAPProblem, x: np.ndarray) -> np.ndarray:
-    """Return the MAP coefficients ``x``, moved just inside the constraints.
+    """Return the MAP coefficients ``x`` pulled toward z = 0 until strictly feasible.
 
-    The solver's optimum can violate a constraint by rounding (~1e-12); the
-    point is pulled toward the prior centre (z = 0, strictly feasible) until
-    it is feasible.
+    The solver's optimum can violate a constraint by rounding (~1e-12).
     """
     x = np.array(x, dtype=np.float64)
     if bool(prob.feasible(x[None], tol=1e-12)[0]):
