@@ -1,18 +1,12 @@
 """Single-image noise level function by Bayesian MAP (Liu et al. 2006, §4).
 
-:func:`estimate_nlf` is a short sequence of steps, each taking the
-:class:`~camnoise.single.options.EstimateOptions` and returning a named result:
-
-1. samples — :func:`camnoise.single.segment.extract` → ``BlockSamples``;
-2. envelope — :func:`camnoise.single.envelope.select_envelope` → ``EnvelopeSelection``;
-3. MAP and extrapolation — :func:`camnoise.single.extrapolate.fit_map` → ``MapResult``;
-4. correction — :func:`camnoise.single.processed.processed_noise` → ``ProcessedNoise``;
-
-then the confidence (:mod:`camnoise.single.confidence`) and the :class:`~camnoise.nlf.NLF`,
-whose ``fit`` is the :class:`~camnoise.single.mapfit.MapFit` the posterior samples.
-Large images go through :mod:`camnoise.single.examine` (rounds of tiles).
-
-Units: intensities and σ in normalized units of full scale, [0, 1].
+:func:`estimate_nlf` runs the steps in turn, each taking the
+:class:`~camnoise.single.options.EstimateOptions` and returning a named result: noise
+samples (:mod:`~camnoise.single.segment`), their lower envelope
+(:mod:`~camnoise.single.envelope`), the MAP curve carried outside the data
+(:mod:`~camnoise.single.extrapolate`) and the processed-noise correction
+(:mod:`~camnoise.single.processed`); large images go through rounds of tiles
+(:mod:`~camnoise.single.examine`).  Units: normalized, [0, 1].
 
 References
 ----------
@@ -267,10 +261,9 @@ def _check_levels(f: np.ndarray) -> None:
 
 
 def _few_levels(f: np.ndarray, min_levels: int = MIN_LEVELS) -> int:
-    """Largest number of distinct values in any channel (on a pixel subsample).
+    """Return the largest number of distinct values in any channel, on a pixel subsample.
 
-    A count of at least ``min_levels`` may come from a smaller subsample (it is
-    a lower bound then): callers only compare it with ``min_levels``.
+    At least ``min_levels`` may be a lower bound (callers only compare with it).
     """
     if f.ndim == 4:
         f = f.reshape(-1, f.shape[2], f.shape[3])
