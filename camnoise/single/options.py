@@ -1,11 +1,7 @@
-"""The settings of the single-image estimator: plain, validated data at the bottom of single/.
+"""The settings of the single-image estimator, :class:`EstimateOptions`, validated once.
 
-:class:`EstimateOptions` holds what a user of
-:func:`camnoise.single.estimate.estimate_nlf` may choose, each checked once when
-the object is made; every stage takes the object as it is.  This module imports
-no stage: the constants and validators the options need live here and the
-stages import them.  The measured reason for each default is in
-``docs/single-image-estimator.md``.
+This module imports no stage (the constants and validators the options need live here).
+The measured reason for each default: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
