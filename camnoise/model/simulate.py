@@ -1,46 +1,15 @@
 """CCD camera noise synthesis and the true noise level function (Liu et al. 2006, §3).
 
-Noise model (eq. 1)
--------------------
-A camera records irradiance ``L = f^-1(I)`` (normalized to [0, 1]) with
-signal-dependent shot noise ``n_s`` (variance ``L σs²``) and independent noise
-``n_c`` (variance ``σc²``), clips to the sensor's range and applies its
-response ``f``::
-
-    I_N = f(clip(L + n_s + n_c, 0, 1))
-
-All intensities and σ are in normalized units of full scale, [0, 1].
-
-Demosaicing (Fig. 2b)
----------------------
-With ``demosaic=True`` the noise goes through a colour filter array, in the
-order of the paper's camera model: the clean image is sampled with a Bayer
-**RGGB** mosaic (R at row 0, column 0) and taken to irradiance by ``f^-1``;
-noise is added and clipped per site; the noisy and the noise-free linear
-mosaics are both demosaiced and both mapped by ``f``, and their difference
-(the noise this camera adds) is added to the clean image.  The demosaicer is
-OpenCV's **bilinear** Bayer interpolation, run on uint16 data scaled by 65535
-(OpenCV's VNG and edge-aware variants accept 8-bit data only, which would
-quantize the noise).  Note OpenCV names Bayer patterns after the second row:
-an RGGB mosaic is converted with ``COLOR_BayerBG2RGB`` (alias
-``COLOR_BayerRGGB2RGB``); ``COLOR_BayerRG2RGB`` would swap R and B.  (The
-paper used a gradient-based demosaicer.)
-
-Demosaic variance factor
-------------------------
-Bilinear interpolation is linear, so on a smooth region the demosaiced
-linear noise of a channel is a weighted sum of independent mosaic samples.
-For R (and B): a quarter of the pixels are R sites (weight 1), half take the
-mean of 2 R neighbours (variance 1/2), a quarter the mean of 4 (variance
-1/4), so the pooled variance is ``(1/4)(1) + (1/2)(1/2) + (1/4)(1/4) = 9/16``
-of the white noise variance: std factor ``0.75``.  For G: half are G sites,
-half the mean of 4 neighbours: ``(1/2)(1) + (1/2)(1/4) = 5/8``, std factor
-``0.7906``.  :data:`DEMOSAIC_FACTORS` holds these.  They are the small-noise
-limit: the averaged linear values then pass through the curved, clipped
-response, and :func:`true_nlf` computes the demosaiced NLF exactly
-(:mod:`camnoise.model.demosaic_truth`).  The demosaiced noise is spatially
-correlated (a measurement that only looks at the highest frequencies sees
-less).
+The camera (eq. 1) records irradiance ``L = f^-1(I)`` with shot noise of variance
+``L σs²`` and independent noise of variance ``σc²``, clips to [0, 1] and applies its
+response: ``I_N = f(clip(L + n_s + n_c, 0, 1))``.  With ``demosaic=True`` (Fig. 2b)
+the noise goes through an RGGB Bayer mosaic (R at row 0, column 0) and OpenCV's
+bilinear demosaicing in the linear domain, on uint16 data (OpenCV's other demosaicers
+take 8-bit data only, which would quantize the noise; the paper used a gradient-based
+one).  On smooth regions bilinear interpolation scales the noise std by
+:data:`DEMOSAIC_FACTORS` in the small-noise limit (:func:`true_nlf` is exact,
+:mod:`camnoise.model.demosaic_truth`) and correlates it spatially.  Units: normalized,
+[0, 1].
 """
 
 from __future__ import annotations
@@ -142,6 +111,7 @@ def demosaic_bilinear(mosaic: ArrayLike) -> FloatArray:
 
     m = np.clip(np.asarray(mosaic, dtype=np.float64), 0.0, 1.0)
     m16 = np.rint(m * 65535.0).astype(np.uint16)
+    # OpenCV names Bayer patterns after the second row: RGGB is BayerBG (BayerRG swaps R, B)
     code = getattr(cv2, "COLOR_BayerRGGB2RGB", cv2.COLOR_BayerBG2RGB)
     rgb = cv2.cvtColor(m16, code)
     return rgb.astype(np.float64) / 65535.0
@@ -246,7 +216,7 @@ def tau_white(
     """Return the std of ``f(clip(L + n))`` at each intensity, by Gaussian quadrature.
 
     Vectorized over camera parameters: ``sigma_s`` and ``sigma_c`` broadcast
-    to a common shape P, and the result has shape ``P + (n_bins,)``.
+    to a common shape P.
 
     Parameters
     ----------
@@ -266,15 +236,11 @@ def tau_white(
 
     Notes
     -----
-    ``L = f^-1(I)``, ``n ~ N(0, s²)`` with ``s² = L σs² + σc²``;
-    τ² = E[f(clip(L + n))²] − E[f(clip(L + n))]².  In ``z = n / s`` the
-    integrand is constant (``f(0)``, ``f(1)``) beyond the clip points
-    ``z0 = -L / s`` and ``z1 = (1 - L) / s``; those masses are taken exactly
-    from the normal CDF, and the unclipped range ``[max(z0, -8), min(z1, 8)]``
-    is integrated with ``n_nodes`` Gauss–Legendre nodes against the normal
-    density.  (Plain Gauss–Hermite quadrature over the kink at the clip
-    point errs by up to 10 % on steep curves such as gamma 0.2; this scheme
-    stays within 0.05 % of brute-force integration at 64 nodes.)
+    ``L = f^-1(I)``, ``n ~ N(0, s²)`` with ``s² = L σs² + σc²``; the clipped
+    masses are exact and the unclipped range is integrated by Gauss–Legendre
+    quadrature (:func:`~camnoise.model.demosaic_truth.clipped_moments`; plain
+    Gauss–Hermite quadrature over the kink at a clip point is inaccurate on steep
+    curves).
 
     Examples
     --------
@@ -290,7 +256,7 @@ def tau_white(
 def _moments(
     crf: CRF, sigma_s: ArrayLike, sigma_c: ArrayLike, I: FloatArray, n_nodes: int
 ) -> tuple[FloatArray, FloatArray]:
-    """Mean and std of ``f(clip(L + n))`` at clean intensities ``I`` (see tau_white)."""
+    """Return the mean and std of ``f(clip(L + n))`` at clean intensities ``I``."""
     ss, sc = np.broadcast_arrays(np.asarray(sigma_s, float), np.asarray(sigma_c, float))
     L = crf.inverse(I)
     s = np.sqrt(L * ss[..., None] ** 2 + sc[..., None] ** 2)  # P + (K,)
@@ -339,16 +305,13 @@ def true_nlf(
 
     Notes
     -----
-    White noise: τ(I) = sqrt(Var f(clip(L + n_s + n_c))) with L = f^-1(I),
-    by quadrature (:func:`tau_white`; within 0.05 % of brute-force
-    integration).  Demosaiced: per channel, the variance of ``f`` of the
-    linear value each CFA site type interpolates (the mean of 1, 2 or 4
-    clipped samples), pooled over the site types with their pixel fractions,
-    ``σ² = Σ_t w_t Var f(X̄_t)`` (:mod:`camnoise.model.demosaic_truth`); for small
-    noise this is :data:`DEMOSAIC_FACTORS` times the white τ.  The 16-bit
-    rounding of the linear mosaic inside :func:`demosaic_bilinear` and the
-    final clip of the demosaiced image in :func:`simulate_noise` are not
-    modelled (the clip matters only in the first and last few bins).
+    White noise: τ(I) = sqrt(Var f(clip(L + n_s + n_c))) with L = f^-1(I)
+    (:func:`tau_white`).  Demosaiced: per channel, the variances of ``f`` of the
+    mean of the 1, 2 or 4 clipped samples each CFA site type interpolates, pooled
+    with their pixel fractions (:mod:`camnoise.model.demosaic_truth`).  The 16-bit
+    rounding inside :func:`demosaic_bilinear` and the final clip of
+    :func:`simulate_noise` are not modelled (the clip matters only in the first
+    and last few bins).
 
     Examples
     --------
