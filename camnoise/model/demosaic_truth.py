@@ -1,52 +1,20 @@
 """Exact noise level function of a camera with bilinear RGGB demosaicing.
 
 The camera of :func:`camnoise.model.simulate.simulate_noise` (``demosaic=True``)
-records one linear value per colour-filter site, ``X = clip(L + n, 0, 1)``
-with ``n ~ N(0, s²)``, ``s² = L σs² + σc²``; bilinear interpolation fills the
-two missing channels of every pixel from its neighbours, in the linear
-domain, and the response ``f`` maps the result to brightness.  On a flat
-region of irradiance ``L``, a pixel of one channel therefore holds
-``f(X̄_k)``, the response of the mean of ``k`` independent clipped samples:
-
-=======  =====================================  =====================
-channel  site type (fraction of pixels)         samples averaged, k
-=======  =====================================  =====================
-R, B     own site (1/4)                         1
-R, B     G site, 2 neighbours in a row/column   2
-         (1/2)
-R, B     opposite colour site, 4 diagonal       4
-         neighbours (1/4)
-G        own site (1/2)                         1
-G        R or B site, 4 edge neighbours (1/2)   4
-=======  =====================================  =====================
-
-For small noise ``Var f(X̄_k) ≈ f′(L)² s² / k`` and the pooled variance is
-9/16 (R, B) or 5/8 (G) of the mosaic's (the constant factors
-:data:`camnoise.model.simulate.DEMOSAIC_FACTORS`).  Once the noise spans a curved
-part of ``f`` or reaches a clip point, the mean of ``k`` samples goes
-through ``f`` differently from a single sample, and the factors no longer
-hold.  This module computes the moments exactly:
-
-* ``k = 1``, or no sample within ``8 s`` of a clip point: ``X̄_k`` is a
-  clipped normal, resp. a normal of std ``s / √k``; the moments of ``f(X̄_k)``
-  are a one-dimensional integral, by Gauss–Legendre quadrature on the
-  unclipped range plus the exact clipped masses (:func:`clipped_moments`).
-* otherwise the distribution of one clipped sample is discretized on a grid
-  of ``n_cells`` points spanning ``[max(0, L - 8 s), min(1, L + 8 s)]`` (the
-  clipped masses sit exactly on the end points), convolved ``k`` times by
-  FFT, and ``f`` is summed against it.  The midpoint discretization adds
-  ``h² / 12`` to each sample's variance (Sheppard); two grids ``h`` and
-  ``h / 2`` are combined by Richardson extrapolation, which removes that
-  term.
-
-The NLF of a channel pools its site types at the level of variances,
-``σ²(I) = Σ_t w_t Var f(X̄_{k_t})``: the noise of a pixel about its own
-expectation.  The site types' expectations ``E f(X̄_k)`` differ slightly
-(Jensen), so the spread of *all* pixels of a flat region about their common
-mean is larger by ``Σ_t w_t (μ_t - μ̄)²``; :func:`demosaic_moments` returns
-that term separately.
-
-All intensities and σ are in normalized units of full scale, [0, 1].
+records ``X = clip(L + n, 0, 1)``, ``n ~ N(0, s²)``, ``s² = L σs² + σc²``, per
+colour-filter site, and interpolates in the linear domain: on a flat region a pixel
+holds ``f(X̄_k)``, the response of the mean of k independent clipped samples, k by
+site type (:data:`SITE_TYPES`).  For small noise the pooled variance is 9/16 (R, B)
+or 5/8 (G) of the mosaic's (:data:`camnoise.model.simulate.DEMOSAIC_FACTORS`); once
+the noise spans a curved part of ``f`` or a clip point it is not, and the moments are
+computed exactly: by Gauss–Legendre quadrature plus the exact clipped masses where
+``X̄_k`` is a (clipped) normal (:func:`clipped_moments`), else on a grid of one
+clipped sample's distribution convolved k times by FFT, Richardson-extrapolated from
+two grids (which removes the discretization's Sheppard term ``h²/12``).  A channel's
+NLF pools its site types' variances (a pixel's noise about its own expectation);
+:func:`demosaic_moments` returns separately what the site types' different
+expectations (Jensen) add to the spread about the common mean.  Units: normalized,
+[0, 1].
 
 References
 ----------
@@ -154,7 +122,7 @@ def clipped_moments(
 def _grid_moments(
     crf: CRF, L: FloatArray, s: FloatArray, k: int, n_cells: int
 ) -> tuple[FloatArray, FloatArray]:
-    """Moments of ``f(mean of k clipped samples)`` on one grid (1-D ``L``, ``s``)."""
+    """Return the moments of ``f(mean of k clipped samples)`` on one grid (1-D ``L``, ``s``)."""
     n_out = k * (n_cells - 1) + 1
     n_fft = next_fast_len(n_out, real=True)
     mean = np.empty(L.shape)
@@ -221,13 +189,6 @@ def mean_sample_moments(
     ------
     InvalidInputError
         ``k`` < 1 or ``n_cells`` < 9.
-
-    Notes
-    -----
-    Where no sample comes within ``8 s`` of 0 or 1, ``X̄_k`` is normal with
-    std ``s / √k`` and the one-dimensional quadrature is used.  Elsewhere
-    the grid scheme of the module notes applies, Richardson-extrapolated from
-    ``n_cells`` and ``2 n_cells - 1`` points.
     """
     k = int(k)
     if k < 1:
