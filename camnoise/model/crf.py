@@ -1,49 +1,18 @@
 """Camera response functions (CRFs): the DoRF database and simple parametric curves.
 
-A camera response function ``f`` maps normalized irradiance ``L`` in [0, 1] to
-normalized brightness ``I = f(L)`` in [0, 1] (Liu et al. 2006, eq. 1).  The
-noise level function of a camera is a function of ``f'`` (eq. 2-3), so the
-prior over NLFs is learnt from a database of real response curves.
-
-Data
-----
-The 201 curves of the Columbia CAVE **DoRF** database ("Database of Response
-Functions"): M. D. Grossberg and S. K. Nayar, "What is the space of camera
-response functions?", CVPR 2003, and "Modeling the space of camera response
-functions", IEEE TPAMI 26(10), 2004.  They are read from the MATLAB file
-``201_CRF_data.mat`` (as converted by CBDNet, Guo et al. 2019): ``B`` has shape
-(201, 1024) and is sampled on the irradiance grid ``k / 1023``.  A copy of the
-curves (float32) ships inside ``camnoise/data/nlf_prior.npz``, so
-:func:`get_crf` works without the original data folder.  Treat the curves as
-academic research data of Columbia CAVE; cite Grossberg & Nayar.
-
-Indexing
---------
-Curves are referred to by their **0-based DoRF row** 0..200, in the order of
-``dorfCurves.txt``.  The paper writes ``crf(i)``; read as a 1-based (MATLAB)
-index it means row ``i - 1``.  All 11 unsaturated curves have rows >= 155, so for
-``i < 155`` it does not matter whether the paper counted among the 201 curves or
-among the 190 saturated ones.
-
-Saturated curves
-----------------
-The paper keeps the 190 "saturated" curves.  The rule used here (it yields
-exactly 190): a curve is saturated when its mean slope over the top
-``w = 20`` samples is below 1 (:data:`SATURATION_SLOPE`): the curve has a
-shoulder and compresses highlights.  The 11 curves that fail it are the linear
-or convex ones: rows 155 (``kaf2001CD``), 163 (gamma 1.0), 164-171 (gamma 1.2
-to 2.6) and 193 (``Sony-DXC-9000``).
-
-Interpolation
--------------
-:meth:`CRF.forward` interpolates linearly between the 1024 samples and is
-exact on the grid.  :meth:`CRF.inverse` is the exact inverse of that piecewise
-linear function: ``forward(inverse(y)) == y`` for every ``y`` in [0, 1] (to
-rounding).  Where ``f`` is flat (a run of equal samples, e.g. ``B = 0`` over
-the first few samples of a curve), the pre-image is an interval; the inverse
-of the flat value is the **midpoint** of that interval, and values just above
-it map to its right end, so the inverse is monotone non-decreasing.  Inputs
-outside [0, 1] are clipped to [0, 1] first.
+A response ``f`` maps normalized irradiance ``L`` to normalized brightness
+``I = f(L)`` (Liu et al. 2006, eq. 1).  The 201 curves of the Columbia CAVE **DoRF**
+database (M. D. Grossberg and S. K. Nayar, "What is the space of camera response
+functions?", CVPR 2003, and "Modeling the space of camera response functions", IEEE
+TPAMI 26(10), 2004; academic research data: cite Grossberg & Nayar) are read from
+``201_CRF_data.mat`` as converted by CBDNet (Guo et al. 2019; ``B`` of shape
+(201, 1024) on the irradiance grid ``k / 1023``); a float32 copy ships in
+``camnoise/data/nlf_prior.npz``.  Curves are named by their **0-based DoRF row**, in
+the order of ``dorfCurves.txt`` (the paper's 1-based ``crf(i)`` is row ``i - 1``).
+The paper keeps the 190 "saturated" curves, those with a shoulder
+(:func:`saturated_mask`); the 11 others are linear or convex: rows 155
+(``kaf2001CD``), 163 (gamma 1.0), 164-171 (gamma 1.2 to 2.6) and 193
+(``Sony-DXC-9000``).
 """
 
 from __future__ import annotations
@@ -105,7 +74,7 @@ def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarr
     -------
     ndarray of shape (K,), bool
         True for curves with ``(B[-1] - B[-1 - window]) / (window / 1023) <
-        SATURATION_SLOPE`` (0.99: "below 1", robust to float32 rounding).
+        SATURATION_SLOPE``.
 
     Examples
     --------
@@ -123,6 +92,8 @@ def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarr
 class CRF:
     """A monotone camera response function sampled on the grid ``k / 1023``.
 
+    Irradiance and brightness are both normalized to [0, 1].
+
     Attributes
     ----------
     name : str
@@ -131,11 +102,6 @@ class CRF:
         0-based DoRF row, or -1 for a parametric curve.
     samples : ndarray of shape (1024,)
         Brightness ``f(k / 1023)``, non-decreasing, from 0 to 1.
-
-    Notes
-    -----
-    Irradiance and brightness are both normalized to [0, 1].  See the module
-    docstring for the interpolation and inversion rules.
 
     Examples
     --------
@@ -213,9 +179,10 @@ class CRF:
     def inverse(self, y: ArrayLike) -> FloatArray:
         """Irradiance ``f^-1(y)`` for brightness ``y`` (clipped to [0, 1]).
 
-        The exact inverse of the piecewise-linear :meth:`forward`; on a flat
-        run of ``f`` the value of the run maps to the run's midpoint.
-        Brightness below ``f(0)`` maps to 0, above ``f(1)`` to 1.
+        The exact inverse of the piecewise-linear :meth:`forward`
+        (``forward(inverse(y)) == y`` to rounding), monotone non-decreasing: on a flat
+        run of ``f`` the run's value maps to the run's midpoint, values just above it
+        to its right end.  Brightness below ``f(0)`` maps to 0, above ``f(1)`` to 1.
         """
         vals, lo, hi = self._inv[:3]
         if len(vals) == N_SAMPLES:  # strictly increasing: plain interpolation is exact
@@ -345,7 +312,7 @@ def _read_mat(data_dir: Path) -> CRFSet:
 
 
 def _shipped() -> CRFSet | None:
-    """Curves stored in the shipped prior (None if the prior lacks them)."""
+    """Return the curves stored in the shipped prior (None if the prior lacks them)."""
     data = load_npz_arrays(("crf_B", "crf_names", "crf_saturated"))
     if data is None or "crf_B" not in data:
         return None
