@@ -1,31 +1,16 @@
 """The learnt prior over noise level functions (Liu et al. 2006, §3, eqs. 4-6).
 
-The NLFs of the 190 saturated DoRF response curves over a grid of camera
-noise parameters span a low-dimensional space.  The shipped prior's grid
-(:data:`SIGMA_S_EXTENDED` × :data:`SIGMA_C_EXTENDED`) is the paper's
-(σs ∈ {0, 0.02, …, 0.16}, σc ∈ {0.01, …, 0.06}; :data:`SIGMA_S_GRID`,
-:data:`SIGMA_C_GRID`) plus log-spaced low-noise cameras down to σs = 0.001
-and σc = 0.0001 of full scale, every combination.  An NLF is written as the
-mean plus a combination of the first ``m`` principal components (eq. 4)::
-
-    τ = τ̄ + Σ_i β_i w_i,
-
-with eigenvalues ``v_i`` (the variance of β_i over the training set, eq. 5),
-and the training set bounds its first and second differences ``Tτ`` and ``Kτ``
-(eq. 6): ``b_min <= Tτ <= b_max``, ``h_min <= Kτ <= h_max``.
-
-The curves are on the 256-bin grid (centres ``(k + 0.5) / 256``), in
-normalized units of full scale, without quantization noise.  The prior is
-channel-agnostic: every camera contributes the NLFs of its R (= B) and G
-channels after bilinear RGGB demosaicing (exact:
-:mod:`camnoise.model.demosaic_truth`); for small noise they are the white
-NLF times constant factors (0.75, 0.79; :data:`camnoise.model.simulate.DEMOSAIC_FACTORS`,
-stored with the prior), the paper's construction (``demosaic="factor"``).
-
-``tools/build_prior.py`` builds ``camnoise/data/nlf_prior.npz`` (which also
-carries the 201 DoRF curves, so :func:`camnoise.model.crf.get_crf` works without the
-original data) and its SHA-256 in ``camnoise/data/registry.txt`` (pooch
-registry format, ``name sha256`` per line).  :func:`load_prior` checks the hash.
+The NLFs of the 190 saturated DoRF curves over a grid of camera noise parameters
+(:data:`SIGMA_S_EXTENDED` × :data:`SIGMA_C_EXTENDED`) span a low-dimensional space:
+an NLF is ``τ = τ̄ + Σ_i β_i w_i`` over the first ``m`` principal components (eq. 4),
+with eigenvalues ``v_i``, the variance of β_i over the training set (eq. 5), which
+also bounds the first and second differences ``Tτ``, ``Kτ`` (eq. 6).  The curves are
+on the 256-bin grid in normalized units, without quantization noise; every camera
+contributes its R (= B) and G channels after bilinear RGGB demosaicing, exactly
+(:mod:`camnoise.model.demosaic_truth`; the paper multiplies the white NLF by
+constant factors, ``demosaic="factor"``).  ``tools/build_prior.py`` builds
+``camnoise/data/nlf_prior.npz`` (which also carries the DoRF curves) and its
+SHA-256 in ``camnoise/data/registry.txt``; :func:`load_prior` checks the hash.
 """
 
 from __future__ import annotations
@@ -175,9 +160,8 @@ class NLFPrior:
     def bound_violation(self, tau: ArrayLike) -> FloatArray:
         """Largest violation of the positivity and derivative bounds (0 if none).
 
-        Returns, per curve (shape ``tau.shape[:-1]``), the maximum of
-        ``-min τ``, ``Tτ - b_max``, ``b_min - Tτ``, ``Kτ - h_max``,
-        ``h_min - Kτ`` and 0, in σ units.
+        Per curve (shape ``tau.shape[:-1]``), the maximum of ``-min τ``, ``Tτ - b_max``,
+        ``b_min - Tτ``, ``Kτ - h_max``, ``h_min - Kτ`` and 0, in σ units.
         """
         t = np.asarray(tau, dtype=np.float64)
         d1 = np.diff(t, n=1, axis=-1)
