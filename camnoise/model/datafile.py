@@ -1,9 +1,7 @@
-"""The model's shipped data file, ``camnoise/data/nlf_prior.npz``: its name, hash check, reader.
+"""The model's shipped data file, ``camnoise/data/nlf_prior.npz``: name, hash check, reader.
 
-The file holds the NLF prior (:mod:`camnoise.model.prior`) and the 201 DoRF
-response curves (:mod:`camnoise.model.crf`); both check its SHA-256 against
-``camnoise/data/registry.txt`` (pooch registry format, ``name sha256`` per line)
-with :func:`verify_file`.
+It holds the NLF prior and the DoRF curves; its SHA-256 is checked against
+``camnoise/data/registry.txt`` (pooch registry format, ``name sha256`` per line).
 """
 
 from __future__ import annotations
@@ -24,10 +22,7 @@ REGISTRY_NAME = "registry.txt"
 
 
 def read_registry(path: PathLike) -> dict[str, str]:
-    """Parse a pooch-format registry: file name to lower-case hex SHA-256.
-
-    Raises :class:`~camnoise.errors.ReadError` naming the file, the line and
-    the entry when the file is missing or a line is malformed.
+    """Parse a pooch-format registry into file name → lower-case hex SHA-256 (ReadError if bad).
 
     Examples
     --------
@@ -39,11 +34,7 @@ def read_registry(path: PathLike) -> dict[str, str]:
 
 
 def verify_file(path: Path, registry: Path) -> None:
-    """Check the SHA-256 of ``path`` against its entry in ``registry``.
-
-    Raises :class:`~camnoise.errors.ReadError` when the registry has no entry
-    for the file or the hash differs (the file is corrupt or stale).
-    """
+    """Raise ReadError unless ``registry`` holds the SHA-256 of ``path``."""
     expected = read_registry(registry).get(path.name)
     if expected is None:
         msg = f"{registry} has no entry for {path.name}; rebuild with tools/build_prior.py"
@@ -58,11 +49,7 @@ def verify_file(path: Path, registry: Path) -> None:
 
 
 def load_npz_arrays(keys: tuple[str, ...]) -> dict[str, Any] | None:
-    """Read the arrays ``keys`` (those present) from the shipped, hash-checked npz file.
-
-    Returns None when the package has no shipped file; raises
-    :class:`~camnoise.errors.ReadError` when it is unreadable or fails its hash check.
-    """
+    """Read the arrays ``keys`` (those present) of the shipped, hash-checked file; None if absent."""
     p = DATA_DIR / PRIOR_NAME
     if not p.is_file():
         return None
