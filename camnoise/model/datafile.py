@@ -49,7 +49,7 @@ def verify_file(path: Path, registry: Path) -> None:
 
 
 def load_npz_arrays(keys: tuple[str, ...]) -> dict[str, Any] | None:
-    """Read the arrays ``keys`` (those present) of the shipped, hash-checked file; None if absent."""
+    """Read the arrays ``keys`` (those present) of the shipped, checked file; None if absent."""
     p = DATA_DIR / PRIOR_NAME
     if not p.is_file():
         return None
