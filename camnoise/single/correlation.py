@@ -1,17 +1,12 @@
 """The spatial correlation of the noise: on the smoothest blocks, and on weak-texture patches.
 
-The correlation sets the samples' degrees of freedom and effective counts
-(:mod:`camnoise.single.segment`) and the fine operator's noise gain
-(:mod:`camnoise.single.finescale`).  :func:`measure_correlation` reads it from
-the residuals of the smoothest blocks.  At low white noise those blocks carry
-fine texture that reads as correlated noise and lowers the fine operator's
-gain, so :func:`weak_texture_correlation` re-measures it on patches selected as
-weak-texture by their gradient energy (Liu, Tanaka & Okutomi 2013): a patch's
-gradient energy ``T = Σ (∂x)² + (∂y)²`` has, for pure noise of variance σ² and
-correlation ρ, mean ``μ_T σ²`` and variance ``v_T σ⁴`` (:func:`quadratic_stats`),
-approximately a gamma distribution; patches with ``T`` below its
-:data:`WT_QUANTILE` quantile are weak-texture, iterated to a fixed point per
-intensity band.  Measured figures: ``tools/results/low-noise.md``.
+It sets the samples' degrees of freedom and effective counts and the fine operator's
+gain.  :func:`measure_correlation` reads it from the smoothest blocks' residuals; at
+low white noise those carry fine texture, so :func:`weak_texture_correlation`
+re-measures it on patches whose gradient energy is below the :data:`WT_QUANTILE`
+quantile of its (gamma-approximated) pure-noise distribution, iterated to a fixed
+point per intensity band (Liu, Tanaka & Okutomi 2013).  Measured figures:
+``tools/results/low-noise.md``.
 
 References
 ----------
@@ -58,21 +53,12 @@ WT_CORR_MIN = 200
 
 @dataclass(frozen=True)
 class Correlation:
-    """Spatial correlation of the noise, measured on the smoothest blocks' residuals.
+    """Spatial correlation of the noise per channel.
 
-    Attributes
-    ----------
-    area : ndarray of shape (C,)
-        ``Σ ρ(lag)`` over the (2L−1)² inner lag window (L = 3), after a
-        constant offset measured on the outer ring (residual texture) is
-        removed: a fit with p parameters loses ``p·area`` degrees of freedom.
-    area2 : ndarray of shape (C,)
-        ``Σ ρ(lag)²``: the factor by which correlation inflates the variance of
-        a sample variance; ``k_eff = k / area2``.
-    rho : ndarray of shape (C, 2L+1, 2L+1)
-        The correlation coefficients per lag (rows, columns).
-    n_blocks : int
-        Blocks (and weak-texture patches) the estimate pooled.
+    ``rho`` (C, 2L+1, 2L+1), L = 3: the coefficients per lag.  ``area`` (C,): ``Σ ρ``
+    over the inner (2L−1)² window once the outer ring's offset (residual texture) is
+    removed (a p-parameter fit loses ``p·area`` degrees of freedom); ``area2`` (C,):
+    ``Σ ρ²`` (``k_eff = k / area2``); ``n_blocks``: blocks and patches pooled.
     """
 
     area: np.ndarray
@@ -82,12 +68,11 @@ class Correlation:
 
 
 def measure_correlation(tiles: np.ndarray, fits: BlockFits, *, fine: bool = False) -> Correlation:
-    """Residual autocorrelation pooled over the smoothest of the blocks ``fits``.
+    """Return the residual autocorrelation pooled over the smoothest of the blocks ``fits``.
 
-    Per channel and intensity bin (32 bins) the lowest-σ̂ blocks are taken; the
-    residuals of their affine fit, normalized to unit variance, are correlated
-    over a (2L+1)² lag window.  With ``fine`` the blocks are chosen texture-robust
-    (:func:`_least_textured_blocks`).
+    Per channel and 1/32 intensity bin the lowest-σ̂ blocks (with ``fine``
+    texture-robust, :func:`_least_textured_blocks`); their affine-fit residuals,
+    normalized, are correlated over the (2L+1)² lag window.
     """
     C = tiles.shape[-1]
     L = _CORR_LAG
@@ -172,16 +157,12 @@ def _least_textured_blocks(
     rank: np.ndarray, bins: np.ndarray, b: int, c: int, per_bin: int,
     design: np.ndarray, pinv: np.ndarray, rss: np.ndarray,
 ) -> np.ndarray:
-    """Affine-fit residuals (n, b, b) of channel ``c`` for the correlation, texture-robust.
+    """Return affine-fit residuals (n, b, b) of channel ``c``: the least texture-dominated blocks.
 
-    Among :data:`_CORR_POOL` × ``per_bin`` lowest-σ̂ candidates per intensity bin,
-    the ``per_bin`` with the highest spacing-1 fine-to-residual energy ratio *in
-    another channel* (G for R and B, R for G) are the least texture-dominated:
-    texture is shared by R, G and B and lowers the ratio, the noise is not, so
-    the choice does not prefer channel ``c``'s least correlated realisations.  A
-    grey image ranks by its own ratio.  With three channels each residual has
-    the part the others explain taken out
-    (:func:`~camnoise.single.finescale.less_shared`).
+    Among :data:`_CORR_POOL` × ``per_bin`` lowest-σ̂ candidates per bin, those with the
+    highest fine-to-residual energy ratio in another channel (texture, shared by the
+    channels, lowers it; the choice then does not favour channel ``c``'s least
+    correlated noise); with three channels minus what the others explain.
     """
     cand = order[rank < per_bin * _CORR_POOL]
     cb = bins[cand]
@@ -216,22 +197,10 @@ def _grad_kernels(s: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def quadratic_stats(kernels: list[np.ndarray], rho: np.ndarray) -> tuple[float, float]:
-    """Mean and variance per pixel of ``Σ_i (k_i ∗ x)²`` for unit-variance noise of correlation ρ.
+    """Return mean and variance per pixel of ``Σ_i (k_i ∗ x)²``, x unit noise of correlation ρ.
 
-    Parameters
-    ----------
-    kernels : list of 2-D arrays
-        Linear operators applied to the same noise field.
-    rho : ndarray (2L+1, 2L+1)
-        Noise correlation by lag (centre lag 0); zero outside the window.
-
-    Returns
-    -------
-    (mean, var)
-        ``mean = Σ_i c_ii(0)`` and ``var = 2 Σ_ij Σ_u c_ij(u)²``, where ``c_ij`` is
-        the cross-covariance of the outputs ``i`` and ``j``: the sum over a patch of
-        ``n`` pixels has mean ``n·mean`` and variance ``≈ n·var`` (Gaussian noise,
-        patch larger than the correlation length).
+    ``mean = Σ_i c_ii(0)``, ``var = 2 Σ_ij Σ_u c_ij(u)²`` (``c_ij`` the outputs'
+    cross-covariance): a patch of n pixels sums to mean ``n·mean``, variance ≈ ``n·var``.
     """
     from scipy.signal import convolve2d, correlate2d
 
@@ -263,12 +232,10 @@ def noise_quantile(shape: float) -> float:
 
 
 def _lto_band(t: np.ndarray, q: float) -> np.ndarray | None:
-    """Weak-texture selection in one band: the selected mask, or None.
+    """Return one band's weak-texture selection (None if too few patches).
 
-    ``t`` is each patch's gradient energy over its pure-noise mean per unit
-    variance (a σ² reading); the selection is the fixed point of ``t < q σ_T²``
-    with σ_T² the mean ``t`` of the selected patches — the gradient statistic read
-    with its own noise gain.
+    ``t`` is each patch's gradient energy over its pure-noise mean (a σ² reading); the
+    selection is the fixed point of ``t < q σ_T²``, σ_T² the selected patches' mean ``t``.
     """
     s2 = float(np.median(t))
     sel = np.ones(t.size, dtype=bool)
@@ -297,7 +264,7 @@ def _design(rr: np.ndarray, cc: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def _fit_matrices(p: int, L: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_fit_bias_matrix` and the hat matrix of the patch fit (read-only, cached)."""
+    """Return :func:`_fit_bias_matrix` and the patch fit's hat matrix (read-only, cached)."""
     t = np.arange(p, dtype=np.float64) - (p - 1) / 2.0
     rr, cc = np.meshgrid(t, t, indexing="ij")
     D = _design(rr, cc)
@@ -309,12 +276,10 @@ def _fit_matrices(p: int, L: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _fit_bias_matrix(p: int, L: int) -> np.ndarray:
-    """K with ``acf = K ρ``: the pooled lag products of quadratic-fit residuals of p×p patches.
+    """Return K with ``acf = K ρ``, the pooled lag products of quadratic-fit residuals (p×p).
 
-    Column ``u`` is the mean residual product at every lag of the (2L+1)² window
-    contributed by the noise covariance at lag ``u`` (unit value), so any ρ of the
-    window maps linearly to the expected measured products (in units of the noise
-    variance).
+    Column u: the mean residual product at every lag of the window from unit noise
+    covariance at lag u.
     """
     t = np.arange(p, dtype=np.float64) - (p - 1) / 2.0
     rr, cc = np.meshgrid(t, t, indexing="ij")
@@ -340,34 +305,13 @@ def weak_texture_correlation(
 ) -> Correlation:
     """Return the block correlation, re-measured on weak-texture patches where white-ish.
 
-    Only channels whose block reading passes the spacing-1 fine operator at
-    least :data:`camnoise.single.finescale.MIN_FINE_GAIN` are re-measured: per
-    intensity band, :data:`WT_CORR_PATCH`-pixel patches are selected as
-    weak-texture by the fixed point of their gradient energy; their
-    quadratic-fit residuals, with the part the other channels' residuals
-    explain taken out (:func:`camnoise.single.finescale.less_shared`), are
-    correlated over the lag window and the fit's bias undone exactly
-    (:func:`_fit_bias_matrix`).  Texture is smoother than noise and only lowers
-    the fine operator's gain, so per channel the reading of higher spacing-1
-    gain is kept.  Correlated (demosaiced) noise keeps the block reading.
-
-    Parameters
-    ----------
-    tiles : ndarray (n, H, W, C)
-    lo, hi : ndarray (C,)
-        Clipping levels: patches touching them are left out.
-    block : Correlation
-        The block measurement (:func:`measure_correlation`), returned as it is
-        when no channel is white-ish or one has fewer than :data:`WT_CORR_MIN`
-        weak-texture patches.
-    n_bins : int
-        Intensity bands of the patch selection.
-
-    Returns
-    -------
-    Correlation
-        ``area``/``area2`` of a replaced channel over the inner (2L−1)² window,
-        as the block measurement's; ``n_blocks`` counts the patches too.
+    Only channels whose block reading passes the spacing-1 fine operator at least
+    :data:`~camnoise.single.finescale.MIN_FINE_GAIN`: per intensity band,
+    :data:`WT_CORR_PATCH`-pixel weak-texture patches; their quadratic-fit residuals,
+    less what the other channels explain, correlated over the lag window with the fit's
+    bias undone (:func:`_fit_bias_matrix`).  Per channel the reading of higher gain is
+    kept (texture only lowers it); ``block`` itself when no channel qualifies or one has
+    fewer than :data:`WT_CORR_MIN` patches.  ``lo``, ``hi``: clip levels.
     """
     C = block.rho.shape[0]
     L = block.rho.shape[-1] // 2
