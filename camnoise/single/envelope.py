@@ -1,10 +1,9 @@
 """The lower envelope of the noise samples (Liu et al. 2006, §4.2).
 
-Texture and edges only add variance to a block's residual, so per channel and
-intensity bin the smoothest blocks bound the noise from above: the lower edge
-of the σ̂ samples is what the MAP fit (:mod:`camnoise.single.mapfit`) compares
-the curve with.  The rule is one of :data:`ENVELOPE_METHODS`; the constants'
-measured reasons are in ``docs/single-image-estimator.md``.
+Texture and edges only add variance, so per channel and intensity bin the smoothest
+blocks bound the noise from above: the lower edge of the σ̂ samples (one of
+:data:`ENVELOPE_METHODS`) is what the MAP fit compares the curve with.  The
+constants' measured reasons: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
@@ -50,16 +49,10 @@ _LOG_SQRT_2PI = 0.5 * np.log(2 * np.pi)
 
 @dataclass(frozen=True)
 class Envelope:
-    """Lower-envelope points (one per channel and occupied intensity bin).
+    """Lower-envelope points, one per channel and occupied bin (of ``n_bins`` over [0, 1]).
 
-    Attributes
-    ----------
-    channel, bin, n_samples : ndarray of shape (n,), int
-        Channel, envelope bin (of ``n_bins`` over [0, 1]) and samples in the bin.
-    intensity, sigma, k : ndarray of shape (n,)
-        Mean intensity of the samples that make the point, the envelope σ̂ (> 0)
-        and the effective sample count behind it.
-    n_bins : int
+    ``intensity``, ``sigma`` (> 0) and ``k``: the mean intensity of the samples that make
+    the point, its σ̂ and effective count; ``n_samples`` the samples in the bin.
     """
 
     channel: np.ndarray
@@ -83,17 +76,9 @@ class Envelope:
 
 @dataclass(frozen=True)
 class EnvelopeSelection:
-    """The second step of the estimator: the envelope and the samples it was made of.
+    """The estimator's second step: the envelope, the samples it was made of and all of them.
 
-    Attributes
-    ----------
-    envelope : Envelope
-    samples : NoiseSamples
-        The samples that passed the texture test (all of them without it).
-    all_samples : NoiseSamples
-        Every block sample of the image.
-    n_textured : int
-        Samples the texture test left out.
+    ``n_textured`` counts the samples the texture test left out.
     """
 
     envelope: Envelope
@@ -103,13 +88,9 @@ class EnvelopeSelection:
 
 
 def select_envelope(blocks: BlockSamples, options: EstimateOptions) -> EnvelopeSelection:
-    """Leave out the samples the texture test marks, and take the lower envelope of the rest.
+    """Take the lower envelope of the samples the texture test keeps.
 
-    Raises
-    ------
-    EstimationError
-        No usable sample (every block clipped or noise-free); ``partial`` holds
-        the samples.
+    EstimationError (samples in ``partial``) when no sample is usable.
     """
     samples = kept = blocks.samples
     n_textured = 0
@@ -143,13 +124,12 @@ def _envelope_liu2006(groups: _Groups, overlap: float) -> tuple[list, list, list
 def _envelope_mixture(groups: _Groups, overlap: float) -> tuple[list, list, list]:
     """Return per group the maximum-likelihood lower edge of a smooth/textured mixture.
 
-    A fraction :data:`MIXTURE_SMOOTH_FRACTION` of the samples are smooth,
-    ``σ̂ ~ N(τ, τ²/(2 k_eff))``; the rest carry texture, ``σ̂ = τ + excess`` with
-    the excess uniform on [0, R·median(σ̂)] (R = :data:`MIXTURE_TEXTURE_RANGE`),
-    blurred by the same noise.  The point's count is ``Σ k_eff / overlap`` over
-    its smooth samples (weighted by their responsibility), its intensity their
-    weighted mean.  Groups of more than :data:`_MAX_PER_BIN` samples are
-    thinned to evenly spaced ranks (the empirical distribution is kept).
+    A fraction :data:`MIXTURE_SMOOTH_FRACTION` of the samples is smooth,
+    ``σ̂ ~ N(τ, τ²/(2 k_eff))``, the rest ``τ + excess``, the excess uniform on
+    [0, R·median σ̂] (R = :data:`MIXTURE_TEXTURE_RANGE`) and blurred by the same noise.
+    The point's count is ``Σ k_eff / overlap`` over its samples weighted by their smooth
+    responsibility, its intensity their weighted mean; groups over
+    :data:`_MAX_PER_BIN` samples are thinned to evenly spaced ranks.
     """
     sg, ke, I, starts, ends = groups
     n_per = ends - starts
@@ -184,28 +164,11 @@ ENVELOPE_METHODS: dict[str, Callable[[_Groups, float], tuple[list, list, list]]]
 
 
 def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None) -> Envelope:
-    """Per channel and intensity bin, the lower edge of the σ̂ samples (§4.2).
+    """Return per channel and intensity bin the lower edge of the σ̂ samples (§4.2).
 
-    Parameters
-    ----------
-    samples : NoiseSamples
-        Noise samples (:func:`camnoise.single.segment.extract_samples`).
-    options : EstimateOptions, optional
-        ``envelope`` (the rule, :data:`ENVELOPE_METHODS`: the paper's minimum
-        ``"min"``, or the maximum-likelihood edge ``"mixture"``) and
-        ``block_sizes`` (two grid offsets per size cover each pixel).
-
-    Returns
-    -------
-    Envelope
-        One point per channel and occupied bin (bins :data:`ENVELOPE_BIN_WIDTH`
-        wide); empty when no sample is usable.  Samples with σ̂ below
-        :data:`FLAT_SIGMA` are left out.
-
-    References
-    ----------
-    C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from
-    a Single Image", CVPR 2006, §4.2, doi:10.1109/CVPR.2006.207.
+    ``options.envelope`` picks the rule (:data:`ENVELOPE_METHODS`), ``block_sizes``
+    the overlap (two grid offsets per size); samples below :data:`FLAT_SIGMA` are left
+    out; the envelope is empty when none is usable.
 
     Examples
     --------
@@ -247,11 +210,7 @@ def lower_envelope(samples: NoiseSamples, options: EstimateOptions | None = None
 def _mixture_edges(
     s: np.ndarray, k: np.ndarray, starts: np.ndarray, ends: np.ndarray, R: float, w: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """ML lower edges τ of groups of sorted samples (see :func:`lower_envelope`).
-
-    ``s`` is sorted within each group ``s[starts[g]:ends[g]]``.  Returns τ per
-    group and each sample's responsibility for the smooth component.
-    """
+    """Return the ML lower edge τ per group of sorted samples and each sample's smooth weight."""
     n_per = ends - starts
     grp = np.repeat(np.arange(starts.size), n_per)
     s_min = s[starts]
@@ -300,12 +259,11 @@ def _mixture_edges(
 def update_envelope(
     env: Envelope, old: NoiseSamples, new: NoiseSamples, options: EstimateOptions,
 ) -> Envelope:
-    """Return ``lower_envelope(new, options)`` by recomputing only the groups that changed.
+    """Return ``lower_envelope(new, options)``, recomputing only the groups that changed.
 
-    ``new`` differs from ``old`` only in some intensities; just the (channel, bin)
-    groups that hold a moved sample (before or after the move) are recomputed.
-    Every envelope point depends only on its own group's samples, so the result equals
-    the full recomputation; ``env`` must be ``lower_envelope(old, options)``.
+    ``new`` differs from ``old`` only in some intensities and ``env`` is
+    ``lower_envelope(old, options)``; each point depends on its own group only, so the
+    result equals the full recomputation.
     """
     n_bins = env.n_bins
 
