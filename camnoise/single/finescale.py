@@ -1,15 +1,11 @@
 """Fine-scale noise samples: a 3×3 high-pass residual per block, and the output rounding.
 
-A block's polynomial-fit residual sees all of the noise but also every texture
-the fit cannot follow.  Immerkær's operator ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6``
-annihilates quadratics and sees smooth texture only as the fourth power of its
-frequency; it sees the fraction ``G = Σ_u A(u) ρ(u)`` of the noise variance
-(``A`` the autocorrelation of ``M``, ``ρ`` the measured noise correlation; 1 for
-white noise).  A block's fine sample ``σ̂² = mean((M ∗ x)²) / G`` (the finest
-spacing of :data:`FINE_SCALES` with G ≥ :data:`MIN_FINE_GAIN`) replaces its
-polynomial sample where lower by more than :data:`FINE_SWITCH_Z` joint standard
-errors.  :func:`quantization_variance` detects the 8-bit grid, whose rounding
-adds Δ²/12 (``EstimateOptions.remove_quantization``).
+Immerkær's operator ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6`` annihilates quadratics and
+sees smooth texture only as the fourth power of its frequency, and the fraction
+``G = Σ_u A(u) ρ(u)`` of the noise variance (``A`` its autocorrelation, ``ρ`` the
+noise's).  A block's fine sample ``σ̂² = mean((M ∗ x)²) / G`` replaces its polynomial
+sample where lower by more than :data:`FINE_SWITCH_Z` joint standard errors.
+:func:`quantization_variance` detects the 8-bit grid, whose rounding adds Δ²/12.
 
 References
 ----------
@@ -64,23 +60,11 @@ def _kernel(scale: int) -> np.ndarray:
 
 
 def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
-    """Noise gain G of :data:`FINE_KERNEL` (taps ``scale`` apart) and its output's area2.
+    """Return the noise gain G of :data:`FINE_KERNEL` (taps ``scale`` apart) and its area2.
 
-    Parameters
-    ----------
-    rho : ndarray of shape (2L+1, 2L+1), L ≥ 2
-        Noise correlation by lag (centre = lag 0), as
-        :attr:`camnoise.single.segment.Correlation.rho`; lags outside the
-        window count as uncorrelated.
-    scale : int
-        Tap spacing in pixels.
-
-    Returns
-    -------
-    (G, area2)
-        ``G = Σ_u A(u) ρ(u)``, the fraction of the noise variance the operator
-        passes, and ``Σ ρ_y(u)²`` of its output's correlation ``ρ_y = (A ∗ ρ) / G``
-        (``k_eff = k / area2``; 70²/36² ≈ 3.78 for white noise).
+    ``rho`` (2L+1, 2L+1), L ≥ 2, is the noise correlation by lag (uncorrelated outside);
+    ``G = Σ_u A(u) ρ(u)`` and area2 is ``Σ ρ_y(u)²`` of the output's correlation
+    ``ρ_y = (A ∗ ρ) / G``.
     """
     from scipy.signal import convolve2d
 
@@ -97,13 +81,11 @@ def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
 
 
 def fine_moments(tiles: np.ndarray, scale: int = 1) -> np.ndarray:
-    """Integral images of ``(M ∗ x)²`` over 4×4 cells, shape (2, n, rows//4 + 1, cols//4 + 1, C).
+    """Return integral images of ``(M ∗ x)²`` over 4×4 cells, (K, n, rows//4 + 1, cols//4 + 1, C).
 
-    ``M`` is :data:`FINE_KERNEL` with taps ``scale`` apart.  The outermost
-    ``scale`` pixels of each tile (where the operator does not fit) count 0; the
-    second image counts the pixels that do, which :func:`fine_sums` divides by;
-    with three channels a third holds the cross products of the channel pairs
-    :data:`camnoise.single.blocks.PAIRS` (last axis the pair), K = 3.
+    The second image counts the pixels where the operator fits (the outer ``scale``
+    pixels of a tile count 0); with three channels a third holds the pair cross
+    products (:data:`~camnoise.single.blocks.PAIRS`), K = 3.
     """
     n, H, W, C = tiles.shape
     s = scale
@@ -141,12 +123,7 @@ def fine_moments(tiles: np.ndarray, scale: int = 1) -> np.ndarray:
 
 
 def fine_sums(J: np.ndarray, b: int, off: int) -> tuple[np.ndarray, ...]:
-    """Σ (M ∗ x)², the pixel count (and the pair cross sums) per b×b block, each (n_blocks, C).
-
-    The blocks are at offset ``off`` in the order of
-    :func:`camnoise.single.blocks.block_stats`; the cross sums come third when
-    ``J`` has them.
-    """
+    """Return Σ (M ∗ x)², the pixel count (and the pair cross sums) per b×b block, each (n, C)."""
     _, _, Hc1, Wc1, C = J.shape
     m, o = b // CELL, off // CELL
     nr, nc = (Hc1 - 1 - o) // m, (Wc1 - 1 - o) // m
@@ -161,11 +138,7 @@ def fine_sums(J: np.ndarray, b: int, off: int) -> tuple[np.ndarray, ...]:
 
 
 def quantization_variance(f: np.ndarray) -> float:
-    """Δ²/12 if the data lie on the 8-bit grid (Δ = 1/255), else 0.
-
-    Checked on a subsample of at most about 40 000 values per channel; a 16-bit
-    grid's Δ²/12 (σ ≈ 4.4e-6) is negligible and not removed.
-    """
+    """Return Δ²/12 if the data lie on the 8-bit grid (Δ = 1/255, on a subsample), else 0."""
     flat = f.reshape(-1, f.shape[-1])
     step = max(1, flat.shape[0] // 40_000)
     sub = flat[::step] * _GRID_8BIT
@@ -175,11 +148,7 @@ def quantization_variance(f: np.ndarray) -> float:
 
 
 def patch_fine_ratio(patches: np.ndarray, rss: np.ndarray) -> np.ndarray:
-    """Spacing-1 fine energy over residual energy of square blocks (n, b, b).
-
-    ``rss`` (n,) is each block's polynomial-fit residual sum of squares.  Texture
-    lowers the ratio (the fine operator sees little of it); pure noise gives G.
-    """
+    """Return spacing-1 fine energy over residual energy ``rss`` (n,) of blocks (n, b, b)."""
     b = patches.shape[-1]
     d = patches[:, :, :-2] - 2.0 * patches[:, :, 1:-1] + patches[:, :, 2:]
     y = (d[:, :-2] - 2.0 * d[:, 1:-1] + d[:, 2:]) / 6.0
@@ -187,13 +156,10 @@ def patch_fine_ratio(patches: np.ndarray, rss: np.ndarray) -> np.ndarray:
 
 
 def less_shared(res: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """Residuals ``res`` (n, k) with the part the other channels' residuals explain taken out.
+    """Return residuals ``res`` (n, k) less what the other channels' ``others`` (n, k, 2) explain.
 
-    ``others`` (n, k, 2) are the same blocks' residuals in the two other channels.
-    Texture is shared by R, G and B (up to a gain) and camera noise is nearly
-    independent between channels, so a least-squares fit of each block's
-    residual on the other channels' residuals removes texture, not noise (it
-    costs the noise 2 of the block's k degrees of freedom).
+    Texture is shared by the channels, noise nearly independent: a per-block least-squares
+    fit on the others' residuals removes texture (at 2 of the noise's k degrees of freedom).
     """
     xt = others.transpose(0, 2, 1)
     xtx = xt @ others
@@ -205,10 +171,10 @@ def less_shared(res: np.ndarray, others: np.ndarray) -> np.ndarray:
 
 
 def less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:
-    """Variance with the rounding's Δ²/12 taken out, at least a quarter of the measured one.
+    """Return the variance less the rounding's Δ²/12, at least a quarter of it.
 
-    Below σ ≈ Δ/2 the rounding of an undithered signal removes noise rather than
-    adding Δ²/12, so the correction is capped there.
+    Below σ ≈ Δ/2 the rounding of an undithered signal removes noise rather than adding
+    Δ²/12.
     """
     if quant_var <= 0:
         return var
@@ -217,12 +183,7 @@ def less_rounding(var: np.ndarray, quant_var: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FineChannel:
-    """The fine samples of one channel: operator spacing, gain, and per-block sums.
-
-    ``energy[i]`` and ``count[i]`` are Σ (M ∗ x)² (shared texture removed) and
-    the pixel count of every block of the i-th block size, in the order of
-    :func:`camnoise.single.blocks.block_stats` (both grid offsets).
-    """
+    """One channel's fine samples: spacing, gain, area2, per block size Σ (M ∗ x)² and counts."""
 
     scale: int
     gain: float
@@ -235,13 +196,10 @@ def fine_block_sums(
     tiles: np.ndarray, rho: np.ndarray, per_size: list[BlockFits],
     texture_subtract: float | None, *, fine: bool,
 ) -> list[FineChannel | None]:
-    """Per channel, the fine sums of the finest spacing seeing ≥ :data:`MIN_FINE_GAIN`.
+    """Return per channel the fine sums at the finest spacing of gain ≥ :data:`MIN_FINE_GAIN`.
 
-    ``rho`` (C, 2L+1, 2L+1) is the measured noise correlation; ``per_size``
-    holds the fits of every block size; with ``texture_subtract`` (z) the
-    energy shared by R, G and B is taken out
-    (:func:`camnoise.single.texture.subtract_texture`).  None for a channel
-    without fine samples (``fine`` False, or no spacing passes enough noise).
+    None for a channel without (``fine`` False, or no spacing passes enough noise); with
+    ``texture_subtract`` (z) the energy shared by R, G and B is taken out.
     """
     C = tiles.shape[-1]
     picks: list[tuple[int, float, float] | None] = []
@@ -286,11 +244,10 @@ def fine_replace(
     var: np.ndarray, k_eff: np.ndarray, count: np.ndarray, fc: FineChannel, i_size: int,
     m: np.ndarray, quant_var: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Block samples (variance, k_eff, count of the blocks ``m``) with fine ones where lower.
+    """Return the blocks ``m``'s samples (variance, k_eff, count), fine ones where lower.
 
-    A block's fine sample replaces its block sample where it is lower by more
-    than :data:`FINE_SWITCH_Z` joint sampling errors (texture the polynomial
-    missed); elsewhere the block sample, with its larger effective count, stays.
+    A fine sample replaces the block sample where lower by more than
+    :data:`FINE_SWITCH_Z` joint sampling errors (texture the polynomial missed).
     """
     y2, cnt = fc.energy[i_size][m], fc.count[i_size][m]
     good = (cnt > 0) & np.isfinite(y2)
