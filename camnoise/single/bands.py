@@ -1,21 +1,11 @@
 """The band model of :mod:`~camnoise.single.posterior`: what the envelope posterior does not know.
 
-The posterior of the MAP's problem is that of the *envelope curve* given
-envelope points it takes as independent.  Four pieces turn it into a band for
-the NLF a stack measures:
-
-* dependent envelope points (:func:`effective_counts`): neighbours share
-  texture, demosaicing and JPEG errors, so each point's model-error variance is
-  multiplied by the points of its channel within ℓ of intensity;
-* processing discrepancy (:func:`processing_excess`): a split normal factor
-  ``exp(η)`` per draw, median 0, scale λ below and κλ above, λ read from how
-  much more correlated the image's noise is than demosaicing alone makes it;
-* extrapolation (:func:`distance_to_measured`): deviations from the median grow
-  with the distance to the nearest measured bin;
-* quantization floor (:func:`quantization_floor`): no draw below the rounding's σ.
-
-Units: intensities and σ in normalized units of the input's full scale.
-Calibration: ``docs/single-image-estimator.md``, "Posterior bands".
+The MAP problem's posterior is the envelope curve's, its points taken as independent.
+Four pieces make it a band for the NLF a stack measures: shared model error of
+neighbouring points (:func:`effective_counts`), a split-normal processing discrepancy
+(:func:`processing_excess`), growth away from the measured bins
+(:func:`distance_to_measured`) and the quantization floor (:func:`quantization_floor`).
+Units: normalized, [0, 1].  Calibration: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
@@ -44,25 +34,10 @@ def effective_counts(
     env_channel: np.ndarray, env_intensity: np.ndarray, env_k: np.ndarray,
     envelope_closeness: float, correlation: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Effective counts of envelope points whose model error is shared over ``correlation``.
+    """Return the points' counts ``k'`` with their model error shared over ``correlation``.
 
-    Parameters
-    ----------
-    env_channel, env_intensity, env_k : ndarray of shape (n,)
-        Channel, intensity (normalized units) and effective sample count of the
-        envelope points.
-    envelope_closeness : float
-        s, the relative model-error floor of one point (``e = σ̂ √(1/(2k) + s²)``).
-    correlation : float
-        ℓ, intensity range (normalized units) over which points share their
-        model error; 0 leaves the counts as they are.
-
-    Returns
-    -------
-    k : ndarray of shape (n,)
-        The count ``k'`` with ``1/(2k') + s² = 1/(2k) + n_ℓ s²``.
-    n_corr : ndarray of shape (n,)
-        n_ℓ: envelope points of the same channel within ``±ℓ/2`` (itself included).
+    ``1/(2k') + s² = 1/(2k) + n_ℓ s²``, s = ``envelope_closeness``, n_ℓ (also returned)
+    the points of the same channel within ``±ℓ/2`` intensity (itself included).
     """
     k = np.asarray(env_k, dtype=np.float64)
     ch = np.asarray(env_channel)
@@ -78,9 +53,9 @@ def effective_counts(
 
 
 def measured_bins(envelope: Envelope, n_channels: int, repeat: int = 1) -> np.ndarray:
-    """Grid bins (C, 256) that hold an envelope point of at least :data:`MIN_MEASURED_SAMPLES`.
+    """Return the grid bins (C, 256) holding an envelope point of ≥ :data:`MIN_MEASURED_SAMPLES`.
 
-    ``repeat`` > 1 repeats each solved channel (an RGB image of identical channels).
+    ``repeat`` > 1 repeats each solved channel (identical RGB channels).
     """
     n_samples = np.asarray(envelope.n_samples)
     keep = n_samples >= MIN_MEASURED_SAMPLES
@@ -94,10 +69,7 @@ def measured_bins(envelope: Envelope, n_channels: int, repeat: int = 1) -> np.nd
 
 
 def distance_to_measured(measured: np.ndarray) -> np.ndarray:
-    """Intensity distance (normalized units) of every bin to the nearest measured bin.
-
-    0 on measured bins; a channel with no measured bin gets 1 everywhere.
-    """
+    """Return every bin's intensity distance to the nearest measured bin (1 without any)."""
     x = bin_centers()
     out = np.ones(measured.shape, dtype=np.float64)
     for c in range(measured.shape[0]):
@@ -108,12 +80,7 @@ def distance_to_measured(measured: np.ndarray) -> np.ndarray:
 
 
 def processing_excess(correlation_area: Any, reference: float) -> float:
-    """Log excess ``max(0, ln(A / reference))`` of the noise's correlation area (≥ 0).
-
-    A is the mean over channels of the area the estimator measured
-    (``NLF.diagnostics["correlation_area"]``), ``reference`` that of demosaiced
-    noise; 0 when the area is unknown.
-    """
+    """Return ``max(0, ln(A / reference))``, A the mean correlation area (0 when unknown)."""
     try:
         A = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
     except (TypeError, ValueError):
@@ -124,11 +91,7 @@ def processing_excess(correlation_area: Any, reference: float) -> float:
 
 
 def bit_depth_of(image: np.ndarray) -> int | None:
-    """Bit depth of an image array (None when unknown).
-
-    8 / 16 for uint8 / uint16; for floats, the first of 8, 10, 12, 14, 16 bits
-    whose integer grid holds every (subsampled) value.
-    """
+    """Return an image's bit depth: 8/16 by dtype, else the 8..16-bit grid a float lies on."""
     a = np.asarray(image)
     if a.dtype == np.uint8:
         return 8
@@ -163,26 +126,11 @@ def apply_band_model(
     rng: np.random.Generator,
     discrepancy_skew: float = 1.0,
 ) -> np.ndarray:
-    """Return the band's draws from the envelope posterior's draws.
+    """Return the band's draws from the envelope posterior's draws (n, C, 256) and median (C, 256).
 
-    Parameters
-    ----------
-    curves, median : ndarray of shape (n, C, 256), (C, 256)
-        Draws of the envelope curve (σ, normalized units) and their per-bin median.
-    inflation : float
-        c ≥ 1: the calibrated scale of each draw's deviation from the median.
-    distance : ndarray of shape (C, 256)
-        Distance of each bin to the nearest measured bin (:func:`distance_to_measured`).
-    extrapolation_growth : float
-        g: the deviation of a bin at distance d is further scaled by ``1 + g d``.
-    discrepancy, discrepancy_skew : float
-        λ and κ ≥ 1 of the processing discrepancy: every draw is multiplied by
-        ``exp(η)``, ``η = λ z`` (κ λ z for z > 0), z standard normal, one per
-        draw (shared by the channels); the median draw is unchanged.
-    floor : float
-        No draw below this σ (the quantization floor).
-    rng : Generator
-        For the discrepancy draws.
+    Each deviation from the median is scaled by ``inflation · (1 + extrapolation_growth ·
+    distance)``; every draw is multiplied by ``exp(η)``, ``η = discrepancy · z`` (times
+    ``discrepancy_skew`` for z > 0, one z per draw); no draw goes below ``floor``.
     """
     scale = inflation * (1.0 + extrapolation_growth * distance)
     out = median + scale * (curves - median)
@@ -198,12 +146,7 @@ def band_model(
     nlf: Any, *, inflation: float, gain: float, reference: float, growth: float,
     bits: int | None, seed: int, skew: float = 1.0,
 ) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], dict[str, Any]]:
-    """Return the band model of one estimate (an NLF with its MapFit) as a map of draws.
-
-    Returns ``model(curves, median) -> draws`` (:func:`apply_band_model` with
-    the estimate's measured bins, its processing excess and the floor of
-    ``bits``) and the diagnostics it adds to the posterior.
-    """
+    """Return an estimate's band model ``model(curves, median) -> draws`` and its diagnostics."""
     fit = nlf.fit
     C = int(np.asarray(nlf.sigma).shape[0])
     measured = measured_bins(fit.envelope, C // fit.channel_repeat, fit.channel_repeat)
