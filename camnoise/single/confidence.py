@@ -1,19 +1,11 @@
 """How far a single-image estimate can be trusted: texture is not noise.
 
-The lower envelope is the noise only where some blocks are smooth; on a clean
-photograph of fine texture it is the weakest texture.  Per channel the image
-shows when this can happen:
-
-* ``support``: fraction of the 256 bins with envelope points;
-* ``texture``: fraction of the blocks the cross-channel texture test removed;
-* ``excess``: median of σ̂ / σ(I) over the envelope's blocks (about 1 for noise);
-* ``scale``: that median for the largest blocks over the smallest (texture grows
-  with the block, noise does not);
-* ``shared``: the texture test's noise baseline, how correlated across R, G and
-  B even the least correlated blocks are (0 for a grey image).
-
-Each becomes a factor in [0, 1] (:data:`LIMITS`); the score is their product,
-labelled by :data:`HIGH` / :data:`LOW`; the reasons name the factors below 1.
+The lower envelope is the noise only where some blocks are smooth.  Per channel:
+``support``, the fraction of bins with envelope points; ``texture``, of blocks the
+texture test removed; ``excess``, the median σ̂ / σ(I) of the envelope's blocks;
+``scale``, that median for the largest blocks over the smallest; ``shared``, the
+texture test's noise baseline (0 for grey).  Each becomes a factor in [0, 1]
+(:data:`LIMITS`), the score is their product, labelled by :data:`HIGH` / :data:`LOW`.
 Thresholds and their measurement: ``tools/results/single-image-confidence.md``.
 """
 
@@ -62,19 +54,9 @@ _WHY = {
 class Confidence:
     """Per-channel confidence of a single-image NLF.
 
-    Attributes
-    ----------
-    channels : tuple of str
-    score : tuple of float
-        In [0, 1] per channel, the product of the factors of ``measures``.
-    labels : tuple of str
-        ``"high"``, ``"medium"`` or ``"low"`` per channel.
-    measures : dict of str to tuple of float
-        ``support``, ``texture``, ``excess``, ``scale`` and ``shared`` per
-        channel (see the module docstring); NaN-free (a measure without data
-        is neutral).
-    reasons : tuple of tuple of str
-        Per channel, what lowered the score.
+    ``score`` in [0, 1] and ``labels`` ("high", "medium", "low") per channel;
+    ``measures`` the module's five per channel (a measure without data is neutral);
+    ``reasons`` per channel what lowered the score.
     """
 
     channels: tuple[str, ...]
@@ -186,21 +168,11 @@ def assess_confidence(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray
                       valid: np.ndarray, channels: tuple[str, ...], *,
                       block_sizes: tuple[int, ...] = DEFAULT_BLOCK_SIZES,
                       rho: np.ndarray | None = None) -> Confidence:
-    """Confidence of an estimate from the data the estimator used.
+    """Return the confidence of an estimate from the data the estimator used.
 
-    Parameters
-    ----------
-    samples, kept : NoiseSamples
-        Every block sample of the image, and those the envelope was made of.
-    tau, valid : ndarray of shape (C, 256)
-        The estimated curves (C solved channels) and the bins with support.
-    channels : tuple of str
-        Names of the C channels.
-    block_sizes : tuple of int
-        The block sides of the samples.
-    rho : ndarray of shape (n,), optional
-        Per sample of ``samples``, its block's residual correlation with the
-        other two channels (RGB only).
+    ``samples`` are every block sample, ``kept`` the envelope's; ``tau``, ``valid``
+    (C, 256) the curves and supported bins; ``rho`` (n,) per sample of ``samples`` its
+    block's residual correlation with the other channels (RGB only).
     """
     tau = np.atleast_2d(np.asarray(tau, dtype=np.float64))
     valid = np.atleast_2d(np.asarray(valid, dtype=bool))
