@@ -1,19 +1,12 @@
 """The MAP fit, and σ outside the data: the PCA prior, or a prior centred on the nearest cameras.
 
-The envelope supports the curve only on the intensity bins it occupies.  Beyond
-them the curve is what the prior makes of it.  :data:`EXTRAPOLATION_METHODS`
-holds the two ways of ``EstimateOptions.extrapolation``:
-
-* ``"prior"`` (the paper's): one MAP solve under the PCA prior;
-* ``"local"`` (default, empirical Bayes): a coarse MAP under the PCA prior,
-  the dark-end abscissa correction of the samples on that curve
-  (:func:`to_clean_abscissa`), the nearest simulated camera curves of
-  ``camnoise/data/nlf_dictionary.json`` on the supported bins
-  (:func:`nearest_cameras`), and a second MAP solve under the prior centred on
-  them (:data:`LOCAL_PRIOR_WEIGHT`).  The result is a MAP curve of the prior's
-  family (the constraints hold).
-
-Measured reasons for the constants: ``docs/single-image-estimator.md``.
+Beyond the bins the envelope occupies, the curve is what the prior makes of it
+(:data:`EXTRAPOLATION_METHODS`): ``"prior"`` (the paper's) solves once under the PCA
+prior; ``"local"`` (empirical Bayes) solves coarsely, moves dark samples to the clean
+abscissa (:func:`to_clean_abscissa`), finds the nearest simulated camera curves on
+the supported bins (:func:`nearest_cameras`) and re-solves under the prior centred
+on them, so the constraints still hold.  Measured reasons for the constants:
+``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
@@ -70,24 +63,12 @@ _DICTIONARY_NAME = "nlf_dictionary.json"
 
 @dataclass(frozen=True)
 class MapResult:
-    """The third step of the estimator: the MAP fit, carried outside the data.
+    """The estimator's third step: the MAP fit, carried outside the data.
 
-    Attributes
-    ----------
-    problem, solution : MAPProblem, dict
-        The problem solved last and its :meth:`~camnoise.single.mapfit.MAPProblem.solve`
-        output.
-    envelope, samples : Envelope, NoiseSamples
-        The envelope points of ``problem`` and the samples they were made of
-        (dark ones moved to the clean abscissa by ``"local"``).
-    support : ndarray of shape (C, 256), bool
-        Grid bins that hold an envelope point.
-    extrapolated_by : {"prior", "local"}
-        What carries the curve outside ``support``.
-    prior_shift : ndarray of shape (m,) or None
-        The local prior's centre (whitened coefficients); None: the PCA prior's.
-    abscissa_shift : float
-        c of the abscissa correction applied to the samples (0: none).
+    ``problem`` was solved last, to ``solution``; ``envelope`` and ``samples`` are its
+    points and their samples (dark ones moved by ``"local"``); ``support`` (C, 256) the
+    bins holding a point; ``prior_shift`` (m,) the local prior's centre (None: the PCA
+    prior's); ``abscissa_shift`` the c applied (0: none).
     """
 
     problem: MAPProblem
@@ -107,11 +88,7 @@ class MapResult:
 def fit_map(
     selection: EnvelopeSelection, n_channels: int, *, prior: Any, options: EstimateOptions,
 ) -> MapResult:
-    """Solve the MAP problem of ``selection`` and carry it outside the data.
-
-    ``options.extrapolation`` picks the way (:data:`EXTRAPOLATION_METHODS`);
-    ``prior`` is the :class:`~camnoise.model.prior.NLFPrior`.
-    """
+    """Solve the MAP problem of ``selection``, carried outside the data by ``extrapolation``."""
     problem = build_problem(selection.envelope, n_channels, prior=prior, options=options)
     return EXTRAPOLATION_METHODS[options.extrapolation](problem, selection, prior, options)
 
@@ -130,9 +107,8 @@ def _fit_local(
 ) -> MapResult:
     """Solve a coarse MAP, move the samples to the clean abscissa, re-solve under a local prior.
 
-    Falls back to :func:`_fit_prior` when the envelope supports every bin or
-    none, or the dictionary is missing; to the PCA prior's MAP on the moved
-    samples when the local solve is not finite.
+    The PCA prior's fit when the envelope supports every bin or none or there is no
+    dictionary, or (on the moved samples) when the local solve is not finite.
     """
     env, samples = selection.envelope, selection.samples
     C = problem.n_channels
@@ -164,14 +140,11 @@ EXTRAPOLATION_METHODS: dict[str, Callable[..., MapResult]] = {
 
 
 def to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:
-    """Move sample intensities from the noisy block mean to the clean intensity.
+    """Return the samples moved from the noisy block mean to the clean intensity.
 
-    A block's mean is the mean of its *noisy* pixels while the NLF is indexed
-    by the clean intensity; they differ where the response is curved (the dark
-    end).  ``I ← I − c · τ(I) τ′(I)`` with c = :data:`ABSCISSA_SHIFT`, for
-    samples below :data:`ABSCISSA_MAX`; ``tau`` (C, 256) is a first estimate of
-    the curve on the bin centres, channel c of the samples uses ``tau[c]``.
-    σ̂, counts and channels are unchanged.
+    The two differ where the response is curved (the dark end): ``I ← I − c τ(I) τ′(I)``,
+    c = :data:`ABSCISSA_SHIFT`, below :data:`ABSCISSA_MAX`, ``tau`` (C, 256) a first
+    estimate of the curve.
     """
     grid = bin_centers()
     I = samples.intensity.copy()
@@ -217,12 +190,11 @@ def _dictionary_squares() -> np.ndarray | None:
 def nearest_cameras(
     sigma: np.ndarray, valid: np.ndarray, curves: np.ndarray, n_neighbours: int = N_NEIGHBOURS,
 ) -> np.ndarray:
-    """Per channel, the mean of the camera curves nearest to ``sigma`` on its ``valid`` bins.
+    """Return per channel the mean of the ``curves`` (N, 256) nearest ``sigma`` on its valid bins.
 
-    Every curve d (of ``curves``, (N, 256)) is scaled to the channel's σ on its
-    valid bins (weighted least squares, weights 1/σ²); the ``n_neighbours``
-    curves of smallest residual, scaled, are averaged over all 256 bins.
-    Returns (C, 256), finite and ≥ 0; channels without valid bins keep ``sigma``.
+    Each curve is scaled to the channel's σ on the valid bins (least squares, weights
+    1/σ²); the ``n_neighbours`` of least residual are averaged.  (C, 256), ≥ 0; a channel
+    without valid bins keeps ``sigma``.
     """
     out = np.array(sigma, dtype=np.float64, copy=True)
     sq = _dictionary_squares() if curves is dictionary() else None
