@@ -1,14 +1,10 @@
 """Adaptive examination of large images: add random tiles until the estimate stops moving.
 
-Images above the pixel budget (``max_pixels``) are cut into 192×192 tiles taken
-in a seeded random order in rounds: :data:`START_TILES` first, then twice as
-many each round, up to the budget or the whole image.  After every round the
-whole estimate is rebuilt from the tiles so far; the examination stops when,
-against the previous round, the curve moved by at most ``tol`` (mean relative
-change of σ over the bins valid in both) and the valid support by at most
-:data:`SUPPORT_FACTOR` × ``tol``, or when the budget or the image is exhausted.
-A round without an estimate examines more.  The result is the last round's
-estimate, as a fixed budget of those tiles would give; deterministic for a seed.
+Above ``max_pixels`` the image is estimated on 192×192 tiles in a seeded random order,
+in rounds of :data:`START_TILES`, then twice as many, up to the budget or the image,
+each round re-estimating from all its tiles; it stops when the curve moved by at most
+``tol`` (:func:`change`) and the support by at most :data:`SUPPORT_FACTOR` × ``tol``.
+The result is the last round's estimate, deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -49,16 +45,8 @@ def support_tol(tol: float) -> float:
 class Plan:
     """Where and in which order a large image is examined.
 
-    Attributes
-    ----------
-    image : ndarray of shape (M, N, C)
-        The validated input (not converted; a memory map stays one).
-    order : ndarray of shape (n_all,), int
-        Tile indices (row-major over the tile grid) in examination order.
-    n_budget : int
-        At most this many tiles are examined (``max_pixels`` / 192²).
-    image_shape : tuple of int
-        (rows, columns) of the image.
+    ``image`` (M, N, C) is the validated input, not converted (a memory map stays one);
+    ``order`` the tile indices (row-major) in examination order; at most ``n_budget``.
     """
 
     image: np.ndarray
@@ -75,14 +63,10 @@ class Plan:
 def plan(
     image: object, max_pixels: int | None, tol: float | None, rng: np.random.Generator
 ) -> Plan | None:
-    """Return the examination plan, or None when the image is examined in one go.
+    """Return the examination plan (validating the image), or None to examine it in one go.
 
-    None (the fixed path of :func:`camnoise.single.segment.prepare_image`) when
-    ``tol`` or ``max_pixels`` is None, the image has at most ``max_pixels``
-    pixels or is not a 2-D/3-D array, the budget holds no more than
-    :data:`START_TILES` tiles (one round), or the budget covers every tile.
-    Otherwise the image is validated (:func:`camnoise.single.segment.check_tileable`)
-    and the tile order drawn from ``rng``.
+    None when ``tol`` or ``max_pixels`` is None, the image fits ``max_pixels`` or is not
+    2-D/3-D, or the budget is one round (≤ :data:`START_TILES`) or every tile.
     """
     if tol is None or max_pixels is None or image is None:
         return None
@@ -104,9 +88,8 @@ def plan(
 def change(prev: NLF, cur: NLF) -> tuple[float, float]:
     """Return (curve change, support change) from ``prev`` to ``cur``.
 
-    Curve change: mean of ``|σ − σ_prev| / σ_prev`` over the bins valid in
-    both (inf if none).  Support change: bins valid in exactly one of the two,
-    as a fraction of the bins valid in ``prev`` (at least one).
+    The mean ``|σ − σ_prev| / σ_prev`` over bins valid in both (inf if none), and the
+    bins valid in only one as a fraction of those valid in ``prev``.
     """
     both = prev.valid & cur.valid
     if both.any():
@@ -121,33 +104,14 @@ def change(prev: NLF, cur: NLF) -> tuple[float, float]:
 
 
 def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NLF:
-    """Run the rounds of ``p`` (see the module notes) and return the last estimate.
+    """Run the rounds of ``p`` with ``estimate`` (tiles → NLF) and return the last estimate.
 
-    Parameters
-    ----------
-    p : Plan
-    estimate : callable
-        Maps float tiles of shape (n, 192, 192, C) to an NLF; may raise
-        :class:`~camnoise.errors.CamnoiseError` when the tiles carry no
-        estimate.
-    tol : float
-        Curve tolerance (mean relative change of σ).
-
-    Returns
-    -------
-    NLF
-        The estimate of the last round that gave one; ``params["examine_tol"]`` and the
-        ``diagnostics`` keys ``examine_rounds``, ``examine_tiles``,
-        ``examine_of_tiles``, ``examine_budget_tiles``, ``examine_change``,
-        ``examine_support_change`` (None after one round), ``examine_stop``
-        (``"converged"``, ``"budget"`` or ``"image"``), ``examine_history``
-        (tiles, curve change, support change, seconds per round) and
-        ``examine_time_s``.
-
-    Raises
-    ------
-    CamnoiseError
-        The last round's error, when no round gave an estimate.
+    It carries ``params["examine_tol"]`` and the diagnostics ``examine_rounds``,
+    ``examine_tiles``, ``examine_of_tiles``, ``examine_budget_tiles``, ``examine_change``,
+    ``examine_support_change`` (None after one round), ``examine_stop`` ("converged",
+    "budget", "image"), ``examine_history`` ([tiles, changes, seconds] per round) and
+    ``examine_time_s``.  A round whose ``estimate`` raises CamnoiseError examines more;
+    the last error is raised when no round gave an estimate.
     """
     t0 = time.perf_counter()
     n_all = int(p.order.size)
