@@ -1,9 +1,8 @@
 """The Markov chain behind the posterior bands: emcee with an adapted independence proposal.
 
-:func:`run_chain` samples a :class:`Target` (built by
-:mod:`camnoise.single.posterior` from a MAP fit) from a feasible ball around the
-MAP coefficients, until the chain is ``min_tau_multiple`` autocorrelation times
-long or a step/time budget is hit.
+:func:`run_chain` samples a :class:`Target` from a feasible ball around the MAP
+coefficients until the chain is ``min_tau_multiple`` autocorrelation times long or a
+step/time budget is hit.
 
 References
 ----------
@@ -32,13 +31,11 @@ _MAX_SUMMARY_DRAWS = 3000  # draws kept for the band (evenly spaced over the thi
 
 @dataclass(frozen=True)
 class Target:
-    """What the sampler needs from a problem.
+    """What the sampler needs from a problem; X is (n, d), curves (n, C, 256).
 
-    ``loglik`` and ``logprior`` take X of shape (n, d) and return (n,), with
-    ``-inf`` outside the constraints (either may carry them); ``curves`` maps X
-    to σ curves of shape (n, C, 256); ``hess_lik`` and ``hess_prior``, when
-    known, are the Hessians of minus the log likelihood and minus the log prior
-    at ``x_map`` (Laplace approximation): they shape the starting ensemble.
+    ``loglik`` and ``logprior`` return (n,), ``-inf`` outside the constraints (either
+    may carry them); ``hess_lik`` and ``hess_prior``, when known, are the Hessians of
+    their negatives at ``x_map`` (Laplace approximation, for the starting ensemble).
     """
 
     loglik: Callable[[np.ndarray], np.ndarray]
@@ -107,14 +104,11 @@ def _initial_walkers(
     *,
     max_halvings: int = 40,
 ) -> tuple[np.ndarray, int]:
-    """Draw walkers in a Gaussian ball around ``x0``; shrink each infeasible one.
+    """Return (n_walkers, d) positions in a Gaussian ball around ``x0`` and the halvings used.
 
-    ``scale`` is a per-coordinate standard deviation (shape (d,)) or a
-    covariance (shape (d, d)).  Infeasible draws are first redrawn a few times
-    (a truncated Gaussian keeps its spread), then mirrored through ``x0``,
-    then pulled toward ``x0`` by halving.  Returns the (n_walkers, d)
-    positions and the number of halvings used.  Raises
-    :class:`EstimationError` when ``x0`` itself is infeasible.
+    ``scale`` is a per-coordinate std (d,) or a covariance (d, d).  Infeasible draws are
+    redrawn a few times, then mirrored through ``x0``, then halved toward it;
+    EstimationError when ``x0`` itself is infeasible.
     """
     x0 = np.asarray(x0, dtype=np.float64)
     lp0 = logp(x0[None])[0]
@@ -169,11 +163,7 @@ def _initial_walkers(
 def curvature_scale(
     logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, h: np.ndarray
 ) -> np.ndarray:
-    """Per-coordinate Laplace standard deviation by central finite differences.
-
-    Falls back to ``h`` for coordinates where the curvature is not negative
-    and finite (for example at an active constraint).
-    """
+    """Return the per-coordinate Laplace std by central differences (``h`` where not concave)."""
     d = x0.shape[0]
     X = np.repeat(x0[None], 2 * d + 1, axis=0)
     idx = np.arange(d)
@@ -221,15 +211,10 @@ def _independence_move(
 ) -> Any:
     """Return an emcee Metropolis–Hastings move proposing from a fixed N(mean, cov).
 
-    The proposal does not depend on the current point, so the move's log
-    factor is ``log q(x) - log q(x')``; it updates every walker with one
-    vectorised log-probability call.  With ``feasible`` (X -> bool per row)
-    the proposal is the Gaussian truncated to the feasible set, drawn by
-    rejection: its normalisation is a constant, so the factor is unchanged.
-    Draws still infeasible after :data:`_TRUNCATION_TRIES` rounds propose the
-    current point (a move that stays put, with a probability independent of
-    the current point, keeps detailed balance).  When the posterior leans on
-    an active constraint, this turns most would-be rejections into moves.
+    The log factor is ``log q(x) − log q(x')``.  With ``feasible`` the Gaussian is
+    truncated to the feasible set by rejection (a constant normalisation); draws still
+    infeasible after :data:`_TRUNCATION_TRIES` rounds propose the current point (which
+    keeps detailed balance), so a posterior on an active constraint still moves.
     """
     import emcee
 
@@ -285,11 +270,9 @@ def run_chain(
 ) -> ChainResult:
     """Adapt a proposal, then sample in chunks until ≥ ``min_tau_multiple`` τ or a budget.
 
-    Phase A runs emcee's differential-evolution and stretch moves from the
-    feasible ball; phase B uses an independence proposal fitted to A's second
-    half and refits it; phase C (production, the only one kept) mixes that
-    fixed proposal with differential-evolution moves.  Phases A and B are the
-    burn-in; τ, ESS and the band come from phase C alone.
+    Phase A (without a Laplace covariance) explores by differential evolution and
+    stretch moves; phase B fits and refits an independence proposal; phase C, the only
+    one kept (τ, ESS and the band), mixes it with differential-evolution moves.
     """
     import emcee
 
