@@ -1,11 +1,9 @@
 """Closed-form polynomial fits over square blocks, from integral images of 4×4-cell moments.
 
-The residual sum of squares of a least-squares plane (``fit_order=1``) or
-quadratic (``fit_order=2``) over every block of a regular grid is a handful
-of box sums of per-cell moments (Liu et al. 2006, §4.1: the residual of a
-smooth fit per segment is the noise sample).  :func:`cell_moments` builds the
-integral images once; :func:`block_stats` reads the fits of one block size and
-offset from them.
+The residual sum of squares of a least-squares plane or quadratic over every block of
+a grid is a handful of box sums of per-cell moments (Liu et al. 2006, §4.1):
+:func:`cell_moments` builds the integral images once, :func:`block_stats` reads one
+block size and offset from them.
 """
 
 from __future__ import annotations
@@ -29,23 +27,15 @@ PAIRS = ((0, 1), (0, 2), (1, 2))  # channel pairs of the cross moments (RG, RB, 
 def cell_moments(
     tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, order: int = 1, *, cross: bool = False
 ) -> dict[str, np.ndarray]:
-    """Moments over 4×4 cells in one pass, as zero-padded integral images.
+    """Return the 4×4-cell moments of tiles (n, rows, cols, C) as zero-padded integral images.
 
-    ``tiles`` has shape (n, rows, cols, C).  Returns integral images (shape
-    (n, rows // 4 + 1, cols // 4 + 1, C)) of the cell sums S, Σ t_r x, Σ t_c x
-    (coordinates centred on the cell), Σ x², i·S and j·S (cell row/column
-    index times S) and the clipped-cell indicator; with ``order=2`` also of
-    Σ t_r² x, Σ t_c² x, Σ t_r t_c x and the index-weighted sums needed to move
-    them to block coordinates.  With ``cross`` (three channels) also of the
-    cross products Σ x_c x_c' of the channel pairs :data:`PAIRS` ("X2", last
-    axis the pair).  All are views of one stacked array (key ``"_stack"``; key
-    ``"_names"`` maps each name to its index there), so that :func:`block_stats`
-    takes every box sum in one operation.
-
-    The 16 pixels of each cell are first laid out as 16 planes (one copy of
-    the image); the position-weighted sums are then one matrix product of a
-    (6, 16) weight table with the planes, and min / max / Σ x² reductions over
-    the plane axis.
+    Each (n, rows // 4 + 1, cols // 4 + 1, C): the cell sums S, Σ t_r x, Σ t_c x (cell
+    coordinates), Σ x², i·S, j·S and the clipped and constant-cell indicators; with
+    ``order=2`` also Σ t_r² x, Σ t_c² x, Σ t_r t_c x and the index-weighted sums that move
+    them to block coordinates; with ``cross`` (RGB) "X2", Σ x_c x_c' of the pairs
+    :data:`PAIRS`.  All are views of one stack (``"_stack"``, ``"_names"`` its index) so
+    that :func:`block_stats` takes every box sum at once.  The position-weighted sums are
+    one product of a weight table with the 16 pixel planes of the cells.
     """
     n, H, W, C = tiles.shape
     Hc, Wc = H // CELL, W // CELL
@@ -98,21 +88,11 @@ def cell_moments(
 
 @dataclass(frozen=True)
 class BlockFits:
-    """Polynomial fits over the b×b blocks of a grid.
+    """Polynomial fits over the b×b blocks of a grid, per block (n) and channel (C).
 
-    Attributes
-    ----------
-    size : int
-        b, the block side in pixels.
-    mean, rss : ndarray of shape (n, C)
-        Mean and residual sum of squares per block and channel.
-    ok : ndarray of shape (n, C), bool
-        No clipped pixel, and not partly made of constant cells.
-    origin : ndarray of shape (n, 3), int
-        (tile, row, col) of each block in pixels.
-    cross : ndarray of shape (n, 3) or None
-        Residual cross products of the channel pairs :data:`PAIRS` (None
-        without the cross moments).
+    ``ok``: no clipped pixel, and not partly made of constant cells; ``origin`` (n, 3)
+    (tile, row, col) in pixels; ``cross`` (n, 3) the residual cross products of
+    :data:`PAIRS` (None without the cross moments).
     """
 
     size: int
@@ -149,7 +129,7 @@ def block_stats(moments: dict[str, np.ndarray], b: int, off: int) -> BlockFits:
     ja = slice(o, o + nc * m, m)
     jb = slice(o + m, o + (nc + 1) * m, m)
 
-    st = moments["_stack"]  # every box sum at once (see _cell_moments)
+    st = moments["_stack"]  # every box sum at once (see cell_moments)
     boxes = st[:, :, ib, jb] - st[:, :, ia, jb] - st[:, :, ib, ja] + st[:, :, ia, ja]
     index = moments["_names"]
 
