@@ -1,10 +1,7 @@
 """Texture across colour channels: subtraction of the shared part, and the texture test.
 
 Texture is common to R, G and B (up to a gain), camera noise nearly independent
-between channels, so a block's residual cross products tell texture from noise:
-the shared part can be taken out of the residual variance
-(:func:`subtract_texture`), and blocks still correlated above the image's noise
-baseline left out of the envelope (:func:`texture_keep`).
+between them, so a block's residual cross products tell one from the other.
 """
 
 from __future__ import annotations
@@ -37,34 +34,14 @@ def pair_scale(rss: np.ndarray) -> np.ndarray:
 def subtract_texture(
     rss: np.ndarray, xr: np.ndarray, ok: np.ndarray, k_eff: float, z: float
 ) -> np.ndarray:
-    """Remove the texture shared by R, G and B from each block's RSS.
+    """Return the blocks' RSS (n, 3) less the texture shared by R, G and B.
 
-    One-factor model per block: residual cross products
-    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T`` (noise of the camera's own
-    cross-channel correlation ρ0, plus texture common to the channels up to a
-    gain), so channel R's texture part is ``X'_RG X'_RB / X'_GB`` with
-    ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B).  ρ0 per pair is the
-    :data:`TEXTURE_BASE_PCT` percentile of the blocks' correlations plus
-    :data:`TEXTURE_BASE_Z`/√k_eff, floored at 0.  Only blocks whose three pair
-    correlations all exceed ``ρ0 + z/√k_eff`` are corrected, by at most
-    :data:`TEXTURE_CAP` of the RSS.
-
-    Parameters
-    ----------
-    rss, xr : ndarray (n, 3)
-        Residual sums of squares per block and channel; cross products of the
-        channel pairs :data:`PAIRS`.
-    ok : ndarray (n, 3) of bool
-        Blocks usable per channel (the baseline uses blocks usable in all).
-    k_eff : float
-        Effective independent pixels per block.
-    z : float
-        Significance threshold in units of 1/√k_eff.
-
-    Returns
-    -------
-    ndarray (n, 3)
-        RSS with the texture part removed (≥ (1 − TEXTURE_CAP) · rss).
+    One-factor model of the residual cross products ``xr`` (pairs :data:`PAIRS`):
+    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T``, so R's texture is ``X'_RG X'_RB / X'_GB``,
+    ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B); ρ0 per pair is the
+    :data:`TEXTURE_BASE_PCT` percentile of the ``ok`` blocks' correlations plus
+    :data:`TEXTURE_BASE_Z`/√k_eff, ≥ 0.  Only blocks whose three correlations all exceed
+    ``ρ0 + z/√k_eff`` are corrected, by at most :data:`TEXTURE_CAP` of the RSS.
     """
     scale = pair_scale(rss)
     pr = xr / scale
@@ -93,13 +70,9 @@ def texture_keep(
 ) -> np.ndarray:
     """Return which samples pass the cross-channel texture test.
 
-    Texture is correlated across R, G and B; a block's residual correlation
-    between channels (``rho``, mean over the two pairs) above the image's
-    noise baseline marks texture.  The baseline is the channel's 10th
-    percentile of ``rho`` (0 where channel noise is independent, the
-    colour-matrix correlation on a real camera); a sample is kept when
-    ``rho <= baseline + z / sqrt(k_eff)``.  Envelope bins where fewer than
-    :data:`TEXTURE_MIN_KEEP` samples would remain keep all of theirs.
+    A sample is kept when its block's cross-channel residual correlation ``rho`` is at
+    most the channel's 10th percentile (the noise baseline) plus ``z / sqrt(k_eff)``;
+    envelope bins where fewer than :data:`TEXTURE_MIN_KEEP` would remain keep all theirs.
     """
     keep = np.ones(len(samples), dtype=bool)
     n_bins = max(1, round(1.0 / bin_width))
