@@ -1,17 +1,13 @@
 """In-camera-processed noise: the ratio of the pixel-average σ to the lower envelope's.
 
-A lower envelope reads the quietest blocks at each intensity.  In-camera
-processing (JPEG, denoising strongest in flat areas, tone curves) makes the
-noise at one intensity vary across the image, so the envelope curve reads low
-against the pixel average a stack of exposures measures.  The correction
-multiplies channel c's curve by ``exp(w · ρ_c(I))``: ``w`` in [0, 1] a ramp in
-the log of the noise's mean correlation area A (0 up to :data:`AREA_START`,
-demosaiced sensor noise; 1 from ``AREA_START + AREA_WIDTH``, JPEG-processed
-noise), ``ρ_c(I) = b₀ + b₁ I + b₂ I² + b₃ (ln A_c − mean_c ln A_c)`` clipped to
-``[RHO_MIN, RHO_MAX]``.  The constants are fitted on real noisy / multi-frame-mean
-pairs, cross-validated by camera (``tools/results/processing-simulator.md``).
-
-Units: intensities in normalized units of the input's full scale.
+In-camera processing (JPEG, denoising strongest in flat areas, tone curves) makes the
+noise at one intensity vary across the image, so the envelope, which reads the
+quietest blocks, falls below the pixel average a stack measures.  The correction
+multiplies channel c's curve by ``exp(w · ρ_c(I))``: w in [0, 1] a ramp in the log of
+the noise's mean correlation area A (from :data:`AREA_START`, demosaiced sensor noise,
+over :data:`AREA_WIDTH`), ``ρ_c(I) = b₀ + b₁ I + b₂ I² + b₃ (ln A_c − mean_c ln A_c)``
+clipped to ``[RHO_MIN, RHO_MAX]``.  Fitted on real noisy / multi-frame-mean pairs,
+cross-validated by camera: ``tools/results/processing-simulator.md``.
 """
 
 from __future__ import annotations
@@ -44,16 +40,7 @@ RHO_MIN, RHO_MAX = -0.4, 0.7
 
 @dataclass(frozen=True)
 class ProcessedNoise:
-    """The processed-noise correction of one estimate.
-
-    Attributes
-    ----------
-    weight : float
-        w in [0, 1], the processing weight read from the correlation area.
-    log_area : tuple of float
-        ln A_c per solved channel (A: the noise correlation area, px²).
-    coefficients : tuple of float
-        b₀..b₃ of ρ_c(I).
+    """The processed-noise correction of one estimate: w, ln A_c per solved channel, b₀..b₃.
 
     Examples
     --------
@@ -88,13 +75,7 @@ class ProcessedNoise:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ProcessedNoise:
-        """Rebuild from :meth:`to_dict` output.
-
-        Raises
-        ------
-        InvalidInputError
-            ``data`` lacks a key or holds a value of the wrong kind.
-        """
+        """Rebuild from :meth:`to_dict` output (InvalidInputError for a missing or bad value)."""
         try:
             return cls(float(data["weight"]), tuple(float(v) for v in data["log_area"]),
                        tuple(float(v) for v in data["coefficients"]))
