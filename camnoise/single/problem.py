@@ -20,28 +20,11 @@ def build_problem(
     options: EstimateOptions | None = None, prior_shift: Any = None,
     prior_weight: float = 1.0,
 ) -> MAPProblem:
-    """Assemble the :class:`~camnoise.single.mapfit.MAPProblem` for an envelope and the prior.
+    """Assemble the :class:`~camnoise.single.mapfit.MAPProblem` of an envelope under the prior.
 
-    Parameters
-    ----------
-    envelope : Envelope
-        The envelope points (:func:`camnoise.single.envelope.lower_envelope`).
-    n_channels : int
-        Channels C of the curve.
-    prior : NLFPrior, optional
-        Default :func:`camnoise.model.prior.load_prior`.
-    options : EstimateOptions, optional
-        ``likelihood``, ``rgb_similarity`` (γ1, γ2) and ``components`` (m).
-    prior_shift : array_like of shape (m,), optional
-        Whitened coefficients that centre the prior on ``τ̄ + B·shift`` instead
-        of the training mean τ̄ (the parameters are then relative to it).
-    prior_weight : float
-        Multiplies the prior term ``½‖z‖²`` (1: eq. 11).
-
-    Raises
-    ------
-    InvalidInputError
-        ``prior_shift`` of the wrong length or not finite.
+    ``options`` gives ``likelihood``, ``rgb_similarity`` and ``components``;
+    ``prior_shift`` (m,) whitened coefficients centre the prior on ``τ̄ + B·shift``
+    (InvalidInputError if not m finite values); ``prior_weight`` multiplies ``½‖z‖²``.
 
     Examples
     --------
