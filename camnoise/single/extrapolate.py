@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
@@ -43,7 +43,8 @@ LOCAL_PRIOR_WEIGHT = 10.0
 """Weight of the prior term in the ``"local"`` re-solve: the prior centred on the nearest
 simulated cameras is trusted 10× the training spread's prior."""
 
-COARSE_SOLVE = MappingProxyType({"ftol": 1e-3, "maxiter": 25, "fallback": False})
+COARSE_SOLVE: Mapping[str, Any] = MappingProxyType({"ftol": 1e-3, "maxiter": 25,
+                                                  "fallback": False})
 """Settings of the first MAP solve of ``"local"`` when Newton's optimum is infeasible: the
 neighbours need the curve's shape, not the exact optimum."""
 

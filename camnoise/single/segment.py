@@ -172,7 +172,7 @@ def extract(
     for i_s, fits in enumerate(per_size):
         b, mean, rss, ok = fits.size, fits.mean, fits.rss, fits.ok
         k = float(b * b)
-        if use_cross:
+        if use_cross and fits.cross is not None:
             pr = np.clip(fits.cross / pair_scale(rss), -1.0, 1.0)
             per_c = np.stack([(pr[:, 0] + pr[:, 1]) / 2, (pr[:, 0] + pr[:, 2]) / 2,
                               (pr[:, 1] + pr[:, 2]) / 2], axis=1)
