@@ -1,13 +1,4 @@
-"""Uses of an NLF: noise-adaptive bilateral filtering and Canny (Liu et al. 2006, §6).
-
-- :mod:`~camnoise.apply.denoise`: :func:`denoise_bilateral` (eq. 14, then a
-  bilateral filter whose range σ follows the noise);
-- :mod:`~camnoise.apply.wiener`: the eq.-14 shrinkage;
-- :mod:`~camnoise.apply.bilateral`: the per-pixel range kernels;
-- :mod:`~camnoise.apply.edges`: :func:`detect_edges` (Canny with thresholds
-  from the image's average noise);
-- :mod:`~camnoise.apply.common`: the NLF argument and σn lookup tables they share.
-"""
+"""Uses of an NLF (Liu et al. 2006, §6): noise-adaptive bilateral denoising and Canny edges."""
 
 from camnoise.apply.denoise import denoise_bilateral
 from camnoise.apply.edges import canny_thresholds, detect_edges

@@ -1,28 +1,11 @@
 """Bilateral filters whose range σ varies per pixel, built from ``cv2.bilateralFilter`` passes.
 
-Every filter here takes the same arguments:
-
-band : ndarray of shape (M, N)
-    One band, float in [0, 1].
-sig_table : ndarray or None
-    σn of the band on :data:`~camnoise.apply.common.LUT_SIZE` points over
-    [0, 1] (:func:`~camnoise.apply.common.sigma_table`); the range σ at p is
-    ``range_scale·max(σn(Ī_p), SIGMA_FLOOR)`` with Ī the band smoothed by the
-    spatial Gaussian. Not read when ``sr`` is given.
-spatial_sigma : float
-    Spatial σ in pixels; the kernel is the disc of radius ⌈2σ⌉.
-range_scale : float
-    Range σ as a multiple of σn.
-sr : ndarray of shape (M, N), optional
-    A given per-pixel range σ map (normalized units) instead of the one from
-    ``sig_table``.
-
-and returns the filtered band, float32, with mirrored borders (OpenCV's
-BORDER_REFLECT_101). :data:`BILATERAL_METHODS` names them: ``"anchored"``
-(two passes and the filter's two limits; the default), ``"vst"`` (one pass on
-the variance-stabilized band; range σ a function of intensity only) and
-``"exact"`` (the per-pixel kernel evaluated directly: the reference, slow).
-Their accuracy and speed are in ``docs/adaptive-filters.md``.
+Each takes ``(band, sig_table, spatial_sigma, range_scale, *, sr=None)``: a float
+(M, N) band in [0, 1]; σn on the :func:`~camnoise.apply.common.sigma_table` grid,
+giving the range σ ``range_scale·max(σn(Ī_p), SIGMA_FLOOR)`` with Ī the band
+smoothed by the spatial Gaussian, or a given range σ map ``sr``; the spatial σ in
+pixels (a disc of radius ⌈2σ⌉).  Each returns the float32 band, borders mirrored
+(BORDER_REFLECT_101).  Accuracy and speed: ``docs/adaptive-filters.md``.
 """
 
 from __future__ import annotations
@@ -34,14 +17,8 @@ import numpy as np
 
 from camnoise.apply.common import SIGMA_FLOOR, kernel_radius, lut
 
-__all__ = [
-    "ANCHOR_QUANTILES",
-    "ANCHOR_SCALE_QUANTILE",
-    "BILATERAL_METHODS",
-    "bilateral_anchored",
-    "bilateral_exact",
-    "bilateral_vst",
-]
+__all__ = ["ANCHOR_QUANTILES", "ANCHOR_SCALE_QUANTILE", "BILATERAL_METHODS",
+           "bilateral_anchored", "bilateral_exact", "bilateral_vst"]
 
 #: :func:`bilateral_anchored`: percentiles of a band's range-σ map at which
 #: the two ``cv2.bilateralFilter`` passes run, and the percentile that sets the
@@ -53,12 +30,7 @@ _BLOCK = 128  # rows combined at a time by bilateral_anchored
 
 def bilateral_exact(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                      range_scale: float, *, sr: np.ndarray | None = None) -> np.ndarray:
-    """Exact per-pixel-range bilateral filter (reference; slow on large images).
-
-    out(p) = Σ_q w_s(p − q) exp(−(I_q − I_p)² / (2 σr(p)²)) I_q / Σ_q (same weights),
-    over the disc of radius ⌈2σ⌉, in float64. Arguments and result: see the module
-    docstring.
-    """
+    """Exact per-pixel-range bilateral filter in float64 (the reference; slow)."""
     b = np.asarray(band, np.float64)
     r = kernel_radius(spatial_sigma)
     if sr is None:
@@ -85,8 +57,7 @@ def _range_sigma(b: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                  range_scale: float) -> np.ndarray:
     """σr(p) = range_scale·max(σn(Ī_p), floor), Ī the band smoothed by the spatial Gaussian.
 
-    σn is a function of the noise-free intensity; a pixel's own noisy value
-    would make σr as noisy as the image, Ī is a better estimate of it.
+    Ī estimates the noise-free intensity (the pixel's own value would make σr noisy).
     """
     import cv2
 
@@ -96,20 +67,14 @@ def _range_sigma(b: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
 
 
 def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
-                        range_scale: float, *, sr: np.ndarray | None = None,
-                        quantiles: tuple[float, float] = ANCHOR_QUANTILES) -> np.ndarray:
+                        range_scale: float, *, sr: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel range σr(p) from two constant-σr filters and the filter's two limits.
 
-    As a function of its range σ, the bilateral filter at a pixel goes from
-    the pixel itself (σr → 0) to the spatial Gaussian mean (σr → ∞), smoothly
-    in x = σr / (σr + σc) ∈ [0, 1].  So each pixel's output is the cubic in
-    x through four nodes: x = 0 (the band itself), x = 1 (the band smoothed
-    by the spatial Gaussian, ``cv2.GaussianBlur`` on the (2r+1)² square), and
-    two ``cv2.bilateralFilter`` passes at the ``quantiles`` (percent) of the
-    σr map (:data:`ANCHOR_QUANTILES`); σc is its :data:`ANCHOR_SCALE_QUANTILE`
-    percentile.  Exact at the two levels (and as σr → 0).  If σr spans at most
-    1.5×, the two passes run at its ends and are blended linearly in log σr.
-    Arguments and result: see the module docstring.
+    The filter goes smoothly from the pixel (σr → 0) to the spatial Gaussian
+    mean (σr → ∞) in x = σr / (σr + σc), so each output is the cubic in x
+    through x = 0, x = 1 and two passes at the :data:`ANCHOR_QUANTILES` of σr
+    (σc its :data:`ANCHOR_SCALE_QUANTILE`); exact at those levels.  A span of
+    at most 1.5× takes two passes at its ends, blended linearly in log σr.
     """
     import cv2
 
@@ -132,7 +97,8 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
         return g1 + t * (g2 - g1)
     step = max(1, int(math.sqrt(sr.size / 1e6)))
     sub = sr[::step, ::step]
-    s1, s2, sc = (float(v) for v in np.percentile(sub, [*quantiles, ANCHOR_SCALE_QUANTILE]))
+    s1, s2, sc = (float(v) for v in np.percentile(sub, [*ANCHOR_QUANTILES,
+                                                        ANCHOR_SCALE_QUANTILE]))
     # Two distinct levels, at least 1.5× apart (a narrow bulk: centred on it).
     if s2 < 1.5 * s1:
         g = math.sqrt(s1 * s2)
@@ -190,14 +156,9 @@ def _vst_table(sigma: np.ndarray) -> np.ndarray:
 
 def bilateral_vst(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: float,
                    range_scale: float) -> np.ndarray:
-    """One-pass approximation: a constant-range bilateral filter on the stabilized band.
+    """One constant-range pass on the stabilized band u(I) = ∫ dI/σn, then u⁻¹ (no ``sr``).
 
-    With u(I) = ∫ dI/σn the noise of u is 1 everywhere, and
-    u_q − u_p ≈ (I_q − I_p)/σn for neighbours of similar intensity, so
-    ``cv2.bilateralFilter`` on u with range σ ``range_scale`` followed by
-    the inverse transform approximates the per-pixel kernel in one pass. It
-    handles only a range σ that is a function of intensity, so it takes no
-    ``sr`` map; ``sig_table`` is required. Otherwise as the module docstring.
+    The noise of u is 1 everywhere and u_q − u_p ≈ (I_q − I_p)/σn for similar neighbours.
     """
     import cv2
 

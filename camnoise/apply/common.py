@@ -1,7 +1,6 @@
 """What the NLF-driven filters share: the NLF argument, σn lookup tables, the kernel radius.
 
-Images are float in [0, 1] (or uint8/uint16, scaled by the dtype's maximum);
-intensities and σ are in those normalized units, as everywhere in camnoise.
+Intensities and σ are in normalized units ([0, 1]).
 """
 
 from __future__ import annotations
@@ -17,17 +16,8 @@ from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF, bin_centers
 from camnoise.single.estimate import estimate_nlf
 
-__all__ = [
-    "LUMA_WEIGHTS",
-    "LUT_SIZE",
-    "SIGMA_FLOOR",
-    "THREAD_MIN_PIXELS",
-    "as_nlf",
-    "kernel_radius",
-    "lut",
-    "restore_shape",
-    "sigma_table",
-]
+__all__ = ["LUMA_WEIGHTS", "LUT_SIZE", "SIGMA_FLOOR", "THREAD_MIN_PIXELS", "as_nlf",
+           "kernel_radius", "lut", "restore_shape", "sigma_table"]
 
 #: Smallest σn used for the bilateral range kernel (normalized units, ≈ 0.26 DN
 #: of 8 bits).  Below it a range kernel is narrower than any 8-bit step anyway,
@@ -43,18 +33,9 @@ THREAD_MIN_PIXELS = 1 << 20
 
 
 def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
-    """Return an :class:`NLF` with ``n_channels`` (1 or 3) channels for ``image`` (M, N, C).
+    """Return ``nlf`` as an :class:`NLF` of ``n_channels`` channels for ``image`` (M, N, C).
 
-    ``nlf`` None estimates one from ``image`` (seed ``rng``); a number is a
-    constant σ; a :class:`StackNLF` is converted with ``to_nlf``, a
-    :class:`PosteriorNLF` gives its median; a one-channel NLF is broadcast to
-    every channel.
-
-    Raises
-    ------
-    InvalidInputError
-        ``nlf`` of another type, a negative σ, or a channel count that does not
-        match the image.
+    None estimates it (seed ``rng``), a number is a constant σ, one channel is broadcast.
     """
     if nlf is None:
         src = image[:, :, 0] if image.shape[2] == 1 else image
@@ -93,8 +74,7 @@ def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
 def lut(x: np.ndarray, table: np.ndarray) -> np.ndarray:
     """Linear interpolation of ``table`` (uniform over [0, 1]) at ``x`` (clipped), float32.
 
-    Uses ``cv2.remap`` (positions quantized to 1/32 of a table step) when the
-    image fits its 32767-pixel limit, otherwise NumPy.
+    ``cv2.remap`` (positions quantized to 1/32 of a step) within its 32767-pixel limit.
     """
     import cv2
 

@@ -1,10 +1,4 @@
-"""Noise-adaptive denoising: eq. 14 shrinkage, then a bilateral filter per band (§6).
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a Single
-Image", CVPR 2006, §6 and eq. 14. :doi:`10.1109/CVPR.2006.207`
-"""
+"""Noise-adaptive denoising (Liu et al. 2006, §6): eq. 14 shrinkage, then a bilateral filter."""
 
 from __future__ import annotations
 
@@ -65,23 +59,19 @@ def denoise_bilateral(
     wiener : bool
         Run step (1). False runs only the adaptive bilateral filter.
     method : {"anchored", "vst", "exact"} or None
-        How the per-pixel range kernel is computed
-        (:data:`camnoise.apply.bilateral.BILATERAL_METHODS`). None (default)
-        means ``"anchored"`` with ``range_noise="residual"`` and ``"vst"`` with
-        ``range_noise="input"``. ``"anchored"`` (2 ``cv2.bilateralFilter``
-        passes per band) interpolates each pixel's output through two range σ
-        levels and the filter's limits σr → 0 and σr → ∞; ``"vst"`` (one
-        pass) filters the variance-stabilized band and handles only a range σ
-        that is a function of intensity; ``"exact"`` evaluates the per-pixel
-        kernel directly (the reference, slow).
+        How the per-pixel range kernel is computed. ``"anchored"`` (2
+        ``cv2.bilateralFilter`` passes per band) interpolates each pixel's
+        output through two range σ levels and the limits σr → 0 and σr → ∞;
+        ``"vst"`` (one pass) filters the variance-stabilized band and handles
+        only a range σ that is a function of intensity; ``"exact"`` evaluates
+        the kernel directly (the reference, slow). None: ``"anchored"`` with
+        ``range_noise="residual"``, ``"vst"`` with ``range_noise="input"``.
     range_noise : {"residual", "input"}
-        Which noise σ the range σ of step (2) is a multiple of.
-        ``"residual"`` (default): the noise left at the pixel after step
-        (1), σ_i² = Σ_j σ_j² G_ij² (1 − 1/w²) + σ_i²/w² for the eq.-14 gain G
-        and window w, i.e. the noise of the image the bilateral filter
-        actually receives. ``"input"`` (the paper's formula read literally):
-        the NLF of the input at the pixel's intensity. With ``wiener=False``
-        the two are the same.
+        Which noise σ the range σ of step (2) is a multiple of:
+        ``"residual"``, the noise left at the pixel after step (1),
+        σ_i² = Σ_j σ_j² G_ij² (1 − 1/w²) + σ_i²/w² for the eq.-14 gain G and
+        window w; ``"input"`` (the paper read literally), the input's NLF at
+        the pixel's intensity. The same with ``wiener=False``.
     rng : int, Generator or None
         Seed for the NLF estimate when ``nlf`` is None.
 
@@ -99,18 +89,13 @@ def denoise_bilateral(
 
     Notes
     -----
-    The pixel's segment in step (1) is its ``window``×``window`` neighbourhood
-    (a sliding window, so there are no seams): μ is its mean, Σz its 3×3 colour
-    covariance, Σn = diag σn²(μ) from the NLF at the local mean intensity and
-    Σs = Σz − Σn is kept positive semi-definite by clipping the generalized
-    eigenvalues λ of (Σz, Σn) at 1, i.e. the gain in noise-whitened
-    coordinates is ``max(1 − 1/λ, 0)``. Where the neighbourhood holds an edge
-    or texture, Σs ≫ Σn and the pixel is kept; where it is flat, it moves to μ.
-
-    In step (2) the range σ of pixel p is ``range_scale·max(σ_p, 1e-3)``;
-    with ``range_noise="input"`` σ_p = σn(Ī_p), Ī the band smoothed by the
-    spatial Gaussian (σn is a function of the noise-free intensity, and the
-    pixel's own value is noisy). Why the defaults are what they are:
+    In step (1) μ is the mean and Σz the colour covariance of the pixel's
+    sliding window, Σn = diag σn²(μ), and Σs = Σz − Σn is kept positive
+    semi-definite by clipping the generalized eigenvalues λ of (Σz, Σn) at 1
+    (gain ``max(1 − 1/λ, 0)`` in noise-whitened coordinates): edges and
+    texture are kept, flat areas move to μ. In step (2) the range σ of pixel
+    p is ``range_scale·max(σ_p, 1e-3)``; with ``range_noise="input"``
+    σ_p = σn(Ī_p), Ī the band smoothed by the spatial Gaussian. The defaults:
     ``docs/adaptive-filters.md``.
 
     References

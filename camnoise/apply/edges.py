@@ -1,13 +1,4 @@
-"""Canny edges with thresholds set from the image's noise (Liu et al. 2006, §6).
-
-``high = 0.5·σ̄² + 2·σ̄ + 0.1``, ``low = 0.4·high``, σ̄ the image's average noise
-from its NLF, after a fixed Gaussian low-pass filter.
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a Single
-Image", CVPR 2006, §6. :doi:`10.1109/CVPR.2006.207`
-"""
+"""Canny edges with thresholds set from the image's average noise (Liu et al. 2006, §6)."""
 
 from __future__ import annotations
 
@@ -32,11 +23,7 @@ def luma(f: FloatArray) -> np.ndarray:
 
 
 def average_noise(f: FloatArray, nlf: NLF) -> float:
-    """σ̄ (normalized units): the noise σ of the luma at each pixel, averaged over pixels.
-
-    For a colour image σ_Y(p)² = Σ_c w_c² σn_c(I_c(p))² (channels of independent
-    noise, as after bilinear demosaicing); computed on at most about 10⁶ pixels.
-    """
+    """σ̄: the luma's noise σ_Y(p)² = Σ_c w_c² σn_c(I_c(p))², averaged over ≤ ~10⁶ pixels."""
     step = max(1, int(math.sqrt(f.shape[0] * f.shape[1] / 1e6)))
     sub = f[::step, ::step]
     if f.shape[2] == 1:
@@ -66,11 +53,9 @@ def canny_thresholds(sigma_bar: float) -> tuple[float, float]:
 
 def canny_relative(gray: np.ndarray, low: float, high: float,
                     blur_sigma: float) -> BoolArray:
-    """Canny edges (bool (M, N)) of the Gaussian-smoothed ``gray``, thresholds relative to max |∇|.
+    """Canny edges (bool (M, N)) of ``gray`` smoothed by ``blur_sigma`` (pixels).
 
-    ``low`` and ``high`` are fractions of the maximum gradient magnitude;
-    ``blur_sigma`` is the σ in pixels of the Gaussian applied first.  All
-    False on a constant image.
+    ``low`` and ``high`` are fractions of the maximum gradient magnitude.
     """
     import cv2
 
@@ -126,21 +111,13 @@ def detect_edges(
 
     Notes
     -----
-    σ̄ is the average noise of the image the detector differentiates, the
-    luma: σ_Y(p) = sqrt(Σ_c w_c² σn_c(I_c(p))²) from the NLF at each pixel's
-    intensities (channels assumed to carry independent noise, as after
-    bilinear demosaicing), averaged over the pixels, in normalized units. The
-    thresholds ``high = 0.5·σ̄² + 2·σ̄ + 0.1`` and ``low = 0.4·high`` (see
-    :func:`canny_thresholds`) are in MATLAB's ``edge(I, 'canny', [low high])``
-    units, which the paper used: I in [0, 1] and fractions of the maximum
-    gradient magnitude of the smoothed image (with σ̄ in 8-bit units the
-    formula would exceed that scale).
-
-    Mapping to OpenCV: the smoothed luma is differentiated with Sobel
-    (aperture 3, gain 8 per unit slope, removed), the derivatives are scaled
-    to int16 and passed to ``cv2.Canny(dx, dy, low·G, high·G,
-    L2gradient=True)`` with G the maximum L2 magnitude in that int16 scale.
-    How the thresholds compare with the noise gradient: ``docs/adaptive-filters.md``.
+    σ̄ is the average noise of the luma, σ_Y(p) = sqrt(Σ_c w_c² σn_c(I_c(p))²)
+    (channels of independent noise, as after bilinear demosaicing), in
+    normalized units. The thresholds of :func:`canny_thresholds` are in
+    MATLAB's ``edge(I, 'canny', [low high])`` units, as in the paper. In
+    OpenCV: Sobel derivatives of the smoothed luma, scaled to int16, go to
+    ``cv2.Canny(dx, dy, low·G, high·G, L2gradient=True)`` with G their
+    maximum L2 magnitude. See also ``docs/adaptive-filters.md``.
 
     References
     ----------

@@ -1,14 +1,4 @@
-"""Eq. 14 of Liu et al. 2006: per-pixel Wiener-like shrinkage toward the local mean.
-
-s = μ + Σs (Σs + Σn)⁻¹ (z − μ) with μ and Σz the mean and colour covariance of
-the pixel's neighbourhood, Σn = diag σn²(μ) from the NLF and Σs = Σz − Σn kept
-positive semi-definite. The first step of :func:`camnoise.apply.denoise_bilateral`.
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a Single
-Image", CVPR 2006, §6 and eq. 14. :doi:`10.1109/CVPR.2006.207`
-"""
+"""Eq. 14 of Liu et al. 2006: per-pixel Wiener-like shrinkage toward the local mean."""
 
 from __future__ import annotations
 
@@ -32,46 +22,20 @@ def _box(a: np.ndarray, size: int) -> np.ndarray:
 
 
 def wiener_shrink(f: FloatArray, nlf: NLF, window: int) -> np.ndarray:
-    """Eq. 14 on an (M, N, C) image, C = 1 or 3: :func:`wiener_shrink_planes` on its channels.
-
-    Returns a new float32 (M, N, C) image; ``f`` is not modified.
-    """
+    """Eq. 14 on an (M, N, C) image, C = 1 or 3; a new float32 (M, N, C) image."""
     planes = np.ascontiguousarray(np.moveaxis(f, -1, 0), dtype=np.float32)
     return np.moveaxis(wiener_shrink_planes(planes, nlf, window), 0, -1)
 
 
 def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
                          residual: list[np.ndarray] | None = None) -> np.ndarray:
-    """Eq. 14, per pixel: s = μ + Σs (Σs + Σn)⁻¹ (z − μ), on planes (C, M, N) float32.
+    """Eq. 14, s = μ + Σs (Σs + Σn)⁻¹ (z − μ), on planes (C, M, N) float32; new planes.
 
-    μ is the mean of the ``window``×``window`` neighbourhood (the pixel's
-    segment), Σz its colour covariance, Σn = diag σn²(μ) and Σs = Σz − Σn made
-    positive semi-definite by clipping the generalized eigenvalues of
-    (Σz, Σn) at 1.  The gain is computed on a grid of cells of ``window``
-    pixels (the statistics change slowly at that scale) and interpolated
-    bilinearly; its covariance window is wider by a cell on each side, so that
-    the grid points around a pixel see every edge its own window sees (near an
-    edge the gain then stays near 1 instead of pulling the pixel to a μ
-    blurred across the edge).
-
-    Parameters
-    ----------
-    z : ndarray of shape (C, M, N), float32
-        The noisy planes, in [0, 1]; C is 1 or 3.
-    nlf : NLF
-        Noise level function with C channels.
-    window : int
-        Side of the neighbourhood of μ (odd).
-    residual : list, optional
-        If given, the noise σ left in each output plane is appended to it
-        (float32 (M, N) per channel): with s = μ + G (z − μ) and μ the mean of
-        w² pixels of independent noise, var(s_i) = Σ_j σ_j² G_ij² (1 − 1/w²)
-        + σ_i²/w².
-
-    Returns
-    -------
-    ndarray of shape (C, M, N), float32
-        New planes; ``z`` is not modified.
+    μ is the ``window``² mean; the gain is computed on a grid of ``window``-pixel
+    cells and interpolated bilinearly, its covariance window a cell wider on
+    each side so that the grid points around a pixel see every edge its own
+    window sees (the gain then stays near 1 at edges).  ``residual`` gets the
+    noise σ left in each output plane, float32 (M, N).
     """
     import cv2
 
@@ -154,12 +118,10 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
 
 def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stride: int,
                         out: np.ndarray, block: int = 16) -> None:
-    """out_i = μ_i + Σ_j up(G_ij)·(z_j − μ_j), in strips of ``block`` grid rows.
+    """out_i = μ_i + Σ_j up(G_ij)·(z_j − μ_j), G upsampled ×stride, in strips of grid rows.
 
-    ``up`` is the exact ×stride bilinear upsampling of the cell grid (pixel x at
-    grid coordinate (x − (stride − 1)/2)/stride); each strip is upsampled from
-    its grid rows plus one on each side, which gives the same values as
-    upsampling the whole grid, while every operand stays in cache.
+    Each strip is upsampled from its grid rows plus one on each side (the same
+    values as upsampling the whole grid), so that every operand stays in cache.
     """
     import cv2
 
@@ -197,13 +159,9 @@ def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stri
 
 
 def whitened_gain(A: np.ndarray) -> np.ndarray:
-    """Gw = V diag(max(1 − 1/λ, 0)) Vᵀ of symmetric 3×3 matrices A, by cyclic Jacobi rotations.
+    """Gw = V diag(max(1 − 1/λ, 0)) Vᵀ of symmetric (..., 3, 3) A, by cyclic Jacobi rotations.
 
-    The eq.-14 gain in noise-whitened coordinates, for A = D⁻¹ Σz D⁻¹ with
-    D = diag σn: eigenvalues λ ≤ 1 (no signal above the noise) give gain 0.
-    Vectorized: one array per matrix entry instead of a LAPACK call per
-    matrix.  Four sweeps reach float64 round-off on random and on
-    (near-)degenerate matrices; five are run.  A and the result have shape (..., 3, 3).
+    One array per matrix entry, not a LAPACK call per matrix; 5 sweeps (4 reach round-off).
     """
     shape = A.shape[:-2]
     a = {(i, j): np.array(A[..., i, j], np.float64).ravel() for i in range(3)

@@ -114,7 +114,7 @@ def test_anchored_limits_and_constant_sigma(rng):
     two = np.where(np.arange(64)[None, :] < 32, np.float32(0.02), np.float32(0.08))
     two = np.broadcast_to(two, img.shape).astype(np.float32)
     # Percentiles of a two-valued map: both levels are exactly 0.02 and 0.08.
-    out = bilateral_anchored(img, None, 3.0, 1.95, sr=two, quantiles=(10.0, 90.0))
+    out = bilateral_anchored(img, None, 3.0, 1.95, sr=two)
     for v, cols in ((0.02, slice(0, 32)), (0.08, slice(32, 64))):
         ref = cv2.bilateralFilter(img, 13, v, 3.0, borderType=cv2.BORDER_REFLECT_101)
         np.testing.assert_allclose(out[:, cols], ref[:, cols], atol=2e-6)
