@@ -1,11 +1,6 @@
-"""The state of a stack measurement, and its checkpoint file.
+"""The state of a stack measurement, and its checkpoint (``.npz`` with a JSON header).
 
-:class:`StackState` is everything a measurement has gathered so far: the
-accumulators, the clip mask, the references of the corrections and the list
-of consumed frames.  :meth:`StackState.save` writes it whole (``.npz`` with a
-JSON header) so that an interrupted run resumes with a bit-identical result.
-:func:`read_progress` says how far the run behind a checkpoint got, and
-whether a run over given frames and options would resume from it.
+A run resumed from a checkpoint gives a bit-identical result.
 """
 
 from __future__ import annotations
@@ -28,6 +23,10 @@ from camnoise.stacks.options import StackOptions
 __all__ = ["CHECKPOINT_VERSION", "CheckpointProgress", "StackState", "read_progress"]
 
 CHECKPOINT_VERSION = 1
+# StackState fields saved as they are in the JSON header, and as optional arrays.
+_PLAIN = ("margin", "ref_level", "dtype", "pass_no", "n_done", "float_from", "corr_n", "idents",
+          "ratios", "ratio_se", "corrected", "shifts", "rejected", "considered", "exposure")
+_ARRAYS = ("ref_patch", "pass1_mean", "pass1_sigma", "pmin", "pmax", "ref_sub")
 
 
 @dataclass
@@ -68,44 +67,17 @@ class StackState:
     def save(self, path: Path, config_key: str) -> None:
         """Write the state to ``path`` (.npz, atomically), tagged with the options' key."""
         acc = self.acc
-        acc_arrays = (
+        arrays: dict[str, Any] = (
             {"s1": acc.s1, "s2": acc.s2} if acc.is_int else {"mean": acc.mean, "m2": acc.m2}
         )
-        arrays: dict[str, Any] = {
-            **acc_arrays,
-            "count": np.asarray(self.acc.count),
-            "bad": self.bad,
-            "corr": self.corr,
-            "offset": self.offset,
-            "scale": self.scale,
-        }
-        for name in ("ref_patch", "pass1_mean", "pass1_sigma", "pmin", "pmax", "ref_sub"):
-            v = getattr(self, name)
-            if v is not None:
-                arrays[name] = v
+        arrays.update(count=np.asarray(acc.count), bad=self.bad, corr=self.corr,
+                      offset=self.offset, scale=self.scale)
+        arrays.update({k: getattr(self, k) for k in _ARRAYS if getattr(self, k) is not None})
         info = {
-            "version": CHECKPOINT_VERSION,
-            "config": config_key,
-            "shape": list(self.shape),
-            "margin": self.margin,
-            "clip": list(self.clip),
-            "channels": list(self.channels),
-            "ref_level": self.ref_level,
-            "dtype": self.dtype,
-            "pass_no": self.pass_no,
-            "n_done": self.n_done,
-            "float_from": self.float_from,
-            "corr_n": self.corr_n,
-            "idents": self.idents,
-            "ratios": self.ratios,
-            "ratio_se": self.ratio_se,
-            "corrected": self.corrected,
-            "shifts": self.shifts,
-            "rejected": self.rejected,
-            "considered": self.considered,
-            "exposure": self.exposure,
-            "meta0": _plain(self.meta0),
-            "per_pixel": bool(np.ndim(self.acc.count)),
+            "version": CHECKPOINT_VERSION, "config": config_key, "shape": list(self.shape),
+            "clip": list(self.clip), "channels": list(self.channels),
+            **{k: getattr(self, k) for k in _PLAIN},
+            "meta0": _plain(self.meta0), "per_pixel": bool(np.ndim(self.acc.count)),
         }
         arrays["info"] = np.frombuffer(json.dumps(info).encode("utf-8"), dtype=np.uint8)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -114,13 +86,7 @@ class StackState:
 
     @classmethod
     def load(cls, path: Path, config_key: str) -> StackState:
-        """Read a checkpoint written with the same options (``config_key``).
-
-        Raises
-        ------
-        InvalidInputError
-            Unreadable, or written with other options or another version.
-        """
+        """Read a checkpoint written with the same options (``config_key``), else raise."""
         info, arr = _read(Path(path))
         if info.get("version") != CHECKPOINT_VERSION or info.get("config") != config_key:
             msg = (
@@ -129,53 +95,21 @@ class StackState:
             )
             raise InvalidInputError(msg)
         count: Any = arr["count"] if info["per_pixel"] else int(arr["count"])
-        st = cls(
-            shape=tuple(info["shape"]),
-            margin=info["margin"],
-            offset=arr["offset"],
-            scale=arr["scale"],
-            clip=tuple(info["clip"]),
-            channels=tuple(info["channels"]),
+        kw: dict[str, Any] = {k: info.get(k) if k == "float_from" else info[k] for k in _PLAIN}
+        kw.update({k: arr.get(k) for k in _ARRAYS})
+        return cls(
+            shape=tuple(info["shape"]), offset=arr["offset"], scale=arr["scale"],
+            clip=tuple(info["clip"]), channels=tuple(info["channels"]),
             acc=Accumulator(arr.get("mean"), arr.get("m2"), count, arr.get("s1"), arr.get("s2")),
-            bad=arr["bad"],
-            corr=arr["corr"],
-            corr_n=info["corr_n"],
-            float_from=info.get("float_from"),
-            ref_level=info["ref_level"],
-            ref_patch=arr.get("ref_patch"),
-            dtype=info["dtype"],
-            pass_no=info["pass_no"],
-            n_done=info["n_done"],
-            idents=list(info["idents"]),
-            ratios=list(info["ratios"]),
-            shifts=[list(s) for s in info["shifts"]],
-            rejected=info["rejected"],
-            considered=info["considered"],
-            pass1_mean=arr.get("pass1_mean"),
-            pass1_sigma=arr.get("pass1_sigma"),
-            ratio_se=list(info["ratio_se"]),
-            corrected=list(info["corrected"]),
-            ref_sub=arr.get("ref_sub"),
-            pmin=arr.get("pmin"),
-            pmax=arr.get("pmax"),
-            exposure=info["exposure"],
-            meta0=info["meta0"],
+            bad=arr["bad"], corr=arr["corr"], meta0=info["meta0"], **kw,
         )
-        return st
 
 
 @dataclass(frozen=True)
 class CheckpointProgress:
-    """How far the interrupted measurement behind a checkpoint got.
+    """How far the measurement behind a checkpoint got: frames done in pass ``pass_no``.
 
-    Attributes
-    ----------
-    n_done : int
-        Frames consumed in the current pass.
-    pass_no : int
-        1, or 2 in the second pass of outlier rejection.
-    frames : tuple of str
-        Identities (paths, or ``#k``) of the frames the first pass consumed.
+    ``frames`` are the identities (paths, or ``#k``) of those the first pass consumed.
     """
 
     n_done: int
@@ -192,13 +126,7 @@ class CheckpointProgress:
 
 
 def read_progress(path: PathLike) -> CheckpointProgress | None:
-    """Read the progress recorded in the checkpoint ``path`` (None when there is none).
-
-    Raises
-    ------
-    InvalidInputError
-        The file exists but is no readable checkpoint.
-    """
+    """Read the progress recorded in the checkpoint ``path`` (None when there is none)."""
     p = Path(path)
     if not p.is_file():
         return None
