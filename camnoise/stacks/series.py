@@ -1,12 +1,6 @@
-"""A camera's noise model from a series of stacks: photon transfer per ISO and plane.
+"""A camera's noise model from a series of stacks: σ² = a·x + b per ISO, CFA plane and colour.
 
-A series is a list of :class:`SeriesStack` (frames of one exposure setting
-at one ISO).  :func:`measure_series` measures every stack with
-:func:`~camnoise.stacks.measure.measure_stack_nlf`, collects the
-photon-transfer points per ISO and fits σ² = a·x + b
-(:func:`~camnoise.stacks.ptc.fit_photon_transfer`) per CFA plane and per
-colour (the two greens of a Bayer mosaic pooled, as DNG and darktable
-expect).  :meth:`SeriesResult.curves` gives a and b against ISO.
+Per colour the two greens of a Bayer mosaic are pooled, as DNG and darktable expect.
 """
 
 from __future__ import annotations
@@ -40,11 +34,7 @@ def colour_of(channel: str) -> str:
 
 @dataclass(frozen=True)
 class SeriesStack:
-    """Frames of one exposure setting (``exposure`` in s, or None) at one ISO.
-
-    ``frames`` is a sequence (read more than once) of anything
-    :func:`camnoise.measure_stack_nlf` accepts; ``label`` names it in reports.
-    """
+    """Frames (a sequence of what a stack takes) of one ``exposure`` (s, or None) at one ISO."""
 
     iso: float
     exposure: float | None
@@ -54,12 +44,9 @@ class SeriesStack:
 
 @dataclass(frozen=True, eq=False)
 class SeriesResult:
-    """Photon transfer of a series, per ISO (``isos`` ascending).
+    """Photon transfer of a series: ISO -> {CFA plane or colour -> fit, or plane -> points}.
 
-    ``planes`` maps ISO -> {CFA plane -> PhotonTransferFit}, ``colours`` ISO ->
-    {colour (R, G, B, the greens pooled; other names as they are) -> fit},
-    ``points`` ISO -> {CFA plane -> PTCPoints} (every point, also those above
-    the fit range); ``stacks`` pairs each stack with its measurement.
+    ``points`` hold every point, also those above the fit range.
     """
 
     isos: tuple[float, ...]
@@ -113,17 +100,8 @@ def measure_series(
 ) -> SeriesResult:
     """Measure every stack of a series and fit photon transfer per ISO and plane.
 
-    ``options`` of each stack measurement default to
-    ``StackOptions(min_pixels_per_bin=1)`` (every unclipped bin counts: the
-    photon-transfer points pool neighbouring bins); ``progress(k, n, stack)``
-    is called before stack ``k`` of ``n``.
-
-    Raises
-    ------
-    InvalidInputError
-        An empty series or stacks with different channels.
-    EstimationError
-        An ISO with too few points below 70 % of saturation.
+    ``options`` default to ``StackOptions(min_pixels_per_bin=1)`` (the points pool
+    neighbouring bins); ``progress(k, n, stack)`` is called before stack ``k`` of ``n``.
     """
     if not stacks:
         msg = "the series is empty: no stacks"
@@ -170,10 +148,3 @@ def measure_series(
         isos, planes, colours, points, tuple(measured), channels, notes=tuple(notes)
     )
 
-
-def coverage_hits(
-    fit: PhotonTransferFit, a: float, b: float, level: float = 0.95
-) -> tuple[bool, bool]:
-    """Whether the true a and b fall inside the fit's ``level`` intervals."""
-    (a0, a1), (b0, b1) = fit.intervals(level)
-    return bool(a0 <= a <= a1), bool(b0 <= b <= b1)

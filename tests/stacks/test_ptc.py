@@ -10,7 +10,7 @@ from lab.synthetic import RawCamera, photon_transfer_series
 
 from camnoise.errors import EstimationError
 from camnoise.stacks.ptc import PTCPoints, fit_photon_transfer, linearity_error
-from camnoise.stacks.series import coverage_hits, measure_series
+from camnoise.stacks.series import measure_series
 
 CAMERA = RawCamera(gain=(0.45, 0.5, 0.5, 0.55), read_noise=(3.0, 2.8, 2.8, 3.2))
 LEVELS = tuple(float(v) for v in np.geomspace(0.005, 1.2, 10))
@@ -28,7 +28,8 @@ def test_series_recovers_gain_and_read_noise_within_intervals():
         for iso in res.isos:
             a, b = cams[iso].line()
             for i, fit in enumerate(res.planes[iso].values()):
-                inside += coverage_hits(fit, a[i], b[i])
+                (a0, a1), (b0, b1) = fit.intervals(0.95)
+                inside += [a0 <= a[i] <= a1, b0 <= b[i] <= b1]
                 assert fit.a == pytest.approx(a[i], rel=0.1)
                 assert fit.fit_range[1] <= 0.7 * fit.saturation + 1e-12
         # the saturated steps are noted, not fitted
