@@ -1,13 +1,4 @@
-"""EMVA 1288 photon transfer: system gain K, dark noise, saturation, implied NLF.
-
-Reads an EMVA 1288 descriptor (``EMVA1288_Data.txt``) and computes what the
-standard (Release 3.0, §6) computes for temporal noise from the bright and dark
-pairs at each exposure step: the pair mean and variance var(A − B)/2, the fit
-σ_y² − σ_y.dark² = K (μ_y − μ_y.dark) through the origin up to 70 % of the
-dark-corrected saturation (where σ_y² peaks), responsivity R and quantum
-efficiency η = R / K, dark noise σ_y.dark (DN, floored at the 0.24 DN²
-quantization limit) and σ_d (e⁻), saturation capacity, DSNU/PRNU from the
-spatial stacks, and the NLF σ(μ) = √(K (μ − μ_y.dark) + σ_y.dark²) this implies.
+"""EMVA 1288 photon transfer from a descriptor's pairs: gain K, dark noise, saturation, NLF.
 
 References
 ----------
@@ -100,7 +91,7 @@ def read_emva_descriptor(path: PathLike) -> EMVADescriptor:
     steps: list[EMVAStep] = []
     cur: dict[str, Any] | None = None
 
-    def close(lineno: int) -> None:
+    def close() -> None:
         if cur is None:
             return
         if len(cur["paths"]) < 2:
@@ -124,7 +115,7 @@ def read_emva_descriptor(path: PathLike) -> EMVADescriptor:
                 elif tag == "n":
                     bits, width, height = (int(v) for v in args[:3])
                 elif tag in ("b", "d"):
-                    close(lineno)
+                    close()
                     exposure = float(args[0])
                     photons = float(args[1]) if tag == "b" else 0.0
                     cur = {"kind": "bright" if tag == "b" else "dark", "exposure": exposure,
@@ -141,7 +132,7 @@ def read_emva_descriptor(path: PathLike) -> EMVADescriptor:
             except (ValueError, IndexError):
                 msg = f"{p}:{lineno}: malformed line {line!r}"
                 raise ReadError(msg) from None
-    close(-1)
+    close()
     if bits is None or width is None or height is None:
         msg = f"{p}: no 'n <bits> <width> <height>' line"
         raise ReadError(msg)
@@ -316,8 +307,11 @@ def measure_emva(
 
     Notes
     -----
-    Each bright pair is paired with the dark pair of the same exposure time;
-    when there is none, with the dark pair of the nearest exposure time.
+    As the standard (§6) for temporal noise: the pair mean and var(A − B)/2,
+    σ_y² − σ_y.dark² = K (μ_y − μ_y.dark) fitted through the origin up to 70 %
+    of the dark-corrected saturation (where σ_y² peaks), σ_y.dark floored at
+    the 0.24 DN² quantization limit.  Each bright pair is paired with the dark
+    pair of the same exposure time, else of the nearest one.
     """
     d = descriptor if isinstance(descriptor, EMVADescriptor) else read_emva_descriptor(descriptor)
     bright = sorted(d.pairs("bright"), key=lambda s: (s.photons, s.exposure_ns))
