@@ -1,14 +1,4 @@
-"""Per-pixel accumulators of a stack: exact integer sums and Welford updates.
-
-:class:`Accumulator` keeps, per pixel and channel, either exact integer sums
-(Σx, Σx²) of integer frames or a float64 mean with a float32 sum of squared
-deviations; :func:`accumulate_frame` adds one frame to it, tile by tile.
-
-References
-----------
-B. P. Welford, "Note on a method for calculating corrected sums of squares
-and products", Technometrics 4 (1962).
-"""
+"""Per-pixel accumulators of a stack: exact integer sums, or Welford updates (1962)."""
 
 from __future__ import annotations
 
@@ -27,19 +17,14 @@ _INT_CHUNK = 16  # rows per integer-sum step (keeps the squares buffer in cache)
 
 @dataclass
 class Accumulator:
-    """Per-pixel Welford accumulator in stored units (before normalization).
+    """Per-pixel Welford accumulator in stored units: float64 mean, float32 ``m2``.
 
-    The mean is float64; the sum of squared deviations ``m2`` is stored as
-    :data:`M2_DTYPE` (float32) while every increment is computed in float64
-    (relative rounding error below ~1e-7·√N, far under the statistical error;
-    a 24 MP RGB stack then fits in 1.5 GB).  ``count`` is a scalar when every
-    pixel saw every frame, else an int32 array (outlier rejection).
-
-    Integer frames (uint8/uint16) start in an exact *integer* mode: sums
-    ``s1 = Σx`` (uint32) and ``s2 = Σx²`` (uint64), from which the mean and
-    ``m2 = (n·s2 − s1²)/n`` follow exactly.  The first frame that needs a
-    non-integer correction (drift), more than :data:`INT_MAX_FRAMES` frames,
-    or outlier rejection converts it in place (:meth:`to_float`).
+    ``m2`` is stored as :data:`M2_DTYPE` but every increment is computed in
+    float64 (rounding far under the statistical error, half the memory).
+    ``count`` is a scalar, or an int32 array under outlier rejection.  Integer
+    frames start in an exact mode, ``s1 = Σx`` (uint32) and ``s2 = Σx²``
+    (uint64), until a drift correction, :data:`INT_MAX_FRAMES` or outlier
+    rejection converts it (:meth:`to_float`).
     """
 
     mean: np.ndarray | None
@@ -147,15 +132,12 @@ def accumulate_frame(
     extremes: tuple[np.ndarray, np.ndarray] | None = None,
     inliers: Callable[[np.ndarray, slice], np.ndarray] | None = None,
 ) -> tuple[int, int]:
-    """Add one frame (stored units, already registered) to ``acc``, in row tiles.
+    """Add one registered frame (stored units) to ``acc`` in row tiles, drift-corrected.
 
-    ``bad`` (the clip/non-finite mask: samples at or beyond ``clip``, levels in
-    stored units) and ``extremes`` (per-pixel min/max of outlier pass 1) are
-    updated in place; non-finite samples are filled with ``offset``.  The drift
-    correction is ``pivot + (x − pivot)·gain`` (integer mode needs gain 1).
-    ``inliers(x, rows)`` (outlier pass 2, per-pixel counts) masks the samples
-    of the corrected tile to keep.  Returns the samples tested and rejected by
-    ``inliers`` (0, 0 without it).
+    Updates ``bad`` (clipped at ``clip`` or non-finite, filled with ``offset``)
+    and ``extremes`` in place; the correction is ``pivot + (x − pivot)·gain``.
+    ``inliers(x, rows)`` (outlier pass 2) masks the samples to keep; returns
+    the samples it tested and rejected.
     """
     H, W, C = acc.shape
     lo, hi = clip

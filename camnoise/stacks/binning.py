@@ -1,9 +1,7 @@
-"""Pooling per-pixel variances into the 256-bin NLF grid, with χ² intervals.
+"""Pooling per-pixel variances into the 256-bin grid by mean intensity, with χ² intervals.
 
-Each pixel's unbiased variance goes to the bin of its mean intensity; a bin's
-σ is the root of the pooled variance Σ m2 / Σ(n − 1).  Its interval is a χ²
-interval whose degrees of freedom are reduced by the measured noise
-correlation (:func:`camnoise.stacks.corrections.correlation_factor`).
+A bin's σ² is Σ m2 / Σ(n − 1); its interval's degrees of freedom are reduced by
+the measured noise correlation.
 """
 
 from __future__ import annotations
@@ -44,11 +42,9 @@ class Binned:
 
 
 def level_scale(state: StackState) -> float:
-    """Mean level of the frames relative to the first one (1 when nothing was corrected).
+    """Mean level of the frames relative to the first one, to which corrected frames were scaled.
 
-    Corrected frames were scaled to the first frame's level; this brings the
-    stack back to the average brightness, so a bright or dark first frame does
-    not scale the measured noise.
+    It brings the stack back to the average brightness (1 when nothing was corrected).
     """
     if not state.corrected:
         return 1.0

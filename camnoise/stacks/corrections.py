@@ -1,12 +1,6 @@
 """Corrections of a real stack: registration, brightness drift, noise correlation, outliers.
 
-Pure functions of their inputs: the measurement (:mod:`camnoise.stacks.run`)
-keeps the references (first frame's patch and rows, pass-1 statistics) and
-passes them in.
-
-References
-----------
-EMVA Standard 1288, Release 3.0 (temporal variance from repeated frames).
+Pure functions: the run (:mod:`camnoise.stacks.run`) keeps the references and passes them in.
 """
 
 from __future__ import annotations
@@ -19,22 +13,10 @@ import numpy as np
 from camnoise.nlf import N_BINS, bin_index
 from camnoise.stacks.accumulate import Accumulator
 
-__all__ = [
-    "CORR_FRAMES",
-    "CORR_LAG",
-    "OutlierTest",
-    "correlation_crop",
-    "correlation_factor",
-    "correlation_products",
-    "drift_is_significant",
-    "drift_ratio",
-    "drift_sample",
-    "level_is_measurable",
-    "mean_level",
-    "outlier_reference",
-    "phase_shift",
-    "registration_patch",
-]
+__all__ = ["CORR_FRAMES", "CORR_LAG", "OutlierTest", "correlation_crop", "correlation_factor",
+           "correlation_products", "drift_is_significant", "drift_ratio", "drift_sample",
+           "level_is_measurable", "mean_level", "outlier_reference", "phase_shift",
+           "registration_patch"]
 
 CORR_LAG = 3  # noise correlation measured over lags |dr|, |dc| <= 3
 CORR_CROP = 256  # ... on a central crop of this many rows and columns
@@ -71,11 +53,7 @@ def drift_sample(
     scale: np.ndarray,
     clip: tuple[float | None, float | None],
 ) -> np.ndarray:
-    """Every k-th whole row (~1e6 samples) as signal above black, normalized.
-
-    ``pivot`` is the black level in stored units (per channel); clipped and
-    non-finite samples are set to NaN.
-    """
+    """Every k-th whole row (~1e6 samples) as normalized signal above ``pivot``; NaN where bad."""
     H, W, C = data.shape
     step = max(1, math.ceil(H * W * C / DRIFT_SAMPLES))
     sub = data[::step].astype(np.float32)
@@ -108,9 +86,7 @@ def level_is_measurable(level: float, level_se: float) -> bool:
 def drift_ratio(sample: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     """Ratio of a frame's signal above black to the first frame's, and its standard error.
 
-    Means over the samples finite and unclipped in both frames; the standard
-    error is the spread of the difference to the ratio-scaled first frame (the
-    scene cancels).  (1, 0) when the first frame has no measurable signal.
+    The error is from the difference to the ratio-scaled first frame (the scene cancels).
     """
     good = np.isfinite(sample) & np.isfinite(ref)
     n = int(np.count_nonzero(good))
@@ -130,9 +106,7 @@ def drift_ratio(sample: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
 def drift_is_significant(ratio: float, se: float) -> bool:
     """Correct a ratio only beyond :data:`DRIFT_Z` standard errors and :data:`DRIFT_TOL`.
 
-    A false alarm has probability ~6e-5 per frame (and costs only σ²/n); below
-    the floor the effect on any variance is < 1e-8 of full scale², and integer
-    frames keep their exact sums.
+    Below the floor no variance changes measurably, and integer frames keep their exact sums.
     """
     return abs(ratio - 1.0) > max(DRIFT_TOL, DRIFT_Z * se)
 
@@ -147,12 +121,10 @@ def correlation_crop(shape: tuple[int, int, int]) -> tuple[slice, slice]:
 
 
 def correlation_products(dev: np.ndarray, bad: np.ndarray) -> np.ndarray:
-    """Mean products d(p)·d(p+lag), shape (C, 2, 2, 2L+1, 2L+1), of one frame's deviations.
+    """Mean products d(p)·d(p+lag), (C, 2, 2, 2L+1, 2L+1), of deviations from the running mean.
 
-    ``dev`` are the deviations from the running mean on the crop, ``bad`` its
-    clip mask.  Each channel is normalized by a local (15x15) noise level (so
-    the scene's range does not pass for heteroscedasticity); the 2x2 sites are
-    kept apart (a demosaiced image has a different variance at each).
+    Normalized by a local 15x15 noise level (the scene's range is no heteroscedasticity);
+    the 2x2 sites apart (a demosaiced image has a different variance at each).
     """
     import cv2
 
@@ -181,18 +153,11 @@ def correlation_products(dev: np.ndarray, bad: np.ndarray) -> np.ndarray:
 def correlation_factor(
     corr_sum: np.ndarray, corr_n: int, shape: tuple[int, int, int]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Variance inflation F of a pooled sample variance, per channel.
+    """Variance inflation F = n Σ_ij c_ij² / (Σ c_ii)² of a pooled variance, and h, per channel.
 
-    For Gaussian noise with covariances c_ij, Var(Σ s_i²) = 2/(N−1) Σ_ij c_ij²,
-    against 2/(N−1) (Σ c_ii)² / n for independent, equal-variance pixels, so
-    F = n Σ_ij c_ij² / (Σ c_ii)².  The covariances are the sums of
-    :func:`correlation_products` over ``corr_n`` frames; this covers the
-    correlation and the site-to-site variance pattern of demosaiced data.
-
-    Also returns h, the squared relative spread of the noise variance over the
-    four sites: a bin holds a random mix of sites, which adds ``h / n`` to the
-    relative variance of its pooled variance (a floor that does not shrink
-    with N; zero for white noise and for raw CFA planes).
+    F from the covariances c_ij of Gaussian noise (Var(Σ s_i²) = 2/(N−1) Σ_ij c_ij²);
+    h, the squared relative spread of the variance over the four sites, adds ``h / n``
+    to the relative variance of a bin's pooled variance (a random mix of sites).
     """
     C = shape[2]
     F = np.ones(C)
@@ -226,11 +191,8 @@ def outlier_reference(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pass-1 reference of the outlier test: per-pixel mean (float32) and robust σ per bin.
 
-    A bin's σ is its median per-pixel variance over the median of
-    χ²_{n−1}/(n−1) (a few contaminated pixels do not raise it); empty bins
-    take the nearest value, with a floor of 0.1 % of full scale.  Where a
-    pixel's variance is implausibly high for its bin, its reference is the mean
-    without its most extreme sample.  Both in stored units.
+    σ from the bin's median variance (a few outliers do not raise it); a pixel of implausibly
+    high variance is referred to its mean without its most extreme sample.  Stored units.
     """
     from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
 
@@ -278,8 +240,7 @@ def outlier_reference(
 class OutlierTest:
     """Pass-2 test: keep samples within ``threshold`` σ of the pass-1 reference.
 
-    ``sigma`` is the per-bin σ of a single sample; the reference mean itself
-    holds part of each sample, so the limit is scaled by √((n1−1)/n1).
+    The reference mean holds part of each sample, so the limit is scaled by √((n1−1)/n1).
     """
 
     ref: np.ndarray  # float32 (H, W, C), stored units

@@ -1,10 +1,8 @@
 """Fixed-pattern noise of a stack's mean image, and EMVA-style spatial statistics.
 
-The mean image of N frames holds the fixed pattern (DSNU/PRNU) plus 1/N of
-the temporal variance.  Per bin, the fixed-pattern σ is the pixel-to-pixel
-residual (pixel minus the mean of its 8 neighbours) with its temporal part
-removed; per channel, the spatial σ and PRNU are the spread of the mean
-image minus its temporal part (meaningful on flat or dark fields only).
+The mean image holds the fixed pattern plus 1/N of the temporal variance, which
+is removed: per bin from the residual against the 8 neighbours' mean, per channel
+from the spread of the mean image (DSNU/PRNU; meaningful on flat or dark fields).
 """
 
 from __future__ import annotations

@@ -1,10 +1,4 @@
-"""Frames of a stack: reading each input into stored samples, one frame ahead.
-
-A stack consumes paths, :class:`camnoise.io.readers.Frame` objects or arrays;
-:func:`to_item` turns each into a :class:`StackItem` (stored samples of shape
-(H, W, C) with their black level and scale), and :func:`prefetch` decodes the
-next one in a background thread while the current one is accumulated.
-"""
+"""Frames of a stack (paths, Frames or arrays) read into stored samples, one frame ahead."""
 
 from __future__ import annotations
 
@@ -94,8 +88,7 @@ def to_item(obj: Any, k: int) -> StackItem:
 def prefetch(it: Iterator[Any], enabled: bool) -> Iterator[Any]:
     """Run ``it`` one item ahead in a background thread (decoding overlaps the update).
 
-    At most two items are alive: the one the consumer holds and the one being
-    decoded, so a 24 MP frame costs two frame buffers, not three.
+    At most two items are alive: the one the consumer holds and the one being decoded.
     """
     if not enabled:
         yield from it

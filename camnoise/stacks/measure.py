@@ -1,17 +1,4 @@
-"""Ground-truth NLFs from exposure stacks: :func:`measure_stack_nlf`.
-
-N frames of a static scene are read one at a time into per-pixel streaming
-accumulators (:mod:`~camnoise.stacks.accumulate`), corrected on the way
-(:mod:`~camnoise.stacks.corrections`), and the per-pixel unbiased variances
-are pooled into the 256-bin grid by the intensity of each pixel's mean
-(:mod:`~camnoise.stacks.binning`).  Memory does not grow with N.
-
-References
-----------
-C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from a
-Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207 (§5: 29 exposures).
-EMVA Standard 1288, Release 3.0 (temporal variance from a pair: var(A − B)/2).
-"""
+"""Ground-truth NLFs from exposure stacks: :func:`measure_stack_nlf`, one frame at a time."""
 
 from __future__ import annotations
 
@@ -118,12 +105,19 @@ def measure_stack_nlf(
 
     Notes
     -----
-    Intensities and σ are in normalized units of full scale.  The per-bin σ
-    has relative standard error ≈ 1/√(2 n (N − 1)) for n independent pixels;
-    with N = 2 the per-pixel variance is the EMVA 1288 pair estimate
-    (A − B)²/2.  The inputs are never modified.  Memory: 12 bytes per sample
-    for the accumulators, a bool clip mask, and at most two frames in flight
-    (figures in ``tools/bench_stack.py``).
+    Each pixel's unbiased variance is pooled into the bin of its mean
+    intensity; intensities and σ are in normalized units of full scale.  The
+    per-bin σ has relative standard error ≈ 1/√(2 n (N − 1)) for n
+    independent pixels; with N = 2 the per-pixel variance is the EMVA 1288
+    pair estimate (A − B)²/2.  The inputs are never modified.  Memory does not
+    grow with N: 12 bytes per sample, a bool clip mask, at most two frames in
+    flight.
+
+    References
+    ----------
+    C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from
+    a Single Image", CVPR 2006, doi:10.1109/CVPR.2006.207 (§5).
+    EMVA Standard 1288, Release 3.0.
 
     Examples
     --------

@@ -1,11 +1,4 @@
-"""The options of a stack measurement: one frozen, validated object.
-
-:class:`StackOptions` holds every setting of :func:`camnoise.measure_stack_nlf`
-that changes the result.  It is validated once, when it is made; the
-measurement code then reads plain attributes.  Settings that only change how
-the work is done (progress bar, prefetching, checkpoint file) are arguments of
-the function itself.
-"""
+"""The options of a stack measurement: one frozen object, validated when it is made."""
 
 from __future__ import annotations
 
@@ -32,6 +25,8 @@ _WORK_ONLY = ("tile_rows", "checkpoint_every")
 @dataclass(frozen=True)
 class StackOptions:
     """Settings of :func:`camnoise.measure_stack_nlf` that shape the result.
+
+    Progress, prefetching and checkpointing are arguments of the function.
 
     Parameters
     ----------

@@ -1,17 +1,8 @@
 """Photon transfer from a series of stacks: σ² = a·x + b per CFA plane and ISO.
 
-Every stack of a series contributes its populated bins as points (x = mean
-level above black, σ² = pooled temporal variance, ν = degrees of freedom), per
-plane.  :func:`fit_photon_transfer` fits the line with the EMVA 1288 rules:
-saturation where the variance peaks, the fit below 70 % of it, weights
-ν / (2 m²) of the model value m (iteratively reweighted), standard errors
-scaled up by the reduced χ² when the scatter exceeds the sampling model, and
-the linearity error of level against exposure time (5–95 % of saturation).
-
-References
-----------
-EMVA Standard 1288, Release 3.0 (2010), §6.3 (photon transfer), §6.5
-(linearity).  J. R. Janesick, *Photon Transfer* (SPIE, 2007).
+The EMVA 1288 rules (Release 3.0, §6.3, §6.5): saturation where the variance
+peaks, the fit below 70 % of it weighted by ν / (2 m²) of the model value m,
+errors scaled up by the reduced χ², linearity from 5 % to 95 % of saturation.
 """
 
 from __future__ import annotations
@@ -34,18 +25,13 @@ LINEARITY_RANGE = (0.05, 0.95)  # EMVA 1288: linearity from 5 % to 95 % of satur
 
 @dataclass(frozen=True)
 class PTCPoints:
-    """Photon-transfer points of one plane (1-D arrays of equal length).
+    """Photon-transfer points of one plane, 1-D arrays (levels and σ² in normalized units)."""
 
-    ``x`` mean level above black and ``var`` temporal variance (normalized
-    units), ``dof`` degrees of freedom of each variance, ``exposure`` of its
-    stack (NaN where unknown), ``stack`` its index in the series.
-    """
-
-    x: np.ndarray
+    x: np.ndarray  # mean level above black
     var: np.ndarray
     dof: np.ndarray
-    exposure: np.ndarray
-    stack: np.ndarray
+    exposure: np.ndarray  # of the point's stack, s (NaN where unknown)
+    stack: np.ndarray  # index in the series
 
     def __len__(self) -> int:
         return int(self.x.size)
@@ -68,16 +54,8 @@ def photon_transfer_points(
 ) -> dict[str, PTCPoints]:
     """Collect the photon-transfer points of a series: channel (CFA plane) -> PTCPoints.
 
-    ``stacks`` hold linear raw data (normalized units above black) with the
-    same channels; each bin's level is the mean of its pixels
-    (``meta["bin_mean"]``).  ``exposures`` (s, for the linearity check) default
-    to each stack's ``meta["exposure"]``.  Neighbouring bins of a stack are
-    pooled until a point holds ``min_pixels`` pixels.
-
-    Raises
-    ------
-    InvalidInputError
-        No stacks, stacks with different channels, or without per-bin levels.
+    A bin's level is the mean of its pixels (``meta["bin_mean"]``); ``exposures`` (s)
+    default to ``meta["exposure"]``.  Neighbouring bins are pooled to ``min_pixels``.
     """
     if not stacks:
         msg = "a photon-transfer series needs at least one stack"
@@ -118,11 +96,7 @@ def photon_transfer_points(
 def _merge_bins(
     x: np.ndarray, var: np.ndarray, count: np.ndarray, min_pixels: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pool neighbouring bins (in level order) until each point holds ``min_pixels`` pixels.
-
-    A flat field becomes one point at its mean level; the variance is the
-    count-weighted mean of the bins' unbiased variances.
-    """
+    """Pool neighbouring bins (count-weighted) until each point holds ``min_pixels`` pixels."""
     xs, vs, ns = [], [], []
     sx = sv = sn = 0.0
     for xi, vi, ni in zip(x, var, count, strict=True):
@@ -148,24 +122,9 @@ def _merge_bins(
 
 @dataclass(frozen=True)
 class PhotonTransferFit(FrozenResult):
-    """σ² = a·x + b for one plane (and ISO), in normalized units.
+    """σ² = a·x + b for one plane (and ISO), in normalized units, with standard errors.
 
-    Attributes
-    ----------
-    a, b, a_se, b_se, cov_ab : float
-        Slope (variance per unit signal), intercept (read-noise variance at
-        black), their standard errors and covariance.
-    dof, n_points : int
-        Points − 2, and points used.
-    fit_range : (float, float)
-        Lowest and highest level used.
-    saturation : float
-        Level at the variance peak (or the highest level when not ``saturated``,
-        i.e. when the variance does not collapse beyond the peak).
-    chi2_reduced, rel_residual_rms : float
-        Reduced χ² and RMS of (measured − fitted) / fitted variance.
-    linearity_error_percent : float or None
-        EMVA 1288 linearity error, where exposure times are known.
+    ``saturation`` is the level at the variance peak (``saturated``: the variance falls beyond it).
     """
 
     plane: str
@@ -219,10 +178,9 @@ def _saturation(x: np.ndarray, var: np.ndarray) -> tuple[float, bool]:
 def linearity_error(
     x: np.ndarray, exposure: np.ndarray, saturation: float
 ) -> tuple[float | None, np.ndarray | None]:
-    """EMVA 1288 linearity error (%) of level against exposure time, and the deviations.
+    """EMVA 1288 linearity error (%) of level against exposure time, and the deviations (%).
 
-    One point per exposure; a line through the origin in 5–95 % of saturation;
-    half the spread of the relative deviations.  None with fewer than 3 exposures.
+    Half the spread of the deviations from a line through the origin; None under 3 exposures.
     """
     ok = np.isfinite(exposure) & (exposure > 0)
     if not ok.any():
@@ -241,15 +199,9 @@ def linearity_error(
 def fit_photon_transfer(
     points: PTCPoints, *, plane: str = "", iso: float | None = None
 ) -> PhotonTransferFit:
-    """Fit σ² = a·x + b to one plane's photon-transfer points (EMVA 1288 range).
+    """Fit σ² = a·x + b to one plane's photon-transfer points (EMVA 1288 range), else raise.
 
-    ``plane`` and ``iso`` are stored on the result.
-
-    Raises
-    ------
-    EstimationError
-        Fewer than 3 points in the fit range (below :data:`SATURATION_FRACTION`
-        of saturation), or a range too short to separate slope and intercept.
+    Needs 3 points at different levels below :data:`SATURATION_FRACTION` of saturation.
     """
     if len(points) < 3:
         msg = f"plane {plane}: {len(points)} photon-transfer points; need at least 3"

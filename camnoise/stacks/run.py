@@ -1,10 +1,4 @@
-"""One stack measurement in progress: the state and the steps that change it.
-
-:class:`StackRun` owns a :class:`~camnoise.stacks.checkpoint.StackState` and
-the options; each frame goes through :meth:`StackRun.add_frame`
-(registration, drift, noise correlation, accumulation), and outlier
-rejection switches to its second pass with :meth:`StackRun.start_outlier_pass`.
-"""
+"""One stack measurement in progress: its state, and the steps each frame goes through."""
 
 from __future__ import annotations
 

@@ -1,13 +1,8 @@
 """Photon-transfer series described in a session folder's ``session.toml``.
 
-A series session holds many stacks (exposure steps × ISOs): ``[session]``
-gives ``maker`` and ``model`` as the raw files' EXIF has them, ``kind`` and
-``bit_depth``; ``[series]`` either groups ``frames`` by the ISO and exposure in
-each file (``group_by = "exif"``) or lists one ``[[series.stack]]`` table per
-stack (``frames``, optional ``iso``, ``exposure``, ``label``); ``[measure]``
-gives the :class:`~camnoise.stacks.options.StackOptions` of every stack.  An
-EMVA 1288 session (``emva = ...``) is a one-ISO series of pairs (ISO 100 unless
-given).  See ``calib_sessions/README.md``.
+``[series]`` groups ``frames`` by EXIF ISO and exposure (``group_by = "exif"``) or
+lists ``[[series.stack]]`` tables; an EMVA 1288 session is a one-ISO series of pairs.
+The format: ``calib_sessions/README.md``.
 """
 
 from __future__ import annotations
@@ -56,16 +51,7 @@ def _exif_of(read: Callable[[Path], Any], p: Path) -> tuple[float | None, float 
 
 
 def load_series_session(path: PathLike) -> SeriesSession:
-    """Read a series session (``[series]`` or ``emva``) from its folder.
-
-    Raises
-    ------
-    ReadError
-        No ``session.toml``, invalid TOML, frames not found or unreadable.
-    InvalidInputError
-        No ``[series]`` (nor ``emva``), unknown ``group_by``, stacks without
-        an ISO in the table or the files, bad ``[measure]`` options.
-    """
+    """Read a series session (``[series]`` or ``emva``) from its folder."""
     folder, toml, doc = read_session_toml(path)
     s = doc.get("session", {})
     options = measure_options(toml, doc.get("measure", {}))

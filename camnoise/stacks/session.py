@@ -1,15 +1,9 @@
-"""Calibration sessions: a folder with ``session.toml``, measured into ``results/``.
+"""Calibration sessions: a folder with ``session.toml``, measured into ``results/nlf.json``.
 
-A session folder holds ``session.toml`` (``[session]``: name, camera, lens,
-iso, exposure, kind ``"raw"``/``"processed"``, notes, bit_depth, and either
-``frames`` globs or an ``emva`` descriptor below ``data_root``; optional
-``[measure]``: :class:`~camnoise.stacks.options.StackOptions` fields;
-``[truth]``: crf, sigma_s, sigma_c, demosaic of a simulated session), a
-README and a ``MANIFEST`` (``name sha256`` per line); the format is described
-in ``calib_sessions/README.md``.  :func:`measure_session` returns a
-:class:`SessionResult` and writes ``results/nlf.json``
-(:meth:`SessionResult.to_dict`) atomically; long stacks are checkpointed in
-``.checkpoint.npz`` and resume with an identical result.
+A session holds ``session.toml`` (``[session]`` with ``frames`` globs or an ``emva``
+descriptor, optional ``[measure]`` stack options and ``[truth]`` of a simulated
+session) and a ``MANIFEST`` (``name sha256`` per line); the format is in
+``calib_sessions/README.md``.  Long stacks resume from ``.checkpoint.npz``.
 """
 
 from __future__ import annotations
@@ -139,10 +133,7 @@ def _data_root(folder: Path, declared: str | None) -> Path | None:
 
 
 def read_session_toml(path: PathLike) -> tuple[Path, Path, dict[str, Any]]:
-    """Return ``(folder, toml, doc)``: a session folder, its ``session.toml``, the parsed TOML.
-
-    Raises :class:`ReadError` when there is no ``session.toml`` or it is invalid TOML.
-    """
+    """Return ``(folder, toml, doc)``: a session folder, its ``session.toml``, the parsed TOML."""
     p = Path(path)
     folder = p.parent if p.name == "session.toml" else p
     toml = folder / "session.toml"
@@ -358,9 +349,7 @@ def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
 def _truth(session: Session, stack: StackNLF) -> NLF | None:
     """Return the simulator's NLF as a stack sees it: σ against the *mean* noisy intensity.
 
-    A stack bins pixels by their mean E f(clip(L + n)), not by the clean f(L)
-    of :func:`camnoise.model.simulate.true_nlf`; both moments come from one
-    integral on a fine normal grid, and τ is re-indexed by the mean.
+    A stack bins by E f(clip(L + n)), not the clean f(L); both moments by one normal integral.
     """
     t = session.truth
     if not t:

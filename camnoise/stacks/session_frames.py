@@ -1,8 +1,4 @@
-"""The frames of a calibration session: its ``frames`` globs and the reading of one frame.
-
-Shared by simple sessions (:mod:`camnoise.stacks.session`) and photon-transfer
-series (:mod:`camnoise.stacks.series_session`).
-"""
+"""The frames of a calibration session (simple or series): its globs and the reading of one."""
 
 from __future__ import annotations
 
@@ -19,10 +15,9 @@ __all__ = ["SessionFrames", "glob_frames", "read_frame"]
 
 
 def glob_frames(folder: Path, pats: Any, where: str, *, hint: str = "") -> list[Path]:
-    """Return the files of a session's ``frames`` (a glob or globs relative to ``folder``).
+    """Return the files of a session's ``frames`` globs; every one must match.
 
-    Every pattern must match; ``where`` (the TOML and table) and ``hint`` go
-    into the error messages.
+    ``where`` (the TOML and table) and ``hint`` go into the error messages.
     """
     if isinstance(pats, str):
         pats = [pats]
@@ -45,11 +40,9 @@ def read_frame(path: Path, bit_depth: int | None, kind: str) -> Frame:
 
 
 class SessionFrames(Sequence):  # type: ignore[type-arg]
-    """A session's frame paths as a sequence the stack reads on access.
+    """A session's frame paths, each read on access with its bit depth and raw mode.
 
-    Each item is a path (its identity in a checkpoint) that
-    :func:`camnoise.measure_stack_nlf` reads with the session's bit depth and
-    raw mode, so skipping frames on resume reads nothing.
+    Items are paths (their checkpoint identity), so skipping frames on resume reads nothing.
     """
 
     def __init__(self, paths: Sequence[Path], bit_depth: int | None, kind: str) -> None:
