@@ -1,14 +1,7 @@
-"""The batch results table: a Parquet dataset written in whole partitions.
+"""The batch results table: ``RESULTS/part-<run id>-<sequence>.parquet``, one row per input.
 
-Layout: ``RESULTS/part-<run id>-<sequence>.parquet``, one row per input.  Each
-partition is written to a hidden temporary file in ``RESULTS`` and renamed into
-place (:func:`camnoise._atomic.atomic_path`), so a killed run leaves only whole
-partitions; readers (pyarrow's dataset reader too) ignore hidden and ``_``
-files.  The key of a row is (``sha256``, ``options_hash``); the writer never
-writes a key twice, and :func:`read_results` keeps one row per key as a
-safety net (an ``ok`` row over an ``error`` row, then the latest).
-
-Units: intensities and σ in normalized units of full scale, [0, 1].
+Partitions are written whole (atomically), so a killed run leaves only whole ones.
+A row's key is (``sha256``, ``options_hash``).  Intensities and σ in normalized units.
 """
 
 from __future__ import annotations
@@ -33,6 +26,7 @@ __all__ = ["SIGMA_AT", "ResultsWriter", "existing_keys", "new_run_id", "read_res
            "schema", "sigma_column"]
 
 PART_PREFIX = "part-"
+FLUSH_SECONDS = 10.0  # a partition is written at least this often (what a hard kill can lose)
 TABLE_SCHEMA_VERSION = 1
 SIGMA_AT = (0.1, 0.25, 0.5, 0.75, 0.9)
 """Intensities (normalized units) of the table's flat σ columns."""
@@ -122,13 +116,11 @@ def partition_files(out: PathLike) -> list[Path]:
 class ResultsWriter:
     """Buffer rows and write them as whole Parquet partitions into ``out``.
 
-    A partition (named after ``run_id``) is written once ``partition_rows``
-    rows are buffered or the oldest is ``flush_seconds`` old (which bounds what
-    a hard kill of the driving process can lose), never over a ``protect`` path.
+    Written at ``partition_rows`` rows or when the oldest is :data:`FLUSH_SECONDS` old.
     """
 
     def __init__(self, out: PathLike, run_id: str, *, partition_rows: int = 256,
-                 flush_seconds: float = 10.0, protect: Iterable[PathLike] = ()) -> None:
+                 protect: Iterable[PathLike] = ()) -> None:
         self.out = Path(out)
         _check_dir(self.out)
         if int(partition_rows) < 1:
@@ -136,7 +128,6 @@ class ResultsWriter:
             raise InvalidInputError(msg)
         self.run_id = run_id
         self.partition_rows = int(partition_rows)
-        self.flush_seconds = float(flush_seconds)
         self.protect = tuple(protect)
         self._rows: list[dict[str, Any]] = []
         self._since: float | None = None
@@ -152,7 +143,7 @@ class ResultsWriter:
             self._since = time.monotonic()
         self.busy_s += time.perf_counter() - t
         if (len(self._rows) >= self.partition_rows
-                or time.monotonic() - self._since >= self.flush_seconds):
+                or time.monotonic() - self._since >= FLUSH_SECONDS):
             self.flush()
 
     def flush(self) -> None:
@@ -257,22 +248,11 @@ def read_results(out: PathLike, *, columns: Sequence[str] | None = None,
 
 @dataclass(frozen=True)
 class ExistingKeys:
-    """What a results folder already holds for one options hash.
+    """What a results folder already holds for one options hash (error rows unless retried)."""
 
-    Attributes
-    ----------
-    sha256 : ndarray of dtype S64, sorted
-        Hashes with a row (``ok`` rows, plus ``error`` rows unless retried).
-    stat : frozenset of (path, size, mtime_ns)
-        The same rows by path and ``stat`` facts, to skip inputs without
-        hashing them again.
-    unreadable : frozenset of str
-        Paths of ``error`` rows without a hash (the input could not be read).
-    """
-
-    sha256: np.ndarray
-    stat: frozenset[tuple[str, int, int]]
-    unreadable: frozenset[str]
+    sha256: np.ndarray  # S64, sorted
+    stat: frozenset[tuple[str, int, int]]  # (path, size, mtime_ns): skipped without hashing
+    unreadable: frozenset[str]  # paths of rows without a hash
 
 
 def existing_keys(out: PathLike, options_hash: str, *, retry_errors: bool = False
