@@ -1,11 +1,6 @@
 """Command line of the batch tools: ``camnoise batch``, ``repeatability --from``, ``report``.
 
-The main parser (:mod:`camnoise.cli`) registers these with one call each; the
-functions here parse nothing else, call :mod:`camnoise.batch` (through its lazy
-names, so that Dask, pyarrow and the estimator are imported only when a batch
-command runs) and print.  Exit status: 0 on success, 1 when some inputs failed
-(their rows hold the errors) or a data error, 2 on a usage error, 130 when
-interrupted (finished rows are kept).
+Dask, pyarrow and the estimator are imported only when a batch command runs.
 """
 
 from __future__ import annotations
@@ -24,16 +19,8 @@ from camnoise._argtypes import fraction as _fraction
 from camnoise._argtypes import positive_int as _positive_int
 from camnoise.errors import CamnoiseError
 
-__all__ = [
-    "add_parser",
-    "add_repeatability_options",
-    "add_report_options",
-    "cmd_batch",
-    "cmd_repeatability",
-    "cmd_report",
-    "is_results",
-    "repeatability_usage",
-]
+__all__ = ["add_parser", "add_repeatability_options", "add_report_options", "cmd_batch",
+           "cmd_repeatability", "cmd_report", "is_results", "repeatability_usage"]
 
 _DESCRIPTION = (
     "measure the NLF of many inputs on Dask into a resumable Parquet results table "
@@ -100,9 +87,9 @@ def cmd_batch(args: argparse.Namespace, ctx: Any) -> int:
     if getattr(args, "components", None) is not None:
         est["components"] = args.components
     options = batch.BatchOptions(job=args.job, seed=args.seed, estimate=est,
-                           credibility=args.credibility, max_steps=args.max_steps,
-                           split_half=args.split_half, raw_mode=args.raw_mode,
-                           bit_depth=args.bit_depth)
+                                 credibility=args.credibility, max_steps=args.max_steps,
+                                 split_half=args.split_half, raw_mode=args.raw_mode,
+                                 bit_depth=args.bit_depth)
     try:
         with sigterm_as_interrupt():
             summary = run(args.inputs, out=args.out, options=options, scheduler=args.scheduler,
@@ -166,7 +153,7 @@ def repeatability_usage(args: argparse.Namespace) -> str | None:
 def cmd_repeatability(args: argparse.Namespace, ctx: Any) -> int:
     """Run ``camnoise repeatability --from RESULTS``; print each group's verdict (exit 0)."""
     groups = batch.repeatability_by_group(args.from_results, group_by=args.group_by,
-                                    quantile=args.quantile)
+                                          quantile=args.quantile)
     if ctx.args.json:
         ctx.out(json.dumps({"groups": [g.to_dict() for g in groups]}, indent=2,
                            allow_nan=False))
@@ -196,7 +183,7 @@ def cmd_report(args: argparse.Namespace, ctx: Any) -> int:
     results = Path(args.documents[0])
     index = Path(args.output) if args.output else ctx.out_dir() / "batch-report" / "index.html"
     files = batch.write_group_report(results, index, group_by=args.group_by,
-                               title=args.title, protect=[results])
+                                     title=args.title, protect=[results])
     doc = {"output": str(index), "pages": [str(p) for p in files[1:]],
            "results": str(results)}
     if ctx.args.json:

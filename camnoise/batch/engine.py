@@ -1,13 +1,8 @@
-"""Run a batch on Dask: a LocalCluster, an existing cluster, or in process.
+"""Run a batch on Dask (a LocalCluster, an existing cluster, or in process) into the table.
 
-The driver expands the inputs, drops those the results table already holds,
-and keeps a bounded window of tasks in flight on the cluster (paths go to the
-workers; images are read there).  Rows are written as they arrive, in whole
-partitions (:class:`~camnoise.batch.table.ResultsWriter`).  Dask reschedules
-the tasks of a worker that dies; an input that kills workers repeatedly
-becomes an error row (``KilledWorker``).  On an interrupt the tasks in flight
-are cancelled, every finished row is written, and the run can be repeated to
-finish: nothing finished is computed again and no key is written twice.
+The driver keeps a bounded window of tasks in flight (paths go to the workers)
+and writes rows as they arrive; an input that kills workers repeatedly becomes
+an error row, and an interrupted run is finished by running it again.
 """
 
 from __future__ import annotations
@@ -138,9 +133,7 @@ class WarmUp(WorkerPlugin):
 def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
     """Start the batch's LocalCluster: processes with one thread each, BLAS threads at one.
 
-    No dashboard, and the scheduler's HTTP endpoint on a free port (the default
-    8787 may belong to another user's cluster on a shared machine).  ``kwargs``
-    go to :class:`distributed.LocalCluster`.
+    No dashboard; the scheduler's HTTP endpoint on a free port (8787 may be another user's).
     """
     opts: dict[str, Any] = {
         "n_workers": int(n_workers), "threads_per_worker": 1, "processes": True,
@@ -149,7 +142,7 @@ def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
     }
     opts.update(kwargs)
     # Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which turns off glibc's adaptive mmap
-    # threshold: the estimator ran about 20 % slower (tools/results/batch-scaling.md).
+    # threshold and slows the estimator (tools/results/batch-scaling.md).
     environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ",
                                                  {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
     environ.update(_THREAD_ENV)
@@ -251,9 +244,8 @@ def run(
     window : int, optional
         Tasks kept in flight (default two per worker thread, at least 4).
     group : int, optional
-        Inputs per task.  Default: automatic (:func:`group_size`): one until
-        each worker has finished an input, then about half a second of work
-        per task, so the per-task cost of Dask is spread over short inputs.
+        Inputs per task.  Default: one until each worker has finished an
+        input, then about half a second of work per task.
     progress : bool
         A tqdm bar over completed tasks on stderr.
     on_row : callable, optional
@@ -275,13 +267,11 @@ def run(
 
     Notes
     -----
-    Workers must see the inputs at the same absolute paths (a shared file
-    system) and have camnoise installed.  The default LocalCluster turns off
-    the workers' statistical profiler and slows their timers (see
-    :func:`make_local_cluster`); on a cluster of your own, the same Dask
-    settings (``distributed.worker.profile.enabled: false``,
-    ``distributed.admin.tick.interval: 1s``) and no ``MALLOC_TRIM_THRESHOLD_``
-    in ``distributed.nanny.pre-spawn-environ`` give the same per-task cost.
+    Workers must see the inputs at the same absolute paths and have camnoise
+    installed.  On a cluster of your own, ``distributed.worker.profile.enabled:
+    false``, ``distributed.admin.tick.interval: 1s`` and no
+    ``MALLOC_TRIM_THRESHOLD_`` in ``distributed.nanny.pre-spawn-environ`` give
+    the per-task cost of the default LocalCluster.
     """
     t_start = time.perf_counter()
     opts = options if options is not None else BatchOptions()
@@ -366,29 +356,20 @@ def run(
     return summary
 
 
-# Short inputs go to the workers in groups: one task's fixed cost (scheduler
-# transitions, the result's transfer, the driver's bookkeeping) was 20-40 ms of CPU
-# per 481x321 image on two cores, a quarter to a half of the estimate itself.  Groups
-# aim at TARGET_TASK_S of work, measured on the first single-input tasks, and shrink
-# as the queue drains so the last tasks still spread over every worker.
+# Short inputs go to the workers in groups, so that a task's fixed cost (scheduler,
+# transfer, bookkeeping; tools/results/batch-scaling.md) is spread over TARGET_TASK_S
+# of work; on a large cluster the target grows so that the driver keeps up.
 TARGET_TASK_S = 0.5
 MAX_GROUP = 16
-# Driver-side CPU of one task round trip (scheduler, gather, bookkeeping), measured
-# 10-12 ms here: on a large cluster tasks must be long enough that the driver keeps
-# up, so the target grows with the worker threads (half the driver's capacity).
-DRIVER_S_PER_TASK = 0.01
+DRIVER_S_PER_TASK = 0.01  # driver CPU per task round trip
 
 
 def group_size(task_s: list[float], remaining: int, n_threads: int,
                fixed: int | None = None) -> int:
-    """Choose how many inputs go into the next task.
+    """Choose how many inputs go into the next task (``fixed``, if given).
 
-    ``fixed`` (the caller's choice) is used as it is.  Otherwise 1 until every
-    worker thread has finished an input (``task_s``: per-input times so far);
-    then enough inputs for :data:`TARGET_TASK_S` seconds of work (more on a
-    cluster so large that the driver's per-task cost would bind: twice
-    :data:`DRIVER_S_PER_TASK` per worker thread), at most :data:`MAX_GROUP` and
-    at most a quarter of the ``remaining`` inputs per worker thread.
+    1 until every thread has finished an input, then :data:`TARGET_TASK_S` of work,
+    at most :data:`MAX_GROUP` and a quarter of the ``remaining`` inputs per thread.
     """
     if fixed is not None:
         return max(int(fixed), 1)

@@ -1,16 +1,8 @@
 """Repeatability at scale: groups of a results table (camera, ISO...) and their outliers.
 
-The statistics are those of :mod:`camnoise.outputs.repeat`: pairwise relative
-distances of the NLFs on the bins both shots support, and per-shot thresholds
-that are one-sided prediction bounds of same-camera distances.  With five or
-more shots in a group the reference distances are those among the other shots
-of the group (leave-one-out: same camera and setting, different content, so
-they carry the estimator's own uncertainty); with 2–4 shots they are the
-split-half distances stored by ``camnoise batch --split-half`` (each image's
-two halves estimated apart, divided by √2).  A shot is flagged when it exceeds
-its threshold against more than half of the shots it can be compared with.
-
-Units: σ in normalized units of full scale; distances are relative (fractions).
+The statistics of :mod:`camnoise.outputs.repeat`; the reference distances are the
+group's other shots (five or more) or the ``--split-half`` distances (2–4 shots).
+A shot is flagged when it exceeds its threshold against more than half of the others.
 """
 
 from __future__ import annotations

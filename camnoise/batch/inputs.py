@@ -1,8 +1,6 @@
 """Expand batch inputs (files, folders, globs, text lists, calibration sessions) to specs.
 
-Only paths and cheap ``stat`` facts travel to the workers; the images are read
-there.  Paths are made absolute, so workers of a cluster that share the file
-system see the same files.
+Only absolute paths and ``stat`` facts travel to the workers; the images are read there.
 """
 
 from __future__ import annotations

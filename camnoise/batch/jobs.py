@@ -1,10 +1,7 @@
 """What one batch task does inside a worker: hash, read, measure, summarise as a row.
 
-A task receives an :class:`~camnoise.batch.inputs.InputSpec` (a path, never
-pixels) and the run's :class:`BatchOptions`, and returns one table row (a
-plain dict, see :mod:`camnoise.batch.table`).  It never raises for a bad
-input: the error becomes the row's ``error`` column, so one corrupt file
-cannot stop a batch.  Nothing here imports Dask.
+A bad input never raises: its error becomes the row's, so one corrupt file cannot
+stop a batch.  Nothing here imports Dask.
 """
 
 from __future__ import annotations
@@ -38,17 +35,8 @@ from camnoise.single.posterior import PosteriorOptions, sample_posterior
 from camnoise.stacks.measure import measure_stack_nlf
 from camnoise.stacks.session import measure_session
 
-__all__ = [
-    "JOBS",
-    "BatchOptions",
-    "hash_input",
-    "new_row",
-    "read_metadata",
-    "row_failed",
-    "run_task",
-    "run_tasks",
-    "warm_up",
-]
+__all__ = ["JOBS", "BatchOptions", "hash_input", "new_row", "read_metadata", "row_failed",
+           "run_task", "run_tasks", "warm_up"]
 
 JOBS = ("estimate", "posterior", "stack")
 """Batch jobs: single-image MAP, posterior bands, exposure stacks (sessions or frame folders)."""
@@ -75,10 +63,9 @@ class BatchOptions:
     max_steps : int
         Step budget of the posterior chain.
     split_half : bool
-        Also estimate the left and right halves of each image and store their
-        relative distance (``split_half`` column): the estimator's own
-        same-camera spread, which gives repeatability thresholds for groups of
-        2–4 shots.  Doubles the cost of the estimate job.
+        Also store the relative distance of the estimates of each image's
+        halves (``split_half`` column): repeatability thresholds for groups of
+        2–4 shots, at twice the cost.
     raw_mode : {"rgb", "cfa"}
         Camera raw files: develop to linear RGB or keep the CFA sites.
     bit_depth : int or None
@@ -151,8 +138,7 @@ class BatchOptions:
     def options_hash(self) -> str:
         """SHA-256 (16 hex digits) of :meth:`to_dict` as canonical JSON.
 
-        The camnoise version is not part of it: a re-run after an upgrade
-        skips finished inputs (the version is kept in each row).
+        Without the camnoise version, so a re-run after an upgrade skips finished inputs.
         """
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
@@ -160,11 +146,7 @@ class BatchOptions:
 
 # --------------------------------------------------------------------------- hashing
 def hash_input(spec: InputSpec) -> str:
-    """SHA-256 of an input: of the file, or of a folder's files (names and contents).
-
-    A folder's hash covers every visible file below it, by relative name and
-    content, except the ``results/`` folder a session writes into.
-    """
+    """SHA-256 of a file, or of a folder's visible files by name and content (not ``results/``)."""
     p = Path(spec.path)
     if spec.kind == "image":
         return sha256_file(p)
@@ -195,9 +177,7 @@ def read_metadata(path: str | os.PathLike[str], frame_meta: Mapping[str, Any] | 
                   ) -> dict[str, Any]:
     """Return the camera ``maker``, ``model``, ``iso`` and ``exposure`` (s) of an image file.
 
-    Pillow reads the EXIF of JPEG, TIFF, PNG and TIFF-based raw files; the
-    ``iso``/``exposure`` of the reader's ``frame_meta`` take precedence.
-    Missing or unreadable metadata gives None, never an error.
+    From the EXIF (Pillow), ``frame_meta`` first; None where missing, never an error.
     """
     from PIL import Image, UnidentifiedImageError
 
@@ -257,11 +237,7 @@ def _confidence(success: bool, valid_fraction: float, uncertainty: float | None,
                 measured: str | None = None) -> str:
     """Return the row's confidence: the lower of the solver/support/spread rule and ``measured``.
 
-    The rule: low when the solver failed or under 20 % of the (channel, bin)
-    cells are supported by data; high with at least 50 % supported and, where
-    measured, relative uncertainty below 10 %; medium otherwise.  ``measured``
-    is the estimate's own label (:mod:`camnoise.single.confidence`: texture
-    against noise), None when the estimator gives none.
+    Low: solver failed or < 20 % of cells supported; high: ≥ 50 % and uncertainty < 10 %.
     """
     if not success or valid_fraction < 0.2:
         rule = "low"
@@ -294,8 +270,7 @@ def _band_uncertainty(median: np.ndarray, lower: np.ndarray, upper: np.ndarray,
 
 def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any]) -> None:
     t = time.perf_counter()
-    frame = read_image(spec.path, bit_depth=options.bit_depth,
-                                raw_mode=options.raw_mode)
+    frame = read_image(spec.path, bit_depth=options.bit_depth, raw_mode=options.raw_mode)
     image = frame.array
     row.update(read_metadata(spec.path, frame.meta))
     row["height"], row["width"] = int(image.shape[0]), int(image.shape[1])
@@ -305,9 +280,8 @@ def _estimate_image(spec: InputSpec, options: BatchOptions, row: dict[str, Any])
     uncertainty = None
     source = None
     if options.job == "posterior":
-        post = sample_posterior(image, credibility=options.credibility,
-                                         rng=options.seed, options=est,
-                                         sampler=PosteriorOptions(max_steps=options.max_steps))
+        post = sample_posterior(image, credibility=options.credibility, rng=options.seed,
+                                options=est, sampler=PosteriorOptions(max_steps=options.max_steps))
         nlf = post.map
         _curves(row, nlf)
         # The table's curve is the posterior median; its validity is the MAP's.
@@ -372,11 +346,7 @@ def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = 
              ) -> dict[str, Any]:
     """Process one input (read here from its path) and return its table row.
 
-    Never raises for a bad input: the error becomes the row's.  ``known``
-    (sorted ``S64`` hex SHA-256 digests) are the inputs that already have a row
-    for these options: such an input comes back with ``status = "skipped"``.
-    The row holds the columns of :func:`camnoise.batch.table.schema` (missing
-    ones are null).
+    An input whose hash is in ``known`` (sorted ``S64`` hex) comes back ``"skipped"``.
     """
     t0 = time.perf_counter()
     row = new_row(spec, options)
@@ -402,11 +372,7 @@ def run_task(spec: InputSpec, options: BatchOptions, known: np.ndarray | None = 
 
 def run_tasks(specs: Sequence[InputSpec], options: BatchOptions,
               known: np.ndarray | None = None) -> list[dict[str, Any]]:
-    """Process several inputs in one task (:func:`run_task` on each, rows in order).
-
-    A Dask task costs milliseconds whatever it computes; grouping short inputs
-    spreads that cost (``tools/results/batch-scaling.md``).
-    """
+    """Process several inputs in one task (:func:`run_task` on each, rows in order)."""
     return [run_task(spec, options, known) for spec in specs]
 
 
@@ -421,11 +387,7 @@ def new_row(spec: InputSpec, options: BatchOptions) -> dict[str, Any]:
 
 
 def row_failed(row: dict[str, Any], exc: BaseException) -> None:
-    """Turn ``row`` into an error row for ``exc``.
-
-    Errors of the data (camnoise's own, I/O, memory, values) are stated as
-    they are; any other exception is a bug and names the line it came from.
-    """
+    """Turn ``row`` into an error row for ``exc`` (naming its line unless a data error)."""
     row["status"] = "error"
     row["error_type"] = type(exc).__name__
     text = " ".join(str(exc).split()) or type(exc).__name__
@@ -436,11 +398,7 @@ def row_failed(row: dict[str, Any], exc: BaseException) -> None:
 
 
 def warm_up() -> None:
-    """Pin native threads to one and load what the first estimate would load.
-
-    Run once per worker process, so the first task's time is not the import
-    and prior loading time (the in-process peer of the benchmark does the same).
-    """
+    """Pin native threads to one and load what the first estimate would (once per worker)."""
     import cv2
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
