@@ -13,7 +13,7 @@ import numpy as np
 from camnoise.nlf import N_BINS, bin_index
 from camnoise.stacks.accumulate import Accumulator
 
-__all__ = ["CORR_FRAMES", "CORR_LAG", "OutlierTest", "correlation_crop", "correlation_factor",
+__all__ = ["CORR_FRAMES", "CORR_LAG", "OutlierTest", "central_crop", "correlation_factor",
            "correlation_products", "drift_is_significant", "drift_ratio", "drift_sample",
            "level_is_measurable", "mean_level", "outlier_reference", "phase_shift",
            "registration_patch"]
@@ -29,10 +29,7 @@ DRIFT_TOL = 1e-4  # ... and at least this far (smaller drifts change no variance
 # --------------------------------------------------------------------------- registration
 def registration_patch(data: np.ndarray) -> np.ndarray:
     """Central ≤1024² crop, channel mean, float32, non-finite set to 0."""
-    H, W = data.shape[:2]
-    ch, cw = min(H, 1024), min(W, 1024)
-    r0, c0 = (H - ch) // 2, (W - cw) // 2
-    patch = data[r0 : r0 + ch, c0 : c0 + cw].astype(np.float32).mean(axis=2)
+    patch = data[central_crop(data.shape, 1024)].astype(np.float32).mean(axis=2)
     return np.nan_to_num(patch, nan=0.0, posinf=0.0, neginf=0.0)
 
 
@@ -112,10 +109,10 @@ def drift_is_significant(ratio: float, se: float) -> bool:
 
 
 # --------------------------------------------------------------------------- correlation
-def correlation_crop(shape: tuple[int, int, int]) -> tuple[slice, slice]:
-    """Rows and columns of the central crop used for the noise correlation."""
-    H, W, _C = shape
-    ch, cw = min(H, CORR_CROP), min(W, CORR_CROP)
+def central_crop(shape: tuple[int, ...], size: int = CORR_CROP) -> tuple[slice, slice]:
+    """Rows and columns of the central ≤ ``size``² crop (that of the noise correlation)."""
+    H, W = shape[:2]
+    ch, cw = min(H, size), min(W, size)
     r0, c0 = (H - ch) // 2, (W - cw) // 2
     return slice(r0, r0 + ch), slice(c0, c0 + cw)
 
@@ -194,7 +191,7 @@ def outlier_reference(
     σ from the bin's median variance (a few outliers do not raise it); a pixel of implausibly
     high variance is referred to its mean without its most extreme sample.  Stored units.
     """
-    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
+    from scipy.special import chdtri  # inverse upper-tail χ² (heavy: imported when needed)
 
     var = acc.variance()
     C = acc.shape[2]

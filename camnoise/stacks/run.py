@@ -14,7 +14,7 @@ from camnoise.stacks.corrections import (
     CORR_FRAMES,
     CORR_LAG,
     OutlierTest,
-    correlation_crop,
+    central_crop,
     correlation_products,
     drift_is_significant,
     drift_ratio,
@@ -178,7 +178,7 @@ class StackRun:
 
     def _add_correlation(self, data: np.ndarray, gain: float) -> None:
         st = self.state
-        rs, cs = correlation_crop(st.shape)
+        rs, cs = central_crop(st.shape)
         x = data[rs, cs].astype(np.float64)
         if gain != 1.0:
             x = (x - self.pivot) * gain + self.pivot
