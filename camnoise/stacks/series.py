@@ -73,16 +73,15 @@ class SeriesResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible summary: fits per ISO and plane, curves, stacks."""
+        def fits(d: dict[float, dict[str, PhotonTransferFit]]) -> dict[str, Any]:
+            return {str(i): {k: f.to_dict() for k, f in d[i].items()} for i in self.isos}
+
         return {
             "type": "SeriesResult",
             "channels": list(self.channels),
             "isos": list(self.isos),
-            "planes": {
-                str(i): {k: f.to_dict() for k, f in self.planes[i].items()} for i in self.isos
-            },
-            "colours": {
-                str(i): {k: f.to_dict() for k, f in self.colours[i].items()} for i in self.isos
-            },
+            "planes": fits(self.planes),
+            "colours": fits(self.colours),
             "curves": self.curves(),
             "stacks": [
                 {"iso": s.iso, "exposure": s.exposure, "label": s.label, "n_frames": r.n_frames}
