@@ -118,7 +118,7 @@ def measure_series_session(
     """Measure a series session (or an EMVA pair set as a one-ISO series)."""
     ss = session if isinstance(session, SeriesSession) else load_series_session(session)
     if ss.emva is not None:
-        return _emva_series(ss)
+        return _emva_series(ss, ss.emva)
     stacks = tuple(
         SeriesStack(s.iso, s.exposure, SessionFrames(s.frames, ss.bit_depth, ss.kind), s.label)
         for s in ss.stacks
@@ -140,9 +140,9 @@ def measure_series_session(
             bar.close()
 
 
-def _emva_series(ss: SeriesSession) -> SeriesResult:
+def _emva_series(ss: SeriesSession, emva: Path) -> SeriesResult:
     """Measure an EMVA 1288 pair set as a one-ISO, one-plane photon-transfer series."""
-    res = measure_emva(ss.emva, spatial=False)
+    res = measure_emva(emva, spatial=False)
     iso = ss.iso if ss.iso is not None else 100.0
     pts = res.photon_transfer_points()
     fit = fit_photon_transfer(pts, plane="Y", iso=iso)
