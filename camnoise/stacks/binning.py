@@ -145,7 +145,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         # relative variance of the pooled variance: χ² part (inflated by F) + site mix
         rel_var = 2.0 * F[:, None] / sum_dof + h[:, None] / np.maximum(count, 1)
         dof = np.where(sum_dof > 0, 2.0 / rel_var, 0.0)
-    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
+    from scipy.special import chdtri  # inverse upper-tail χ² (heavy: imported when needed)
 
     a = 1.0 - options.confidence
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -163,16 +163,8 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         rel_width = np.where(sigma > 0, (upper - lower) / sigma, np.inf)
         mean_intensity = np.where(count > 0, sum_level / count, np.nan)
     return Binned(
-        sigma=sigma,
-        lower=lower,
-        upper=upper,
-        count=count,
-        valid=valid,
-        rel_width=rel_width,
-        correlation_factor=F,
-        site_spread=h,
-        n_frames=nframes,
-        mean_intensity=mean_intensity,
+        sigma=sigma, lower=lower, upper=upper, count=count, valid=valid, rel_width=rel_width,
+        correlation_factor=F, site_spread=h, n_frames=nframes, mean_intensity=mean_intensity,
         fpn_sigma=sums.fpn_sigma(options.min_pixels_per_bin) if fpn else None,
         spatial=sums.spatial(state.channels) if fpn else None,
     )

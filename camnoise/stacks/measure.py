@@ -54,20 +54,17 @@ def measure_stack_nlf(
         of shape (M/2, N/2, 4) work like any 4-channel frame.  With outlier
         rejection it must be a sequence (it is read twice).
     options : StackOptions or mapping, optional
-        Every setting that shapes the result (drift, registration, outliers,
-        interval level, early stop); a mapping is validated into
+        Every setting that shapes the result; a mapping is validated into
         :class:`StackOptions`.  Default: ``StackOptions()``.
     progress : bool
         Show a progress bar on stderr.
     prefetch : bool
         Decode the next frame in a background thread while accumulating.
     checkpoint : str or Path, optional
-        ``.npz`` file where the accumulators and the list of consumed frames
-        are saved (atomically) every ``options.checkpoint_every`` frames.
-        With ``resume=True`` an existing checkpoint is loaded, the frames it
-        already consumed are skipped (their identities are checked) and the
-        run continues; the result is identical to an uninterrupted run.  The
-        checkpoint is deleted after success.
+        ``.npz`` file where the run is saved (atomically) every
+        ``options.checkpoint_every`` frames, deleted after success.  A resumed
+        run skips the frames it consumed (checking their identities) and gives
+        the result of an uninterrupted run.
     resume : bool
         Continue from ``checkpoint`` if it exists.
     stop_after : int, optional

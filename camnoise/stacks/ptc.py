@@ -232,20 +232,10 @@ def fit_photon_transfer(
     cov = cov * max(chi2, 1.0)
     le, _dev = linearity_error(points.x, points.exposure, sat)
     return PhotonTransferFit(
-        plane=plane,
-        a=float(coef[0]),
-        b=float(coef[1]),
-        a_se=math.sqrt(max(float(cov[0, 0]), 0.0)),
-        b_se=math.sqrt(max(float(cov[1, 1]), 0.0)),
-        cov_ab=float(cov[0, 1]),
-        dof=int(dof),
-        n_points=int(x.size),
-        fit_range=(float(x.min()), float(x.max())),
-        saturation=sat,
-        saturated=saturated,
-        chi2_reduced=chi2,
-        rel_residual_rms=float(np.sqrt(np.mean(((y - m) / m) ** 2))),
-        linearity_error_percent=le,
-        iso=iso,
-        notes=tuple(notes),
+        plane=plane, a=float(coef[0]), b=float(coef[1]),
+        a_se=math.sqrt(max(float(cov[0, 0]), 0.0)), b_se=math.sqrt(max(float(cov[1, 1]), 0.0)),
+        cov_ab=float(cov[0, 1]), dof=int(dof), n_points=int(x.size),
+        fit_range=(float(x.min()), float(x.max())), saturation=sat, saturated=saturated,
+        chi2_reduced=chi2, rel_residual_rms=float(np.sqrt(np.mean(((y - m) / m) ** 2))),
+        linearity_error_percent=le, iso=iso, notes=tuple(notes),
     )

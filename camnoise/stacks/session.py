@@ -71,17 +71,11 @@ class Session:
     def describe(self) -> dict[str, Any]:
         """JSON-compatible description (paths relative to the session)."""
         return {
-            "name": self.name,
-            "camera": self.camera,
-            "lens": self.lens,
-            "kind": self.kind,
-            "iso": self.iso,
-            "exposure": self.exposure,
-            "notes": self.notes,
+            **{k: getattr(self, k) for k in ("name", "camera", "lens", "kind", "iso", "exposure",
+                                             "notes")},
             "n_frames": len(self.frames),
             "emva": None if self.emva is None else _rel(self.emva, self.path),
-            "bit_depth": self.bit_depth,
-            "measure": self.measure.to_dict(),
+            "bit_depth": self.bit_depth, "measure": self.measure.to_dict(),
             "truth": dict(self.truth),
         }
 
@@ -315,7 +309,7 @@ def _with_meta(stack: StackNLF, session: Session) -> StackNLF:
 
 def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
     """Build a StackNLF from the EMVA pairs: each unsaturated bright step in its bin."""
-    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
+    from scipy.special import chdtri  # inverse upper-tail χ² (heavy: imported when needed)
 
     full = res.full_scale
     n_pix = int(res.meta["width"] * res.meta["height"])
