@@ -50,7 +50,7 @@ def drift_sample(
     scale: np.ndarray,
     clip: tuple[float | None, float | None],
 ) -> np.ndarray:
-    """Every k-th whole row (~1e6 samples) as normalized signal above ``pivot``; NaN where bad."""
+    """Every k-th row (~1e6 samples) as normalized signal above ``pivot``; NaN where clipped."""
     H, W, C = data.shape
     step = max(1, math.ceil(H * W * C / DRIFT_SAMPLES))
     sub = data[::step].astype(np.float32)
@@ -120,8 +120,8 @@ def central_crop(shape: tuple[int, ...], size: int = CORR_CROP) -> tuple[slice, 
 def correlation_products(dev: np.ndarray, bad: np.ndarray) -> np.ndarray:
     """Mean products d(p)·d(p+lag), (C, 2, 2, 2L+1, 2L+1), of deviations from the running mean.
 
-    Normalized by a local 15x15 noise level (the scene's range is no heteroscedasticity);
-    the 2x2 sites apart (a demosaiced image has a different variance at each).
+    Normalized by a local 15x15 noise level (the scene's range is not heteroscedasticity),
+    with the 2x2 sites kept apart (a demosaiced image has a different variance at each).
     """
     import cv2
 
