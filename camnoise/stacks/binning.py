@@ -1,9 +1,7 @@
-"""Pooling per-pixel variances into the 256-bin NLF grid, with χ² intervals.
+"""Pooling per-pixel variances into the 256-bin grid by mean intensity, with χ² intervals.
 
-Each pixel's unbiased variance goes to the bin of its mean intensity; a bin's
-σ is the root of the pooled variance Σ m2 / Σ(n − 1).  Its interval is a χ²
-interval whose degrees of freedom are reduced by the measured noise
-correlation (:func:`camnoise.stacks.corrections.correlation_factor`).
+A bin's σ² is Σ m2 / Σ(n − 1); its interval's degrees of freedom are reduced by
+the measured noise correlation.
 """
 
 from __future__ import annotations
@@ -44,11 +42,9 @@ class Binned:
 
 
 def level_scale(state: StackState) -> float:
-    """Mean level of the frames relative to the first one (1 when nothing was corrected).
+    """Mean level of the frames relative to the first one, to which corrected frames were scaled.
 
-    Corrected frames were scaled to the first frame's level; this brings the
-    stack back to the average brightness, so a bright or dark first frame does
-    not scale the measured noise.
+    It brings the stack back to the average brightness (1 when nothing was corrected).
     """
     if not state.corrected:
         return 1.0
@@ -149,7 +145,7 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         # relative variance of the pooled variance: χ² part (inflated by F) + site mix
         rel_var = 2.0 * F[:, None] / sum_dof + h[:, None] / np.maximum(count, 1)
         dof = np.where(sum_dof > 0, 2.0 / rel_var, 0.0)
-    from scipy.special import chdtri  # inverse upper-tail χ² (16 MB: imported when needed)
+    from scipy.special import chdtri  # inverse upper-tail χ² (heavy: imported when needed)
 
     a = 1.0 - options.confidence
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -167,16 +163,8 @@ def bin_stack(state: StackState, options: StackOptions, *, fpn: bool = False) ->
         rel_width = np.where(sigma > 0, (upper - lower) / sigma, np.inf)
         mean_intensity = np.where(count > 0, sum_level / count, np.nan)
     return Binned(
-        sigma=sigma,
-        lower=lower,
-        upper=upper,
-        count=count,
-        valid=valid,
-        rel_width=rel_width,
-        correlation_factor=F,
-        site_spread=h,
-        n_frames=nframes,
-        mean_intensity=mean_intensity,
+        sigma=sigma, lower=lower, upper=upper, count=count, valid=valid, rel_width=rel_width,
+        correlation_factor=F, site_spread=h, n_frames=nframes, mean_intensity=mean_intensity,
         fpn_sigma=sums.fpn_sigma(options.min_pixels_per_bin) if fpn else None,
         spatial=sums.spatial(state.channels) if fpn else None,
     )

@@ -1,10 +1,4 @@
-"""One stack measurement in progress: the state and the steps that change it.
-
-:class:`StackRun` owns a :class:`~camnoise.stacks.checkpoint.StackState` and
-the options; each frame goes through :meth:`StackRun.add_frame`
-(registration, drift, noise correlation, accumulation), and outlier
-rejection switches to its second pass with :meth:`StackRun.start_outlier_pass`.
-"""
+"""One stack measurement in progress: its state, and the steps each frame goes through."""
 
 from __future__ import annotations
 
@@ -20,7 +14,7 @@ from camnoise.stacks.corrections import (
     CORR_FRAMES,
     CORR_LAG,
     OutlierTest,
-    correlation_crop,
+    central_crop,
     correlation_products,
     drift_is_significant,
     drift_ratio,
@@ -184,7 +178,7 @@ class StackRun:
 
     def _add_correlation(self, data: np.ndarray, gain: float) -> None:
         st = self.state
-        rs, cs = correlation_crop(st.shape)
+        rs, cs = central_crop(st.shape)
         x = data[rs, cs].astype(np.float64)
         if gain != 1.0:
             x = (x - self.pivot) * gain + self.pivot
