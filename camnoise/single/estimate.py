@@ -34,9 +34,9 @@ from camnoise.single.confidence import assess_confidence
 from camnoise.single.envelope import FLAT_SIGMA, select_envelope
 from camnoise.single.extrapolate import MapResult, fit_map
 from camnoise.single.mapfit import MapFit, single_threaded_blas
-from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
+from camnoise.single.options import EstimateOptions
 from camnoise.single.processed import ProcessedNoise, processed_noise
-from camnoise.single.segment import BlockSamples, extract, prepare_image
+from camnoise.single.segment import BlockSamples, extract
 
 __all__ = ["estimate_nlf"]
 
@@ -126,24 +126,14 @@ def estimate_nlf(
     o = EstimateOptions() if options is None else options
     if isinstance(image, Frame):
         image = image.array
-    g = as_rng(rng)
-    plan = examine.plan(image, o.max_pixels, o.examine_tol, g)
-    if plan is None:
-        f, image_shape = prepare_image(image, o.max_pixels, g)
-        shape = f.shape[-3:]
-    else:
-        image_shape, shape = plan.image_shape, (TILE, TILE, plan.n_channels)
-    check_block_sizes(o.block_sizes, shape)
     p = load_prior() if prior is None else prior
 
-    def run(tiles: np.ndarray) -> NLF:
-        _check_levels(tiles)
+    def run(data: np.ndarray, image_shape: tuple[int, int]) -> NLF:
+        _check_levels(data)
         with single_threaded_blas():  # small matrices: BLAS threads cost more than they save
-            return _estimate(tiles, o, p, image_shape)
+            return _estimate(data, o, p, image_shape)
 
-    if plan is not None and o.examine_tol is not None:
-        return examine.examine(plan, run, tol=o.examine_tol)
-    return examine.with_examine(run(f), o.examine_tol)
+    return examine.estimate_image(image, o, as_rng(rng), run)
 
 
 def _estimate(

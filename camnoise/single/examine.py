@@ -1,6 +1,7 @@
-"""Adaptive examination of large images: add random tiles until the estimate stops moving.
+"""The image as the estimator sees it: validated, whole or as tiles, examined in rounds.
 
-Above ``max_pixels`` the image is estimated on 192×192 tiles in a seeded random order,
+:func:`estimate_image` validates the input and estimates it whole when it fits
+``max_pixels``.  Above, it is estimated on 192×192 tiles in a seeded random order,
 in rounds of :data:`START_TILES`, then twice as many, up to the budget or the image,
 each round re-estimating from all its tiles; it stops when the curve moved by at most
 ``tol`` (:func:`change`) and the support by at most :data:`SUPPORT_FACTOR` × ``tol``.
@@ -18,16 +19,19 @@ from typing import Any
 
 import numpy as np
 
-from camnoise._validate import image_to_float
-from camnoise.errors import CamnoiseError, EstimationError
+from camnoise._validate import check_image, image_to_float
+from camnoise.errors import CamnoiseError, EstimationError, InvalidInputError
 from camnoise.nlf import NLF
-from camnoise.single.options import TILE
-from camnoise.single.segment import check_tileable, take_tiles, tile_grid
+from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
 
 __all__ = [
-    "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "examine", "plan", "support_tol",
-    "with_examine",
+    "MIN_SIZE", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tileable",
+    "estimate_image", "examine", "plan", "prepare_image", "support_tol", "take_tiles",
+    "tile_grid", "with_examine",
 ]
+
+MIN_SIZE = 32
+"""Smallest image side (rows and columns) the estimator accepts."""
 
 START_TILES = 8
 """Tiles of the first round (≈ 0.3 MP); each later round doubles the count."""
@@ -126,7 +130,7 @@ def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NL
     stop = "budget"
     while True:
         idx = np.sort(p.order[taken:n_next])
-        parts.append(image_to_float(take_tiles(p.image, idx)))
+        parts.append(_float_tiles(p.image, idx))
         taken = n_next
         rounds += 1
         tiles = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
@@ -174,9 +178,119 @@ def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NL
     return with_examine(nlf, tol, info)
 
 
+def _float_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Return the tiles ``index`` of ``img`` in normalized float64 units."""
+    raw = take_tiles(img, index)
+    return image_to_float(raw)
+
+
 def with_examine(nlf: NLF, tol: float | None, info: dict[str, Any] | None = None) -> NLF:
     """Return ``nlf`` with ``params["examine_tol"]`` and the ``info`` diagnostics added."""
     return dataclasses.replace(
         nlf, params={**nlf.params, "examine_tol": tol},
         diagnostics={**nlf.diagnostics, **(info or {})},
     )
+
+
+def prepare_image(
+    image: object, max_pixels: int | None, rng: np.random.Generator
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """Validate ``image``; return float data and the image's shape.
+
+    The data are (M, N, C), or (n, 192, 192, C) random tiles from ``rng`` above
+    ``max_pixels`` (only those converted; the whole image is still checked).
+    """
+    a = np.asarray(image) if image is not None else None
+    if (
+        a is None or max_pixels is None or a.ndim not in (2, 3)
+        or a.shape[0] * a.shape[1] <= max_pixels
+        or a.shape[0] < TILE or a.shape[1] < TILE
+    ):
+        f = check_image(image, min_size=MIN_SIZE, reject_constant=True)
+        return f, (f.shape[0], f.shape[1])
+    a = check_tileable(a)
+    raw = _tiles(a, max_pixels, rng)
+    if raw.shape[1:3] == a.shape[:2]:  # the tiles would cover (almost) everything
+        f = check_image(a, min_size=MIN_SIZE, reject_constant=True)
+        return f, (f.shape[0], f.shape[1])
+    n, T, _, C = raw.shape
+    f = check_image(raw.reshape(n * T, T, C), reject_constant=True).reshape(n, T, T, C)
+    return f, (a.shape[0], a.shape[1])
+
+
+def check_tileable(a: np.ndarray) -> np.ndarray:
+    """Validate a large image as ``check_image`` does, without converting it; return (M, N, C).
+
+    The constant test is left to the examined tiles.
+    """
+    if a.ndim == 2:
+        a = a[:, :, None]
+    check_image(a[:MIN_SIZE, :MIN_SIZE])  # dtype and channel-count messages
+    if np.issubdtype(a.dtype, np.floating):
+        finite = np.isfinite(a)
+        if not finite.all():
+            bad = int(a.size - np.count_nonzero(finite))
+            msg = f"image contains {bad} NaN or Inf values; replace or mask them first"
+            raise InvalidInputError(msg)
+        lo, hi = float(a.min()), float(a.max())
+        if lo < 0.0 or hi > 1.0:
+            msg = (
+                f"image has values in [{lo:.4g}, {hi:.4g}], expected [0, 1] "
+                "(float images are in normalized units; scale or clip first)"
+            )
+            raise InvalidInputError(msg)
+    return a
+
+
+def tile_grid(rows: int, cols: int) -> tuple[int, int]:
+    """Return the number of whole 192×192 tiles along the rows and the columns."""
+    return rows // TILE, cols // TILE
+
+
+def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Return copies (not converted) of the tiles ``index`` (row-major), (n, 192, 192, C)."""
+    H, W, _ = img.shape
+    nr, nc = tile_grid(H, W)
+    rows, cols = np.divmod(np.asarray(index, dtype=np.int64), nc)
+    grid = img[: nr * TILE, : nc * TILE].reshape(nr, TILE, nc, TILE, -1)
+    return np.ascontiguousarray(grid[rows, :, cols])
+
+
+def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) -> np.ndarray:
+    """Return the whole image (1, M, N, C) or a random tile subset (n, 192, 192, C)."""
+    H, W, _ = img.shape
+    if max_pixels is None or H * W <= max_pixels:
+        return img[None]
+    nr, nc = H // TILE, W // TILE
+    n_all = nr * nc
+    n_take = int(max(1, min(n_all, round(max_pixels / TILE**2))))
+    if n_all == 0 or n_take >= n_all:
+        return img[None]
+    pick = np.sort(rng.choice(n_all, size=n_take, replace=False))
+    return take_tiles(img, pick)
+
+
+def estimate_image(
+    image: object, options: EstimateOptions, rng: np.random.Generator,
+    estimate: Callable[[np.ndarray, tuple[int, int]], NLF],
+) -> NLF:
+    """Validate ``image`` and estimate it whole, on random tiles, or in examination rounds.
+
+    ``estimate(data, image_shape)`` takes float data (M, N, C) or tiles (n, 192, 192, C)
+    and the image's (M, N); the result carries the examination's params and diagnostics.
+    """
+    p = plan(image, options.max_pixels, options.examine_tol, rng)
+    f: np.ndarray | None = None
+    if p is None:
+        f, image_shape = prepare_image(image, options.max_pixels, rng)
+        shape: tuple[int, ...] = f.shape[-3:]
+    else:
+        image_shape, shape = p.image_shape, (TILE, TILE, p.n_channels)
+    check_block_sizes(options.block_sizes, shape)
+    if f is not None:
+        return with_examine(estimate(f, image_shape), options.examine_tol)
+    tol = options.examine_tol
+    if p is None or tol is None:  # plan() gives no plan without a tolerance
+        msg = "examination rounds need a plan and examine_tol"
+        raise InvalidInputError(msg)
+    return examine(p, lambda tiles: estimate(tiles, p.image_shape), tol=tol)

@@ -13,8 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from camnoise._validate import check_image
-from camnoise.errors import InvalidInputError
 from camnoise.nlf import NoiseSamples
 from camnoise.single.blocks import block_fits, cell_moments
 from camnoise.single.correlation import Correlation, measure_correlation, weak_texture_correlation
@@ -24,16 +22,10 @@ from camnoise.single.finescale import (
     less_rounding,
     quantization_variance,
 )
-from camnoise.single.options import TILE, EstimateOptions
+from camnoise.single.options import EstimateOptions
 from camnoise.single.texture import pair_scale, subtract_texture
 
-__all__ = [
-    "MIN_SIZE", "BlockSamples", "check_tileable", "clip_levels", "extract", "prepare_image",
-    "subset", "take_tiles", "tile_grid",
-]
-
-MIN_SIZE = 32
-"""Smallest image side (rows and columns) the estimator accepts."""
+__all__ = ["BlockSamples", "clip_levels", "extract", "subset"]
 
 @dataclass(frozen=True)
 class BlockSamples:
@@ -46,70 +38,6 @@ class BlockSamples:
     samples: NoiseSamples
     correlation: Correlation
     cross_channel: np.ndarray | None
-
-
-def prepare_image(
-    image: object, max_pixels: int | None, rng: np.random.Generator
-) -> tuple[np.ndarray, tuple[int, int]]:
-    """Validate ``image``; return float data and the image's shape.
-
-    The data are (M, N, C), or (n, 192, 192, C) random tiles from ``rng`` above
-    ``max_pixels`` (only those converted; the whole image is still checked).
-    """
-    a = np.asarray(image) if image is not None else None
-    if (
-        a is None or max_pixels is None or a.ndim not in (2, 3)
-        or a.shape[0] * a.shape[1] <= max_pixels
-        or a.shape[0] < TILE or a.shape[1] < TILE
-    ):
-        f = check_image(image, min_size=MIN_SIZE, reject_constant=True)
-        return f, (f.shape[0], f.shape[1])
-    a = check_tileable(a)
-    raw = _tiles(a, max_pixels, rng)
-    if raw.shape[1:3] == a.shape[:2]:  # the tiles would cover (almost) everything
-        f = check_image(a, min_size=MIN_SIZE, reject_constant=True)
-        return f, (f.shape[0], f.shape[1])
-    n, T, _, C = raw.shape
-    f = check_image(raw.reshape(n * T, T, C), reject_constant=True).reshape(n, T, T, C)
-    return f, (a.shape[0], a.shape[1])
-
-
-def check_tileable(a: np.ndarray) -> np.ndarray:
-    """Validate a large image as ``check_image`` does, without converting it; return (M, N, C).
-
-    The constant test is left to the examined tiles.
-    """
-    if a.ndim == 2:
-        a = a[:, :, None]
-    check_image(a[:MIN_SIZE, :MIN_SIZE])  # dtype and channel-count messages
-    if np.issubdtype(a.dtype, np.floating):
-        finite = np.isfinite(a)
-        if not finite.all():
-            bad = int(a.size - np.count_nonzero(finite))
-            msg = f"image contains {bad} NaN or Inf values; replace or mask them first"
-            raise InvalidInputError(msg)
-        lo, hi = float(a.min()), float(a.max())
-        if lo < 0.0 or hi > 1.0:
-            msg = (
-                f"image has values in [{lo:.4g}, {hi:.4g}], expected [0, 1] "
-                "(float images are in normalized units; scale or clip first)"
-            )
-            raise InvalidInputError(msg)
-    return a
-
-
-def tile_grid(rows: int, cols: int) -> tuple[int, int]:
-    """Return the number of whole 192×192 tiles along the rows and the columns."""
-    return rows // TILE, cols // TILE
-
-
-def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """Return copies (not converted) of the tiles ``index`` (row-major), (n, 192, 192, C)."""
-    H, W, _ = img.shape
-    nr, nc = tile_grid(H, W)
-    rows, cols = np.divmod(np.asarray(index, dtype=np.int64), nc)
-    grid = img[: nr * TILE, : nc * TILE].reshape(nr, TILE, nc, TILE, -1)
-    return np.ascontiguousarray(grid[rows, :, cols])
 
 
 def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,20 +59,6 @@ def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if np.count_nonzero(ch == mn) >= 0.001 * n and mn < 0.5:
             lo[c] = max(lo[c], mn)
     return lo, hi
-
-
-def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) -> np.ndarray:
-    """Return the whole image (1, M, N, C) or a random tile subset (n, 192, 192, C)."""
-    H, W, _ = img.shape
-    if max_pixels is None or H * W <= max_pixels:
-        return img[None]
-    nr, nc = H // TILE, W // TILE
-    n_all = nr * nc
-    n_take = int(max(1, min(n_all, round(max_pixels / TILE**2))))
-    if n_all == 0 or n_take >= n_all:
-        return img[None]
-    pick = np.sort(rng.choice(n_all, size=n_take, replace=False))
-    return take_tiles(img, pick)
 
 
 def extract(

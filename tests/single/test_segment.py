@@ -3,8 +3,9 @@ import pytest
 
 from camnoise._validate import as_rng, check_image
 from camnoise.errors import InvalidInputError
+from camnoise.single.examine import prepare_image
 from camnoise.single.options import EstimateOptions, check_block_sizes
-from camnoise.single.segment import clip_levels, extract, prepare_image
+from camnoise.single.segment import clip_levels, extract
 
 BLOCKS_ONLY = EstimateOptions(fine_scale_samples=False, texture_test=None,
                               texture_subtraction=None)
