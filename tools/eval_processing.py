@@ -58,6 +58,7 @@ from lab.processing import TYPICAL_COLOR_MATRIX, ProcessingPipeline, measure_pro
 from lab.protocols import (
     DEFAULT_DATA,
     camera_of,
+    class_of,
     coverage_cases,
     image_files,
     keywords,
@@ -348,11 +349,16 @@ def _print_sim_tables(records: list[dict], title: str) -> None:
 def _print_real_tables(records: list[dict]) -> None:
     """Real-pair records: one row per camera, then the cc60 cameras, then all."""
     groups: dict[str, list[dict]] = {}
-    for r in records:
-        groups.setdefault(r["camera"], []).append(r)
-    groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
-    groups["nam + cc60, all"] = records
-    _print_table({k: v for k, v in groups.items() if v}, "real pairs by camera")
+    for r in sorted(records, key=lambda r: (class_of(r), r["camera"])):
+        groups.setdefault(f"{class_of(r)}: {r['camera']}", []).append(r)
+    for body in sorted({camera_of(r) for r in records}):
+        groups[f"body {body}"] = [r for r in records if camera_of(r) == body]
+    for name in ("nam", "cc60", "sidd"):
+        groups[f"set {name}"] = [r for r in records if r["set"] == name]
+    for cls in sorted({class_of(r) for r in records}):
+        groups[f"class {cls}"] = [r for r in records if class_of(r) == cls]
+    groups["all"] = records
+    _print_table({k: v for k, v in groups.items() if v}, "real pairs by camera and class")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -380,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--images", default=None,
                     help="'k/n' scores only the k-th of n slices of the images (or pairs); "
                     "with --real, 'K+' the pairs from index K on")
-    ap.add_argument("--sets", default="nam,cc60")
+    ap.add_argument("--sets", default="nam,cc60,sidd")
     ap.add_argument("--sampler-kw", default="",
                     help="PosteriorOptions fields, e.g. discrepancy_skew=2")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")

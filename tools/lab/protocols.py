@@ -195,19 +195,27 @@ def real_pair_cases(data: Path, n_pairs: int) -> list[Case]:
 
 
 
+#: Phones of ``real_pairs/sidd_small_resized`` by the code in the folder name.
+SIDD_PHONES = {"GP": "Google Pixel", "IP": "iPhone 7", "S6": "Samsung Galaxy S6 Edge",
+               "N6": "Motorola Nexus 6", "G4": "LG G4"}
+
+
 def real_cases(data: Path, sets: tuple[str, ...] = ("nam", "cc60"), *, n_bins: int = 32,
                min_count: int = 300, part: tuple[int, ...] | None = None
                ) -> Iterator[tuple[dict[str, str], np.ndarray, np.ndarray, np.ndarray]]:
     """Every real pair of ``sets``: ``(meta, noisy, gt, count)`` (:func:`real_pair_gt`).
 
     ``"nam"``: ``real_pairs/nam_cbdnet`` (25 pairs, camera unknown); ``"cc60"``:
-    ``real_pairs/cc60_xu2018`` (54 pairs, camera and ISO in the names).  ``part``
-    ``(k, n)`` keeps the k-th of n slices of the pairs, ``(K,)`` the pairs from index
-    K on (both sets counted together, Nam first).
+    ``real_pairs/cc60_xu2018`` (54 pairs, camera and ISO in the names); ``"sidd"``:
+    ``real_pairs/sidd_small_resized`` (48 phone pairs, resized to 256×256 by a third
+    party; phone and ISO in the folder names).  ``meta["class"]`` is "DSLR" or
+    "phone".  ``part`` ``(k, n)`` keeps the k-th of n slices of the pairs, ``(K,)`` the
+    pairs from index K on (the sets counted together in the order Nam, CC60, SIDD).
     """
     root = data / "real_pairs"
     nam = sorted((root / "nam_cbdnet" / "Nam_patches").glob("*_noise.png"))
     cc60 = sorted((root / "cc60_xu2018" / "noisy").glob("*.png"))
+    sidd = sorted((root / "sidd_small_resized" / "noisy").glob("*.png"))
 
     def mine(k: int) -> bool:
         if part is not None and len(part) == 1:
@@ -222,7 +230,8 @@ def real_cases(data: Path, sets: tuple[str, ...] = ("nam", "cc60"), *, n_bins: i
             noisy = read_rgb(f)
             mean = read_rgb(root / "nam_cbdnet" / "Nam_patch_GT" / f"{idx}_gt.png")
             gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
-            yield {"set": "nam", "camera": "nam (camera unknown)", "name": idx}, noisy, gt, cnt
+            yield ({"set": "nam", "class": "DSLR", "camera": "nam (camera unknown)",
+                    "name": idx}, noisy, gt, cnt)
     if "cc60" in sets:
         for k, f in enumerate(cc60):
             if not mine(len(nam) + k):
@@ -233,13 +242,31 @@ def real_cases(data: Path, sets: tuple[str, ...] = ("nam", "cc60"), *, n_bins: i
             parts = f.stem.split("_")
             iso = parts.index("ISO")
             cam = " ".join(parts[:iso]) + f" ISO{parts[iso + 1]}"
-            yield ({"set": "cc60", "camera": cam, "scene": "_".join(parts[:iso + 3]),
-                    "name": f.stem}, noisy, gt, cnt)
+            yield ({"set": "cc60", "class": "DSLR", "camera": cam,
+                    "scene": "_".join(parts[:iso + 3]), "name": f.stem}, noisy, gt, cnt)
+    if "sidd" in sets:
+        for k, f in enumerate(sidd):
+            if not mine(len(nam) + len(cc60) + k):
+                continue
+            noisy = read_rgb(f)
+            mean = read_rgb(root / "sidd_small_resized" / "gt" / f.name)
+            gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
+            parts = f.stem.split("_")
+            yield ({"set": "sidd", "class": "phone",
+                    "camera": f"{SIDD_PHONES.get(parts[2], parts[2])} ISO{int(parts[3])}",
+                    "scene": parts[1], "name": f.stem}, noisy, gt, cnt)
 
 
 def camera_of(meta: dict[str, Any]) -> str:
     """The camera body of a real pair (the cross-validation fold): ISO dropped."""
     return str(meta.get("camera", "?")).split(" ISO")[0]
+
+
+def class_of(meta: dict[str, Any]) -> str:
+    """The camera class of a case: "DSLR", "phone", "compact", or "synthetic"."""
+    if "class" in meta:
+        return str(meta["class"])
+    return {"nam": "DSLR", "cc60": "DSLR", "sidd": "phone"}.get(str(meta.get("set")), "synthetic")
 
 
 # --------------------------------------------------------------------------- (c) coverage
