@@ -17,6 +17,7 @@ Blind Denoising", IEEE TIP 22(12), 5226–5237, 2013, doi:10.1109/TIP.2013.22834
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +28,7 @@ from camnoise.single.blocks import BlockFits
 from camnoise.single.finescale import MIN_FINE_GAIN, fine_gain, less_shared, patch_fine_ratio
 
 __all__ = [
-    "WT_CORR_MIN", "WT_CORR_PATCH", "WT_MIN_PATCHES", "WT_QUANTILE", "Correlation",
+    "MIN_CLEAN", "STRUCTURE_RING", "WT_CORR_MIN", "WT_CORR_PATCH", "WT_MIN_PATCHES", "WT_QUANTILE", "Correlation",
     "measure_correlation", "noise_quantile", "quadratic_stats", "weak_texture_correlation",
 ]
 
@@ -67,89 +68,129 @@ class Correlation:
     n_blocks: int
 
 
-def measure_correlation(tiles: np.ndarray, fits: BlockFits, *, fine: bool = False) -> Correlation:
+def measure_correlation(
+    tiles: np.ndarray, fits: BlockFits | Sequence[BlockFits], *, fine: bool = False,
+) -> Correlation:
     """Return the residual autocorrelation pooled over the smoothest of the blocks ``fits``.
 
     Per channel and 1/32 intensity bin the lowest-σ̂ blocks (with ``fine``
     texture-robust, :func:`_least_textured_blocks`); their affine-fit residuals,
-    normalized, are correlated over the (2L+1)² lag window.
+    normalized, are correlated over the (2L+1)² lag window.  Blocks whose own
+    correlation at the outer lags exceeds :data:`STRUCTURE_RING` straddle an edge and
+    are left out; with several block sizes, a channel whose largest blocks leave fewer
+    than :data:`MIN_CLEAN` blocks is read on the next smaller size.
     """
+    sizes = sorted([fits] if isinstance(fits, BlockFits) else list(fits),
+                   key=lambda f: -f.size)
     C = tiles.shape[-1]
+    L = _CORR_LAG
+    rho = np.zeros((C, 2 * L + 1, 2 * L + 1))
+    area = np.ones(C)
+    area2 = np.ones(C)
+    n_used = 0
+    for c in range(C):
+        got = None
+        for i, f in enumerate(sizes):
+            got = _channel_rho(tiles, f, c, fine=fine, strict=i < len(sizes) - 1)
+            if got is not None:
+                break
+        if got is None:
+            continue
+        r, n_c = got
+        n_used += n_c
+        rho[c] = r
+        inner = r[1:-1, 1:-1]
+        area[c] = max(1.0, float(inner.sum()))
+        area2[c] = max(1.0, float((inner**2).sum()))
+    return Correlation(area=area, area2=area2, rho=rho, n_blocks=n_used)
+
+
+STRUCTURE_RING = 0.3
+"""A block whose residual correlation, averaged over the outer ring of lags (±L), exceeds
+this straddles an edge (noise leaves ≈ 0 there; the sampling sd of one 16-px block's
+ring mean is ≈ 0.05 for noise of area 10)."""
+
+MIN_CLEAN = 4
+"""Fewest structure-free blocks a block size must give a channel before a smaller size
+is tried."""
+
+
+def _channel_rho(
+    tiles: np.ndarray, fits: BlockFits, c: int, *, fine: bool, strict: bool,
+) -> tuple[np.ndarray, int] | None:
+    """Return channel ``c``'s correlation (2L+1, 2L+1) on blocks ``fits`` and the blocks used.
+
+    None when there are no usable blocks or (``strict``) fewer than :data:`MIN_CLEAN`
+    free of structure.
+    """
     L = _CORR_LAG
     b, origins, mean, rss, ok = fits.size, fits.origin, fits.mean, fits.rss, fits.ok
     t = np.arange(b, dtype=np.float64) - (b - 1) / 2.0
     rr, cc = np.meshgrid(t, t, indexing="ij")
     design = np.stack([np.ones_like(rr).ravel(), rr.ravel(), cc.ravel()], axis=1)
     pinv = np.linalg.pinv(design)
-    rho = np.zeros((C, 2 * L + 1, 2 * L + 1))
-    area = np.ones(C)
-    area2 = np.ones(C)
-    n_used = 0
-    sig = np.sqrt(rss / (b * b - 3))
-    for c in range(C):
-        good = ok[:, c] & (sig[:, c] > 0)
-        if not good.any():
-            continue
-        idx = np.flatnonzero(good)
-        bins = np.minimum((mean[idx, c] * 32).astype(int), 31)
-        order = np.lexsort((sig[idx, c], bins))
-        sb = bins[order]
-        start = np.r_[0, np.flatnonzero(sb[1:] != sb[:-1]) + 1]
-        rank = np.arange(sb.size) - np.repeat(start, np.diff(np.r_[start, sb.size]))
-        per_bin = max(1, -(-_CORR_BLOCKS // start.size))
-        if not fine:
-            chosen = idx[order[rank < per_bin]]
-            o = origins[chosen]
-            rr_i = o[:, 1, None] + np.arange(b)[None, :]
-            cc_i = o[:, 2, None] + np.arange(b)[None, :]
-            patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
-            flat = patches.reshape(len(chosen), -1)
-            res = (flat - (flat @ pinv.T) @ design.T).reshape(-1, b, b)
-        else:
-            res = _least_textured_blocks(tiles, origins, idx, order, rank, bins, b, c,
-                                         per_bin, design, pinv, rss)
-        if not len(res):
-            continue
-        res = res.reshape(len(res), -1)
-        v = res.var(axis=1)
-        keep = v > 0
-        if not keep.any():
-            continue
-        res = (res[keep] / np.sqrt(v[keep])[:, None]).reshape(-1, b, b)
-        den = float(res.shape[0])
-        n_used += int(den)
-        # Σ over blocks and positions of res(p) res(p + lag), all lags at once: the
-        # power spectrum of the zero-padded residuals (padding ≥ L: no wrap-around),
-        # then divided by the positions each lag has, (b − |dr|)(b − |dc|).
-        n_fft = next_fast_len(b + L, real=True)
-        spec = rfft2(res, s=(n_fft, n_fft))
-        acf = irfft2(np.sum(spec.real**2 + spec.imag**2, axis=0), s=(n_fft, n_fft))
-        lags = np.arange(-L, L + 1)
-        win = acf[np.ix_(lags % n_fft, lags % n_fft)]
-        count = (b - np.abs(lags))[:, None] * (b - np.abs(lags))[None, :]
-        num = win / count
-        r_res = num / den
-        # An affine fit's residuals are correlated less than the noise: each lag
-        # loses about 3·A/k (A the correlation area, k = b²).  Undo that bias.
-        k = float(b * b)
-        n_lag = r_res.size
-        a_res = float(r_res.sum())
-        a_true = a_res / max(1.0 - (3.0 * n_lag - 3.0 * a_res) / k, 0.5)
-        beta = 3.0 * a_true / k
-        r = r_res * (1.0 - beta) + beta
-        # Residual texture in the "smooth" blocks adds a roughly constant
-        # correlation at every lag; measure it on the outer ring (lag L, where
-        # demosaicing leaves none) and remove it from the inner window.
-        ring = np.ones_like(r, dtype=bool)
-        ring[1:-1, 1:-1] = False
-        base = max(0.0, float(r[ring].mean()))
-        r = (r - base) / (1.0 - base)
-        r[L, L] = 1.0
-        rho[c] = r
-        inner = r[1:-1, 1:-1]
-        area[c] = max(1.0, float(inner.sum()))
-        area2[c] = max(1.0, float((inner**2).sum()))
-    return Correlation(area=area, area2=area2, rho=rho, n_blocks=n_used)
+    sig = np.sqrt(rss[:, c] / (b * b - 3))
+    good = ok[:, c] & (sig > 0)
+    if not good.any():
+        return None
+    idx = np.flatnonzero(good)
+    bins = np.minimum((mean[idx, c] * 32).astype(int), 31)
+    order = np.lexsort((sig[idx], bins))
+    sb = bins[order]
+    start = np.r_[0, np.flatnonzero(sb[1:] != sb[:-1]) + 1]
+    rank = np.arange(sb.size) - np.repeat(start, np.diff(np.r_[start, sb.size]))
+    per_bin = max(1, -(-_CORR_BLOCKS // start.size))
+    if not fine:
+        chosen = idx[order[rank < per_bin]]
+        o = origins[chosen]
+        rr_i = o[:, 1, None] + np.arange(b)[None, :]
+        cc_i = o[:, 2, None] + np.arange(b)[None, :]
+        patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
+        flat = patches.reshape(len(chosen), -1)
+        res = (flat - (flat @ pinv.T) @ design.T).reshape(-1, b, b)
+    else:
+        res = _least_textured_blocks(tiles, origins, idx, order, rank, bins, b, c,
+                                     per_bin, design, pinv, rss)
+    if not len(res):
+        return None
+    res = res.reshape(len(res), -1)
+    v = res.var(axis=1)
+    keep = v > 0
+    if not keep.any():
+        return None
+    res = (res[keep] / np.sqrt(v[keep])[:, None]).reshape(-1, b, b)
+    # Per block, res(p) res(p + lag) summed over positions, all lags at once: the
+    # power spectrum of the zero-padded residuals (padding ≥ L: no wrap-around),
+    # divided by the positions each lag has, (b − |dr|)(b − |dc|).
+    n_fft = next_fast_len(b + L, real=True)
+    spec = rfft2(res, s=(n_fft, n_fft))
+    lags = np.arange(-L, L + 1)
+    count = (b - np.abs(lags))[:, None] * (b - np.abs(lags))[None, :]
+    per_block = irfft2(spec.real**2 + spec.imag**2, s=(n_fft, n_fft))
+    per_block = per_block[:, lags[:, None] % n_fft, lags[None, :] % n_fft] / count
+    ring = np.ones((2 * L + 1, 2 * L + 1), dtype=bool)
+    ring[1:-1, 1:-1] = False
+    clean = per_block[:, ring].mean(axis=1) <= STRUCTURE_RING
+    if strict and int(clean.sum()) < MIN_CLEAN:
+        return None
+    if clean.any():
+        per_block = per_block[clean]
+    r_res = per_block.mean(axis=0)
+    # An affine fit's residuals are correlated less than the noise: each lag
+    # loses about 3·A/k (A the correlation area, k = b²).  Undo that bias.
+    k = float(b * b)
+    n_lag = r_res.size
+    a_res = float(r_res.sum())
+    a_true = a_res / max(1.0 - (3.0 * n_lag - 3.0 * a_res) / k, 0.5)
+    beta = 3.0 * a_true / k
+    r = r_res * (1.0 - beta) + beta
+    # Residual texture in the "smooth" blocks adds a roughly constant
+    # correlation at every lag; measure it on the outer ring (lag L, where
+    # demosaicing leaves none) and remove it from the inner window.
+    base = max(0.0, float(r[ring].mean()))
+    r = (r - base) / (1.0 - base)
+    r[L, L] = 1.0
+    return r, int(per_block.shape[0])
 
 
 def _least_textured_blocks(

@@ -77,7 +77,7 @@ def extract(
     fine = options.fine_scale_samples
     moments = cell_moments(tiles, lo, hi, options.fit_order, cross=use_cross)
     per_size = [block_fits(moments, b) for b in sorted({int(v) for v in options.block_sizes})]
-    corr = weak_texture_correlation(tiles, lo, hi, measure_correlation(tiles, per_size[-1],
+    corr = weak_texture_correlation(tiles, lo, hi, measure_correlation(tiles, per_size,
                                                                        fine=fine))
     I_l, s_l, k_l, ch_l, ke_l, rho_l = [], [], [], [], [], []
     n_par = 3.0 if options.fit_order == 1 else 6.0

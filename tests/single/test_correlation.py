@@ -5,6 +5,7 @@ import pytest
 from scipy.ndimage import gaussian_filter
 from scipy.signal import correlate2d
 
+import camnoise
 from camnoise.single import correlation, segment
 from camnoise.single.correlation import Correlation, quadratic_stats, weak_texture_correlation
 from camnoise.single.finescale import fine_gain
@@ -182,3 +183,19 @@ def test_white_noise_on_a_photograph_reads_whiter_than_the_block_reading(shared_
     assert np.all(g_block < 0.97)  # the texture-lowered reading this guards against
     assert np.all(np.abs(g_adopted - 1) <= np.abs(g_block - 1))
     assert np.mean(np.abs(g_block - 1)) - np.mean(np.abs(g_adopted - 1)) > 0.02
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_white_noise_on_a_small_tiled_scene_reads_white(seed):
+    # Every 32-px block of a 64x48 scene of 24-px tiles straddles a tile edge; the
+    # correlation must come from blocks free of edges (truth: area 1), and the
+    # processed-noise correction must leave the curve alone.  Before: area 10-11, the
+    # curve raised by 13-29 %.
+    from test_stress import scene
+
+    rng = np.random.default_rng(seed)
+    clean = scene(rng, 64, 48, 1, tile=24)
+    img = np.clip(clean + rng.standard_normal(clean.shape) * (0.01 + 0.02 * clean), 0, 1)
+    nlf = camnoise.estimate_nlf(img, rng=0)
+    assert np.mean(nlf.diagnostics["correlation_area"]) < 3.0
+    assert nlf.diagnostics["processed_noise"]["weight"] == 0.0
