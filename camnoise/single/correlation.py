@@ -28,7 +28,8 @@ from camnoise.single.blocks import BlockFits
 from camnoise.single.finescale import MIN_FINE_GAIN, fine_gain, less_shared, patch_fine_ratio
 
 __all__ = [
-    "MIN_CLEAN", "STRUCTURE_RING", "WT_CORR_MIN", "WT_CORR_PATCH", "WT_MIN_PATCHES", "WT_QUANTILE", "Correlation",
+    "MIN_CLEAN", "STRUCTURE_RING", "WT_CORR_MIN", "WT_CORR_PATCH", "WT_MIN_PATCHES",
+    "WT_QUANTILE", "Correlation",
     "measure_correlation", "noise_quantile", "quadratic_stats", "weak_texture_correlation",
 ]
 
