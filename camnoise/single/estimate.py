@@ -137,15 +137,17 @@ def estimate_nlf(
 
 
 def _estimate(
-    f: np.ndarray, o: EstimateOptions, prior: Any, image_shape: tuple[int, int],
+    f: np.ndarray, options: EstimateOptions, prior: Any, image_shape: tuple[int, int],
 ) -> NLF:
     """Return the estimate of a validated float image (M, N, C) or tiles (n, 192, 192, C)."""
     t0 = time.perf_counter()
+    o = options
     same = _identical_channels(f)
     work = f[..., :1] if same else f
     C = work.shape[-1]
     blocks = extract(work, o, image_shape=image_shape)
     _check_noise(blocks.samples)
+    o = o.for_noise(blocks.correlation.area)  # white noise: channels fitted apart
     t_seg = time.perf_counter()
     selection = select_envelope(blocks, o)
     fit = fit_map(selection, C, prior=prior, options=o)
@@ -181,19 +183,21 @@ def _estimate(
              "time_total_s": time.perf_counter() - t0}
     return NLF(
         bin_centers(), tau, valid, channels=channels, method="liu2006",
-        params=_params(o, fit, same), diagnostics=_diagnostics(blocks, selection.n_textured,
-                                                               fit, proc, times),
+        params=_params(options, o, fit, same),
+        diagnostics=_diagnostics(blocks, selection.n_textured, fit, proc, times),
         samples=fit.samples, confidence=conf.to_dict(),
         fit=MapFit(problem=fit.problem, x=sol["x"], envelope=fit.envelope, options=o,
                    channel_repeat=repeat),
     )
 
 
-def _params(o: EstimateOptions, fit: MapResult, same: bool) -> dict[str, Any]:
-    """Return the options and what the fit derived from them."""
+def _params(options: EstimateOptions, o: EstimateOptions, fit: MapResult,
+            same: bool) -> dict[str, Any]:
+    """Return the options given, and what the fit derived (``o``: the options used)."""
     shift = fit.prior_shift
     return {
-        **o.to_dict(), "components": int(fit.problem.m), "identical_channels": bool(same),
+        **options.to_dict(), "rgb_similarity_used": [float(v) for v in o.rgb_similarity],
+        "components": int(fit.problem.m), "identical_channels": bool(same),
         "prior_shift": None if shift is None else [float(v) for v in shift],
         "prior_weight": float(fit.problem.prior_weight),
         "abscissa_shift": float(fit.abscissa_shift),

@@ -23,6 +23,7 @@ __all__ = [
     "EXTRAPOLATIONS",
     "LIKELIHOODS",
     "TILE",
+    "WHITE_AREA",
     "EstimateOptions",
     "check_block_sizes",
     "check_fit_order",
@@ -38,6 +39,10 @@ EXTRAPOLATIONS = ("local", "prior")
 
 DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
 """Block sides in pixels (chosen on BSDS500 train images)."""
+
+WHITE_AREA = 4.0
+"""The noise is white when every channel's measured correlation area is at most this
+(white noise reads 1-3; bilinear-demosaiced noise ≥ 6 in its red and blue channels)."""
 
 TILE = 192
 """Side in pixels of the tiles that sub-sample large images (a multiple of 16, 24, 32
@@ -167,6 +172,12 @@ class EstimateOptions:
         (γ1, γ2) of eq. 12, ≥ 0: weights of the first and second derivatives of
         the channel differences; (0, 0) fits the channels independently.
         Ignored for one channel.
+    white_channels_independent : bool
+        Fit the channels without the RGB similarity when the measured noise is
+        white (every channel's correlation area at most :data:`WHITE_AREA`):
+        such noise carries no sign of the demosaicing that ties the channels'
+        curves together, and phones' channel gains differ by 1.5x.  False keeps
+        ``rgb_similarity`` for every image.
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
         examines the whole image (slower on large images).
@@ -202,6 +213,7 @@ class EstimateOptions:
     remove_quantization: bool = False
     components: int | None = None
     rgb_similarity: tuple[float, float] = (1e5, 1e2)
+    white_channels_independent: bool = True
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
 
@@ -215,7 +227,8 @@ class EstimateOptions:
         for name in ("texture_test", "texture_subtraction"):
             v = getattr(self, name)
             put(self, name, None if v is None else check_positive(v, name))
-        for name in ("fine_scale_samples", "processed_noise", "remove_quantization"):
+        for name in ("fine_scale_samples", "processed_noise", "remove_quantization",
+                     "white_channels_independent"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 msg = f"{name} must be True or False, got {getattr(self, name)!r}"
                 raise InvalidInputError(msg)
@@ -230,6 +243,18 @@ class EstimateOptions:
                                      check_sigma(curvature, "rgb_similarity curvature")))
         put(self, "max_pixels", _check_count("max_pixels", self.max_pixels, TILE * TILE))
         put(self, "examine_tol", check_tol(self.examine_tol))
+
+    def for_noise(self, correlation_area: Any) -> EstimateOptions:
+        """Return the options for an image whose noise measured ``correlation_area`` (C,).
+
+        Without the RGB similarity when ``white_channels_independent`` and every
+        channel's area is at most :data:`WHITE_AREA`; else these options.
+        """
+        a = np.asarray(correlation_area, dtype=np.float64)
+        if (not self.white_channels_independent or a.size < 2 or not np.all(np.isfinite(a))
+                or float(a.max()) > WHITE_AREA or not any(self.rgb_similarity)):
+            return self
+        return dataclasses.replace(self, rgb_similarity=(0.0, 0.0))
 
     def to_dict(self) -> dict[str, Any]:
         """Return the options as a JSON-compatible dict."""

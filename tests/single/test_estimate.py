@@ -191,7 +191,7 @@ def test_every_envelope_option_has_its_method():
     from camnoise.single.options import ENVELOPES
 
     assert tuple(ENVELOPE_METHODS) == ENVELOPES
-    assert len(dataclasses.fields(EstimateOptions)) <= 14
+    assert len(dataclasses.fields(EstimateOptions)) <= 15
 
 
 def test_options_are_frozen_and_round_trip():
@@ -409,3 +409,21 @@ def test_check_choice_names_the_choices():
         check_choice("envelope", "max", ("mixture", "min"))
     with pytest.raises(InvalidInputError, match="got 1"):
         check_choice("envelope", 1, ("mixture", "min"))  # type: ignore[arg-type]
+
+
+def test_white_noise_channels_keep_their_gains():
+    # phones' channel gains differ (R/G ≈ 1.6): with white noise the channels are fitted
+    # without the RGB similarity, which pulled R towards G (R/G read 1.46 with it)
+    rng = np.random.default_rng(3)
+    c = np.mgrid[0:256, 0:384][1] / 384.0
+    base = 0.15 + 0.7 * c
+    img = np.stack([base, np.clip(base * 0.9 + 0.05, 0, 1), base], -1)
+    sig = np.array([0.032, 0.02, 0.03])
+    noisy = np.clip(img + rng.standard_normal(img.shape) * sig, 0, 1)
+    est = estimate_nlf(noisy)
+    assert est.params["rgb_similarity_used"] == [0.0, 0.0]
+    m = [float(np.median(est.sigma[k][est.valid[k]])) for k in range(3)]
+    assert m[0] / m[1] == pytest.approx(1.6, rel=0.04)
+    tied = estimate_nlf(noisy, options=EstimateOptions(white_channels_independent=False))
+    mt = [float(np.median(tied.sigma[k][tied.valid[k]])) for k in range(3)]
+    assert mt[0] / mt[1] < 0.95 * 1.6
