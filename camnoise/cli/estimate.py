@@ -16,7 +16,7 @@ from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF
 from camnoise.outputs import report, tables
 from camnoise.plugins import get_estimator, run_estimator, run_posterior
-from camnoise.single.confidence import confidence_warning
+from camnoise.single.confidence import confidence_notes, confidence_warning
 from camnoise.single.options import EstimateOptions
 
 __all__ = ["Method", "add_parser", "method_of", "run_estimate"]
@@ -121,6 +121,8 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
         line = confidence_warning(done[-1].nlf.confidence)
         if line is not None:
             warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=1)
+        for note in confidence_notes(done[-1].nlf.confidence):
+            ctx.info(f"note: {path.name}: {note}")
     if not done:
         msg = f"no image could be estimated ({failed} failed)"
         raise CamnoiseError(msg)

@@ -22,7 +22,7 @@ from camnoise.single.options import DEFAULT_BLOCK_SIZES
 
 __all__ = [
     "HIGH", "LABELS", "LIMITS", "LOW", "Confidence", "assess_confidence", "confidence_lines",
-    "confidence_warning",
+    "confidence_notes", "confidence_warning",
 ]
 
 LABELS = ("high", "medium", "low")
@@ -32,7 +32,7 @@ LABELS = ("high", "medium", "low")
 LIMITS: dict[str, tuple[float, float]] = {
     "support": (0.20, 0.02),
     "texture": (0.60, 1.00),
-    "excess": (1.30, 2.50),
+    "excess": (2.30, 3.50),
     "scale": (1.30, 2.00),
     "shared": (0.60, 0.90),
 }
@@ -56,7 +56,8 @@ class Confidence:
 
     ``score`` in [0, 1] and ``labels`` ("high", "medium", "low") per channel;
     ``measures`` the module's five per channel (a measure without data is neutral);
-    ``reasons`` per channel what lowered the score.
+    ``reasons`` per channel what lowered the score; ``notes`` plain messages about the
+    noise that are not a lack of confidence (in-camera processing).
     """
 
     channels: tuple[str, ...]
@@ -64,6 +65,7 @@ class Confidence:
     labels: tuple[str, ...]
     measures: dict[str, tuple[float, ...]]
     reasons: tuple[tuple[str, ...], ...]
+    notes: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
@@ -77,8 +79,12 @@ class Confidence:
             return None
         k = self.channels.index(low[0])
         why = "; ".join(self.reasons[k]) or "little evidence of noise"
+        # texture is named only where its evidence is: blocks far above the curve
+        texture = self.measures.get("excess", (0.0,) * (k + 1))[k] > LIMITS["excess"][0]
+        end = ("the image may show texture rather than noise" if texture
+               else "the curve may be off by 20 % or more")
         return (f"low confidence in channel{'s' if len(low) > 1 else ''} {', '.join(low)}: "
-                f"{why}; the image may show texture rather than noise")
+                f"{why}; {end}")
 
     def repeated(self, channels: tuple[str, ...]) -> Confidence:
         """Return this confidence for identical ``channels`` that one solved channel stands for."""
@@ -86,6 +92,7 @@ class Confidence:
         return Confidence(
             channels=tuple(channels), score=self.score * n, labels=self.labels * n,
             measures={k: v * n for k, v in self.measures.items()}, reasons=self.reasons * n,
+            notes=self.notes,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -94,7 +101,7 @@ class Confidence:
             "channels": list(self.channels), "score": list(self.score),
             "labels": list(self.labels), "label": self.label,
             "measures": {k: list(v) for k, v in self.measures.items()},
-            "reasons": [list(r) for r in self.reasons],
+            "reasons": [list(r) for r in self.reasons], "notes": list(self.notes),
         }
 
     @classmethod
@@ -109,6 +116,7 @@ class Confidence:
                 measures={str(k): tuple(float(x) for x in v)
                           for k, v in data["measures"].items()},
                 reasons=tuple(tuple(str(x) for x in r) for r in data["reasons"]),
+                notes=tuple(str(x) for x in data.get("notes", ())),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             msg = f"Confidence.from_dict: expected the keys of Confidence.to_dict; {exc!r}"
@@ -167,12 +175,14 @@ def channel_measures(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray,
 def assess_confidence(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray,
                       valid: np.ndarray, channels: tuple[str, ...], *,
                       block_sizes: tuple[int, ...] = DEFAULT_BLOCK_SIZES,
-                      rho: np.ndarray | None = None) -> Confidence:
+                      rho: np.ndarray | None = None,
+                      notes: tuple[str, ...] = ()) -> Confidence:
     """Return the confidence of an estimate from the data the estimator used.
 
     ``samples`` are every block sample, ``kept`` the envelope's; ``tau``, ``valid``
     (C, 256) the curves and supported bins; ``rho`` (n,) per sample of ``samples`` its
-    block's residual correlation with the other channels (RGB only).
+    block's residual correlation with the other channels (RGB only); ``notes`` plain
+    messages carried as they are.
     """
     tau = np.atleast_2d(np.asarray(tau, dtype=np.float64))
     valid = np.atleast_2d(np.asarray(valid, dtype=bool))
@@ -191,6 +201,7 @@ def assess_confidence(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray
     return Confidence(
         channels=tuple(channels), score=tuple(scores), labels=tuple(labels),
         measures={k: tuple(v) for k, v in measures.items()}, reasons=tuple(reasons),
+        notes=tuple(notes),
     )
 
 
@@ -199,6 +210,13 @@ def confidence_warning(confidence: dict[str, Any] | None) -> str | None:
     if not confidence:
         return None
     return Confidence.from_dict(confidence).warning()
+
+
+def confidence_notes(confidence: dict[str, Any] | None) -> list[str]:
+    """Return the plain notes of an ``NLF.confidence`` dict (in-camera processing)."""
+    if not confidence:
+        return []
+    return [str(x) for x in confidence.get("notes", ())]
 
 
 def confidence_lines(confidence: dict[str, Any] | None) -> list[str]:
@@ -212,4 +230,5 @@ def confidence_lines(confidence: dict[str, Any] | None) -> list[str]:
     why = conf.warning()
     if why is not None:
         lines.append(f"warning: {why}")
+    lines.extend(f"note: {x}" for x in conf.notes)
     return lines

@@ -35,7 +35,7 @@ from camnoise.single.envelope import FLAT_SIGMA, select_envelope
 from camnoise.single.extrapolate import MapResult, fit_map
 from camnoise.single.mapfit import MapFit, single_threaded_blas
 from camnoise.single.options import EstimateOptions
-from camnoise.single.processed import ProcessedNoise, processed_noise
+from camnoise.single.processed import ProcessedNoise, processed_noise, processing_note
 from camnoise.single.segment import BlockSamples, extract
 
 __all__ = ["estimate_nlf"]
@@ -167,11 +167,13 @@ def _estimate(
     # bin with one or two blocks is a bound, and the curve there is the prior's).
     valid = fit.support & measured_bins(fit.envelope, C)
     channels = ("R", "G", "B") if f.shape[-1] == 3 else ("Y",)
-    conf = assess_confidence(blocks.samples, fit.samples, tau, valid, channels[:C],
-                             block_sizes=o.block_sizes, rho=blocks.cross_channel)
     # the envelope reads the quietest blocks; processed noise averages higher (the fit
     # keeps the envelope curve, the posterior carries the same factor)
     proc = processed_noise(blocks.correlation.area) if o.processed_noise else None
+    note = processing_note(proc, blocks.correlation.area)
+    conf = assess_confidence(blocks.samples, fit.samples, tau, valid, channels[:C],
+                             block_sizes=o.block_sizes, rho=blocks.cross_channel,
+                             notes=() if note is None else (note,))
     if proc is not None:
         tau = tau * proc.ratio()
     repeat = 3 if same else 1

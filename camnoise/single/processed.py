@@ -22,7 +22,7 @@ from camnoise.nlf import bin_centers
 
 __all__ = [
     "AREA_START", "AREA_WIDTH", "COEFFICIENTS", "RHO_MAX", "RHO_MIN", "ProcessedNoise",
-    "processed_noise", "processing_weight", "ratio_of",
+    "processed_noise", "processing_note", "processing_weight", "ratio_of",
 ]
 
 AREA_START = 2.05
@@ -102,6 +102,18 @@ def processed_noise(correlation_area: Any) -> ProcessedNoise:
     if a.size == 0 or not np.all(np.isfinite(a)) or np.any(a <= 0):
         return ProcessedNoise(0.0, tuple(0.0 for _ in range(a.size)))
     return ProcessedNoise(processing_weight(a), tuple(float(v) for v in np.log(a)))
+
+
+def processing_note(proc: ProcessedNoise | None, correlation_area: Any) -> str | None:
+    """Return the plain message of an estimate whose noise looks processed, or None."""
+    if proc is None or proc.weight <= 0:
+        return None
+    a = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
+    r = proc.ratio()
+    return (f"the noise is correlated over {a:.0f} px² (processed in camera: JPEG or "
+            f"denoising); the curve is raised {float(r.min()):.2f}-{float(r.max()):.2f}x "
+            "from the quietest blocks toward the picture's average noise; where the camera "
+            "denoised flat regions hardest it may still read the quiet regions' noise, low")
 
 
 def ratio_of(nlf: Any, n_channels: int) -> np.ndarray:

@@ -175,3 +175,17 @@ def test_clean_textured_photo_is_low_or_at_the_floor(shared_data):
     sigma_dn = float(np.median(est.sigma[est.valid])) * 255
     conf = Confidence.from_dict(est.confidence)
     assert conf.label == "low" or sigma_dn < 2.0
+
+
+def test_texture_is_named_only_on_texture_evidence():
+    # a low score from the cross-channel correlation alone (processed phone noise reads
+    # 0.5 there) must not tell the user the noise is texture; blocks far above the
+    # curve (clean images: 2.3-3.7x) do
+    def conf(excess: float) -> Confidence:
+        return Confidence(channels=("R",), score=(0.1,), labels=("low",),
+                          measures={"support": (0.5,), "texture": (0.1,), "excess": (excess,),
+                                    "scale": (1.0,), "shared": (0.85,)},
+                          reasons=(("even the least textured blocks are 0.85 correlated",),))
+    assert "texture rather than noise" not in conf(1.5).warning()
+    assert "may be off" in conf(1.5).warning()
+    assert "texture rather than noise" in conf(3.0).warning()

@@ -95,6 +95,7 @@ def test_plain_demosaiced_noise_is_left_alone():
     np.testing.assert_array_equal(on.sigma, off.sigma)
     assert off.diagnostics["processed_noise"] is None
     assert _errors(on, truth)[0] < 0.1
+    assert on.confidence["notes"] == []
 
 
 def test_jpeg_processed_noise_is_raised_toward_the_stack_truth():
@@ -105,6 +106,10 @@ def test_jpeg_processed_noise_is_raised_toward_the_stack_truth():
     on = camnoise.estimate_nlf(frame, rng=0)
     off = camnoise.estimate_nlf(frame, rng=0, options=OFF)
     assert on.diagnostics["processed_noise"]["weight"] > 0.9
+    # a plain message, not a low-confidence warning
+    (note,) = on.confidence["notes"]
+    assert note.startswith("the noise is correlated over")
+    assert "processed in camera" in note
     rel_on, bias_on = _errors(on, truth)
     rel_off, bias_off = _errors(off, truth)
     assert bias_off < -0.08
