@@ -40,6 +40,7 @@ camera with the synthetic images as a fold (``--fit-correction FILE...``):
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import sys
@@ -54,9 +55,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
 from lab.files import plain, write_json
-from lab.processing import TYPICAL_COLOR_MATRIX, ProcessingPipeline, measure_processed_truth
+from lab.processing import (
+    TYPICAL_COLOR_MATRIX,
+    ProcessingPipeline,
+    measure_processed_truth,
+    noise_field_stats,
+    render_with_mean,
+)
 from lab.protocols import (
     DEFAULT_DATA,
+    burst_cases,
+    burst_mean,
     camera_of,
     class_of,
     coverage_cases,
@@ -64,6 +73,7 @@ from lab.protocols import (
     keywords,
     read_rgb,
     real_cases,
+    real_pair_images,
 )
 
 import camnoise
@@ -205,13 +215,21 @@ def fit_correction(paths: list[Path], check: list[Path], start: float, width: fl
         ok = np.isfinite(gt) & (gt > 0) & (m > 0)
         wt = np.where(ok, cnt, 0.0)
         wt = wt / max(wt.sum(), 1.0)  # each image counts once
-        rows.append((X[ok], np.log(gt[ok] / m[ok]), wt[ok], r["fold"]))
+        rows.append((X[ok], np.log(gt[ok] / m[ok]), wt[ok], r["fold"], class_of(r)))
     folds = sorted({r["fold"] for r in recs})
 
-    def fit(skip: str | None) -> np.ndarray:
-        sel = [x for x in rows if x[3] != skip]
-        return _l1_fit(np.concatenate([x[0] for x in sel]), np.concatenate([x[1] for x in sel]),
+    def fit_without(drop) -> np.ndarray | None:
+        sel = [x for x in rows if not drop(x)]
+        X = np.concatenate([x[0] for x in sel])
+        if np.linalg.matrix_rank(X * np.concatenate([x[2] for x in sel])[:, None]) < X.shape[1]:
+            return None  # no processed case left to fit on
+        return _l1_fit(X, np.concatenate([x[1] for x in sel]),
                        np.concatenate([x[2] for x in sel]))
+
+    def fit(skip: str | None) -> np.ndarray:
+        b = fit_without(lambda x: x[3] == skip)
+        assert b is not None
+        return b
 
     out: dict = {"coefficients": fit(None).tolist(), "area_start": start, "area_width": width}
     for f in folds:
@@ -222,6 +240,23 @@ def fit_correction(paths: list[Path], check: list[Path], start: float, width: fl
                                                       for r in held])),
                   "rel_out_of_fold": float(np.median([_corrected_error(r, b, start, width)
                                                       for r in held]))}
+    # leave one class out: fitted on the other classes, scored on this one, per camera
+    for cls in sorted({class_of(r) for r in recs}):
+        b = fit_without(lambda x, cls=cls: x[4] == cls)
+        held = [r for r in recs if class_of(r) == cls]
+        if b is None:
+            out[f"class {cls}"] = {"n": len(held), "fitted": False}
+            continue
+        per_cam: dict[str, list[float]] = {}
+        for r in held:
+            per_cam.setdefault(camera_of(r) if r.get("set") else "synthetic", []).append(
+                _corrected_error(r, b, start, width))
+        out[f"class {cls}"] = {
+            "n": len(held), "coefficients": b.tolist(),
+            "rel_uncorrected": float(np.median([_corrected_error(r, 0 * b, start, width)
+                                                for r in held])),
+            "rel_out_of_class": float(np.median([e for v in per_cam.values() for e in v])),
+            "cameras": {k: float(np.median(v)) for k, v in per_cam.items()}}
     if check:
         b = np.asarray(out["coefficients"])
         chk = load(check)
@@ -361,6 +396,44 @@ def _print_real_tables(records: list[dict]) -> None:
     _print_table({k: v for k, v in groups.items() if v}, "real pairs by camera and class")
 
 
+# --------------------------------------------------------------------------- noise fields
+def noise_fields(a: argparse.Namespace) -> list[dict]:
+    """``--noise-fields``: what processing did to the noise of each real set and setting."""
+    recs = []
+    for meta, noisy, mean in real_pair_images(a.data, tuple(a.sets.split(","))):
+        recs.append({**meta, **noise_field_stats(noisy / 255.0, mean / 255.0)})
+    frames, mean = burst_mean(a.data)
+    for k, fr in enumerate(frames):
+        recs.append({"set": "s95", "class": "compact", "camera": "Canon PowerShot S95 ISO3200",
+                     "name": f"frame{k}", **noise_field_stats(fr, mean)})
+    if a.n_images:
+        files = image_files(a.data, "cbsd68" if a.split == "val" else a.split)
+        g = np.random.default_rng(a.seed)
+        for k, i in enumerate(g.permutation(len(files))[:a.n_images]):
+            clean = read_rgb(files[i])
+            for j, row in enumerate(_grid()):
+                p = ProcessingPipeline(crf=59, sigma_s=0.03, sigma_c=0.004, **row)
+                frame, m = render_with_mean(clean, pipeline=p, n_frames=a.n_frames,
+                                            rng=a.seed + 100 * k + j)
+                recs.append({"set": "sim", "class": "simulator", "camera": f"{j:02d} "
+                             f"{p.label()}", "name": files[i].stem,
+                             **noise_field_stats(frame / 255.0, m)})
+    groups: dict[str, list[dict]] = {}
+    for r in recs:
+        groups.setdefault(f"{r['set']}: {r['camera'] if r['set'] == 'sim' else class_of(r)}",
+                          []).append(r)
+    print("| group | n | flat | textured | area (R, G, B) | high-frequency power |")
+    print("|---|---|---|---|---|---|")
+    for name, rs in groups.items():
+        def med(key: str, c: int | None = None, rs: list[dict] = rs) -> float:
+            v = [np.mean(r[key]) if c is None else r[key][c] for r in rs]
+            return float(np.nanmedian(v))
+        print(f"| {name} | {len(rs)} | {med('flat'):.2f} | {med('textured'):.2f} | "
+              f"{med('area', 0):.1f}, {med('area', 1):.1f}, {med('area', 2):.1f} | "
+              f"{med('high'):.2f} |", flush=True)
+    return recs
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawTextHelpFormatter)
@@ -371,6 +444,9 @@ def main(argv: list[str] | None = None) -> int:
                       help="the coverage calibration's synthetic cases (with --features)")
     mode.add_argument("--tables", type=Path, default=None,
                       help="print the tables of a previous --jsonl file and exit")
+    mode.add_argument("--noise-fields", action="store_true",
+                      help="flat/textured noise ratios, correlation areas and spectra of the "
+                      "real sets, the burst and (--n-images > 0) the simulator grid")
     mode.add_argument("--fit-correction", type=Path, nargs="+", default=None,
                       help="fit the processed-noise correction on --features files")
     ap.add_argument("--features", type=Path, default=None,
@@ -402,6 +478,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.fit_correction:
         print(json.dumps(fit_correction(a.fit_correction, a.check, AREA_START, AREA_WIDTH),
                          indent=1))
+        return 0
+    if a.noise_fields:
+        write_json(a.out, {"records": noise_fields(a)})
         return 0
     if a.features is not None:
         return _dump_features(a)
@@ -440,8 +519,12 @@ def main(argv: list[str] | None = None) -> int:
 def _dump_features(a: argparse.Namespace) -> int:
     """``--features``: the correction's features of every case, one JSON line each."""
     if a.real:
+        sets = tuple(a.sets.split(","))
         cases = ((meta, img, gt, cnt, a.seed) for meta, img, gt, cnt
-                 in real_cases(a.data, tuple(a.sets.split(","))))
+                 in real_cases(a.data, sets))
+        if "s95" in sets:
+            cases = itertools.chain(cases, ((meta, img, gt, cnt, a.seed) for meta, img, gt, cnt
+                                            in burst_cases(a.data)))
     elif a.sim:
         cases = ((meta, img, gt, cnt, a.seed + k) for k, (meta, img, gt, cnt) in enumerate(
             sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, None, None,

@@ -65,16 +65,25 @@ from lab.arrays import ArrayLike, FloatArray, RNGLike, as_float3
 
 __all__ = [
     "DEMOSAICERS",
+    "DENOISERS",
     "QUANTIZATION_SIGMA",
     "TYPICAL_COLOR_MATRIX",
     "ProcessedTruth",
     "ProcessingPipeline",
     "measure_processed_truth",
+    "noise_field_stats",
     "render",
+    "render_with_mean",
 ]
 
 #: Demosaicers of :class:`ProcessingPipeline` (None: no colour filter array).
 DEMOSAICERS: tuple[str, ...] = ("bilinear", "ea", "vng")
+
+#: Adaptive denoisers of :class:`ProcessingPipeline`: ``"lee"`` the local Wiener filter
+#: (strength by local variance against the camera's τ), ``"nlm"`` OpenCV's non-local
+#: means (h = 1.2 τ), ``"bilateral"`` OpenCV's bilateral filter (range σ 2.5 τ, 5 px),
+#: ``"wavelet"`` scikit-image's BayesShrink wavelet shrinkage (σ = τ, soft, per subband).
+DENOISERS: tuple[str, ...] = ("lee", "nlm", "bilateral", "wavelet")
 
 #: A camera-to-sRGB-like colour matrix (rows sum to 1, so grey stays grey);
 #: of the size of real cameras' matrices (off-diagonal terms up to −0.5).
@@ -162,8 +171,19 @@ class ProcessingPipeline:
         Raw (white-balanced) to output linear RGB; see
         :data:`TYPICAL_COLOR_MATRIX`.
     denoise : float
-        Strength of the adaptive denoiser in [0, 1] (0: off; 1: flat areas
-        are replaced by their local mean).
+        Strength of the adaptive denoiser in [0, 1] (0: off; 1: the denoiser's
+        output; for ``"lee"`` flat areas are replaced by their local mean).
+    denoiser : {"lee", "nlm", "bilateral", "wavelet"}
+        The adaptive denoiser (:data:`DENOISERS`); each is strongest where the
+        image is flat.
+    chroma_denoise : float or None
+        Strength in [0, 1] on the chroma planes (YCbCr, BT.601) when set, the
+        luma plane getting ``denoise`` (phones denoise chroma hardest); None
+        denoises R, G, B alike.
+    tone_mapping : float
+        Local shadow lift in [0, 1] after the denoiser: each pixel × ``(0.35 /
+        b)^t`` (b its 10-px blurred luma, gain clipped to [1, 4]), as phones'
+        local tone mapping brightens dark regions and the noise with them.
     sharpen : float
         Unsharp-mask amount >= 0 on textured areas (0: off; 1 doubles the
         detail above the blur).
@@ -180,6 +200,9 @@ class ProcessingPipeline:
     white_balance: tuple[float, float, float] | None = None
     color_matrix: tuple[tuple[float, float, float], ...] | None = None
     denoise: float = 0.0
+    denoiser: str = "lee"
+    chroma_denoise: float | None = None
+    tone_mapping: float = 0.0
     sharpen: float = 0.0
     sharpen_radius: float = 1.0
     jpeg_quality: int | None = None
@@ -198,7 +221,14 @@ class ProcessingPipeline:
             raise InvalidInputError(msg)
         object.__setattr__(self, "white_balance", _as_gains(self.white_balance))
         object.__setattr__(self, "color_matrix", _as_matrix(self.color_matrix, "color_matrix"))
-        for name, hi in (("denoise", 1.0), ("sharpen", 10.0)):
+        if self.denoiser not in DENOISERS:
+            msg = f"denoiser must be one of {DENOISERS}; got {self.denoiser!r}"
+            raise InvalidInputError(msg)
+        if self.chroma_denoise is None:
+            names: tuple[tuple[str, float], ...] = ()
+        else:
+            names = (("chroma_denoise", 1.0),)
+        for name, hi in (("denoise", 1.0), ("sharpen", 10.0), ("tone_mapping", 1.0), *names):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v <= hi:
                 msg = f"{name} must be a number in [0, {hi:g}]; got {v!r}"
@@ -222,8 +252,13 @@ class ProcessingPipeline:
         parts = [self.demosaic or "nocfa"]
         if self.color_matrix is not None or self.white_balance is not None:
             parts.append("ccm")
-        if self.denoise:
-            parts.append(f"dn{self.denoise:g}")
+        if self.denoise or self.chroma_denoise:
+            name = "dn" if self.denoiser == "lee" else self.denoiser
+            parts.append(f"{name}{self.denoise:g}")
+            if self.chroma_denoise is not None:
+                parts.append(f"c{self.chroma_denoise:g}")
+        if self.tone_mapping:
+            parts.append(f"tm{self.tone_mapping:g}")
         if self.sharpen:
             parts.append(f"sh{self.sharpen:g}")
         if self.jpeg_quality is not None:
@@ -299,6 +334,52 @@ def _flatness(img: FloatArray, tau_of: Any) -> tuple[FloatArray, FloatArray]:
     return mean, flat
 
 
+_LUMA = np.array([0.299, 0.587, 0.114])
+_TO_YCC = np.array([[0.299, 0.587, 0.114], [-0.168736, -0.331264, 0.5],
+                    [0.5, -0.418688, -0.081312]])
+
+
+def _filter_plane(a: FloatArray, method: str, tau: float) -> FloatArray:
+    """One plane (M, N) through an edge-preserving denoiser tuned to noise σ ``tau``."""
+    import cv2
+
+    if method == "nlm":
+        lo, hi = float(a.min()), float(a.max())
+        span = max(hi - lo, 1e-6)
+        u8 = np.rint((a - lo) / span * 255.0).astype(np.uint8)
+        h = float(np.clip(1.2 * tau / span * 255.0, 0.5, 60.0))
+        out = cv2.fastNlMeansDenoising(u8, None, h=h, templateWindowSize=7,
+                                       searchWindowSize=21)
+        return out.astype(np.float64) / 255.0 * span + lo
+    if method == "bilateral":
+        out = cv2.bilateralFilter(a.astype(np.float32), d=5, sigmaColor=2.5 * tau,
+                                  sigmaSpace=1.5)
+        return np.asarray(out, dtype=np.float64)
+    from skimage.restoration import denoise_wavelet
+
+    return np.asarray(denoise_wavelet(a, sigma=tau, mode="soft", method="BayesShrink",
+                                      rescale_sigma=True), dtype=np.float64)
+
+
+def _adaptive_denoise(img: FloatArray, p: ProcessingPipeline, tau_of: Any) -> FloatArray:
+    """The pipeline's denoiser on RGB, or on luma and chroma with their own strengths."""
+    ycc = p.chroma_denoise is not None
+    planes = img @ _TO_YCC.T if ycc else img
+    chroma = p.denoise if p.chroma_denoise is None else p.chroma_denoise
+    strength = np.array([p.denoise, chroma, chroma] if ycc else [p.denoise] * 3)
+    if p.denoiser == "lee":
+        mean, flat = _flatness(img, tau_of)
+        if ycc:
+            mean = mean @ _TO_YCC.T
+            flat = np.repeat(flat.min(axis=2, keepdims=True), 3, axis=2)
+        out = planes + strength * flat * (mean - planes)
+    else:
+        tau = float(np.median(tau_of(img)))
+        den = np.stack([_filter_plane(planes[..., c], p.denoiser, tau) for c in range(3)], -1)
+        out = planes + strength * (den - planes)
+    return out @ np.linalg.inv(_TO_YCC).T if ycc else out
+
+
 def _jpeg(img8: np.ndarray, quality: int) -> np.ndarray:
     import cv2
 
@@ -361,9 +442,12 @@ def _render_one(L: FloatArray, p: ProcessingPipeline, f: CRF, tau_of: Any,
     if M is not None:
         lin = lin @ M.T
     out = _uniform_interp(lin, f.samples, 0.0, 1.0)  # f.forward, by direct indexing
-    if p.denoise > 0:
-        mean, flat = _flatness(out, tau_of)
-        out = out + p.denoise * flat * (mean - out)
+    if p.denoise > 0 or p.chroma_denoise:
+        out = _adaptive_denoise(out, p, tau_of)
+    if p.tone_mapping > 0:
+        base = _blur(out @ _LUMA, 10.0)
+        gain = np.clip((0.35 / np.maximum(base, 1e-3)) ** p.tone_mapping, 1.0, 4.0)
+        out = out * gain[..., None]
     if p.sharpen > 0:
         _, flat = _flatness(out, tau_of)
         detail = out - _blur(out, p.sharpen_radius)
@@ -514,3 +598,76 @@ def measure_processed_truth(
     )
     return first, truth
 
+
+
+# ------------------------------------------------------------------------- noise fields
+def render_with_mean(image: ArrayLike, *, pipeline: ProcessingPipeline, n_frames: int = 8,
+                     rng: RNGLike = None) -> tuple[np.ndarray, np.ndarray]:
+    """Return the first of ``n_frames`` renders (uint8) and the mean of all (float, [0, 1])."""
+    clean = _check_clean(image)
+    f = as_crf(pipeline.crf)
+    tau_of = _noise_profile(pipeline, f)
+    gen = np.random.default_rng(rng)
+    L = f.inverse(clean)
+    first = _render_one(L, pipeline, f, tau_of, gen)
+    acc = first.astype(np.float64)
+    for _ in range(int(n_frames) - 1):
+        acc += _render_one(L, pipeline, f, tau_of, gen)
+    return first, acc / (255.0 * n_frames)
+
+
+def noise_field_stats(noisy: ArrayLike, mean: ArrayLike, *, n_bins: int = 32,
+                      fraction: float = 0.3, min_count: int = 1000) -> dict[str, Any]:
+    """What a processing pipeline did to the noise, measured on noisy − mean.
+
+    ``noisy``, ``mean``: (M, N, 3) in [0, 1] (a frame and its multi-frame mean, or a
+    real pair).  Per channel:
+
+    * ``flat`` / ``textured``: σ of the noise in the ``fraction`` of pixels with the
+      lowest / highest local gradient of the mean (Gaussian σ 2 px, luminance) among
+      those of the same intensity bin, over σ of all of them; count-weighted over bins
+      with at least ``min_count`` pixels.  1 / 1 for noise that does not depend on the
+      scene; adaptive denoising gives flat < 1 < textured.
+    * ``area``: Σ of the noise's autocorrelation over the 5×5 lags (1: white).
+    * ``high``: fraction of the noise power above half the Nyquist radius (0.80 white).
+    """
+    import cv2
+
+    x = np.asarray(noisy, dtype=np.float64)
+    m = np.asarray(mean, dtype=np.float64)
+    d = x - m
+    lum = m.mean(axis=2).astype(np.float32)
+    gx = cv2.Sobel(lum, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(lum, cv2.CV_32F, 0, 1, ksize=3)
+    grad = cv2.GaussianBlur(np.sqrt(gx * gx + gy * gy), (0, 0), 2.0).astype(np.float64)
+    out: dict[str, Any] = {"flat": [], "textured": [], "area": [], "high": []}
+    H, W = d.shape[:2]
+    fr = np.fft.fftfreq(H)[:, None]
+    fc = np.fft.rfftfreq(W)[None, :]
+    high = np.sqrt(fr**2 + fc**2) > 0.25
+    for c in range(d.shape[2]):
+        dc = d[..., c] - d[..., c].mean()
+        b = np.clip((m[..., c] * n_bins).astype(np.int64), 0, n_bins - 1).ravel()
+        g, v = grad.ravel(), dc.ravel()
+        num_f = num_t = den = 0.0
+        for k in np.unique(b):
+            sel = np.flatnonzero(b == k)
+            if sel.size < min_count:
+                continue
+            order = sel[np.argsort(g[sel], kind="stable")]
+            n = int(fraction * order.size)
+            s_all = float(np.std(v[order]))
+            if s_all <= 0:
+                continue
+            num_f += sel.size * float(np.std(v[order[:n]])) / s_all
+            num_t += sel.size * float(np.std(v[order[-n:]])) / s_all
+            den += sel.size
+        out["flat"].append(num_f / den if den else float("nan"))
+        out["textured"].append(num_t / den if den else float("nan"))
+        P = np.abs(np.fft.rfft2(dc)) ** 2
+        out["high"].append(float(P[high].sum() / P.sum()))
+        acf = np.fft.irfft2(P, s=(H, W))
+        lags = np.arange(-2, 3)
+        win = acf[np.ix_(lags % H, lags % W)]
+        out["area"].append(float(win.sum() / win[2, 2]))
+    return out

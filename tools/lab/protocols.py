@@ -205,6 +205,18 @@ def real_cases(data: Path, sets: tuple[str, ...] = ("nam", "cc60"), *, n_bins: i
                ) -> Iterator[tuple[dict[str, str], np.ndarray, np.ndarray, np.ndarray]]:
     """Every real pair of ``sets``: ``(meta, noisy, gt, count)`` (:func:`real_pair_gt`).
 
+    The pairs of :func:`real_pair_images`, with their truth bins.
+    """
+    for meta, noisy, mean in real_pair_images(data, sets, part=part):
+        gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
+        yield meta, noisy, gt, cnt
+
+
+def real_pair_images(data: Path, sets: tuple[str, ...] = ("nam", "cc60"), *,
+                     part: tuple[int, ...] | None = None
+                     ) -> Iterator[tuple[dict[str, str], np.ndarray, np.ndarray]]:
+    """Every real pair of ``sets``: ``(meta, noisy, mean)``, uint8 RGB.
+
     ``"nam"``: ``real_pairs/nam_cbdnet`` (25 pairs, camera unknown); ``"cc60"``:
     ``real_pairs/cc60_xu2018`` (54 pairs, camera and ISO in the names); ``"sidd"``:
     ``real_pairs/sidd_small_resized`` (48 phone pairs, resized to 256×256 by a third
@@ -224,37 +236,80 @@ def real_cases(data: Path, sets: tuple[str, ...] = ("nam", "cc60"), *, n_bins: i
 
     if "nam" in sets:
         for k, f in enumerate(nam):
-            if not mine(k):
-                continue
-            idx = f.name.split("_")[0]
-            noisy = read_rgb(f)
-            mean = read_rgb(root / "nam_cbdnet" / "Nam_patch_GT" / f"{idx}_gt.png")
-            gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
-            yield ({"set": "nam", "class": "DSLR", "camera": "nam (camera unknown)",
-                    "name": idx}, noisy, gt, cnt)
+            if mine(k):
+                idx = f.name.split("_")[0]
+                yield ({"set": "nam", "class": "DSLR", "camera": "nam (camera unknown)",
+                        "name": idx}, read_rgb(f),
+                       read_rgb(root / "nam_cbdnet" / "Nam_patch_GT" / f"{idx}_gt.png"))
     if "cc60" in sets:
         for k, f in enumerate(cc60):
-            if not mine(len(nam) + k):
-                continue
-            noisy = read_rgb(f)
-            mean = read_rgb(root / "cc60_xu2018" / "mean" / f.name)
-            gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
-            parts = f.stem.split("_")
-            iso = parts.index("ISO")
-            cam = " ".join(parts[:iso]) + f" ISO{parts[iso + 1]}"
-            yield ({"set": "cc60", "class": "DSLR", "camera": cam,
-                    "scene": "_".join(parts[:iso + 3]), "name": f.stem}, noisy, gt, cnt)
+            if mine(len(nam) + k):
+                parts = f.stem.split("_")
+                iso = parts.index("ISO")
+                cam = " ".join(parts[:iso]) + f" ISO{parts[iso + 1]}"
+                yield ({"set": "cc60", "class": "DSLR", "camera": cam,
+                        "scene": "_".join(parts[:iso + 3]), "name": f.stem}, read_rgb(f),
+                       read_rgb(root / "cc60_xu2018" / "mean" / f.name))
     if "sidd" in sets:
         for k, f in enumerate(sidd):
-            if not mine(len(nam) + len(cc60) + k):
-                continue
-            noisy = read_rgb(f)
-            mean = read_rgb(root / "sidd_small_resized" / "gt" / f.name)
-            gt, cnt = real_pair_gt(noisy, mean, n_bins=n_bins, min_count=min_count)
-            parts = f.stem.split("_")
-            yield ({"set": "sidd", "class": "phone",
-                    "camera": f"{SIDD_PHONES.get(parts[2], parts[2])} ISO{int(parts[3])}",
-                    "scene": parts[1], "name": f.stem}, noisy, gt, cnt)
+            if mine(len(nam) + len(cc60) + k):
+                parts = f.stem.split("_")
+                yield ({"set": "sidd", "class": "phone",
+                        "camera": f"{SIDD_PHONES.get(parts[2], parts[2])} ISO{int(parts[3])}",
+                        "scene": parts[1], "name": f.stem}, read_rgb(f),
+                       read_rgb(root / "sidd_small_resized" / "gt" / f.name))
+
+
+BURST = "stacks/jpeg_burst_canon_s95_iso3200"
+"""The compact camera's burst (Canon PowerShot S95, ISO 3200, 9 JPEG frames of 10 MP)."""
+
+BURST_ALIGNED = 6
+"""Frames 0-5 of the burst lie within 0.13 px of each other; 6-8 are shifted 1.2-1.4 px."""
+
+
+def burst_frames(data: Path) -> list[Path]:
+    """The compact burst's frame files, sorted."""
+    files = sorted((data / BURST).glob("*.JPG"))
+    if len(files) < 2:
+        msg = f"no burst frames under {data / BURST}"
+        raise FileNotFoundError(msg)
+    return files
+
+
+def burst_mean(data: Path) -> tuple[list[np.ndarray], np.ndarray]:
+    """The aligned frames (0-5) as floats in [0, 1], each scaled to frame 0's mean
+    brightness (the burst drifts by up to 4 %), and their mean."""
+    frames = []
+    for f in burst_frames(data)[:BURST_ALIGNED]:
+        a = read_rgb(f).astype(np.float32) / 255.0
+        if frames:
+            a = a * (frames[0].mean(axis=(0, 1)) / np.maximum(a.mean(axis=(0, 1)), 1e-6))
+        frames.append(a)
+    return frames, np.mean(frames, axis=0)
+
+
+def burst_cases(data: Path, *, frames: int | None = None
+                ) -> Iterator[tuple[dict[str, str], np.ndarray, np.ndarray, np.ndarray]]:
+    """The compact burst as real cases: ``(meta, frame uint8, gt, count)``, 32 bins.
+
+    The truth is the 9-frame stack (``camnoise.measure_stack_nlf``, phase registration,
+    drift corrected; the frame is one of its members), rebinned from 256 to 32 bins by
+    averaging its valid bins (a bin with none is NaN); ``count`` the stack's pixels.
+    ``frames`` keeps the first that many frames as cases.
+    """
+    import camnoise
+
+    files = burst_frames(data)
+    stack = camnoise.measure_stack_nlf(
+        [str(f) for f in files], camnoise.StackOptions(registration="phase", drift="correct"))
+    sig = np.where(stack.valid, stack.sigma, np.nan).reshape(stack.sigma.shape[0], 32, -1)
+    cnt = np.where(stack.valid, stack.count, 0).reshape(sig.shape).sum(axis=2)
+    n_ok = np.isfinite(sig).sum(axis=2)
+    gt = np.where((cnt >= 300) & (n_ok > 0),
+                  np.nansum(np.nan_to_num(sig), axis=2) / np.maximum(n_ok, 1), np.nan)
+    for f in files[:frames]:
+        yield ({"set": "s95", "class": "compact", "camera": "Canon PowerShot S95 ISO3200",
+                "name": f.stem}, read_rgb(f), gt, cnt)
 
 
 def camera_of(meta: dict[str, Any]) -> str:
@@ -266,7 +321,8 @@ def class_of(meta: dict[str, Any]) -> str:
     """The camera class of a case: "DSLR", "phone", "compact", or "synthetic"."""
     if "class" in meta:
         return str(meta["class"])
-    return {"nam": "DSLR", "cc60": "DSLR", "sidd": "phone"}.get(str(meta.get("set")), "synthetic")
+    return {"nam": "DSLR", "cc60": "DSLR", "sidd": "phone", "s95": "compact"}.get(
+        str(meta.get("set")), "synthetic")
 
 
 # --------------------------------------------------------------------------- (c) coverage
