@@ -75,6 +75,7 @@ from lab.protocols import (
     real_cases,
     real_pair_images,
 )
+from lab.signals import dispersion_excess, fine_gain_contrast, texture_noise_ratio
 
 import camnoise
 from camnoise.model.crf import load_crfs
@@ -112,6 +113,30 @@ def _grid():
     return rows
 
 
+def _adaptive_grid():
+    """Phone- and compact-like settings: edge-preserving denoisers, chroma denoising, local
+    tone mapping, sharpening, JPEG at camera qualities (the spread of the real sets'
+    measured flat/textured ratios 0.80-0.99 / 1.01-1.21: tools/results/real-cameras.md)."""
+    M = TYPICAL_COLOR_MATRIX
+    wb = (2.0, 1.0, 1.6)
+    base = {"demosaic": "ea", "color_matrix": M, "white_balance": wb}
+    return [
+        {**base, "denoise": 0.8, "denoiser": "nlm", "jpeg_quality": 95},
+        {**base, "denoise": 1.0, "denoiser": "nlm", "sharpen": 0.6, "jpeg_quality": 92},
+        {**base, "denoise": 0.5, "chroma_denoise": 1.0, "denoiser": "nlm", "tone_mapping": 0.3,
+         "sharpen": 0.5, "jpeg_quality": 90},
+        {**base, "denoise": 0.8, "denoiser": "bilateral", "jpeg_quality": 92},
+        {**base, "denoise": 0.8, "chroma_denoise": 1.0, "denoiser": "wavelet",
+         "jpeg_quality": 90},
+        {**base, "denoise": 0.6, "denoiser": "nlm", "tone_mapping": 0.5, "jpeg_quality": 85},
+        {**base, "denoise": 0.8, "jpeg_quality": 90},
+        {**base, "jpeg_quality": 92},
+    ]
+
+
+GRIDS = {"jpeg": _grid, "adaptive": _adaptive_grid}
+
+
 # --------------------------------------------------------------------------- scoring
 def _reb(a: np.ndarray) -> np.ndarray:
     return a.reshape(a.shape[0], N_BINS, -1).mean(axis=2)
@@ -132,6 +157,9 @@ def _figures(est: np.ndarray, lo: np.ndarray | None, hi: np.ndarray | None,
         out["width"] = float(np.median((H[ok] - L[ok]) / gt[ok]))
     return out
 
+
+GRID = ["jpeg"]
+"""The simulator grid of ``--sim`` (``--grid``)."""
 
 SAMPLER_KW: dict = {}
 """PosteriorOptions fields of every posterior (``--sampler-kw``)."""
@@ -164,7 +192,10 @@ def features(img: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int) -> dic
     C = nlf.sigma.shape[0]
     return {"map": _reb(nlf.sigma).tolist(), "gt": np.asarray(gt).reshape(C, -1).tolist(),
             "cnt": np.asarray(cnt).reshape(C, -1).tolist(),
-            "area": list(nlf.diagnostics["correlation_area"])}
+            "area": list(nlf.diagnostics["correlation_area"]),
+            "dispersion": dispersion_excess(nlf),
+            "texture_ratio": texture_noise_ratio(img) if np.ndim(img) == 3 else float("nan"),
+            "gain_contrast": fine_gain_contrast(img)}
 
 
 def _design(rec: dict, start: float, width: float) -> np.ndarray:
@@ -277,7 +308,7 @@ def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
     g = np.random.default_rng(seed)
     order = g.permutation(len(files))[:n_images]
     rows = load_crfs().saturated_rows
-    grid = _grid()
+    grid = GRIDS[GRID[0]]()
     picks = range(len(grid)) if configs is None else configs
     for k, i in enumerate(order):
         cam = {"crf": int(g.choice(rows)), "sigma_s": float(g.uniform(0.01, 0.05)),
@@ -453,6 +484,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="append the correction's features of every case to this file")
     ap.add_argument("--check", type=Path, nargs="*", default=[],
                     help="with --fit-correction: feature files scored, not fitted")
+    ap.add_argument("--grid", default="jpeg", choices=sorted(GRIDS),
+                    help="--sim settings: the JPEG/Lee grid or the adaptive (phone, compact) one")
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--split", default="train", choices=("train", "val", "test"))
     ap.add_argument("--n-images", type=int, default=8)
@@ -472,6 +505,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --sim: image k gets only the grid rows j with j %% 2 == k %% 2")
     a = ap.parse_args(argv)
     SAMPLER_KW.update(keywords(a.sampler_kw))
+    GRID[0] = a.grid
     if a.tables:
         tables_from_jsonl(a.tables)
         return 0

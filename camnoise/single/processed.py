@@ -25,8 +25,10 @@ __all__ = [
     "processed_noise", "processing_note", "processing_weight", "ratio_of",
 ]
 
-AREA_START = 2.05
-"""ln A below which the noise is taken as unprocessed (A ≈ 7.8 px²)."""
+AREA_START = 1.98
+"""ln A below which the noise is taken as unprocessed (A ≈ 7.2 px²; fitted as 2.05 on the
+former correlation reading, which the edge-robust pooling lowered by 0.07 in ln A on the
+DSLR pairs)."""
 
 AREA_WIDTH = 0.25
 """Width in ln A of the ramp of the processing weight from 0 to 1."""

@@ -10,7 +10,9 @@ from lab.processing import (
     TYPICAL_COLOR_MATRIX,
     ProcessingPipeline,
     measure_processed_truth,
+    noise_field_stats,
     render,
+    render_with_mean,
 )
 
 from camnoise.errors import InvalidInputError
@@ -167,6 +169,9 @@ def test_deterministic_for_a_seed():
         ({"color_matrix": ((1, 0, 0), (1, 0, 0), (0, 0, 1))}, "invertible"),
         ({"white_balance": (0.5, 1, 1)}, "gains >= 1"),
         ({"crf": True}, "crf must be"),
+        ({"denoiser": "bm3d"}, "denoiser must be one of"),
+        ({"chroma_denoise": 2.0}, "chroma_denoise"),
+        ({"tone_mapping": -0.1}, "tone_mapping"),
     ],
 )
 def test_bad_settings(kw, match):
@@ -182,3 +187,40 @@ def test_bad_inputs():
         render(np.full((32, 32, 3), 0.5), pipeline={"denoise": 1})
     with pytest.raises(InvalidInputError, match="n_frames"):
         measure_processed_truth(np.full((32, 32, 3), 0.5), pipeline=p, n_frames=1)
+
+
+def _patchwork(n: int = 128) -> np.ndarray:
+    """Half flat grey, half fine texture at the same mean: flat/textured noise apart."""
+    g = np.random.default_rng(11)
+    img = np.full((n, n), 0.45)
+    img[:, n // 2:] = np.clip(0.45 + 0.12 * g.standard_normal((n, n // 2)), 0.05, 0.95)
+    return np.repeat(img[:, :, None], 3, axis=2)
+
+
+@pytest.mark.parametrize("denoiser", ["lee", "nlm", "bilateral", "wavelet"])
+def test_adaptive_denoisers_spare_texture(denoiser):
+    # every denoiser leaves less noise in the flat half than in the textured half
+    kw = {"crf": CRF, "sigma_s": SS, "sigma_c": SC}
+    plain, m0 = render_with_mean(_patchwork(), pipeline=ProcessingPipeline(**kw), n_frames=6,
+                                 rng=3)
+    den, m1 = render_with_mean(_patchwork(), pipeline=ProcessingPipeline(
+        **kw, denoise=1.0, denoiser=denoiser), n_frames=6, rng=3)
+    s0 = noise_field_stats(plain / 255.0, m0, min_count=200)
+    s1 = noise_field_stats(den / 255.0, m1, min_count=200)
+    assert np.mean(s1["flat"]) < np.mean(s0["flat"]) - 0.03
+    assert np.mean(s1["textured"]) > np.mean(s0["textured"]) + 0.03
+
+
+def test_chroma_denoise_and_tone_mapping():
+    kw = {"crf": CRF, "sigma_s": SS, "sigma_c": SC, "denoiser": "nlm"}
+    img = np.full((64, 64, 3), 0.15)
+    luma = render(img, pipeline=ProcessingPipeline(**kw, denoise=0.2, chroma_denoise=1.0), rng=1)
+    rgb = render(img, pipeline=ProcessingPipeline(**kw, denoise=0.2), rng=1)
+    chroma = lambda a: np.std(a.astype(float)[..., 0] - a.astype(float)[..., 1])  # noqa: E731
+    assert chroma(luma) < 0.8 * chroma(rgb)
+    # the shadow lift brightens a dark scene and its noise with it
+    dark = render(img, pipeline=ProcessingPipeline(crf=CRF, sigma_s=SS, sigma_c=SC), rng=2)
+    lift = render(img, pipeline=ProcessingPipeline(crf=CRF, sigma_s=SS, sigma_c=SC,
+                                                   tone_mapping=0.8), rng=2)
+    assert lift.mean() > 1.5 * dark.mean()
+    assert lift.std() > 1.5 * dark.std()
