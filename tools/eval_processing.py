@@ -195,7 +195,9 @@ def features(img: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int) -> dic
             "area": list(nlf.diagnostics["correlation_area"]),
             "dispersion": dispersion_excess(nlf),
             "texture_ratio": texture_noise_ratio(img) if np.ndim(img) == 3 else float("nan"),
-            "gain_contrast": fine_gain_contrast(img)}
+            "gain_contrast": fine_gain_contrast(img),
+            "shared": float(np.mean((nlf.confidence or {}).get("measures", {}).get(
+                "shared", [np.nan])))}
 
 
 def _design(rec: dict, start: float, width: float) -> np.ndarray:
