@@ -95,12 +95,9 @@ def _output_options(*, raw_cfa: bool) -> argparse.ArgumentParser:
                         help="declared bit depth of integer inputs (e.g. 12 for 12-bit data "
                              "in 16-bit PNGs)")
     if raw_cfa:
-        # Only stacks measure CFA sites: the single-image estimator's prior is for
-        # developed (demosaiced, tone-mapped) images, so it is not offered there.
         outopt.add_argument("--raw-mode", choices=("rgb", "cfa"), default="cfa",
                             help="camera raw frames of a stack: keep the four CFA sites "
-                                 "(default) or develop them to linear RGB; single images "
-                                 "are always developed to RGB")
+                                 "(default) or develop them to linear RGB")
     lin = outopt.add_argument_group(
         "scene-linear (float, e.g. OpenEXR) inputs",
         "Values are mapped onto [0, 1]: by --scale and/or --exposure, else (values above 1) "

@@ -13,8 +13,10 @@ from camnoise._argtypes import fraction
 from camnoise.cli._common import DEFAULT_METHOD, add_command, expand_images, read, unique_stems
 from camnoise.cli._context import Context, Output, about, one_line
 from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError
+from camnoise.io.readers import read_image
 from camnoise.nlf import NLF, PosteriorNLF
 from camnoise.outputs import report, tables
+from camnoise.outputs.rawprofile import format_raw_table
 from camnoise.plugins import get_estimator, run_estimator, run_posterior
 from camnoise.single.confidence import confidence_warning
 from camnoise.single.options import EstimateOptions
@@ -26,6 +28,10 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     """Add ``estimate`` or ``posterior`` (``name``) to the top-level parser's sub-commands."""
     p = add_command(subparsers, name, help_, run_estimate, estimator=True)
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or directories")
+    p.add_argument("--raw-mode", choices=("rgb", "cfa"), default="rgb",
+                   help="rgb (default): develop camera raw files and estimate the picture's "
+                        "NLF; cfa: the sensor's own noise, sigma^2 = a*x + b per colour plane "
+                        "before demosaicing (any input then counts as linear sensor data)")
     if name == "estimate":
         p.add_argument("--uncertainty", action="store_true",
                        help="also sample the posterior (emcee) for credible bands")
@@ -54,8 +60,10 @@ def method_of(args: argparse.Namespace) -> Method:
         msg = f"--components applies to --method {DEFAULT_METHOD} only, not {args.method!r}"
         raise InvalidInputError(msg)
     get_estimator(args.method)
-    options = None if args.components is None else EstimateOptions(components=args.components)
-    return Method(args.method, options)
+    kw: dict[str, Any] = {} if args.components is None else {"components": args.components}
+    if args.raw_mode == "cfa":
+        kw["noise_model"] = "poisson-gaussian"
+    return Method(args.method, EstimateOptions(**kw) if kw else None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,8 +108,9 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     for path, stem in ctx.bar(list(zip(paths, stems, strict=True)), total=len(paths),
                               desc="estimate"):
         try:
-            image = read(ctx, path)
-            with about(path):
+            with about(path):  # cfa: raw files as CFA planes, other files as stored
+                image = (read_image(path, bit_depth=args.bit_depth, raw_mode="cfa")
+                         if args.raw_mode == "cfa" else read(ctx, path))
                 result = (run_posterior(method.name, image, rng=args.seed,
                                         options=method.options, credibility=args.credibility,
                                         progress=ctx.show_progress(),
@@ -138,7 +147,9 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
         nlf = e.nlf
         sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
                                     name=e.path.name, rows=args.rows, figures=out is not None)
-        texts.append(sec.table)
+        texts.append(sec.table if "raw" not in nlf.params else
+                     format_raw_table(e.result.diagnostics.get("raw", nlf.params["raw"]),
+                                      title=f"{e.path.name}: sensor noise profile"))
         saved, extra = e.result, {}
         if isinstance(e.result, PosteriorNLF) and e.result.draws is not None:
             # The draws go to a compact side file; the JSON keeps the bands.

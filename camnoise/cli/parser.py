@@ -32,9 +32,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "stack": ("stack", "ground-truth NLF from an exposure stack (session directory or "
                        "frames)"),
     "compare": ("compare", "compare a single-image estimate with a stack measurement"),
-    "profile": ("profile", "camera noise profile from a photon-transfer series (all ISOs): "
-                           "darktable noiseprofiles.json, DNG NoiseProfile per ISO, "
-                           "EMVA-style report"),
+    "profile": ("profile", "camera noise profile from a photon-transfer series or from "
+                           "ordinary raw photos (per ISO): darktable noiseprofiles.json, DNG "
+                           "NoiseProfile, report"),
     "repeatability": ("repeat", "do shots of one camera and setting give the same NLF? (exit "
                                 "0 with a verdict, 1 if they cannot be compared)"),
     "simulate": ("simulate", "add the noise of a simulated camera to a clean image (or a "

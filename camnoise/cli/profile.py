@@ -1,4 +1,4 @@
-"""``camnoise profile``: a camera's noise profile from a photon-transfer series session."""
+"""``camnoise profile``: a camera's noise profile from a series session or from raw photos."""
 
 from __future__ import annotations
 
@@ -6,12 +6,16 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from camnoise._argtypes import positive_float
 from camnoise.cli._common import add_command
 from camnoise.cli._context import Context, Output, about
 from camnoise.errors import InvalidInputError
+from camnoise.io.readers import read_raw
 from camnoise.outputs.consumers import darktable_verify
-from camnoise.outputs.profile import camera_profile, write_camera_profile
+from camnoise.outputs.profile import CameraProfile, camera_profile, write_camera_profile
 from camnoise.outputs.ptc_report import format_series_table, plot_series
+from camnoise.outputs.rawprofile import format_raw_table, raw_profile
+from camnoise.single.estimate import estimate_nlf
 from camnoise.stacks.series_session import load_series_session, measure_series_session
 
 __all__ = ["add_parser", "run_profile"]
@@ -20,8 +24,9 @@ __all__ = ["add_parser", "run_profile"]
 def add_parser(subparsers: Any, name: str, help_: str) -> None:
     """Add ``profile`` to the top-level parser's sub-commands."""
     p = add_command(subparsers, name, help_, run_profile)
-    p.add_argument("session", metavar="SESSION_DIR",
-                   help="series session ([series] in session.toml) or an EMVA 1288 session")
+    p.add_argument("inputs", nargs="+", metavar="SESSION_DIR | RAW",
+                   help="series session ([series] in session.toml), an EMVA 1288 session, or "
+                        "raw photos of one camera (any scenes; grouped by EXIF ISO)")
     p.add_argument("--maker", help="camera maker as in the raw files' EXIF (default: session)")
     p.add_argument("--model", help="camera model as in the raw files' EXIF (default: session)")
     p.add_argument("--dng", metavar="DNG",
@@ -29,11 +34,15 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
                         "(needs exiftool; the file itself is only read)")
     p.add_argument("--check", action="store_true", dest="check_consumers",
                    help="load the noiseprofiles.json in darktable-cli and report its verdict")
+    p.add_argument("--iso", type=positive_float, default=None,
+                   help="raw photos: their ISO where the files do not record it")
 
 
 def run_profile(args: argparse.Namespace, ctx: Context) -> int:
-    """Measure the series, fit per ISO and plane, write the profiles and the report."""
-    folder = Path(args.session)
+    """Measure the series (or the raw photos), fit per ISO and plane, write the profiles."""
+    if len(args.inputs) > 1 or not Path(args.inputs[0]).is_dir():
+        return _run_raw(args, ctx)
+    folder = Path(args.inputs[0])
     ctx.protect.append(folder)
     out = None if args.no_write else ctx.out_dir()
     with about(folder):
@@ -55,6 +64,16 @@ def run_profile(args: argparse.Namespace, ctx: Context) -> int:
     text = format_series_table(result, title=f"{ss.name}: photon transfer ({maker} {model})")
     document: dict[str, Any] = {"command": "profile", "session": ss.name,
                                 "series": result.to_dict(), "profile": profile.to_dict()}
+    files: dict[Path, Any] = {}
+    if out is not None:
+        files[out / "photon_transfer.png"] = plot_series(result, title=ss.name)
+    return _emit(ctx, args, profile, document, text, files, args.dng, out)
+
+
+def _emit(ctx: Context, args: argparse.Namespace, profile: CameraProfile,
+          document: dict[str, Any], text: str, files: dict[Path, Any], dng: Any,
+          out: Path | None) -> int:
+    """Add the profile's files (darktable, DNG) and the darktable check; emit the output."""
     status = 0
     if args.check_consumers:
         verdict = darktable_verify(profile.darktable_document())
@@ -63,9 +82,41 @@ def run_profile(args: argparse.Namespace, ctx: Context) -> int:
         text += (f"\ndarktable: {'accepted' if verdict.ok else 'REJECTED'} "
                  f"({verdict.n_profiles} profiles)")
         status = 0 if verdict.ok else 1
-    files: dict[Path, Any] = {}
     if out is not None:
-        files[out / "noiseprofiles.json"] = lambda path, protect: write_camera_profile(
-            profile, path.parent, dng_template=args.dng, protect=protect)
-        files[out / "photon_transfer.png"] = plot_series(result, title=ss.name)
+        files = {out / "noiseprofiles.json": lambda path, protect: write_camera_profile(
+            profile, path.parent, dng_template=dng, protect=protect), **files}
     return ctx.emit(Output(document, text, files, status=status))
+
+
+def _run_raw(args: argparse.Namespace, ctx: Context) -> int:
+    """Estimate each raw photo, combine the shots of an ISO, write the profile."""
+    paths = [Path(p) for p in args.inputs]
+    ctx.protect += paths + ([Path(args.dng)] if args.dng else [])
+    out = None if args.no_write else ctx.out_dir()
+    shots, cameras = [], set()
+    for path in ctx.bar(paths, total=len(paths), desc="profile"):
+        with about(path):
+            frame = read_raw(path)
+            iso = args.iso or frame.meta.get("iso")
+            if not iso:
+                msg = f"{path.name} records no ISO: pass --iso"
+                raise InvalidInputError(msg)
+            nlf = estimate_nlf(frame, rng=args.seed)
+        m = frame.meta  # a DNG may name the camera only as "<maker> <model>"
+        cam = m.get("camera", "").split(" ", 1) if not m.get("maker") else [m["maker"]]
+        cameras.add((cam[0] or None, m.get("model") or (cam[1] if len(cam) > 1 else None)))
+        shots.append((path.name, float(iso), nlf.fit, nlf.params["raw"]))
+    maker = args.maker or next(iter(cameras))[0]
+    model = args.model or next(iter(cameras))[1]
+    if not maker or not model or (len(cameras) > 1 and not (args.maker and args.model)):
+        msg = (f"the profile needs one camera's maker and model as darktable names them; the "
+               f"files give {sorted(str(c) for c in cameras)}: pass --maker and --model")
+        raise InvalidInputError(msg)
+    profile, per_iso = raw_profile(shots, maker=maker, model=model)
+    text = "\n\n".join(format_raw_table(r["combined"], title=f"{maker} {model}, ISO {iso}: "
+                                        f"{len(r['shots'])} raw photo(s)", disagree=r["disagree"])
+                       for iso, r in per_iso.items())
+    document = {"command": "profile", "inputs": [str(p) for p in paths], "iso": per_iso,
+                "profile": profile.to_dict()}
+    dng = args.dng or next((p for p in paths if p.suffix.lower() == ".dng"), None)
+    return _emit(ctx, args, profile, document, text, {}, dng, out)

@@ -20,6 +20,7 @@ import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from struct import error as struct_error
 from typing import Any
 
 import numpy as np
@@ -503,6 +504,7 @@ def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
         img = np.array(raw.raw_image_visible, copy=True)  # view valid only while open
         blacks = [float(b) for b in raw.black_level_per_channel]
         white = float(raw.white_level)
+        masked = _masked_pixels(raw.raw_image, raw.sizes)
     rows, cols = (img.shape[0] // 2) * 2, (img.shape[1] // 2) * 2
     data = np.stack([img[i:rows:2, j:cols:2] for i in range(2) for j in range(2)], axis=-1)
     names = number_repeated([desc[c] if c < len(desc) else f"C{c}" for c in sites])
@@ -513,8 +515,39 @@ def _read_raw(p: Path, *, raw_mode: str = "cfa", **_: Any) -> Frame:
         raise ReadError(msg)
     meta.update(channels=names, cfa_pattern="".join(n[0] for n in names), black_level=site_black,
                 white_level=white, bit_depth=int(np.ceil(np.log2(white + 1))), clip_low=0.0,
-                clip_high=white)
+                clip_high=white, **_camera(p))
+    if masked is not None and all(abs(m - b) < 0.05 * (white - b)
+                                  for m, b in zip(masked["mean"], site_black, strict=True)):
+        meta["masked"] = masked  # optically black: within 5 % of full scale of black
     return Frame(data, black, 1.0 / (white - black), meta)
+
+
+def _masked_pixels(full: np.ndarray, sz: Any) -> dict[str, list[float]] | None:
+    """Mean, variance and count per CFA site (visible-area parity) of the masked margins."""
+    mask = np.ones(full.shape, dtype=bool)
+    mask[sz.top_margin : sz.top_margin + sz.height, sz.left_margin : sz.left_margin + sz.width] = 0
+    r, c = np.nonzero(mask)
+    site, v = ((r - sz.top_margin) % 2) * 2 + (c - sz.left_margin) % 2, full[r, c].astype(float)
+    if r.size < 4000:
+        return None
+    return {"mean": [float(v[site == i].mean()) for i in range(4)],
+            "var": [float(v[site == i].var()) for i in range(4)],
+            "n": [int(np.sum(site == i)) for i in range(4)]}
+
+
+def _camera(p: Path) -> dict[str, str]:
+    """Maker, model (and a DNG's UniqueCameraModel) from a TIFF-based raw's IFD0, best effort."""
+    from PIL import TiffImagePlugin
+
+    try:
+        with p.open("rb") as fh:
+            ifd = TiffImagePlugin.ImageFileDirectory_v2(fh.read(8))
+            fh.seek(ifd.next)
+            ifd.load(fh)
+    except (OSError, ValueError, SyntaxError, KeyError, struct_error):
+        return {}
+    return {k: str(ifd[t]).strip("\x00 ") for k, t in (("maker", 271), ("model", 272),
+                                                       ("camera", 50708)) if str(ifd.get(t, ""))}
 
 
 def _read_fits(p: Path, *, bit_depth: int | None = None, raw_mode: str = "cfa",

@@ -36,6 +36,7 @@ from camnoise.single.extrapolate import MapResult, fit_map
 from camnoise.single.mapfit import MapFit, single_threaded_blas
 from camnoise.single.options import EstimateOptions
 from camnoise.single.processed import ProcessedNoise, processed_noise
+from camnoise.single.raw import estimate_raw, is_raw
 from camnoise.single.segment import BlockSamples, extract
 
 __all__ = ["estimate_nlf"]
@@ -70,6 +71,12 @@ def estimate_nlf(
         Float in [0, 1], or uint8/uint16 scaled by the dtype's maximum; RGB
         order; at least 32×32 pixels.  A :class:`camnoise.io.Frame` is read
         through its ``array`` (normalized by its bit depth or white level).
+        Raw CFA Frames (``read_raw(mode="cfa")``), and any linear sensor data
+        with ``options.noise_model="poisson-gaussian"``, are fitted with
+        σ² = a·x + b + (p·x)² per colour instead of the PCA prior
+        (:func:`camnoise.single.raw.estimate_raw`; method
+        ``"poisson-gaussian"``, a, b, p and their intervals in
+        ``params["raw"]``).
     rng : int, Generator or None
         Only used to pick tiles when the image exceeds ``options.max_pixels``;
         the result is otherwise deterministic.
@@ -124,6 +131,8 @@ def estimate_nlf(
     True
     """
     o = EstimateOptions() if options is None else options
+    if is_raw(image, o):
+        return estimate_raw(image, options=o, rng=as_rng(rng))
     if isinstance(image, Frame):
         image = image.array
     p = load_prior() if prior is None else prior

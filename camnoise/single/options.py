@@ -22,6 +22,7 @@ __all__ = [
     "ENVELOPES",
     "EXTRAPOLATIONS",
     "LIKELIHOODS",
+    "NOISE_MODELS",
     "TILE",
     "EstimateOptions",
     "check_block_sizes",
@@ -35,6 +36,8 @@ LIKELIHOODS = ("mixture", "liu2006")
 """Envelope likelihoods (:data:`camnoise.single.mapfit.LIKELIHOOD_METHODS`)."""
 EXTRAPOLATIONS = ("local", "prior")
 """Ways past the data (:data:`camnoise.single.extrapolate.EXTRAPOLATION_METHODS`)."""
+NOISE_MODELS = ("auto", "pca-prior", "poisson-gaussian")
+"""What σ(I) may look like: developed images (the PCA prior) or linear sensor data."""
 
 DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
 """Block sides in pixels (chosen on BSDS500 train images)."""
@@ -175,6 +178,10 @@ class EstimateOptions:
         (:mod:`camnoise.single.examine`): stop once σ moved by at most this
         relative amount between two rounds; None takes ``max_pixels`` of tiles
         in one go.
+    noise_model : {"auto", "pca-prior", "poisson-gaussian"}
+        ``"pca-prior"``: a developed image (the paper's prior); ``"poisson-gaussian"``:
+        linear sensor data before demosaicing, σ² = a·x + b + (p·x)² per colour
+        (:mod:`camnoise.single.raw`); ``"auto"``: the latter for raw CFA Frames.
 
     Raises
     ------
@@ -204,8 +211,10 @@ class EstimateOptions:
     rgb_similarity: tuple[float, float] = (1e5, 1e2)
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
+    noise_model: str = "auto"
 
     def __post_init__(self) -> None:
+        check_choice("noise_model", self.noise_model, NOISE_MODELS)
         check_choice("envelope", self.envelope, ENVELOPES)
         check_choice("likelihood", self.likelihood, LIKELIHOODS)
         check_choice("extrapolation", self.extrapolation, EXTRAPOLATIONS)

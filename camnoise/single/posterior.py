@@ -35,6 +35,7 @@ from camnoise.single.estimate import estimate_nlf
 from camnoise.single.mapfit import MapFit, MAPProblem, as_rows, single_threaded_blas
 from camnoise.single.options import EstimateOptions
 from camnoise.single.processed import ratio_of
+from camnoise.single.raw import RawFit, sample_raw_posterior
 from camnoise.single.sampler import Target, curvature_scale, run_chain
 
 __all__ = [
@@ -256,6 +257,9 @@ def sample_posterior(
     map_nlf = _estimate_of(estimate_or_image, gen, prior, options)
     bits = sopts.bit_depth if sopts.bit_depth is not None else _input_bits(estimate_or_image)
     t_map = time.perf_counter() - t0
+    if isinstance(map_nlf.fit, RawFit):
+        return sample_raw_posterior(map_nlf, credibility=float(credibility), rng=gen,
+                                    sampler=sopts, progress=progress)
     with single_threaded_blas():
         target = _target(map_nlf, sopts.model_error, sopts.error_correlation)
         model, band_info = bands.band_model(
@@ -289,7 +293,7 @@ def _estimate_of(
 ) -> NLF:
     """Return the estimate whose fit is sampled: ``x`` itself, or the fit of the image ``x``."""
     if isinstance(x, NLF):
-        if x.fit is None or not isinstance(x.fit, MapFit):
+        if x.fit is None or not isinstance(x.fit, MapFit | RawFit):
             msg = (
                 "this NLF carries no MAP fit (NLF.fit is None: it was read back from JSON, or "
                 "it is not a single-image estimate); pass the image instead, e.g. "
@@ -309,8 +313,7 @@ def _estimate_of(
             "texture test and dark-end correction work on the image, not on NoiseSamples"
         )
         raise InvalidInputError(msg)
-    return estimate_nlf(x.array if isinstance(x, Frame) else x, rng=rng, prior=prior,
-                        options=options)
+    return estimate_nlf(x, rng=rng, prior=prior, options=options)
 
 
 def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Target:
