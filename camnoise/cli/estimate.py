@@ -60,10 +60,8 @@ def method_of(args: argparse.Namespace) -> Method:
         msg = f"--components applies to --method {DEFAULT_METHOD} only, not {args.method!r}"
         raise InvalidInputError(msg)
     get_estimator(args.method)
-    kw: dict[str, Any] = {} if args.components is None else {"components": args.components}
-    if args.raw_mode == "cfa":
-        kw["noise_model"] = "poisson-gaussian"
-    return Method(args.method, EstimateOptions(**kw) if kw else None)
+    options = None if args.components is None else EstimateOptions(components=args.components)
+    return Method(args.method, options)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,6 +86,9 @@ class _Estimate:
 def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``camnoise estimate`` (and ``posterior``, with ``args.uncertainty``)."""
     method = method_of(args)
+    if args.raw_mode == "cfa":
+        method = Method(method.name, dataclasses.replace(method.options or EstimateOptions(),
+                                                         noise_model="poisson-gaussian"))
     paths = expand_images(args.images)
     ctx.protect += paths
     stems = unique_stems(paths)

@@ -71,7 +71,7 @@ class RawFit:
     def abp(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return a, b, p, each (n, C), of parameters X (n, 3C)."""
         X = np.atleast_2d(X)
-        return (np.exp(X[:, 0::3]), X[:, 1::3] * self.b_scale,
+        return (np.exp(np.clip(X[:, 0::3], -60, 5)), X[:, 1::3] * self.b_scale,
                 np.sqrt(np.maximum(X[:, 2::3], 0.0)) * PRNU_SCALE)
 
     def _variances(self, X: np.ndarray) -> list[np.ndarray]:
@@ -144,11 +144,12 @@ def _derivatives(fit: RawFit, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rows += [x + s * E[i] + t * E[j] for i, j in pairs for s in (1, -1) for t in (1, -1)]
     f = fit.objective(np.array(rows))
     f0, fp, fm = f[0], f[1 : d + 1], f[d + 1 : 2 * d + 1]
-    g = (fp - fm) / (2 * _H)
-    H = np.diag((fp - 2 * f0 + fm) / _H**2)
-    for n, (i, j) in enumerate(pairs):
-        q = f[2 * d + 1 + 4 * n : 2 * d + 5 + 4 * n]
-        H[i, j] = H[j, i] = (q[0] - q[1] - q[2] + q[3]) / (4 * _H * _H)
+    with np.errstate(invalid="ignore"):  # inf - inf outside the feasible set: masked below
+        g = (fp - fm) / (2 * _H)
+        H = np.diag((fp - 2 * f0 + fm) / _H**2)
+        for n, (i, j) in enumerate(pairs):
+            q = f[2 * d + 1 + 4 * n : 2 * d + 5 + 4 * n]
+            H[i, j] = H[j, i] = (q[0] - q[1] - q[2] + q[3]) / (4 * _H * _H)
     bad = ~np.isfinite(H)
     return np.where(np.isfinite(g), g, 0.0), np.where(bad, 0.0, H) + np.diag(bad.any(1) * 1e6)
 

@@ -525,9 +525,9 @@ def test_stack_json_reference_type_is_checked(docs, capsys, tmp_path):
     assert isinstance(st, StackNLF)
 
 
-@pytest.mark.parametrize("command", ["estimate", "posterior", "repeatability", "denoise"])
-def test_raw_cfa_mode_is_not_offered_to_single_image_commands(capsys, command, tmp_path):
-    # The single-image estimator takes developed RGB; `--raw-mode cfa` always failed there.
+@pytest.mark.parametrize("command", ["repeatability", "denoise"])
+def test_raw_cfa_mode_is_not_offered_to_developed_image_commands(capsys, command, tmp_path):
+    # These take developed RGB; estimate and posterior fit the sensor model with it.
     code, _, err = run(capsys, command, str(tmp_path / "a.dng"), "--raw-mode", "cfa")
     assert code == 2
     assert "--raw-mode" in err

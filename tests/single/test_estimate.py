@@ -191,7 +191,7 @@ def test_every_envelope_option_has_its_method():
     from camnoise.single.options import ENVELOPES
 
     assert tuple(ENVELOPE_METHODS) == ENVELOPES
-    assert len(dataclasses.fields(EstimateOptions)) <= 14
+    assert len(dataclasses.fields(EstimateOptions)) <= 15  # 15th: noise_model (raw data)
 
 
 def test_options_are_frozen_and_round_trip():
