@@ -60,7 +60,9 @@ def test_raw_mode_cfa_fits_the_sensor_model(tmp_path, command):
     assert v["a"] == pytest.approx(a, rel=0.05)
     assert v["a_interval"][0] < a < v["a_interval"][1]
     code, text, _ = run(command, str(tmp_path / "frame.png"), "--raw-mode", "cfa", "--no-write")
-    assert code == 0 and "sensor noise profile" in text and "blocks" in text
+    assert code == 0
+    assert "sensor noise profile" in text
+    assert "blocks" in text
     # the default still develops: the PCA prior's estimate of the picture
     code, out, _ = run("estimate", str(tmp_path / "frame.png"), "--json", "--no-write")
     assert json.loads(out)["result"]["method"] == "liu2006"
@@ -82,7 +84,8 @@ def test_profile_of_raw_shots_combines_and_names_the_odd_one():
     assert comb["a"] == pytest.approx(1e-4, rel=0.03)
     assert np.diff(comb["a_interval"]) < np.diff(own["a_interval"])
     entry = profile.darktable_document()["noiseprofiles"][0]["models"][0]["profiles"][0]
-    assert entry["iso"] == 400 and len(entry["a"]) == 3
+    assert entry["iso"] == 400
+    assert len(entry["a"]) == 3
 
 
 @needs_consumers
@@ -92,7 +95,8 @@ def test_profile_from_one_dng_is_read_by_darktable_and_exiftool(shared_data, tmp
                          str(tmp_path))
     assert code == 0, err
     doc = json.loads(out)
-    assert doc["darktable"]["ok"] and doc["darktable"]["n_profiles"] == 1
+    assert doc["darktable"]["ok"]
+    assert doc["darktable"]["n_profiles"] == 1
     raw = doc["iso"]["400"]["combined"]["colours"]
     tag = read_dng_noise_profile(tmp_path / "Blackmagic.iso400.dng")
     assert tag == pytest.approx([v for c in "RGB" for v in (raw[c]["a"], max(raw[c]["b"], 0))],
@@ -103,7 +107,8 @@ def test_profile_from_one_dng_is_read_by_darktable_and_exiftool(shared_data, tmp
 
 def test_profile_needs_an_iso(shared_data, tmp_path):
     code, _, err = run("profile", str(shared_data / "raw" / "Blackmagic.dng"), "--no-write")
-    assert code == 1 and "pass --iso" in err
+    assert code == 1
+    assert "pass --iso" in err
 
 
 def test_masked_margins_per_site():
@@ -111,6 +116,7 @@ def test_masked_margins_per_site():
     full = np.zeros((40, 600), dtype=np.uint16)
     full[:, :100] = np.tile([[10, 20], [30, 40]], (20, 50))  # 100 masked columns, 2x2 sites
     m = _masked_pixels(full, Sizes(0, 100, 40, 500))
-    assert m["mean"] == [10.0, 20.0, 30.0, 40.0] and m["n"] == [1000] * 4
+    assert m["mean"] == [10.0, 20.0, 30.0, 40.0]
+    assert m["n"] == [1000] * 4
     assert m["var"] == [0.0] * 4
     assert _masked_pixels(full, Sizes(0, 0, 40, 600)) is None

@@ -1,4 +1,4 @@
-"""Single raw photo → σ²(x) = a·x + b (+ (p·x)²) per colour, against synthetic raws of known noise."""
+"""Single raw photo → σ²(x) = a·x + b (+ (p·x)²) per colour, against known synthetic noise."""
 
 from __future__ import annotations
 
@@ -34,12 +34,14 @@ def test_recovers_a_and_b_of_a_known_camera(sqrt_a, sqrt_b, bits):
     r = make_raw(scene(), sqrt_a=sqrt_a, sqrt_b=sqrt_b, bits=bits, exposure=0.8, rng=3)
     nlf = camnoise.estimate_nlf(r.frame)  # a CFA Frame goes the Poisson–Gaussian way itself
     assert nlf.method == "poisson-gaussian"
-    assert nlf.channels == ("R", "G1", "G2", "B") and nlf.sigma.shape == (4, 256)
+    assert nlf.channels == ("R", "G1", "G2", "B")
+    assert nlf.sigma.shape == (4, 256)
     fs = 2**bits - 1 - {12: 256, 14: 1024}[bits]
     for v in colours(nlf).values():
         assert v["a"] == pytest.approx(r.a, rel=0.05)
         # b within 15 %, or 0.3 DN in σ at black
-        assert abs(v["b"] / r.b - 1) < 0.15 or abs(np.sqrt(max(v["b"], 0)) - np.sqrt(r.b)) * fs < 0.3
+        dn = abs(np.sqrt(max(v["b"], 0)) - np.sqrt(r.b)) * fs
+        assert abs(v["b"] / r.b - 1) < 0.15 or dn < 0.3
         assert v["a_interval"][0] < v["a"] < v["a_interval"][1]
     # the curve is σ of the model on the grid, G1 and G2 one colour
     g = nlf.intensity[128]
@@ -132,7 +134,8 @@ def test_posterior_bands_and_intervals():
     assert raw["interval_method"] == "posterior"
     for v in raw["colours"].values():
         assert v["a_interval"][0] < r.a < v["a_interval"][1]
-    assert np.all(post.lower <= post.median) and np.all(post.median <= post.upper)
+    assert np.all(post.lower <= post.median)
+    assert np.all(post.median <= post.upper)
     again = camnoise.sample_posterior(camnoise.estimate_nlf(r.frame, rng=1), rng=1)
     np.testing.assert_array_equal(again.upper, camnoise.sample_posterior(
         camnoise.estimate_nlf(r.frame, rng=1), rng=1).upper)
@@ -144,7 +147,8 @@ def test_combined_shots_tighten_the_interval():
     one = camnoise.estimate_nlf(make_raw(scene(), sqrt_a=0.01, sqrt_b=0.0003, bits=12,
                                          rng=20).frame)
     fit, summ = combine_fits(fits)
-    assert fit.shots == 3 and summ["shots"] == 3
+    assert fit.shots == 3
+    assert summ["shots"] == 3
     for c, v in summ["colours"].items():
         assert v["a"] == pytest.approx(1e-4, rel=0.03)
         assert np.diff(v["a_interval"]) < np.diff(colours(one)[c]["a_interval"])
