@@ -57,7 +57,7 @@ def build_problem(
         mean=centre, basis=basis, n_channels=n_channels,
         env_channel=envelope.channel, env_intensity=envelope.intensity,
         env_sigma=envelope.sigma, env_k=envelope.k, likelihood=o.likelihood,
-        rgb_similarity=o.rgb_similarity, A=A, b=b, prior_weight=float(prior_weight),
+        rgb_similarity=o.similarity(), A=A, b=b, prior_weight=float(prior_weight),
     )
 
 
