@@ -36,6 +36,9 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     p.add_argument("--keep-draws", action="store_true",
                    help="with credible bands: also write the posterior draws to "
                         "<image>.draws.npz (the JSON holds the bands, not the draws)")
+    p.add_argument("--keep-samples", action="store_true",
+                   help="also write the noise samples to <image>.samples.npz (the JSON holds "
+                        "the curve, its band and diagnostics, not the samples)")
     p.add_argument("--csv", action="store_true",
                    help="also write the summary table (one row per image) as CSV")
 
@@ -92,7 +95,8 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     if out is not None:
         ctx.plan([out / f"{stem}.{kind}" for stem in stems for kind in
                   ("nlf.json", "nlf.png", "samples.png",
-                   *(("draws.npz",) if args.uncertainty and args.keep_draws else ()))]
+                   *(("draws.npz",) if args.uncertainty and args.keep_draws else ()),
+                   *(("samples.npz",) if args.keep_samples else ()))]
                  + [out / f"{name}.report.html"]
                  + ([out / f"{name}.summary.csv"] if args.csv else []))
     done: list[_Estimate] = []
@@ -129,6 +133,13 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     return ctx.emit(output)
 
 
+def _without_samples(result: NLF | PosteriorNLF) -> NLF | PosteriorNLF:
+    """Return the result without its noise samples (the estimate's, or the posterior's MAP's)."""
+    if isinstance(result, PosteriorNLF):
+        return dataclasses.replace(result, map=dataclasses.replace(result.map, samples=None))
+    return dataclasses.replace(result, samples=None)
+
+
 def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | None,
             args: argparse.Namespace, ctx: Context) -> Output:
     """Tables, JSON documents, plots, draws and the HTML report of the estimates."""
@@ -139,13 +150,18 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
         sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
                                     name=e.path.name, rows=args.rows, figures=out is not None)
         texts.append(sec.table)
-        saved, extra = e.result, {}
-        if isinstance(e.result, PosteriorNLF) and e.result.draws is not None:
-            # The draws go to a compact side file; the JSON keeps the bands.
-            saved = dataclasses.replace(e.result, draws=None)
+        # The samples and draws go to compact side files on request; the JSON keeps the
+        # curve, the bands and the diagnostics.
+        saved, extra = _without_samples(e.result), {}
+        draws = e.result.draws if isinstance(e.result, PosteriorNLF) else None
+        if isinstance(saved, PosteriorNLF) and draws is not None:
+            saved = dataclasses.replace(saved, draws=None)
             if out is not None:
-                files[out / f"{e.stem}.draws.npz"] = report.encode_draws(e.result.draws)
+                files[out / f"{e.stem}.draws.npz"] = report.encode_draws(draws)
                 extra["draws_file"] = f"{e.stem}.draws.npz"
+        if args.keep_samples and out is not None and nlf.samples is not None:
+            files[out / f"{e.stem}.samples.npz"] = report.encode_samples(nlf.samples)
+            extra["samples_file"] = f"{e.stem}.samples.npz"
         results.append({"input": str(e.path), "result": saved})
         if out is None:
             continue

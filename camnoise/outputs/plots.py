@@ -28,6 +28,10 @@ _CHANNEL_COLOURS = {"R": "#d62728", "G": "#2ca02c", "G1": "#2ca02c", "G2": "#17b
                     "L": "#333333"}
 
 
+_MAX_SCATTER = 1500
+"""Samples drawn per channel by :func:`plot_samples`."""
+
+
 def _colour(name: str, i: int) -> str:
     return _CHANNEL_COLOURS.get(name, f"C{i % 10}")
 
@@ -50,10 +54,11 @@ def _style_axis(ax: Any, title: str) -> None:
 
 
 def _fig_bytes(fig: Any, path: PathLike | None, protect: Sequence[PathLike]) -> bytes:
+    # One draw: fixed margins (_margins) instead of bbox_inches="tight", which draws twice.
     plt = _pyplot()
     buf = io.BytesIO()
     try:
-        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+        fig.savefig(buf, format="png", dpi=100)
     finally:
         plt.close(fig)
     data = buf.getvalue()
@@ -62,14 +67,23 @@ def _fig_bytes(fig: Any, path: PathLike | None, protect: Sequence[PathLike]) -> 
     return data
 
 
+def _margins(fig: Any, title: str | None) -> None:
+    """Set fixed margins in inches (room for tick labels, axis titles and the figure's title)."""
+    w, h = fig.get_size_inches()
+    top = 0.35 + (0.3 if title else 0.0)
+    fig.subplots_adjust(left=0.75 / w, right=1 - 0.15 / w, bottom=0.5 / h, top=1 - top / h,
+                        wspace=0.15, hspace=0.45)
+    if title:
+        fig.suptitle(title, y=1 - 0.08 / h, va="top")
+
+
 def _subplots(n: int, *, title: str | None) -> tuple[Any, list[Any]]:
     plt = _pyplot()
     cols = min(n, 4)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False,
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows + 0.6), squeeze=False,
                              sharey=True)
-    if title:
-        fig.suptitle(title, y=1.02)
+    _margins(fig, title)
     flat = list(axes.ravel())
     for ax in flat[n:]:
         ax.set_visible(False)
@@ -172,7 +186,10 @@ def plot_samples(nlf: NLF, *, path: PathLike | None = None, title: str | None = 
         col = _colour(name, c)
         m = s.channel == c
         I, sg = s.intensity[m], s.sigma[m]
-        ax.scatter(I, sg, s=4, color=col, alpha=0.25, lw=0, label=f"samples ({m.sum()})")
+        # a subsample of evenly spaced samples is drawn (the envelope uses them all)
+        few = np.linspace(0, I.size - 1, min(I.size, _MAX_SCATTER)).astype(np.int64)
+        ax.scatter(I[few], sg[few], s=4, color=col, alpha=0.25, lw=0, rasterized=True,
+                   label=f"samples ({m.sum()})")
         if I.size:
             idx = np.clip(np.searchsorted(edges, I, side="right") - 1, 0, envelope_bins - 1)
             env = np.full(envelope_bins, np.nan)
@@ -296,9 +313,9 @@ def plot_emva(emva: Any, *, path: PathLike | None = None, title: str | None = No
     irradiance (photons per pixel), with the shot-noise limit √(η μ_p).
     """
     plt = _pyplot()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.5, 3.9))
-    if title:
-        fig.suptitle(title, y=1.02)
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.5, 4.5))
+    _margins(fig, title)
+    fig.subplots_adjust(left=0.09, right=0.98)  # labels on both panels
     mu = np.asarray(emva.mean) - np.asarray(emva.dark_mean)
     var = np.asarray(emva.var) - np.asarray(emva.dark_var)
     a, b = (int(v) for v in emva.fit_range)

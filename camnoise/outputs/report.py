@@ -26,7 +26,7 @@ from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
 from camnoise._version import __version__
 from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import NLF, RESULT_TYPES, PosteriorNLF, StackNLF, jsonable
+from camnoise.nlf import NLF, RESULT_TYPES, NoiseSamples, PosteriorNLF, StackNLF, jsonable
 from camnoise.outputs.compare import Comparison
 from camnoise.outputs.html import Figure, Section, render_html
 from camnoise.outputs.plots import (
@@ -47,8 +47,9 @@ from camnoise.outputs.tables import (
 )
 
 __all__ = [
-    "REPORT_SCHEMA", "Figure", "Section", "document_sections", "encode_draws", "encode_image",
-    "encode_png", "file_sha256", "format_comparison", "format_nlf_table", "format_repeatability",
+    "REPORT_SCHEMA", "Figure", "Section", "decode_samples", "document_sections", "encode_draws",
+    "encode_image", "encode_png", "encode_samples", "file_sha256", "format_comparison",
+    "format_nlf_table", "format_repeatability",
     "format_stack_table", "image_format", "input_record", "load_result", "load_results",
     "make_document", "plot_comparison", "plot_emva", "plot_nlf", "plot_repeatability",
     "plot_samples", "plot_stack_vs_single", "render_html", "result_section", "valid_ranges",
@@ -160,6 +161,37 @@ def encode_draws(draws: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.savez_compressed(buf, draws=np.asarray(draws, dtype=np.float32))
     return buf.getvalue()
+
+
+def encode_samples(samples: NoiseSamples) -> bytes:
+    """Noise samples as compressed ``.npz`` bytes (float32 values, int8 channels).
+
+    The JSON of an estimate leaves them out (``docs/cli-outputs.md``);
+    :func:`decode_samples` reads them back.
+    """
+    buf = io.BytesIO()
+    f4 = np.float32
+    np.savez_compressed(
+        buf, intensity=samples.intensity.astype(f4), sigma=samples.sigma.astype(f4),
+        count=samples.count.astype(f4), channel=samples.channel.astype(np.int8),
+        k_eff=samples.k_eff.astype(f4), channels=np.array(samples.channels),
+        image_shape=np.array(samples.image_shape, dtype=np.int64))
+    return buf.getvalue()
+
+
+def decode_samples(path: PathLike) -> NoiseSamples:
+    """Read the noise samples :func:`encode_samples` wrote (:class:`ReadError` if unreadable)."""
+    try:
+        with np.load(path) as z:
+            f8 = {k: np.asarray(z[k], np.float64) for k in ("intensity", "sigma", "count",
+                                                             "k_eff")}
+            return NoiseSamples(
+                f8["intensity"], f8["sigma"], f8["count"], np.asarray(z["channel"], np.int64),
+                f8["k_eff"], channels=tuple(str(c) for c in z["channels"]),
+                image_shape=tuple(int(v) for v in z["image_shape"]))
+    except (OSError, ValueError, KeyError) as exc:
+        msg = f"cannot read the noise samples of {path}: {exc}"
+        raise ReadError(msg) from None
 
 
 #: Output image formats by file suffix: (format name, OpenCV extension, bit depths).
@@ -278,13 +310,7 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
             items = [(str(r.get("input", f"#{i}")), build(r.get("result", r)))
                      if isinstance(r, dict) else (f"#{i}", r) for i, r in enumerate(res)]
         else:
-            one = build(res)
-            side = data.get("draws_file")
-            if isinstance(one, PosteriorNLF) and isinstance(side, str) and (
-                    p.parent / side).is_file():
-                with np.load(p.parent / side) as z:
-                    one = dataclasses.replace(one, draws=np.asarray(z["draws"], np.float64))
-            items = [(p.name, one)]
+            items = [(p.name, _with_side_files(build(res), data, p.parent))]
         return str(data.get("kind")), items, extra
     if "stack" in extra:  # a session's results/nlf.json
         return "session", [(p.name, extra.pop("stack"))], extra
@@ -297,12 +323,30 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
     raise InvalidInputError(msg)
 
 
+def _with_side_files(one: Any, data: dict[str, Any], folder: Path) -> Any:
+    """Return ``one`` with the draws and noise samples of the document's side files, if any."""
+    side = data.get("draws_file")
+    if isinstance(one, PosteriorNLF) and isinstance(side, str) and (folder / side).is_file():
+        with np.load(folder / side) as z:
+            one = dataclasses.replace(one, draws=np.asarray(z["draws"], np.float64))
+    side = data.get("samples_file")
+    if isinstance(one, NLF | PosteriorNLF) and isinstance(side, str) and (
+            folder / side).is_file():
+        samples = decode_samples(folder / side)
+        if isinstance(one, PosteriorNLF):
+            one = dataclasses.replace(one, map=dataclasses.replace(one.map, samples=samples))
+        else:
+            one = dataclasses.replace(one, samples=samples)
+    return one
+
+
 def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
     """Load the NLF, StackNLF or PosteriorNLF of a JSON file camnoise wrote.
 
     A report document gives its result (the first of a batch), a session's
     ``results/nlf.json`` its stack, a bare ``to_dict`` file itself; a
-    posterior gets back the draws of its ``.draws.npz`` side file.
+    posterior gets back the draws of its ``.draws.npz`` side file, an estimate its noise
+    samples from ``.samples.npz``.
 
     Raises
     ------

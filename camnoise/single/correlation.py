@@ -24,7 +24,13 @@ from scipy.fft import irfft2, next_fast_len, rfft2
 from scipy.special import gammaincinv
 
 from camnoise.single.blocks import BlockFits
-from camnoise.single.finescale import MIN_FINE_GAIN, fine_gain, less_shared, patch_fine_ratio
+from camnoise.single.finescale import (
+    MIN_FINE_GAIN,
+    convolve_full,
+    fine_gain,
+    less_shared,
+    patch_fine_ratio,
+)
 
 __all__ = [
     "WT_CORR_MIN", "WT_CORR_PATCH", "WT_MIN_PATCHES", "WT_QUANTILE", "Correlation",
@@ -202,8 +208,6 @@ def quadratic_stats(kernels: list[np.ndarray], rho: np.ndarray) -> tuple[float, 
     ``mean = Σ_i c_ii(0)``, ``var = 2 Σ_ij Σ_u c_ij(u)²`` (``c_ij`` the outputs'
     cross-covariance): a patch of n pixels sums to mean ``n·mean``, variance ≈ ``n·var``.
     """
-    from scipy.signal import convolve2d, correlate2d
-
     size = max(max(k.shape) for k in kernels)
     ks = []
     for k in kernels:
@@ -213,7 +217,7 @@ def quadratic_stats(kernels: list[np.ndarray], rho: np.ndarray) -> tuple[float, 
     cs = {}
     for i, a in enumerate(ks):
         for j in range(i, len(ks)):
-            cs[(i, j)] = convolve2d(correlate2d(a, ks[j], mode="full"), rho, mode="full")
+            cs[(i, j)] = convolve_full(convolve_full(a, ks[j][::-1, ::-1]), rho)
     centre = tuple(v // 2 for v in cs[(0, 0)].shape)
     mean = float(sum(cs[(i, i)][centre] for i in range(len(ks))))
     var = 0.0

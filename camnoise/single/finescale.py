@@ -24,7 +24,7 @@ from camnoise.single.texture import subtract_texture
 
 __all__ = [
     "FINE_KERNEL", "FINE_SCALES", "FINE_SWITCH_Z", "MIN_FINE_GAIN", "FineChannel",
-    "fine_block_sums", "fine_gain", "fine_moments", "fine_replace", "fine_sums",
+    "convolve_full", "fine_block_sums", "fine_gain", "fine_moments", "fine_replace", "fine_sums",
     "less_rounding", "less_shared", "patch_fine_ratio", "quantization_variance",
 ]
 
@@ -46,10 +46,22 @@ standard errors."""
 _GRID_8BIT = 255.0
 
 
-def _autocorr(k: np.ndarray) -> np.ndarray:
-    from scipy.signal import correlate2d
+def convolve_full(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Return the full 2-D convolution of two small arrays (``scipy.signal.convolve2d``'s).
 
-    return correlate2d(k, k, mode="full")
+    A sum of shifted copies of ``a``, one per element of ``b``: for the kernels and lag
+    windows here (≤ 9×9) cheaper than importing scipy.signal (0.5–0.8 s).
+    """
+    (ha, wa), (hb, wb) = a.shape, b.shape
+    out = np.zeros((ha + hb - 1, wa + wb - 1))
+    for (i, j), v in np.ndenumerate(b):
+        if v != 0.0:
+            out[i: i + ha, j: j + wa] += v * a
+    return out
+
+
+def _autocorr(k: np.ndarray) -> np.ndarray:
+    return convolve_full(k, k[::-1, ::-1])
 
 
 def _kernel(scale: int) -> np.ndarray:
@@ -66,8 +78,6 @@ def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
     ``G = Σ_u A(u) ρ(u)`` and area2 is ``Σ ρ_y(u)²`` of the output's correlation
     ``ρ_y = (A ∗ ρ) / G``.
     """
-    from scipy.signal import convolve2d
-
     A = _autocorr(_kernel(scale))  # (4s + 1)², centre 1
     h = A.shape[0] // 2
     L = rho.shape[0] // 2
@@ -76,7 +86,7 @@ def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
     G = float(np.sum(a_in * rho[L - w: L + w + 1, L - w: L + w + 1]))
     if G <= 0:
         return 0.0, float("inf")
-    ry = convolve2d(A, rho, mode="full") / G
+    ry = convolve_full(A, rho) / G
     return G, float(np.sum(ry**2))
 
 

@@ -405,9 +405,6 @@ class MAPProblem:
         return out
 
     def _solve(self, maxiter: int, ftol: float, fallback: bool, newton: bool) -> dict[str, Any]:
-        from scipy.optimize import minimize
-
-        A_full, b_full = self.constraint_matrix()
         start = self.initial()
         how = "least-squares"
         if newton:  # usually no constraint is active at the optimum
@@ -420,6 +417,9 @@ class MAPProblem:
                     "n_evals": nfev, "n_constraints_used": 0, "max_violation": 0.0,
                     "start": how, "method": "newton",
                 }
+        from scipy.optimize import minimize  # 0.15 s to import: only when a constraint binds
+
+        A_full, b_full = self.constraint_matrix()
         out = self._slsqp(self._feasible_start(start, A_full, b_full), A_full, b_full, maxiter,
                           ftol)
         if fallback and (not out["success"] or out["n_evals"] <= 3):

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from camnoise.errors import EstimationError
 
@@ -397,4 +396,6 @@ def _progress_bar(progress: bool, total: int) -> Any:
     """Return a tqdm bar on stderr, or None when disabled."""
     if not progress:
         return None
+    from tqdm.auto import tqdm  # with asyncio, 50 ms to import: only for a bar
+
     return tqdm(total=total, desc="posterior", unit="step", file=sys.stderr, leave=False)

@@ -323,6 +323,32 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
 
 
 @pytest.mark.slow
+def test_estimate_json_leaves_the_samples_to_a_side_file_on_request(simulated, capsys, tmp_path):
+    from camnoise import estimate_nlf, read_image
+    from camnoise.single.options import EstimateOptions
+
+    noisy = simulated / "scene.noisy.000.png"
+    argv = ["estimate", str(noisy), "--out", str(tmp_path), "--components", "5"]
+    assert run(capsys, *argv)[0] == 0
+    doc = json.loads((tmp_path / "scene.noisy.000.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    assert "samples_file" not in doc
+    assert not list(tmp_path.glob("*.npz"))
+    assert report.load_result(tmp_path / "scene.noisy.000.nlf.json").samples is None
+    assert run(capsys, *argv, "--keep-samples")[0] == 0
+    doc = json.loads((tmp_path / "scene.noisy.000.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    assert doc["samples_file"] == "scene.noisy.000.samples.npz"
+    got = report.load_result(tmp_path / "scene.noisy.000.nlf.json").samples
+    want = estimate_nlf(read_image(noisy).array, rng=0,
+                        options=EstimateOptions(components=5)).samples
+    assert (got.channels, got.image_shape) == (want.channels, want.image_shape)
+    np.testing.assert_array_equal(got.channel, want.channel)
+    for name in ("intensity", "sigma", "count", "k_eff"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-7)
+
+
+@pytest.mark.slow
 def test_repeatability_same_camera_vs_other_camera(tmp_path, capsys):
     from camnoise.model import simulate
 
