@@ -436,7 +436,7 @@ class StackNLF(FrozenResult):
 
 @dataclass(frozen=True, eq=False)
 class PosteriorNLF(FrozenResult):
-    """Posterior over NLFs sampled with emcee: median and credible band per bin.
+    """Posterior over NLFs sampled by ensemble MCMC: median and credible band per bin.
 
     Attributes
     ----------

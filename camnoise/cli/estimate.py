@@ -28,7 +28,7 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or directories")
     if name == "estimate":
         p.add_argument("--uncertainty", action="store_true",
-                       help="also sample the posterior (emcee) for credible bands")
+                       help="also sample the posterior (MCMC) for credible bands")
     else:
         p.set_defaults(uncertainty=True)
     p.add_argument("--credibility", type=fraction, default=0.9,

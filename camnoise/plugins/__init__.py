@@ -82,7 +82,8 @@ def _dng(result: Any, path: Path, /, *, protect: Any = (), maker: Any = None, mo
 #: The built-in estimators by name; estimator plugins add to them or replace one.
 ESTIMATORS: dict[str, Builtin] = {
     "liu2006": Builtin(
-        _liu2006, "Liu et al. (CVPR 2006) single-image MAP under a PCA prior; posterior by emcee",
+        _liu2006,
+        "Liu et al. (CVPR 2006) single-image MAP under a PCA prior; posterior by ensemble MCMC",
         posterior=_liu2006_posterior),
 }
 #: The built-in exporters by name; exporter plugins add to them or replace one.

@@ -1,7 +1,7 @@
 """The MAP problem of Liu et al. 2006, §4.2–4.3 (eqs. 9–13), and the fit it yields.
 
 :class:`MAPProblem` evaluates the envelope likelihood, the prior and the linear
-constraints vectorised over rows of parameters (as ``emcee`` wants) and minimises the
+constraints vectorised over rows of parameters (as the sampler wants) and minimises the
 objective (Newton, SLSQP when a constraint binds); :class:`MapFit` is the problem as
 solved with its solution, what the posterior samples.  Whitened parameters: channel
 c's curve is ``τ_c = τ̄ + B z_c``, ``B = W diag(sqrt(v))``, so the prior term of

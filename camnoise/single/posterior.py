@@ -29,18 +29,18 @@ from camnoise._typing import RNGLike
 from camnoise._validate import as_rng, check_positive
 from camnoise.errors import CamnoiseWarning, EstimationError, InvalidInputError
 from camnoise.io import Frame
-from camnoise.nlf import NLF, NoiseSamples, PosteriorNLF
+from camnoise.nlf import N_BINS, NLF, NoiseSamples, PosteriorNLF
 from camnoise.single import bands
 from camnoise.single.estimate import estimate_nlf
 from camnoise.single.mapfit import MapFit, MAPProblem, as_rows, single_threaded_blas
 from camnoise.single.options import EstimateOptions
 from camnoise.single.processed import ratio_of
-from camnoise.single.sampler import Target, curvature_scale, run_chain
+from camnoise.single.sampler import Target, curvature_scale, laplace_cov, run_chain
 
 __all__ = [
     "DEFAULT_DISCREPANCY_GAIN", "DEFAULT_DISCREPANCY_REFERENCE", "DEFAULT_DISCREPANCY_SKEW",
     "DEFAULT_ERROR_CORRELATION", "DEFAULT_EXTRAPOLATION_GROWTH", "DEFAULT_INFLATION",
-    "DEFAULT_MODEL_ERROR", "PosteriorOptions", "sample_posterior",
+    "DEFAULT_MODEL_ERROR", "DEFAULT_WALKERS", "PosteriorOptions", "sample_posterior",
 ]
 
 DEFAULT_INFLATION = 2.26
@@ -60,6 +60,11 @@ DEFAULT_MODEL_ERROR: float | None = None
 
 _WARN_TAU = 10  # warn when a budget stopped the chain before this many τ
 
+DEFAULT_WALKERS = 32
+"""Walkers of the chain: started by importance sampling near the posterior, with an
+independence proposal fitted there (``tools/results/speed.md``), 32 give the 3,000
+summary draws in the 100 steps the stop rule asks at least."""
+
 
 @dataclass(frozen=True)
 class PosteriorOptions:
@@ -68,8 +73,7 @@ class PosteriorOptions:
     Attributes
     ----------
     n_walkers : int or None
-        Walkers (even, at least twice the number of parameters); None:
-        ``max(32, 2 d + 2)``.
+        Walkers (even, at least 8); None: :data:`DEFAULT_WALKERS`.
     max_steps : int
         Step budget of the chain, burn-in included (≥ 100).
     max_seconds : float or None
@@ -141,8 +145,8 @@ class PosteriorOptions:
                 v, bool)
 
         nw = self.n_walkers
-        if nw is not None and (not integer(nw) or nw < 2 or nw % 2):
-            msg = f"n_walkers must be None or an even integer >= 2; got {nw!r}"
+        if nw is not None and (not integer(nw) or nw < 8 or nw % 2):
+            msg = f"n_walkers must be None or an even integer >= 8; got {nw!r}"
             raise InvalidInputError(msg)
         for name, least in (("max_steps", 100), ("n_draws", 1)):
             v = getattr(self, name)
@@ -192,8 +196,8 @@ def sample_posterior(
     credibility : float
         Probability mass of the equal-tailed band, in (0, 1).
     rng : int, Generator or None
-        Seeds the MAP fit's tile choice (image input), the starting ball and
-        emcee's moves; the same seed gives the same result unless
+        Seeds the MAP fit's tile choice (image input), the starting draws and
+        the chain's moves; the same seed gives the same result unless
         ``sampler.max_seconds`` stops the chain.  ``g = default_rng(s);
         sample_posterior(estimate_nlf(img, rng=g), rng=g)`` equals
         ``sample_posterior(img, rng=s)``.
@@ -335,14 +339,18 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
                                                float(prob.envelope_closeness), float(correlation))
         prob = dataclasses.replace(prob, env_k=k_eff)
 
+    logprior = prob.log_prior
+    hess_lik, hess_prior = _hessians(prob, logprior, x_map)
+    feasible = _feasibility(prob, x_map, laplace_cov(hess_lik, hess_prior))
+
     def loglik(X: np.ndarray) -> np.ndarray:
         X = as_rows(X)
-        return np.where(prob.feasible(X, tol=1e-12), prob.log_likelihood(X), -np.inf)
+        ok = feasible(X)
+        out = np.full(X.shape[0], -np.inf)
+        if ok.any():
+            out[ok] = prob.log_likelihood(X[ok])
+        return out
 
-    def feasible(X: np.ndarray) -> np.ndarray:
-        return prob.feasible(np.atleast_2d(X), tol=1e-12)
-
-    logprior = prob.log_prior
     h = 1e-3 * np.maximum(np.abs(x_map), 1e-3)
     scale = 0.5 * curvature_scale(lambda X: loglik(X) + logprior(X), x_map, h)
 
@@ -361,10 +369,12 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
             offset = np.where(invalid, sig - c_map, 0.0)
 
     def curves(X: np.ndarray) -> np.ndarray:
-        c = (prob.curves(X) + offset) * ratio
+        # one (n·C, m) × (m, 256) product (a stack of n small ones is several times slower)
+        Z = as_rows(X).reshape(-1, prob.m)
+        c = ((Z @ prob.basis.T).reshape(-1, prob.n_channels, N_BINS) + prob.mean + offset)
+        c *= ratio
         return np.repeat(c, repeat, axis=-2) if repeat > 1 else c
 
-    hess_lik, hess_prior = _hessians(prob, logprior, x_map)
     # Newton decrement sqrt(gᵀ H⁻¹ g): the distance from the MAP to the optimum of
     # its problem in posterior standard deviations (≪ 1 at a converged solve).
     decrement = float("nan")
@@ -385,13 +395,69 @@ def _target(nlf: NLF, model_error: float | None, correlation: float = 0.0) -> Ta
                   hess_lik=hess_lik, hess_prior=hess_prior, feasible=feasible, info=info)
 
 
-def _summarize(
-    curves: np.ndarray, credibility: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Median and equal-tailed band of (n, C, B) curve draws."""
-    a = (1.0 - credibility) / 2.0
-    lo, med, hi = np.quantile(curves, [a, 0.5, 1.0 - a], axis=0)
-    return med, lo, hi
+_SAFE_RADIUS_Z = 4.0
+"""Constraints that no point within ``√(d + z √(2d))`` Laplace standard deviations of the
+MAP can violate are not checked there (``z`` this; beyond, all are)."""
+
+
+def _feasibility(
+    prob: MAPProblem, x0: np.ndarray, cov: np.ndarray | None
+) -> Callable[[np.ndarray], np.ndarray]:
+    """Return ``X -> prob.feasible(X, tol=1e-12)``, exactly, checking few constraints near ``x0``.
+
+    A constraint ``a·x + b ≥ 0`` with slack ``g`` at ``x0`` holds for every x within
+    Mahalanobis radius R of ``x0`` (covariance ``cov = L Lᵀ``) when ``g > R ‖Lᵀ a‖``: only
+    the others are evaluated for rows within R, every constraint for the rest.
+    """
+    tol = 1e-12
+    A, b = prob.constraint_matrix()
+    if cov is None or not A.shape[0]:
+        return lambda X: prob.feasible(np.atleast_2d(X), tol=tol)
+    try:
+        L = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return lambda X: prob.feasible(np.atleast_2d(X), tol=tol)
+    d = x0.size
+    R = float(np.sqrt(d + _SAFE_RADIUS_Z * np.sqrt(2.0 * d)))
+    slack = A @ x0 + b
+    reach = R * np.linalg.norm(A @ L, axis=1)
+    risky = slack + tol <= reach * (1.0 + 1e-9) + 1e-12
+    A_r, b_r = np.ascontiguousarray(A[risky]), b[risky]
+    W = np.linalg.inv(L)
+
+    def feasible(X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(X)
+        r = (X - x0) @ W.T
+        near = np.einsum("ij,ij->i", r, r) <= R * R
+        out = np.empty(X.shape[0], dtype=bool)
+        if near.any():
+            Xn = X[near]
+            out[near] = ((Xn @ A_r.T + b_r).min(axis=1, initial=np.inf) >= -tol)
+        if not near.all():
+            out[~near] = prob.feasible(X[~near], tol=tol)
+        return out
+
+    return feasible
+
+
+def _quantiles(curves: np.ndarray, qs: list[float]) -> list[np.ndarray]:
+    """``np.quantile(curves, q, axis=0)`` (linear method) for each q, from one sort.
+
+    Sorting the draws of each bin along a contiguous axis is several times faster than
+    ``np.quantile`` over the first axis of (n, C, 256) draws.
+    """
+    n = curves.shape[0]
+    srt = np.sort(np.ascontiguousarray(np.moveaxis(curves, 0, -1)), axis=-1)
+    out = []
+    for q in qs:
+        pos = q * (n - 1)
+        i = min(int(np.floor(pos)), n - 1)
+        t = pos - i
+        below, above = srt[..., i], srt[..., min(i + 1, n - 1)]
+        diff = above - below
+        # numpy's _lerp: from below for t < 1/2, from above otherwise
+        out.append(below + diff * t if t < 0.5 else above - diff * (1.0 - t))
+    return out
 
 
 def _sample_target(
@@ -408,12 +474,8 @@ def _sample_target(
     ``band_model(curves, median)`` maps draws (n, C, 256) to the band's; its terms are
     median-zero, so the median stays the envelope posterior's.
     """
-    d = target.ndim
     o = options
-    nw = _default_walkers(d) if o.n_walkers is None else int(o.n_walkers)
-    if nw < 2 * d or nw % 2:
-        msg = f"n_walkers must be even and >= 2 * n_params = {2 * d}; got {o.n_walkers}"
-        raise InvalidInputError(msg)
+    nw = DEFAULT_WALKERS if o.n_walkers is None else int(o.n_walkers)
     res = run_chain(
         target, rng=rng, n_walkers=nw, max_steps=int(o.max_steps),
         max_seconds=float("inf") if o.max_seconds is None else float(o.max_seconds),
@@ -423,9 +485,10 @@ def _sample_target(
     if not np.all(np.isfinite(curves)):
         msg = "posterior draws produced non-finite NLF curves"
         raise EstimationError(msg, partial=res.diagnostics)
-    med, _, _ = _summarize(curves, credibility)
+    a = (1.0 - credibility) / 2.0
+    (med,) = _quantiles(curves, [0.5])
     curves = band_model(curves, med)
-    _, lo, hi = _summarize(curves, credibility)
+    lo, hi = _quantiles(curves, [a, 1.0 - a])
     med = np.clip(med, lo, hi)
     draws = None
     if o.keep_draws:
@@ -447,11 +510,6 @@ def _input_bits(x: Any) -> int | None:
             return int(b)
         x = x.array
     return bands.bit_depth_of(np.asarray(x))
-
-
-def _default_walkers(d: int) -> int:
-    n = max(32, 2 * d + 2)
-    return n + (n % 2)
 
 
 def _hessians(

@@ -1,13 +1,19 @@
-"""The Markov chain behind the posterior bands: emcee with an adapted independence proposal.
+"""The Markov chain behind the posterior bands: an ensemble with an adapted independence proposal.
 
 :func:`run_chain` samples a :class:`Target` from a feasible ball around the MAP
 coefficients until the chain is ``min_tau_multiple`` autocorrelation times long or a
-step/time budget is hit.
+step/time budget is hit.  The moves are emcee's (differential evolution, stretch, a
+Metropolis–Hastings independence move), written for whole ensembles at once: importing
+emcee imports scipy.stats (0.3–0.5 s) for a move never used here.
 
 References
 ----------
 D. Foreman-Mackey, D. W. Hogg, D. Lang and J. Goodman, "emcee: The MCMC
 Hammer", PASP 125 (2013) 306, doi:10.1086/670067.
+J. Goodman and J. Weare, "Ensemble samplers with affine invariance", CAMCoS 5 (2010) 65,
+doi:10.2140/camcos.2010.5.65.
+C. J. F. ter Braak, "A Markov Chain Monte Carlo version of the genetic algorithm
+Differential Evolution", Stat. Comput. 16 (2006) 239, doi:10.1007/s11222-006-8769-1.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import numpy as np
 
 from camnoise.errors import EstimationError
 
-__all__ = ["ChainResult", "Target", "curvature_scale", "run_chain"]
+__all__ = ["ChainResult", "Target", "curvature_scale", "laplace_cov", "run_chain"]
 
 _MAX_SUMMARY_DRAWS = 3000  # draws kept for the band (evenly spaced over the thinned chain)
 
@@ -49,22 +55,7 @@ class Target:
 
     def laplace_cov(self) -> np.ndarray | None:
         """Covariance of the Laplace approximation (None when unknown)."""
-        if self.hess_lik is None:
-            return None
-        H = self.hess_lik
-        if self.hess_prior is not None:
-            H = H + self.hess_prior
-        H = 0.5 * (H + H.T)
-        w, V = np.linalg.eigh(H)
-        if not np.all(np.isfinite(w)) or w.max() <= 0:
-            return None
-        # Directions where the likelihood curves the wrong way (a mixture is not
-        # log-concave) get at most the prior's own variance.
-        floor = 1e-8 * w.max()
-        if self.hess_prior is not None:
-            floor = max(floor, float(np.linalg.eigvalsh(self.hess_prior).min()))
-        w = np.maximum(w, floor)
-        return (V / w) @ V.T
+        return laplace_cov(self.hess_lik, self.hess_prior)
 
     @property
     def ndim(self) -> int:
@@ -84,6 +75,25 @@ class Target:
             return out
 
         return logp
+
+
+def laplace_cov(hess_lik: np.ndarray | None, hess_prior: np.ndarray | None
+                ) -> np.ndarray | None:
+    """Covariance of the Laplace approximation from the two Hessians (None when unknown)."""
+    if hess_lik is None:
+        return None
+    H = hess_lik if hess_prior is None else hess_lik + hess_prior
+    H = 0.5 * (H + H.T)
+    w, V = np.linalg.eigh(H)
+    if not np.all(np.isfinite(w)) or w.max() <= 0:
+        return None
+    # Directions where the likelihood curves the wrong way (a mixture is not
+    # log-concave) get at most the prior's own variance.
+    floor = 1e-8 * w.max()
+    if hess_prior is not None:
+        floor = max(floor, float(np.linalg.eigvalsh(hess_prior).min()))
+    w = np.maximum(w, floor)
+    return (V / w) @ V.T
 
 
 @dataclass(frozen=True)
@@ -181,42 +191,123 @@ _ADAPT_IND_STEPS = 300  # phase B: independence moves, to re-estimate the propos
 _ADAPT_ROUNDS = 3  # phase B refits the proposal this many times
 _P_INDEPENDENCE = 0.9  # weight of the independence move in phases B and C
 _TRUNCATION_TRIES = 8  # redraw rounds for infeasible independence proposals
+_IS_DRAWS = 4096  # draws per round of the importance fit of the proposal
+_IS_ROUNDS = 2  # rounds of the importance fit
+_IS_BURN = 20  # burn-in steps after an importance start
+_STRETCH_A = 2.0  # the stretch move's scale a (Goodman & Weare)
+_DE_SIGMA = 1e-5  # relative jitter of the differential-evolution step
 
 
-def _tau(chain: np.ndarray) -> np.ndarray:
-    """Integrated autocorrelation time per parameter of a (steps, walkers, d) chain."""
-    import emcee
+def _tau(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
+    """Integrated autocorrelation time per parameter of a (steps, walkers, d) chain.
 
+    Sokal's automatic window (``c``) on the autocorrelation function averaged over the
+    walkers, each walker's normalized by its own variance (emcee's
+    ``autocorr.integrated_time``), all parameters and walkers in one FFT.
+    """
+    n_t = chain.shape[0]
+    n = 1 << max(0, int(n_t - 1).bit_length())
+    x = chain - chain.mean(axis=0)
+    f = np.fft.rfft(x, n=2 * n, axis=0)
+    acf = np.fft.irfft(f.real**2 + f.imag**2, n=2 * n, axis=0)[:n_t]
     with np.errstate(invalid="ignore", divide="ignore"):
-        tau = np.asarray(emcee.autocorr.integrated_time(chain, tol=0), dtype=np.float64)
+        acf = (acf / acf[:1]).mean(axis=1)  # (n_t, d)
+        taus = 2.0 * np.cumsum(acf, axis=0) - 1.0
+    inside = np.arange(n_t)[:, None] < c * taus
+    window = np.where(inside.all(axis=0), n_t - 1, np.argmin(inside, axis=0))
+    tau = taus[window, np.arange(taus.shape[1])]
     # A parameter that never moved has no autocorrelation estimate (NaN): count it as
     # correlated over the whole chain, so the run goes on and then reports it.
-    return np.where(np.isfinite(tau), tau, float(chain.shape[0]))
+    return np.where(np.isfinite(tau), tau, float(n_t))
 
 
 def _gaussian_fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean and a positive-definite covariance of (n, d) samples."""
-    mean = samples.mean(axis=0)
-    cov = np.atleast_2d(np.cov(samples, rowvar=False))
+    return samples.mean(axis=0), _positive(np.atleast_2d(np.cov(samples, rowvar=False)))
+
+
+def _importance_fit(
+    logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, cov: np.ndarray,
+    n_walkers: int, rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """Fit the independence proposal by importance sampling, and draw the walkers' start.
+
+    Rounds of :data:`_IS_DRAWS` draws from N(mean, cov), weighted by density over
+    proposal, give the weighted mean and covariance of the next round; the last round's
+    draws, resampled by weight without replacement, start the walkers near the
+    posterior.  Returns (mean, cov, start (n_walkers, d), ESS of the last round), or
+    None when the weights degenerate (ESS below 2d or the walkers).
+    """
+    d = mean.shape[0]
+    start = None
+    ess = 0.0
+    for _ in range(_IS_ROUNDS):
+        L = np.linalg.cholesky(cov)
+        z = rng.standard_normal((_IS_DRAWS, d))
+        X = mean + z @ L.T
+        lw = logp(X) + 0.5 * np.sum(z * z, axis=1)
+        ok = np.isfinite(lw)
+        if int(ok.sum()) < max(2 * d, n_walkers):
+            return None
+        w = np.where(ok, np.exp(lw - np.max(lw[ok])), 0.0)
+        w /= w.sum()
+        ess = float(1.0 / np.sum(w * w))
+        if ess < max(2 * d, n_walkers):
+            return None
+        mean = w @ X
+        R = X - mean
+        cov = (R * w[:, None]).T @ R / (1.0 - np.sum(w * w))
+        mean, cov = mean, _positive(cov)
+        start = X[rng.choice(_IS_DRAWS, size=n_walkers, replace=False, p=w)]
+    if start is None:
+        return None
+    return mean, cov, start, ess
+
+
+def _positive(cov: np.ndarray) -> np.ndarray:
+    """Return a symmetric positive-definite version of a covariance (eigenvalues floored)."""
     w, V = np.linalg.eigh(0.5 * (cov + cov.T))
-    floor = max(float(w.max()), 1e-300) * 1e-10
-    w = np.maximum(w, floor)
-    return mean, (V * w) @ V.T
+    w = np.maximum(w, max(float(w.max()), 1e-300) * 1e-10)
+    return (V * w) @ V.T
+
+
+@dataclass
+class _Ensemble:
+    """Walkers (n, d), their log densities (n,), and the accepted moves of each so far."""
+
+    pos: np.ndarray
+    lp: np.ndarray
+    accepted: np.ndarray
+    steps: int = 0
+
+
+#: A move: ``move(ensemble, logp, rng)`` updates the ensemble in place.
+Move = Callable[[_Ensemble, Callable[[np.ndarray], np.ndarray], np.random.Generator], None]
+
+
+def _accept(e: _Ensemble, idx: np.ndarray, new: np.ndarray, lp_new: np.ndarray,
+            log_factor: np.ndarray | float, rng: np.random.Generator) -> None:
+    """Metropolis–Hastings acceptance of the proposals ``new`` for the walkers ``idx``."""
+    with np.errstate(invalid="ignore"):
+        log_ratio = lp_new - e.lp[idx] + log_factor
+    ok = np.log(rng.random(idx.size)) < log_ratio  # -inf and NaN ratios reject
+    take = idx[ok]
+    e.pos[take] = new[ok]
+    e.lp[take] = lp_new[ok]
+    e.accepted[take] += 1
 
 
 def _independence_move(
     mean: np.ndarray, cov: np.ndarray,
     feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> Any:
-    """Return an emcee Metropolis–Hastings move proposing from a fixed N(mean, cov).
+) -> Move:
+    """Return a Metropolis–Hastings move of every walker proposing from a fixed N(mean, cov).
 
     The log factor is ``log q(x) − log q(x')``.  With ``feasible`` the Gaussian is
     truncated to the feasible set by rejection (a constant normalisation); draws still
     infeasible after :data:`_TRUNCATION_TRIES` rounds propose the current point (which
     keeps detailed balance), so a posterior on an active constraint still moves.
     """
-    import emcee
-
     d = mean.shape[0]
     L = np.linalg.cholesky(cov)
     Linv = np.linalg.inv(L)
@@ -225,35 +316,92 @@ def _independence_move(
         r = (X - mean) @ Linv.T
         return -0.5 * np.sum(r * r, axis=1)
 
-    def proposal(coords: np.ndarray, random: Any) -> tuple[np.ndarray, np.ndarray]:
-        n = coords.shape[0]
-        new = mean + random.randn(n, d) @ L.T
+    def move(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
+             rng: np.random.Generator) -> None:
+        n = e.pos.shape[0]
+        new = mean + rng.standard_normal((n, d)) @ L.T
+        bad = np.zeros(n, dtype=bool)
         if feasible is not None:
             bad = ~feasible(new)
             for _ in range(_TRUNCATION_TRIES):
                 if not bad.any():
                     break
                 idx = np.flatnonzero(bad)
-                new[idx] = mean + random.randn(idx.size, d) @ L.T
+                new[idx] = mean + rng.standard_normal((idx.size, d)) @ L.T
                 bad[idx] = ~feasible(new[idx])
-            if bad.any():
-                new[bad] = coords[bad]
-        factor = logq(coords) - logq(new)
-        if feasible is not None and bad.any():
-            factor[bad] = 0.0
-        return new, factor
+            new[bad] = e.pos[bad]
+        factor = logq(e.pos) - logq(new)
+        factor[bad] = 0.0
+        lp_new = e.lp.copy()
+        if not bad.all():
+            lp_new[~bad] = logp(new[~bad])
+        _accept(e, np.arange(n), new, lp_new, factor, rng)
 
-    return emcee.moves.MHMove(proposal, ndim=d)
+    return move
+
+
+def _halves(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Return a random split of the walkers into two halves (emcee's red-blue moves)."""
+    perm = rng.permutation(n)
+    return perm[: n // 2], perm[n // 2:]
+
+
+def _de_move(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
+             rng: np.random.Generator) -> None:
+    """Differential evolution (ter Braak 2006; Nelson et al. 2013), one half at a time.
+
+    Each walker of a half moves by γ times the difference of two distinct walkers of the
+    other half, γ = 2.38/√(2d) (1 + 10⁻⁵ N(0, 1)).
+    """
+    n, d = e.pos.shape
+    g0 = 2.38 / np.sqrt(2.0 * d)
+    h0, h1 = _halves(n, rng)
+    for s_idx, c_idx in ((h0, h1), (h1, h0)):
+        nc = c_idx.size
+        if nc < 2:
+            return
+        i = rng.integers(nc, size=s_idx.size)
+        j = (i + rng.integers(1, nc, size=s_idx.size)) % nc  # a second, distinct walker
+        gamma = g0 * (1.0 + _DE_SIGMA * rng.standard_normal((s_idx.size, 1)))
+        new = e.pos[s_idx] + gamma * (e.pos[c_idx[j]] - e.pos[c_idx[i]])
+        _accept(e, s_idx, new, logp(new), 0.0, rng)
+
+
+def _stretch_move(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
+                  rng: np.random.Generator) -> None:
+    """Make the affine-invariant stretch move (Goodman & Weare 2010), one half at a time."""
+    n, d = e.pos.shape
+    a = _STRETCH_A
+    h0, h1 = _halves(n, rng)
+    for s_idx, c_idx in ((h0, h1), (h1, h0)):
+        if c_idx.size < 1:
+            return
+        z = ((a - 1.0) * rng.random(s_idx.size) + 1.0) ** 2 / a
+        other = e.pos[c_idx[rng.integers(c_idx.size, size=s_idx.size)]]
+        new = other + z[:, None] * (e.pos[s_idx] - other)
+        _accept(e, s_idx, new, logp(new), (d - 1.0) * np.log(z), rng)
+
+
+def _run(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
+         moves: list[tuple[Move, float]], n_steps: int, rng: np.random.Generator
+         ) -> np.ndarray:
+    """Advance ``e`` by ``n_steps`` steps, each one move drawn by weight; the chain (n, w, d)."""
+    chain = np.empty((n_steps, *e.pos.shape))
+    p = np.array([w for _, w in moves], dtype=np.float64)
+    pick = rng.choice(len(moves), size=n_steps, p=p / p.sum())
+    for t in range(n_steps):
+        moves[pick[t]][0](e, logp, rng)
+        chain[t] = e.pos
+    e.steps += n_steps
+    return chain
 
 
 def _production_moves(
     mean: np.ndarray, cov: np.ndarray,
     feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> list[tuple[Any, float]]:
-    import emcee
-
-    move = _independence_move(mean, cov, feasible)
-    return [(move, _P_INDEPENDENCE), (emcee.moves.DEMove(), 1.0 - _P_INDEPENDENCE)]
+) -> list[tuple[Move, float]]:
+    return [(_independence_move(mean, cov, feasible), _P_INDEPENDENCE),
+            (_de_move, 1.0 - _P_INDEPENDENCE)]
 
 
 def run_chain(
@@ -273,8 +421,6 @@ def run_chain(
     stretch moves; phase B fits and refits an independence proposal; phase C, the only
     one kept (τ, ESS and the band), mixes it with differential-evolution moves.
     """
-    import emcee
-
     t_start = time.perf_counter()
     logp = target.logpost()
     d = target.ndim
@@ -282,19 +428,29 @@ def run_chain(
     # the steps the chain needs (50 τ), capped by the step budget.
     bar = _progress_bar(progress, min(max_steps, _ADAPT_IND_STEPS + 4 * d + _ADAPT_DE_STEPS))
     cov0 = target.laplace_cov()
-    start = target.scale if cov0 is None else cov0
-    p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
-    seed = int(rng.integers(2**32 - 1))
-    state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
+    fitted = None
+    if cov0 is not None:
+        fitted = _importance_fit(logp, np.asarray(target.x_map, dtype=np.float64), cov0,
+                                 n_walkers, rng)
+    is_ess = float("nan") if fitted is None else fitted[3]
+    if fitted is not None:
+        p0, halvings = fitted[2], 0
+    else:
+        start = target.scale if cov0 is None else cov0
+        p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
+    ens = _Ensemble(p0, logp(p0), np.zeros(n_walkers))
     n_b = min(_ADAPT_IND_STEPS, max_steps // 4)
-    if cov0 is None:
+    if fitted is not None:
+        # Started near the posterior with a fitted proposal: a short burn-in suffices.
+        n_a, acc_a = 0, float("nan")
+        mean, cov = fitted[0], fitted[1]
+        n_b = min(_IS_BURN, max_steps // 4)
+    elif cov0 is None:
         # No Laplace approximation: explore with differential evolution first.
         n_a = min(_ADAPT_DE_STEPS, max_steps // 4)
-        explore = [(emcee.moves.DEMove(), 0.9), (emcee.moves.StretchMove(), 0.1)]
-        sa = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=explore)
-        state = sa.run_mcmc(state, n_a, progress=False, skip_initial_state_check=True)
-        mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2 :].reshape(-1, d))
-        acc_a = float(np.mean(sa.acceptance_fraction))
+        chain = _run(ens, logp, [(_de_move, 0.9), (_stretch_move, 0.1)], n_a, rng)
+        mean, cov = _gaussian_fit(chain[n_a // 2:].reshape(-1, d))
+        acc_a = float(np.mean(ens.accepted)) / max(n_a, 1)
     else:
         n_a, acc_a = 0, float("nan")
         mean, cov = np.array(target.x_map, dtype=np.float64), cov0
@@ -304,34 +460,37 @@ def run_chain(
     # last two rounds (the fit sharpens as the acceptance rises).
     acc_b: list[float] = []
     kept: list[np.ndarray] = []
-    per_round = max(n_b // _ADAPT_ROUNDS, 1)
-    for _ in range(_ADAPT_ROUNDS):
-        sb = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
-                                   moves=_production_moves(mean, cov, target.feasible))
-        state = sb.run_mcmc(state, per_round, progress=False,
-                            skip_initial_state_check=True)
-        acc_b.append(float(np.mean(sb.acceptance_fraction)))
-        kept = [*kept[-1:], sb.get_chain().reshape(-1, d)]
-        mean, cov = _gaussian_fit(np.vstack(kept))
+    rounds = 1 if fitted is not None else _ADAPT_ROUNDS
+    per_round = max(n_b // rounds, 1)
+    for _ in range(rounds):
+        ens.accepted[:] = 0
+        chain = _run(ens, logp, _production_moves(mean, cov, target.feasible), per_round, rng)
+        acc_b.append(float(np.mean(ens.accepted)) / per_round)
+        if fitted is None:
+            kept = [*kept[-1:], chain.reshape(-1, d)]
+            mean, cov = _gaussian_fit(np.vstack(kept))
         if bar is not None:
             bar.update(per_round)
-    burn = n_a + per_round * _ADAPT_ROUNDS
-    sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
-                                    moves=_production_moves(mean, cov, target.feasible))
+    burn = n_a + per_round * rounds
+    moves = _production_moves(mean, cov, target.feasible)
+    ens.accepted[:] = 0
     budget = max_steps - burn
     chunk = min(max(min_steps, 4 * d), budget)
     stop_reason = "max_steps"
     tau = np.full(d, np.nan)
+    parts: list[np.ndarray] = []
+    n = 0
     try:
         while True:
             t0 = time.perf_counter()
-            state = sampler.run_mcmc(state, chunk, progress=False,
-                                     skip_initial_state_check=True)
+            parts.append(_run(ens, logp, moves, chunk, rng))
             step_time = (time.perf_counter() - t0) / chunk
-            n = sampler.iteration
+            n += chunk
             if bar is not None:
                 bar.update(chunk)
-            tau = _tau(sampler.get_chain())
+            if len(parts) > 1:
+                parts = [np.concatenate(parts)]
+            tau = _tau(parts[0])
             needed = math.ceil(min_tau_multiple * float(np.max(tau)))
             if bar is not None:
                 bar.total = int(min(max(burn + needed, burn + n), max_steps))
@@ -355,7 +514,7 @@ def run_chain(
         if bar is not None:
             bar.close()
 
-    chain = sampler.get_chain()
+    chain = parts[0]
     n_post = chain.shape[0]
     tau_max = float(np.max(tau))
     ess = n_walkers * n_post / np.maximum(tau, 1.0)
@@ -366,9 +525,10 @@ def run_chain(
         flat = flat[keep]
     diagnostics: dict[str, Any] = {
         "sampler": (
-            "emcee.EnsembleSampler(vectorize=True): burn-in DEMove+StretchMove, then "
-            f"independence MHMove (Gaussian fitted to the burn-in) {_P_INDEPENDENCE} + "
-            f"DEMove {1 - _P_INDEPENDENCE:.1f}"
+            "ensemble MCMC (vectorized over walkers): burn-in differential evolution + "
+            f"stretch moves, then an independence Metropolis–Hastings move (Gaussian fitted "
+            f"to the burn-in) {_P_INDEPENDENCE} + differential evolution "
+            f"{1 - _P_INDEPENDENCE:.1f}"
         ),
         "n_walkers": int(n_walkers),
         "n_params": int(d),
@@ -380,13 +540,14 @@ def run_chain(
         "tau_max": tau_max,
         "n_tau": float(n_post / tau_max) if tau_max > 0 else float(n_post),
         "min_tau_multiple": float(min_tau_multiple),
-        "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
+        "acceptance_fraction": float(np.mean(ens.accepted)) / max(n_post, 1),
         "acceptance_burn_in": [acc_a, *acc_b],
         "ess": float(np.min(ess)),
         "ess_per_param": ess,
         "stop_reason": stop_reason,
         "converged": stop_reason == "converged",
         "init_halvings": int(halvings),
+        "importance_ess": is_ess,
         "seconds": time.perf_counter() - t_start,
     }
     return ChainResult(samples=flat, diagnostics=diagnostics)

@@ -1,4 +1,4 @@
-"""The posterior: the emcee core on analytic targets, then the MAP fit of real images."""
+"""The posterior: the sampler on analytic targets, then the MAP fit of real images."""
 
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ SEED_TARGET = 5205
 SEED_CHAIN = 73911
 
 
-def _gaussian_target(d: int = 6, *, bound: float | None = None) -> tuple[Target, dict]:
+def _gaussian_target(d: int = 6, *, bound: float | None = None, laplace: bool = False
+                     ) -> tuple[Target, dict]:
     """A Gaussian log likelihood and a linear map to 256-bin curves (analytic answers)."""
     g = np.random.default_rng(SEED_TARGET)
     A = g.normal(size=(d, d))
@@ -38,9 +39,11 @@ def _gaussian_target(d: int = 6, *, bound: float | None = None) -> tuple[Target,
             out[X[:, 0] < bound] = -np.inf
         return out
 
+    # laplace: the exact Hessian, but of a density 1.5x wider (a rough start to improve on)
     target = Target(
         loglik=loglik, logprior=logprior, x_map=mu.copy(), scale=np.full(d, 0.5),
         curves=lambda X: (base + X @ W.T)[:, None, :],
+        hess_lik=P / 1.5**2 if laplace else None, hess_prior=np.zeros((d, d)) if laplace else None,
     )
     truth = {"mean": base + W @ mu, "sd": np.sqrt(np.einsum("bi,ij,bj->b", W, C, W)),
              "mu": mu, "C": C}
@@ -74,6 +77,49 @@ def test_quantiles_match_analytic_gaussian():
     assert abs(float(np.mean(mass)) - 0.90) < 0.03
     assert draws is not None
     assert draws.shape[1:] == (1, N_BINS)
+
+
+@pytest.mark.parametrize("walkers", [None, 8])
+def test_importance_started_chain_matches_analytic_gaussian(walkers):
+    # With a Laplace covariance the walkers start from an importance sample and the
+    # proposal is the importance fit: a short burn-in, and still the right quantiles.
+    target, truth = _gaussian_target(laplace=True)
+    med, lo, hi, _, diag = _run(target, n_walkers=walkers)
+    m, sd = truth["mean"], truth["sd"]
+    z = stats.norm.ppf(0.95)
+    assert diag["converged"]
+    assert diag["burn_in"] <= 20
+    assert diag["importance_ess"] > 1000  # of 4096 draws: the fit found the posterior
+    assert diag["acceptance_fraction"] > 0.6
+    assert np.max(np.abs(med[0] - m) / sd) < 0.15
+    assert np.max(np.abs(lo[0] - (m - z * sd)) / sd) < 0.25
+    assert np.max(np.abs(hi[0] - (m + z * sd)) / sd) < 0.25
+
+
+def test_autocorrelation_time_is_sokals_windowed_estimate():
+    from camnoise.single.sampler import _tau
+
+    g = np.random.default_rng(SEED_CHAIN)
+    x = np.zeros((400, 6, 2))
+    x[:, :, 1] = g.normal(size=(400, 6))
+    for t in range(1, 400):  # AR(1) with ρ = 0.8 in the first parameter: τ = 9
+        x[t, :, 0] = 0.8 * x[t - 1, :, 0] + g.normal(size=6)
+    # the definition, one walker at a time (each normalized by its own variance)
+    want = []
+    for p in range(2):
+        f = np.zeros(400)
+        for w in range(6):
+            v = x[:, w, p] - x[:, w, p].mean()
+            acf = np.array([np.dot(v[: 400 - k], v[k:]) for k in range(400)])
+            f += acf / acf[0]
+        taus = 2.0 * np.cumsum(f / 6) - 1.0
+        inside = np.arange(400) < 5.0 * taus
+        want.append(taus[np.argmin(inside)])
+    np.testing.assert_allclose(_tau(x), want, rtol=1e-10)
+    assert 6.0 < want[0] < 13.0
+    assert want[1] < 1.5
+    x[:, :, 1] = 1.0  # a parameter that never moves counts as correlated over the chain
+    assert _tau(x)[1] == 400.0
 
 
 def test_fifty_percent_band_matches_gaussian():
@@ -310,6 +356,27 @@ def test_raw_draws_satisfy_constraints_and_inflation_is_exact(scene):
                                3.0 * (raw.median - raw.lower)[free], rtol=1e-9, atol=1e-15)
     assert np.all(wide.lower[~free] == 0.0)
     assert wide.diagnostics["inflation"] == 3.0
+
+
+def test_fast_feasibility_and_quantiles_are_exact(scene):
+    from camnoise.single.posterior import _quantiles, _target
+
+    nlf = estimate_nlf(scene, rng=1)
+    prob = nlf.fit.problem
+    target = _target(nlf, None, 0.15)
+    L = np.linalg.cholesky(target.laplace_cov())
+    g = np.random.default_rng(SEED_CHAIN)
+    share = []
+    for spread in (0.5, 1.0, 1.5, 2.0, 3.0, 6.0):  # inside and beyond the checked radius
+        X = target.x_map + spread * g.standard_normal((3000, target.ndim)) @ L.T
+        got = target.feasible(X)
+        np.testing.assert_array_equal(got, prob.feasible(X, tol=1e-12))
+        share.append(got.mean())
+    assert share[0] == 1.0
+    assert share[-1] < 0.5 < max(share[1:])  # both outcomes near and far are exercised
+    draws = g.random((1001, 3, 256))
+    for q in (0.05, 0.25, 0.5, 0.95):
+        np.testing.assert_array_equal(_quantiles(draws, [q])[0], np.quantile(draws, q, axis=0))
 
 
 def test_narrower_band_at_lower_credibility(posterior):
