@@ -13,7 +13,7 @@ import numpy as np
 from camnoise._argtypes import finite_float, positive_float, positive_int
 from camnoise.cli._context import DEFAULT_OUT, Context, Parser, about
 from camnoise.errors import CamnoiseWarning, ReadError
-from camnoise.io.readers import RAW_SUFFIXES, read_image
+from camnoise.io.readers import RAW_SUFFIXES, Frame, read_image
 from camnoise.io.scaling import scene_linear_to_unit
 
 __all__: list[str] = []
@@ -25,21 +25,48 @@ IMAGE_SUFFIXES = frozenset({".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".
 
 
 def read(ctx: Context, path: Path) -> np.ndarray:
-    """Read an image for the single-image commands: in [0, 1], developed RGB if raw."""
+    """Read an image for the single-image commands: in [0, 1], developed RGB if raw.
+
+    An 8- or 16-bit image normalized by its dtype's maximum stays as decoded (the
+    estimators convert only the tiles they examine: a 10 MP float64 copy is 240 MB),
+    another integer image becomes float32.
+    """
     args = ctx.args
     with about(path):
         frame = read_image(path, bit_depth=args.bit_depth, raw_mode="rgb", nonfinite="keep")
-        array, notes = scene_linear_to_unit(frame, scale=args.scale, exposure=args.exposure,
-                                            nonfinite=args.nonfinite, cli=True)
+        notes: list[str] = []
+        array = _as_decoded(frame) if args.scale is None and args.exposure is None else None
+        if array is None:
+            array, notes = scene_linear_to_unit(frame, scale=args.scale,
+                                                exposure=args.exposure,
+                                                nonfinite=args.nonfinite, cli=True)
     occupied = frame.meta.get("occupied_bits")
     if args.bit_depth is None and occupied is not None and occupied <= 14:
         guess = next(b for b in (10, 12, 14) if occupied <= b)
         warnings.warn(
             f"{path.name}: 16-bit image whose largest code is {int(frame.data.max())} (only "
-            f"{occupied} of 16 bits used, intensities up to {float(array.max()):.3f}); if it "
+            f"{occupied} of 16 bits used, intensities up to {_top(array):.3f}); if it "
             f"holds {guess}-bit data pass --bit-depth {guess}", CamnoiseWarning, stacklevel=2)
     ctx.notes += [f"{path.name}: {n}" for n in notes]
     return array
+
+
+def _top(a: np.ndarray) -> float:
+    """Return an image's largest value in normalized units (integers by their dtype's max)."""
+    top = float(a.max())
+    return top / np.iinfo(a.dtype).max if np.issubdtype(a.dtype, np.integer) else top
+
+
+def _as_decoded(frame: Frame) -> np.ndarray | None:
+    """Return an integer frame as decoded (normalized by its dtype's max) or as float32."""
+    d = frame.data
+    if not np.issubdtype(d.dtype, np.unsignedinteger):
+        return None
+    top = float(np.iinfo(d.dtype).max)
+    if d.dtype in (np.uint8, np.uint16) and not np.any(frame.offset) and np.all(
+            frame.scale == 1.0 / top):
+        return d
+    return frame.to_float(np.float32)
 
 
 def expand_images(args_paths: Sequence[str]) -> list[Path]:

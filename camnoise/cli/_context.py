@@ -116,10 +116,10 @@ class Context:
             self.info(f"replacing {len(old)} file{'s' if len(old) > 1 else ''} of an earlier "
                       f"run in {old[0].parent}: {names}")
 
-    def emit(self, output: Output) -> int:
-        """Write the output's files, print its result and list the files written; its status."""
+    def write(self, files: dict[Path, Content]) -> None:
+        """Write files now (atomically, never onto a protected path); :meth:`emit` lists them."""
         protect = tuple(self.protect)
-        for path, content in output.files.items():
+        for path, content in files.items():
             if callable(content):
                 done = content(path, protect)
                 self.written += done if isinstance(done, list) else [Path(done)]
@@ -129,6 +129,10 @@ class Context:
             if isinstance(content, str):
                 content = content.encode("utf-8")
             self.written.append(atomic_write_bytes(path, content, protect=protect))
+
+    def emit(self, output: Output) -> int:
+        """Write the output's files, print its result and list the files written; its status."""
+        self.write(output.files)
         if self.args.json:
             self.out(json.dumps(jsonable(output.document), indent=2, allow_nan=False))
         else:

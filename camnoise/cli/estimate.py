@@ -99,7 +99,10 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
                    *(("samples.npz",) if args.keep_samples else ()))]
                  + [out / f"{name}.report.html"]
                  + ([out / f"{name}.summary.csv"] if args.csv else []))
+    # The run streams: each image's files are written once it is estimated, and only a
+    # light result (no samples, fit or draws) and its rendered section are kept.
     done: list[_Estimate] = []
+    sections: list[report.Section] = []
     failed = 0
     for path, stem in ctx.bar(list(zip(paths, stems, strict=True)), total=len(paths),
                               desc="estimate"):
@@ -121,62 +124,72 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
                 traceback.print_exc(file=ctx.stderr)
             ctx.error(one_line(exc))
             continue
-        done.append(_Estimate(path, stem, result))
-        line = confidence_warning(done[-1].nlf.confidence)
+        del image
+        est = _Estimate(path, stem, result)
+        line = confidence_warning(est.nlf.confidence)
         if line is not None:
             warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=1)
+        light, section, files = _image_output(est, out, args, ctx)
+        del est, result
+        ctx.write(files)
+        done.append(light)
+        sections.append(section)
     if not done:
         msg = f"no image could be estimated ({failed} failed)"
         raise CamnoiseError(msg)
-    output = _output(done, paths, name, out, args, ctx)
+    output = _output(done, sections, paths, name, out, args, ctx)
     output.status = 1 if failed else 0
     return ctx.emit(output)
 
 
-def _without_samples(result: NLF | PosteriorNLF) -> NLF | PosteriorNLF:
-    """Return the result without its noise samples (the estimate's, or the posterior's MAP's)."""
+def _light(result: NLF | PosteriorNLF) -> NLF | PosteriorNLF:
+    """Return the result without its noise samples, MAP fit and draws (what the JSON holds)."""
     if isinstance(result, PosteriorNLF):
-        return dataclasses.replace(result, map=dataclasses.replace(result.map, samples=None))
-    return dataclasses.replace(result, samples=None)
+        return dataclasses.replace(result, draws=None, map=dataclasses.replace(
+            result.map, samples=None, fit=None))
+    return dataclasses.replace(result, samples=None, fit=None)
 
 
-def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | None,
-            args: argparse.Namespace, ctx: Context) -> Output:
-    """Tables, JSON documents, plots, draws and the HTML report of the estimates."""
+def _image_output(e: _Estimate, out: Path | None, args: argparse.Namespace, ctx: Context
+                  ) -> tuple[_Estimate, report.Section, dict[Path, Any]]:
+    """Return one image's light result, its report section (figures drawn now), its files."""
+    nlf = e.nlf
+    sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
+                                name=e.path.name, rows=args.rows, figures=out is not None)
+    light = _Estimate(e.path, e.stem, _light(e.result))
     files: dict[Path, Any] = {}
-    texts, sections, results = [], [], []
-    for e in done:
-        nlf = e.nlf
-        sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
-                                    name=e.path.name, rows=args.rows, figures=out is not None)
-        texts.append(sec.table)
-        # The samples and draws go to compact side files on request; the JSON keeps the
-        # curve, the bands and the diagnostics.
-        saved, extra = _without_samples(e.result), {}
-        draws = e.result.draws if isinstance(e.result, PosteriorNLF) else None
-        if isinstance(saved, PosteriorNLF) and draws is not None:
-            saved = dataclasses.replace(saved, draws=None)
-            if out is not None:
-                files[out / f"{e.stem}.draws.npz"] = report.encode_draws(draws)
-                extra["draws_file"] = f"{e.stem}.draws.npz"
-        if args.keep_samples and out is not None and nlf.samples is not None:
-            files[out / f"{e.stem}.samples.npz"] = report.encode_samples(nlf.samples)
-            extra["samples_file"] = f"{e.stem}.samples.npz"
-        results.append({"input": str(e.path), "result": saved})
-        if out is None:
-            continue
-        files[out / f"{e.stem}.nlf.json"] = report.make_document(
-            "estimate", saved, inputs=[e.path], command=ctx.argv, method=nlf.method,
-            params=nlf.params, extra=extra)
-        for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
-            files[out / f"{e.stem}.{kind}.png"] = fig.png
-        sections.append(sec)
+    if out is None:
+        return light, sec, files
+    # The samples and draws go to compact side files on request; the JSON keeps the
+    # curve, the bands and the diagnostics.
+    extra = {}
+    draws = e.result.draws if isinstance(e.result, PosteriorNLF) else None
+    if draws is not None:
+        files[out / f"{e.stem}.draws.npz"] = report.encode_draws(draws)
+        extra["draws_file"] = f"{e.stem}.draws.npz"
+    if args.keep_samples and nlf.samples is not None:
+        files[out / f"{e.stem}.samples.npz"] = report.encode_samples(nlf.samples)
+        extra["samples_file"] = f"{e.stem}.samples.npz"
+    files[out / f"{e.stem}.nlf.json"] = report.make_document(
+        "estimate", light.result, inputs=[e.path], command=ctx.argv, method=nlf.method,
+        params=nlf.params, extra=extra)
+    for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
+        files[out / f"{e.stem}.{kind}.png"] = fig.png
+    return light, sec, files
+
+
+def _output(done: list[_Estimate], sections: list[report.Section], paths: list[Path],
+            name: str, out: Path | None, args: argparse.Namespace, ctx: Context) -> Output:
+    """Return the summary, the HTML report, the CSV and the printed document."""
+    files: dict[Path, Any] = {}
+    texts = [sec.table for sec in sections]
+    results = [{"input": str(e.path), "result": e.result} for e in done]
     rows = tables.summary_rows([(e.path.name, e.result) for e in done])
     summary = None
     if len(rows) > 1:
         summary = tables.format_summary_table(rows, title=f"summary ({len(rows)} images)")
         texts.insert(0, summary)
-        sections.insert(0, report.Section("Summary", table=summary))
+        sections = [report.Section("Summary", table=summary), *sections]
     if out is not None:
         files[out / f"{name}.report.html"] = report.render_html(
             "camnoise: single-image noise estimates", sections, meta={"images": len(paths)})

@@ -542,3 +542,36 @@ def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path):
     assert code == 0, err
     doc = json.loads(out)
     assert len(doc["result"]["channels"]) == 4
+
+
+# --------------------------------------------------------------------------- many images
+def test_a_folder_streams_each_image_as_decoded(monkeypatch, capsys, tmp_path):
+    # Each image's files are written before the next image is read, and the estimator gets
+    # the image as decoded (8-bit stays uint8: no float64 copy of a large image); a
+    # declared 12-bit depth arrives as float32 in [0, 1].
+    import camnoise.single.estimate as est
+
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for k in range(3):
+        (folder / f"img{k}.png").write_bytes(report.encode_png(make_scene((64, 80), rng=k)))
+    out = tmp_path / "out"
+    seen = []
+
+    def spy(image, **kw):
+        seen.append((np.asarray(image).dtype, sorted(p.name for p in out.glob("*.nlf.json"))))
+        return _fake_nlf(image, **kw)
+
+    _replace(monkeypatch, est, "estimate_nlf", spy)
+    code, _, err = run(capsys, "estimate", folder, "--out", out, "-q")
+    assert code == 0, err
+    assert [d for d, _ in seen] == [np.uint8] * 3
+    assert [names for _, names in seen] == [[], ["img0.nlf.json"], ["img0.nlf.json",
+                                                                    "img1.nlf.json"]]
+    doc = json.loads((out / "img2.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    seen.clear()
+    deep = tmp_path / "deep.png"
+    deep.write_bytes(report.encode_png(make_scene((64, 80), rng=5) / 16, bits=16))
+    assert run(capsys, "estimate", deep, "--no-write", "--bit-depth", "12")[0] == 0
+    assert seen[0][0] == np.float32
