@@ -11,12 +11,13 @@ from typing import Any
 import numpy as np
 
 from camnoise._typing import FloatArray, RNGLike
-from camnoise._validate import check_sigma
+from camnoise._validate import check_image, check_sigma, image_to_float
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF, bin_centers
 from camnoise.single.estimate import estimate_nlf
 
 __all__ = ["LUMA_WEIGHTS", "LUT_SIZE", "SIGMA_FLOOR", "THREAD_MIN_PIXELS", "as_nlf",
+           "float32_planes",
            "kernel_radius", "lut", "restore_shape", "sigma_table"]
 
 #: Smallest σn used for the bilateral range kernel (normalized units, ≈ 0.26 DN
@@ -27,8 +28,8 @@ SIGMA_FLOOR = 1e-3
 LUT_SIZE = 2049
 #: Luma weights (ITU-R BT.601, as OpenCV's and MATLAB's rgb2gray).
 LUMA_WEIGHTS = (0.299, 0.587, 0.114)
-#: Bands (and eq.-14 images) of at least this many pixels are processed two
-#: pieces at a time in threads (read as ``common.THREAD_MIN_PIXELS`` at call time).
+#: Eq.-14 images of at least this many pixels are processed two strips at a time in
+#: threads (read as ``common.THREAD_MIN_PIXELS`` at call time).
 THREAD_MIN_PIXELS = 1 << 20
 
 
@@ -69,6 +70,25 @@ def as_nlf(nlf: Any, n_channels: int, image: FloatArray, rng: RNGLike) -> NLF:
         "pass an NLF estimated from this kind of image (or a one-channel NLF)"
     )
     raise InvalidInputError(msg)
+
+
+def float32_planes(image: Any, *, name: str = "image", min_size: int = 1) -> np.ndarray:
+    """Return ``check_image(image)`` as float32 planes (C, M, N), one channel at a time.
+
+    The same values without the float64 copy of the whole image (288 MB at 12 MP RGB);
+    an image ``check_image`` refuses raises its error.
+    """
+    a = np.asarray(image)
+    a3 = a[:, :, None] if a.ndim == 2 else a
+    if a3.ndim != 3 or a3.shape[2] not in (1, 3) or min(a3.shape[:2]) < min_size:
+        check_image(image, name=name, min_size=min_size)
+    planes = np.empty((a3.shape[2], *a3.shape[:2]), np.float32)
+    for c in range(a3.shape[2]):
+        ch = image_to_float(a3[:, :, c])
+        if not (np.all(np.isfinite(ch)) and ch.min() >= 0.0 and ch.max() <= 1.0):
+            check_image(image, name=name, min_size=min_size)  # raises, naming the problem
+        planes[c] = ch
+    return planes
 
 
 def lut(x: np.ndarray, table: np.ndarray) -> np.ndarray:

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
-import concurrent.futures
+from typing import Any
 
 import numpy as np
 
 from camnoise._typing import ArrayLike, FloatArray, RNGLike
-from camnoise._validate import check_choice, check_image, check_positive
-from camnoise.apply import common
+from camnoise._validate import check_choice, check_positive
 from camnoise.apply.bilateral import BILATERAL_METHODS
-from camnoise.apply.common import SIGMA_FLOOR, as_nlf, restore_shape, sigma_table
+from camnoise.apply.common import (
+    SIGMA_FLOOR,
+    as_nlf,
+    float32_planes,
+    restore_shape,
+    sigma_table,
+)
 from camnoise.apply.wiener import wiener_shrink_planes
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF
@@ -114,7 +119,7 @@ def denoise_bilateral(
     >>> bool(np.std(out - clean) < 0.3 * np.std(noisy - clean))
     True
     """
-    f = check_image(image, name="image", min_size=3)
+    planes = float32_planes(image, name="image", min_size=3)  # validated like check_image
     spatial_sigma = check_positive(spatial_sigma, "spatial_sigma")
     range_scale = check_positive(range_scale, "range_scale")
     if isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 3 \
@@ -131,30 +136,26 @@ def denoise_bilateral(
                "varies in space; method='vst' only handles a range σ that is a function of "
                "intensity)")
         raise InvalidInputError(msg)
-    C = f.shape[2]
-    model = as_nlf(nlf, C, f, rng)
-    planes = np.ascontiguousarray(np.moveaxis(f, -1, 0), dtype=np.float32)
-    rs: list[np.ndarray] | None = [] if residual else None
-    s = wiener_shrink_planes(planes, model, int(window), residual=rs) if wiener else planes
+    C = planes.shape[0]
+    a = np.asarray(image)
+    model = as_nlf(nlf, C, a[:, :, None] if a.ndim == 2 else a, rng)
+    # Memory: the float32 planes, then the eq.-14 planes, the noise left in them as grids
+    # (upsampled per band), one band's passes at a time, the bands as they are done.
+    rs: list[Any] | None = [] if residual else None
+    s = wiener_shrink_planes(planes, model, int(window), residual=rs, lazy=True,
+                             inplace=True) if wiener else planes
+    del planes
     np.clip(s, 0.0, 1.0, out=s)
-    res = np.empty(s.shape, np.float32)
-
-    def band(c: int, s: np.ndarray = s, rs: list[np.ndarray] | None = rs) -> None:
+    for c in range(C):  # each band's output replaces it in s
         if rs is not None:
-            sr = np.float32(range_scale) * np.maximum(rs[c], np.float32(SIGMA_FLOOR))
-            res[c] = impl(s[c], sigma_table(model, c), spatial_sigma, range_scale, sr=sr)
+            sr = rs[c]()
+            np.maximum(sr, np.float32(SIGMA_FLOOR), out=sr)
+            sr *= np.float32(range_scale)
+            rs[c] = None
+            s[c] = impl(s[c], sigma_table(model, c), spatial_sigma, range_scale, sr=sr)
+            del sr
         else:
-            res[c] = impl(s[c], sigma_table(model, c), spatial_sigma, range_scale)
-
-    if C > 1 and s[0].size >= common.THREAD_MIN_PIXELS:
-        # Two bands at a time: one band's NumPy combination overlaps the other's
-        # OpenCV passes (the bands are independent; same output).
-        with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
-            list(pool.map(band, range(C)))
-    else:
-        for c in range(C):
-            band(c)
-    del band, s, rs
-    np.clip(res, 0.0, 1.0, out=res)
-    out = np.moveaxis(res, 0, -1).astype(np.float64, order="C")
+            s[c] = impl(s[c], sigma_table(model, c), spatial_sigma, range_scale)
+    np.clip(s, 0.0, 1.0, out=s)
+    out = np.moveaxis(s, 0, -1).astype(np.float64, order="C")
     return restore_shape(out, image)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -28,14 +30,18 @@ def wiener_shrink(f: FloatArray, nlf: NLF, window: int) -> np.ndarray:
 
 
 def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
-                         residual: list[np.ndarray] | None = None) -> np.ndarray:
+                         residual: list[Any] | None = None, *, lazy: bool = False,
+                         inplace: bool = False) -> np.ndarray:
     """Eq. 14, s = μ + Σs (Σs + Σn)⁻¹ (z − μ), on planes (C, M, N) float32; new planes.
 
     μ is the ``window``² mean; the gain is computed on a grid of ``window``-pixel
     cells and interpolated bilinearly, its covariance window a cell wider on
     each side so that the grid points around a pixel see every edge its own
     window sees (the gain then stays near 1 at edges).  ``residual`` gets the
-    noise σ left in each output plane, float32 (M, N).
+    noise σ left in each output plane, float32 (M, N); with ``lazy`` a function
+    per plane that returns it (upsampled from its grid when called: a 12 MP plane
+    is 48 MB).  ``inplace`` writes the output over ``z`` (strip by strip, after each
+    strip is read).
     """
     import cv2
 
@@ -90,7 +96,7 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
     sn = np.empty_like(mu_s)
     for c in range(C):
         sn[:, :, c] = np.maximum(nlf(mu_s[:, :, c], c), 1e-6)
-    out = np.empty_like(z)
+    out = z if inplace else np.empty_like(z)
     if C == 1:
         var_z = np.maximum(mom_s[:, :, 0] - mu_s[:, :, 0] ** 2, 0.0)
         a = var_z / sn[:, :, 0] ** 2
@@ -99,7 +105,7 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
         out[0] = mu[0] + gain * (z[0] - mu[0])
         if residual is not None:
             v = sn[:, :, 0] ** 2 * (g**2 * (1.0 - 1.0 / window**2) + 1.0 / window**2)
-            residual.append(upsample(np.sqrt(v)))
+            residual.append(_later(upsample, np.sqrt(v)) if lazy else upsample(np.sqrt(v)))
         return out
     cov = np.empty((*small, C, C))
     for n, (i, j) in enumerate(pairs):
@@ -111,9 +117,15 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
         w2 = float(window * window)
         var = (np.einsum("...ij,...j->...i", G.astype(np.float64) ** 2, sn**2)
                * (1.0 - 1.0 / w2) + sn**2 / w2)
-        residual.extend(upsample(np.sqrt(var[:, :, c])) for c in range(C))
+        residual.extend(_later(upsample, np.sqrt(var[:, :, c])) if lazy else
+                        upsample(np.sqrt(var[:, :, c])) for c in range(C))
     _apply_gain_blocked(z, mu, G, stride, out)
     return out
+
+
+def _later(upsample: Callable[[np.ndarray], np.ndarray], grid: np.ndarray
+           ) -> Callable[[], np.ndarray]:
+    return lambda: upsample(grid)
 
 
 def _apply_gain_blocked(z: np.ndarray, mu: list[np.ndarray], G: np.ndarray, stride: int,

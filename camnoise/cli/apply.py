@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from camnoise.apply import denoise_bilateral, detect_edges
 from camnoise.cli._common import add_command, read
 from camnoise.cli._context import Context, Output, about
@@ -59,10 +61,17 @@ def run_filter(args: argparse.Namespace, ctx: Context) -> int:
             if which == "denoised":
                 res = denoise_bilateral(image, nlf, range_noise=args.range_noise, rng=args.seed)
                 summary["range_noise"] = args.range_noise
+                del image
+                # the output's codes in place, then one integer copy (a 12 MP float64 image
+                # is 288 MB)
+                res *= 255.0 if bits == 8 else 65535.0
+                codes = np.rint(res, out=res).astype(np.uint8 if bits == 8 else np.uint16)
+                del res
             else:
-                res = detect_edges(image, nlf, rng=args.seed).astype(float)
-                summary.update(edge_pixels=int(res.sum()), edge_fraction=float(res.mean()))
-            data = report.encode_image(res, fmt, bits=bits)
+                edges = detect_edges(image, nlf, rng=args.seed)
+                summary.update(edge_pixels=int(edges.sum()), edge_fraction=float(edges.mean()))
+                codes = np.where(edges, np.uint8(255), np.uint8(0))
+            data = report.encode_image(codes, fmt, bits=bits)
         step()
     doc = report.make_document(which, summary, inputs=[path], command=ctx.argv,
                                method=f"liu2006-{which}", params={"seed": args.seed})

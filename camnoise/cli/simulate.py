@@ -7,13 +7,15 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from camnoise._argtypes import nonneg_float, positive_int
 from camnoise._atomic import atomic_write_bytes
 from camnoise._validate import as_rng
 from camnoise.cli._common import add_command, read
 from camnoise.cli._context import Context, Output, about
 from camnoise.model.crf import get_crf
-from camnoise.model.simulate import simulate_noise, true_nlf
+from camnoise.model.simulate import simulate_stack, true_nlf
 from camnoise.outputs import report
 
 __all__ = ["add_parser", "run_simulate"]
@@ -70,16 +72,21 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
     sec = report.result_section(truth, f"true NLF of the simulated camera ({curve.name}, "
                                        f"σs={args.sigma_s:g}, σc={args.sigma_c:g})",
                                 name=f"true NLF: {curve.name}", rows=args.rows, is_truth=True)
+    frames = simulate_stack(image, crf=curve, sigma_s=args.sigma_s, sigma_c=args.sigma_c,
+                            n_frames=n, demosaic=demosaic, quantize=args.bits, rng=gen,
+                            out=np.empty(image.shape))
     with ctx.steps(n, "simulate") as step:
 
         def frame(dest: Path, protect: tuple[Path, ...]) -> Path:
             """Simulate the next frame as it is written: one frame in memory at a time."""
             with about(path):
-                noisy = simulate_noise(image, crf=curve, sigma_s=args.sigma_s,
-                                       sigma_c=args.sigma_c, demosaic=demosaic,
-                                       quantize=args.bits, rng=gen)
+                noisy = next(frames)
             step()
-            return atomic_write_bytes(dest, report.encode_png(noisy, bits=args.bits),
+            # the frame is on the output grid: its codes in place (the next frame overwrites
+            # the buffer), then one integer copy
+            noisy *= 255.0 if args.bits == 8 else 65535.0
+            codes = np.rint(noisy, out=noisy).astype(np.uint8 if args.bits == 8 else np.uint16)
+            return atomic_write_bytes(dest, report.encode_png(codes, bits=args.bits),
                                       protect=protect)
 
         files: dict[Path, Any] = dict.fromkeys((out / f for f in names), frame)

@@ -15,6 +15,7 @@ one).  On smooth regions bilinear interpolation scales the noise std by
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ __all__ = [
     "bayer_mosaic",
     "demosaic_bilinear",
     "simulate_noise",
+    "simulate_stack",
     "tau_white",
     "true_nlf",
 ]
@@ -107,14 +109,33 @@ def demosaic_bilinear(mosaic: ArrayLike) -> FloatArray:
     >>> demosaic_bilinear(flat)[3, 3].round(3).tolist()
     [0.1, 0.5, 0.9]
     """
+    return _demosaic16(mosaic).astype(np.float64) / 65535.0
+
+
+def _demosaic16(mosaic: ArrayLike, *, inplace: bool = False) -> np.ndarray:
+    """Return :func:`demosaic_bilinear` before the division: uint16 RGB (M, N, 3).
+
+    ``inplace``: ``mosaic`` is a float64 array the caller no longer needs (it is
+    clipped, scaled and rounded where it is).
+    """
     import cv2
 
-    m = np.clip(np.asarray(mosaic, dtype=np.float64), 0.0, 1.0)
-    m16 = np.rint(m * 65535.0).astype(np.uint16)
+    m = np.asarray(mosaic, dtype=np.float64)
+    m = np.clip(m, 0.0, 1.0, out=m if inplace else None)
+    m *= 65535.0
+    m16 = np.rint(m, out=m).astype(np.uint16)
     # OpenCV names Bayer patterns after the second row: RGGB is BayerBG (BayerRG swaps R, B)
     code = getattr(cv2, "COLOR_BayerRGGB2RGB", cv2.COLOR_BayerBG2RGB)
-    rgb = cv2.cvtColor(m16, code)
-    return rgb.astype(np.float64) / 65535.0
+    return cv2.cvtColor(m16, code)
+
+
+def _forward16(f: CRF) -> np.ndarray:
+    """Return ``f.forward(v / 65535)`` for every uint16 v (65536,): a lookup table.
+
+    Indexing it with demosaiced uint16 data gives exactly ``f.forward`` of
+    :func:`demosaic_bilinear`, at a fraction of ``np.interp``'s cost per pixel.
+    """
+    return f.forward(np.arange(65536, dtype=np.float64) / 65535.0)
 
 
 # ------------------------------------------------------------------------- simulation
@@ -170,6 +191,32 @@ def simulate_noise(
     >>> out.shape, bool(0 <= out.min() and out.max() <= 1)
     ((8, 8, 3), True)
     """
+    return next(simulate_stack(image, crf=crf, sigma_s=sigma_s, sigma_c=sigma_c, n_frames=1,
+                               demosaic=demosaic, quantize=quantize, rng=rng))
+
+
+def simulate_stack(
+    image: ArrayLike,
+    *,
+    crf: CRF | int | str,
+    sigma_s: float,
+    sigma_c: float,
+    n_frames: int,
+    demosaic: bool = True,
+    quantize: int | None = 8,
+    rng: RNGLike = None,
+    out: np.ndarray | None = None,
+) -> Iterator[FloatArray]:
+    """Yield ``n_frames`` noisy frames of one clean image, as :func:`simulate_noise` would.
+
+    Frame k equals the k-th of ``n_frames`` calls of :func:`simulate_noise` with the same
+    generator; what every frame shares (the mosaic, the irradiance, the noise-free
+    camera output, the response's lookup table) is computed once.  Parameters as
+    :func:`simulate_noise`; the input is validated when the first frame is drawn.
+    ``out``, a float64 array of the frames' shape, receives every frame in turn (each
+    yielded frame is then ``out``: a 10 MP stack allocates no frame-sized memory per
+    frame).
+    """
     f = as_crf(crf)
     ss = check_sigma(sigma_s, "sigma_s")
     sc = check_sigma(sigma_c, "sigma_c")
@@ -184,24 +231,38 @@ def simulate_noise(
             "Pass demosaic=False for a grey image"
         )
         raise InvalidInputError(msg)
-
-    def _noisy_linear(clean: FloatArray) -> tuple[FloatArray, FloatArray]:
-        L = f.inverse(clean)
-        std = np.sqrt(L * ss * ss + sc * sc)
-        return L, np.clip(L + std * gen.standard_normal(L.shape), 0.0, 1.0)
-
+    # The camera interpolates its linear mosaic, then applies f; the noise is its noisy
+    # output minus its noise-free output.
+    if out is not None and (out.dtype != np.float64 or out.shape != shape_in):
+        msg = f"out must be a float64 array of shape {shape_in}; got {out.dtype} {out.shape}"
+        raise InvalidInputError(msg)
+    L = f.inverse(bayer_mosaic(img) if dem else img)
+    std = np.sqrt(L * ss * ss + sc * sc)
     if dem:
-        # The camera interpolates its linear mosaic, then applies f; the noise is
-        # its noisy output minus its noise-free output.
-        L, noisy = _noisy_linear(bayer_mosaic(img))
-        diff = f.forward(demosaic_bilinear(noisy)) - f.forward(demosaic_bilinear(L))
-        out = img + diff
-    else:
-        out = f.forward(_noisy_linear(img)[1])
-    out = np.clip(out, 0.0, 1.0)
-    if q is not None:
-        out = np.rint(out * q) / q
-    return out.reshape(shape_in) if len(shape_in) in (2, 3) else out
+        lut = _forward16(f)
+        clean = lut[_demosaic16(L)]
+    noisy = np.empty_like(L)  # reused: fresh pages of a 10 MP frame cost more than the work
+    buf = None if out is None else out.reshape(img.shape)
+    for _ in range(n_frames):
+        gen.standard_normal(L.shape, out=noisy)
+        noisy *= std
+        noisy += L
+        np.clip(noisy, 0.0, 1.0, out=noisy)
+        if dem:
+            frame = np.take(lut, _demosaic16(noisy, inplace=True), out=buf, mode="clip")
+            frame -= clean
+            frame += img
+        else:
+            frame = f.forward(noisy)
+            if buf is not None:
+                buf[...] = frame.reshape(buf.shape)
+                frame = buf
+        np.clip(frame, 0.0, 1.0, out=frame)
+        if q is not None:
+            frame *= q
+            np.rint(frame, out=frame)
+            frame /= q
+        yield frame.reshape(shape_in) if len(shape_in) in (2, 3) else frame
 
 
 # ------------------------------------------------------------------------- true NLF

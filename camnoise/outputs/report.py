@@ -230,7 +230,8 @@ def image_format(path: PathLike, *, bits: int = 8) -> str:
 def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes:
     """Encode an image in [0, 1] (shape (M, N) or (M, N, 3), RGB) as png, tiff or jpeg bytes.
 
-    JPEG is written at quality 95; ``bits`` is 8 or 16 (not for JPEG).
+    JPEG is written at quality 95; ``bits`` is 8 or 16 (not for JPEG).  A uint8 (8 bits)
+    or uint16 (16 bits) image is taken as the codes themselves.
     """
     import cv2
 
@@ -238,7 +239,10 @@ def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes
     if ext is None or bits not in (8, 16):
         msg = f"expected a format png, tiff or jpeg and 8 or 16 bits, got {fmt!r} and {bits}"
         raise InvalidInputError(msg)
-    a = np.asarray(image, dtype=np.float64)
+    code = np.uint8 if bits == 8 else np.uint16
+    a = np.asarray(image)
+    if a.dtype != code:
+        a = np.asarray(a, dtype=np.float64)
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
     if a.ndim == 3 and a.shape[2] == 3:
@@ -246,8 +250,8 @@ def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes
     elif a.ndim != 2:
         msg = f"can encode (M, N) or (M, N, 3) images only, got shape {np.shape(image)}"
         raise InvalidInputError(msg)
-    top = 255 if bits == 8 else 65535
-    q = np.rint(np.clip(a, 0.0, 1.0) * top).astype(np.uint8 if bits == 8 else np.uint16)
+    q = a if a.dtype == code else np.rint(np.clip(a, 0.0, 1.0) * (255 if bits == 8 else 65535)
+                                          ).astype(code)
     params = [int(cv2.IMWRITE_JPEG_QUALITY), 95] if ext == ".jpg" else []
     ok, buf = cv2.imencode(ext, q, params)  # type: ignore[arg-type]
     if not ok:  # pragma: no cover - OpenCV failure

@@ -186,5 +186,5 @@ def test_threaded_bands_and_strips_equal_serial(rng, monkeypatch):
     assert pools == []  # below the size threshold nothing runs in threads
     monkeypatch.setattr(common, "THREAD_MIN_PIXELS", 0)
     threaded = denoise_bilateral(noisy, nlf)
-    assert len(pools) == 2  # one pool for eq. 14's strips, one for the bands
+    assert len(pools) == 1  # eq. 14's strips (the bands run one at a time: memory)
     np.testing.assert_array_equal(threaded, serial)
