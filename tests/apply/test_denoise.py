@@ -188,3 +188,24 @@ def test_threaded_bands_and_strips_equal_serial(rng, monkeypatch):
     threaded = denoise_bilateral(noisy, nlf)
     assert len(pools) == 1  # eq. 14's strips (the bands run one at a time: memory)
     np.testing.assert_array_equal(threaded, serial)
+
+
+def test_float32_planes_are_check_image_in_float32():
+    from camnoise._validate import check_image
+    from camnoise.apply.common import float32_planes
+
+    g = np.random.default_rng(2203)
+    for img in (g.random((9, 7, 3)), (g.random((9, 7)) * 255).astype(np.uint8),
+                (g.random((9, 7, 1)) * 65535).astype(np.uint16), g.random((9, 7, 3), np.float32)):
+        want = np.moveaxis(check_image(img), -1, 0).astype(np.float32)
+        np.testing.assert_array_equal(float32_planes(img), want)
+    bad = g.random((9, 7, 3))
+    bad[2, 3, 1] = np.nan
+    with pytest.raises(InvalidInputError, match="NaN"):
+        float32_planes(bad)
+    with pytest.raises(InvalidInputError, match=r"expected \[0, 1\]"):
+        float32_planes(np.full((9, 7), 1.5))
+    with pytest.raises(InvalidInputError, match="too small"):
+        float32_planes(np.zeros((2, 7)), min_size=3)
+    with pytest.raises(InvalidInputError, match="shape"):
+        float32_planes(np.zeros((9, 7, 2)))

@@ -198,3 +198,23 @@ def test_module_all():
         assert hasattr(simulate, name)
 
 
+
+
+@pytest.mark.parametrize(("demosaic", "quantize"), [(True, 8), (True, None), (False, 16)])
+def test_stack_frames_equal_repeated_single_frames(demosaic, quantize):
+    rng = np.random.default_rng(4417)
+    img = rng.random((34, 46, 3)) if demosaic else rng.random((34, 46))
+    g = np.random.default_rng(91)
+    one = [simulate.simulate_noise(img, crf=59, sigma_s=0.1, sigma_c=0.04, demosaic=demosaic,
+                                   quantize=quantize, rng=g) for _ in range(3)]
+    kw = {"crf": 59, "sigma_s": 0.1, "sigma_c": 0.04, "n_frames": 3, "demosaic": demosaic,
+          "quantize": quantize}
+    stack = list(simulate.simulate_stack(img, rng=91, **kw))
+    buf = np.empty(img.shape)
+    into = [f.copy() for f in simulate.simulate_stack(img, rng=91, out=buf, **kw)]
+    for a, b, c in zip(one, stack, into, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+    assert not np.array_equal(one[0], one[1])
+    with pytest.raises(InvalidInputError, match="out must be a float64 array"):
+        next(simulate.simulate_stack(img, rng=1, out=np.empty(img.shape, np.float32), **kw))
