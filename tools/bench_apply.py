@@ -11,13 +11,15 @@ Each function runs ``--repeat`` times (interleaved); the report gives medians
 of the wall time and of the process CPU time (all threads; less sensitive to
 other jobs on a shared machine), and ratios against peers run in the same
 process on the same input: one ``cv2.bilateralFilter`` pass per band
-(``denoise_bilateral_fixed``) and ``cv2.Canny`` on the uint8 luma
-(``detect_edges_median``).
+(``denoise_bilateral_fixed``), the OpenCV calls the default denoise itself makes
+(recorded once, replayed: the issue's "within 1.2× of the OpenCV calls it is made
+of") and ``cv2.Canny`` on the uint8 luma (``detect_edges_median``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -51,6 +53,40 @@ def mosaic(data: Path, rows: int = 3000, cols: int = 4000) -> np.ndarray:
         raise SystemExit(msg)
     strips = [np.concatenate(tiles[k * per_row:(k + 1) * per_row], 1) for k in range(n_rows)]
     return np.concatenate(strips, 0)[:rows, :cols].astype(np.float64) / 255.0
+
+
+def opencv_calls(fn) -> list[tuple[str, tuple, dict]]:
+    """The OpenCV calls ``fn()`` makes (function name, arguments), recorded once."""
+    import cv2
+
+    names = ("bilateralFilter", "GaussianBlur", "boxFilter", "resize", "remap",
+             "copyMakeBorder", "Canny", "Sobel", "cvtColor")
+    calls: list[tuple[str, tuple, dict]] = []
+    saved = {n: getattr(cv2, n) for n in names}
+
+    def recorder(n):
+        def call(*a, **k):
+            calls.append((n, tuple(x.copy() if isinstance(x, np.ndarray) else x for x in a),
+                          dict(k)))
+            return saved[n](*a, **k)
+        return call
+
+    try:
+        for n in names:
+            setattr(cv2, n, recorder(n))
+        fn()
+    finally:
+        for n, f in saved.items():
+            setattr(cv2, n, f)
+    return calls
+
+
+def replay(calls: list[tuple[str, tuple, dict]]) -> None:
+    """Run recorded OpenCV calls again (the peer: what a function is made of)."""
+    import cv2
+
+    for n, a, k in calls:
+        getattr(cv2, n)(*a, **k)
 
 
 def timed(fn, repeat: int) -> tuple[float, list[float]]:
@@ -120,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
           f"cv2 threads {cv2.getNumThreads()}, repeat {args.repeat}", flush=True)
     # Interleave so that load changes hit all of them alike.
     fixed_key = "denoise_bilateral_fixed (peer: 3 cv2.bilateralFilter)"
+    calls_key = "its OpenCV calls (peer: the default's cv2 calls, replayed)"
+    calls = opencv_calls(lambda: denoise_bilateral(noisy, nlf))
     median_key = "detect_edges_median (peer: cv2.Canny)"
     jobs = {
         "denoise_bilateral (default: range_noise=residual, method=anchored)":
@@ -127,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         "denoise_bilateral (range_noise=input, method=vst)":
             lambda: denoise_bilateral(noisy, nlf, range_noise="input"),
         fixed_key: lambda: denoise_bilateral_fixed(noisy, range_sigma=0.065),
+        calls_key: lambda: replay(calls),
         "detect_edges (adaptive)": lambda: detect_edges(noisy, nlf),
         median_key: lambda: detect_edges_median(noisy),
     }
@@ -145,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
         peer = median_key if k.startswith("detect_edges") else fixed_key
         print(f"{k:68s} {med[k]:7.2f} {medc[k]:7.2f} {med[k] / med[peer]:9.2f} "
               f"{medc[k] / medc[peer]:8.2f}  {', '.join(f'{t:.2f}' for t in wall[k])}")
+    dk = next(iter(jobs))
+    print(f"default denoise_bilateral / its {len(calls)} OpenCV calls replayed: wall "
+          f"{med[dk] / med[calls_key]:.2f}, CPU {medc[dk] / medc[calls_key]:.2f} (bar 1.2); "
+          f"load average {os.getloadavg()[0]:.1f}")
     if args.with_estimate:
         t, _ = timed(lambda: camnoise.estimate_nlf(noisy, rng=0), 1)
         print(f"estimate_nlf on the same image: {t:.2f} s (once)")

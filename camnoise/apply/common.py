@@ -83,9 +83,23 @@ def float32_planes(image: Any, *, name: str = "image", min_size: int = 1) -> np.
     if a3.ndim != 3 or a3.shape[2] not in (1, 3) or min(a3.shape[:2]) < min_size:
         check_image(image, name=name, min_size=min_size)
     planes = np.empty((a3.shape[2], *a3.shape[:2]), np.float32)
+    integer = np.issubdtype(a3.dtype, np.integer) and np.iinfo(a3.dtype).min == 0
+    if not (integer or np.issubdtype(a3.dtype, np.floating)):
+        check_image(image, name=name, min_size=min_size)  # bool, signed: as check_image
+        return np.ascontiguousarray(np.moveaxis(check_image(image), -1, 0), np.float32)
+    table = None
+    if integer and a3.dtype.itemsize <= 2:  # image_to_float's x / max for every code
+        top = np.iinfo(a3.dtype).max
+        table = (np.arange(top + 1, dtype=np.float64) / float(top)).astype(np.float32)
     for c in range(a3.shape[2]):
-        ch = image_to_float(a3[:, :, c])
-        if not (np.all(np.isfinite(ch)) and ch.min() >= 0.0 and ch.max() <= 1.0):
+        if table is not None:
+            np.take(table, a3[:, :, c], out=planes[c], mode="clip")
+            continue
+        if integer:
+            planes[c] = image_to_float(a3[:, :, c])
+            continue
+        ch = a3[:, :, c]
+        if not (ch.min() >= 0.0 and ch.max() <= 1.0):  # NaN fails both, ±inf one
             check_image(image, name=name, min_size=min_size)  # raises, naming the problem
         planes[c] = ch
     return planes
