@@ -27,15 +27,19 @@ IMAGE_SUFFIXES = frozenset({".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".
 def read(ctx: Context, path: Path) -> np.ndarray:
     """Read an image for the single-image commands: in [0, 1], developed RGB if raw.
 
-    An 8- or 16-bit image normalized by its dtype's maximum stays as decoded (the
-    estimators convert only the tiles they examine: a 10 MP float64 copy is 240 MB),
-    another integer image becomes float32.
+    For the built-in estimator and the filters an 8- or 16-bit image normalized by its
+    dtype's maximum stays as decoded (they convert only the tiles they examine: a 10 MP
+    float64 copy is 240 MB), another integer image becomes float32; an estimator plugin
+    gets floats in normalized units (its contract).
     """
     args = ctx.args
     with about(path):
         frame = read_image(path, bit_depth=args.bit_depth, raw_mode="rgb", nonfinite="keep")
         notes: list[str] = []
-        array = _as_decoded(frame) if args.scale is None and args.exposure is None else None
+        array = None
+        if args.scale is None and args.exposure is None and getattr(
+                args, "method", DEFAULT_METHOD) == DEFAULT_METHOD:
+            array = _as_decoded(frame)
         if array is None:
             array, notes = scene_linear_to_unit(frame, scale=args.scale,
                                                 exposure=args.exposure,
