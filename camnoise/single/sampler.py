@@ -1,10 +1,10 @@
-"""The Markov chain behind the posterior bands: an ensemble with an adapted independence proposal.
+"""The Markov chain behind the posterior bands: emcee with an adapted independence proposal.
 
-:func:`run_chain` samples a :class:`Target` from a feasible ball around the MAP
-coefficients until the chain is ``min_tau_multiple`` autocorrelation times long or a
-step/time budget is hit.  The moves are emcee's (differential evolution, stretch, a
-Metropolis–Hastings independence move), written for whole ensembles at once: importing
-emcee imports scipy.stats (0.3–0.5 s) for a move never used here.
+:func:`run_chain` samples a :class:`Target` with ``emcee.EnsembleSampler`` (the
+log density vectorized over the walkers) until the chain is ``min_tau_multiple``
+autocorrelation times long or a step/time budget is hit.  The walkers start from an
+importance fit of the Laplace approximation, which also gives the independence
+proposal; emcee is imported only when a chain runs.
 
 References
 ----------
@@ -194,31 +194,17 @@ _TRUNCATION_TRIES = 8  # redraw rounds for infeasible independence proposals
 _IS_DRAWS = 4096  # draws per round of the importance fit of the proposal
 _IS_ROUNDS = 2  # rounds of the importance fit
 _IS_BURN = 20  # burn-in steps after an importance start
-_STRETCH_A = 2.0  # the stretch move's scale a (Goodman & Weare)
-_DE_SIGMA = 1e-5  # relative jitter of the differential-evolution step
 
 
-def _tau(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
-    """Integrated autocorrelation time per parameter of a (steps, walkers, d) chain.
+def _tau(chain: np.ndarray) -> np.ndarray:
+    """Integrated autocorrelation time per parameter of a (steps, walkers, d) chain."""
+    import emcee
 
-    Sokal's automatic window (``c``) on the autocorrelation function averaged over the
-    walkers, each walker's normalized by its own variance (emcee's
-    ``autocorr.integrated_time``), all parameters and walkers in one FFT.
-    """
-    n_t = chain.shape[0]
-    n = 1 << max(0, int(n_t - 1).bit_length())
-    x = chain - chain.mean(axis=0)
-    f = np.fft.rfft(x, n=2 * n, axis=0)
-    acf = np.fft.irfft(f.real**2 + f.imag**2, n=2 * n, axis=0)[:n_t]
     with np.errstate(invalid="ignore", divide="ignore"):
-        acf = (acf / acf[:1]).mean(axis=1)  # (n_t, d)
-        taus = 2.0 * np.cumsum(acf, axis=0) - 1.0
-    inside = np.arange(n_t)[:, None] < c * taus
-    window = np.where(inside.all(axis=0), n_t - 1, np.argmin(inside, axis=0))
-    tau = taus[window, np.arange(taus.shape[1])]
+        tau = np.asarray(emcee.autocorr.integrated_time(chain, tol=0), dtype=np.float64)
     # A parameter that never moved has no autocorrelation estimate (NaN): count it as
     # correlated over the whole chain, so the run goes on and then reports it.
-    return np.where(np.isfinite(tau), tau, float(n_t))
+    return np.where(np.isfinite(tau), tau, float(chain.shape[0]))
 
 
 def _gaussian_fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -271,43 +257,19 @@ def _positive(cov: np.ndarray) -> np.ndarray:
     return (V * w) @ V.T
 
 
-@dataclass
-class _Ensemble:
-    """Walkers (n, d), their log densities (n,), and the accepted moves of each so far."""
-
-    pos: np.ndarray
-    lp: np.ndarray
-    accepted: np.ndarray
-    steps: int = 0
-
-
-#: A move: ``move(ensemble, logp, rng)`` updates the ensemble in place.
-Move = Callable[[_Ensemble, Callable[[np.ndarray], np.ndarray], np.random.Generator], None]
-
-
-def _accept(e: _Ensemble, idx: np.ndarray, new: np.ndarray, lp_new: np.ndarray,
-            log_factor: np.ndarray | float, rng: np.random.Generator) -> None:
-    """Metropolis–Hastings acceptance of the proposals ``new`` for the walkers ``idx``."""
-    with np.errstate(invalid="ignore"):
-        log_ratio = lp_new - e.lp[idx] + log_factor
-    ok = np.log(rng.random(idx.size)) < log_ratio  # -inf and NaN ratios reject
-    take = idx[ok]
-    e.pos[take] = new[ok]
-    e.lp[take] = lp_new[ok]
-    e.accepted[take] += 1
-
-
 def _independence_move(
     mean: np.ndarray, cov: np.ndarray,
     feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> Move:
-    """Return a Metropolis–Hastings move of every walker proposing from a fixed N(mean, cov).
+) -> Any:
+    """Return an emcee Metropolis–Hastings move proposing from a fixed N(mean, cov).
 
     The log factor is ``log q(x) − log q(x')``.  With ``feasible`` the Gaussian is
     truncated to the feasible set by rejection (a constant normalisation); draws still
     infeasible after :data:`_TRUNCATION_TRIES` rounds propose the current point (which
     keeps detailed balance), so a posterior on an active constraint still moves.
     """
+    import emcee
+
     d = mean.shape[0]
     L = np.linalg.cholesky(cov)
     Linv = np.linalg.inv(L)
@@ -316,10 +278,9 @@ def _independence_move(
         r = (X - mean) @ Linv.T
         return -0.5 * np.sum(r * r, axis=1)
 
-    def move(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
-             rng: np.random.Generator) -> None:
-        n = e.pos.shape[0]
-        new = mean + rng.standard_normal((n, d)) @ L.T
+    def proposal(coords: np.ndarray, random: Any) -> tuple[np.ndarray, np.ndarray]:
+        n = coords.shape[0]
+        new = mean + random.randn(n, d) @ L.T
         bad = np.zeros(n, dtype=bool)
         if feasible is not None:
             bad = ~feasible(new)
@@ -327,81 +288,38 @@ def _independence_move(
                 if not bad.any():
                     break
                 idx = np.flatnonzero(bad)
-                new[idx] = mean + rng.standard_normal((idx.size, d)) @ L.T
+                new[idx] = mean + random.randn(idx.size, d) @ L.T
                 bad[idx] = ~feasible(new[idx])
-            new[bad] = e.pos[bad]
-        factor = logq(e.pos) - logq(new)
+            new[bad] = coords[bad]
+        factor = logq(coords) - logq(new)
         factor[bad] = 0.0
-        lp_new = e.lp.copy()
-        if not bad.all():
-            lp_new[~bad] = logp(new[~bad])
-        _accept(e, np.arange(n), new, lp_new, factor, rng)
+        return new, factor
 
-    return move
-
-
-def _halves(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Return a random split of the walkers into two halves (emcee's red-blue moves)."""
-    perm = rng.permutation(n)
-    return perm[: n // 2], perm[n // 2:]
-
-
-def _de_move(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
-             rng: np.random.Generator) -> None:
-    """Differential evolution (ter Braak 2006; Nelson et al. 2013), one half at a time.
-
-    Each walker of a half moves by γ times the difference of two distinct walkers of the
-    other half, γ = 2.38/√(2d) (1 + 10⁻⁵ N(0, 1)).
-    """
-    n, d = e.pos.shape
-    g0 = 2.38 / np.sqrt(2.0 * d)
-    h0, h1 = _halves(n, rng)
-    for s_idx, c_idx in ((h0, h1), (h1, h0)):
-        nc = c_idx.size
-        if nc < 2:
-            return
-        i = rng.integers(nc, size=s_idx.size)
-        j = (i + rng.integers(1, nc, size=s_idx.size)) % nc  # a second, distinct walker
-        gamma = g0 * (1.0 + _DE_SIGMA * rng.standard_normal((s_idx.size, 1)))
-        new = e.pos[s_idx] + gamma * (e.pos[c_idx[j]] - e.pos[c_idx[i]])
-        _accept(e, s_idx, new, logp(new), 0.0, rng)
-
-
-def _stretch_move(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
-                  rng: np.random.Generator) -> None:
-    """Make the affine-invariant stretch move (Goodman & Weare 2010), one half at a time."""
-    n, d = e.pos.shape
-    a = _STRETCH_A
-    h0, h1 = _halves(n, rng)
-    for s_idx, c_idx in ((h0, h1), (h1, h0)):
-        if c_idx.size < 1:
-            return
-        z = ((a - 1.0) * rng.random(s_idx.size) + 1.0) ** 2 / a
-        other = e.pos[c_idx[rng.integers(c_idx.size, size=s_idx.size)]]
-        new = other + z[:, None] * (e.pos[s_idx] - other)
-        _accept(e, s_idx, new, logp(new), (d - 1.0) * np.log(z), rng)
-
-
-def _run(e: _Ensemble, logp: Callable[[np.ndarray], np.ndarray],
-         moves: list[tuple[Move, float]], n_steps: int, rng: np.random.Generator
-         ) -> np.ndarray:
-    """Advance ``e`` by ``n_steps`` steps, each one move drawn by weight; the chain (n, w, d)."""
-    chain = np.empty((n_steps, *e.pos.shape))
-    p = np.array([w for _, w in moves], dtype=np.float64)
-    pick = rng.choice(len(moves), size=n_steps, p=p / p.sum())
-    for t in range(n_steps):
-        moves[pick[t]][0](e, logp, rng)
-        chain[t] = e.pos
-    e.steps += n_steps
-    return chain
+    return emcee.moves.MHMove(proposal, ndim=d)
 
 
 def _production_moves(
     mean: np.ndarray, cov: np.ndarray,
     feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> list[tuple[Move, float]]:
+) -> list[tuple[Any, float]]:
+    import emcee
+
+    # Fewer walkers than 2d are allowed (emcee warns against it for red-blue moves): the
+    # independence move carries the mixing, and 32 walkers gave the bands of 56
+    # (tools/results/speed.md, "The posterior").
     return [(_independence_move(mean, cov, feasible), _P_INDEPENDENCE),
-            (_de_move, 1.0 - _P_INDEPENDENCE)]
+            (emcee.moves.DEMove(live_dangerously=True), 1.0 - _P_INDEPENDENCE)]
+
+
+def _run(state: Any, logp: Callable[[np.ndarray], np.ndarray], moves: list[tuple[Any, float]],
+         n_steps: int) -> tuple[Any, Any]:
+    """Advance the emcee ``state`` by ``n_steps`` with ``moves``; (new state, sampler)."""
+    import emcee
+
+    n_walkers, d = state.coords.shape
+    sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=moves)
+    state = sampler.run_mcmc(state, n_steps, progress=False, skip_initial_state_check=True)
+    return state, sampler
 
 
 def run_chain(
@@ -438,7 +356,10 @@ def run_chain(
     else:
         start = target.scale if cov0 is None else cov0
         p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
-    ens = _Ensemble(p0, logp(p0), np.zeros(n_walkers))
+    import emcee
+
+    seed = int(rng.integers(2**32 - 1))
+    state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
     n_b = min(_ADAPT_IND_STEPS, max_steps // 4)
     if fitted is not None:
         # Started near the posterior with a fitted proposal: a short burn-in suffices.
@@ -448,9 +369,11 @@ def run_chain(
     elif cov0 is None:
         # No Laplace approximation: explore with differential evolution first.
         n_a = min(_ADAPT_DE_STEPS, max_steps // 4)
-        chain = _run(ens, logp, [(_de_move, 0.9), (_stretch_move, 0.1)], n_a, rng)
-        mean, cov = _gaussian_fit(chain[n_a // 2:].reshape(-1, d))
-        acc_a = float(np.mean(ens.accepted)) / max(n_a, 1)
+        explore = [(emcee.moves.DEMove(live_dangerously=True), 0.9),
+                   (emcee.moves.StretchMove(live_dangerously=True), 0.1)]
+        state, sa = _run(state, logp, explore, n_a)
+        mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2:].reshape(-1, d))
+        acc_a = float(np.mean(sa.acceptance_fraction))
     else:
         n_a, acc_a = 0, float("nan")
         mean, cov = np.array(target.x_map, dtype=np.float64), cov0
@@ -463,34 +386,30 @@ def run_chain(
     rounds = 1 if fitted is not None else _ADAPT_ROUNDS
     per_round = max(n_b // rounds, 1)
     for _ in range(rounds):
-        ens.accepted[:] = 0
-        chain = _run(ens, logp, _production_moves(mean, cov, target.feasible), per_round, rng)
-        acc_b.append(float(np.mean(ens.accepted)) / per_round)
+        state, sb = _run(state, logp, _production_moves(mean, cov, target.feasible), per_round)
+        acc_b.append(float(np.mean(sb.acceptance_fraction)))
         if fitted is None:
-            kept = [*kept[-1:], chain.reshape(-1, d)]
+            kept = [*kept[-1:], sb.get_chain().reshape(-1, d)]
             mean, cov = _gaussian_fit(np.vstack(kept))
         if bar is not None:
             bar.update(per_round)
     burn = n_a + per_round * rounds
-    moves = _production_moves(mean, cov, target.feasible)
-    ens.accepted[:] = 0
+    sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
+                                    moves=_production_moves(mean, cov, target.feasible))
     budget = max_steps - burn
     chunk = min(max(min_steps, 4 * d), budget)
     stop_reason = "max_steps"
     tau = np.full(d, np.nan)
-    parts: list[np.ndarray] = []
-    n = 0
     try:
         while True:
             t0 = time.perf_counter()
-            parts.append(_run(ens, logp, moves, chunk, rng))
+            state = sampler.run_mcmc(state, chunk, progress=False,
+                                     skip_initial_state_check=True)
             step_time = (time.perf_counter() - t0) / chunk
-            n += chunk
+            n = sampler.iteration
             if bar is not None:
                 bar.update(chunk)
-            if len(parts) > 1:
-                parts = [np.concatenate(parts)]
-            tau = _tau(parts[0])
+            tau = _tau(sampler.get_chain())
             needed = math.ceil(min_tau_multiple * float(np.max(tau)))
             if bar is not None:
                 bar.total = int(min(max(burn + needed, burn + n), max_steps))
@@ -514,7 +433,7 @@ def run_chain(
         if bar is not None:
             bar.close()
 
-    chain = parts[0]
+    chain = sampler.get_chain()
     n_post = chain.shape[0]
     tau_max = float(np.max(tau))
     ess = n_walkers * n_post / np.maximum(tau, 1.0)
@@ -525,10 +444,9 @@ def run_chain(
         flat = flat[keep]
     diagnostics: dict[str, Any] = {
         "sampler": (
-            "ensemble MCMC (vectorized over walkers): burn-in differential evolution + "
-            f"stretch moves, then an independence Metropolis–Hastings move (Gaussian fitted "
-            f"to the burn-in) {_P_INDEPENDENCE} + differential evolution "
-            f"{1 - _P_INDEPENDENCE:.1f}"
+            "emcee.EnsembleSampler(vectorize=True): independence MHMove (Gaussian fitted "
+            f"by importance sampling, or to a DEMove+StretchMove burn-in) {_P_INDEPENDENCE}"
+            f" + DEMove {1 - _P_INDEPENDENCE:.1f}"
         ),
         "n_walkers": int(n_walkers),
         "n_params": int(d),
@@ -540,7 +458,7 @@ def run_chain(
         "tau_max": tau_max,
         "n_tau": float(n_post / tau_max) if tau_max > 0 else float(n_post),
         "min_tau_multiple": float(min_tau_multiple),
-        "acceptance_fraction": float(np.mean(ens.accepted)) / max(n_post, 1),
+        "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
         "acceptance_burn_in": [acc_a, *acc_b],
         "ess": float(np.min(ess)),
         "ess_per_param": ess,

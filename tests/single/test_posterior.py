@@ -91,93 +91,14 @@ def test_importance_started_chain_matches_analytic_gaussian(walkers):
     assert diag["burn_in"] <= 20
     assert diag["importance_ess"] > 1000  # of 4096 draws: the fit found the posterior
     assert diag["acceptance_fraction"] > 0.6
-    assert np.max(np.abs(med[0] - m) / sd) < 0.15
-    assert np.max(np.abs(lo[0] - (m - z * sd)) / sd) < 0.25
-    assert np.max(np.abs(hi[0] - (m + z * sd)) / sd) < 0.25
+    # Within five Monte Carlo standard errors of a quantile (in units of sd) given the
+    # chain's effective sample size: the worst of 256 correlated bins stays inside.
+    def se(p: float) -> float:
+        return float(np.sqrt(p * (1 - p) / diag["ess"]) / stats.norm.pdf(stats.norm.ppf(p)))
 
-
-def _ensemble_gaussian(d: int = 4):
-    g = np.random.default_rng(SEED_TARGET)
-    A = g.normal(size=(d, d)) * np.array([1.0, 10.0, 0.1, 3.0][:d])  # ill-scaled, correlated
-    C = A @ A.T / d + 0.05 * np.eye(d)
-    P = np.linalg.inv(C)
-    mu = g.normal(size=d)
-
-    def logp(X: np.ndarray) -> np.ndarray:
-        R = np.atleast_2d(X) - mu
-        return -0.5 * np.einsum("ij,jk,ik->i", R, P, R)
-
-    return logp, mu, C
-
-
-def test_stretch_move_is_affine_invariant():
-    # Goodman & Weare's defining property: with the same random numbers the chain of
-    # an affine image of the target is the affine image of the chain.
-    from camnoise.single.sampler import _Ensemble, _run, _stretch_move
-
-    logp, mu, _ = _ensemble_gaussian()
-    M = np.random.default_rng(1).normal(size=(4, 4)) + 3 * np.eye(4)
-    c = np.arange(4.0)
-    Minv = np.linalg.inv(M)
-
-    def logp_y(Y: np.ndarray) -> np.ndarray:
-        return logp((Y - c) @ Minv.T)
-
-    x0 = mu + np.random.default_rng(2).normal(size=(16, 4))
-    chains = []
-    for f, p0 in ((logp, x0), (logp_y, x0 @ M.T + c)):
-        e = _Ensemble(p0.copy(), f(p0), np.zeros(16))
-        chains.append(_run(e, f, [(_stretch_move, 1.0)], 200, np.random.default_rng(3)))
-    np.testing.assert_allclose(chains[1], chains[0] @ M.T + c, rtol=1e-9, atol=1e-9)
-
-
-@pytest.mark.parametrize("move", ["stretch", "de", "independence"])
-def test_moves_are_emcees_on_a_known_gaussian(move):
-    # The ensemble's moves written for whole walker sets are emcee's StretchMove, DEMove
-    # and MHMove (here an independence proposal from a Gaussian 1.5x too wide): on the
-    # same Gaussian, started alike, the acceptance rate of emcee's own sampler and the
-    # right mean and covariance.
-    import emcee
-
-    from camnoise.single.sampler import (
-        _de_move,
-        _Ensemble,
-        _independence_move,
-        _run,
-        _stretch_move,
-    )
-
-    logp, mu, C = _ensemble_gaussian()
-    n_w, n_steps = 32, 3000
-    p0 = mu + 0.1 * np.random.default_rng(4).normal(size=(n_w, 4)) * np.sqrt(np.diag(C))
-    Q = 1.5**2 * C
-    L, Qinv = np.linalg.cholesky(Q), np.linalg.inv(Q)
-
-    def proposal(x: np.ndarray, random: np.random.RandomState) -> tuple[np.ndarray, np.ndarray]:
-        new = mu + random.standard_normal(x.shape) @ L.T
-
-        def logq(X: np.ndarray) -> np.ndarray:
-            return -0.5 * np.einsum("ij,jk,ik->i", X - mu, Qinv, X - mu)
-
-        return new, logq(x) - logq(new)
-
-    ours = {"stretch": _stretch_move, "de": _de_move,
-            "independence": _independence_move(mu, Q)}[move]
-    e = _Ensemble(p0.copy(), logp(p0), np.zeros(n_w))
-    chain = _run(e, logp, [(ours, 1.0)], n_steps, np.random.default_rng(5))
-    acc = float(np.mean(e.accepted)) / n_steps
-    theirs = {"stretch": emcee.moves.StretchMove, "de": emcee.moves.DEMove,
-              "independence": lambda: emcee.moves.MHMove(proposal)}[move]()
-    s = emcee.EnsembleSampler(n_w, 4, logp, vectorize=True, moves=[theirs])
-    s.random_state = np.random.RandomState(6).get_state()
-    s.run_mcmc(p0.copy(), n_steps, progress=False)
-    assert abs(acc - float(np.mean(s.acceptance_fraction))) < 0.02
-    sd = np.sqrt(np.diag(C))
-    for ch in (chain[n_steps // 4:], s.get_chain(discard=n_steps // 4)):
-        flat = ch.reshape(-1, 4)
-        assert np.max(np.abs(flat.mean(axis=0) - mu) / sd) < 0.15
-        corr = np.cov(flat, rowvar=False) / np.outer(sd, sd)
-        assert np.max(np.abs(corr - C / np.outer(sd, sd))) < 0.15
+    assert np.max(np.abs(med[0] - m) / sd) < 5 * se(0.5)
+    assert np.max(np.abs(lo[0] - (m - z * sd)) / sd) < 5 * se(0.95)
+    assert np.max(np.abs(hi[0] - (m + z * sd)) / sd) < 5 * se(0.95)
 
 
 def test_autocorrelation_time_is_sokals_windowed_estimate():
