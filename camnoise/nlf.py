@@ -222,6 +222,8 @@ class NoiseSamples(FrozenResult):
         Channel names, e.g. ``("R", "G", "B")`` or ``("Y",)``.
     image_shape : tuple of int
         (rows, columns) of the image the samples came from.
+    block : ndarray of shape (n, 3), int, or None
+        Top-left row, column and side in pixels of each sample's block in that image.
 
     Examples
     --------
@@ -239,13 +241,15 @@ class NoiseSamples(FrozenResult):
     k_eff: np.ndarray
     channels: tuple[str, ...] = ("Y",)
     image_shape: tuple[int, ...] = ()
+    block: np.ndarray | None = None
     schema_version: int = SCHEMA_VERSION
 
     _ARRAYS: ClassVar[dict[str, Any]] = {
         "intensity": np.float64, "sigma": np.float64, "count": np.float64,
-        "channel": np.int64, "k_eff": np.float64,
+        "channel": np.int64, "k_eff": np.float64, "block": np.int64,
     }
-    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = dict.fromkeys(_ARRAYS, ("n",))
+    _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = {
+        **dict.fromkeys(_ARRAYS, ("n",)), "block": ("n", "3")}
 
     def __post_init__(self) -> None:
         super().__post_init__()

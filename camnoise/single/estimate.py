@@ -128,23 +128,24 @@ def estimate_nlf(
         image = image.array
     p = load_prior() if prior is None else prior
 
-    def run(data: np.ndarray, image_shape: tuple[int, int]) -> NLF:
+    def run(data: np.ndarray, image_shape: tuple[int, int], origins: np.ndarray) -> NLF:
         _check_levels(data)
         with single_threaded_blas():  # small matrices: BLAS threads cost more than they save
-            return _estimate(data, o, p, image_shape)
+            return _estimate(data, o, p, image_shape, origins)
 
     return examine.estimate_image(image, o, as_rng(rng), run)
 
 
 def _estimate(
     f: np.ndarray, o: EstimateOptions, prior: Any, image_shape: tuple[int, int],
+    origins: np.ndarray,
 ) -> NLF:
     """Return the estimate of a validated float image (M, N, C) or tiles (n, 192, 192, C)."""
     t0 = time.perf_counter()
     same = _identical_channels(f)
     work = f[..., :1] if same else f
     C = work.shape[-1]
-    blocks = extract(work, o, image_shape=image_shape)
+    blocks = extract(work, o, image_shape=image_shape, origins=origins)
     _check_noise(blocks.samples)
     t_seg = time.perf_counter()
     selection = select_envelope(blocks, o)

@@ -27,7 +27,7 @@ from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
 __all__ = [
     "MIN_SIZE", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tileable",
     "estimate_image", "examine", "plan", "prepare_image", "support_tol", "take_tiles",
-    "tile_grid", "with_examine",
+    "tile_grid", "tile_origins", "with_examine",
 ]
 
 MIN_SIZE = 32
@@ -107,8 +107,8 @@ def change(prev: NLF, cur: NLF) -> tuple[float, float]:
     return curve, support
 
 
-def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NLF:
-    """Run the rounds of ``p`` with ``estimate`` (tiles → NLF) and return the last estimate.
+def examine(p: Plan, estimate: Callable[[np.ndarray, np.ndarray], NLF], *, tol: float) -> NLF:
+    """Run the rounds of ``p`` with ``estimate`` (tiles, their origins → NLF); the last estimate.
 
     It carries ``params["examine_tol"]`` and the diagnostics ``examine_rounds``,
     ``examine_tiles``, ``examine_of_tiles``, ``examine_budget_tiles``, ``examine_change``,
@@ -120,6 +120,7 @@ def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NL
     t0 = time.perf_counter()
     n_all = int(p.order.size)
     parts: list[np.ndarray] = []
+    seen = np.zeros(0, np.int64)  # the tiles examined, in the order of the data
     prev: NLF | None = None
     nlf: NLF | None = None
     caught: list[warnings.WarningMessage] = []
@@ -130,6 +131,7 @@ def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NL
     stop = "budget"
     while True:
         idx = np.sort(p.order[taken:n_next])
+        seen = np.concatenate([seen, idx])
         parts.append(_float_tiles(p.image, idx))
         taken = n_next
         rounds += 1
@@ -143,7 +145,7 @@ def examine(p: Plan, estimate: Callable[[np.ndarray], NLF], *, tol: float) -> NL
                 if float(tiles.max() - tiles.min()) == 0.0:
                     msg = f"the {taken} tiles examined are constant"
                     raise EstimationError(msg)
-                cur = estimate(tiles)
+                cur = estimate(tiles, tile_origins(seen, p.image_shape[1]))
         except CamnoiseError as exc:
             last_err = exc
         if cur is not None:
@@ -194,11 +196,12 @@ def with_examine(nlf: NLF, tol: float | None, info: dict[str, Any] | None = None
 
 def prepare_image(
     image: object, max_pixels: int | None, rng: np.random.Generator
-) -> tuple[np.ndarray, tuple[int, int]]:
-    """Validate ``image``; return float data and the image's shape.
+) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
+    """Validate ``image``; return float data, the image's shape and the tiles' origins.
 
     The data are (M, N, C), or (n, 192, 192, C) random tiles from ``rng`` above
-    ``max_pixels`` (only those converted; the whole image is still checked).
+    ``max_pixels`` (only those converted; the whole image is still checked); the
+    origins (n, 2) are each tile's top-left pixel ((0, 0) for the whole image).
     """
     a = np.asarray(image) if image is not None else None
     if (
@@ -207,15 +210,15 @@ def prepare_image(
         or a.shape[0] < TILE or a.shape[1] < TILE
     ):
         f = check_image(image, min_size=MIN_SIZE, reject_constant=True)
-        return f, (f.shape[0], f.shape[1])
+        return f, (f.shape[0], f.shape[1]), np.zeros((1, 2), np.int64)
     a = check_tileable(a)
-    raw = _tiles(a, max_pixels, rng)
+    raw, pick = _tiles(a, max_pixels, rng)
     if raw.shape[1:3] == a.shape[:2]:  # the tiles would cover (almost) everything
         f = check_image(a, min_size=MIN_SIZE, reject_constant=True)
-        return f, (f.shape[0], f.shape[1])
+        return f, (f.shape[0], f.shape[1]), np.zeros((1, 2), np.int64)
     n, T, _, C = raw.shape
     f = check_image(raw.reshape(n * T, T, C), reject_constant=True).reshape(n, T, T, C)
-    return f, (a.shape[0], a.shape[1])
+    return f, (a.shape[0], a.shape[1]), tile_origins(pick, a.shape[1])
 
 
 def check_tileable(a: np.ndarray) -> np.ndarray:
@@ -247,6 +250,11 @@ def tile_grid(rows: int, cols: int) -> tuple[int, int]:
     return rows // TILE, cols // TILE
 
 
+def tile_origins(index: np.ndarray, cols: int) -> np.ndarray:
+    """Return the top-left pixels (n, 2) of the tiles ``index`` (row-major) of an image."""
+    return TILE * np.stack(np.divmod(np.asarray(index, np.int64), cols // TILE), axis=1)
+
+
 def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
     """Return copies (not converted) of the tiles ``index`` (row-major), (n, 192, 192, C)."""
     H, W, _ = img.shape
@@ -256,41 +264,43 @@ def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(grid[rows, :, cols])
 
 
-def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) -> np.ndarray:
-    """Return the whole image (1, M, N, C) or a random tile subset (n, 192, 192, C)."""
+def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Return the whole image (1, M, N, C) or random tiles (n, 192, 192, C), and their indices."""
     H, W, _ = img.shape
     if max_pixels is None or H * W <= max_pixels:
-        return img[None]
+        return img[None], np.zeros(1, np.int64)
     nr, nc = H // TILE, W // TILE
     n_all = nr * nc
     n_take = int(max(1, min(n_all, round(max_pixels / TILE**2))))
     if n_all == 0 or n_take >= n_all:
-        return img[None]
+        return img[None], np.zeros(1, np.int64)
     pick = np.sort(rng.choice(n_all, size=n_take, replace=False))
-    return take_tiles(img, pick)
+    return take_tiles(img, pick), pick
 
 
 def estimate_image(
     image: object, options: EstimateOptions, rng: np.random.Generator,
-    estimate: Callable[[np.ndarray, tuple[int, int]], NLF],
+    estimate: Callable[[np.ndarray, tuple[int, int], np.ndarray], NLF],
 ) -> NLF:
     """Validate ``image`` and estimate it whole, on random tiles, or in examination rounds.
 
-    ``estimate(data, image_shape)`` takes float data (M, N, C) or tiles (n, 192, 192, C)
-    and the image's (M, N); the result carries the examination's params and diagnostics.
+    ``estimate(data, image_shape, origins)`` takes float data (M, N, C) or tiles
+    (n, 192, 192, C), the image's (M, N) and the tiles' top-left pixels (n, 2); the result
+    carries the examination's params and diagnostics.
     """
     p = plan(image, options.max_pixels, options.examine_tol, rng)
     f: np.ndarray | None = None
     if p is None:
-        f, image_shape = prepare_image(image, options.max_pixels, rng)
+        f, image_shape, origins = prepare_image(image, options.max_pixels, rng)
         shape: tuple[int, ...] = f.shape[-3:]
     else:
         image_shape, shape = p.image_shape, (TILE, TILE, p.n_channels)
     check_block_sizes(options.block_sizes, shape)
     if f is not None:
-        return with_examine(estimate(f, image_shape), options.examine_tol)
+        return with_examine(estimate(f, image_shape, origins), options.examine_tol)
     tol = options.examine_tol
     if p is None or tol is None:  # plan() gives no plan without a tolerance
         msg = "examination rounds need a plan and examine_tol"
         raise InvalidInputError(msg)
-    return examine(p, lambda tiles: estimate(tiles, p.image_shape), tol=tol)
+    return examine(p, lambda tiles, at: estimate(tiles, p.image_shape, at), tol=tol)

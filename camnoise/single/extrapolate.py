@@ -156,7 +156,7 @@ def to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:
         I[sel] = np.clip(I[sel] - np.interp(I[sel], grid, d), 0.0, 1.0)
     return NoiseSamples(
         I, samples.sigma, samples.count, samples.channel, samples.k_eff,
-        channels=samples.channels, image_shape=samples.image_shape,
+        channels=samples.channels, image_shape=samples.image_shape, block=samples.block,
     )
 
 

@@ -63,10 +63,12 @@ def clip_levels(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def extract(
     f: np.ndarray, options: EstimateOptions, *, image_shape: tuple[int, int] | None = None,
+    origins: np.ndarray | None = None,
 ) -> BlockSamples:
     """Return the noise samples and correlation of a float image (M, N, C) or tiles (n, T, T, C).
 
-    ``image_shape`` is the whole image's (default ``f.shape[:2]``).
+    ``image_shape`` is the whole image's (default ``f.shape[:2]``), ``origins`` (n, 2) the
+    tiles' top-left pixels in it (default (0, 0)), which place the samples' blocks.
     """
     C = f.shape[-1]
     tiles = f if f.ndim == 4 else f[None]
@@ -79,12 +81,14 @@ def extract(
     per_size = [block_fits(moments, b) for b in sorted({int(v) for v in options.block_sizes})]
     corr = weak_texture_correlation(tiles, lo, hi, measure_correlation(tiles, per_size[-1],
                                                                        fine=fine))
-    I_l, s_l, k_l, ch_l, ke_l, rho_l = [], [], [], [], [], []
+    at = np.zeros((tiles.shape[0], 2), np.int64) if origins is None else np.asarray(origins)
+    I_l, s_l, k_l, ch_l, ke_l, rho_l, at_l = [], [], [], [], [], [], []
     n_par = 3.0 if options.fit_order == 1 else 6.0
     fine_at = fine_block_sums(tiles, corr.rho, per_size, texture_z if use_cross else None,
                               fine=fine)
     for i_s, fits in enumerate(per_size):
         b, mean, rss, ok = fits.size, fits.mean, fits.rss, fits.ok
+        pos = np.column_stack([at[fits.origin[:, 0]] + fits.origin[:, 1:], np.full(len(ok), b)])
         k = float(b * b)
         if use_cross and fits.cross is not None:
             pr = np.clip(fits.cross / pair_scale(rss), -1.0, 1.0)
@@ -107,12 +111,14 @@ def extract(
             k_l.append(cnt)
             ch_l.append(np.full(int(m.sum()), c, dtype=np.int64))
             ke_l.append(ke)
+            at_l.append(pos[m])
             if use_cross:
                 rho_l.append(per_c[m, c])
     samples = NoiseSamples(
         np.concatenate(I_l), np.concatenate(s_l), np.concatenate(k_l),
         np.concatenate(ch_l), np.concatenate(ke_l), channels=("R", "G", "B") if C == 3 else ("Y",),
         image_shape=image_shape if image_shape is not None else f.shape[:2],
+        block=np.concatenate(at_l),
     )
     return BlockSamples(samples, corr, np.concatenate(rho_l) if use_cross else None)
 
@@ -123,5 +129,6 @@ def subset(samples: NoiseSamples, keep: np.ndarray) -> NoiseSamples:
         samples.intensity[keep], samples.sigma[keep], samples.count[keep],
         samples.channel[keep], samples.k_eff[keep], channels=samples.channels,
         image_shape=samples.image_shape,
+        block=None if samples.block is None else samples.block[keep],
     )
 

@@ -15,9 +15,9 @@ BLOCKS_ONLY = EstimateOptions(fine_scale_samples=False, texture_test=None,
 def extract_samples(image, options=None, *, rng=None):
     """The estimator's noise samples of ``image``, as its first step makes them."""
     o = EstimateOptions() if options is None else options
-    f, shape = prepare_image(image, o.max_pixels, as_rng(rng))
+    f, shape, at = prepare_image(image, o.max_pixels, as_rng(rng))
     check_block_sizes(o.block_sizes, f.shape[-3:])
-    return extract(f, o, image_shape=shape).samples
+    return extract(f, o, image_shape=shape, origins=at).samples
 
 
 def _ramp(shape=(128, 192), lo=0.2, hi=0.8):
@@ -216,3 +216,20 @@ def test_fine_gain_of_demosaiced_noise_is_not_read_high():
             ratios.append(fine_gain(corr.rho[c], 2)[0] / truth)
     assert 0.95 < float(np.mean(ratios)) < 1.05
     assert max(ratios) < 1.12
+
+
+@pytest.mark.parametrize("max_pixels", [None, 200_000])
+def test_each_sample_knows_its_block(rng, max_pixels):
+    """A sample's block (row, column, side), whole or on random tiles, holds its mean."""
+    img = np.clip(_ramp((480, 640)) + 0.02 * rng.standard_normal((480, 640)), 0, 1)
+    rgb = np.stack([img, img[::-1], img[:, ::-1]], axis=-1)
+    s = extract_samples(rgb, EstimateOptions(max_pixels=max_pixels), rng=3)
+    assert s.block.shape == (len(s), 3)
+    if max_pixels is not None:  # tiles: blocks come from a few of the 192x192 tiles only
+        assert len(np.unique(s.block[:, :2] // 192, axis=0)) <= 6
+    for k in rng.choice(len(s), 200, replace=False):
+        r, c, b = s.block[k]
+        assert b in EstimateOptions().block_sizes
+        block = check_image(rgb)[r:r + b, c:c + b, s.channel[k]]
+        assert block.shape == (b, b)
+        assert block.mean() == pytest.approx(s.intensity[k], abs=1e-9)
