@@ -7,7 +7,6 @@ A shot is flagged when it exceeds its threshold against more than half of the ot
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,27 +251,22 @@ def write_group_report(
     groups = repeatability_by_group(results, group_by=group_by, quantile=quantile)
     index = Path(out)
     pages: list[Path] = []
-    listing: list[str] = []
+    listing: list[dict[str, Any]] = []
     for k, g in enumerate(groups):
         page = index.parent / f"group-{k:03d}.html"
-        text = format_groups([g], max_shots=10_000).split("\n", 2)[-1]
-        sections = [report.Section("Verdict", table=text)]
         rep = g.repeatability
-        if rep is not None:
-            png = report.plot_repeatability(list(rep.nlfs), [Path(p).name for p in g.paths],
-                                            outliers=rep.outliers, title=g.label)
-            sections.append(report.Section(
-                "NLF of each shot", figures=(report.Figure(png, "flagged shots dashed red"),)))
-            sections.append(report.Section("Pairwise distances",
-                                           table=report.format_repeatability(rep)))
-        report.render_html(f"{title}: {g.label}", sections, path=page, protect=protect,
+        sec = (report.result_section(rep, g.label, name=f"Repeatability: {g.label}")
+               if rep is not None else report.Section(g.label, summary=f"No verdict: {g.reason}"))
+        report.render_html(f"{title}: {g.label}", [sec], path=page, protect=protect,
                            meta={"shots": g.n_shots, "verdict": g.verdict})
         pages.append(page)
-        listing.append(f"{page.name}: [{g.label}] {g.n_shots} shots, {g.verdict}"
-                       + (f", flagged {len(g.outliers)}" if g.outliers else ""))
-    summary = json.dumps({"groups": len(groups), "group_by": list(_parse_group_by(group_by))})
-    report.render_html(title, [
-        report.Section("Groups", text=format_groups(groups).split("\n", 1)[0],
-                       table="\n".join(listing) or "no groups"),
-    ], path=index, protect=protect, meta={"summary": summary})
+        listing.append({"label": g.label, "page": page.name, "shots": g.n_shots,
+                        "verdict": g.verdict, "flagged": len(g.outliers)})
+    cols = ["path", "status", "error"]
+    table = (read_results(results, columns=cols) if isinstance(results, str | Path) else
+             results.select([c for c in cols if c in results.column_names]))
+    failed = [(str(r["path"]), str(r.get("error") or r["status"])) for r in table.to_pylist()
+              if r["status"] != "ok"]
+    report.render_html(title, report.batch_sections(listing, failed), path=index,
+                       protect=protect, meta={"grouped by": ", ".join(_parse_group_by(group_by))})
     return (index, *pages)

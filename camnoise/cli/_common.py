@@ -39,6 +39,7 @@ def read(ctx: Context, path: Path) -> np.ndarray:
             f"{occupied} of 16 bits used, intensities up to {float(array.max()):.3f}); if it "
             f"holds {guess}-bit data pass --bit-depth {guess}", CamnoiseWarning, stacklevel=2)
     ctx.notes += [f"{path.name}: {n}" for n in notes]
+    ctx.meta[path] = frame.meta
     return array
 
 

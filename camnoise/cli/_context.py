@@ -56,6 +56,7 @@ class Context:
         self.protect: list[Path] = []
         self.written: list[Path] = []
         self.notes: list[str] = []
+        self.meta: dict[Path, dict[str, Any]] = {}  # each image read: its Frame.meta
 
     def out(self, text: str = "") -> None:
         self.stdout.write(text + "\n")

@@ -64,14 +64,15 @@ def run_compare(args: argparse.Namespace, ctx: Context) -> int:
     ref_kind = "known NLF" if isinstance(m.stack, NLF) else "stack"
     sec = report.result_section(cmp, f"{image_path.name} vs {src.name} ({ref_kind})",
                                 truth=m.session.truth if m.session is not None else None,
-                                rows=args.rows, figures=out is not None)
+                                rows=args.rows, figures=out is not None,
+                                full_scale=report.full_scale_of(ctx.meta.get(image_path, {})))
     inputs = [image_path, *src.inputs]
     files: dict[Path, Any] = {}
     if out is not None:
         files[out / f"{stem}.compare.json"] = report.make_document(
             "compare", cmp, inputs=inputs, command=ctx.argv, method=base.method,
             params=base.params, extra={"estimate": single, "stack": m.stack})
-        files[out / f"{stem}.compare.png"] = sec.figures[0].png
+        files[out / f"{stem}.compare.png"] = report.figures_of(sec)["compare"]
         files[out / f"{stem}.compare.html"] = report.render_html(
             f"camnoise: {image_path.name} against {ref_kind} {src.name}", [sec])
     document = report.make_document("compare", cmp, inputs=inputs, command=ctx.argv,

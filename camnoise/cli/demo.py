@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 from pathlib import Path
 from typing import Any
@@ -39,8 +40,11 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
     cam = res.camera
     title = (f"demo: simulated camera {cam['crf_name']} (DoRF row {cam['crf_index']}), "
              f"σs={cam['sigma_s']:g}, σc={cam['sigma_c']:g}, RGGB demosaic, 8-bit")
-    sec = report.result_section(res.estimate, title, name="estimate vs truth", truth=res.truth,
-                                rows=args.rows)
+    samples = res.estimate.samples
+    blocks = None if samples is None else report.envelope_blocks(samples)
+    sec = report.result_section(res.estimate, title, name="Estimate against truth",
+                                truth=res.truth, rows=args.rows, full_scale=255,
+                                thumb=report.thumbnail(res.noisy, blocks))
     noisy = report.encode_png(res.noisy)
     files: dict[Path, Any] = {out / "demo_clean.png": report.encode_png(res.clean),
                               out / "demo_noisy.png": noisy}
@@ -49,8 +53,9 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
         command=ctx.argv, extra={"truth": res.truth, "errors": res.errors, "camera": cam,
                                  "timings_s": res.timings, "seed": args.seed})
     files[out / "demo.json"] = doc
-    for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
-        files[out / f"demo_{kind}.png"] = fig.png
+    for kind, png in report.figures_of(sec).items():
+        if kind in ("nlf", "samples"):
+            files[out / f"demo_{kind}.png"] = png
     errors = [f"{k}: RMS {v['rms']:.5f}, max {v['max']:.5f} over all bins; mean relative "
               f"error {100 * (v['rel_valid'] or 0):.1f}% over {v['valid_bins']} supported bins"
               for k, v in res.errors.items()]
@@ -62,8 +67,6 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
                 "from the DoRF database, RGGB mosaic and bilinear demosaicing, 8-bit output). "
                 "camnoise estimated the noise level function from the single noisy image "
                 "(Liu et al., CVPR 2006) and compares it here with the exact one.")),
-            report.Section("Estimate against truth", text="\n\n".join(errors), table=sec.table,
-                           figures=(report.Figure(noisy, "the simulated camera's image"),
-                                    *sec.figures))],
+            dataclasses.replace(sec, text="\n\n".join(errors))],
         meta={"seed": args.seed})
     return ctx.emit(Output(doc, sec.table, files))

@@ -65,6 +65,9 @@ class _Estimate:
     path: Path
     stem: str
     result: NLF | PosteriorNLF
+    full_scale: float | None = None
+    warnings: tuple[str, ...] = ()
+    thumb: bytes | None = None
 
     @property
     def nlf(self) -> NLF:
@@ -101,7 +104,8 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
                               desc="estimate"):
         try:
             image = read(ctx, path)
-            with about(path):
+            with about(path), warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")  # kept for the report, then passed on
                 result = (run_posterior(method.name, image, rng=args.seed,
                                         options=method.options, credibility=args.credibility,
                                         progress=ctx.show_progress(),
@@ -109,6 +113,8 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
                           if args.uncertainty else
                           run_estimator(method.name, image, rng=args.seed,
                                         options=method.options))
+            for w in caught:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         except CamnoiseError as exc:
             if len(paths) == 1:
                 raise
@@ -117,7 +123,11 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
                 traceback.print_exc(file=ctx.stderr)
             ctx.error(one_line(exc))
             continue
-        done.append(_Estimate(path, stem, result))
+        base = result.map if isinstance(result, PosteriorNLF) else result
+        thumb = None if out is None or base.samples is None else report.thumbnail(
+            image, report.envelope_blocks(base.samples))
+        done.append(_Estimate(path, stem, result, report.full_scale_of(ctx.meta.get(path, {})),
+                              tuple(str(w.message) for w in caught), thumb))
         line = confidence_warning(done[-1].nlf.confidence)
         if line is not None:
             warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=1)
@@ -134,12 +144,15 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
     """Tables, JSON documents, plots, draws and the HTML report of the estimates."""
     files: dict[Path, Any] = {}
     texts, sections, results = [], [], []
-    for e in done:
+    for k, e in enumerate(done):
         nlf = e.nlf
         sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
-                                    name=e.path.name, rows=args.rows, figures=out is not None)
+                                    name=e.path.name, rows=args.rows, figures=out is not None,
+                                    full_scale=e.full_scale, thumb=e.thumb,
+                                    warnings=e.warnings, anchor=f"image-{k + 1}")
         texts.append(sec.table)
-        saved, extra = e.result, {}
+        saved = e.result
+        extra: dict[str, Any] = {"full_scale": e.full_scale, "warnings": list(e.warnings)}
         if isinstance(e.result, PosteriorNLF) and e.result.draws is not None:
             # The draws go to a compact side file; the JSON keeps the bands.
             saved = dataclasses.replace(e.result, draws=None)
@@ -152,15 +165,17 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
         files[out / f"{e.stem}.nlf.json"] = report.make_document(
             "estimate", saved, inputs=[e.path], command=ctx.argv, method=nlf.method,
             params=nlf.params, extra=extra)
-        for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
-            files[out / f"{e.stem}.{kind}.png"] = fig.png
+        for kind, png in report.figures_of(sec).items():
+            if kind in ("nlf", "samples"):
+                files[out / f"{e.stem}.{kind}.png"] = png
         sections.append(sec)
     rows = tables.summary_rows([(e.path.name, e.result) for e in done])
     summary = None
     if len(rows) > 1:
         summary = tables.format_summary_table(rows, title=f"summary ({len(rows)} images)")
         texts.insert(0, summary)
-        sections.insert(0, report.Section("Summary", table=summary))
+    if summary and out is not None:
+        sections = report.overview(sections)
     if out is not None:
         files[out / f"{name}.report.html"] = report.render_html(
             "camnoise: single-image noise estimates", sections, meta={"images": len(paths)})

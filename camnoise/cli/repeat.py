@@ -74,7 +74,7 @@ def run_repeatability(args: argparse.Namespace, ctx: Context) -> int:
     files: dict[Any, Any] = {}
     if out is not None:
         files = {out / "repeatability.json": document,
-                 out / "repeatability.png": sec.figures[0].png,
+                 out / "repeatability.png": report.figures_of(sec)["distances"],
                  out / "repeatability.html": report.render_html("camnoise: repeatability",
                                                                 [sec])}
     why = "; ".join(rep.reasons) or "the shots cannot be compared"

@@ -35,8 +35,10 @@ def run_report(args: argparse.Namespace, ctx: Context) -> int:
     for p in paths:
         with about(p):
             sections += report.document_sections(p)
+    if sum(1 for s in sections if s.row) > 1:
+        sections = report.overview(sections)
     html = report.render_html(args.title, sections, meta={"documents": len(paths)})
     doc = report.make_document("report", {"output": str(out),
                                           "documents": [str(p) for p in paths]},
                                inputs=paths, command=ctx.argv, method="html")
-    return ctx.emit(Output(doc, "\n\n".join(sec.table for sec in sections), {out: html}))
+    return ctx.emit(Output(doc, "\n\n".join(s.table for s in sections if s.table), {out: html}))

@@ -66,10 +66,12 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
               "sigma_c": args.sigma_c, "demosaic": demosaic, "bits": args.bits,
               "frames": n, "seed": args.seed}
     doc = report.make_document("simulate", truth, inputs=[path], command=ctx.argv,
-                               method="true", params=params, extra={"outputs": names})
+                               method="true", params=params,
+                               extra={"outputs": names, "full_scale": 2**args.bits - 1})
     sec = report.result_section(truth, f"true NLF of the simulated camera ({curve.name}, "
                                        f"σs={args.sigma_s:g}, σc={args.sigma_c:g})",
-                                name=f"true NLF: {curve.name}", rows=args.rows, is_truth=True)
+                                name=f"true NLF: {curve.name}", rows=args.rows, is_truth=True,
+                                full_scale=2**args.bits - 1)
     with ctx.steps(n, "simulate") as step:
 
         def frame(dest: Path, protect: tuple[Path, ...]) -> Path:
@@ -93,5 +95,5 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
                 f"[truth]\ncrf = {crf}\nsigma_s = {args.sigma_s!r}\n"
                 f"sigma_c = {args.sigma_c!r}\ndemosaic = {str(demosaic).lower()}\n")
         files[out / f"{stem}.true_nlf.json"] = doc
-        files[out / f"{stem}.true_nlf.png"] = sec.figures[0].png
+        files[out / f"{stem}.true_nlf.png"] = report.figures_of(sec)["nlf"]
         return ctx.emit(Output(doc, sec.table, files))

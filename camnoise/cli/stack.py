@@ -176,8 +176,10 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     st = cast(StackNLF, m.stack)  # _source took a stack measurement only
     truth = m.session.truth if m.session is not None else None
     emva = m.session.emva if m.session is not None else None
+    full_scale = report.full_scale_of(st.meta)
     sec = report.result_section(st, f"{name}: stack NLF", name=name, truth=truth,
-                                rows=args.rows, figures=out is not None)
+                                rows=args.rows, figures=out is not None, full_scale=full_scale)
+    sections, profiles = [sec], []
     texts = [sec.table]
     extra: dict[str, Any] = {}
     files: dict[Path, Any] = {}
@@ -185,15 +187,19 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     if into is not None and out is not None and out / "nlf.png" not in written:
         # The session's own figure, beside the results/nlf.json measure_session wrote.
         files[out / "nlf.png"] = report.plot_stack_vs_single(
-            st, truth, title=f"{into.name}: stack NLF"
-            + (" (line: true NLF)" if truth is not None else ""))
+            st, truth, title=f"{into.name}: stack NLF", full_scale=full_scale)
     if m.session is not None:
         extra.update(session=m.session.session.describe(), summary=m.session.summary)
         if truth is not None:
             extra["truth"] = truth
         texts.append("session summary:\n"
                      + "\n".join(tables.summary_lines(m.session.summary, indent="  ")))
+        sections.append(report.Section("Session", details=(report.Section(
+            "What the session measured", tables=(report.Table(("entry", "value"), tuple(
+                tuple(line.split(": ", 1))
+                for line in tables.summary_lines(m.session.summary, indent=""))),)),)))
         if emva is not None:
+            sections.insert(1, report.emva_section(emva, figures=out is not None))
             extra["emva"] = emva.to_dict()
             texts.append(
                 "EMVA 1288 photon transfer:\n"
@@ -213,6 +219,8 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
                 prof = export.dng_noise_profile(st, **fit)
                 extra["dng_noise_profile"] = prof.to_dict()
                 texts.append(_dng_text(prof))
+                profiles.append(("DNG NoiseProfile", f"{name}.dng_noiseprofile.json",
+                                 prof.to_dict()))
                 if out is not None:
                     files[out / f"{name}.dng_noiseprofile.json"] = prof.to_dict()
             if args.darktable:
@@ -220,6 +228,7 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
                                               iso=args.iso, **fit)
                 extra["darktable"] = dt.to_dict()
                 texts.append(_darktable_text(dt))
+                profiles.append(("darktable", "noiseprofiles.json", dt.to_dict()))
                 if out is not None:
                     files[out / "noiseprofiles.json"] = export.darktable_document([dt])
     document = report.make_document("stack", st, inputs=src.inputs, command=ctx.argv,
@@ -228,15 +237,12 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     text = "\n\n".join(texts)
     if out is not None:
         files[out / f"{name}.stack.json"] = document
-        files[out / f"{name}.stack.png"] = sec.figures[0].png
-        figs = sec.figures
-        if emva is not None:
-            figs += (report.Figure(report.plot_emva(emva, title=name),
-                                   "EMVA 1288: photon transfer and signal-to-noise ratio"),)
-            files[out / f"{name}.emva.png"] = figs[1].png
+        if profiles:
+            sections.insert(1, report.profile_section(profiles))
+        for kind, png in (kv for s in sections for kv in report.figures_of(s).items()):
+            files[out / f"{name}.{kind}.png"] = png
         files[out / f"{name}.report.html"] = report.render_html(
-            f"camnoise: stack measurement {name}",
-            [dataclasses.replace(sec, table=text, figures=figs)], meta={"frames": st.n_frames})
+            f"camnoise: stack measurement {name}", sections, meta={"frames": st.n_frames})
     return ctx.emit(Output(document, text, files))
 
 

@@ -1,4 +1,9 @@
-"""Self-contained HTML reports: sections of text, tables and inline PNG figures."""
+"""Self-contained HTML pages: a sentence, warnings, pictures, sortable tables, details.
+
+One file with its images inline; a Content-Security-Policy forbids any fetch, so the
+page opens offline and never calls out.  At most 1200 px wide (no horizontal scroll at
+1280 px); a click on a column header sorts a table (a few lines of inline script).
+"""
 
 from __future__ import annotations
 
@@ -6,77 +11,154 @@ import base64
 import datetime as _dt
 import html
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from camnoise._atomic import atomic_write_text
 from camnoise._typing import PathLike
 from camnoise._version import __version__
 
-__all__ = ["Figure", "Section", "render_html"]
+__all__ = ["Advice", "Figure", "Html", "Section", "Table", "render_html"]
+
+
+class Html(str):
+    """Text that is already HTML (a link, a marked cell): inserted as it is."""
+
+    __slots__ = ()
 
 
 @dataclass(frozen=True)
 class Figure:
-    """A PNG image for an HTML report."""
+    """A PNG (or JPEG) image with its caption; ``name`` says which one (``"nlf"``...)."""
 
     png: bytes
     caption: str = ""
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table: a header and rows of cells (text, numbers or :class:`Html`)."""
+
+    header: tuple[str, ...]
+    rows: tuple[tuple[Any, ...], ...]
+    caption: str = ""
+    sortable: bool = True
+
+
+@dataclass(frozen=True)
+class Advice:
+    """A warning a person can act on: what was seen, what it means, what to do, for what."""
+
+    seen: str
+    means: str = ""
+    action: str = ""
+    where: str = ""
 
 
 @dataclass(frozen=True)
 class Section:
-    """An HTML report section: heading, text (blank lines start paragraphs), table, figures."""
+    """A part of a page, in reading order: its sentence, warnings, pictures, tables, text.
+
+    ``details`` are sections shown collapsed; ``table`` is the plain-text table the
+    command prints (not shown on the page); ``anchor`` the id links point to; ``row``
+    the section's cells in the summary table of a page of several.
+    """
 
     heading: str
+    summary: str = ""
+    advice: tuple[Advice, ...] = ()
+    figures: tuple[Figure, ...] = ()
+    tables: tuple[Table, ...] = ()
     text: str = ""
+    details: tuple[Section, ...] = ()
     table: str = ""
-    figures: tuple[Figure, ...] = field(default_factory=tuple)
+    anchor: str = ""
+    row: tuple[Any, ...] = ()
 
 
+_CSP = ("default-src 'none'; img-src data:; style-src 'unsafe-inline'; "
+        "script-src 'unsafe-inline'")
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:2em auto;max-width:1100px;
-color:#222;padding:0 1em}
-h1{font-size:1.6em;border-bottom:2px solid #ccc}h2{font-size:1.25em;margin-top:1.6em}
-pre{background:#f5f5f5;padding:.8em;overflow-x:auto;font-size:.85em;border-radius:4px}
-figure{margin:1em 0}img{max-width:100%;border:1px solid #ddd}
-figcaption{font-size:.85em;color:#555}.meta{font-size:.8em;color:#666}
+body{font:15px/1.45 system-ui,sans-serif;margin:0 auto;max-width:1200px;padding:0 16px;
+color:#222;overflow-wrap:anywhere}h1{font-size:1.5em;border-bottom:2px solid #ccc}
+h2{font-size:1.2em;margin-top:1.8em;border-top:1px solid #eee;padding-top:.6em}
+.summary{font-size:1.08em;background:#eef4fb;border-left:4px solid #3a76c4;padding:.4em .8em}
+.advice{background:#fff5e0;border-left:4px solid #e69500;padding:.3em .8em;margin:.4em 0}
+.pics{display:flex;flex-wrap:wrap;gap:12px;align-items:flex-start}figure{margin:.4em 0}
+img{max-width:100%;height:auto;border:1px solid #ddd}figcaption,.meta,caption{font-size:.85em;
+color:#555;max-width:640px}table{border-collapse:collapse;margin:.5em 0;font-size:.9em}
+caption{text-align:left}th,td{border:1px solid #ddd;padding:2px 7px;text-align:right}
+th{background:#f2f2f2}.sortable th{cursor:pointer}th:first-child,td:first-child{text-align:left}
+.ext{color:#888;font-style:italic}details{margin:.6em 0}summary{cursor:pointer;color:#3a76c4}
 """
+_JS = """document.querySelectorAll('table.sortable th').forEach((th,i)=>th.addEventListener(
+'click',()=>{const b=th.closest('table').tBodies[0],d=th.dataset.d=th.dataset.d==='1'?'-1':'1',
+k=r=>{const s=r.cells[i].textContent.trim(),v=parseFloat(s.replace(/,/g,''));
+return isNaN(v)?s:v};[...b.rows].sort((x,y)=>{const a=k(x),c=k(y);return(typeof a===typeof c
+?(a<c?-1:a>c?1:0):typeof a==='number'?-1:1)*d}).forEach(r=>b.appendChild(r))}));"""
+
+
+def _cell(v: Any, tag: str = "td") -> str:
+    text = v if isinstance(v, Html) else html.escape("–" if v is None else str(v))
+    return f"<{tag}>{text}</{tag}>"
+
+
+def _table(t: Table) -> str:
+    cls = ' class="sortable"' if t.sortable else ""
+    cap = f"<caption>{html.escape(t.caption)}</caption>" if t.caption else ""
+    head = "".join(_cell(h, "th") for h in t.header)
+    body = "".join("<tr>" + "".join(_cell(v) for v in row) + "</tr>" for row in t.rows)
+    return f"<table{cls}>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _figure(f: Figure) -> str:
+    mime = "jpeg" if f.png[:2] == b"\xff\xd8" else "png"
+    cap = f"<figcaption>{html.escape(f.caption)}</figcaption>" if f.caption else ""
+    return (f'<figure><img alt="{html.escape(f.caption or "figure")}" '
+            f'src="data:image/{mime};base64,{base64.b64encode(f.png).decode()}">{cap}</figure>')
+
+
+def _section(sec: Section, level: int = 2) -> str:
+    esc = html.escape
+    anchor = f' id="{esc(sec.anchor)}"' if sec.anchor else ""
+    out = [f"<section{anchor}><h{level}>{esc(sec.heading)}</h{level}>" if level else ""]
+    if sec.summary:
+        out.append(f'<p class="summary">{esc(sec.summary)}</p>')
+    for a in sec.advice:
+        parts = [f"<b>{esc(a.where + ': ' if a.where else '')}{esc(a.seen)}</b>"]
+        parts += [f"{k} {esc(v)}" for k, v in (("<i>For the numbers:</i>", a.means),
+                                               ("<i>What to do:</i>", a.action)) if v]
+        out.append('<div class="advice">' + "<br>".join(parts) + "</div>")
+    if sec.figures:
+        out.append('<div class="pics">' + "".join(_figure(f) for f in sec.figures) + "</div>")
+    out += [_table(t) for t in sec.tables]
+    out += [f"<p>{esc(p.strip())}</p>" for p in sec.text.split("\n\n") if p.strip()]
+    out += [f"<details><summary>{esc(d.heading)}</summary>{_section(d, 0)}</details>"
+            for d in sec.details]
+    return "\n".join(out) + ("</section>" if level else "")
 
 
 def render_html(title: str, sections: Sequence[Section], *, path: PathLike | None = None,
                 meta: dict[str, Any] | None = None, protect: Sequence[PathLike] = ()) -> str:
-    """Render a self-contained HTML report (one file, images inline as base64 PNG).
+    """Render a self-contained HTML page (one file, images inline); return its text.
 
-    ``title`` is the page title and first heading, ``meta`` key/value lines
-    shown under it; with ``path`` the page is also written there, atomically
-    and never over ``protect``.  Returns the HTML text.
+    ``title`` is the page title and first heading, ``meta`` key/value pairs shown
+    small under it; with ``path`` the page is also written there, atomically and never
+    over ``protect``.
     """
     esc = html.escape
-    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-             f"<title>{esc(title)}</title>", f"<style>{_CSS}</style></head><body>",
-             f"<h1>{esc(title)}</h1>"]
-    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
-    info = {"camnoise": __version__, "created (UTC)": now, **(meta or {})}
-    parts.append('<p class="meta">' + "<br>".join(
-        f"{esc(str(k))}: {esc(str(v))}" for k, v in info.items()) + "</p>")
-    for k, sec in enumerate(sections):
-        parts.append(f'<section id="s{k}"><h2>{esc(sec.heading)}</h2>')
-        for para in (p.strip() for p in sec.text.split("\n\n")):
-            if para:
-                parts.append(f"<p>{esc(para)}</p>")
-        if sec.table:
-            parts.append(f"<pre>{esc(sec.table)}</pre>")
-        for fig in sec.figures:
-            b64 = base64.b64encode(fig.png).decode("ascii")
-            parts.append(f'<figure><img alt="{esc(fig.caption or sec.heading)}" '
-                         f'src="data:image/png;base64,{b64}">')
-            if fig.caption:
-                parts.append(f"<figcaption>{esc(fig.caption)}</figcaption>")
-            parts.append("</figure>")
-        parts.append("</section>")
-    parts.append("</body></html>")
-    text = "\n".join(parts) + "\n"
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M")
+    info = {**(meta or {}), "camnoise": __version__, "created (UTC)": now}
+    text = "\n".join([
+        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+        f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">',
+        '<meta name="viewport" content="width=device-width,initial-scale=1">',
+        f"<title>{esc(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{esc(title)}</h1>",
+        '<p class="meta">' + " · ".join(f"{esc(str(k))}: {esc(str(v))}"
+                                        for k, v in info.items()) + "</p>",
+        *(_section(s) for s in sections), f"<script>{_JS}</script></body></html>", ""])
     if path is not None:
         atomic_write_text(path, text, protect=tuple(protect))
     return text

@@ -1,14 +1,20 @@
-"""PNG plots of results (matplotlib with the Agg backend, imported inside the functions).
+"""PNG plots of results and the photo's thumbnail (matplotlib's Agg, imported when drawn).
 
-Each plot returns the PNG bytes; given ``path`` it also writes them there,
-atomically and never over one of ``protect``.  Intensities and σ are in
-normalized units of the input's full scale ([0, 1]).
+Each plot returns PNG bytes; given ``path`` it also writes them there, atomically and
+never over one of ``protect``.  Legends sit below the axes, never over data or axis
+labels; curves are solid where data support them, dashed where extrapolated, over a grey
+background where no channel has data.  Names are drawn in a font with CJK glyphs when
+the machine has one, and a character no font holds becomes "?" (so matplotlib warns of
+no missing glyph).  σ is in code values (DN) when ``full_scale`` gives the code of
+intensity 1, with normalized units on the other axis; else normalized units.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,139 +26,166 @@ from camnoise.nlf import NLF, PosteriorNLF, StackNLF
 from camnoise.outputs.compare import Comparison
 from camnoise.outputs.tables import valid_ranges
 
-__all__ = ["plot_comparison", "plot_emva", "plot_nlf", "plot_repeatability", "plot_samples",
-           "plot_stack_vs_single"]
+__all__ = ["figure", "plot_comparison", "plot_distances", "plot_emva", "plot_nlf",
+           "plot_repeatability", "plot_samples", "plot_stack_vs_single", "render", "safe_text",
+           "thumbnail"]
 
 _CHANNEL_COLOURS = {"R": "#d62728", "G": "#2ca02c", "G1": "#2ca02c", "G2": "#17becf",
                     "Gr": "#2ca02c", "Gb": "#17becf", "B": "#1f77b4", "Y": "#333333",
                     "L": "#333333"}
+_CJK_FILES = ("CJK", "DroidSansFallback", "SourceHan", "wqy", "ipag", "uming", "ukai",
+              "NotoSansSC", "NotoSansJP", "NotoSansKR", "NotoSansTC")
+MAX_POINTS = 3000
+"""Scatter plots draw at most this many samples per panel (a seeded subsample)."""
 
 
 def _colour(name: str, i: int) -> str:
     return _CHANNEL_COLOURS.get(name, f"C{i % 10}")
 
 
-def _pyplot() -> Any:
-    import matplotlib
+@functools.lru_cache(maxsize=1)
+def _fonts() -> tuple[list[str], frozenset[int]]:
+    """Return the font families for names (DejaVu Sans, any CJK font) and the codes they hold."""
+    from matplotlib import font_manager as fm
+    from matplotlib.ft2font import FT2Font
 
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    paths: list[Any] = [fm.findfont("DejaVu Sans")]
+    cjk = [p for p in fm.findSystemFonts() if any(k in Path(p).name for k in _CJK_FILES)]
+    families = ["DejaVu Sans"]
+    if cjk:
+        fm.fontManager.addfont(sorted(cjk)[0])
+        families.append(fm.FontProperties(fname=sorted(cjk)[0]).get_name())
+        paths.append(sorted(cjk)[0])
+    codes: set[int] = set()
+    for p in paths:
+        codes.update(FT2Font(p).get_charmap())
+    return families, frozenset(codes)
 
-    return plt
+
+def safe_text(text: str) -> str:
+    """``text`` as matplotlib can draw it: ``$`` escaped, characters no font has as "?"."""
+    if not text.isascii():
+        codes = _fonts()[1]
+        text = "".join(ch if ord(ch) in codes or ch.isspace() else "?" for ch in text)
+    return text.replace("$", r"\$")
 
 
-def _style_axis(ax: Any, title: str) -> None:
-    """Give one channel's NLF axis its title, the [0, 1] intensity range and a grid."""
-    ax.set_title(title)
-    ax.set_xlim(0, 1)
-    ax.set_xlabel("intensity (normalized)")
-    ax.grid(alpha=0.3)
+def figure(width: float, height: float, n: int = 1, *, rows: int = 1, sharey: bool = True
+            ) -> tuple[Any, list[Any]]:
+    """Return a constrained-layout figure of ``rows`` × ``n`` panels (sharing the σ axis)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, n, squeeze=False, sharey=sharey).ravel()
+    return fig, list(axes)
 
 
-def _fig_bytes(fig: Any, path: PathLike | None, protect: Sequence[PathLike]) -> bytes:
-    plt = _pyplot()
+def render(fig: Any, path: PathLike | None, protect: Sequence[PathLike],
+            title: str | None = None, ncols: int = 4) -> bytes:
+    """Add the legend below the panels (labels of every panel, once) and the title; PNG."""
+    handles: dict[str, Any] = {}
+    for ax in fig.axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if not lab.startswith("_"):
+                handles.setdefault(lab, h)
+    if handles:
+        fig.legend(list(handles.values()), [safe_text(k) for k in handles],
+                   loc="outside lower center", ncols=min(ncols, len(handles)), frameon=False,
+                   prop={"family": _fonts()[0], "size": 8})
+    if title:
+        fig.suptitle(safe_text(title), fontsize=10, fontfamily=_fonts()[0])
     buf = io.BytesIO()
-    try:
-        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-    finally:
-        plt.close(fig)
+    fig.savefig(buf, format="png")
     data = buf.getvalue()
     if path is not None:
         atomic_write_bytes(path, data, protect=tuple(protect))
     return data
 
 
-def _subplots(n: int, *, title: str | None) -> tuple[Any, list[Any]]:
-    plt = _pyplot()
-    cols = min(n, 4)
-    rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False,
-                             sharey=True)
-    if title:
-        fig.suptitle(title, y=1.02)
-    flat = list(axes.ravel())
-    for ax in flat[n:]:
-        ax.set_visible(False)
-    return fig, flat[:n]
+def _axes_units(ax: Any, full_scale: float | None, what: str = "σ", first: bool = True
+                ) -> float:
+    """Label the axes in DN of ``full_scale`` (normalized on the right), else normalized.
+
+    Returns the factor from normalized units to the plotted ones.
+    """
+    k = float(full_scale) if full_scale else 1.0
+    ax.set_xlim(0, k)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel(f"intensity (DN of {k:g})" if full_scale else "intensity (normalized)")
+    if first:
+        ax.set_ylabel(f"{what} (DN)" if full_scale else f"{what} (normalized)")
+    if full_scale and ax is ax.figure.axes[-1]:
+        sec = ax.secondary_yaxis("right", functions=(lambda v: v / k, lambda v: v * k))
+        sec.set_ylabel(f"{what} (normalized)")
+    return k
 
 
-def _shade_valid(ax: Any, valid: np.ndarray, intensity: np.ndarray, colour: str,
-                 label: str | None) -> None:
-    for k, (a, b) in enumerate(valid_ranges(valid, intensity)):
-        ax.axvspan(a, b, color=colour, alpha=0.08, lw=0, label=label if k == 0 else None)
+def _unsupported(ax: Any, valid: np.ndarray, x: np.ndarray, k: float) -> None:
+    """Grey background where no channel has data support (the curve is the prior's)."""
+    none = ~np.asarray(np.asarray(valid).any(axis=0), dtype=bool)
+    for n, (a, b) in enumerate(valid_ranges(none, x)):
+        ax.axvspan(a * k, b * k, color="0.9", lw=0, zorder=0,
+                   label="no data: curve from the prior" if n == 0 else None)
 
 
-def _split_plot(ax: Any, x: np.ndarray, y: np.ndarray, valid: np.ndarray, colour: str,
-                label: str) -> None:
-    """Solid where valid, dashed where extrapolated (named in the legend when present)."""
-    yv = np.where(valid, y, np.nan)
-    extrapolated = not bool(np.all(valid))
-    ax.plot(x, y, color=colour, lw=1.0, ls="--", alpha=0.6,
-            label="extrapolated (no data support)" if extrapolated else None)
-    ax.plot(x, yv, color=colour, lw=1.8, label=label)
+def _curve(ax: Any, x: np.ndarray, y: np.ndarray, valid: np.ndarray, colour: str,
+           label: str) -> None:
+    """Solid where valid, dashed and thin where extrapolated (a grey key in the legend)."""
+    if not np.all(valid):
+        ax.plot(x, y, color=colour, lw=1.0, ls="--", alpha=0.7)
+        ax.plot([], [], color="0.4", lw=1.0, ls="--", label="extrapolated (no data support)")
+    ax.plot(x, np.where(valid, y, np.nan), color=colour, lw=1.8, label=label)
 
 
-def _plot_truth(ax: Any, truth: NLF, c: int) -> None:
-    """Draw channel ``c`` of the true NLF as a dotted black line."""
-    ax.plot(truth.intensity, truth.sigma[c], color="k", ls=":", lw=1.4, label="truth")
-
-
-def _finish_sigma(fig: Any, axes: list[Any], path: PathLike | None,
-                  protect: Sequence[PathLike]) -> bytes:
-    """Label the σ axis of the first panel, add its legend and render the figure."""
-    axes[0].set_ylabel("noise σ (normalized)")
-    axes[0].set_ylim(bottom=0)
-    axes[0].legend(fontsize=7, loc="best")
-    return _fig_bytes(fig, path, protect)
+def _truth(ax: Any, truth: NLF, c: int, k: float) -> None:
+    ax.plot(truth.intensity * k, truth.sigma[c] * k, color="k", ls=":", lw=1.4, label="truth")
 
 
 def plot_nlf(nlf: NLF | PosteriorNLF, *, path: PathLike | None = None, truth: NLF | None = None,
-             title: str | None = None, protect: Sequence[PathLike] = (), is_truth: bool = False
-            ) -> bytes:
-    """Plot σ against intensity, one panel per channel, valid range shaded.
+             title: str | None = None, protect: Sequence[PathLike] = (), is_truth: bool = False,
+             full_scale: float | None = None) -> bytes:
+    """Plot σ against intensity, every channel on one axis, with a posterior's band.
 
-    A posterior adds its credible band around the median; a ``truth`` is
-    drawn dotted.  With ``is_truth``, ``nlf`` is itself a known curve (a
-    simulated camera's), drawn over all bins without a valid range.
+    A ``truth`` is drawn dotted.  With ``is_truth``, ``nlf`` is itself a known curve
+    (a simulated camera's), drawn over all bins without a valid range.
     """
-    band: tuple[np.ndarray, np.ndarray] | None
     if isinstance(nlf, PosteriorNLF):
         base, centre, band = nlf.map, nlf.median, (nlf.lower, nlf.upper)
-        cred = float(nlf.credibility)
     elif isinstance(nlf, NLF):
-        base, centre, band, cred = nlf, nlf.sigma, None, 0.0
+        base, centre, band = nlf, nlf.sigma, None
     else:
         msg = f"plot_nlf expects an NLF or PosteriorNLF, got {type(nlf).__name__}"
         raise InvalidInputError(msg)
-    x = base.intensity
-    fig, axes = _subplots(base.n_channels, title=title)
-    for c, (ax, name) in enumerate(zip(axes, base.channels, strict=True)):
+    fig, (ax,) = figure(6.0, 3.7)
+    k = _axes_units(ax, full_scale)
+    x = base.intensity * k
+    valid = np.ones_like(base.valid) if is_truth else base.valid
+    _unsupported(ax, valid, base.intensity, k)
+    for c, name in enumerate(base.channels):
         col = _colour(name, c)
-        if is_truth:
-            ax.plot(x, centre[c], color=col, lw=1.8, label="true NLF")
-            _style_axis(ax, name)
-            continue
-        _shade_valid(ax, base.valid[c], x, col, "valid range")
         if band is not None:
-            ax.fill_between(x, band[0][c], band[1][c], color=col, alpha=0.25, lw=0,
-                            label=f"{100 * cred:.0f}% band")
-        _split_plot(ax, x, centre[c], base.valid[c], col,
-                    "posterior median" if band is not None else f"estimate ({base.method})")
+            ax.fill_between(x, band[0][c] * k, band[1][c] * k, color=col, alpha=0.2, lw=0)
+        _curve(ax, x, centre[c] * k, valid[c], col, f"true NLF {name}" if is_truth else name)
         if truth is not None and c < truth.n_channels:
-            _plot_truth(ax, truth, c)
-        _style_axis(ax, name)
-    return _finish_sigma(fig, axes, path, protect)
+            _truth(ax, truth, c, k)
+    if band is not None:
+        ax.fill_between([], [], [], color="0.6", alpha=0.4,
+                        label=f"{100 * nlf.credibility:.0f} % band")  # type: ignore[union-attr]
+    ax.set_ylim(bottom=0)
+    return render(fig, path, protect, title)
 
 
 def plot_samples(nlf: NLF, *, path: PathLike | None = None, title: str | None = None,
-                 envelope_bins: int = 64, min_samples: int = 3, protect: Sequence[PathLike] = ()
-                ) -> bytes:
+                 envelope_bins: int = 64, min_samples: int = 3, protect: Sequence[PathLike] = (),
+                 full_scale: float | None = None, rng: int = 0) -> bytes:
     """Plot the noise samples, their lower envelope and the fitted NLF per channel.
 
     The lower envelope is the minimum sample σ̂ per intensity bin (of
-    ``envelope_bins`` bins, drawn where a bin holds at least ``min_samples``
-    samples): texture only adds variance, so it bounds the NLF from above
-    where some segment is truly smooth.
+    ``envelope_bins``, drawn where a bin holds ``min_samples``): texture only adds
+    variance, so it bounds the NLF from above where some block is truly smooth.  At
+    most :data:`MAX_POINTS` samples per channel are drawn (seeded by ``rng``).
 
     Raises
     ------
@@ -163,67 +196,72 @@ def plot_samples(nlf: NLF, *, path: PathLike | None = None, title: str | None = 
     if s is None:
         msg = "this NLF carries no noise samples to plot (estimate with the samples kept)"
         raise InvalidInputError(msg)
-    fig, axes = _subplots(nlf.n_channels, title=title)
+    fig, axes = figure(3.4 * nlf.n_channels + 0.6, 3.2, nlf.n_channels)
+    gen = np.random.default_rng(rng)
     edges = np.linspace(0.0, 1.0, envelope_bins + 1)
-    centres = 0.5 * (edges[1:] + edges[:-1])
-    ymax = 0.0
-    envs: list[tuple[Any, np.ndarray]] = []
+    ymax, envs = 0.0, []
     for c, (ax, name) in enumerate(zip(axes, nlf.channels, strict=True)):
         col = _colour(name, c)
-        m = s.channel == c
+        k = _axes_units(ax, full_scale, "σ̂", first=c == 0)
+        m = np.flatnonzero(s.channel == c)
         I, sg = s.intensity[m], s.sigma[m]
-        ax.scatter(I, sg, s=4, color=col, alpha=0.25, lw=0, label=f"samples ({m.sum()})")
+        show = (gen.choice(m.size, MAX_POINTS, replace=False) if m.size > MAX_POINTS
+                else slice(None))
+        ax.scatter(I[show] * k, sg[show] * k, s=4, color=col, alpha=0.3, lw=0, rasterized=True,
+                   label="samples (a subsample)" if m.size > MAX_POINTS else "samples")
+        env = np.full(envelope_bins, np.nan)
         if I.size:
             idx = np.clip(np.searchsorted(edges, I, side="right") - 1, 0, envelope_bins - 1)
-            env = np.full(envelope_bins, np.nan)
             np.fmin.at(env, idx, sg)
             env[np.bincount(idx, minlength=envelope_bins) < min_samples] = np.nan
-            ymax = max(ymax, float(np.nanpercentile(sg, 90)) if sg.size else 0.0)
-            # The axis shows most samples, not the largest; an envelope bin above it (a bin
-            # with no smooth segment) is drawn at the top edge with a marker, not off the axis.
-            envs.append((ax, env))
-        _split_plot(ax, nlf.intensity, nlf.sigma[c], nlf.valid[c], col, "NLF")
+            ymax = max(ymax, float(np.nanpercentile(sg, 90)))
+        envs.append((ax, env * k, k))
+        _curve(ax, nlf.intensity * k, nlf.sigma[c] * k, nlf.valid[c], col, f"NLF {name}")
         ymax = max(ymax, float(nlf.sigma[c].max()) * 1.3)
-        _style_axis(ax, name)
-    top = ymax if ymax > 0 else max((float(np.nanmax(e)) for _, e in envs
-                                     if np.isfinite(e).any()), default=1.0) * 1.1
-    for ax, env in envs:
-        over = np.isfinite(env) & (env > top)
-        ax.step(centres, np.where(over, top, env), where="mid", color="k", lw=1.0,
+        ax.set_title(name, fontsize=9)
+    top = ymax if ymax > 0 else 1.0
+    for ax, env, k in envs:
+        # The axis shows most samples; an envelope bin above it (no smooth block there) is
+        # drawn at the top edge with a marker, not off the axis.
+        over = np.isfinite(env) & (env > top * k)
+        centres = 0.5 * (edges[1:] + edges[:-1]) * k
+        ax.step(centres, np.where(over, top * k, env), where="mid", color="k", lw=1.0,
                 label="lower envelope")
         if over.any():
-            ax.plot(centres[over], np.full(int(over.sum()), top), "k^", ms=4, clip_on=False,
+            ax.plot(centres[over], np.full(int(over.sum()), top * k), "k^", ms=4, clip_on=False,
                     label="envelope above the axis")
-    axes[0].set_ylabel("σ̂ (normalized)")
-    axes[0].set_ylim(0, top)
-    axes[0].legend(fontsize=7, loc="best")
-    return _fig_bytes(fig, path, protect)
+        ax.set_ylim(0, top * k)
+    return render(fig, path, protect, title)
 
 
 def plot_stack_vs_single(stack: StackNLF, truth: NLF | None = None, *,
                          path: PathLike | None = None, title: str | None = None,
-                         protect: Sequence[PathLike] = ()) -> bytes:
+                         protect: Sequence[PathLike] = (), full_scale: float | None = None
+                         ) -> bytes:
     """Plot a stack measurement on its valid bins with its interval, and a known NLF dotted.
 
-    ``truth`` (simulated sessions) is matched to the stack's channels by name,
-    else by index.
+    ``truth`` (simulated sessions) is matched to the stack's channels by name, else by
+    index.
     """
-    fig, axes = _subplots(len(stack.channels), title=title)
-    x = stack.intensity
-    for c, (ax, name) in enumerate(zip(axes, stack.channels, strict=True)):
+    fig, (ax,) = figure(6.0, 3.7)
+    k = _axes_units(ax, full_scale)
+    x = stack.intensity * k
+    _unsupported(ax, stack.valid, stack.intensity, k)
+    for c, name in enumerate(stack.channels):
+        col = _colour(name, c)
         v = stack.valid[c] & np.isfinite(stack.sigma[c])
-        lo, hi = (np.where(v, y[c], np.nan) for y in (stack.lower, stack.upper))
-        ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0,
-                        label=f"stack {100 * stack.confidence:.0f}% CI")
-        ax.plot(x, np.where(v, stack.sigma[c], np.nan), "k.", ms=2.5,
-                label=f"stack ({stack.n_frames} frames)")
+        lo, hi = (np.where(v, y[c], np.nan) * k for y in (stack.lower, stack.upper))
+        ax.fill_between(x, lo, hi, color=col, alpha=0.3, lw=0)
+        ax.plot(x, np.where(v, stack.sigma[c], np.nan) * k, ".", color=col, ms=2.5, label=name)
         if truth is not None:
             tc = truth.channel_index(name) if name in truth.channels else (
                 c if c < truth.n_channels else None)
             if tc is not None:
-                _plot_truth(ax, truth, tc)
-        _style_axis(ax, name)
-    return _finish_sigma(fig, axes, path, protect)
+                _truth(ax, truth, tc, k)
+    ax.fill_between([], [], [], color="0.6", alpha=0.4,
+                    label=f"{100 * stack.confidence:.0f} % interval ({stack.n_frames} frames)")
+    ax.set_ylim(bottom=0)
+    return render(fig, path, protect, title)
 
 
 def plot_repeatability(nlfs: Sequence[NLF], labels: Sequence[str], *, outliers: Sequence[int] = (),
@@ -234,21 +272,46 @@ def plot_repeatability(nlfs: Sequence[NLF], labels: Sequence[str], *, outliers: 
         msg = "plot_repeatability needs at least one NLF"
         raise InvalidInputError(msg)
     names = list(nlfs[0].channels)
-    fig, axes = _subplots(len(names), title=title)
+    fig, axes = figure(3.4 * len(names) + 0.6, 3.2, len(names))
     bad = set(outliers)
     for c, (ax, name) in enumerate(zip(axes, names, strict=True)):
+        _axes_units(ax, None, first=c == 0)
         for i, (n, lab) in enumerate(zip(nlfs, labels, strict=True)):
             y = np.where(n.valid[c], n.sigma[c], np.nan)
+            show = lab if len(nlfs) <= 12 else "_"
             if i in bad:
                 ax.plot(n.intensity, y, color="#d62728", ls="--", lw=1.6, label=f"{lab} (outlier)")
             else:
-                ax.plot(n.intensity, y, color=f"C{i % 10}", lw=1.0, alpha=0.8, label=lab)
-        _style_axis(ax, name)
-    axes[0].set_ylabel("noise σ (normalized)")
-    axes[0].set_ylim(bottom=0)
-    if len(nlfs) <= 12:
-        axes[0].legend(fontsize=6, loc="best")
-    return _fig_bytes(fig, path, protect)
+                ax.plot(n.intensity, y, color=f"C{i % 10}", lw=1.0, alpha=0.8, label=show)
+        ax.set_title(name, fontsize=9)
+        ax.set_ylim(bottom=0)
+    return render(fig, path, protect, title, ncols=6)
+
+
+def plot_distances(relative: np.ndarray, labels: Sequence[str], *, outliers: Sequence[int] = (),
+                   thresholds: np.ndarray | None = None, path: PathLike | None = None,
+                   protect: Sequence[PathLike] = ()) -> bytes:
+    """Heat map of the shots' pairwise relative distances (%); outliers' labels in red.
+
+    With ``thresholds`` (one per shot) each cell is marked ``×`` where the distance
+    exceeds the row's threshold.
+    """
+    d = 100 * np.asarray(relative, dtype=np.float64)
+    n = d.shape[0]
+    fig, (ax,) = figure(min(2.2 + 0.32 * n, 9.0), min(1.6 + 0.3 * n, 8.0))
+    im = ax.imshow(np.where(np.isfinite(d), d, np.nan), cmap="viridis", vmin=0)
+    fig.colorbar(im, ax=ax, label="relative distance (%)", shrink=0.9)
+    ticks = list(range(n))
+    names = [safe_text(s) for s in labels]
+    ax.set_xticks(ticks, names, rotation=90, fontsize=7, fontfamily=_fonts()[0])
+    ax.set_yticks(ticks, names, fontsize=7, fontfamily=_fonts()[0])
+    for i in outliers:
+        ax.get_xticklabels()[i].set_color("#d62728")
+        ax.get_yticklabels()[i].set_color("#d62728")
+    if thresholds is not None and n <= 40:
+        over = np.argwhere(np.isfinite(d) & (d > 100 * np.asarray(thresholds)[:, None]))
+        ax.plot(over[:, 1], over[:, 0], "x", color="w", ms=min(6, 120 / n), mew=1.2)
+    return render(fig, path, protect)
 
 
 def _band_label(cmp: Comparison, p: int) -> str:
@@ -260,64 +323,60 @@ def _band_label(cmp: Comparison, p: int) -> str:
 
 
 def plot_comparison(cmp: Comparison, *, truth: NLF | None = None, path: PathLike | None = None,
-                    title: str | None = None, protect: Sequence[PathLike] = ()) -> bytes:
+                    title: str | None = None, protect: Sequence[PathLike] = (),
+                    full_scale: float | None = None) -> bytes:
     """Plot a comparison, one panel per matched channel pair (the paper's Fig. 7d).
 
-    Each panel shows the reference σ with its interval, the single-image
-    curve (solid where supported by data, dashed where extrapolated) and,
-    for a posterior, its band, labelled with the fraction of the reference's
-    bins inside it; a known ``truth`` is drawn dotted.
+    Each panel shows the reference σ with its interval, the single-image curve
+    (solid where supported by data, dashed where extrapolated) and, for a posterior,
+    its band; a known ``truth`` is drawn dotted.
     """
-    x = cmp.intensity
-    fig, axes = _subplots(len(cmp.pairs), title=title)
+    fig, axes = figure(3.4 * len(cmp.pairs) + 0.6, 3.3, len(cmp.pairs))
     for p, (ax, (a, b)) in enumerate(zip(axes, cmp.pairs, strict=True)):
         col = _colour(a, p)
+        k = _axes_units(ax, full_scale, first=p == 0)
+        x = cmp.intensity * k
         v = cmp.stack_valid[p]
-        lo, hi = (np.where(v, y[p], np.nan) for y in (cmp.stack_lower, cmp.stack_upper))
+        lo, hi = (np.where(v, y[p], np.nan) * k for y in (cmp.stack_lower, cmp.stack_upper))
         if np.any(np.isfinite(hi) & (hi > lo)):
             ax.fill_between(x, lo, hi, color="0.5", alpha=0.35, lw=0, label="reference interval")
-        ax.plot(x, np.where(v, cmp.stack_sigma[p], np.nan), "k.", ms=2.5, label=f"reference {b}")
+        ax.plot(x, np.where(v, cmp.stack_sigma[p], np.nan) * k, "k.", ms=2.5, label="reference")
         if cmp.lower is not None and cmp.upper is not None:
-            ax.fill_between(x, cmp.lower[p], cmp.upper[p], color=col, alpha=0.25, lw=0,
-                            label=_band_label(cmp, p))
-        _split_plot(ax, x, cmp.estimate[p], cmp.estimate_valid[p], col, f"single image {a}")
+            ax.fill_between(x, cmp.lower[p] * k, cmp.upper[p] * k, color=col, alpha=0.25, lw=0,
+                            label=_band_label(cmp, p) if len(cmp.pairs) == 1 else
+                            f"single-image {100 * (cmp.credibility or 0):.0f} % band")
+        _curve(ax, x, cmp.estimate[p] * k, cmp.estimate_valid[p], col, f"single image {a}")
         if truth is not None and b in truth.channels:
-            _plot_truth(ax, truth, truth.channel_index(b))
-        _style_axis(ax, a if a == b else f"{a} vs {b}")
-    return _finish_sigma(fig, axes, path, protect)
+            _truth(ax, truth, truth.channel_index(b), k)
+        ax.set_title(a if a == b else f"{a} vs {b}", fontsize=9)
+        ax.set_ylim(bottom=0)
+    return render(fig, path, protect, title)
 
 
 def plot_emva(emva: Any, *, path: PathLike | None = None, title: str | None = None,
               protect: Sequence[PathLike] = ()) -> bytes:
     """Plot the EMVA 1288 figures of a :class:`~camnoise.stacks.emva.EMVAResult`.
 
-    Left, photon transfer: σ²_y − σ²_y.dark against μ_y − μ_y.dark (DN) with
-    the fitted line of slope K and the saturation point.  Right, SNR against
-    irradiance (photons per pixel), with the shot-noise limit √(η μ_p).
+    Left, photon transfer: σ²_y − σ²_y.dark against μ_y − μ_y.dark (DN) with the
+    fitted line of slope K and the saturation point.  Right, SNR against irradiance
+    (photons per pixel) up to saturation (saturated steps carry no SNR), with the
+    shot-noise limit √(η μ_p) and the model.
     """
-    plt = _pyplot()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.5, 3.9))
-    if title:
-        fig.suptitle(title, y=1.02)
+    fig, (ax1, ax2) = figure(10.0, 3.9, 2, sharey=False)
     mu = np.asarray(emva.mean) - np.asarray(emva.dark_mean)
     var = np.asarray(emva.var) - np.asarray(emva.dark_var)
     a, b = (int(v) for v in emva.fit_range)
     used = np.zeros(mu.shape, bool)
     used[a:b + 1] = True
-    ax1.plot(mu[~used], var[~used], "o", mfc="none", color="0.5", ms=4, label="steps")
+    ax1.plot(mu[~used], var[~used], "o", mfc="none", color="0.5", ms=4, label="steps not fitted")
     ax1.plot(mu[used], var[used], "o", color="C0", ms=4, label="steps in the fit")
     xs = np.array([0.0, float(np.max(mu[used])) if used.any() else float(np.max(mu))])
-    ax1.plot(xs, emva.K * xs, "k-", lw=1.2,
-             label=f"K = {emva.K:.4g} ± {emva.K_stderr:.2g} DN/e⁻")
-    ax1.axvline(emva.u_y_sat, color="C3", ls="--", lw=1.0,
-                label=f"saturation {emva.u_y_sat:.4g} DN")
-    ax1.set(xlabel="μ_y − μ_y.dark (DN)", ylabel="σ²_y − σ²_y.dark (DN²)",
-            title="photon transfer")
-    ax1.grid(alpha=0.3)
-    ax1.legend(fontsize=7, loc="best")
+    ax1.plot(xs, emva.K * xs, "k-", lw=1.2, label=f"K = {emva.K:.4g} ± {emva.K_stderr:.2g} DN/e⁻")
+    ax1.axvline(emva.u_y_sat, color="C3", ls="--", lw=1.0, label="saturation")
+    ax1.set(xlabel="μ_y − μ_y.dark (DN)", ylabel="σ²_y − σ²_y.dark (DN²)", title="photon transfer")
     photons = np.asarray(emva.photons)
     total = np.sqrt(np.maximum(np.asarray(emva.var), 0))
-    ok = (photons > 0) & (mu > 0) & (total > 0)
+    ok = (photons > 0) & (mu > 0) & (total > 0) & (photons <= emva.u_p_sat)
     ax2.loglog(photons[ok], mu[ok] / total[ok], "o", color="C0", ms=4, label="measured SNR")
     if ok.any():
         grid = np.geomspace(float(photons[ok].min()), float(photons[ok].max()), 100)
@@ -325,9 +384,38 @@ def plot_emva(emva: Any, *, path: PathLike | None = None, title: str | None = No
         ax2.loglog(grid, np.sqrt(eta * grid), "k:", lw=1.2, label="ideal √(η μ_p)")
         ax2.loglog(grid, eta * grid / np.sqrt(sd**2 + eta * grid), "C1-", lw=1.0,
                    label=f"model (σ_d = {sd:.3g} e⁻)")
-    ax2.axvline(emva.u_p_sat, color="C3", ls="--", lw=1.0, label="saturation")
     ax2.set(xlabel="irradiance μ_p (photons/pixel)", ylabel="SNR",
-            title="signal-to-noise ratio")
-    ax2.grid(alpha=0.3, which="both")
-    ax2.legend(fontsize=7, loc="best")
-    return _fig_bytes(fig, path, protect)
+            title="signal-to-noise ratio (up to saturation)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3, which="both")
+    return render(fig, path, protect, title)
+
+
+def thumbnail(image: np.ndarray, blocks: np.ndarray | None = None, *, width: int = 400,
+              height: int = 360) -> bytes:
+    """Return a JPEG thumbnail (at most ``width`` × ``height``) of an image in [0, 1].
+
+    ``image`` is (M, N) or (M, N, C), RGB; ``blocks`` (k, 3) are (row, column, side) in its
+    pixels, outlined in yellow on a dark edge (where the noise was read).
+    """
+    import cv2
+
+    a = np.asarray(image, dtype=np.float32)
+    a = a[..., None] if a.ndim == 2 else a
+    a = np.repeat(a[..., :1], 3, axis=2) if a.shape[2] != 3 else a
+    H, W = a.shape[:2]
+    f = min(1.0, width / W, height / H)
+    step = max(1, int(1 / f) // 2)  # a cheap stride first, then area averaging
+    small = cv2.resize(np.ascontiguousarray(a[::step, ::step]),
+                       (max(1, round(W * f)), max(1, round(H * f))), interpolation=cv2.INTER_AREA)
+    out = np.ascontiguousarray(np.rint(np.clip(small, 0, 1) * 255).astype(np.uint8)[..., ::-1])
+    for r, c, b in (np.zeros((0, 3)) if blocks is None else np.asarray(blocks)):
+        p0 = (int(c * f) - 1, int(r * f) - 1)
+        p1 = (int((c + b) * f) + 1, int((r + b) * f) + 1)
+        cv2.rectangle(out, p0, p1, (0, 0, 0), 3)
+        cv2.rectangle(out, p0, p1, (0, 230, 255), 1)
+    ok, buf = cv2.imencode(".jpg", out, [int(cv2.IMWRITE_JPEG_QUALITY), 85])
+    if not ok:  # pragma: no cover - OpenCV failure
+        msg = "OpenCV could not encode the thumbnail"
+        raise InvalidInputError(msg)
+    return bytes(buf)

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from camnoise._typing import PathLike
-from camnoise.outputs.plots import _fig_bytes, _pyplot
+from camnoise.outputs.plots import figure, render
 from camnoise.stacks.ptc import linearity_error
 from camnoise.stacks.series import SeriesResult, colour_of
 
@@ -40,29 +40,32 @@ def format_series_table(result: SeriesResult, *, title: str = "photon transfer")
 
 def plot_series(result: SeriesResult, path: PathLike | None = None, *, title: str = "",
                 protect: Sequence[PathLike] = ()) -> bytes:
-    """Plot the EMVA-style figure of a series; PNG bytes (also written to ``path``)."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
-    ax_ptc, ax_snr, ax_lin, ax_iso = axes.ravel()
-    cmap = plt.get_cmap("viridis")
+    """Plot the EMVA-style figure of a series; PNG bytes (also written to ``path``).
+
+    The SNR panel stops at each fit's saturation (a saturated level carries no SNR).
+    """
+    from matplotlib import colormaps
+
+    fig, axes = figure(11, 8.5, 2, rows=2, sharey=False)
+    ax_ptc, ax_snr, ax_lin, ax_iso = axes
+    cmap = colormaps["viridis"]
     n = max(len(result.isos), 1)
     for k, iso in enumerate(result.isos):
         colour = cmap(0.15 + 0.7 * k / max(n - 1, 1))
-        pts_all = result.points[iso]
-        for ci, (plane, pts) in enumerate(pts_all.items()):
+        for ci, (plane, pts) in enumerate(result.points[iso].items()):
             fit = result.colours[iso][colour_of(plane)]
             label = f"ISO {iso:g}" if ci == 0 else None
             ok = (pts.x > 0) & (pts.var > 0)
             ax_ptc.loglog(pts.x[ok], pts.var[ok], ".", color=colour, ms=3, label=label)
-            snr = pts.x[ok] / np.sqrt(pts.var[ok])
-            ax_snr.loglog(pts.x[ok], snr, ".", color=colour, ms=3, label=label)
+            ok &= pts.x <= fit.saturation
+            ax_snr.loglog(pts.x[ok], pts.x[ok] / np.sqrt(pts.var[ok]), ".", color=colour, ms=3)
             if np.isfinite(pts.exposure).any():
                 le, _dev = linearity_error(pts.x, pts.exposure, fit.saturation)
                 t = np.unique(pts.exposure[np.isfinite(pts.exposure)])
                 mu = [float(np.mean(pts.x[pts.exposure == v])) for v in t]
-                ax_lin.plot(t, mu, "o-", color=colour, ms=3, lw=0.8,
-                            label=(f"ISO {iso:g}" + (f", LE {le:.2f} %" if le is not None else ""))
-                            if ci == 0 else None)
+                ax_lin.plot(t, mu, "o-", color=colour, ms=3, lw=0.8)
+                if ci == 0 and le is not None:
+                    ax_lin.annotate(f"LE {le:.2f} %", (t[-1], mu[-1]), fontsize=7, color=colour)
         for name, fit in result.colours[iso].items():
             xs = np.geomspace(max(fit.fit_range[0], 1e-4), max(fit.saturation, 2e-4), 64)
             v = fit.variance(xs)
@@ -74,11 +77,10 @@ def plot_series(result: SeriesResult, path: PathLike | None = None, *, title: st
     ax_ptc.set(xlabel="mean level above black (of white − black)", ylabel="temporal variance",
                title="photon transfer (dotted: end of fit range, 70 % of saturation)")
     ax_snr.set(xlabel="mean level above black", ylabel="SNR = mean / σ",
-               title="SNR (dashed: shot-noise limit √(x/a))")
+               title="SNR up to saturation (dashed: shot-noise limit √(x/a))")
     ax_lin.set(xlabel="exposure time (s)", ylabel="mean level above black",
                title="linearity (LE: EMVA 1288 linearity error)")
-    curves = result.curves()
-    for name, c in curves.items():
+    for name, c in result.curves().items():
         isos = np.asarray(c["iso"])
         ax_iso.errorbar(isos, c["a"], yerr=1.96 * np.asarray(c["a_se"]), fmt="o-", ms=3,
                         label=f"a {name}")
@@ -86,11 +88,6 @@ def plot_series(result: SeriesResult, path: PathLike | None = None, *, title: st
                         label=f"|b| {name}")
     ax_iso.set(xscale="log", yscale="log", xlabel="ISO", ylabel="a, |b| (95 % intervals)",
                title="gain a and read-noise variance b against ISO")
-    for ax in (ax_ptc, ax_snr, ax_lin, ax_iso):
+    for ax in axes:
         ax.grid(True, which="both", alpha=0.25)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    return _fig_bytes(fig, path, protect)
+    return render(fig, path, protect, title, ncols=8)

@@ -17,6 +17,7 @@ import platform
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -25,17 +26,30 @@ from camnoise._atomic import atomic_write_json
 from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
 from camnoise._version import __version__
-from camnoise.errors import InvalidInputError, ReadError
+from camnoise.errors import CamnoiseError, InvalidInputError, ReadError
+from camnoise.io.readers import read_image
 from camnoise.nlf import NLF, RESULT_TYPES, PosteriorNLF, StackNLF, jsonable
 from camnoise.outputs.compare import Comparison
-from camnoise.outputs.html import Figure, Section, render_html
+from camnoise.outputs.html import Advice, Figure, Html, Section, Table, render_html
+from camnoise.outputs.pages import (
+    batch_sections,
+    emva_section,
+    envelope_blocks,
+    figures_of,
+    full_scale_of,
+    overview,
+    profile_section,
+    result_section,
+)
 from camnoise.outputs.plots import (
     plot_comparison,
+    plot_distances,
     plot_emva,
     plot_nlf,
     plot_repeatability,
     plot_samples,
     plot_stack_vs_single,
+    thumbnail,
 )
 from camnoise.outputs.repeat import Repeatability
 from camnoise.outputs.tables import (
@@ -47,16 +61,20 @@ from camnoise.outputs.tables import (
 )
 
 __all__ = [
-    "REPORT_SCHEMA", "Figure", "Section", "document_sections", "encode_draws", "encode_image",
-    "encode_png", "file_sha256", "format_comparison", "format_nlf_table", "format_repeatability",
-    "format_stack_table", "image_format", "input_record", "load_result", "load_results",
-    "make_document", "plot_comparison", "plot_emva", "plot_nlf", "plot_repeatability",
-    "plot_samples", "plot_stack_vs_single", "render_html", "result_section", "valid_ranges",
-    "write_json",
+    "REPORT_SCHEMA", "Advice", "Figure", "Html", "Section", "Table", "batch_sections",
+    "document_sections", "emva_section", "encode_draws", "encode_image", "encode_png",
+    "envelope_blocks", "figures_of", "file_sha256", "format_comparison", "format_nlf_table",
+    "format_repeatability", "format_stack_table", "full_scale_of", "image_format",
+    "input_record", "load_result", "load_results", "make_document", "overview",
+    "plot_comparison", "plot_distances", "plot_emva", "plot_nlf", "plot_repeatability",
+    "plot_samples", "plot_stack_vs_single", "profile_section", "render_html", "result_section",
+    "thumbnail", "valid_ranges", "write_json",
 ]
 
 REPORT_SCHEMA = "camnoise.outputs.report"
 _SCHEMA_VERSION = 1
+#: Top-level entries of a document a page shows besides its result.
+_EXTRA = ("full_scale", "warnings", "emva", "dng_noise_profile", "darktable", "inputs")
 #: Every result type a document can hold, by its ``"type"``.
 _TYPES: dict[str, Any] = {**RESULT_TYPES, "Comparison": Comparison,
                           "Repeatability": Repeatability}
@@ -245,7 +263,8 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
         (label, result) pairs: NLF, PosteriorNLF (with the draws of its side
         file, if any), StackNLF, Comparison, Repeatability, or plain dicts.
     extra : dict
-        Other top-level results a rendering may use (``truth``...).
+        Other top-level entries a rendering may use: results (``truth``, ``stack``,
+        ``estimate``) and those of :data:`_EXTRA` (``full_scale``, ``warnings``...).
 
     Raises
     ------
@@ -272,6 +291,7 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
     data = data if isinstance(data, dict) else {}
     extra = {k: build(data[k]) for k in ("truth", "stack", "estimate")
              if isinstance(data.get(k), dict) and data[k].get("type") in _TYPES}
+    extra.update({k: data[k] for k in _EXTRA if data.get(k) is not None})
     if data.get("schema") == REPORT_SCHEMA:
         res = data.get("result")
         if isinstance(res, list):
@@ -320,63 +340,51 @@ def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
     return res
 
 
-def result_section(result: Any, title: str, *, name: str | None = None,
-                   truth: NLF | None = None, rows: int = 16, is_truth: bool = False,
-                   figures: bool = True) -> Section:
-    """Build the report section of one result: its table (titled ``title``), its figures.
-
-    ``result`` is an NLF, PosteriorNLF, StackNLF, Comparison or Repeatability
-    (anything else is shown as JSON); ``name`` titles the figures (default
-    ``title``), ``truth`` is a known NLF drawn with it, ``is_truth`` says the
-    NLF is itself one (a simulated camera's).  ``figures=False`` plots nothing.
-    """
-    name = name or title
-    base = result.map if isinstance(result, PosteriorNLF) else result
-    plots: list[tuple[Any, str]] = []  # (plot, caption), drawn only if figures are wanted
-    if isinstance(result, StackNLF):
-        table = format_stack_table(result, rows=rows, title=title)
-        plots.append((lambda: plot_stack_vs_single(result, truth, title=name),
-                      "σ per bin with confidence interval"))
-    elif isinstance(base, NLF):
-        table = format_nlf_table(result, rows=rows, title=title, truth=truth)
-        plots.append((lambda: plot_nlf(result, truth=truth, title=name, is_truth=is_truth),
-                      "σ per channel; shaded: range supported by data"))
-        if base.samples is not None:
-            plots.append((lambda: plot_samples(base, title=name),
-                          "noise samples, their lower envelope and the NLF"))
-    elif isinstance(result, Comparison):
-        table = format_comparison(result, rows=rows, title=title)
-        plots.append((lambda: plot_comparison(result, truth=truth, title=name),
-                      "reference σ (with its interval); single-image NLF"))
-    elif isinstance(result, Repeatability):
-        table = format_repeatability(result, title=title)
-        if result.nlfs:
-            plots.append((lambda: plot_repeatability(list(result.nlfs), list(result.labels),
-                                                     outliers=result.outliers, title=name),
-                          "NLF of each shot"))
-    else:
-        table = f"{title}\n" + json.dumps(jsonable(result), indent=2)
-    return Section(title, table=table,
-                   figures=tuple(Figure(plot(), caption) for plot, caption in plots)
-                   if figures else ())
-
-
-def document_sections(path: PathLike) -> list[Section]:
+def document_sections(path: PathLike, *, thumbnails: bool = True) -> list[Section]:
     """Sections (:func:`result_section`) for every result in a JSON file camnoise wrote.
 
-    Each is named by the file and the kind of result; see :func:`load_results`
-    for the files understood.
+    Each is named by the file and the kind of result (see :func:`load_results` for the
+    files understood).  An estimate whose input image is still where it was (same size)
+    gets its thumbnail (``thumbnails``); a stack its EMVA 1288 summary and profiles.
     """
     p = Path(path)
     kind, items, extra = load_results(p)
     truth = extra.get("truth") if isinstance(extra.get("truth"), NLF) else None
     out = []
-    for label, res in items:
+    for i, (label, res) in enumerate(items):
         name = label if label == p.name else f"{p.name}: {Path(label).name}"
         is_truth = kind == "simulate" and isinstance(res, NLF)
-        out.append(result_section(res, f"{name}: {_what(res, kind, is_truth)}", name=name,
-                                  is_truth=is_truth, truth=None if is_truth else truth))
+        image = _input_image(extra.get("inputs") or []) if thumbnails and len(items) == 1 and (
+            isinstance(res, NLF | PosteriorNLF)) and not is_truth else None
+        base = res.map if isinstance(res, PosteriorNLF) else res
+        thumb = None if image is None else thumbnail(image, None if base.samples is None else
+                                                     envelope_blocks(base.samples))
+        out.append(result_section(
+            res, f"{name}: {_what(res, kind, is_truth)}",
+            is_truth=is_truth, truth=None if is_truth else truth, thumb=thumb,
+            full_scale=extra.get("full_scale"), warnings=extra.get("warnings") or (),
+            anchor=f"{p.stem}-{i}"))
+    if isinstance(extra.get("emva"), dict):
+        out.append(emva_section(SimpleNamespace(**extra["emva"])))
+    profiles = [(what, p.name, extra[k]) for k, what in (("dng_noise_profile", "DNG"),
+                                                        ("darktable", "darktable"))
+                if isinstance(extra.get(k), dict)]
+    if profiles:
+        out.append(profile_section(profiles))
     return out
+
+
+def _input_image(inputs: Sequence[Any]) -> np.ndarray | None:
+    """Return the image of an estimate's input record, if still there (the same size)."""
+    rec = inputs[0] if len(inputs) == 1 and isinstance(inputs[0], dict) else {}
+    p = Path(str(rec.get("path", "")))
+    if rec.get("kind") != "file" or not p.is_file() or p.stat().st_size != rec.get("bytes"):
+        return None
+    try:
+        frame = read_image(p, raw_mode="rgb")
+    except CamnoiseError:
+        return None
+    return frame.array if full_scale_of(frame.meta) is not None else None
 
 
 def _what(res: Any, kind: str, is_truth: bool) -> str:

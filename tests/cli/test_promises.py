@@ -375,7 +375,7 @@ def test_a_batch_report_starts_with_a_summary_and_writes_csv(docs, capsys, tmp_p
     assert out.startswith("summary (3 images)")
     stem = f"{frames[0].stem}+2"
     page = (tmp_path / f"{stem}.report.html").read_text()
-    assert page.index("<h2>Summary</h2>") < page.index(f"<h2>{frames[0].name}: noise level")
+    assert page.index("<h2>Summary</h2>") < page.index(f"<h2>{frames[0].name}</h2>")
     rows = (tmp_path / f"{stem}.summary.csv").read_text().splitlines()
     assert rows[0].startswith("image,result,method,valid_bins")
     assert [r.split(",")[0] for r in rows[1:]] == [f.name for f in frames]
