@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import html
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -88,8 +89,8 @@ h2{font-size:1.2em;margin-top:1.8em;border-top:1px solid #eee;padding-top:.6em}
 .pics{display:flex;flex-wrap:wrap;gap:12px;align-items:flex-start}figure{margin:.4em 0}
 img{max-width:100%;height:auto;border:1px solid #ddd}figcaption,.meta,caption{font-size:.85em;
 color:#555;max-width:640px}table{border-collapse:collapse;margin:.5em 0;font-size:.9em}
-caption{text-align:left}th,td{border:1px solid #ddd;padding:2px 7px;text-align:right}
-th{background:#f2f2f2}.sortable th{cursor:pointer}th:first-child,td:first-child{text-align:left}
+caption{text-align:left}th,td{border:1px solid #ddd;padding:2px 7px;text-align:left}
+td.n{text-align:right}th{background:#f2f2f2}.sortable th{cursor:pointer}
 .ext{color:#888;font-style:italic}details{margin:.6em 0}summary{cursor:pointer;color:#3a76c4}
 """
 _JS = """document.querySelectorAll('table.sortable th').forEach((th,i)=>th.addEventListener(
@@ -101,7 +102,8 @@ return isNaN(v)?s:v};[...b.rows].sort((x,y)=>{const a=k(x),c=k(y);return(typeof 
 
 def _cell(v: Any, tag: str = "td") -> str:
     text = v if isinstance(v, Html) else html.escape("–" if v is None else str(v))
-    return f"<{tag}>{text}</{tag}>"
+    num = tag == "td" and re.match(r"[-+−]?\d", re.sub("<[^>]+>", "", text))
+    return f"<{tag}{' class=n' if num else ''}>{text}</{tag}>"
 
 
 def _table(t: Table) -> str:

@@ -143,16 +143,16 @@ def _sentence(f: dict[str, Any], full_scale: float | None, cred: float, truth: b
              f"{100 * f['at']:.0f} % of full scale (the supported level nearest mid-grey)")
     text = (f"{'True noise' if truth else 'Noise'} σ ≈ {_num(f['sigma'] * k, spread)}{unit} "
             f"at {where}")
-    if full_scale:
-        text += (f" ({_num(f['sigma'], spread / k if spread else None)} of the full scale "
-                 f"{full_scale:g} DN)")
+    norm = _num(f["sigma"], spread / k if spread else None)
+    scale = f"{norm} of full scale {full_scale:g}" if full_scale else "normalized units"
     if truth:
-        return text + ", the simulated camera's exact curve."
+        return text + f" ({scale}), the simulated camera's exact curve."
     if f["band"]:
         lo, hi = f["band"]
-        text += f"; {100 * cred:.0f} % band {_num(lo * k, spread)}–{_num(hi * k, spread)}{unit}"
+        text += (f" ({100 * cred:.0f} %: {_num(lo * k, spread)}–{_num(hi * k, spread)}{unit}; "
+                 f"{scale})")
     else:
-        text += " (no band: camnoise posterior gives one)"
+        text += f" ({scale}; no band: camnoise posterior gives one)"
     if f["span"] is None:
         return text + ". No intensity is supported by data: the whole curve is the prior's."
     a, b = f["span"]
@@ -177,7 +177,7 @@ def _bins_table(res: NLF | PosteriorNLF, full_scale: float | None, rows: int,
              for c in base.channels] + [f"true {c}" for c in (truth.channels if truth else ())]
     out = []
     for b in _row_bins(N_BINS, rows):
-        row: list[Any] = [_num(base.intensity[b] * k, 0.1 if full_scale else 1e-3)]
+        row: list[Any] = [_num(base.intensity[b] * k, 1.0 if full_scale else 1e-3)]
         row += [f"{base.intensity[b]:.3f}"] if full_scale else []
         for c in range(base.n_channels):
             sp = (post.upper[c, b] - post.lower[c, b]) * k if post is not None else None
@@ -241,7 +241,7 @@ def _stack_section(st: StackNLF, title: str, name: str, *, truth: NLF | None, ro
         summary = "No intensity bin holds enough unclipped pixels: nothing was measured."
     rows_ = []
     for b in _row_bins(N_BINS, rows):
-        row: list[Any] = [_num(st.intensity[b] * k, 0.1 if full_scale else 1e-3)]
+        row: list[Any] = [_num(st.intensity[b] * k, 1.0 if full_scale else 1e-3)]
         for c in range(len(st.channels)):
             good = bool(st.valid[c, b] and np.isfinite(st.sigma[c, b]))
             sp = float(st.upper[c, b] - st.lower[c, b]) * k
@@ -258,14 +258,16 @@ def _stack_section(st: StackNLF, title: str, name: str, *, truth: NLF | None, ro
         table=format_stack_table(st, rows=rows, title=title))
 
 
-_VERDICT = {"agree": "agrees with", "biased": "is biased against", "disagree": "disagrees with",
+_VERDICT = {"agree": "agrees with", "disagree": "disagrees with",
             "insufficient": "cannot be judged against"}
 
 
 def _compare_section(cmp: Comparison, title: str, name: str, *, truth: NLF | None, rows: int,
                      figures: bool, full_scale: float | None, anchor: str) -> Section:
     s, thr = cmp.summary, cmp.thresholds
-    text = f"The single-image estimate {_VERDICT[cmp.verdict]} the reference"
+    verb = _VERDICT.get(cmp.verdict) or (
+        f"reads {'higher' if s.get('rel_bias', 0) > 0 else 'lower'} than (is biased against)")
+    text = f"The single-image estimate {verb} the reference"
     if s.get("n_bins"):
         text += (f": mean relative error {100 * s.get('rel_error', np.nan):.0f} % over "
                  f"{s['n_bins']} common bins (agreement: within "
@@ -375,8 +377,8 @@ def emva_section(emva: Any, *, figures: bool = True) -> Section:
                    "to saturation", "emva"),) if figures else ()
     return Section("EMVA 1288 summary", summary=(
         f"System gain K = {emva.K:.4g} DN/e⁻, dark noise σ_d = {emva.sigma_d:.3g} e⁻ "
-        f"({emva.sigma_y_dark:.3g} DN), saturation at {emva.u_y_sat:.5g} DN "
-        f"({emva.u_e_sat:.4g} e⁻)."), figures=figs,
+        f"({emva.sigma_y_dark:.3g} DN), saturation at {emva.u_y_sat:,.0f} DN "
+        f"({emva.u_e_sat:,.0f} e⁻)."), figures=figs,
         tables=(Table(("quantity", "value", "unit"), tuple(rows), sortable=False),))
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from camnoise._atomic import atomic_write_bytes
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
-from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF
 from camnoise.outputs.compare import Comparison
 from camnoise.outputs.tables import valid_ranges
 
@@ -123,9 +123,13 @@ def _axes_units(ax: Any, full_scale: float | None, what: str = "σ", first: bool
 
 
 def _unsupported(ax: Any, valid: np.ndarray, x: np.ndarray, k: float) -> None:
-    """Grey background where no channel has data support (the curve is the prior's)."""
+    """Grey background where no channel has data support (the curve is the prior's).
+
+    Gaps of fewer than 4 bins are not shaded (slivers would only stripe the plot).
+    """
     none = ~np.asarray(np.asarray(valid).any(axis=0), dtype=bool)
-    for n, (a, b) in enumerate(valid_ranges(none, x)):
+    runs = [(a, b) for a, b in valid_ranges(none, x) if b - a >= 4 / N_BINS - 1e-9]
+    for n, (a, b) in enumerate(runs):
         ax.axvspan(a * k, b * k, color="0.9", lw=0, zorder=0,
                    label="no data: curve from the prior" if n == 0 else None)
 
@@ -246,7 +250,6 @@ def plot_stack_vs_single(stack: StackNLF, truth: NLF | None = None, *,
     fig, (ax,) = figure(6.0, 3.7)
     k = _axes_units(ax, full_scale)
     x = stack.intensity * k
-    _unsupported(ax, stack.valid, stack.intensity, k)
     for c, name in enumerate(stack.channels):
         col = _colour(name, c)
         v = stack.valid[c] & np.isfinite(stack.sigma[c])
@@ -284,7 +287,7 @@ def plot_repeatability(nlfs: Sequence[NLF], labels: Sequence[str], *, outliers: 
             else:
                 ax.plot(n.intensity, y, color=f"C{i % 10}", lw=1.0, alpha=0.8, label=show)
         ax.set_title(name, fontsize=9)
-        ax.set_ylim(bottom=0)
+    axes[0].set_ylim(bottom=0)  # after every panel: the shared axis holds all the data
     return render(fig, path, protect, title, ncols=6)
 
 
@@ -298,7 +301,7 @@ def plot_distances(relative: np.ndarray, labels: Sequence[str], *, outliers: Seq
     """
     d = 100 * np.asarray(relative, dtype=np.float64)
     n = d.shape[0]
-    fig, (ax,) = figure(min(2.2 + 0.32 * n, 9.0), min(1.6 + 0.3 * n, 8.0))
+    fig, (ax,) = figure(min(3.4 + 0.32 * n, 9.0), min(2.6 + 0.3 * n, 8.0))
     im = ax.imshow(np.where(np.isfinite(d), d, np.nan), cmap="viridis", vmin=0)
     fig.colorbar(im, ax=ax, label="relative distance (%)", shrink=0.9)
     ticks = list(range(n))
@@ -349,7 +352,7 @@ def plot_comparison(cmp: Comparison, *, truth: NLF | None = None, path: PathLike
         if truth is not None and b in truth.channels:
             _truth(ax, truth, truth.channel_index(b), k)
         ax.set_title(a if a == b else f"{a} vs {b}", fontsize=9)
-        ax.set_ylim(bottom=0)
+    axes[0].set_ylim(bottom=0)  # after every panel: the shared axis holds all the data
     return render(fig, path, protect, title)
 
 
