@@ -160,6 +160,7 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
                 files[out / f"{e.stem}.draws.npz"] = report.encode_draws(e.result.draws)
                 extra["draws_file"] = f"{e.stem}.draws.npz"
         results.append({"input": str(e.path), "result": saved})
+        sections.append(sec)
         if out is None:
             continue
         files[out / f"{e.stem}.nlf.json"] = report.make_document(
@@ -168,14 +169,10 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
         for kind, png in report.figures_of(sec).items():
             if kind in ("nlf", "samples"):
                 files[out / f"{e.stem}.{kind}.png"] = png
-        sections.append(sec)
     rows = tables.summary_rows([(e.path.name, e.result) for e in done])
-    summary = None
     if len(rows) > 1:
-        summary = tables.format_summary_table(rows, title=f"summary ({len(rows)} images)")
-        texts.insert(0, summary)
-    if summary and out is not None:
         sections = report.overview(sections)
+        texts.insert(0, report.as_text(sections[0], f"summary ({len(rows)} images)"))
     if out is not None:
         files[out / f"{name}.report.html"] = report.render_html(
             "camnoise: single-image noise estimates", sections, meta={"images": len(paths)})
@@ -186,5 +183,5 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
         command=ctx.argv, method=done[0].nlf.method,
         params={"seed": args.seed, "uncertainty": args.uncertainty,
                 "components": args.components},
-        extra={"summary": rows} if summary else None)
+        extra={"summary": rows} if len(rows) > 1 else None)
     return Output(document, "\n\n".join(texts), files)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import warnings
 from pathlib import Path
 from typing import Any, cast
@@ -180,7 +179,6 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     sec = report.result_section(st, f"{name}: stack NLF", name=name, truth=truth,
                                 rows=args.rows, figures=out is not None, full_scale=full_scale)
     sections, profiles = [sec], []
-    texts = [sec.table]
     extra: dict[str, Any] = {}
     files: dict[Path, Any] = {}
     written = m.session.written if m.session is not None else ()
@@ -192,20 +190,13 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
         extra.update(session=m.session.session.describe(), summary=m.session.summary)
         if truth is not None:
             extra["truth"] = truth
-        texts.append("session summary:\n"
-                     + "\n".join(tables.summary_lines(m.session.summary, indent="  ")))
-        sections.append(report.Section("Session", details=(report.Section(
+        sections.append(report.Section("Session summary", details=(report.Section(
             "What the session measured", tables=(report.Table(("entry", "value"), tuple(
                 tuple(line.split(": ", 1))
                 for line in tables.summary_lines(m.session.summary, indent=""))),)),)))
         if emva is not None:
             sections.insert(1, report.emva_section(emva, figures=out is not None))
             extra["emva"] = emva.to_dict()
-            texts.append(
-                "EMVA 1288 photon transfer:\n"
-                f"  K = {emva.K:.4g} ± {emva.K_stderr:.2g} DN/e-, dark noise σ_y = "
-                f"{emva.sigma_y_dark:.4g} DN, σ_d = {emva.sigma_d:.4g} e-, saturation at "
-                f"{emva.u_y_sat:.5g} DN")
     if args.dng or args.darktable:
         raw = (m.session.session.kind == "raw" if m.session is not None else
                all(p.suffix.lower() in RAW_SUFFIXES for p in src.inputs))
@@ -218,7 +209,6 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
             if args.dng:
                 prof = export.dng_noise_profile(st, **fit)
                 extra["dng_noise_profile"] = prof.to_dict()
-                texts.append(_dng_text(prof))
                 profiles.append(("DNG NoiseProfile", f"{name}.dng_noiseprofile.json",
                                  prof.to_dict()))
                 if out is not None:
@@ -227,39 +217,19 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
                 dt = export.darktable_profile(st, maker=args.maker, model=args.model,
                                               iso=args.iso, **fit)
                 extra["darktable"] = dt.to_dict()
-                texts.append(_darktable_text(dt))
                 profiles.append(("darktable", "noiseprofiles.json", dt.to_dict()))
                 if out is not None:
                     files[out / "noiseprofiles.json"] = export.darktable_document([dt])
     document = report.make_document("stack", st, inputs=src.inputs, command=ctx.argv,
                                     method="stack", params={"n_frames": st.n_frames},
                                     extra=extra)
-    text = "\n\n".join(texts)
+    if profiles:
+        sections.insert(1, report.profile_section(profiles))
+    text = "\n\n".join(s.table or report.as_text(s) for s in sections)
     if out is not None:
         files[out / f"{name}.stack.json"] = document
-        if profiles:
-            sections.insert(1, report.profile_section(profiles))
         for kind, png in (kv for s in sections for kv in report.figures_of(s).items()):
             files[out / f"{name}.{kind}.png"] = png
         files[out / f"{name}.report.html"] = report.render_html(
             f"camnoise: stack measurement {name}", sections, meta={"frames": st.n_frames})
     return ctx.emit(Output(document, text, files))
-
-
-def _dng_text(prof: export.DNGNoiseProfile) -> str:
-    lines = ["DNG NoiseProfile (N(x)² = S·x + O, x linear raw in [0, 1]):"]
-    lines += [f"  {p.plane}: S = {p.slope:.6g} ± {p.slope_se:.2g}, O = {p.offset:.6g} ± "
-              f"{p.offset_se:.2g}  ({p.n_bins} bins, residual {100 * p.rel_residual_rms:.2f}% "
-              "RMS" + (", O clamped to 0" if p.offset_clamped else "") + ")"
-              for p in prof.planes]
-    lines.append(f"  exiftool -NoiseProfile=\"{prof.exiftool_argument()}\"")
-    return "\n".join(lines)
-
-
-def _darktable_text(dt: export.DarktableProfile) -> str:
-    lines = [f"darktable noise profile {dt.maker} / {dt.model} (σ² = a·x + b):",
-             "  " + json.dumps(dt.entry())]
-    lines += [f"  {f.plane}: {f.n_bins} bins, residual {100 * f.rel_residual_rms:.2f}% RMS"
-              for f in dt.fits]
-    lines += [f"  note: {n}" for n in dt.notes]
-    return "\n".join(lines)

@@ -19,7 +19,7 @@ from camnoise._atomic import atomic_write_text
 from camnoise._typing import PathLike
 from camnoise._version import __version__
 
-__all__ = ["Advice", "Figure", "Html", "Section", "Table", "render_html"]
+__all__ = ["Advice", "Figure", "Html", "Section", "Table", "as_text", "render_html", "text_table"]
 
 
 class Html(str):
@@ -139,6 +139,37 @@ def _section(sec: Section, level: int = 2) -> str:
     out += [f"<details><summary>{esc(d.heading)}</summary>{_section(d, 0)}</details>"
             for d in sec.details]
     return "\n".join(out) + ("</section>" if level else "")
+
+
+def _plain(v: Any) -> str:
+    """Return a cell as text: tags dropped, an extrapolated value marked ``*``."""
+    if not isinstance(v, Html):
+        return "–" if v is None else str(v)
+    return html.unescape(re.sub("<[^>]+>", "", re.sub(r'<span class="ext">(.*?)</span>', r"\1*",
+                                                       v)))
+
+
+def text_table(t: Table) -> list[str]:
+    """Render a table as aligned text lines (numbers right-aligned), its caption last."""
+    cells = [[_plain(v) for v in row] for row in (t.header, *t.rows)]
+    w = [max(len(r[i]) for r in cells) for i in range(len(t.header))]
+    right = [any(re.match(r"[-+−]?\d", r[i]) for r in cells[1:]) for i in range(len(w))]
+    lines = ["  ".join(c.rjust(n) if a else c.ljust(n) for c, n, a in zip(r, w, right,
+                                                                          strict=True)).rstrip()
+             for r in cells]
+    return lines + ([f"({t.caption})"] if t.caption else [])
+
+
+def as_text(sec: Section, title: str = "") -> str:
+    """Render a section as text: title, sentence, warnings, tables (details too), text."""
+    lines = [title or sec.heading, *([sec.summary] if sec.summary else [])]
+    for a in sec.advice:
+        lines.append(f"warning: {a.where + ': ' if a.where else ''}{a.seen}")
+        lines += [f"  {k}: {v}" for k, v in (("for the numbers", a.means),
+                                              ("what to do", a.action)) if v]
+    for t in (*sec.tables, *(t for d in sec.details for t in d.tables)):
+        lines += text_table(t)
+    return "\n".join(lines + [p.strip() for p in sec.text.split("\n\n") if p.strip()])
 
 
 def render_html(title: str, sections: Sequence[Section], *, path: PathLike | None = None,

@@ -30,7 +30,7 @@ from camnoise.errors import CamnoiseError, InvalidInputError, ReadError
 from camnoise.io.readers import read_image
 from camnoise.nlf import NLF, RESULT_TYPES, PosteriorNLF, StackNLF, jsonable
 from camnoise.outputs.compare import Comparison
-from camnoise.outputs.html import Advice, Figure, Html, Section, Table, render_html
+from camnoise.outputs.html import Advice, Figure, Html, Section, Table, as_text, render_html
 from camnoise.outputs.pages import (
     batch_sections,
     emva_section,
@@ -61,7 +61,7 @@ from camnoise.outputs.tables import (
 )
 
 __all__ = [
-    "REPORT_SCHEMA", "Advice", "Figure", "Html", "Section", "Table", "batch_sections",
+    "REPORT_SCHEMA", "Advice", "Figure", "Html", "Section", "Table", "as_text", "batch_sections",
     "document_sections", "emva_section", "encode_draws", "encode_image", "encode_png",
     "envelope_blocks", "figures_of", "file_sha256", "format_comparison", "format_nlf_table",
     "format_repeatability", "format_stack_table", "full_scale_of", "image_format",

@@ -1,25 +1,33 @@
-"""Plain-text tables of results for stdout: NLF, stack, comparison, repeatability.
+"""Tables of results, one builder per kind: what a page shows and what a command prints.
 
-Intensities and σ are in normalized units of the input's full scale ([0, 1]).
+Each builder returns a :class:`~camnoise.outputs.html.Table` (HTML by
+:func:`~camnoise.outputs.html.render_html`, text by :func:`~camnoise.outputs.html.as_text`).
+Numbers are rounded to what their band supports (:func:`num`); σ is in DN when
+``full_scale`` (the code of intensity 1) is given, else in normalized units ([0, 1]).
 """
 
 from __future__ import annotations
 
 import csv
+import html
 import io
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from camnoise.errors import InvalidInputError
-from camnoise.nlf import NLF, PosteriorNLF, StackNLF
+from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF
 from camnoise.outputs.compare import Comparison
+from camnoise.outputs.html import Html, Table, text_table
 from camnoise.outputs.repeat import Repeatability
 from camnoise.single.confidence import confidence_lines
 
-__all__ = ["format_comparison", "format_nlf_table", "format_repeatability", "format_stack_table",
-           "format_summary_table", "summary_csv", "summary_lines", "summary_rows", "valid_ranges"]
+__all__ = ["comparison_lines", "comparison_table", "format_comparison", "format_nlf_table",
+           "format_repeatability", "format_stack_table", "nlf_table", "num", "repeat_lines",
+           "repeat_table", "stack_table", "summary_csv", "summary_lines", "summary_rows",
+           "valid_ranges"]
+
+EXTRAPOLATED = "grey, *: extrapolated (no data support); σ rounded to what its band supports"
 
 
 def valid_ranges(valid: np.ndarray, intensity: np.ndarray) -> list[tuple[float, float]]:
@@ -38,123 +46,145 @@ def valid_ranges(valid: np.ndarray, intensity: np.ndarray) -> list[tuple[float, 
                                                                         strict=True)]
 
 
-def _ranges_text(valid: np.ndarray, intensity: np.ndarray) -> str:
-    r = valid_ranges(valid, intensity)
-    if not r:
-        return "none (prior only)"
-    if len(r) > 6:
-        n = int(np.count_nonzero(valid))
-        return f"{n} bins in {len(r)} runs spanning [{r[0][0]:.3f}, {r[-1][1]:.3f}]"
-    return ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in r)
-
-
 def _row_bins(n_bins: int, rows: int) -> np.ndarray:
     rows = max(2, min(int(rows), n_bins))
     step = n_bins // rows
     return np.arange(step // 2, n_bins, step)[:rows]
 
 
-def _spread(bins: np.ndarray, rows: int) -> np.ndarray:
-    """At most ``rows`` of ``bins``, evenly spaced, first and last included."""
-    if bins.size > rows:
-        return bins[np.linspace(0, bins.size - 1, rows).round().astype(int)]
-    return bins
+def num(v: float, spread: float | None = None) -> str:
+    """Return ``v`` with the decimals its ``spread`` supports (two digits of it), else 3 digits."""
+    if not np.isfinite(v):
+        return "–"
+    ref = spread if spread is not None and spread > 0 else abs(v) / 10 if v else 1.0
+    return f"{v:,.{min(6, int(max(0, 1 - np.floor(np.log10(ref)))))}f}"
+
+
+def _band(v: float, lo: float | None, hi: float | None, k: float, ok: bool = True) -> Any:
+    """``v (lo–hi)`` scaled by ``k``, rounded to the band; marked when not ``ok``."""
+    if lo is None or hi is None:
+        text = num(v * k)
+    else:
+        sp = (hi - lo) * k
+        text = f"{num(v * k, sp)} ({num(lo * k, sp)}–{num(hi * k, sp)})"
+    return text if ok else Html(f'<span class="ext">{html.escape(text)}</span>')
+
+
+def nlf_table(nlf: NLF | PosteriorNLF, *, full_scale: float | None = None, rows: int = 16,
+              truth: NLF | None = None) -> Table:
+    """σ per channel at ``rows`` intensities (a posterior's median with its band)."""
+    post = nlf if isinstance(nlf, PosteriorNLF) else None
+    base = nlf.map if isinstance(nlf, PosteriorNLF) else nlf
+    centre = post.median if post is not None else base.sigma
+    k, unit = (full_scale, " (DN)") if full_scale else (1.0, "")
+    band = f" ({100 * post.credibility:.0f} % band)" if post is not None else ""
+    head = (f"intensity{unit}", *(("normalized",) if full_scale else ()),
+            *(f"σ {c}{unit}{band}" for c in base.channels),
+            *(f"true {c}" for c in (truth.channels if truth else ())))
+    cells = tuple((num(base.intensity[b] * k, 1.0 if full_scale else 0.01),
+                   *((f"{base.intensity[b]:.3f}",) if full_scale else ()),
+                   *(_band(centre[c, b], post.lower[c, b] if post else None,
+                           post.upper[c, b] if post else None, k, bool(base.valid[c, b]))
+                     for c in range(base.n_channels)),
+                   *(num(t * k) for t in (truth.sigma[:, b] if truth else ())))
+                  for b in _row_bins(N_BINS, rows))
+    return Table(head, cells, EXTRAPOLATED)
+
+
+def stack_table(stack: StackNLF, *, full_scale: float | None = None, rows: int = 16) -> Table:
+    """σ with its confidence interval and the pixel count per channel, at measured bins."""
+    k, unit = (full_scale, " (DN)") if full_scale else (1.0, "")
+    anyv = np.flatnonzero(stack.valid.any(axis=0))
+    pick = anyv[np.linspace(0, anyv.size - 1, rows).round().astype(int)] if anyv.size > rows \
+        else (anyv if anyv.size else _row_bins(N_BINS, rows))
+    ok = stack.valid & np.isfinite(stack.sigma)
+    head = (f"intensity{unit}", *(h for c in stack.channels
+                                  for h in (f"σ {c}{unit} ({100 * stack.confidence:.0f} % CI)",
+                                            f"pixels {c}")))
+    cells = tuple((num(stack.intensity[b] * k, 1.0 if full_scale else 0.01), *(
+        v for c in range(len(stack.channels)) for v in (
+            _band(stack.sigma[c, b], stack.lower[c, b], stack.upper[c, b], k) if ok[c, b]
+            else "–", int(stack.count[c, b])))) for b in pick)
+    return Table(head, cells, "–: too few unclipped pixels in the bin")
+
+
+def comparison_table(cmp: Comparison) -> Table:
+    """Per channel pair: common bins, relative error, bias, reference bins inside the band."""
+    return Table(("channel", "bins", "relative error", "bias", "inside band"), tuple(
+        (a if a == b else f"{a} vs {b}", int(cmp.n_bins[p]), f"{100 * cmp.rel_error[p]:.1f} %",
+         f"{100 * cmp.rel_bias[p]:+.1f} %",
+         "–" if cmp.inside is None else f"{100 * cmp.inside[p]:.0f} %")
+        for p, (a, b) in enumerate(cmp.pairs)))
+
+
+def comparison_lines(cmp: Comparison) -> list[str]:
+    """How the channels were paired, the thresholds and the verdict with its reasons."""
+    thr = cmp.thresholds
+    return ["channels: " + "; ".join(cmp.notes),
+            f"thresholds: agree if relative error <= {100 * thr['agree_rel_error']:.0f}%"
+            + (f" and at least {100 * thr['min_inside']:.0f}% of bins inside the band"
+               if cmp.credibility is not None else "")
+            + f"; at least {thr['min_bins']} common bins",
+            f"verdict: {cmp.verdict}: " + "; ".join(cmp.reasons)]
+
+
+def _median_distances(rep: Repeatability) -> list[float]:
+    rel = np.asarray(rep.relative, dtype=np.float64)
+    others = [np.delete(rel[i], i) for i in range(rel.shape[0])]
+    return [float(np.nanmedian(o)) if np.isfinite(o).any() else np.nan for o in others]
+
+
+def repeat_table(rep: Repeatability) -> Table:
+    """Per shot: its median distance to the others, its threshold, whether it is an outlier."""
+    n = len(rep.labels)
+    thr = rep.thresholds if rep.thresholds is not None else np.full(n, rep.threshold)
+    med = _median_distances(rep)
+    return Table(("#", "shot", "median distance", "threshold", "flag"), tuple(
+        (i + 1, rep.labels[i], f"{100 * med[i]:.1f} %", f"{100 * thr[i]:.1f} %",
+         "outlier" if i in rep.outliers else "") for i in range(n)))
+
+
+def repeat_lines(rep: Repeatability) -> list[str]:
+    """Return the thresholds, the pairs and shots over them, the reasons and the verdict."""
+    labels = list(rep.labels)
+    thr = rep.thresholds
+    lines = [f"thresholds: {100 * thr.min():.2f}% to {100 * thr.max():.2f}% per shot "
+             f"({rep.threshold_source})" if thr is not None and thr.size and np.ptp(thr) > 0
+             else f"threshold: {100 * rep.threshold:.2f}% ({rep.threshold_source})"]
+    if rep.disagreeing_pairs:
+        lines.append("pairs over the threshold: " + ", ".join(
+            f"{labels[i]}~{labels[j]}" for i, j in rep.disagreeing_pairs))
+    if rep.outliers:
+        lines.append("shots that disagree with the others: " + ", ".join(
+            labels[i] for i in rep.outliers))
+    return [*lines, *(f"why: {r}" for r in rep.reasons), f"verdict: {rep.verdict}"]
+
+
+def _text(title: str | None, table: Table, lines: Sequence[str]) -> str:
+    return "\n".join([*([title] if title else []), *text_table(table), *lines])
 
 
 def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | None = None,
-                     truth: NLF | None = None) -> str:
-    """Render an NLF as a text table: intensity, σ per channel, valid range.
-
-    Parameters
-    ----------
-    nlf : NLF or PosteriorNLF
-        The curve; a posterior shows its median and credible band per channel.
-    rows : int
-        Number of intensity rows (evenly spaced bins).
-    title : str, optional
-        First line.
-    truth : NLF, optional
-        A reference curve (same channels) shown next to each channel, with the
-        RMS and maximum error over all bins at the end.
-
-    Returns
-    -------
-    str
-        The table; values marked ``*`` are outside the supported (valid)
-        range, where the prior extrapolates.  σ in normalized units.
-    """
-    post = nlf if isinstance(nlf, PosteriorNLF) else None
+                     truth: NLF | None = None, full_scale: float | None = None) -> str:
+    """Render :func:`nlf_table` as text under ``title``, with the confidence lines."""
     base = nlf.map if isinstance(nlf, PosteriorNLF) else nlf
-    if not isinstance(base, NLF):
-        msg = f"format_nlf_table expects an NLF or PosteriorNLF, got {type(nlf).__name__}"
-        raise InvalidInputError(msg)
-    centre = post.median if post is not None else base.sigma
-    lines = [title] if title else []
-    names = list(base.channels)
-    header = f"{'I':>7}"
-    for n in names:
-        header += f"  {'σ_' + n:>9}"
-        if post is not None:
-            header += f"  {f'{100 * post.credibility:.0f}% band':>19}"
-        if truth is not None:
-            header += f"  {'true_' + n:>9}"
-    lines.append(header)
-    if post is not None:
-        lines.append(f"  (σ: posterior median; band: equal-tailed {100 * post.credibility:.0f}% "
-                     "credible band)")
-    for b in _row_bins(base.intensity.shape[0], rows):
-        line = f"{base.intensity[b]:7.4f}"
-        for c in range(len(names)):
-            mark = " " if base.valid[c, b] else "*"
-            line += f"  {centre[c, b]:8.5f}{mark}"
-            if post is not None:
-                band = f"[{post.lower[c, b]:.5f}, {post.upper[c, b]:.5f}]"
-                line += f"  {band:>19}"
-            if truth is not None:
-                line += f"  {truth.sigma[c, b]:9.5f}"
-        lines.append(line)
-    lines.append("valid range (data support; * = extrapolated outside it):")
-    for c, n in enumerate(names):
-        lines.append(f"  {n}: {_ranges_text(base.valid[c], base.intensity)}")
-    lines.extend(confidence_lines(base.confidence))
-    if truth is not None:
-        d = centre - truth.sigma
-        lines.append("error against truth over all bins (normalized units):")
-        for c, n in enumerate(names):
-            lines.append(
-                f"  {n}: RMS {np.sqrt(np.mean(d[c] ** 2)):.5f}  max {np.max(np.abs(d[c])):.5f}"
-            )
-    lines.append("σ and I in normalized units of full scale (×255 for 8-bit codes)")
-    return "\n".join(lines)
+    return _text(title, nlf_table(nlf, full_scale=full_scale, rows=rows, truth=truth),
+                 confidence_lines(base.confidence))
 
 
 def format_stack_table(stack: StackNLF, *, rows: int = 16, title: str | None = None) -> str:
-    """Render a stack measurement: intensity, σ with its confidence interval, pixel count."""
-    lines = [title] if title else []
-    names = list(stack.channels)
-    nb = stack.intensity.shape[0]
-    header = f"{'I':>7}"
-    for n in names:
-        header += f"  {'σ_' + n:>9}  {'CI':>19}  {'n':>8}"
-    lines.append(header)
-    # Rows: evenly spaced among valid bins of any channel, else all bins.
-    anyv = np.flatnonzero(stack.valid.any(axis=0))
-    pick = _spread(anyv if anyv.size else np.arange(nb), rows)
-    for b in pick:
-        line = f"{stack.intensity[b]:7.4f}"
-        for c in range(len(names)):
-            if stack.valid[c, b] and np.isfinite(stack.sigma[c, b]):
-                ci = f"[{stack.lower[c, b]:.5f}, {stack.upper[c, b]:.5f}]"
-                line += f"  {stack.sigma[c, b]:9.5f}  {ci:>19}  {int(stack.count[c, b]):8d}"
-            else:
-                line += f"  {'-':>9}  {'':>19}  {int(stack.count[c, b]):8d}"
-        lines.append(line)
-    lines.append(f"frames: {stack.n_frames}; confidence: {stack.confidence:g}")
-    lines.append("valid range:")
-    for c, n in enumerate(names):
-        lines.append(f"  {n}: {_ranges_text(stack.valid[c], stack.intensity)}")
-    lines.append("σ and I in normalized units of full scale")
-    return "\n".join(lines)
+    """Render :func:`stack_table` as text under ``title``, with the frame count."""
+    return _text(title, stack_table(stack, rows=rows), [f"frames: {stack.n_frames}"])
+
+
+def format_comparison(cmp: Comparison, *, title: str | None = None) -> str:
+    """Render :func:`comparison_table` and :func:`comparison_lines` as text."""
+    return _text(title, comparison_table(cmp), comparison_lines(cmp))
+
+
+def format_repeatability(rep: Repeatability, *, title: str | None = None) -> str:
+    """Render :func:`repeat_table` and :func:`repeat_lines` as text."""
+    return _text(title, repeat_table(rep), repeat_lines(rep))
 
 
 def summary_lines(summary: dict[str, Any], indent: str) -> list[str]:
@@ -169,37 +199,6 @@ def _fmt(v: Any) -> str:
     if isinstance(v, list | tuple) and v and isinstance(v[0], float | np.floating):
         return "[" + ", ".join(f"{float(x):.4g}" for x in v) + "]"
     return str(v)
-
-
-def format_repeatability(rep: Repeatability, *, title: str | None = None) -> str:
-    """Render a :class:`~camnoise.outputs.repeat.Repeatability` result as text."""
-    lines = [title] if title else []
-    labels = list(rep.labels)
-    thr = rep.thresholds if rep.thresholds is not None else np.full(len(labels), rep.threshold)
-    width = max(8, *(len(s) for s in labels))
-    lines.append(f"shots: {len(labels)}; distance = relative RMS difference of σ on the bins "
-                 "both shots support")
-    lines.append(" " * (width + 3) + "".join(f"{i:>9d}" for i in range(len(labels))))
-    for i, a in enumerate(labels):
-        row = f"{i:>2d} {a:<{width}}"[: width + 3].ljust(width + 3)
-        for j in range(len(labels)):
-            v = rep.relative[i, j]
-            row += f"{'-':>9}" if i == j or not np.isfinite(v) else f"{100 * v:8.2f}%"
-        lines.append(row + f"   threshold {100 * thr[i]:.2f}%")
-    if thr.size and np.ptp(thr) > 0:
-        lines.append(f"thresholds: {100 * thr.min():.2f}% to {100 * thr.max():.2f}% per shot "
-                     f"({rep.threshold_source})")
-    else:
-        lines.append(f"threshold: {100 * rep.threshold:.2f}% ({rep.threshold_source})")
-    if rep.disagreeing_pairs:
-        lines.append("pairs over the threshold: " + ", ".join(
-            f"{labels[i]}~{labels[j]}" for i, j in rep.disagreeing_pairs))
-    if rep.outliers:
-        lines.append("shots that disagree with the others: " + ", ".join(
-            labels[i] for i in rep.outliers))
-    lines += [f"why: {r}" for r in rep.reasons]
-    lines.append(f"verdict: {rep.verdict}")
-    return "\n".join(lines)
 
 
 def summary_rows(entries: Sequence[tuple[str, NLF | PosteriorNLF]]) -> list[dict[str, Any]]:
@@ -227,31 +226,11 @@ def summary_rows(entries: Sequence[tuple[str, NLF | PosteriorNLF]]) -> list[dict
     return rows
 
 
-def _summary_columns(rows: Sequence[dict[str, Any]]) -> list[str]:
+def summary_csv(rows: Sequence[dict[str, Any]]) -> str:
+    """Render :func:`summary_rows` as CSV text (header line, one row per image)."""
     cols: list[str] = []
     for r in rows:
         cols += [k for k in r if k not in cols]
-    return cols
-
-
-def format_summary_table(rows: Sequence[dict[str, Any]], *, title: str | None = None) -> str:
-    """Render :func:`summary_rows` as a text table, one line per image."""
-    cols = _summary_columns(rows)
-    cells = [["-" if r.get(k) is None else f"{r[k]:.5f}" if isinstance(r[k], float) else
-              str(r[k]) for k in cols] for r in rows]
-    widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(cols)]
-    lines = [title] if title else []
-    lines.append("  ".join(k.ljust(w) for k, w in zip(cols, widths, strict=True)))
-    for c in cells:
-        lines.append("  ".join(v.ljust(w) for v, w in zip(c, widths, strict=True)))
-    lines.append("σ over each channel's supported bins (posterior: the posterior median), "
-                 "normalized units")
-    return "\n".join(lines)
-
-
-def summary_csv(rows: Sequence[dict[str, Any]]) -> str:
-    """Render :func:`summary_rows` as CSV text (header line, one row per image)."""
-    cols = _summary_columns(rows)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
@@ -259,43 +238,3 @@ def summary_csv(rows: Sequence[dict[str, Any]]) -> str:
         w.writerow(["" if r.get(k) is None else
                     (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in cols])
     return buf.getvalue()
-
-
-def format_comparison(cmp: Comparison, *, rows: int = 16, title: str | None = None) -> str:
-    """Render a :class:`~camnoise.outputs.compare.Comparison`: σ side by side per pair.
-
-    Each column pair is one (estimate channel, reference channel) pair as the
-    comparison matched them; the lines below say how they were matched, the
-    figures per pair, the verdict, the thresholds it used and why.
-    """
-    lines: list[str] = [title] if title else []
-    pairs = list(cmp.pairs)
-    header = f"{'I':>7}"
-    for a, b in pairs:
-        header += f"  {'single_' + a:>10}  {'ref_' + b:>10}"
-    lines.append(header)
-    both = np.flatnonzero(cmp.mask.any(axis=0))
-    pick = _spread(both if both.size else np.flatnonzero(cmp.stack_valid.any(axis=0)), rows)
-    for b in pick:
-        line = f"{cmp.intensity[b]:7.4f}"
-        for p in range(len(pairs)):
-            e = f"{cmp.estimate[p, b]:9.5f}" + (" " if cmp.estimate_valid[p, b] else "*")
-            ok = cmp.stack_valid[p, b] and np.isfinite(cmp.stack_sigma[p, b])
-            t = f"{cmp.stack_sigma[p, b]:10.5f}" if ok else f"{'-':>10}"
-            line += f"  {e:>10}  {t}"
-        lines.append(line)
-    if cmp.point == "median":
-        lines.append("single: posterior median (* = extrapolated); ref: reference σ "
-                     "(- = not measured)")
-    else:
-        lines.append("single: estimate (* = extrapolated); ref: reference σ (- = not measured)")
-    lines.append("channels: " + "; ".join(cmp.notes))
-    lines.append("summary:")
-    lines.extend(summary_lines(cmp.per_channel(), indent="  "))
-    thr = cmp.thresholds
-    lines.append(f"thresholds: agree if relative error <= {100 * thr['agree_rel_error']:.0f}%"
-                 + (f" and at least {100 * thr['min_inside']:.0f}% of bins inside the band"
-                    if cmp.credibility is not None else "")
-                 + f"; at least {thr['min_bins']} common bins")
-    lines.append(f"verdict: {cmp.verdict}: " + "; ".join(cmp.reasons))
-    return "\n".join(lines)

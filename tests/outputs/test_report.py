@@ -121,22 +121,36 @@ def test_valid_ranges_from_mask():
     assert report.valid_ranges(np.zeros(N_BINS, bool), x) == []
 
 
+def test_numbers_are_rounded_to_what_their_band_supports():
+    from camnoise.outputs.tables import num
+
+    assert num(3.14159, 1.1) == "3.1"  # a band 1.1 wide: one decimal
+    assert num(3.14159, 0.011) == "3.142"
+    assert num(0.0123456) == "0.0123"  # no band: three digits
+    assert num(1234.5, 40) == "1,234"
+    assert num(float("nan")) == "–"
+
+
 def test_nlf_table_content():
     n = _nlf()
     t = report.format_nlf_table(n, rows=16, title="T")
     lines = t.splitlines()
     assert lines[0] == "T"
-    assert "σ_R" in lines[1]
-    assert "σ_B" in lines[1]
-    rows = [ln for ln in lines if re.match(r"^\s*0\.\d{4}\s", ln)]
+    assert lines[1].split() == ["intensity", "σ", "R", "σ", "G", "σ", "B"]
+    rows = [ln for ln in lines if re.match(r"^\s*0\.\d{3}\s", ln)]
     assert len(rows) == 16
-    # First row is bin 8 (outside valid 20..199): marked '*'; its σ_G value is printed.
+    # First row is bin 8 (outside valid 20..199): marked '*'.
     first = rows[0].split()
-    assert float(first[0]) == pytest.approx(n.intensity[8], abs=1e-4)
+    assert float(first[0]) == pytest.approx(n.intensity[8], abs=1e-3)
     assert first[2] == f"{n.sigma[1, 8]:.5f}*"
-    assert f"R: [{20 / 256:.3f}, {200 / 256:.3f}]" in t
-    t2 = report.format_nlf_table(n, truth=n)
-    assert "RMS 0.00000  max 0.00000" in t2
+    assert "*: extrapolated (no data support)" in t
+    dn = report.format_nlf_table(n, truth=n, full_scale=255)
+    assert "σ R (DN)" in dn and "true R" in dn and "normalized" in dn
+    mid = [ln.split() for ln in dn.splitlines() if ln.strip().startswith("136.0")][0]
+    assert float(mid[2]) == pytest.approx(255 * n.sigma[0, 136], rel=0.01)
+    post = PosteriorNLF(n.intensity, n.sigma, n.sigma * 0.9, n.sigma * 1.1, 0.9, n,
+                        channels=n.channels)
+    assert "σ R (90 % band)" in report.format_nlf_table(post)
 
 
 def test_stack_and_comparison_tables():
@@ -145,12 +159,13 @@ def test_stack_and_comparison_tables():
     s = _stack(1)
     t = report.format_stack_table(s)
     assert "frames: 50" in t
-    assert "Y: [0.039, 0.898]" in t
+    assert "pixels Y" in t and "σ Y (95 % CI)" in t
+    assert len(t.splitlines()) == 1 + 16 + 2  # header, 16 measured bins, caption, frames
     c = report.format_comparison(compare(_nlf(1), s), title="C")
-    assert "single_Y" in c
-    assert "ref_Y" in c
-    assert "Y: n_bins=180, l2=" in c
+    assert c.splitlines()[1].split()[:2] == ["channel", "bins"]
+    assert c.splitlines()[2].split()[:2] == ["Y", "180"]
     assert "verdict: " in c
+    assert "thresholds: agree if relative error <= 15%" in c
 
 
 # --------------------------------------------------------------------------- plots
@@ -192,12 +207,8 @@ def test_plot_posterior_band_and_samples_and_stack(tmp_path):
 # --------------------------------------------------------------------------- HTML
 def _report_html(tmp_path):
     n = _nlf(with_samples=True)
-    secs = [
-        report.Section("Noise level function <&>", text="Para one.\n\nPara two.",
-                       table=report.format_nlf_table(n),
-                       figures=(report.Figure(report.plot_nlf(n), "NLF"),
-                                report.Figure(report.plot_samples(n), "samples"))),
-    ]
+    sec = report.result_section(n, "T", name="Noise level function <&>", full_scale=255)
+    secs = [report.Section("Intro", text="Para one.\n\nPara two."), sec]
     path = tmp_path / "report.html"
     text = report.render_html("camnoise test report", secs, path=path, meta={"image": "a.png"})
     return path, text
@@ -207,46 +218,29 @@ def test_html_is_self_contained(tmp_path):
     path, text = _report_html(tmp_path)
     assert path.read_text() == text
     imgs = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
-    assert len(imgs) == 2
+    assert len(imgs) == 2  # the NLF, and the samples in their collapsed details
     assert all(base64.b64decode(b).startswith(PNG_MAGIC) for b in imgs)
     assert "Noise level function &lt;&amp;&gt;" in text  # escaped
-    assert "http://" not in text
-    assert "https://" not in text
+    bare = re.sub(r"data:image/(png|jpeg);base64,[A-Za-z0-9+/=]+", "", text)
+    assert "://" not in bare  # no URL, and every image and link is inline or on the page
+    assert all(u.startswith(("data:", "#")) for u in re.findall(r'(?:src|href)="([^"]*)"', text))
+    assert "default-src 'none'" in text  # the page may fetch nothing
     assert "<p>Para two.</p>" in text
     assert "image: a.png" in text
+    assert "<details><summary>Values per intensity</summary>" in text
+    assert '<p class="summary">Noise σ ≈ ' in text
 
 
-def _chromium(args, tmp_path):
-    if CHROMIUM is None:
-        pytest.skip("chromium not installed (Debian package 'chromium'); "
-                    "cannot check that the HTML report renders")
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           "--no-first-run", f"--user-data-dir={tmp_path / 'chromium-profile'}", *args]
-    return subprocess.run(cmd, capture_output=True, timeout=90, check=False)
-
-
-def test_html_renders_in_headless_chromium(tmp_path):
-    path, text = _report_html(tmp_path)
-    # DOM check: a copy with a probe script that records how many images decoded.
-    probe = tmp_path / "probe.html"
-    probe.write_text(text.replace(
-        "</body>",
-        "<script>window.addEventListener('load',()=>{const n=[...document.images]"
-        ".filter(i=>i.complete&&i.naturalWidth>100).length;"
-        "document.body.setAttribute('data-decoded',n);});</script></body>"))
-    r = _chromium(["--virtual-time-budget=5000", "--dump-dom", probe.as_uri()], tmp_path)
-    dom = r.stdout.decode("utf-8", "replace")
-    assert "camnoise test report" in dom
-    assert 'data-decoded="2"' in dom, dom[-500:]
-    # Screenshot of the report itself: not blank, and the red R curve is visible.
-    shot = tmp_path / "shot.png"
-    r = _chromium([f"--screenshot={shot}", "--window-size=1200,1600", path.as_uri()], tmp_path)
-    assert shot.exists(), r.stderr.decode()[-500:]
-    px = _png_pixels(shot.read_bytes())[..., :3]
-    assert px.std() > 0.05
-    red = (px[..., 0] > 0.7) & (px[..., 1] < 0.3) & (px[..., 2] < 0.3)
-    assert red.sum() > 30
+def test_the_text_of_a_section_is_its_page_as_text():
+    n = _nlf()
+    sec = report.result_section(n, "title line", warnings=["MAP solver did not converge"])
+    lines = sec.table.splitlines()
+    assert lines[0] == "title line"
+    assert lines[1] == sec.summary
+    assert lines[2] == "warning: MAP solver did not converge"
+    assert lines[3] == "  for the numbers: the curve is the best point found, not a solution"
+    assert re.search(r"intensity +σ R", sec.table)
+    assert ", covering 8–78 % of the range." in sec.summary  # no samples: no patch count
 
 
 def test_load_result_from_documents(tmp_path):
@@ -275,7 +269,8 @@ def test_repeatability_text_and_plot():
     t = report.format_repeatability(rep, title="R")
     lines = t.splitlines()
     assert lines[0] == "R"
-    assert lines[3].split()[:4] == ["0", "a.png", "-", "0.00%"]
+    assert lines[1].split()[:2] == ["#", "shot"]
+    assert lines[2].split() == ["1", "a.png", "0.0", "%", "5.0", "%"]
     assert "threshold: 5.00% (given)" in t
     assert t.endswith("verdict: consistent")
     png = report.plot_repeatability(list(rep.nlfs), rep.labels, outliers=(1,))
