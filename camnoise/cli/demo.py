@@ -67,6 +67,6 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
                 "from the DoRF database, RGGB mosaic and bilinear demosaicing, 8-bit output). "
                 "camnoise estimated the noise level function from the single noisy image "
                 "(Liu et al., CVPR 2006) and compares it here with the exact one.")),
-            dataclasses.replace(sec, text="\n\n".join(errors))],
+            dataclasses.replace(sec, text="\n\n".join([*errors, sec.text]))],
         meta={"seed": args.seed})
-    return ctx.emit(Output(doc, sec.table, files))
+    return ctx.emit(Output(doc, "\n".join([sec.table, *errors]), files))

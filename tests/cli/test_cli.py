@@ -161,7 +161,7 @@ def test_stack_from_frames_matches_the_truth(simulated, capsys, tmp_path):
     code, out, err = run(capsys, "stack", *frames, "--out", str(tmp_path))
     assert code == 0, err
     assert "stack NLF" in out
-    assert "frames: 6" in out
+    assert "measured over 6 frames" in out
     doc = json.loads(next(tmp_path.glob("*.stack.json")).read_text())
     st = StackNLF.from_dict(doc["result"])
     truth = NLF.from_dict(json.loads((simulated / "scene.true_nlf.json").read_text())["result"])
@@ -193,7 +193,7 @@ def test_stack_on_shared_emva_session_and_profile_exports(capsys, tmp_path, shar
                          "--darktable", "--maker", "Basler", "--model", "CCD", "--iso", "100")
     assert code == 0, err
     assert "DNG NoiseProfile" in out
-    assert "EMVA 1288 photon transfer" in out
+    assert "EMVA 1288 summary" in out
     prof = json.loads((tmp_path / "emva1288_ccd.dng_noiseprofile.json").read_text())
     S, O = prof["values"]
     # README photon transfer: var ≈ 0.277·mean + 6.2 DN² (12-bit), dark var ≈ 9.5 DN²
@@ -293,7 +293,7 @@ def test_report_command_builds_html(simulated, capsys, tmp_path):
     html = out.read_text()
     assert "<title>My cameras</title>" in html
     assert html.count("data:image/png;base64,") == 1
-    assert "σ_R" in txt
+    assert "σ R (DN)" in txt
 
 
 # --------------------------------------------------------------------------- estimator-based
@@ -304,7 +304,7 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
                          "--components", "5")
     assert code == 0, err
     assert "scene.noisy.000.png: noise level function" in out
-    assert "valid range" in out
+    assert "*: extrapolated (no data support)" in out
     for name in ("scene.noisy.000.nlf.json", "scene.noisy.000.nlf.png",
                  "scene.noisy.000.report.html"):
         assert (tmp_path / name).exists()
@@ -380,7 +380,7 @@ def test_stack_on_a_session_reports_its_truth(session_dir, capsys, tmp_path):
     code, out, err = run(capsys, "stack", str(session_dir), "--out", str(tmp_path))
     assert code == 0, err
     assert "simcam: stack NLF" in out
-    assert "session summary:" in out
+    assert "Session summary" in out
     doc = json.loads((tmp_path / "simcam.stack.json").read_text())
     assert doc["session"]["name"] == "simcam"
     st = StackNLF.from_dict(doc["result"])
@@ -391,7 +391,7 @@ def test_stack_on_a_session_reports_its_truth(session_dir, capsys, tmp_path):
     # a saved stack JSON is accepted in place of the session
     code, out2, err = run(capsys, "stack", str(tmp_path / "simcam.stack.json"), "--no-write")
     assert code == 0, err
-    assert "frames: 6" in out2
+    assert "measured over 6 frames" in out2
 
 
 def test_compare_image_against_session(session_dir, capsys, tmp_path):
@@ -400,7 +400,7 @@ def test_compare_image_against_session(session_dir, capsys, tmp_path):
                          str(tmp_path), "--components", "5")
     assert code == 0, err
     assert "scene.noisy.000.png vs simcam" in out
-    assert "summary:" in out
+    assert "relative error" in out
     assert "verdict" in out
     doc = json.loads((tmp_path / "scene.noisy.000.compare.json").read_text())
     assert doc["kind"] == "compare"
@@ -438,8 +438,8 @@ def test_demo_runs_fresh_and_writes_report(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, err = run(capsys, "demo", "--out", "demo")
     assert code == 0, err
-    assert "true_R" in out
-    assert "error against truth" in out
+    assert "true R" in out
+    assert "R: RMS " in out
     d = tmp_path / "demo"
     for name in ("demo.json", "demo_nlf.png", "demo_noisy.png", "demo_report.html"):
         assert (d / name).exists()

@@ -387,7 +387,7 @@ def test_posterior_json_keeps_bands_not_draws(docs, capsys, tmp_path, fake_estim
     frame = docs["frame"]
     code, out, err = run(capsys, "posterior", frame, "--out", tmp_path)
     assert code == 0, err
-    assert "posterior median" in out
+    assert "σ R (DN) (90 % band)" in out
     doc = json.loads((tmp_path / f"{frame.stem}.nlf.json").read_text())
     assert doc["result"]["draws"] is None
     assert not list(tmp_path.glob("*.npz"))
@@ -417,15 +417,15 @@ def test_compare_against_a_known_nlf_and_a_one_channel_reference(docs, capsys, t
     code, out, err = run(capsys, "compare", docs["frame"], mono, "--no-write")
     assert code == 0, err
     assert "every estimate channel" in out
-    rows = [ln.split() for ln in out.splitlines() if ln[:9].strip().startswith("0.")]
-    assert rows
-    assert all("-" not in r for r in rows)
+    rows = [ln.split() for ln in out.splitlines() if " vs Y " in ln]
+    assert [r[0] for r in rows] == ["R", "G", "B"]
+    assert all(int(r[3]) > 0 and float(r[4]) >= 0 for r in rows)  # bins and errors per pair
     code, out, err = run(capsys, "compare", docs["frame"], mono, "--no-write",
                          "--channel-map", "G=Y")
     assert code == 0, err
     assert "channels paired by channel_map" in out
-    assert "single_G" in out
-    assert "single_R" not in out
+    assert "G vs Y" in out
+    assert "R vs Y" not in out
 
 
 # --------------------------------------------------------------------------- sessions
