@@ -52,19 +52,12 @@ from camnoise.outputs.plots import (
     thumbnail,
 )
 from camnoise.outputs.repeat import Repeatability
-from camnoise.outputs.tables import (
-    format_comparison,
-    format_nlf_table,
-    format_repeatability,
-    format_stack_table,
-    valid_ranges,
-)
+from camnoise.outputs.tables import valid_ranges
 
 __all__ = [
     "REPORT_SCHEMA", "Advice", "Figure", "Html", "Section", "Table", "as_text", "batch_sections",
     "document_sections", "emva_section", "encode_draws", "encode_image", "encode_png",
-    "envelope_blocks", "figures_of", "file_sha256", "format_comparison", "format_nlf_table",
-    "format_repeatability", "format_stack_table", "full_scale_of", "image_format",
+    "envelope_blocks", "figures_of", "file_sha256", "full_scale_of", "image_format",
     "input_record", "load_result", "load_results", "make_document", "overview",
     "plot_comparison", "plot_distances", "plot_emva", "plot_nlf", "plot_repeatability",
     "plot_samples", "plot_stack_vs_single", "profile_section", "render_html", "result_section",

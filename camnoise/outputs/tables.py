@@ -18,12 +18,10 @@ import numpy as np
 
 from camnoise.nlf import N_BINS, NLF, PosteriorNLF, StackNLF
 from camnoise.outputs.compare import Comparison
-from camnoise.outputs.html import Html, Table, text_table
+from camnoise.outputs.html import Html, Table
 from camnoise.outputs.repeat import Repeatability
-from camnoise.single.confidence import confidence_lines
 
-__all__ = ["comparison_lines", "comparison_table", "format_comparison", "format_nlf_table",
-           "format_repeatability", "format_stack_table", "nlf_table", "num", "repeat_lines",
+__all__ = ["comparison_lines", "comparison_table", "nlf_table", "num", "repeat_lines",
            "repeat_table", "stack_table", "summary_csv", "summary_lines", "summary_rows",
            "valid_ranges"]
 
@@ -158,33 +156,6 @@ def repeat_lines(rep: Repeatability) -> list[str]:
         lines.append("shots that disagree with the others: " + ", ".join(
             labels[i] for i in rep.outliers))
     return [*lines, *(f"why: {r}" for r in rep.reasons), f"verdict: {rep.verdict}"]
-
-
-def _text(title: str | None, table: Table, lines: Sequence[str]) -> str:
-    return "\n".join([*([title] if title else []), *text_table(table), *lines])
-
-
-def format_nlf_table(nlf: NLF | PosteriorNLF, *, rows: int = 16, title: str | None = None,
-                     truth: NLF | None = None, full_scale: float | None = None) -> str:
-    """Render :func:`nlf_table` as text under ``title``, with the confidence lines."""
-    base = nlf.map if isinstance(nlf, PosteriorNLF) else nlf
-    return _text(title, nlf_table(nlf, full_scale=full_scale, rows=rows, truth=truth),
-                 confidence_lines(base.confidence))
-
-
-def format_stack_table(stack: StackNLF, *, rows: int = 16, title: str | None = None) -> str:
-    """Render :func:`stack_table` as text under ``title``, with the frame count."""
-    return _text(title, stack_table(stack, rows=rows), [f"frames: {stack.n_frames}"])
-
-
-def format_comparison(cmp: Comparison, *, title: str | None = None) -> str:
-    """Render :func:`comparison_table` and :func:`comparison_lines` as text."""
-    return _text(title, comparison_table(cmp), comparison_lines(cmp))
-
-
-def format_repeatability(rep: Repeatability, *, title: str | None = None) -> str:
-    """Render :func:`repeat_table` and :func:`repeat_lines` as text."""
-    return _text(title, repeat_table(rep), repeat_lines(rep))
 
 
 def summary_lines(summary: dict[str, Any], indent: str) -> list[str]:

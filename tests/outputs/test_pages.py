@@ -37,8 +37,8 @@ _HEAD = ("<script>window.__e=[];addEventListener('error',e=>__e.push('error: '+e
          "</script>")
 # Runs last: page width, images decoded; in the first sortable table, the header of the
 # column with the most distinct values clicked twice.
-_END = """<script>addEventListener('load',()=>{const d=document.body.dataset,im=[...document.images];
-d.scroll=document.documentElement.scrollWidth;d.images=im.length;
+_END = """<script>addEventListener('load',()=>{const d=document.body.dataset,
+im=[...document.images];d.scroll=document.documentElement.scrollWidth;d.images=im.length;
 d.loaded=im.filter(i=>i.complete&&i.naturalWidth>0).length;
 const t=document.querySelector('table.sortable');if(t){const h=t.tHead.rows[0].cells,
 v=c=>[...t.tBodies[0].rows].map(r=>r.cells[c].textContent.trim());let c=0;
@@ -132,7 +132,7 @@ def estimated(tmp_path_factory):
 @pytest.fixture(scope="module")
 def pages(estimated, tmp_path_factory):
     """One page of every kind: path, the number of images with a sentence."""
-    paths, out = estimated
+    _paths, out = estimated
     d = tmp_path_factory.mktemp("pages")
     post, base = _posterior(_nlf()), _nlf()
     st = _stack(_nlf(1.05))
@@ -197,7 +197,7 @@ def test_the_probe_sees_a_blocked_fetch_and_a_broken_image(pages, tmp_path):
 
 
 def test_ten_images_make_at_most_3_mb_and_name_no_url(estimated):
-    paths, out = estimated
+    _paths, out = estimated
     page = next(out.glob("*.report.html"))
     text = page.read_text(encoding="utf-8")
     assert page.stat().st_size <= 3_000_000
@@ -208,7 +208,8 @@ def test_ten_images_make_at_most_3_mb_and_name_no_url(estimated):
     assert "相机_照片.png" in text
     # the summary table links to every image's section
     anchors = re.findall(r'<a href="#([^"]+)">', text)
-    assert len(anchors) == N_IMAGES and all(f'id="{a}"' in text for a in anchors)
+    assert len(anchors) == N_IMAGES
+    assert all(f'id="{a}"' in text for a in anchors)
 
 
 def test_warnings_every_image_shares_are_said_once(tmp_path):

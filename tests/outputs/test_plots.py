@@ -122,8 +122,10 @@ def test_legends_overlap_no_data_point_and_no_axis_label(figures, rng):
         assert fig.legends, "every plot has its legend"
         for leg in fig.legends:
             box = leg.get_window_extent(renderer)
-            assert fig.bbox.x0 <= box.x0 and box.x1 <= fig.bbox.x1  # inside the image
-            assert fig.bbox.y0 <= box.y0 and box.y1 <= fig.bbox.y1
+            assert fig.bbox.x0 <= box.x0  # inside the image
+            assert box.x1 <= fig.bbox.x1
+            assert fig.bbox.y0 <= box.y0
+            assert box.y1 <= fig.bbox.y1
             for ax in fig.axes:
                 xy = _data_points(ax)
                 inside = ((xy[:, 0] > box.x0) & (xy[:, 0] < box.x1) & (xy[:, 1] > box.y0)
@@ -166,7 +168,7 @@ def test_the_series_plot_keeps_its_legend_off_the_data(figures):
     ptc_report.plot_series(res)
     fig = figures[0]
     ax_snr = fig.axes[1]
-    snr = [line for line in ax_snr.get_lines() if line.get_marker() == "."][0]
+    snr = next(line for line in ax_snr.get_lines() if line.get_marker() == ".")
     assert np.max(snr.get_xdata()) <= 0.8  # saturated levels carry no SNR
     renderer = fig.canvas.get_renderer()
     box = fig.legends[0].get_window_extent(renderer)
@@ -181,7 +183,7 @@ def test_units_are_code_values_with_normalized_on_the_other_axis(figures):
     assert ax.get_ylabel() == "σ (DN)"
     sec = ax.child_axes[0]
     assert sec.get_ylabel() == "σ (normalized)"
-    line = [li for li in ax.get_lines() if li.get_label() == "R"][0]
+    line = next(li for li in ax.get_lines() if li.get_label() == "R")
     np.testing.assert_allclose(np.nanmax(line.get_ydata()), 255 * np.max(_nlf().sigma[0, 30:220]))
     plots.plot_nlf(_nlf())
     assert figures[1].axes[0].get_ylabel() == "σ (normalized)"
@@ -257,7 +259,7 @@ def test_names_draw_without_missing_glyphs(name):
 def test_safe_text_keeps_what_a_font_has():
     assert plots.safe_text("cost $5$") == r"cost \$5\$"
     assert plots.safe_text("𒀀.png") == "?.png"  # cuneiform: no font here has it
-    families, codes = plots._fonts()
+    families, _codes = plots._fonts()
     if len(families) > 1:  # a CJK font is installed: its names are drawn as they are
         assert plots.safe_text("相机") == "相机"
     else:
@@ -272,6 +274,7 @@ def test_thumbnail_outlines_the_blocks(rng):
     assert px.shape == (300, 400, 3)
     yellow = (px[..., 0] > 180) & (px[..., 1] > 150) & (px[..., 2] < 100)
     rows, cols = np.nonzero(yellow)
-    assert 45 <= rows.min() and rows.max() <= 85 and 95 <= cols.min() and cols.max() <= 135
+    assert (rows.min(), cols.min()) >= (45, 95)  # the block's corner, 64 px at half scale
+    assert (rows.max(), cols.max()) <= (85, 135)
     tall = plots.thumbnail(rng.uniform(0, 1, (2000, 500)), width=400)
     assert cv2.imdecode(np.frombuffer(tall, np.uint8), cv2.IMREAD_COLOR).shape[0] <= 360

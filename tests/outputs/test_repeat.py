@@ -193,7 +193,7 @@ def test_a_check_that_cannot_fail_gives_no_verdict():
     assert any("threshold" in r for r in tight.reasons)
     from camnoise.outputs import report
 
-    text = report.format_repeatability(rep)
+    text = report.result_section(rep, "R", figures=False).table
     assert "why: thresholds" in text
 
 

@@ -2,9 +2,6 @@ import base64
 import hashlib
 import json
 import re
-import shutil
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,11 +9,9 @@ import pytest
 from camnoise._version import __version__
 from camnoise.errors import InvalidInputError, ReadError
 from camnoise.nlf import N_BINS, NLF, NoiseSamples, PosteriorNLF, StackNLF, bin_centers
-from camnoise.outputs import report
+from camnoise.outputs import report, tables
+from camnoise.outputs.html import text_table
 
-CHROMIUM = shutil.which("chromium") or (
-    "/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None
-)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -133,7 +128,7 @@ def test_numbers_are_rounded_to_what_their_band_supports():
 
 def test_nlf_table_content():
     n = _nlf()
-    t = report.format_nlf_table(n, rows=16, title="T")
+    t = "\n".join(["T", *text_table(tables.nlf_table(n, rows=16))])
     lines = t.splitlines()
     assert lines[0] == "T"
     assert lines[1].split() == ["intensity", "σ", "R", "σ", "G", "σ", "B"]
@@ -144,26 +139,28 @@ def test_nlf_table_content():
     assert float(first[0]) == pytest.approx(n.intensity[8], abs=1e-3)
     assert first[2] == f"{n.sigma[1, 8]:.5f}*"
     assert "*: extrapolated (no data support)" in t
-    dn = report.format_nlf_table(n, truth=n, full_scale=255)
-    assert "σ R (DN)" in dn and "true R" in dn and "normalized" in dn
-    mid = [ln.split() for ln in dn.splitlines() if ln.strip().startswith("136.0")][0]
+    dn = "\n".join(text_table(tables.nlf_table(n, truth=n, full_scale=255)))
+    assert {"σ R (DN)", "true R", "normalized"} <= set(tables.nlf_table(n, truth=n,
+                                                                       full_scale=255).header)
+    mid = next(ln.split() for ln in dn.splitlines() if ln.strip().startswith("136.0"))
     assert float(mid[2]) == pytest.approx(255 * n.sigma[0, 136], rel=0.01)
     post = PosteriorNLF(n.intensity, n.sigma, n.sigma * 0.9, n.sigma * 1.1, 0.9, n,
                         channels=n.channels)
-    assert "σ R (90 % band)" in report.format_nlf_table(post)
+    assert "σ R (90 % band)" in tables.nlf_table(post).header
 
 
 def test_stack_and_comparison_tables():
     from camnoise.outputs.compare import compare
 
     s = _stack(1)
-    t = report.format_stack_table(s)
-    assert "frames: 50" in t
-    assert "pixels Y" in t and "σ Y (95 % CI)" in t
-    assert len(t.splitlines()) == 1 + 16 + 2  # header, 16 measured bins, caption, frames
-    c = report.format_comparison(compare(_nlf(1), s), title="C")
-    assert c.splitlines()[1].split()[:2] == ["channel", "bins"]
-    assert c.splitlines()[2].split()[:2] == ["Y", "180"]
+    t = report.result_section(s, "S", figures=False).table
+    assert "measured over 50 frames" in t
+    assert "pixels Y" in t
+    assert "σ Y (95 % CI)" in t
+    assert len(text_table(tables.stack_table(s))) == 1 + 16 + 1  # header, 16 bins, caption
+    c = report.result_section(compare(_nlf(1), s), "C", figures=False).table
+    assert c.splitlines()[2].split()[:2] == ["channel", "bins"]
+    assert c.splitlines()[3].split()[:2] == ["Y", "180"]
     assert "verdict: " in c
     assert "thresholds: agree if relative error <= 15%" in c
 
@@ -266,11 +263,12 @@ def test_repeatability_text_and_plot():
 
     nlfs = [_nlf(1) for _ in range(2)]
     rep = repeat.repeatability(nlfs, labels=["a.png", "b.png"], threshold=0.05)
-    t = report.format_repeatability(rep, title="R")
+    t = report.result_section(rep, "R", figures=False).table
     lines = t.splitlines()
     assert lines[0] == "R"
-    assert lines[1].split()[:2] == ["#", "shot"]
-    assert lines[2].split() == ["1", "a.png", "0.0", "%", "5.0", "%"]
+    assert lines[1] == "All 2 shots give the same NLF: every distance is within its threshold."
+    assert lines[2].split()[:2] == ["#", "shot"]
+    assert lines[3].split() == ["1", "a.png", "0.0", "%", "5.0", "%"]
     assert "threshold: 5.00% (given)" in t
     assert t.endswith("verdict: consistent")
     png = report.plot_repeatability(list(rep.nlfs), rep.labels, outliers=(1,))

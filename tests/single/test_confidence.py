@@ -12,7 +12,6 @@ from camnoise.model.simulate import simulate_noise, true_nlf
 from camnoise.nlf import NoiseSamples
 from camnoise.outputs import report
 from camnoise.outputs.demo import make_scene
-from camnoise.outputs.tables import format_nlf_table
 from camnoise.single.confidence import Confidence, channel_measures, confidence_warning
 
 
@@ -94,7 +93,7 @@ def test_old_json_without_confidence_loads(texture_estimate):
     back = NLF.from_dict(d)
     assert back.confidence is None
     assert confidence_warning(back.confidence) is None
-    assert "confidence" not in format_nlf_table(back)
+    assert "confidence" not in report.result_section(back, "T", figures=False).table
 
 
 def test_scale_is_neutral_when_small_blocks_are_flat():
@@ -115,7 +114,7 @@ def test_confidence_from_bad_dict(bad):
 
 
 def test_table_shows_confidence_and_warning(texture_estimate):
-    text = format_nlf_table(texture_estimate)
+    text = report.result_section(texture_estimate, "T", figures=False).table
     assert "confidence (texture vs noise): R low" in text
     assert "warning: low confidence in channels R, G, B" in text
 
