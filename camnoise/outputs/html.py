@@ -93,16 +93,19 @@ caption{text-align:left}th,td{border:1px solid #ddd;padding:2px 7px;text-align:l
 td.n{text-align:right}th{background:#f2f2f2}.sortable th{cursor:pointer}
 .ext{color:#888;font-style:italic}details{margin:.6em 0}summary{cursor:pointer;color:#3a76c4}
 """
+#: A cell that reads as a number (a value, maybe with its band, unit or mark): right-aligned,
+#: sorted by value.  The page's script uses the same pattern.
+_NUMBER = r"[-+−]?\d[\d,.]*(?:[\s%*–(].*)?"
 _JS = """document.querySelectorAll('table.sortable th').forEach((th,i)=>th.addEventListener(
 'click',()=>{const b=th.closest('table').tBodies[0],d=th.dataset.d=th.dataset.d==='1'?'-1':'1',
-k=r=>{const s=r.cells[i].textContent.trim(),v=parseFloat(s.replace(/,/g,''));
-return isNaN(v)?s:v};[...b.rows].sort((x,y)=>{const a=k(x),c=k(y);return(typeof a===typeof c
+k=r=>{const s=r.cells[i].textContent.trim();return /^NUMBER$/.test(s)?
+parseFloat(s.replace(/,/g,'').replace('−','-')):s};[...b.rows].sort((x,y)=>{const a=k(x),c=k(y);return(typeof a===typeof c
 ?(a<c?-1:a>c?1:0):typeof a==='number'?-1:1)*d}).forEach(r=>b.appendChild(r))}));"""
 
 
 def _cell(v: Any, tag: str = "td") -> str:
     text = v if isinstance(v, Html) else html.escape("–" if v is None else str(v))
-    num = tag == "td" and re.match(r"[-+−]?\d", re.sub("<[^>]+>", "", text))
+    num = tag == "td" and re.fullmatch(_NUMBER, html.unescape(re.sub("<[^>]+>", "", text)))
     return f"<{tag}{' class=n' if num else ''}>{text}</{tag}>"
 
 
@@ -153,7 +156,7 @@ def text_table(t: Table) -> list[str]:
     """Render a table as aligned text lines (numbers right-aligned), its caption last."""
     cells = [[_plain(v) for v in row] for row in (t.header, *t.rows)]
     w = [max(len(r[i]) for r in cells) for i in range(len(t.header))]
-    right = [any(re.match(r"[-+−]?\d", r[i]) for r in cells[1:]) for i in range(len(w))]
+    right = [any(re.fullmatch(_NUMBER, r[i]) for r in cells[1:]) for i in range(len(w))]
     lines = ["  ".join(c.rjust(n) if a else c.ljust(n) for c, n, a in zip(r, w, right,
                                                                           strict=True)).rstrip()
              for r in cells]
@@ -191,7 +194,8 @@ def render_html(title: str, sections: Sequence[Section], *, path: PathLike | Non
         f"<h1>{esc(title)}</h1>",
         '<p class="meta">' + " · ".join(f"{esc(str(k))}: {esc(str(v))}"
                                         for k, v in info.items()) + "</p>",
-        *(_section(s) for s in sections), f"<script>{_JS}</script></body></html>", ""])
+        *(_section(s) for s in sections),
+        f"<script>{_JS.replace('NUMBER', _NUMBER)}</script></body></html>", ""])
     if path is not None:
         atomic_write_text(path, text, protect=tuple(protect))
     return text

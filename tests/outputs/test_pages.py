@@ -241,3 +241,14 @@ def dataclass_replace(obj, **kw):
     import dataclasses
 
     return dataclasses.replace(obj, **kw)
+
+
+def test_the_readme_shows_a_screenshot_of_a_real_report():
+    repo = Path(__file__).resolve().parents[2]
+    readme = (repo / "README.md").read_text(encoding="utf-8")
+    assert "](docs/report-screenshot.png)" in readme
+    png = (repo / "docs" / "report-screenshot.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert int.from_bytes(png[16:20], "big") == 1280  # the page at 1280 px
+    assert "docs\" / \"report-screenshot.png" in (repo / "tools" / "make_report_screenshot.py"
+                                                  ).read_text(encoding="utf-8")
