@@ -223,7 +223,8 @@ class NoiseSamples(FrozenResult):
     image_shape : tuple of int
         (rows, columns) of the image the samples came from.
     block : ndarray of shape (n, 3), int, or None
-        Top-left row, column and side in pixels of each sample's block in that image.
+        Top-left row, column and side in pixels of each sample's block in that image
+        (not serialized: a report keeps the few it outlines).
 
     Examples
     --------
@@ -250,6 +251,7 @@ class NoiseSamples(FrozenResult):
     }
     _SHAPES: ClassVar[dict[str, tuple[str, ...]]] = {
         **dict.fromkeys(_ARRAYS, ("n",)), "block": ("n", "3")}
+    _TRANSIENT: ClassVar[frozenset[str]] = frozenset({"block"})
 
     def __post_init__(self) -> None:
         super().__post_init__()

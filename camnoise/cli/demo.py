@@ -44,7 +44,8 @@ def run_demo(args: argparse.Namespace, ctx: Context) -> int:
     blocks = None if samples is None else report.envelope_blocks(samples)
     sec = report.result_section(res.estimate, title, name="Estimate against truth",
                                 truth=res.truth, rows=args.rows, full_scale=255,
-                                thumb=report.thumbnail(res.noisy, blocks))
+                                thumb=report.thumbnail(res.noisy, blocks),
+                                outlined=0 if blocks is None else len(blocks))
     noisy = report.encode_png(res.noisy)
     files: dict[Path, Any] = {out / "demo_clean.png": report.encode_png(res.clean),
                               out / "demo_noisy.png": noisy}

@@ -68,6 +68,7 @@ class _Estimate:
     full_scale: float | None = None
     warnings: tuple[str, ...] = ()
     thumb: bytes | None = None
+    blocks: Any = None  # the envelope's blocks, outlined on the thumbnail
 
     @property
     def nlf(self) -> NLF:
@@ -124,10 +125,10 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
             ctx.error(one_line(exc))
             continue
         base = result.map if isinstance(result, PosteriorNLF) else result
-        thumb = None if out is None or base.samples is None else report.thumbnail(
-            image, report.envelope_blocks(base.samples))
+        blocks = None if base.samples is None else report.envelope_blocks(base.samples)
         done.append(_Estimate(path, stem, result, report.full_scale_of(ctx.meta.get(path, {})),
-                              tuple(str(w.message) for w in caught), thumb))
+                              tuple(str(w.message) for w in caught),
+                              None if out is None else report.thumbnail(image, blocks), blocks))
         line = confidence_warning(done[-1].nlf.confidence)
         if line is not None:
             warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=1)
@@ -149,10 +150,12 @@ def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | Non
         sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
                                     name=e.path.name, rows=args.rows, figures=out is not None,
                                     full_scale=e.full_scale, thumb=e.thumb,
+                                    outlined=0 if e.blocks is None else len(e.blocks),
                                     warnings=e.warnings, anchor=f"image-{k + 1}")
         texts.append(sec.table)
         saved = e.result
-        extra: dict[str, Any] = {"full_scale": e.full_scale, "warnings": list(e.warnings)}
+        extra: dict[str, Any] = {"full_scale": e.full_scale, "warnings": list(e.warnings),
+                                 "envelope_blocks": e.blocks}
         if isinstance(e.result, PosteriorNLF) and e.result.draws is not None:
             # The draws go to a compact side file; the JSON keeps the bands.
             saved = dataclasses.replace(e.result, draws=None)

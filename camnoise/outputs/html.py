@@ -99,8 +99,9 @@ _NUMBER = r"[-+−]?\d[\d,.]*(?:[\s%*–(].*)?"
 _JS = """document.querySelectorAll('table.sortable th').forEach((th,i)=>th.addEventListener(
 'click',()=>{const b=th.closest('table').tBodies[0],d=th.dataset.d=th.dataset.d==='1'?'-1':'1',
 k=r=>{const s=r.cells[i].textContent.trim();return /^NUMBER$/.test(s)?
-parseFloat(s.replace(/,/g,'').replace('−','-')):s};[...b.rows].sort((x,y)=>{const a=k(x),c=k(y);return(typeof a===typeof c
-?(a<c?-1:a>c?1:0):typeof a==='number'?-1:1)*d}).forEach(r=>b.appendChild(r))}));"""
+parseFloat(s.replace(/,/g,'').replace('−','-')):s};[...b.rows].sort((x,y)=>{const a=k(x),
+c=k(y);return(typeof a===typeof c?(a<c?-1:a>c?1:0):typeof a==='number'?-1:1)*d})
+.forEach(r=>b.appendChild(r))}));"""
 
 
 def _cell(v: Any, tag: str = "td") -> str:

@@ -119,15 +119,13 @@ def _facts(res: NLF | PosteriorNLF) -> dict[str, Any]:
     b = N_BINS // 2 if b is None else b
     spans = valid_ranges(anyv, base.intensity)
     s = base.samples
-    blocks = None if s is None else envelope_blocks(s)
     patches = (int(base.diagnostics.get("n_samples", 0)) // base.n_channels if s is None else
                len(np.unique(s.block, axis=0)) if s.block is not None else
                int(np.bincount(s.channel).max(initial=0)))
-    return {"at": float(base.intensity[b]), "blocks": blocks, "patches": patches,
+    return {"at": float(base.intensity[b]), "patches": patches,
             "sigma": float((post.median if post else base.sigma)[:, b].mean()),
             "band": (float(post.lower[:, b].mean()), float(post.upper[:, b].mean()))
             if post else None, "span": (spans[0][0], spans[-1][1]) if spans else None,
-            "flat": len(blocks) if blocks is not None and len(blocks) else None,
             "confidence": (base.confidence or {}).get("label", "–")}
 
 
@@ -164,9 +162,9 @@ def _row(f: dict[str, Any], full_scale: float | None) -> tuple[Any, ...]:
 
 def _image_section(res: NLF | PosteriorNLF, name: str, *, truth: NLF | None, rows: int,
                    is_truth: bool, figures: bool, full_scale: float | None,
-                   thumb: bytes | None, warnings: Sequence[str]) -> Section:
+                   thumb: bytes | None, outlined: int, warnings: Sequence[str]) -> Section:
     base = res.map if isinstance(res, PosteriorNLF) else res
-    f = _facts(res)
+    f = {**_facts(res), "flat": outlined}
     conf = confidence_warning(base.confidence)
     details = [Section("Values per intensity", tables=(
         nlf_table(res, full_scale=full_scale, rows=rows, truth=truth),))]
@@ -259,8 +257,8 @@ def _repeat_section(rep: Repeatability, name: str, *, figures: bool, **_: Any) -
 def result_section(result: Any, title: str, *, name: str | None = None,
                    truth: NLF | None = None, rows: int = 16, is_truth: bool = False,
                    figures: bool = True, full_scale: float | None = None,
-                   thumb: bytes | None = None, warnings: Sequence[str] = (),
-                   anchor: str = "") -> Section:
+                   thumb: bytes | None = None, outlined: int = 0,
+                   warnings: Sequence[str] = (), anchor: str = "") -> Section:
     """Build the report section of one result: its sentence, pictures, tables, details.
 
     ``result`` is an NLF, PosteriorNLF, StackNLF, Comparison or Repeatability (anything
@@ -268,15 +266,16 @@ def result_section(result: Any, title: str, *, name: str | None = None,
     command prints), ``name`` the section (default ``title``); ``truth`` is a known NLF
     drawn with it, ``is_truth`` says the NLF is itself one (a simulated camera's).
     ``full_scale`` is the input's code value (DN) of intensity 1, ``thumb`` the image's
-    :func:`~camnoise.outputs.plots.thumbnail` (with :func:`envelope_blocks` outlined),
-    ``warnings`` the messages the estimate raised.  ``figures=False`` draws nothing.
+    :func:`~camnoise.outputs.plots.thumbnail` with ``outlined`` patches outlined (its
+    :func:`envelope_blocks`), ``warnings`` the messages the estimate raised.
+    ``figures=False`` draws nothing.
     """
     name = name or title
     kw: dict[str, Any] = {"truth": truth, "rows": rows, "figures": figures,
                           "full_scale": full_scale}
     if isinstance(result, NLF | PosteriorNLF):
-        sec = _image_section(result, name, is_truth=is_truth, thumb=thumb, warnings=warnings,
-                             **kw)
+        sec = _image_section(result, name, is_truth=is_truth, thumb=thumb, outlined=outlined,
+                             warnings=warnings, **kw)
     elif isinstance(result, StackNLF):
         sec = _stack_section(result, name, **kw)
     elif isinstance(result, Comparison):

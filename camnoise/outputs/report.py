@@ -67,7 +67,8 @@ __all__ = [
 REPORT_SCHEMA = "camnoise.outputs.report"
 _SCHEMA_VERSION = 1
 #: Top-level entries of a document a page shows besides its result.
-_EXTRA = ("full_scale", "warnings", "emva", "dng_noise_profile", "darktable", "inputs")
+_EXTRA = ("full_scale", "warnings", "envelope_blocks", "emva", "dng_noise_profile",
+          "darktable", "inputs")
 #: Every result type a document can hold, by its ``"type"``.
 _TYPES: dict[str, Any] = {**RESULT_TYPES, "Comparison": Comparison,
                           "Repeatability": Repeatability}
@@ -349,12 +350,11 @@ def document_sections(path: PathLike, *, thumbnails: bool = True) -> list[Sectio
         is_truth = kind == "simulate" and isinstance(res, NLF)
         image = _input_image(extra.get("inputs") or []) if thumbnails and len(items) == 1 and (
             isinstance(res, NLF | PosteriorNLF)) and not is_truth else None
-        base = res.map if isinstance(res, PosteriorNLF) else res
-        thumb = None if image is None else thumbnail(image, None if base.samples is None else
-                                                     envelope_blocks(base.samples))
+        blocks = np.asarray(extra.get("envelope_blocks") or np.zeros((0, 3)), np.int64)
         out.append(result_section(
             res, f"{name}: {_what(res, kind, is_truth)}",
-            is_truth=is_truth, truth=None if is_truth else truth, thumb=thumb,
+            is_truth=is_truth, truth=None if is_truth else truth, outlined=len(blocks),
+            thumb=None if image is None else thumbnail(image, blocks),
             full_scale=extra.get("full_scale"), warnings=extra.get("warnings") or (),
             anchor=f"{p.stem}-{i}"))
     if isinstance(extra.get("emva"), dict):

@@ -252,3 +252,9 @@ def test_the_readme_shows_a_screenshot_of_a_real_report():
     assert int.from_bytes(png[16:20], "big") == 1280  # the page at 1280 px
     assert "docs\" / \"report-screenshot.png" in (repo / "tools" / "make_report_screenshot.py"
                                                   ).read_text(encoding="utf-8")
+
+
+def test_a_report_from_saved_json_finds_its_photos_and_their_patches(pages):
+    text = pages["camnoise report"][0].read_text(encoding="utf-8")
+    assert text.count("data:image/jpeg;base64,") == 3  # the inputs are still there
+    assert len(re.findall(r"read from the \d+ flattest of [\d,]+ patches", text)) == 3

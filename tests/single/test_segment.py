@@ -225,6 +225,7 @@ def test_each_sample_knows_its_block(rng, max_pixels):
     rgb = np.stack([img, img[::-1], img[:, ::-1]], axis=-1)
     s = extract_samples(rgb, EstimateOptions(max_pixels=max_pixels), rng=3)
     assert s.block.shape == (len(s), 3)
+    assert type(s).from_json(s.to_json()).block is None  # for the report, not serialized
     if max_pixels is not None:  # tiles: blocks come from a few of the 192x192 tiles only
         assert len(np.unique(s.block[:, :2] // 192, axis=0)) <= 6
     for k in rng.choice(len(s), 200, replace=False):
