@@ -96,8 +96,11 @@ def render(fig: Any, path: PathLike | None, protect: Sequence[PathLike],
                    prop={"family": _fonts()[0], "size": 8})
     if title:
         fig.suptitle(safe_text(title), fontsize=10, fontfamily=_fonts()[0])
+    from PIL import Image
+
+    fig.canvas.draw()  # to 256 colours: 2.7x smaller PNGs (docs/cli-outputs.md)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]).quantize(256).save(buf, "PNG")
     data = buf.getvalue()
     if path is not None:
         atomic_write_bytes(path, data, protect=tuple(protect))
