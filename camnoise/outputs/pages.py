@@ -142,11 +142,14 @@ def _sentence(f: dict[str, Any], full_scale: float | None, cred: float, truth: b
     text += (f" ({100 * cred:.0f} %: {num(f['band'][0] * k, sp)}–{num(f['band'][1] * k, sp)}"
              f"{unit}; {scale})" if f["band"] else f" ({scale}; no band: camnoise posterior "
              "gives one)")
+    wide = (f" The band is wide (×{f['band'][1] / f['band'][0]:.1f}): this image alone does "
+            "not pin σ down more closely." if f["band"] and f["band"][1] >= 1.5 * f["band"][0] > 0
+            else "")
     if f["span"] is None:
         return text + ". No intensity is supported by data: the whole curve is the prior's."
     read = (f"the {f['flat']} flattest of " if f["flat"] else "") + f"{f['patches']:,} patches"
     return (text + (f", read from {read}" if f["patches"] else "") + f", covering "
-            f"{100 * f['span'][0]:.0f}–{100 * f['span'][1]:.0f} % of the range.")
+            f"{100 * f['span'][0]:.0f}–{100 * f['span'][1]:.0f} % of the range." + wide)
 
 
 def _row(f: dict[str, Any], full_scale: float | None) -> tuple[Any, ...]:

@@ -273,3 +273,14 @@ def test_repeatability_text_and_plot():
     assert t.endswith("verdict: consistent")
     png = report.plot_repeatability(list(rep.nlfs), rep.labels, outliers=(1,))
     assert png.startswith(PNG_MAGIC)
+
+
+@pytest.mark.parametrize(("lo", "hi", "wide"), [(0.9, 1.1, False), (0.7, 1.9, True)])
+def test_the_sentence_says_what_a_wide_band_means(lo, hi, wide):
+    n = _nlf()
+    post = PosteriorNLF(n.intensity, n.sigma, lo * n.sigma, hi * n.sigma, 0.9, n,
+                        channels=n.channels)
+    text = report.result_section(post, "t", figures=False, full_scale=255).summary
+    assert f"{255 * n.sigma[:, 128].mean():.3f}".startswith(text.split()[3])  # σ in DN, rounded
+    assert " DN at mid-grey (90 %: " in text
+    assert ("The band is wide (×2.7)" in text) is wide
