@@ -79,7 +79,7 @@ def extract(
     fine = options.fine_scale_samples
     moments = cell_moments(tiles, lo, hi, options.fit_order, cross=use_cross)
     per_size = [block_fits(moments, b) for b in sorted({int(v) for v in options.block_sizes})]
-    corr = weak_texture_correlation(tiles, lo, hi, measure_correlation(tiles, per_size[-1],
+    corr = weak_texture_correlation(tiles, lo, hi, measure_correlation(tiles, per_size,
                                                                        fine=fine))
     at = np.zeros((tiles.shape[0], 2), np.int64) if origins is None else np.asarray(origins)
     I_l, s_l, k_l, ch_l, ke_l, rho_l, at_l = [], [], [], [], [], [], []
