@@ -9,6 +9,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from camnoise._argtypes import fraction
 from camnoise.cli._common import DEFAULT_METHOD, add_command, expand_images, read, unique_stems
 from camnoise.cli._context import Context, Output, about, one_line
@@ -34,7 +36,7 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
                         "before demosaicing (any input then counts as linear sensor data)")
     if name == "estimate":
         p.add_argument("--uncertainty", action="store_true",
-                       help="also sample the posterior (MCMC) for credible bands")
+                       help="also sample the posterior (emcee) for credible bands")
     else:
         p.set_defaults(uncertainty=True)
     p.add_argument("--credibility", type=fraction, default=0.9,
@@ -74,6 +76,10 @@ class _Estimate:
     path: Path
     stem: str
     result: NLF | PosteriorNLF
+    full_scale: float | None = None
+    warnings: tuple[str, ...] = ()
+    thumb: bytes | None = None
+    blocks: Any = None  # the envelope's blocks, outlined on the thumbnail
 
     @property
     def nlf(self) -> NLF:
@@ -119,6 +125,8 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
             with about(path):  # cfa: raw files as CFA planes, other files as stored
                 image = (read_image(path, bit_depth=args.bit_depth, raw_mode="cfa")
                          if args.raw_mode == "cfa" else read(ctx, path))
+            with about(path), warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")  # kept for the report, then passed on
                 result = (run_posterior(method.name, image, rng=args.seed,
                                         options=method.options, credibility=args.credibility,
                                         progress=ctx.show_progress(),
@@ -126,6 +134,8 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
                           if args.uncertainty else
                           run_estimator(method.name, image, rng=args.seed,
                                         options=method.options))
+            for w in caught:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         except CamnoiseError as exc:
             if len(paths) == 1:
                 raise
@@ -134,14 +144,20 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
                 traceback.print_exc(file=ctx.stderr)
             ctx.error(one_line(exc))
             continue
+        base = result.map if isinstance(result, PosteriorNLF) else result
+        blocks = None if base.samples is None else report.envelope_blocks(base.samples)
+        # The thumbnail shows the picture: none for CFA planes.
+        thumb = (report.thumbnail(image, blocks)
+                 if out is not None and isinstance(image, np.ndarray) else None)
         del image
-        est = _Estimate(path, stem, result)
+        est = _Estimate(path, stem, result, report.full_scale_of(ctx.meta.get(path, {})),
+                        tuple(str(w.message) for w in caught), thumb, blocks)
         line = confidence_warning(est.nlf.confidence)
         if line is not None:
             warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=1)
         for note in confidence_notes(est.nlf.confidence):
             ctx.info(f"note: {path.name}: {note}")
-        light, section, files = _image_output(est, out, args, ctx)
+        light, section, files = _image_output(est, len(done) + 1, out, args, ctx)
         del est, result
         ctx.write(files)
         done.append(light)
@@ -162,19 +178,23 @@ def _light(result: NLF | PosteriorNLF) -> NLF | PosteriorNLF:
     return dataclasses.replace(result, samples=None, fit=None)
 
 
-def _image_output(e: _Estimate, out: Path | None, args: argparse.Namespace, ctx: Context
-                  ) -> tuple[_Estimate, report.Section, dict[Path, Any]]:
-    """Return one image's light result, its report section (figures drawn now), its files."""
+def _image_output(e: _Estimate, k: int, out: Path | None, args: argparse.Namespace,
+                  ctx: Context) -> tuple[_Estimate, report.Section, dict[Path, Any]]:
+    """Return image ``k``'s light result, its report section (figures drawn now), its files."""
     nlf = e.nlf
     sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
-                                name=e.path.name, rows=args.rows, figures=out is not None)
-    light = _Estimate(e.path, e.stem, _light(e.result))
+                                name=e.path.name, rows=args.rows, figures=out is not None,
+                                full_scale=e.full_scale, thumb=e.thumb,
+                                outlined=0 if e.blocks is None else len(e.blocks),
+                                warnings=e.warnings, anchor=f"image-{k}")
+    light = dataclasses.replace(e, result=_light(e.result), thumb=None)
     files: dict[Path, Any] = {}
     if out is None:
         return light, sec, files
     # The samples and draws go to compact side files on request; the JSON keeps the
     # curve, the bands and the diagnostics.
-    extra = {}
+    extra: dict[str, Any] = {"full_scale": e.full_scale, "warnings": list(e.warnings),
+                             "envelope_blocks": e.blocks}
     draws = e.result.draws if isinstance(e.result, PosteriorNLF) else None
     if draws is not None:
         files[out / f"{e.stem}.draws.npz"] = report.encode_draws(draws)
@@ -185,8 +205,9 @@ def _image_output(e: _Estimate, out: Path | None, args: argparse.Namespace, ctx:
     files[out / f"{e.stem}.nlf.json"] = report.make_document(
         "estimate", light.result, inputs=[e.path], command=ctx.argv, method=nlf.method,
         params=nlf.params, extra=extra)
-    for kind, fig in zip(("nlf", "samples"), sec.figures, strict=False):
-        files[out / f"{e.stem}.{kind}.png"] = fig.png
+    for kind, png in report.figures_of(sec).items():
+        if kind in ("nlf", "samples"):
+            files[out / f"{e.stem}.{kind}.png"] = png
     return light, sec, files
 
 
@@ -200,11 +221,9 @@ def _output(done: list[_Estimate], sections: list[report.Section], paths: list[P
              for e, sec in zip(done, sections, strict=True)]
     results = [{"input": str(e.path), "result": e.result} for e in done]
     rows = tables.summary_rows([(e.path.name, e.result) for e in done])
-    summary = None
     if len(rows) > 1:
-        summary = tables.format_summary_table(rows, title=f"summary ({len(rows)} images)")
-        texts.insert(0, summary)
-        sections = [report.Section("Summary", table=summary), *sections]
+        sections = report.overview(sections)
+        texts.insert(0, report.as_text(sections[0], f"summary ({len(rows)} images)"))
     if out is not None:
         files[out / f"{name}.report.html"] = report.render_html(
             "camnoise: single-image noise estimates", sections, meta={"images": len(paths)})
@@ -215,5 +234,5 @@ def _output(done: list[_Estimate], sections: list[report.Section], paths: list[P
         command=ctx.argv, method=done[0].nlf.method,
         params={"seed": args.seed, "uncertainty": args.uncertainty,
                 "components": args.components},
-        extra={"summary": rows} if summary else None)
+        extra={"summary": rows} if len(rows) > 1 else None)
     return Output(document, "\n\n".join(texts), files)
