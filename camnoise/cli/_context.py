@@ -189,12 +189,19 @@ def about(path: Any) -> Iterator[None]:
 
 
 class Parser(argparse.ArgumentParser):
-    """ArgumentParser whose messages go to the streams main() was given."""
+    """ArgumentParser whose messages go to the streams main() was given.
+
+    Options are never abbreviated (``--out`` is not taken for ``--output``).
+    """
 
     stdout: TextIO | None = None
     stderr: TextIO | None = None
     #: Sub-command name -> its parser (on the top-level parser).
     commands: dict[str, argparse.ArgumentParser] = {}  # noqa: RUF012
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def _print_message(self, message: str, file: Any = None) -> None:
         if not message:

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from camnoise import plugins
-from camnoise._argtypes import fraction, nonneg_float, positive_int
+from camnoise._argtypes import nonneg_float
 from camnoise.cli._common import add_command
 from camnoise.cli._context import Context, Output, about
 from camnoise.outputs import report
@@ -18,7 +18,9 @@ __all__ = ["add_parser", "run_export"]
 def add_parser(subparsers: Any, name: str, help_: str) -> None:
     """Add ``export`` to the top-level parser's sub-commands."""
     e = add_command(subparsers, name, help_, run_export, out=False)
-    e.add_argument("result", metavar="RESULT_JSON", help="a JSON written by camnoise")
+    e.add_argument("result", metavar="RESULT_JSON",
+                   help="a stack JSON camnoise wrote (a raw stack or an EMVA session: the "
+                        "profile is fitted as 'camnoise profile' fits it)")
     e.add_argument("--format", required=True, metavar="NAME",
                    help="exporter plugin (built in: darktable, dng; list with "
                         "'camnoise plugins --kind exporter')")
@@ -27,10 +29,6 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     e.add_argument("--maker", help="camera maker (darktable)")
     e.add_argument("--model", help="camera model (darktable)")
     e.add_argument("--iso", type=nonneg_float, help="ISO (darktable)")
-    e.add_argument("--min-count", type=positive_int, default=None,
-                   help="profile fits use bins with at least this many pixels")
-    e.add_argument("--max-intensity", type=fraction, default=None,
-                   help="profile fits use bins below this intensity")
 
 
 def run_export(args: argparse.Namespace, ctx: Context) -> int:
@@ -41,10 +39,10 @@ def run_export(args: argparse.Namespace, ctx: Context) -> int:
         result = report.load_result(src)
     default = src.with_name(f"{src.name.removesuffix('.json')}.{args.format}{exporter.suffix}")
     dest = Path(args.output) if args.output else default
-    meta = {k: v for k, v in (("maker", args.maker), ("model", args.model), ("iso", args.iso),
-                              ("min_count", args.min_count),
-                              ("max_intensity", args.max_intensity)) if v is not None}
+    meta = {k: v for k, v in (("maker", args.maker), ("model", args.model), ("iso", args.iso))
+            if v is not None}
     ctx.protect.append(src)
+    ctx.plan([dest], flag="-o" if args.output else "RESULT_JSON")
 
     def write(path: Path, protect: tuple[Path, ...]) -> Path:
         with about(src):
@@ -53,4 +51,5 @@ def run_export(args: argparse.Namespace, ctx: Context) -> int:
 
     doc = {"command": "export", "format": args.format, "input": str(src), "output": str(dest),
            "kind": plugins.result_kind(result)}
-    return ctx.emit(Output(doc, f"{args.format}: wrote {dest}", {dest: write}))
+    text = f"{args.format} export of the {doc['kind']} in {src.name}"
+    return ctx.emit(Output(doc, text, {dest: write}))

@@ -45,8 +45,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("report", "one HTML report from saved JSON results"),
     "batch": ("batch", "measure the NLF of many inputs on Dask into a resumable Parquet "
                        "results table (one row per input; a re-run skips finished inputs)"),
-    "export": ("export", "write a saved result (stack or NLF JSON) with an exporter plugin, "
-                         "e.g. --format darktable or --format dng"),
+    "export": ("export", "write a saved stack result as a camera noise profile with an "
+                         "exporter plugin, e.g. --format darktable or --format dng"),
     "plugins": ("plugins", "list the estimator, reader and exporter plugins (group, version, "
                            "package, whether each loads); exit 1 if one does not load"),
 }

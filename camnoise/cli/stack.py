@@ -9,13 +9,14 @@ import warnings
 from pathlib import Path
 from typing import Any, cast
 
-from camnoise._argtypes import fraction, nonneg_float, positive_int
+from camnoise._argtypes import nonneg_float
 from camnoise.cli._common import IMAGE_SUFFIXES, add_command
 from camnoise.cli._context import Context, Output, about
 from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
 from camnoise.io.readers import RAW_SUFFIXES, read_stack
 from camnoise.nlf import NLF, StackNLF
-from camnoise.outputs import export, report, tables
+from camnoise.outputs import report, tables
+from camnoise.outputs.profile import CameraProfile, stack_profile
 from camnoise.stacks.checkpoint import read_progress
 from camnoise.stacks.options import DRIFT_MODES, REGISTRATION_MODES, StackOptions
 from camnoise.stacks.session import Session, SessionResult, load_session, measure_session
@@ -32,16 +33,13 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
                    help="one calibration-session directory (results go into its results/ "
                         "unless --out is given), a saved stack JSON, or frame files")
     s.add_argument("--dng", action="store_true",
-                   help="also fit a DNG NoiseProfile (needs a linear raw stack)")
+                   help="also fit a DNG NoiseProfile (needs a linear raw stack or an EMVA "
+                        "session; the same fit as 'camnoise profile')")
     s.add_argument("--darktable", action="store_true",
                    help="also write a darktable noiseprofiles.json (needs --maker/--model/--iso)")
     s.add_argument("--maker", help="camera maker for --darktable")
     s.add_argument("--model", help="camera model for --darktable")
     s.add_argument("--iso", type=nonneg_float, help="ISO for --darktable")
-    s.add_argument("--min-count", type=positive_int, default=1000,
-                   help="profile fits use bins with at least this many pixels (default 1000)")
-    s.add_argument("--max-intensity", type=fraction, default=0.9,
-                   help="profile fits use bins below this intensity (default 0.9)")
     add_stack_options(s)
 
 
@@ -207,21 +205,18 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
             warnings.warn(f"{name}: the profile model is linear in *raw* signal; these frames "
                           "are not declared raw (session kind 'raw' or camera raw files), so "
                           "the fit describes processed data", CamnoiseWarning, stacklevel=1)
-        fit = {"min_count": args.min_count, "max_intensity": args.max_intensity}
         with about(name):
-            if args.dng:
-                prof = export.dng_noise_profile(st, **fit)
-                extra["dng_noise_profile"] = prof.to_dict()
-                texts.append(_dng_text(prof))
-                if out is not None:
-                    files[out / f"{name}.dng_noiseprofile.json"] = prof.to_dict()
-            if args.darktable:
-                dt = export.darktable_profile(st, maker=args.maker, model=args.model,
-                                              iso=args.iso, **fit)
-                extra["darktable"] = dt.to_dict()
-                texts.append(_darktable_text(dt))
-                if out is not None:
-                    files[out / "noiseprofiles.json"] = export.darktable_document([dt])
+            prof = stack_profile(st, iso=args.iso, maker=args.maker or "",
+                                 model=args.model or "", comment=f"camnoise stack {name}")
+        texts.append(_profile_text(prof))
+        if args.dng:
+            extra["dng_noise_profile"] = prof.dng_document()
+            if out is not None:
+                files[out / f"{name}.dng_noiseprofile.json"] = prof.dng_document()
+        if args.darktable:
+            extra["darktable"] = prof.darktable_document()
+            if out is not None:
+                files[out / "noiseprofiles.json"] = prof.darktable_document()
     document = report.make_document("stack", st, inputs=src.inputs, command=ctx.argv,
                                     method="stack", params={"n_frames": st.n_frames},
                                     extra=extra)
@@ -240,20 +235,21 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     return ctx.emit(Output(document, text, files))
 
 
-def _dng_text(prof: export.DNGNoiseProfile) -> str:
-    lines = ["DNG NoiseProfile (N(x)² = S·x + O, x linear raw in [0, 1]):"]
-    lines += [f"  {p.plane}: S = {p.slope:.6g} ± {p.slope_se:.2g}, O = {p.offset:.6g} ± "
-              f"{p.offset_se:.2g}  ({p.n_bins} bins, residual {100 * p.rel_residual_rms:.2f}% "
-              "RMS" + (", O clamped to 0" if p.offset_clamped else "") + ")"
-              for p in prof.planes]
-    lines.append(f"  exiftool -NoiseProfile=\"{prof.exiftool_argument()}\"")
-    return "\n".join(lines)
-
-
-def _darktable_text(dt: export.DarktableProfile) -> str:
-    lines = [f"darktable noise profile {dt.maker} / {dt.model} (σ² = a·x + b):",
-             "  " + json.dumps(dt.entry())]
-    lines += [f"  {f.plane}: {f.n_bins} bins, residual {100 * f.rel_residual_rms:.2f}% RMS"
-              for f in dt.fits]
-    lines += [f"  note: {n}" for n in dt.notes]
+def _profile_text(prof: CameraProfile) -> str:
+    """Return the fits of a stack's noise profile as DNG (S, O) and darktable (a, b) use them."""
+    lines = ["noise profile σ² = a·x + b (DNG NoiseProfile S = a, O = b; x linear raw above "
+             "black, in [0, 1]):"]
+    for fits in prof.fits.values():
+        for f in fits.values():
+            lines.append(f"  {f.plane}: a = {f.a:.6g} ± {f.a_se:.2g}, b = {f.b:.6g} ± "
+                         f"{f.b_se:.2g}, σ at black √b = {max(f.b, 0.0) ** 0.5:.4g}  "
+                         f"({f.n_points} points up to {f.fit_range[1]:.3f}, residual "
+                         f"{100 * f.rel_residual_rms:.2f}% RMS)")
+            lines += [f"  note: {n}" for n in f.notes]
+    for iso, dng in prof.dng.items():
+        at = f" (ISO {iso:g})" if iso is not None else ""
+        lines.append(f"  exiftool -NoiseProfile=\"{dng.exiftool_argument()}\"{at}")
+    if prof.darktable:
+        lines += ["  darktable: " + json.dumps(d.entry()) for d in prof.darktable]
+        lines += [f"  note: {n}" for d in prof.darktable[:1] for n in d.notes]
     return "\n".join(lines)

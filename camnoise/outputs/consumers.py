@@ -25,8 +25,8 @@ from camnoise._atomic import atomic_path, check_output_path
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError, ReadError
 
-__all__ = ["DarktableVerdict", "darktable_verify", "find_tool", "read_dng_noise_profile",
-           "write_dng_noise_profile"]
+__all__ = ["DarktableVerdict", "darktable_verify", "dng_camera", "find_tool",
+           "read_dng_noise_profile", "write_dng_noise_profile"]
 
 _DT_DONE = re.compile(r"verifying noiseprofile completed")
 _DT_MODEL = re.compile(r"\[noiseprofile\] found (\d+) profiles$", re.MULTILINE)
@@ -134,6 +134,22 @@ def read_dng_noise_profile(path: PathLike) -> tuple[float, ...]:
     exe = _find_exiftool()
     out = _run_exiftool(exe, ["-n", "-s3", "-NoiseProfile", str(path)], f"read {path}")
     return tuple(float(v) for v in out.split())
+
+
+def dng_camera(path: PathLike) -> tuple[str, str]:
+    """Read a DNG's EXIF ``Make`` and ``Model`` (or ``UniqueCameraModel``) with exiftool."""
+    exe = _find_exiftool()
+    if not Path(path).is_file():
+        msg = f"{path}: no such DNG file"
+        raise ReadError(msg)
+    out = _run_exiftool(exe, ["-j", "-Make", "-Model", "-UniqueCameraModel", str(path)],
+                        f"read {path}")
+    try:
+        tags = json.loads(out)[0]
+    except (ValueError, IndexError, KeyError):
+        tags = {}
+    model = tags.get("Model") or tags.get("UniqueCameraModel") or ""
+    return str(tags.get("Make") or ""), str(model)
 
 
 def _find_exiftool() -> str:

@@ -1,11 +1,14 @@
-"""A camera's noise profile from a photon-transfer series: darktable and DNG, per ISO.
+"""A camera's noise profile: darktable and DNG, per ISO, from photon-transfer fits.
 
-σ²(x) = a·x + b, x the linear raw signal above black over ``white − black``.
+σ²(x) = a·x + b, x the linear raw signal above black over ``white − black``.  The
+fits come from :func:`camnoise.stacks.ptc.fit_colours` whatever the source: a series
+(``camnoise profile``), one raw stack or an EMVA 1288 session (``stack --dng``,
+:func:`stack_profile`), so every command writes the same numbers for one camera.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,19 +16,21 @@ from typing import Any
 from camnoise._atomic import atomic_write_json
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
-from camnoise.nlf import jsonable
-from camnoise.outputs.consumers import write_dng_noise_profile
+from camnoise.nlf import StackNLF
+from camnoise.outputs.consumers import dng_camera, write_dng_noise_profile
 from camnoise.outputs.export import (
     DarktableProfile,
     DNGNoiseProfile,
     VarianceFit,
     darktable_document,
+    dng_document,
     profile_name,
     rgb_fits,
 )
-from camnoise.stacks.ptc import PhotonTransferFit
+from camnoise.stacks.ptc import PhotonTransferFit, fit_colours, stack_points
 
-__all__ = ["CameraProfile", "camera_profile", "variance_fit", "write_camera_profile"]
+__all__ = ["CameraProfile", "camera_profile", "check_dng_camera", "stack_profile",
+           "variance_fit", "write_camera_profile"]
 
 
 def variance_fit(fit: PhotonTransferFit, *, nonnegative: bool = False) -> VarianceFit:
@@ -42,50 +47,103 @@ def variance_fit(fit: PhotonTransferFit, *, nonnegative: bool = False) -> Varian
 class CameraProfile:
     """Noise profiles of one camera (``maker``, ``model`` as in EXIF) at every ISO.
 
-    ``darktable`` holds one DarktableProfile per ISO, ascending; ``dng`` and
-    ``fits`` map each ISO to its DNGNoiseProfile and {colour -> PhotonTransferFit}.
+    ``darktable`` holds one DarktableProfile per ISO, ascending (none without a
+    maker and model); ``dng`` and ``fits`` map each ISO (None if unknown) to its
+    DNGNoiseProfile and {colour -> PhotonTransferFit}.
     """
 
     maker: str
     model: str
     darktable: tuple[DarktableProfile, ...]
-    dng: dict[float, DNGNoiseProfile]
-    fits: dict[float, dict[str, PhotonTransferFit]]
+    dng: dict[float | None, DNGNoiseProfile]
+    fits: dict[float | None, dict[str, PhotonTransferFit]]
 
     def darktable_document(self) -> dict[str, Any]:
         """Return the ``noiseprofiles.json`` document (one maker, one model, every ISO)."""
+        if not self.darktable:
+            msg = ("a darktable profile needs the camera maker and model (as in its EXIF) and "
+                   "the ISO")
+            raise InvalidInputError(msg)
         return darktable_document(self.darktable)
+
+    def dng_document(self) -> dict[str, Any]:
+        """Return the ``dng_noiseprofile.json`` document (the tag values per ISO)."""
+        camera = {k: v for k, v in (("maker", self.maker), ("model", self.model)) if v}
+        return dng_document(self.dng, camera=camera)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible summary."""
         return {"maker": self.maker, "model": self.model,
-                "darktable": self.darktable_document(),
-                "dng": {f"{iso:g}": p.to_dict() for iso, p in self.dng.items()},
-                "fits": {f"{iso:g}": {k: f.to_dict() for k, f in fs.items()}
+                "darktable": self.darktable_document() if self.darktable else None,
+                "dng": self.dng_document(),
+                "fits": {_iso_key(iso): {k: f.to_dict() for k, f in fs.items()}
                          for iso, fs in self.fits.items()}}
 
 
-def camera_profile(colours: dict[float, dict[str, PhotonTransferFit]], *, maker: str,
-                   model: str, comment: str = "") -> CameraProfile:
+def _iso_key(iso: float | None) -> str:
+    return "unknown" if iso is None else f"{iso:g}"
+
+
+def camera_profile(colours: Mapping[Any, Mapping[str, PhotonTransferFit]], *,
+                   maker: str = "", model: str = "", comment: str = "") -> CameraProfile:
     """Build darktable and DNG profiles from ISO -> {colour (R, G, B or mono) -> fit}.
 
-    ``maker`` and ``model`` as in the raw files' EXIF.
+    ``maker`` and ``model`` as in the raw files' EXIF; without them (or without
+    an ISO) only the DNG profiles are made, which do not name the camera.
     """
-    if not str(maker).strip() or not str(model).strip() or not colours:
-        msg = ("a camera profile needs the maker and model as the raw files' EXIF has them, "
-               "and fits for at least one ISO")
+    if not colours:
+        msg = "a camera profile needs fits for at least one ISO"
         raise InvalidInputError(msg)
+    named = bool(str(maker).strip() and str(model).strip())
     dt, dng = [], {}
-    for iso in sorted(colours):
-        rgb, notes = rgb_fits(colours[iso], f"ISO {iso:g}: ")
-        dt.append(DarktableProfile(maker=str(maker), model=str(model),
-                                   name=profile_name(model, iso), iso=float(iso),
-                                   fits=tuple(variance_fit(f) for f in rgb), comment=comment,
-                                   notes=notes))
-        planes = rgb if not notes else list(colours[iso].values())
-        dng[float(iso)] = DNGNoiseProfile(tuple(variance_fit(f, nonnegative=True)
-                                                for f in planes))
-    return CameraProfile(str(maker), str(model), tuple(dt), dng, dict(colours))
+    for iso in sorted(colours, key=lambda v: (v is None, v or 0.0)):
+        fits = dict(colours[iso])
+        where = f"ISO {iso:g}: " if iso is not None else ""
+        rgb, notes = rgb_fits(fits, where)
+        if named and iso is not None:
+            dt.append(DarktableProfile(maker=str(maker), model=str(model),
+                                       name=profile_name(model, iso), iso=float(iso),
+                                       fits=tuple(variance_fit(f) for f in rgb),
+                                       comment=comment, notes=notes))
+        planes = rgb if not notes else list(fits.values())
+        dng[None if iso is None else float(iso)] = DNGNoiseProfile(
+            tuple(variance_fit(f, nonnegative=True) for f in planes))
+    return CameraProfile(str(maker), str(model), tuple(dt), dng,
+                         {k: dict(v) for k, v in colours.items()})
+
+
+def stack_profile(stack: StackNLF, *, iso: float | None = None, maker: str = "",
+                  model: str = "", comment: str = "") -> CameraProfile:
+    """Fit the noise profile of one stack measurement as ``camnoise profile`` fits a series.
+
+    ``stack`` is from a linear raw stack (levels above black) or an EMVA 1288
+    session (its pairs above the dark offset); the points of
+    :func:`~camnoise.stacks.ptc.stack_points` are fitted by
+    :func:`~camnoise.stacks.ptc.fit_colours`.  ``iso`` defaults to the
+    stack's ``meta["iso"]``.
+    """
+    if iso is None and stack.meta.get("iso") is not None:
+        iso = float(stack.meta["iso"])
+    fits = fit_colours(stack_points(stack), iso=iso)
+    return camera_profile({iso: fits}, maker=maker, model=model, comment=comment)
+
+
+def check_dng_camera(template: PathLike, maker: str, model: str) -> None:
+    """Refuse a DNG whose EXIF make or model is not the profile's camera.
+
+    Case and surrounding spaces are ignored; a maker matches when one contains the
+    other (EXIF makers carry suffixes such as "Corporation").
+    """
+    make_, model_ = (s.strip().lower() for s in dng_camera(template))
+    want_make, want_model = maker.strip().lower(), model.strip().lower()
+    make_ok = not make_ or (want_make in make_ or make_ in want_make)
+    model_ok = not model_ or want_model in model_ or model_ in want_model
+    if not (make_ok and model_ok):
+        got = " ".join(s for s in dng_camera(template) if s) or "no camera"
+        msg = (f"{template} is a DNG of {got!r}, not of the profiled camera "
+               f"{maker} {model!r}: a profile in it would be used for the wrong sensor; "
+               "pass a DNG of this camera, or --force")
+        raise InvalidInputError(msg)
 
 
 def write_camera_profile(profile: CameraProfile, out_dir: PathLike, *,
@@ -97,16 +155,16 @@ def write_camera_profile(profile: CameraProfile, out_dir: PathLike, *,
     """
     out = Path(out_dir)
     guard = (*protect, *(() if dng_template is None else (dng_template,)))
-    written = [
-        atomic_write_json(out / "noiseprofiles.json", profile.darktable_document(),
-                          protect=guard),
-        atomic_write_json(out / "dng_noiseprofile.json",
-                          {f"{iso:g}": jsonable(p.to_dict()) for iso, p in profile.dng.items()},
-                          protect=guard),
-    ]
+    written = []
+    if profile.darktable:
+        written.append(atomic_write_json(out / "noiseprofiles.json",
+                                         profile.darktable_document(), protect=guard))
+    written.append(atomic_write_json(out / "dng_noiseprofile.json", profile.dng_document(),
+                                     protect=guard))
     if dng_template is not None:
         stem = Path(dng_template).stem
-        written += [write_dng_noise_profile(dng_template, out / f"{stem}.iso{iso:g}.dng",
+        written += [write_dng_noise_profile(dng_template,
+                                            out / f"{stem}.iso{_iso_key(iso)}.dng",
                                             p.tag_values(), protect=guard)
                     for iso, p in profile.dng.items()]
     return written

@@ -11,8 +11,8 @@ import numpy as np
 
 from camnoise._typing import PathLike
 from camnoise.outputs.plots import _fig_bytes, _pyplot
-from camnoise.stacks.ptc import linearity_error
-from camnoise.stacks.series import SeriesResult, colour_of
+from camnoise.stacks.ptc import colour_of, linearity_error
+from camnoise.stacks.series import SeriesResult
 
 __all__ = ["format_series_table", "plot_series"]
 

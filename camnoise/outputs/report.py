@@ -290,7 +290,7 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
         return "session", [(p.name, extra.pop("stack"))], extra
     if data.get("type") in _TYPES:
         return str(data["type"]), [(p.name, build(data))], extra
-    if "noiseprofiles" in data or "planes" in data:
+    if "noiseprofiles" in data or "planes" in data or data.get("tag") == "NoiseProfile":
         return "export", [(p.name, data)], extra
     msg = (f"{p} holds no camnoise result: it is no document camnoise wrote (no 'schema': "
            f"{REPORT_SCHEMA!r}, no result type)")

@@ -22,7 +22,7 @@ from camnoise._typing import RNGLike
 from camnoise.errors import CamnoiseError, InvalidInputError, PluginError
 from camnoise.io.readers import READERS
 from camnoise.nlf import NLF, PosteriorNLF, StackNLF
-from camnoise.outputs import export
+from camnoise.outputs import profile
 from camnoise.single import estimate, posterior
 
 __all__ = ["ESTIMATORS", "EXPORTERS", "GROUPS", "PLUGIN_API_VERSION", "RESULT_KINDS",
@@ -31,7 +31,7 @@ __all__ = ["ESTIMATORS", "EXPORTERS", "GROUPS", "PLUGIN_API_VERSION", "RESULT_KI
            "run_posterior"]
 
 #: Result kinds an exporter may declare: a stack measurement, a single-image
-#: NLF, or an already fitted camera profile (e.g. a ``DarktableProfile``).
+#: NLF, or an already fitted camera profile (a ``CameraProfile``).
 RESULT_KINDS = ("StackNLF", "NLF", "profile")
 
 
@@ -48,35 +48,35 @@ def _liu2006_posterior(image: Any, /, *, rng: RNGLike = None, options: Any = Non
                             sampler=sampler, progress=progress)
 
 
-def _profile_of(name: str, result: Any, profile_type: type) -> Any:
-    if isinstance(result, profile_type | StackNLF):
+def _profile_of(name: str, result: Any, maker: Any = None, model: Any = None, iso: Any = None,
+                **unknown: Any) -> profile.CameraProfile:
+    """Return the camera profile a built-in exporter writes: given, or fitted from a stack."""
+    if unknown:
+        msg = f"the {name} exporter takes maker, model and iso; got {', '.join(sorted(unknown))}"
+        raise InvalidInputError(msg)
+    if isinstance(result, profile.CameraProfile):
         return result
-    msg = f"the {name} exporter takes a StackNLF or {profile_type.__name__}, got {result!r}"
+    if isinstance(result, StackNLF):
+        return profile.stack_profile(result, iso=None if iso is None else float(iso),
+                                     maker=str(maker or ""), model=str(model or ""))
+    msg = (f"the {name} exporter takes a StackNLF or a CameraProfile, got a "
+           f"{type(result).__name__}")
     raise InvalidInputError(msg)
 
 
-def _darktable(result: Any, path: Path, /, *, protect: Any = (), maker: str | None = None,
-               model: str | None = None, iso: float | None = None, **fit: Any) -> Path:
-    prof = _profile_of("darktable", result, export.DarktableProfile)
-    if isinstance(prof, StackNLF):
-        camera = {"maker": maker, "model": model, "iso": iso}
-        missing = [k for k, v in camera.items() if v in (None, "")]
-        if missing:
-            msg = (f"the darktable exporter needs {', '.join(missing)} for a stack "
-                   "(e.g. --maker Canon --model 'EOS 5D' --iso 800)")
-            raise InvalidInputError(msg)
-        prof = export.darktable_profile(prof, maker=str(maker), model=str(model),
-                                        iso=float(iso), **fit)  # type: ignore[arg-type]
-    return export.write_darktable(path, [prof], protect=tuple(protect))
+def _darktable(result: Any, path: Path, /, *, protect: Any = (), **camera: Any) -> Path:
+    prof = _profile_of("darktable", result, **camera)
+    if not prof.darktable:
+        missing = [k for k in ("maker", "model", "iso") if camera.get(k) in (None, "")]
+        msg = (f"the darktable exporter needs {', '.join(missing) or 'maker, model and iso'} "
+               "for a stack (e.g. --maker Canon --model 'EOS 5D' --iso 800)")
+        raise InvalidInputError(msg)
+    return atomic_write_json(path, prof.darktable_document(), protect=tuple(protect))
 
 
-def _dng(result: Any, path: Path, /, *, protect: Any = (), maker: Any = None, model: Any = None,
-         iso: Any = None, **fit: Any) -> Path:
-    # The camera's identity belongs in the DNG, not in its NoiseProfile tag: ignored.
-    prof = _profile_of("dng", result, export.DNGNoiseProfile)
-    if isinstance(prof, StackNLF):
-        prof = export.dng_noise_profile(prof, **fit)
-    return atomic_write_json(path, prof.to_dict(), protect=tuple(protect))
+def _dng(result: Any, path: Path, /, *, protect: Any = (), **camera: Any) -> Path:
+    prof = _profile_of("dng", result, **camera)
+    return atomic_write_json(path, prof.dng_document(), protect=tuple(protect))
 
 
 #: The built-in estimators by name; estimator plugins add to them or replace one.
@@ -177,7 +177,7 @@ def result_kind(result: Any) -> str:
     """Return the kind of ``result`` among :data:`RESULT_KINDS`."""
     if isinstance(result, StackNLF):
         return "StackNLF"
-    return "NLF" if isinstance(result, NLF) else "profile"
+    return "NLF" if isinstance(result, NLF | PosteriorNLF) else "profile"
 
 
 def run_exporter(name: str, result: Any, path: Path, **meta: Any) -> Path:
@@ -187,6 +187,11 @@ def run_exporter(name: str, result: Any, path: Path, **meta: Any) -> Path:
     if kind not in tuple(exp.kinds):
         msg = (f"{info.label()} takes {', '.join(exp.kinds)}, got a {kind} "
                f"({type(result).__name__})")
+        if kind == "NLF" and "StackNLF" in tuple(exp.kinds):
+            msg += ("; a single-image NLF describes a developed image (demosaiced, "
+                    "tone-mapped), not σ² = a·x + b of the linear raw signal that a camera "
+                    "profile holds: fit one from raw frames ('camnoise stack RAW... --dng', "
+                    "'camnoise profile SESSION') and export that")
         raise PluginError(msg)
     out = _call(info, exp, result, Path(path), **meta)
     return _returned(info, out, Path, "the Path written")  # type: ignore[no-any-return]

@@ -8,7 +8,7 @@ errors scaled up by the reduced χ², linearity from 5 % to 95 % of saturation.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,7 +17,8 @@ import numpy as np
 from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import FrozenResult, StackNLF
 
-__all__ = ["PTCPoints", "PhotonTransferFit", "fit_photon_transfer", "photon_transfer_points"]
+__all__ = ["PTCPoints", "PhotonTransferFit", "colour_of", "fit_colours", "fit_photon_transfer",
+           "photon_transfer_points", "stack_points"]
 
 SATURATION_FRACTION = 0.7  # EMVA 1288: fit below 70 % of the saturation level
 LINEARITY_RANGE = (0.05, 0.95)  # EMVA 1288: linearity from 5 % to 95 % of saturation
@@ -41,6 +42,25 @@ class PTCPoints:
         return PTCPoints(
             *(np.concatenate([getattr(self, n), getattr(other, n)]) for n in _POINT_FIELDS)
         )
+
+    def to_dict(self) -> dict[str, list[float | None]]:
+        """JSON-compatible lists (NaN as None)."""
+        return {n: [None if not np.isfinite(v) else float(v) for v in getattr(self, n)]
+                for n in _POINT_FIELDS}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PTCPoints:
+        """Rebuild from :meth:`to_dict` output."""
+        try:
+            cols = [np.array([np.nan if v is None else v for v in data[n]], np.float64)
+                    for n in _POINT_FIELDS]
+        except (KeyError, TypeError, ValueError):
+            msg = f"photon-transfer points need the lists {_POINT_FIELDS}"
+            raise InvalidInputError(msg) from None
+        if len({c.size for c in cols}) != 1:
+            msg = "photon-transfer point lists differ in length"
+            raise InvalidInputError(msg)
+        return cls(*cols)
 
 
 _POINT_FIELDS = ("x", "var", "dof", "exposure", "stack")
@@ -91,6 +111,57 @@ def photon_transfer_points(
         c: PTCPoints(*(np.concatenate(cols[c][n]).astype(np.float64) for n in _POINT_FIELDS))
         for c in channels
     }
+
+
+def stack_points(stack: StackNLF, *, min_pixels: int = 100) -> dict[str, PTCPoints]:
+    """Photon-transfer points of one stack measurement: channel -> points, levels above black.
+
+    A raw stack's bins (:func:`photon_transfer_points`), or the points an
+    EMVA 1288 session's stack carries (``meta["photon_transfer"]``: its pairs,
+    levels above the dark offset).  What :func:`fit_colours` fits for a profile.
+    """
+    stored = stack.meta.get("photon_transfer") if isinstance(stack, StackNLF) else None
+    if isinstance(stored, Mapping):
+        return {str(c): PTCPoints.from_dict(d) for c, d in stored.items()}
+    if not isinstance(stack, StackNLF):
+        msg = f"expected a StackNLF (from a raw stack or session), got {type(stack).__name__}"
+        raise InvalidInputError(msg)
+    return photon_transfer_points([stack], min_pixels=min_pixels)
+
+
+def colour_of(channel: str) -> str:
+    """Colour of a CFA site name (``G1``, ``G2`` -> ``G``); other names unchanged."""
+    n = channel.strip()
+    if n[:1].upper() in ("R", "G", "B") and (len(n) == 1 or n[1:].lstrip("_").isalnum()):
+        return n[:1].upper()
+    return n
+
+
+def fit_colours(points: Mapping[str, PTCPoints], *, iso: float | None = None
+                ) -> dict[str, PhotonTransferFit]:
+    """Fit σ² = a·x + b per colour: the one fit of every camnoise noise profile.
+
+    The CFA sites of one colour are pooled (``G1`` and ``G2`` -> ``G``), as DNG
+    and darktable expect; each colour is fitted by :func:`fit_photon_transfer`.
+
+    Parameters
+    ----------
+    points : mapping of str to PTCPoints
+        Channel (CFA site, colour or ``Y``) -> its points, levels above black in
+        units of ``white − black``.
+    iso : float, optional
+        Recorded in the fits.
+
+    Returns
+    -------
+    dict of str to PhotonTransferFit
+        Colour -> fit, in the order the colours first appear.
+    """
+    by_colour: dict[str, PTCPoints] = {}
+    for c, p in points.items():
+        col = colour_of(c)
+        by_colour[col] = by_colour[col].concat(p) if col in by_colour else p
+    return {c: fit_photon_transfer(p, plane=c, iso=iso) for c, p in by_colour.items()}
 
 
 def _merge_bins(

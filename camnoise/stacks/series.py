@@ -17,19 +17,12 @@ from camnoise.stacks.options import StackOptions
 from camnoise.stacks.ptc import (
     PhotonTransferFit,
     PTCPoints,
+    fit_colours,
     fit_photon_transfer,
     photon_transfer_points,
 )
 
-__all__ = ["SeriesResult", "SeriesStack", "colour_of", "measure_series"]
-
-
-def colour_of(channel: str) -> str:
-    """Colour of a CFA site name (``G1``, ``G2`` -> ``G``); other names unchanged."""
-    n = channel.strip()
-    if n[:1].upper() in ("R", "G", "B") and (len(n) == 1 or n[1:].lstrip("_").isalnum()):
-        return n[:1].upper()
-    return n
+__all__ = ["SeriesResult", "SeriesStack", "measure_series"]
 
 
 @dataclass(frozen=True)
@@ -133,13 +126,7 @@ def measure_series(
         points[iso] = pts
         try:
             planes[iso] = {c: fit_photon_transfer(p, plane=c, iso=iso) for c, p in pts.items()}
-            by_colour: dict[str, PTCPoints] = {}
-            for c, p in pts.items():
-                col = colour_of(c)
-                by_colour[col] = by_colour[col].concat(p) if col in by_colour else p
-            colours[iso] = {
-                c: fit_photon_transfer(p, plane=c, iso=iso) for c, p in by_colour.items()
-            }
+            colours[iso] = fit_colours(pts, iso=iso)
         except EstimationError as exc:
             msg = f"ISO {iso:g}: {exc}"
             raise EstimationError(msg) from None

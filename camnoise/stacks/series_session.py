@@ -16,7 +16,7 @@ from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 from camnoise.stacks.emva import measure_emva
 from camnoise.stacks.options import StackOptions
-from camnoise.stacks.ptc import fit_photon_transfer
+from camnoise.stacks.ptc import fit_colours
 from camnoise.stacks.series import SeriesResult, SeriesStack, measure_series
 from camnoise.stacks.session import load_session, measure_options, read_session_toml
 from camnoise.stacks.session_frames import SessionFrames, glob_frames, read_frame
@@ -145,7 +145,7 @@ def _emva_series(ss: SeriesSession, emva: Path) -> SeriesResult:
     res = measure_emva(emva, spatial=False)
     iso = ss.iso if ss.iso is not None else 100.0
     pts = res.photon_transfer_points()
-    fit = fit_photon_transfer(pts, plane="Y", iso=iso)
+    fit = fit_colours({"Y": pts}, iso=iso)["Y"]
     note = (
         f"EMVA 1288 pairs: levels above the dark offset {res.dark_offset:.2f} DN, normalized "
         f"to {res.full_scale - res.dark_offset:.2f} DN; sigma_y.dark {res.sigma_y_dark:.4g} DN"

@@ -336,7 +336,9 @@ def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
                                "and bright pairs up to saturation)",
                      "steps_per_bin": steps.tolist()},
         meta={"camera": session.camera, "session": session.name, "bits": res.bits,
-              "descriptor": _rel(Path(res.meta["descriptor"]), session.path)},
+              "descriptor": _rel(Path(res.meta["descriptor"]), session.path),
+              # the pairs above the dark offset: what a noise profile fits (stack_points)
+              "photon_transfer": {"Y": res.photon_transfer_points().to_dict()}},
     )
 
 

@@ -185,40 +185,58 @@ def test_stack_from_frames_matches_the_truth(simulated, capsys, tmp_path):
 
 
 @pytest.mark.slow
-def test_stack_on_shared_emva_session_and_profile_exports(capsys, tmp_path, shared_data):
+def test_stack_dng_and_profile_write_one_profile(capsys, tmp_path, shared_data):
+    # One fit and one code path for `stack --dng/--darktable` and `profile`,
+    # the offset fitted at black (the dark offset), not at raw code 0.
     session = REPO / "calib_sessions" / "emva1288_ccd"
     if not (session / "session.toml").exists():
         pytest.skip("calib_sessions/emva1288_ccd not in this checkout")
-    code, out, err = run(capsys, "stack", str(session), "--out", str(tmp_path), "--dng",
+    code, out, err = run(capsys, "stack", str(session), "--out", str(tmp_path / "s"), "--dng",
                          "--darktable", "--maker", "Basler", "--model", "CCD", "--iso", "100")
     assert code == 0, err
-    assert "DNG NoiseProfile" in out
     assert "EMVA 1288 photon transfer" in out
-    prof = json.loads((tmp_path / "emva1288_ccd.dng_noiseprofile.json").read_text())
-    S, O = prof["values"]
-    # README photon transfer: var ≈ 0.277·mean + 6.2 DN² (12-bit), dark var ≈ 9.5 DN²
-    assert S == pytest.approx(0.277 / 4095, rel=0.03)
-    assert 5.0 / 4095**2 < O < 10.0 / 4095**2
-    assert prof["fits"][0]["rel_residual_rms"] < 0.02
-    dt = json.loads((tmp_path / "noiseprofiles.json").read_text())
-    assert dt["version"] == 0
-    entry = dt["noiseprofiles"][0]["models"][0]["profiles"][0]
-    assert entry["a"] == [S] * 3
-    assert entry["iso"] == 100
+    code, _, err = run(capsys, "profile", str(session), "--out", str(tmp_path / "p"),
+                       "--maker", "Basler", "--model", "CCD")
+    assert code == 0, err
+
+    def darktable(path):
+        (maker,) = json.loads(path.read_text())["noiseprofiles"]
+        (entry,) = maker["models"][0]["profiles"]
+        assert entry["iso"] == 100
+        return entry["a"][0], entry["b"][0]
+
+    S, O = darktable(tmp_path / "s" / "noiseprofiles.json")
+    S_p, O_p = darktable(tmp_path / "p" / "noiseprofiles.json")
+    assert S == pytest.approx(S_p, rel=1e-9)
+    assert O == pytest.approx(O_p, rel=1e-9)
+    # σ at black, in DN of the 4095 − 14.78 DN above the dark offset, is the measured dark noise
+    emva = json.loads((tmp_path / "s" / "emva1288_ccd.stack.json").read_text())["emva"]
+    black = float(np.mean(emva["dark_mean"]))
+    assert np.sqrt(O) * (4095 - black) == pytest.approx(emva["sigma_y_dark"], rel=0.02)
+    assert S * (4095 - black) == pytest.approx(emva["K"], rel=0.02)
+    for dng in (tmp_path / "s" / "emva1288_ccd.dng_noiseprofile.json",
+                tmp_path / "p" / "dng_noiseprofile.json"):
+        (entry,) = json.loads(dng.read_text())["profiles"]
+        assert entry["values"] == [S, O]
     assert not (session / "results" / ".nlf.json.tmp").exists()
 
 
-def test_profile_fit_failure_is_exit_1(simulated, capsys, tmp_path):
-    frames = sorted(str(p) for p in simulated.glob("scene.noisy.*.png"))
-    code, _out, err = run(capsys, "stack", *frames, "--out", str(tmp_path), "--dng",
-                         "--min-count", "100000")
+def test_profile_fit_failure_is_exit_1(capsys, tmp_path):
+    flat = np.full((32, 32), 1000, np.uint16)
+    frames = []
+    for k in range(3):
+        p = tmp_path / f"flat{k}.png"
+        noisy = flat + np.random.default_rng(k).integers(0, 20, flat.shape).astype(np.uint16)
+        p.write_bytes(report.encode_png(noisy / 65535.0, bits=16))
+        frames.append(str(p))
+    code, _out, err = run(capsys, "stack", *frames, "--out", str(tmp_path / "o"), "--dng")
     assert code == 1
     lines = err.strip().splitlines()
     assert len(lines) == 2
     assert lines[0].startswith("camnoise: warning: ")
     assert "not declared raw" in lines[0]
     assert lines[1].startswith("camnoise: error: ")
-    assert "usable bins" in lines[1]
+    assert "photon-transfer points" in lines[1]
 
 
 # --------------------------------------------------------------------------- apply / report

@@ -313,8 +313,7 @@ def test_report_renders_every_json_camnoise_writes(sim, docs, capsys, tmp_path,
                out)[0] == 0
     assert run(capsys, "posterior", frame, "--out", out, "--keep-draws")[0] == 0
     assert run(capsys, "demo", "--out", out)[0] == 0
-    assert run(capsys, "stack", *docs["frames"], "--dng", "--out", out, "--min-count", "10",
-               "--max-intensity", "0.99")[0] == 0
+    assert run(capsys, "stack", *docs["frames"], "--dng", "--out", out)[0] == 0
     files = sorted(out.glob("*.json"))
     files.append(docs["truth"])
     kinds = {json.loads(p.read_text()).get("kind", "export") for p in files}

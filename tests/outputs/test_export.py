@@ -1,42 +1,42 @@
+"""darktable and DNG documents, and the one profile fit every command uses."""
+
 import json
 
 import numpy as np
 import pytest
 
 from camnoise.errors import EstimationError, InvalidInputError
-from camnoise.nlf import N_BINS, StackNLF, bin_centers
+from camnoise.io import Frame
 from camnoise.outputs import export
+from camnoise.outputs.profile import camera_profile, stack_profile
+from camnoise.stacks.measure import measure_stack_nlf
+from camnoise.stacks.options import StackOptions
+from camnoise.stacks.ptc import fit_colours, photon_transfer_points, stack_points
 
-N_FRAMES = 16
-COUNT = 4000
+BLACK, WHITE = 512, 16383
+PLANES = ("R", "G1", "G2", "B")
 
 
-def _stack(params, names, *, rng, lo=8, hi=240, saturate_from=None, n_frames=N_FRAMES):
-    """Stack with σ̂² drawn from the pooled-variance sampling law around S x + O."""
-    x = bin_centers()
-    C = len(names)
-    sigma = np.full((C, N_BINS), np.nan)
-    count = np.zeros((C, N_BINS), np.int64)
-    valid = np.zeros((C, N_BINS), bool)
-    nu = COUNT * (n_frames - 1)
-    for c, (S, O) in enumerate(params):
-        v = S * x + O
-        if saturate_from is not None:  # variance collapses towards clipping
-            v = np.where(x > saturate_from, v * np.exp(-(x - saturate_from) * 40), v)
-        vhat = v * rng.chisquare(nu, N_BINS) / nu
-        sigma[c, lo:hi] = np.sqrt(vhat[lo:hi])
-        count[c, lo:hi] = COUNT
-        valid[c, lo:hi] = True
-    return StackNLF(
-        x,
-        sigma,
-        sigma * 0.95,
-        sigma * 1.05,
-        count,
-        valid,
-        channels=tuple(names),
-        n_frames=n_frames,
-    )
+def _ramp_stack(gain, read_noise, *, rng, n_frames=8, shape=(64, 256), top=0.8,
+                channels=PLANES):
+    """A raw stack of a horizontal ramp (4 CFA planes, black 512): σ² = a·x + b above black."""
+    g = np.random.default_rng(rng)
+    fs = WHITE - BLACK
+    level = np.linspace(0.005, top, shape[1])[None, :, None] * fs  # DN above black
+    K = np.asarray(gain, np.float64)[: len(channels)]
+    rn = np.asarray(read_noise, np.float64)[: len(channels)]
+    frames = []
+    for _ in range(n_frames):
+        x = BLACK + level + g.standard_normal((*shape, len(channels))) * np.sqrt(
+            K * level + rn**2)
+        data = np.clip(np.rint(x), 0, WHITE).astype(np.uint16)
+        meta = {"channels": channels, "clip_low": 0, "clip_high": WHITE,
+                "black_level": BLACK, "white_level": WHITE}
+        frames.append(Frame(data, float(BLACK), 1.0 / fs, meta))
+    st = measure_stack_nlf(frames, StackOptions(drift="none"))
+    a = K / fs
+    b = (rn**2 + 1 / 12) / fs**2
+    return st, a, b
 
 
 def _darktable_verify(doc):
@@ -54,122 +54,105 @@ def _darktable_verify(doc):
                 assert all(isinstance(v, float) for v in p["a"] + p["b"])
 
 
-def test_fit_recovers_known_line_with_honest_errors(rng):
-    S, O = 6.8e-5, 3.7e-7  # the EMVA CCD's photon transfer in normalized units
-    st = _stack([(S, O)], ["Y"], rng=rng)
-    f = export.fit_variance_line(st)
-    assert abs(f.slope - S) < 4 * f.slope_se
-    assert abs(f.offset - O) < 4 * f.offset_se
-    assert f.slope_se / S < 0.01
-    # sampling law: residual ≈ sqrt(2/ν) and χ²_red ≈ 1
-    assert f.rel_residual_rms == pytest.approx(np.sqrt(2 / (COUNT * (N_FRAMES - 1))), rel=0.25)
-    assert f.chi2_reduced == pytest.approx(1.0, abs=0.35)
-    assert f.intensity_range[1] <= 0.9
-
-
-def test_fit_rejects_saturated_and_sparse_bins(rng):
-    S, O = 2e-4, 1e-6
-    st = _stack([(S, O)], ["Y"], rng=rng, saturate_from=0.7)
-    f = export.fit_variance_line(st, max_intensity=1.0)
-    assert f.rejected_bins > 10
-    assert f.intensity_range[1] < 0.72
-    assert abs(f.slope - S) / S < 0.02
-    # defective bins (e.g. a hot region) are rejected as outliers
-    sig = np.array(st.sigma)
-    sig[0, 100:106] *= 2.0
-    bad = StackNLF(
-        st.intensity, sig, sig, sig, st.count, st.valid, channels=st.channels, n_frames=st.n_frames
-    )
-    g = export.fit_variance_line(bad)
-    assert g.rejected_bins >= 6
-    assert abs(g.slope - S) / S < 0.02
-    naive = export.fit_variance_line(bad, clip=np.inf)
-    assert naive.rel_residual_rms > 5 * g.rel_residual_rms
-    # sparse bins are not used
-    with pytest.raises(EstimationError, match="usable bins"):
-        export.fit_variance_line(st, min_count=COUNT + 1)
-
-
-def test_dng_profile_pools_cfa_greens_and_orders_planes(rng):
-    params = {"R": (1e-4, 2e-6), "G1": (5e-5, 1e-6), "G2": (5e-5, 1e-6), "B": (8e-5, 1.5e-6)}
-    names = ["R", "G1", "G2", "B"]
-    st = _stack([params[n] for n in names], names, rng=rng)
-    prof = export.dng_noise_profile(st)
-    assert [p.plane for p in prof.planes] == ["R", "G", "B"]
-    assert prof.planes[1].channels == ("G1", "G2")
-    assert prof.planes[1].n_bins > prof.planes[0].n_bins  # both green sites pooled
-    vals = prof.tag_values()
+def test_a_raw_stack_profile_recovers_a_and_b_above_black():
+    # Item 1: the offset is the variance at black (raw code 512 here), not at raw code 0.
+    st, a, b = _ramp_stack((0.5, 0.45, 0.45, 0.6), (6.0, 5.0, 5.0, 7.0), rng=3)
+    prof = stack_profile(st, iso=200, maker="Acme", model="X1")
+    fits = prof.fits[200.0]
+    assert list(fits) == ["R", "G", "B"]
+    for f, ai, bi in zip(fits.values(), a[[0, 1, 3]], b[[0, 1, 3]], strict=True):
+        assert abs(f.a - ai) < 4 * f.a_se + 0.01 * ai, (f.plane, f.a, ai)
+        assert abs(f.b - bi) < 4 * f.b_se + 0.05 * bi, (f.plane, f.b, bi)
+    # the same fit as a series' (photon_transfer_points + fit_colours), number for number
+    again = fit_colours(photon_transfer_points([st]), iso=200.0)
+    assert [(f.a, f.b) for f in again.values()] == [(f.a, f.b) for f in fits.values()]
+    # both greens pooled into G
+    assert fits["G"].n_points > fits["R"].n_points
+    vals = prof.dng[200.0].tag_values()
     assert len(vals) == 6
-    np.testing.assert_allclose(vals[0::2], [1e-4, 5e-5, 8e-5], rtol=0.02)
-    np.testing.assert_allclose(vals[1::2], [2e-6, 1e-6, 1.5e-6], rtol=0.25)
-    assert len(prof.exiftool_argument().split()) == 6
-    d = json.loads(json.dumps(prof.to_dict()))
-    assert d["tag_id"] == 51041
-    assert d["values"] == list(vals)
+    assert vals == (fits["R"].a, fits["R"].b, fits["G"].a, fits["G"].b, fits["B"].a,
+                    fits["B"].b)
 
 
-def test_dng_offset_never_negative(rng):
-    st = _stack([(1e-4, -2e-6)], ["Y"], rng=rng)
-    prof = export.dng_noise_profile(st)
-    assert prof.planes[0].offset == 0.0
-    assert prof.planes[0].offset_clamped
-    free = export.fit_variance_line(st)  # darktable keeps the signed value
-    assert free.offset < 0
+def test_stack_points_round_trip_through_the_stack_json():
+    st, _a, _b = _ramp_stack((0.5,), (6.0,), rng=4, channels=("Y",))
+    pts = stack_points(st)["Y"]
+    from camnoise.nlf import StackNLF
+
+    back = StackNLF.from_dict(json.loads(json.dumps(st.to_dict())))
+    np.testing.assert_array_equal(stack_points(back)["Y"].x, pts.x)
 
 
-def test_darktable_document_structure(tmp_path, rng):
-    st = _stack([(1e-4, 2e-6), (5e-5, 1e-6), (8e-5, 1.5e-6)], ["R", "G", "B"], rng=rng)
-    p800 = export.darktable_profile(
-        st, maker="Canon", model="EOS 5D", iso=800, comment="camnoise test"
-    )
-    p100 = export.darktable_profile(st, maker="Canon", model="EOS 5D", iso=100)
-    other = export.darktable_profile(st, maker="Nikon", model="D7000", iso=200, name="custom")
-    doc = export.darktable_document([p800, p100, other])
+def test_dng_document_per_iso_and_offset_never_negative():
+    st, _a, _b = _ramp_stack((0.5, 0.5, 0.5, 0.5), (0.3, 0.3, 0.3, 0.3), rng=5)
+    fits = fit_colours(stack_points(st), iso=100.0)
+    neg = {k: type(f)(**{**f.__dict__, "b": -abs(f.b)}) for k, f in fits.items()}
+    prof = camera_profile({100.0: fits, 800.0: neg}, maker="Acme", model="X1")
+    doc = json.loads(json.dumps(prof.dng_document()))
+    assert doc["tag_id"] == 51041
+    assert doc["camera"] == {"maker": "Acme", "model": "X1"}
+    assert [p["iso"] for p in doc["profiles"]] == [100, 800]
+    assert doc["profiles"][0]["planes"] == ["R", "G", "B"]
+    assert doc["profiles"][0]["values"] == list(prof.dng[100.0].tag_values())
+    assert doc["profiles"][1]["values"][1::2] == [0.0, 0.0, 0.0]  # DNG: O clamped at 0
+    assert all(p.offset_clamped for p in prof.dng[800.0].planes)
+    assert prof.darktable[1].entry()["b"][0] < 0  # darktable keeps the signed value
+    # without a camera only the DNG profile exists
+    anon = camera_profile({None: fits})
+    assert anon.darktable == ()
+    assert anon.dng_document()["profiles"][0]["iso"] is None
+    with pytest.raises(InvalidInputError, match="maker and model"):
+        anon.darktable_document()
+
+
+def test_darktable_document_structure(tmp_path):
+    st, _a, _b = _ramp_stack((0.5, 0.45, 0.45, 0.6), (6.0, 5.0, 5.0, 7.0), rng=6)
+    p = stack_profile(st, iso=800, maker="Canon", model="EOS 5D", comment="camnoise test")
+    p100 = stack_profile(st, iso=100, maker="Canon", model="EOS 5D")
+    other = stack_profile(st, iso=200, maker="Nikon", model="D7000")
+    doc = export.darktable_document([*p.darktable, *p100.darktable, *other.darktable])
     _darktable_verify(doc)
     assert [m["maker"] for m in doc["noiseprofiles"]] == ["Canon", "Nikon"]
     canon = doc["noiseprofiles"][0]["models"][0]
     assert canon["model"] == "EOS 5D"
     assert canon["comment"] == "camnoise test"
-    assert [p["iso"] for p in canon["profiles"]] == [100, 800]
+    assert [q["iso"] for q in canon["profiles"]] == [100, 800]
     assert canon["profiles"][1]["name"] == "EOS 5D iso 800"
-    np.testing.assert_allclose(canon["profiles"][1]["a"], [1e-4, 5e-5, 8e-5], rtol=0.02)
-    assert doc["noiseprofiles"][1]["models"][0]["profiles"][0]["name"] == "custom"
-    out = export.write_darktable(tmp_path / "noiseprofiles.json", [p800])
+    out = export.write_darktable(tmp_path / "noiseprofiles.json", p.darktable)
     _darktable_verify(json.loads(out.read_text()))
 
 
-def test_darktable_mono_and_bad_input(rng):
-    st = _stack([(1e-4, 2e-6)], ["Y"], rng=rng)
-    p = export.darktable_profile(st, maker="Basler", model="acA", iso=100)
-    assert p.entry()["a"][0] == p.entry()["a"][1] == p.entry()["a"][2]
-    assert "monochrome" in p.notes[0]
-    with pytest.raises(InvalidInputError, match="maker and model"):
-        export.darktable_profile(st, maker="", model="x", iso=100)
-    with pytest.raises(InvalidInputError, match="iso must be a positive"):
-        export.darktable_profile(st, maker="a", model="x", iso=-3)
-    two = _stack([(1e-4, 2e-6), (1e-4, 2e-6)], ["X1", "X2"], rng=rng)
-    with pytest.raises(InvalidInputError, match="need R, G and B"):
-        export.darktable_profile(two, maker="a", model="b", iso=100)
+def test_mono_profile_and_bad_input():
+    st, _a, _b = _ramp_stack((0.5,), (6.0,), rng=7, channels=("Y",))
+    p = stack_profile(st, iso=100, maker="Basler", model="acA")
+    e = p.darktable[0].entry()
+    assert e["a"][0] == e["a"][1] == e["a"][2]
+    assert "monochrome" in p.darktable[0].notes[0]
+    assert len(p.dng[100.0].tag_values()) == 2
     with pytest.raises(InvalidInputError, match="expected a StackNLF"):
-        export.fit_variance_line(object())
-    with pytest.raises(InvalidInputError, match="unknown channel"):
-        export.fit_variance_line(st, ["Q"])
+        stack_points(object())
+    two, _a, _b = _ramp_stack((0.5, 0.5), (6.0, 6.0), rng=8, channels=("X1", "X2"))
+    with pytest.raises(InvalidInputError, match="expected R, G, B or one channel"):
+        stack_profile(two, iso=100, maker="a", model="b")
+    flat, _a, _b = _ramp_stack((0.5,), (6.0,), rng=9, channels=("Y",), shape=(32, 4),
+                               top=0.006)
+    with pytest.raises(EstimationError, match="need at least 3"):
+        stack_profile(flat, iso=100)
 
 
 @pytest.mark.skipif(
     __import__("shutil").which("darktable-cli") is None,
     reason="darktable-cli not installed (Debian package 'darktable'); .ci/run installs it",
 )
-def test_darktable_accepts_what_write_darktable_writes(tmp_path, rng):
+def test_darktable_accepts_what_write_darktable_writes(tmp_path):
     from camnoise.outputs.consumers import darktable_verify
 
     # RGB profiles at two ISOs of one model, and a monochrome one (a fit repeated for R, G, B)
-    st = _stack([(1e-4, 2e-6), (5e-5, 1e-6), (8e-5, 1.5e-6)], ["R", "G", "B"], rng=rng)
-    mono = _stack([(1e-4, 2e-6)], ["Y"], rng=rng)
-    profiles = [
-        export.darktable_profile(st, maker="Canon", model="EOS 5D", iso=iso) for iso in (100, 800)
-    ]
-    profiles.append(export.darktable_profile(mono, maker="Basler", model="acA", iso=100))
+    st, _a, _b = _ramp_stack((0.5, 0.45, 0.45, 0.6), (6.0, 5.0, 5.0, 7.0), rng=10)
+    mono, _a, _b = _ramp_stack((0.5,), (6.0,), rng=11, channels=("Y",))
+    profiles = [*stack_profile(st, iso=100, maker="Canon", model="EOS 5D").darktable,
+                *stack_profile(st, iso=800, maker="Canon", model="EOS 5D").darktable,
+                *stack_profile(mono, iso=100, maker="Basler", model="acA").darktable]
     verdict = darktable_verify(export.write_darktable(tmp_path / "noiseprofiles.json", profiles))
     assert verdict.ok, verdict.log
     assert verdict.n_profiles == 3

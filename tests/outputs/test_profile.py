@@ -82,7 +82,8 @@ def test_one_darktable_entry_for_all_isos(series, tmp_path):
     written = write_camera_profile(prof, tmp_path)
     assert json.loads(written[0].read_text()) == doc
     dng_doc = json.loads(written[1].read_text())
-    assert dng_doc["400"]["values"] == list(prof.dng[400.0].tag_values())
+    (entry,) = [e for e in dng_doc["profiles"] if e["iso"] == 400]
+    assert entry["values"] == list(prof.dng[400.0].tag_values())
 
 
 def test_dng_offset_clamped_darktable_keeps_sign():
@@ -97,7 +98,7 @@ def test_dng_offset_clamped_darktable_keeps_sign():
     assert mono.darktable[0].entry()["a"] == [2e-5] * 3
     assert len(mono.dng[100.0].tag_values()) == 2
     with pytest.raises(InvalidInputError, match="maker and model"):
-        camera_profile(fits, maker="", model="X")
+        camera_profile(fits, maker="", model="X").darktable_document()
 
 
 @needs_darktable

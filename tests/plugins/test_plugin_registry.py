@@ -335,11 +335,11 @@ def _stack(seed=0):
     valid = np.zeros(sig.shape, bool)
     valid[:, 8:240] = True
     return StackNLF(x, sig, 0.95 * sig, 1.05 * sig, count, valid, channels=("R", "G", "B"),
-                    n_frames=16)
+                    n_frames=16, meta={"bin_mean": np.tile(x, (3, 1)).tolist()})
 
 
-def test_export_format_darktable_and_dng_equal_the_export_module(tmp_path):
-    from camnoise.outputs import export, report
+def test_export_format_darktable_and_dng_equal_the_profile_module(tmp_path):
+    from camnoise.outputs import profile, report
 
     st = _stack()
     src = tmp_path / "cam.stack.json"
@@ -348,15 +348,17 @@ def test_export_format_darktable_and_dng_equal_the_export_module(tmp_path):
     rc, _, err = run_cli("export", str(src), "--format", "darktable", "--maker", "Acme",
                          "--model", "X1", "--iso", "400", "-o", str(tmp_path / "dt.json"))
     assert rc == 0, err
-    ref = export.write_darktable(tmp_path / "ref.json", [export.darktable_profile(
-        st, maker="Acme", model="X1", iso=400.0)])
-    assert json.loads((tmp_path / "dt.json").read_text()) == json.loads(ref.read_text())
+    ref = profile.stack_profile(st, maker="Acme", model="X1", iso=400.0)
+    assert json.loads((tmp_path / "dt.json").read_text()) == json.loads(
+        json.dumps(ref.darktable_document()))
     rc, _, err = run_cli("export", str(src), "--format", "dng")
     assert rc == 0, err
     got = json.loads((tmp_path / "cam.stack.dng.json").read_text())
-    assert got["values"] == pytest.approx(export.dng_noise_profile(st).tag_values(), abs=0)
+    assert got["profiles"][0]["values"] == pytest.approx(
+        profile.stack_profile(st).dng[None].tag_values(), abs=0)
     # A stack's darktable export needs the camera; the input is never overwritten.
-    rc, _, err = run_cli("export", str(src), "--format", "darktable", "-o", str(src))
+    rc, _, err = run_cli("export", str(src), "--format", "darktable", "-o",
+                         str(tmp_path / "x.json"))
     assert rc == 1
     assert "needs maker, model, iso" in err
     rc, _, err = run_cli("export", str(src), "--format", "dng", "-o", str(src))
