@@ -25,7 +25,8 @@ __all__ = ["CHECKPOINT_VERSION", "CheckpointProgress", "StackState", "read_progr
 CHECKPOINT_VERSION = 1
 # StackState fields saved as they are in the JSON header, and as optional arrays.
 _PLAIN = ("margin", "ref_level", "dtype", "pass_no", "n_done", "float_from", "corr_n", "idents",
-          "ratios", "ratio_se", "corrected", "shifts", "rejected", "considered", "exposure")
+          "ratios", "ratio_se", "corrected", "shifts", "rejected", "considered", "exposure",
+          "fingerprints")
 _ARRAYS = ("ref_patch", "pass1_mean", "pass1_sigma", "pmin", "pmax", "ref_sub")
 
 
@@ -49,6 +50,7 @@ class StackState:
     pass_no: int = 1
     n_done: int = 0
     idents: list[str] = field(default_factory=list)
+    fingerprints: list[str] = field(default_factory=list)  # of the pixels of each frame
     ratios: list[float] = field(default_factory=list)
     ratio_se: list[float] = field(default_factory=list)
     corrected: list[int] = field(default_factory=list)
@@ -95,7 +97,9 @@ class StackState:
             )
             raise InvalidInputError(msg)
         count: Any = arr["count"] if info["per_pixel"] else int(arr["count"])
-        kw: dict[str, Any] = {k: info.get(k) if k == "float_from" else info[k] for k in _PLAIN}
+        kw: dict[str, Any] = {k: info.get(k) if k == "float_from" else info[k] for k in _PLAIN
+                              if k != "fingerprints"}
+        kw["fingerprints"] = list(info.get("fingerprints", []))
         kw.update({k: arr.get(k) for k in _ARRAYS})
         return cls(
             shape=tuple(info["shape"]), offset=arr["offset"], scale=arr["scale"],

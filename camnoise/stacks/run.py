@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
@@ -27,7 +28,22 @@ from camnoise.stacks.corrections import (
 from camnoise.stacks.frames import StackItem
 from camnoise.stacks.options import StackOptions
 
-__all__ = ["StackRun"]
+__all__ = ["StackRun", "fingerprint"]
+
+
+def fingerprint(data: np.ndarray) -> str | None:
+    """Digest a frame's pixels: equal for equal frames, different for two exposures.
+
+    Every 61st sample (the noise of two exposures differs in nearly all of them); None
+    for a frame those samples show constant (e.g. saturated), whose copies are no sign
+    of a file given twice.
+    """
+    sample = np.ascontiguousarray(data).reshape(-1)[::61]
+    if sample.size == 0 or sample.min() == sample.max():
+        return None
+    h = hashlib.blake2b(sample.tobytes(), digest_size=16)
+    h.update(str((data.shape, data.dtype)).encode())
+    return h.hexdigest()
 
 
 class StackRun:
@@ -100,6 +116,21 @@ class StackRun:
                 problems
             )
             raise StackMismatchError(msg)
+        if st.pass_no == 1:
+            self._check_new(item, k)
+
+    def _check_new(self, item: StackItem, k: int) -> None:
+        """Refuse a frame whose pixels equal an earlier frame's (a file given twice)."""
+        st = self.state
+        print_ = fingerprint(item.data)
+        if print_ is not None and print_ in st.fingerprints:
+            j = st.fingerprints.index(print_)
+            same = "is the same file as" if item.ident == st.idents[j] else "has the pixels of"
+            msg = (f"frame {k} ({item.ident}) {same} frame {j} ({st.idents[j]}): a stack "
+                   "measures noise from repeated exposures, and a frame given twice has none "
+                   "between its copies (σ would read low); remove the duplicate")
+            raise StackMismatchError(msg)
+        st.fingerprints.append(print_ or "")
 
     # ------------------------------------------------------------------ one frame
     def add_frame(self, item: StackItem, k: int) -> None:

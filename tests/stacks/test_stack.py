@@ -410,13 +410,25 @@ def test_read_error_in_prefetch_thread_reaches_the_caller(tmp_path):
 
 
 # --------------------------------------------------------------------------- options
-def test_the_same_frame_twice_warns():
-    # σ = 0 in every bin means identical frames: the same file given twice.
+def test_the_same_frame_twice_is_an_error_naming_both(tmp_path):
+    # Identical pixels twice (a file given twice, or its copy) would read σ low or zero.
+    from camnoise.outputs import report
+
     rng = np.random.default_rng(17)
     a = ramp(32, 256) + rng.normal(0, 0.01, (32, 256))
+    b = ramp(32, 256) + rng.normal(0, 0.01, (32, 256))
+    with pytest.raises(StackMismatchError, match=r"frame 2 \(#2\) has the pixels of frame 0"):
+        measure_stack_nlf([a, b, a.copy()], StackOptions(drift="none", min_pixels_per_bin=10))
+    p, q = tmp_path / "a.png", tmp_path / "b.png"
+    p.write_bytes(report.encode_png(np.clip(a, 0, 1), bits=16))
+    q.write_bytes(report.encode_png(np.clip(b, 0, 1), bits=16))
+    with pytest.raises(StackMismatchError, match=r"a\.png\) is the same file as frame 0"):
+        measure_stack_nlf([p, q, p])
+    # constant (e.g. saturated) frames repeat without being duplicates
+    flat = np.full((32, 32), 0.5)
     with pytest.warns(CamnoiseWarning, match="identical"):
-        res = measure_stack_nlf([a, a.copy()], StackOptions(drift="none", min_pixels_per_bin=10))
-    assert np.all(res.sigma[res.valid] == 0)
+        res = measure_stack_nlf([flat, flat.copy()], StackOptions(drift="none"))
+    assert res.n_frames == 2
 
 
 def test_options_are_validated_once_with_clear_errors():
