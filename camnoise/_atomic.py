@@ -10,17 +10,19 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import stat
 import tempfile
-from collections.abc import Iterable, Iterator
+import threading
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from camnoise._typing import PathLike
 from camnoise.errors import InvalidInputError
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_json", "atomic_write_text",
-           "check_output_path", "same_file"]
+__all__ = ["atomic_path", "atomic_write_all", "atomic_write_bytes", "atomic_write_json",
+           "atomic_write_text", "check_output_path", "same_file"]
 
 
 def same_file(a: PathLike, b: PathLike) -> bool:
@@ -99,3 +101,35 @@ def atomic_write_json(path: PathLike, obj: Any, **kwargs: Any) -> Path:
     """Write ``obj`` as indented JSON (no NaN allowed) atomically."""
     text = json.dumps(obj, indent=2, allow_nan=False, sort_keys=False) + "\n"
     return atomic_write_text(path, text, **kwargs)
+
+
+def atomic_write_all(files: Mapping[Path, bytes], *, protect: Iterable[PathLike] = ()
+                     ) -> list[Path]:
+    """Write several files so that they appear together or not at all; their paths.
+
+    Every file is written to its temporary first; the renames follow with Ctrl-C
+    held back (in the main thread), so an interrupted run leaves none of them.
+    """
+    guard = tuple(protect)
+    with contextlib.ExitStack() as stack:
+        for path, data in files.items():
+            stack.enter_context(atomic_path(path, protect=guard)).write_bytes(data)
+        with _sigint_held():
+            stack.close()  # the renames
+    return [Path(p) for p in files]
+
+
+@contextlib.contextmanager
+def _sigint_held() -> Iterator[None]:
+    """Within the block, a SIGINT is remembered and raised as KeyboardInterrupt after it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from camnoise._atomic import atomic_write_bytes, check_output_path
+from camnoise._atomic import atomic_write_all, check_output_path
 from camnoise.errors import CamnoiseError, InvalidInputError
 from camnoise.nlf import jsonable
 
@@ -56,6 +56,11 @@ class Context:
         self.protect: list[Path] = []
         self.written: list[Path] = []
         self.notes: list[str] = []
+
+    @property
+    def no_write(self) -> bool:
+        """``--no-write``: the command prints its result and writes no file."""
+        return bool(getattr(self.args, "no_write", False))
 
     def out(self, text: str = "") -> None:
         self.stdout.write(text + "\n")
@@ -94,6 +99,8 @@ class Context:
     def out_dir(self) -> Path:
         """Return the ``--out`` directory (default ``./camnoise-out``), checked to be writable."""
         d = Path(self.args.out or DEFAULT_OUT)
+        if self.no_write:
+            return d
         if d.exists() and not d.is_dir():
             msg = f"--out {d} exists and is not a directory; give a directory"
             raise InvalidInputError(msg)
@@ -106,6 +113,8 @@ class Context:
         Not an input, not a directory, in a directory that can be created and written.
         """
         planned = [Path(p) for p in paths]
+        if self.no_write:
+            return
         for p in planned:
             check_output_path(p, self.protect)
         for parent in dict.fromkeys(p.parent for p in planned):
@@ -119,7 +128,8 @@ class Context:
     def emit(self, output: Output) -> int:
         """Write the output's files, print its result and list the files written; its status."""
         protect = tuple(self.protect)
-        for path, content in output.files.items():
+        staged: dict[Path, bytes] = {}  # written together after the writers (all or none)
+        for path, content in ({} if self.no_write else output.files).items():
             if callable(content):
                 done = content(path, protect)
                 self.written += done if isinstance(done, list) else [Path(done)]
@@ -128,7 +138,8 @@ class Context:
                 content = json.dumps(jsonable(content), indent=2, allow_nan=False) + "\n"
             if isinstance(content, str):
                 content = content.encode("utf-8")
-            self.written.append(atomic_write_bytes(path, content, protect=protect))
+            staged[Path(path)] = content
+        self.written += atomic_write_all(staged, protect=protect)
         if self.args.json:
             self.out(json.dumps(jsonable(output.document), indent=2, allow_nan=False))
         else:

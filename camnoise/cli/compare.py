@@ -52,7 +52,8 @@ def run_compare(args: argparse.Namespace, ctx: Context) -> int:
     out = None if args.no_write else ctx.out_dir()
     if out is not None:
         ctx.plan([out / f"{stem}.compare.{k}" for k in ("json", "png", "html")])
-    m = measure(src, args, ctx, write_session=False)
+    m = measure(src, args, ctx, write_session=False,
+                checkpoint=None if out is None else out / f".{src.name}.checkpoint.npz")
     image = read(ctx, image_path)
     with about(image_path):
         single: NLF | PosteriorNLF = (

@@ -19,7 +19,13 @@ from camnoise.outputs import report, tables
 from camnoise.outputs.profile import CameraProfile, stack_profile
 from camnoise.stacks.checkpoint import read_progress
 from camnoise.stacks.options import DRIFT_MODES, REGISTRATION_MODES, StackOptions
-from camnoise.stacks.session import Session, SessionResult, load_session, measure_session
+from camnoise.stacks.session import (
+    DEFAULT_CHECKPOINT,
+    Session,
+    SessionResult,
+    load_session,
+    measure_session,
+)
 from camnoise.stacks.stack import measure_stack_nlf
 
 __all__ = ["Measured", "Source", "add_parser", "add_stack_options", "measure", "run_stack",
@@ -99,23 +105,45 @@ def source(inputs: list[Path], ctx: Context, *, allow_nlf: bool = False) -> Sour
             with about(one):
                 sess = load_session(one)
             ctx.protect += sess.frames
-            return Source(sess.name, inputs, list(sess.frames), session=sess)
+            return Source(sess.name, inputs, _distinct(list(sess.frames)), session=sess)
         frames = sorted(p for p in one.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if len(frames) < 2:
             msg = f"{one}: found {len(frames)} image files; a stack needs at least 2 frames"
             raise ReadError(msg)
         ctx.protect += frames
-        return Source(one.name, inputs, frames)
+        return Source(one.name, inputs, _distinct(frames))
     for p in inputs:
         if p.is_dir():
             msg = f"{p} is a directory; give one session directory or several frame files"
             raise InvalidInputError(msg)
-    return Source(one.stem, inputs, inputs)
+    return Source(one.stem, inputs, _distinct(inputs))
+
+
+def _distinct(frames: list[Path]) -> list[Path]:
+    """Refuse a frame file given twice (by another name too): a stack needs distinct exposures."""
+    seen: dict[Any, int] = {}
+    for k, p in enumerate(frames):
+        try:
+            st = p.stat()
+            key: Any = (st.st_dev, st.st_ino)
+        except OSError:
+            key = str(p)
+        if key in seen:
+            j = seen[key]
+            same = "" if frames[j] == p else f" ({frames[j]})"
+            msg = (f"{p} is given twice, as frame {j}{same} and frame {k}: a stack measures "
+                   "noise between repeated exposures; remove the duplicate")
+            raise InvalidInputError(msg)
+        seen[key] = k
+    return frames
 
 
 def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
-            write_session: bool) -> Measured:
-    """Measure the source's StackNLF (or return the saved one)."""
+            write_session: bool, checkpoint: Path | None = None) -> Measured:
+    """Measure the source's StackNLF (or return the saved one).
+
+    A session's checkpoint is ``checkpoint`` (None: none, and no resuming).
+    """
     given = {k: v for k, v in (("registration", args.registration), ("drift", args.drift))
              if v is not None}
     if src.result is not None:
@@ -125,11 +153,12 @@ def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
             msg = ("--registration and --drift apply to frame inputs; a session sets them "
                    "in its session.toml ([stack] registration = ..., drift = ...)")
             raise InvalidInputError(msg)
-        if not args.no_resume:
-            _say_where_it_resumes(src.session, ctx)
+        resume = not args.no_resume and checkpoint is not None
+        if resume and checkpoint is not None:
+            _say_where_it_resumes(src.session, checkpoint, ctx)
         with about(src.inputs[0]):
             res = measure_session(src.inputs[0], progress=ctx.show_progress(),
-                                  write=write_session, resume=not args.no_resume)
+                                  write=write_session, resume=resume, checkpoint=checkpoint)
         ctx.written += res.written
         return Measured(res.stack, res)
     paths = src.frames
@@ -139,9 +168,8 @@ def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
                                            StackOptions(**given), progress=ctx.show_progress()))
 
 
-def _say_where_it_resumes(session: Session, ctx: Context) -> None:
+def _say_where_it_resumes(session: Session, checkpoint: Path, ctx: Context) -> None:
     """Name the frame an interrupted run resumes from; refuse a checkpoint of another run."""
-    checkpoint = session.path / ".checkpoint.npz"  # where measure_session keeps it
     with about(session.path):
         progress = read_progress(checkpoint)
     if progress is None:
@@ -170,7 +198,11 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
                  + ([out / f"{name}.dng_noiseprofile.json"] if args.dng else [])
                  + ([out / "noiseprofiles.json"] if args.darktable else [])
                  + ([out / "nlf.json", out / "nlf.png"] if into else []))
-    m = measure(src, args, ctx, write_session=out is not None and into is not None)
+    # an interrupted session resumes from a checkpoint kept with the outputs
+    ckpt = (None if out is None or src.session is None else
+            src.session.path / DEFAULT_CHECKPOINT if into else out / f".{name}.checkpoint.npz")
+    m = measure(src, args, ctx, write_session=out is not None and into is not None,
+                checkpoint=ckpt)
     st = cast(StackNLF, m.stack)  # _source took a stack measurement only
     truth = m.session.truth if m.session is not None else None
     emva = m.session.emva if m.session is not None else None

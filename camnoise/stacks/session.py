@@ -3,7 +3,8 @@
 A session holds ``session.toml`` (``[session]`` with ``frames`` globs or an ``emva``
 descriptor, optional ``[measure]`` stack options and ``[truth]`` of a simulated
 session) and a ``MANIFEST`` (``name sha256`` per line); the format is in
-``calib_sessions/README.md``.  Long stacks resume from ``.checkpoint.npz``.
+``calib_sessions/README.md``.  Long stacks resume from a checkpoint kept with the
+outputs (``results/.checkpoint.npz`` by default).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from camnoise.stacks.options import StackOptions
 from camnoise.stacks.session_frames import SessionFrames, glob_frames
 
 __all__ = [
+    "DEFAULT_CHECKPOINT",
     "SESSION_SCHEMA",
     "Session",
     "SessionResult",
@@ -40,6 +42,8 @@ __all__ = [
 ]
 
 SESSION_SCHEMA = "camnoise.stacks.session-result"
+#: Where :func:`measure_session` keeps its checkpoint, relative to the session folder.
+DEFAULT_CHECKPOINT = Path("results") / ".checkpoint.npz"
 _KINDS = ("raw", "processed")
 
 
@@ -243,6 +247,7 @@ def measure_session(
     verify: bool = True,
     write: bool = True,
     stop_after: int | None = None,
+    checkpoint: PathLike | None = DEFAULT_CHECKPOINT,
 ) -> SessionResult:
     """Measure a calibration session and write ``results/nlf.json``.
 
@@ -253,7 +258,7 @@ def measure_session(
     progress : bool
         Progress bar on stderr.
     resume : bool
-        Continue from ``.checkpoint.npz`` if an earlier run was interrupted.
+        Continue from the checkpoint if an earlier run was interrupted.
     verify : bool
         Check the frames against the entries ``MANIFEST`` lists.
     write : bool
@@ -261,6 +266,10 @@ def measure_session(
     stop_after : int, optional
         Stop after this many frames, leaving the checkpoint (raises
         :class:`~camnoise.stacks.measure.StackInterrupted`).
+    checkpoint : str or Path, optional
+        The checkpoint file of a frame session, relative to the session folder
+        unless absolute (default ``results/.checkpoint.npz``, beside the
+        outputs); None keeps none.
 
     Returns
     -------
@@ -288,7 +297,8 @@ def measure_session(
         frames = SessionFrames(session.frames, session.bit_depth, session.kind)
         stack = _with_meta(measure_stack_nlf(
             frames, session.measure, progress=progress,
-            checkpoint=session.path / ".checkpoint.npz", resume=resume, stop_after=stop_after,
+            checkpoint=None if checkpoint is None else session.path / checkpoint,
+            resume=resume, stop_after=stop_after,
         ), session)
     truth = _truth(session, stack)
     summary = _summary(stack, truth, emva_res)

@@ -451,7 +451,10 @@ def test_a_session_writes_into_itself_and_says_where_it_resumes(sim, capsys, tmp
     code, _out, err = run(capsys, "stack", d, "--no-resume", "--no-write")
     assert code == 0, err
     assert "resuming" not in err
-    assert not (d / ".checkpoint.npz").exists()
+    assert (d / "results" / ".checkpoint.npz").exists()  # --no-write: left as it was
+    code, _out, err = run(capsys, "stack", d, "--no-resume")
+    assert code == 0, err
+    assert not (d / "results" / ".checkpoint.npz").exists()
     again = report.load_result(d / "results" / "nlf.json")
     np.testing.assert_array_equal(first.sigma, again.sigma)
 
@@ -466,24 +469,25 @@ def test_a_checkpoint_of_another_run_is_one_error_naming_no_resume(sim, capsys, 
 
     d = tmp_path / "session"
     shutil.copytree(sim, d)
-    assert read_progress(d / ".checkpoint.npz") is None
+    ckpt = d / "results" / ".checkpoint.npz"
+    assert read_progress(ckpt) is None
     with pytest.raises(StackInterrupted):
         measure_session(d, stop_after=3, write=False)
-    progress, sess = read_progress(d / ".checkpoint.npz"), load_session(d)
+    progress, sess = read_progress(ckpt), load_session(d)
     assert (progress.n_done, progress.pass_no, len(progress.frames)) == (3, 1, 3)
     assert progress.matches(sess.frames, sess.measure)
     assert not progress.matches(sess.frames[::-1], sess.measure)
     with open(d / "session.toml", "a") as fh:  # other settings: another run's checkpoint
         fh.write("\n[measure]\nconfidence = 0.9\n")
-    code, out, err = run(capsys, "stack", d, "--no-write")
+    code, out, err = run(capsys, "stack", d)
     assert code == 1
     assert out == ""
     assert "checkpoint of another run" in err
     assert "--no-resume" in err
-    assert run(capsys, "stack", d, "--no-write", "--no-resume")[0] == 0
-    (d / ".checkpoint.npz").write_bytes(b"not a checkpoint")
+    assert run(capsys, "stack", d, "--no-resume")[0] == 0
+    ckpt.write_bytes(b"not a checkpoint")
     with pytest.raises(InvalidInputError, match="unreadable"):
-        read_progress(d / ".checkpoint.npz")
+        read_progress(ckpt)
 
 
 # --------------------------------------------------------------------------- conventions

@@ -76,14 +76,14 @@ def test_measure_session_writes_results(session_dir):
     assert res.stack.meta["frames"][0] == "frames/f00.png"
     assert res.summary["truth_coverage"] > 0.85
     assert res.summary["truth_median_rel_error"] < 0.03
-    assert not (session_dir / ".checkpoint.npz").exists()
+    assert not (session_dir / "results" / ".checkpoint.npz").exists()
 
 
 def test_interrupted_session_resumes_identically(session_dir, tmp_path_factory):
     full = measure_session(session_dir, write=False)
     with pytest.raises(StackInterrupted):
         measure_session(session_dir, stop_after=3)
-    assert (session_dir / ".checkpoint.npz").exists()
+    assert (session_dir / "results" / ".checkpoint.npz").exists()
     resumed = measure_session(session_dir)
     for name in ("sigma", "lower", "upper", "count", "valid", "fpn_sigma"):
         np.testing.assert_array_equal(getattr(resumed.stack, name), getattr(full.stack, name))
