@@ -151,7 +151,10 @@ def repeatability_usage(args: argparse.Namespace) -> str | None:
 
 
 def cmd_repeatability(args: argparse.Namespace, ctx: Any) -> int:
-    """Run ``camnoise repeatability --from RESULTS``; print each group's verdict (exit 0)."""
+    """Run ``camnoise repeatability --from RESULTS``; print each group's verdict.
+
+    Exit 0 when some group has a verdict, 1 when none has (as for image files).
+    """
     groups = batch.repeatability_by_group(args.from_results, group_by=args.group_by,
                                           quantile=args.quantile)
     if ctx.args.json:
@@ -159,6 +162,10 @@ def cmd_repeatability(args: argparse.Namespace, ctx: Any) -> int:
                            allow_nan=False))
     else:
         ctx.out(batch.format_groups(groups))
+    if all(g.verdict == "insufficient" for g in groups):
+        ctx.stderr.write(f"camnoise: error: no repeatability verdict: all {len(groups)} "
+                         "group(s) are insufficient (see the reasons above)\n")
+        return 1
     return 0
 
 

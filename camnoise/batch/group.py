@@ -194,8 +194,7 @@ def repeatability_by_group(
         n = rel.shape[0]
         med = np.array([np.nanmedian(np.delete(rel[i], i)) if np.isfinite(
             np.delete(rel[i], i)).any() else np.nan for i in range(n)])
-        reason = "" if rep.verdict != "insufficient" else (
-            "the shots share too few supported bins to be compared")
+        reason = "" if rep.verdict != "insufficient" else "; ".join(rep.reasons[1:])
         out.append(GroupRepeatability(
             key, paths, rep.verdict, reason=reason, threshold=rep.threshold,
             threshold_source=rep.threshold_source,

@@ -25,9 +25,11 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     r.add_argument("images", nargs="*", metavar="IMAGE",
                    help="shots (files or directories) of one camera at one setting")
     r.add_argument("--threshold", type=fraction, default=None,
-                   help="relative distance threshold (default: derived from split halves)")
+                   help="relative distance threshold (default: a prediction bound from the "
+                        "distances among the other shots that agree, with 5 or more shots; "
+                        "from split halves of each image with 2 to 4)")
     r.add_argument("--quantile", type=fraction, default=0.95,
-                   help="level of the split-half prediction bound (default 0.95)")
+                   help="level of that prediction bound (default 0.95)")
     batch_cli.add_repeatability_options(r)
 
 
@@ -69,7 +71,8 @@ def run_repeatability(args: argparse.Namespace, ctx: Context) -> int:
     sec = report.result_section(rep, "repeatability of the NLF across shots",
                                 figures=out is not None)
     document = report.make_document("repeatability", rep, inputs=paths, command=ctx.argv,
-                                    method="split-half",
+                                    method="given" if args.threshold is not None else
+                                    "split-half" if split else "consensus",
                                     params={"seed": args.seed, "quantile": args.quantile})
     files: dict[Any, Any] = {}
     if out is not None:

@@ -21,7 +21,7 @@ from camnoise._validate import as_rng
 from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.nlf import NLF, FrozenResult, expect_dict
 
-__all__ = ["SPLITS", "Repeatability", "nlf_distance", "repeatability",
+__all__ = ["SPLITS", "Repeatability", "consensus_thresholds", "nlf_distance", "repeatability",
            "repeatability_from_images", "split_half_distances", "split_needed"]
 
 SPLITS = ("columns", "rows")
@@ -142,10 +142,16 @@ def _prediction_bound(d: np.ndarray, quantile: float, *, n_independent: int | No
                       ) -> float:
     """Prediction bound for a new draw like ``d`` (k >= 3 values).
 
-    ``n_independent``: the independent values ``d`` carries (m(m-1)/2 pairwise
-    distances among m shots carry only m - 1 degrees of freedom).
+    Distances below a tenth of their median are left out of the mean and standard
+    deviation of the log-distances: a near-identical pair says nothing about the upper
+    tail, but its log would widen every bound.  ``n_independent``: the independent
+    values ``d`` carries (m(m-1)/2 pairwise distances among m shots carry only m - 1
+    degrees of freedom).
     """
     logd = np.log(np.maximum(d, 1e-12))
+    kept = logd[logd >= np.median(logd) - np.log(10.0)]
+    if kept.size >= 3:
+        logd = kept
     k = logd.size if n_independent is None else max(min(int(n_independent), logd.size), 2)
     return float(_bound(logd.mean(), logd.std(ddof=1), float(k), quantile))
 
@@ -179,24 +185,64 @@ def _distance_matrices(nlfs: Sequence[NLF], min_bins: int
     return rms, rel, nb
 
 
-def _leave_one_out_bounds(rel: np.ndarray, quantile: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each shot's bound from the pairs not involving it, and how many distances it used."""
+def _pairs_among(rel: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """Return the finite distances among the shots ``members`` marks (each pair once)."""
+    m = np.flatnonzero(members)
+    sub = rel[np.ix_(m, m)][np.triu_indices(m.size, 1)]
+    return sub[np.isfinite(sub)]
+
+
+def _median_to(rel: np.ndarray, i: int, members: np.ndarray) -> float:
+    """Median distance of shot ``i`` to the other shots ``members`` marks (inf: none)."""
+    m = members.copy()
+    m[i] = False
+    d = rel[i, m]
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if d.size else float("inf")
+
+
+def _bound_without(rel: np.ndarray, i: int, core: np.ndarray, quantile: float,
+                   min_loo: int) -> float:
+    """Prediction bound from the distances among the core shots other than ``i``.
+
+    The whole core's when those give fewer than ``min_loo`` distances; NaN under 3.
+    """
+    others = core.copy()
+    others[i] = False
+    ref, k = _pairs_among(rel, others), int(others.sum())
+    if ref.size < min_loo:
+        ref, k = _pairs_among(rel, core), int(core.sum())
+    return _prediction_bound(ref, quantile, n_independent=k - 1) if ref.size >= 3 else np.nan
+
+
+def consensus_thresholds(rel: np.ndarray, quantile: float, *, min_loo: int = 6
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Each shot's threshold from the shots that agree, never from the shot judged; the core.
+
+    Robust to odd shots, up to nearly half of them.  The core starts as the four
+    shots of smallest median distance to the others and becomes, until it is stable,
+    the shots whose median distance to the other core shots is within a strict
+    (``1 − (1 − quantile) / 5``) bound of the distances among those others: only
+    clear misfits are left out of the reference.  Each shot's threshold is then the
+    ``quantile`` bound of the distances among the core shots other than itself (the
+    whole core's when they give fewer than ``min_loo``).  ``rel`` is (n, n), n >= 4;
+    returns the thresholds (NaN where no bound exists) and the core mask.
+    """
     n = rel.shape[0]
-    fin = np.triu(np.ones((n, n), bool), 1) & np.isfinite(rel)
-    logd = np.where(fin, np.log(np.maximum(np.where(fin, rel, 1.0), 1e-12)), 0.0)
-    full = logd + logd.T
-    count = int(fin.sum()) - (fin | fin.T).sum(axis=1)
-    s1 = logd.sum() - full.sum(axis=1)
-    s2 = (logd**2).sum() - (full**2).sum(axis=1)
-    bound = np.full(n, np.nan)
-    ok = count >= 2
-    if ok.any():
-        c = count[ok].astype(np.float64)
-        mean = s1[ok] / c
-        var = np.maximum((s2[ok] - c * mean**2) / (c - 1.0), 0.0)
-        bound[ok] = _bound(mean, np.sqrt(var), np.maximum(np.minimum(float(n - 1), c), 2.0),
-                           quantile)
-    return bound, count
+    everyone = np.ones(n, bool)
+    central = np.array([_median_to(rel, i, everyone) for i in range(n)])
+    core = np.zeros(n, bool)
+    core[np.argsort(central, kind="stable")[:4]] = True
+    strict = 1.0 - (1.0 - quantile) / 5.0
+    for _ in range(2 * n + 2):
+        new = np.array([_median_to(rel, i, core) <= _bound_without(rel, i, core, strict,
+                                                                    min_loo)
+                        for i in range(n)])
+        if new.sum() < 4 or (new == core).all():
+            break
+        core = new
+    thr = np.array([_bound_without(rel, i, core, quantile, min_loo) for i in range(n)])
+    return thr, core
 
 
 def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
@@ -227,18 +273,20 @@ def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
         raise InvalidInputError(msg)
     ref = np.array([r for r in (reference or ()) if np.isfinite(r)], dtype=np.float64)
     rms, rel, nb = _distance_matrices(nlfs, min_bins)
-    # Per-shot thresholds: the distances among the *other* shots when there are enough
-    # of them (same camera, different content), else the split-half reference.
-    loo_bound, loo_count = _leave_one_out_bounds(rel, quantile)
+    # Per-shot thresholds: with enough shots, from the shots that agree (the consensus
+    # core), never from the shot judged; else from the split-half reference.
+    robust = threshold is None and n >= _min_shots(min_loo)
+    core = np.ones(n, bool)
     thr = np.full(n, np.nan)
+    if robust:
+        thr, core = consensus_thresholds(rel, quantile, min_loo=min_loo)
     sources: list[str] = []
     for i in range(n):
         if threshold is not None:
             thr[i], source = threshold, "given"
-        elif loo_count[i] >= min_loo:
-            thr[i], source = loo_bound[i], (
-                f"leave-one-out: {100 * quantile:g}% prediction bound from the "
-                f"{loo_count[i]} distances among the other shots")
+        elif robust and np.isfinite(thr[i]):
+            source = (f"{100 * quantile:g}% prediction bound from the distances among the "
+                      "other shots that agree (the shot judged and the odd ones left out)")
         elif ref.size >= 3:
             thr[i], source = _prediction_bound(ref / np.sqrt(2.0), quantile), (
                 f"split-half: {100 * quantile:g}% prediction bound from {ref.size} "
@@ -255,7 +303,9 @@ def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
     pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(
         upper & (rel > np.minimum(thr[:, None], thr[None, :]))), strict=True)]
     outliers: list[int] = []
-    if n >= 3:
+    if robust:  # a shot beyond its threshold from most of the agreeing others
+        outliers = [i for i in range(n) if _median_to(rel, i, core) > thr[i]]
+    elif n >= 3:
         others = np.isfinite(rel) & ~np.eye(n, dtype=bool)
         n_others = others.sum(axis=1)
         n_over = (others & (rel > thr[:, None])).sum(axis=1)
@@ -264,24 +314,33 @@ def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
     reasons = [(f"threshold {100 * lo:.1f}%" if hi - lo < 5e-4 else
                 f"thresholds {100 * lo:.1f}% to {100 * hi:.1f}% per shot")
                + f" ({'; '.join(sources)})"]
+    core_hi = float(np.max(thr[core])) if core.any() else hi
     if not comparable:
         verdict = "insufficient"
         reasons.append(f"no two shots share {min_bins} supported intensity bins")
+    elif threshold is None and core_hi > max_threshold:
+        verdict = "insufficient"
+        reasons.append(f"thresholds up to {100 * core_hi:.0f}% exceed "
+                       f"{100 * max_threshold:.0f}%: the estimates of the agreeing shots "
+                       "scatter so much that no shot could fail; use more shots or plainer "
+                       "scenes, or give a threshold")
     elif outliers or (len(comparable) == 1 and pairs):
         verdict = "inconsistent"
+        odd = [labs[i] for i in outliers]
         worst = max((rel[i, j] for i, j in pairs), default=float("nan"))
-        reasons.append(f"{len(outliers)} outlying shot(s), {len(pairs)} pair(s) over the "
-                       f"threshold (largest distance {100 * worst:.1f}%)")
-    elif threshold is None and hi > max_threshold:
-        verdict = "insufficient"
-        reasons.append(f"thresholds up to {100 * hi:.0f}% exceed {100 * max_threshold:.0f}%: "
-                       "the estimates scatter so much that no shot could fail; use more "
-                       "shots or plainer scenes, or give a threshold")
+        reasons.append((f"{len(odd)} shot(s) disagree with the others: {', '.join(odd)}"
+                        if odd else "the two shots disagree")
+                       + f" (largest distance {100 * worst:.1f}%)")
     else:
         verdict = "consistent"
         far = max(rel[i, j] for i, j in comparable)
-        reasons.append(f"every pairwise distance within its threshold (largest "
-                       f"{100 * far:.1f}%)")
+        if pairs:
+            reasons.append(f"{len(pairs)} of {len(comparable)} pairs over the threshold, as "
+                           f"expected by chance at the {100 * quantile:g}% level; no shot "
+                           f"disagrees with most others (largest distance {100 * far:.1f}%)")
+        else:
+            reasons.append(f"every pairwise distance within its threshold (largest "
+                           f"{100 * far:.1f}%)")
     return Repeatability(
         labels=tuple(labs), rms=rms, relative=rel, n_bins=nb,
         threshold=float(np.median(thr)), threshold_source="; ".join(sources), reference=ref,

@@ -117,9 +117,13 @@ def test_leave_one_out_thresholds_exclude_the_shot():
     assert rep.outliers == (5,)
     assert rep.verdict == "inconsistent"
     others = rep.relative[:5, :5][np.triu_indices(5, 1)]
+    # the odd shot is judged by the distances among the five that agree (4 dof) ...
     assert rep.thresholds[5] == pytest.approx(
-        repeat._prediction_bound(others, 0.95, n_independent=5))
-    assert rep.thresholds[5] < rep.thresholds[0]  # the others' references include the odd shot
+        repeat._prediction_bound(others, 0.95, n_independent=4))
+    # ... and each of those by the distances among the other four, never the odd one's
+    loo = rep.relative[1:5, 1:5][np.triu_indices(4, 1)]
+    assert rep.thresholds[0] == pytest.approx(
+        repeat._prediction_bound(loo, 0.95, n_independent=3))
     assert set(rep.disagreeing_pairs) == {(i, 5) for i in range(5)}
 
 
@@ -130,7 +134,7 @@ def test_same_camera_consistent_other_camera_flagged():
     rep = repeat.repeatability_from_images(same, estimate=_block_estimator, rng=1)
     assert rep.verdict == "consistent"
     assert rep.reference.size == 0  # five shots: leave-one-out, no halves needed
-    assert "leave-one-out" in rep.threshold_source
+    assert "the shot judged and the odd ones left out" in rep.threshold_source
     four = repeat.repeatability_from_images(same[:4], estimate=_block_estimator, rng=1)
     assert four.reference.size == 8  # two splits per image
     assert four.verdict == "consistent"
@@ -227,8 +231,10 @@ def test_matrices_and_leave_one_out_equal_their_pairwise_definitions():
                 repeat.nlf_distance(nlfs[i], nlfs[j])
             np.testing.assert_allclose([r.rms[i, j], r.relative[i, j]], want[:2], rtol=1e-12)
             assert r.n_bins[i, j] == want[2]
+    _thr, core = repeat.consensus_thresholds(r.relative, 0.9)
     for i in range(n):
-        loo = [r.relative[j, k] for j in range(n) for k in range(j + 1, n)
-               if i not in (j, k) and np.isfinite(r.relative[j, k])]
-        want = repeat._prediction_bound(np.array(loo), 0.9, n_independent=n - 1)
+        others = [j for j in range(n) if core[j] and j != i]
+        loo = [r.relative[j, k] for j in others for k in others
+               if j < k and np.isfinite(r.relative[j, k])]
+        want = repeat._prediction_bound(np.array(loo), 0.9, n_independent=len(others) - 1)
         assert r.thresholds[i] == pytest.approx(want, rel=1e-10)
