@@ -27,11 +27,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 import camnoise
-from camnoise.errors import CamnoiseError, CamnoiseWarning, EstimationError, InvalidInputError
+from camnoise.errors import (
+    CamnoiseError,
+    CamnoiseWarning,
+    EstimationError,
+    InvalidInputError,
+    StackMismatchError,
+)
 from camnoise.nlf import N_BINS, NLF, StackNLF, bin_centers
 
 REPO = Path(__file__).resolve().parent.parent
@@ -706,14 +712,12 @@ def test_stack_one_frame_raises(stack_scene):
         stack(_frames(stack_scene, 1, 8122))
 
 
-def test_stack_constant_frames(stack_scene):
-    # Identical frames: zero temporal noise, σ = 0 (finite) everywhere valid, and a warning
-    # that the same frame was given more than once.
+def test_stack_identical_frames_are_refused(stack_scene):
+    # Identical (non-constant) frames: the same frame given more than once, an error
+    # naming both; σ would read zero.
     frames = [stack_scene.copy() for _ in range(3)]
-    with pytest.warns(CamnoiseWarning, match="identical"):
-        s = stack(frames)
-    check_stack(s, 3)
-    assert np.all(s.sigma[s.valid] < 1e-9)
+    with pytest.raises(StackMismatchError, match=r"frame 1 .*frame 0"):
+        stack(frames)
 
 
 def test_stack_flat_constant_frames():
@@ -759,7 +763,6 @@ def test_stack_all_nan_frame():
 
 
 def test_stack_mismatched_frames_raise(stack_scene):
-    from camnoise.errors import StackMismatchError
 
     frames = _frames(stack_scene, 3, 8124)
     with pytest.raises(StackMismatchError, match=r"(?i)shape|size"):
@@ -783,6 +786,7 @@ def test_stack_mismatched_frames_raise(stack_scene):
     dtype=st.sampled_from(["f8", "u1", "u2"]),
 )
 def test_stack_property_finite_ordered(seed, n, rows, cols, channels, a, b, dtype):
+    assume(a + b >= 1e-3)  # noise-free frames are copies of one another (refused above)
     rng = np.random.default_rng(seed)
     clean = scene(rng, rows, cols, channels, tile=16)
     frames = [noisy(clean, rng, a=a, b=b) for _ in range(n)]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -135,6 +136,7 @@ def measure_stack_nlf(
         raise InvalidInputError(msg)
     key = opts.checkpoint_key()
     ckpt = None if checkpoint is None else Path(checkpoint)
+    made_dir = ckpt is not None and not ckpt.parent.exists()  # removed again after success
     run: StackRun | None = None
     if ckpt is not None and resume and ckpt.exists():
         run = StackRun(StackState.load(ckpt, key), opts)
@@ -164,6 +166,9 @@ def measure_stack_nlf(
     result = _result(run.state, opts, stopped_early)
     if ckpt is not None and ckpt.exists():
         ckpt.unlink()
+    if made_dir and ckpt is not None:
+        with contextlib.suppress(OSError):  # not empty: another file was written there
+            ckpt.parent.rmdir()
     return result
 
 

@@ -421,7 +421,7 @@ def test_repeatability_by_group_flags_the_odd_shot(grouped: Path) -> None:
     assert a.n_shots == 7
     assert a.verdict == "inconsistent"
     assert [Path(p).name for p in a.outliers] == ["a_odd.png"]
-    assert "leave-one-out" in a.threshold_source
+    assert "left out" in a.threshold_source
     assert np.all(np.isfinite(a.thresholds))
     odd = [Path(p).name for p in a.paths].index("a_odd.png")
     assert a.median_distance[odd] > 3 * a.thresholds[odd]

@@ -360,7 +360,7 @@ def test_repeatability_same_camera_vs_other_camera(tmp_path, capsys):
     assert code == 0, err
     assert "verdict: inconsistent" in out
     assert "shots that disagree with the others: other.png" in out
-    assert "leave-one-out" in out
+    assert "left out" in out
     doc = json.loads((tmp_path / "rep" / "repeatability.json").read_text())
     assert doc["result"]["outliers"] == [4]
     assert (tmp_path / "rep" / "repeatability.html").exists()

@@ -536,12 +536,25 @@ def test_raw_cfa_mode_is_not_offered_to_single_image_commands(capsys, command, t
     assert "--raw-mode" in err
 
 
-def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path):
+def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path, monkeypatch):
+    import dataclasses
+
+    from camnoise.cli import stack as stack_cli
+
     dng = shared_data / "raw" / "Blackmagic.dng"
-    code, out, err = run(capsys, "stack", str(dng), str(dng), "--raw-mode", "cfa", "--json",
+    copy = tmp_path / "second.dng"
+    copy.write_bytes(dng.read_bytes())
+    real = stack_cli.read_stack
+
+    def two_exposures(paths, **kw):  # the copy's pixels get a noise of their own
+        for k, f in enumerate(real(paths, **kw)):
+            noise = np.random.default_rng(k).integers(0, 2, f.data.shape, dtype=f.data.dtype)
+            yield dataclasses.replace(f, data=f.data + noise) if k else f
+
+    monkeypatch.setattr(stack_cli, "read_stack", two_exposures)
+    code, out, err = run(capsys, "stack", str(dng), str(copy), "--raw-mode", "cfa", "--json",
                          "--no-write", "-q")
-    # Two reads of one file: the stack is measured per CFA site (and warns that the
-    # frames are identical), it does not fail on the four planes.
+    # The stack is measured per CFA site: it does not fail on the four planes.
     assert code == 0, err
     doc = json.loads(out)
     assert len(doc["result"]["channels"]) == 4
