@@ -313,8 +313,7 @@ def test_report_renders_every_json_camnoise_writes(sim, docs, capsys, tmp_path,
                out)[0] == 0
     assert run(capsys, "posterior", frame, "--out", out, "--keep-draws")[0] == 0
     assert run(capsys, "demo", "--out", out)[0] == 0
-    assert run(capsys, "stack", *docs["frames"], "--dng", "--out", out, "--min-count", "10",
-               "--max-intensity", "0.99")[0] == 0
+    assert run(capsys, "stack", *docs["frames"], "--dng", "--out", out)[0] == 0
     files = sorted(out.glob("*.json"))
     files.append(docs["truth"])
     kinds = {json.loads(p.read_text()).get("kind", "export") for p in files}
@@ -452,7 +451,10 @@ def test_a_session_writes_into_itself_and_says_where_it_resumes(sim, capsys, tmp
     code, _out, err = run(capsys, "stack", d, "--no-resume", "--no-write")
     assert code == 0, err
     assert "resuming" not in err
-    assert not (d / ".checkpoint.npz").exists()
+    assert (d / "results" / ".checkpoint.npz").exists()  # --no-write: left as it was
+    code, _out, err = run(capsys, "stack", d, "--no-resume")
+    assert code == 0, err
+    assert not (d / "results" / ".checkpoint.npz").exists()
     again = report.load_result(d / "results" / "nlf.json")
     np.testing.assert_array_equal(first.sigma, again.sigma)
 
@@ -467,24 +469,25 @@ def test_a_checkpoint_of_another_run_is_one_error_naming_no_resume(sim, capsys, 
 
     d = tmp_path / "session"
     shutil.copytree(sim, d)
-    assert read_progress(d / ".checkpoint.npz") is None
+    ckpt = d / "results" / ".checkpoint.npz"
+    assert read_progress(ckpt) is None
     with pytest.raises(StackInterrupted):
         measure_session(d, stop_after=3, write=False)
-    progress, sess = read_progress(d / ".checkpoint.npz"), load_session(d)
+    progress, sess = read_progress(ckpt), load_session(d)
     assert (progress.n_done, progress.pass_no, len(progress.frames)) == (3, 1, 3)
     assert progress.matches(sess.frames, sess.measure)
     assert not progress.matches(sess.frames[::-1], sess.measure)
     with open(d / "session.toml", "a") as fh:  # other settings: another run's checkpoint
         fh.write("\n[measure]\nconfidence = 0.9\n")
-    code, out, err = run(capsys, "stack", d, "--no-write")
+    code, out, err = run(capsys, "stack", d)
     assert code == 1
     assert out == ""
     assert "checkpoint of another run" in err
     assert "--no-resume" in err
-    assert run(capsys, "stack", d, "--no-write", "--no-resume")[0] == 0
-    (d / ".checkpoint.npz").write_bytes(b"not a checkpoint")
+    assert run(capsys, "stack", d, "--no-resume")[0] == 0
+    ckpt.write_bytes(b"not a checkpoint")
     with pytest.raises(InvalidInputError, match="unreadable"):
-        read_progress(d / ".checkpoint.npz")
+        read_progress(ckpt)
 
 
 # --------------------------------------------------------------------------- conventions
@@ -533,12 +536,25 @@ def test_raw_cfa_mode_is_not_offered_to_developed_image_commands(capsys, command
     assert "--raw-mode" in err
 
 
-def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path):
+def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path, monkeypatch):
+    import dataclasses
+
+    from camnoise.cli import stack as stack_cli
+
     dng = shared_data / "raw" / "Blackmagic.dng"
-    code, out, err = run(capsys, "stack", str(dng), str(dng), "--raw-mode", "cfa", "--json",
+    copy = tmp_path / "second.dng"
+    copy.write_bytes(dng.read_bytes())
+    real = stack_cli.read_stack
+
+    def two_exposures(paths, **kw):  # the copy's pixels get a noise of their own
+        for k, f in enumerate(real(paths, **kw)):
+            noise = np.random.default_rng(k).integers(0, 2, f.data.shape, dtype=f.data.dtype)
+            yield dataclasses.replace(f, data=f.data + noise) if k else f
+
+    monkeypatch.setattr(stack_cli, "read_stack", two_exposures)
+    code, out, err = run(capsys, "stack", str(dng), str(copy), "--raw-mode", "cfa", "--json",
                          "--no-write", "-q")
-    # Two reads of one file: the stack is measured per CFA site (and warns that the
-    # frames are identical), it does not fail on the four planes.
+    # The stack is measured per CFA site: it does not fail on the four planes.
     assert code == 0, err
     doc = json.loads(out)
     assert len(doc["result"]["channels"]) == 4

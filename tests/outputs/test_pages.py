@@ -144,9 +144,9 @@ def pages(estimated, tmp_path_factory):
         "stack": [report.result_section(st, "s", name="session", full_scale=4095),
                   report.emva_section(_emva()),
                   report.profile_section([("DNG NoiseProfile", "s.dng_noiseprofile.json", {
-                      "values": [1e-4, 1e-6], "fits": [{
+                      "profiles": [{"iso": 100, "values": [1e-4, 1e-6], "fits": [{
                           "plane": "G", "slope": 1e-4, "slope_se": 1e-7, "offset": 1e-6,
-                          "offset_se": 1e-9, "n_bins": 20, "rel_residual_rms": 0.01}]})])],
+                          "offset_se": 1e-9, "n_bins": 20, "rel_residual_rms": 0.01}]}]})])],
         "compare": [report.result_section(compare(post, st), "c", name="one.png vs session",
                                           full_scale=255)],
         "repeatability": [report.result_section(rep, "r", name="six shots")],
