@@ -215,8 +215,8 @@ def _bound_without(rel: np.ndarray, i: int, core: np.ndarray, quantile: float,
     return _prediction_bound(ref, quantile, n_independent=k - 1) if ref.size >= 3 else np.nan
 
 
-def consensus_thresholds(rel: np.ndarray, quantile: float, *, min_loo: int = 6
-                         ) -> tuple[np.ndarray, np.ndarray]:
+def consensus_thresholds(rel: np.ndarray, quantile: float, *, min_loo: int = 6,
+                         cap: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """Each shot's threshold from the shots that agree, never from the shot judged; the core.
 
     Robust to odd shots, up to nearly half of them.  The core starts as the four
@@ -225,8 +225,10 @@ def consensus_thresholds(rel: np.ndarray, quantile: float, *, min_loo: int = 6
     (``1 − (1 − quantile) / 5``) bound of the distances among those others: only
     clear misfits are left out of the reference.  Each shot's threshold is then the
     ``quantile`` bound of the distances among the core shots other than itself (the
-    whole core's when they give fewer than ``min_loo``).  ``rel`` is (n, n), n >= 4;
-    returns the thresholds (NaN where no bound exists) and the core mask.
+    whole core's when they give fewer than ``min_loo``).  A shot farther than ``cap``
+    from the core never joins it (with four core shots the strict bound has two degrees
+    of freedom and can be wide enough to admit a shot 20x off).  ``rel`` is (n, n),
+    n >= 4; returns the thresholds (NaN where no bound exists) and the core mask.
     """
     n = rel.shape[0]
     everyone = np.ones(n, bool)
@@ -235,9 +237,8 @@ def consensus_thresholds(rel: np.ndarray, quantile: float, *, min_loo: int = 6
     core[np.argsort(central, kind="stable")[:4]] = True
     strict = 1.0 - (1.0 - quantile) / 5.0
     for _ in range(2 * n + 2):
-        new = np.array([_median_to(rel, i, core) <= _bound_without(rel, i, core, strict,
-                                                                    min_loo)
-                        for i in range(n)])
+        new = np.array([_median_to(rel, i, core) <= min(cap, _bound_without(
+            rel, i, core, strict, min_loo)) for i in range(n)])
         if new.sum() < 4 or (new == core).all():
             break
         core = new
@@ -279,7 +280,7 @@ def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
     core = np.ones(n, bool)
     thr = np.full(n, np.nan)
     if robust:
-        thr, core = consensus_thresholds(rel, quantile, min_loo=min_loo)
+        thr, core = consensus_thresholds(rel, quantile, min_loo=min_loo, cap=max_threshold)
     sources: list[str] = []
     for i in range(n):
         if threshold is not None:

@@ -312,6 +312,6 @@ class EstimateOptions:
             raise InvalidInputError(msg)
         kw = dict(data)
         for name in ("block_sizes", "rgb_similarity"):
-            if name in kw:
+            if isinstance(kw.get(name), list):  # JSON arrays
                 kw[name] = tuple(kw[name])
         return cls(**kw)

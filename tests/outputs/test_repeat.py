@@ -238,3 +238,19 @@ def test_matrices_and_leave_one_out_equal_their_pairwise_definitions():
                if j < k and np.isfinite(r.relative[j, k])]
         want = repeat._prediction_bound(np.array(loo), 0.9, n_independent=len(others) - 1)
         assert r.thresholds[i] == pytest.approx(want, rel=1e-10)
+
+
+def test_a_far_shot_never_joins_the_core():
+    # Four shots 3-9 % apart and one 100 % off: with four core shots the strict bound
+    # has two degrees of freedom and is wide enough to admit it; the cap keeps it out.
+    from camnoise.outputs.repeat import consensus_thresholds
+
+    rel = np.array([[0.0, 0.052, 0.093, 0.048, 1.026],
+                    [0.052, 0.0, 0.068, 0.034, 1.036],
+                    [0.093, 0.068, 0.0, 0.03, 1.057],
+                    [0.048, 0.034, 0.03, 0.0, 1.002],
+                    [1.026, 1.036, 1.057, 1.002, 0.0]])
+    assert consensus_thresholds(rel, 0.95)[1].all()  # uncapped: the odd shot gets in
+    thr, core = consensus_thresholds(rel, 0.95, cap=0.5)
+    assert core.tolist() == [True, True, True, True, False]
+    assert np.all(thr[:4] < 0.5) and thr[4] < 1.0
