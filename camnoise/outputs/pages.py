@@ -50,10 +50,14 @@ __all__ = ["advice_for", "batch_sections", "emva_section", "envelope_blocks", "f
 
 #: Warnings by the words they hold: what it is, what it means for the numbers, what to do.
 _ADVICE = (
-    (("texture",), "texture may be read as noise",
+    (("texture rather than", "texture, not noise"), "texture may be read as noise",
      "σ may read high: even the flattest patches hold texture or in-camera processing",
      "photograph a flatter scene (a grey card, a defocused wall, a clear sky), use the raw "
      "file, or measure a stack of frames (camnoise stack)"),
+    (("may be off by",), "the image's patches disagree about the noise",
+     "σ may be off by 20 % or more (processing, texture or too few flat patches)",
+     "camnoise posterior gives the band this image supports; a flatter scene, the raw file or "
+     "a stack of frames (camnoise stack) measures it better"),
     (("few intensities", "of bins"), "few intensities measured",
      "outside the measured range the curve is the prior's guess (dashed in the plot)",
      "include more tones, from shadows to highlights (a grey ramp, a step chart)"),
@@ -187,7 +191,8 @@ def _image_section(res: NLF | PosteriorNLF, name: str, *, truth: NLF | None, row
                                            is_truth),
                    advice=advice_for([*([conf] if conf else []), *warnings]),
                    figures=tuple(figs), details=tuple(details),
-                   text="\n\n".join(confidence_lines(base.confidence)[:1]),
+                   text="\n\n".join(line for line in confidence_lines(base.confidence)
+                                     if not line.startswith("warning:")),
                    row=() if is_truth else _row(f, full_scale))
 
 

@@ -258,3 +258,18 @@ def test_a_report_from_saved_json_finds_its_photos_and_their_patches(pages):
     text = pages["camnoise report"][0].read_text(encoding="utf-8")
     assert text.count("data:image/jpeg;base64,") == 3  # the inputs are still there
     assert len(re.findall(r"read from the \d+ flattest of [\d,]+ patches", text)) == 3
+
+
+def test_advice_follows_what_the_warning_says():
+    off = ("low confidence in channels R, G: even the least textured blocks are 0.89 "
+           "correlated across channels; the curve may be off by 20 % or more")
+    tex = "low confidence in channel Y: blocks lie 3.1x above the curve; the image may show " \
+          "texture rather than noise"
+    from camnoise.outputs.pages import advice_for
+
+    (a,), (b,) = advice_for([off]), advice_for([tex])
+    assert a.means.startswith("σ may be off by 20 %")
+    assert "camnoise posterior" in a.action
+    assert b.means.startswith("σ may read high")
+    assert "flatter scene" in b.action
+    assert advice_for(["something else"])[0].means == ""  # shown as it is
