@@ -366,7 +366,7 @@ def batch_sections(groups: Sequence[dict[str, Any]], failures: Sequence[tuple[st
                   g["shots"], g["verdict"], g["flagged"]) for g in groups)
     secs = [Section("Groups", summary=(
         f"{len(groups)} groups; {sum(int(g['flagged']) for g in groups)} shots flagged as "
-        f"outliers; {len(failures)} inputs failed."),
+        f"outliers; {len(failures)} input{'' if len(failures) == 1 else 's'} failed."),
         tables=(Table(("group", "shots", "verdict", "flagged"), rows),))]
     return secs + ([Section("Failures", tables=(Table(("input", "reason"), tuple(
         (Path(p).name, why) for p, why in failures)),))] if failures else [])

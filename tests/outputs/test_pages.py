@@ -136,8 +136,11 @@ def pages(estimated, tmp_path_factory):
     d = tmp_path_factory.mktemp("pages")
     post, base = _posterior(_nlf()), _nlf()
     st = _stack(_nlf(1.05))
-    rep = repeatability([_nlf(), _nlf(1.01), _nlf(0.99), _nlf(1.6), _nlf(1.02), _nlf(1.0)],
-                        labels=[f"shot{i}.jpg" for i in range(6)])
+    jitter = np.random.default_rng(3)  # 2 % per bin: shots of one camera; shot3 is off
+    scales = (1.0, 1.01, 0.99, 1.6, 1.02, 1.0, 0.98, 1.01)
+    rep = repeatability([dataclass_replace(n, sigma=n.sigma * (1 + 0.02 * jitter.standard_normal(
+        n.sigma.shape))) for n in map(_nlf, scales)], labels=[f"shot{i}.jpg" for i in range(8)])
+    assert rep.outliers == (3,)
     kinds = {
         "posterior": [report.result_section(post, "p", name="one.png", full_scale=255,
                                             thumb=report.thumbnail(make_scene((200, 300))))],
@@ -149,7 +152,7 @@ def pages(estimated, tmp_path_factory):
                           "offset_se": 1e-9, "n_bins": 20, "rel_residual_rms": 0.01}]})])],
         "compare": [report.result_section(compare(post, st), "c", name="one.png vs session",
                                           full_scale=255)],
-        "repeatability": [report.result_section(rep, "r", name="six shots")],
+        "repeatability": [report.result_section(rep, "r", name="eight shots")],
         "batch": report.batch_sections(
             [{"label": f"iso={i}", "page": f"group-{i:03d}.html", "shots": 3 + i,
               "verdict": "consistent", "flagged": i % 2} for i in range(4)],
@@ -180,6 +183,8 @@ def test_every_report_kind_renders_in_chromium(kind, pages, tmp_path):
     # the sentence first, per image (each image's section starts with it), on every page
     assert len(re.findall(r'<h2>[^<]*</h2>\s*<p class="summary">Noise σ ≈', dom)) == n_images
     assert re.search(r'<h2>[^<]*</h2>\s*<p class="summary">\w', dom)
+    if kind == "repeatability":  # the outlier is named in the sentence
+        assert "1 of 8 shots disagree with the others: shot3.jpg" in dom
     before, up, down = json.loads(found["sort"])
     assert sorted(before, key=_key) == up, f"{kind}: the first click sorts up"
     assert [_key(v) for v in down] == sorted(map(_key, before), reverse=True)
