@@ -1,13 +1,14 @@
 """The README's screenshot of a real report, and the size and time of a report of real photos.
 
-Runs ``camnoise estimate`` on photos of the shared data (a Canon S95 JPEG at ISO 3200, a
-Nam DSLR crop, a SIDD phone capture, a CBSD68 photo; ``--images 10`` adds more S95 and Nam
-frames), opens the report in headless Chromium 1280 px wide and saves the top of the page
-as ``docs/report-screenshot.png`` (256 colours).  Prints the report's size, the number of
-external URLs in it (0: it opens offline) and the command's wall time.
+Runs ``camnoise estimate --uncertainty`` (``--no-band``: plain estimates) on photos of the
+shared data (a Canon S95 JPEG at ISO 3200, a Nam DSLR crop, a SIDD phone capture, a CBSD68
+photo; ``--images 10`` adds more S95 and Nam frames), opens the report in headless Chromium
+1280 px wide and saves the top of the page as ``docs/report-screenshot.png`` (256 colours).
+Prints the report's size, the number of external URLs in it (0: it opens offline) and the
+command's wall time.
 
     python tools/make_report_screenshot.py [--data ../shared/data] [--images 4]
-        [--out docs/report-screenshot.png] [--height 1500] [--keep DIR]
+        [--out docs/report-screenshot.png] [--height 1500] [--keep DIR] [--no-band]
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "report-screenshot.png")
     ap.add_argument("--height", type=int, default=1500, help="screenshot height in pixels")
     ap.add_argument("--keep", type=Path, help="keep the report and its files in this folder")
+    ap.add_argument("--no-band", action="store_true",
+                    help="plain estimates (default: with the posterior's 90 %% band)")
     a = ap.parse_args(argv)
     chromium = shutil.which("chromium")
     if chromium is None:
@@ -59,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     work = a.keep or Path(tempfile.mkdtemp(prefix="camnoise-shot-"))
     t0 = time.perf_counter()
     with contextlib.redirect_stdout(io.StringIO()):  # the tables it prints are not needed
-        code = cli.main(["estimate", *map(str, photos), "--out", str(work), "-q"])
+        code = cli.main(["estimate", *map(str, photos), "--out", str(work), "-q",
+                         *([] if a.no_band else ["--uncertainty"])])
     wall = time.perf_counter() - t0
     if code != 0:
         print(f"camnoise estimate exited {code}", file=sys.stderr)

@@ -56,8 +56,8 @@ _ADVICE = (
      "file, or measure a stack of frames (camnoise stack)"),
     (("may be off by",), "the image's patches disagree about the noise",
      "σ may be off by 20 % or more (processing, texture or too few flat patches)",
-     "camnoise posterior gives the band this image supports; a flatter scene, the raw file or "
-     "a stack of frames (camnoise stack) measures it better"),
+     "read the band, not the curve (camnoise estimate --uncertainty gives one); a flatter "
+     "scene, the raw file or a stack of frames (camnoise stack) measures σ more closely"),
     (("few intensities", "of bins"), "few intensities measured",
      "outside the measured range the curve is the prior's guess (dashed in the plot)",
      "include more tones, from shadows to highlights (a grey ramp, a step chart)"),

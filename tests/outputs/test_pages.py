@@ -274,7 +274,7 @@ def test_advice_follows_what_the_warning_says():
 
     (a,), (b,) = advice_for([off]), advice_for([tex])
     assert a.means.startswith("σ may be off by 20 %")
-    assert "camnoise posterior" in a.action
+    assert "--uncertainty" in a.action
     assert b.means.startswith("σ may read high")
     assert "flatter scene" in b.action
     assert advice_for(["something else"])[0].means == ""  # shown as it is
