@@ -20,28 +20,11 @@ from typing import Any
 import numpy as np
 
 from camnoise.nlf import N_BINS, NLF, NoiseSamples, PosteriorNLF, StackNLF, bin_index, jsonable
+from camnoise.outputs import plots, tables
 from camnoise.outputs.compare import Comparison
 from camnoise.outputs.html import Advice, Figure, Html, Section, Table, as_text
-from camnoise.outputs.plots import (
-    plot_comparison,
-    plot_distances,
-    plot_emva,
-    plot_nlf,
-    plot_repeatability,
-    plot_samples,
-    plot_stack_vs_single,
-)
 from camnoise.outputs.repeat import Repeatability
-from camnoise.outputs.tables import (
-    comparison_lines,
-    comparison_table,
-    nlf_table,
-    num,
-    repeat_lines,
-    repeat_table,
-    stack_table,
-    valid_ranges,
-)
+from camnoise.outputs.tables import num, valid_ranges
 from camnoise.single.confidence import confidence_lines, confidence_warning
 from camnoise.single.envelope import ENVELOPE_BIN_WIDTH, FLAT_SIGMA
 
@@ -174,18 +157,18 @@ def _image_section(res: NLF | PosteriorNLF, name: str, *, truth: NLF | None, row
     f = {**_facts(res), "flat": outlined}
     conf = confidence_warning(base.confidence)
     details = [Section("Values per intensity", tables=(
-        nlf_table(res, full_scale=full_scale, rows=rows, truth=truth),))]
+        tables.nlf_table(res, full_scale=full_scale, rows=rows, truth=truth),))]
     figs: list[Figure] = []
     if figures and thumb is not None:
         figs.append(Figure(thumb, f"outlined: the {f['flat']} flattest patches, where the "
                            "noise was read" if f["flat"] else "the image", "thumbnail"))
     if figures:
-        figs.append(Figure(plot_nlf(res, truth=truth, is_truth=is_truth, full_scale=full_scale),
-                           "σ per channel; dashed: extrapolated (no data); grey: no channel "
-                           "has data", "nlf"))
+        figs.append(Figure(plots.plot_nlf(res, truth=truth, is_truth=is_truth,
+                                          full_scale=full_scale), "σ per channel; dashed: "
+                           "extrapolated (no data); grey: no channel has data", "nlf"))
     if figures and base.samples is not None and len(base.samples):
         details.append(Section("Noise samples and their lower envelope", figures=(Figure(
-            plot_samples(base, full_scale=full_scale), "each dot a patch's σ̂ (at most "
+            plots.plot_samples(base, full_scale=full_scale), "each dot a patch's σ̂ (at most "
             "3,000 per channel); black: the lowest σ̂ per intensity", "samples"),)))
     return Section(name, summary=_sentence(f, full_scale, getattr(res, "credibility", 0.0),
                                            is_truth),
@@ -209,11 +192,12 @@ def _stack_section(st: StackNLF, name: str, *, truth: NLF | None, rows: int, fig
                    f"interval {num(lo, hi - lo)}–{num(hi, hi - lo)}{unit}), measured over "
                    f"{st.n_frames} frames at {int(anyv.sum())} intensities covering "
                    f"{100 * spans[0][0]:.0f}–{100 * spans[-1][1]:.0f} % of the range.")
-    figs = (Figure(plot_stack_vs_single(st, truth, full_scale=full_scale),
+    figs = (Figure(plots.plot_stack_vs_single(st, truth, full_scale=full_scale),
                    "σ per channel with its confidence interval; dotted: the true NLF", "stack"),
             ) if figures else ()
     return Section(name, summary=summary, figures=figs, details=(Section(
-        "Values per intensity", tables=(stack_table(st, full_scale=full_scale, rows=rows),)),))
+        "Values per intensity", tables=(tables.stack_table(st, full_scale=full_scale,
+                                                           rows=rows),)),))
 
 
 def _compare_section(cmp: Comparison, name: str, *, truth: NLF | None, figures: bool,
@@ -229,11 +213,11 @@ def _compare_section(cmp: Comparison, name: str, *, truth: NLF | None, figures: 
         if s.get("inside") is not None:
             text += (f", {100 * s['inside']:.0f} % of the reference's bins inside the "
                      f"{100 * (cmp.credibility or 0):.0f} % band")
-    figs = (Figure(plot_comparison(cmp, truth=truth, full_scale=full_scale), "reference σ "
+    figs = (Figure(plots.plot_comparison(cmp, truth=truth, full_scale=full_scale), "reference σ "
                    "(points, with its interval) and the single-image curve", "compare"),
             ) if figures else ()
-    return Section(name, summary=text + ".", figures=figs, tables=(comparison_table(cmp),),
-                   text="\n\n".join(comparison_lines(cmp)))
+    return Section(name, summary=text + ".", figures=figs, tables=(tables.comparison_table(cmp),),
+                   text="\n\n".join(tables.comparison_lines(cmp)))
 
 
 def _repeat_section(rep: Repeatability, name: str, *, figures: bool, **_: Any) -> Section:
@@ -251,15 +235,15 @@ def _repeat_section(rep: Repeatability, name: str, *, figures: bool, **_: Any) -
     nums = [str(i + 1) for i in range(n)]
     figs: tuple[Figure, ...] = ()
     if figures:
-        figs = (Figure(plot_distances(rep.relative, nums, outliers=rep.outliers,
+        figs = (Figure(plots.plot_distances(rep.relative, nums, outliers=rep.outliers,
                                       thresholds=rep.thresholds), "relative distance between "
                        "the shots' NLFs (×: over the row's threshold; red: outliers)",
                        "distances"),)
-        figs += (Figure(plot_repeatability(list(rep.nlfs), nums, outliers=rep.outliers),
+        figs += (Figure(plots.plot_repeatability(list(rep.nlfs), nums, outliers=rep.outliers),
                         "NLF of each shot, by number; outliers dashed red", "curves"),
                  ) if rep.nlfs else ()
-    return Section(name, summary=text, figures=figs, tables=(repeat_table(rep),),
-                   text="\n\n".join(repeat_lines(rep)))
+    return Section(name, summary=text, figures=figs, tables=(tables.repeat_table(rep),),
+                   text="\n\n".join(tables.repeat_lines(rep)))
 
 
 def result_section(result: Any, title: str, *, name: str | None = None,
@@ -310,7 +294,7 @@ def emva_section(emva: Any, *, figures: bool = True) -> Section:
              "dB"), ("bit depth", str(emva.bits), "bits")]
     rows += [(what, f"{v:.4g}", unit) for what, v, unit in (
         ("DSNU", emva.dsnu_dn, "DN"), ("PRNU", emva.prnu_percent, "%")) if v is not None]
-    figs = (Figure(plot_emva(emva), "photon transfer (steps in the fit filled) and SNR up "
+    figs = (Figure(plots.plot_emva(emva), "photon transfer (steps in the fit filled) and SNR up "
                    "to saturation", "emva"),) if figures else ()
     return Section("EMVA 1288 summary", summary=(
         f"System gain K = {emva.K:.4g} DN/e⁻, dark noise σ_d = {emva.sigma_d:.3g} e⁻ "
