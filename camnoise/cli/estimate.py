@@ -9,12 +9,16 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from camnoise._argtypes import fraction
 from camnoise.cli._common import DEFAULT_METHOD, add_command, expand_images, read, unique_stems
 from camnoise.cli._context import Context, Output, about, one_line
 from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError
+from camnoise.io.readers import read_image
 from camnoise.nlf import NLF, PosteriorNLF
 from camnoise.outputs import report, tables
+from camnoise.outputs.rawprofile import format_raw_table
 from camnoise.plugins import get_estimator, run_estimator, run_posterior
 from camnoise.single.confidence import confidence_notes, confidence_warning
 from camnoise.single.options import EstimateOptions
@@ -26,6 +30,10 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     """Add ``estimate`` or ``posterior`` (``name``) to the top-level parser's sub-commands."""
     p = add_command(subparsers, name, help_, run_estimate, estimator=True)
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or directories")
+    p.add_argument("--raw-mode", choices=("rgb", "cfa"), default="rgb",
+                   help="rgb (default): develop camera raw files and estimate the picture's "
+                        "NLF; cfa: the sensor's own noise, sigma^2 = a*x + b per colour plane "
+                        "before demosaicing (any input then counts as linear sensor data)")
     if name == "estimate":
         p.add_argument("--uncertainty", action="store_true",
                        help="also sample the posterior (emcee) for credible bands")
@@ -36,6 +44,9 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     p.add_argument("--keep-draws", action="store_true",
                    help="with credible bands: also write the posterior draws to "
                         "<image>.draws.npz (the JSON holds the bands, not the draws)")
+    p.add_argument("--keep-samples", action="store_true",
+                   help="also write the noise samples to <image>.samples.npz (the JSON holds "
+                        "the curve, its band and diagnostics, not the samples)")
     p.add_argument("--csv", action="store_true",
                    help="also write the summary table (one row per image) as CSV")
 
@@ -84,6 +95,9 @@ class _Estimate:
 def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``camnoise estimate`` (and ``posterior``, with ``args.uncertainty``)."""
     method = method_of(args)
+    if args.raw_mode == "cfa":
+        method = Method(method.name, dataclasses.replace(method.options or EstimateOptions(),
+                                                         noise_model="poisson-gaussian"))
     paths = expand_images(args.images)
     ctx.protect += paths
     stems = unique_stems(paths)
@@ -96,15 +110,21 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     if out is not None:
         ctx.plan([out / f"{stem}.{kind}" for stem in stems for kind in
                   ("nlf.json", "nlf.png", "samples.png",
-                   *(("draws.npz",) if args.uncertainty and args.keep_draws else ()))]
+                   *(("draws.npz",) if args.uncertainty and args.keep_draws else ()),
+                   *(("samples.npz",) if args.keep_samples else ()))]
                  + [out / f"{name}.report.html"]
                  + ([out / f"{name}.summary.csv"] if args.csv else []))
+    # The run streams: each image's files are written once it is estimated, and only a
+    # light result (no samples, fit or draws) and its rendered section are kept.
     done: list[_Estimate] = []
+    sections: list[report.Section] = []
     failed = 0
     for path, stem in ctx.bar(list(zip(paths, stems, strict=True)), total=len(paths),
                               desc="estimate"):
         try:
-            image = read(ctx, path)
+            with about(path):  # cfa: raw files as CFA planes, other files as stored
+                image = (read_image(path, bit_depth=args.bit_depth, raw_mode="cfa")
+                         if args.raw_mode == "cfa" else read(ctx, path))
             with about(path), warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")  # kept for the report, then passed on
                 result = (run_posterior(method.name, image, rng=args.seed,
@@ -126,54 +146,80 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
             continue
         base = result.map if isinstance(result, PosteriorNLF) else result
         blocks = None if base.samples is None else report.envelope_blocks(base.samples)
-        done.append(_Estimate(path, stem, result, report.full_scale_of(ctx.meta.get(path, {})),
-                              tuple(str(w.message) for w in caught),
-                              None if out is None else report.thumbnail(image, blocks), blocks))
-        line = confidence_warning(done[-1].nlf.confidence)
+        # The thumbnail shows the picture: none for CFA planes.
+        thumb = (report.thumbnail(image, blocks)
+                 if out is not None and isinstance(image, np.ndarray) else None)
+        del image
+        est = _Estimate(path, stem, result, report.full_scale_of(ctx.meta.get(path, {})),
+                        tuple(str(w.message) for w in caught), thumb, blocks)
+        line = confidence_warning(est.nlf.confidence)
         if line is not None:
             warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=1)
-        for note in confidence_notes(done[-1].nlf.confidence):
+        for note in confidence_notes(est.nlf.confidence):
             ctx.info(f"note: {path.name}: {note}")
+        light, section, files = _image_output(est, len(done) + 1, out, args, ctx)
+        del est, result
+        ctx.write(files)
+        done.append(light)
+        sections.append(section)
     if not done:
         msg = f"no image could be estimated ({failed} failed)"
         raise CamnoiseError(msg)
-    output = _output(done, paths, name, out, args, ctx)
+    output = _output(done, sections, paths, name, out, args, ctx)
     output.status = 1 if failed else 0
     return ctx.emit(output)
 
 
-def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | None,
-            args: argparse.Namespace, ctx: Context) -> Output:
-    """Tables, JSON documents, plots, draws and the HTML report of the estimates."""
+def _light(result: NLF | PosteriorNLF) -> NLF | PosteriorNLF:
+    """Return the result without its noise samples, MAP fit and draws (what the JSON holds)."""
+    if isinstance(result, PosteriorNLF):
+        return dataclasses.replace(result, draws=None, map=dataclasses.replace(
+            result.map, samples=None, fit=None))
+    return dataclasses.replace(result, samples=None, fit=None)
+
+
+def _image_output(e: _Estimate, k: int, out: Path | None, args: argparse.Namespace,
+                  ctx: Context) -> tuple[_Estimate, report.Section, dict[Path, Any]]:
+    """Return image ``k``'s light result, its report section (figures drawn now), its files."""
+    nlf = e.nlf
+    sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
+                                name=e.path.name, rows=args.rows, figures=out is not None,
+                                full_scale=e.full_scale, thumb=e.thumb,
+                                outlined=0 if e.blocks is None else len(e.blocks),
+                                warnings=e.warnings, anchor=f"image-{k}")
+    light = dataclasses.replace(e, result=_light(e.result), thumb=None)
     files: dict[Path, Any] = {}
-    texts, sections, results = [], [], []
-    for k, e in enumerate(done):
-        nlf = e.nlf
-        sec = report.result_section(e.result, f"{e.path.name}: {e.kind} ({nlf.method})",
-                                    name=e.path.name, rows=args.rows, figures=out is not None,
-                                    full_scale=e.full_scale, thumb=e.thumb,
-                                    outlined=0 if e.blocks is None else len(e.blocks),
-                                    warnings=e.warnings, anchor=f"image-{k + 1}")
-        texts.append(sec.table)
-        saved = e.result
-        extra: dict[str, Any] = {"full_scale": e.full_scale, "warnings": list(e.warnings),
-                                 "envelope_blocks": e.blocks}
-        if isinstance(e.result, PosteriorNLF) and e.result.draws is not None:
-            # The draws go to a compact side file; the JSON keeps the bands.
-            saved = dataclasses.replace(e.result, draws=None)
-            if out is not None:
-                files[out / f"{e.stem}.draws.npz"] = report.encode_draws(e.result.draws)
-                extra["draws_file"] = f"{e.stem}.draws.npz"
-        results.append({"input": str(e.path), "result": saved})
-        sections.append(sec)
-        if out is None:
-            continue
-        files[out / f"{e.stem}.nlf.json"] = report.make_document(
-            "estimate", saved, inputs=[e.path], command=ctx.argv, method=nlf.method,
-            params=nlf.params, extra=extra)
-        for kind, png in report.figures_of(sec).items():
-            if kind in ("nlf", "samples"):
-                files[out / f"{e.stem}.{kind}.png"] = png
+    if out is None:
+        return light, sec, files
+    # The samples and draws go to compact side files on request; the JSON keeps the
+    # curve, the bands and the diagnostics.
+    extra: dict[str, Any] = {"full_scale": e.full_scale, "warnings": list(e.warnings),
+                             "envelope_blocks": e.blocks}
+    draws = e.result.draws if isinstance(e.result, PosteriorNLF) else None
+    if draws is not None:
+        files[out / f"{e.stem}.draws.npz"] = report.encode_draws(draws)
+        extra["draws_file"] = f"{e.stem}.draws.npz"
+    if args.keep_samples and nlf.samples is not None:
+        files[out / f"{e.stem}.samples.npz"] = report.encode_samples(nlf.samples)
+        extra["samples_file"] = f"{e.stem}.samples.npz"
+    files[out / f"{e.stem}.nlf.json"] = report.make_document(
+        "estimate", light.result, inputs=[e.path], command=ctx.argv, method=nlf.method,
+        params=nlf.params, extra=extra)
+    for kind, png in report.figures_of(sec).items():
+        if kind in ("nlf", "samples"):
+            files[out / f"{e.stem}.{kind}.png"] = png
+    return light, sec, files
+
+
+def _output(done: list[_Estimate], sections: list[report.Section], paths: list[Path],
+            name: str, out: Path | None, args: argparse.Namespace, ctx: Context) -> Output:
+    """Return the summary, the HTML report, the CSV and the printed document."""
+    files: dict[Path, Any] = {}
+    texts = [sec.table if "raw" not in e.nlf.params else
+             format_raw_table(e.result.diagnostics.get("raw", e.nlf.params["raw"]),
+                              title=f"{e.path.name}: sensor noise profile")
+             for e, sec in zip(done, sections, strict=True)]
+    results = [{"input": str(e.path), "result": e.result} for e in done]
     rows = tables.summary_rows([(e.path.name, e.result) for e in done])
     if len(rows) > 1:
         sections = report.overview(sections)

@@ -8,16 +8,23 @@ import warnings
 from pathlib import Path
 from typing import Any, cast
 
-from camnoise._argtypes import fraction, nonneg_float, positive_int
+from camnoise._argtypes import nonneg_float
 from camnoise.cli._common import IMAGE_SUFFIXES, add_command
 from camnoise.cli._context import Context, Output, about
 from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
 from camnoise.io.readers import RAW_SUFFIXES, read_stack
 from camnoise.nlf import NLF, StackNLF
-from camnoise.outputs import export, report, tables
+from camnoise.outputs import report, tables
+from camnoise.outputs.profile import stack_profile
 from camnoise.stacks.checkpoint import read_progress
 from camnoise.stacks.options import DRIFT_MODES, REGISTRATION_MODES, StackOptions
-from camnoise.stacks.session import Session, SessionResult, load_session, measure_session
+from camnoise.stacks.session import (
+    DEFAULT_CHECKPOINT,
+    Session,
+    SessionResult,
+    load_session,
+    measure_session,
+)
 from camnoise.stacks.stack import measure_stack_nlf
 
 __all__ = ["Measured", "Source", "add_parser", "add_stack_options", "measure", "run_stack",
@@ -31,16 +38,13 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
                    help="one calibration-session directory (results go into its results/ "
                         "unless --out is given), a saved stack JSON, or frame files")
     s.add_argument("--dng", action="store_true",
-                   help="also fit a DNG NoiseProfile (needs a linear raw stack)")
+                   help="also fit a DNG NoiseProfile (needs a linear raw stack or an EMVA "
+                        "session; the same fit as 'camnoise profile')")
     s.add_argument("--darktable", action="store_true",
                    help="also write a darktable noiseprofiles.json (needs --maker/--model/--iso)")
     s.add_argument("--maker", help="camera maker for --darktable")
     s.add_argument("--model", help="camera model for --darktable")
     s.add_argument("--iso", type=nonneg_float, help="ISO for --darktable")
-    s.add_argument("--min-count", type=positive_int, default=1000,
-                   help="profile fits use bins with at least this many pixels (default 1000)")
-    s.add_argument("--max-intensity", type=fraction, default=0.9,
-                   help="profile fits use bins below this intensity (default 0.9)")
     add_stack_options(s)
 
 
@@ -100,23 +104,45 @@ def source(inputs: list[Path], ctx: Context, *, allow_nlf: bool = False) -> Sour
             with about(one):
                 sess = load_session(one)
             ctx.protect += sess.frames
-            return Source(sess.name, inputs, list(sess.frames), session=sess)
+            return Source(sess.name, inputs, _distinct(list(sess.frames)), session=sess)
         frames = sorted(p for p in one.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if len(frames) < 2:
             msg = f"{one}: found {len(frames)} image files; a stack needs at least 2 frames"
             raise ReadError(msg)
         ctx.protect += frames
-        return Source(one.name, inputs, frames)
+        return Source(one.name, inputs, _distinct(frames))
     for p in inputs:
         if p.is_dir():
             msg = f"{p} is a directory; give one session directory or several frame files"
             raise InvalidInputError(msg)
-    return Source(one.stem, inputs, inputs)
+    return Source(one.stem, inputs, _distinct(inputs))
+
+
+def _distinct(frames: list[Path]) -> list[Path]:
+    """Refuse a frame file given twice (by another name too): a stack needs distinct exposures."""
+    seen: dict[Any, int] = {}
+    for k, p in enumerate(frames):
+        try:
+            st = p.stat()
+            key: Any = (st.st_dev, st.st_ino)
+        except OSError:
+            key = str(p)
+        if key in seen:
+            j = seen[key]
+            same = "" if frames[j] == p else f" ({frames[j]})"
+            msg = (f"{p} is given twice, as frame {j}{same} and frame {k}: a stack measures "
+                   "noise between repeated exposures; remove the duplicate")
+            raise InvalidInputError(msg)
+        seen[key] = k
+    return frames
 
 
 def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
-            write_session: bool) -> Measured:
-    """Measure the source's StackNLF (or return the saved one)."""
+            write_session: bool, checkpoint: Path | None = None) -> Measured:
+    """Measure the source's StackNLF (or return the saved one).
+
+    A session's checkpoint is ``checkpoint`` (None: none, and no resuming).
+    """
     given = {k: v for k, v in (("registration", args.registration), ("drift", args.drift))
              if v is not None}
     if src.result is not None:
@@ -126,11 +152,12 @@ def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
             msg = ("--registration and --drift apply to frame inputs; a session sets them "
                    "in its session.toml ([stack] registration = ..., drift = ...)")
             raise InvalidInputError(msg)
-        if not args.no_resume:
-            _say_where_it_resumes(src.session, ctx)
+        resume = not args.no_resume and checkpoint is not None
+        if resume and checkpoint is not None:
+            _say_where_it_resumes(src.session, checkpoint, ctx)
         with about(src.inputs[0]):
             res = measure_session(src.inputs[0], progress=ctx.show_progress(),
-                                  write=write_session, resume=not args.no_resume)
+                                  write=write_session, resume=resume, checkpoint=checkpoint)
         ctx.written += res.written
         return Measured(res.stack, res)
     paths = src.frames
@@ -140,9 +167,8 @@ def measure(src: Source, args: argparse.Namespace, ctx: Context, *,
                                            StackOptions(**given), progress=ctx.show_progress()))
 
 
-def _say_where_it_resumes(session: Session, ctx: Context) -> None:
+def _say_where_it_resumes(session: Session, checkpoint: Path, ctx: Context) -> None:
     """Name the frame an interrupted run resumes from; refuse a checkpoint of another run."""
-    checkpoint = session.path / ".checkpoint.npz"  # where measure_session keeps it
     with about(session.path):
         progress = read_progress(checkpoint)
     if progress is None:
@@ -171,7 +197,11 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
                  + ([out / f"{name}.dng_noiseprofile.json"] if args.dng else [])
                  + ([out / "noiseprofiles.json"] if args.darktable else [])
                  + ([out / "nlf.json", out / "nlf.png"] if into else []))
-    m = measure(src, args, ctx, write_session=out is not None and into is not None)
+    # an interrupted session resumes from a checkpoint kept with the outputs
+    ckpt = (None if out is None or src.session is None else
+            src.session.path / DEFAULT_CHECKPOINT if into else out / f".{name}.checkpoint.npz")
+    m = measure(src, args, ctx, write_session=out is not None and into is not None,
+                checkpoint=ckpt)
     st = cast(StackNLF, m.stack)  # _source took a stack measurement only
     truth = m.session.truth if m.session is not None else None
     emva = m.session.emva if m.session is not None else None
@@ -204,22 +234,21 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
             warnings.warn(f"{name}: the profile model is linear in *raw* signal; these frames "
                           "are not declared raw (session kind 'raw' or camera raw files), so "
                           "the fit describes processed data", CamnoiseWarning, stacklevel=1)
-        fit = {"min_count": args.min_count, "max_intensity": args.max_intensity}
         with about(name):
-            if args.dng:
-                prof = export.dng_noise_profile(st, **fit)
-                extra["dng_noise_profile"] = prof.to_dict()
-                profiles.append(("DNG NoiseProfile", f"{name}.dng_noiseprofile.json",
-                                 prof.to_dict()))
-                if out is not None:
-                    files[out / f"{name}.dng_noiseprofile.json"] = prof.to_dict()
-            if args.darktable:
-                dt = export.darktable_profile(st, maker=args.maker, model=args.model,
-                                              iso=args.iso, **fit)
-                extra["darktable"] = dt.to_dict()
-                profiles.append(("darktable", "noiseprofiles.json", dt.to_dict()))
-                if out is not None:
-                    files[out / "noiseprofiles.json"] = export.darktable_document([dt])
+            prof = stack_profile(st, iso=args.iso, maker=args.maker or "",
+                                 model=args.model or "", comment=f"camnoise stack {name}")
+        if args.dng:
+            doc = prof.dng_document()
+            extra["dng_noise_profile"] = doc
+            profiles.append(("DNG NoiseProfile", f"{name}.dng_noiseprofile.json", doc))
+            if out is not None:
+                files[out / f"{name}.dng_noiseprofile.json"] = doc
+        if args.darktable:
+            doc = prof.darktable_document()
+            extra["darktable"] = doc
+            profiles.append(("darktable", "noiseprofiles.json", doc))
+            if out is not None:
+                files[out / "noiseprofiles.json"] = doc
     document = report.make_document("stack", st, inputs=src.inputs, command=ctx.argv,
                                     method="stack", params={"n_frames": st.n_frames},
                                     extra=extra)

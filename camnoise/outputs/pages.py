@@ -304,15 +304,24 @@ def emva_section(emva: Any, *, figures: bool = True) -> Section:
 
 
 def profile_section(profiles: Sequence[tuple[str, str, dict[str, Any]]]) -> Section:
-    """Show the camera profiles written: (what, file name, the profile's ``to_dict``) each."""
-    rows = tuple((file, what, f["plane"], f"{f['slope']:.5g} ± {f['slope_se']:.2g}",
+    """Show the camera profiles written: (what, file name, its document) each.
+
+    The documents are ``dng_noiseprofile.json`` (tag values and fits per ISO) and
+    darktable's ``noiseprofiles.json``.
+    """
+    dng = [(what, file, e) for what, file, d in profiles for e in d.get("profiles", ())
+           if isinstance(e, dict) and "values" in e]
+    rows = tuple((file, what + ("" if e.get("iso") is None else f" ISO {e['iso']}"),
+                  f["plane"], f"{f['slope']:.5g} ± {f['slope_se']:.2g}",
                   f"{f['offset']:.5g} ± {f['offset_se']:.2g}", f["n_bins"],
                   f"{100 * f['rel_residual_rms']:.2f} %")
-                 for what, file, d in profiles for f in d.get("fits", ()))
+                 for what, file, e in dng for f in e.get("fits", ()))
     files = ", ".join(f"{file} ({what})" for what, file, _ in profiles)
-    lines = [f'exiftool -NoiseProfile="{" ".join(f"{v:.9g}" for v in d["values"])}"'
-             if "values" in d else f"darktable entry: {json.dumps(d.get('profile'))}"
-             for _, _, d in profiles] + [n for _, _, d in profiles for n in d.get("notes", ())]
+    lines = [f'exiftool -NoiseProfile="{" ".join(f"{v:.9g}" for v in e["values"])}"'
+             + ("" if e.get("iso") is None else f"  (ISO {e['iso']})") for _, _, e in dng]
+    lines += [f"darktable entry: {json.dumps(entry)}" for _, _, d in profiles
+              for maker in d.get("noiseprofiles", ()) for model in maker.get("models", ())
+              for entry in model.get("profiles", ())]
     return Section("Camera profile written", summary=(
         f"Wrote {files}: σ² = a·x + b per colour plane, x the linear raw signal in [0, 1]."),
         tables=(Table(("file", "profile", "plane", "a = S (gain)", "b = O (read noise²)",

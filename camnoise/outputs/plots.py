@@ -399,14 +399,17 @@ def plot_emva(emva: Any, *, path: PathLike | None = None, title: str | None = No
 
 def thumbnail(image: np.ndarray, blocks: np.ndarray | None = None, *, width: int = 400,
               height: int = 360) -> bytes:
-    """Return a JPEG thumbnail (at most ``width`` × ``height``) of an image in [0, 1].
+    """Return a JPEG thumbnail (at most ``width`` × ``height``) of an image in [0, 1] (or codes).
 
     ``image`` is (M, N) or (M, N, C), RGB; ``blocks`` (k, 3) are (row, column, side) in its
     pixels, outlined in yellow on a dark edge (where the noise was read).
     """
     import cv2
 
-    a = np.asarray(image, dtype=np.float32)
+    a = np.asarray(image)
+    # integer images arrive as decoded (8/16-bit codes): scaled by their dtype's maximum
+    scale = float(np.iinfo(a.dtype).max) if a.dtype.kind in "ui" else 1.0
+    a = a.astype(np.float32) / np.float32(scale)
     a = a[..., None] if a.ndim == 2 else a
     a = np.repeat(a[..., :1], 3, axis=2) if a.shape[2] != 3 else a
     H, W = a.shape[:2]

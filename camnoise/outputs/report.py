@@ -28,7 +28,7 @@ from camnoise._typing import PathLike
 from camnoise._version import __version__
 from camnoise.errors import CamnoiseError, InvalidInputError, ReadError
 from camnoise.io.readers import read_image
-from camnoise.nlf import NLF, RESULT_TYPES, PosteriorNLF, StackNLF, jsonable
+from camnoise.nlf import NLF, RESULT_TYPES, NoiseSamples, PosteriorNLF, StackNLF, jsonable
 from camnoise.outputs.compare import Comparison
 from camnoise.outputs.html import Advice, Figure, Html, Section, Table, as_text, render_html
 from camnoise.outputs.pages import (
@@ -56,12 +56,12 @@ from camnoise.outputs.tables import valid_ranges
 
 __all__ = [
     "REPORT_SCHEMA", "Advice", "Figure", "Html", "Section", "Table", "as_text", "batch_sections",
-    "document_sections", "emva_section", "encode_draws", "encode_image", "encode_png",
-    "envelope_blocks", "figures_of", "file_sha256", "full_scale_of", "image_format",
-    "input_record", "load_result", "load_results", "make_document", "overview",
-    "plot_comparison", "plot_distances", "plot_emva", "plot_nlf", "plot_repeatability",
-    "plot_samples", "plot_stack_vs_single", "profile_section", "render_html", "result_section",
-    "thumbnail", "valid_ranges", "write_json",
+    "decode_samples", "document_sections", "emva_section", "encode_draws", "encode_image",
+    "encode_png", "encode_samples", "envelope_blocks", "figures_of", "file_sha256",
+    "full_scale_of", "image_format", "input_record", "load_result", "load_results",
+    "make_document", "overview", "plot_comparison", "plot_distances", "plot_emva", "plot_nlf",
+    "plot_repeatability", "plot_samples", "plot_stack_vs_single", "profile_section",
+    "render_html", "result_section", "thumbnail", "valid_ranges", "write_json",
 ]
 
 REPORT_SCHEMA = "camnoise.outputs.report"
@@ -174,6 +174,37 @@ def encode_draws(draws: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def encode_samples(samples: NoiseSamples) -> bytes:
+    """Noise samples as compressed ``.npz`` bytes (float32 values, int8 channels).
+
+    The JSON of an estimate leaves them out (``docs/cli-outputs.md``);
+    :func:`decode_samples` reads them back.
+    """
+    buf = io.BytesIO()
+    f4 = np.float32
+    np.savez_compressed(
+        buf, intensity=samples.intensity.astype(f4), sigma=samples.sigma.astype(f4),
+        count=samples.count.astype(f4), channel=samples.channel.astype(np.int8),
+        k_eff=samples.k_eff.astype(f4), channels=np.array(samples.channels),
+        image_shape=np.array(samples.image_shape, dtype=np.int64))
+    return buf.getvalue()
+
+
+def decode_samples(path: PathLike) -> NoiseSamples:
+    """Read the noise samples :func:`encode_samples` wrote (:class:`ReadError` if unreadable)."""
+    try:
+        with np.load(path) as z:
+            f8 = {k: np.asarray(z[k], np.float64) for k in ("intensity", "sigma", "count",
+                                                             "k_eff")}
+            return NoiseSamples(
+                f8["intensity"], f8["sigma"], f8["count"], np.asarray(z["channel"], np.int64),
+                f8["k_eff"], channels=tuple(str(c) for c in z["channels"]),
+                image_shape=tuple(int(v) for v in z["image_shape"]))
+    except (OSError, ValueError, KeyError) as exc:
+        msg = f"cannot read the noise samples of {path}: {exc}"
+        raise ReadError(msg) from None
+
+
 #: Output image formats by file suffix: (format name, OpenCV extension, bit depths).
 _IMAGE_FORMATS: dict[str, tuple[str, str, tuple[int, ...]]] = {
     ".png": ("png", ".png", (8, 16)),
@@ -210,7 +241,8 @@ def image_format(path: PathLike, *, bits: int = 8) -> str:
 def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes:
     """Encode an image in [0, 1] (shape (M, N) or (M, N, 3), RGB) as png, tiff or jpeg bytes.
 
-    JPEG is written at quality 95; ``bits`` is 8 or 16 (not for JPEG).
+    JPEG is written at quality 95; ``bits`` is 8 or 16 (not for JPEG).  A uint8 (8 bits)
+    or uint16 (16 bits) image is taken as the codes themselves.
     """
     import cv2
 
@@ -218,7 +250,10 @@ def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes
     if ext is None or bits not in (8, 16):
         msg = f"expected a format png, tiff or jpeg and 8 or 16 bits, got {fmt!r} and {bits}"
         raise InvalidInputError(msg)
-    a = np.asarray(image, dtype=np.float64)
+    code = np.uint8 if bits == 8 else np.uint16
+    a = np.asarray(image)
+    if a.dtype != code:
+        a = np.asarray(a, dtype=np.float64)
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
     if a.ndim == 3 and a.shape[2] == 3:
@@ -226,8 +261,8 @@ def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes
     elif a.ndim != 2:
         msg = f"can encode (M, N) or (M, N, 3) images only, got shape {np.shape(image)}"
         raise InvalidInputError(msg)
-    top = 255 if bits == 8 else 65535
-    q = np.rint(np.clip(a, 0.0, 1.0) * top).astype(np.uint8 if bits == 8 else np.uint16)
+    q = a if a.dtype == code else np.rint(np.clip(a, 0.0, 1.0) * (255 if bits == 8 else 65535)
+                                          ).astype(code)
     params = [int(cv2.IMWRITE_JPEG_QUALITY), 95] if ext == ".jpg" else []
     ok, buf = cv2.imencode(ext, q, params)  # type: ignore[arg-type]
     if not ok:  # pragma: no cover - OpenCV failure
@@ -292,23 +327,34 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
             items = [(str(r.get("input", f"#{i}")), build(r.get("result", r)))
                      if isinstance(r, dict) else (f"#{i}", r) for i, r in enumerate(res)]
         else:
-            one = build(res)
-            side = data.get("draws_file")
-            if isinstance(one, PosteriorNLF) and isinstance(side, str) and (
-                    p.parent / side).is_file():
-                with np.load(p.parent / side) as z:
-                    one = dataclasses.replace(one, draws=np.asarray(z["draws"], np.float64))
-            items = [(p.name, one)]
+            items = [(p.name, _with_side_files(build(res), data, p.parent))]
         return str(data.get("kind")), items, extra
     if "stack" in extra:  # a session's results/nlf.json
         return "session", [(p.name, extra.pop("stack"))], extra
     if data.get("type") in _TYPES:
         return str(data["type"]), [(p.name, build(data))], extra
-    if "noiseprofiles" in data or "planes" in data:
+    if "noiseprofiles" in data or "planes" in data or data.get("tag") == "NoiseProfile":
         return "export", [(p.name, data)], extra
     msg = (f"{p} holds no camnoise result: it is no document camnoise wrote (no 'schema': "
            f"{REPORT_SCHEMA!r}, no result type)")
     raise InvalidInputError(msg)
+
+
+def _with_side_files(one: Any, data: dict[str, Any], folder: Path) -> Any:
+    """Return ``one`` with the draws and noise samples of the document's side files, if any."""
+    side = data.get("draws_file")
+    if isinstance(one, PosteriorNLF) and isinstance(side, str) and (folder / side).is_file():
+        with np.load(folder / side) as z:
+            one = dataclasses.replace(one, draws=np.asarray(z["draws"], np.float64))
+    side = data.get("samples_file")
+    if isinstance(one, NLF | PosteriorNLF) and isinstance(side, str) and (
+            folder / side).is_file():
+        samples = decode_samples(folder / side)
+        if isinstance(one, PosteriorNLF):
+            one = dataclasses.replace(one, map=dataclasses.replace(one.map, samples=samples))
+        else:
+            one = dataclasses.replace(one, samples=samples)
+    return one
 
 
 def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
@@ -316,7 +362,8 @@ def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
 
     A report document gives its result (the first of a batch), a session's
     ``results/nlf.json`` its stack, a bare ``to_dict`` file itself; a
-    posterior gets back the draws of its ``.draws.npz`` side file.
+    posterior gets back the draws of its ``.draws.npz`` side file, an estimate its noise
+    samples from ``.samples.npz``.
 
     Raises
     ------
