@@ -61,9 +61,11 @@ def _intervals(res: Any) -> dict[str, Any]:
             else res.params["raw"])["colours"]
 
 
-def synthetic(data: Path, n: int, posterior: bool, seed: int) -> dict[str, Any]:
-    paths = scene_paths(data)[:n]
-    scenes = [clean_scene(p) for p in paths]
+def synthetic(data: Path, n: int, posterior: bool, seed: int, upsample: int) -> dict[str, Any]:
+    allp = scene_paths(data)  # n evenly spaced: every camera of the scenes
+    paths = [allp[i] for i in np.unique(np.linspace(0, len(allp) - 1, min(n, len(allp)))
+                                        .round().astype(int))]
+    scenes = [clean_scene(p, upsample=upsample) for p in paths]
     rows = []
     t0 = time.perf_counter()
     for ia, sa in enumerate(CELLS_SQRT_A):
@@ -90,8 +92,9 @@ def synthetic(data: Path, n: int, posterior: bool, seed: int) -> dict[str, Any]:
                         "b_in": v["b_interval"][0] <= r.b <= v["b_interval"][1],
                         "a_width": (v["a_interval"][1] - v["a_interval"][0]) / r.a})
     summary = []
-    print(f"synthetic raws: {len(scenes)} scenes x {len(CELLS_SQRT_A) * len(CELLS_SQRT_B)} "
-          f"cells ({'posterior' if posterior else 'Laplace'} intervals), "
+    print(f"synthetic raws: {len(scenes)} scenes (x{upsample}) x "
+          f"{len(CELLS_SQRT_A) * len(CELLS_SQRT_B)} cells "
+          f"({'posterior' if posterior else 'Laplace'} intervals), "
           f"{time.perf_counter() - t0:.0f} s")
     print(f"{'sqrt a':>7} {'sqrt b':>8} {'a/true':>7} {'b/true':>7} {'a ok':>5} {'b ok':>5} "
           f"{'a in90':>6} {'b in90':>6} {'fail':>4}")
@@ -285,15 +288,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-n", type=int, default=79, help="scenes for --synthetic")
     ap.add_argument("--posterior", action="store_true", help="posterior intervals (slower)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--upsample", type=int, default=4, help="scene upsampling for --synthetic")
     ap.add_argument("--seed", type=int, default=20261224)
     args = ap.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.2f}")
-    runs = {"synthetic": lambda: synthetic(args.data, args.n, args.posterior, args.seed),
+    runs = {"synthetic": lambda: synthetic(args.data, args.n, args.posterior, args.seed,
+                                               args.upsample),
             "fmd": lambda: fmd(args.data), "emva": lambda: emva(args.data),
             "speed": lambda: speed(args.data, args.repeats), "smoke": lambda: smoke(args.data)}
     for name, run in runs.items():
         if getattr(args, name):
-            write_json(args.out / f"{name}{'-posterior' if args.posterior else ''}.json", run())
+            tag = ("-posterior" if args.posterior else "") + (
+                f"-x{args.upsample}" if name == "synthetic" else "")
+            write_json(args.out / f"{name}{tag}.json", run())
     return 0
 
 

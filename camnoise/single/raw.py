@@ -6,7 +6,7 @@ noise, rounding; slightly negative when the black level is off), p a pixel-to-pi
 sensitivity pattern (fixed, not temporal: not in the profile).  The likelihood is the
 mixture of eq. 9 (:mod:`~camnoise.single.mapfit`), a block near a clip level a truncated
 normal; the prior is flat in ln a and b, exponential in p².  MAP by Newton's method,
-intervals by the Laplace approximation or emcee.  Figures: ``tools/results/raw-profile.md``.
+intervals and bands by the Laplace approximation.  Figures: ``tools/results/raw-profile.md``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from camnoise.nlf import NLF, PosteriorNLF, bin_centers
 from camnoise.single.mapfit import LIKELIHOOD_TEXTURE_RANGE, LOG_SQRT_2PI
 from camnoise.single.options import EstimateOptions
 from camnoise.single.rawsamples import envelope_points, raw_blocks
-from camnoise.single.sampler import Target, run_chain
 
 __all__ = ["PRNU_SCALE", "RAW_CLOSENESS", "RAW_SMOOTH_FRACTION", "RawFit", "combine_fits",
            "estimate_raw", "is_raw", "sample_raw_posterior"]
@@ -52,7 +51,8 @@ class RawFit:
     standard error is ``σ / sqrt(2 k)``) and the clip levels ``lo[c]``, ``hi[c]``;
     ``site_colour`` maps each output channel of ``channels`` to its colour; ``theta``
     (3C,) is the MAP of (ln a, b / b_scale, (p / PRNU_SCALE)²) per colour; ``n_blocks`` the
-    blocks behind each colour's points; ``shots`` the images combined.
+    blocks behind each colour's points; ``shots`` the images combined; ``hess`` the
+    objective's Hessian at the MAP (the Laplace approximation).
     """
 
     colours: tuple[str, ...]
@@ -67,6 +67,7 @@ class RawFit:
     theta: np.ndarray
     n_blocks: tuple[int, ...]
     shots: int = 1
+    hess: np.ndarray | None = None
 
     def abp(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return a, b, p, each (n, C), of parameters X (n, 3C)."""
@@ -133,6 +134,7 @@ def _clip_factor(x: np.ndarray, sig: np.ndarray, lo: float, hi: float) -> np.nda
 
 
 _H = 1e-3  # finite-difference step in the (ln a, b / b_scale, (p / 1 %)²) coordinates
+_N_DRAWS = 4000
 
 
 def _derivatives(fit: RawFit, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,8 +156,8 @@ def _derivatives(fit: RawFit, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.where(np.isfinite(g), g, 0.0), np.where(bad, 0.0, H) + np.diag(bad.any(1) * 1e6)
 
 
-def _newton(fit: RawFit) -> tuple[RawFit, np.ndarray]:
-    """Return the fit at its MAP (damped Newton, p held at 0 where it pushes below) and H there."""
+def _newton(fit: RawFit) -> RawFit:
+    """Return the fit at its MAP (damped Newton, p held at 0 where it pushes below), with H."""
     x = np.array(fit.theta, dtype=np.float64)
     fx = float(fit.objective(x)[0])
     H = np.eye(x.size)
@@ -179,15 +181,14 @@ def _newton(fit: RawFit) -> tuple[RawFit, np.ndarray]:
             t *= 0.5
         if done:
             break
-    return replace(fit, theta=x), H
+    return replace(fit, theta=x, hess=H)
 
 
-def _summary(fit: RawFit, H: np.ndarray | None, draws: np.ndarray | None,
-             credibility: float) -> dict[str, Any]:
+def _summary(fit: RawFit, draws: np.ndarray | None, credibility: float) -> dict[str, Any]:
     """Return a, b, p per colour with intervals (posterior draws, or the Laplace approximation)."""
     q = np.array([(1 - credibility) / 2, 0.5, (1 + credibility) / 2])
     if draws is None:
-        w, V = np.linalg.eigh(H if H is not None else np.eye(fit.theta.size))
+        w, V = np.linalg.eigh(fit.hess if fit.hess is not None else np.eye(fit.theta.size))
         sd = np.sqrt(np.maximum(np.diag((V / np.maximum(w, 1e-12)) @ V.T), 0.0))
         Z = fit.theta + ndtri(q)[:, None] * sd  # (3, 3C): lower, centre, upper
         Z[:, 2::3] = np.maximum(Z[:, 2::3], 0.0)
@@ -204,7 +205,7 @@ def _summary(fit: RawFit, H: np.ndarray | None, draws: np.ndarray | None,
             "interval_method": "laplace" if q[0] == 0 else "posterior", "colours": out}
 
 
-def _fit(fit: RawFit) -> tuple[RawFit, np.ndarray]:
+def _fit(fit: RawFit) -> RawFit:
     """Start from a weighted line σ̂² = a x + b per colour, then Newton."""
     theta = []
     for x, s, bs in zip(fit.x, fit.sigma, fit.b_scale, strict=True):
@@ -231,15 +232,15 @@ def estimate_raw(image: Any, *, options: EstimateOptions, rng: np.random.Generat
     blocks = raw_blocks(image, options.max_pixels, rng)
     x, s, k = envelope_points(blocks)
     b_scale = np.array([max(float(np.min(v)) ** 2, 1e-16) for v in s])
-    fit, _ = _fit(RawFit(blocks.colours, blocks.channels, blocks.site_colour, x, s, k,
+    fit = _fit(RawFit(blocks.colours, blocks.channels, blocks.site_colour, x, s, k,
                          blocks.lo, blocks.hi, b_scale, np.zeros(3 * len(blocks.colours)),
                          tuple(v.shape[1] for v in blocks.smp)))
     # second pass: each bin's edge relative to the fitted curve's shape across it
     x, s, k = envelope_points(blocks, tuple(v[0] for v in fit.abp(fit.theta)))
-    fit, H = _fit(replace(fit, x=x, sigma=s, k=k))
+    fit = _fit(replace(fit, x=x, sigma=s, k=k))
     g = bin_centers()
     valid = np.array([(g >= fit.x[c].min()) & (g <= fit.x[c].max()) for c in fit.site_colour])
-    raw = {**_summary(fit, H, None, credibility), "texture_limited": list(blocks.texture_limited)}
+    raw = {**_summary(fit, None, credibility), "texture_limited": list(blocks.texture_limited)}
     return NLF(g, fit.curves(fit.theta)[0], valid, channels=fit.channels,
                method="poisson-gaussian", params={**options.to_dict(), "raw": raw},
                diagnostics={"time_total_s": time.perf_counter() - t0,
@@ -260,37 +261,33 @@ def combine_fits(fits: list[RawFit], credibility: float = 0.9) -> tuple[RawFit, 
     def cat(name: str, how: Any = np.concatenate) -> tuple[Any, ...]:
         return tuple(how([getattr(f, name)[c] for f in fits]) for c in cols)
 
-    fit, H = _fit(replace(fits[0], x=cat("x"), sigma=cat("sigma"), k=cat("k"),
+    fit = _fit(replace(fits[0], x=cat("x"), sigma=cat("sigma"), k=cat("k"),
                           b_scale=np.min([f.b_scale for f in fits], axis=0), lo=cat("lo", min),
                           hi=cat("hi", max), n_blocks=cat("n_blocks", sum),
                           shots=sum(f.shots for f in fits)))
-    return fit, _summary(fit, H, None, credibility)
+    return fit, _summary(fit, None, credibility)
 
 
 def sample_raw_posterior(nlf: NLF, *, credibility: float, rng: np.random.Generator,
                          sampler: Any, progress: bool = False) -> PosteriorNLF:
-    """Sample the posterior of a raw estimate's :class:`RawFit` with emcee.
+    """Draw the posterior of a raw estimate's :class:`RawFit` from its Laplace approximation.
 
-    ``sampler`` a :class:`~camnoise.single.posterior.PosteriorOptions` (steps, τ multiple,
-    draws kept).  The band is the posterior of (a, b, p) per colour mapped to the curves
-    (no band model); ``diagnostics["raw"]`` holds a, b, p with their credible intervals.
+    A normal at the MAP with the objective's inverse Hessian, p² folded at 0 (emcee mixed
+    poorly where p² sits at its bound: ``tools/results/raw-profile.md``).  The band is the
+    draws' curves; ``diagnostics["raw"]`` a, b, p with their intervals; ``sampler`` a
+    :class:`~camnoise.single.posterior.PosteriorOptions` (``n_draws``, ``keep_draws``).
     """
     fit, t0 = nlf.fit, time.perf_counter()
-    x0 = fit.theta.copy()
-    x0[2::3] = np.maximum(x0[2::3], 0.05)  # off the bound, so that the ball has room
-    _, H = _derivatives(fit, x0)
-    target = Target(loglik=fit.log_likelihood, logprior=fit.log_prior, x_map=x0,
-                    scale=1.0 / np.sqrt(np.maximum(np.diag(H), 1e-6)), curves=fit.curves,
-                    hess_lik=H, feasible=fit.feasible)
-    nw = max(32, 2 * x0.size + 2)
-    res = run_chain(target, rng=rng, n_walkers=nw + nw % 2, max_steps=sampler.max_steps,
-                    max_seconds=float("inf"), min_tau_multiple=sampler.min_tau_multiple,
-                    progress=progress)
-    curves = fit.curves(res.samples)
+    w, V = np.linalg.eigh(fit.hess)
+    X = fit.theta + rng.standard_normal((_N_DRAWS, w.size)) @ (V / np.sqrt(np.maximum(
+        w, 1e-12))).T
+    X[:, 2::3] = np.abs(X[:, 2::3])
+    X = X[fit.feasible(X)]
+    curves = fit.curves(X)
     lo, med, hi = np.quantile(curves, [(1 - credibility) / 2, 0.5, (1 + credibility) / 2],
                               axis=0)
     keep = np.linspace(0, len(curves) - 1, min(len(curves), sampler.n_draws)).astype(np.int64)
-    diag = {**res.diagnostics, "raw": _summary(fit, None, res.samples, credibility),
-            "time_total_s": time.perf_counter() - t0}
+    diag = {"raw": {**_summary(fit, X, credibility), "interval_method": "laplace draws"},
+            "n_draws": len(X), "time_total_s": time.perf_counter() - t0}
     return PosteriorNLF(nlf.intensity, med, lo, hi, credibility, nlf, channels=nlf.channels,
                         diagnostics=diag, draws=curves[keep] if sampler.keep_draws else None)

@@ -42,8 +42,12 @@ def scene_group(path: Path) -> str:
     return next((g for g in ("Canon", "D600", "D800") if g in n), "Nam")
 
 
-def clean_scene(path: Path, downsample: int = 1, smooth: bool = True) -> np.ndarray:
-    """Return the linear scene (M, N, 3) in [0, 1], smoothed and area-downsampled.
+def clean_scene(path: Path, downsample: int = 1, smooth: bool = True, upsample: int = 1
+                ) -> np.ndarray:
+    """Return the linear scene (M, N, 3) in [0, 1], smoothed and area-down- or upsampled.
+
+    ``upsample``: bicubic, as a sensor of more pixels sees the scene (the 500×500 crops
+    alone make raws of 250×250 per plane, whose pixel-scale content is the means' grain).
 
     ``smooth``: two edge-preserving (bilateral) passes over √ of the linear values (range
     σ 0.02, space σ 3 px), which take out the 8-bit staircase and the mean's own grain.
@@ -59,6 +63,9 @@ def clean_scene(path: Path, downsample: int = 1, smooth: bool = True) -> np.ndar
         h, w = (lin.shape[0] // downsample) * downsample, (lin.shape[1] // downsample) * downsample
         lin = lin[:h, :w].reshape(h // downsample, downsample, w // downsample, downsample, 3)
         lin = lin.mean(axis=(1, 3))
+    if upsample > 1:
+        lin = np.clip(cv2.resize(lin.astype(np.float32), None, fx=upsample, fy=upsample,
+                                 interpolation=cv2.INTER_CUBIC), 0, 1).astype(np.float64)
     return lin
 
 
