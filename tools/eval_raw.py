@@ -242,20 +242,24 @@ def speed(data: Path, repeats: int) -> dict[str, Any]:
     big = cv2.resize(sc.astype(np.float32), (6000, 4000), interpolation=cv2.INTER_CUBIC)
     frame = make_raw(np.clip(big, 0, None).astype(np.float64), sqrt_a=0.005, sqrt_b=0.0003,
                      bits=14, rng=1).frame
-    t_est, t_post = [], []
+    t_est, t_post, c_est, c_post = [], [], [], []  # wall and CPU (this process) seconds
     for k in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         est = camnoise.estimate_nlf(frame, rng=k)
         t_est.append(time.perf_counter() - t)
-        t = time.perf_counter()
+        c_est.append(time.process_time() - c)
+        t, c = time.perf_counter(), time.process_time()
         camnoise.sample_posterior(est, rng=k)
         t_post.append(time.perf_counter() - t)
+        c_post.append(time.process_time() - c)
     out = {"megapixels": 24.0, "estimate_s": float(np.median(t_est)),
            "posterior_s": float(np.median(t_post)),
-           "with_intervals_s": float(np.median(t_est) + np.median(t_post))}
-    print(f"24 MP synthetic raw (medians of {repeats}): estimate {out['estimate_s']:.2f} s, "
-          f"posterior {out['posterior_s']:.2f} s, estimate + posterior "
-          f"{out['with_intervals_s']:.2f} s (load {os.getloadavg()[0]:.2f})")
+           "with_intervals_s": float(np.median(t_est) + np.median(t_post)),
+           "estimate_cpu_s": float(np.median(c_est)), "posterior_cpu_s": float(np.median(c_post))}
+    print(f"24 MP synthetic raw (medians of {repeats}): estimate {out['estimate_s']:.2f} s "
+          f"(CPU {out['estimate_cpu_s']:.2f} s), posterior {out['posterior_s']:.2f} s (CPU "
+          f"{out['posterior_cpu_s']:.2f} s), estimate + posterior {out['with_intervals_s']:.2f} s"
+          f" (load {os.getloadavg()[0]:.2f})")
     return out
 
 

@@ -25,8 +25,8 @@ from camnoise.single.mapfit import LIKELIHOOD_TEXTURE_RANGE, LOG_SQRT_2PI
 from camnoise.single.options import EstimateOptions
 from camnoise.single.rawsamples import envelope_points, raw_blocks
 
-__all__ = ["PRNU_SCALE", "RAW_CLOSENESS", "RAW_SMOOTH_FRACTION", "RawFit", "combine_fits",
-           "estimate_raw", "is_raw", "sample_raw_posterior"]
+__all__ = ["PRNU_SCALE", "RAW_A_SYSTEMATIC", "RAW_CLOSENESS", "RAW_SMOOTH_FRACTION", "RawFit",
+           "combine_fits", "estimate_raw", "is_raw", "sample_raw_posterior"]
 
 RAW_CLOSENESS = 0.03
 """s of the envelope likelihood (model error in σ̂ units), calibrated on synthetic raws."""
@@ -34,6 +34,9 @@ RAW_SMOOTH_FRACTION = 0.9
 """w of the envelope likelihood: the weight of "this point is on the curve"."""
 PRNU_SCALE = 0.01
 """p's scale: the prior on p² is exponential with mean PRNU_SCALE² (a 1 % pattern)."""
+RAW_A_SYSTEMATIC = 0.03
+"""sd of ln a added to the Laplace approximation's: texture the tests let through (fitted on
+synthetic raws, held-out cameras in ``tools/results/raw-profile.md``)."""
 
 
 def is_raw(image: Any, options: EstimateOptions) -> bool:
@@ -188,8 +191,7 @@ def _summary(fit: RawFit, draws: np.ndarray | None, credibility: float) -> dict[
     """Return a, b, p per colour with intervals (posterior draws, or the Laplace approximation)."""
     q = np.array([(1 - credibility) / 2, 0.5, (1 + credibility) / 2])
     if draws is None:
-        w, V = np.linalg.eigh(fit.hess if fit.hess is not None else np.eye(fit.theta.size))
-        sd = np.sqrt(np.maximum(np.diag((V / np.maximum(w, 1e-12)) @ V.T), 0.0))
+        sd = np.sqrt(np.diag(_cov(fit)))
         Z = fit.theta + ndtri(q)[:, None] * sd  # (3, 3C): lower, centre, upper
         Z[:, 2::3] = np.maximum(Z[:, 2::3], 0.0)
         draws, q = Z, np.array([0.0, 0.5, 1.0])
@@ -203,6 +205,14 @@ def _summary(fit: RawFit, draws: np.ndarray | None, credibility: float) -> dict[
            for c, name in enumerate(fit.colours)}
     return {"noise_model": "poisson-gaussian", "credibility": credibility, "shots": fit.shots,
             "interval_method": "laplace" if q[0] == 0 else "posterior", "colours": out}
+
+
+def _cov(fit: RawFit) -> np.ndarray:
+    """Return the Laplace covariance of the parameters, :data:`RAW_A_SYSTEMATIC` on ln a."""
+    w, V = np.linalg.eigh(fit.hess if fit.hess is not None else np.eye(fit.theta.size))
+    C = (V / np.maximum(w, 1e-12)) @ V.T
+    C[0::3, 0::3] += np.eye(len(fit.colours)) * RAW_A_SYSTEMATIC**2
+    return C
 
 
 def _fit(fit: RawFit) -> RawFit:
@@ -278,9 +288,8 @@ def sample_raw_posterior(nlf: NLF, *, credibility: float, rng: np.random.Generat
     :class:`~camnoise.single.posterior.PosteriorOptions` (``n_draws``, ``keep_draws``).
     """
     fit, t0 = nlf.fit, time.perf_counter()
-    w, V = np.linalg.eigh(fit.hess)
-    X = fit.theta + rng.standard_normal((_N_DRAWS, w.size)) @ (V / np.sqrt(np.maximum(
-        w, 1e-12))).T
+    X = fit.theta + rng.standard_normal((_N_DRAWS, fit.theta.size)) @ np.linalg.cholesky(
+        _cov(fit)).T
     X[:, 2::3] = np.abs(X[:, 2::3])
     X = X[fit.feasible(X)]
     curves = fit.curves(X)
