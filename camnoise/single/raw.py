@@ -187,24 +187,21 @@ def _newton(fit: RawFit) -> RawFit:
     return replace(fit, theta=x, hess=H)
 
 
-def _summary(fit: RawFit, draws: np.ndarray | None, credibility: float) -> dict[str, Any]:
-    """Return a, b, p per colour with intervals (posterior draws, or the Laplace approximation)."""
-    q = np.array([(1 - credibility) / 2, 0.5, (1 + credibility) / 2])
-    if draws is None:
-        sd = np.sqrt(np.diag(_cov(fit)))
-        Z = fit.theta + ndtri(q)[:, None] * sd  # (3, 3C): lower, centre, upper
-        Z[:, 2::3] = np.maximum(Z[:, 2::3], 0.0)
-        draws, q = Z, np.array([0.0, 0.5, 1.0])
-    abp = [np.quantile(v, q, axis=0) for v in fit.abp(draws)]
+def _summary(fit: RawFit, credibility: float) -> dict[str, Any]:
+    """Return a, b, p per colour with their Laplace intervals at ``credibility``."""
+    half = ndtri((1 + credibility) / 2) * np.sqrt(np.diag(_cov(fit)))
+    Z = np.maximum(fit.theta + np.array([[-1.0], [1.0]]) * half, [-np.inf, -np.inf, 0.0] * (
+        fit.theta.size // 3))  # (2, 3C): lower, upper, p² >= 0
+    ends = [np.sort(v, axis=0) for v in fit.abp(Z)]
     a0, b0, p0 = (v[0] for v in fit.abp(fit.theta))
     out = {name: {"a": float(a0[c]), "b": float(b0[c]), "p": float(p0[c]),
-                  **{f"{n}_interval": [float(v[0, c]), float(v[2, c])]
-                     for n, v in zip("abp", abp, strict=True)},
+                  **{f"{n}_interval": [float(v[0, c]), float(v[1, c])]
+                     for n, v in zip("abp", ends, strict=True)},
                   "n_blocks": int(fit.n_blocks[c]), "n_points": int(fit.x[c].size),
                   "range": [float(fit.x[c].min()), float(fit.x[c].max())]}
            for c, name in enumerate(fit.colours)}
     return {"noise_model": "poisson-gaussian", "credibility": credibility, "shots": fit.shots,
-            "interval_method": "laplace" if q[0] == 0 else "posterior", "colours": out}
+            "interval_method": "laplace", "colours": out}
 
 
 def _cov(fit: RawFit) -> np.ndarray:
@@ -250,7 +247,7 @@ def estimate_raw(image: Any, *, options: EstimateOptions, rng: np.random.Generat
     fit = _fit(replace(fit, x=x, sigma=s, k=k))
     g = bin_centers()
     valid = np.array([(g >= fit.x[c].min()) & (g <= fit.x[c].max()) for c in fit.site_colour])
-    raw = {**_summary(fit, None, credibility), "texture_limited": list(blocks.texture_limited)}
+    raw = {**_summary(fit, credibility), "texture_limited": list(blocks.texture_limited)}
     return NLF(g, fit.curves(fit.theta)[0], valid, channels=fit.channels,
                method="poisson-gaussian", params={**options.to_dict(), "raw": raw},
                diagnostics={"time_total_s": time.perf_counter() - t0,
@@ -275,7 +272,7 @@ def combine_fits(fits: list[RawFit], credibility: float = 0.9) -> tuple[RawFit, 
                           b_scale=np.min([f.b_scale for f in fits], axis=0), lo=cat("lo", min),
                           hi=cat("hi", max), n_blocks=cat("n_blocks", sum),
                           shots=sum(f.shots for f in fits)))
-    return fit, _summary(fit, None, credibility)
+    return fit, _summary(fit, credibility)
 
 
 def sample_raw_posterior(nlf: NLF, *, credibility: float, rng: np.random.Generator,
@@ -296,7 +293,7 @@ def sample_raw_posterior(nlf: NLF, *, credibility: float, rng: np.random.Generat
     lo, med, hi = np.quantile(curves, [(1 - credibility) / 2, 0.5, (1 + credibility) / 2],
                               axis=0)
     keep = np.linspace(0, len(curves) - 1, min(len(curves), sampler.n_draws)).astype(np.int64)
-    diag = {"raw": {**_summary(fit, X, credibility), "interval_method": "laplace draws"},
-            "n_draws": len(X), "time_total_s": time.perf_counter() - t0}
+    diag = {"raw": _summary(fit, credibility), "n_draws": len(X),
+            "time_total_s": time.perf_counter() - t0}
     return PosteriorNLF(nlf.intensity, med, lo, hi, credibility, nlf, channels=nlf.channels,
                         diagnostics=diag, draws=curves[keep] if sampler.keep_draws else None)

@@ -55,7 +55,7 @@ def test_raw_mode_cfa_fits_the_sensor_model(tmp_path, command):
     raw = (doc["result"]["diagnostics"]["raw"] if command == "posterior"
            else nlf["params"]["raw"])
     assert nlf["method"] == "poisson-gaussian"
-    assert raw["interval_method"] == ("laplace draws" if command == "posterior" else "laplace")
+    assert raw["interval_method"] == "laplace"
     v = raw["colours"]["Y"]
     assert v["a"] == pytest.approx(a, rel=0.05)
     assert v["a_interval"][0] < a < v["a_interval"][1]

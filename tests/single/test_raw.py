@@ -130,7 +130,7 @@ def test_posterior_bands_and_intervals():
     r = make_raw(scene(), sqrt_a=0.01, sqrt_b=0.0003, bits=12, rng=9)
     post = camnoise.sample_posterior(r.frame, rng=1)
     raw = post.diagnostics["raw"]
-    assert raw["interval_method"] == "laplace draws"
+    assert raw["interval_method"] == "laplace"
     for v in raw["colours"].values():
         assert v["a_interval"][0] < r.a < v["a_interval"][1]
     assert np.all(post.lower <= post.median)
