@@ -81,9 +81,6 @@ def format_raw_table(raw: dict[str, Any], *, title: str = "", disagree: Any = ()
                      f"[{b0:10.3g}, {b1:10.3g}] {np.sqrt(v['a']):7.4f} {v['p']:6.4f} "
                      f"{v['n_blocks']:7d} {v['n_points']:6d}  {v['range'][0]:.4f}-"
                      f"{v['range'][1]:.3f}")
-    if raw.get("texture_limited"):
-        lines.append(f"texture-limited ({', '.join(raw['texture_limited'])}): hardly a block "
-                     "is noise only, so a is an upper bound")
     if disagree:
         lines.append(f"shots that disagree with the others: {', '.join(disagree)}")
     return "\n".join(lines)

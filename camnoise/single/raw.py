@@ -247,7 +247,7 @@ def estimate_raw(image: Any, *, options: EstimateOptions, rng: np.random.Generat
     fit = _fit(replace(fit, x=x, sigma=s, k=k))
     g = bin_centers()
     valid = np.array([(g >= fit.x[c].min()) & (g <= fit.x[c].max()) for c in fit.site_colour])
-    raw = {**_summary(fit, credibility), "texture_limited": list(blocks.texture_limited)}
+    raw = _summary(fit, credibility)
     return NLF(g, fit.curves(fit.theta)[0], valid, channels=fit.channels,
                method="poisson-gaussian", params={**options.to_dict(), "raw": raw},
                diagnostics={"time_total_s": time.perf_counter() - t0,

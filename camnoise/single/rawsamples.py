@@ -44,7 +44,6 @@ _FRACTIONS = (0.03, 0.06, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.9
 _N_TAU = 24
 _MAX_PER_BIN = 200
 _CHUNK = 16  # tiles per pass (bounds the memory)
-_MIN_SAMPLES = 20
 
 
 @dataclass(frozen=True)
@@ -53,8 +52,7 @@ class RawBlocks:
 
     ``site_colour`` maps the channels to ``colours``; ``lo``, ``hi`` the clip levels that
     truncate the noise (-inf where none shows at black); ``masked[c]`` the (x, σ, k) point
-    of the masked pixels, or None; ``texture_limited`` the colours whose texture tests left
-    too few blocks (skipped for them).
+    of the masked pixels, or None.
     """
 
     colours: tuple[str, ...]
@@ -64,7 +62,6 @@ class RawBlocks:
     lo: tuple[float, ...]
     hi: tuple[float, ...]
     masked: tuple[tuple[float, float, float] | None, ...]
-    texture_limited: tuple[str, ...]
 
 
 def _planes(image: Frame, budget: int | None, rng: np.random.Generator) -> tuple[
@@ -96,8 +93,8 @@ def _planes(image: Frame, budget: int | None, rng: np.random.Generator) -> tuple
     return tiles, lo, hi, seen
 
 
-def _block_samples(tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, greens: list[int],
-                   tests: bool) -> list[np.ndarray]:
+def _block_samples(tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, greens: list[int]
+                   ) -> list[np.ndarray]:
     """Per plane the block samples (4, n): intensity, σ̂, ν, size (see the module notes)."""
     P = tiles.shape[-1]
     out: list[list[np.ndarray]] = [[] for _ in range(P)]
@@ -109,7 +106,7 @@ def _block_samples(tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, greens: li
             n, H // CELL, CELL, W // CELL, CELL, P)
         mn, mx = c.min(axis=(2, 4)), c.max(axis=(2, 4))
         bad = (mn <= lo) | (mx >= hi) | (mn == mx)
-        twin = tests and len(greens) == 2
+        twin = len(greens) == 2
         if twin:
             g1, g2 = c[..., greens[0]], c[..., greens[1]]
             c = np.concatenate([c, (g1 + g2)[..., None], (g1 - g2)[..., None]], axis=-1)
@@ -121,7 +118,7 @@ def _block_samples(tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, greens: li
         Q = rss.shape[3]
         J = np.zeros((n, rss.shape[1] + 1, rss.shape[2] + 1, 2 * Q + P))
         J[:, 1:, 1:] = np.concatenate([S, rss, bad], axis=-1).cumsum(1).cumsum(2)
-        coarse = cell_moments(t, lo, hi, 1) if tests else None
+        coarse = cell_moments(t, lo, hi, 1)
         for b in RAW_BLOCK_SIZES:
             m = b // CELL
             if m > min(rss.shape[1:3]):
@@ -130,10 +127,10 @@ def _block_samples(tiles: np.ndarray, lo: np.ndarray, hi: np.ndarray, greens: li
             dof = (CELL * CELL - 3.0) * m * m
             mean, r, nbad = box[:, :P] / (b * b), np.maximum(box[:, Q : 2 * Q], 0), box[:, -P:]
             ok = (nbad < 0.5) & (r[:, :P] > 0)
-            if coarse is not None:  # block_fits uses the same grid and offsets
-                extra = np.maximum(block_fits(coarse, b).rss - r[:, :P], 0) / (b * b - 3 - dof)
-                ok &= extra < (1 + SCALE_Z * np.sqrt(2 / (b * b - 3 - dof) + 2 / dof)) * (
-                    r[:, :P] / dof)
+            # block_fits uses the same grid and offsets
+            extra = np.maximum(block_fits(coarse, b).rss - r[:, :P], 0) / (b * b - 3 - dof)
+            ok &= extra < (1 + SCALE_Z * np.sqrt(2 / (b * b - 3 - dof) + 2 / dof)) * (
+                r[:, :P] / dof)
             if twin:
                 rs, rd = r[:, P], r[:, P + 1]
                 ok &= ((rs - rd) < TEXTURE_Z / np.sqrt(dof) * (rs + rd))[:, None]
@@ -167,17 +164,12 @@ def raw_blocks(image: Any, budget: int | None, rng: np.random.Generator) -> RawB
     colours = tuple(dict.fromkeys(col))
     sites = [[i for i, c in enumerate(col) if c == name] for name in colours]
     greens = sites[colours.index("G")] if len(names) == 4 and "G" in colours else []
-    per = _block_samples(tiles, lo, hi, greens, tests=True)
-    limited = tuple(n for n, s in zip(colours, sites, strict=True)
-                    if sum(per[i].shape[1] for i in s) < _MIN_SAMPLES)
-    if limited:  # too few blocks pass the texture tests: take all, a bound
-        plain = _block_samples(tiles, lo, hi, greens, tests=False)
-        per = [plain[i] if col[i] in limited else per[i] for i in range(len(names))]
+    per = _block_samples(tiles, lo, hi, greens)
     return RawBlocks(colours, names, tuple(colours.index(c) for c in col),
                      tuple(np.concatenate([per[i] for i in s], axis=1) for s in sites),
                      tuple(float(min(seen[i] for i in s)) for s in sites),
                      tuple(float(max(hi[i] for i in s)) for s in sites),
-                     tuple(_masked(image.meta, s) for s in sites), limited)
+                     tuple(_masked(image.meta, s) for s in sites))
 
 
 def _masked(meta: dict[str, Any], sites: list[int]) -> tuple[float, float, float] | None:
