@@ -253,4 +253,5 @@ def test_a_far_shot_never_joins_the_core():
     assert consensus_thresholds(rel, 0.95)[1].all()  # uncapped: the odd shot gets in
     thr, core = consensus_thresholds(rel, 0.95, cap=0.5)
     assert core.tolist() == [True, True, True, True, False]
-    assert np.all(thr[:4] < 0.5) and thr[4] < 1.0
+    assert np.all(thr[:4] < 0.5)
+    assert thr[4] < 1.0
