@@ -32,9 +32,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "stack": ("stack", "ground-truth NLF from an exposure stack (session directory or "
                        "frames)"),
     "compare": ("compare", "compare a single-image estimate with a stack measurement"),
-    "profile": ("profile", "camera noise profile from a photon-transfer series (all ISOs): "
-                           "darktable noiseprofiles.json, DNG NoiseProfile per ISO, "
-                           "EMVA-style report"),
+    "profile": ("profile", "camera noise profile from a photon-transfer series or from "
+                           "ordinary raw photos (per ISO): darktable noiseprofiles.json, DNG "
+                           "NoiseProfile, report"),
     "repeatability": ("repeat", "do shots of one camera and setting give the same NLF? (exit "
                                 "0 with a verdict, 1 if they cannot be compared)"),
     "simulate": ("simulate", "add the noise of a simulated camera to a clean image (or a "
@@ -45,8 +45,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("report", "one HTML report from saved JSON results"),
     "batch": ("batch", "measure the NLF of many inputs on Dask into a resumable Parquet "
                        "results table (one row per input; a re-run skips finished inputs)"),
-    "export": ("export", "write a saved result (stack or NLF JSON) with an exporter plugin, "
-                         "e.g. --format darktable or --format dng"),
+    "export": ("export", "write a saved stack result as a camera noise profile with an "
+                         "exporter plugin, e.g. --format darktable or --format dng"),
     "plugins": ("plugins", "list the estimator, reader and exporter plugins (group, version, "
                            "package, whether each loads); exit 1 if one does not load"),
 }

@@ -17,6 +17,7 @@ import platform
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -25,38 +26,49 @@ from camnoise._atomic import atomic_write_json
 from camnoise._registry import sha256_file
 from camnoise._typing import PathLike
 from camnoise._version import __version__
-from camnoise.errors import InvalidInputError, ReadError
-from camnoise.nlf import NLF, RESULT_TYPES, PosteriorNLF, StackNLF, jsonable
+from camnoise.errors import CamnoiseError, InvalidInputError, ReadError
+from camnoise.io.readers import read_image
+from camnoise.nlf import NLF, RESULT_TYPES, NoiseSamples, PosteriorNLF, StackNLF, jsonable
 from camnoise.outputs.compare import Comparison
-from camnoise.outputs.html import Figure, Section, render_html
+from camnoise.outputs.html import Advice, Figure, Html, Section, Table, as_text, render_html
+from camnoise.outputs.pages import (
+    batch_sections,
+    emva_section,
+    envelope_blocks,
+    figures_of,
+    full_scale_of,
+    overview,
+    profile_section,
+    result_section,
+)
 from camnoise.outputs.plots import (
     plot_comparison,
+    plot_distances,
     plot_emva,
     plot_nlf,
     plot_repeatability,
     plot_samples,
     plot_stack_vs_single,
+    thumbnail,
 )
 from camnoise.outputs.repeat import Repeatability
-from camnoise.outputs.tables import (
-    format_comparison,
-    format_nlf_table,
-    format_repeatability,
-    format_stack_table,
-    valid_ranges,
-)
+from camnoise.outputs.tables import valid_ranges
 
 __all__ = [
-    "REPORT_SCHEMA", "Figure", "Section", "document_sections", "encode_draws", "encode_image",
-    "encode_png", "file_sha256", "format_comparison", "format_nlf_table", "format_repeatability",
-    "format_stack_table", "image_format", "input_record", "load_result", "load_results",
-    "make_document", "plot_comparison", "plot_emva", "plot_nlf", "plot_repeatability",
-    "plot_samples", "plot_stack_vs_single", "render_html", "result_section", "valid_ranges",
-    "write_json",
+    "REPORT_SCHEMA", "Advice", "Figure", "Html", "Section", "Table", "as_text", "batch_sections",
+    "decode_samples", "document_sections", "emva_section", "encode_draws", "encode_image",
+    "encode_png", "encode_samples", "envelope_blocks", "figures_of", "file_sha256",
+    "full_scale_of", "image_format", "input_record", "load_result", "load_results",
+    "make_document", "overview", "plot_comparison", "plot_distances", "plot_emva", "plot_nlf",
+    "plot_repeatability", "plot_samples", "plot_stack_vs_single", "profile_section",
+    "render_html", "result_section", "thumbnail", "valid_ranges", "write_json",
 ]
 
 REPORT_SCHEMA = "camnoise.outputs.report"
 _SCHEMA_VERSION = 1
+#: Top-level entries of a document a page shows besides its result.
+_EXTRA = ("full_scale", "warnings", "envelope_blocks", "emva", "dng_noise_profile",
+          "darktable", "inputs")
 #: Every result type a document can hold, by its ``"type"``.
 _TYPES: dict[str, Any] = {**RESULT_TYPES, "Comparison": Comparison,
                           "Repeatability": Repeatability}
@@ -162,6 +174,37 @@ def encode_draws(draws: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def encode_samples(samples: NoiseSamples) -> bytes:
+    """Noise samples as compressed ``.npz`` bytes (float32 values, int8 channels).
+
+    The JSON of an estimate leaves them out (``docs/cli-outputs.md``);
+    :func:`decode_samples` reads them back.
+    """
+    buf = io.BytesIO()
+    f4 = np.float32
+    np.savez_compressed(
+        buf, intensity=samples.intensity.astype(f4), sigma=samples.sigma.astype(f4),
+        count=samples.count.astype(f4), channel=samples.channel.astype(np.int8),
+        k_eff=samples.k_eff.astype(f4), channels=np.array(samples.channels),
+        image_shape=np.array(samples.image_shape, dtype=np.int64))
+    return buf.getvalue()
+
+
+def decode_samples(path: PathLike) -> NoiseSamples:
+    """Read the noise samples :func:`encode_samples` wrote (:class:`ReadError` if unreadable)."""
+    try:
+        with np.load(path) as z:
+            f8 = {k: np.asarray(z[k], np.float64) for k in ("intensity", "sigma", "count",
+                                                             "k_eff")}
+            return NoiseSamples(
+                f8["intensity"], f8["sigma"], f8["count"], np.asarray(z["channel"], np.int64),
+                f8["k_eff"], channels=tuple(str(c) for c in z["channels"]),
+                image_shape=tuple(int(v) for v in z["image_shape"]))
+    except (OSError, ValueError, KeyError) as exc:
+        msg = f"cannot read the noise samples of {path}: {exc}"
+        raise ReadError(msg) from None
+
+
 #: Output image formats by file suffix: (format name, OpenCV extension, bit depths).
 _IMAGE_FORMATS: dict[str, tuple[str, str, tuple[int, ...]]] = {
     ".png": ("png", ".png", (8, 16)),
@@ -198,7 +241,8 @@ def image_format(path: PathLike, *, bits: int = 8) -> str:
 def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes:
     """Encode an image in [0, 1] (shape (M, N) or (M, N, 3), RGB) as png, tiff or jpeg bytes.
 
-    JPEG is written at quality 95; ``bits`` is 8 or 16 (not for JPEG).
+    JPEG is written at quality 95; ``bits`` is 8 or 16 (not for JPEG).  A uint8 (8 bits)
+    or uint16 (16 bits) image is taken as the codes themselves.
     """
     import cv2
 
@@ -206,7 +250,10 @@ def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes
     if ext is None or bits not in (8, 16):
         msg = f"expected a format png, tiff or jpeg and 8 or 16 bits, got {fmt!r} and {bits}"
         raise InvalidInputError(msg)
-    a = np.asarray(image, dtype=np.float64)
+    code = np.uint8 if bits == 8 else np.uint16
+    a = np.asarray(image)
+    if a.dtype != code:
+        a = np.asarray(a, dtype=np.float64)
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
     if a.ndim == 3 and a.shape[2] == 3:
@@ -214,8 +261,8 @@ def encode_image(image: np.ndarray, fmt: str = "png", *, bits: int = 8) -> bytes
     elif a.ndim != 2:
         msg = f"can encode (M, N) or (M, N, 3) images only, got shape {np.shape(image)}"
         raise InvalidInputError(msg)
-    top = 255 if bits == 8 else 65535
-    q = np.rint(np.clip(a, 0.0, 1.0) * top).astype(np.uint8 if bits == 8 else np.uint16)
+    q = a if a.dtype == code else np.rint(np.clip(a, 0.0, 1.0) * (255 if bits == 8 else 65535)
+                                          ).astype(code)
     params = [int(cv2.IMWRITE_JPEG_QUALITY), 95] if ext == ".jpg" else []
     ok, buf = cv2.imencode(ext, q, params)  # type: ignore[arg-type]
     if not ok:  # pragma: no cover - OpenCV failure
@@ -245,7 +292,8 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
         (label, result) pairs: NLF, PosteriorNLF (with the draws of its side
         file, if any), StackNLF, Comparison, Repeatability, or plain dicts.
     extra : dict
-        Other top-level results a rendering may use (``truth``...).
+        Other top-level entries a rendering may use: results (``truth``, ``stack``,
+        ``estimate``) and those of :data:`_EXTRA` (``full_scale``, ``warnings``...).
 
     Raises
     ------
@@ -272,29 +320,41 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
     data = data if isinstance(data, dict) else {}
     extra = {k: build(data[k]) for k in ("truth", "stack", "estimate")
              if isinstance(data.get(k), dict) and data[k].get("type") in _TYPES}
+    extra.update({k: data[k] for k in _EXTRA if data.get(k) is not None})
     if data.get("schema") == REPORT_SCHEMA:
         res = data.get("result")
         if isinstance(res, list):
             items = [(str(r.get("input", f"#{i}")), build(r.get("result", r)))
                      if isinstance(r, dict) else (f"#{i}", r) for i, r in enumerate(res)]
         else:
-            one = build(res)
-            side = data.get("draws_file")
-            if isinstance(one, PosteriorNLF) and isinstance(side, str) and (
-                    p.parent / side).is_file():
-                with np.load(p.parent / side) as z:
-                    one = dataclasses.replace(one, draws=np.asarray(z["draws"], np.float64))
-            items = [(p.name, one)]
+            items = [(p.name, _with_side_files(build(res), data, p.parent))]
         return str(data.get("kind")), items, extra
     if "stack" in extra:  # a session's results/nlf.json
         return "session", [(p.name, extra.pop("stack"))], extra
     if data.get("type") in _TYPES:
         return str(data["type"]), [(p.name, build(data))], extra
-    if "noiseprofiles" in data or "planes" in data:
+    if "noiseprofiles" in data or "planes" in data or data.get("tag") == "NoiseProfile":
         return "export", [(p.name, data)], extra
     msg = (f"{p} holds no camnoise result: it is no document camnoise wrote (no 'schema': "
            f"{REPORT_SCHEMA!r}, no result type)")
     raise InvalidInputError(msg)
+
+
+def _with_side_files(one: Any, data: dict[str, Any], folder: Path) -> Any:
+    """Return ``one`` with the draws and noise samples of the document's side files, if any."""
+    side = data.get("draws_file")
+    if isinstance(one, PosteriorNLF) and isinstance(side, str) and (folder / side).is_file():
+        with np.load(folder / side) as z:
+            one = dataclasses.replace(one, draws=np.asarray(z["draws"], np.float64))
+    side = data.get("samples_file")
+    if isinstance(one, NLF | PosteriorNLF) and isinstance(side, str) and (
+            folder / side).is_file():
+        samples = decode_samples(folder / side)
+        if isinstance(one, PosteriorNLF):
+            one = dataclasses.replace(one, map=dataclasses.replace(one.map, samples=samples))
+        else:
+            one = dataclasses.replace(one, samples=samples)
+    return one
 
 
 def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
@@ -302,7 +362,8 @@ def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
 
     A report document gives its result (the first of a batch), a session's
     ``results/nlf.json`` its stack, a bare ``to_dict`` file itself; a
-    posterior gets back the draws of its ``.draws.npz`` side file.
+    posterior gets back the draws of its ``.draws.npz`` side file, an estimate its noise
+    samples from ``.samples.npz``.
 
     Raises
     ------
@@ -320,63 +381,50 @@ def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
     return res
 
 
-def result_section(result: Any, title: str, *, name: str | None = None,
-                   truth: NLF | None = None, rows: int = 16, is_truth: bool = False,
-                   figures: bool = True) -> Section:
-    """Build the report section of one result: its table (titled ``title``), its figures.
-
-    ``result`` is an NLF, PosteriorNLF, StackNLF, Comparison or Repeatability
-    (anything else is shown as JSON); ``name`` titles the figures (default
-    ``title``), ``truth`` is a known NLF drawn with it, ``is_truth`` says the
-    NLF is itself one (a simulated camera's).  ``figures=False`` plots nothing.
-    """
-    name = name or title
-    base = result.map if isinstance(result, PosteriorNLF) else result
-    plots: list[tuple[Any, str]] = []  # (plot, caption), drawn only if figures are wanted
-    if isinstance(result, StackNLF):
-        table = format_stack_table(result, rows=rows, title=title)
-        plots.append((lambda: plot_stack_vs_single(result, truth, title=name),
-                      "σ per bin with confidence interval"))
-    elif isinstance(base, NLF):
-        table = format_nlf_table(result, rows=rows, title=title, truth=truth)
-        plots.append((lambda: plot_nlf(result, truth=truth, title=name, is_truth=is_truth),
-                      "σ per channel; shaded: range supported by data"))
-        if base.samples is not None:
-            plots.append((lambda: plot_samples(base, title=name),
-                          "noise samples, their lower envelope and the NLF"))
-    elif isinstance(result, Comparison):
-        table = format_comparison(result, rows=rows, title=title)
-        plots.append((lambda: plot_comparison(result, truth=truth, title=name),
-                      "reference σ (with its interval); single-image NLF"))
-    elif isinstance(result, Repeatability):
-        table = format_repeatability(result, title=title)
-        if result.nlfs:
-            plots.append((lambda: plot_repeatability(list(result.nlfs), list(result.labels),
-                                                     outliers=result.outliers, title=name),
-                          "NLF of each shot"))
-    else:
-        table = f"{title}\n" + json.dumps(jsonable(result), indent=2)
-    return Section(title, table=table,
-                   figures=tuple(Figure(plot(), caption) for plot, caption in plots)
-                   if figures else ())
-
-
-def document_sections(path: PathLike) -> list[Section]:
+def document_sections(path: PathLike, *, thumbnails: bool = True) -> list[Section]:
     """Sections (:func:`result_section`) for every result in a JSON file camnoise wrote.
 
-    Each is named by the file and the kind of result; see :func:`load_results`
-    for the files understood.
+    Each is named by the file and the kind of result (see :func:`load_results` for the
+    files understood).  An estimate whose input image is still where it was (same size)
+    gets its thumbnail (``thumbnails``); a stack its EMVA 1288 summary and profiles.
     """
     p = Path(path)
     kind, items, extra = load_results(p)
     truth = extra.get("truth") if isinstance(extra.get("truth"), NLF) else None
     out = []
-    for label, res in items:
+    for i, (label, res) in enumerate(items):
         name = label if label == p.name else f"{p.name}: {Path(label).name}"
         is_truth = kind == "simulate" and isinstance(res, NLF)
-        out.append(result_section(res, f"{name}: {_what(res, kind, is_truth)}", name=name,
-                                  is_truth=is_truth, truth=None if is_truth else truth))
+        image = _input_image(extra.get("inputs") or []) if thumbnails and len(items) == 1 and (
+            isinstance(res, NLF | PosteriorNLF)) and not is_truth else None
+        blocks = np.asarray(extra.get("envelope_blocks") or np.zeros((0, 3)), np.int64)
+        out.append(result_section(
+            res, f"{name}: {_what(res, kind, is_truth)}",
+            is_truth=is_truth, truth=None if is_truth else truth, outlined=len(blocks),
+            thumb=None if image is None else thumbnail(image, blocks),
+            full_scale=extra.get("full_scale"), warnings=extra.get("warnings") or (),
+            anchor=f"{p.stem}-{i}"))
+    if isinstance(extra.get("emva"), dict):
+        out.append(emva_section(SimpleNamespace(**extra["emva"])))
+    profiles = [(what, p.name, extra[k]) for k, what in (("dng_noise_profile", "DNG"),
+                                                        ("darktable", "darktable"))
+                if isinstance(extra.get(k), dict)]
+    if profiles:
+        out.append(profile_section(profiles))
     return out
+
+
+def _input_image(inputs: Sequence[Any]) -> np.ndarray | None:
+    """Return the image of an estimate's input record, if still there (the same size)."""
+    rec = inputs[0] if len(inputs) == 1 and isinstance(inputs[0], dict) else {}
+    p = Path(str(rec.get("path", "")))
+    if rec.get("kind") != "file" or not p.is_file() or p.stat().st_size != rec.get("bytes"):
+        return None
+    try:
+        frame = read_image(p, raw_mode="rgb")
+    except CamnoiseError:
+        return None
+    return frame.array if full_scale_of(frame.meta) is not None else None
 
 
 def _what(res: Any, kind: str, is_truth: bool) -> str:

@@ -1,7 +1,7 @@
 """The MAP problem of Liu et al. 2006, §4.2–4.3 (eqs. 9–13), and the fit it yields.
 
 :class:`MAPProblem` evaluates the envelope likelihood, the prior and the linear
-constraints vectorised over rows of parameters (as ``emcee`` wants) and minimises the
+constraints vectorised over rows of parameters (as the sampler wants) and minimises the
 objective (Newton, SLSQP when a constraint binds); :class:`MapFit` is the problem as
 solved with its solution, what the posterior samples.  Whitened parameters: channel
 c's curve is ``τ_c = τ̄ + B z_c``, ``B = W diag(sqrt(v))``, so the prior term of
@@ -24,7 +24,7 @@ from threadpoolctl import ThreadpoolController
 from camnoise._validate import check_choice
 from camnoise.nlf import N_BINS
 from camnoise.single.envelope import Envelope
-from camnoise.single.options import EstimateOptions
+from camnoise.single.options import RGB_SIMILARITY, EstimateOptions
 
 __all__ = [
     "ENVELOPE_CLOSENESS", "LIKELIHOOD_METHODS", "LIKELIHOOD_SMOOTH_FRACTION",
@@ -41,7 +41,7 @@ LIKELIHOOD_SMOOTH_FRACTION = 0.9
 LIKELIHOOD_TEXTURE_RANGE = 1.0
 """R of the mixture likelihood: a textured point lies up to R · σ̂ above the curve."""
 
-_DEFAULT_RGB_SIMILARITY = EstimateOptions().rgb_similarity
+_DEFAULT_RGB_SIMILARITY = RGB_SIMILARITY
 LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 
 
@@ -405,9 +405,6 @@ class MAPProblem:
         return out
 
     def _solve(self, maxiter: int, ftol: float, fallback: bool, newton: bool) -> dict[str, Any]:
-        from scipy.optimize import minimize
-
-        A_full, b_full = self.constraint_matrix()
         start = self.initial()
         how = "least-squares"
         if newton:  # usually no constraint is active at the optimum
@@ -420,6 +417,9 @@ class MAPProblem:
                     "n_evals": nfev, "n_constraints_used": 0, "max_violation": 0.0,
                     "start": how, "method": "newton",
                 }
+        from scipy.optimize import minimize  # 0.15 s to import: only when a constraint binds
+
+        A_full, b_full = self.constraint_matrix()
         out = self._slsqp(self._feasible_start(start, A_full, b_full), A_full, b_full, maxiter,
                           ftol)
         if fallback and (not out["success"] or out["n_evals"] <= 3):

@@ -22,6 +22,8 @@ __all__ = [
     "ENVELOPES",
     "EXTRAPOLATIONS",
     "LIKELIHOODS",
+    "NOISE_MODELS",
+    "RGB_SIMILARITY",
     "SHARED_TEXTURE",
     "SMALL_BLOCK_SIZES",
     "TILE",
@@ -39,9 +41,14 @@ LIKELIHOODS = ("mixture", "liu2006")
 """Envelope likelihoods (:data:`camnoise.single.mapfit.LIKELIHOOD_METHODS`)."""
 EXTRAPOLATIONS = ("local", "prior")
 """Ways past the data (:data:`camnoise.single.extrapolate.EXTRAPOLATION_METHODS`)."""
+NOISE_MODELS = ("auto", "pca-prior", "poisson-gaussian")
+"""What σ(I) may look like: developed images (the PCA prior) or linear sensor data."""
 
 DEFAULT_BLOCK_SIZES: tuple[int, ...] = (16, 24, 32)
 """Block sides in pixels (chosen on BSDS500 train images)."""
+
+RGB_SIMILARITY = (1e5, 1e2)
+"""(γ1, γ2) of eq. 12 when the channels' curves are tied (noise that is not white)."""
 
 WHITE_AREA = 4.0
 """The noise is white when every channel's measured correlation area is at most this
@@ -68,7 +75,7 @@ and the valid support by at most 10 %."""
 
 def is_white(correlation_area: Any) -> bool:
     """Return True when every channel (RGB) measured an area of at most WHITE_AREA."""
-    a = np.asarray(correlation_area, dtype=np.float64)
+    a = np.asarray([] if correlation_area is None else correlation_area, dtype=np.float64)
     return a.size >= 2 and bool(np.all(np.isfinite(a))) and float(a.max()) <= WHITE_AREA
 
 
@@ -184,18 +191,16 @@ class EstimateOptions:
     components : int or None
         m, the prior components per channel (eq. 11); None: the prior's own.
         Fewer for a stiffer curve.
-    rgb_similarity : tuple of float
+    rgb_similarity : "auto" or tuple of float
         (γ1, γ2) of eq. 12, ≥ 0: weights of the first and second derivatives of
         the channel differences; (0, 0) fits the channels independently.
+        ``"auto"`` (default): :data:`RGB_SIMILARITY`, or (0, 0) when the measured
+        noise is white (every channel's correlation area at most
+        :data:`WHITE_AREA`): such noise carries no sign of the demosaicing that
+        ties the channels' curves together, and phones' channel gains differ by
+        1.5x; such noise whose default blocks supported no intensity bin is also
+        measured again on :data:`SMALL_BLOCK_SIZES` (:meth:`for_support`).
         Ignored for one channel.
-    white_channels_independent : bool
-        Fit the channels without the RGB similarity when the measured noise is
-        white (every channel's correlation area at most :data:`WHITE_AREA`):
-        such noise carries no sign of the demosaicing that ties the channels'
-        curves together, and phones' channel gains differ by 1.5x.  False keeps
-        ``rgb_similarity`` for every image.  With the default ``block_sizes``,
-        such noise whose blocks supported no intensity bin is measured again on
-        :data:`SMALL_BLOCK_SIZES` (:meth:`for_support`).
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
         examines the whole image (slower on large images).
@@ -204,6 +209,10 @@ class EstimateOptions:
         (:mod:`camnoise.single.examine`): stop once σ moved by at most this
         relative amount between two rounds; None takes ``max_pixels`` of tiles
         in one go.
+    noise_model : {"auto", "pca-prior", "poisson-gaussian"}
+        ``"pca-prior"``: a developed image (the paper's prior); ``"poisson-gaussian"``:
+        linear sensor data before demosaicing, σ² = a·x + b + (p·x)² per colour
+        (:mod:`camnoise.single.raw`); ``"auto"``: the latter for raw CFA Frames.
 
     Raises
     ------
@@ -213,8 +222,8 @@ class EstimateOptions:
     Examples
     --------
     >>> opts = EstimateOptions(extrapolation="prior", envelope="min")
-    >>> opts.rgb_similarity
-    (100000.0, 100.0)
+    >>> opts.rgb_similarity, opts.similarity([1.5, 1.2, 1.6])
+    ('auto', (0.0, 0.0))
     >>> EstimateOptions.from_dict(opts.to_dict()) == opts
     True
     """
@@ -230,12 +239,13 @@ class EstimateOptions:
     processed_noise: bool = True
     remove_quantization: bool = False
     components: int | None = None
-    rgb_similarity: tuple[float, float] = (1e5, 1e2)
-    white_channels_independent: bool = True
+    rgb_similarity: tuple[float, float] | str = "auto"
     max_pixels: int | None = DEFAULT_MAX_PIXELS
     examine_tol: float | None = DEFAULT_TOL
+    noise_model: str = "auto"
 
     def __post_init__(self) -> None:
+        check_choice("noise_model", self.noise_model, NOISE_MODELS)
         check_choice("envelope", self.envelope, ENVELOPES)
         check_choice("likelihood", self.likelihood, LIKELIHOODS)
         check_choice("extrapolation", self.extrapolation, EXTRAPOLATIONS)
@@ -245,58 +255,65 @@ class EstimateOptions:
         for name in ("texture_test", "texture_subtraction"):
             v = getattr(self, name)
             put(self, name, None if v is None else check_positive(v, name))
-        for name in ("fine_scale_samples", "processed_noise", "remove_quantization",
-                     "white_channels_independent"):
+        for name in ("fine_scale_samples", "processed_noise", "remove_quantization"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 msg = f"{name} must be True or False, got {getattr(self, name)!r}"
                 raise InvalidInputError(msg)
             put(self, name, bool(getattr(self, name)))
         put(self, "components", _check_count("components", self.components, 1))
-        try:
-            slope, curvature = self.rgb_similarity
-        except (TypeError, ValueError):
-            msg = f"rgb_similarity must be a pair (slope, curvature), got {self.rgb_similarity!r}"
-            raise InvalidInputError(msg) from None
-        put(self, "rgb_similarity", (check_sigma(slope, "rgb_similarity slope"),
-                                     check_sigma(curvature, "rgb_similarity curvature")))
+        if self.rgb_similarity != "auto":
+            pair: Any = self.rgb_similarity
+            try:
+                slope, curvature = pair
+                if isinstance(pair, str):
+                    raise TypeError
+            except (TypeError, ValueError):
+                msg = ("rgb_similarity must be 'auto' or a pair (slope, curvature), got "
+                       f"{self.rgb_similarity!r}")
+                raise InvalidInputError(msg) from None
+            put(self, "rgb_similarity", (check_sigma(slope, "rgb_similarity slope"),
+                                         check_sigma(curvature, "rgb_similarity curvature")))
         put(self, "max_pixels", _check_count("max_pixels", self.max_pixels, TILE * TILE))
         put(self, "examine_tol", check_tol(self.examine_tol))
 
-    def for_noise(self, correlation_area: Any) -> EstimateOptions:
-        """Return the options for an image whose noise measured ``correlation_area`` (C,).
+    def similarity(self, correlation_area: Any = None) -> tuple[float, float]:
+        """Return (γ1, γ2) for an image whose noise measured ``correlation_area`` (C,).
 
-        Without the RGB similarity when ``white_channels_independent`` and every
-        channel's area is at most :data:`WHITE_AREA`; else these options.
+        An explicit pair as given; ``"auto"``: (0, 0) when every channel's area is at
+        most :data:`WHITE_AREA`, else :data:`RGB_SIMILARITY` (also without an area).
         """
-        if (not self.white_channels_independent or not is_white(correlation_area)
-                or not any(self.rgb_similarity)):
-            return self
-        return dataclasses.replace(self, rgb_similarity=(0.0, 0.0))
+        if self.rgb_similarity != "auto":
+            return self.rgb_similarity  # type: ignore[return-value]  # a checked pair
+        return (0.0, 0.0) if is_white(correlation_area) else RGB_SIMILARITY
+
+    def for_noise(self, correlation_area: Any) -> EstimateOptions:
+        """Return these options with the RGB similarity resolved for the measured noise."""
+        return dataclasses.replace(self, rgb_similarity=self.similarity(correlation_area))
 
     def for_support(self, correlation_area: Any, valid: Any,
                     shared: float) -> EstimateOptions:
         """Return the options to measure again an image whose blocks supported ``valid``.
 
-        Blocks of :data:`SMALL_BLOCK_SIZES` (and :meth:`for_noise`) when
-        ``white_channels_independent`` with the default ``block_sizes``, the noise is
-        white (RGB), the blocks supported no bin (``valid``, (C, 256), in most
-        channels) and show no shared texture (``shared`` below
-        :data:`SHARED_TEXTURE`): more, smaller blocks per intensity rather than a
-        curve of the prior alone.  Else these options (nothing to measure again).
+        Blocks of :data:`SMALL_BLOCK_SIZES` when ``rgb_similarity`` is ``"auto"`` and
+        ``block_sizes`` the default, the noise is white (RGB), the blocks supported no
+        bin (``valid``, (C, 256), in most channels) and show no shared texture
+        (``shared`` below :data:`SHARED_TEXTURE`): more, smaller blocks per intensity
+        rather than a curve of the prior alone.  Else these options (nothing to
+        measure again).
         """
         v = np.atleast_2d(np.asarray(valid, dtype=bool))
-        if (not self.white_channels_independent or not is_white(correlation_area)
+        if (self.rgb_similarity != "auto" or not is_white(correlation_area)
                 or self.block_sizes != DEFAULT_BLOCK_SIZES or not shared < SHARED_TEXTURE
                 or np.count_nonzero(v.any(axis=1)) > v.shape[0] // 2):
             return self
-        return dataclasses.replace(self, block_sizes=SMALL_BLOCK_SIZES).for_noise(
-            correlation_area)
+        return dataclasses.replace(self, block_sizes=SMALL_BLOCK_SIZES)
 
     def to_dict(self) -> dict[str, Any]:
         """Return the options as a JSON-compatible dict."""
         out = dataclasses.asdict(self)
         out["block_sizes"] = [int(b) for b in self.block_sizes]
-        out["rgb_similarity"] = [float(v) for v in self.rgb_similarity]
+        if self.rgb_similarity != "auto":
+            out["rgb_similarity"] = [float(v) for v in self.rgb_similarity]
         return out
 
     @classmethod
@@ -328,6 +345,6 @@ class EstimateOptions:
             raise InvalidInputError(msg)
         kw = dict(data)
         for name in ("block_sizes", "rgb_similarity"):
-            if name in kw:
+            if name in kw and not isinstance(kw[name], str):  # "auto" stays a word
                 kw[name] = tuple(kw[name])
         return cls(**kw)

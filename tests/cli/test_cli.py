@@ -161,7 +161,7 @@ def test_stack_from_frames_matches_the_truth(simulated, capsys, tmp_path):
     code, out, err = run(capsys, "stack", *frames, "--out", str(tmp_path))
     assert code == 0, err
     assert "stack NLF" in out
-    assert "frames: 6" in out
+    assert "measured over 6 frames" in out
     doc = json.loads(next(tmp_path.glob("*.stack.json")).read_text())
     st = StackNLF.from_dict(doc["result"])
     truth = NLF.from_dict(json.loads((simulated / "scene.true_nlf.json").read_text())["result"])
@@ -185,40 +185,59 @@ def test_stack_from_frames_matches_the_truth(simulated, capsys, tmp_path):
 
 
 @pytest.mark.slow
-def test_stack_on_shared_emva_session_and_profile_exports(capsys, tmp_path, shared_data):
+def test_stack_dng_and_profile_write_one_profile(capsys, tmp_path, shared_data):
+    # One fit and one code path for `stack --dng/--darktable` and `profile`,
+    # the offset fitted at black (the dark offset), not at raw code 0.
     session = REPO / "calib_sessions" / "emva1288_ccd"
     if not (session / "session.toml").exists():
         pytest.skip("calib_sessions/emva1288_ccd not in this checkout")
-    code, out, err = run(capsys, "stack", str(session), "--out", str(tmp_path), "--dng",
+    code, out, err = run(capsys, "stack", str(session), "--out", str(tmp_path / "s"), "--dng",
                          "--darktable", "--maker", "Basler", "--model", "CCD", "--iso", "100")
     assert code == 0, err
     assert "DNG NoiseProfile" in out
-    assert "EMVA 1288 photon transfer" in out
-    prof = json.loads((tmp_path / "emva1288_ccd.dng_noiseprofile.json").read_text())
-    S, O = prof["values"]
-    # README photon transfer: var ≈ 0.277·mean + 6.2 DN² (12-bit), dark var ≈ 9.5 DN²
-    assert S == pytest.approx(0.277 / 4095, rel=0.03)
-    assert 5.0 / 4095**2 < O < 10.0 / 4095**2
-    assert prof["fits"][0]["rel_residual_rms"] < 0.02
-    dt = json.loads((tmp_path / "noiseprofiles.json").read_text())
-    assert dt["version"] == 0
-    entry = dt["noiseprofiles"][0]["models"][0]["profiles"][0]
-    assert entry["a"] == [S] * 3
-    assert entry["iso"] == 100
+    assert "EMVA 1288 summary" in out
+    code, _, err = run(capsys, "profile", str(session), "--out", str(tmp_path / "p"),
+                       "--maker", "Basler", "--model", "CCD")
+    assert code == 0, err
+
+    def darktable(path):
+        (maker,) = json.loads(path.read_text())["noiseprofiles"]
+        (entry,) = maker["models"][0]["profiles"]
+        assert entry["iso"] == 100
+        return entry["a"][0], entry["b"][0]
+
+    S, O = darktable(tmp_path / "s" / "noiseprofiles.json")
+    S_p, O_p = darktable(tmp_path / "p" / "noiseprofiles.json")
+    assert S == pytest.approx(S_p, rel=1e-9)
+    assert O == pytest.approx(O_p, rel=1e-9)
+    # σ at black, in DN of the 4095 − 14.78 DN above the dark offset, is the measured dark noise
+    emva = json.loads((tmp_path / "s" / "emva1288_ccd.stack.json").read_text())["emva"]
+    black = float(np.mean(emva["dark_mean"]))
+    assert np.sqrt(O) * (4095 - black) == pytest.approx(emva["sigma_y_dark"], rel=0.02)
+    assert S * (4095 - black) == pytest.approx(emva["K"], rel=0.02)
+    for dng in (tmp_path / "s" / "emva1288_ccd.dng_noiseprofile.json",
+                tmp_path / "p" / "dng_noiseprofile.json"):
+        (entry,) = json.loads(dng.read_text())["profiles"]
+        assert entry["values"] == [S, O]
     assert not (session / "results" / ".nlf.json.tmp").exists()
 
 
-def test_profile_fit_failure_is_exit_1(simulated, capsys, tmp_path):
-    frames = sorted(str(p) for p in simulated.glob("scene.noisy.*.png"))
-    code, _out, err = run(capsys, "stack", *frames, "--out", str(tmp_path), "--dng",
-                         "--min-count", "100000")
+def test_profile_fit_failure_is_exit_1(capsys, tmp_path):
+    flat = np.full((32, 32), 1000, np.uint16)
+    frames = []
+    for k in range(3):
+        p = tmp_path / f"flat{k}.png"
+        noisy = flat + np.random.default_rng(k).integers(0, 20, flat.shape).astype(np.uint16)
+        p.write_bytes(report.encode_png(noisy / 65535.0, bits=16))
+        frames.append(str(p))
+    code, _out, err = run(capsys, "stack", *frames, "--out", str(tmp_path / "o"), "--dng")
     assert code == 1
     lines = err.strip().splitlines()
     assert len(lines) == 2
     assert lines[0].startswith("camnoise: warning: ")
     assert "not declared raw" in lines[0]
     assert lines[1].startswith("camnoise: error: ")
-    assert "usable bins" in lines[1]
+    assert "photon-transfer points" in lines[1]
 
 
 # --------------------------------------------------------------------------- apply / report
@@ -293,7 +312,7 @@ def test_report_command_builds_html(simulated, capsys, tmp_path):
     html = out.read_text()
     assert "<title>My cameras</title>" in html
     assert html.count("data:image/png;base64,") == 1
-    assert "σ_R" in txt
+    assert "σ R (DN)" in txt
 
 
 # --------------------------------------------------------------------------- estimator-based
@@ -304,7 +323,7 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
                          "--components", "5")
     assert code == 0, err
     assert "scene.noisy.000.png: noise level function" in out
-    assert "valid range" in out
+    assert "*: extrapolated (no data support)" in out
     for name in ("scene.noisy.000.nlf.json", "scene.noisy.000.nlf.png",
                  "scene.noisy.000.report.html"):
         assert (tmp_path / name).exists()
@@ -320,6 +339,32 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
     assert code == 0
     again = NLF.from_dict(json.loads(out2)["result"])
     np.testing.assert_array_equal(again.sigma, est.sigma)  # same seed, same result
+
+
+@pytest.mark.slow
+def test_estimate_json_leaves_the_samples_to_a_side_file_on_request(simulated, capsys, tmp_path):
+    from camnoise import estimate_nlf, read_image
+    from camnoise.single.options import EstimateOptions
+
+    noisy = simulated / "scene.noisy.000.png"
+    argv = ["estimate", str(noisy), "--out", str(tmp_path), "--components", "5"]
+    assert run(capsys, *argv)[0] == 0
+    doc = json.loads((tmp_path / "scene.noisy.000.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    assert "samples_file" not in doc
+    assert not list(tmp_path.glob("*.npz"))
+    assert report.load_result(tmp_path / "scene.noisy.000.nlf.json").samples is None
+    assert run(capsys, *argv, "--keep-samples")[0] == 0
+    doc = json.loads((tmp_path / "scene.noisy.000.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    assert doc["samples_file"] == "scene.noisy.000.samples.npz"
+    got = report.load_result(tmp_path / "scene.noisy.000.nlf.json").samples
+    want = estimate_nlf(read_image(noisy).array, rng=0,
+                        options=EstimateOptions(components=5)).samples
+    assert (got.channels, got.image_shape) == (want.channels, want.image_shape)
+    np.testing.assert_array_equal(got.channel, want.channel)
+    for name in ("intensity", "sigma", "count", "k_eff"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-7)
 
 
 @pytest.mark.slow
@@ -342,7 +387,7 @@ def test_repeatability_same_camera_vs_other_camera(tmp_path, capsys):
     assert code == 0, err
     assert "verdict: inconsistent" in out
     assert "shots that disagree with the others: other.png" in out
-    assert "leave-one-out" in out
+    assert "left out" in out
     doc = json.loads((tmp_path / "rep" / "repeatability.json").read_text())
     assert doc["result"]["outliers"] == [4]
     assert (tmp_path / "rep" / "repeatability.html").exists()
@@ -380,7 +425,7 @@ def test_stack_on_a_session_reports_its_truth(session_dir, capsys, tmp_path):
     code, out, err = run(capsys, "stack", str(session_dir), "--out", str(tmp_path))
     assert code == 0, err
     assert "simcam: stack NLF" in out
-    assert "session summary:" in out
+    assert "Session summary" in out
     doc = json.loads((tmp_path / "simcam.stack.json").read_text())
     assert doc["session"]["name"] == "simcam"
     st = StackNLF.from_dict(doc["result"])
@@ -391,7 +436,7 @@ def test_stack_on_a_session_reports_its_truth(session_dir, capsys, tmp_path):
     # a saved stack JSON is accepted in place of the session
     code, out2, err = run(capsys, "stack", str(tmp_path / "simcam.stack.json"), "--no-write")
     assert code == 0, err
-    assert "frames: 6" in out2
+    assert "measured over 6 frames" in out2
 
 
 def test_compare_image_against_session(session_dir, capsys, tmp_path):
@@ -400,7 +445,7 @@ def test_compare_image_against_session(session_dir, capsys, tmp_path):
                          str(tmp_path), "--components", "5")
     assert code == 0, err
     assert "scene.noisy.000.png vs simcam" in out
-    assert "summary:" in out
+    assert "relative error" in out
     assert "verdict" in out
     doc = json.loads((tmp_path / "scene.noisy.000.compare.json").read_text())
     assert doc["kind"] == "compare"
@@ -438,8 +483,8 @@ def test_demo_runs_fresh_and_writes_report(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, err = run(capsys, "demo", "--out", "demo")
     assert code == 0, err
-    assert "true_R" in out
-    assert "error against truth" in out
+    assert "true R" in out
+    assert "R: RMS " in out
     d = tmp_path / "demo"
     for name in ("demo.json", "demo_nlf.png", "demo_noisy.png", "demo_report.html"):
         assert (d / name).exists()

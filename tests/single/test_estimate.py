@@ -9,7 +9,7 @@ from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.io import read_image
 from camnoise.nlf import NoiseSamples
 from camnoise.single.envelope import lower_envelope, update_envelope
-from camnoise.single.options import EstimateOptions
+from camnoise.single.options import RGB_SIMILARITY, EstimateOptions
 
 
 def smooth_scene(rows=256, cols=384, channels=3, seed=7):
@@ -127,7 +127,8 @@ def test_round_trip_leaves_the_fit_behind(camera_case):
     assert back.fit is None
     # the options travel in params: a refit with them gives the same estimate
     opts = EstimateOptions.from_params(back.params)
-    assert dataclasses.replace(opts, components=None) == est.fit.options
+    area = est.diagnostics["correlation_area"]  # "auto" resolves to the fit's similarity
+    assert dataclasses.replace(opts, components=None).for_noise(area) == est.fit.options
     again = estimate_nlf(camera_case[0][:128, :128], options=opts)
     np.testing.assert_array_equal(again.sigma, est.sigma)
 
@@ -171,7 +172,7 @@ def test_bad_input(rng, make, kw, match):
         ({"extrapolation": "dictionary"}, "extrapolation must be one of 'local', 'prior'"),
         ({"rgb_similarity": (np.nan, 1.0)}, "rgb_similarity slope must be finite"),
         ({"rgb_similarity": (1.0, -1.0)}, "rgb_similarity curvature must be finite and >= 0"),
-        ({"rgb_similarity": 3.0}, "rgb_similarity must be a pair"),
+        ({"rgb_similarity": 3.0}, "rgb_similarity must be 'auto' or a pair"),
         ({"fine_scale_samples": "yes"}, "fine_scale_samples must be True or False"),
         ({"texture_test": -1.0}, "texture_test must be"),
         ({"components": 0}, "components must be None or an int >= 1"),
@@ -191,7 +192,7 @@ def test_every_envelope_option_has_its_method():
     from camnoise.single.options import ENVELOPES
 
     assert tuple(ENVELOPE_METHODS) == ENVELOPES
-    assert len(dataclasses.fields(EstimateOptions)) <= 15
+    assert len(dataclasses.fields(EstimateOptions)) <= 15  # 15th: noise_model (raw data)
 
 
 def test_options_are_frozen_and_round_trip():
@@ -424,7 +425,7 @@ def test_white_noise_channels_keep_their_gains():
     assert est.params["rgb_similarity_used"] == [0.0, 0.0]
     m = [float(np.median(est.sigma[k][est.valid[k]])) for k in range(3)]
     assert m[0] / m[1] == pytest.approx(1.6, rel=0.04)
-    tied = estimate_nlf(noisy, options=EstimateOptions(white_channels_independent=False))
+    tied = estimate_nlf(noisy, options=EstimateOptions(rgb_similarity=RGB_SIMILARITY))
     mt = [float(np.median(tied.sigma[k][tied.valid[k]])) for k in range(3)]
     assert mt[0] / mt[1] < 0.95 * 1.6
 
@@ -463,9 +464,11 @@ def test_white_noise_on_no_supported_bin_is_measured_again_on_small_blocks(share
     o = EstimateOptions()
     none, some = np.zeros((3, 256), bool), np.ones((3, 256), bool)
     assert o.for_support([1.0, 1.2, 1.1], none, 0.1).block_sizes == (8, 12, 16)
-    assert o.for_support([1.0, 1.2, 1.1], none, 0.1).rgb_similarity == (0.0, 0.0)
+    assert o.for_support([1.0, 1.2, 1.1], none, 0.1).rgb_similarity == "auto"
     assert o.for_support([12.0, 7.0, 12.0], none, 0.1) is o
     assert o.for_support([1.0, 1.2, 1.1], some, 0.1) is o
     assert o.for_support([1.0, 1.2, 1.1], none, 0.9) is o
     given = EstimateOptions(block_sizes=(16, 24, 32, 48))
     assert given.for_support([1.0, 1.2, 1.1], none, 0.1) is given
+    tied = EstimateOptions(rgb_similarity=(0.0, 0.0))
+    assert tied.for_support([1.0, 1.2, 1.1], none, 0.1) is tied
