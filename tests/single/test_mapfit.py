@@ -35,7 +35,8 @@ def problem(estimate):
 def test_fit_is_the_problem_the_estimator_solved(estimate):
     fit = estimate.fit
     assert isinstance(fit, MapFit)
-    assert fit.options == EstimateOptions()
+    # the options used: "auto" resolved to the similarity for the measured noise
+    assert fit.options == EstimateOptions().for_noise(estimate.diagnostics["correlation_area"])
     np.testing.assert_array_equal(fit.x, estimate.diagnostics["map_x"])
     # the reported curve is the problem's curve at its solution, on every bin
     np.testing.assert_array_equal(fit.curves(), estimate.sigma)
