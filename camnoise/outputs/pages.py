@@ -42,7 +42,7 @@ from camnoise.outputs.tables import (
     stack_table,
     valid_ranges,
 )
-from camnoise.single.confidence import confidence_lines, confidence_warning
+from camnoise.single.confidence import confidence_lines, confidence_notes, confidence_warning
 from camnoise.single.envelope import ENVELOPE_BIN_WIDTH, FLAT_SIGMA
 
 __all__ = ["advice_for", "batch_sections", "emva_section", "envelope_blocks", "figures_of",
@@ -187,7 +187,8 @@ def _image_section(res: NLF | PosteriorNLF, name: str, *, truth: NLF | None, row
                                            is_truth),
                    advice=advice_for([*([conf] if conf else []), *warnings]),
                    figures=tuple(figs), details=tuple(details),
-                   text="\n\n".join(confidence_lines(base.confidence)[:1]),
+                   text="\n\n".join([*confidence_lines(base.confidence)[:1],
+                                      *confidence_notes(base.confidence)]),  # processed
                    row=() if is_truth else _row(f, full_scale))
 
 

@@ -258,3 +258,18 @@ def test_a_report_from_saved_json_finds_its_photos_and_their_patches(pages):
     text = pages["camnoise report"][0].read_text(encoding="utf-8")
     assert text.count("data:image/jpeg;base64,") == 3  # the inputs are still there
     assert len(re.findall(r"read from the \d+ flattest of [\d,]+ patches", text)) == 3
+
+
+def test_image_section_says_when_the_noise_looks_processed():
+    # the estimate's plain note on in-camera processing reaches the page's text
+    import numpy as np
+
+    from camnoise.nlf import NLF, bin_centers
+    from camnoise.outputs.pages import result_section
+
+    x = bin_centers()
+    note = "the noise is correlated over 10 px² (processed in camera: JPEG or denoising)"
+    nlf = NLF(x, np.full((1, x.size), 0.01), np.ones((1, x.size), bool), channels=("Y",),
+              confidence={"channels": ["Y"], "score": [1.0], "labels": ["high"],
+                          "label": "high", "measures": {}, "reasons": [[]], "notes": [note]})
+    assert note in result_section(nlf, "a.png", figures=False).text
