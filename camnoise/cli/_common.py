@@ -77,7 +77,8 @@ def common_options() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true",
                    help="print the result as a JSON document on stdout instead of a table")
     g.add_argument("-q", "--quiet", action="store_true",
-                   help="no progress bars or messages on stderr (errors still shown)")
+                   help="no progress bars or messages on stderr (warnings and errors are still "
+                        "shown)")
     g.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     g.add_argument("--seed", type=int, default=0,
                    help="random seed; the same seed gives the same result (default 0)")

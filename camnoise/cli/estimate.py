@@ -80,15 +80,11 @@ class _Estimate:
 def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``camnoise estimate`` (and ``posterior``, with ``args.uncertainty``)."""
     method = method_of(args)
-    paths = expand_images(args.images)
+    paths = _once(expand_images(args.images))
     ctx.protect += paths
     stems = unique_stems(paths)
     out = None if args.no_write else ctx.out_dir()
-    if len(args.images) == 1:  # the report is named after its input, or the first and how many
-        one = Path(args.images[0])
-        name = (one.name if one.is_dir() else one.stem) or "report"
-    else:
-        name = f"{stems[0]}+{len(stems) - 1}"
+    name = _report_name(stems)
     if out is not None:
         ctx.plan([out / f"{stem}.{kind}" for stem in stems for kind in
                   ("nlf.json", "nlf.png", "samples.png",
@@ -124,9 +120,32 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
     if not done:
         msg = f"no image could be estimated ({failed} failed)"
         raise CamnoiseError(msg)
+    if _report_name([e.stem for e in done]) != name:  # named after the images estimated
+        name = _report_name([e.stem for e in done])
+        if out is not None:
+            ctx.plan([out / f"{name}.report.html"] + ([out / f"{name}.summary.csv"]
+                                                      if args.csv else []))
     output = _output(done, paths, name, out, args, ctx)
     output.status = 1 if failed else 0
     return ctx.emit(output)
+
+
+def _once(paths: list[Path]) -> list[Path]:
+    """Keep a file given more than once once (a warning names it)."""
+    seen: dict[Path, Path] = {}
+    for p in paths:
+        key = p.resolve()
+        if key in seen:
+            warnings.warn(f"{p} is given more than once (as {seen[key]}): estimated once",
+                          CamnoiseWarning, stacklevel=1)
+        else:
+            seen[key] = p
+    return list(seen.values())
+
+
+def _report_name(stems: list[str]) -> str:
+    """``<first>`` for one image, ``<first>+<n>`` for several (however they were given)."""
+    return stems[0] if len(stems) == 1 else f"{stems[0]}+{len(stems) - 1}"
 
 
 def _output(done: list[_Estimate], paths: list[Path], name: str, out: Path | None,

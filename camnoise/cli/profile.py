@@ -10,7 +10,7 @@ from camnoise.cli._common import add_command
 from camnoise.cli._context import Context, Output, about
 from camnoise.errors import InvalidInputError
 from camnoise.outputs.consumers import darktable_verify
-from camnoise.outputs.profile import camera_profile, write_camera_profile
+from camnoise.outputs.profile import camera_profile, check_dng_camera, write_camera_profile
 from camnoise.outputs.ptc_report import format_series_table, plot_series
 from camnoise.stacks.series_session import load_series_session, measure_series_session
 
@@ -26,7 +26,10 @@ def add_parser(subparsers: Any, name: str, help_: str) -> None:
     p.add_argument("--model", help="camera model as in the raw files' EXIF (default: session)")
     p.add_argument("--dng", metavar="DNG",
                    help="also write a copy of this DNG per ISO with the NoiseProfile tag set "
-                        "(needs exiftool; the file itself is only read)")
+                        "(needs exiftool; the file itself is only read); refused when "
+                        "its make/model are not the session's camera")
+    p.add_argument("--force", action="store_true",
+                   help="write the --dng copies even when the DNG is of another camera")
     p.add_argument("--check", action="store_true", dest="check_consumers",
                    help="load the noiseprofiles.json in darktable-cli and report its verdict")
 
@@ -41,15 +44,18 @@ def run_profile(args: argparse.Namespace, ctx: Context) -> int:
         ctx.protect += [Path(f) for s in ss.stacks for f in s.frames]
         if ss.emva is not None:
             ctx.protect.append(ss.emva)
-        if args.dng:
-            ctx.protect.append(Path(args.dng))
-        result = measure_series_session(ss, progress=ctx.show_progress())
     maker = args.maker or ss.maker
     model = args.model or ss.model or ss.camera
     if not maker or not model:
         msg = (f"{folder}: the profile needs the camera maker and model as the raw files' EXIF "
                "has them: set maker/model in [session] or pass --maker/--model")
         raise InvalidInputError(msg)
+    if args.dng:
+        ctx.protect.append(Path(args.dng))
+        if out is not None and not args.force:  # before the measurement, not after
+            check_dng_camera(args.dng, maker, model)
+    with about(folder):
+        result = measure_series_session(ss, progress=ctx.show_progress())
     profile = camera_profile(result.colours, maker=maker, model=model,
                              comment=f"camnoise profile of session {ss.name}")
     text = format_series_table(result, title=f"{ss.name}: photon transfer ({maker} {model})")

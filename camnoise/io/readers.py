@@ -312,6 +312,28 @@ def _exif(p: Path, meta: dict[str, Any]) -> None:
         return
 
 
+def _too_many_pixels(p: Path) -> str:
+    """Say how many pixels the header of ``p`` declares, and OpenCV's limit."""
+    import os
+    import re
+
+    from PIL import Image
+
+    limit = int(os.environ.get("OPENCV_IO_MAX_IMAGE_PIXELS", 1 << 30))
+    size = "more pixels than that"
+    try:
+        with Image.open(p) as im:
+            size = f"{im.size[0]} x {im.size[1]} = {im.size[0] * im.size[1]:,} pixels"
+    except Image.DecompressionBombError as exc:  # Pillow's own guard says the count
+        n = re.search(r"\((\d+) pixels\)", str(exc))
+        size = f"{int(n.group(1)):,} pixels" if n else size
+    except (OSError, ValueError):
+        pass
+    return (f"cannot read {p}: its header declares {size}, above the decoder's limit of "
+            f"{limit:,} (a damaged header or a decompression bomb; the environment variable "
+            "OPENCV_IO_MAX_IMAGE_PIXELS raises the limit)")
+
+
 def _read_raster(p: Path, *, bit_depth: int | None = None, nonfinite: str = "raise",
                  **_: Any) -> Frame:
     """PNG, TIFF, JPEG, PNM and BMP through OpenCV (8/16-bit integer or float TIFF)."""
@@ -325,6 +347,8 @@ def _read_raster(p: Path, *, bit_depth: int | None = None, nonfinite: str = "rai
             codec_messages.append(str(exc))
     if img is None:
         detail = " ".join(" ".join(codec_messages).split())
+        if "MAX_IMAGE_PIXELS" in detail:  # OpenCV's decompression-bomb guard
+            raise ReadError(_too_many_pixels(p))
         msg = (f"cannot read {p}: not a readable image (corrupt, truncated or an unsupported "
                "format; supported: PNG, TIFF, JPEG, EXR, camera raw)"
                + (f"; the decoder said: {detail[:200]}" if detail else ""))

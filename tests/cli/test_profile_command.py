@@ -76,3 +76,22 @@ def test_profile_command_needs_a_series(tmp_path):
     code, _out, err = run("profile", str(tmp_path / "s"), "--no-write")
     assert code == 1
     assert "no [series] table" in err
+
+
+def test_profile_refuses_a_dng_of_another_camera_unless_forced(tmp_path, shared_data):
+    # Issue item: a Blackmagic DNG was tagged with a profile of another camera, silently.
+    write_series_session(tmp_path / "sess")
+    dng = shared_data / "raw" / "Blackmagic.dng"
+    if shutil.which("exiftool") is None:
+        pytest.skip("exiftool is not installed")
+    code, _out, err = run("profile", str(tmp_path / "sess"), "--out", str(tmp_path / "o"),
+                          "--dng", str(dng), "-q")
+    assert code == 1
+    assert "Blackmagic" in err
+    assert "PTC mono" in err
+    assert "--force" in err
+    assert not (tmp_path / "o").exists() or not list((tmp_path / "o").iterdir())
+    code, _out, err = run("profile", str(tmp_path / "sess"), "--out", str(tmp_path / "o"),
+                          "--dng", str(dng), "--force", "-q")
+    assert code == 0, err
+    assert list((tmp_path / "o").glob("Blackmagic.iso*.dng"))

@@ -558,3 +558,69 @@ def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path, mo
     assert code == 0, err
     doc = json.loads(out)
     assert len(doc["result"]["channels"]) == 4
+
+
+# --------------------------------------------------------------------------- a new user's path
+def test_the_same_image_twice_is_estimated_once_and_the_report_named_first_plus_n(
+        docs, capsys, tmp_path, fake_estimator):
+    a, b = docs["frames"][:2]
+    code, out, err = run(capsys, "estimate", a, a, "--out", tmp_path, "--json")
+    assert code == 0, err
+    assert f"{a} is given more than once" in err
+    assert len(json.loads(out)["inputs"]) == 1
+    assert not list(tmp_path.glob("*-1.*"))
+    # A failed first input does not name the report; a folder names it as a list does.
+    bad = tmp_path / "eight.png"
+    bad.write_bytes(b"not an image")
+    code, _out, err = run(capsys, "estimate", bad, a, b, "--out", tmp_path / "o")
+    assert code == 1
+    assert [p.name for p in (tmp_path / "o").glob("*.report.html")] == [f"{a.stem}+1.report.html"]
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for f in (a, b):
+        (folder / f.name).write_bytes(f.read_bytes())
+    assert run(capsys, "estimate", folder, "--out", tmp_path / "d")[0] == 0
+    assert [p.name for p in (tmp_path / "d").glob("*.report.html")] == [f"{a.stem}+1.report.html"]
+
+
+def test_export_refusals_are_short_and_say_why(docs, capsys, tmp_path, fake_estimator):
+    frame = docs["frame"]
+    assert run(capsys, "posterior", frame, "--out", tmp_path, "-q")[0] == 0
+    post = next(tmp_path.glob("*.nlf.json"))
+    for fmt in ("dng", "darktable"):
+        code, _out, err = run(capsys, "export", post, "--format", fmt)
+        assert code == 1
+        assert len(err) < 600, err  # no array reprs
+        assert err.count("\n") == 1, err
+        assert "linear raw" in err  # why a developed image's NLF is no camera profile
+    code, _out, err = run(capsys, "export", docs["stack"], "--format", "dng", "--out", tmp_path)
+    assert code == 2
+    assert "unrecognized arguments: --out" in err
+
+
+def test_quiet_says_what_it_keeps(capsys):
+    code = cli.main(["estimate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert code == 0
+    assert "-q, --quiet" in text
+    assert "warnings and errors are still shown" in text
+
+
+def test_a_decompression_bomb_is_refused_with_its_pixel_count(capsys, tmp_path):
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    bomb = tmp_path / "bomb.png"
+    bomb.write_bytes(b"\x89PNG\r\n\x1a\n"
+                     + chunk(b"IHDR", struct.pack(">IIBBBBB", 100000, 100000, 8, 2, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(b"\0" * 100)) + chunk(b"IEND", b""))
+    code, _out, err = run(capsys, "estimate", bomb, "--no-write")
+    assert code == 1
+    assert "10,000,000,000 pixels" in err
+    assert "limit of" in err
+    assert "Assertion" not in err
+    assert "OpenCV(" not in err
