@@ -16,6 +16,8 @@ The built-ins are :data:`READERS`; a reader plugin (entry-point group
 from __future__ import annotations
 
 import functools
+import os
+import re
 import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -314,9 +316,6 @@ def _exif(p: Path, meta: dict[str, Any]) -> None:
 
 def _too_many_pixels(p: Path) -> str:
     """Say how many pixels the header of ``p`` declares, and OpenCV's limit."""
-    import os
-    import re
-
     from PIL import Image
 
     limit = int(os.environ.get("OPENCV_IO_MAX_IMAGE_PIXELS", 1 << 30))
