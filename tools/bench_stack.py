@@ -136,7 +136,7 @@ def bars(seeds: int = 5) -> dict:
         out["demosaiced"][n] = {
             "coverage": float(np.mean(cov)),
             "correlation_factor": res.corrections["correlation_factor"],
-            "site_variance_spread": res.corrections["site_variance_spread"],
+            "variance_heterogeneity": res.corrections["variance_heterogeneity"],
         }
         print(n, out["demosaiced"][n], file=sys.stderr)
     return out

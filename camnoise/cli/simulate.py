@@ -14,6 +14,7 @@ from camnoise.cli._common import add_command, read
 from camnoise.cli._context import Context, Output, about
 from camnoise.model.crf import get_crf
 from camnoise.model.simulate import simulate_noise, true_nlf
+from camnoise.model.stack_truth import stack_truth
 from camnoise.outputs import report
 
 __all__ = ["add_parser", "run_simulate"]
@@ -47,7 +48,7 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
     names = [f"{stem}.noisy.png"] if n == 1 else [f"{stem}.noisy.{k:03d}.png" for k in range(n)]
     ctx.plan([out / f for f in names] + [out / f"{stem}.true_nlf.json",
                                          out / f"{stem}.true_nlf.png"]
-             + ([out / "session.toml"] if n > 1 else []))
+             + ([out / "session.toml", out / f"{stem}.stack_truth.json"] if n > 1 else []))
     image = read(ctx, path)
     demosaic = not args.no_demosaic
     grey = image.ndim == 2 or image.shape[2] == 1
@@ -85,13 +86,18 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
         files: dict[Path, Any] = dict.fromkeys((out / f for f in names), frame)
         if n > 1:  # the frames form a calibration session of known truth: `camnoise stack OUT`
             crf = curve.index if curve.index >= 0 else json.dumps(str(args.crf))
+            with about(path):  # what a stack of these frames measures, from the clean scene
+                files[out / f"{stem}.stack_truth.json"] = stack_truth(
+                    image, crf=curve, sigma_s=args.sigma_s, sigma_c=args.sigma_c, n_frames=n,
+                    demosaic=demosaic, quantize=args.bits).to_dict()
             files[out / "session.toml"] = (
                 "# Written by camnoise simulate: a simulated stack of known NLF.\n"
                 f"[session]\nname = {json.dumps(stem + '-simulated')}\n"
                 f"camera = {json.dumps(f'simulated ({curve.name})')}\nkind = \"processed\"\n"
                 f"frames = [{json.dumps(f'{stem}.noisy.*.png')}]\n\n"
                 f"[truth]\ncrf = {crf}\nsigma_s = {args.sigma_s!r}\n"
-                f"sigma_c = {args.sigma_c!r}\ndemosaic = {str(demosaic).lower()}\n")
+                f"sigma_c = {args.sigma_c!r}\ndemosaic = {str(demosaic).lower()}\n"
+                f"nlf = {json.dumps(f'{stem}.stack_truth.json')}\n")
         files[out / f"{stem}.true_nlf.json"] = doc
         files[out / f"{stem}.true_nlf.png"] = sec.figures[0].png
         return ctx.emit(Output(doc, sec.table, files))

@@ -147,21 +147,18 @@ def correlation_products(dev: np.ndarray, bad: np.ndarray) -> np.ndarray:
     return out
 
 
-def correlation_factor(
-    corr_sum: np.ndarray, corr_n: int, shape: tuple[int, int, int]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Variance inflation F = n Σ_ij c_ij² / (Σ c_ii)² of a pooled variance, and h, per channel.
+def correlation_factor(corr_sum: np.ndarray, corr_n: int, shape: tuple[int, int, int]
+                       ) -> np.ndarray:
+    """Variance inflation F = n Σ_ij c_ij² / (Σ c_ii)² of a pooled variance, per channel.
 
-    F from the covariances c_ij of Gaussian noise (Var(Σ s_i²) = 2/(N−1) Σ_ij c_ij²);
-    h, the squared relative spread of the variance over the four sites, adds ``h / n``
-    to the relative variance of a bin's pooled variance (a random mix of sites).
+    F from the covariances c_ij of Gaussian noise (Var(Σ s_i²) = 2/(N−1) Σ_ij c_ij²):
+    what a bin of whole neighbourhoods of correlated pixels loses in degrees of freedom.
     """
     C = shape[2]
     F = np.ones(C)
-    h = np.zeros(C)
     L = CORR_LAG
     if corr_n < 1:
-        return F, h
+        return F
     n_pix = min(shape[0], CORR_CROP) * min(shape[1], CORR_CROP) / 4
     noise = 3.0 / math.sqrt(n_pix * corr_n)
     for c in range(C):
@@ -172,10 +169,7 @@ def correlation_factor(
         keep = np.abs(cov) > noise * c0  # drop lags within sampling noise (positive bias)
         keep[:, :, L, L] = True
         F[c] = max(1.0, float(np.sum(np.where(keep, cov, 0.0) ** 2) / 4.0) / c0**2)
-        site = cov[:, :, L, L].ravel()
-        spread = float(site.std()) / c0
-        h[c] = spread**2 if spread > noise * math.sqrt(2) else 0.0
-    return F, h
+    return F
 
 
 # --------------------------------------------------------------------------- outliers

@@ -266,7 +266,9 @@ def _result(state: StackState, opts: StackOptions, stopped: str | None) -> Stack
         "clipped_or_nonfinite_pixels": n_bad_total,
         "clipped_fraction": n_bad_total / float(H * W * C),
         "correlation_factor": [float(f) for f in binned.correlation_factor],
-        "site_variance_spread": [float(v) for v in binned.site_spread],
+        "variance_heterogeneity": [float(np.median(h[v])) if v.any() else 0.0
+                                   for h, v in zip(binned.heterogeneity, binned.valid,
+                                                   strict=True)],
         "registration": opts.registration,
         "drift": opts.drift,
     }
@@ -323,11 +325,11 @@ def _result(state: StackState, opts: StackOptions, stopped: str | None) -> Stack
 
 
 def _warn_if_no_temporal_noise(sigma: np.ndarray, count: np.ndarray, idents: list[str]) -> None:
-    """Warn when every populated bin has σ = 0: the frames are copies of one another."""
+    """Warn when every populated bin has σ = 0: the frames carry no temporal noise."""
     filled = (count > 0) & np.isfinite(sigma)
     if filled.any() and not np.any(sigma[filled] > 0):
         same = ", ".join(idents[:3]) + (", ..." if len(idents) > 3 else "")
         warnings.warn(
-            f"the temporal variance is zero in every bin: the frames ({same}) are identical, "
-            "which means the same file (or array) was given more than once; a stack needs "
-            "separate exposures", CamnoiseWarning, stacklevel=4)
+            f"the temporal variance is zero in every bin: the frames ({same}) are identical "
+            "(saturated, synthetic, or copies of one frame); a stack needs separate "
+            "exposures of a noisy sensor", CamnoiseWarning, stacklevel=4)

@@ -10,8 +10,10 @@ outputs (``results/.checkpoint.npz`` by default).
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +23,7 @@ import numpy as np
 from camnoise._atomic import atomic_write_json, atomic_write_text
 from camnoise._registry import parse_registry, sha256_file
 from camnoise._typing import PathLike
-from camnoise.errors import InvalidInputError, ReadError
+from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
 from camnoise.model.crf import as_crf
 from camnoise.model.simulate import DEMOSAIC_FACTORS
 from camnoise.nlf import N_BINS, NLF, SCHEMA_VERSION, StackNLF, bin_centers, bin_index, jsonable
@@ -355,11 +357,27 @@ def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
 def _truth(session: Session, stack: StackNLF) -> NLF | None:
     """Return the simulator's NLF as a stack sees it: σ against the *mean* noisy intensity.
 
-    A stack bins by E f(clip(L + n)), not the clean f(L); both moments by one normal integral.
+    ``[truth] nlf`` names the file ``camnoise simulate`` wrote from the clean scene
+    (:func:`camnoise.model.stack_truth.stack_truth`: texture under demosaicing,
+    quantization, binning by the N-frame mean).  Without it, the smooth-region
+    curve: a stack bins by E f(clip(L + n)), not the clean f(L); both moments by one
+    normal integral.
     """
     t = session.truth
     if not t:
         return None
+    if t.get("nlf"):
+        path = session.path / str(t["nlf"])
+        try:
+            nlf = NLF.from_dict(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, ValueError) as exc:
+            msg = f"{session.path / 'session.toml'}: [truth] nlf {path}: {exc}"
+            raise ReadError(msg) from None
+        n = nlf.params.get("n_frames")
+        if n is not None and int(n) != stack.n_frames:
+            warnings.warn(f"{session.name}: the true NLF is of a stack of {n} frames, this one "
+                          f"has {stack.n_frames}", CamnoiseWarning, stacklevel=3)
+        return nlf
     f = as_crf(t["crf"])
     ss, sc = float(t["sigma_s"]), float(t["sigma_c"])
     L = np.linspace(0.0, 1.0, 4097)
@@ -389,7 +407,7 @@ def _summary(stack: StackNLF, truth: NLF | None, emva: EMVAResult | None) -> dic
                          if stack.valid[c].any() else None for c in range(len(stack.channels))],
     }
     if truth is not None:
-        v = stack.valid
+        v = stack.valid & truth.valid[: len(stack.channels)]
         tr = truth.sigma[: len(stack.channels)]
         inside = (stack.lower <= tr) & (tr <= stack.upper) & v
         rel = np.abs(stack.sigma - tr) / np.where(tr > 0, tr, np.nan)

@@ -153,3 +153,26 @@ def test_emva_session(shared_data, monkeypatch, tmp_path):
     np.testing.assert_allclose(st.sigma[0][v][1:], model[v][1:], rtol=0.1)
     doc = json.loads((d / "results" / "nlf.json").read_text())
     assert doc["emva"]["K"] == pytest.approx(res.emva.K)
+
+
+@pytest.mark.parametrize("n_frames", [8, 30])
+def test_simulated_session_intervals_cover_their_truth(tmp_path, n_frames):
+    # `camnoise simulate --frames N` on a textured, demosaiced scene in 8-bit frames: the
+    # stack's 95 % intervals cover the truth the simulator wrote in 93-97 % of bins
+    # (CBSD68 and the demo scene, 8 and 30 frames: tools/results/stacks-emva.md); the
+    # smooth-region NLF the session held before covered 55-74 % of them here.
+    import io
+
+    from camnoise.cli import main
+    from camnoise.outputs.demo import make_scene
+    from camnoise.outputs.report import encode_png
+
+    scene = tmp_path / "scene.png"
+    scene.write_bytes(encode_png(make_scene((160, 240), rng=3)))
+    sess = tmp_path / "sess"
+    assert main(["simulate", str(scene), "--crf", "59", "--sigma-s", "0.1", "--sigma-c",
+                 "0.04", "--frames", str(n_frames), "--out", str(sess), "-q"],
+                stdout=io.StringIO()) == 0
+    res = measure_session(sess, write=False)
+    assert 0.9 <= res.summary["truth_coverage"] <= 0.985
+    assert res.summary["truth_median_rel_error"] < 0.035
