@@ -235,7 +235,9 @@ def _check_noise(samples: NoiseSamples) -> None:
     ):
         msg = (
             f"the image looks noise-free: {n_flat} of {len(samples)} unclipped blocks are "
-            "fitted exactly (a synthetic or denoised image); there is no noise to measure"
+            f"fitted exactly (σ < {FLAT_SIGMA:.1g} of full scale): a synthetic or denoised "
+            "image, or compression (e.g. a low-quality JPEG) removed the noise; there is no "
+            "noise left to measure"
         )
         raise EstimationError(msg, partial=samples)
 
@@ -243,9 +245,11 @@ def _check_noise(samples: NoiseSamples) -> None:
 def _check_levels(f: np.ndarray) -> None:
     levels = _few_levels(f)
     if levels < MIN_LEVELS:
+        step = float(np.min(np.diff(np.unique(f[::7, ::7])), initial=1.0))
         msg = (
-            f"image has only {levels} distinct levels per channel (a binary or posterized "
-            "image): it carries no noise information"
+            f"image has only {levels} distinct levels per channel: a binary or posterized "
+            "image, or noise at or below the quantization step (σ below about "
+            f"{step / 2:.2g} of full scale, half a step); it carries no noise to measure"
         )
         raise InvalidInputError(msg)
 

@@ -624,3 +624,21 @@ def test_a_decompression_bomb_is_refused_with_its_pixel_count(capsys, tmp_path):
     assert "limit of" in err
     assert "Assertion" not in err
     assert "OpenCV(" not in err
+
+
+def test_honest_extreme_inputs_are_refused_for_what_they_are(capsys, tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(0)
+    grey = tmp_path / "grey.png"  # flat grey plus σ = 0.5 DN: noise at the quantization step
+    cv2.imwrite(str(grey), np.clip(np.round(128 + rng.normal(0, 0.5, (128, 128, 3))), 0, 255)
+                .astype(np.uint8))
+    code, _out, err = run(capsys, "estimate", grey, "--no-write")
+    assert code == 1
+    assert "at or below the quantization step" in err
+    jpeg = tmp_path / "q10.jpg"  # compression removed the noise
+    scene = make_scene((321, 481), rng=3) * 255 + rng.normal(0, 2, (321, 481, 3))
+    cv2.imwrite(str(jpeg), np.clip(scene, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 10])
+    code, _out, err = run(capsys, "estimate", jpeg, "--no-write")
+    assert code == 1
+    assert "compression" in err
