@@ -245,7 +245,7 @@ def _check_noise(samples: NoiseSamples) -> None:
 def _check_levels(f: np.ndarray) -> None:
     levels = _few_levels(f)
     if levels < MIN_LEVELS:
-        step = float(np.min(np.diff(np.unique(f[::7, ::7])), initial=1.0))
+        step = float(np.min(np.diff(np.unique(f[::7, ::7]).astype(np.float64)), initial=1.0))
         msg = (
             f"image has only {levels} distinct levels per channel: a binary or posterized "
             "image, or noise at or below the quantization step (σ below about "
