@@ -150,6 +150,10 @@ def format_stack_table(stack: StackNLF, *, rows: int = 16, title: str | None = N
                 line += f"  {'-':>9}  {'':>19}  {int(stack.count[c, b]):8d}"
         lines.append(line)
     lines.append(f"frames: {stack.n_frames}; confidence: {stack.confidence:g}")
+    if any(not stack.valid[c, b] or not np.isfinite(stack.sigma[c, b])
+           for b in pick for c in range(len(names))):
+        lines.append("-: not valid (fewer pixels than min_pixels_per_bin, or more of them clipped "
+                     "or non-finite in some frame than max_clipped_fraction)")
     lines.append("valid range:")
     for c, n in enumerate(names):
         lines.append(f"  {n}: {_ranges_text(stack.valid[c], stack.intensity)}")

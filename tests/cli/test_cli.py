@@ -386,7 +386,8 @@ def test_simulated_stack_is_a_session(simulated, capsys):
 
     cfg = tomllib.loads((simulated / "session.toml").read_text())
     assert cfg["session"]["frames"] == ["scene.noisy.*.png"]
-    assert cfg["truth"] == {"crf": 50, "sigma_s": 0.03, "sigma_c": 0.006, "demosaic": True}
+    assert cfg["truth"] == {"crf": 50, "sigma_s": 0.03, "sigma_c": 0.006, "demosaic": True,
+                            "nlf": "scene.stack_truth.json"}
     code, out, err = run(capsys, "stack", str(simulated), "--no-write", "--json")
     assert code == 0, err
     doc = json.loads(out)

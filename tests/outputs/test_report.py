@@ -1,4 +1,5 @@
 import base64
+import dataclasses
 import hashlib
 import json
 import re
@@ -146,6 +147,12 @@ def test_stack_and_comparison_tables():
     t = report.format_stack_table(s)
     assert "frames: 50" in t
     assert "Y: [0.039, 0.898]" in t
+    assert "not valid" not in t
+    s3 = _stack(3)  # a bin of many pixels shown as "-" says why
+    valid = s3.valid.copy()
+    valid[1, 100:120] = False
+    t = report.format_stack_table(dataclasses.replace(s3, valid=valid), rows=256)
+    assert "-: not valid (fewer pixels than min_pixels_per_bin, or more" in " ".join(t.split())
     c = report.format_comparison(compare(_nlf(1), s), title="C")
     assert "single_Y" in c
     assert "ref_Y" in c
