@@ -56,6 +56,7 @@ class Context:
         self.protect: list[Path] = []
         self.written: list[Path] = []
         self.notes: list[str] = []
+        self.meta: dict[Path, dict[str, Any]] = {}  # each image read: its Frame.meta
 
     @property
     def no_write(self) -> bool:
@@ -125,11 +126,14 @@ class Context:
             self.info(f"replacing {len(old)} file{'s' if len(old) > 1 else ''} of an earlier "
                       f"run in {old[0].parent}: {names}")
 
-    def emit(self, output: Output) -> int:
-        """Write the output's files, print its result and list the files written; its status."""
+    def write(self, files: dict[Path, Content]) -> None:
+        """Write files now, all or none, atomically (nothing with ``--no-write``).
+
+        Never onto a protected path; :meth:`emit` lists them.
+        """
         protect = tuple(self.protect)
         staged: dict[Path, bytes] = {}  # written together after the writers (all or none)
-        for path, content in ({} if self.no_write else output.files).items():
+        for path, content in ({} if self.no_write else files).items():
             if callable(content):
                 done = content(path, protect)
                 self.written += done if isinstance(done, list) else [Path(done)]
@@ -140,6 +144,10 @@ class Context:
                 content = content.encode("utf-8")
             staged[Path(path)] = content
         self.written += atomic_write_all(staged, protect=protect)
+
+    def emit(self, output: Output) -> int:
+        """Write the output's files, print its result and list the files written; its status."""
+        self.write(output.files)
         if self.args.json:
             self.out(json.dumps(jsonable(output.document), indent=2, allow_nan=False))
         else:

@@ -7,13 +7,15 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from camnoise._argtypes import nonneg_float, positive_int
 from camnoise._atomic import atomic_write_bytes
 from camnoise._validate import as_rng
 from camnoise.cli._common import add_command, read
 from camnoise.cli._context import Context, Output, about
 from camnoise.model.crf import get_crf
-from camnoise.model.simulate import simulate_noise, true_nlf
+from camnoise.model.simulate import simulate_stack, true_nlf
 from camnoise.model.stack_truth import stack_truth
 from camnoise.outputs import report
 
@@ -67,20 +69,27 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
               "sigma_c": args.sigma_c, "demosaic": demosaic, "bits": args.bits,
               "frames": n, "seed": args.seed}
     doc = report.make_document("simulate", truth, inputs=[path], command=ctx.argv,
-                               method="true", params=params, extra={"outputs": names})
+                               method="true", params=params,
+                               extra={"outputs": names, "full_scale": 2**args.bits - 1})
     sec = report.result_section(truth, f"true NLF of the simulated camera ({curve.name}, "
                                        f"σs={args.sigma_s:g}, σc={args.sigma_c:g})",
-                                name=f"true NLF: {curve.name}", rows=args.rows, is_truth=True)
+                                name=f"true NLF: {curve.name}", rows=args.rows, is_truth=True,
+                                full_scale=2**args.bits - 1)
+    frames = simulate_stack(image, crf=curve, sigma_s=args.sigma_s, sigma_c=args.sigma_c,
+                            n_frames=n, demosaic=demosaic, quantize=args.bits, rng=gen,
+                            out=np.empty(image.shape))
     with ctx.steps(n, "simulate") as step:
 
         def frame(dest: Path, protect: tuple[Path, ...]) -> Path:
             """Simulate the next frame as it is written: one frame in memory at a time."""
             with about(path):
-                noisy = simulate_noise(image, crf=curve, sigma_s=args.sigma_s,
-                                       sigma_c=args.sigma_c, demosaic=demosaic,
-                                       quantize=args.bits, rng=gen)
+                noisy = next(frames)
             step()
-            return atomic_write_bytes(dest, report.encode_png(noisy, bits=args.bits),
+            # the frame is on the output grid: its codes in place (the next frame overwrites
+            # the buffer), then one integer copy
+            noisy *= 255.0 if args.bits == 8 else 65535.0
+            codes = np.rint(noisy, out=noisy).astype(np.uint8 if args.bits == 8 else np.uint16)
+            return atomic_write_bytes(dest, report.encode_png(codes, bits=args.bits),
                                       protect=protect)
 
         files: dict[Path, Any] = dict.fromkeys((out / f for f in names), frame)
@@ -99,5 +108,5 @@ def run_simulate(args: argparse.Namespace, ctx: Context) -> int:
                 f"sigma_c = {args.sigma_c!r}\ndemosaic = {str(demosaic).lower()}\n"
                 f"nlf = {json.dumps(f'{stem}.stack_truth.json')}\n")
         files[out / f"{stem}.true_nlf.json"] = doc
-        files[out / f"{stem}.true_nlf.png"] = sec.figures[0].png
+        files[out / f"{stem}.true_nlf.png"] = report.figures_of(sec)["nlf"]
         return ctx.emit(Output(doc, sec.table, files))

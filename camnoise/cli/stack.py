@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import warnings
 from pathlib import Path
 from typing import Any, cast
@@ -16,7 +15,7 @@ from camnoise.errors import CamnoiseWarning, InvalidInputError, ReadError
 from camnoise.io.readers import RAW_SUFFIXES, read_stack
 from camnoise.nlf import NLF, StackNLF
 from camnoise.outputs import report, tables
-from camnoise.outputs.profile import CameraProfile, stack_profile
+from camnoise.outputs.profile import stack_profile
 from camnoise.stacks.checkpoint import read_progress
 from camnoise.stacks.options import DRIFT_MODES, REGISTRATION_MODES, StackOptions
 from camnoise.stacks.session import (
@@ -206,30 +205,28 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
     st = cast(StackNLF, m.stack)  # _source took a stack measurement only
     truth = m.session.truth if m.session is not None else None
     emva = m.session.emva if m.session is not None else None
+    full_scale = report.full_scale_of(st.meta)
     sec = report.result_section(st, f"{name}: stack NLF", name=name, truth=truth,
-                                rows=args.rows, figures=out is not None)
-    texts = [sec.table]
+                                rows=args.rows, figures=out is not None, full_scale=full_scale)
+    sections, profiles = [sec], []
     extra: dict[str, Any] = {}
     files: dict[Path, Any] = {}
     written = m.session.written if m.session is not None else ()
     if into is not None and out is not None and out / "nlf.png" not in written:
         # The session's own figure, beside the results/nlf.json measure_session wrote.
         files[out / "nlf.png"] = report.plot_stack_vs_single(
-            st, truth, title=f"{into.name}: stack NLF"
-            + (" (line: true NLF)" if truth is not None else ""))
+            st, truth, title=f"{into.name}: stack NLF", full_scale=full_scale)
     if m.session is not None:
         extra.update(session=m.session.session.describe(), summary=m.session.summary)
         if truth is not None:
             extra["truth"] = truth
-        texts.append("session summary:\n"
-                     + "\n".join(tables.summary_lines(m.session.summary, indent="  ")))
+        sections.append(report.Section("Session summary", details=(report.Section(
+            "What the session measured", tables=(report.Table(("entry", "value"), tuple(
+                tuple(line.split(": ", 1))
+                for line in tables.summary_lines(m.session.summary, indent=""))),)),)))
         if emva is not None:
+            sections.insert(1, report.emva_section(emva, figures=out is not None))
             extra["emva"] = emva.to_dict()
-            texts.append(
-                "EMVA 1288 photon transfer:\n"
-                f"  K = {emva.K:.4g} ± {emva.K_stderr:.2g} DN/e-, dark noise σ_y = "
-                f"{emva.sigma_y_dark:.4g} DN, σ_d = {emva.sigma_d:.4g} e-, saturation at "
-                f"{emva.u_y_sat:.5g} DN")
     if args.dng or args.darktable:
         raw = (m.session.session.kind == "raw" if m.session is not None else
                all(p.suffix.lower() in RAW_SUFFIXES for p in src.inputs))
@@ -240,48 +237,28 @@ def run_stack(args: argparse.Namespace, ctx: Context) -> int:
         with about(name):
             prof = stack_profile(st, iso=args.iso, maker=args.maker or "",
                                  model=args.model or "", comment=f"camnoise stack {name}")
-        texts.append(_profile_text(prof))
         if args.dng:
-            extra["dng_noise_profile"] = prof.dng_document()
+            doc = prof.dng_document()
+            extra["dng_noise_profile"] = doc
+            profiles.append(("DNG NoiseProfile", f"{name}.dng_noiseprofile.json", doc))
             if out is not None:
-                files[out / f"{name}.dng_noiseprofile.json"] = prof.dng_document()
+                files[out / f"{name}.dng_noiseprofile.json"] = doc
         if args.darktable:
-            extra["darktable"] = prof.darktable_document()
+            doc = prof.darktable_document()
+            extra["darktable"] = doc
+            profiles.append(("darktable", "noiseprofiles.json", doc))
             if out is not None:
-                files[out / "noiseprofiles.json"] = prof.darktable_document()
+                files[out / "noiseprofiles.json"] = doc
     document = report.make_document("stack", st, inputs=src.inputs, command=ctx.argv,
                                     method="stack", params={"n_frames": st.n_frames},
                                     extra=extra)
-    text = "\n\n".join(texts)
+    if profiles:
+        sections.insert(1, report.profile_section(profiles))
+    text = "\n\n".join(s.table or report.as_text(s) for s in sections)
     if out is not None:
         files[out / f"{name}.stack.json"] = document
-        files[out / f"{name}.stack.png"] = sec.figures[0].png
-        figs = sec.figures
-        if emva is not None:
-            figs += (report.Figure(report.plot_emva(emva, title=name),
-                                   "EMVA 1288: photon transfer and signal-to-noise ratio"),)
-            files[out / f"{name}.emva.png"] = figs[1].png
+        for kind, png in (kv for s in sections for kv in report.figures_of(s).items()):
+            files[out / f"{name}.{kind}.png"] = png
         files[out / f"{name}.report.html"] = report.render_html(
-            f"camnoise: stack measurement {name}",
-            [dataclasses.replace(sec, table=text, figures=figs)], meta={"frames": st.n_frames})
+            f"camnoise: stack measurement {name}", sections, meta={"frames": st.n_frames})
     return ctx.emit(Output(document, text, files))
-
-
-def _profile_text(prof: CameraProfile) -> str:
-    """Return the fits of a stack's noise profile as DNG (S, O) and darktable (a, b) use them."""
-    lines = ["noise profile σ² = a·x + b (DNG NoiseProfile S = a, O = b; x linear raw above "
-             "black, in [0, 1]):"]
-    for fits in prof.fits.values():
-        for f in fits.values():
-            lines.append(f"  {f.plane}: a = {f.a:.6g} ± {f.a_se:.2g}, b = {f.b:.6g} ± "
-                         f"{f.b_se:.2g}, σ at black √b = {max(f.b, 0.0) ** 0.5:.4g}  "
-                         f"({f.n_points} points up to {f.fit_range[1]:.3f}, residual "
-                         f"{100 * f.rel_residual_rms:.2f}% RMS)")
-            lines += [f"  note: {n}" for n in f.notes]
-    for iso, dng in prof.dng.items():
-        at = f" (ISO {iso:g})" if iso is not None else ""
-        lines.append(f"  exiftool -NoiseProfile=\"{dng.exiftool_argument()}\"{at}")
-    if prof.darktable:
-        lines += ["  darktable: " + json.dumps(d.entry()) for d in prof.darktable]
-        lines += [f"  note: {n}" for d in prof.darktable[:1] for n in d.notes]
-    return "\n".join(lines)

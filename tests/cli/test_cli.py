@@ -161,7 +161,7 @@ def test_stack_from_frames_matches_the_truth(simulated, capsys, tmp_path):
     code, out, err = run(capsys, "stack", *frames, "--out", str(tmp_path))
     assert code == 0, err
     assert "stack NLF" in out
-    assert "frames: 6" in out
+    assert "measured over 6 frames" in out
     doc = json.loads(next(tmp_path.glob("*.stack.json")).read_text())
     st = StackNLF.from_dict(doc["result"])
     truth = NLF.from_dict(json.loads((simulated / "scene.true_nlf.json").read_text())["result"])
@@ -194,7 +194,8 @@ def test_stack_dng_and_profile_write_one_profile(capsys, tmp_path, shared_data):
     code, out, err = run(capsys, "stack", str(session), "--out", str(tmp_path / "s"), "--dng",
                          "--darktable", "--maker", "Basler", "--model", "CCD", "--iso", "100")
     assert code == 0, err
-    assert "EMVA 1288 photon transfer" in out
+    assert "DNG NoiseProfile" in out
+    assert "EMVA 1288 summary" in out
     code, _, err = run(capsys, "profile", str(session), "--out", str(tmp_path / "p"),
                        "--maker", "Basler", "--model", "CCD")
     assert code == 0, err
@@ -311,7 +312,7 @@ def test_report_command_builds_html(simulated, capsys, tmp_path):
     html = out.read_text()
     assert "<title>My cameras</title>" in html
     assert html.count("data:image/png;base64,") == 1
-    assert "σ_R" in txt
+    assert "σ R (DN)" in txt
 
 
 # --------------------------------------------------------------------------- estimator-based
@@ -322,7 +323,7 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
                          "--components", "5")
     assert code == 0, err
     assert "scene.noisy.000.png: noise level function" in out
-    assert "valid range" in out
+    assert "*: extrapolated (no data support)" in out
     for name in ("scene.noisy.000.nlf.json", "scene.noisy.000.nlf.png",
                  "scene.noisy.000.report.html"):
         assert (tmp_path / name).exists()
@@ -338,6 +339,32 @@ def test_estimate_table_json_and_files(simulated, capsys, tmp_path):
     assert code == 0
     again = NLF.from_dict(json.loads(out2)["result"])
     np.testing.assert_array_equal(again.sigma, est.sigma)  # same seed, same result
+
+
+@pytest.mark.slow
+def test_estimate_json_leaves_the_samples_to_a_side_file_on_request(simulated, capsys, tmp_path):
+    from camnoise import estimate_nlf, read_image
+    from camnoise.single.options import EstimateOptions
+
+    noisy = simulated / "scene.noisy.000.png"
+    argv = ["estimate", str(noisy), "--out", str(tmp_path), "--components", "5"]
+    assert run(capsys, *argv)[0] == 0
+    doc = json.loads((tmp_path / "scene.noisy.000.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    assert "samples_file" not in doc
+    assert not list(tmp_path.glob("*.npz"))
+    assert report.load_result(tmp_path / "scene.noisy.000.nlf.json").samples is None
+    assert run(capsys, *argv, "--keep-samples")[0] == 0
+    doc = json.loads((tmp_path / "scene.noisy.000.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    assert doc["samples_file"] == "scene.noisy.000.samples.npz"
+    got = report.load_result(tmp_path / "scene.noisy.000.nlf.json").samples
+    want = estimate_nlf(read_image(noisy).array, rng=0,
+                        options=EstimateOptions(components=5)).samples
+    assert (got.channels, got.image_shape) == (want.channels, want.image_shape)
+    np.testing.assert_array_equal(got.channel, want.channel)
+    for name in ("intensity", "sigma", "count", "k_eff"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-7)
 
 
 @pytest.mark.slow
@@ -399,7 +426,7 @@ def test_stack_on_a_session_reports_its_truth(session_dir, capsys, tmp_path):
     code, out, err = run(capsys, "stack", str(session_dir), "--out", str(tmp_path))
     assert code == 0, err
     assert "simcam: stack NLF" in out
-    assert "session summary:" in out
+    assert "Session summary" in out
     doc = json.loads((tmp_path / "simcam.stack.json").read_text())
     assert doc["session"]["name"] == "simcam"
     st = StackNLF.from_dict(doc["result"])
@@ -410,7 +437,7 @@ def test_stack_on_a_session_reports_its_truth(session_dir, capsys, tmp_path):
     # a saved stack JSON is accepted in place of the session
     code, out2, err = run(capsys, "stack", str(tmp_path / "simcam.stack.json"), "--no-write")
     assert code == 0, err
-    assert "frames: 6" in out2
+    assert "measured over 6 frames" in out2
 
 
 def test_compare_image_against_session(session_dir, capsys, tmp_path):
@@ -419,7 +446,7 @@ def test_compare_image_against_session(session_dir, capsys, tmp_path):
                          str(tmp_path), "--components", "5")
     assert code == 0, err
     assert "scene.noisy.000.png vs simcam" in out
-    assert "summary:" in out
+    assert "relative error" in out
     assert "verdict" in out
     doc = json.loads((tmp_path / "scene.noisy.000.compare.json").read_text())
     assert doc["kind"] == "compare"
@@ -457,8 +484,8 @@ def test_demo_runs_fresh_and_writes_report(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, err = run(capsys, "demo", "--out", "demo")
     assert code == 0, err
-    assert "true_R" in out
-    assert "error against truth" in out
+    assert "true R" in out
+    assert "R: RMS " in out
     d = tmp_path / "demo"
     for name in ("demo.json", "demo_nlf.png", "demo_noisy.png", "demo_report.html"):
         assert (d / name).exists()

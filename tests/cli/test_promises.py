@@ -374,7 +374,7 @@ def test_a_batch_report_starts_with_a_summary_and_writes_csv(docs, capsys, tmp_p
     assert out.startswith("summary (3 images)")
     stem = f"{frames[0].stem}+2"
     page = (tmp_path / f"{stem}.report.html").read_text()
-    assert page.index("<h2>Summary</h2>") < page.index(f"<h2>{frames[0].name}: noise level")
+    assert page.index("<h2>Summary</h2>") < page.index(f"<h2>{frames[0].name}</h2>")
     rows = (tmp_path / f"{stem}.summary.csv").read_text().splitlines()
     assert rows[0].startswith("image,result,method,valid_bins")
     assert [r.split(",")[0] for r in rows[1:]] == [f.name for f in frames]
@@ -386,7 +386,7 @@ def test_posterior_json_keeps_bands_not_draws(docs, capsys, tmp_path, fake_estim
     frame = docs["frame"]
     code, out, err = run(capsys, "posterior", frame, "--out", tmp_path)
     assert code == 0, err
-    assert "posterior median" in out
+    assert "σ R (DN) (90 % band)" in out
     doc = json.loads((tmp_path / f"{frame.stem}.nlf.json").read_text())
     assert doc["result"]["draws"] is None
     assert not list(tmp_path.glob("*.npz"))
@@ -416,15 +416,15 @@ def test_compare_against_a_known_nlf_and_a_one_channel_reference(docs, capsys, t
     code, out, err = run(capsys, "compare", docs["frame"], mono, "--no-write")
     assert code == 0, err
     assert "every estimate channel" in out
-    rows = [ln.split() for ln in out.splitlines() if ln[:9].strip().startswith("0.")]
-    assert rows
-    assert all("-" not in r for r in rows)
+    rows = [ln.split() for ln in out.splitlines() if " vs Y " in ln]
+    assert [r[0] for r in rows] == ["R", "G", "B"]
+    assert all(int(r[3]) > 0 and float(r[4]) >= 0 for r in rows)  # bins and errors per pair
     code, out, err = run(capsys, "compare", docs["frame"], mono, "--no-write",
                          "--channel-map", "G=Y")
     assert code == 0, err
     assert "channels paired by channel_map" in out
-    assert "single_G" in out
-    assert "single_R" not in out
+    assert "G vs Y" in out
+    assert "R vs Y" not in out
 
 
 # --------------------------------------------------------------------------- sessions
@@ -528,9 +528,9 @@ def test_stack_json_reference_type_is_checked(docs, capsys, tmp_path):
     assert isinstance(st, StackNLF)
 
 
-@pytest.mark.parametrize("command", ["estimate", "posterior", "repeatability", "denoise"])
-def test_raw_cfa_mode_is_not_offered_to_single_image_commands(capsys, command, tmp_path):
-    # The single-image estimator takes developed RGB; `--raw-mode cfa` always failed there.
+@pytest.mark.parametrize("command", ["repeatability", "denoise"])
+def test_raw_cfa_mode_is_not_offered_to_developed_image_commands(capsys, command, tmp_path):
+    # These take developed RGB; estimate and posterior fit the sensor model with it.
     code, _, err = run(capsys, command, str(tmp_path / "a.dng"), "--raw-mode", "cfa")
     assert code == 2
     assert "--raw-mode" in err
@@ -642,3 +642,36 @@ def test_honest_extreme_inputs_are_refused_for_what_they_are(capsys, tmp_path):
     code, _out, err = run(capsys, "estimate", jpeg, "--no-write")
     assert code == 1
     assert "compression" in err
+
+
+# --------------------------------------------------------------------------- many images
+def test_a_folder_streams_each_image_as_decoded(monkeypatch, capsys, tmp_path):
+    # Each image's files are written before the next image is read, and the estimator gets
+    # the image as decoded (8-bit stays uint8: no float64 copy of a large image); a
+    # declared 12-bit depth arrives as float32 in [0, 1].
+    import camnoise.single.estimate as est
+
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for k in range(3):
+        (folder / f"img{k}.png").write_bytes(report.encode_png(make_scene((64, 80), rng=k)))
+    out = tmp_path / "out"
+    seen = []
+
+    def spy(image, **kw):
+        seen.append((np.asarray(image).dtype, sorted(p.name for p in out.glob("*.nlf.json"))))
+        return _fake_nlf(image, **kw)
+
+    _replace(monkeypatch, est, "estimate_nlf", spy)
+    code, _, err = run(capsys, "estimate", folder, "--out", out, "-q")
+    assert code == 0, err
+    assert [d for d, _ in seen] == [np.uint8] * 3
+    assert [names for _, names in seen] == [[], ["img0.nlf.json"], ["img0.nlf.json",
+                                                                    "img1.nlf.json"]]
+    doc = json.loads((out / "img2.nlf.json").read_text())
+    assert doc["result"]["samples"] is None
+    seen.clear()
+    deep = tmp_path / "deep.png"
+    deep.write_bytes(report.encode_png(make_scene((64, 80), rng=5) / 16, bits=16))
+    assert run(capsys, "estimate", deep, "--no-write", "--bit-depth", "12")[0] == 0
+    assert seen[0][0] == np.float32

@@ -12,7 +12,6 @@ from camnoise.model.simulate import simulate_noise, true_nlf
 from camnoise.nlf import NoiseSamples
 from camnoise.outputs import report
 from camnoise.outputs.demo import make_scene
-from camnoise.outputs.tables import format_nlf_table
 from camnoise.single.confidence import Confidence, channel_measures, confidence_warning
 
 
@@ -94,7 +93,7 @@ def test_old_json_without_confidence_loads(texture_estimate):
     back = NLF.from_dict(d)
     assert back.confidence is None
     assert confidence_warning(back.confidence) is None
-    assert "confidence" not in format_nlf_table(back)
+    assert "confidence" not in report.result_section(back, "T", figures=False).table
 
 
 def test_scale_is_neutral_when_small_blocks_are_flat():
@@ -115,7 +114,7 @@ def test_confidence_from_bad_dict(bad):
 
 
 def test_table_shows_confidence_and_warning(texture_estimate):
-    text = format_nlf_table(texture_estimate)
+    text = report.result_section(texture_estimate, "T", figures=False).table
     assert "confidence (texture vs noise): R low" in text
     assert "warning: low confidence in channels R, G, B" in text
 
@@ -175,3 +174,17 @@ def test_clean_textured_photo_is_low_or_at_the_floor(shared_data):
     sigma_dn = float(np.median(est.sigma[est.valid])) * 255
     conf = Confidence.from_dict(est.confidence)
     assert conf.label == "low" or sigma_dn < 2.0
+
+
+def test_texture_is_named_only_on_texture_evidence():
+    # a low score from the cross-channel correlation alone (processed phone noise reads
+    # 0.5 there) must not tell the user the noise is texture; blocks far above the
+    # curve (clean images: 2.3-3.7x) do
+    def conf(excess: float) -> Confidence:
+        return Confidence(channels=("R",), score=(0.1,), labels=("low",),
+                          measures={"support": (0.5,), "texture": (0.1,), "excess": (excess,),
+                                    "scale": (1.0,), "shared": (0.85,)},
+                          reasons=(("even the least textured blocks are 0.85 correlated",),))
+    assert "texture rather than noise" not in conf(1.5).warning()
+    assert "may be off" in conf(1.5).warning()
+    assert "texture rather than noise" in conf(3.0).warning()
