@@ -17,6 +17,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from camnoise._typing import ArrayLike
+from camnoise._validate import check_image
 from camnoise.model.crf import CRF, as_crf
 from camnoise.model.demosaic_truth import mean_sample_moments
 from camnoise.model.simulate import bayer_mosaic, demosaic_bilinear
@@ -124,7 +125,7 @@ def stack_truth(clean: ArrayLike, *, crf: CRF | int | str, sigma_s: float, sigma
     Parameters
     ----------
     clean : array_like of shape (M, N, 3) or (M, N)
-        The clean image in [0, 1], as given to
+        The clean image (floats in [0, 1] or unsigned integer codes), as given to
         :func:`~camnoise.model.simulate.simulate_noise`.
     crf, sigma_s, sigma_c, demosaic, quantize
         The simulated camera, as for ``simulate_noise``.
@@ -145,10 +146,8 @@ def stack_truth(clean: ArrayLike, *, crf: CRF | int | str, sigma_s: float, sigma
     True
     """
     f = as_crf(crf)
-    img = np.asarray(clean, dtype=np.float64)
-    grey = img.ndim == 2
-    if grey:
-        img = img[..., None]
+    img = check_image(clean)  # float64 (M, N, C) in [0, 1], from floats or integer codes
+    grey = img.shape[2] == 1
     mu, var, m3 = _moments(img if not grey else img[..., 0], f, float(sigma_s),
                            float(sigma_c), bool(demosaic and not grey), quantize)
     if grey:

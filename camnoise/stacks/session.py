@@ -412,7 +412,8 @@ def _summary(stack: StackNLF, truth: NLF | None, emva: EMVAResult | None) -> dic
         inside = (stack.lower <= tr) & (tr <= stack.upper) & v
         rel = np.abs(stack.sigma - tr) / np.where(tr > 0, tr, np.nan)
         out["truth_coverage"] = float(inside.sum() / max(v.sum(), 1))
-        out["truth_median_rel_error"] = float(np.nanmedian(np.where(v, rel, np.nan)))
+        out["truth_median_rel_error"] = (float(np.nanmedian(np.where(v, rel, np.nan)))
+                                         if v.any() else None)
     if emva is not None:
         out["emva"] = {k: getattr(emva, k) for k in (
             "K", "sigma_y_dark", "sigma_d", "u_e_sat", "quantum_efficiency", "dsnu_dn",
