@@ -312,6 +312,6 @@ class EstimateOptions:
             raise InvalidInputError(msg)
         kw = dict(data)
         for name in ("block_sizes", "rgb_similarity"):
-            if name in kw:
+            if name in kw and not isinstance(kw[name], str):  # "auto" stays a string
                 kw[name] = tuple(kw[name])
         return cls(**kw)
