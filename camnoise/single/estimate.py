@@ -34,7 +34,7 @@ from camnoise.single.confidence import assess_confidence
 from camnoise.single.envelope import FLAT_SIGMA, select_envelope
 from camnoise.single.extrapolate import MapResult, fit_map
 from camnoise.single.mapfit import MapFit, single_threaded_blas
-from camnoise.single.options import EstimateOptions
+from camnoise.single.options import EstimateOptions, is_white
 from camnoise.single.processed import ProcessedNoise, processed_noise, processing_note
 from camnoise.single.raw import estimate_raw, is_raw
 from camnoise.single.segment import BlockSamples, extract
@@ -155,12 +155,14 @@ def _estimate(
     same = _identical_channels(f)
     work = f[..., :1] if same else f
     C = work.shape[-1]
-    blocks = extract(work, o, image_shape=image_shape, origins=origins)
-    _check_noise(blocks.samples)
-    o = o.for_noise(blocks.correlation.area)  # white noise: channels fitted apart
-    t_seg = time.perf_counter()
-    selection = select_envelope(blocks, o)
-    fit = fit_map(selection, C, prior=prior, options=o)
+    blocks, o, selection, fit, t_seg = _measure(work, options, prior, image_shape, origins)
+    small = options
+    if is_white(blocks.correlation.area):  # no bin measured: again on smaller blocks?
+        small = options.for_support(blocks.correlation.area,
+                                    fit.support & measured_bins(fit.envelope, C),
+                                    _shared(blocks, C))
+    if small is not options:
+        blocks, o, selection, fit, t_seg = _measure(work, small, prior, image_shape, origins)
     t_map = time.perf_counter()
     tau = np.maximum(fit.curves(), 0.0)
     if not np.all(np.isfinite(tau)):
@@ -203,12 +205,34 @@ def _estimate(
     )
 
 
+def _measure(work: np.ndarray, o: EstimateOptions, prior: Any, image_shape: tuple[int, int],
+             origins: np.ndarray) -> tuple[BlockSamples, EstimateOptions, Any, MapResult,
+                                           float]:
+    """Return blocks, options for their noise, envelope, MAP fit, time blocks were ready."""
+    blocks = extract(work, o, image_shape=image_shape, origins=origins)
+    _check_noise(blocks.samples)
+    o = o.for_noise(blocks.correlation.area)  # white noise: channels fitted apart
+    t_seg = time.perf_counter()
+    selection = select_envelope(blocks, o)
+    return blocks, o, selection, fit_map(selection, work.shape[-1], prior=prior, options=o), t_seg
+
+
+def _shared(blocks: BlockSamples, C: int) -> float:
+    """Return the confidence's ``shared`` measure, median over the channels (1 if none)."""
+    rho, ch = blocks.cross_channel, blocks.samples.channel
+    if rho is None or C < 2:
+        return 1.0
+    per = [np.percentile(rho[ch == c], 10) for c in range(C) if np.any(ch == c)]
+    return float(np.median(per)) if per else 1.0
+
+
 def _params(options: EstimateOptions, o: EstimateOptions, fit: MapResult,
             same: bool) -> dict[str, Any]:
     """Return the options given, and what the fit derived (``o``: the options used)."""
     shift = fit.prior_shift
     return {
         **options.to_dict(), "rgb_similarity_used": [float(v) for v in o.rgb_similarity],
+        "block_sizes_used": [int(b) for b in o.block_sizes],
         "components": int(fit.problem.m), "identical_channels": bool(same),
         "prior_shift": None if shift is None else [float(v) for v in shift],
         "prior_weight": float(fit.problem.prior_weight),

@@ -24,12 +24,15 @@ __all__ = [
     "LIKELIHOODS",
     "NOISE_MODELS",
     "RGB_SIMILARITY",
+    "SHARED_TEXTURE",
+    "SMALL_BLOCK_SIZES",
     "TILE",
     "WHITE_AREA",
     "EstimateOptions",
     "check_block_sizes",
     "check_fit_order",
     "check_tol",
+    "is_white",
 ]
 
 ENVELOPES = ("mixture", "min")
@@ -51,6 +54,13 @@ WHITE_AREA = 4.0
 """The noise is white when every channel's measured correlation area is at most this
 (white noise reads 1-3; bilinear-demosaiced noise ≥ 6 in its red and blue channels)."""
 
+SMALL_BLOCK_SIZES: tuple[int, ...] = (8, 12, 16)
+"""Block sides for white noise whose default blocks supported no intensity bin."""
+SHARED_TEXTURE = 0.4
+"""…unless the blocks' cross-channel ``shared`` measure (the confidence's) is at least
+this: texture shared by R, G and B, which smaller blocks read as noise (fitted on
+synthetic white noise of small CBSD68 images; the phones held out)."""
+
 TILE = 192
 """Side in pixels of the tiles that sub-sample large images (a multiple of 16, 24, 32
 and 48, so that every block grid fits a tile)."""
@@ -61,6 +71,12 @@ DEFAULT_MAX_PIXELS = 2_000_000
 DEFAULT_TOL = 0.02
 """Default ``examine_tol``: stop when σ moved by at most 2 % (mean over common valid bins)
 and the valid support by at most 10 %."""
+
+
+def is_white(correlation_area: Any) -> bool:
+    """Return True when every channel (RGB) measured an area of at most WHITE_AREA."""
+    a = np.asarray([] if correlation_area is None else correlation_area, dtype=np.float64)
+    return a.size >= 2 and bool(np.all(np.isfinite(a))) and float(a.max()) <= WHITE_AREA
 
 
 def check_fit_order(fit_order: object) -> int:
@@ -182,7 +198,9 @@ class EstimateOptions:
         noise is white (every channel's correlation area at most
         :data:`WHITE_AREA`): such noise carries no sign of the demosaicing that
         ties the channels' curves together, and phones' channel gains differ by
-        1.5x.  Ignored for one channel.
+        1.5x; such noise whose default blocks supported no intensity bin is also
+        measured again on :data:`SMALL_BLOCK_SIZES` (:meth:`for_support`).
+        Ignored for one channel.
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
         examines the whole image (slower on large images).
@@ -266,14 +284,29 @@ class EstimateOptions:
         """
         if self.rgb_similarity != "auto":
             return self.rgb_similarity  # type: ignore[return-value]  # a checked pair
-        a = np.asarray([] if correlation_area is None else correlation_area, dtype=np.float64)
-        if a.size >= 2 and np.all(np.isfinite(a)) and float(a.max()) <= WHITE_AREA:
-            return (0.0, 0.0)
-        return RGB_SIMILARITY
+        return (0.0, 0.0) if is_white(correlation_area) else RGB_SIMILARITY
 
     def for_noise(self, correlation_area: Any) -> EstimateOptions:
         """Return these options with the RGB similarity resolved for the measured noise."""
         return dataclasses.replace(self, rgb_similarity=self.similarity(correlation_area))
+
+    def for_support(self, correlation_area: Any, valid: Any,
+                    shared: float) -> EstimateOptions:
+        """Return the options to measure again an image whose blocks supported ``valid``.
+
+        Blocks of :data:`SMALL_BLOCK_SIZES` when ``rgb_similarity`` is ``"auto"`` and
+        ``block_sizes`` the default, the noise is white (RGB), the blocks supported no
+        bin (``valid``, (C, 256), in most channels) and show no shared texture
+        (``shared`` below :data:`SHARED_TEXTURE`): more, smaller blocks per intensity
+        rather than a curve of the prior alone.  Else these options (nothing to
+        measure again).
+        """
+        v = np.atleast_2d(np.asarray(valid, dtype=bool))
+        if (self.rgb_similarity != "auto" or not is_white(correlation_area)
+                or self.block_sizes != DEFAULT_BLOCK_SIZES or not shared < SHARED_TEXTURE
+                or np.count_nonzero(v.any(axis=1)) > v.shape[0] // 2):
+            return self
+        return dataclasses.replace(self, block_sizes=SMALL_BLOCK_SIZES)
 
     def to_dict(self) -> dict[str, Any]:
         """Return the options as a JSON-compatible dict."""
@@ -312,6 +345,6 @@ class EstimateOptions:
             raise InvalidInputError(msg)
         kw = dict(data)
         for name in ("block_sizes", "rgb_similarity"):
-            if isinstance(kw.get(name), list):  # JSON arrays
+            if name in kw and not isinstance(kw[name], str):  # "auto" stays a word
                 kw[name] = tuple(kw[name])
         return cls(**kw)

@@ -278,3 +278,18 @@ def test_advice_follows_what_the_warning_says():
     assert b.means.startswith("σ may read high")
     assert "flatter scene" in b.action
     assert advice_for(["something else"])[0].means == ""  # shown as it is
+
+
+def test_image_section_says_when_the_noise_looks_processed():
+    # the estimate's plain note on in-camera processing reaches the page's text
+    import numpy as np
+
+    from camnoise.nlf import NLF, bin_centers
+    from camnoise.outputs.pages import result_section
+
+    x = bin_centers()
+    note = "the noise is correlated over 10 px² (processed in camera: JPEG or denoising)"
+    nlf = NLF(x, np.full((1, x.size), 0.01), np.ones((1, x.size), bool), channels=("Y",),
+              confidence={"channels": ["Y"], "score": [1.0], "labels": ["high"],
+                          "label": "high", "measures": {}, "reasons": [[]], "notes": [note]})
+    assert note in result_section(nlf, "a.png", figures=False).text

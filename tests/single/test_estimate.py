@@ -127,7 +127,8 @@ def test_round_trip_leaves_the_fit_behind(camera_case):
     assert back.fit is None
     # the options travel in params: a refit with them gives the same estimate
     opts = EstimateOptions.from_params(back.params)
-    assert dataclasses.replace(opts, components=None) == est.fit.options
+    area = est.diagnostics["correlation_area"]  # "auto" resolves to the fit's similarity
+    assert dataclasses.replace(opts, components=None).for_noise(area) == est.fit.options
     again = estimate_nlf(camera_case[0][:128, :128], options=opts)
     np.testing.assert_array_equal(again.sigma, est.sigma)
 
@@ -427,3 +428,47 @@ def test_white_noise_channels_keep_their_gains():
     tied = estimate_nlf(noisy, options=EstimateOptions(rgb_similarity=RGB_SIMILARITY))
     mt = [float(np.median(tied.sigma[k][tied.valid[k]])) for k in range(3)]
     assert mt[0] / mt[1] < 0.95 * 1.6
+
+
+def test_white_noise_on_no_supported_bin_is_measured_again_on_small_blocks(shared_data,
+                                                                          monkeypatch):
+    # a phone pair (white noise after a third party's resize to 256x256) whose default
+    # blocks support no bin: measured again on 8-16 px blocks instead of the prior's curve
+    d = shared_data / "real_pairs" / "sidd_small_resized"
+    name = "0195_009_IP_01600_04000_5500_L.png"
+    noisy, mean = (read_image(d / k / name).array for k in ("noisy", "gt"))
+    k = np.minimum((mean * 32).astype(int), 31)
+    truth, count = np.full((3, 32), np.nan), np.zeros((3, 32))
+    for c in range(3):
+        for b in range(32):
+            r = (noisy - mean)[..., c][k[..., c] == b]
+            if r.size >= 300:
+                truth[c, b], count[c, b] = r.std(), r.size
+
+    def error(nlf: NLF) -> float:
+        est = nlf.sigma.reshape(3, 32, -1).mean(axis=2)
+        ok = count > 0
+        return float(np.average(np.abs(est[ok] - truth[ok]) / truth[ok], weights=count[ok]))
+
+    est = estimate_nlf(noisy, rng=0)
+    assert est.params["block_sizes_used"] == [8, 12, 16]
+    assert est.params["block_sizes"] == [16, 24, 32]  # the options given
+    assert error(est) < 0.08  # measured 0.04
+    monkeypatch.setattr(EstimateOptions, "for_support", lambda self, *a: self)
+    first = estimate_nlf(noisy, rng=0)
+    assert first.valid.any(axis=1).sum() <= 1  # at most one channel measured a bin
+    assert error(first) > 0.15  # the prior's curve: 0.21
+    monkeypatch.undo()
+    # correlated (demosaiced) noise, measured bins, shared texture and block sizes the
+    # caller chose keep the given options
+    o = EstimateOptions()
+    none, some = np.zeros((3, 256), bool), np.ones((3, 256), bool)
+    assert o.for_support([1.0, 1.2, 1.1], none, 0.1).block_sizes == (8, 12, 16)
+    assert o.for_support([1.0, 1.2, 1.1], none, 0.1).rgb_similarity == "auto"
+    assert o.for_support([12.0, 7.0, 12.0], none, 0.1) is o
+    assert o.for_support([1.0, 1.2, 1.1], some, 0.1) is o
+    assert o.for_support([1.0, 1.2, 1.1], none, 0.9) is o
+    given = EstimateOptions(block_sizes=(16, 24, 32, 48))
+    assert given.for_support([1.0, 1.2, 1.1], none, 0.1) is given
+    tied = EstimateOptions(rgb_similarity=(0.0, 0.0))
+    assert tied.for_support([1.0, 1.2, 1.1], none, 0.1) is tied
