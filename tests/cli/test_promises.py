@@ -675,3 +675,13 @@ def test_a_folder_streams_each_image_as_decoded(monkeypatch, capsys, tmp_path):
     deep.write_bytes(report.encode_png(make_scene((64, 80), rng=5) / 16, bits=16))
     assert run(capsys, "estimate", deep, "--no-write", "--bit-depth", "12")[0] == 0
     assert seen[0][0] == np.float32
+
+
+@pytest.mark.parametrize("cmd", [c for c in COMMANDS if c != "demo"])  # demo has no --no-write
+def test_no_write_writes_nothing(cmd, sim, docs, capsys, tmp_path, fake_estimator):
+    # --no-write was ignored by simulate, denoise and report (which said "wrote ...").
+    out = tmp_path / "o"
+    code, _out, err = run(capsys, *_argv(cmd, sim, docs, out=out), "--no-write")
+    assert code == 0, err
+    assert not out.exists() or not list(out.iterdir())
+    assert "wrote" not in err
