@@ -40,6 +40,7 @@ camera with the synthetic images as a fold (``--fit-correction FILE...``):
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import sys
@@ -54,16 +55,27 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
 from lab.files import plain, write_json
-from lab.processing import TYPICAL_COLOR_MATRIX, ProcessingPipeline, measure_processed_truth
+from lab.processing import (
+    TYPICAL_COLOR_MATRIX,
+    ProcessingPipeline,
+    measure_processed_truth,
+    noise_field_stats,
+    render_with_mean,
+)
 from lab.protocols import (
     DEFAULT_DATA,
+    burst_cases,
+    burst_mean,
     camera_of,
+    class_of,
     coverage_cases,
     image_files,
     keywords,
     read_rgb,
     real_cases,
+    real_pair_images,
 )
+from lab.signals import dispersion_excess, fine_gain_contrast, texture_noise_ratio
 
 import camnoise
 from camnoise.model.crf import load_crfs
@@ -101,6 +113,30 @@ def _grid():
     return rows
 
 
+def _adaptive_grid():
+    """Phone- and compact-like settings: edge-preserving denoisers, chroma denoising, local
+    tone mapping, sharpening, JPEG at camera qualities (the spread of the real sets'
+    measured flat/textured ratios 0.80-0.99 / 1.01-1.21: tools/results/real-cameras.md)."""
+    M = TYPICAL_COLOR_MATRIX
+    wb = (2.0, 1.0, 1.6)
+    base = {"demosaic": "ea", "color_matrix": M, "white_balance": wb}
+    return [
+        {**base, "denoise": 0.8, "denoiser": "nlm", "jpeg_quality": 95},
+        {**base, "denoise": 1.0, "denoiser": "nlm", "sharpen": 0.6, "jpeg_quality": 92},
+        {**base, "denoise": 0.5, "chroma_denoise": 1.0, "denoiser": "nlm", "tone_mapping": 0.3,
+         "sharpen": 0.5, "jpeg_quality": 90},
+        {**base, "denoise": 0.8, "denoiser": "bilateral", "jpeg_quality": 92},
+        {**base, "denoise": 0.8, "chroma_denoise": 1.0, "denoiser": "wavelet",
+         "jpeg_quality": 90},
+        {**base, "denoise": 0.6, "denoiser": "nlm", "tone_mapping": 0.5, "jpeg_quality": 85},
+        {**base, "denoise": 0.8, "jpeg_quality": 90},
+        {**base, "jpeg_quality": 92},
+    ]
+
+
+GRIDS = {"jpeg": _grid, "adaptive": _adaptive_grid}
+
+
 # --------------------------------------------------------------------------- scoring
 def _reb(a: np.ndarray) -> np.ndarray:
     return a.reshape(a.shape[0], N_BINS, -1).mean(axis=2)
@@ -121,6 +157,9 @@ def _figures(est: np.ndarray, lo: np.ndarray | None, hi: np.ndarray | None,
         out["width"] = float(np.median((H[ok] - L[ok]) / gt[ok]))
     return out
 
+
+GRID = ["jpeg"]
+"""The simulator grid of ``--sim`` (``--grid``)."""
 
 SAMPLER_KW: dict = {}
 """PosteriorOptions fields of every posterior (``--sampler-kw``)."""
@@ -153,7 +192,12 @@ def features(img: np.ndarray, gt: np.ndarray, cnt: np.ndarray, seed: int) -> dic
     C = nlf.sigma.shape[0]
     return {"map": _reb(nlf.sigma).tolist(), "gt": np.asarray(gt).reshape(C, -1).tolist(),
             "cnt": np.asarray(cnt).reshape(C, -1).tolist(),
-            "area": list(nlf.diagnostics["correlation_area"])}
+            "area": list(nlf.diagnostics["correlation_area"]),
+            "dispersion": dispersion_excess(nlf),
+            "texture_ratio": texture_noise_ratio(img) if np.ndim(img) == 3 else float("nan"),
+            "gain_contrast": fine_gain_contrast(img),
+            "shared": float(np.mean((nlf.confidence or {}).get("measures", {}).get(
+                "shared", [np.nan])))}
 
 
 def _design(rec: dict, start: float, width: float) -> np.ndarray:
@@ -204,13 +248,21 @@ def fit_correction(paths: list[Path], check: list[Path], start: float, width: fl
         ok = np.isfinite(gt) & (gt > 0) & (m > 0)
         wt = np.where(ok, cnt, 0.0)
         wt = wt / max(wt.sum(), 1.0)  # each image counts once
-        rows.append((X[ok], np.log(gt[ok] / m[ok]), wt[ok], r["fold"]))
+        rows.append((X[ok], np.log(gt[ok] / m[ok]), wt[ok], r["fold"], class_of(r)))
     folds = sorted({r["fold"] for r in recs})
 
-    def fit(skip: str | None) -> np.ndarray:
-        sel = [x for x in rows if x[3] != skip]
-        return _l1_fit(np.concatenate([x[0] for x in sel]), np.concatenate([x[1] for x in sel]),
+    def fit_without(drop) -> np.ndarray | None:
+        sel = [x for x in rows if not drop(x)]
+        X = np.concatenate([x[0] for x in sel])
+        if np.linalg.matrix_rank(X * np.concatenate([x[2] for x in sel])[:, None]) < X.shape[1]:
+            return None  # no processed case left to fit on
+        return _l1_fit(X, np.concatenate([x[1] for x in sel]),
                        np.concatenate([x[2] for x in sel]))
+
+    def fit(skip: str | None) -> np.ndarray:
+        b = fit_without(lambda x: x[3] == skip)
+        assert b is not None
+        return b
 
     out: dict = {"coefficients": fit(None).tolist(), "area_start": start, "area_width": width}
     for f in folds:
@@ -221,6 +273,23 @@ def fit_correction(paths: list[Path], check: list[Path], start: float, width: fl
                                                       for r in held])),
                   "rel_out_of_fold": float(np.median([_corrected_error(r, b, start, width)
                                                       for r in held]))}
+    # leave one class out: fitted on the other classes, scored on this one, per camera
+    for cls in sorted({class_of(r) for r in recs}):
+        b = fit_without(lambda x, cls=cls: x[4] == cls)
+        held = [r for r in recs if class_of(r) == cls]
+        if b is None:
+            out[f"class {cls}"] = {"n": len(held), "fitted": False}
+            continue
+        per_cam: dict[str, list[float]] = {}
+        for r in held:
+            per_cam.setdefault(camera_of(r) if r.get("set") else "synthetic", []).append(
+                _corrected_error(r, b, start, width))
+        out[f"class {cls}"] = {
+            "n": len(held), "coefficients": b.tolist(),
+            "rel_uncorrected": float(np.median([_corrected_error(r, 0 * b, start, width)
+                                                for r in held])),
+            "rel_out_of_class": float(np.median([e for v in per_cam.values() for e in v])),
+            "cameras": {k: float(np.median(v)) for k, v in per_cam.items()}}
     if check:
         b = np.asarray(out["coefficients"])
         chk = load(check)
@@ -241,7 +310,7 @@ def sim_cases(data: Path, split: str, n_images: int, n_frames: int, seed: int,
     g = np.random.default_rng(seed)
     order = g.permutation(len(files))[:n_images]
     rows = load_crfs().saturated_rows
-    grid = _grid()
+    grid = GRIDS[GRID[0]]()
     picks = range(len(grid)) if configs is None else configs
     for k, i in enumerate(order):
         cam = {"crf": int(g.choice(rows)), "sigma_s": float(g.uniform(0.01, 0.05)),
@@ -348,11 +417,54 @@ def _print_sim_tables(records: list[dict], title: str) -> None:
 def _print_real_tables(records: list[dict]) -> None:
     """Real-pair records: one row per camera, then the cc60 cameras, then all."""
     groups: dict[str, list[dict]] = {}
-    for r in records:
-        groups.setdefault(r["camera"], []).append(r)
-    groups["cc60, all cameras"] = [r for r in records if r["set"] == "cc60"]
-    groups["nam + cc60, all"] = records
-    _print_table({k: v for k, v in groups.items() if v}, "real pairs by camera")
+    for r in sorted(records, key=lambda r: (class_of(r), r["camera"])):
+        groups.setdefault(f"{class_of(r)}: {r['camera']}", []).append(r)
+    for body in sorted({camera_of(r) for r in records}):
+        groups[f"body {body}"] = [r for r in records if camera_of(r) == body]
+    for name in ("nam", "cc60", "sidd"):
+        groups[f"set {name}"] = [r for r in records if r["set"] == name]
+    for cls in sorted({class_of(r) for r in records}):
+        groups[f"class {cls}"] = [r for r in records if class_of(r) == cls]
+    groups["all"] = records
+    _print_table({k: v for k, v in groups.items() if v}, "real pairs by camera and class")
+
+
+# --------------------------------------------------------------------------- noise fields
+def noise_fields(a: argparse.Namespace) -> list[dict]:
+    """``--noise-fields``: what processing did to the noise of each real set and setting."""
+    recs = []
+    for meta, noisy, mean in real_pair_images(a.data, tuple(a.sets.split(","))):
+        recs.append({**meta, **noise_field_stats(noisy / 255.0, mean / 255.0)})
+    frames, mean = burst_mean(a.data)
+    for k, fr in enumerate(frames):
+        recs.append({"set": "s95", "class": "compact", "camera": "Canon PowerShot S95 ISO3200",
+                     "name": f"frame{k}", **noise_field_stats(fr, mean)})
+    if a.n_images:
+        files = image_files(a.data, "cbsd68" if a.split == "val" else a.split)
+        g = np.random.default_rng(a.seed)
+        for k, i in enumerate(g.permutation(len(files))[:a.n_images]):
+            clean = read_rgb(files[i])
+            for j, row in enumerate(_grid()):
+                p = ProcessingPipeline(crf=59, sigma_s=0.03, sigma_c=0.004, **row)
+                frame, m = render_with_mean(clean, pipeline=p, n_frames=a.n_frames,
+                                            rng=a.seed + 100 * k + j)
+                recs.append({"set": "sim", "class": "simulator", "camera": f"{j:02d} "
+                             f"{p.label()}", "name": files[i].stem,
+                             **noise_field_stats(frame / 255.0, m)})
+    groups: dict[str, list[dict]] = {}
+    for r in recs:
+        groups.setdefault(f"{r['set']}: {r['camera'] if r['set'] == 'sim' else class_of(r)}",
+                          []).append(r)
+    print("| group | n | flat | textured | area (R, G, B) | high-frequency power |")
+    print("|---|---|---|---|---|---|")
+    for name, rs in groups.items():
+        def med(key: str, c: int | None = None, rs: list[dict] = rs) -> float:
+            v = [np.mean(r[key]) if c is None else r[key][c] for r in rs]
+            return float(np.nanmedian(v))
+        print(f"| {name} | {len(rs)} | {med('flat'):.2f} | {med('textured'):.2f} | "
+              f"{med('area', 0):.1f}, {med('area', 1):.1f}, {med('area', 2):.1f} | "
+              f"{med('high'):.2f} |", flush=True)
+    return recs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -365,12 +477,17 @@ def main(argv: list[str] | None = None) -> int:
                       help="the coverage calibration's synthetic cases (with --features)")
     mode.add_argument("--tables", type=Path, default=None,
                       help="print the tables of a previous --jsonl file and exit")
+    mode.add_argument("--noise-fields", action="store_true",
+                      help="flat/textured noise ratios, correlation areas and spectra of the "
+                      "real sets, the burst and (--n-images > 0) the simulator grid")
     mode.add_argument("--fit-correction", type=Path, nargs="+", default=None,
                       help="fit the processed-noise correction on --features files")
     ap.add_argument("--features", type=Path, default=None,
                     help="append the correction's features of every case to this file")
     ap.add_argument("--check", type=Path, nargs="*", default=[],
                     help="with --fit-correction: feature files scored, not fitted")
+    ap.add_argument("--grid", default="jpeg", choices=sorted(GRIDS),
+                    help="--sim settings: the JPEG/Lee grid or the adaptive (phone, compact) one")
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--split", default="train", choices=("train", "val", "test"))
     ap.add_argument("--n-images", type=int, default=8)
@@ -380,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--images", default=None,
                     help="'k/n' scores only the k-th of n slices of the images (or pairs); "
                     "with --real, 'K+' the pairs from index K on")
-    ap.add_argument("--sets", default="nam,cc60")
+    ap.add_argument("--sets", default="nam,cc60,sidd")
     ap.add_argument("--sampler-kw", default="",
                     help="PosteriorOptions fields, e.g. discrepancy_skew=2")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-image records")
@@ -390,12 +507,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --sim: image k gets only the grid rows j with j %% 2 == k %% 2")
     a = ap.parse_args(argv)
     SAMPLER_KW.update(keywords(a.sampler_kw))
+    GRID[0] = a.grid
     if a.tables:
         tables_from_jsonl(a.tables)
         return 0
     if a.fit_correction:
         print(json.dumps(fit_correction(a.fit_correction, a.check, AREA_START, AREA_WIDTH),
                          indent=1))
+        return 0
+    if a.noise_fields:
+        write_json(a.out, {"records": noise_fields(a)})
         return 0
     if a.features is not None:
         return _dump_features(a)
@@ -434,8 +555,12 @@ def main(argv: list[str] | None = None) -> int:
 def _dump_features(a: argparse.Namespace) -> int:
     """``--features``: the correction's features of every case, one JSON line each."""
     if a.real:
+        sets = tuple(a.sets.split(","))
         cases = ((meta, img, gt, cnt, a.seed) for meta, img, gt, cnt
-                 in real_cases(a.data, tuple(a.sets.split(","))))
+                 in real_cases(a.data, sets))
+        if "s95" in sets:
+            cases = itertools.chain(cases, ((meta, img, gt, cnt, a.seed) for meta, img, gt, cnt
+                                            in burst_cases(a.data)))
     elif a.sim:
         cases = ((meta, img, gt, cnt, a.seed + k) for k, (meta, img, gt, cnt) in enumerate(
             sim_cases(a.data, a.split, a.n_images, a.n_frames, a.seed, None, None,

@@ -16,7 +16,7 @@ from camnoise.errors import CamnoiseError, CamnoiseWarning, InvalidInputError
 from camnoise.nlf import NLF, PosteriorNLF
 from camnoise.outputs import report, tables
 from camnoise.plugins import get_estimator, run_estimator, run_posterior
-from camnoise.single.confidence import confidence_warning
+from camnoise.single.confidence import confidence_notes, confidence_warning
 from camnoise.single.options import EstimateOptions
 
 __all__ = ["Method", "add_parser", "method_of", "run_estimate"]
@@ -129,6 +129,8 @@ def run_estimate(args: argparse.Namespace, ctx: Context) -> int:
         line = confidence_warning(est.nlf.confidence)
         if line is not None:
             warnings.warn(f"{path.name}: {line}", CamnoiseWarning, stacklevel=1)
+        for note in confidence_notes(est.nlf.confidence):
+            ctx.info(f"note: {path.name}: {note}")
         light, section, files = _image_output(est, out, args, ctx)
         del est, result
         ctx.write(files)
