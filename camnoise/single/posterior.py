@@ -64,7 +64,9 @@ _WARN_TAU = 10  # warn when a budget stopped the chain before this many τ
 DEFAULT_WALKERS = 32
 """Walkers of the chain: started by importance sampling near the posterior, with an
 independence proposal fitted there (``tools/results/speed.md``), 32 give the 3,000
-summary draws in the 100 steps the stop rule asks at least."""
+summary draws in the 100 steps the stop rule asks at least.  When that fit fails (a MAP on
+a constraint, a Laplace approximation far off) the chain adapts from a ball with
+``max(32, 2 d + 2)`` walkers, enough for the differential-evolution moves."""
 
 
 @dataclass(frozen=True)
@@ -481,6 +483,7 @@ def _sample_target(
         target, rng=rng, n_walkers=nw, max_steps=int(o.max_steps),
         max_seconds=float("inf") if o.max_seconds is None else float(o.max_seconds),
         min_tau_multiple=float(o.min_tau_multiple), progress=progress,
+        fallback_walkers=0 if o.n_walkers is not None else max(nw, 2 * target.ndim + 2),
     )
     curves = np.maximum(np.asarray(target.curves(res.samples), dtype=np.float64), 0.0)
     if not np.all(np.isfinite(curves)):

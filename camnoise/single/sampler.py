@@ -203,16 +203,19 @@ def _tau(chain: np.ndarray, c: float = 5.0) -> np.ndarray:
 
     Sokal's automatic window (``c``) on the autocorrelation function averaged over the
     walkers, each walker's normalized by its own variance (emcee's
-    ``autocorr.integrated_time``), all parameters and walkers in one FFT.
+    ``autocorr.integrated_time``), one FFT over all walkers per parameter (over all
+    parameters at once a long chain's transforms take hundreds of MB).
     """
     n_t = chain.shape[0]
     n = 1 << max(0, int(n_t - 1).bit_length())
-    x = chain - chain.mean(axis=0)
-    f = np.fft.rfft(x, n=2 * n, axis=0)
-    acf = np.fft.irfft(f.real**2 + f.imag**2, n=2 * n, axis=0)[:n_t]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        acf = (acf / acf[:1]).mean(axis=1)  # (n_t, d)
-        taus = 2.0 * np.cumsum(acf, axis=0) - 1.0
+    acf = np.empty((n_t, chain.shape[2]))
+    for j in range(chain.shape[2]):
+        x = chain[:, :, j] - chain[:, :, j].mean(axis=0)
+        f = np.fft.rfft(x, n=2 * n, axis=0)
+        a = np.fft.irfft(f.real**2 + f.imag**2, n=2 * n, axis=0)[:n_t]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            acf[:, j] = (a / a[:1]).mean(axis=1)
+    taus = 2.0 * np.cumsum(acf, axis=0) - 1.0
     inside = np.arange(n_t)[:, None] < c * taus
     window = np.where(inside.all(axis=0), n_t - 1, np.argmin(inside, axis=0))
     tau = taus[window, np.arange(taus.shape[1])]
@@ -414,12 +417,14 @@ def run_chain(
     min_tau_multiple: float,
     min_steps: int = 100,
     progress: bool = False,
+    fallback_walkers: int = 0,
 ) -> ChainResult:
     """Adapt a proposal, then sample in chunks until ≥ ``min_tau_multiple`` τ or a budget.
 
     Phase A (without a Laplace covariance) explores by differential evolution and
     stretch moves; phase B fits and refits an independence proposal; phase C, the only
-    one kept (τ, ESS and the band), mixes it with differential-evolution moves.
+    one kept (τ, ESS and the band), mixes it with differential-evolution moves.  Without
+    an importance-fitted start the ensemble has at least ``fallback_walkers`` walkers.
     """
     t_start = time.perf_counter()
     logp = target.logpost()
@@ -436,6 +441,7 @@ def run_chain(
     if fitted is not None:
         p0, halvings = fitted[2], 0
     else:
+        n_walkers = max(n_walkers, fallback_walkers)
         start = target.scale if cov0 is None else cov0
         p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
     ens = _Ensemble(p0, logp(p0), np.zeros(n_walkers))

@@ -456,7 +456,7 @@ def test_fast_feasibility_and_quantiles_are_exact(scene):
         got = target.feasible(X)
         np.testing.assert_array_equal(got, prob.feasible(X, tol=1e-12))
         share.append(got.mean())
-    assert share[0] == 1.0
+    assert share[0] > 0.95  # the MAP may sit on a constraint
     assert share[-1] < 0.5 < max(share[1:])  # both outcomes near and far are exercised
     draws = g.random((1001, 3, 256))
     for q in (0.05, 0.25, 0.5, 0.95):
