@@ -112,19 +112,20 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_cli."))
     try:
         cmds = commands(args.data, tmp)
+        ref_cmds = commands(args.data, tmp / "ref")  # its own outputs (the JSON check)
         cases = ["floor", *[c for c in args.cases if c in cmds]]
         runs = [(c, None) for c in cases]
         if args.ref is not None:
             runs += [(c, args.ref.resolve()) for c in cases[1:]]
         for c, ref in runs:  # warm the file cache and the bytecode once
-            run_once(cmds[c], ref)
+            run_once((cmds if ref is None else ref_cmds)[c], ref)
         res: dict[str, list[tuple[float, float, float]]] = {
             c if r is None else f"ref:{c}": [] for c, r in runs}
         loads = []
         for _ in range(args.repeats):
             loads.append(os.getloadavg()[0])
             for c, ref in runs:
-                w, cpu, rss, code = run_once(cmds[c], ref)
+                w, cpu, rss, code = run_once((cmds if ref is None else ref_cmds)[c], ref)
                 if code != 0:
                     print(f"{c}: exit status {code}: {' '.join(cmds[c])}", file=sys.stderr)
                 res[c if ref is None else f"ref:{c}"].append((w, cpu, rss))

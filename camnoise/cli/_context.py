@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
@@ -31,6 +32,19 @@ DEFAULT_OUT = "camnoise-out"
 #: What an output file holds: bytes, text, a JSON document, or a function
 #: ``write(path, protect) -> Path | list[Path]`` for files only a library can write.
 Content = bytes | str | dict[str, Any] | Callable[[Path, tuple[Path, ...]], Any]
+
+_SCALAR = r"(?:-?\d[\d.eE+-]*|true|false|null)"
+_FLAT = re.compile(r"\[\s*(" + _SCALAR + r"(?:,\s*" + _SCALAR + r")*)\s*\]")
+
+
+def _json_text(doc: dict[str, Any]) -> str:
+    """Return indented JSON with each list of numbers on one line (a third smaller).
+
+    Only lists the indentation broke are joined: a newline is never inside a JSON string.
+    """
+    text = json.dumps(jsonable(doc), indent=2, allow_nan=False)
+    return _FLAT.sub(lambda m: "[" + re.sub(r",\s+", ", ", m.group(1)) + "]"
+                     if "\n" in m.group(0) else m.group(0), text) + "\n"
 
 
 @dataclass
@@ -125,7 +139,7 @@ class Context:
                 self.written += done if isinstance(done, list) else [Path(done)]
                 continue
             if isinstance(content, dict):
-                content = json.dumps(jsonable(content), indent=2, allow_nan=False) + "\n"
+                content = _json_text(content)
             if isinstance(content, str):
                 content = content.encode("utf-8")
             self.written.append(atomic_write_bytes(path, content, protect=protect))

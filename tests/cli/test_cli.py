@@ -156,6 +156,21 @@ def test_simulate_writes_frames_and_the_true_nlf(simulated, capsys, scene_png):
     assert json.loads(out)["kind"] == "simulate"
 
 
+def test_written_json_puts_each_list_of_numbers_on_one_line(simulated):
+    from camnoise.cli._context import _json_text
+
+    text = (simulated / "scene.true_nlf.json").read_text()
+    doc = json.loads(text)
+    assert text == _json_text(doc)
+    assert len(text) < 0.75 * len(json.dumps(doc, indent=2))
+    assert len(text.splitlines()) < 300  # 3 x 256 σ and valid flags, a line per channel
+    odd = {"a": [1.5, -2e-07, True, None], "s": "[1,  2]", "n": [[1, 2], [3, 4]], "e": []}
+    got = _json_text(odd)
+    assert json.loads(got) == odd  # strings untouched (no newline is inside one)
+    assert '"a": [1.5, -2e-07, true, null]' in got
+    assert '"s": "[1,  2]"' in got
+
+
 def test_stack_from_frames_matches_the_truth(simulated, capsys, tmp_path):
     frames = sorted(str(p) for p in simulated.glob("scene.noisy.*.png"))
     code, out, err = run(capsys, "stack", *frames, "--out", str(tmp_path))
