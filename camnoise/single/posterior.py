@@ -434,8 +434,13 @@ def _feasibility(
         near = np.einsum("ij,ij->i", r, r) <= R * R
         out = np.empty(X.shape[0], dtype=bool)
         if near.any():
-            Xn = X[near]
-            out[near] = ((Xn @ A_r.T + b_r).min(axis=1, initial=np.inf) >= -tol)
+            low = (X[near] @ A_r.T + b_r).min(axis=1, initial=np.inf)
+            out[near] = low >= -tol
+            # on a constraint (a MAP on its bound) the rounding of this product and
+            # of the problem's may differ: the problem decides
+            edge = np.flatnonzero(near)[np.abs(low + tol) <= 1e-9]
+            if edge.size:
+                out[edge] = prob.feasible(X[edge], tol=tol)
         if not near.all():
             out[~near] = prob.feasible(X[~near], tol=tol)
         return out

@@ -463,6 +463,20 @@ def test_fast_feasibility_and_quantiles_are_exact(scene):
         np.testing.assert_array_equal(_quantiles(draws, [q])[0], np.quantile(draws, q, axis=0))
 
 
+def test_a_map_on_its_bound_is_feasible(shared_data):
+    # A 10 MP JPEG whose MAP lies on a constraint, 1e-12 inside the tolerance: the fast
+    # test's rounding said infeasible, and the posterior refused the image.
+    from camnoise.io import read_image
+    from camnoise.single.posterior import DEFAULT_ERROR_CORRELATION, _target
+
+    img = read_image(shared_data / "stacks" / "jpeg_burst_canon_s95_iso3200" / "IMG_6880.JPG")
+    nlf = estimate_nlf(img.data, rng=0)
+    target = _target(nlf, None, DEFAULT_ERROR_CORRELATION)
+    x = target.x_map[None]
+    assert nlf.fit.problem.feasible(x, tol=1e-12)[0]
+    assert target.feasible(x)[0]
+
+
 def test_narrower_band_at_lower_credibility(posterior):
     lo50, hi50 = posterior.band(0.5)
     w50 = (hi50 - lo50)[posterior.map.valid]
