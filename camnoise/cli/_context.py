@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from camnoise._atomic import atomic_write_bytes, check_output_path
+from camnoise._atomic import atomic_write_all, check_output_path
 from camnoise.errors import CamnoiseError, InvalidInputError
 from camnoise.nlf import jsonable
 
@@ -70,6 +70,12 @@ class Context:
         self.protect: list[Path] = []
         self.written: list[Path] = []
         self.notes: list[str] = []
+        self.meta: dict[Path, dict[str, Any]] = {}  # each image read: its Frame.meta
+
+    @property
+    def no_write(self) -> bool:
+        """``--no-write``: the command prints its result and writes no file."""
+        return bool(getattr(self.args, "no_write", False))
 
     def out(self, text: str = "") -> None:
         self.stdout.write(text + "\n")
@@ -108,6 +114,8 @@ class Context:
     def out_dir(self) -> Path:
         """Return the ``--out`` directory (default ``./camnoise-out``), checked to be writable."""
         d = Path(self.args.out or DEFAULT_OUT)
+        if self.no_write:
+            return d
         if d.exists() and not d.is_dir():
             msg = f"--out {d} exists and is not a directory; give a directory"
             raise InvalidInputError(msg)
@@ -120,6 +128,8 @@ class Context:
         Not an input, not a directory, in a directory that can be created and written.
         """
         planned = [Path(p) for p in paths]
+        if self.no_write:
+            return
         for p in planned:
             check_output_path(p, self.protect)
         for parent in dict.fromkeys(p.parent for p in planned):
@@ -131,9 +141,13 @@ class Context:
                       f"run in {old[0].parent}: {names}")
 
     def write(self, files: dict[Path, Content]) -> None:
-        """Write files now (atomically, never onto a protected path); :meth:`emit` lists them."""
+        """Write files now, all or none, atomically (nothing with ``--no-write``).
+
+        Never onto a protected path; :meth:`emit` lists them.
+        """
         protect = tuple(self.protect)
-        for path, content in files.items():
+        staged: dict[Path, bytes] = {}  # written together after the writers (all or none)
+        for path, content in ({} if self.no_write else files).items():
             if callable(content):
                 done = content(path, protect)
                 self.written += done if isinstance(done, list) else [Path(done)]
@@ -142,7 +156,8 @@ class Context:
                 content = _json_text(content)
             if isinstance(content, str):
                 content = content.encode("utf-8")
-            self.written.append(atomic_write_bytes(path, content, protect=protect))
+            staged[Path(path)] = content
+        self.written += atomic_write_all(staged, protect=protect)
 
     def emit(self, output: Output) -> int:
         """Write the output's files, print its result and list the files written; its status."""
@@ -207,12 +222,19 @@ def about(path: Any) -> Iterator[None]:
 
 
 class Parser(argparse.ArgumentParser):
-    """ArgumentParser whose messages go to the streams main() was given."""
+    """ArgumentParser whose messages go to the streams main() was given.
+
+    Options are never abbreviated (``--out`` is not taken for ``--output``).
+    """
 
     stdout: TextIO | None = None
     stderr: TextIO | None = None
     #: Sub-command name -> its parser (on the top-level parser).
     commands: dict[str, argparse.ArgumentParser] = {}  # noqa: RUF012
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def _print_message(self, message: str, file: Any = None) -> None:
         if not message:

@@ -24,7 +24,7 @@ from threadpoolctl import ThreadpoolController
 from camnoise._validate import check_choice
 from camnoise.nlf import N_BINS
 from camnoise.single.envelope import Envelope
-from camnoise.single.options import EstimateOptions
+from camnoise.single.options import RGB_SIMILARITY, EstimateOptions
 
 __all__ = [
     "ENVELOPE_CLOSENESS", "LIKELIHOOD_METHODS", "LIKELIHOOD_SMOOTH_FRACTION",
@@ -41,7 +41,7 @@ LIKELIHOOD_SMOOTH_FRACTION = 0.9
 LIKELIHOOD_TEXTURE_RANGE = 1.0
 """R of the mixture likelihood: a textured point lies up to R · σ̂ above the curve."""
 
-_DEFAULT_RGB_SIMILARITY = EstimateOptions().rgb_similarity
+_DEFAULT_RGB_SIMILARITY = RGB_SIMILARITY
 LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 
 

@@ -313,8 +313,7 @@ def test_report_renders_every_json_camnoise_writes(sim, docs, capsys, tmp_path,
                out)[0] == 0
     assert run(capsys, "posterior", frame, "--out", out, "--keep-draws")[0] == 0
     assert run(capsys, "demo", "--out", out)[0] == 0
-    assert run(capsys, "stack", *docs["frames"], "--dng", "--out", out, "--min-count", "10",
-               "--max-intensity", "0.99")[0] == 0
+    assert run(capsys, "stack", *docs["frames"], "--dng", "--out", out)[0] == 0
     files = sorted(out.glob("*.json"))
     files.append(docs["truth"])
     kinds = {json.loads(p.read_text()).get("kind", "export") for p in files}
@@ -375,7 +374,7 @@ def test_a_batch_report_starts_with_a_summary_and_writes_csv(docs, capsys, tmp_p
     assert out.startswith("summary (3 images)")
     stem = f"{frames[0].stem}+2"
     page = (tmp_path / f"{stem}.report.html").read_text()
-    assert page.index("<h2>Summary</h2>") < page.index(f"<h2>{frames[0].name}: noise level")
+    assert page.index("<h2>Summary</h2>") < page.index(f"<h2>{frames[0].name}</h2>")
     rows = (tmp_path / f"{stem}.summary.csv").read_text().splitlines()
     assert rows[0].startswith("image,result,method,valid_bins")
     assert [r.split(",")[0] for r in rows[1:]] == [f.name for f in frames]
@@ -387,7 +386,7 @@ def test_posterior_json_keeps_bands_not_draws(docs, capsys, tmp_path, fake_estim
     frame = docs["frame"]
     code, out, err = run(capsys, "posterior", frame, "--out", tmp_path)
     assert code == 0, err
-    assert "posterior median" in out
+    assert "σ R (DN) (90 % band)" in out
     doc = json.loads((tmp_path / f"{frame.stem}.nlf.json").read_text())
     assert doc["result"]["draws"] is None
     assert not list(tmp_path.glob("*.npz"))
@@ -417,15 +416,15 @@ def test_compare_against_a_known_nlf_and_a_one_channel_reference(docs, capsys, t
     code, out, err = run(capsys, "compare", docs["frame"], mono, "--no-write")
     assert code == 0, err
     assert "every estimate channel" in out
-    rows = [ln.split() for ln in out.splitlines() if ln[:9].strip().startswith("0.")]
-    assert rows
-    assert all("-" not in r for r in rows)
+    rows = [ln.split() for ln in out.splitlines() if " vs Y " in ln]
+    assert [r[0] for r in rows] == ["R", "G", "B"]
+    assert all(int(r[3]) > 0 and float(r[4]) >= 0 for r in rows)  # bins and errors per pair
     code, out, err = run(capsys, "compare", docs["frame"], mono, "--no-write",
                          "--channel-map", "G=Y")
     assert code == 0, err
     assert "channels paired by channel_map" in out
-    assert "single_G" in out
-    assert "single_R" not in out
+    assert "G vs Y" in out
+    assert "R vs Y" not in out
 
 
 # --------------------------------------------------------------------------- sessions
@@ -452,7 +451,10 @@ def test_a_session_writes_into_itself_and_says_where_it_resumes(sim, capsys, tmp
     code, _out, err = run(capsys, "stack", d, "--no-resume", "--no-write")
     assert code == 0, err
     assert "resuming" not in err
-    assert not (d / ".checkpoint.npz").exists()
+    assert (d / "results" / ".checkpoint.npz").exists()  # --no-write: left as it was
+    code, _out, err = run(capsys, "stack", d, "--no-resume")
+    assert code == 0, err
+    assert not (d / "results" / ".checkpoint.npz").exists()
     again = report.load_result(d / "results" / "nlf.json")
     np.testing.assert_array_equal(first.sigma, again.sigma)
 
@@ -467,24 +469,25 @@ def test_a_checkpoint_of_another_run_is_one_error_naming_no_resume(sim, capsys, 
 
     d = tmp_path / "session"
     shutil.copytree(sim, d)
-    assert read_progress(d / ".checkpoint.npz") is None
+    ckpt = d / "results" / ".checkpoint.npz"
+    assert read_progress(ckpt) is None
     with pytest.raises(StackInterrupted):
         measure_session(d, stop_after=3, write=False)
-    progress, sess = read_progress(d / ".checkpoint.npz"), load_session(d)
+    progress, sess = read_progress(ckpt), load_session(d)
     assert (progress.n_done, progress.pass_no, len(progress.frames)) == (3, 1, 3)
     assert progress.matches(sess.frames, sess.measure)
     assert not progress.matches(sess.frames[::-1], sess.measure)
     with open(d / "session.toml", "a") as fh:  # other settings: another run's checkpoint
         fh.write("\n[measure]\nconfidence = 0.9\n")
-    code, out, err = run(capsys, "stack", d, "--no-write")
+    code, out, err = run(capsys, "stack", d)
     assert code == 1
     assert out == ""
     assert "checkpoint of another run" in err
     assert "--no-resume" in err
-    assert run(capsys, "stack", d, "--no-write", "--no-resume")[0] == 0
-    (d / ".checkpoint.npz").write_bytes(b"not a checkpoint")
+    assert run(capsys, "stack", d, "--no-resume")[0] == 0
+    ckpt.write_bytes(b"not a checkpoint")
     with pytest.raises(InvalidInputError, match="unreadable"):
-        read_progress(d / ".checkpoint.npz")
+        read_progress(ckpt)
 
 
 # --------------------------------------------------------------------------- conventions
@@ -525,20 +528,33 @@ def test_stack_json_reference_type_is_checked(docs, capsys, tmp_path):
     assert isinstance(st, StackNLF)
 
 
-@pytest.mark.parametrize("command", ["estimate", "posterior", "repeatability", "denoise"])
-def test_raw_cfa_mode_is_not_offered_to_single_image_commands(capsys, command, tmp_path):
-    # The single-image estimator takes developed RGB; `--raw-mode cfa` always failed there.
+@pytest.mark.parametrize("command", ["repeatability", "denoise"])
+def test_raw_cfa_mode_is_not_offered_to_developed_image_commands(capsys, command, tmp_path):
+    # These take developed RGB; estimate and posterior fit the sensor model with it.
     code, _, err = run(capsys, command, str(tmp_path / "a.dng"), "--raw-mode", "cfa")
     assert code == 2
     assert "--raw-mode" in err
 
 
-def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path):
+def test_raw_cfa_mode_still_reads_stack_frames(shared_data, capsys, tmp_path, monkeypatch):
+    import dataclasses
+
+    from camnoise.cli import stack as stack_cli
+
     dng = shared_data / "raw" / "Blackmagic.dng"
-    code, out, err = run(capsys, "stack", str(dng), str(dng), "--raw-mode", "cfa", "--json",
+    copy = tmp_path / "second.dng"
+    copy.write_bytes(dng.read_bytes())
+    real = stack_cli.read_stack
+
+    def two_exposures(paths, **kw):  # the copy's pixels get a noise of their own
+        for k, f in enumerate(real(paths, **kw)):
+            noise = np.random.default_rng(k).integers(0, 2, f.data.shape, dtype=f.data.dtype)
+            yield dataclasses.replace(f, data=f.data + noise) if k else f
+
+    monkeypatch.setattr(stack_cli, "read_stack", two_exposures)
+    code, out, err = run(capsys, "stack", str(dng), str(copy), "--raw-mode", "cfa", "--json",
                          "--no-write", "-q")
-    # Two reads of one file: the stack is measured per CFA site (and warns that the
-    # frames are identical), it does not fail on the four planes.
+    # The stack is measured per CFA site: it does not fail on the four planes.
     assert code == 0, err
     doc = json.loads(out)
     assert len(doc["result"]["channels"]) == 4
