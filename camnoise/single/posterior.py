@@ -65,7 +65,9 @@ _WARN_TAU = 10  # warn when a budget stopped the chain before this many τ
 DEFAULT_WALKERS = 32
 """Walkers of the chain: started by importance sampling near the posterior, with an
 independence proposal fitted there (``tools/results/speed.md``), 32 give the 3,000
-summary draws in the 100 steps the stop rule asks at least."""
+summary draws in the 100 steps the stop rule asks at least.  When that fit fails (a MAP on
+a constraint, a Laplace approximation far off) the chain adapts from a ball with
+``max(32, 2 d + 2)`` walkers, enough for the differential-evolution moves."""
 
 
 @dataclass(frozen=True)
@@ -435,8 +437,13 @@ def _feasibility(
         near = np.einsum("ij,ij->i", r, r) <= R * R
         out = np.empty(X.shape[0], dtype=bool)
         if near.any():
-            Xn = X[near]
-            out[near] = ((Xn @ A_r.T + b_r).min(axis=1, initial=np.inf) >= -tol)
+            low = (X[near] @ A_r.T + b_r).min(axis=1, initial=np.inf)
+            out[near] = low >= -tol
+            # on a constraint (a MAP on its bound) the rounding of this product and
+            # of the problem's may differ: the problem decides
+            edge = np.flatnonzero(near)[np.abs(low + tol) <= 1e-9]
+            if edge.size:
+                out[edge] = prob.feasible(X[edge], tol=tol)
         if not near.all():
             out[~near] = prob.feasible(X[~near], tol=tol)
         return out
@@ -484,6 +491,7 @@ def _sample_target(
         target, rng=rng, n_walkers=nw, max_steps=int(o.max_steps),
         max_seconds=float("inf") if o.max_seconds is None else float(o.max_seconds),
         min_tau_multiple=float(o.min_tau_multiple), progress=progress,
+        fallback_walkers=0 if o.n_walkers is not None else max(nw, 2 * target.ndim + 2),
     )
     curves = np.maximum(np.asarray(target.curves(res.samples), dtype=np.float64), 0.0)
     if not np.all(np.isfinite(curves)):

@@ -332,12 +332,14 @@ def run_chain(
     min_tau_multiple: float,
     min_steps: int = 100,
     progress: bool = False,
+    fallback_walkers: int = 0,
 ) -> ChainResult:
     """Adapt a proposal, then sample in chunks until ≥ ``min_tau_multiple`` τ or a budget.
 
     Phase A (without a Laplace covariance) explores by differential evolution and
     stretch moves; phase B fits and refits an independence proposal; phase C, the only
-    one kept (τ, ESS and the band), mixes it with differential-evolution moves.
+    one kept (τ, ESS and the band), mixes it with differential-evolution moves.  Without
+    an importance-fitted start the ensemble has at least ``fallback_walkers`` walkers.
     """
     t_start = time.perf_counter()
     logp = target.logpost()
@@ -354,6 +356,7 @@ def run_chain(
     if fitted is not None:
         p0, halvings = fitted[2], 0
     else:
+        n_walkers = max(n_walkers, fallback_walkers)
         start = target.scale if cov0 is None else cov0
         p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
     import emcee
