@@ -129,15 +129,11 @@ def _initial_walkers(
         raise EstimationError(msg, partial=x0)
     scale = np.asarray(scale, dtype=np.float64)
     d = x0.shape[0]
-    if scale.ndim == 2:
-        L = np.linalg.cholesky(scale)
+    L = np.linalg.cholesky(scale) if scale.ndim == 2 else None
 
-        def draw(n: int) -> np.ndarray:
-            return rng.standard_normal((n, d)) @ L.T
-    else:
-
-        def draw(n: int) -> np.ndarray:
-            return rng.standard_normal((n, d)) * scale
+    def draw(n: int) -> np.ndarray:
+        z = rng.standard_normal((n, d))
+        return z * scale if L is None else z @ L.T
 
     eps = draw(n_walkers)
     f = np.ones(n_walkers)
@@ -242,8 +238,7 @@ def _importance_fit(
             return None
         mean = w @ X
         R = X - mean
-        cov = (R * w[:, None]).T @ R / (1.0 - np.sum(w * w))
-        mean, cov = mean, _positive(cov)
+        cov = _positive((R * w[:, None]).T @ R / (1.0 - np.sum(w * w)))
         start = X[rng.choice(_IS_DRAWS, size=n_walkers, replace=False, p=w)]
     if start is None:
         return None
@@ -346,13 +341,11 @@ def run_chain(
     # the steps the chain needs (50 τ), capped by the step budget.
     bar = _progress_bar(progress, min(max_steps, _ADAPT_IND_STEPS + 4 * d + _ADAPT_DE_STEPS))
     cov0 = target.laplace_cov()
-    fitted = None
-    if cov0 is not None:
-        fitted = _importance_fit(logp, np.asarray(target.x_map, dtype=np.float64), cov0,
-                                 n_walkers, rng)
-    is_ess = float("nan") if fitted is None else fitted[3]
+    x_map = np.array(target.x_map, dtype=np.float64)
+    fitted = None if cov0 is None else _importance_fit(logp, x_map, cov0, n_walkers, rng)
+    n_a, acc_a, halvings, is_ess = 0, float("nan"), 0, float("nan")
     if fitted is not None:
-        p0, halvings = fitted[2], 0
+        mean, cov, p0, is_ess = fitted
     else:
         start = target.scale if cov0 is None else cov0
         p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
@@ -360,13 +353,9 @@ def run_chain(
 
     seed = int(rng.integers(2**32 - 1))
     state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
-    n_b = min(_ADAPT_IND_STEPS, max_steps // 4)
-    if fitted is not None:
-        # Started near the posterior with a fitted proposal: a short burn-in suffices.
-        n_a, acc_a = 0, float("nan")
-        mean, cov = fitted[0], fitted[1]
-        n_b = min(_IS_BURN, max_steps // 4)
-    elif cov0 is None:
+    # Started near the posterior with a fitted proposal: a short burn-in suffices.
+    n_b = min(_ADAPT_IND_STEPS if fitted is None else _IS_BURN, max_steps // 4)
+    if cov0 is None:
         # No Laplace approximation: explore with differential evolution first.
         n_a = min(_ADAPT_DE_STEPS, max_steps // 4)
         explore = [(emcee.moves.DEMove(live_dangerously=True), 0.9),
@@ -374,9 +363,8 @@ def run_chain(
         state, sa = _run(state, logp, explore, n_a)
         mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2:].reshape(-1, d))
         acc_a = float(np.mean(sa.acceptance_fraction))
-    else:
-        n_a, acc_a = 0, float("nan")
-        mean, cov = np.array(target.x_map, dtype=np.float64), cov0
+    elif fitted is None:
+        mean, cov = x_map, cov0
     if bar is not None:
         bar.update(n_a)
     # Phase B: rounds of independence moves, each refitting the Gaussian to the
@@ -418,8 +406,7 @@ def run_chain(
                 stop_reason = "converged"
                 break
             if n >= budget:
-                stop_reason = "max_steps"
-                break
+                break  # stop_reason stays "max_steps"
             left = max_seconds - (time.perf_counter() - t_start)
             # Aim a little past the estimate (τ grows as the chain lengthens).
             want = max(int(1.1 * needed) - n, 20)
