@@ -50,16 +50,13 @@ def _fonts() -> tuple[list[str], frozenset[int]]:
     from matplotlib.ft2font import FT2Font
 
     paths: list[Any] = [fm.findfont("DejaVu Sans")]
-    cjk = [p for p in fm.findSystemFonts() if any(k in Path(p).name for k in _CJK_FILES)]
+    cjk = sorted(p for p in fm.findSystemFonts() if any(k in Path(p).name for k in _CJK_FILES))
     families = ["DejaVu Sans"]
     if cjk:
-        fm.fontManager.addfont(sorted(cjk)[0])
-        families.append(fm.FontProperties(fname=sorted(cjk)[0]).get_name())
-        paths.append(sorted(cjk)[0])
-    codes: set[int] = set()
-    for p in paths:
-        codes.update(FT2Font(p).get_charmap())
-    return families, frozenset(codes)
+        fm.fontManager.addfont(cjk[0])
+        families.append(fm.FontProperties(fname=cjk[0]).get_name())
+        paths.append(cjk[0])
+    return families, frozenset(c for p in paths for c in FT2Font(p).get_charmap())
 
 
 def safe_text(text: str) -> str:

@@ -126,17 +126,13 @@ def comparison_lines(cmp: Comparison) -> list[str]:
             f"verdict: {cmp.verdict}: " + "; ".join(cmp.reasons)]
 
 
-def _median_distances(rep: Repeatability) -> list[float]:
-    rel = np.asarray(rep.relative, dtype=np.float64)
-    others = [np.delete(rel[i], i) for i in range(rel.shape[0])]
-    return [float(np.nanmedian(o)) if np.isfinite(o).any() else np.nan for o in others]
-
-
 def repeat_table(rep: Repeatability) -> Table:
     """Per shot: its median distance to the others, its threshold, whether it is an outlier."""
     n = len(rep.labels)
     thr = rep.thresholds if rep.thresholds is not None else np.full(n, rep.threshold)
-    med = _median_distances(rep)
+    rel = np.asarray(rep.relative, dtype=np.float64)
+    others = [np.delete(rel[i], i) for i in range(rel.shape[0])]
+    med = [float(np.nanmedian(o)) if np.isfinite(o).any() else np.nan for o in others]
     return Table(("#", "shot", "median distance", "threshold", "flag"), tuple(
         (i + 1, rep.labels[i], f"{100 * med[i]:.1f} %", f"{100 * thr[i]:.1f} %",
          "outlier" if i in rep.outliers else "") for i in range(n)))

@@ -69,8 +69,7 @@ class Target:
         def logp(X: np.ndarray) -> np.ndarray:
             X = np.atleast_2d(X)
             lp = np.asarray(logprior(X), dtype=np.float64)
-            ll = np.asarray(loglik(X), dtype=np.float64)
-            out = ll + lp
+            out = np.asarray(loglik(X), dtype=np.float64) + lp
             out[~np.isfinite(out)] = -np.inf
             return out
 
