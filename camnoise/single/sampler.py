@@ -386,7 +386,6 @@ def run_chain(
     budget = max_steps - burn
     chunk = min(max(min_steps, 4 * d), budget)
     stop_reason = "max_steps"
-    tau = np.full(d, np.nan)
     try:
         while True:
             t0 = time.perf_counter()
@@ -394,11 +393,10 @@ def run_chain(
                                      skip_initial_state_check=True)
             step_time = (time.perf_counter() - t0) / chunk
             n = sampler.iteration
-            if bar is not None:
-                bar.update(chunk)
             tau = _tau(sampler.get_chain())
             needed = math.ceil(min_tau_multiple * float(np.max(tau)))
             if bar is not None:
+                bar.update(chunk)
                 bar.total = int(min(max(burn + needed, burn + n), max_steps))
                 bar.refresh()
             if n >= needed and n >= min_steps:
