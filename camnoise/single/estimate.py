@@ -71,8 +71,10 @@ def estimate_nlf(
         order; at least 32×32 pixels.  A :class:`camnoise.io.Frame` is read
         through its ``array`` (normalized by its bit depth or white level).
     rng : int, Generator or None
-        Only used to pick tiles when the image exceeds ``options.max_pixels``;
-        the result is otherwise deterministic.
+        Not used by the estimate, which depends on the pixels only (images
+        above ``options.max_pixels`` are examined on a fixed spread of tiles);
+        validated, so that callers such as :func:`sample_posterior` may pass
+        the one generator they use.
     prior : NLFPrior or None
         Default :func:`camnoise.model.prior.load_prior`.
     options : EstimateOptions or None
@@ -133,7 +135,8 @@ def estimate_nlf(
         with single_threaded_blas():  # small matrices: BLAS threads cost more than they save
             return _estimate(data, o, p, image_shape)
 
-    return examine.estimate_image(image, o, as_rng(rng), run)
+    as_rng(rng)  # validated only: the estimate is a property of the image
+    return examine.estimate_image(image, o, run)
 
 
 def _estimate(

@@ -1,11 +1,14 @@
 """The image as the estimator sees it: validated, whole or as tiles, examined in rounds.
 
 :func:`estimate_image` validates the input and estimates it whole when it fits
-``max_pixels``.  Above, it is estimated on 192×192 tiles in a seeded random order,
-in rounds of :data:`START_TILES`, then twice as many, up to the budget or the image,
-each round re-estimating from all its tiles; it stops when the curve moved by at most
-``tol`` (:func:`change`) and the support by at most :data:`SUPPORT_FACTOR` × ``tol``.
-The result is the last round's estimate, deterministic for a seed.
+``max_pixels``.  Above, it is estimated on 192×192 tiles in a fixed order whose every
+prefix is spread over the whole image (:func:`spread_order`, no seed), in rounds of
+:data:`START_TILES`, then twice as many, up to the budget or the image, each round
+re-estimating from all its tiles; it stops when the curve moved by at most ``tol``
+(:func:`change`) and the support by at most :data:`SUPPORT_FACTOR` × ``tol``.  The
+result is the last round's estimate: a property of the pixels, the same for every seed
+(a random order moved the curve of a 10 MP JPEG by 5 % RMS from seed to seed:
+``tools/results/envelope-bias.md``).
 """
 
 from __future__ import annotations
@@ -26,8 +29,8 @@ from camnoise.single.options import TILE, EstimateOptions, check_block_sizes
 
 __all__ = [
     "MIN_SIZE", "START_TILES", "SUPPORT_FACTOR", "Plan", "change", "check_tileable",
-    "estimate_image", "examine", "plan", "prepare_image", "support_tol", "take_tiles",
-    "tile_grid", "with_examine",
+    "estimate_image", "examine", "plan", "prepare_image", "spread_order", "support_tol",
+    "take_tiles", "tile_grid", "with_examine",
 ]
 
 MIN_SIZE = 32
@@ -64,9 +67,44 @@ class Plan:
         return int(self.image.shape[2])
 
 
-def plan(
-    image: object, max_pixels: int | None, tol: float | None, rng: np.random.Generator
-) -> Plan | None:
+def _radical_inverse(i: np.ndarray, base: int) -> np.ndarray:
+    """Van der Corput's radical inverse of the integers ``i`` in ``base``, in [0, 1)."""
+    out = np.zeros(i.shape)
+    f = 1.0 / base
+    i = i.copy()
+    while np.any(i > 0):
+        out += f * (i % base)
+        i //= base
+        f /= base
+    return out
+
+
+def spread_order(rows: int, cols: int) -> np.ndarray:
+    """Return the row-major indices of a ``rows`` × ``cols`` tile grid, every prefix spread out.
+
+    Tiles in the order the Halton sequence of bases 2 and 3 (a low-discrepancy sequence
+    of the unit square: every prefix falls evenly on the rows and on the columns) visits
+    their cells, each once; cells it has not reached after ``16 × rows × cols`` points
+    follow in row-major order.  No seed: the same image is always examined on the same
+    tiles.
+
+    Examples
+    --------
+    >>> spread_order(2, 3).tolist()
+    [4, 2, 3, 1, 5, 0]
+    """
+    n = rows * cols
+    i = np.arange(1, 16 * max(n, 1) + 1, dtype=np.int64)
+    r = np.floor(_radical_inverse(i, 2) * rows).astype(np.int64)
+    c = np.floor(_radical_inverse(i, 3) * cols).astype(np.int64)
+    cells = r * cols + c
+    _, first = np.unique(cells, return_index=True)
+    seen = cells[np.sort(first)]
+    rest = np.setdiff1d(np.arange(n, dtype=np.int64), seen)
+    return np.concatenate([seen, rest])
+
+
+def plan(image: object, max_pixels: int | None, tol: float | None) -> Plan | None:
     """Return the examination plan (validating the image), or None to examine it in one go.
 
     None when ``tol`` or ``max_pixels`` is None, the image fits ``max_pixels`` or is not
@@ -84,7 +122,7 @@ def plan(
         return None
     a = check_tileable(a)
     return Plan(
-        image=a, order=rng.permutation(n_all), n_budget=n_budget,
+        image=a, order=spread_order(nr, nc), n_budget=n_budget,
         image_shape=(int(a.shape[0]), int(a.shape[1])),
     )
 
@@ -192,13 +230,11 @@ def with_examine(nlf: NLF, tol: float | None, info: dict[str, Any] | None = None
     )
 
 
-def prepare_image(
-    image: object, max_pixels: int | None, rng: np.random.Generator
-) -> tuple[np.ndarray, tuple[int, int]]:
+def prepare_image(image: object, max_pixels: int | None) -> tuple[np.ndarray, tuple[int, int]]:
     """Validate ``image``; return float data and the image's shape.
 
-    The data are (M, N, C), or (n, 192, 192, C) random tiles from ``rng`` above
-    ``max_pixels`` (only those converted; the whole image is still checked).
+    The data are (M, N, C), or above ``max_pixels`` (n, 192, 192, C) tiles, the first of
+    :func:`spread_order` (only those converted; the whole image is still checked).
     """
     a = np.asarray(image) if image is not None else None
     if (
@@ -209,7 +245,7 @@ def prepare_image(
         f = check_image(image, min_size=MIN_SIZE, reject_constant=True)
         return f, (f.shape[0], f.shape[1])
     a = check_tileable(a)
-    raw = _tiles(a, max_pixels, rng)
+    raw = _tiles(a, max_pixels)
     if raw.shape[1:3] == a.shape[:2]:  # the tiles would cover (almost) everything
         f = check_image(a, min_size=MIN_SIZE, reject_constant=True)
         return f, (f.shape[0], f.shape[1])
@@ -256,8 +292,8 @@ def take_tiles(img: np.ndarray, index: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(grid[rows, :, cols])
 
 
-def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) -> np.ndarray:
-    """Return the whole image (1, M, N, C) or a random tile subset (n, 192, 192, C)."""
+def _tiles(img: np.ndarray, max_pixels: int | None) -> np.ndarray:
+    """Return the whole image (1, M, N, C) or the first tiles of :func:`spread_order`."""
     H, W, _ = img.shape
     if max_pixels is None or H * W <= max_pixels:
         return img[None]
@@ -266,23 +302,23 @@ def _tiles(img: np.ndarray, max_pixels: int | None, rng: np.random.Generator) ->
     n_take = int(max(1, min(n_all, round(max_pixels / TILE**2))))
     if n_all == 0 or n_take >= n_all:
         return img[None]
-    pick = np.sort(rng.choice(n_all, size=n_take, replace=False))
+    pick = np.sort(spread_order(nr, nc)[:n_take])
     return take_tiles(img, pick)
 
 
 def estimate_image(
-    image: object, options: EstimateOptions, rng: np.random.Generator,
+    image: object, options: EstimateOptions,
     estimate: Callable[[np.ndarray, tuple[int, int]], NLF],
 ) -> NLF:
-    """Validate ``image`` and estimate it whole, on random tiles, or in examination rounds.
+    """Validate ``image`` and estimate it whole, on tiles, or in examination rounds.
 
     ``estimate(data, image_shape)`` takes float data (M, N, C) or tiles (n, 192, 192, C)
     and the image's (M, N); the result carries the examination's params and diagnostics.
     """
-    p = plan(image, options.max_pixels, options.examine_tol, rng)
+    p = plan(image, options.max_pixels, options.examine_tol)
     f: np.ndarray | None = None
     if p is None:
-        f, image_shape = prepare_image(image, options.max_pixels, rng)
+        f, image_shape = prepare_image(image, options.max_pixels)
         shape: tuple[int, ...] = f.shape[-3:]
     else:
         image_shape, shape = p.image_shape, (TILE, TILE, p.n_channels)

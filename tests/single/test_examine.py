@@ -118,14 +118,35 @@ def test_nothing_usable_raises_the_estimators_error():
         estimate_nlf(img, options=EstimateOptions(max_pixels=16 * TILE2), rng=0)
 
 
-def test_deterministic_for_a_seed(stationary):
+def test_the_same_for_every_seed(stationary):
+    # The tiles are a property of the image's grid, not of the generator.
     img = stationary[:1152, :1536]  # 6 x 8 tiles
-    a = estimate_nlf(img, options=EstimateOptions(max_pixels=40 * TILE2), rng=11)
-    b = estimate_nlf(img, options=EstimateOptions(max_pixels=40 * TILE2), rng=11)
-    np.testing.assert_array_equal(a.sigma, b.sigma)
-    np.testing.assert_array_equal(a.valid, b.valid)
-    assert a.diagnostics["examine_history"][0][:3] == b.diagnostics["examine_history"][0][:3]
-    assert a.diagnostics["examine_tiles"] == b.diagnostics["examine_tiles"]
+    opts = EstimateOptions(max_pixels=40 * TILE2)
+    a = estimate_nlf(img, options=opts, rng=11)
+    b = estimate_nlf(img, options=opts, rng=12)
+    c = estimate_nlf(img.copy(), options=opts)
+    for other in (b, c):
+        np.testing.assert_array_equal(a.sigma, other.sigma)
+        np.testing.assert_array_equal(a.valid, other.valid)
+        assert a.diagnostics["examine_tiles"] == other.diagnostics["examine_tiles"]
+    fixed = dataclasses.replace(opts, examine_tol=None)  # one round of max_pixels
+    np.testing.assert_array_equal(estimate_nlf(img, options=fixed, rng=1).sigma,
+                                  estimate_nlf(img, options=fixed, rng=2).sigma)
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(6, 8), (19, 14), (1, 5), (30, 40)])
+def test_spread_order_covers_the_grid_and_spreads_every_prefix(rows, cols):
+    order = _examine.spread_order(rows, cols)
+    assert sorted(order.tolist()) == list(range(rows * cols))
+    r, c = np.divmod(order, cols)
+    for n in (8, 16, 32):
+        if n > rows * cols // 2:
+            continue
+        # every prefix falls in every half of the rows and of the columns, in proportion
+        for pos, size in ((r[:n], rows), (c[:n], cols)):
+            if size >= 2:
+                low = np.count_nonzero(pos < size / 2) / n
+                assert 0.3 < low < 0.7
 
 
 def test_uint8_and_memmap_input(tmp_path, stationary):

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from camnoise._validate import as_rng, check_image
+from camnoise._validate import check_image
 from camnoise.errors import InvalidInputError
 from camnoise.single.examine import prepare_image
 from camnoise.single.options import EstimateOptions, check_block_sizes
@@ -12,10 +12,10 @@ BLOCKS_ONLY = EstimateOptions(fine_scale_samples=False, texture_test=None,
 """Polynomial-fit samples alone (no fine-scale samples, no texture subtraction)."""
 
 
-def extract_samples(image, options=None, *, rng=None):
+def extract_samples(image, options=None):
     """The estimator's noise samples of ``image``, as its first step makes them."""
     o = EstimateOptions() if options is None else options
-    f, shape = prepare_image(image, o.max_pixels, as_rng(rng))
+    f, shape = prepare_image(image, o.max_pixels)
     check_block_sizes(o.block_sizes, f.shape[-3:])
     return extract(f, o, image_shape=shape).samples
 
@@ -106,8 +106,8 @@ def test_bad_input(image, kw, match):
 
 def test_max_pixels_tiles_deterministic(rng):
     img = np.clip(0.5 + 0.02 * rng.standard_normal((400, 600)), 0, 1)
-    a = extract_samples(img, EstimateOptions(max_pixels=192 * 192), rng=5)
-    b = extract_samples(img, EstimateOptions(max_pixels=192 * 192), rng=5)
+    a = extract_samples(img, EstimateOptions(max_pixels=192 * 192))
+    b = extract_samples(img, EstimateOptions(max_pixels=192 * 192))
     full = extract_samples(img)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert len(a) < len(full)
