@@ -5,11 +5,15 @@ float) through the simulated camera (crf row 59, RGGB mosaic + bilinear demosaic
 8-bit) at the issue's levels σs / σc 0.005/0.001, 0.01/0.002, 0.02/0.005, 0.04/0.01,
 0.06/0.02, 0.10/0.04, 0.16/0.06.  Truth: the noise of the delivered file, the camera's
 :func:`camnoise.model.simulate.true_nlf` with the 8-bit rounding of a continuous clean
-value added, √(τ² + Δ²/12), Δ = 1/255 (``--truth camera`` leaves the rounding out).
+value added, √(τ² + Δ²/12), Δ = 1/255 (``--truth camera`` leaves the rounding out;
+``--truth stack`` indexes σ by the mean of the noisy output, as a stack of frames or a
+real pair measures it, instead of by the clean intensity f(L): at high noise the mean
+sits below f(L) toward white, E f(L + n) < f(L), so the two differ there).
 
 Per source and level: ``mid`` = median of estimate/true over the bins of I in
 [0.375, 0.625) and the three channels, ``bright`` the same over [0.75, 0.875); the
-table gives the median over sources and their range; skimage ``estimate_sigma`` (one σ
+table gives the median over sources and their range (``bright, content``: over the
+sources with ≥ 5 % of their pixels in the bright band); skimage ``estimate_sigma`` (one σ
 per channel) in the same run, against the truth's mean over the mid bins.  ``--table1``
 adds the paper's Table-1 error (σs 0.10, σc 0.04; RMS and max over all 256 bins
 against ``true_nlf``, mean over sources); ``--floors`` the sources' own floors
@@ -46,6 +50,9 @@ LEVELS = ((0.005, 0.001), (0.01, 0.002), (0.02, 0.005), (0.04, 0.01), (0.06, 0.0
 CRF = 59
 MID = (0.375, 0.625)
 BRIGHT = (0.75, 0.875)
+BRIGHT_CONTENT = 0.05
+"""``bright, content``: the sources with at least this fraction of their clean pixels in
+the bright band (elsewhere the curve there is extrapolated)."""
 DN = 255.0
 
 
@@ -55,8 +62,23 @@ def band(lo_hi: tuple[float, float]) -> np.ndarray:
 
 
 def file_truth(ss: float, sc: float, how: str) -> np.ndarray:
-    t = true_nlf(CRF, ss, sc, demosaic=True).sigma
+    t = stack_truth(ss, sc) if how == "stack" else true_nlf(CRF, ss, sc, demosaic=True).sigma
     return t if how == "camera" else np.sqrt(t**2 + 1.0 / (12 * DN**2))
+
+
+def stack_truth(ss: float, sc: float, *, rows: int = 8, cols: int = 2048) -> np.ndarray:
+    """σ of the simulated camera against the mean of its output (flat fields, no rounding).
+
+    One strip of ``rows`` × ``cols`` per bin centre (the demosaic's rows at a strip's
+    edge are left out); σ and mean per strip and channel, σ interpolated at the bin
+    centres over the means.
+    """
+    x = bin_centers()
+    clean = np.repeat(x, rows)[:, None, None] * np.ones((1, cols, 3))
+    out = simulate_noise(clean, crf=CRF, sigma_s=ss, sigma_c=sc, demosaic=True, quantize=None,
+                         rng=12345).reshape(x.size, rows, cols, 3)[:, 2:-2]
+    mean, sd = out.mean(axis=(1, 2)), out.std(axis=(1, 2))
+    return np.stack([np.interp(x, mean[:, c], sd[:, c]) for c in range(3)])
 
 
 def noisy_image(clean: np.ndarray, ss: float, sc: float, seed: int) -> np.ndarray:
@@ -76,8 +98,9 @@ def run_level(sources: list, ss: float, sc: float, *, seed: int, options: object
         est = camnoise.estimate_nlf(img, options=options)
         times.append(time.perf_counter() - t)
         r = est.sigma / truth
+        content = float(np.mean((s.image >= BRIGHT[0]) & (s.image < BRIGHT[1])))
         row = {"name": s.name, "mid": float(np.median(r[:, mid])),
-               "bright": float(np.median(r[:, bright])),
+               "bright": float(np.median(r[:, bright])), "bright_content": content,
                "bright_valid": float(np.mean(np.asarray(est.valid)[:, bright])),
                "profile": np.median(r.reshape(r.shape[0], 16, 16), axis=(0, 2)).tolist()}
         for name, fn in peers.items():
@@ -132,13 +155,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="nam (scoring half, default), cc60 (fitting half) or all")
     ap.add_argument("--factor", type=int, default=2, help="area downsampling (>= 2)")
     ap.add_argument("--layout", default="native", choices=LAYOUTS,
-                    help="native, tile (mirror-tiled to 768x512) or upsample (bicubic)")
+                    help="native, tile (mirror-tiled to 768x512), upsample (bicubic) or "
+                         "mosaic (six sources on a 2x3 grid)")
     ap.add_argument("-n", type=int, default=0, help="at most this many sources (0: all)")
     ap.add_argument("--levels", default="all", help="'all' or indices into the levels, e.g. 2,6")
     ap.add_argument("--seed", type=int, default=26)
     ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. block_sizes=(8,16)")
     ap.add_argument("--peers", default="skimage", help="comma-separated peers, or 'none'")
-    ap.add_argument("--truth", default="file", choices=("file", "camera"),
+    ap.add_argument("--truth", default="file", choices=("file", "camera", "stack"),
                     help="file: rounding included (default); camera: true_nlf alone")
     ap.add_argument("--table1", action="store_true", help="also Table 1 (σs 0.10, σc 0.04)")
     ap.add_argument("--floors", action="store_true", help="also each source's own floor")
@@ -166,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         keys = [k for k in fl[0] if k != "name"]
         print("floors (DN), median (range): " + "; ".join(
             f"{k} {summary([r[k] for r in fl])}" for k in keys))
-    head = f"{'σs':>5} {'σc':>6} {'true':>5} | {'mid':^19} | {'bright':^19} | worst  "
+    head = (f"{'σs':>5} {'σc':>6} {'true':>5} | {'mid':^19} | {'bright':^19} | "
+            f"{'bright, content':^19} | worst  ")
     head += "".join(f" | {p[:7]:>7}" for p in peers)
     print(head + " | t_med", flush=True)
     for ss, sc in levels:
@@ -175,8 +200,10 @@ def main(argv: list[str] | None = None) -> int:
         doc["levels"].append(r)
         rows = r["sources"]
         mids, brights = [x["mid"] for x in rows], [x["bright"] for x in rows]
+        lit = [x["bright"] for x in rows if x["bright_content"] >= BRIGHT_CONTENT]
         line = (f"{ss:5.3f} {sc:6.3f} {r['truth_mid_dn']:5.1f} | {summary(mids)} | "
-                f"{summary(brights)} | {worst(mids + brights):5.2f}")
+                f"{summary(brights)} | {summary(lit) if lit else '':^19} | "
+                f"{worst(mids + brights):5.2f}")
         line += "".join(f" | {np.median([x[p] for x in rows]):7.2f}" for p in peers)
         print(line + f" | {r['time_median_s']:.3f}", flush=True)
         if a.profile:

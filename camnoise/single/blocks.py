@@ -13,9 +13,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CELL", "PAIRS", "BlockFits", "block_fits", "block_stats", "cell_moments"]
+__all__ = ["CELL", "MAX_FIT_SPREAD", "PAIRS", "BlockFits", "block_fits", "block_stats",
+           "cell_moments"]
 
 CELL = 4  # moments are accumulated over 4x4 cells, then summed into blocks
+MAX_FIT_SPREAD = 0.1
+"""A block whose fitted polynomial spans intensities with a std above this (normalized
+units) is left out: its pixels' noise is the mean of σ² over that span, not σ² at the
+block's mean (an edge from 0.1 to 0.9 read 0.58–0.72 of σ at its mean on clean scenes)."""
 _PART_FLAT = 0.125
 """A block with at least this fraction (but not all) of its 4×4 cells constant is
 left out: a noise-free region covers part of it."""
@@ -175,6 +180,9 @@ def block_stats(moments: dict[str, np.ndarray], b: int, off: int) -> BlockFits:
         Sq_c = CC - mu * S
         rss = rss - (Sq_r * Sq_r + Sq_c * Sq_c) / qq - RC * RC / pp
     xrss = None
+    # the fitted part's variance over the block (total less residual): a wide span of
+    # intensities leaves the samples (MAX_FIT_SPREAD)
+    ok &= S2 - S * S / k - rss <= MAX_FIT_SPREAD**2 * k
     if "X2" in moments and C == 3:
         # Residual cross products: Σ x_c x_c' minus the fitted (orthogonal) parts.
         X2 = box("X2")

@@ -21,8 +21,9 @@ from camnoise.single.segment import BlockSamples, subset
 from camnoise.single.texture import texture_keep
 
 __all__ = [
-    "ENVELOPE_BIN_WIDTH", "ENVELOPE_METHODS", "FLAT_SIGMA", "MIXTURE_SMOOTH_FRACTION",
-    "MIXTURE_TEXTURE_RANGE", "N_ENVELOPE_BINS", "Envelope", "EnvelopeSelection", "lower_envelope",
+    "ENVELOPE_BIN_WIDTH", "ENVELOPE_METHODS", "FLAT_SIGMA", "MIXTURE_NOISE_BIAS",
+    "MIXTURE_SMOOTH_FRACTION", "MIXTURE_TEXTURE_RANGE", "N_ENVELOPE_BINS",
+    "TEXTURE_ALLOWANCE", "Envelope", "EnvelopeSelection", "lower_envelope", "mixture_bias",
     "select_envelope", "update_envelope",
 ]
 
@@ -39,6 +40,17 @@ MIXTURE_SMOOTH_FRACTION = 0.15
 MIXTURE_TEXTURE_RANGE = 1.5
 """R of the mixture envelope: a textured sample's excess is uniform on
 [0, R · median σ̂ of the bin]."""
+
+MIXTURE_NOISE_BIAS = 3.6
+"""β of the mixture edge on pure noise: for any number ≥ 2 of samples of effective count
+k, the ML edge sits at σ / (1 + β/k) (a fixed smooth fraction w reads the lower part of
+a bin that is all smooth), whatever the count; it is divided out
+(:func:`mixture_bias`; ``tests/single/test_envelope.py``)."""
+
+TEXTURE_ALLOWANCE = 0.98
+"""The edge, exact on pure noise, is multiplied by this: the least textured blocks of
+natural scenes still hold texture below the fit's resolution.  Fitted on BSDS500 train
+and the CC60 clean sources (``tools/results/envelope-bias.md``)."""
 
 N_ENVELOPE_BINS = max(1, round(1.0 / ENVELOPE_BIN_WIDTH))
 
@@ -127,6 +139,8 @@ def _envelope_mixture(groups: _Groups, overlap: float) -> tuple[list, list, list
     A fraction :data:`MIXTURE_SMOOTH_FRACTION` of the samples is smooth,
     ``σ̂ ~ N(τ, τ²/(2 k_eff))``, the rest ``τ + excess``, the excess uniform on
     [0, R·median σ̂] (R = :data:`MIXTURE_TEXTURE_RANGE`) and blurred by the same noise.
+    The edge is corrected for its bias on pure noise (:func:`mixture_bias`, at the
+    smooth samples' harmonic mean k_eff) and multiplied by :data:`TEXTURE_ALLOWANCE`.
     The point's count is ``Σ k_eff / overlap`` over its samples weighted by their smooth
     responsibility, its intensity their weighted mean; groups over
     :data:`_MAX_PER_BIN` samples are thinned to evenly spaced ranks.
@@ -149,11 +163,27 @@ def _envelope_mixture(groups: _Groups, overlap: float) -> tuple[list, list, list
     for g in range(starts.size):
         sub = idx[k_starts[g] : k_ends[g]]
         k_b, I_b = ke[sub], I[sub]
-        wk = resp[k_starts[g] : k_ends[g]] * k_b
-        out_s.append(float(taus[g]))
+        r_b = resp[k_starts[g] : k_ends[g]]
+        wk = r_b * k_b
+        bias = mixture_bias(float(np.sum(r_b) / np.sum(r_b / k_b))) if sub.size > 1 else 1.0
+        out_s.append(float(taus[g]) / bias * TEXTURE_ALLOWANCE)
         out_k.append(max(float(thin[g] * np.sum(wk) / overlap), float(k_b[0])))
         out_I.append(float(np.sum(wk * I_b) / np.sum(wk)) if np.sum(wk) > 0 else float(I_b.mean()))
     return out_s, out_k, out_I
+
+
+def mixture_bias(k_eff: float) -> float:
+    """Return τ̂/σ of the mixture edge on pure noise of effective count ``k_eff``: 1/(1 + β/k).
+
+    β = :data:`MIXTURE_NOISE_BIAS`; exact to 2 % from k = 8 (an 8-px block of
+    bilinear-demosaiced red) up, for 2 to thousands of samples.
+
+    Examples
+    --------
+    >>> round(mixture_bias(150.0), 4)  # a 16-px block of demosaiced green
+    0.9766
+    """
+    return 1.0 / (1.0 + MIXTURE_NOISE_BIAS / max(float(k_eff), 1.0))
 
 
 ENVELOPE_METHODS: dict[str, Callable[[_Groups, float], tuple[list, list, list]]] = {

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -216,3 +218,20 @@ def test_fine_gain_of_demosaiced_noise_is_not_read_high():
             ratios.append(fine_gain(corr.rho[c], 2)[0] / truth)
     assert 0.95 < float(np.mean(ratios)) < 1.05
     assert max(ratios) < 1.12
+
+
+def test_blocks_spanning_many_intensities_leave_the_samples(rng):
+    # A block whose fit spans a wide range of intensities holds pixels whose noise is the
+    # mean of σ² over that range, not σ at its mean (MAX_FIT_SPREAD): such blocks leave.
+    from camnoise.single.blocks import MAX_FIT_SPREAD
+
+    rows, cols = 192, 48
+    opts = dataclasses.replace(BLOCKS_ONLY, block_sizes=(24, 32))
+    steep = np.linspace(0.05, 0.95, cols)[None, :] * np.ones((rows, 1))  # 24 px: std 0.13
+    assert 0.9 * 24 / cols / np.sqrt(12) > MAX_FIT_SPREAD
+    noisy = np.clip(steep + 0.01 * rng.standard_normal((rows, cols)), 0, 1)
+    assert len(extract_samples(noisy, opts)) == 0
+    gentle = 0.5 + 0.2 * (steep - 0.5)
+    g = extract_samples(np.clip(gentle + 0.01 * rng.standard_normal((rows, cols)), 0, 1), opts)
+    assert len(g) >= 20
+    assert abs(np.median(g.sigma) / 0.01 - 1) < 0.05

@@ -27,7 +27,10 @@ Splits (validation by camera, never by image): ``"cc60"`` (the three DSLRs: the 
 half) and ``"nam"`` (the scoring half; crops 08 and 17 are left out, they are exact crops
 of CC60 images).  ``layout`` ``"tile"`` mirror-tiles a source to ``size`` (the users'
 768×512: as many blocks per bin as a 3×-downsampled full frame, no grain added);
-``"upsample"`` resizes it bicubically (smoother than the scene).
+``"upsample"`` resizes it bicubically (smoother than the scene); ``"mosaic"`` puts
+the source and the next five of its set (cyclically) on a 2 × 3 grid, cropped to a
+common cell, ≈ 768×512 (a full scene's range of intensities: the crops alone often
+hold no bright or no dark content).
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ NAM_OVERLAPS = ("08", "17")
 """Nam crops that are exact crops of CC60 images (normalized cross-correlation 1.0)."""
 
 SETS = ("nam", "cc60", "all")
-LAYOUTS = ("native", "tile", "upsample")
+LAYOUTS = ("native", "tile", "upsample", "mosaic")
 _DN = 255.0
 
 
@@ -136,9 +139,24 @@ def clean_sources(
         mean = read_rgb(mean_path)
         sig = _pair_sigma(read_rgb(noisy_path), mean) if noisy_path.exists() else float("nan")
         frames = sig / np.sqrt(N_FRAMES) / factor
-        img = layout(area_mean(mean, factor) / _DN, how, size)
-        out.append(CleanSource(name, s, cam, img, factor, {
-            "pair_sigma": sig, "frames": float(frames), "rounding": float(rounding),
-            "total": float(np.hypot(frames, rounding)),
-        }))
+        img = area_mean(mean, factor) / _DN
+        out.append(CleanSource(name, s, cam, img if how == "mosaic" else layout(img, how, size),
+                               factor, {"pair_sigma": sig, "frames": float(frames),
+                                        "rounding": float(rounding),
+                                        "total": float(np.hypot(frames, rounding))}))
+    return _mosaics(out) if how == "mosaic" else out
+
+
+def _mosaics(sources: list[CleanSource]) -> list[CleanSource]:
+    """Each source with the next five of the list on a 2 × 3 grid of their common crop."""
+    side = min(min(s.image.shape[:2]) for s in sources)
+    n = len(sources)
+    out = []
+    for k, s in enumerate(sources):
+        cells = [sources[(k + j) % n].image[:side, :side] for j in range(6)]
+        img = np.concatenate([np.concatenate(cells[:3], axis=1),
+                              np.concatenate(cells[3:], axis=1)], axis=0)
+        floor = {key: float(np.max([sources[(k + j) % n].floor[key] for j in range(6)]))
+                 for key in s.floor}
+        out.append(CleanSource(f"{s.name}+5", s.set, s.camera, img, s.factor, floor))
     return out
