@@ -1,13 +1,19 @@
 """The Markov chain behind the posterior bands: emcee with an adapted independence proposal.
 
-:func:`run_chain` samples a :class:`Target` from a feasible ball around the MAP
-coefficients until the chain is ``min_tau_multiple`` autocorrelation times long or a
-step/time budget is hit.
+:func:`run_chain` samples a :class:`Target` with ``emcee.EnsembleSampler`` (the
+log density vectorized over the walkers) until the chain is ``min_tau_multiple``
+autocorrelation times long or a step/time budget is hit.  The walkers start from an
+importance fit of the Laplace approximation, which also gives the independence
+proposal; emcee is imported only when a chain runs.
 
 References
 ----------
 D. Foreman-Mackey, D. W. Hogg, D. Lang and J. Goodman, "emcee: The MCMC
 Hammer", PASP 125 (2013) 306, doi:10.1086/670067.
+J. Goodman and J. Weare, "Ensemble samplers with affine invariance", CAMCoS 5 (2010) 65,
+doi:10.2140/camcos.2010.5.65.
+C. J. F. ter Braak, "A Markov Chain Monte Carlo version of the genetic algorithm
+Differential Evolution", Stat. Comput. 16 (2006) 239, doi:10.1007/s11222-006-8769-1.
 """
 
 from __future__ import annotations
@@ -20,11 +26,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from camnoise.errors import EstimationError
 
-__all__ = ["ChainResult", "Target", "curvature_scale", "run_chain"]
+__all__ = ["ChainResult", "Target", "curvature_scale", "laplace_cov", "run_chain"]
 
 _MAX_SUMMARY_DRAWS = 3000  # draws kept for the band (evenly spaced over the thinned chain)
 
@@ -50,22 +55,7 @@ class Target:
 
     def laplace_cov(self) -> np.ndarray | None:
         """Covariance of the Laplace approximation (None when unknown)."""
-        if self.hess_lik is None:
-            return None
-        H = self.hess_lik
-        if self.hess_prior is not None:
-            H = H + self.hess_prior
-        H = 0.5 * (H + H.T)
-        w, V = np.linalg.eigh(H)
-        if not np.all(np.isfinite(w)) or w.max() <= 0:
-            return None
-        # Directions where the likelihood curves the wrong way (a mixture is not
-        # log-concave) get at most the prior's own variance.
-        floor = 1e-8 * w.max()
-        if self.hess_prior is not None:
-            floor = max(floor, float(np.linalg.eigvalsh(self.hess_prior).min()))
-        w = np.maximum(w, floor)
-        return (V / w) @ V.T
+        return laplace_cov(self.hess_lik, self.hess_prior)
 
     @property
     def ndim(self) -> int:
@@ -85,6 +75,25 @@ class Target:
             return out
 
         return logp
+
+
+def laplace_cov(hess_lik: np.ndarray | None, hess_prior: np.ndarray | None
+                ) -> np.ndarray | None:
+    """Covariance of the Laplace approximation from the two Hessians (None when unknown)."""
+    if hess_lik is None:
+        return None
+    H = hess_lik if hess_prior is None else hess_lik + hess_prior
+    H = 0.5 * (H + H.T)
+    w, V = np.linalg.eigh(H)
+    if not np.all(np.isfinite(w)) or w.max() <= 0:
+        return None
+    # Directions where the likelihood curves the wrong way (a mixture is not
+    # log-concave) get at most the prior's own variance.
+    floor = 1e-8 * w.max()
+    if hess_prior is not None:
+        floor = max(floor, float(np.linalg.eigvalsh(hess_prior).min()))
+    w = np.maximum(w, floor)
+    return (V / w) @ V.T
 
 
 @dataclass(frozen=True)
@@ -182,6 +191,9 @@ _ADAPT_IND_STEPS = 300  # phase B: independence moves, to re-estimate the propos
 _ADAPT_ROUNDS = 3  # phase B refits the proposal this many times
 _P_INDEPENDENCE = 0.9  # weight of the independence move in phases B and C
 _TRUNCATION_TRIES = 8  # redraw rounds for infeasible independence proposals
+_IS_DRAWS = 4096  # draws per round of the importance fit of the proposal
+_IS_ROUNDS = 2  # rounds of the importance fit
+_IS_BURN = 20  # burn-in steps after an importance start
 
 
 def _tau(chain: np.ndarray) -> np.ndarray:
@@ -197,12 +209,52 @@ def _tau(chain: np.ndarray) -> np.ndarray:
 
 def _gaussian_fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean and a positive-definite covariance of (n, d) samples."""
-    mean = samples.mean(axis=0)
-    cov = np.atleast_2d(np.cov(samples, rowvar=False))
+    return samples.mean(axis=0), _positive(np.atleast_2d(np.cov(samples, rowvar=False)))
+
+
+def _importance_fit(
+    logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, cov: np.ndarray,
+    n_walkers: int, rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """Fit the independence proposal by importance sampling, and draw the walkers' start.
+
+    Rounds of :data:`_IS_DRAWS` draws from N(mean, cov), weighted by density over
+    proposal, give the weighted mean and covariance of the next round; the last round's
+    draws, resampled by weight without replacement, start the walkers near the
+    posterior.  Returns (mean, cov, start (n_walkers, d), ESS of the last round), or
+    None when the weights degenerate (ESS below 2d or the walkers).
+    """
+    d = mean.shape[0]
+    start = None
+    ess = 0.0
+    for _ in range(_IS_ROUNDS):
+        L = np.linalg.cholesky(cov)
+        z = rng.standard_normal((_IS_DRAWS, d))
+        X = mean + z @ L.T
+        lw = logp(X) + 0.5 * np.sum(z * z, axis=1)
+        ok = np.isfinite(lw)
+        if int(ok.sum()) < max(2 * d, n_walkers):
+            return None
+        w = np.where(ok, np.exp(lw - np.max(lw[ok])), 0.0)
+        w /= w.sum()
+        ess = float(1.0 / np.sum(w * w))
+        if ess < max(2 * d, n_walkers):
+            return None
+        mean = w @ X
+        R = X - mean
+        cov = (R * w[:, None]).T @ R / (1.0 - np.sum(w * w))
+        mean, cov = mean, _positive(cov)
+        start = X[rng.choice(_IS_DRAWS, size=n_walkers, replace=False, p=w)]
+    if start is None:
+        return None
+    return mean, cov, start, ess
+
+
+def _positive(cov: np.ndarray) -> np.ndarray:
+    """Return a symmetric positive-definite version of a covariance (eigenvalues floored)."""
     w, V = np.linalg.eigh(0.5 * (cov + cov.T))
-    floor = max(float(w.max()), 1e-300) * 1e-10
-    w = np.maximum(w, floor)
-    return mean, (V * w) @ V.T
+    w = np.maximum(w, max(float(w.max()), 1e-300) * 1e-10)
+    return (V * w) @ V.T
 
 
 def _independence_move(
@@ -229,6 +281,7 @@ def _independence_move(
     def proposal(coords: np.ndarray, random: Any) -> tuple[np.ndarray, np.ndarray]:
         n = coords.shape[0]
         new = mean + random.randn(n, d) @ L.T
+        bad = np.zeros(n, dtype=bool)
         if feasible is not None:
             bad = ~feasible(new)
             for _ in range(_TRUNCATION_TRIES):
@@ -237,11 +290,9 @@ def _independence_move(
                 idx = np.flatnonzero(bad)
                 new[idx] = mean + random.randn(idx.size, d) @ L.T
                 bad[idx] = ~feasible(new[idx])
-            if bad.any():
-                new[bad] = coords[bad]
+            new[bad] = coords[bad]
         factor = logq(coords) - logq(new)
-        if feasible is not None and bad.any():
-            factor[bad] = 0.0
+        factor[bad] = 0.0
         return new, factor
 
     return emcee.moves.MHMove(proposal, ndim=d)
@@ -253,8 +304,22 @@ def _production_moves(
 ) -> list[tuple[Any, float]]:
     import emcee
 
-    move = _independence_move(mean, cov, feasible)
-    return [(move, _P_INDEPENDENCE), (emcee.moves.DEMove(), 1.0 - _P_INDEPENDENCE)]
+    # Fewer walkers than 2d are allowed (emcee warns against it for red-blue moves): the
+    # independence move carries the mixing, and 32 walkers gave the bands of 56
+    # (tools/results/speed.md, "The posterior").
+    return [(_independence_move(mean, cov, feasible), _P_INDEPENDENCE),
+            (emcee.moves.DEMove(live_dangerously=True), 1.0 - _P_INDEPENDENCE)]
+
+
+def _run(state: Any, logp: Callable[[np.ndarray], np.ndarray], moves: list[tuple[Any, float]],
+         n_steps: int) -> tuple[Any, Any]:
+    """Advance the emcee ``state`` by ``n_steps`` with ``moves``; (new state, sampler)."""
+    import emcee
+
+    n_walkers, d = state.coords.shape
+    sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=moves)
+    state = sampler.run_mcmc(state, n_steps, progress=False, skip_initial_state_check=True)
+    return state, sampler
 
 
 def run_chain(
@@ -274,8 +339,6 @@ def run_chain(
     stretch moves; phase B fits and refits an independence proposal; phase C, the only
     one kept (τ, ESS and the band), mixes it with differential-evolution moves.
     """
-    import emcee
-
     t_start = time.perf_counter()
     logp = target.logpost()
     d = target.ndim
@@ -283,18 +346,33 @@ def run_chain(
     # the steps the chain needs (50 τ), capped by the step budget.
     bar = _progress_bar(progress, min(max_steps, _ADAPT_IND_STEPS + 4 * d + _ADAPT_DE_STEPS))
     cov0 = target.laplace_cov()
-    start = target.scale if cov0 is None else cov0
-    p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
+    fitted = None
+    if cov0 is not None:
+        fitted = _importance_fit(logp, np.asarray(target.x_map, dtype=np.float64), cov0,
+                                 n_walkers, rng)
+    is_ess = float("nan") if fitted is None else fitted[3]
+    if fitted is not None:
+        p0, halvings = fitted[2], 0
+    else:
+        start = target.scale if cov0 is None else cov0
+        p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
+    import emcee
+
     seed = int(rng.integers(2**32 - 1))
     state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
     n_b = min(_ADAPT_IND_STEPS, max_steps // 4)
-    if cov0 is None:
+    if fitted is not None:
+        # Started near the posterior with a fitted proposal: a short burn-in suffices.
+        n_a, acc_a = 0, float("nan")
+        mean, cov = fitted[0], fitted[1]
+        n_b = min(_IS_BURN, max_steps // 4)
+    elif cov0 is None:
         # No Laplace approximation: explore with differential evolution first.
         n_a = min(_ADAPT_DE_STEPS, max_steps // 4)
-        explore = [(emcee.moves.DEMove(), 0.9), (emcee.moves.StretchMove(), 0.1)]
-        sa = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=explore)
-        state = sa.run_mcmc(state, n_a, progress=False, skip_initial_state_check=True)
-        mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2 :].reshape(-1, d))
+        explore = [(emcee.moves.DEMove(live_dangerously=True), 0.9),
+                   (emcee.moves.StretchMove(live_dangerously=True), 0.1)]
+        state, sa = _run(state, logp, explore, n_a)
+        mean, cov = _gaussian_fit(sa.get_chain()[n_a // 2:].reshape(-1, d))
         acc_a = float(np.mean(sa.acceptance_fraction))
     else:
         n_a, acc_a = 0, float("nan")
@@ -305,18 +383,17 @@ def run_chain(
     # last two rounds (the fit sharpens as the acceptance rises).
     acc_b: list[float] = []
     kept: list[np.ndarray] = []
-    per_round = max(n_b // _ADAPT_ROUNDS, 1)
-    for _ in range(_ADAPT_ROUNDS):
-        sb = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
-                                   moves=_production_moves(mean, cov, target.feasible))
-        state = sb.run_mcmc(state, per_round, progress=False,
-                            skip_initial_state_check=True)
+    rounds = 1 if fitted is not None else _ADAPT_ROUNDS
+    per_round = max(n_b // rounds, 1)
+    for _ in range(rounds):
+        state, sb = _run(state, logp, _production_moves(mean, cov, target.feasible), per_round)
         acc_b.append(float(np.mean(sb.acceptance_fraction)))
-        kept = [*kept[-1:], sb.get_chain().reshape(-1, d)]
-        mean, cov = _gaussian_fit(np.vstack(kept))
+        if fitted is None:
+            kept = [*kept[-1:], sb.get_chain().reshape(-1, d)]
+            mean, cov = _gaussian_fit(np.vstack(kept))
         if bar is not None:
             bar.update(per_round)
-    burn = n_a + per_round * _ADAPT_ROUNDS
+    burn = n_a + per_round * rounds
     sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True,
                                     moves=_production_moves(mean, cov, target.feasible))
     budget = max_steps - burn
@@ -367,9 +444,9 @@ def run_chain(
         flat = flat[keep]
     diagnostics: dict[str, Any] = {
         "sampler": (
-            "emcee.EnsembleSampler(vectorize=True): burn-in DEMove+StretchMove, then "
-            f"independence MHMove (Gaussian fitted to the burn-in) {_P_INDEPENDENCE} + "
-            f"DEMove {1 - _P_INDEPENDENCE:.1f}"
+            "emcee.EnsembleSampler(vectorize=True): independence MHMove (Gaussian fitted "
+            f"by importance sampling, or to a DEMove+StretchMove burn-in) {_P_INDEPENDENCE}"
+            f" + DEMove {1 - _P_INDEPENDENCE:.1f}"
         ),
         "n_walkers": int(n_walkers),
         "n_params": int(d),
@@ -388,6 +465,7 @@ def run_chain(
         "stop_reason": stop_reason,
         "converged": stop_reason == "converged",
         "init_halvings": int(halvings),
+        "importance_ess": is_ess,
         "seconds": time.perf_counter() - t_start,
     }
     return ChainResult(samples=flat, diagnostics=diagnostics)
@@ -397,4 +475,6 @@ def _progress_bar(progress: bool, total: int) -> Any:
     """Return a tqdm bar on stderr, or None when disabled."""
     if not progress:
         return None
+    from tqdm.auto import tqdm  # with asyncio, 50 ms to import: only for a bar
+
     return tqdm(total=total, desc="posterior", unit="step", file=sys.stderr, leave=False)

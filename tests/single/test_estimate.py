@@ -9,7 +9,7 @@ from camnoise.errors import EstimationError, InvalidInputError
 from camnoise.io import read_image
 from camnoise.nlf import NoiseSamples
 from camnoise.single.envelope import lower_envelope, update_envelope
-from camnoise.single.options import EstimateOptions
+from camnoise.single.options import RGB_SIMILARITY, EstimateOptions
 
 
 def smooth_scene(rows=256, cols=384, channels=3, seed=7):
@@ -171,7 +171,7 @@ def test_bad_input(rng, make, kw, match):
         ({"extrapolation": "dictionary"}, "extrapolation must be one of 'local', 'prior'"),
         ({"rgb_similarity": (np.nan, 1.0)}, "rgb_similarity slope must be finite"),
         ({"rgb_similarity": (1.0, -1.0)}, "rgb_similarity curvature must be finite and >= 0"),
-        ({"rgb_similarity": 3.0}, "rgb_similarity must be a pair"),
+        ({"rgb_similarity": 3.0}, "rgb_similarity must be 'auto' or a pair"),
         ({"fine_scale_samples": "yes"}, "fine_scale_samples must be True or False"),
         ({"texture_test": -1.0}, "texture_test must be"),
         ({"components": 0}, "components must be None or an int >= 1"),
@@ -191,7 +191,7 @@ def test_every_envelope_option_has_its_method():
     from camnoise.single.options import ENVELOPES
 
     assert tuple(ENVELOPE_METHODS) == ENVELOPES
-    assert len(dataclasses.fields(EstimateOptions)) <= 15
+    assert len(dataclasses.fields(EstimateOptions)) <= 15  # 15th: noise_model (raw data)
 
 
 def test_options_are_frozen_and_round_trip():
@@ -424,6 +424,6 @@ def test_white_noise_channels_keep_their_gains():
     assert est.params["rgb_similarity_used"] == [0.0, 0.0]
     m = [float(np.median(est.sigma[k][est.valid[k]])) for k in range(3)]
     assert m[0] / m[1] == pytest.approx(1.6, rel=0.04)
-    tied = estimate_nlf(noisy, options=EstimateOptions(white_channels_independent=False))
+    tied = estimate_nlf(noisy, options=EstimateOptions(rgb_similarity=RGB_SIMILARITY))
     mt = [float(np.median(tied.sigma[k][tied.valid[k]])) for k in range(3)]
     assert mt[0] / mt[1] < 0.95 * 1.6
