@@ -17,7 +17,7 @@ __all__ = ["CELL", "MAX_FIT_SPREAD", "PAIRS", "BlockFits", "block_fits", "block_
            "cell_moments"]
 
 CELL = 4  # moments are accumulated over 4x4 cells, then summed into blocks
-MAX_FIT_SPREAD = 0.1
+MAX_FIT_SPREAD = 0.15
 """A block whose fitted polynomial spans intensities with a std above this (normalized
 units) is left out: its pixels' noise is the mean of σ² over that span, not σ² at the
 block's mean (an edge from 0.1 to 0.9 read 0.58–0.72 of σ at its mean on clean scenes)."""

@@ -174,7 +174,7 @@ def _estimate(
         warnings.warn(
             f"MAP solver did not converge ({sol['message']}); the curve is the best "
             f"point found (max constraint violation {sol['max_violation']:.2g})",
-            CamnoiseWarning, stacklevel=4,  # _estimate <- run <- estimate_nlf <- caller
+            CamnoiseWarning, stacklevel=5,  # _estimate, run, estimate_image, estimate_nlf, caller
         )
     # Reported support: bins measured by envelope points of a few blocks at least (a
     # bin with one or two blocks is a bound, and the curve there is the prior's).

@@ -225,15 +225,15 @@ def test_blocks_spanning_many_intensities_leave_the_samples(rng):
     # mean of σ² over that range, not σ at its mean (MAX_FIT_SPREAD): such blocks leave.
     from camnoise.single.blocks import MAX_FIT_SPREAD
 
-    rows, cols = 192, 48
+    rows, cols = 192, 32
     opts = dataclasses.replace(BLOCKS_ONLY, block_sizes=(24, 32))
-    steep = np.linspace(0.05, 0.95, cols)[None, :] * np.ones((rows, 1))  # 24 px: std 0.13
+    steep = np.linspace(0.05, 0.95, cols)[None, :] * np.ones((rows, 1))  # 24 px: std 0.2
     assert 0.9 * 24 / cols / np.sqrt(12) > MAX_FIT_SPREAD
     noisy = np.clip(steep + 0.01 * rng.standard_normal((rows, cols)), 0, 1)
     assert len(extract_samples(noisy, opts)) == 0
     gentle = 0.5 + 0.2 * (steep - 0.5)
     g = extract_samples(np.clip(gentle + 0.01 * rng.standard_normal((rows, cols)), 0, 1), opts)
-    assert len(g) >= 20
+    assert len(g) >= 10
     assert abs(np.median(g.sigma) / 0.01 - 1) < 0.05
 
 
