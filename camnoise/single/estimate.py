@@ -78,8 +78,10 @@ def estimate_nlf(
         ``"poisson-gaussian"``, a, b, p and their intervals in
         ``params["raw"]``).
     rng : int, Generator or None
-        Only used to pick tiles when the image exceeds ``options.max_pixels``;
-        the result is otherwise deterministic.
+        Not used by the estimate, which depends on the pixels only (images
+        above ``options.max_pixels`` are examined on a fixed spread of tiles);
+        validated, so that callers such as :func:`sample_posterior` may pass
+        the one generator they use.
     prior : NLFPrior or None
         Default :func:`camnoise.model.prior.load_prior`.
     options : EstimateOptions or None
@@ -142,7 +144,8 @@ def estimate_nlf(
         with single_threaded_blas():  # small matrices: BLAS threads cost more than they save
             return _estimate(data, o, p, image_shape, origins)
 
-    return examine.estimate_image(image, o, as_rng(rng), run)
+    as_rng(rng)  # validated only: the estimate is a property of the image
+    return examine.estimate_image(image, o, run)
 
 
 def _estimate(
@@ -173,7 +176,7 @@ def _estimate(
         warnings.warn(
             f"MAP solver did not converge ({sol['message']}); the curve is the best "
             f"point found (max constraint violation {sol['max_violation']:.2g})",
-            CamnoiseWarning, stacklevel=4,  # _estimate <- run <- estimate_nlf <- caller
+            CamnoiseWarning, stacklevel=5,  # _estimate, run, estimate_image, estimate_nlf, caller
         )
     # Reported support: bins measured by envelope points of a few blocks at least (a
     # bin with one or two blocks is a bound, and the curve there is the prior's).
