@@ -1,7 +1,9 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
-from camnoise._validate import as_rng, check_image
+from camnoise._validate import check_image
 from camnoise.errors import InvalidInputError
 from camnoise.single.examine import prepare_image
 from camnoise.single.options import EstimateOptions, check_block_sizes
@@ -12,10 +14,10 @@ BLOCKS_ONLY = EstimateOptions(fine_scale_samples=False, texture_test=None,
 """Polynomial-fit samples alone (no fine-scale samples, no texture subtraction)."""
 
 
-def extract_samples(image, options=None, *, rng=None):
+def extract_samples(image, options=None):
     """The estimator's noise samples of ``image``, as its first step makes them."""
     o = EstimateOptions() if options is None else options
-    f, shape, at = prepare_image(image, o.max_pixels, as_rng(rng))
+    f, shape, at = prepare_image(image, o.max_pixels)
     check_block_sizes(o.block_sizes, f.shape[-3:])
     return extract(f, o, image_shape=shape, origins=at).samples
 
@@ -106,8 +108,8 @@ def test_bad_input(image, kw, match):
 
 def test_max_pixels_tiles_deterministic(rng):
     img = np.clip(0.5 + 0.02 * rng.standard_normal((400, 600)), 0, 1)
-    a = extract_samples(img, EstimateOptions(max_pixels=192 * 192), rng=5)
-    b = extract_samples(img, EstimateOptions(max_pixels=192 * 192), rng=5)
+    a = extract_samples(img, EstimateOptions(max_pixels=192 * 192))
+    b = extract_samples(img, EstimateOptions(max_pixels=192 * 192))
     full = extract_samples(img)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert len(a) < len(full)
@@ -218,12 +220,29 @@ def test_fine_gain_of_demosaiced_noise_is_not_read_high():
     assert max(ratios) < 1.12
 
 
+def test_blocks_spanning_many_intensities_leave_the_samples(rng):
+    # A block whose fit spans a wide range of intensities holds pixels whose noise is the
+    # mean of σ² over that range, not σ at its mean (MAX_FIT_SPREAD): such blocks leave.
+    from camnoise.single.blocks import MAX_FIT_SPREAD
+
+    rows, cols = 192, 32
+    opts = dataclasses.replace(BLOCKS_ONLY, block_sizes=(24, 32))
+    steep = np.linspace(0.05, 0.95, cols)[None, :] * np.ones((rows, 1))  # 24 px: std 0.2
+    assert 0.9 * 24 / cols / np.sqrt(12) > MAX_FIT_SPREAD
+    noisy = np.clip(steep + 0.01 * rng.standard_normal((rows, cols)), 0, 1)
+    assert len(extract_samples(noisy, opts)) == 0
+    gentle = 0.5 + 0.2 * (steep - 0.5)
+    g = extract_samples(np.clip(gentle + 0.01 * rng.standard_normal((rows, cols)), 0, 1), opts)
+    assert len(g) >= 10
+    assert abs(np.median(g.sigma) / 0.01 - 1) < 0.05
+
+
 @pytest.mark.parametrize("max_pixels", [None, 200_000])
 def test_each_sample_knows_its_block(rng, max_pixels):
-    """A sample's block (row, column, side), whole or on random tiles, holds its mean."""
+    """A sample's block (row, column, side), whole or on tiles, holds its mean."""
     img = np.clip(_ramp((480, 640)) + 0.02 * rng.standard_normal((480, 640)), 0, 1)
     rgb = np.stack([img, img[::-1], img[:, ::-1]], axis=-1)
-    s = extract_samples(rgb, EstimateOptions(max_pixels=max_pixels), rng=3)
+    s = extract_samples(rgb, EstimateOptions(max_pixels=max_pixels))
     assert s.block.shape == (len(s), 3)
     assert type(s).from_json(s.to_json()).block is None  # for the report, not serialized
     if max_pixels is not None:  # tiles: blocks come from a few of the 192x192 tiles only
