@@ -91,7 +91,6 @@ class RawFit:
 
     def log_likelihood(self, X: np.ndarray) -> np.ndarray:
         """Envelope log-likelihood (n,) of parameters (n, 3C); -inf where infeasible."""
-        X = np.atleast_2d(X)
         w, R = RAW_SMOOTH_FRACTION, LIKELIHOOD_TEXTURE_RANGE
         out = np.where(self.feasible(X), 0.0, -np.inf)
         for c, v in enumerate(self._variances(X)):
@@ -107,11 +106,6 @@ class RawFit:
             out = out + np.sum(np.logaddexp(la, lb), axis=1)
         return np.asarray(out)
 
-    def log_prior(self, X: np.ndarray) -> np.ndarray:
-        """Exponential prior on p² of mean PRNU_SCALE² (flat in ln a and b); -inf for p² < 0."""
-        q = np.atleast_2d(X)[:, 2::3]
-        return np.where(np.all(q >= 0, axis=1), -np.sum(q, axis=1), -np.inf)
-
     def curves(self, X: np.ndarray) -> np.ndarray:
         """σ on the 256-bin grid per output channel, (n, channels, 256), unclipped."""
         a, b, p = self.abp(X)
@@ -121,7 +115,8 @@ class RawFit:
 
     def objective(self, X: np.ndarray) -> np.ndarray:
         """Minus the log posterior (n,), inf where infeasible."""
-        v = -(self.log_likelihood(X) + self.log_prior(X))
+        # the prior: flat in ln a and b, exponential in the third parameter (p / PRNU_SCALE)²
+        v = -(self.log_likelihood(X) - np.sum(np.atleast_2d(X)[:, 2::3], axis=1))
         return np.where(np.isfinite(v), v, np.inf)
 
 
