@@ -75,9 +75,7 @@ def run_profile(args: argparse.Namespace, ctx: Context) -> int:
     text = format_series_table(result, title=f"{ss.name}: photon transfer ({maker} {model})")
     document: dict[str, Any] = {"command": "profile", "session": ss.name,
                                 "series": result.to_dict(), "profile": profile.to_dict()}
-    files: dict[Path, Any] = {}
-    if out is not None:
-        files[out / "photon_transfer.png"] = plot_series(result, title=ss.name)
+    files = {out / "photon_transfer.png": plot_series(result, title=ss.name)} if out else {}
     return _emit(ctx, args, profile, document, text, files, args.dng, out)
 
 
