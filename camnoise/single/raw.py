@@ -158,7 +158,6 @@ def _newton(fit: RawFit) -> RawFit:
     """Return the fit at its MAP (damped Newton, p held at 0 where it pushes below), with H."""
     x = np.array(fit.theta, dtype=np.float64)
     fx = float(fit.objective(x)[0])
-    H = np.eye(x.size)
     for _ in range(60):
         c = x.copy()
         c[2::3] = np.maximum(c[2::3], _H)  # differences stay inside p >= 0
