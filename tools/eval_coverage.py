@@ -54,8 +54,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
+from lab.clean import clean_sources
 from lab.files import atomic_path, plain, write_json
-from lab.protocols import DEFAULT_DATA, camera_of, coverage_cases, real_cases
+from lab.protocols import (
+    COVERAGE_SIGMA_C,
+    COVERAGE_SIGMA_S,
+    DEFAULT_DATA,
+    camera_of,
+    coverage_cases,
+    real_cases,
+)
 
 import camnoise
 from camnoise.single import bands
@@ -82,8 +90,9 @@ def _coverage_of(u: np.ndarray, level: float) -> np.ndarray:
 def run_synthetic(args) -> dict:
     records = []
     t_all = time.perf_counter()
-    for name, img, truth, params in coverage_cases(args.data, args.split, args.n_images,
-                                                   args.seed):
+    cases = (clean_cases(args.data, args.n_images, args.seed, "nam") if args.split == "clean"
+             else coverage_cases(args.data, args.split, args.n_images, args.seed))
+    for name, img, truth, params in cases:
         t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
@@ -260,14 +269,42 @@ def harvest(args: argparse.Namespace) -> list[Path]:
                 meta=json.dumps(plain(meta)))
         print(f"cached {name} ({d['time_total_s']:.1f} s)", flush=True)
 
-    for k, (name, img, truth, params) in enumerate(
-            coverage_cases(args.data, "train", args.n_images, args.seed)):
-        keep(f"syn_train_{args.seed}_{k:02d}_{name}", img, args.seed + k, truth.sigma, None,
+    cases = (clean_cases(args.data, args.n_images, args.seed) if args.train_source == "clean"
+             else coverage_cases(args.data, "train", args.n_images, args.seed))
+    tag = "clean_" if args.train_source == "clean" else ""
+    for k, (name, img, truth, params) in enumerate(cases):
+        keep(f"syn_train_{tag}{args.seed}_{k:02d}_{name}", img, args.seed + k, truth.sigma, None,
              {"kind": "syn", **params})
     for meta, noisy, gt, cnt in real_cases(args.data, ("nam", "cc60")):
         keep(f"real_{meta['set']}_{meta['name']}", noisy, 15, gt, cnt,
              {"kind": "real", "fold": camera_of(meta), **meta})
     return paths
+
+
+def clean_cases(data: Path, n: int, seed: int, which: str = "cc60") -> Any:
+    """Synthetic cases on grain-free scenes: ``(name, uint8 image, NLF, camera)``.
+
+    The clean sources of ``which`` (:mod:`lab.clean`, 2 × 3 mosaics; "cc60" the fitting
+    half, "nam" the scoring half) through
+    the cameras of :func:`lab.protocols.coverage_cases` (random saturated DoRF curve, σs,
+    σc, RGGB mosaic, bilinear demosaic, 8 bits): the BSDS500 photos carry grain of their
+    own, which reads as noise the truth does not hold.
+    """
+    from camnoise.model.crf import load_crfs
+    from camnoise.model.simulate import simulate_noise, true_nlf
+
+    sources = clean_sources(data, which, how="mosaic")
+    g = np.random.default_rng(seed)
+    order = g.permutation(len(sources))[:n]
+    rows = load_crfs().saturated_rows
+    for k, i in enumerate(order):
+        crf = int(g.choice(rows))
+        ss = float(g.uniform(*COVERAGE_SIGMA_S))
+        sc = float(g.uniform(*COVERAGE_SIGMA_C))
+        noisy = simulate_noise(sources[i].image, crf=crf, sigma_s=ss, sigma_c=sc,
+                               demosaic=True, quantize=8, rng=seed * 10007 + k)
+        yield (sources[i].name, np.rint(noisy * 255).astype(np.uint8),
+               true_nlf(crf, ss, sc, demosaic=True), {"crf": crf, "sigma_s": ss, "sigma_c": sc})
 
 
 class Cached:
@@ -411,7 +448,9 @@ def score_cache(cache: Path, p: dict | None = None) -> dict:
 def calibrate(args: argparse.Namespace) -> dict:
     """Fit the band model on the cached cases (see the module docstring)."""
     if args.cached_only:
-        paths = sorted(args.cache.glob("syn_train_*.npz")) + sorted(args.cache.glob("real_*.npz"))
+        tag = "clean_" if args.train_source == "clean" else "[0-9]"
+        paths = (sorted(args.cache.glob(f"syn_train_{tag}*.npz"))
+                 + sorted(args.cache.glob("real_*.npz")))
     else:
         paths = harvest(args)
     cases = [Cached(p) for p in paths]
@@ -500,7 +539,9 @@ def plot(out: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--split", default="test", choices=("train", "val", "test", "clean"),
+                   help="BSDS500 split of the synthetic cases, or clean: the grain-free Nam "
+                        "sources (lab.clean, the scoring half)")
     p.add_argument("--n-images", type=int, default=30)
     p.add_argument("--seed", type=int, default=5)
     p.add_argument("--model-error", type=float, default=None)
@@ -511,6 +552,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="fit the band model (train synthetic + real pairs by camera)")
     p.add_argument("--cache", type=Path, default=None,
                    help="with --calibrate: directory of cached raw draws (reused)")
+    p.add_argument("--train-source", choices=("bsds", "clean"), default="bsds",
+                   help="with --calibrate: the synthetic training scenes, BSDS500 train "
+                        "photos or the grain-free CC60 clean sources (lab.clean)")
     p.add_argument("--cached-only", action="store_true",
                    help="with --calibrate: fit on what the cache holds, sample nothing")
     p.add_argument("--score-cache", type=Path, default=None,
