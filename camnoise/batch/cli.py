@@ -17,6 +17,7 @@ from typing import Any
 from camnoise import batch
 from camnoise._argtypes import fraction as _fraction
 from camnoise._argtypes import positive_int as _positive_int
+from camnoise.batch.table import read_results
 from camnoise.errors import CamnoiseError
 
 __all__ = ["add_parser", "add_repeatability_options", "add_report_options", "cmd_batch",
@@ -102,7 +103,24 @@ def cmd_batch(args: argparse.Namespace, ctx: Any) -> int:
                          "command again to finish\n")
         return 130
     _print_summary(ctx, summary)
+    if summary.n_failed:
+        _name_failures(ctx, summary)
     return 1 if summary.n_failed else 0
+
+
+_MAX_NAMED = 20  # failed inputs named on stderr; the table holds every one
+
+
+def _name_failures(ctx: Any, summary: Any) -> None:
+    """Name this run's failed inputs and their errors on stderr, and where the rest are."""
+    t = read_results(summary.out, columns=["path", "status", "error", "run_id"], dedupe=False)
+    rows = [r for r in t.to_pylist() if r["status"] == "error" and r["run_id"] == summary.run_id]
+    for r in rows[:_MAX_NAMED]:
+        ctx.stderr.write(f"camnoise: failed: {r['path']}: {r['error']}\n")
+    more = f" ({len(rows) - _MAX_NAMED} more)" if len(rows) > _MAX_NAMED else ""
+    ctx.stderr.write(
+        f"camnoise: {summary.n_failed} input(s) failed{more}; every row is in {summary.out} "
+        "(pyarrow: pyarrow.parquet.read_table(path).to_pylist(), status 'error')\n")
 
 
 @contextlib.contextmanager

@@ -458,8 +458,15 @@ def test_cli_batch_synchronous_json_and_usage(tmp_path: Path, images: Path, caps
     rc = main(["batch", str(images / "shot00.png"), str(images / "corrupt.png"), "--out",
                str(out), "--scheduler", "synchronous", "--json"])
     assert rc == 1  # one input failed; its row holds the error
-    doc = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
     assert (doc["n_done"], doc["n_failed"], doc["engine"]) == (1, 1, "synchronous")
+    # the failed input is named with its error, and where every row is
+    failed = [line for line in cap.err.splitlines() if line.startswith("camnoise: failed: ")]
+    assert len(failed) == 1
+    assert "corrupt.png" in failed[0]
+    assert "shot00.png" not in cap.err
+    assert f"1 input(s) failed; every row is in {out}" in cap.err
     assert main(["batch", str(images), "--out", str(out), "--workers", "2", "--scheduler",
                  "tcp://127.0.0.1:1"]) == 2
     assert main(["batch", str(images)]) == 2  # --out is required
