@@ -33,6 +33,7 @@ __all__ = ["BatchInterrupted", "BatchSummary", "WarmUp", "group_size", "make_loc
            "run"]
 
 SYNCHRONOUS = "synchronous"
+NOT_STARTED = "not started (interrupted while the cluster started)"
 _THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 # Worker threads that wake many times a second take the GIL from the task thread, and
 # work stealing has nothing to rebalance in a batch (tools/results/batch-scaling.md).
@@ -291,8 +292,9 @@ def run(
     counts = {"done": 0, "failed": 0, "dup": 0, "skipped": n_skipped, "lost": 0}
     task_times: list[float] = []
     interrupted = False
-    engine_name = SYNCHRONOUS
-    n_workers = 1
+    # Until the engine has started (an interrupt may come while the cluster starts).
+    engine_name = NOT_STARTED
+    n_workers = 0
     t_first = t_last = time.perf_counter()
     bar = _progress_bar(progress, len(todo))
 
@@ -322,6 +324,7 @@ def run(
             known = have.sha256 if have.sha256.size else None
             t_first = time.perf_counter()
             if c is None:
+                n_workers = 1
                 for spec in todo:
                     take(run_task(spec, opts, known))
             else:

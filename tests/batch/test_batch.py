@@ -530,3 +530,25 @@ def test_an_input_that_kills_its_worker_fails_alone_not_its_group(tmp_path: Path
     assert rows["boom.png"]["error_type"] == "KilledWorker"
     assert {rows[n]["status"] for n in names if n != "boom.png"} == {"ok"}
     assert (s.n_done, s.n_failed, s.n_duplicates) == (4, 1, 0)
+
+
+def test_an_interrupt_while_the_cluster_starts_says_so(tmp_path: Path, images: Path,
+                                                        monkeypatch) -> None:
+    # Ctrl-C before the cluster is up: the summary says no engine ran, not "synchronous,
+    # 1 worker", and nothing was computed.
+    import contextlib
+
+    from camnoise.batch import engine
+
+    @contextlib.contextmanager
+    def starting(*_a, **_k):
+        raise KeyboardInterrupt
+        yield  # pragma: no cover
+
+    monkeypatch.setattr(engine, "_engine", starting)
+    with pytest.raises(batch.BatchInterrupted) as info:
+        batch.run([str(images / "shot00.png")], out=tmp_path / "res")
+    s = info.value.summary
+    assert (s.engine, s.n_workers, s.n_done) == (engine.NOT_STARTED, 0, 0)
+    assert "not started" in s.text()
+    assert "synchronous" not in s.text()
