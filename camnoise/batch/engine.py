@@ -11,6 +11,8 @@ import contextlib
 import logging
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass
@@ -147,8 +149,27 @@ def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
     environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ",
                                                  {}).items() if k != "MALLOC_TRIM_THRESHOLD_"}
     environ.update(_THREAD_ENV)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, **_QUIET_WORKER}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ, **_QUIET_WORKER}), \
+            _sigint_ignored():
         return LocalCluster(**opts)
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT while the workers start, so they inherit it ignored.
+
+    Ctrl-C reaches the terminal's whole process group; the driver stops the run and
+    closes the cluster, while workers that took it printed a traceback each (34 lines
+    for two). Outside the main thread signals cannot be changed: nothing is done.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 @contextlib.contextmanager

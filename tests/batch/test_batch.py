@@ -552,3 +552,27 @@ def test_an_interrupt_while_the_cluster_starts_says_so(tmp_path: Path, images: P
     assert (s.engine, s.n_workers, s.n_done) == (engine.NOT_STARTED, 0, 0)
     assert "not started" in s.text()
     assert "synchronous" not in s.text()
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_prints_one_line(tmp_path: Path) -> None:
+    # Ctrl-C reaches the terminal's whole foreground group, the local cluster's workers
+    # too: the command says what was saved in one line, no worker prints a traceback.
+    d = tmp_path / "imgs"
+    d.mkdir()
+    for i in range(12):
+        (d / f"s{i:02d}.png").write_bytes(encode_png(_noisy(300 + i)))
+    cmd = [sys.executable, "-m", "camnoise", "batch", str(d), "--out", str(tmp_path / "res"),
+           "--job", "posterior", "--workers", "2", "--partition-rows", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, OMP_NUM_THREADS="1"), start_new_session=True)
+    deadline = time.monotonic() + 120
+    while (len(partition_files(tmp_path / "res")) < 1 and proc.poll() is None
+           and time.monotonic() < deadline):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) <= 5, err
+    assert "run the same command again" in err
