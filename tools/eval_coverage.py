@@ -56,14 +56,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of t
 
 from lab.clean import clean_sources
 from lab.files import atomic_path, plain, write_json
-from lab.protocols import (
-    COVERAGE_SIGMA_C,
-    COVERAGE_SIGMA_S,
-    DEFAULT_DATA,
-    camera_of,
-    coverage_cases,
-    real_cases,
-)
+from lab.protocols import DEFAULT_DATA, camera_cases, camera_of, coverage_cases, real_cases
 
 import camnoise
 from camnoise.single import bands
@@ -285,26 +278,13 @@ def clean_cases(data: Path, n: int, seed: int, which: str = "cc60") -> Any:
     """Synthetic cases on grain-free scenes: ``(name, uint8 image, NLF, camera)``.
 
     The clean sources of ``which`` (:mod:`lab.clean`, 2 × 3 mosaics; "cc60" the fitting
-    half, "nam" the scoring half) through
-    the cameras of :func:`lab.protocols.coverage_cases` (random saturated DoRF curve, σs,
+    half, "nam" the scoring half) through the cameras of
+    :func:`lab.protocols.camera_cases` (random saturated DoRF curve, σs,
     σc, RGGB mosaic, bilinear demosaic, 8 bits): the BSDS500 photos carry grain of their
     own, which reads as noise the truth does not hold.
     """
-    from camnoise.model.crf import load_crfs
-    from camnoise.model.simulate import simulate_noise, true_nlf
-
     sources = clean_sources(data, which, how="mosaic")
-    g = np.random.default_rng(seed)
-    order = g.permutation(len(sources))[:n]
-    rows = load_crfs().saturated_rows
-    for k, i in enumerate(order):
-        crf = int(g.choice(rows))
-        ss = float(g.uniform(*COVERAGE_SIGMA_S))
-        sc = float(g.uniform(*COVERAGE_SIGMA_C))
-        noisy = simulate_noise(sources[i].image, crf=crf, sigma_s=ss, sigma_c=sc,
-                               demosaic=True, quantize=8, rng=seed * 10007 + k)
-        yield (sources[i].name, np.rint(noisy * 255).astype(np.uint8),
-               true_nlf(crf, ss, sc, demosaic=True), {"crf": crf, "sigma_s": ss, "sigma_c": sc})
+    return camera_cases([x.name for x in sources], lambda i: sources[i].image, n, seed)
 
 
 class Cached:

@@ -53,6 +53,7 @@ swap R and B.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -568,16 +569,12 @@ def measure_processed_truth(
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
             msg = f"{name} must be an integer >= {lo}; got {v!r}"
             raise InvalidInputError(msg)
-    clean = _check_clean(image)
-    f = as_crf(pipeline.crf)
-    tau_of = _noise_profile(pipeline, f)
-    gen = np.random.default_rng(rng)
-    L = f.inverse(clean)
-    first = _render_one(L, pipeline, f, tau_of, gen)
+    frames = _renders(image, pipeline, int(n_frames), rng)
+    first = next(frames)
     s1 = first.astype(np.float64) / 255.0
     s2 = s1 * s1
-    for _ in range(int(n_frames) - 1):
-        x = _render_one(L, pipeline, f, tau_of, gen).astype(np.float64) / 255.0
+    for frame in frames:
+        x = frame.astype(np.float64) / 255.0
         s1 += x
         s2 += x * x
     N = int(n_frames)
@@ -604,16 +601,24 @@ def measure_processed_truth(
 def render_with_mean(image: ArrayLike, *, pipeline: ProcessingPipeline, n_frames: int = 8,
                      rng: RNGLike = None) -> tuple[np.ndarray, np.ndarray]:
     """Return the first of ``n_frames`` renders (uint8) and the mean of all (float, [0, 1])."""
+    frames = _renders(image, pipeline, int(n_frames), rng)
+    first = next(frames)
+    acc = first.astype(np.float64)
+    for frame in frames:
+        acc += frame
+    return first, acc / (255.0 * n_frames)
+
+
+def _renders(image: ArrayLike, pipeline: ProcessingPipeline, n_frames: int, rng: RNGLike
+             ) -> Iterator[np.ndarray]:
+    """Yield ``n_frames`` independent renders (uint8) of a clean image through ``pipeline``."""
     clean = _check_clean(image)
     f = as_crf(pipeline.crf)
     tau_of = _noise_profile(pipeline, f)
     gen = np.random.default_rng(rng)
     L = f.inverse(clean)
-    first = _render_one(L, pipeline, f, tau_of, gen)
-    acc = first.astype(np.float64)
-    for _ in range(int(n_frames) - 1):
-        acc += _render_one(L, pipeline, f, tau_of, gen)
-    return first, acc / (255.0 * n_frames)
+    for _ in range(n_frames):
+        yield _render_one(L, pipeline, f, tau_of, gen)
 
 
 def noise_field_stats(noisy: ArrayLike, mean: ArrayLike, *, n_bins: int = 32,

@@ -335,23 +335,33 @@ def coverage_cases(data: Path, split: str, n: int, seed: int
                    ) -> Iterator[tuple[str, np.ndarray, NLF, dict[str, Any]]]:
     """``n`` seeded synthetic cases: ``(name, noisy uint8 image, true NLF, camera)``.
 
-    Clean BSDS500 ``split`` images through a random saturated DoRF curve and random
-    σs, σc (:data:`COVERAGE_SIGMA_S`, :data:`COVERAGE_SIGMA_C`), RGGB mosaic, bilinear
-    demosaic, 8-bit.
+    Clean BSDS500 ``split`` images through :func:`camera_cases`.
     """
     files = image_files(data, split)
+    return camera_cases([f.stem for f in files], lambda i: read_rgb(files[i]), n, seed)
+
+
+def camera_cases(names: list[str], load: Callable[[int], np.ndarray], n: int, seed: int
+                 ) -> Iterator[tuple[str, np.ndarray, NLF, dict[str, Any]]]:
+    """``n`` seeded cases of the clean images ``load(i)`` (named ``names[i]``).
+
+    Each through a random saturated DoRF curve and random σs, σc
+    (:data:`COVERAGE_SIGMA_S`, :data:`COVERAGE_SIGMA_C`), RGGB mosaic, bilinear demosaic,
+    8-bit; only the images drawn are loaded.
+    """
     g = np.random.default_rng(seed)
-    order = g.permutation(len(files))[:n]
+    order = g.permutation(len(names))[:n]
     rows = load_crfs().saturated_rows
     for k, i in enumerate(order):
         crf = int(g.choice(rows))
         ss = float(g.uniform(*COVERAGE_SIGMA_S))
         sc = float(g.uniform(*COVERAGE_SIGMA_C))
-        noisy = simulate_noise(read_rgb(files[i]), crf=crf, sigma_s=ss, sigma_c=sc,
+        noisy = simulate_noise(load(int(i)), crf=crf, sigma_s=ss, sigma_c=sc,
                                demosaic=True, quantize=8, rng=seed * 10007 + k)
         img8 = np.rint(noisy * 255).astype(np.uint8)
         truth = true_nlf(crf, ss, sc, demosaic=True)
-        yield files[i].stem, img8, truth, {"crf": crf, "sigma_s": ss, "sigma_c": sc}
+        yield names[int(i)], img8, truth, {"crf": crf, "sigma_s": ss, "sigma_c": sc}
+
 
 # --------------------------------------------------------------------------- timing
 def timed(fn: Callable[[], NLF], repeats: int, *, warmup: bool = True) -> tuple[NLF, float]:
