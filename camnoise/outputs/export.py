@@ -88,10 +88,6 @@ class DNGNoiseProfile:
         """Return the tag's doubles ``S0, O0, S1, O1, ...`` (count 2 × ColorPlanes)."""
         return tuple(float(v) for p in self.planes for v in (p.slope, p.offset))
 
-    def exiftool_argument(self) -> str:
-        """Return the value as ``exiftool -NoiseProfile=...`` accepts it (space separated)."""
-        return " ".join(f"{v:.9g}" for v in self.tag_values())
-
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-compatible dict with the tag values and the fits."""
         return {"tag": "NoiseProfile", "tag_id": 51041, "model": DNG_MODEL,
