@@ -278,3 +278,17 @@ def test_thumbnail_outlines_the_blocks(rng):
     assert (rows.max(), cols.max()) <= (85, 135)
     tall = plots.thumbnail(rng.uniform(0, 1, (2000, 500)), width=400)
     assert cv2.imdecode(np.frombuffer(tall, np.uint8), cv2.IMREAD_COLOR).shape[0] <= 360
+
+
+def test_thumbnail_of_decoded_codes_equals_that_of_normalized_floats():
+    # the CLI hands 8- and 16-bit images over as decoded codes
+    import numpy as np
+
+    from camnoise.outputs.plots import thumbnail
+
+    g = np.random.default_rng(0)
+    u8 = g.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    u16 = u8.astype(np.uint16) * 257
+    want = thumbnail(u8 / 255.0)
+    assert thumbnail(u8) == want
+    assert thumbnail(u16) == want
