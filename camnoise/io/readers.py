@@ -114,20 +114,7 @@ class Frame:
         return out
 
     def to_float(self, dtype: Any = np.float64, rows: slice | None = None) -> np.ndarray:
-        """Return normalized samples as a new float array, optionally a row range only.
-
-        Parameters
-        ----------
-        dtype : numpy float dtype
-            Output dtype.
-        rows : slice, optional
-            Row range to convert (for tiled processing).
-
-        Returns
-        -------
-        ndarray
-            ``(data - offset) * scale`` in normalized units.
-        """
+        """Return ``(data - offset) * scale`` as a new ``dtype`` array (of ``rows`` only)."""
         d = self.data if rows is None else self.data[rows]
         out = d.astype(dtype, copy=True)
         if np.any(self.offset != 0):
@@ -273,12 +260,8 @@ def read_stack(paths: Iterable[PathLike], *, bit_depth: int | None = None, raw_m
     Yields
     ------
     Frame
-        One per path, with ``meta["index"]`` its position in the stack.
-
-    Raises
-    ------
-    ReadError
-        When a file cannot be read (raised when that frame is reached).
+        One per path, with ``meta["index"]`` its position in the stack; a
+        :class:`ReadError` is raised when an unreadable frame is reached.
     """
     for k, path in enumerate(paths):
         frame = read_image(path, bit_depth=bit_depth, raw_mode=raw_mode, nonfinite=nonfinite,
@@ -470,8 +453,7 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
     -----
     LibRaw applies the file's linearization table (e.g. a DNG's non-linear
     12-bit coding) before the values reach ``data``; the result is linear
-    but its quantization step may vary with level.  ``raw_image`` is copied
-    while the file is open, as rawpy requires.
+    but its quantization step may vary with level.
     """
     if mode not in _RAW_MODES:
         msg = f"mode must be 'cfa' or 'rgb', got {mode!r}"

@@ -16,37 +16,13 @@ def scene_linear_to_unit(frame: Frame, *, scale: float | None = None,
                          ) -> tuple[np.ndarray, list[str]]:
     """Map a float (scene-linear, e.g. OpenEXR) frame onto [0, 1] for the estimators.
 
-    Parameters
-    ----------
-    frame : Frame
-        A float frame (integer frames are returned as they are).
-    scale : float, optional
-        Multiply the values by this.
-    exposure : float, optional
-        Multiply the values by ``2**exposure`` (stops).
-    nonfinite : {"raise", "clip"}
-        NaN or Inf samples: raise, or set NaN and -Inf to 0 and +Inf to 1
-        (clipped samples carry no noise information and are excluded).
-    white_percentile : float
-        With neither ``scale`` nor ``exposure`` and values above 1, the
-        white point is this percentile of the finite values (a note says so).
-    cli : bool
-        Name the command-line flags (``--scale`` ...) in messages instead of
-        the keywords.
-
-    Returns
-    -------
-    array : ndarray
-        float64 in [0, 1]; values outside are clipped.
-    notes : list of str
-        What was done (white point, clipped and non-finite counts).
-
-    Raises
-    ------
-    ReadError
-        Non-finite samples with ``nonfinite="raise"``.
-    InvalidInputError
-        Bad ``scale``, ``exposure`` or ``nonfinite``.
+    Integer frames are returned as they are.  The values are multiplied by
+    ``scale`` and ``2**exposure`` (stops); with neither and values above 1, the white
+    point is the ``white_percentile`` of the finite values.  NaN or Inf samples raise a
+    :class:`ReadError`, or with ``nonfinite="clip"`` NaN and -Inf become 0 and +Inf 1
+    (clipped samples carry no noise information and are excluded).  ``cli`` names the
+    command-line flags in messages instead of the keywords.  Returns the float64 array
+    in [0, 1] (values outside are clipped) and notes of what was done.
     """
     name = {"scale": "--scale" if cli else "scale=",
             "exposure": "--exposure" if cli else "exposure=",

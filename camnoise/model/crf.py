@@ -63,18 +63,9 @@ _GRID.flags.writeable = False
 def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarray:
     """Return which sampled curves are "saturated" (top-end mean slope < 1).
 
-    Parameters
-    ----------
-    B : array_like of shape (K, 1024)
-        Brightness samples on the irradiance grid ``k / 1023``.
-    window : int
-        Number of samples at the top end over which the slope is averaged.
-
-    Returns
-    -------
-    ndarray of shape (K,), bool
-        True for curves with ``(B[-1] - B[-1 - window]) / (window / 1023) <
-        SATURATION_SLOPE``.
+    ``B`` (K, 1024) holds brightness samples on the irradiance grid ``k / 1023``;
+    the result (K,) is True where ``(B[-1] - B[-1 - window]) / (window / 1023) <
+    SATURATION_SLOPE``.
 
     Examples
     --------
@@ -142,7 +133,6 @@ class CRF:
             t.flags.writeable = False
         object.__setattr__(self, "_inv", tabs)
 
-    # ------------------------------------------------------------------ constructors
     @classmethod
     def gamma(cls, g: float) -> CRF:
         """Return the power-law curve ``f(L) = L ** (1 / g)`` (a "gamma ``g``" encoding).
@@ -161,7 +151,6 @@ class CRF:
         """Return the identity response ``f(L) = L`` (a linear sensor)."""
         return cls(name="linear", index=-1, samples=_GRID.copy())
 
-    # ------------------------------------------------------------------ evaluation
     @property
     def grid(self) -> np.ndarray:
         """The irradiance grid ``k / 1023`` of shape (1024,)."""
@@ -273,7 +262,6 @@ class CRFSet:
         return np.flatnonzero(self.saturated)
 
 
-# ---------------------------------------------------------------------------- loading
 def _read_names(data_dir: Path) -> list[str]:
     names = [f"dorf{i:03d}" for i in range(N_DORF)]
     path = data_dir / _INDEX_NAME
@@ -328,24 +316,11 @@ _CACHE: dict[str, CRFSet] = {}
 
 
 def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
-    """Load the 201 DoRF response curves.
+    """Load the 201 DoRF response curves (rows are 0-based DoRF indices).
 
-    Parameters
-    ----------
-    data_dir : str or Path, optional
-        Folder holding ``201_CRF_data.mat`` (e.g. ``../shared/data/crf``).
-        When omitted, the copy shipped in ``camnoise/data/nlf_prior.npz``.
-
-    Returns
-    -------
-    CRFSet
-        201 curves (rows are 0-based DoRF indices) with names and the
-        saturated flag.
-
-    Raises
-    ------
-    ReadError
-        The curves cannot be found or parsed.
+    ``data_dir`` is a folder holding ``201_CRF_data.mat``; by default the copy
+    shipped in ``camnoise/data/nlf_prior.npz``.  A :class:`ReadError` when the
+    curves cannot be found or parsed.
 
     Examples
     --------
@@ -364,18 +339,10 @@ def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
 
 
 def get_crf(index: int | str) -> CRF:
-    """Return one response curve.
+    """Return the curve of a 0-based DoRF row (0..200; digits in a string too).
 
-    Parameters
-    ----------
-    index : int or str
-        0-based DoRF row (0..200), or ``"linear"``, or ``"gammaG"`` (e.g.
-        ``"gamma2.2"``, see :meth:`CRF.gamma`).  Digits in a string are read as
-        a row.
-
-    Returns
-    -------
-    CRF
+    ``index`` may also be ``"linear"`` or ``"gammaG"`` (e.g. ``"gamma2.2"``, see
+    :meth:`CRF.gamma`).
 
     Examples
     --------
@@ -404,20 +371,8 @@ def get_crf(index: int | str) -> CRF:
 def as_crf(crf: Any) -> CRF:
     """Return ``crf`` as a :class:`CRF`: a CRF itself, or the curve of a DoRF row or name.
 
-    Parameters
-    ----------
-    crf : CRF, int or str
-        A response curve, a 0-based DoRF row, or a name :func:`get_crf` knows
-        (``"linear"``, ``"gamma2.2"``, a row number as text).
-
-    Returns
-    -------
-    CRF
-
-    Raises
-    ------
-    InvalidInputError
-        Another type, or an unknown name.
+    A name is one :func:`get_crf` knows; another type, or an unknown name, raises
+    :class:`InvalidInputError`.
 
     Examples
     --------

@@ -7,14 +7,10 @@ holds ``f(X̄_k)``, the response of the mean of k independent clipped samples, k
 site type (:data:`SITE_TYPES`).  For small noise the pooled variance is 9/16 (R, B)
 or 5/8 (G) of the mosaic's (:data:`camnoise.model.simulate.DEMOSAIC_FACTORS`); once
 the noise spans a curved part of ``f`` or a clip point it is not, and the moments are
-computed exactly: by Gauss–Legendre quadrature plus the exact clipped masses where
-``X̄_k`` is a (clipped) normal (:func:`clipped_moments`), else on a grid of one
-clipped sample's distribution convolved k times by FFT, Richardson-extrapolated from
-two grids (which removes the discretization's Sheppard term ``h²/12``).  A channel's
-NLF pools its site types' variances (a pixel's noise about its own expectation);
-:func:`demosaic_moments` returns separately what the site types' different
-expectations (Jensen) add to the spread about the common mean.  Units: normalized,
-[0, 1].
+computed exactly: by quadrature where ``X̄_k`` is a (clipped) normal
+(:func:`clipped_moments`), else on a grid of one clipped sample's distribution
+convolved k times by FFT, Richardson-extrapolated from two grids (which removes the
+discretization's Sheppard term ``h²/12``).  Units: normalized, [0, 1].
 
 References
 ----------
@@ -166,16 +162,10 @@ def mean_sample_moments(
 
     Parameters
     ----------
-    crf : CRF
-        Camera response.
-    L, s : array_like
-        Linear value in [0, 1] and per-sample noise std >= 0, broadcast
-        together.
+    crf, L, s, n_nodes
+        As in :func:`clipped_moments` (``s`` the noise std of one sample).
     k : int
         Number of samples averaged, >= 1.
-    n_nodes : int
-        Quadrature nodes where a one-dimensional integral is exact (see
-        :func:`clipped_moments`).
     n_cells : int
         Grid points of the coarse discretization where clipping matters; the
         fine grid has ``2 n_cells - 1``.
@@ -314,16 +304,9 @@ def tau_demosaic(
 ) -> FloatArray:
     """Return the exact NLF ``σ(I)`` of a bilinear-demosaiced camera per channel.
 
-    Parameters
-    ----------
-    crf, sigma_s, sigma_c, intensity, channels, n_nodes, n_cells
-        As in :func:`demosaic_moments`.
-
-    Returns
-    -------
-    ndarray of shape (C,) + P + (K,)
-        ``sqrt(Σ_t w_t Var f(X̄_{k_t}))``, normalized units, at the clean
-        intensities.
+    The parameters are those of :func:`demosaic_moments`; returns
+    ``sqrt(Σ_t w_t Var f(X̄_{k_t}))`` of shape (C,) + P + (K,), normalized units, at
+    the clean intensities.
 
     Examples
     --------

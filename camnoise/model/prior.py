@@ -53,7 +53,6 @@ SIGMA_S_EXTENDED.flags.writeable = False
 SIGMA_C_EXTENDED.flags.writeable = False
 
 
-# ---------------------------------------------------------------------------- the prior
 @dataclass(frozen=True, eq=False)
 class NLFPrior:
     """PCA prior over NLFs with derivative bounds (Liu et al. 2006, eqs. 4-6).
@@ -183,7 +182,6 @@ class NLFPrior:
         return out
 
 
-# ---------------------------------------------------------------------------- loading
 def _from_npz(path: Path) -> NLFPrior:
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -208,20 +206,14 @@ def _load_cached(path: str, verify: str | None) -> NLFPrior:
 
 
 def load_prior(path: PathLike | None = None) -> NLFPrior:
-    """Load the NLF prior (the shipped one by default).
+    """Load the NLF prior (the shipped one by default); cached, read-only.
 
     Parameters
     ----------
     path : str or Path, optional
-        A prior written by ``tools/build_prior.py``.  Default: the shipped
-        ``camnoise/data/nlf_prior.npz``, whose SHA-256 is checked against
-        ``camnoise/data/registry.txt``.  An explicit file is checked against a
-        ``registry.txt`` beside it when that exists.
-
-    Returns
-    -------
-    NLFPrior
-        Cached: repeated calls return the same (read-only) object.
+        A prior written by ``tools/build_prior.py``, checked against a ``registry.txt``
+        beside it when that exists.  Default: the shipped ``camnoise/data/nlf_prior.npz``,
+        checked against ``camnoise/data/registry.txt``.
 
     Raises
     ------

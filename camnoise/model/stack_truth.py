@@ -122,20 +122,9 @@ def stack_truth(clean: ArrayLike, *, crf: CRF | int | str, sigma_s: float, sigma
                 n_frames: int, demosaic: bool = True, quantize: int | None = 8) -> NLF:
     """Return the NLF a stack of ``n_frames`` frames of ``clean`` through the simulator measures.
 
-    Parameters
-    ----------
-    clean : array_like of shape (M, N, 3) or (M, N)
-        The clean image (floats in [0, 1] or unsigned integer codes), as given to
-        :func:`~camnoise.model.simulate.simulate_noise`.
-    crf, sigma_s, sigma_c, demosaic, quantize
-        The simulated camera, as for ``simulate_noise``.
-    n_frames : int
-        Frames of the stack: the spread of each pixel's mean over them.
-
-    Returns
-    -------
-    NLF
-        σ per bin of the mean noisy intensity, valid where a pixel is expected.
+    ``clean`` and the camera (``crf`` ... ``quantize``) as for
+    :func:`~camnoise.model.simulate.simulate_noise`; σ per bin of the mean noisy
+    intensity, valid where a pixel is expected.
 
     Examples
     --------

@@ -112,28 +112,14 @@ def make_document(kind: str, result: Any, *, inputs: Iterable[PathLike | dict[st
                  ) -> dict[str, Any]:
     """Build a reproducible JSON-compatible report document.
 
-    Parameters
-    ----------
-    kind : str
-        What the document holds (``"estimate"``, ``"stack"``, ``"compare"``...).
-    result : object
-        A result type (serialized with ``to_dict``), a dict, a list of those,
-        or anything :func:`json.dumps` takes after :func:`~camnoise.nlf.jsonable`.
-    inputs : iterable of path or dict
-        Input files (hashed with :func:`input_record`) or ready records.
-    method, params : optional
-        The method and its parameters (default ``result.method``, ``.params``).
-    command : sequence of str, optional
-        The command line that produced the document.
-    extra : dict, optional
-        Further top-level entries.
-
-    Returns
-    -------
-    dict
-        ``schema``, ``schema_version``, ``camnoise_version``, ``created_utc``,
-        ``environment``, ``kind``, ``command``, ``inputs``, ``method``,
-        ``params``, ``result`` and ``extra``'s keys.
+    ``kind`` says what it holds (``"estimate"``, ``"stack"``...); ``result`` is a result
+    type, a dict, a list of those, or anything :func:`~camnoise.nlf.jsonable` converts;
+    ``inputs`` are files (hashed with :func:`input_record`) or ready records; ``method``
+    and ``params`` default to ``result.method`` and ``.params``; ``command`` is the
+    command line; ``extra`` adds top-level entries (an InvalidInputError if one collides
+    with a standard key).  The document has ``schema``, ``schema_version``,
+    ``camnoise_version``, ``created_utc``, ``environment``, ``kind``, ``command``,
+    ``inputs``, ``method``, ``params`` and ``result``.
     """
     doc: dict[str, Any] = {
         "schema": REPORT_SCHEMA,
@@ -283,24 +269,12 @@ def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, 
     ``results/nlf.json``, a bare ``to_dict`` result, or an export (DNG
     NoiseProfile, darktable ``noiseprofiles.json``).
 
-    Returns
-    -------
-    kind : str
-        The document's ``kind`` (``"session"``, ``"export"``, or the result
-        type of a bare result).
-    results : list of (str, object)
-        (label, result) pairs: NLF, PosteriorNLF (with the draws of its side
-        file, if any), StackNLF, Comparison, Repeatability, or plain dicts.
-    extra : dict
-        Other top-level entries a rendering may use: results (``truth``, ``stack``,
-        ``estimate``) and those of :data:`_EXTRA` (``full_scale``, ``warnings``...).
-
-    Raises
-    ------
-    ReadError
-        The file cannot be read or is not JSON.
-    InvalidInputError
-        It is JSON but not a document camnoise wrote.
+    Returns the document's ``kind`` (``"session"``, ``"export"``, or a bare result's
+    type), its (label, result) pairs (NLF, PosteriorNLF with the draws of its side file,
+    StackNLF, Comparison, Repeatability, or plain dicts) and the other top-level entries a
+    rendering may use (``truth``, ``stack``, ``estimate`` and :data:`_EXTRA`).  A
+    ReadError when the file cannot be read or is not JSON, an InvalidInputError when it
+    is no document camnoise wrote.
     """
     p = Path(path)
     try:
@@ -363,14 +337,8 @@ def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
     A report document gives its result (the first of a batch), a session's
     ``results/nlf.json`` its stack, a bare ``to_dict`` file itself; a
     posterior gets back the draws of its ``.draws.npz`` side file, an estimate its noise
-    samples from ``.samples.npz``.
-
-    Raises
-    ------
-    ReadError
-        The file cannot be read or is not JSON.
-    InvalidInputError
-        It holds no such result.
+    samples from ``.samples.npz``.  Errors as :func:`load_results`, and an
+    InvalidInputError when the file holds no such result.
     """
     _kind, items, _extra = load_results(path)
     res = items[0][1] if items else None
