@@ -35,16 +35,6 @@ __all__ = ["FITS_SUFFIXES", "decode_fits"]
 FITS_SUFFIXES = frozenset({".fits", ".fit", ".fts"})
 
 
-def _astropy_fits() -> Any:
-    try:
-        from astropy.io import fits
-    except ImportError:
-        msg = ("reading FITS needs astropy (optional): pip install 'camnoise[fits]' or "
-               "pip install astropy")
-        raise ReadError(msg) from None
-    return fits
-
-
 def _integer_data(raw: np.ndarray, bzero: float, bscale: float) -> np.ndarray | None:
     """Exact unsigned integers for BITPIX 8/16/32 data, or None when they are scaled."""
     if bscale != 1 or not float(bzero).is_integer():
@@ -64,7 +54,12 @@ def decode_fits(p: Path, *, bit_depth: int | None = None, raw_mode: str = "cfa",
 
     ``raw_mode="rgb"`` keeps a mosaic as one channel (FITS is not demosaiced here).
     """
-    fits = _astropy_fits()
+    try:
+        from astropy.io import fits
+    except ImportError:
+        msg = ("reading FITS needs astropy (optional): pip install 'camnoise[fits]' or "
+               "pip install astropy")
+        raise ReadError(msg) from None
     try:
         with fits.open(p, memmap=False, do_not_scale_image_data=True) as hdul:
             hdu = next((h for h in hdul if getattr(h, "data", None) is not None), None)

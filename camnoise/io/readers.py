@@ -201,12 +201,10 @@ def read_image(path: PathLike, *, bit_depth: int | None = None, raw_mode: str = 
     >>> f.shape, float(f.array.max()), f.meta["bit_depth"]
     ((4, 5), 1.0, 12)
     """
-    if nonfinite not in _NONFINITE:
-        msg = f"nonfinite must be one of {_NONFINITE}, got {nonfinite!r}"
-        raise InvalidInputError(msg)
-    if raw_mode not in _RAW_MODES:
-        msg = f"raw_mode must be one of {_RAW_MODES}, got {raw_mode!r}"
-        raise InvalidInputError(msg)
+    for name, v, ok in (("nonfinite", nonfinite, _NONFINITE), ("raw_mode", raw_mode, _RAW_MODES)):
+        if v not in ok:
+            msg = f"{name} must be one of {ok}, got {v!r}"
+            raise InvalidInputError(msg)
     p = _check_path(path)
     info, reader = _reader_for(p)
     try:

@@ -52,11 +52,7 @@ _MAT_NAME = "201_CRF_data.mat"
 _INDEX_NAME = "dorf_index_derived.tsv"
 
 
-def _grid() -> FloatArray:
-    return np.arange(N_SAMPLES, dtype=np.float64) / (N_SAMPLES - 1)
-
-
-_GRID = _grid()
+_GRID = np.arange(N_SAMPLES, dtype=np.float64) / (N_SAMPLES - 1)
 _GRID.flags.writeable = False
 
 
