@@ -436,10 +436,6 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
     sha256 : bool
         Record the file's SHA-256 in ``meta["sha256"]``.
 
-    Returns
-    -------
-    Frame
-
     Raises
     ------
     ReadError

@@ -310,10 +310,6 @@ def compare(nlf_or_posterior: NLF | PosteriorNLF, stack_nlf: StackNLF | NLF, *,
     min_bins, agree_rel_error, disagree_rel_error, min_inside
         The verdict's thresholds (see Notes).
 
-    Returns
-    -------
-    Comparison
-
     Raises
     ------
     InvalidInputError

@@ -148,14 +148,10 @@ def profile_name(model: str, iso: float) -> str:
 
 
 def darktable_document(profiles: Sequence[DarktableProfile]) -> dict[str, Any]:
-    """Assemble profiles into the structure darktable reads.
+    """Assemble profiles into the structure darktable reads, one model's sorted by ISO.
 
-    Returns
-    -------
-    dict
-        ``{"version": 0, "noiseprofiles": [{"maker": ..., "models": [{"model": ...,
-        "profiles": [{"name", "iso", "a": [3], "b": [3]}, ...]}]}]}``, profiles of
-        one model sorted by ISO.
+    ``{"version": 0, "noiseprofiles": [{"maker": ..., "models": [{"model": ...,
+    "profiles": [{"name", "iso", "a": [3], "b": [3]}, ...]}]}]}``.
     """
     makers: dict[str, dict[str, dict[str, Any]]] = {}
     for p in profiles:

@@ -133,14 +133,10 @@ def get_estimator(name: str) -> Any:
 
 
 def run_estimator(name: str, image: Any, *, rng: RNGLike = None, options: Any = None) -> NLF:
-    """Run estimator ``name`` on ``image`` and check that it returns an NLF.
+    """Run estimator ``name`` on ``image`` and check that it returns an NLF with finite σ.
 
-    Raises
-    ------
-    PluginError
-        The plugin is missing, fails to import, raises an exception that is
-        not a :class:`~camnoise.errors.CamnoiseError`, or returns anything but
-        an :class:`~camnoise.nlf.NLF` with finite σ.
+    A :class:`PluginError` when the plugin is missing, fails to import, raises an exception
+    that is not a :class:`~camnoise.errors.CamnoiseError`, or returns anything else.
     """
     info, est = _find("estimator", name)
     nlf = _returned(info, _call(info, est, image, rng=rng, options=options), NLF, "an NLF")
