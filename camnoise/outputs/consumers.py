@@ -59,10 +59,7 @@ def darktable_verify(profiles: PathLike | dict[str, Any], *,
     darktable-cli exports a tiny PNG in a throw-away configuration directory;
     the ``[noiseprofile]`` lines of its log carry the verdict.
     """
-    exe = find_tool("darktable-cli")
-    if exe is None:
-        msg = "darktable-cli not found; install the Debian package 'darktable'"
-        raise ReadError(msg)
+    exe = _need("darktable-cli", "darktable")
     from PIL import Image
 
     with tempfile.TemporaryDirectory(prefix="camnoise-dt-") as tmp:
@@ -99,7 +96,7 @@ def write_dng_noise_profile(source: PathLike, dest: PathLike, values: Sequence[f
 
     The source is only read; the tagged copy is renamed onto ``dest``.
     """
-    exe = _find_exiftool()
+    exe = _need("exiftool", "libimage-exiftool-perl")
     vals = [float(v) for v in values]
     if not vals or len(vals) % 2 or not all(v == v and abs(v) != float("inf") for v in vals):
         msg = f"NoiseProfile needs pairs of finite numbers (S, O) per plane; got {values!r}"
@@ -131,14 +128,14 @@ def write_dng_noise_profile(source: PathLike, dest: PathLike, values: Sequence[f
 
 def read_dng_noise_profile(path: PathLike) -> tuple[float, ...]:
     """Read the ``NoiseProfile`` tag with exiftool (empty when the file has none)."""
-    exe = _find_exiftool()
+    exe = _need("exiftool", "libimage-exiftool-perl")
     out = _run_exiftool(exe, ["-n", "-s3", "-NoiseProfile", str(path)], f"read {path}")
     return tuple(float(v) for v in out.split())
 
 
 def dng_camera(path: PathLike) -> tuple[str, str]:
     """Read a DNG's EXIF ``Make`` and ``Model`` (or ``UniqueCameraModel``) with exiftool."""
-    exe = _find_exiftool()
+    exe = _need("exiftool", "libimage-exiftool-perl")
     if not Path(path).is_file():
         msg = f"{path}: no such DNG file"
         raise ReadError(msg)
@@ -152,10 +149,11 @@ def dng_camera(path: PathLike) -> tuple[str, str]:
     return str(tags.get("Make") or ""), str(model)
 
 
-def _find_exiftool() -> str:
-    exe = find_tool("exiftool")
+def _need(name: str, package: str) -> str:
+    """Return the path of program ``name``; a ReadError naming its Debian package if absent."""
+    exe = find_tool(name)
     if exe is None:
-        msg = "exiftool not found; install the Debian package 'libimage-exiftool-perl'"
+        msg = f"{name} not found; install the Debian package '{package}'"
         raise ReadError(msg)
     return exe
 
