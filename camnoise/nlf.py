@@ -69,9 +69,7 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, FrozenResult):
         return value.to_dict()
     if isinstance(value, np.ndarray):
-        if np.issubdtype(value.dtype, np.floating):
-            return jsonable(value.tolist())
-        return value.tolist()
+        return jsonable(value.tolist()) if value.dtype.kind == "f" else value.tolist()
     if isinstance(value, np.generic):
         return jsonable(value.item())
     if isinstance(value, float):
@@ -183,9 +181,8 @@ class FrozenResult:
             if name in cls._ARRAYS and value is not None:
                 dtype = np.dtype(cls._ARRAYS[name])
                 raw = np.array(value, dtype=object)
-                if np.issubdtype(dtype, np.floating):  # JSON null is NaN
-                    flat = [np.nan if v is None else v for v in raw.ravel()]
-                    raw = np.array(flat, dtype=object).reshape(raw.shape)
+                if dtype.kind == "f":  # JSON null is NaN
+                    raw[np.equal(raw, None)] = np.nan
                 value = raw.astype(dtype)
             elif name in cls._NESTED and value is not None:
                 value = RESULT_TYPES[cls._NESTED[name]].from_dict(value)
