@@ -2,7 +2,9 @@
 
 Both run in the same process on the same inputs: a 481×321 CBSD68 image and a
 12 MP (4000×3000) upscale of it, each through the simulated Table-1 camera
-(crf row 59, σs = 0.10, σc = 0.04, demosaic, 8-bit).  Prints the median wall
+(crf row 59, σs = 0.10, σc = 0.04, demosaic, 8-bit), and five 512×512 real noisy
+crops of Nam et al.'s CC data (``real_pairs/nam_cbdnet``, patches 1, 6, 11, 16, 21;
+timed as one loop over the five).  Prints the median wall
 and process-CPU time of ``--repeats`` interleaved runs (after one warm-up),
 the ratios to estimate_sigma, the load average while measuring,
 and the peak memory of one 12 MP estimate (tracemalloc peak of NumPy/Python
@@ -26,13 +28,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of this checkout
 
-from lab.protocols import DEFAULT_DATA, REPO, keywords, timed_cpu
+from lab.protocols import DEFAULT_DATA, REPO, keywords, read_rgb, timed_cpu
 
 import camnoise
 from camnoise.model.simulate import simulate_noise
 
+REAL_CROPS = (1, 6, 11, 16, 21)
+"""The Nam patches timed as the 512×512 real case."""
 
-def make_inputs(data: Path) -> dict[str, np.ndarray]:
+
+def make_inputs(data: Path) -> dict[str, list[np.ndarray]]:
     import cv2
 
     f = sorted((data / "images" / "CBSD68").glob("*.png"))[0]
@@ -44,7 +49,9 @@ def make_inputs(data: Path) -> dict[str, np.ndarray]:
     for name, im in (("481x321", clean), ("12MP", big)):
         noisy = simulate_noise(im, crf=59, sigma_s=0.10, sigma_c=0.04, demosaic=True,
                                quantize=8, rng=1)
-        out[name] = np.round(noisy * 255).astype(np.uint8)
+        out[name] = [np.round(noisy * 255).astype(np.uint8)]
+    crops = data / "real_pairs" / "nam_cbdnet" / "Nam_patches"
+    out["512x512"] = [read_rgb(crops / f"{k:02d}_noise.png") for k in REAL_CROPS]
     return out
 
 
@@ -118,24 +125,24 @@ def main(argv: list[str] | None = None) -> int:
     opts = camnoise.EstimateOptions(**kwargs)
     inputs = make_inputs(a.data)
     res = {}
-    for name, img in inputs.items():
-        rep = a.repeats if name == "481x321" else max(3, a.repeats // 2)
+    for name, imgs in inputs.items():
+        rep = a.repeats if name != "12MP" else max(3, a.repeats // 2)
         load0 = os.getloadavg()[0]
         t = median_times({
-            "est": lambda img=img: camnoise.estimate_nlf(img, options=opts),
-            "sk": lambda img=img: estimate_sigma(img.astype(np.float64) / 255,
-                                                 channel_axis=-1),
+            "est": lambda imgs=imgs: [camnoise.estimate_nlf(i, options=opts) for i in imgs],
+            "sk": lambda imgs=imgs: [estimate_sigma(i.astype(np.float64) / 255,
+                                                    channel_axis=-1) for i in imgs],
         }, rep)
         (t_est, c_est), (t_sk, c_sk) = t["est"], t["sk"]
         load = (load0 + os.getloadavg()[0]) / 2
         res[name] = {"estimate_nlf_s": t_est, "estimate_sigma_s": t_sk, "ratio": t_est / t_sk,
                      "estimate_nlf_cpu_s": c_est, "estimate_sigma_cpu_s": c_sk,
-                     "cpu_ratio": c_est / c_sk, "load_average": load}
-        print(f"{name:>8}: estimate_nlf {t_est:.3f} s (CPU {c_est:.3f} s), skimage "
+                     "cpu_ratio": c_est / c_sk, "load_average": load, "n_images": len(imgs)}
+        print(f"{name:>8} ×{len(imgs)}: estimate_nlf {t_est:.3f} s (CPU {c_est:.3f} s), skimage "
               f"estimate_sigma {t_sk:.3f} s (CPU {c_sk:.3f} s), ratio {t_est / t_sk:.2f} "
               f"(CPU {c_est / c_sk:.2f}); medians of {rep} interleaved runs, load average "
               f"{load:.1f}", flush=True)
-    img = inputs["12MP"]
+    img = inputs["12MP"][0]
     tracemalloc.start()
     camnoise.estimate_nlf(img, options=opts)
     _, peak = tracemalloc.get_traced_memory()

@@ -2,7 +2,7 @@
 
 Beyond the bins the envelope occupies, the curve is what the prior makes of it
 (:data:`EXTRAPOLATION_METHODS`): ``"prior"`` (the paper's) solves once under the PCA
-prior; ``"local"`` (empirical Bayes) solves coarsely, moves dark samples to the clean
+prior; ``"local"`` (empirical Bayes) solves under the PCA prior, moves dark samples to the clean
 abscissa (:func:`to_clean_abscissa`), finds the nearest simulated camera curves on
 the supported bins (:func:`nearest_cameras`) and re-solves under the prior centred
 on them, so the constraints still hold.  Measured reasons for the constants:
@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -42,11 +41,6 @@ __all__ = [
 LOCAL_PRIOR_WEIGHT = 10.0
 """Weight of the prior term in the ``"local"`` re-solve: the prior centred on the nearest
 simulated cameras is trusted 10× the training spread's prior."""
-
-COARSE_SOLVE: Mapping[str, Any] = MappingProxyType({"ftol": 1e-3, "maxiter": 25,
-                                                  "fallback": False})
-"""Settings of the first MAP solve of ``"local"`` when Newton's optimum is infeasible: the
-neighbours need the curve's shape, not the exact optimum."""
 
 ABSCISSA_SHIFT = 0.5
 """c of the dark-end abscissa correction δ = c · τ τ′ (:func:`to_clean_abscissa`): a block
@@ -106,7 +100,7 @@ def _fit_prior(
 def _fit_local(
     problem: MAPProblem, selection: EnvelopeSelection, prior: Any, options: EstimateOptions,
 ) -> MapResult:
-    """Solve a coarse MAP, move the samples to the clean abscissa, re-solve under a local prior.
+    """Solve the MAP, move the samples to the clean abscissa, re-solve under a local prior.
 
     The PCA prior's fit when the envelope supports every bin or none or there is no
     dictionary, or (on the moved samples) when the local solve is not finite.
@@ -117,7 +111,7 @@ def _fit_local(
     D = dictionary()
     if support.all() or not support.any() or D is None:
         return _fit_prior(problem, selection, prior, options)
-    coarse = problem.solve(**COARSE_SOLVE)
+    coarse = problem.solve()
     tau0 = np.maximum(problem.curves(coarse["x"]), 1e-6)
     moved = to_clean_abscissa(samples, tau0)
     env = update_envelope(env, samples, moved, options)
@@ -161,31 +155,48 @@ def to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:
 
 
 @functools.lru_cache(maxsize=1)
-def dictionary() -> np.ndarray | None:
-    """Curves (N, 256) of ``camnoise/data/nlf_dictionary.json`` (None if absent)."""
+def _dictionary_factors() -> tuple[np.ndarray, ...] | None:
+    """Return the dictionary's curves ``max(μ + F P, 0)``, μ, F (N, 16), P and the clipped rows."""
     p = DATA_DIR / _DICTIONARY_NAME
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
-        D = np.asarray(doc["mean"]) + np.asarray(doc["coefficients"]) @ np.asarray(
-            doc["components"]
-        )
+        mu, F, P = (np.asarray(doc[k], dtype=np.float64)
+                    for k in ("mean", "coefficients", "components"))
+        D = mu + F @ P
     except (OSError, ValueError, KeyError):
         return None
+    keep = np.all(np.isfinite(D), axis=1) & (np.maximum(D, 0.0).max(axis=1) > 0)
+    D, F = D[keep], F[keep]
+    clipped = np.flatnonzero((D < 0).any(axis=1))
     D = np.maximum(D, 0.0)
-    D = D[np.all(np.isfinite(D), axis=1) & (D.max(axis=1) > 0)]
-    D.flags.writeable = False
-    return D if D.shape[1] == N_BINS and D.shape[0] else None
-
-
-@functools.lru_cache(maxsize=1)
-def _dictionary_squares() -> np.ndarray | None:
-    """Return ``dictionary() ** 2``, computed once."""
-    D = dictionary()
-    if D is None:
+    if D.shape[1] != N_BINS or not D.shape[0]:
         return None
-    D2 = D * D
-    D2.flags.writeable = False
-    return D2
+    D.flags.writeable = False
+    return D, mu, F, P, clipped
+
+
+def dictionary() -> np.ndarray | None:
+    """Curves (N, 256) of ``camnoise/data/nlf_dictionary.json`` (None if absent)."""
+    f = _dictionary_factors()
+    return None if f is None else f[0]
+
+
+def _weighted_sums(curves: np.ndarray, w: np.ndarray, wt: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``Σ_b wt d`` and ``Σ_b w d²`` (C, N) of the ``curves`` d (the dictionary's: by F)."""
+    f = _dictionary_factors()
+    if f is None or curves is not f[0]:
+        return (curves @ wt.T).T, ((curves * curves) @ w.T).T
+    D, mu, F, P, clipped = f
+    s_dt = (F @ (P @ wt.T)).T + (wt @ mu)[:, None]
+    s_dd = np.empty_like(s_dt)
+    for c in range(w.shape[0]):  # Σ w (μ + F P)² = w·μ² + 2 F P (w μ) + rows of F (P w Pᵀ) Fᵀ
+        s_dd[c] = (w[c] @ mu**2) + 2.0 * (F @ (P @ (w[c] * mu)))
+        s_dd[c] += np.einsum("nk,nk->n", F @ ((P * w[c]) @ P.T), F)
+    if clipped.size:
+        s_dt[:, clipped] = (D[clipped] @ wt.T).T
+        s_dd[:, clipped] = ((D[clipped] ** 2) @ w.T).T
+    return s_dt, s_dd
 
 
 def nearest_cameras(
@@ -198,20 +209,19 @@ def nearest_cameras(
     without valid bins keeps ``sigma``.
     """
     out = np.array(sigma, dtype=np.float64, copy=True)
-    sq = _dictionary_squares() if curves is dictionary() else None
-    curves2 = curves * curves if sq is None else sq
     w = np.where(valid, 1.0 / np.maximum(sigma, 1e-4) ** 2, 0.0)  # (C, 256)
     t0 = np.where(valid, sigma, 0.0)
     wt = w * t0
-    # best scale a = Σ w d t / Σ w d², residual Σ w t² − (Σ w d t)² / Σ w d²; one
-    # product per sum for all channels
-    s_dt = (curves @ wt.T).T  # (C, N)
-    s_dd = np.maximum((curves2 @ w.T).T, 1e-30)
+    # best scale a = Σ w d t / Σ w d², residual Σ w t² − (Σ w d t)² / Σ w d²
+    s_dt, s_dd = _weighted_sums(curves, w, wt)
+    s_dd = np.maximum(s_dd, 1e-30)
     for c in range(sigma.shape[0]):
         if not valid[c].any():
             continue
         scale = s_dt[c] / s_dd[c]
         resid = float(np.sum(wt[c] * t0[c])) - s_dt[c] * s_dt[c] / s_dd[c]
-        best = np.argsort(resid, kind="stable")[:n_neighbours]
+        n = min(n_neighbours, resid.size)
+        best = np.argpartition(resid, n - 1)[:n]
+        best = best[np.lexsort((best, resid[best]))]  # the order of a stable argsort
         out[c] = (scale[best, None] * curves[best]).mean(axis=0)
     return np.maximum(np.nan_to_num(out, nan=0.0, posinf=0.0), 0.0)

@@ -2,7 +2,7 @@
 
 :class:`MAPProblem` evaluates the envelope likelihood, the prior and the linear
 constraints vectorised over rows of parameters (as the sampler wants) and minimises the
-objective (Newton, SLSQP when a constraint binds); :class:`MapFit` is the problem as
+objective (Newton, an active-set method when a constraint binds); :class:`MapFit` is the problem as
 solved with its solution, what the posterior samples.  Whitened parameters: channel
 c's curve is ``τ_c = τ̄ + B z_c``, ``B = W diag(sqrt(v))``, so the prior term of
 eq. 11 is ``‖z_c‖²``; ``x = concat(z_0, ..., z_{C-1})``.  Units: normalized, [0, 1].
@@ -165,7 +165,8 @@ class MAPProblem:
     :data:`LIKELIHOOD_METHODS`, with s (σ̂ units), w and R; ``rgb_similarity`` (γ1, γ2) of
     eq. 12 (weights of the channel differences' first and second derivatives per unit
     intensity, bin-averaged); ``prior_weight`` multiplies ``½‖z‖²``; ``A z_c + b >= 0``
-    are each channel's constraints (positivity, derivative bounds).
+    are each channel's constraints (positivity, derivative bounds), which ``origin``
+    (C·m,) satisfies (default 0: the centre τ̄ does).
     """
 
     mean: np.ndarray
@@ -183,6 +184,7 @@ class MAPProblem:
     prior_weight: float = 1.0
     A: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
     b: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    origin: np.ndarray | None = None
     # derived in __post_init__
     _a: np.ndarray = field(init=False, repr=False)
     _G: np.ndarray = field(init=False, repr=False)
@@ -287,47 +289,6 @@ class MAPProblem:
         Hn = self._H - (self._Gfull.T * hll) @ self._Gfull
         return val, g, Hn
 
-    def _newton(
-        self, x: np.ndarray, *, maxiter: int = 60, tol: float = 1e-10,
-    ) -> tuple[np.ndarray, bool, int, int]:
-        """Minimise :meth:`objective` by damped Newton steps; return (x, converged, nit, nfev).
-
-        The analytic Hessian's eigenvalues are floored at 1e-6 of the largest (the mixture is
-        not log-concave) and steps are backtracked (Armijo); converged when the Newton
-        decrement ``½ gᵀ H⁻¹ g`` is below ``tol``.
-        """
-        f, g, Hn = self._hessian(x)
-        n_eval = 1
-        for it in range(1, maxiter + 1):
-            if not (np.isfinite(f) and np.all(np.isfinite(g)) and np.all(np.isfinite(Hn))):
-                return x, False, it, n_eval
-            try:
-                w, V = np.linalg.eigh(0.5 * (Hn + Hn.T))
-            except np.linalg.LinAlgError:
-                return x, False, it, n_eval
-            top = float(max(w[-1], 1e-12))
-            w = np.maximum(np.abs(w), 1e-6 * top)
-            p = -(V @ ((V.T @ g) / w))
-            dec = -float(g @ p)
-            if not np.isfinite(dec):
-                return x, False, it, n_eval
-            if 0.5 * dec < tol:
-                return x, True, it, n_eval
-            t = 1.0
-            while True:
-                xn = x + t * p
-                fn = self.objective(xn)
-                n_eval += 1
-                if np.isfinite(fn) and fn <= f - 1e-4 * t * dec:
-                    break
-                t *= 0.5
-                if t < 1e-10:
-                    return x, False, it, n_eval
-            x = xn
-            f, g, Hn = self._hessian(x)
-            n_eval += 1
-        return x, False, maxiter, n_eval
-
     def constraint_matrix(self) -> tuple[np.ndarray, np.ndarray]:
         """Block-diagonal constraints on the full vector: ``A_full x + b_full >= 0``."""
         C, m = self.n_channels, self.m
@@ -385,30 +346,29 @@ class MAPProblem:
             return np.zeros(self.n_params)
 
     def solve(
-        self, *, maxiter: int = 200, ftol: float = 1e-7, fallback: bool = True,
-        newton: bool = True,
+        self, *, maxiter: int = 200, ftol: float = 1e-7, newton: bool = True,
     ) -> dict[str, Any]:
         """Minimise :meth:`objective` under the constraints; return the solution as a dict.
 
         Newton first (``method="newton"``) when its unconstrained optimum is feasible;
-        otherwise SLSQP from :meth:`initial` shrunk towards the feasible prior mean, on a
-        growing subset of the constraints (every 32nd row plus those found violated), and
-        with ``fallback`` a second SLSQP from an L-BFGS-B refinement when the first stops at
-        once or fails.  Keys: ``x``, ``success``, ``status``, ``message``, ``objective``,
-        ``iterations``, ``n_evals``, ``time_s``, ``max_violation`` (σ units), ``start``,
-        ``n_constraints_used``, ``method``.
+        otherwise a primal active-set method (:meth:`_active_set`) from that optimum moved
+        towards :attr:`origin` until feasible.  ``ftol`` bounds the Newton decrement at the
+        stop (relative to the objective's scale, 1e-3 · ftol).  Keys: ``x``, ``success``,
+        ``status``, ``message``, ``objective``, ``iterations``, ``n_evals``, ``time_s``,
+        ``max_violation`` (σ units), ``start``, ``n_constraints_used`` (active at the
+        solution), ``method``.
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
-            out = self._solve(maxiter, ftol, fallback, newton)
+            out = self._solve(maxiter, ftol, newton)
         out["time_s"] = time.perf_counter() - t0
         return out
 
-    def _solve(self, maxiter: int, ftol: float, fallback: bool, newton: bool) -> dict[str, Any]:
-        start = self.initial()
-        how = "least-squares"
+    def _solve(self, maxiter: int, ftol: float, newton: bool) -> dict[str, Any]:
+        start, how, nit, nfev = self.initial(), "least-squares", 0, 0
+        A, b = self.constraint_matrix()
         if newton:  # usually no constraint is active at the optimum
-            xn, conv, nit, nfev = self._newton(start)
+            xn, conv, nit, nfev, _ = self._active_set(start, A[:0], b[:0], maxiter=60)
             if conv and np.all(np.isfinite(xn)) and bool(self.feasible(xn)):
                 return {
                     "x": xn, "success": True, "status": 0,
@@ -417,92 +377,127 @@ class MAPProblem:
                     "n_evals": nfev, "n_constraints_used": 0, "max_violation": 0.0,
                     "start": how, "method": "newton",
                 }
-        from scipy.optimize import minimize  # 0.15 s to import: only when a constraint binds
-
-        A_full, b_full = self.constraint_matrix()
-        out = self._slsqp(self._feasible_start(start, A_full, b_full), A_full, b_full, maxiter,
-                          ftol)
-        if fallback and (not out["success"] or out["n_evals"] <= 3):
-            pre = minimize(self._neg, start, jac=True, method="L-BFGS-B",
-                           options={"maxiter": 300})
-            if np.all(np.isfinite(pre.x)):
-                alt = self._slsqp(
-                    self._feasible_start(np.asarray(pre.x, dtype=np.float64), A_full, b_full),
-                    A_full, b_full, maxiter, ftol,
-                )
-                alt["iterations"] += out["iterations"] + int(pre.nit)
-                alt["n_evals"] += out["n_evals"] + int(pre.nfev)
-                ok_alt = alt["max_violation"] <= 1e-9
-                if ok_alt and (alt["objective"] <= out["objective"] or not out["success"]):
-                    out, how = alt, how + "+L-BFGS-B"
-        out["start"] = how
-        out["method"] = "SLSQP"
-        return out
-
-    @staticmethod
-    def _feasible_start(x: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Shrink ``x`` towards 0 (the prior mean, feasible) until ``A x + b >= 0``."""
-        if not A.shape[0]:
-            return x
-        d = A @ x
-        bad = (d + b) < 0
-        if not bad.any():
-            return x
-        neg = d < 0
-        alpha = float(min(1.0, np.min(np.maximum(b[neg], 0.0) / -d[neg])))
-        return max(0.0, 0.999 * alpha) * x
-
-    def _slsqp(
-        self, start: np.ndarray, A_full: np.ndarray, b_full: np.ndarray, maxiter: int,
-        ftol: float = 1e-7,
-    ) -> dict[str, Any]:
-        from scipy.optimize import minimize
-
-        n_con = A_full.shape[0]
-        work = np.zeros(n_con, dtype=bool)
-        work[::32] = True
-        x = start
-        res = None
-        nit = nfev = 0
-        for _round in range(6):
-            Aw, bw = A_full[work], b_full[work]
-            cons = []
-            if Aw.shape[0]:
-                cons = [{
-                    "type": "ineq",
-                    "fun": lambda v, Aw=Aw, bw=bw: Aw @ v + bw,
-                    "jac": lambda v, Aw=Aw: Aw,
-                }]
-            res = minimize(
-                self._neg, x, jac=True, method="SLSQP", constraints=cons,
-                options={"maxiter": maxiter, "ftol": ftol},
-            )
-            nit += int(getattr(res, "nit", 0))
-            nfev += int(getattr(res, "nfev", 0))
-            if np.all(np.isfinite(res.x)):
-                x = np.asarray(res.x, dtype=np.float64)
-            if not n_con:
-                break
-            bad = ((A_full @ x + b_full) < -1e-10) & ~work
-            if not bad.any():
-                break
-            work |= bad
-        viol = float(max(0.0, -(A_full @ x + b_full).min())) if n_con else 0.0
+            if np.all(np.isfinite(xn)) and self.objective(xn) <= self.objective(start):
+                start, how = xn, "newton"
+        x, conv, it, ev, n_act = self._active_set(self._feasible_start(start, A, b), A, b,
+                                                  maxiter=maxiter, tol=ftol * 1e-3)
         return {
-            "x": x,
-            "success": bool(res is not None and res.success),
-            "status": int(res.status) if res is not None else -1,
-            "message": str(res.message) if res is not None else "not run",
-            "objective": float(self.objective(x)),
-            "iterations": nit,
-            "n_evals": nfev,
-            "n_constraints_used": int(work.sum()),
-            "max_violation": viol,
+            "x": x, "success": bool(conv), "status": 0 if conv else 1,
+            "message": f"active set: {'a KKT point' if conv else 'stopped before a KKT point'}",
+            "objective": float(self.objective(x)), "iterations": nit + it, "n_evals": nfev + ev,
+            "n_constraints_used": n_act, "start": how, "method": "active-set",
+            "max_violation": float(max(0.0, -(A @ x + b).min())) if b.size else 0.0,
         }
 
-    def _neg(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g = self._value_grad(x)
-        return float(-v), -g
+    def _feasible_start(self, x: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Move ``x`` towards :attr:`origin` until ``A x + b >= 0``.
+
+        An origin that breaks a constraint (not one the estimator builds) is replaced by
+        the point of largest least slack, up to 1e-6 (a linear programme).
+        """
+        o = np.zeros_like(x) if self.origin is None else np.asarray(self.origin, np.float64)
+        if not A.shape[0]:
+            return x
+        r0 = A @ o + b
+        if r0.min() < 0:
+            from scipy.optimize import linprog
+
+            lp = linprog(np.r_[np.zeros(x.size), -1.0], A_ub=np.c_[-A, np.ones(b.size)],
+                         b_ub=b, bounds=[(None, None)] * x.size + [(None, 1e-6)])
+            if lp.status == 0 and lp.x[-1] >= 0:
+                o = lp.x[:-1]
+                r0 = A @ o + b
+        d = A @ (x - o)
+        if not bool(np.any(r0 + d < 0)):
+            return x
+        neg = d < 0
+        alpha = float(min(1.0, np.min(np.maximum(r0[neg], 0.0) / -d[neg])))
+        return o + max(0.0, 0.999 * alpha) * (x - o)
+
+    def _active_set(
+        self, x: np.ndarray, A: np.ndarray, b: np.ndarray, *, maxiter: int = 200,
+        tol: float = 1e-10,
+    ) -> tuple[np.ndarray, bool, int, int, int]:
+        """Minimise :meth:`objective` s.t. ``A x + b ≥ 0`` from a feasible ``x``.
+
+        Returns (x, converged, iterations, evaluations, active constraints).
+
+        Damped Newton steps (the analytic Hessian's eigenvalues floored at 1e-6 of the largest:
+        the mixture is not log-concave; Armijo backtracking) in the null space of the active
+        constraints, shortened to the first constraint they would cross, which becomes
+        active; at a stationary point the active constraint of the most negative multiplier
+        is released.  Converged when the decrement ``½ gᵀ p`` is below ``tol`` and every
+        multiplier is ≥ 0.  With no rows in ``A``, Newton's method.
+        """
+        f, g, Hn = self._hessian(x)
+        n_eval = 1
+        r = A @ x + b
+        work: list[int] = [int(i) for i in np.flatnonzero(r <= 0.0)]
+        for it in range(1, maxiter + 1):
+            if not (np.isfinite(f) and np.all(np.isfinite(g)) and np.all(np.isfinite(Hn))):
+                return x, False, it, n_eval, len(work)
+            Z = None
+            if work:  # null space of the active rows (dependent rows drop out by rank)
+                _, sv, vt = np.linalg.svd(A[work], full_matrices=True)
+                Z = vt[int(np.sum(sv > 1e-10 * max(float(sv[0]), 1e-300))):].T
+            Hz, gz = (Hn, g) if Z is None else (Z.T @ Hn @ Z, Z.T @ g)
+            p = np.zeros_like(x)
+            if gz.size:
+                try:
+                    w, V = np.linalg.eigh(0.5 * (Hz + Hz.T))
+                except np.linalg.LinAlgError:
+                    return x, False, it, n_eval, len(work)
+                w = np.maximum(np.abs(w), 1e-6 * float(max(w[-1], 1e-12)))
+                p = -(V @ ((V.T @ gz) / w))
+                p = p if Z is None else Z @ p
+            dec = -float(g @ p)
+            if not np.isfinite(dec):
+                return x, False, it, n_eval, len(work)
+            if 0.5 * dec < tol:
+                if not work:
+                    return x, True, it, n_eval, 0
+                lam = np.linalg.lstsq(A[work].T, g, rcond=None)[0]
+                k = int(np.argmin(lam))
+                if lam[k] >= -1e-12 * max(1.0, float(np.abs(lam).max())):
+                    return x, True, it, n_eval, len(work)
+                work.pop(k)
+                continue
+            step, block = self._ratio_test(A, r, p, work)
+            t = step
+            while True:
+                xn = x + t * p
+                fn = self.objective(xn)
+                n_eval += 1
+                if np.isfinite(fn) and fn <= f - 1e-4 * t * dec:
+                    break
+                t *= 0.5
+                if t < 1e-12:
+                    return x, False, it, n_eval, len(work)
+            x = xn
+            r = A @ x + b
+            if t == step and block >= 0:
+                work.append(block)
+                r[block] = max(r[block], 0.0)
+            f, g, Hn = self._hessian(x)
+            n_eval += 1
+        return x, False, maxiter, n_eval, len(work)
+
+    @staticmethod
+    def _ratio_test(A: np.ndarray, r: np.ndarray, p: np.ndarray, work: list[int]
+                    ) -> tuple[float, int]:
+        """Return the longest step ≤ 1 along ``p`` keeping ``r + t A p ≥ 0``, and its constraint.
+
+        Active constraints (``work``; ``p`` lies in their null space to rounding) are left out.
+        """
+        Ap = A @ p
+        Ap[work] = 0.0
+        falling = np.flatnonzero(Ap < -1e-14 * max(float(np.abs(Ap).max(initial=0.0)), 1e-300))
+        if falling.size:
+            ratios = np.maximum(r[falling], 0.0) / -Ap[falling]
+            j = int(np.argmin(ratios))
+            if ratios[j] < 1.0:
+                return float(ratios[j]), int(falling[j])
+        return 1.0, -1
 
 
 @dataclass(frozen=True, eq=False)

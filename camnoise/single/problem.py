@@ -55,6 +55,7 @@ def build_problem(
     A, b = prior_constraints(centre, basis, prior.b_min, prior.b_max, prior.h_min, prior.h_max)
     return MAPProblem(
         mean=centre, basis=basis, n_channels=n_channels,
+        origin=None if prior_shift is None else np.tile(-shift, n_channels),  # the PCA mean
         env_channel=envelope.channel, env_intensity=envelope.intensity,
         env_sigma=envelope.sigma, env_k=envelope.k, likelihood=o.likelihood,
         rgb_similarity=o.similarity(), A=A, b=b, prior_weight=float(prior_weight),

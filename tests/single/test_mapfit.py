@@ -99,19 +99,23 @@ def test_newton_hessian_matches_finite_differences(problem, likelihood):
     np.testing.assert_allclose(H, num, atol=1e-5 * np.abs(num).max())
 
 
-def test_newton_agrees_with_slsqp_when_no_constraint_binds(problem):
+def test_newton_agrees_with_the_active_set_when_no_constraint_binds(problem):
     a = problem.solve()
     b = problem.solve(newton=False)
     assert a["method"] == "newton"
-    assert b["method"] == "SLSQP"
+    assert b["method"] == "active-set"
+    assert b["success"]
+    assert b["n_constraints_used"] == 0
     assert a["max_violation"] == 0.0
     assert problem.feasible(a["x"])
-    # Newton reaches the optimum at least as well as SLSQP, and the curves agree
-    assert a["objective"] <= b["objective"] + 1e-6
-    np.testing.assert_allclose(problem.curves(a["x"]), problem.curves(b["x"]), atol=1e-5)
+    # both reach the same optimum
+    assert abs(a["objective"] - b["objective"]) <= 1e-9
+    np.testing.assert_allclose(problem.curves(a["x"]), problem.curves(b["x"]), atol=1e-7)
 
 
-def test_solve_falls_back_to_slsqp_when_a_constraint_binds(problem):
+def test_solve_uses_the_active_set_when_a_constraint_binds(problem):
+    from scipy.optimize import minimize
+
     x_free = problem.solve()["x"]
     tau = problem.curves(x_free)
     # Rows 0..255 are positivity, τ(bin) >= 0 (A = basis row, b = mean).  Turn the
@@ -122,11 +126,51 @@ def test_solve_falls_back_to_slsqp_when_a_constraint_binds(problem):
     tight = dataclasses.replace(problem, b=b)
     assert not tight.feasible(x_free)
     out = tight.solve()
-    assert out["method"] == "SLSQP"
-    assert out["max_violation"] <= 1e-9
-    assert tight.feasible(out["x"], tol=1e-9)
+    assert out["method"] == "active-set"
+    assert out["success"]
+    assert out["max_violation"] <= 1e-12
+    assert tight.feasible(out["x"], tol=1e-12)
     # the constrained optimum costs more than the (now infeasible) free one
     assert out["objective"] >= tight.objective(x_free) - 1e-9
+    # and no more than an independent solver's (SLSQP at a tight tolerance)
+    A, bb = tight.constraint_matrix()
+    ref = minimize(lambda v: (tight.objective(v), tight.gradient(v)), out["x"] * 0.9, jac=True,
+                   method="SLSQP", options={"ftol": 1e-12, "maxiter": 500},
+                   constraints=[{"type": "ineq", "fun": lambda v: A @ v + bb,
+                                 "jac": lambda v: A}])
+    assert out["objective"] <= ref.fun + 1e-9
+    np.testing.assert_allclose(tight.curves(out["x"]), tight.curves(ref.x), atol=1e-5)
+
+
+def _quadratic(A, b, origin, m=2):
+    """A prior-only problem (no envelope points): objective ½‖x‖², constraints A x + b ≥ 0."""
+    none = np.zeros(0)
+    return MAPProblem(mean=np.full(256, 0.01), basis=np.full((256, m), 1e-3), n_channels=1,
+                      env_channel=none.astype(int), env_intensity=none, env_sigma=none,
+                      env_k=none, A=np.asarray(A, float), b=np.asarray(b, float),
+                      origin=np.asarray(origin, float))
+
+
+def test_active_set_finds_the_projection_onto_a_half_plane():
+    # min ½‖x‖² s.t. a·x ≥ 1: x* = a / ‖a‖², the constraint active
+    a = np.array([1.0, 2.0])
+    out = _quadratic([a], [-1.0], 2 * a).solve()
+    assert out["method"] == "active-set"
+    assert out["success"]
+    assert out["n_constraints_used"] == 1
+    np.testing.assert_allclose(out["x"], a / (a @ a), atol=1e-10)
+
+
+def test_active_set_releases_a_constraint_with_a_negative_multiplier():
+    # x0 ≥ 1 (active at the optimum (1, 0)); x1 ≥ −3 and x1 ≤ 5 inactive.  Started on
+    # x1 = −3, that constraint is active at first and must be released.
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    b = np.array([-1.0, 3.0, 5.0])
+    q = _quadratic(A, b, [2.0, -3.0])
+    x, conv, _, _, n_act = q._active_set(np.array([2.0, -3.0]), A, b)
+    assert conv
+    assert n_act == 1
+    np.testing.assert_allclose(x, [1.0, 0.0], atol=1e-10)
 
 
 def test_every_likelihood_option_has_its_method():
