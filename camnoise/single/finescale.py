@@ -15,6 +15,7 @@ Understanding 64(2), 300–302, 1996, doi:10.1006/cviu.1996.0060.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,19 +50,22 @@ _GRID_8BIT = 255.0
 def convolve_full(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Return the full 2-D convolution of two small arrays (``scipy.signal.convolve2d``'s).
 
-    A sum of shifted copies of ``a``, one per element of ``b``: for the kernels and lag
-    windows here (≤ 9×9) cheaper than importing scipy.signal (0.5–0.8 s).
+    One product of the windows of the zero-padded ``a`` with the flipped ``b``: for the
+    kernels and lag windows here (≤ 9×9) cheaper than importing scipy.signal (0.5–0.8 s).
     """
     (ha, wa), (hb, wb) = a.shape, b.shape
-    out = np.zeros((ha + hb - 1, wa + wb - 1))
-    for (i, j), v in np.ndenumerate(b):
-        if v != 0.0:
-            out[i: i + ha, j: j + wa] += v * a
-    return out
+    p = np.zeros((ha + 2 * hb - 2, wa + 2 * wb - 2))
+    p[hb - 1: hb - 1 + ha, wb - 1: wb - 1 + wa] = a
+    win = np.lib.stride_tricks.sliding_window_view(p, (hb, wb)).reshape(-1, hb * wb)
+    return (win @ b[::-1, ::-1].ravel()).reshape(ha + hb - 1, wa + wb - 1)
 
 
-def _autocorr(k: np.ndarray) -> np.ndarray:
-    return convolve_full(k, k[::-1, ::-1])
+@functools.lru_cache(maxsize=4)
+def _autocorr(scale: int) -> np.ndarray:
+    k = _kernel(scale)
+    A = convolve_full(k, k[::-1, ::-1])
+    A.flags.writeable = False
+    return A
 
 
 def _kernel(scale: int) -> np.ndarray:
@@ -78,7 +82,7 @@ def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
     ``G = Σ_u A(u) ρ(u)`` and area2 is ``Σ ρ_y(u)²`` of the output's correlation
     ``ρ_y = (A ∗ ρ) / G``.
     """
-    A = _autocorr(_kernel(scale))  # (4s + 1)², centre 1
+    A = _autocorr(scale)  # (4s + 1)², centre 1
     h = A.shape[0] // 2
     L = rho.shape[0] // 2
     w = min(h, L)
