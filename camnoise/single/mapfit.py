@@ -443,12 +443,17 @@ class MAPProblem:
             Hz, gz = (Hn, g) if Z is None else (Z.T @ Hn @ Z, Z.T @ g)
             p = np.zeros_like(x)
             if gz.size:
-                try:
-                    w, V = np.linalg.eigh(0.5 * (Hz + Hz.T))
+                Hz = 0.5 * (Hz + Hz.T)
+                try:  # positive definite: the Newton step (a Cholesky test costs 1/7 of eigh)
+                    np.linalg.cholesky(Hz)
+                    p = -np.linalg.solve(Hz, gz)
                 except np.linalg.LinAlgError:
-                    return x, False, it, n_eval, len(work)
-                w = np.maximum(np.abs(w), 1e-6 * float(max(w[-1], 1e-12)))
-                p = -(V @ ((V.T @ gz) / w))
+                    try:
+                        w, V = np.linalg.eigh(Hz)
+                    except np.linalg.LinAlgError:
+                        return x, False, it, n_eval, len(work)
+                    w = np.maximum(np.abs(w), 1e-6 * float(max(w[-1], 1e-12)))
+                    p = -(V @ ((V.T @ gz) / w))
                 p = p if Z is None else Z @ p
             dec = -float(g @ p)
             if not np.isfinite(dec):
