@@ -370,24 +370,19 @@ class MAPProblem:
         if newton:  # usually no constraint is active at the optimum
             xn, conv, nit, nfev, _ = self._active_set(start, A[:0], b[:0], maxiter=60)
             if conv and np.all(np.isfinite(xn)) and bool(self.feasible(xn)):
-                return {
-                    "x": xn, "success": True, "status": 0,
-                    "message": "Newton: unconstrained optimum satisfies every constraint",
-                    "objective": float(self.objective(xn)), "iterations": nit,
-                    "n_evals": nfev, "n_constraints_used": 0, "max_violation": 0.0,
-                    "start": how, "method": "newton",
-                }
+                return {"x": xn, "success": True, "status": 0, "objective": self.objective(xn),
+                        "message": "Newton: unconstrained optimum satisfies every constraint",
+                        "iterations": nit, "n_evals": nfev, "n_constraints_used": 0,
+                        "max_violation": 0.0, "start": how, "method": "newton"}
             if np.all(np.isfinite(xn)) and self.objective(xn) <= self.objective(start):
                 start, how = xn, "newton"
         x, conv, it, ev, n_act = self._active_set(self._feasible_start(start, A, b), A, b,
                                                   maxiter=maxiter, tol=ftol * 1e-3)
-        return {
-            "x": x, "success": bool(conv), "status": 0 if conv else 1,
-            "message": f"active set: {'a KKT point' if conv else 'stopped before a KKT point'}",
-            "objective": float(self.objective(x)), "iterations": nit + it, "n_evals": nfev + ev,
-            "n_constraints_used": n_act, "start": how, "method": "active-set",
-            "max_violation": float(max(0.0, -(A @ x + b).min())) if b.size else 0.0,
-        }
+        return {"x": x, "success": bool(conv), "status": 0 if conv else 1,
+                "message": f"active set: {'a KKT point' if conv else 'stopped before one'}",
+                "objective": self.objective(x), "iterations": nit + it, "n_evals": nfev + ev,
+                "n_constraints_used": n_act, "start": how, "method": "active-set",
+                "max_violation": float(max(0.0, -(A @ x + b).min())) if b.size else 0.0}
 
     def _feasible_start(self, x: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Move ``x`` towards :attr:`origin` until ``A x + b >= 0``.
@@ -467,7 +462,13 @@ class MAPProblem:
                     return x, True, it, n_eval, len(work)
                 work.pop(k)
                 continue
-            step, block = self._ratio_test(A, r, p, work)
+            # the longest step ≤ 1 keeping the inactive constraints, and the one it meets
+            Ap = A @ p
+            Ap[work] = 0.0  # p lies in the active rows' null space (to rounding)
+            fall = np.flatnonzero(Ap < -1e-14 * max(float(np.abs(Ap).max(initial=0.0)), 1e-300))
+            ratios = np.maximum(r[fall], 0.0) / -Ap[fall]
+            j = int(np.argmin(ratios)) if fall.size else -1
+            step, block = (float(ratios[j]), int(fall[j])) if j >= 0 and ratios[j] < 1 else (1, -1)
             t = step
             while True:
                 xn = x + t * p
@@ -486,23 +487,6 @@ class MAPProblem:
             f, g, Hn = self._hessian(x)
             n_eval += 1
         return x, False, maxiter, n_eval, len(work)
-
-    @staticmethod
-    def _ratio_test(A: np.ndarray, r: np.ndarray, p: np.ndarray, work: list[int]
-                    ) -> tuple[float, int]:
-        """Return the longest step ≤ 1 along ``p`` keeping ``r + t A p ≥ 0``, and its constraint.
-
-        Active constraints (``work``; ``p`` lies in their null space to rounding) are left out.
-        """
-        Ap = A @ p
-        Ap[work] = 0.0
-        falling = np.flatnonzero(Ap < -1e-14 * max(float(np.abs(Ap).max(initial=0.0)), 1e-300))
-        if falling.size:
-            ratios = np.maximum(r[falling], 0.0) / -Ap[falling]
-            j = int(np.argmin(ratios))
-            if ratios[j] < 1.0:
-                return float(ratios[j]), int(falling[j])
-        return 1.0, -1
 
 
 @dataclass(frozen=True, eq=False)
