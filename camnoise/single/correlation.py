@@ -149,11 +149,7 @@ def _channel_rho(
     per_bin = max(1, -(-_CORR_BLOCKS // start.size))
     if not fine:
         chosen = idx[order[rank < per_bin]]
-        o = origins[chosen]
-        rr_i = o[:, 1, None] + np.arange(b)[None, :]
-        cc_i = o[:, 2, None] + np.arange(b)[None, :]
-        patches = tiles[o[:, 0, None, None], rr_i[:, :, None], cc_i[:, None, :], c]
-        flat = patches.reshape(len(chosen), -1)
+        flat = _gather(tiles, origins[chosen], b)[..., c].reshape(len(chosen), -1)
         res = (flat - (flat @ pinv.T) @ design.T).reshape(-1, b, b)
     else:
         res = _least_textured_blocks(tiles, origins, idx, order, rank, bins, b, c,
@@ -200,6 +196,14 @@ def _channel_rho(
     return r, int(per_block.shape[0])
 
 
+def _gather(tiles: np.ndarray, at: np.ndarray, b: int) -> np.ndarray:
+    """Return the b×b blocks (n, b, b, C) of ``tiles`` at (tile, row, col) ``at`` (n, 3)."""
+    out = np.empty((len(at), b, b, tiles.shape[-1]), dtype=tiles.dtype)  # slice copies:
+    for i, (t, r, c) in enumerate(at.tolist()):  # 4x faster than fancy indexing
+        out[i] = tiles[t, r: r + b, c: c + b]
+    return out
+
+
 def _least_textured_blocks(
     tiles: np.ndarray, origins: np.ndarray, idx: np.ndarray, order: np.ndarray,
     rank: np.ndarray, bins: np.ndarray, b: int, c: int, per_bin: int,
@@ -215,13 +219,11 @@ def _least_textured_blocks(
     cand = order[rank < per_bin * _CORR_POOL]
     cb = bins[cand]
     oc = origins[idx[cand]]
-    pr = oc[:, 1, None] + np.arange(b)[None, :]
-    pc = oc[:, 2, None] + np.arange(b)[None, :]
-    pt = tiles[oc[:, 0, None, None], pr[:, :, None], pc[:, None, :]]  # (n, b, b, C)
+    pt = _gather(tiles, oc, b)  # (n, b, b, C)
     C = pt.shape[-1]
     others = [d for d in range(C) if d != c] or [c]
     rank_by = 1 if C == 3 and c != 1 else others[0]
-    score = patch_fine_ratio(pt[..., rank_by], rss[idx[cand], rank_by])
+    score = patch_fine_ratio(np.ascontiguousarray(pt[..., rank_by]), rss[idx[cand], rank_by])
     o2 = np.lexsort((-score, cb))
     sb2 = cb[o2]
     start2 = np.r_[0, np.flatnonzero(sb2[1:] != sb2[:-1]) + 1]

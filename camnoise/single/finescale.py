@@ -50,7 +50,7 @@ _GRID_8BIT = 255.0
 def convolve_full(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Return the full 2-D convolution of two small arrays (``scipy.signal.convolve2d``'s).
 
-    One product of the windows of the zero-padded ``a`` with the flipped ``b``: for the
+    The windows of the zero-padded ``a`` times the flipped ``b``, one product: for the
     kernels and lag windows here (≤ 9×9) cheaper than importing scipy.signal (0.5–0.8 s).
     """
     (ha, wa), (hb, wb) = a.shape, b.shape
@@ -62,17 +62,12 @@ def convolve_full(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def _autocorr(scale: int) -> np.ndarray:
-    k = _kernel(scale)
+    """Return the autocorrelation of :data:`FINE_KERNEL`, taps ``scale`` pixels apart."""
+    k = np.zeros((2 * scale + 1, 2 * scale + 1))
+    k[::scale, ::scale] = FINE_KERNEL
     A = convolve_full(k, k[::-1, ::-1])
     A.flags.writeable = False
     return A
-
-
-def _kernel(scale: int) -> np.ndarray:
-    """:data:`FINE_KERNEL` with its taps ``scale`` pixels apart."""
-    k = np.zeros((2 * scale + 1, 2 * scale + 1))
-    k[::scale, ::scale] = FINE_KERNEL
-    return k
 
 
 def fine_gain(rho: np.ndarray, scale: int = 1) -> tuple[float, float]:
