@@ -2,10 +2,11 @@
 
 :class:`MAPProblem` evaluates the envelope likelihood, the prior and the linear
 constraints vectorised over rows of parameters (as the sampler wants) and minimises the
-objective (Newton, an active-set method when a constraint binds); :class:`MapFit` is the problem as
-solved with its solution, what the posterior samples.  Whitened parameters: channel
-c's curve is ``τ_c = τ̄ + B z_c``, ``B = W diag(sqrt(v))``, so the prior term of
-eq. 11 is ``‖z_c‖²``; ``x = concat(z_0, ..., z_{C-1})``.  Units: normalized, [0, 1].
+objective (Newton, an active-set method when a constraint binds); :class:`MapFit` is
+the problem as solved with its solution, what the posterior samples.  Whitened
+parameters: channel c's curve is ``τ_c = τ̄ + B z_c``, ``B = W diag(sqrt(v))``, so the
+prior term of eq. 11 is ``‖z_c‖²``; ``x = concat(z_0, ..., z_{C-1})``.  Units:
+normalized, [0, 1].
 """
 
 from __future__ import annotations
@@ -352,11 +353,10 @@ class MAPProblem:
 
         Newton first (``method="newton"``) when its unconstrained optimum is feasible;
         otherwise a primal active-set method (:meth:`_active_set`) from that optimum moved
-        towards :attr:`origin` until feasible.  ``ftol`` bounds the Newton decrement at the
-        stop (relative to the objective's scale, 1e-3 · ftol).  Keys: ``x``, ``success``,
-        ``status``, ``message``, ``objective``, ``iterations``, ``n_evals``, ``time_s``,
-        ``max_violation`` (σ units), ``start``, ``n_constraints_used`` (active at the
-        solution), ``method``.
+        towards :attr:`origin` until feasible; it stops when half the Newton decrement is
+        below 1e-3 · ``ftol``.  Keys: ``x``, ``success``, ``status``, ``message``,
+        ``objective``, ``iterations``, ``n_evals``, ``time_s``, ``max_violation`` (σ units),
+        ``start``, ``n_constraints_used`` (active at the solution), ``method``.
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
