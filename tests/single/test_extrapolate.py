@@ -21,3 +21,17 @@ def test_nearest_cameras_recover_a_dictionary_member():
     out = extrapolate.nearest_cameras(sig, valid, D, n_neighbours=1)
     np.testing.assert_allclose(out[0], truth, rtol=1e-6, atol=1e-9)  # over all 256 bins
     np.testing.assert_array_equal(out[1], sig[1])
+
+
+def test_nearest_cameras_by_the_dictionary_factors_equal_the_direct_sums():
+    D = extrapolate.dictionary()
+    rng = np.random.default_rng(5)
+    for i in (17, 4000, 7001):
+        sig = np.abs(np.stack([D[i], 1.2 * D[i], 0.8 * D[i]])
+                     * (1 + 0.1 * rng.standard_normal((3, 256))))
+        valid = np.zeros((3, 256), dtype=bool)
+        valid[:, 40:170] = True
+        valid[2, :100] = False
+        fast = extrapolate.nearest_cameras(sig, valid, D)  # through the PCA factors
+        direct = extrapolate.nearest_cameras(sig, valid, D.copy())  # any other curves
+        np.testing.assert_allclose(fast, direct, rtol=1e-12, atol=1e-15)

@@ -9,6 +9,7 @@ from camnoise import estimate_nlf
 from camnoise.errors import InvalidInputError
 from camnoise.single.finescale import (
     FINE_KERNEL,
+    convolve_full,
     fine_gain,
     fine_moments,
     fine_sums,
@@ -118,3 +119,12 @@ def test_fine_options_validated_and_round_trip():
         EstimateOptions(fine_scale_samples="yes")
     with pytest.raises(InvalidInputError, match="remove_quantization"):
         dataclasses.replace(o, remove_quantization=1)
+
+
+@pytest.mark.parametrize(("sa", "sb"), [((5, 5), (7, 7)), ((3, 9), (9, 9)), ((1, 1), (3, 2))])
+def test_convolve_full_is_scipys_full_convolution(sa, sb):
+    from scipy.signal import convolve2d
+
+    rng = np.random.default_rng(2)
+    a, b = rng.standard_normal(sa), rng.standard_normal(sb)
+    np.testing.assert_allclose(convolve_full(a, b), convolve2d(a, b, mode="full"), atol=1e-13)
