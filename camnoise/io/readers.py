@@ -146,7 +146,7 @@ def _check_path(path: PathLike) -> Path:
 
 def read_image(path: PathLike, *, bit_depth: int | None = None, raw_mode: str = "cfa",
                nonfinite: str = "raise", sha256: bool = False) -> Frame:
-    """Read an image file into a :class:`Frame`.
+    """Read an image file into a :class:`Frame` (which reader: ``docs/plugins.md``).
 
     Parameters
     ----------
@@ -183,13 +183,6 @@ def read_image(path: PathLike, *, bit_depth: int | None = None, raw_mode: str = 
     PluginError
         A reader plugin raised something other than a camnoise error, or
         returned something other than a :class:`Frame`.
-
-    Notes
-    -----
-    The reader is the first that claims the file's suffix (installed reader
-    plugins before the built-ins of :data:`READERS`), else the first whose
-    ``magic`` bytes start the file, else the built-in ``raster`` reader, which
-    lets OpenCV decode by content.
 
     Examples
     --------
