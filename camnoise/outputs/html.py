@@ -1,8 +1,6 @@
 """Self-contained HTML pages: a sentence, warnings, pictures, sortable tables, details.
 
-One file with its images inline; a Content-Security-Policy forbids any fetch, so the
-page opens offline and never calls out.  At most 1200 px wide (no horizontal scroll at
-1280 px); a click on a column header sorts a table (a few lines of inline script).
+One offline file, images inline; its layout is described in ``docs/cli-outputs.md``.
 """
 
 from __future__ import annotations

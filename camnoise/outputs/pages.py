@@ -1,11 +1,7 @@
 """What a report says first, per kind of result: a sentence, a picture, then the evidence.
 
-Per image: σ at mid-grey in the file's code values (DN) and normalized units, the band,
-the patches it was read from and the range they cover; the photo with the patches
-that set the lower envelope outlined, and the NLF.  Warnings become
-:class:`~camnoise.outputs.html.Advice` (what was seen, what it means for the numbers,
-what to do); one every image of a page shares is said once, at the top.  The text a
-command prints is the same section as text (:func:`~camnoise.outputs.html.as_text`).
+The sections of ``docs/cli-outputs.md`` ("The HTML report"); the text a command prints is
+the same section as text (:func:`~camnoise.outputs.html.as_text`).
 """
 
 from __future__ import annotations
