@@ -182,7 +182,7 @@ class FrozenResult:
                 dtype = np.dtype(cls._ARRAYS[name])
                 raw = np.array(value, dtype=object)
                 if dtype.kind == "f":  # JSON null is NaN
-                    raw[np.equal(raw, None)] = np.nan
+                    raw[np.equal(raw, np.array(None))] = np.nan
                 value = raw.astype(dtype)
             elif name in cls._NESTED and value is not None:
                 value = RESULT_TYPES[cls._NESTED[name]].from_dict(value)
