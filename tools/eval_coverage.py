@@ -7,27 +7,37 @@ is known.  Real cases: the pairs of real_pairs/nam_cbdnet and real_pairs/cc60_xu
 (σ of noisy − mean per intensity bin, 32 bins with ≥ 300 px; the band rebinned to
 32 by averaging), grouped by camera.
 
-The one calibration command (re-run it whenever the estimator changes):
+The one calibration command (re-run it whenever the estimator changes; ≈ 15 min of
+sampling on a loaded 2-core machine, then a few minutes of fitting; a re-run with the
+same CACHE_DIR reuses the draws, so empty it after an estimator change):
 
-  python tools/eval_coverage.py --calibrate --cache CACHE_DIR
+  python tools/eval_coverage.py --calibrate --fit-correction --fixed-reference --cache CACHE_DIR
 
 samples the posterior with every calibrated term of the band model off
 (``inflation=1``, ``discrepancy_gain=0``, ``extrapolation_growth=0``; the
 effective counts of ``error_correlation`` stay on, they are part of the
-sampled likelihood) on 24 BSDS500 *train* cases (seed 101) and on every real
-pair, caches the draws in CACHE_DIR (a re-run reuses them), then fits offline,
-exactly (the band model acts on the draws):
+sampled likelihood) and caches the draws in CACHE_DIR: 48 synthetic train cases
+on the grain-free CC60 sources (seed 101; ``--train-source bsds``: BSDS500 train
+photos, which carry grain of their own), every real pair (DSLR, phones), the
+compact burst's frames, and the held-out BSDS500 test and grain-free Nam cases.
+Then it fits offline, exactly (the band model acts on the draws), each term on its
+own data:
 
-  1. the two-sided processing discrepancy (gain λ₁, reference area A₀) on the real
-     pairs, cross-validated by camera (each camera's coverage from a fit on the
-     others); the draws already carry the estimator's processed-noise correction
-     (camnoise.single.processed), whose own constants are fitted outside this tool
-     (tools/results/processing-simulator.md);
-  2. the inflation c on the synthetic train cases (the c closest to calibrated
-     over the 50/68/80/90/95 % bands, on measured bins), with 1. applied;
-  3. the extrapolation growth g on the synthetic train cases' unmeasured bins.
+  0. (``--fit-correction``) the processed-noise correction
+     (camnoise.single.processed.COEFFICIENTS) on the DSLR pairs and the synthetic
+     train cases, cross-validated by camera and by class (tools/eval_processing.py's
+     fit); the cached draws are rescaled from the shipped correction to the fitted one;
+  1. the inflation c (the c whose 90 % band covers 90 % of the measured bins) and the
+     extrapolation growth g on the grain-free synthetic train cases only;
+  2. the processing discrepancy's gain λ₁ on the DSLR pairs, the worst camera's 90 %
+     coverage closest to 90 % (reference A₀ = exp(AREA_START) with
+     ``--fixed-reference``, else fitted too; κ stays, chosen on the simulator), each
+     camera also scored under a fit on the others;
+  3. the white-noise factor (camnoise.single.bands.WHITE_INFLATION) on the phones,
+     each phone also scored under a fit on the others.
 
-It prints the values to put in camnoise.single.posterior (DEFAULT_*).
+It prints the values to put in camnoise.single.posterior (DEFAULT_*), bands and
+processed, and every cached set's figures under the fitted and the shipped values.
 
 Validation of the shipped defaults (never used for fitting):
 
@@ -42,6 +52,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 import warnings
@@ -56,11 +67,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # camnoise of t
 
 from lab.clean import clean_sources
 from lab.files import atomic_path, plain, write_json
-from lab.protocols import DEFAULT_DATA, camera_cases, camera_of, coverage_cases, real_cases
+from lab.protocols import (
+    DEFAULT_DATA,
+    burst_cases,
+    camera_cases,
+    camera_of,
+    class_of,
+    coverage_cases,
+    image_files,
+    read_rgb,
+    real_cases,
+)
 
 import camnoise
-from camnoise.single import bands
+from camnoise.model.simulate import simulate_noise
+from camnoise.single import bands, processed
 from camnoise.single import posterior as cp
+from camnoise.single.options import is_white
 
 LEVELS = (0.5, 0.68, 0.8, 0.9, 0.95)
 #: Curve draws kept per posterior for the PIT ranks (finer than the library's default).
@@ -236,7 +259,12 @@ _CACHE_DRAWS = 400
 
 
 def harvest(args: argparse.Namespace) -> list[Path]:
-    """Cache raw posterior draws of the calibration cases under ``args.cache``."""
+    """Cache raw posterior draws of the calibration and scoring cases under ``args.cache``.
+
+    Fitted on: the synthetic train cases (``--train-source``) and the DSLR pairs.  Scored
+    only: the phones, the compact burst's frames, BSDS500 test (32, seed 7) and the
+    grain-free Nam sources (32, seed 7), the cases of ``--split test`` / ``--split clean``.
+    """
     cache: Path = args.cache
     cache.mkdir(parents=True, exist_ok=True)
     opts = camnoise.PosteriorOptions(**RAW, n_draws=_CACHE_DRAWS)
@@ -252,12 +280,14 @@ def harvest(args: argparse.Namespace) -> list[Path]:
             post = camnoise.sample_posterior(img, rng=seed, sampler=opts)
         d = post.diagnostics
         bits = bands.bit_depth_of(img)
+        C = post.draws.shape[1]
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(
                 fh, draws=post.draws.astype(np.float32), valid=post.map.valid, truth=truth,
                 cnt=np.zeros(0) if cnt is None else cnt,
                 correlation_area=np.asarray(post.map.diagnostics.get("correlation_area",
                                                                      [0.0])),
+                ratio=processed.ratio_of(post.map, C), map_sigma=post.map.sigma,
                 bits=-1 if bits is None else int(bits),
                 meta=json.dumps(plain(meta)))
         print(f"cached {name} ({d['time_total_s']:.1f} s)", flush=True)
@@ -268,10 +298,46 @@ def harvest(args: argparse.Namespace) -> list[Path]:
     for k, (name, img, truth, params) in enumerate(cases):
         keep(f"syn_train_{tag}{args.seed}_{k:02d}_{name}", img, args.seed + k, truth.sigma, None,
              {"kind": "syn", **params})
-    for meta, noisy, gt, cnt in real_cases(args.data, ("nam", "cc60")):
-        keep(f"real_{meta['set']}_{meta['name']}", noisy, 15, gt, cnt,
-             {"kind": "real", "fold": camera_of(meta), **meta})
+    for meta, noisy, gt, cnt in real_cases(args.data, ("nam", "cc60", "sidd")):
+        kind = "real" if class_of(meta) == "DSLR" else "phone"
+        keep(f"{kind}_{meta['set']}_{meta['name']}", noisy, 15, gt, cnt,
+             {"kind": kind, "fold": camera_of(meta), **meta})
+    for k, (meta, frame, gt, cnt) in enumerate(burst_cases(args.data)):
+        keep(f"compact_{meta['name']}", frame, k, gt, cnt,
+             {"kind": "compact", "fold": camera_of(meta), **meta})
+    for split, cs in (("bsds", coverage_cases(args.data, "test", 32, 7)),
+                      ("clean_nam", clean_cases(args.data, 32, 7, "nam"))):
+        for k, (name, img, truth, params) in enumerate(cs):
+            keep(f"test_{split}_7_{k:02d}_{name}", img, 7 + k, truth.sigma, None,
+                 {"kind": "test", **params})
+    _source_floors(args.data, cache)
     return paths
+
+
+def _source_floors(data: Path, cache: Path) -> None:
+    """Cache each held-out synthetic case's floor: the estimate of its scene rendered
+    without noise (same curve, mosaic, demosaic, 8 bits), the source's own grain and
+    texture as the estimator reads them (``NAME.floor.npy``)."""
+    files = {f.stem: f for f in image_files(data, "test")}
+    sources = {x.name: x.image for x in clean_sources(data, "nam", how="mosaic")}
+    for split, load, cs in (("bsds", lambda n: read_rgb(files[n]),
+                             coverage_cases(data, "test", 32, 7)),
+                            ("clean_nam", lambda n: sources[n], clean_cases(data, 32, 7, "nam"))):
+        for k, (name, _, _, params) in enumerate(cs):
+            path = cache / f"test_{split}_7_{k:02d}_{name}.floor.npy"
+            if path.exists():
+                continue
+            quiet = simulate_noise(load(name), crf=params["crf"], sigma_s=0.0, sigma_c=0.0,
+                                   demosaic=True, quantize=8, rng=0)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    sig = camnoise.estimate_nlf(np.rint(quiet * 255).astype(np.uint8),
+                                                rng=0).sigma
+                except camnoise.CamnoiseError:
+                    sig = np.zeros((3, 256))
+            with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+                np.save(fh, sig)
 
 
 def clean_cases(data: Path, n: int, seed: int, which: str = "cc60") -> Any:
@@ -287,6 +353,10 @@ def clean_cases(data: Path, n: int, seed: int, which: str = "cc60") -> Any:
     return camera_cases([x.name for x in sources], lambda i: sources[i].image, n, seed)
 
 
+SYNTHETIC_KINDS = ("syn", "test")
+"""Cases scored on the 256-bin true NLF (the others on 32 truth bins of a real truth)."""
+
+
 class Cached:
     """One cached case: raw draws and what the band model needs."""
 
@@ -296,22 +366,50 @@ class Cached:
         self.meta = json.loads(str(z["meta"]))
         self.kind = self.meta["kind"]
         self.fold = self.meta.get("fold")
-        self.draws = z["draws"].astype(np.float64)
-        self.med = np.median(self.draws, axis=0)
+        self.raw = z["draws"].astype(np.float64)
         self.valid = z["valid"].astype(bool)
         self.truth, self.cnt = z["truth"], z["cnt"]
         self.area = z["correlation_area"]
+        self.ratio = z["ratio"] if "ratio" in z.files else np.ones(self.raw.shape[1:])
+        self.map_sigma = z["map_sigma"] if "map_sigma" in z.files else None
         bits = int(z["bits"])
         self.floor = bands.quantization_floor(None if bits < 0 else bits)
         self.dist = bands.distance_to_measured(self.valid)
+        fl = path.with_name(f"{path.stem}.floor.npy")
+        self.floored = (np.hypot(self.truth, np.load(fl)) if fl.exists() else None)
+        self.correct(None)
+
+    def correct(self, coefficients: Any) -> None:
+        """Give the draws the processed-noise correction of ``coefficients`` (None: as
+        cached, the shipped one) in place of the one they carry."""
+        self.draws = self.raw
+        if coefficients is not None:
+            pn = processed.processed_noise(self.area)
+            r = processed.ProcessedNoise(pn.weight, pn.log_area,
+                                         tuple(float(v) for v in coefficients)).ratio()
+            if r.shape == self.ratio.shape:
+                self.draws = self.raw * (r / self.ratio)[None]
+        self.med = np.median(self.draws, axis=0)
+
+    def features(self) -> dict:
+        """The processed-noise correction's features (``eval_processing --features``)."""
+        C = self.raw.shape[1]
+        m = _reb(np.asarray(self.map_sigma)[:C] / self.ratio)
+        synthetic = self.kind in SYNTHETIC_KINDS
+        gt = _reb(self.truth) if synthetic else self.truth
+        cnt = np.full(gt.shape, 1000) if synthetic else self.cnt
+        meta = {k: v for k, v in self.meta.items() if k != "kind"}
+        return {**meta, "map": m.tolist(), "gt": gt.tolist(), "cnt": cnt.tolist(),
+                "area": [float(v) for v in self.area]}
 
     def band(self, p: dict, levels=LEVELS) -> dict:
         """Quantiles of the band-model draws at every level (C, 256)."""
         lam = p["gain"] * bands.processing_excess(self.area, p["reference"])
+        white = p.get("white", 1.0) if p["gain"] > 0 and is_white(self.area) else 1.0
         d = bands.apply_band_model(
-            self.draws, self.med, inflation=p["c"], distance=self.dist,
+            self.draws, self.med, inflation=p["c"] * white, distance=self.dist,
             extrapolation_growth=p["g"], discrepancy=lam, floor=self.floor,
-            rng=np.random.default_rng(0))
+            rng=np.random.default_rng(0), discrepancy_skew=p.get("skew", 1.0))
         d.sort(axis=0)  # one sort serves every quantile (linear interpolation, as np.quantile)
         n = d.shape[0]
 
@@ -328,18 +426,17 @@ class Cached:
         return out
 
 
-def _score(cases: list[Cached], p: dict, *, where: str = "measured") -> dict:
-    """Pooled coverage per level, width and misses of ``cases`` under band parameters p."""
-    hits = {L: [] for L in LEVELS}
+def _score(cases: list[Cached], p: dict, *, where: str = "measured",
+           floored: bool = False) -> dict:
+    """Pooled coverage per level, width and misses of ``cases`` under band parameters p
+    (``floored``: against √(truth² + the source's floor²), synthetic cases)."""
+    hits: dict[float, list[np.ndarray]] = {L: [] for L in LEVELS}
     above, below, widths = [], [], []
     for cs in cases:
         b = cs.band(p)
-        if cs.kind in ("syn", "burst"):
-            # synthetic: the true NLF; burst: the stack's σ on its valid bins (``cnt``)
-            t = cs.truth
+        if cs.kind in SYNTHETIC_KINDS:
+            t = cs.floored if floored and cs.floored is not None else cs.truth
             m = cs.valid if where == "measured" else (~cs.valid & (t > 0))
-            if cs.kind == "burst":
-                m = m & (cs.cnt > 0) & np.isfinite(t)
             for L in LEVELS:
                 lo, hi = b[L]
                 hits[L].append(((t >= lo) & (t <= hi))[m])
@@ -358,6 +455,7 @@ def _score(cases: list[Cached], p: dict, *, where: str = "measured") -> dict:
             above.append((gt > hi)[ok])
             below.append((gt < lo)[ok])
             widths.append(float(np.median(((hi - lo) / gt)[ok])))
+
     def frac(parts: list[np.ndarray]) -> float:
         x = np.concatenate(parts) if parts else np.zeros(0, dtype=bool)
         return float(x.mean()) if x.size else float("nan")
@@ -369,32 +467,62 @@ def _score(cases: list[Cached], p: dict, *, where: str = "measured") -> dict:
     return out
 
 
-_GAINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25)
-_REFERENCES = (6.0, 7.0, 8.0)
-_INFLATIONS = tuple(np.round(np.exp(np.linspace(0.0, np.log(8.0), 29)), 3))
+_GAINS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.75, 1.0)
+_REFERENCES = (6.0, 7.0, 7.5, 8.0)
+_WHITE = (1.0, 1.25, 1.5, 1.75, 2.0, 2.2, 2.4, 2.6, 2.8, 3.0)
+_INFLATIONS = tuple(np.round(np.exp(np.linspace(0.0, np.log(8.0), 57)), 3))
 _GROWTHS = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0)
 
 
-def _fit_discrepancy(real: list[Cached], base: dict) -> dict:
-    """(gain, reference) whose pooled 90 % coverage of ``real`` is closest to 90 %,
-    the narrower band breaking near-ties (0.5 % of coverage per unit of width)."""
+def _folds(cases: list[Cached]) -> dict[str, list[Cached]]:
+    out: dict[str, list[Cached]] = {}
+    for c in cases:
+        out.setdefault(str(c.fold), []).append(c)
+    return out
+
+
+def _fit_discrepancy(real: list[Cached], base: dict,
+                     references: tuple[float, ...] = _REFERENCES) -> dict:
+    """(gain, reference) whose 90 % band is closest to covering 90 % on every camera of
+    ``real`` (the worst camera), the narrower band breaking near-ties (0.5 % of coverage
+    per unit of width)."""
     best, arg = np.inf, {"gain": 0.0, "reference": base["reference"]}
-    for A0 in _REFERENCES:
+    folds = _folds(real)
+    for A0 in references:
         for lam in _GAINS:
-            sc = _score(real, {**base, "gain": lam, "reference": A0})
-            loss = abs(sc["0.9"] - 0.9) + 0.005 * sc["width_90"]
+            q = {**base, "gain": lam, "reference": A0}
+            scores = [_score(cs, q) for cs in folds.values()]
+            loss = (max(abs(sc["0.9"] - 0.9) for sc in scores)
+                    + 0.005 * float(np.median([sc["width_90"] for sc in scores])))
             if loss < best:
                 best, arg = loss, {"gain": lam, "reference": A0}
     return arg
 
 
-def _fit_inflation(syn: list[Cached], base: dict) -> float:
-    """The c closest to calibrated over all levels on the measured bins of ``syn``."""
-    miss = []
-    for c in _INFLATIONS:
-        sc = _score(syn, {**base, "c": float(c)})
-        miss.append(np.mean([abs(sc[str(L)] - L) for L in LEVELS]))
-    return float(_INFLATIONS[int(np.argmin(miss))])
+def _fit_inflation(syn: list[Cached], base: dict, levels: tuple[float, ...] = (0.9,)) -> float:
+    """The c closest to calibrated at ``levels`` (mean miss) on the measured bins of ``syn``:
+    by default the 90 % band's (the band the library reports)."""
+    def miss(i: int) -> float:
+        sc = _score(syn, {**base, "c": float(_INFLATIONS[i])})
+        return float(np.mean([abs(sc[str(L)] - L) for L in levels]))
+
+    if len(levels) > 1:
+        return float(_INFLATIONS[int(np.argmin([miss(i) for i in range(len(_INFLATIONS))]))])
+    # one level: coverage grows with c, so bisect for the first c reaching it
+    lo, hi, L = 0, len(_INFLATIONS) - 1, levels[0]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if _score(syn, {**base, "c": float(_INFLATIONS[mid])})[str(L)] >= L:
+            hi = mid
+        else:
+            lo = mid
+    return float(_INFLATIONS[min((lo, hi), key=miss)])
+
+
+def _fit_white(phones: list[Cached], base: dict) -> float:
+    """The white-noise factor of the inflation whose 90 % band covers 90 % of ``phones``."""
+    cov = [_score(phones, {**base, "white": w})["0.9"] for w in _WHITE]
+    return float(_WHITE[int(np.argmin([abs(x - 0.9) for x in cov]))])
 
 
 def _fit_growth(syn: list[Cached], base: dict) -> float:
@@ -403,76 +531,137 @@ def _fit_growth(syn: list[Cached], base: dict) -> float:
     return float(_GROWTHS[int(np.argmin([abs(x - 0.9) for x in cov]))])
 
 
+def shipped() -> dict:
+    """The band parameters of the shipped defaults."""
+    return {"c": cp.DEFAULT_INFLATION, "gain": cp.DEFAULT_DISCREPANCY_GAIN,
+            "reference": cp.DEFAULT_DISCREPANCY_REFERENCE,
+            "g": cp.DEFAULT_EXTRAPOLATION_GROWTH, "skew": cp.DEFAULT_DISCREPANCY_SKEW,
+            "white": bands.WHITE_INFLATION}
+
+
+def _group_key(c: Cached) -> str:
+    """A synthetic case's set (its name up to the case number), else its kind."""
+    if c.kind in SYNTHETIC_KINDS:
+        m = re.match(r"(.*?_\d+)_\d\d_", c.name)
+        return m.group(1) if m else c.name
+    return c.kind
+
+
+def _scores_by_group(cases: list[Cached], p: dict) -> dict:
+    """Figures of ``cases`` under ``p`` by set (synthetic), kind and camera (real)."""
+    groups: dict[str, list[Cached]] = {}
+    for c in cases:
+        groups.setdefault(_group_key(c), []).append(c)
+        if c.kind not in SYNTHETIC_KINDS:
+            groups.setdefault(f"{c.kind}: {c.fold}", []).append(c)
+    out: dict = {}
+    for k, cs in sorted(groups.items()):
+        out[k] = {"n": len(cs), **_score(cs, p)}
+        if cs[0].kind in SYNTHETIC_KINDS:
+            out[k + " (extrapolated bins)"] = {"n": len(cs), **_score(cs, p, where="x")}
+            if all(c.floored is not None for c in cs):
+                out[k + " (truth with the source's floor)"] = {
+                    "n": len(cs), **_score(cs, p, floored=True)}
+    return out
+
+
 def score_cache(cache: Path, p: dict | None = None) -> dict:
     """Figures of every cached case under band parameters ``p`` (default: the shipped ones),
     grouped by kind and by camera: the band model applied offline to the cached draws."""
-    if p is None:
-        p = {"c": cp.DEFAULT_INFLATION, "gain": cp.DEFAULT_DISCREPANCY_GAIN,
-             "reference": cp.DEFAULT_DISCREPANCY_REFERENCE,
-             "g": cp.DEFAULT_EXTRAPOLATION_GROWTH}
+    p = shipped() if p is None else p
     cases = [Cached(f) for f in sorted(cache.glob("*.npz"))]
-    groups: dict[str, list[Cached]] = {}
-    for c in cases:
-        key = c.name.rsplit("_", 2)[0] if c.kind == "syn" else c.kind
-        groups.setdefault(key, []).append(c)
-        if c.kind == "real":
-            groups.setdefault(f"real: {c.fold}", []).append(c)
-    out: dict = {"params": p}
-    for k, cs in sorted(groups.items()):
-        out[k] = {"n": len(cs), **_score(cs, p)}
-        if cs[0].kind == "syn":
-            out[k + " (extrapolated bins)"] = {"n": len(cs), **_score(cs, p, where="x")}
+    return {"params": p, **_scores_by_group(cases, p)}
+
+
+def _correction(cases: list[Cached]) -> dict:
+    """The processed-noise correction fitted on the cached synthetic train cases and DSLR
+    pairs (eval_processing's fit, by camera and by class), and its MAP errors."""
+    from eval_processing import _corrected_error, fit_correction_records
+
+    recs = [dict(c.features(), fit=c.kind in ("syn", "real")) for c in cases
+            if c.kind in ("syn", "real", "phone", "compact") and c.map_sigma is not None]
+    out = fit_correction_records(recs, [], processed.AREA_START, processed.AREA_WIDTH)
+    errs: dict[str, dict[str, list[float]]] = {}
+    for r in recs:
+        if "set" not in r:
+            continue
+        for key, b in (("shipped", processed.COEFFICIENTS), ("fitted", out["coefficients"])):
+            e = _corrected_error(r, np.asarray(b), processed.AREA_START, processed.AREA_WIDTH)
+            errs.setdefault(key, {}).setdefault(r["camera"], []).append(e)
+            errs[key].setdefault(f"class {class_of(r)}", []).append(e)
+    out["map_rel_in_sample"] = {k: {g: float(np.median(v)) for g, v in sorted(d.items())}
+                                for k, d in errs.items()}
     return out
 
 
 def calibrate(args: argparse.Namespace) -> dict:
     """Fit the band model on the cached cases (see the module docstring)."""
     if args.cached_only:
-        tag = "clean_" if args.train_source == "clean" else "[0-9]"
-        paths = (sorted(args.cache.glob(f"syn_train_{tag}*.npz"))
-                 + sorted(args.cache.glob("real_*.npz")))
+        paths = sorted(args.cache.glob("*.npz"))
     else:
         paths = harvest(args)
+    tag = "syn_train_clean_" if args.train_source == "clean" else "syn_train_1"
     cases = [Cached(p) for p in paths]
+    cases = [c for c in cases if c.kind != "syn" or c.name.startswith(tag)]
+    before = _scores_by_group(cases, shipped())
+    # 0. the processed-noise correction, refitted on the envelope of these draws
+    corr = _correction(cases)
+    coef = corr["coefficients"] if args.fit_correction else None
+    for c in cases:
+        c.correct(coef)
     syn = [c for c in cases if c.kind == "syn"]
     real = [c for c in cases if c.kind == "real"]
-    p = {"c": cp.DEFAULT_INFLATION, "gain": 0.0, "reference": cp.DEFAULT_DISCREPANCY_REFERENCE,
-         "g": 0.0}
-    # c, g and the discrepancy interact (the discrepancy also shifts some synthetic
-    # images' bands, g widens the real pairs' unmeasured bins): two rounds of c and g
-    # on synthetic train and the discrepancy on the real pairs, then c and g again.
-    for _ in range(2):
-        p["c"] = _fit_inflation(syn, p)
-        p["g"] = _fit_growth(syn, p)
-        p.update(_fit_discrepancy(real, p))
+    p = {**shipped(), "gain": 0.0, "g": 0.0}
+    # 1. the inflation c and the extrapolation growth g: synthetic train scenes only (no
+    # processing: their correlation area is below any reference, the discrepancy is 0)
     p["c"] = _fit_inflation(syn, p)
     p["g"] = _fit_growth(syn, p)
-    # Cross-validation by camera: each fold's coverage under a discrepancy fitted on
-    # the other folds (c and g come from synthetic images only).
-    folds = sorted({c.fold for c in real})
+    p["c"] = _fit_inflation(syn, p)
+    # 2. the processing discrepancy: the DSLR pairs, c and g fixed; κ is not fitted here
+    # (chosen on the processing simulator's JPEG settings), nor, with --fixed-reference,
+    # A₀ (where the processed-noise correction starts, exp(AREA_START))
+    refs = (round(float(np.exp(processed.AREA_START)), 2),) if args.fixed_reference \
+        else _REFERENCES
+    p.update(_fit_discrepancy(real, p, refs))
+    # 3. white noise (the phones), the rest fixed
+    phones = [c for c in cases if c.kind == "phone"]
+    if phones:
+        p["white"] = _fit_white(phones, p)
+    # Cross-validation by camera: each camera scored with the discrepancy fitted on the
+    # others (and with the processed-noise correction fitted without it, if refitted);
+    # each phone with the white factor fitted on the other phones.
+    folds = _folds(real)
     cv = {}
-    for f in folds:
-        held = [c for c in real if c.fold == f]
+    for f, held in _folds(phones).items():
+        q = {**p, "white": _fit_white([c for c in phones if c.fold != f], p)}
+        cv[f] = {"fit_on_others": {"white": q["white"]}, **_score(held, q)}
+    for f, held in folds.items():
         rest = [c for c in real if c.fold != f]
-        q = {**p, **_fit_discrepancy(rest, p)}
+        q = {**p, **_fit_discrepancy(rest, p, refs)}
+        if coef is not None:
+            for c in held:
+                c.correct(corr[f]["coefficients"])
         cv[f] = {"fit_on_others": {"gain": q["gain"], "reference": q["reference"]},
                  **_score(held, q)}
+        for c in held:
+            c.correct(coef)
     held_hits = sum(cv[f]["0.9"] * cv[f]["n_bins"] for f in folds)
     cv["all (out of fold)"] = {"0.9": held_hits / sum(cv[f]["n_bins"] for f in folds)}
-    out = {
-        "fitted": p,
-        "defaults": {"DEFAULT_INFLATION": p["c"], "DEFAULT_DISCREPANCY_GAIN": p["gain"],
-                     "DEFAULT_DISCREPANCY_REFERENCE": p["reference"],
-                     "DEFAULT_EXTRAPOLATION_GROWTH": p["g"]},
-        "train_synthetic_measured": _score(syn, p),
-        "train_synthetic_extrapolated": _score(syn, p, where="extrapolated"),
+    defaults = {"DEFAULT_INFLATION": p["c"], "DEFAULT_DISCREPANCY_GAIN": p["gain"],
+                "DEFAULT_DISCREPANCY_REFERENCE": p["reference"],
+                "DEFAULT_EXTRAPOLATION_GROWTH": p["g"],
+                "bands.WHITE_INFLATION": p.get("white", bands.WHITE_INFLATION)}
+    if coef is not None:
+        defaults["processed.COEFFICIENTS"] = [round(float(v), 3) for v in coef]
+    return {
+        "fitted": p, "defaults": defaults, "correction": corr,
         "train_synthetic_without_band_model": _score(
-            syn, {"c": 1.0, "gain": 0.0, "reference": p["reference"], "g": 0.0}),
-        "real_in_sample": _score(real, p),
+            syn, {**p, "c": 1.0, "gain": 0.0, "g": 0.0}),
         "real_cv_by_camera": cv,
+        "fitted_scores": _scores_by_group(cases, p),
+        "shipped_scores": before,
         "n_synthetic": len(syn), "n_real": len(real),
     }
-    return out
 
 
 # --------------------------------------------------------------------------- plot
@@ -532,7 +721,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="fit the band model (train synthetic + real pairs by camera)")
     p.add_argument("--cache", type=Path, default=None,
                    help="with --calibrate: directory of cached raw draws (reused)")
-    p.add_argument("--train-source", choices=("bsds", "clean"), default="bsds",
+    p.add_argument("--fit-correction", action="store_true",
+                   help="with --calibrate: refit the processed-noise correction too")
+    p.add_argument("--fixed-reference", action="store_true",
+                   help="with --calibrate: A0 = exp(processed.AREA_START), not fitted")
+    p.add_argument("--train-source", choices=("bsds", "clean"), default="clean",
                    help="with --calibrate: the synthetic training scenes, BSDS500 train "
                         "photos or the grain-free CC60 clean sources (lab.clean)")
     p.add_argument("--cached-only", action="store_true",
@@ -554,7 +747,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.seed == p.get_default("seed"):
             args.seed = 101
         if args.n_images == p.get_default("n_images"):
-            args.n_images = 24
+            args.n_images = 48
         out = calibrate(args)
         print(json.dumps(out, indent=1))
     elif args.real:

@@ -230,15 +230,26 @@ def _corrected_error(rec: dict, b: np.ndarray, start: float, width: float) -> fl
     return _figures(np.repeat(est, 256 // N_BINS, axis=1), None, None, gt, cnt)["rel"]
 
 
+def load_features(paths: list[Path]) -> list[dict]:
+    """The records of ``--features`` files."""
+    out = []
+    for p in paths:
+        out += [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
+    return out
+
+
 def fit_correction(paths: list[Path], check: list[Path], start: float, width: float) -> dict:
     """Fit the correction on ``paths`` (folds: camera, or "synthetic"), score it out of fold."""
-    def load(ps: list[Path]) -> list[dict]:
-        out = []
-        for p in ps:
-            out += [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
-        return out
+    return fit_correction_records(load_features(paths), load_features(check), start, width)
 
-    recs = load(paths)
+
+def fit_correction_records(recs: list[dict], chk: list[dict], start: float,
+                           width: float) -> dict:
+    """Fit the correction on feature records ``recs`` (folds: camera, or "synthetic"; a
+    record with ``"fit": False`` is scored by class, never fitted on), score it out of
+    fold and out of class, and score ``chk`` under the fit on every record."""
+    scored = [r for r in recs if r.get("fit", True) is False]
+    recs = [r for r in recs if r.get("fit", True) is not False]
     rows = []
     for r in recs:
         r["fold"] = camera_of(r) if r.get("set") else "synthetic"
@@ -274,9 +285,9 @@ def fit_correction(paths: list[Path], check: list[Path], start: float, width: fl
                   "rel_out_of_fold": float(np.median([_corrected_error(r, b, start, width)
                                                       for r in held]))}
     # leave one class out: fitted on the other classes, scored on this one, per camera
-    for cls in sorted({class_of(r) for r in recs}):
+    for cls in sorted({class_of(r) for r in recs + scored}):
         b = fit_without(lambda x, cls=cls: x[4] == cls)
-        held = [r for r in recs if class_of(r) == cls]
+        held = [r for r in recs + scored if class_of(r) == cls]
         if b is None:
             out[f"class {cls}"] = {"n": len(held), "fitted": False}
             continue
@@ -290,9 +301,8 @@ def fit_correction(paths: list[Path], check: list[Path], start: float, width: fl
                                                 for r in held])),
             "rel_out_of_class": float(np.median([e for v in per_cam.values() for e in v])),
             "cameras": {k: float(np.median(v)) for k, v in per_cam.items()}}
-    if check:
+    if chk:
         b = np.asarray(out["coefficients"])
-        chk = load(check)
         out["check"] = {"n": len(chk),
                         "rel_uncorrected": float(np.median(
                             [_corrected_error(r, 0 * b, start, width) for r in chk])),

@@ -17,9 +17,10 @@ import numpy as np
 
 from camnoise.nlf import N_BINS, bin_centers, bin_index
 from camnoise.single.envelope import Envelope
+from camnoise.single.options import is_white
 
 __all__ = [
-    "MIN_MEASURED_SAMPLES", "apply_band_model", "band_model", "bit_depth_of",
+    "MIN_MEASURED_SAMPLES", "WHITE_INFLATION", "apply_band_model", "band_model", "bit_depth_of",
     "distance_to_measured",
     "effective_counts",
     "measured_bins", "processing_excess", "quantization_floor",
@@ -79,15 +80,16 @@ def distance_to_measured(measured: np.ndarray) -> np.ndarray:
     return out
 
 
+WHITE_INFLATION = 2.4
+"""The inflation's factor on white noise (phone pipelines the demosaiced calibration does
+not see; a discrepancy, off with the discrepancy gain), fitted on the phone pairs."""
+
+
 def processing_excess(correlation_area: Any, reference: float) -> float:
     """Return ``max(0, ln(A / reference))``, A the mean correlation area (0 when unknown)."""
-    try:
-        A = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
-    except (TypeError, ValueError):
-        return 0.0
-    if not np.isfinite(A) or A <= 0 or reference <= 0:
-        return 0.0
-    return float(max(0.0, np.log(A / reference)))
+    a = np.asarray(np.nan if correlation_area is None else correlation_area, dtype=np.float64)
+    A = float(np.mean(a)) if a.size else np.nan
+    return float(max(0.0, np.log(A / reference))) if A > 0 and reference > 0 else 0.0
 
 
 def bit_depth_of(image: np.ndarray) -> int | None:
@@ -152,18 +154,21 @@ def band_model(
     measured = measured_bins(fit.envelope, C // fit.channel_repeat, fit.channel_repeat)
     measured &= np.asarray(nlf.valid, dtype=bool)
     dist = distance_to_measured(measured)
-    excess = processing_excess(nlf.diagnostics.get("correlation_area"), reference)
+    area = nlf.diagnostics.get("correlation_area")
+    excess = processing_excess(area, reference)
     lam = gain * excess
     floor = quantization_floor(bits)
+    white = WHITE_INFLATION if gain > 0 and is_white(area) else 1.0
 
     def model(curves: np.ndarray, median: np.ndarray) -> np.ndarray:
         return apply_band_model(
-            curves, median, inflation=inflation, distance=dist, extrapolation_growth=growth,
+            curves, median, inflation=inflation * white, distance=dist,
+            extrapolation_growth=growth,
             discrepancy=lam, floor=floor, rng=np.random.default_rng(seed),
             discrepancy_skew=skew)
 
     info = {"n_measured_bins": int(measured.sum()), "processing_excess": excess,
             "discrepancy_scale": lam, "discrepancy_skew": skew,
-            "quantization_floor": float(floor), "bit_depth": bits,
+            "quantization_floor": float(floor), "bit_depth": bits, "white_inflation": white,
             "extrapolation_growth": growth}
     return model, info

@@ -44,15 +44,15 @@ __all__ = [
     "DEFAULT_MODEL_ERROR", "DEFAULT_WALKERS", "PosteriorOptions", "sample_posterior",
 ]
 
-DEFAULT_INFLATION = 2.26
+DEFAULT_INFLATION = 1.56
 """c: the calibrated scale of each draw's deviation from the per-bin median."""
 DEFAULT_ERROR_CORRELATION = 0.15
 """ℓ: intensity range over which envelope points share their model error."""
 DEFAULT_DISCREPANCY_GAIN = 0.5
 """λ₁ of the processing discrepancy ``λ = λ₁ max(0, ln(A / A₀))``."""
-DEFAULT_DISCREPANCY_REFERENCE = 7.5
-"""A₀: the correlation area of demosaiced, otherwise unprocessed noise (8 on the former
-correlation reading, 7% higher on JPEG noise than the edge-robust one)."""
+DEFAULT_DISCREPANCY_REFERENCE = 7.24
+"""A₀: the correlation area of demosaiced, otherwise unprocessed noise, where the
+processed-noise correction starts (``exp(processed.AREA_START)``)."""
 DEFAULT_DISCREPANCY_SKEW = 3.0
 """κ: the upper half of the discrepancy has scale κλ."""
 DEFAULT_EXTRAPOLATION_GROWTH = 8.0

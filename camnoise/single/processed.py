@@ -19,6 +19,7 @@ import numpy as np
 
 from camnoise.errors import InvalidInputError
 from camnoise.nlf import bin_centers
+from camnoise.single.bands import processing_excess
 
 __all__ = [
     "AREA_START", "AREA_WIDTH", "COEFFICIENTS", "RHO_MAX", "RHO_MIN", "ProcessedNoise",
@@ -33,7 +34,7 @@ DSLR pairs)."""
 AREA_WIDTH = 0.25
 """Width in ln A of the ramp of the processing weight from 0 to 1."""
 
-COEFFICIENTS = (0.258, -0.979, 1.268, 1.031)
+COEFFICIENTS = (0.229, -1.034, 1.335, 0.670)
 """b₀, b₁, b₂, b₃ of ρ_c(I)."""
 
 RHO_MIN, RHO_MAX = -0.4, 0.7
@@ -89,13 +90,7 @@ class ProcessedNoise:
 
 def processing_weight(correlation_area: Any) -> float:
     """Return w in [0, 1], the ramp of ln(mean correlation area) (0 if unknown)."""
-    try:
-        a = float(np.mean(np.asarray(correlation_area, dtype=np.float64)))
-    except (TypeError, ValueError):
-        return 0.0
-    if not np.isfinite(a) or a <= 0:
-        return 0.0
-    return float(np.clip((np.log(a) - AREA_START) / AREA_WIDTH, 0.0, 1.0))
+    return min(1.0, processing_excess(correlation_area, float(np.exp(AREA_START))) / AREA_WIDTH)
 
 
 def processed_noise(correlation_area: Any) -> ProcessedNoise:
