@@ -242,3 +242,24 @@ def test_skewed_discrepancy_widens_upward_and_keeps_the_median():
     assert np.median(up / down) > 1.8
     # the band model's terms are median-zero: the median is the envelope posterior's
     assert np.median(p.median[v] / p.map.sigma[v]) == pytest.approx(1.0, abs=0.05)
+
+
+def test_white_rgb_noise_gets_the_white_inflation():
+    # White noise in every channel (no demosaicing: phone pipelines resized or binned)
+    # carries the white factor of the inflation; demosaiced noise, a grey image and the
+    # raw posterior (discrepancy gain 0) do not.
+    g = np.random.default_rng(3)
+    ramp = np.linspace(0.2, 0.8, 256)[None, :, None] * np.ones((192, 1, 3))
+    img8 = np.clip(np.rint(255 * (ramp + 0.02 * g.standard_normal(ramp.shape))), 0, 255
+                   ).astype(np.uint8)
+    opts = PosteriorOptions(max_steps=1000)
+    post = sample_posterior(img8, rng=1, sampler=opts)
+    assert post.diagnostics["white_inflation"] == bands.WHITE_INFLATION > 1
+    raw = sample_posterior(img8, rng=1, sampler=PosteriorOptions(max_steps=1000,
+                                                                 discrepancy_gain=0.0))
+    assert raw.diagnostics["white_inflation"] == 1.0
+    v = post.map.valid & (raw.upper > raw.median)
+    ratio = (post.upper - post.median)[v] / (raw.upper - raw.median)[v]
+    assert np.median(ratio) == pytest.approx(bands.WHITE_INFLATION, rel=0.02)
+    grey = sample_posterior(img8[..., 1], rng=1, sampler=opts)
+    assert grey.diagnostics["white_inflation"] == 1.0
