@@ -390,6 +390,7 @@ class Cached:
             if r.shape == self.ratio.shape:
                 self.draws = self.raw * (r / self.ratio)[None]
         self.med = np.median(self.draws, axis=0)
+        self.scores: dict = {}
 
     def features(self) -> dict:
         """The processed-noise correction's features (``eval_processing --features``)."""
@@ -426,6 +427,28 @@ class Cached:
         return out
 
 
+def _case_score(cs: Cached, p: dict, where: str, floored: bool) -> tuple:
+    """One case's hits per level, misses above / below and width of the 90 % band under p
+    (memoized on the case: the folds of the fits score the same cases again)."""
+    key = (tuple(sorted(p.items())), where, floored)
+    if key in cs.scores:
+        return cs.scores[key]
+    b = cs.band(p)
+    if cs.kind in SYNTHETIC_KINDS:
+        t = cs.floored if floored and cs.floored is not None else cs.truth
+        m = cs.valid if where == "measured" else (~cs.valid & (t > 0))
+        q = b
+    else:
+        t = cs.truth
+        m = np.isfinite(t) & (t > 0)
+        q = {L: tuple(_reb(x) for x in b[L]) for L in LEVELS}
+    hits = {L: ((t >= q[L][0]) & (t <= q[L][1]))[m] for L in LEVELS}
+    lo, hi = q[0.9]
+    width = float(np.median(((hi - lo) / t)[m])) if m.any() else None
+    cs.scores[key] = out = (hits, (t > hi)[m], (t < lo)[m], width)
+    return out
+
+
 def _score(cases: list[Cached], p: dict, *, where: str = "measured",
            floored: bool = False) -> dict:
     """Pooled coverage per level, width and misses of ``cases`` under band parameters p
@@ -433,28 +456,13 @@ def _score(cases: list[Cached], p: dict, *, where: str = "measured",
     hits: dict[float, list[np.ndarray]] = {L: [] for L in LEVELS}
     above, below, widths = [], [], []
     for cs in cases:
-        b = cs.band(p)
-        if cs.kind in SYNTHETIC_KINDS:
-            t = cs.floored if floored and cs.floored is not None else cs.truth
-            m = cs.valid if where == "measured" else (~cs.valid & (t > 0))
-            for L in LEVELS:
-                lo, hi = b[L]
-                hits[L].append(((t >= lo) & (t <= hi))[m])
-            lo, hi = b[0.9]
-            above.append((t > hi)[m])
-            below.append((t < lo)[m])
-            if m.any():
-                widths.append(float(np.median(((hi - lo) / t)[m])))
-        else:
-            gt = cs.truth
-            ok = np.isfinite(gt) & (gt > 0)
-            for L in LEVELS:
-                lo, hi = (_reb(x) for x in b[L])
-                hits[L].append(((gt >= lo) & (gt <= hi))[ok])
-            lo, hi = (_reb(x) for x in b[0.9])
-            above.append((gt > hi)[ok])
-            below.append((gt < lo)[ok])
-            widths.append(float(np.median(((hi - lo) / gt)[ok])))
+        h, up, down, width = _case_score(cs, p, where, floored)
+        for L in LEVELS:
+            hits[L].append(h[L])
+        above.append(up)
+        below.append(down)
+        if width is not None:
+            widths.append(width)
 
     def frac(parts: list[np.ndarray]) -> float:
         x = np.concatenate(parts) if parts else np.zeros(0, dtype=bool)

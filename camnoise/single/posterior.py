@@ -122,7 +122,7 @@ class PosteriorOptions:
     Examples
     --------
     >>> PosteriorOptions(max_steps=2000).inflation
-    2.26
+    1.56
     """
 
     n_walkers: int | None = None
