@@ -5,8 +5,11 @@ float) through the simulated camera (crf row 59, RGGB mosaic + bilinear demosaic
 8-bit) at the issue's levels σs / σc 0.005/0.001, 0.01/0.002, 0.02/0.005, 0.04/0.01,
 0.06/0.02, 0.10/0.04, 0.16/0.06.  Truth: the noise of the delivered file, the camera's
 :func:`camnoise.model.simulate.true_nlf` with the 8-bit rounding of a continuous clean
-value added, √(τ² + Δ²/12), Δ = 1/255 (``--truth camera`` leaves the rounding out;
-``--truth stack`` indexes σ by the mean of the noisy output, as a stack of frames or a
+value added, √(τ² + Δ²/12), Δ = 1/255, and the source's own floor (its ``total``,
+:mod:`lab.clean`: the noise its frame mean and its rounding leave, which the file
+carries as noise) in quadrature (``--no-floor`` leaves it out; ``--truth camera``
+leaves the rounding and the floor out; ``--truth stack`` is the std of the 8-bit output
+of flat fields, rounding measured, indexed by its mean, as a stack of the files or a
 real pair measures it, instead of by the clean intensity f(L): at high noise the mean
 sits below f(L) toward white, E f(L + n) < f(L), so the two differ there).
 
@@ -61,13 +64,19 @@ def band(lo_hi: tuple[float, float]) -> np.ndarray:
     return (x >= lo_hi[0]) & (x < lo_hi[1])
 
 
-def file_truth(ss: float, sc: float, how: str) -> np.ndarray:
-    t = stack_truth(ss, sc) if how == "stack" else true_nlf(CRF, ss, sc, demosaic=True).sigma
-    return t if how == "camera" else np.sqrt(t**2 + 1.0 / (12 * DN**2))
+def file_truth(ss: float, sc: float, how: str, floor_dn: float = 0.0) -> np.ndarray:
+    """The truth of ``how`` (C, 256), with a source floor of ``floor_dn`` in quadrature."""
+    if how == "stack":
+        return np.sqrt(stack_truth(ss, sc, quantize=8) ** 2 + (floor_dn / DN) ** 2)
+    t = true_nlf(CRF, ss, sc, demosaic=True).sigma
+    return t if how == "camera" else np.sqrt(t**2 + 1.0 / (12 * DN**2) + (floor_dn / DN) ** 2)
 
 
-def stack_truth(ss: float, sc: float, *, rows: int = 8, cols: int = 2048) -> np.ndarray:
-    """σ of the simulated camera against the mean of its output (flat fields, no rounding).
+def stack_truth(ss: float, sc: float, *, rows: int = 8, cols: int = 2048,
+                quantize: int | None = None) -> np.ndarray:
+    """σ of the simulated camera against the mean of its output (flat fields).
+
+    ``quantize`` 8: the output rounded to 8 bits (the rounding measured, not modelled).
 
     One strip of ``rows`` × ``cols`` per bin centre (the demosaic's rows at a strip's
     edge are left out); σ and mean per strip and channel, σ interpolated at the bin
@@ -75,8 +84,10 @@ def stack_truth(ss: float, sc: float, *, rows: int = 8, cols: int = 2048) -> np.
     """
     x = bin_centers()
     clean = np.repeat(x, rows)[:, None, None] * np.ones((1, cols, 3))
-    out = simulate_noise(clean, crf=CRF, sigma_s=ss, sigma_c=sc, demosaic=True, quantize=None,
-                         rng=12345).reshape(x.size, rows, cols, 3)[:, 2:-2]
+    out = simulate_noise(clean, crf=CRF, sigma_s=ss, sigma_c=sc, demosaic=True,
+                         quantize=quantize, rng=12345).reshape(x.size, rows, cols, 3)[:, 2:-2]
+    if quantize:
+        out = np.rint(out * (2**quantize - 1)) / (2**quantize - 1)
     mean, sd = out.mean(axis=(1, 2)), out.std(axis=(1, 2))
     return np.stack([np.interp(x, mean[:, c], sd[:, c]) for c in range(3)])
 
@@ -88,11 +99,13 @@ def noisy_image(clean: np.ndarray, ss: float, sc: float, seed: int) -> np.ndarra
 
 
 def run_level(sources: list, ss: float, sc: float, *, seed: int, options: object,
-              peers: dict, truth_how: str) -> dict:
-    truth = file_truth(ss, sc, truth_how)
+              peers: dict, truth_how: str, floor: bool = True) -> dict:
+    base = file_truth(ss, sc, truth_how)
     mid, bright = band(MID), band(BRIGHT)
     rows, times = [], []
     for k, s in enumerate(sources):
+        f_dn = s.floor["total"] if floor and truth_how != "camera" else 0.0
+        truth = np.sqrt(base**2 + (f_dn / DN) ** 2)
         img = noisy_image(s.image, ss, sc, seed * 100_000 + k)
         t = time.perf_counter()
         est = camnoise.estimate_nlf(img, options=options)
@@ -107,7 +120,7 @@ def run_level(sources: list, ss: float, sc: float, *, seed: int, options: object
             p = fn(img)
             row[name] = float(np.median(p.sigma[:, 0] / truth[:, mid].mean(axis=1)))
         rows.append(row)
-    return {"sigma_s": ss, "sigma_c": sc, "truth_mid_dn": float(truth[:, mid].mean() * DN),
+    return {"sigma_s": ss, "sigma_c": sc, "truth_mid_dn": float(base[:, mid].mean() * DN),
             "time_median_s": float(np.median(times)), "sources": rows}
 
 
@@ -163,7 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kw", default="", help="EstimateOptions fields, e.g. block_sizes=(8,16)")
     ap.add_argument("--peers", default="skimage", help="comma-separated peers, or 'none'")
     ap.add_argument("--truth", default="file", choices=("file", "camera", "stack"),
-                    help="file: rounding included (default); camera: true_nlf alone")
+                    help="file: rounding and the source floor included (default); camera: "
+                         "true_nlf alone; stack: 8-bit flat fields' std by their mean")
+    ap.add_argument("--no-floor", action="store_true",
+                    help="leave the source's own floor out of the truth")
     ap.add_argument("--table1", action="store_true", help="also Table 1 (σs 0.10, σc 0.04)")
     ap.add_argument("--floors", action="store_true", help="also each source's own floor")
     ap.add_argument("--profile", action="store_true",
@@ -180,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     levels = LEVELS if a.levels == "all" else [LEVELS[int(i)] for i in a.levels.split(",")]
     shape = sources[0].image.shape
     print(f"{len(sources)} clean sources ({a.set}, {a.factor}x area mean, {a.layout}, "
-          f"{shape[0]}x{shape[1]}), crf {CRF}, demosaic, 8-bit, truth {a.truth}, "
+          f"{shape[0]}x{shape[1]}), crf {CRF}, demosaic, 8-bit, truth {a.truth}"
+          f"{'' if a.no_floor or a.truth == 'camera' else ' + source floor'}, "
           f"options {a.kw or 'default'}")
     doc: dict = {"set": a.set, "factor": a.factor, "layout": a.layout, "kw": a.kw,
                  "truth": a.truth, "sources": [s.name for s in sources], "levels": []}
@@ -196,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     print(head + " | t_med", flush=True)
     for ss, sc in levels:
         r = run_level(sources, ss, sc, seed=a.seed, options=options, peers=peers,
-                      truth_how=a.truth)
+                      truth_how=a.truth, floor=not a.no_floor)
         doc["levels"].append(r)
         rows = r["sources"]
         mids, brights = [x["mid"] for x in rows], [x["bright"] for x in rows]

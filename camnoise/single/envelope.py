@@ -291,7 +291,7 @@ def update_envelope(
 ) -> Envelope:
     """Return ``lower_envelope(new, options)``, recomputing only the groups that changed.
 
-    ``new`` differs from ``old`` only in some intensities and ``env`` is
+    ``new`` differs from ``old`` only in some intensities and counts, and ``env`` is
     ``lower_envelope(old, options)``; each point depends on its own group only, so the
     result equals the full recomputation.
     """
@@ -301,7 +301,7 @@ def update_envelope(
         return smp.channel * n_bins + bin_index(smp.intensity, n_bins)
 
     usable = np.isfinite(new.sigma) & (new.sigma >= FLAT_SIGMA)
-    moved = usable & (new.intensity != old.intensity)
+    moved = usable & ((new.intensity != old.intensity) | (new.k_eff != old.k_eff))
     k_new = keys(new)
     hit = np.union1d(keys(old)[moved], k_new[moved])
     part = lower_envelope(subset(new, np.isin(k_new, hit)), options)

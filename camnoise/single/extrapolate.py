@@ -56,6 +56,15 @@ ABSCISSA_MAX = 0.3
 """Only samples below this intensity are moved: above it δ changes sign and the τ τ′
 approximation is poor."""
 
+BRIGHT_FROM = 0.5
+"""Above this intensity, where the curve falls (the response's shoulder), samples are moved
+to the clean abscissa and their σ̂ dispersion is widened (:func:`to_clean_abscissa`)."""
+
+SKEW_DISPERSION = 10.0
+"""K of the shoulder's σ̂ dispersion 1 + K τ′²: the response compresses the noise's upper
+side, its skew ≈ 3 τ′ and its σ̂ scatter more than the Gaussian model's (flat fields of a
+simulated camera: (D² − 1) / τ′² 8–11 at I 0.8–0.95)."""
+
 N_NEIGHBOURS = 20
 """Nearest camera curves averaged per channel."""
 
@@ -143,19 +152,27 @@ EXTRAPOLATION_METHODS: dict[str, Callable[..., MapResult]] = {
 def to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:
     """Return the samples moved from the noisy block mean to the clean intensity.
 
-    The two differ where the response is curved (the dark end): ``I ← I − c τ(I) τ′(I)``,
-    c = :data:`ABSCISSA_SHIFT`, below :data:`ABSCISSA_MAX`, ``tau`` (C, 256) a first
-    estimate of the curve.
+    The two differ where the response is curved: ``I ← I − c τ(I) τ′(I)``,
+    c = :data:`ABSCISSA_SHIFT`, below :data:`ABSCISSA_MAX` (the toe) and where the curve
+    falls above :data:`BRIGHT_FROM` (the shoulder).  There the noise is skewed, so its
+    σ̂ disperses more than a Gaussian's: each falling sample's k_eff is divided by
+    1 + :data:`SKEW_DISPERSION` τ′².  ``tau`` (C, 256) is a first estimate of the curve.
     """
     grid = bin_centers()
     I = samples.intensity.copy()
+    k = samples.k_eff.copy()
     for c in np.unique(samples.channel).tolist():
         t = tau[c]
-        d = ABSCISSA_SHIFT * t * np.gradient(t, grid)
-        sel = (samples.channel == c) & (I < ABSCISSA_MAX)
-        I[sel] = np.clip(I[sel] - np.interp(I[sel], grid, d), 0.0, 1.0)
+        slope = np.gradient(t, grid)
+        sel = samples.channel == c
+        Ic = I[sel]
+        s_i = np.interp(Ic, grid, slope)
+        fall = (Ic > BRIGHT_FROM) & (s_i < 0)
+        shift = np.interp(Ic, grid, ABSCISSA_SHIFT * t * slope)
+        I[sel] = np.where((Ic < ABSCISSA_MAX) | fall, np.clip(Ic - shift, 0.0, 1.0), Ic)
+        k[sel] = np.where(fall, k[sel] / (1.0 + SKEW_DISPERSION * s_i * s_i), k[sel])
     return NoiseSamples(
-        I, samples.sigma, samples.count, samples.channel, samples.k_eff,
+        I, samples.sigma, samples.count, samples.channel, k,
         channels=samples.channels, image_shape=samples.image_shape, block=samples.block,
     )
 

@@ -365,6 +365,54 @@ def test_clean_abscissa_moves_dark_block_means_to_the_clean_intensity():
     assert out.intensity[0] == bright.intensity[0]  # only the dark end is moved
 
 
+def test_clean_abscissa_moves_bright_block_means_and_widens_their_dispersion():
+    """Toward white the response compresses the noise: a block's mean sits below the
+    clean intensity and its σ̂ scatter more; the falling curve moves the mean up by
+    −c τ τ′ and divides k_eff by 1 + K τ′²."""
+    from camnoise.model.simulate import simulate_noise, true_nlf
+    from camnoise.single.extrapolate import SKEW_DISPERSION, to_clean_abscissa
+    from camnoise.single.segment import extract
+
+    truth = true_nlf(59, 0.16, 0.06)
+    level = 0.82
+    noisy = simulate_noise(np.full((192, 192, 3), level), crf=59, sigma_s=0.16, sigma_c=0.06,
+                           quantize=8, rng=3)
+    s = extract(noisy, EstimateOptions()).samples
+    moved = to_clean_abscissa(s, truth.sigma)
+    before = level - np.median(s.intensity)
+    assert before > 0.01
+    assert abs(level - np.median(moved.intensity)) < 0.5 * before
+    slope = np.gradient(truth.sigma[1], truth.intensity)[round(level * 255)]
+    g = s.channel == 1
+    ratio = np.median(s.k_eff[g] / moved.k_eff[g])
+    assert ratio == pytest.approx(1 + SKEW_DISPERSION * slope**2, rel=0.1)
+    assert ratio > 1.3
+
+
+def test_bright_end_of_a_compressive_response_is_not_read_low(monkeypatch):
+    """Texture-free scene at high noise (crf 59, σs 0.16): without the shoulder's move and
+    dispersion the band I 0.75–0.875 reads ≈ 0.90 of the truth, with them ≈ 0.93."""
+    import camnoise.single.extrapolate as ce
+    from camnoise.model.simulate import simulate_noise, true_nlf
+
+    truth = np.sqrt(true_nlf(59, 0.16, 0.06).sigma ** 2 + 1 / (12 * 255**2))
+    noisy = simulate_noise(smooth_scene(), crf=59, sigma_s=0.16, sigma_c=0.06, demosaic=True,
+                           quantize=8, rng=11)
+    img = np.round(noisy * 255).astype(np.uint8)
+    band = (np.arange(256) >= 0.75 * 256) & (np.arange(256) < 0.875 * 256)
+
+    def bright() -> float:
+        return float(np.median(estimate_nlf(img).sigma[:, band] / truth[:, band]))
+
+    on = bright()
+    monkeypatch.setattr(ce, "SKEW_DISPERSION", 0.0)
+    moved_only = bright()
+    monkeypatch.setattr(ce, "BRIGHT_FROM", 2.0)
+    off = bright()
+    assert on > 0.925, on
+    assert on > moved_only + 0.005 > off + 0.02, (on, moved_only, off)
+
+
 def test_envelope_update_equals_full_recompute(camera_case):
     from camnoise.single.extrapolate import to_clean_abscissa
 

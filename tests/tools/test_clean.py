@@ -29,7 +29,8 @@ def test_layouts_and_mosaic_keep_the_pixels(rng):
     assert len(mos) == 7
     assert mos[0].image.shape == (60, 90, 3)
     np.testing.assert_array_equal(mos[6].image[30:, 60:], srcs[4].image[:30, :30])  # 6+4 mod 7
-    assert mos[0].floor["total"] == pytest.approx(0.5)  # the worst of its six cells
+    # the quadratic mean of its six cells' floors
+    assert mos[0].floor["total"] == pytest.approx(np.sqrt(np.mean((0.1 * np.arange(6)) ** 2)))
 
 
 def test_stack_truth_differs_from_the_clean_axis_only_at_high_noise(load_tool):

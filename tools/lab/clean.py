@@ -156,7 +156,9 @@ def _mosaics(sources: list[CleanSource]) -> list[CleanSource]:
         cells = [sources[(k + j) % n].image[:side, :side] for j in range(6)]
         img = np.concatenate([np.concatenate(cells[:3], axis=1),
                               np.concatenate(cells[3:], axis=1)], axis=0)
-        floor = {key: float(np.max([sources[(k + j) % n].floor[key] for j in range(6)]))
+        # the mosaic's noise pools its cells': the quadratic mean of their floors
+        floor = {key: float(np.sqrt(np.mean([sources[(k + j) % n].floor[key] ** 2
+                                             for j in range(6)])))
                  for key in s.floor}
         out.append(CleanSource(f"{s.name}+5", s.set, s.camera, img, s.factor, floor))
     return out
