@@ -188,12 +188,36 @@ _P_INDEPENDENCE = 0.9  # weight of the independence move in phases B and C
 _TRUNCATION_TRIES = 8  # redraw rounds for infeasible independence proposals
 _IS_DRAWS = 4096  # draws per round of the importance fit of the proposal
 _IS_ROUNDS = 2  # rounds of the importance fit
+_IS_MAX_ROUNDS = 8  # with tempered rounds, at most
 _IS_BURN = 20  # burn-in steps after an importance start
+
+
+def _emcee() -> Any:
+    """Return emcee, imported without the scipy.stats (0.5 s) its unused KDEMove imports.
+
+    The KDEMove's ``gaussian_kde`` then imports scipy.stats when it is first called.
+    """
+    if "emcee" not in sys.modules and "scipy.stats" not in sys.modules:
+        sys.modules["scipy.stats"] = None  # type: ignore[assignment]  # -> ImportError
+        try:
+            import emcee.moves.kde as kde
+        finally:
+            del sys.modules["scipy.stats"]
+
+        def gaussian_kde(*args: Any, **kwargs: Any) -> Any:
+            from scipy.stats import gaussian_kde as kde_
+
+            return kde_(*args, **kwargs)
+
+        kde.gaussian_kde = gaussian_kde
+    import emcee
+
+    return emcee
 
 
 def _tau(chain: np.ndarray) -> np.ndarray:
     """Integrated autocorrelation time per parameter of a (steps, walkers, d) chain."""
-    import emcee
+    emcee = _emcee()
 
     with np.errstate(invalid="ignore", divide="ignore"):
         tau = np.asarray(emcee.autocorr.integrated_time(chain, tol=0), dtype=np.float64)
@@ -216,32 +240,46 @@ def _importance_fit(
     Rounds of :data:`_IS_DRAWS` draws from N(mean, cov), weighted by density over
     proposal, give the weighted mean and covariance of the next round; the last round's
     draws, resampled by weight without replacement, start the walkers near the
-    posterior.  Returns (mean, cov, start (n_walkers, d), ESS of the last round), or
-    None when the weights degenerate (ESS below 2d or the walkers).
+    posterior.  A round whose ESS is below 2d or the walkers (a Laplace approximation
+    far off, e.g. a MAP on a constraint) is tempered, its log weights scaled by β < 1
+    to an ESS of :data:`_IS_DRAWS` / 8, and more rounds follow (at most
+    :data:`_IS_MAX_ROUNDS`) until one at β = 1 has that ESS.  Returns (mean, cov, start
+    (n_walkers, d), ESS of the last round), or None when that does not happen.
     """
     d = mean.shape[0]
-    start = None
-    ess = 0.0
-    for _ in range(_IS_ROUNDS):
+    need = max(2 * d, n_walkers)
+    for k in range(_IS_MAX_ROUNDS):
         L = np.linalg.cholesky(cov)
         z = rng.standard_normal((_IS_DRAWS, d))
         X = mean + z @ L.T
         lw = logp(X) + 0.5 * np.sum(z * z, axis=1)
         ok = np.isfinite(lw)
-        if int(ok.sum()) < max(2 * d, n_walkers):
+        if int(ok.sum()) < need:
             return None
-        w = np.where(ok, np.exp(lw - np.max(lw[ok])), 0.0)
+        lw = np.where(ok, lw - np.max(lw[ok]), -np.inf)
+        beta = 1.0
+        if _ess(lw) < need:  # tempered: the largest β (bisected) with an ESS of _IS_DRAWS / 8
+            need, lo, hi = _IS_DRAWS // 8, 2.0**-20, 1.0
+            for _ in range(20):
+                beta = 0.5 * (lo + hi)
+                lo, hi = (beta, hi) if _ess(beta * lw) >= need else (lo, beta)
+            beta = lo
+        w = np.exp(beta * lw)
         w /= w.sum()
         ess = float(1.0 / np.sum(w * w))
-        if ess < max(2 * d, n_walkers):
-            return None
         mean = w @ X
         R = X - mean
         cov = _positive((R * w[:, None]).T @ R / (1.0 - np.sum(w * w)))
         start = X[rng.choice(_IS_DRAWS, size=n_walkers, replace=False, p=w)]
-    if start is None:
-        return None
-    return mean, cov, start, ess
+        if beta == 1.0 and k + 1 >= _IS_ROUNDS:
+            return mean, cov, start, ess
+    return None
+
+
+def _ess(lw: np.ndarray) -> float:
+    """Effective sample size of importance weights ``exp(lw)`` (max(lw) = 0)."""
+    w = np.exp(lw)
+    return float(w.sum() ** 2 / np.sum(w * w))
 
 
 def _positive(cov: np.ndarray) -> np.ndarray:
@@ -262,7 +300,7 @@ def _independence_move(
     infeasible after :data:`_TRUNCATION_TRIES` rounds propose the current point (which
     keeps detailed balance), so a posterior on an active constraint still moves.
     """
-    import emcee
+    emcee = _emcee()
 
     d = mean.shape[0]
     L = np.linalg.cholesky(cov)
@@ -296,7 +334,7 @@ def _production_moves(
     mean: np.ndarray, cov: np.ndarray,
     feasible: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> list[tuple[Any, float]]:
-    import emcee
+    emcee = _emcee()
 
     # Fewer walkers than 2d are allowed (emcee warns against it for red-blue moves): the
     # independence move carries the mixing, and 32 walkers gave the bands of 56
@@ -308,7 +346,7 @@ def _production_moves(
 def _run(state: Any, logp: Callable[[np.ndarray], np.ndarray], moves: list[tuple[Any, float]],
          n_steps: int) -> tuple[Any, Any]:
     """Advance the emcee ``state`` by ``n_steps`` with ``moves``; (new state, sampler)."""
-    import emcee
+    emcee = _emcee()
 
     n_walkers, d = state.coords.shape
     sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=moves)
@@ -351,7 +389,7 @@ def run_chain(
         n_walkers = max(n_walkers, fallback_walkers)
         start = target.scale if cov0 is None else cov0
         p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
-    import emcee
+    emcee = _emcee()
 
     seed = int(rng.integers(2**32 - 1))
     state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())

@@ -101,6 +101,39 @@ def test_importance_started_chain_matches_analytic_gaussian(walkers):
     assert np.max(np.abs(hi[0] - (m + z * sd)) / sd) < 5 * se(0.95)
 
 
+def test_importance_fit_recovers_from_a_laplace_approximation_far_off():
+    # A MAP on a constraint: the Laplace Gaussian sits 1.5 sd off the mode and is 3x too
+    # narrow (its importance weights degenerate); tempered rounds still find the
+    # posterior, so the chain starts there with the short burn-in.
+    import dataclasses
+
+    target, truth = _gaussian_target(laplace=True)
+    sd = np.sqrt(np.diag(truth["C"]))
+    target = dataclasses.replace(target, x_map=truth["mu"] + 1.5 * sd,
+                                 hess_lik=9.0 * np.linalg.inv(truth["C"]))
+    med, lo, hi, _, diag = _run(target)
+    m, s = truth["mean"], truth["sd"]
+    assert diag["converged"]
+    assert diag["burn_in"] <= 20
+    assert diag["importance_ess"] >= 512
+    assert np.max(np.abs(med[0] - m) / s) < 0.15
+    assert np.max(np.abs(hi[0] - lo[0]) / (2 * stats.norm.ppf(0.95) * s) - 1) < 0.15
+
+
+def test_emcee_is_imported_without_scipy_stats_and_its_kde_move_still_works():
+    import subprocess
+    import sys
+
+    code = ("import sys; import numpy as np; from camnoise.single.sampler import _emcee; "
+            "e = _emcee(); print('scipy.stats' in sys.modules); "
+            "s = e.EnsembleSampler(8, 2, lambda x: -0.5 * (x * x).sum(), "
+            "moves=e.moves.KDEMove()); "
+            "s.run_mcmc(np.random.default_rng(0).normal(size=(8, 2)), 5); print(s.iteration)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "5"]
+
+
 def test_autocorrelation_time_is_sokals_windowed_estimate():
     from camnoise.single.sampler import _tau
 
