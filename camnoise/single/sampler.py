@@ -240,10 +240,10 @@ def _importance_fit(
     Rounds of :data:`_IS_DRAWS` draws from N(mean, cov), weighted by density over
     proposal, give the weighted mean and covariance of the next round; the last round's
     draws, resampled by weight without replacement, start the walkers near the
-    posterior.  A round whose ESS is below 2d or the walkers (a Laplace approximation
-    far off, e.g. a MAP on a constraint) is tempered, its log weights scaled by β < 1
-    to an ESS of :data:`_IS_DRAWS` / 8, and more rounds follow (at most
-    :data:`_IS_MAX_ROUNDS`) until one at β = 1 has that ESS.  Returns (mean, cov, start
+    posterior.  Rounds go on (at most :data:`_IS_MAX_ROUNDS`) until one has an ESS of
+    :data:`_IS_DRAWS` / 8; one whose ESS is below 2d or the walkers (a Laplace
+    approximation far off, e.g. a MAP on a constraint) is tempered, its log weights scaled
+    by the β < 1 that gives that ESS.  Returns (mean, cov, start
     (n_walkers, d), ESS of the last round), or None when that does not happen.
     """
     d = mean.shape[0]
@@ -271,7 +271,8 @@ def _importance_fit(
         R = X - mean
         cov = _positive((R * w[:, None]).T @ R / (1.0 - np.sum(w * w)))
         start = X[rng.choice(_IS_DRAWS, size=n_walkers, replace=False, p=w)]
-        if beta == 1.0 and k + 1 >= _IS_ROUNDS:
+        if beta == 1.0 and k + 1 >= _IS_ROUNDS and (
+                ess >= _IS_DRAWS // 8 or k + 1 == _IS_MAX_ROUNDS):
             return mean, cov, start, ess
     return None
 
