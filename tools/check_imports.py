@@ -42,9 +42,15 @@ SCENARIOS: dict[str, tuple[list[str], tuple[str, ...], float]] = {
     "estimate --no-write": (["estimate", "--no-write", "{small}"],
                             ("matplotlib", "emcee", *_NEVER), 70.0),
     "estimate": (["estimate", "--out", "{out}", "{small}"], ("emcee", *_NEVER), 330.0),
+    # emcee imports tqdm itself (15 ms); its KDEMove's scipy.stats is refused
     "posterior --no-write": (["posterior", "--no-write", "{small}"],
-                             ("matplotlib", *_NEVER), 90.0),
+                             ("matplotlib", *(m for m in _NEVER if m != "tqdm")), 90.0),
 }
+
+
+#: Below this cumulative time (µs) an entry is an import refused by ``sys.modules[name] =
+#: None`` (how the sampler keeps emcee's KDEMove from importing scipy.stats), not a module.
+_REFUSED_US = 20
 
 
 def import_times(cmd: list[str]) -> dict[str, int]:
@@ -59,7 +65,9 @@ def import_times(cmd: list[str]) -> dict[str, int]:
     for line in r.stderr.splitlines():
         if not line.startswith("import time:") or "self [us]" in line:
             continue
-        self_us, _cum, name = line[len("import time:"):].split("|")
+        self_us, cum, name = line[len("import time:"):].split("|")
+        if int(cum) < _REFUSED_US:  # an import refused by a None in sys.modules
+            continue
         out[name.strip()] = out.get(name.strip(), 0) + int(self_us)
     return out
 

@@ -67,13 +67,17 @@ def safe_text(text: str) -> str:
     return text.replace("$", r"\$")
 
 
-def figure(width: float, height: float, n: int = 1, *, rows: int = 1, sharey: bool = True
-            ) -> tuple[Any, list[Any]]:
-    """Return a constrained-layout figure of ``rows`` × ``n`` panels (sharing the σ axis)."""
+def figure(width: float, height: float, n: int = 1, *, rows: int = 1, sharey: bool = True,
+           fixed: bool = False) -> tuple[Any, list[Any]]:
+    """Return a figure of ``rows`` × ``n`` panels (sharing the σ axis), constrained layout.
+
+    ``fixed``: margins set in inches when rendered instead (numeric tick labels only; the
+    layout engine would measure every text once more, 40 % of the drawing).
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+    fig = Figure(figsize=(width, height), dpi=100, layout=None if fixed else "constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, n, squeeze=False, sharey=sharey).ravel()
     return fig, list(axes)
@@ -87,10 +91,20 @@ def render(fig: Any, path: PathLike | None, protect: Sequence[PathLike],
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             if not lab.startswith("_"):
                 handles.setdefault(lab, h)
+    fixed = fig.get_layout_engine() is None
     if handles:
         fig.legend(list(handles.values()), [safe_text(k) for k in handles],
-                   loc="outside lower center", ncols=min(ncols, len(handles)), frameon=False,
+                   loc="lower center" if fixed else "outside lower center",
+                   ncols=min(ncols, len(handles)), frameon=False,
                    prop={"family": _fonts()[0], "size": 8})
+    if fixed:  # inches: y tick labels and label, x ones, legend rows, titles, right axis
+        w, h = fig.get_size_inches()
+        right = 0.7 if any(ax.child_axes for ax in fig.axes) else 0.15
+        n = len(fig.axes)
+        fig.subplots_adjust(
+            left=0.7 / w, right=1 - right / w, bottom=(0.55 + 0.2 * -(-len(handles) // ncols)) / h,
+            top=1 - (0.1 + 0.3 * bool(title) + 0.2 * any(ax.get_title() for ax in fig.axes)) / h,
+            wspace=0.3 * n / max(w - 0.7 - right - 0.3 * (n - 1), 1.0))
     if title:
         fig.suptitle(safe_text(title), fontsize=10, fontfamily=_fonts()[0])
     from PIL import Image
@@ -162,7 +176,7 @@ def plot_nlf(nlf: NLF | PosteriorNLF, *, path: PathLike | None = None, truth: NL
     else:
         msg = f"plot_nlf expects an NLF or PosteriorNLF, got {type(nlf).__name__}"
         raise InvalidInputError(msg)
-    fig, (ax,) = figure(6.0, 3.7)
+    fig, (ax,) = figure(6.0, 3.7, fixed=True)
     k = _axes_units(ax, full_scale)
     x = base.intensity * k
     valid = np.ones_like(base.valid) if is_truth else base.valid
@@ -200,7 +214,7 @@ def plot_samples(nlf: NLF, *, path: PathLike | None = None, title: str | None = 
     if s is None:
         msg = "this NLF carries no noise samples to plot (estimate with the samples kept)"
         raise InvalidInputError(msg)
-    fig, axes = figure(3.4 * nlf.n_channels + 0.6, 3.2, nlf.n_channels)
+    fig, axes = figure(3.4 * nlf.n_channels + 0.6, 3.2, nlf.n_channels, fixed=True)
     gen = np.random.default_rng(rng)
     edges = np.linspace(0.0, 1.0, envelope_bins + 1)
     ymax, envs = 0.0, []
