@@ -83,7 +83,7 @@ TOP_LAYER = 7
 #: ``report`` and ``simulate``, and 16 MB of every stack's peak memory, for a few quantiles).
 HEAVY = ("cv2", "rawpy", "OpenEXR", "emcee", "matplotlib", "scipy.signal", "scipy.optimize",
          "scipy.ndimage", "scipy.io", "scipy.special", "dask", "distributed", "pyarrow",
-         "astropy", "tqdm", "PIL")
+         "scipy.stats", "astropy", "tqdm", "PIL")
 MAX_LINES = 800
 #: Public functions whose parameter count is bounded.
 BOUNDED_FUNCTIONS = ("estimate_nlf", "sample_posterior", "measure_stack_nlf")
