@@ -560,7 +560,7 @@ def test_ctrl_c_to_the_process_group_prints_one_line(tmp_path: Path) -> None:
     # too: the command says what was saved in one line, no worker prints a traceback.
     d = tmp_path / "imgs"
     d.mkdir()
-    for i in range(12):
+    for i in range(36):  # enough that the run is still going when the signal arrives
         (d / f"s{i:02d}.png").write_bytes(encode_png(_noisy(300 + i)))
     cmd = [sys.executable, "-m", "camnoise", "batch", str(d), "--out", str(tmp_path / "res"),
            "--job", "posterior", "--workers", "2", "--partition-rows", "1"]
