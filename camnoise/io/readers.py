@@ -114,20 +114,7 @@ class Frame:
         return out
 
     def to_float(self, dtype: Any = np.float64, rows: slice | None = None) -> np.ndarray:
-        """Return normalized samples as a new float array, optionally a row range only.
-
-        Parameters
-        ----------
-        dtype : numpy float dtype
-            Output dtype.
-        rows : slice, optional
-            Row range to convert (for tiled processing).
-
-        Returns
-        -------
-        ndarray
-            ``(data - offset) * scale`` in normalized units.
-        """
+        """Return ``(data - offset) * scale`` as a new ``dtype`` array (of ``rows`` only)."""
         d = self.data if rows is None else self.data[rows]
         out = d.astype(dtype, copy=True)
         if np.any(self.offset != 0):
@@ -214,12 +201,10 @@ def read_image(path: PathLike, *, bit_depth: int | None = None, raw_mode: str = 
     >>> f.shape, float(f.array.max()), f.meta["bit_depth"]
     ((4, 5), 1.0, 12)
     """
-    if nonfinite not in _NONFINITE:
-        msg = f"nonfinite must be one of {_NONFINITE}, got {nonfinite!r}"
-        raise InvalidInputError(msg)
-    if raw_mode not in _RAW_MODES:
-        msg = f"raw_mode must be one of {_RAW_MODES}, got {raw_mode!r}"
-        raise InvalidInputError(msg)
+    for name, v, ok in (("nonfinite", nonfinite, _NONFINITE), ("raw_mode", raw_mode, _RAW_MODES)):
+        if v not in ok:
+            msg = f"{name} must be one of {ok}, got {v!r}"
+            raise InvalidInputError(msg)
     p = _check_path(path)
     info, reader = _reader_for(p)
     try:
@@ -273,12 +258,8 @@ def read_stack(paths: Iterable[PathLike], *, bit_depth: int | None = None, raw_m
     Yields
     ------
     Frame
-        One per path, with ``meta["index"]`` its position in the stack.
-
-    Raises
-    ------
-    ReadError
-        When a file cannot be read (raised when that frame is reached).
+        One per path, with ``meta["index"]`` its position in the stack; a
+        :class:`ReadError` is raised when an unreadable frame is reached.
     """
     for k, path in enumerate(paths):
         frame = read_image(path, bit_depth=bit_depth, raw_mode=raw_mode, nonfinite=nonfinite,
@@ -455,10 +436,6 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
     sha256 : bool
         Record the file's SHA-256 in ``meta["sha256"]``.
 
-    Returns
-    -------
-    Frame
-
     Raises
     ------
     ReadError
@@ -470,8 +447,7 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
     -----
     LibRaw applies the file's linearization table (e.g. a DNG's non-linear
     12-bit coding) before the values reach ``data``; the result is linear
-    but its quantization step may vary with level.  ``raw_image`` is copied
-    while the file is open, as rawpy requires.
+    but its quantization step may vary with level.
     """
     if mode not in _RAW_MODES:
         msg = f"mode must be 'cfa' or 'rgb', got {mode!r}"
