@@ -69,11 +69,7 @@ def safe_text(text: str) -> str:
 
 def figure(width: float, height: float, n: int = 1, *, rows: int = 1, sharey: bool = True,
            fixed: bool = False) -> tuple[Any, list[Any]]:
-    """Return a figure of ``rows`` × ``n`` panels (sharing the σ axis), constrained layout.
-
-    ``fixed``: margins set in inches when rendered instead (numeric tick labels only; the
-    layout engine would measure every text once more, 40 % of the drawing).
-    """
+    """Return ``rows`` × ``n`` panels (sharing σ): constrained, or inch margins (``fixed``)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -97,10 +93,10 @@ def render(fig: Any, path: PathLike | None, protect: Sequence[PathLike],
                    loc="lower center" if fixed else "outside lower center",
                    ncols=min(ncols, len(handles)), frameon=False,
                    prop={"family": _fonts()[0], "size": 8})
-    if fixed:  # inches: y tick labels and label, x ones, legend rows, titles, right axis
-        w, h = fig.get_size_inches()
+    if fixed:  # inches: y ticks and label, x ones, legend rows, titles, right axis (the layout
+        # engine would measure every text once more: 40 % of the drawing)
+        (w, h), n = fig.get_size_inches(), len(fig.axes)
         right = 0.7 if any(ax.child_axes for ax in fig.axes) else 0.15
-        n = len(fig.axes)
         fig.subplots_adjust(
             left=0.7 / w, right=1 - right / w, bottom=(0.55 + 0.2 * -(-len(handles) // ncols)) / h,
             top=1 - (0.1 + 0.3 * bool(title) + 0.2 * any(ax.get_title() for ax in fig.axes)) / h,

@@ -177,16 +177,10 @@ class PosteriorOptions:
             raise InvalidInputError(msg)
 
 
-def sample_posterior(
-    estimate_or_image: Any,
-    *,
-    credibility: float = 0.9,
-    rng: RNGLike = None,
-    prior: Any = None,
-    options: EstimateOptions | None = None,
-    sampler: PosteriorOptions | None = None,
-    progress: bool = False,
-) -> PosteriorNLF:
+def sample_posterior(estimate_or_image: Any, *, credibility: float = 0.9, rng: RNGLike = None,
+                     prior: Any = None, options: EstimateOptions | None = None,
+                     sampler: PosteriorOptions | None = None, progress: bool = False
+                     ) -> PosteriorNLF:
     """Sample the posterior over NLFs of one image and return credible bands.
 
     Parameters
@@ -276,49 +270,38 @@ def sample_posterior(
             seed=int(gen.integers(2**63 - 1)), skew=float(sopts.discrepancy_skew))
         med, lo, hi, draws, diag = _sample_target(
             target, credibility=float(credibility), rng=gen, options=sopts, progress=progress,
-            band_model=model,
-        )
+            band_model=model)
     diag.update(target.info)
     diag.update(band_info)
     diag["time_map_s"] = t_map
     diag["time_total_s"] = time.perf_counter() - t0
     if not diag["converged"] and diag["n_tau"] < _WARN_TAU:
-        msg = (
-            f"posterior chain stopped on {diag['stop_reason']} after {diag['n_steps']} steps, "
-            f"only {diag['n_tau']:.1f} autocorrelation times; the band is rough "
-            "(raise max_seconds or max_steps)"
-        )
+        msg = (f"posterior chain stopped on {diag['stop_reason']} after {diag['n_steps']} "
+               f"steps, only {diag['n_tau']:.1f} autocorrelation times; the band is rough "
+               "(raise max_seconds or max_steps)")
         warnings.warn(msg, CamnoiseWarning, stacklevel=2)
-    return PosteriorNLF(
-        map_nlf.intensity, med, lo, hi, float(credibility), map_nlf,
-        channels=map_nlf.channels, diagnostics=diag, draws=draws,
-    )
+    return PosteriorNLF(map_nlf.intensity, med, lo, hi, float(credibility), map_nlf,
+                        channels=map_nlf.channels, diagnostics=diag, draws=draws)
 
 
-def _estimate_of(
-    x: Any, rng: np.random.Generator, prior: Any, options: EstimateOptions | None,
-) -> NLF:
+def _estimate_of(x: Any, rng: np.random.Generator, prior: Any, options: EstimateOptions | None
+                 ) -> NLF:
     """Return the estimate whose fit is sampled: ``x`` itself, or the fit of the image ``x``."""
     if isinstance(x, NLF):
         if x.fit is None or not isinstance(x.fit, MapFit | RawFit):
-            msg = (
-                "this NLF carries no MAP fit (NLF.fit is None: it was read back from JSON, or "
-                "it is not a single-image estimate); pass the image instead, e.g. "
-                "sample_posterior(image, options=EstimateOptions.from_params(nlf.params))"
-            )
+            msg = ("this NLF carries no MAP fit (NLF.fit is None: it was read back from JSON, "
+                   "or it is not a single-image estimate); pass the image instead, e.g. "
+                   "sample_posterior(image, options=EstimateOptions.from_params(nlf.params))")
             raise InvalidInputError(msg)
         if prior is not None or options is not None:
-            msg = (
-                "prior and options apply when an image is fitted; this estimate was fitted "
-                "already (its options are in nlf.fit.options): pass the image to refit"
-            )
+            msg = ("prior and options apply when an image is fitted; this estimate was fitted "
+                   "already (its options are in nlf.fit.options): pass the image to refit")
             raise InvalidInputError(msg)
         return x
     if isinstance(x, NoiseSamples):
-        msg = (
-            "sample_posterior needs the image (or its estimate_nlf result): the estimator's "
-            "texture test and dark-end correction work on the image, not on NoiseSamples"
-        )
+        msg = ("sample_posterior needs the image (or its estimate_nlf result): the "
+               "estimator's texture test and dark-end correction work on the image, not on "
+               "NoiseSamples")
         raise InvalidInputError(msg)
     return estimate_nlf(x, rng=rng, prior=prior, options=options)
 
@@ -406,9 +389,8 @@ _SAFE_RADIUS_Z = 4.0
 MAP can violate are not checked there (``z`` this; beyond, all are)."""
 
 
-def _feasibility(
-    prob: MAPProblem, x0: np.ndarray, cov: np.ndarray | None
-) -> Callable[[np.ndarray], np.ndarray]:
+def _feasibility(prob: MAPProblem, x0: np.ndarray, cov: np.ndarray | None
+                 ) -> Callable[[np.ndarray], np.ndarray]:
     """Return ``X -> prob.feasible(X, tol=1e-12)``, exactly, checking few constraints near ``x0``.
 
     A constraint ``a·x + b ≥ 0`` with slack ``g`` at ``x0`` holds for every x within
@@ -471,15 +453,10 @@ def _quantiles(curves: np.ndarray, qs: list[float]) -> list[np.ndarray]:
     return out
 
 
-def _sample_target(
-    target: Target,
-    *,
-    credibility: float,
-    rng: np.random.Generator,
-    options: PosteriorOptions,
-    progress: bool,
-    band_model: Callable[[np.ndarray, np.ndarray], np.ndarray],
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, dict[str, Any]]:
+def _sample_target(target: Target, *, credibility: float, rng: np.random.Generator,
+                   options: PosteriorOptions, progress: bool,
+                   band_model: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> tuple[
+                       np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, dict[str, Any]]:
     """Sample ``target``; return the median, band, kept draws and diagnostics.
 
     ``band_model(curves, median)`` maps draws (n, C, 256) to the band's; its terms are
@@ -491,8 +468,7 @@ def _sample_target(
         target, rng=rng, n_walkers=nw, max_steps=int(o.max_steps),
         max_seconds=float("inf") if o.max_seconds is None else float(o.max_seconds),
         min_tau_multiple=float(o.min_tau_multiple), progress=progress,
-        fallback_walkers=0 if o.n_walkers is not None else max(nw, 2 * target.ndim + 2),
-    )
+        fallback_walkers=0 if o.n_walkers is not None else max(nw, 2 * target.ndim + 2))
     curves = np.maximum(np.asarray(target.curves(res.samples), dtype=np.float64), 0.0)
     if not np.all(np.isfinite(curves)):
         msg = "posterior draws produced non-finite NLF curves"
@@ -524,9 +500,8 @@ def _input_bits(x: Any) -> int | None:
     return bands.bit_depth_of(np.asarray(x))
 
 
-def _hessians(
-    prob: MAPProblem, logprior: Callable[[np.ndarray], np.ndarray], x: np.ndarray
-) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _hessians(prob: MAPProblem, logprior: Callable[[np.ndarray], np.ndarray], x: np.ndarray
+              ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Return the Hessians of minus the log likelihood and minus the log prior at ``x``.
 
     The quadratic prior's from unit-step second differences (exact), the objective's from

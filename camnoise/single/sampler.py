@@ -103,15 +103,9 @@ class ChainResult:
     diagnostics: dict[str, Any]
 
 
-def _initial_walkers(
-    logp: Callable[[np.ndarray], np.ndarray],
-    x0: np.ndarray,
-    scale: np.ndarray,
-    n_walkers: int,
-    rng: np.random.Generator,
-    *,
-    max_halvings: int = 40,
-) -> tuple[np.ndarray, int]:
+def _initial_walkers(logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, scale: np.ndarray,
+                     n_walkers: int, rng: np.random.Generator, *, max_halvings: int = 40
+                     ) -> tuple[np.ndarray, int]:
     """Return (n_walkers, d) positions in a Gaussian ball around ``x0`` and the halvings used.
 
     ``scale`` is a per-coordinate std (d,) or a covariance (d, d).  Infeasible draws are
@@ -121,10 +115,8 @@ def _initial_walkers(
     x0 = np.asarray(x0, dtype=np.float64)
     lp0 = logp(x0[None])[0]
     if not np.isfinite(lp0):
-        msg = (
-            "the MAP point has zero posterior density (it violates the constraints), so "
-            "no feasible starting ball exists; check the estimate's diagnostics"
-        )
+        msg = ("the MAP point has zero posterior density (it violates the constraints), so "
+               "no feasible starting ball exists; check the estimate's diagnostics")
         raise EstimationError(msg, partial=x0)
     scale = np.asarray(scale, dtype=np.float64)
     d = x0.shape[0]
@@ -164,9 +156,8 @@ def _initial_walkers(
     return pos, halvings
 
 
-def curvature_scale(
-    logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, h: np.ndarray
-) -> np.ndarray:
+def curvature_scale(logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, h: np.ndarray
+                    ) -> np.ndarray:
     """Return the per-coordinate Laplace std by central differences (``h`` where not concave)."""
     d = x0.shape[0]
     X = np.repeat(x0[None], 2 * d + 1, axis=0)
@@ -231,10 +222,9 @@ def _gaussian_fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return samples.mean(axis=0), _positive(np.atleast_2d(np.cov(samples, rowvar=False)))
 
 
-def _importance_fit(
-    logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, cov: np.ndarray,
-    n_walkers: int, rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+def _importance_fit(logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, cov: np.ndarray,
+                    n_walkers: int, rng: np.random.Generator
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
     """Fit the independence proposal by importance sampling, and draw the walkers' start.
 
     Rounds of :data:`_IS_DRAWS` draws from N(mean, cov), weighted by density over
@@ -243,8 +233,8 @@ def _importance_fit(
     posterior.  Rounds go on (at most :data:`_IS_MAX_ROUNDS`) until one has an ESS of
     :data:`_IS_DRAWS` / 8; one whose ESS is below 2d or the walkers (a Laplace
     approximation far off, e.g. a MAP on a constraint) is tempered, its log weights scaled
-    by the β < 1 that gives that ESS.  Returns (mean, cov, start
-    (n_walkers, d), ESS of the last round), or None when that does not happen.
+    by the β < 1 that gives that ESS.  Returns (mean, cov, start (n_walkers, d), ESS of
+    the last round), or None when that does not happen.
     """
     d = mean.shape[0]
     need = max(2 * d, n_walkers)
@@ -290,10 +280,8 @@ def _positive(cov: np.ndarray) -> np.ndarray:
     return (V * w) @ V.T
 
 
-def _independence_move(
-    mean: np.ndarray, cov: np.ndarray,
-    feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> Any:
+def _independence_move(mean: np.ndarray, cov: np.ndarray,
+                       feasible: Callable[[np.ndarray], np.ndarray] | None = None) -> Any:
     """Return an emcee Metropolis–Hastings move proposing from a fixed N(mean, cov).
 
     The log factor is ``log q(x) − log q(x')``.  With ``feasible`` the Gaussian is
@@ -331,10 +319,9 @@ def _independence_move(
     return emcee.moves.MHMove(proposal, ndim=d)
 
 
-def _production_moves(
-    mean: np.ndarray, cov: np.ndarray,
-    feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> list[tuple[Any, float]]:
+def _production_moves(mean: np.ndarray, cov: np.ndarray,
+                      feasible: Callable[[np.ndarray], np.ndarray] | None = None
+                      ) -> list[tuple[Any, float]]:
     emcee = _emcee()
 
     # Fewer walkers than 2d are allowed (emcee warns against it for red-blue moves): the
@@ -355,18 +342,9 @@ def _run(state: Any, logp: Callable[[np.ndarray], np.ndarray], moves: list[tuple
     return state, sampler
 
 
-def run_chain(
-    target: Target,
-    *,
-    rng: np.random.Generator,
-    n_walkers: int,
-    max_steps: int,
-    max_seconds: float,
-    min_tau_multiple: float,
-    min_steps: int = 100,
-    progress: bool = False,
-    fallback_walkers: int = 0,
-) -> ChainResult:
+def run_chain(target: Target, *, rng: np.random.Generator, n_walkers: int, max_steps: int,
+              max_seconds: float, min_tau_multiple: float, min_steps: int = 100,
+              progress: bool = False, fallback_walkers: int = 0) -> ChainResult:
     """Adapt a proposal, then sample in chunks until ≥ ``min_tau_multiple`` τ or a budget.
 
     Phase A (without a Laplace covariance) explores by differential evolution and
@@ -469,11 +447,9 @@ def run_chain(
         keep = np.linspace(0, flat.shape[0] - 1, _MAX_SUMMARY_DRAWS).round().astype(np.int64)
         flat = flat[keep]
     diagnostics: dict[str, Any] = {
-        "sampler": (
-            "emcee.EnsembleSampler(vectorize=True): independence MHMove (Gaussian fitted "
-            f"by importance sampling, or to a DEMove+StretchMove burn-in) {_P_INDEPENDENCE}"
-            f" + DEMove {1 - _P_INDEPENDENCE:.1f}"
-        ),
+        "sampler": ("emcee.EnsembleSampler(vectorize=True): independence MHMove (Gaussian "
+                    "fitted by importance sampling, or to a DEMove+StretchMove burn-in) "
+                    f"{_P_INDEPENDENCE} + DEMove {1 - _P_INDEPENDENCE:.1f}"),
         "n_walkers": int(n_walkers),
         "n_params": int(d),
         "n_steps": int(burn + n_post),
