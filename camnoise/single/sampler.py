@@ -103,15 +103,9 @@ class ChainResult:
     diagnostics: dict[str, Any]
 
 
-def _initial_walkers(
-    logp: Callable[[np.ndarray], np.ndarray],
-    x0: np.ndarray,
-    scale: np.ndarray,
-    n_walkers: int,
-    rng: np.random.Generator,
-    *,
-    max_halvings: int = 40,
-) -> tuple[np.ndarray, int]:
+def _initial_walkers(logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, scale: np.ndarray,
+                     n_walkers: int, rng: np.random.Generator, *, max_halvings: int = 40
+                     ) -> tuple[np.ndarray, int]:
     """Return (n_walkers, d) positions in a Gaussian ball around ``x0`` and the halvings used.
 
     ``scale`` is a per-coordinate std (d,) or a covariance (d, d).  Infeasible draws are
@@ -121,10 +115,8 @@ def _initial_walkers(
     x0 = np.asarray(x0, dtype=np.float64)
     lp0 = logp(x0[None])[0]
     if not np.isfinite(lp0):
-        msg = (
-            "the MAP point has zero posterior density (it violates the constraints), so "
-            "no feasible starting ball exists; check the estimate's diagnostics"
-        )
+        msg = ("the MAP point has zero posterior density (it violates the constraints), so "
+               "no feasible starting ball exists; check the estimate's diagnostics")
         raise EstimationError(msg, partial=x0)
     scale = np.asarray(scale, dtype=np.float64)
     d = x0.shape[0]
@@ -164,9 +156,8 @@ def _initial_walkers(
     return pos, halvings
 
 
-def curvature_scale(
-    logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, h: np.ndarray
-) -> np.ndarray:
+def curvature_scale(logp: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, h: np.ndarray
+                    ) -> np.ndarray:
     """Return the per-coordinate Laplace std by central differences (``h`` where not concave)."""
     d = x0.shape[0]
     X = np.repeat(x0[None], 2 * d + 1, axis=0)
@@ -188,12 +179,36 @@ _P_INDEPENDENCE = 0.9  # weight of the independence move in phases B and C
 _TRUNCATION_TRIES = 8  # redraw rounds for infeasible independence proposals
 _IS_DRAWS = 4096  # draws per round of the importance fit of the proposal
 _IS_ROUNDS = 2  # rounds of the importance fit
+_IS_MAX_ROUNDS = 8  # with tempered rounds, at most
 _IS_BURN = 20  # burn-in steps after an importance start
+
+
+def _emcee() -> Any:
+    """Return emcee, imported without the scipy.stats (0.5 s) its unused KDEMove imports.
+
+    The KDEMove's ``gaussian_kde`` then imports scipy.stats when it is first called.
+    """
+    if "emcee" not in sys.modules and "scipy.stats" not in sys.modules:
+        sys.modules["scipy.stats"] = None  # type: ignore[assignment]  # -> ImportError
+        try:
+            import emcee.moves.kde as kde
+        finally:
+            del sys.modules["scipy.stats"]
+
+        def gaussian_kde(*args: Any, **kwargs: Any) -> Any:
+            from scipy.stats import gaussian_kde as kde_
+
+            return kde_(*args, **kwargs)
+
+        kde.gaussian_kde = gaussian_kde
+    import emcee
+
+    return emcee
 
 
 def _tau(chain: np.ndarray) -> np.ndarray:
     """Integrated autocorrelation time per parameter of a (steps, walkers, d) chain."""
-    import emcee
+    emcee = _emcee()
 
     with np.errstate(invalid="ignore", divide="ignore"):
         tau = np.asarray(emcee.autocorr.integrated_time(chain, tol=0), dtype=np.float64)
@@ -207,41 +222,55 @@ def _gaussian_fit(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return samples.mean(axis=0), _positive(np.atleast_2d(np.cov(samples, rowvar=False)))
 
 
-def _importance_fit(
-    logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, cov: np.ndarray,
-    n_walkers: int, rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+def _importance_fit(logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, cov: np.ndarray,
+                    n_walkers: int, rng: np.random.Generator
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
     """Fit the independence proposal by importance sampling, and draw the walkers' start.
 
     Rounds of :data:`_IS_DRAWS` draws from N(mean, cov), weighted by density over
     proposal, give the weighted mean and covariance of the next round; the last round's
     draws, resampled by weight without replacement, start the walkers near the
-    posterior.  Returns (mean, cov, start (n_walkers, d), ESS of the last round), or
-    None when the weights degenerate (ESS below 2d or the walkers).
+    posterior.  Rounds go on (at most :data:`_IS_MAX_ROUNDS`) until one has an ESS of
+    :data:`_IS_DRAWS` / 8; one whose ESS is below 2d or the walkers (a Laplace
+    approximation far off, e.g. a MAP on a constraint) is tempered, its log weights scaled
+    by the β < 1 that gives that ESS.  Returns (mean, cov, start (n_walkers, d), ESS of
+    the last round), or None when that does not happen.
     """
     d = mean.shape[0]
-    start = None
-    ess = 0.0
-    for _ in range(_IS_ROUNDS):
+    need = max(2 * d, n_walkers)
+    for k in range(_IS_MAX_ROUNDS):
         L = np.linalg.cholesky(cov)
         z = rng.standard_normal((_IS_DRAWS, d))
         X = mean + z @ L.T
         lw = logp(X) + 0.5 * np.sum(z * z, axis=1)
         ok = np.isfinite(lw)
-        if int(ok.sum()) < max(2 * d, n_walkers):
+        if int(ok.sum()) < need:
             return None
-        w = np.where(ok, np.exp(lw - np.max(lw[ok])), 0.0)
+        lw = np.where(ok, lw - np.max(lw[ok]), -np.inf)
+        beta = 1.0
+        if _ess(lw) < need:  # tempered: the largest β (bisected) with an ESS of _IS_DRAWS / 8
+            need, lo, hi = _IS_DRAWS // 8, 2.0**-20, 1.0
+            for _ in range(20):
+                beta = 0.5 * (lo + hi)
+                lo, hi = (beta, hi) if _ess(beta * lw) >= need else (lo, beta)
+            beta = lo
+        w = np.exp(beta * lw)
         w /= w.sum()
         ess = float(1.0 / np.sum(w * w))
-        if ess < max(2 * d, n_walkers):
-            return None
         mean = w @ X
         R = X - mean
         cov = _positive((R * w[:, None]).T @ R / (1.0 - np.sum(w * w)))
         start = X[rng.choice(_IS_DRAWS, size=n_walkers, replace=False, p=w)]
-    if start is None:
-        return None
-    return mean, cov, start, ess
+        if beta == 1.0 and k + 1 >= _IS_ROUNDS and (
+                ess >= _IS_DRAWS // 8 or k + 1 == _IS_MAX_ROUNDS):
+            return mean, cov, start, ess
+    return None
+
+
+def _ess(lw: np.ndarray) -> float:
+    """Effective sample size of importance weights ``exp(lw)`` (max(lw) = 0)."""
+    w = np.exp(lw)
+    return float(w.sum() ** 2 / np.sum(w * w))
 
 
 def _positive(cov: np.ndarray) -> np.ndarray:
@@ -251,10 +280,8 @@ def _positive(cov: np.ndarray) -> np.ndarray:
     return (V * w) @ V.T
 
 
-def _independence_move(
-    mean: np.ndarray, cov: np.ndarray,
-    feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> Any:
+def _independence_move(mean: np.ndarray, cov: np.ndarray,
+                       feasible: Callable[[np.ndarray], np.ndarray] | None = None) -> Any:
     """Return an emcee Metropolis–Hastings move proposing from a fixed N(mean, cov).
 
     The log factor is ``log q(x) − log q(x')``.  With ``feasible`` the Gaussian is
@@ -262,7 +289,7 @@ def _independence_move(
     infeasible after :data:`_TRUNCATION_TRIES` rounds propose the current point (which
     keeps detailed balance), so a posterior on an active constraint still moves.
     """
-    import emcee
+    emcee = _emcee()
 
     d = mean.shape[0]
     L = np.linalg.cholesky(cov)
@@ -292,11 +319,10 @@ def _independence_move(
     return emcee.moves.MHMove(proposal, ndim=d)
 
 
-def _production_moves(
-    mean: np.ndarray, cov: np.ndarray,
-    feasible: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> list[tuple[Any, float]]:
-    import emcee
+def _production_moves(mean: np.ndarray, cov: np.ndarray,
+                      feasible: Callable[[np.ndarray], np.ndarray] | None = None
+                      ) -> list[tuple[Any, float]]:
+    emcee = _emcee()
 
     # Fewer walkers than 2d are allowed (emcee warns against it for red-blue moves): the
     # independence move carries the mixing, and 32 walkers gave the bands of 56
@@ -308,7 +334,7 @@ def _production_moves(
 def _run(state: Any, logp: Callable[[np.ndarray], np.ndarray], moves: list[tuple[Any, float]],
          n_steps: int) -> tuple[Any, Any]:
     """Advance the emcee ``state`` by ``n_steps`` with ``moves``; (new state, sampler)."""
-    import emcee
+    emcee = _emcee()
 
     n_walkers, d = state.coords.shape
     sampler = emcee.EnsembleSampler(n_walkers, d, logp, vectorize=True, moves=moves)
@@ -316,18 +342,9 @@ def _run(state: Any, logp: Callable[[np.ndarray], np.ndarray], moves: list[tuple
     return state, sampler
 
 
-def run_chain(
-    target: Target,
-    *,
-    rng: np.random.Generator,
-    n_walkers: int,
-    max_steps: int,
-    max_seconds: float,
-    min_tau_multiple: float,
-    min_steps: int = 100,
-    progress: bool = False,
-    fallback_walkers: int = 0,
-) -> ChainResult:
+def run_chain(target: Target, *, rng: np.random.Generator, n_walkers: int, max_steps: int,
+              max_seconds: float, min_tau_multiple: float, min_steps: int = 100,
+              progress: bool = False, fallback_walkers: int = 0) -> ChainResult:
     """Adapt a proposal, then sample in chunks until ≥ ``min_tau_multiple`` τ or a budget.
 
     Phase A (without a Laplace covariance) explores by differential evolution and
@@ -351,7 +368,7 @@ def run_chain(
         n_walkers = max(n_walkers, fallback_walkers)
         start = target.scale if cov0 is None else cov0
         p0, halvings = _initial_walkers(logp, target.x_map, start, n_walkers, rng)
-    import emcee
+    emcee = _emcee()
 
     seed = int(rng.integers(2**32 - 1))
     state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
@@ -430,11 +447,9 @@ def run_chain(
         keep = np.linspace(0, flat.shape[0] - 1, _MAX_SUMMARY_DRAWS).round().astype(np.int64)
         flat = flat[keep]
     diagnostics: dict[str, Any] = {
-        "sampler": (
-            "emcee.EnsembleSampler(vectorize=True): independence MHMove (Gaussian fitted "
-            f"by importance sampling, or to a DEMove+StretchMove burn-in) {_P_INDEPENDENCE}"
-            f" + DEMove {1 - _P_INDEPENDENCE:.1f}"
-        ),
+        "sampler": ("emcee.EnsembleSampler(vectorize=True): independence MHMove (Gaussian "
+                    "fitted by importance sampling, or to a DEMove+StretchMove burn-in) "
+                    f"{_P_INDEPENDENCE} + DEMove {1 - _P_INDEPENDENCE:.1f}"),
         "n_walkers": int(n_walkers),
         "n_params": int(d),
         "n_steps": int(burn + n_post),
