@@ -29,6 +29,7 @@ _NODES = 24  # Gauss–Hermite nodes over the interpolated linear noise
 _SUB = 4096  # level groups
 _OCTAVE_STEPS = 32  # variance groups per octave
 _ROWS = 128  # rows per chunk of the per-pixel moments
+_STRIP = 256  # rows per strip of the image (even: the mosaic's phase), 2-row halo
 
 
 def _sites_averaged(shape: tuple[int, int]) -> np.ndarray:
@@ -87,26 +88,44 @@ def _clipped_samples(clean: np.ndarray, f: CRF, u: np.ndarray, v: np.ndarray,
     for kk in (1, 2, 4):
         sel = near & (k == kk)
         if sel.any():
-            mean, var = mean_sample_moments(f, u[sel], s[sel], kk)
-            m1[sel] = clean[sel] + mean - f.forward(u[sel])
-            m2[sel] = var
+            # smooth in (u, s): computed once per group of alike pixels (u to 1/_SUB, s to
+            # 1/(8 _OCTAVE_STEPS) octave), not per pixel (a 10 MP sky: ~25 GB, minutes)
+            us, ls = u[sel], np.log2(np.maximum(s[sel], 1e-30))
+            ju = np.round(us * _SUB).astype(np.int64)
+            js = np.round(8 * _OCTAVE_STEPS * (ls - ls.min())).astype(np.int64)
+            _, inv = np.unique(ju * (int(js.max()) + 1) + js, return_inverse=True)
+            n = np.bincount(inv)
+            ug, sg = np.bincount(inv, us) / n, 2.0 ** (np.bincount(inv, ls) / n)
+            mean, var = mean_sample_moments(f, ug, sg, kk)
+            m1[sel] = clean[sel] + (mean - f.forward(ug))[inv]
+            m2[sel] = var[inv]
 
 
-def _binned(mu: np.ndarray, var: np.ndarray, m3: np.ndarray, n_frames: int
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Return the expected pooled variance and pixel count per bin (binned by N-frame mean)."""
+def _groups(mu: np.ndarray, var: np.ndarray, m3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return group keys (level 1/_SUB, variance 1/_OCTAVE_STEPS octave) and per-group sums.
+
+    The sums (rows: count, Σ var, Σ μ₃/var, Σ μ) of pixels alike add across strips.
+    """
     var = np.maximum(var, 1e-30)
     j = np.clip((mu * _SUB).astype(np.int64), 0, _SUB - 1)
-    k = np.round(_OCTAVE_STEPS * np.log2(var)).astype(np.int64)
-    groups, inv = np.unique(j * (1 << 20) + (k - k.min()), return_inverse=True)
-    n = np.bincount(inv, minlength=groups.size).astype(np.float64)
-    sum_var = np.bincount(inv, var, minlength=groups.size)
-    sum_skew = np.bincount(inv, m3 / var, minlength=groups.size)
-    level = np.bincount(inv, mu, minlength=groups.size) / n
+    k = np.round(_OCTAVE_STEPS * np.log2(var)).astype(np.int64) + (1 << 19)  # ≥ 0
+    return _reduce(j * (1 << 20) + k, np.stack([np.ones_like(mu), var, m3 / var, mu]))
+
+
+def _reduce(keys: np.ndarray, sums: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Add the columns of ``sums`` that share a key."""
+    groups, inv = np.unique(keys, return_inverse=True)
+    return groups, np.stack([np.bincount(inv, w, minlength=groups.size) for w in sums])
+
+
+def _binned(sums: np.ndarray, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return the expected pooled variance and pixel count per bin (binned by N-frame mean)."""
+    n, sum_var, sum_skew = sums[0], sums[1], sums[2]
+    level = sums[3] / n
     spread = np.sqrt(sum_var / n / n_frames)
     edges = np.arange(N_BINS + 1) / N_BINS
     num, den = np.zeros(N_BINS), np.zeros(N_BINS)
-    for g0 in range(0, groups.size, 8192):
+    for g0 in range(0, n.size, 8192):
         g = slice(g0, g0 + 8192)
         a = (edges[None, :] - level[g, None]) / spread[g, None]
         cdf, pdf = ndtr(a), np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
@@ -137,16 +156,21 @@ def stack_truth(clean: ArrayLike, *, crf: CRF | int | str, sigma_s: float, sigma
     f = as_crf(crf)
     img = check_image(clean)  # float64 (M, N, C) in [0, 1], from floats or integer codes
     grey = img.shape[2] == 1
-    mu, var, m3 = _moments(img if not grey else img[..., 0], f, float(sigma_s),
-                           float(sigma_c), bool(demosaic and not grey), quantize)
-    if grey:
-        mu, var, m3 = mu[..., None], var[..., None], m3[..., None]
     C = img.shape[2]
+    parts: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(C)]
+    for r0 in range(0, img.shape[0], _STRIP):  # memory bounded by a strip, not the image
+        lo, hi = max(r0 - 2, 0), min(r0 + _STRIP + 2, img.shape[0])
+        strip = img[lo:hi] if not grey else img[lo:hi, :, 0]
+        mu, var, m3 = (a[r0 - lo:r0 - lo + _STRIP].reshape(-1, C) for a in _moments(
+            strip, f, float(sigma_s), float(sigma_c), bool(demosaic and not grey), quantize))
+        for c in range(C):
+            parts[c].append(_groups(mu[:, c], var[:, c], m3[:, c]))
     sigma = np.zeros((C, N_BINS))
     valid = np.zeros((C, N_BINS), bool)
     for c in range(C):
-        num, den = _binned(mu[..., c].ravel(), var[..., c].ravel(), m3[..., c].ravel(),
-                           int(n_frames))
+        _, sums = _reduce(np.concatenate([k for k, _ in parts[c]]),
+                             np.concatenate([v for _, v in parts[c]], axis=1))
+        num, den = _binned(sums, int(n_frames))
         valid[c] = den >= 1.0
         sigma[c] = np.sqrt(np.maximum(num, 0.0) / np.maximum(den, 1e-12))
     channels = ("Y",) if C == 1 else ("R", "G", "B")[:C]
