@@ -142,6 +142,44 @@ def bars(seeds: int = 5) -> dict:
     return out
 
 
+def session_bars(data: Path | None, seeds: int = 3, frames: tuple[int, ...] = (8, 30),
+                 scenes: tuple[str, ...] = ("demo", "101087", "119082")) -> dict:
+    """Coverage of ``stack_truth`` by the 95 % intervals on ``camnoise simulate --frames N``
+    sessions: 8-bit frames of a demosaiced CRF-59 camera (σs 0.1, σc 0.04), in process.
+
+    The truth depends on the scene and N only, so it is computed once for all seeds.
+    Scenes: the demo scene (160×240) and CBSD68 images under ``data`` (skipped without it).
+    """
+    from camnoise.model.simulate import simulate_stack
+    from camnoise.model.stack_truth import stack_truth
+    from camnoise.outputs.demo import make_scene
+
+    out: dict = {}
+    for name in scenes:
+        if name == "demo":
+            img = make_scene((160, 240), rng=3)
+        elif data is not None and (data / "images" / "CBSD68" / f"{name}.png").exists():
+            img = read_image(data / "images" / "CBSD68" / f"{name}.png").data
+        else:
+            continue
+        for n in frames:
+            truth = stack_truth(img, crf=59, sigma_s=0.1, sigma_c=0.04, n_frames=n)
+            inside, total, per = 0, 0, []
+            for seed in range(seeds):
+                gen = simulate_stack(img, crf=59, sigma_s=0.1, sigma_c=0.04, n_frames=n,
+                                     rng=seed)
+                res = measure_stack_nlf((np.rint(f * 255).astype(np.uint8) for f in gen),
+                                        prefetch=False)
+                v = res.valid & truth.valid
+                hit = (res.lower <= truth.sigma) & (truth.sigma <= res.upper) & v
+                inside, total = inside + int(hit.sum()), total + int(v.sum())
+                per.append(round(float(hit.sum() / max(v.sum(), 1)), 3))
+            out[f"{name} N={n}"] = {"coverage": inside / max(total, 1), "per_seed": per,
+                                    "bins_per_seed": total // seeds}
+            print(name, n, out[f"{name} N={n}"], file=sys.stderr, flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=29)
@@ -157,9 +195,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="instead: coverage/error figures on simulated stacks of known NLF",
     )
+    ap.add_argument("--data", type=Path, default=None, help="shared data (CBSD68 scenes)")
+    ap.add_argument("--seeds", type=int, default=3, help="seeds per simulated session (--bars)")
     args = ap.parse_args(argv)
     if args.bars:
-        print(json.dumps(bars(), indent=2))
+        print(json.dumps({**bars(), "sessions": session_bars(args.data, args.seeds)},
+                         indent=2))
         return 0
 
     if args.child:

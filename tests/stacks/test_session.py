@@ -176,3 +176,29 @@ def test_simulated_session_intervals_cover_their_truth(tmp_path, n_frames):
     res = measure_session(sess, write=False)
     assert 0.9 <= res.summary["truth_coverage"] <= 0.985
     assert res.summary["truth_median_rel_error"] < 0.035
+
+
+@pytest.mark.parametrize("n_frames", [8, 30])
+def test_simulated_stack_intervals_cover_their_truth_in_93_to_97_percent(n_frames):
+    # The frames `camnoise simulate --frames N` writes (8-bit, demosaiced, CRF 59 with
+    # σs 0.06, σc 0.01) of the demo scene, four seeds: the stack's 95 % intervals cover the
+    # truth the simulator writes in 93-97 % of the valid bins, pooled over the seeds (one
+    # session's ~400 bins spread ±2 % binomially; tools/results/stacks-emva.md).
+    from camnoise import measure_stack_nlf
+    from camnoise.model.simulate import simulate_stack
+    from camnoise.model.stack_truth import stack_truth
+    from camnoise.outputs.demo import make_scene
+
+    scene = make_scene((160, 240), rng=3)
+    camera = {"crf": 59, "sigma_s": 0.06, "sigma_c": 0.01, "n_frames": n_frames}
+    truth = stack_truth(scene, **camera)
+    inside = total = 0
+    for seed in range(4):
+        frames = (np.rint(f * 255).astype(np.uint8)
+                  for f in simulate_stack(scene, **camera, rng=seed))
+        res = measure_stack_nlf(frames, prefetch=False)
+        v = res.valid & truth.valid
+        inside += int(((res.lower <= truth.sigma) & (truth.sigma <= res.upper) & v).sum())
+        total += int(v.sum())
+    assert total > 1000
+    assert 0.93 <= inside / total <= 0.97
