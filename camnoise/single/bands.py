@@ -80,7 +80,7 @@ def distance_to_measured(measured: np.ndarray) -> np.ndarray:
     return out
 
 
-WHITE_INFLATION = 2.4
+WHITE_INFLATION = 2.6
 """The inflation's factor on white noise (phone pipelines the demosaiced calibration does
 not see; a discrepancy, off with the discrepancy gain), fitted on the phone pairs."""
 

@@ -44,7 +44,7 @@ __all__ = [
     "DEFAULT_MODEL_ERROR", "DEFAULT_WALKERS", "PosteriorOptions", "sample_posterior",
 ]
 
-DEFAULT_INFLATION = 1.56
+DEFAULT_INFLATION = 1.45
 """c: the calibrated scale of each draw's deviation from the per-bin median."""
 DEFAULT_ERROR_CORRELATION = 0.15
 """ℓ: intensity range over which envelope points share their model error."""
@@ -55,7 +55,7 @@ DEFAULT_DISCREPANCY_REFERENCE = 7.24
 processed-noise correction starts (``exp(processed.AREA_START)``)."""
 DEFAULT_DISCREPANCY_SKEW = 3.0
 """κ: the upper half of the discrepancy has scale κλ."""
-DEFAULT_EXTRAPOLATION_GROWTH = 8.0
+DEFAULT_EXTRAPOLATION_GROWTH = 12.0
 """g: outside the measured bins deviations are scaled by ``1 + g d``."""
 DEFAULT_MODEL_ERROR: float | None = None
 """s of the sampled likelihood; None: the MAP problem's own ``envelope_closeness``."""
@@ -122,7 +122,7 @@ class PosteriorOptions:
     Examples
     --------
     >>> PosteriorOptions(max_steps=2000).inflation
-    1.56
+    1.45
     """
 
     n_walkers: int | None = None
