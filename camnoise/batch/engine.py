@@ -141,7 +141,9 @@ def make_local_cluster(n_workers: int, **kwargs: Any) -> LocalCluster:
     opts: dict[str, Any] = {
         "n_workers": int(n_workers), "threads_per_worker": 1, "processes": True,
         "dashboard_address": None, "scheduler_kwargs": {"dashboard_address": ":0"},
-        "silence_logs": logging.ERROR, "env": dict(_THREAD_ENV),
+        # a worker's failures reach the driver as task errors; what workers log while the
+        # cluster closes after Ctrl-C (a failed heartbeat's traceback) is noise
+        "silence_logs": logging.CRITICAL, "env": dict(_THREAD_ENV),
     }
     opts.update(kwargs)
     # Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which turns off glibc's adaptive mmap
