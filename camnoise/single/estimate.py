@@ -68,35 +68,20 @@ def estimate_nlf(
     Parameters
     ----------
     image : ndarray of shape (M, N), (M, N, 1) or (M, N, 3), or Frame
-        Float in [0, 1], or uint8/uint16 scaled by the dtype's maximum; RGB
-        order; at least 32×32 pixels.  A :class:`camnoise.io.Frame` is read
-        through its ``array`` (normalized by its bit depth or white level).
-        Raw CFA Frames (``read_raw(mode="cfa")``), and any linear sensor data
-        with ``options.noise_model="poisson-gaussian"``, are fitted with
-        σ² = a·x + b + (p·x)² per colour instead of the PCA prior
-        (:func:`camnoise.single.raw.estimate_raw`; method
-        ``"poisson-gaussian"``, a, b, p and their intervals in
-        ``params["raw"]``).
+        Float in [0, 1], or uint8/uint16; at least 32×32. Raw CFA Frames are
+        fitted per colour (:func:`camnoise.single.raw.estimate_raw`).
     rng : int, Generator or None
-        Not used by the estimate, which depends on the pixels only (images
-        above ``options.max_pixels`` are examined on a fixed spread of tiles);
-        validated, so that callers such as :func:`sample_posterior` may pass
-        the one generator they use.
+        Not used by the estimate; validated so callers may pass one generator.
     prior : NLFPrior or None
         Default :func:`camnoise.model.prior.load_prior`.
     options : EstimateOptions or None
-        Every other setting (:class:`~camnoise.single.options.EstimateOptions`);
-        default ``EstimateOptions()``.
+        Every other setting; default ``EstimateOptions()``.
 
     Returns
     -------
     NLF
-        σ of shape (C, 256) on the bin centres (C = 3 for RGB, 1 for grey),
-        ``valid`` where envelope points support the curve (elsewhere the prior
-        extrapolates), ``samples`` (those the envelope used), ``params`` (the
-        options and what the fit derived: ``components``, ``prior_shift``...),
-        solver ``diagnostics`` and ``fit``, the
-        :class:`~camnoise.single.mapfit.MapFit` (not serialized).
+        σ of shape (C, 256), ``valid``, ``samples``, ``params``,
+        ``diagnostics`` and ``fit`` (not serialized).
 
     Raises
     ------
@@ -112,10 +97,6 @@ def estimate_nlf(
     -----
     CamnoiseWarning
         The solver did not converge (the best point is returned).
-
-    Notes
-    -----
-    An RGB image whose three channels are identical is estimated once.
 
     References
     ----------

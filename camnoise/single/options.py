@@ -142,77 +142,56 @@ def _check_count(name: str, value: object, minimum: int) -> int | None:
 class EstimateOptions:
     """Settings of the single-image MAP estimator (Liu et al. 2006, §4).
 
-    Every field has one default; the object validates itself when made and is
-    immutable (use :func:`dataclasses.replace` for a variant).
+    Immutable and validated when made (use :func:`dataclasses.replace`).
 
     Attributes
     ----------
     block_sizes : tuple of int
-        Block sides in pixels, multiples of 4, each ≥ 8 (§4.1).  Smaller blocks
-        for small images or fine detail; blocks much larger than the noise's
-        correlation length see all of its variance.
+        Block sides in pixels, multiples of 4, each ≥ 8 (§4.1); smaller for
+        small images or fine detail.
     fit_order : {1, 2}
-        Polynomial fitted per block: 2 (default) removes more smooth shading,
-        1 is the paper's affine fit (for comparison with the paper).
+        Polynomial fitted per block: 2 (default) removes more shading, 1 is the
+        paper's affine fit.
     envelope : {"mixture", "min"}
-        Lower-envelope rule (§4.2): ``"mixture"`` the maximum-likelihood lower
-        edge of a smooth/textured model of each bin; ``"min"`` the paper's
-        minimum (biased low; for comparison with the paper).
+        Lower-envelope rule (§4.2): maximum-likelihood lower edge of a
+        smooth/textured mixture, or the paper's (biased-low) minimum.
     likelihood : {"mixture", "liu2006"}
-        Envelope likelihood: ``"liu2006"`` is eq. 9 (for comparison with the
-        paper); ``"mixture"`` lets a point lie above the curve by texture.
+        Envelope likelihood: ``"liu2006"`` is eq. 9; ``"mixture"`` lets a point
+        lie above the curve by texture.
     extrapolation : {"local", "prior"}
-        How σ is carried outside the intensities the image covers: ``"local"``
-        re-solves under a prior centred on the nearest simulated cameras;
-        ``"prior"`` lets the PCA prior extrapolate (the paper's).
+        σ outside the covered intensities: ``"local"`` re-solves under a prior
+        centred on the nearest cameras; ``"prior"`` is the paper's.
     texture_test : float or None
-        z of the cross-channel texture test (RGB only): a block whose residuals
-        correlate across channels above the image's noise baseline by more
-        than ``z / sqrt(k_eff)`` is left out of the envelope.  None keeps every
-        block (e.g. a camera whose channel noise is strongly correlated).
+        z of the cross-channel texture test (RGB only): blocks correlated above
+        the baseline by ``z / sqrt(k_eff)`` are dropped; None keeps all.
     texture_subtraction : float or None
-        z of the texture subtraction (RGB only): the residual variance shared
-        by R, G and B is taken out of blocks whose pair correlations all exceed
-        the baseline by ``z / sqrt(k_eff)``; None keeps the residuals whole.
+        z of the texture subtraction (RGB only): variance shared by R, G, B is
+        removed from such blocks; None keeps the residuals whole.
     fine_scale_samples : bool
-        Also take a 3×3 high-pass noise sample per block and channel where the
-        noise is white-ish enough (:mod:`camnoise.single.finescale`); it helps
-        at low noise, where texture is as large as the noise.  False: block
-        residuals only.
+        Also take 3×3 high-pass samples where the noise is white-ish
+        (:mod:`camnoise.single.finescale`); helps at low noise.
     processed_noise : bool
-        Raise the envelope curve where the noise's correlation shows JPEG-like
-        processing, toward the pixel-average noise a stack measures
-        (:mod:`camnoise.single.processed`).  False for the lower envelope's
-        curve as measured.
+        Raise the curve toward the pixel-average noise where the noise shows
+        JPEG-like processing (:mod:`camnoise.single.processed`).
     remove_quantization : bool
-        When the data lie on the 8-bit grid, take the rounding's Δ²/12 out of
-        every sample's variance: the camera's noise before rounding.  Default
-        False: the noise of the data as delivered, rounding included.
+        On 8-bit data, take the rounding's Δ²/12 out of every variance; default
+        False (noise as delivered).
     components : int or None
         m, the prior components per channel (eq. 11); None: the prior's own.
-        Fewer for a stiffer curve.
     rgb_similarity : "auto" or tuple of float
-        (γ1, γ2) of eq. 12, ≥ 0: weights of the first and second derivatives of
-        the channel differences; (0, 0) fits the channels independently.
-        ``"auto"`` (default): :data:`RGB_SIMILARITY`, or (0, 0) when the measured
-        noise is white (every channel's correlation area at most
-        :data:`WHITE_AREA`): such noise carries no sign of the demosaicing that
-        ties the channels' curves together, and phones' channel gains differ by
-        1.5x; such noise whose default blocks supported no intensity bin is also
-        measured again on :data:`SMALL_BLOCK_SIZES` (:meth:`for_support`).
-        Ignored for one channel.
+        (γ1, γ2) of eq. 12, ≥ 0; (0, 0) fits channels independently.
+        ``"auto"``: :data:`RGB_SIMILARITY`, or (0, 0) for white noise (every
+        channel's correlation area ≤ :data:`WHITE_AREA`), which carries no sign
+        of demosaicing; see :meth:`for_support`. Ignored for one channel.
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
-        examines the whole image (slower on large images).
+        examines the whole image.
     examine_tol : float or None
-        Adaptive examination of images above ``max_pixels``
-        (:mod:`camnoise.single.examine`): stop once σ moved by at most this
-        relative amount between two rounds; None takes ``max_pixels`` of tiles
-        in one go.
+        Adaptive examination above ``max_pixels`` (:mod:`camnoise.single.examine`):
+        stop once σ moves ≤ this between rounds; None: one go.
     noise_model : {"auto", "pca-prior", "poisson-gaussian"}
-        ``"pca-prior"``: a developed image (the paper's prior); ``"poisson-gaussian"``:
-        linear sensor data before demosaicing, σ² = a·x + b + (p·x)² per colour
-        (:mod:`camnoise.single.raw`); ``"auto"``: the latter for raw CFA Frames.
+        ``"pca-prior"`` for developed images; ``"poisson-gaussian"``
+        (:mod:`camnoise.single.raw`) for linear CFA data; ``"auto"`` picks.
 
     Raises
     ------

@@ -81,38 +81,28 @@ class PosteriorOptions:
     max_steps : int
         Step budget of the chain, burn-in included (≥ 100).
     max_seconds : float or None
-        Wall-clock budget of the chain; None (default) keeps the result
-        reproducible.
+        Wall-clock budget; None (default) keeps the result reproducible.
     min_tau_multiple : float
-        The chain stops once its post-burn-in length is at least this many
-        integrated autocorrelation times τ of the slowest parameter.
+        Stop once the post-burn-in length is this many τ of the slowest parameter.
     keep_draws : bool
         Keep ``n_draws`` curve draws (for :meth:`PosteriorNLF.band`).
     n_draws : int
-        How many curve draws to keep (evenly spaced over the chain), ≥ 1; more
-        for finer quantiles of other bands, at the cost of memory.
+        Curve draws kept (evenly spaced), ≥ 1; more for finer quantiles.
     model_error : float or None
-        s of the sampled likelihood, ``e = σ̂ sqrt(1/(2k) + s²)``; None: the
-        estimator's.
+        s of the likelihood, ``e = σ̂ sqrt(1/(2k) + s²)``; None: the estimator's.
     inflation : float
-        c ≥ 1: each draw's deviation from the per-bin median is multiplied by
-        c; 1 (with the band-model terms below at 0) gives the raw posterior.
+        c ≥ 1: each draw's deviation from the per-bin median is multiplied by c.
     error_correlation : float
-        ℓ ≥ 0 (normalized intensity): each envelope point's model-error
-        variance is multiplied by the number of points of its channel within ℓ.
+        ℓ ≥ 0: model-error variance scaled by the channel's points within ℓ.
     discrepancy_gain, discrepancy_reference : float
-        λ₁ ≥ 0 and A₀ > 0: every draw is multiplied by ``exp(λ z)``, z standard
-        normal, ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area the
-        estimator measured.
+        λ₁ ≥ 0 and A₀ > 0: draws scaled by ``exp(λ z)``,
+        ``λ = λ₁ max(0, ln(A / A₀))``, A the noise correlation area.
     discrepancy_skew : float
         κ ≥ 1: z > 0 is scaled by κ (the band reaches further up than down).
     extrapolation_growth : float
-        g ≥ 0: deviations are scaled by ``1 + g d`` at intensity distance d from
-        the nearest measured bin.
+        g ≥ 0: deviations scaled by ``1 + g d`` at distance d from measured bins.
     bit_depth : int or None
-        Bit depth of the input for the band's quantization floor; None: from
-        the image (its dtype, or the integer grid a float image lies on), no
-        floor for an NLF input.
+        Bit depth for the band's quantization floor; None: from the image.
 
     Raises
     ------
@@ -187,18 +177,12 @@ def sample_posterior(estimate_or_image: Any, *, credibility: float = 0.9, rng: R
     ----------
     estimate_or_image : NLF, ndarray or Frame
         An estimate from :func:`camnoise.estimate_nlf` (its ``fit`` is
-        sampled, nothing is refitted), or an image (ndarray of shape (M, N) or
-        (M, N, 3), float in [0, 1] or uint8/uint16, or a
-        :class:`camnoise.io.Frame`), which is first fitted by
-        :func:`camnoise.estimate_nlf` with ``rng``, ``prior`` and ``options``.
+        sampled), or an image, first fitted by :func:`camnoise.estimate_nlf`.
     credibility : float
         Probability mass of the equal-tailed band, in (0, 1).
     rng : int, Generator or None
-        Seeds the MAP fit's tile choice (image input), the starting draws and
-        the chain's moves; the same seed gives the same result unless
-        ``sampler.max_seconds`` stops the chain.  ``g = default_rng(s);
-        sample_posterior(estimate_nlf(img, rng=g), rng=g)`` equals
-        ``sample_posterior(img, rng=s)``.
+        Seeds the MAP fit, the starting draws and the chain; the same seed gives
+        the same result unless ``sampler.max_seconds`` stops the chain.
     prior, options : NLFPrior, EstimateOptions, optional
         For image input (see :func:`camnoise.estimate_nlf`).
     sampler : PosteriorOptions, optional
@@ -209,10 +193,8 @@ def sample_posterior(estimate_or_image: Any, *, credibility: float = 0.9, rng: R
     Returns
     -------
     PosteriorNLF
-        Median, lower and upper band of shape (C, 256), the MAP NLF, the
-        diagnostics (τ per parameter, acceptance fraction, ESS, burn-in, steps,
-        ``stop_reason`` in ``{"converged", "max_steps", "max_seconds"}``) and
-        the thinned draws.
+        Median, lower and upper band (C, 256), the MAP NLF, diagnostics
+        (``stop_reason`` ...) and the thinned draws.
 
     Raises
     ------
@@ -227,14 +209,6 @@ def sample_posterior(estimate_or_image: Any, *, credibility: float = 0.9, rng: R
     -----
     CamnoiseWarning
         The chain stopped on a budget shorter than 10 τ (the band is rough).
-
-    Notes
-    -----
-    The sampled density is minus the objective of eq. 10 of Liu et al. (``-inf``
-    outside the constraints of eq. 13), each envelope point's model error shared
-    within ``error_correlation``; every draw then goes through the band model
-    (:mod:`camnoise.single.bands`; the ``sampler`` fields).  The median stays the
-    envelope posterior's.
 
     Examples
     --------
