@@ -47,44 +47,30 @@ def measure_stack_nlf(
     Parameters
     ----------
     frames : iterable
-        Frames of one static scene, consumed once and one at a time: ndarrays
-        of shape (M, N) or (M, N, C) (uint8/uint16 scaled by the dtype's
-        maximum, float in [0, 1]), :class:`camnoise.io.readers.Frame` objects
-        (e.g. from :func:`camnoise.read_stack`, normalized by their bit depth
-        and black/white levels), or file paths (read as needed).  CFA planes
-        of shape (M/2, N/2, 4) work like any 4-channel frame.  With outlier
-        rejection it must be a sequence (it is read twice).
+        Frames of one static scene, consumed once: ndarrays (M, N) or (M, N, C),
+        :class:`camnoise.io.readers.Frame` objects or file paths; a sequence
+        when outliers are rejected (it is read twice).
     options : StackOptions or mapping, optional
-        Every setting that shapes the result; a mapping is validated into
-        :class:`StackOptions`.  Default: ``StackOptions()``.
+        Validated into :class:`StackOptions`. Default: ``StackOptions()``.
     progress : bool
         Show a progress bar on stderr.
     prefetch : bool
         Decode the next frame in a background thread while accumulating.
     checkpoint : str or Path, optional
-        ``.npz`` file where the run is saved (atomically) every
-        ``options.checkpoint_every`` frames, deleted after success.  A resumed
-        run skips the frames it consumed (checking their identities) and gives
-        the result of an uninterrupted run.
+        ``.npz`` saved every ``options.checkpoint_every`` frames, deleted after
+        success; a resumed run gives the uninterrupted result.
     resume : bool
         Continue from ``checkpoint`` if it exists.
     stop_after : int, optional
-        Stop (after writing the checkpoint) once this many frames have been
-        consumed in total (both passes count), by raising
-        :class:`StackInterrupted`.  For tests and for splitting long runs.
+        Raise :class:`StackInterrupted` (after checkpointing) once this many
+        frames were consumed in total; for tests and splitting long runs.
 
     Returns
     -------
     StackNLF
-        ``sigma`` (C, 256): root of the pooled unbiased variance per bin,
-        NaN where empty; ``lower``/``upper``: χ² interval with degrees of
-        freedom ``Σ(n_i − 1) / F`` where F
-        (``corrections["correlation_factor"]``) corrects for spatially
-        correlated noise; ``count``: pixels per bin; ``fpn_sigma``:
-        fixed-pattern σ per bin (exact on flat fields, inflated by scene
-        texture); ``corrections``: drift ratios, shifts, outliers, clipped
-        and non-finite pixels, early stop; ``meta``: frames, shapes,
-        EMVA-style spatial statistics (DSNU/PRNU, meaningful on flat fields).
+        ``sigma`` (C, 256), NaN where empty; ``lower``/``upper`` χ² interval
+        corrected for correlated noise; ``count``; ``fpn_sigma``;
+        ``corrections``; ``meta`` (frames, shapes, DSNU/PRNU).
 
     Raises
     ------
@@ -104,12 +90,8 @@ def measure_stack_nlf(
     Notes
     -----
     Each pixel's unbiased variance is pooled into the bin of its mean
-    intensity; intensities and σ are in normalized units of full scale.  The
-    per-bin σ has relative standard error ≈ 1/√(2 n (N − 1)) for n
-    independent pixels; with N = 2 the per-pixel variance is the EMVA 1288
-    pair estimate (A − B)²/2.  The inputs are never modified.  Memory does not
-    grow with N: 12 bytes per sample, a bool clip mask, at most two frames in
-    flight.
+    intensity (normalized units); with N = 2 this is the EMVA 1288 pair
+    estimate. Memory does not grow with N.
 
     References
     ----------

@@ -26,8 +26,6 @@ _WORK_ONLY = ("tile_rows", "checkpoint_every")
 class StackOptions:
     """Settings of :func:`camnoise.measure_stack_nlf` that shape the result.
 
-    Progress, prefetching and checkpointing are arguments of the function.
-
     Parameters
     ----------
     confidence : float
@@ -35,37 +33,27 @@ class StackOptions:
     min_pixels_per_bin : int
         Bins with fewer unclipped pixels are ``valid=False``.
     registration : {"none", "phase"}
-        ``"phase"``: measure each frame's shift against the first one by
-        phase correlation (sub-pixel) and undo it by the nearest whole-pixel
-        shift (interpolating would low-pass the noise), cropping
-        ``max_shift`` pixels from each border.
+        ``"phase"``: undo each frame's phase-correlation shift by whole pixels
+        (interpolating would low-pass the noise), cropping ``max_shift``.
     max_shift : int
         Largest shift in pixels that registration accepts.
     drift : {"correct", "measure", "none"}
-        Global brightness drift (flicker, source instability): the ratio of
-        each frame's signal above black to the first frame's is measured
-        with its standard error; ``"correct"`` divides it out when it is
-        statistically significant (see ``tools/results/stack-drift.md``).
+        Global brightness drift vs. the first frame; ``"correct"`` divides it
+        out when significant (see ``tools/results/stack-drift.md``).
     black_level : float, optional
-        Black level in normalized units used by the drift ratio; by default
-        the frames' own black level (``Frame.offset``; 0 for plain arrays).
+        Black level for the drift ratio; default the frames' own (0 for arrays).
     outlier_sigma : float, optional
-        Reject samples more than this many σ from the pixel's mean (moving
-        objects, cosmic hits).  Needs two passes, so the frames must be a
-        sequence.
+        Reject samples this many σ from the pixel's mean; frames must be a sequence.
     max_clipped_fraction : float
-        A bin where more than this fraction of the pixels was clipped or
-        non-finite in some frame is ``valid=False``.
+        Bins with more clipped or non-finite pixels are ``valid=False``.
     stop_relative_width : float, optional
-        Stop early once every valid bin's ``(upper - lower) / sigma`` is
-        below this.
+        Stop once every valid bin's ``(upper - lower) / sigma`` is below this.
     stop_check_every : int
         Frames between the early-stop checks.
     min_frames : int
         Fewest frames accepted (at least 2).
     tile_rows : int
-        Rows per processing tile (bounds temporary memory; no effect on the
-        result).
+        Rows per processing tile (bounds memory; no effect on the result).
     checkpoint_every : int
         Frames between checkpoints (no effect on the result).
 
