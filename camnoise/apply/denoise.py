@@ -37,46 +37,30 @@ def denoise_bilateral(
 ) -> FloatArray:
     """Denoise with a noise-adaptive bilateral filter (Liu et al. 2006, §6).
 
-    Two steps. (1) Per-pixel Wiener-like shrinkage, eq. 14:
-    ``s = (Σn⁻¹ + Σs⁻¹)⁻¹ (Σn⁻¹ z + Σs⁻¹ μ)``, written as
-    ``s = μ + Σs (Σs + Σn)⁻¹ (z − μ)`` so that a singular Σs is allowed.
-    (2) A bilateral filter per band with spatial σ ``spatial_sigma`` and range
-    σ ``range_scale·σ`` at each pixel, σ the noise the pixel still carries
-    after step (1) (``range_noise``).
+    (1) Per-pixel Wiener-like shrinkage, eq. 14; (2) a bilateral filter per
+    band with range σ ``range_scale·σ``, σ the noise left after (1).
 
     Parameters
     ----------
     image : array_like of shape (M, N) or (M, N, 3)
         Float in [0, 1], or uint8/uint16.
     nlf : NLF, StackNLF, PosteriorNLF, float or None
-        Noise level function of the image (normalized units). A float is a
-        constant σ; ``None`` estimates the NLF from the image first with
-        :func:`camnoise.estimate_nlf`. A one-channel NLF is used for every
-        channel of a colour image.
+        Noise level function (normalized units); a float is a constant σ;
+        ``None`` estimates it with :func:`camnoise.estimate_nlf`.
     spatial_sigma : float
-        Spatial σ of the bilateral filter, in pixels (paper: 3). The kernel is
-        truncated to a disc of radius ⌈2σ⌉.
+        Spatial σ of the bilateral filter, in pixels (paper: 3).
     range_scale : float
         Range σ as a multiple of the local noise σ (paper: 1.95).
     window : int
-        Side of the square neighbourhood whose mean μ and colour covariance Σz
-        define the pixel's segment in step (1); odd, >= 3.
+        Side of the square window giving μ and Σz in step (1); odd, >= 3.
     wiener : bool
         Run step (1). False runs only the adaptive bilateral filter.
     method : {"anchored", "vst", "exact"} or None
-        How the per-pixel range kernel is computed. ``"anchored"`` (2
-        ``cv2.bilateralFilter`` passes per band) interpolates each pixel's
-        output through two range σ levels and the limits σr → 0 and σr → ∞;
-        ``"vst"`` (one pass) filters the variance-stabilized band and handles
-        only a range σ that is a function of intensity; ``"exact"`` evaluates
-        the kernel directly (the reference, slow). None: ``"anchored"`` with
-        ``range_noise="residual"``, ``"vst"`` with ``range_noise="input"``.
+        Range-kernel computation: ``"anchored"`` (2 passes), ``"vst"`` (one
+        pass, input noise only), ``"exact"`` (reference, slow); None picks.
     range_noise : {"residual", "input"}
-        Which noise σ the range σ of step (2) is a multiple of:
-        ``"residual"``, the noise left at the pixel after step (1),
-        σ_i² = Σ_j σ_j² G_ij² (1 − 1/w²) + σ_i²/w² for the eq.-14 gain G and
-        window w; ``"input"`` (the paper read literally), the input's NLF at
-        the pixel's intensity. The same with ``wiener=False``.
+        Noise the range σ scales: ``"residual"`` after step (1), or
+        ``"input"`` (the paper read literally), the input's NLF.
     rng : int, Generator or None
         Seed for the NLF estimate when ``nlf`` is None.
 
@@ -94,14 +78,8 @@ def denoise_bilateral(
 
     Notes
     -----
-    In step (1) μ is the mean and Σz the colour covariance of the pixel's
-    sliding window, Σn = diag σn²(μ), and Σs = Σz − Σn is kept positive
-    semi-definite by clipping the generalized eigenvalues λ of (Σz, Σn) at 1
-    (gain ``max(1 − 1/λ, 0)`` in noise-whitened coordinates): edges and
-    texture are kept, flat areas move to μ. In step (2) the range σ of pixel
-    p is ``range_scale·max(σ_p, 1e-3)``; with ``range_noise="input"``
-    σ_p = σn(Ī_p), Ī the band smoothed by the spatial Gaussian. The defaults:
-    ``docs/adaptive-filters.md``.
+    Σs = Σz − Σn is kept positive semi-definite by clipping the generalized
+    eigenvalues at 1. The defaults: ``docs/adaptive-filters.md``.
 
     References
     ----------

@@ -88,14 +88,13 @@ def detect_edges(
     Parameters
     ----------
     image : array_like of shape (M, N) or (M, N, 3)
-        Float in [0, 1], or uint8/uint16. Colour images are converted to luma
-        (BT.601 weights).
+        Float in [0, 1], or uint8/uint16; colour is converted to luma (BT.601).
     nlf : NLF, StackNLF, PosteriorNLF, float or None
-        Noise level function of the image (normalized units); a float is a
-        constant σ; ``None`` estimates it from the image first.
+        Noise level function (normalized units); a float is a constant σ;
+        ``None`` estimates it from the image first.
     blur_sigma : float
-        σ in pixels of the fixed Gaussian low-pass filter applied before the
-        gradient (default √2, MATLAB's Canny default).
+        σ in pixels of the Gaussian low-pass before the gradient (default √2,
+        MATLAB's Canny default).
     rng : int, Generator or None
         Seed for the NLF estimate when ``nlf`` is None.
 
@@ -111,18 +110,8 @@ def detect_edges(
 
     Notes
     -----
-    σ̄ is the average noise of the luma, σ_Y(p) = sqrt(Σ_c w_c² σn_c(I_c(p))²)
-    (channels of independent noise, as after bilinear demosaicing), in
-    normalized units. The thresholds of :func:`canny_thresholds` are in
-    MATLAB's ``edge(I, 'canny', [low high])`` units, as in the paper. In
-    OpenCV: Sobel derivatives of the smoothed luma, scaled to int16, go to
-    ``cv2.Canny(dx, dy, low·G, high·G, L2gradient=True)`` with G their
-    maximum L2 magnitude. See also ``docs/adaptive-filters.md``.
-
-    References
-    ----------
-    C. Liu, W. T. Freeman, R. Szeliski, S. B. Kang, "Noise Estimation from a
-    Single Image", CVPR 2006, §6. :doi:`10.1109/CVPR.2006.207`
+    Thresholds from :func:`canny_thresholds` on the luma's average noise, in
+    MATLAB's units as in the paper; see ``docs/adaptive-filters.md``.
 
     Examples
     --------
