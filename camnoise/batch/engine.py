@@ -244,30 +244,24 @@ def run(
         Files, folders, globs, list files, calibration sessions (see
         :func:`camnoise.batch.inputs.expand_inputs`).
     out : str or Path
-        The results folder (a Parquet dataset; created if missing).  Rows it
-        already holds for the same options are not computed again.
+        The results folder (Parquet); rows held for the same options are reused.
     options : BatchOptions, optional
-        What to compute (job, seed, estimator keywords...); default
-        ``BatchOptions()``: the MAP estimate of each image.
+        What to compute; default ``BatchOptions()``: the MAP estimate.
     client : distributed.Client, optional
         Run on this client's cluster (it is left open).
     scheduler : str, optional
-        ``"tcp://HOST:PORT"`` of a running Dask scheduler, or
-        ``"synchronous"`` to run every task in this process (debugging).
-        Default: a LocalCluster of ``workers`` processes, one thread each,
-        BLAS and OpenCV threads pinned to one.
+        ``"tcp://HOST:PORT"`` of a scheduler, or ``"synchronous"`` (debugging).
+        Default: a LocalCluster of ``workers`` one-thread processes.
     workers : int, optional
         Worker processes of the LocalCluster (default: the usable CPUs).
     retry_errors : bool
         Compute inputs whose earlier row is an error again.
     partition_rows : int
-        A partition is written every ``partition_rows`` rows or 10 seconds,
-        whichever comes first.
+        A partition is written every ``partition_rows`` rows or 10 seconds.
     window : int, optional
         Tasks kept in flight (default two per worker thread, at least 4).
     group : int, optional
-        Inputs per task.  Default: one until each worker has finished an
-        input, then about half a second of work per task.
+        Inputs per task; default adapts to about half a second per task.
     progress : bool
         A tqdm bar over completed tasks on stderr.
     on_row : callable, optional
@@ -280,20 +274,15 @@ def run(
     Raises
     ------
     BatchInterrupted
-        On SIGINT (or SIGTERM in the command line): the tasks in flight are
-        cancelled and every finished row is written; ``.summary`` tells what
-        remains.  A hard kill of the driving process loses the rows not yet
-        written (at most ``partition_rows`` rows or 10 s of results).
+        On SIGINT (or SIGTERM in the command line): tasks in flight are
+        cancelled, finished rows written; ``.summary`` tells what remains.
     InvalidInputError
         Bad options, or inputs that expand to nothing.
 
     Notes
     -----
     Workers must see the inputs at the same absolute paths and have camnoise
-    installed.  On a cluster of your own, ``distributed.worker.profile.enabled:
-    false``, ``distributed.admin.tick.interval: 1s`` and no
-    ``MALLOC_TRIM_THRESHOLD_`` in ``distributed.nanny.pre-spawn-environ`` give
-    the per-task cost of the default LocalCluster.
+    installed.
     """
     t_start = time.perf_counter()
     opts = options if options is not None else BatchOptions()

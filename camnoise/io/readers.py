@@ -151,19 +151,16 @@ def read_image(path: PathLike, *, bit_depth: int | None = None, raw_mode: str = 
     Parameters
     ----------
     path : str or Path
-        PNG, TIFF, JPEG (OpenCV), ``.exr`` (OpenEXR), a camera raw file
-        (rawpy; see :func:`read_raw`), FITS (astropy), or a format a reader
-        plugin claims.
+        PNG, TIFF, JPEG, ``.exr``, camera raw (see :func:`read_raw`), FITS, or
+        a format a reader plugin claims.
     bit_depth : int, optional
-        Declared bit depth of integer data, e.g. 12 for 12-bit samples stored
-        in a 16-bit PNG (EMVA 1288 descriptors give it as ``n bits``).  Values
-        are normalized by ``2**bit_depth - 1``.  Default: the container's depth.
+        Declared bit depth of integer data (e.g. 12 in a 16-bit PNG); values are
+        divided by ``2**bit_depth - 1``. Default: the container's depth.
     raw_mode : {"cfa", "rgb"}
         For raw files: keep the four CFA sites apart or develop to linear RGB.
     nonfinite : {"raise", "keep"}
-        Float (EXR/TIFF) data with NaN or Inf: raise :class:`ReadError`, or keep
-        the values and report their number in ``meta["n_nonfinite"]`` (the
-        caller must then mask them).
+        Float data with NaN or Inf: raise :class:`ReadError`, or keep them and
+        count them in ``meta["n_nonfinite"]``.
     sha256 : bool
         Also record the file's SHA-256 in ``meta["sha256"]``.
 

@@ -298,15 +298,14 @@ def compare(nlf_or_posterior: NLF | PosteriorNLF, stack_nlf: StackNLF | NLF, *,
     nlf_or_posterior : NLF or PosteriorNLF
         The single-image result.  A posterior adds the band figures.
     stack_nlf : StackNLF or NLF
-        The ground truth from repeated exposures, or a known NLF (a simulated
-        camera's truth, see :func:`reference_from_nlf`).
+        The ground truth from repeated exposures, or a known NLF (see
+        :func:`reference_from_nlf`).
     point : {"median", "map"}
         For a posterior, which curve the errors are computed on.
     channel_map : mapping, optional
         See :func:`pair_channels`.
     valid_only : bool
-        Score only bins the estimate's data support; with False, bins the
-        prior extrapolates count too.
+        Score only bins the estimate's data support; False adds extrapolated bins.
     min_bins, agree_rel_error, disagree_rel_error, min_inside
         The verdict's thresholds (see Notes).
 
@@ -317,22 +316,11 @@ def compare(nlf_or_posterior: NLF | PosteriorNLF, stack_nlf: StackNLF | NLF, *,
 
     Notes
     -----
-    Errors are taken on the stack bins marked ``valid`` with a finite σ > 0,
-    intersected with the estimate's ``valid`` bins; ``rel_error`` weights
-    each bin by its stack pixel count, as the real-pair protocol does.  The
-    verdict, from the pooled figures:
-
-    - ``"insufficient"``: fewer than ``min_bins`` common bins, or the
-      reference's own count-weighted relative half-width is as wide as
-      ``agree_rel_error``, so that no error could fail the check.
-    - ``"agree"``: relative error ≤ ``agree_rel_error`` (15 % in σ: the level
-      of the method's errors on real data in Liu et al.) and, for a
-      posterior, at least ``min_inside`` of the stack bins inside the band.
-    - ``"biased"``: not agree, with a mostly one-signed error (|relative
-      bias| ≥ 0.8 × relative error), the signature of correlated noise or
-      in-camera denoising.
-    - ``"disagree"``: everything else (noted when the error exceeds
-      ``disagree_rel_error``).
+    Errors use the common valid bins, weighted by stack pixel count. Verdict:
+    ``"insufficient"`` (fewer than ``min_bins`` bins, or a reference as wide
+    as ``agree_rel_error``); ``"agree"`` (error ≤ ``agree_rel_error``, 15 %
+    as in Liu et al., and for a posterior ≥ ``min_inside`` inside the band);
+    ``"biased"`` (|bias| ≥ 0.8 × error); else ``"disagree"``.
 
     Examples
     --------
