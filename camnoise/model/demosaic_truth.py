@@ -1,16 +1,10 @@
 """Exact noise level function of a camera with bilinear RGGB demosaicing.
 
-The camera of :func:`camnoise.model.simulate.simulate_noise` (``demosaic=True``)
-records ``X = clip(L + n, 0, 1)``, ``n ~ N(0, s²)``, ``s² = L σs² + σc²``, per
-colour-filter site, and interpolates in the linear domain: on a flat region a pixel
-holds ``f(X̄_k)``, the response of the mean of k independent clipped samples, k by
-site type (:data:`SITE_TYPES`).  For small noise the pooled variance is 9/16 (R, B)
-or 5/8 (G) of the mosaic's (:data:`camnoise.model.simulate.DEMOSAIC_FACTORS`); once
-the noise spans a curved part of ``f`` or a clip point it is not, and the moments are
-computed exactly: by quadrature where ``X̄_k`` is a (clipped) normal
-(:func:`clipped_moments`), else on a grid of one clipped sample's distribution
-convolved k times by FFT, Richardson-extrapolated from two grids (which removes the
-discretization's Sheppard term ``h²/12``).  Units: normalized, [0, 1].
+The camera of :func:`camnoise.model.simulate.simulate_noise` (``demosaic=True``):
+on a flat region a pixel holds ``f(X̄_k)``, the response of the mean of k clipped
+samples, k by site type (:data:`SITE_TYPES`); its moments are computed exactly, by
+quadrature (:func:`clipped_moments`) or by FFT convolution on two grids,
+Richardson-extrapolated.  Units: normalized, [0, 1].
 
 References
 ----------
@@ -83,11 +77,8 @@ def clipped_moments(
 
     Notes
     -----
-    In ``z`` the integrand is constant (``f(0)``, ``f(1)``) beyond the clip
-    points ``z0 = -L / s`` and ``z1 = (1 - L) / s``; those masses come from
-    the normal CDF, and ``[max(z0, -8), min(z1, 8)]`` is integrated with
-    ``n_nodes`` Gauss–Legendre nodes against the normal density.  Tails beyond
-    8 σ that are not clipped are dropped (the weights are renormalized).
+    Masses beyond the clip points come from the normal CDF; the range
+    ``[max(z0, -8), min(z1, 8)]`` is integrated with Gauss–Legendre nodes.
     """
     La, sa = np.broadcast_arrays(np.asarray(L, dtype=np.float64),
                                  np.asarray(s, dtype=np.float64))
@@ -156,9 +147,7 @@ def mean_sample_moments(
 ) -> tuple[FloatArray, FloatArray]:
     """Mean and variance of ``f(X̄_k)``, ``X̄_k`` the mean of ``k`` clipped samples.
 
-    ``X̄_k = (1/k) Σ_i clip(L + s z_i, 0, 1)`` with independent ``z_i ~ N(0, 1)``:
-    the linear value that bilinear demosaicing interpolates from ``k``
-    neighbours of one colour on a flat region.
+    ``X̄_k``: the linear value bilinear demosaicing interpolates from ``k`` neighbours.
 
     Parameters
     ----------
@@ -241,15 +230,12 @@ def demosaic_moments(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Moments of a bilinear-demosaiced camera's output on flat regions, per channel.
 
-    Vectorized over camera parameters: ``sigma_s`` and ``sigma_c`` broadcast
-    to a common shape P.
-
     Parameters
     ----------
     crf : CRF
         Camera response.
     sigma_s, sigma_c : array_like
-        Noise parameters, >= 0 (as in :func:`camnoise.model.simulate.simulate_noise`).
+        Noise parameters, >= 0, broadcast to a common shape P.
     intensity : array_like of shape (K,), optional
         Clean brightness ``I = f(L)``; default the 256 bin centres.
     channels : sequence of {"R", "G", "B"}

@@ -276,15 +276,12 @@ def tau_white(
 ) -> FloatArray:
     """Return the std of ``f(clip(L + n))`` at each intensity, by Gaussian quadrature.
 
-    Vectorized over camera parameters: ``sigma_s`` and ``sigma_c`` broadcast
-    to a common shape P.
-
     Parameters
     ----------
     crf : CRF
         Camera response.
     sigma_s, sigma_c : array_like
-        Noise parameters, >= 0 (broadcast together).
+        Noise parameters, >= 0, broadcast to a common shape P.
     intensity : array_like of shape (K,), optional
         Brightness values; default the 256 bin centres.
     n_nodes : int
@@ -297,11 +294,8 @@ def tau_white(
 
     Notes
     -----
-    ``L = f^-1(I)``, ``n ~ N(0, s²)`` with ``s² = L σs² + σc²``; the clipped
-    masses are exact and the unclipped range is integrated by Gauss–Legendre
-    quadrature (:func:`~camnoise.model.demosaic_truth.clipped_moments`; plain
-    Gauss–Hermite quadrature over the kink at a clip point is inaccurate on steep
-    curves).
+    Clipped masses are exact; the unclipped range uses Gauss–Legendre quadrature
+    (:func:`~camnoise.model.demosaic_truth.clipped_moments`).
 
     Examples
     --------
@@ -366,13 +360,8 @@ def true_nlf(
 
     Notes
     -----
-    White noise: τ(I) = sqrt(Var f(clip(L + n_s + n_c))) with L = f^-1(I)
-    (:func:`tau_white`).  Demosaiced: per channel, the variances of ``f`` of the
-    mean of the 1, 2 or 4 clipped samples each CFA site type interpolates, pooled
-    with their pixel fractions (:mod:`camnoise.model.demosaic_truth`).  The 16-bit
-    rounding inside :func:`demosaic_bilinear` and the final clip of
-    :func:`simulate_noise` are not modelled (the clip matters only in the first
-    and last few bins).
+    White noise: :func:`tau_white`; demosaiced: :mod:`camnoise.model.demosaic_truth`.
+    The 16-bit rounding and the final clip of :func:`simulate_noise` are not modelled.
 
     Examples
     --------
