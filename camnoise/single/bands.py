@@ -1,11 +1,8 @@
 """The band model of :mod:`~camnoise.single.posterior`: what the envelope posterior does not know.
 
-The MAP problem's posterior is the envelope curve's, its points taken as independent.
-Four pieces make it a band for the NLF a stack measures: shared model error of
-neighbouring points (:func:`effective_counts`), a split-normal processing discrepancy
-(:func:`processing_excess`), growth away from the measured bins
-(:func:`distance_to_measured`) and the quantization floor (:func:`quantization_floor`).
-Units: normalized, [0, 1].  Calibration: ``docs/single-image-estimator.md``.
+:func:`effective_counts`, :func:`processing_excess`, :func:`distance_to_measured` and
+:func:`quantization_floor`.  Units: normalized, [0, 1].  Calibration:
+``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations

@@ -1,9 +1,7 @@
 """Closed-form polynomial fits over square blocks, from integral images of 4×4-cell moments.
 
-The residual sum of squares of a least-squares plane or quadratic over every block of
-a grid is a handful of box sums of per-cell moments (Liu et al. 2006, §4.1):
-:func:`cell_moments` builds the integral images once, :func:`block_stats` reads one
-block size and offset from them.
+:func:`cell_moments` builds the integral images once (Liu et al. 2006, §4.1),
+:func:`block_stats` reads one block size and offset from them.
 """
 
 from __future__ import annotations
@@ -34,13 +32,10 @@ def cell_moments(
 ) -> dict[str, np.ndarray]:
     """Return the 4×4-cell moments of tiles (n, rows, cols, C) as zero-padded integral images.
 
-    Each (n, rows // 4 + 1, cols // 4 + 1, C): the cell sums S, Σ t_r x, Σ t_c x (cell
-    coordinates), Σ x², i·S, j·S and the clipped and constant-cell indicators; with
-    ``order=2`` also Σ t_r² x, Σ t_c² x, Σ t_r t_c x and the index-weighted sums that move
-    them to block coordinates; with ``cross`` (RGB) "X2", Σ x_c x_c' of the pairs
-    :data:`PAIRS`.  All are views of one stack (``"_stack"``, ``"_names"`` its index) so
-    that :func:`block_stats` takes every box sum at once.  The position-weighted sums are
-    one product of a weight table with the 16 pixel planes of the cells.
+    Each (n, rows // 4 + 1, cols // 4 + 1, C): cell sums S, Σ t_r x, Σ t_c x, Σ x², i·S,
+    j·S, clipped and constant indicators; second-order sums with ``order=2``, "X2" pair
+    products with ``cross``.  All are views of one stack (``"_stack"``, ``"_names"``) so
+    that :func:`block_stats` takes every box sum at once.
     """
     n, H, W, C = tiles.shape
     Hc, Wc = H // CELL, W // CELL

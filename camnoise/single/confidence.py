@@ -1,12 +1,8 @@
 """How far a single-image estimate can be trusted: texture is not noise.
 
-The lower envelope is the noise only where some blocks are smooth.  Per channel:
-``support``, the fraction of bins with envelope points; ``texture``, of blocks the
-texture test removed; ``excess``, the median σ̂ / σ(I) of the envelope's blocks;
-``scale``, that median for the largest blocks over the smallest; ``shared``, the
-texture test's noise baseline (0 for grey).  Each becomes a factor in [0, 1]
-(:data:`LIMITS`), the score is their product, labelled by :data:`HIGH` / :data:`LOW`.
-Thresholds and their measurement: ``tools/results/single-image-confidence.md``.
+Per channel ``support``, ``texture``, ``excess``, ``scale`` and ``shared`` each become a
+factor in [0, 1] (:data:`LIMITS`); the score is their product, labelled by :data:`HIGH`
+/ :data:`LOW`.  Thresholds: ``tools/results/single-image-confidence.md``.
 """
 
 from __future__ import annotations
@@ -54,10 +50,8 @@ _WHY = {
 class Confidence:
     """Per-channel confidence of a single-image NLF.
 
-    ``score`` in [0, 1] and ``labels`` ("high", "medium", "low") per channel;
-    ``measures`` the module's five per channel (a measure without data is neutral);
-    ``reasons`` per channel what lowered the score; ``notes`` plain messages about the
-    noise that are not a lack of confidence (in-camera processing).
+    ``score`` in [0, 1] and ``labels`` per channel; ``measures`` the five measures;
+    ``reasons`` what lowered the score; ``notes`` messages that are not a lack of confidence.
     """
 
     channels: tuple[str, ...]
@@ -179,10 +173,8 @@ def assess_confidence(samples: NoiseSamples, kept: NoiseSamples, tau: np.ndarray
                       notes: tuple[str, ...] = ()) -> Confidence:
     """Return the confidence of an estimate from the data the estimator used.
 
-    ``samples`` are every block sample, ``kept`` the envelope's; ``tau``, ``valid``
-    (C, 256) the curves and supported bins; ``rho`` (n,) per sample of ``samples`` its
-    block's residual correlation with the other channels (RGB only); ``notes`` plain
-    messages carried as they are.
+    ``samples`` every block sample, ``kept`` the envelope's; ``tau``, ``valid`` (C, 256);
+    ``rho`` (n,) each sample's cross-channel correlation (RGB); ``notes`` passed through.
     """
     tau = np.atleast_2d(np.asarray(tau, dtype=np.float64))
     valid = np.atleast_2d(np.asarray(valid, dtype=bool))

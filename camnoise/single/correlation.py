@@ -1,12 +1,8 @@
 """The spatial correlation of the noise: on the smoothest blocks, and on weak-texture patches.
 
-It sets the samples' degrees of freedom and effective counts and the fine operator's
-gain.  :func:`measure_correlation` reads it from the smoothest blocks' residuals; at
-low white noise those carry fine texture, so :func:`weak_texture_correlation`
-re-measures it on patches whose gradient energy is below the :data:`WT_QUANTILE`
-quantile of its (gamma-approximated) pure-noise distribution, iterated to a fixed
-point per intensity band (Liu, Tanaka & Okutomi 2013).  Measured figures:
-``tools/results/low-noise.md``.
+:func:`measure_correlation` reads it from the smoothest blocks' residuals;
+:func:`weak_texture_correlation` re-measures it on weak-texture patches (Liu, Tanaka &
+Okutomi 2013).  Measured figures: ``tools/results/low-noise.md``.
 
 References
 ----------
@@ -63,10 +59,8 @@ WT_CORR_MIN = 200
 class Correlation:
     """Spatial correlation of the noise per channel.
 
-    ``rho`` (C, 2L+1, 2L+1), L = 3: the coefficients per lag.  ``area`` (C,): ``Σ ρ``
-    over the inner (2L−1)² window once the outer ring's offset (residual texture) is
-    removed (a p-parameter fit loses ``p·area`` degrees of freedom); ``area2`` (C,):
-    ``Σ ρ²`` (``k_eff = k / area2``); ``n_blocks``: blocks and patches pooled.
+    ``rho`` (C, 7, 7): coefficients per lag; ``area`` (C,): ``Σ ρ`` over the inner window
+    less the outer ring's offset; ``area2`` (C,): ``Σ ρ²`` (``k_eff = k / area2``); ``n_blocks``.
     """
 
     area: np.ndarray
@@ -80,12 +74,9 @@ def measure_correlation(
 ) -> Correlation:
     """Return the residual autocorrelation pooled over the smoothest of the blocks ``fits``.
 
-    Per channel and 1/32 intensity bin the lowest-σ̂ blocks (with ``fine``
-    texture-robust, :func:`_least_textured_blocks`); their affine-fit residuals,
-    normalized, are correlated over the (2L+1)² lag window.  Blocks whose own
-    correlation at the outer lags exceeds :data:`STRUCTURE_RING` straddle an edge and
-    are left out; with several block sizes, a channel whose largest blocks leave fewer
-    than :data:`MIN_CLEAN` blocks is read on the next smaller size.
+    Per channel and 1/32 bin, the lowest-σ̂ blocks' normalized residuals correlated over
+    the (2L+1)² lag window; blocks straddling an edge (:data:`STRUCTURE_RING`) are left
+    out, and a channel with under :data:`MIN_CLEAN` blocks is read on a smaller size.
     """
     sizes = sorted([fits] if isinstance(fits, BlockFits) else list(fits),
                    key=lambda f: -f.size)
@@ -212,9 +203,7 @@ def _least_textured_blocks(
     """Return affine-fit residuals (n, b, b) of channel ``c``: the least texture-dominated blocks.
 
     Among :data:`_CORR_POOL` × ``per_bin`` lowest-σ̂ candidates per bin, those with the
-    highest fine-to-residual energy ratio in another channel (texture, shared by the
-    channels, lowers it; the choice then does not favour channel ``c``'s least
-    correlated noise); with three channels minus what the others explain.
+    highest fine-to-residual energy ratio in another channel (texture lowers it).
     """
     cand = order[rank < per_bin * _CORR_POOL]
     cb = bins[cand]
@@ -353,13 +342,10 @@ def weak_texture_correlation(
 ) -> Correlation:
     """Return the block correlation, re-measured on weak-texture patches where white-ish.
 
-    Only channels whose block reading passes the spacing-1 fine operator at least
-    :data:`~camnoise.single.finescale.MIN_FINE_GAIN`: per intensity band,
-    :data:`WT_CORR_PATCH`-pixel weak-texture patches; their quadratic-fit residuals,
-    less what the other channels explain, correlated over the lag window with the fit's
-    bias undone (:func:`_fit_bias_matrix`).  Per channel the reading of higher gain is
-    kept (texture only lowers it); ``block`` itself when no channel qualifies or one has
-    fewer than :data:`WT_CORR_MIN` patches.  ``lo``, ``hi``: clip levels.
+    Only channels whose block reading passes :data:`~camnoise.single.finescale.MIN_FINE_GAIN`:
+    per intensity band, :data:`WT_CORR_PATCH`-pixel weak-texture patches' residuals,
+    correlated with the fit's bias undone (:func:`_fit_bias_matrix`); the higher reading
+    is kept, ``block`` when fewer than :data:`WT_CORR_MIN` patches.  ``lo``, ``hi``: clip levels.
     """
     C = block.rho.shape[0]
     L = block.rho.shape[-1] // 2

@@ -1,9 +1,7 @@
 """The lower envelope of the noise samples (Liu et al. 2006, §4.2).
 
-Texture and edges only add variance, so per channel and intensity bin the smoothest
-blocks bound the noise from above: the lower edge of the σ̂ samples (one of
-:data:`ENVELOPE_METHODS`) is what the MAP fit compares the curve with.  The
-constants' measured reasons: ``docs/single-image-estimator.md``.
+Texture only adds variance, so the lower edge of the σ̂ samples per channel and bin
+(:data:`ENVELOPE_METHODS`) bounds the noise; reasons: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
@@ -136,14 +134,10 @@ def _envelope_liu2006(groups: _Groups, overlap: float) -> tuple[list, list, list
 def _envelope_mixture(groups: _Groups, overlap: float) -> tuple[list, list, list]:
     """Return per group the maximum-likelihood lower edge of a smooth/textured mixture.
 
-    A fraction :data:`MIXTURE_SMOOTH_FRACTION` of the samples is smooth,
-    ``σ̂ ~ N(τ, τ²/(2 k_eff))``, the rest ``τ + excess``, the excess uniform on
-    [0, R·median σ̂] (R = :data:`MIXTURE_TEXTURE_RANGE`) and blurred by the same noise.
-    The edge is corrected for its bias on pure noise (:func:`mixture_bias`, at the
-    smooth samples' harmonic mean k_eff) and multiplied by :data:`TEXTURE_ALLOWANCE`.
-    The point's count is ``Σ k_eff / overlap`` over its samples weighted by their smooth
-    responsibility, its intensity their weighted mean; groups over
-    :data:`_MAX_PER_BIN` samples are thinned to evenly spaced ranks.
+    A fraction :data:`MIXTURE_SMOOTH_FRACTION` of samples is smooth, ``σ̂ ~ N(τ, τ²/(2 k_eff))``,
+    the rest ``τ`` plus a uniform excess (:data:`MIXTURE_TEXTURE_RANGE`); the edge is
+    bias-corrected (:func:`mixture_bias`) and multiplied by :data:`TEXTURE_ALLOWANCE`.
+    Groups over :data:`_MAX_PER_BIN` samples are thinned to evenly spaced ranks.
     """
     sg, ke, I, starts, ends = groups
     n_per = ends - starts
@@ -291,9 +285,8 @@ def update_envelope(
 ) -> Envelope:
     """Return ``lower_envelope(new, options)``, recomputing only the groups that changed.
 
-    ``new`` differs from ``old`` only in some intensities and counts, and ``env`` is
-    ``lower_envelope(old, options)``; each point depends on its own group only, so the
-    result equals the full recomputation.
+    ``new`` differs from ``old`` only in some intensities and counts, ``env`` is
+    ``lower_envelope(old, options)``; the result equals the full recomputation.
     """
     n_bins = env.n_bins
 

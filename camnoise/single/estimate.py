@@ -1,12 +1,8 @@
 """Single-image noise level function by Bayesian MAP (Liu et al. 2006, §4).
 
-:func:`estimate_nlf` runs the steps in turn, each taking the
-:class:`~camnoise.single.options.EstimateOptions` and returning a named result: noise
-samples (:mod:`~camnoise.single.segment`), their lower envelope
-(:mod:`~camnoise.single.envelope`), the MAP curve carried outside the data
-(:mod:`~camnoise.single.extrapolate`) and the processed-noise correction
-(:mod:`~camnoise.single.processed`); large images go through rounds of tiles
-(:mod:`~camnoise.single.examine`).  Units: normalized, [0, 1].
+:func:`estimate_nlf` runs samples (:mod:`~camnoise.single.segment`), envelope
+(:mod:`~camnoise.single.envelope`), extrapolation (:mod:`~camnoise.single.extrapolate`)
+and the processed-noise correction (:mod:`~camnoise.single.processed`).
 
 References
 ----------
@@ -97,11 +93,6 @@ def estimate_nlf(
     -----
     CamnoiseWarning
         The solver did not converge (the best point is returned).
-
-    References
-    ----------
-    C. Liu, W. T. Freeman, R. Szeliski and S. B. Kang, "Noise Estimation from
-    a Single Image", CVPR 2006, eqs. 9–13, doi:10.1109/CVPR.2006.207.
 
     Examples
     --------

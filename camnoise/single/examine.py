@@ -1,14 +1,10 @@
 """The image as the estimator sees it: validated, whole or as tiles, examined in rounds.
 
-:func:`estimate_image` validates the input and estimates it whole when it fits
-``max_pixels``.  Above, it is estimated on 192×192 tiles in a fixed order whose every
-prefix is spread over the whole image (:func:`spread_order`, no seed), in rounds of
-:data:`START_TILES`, then twice as many, up to the budget or the image, each round
-re-estimating from all its tiles; it stops when the curve moved by at most ``tol``
-(:func:`change`) and the support by at most :data:`SUPPORT_FACTOR` × ``tol``.  The
-result is the last round's estimate: a property of the pixels, the same for every seed
-(a random order moved the curve of a 10 MP JPEG by 5 % RMS from seed to seed:
-``tools/results/envelope-bias.md``).
+:func:`estimate_image` estimates the image whole within ``max_pixels``; above, on
+192×192 tiles in a fixed spread order (:func:`spread_order`, no seed), in doubling
+rounds from :data:`START_TILES` until the curve moves by at most ``tol``
+(:func:`change`).  The result is a property of the pixels, the same for every seed
+(``tools/results/envelope-bias.md``).
 """
 
 from __future__ import annotations
@@ -82,11 +78,8 @@ def _radical_inverse(i: np.ndarray, base: int) -> np.ndarray:
 def spread_order(rows: int, cols: int) -> np.ndarray:
     """Return the row-major indices of a ``rows`` × ``cols`` tile grid, every prefix spread out.
 
-    Tiles in the order the Halton sequence of bases 2 and 3 (a low-discrepancy sequence
-    of the unit square: every prefix falls evenly on the rows and on the columns) visits
-    their cells, each once; cells it has not reached after ``16 × rows × cols`` points
-    follow in row-major order.  No seed: the same image is always examined on the same
-    tiles.
+    Tiles in the order the Halton sequence (bases 2 and 3) visits their cells, the rest
+    row-major.  No seed: the same image is always examined on the same tiles.
 
     Examples
     --------
@@ -148,12 +141,9 @@ def change(prev: NLF, cur: NLF) -> tuple[float, float]:
 def examine(p: Plan, estimate: Callable[[np.ndarray, np.ndarray], NLF], *, tol: float) -> NLF:
     """Run the rounds of ``p`` with ``estimate`` (tiles, their origins → NLF); the last estimate.
 
-    It carries ``params["examine_tol"]`` and the diagnostics ``examine_rounds``,
-    ``examine_tiles``, ``examine_of_tiles``, ``examine_budget_tiles``, ``examine_change``,
-    ``examine_support_change`` (None after one round), ``examine_stop`` ("converged",
-    "budget", "image"), ``examine_history`` ([tiles, changes, seconds] per round) and
-    ``examine_time_s``.  A round whose ``estimate`` raises CamnoiseError examines more;
-    the last error is raised when no round gave an estimate.
+    It carries ``params["examine_tol"]`` and ``examine_*`` diagnostics (rounds, tiles,
+    change, stop, history, time).  A round whose ``estimate`` raises CamnoiseError
+    examines more; the last error is raised when no round gave an estimate.
     """
     t0 = time.perf_counter()
     n_all = int(p.order.size)

@@ -1,12 +1,7 @@
 """The MAP fit, and σ outside the data: the PCA prior, or a prior centred on the nearest cameras.
 
-Beyond the bins the envelope occupies, the curve is what the prior makes of it
-(:data:`EXTRAPOLATION_METHODS`): ``"prior"`` (the paper's) solves once under the PCA
-prior; ``"local"`` (empirical Bayes) solves under the PCA prior, moves dark samples to the clean
-abscissa (:func:`to_clean_abscissa`), finds the nearest simulated camera curves on
-the supported bins (:func:`nearest_cameras`) and re-solves under the prior centred
-on them, so the constraints still hold.  Measured reasons for the constants:
-``docs/single-image-estimator.md``.
+:data:`EXTRAPOLATION_METHODS`: ``"prior"`` (the paper's) or ``"local"``, re-solved under
+a prior centred on :func:`nearest_cameras`.  Reasons: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations
@@ -69,10 +64,8 @@ _DICTIONARY_NAME = "nlf_dictionary.json"
 class MapResult:
     """The estimator's third step: the MAP fit, carried outside the data.
 
-    ``problem`` was solved last, to ``solution``; ``envelope`` and ``samples`` are its
-    points and their samples (dark ones moved by ``"local"``); ``support`` (C, 256) the
-    bins holding a point; ``prior_shift`` (m,) the local prior's centre (None: the PCA
-    prior's); ``abscissa_shift`` the c applied (0: none).
+    ``problem`` was solved last, to ``solution``; ``envelope``, ``samples``, ``support``
+    (C, 256); ``prior_shift`` (m,) the local prior's centre; ``abscissa_shift`` the c applied.
     """
 
     problem: MAPProblem
@@ -146,11 +139,9 @@ EXTRAPOLATION_METHODS: dict[str, Callable[..., MapResult]] = {
 def to_clean_abscissa(samples: NoiseSamples, tau: np.ndarray) -> NoiseSamples:
     """Return the samples moved from the noisy block mean to the clean intensity.
 
-    The two differ where the response is curved: ``I ← I − c τ(I) τ′(I)``,
-    c = :data:`ABSCISSA_SHIFT`, below :data:`ABSCISSA_MAX` (the toe) and where the curve
-    falls above :data:`BRIGHT_FROM` (the shoulder).  There the noise is skewed, so its
-    σ̂ disperses more than a Gaussian's: each falling sample's k_eff is divided by
-    1 + :data:`SKEW_DISPERSION` τ′².  ``tau`` (C, 256) is a first estimate of the curve.
+    Where the response is curved: ``I ← I − c τ(I) τ′(I)`` (:data:`ABSCISSA_SHIFT`, toe and
+    shoulder), and falling samples' k_eff divided by 1 + :data:`SKEW_DISPERSION` τ′².
+    ``tau`` (C, 256) is a first estimate of the curve.
     """
     grid = bin_centers()
     I = samples.intensity.copy()

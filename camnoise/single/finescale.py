@@ -1,11 +1,8 @@
 """Fine-scale noise samples: a 3×3 high-pass residual per block, and the output rounding.
 
-Immerkær's operator ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6`` annihilates quadratics and
-sees smooth texture only as the fourth power of its frequency, and the fraction
-``G = Σ_u A(u) ρ(u)`` of the noise variance (``A`` its autocorrelation, ``ρ`` the
-noise's).  A block's fine sample ``σ̂² = mean((M ∗ x)²) / G`` replaces its polynomial
-sample where lower by more than :data:`FINE_SWITCH_Z` joint standard errors.
-:func:`quantization_variance` detects the 8-bit grid, whose rounding adds Δ²/12.
+Immerkær's operator ``M = [1, −2, 1] ⊗ [1, −2, 1] / 6`` annihilates quadratics; a
+block's fine sample replaces its polynomial one where lower by more than
+:data:`FINE_SWITCH_Z` standard errors.  :func:`quantization_variance` detects the 8-bit grid.
 
 References
 ----------

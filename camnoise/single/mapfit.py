@@ -1,12 +1,8 @@
 """The MAP problem of Liu et al. 2006, §4.2–4.3 (eqs. 9–13), and the fit it yields.
 
-:class:`MAPProblem` evaluates the envelope likelihood, the prior and the linear
-constraints vectorised over rows of parameters (as the sampler wants) and minimises the
-objective (Newton, an active-set method when a constraint binds); :class:`MapFit` is
-the problem as solved with its solution, what the posterior samples.  Whitened
-parameters: channel c's curve is ``τ_c = τ̄ + B z_c``, ``B = W diag(sqrt(v))``, so the
-prior term of eq. 11 is ``‖z_c‖²``; ``x = concat(z_0, ..., z_{C-1})``.  Units:
-normalized, [0, 1].
+:class:`MAPProblem` evaluates and minimises the objective, vectorised over parameter
+rows; :class:`MapFit` is the solved problem.  Whitened parameters: ``τ_c = τ̄ + B z_c``,
+``B = W diag(sqrt(v))``, ``x = concat(z_0, ..., z_{C-1})``.  Units: normalized, [0, 1].
 """
 
 from __future__ import annotations
@@ -161,13 +157,10 @@ LIKELIHOOD_METHODS: dict[str, Likelihood] = {
 class MAPProblem:
     """Negative log-posterior of eqs. 9–13 over whitened prior coefficients.
 
-    ``mean`` (256,) and ``basis`` (256, m) are τ̄ and B; the ``env_*`` arrays (n,) the
-    envelope points' channel, intensity, σ̂ > 0 and effective count; ``likelihood`` one of
-    :data:`LIKELIHOOD_METHODS`, with s (σ̂ units), w and R; ``rgb_similarity`` (γ1, γ2) of
-    eq. 12 (weights of the channel differences' first and second derivatives per unit
-    intensity, bin-averaged); ``prior_weight`` multiplies ``½‖z‖²``; ``A z_c + b >= 0``
-    are each channel's constraints (positivity, derivative bounds), which ``origin``
-    (C·m,) satisfies (default 0: the centre τ̄ does).
+    ``mean`` (256,) and ``basis`` (256, m) are τ̄ and B; ``env_*`` (n,) the envelope
+    points; ``likelihood`` one of :data:`LIKELIHOOD_METHODS` (s, w, R); ``rgb_similarity``
+    (γ1, γ2) of eq. 12; ``prior_weight`` multiplies ``½‖z‖²``; ``A z_c + b >= 0`` the
+    constraints, which ``origin`` (C·m,) satisfies (default 0).
     """
 
     mean: np.ndarray
@@ -351,12 +344,10 @@ class MAPProblem:
     ) -> dict[str, Any]:
         """Minimise :meth:`objective` under the constraints; return the solution as a dict.
 
-        Newton first (``method="newton"``) when its unconstrained optimum is feasible;
-        otherwise a primal active-set method (:meth:`_active_set`) from that optimum moved
-        towards :attr:`origin` until feasible; it stops when half the Newton decrement is
-        below 1e-3 · ``ftol``.  Keys: ``x``, ``success``, ``status``, ``message``,
-        ``objective``, ``iterations``, ``n_evals``, ``time_s``, ``max_violation`` (σ units),
-        ``start``, ``n_constraints_used`` (active at the solution), ``method``.
+        Newton first when its unconstrained optimum is feasible, else a primal active-set
+        method (:meth:`_active_set`) from a feasible start towards :attr:`origin`.  Keys:
+        ``x``, ``success``, ``status``, ``message``, ``objective``, ``iterations``,
+        ``n_evals``, ``time_s``, ``max_violation``, ``start``, ``n_constraints_used``, ``method``.
         """
         t0 = time.perf_counter()
         with single_threaded_blas():
@@ -415,13 +406,9 @@ class MAPProblem:
     ) -> tuple[np.ndarray, bool, int, int, int]:
         """Minimise :meth:`objective` s.t. ``A x + b ≥ 0`` from a feasible ``x``.
 
-        Returns (x, converged, iterations, evaluations, active constraints).
-
-        Damped Newton steps (the analytic Hessian's eigenvalues floored at 1e-6 of the largest:
-        the mixture is not log-concave; Armijo backtracking) in the null space of the active
-        constraints, shortened to the first constraint they would cross, which becomes
-        active; at a stationary point the active constraint of the most negative multiplier
-        is released.  Converged when the decrement ``½ gᵀ p`` is below ``tol`` and every
+        Damped Newton steps (Hessian eigenvalues floored: the mixture is not log-concave)
+        in the null space of the active constraints, adding the first one crossed and
+        releasing the most negative multiplier; converged when ``½ gᵀ p`` < ``tol`` and every
         multiplier is ≥ 0.  With no rows in ``A``, Newton's method.
         """
         f, g, Hn = self._hessian(x)

@@ -142,8 +142,6 @@ def _check_count(name: str, value: object, minimum: int) -> int | None:
 class EstimateOptions:
     """Settings of the single-image MAP estimator (Liu et al. 2006, §4).
 
-    Immutable and validated when made (use :func:`dataclasses.replace`).
-
     Attributes
     ----------
     block_sizes : tuple of int
@@ -179,10 +177,8 @@ class EstimateOptions:
     components : int or None
         m, the prior components per channel (eq. 11); None: the prior's own.
     rgb_similarity : "auto" or tuple of float
-        (γ1, γ2) of eq. 12, ≥ 0; (0, 0) fits channels independently.
-        ``"auto"``: :data:`RGB_SIMILARITY`, or (0, 0) for white noise (every
-        channel's correlation area ≤ :data:`WHITE_AREA`), which carries no sign
-        of demosaicing; see :meth:`for_support`. Ignored for one channel.
+        (γ1, γ2) of eq. 12, ≥ 0; ``"auto"``: :data:`RGB_SIMILARITY`, or (0, 0) (independent)
+        for white noise (areas ≤ :data:`WHITE_AREA`: no sign of demosaicing); one channel: ignored.
     max_pixels : int or None
         Examine at most about this many pixels (random 192×192 tiles); None
         examines the whole image.
@@ -190,8 +186,7 @@ class EstimateOptions:
         Adaptive examination above ``max_pixels`` (:mod:`camnoise.single.examine`):
         stop once σ moves ≤ this between rounds; None: one go.
     noise_model : {"auto", "pca-prior", "poisson-gaussian"}
-        ``"pca-prior"`` for developed images; ``"poisson-gaussian"``
-        (:mod:`camnoise.single.raw`) for linear CFA data; ``"auto"`` picks.
+        Developed images, or linear CFA data (:mod:`camnoise.single.raw`); ``"auto"`` picks.
 
     Raises
     ------
@@ -273,12 +268,9 @@ class EstimateOptions:
                     shared: float) -> EstimateOptions:
         """Return the options to measure again an image whose blocks supported ``valid``.
 
-        Blocks of :data:`SMALL_BLOCK_SIZES` when ``rgb_similarity`` is ``"auto"`` and
-        ``block_sizes`` the default, the noise is white (RGB), the blocks supported no
-        bin (``valid``, (C, 256), in most channels) and show no shared texture
-        (``shared`` below :data:`SHARED_TEXTURE`): more, smaller blocks per intensity
-        rather than a curve of the prior alone.  Else these options (nothing to
-        measure again).
+        Blocks of :data:`SMALL_BLOCK_SIZES` when ``rgb_similarity`` is ``"auto"``, the blocks
+        default, the noise white and the blocks supported no bin (``valid``) without shared
+        texture (:data:`SHARED_TEXTURE`); else these options.
         """
         v = np.atleast_2d(np.asarray(valid, dtype=bool))
         if (self.rgb_similarity != "auto" or not is_white(correlation_area)

@@ -1,10 +1,8 @@
 """Posterior NLF bands by Markov chain Monte Carlo, calibrated on held-out images.
 
-:func:`sample_posterior` samples the posterior of the estimate's MAP problem (its
-:class:`~camnoise.single.mapfit.MapFit`) with :mod:`camnoise.single.sampler` and maps
-every draw through the band model of :mod:`camnoise.single.bands`.  The calibration
-of the ``DEFAULT_*`` constants (``tools/eval_coverage.py --calibrate``; refit whenever
-the estimator changes): ``docs/single-image-estimator.md``.  Units: normalized, [0, 1].
+:func:`sample_posterior` samples the MAP problem's posterior with
+:mod:`camnoise.single.sampler` and maps every draw through :mod:`camnoise.single.bands`.
+Calibration of the ``DEFAULT_*`` constants: ``docs/single-image-estimator.md``.
 
 References
 ----------

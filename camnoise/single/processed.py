@@ -1,13 +1,8 @@
 """In-camera-processed noise: the ratio of the pixel-average σ to the lower envelope's.
 
-In-camera processing (JPEG, denoising strongest in flat areas, tone curves) makes the
-noise at one intensity vary across the image, so the envelope, which reads the
-quietest blocks, falls below the pixel average a stack measures.  The correction
-multiplies channel c's curve by ``exp(w · ρ_c(I))``: w in [0, 1] a ramp in the log of
-the noise's mean correlation area A (from :data:`AREA_START`, demosaiced sensor noise,
-over :data:`AREA_WIDTH`), ``ρ_c(I) = b₀ + b₁ I + b₂ I² + b₃ (ln A_c − mean_c ln A_c)``
-clipped to ``[RHO_MIN, RHO_MAX]``.  Fitted on real noisy / multi-frame-mean pairs,
-cross-validated by camera: ``tools/results/processing-simulator.md``.
+Channel c's curve is multiplied by ``exp(w · ρ_c(I))``, w a ramp in ln A (:data:`AREA_START`,
+:data:`AREA_WIDTH`), ρ_c clipped to ``[RHO_MIN, RHO_MAX]``, since processing makes the
+envelope fall below the stack's pixel average.  Fit: ``tools/results/processing-simulator.md``.
 """
 
 from __future__ import annotations

@@ -1,12 +1,8 @@
 """Single-image noise of linear sensor data: σ²(x) = a·x + b + (p·x)² per colour plane.
 
-Fits the envelope points of :mod:`camnoise.single.rawsamples` (raw CFA planes, black
-subtracted, over ``white − black``): a the inverse gain, b the variance at black (read
-noise, rounding; slightly negative when the black level is off), p a pixel-to-pixel
-sensitivity pattern (fixed, not temporal: not in the profile).  The likelihood is the
-mixture of eq. 9 (:mod:`~camnoise.single.mapfit`), a block near a clip level a truncated
-normal; the prior is flat in ln a and b, exponential in p².  MAP by Newton's method,
-intervals and bands by the Laplace approximation.  Figures: ``tools/results/raw-profile.md``.
+Fits :mod:`camnoise.single.rawsamples` points: a the inverse gain, b the variance at
+black, p a fixed sensitivity pattern; MAP by Newton's method, intervals by the Laplace
+approximation.  Figures: ``tools/results/raw-profile.md``.
 """
 
 from __future__ import annotations
@@ -50,12 +46,9 @@ def is_raw(image: Any, options: EstimateOptions) -> bool:
 class RawFit:
     """The Poisson–Gaussian fit of one image or several shots, for the posterior to sample.
 
-    Per colour c of ``colours``: envelope points ``x[c]``, ``sigma[c]``, ``k[c]`` (σ's
-    standard error is ``σ / sqrt(2 k)``) and the clip levels ``lo[c]``, ``hi[c]``;
-    ``site_colour`` maps each output channel of ``channels`` to its colour; ``theta``
-    (3C,) is the MAP of (ln a, b / b_scale, (p / PRNU_SCALE)²) per colour; ``n_blocks`` the
-    blocks behind each colour's points; ``shots`` the images combined; ``hess`` the
-    objective's Hessian at the MAP (the Laplace approximation).
+    Per colour c: envelope points ``x[c]``, ``sigma[c]``, ``k[c]`` and clip levels ``lo[c]``,
+    ``hi[c]``; ``site_colour`` maps channels to colours; ``theta`` (3C,) the MAP of
+    (ln a, b / b_scale, (p / PRNU_SCALE)²); ``n_blocks``, ``shots``; ``hess`` the Hessian.
     """
 
     colours: tuple[str, ...]
@@ -222,12 +215,10 @@ def estimate_raw(image: Any, *, options: EstimateOptions, rng: np.random.Generat
                  credibility: float = 0.9) -> NLF:
     """Estimate σ²(x) = a·x + b + (p·x)² per colour of a raw Frame or linear sensor array.
 
-    ``image`` as :func:`~camnoise.single.rawsamples.raw_blocks` takes it, at most
-    ``options.max_pixels`` plane positions.  Returns an NLF (method ``"poisson-gaussian"``)
-    on the frame's channels: ``params["raw"]`` a, b, p per colour with Laplace intervals
-    at ``credibility`` and the blocks and points behind them, ``fit`` the :class:`RawFit`.
-    InvalidInputError for data that are not numeric planes of at least 32×32;
-    EstimationError when a colour has fewer than 2 intensity levels with noise samples.
+    ``image`` as :func:`~camnoise.single.rawsamples.raw_blocks` takes it.  Returns an NLF
+    (method ``"poisson-gaussian"``, ``params["raw"]`` a, b, p per colour with intervals,
+    ``fit`` the :class:`RawFit`); InvalidInputError for non-numeric or small planes,
+    EstimationError for a colour with fewer than 2 intensity levels.
     """
     t0 = time.perf_counter()
     blocks = raw_blocks(image, options.max_pixels, rng)
@@ -273,10 +264,9 @@ def sample_raw_posterior(nlf: NLF, *, credibility: float, rng: np.random.Generat
                          sampler: Any, progress: bool = False) -> PosteriorNLF:
     """Draw the posterior of a raw estimate's :class:`RawFit` from its Laplace approximation.
 
-    A normal at the MAP with the objective's inverse Hessian, p² folded at 0 (emcee mixed
-    poorly where p² sits at its bound: ``tools/results/raw-profile.md``).  The band is the
-    draws' curves; ``diagnostics["raw"]`` a, b, p with their intervals; ``sampler`` a
-    :class:`~camnoise.single.posterior.PosteriorOptions` (``n_draws``, ``keep_draws``).
+    A normal at the MAP with the inverse Hessian, p² folded at 0 (see
+    ``tools/results/raw-profile.md``); ``diagnostics["raw"]`` a, b, p with intervals;
+    ``sampler`` a :class:`~camnoise.single.posterior.PosteriorOptions`.
     """
     fit, t0 = nlf.fit, time.perf_counter()
     X = fit.theta + rng.standard_normal((_N_DRAWS, fit.theta.size)) @ np.linalg.cholesky(

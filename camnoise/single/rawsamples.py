@@ -1,14 +1,8 @@
 """Noise samples of linear sensor planes and their lower envelope, per colour.
 
-The block grid of :mod:`~camnoise.single.blocks` (4×4 cells; blocks of several sizes at
-two offsets), with a residual suited to white noise: a plane fitted to each 4×4 cell
-(13 degrees of freedom a cell), which keeps all of the noise and only the finest part of
-the texture.  Blocks with a clipped or constant cell are left out; so are blocks whose
-texture shows: a block-wide plane's residual beyond the cells' by over :data:`SCALE_Z`
-(texture at scales beyond a cell) or, with two green CFA sites, green residuals that
-correlate beyond :data:`TEXTURE_Z` (texture, which the sites share; their noise is not).
-The envelope of each block size and log-spaced intensity bin is the maximum-likelihood
-noise level of a mixture of noise-only blocks (ν σ̂² / τ² ~ χ²_ν) and textured ones.
+A plane fitted to each 4×4 cell of the :mod:`~camnoise.single.blocks` grid keeps all of
+the noise; clipped, constant or textured blocks (:data:`SCALE_Z`, :data:`TEXTURE_Z`)
+are left out; the envelope is the maximum-likelihood level of a noise/texture mixture.
 """
 
 from __future__ import annotations
@@ -188,10 +182,8 @@ def envelope_points(blocks: RawBlocks, shape: tuple[np.ndarray, ...] | None = No
                     ) -> tuple[tuple[np.ndarray, ...], ...]:
     """Return (x, σ, k) per colour: the envelope points, the masked pixels' among them.
 
-    ``k`` gives each point's standard error as ``σ / sqrt(2 k)``.  With ``shape`` (a, b, p
-    per colour) the edge is taken of σ̂ / σ(x), so that σ's rise across a bin does not bias
-    it, and scaled back at the point's intensity.  EstimationError when a colour has fewer
-    than 2 points.
+    ``k`` gives σ's standard error ``σ / sqrt(2 k)``; with ``shape`` (a, b, p) the edge is
+    taken of σ̂ / σ(x).  EstimationError when a colour has fewer than 2 points.
     """
     out = []
     for c, smp in enumerate(blocks.smp):

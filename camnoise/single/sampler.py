@@ -1,10 +1,8 @@
 """The Markov chain behind the posterior bands: emcee with an adapted independence proposal.
 
-:func:`run_chain` samples a :class:`Target` with ``emcee.EnsembleSampler`` (the
-log density vectorized over the walkers) until the chain is ``min_tau_multiple``
-autocorrelation times long or a step/time budget is hit.  The walkers start from an
-importance fit of the Laplace approximation, which also gives the independence
-proposal; emcee is imported only when a chain runs.
+:func:`run_chain` samples a :class:`Target` with ``emcee.EnsembleSampler`` until the
+chain is ``min_tau_multiple`` τ long or a budget is hit; walkers start from an
+importance fit of the Laplace approximation, which also gives the proposal.
 
 References
 ----------
@@ -227,14 +225,9 @@ def _importance_fit(logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, 
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
     """Fit the independence proposal by importance sampling, and draw the walkers' start.
 
-    Rounds of :data:`_IS_DRAWS` draws from N(mean, cov), weighted by density over
-    proposal, give the weighted mean and covariance of the next round; the last round's
-    draws, resampled by weight without replacement, start the walkers near the
-    posterior.  Rounds go on (at most :data:`_IS_MAX_ROUNDS`) until one has an ESS of
-    :data:`_IS_DRAWS` / 8; one whose ESS is below 2d or the walkers (a Laplace
-    approximation far off, e.g. a MAP on a constraint) is tempered, its log weights scaled
-    by the β < 1 that gives that ESS.  Returns (mean, cov, start (n_walkers, d), ESS of
-    the last round), or None when that does not happen.
+    Rounds of :data:`_IS_DRAWS` weighted draws from N(mean, cov), tempered when the ESS
+    is low, until one has an ESS of :data:`_IS_DRAWS` / 8 (at most :data:`_IS_MAX_ROUNDS`).
+    Returns (mean, cov, start (n_walkers, d), ESS of the last round), or None.
     """
     d = mean.shape[0]
     need = max(2 * d, n_walkers)
@@ -284,10 +277,8 @@ def _independence_move(mean: np.ndarray, cov: np.ndarray,
                        feasible: Callable[[np.ndarray], np.ndarray] | None = None) -> Any:
     """Return an emcee Metropolis–Hastings move proposing from a fixed N(mean, cov).
 
-    The log factor is ``log q(x) − log q(x')``.  With ``feasible`` the Gaussian is
-    truncated to the feasible set by rejection (a constant normalisation); draws still
-    infeasible after :data:`_TRUNCATION_TRIES` rounds propose the current point (which
-    keeps detailed balance), so a posterior on an active constraint still moves.
+    The log factor is ``log q(x) − log q(x')``; with ``feasible`` the Gaussian is truncated
+    by rejection (after :data:`_TRUNCATION_TRIES` rounds, the current point is proposed).
     """
     emcee = _emcee()
 
@@ -347,10 +338,9 @@ def run_chain(target: Target, *, rng: np.random.Generator, n_walkers: int, max_s
               progress: bool = False, fallback_walkers: int = 0) -> ChainResult:
     """Adapt a proposal, then sample in chunks until ≥ ``min_tau_multiple`` τ or a budget.
 
-    Phase A (without a Laplace covariance) explores by differential evolution and
-    stretch moves; phase B fits and refits an independence proposal; phase C, the only
-    one kept (τ, ESS and the band), mixes it with differential-evolution moves.  Without
-    an importance-fitted start the ensemble has at least ``fallback_walkers`` walkers.
+    Phase A explores (differential evolution, stretch moves), phase B fits an independence
+    proposal, phase C (the only one kept) mixes it with differential-evolution moves.
+    Without an importance-fitted start there are at least ``fallback_walkers`` walkers.
     """
     t_start = time.perf_counter()
     logp = target.logpost()

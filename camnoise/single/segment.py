@@ -1,10 +1,8 @@
 """Noise samples from polynomial fits over blocks (Liu et al. 2006, §4.1).
 
-Every block of several sizes and two offsets gets a closed-form polynomial fit per
-channel (:mod:`camnoise.single.blocks`); the residual σ̂, the block's mean intensity
-and its pixel count form one sample, whose degrees of freedom and effective count
-follow from the noise's spatial correlation.  Units: normalized, [0, 1].  Why
-regular blocks and these sizes: ``docs/single-image-estimator.md``.
+Each block's residual σ̂, mean intensity and pixel count form one sample
+(:mod:`camnoise.single.blocks`).  Units: normalized, [0, 1].  Why regular blocks and
+these sizes: ``docs/single-image-estimator.md``.
 """
 
 from __future__ import annotations

@@ -36,12 +36,8 @@ def subtract_texture(
 ) -> np.ndarray:
     """Return the blocks' RSS (n, 3) less the texture shared by R, G and B.
 
-    One-factor model of the residual cross products ``xr`` (pairs :data:`PAIRS`):
-    ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T``, so R's texture is ``X'_RG X'_RB / X'_GB``,
-    ``X' = X − ρ0 √(R_i R_j)`` (likewise G, B); ρ0 per pair is the
-    :data:`TEXTURE_BASE_PCT` percentile of the ``ok`` blocks' correlations plus
-    :data:`TEXTURE_BASE_Z`/√k_eff, ≥ 0.  Only blocks whose three correlations all exceed
-    ``ρ0 + z/√k_eff`` are corrected, by at most :data:`TEXTURE_CAP` of the RSS.
+    One-factor model ``X_ij = ρ0_ij √(R_i R_j) + a_i a_j T`` of the cross products ``xr``;
+    blocks above ``ρ0 + z/√k_eff`` are corrected, by at most :data:`TEXTURE_CAP` of the RSS.
     """
     scale = pair_scale(rss)
     pr = xr / scale
