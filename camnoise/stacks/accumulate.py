@@ -19,12 +19,9 @@ _INT_CHUNK = 16  # rows per integer-sum step (keeps the squares buffer in cache)
 class Accumulator:
     """Per-pixel Welford accumulator in stored units: float64 mean, float32 ``m2``.
 
-    ``m2`` is stored as :data:`M2_DTYPE` but every increment is computed in
-    float64 (rounding far under the statistical error, half the memory).
-    ``count`` is a scalar, or an int32 array under outlier rejection.  Integer
-    frames start in an exact mode, ``s1 = Σx`` (uint32) and ``s2 = Σx²``
-    (uint64), until a drift correction, :data:`INT_MAX_FRAMES` or outlier
-    rejection converts it (:meth:`to_float`).
+    ``m2`` is stored as :data:`M2_DTYPE`, increments in float64; ``count`` is a scalar,
+    or int32 under outlier rejection.  Integer frames start exact (``s1``, ``s2``) until
+    drift correction, :data:`INT_MAX_FRAMES` or rejection converts them (:meth:`to_float`).
     """
 
     mean: np.ndarray | None
@@ -134,10 +131,8 @@ def accumulate_frame(
 ) -> tuple[int, int]:
     """Add one registered frame (stored units) to ``acc`` in row tiles, drift-corrected.
 
-    Updates ``bad`` (clipped at ``clip`` or non-finite, filled with ``offset``)
-    and ``extremes`` in place; the correction is ``pivot + (x − pivot)·gain``.
-    ``inliers(x, rows)`` (outlier pass 2) masks the samples to keep; returns
-    the samples it tested and rejected.
+    Updates ``bad`` and ``extremes`` in place; the correction is ``pivot + (x − pivot)·gain``;
+    ``inliers(x, rows)`` masks samples to keep.  Returns the samples tested and rejected.
     """
     H, W, C = acc.shape
     lo, hi = clip

@@ -1,9 +1,7 @@
 """Pooling per-pixel variances into the 256-bin grid by mean intensity, with χ² intervals.
 
-A bin's σ² is Σ m2 / Σ(n − 1).  Its interval's degrees of freedom come from the
-relative variance of that pooled variance (:func:`pooled_variance_spread`): the
-χ² part, inflated by the noise's spatial correlation for the neighbours that share
-the bin, plus the spread of the variances of the pixels a bin happens to hold.
+A bin's σ² is Σ m2 / Σ(n − 1); its interval's degrees of freedom come from
+:func:`pooled_variance_spread`.
 """
 
 from __future__ import annotations
@@ -66,14 +64,8 @@ def pooled_variance_spread(var: np.ndarray, sum_v2: np.ndarray, sum_dof: np.ndar
                            n_frames: int) -> tuple[np.ndarray, np.ndarray]:
     """Relative variance of each bin's pooled variance, and the heterogeneity H per bin.
 
-    ``(2 / Σ(n − 1) + H g / count) (1 + (F − 1) q)``: the χ² part, with the correlation
-    factor F counted for the fraction ``q`` of neighbours in the same bin (F assumes
-    whole neighbourhoods), and the spread of the pixels' own variances (CFA sites,
-    texture, the discreteness of quantized noise), ``H`` = relative variance of the
-    per-pixel variances less their Gaussian χ² part (pixel-weighted over the
-    neighbouring :data:`H_WINDOW` bins), for the part ``g`` of a bin's membership that
-    is random (:func:`membership_gain`).  Arrays (C, 256); ``F`` (C,).  Measured
-    against repeated stacks in ``tools/results/stacks-emva.md``.
+    ``(2 / Σ(n − 1) + H g / count) (1 + (F − 1) q)``: the χ² part with correlation factor
+    F, plus the per-pixel variance spread ``H`` (:func:`membership_gain`).  Arrays (C, 256).
     """
     with np.errstate(invalid="ignore", divide="ignore"):
         n = np.maximum(count, 1).astype(np.float64)

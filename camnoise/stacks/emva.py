@@ -172,8 +172,7 @@ class EMVAResult:
     fit_range : tuple of int
         First and last step index of the fits (inclusive).
     exposure_ns, photons, mean, var, dark_mean, dark_var : ndarray
-        Per bright step (sorted by photons): exposure, photons, μ_y, σ_y², and
-        the dark pair's μ_y.dark, σ_y.dark² at the same exposure.
+        Per bright step: exposure, photons, μ_y, σ_y², and the dark pair's moments.
     bits : int
         Bit depth; full scale ``2**bits - 1`` DN.
     meta : dict
@@ -288,9 +287,8 @@ def measure_emva(
     descriptor : EMVADescriptor or path
         The data set.
     spatial : bool
-        Also measure DSNU and PRNU from the spatial stacks (steps of more
-        than two images): the spatial variance of each stack's mean image
-        minus its temporal part (EMVA 1288 R3.0 eqs. 36-41).
+        Also measure DSNU and PRNU from the spatial stacks (EMVA 1288 R3.0
+        eqs. 36-41).
     progress : bool
         Show a tqdm bar over the pairs.
 
@@ -307,11 +305,8 @@ def measure_emva(
 
     Notes
     -----
-    As the standard (§6) for temporal noise: the pair mean and var(A − B)/2,
-    σ_y² − σ_y.dark² = K (μ_y − μ_y.dark) fitted through the origin up to 70 %
-    of the dark-corrected saturation (where σ_y² peaks), σ_y.dark floored at
-    the 0.24 DN² quantization limit.  Each bright pair is paired with the dark
-    pair of the same exposure time, else of the nearest one.
+    As the standard (§6): K fitted through the origin up to 70 % of saturation,
+    σ_y.dark floored at 0.24 DN²; bright pairs matched to dark pairs by exposure.
     """
     d = descriptor if isinstance(descriptor, EMVADescriptor) else read_emva_descriptor(descriptor)
     bright = sorted(d.pairs("bright"), key=lambda s: (s.photons, s.exposure_ns))

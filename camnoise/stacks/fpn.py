@@ -1,8 +1,7 @@
 """Fixed-pattern noise of a stack's mean image, and EMVA-style spatial statistics.
 
-The mean image holds the fixed pattern plus 1/N of the temporal variance, which
-is removed: per bin from the residual against the 8 neighbours' mean, per channel
-from the spread of the mean image (DSNU/PRNU; meaningful on flat or dark fields).
+The mean image's 1/N temporal variance is removed, per bin (residual against the 8
+neighbours) and per channel (DSNU/PRNU; meaningful on flat or dark fields).
 """
 
 from __future__ import annotations

@@ -89,9 +89,8 @@ def measure_stack_nlf(
 
     Notes
     -----
-    Each pixel's unbiased variance is pooled into the bin of its mean
-    intensity (normalized units); with N = 2 this is the EMVA 1288 pair
-    estimate. Memory does not grow with N.
+    Each pixel's unbiased variance is pooled into the bin of its mean intensity (the EMVA
+    1288 pair estimate for N = 2); memory does not grow with N.
 
     References
     ----------

@@ -1,8 +1,7 @@
 """Photon transfer from a series of stacks: σ² = a·x + b per CFA plane and ISO.
 
-The EMVA 1288 rules (Release 3.0, §6.3, §6.5): saturation where the variance
-peaks, the fit below 70 % of it weighted by ν / (2 m²) of the model value m,
-errors scaled up by the reduced χ², linearity from 5 % to 95 % of saturation.
+EMVA 1288 rules (Release 3.0, §6.3, §6.5): saturation where the variance peaks, a
+weighted fit below 70 % of it, errors scaled by the reduced χ², linearity 5–95 %.
 """
 
 from __future__ import annotations

@@ -34,9 +34,8 @@ __all__ = ["StackRun", "fingerprint"]
 def fingerprint(data: np.ndarray) -> str | None:
     """Digest a frame's pixels: equal for equal frames, different for two exposures.
 
-    Every 61st sample (the noise of two exposures differs in nearly all of them); None
-    for a frame those samples show constant (e.g. saturated), whose copies are no sign
-    of a file given twice.
+    Every 61st sample; None for a frame those samples show constant (e.g. saturated),
+    whose copies are no sign of a file given twice.
     """
     sample = np.ascontiguousarray(data).reshape(-1)[::61]
     if sample.size == 0 or sample.min() == sample.max():

@@ -1,8 +1,7 @@
 """Photon-transfer series described in a session folder's ``session.toml``.
 
-``[series]`` groups ``frames`` by EXIF ISO and exposure (``group_by = "exif"``) or
-lists ``[[series.stack]]`` tables; an EMVA 1288 session is a one-ISO series of pairs.
-The format: ``calib_sessions/README.md``.
+``[series]`` groups ``frames`` by EXIF ISO and exposure or lists ``[[series.stack]]``
+tables (EMVA 1288: a one-ISO series of pairs); format: ``calib_sessions/README.md``.
 """
 
 from __future__ import annotations

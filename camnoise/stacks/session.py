@@ -1,10 +1,8 @@
 """Calibration sessions: a folder with ``session.toml``, measured into ``results/nlf.json``.
 
-A session holds ``session.toml`` (``[session]`` with ``frames`` globs or an ``emva``
-descriptor, optional ``[measure]`` stack options and ``[truth]`` of a simulated
-session) and a ``MANIFEST`` (``name sha256`` per line); the format is in
-``calib_sessions/README.md``.  Long stacks resume from a checkpoint kept with the
-outputs (``results/.checkpoint.npz`` by default).
+A session holds ``session.toml`` (frames globs or an ``emva`` descriptor, ``[measure]``
+options, ``[truth]``) and a ``MANIFEST``; format: ``calib_sessions/README.md``.  Long
+stacks resume from ``results/.checkpoint.npz``.
 """
 
 from __future__ import annotations
@@ -53,10 +51,8 @@ _KINDS = ("raw", "processed")
 class Session:
     """A parsed ``session.toml`` of the folder ``path``.
 
-    ``frames`` are the frame files in glob order (sorted within each pattern),
-    ``emva`` the EMVA 1288 descriptor of an EMVA data set, ``measure`` the
-    ``[measure]`` options and ``truth`` the simulation parameters of the true
-    NLF, if known.
+    ``frames`` are the frame files in glob order, ``emva`` the EMVA 1288 descriptor,
+    ``measure`` the ``[measure]`` options, ``truth`` the true NLF's parameters, if known.
     """
 
     path: Path
@@ -90,10 +86,8 @@ class Session:
 class SessionResult:
     """What :func:`measure_session` measured and wrote.
 
-    ``stack`` is the temporal NLF (for an EMVA session: one bin per bright step,
-    from the pairs), ``emva`` the EMVA 1288 figures of an EMVA session,
-    ``truth`` the simulator's true NLF when the session declares one,
-    ``summary`` the headline figures, ``written`` the files written.
+    ``stack`` is the temporal NLF (per bright step for EMVA), ``emva`` the EMVA 1288
+    figures, ``truth`` the true NLF if declared, ``summary``, ``written`` the files.
     """
 
     stack: StackNLF
@@ -269,9 +263,8 @@ def measure_session(
         Stop after this many frames, leaving the checkpoint (raises
         :class:`~camnoise.stacks.measure.StackInterrupted`).
     checkpoint : str or Path, optional
-        The checkpoint file of a frame session, relative to the session folder
-        unless absolute (default ``results/.checkpoint.npz``, beside the
-        outputs); None keeps none.
+        Relative to the session folder unless absolute (default
+        ``results/.checkpoint.npz``); None keeps none.
 
     Returns
     -------
@@ -357,11 +350,8 @@ def _emva_stack(res: EMVAResult, session: Session) -> StackNLF:
 def _truth(session: Session, stack: StackNLF) -> NLF | None:
     """Return the simulator's NLF as a stack sees it: σ against the *mean* noisy intensity.
 
-    ``[truth] nlf`` names the file ``camnoise simulate`` wrote from the clean scene
-    (:func:`camnoise.model.stack_truth.stack_truth`: texture under demosaicing,
-    quantization, binning by the N-frame mean).  Without it, the smooth-region
-    curve: a stack bins by E f(clip(L + n)), not the clean f(L); both moments by one
-    normal integral.
+    ``[truth] nlf`` names the file ``camnoise simulate`` wrote
+    (:func:`camnoise.model.stack_truth.stack_truth`); else the smooth-region curve.
     """
     t = session.truth
     if not t:
