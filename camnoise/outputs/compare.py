@@ -1,10 +1,8 @@
 """Compare a single-image NLF (or posterior band) with a stack-measured NLF.
 
-:func:`compare` runs three steps: :func:`pair_channels` (which estimate
-channel goes with which reference channel), :func:`metrics` (errors, bias and
-band coverage on the bins both curves support) and :func:`verdict`.  Its
-:class:`Comparison` carries the curves side by side for the paper's Fig. 7d.
-Intensities and σ are in normalized units of full scale ([0, 1]).
+:func:`compare` runs :func:`pair_channels`, :func:`metrics` and :func:`verdict`; its
+:class:`Comparison` carries the curves side by side (the paper's Fig. 7d).  Units:
+normalized, [0, 1].
 """
 
 from __future__ import annotations
@@ -40,22 +38,17 @@ class Comparison(FrozenResult):
     intensity : ndarray of shape (256,)
         Bin centres, normalized units.
     estimate, lower, upper : ndarray of shape (P, 256)
-        The compared curve (posterior median or MAP, or the NLF's σ) and the
-        posterior band at ``credibility`` (None for a plain NLF).
+        The compared curve and the posterior band (None for a plain NLF).
     estimate_valid, stack_valid, mask : ndarray of shape (P, 256), bool
-        Bins the estimate's data support, bins the stack measured (valid, σ
-        finite and > 0), and both: the bins every figure is computed on.
+        Bins the estimate supports, bins the stack measured, and both.
     stack_sigma, stack_lower, stack_upper : ndarray of shape (P, 256)
         The stack σ and its confidence interval (NaN where not measured).
     n_bins, l2, linf, bias : ndarray of shape (P,)
-        Bins in ``mask``; RMS, maximum absolute and mean signed error
-        ``estimate - stack_sigma`` over them (NaN without common bins).
+        Bins in ``mask``; RMS, maximum absolute and mean signed error over them.
     rel_error, rel_bias : ndarray of shape (P,)
-        Pixel-count-weighted mean of ``|estimate - stack| / stack`` and of the
-        signed ratio.
+        Count-weighted mean of ``|estimate - stack| / stack`` and of the signed ratio.
     inside, overlap : ndarray of shape (P,) or None
-        For a posterior: fraction of masked bins whose stack σ lies inside
-        [lower, upper], and whose confidence interval overlaps it.
+        For a posterior: fraction of masked bins inside the band, and overlapping it.
     summary : dict
         The figures pooled over all pairs (see :func:`metrics`).
     verdict, reasons : str, tuple of str
@@ -131,12 +124,10 @@ def pair_channels(est: tuple[str, ...], ref: tuple[str, ...],
                   ) -> tuple[list[tuple[int, int]], str]:
     """Pair the estimate's channels ``est`` with the reference's ``ref``.
 
-    ``channel_map`` is ``{estimate channel: reference channel (or a list)}``
-    by name or index.  By default channels pair by name; a one-channel side
-    is compared with every channel of the other; CFA sites (``Gr``, ``Gb``...)
-    pair with the estimate channel of their colour letter.  Returns the
-    (estimate index, reference index) pairs and how they were paired, in
-    words; an :class:`InvalidInputError` when no rule pairs them.
+    ``channel_map`` is ``{estimate channel: reference channel (or a list)}``; by default
+    channels pair by name, a one-channel side with every channel, CFA sites by colour
+    letter.  Returns the (estimate, reference) index pairs and how, in words;
+    InvalidInputError when no rule pairs them.
     """
 
     def index(name: Any, names: tuple[str, ...], what: str) -> int:
@@ -183,14 +174,10 @@ def metrics(estimate: np.ndarray, ref: np.ndarray, ref_lower: np.ndarray,
             band: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """Score ``estimate`` against ``ref`` on ``mask``, per pair and pooled.
 
-    All arrays are (P, B): the paired estimate, reference σ with its interval,
-    its pixel counts (the weights of relative errors; 1 where not positive),
-    the bins to score (``ref`` finite and > 0 there) and optionally the
-    estimate's credible band.  Returns per-pair arrays of shape (P,)
-    ``n_bins``, ``l2``, ``linf``, ``rel_error``, ``bias``, ``rel_bias`` and,
-    with a band, ``inside`` and ``overlap`` (NaN without common bins), and
-    ``"summary"``: the same pooled over all pairs, with the count-weighted
-    ``reference_rel_halfwidth`` (and ``band_rel_halfwidth``).
+    All arrays are (P, B): estimate, reference σ and interval, pixel counts (weights),
+    the bins to score and optionally the band.  Returns per-pair (P,) ``n_bins``, ``l2``,
+    ``linf``, ``rel_error``, ``bias``, ``rel_bias`` (and ``inside``, ``overlap`` with a
+    band), and ``"summary"``: the same pooled, with ``reference_rel_halfwidth``.
     """
     n = mask.sum(axis=1)
     total = int(n.sum())

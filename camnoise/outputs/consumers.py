@@ -1,10 +1,8 @@
 """The programs that read camnoise's profiles: darktable and exiftool.
 
-:func:`darktable_verify` has darktable load a ``noiseprofiles.json`` and reads
-its verdict; :func:`write_dng_noise_profile` sets the DNG ``NoiseProfile`` tag
-in a *copy* of a DNG with exiftool, :func:`read_dng_noise_profile` reads it.
-Both programs are optional (Debian packages ``darktable`` and
-``libimage-exiftool-perl``): :func:`find_tool` says whether they are installed.
+:func:`darktable_verify` has darktable load a ``noiseprofiles.json``;
+:func:`write_dng_noise_profile` / :func:`read_dng_noise_profile` set and read the DNG
+``NoiseProfile`` tag with exiftool (on a *copy*).  Both optional: :func:`find_tool`.
 """
 
 from __future__ import annotations

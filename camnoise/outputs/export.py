@@ -1,11 +1,8 @@
 """Camera-profile exports: Adobe DNG ``NoiseProfile`` and darktable ``noiseprofiles.json``.
 
-Both model raw noise as a variance linear in the signal: ``N(x)² = S·x + O``
-per DNG colour plane (tag 51041), ``σ²(x) = a·x + b`` per darktable channel R,
-G, B, with ``x`` the linear raw signal normalized to [0, 1] (black subtracted,
-over white − black).  The fits come from :func:`camnoise.stacks.ptc.fit_colours`
-(:mod:`camnoise.outputs.profile` builds these documents from them); a
-monochrome fit is repeated for R, G, B.
+Both model raw noise as variance linear in the signal (``N(x)² = S·x + O`` per DNG
+plane, ``σ²(x) = a·x + b`` per darktable channel), ``x`` the normalized linear raw
+signal; the fits come from :func:`camnoise.stacks.ptc.fit_colours`.
 
 References
 ----------
@@ -99,10 +96,8 @@ class DNGNoiseProfile:
 class DarktableProfile:
     """One darktable noise profile with the fits it came from.
 
-    ``maker`` and ``model`` as darktable matches them (EXIF maker substring,
-    model string), the profile ``name`` (e.g. ``"EOS 5D iso 800"``), the
-    ``iso``, the R, G, B ``fits``, a ``comment`` stored next to the model and
-    ``notes`` on how the fits were made.
+    ``maker`` and ``model`` as darktable matches them, the profile ``name``, ``iso``, the
+    R, G, B ``fits``, a ``comment`` and ``notes`` on how the fits were made.
     """
 
     maker: str

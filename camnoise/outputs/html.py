@@ -178,9 +178,8 @@ def render_html(title: str, sections: Sequence[Section], *, path: PathLike | Non
                 meta: dict[str, Any] | None = None, protect: Sequence[PathLike] = ()) -> str:
     """Render a self-contained HTML page (one file, images inline); return its text.
 
-    ``title`` is the page title and first heading, ``meta`` key/value pairs shown
-    small under it; with ``path`` the page is also written there, atomically and never
-    over ``protect``.
+    ``title`` is the page title and first heading, ``meta`` key/value pairs under it;
+    with ``path`` also written there, atomically and never over ``protect``.
     """
     esc = html.escape
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M")

@@ -249,14 +249,11 @@ def result_section(result: Any, title: str, *, name: str | None = None,
                    warnings: Sequence[str] = (), anchor: str = "") -> Section:
     """Build the report section of one result: its sentence, pictures, tables, details.
 
-    ``result`` is an NLF, PosteriorNLF, StackNLF, Comparison or Repeatability (anything
-    else is shown as its JSON entries); ``title`` heads its text (``table``, what the
-    command prints), ``name`` the section (default ``title``); ``truth`` is a known NLF
-    drawn with it, ``is_truth`` says the NLF is itself one (a simulated camera's).
-    ``full_scale`` is the input's code value (DN) of intensity 1, ``thumb`` the image's
-    :func:`~camnoise.outputs.plots.thumbnail` with ``outlined`` patches outlined (its
-    :func:`envelope_blocks`), ``warnings`` the messages the estimate raised.
-    ``figures=False`` draws nothing.
+    ``result`` is an NLF, PosteriorNLF, StackNLF, Comparison or Repeatability (else its
+    JSON entries); ``title`` heads its text, ``name`` the section; ``truth`` is a known
+    NLF drawn with it (``is_truth``: the NLF is one); ``full_scale`` the code value of
+    intensity 1; ``thumb``/``outlined`` the image and its patches; ``warnings`` the
+    estimate's; ``figures=False`` draws nothing.
     """
     name = name or title
     kw: dict[str, Any] = {"truth": truth, "rows": rows, "figures": figures,

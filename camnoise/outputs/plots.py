@@ -1,12 +1,8 @@
 """PNG plots of results and the photo's thumbnail (matplotlib's Agg, imported when drawn).
 
 Each plot returns PNG bytes; given ``path`` it also writes them there, atomically and
-never over one of ``protect``.  Legends sit below the axes, never over data or axis
-labels; curves are solid where data support them, dashed where extrapolated, over a grey
-background where no channel has data.  Names are drawn in a font with CJK glyphs when
-the machine has one, and a character no font holds becomes "?" (so matplotlib warns of
-no missing glyph).  σ is in code values (DN) when ``full_scale`` gives the code of
-intensity 1, with normalized units on the other axis; else normalized units.
+never over one of ``protect``.  Curves are solid where data support them, dashed where
+extrapolated; σ is in DN when ``full_scale`` is given, else normalized units.
 """
 
 from __future__ import annotations
@@ -196,10 +192,8 @@ def plot_samples(nlf: NLF, *, path: PathLike | None = None, title: str | None = 
                  full_scale: float | None = None, rng: int = 0) -> bytes:
     """Plot the noise samples, their lower envelope and the fitted NLF per channel.
 
-    The lower envelope is the minimum sample σ̂ per intensity bin (of
-    ``envelope_bins``, drawn where a bin holds ``min_samples``): texture only adds
-    variance, so it bounds the NLF from above where some block is truly smooth.  At
-    most :data:`MAX_POINTS` samples per channel are drawn (seeded by ``rng``).
+    The lower envelope is the minimum σ̂ per bin of ``envelope_bins`` (with ``min_samples``);
+    at most :data:`MAX_POINTS` samples per channel are drawn (seeded by ``rng``).
 
     Raises
     ------
@@ -340,9 +334,8 @@ def plot_comparison(cmp: Comparison, *, truth: NLF | None = None, path: PathLike
                     full_scale: float | None = None) -> bytes:
     """Plot a comparison, one panel per matched channel pair (the paper's Fig. 7d).
 
-    Each panel shows the reference σ with its interval, the single-image curve
-    (solid where supported by data, dashed where extrapolated) and, for a posterior,
-    its band; a known ``truth`` is drawn dotted.
+    Each panel shows the reference σ with its interval, the single-image curve (dashed
+    where extrapolated), a posterior's band, and a known ``truth`` dotted.
     """
     fig, axes = figure(3.4 * len(cmp.pairs) + 0.6, 3.3, len(cmp.pairs))
     for p, (ax, (a, b)) in enumerate(zip(axes, cmp.pairs, strict=True)):
@@ -370,10 +363,8 @@ def plot_emva(emva: Any, *, path: PathLike | None = None, title: str | None = No
               protect: Sequence[PathLike] = ()) -> bytes:
     """Plot the EMVA 1288 figures of a :class:`~camnoise.stacks.emva.EMVAResult`.
 
-    Left, photon transfer: σ²_y − σ²_y.dark against μ_y − μ_y.dark (DN) with the
-    fitted line of slope K and the saturation point.  Right, SNR against irradiance
-    (photons per pixel) up to saturation (saturated steps carry no SNR), with the
-    shot-noise limit √(η μ_p) and the model.
+    Left, photon transfer (DN) with the fitted line of slope K and the saturation point;
+    right, SNR against photons per pixel with the shot-noise limit √(η μ_p) and the model.
     """
     fig, (ax1, ax2) = figure(10.0, 3.9, 2, sharey=False)
     mu = np.asarray(emva.mean) - np.asarray(emva.dark_mean)

@@ -1,9 +1,7 @@
 """A camera's noise profile: darktable and DNG, per ISO, from photon-transfer fits.
 
-σ²(x) = a·x + b, x the linear raw signal above black over ``white − black``.  The
-fits come from :func:`camnoise.stacks.ptc.fit_colours` whatever the source: a series
-(``camnoise profile``), one raw stack or an EMVA 1288 session (``stack --dng``,
-:func:`stack_profile`), so every command writes the same numbers for one camera.
+σ²(x) = a·x + b, fitted by :func:`camnoise.stacks.ptc.fit_colours` for every source
+(series, raw stack, EMVA session: :func:`stack_profile`), so the numbers agree.
 """
 
 from __future__ import annotations
@@ -116,11 +114,8 @@ def stack_profile(stack: StackNLF, *, iso: float | None = None, maker: str = "",
                   model: str = "", comment: str = "") -> CameraProfile:
     """Fit the noise profile of one stack measurement as ``camnoise profile`` fits a series.
 
-    ``stack`` is from a linear raw stack (levels above black) or an EMVA 1288
-    session (its pairs above the dark offset); the points of
-    :func:`~camnoise.stacks.ptc.stack_points` are fitted by
-    :func:`~camnoise.stacks.ptc.fit_colours`.  ``iso`` defaults to the
-    stack's ``meta["iso"]``.
+    ``stack`` is a linear raw stack or an EMVA 1288 session, fitted by
+    :func:`~camnoise.stacks.ptc.fit_colours`; ``iso`` defaults to ``meta["iso"]``.
     """
     if iso is None and stack.meta.get("iso") is not None:
         iso = float(stack.meta["iso"])

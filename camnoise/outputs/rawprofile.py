@@ -1,10 +1,8 @@
 """Noise profiles from ordinary raw photos: one camera, one or several shots per ISO.
 
-The shots of an ISO are combined into one fit (:func:`camnoise.single.raw.combine_fits`:
-their envelope points together, a tighter interval); a shot whose a differs from the
-others' by over :data:`DISAGREE_Z` combined standard errors is named.  The profile goes
-out through the photon-transfer export (:func:`camnoise.outputs.profile.camera_profile`),
-as a series session's does.  Units: normalized raw.
+The shots of an ISO are combined (:func:`camnoise.single.raw.combine_fits`); a shot off
+by over :data:`DISAGREE_Z` standard errors is named.  Export via
+:func:`camnoise.outputs.profile.camera_profile`.  Units: normalized raw.
 """
 
 from __future__ import annotations

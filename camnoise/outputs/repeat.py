@@ -1,10 +1,8 @@
 """Repeatability: shots of one camera at one setting should give the same NLF.
 
-The NLF belongs to the camera, not the scene (Liu et al. 2006, Fig. 8), so
-every pair and shot is judged against a threshold derived from the data: a
-leave-one-out prediction bound with five or more shots, else split-half
-distances / √2 (``docs/cli-outputs.md``).  σ in normalized units; relative
-distances are fractions.
+The NLF belongs to the camera, not the scene (Liu et al. 2006, Fig. 8); each shot is
+judged against a threshold from the data (``docs/cli-outputs.md``).  σ in normalized
+units; relative distances are fractions.
 """
 
 from __future__ import annotations
@@ -32,10 +30,9 @@ SPLITS = ("columns", "rows")
 class Repeatability(FrozenResult):
     """Pairwise agreement of the NLFs of n shots.
 
-    ``rms`` (normalized units) and ``relative`` (over the pair's mean σ) are
-    (n, n), NaN where fewer than ``min_bins`` cells are shared; ``thresholds``
-    is each shot's, ``threshold`` their median; ``verdict`` is
-    ``"consistent"``, ``"inconsistent"`` or ``"insufficient"``, ``reasons`` why.
+    ``rms`` and ``relative`` are (n, n), NaN under ``min_bins`` shared cells; ``thresholds``
+    per shot, ``threshold`` their median; ``verdict`` one of "consistent", "inconsistent",
+    "insufficient", ``reasons`` why.
     """
 
     labels: tuple[str, ...]
@@ -142,11 +139,8 @@ def _prediction_bound(d: np.ndarray, quantile: float, *, n_independent: int | No
                       ) -> float:
     """Prediction bound for a new draw like ``d`` (k >= 3 values).
 
-    Distances below a tenth of their median are left out of the mean and standard
-    deviation of the log-distances: a near-identical pair says nothing about the upper
-    tail, but its log would widen every bound.  ``n_independent``: the independent
-    values ``d`` carries (m(m-1)/2 pairwise distances among m shots carry only m - 1
-    degrees of freedom).
+    Distances below a tenth of their median are left out (they would widen every bound);
+    ``n_independent``: the independent values ``d`` carries.
     """
     logd = np.log(np.maximum(d, 1e-12))
     kept = logd[logd >= np.median(logd) - np.log(10.0)]
@@ -219,16 +213,11 @@ def consensus_thresholds(rel: np.ndarray, quantile: float, *, min_loo: int = 6,
                          cap: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """Each shot's threshold from the shots that agree, never from the shot judged; the core.
 
-    Robust to odd shots, up to nearly half of them.  The core starts as the four
-    shots of smallest median distance to the others and becomes, until it is stable,
-    the shots whose median distance to the other core shots is within a strict
-    (``1 − (1 − quantile) / 5``) bound of the distances among those others: only
-    clear misfits are left out of the reference.  Each shot's threshold is then the
-    ``quantile`` bound of the distances among the core shots other than itself (the
-    whole core's when they give fewer than ``min_loo``).  A shot farther than ``cap``
-    from the core never joins it (with four core shots the strict bound has two degrees
-    of freedom and can be wide enough to admit a shot 20x off).  ``rel`` is (n, n),
-    n >= 4; returns the thresholds (NaN where no bound exists) and the core mask.
+    Robust to odd shots, up to nearly half of them: a core of consistent shots grows
+    from the four of smallest median distance under a strict bound, and each shot's
+    threshold is the ``quantile`` bound of the distances among the core's other shots;
+    a shot farther than ``cap`` never joins.  ``rel`` is (n, n), n >= 4; returns the
+    thresholds (NaN where no bound exists) and the core mask.
     """
     n = rel.shape[0]
     everyone = np.ones(n, bool)
@@ -252,11 +241,9 @@ def repeatability(nlfs: Sequence[NLF], *, labels: Sequence[str] | None = None,
                   max_threshold: float = 0.5) -> Repeatability:
     """Judge the NLFs of several shots: pairwise distances, disagreeing pairs, outliers.
 
-    A shot's threshold is ``threshold`` if given, else the leave-one-out bound
-    when the others give ``min_loo`` distances, else the bound of the split-half
-    ``reference`` (>= 3 distances).  An outlier exceeds its threshold with over
-    half of the shots it can be compared with; a derived threshold above
-    ``max_threshold`` gives ``"insufficient"``.
+    A shot's threshold is ``threshold``, else the leave-one-out bound (``min_loo``
+    distances), else the split-half ``reference`` bound; an outlier exceeds it with over
+    half of its comparisons; a threshold above ``max_threshold`` gives ``"insufficient"``.
     """
     nlfs = list(nlfs)
     if not all(isinstance(x, NLF) for x in nlfs):
@@ -371,9 +358,8 @@ def repeatability_from_images(images: Sequence[np.ndarray], *, estimate: Callabl
                               **estimate_kwargs: Any) -> Repeatability:
     """Estimate each shot's NLF (and split halves when too few shots), then :func:`repeatability`.
 
-    ``estimate(image, rng=..., **estimate_kwargs) -> NLF``; ``progress`` is
-    called with a message after each image.  An EstimationError when the halves
-    give fewer than 3 reference distances.
+    ``estimate(image, rng=..., **estimate_kwargs) -> NLF``; ``progress`` is called after
+    each image.  EstimationError when the halves give fewer than 3 reference distances.
     """
     if len(images) < 2:
         msg = f"repeatability needs at least two shots, got {len(images)}"

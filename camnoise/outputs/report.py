@@ -1,9 +1,8 @@
 """Rendering of results: JSON documents, text tables, PNG plots and HTML reports.
 
-Everything the command line shows or writes is made here or in the modules
-this one re-exports (:mod:`~camnoise.outputs.tables`, :mod:`~camnoise.outputs.plots`,
-:mod:`~camnoise.outputs.html`); :func:`load_result` and :func:`load_results`
-read it back.  Intensities and σ are in normalized units of full scale ([0, 1]).
+Made here or in the re-exported :mod:`~camnoise.outputs.tables`,
+:mod:`~camnoise.outputs.plots`, :mod:`~camnoise.outputs.html`; :func:`load_result`
+and :func:`load_results` read it back.  Units: normalized, [0, 1].
 """
 
 from __future__ import annotations
@@ -86,9 +85,8 @@ def file_sha256(path: PathLike) -> str:
 def input_record(path: PathLike, *, data: bytes | None = None) -> dict[str, Any]:
     """Describe an input file for a report: path, name, size in bytes, SHA-256.
 
-    ``data`` gives the file's bytes when it is still to be written.  A
-    directory is described by the sorted list of the files inside it (name
-    and SHA-256 each) and a combined SHA-256 over those lines.
+    ``data`` gives the file's bytes when still to be written; a directory is described by
+    its sorted files (name, SHA-256) and a combined SHA-256.
     """
     p = Path(path)
     if data is None and p.is_dir():
@@ -112,14 +110,10 @@ def make_document(kind: str, result: Any, *, inputs: Iterable[PathLike | dict[st
                  ) -> dict[str, Any]:
     """Build a reproducible JSON-compatible report document.
 
-    ``kind`` says what it holds (``"estimate"``, ``"stack"``...); ``result`` is a result
-    type, a dict, a list of those, or anything :func:`~camnoise.nlf.jsonable` converts;
-    ``inputs`` are files (hashed with :func:`input_record`) or ready records; ``method``
-    and ``params`` default to ``result.method`` and ``.params``; ``command`` is the
-    command line; ``extra`` adds top-level entries (an InvalidInputError if one collides
-    with a standard key).  The document has ``schema``, ``schema_version``,
-    ``camnoise_version``, ``created_utc``, ``environment``, ``kind``, ``command``,
-    ``inputs``, ``method``, ``params`` and ``result``.
+    ``kind`` says what it holds; ``result`` is anything :func:`~camnoise.nlf.jsonable`
+    converts; ``inputs`` are files (:func:`input_record`) or records; ``method``/``params``
+    default to the result's; ``extra`` adds top-level entries (InvalidInputError on a
+    collision with a standard key).
     """
     doc: dict[str, Any] = {
         "schema": REPORT_SCHEMA,
@@ -265,16 +259,10 @@ def encode_png(image: np.ndarray, *, bits: int = 8) -> bytes:
 def load_results(path: PathLike) -> tuple[str, list[tuple[str, Any]], dict[str, Any]]:
     """Load every result a JSON file camnoise wrote holds, whatever its kind.
 
-    ``path`` is a report document of any command, a session's
-    ``results/nlf.json``, a bare ``to_dict`` result, or an export (DNG
-    NoiseProfile, darktable ``noiseprofiles.json``).
-
-    Returns the document's ``kind`` (``"session"``, ``"export"``, or a bare result's
-    type), its (label, result) pairs (NLF, PosteriorNLF with the draws of its side file,
-    StackNLF, Comparison, Repeatability, or plain dicts) and the other top-level entries a
-    rendering may use (``truth``, ``stack``, ``estimate`` and :data:`_EXTRA`).  A
-    ReadError when the file cannot be read or is not JSON, an InvalidInputError when it
-    is no document camnoise wrote.
+    ``path`` is a report document, a session's ``results/nlf.json``, a bare ``to_dict``
+    result, or an export.  Returns the document's ``kind``, its (label, result) pairs and
+    the other top-level entries a rendering may use; ReadError when unreadable or not
+    JSON, InvalidInputError when it is no document camnoise wrote.
     """
     p = Path(path)
     try:
@@ -334,11 +322,8 @@ def _with_side_files(one: Any, data: dict[str, Any], folder: Path) -> Any:
 def load_result(path: PathLike) -> NLF | StackNLF | PosteriorNLF:
     """Load the NLF, StackNLF or PosteriorNLF of a JSON file camnoise wrote.
 
-    A report document gives its result (the first of a batch), a session's
-    ``results/nlf.json`` its stack, a bare ``to_dict`` file itself; a
-    posterior gets back the draws of its ``.draws.npz`` side file, an estimate its noise
-    samples from ``.samples.npz``.  Errors as :func:`load_results`, and an
-    InvalidInputError when the file holds no such result.
+    A report document gives its result (the first of a batch), a session file its
+    stack; side files give back draws and samples.  Errors as :func:`load_results`.
     """
     _kind, items, _extra = load_results(path)
     res = items[0][1] if items else None

@@ -1,9 +1,7 @@
 """Tables of results, one builder per kind: what a page shows and what a command prints.
 
-Each builder returns a :class:`~camnoise.outputs.html.Table` (HTML by
-:func:`~camnoise.outputs.html.render_html`, text by :func:`~camnoise.outputs.html.as_text`).
-Numbers are rounded to what their band supports (:func:`num`); σ is in DN when
-``full_scale`` (the code of intensity 1) is given, else in normalized units ([0, 1]).
+Each builder returns a :class:`~camnoise.outputs.html.Table`; numbers are rounded to
+what their band supports (:func:`num`); σ is in DN when ``full_scale`` is given.
 """
 
 from __future__ import annotations
