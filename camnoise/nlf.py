@@ -1,10 +1,8 @@
 """Shared frozen result types: :class:`NLF`, :class:`NoiseSamples`, :class:`StackNLF`, ...
 
-Each type checks its shapes, grid and dtypes on construction (an
-InvalidInputError names the field).  Intensities and σ are in normalized units
-of the input's full scale ([0, 1]; raw data after black/white normalization),
-and every NLF lives on one grid of ``N_BINS = 256`` bins with centres
-``(k + 0.5) / 256``, so MAP, posterior and stack curves compare bin for bin.
+Each type checks its shapes, grid and dtypes on construction (an InvalidInputError
+names the field).  Units: normalized, [0, 1]; every NLF lives on one grid of
+``N_BINS = 256`` bins with centres ``(k + 0.5) / 256``.
 """
 
 from __future__ import annotations
@@ -102,13 +100,9 @@ def expect_dict(data: Any, reader: str) -> dict[str, Any]:
 class FrozenResult:
     """Mixin of the frozen result dataclasses: frozen arrays, checked shapes, JSON.
 
-    Subclasses list their array fields with their dtypes in ``_ARRAYS``, the
-    shapes of those fields in ``_SHAPES``, nested result fields with their
-    type names in ``_NESTED`` and fields left out of :meth:`to_dict` in
-    ``_TRANSIENT``.  A shape is a tuple of dimension names: ``"C"`` is
-    ``len(channels)``, ``"B"`` the :data:`N_BINS` grid (a field ``intensity``
-    of shape ``("B",)`` must hold :func:`bin_centers`), and any other name
-    stands for a size that must agree wherever that name appears.
+    Subclasses list array fields and dtypes in ``_ARRAYS``, their shapes in ``_SHAPES``
+    (dimension names: ``"C"`` channels, ``"B"`` the :data:`N_BINS` grid, others must
+    agree), nested results in ``_NESTED`` and fields :meth:`to_dict` omits in ``_TRANSIENT``.
     """
 
     _ARRAYS: ClassVar[dict[str, Any]] = {}
@@ -208,11 +202,9 @@ class NoiseSamples(FrozenResult):
     Attributes
     ----------
     intensity, sigma : ndarray of shape (n,)
-        Segment mean intensity in [0, 1], and the residual standard deviation
-        σ̂ >= 0 of the segment's polynomial fit (same normalized units).
+        Segment mean intensity in [0, 1], and the residual σ̂ >= 0 of its fit.
     count, k_eff : ndarray of shape (n,)
-        Unclipped pixels k in the fit, and the effective number of independent
-        samples (k divided by the noise's correlation area).
+        Unclipped pixels k, and k divided by the noise's correlation area.
     channel : ndarray of shape (n,), int
         Channel index of each sample, in ``range(len(channels))``.
     channels : tuple of str
@@ -220,8 +212,7 @@ class NoiseSamples(FrozenResult):
     image_shape : tuple of int
         (rows, columns) of the image the samples came from.
     block : ndarray of shape (n, 3), int, or None
-        Top-left row, column and side in pixels of each sample's block in that image
-        (not serialized: a report keeps the few it outlines).
+        Top-left row, column and side of each sample's block (not serialized).
 
     Examples
     --------
@@ -272,16 +263,14 @@ class NLF(FrozenResult):
     intensity : ndarray of shape (256,)
         Bin centres ``(k + 0.5) / 256``, normalized units.
     sigma : ndarray of shape (C, 256)
-        Noise standard deviation per channel and bin, same units, >= 0, finite
-        (shape (256,) is taken as one channel).
+        Noise σ per channel and bin, >= 0, finite ((256,) is one channel).
     valid : ndarray of shape (C, 256), bool
-        True where the data support the estimate; elsewhere the prior
-        extrapolates.
+        True where the data support the estimate; elsewhere the prior extrapolates.
     channels : tuple of str
         Channel names, length C.
     method, params, diagnostics : str, dict, dict
         How the curve was obtained (``"liu2006"``, ``"true"``, ``"stack"``...),
-        with the parameters to reproduce it and the solver's diagnostics.
+        its parameters and the solver's diagnostics.
     samples : NoiseSamples or None
         The samples the estimate was fitted to.
     fit : MapFit or None
@@ -372,12 +361,11 @@ class StackNLF(FrozenResult):
     intensity : ndarray of shape (256,)
         Bin centres, normalized units.
     sigma : ndarray of shape (C, 256)
-        Temporal noise σ per bin (root of the pooled unbiased variance); NaN
-        in empty bins.
+        Temporal noise σ per bin (pooled unbiased variance); NaN in empty bins.
     lower, upper : ndarray of shape (C, 256)
         Confidence interval of ``sigma`` (χ² based) at ``confidence`` in (0, 1].
     count, valid : ndarray of shape (C, 256)
-        Pixels that fell in each bin, and the bins with enough of them to report.
+        Pixels per bin, and the bins with enough of them to report.
     channels : tuple of str
         Channel or CFA-site names.
     n_frames : int
@@ -385,8 +373,7 @@ class StackNLF(FrozenResult):
     fpn_sigma : ndarray of shape (C, 256) or None
         Spatial (fixed-pattern) σ of the mean image per bin, where measured.
     corrections, meta : dict
-        What was detected, corrected or rejected (drift, shifts, outliers,
-        saturation), and the source (camera, ISO, exposure, files).
+        What was detected, corrected or rejected, and the source.
 
     Examples
     --------
@@ -446,13 +433,11 @@ class PosteriorNLF(FrozenResult):
     intensity : ndarray of shape (256,)
         Bin centres, normalized units.
     median, lower, upper : ndarray of shape (C, 256)
-        Posterior median and the equal-tailed band holding ``credibility``,
-        in (0, 1), of the probability.
+        Posterior median and the equal-tailed band holding ``credibility``.
     map : NLF
         The MAP estimate the chain started from (same ``channels``).
     diagnostics : dict
-        Autocorrelation times, acceptance, effective sample size, burn-in,
-        steps, stop reason.
+        τ, acceptance, effective sample size, burn-in, steps, stop reason.
     draws : ndarray of shape (D, C, 256) or None
         Thinned posterior draws of the curves, when kept.
 

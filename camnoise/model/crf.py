@@ -1,18 +1,10 @@
 """Camera response functions (CRFs): the DoRF database and simple parametric curves.
 
-A response ``f`` maps normalized irradiance ``L`` to normalized brightness
-``I = f(L)`` (Liu et al. 2006, eq. 1).  The 201 curves of the Columbia CAVE **DoRF**
-database (M. D. Grossberg and S. K. Nayar, "What is the space of camera response
-functions?", CVPR 2003, and "Modeling the space of camera response functions", IEEE
-TPAMI 26(10), 2004; academic research data: cite Grossberg & Nayar) are read from
-``201_CRF_data.mat`` as converted by CBDNet (Guo et al. 2019; ``B`` of shape
-(201, 1024) on the irradiance grid ``k / 1023``); a float32 copy ships in
-``camnoise/data/nlf_prior.npz``.  Curves are named by their **0-based DoRF row**, in
-the order of ``dorfCurves.txt`` (the paper's 1-based ``crf(i)`` is row ``i - 1``).
-The paper keeps the 190 "saturated" curves, those with a shoulder
-(:func:`saturated_mask`); the 11 others are linear or convex: rows 155
-(``kaf2001CD``), 163 (gamma 1.0), 164-171 (gamma 1.2 to 2.6) and 193
-(``Sony-DXC-9000``).
+A response ``f`` maps normalized irradiance ``L`` to brightness ``I = f(L)`` (Liu et
+al. 2006, eq. 1).  The 201 curves of the Columbia CAVE **DoRF** database (M. D.
+Grossberg and S. K. Nayar, CVPR 2003 and IEEE TPAMI 26(10), 2004; academic research
+data: cite Grossberg & Nayar), as converted by CBDNet, ship in ``nlf_prior.npz``; named
+by **0-based DoRF row**; the paper keeps the 190 "saturated" (:func:`saturated_mask`).
 """
 
 from __future__ import annotations
@@ -59,9 +51,8 @@ _GRID.flags.writeable = False
 def saturated_mask(B: ArrayLike, *, window: int = SATURATION_WINDOW) -> np.ndarray:
     """Return which sampled curves are "saturated" (top-end mean slope < 1).
 
-    ``B`` (K, 1024) holds brightness samples on the irradiance grid ``k / 1023``;
-    the result (K,) is True where ``(B[-1] - B[-1 - window]) / (window / 1023) <
-    SATURATION_SLOPE``.
+    ``B`` (K, 1024) on the grid ``k / 1023``; True where
+    ``(B[-1] - B[-1 - window]) / (window / 1023) < SATURATION_SLOPE``.
 
     Examples
     --------
@@ -164,10 +155,8 @@ class CRF:
     def inverse(self, y: ArrayLike) -> FloatArray:
         """Irradiance ``f^-1(y)`` for brightness ``y`` (clipped to [0, 1]).
 
-        The exact inverse of the piecewise-linear :meth:`forward`
-        (``forward(inverse(y)) == y`` to rounding), monotone non-decreasing: on a flat
-        run of ``f`` the run's value maps to the run's midpoint, values just above it
-        to its right end.  Brightness below ``f(0)`` maps to 0, above ``f(1)`` to 1.
+        The exact inverse of :meth:`forward` (``forward(inverse(y)) == y`` to rounding); a flat
+        run maps to its midpoint; below ``f(0)`` maps to 0, above ``f(1)`` to 1.
         """
         vals, lo, hi = self._inv[:3]
         if len(vals) == N_SAMPLES:  # strictly increasing: plain interpolation is exact
@@ -314,9 +303,8 @@ _CACHE: dict[str, CRFSet] = {}
 def load_crfs(data_dir: PathLike | None = None) -> CRFSet:
     """Load the 201 DoRF response curves (rows are 0-based DoRF indices).
 
-    ``data_dir`` is a folder holding ``201_CRF_data.mat``; by default the copy
-    shipped in ``camnoise/data/nlf_prior.npz``.  A :class:`ReadError` when the
-    curves cannot be found or parsed.
+    ``data_dir`` holds ``201_CRF_data.mat`` (default: the copy in ``nlf_prior.npz``); a
+    :class:`ReadError` when the curves cannot be found or parsed.
 
     Examples
     --------

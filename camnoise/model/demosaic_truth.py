@@ -290,9 +290,8 @@ def tau_demosaic(
 ) -> FloatArray:
     """Return the exact NLF ``σ(I)`` of a bilinear-demosaiced camera per channel.
 
-    The parameters are those of :func:`demosaic_moments`; returns
-    ``sqrt(Σ_t w_t Var f(X̄_{k_t}))`` of shape (C,) + P + (K,), normalized units, at
-    the clean intensities.
+    Parameters as :func:`demosaic_moments`; returns ``sqrt(Σ_t w_t Var f(X̄_{k_t}))`` of
+    shape (C,) + P + (K,), normalized units, at the clean intensities.
 
     Examples
     --------

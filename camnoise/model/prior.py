@@ -1,16 +1,10 @@
 """The learnt prior over noise level functions (Liu et al. 2006, §3, eqs. 4-6).
 
-The NLFs of the 190 saturated DoRF curves over a grid of camera noise parameters
-(:data:`SIGMA_S_EXTENDED` × :data:`SIGMA_C_EXTENDED`) span a low-dimensional space:
-an NLF is ``τ = τ̄ + Σ_i β_i w_i`` over the first ``m`` principal components (eq. 4),
-with eigenvalues ``v_i``, the variance of β_i over the training set (eq. 5), which
-also bounds the first and second differences ``Tτ``, ``Kτ`` (eq. 6).  The curves are
-on the 256-bin grid in normalized units, without quantization noise; every camera
-contributes its R (= B) and G channels after bilinear RGGB demosaicing, exactly
-(:mod:`camnoise.model.demosaic_truth`; the paper multiplies the white NLF by
-constant factors, ``demosaic="factor"``).  ``tools/build_prior.py`` builds
-``camnoise/data/nlf_prior.npz`` (which also carries the DoRF curves) and its
-SHA-256 in ``camnoise/data/registry.txt``; :func:`load_prior` checks the hash.
+NLFs of the 190 saturated DoRF curves over a grid of noise parameters span a
+low-dimensional space: ``τ = τ̄ + Σ_i β_i w_i`` (eq. 4), eigenvalues ``v_i`` (eq. 5),
+bounded differences (eq. 6); demosaiced exactly (:mod:`camnoise.model.demosaic_truth`).
+``tools/build_prior.py`` builds ``camnoise/data/nlf_prior.npz``; :func:`load_prior`
+checks its SHA-256 in ``camnoise/data/registry.txt``.
 """
 
 from __future__ import annotations

@@ -1,15 +1,10 @@
 """CCD camera noise synthesis and the true noise level function (Liu et al. 2006, §3).
 
-The camera (eq. 1) records irradiance ``L = f^-1(I)`` with shot noise of variance
-``L σs²`` and independent noise of variance ``σc²``, clips to [0, 1] and applies its
-response: ``I_N = f(clip(L + n_s + n_c, 0, 1))``.  With ``demosaic=True`` (Fig. 2b)
-the noise goes through an RGGB Bayer mosaic (R at row 0, column 0) and OpenCV's
-bilinear demosaicing in the linear domain, on uint16 data (OpenCV's other demosaicers
-take 8-bit data only, which would quantize the noise; the paper used a gradient-based
-one).  On smooth regions bilinear interpolation scales the noise std by
-:data:`DEMOSAIC_FACTORS` in the small-noise limit (:func:`true_nlf` is exact,
-:mod:`camnoise.model.demosaic_truth`) and correlates it spatially.  Units: normalized,
-[0, 1].
+The camera (eq. 1) records ``I_N = f(clip(L + n_s + n_c, 0, 1))``, shot noise of
+variance ``L σs²`` and independent noise ``σc²``.  With ``demosaic=True`` (Fig. 2b) the
+noise goes through an RGGB mosaic and OpenCV's bilinear demosaicing on uint16 data (the
+other demosaicers take 8-bit data, which would quantize the noise), which scales it by
+:data:`DEMOSAIC_FACTORS` on smooth regions.  Units: normalized, [0, 1].
 """
 
 from __future__ import annotations
@@ -209,13 +204,9 @@ def simulate_stack(
 ) -> Iterator[FloatArray]:
     """Yield ``n_frames`` noisy frames of one clean image, as :func:`simulate_noise` would.
 
-    Frame k equals the k-th of ``n_frames`` calls of :func:`simulate_noise` with the same
-    generator; what every frame shares (the mosaic, the irradiance, the noise-free
-    camera output, the response's lookup table) is computed once.  Parameters as
-    :func:`simulate_noise`; the input is validated when the first frame is drawn.
-    ``out``, a float64 array of the frames' shape, receives every frame in turn (each
-    yielded frame is then ``out``: a 10 MP stack allocates no frame-sized memory per
-    frame).
+    Frame k equals the k-th of ``n_frames`` :func:`simulate_noise` calls with the same
+    generator; shared work is done once.  Parameters as :func:`simulate_noise`; ``out``, a
+    float64 array of the frames' shape, receives every frame in turn (no per-frame memory).
     """
     f = as_crf(crf)
     ss = check_sigma(sigma_s, "sigma_s")

@@ -1,14 +1,8 @@
 """The NLF a stack of N frames of a simulated scene measures: the simulator's truth for stacks.
 
-It differs from the smooth-region NLF (:func:`~camnoise.model.simulate.true_nlf`) in
-three ways, computed here from the clean scene: **demosaicing on texture** (an
-interpolated pixel averages the linear noise of its mosaic neighbours at *their*
-levels); **quantization** (``1 / (12 q²)`` of variance); **binning by the noisy
-mean** (a bin holds the pixels whose N-frame mean fell in it, of neighbouring true
-levels, and where a curved response skews the noise, third moment ``μ₃``, with
-``E[s² | m̄] = σ² + (μ₃ / σ²)(m̄ − μ)``).  Per-pixel moments by Gauss–Hermite
-quadrature; pixels grouped by level (1/4096) and variance (1/32 octave).  Checks:
-``tools/results/stacks-emva.md`` ("Coverage of simulated sessions").
+Unlike :func:`~camnoise.model.simulate.true_nlf` it models demosaicing on texture,
+quantization and binning by the noisy mean (skew ``μ₃``), by Gauss–Hermite quadrature.
+Checks: ``tools/results/stacks-emva.md`` ("Coverage of simulated sessions").
 """
 
 from __future__ import annotations
@@ -141,9 +135,8 @@ def stack_truth(clean: ArrayLike, *, crf: CRF | int | str, sigma_s: float, sigma
                 n_frames: int, demosaic: bool = True, quantize: int | None = 8) -> NLF:
     """Return the NLF a stack of ``n_frames`` frames of ``clean`` through the simulator measures.
 
-    ``clean`` and the camera (``crf`` ... ``quantize``) as for
-    :func:`~camnoise.model.simulate.simulate_noise`; σ per bin of the mean noisy
-    intensity, valid where a pixel is expected.
+    ``clean`` and the camera as for :func:`~camnoise.model.simulate.simulate_noise`; σ per
+    bin of the mean noisy intensity, valid where a pixel is expected.
 
     Examples
     --------
