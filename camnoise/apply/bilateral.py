@@ -1,11 +1,8 @@
 """Bilateral filters whose range σ varies per pixel, built from ``cv2.bilateralFilter`` passes.
 
-Each takes ``(band, sig_table, spatial_sigma, range_scale, *, sr=None)``: a float
-(M, N) band in [0, 1]; σn on the :func:`~camnoise.apply.common.sigma_table` grid,
-giving the range σ ``range_scale·max(σn(Ī_p), SIGMA_FLOOR)`` with Ī the band
-smoothed by the spatial Gaussian, or a given range σ map ``sr``; the spatial σ in
-pixels (a disc of radius ⌈2σ⌉).  Each returns the float32 band, borders mirrored
-(BORDER_REFLECT_101).  Accuracy and speed: ``docs/adaptive-filters.md``.
+Each takes ``(band, sig_table, spatial_sigma, range_scale, *, sr=None)`` (range σ
+``range_scale·max(σn(Ī_p), SIGMA_FLOOR)``, or the map ``sr``) and returns the float32
+band, borders mirrored.  Accuracy and speed: ``docs/adaptive-filters.md``.
 """
 
 from __future__ import annotations
@@ -70,11 +67,9 @@ def bilateral_anchored(band: np.ndarray, sig_table: np.ndarray, spatial_sigma: f
                         range_scale: float, *, sr: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel range σr(p) from two constant-σr filters and the filter's two limits.
 
-    The filter goes smoothly from the pixel (σr → 0) to the spatial Gaussian
-    mean (σr → ∞) in x = σr / (σr + σc), so each output is the cubic in x
-    through x = 0, x = 1 and two passes at the :data:`ANCHOR_QUANTILES` of σr
-    (σc its :data:`ANCHOR_SCALE_QUANTILE`); exact at those levels.  A span of
-    at most 1.5× takes two passes at its ends, blended linearly in log σr.
+    Each output is the cubic in x = σr / (σr + σc) through the pixel (x = 0), the spatial
+    mean (x = 1) and two passes at :data:`ANCHOR_QUANTILES`; a span of at most 1.5× takes
+    two passes blended linearly in log σr.
     """
     import cv2
 

@@ -37,8 +37,8 @@ def denoise_bilateral(
 ) -> FloatArray:
     """Denoise with a noise-adaptive bilateral filter (Liu et al. 2006, §6).
 
-    (1) Per-pixel Wiener-like shrinkage, eq. 14; (2) a bilateral filter per
-    band with range σ ``range_scale·σ``, σ the noise left after (1).
+    (1) Per-pixel Wiener-like shrinkage, eq. 14; (2) a bilateral filter per band with range σ
+    ``range_scale·σ``, σ the noise left after (1).  Defaults: ``docs/adaptive-filters.md``.
 
     Parameters
     ----------
@@ -75,11 +75,6 @@ def denoise_bilateral(
     InvalidInputError
         Bad image (shape, NaN/Inf, range), NLF with the wrong number of
         channels, or bad parameters.
-
-    Notes
-    -----
-    Σs = Σz − Σn is kept positive semi-definite by clipping the generalized
-    eigenvalues at 1. The defaults: ``docs/adaptive-filters.md``.
 
     References
     ----------

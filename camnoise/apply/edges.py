@@ -91,7 +91,8 @@ def detect_edges(
         Float in [0, 1], or uint8/uint16; colour is converted to luma (BT.601).
     nlf : NLF, StackNLF, PosteriorNLF, float or None
         Noise level function (normalized units); a float is a constant σ;
-        ``None`` estimates it from the image first.
+        ``None`` estimates it first.  Thresholds: :func:`canny_thresholds`,
+        ``docs/adaptive-filters.md``.
     blur_sigma : float
         σ in pixels of the Gaussian low-pass before the gradient (default √2,
         MATLAB's Canny default).
@@ -107,11 +108,6 @@ def detect_edges(
     ------
     InvalidInputError
         Bad image, NLF or parameters.
-
-    Notes
-    -----
-    Thresholds from :func:`canny_thresholds` on the luma's average noise, in
-    MATLAB's units as in the paper; see ``docs/adaptive-filters.md``.
 
     Examples
     --------

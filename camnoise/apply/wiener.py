@@ -34,14 +34,9 @@ def wiener_shrink_planes(z: np.ndarray, nlf: NLF, window: int,
                          inplace: bool = False) -> np.ndarray:
     """Eq. 14, s = μ + Σs (Σs + Σn)⁻¹ (z − μ), on planes (C, M, N) float32; new planes.
 
-    μ is the ``window``² mean; the gain is computed on a grid of ``window``-pixel
-    cells and interpolated bilinearly, its covariance window a cell wider on
-    each side so that the grid points around a pixel see every edge its own
-    window sees (the gain then stays near 1 at edges).  ``residual`` gets the
-    noise σ left in each output plane, float32 (M, N); with ``lazy`` a function
-    per plane that returns it (upsampled from its grid when called: a 12 MP plane
-    is 48 MB).  ``inplace`` writes the output over ``z`` (strip by strip, after each
-    strip is read).
+    μ is the ``window``² mean; the gain is computed on a grid of ``window``-pixel cells
+    and interpolated bilinearly.  ``residual`` gets the noise σ left in each output plane
+    (float32 (M, N); with ``lazy``, a function per plane); ``inplace`` writes over ``z``.
     """
     import cv2
 

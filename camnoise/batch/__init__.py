@@ -1,11 +1,9 @@
 """Batch runs on Dask: many images or sessions into one resumable results table.
 
-``camnoise.batch.run(inputs, out=...)`` measures every input on a Dask cluster
-(a LocalCluster by default, or a ``distributed.Client`` you pass) and writes a
-Parquet dataset with one row per input; :func:`read_results` reads it back,
-:func:`repeatability_by_group` finds the shots that disagree with the rest of
-their camera/ISO group, and :func:`write_group_report` writes one page per
-group.  Dask and pyarrow are imported only when these are used.
+``camnoise.batch.run(inputs, out=...)`` writes one Parquet row per input, on a
+LocalCluster or a ``distributed.Client`` you pass; :func:`read_results` reads it back,
+:func:`repeatability_by_group` flags shots that disagree with their camera/ISO group,
+:func:`write_group_report` writes one page per group.  Dask and pyarrow load lazily.
 """
 
 from __future__ import annotations

@@ -52,15 +52,10 @@ _QUIET_WORKER = {
 class BatchSummary:
     """What a batch run did.
 
-    ``n_inputs`` counts the inputs after expansion: ``n_skipped`` already had a
-    row (by path and stat, or by content hash), ``n_done``/``n_failed`` rows
-    were written with status ``ok``/``error``, ``n_duplicates`` were identical
-    to a file written earlier in the run, ``n_lost`` were in flight when the run
-    was ``interrupted``.  Times in seconds: ``wall_s`` (cluster start-up
-    included), ``compute_s`` (first task submitted to last result),
-    ``driver_busy_s`` (turning results into rows and writing them) and the
-    median task time inside the workers.  ``engine`` is ``"local cluster"``,
-    ``"client <address>"`` or ``"synchronous"``.
+    ``n_inputs`` counts inputs after expansion, split into ``n_skipped``, ``n_done``,
+    ``n_failed``, ``n_duplicates`` and ``n_lost`` (in flight when ``interrupted``); times
+    in seconds (``wall_s``, ``compute_s``, ``driver_busy_s``, median task time);
+    ``engine`` is ``"local cluster"``, ``"client <address>"`` or ``"synchronous"``.
     """
 
     out: str

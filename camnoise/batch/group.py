@@ -32,14 +32,10 @@ _GROUPABLE = ("maker", "model", "iso", "exposure", "job", "options_hash", "metho
 class GroupRepeatability:
     """Repeatability verdict of one group of shots.
 
-    ``key`` holds the group's column values (None where the metadata is
-    missing), ``paths`` the shots in table order; ``verdict`` is "consistent",
-    "inconsistent" or "insufficient" (see
-    :class:`camnoise.outputs.repeat.Repeatability`; ``reason`` says why a group
-    is insufficient).  Per shot (arrays of shape (n,), relative distances):
-    ``thresholds`` (NaN where none could be derived) and ``median_distance`` to
-    the other shots; ``threshold`` is their median.  ``outliers`` are the
-    flagged paths, ``repeatability`` the full result (pairwise matrices, curves).
+    ``key`` holds the group's column values, ``paths`` the shots; ``verdict`` as in
+    :class:`camnoise.outputs.repeat.Repeatability` (``reason`` when insufficient).  Per
+    shot: ``thresholds`` and ``median_distance``; ``threshold`` is their median;
+    ``outliers`` the flagged paths, ``repeatability`` the full result.
     """
 
     key: tuple[tuple[str, Any], ...]
@@ -138,10 +134,8 @@ def repeatability_by_group(
     results : str, Path or pyarrow.Table
         A results folder (:func:`camnoise.batch.read_results`) or its table.
     group_by : str or sequence of str
-        Columns that define a group (``"maker,model,iso"``); shots missing a
-        value form the ``unknown`` group of that column.  Rows of different
-        options or channel layouts are never compared: the groups are split
-        by ``options_hash`` and channels as well.
+        Columns that define a group (``"maker,model,iso"``); groups are also split
+        by ``options_hash`` and channels; missing values form ``unknown``.
     quantile : float
         Level of the prediction bound behind each threshold, in (0, 1).
     min_bins : int
@@ -242,10 +236,8 @@ def write_group_report(
 ) -> tuple[Path, ...]:
     """Write one HTML page per group (curves, thresholds, flagged shots) and an index.
 
-    ``out`` is the index file; group pages are written beside it as
-    ``group-NNN.html`` (never over a ``protect`` path).  ``results``,
-    ``group_by`` and ``quantile`` as :func:`repeatability_by_group`.  Returns
-    the index, then the group pages.
+    ``out`` is the index file, group pages ``group-NNN.html`` beside it (never over
+    ``protect``); other arguments as :func:`repeatability_by_group`.  Returns the paths.
     """
     groups = repeatability_by_group(results, group_by=group_by, quantile=quantile)
     index = Path(out)

@@ -31,10 +31,8 @@ SESSION_FILE = "session.toml"
 class InputSpec:
     """One input of a batch, as shipped to a worker.
 
-    ``path`` is absolute; ``kind`` is "image", "session" (a folder with
-    ``session.toml``) or "frames" (a folder of one stack's frames); ``size``
-    (bytes, summed over a folder) and ``mtime_ns`` (the latest) are None when
-    the path cannot be read (the worker then records the error).
+    ``path`` is absolute; ``kind`` "image", "session" or "frames"; ``size`` (bytes) and
+    ``mtime_ns`` (the latest) are None when the path cannot be read.
     """
 
     path: str
@@ -119,13 +117,9 @@ def expand_inputs(inputs: Iterable[PathLike], *, job: str = "estimate") -> list[
     Parameters
     ----------
     inputs : iterable of str or Path
-        Image files; folders (searched recursively for images, hidden files
-        skipped; for the ``stack`` job, for ``session.toml`` folders, or the
-        folder itself is one stack of frames); glob patterns
-        (``**`` recurses); list files (``@list`` or a ``.txt``/``.lst``/
-        ``.list`` file: one path per line, relative to the list's folder, ``#``
-        comments).  A named file that does not exist is kept: its row will
-        carry the error.
+        Image files, folders (searched recursively; sessions or frame folders for
+        the ``stack`` job), globs (``**`` recurses) and list files (``@list``,
+        ``.txt``/``.lst``/``.list``); a missing named file is kept (its row errs).
     job : str
         The batch job; decides whether folders hold images or sessions.
 

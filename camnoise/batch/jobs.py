@@ -49,23 +49,19 @@ class BatchOptions:
     Parameters
     ----------
     job : {"estimate", "posterior", "stack"}
-        ``estimate``: :func:`camnoise.estimate_nlf` per image; ``posterior``:
-        :func:`camnoise.sample_posterior` per image (credible bands);
-        ``stack``: :func:`camnoise.measure_session` per calibration-session
-        folder, or :func:`camnoise.measure_stack_nlf` per folder of frames.
+        :func:`camnoise.estimate_nlf` or :func:`camnoise.sample_posterior` per image,
+        or :func:`camnoise.measure_session` / :func:`camnoise.measure_stack_nlf` per folder.
     seed : int
         Seed of every estimate (the same seed gives the same rows).
     estimate : mapping
-        Fields of :class:`camnoise.EstimateOptions` for the estimate (and the
-        posterior's MAP), e.g. ``{"components": 6}``; plain JSON values.
+        Fields of :class:`camnoise.EstimateOptions`, e.g. ``{"components": 6}``.
     credibility : float
         Credible band mass of the posterior job, in (0, 1).
     max_steps : int
         Step budget of the posterior chain.
     split_half : bool
-        Also store the relative distance of the estimates of each image's
-        halves (``split_half`` column): repeatability thresholds for groups of
-        2–4 shots, at twice the cost.
+        Also store the distance between each image's halves' estimates
+        (thresholds for groups of 2–4 shots), at twice the cost.
     raw_mode : {"rgb", "cfa"}
         Camera raw files: develop to linear RGB or keep the CFA sites.
     bit_depth : int or None

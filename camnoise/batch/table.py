@@ -53,18 +53,12 @@ def _pa() -> Any:
 def schema() -> pa.Schema:
     """Return the pyarrow schema of the results table (one row per input).
 
-    Columns: input (``path``, ``kind``, ``size``, ``mtime_ns``, ``sha256``);
-    run (``job``, ``options_hash``, ``options`` JSON, ``camnoise_version``,
-    ``run_id``, ``worker``, ``started_at``, ``finished_at``, ``t_hash_s``,
-    ``t_read_s``, ``t_compute_s``, ``t_task_s``); outcome (``status``
-    ``ok``/``error``, ``error``, ``error_type``); metadata (``maker``,
-    ``model``, ``iso``, ``exposure`` seconds, ``height``, ``width``); the
-    result (``channels``, ``sigma`` and ``valid`` as C lists of 256 bins,
-    ``lower``/``upper`` for posterior bands and stack intervals, flat
-    ``sigma_<channel>_<intensity × 100>`` columns, null where that bin is not
-    supported, ``valid_fraction``, ``confidence``, ``uncertainty`` relative,
-    ``uncertainty_source``, ``split_half``, ``method``, ``solver_success``,
-    ``n_samples``).
+    Columns: input (``path``, ``kind``, ``size``, ``mtime_ns``, ``sha256``); run
+    (``job``, ``options_hash``, ``options``, ``camnoise_version``, ``run_id``, ``worker``,
+    times); outcome (``status``, ``error``, ``error_type``); metadata (``maker``,
+    ``model``, ``iso``, ``exposure``, ``height``, ``width``); the result (``channels``,
+    ``sigma``, ``valid``, ``lower``/``upper``, flat ``sigma_<channel>_<intensity × 100>``
+    columns, ``valid_fraction``, ``confidence``, ``uncertainty``, ``method`` ...).
     """
     pa = _pa()
     curves = pa.list_(pa.list_(pa.float64()))
@@ -206,9 +200,8 @@ def read_results(out: PathLike, *, columns: Sequence[str] | None = None,
     columns : sequence of str, optional
         Only these columns (the key columns are read as well when deduping).
     dedupe : bool
-        Keep one row per (sha256, options_hash): an ``ok`` row before an
-        ``error`` row, then the most recently finished.  Rows without a hash
-        (the input could not be read) are keyed by path.
+        One row per (sha256, options_hash), else path: ``ok`` before ``error``,
+        then the most recently finished.
 
     Returns
     -------

@@ -27,10 +27,8 @@ IMAGE_SUFFIXES = frozenset({".png", ".tif", ".tiff", ".jpg", ".jpeg", ".exr", ".
 def read(ctx: Context, path: Path) -> np.ndarray:
     """Read an image for the single-image commands: in [0, 1], developed RGB if raw.
 
-    For the built-in estimator and the filters an 8- or 16-bit image normalized by its
-    dtype's maximum stays as decoded (they convert only the tiles they examine: a 10 MP
-    float64 copy is 240 MB), another integer image becomes float32; an estimator plugin
-    gets floats in normalized units (its contract).
+    8/16-bit images stay as decoded for the built-in estimator and filters (a float64
+    copy of 10 MP is 240 MB); other integers become float32; plugins get normalized floats.
     """
     args = ctx.args
     with about(path):

@@ -1,9 +1,8 @@
 """The run of a command: its context (streams, protected paths), its output, its parser.
 
-A command checks its planned outputs (:meth:`Context.plan`), calls the library,
-and returns :meth:`Context.emit` of an :class:`Output`, the one place where files
-are written (atomically, never onto an input) and the result printed.  Results
-go to stdout, messages to stderr.  This module stays light: ``--help`` loads it.
+A command checks its outputs (:meth:`Context.plan`), calls the library and returns
+:meth:`Context.emit` of an :class:`Output`, the one place where files are written and the
+result printed (stdout; messages to stderr).  Light: ``--help`` loads it.
 """
 
 from __future__ import annotations

@@ -1,9 +1,8 @@
 """The top-level parser, the table of commands and ``main(argv) -> int``.
 
-As in pip, only the module (``add_parser(subparsers, name, help_)``) of the
-command that runs is imported: a new command is one module and one line in
-:data:`COMMANDS`.  Exit status: 0 on success, 1 on a data or estimation failure
-(one ``camnoise: error: ...`` line), 2 on a usage error, 130 when interrupted.
+Only the module (``add_parser(subparsers, name, help_)``) of the running command is
+imported: a new command is one module and one line in :data:`COMMANDS`.  Exit status: 0,
+1 on a data or estimation failure (one ``camnoise: error: ...`` line), 2 usage, 130 interrupted.
 """
 
 from __future__ import annotations

@@ -1,17 +1,10 @@
 """FITS frames (astro and lab cameras) through ``astropy.io.fits`` (optional extra).
 
-The first HDU that holds an image is read.  Integer data keep their exact
-values: BITPIX 8 is uint8, BITPIX 16/32 with the unsigned convention
-(BZERO = 2¹⁵ / 2³¹, BSCALE = 1) become uint16/uint32 (uint32 data that fit
-in 16 bits are stored as uint16).  Other BZERO/BSCALE are applied, giving
-float64 physical values.  Float data (BITPIX −32/−64) and scaled data are
-normalized by ``2**bit_depth − 1`` when ``bit_depth`` is given, else by the
-header's SATURATE or DATAMAX, else kept as they are when already in [0, 1].
-
-A ``BAYERPAT`` keyword (e.g. ``RGGB``; ``XBAYROFF``/``YBAYROFF`` shift it)
-makes ``raw_mode="cfa"`` split the mosaic into the four CFA planes, named in
-raster order of the 2x2 pattern like camera raw files (``R, G1, G2, B``).
-``EXPTIME``/``EXPOSURE`` and ``ISOSPEED``/``GAIN`` go into ``meta``.
+The first image HDU is read; integer data keep their exact values (unsigned
+BZERO convention honoured), other BZERO/BSCALE give float64.  Float and scaled
+data are normalized by ``2**bit_depth − 1``, else SATURATE or DATAMAX.  A
+``BAYERPAT`` keyword makes ``raw_mode="cfa"`` split the mosaic into
+``R, G1, G2, B``; ``EXPTIME``/``EXPOSURE`` and ``ISOSPEED``/``GAIN`` go into ``meta``.
 
 References
 ----------

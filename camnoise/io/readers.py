@@ -1,16 +1,10 @@
 """Image readers: PNG/TIFF/JPEG (OpenCV), OpenEXR, camera raw (rawpy), FITS -> :class:`Frame`.
 
-A Frame keeps the samples as stored (so a stack streams without a float64 copy
-of every frame) and the affine map to normalized units; ``Frame.array`` is:
-
-* 8/16-bit PNG, TIFF, JPEG: ``data / (2**bit_depth - 1)``, ``bit_depth`` the
-  declared depth (e.g. 12 for 12-bit data in a 16-bit PNG) or the container's;
-* camera raw: ``(data - black[site]) / (white - black[site])`` per CFA site,
-  after LibRaw's linearization table (values below black stay negative);
-* float TIFF and OpenEXR: the stored values (scene-referred, may exceed 1).
-
-The built-ins are :data:`READERS`; a reader plugin (entry-point group
-``camnoise.readers``, ``docs/plugins.md``) adds a format or replaces one.
+A Frame keeps the samples as stored and the affine map to normalized units:
+``Frame.array`` is ``data / (2**bit_depth - 1)`` for 8/16-bit images,
+``(data - black[site]) / (white - black[site])`` per CFA site for raw (after LibRaw's
+linearization), the stored values for float TIFF and OpenEXR.  The built-ins are
+:data:`READERS`; a reader plugin (``camnoise.readers``, ``docs/plugins.md``) adds one.
 """
 
 from __future__ import annotations
@@ -52,18 +46,14 @@ class Frame:
     Attributes
     ----------
     data : ndarray of shape (M, N), (M, N, C) or (M/2, N/2, 4)
-        Samples as decoded (uint8, uint16, float32...), read-only.  Raw CFA
-        frames hold the four Bayer sites as channels.
+        Samples as decoded, read-only; raw CFA frames hold the four Bayer sites.
     offset : ndarray of shape (C,) or ()
         Value subtracted before scaling (the black level for raw, else 0).
     scale : ndarray of shape (C,) or ()
-        Factor applied after the offset (``1 / (white - black)`` for raw,
-        ``1 / (2**bit_depth - 1)`` for integer images, 1 for float images).
+        Factor applied after the offset (``1 / (white - black)`` for raw).
     meta : dict
-        ``path``, ``format``, ``bit_depth``, ``channels`` (names), ``black_level``,
-        ``white_level``, ``cfa_pattern``, ``iso``, ``exposure`` (seconds) where
-        the file has them, ``clip_low``/``clip_high`` (stored values that mean
-        clipped), ``n_nonfinite`` for float data, ``sha256`` when requested.
+        ``path``, ``format``, ``bit_depth``, ``channels``, black/white levels,
+        ``iso``, ``exposure``, ``clip_low``/``clip_high`` ... where known.
     """
 
     data: np.ndarray
@@ -415,14 +405,8 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
     path : str or Path
         A Bayer camera raw file (DNG, NEF, CR2, ARW, ...).
     mode : {"cfa", "rgb"}
-        ``"cfa"``: the visible raw area (cropped to even size) split into its
-        four Bayer sites, ``data`` of shape (M/2, N/2, 4) with channel names
-        such as ``("R", "G1", "G2", "B")`` in raster order of the 2x2 pattern,
-        black level per site and white level in ``offset``/``scale``.  No
-        demosaicing, no white balance.
-        ``"rgb"``: LibRaw development with ``gamma=(1, 1)``, ``no_auto_bright``,
-        ``output_bps=16``, camera white balance; ``data`` is uint16 (M, N, 3)
-        normalized by 65535.
+        ``"cfa"``: the four Bayer sites, (M/2, N/2, 4), black and white levels in
+        ``offset``/``scale``; ``"rgb"``: linear LibRaw development, uint16 (M, N, 3).
     sha256 : bool
         Record the file's SHA-256 in ``meta["sha256"]``.
 
@@ -435,9 +419,7 @@ def read_raw(path: PathLike, *, mode: str = "cfa", sha256: bool = False) -> Fram
 
     Notes
     -----
-    LibRaw applies the file's linearization table (e.g. a DNG's non-linear
-    12-bit coding) before the values reach ``data``; the result is linear
-    but its quantization step may vary with level.
+    LibRaw applies the file's linearization table; the step may vary with level.
     """
     if mode not in _RAW_MODES:
         msg = f"mode must be 'cfa' or 'rgb', got {mode!r}"

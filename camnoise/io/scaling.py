@@ -16,13 +16,10 @@ def scene_linear_to_unit(frame: Frame, *, scale: float | None = None,
                          ) -> tuple[np.ndarray, list[str]]:
     """Map a float (scene-linear, e.g. OpenEXR) frame onto [0, 1] for the estimators.
 
-    Integer frames are returned as they are.  The values are multiplied by
-    ``scale`` and ``2**exposure`` (stops); with neither and values above 1, the white
-    point is the ``white_percentile`` of the finite values.  NaN or Inf samples raise a
-    :class:`ReadError`, or with ``nonfinite="clip"`` NaN and -Inf become 0 and +Inf 1
-    (clipped samples carry no noise information and are excluded).  ``cli`` names the
-    command-line flags in messages instead of the keywords.  Returns the float64 array
-    in [0, 1] (values outside are clipped) and notes of what was done.
+    Integer frames are returned as they are; others are multiplied by ``scale`` and
+    ``2**exposure``, else by the ``white_percentile`` white point when above 1.  NaN/Inf
+    raise :class:`ReadError`, or with ``nonfinite="clip"`` become 0 or 1; ``cli`` names the
+    flags in messages.  Returns the float64 array in [0, 1] and notes of what was done.
     """
     name = {"scale": "--scale" if cli else "scale=",
             "exposure": "--exposure" if cli else "exposure=",

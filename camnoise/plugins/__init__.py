@@ -1,9 +1,8 @@
 """Estimator and exporter plugins: camnoise's own, and those installed by entry point.
 
-The built-ins are :data:`ESTIMATORS` (``liu2006``) and :data:`EXPORTERS`
-(``darktable``, ``dng``); an entry point ``NAME = module:object`` in the group
-``camnoise.estimators``, ``camnoise.readers`` or ``camnoise.exporters`` adds a
-plugin or replaces the built-in of its name (``docs/plugins.md``).
+Built-ins: :data:`ESTIMATORS` (``liu2006``), :data:`EXPORTERS` (``darktable``, ``dng``);
+an entry point ``NAME = module:object`` in ``camnoise.estimators``, ``camnoise.readers``
+or ``camnoise.exporters`` adds or replaces one (``docs/plugins.md``).
 """
 
 from __future__ import annotations
