@@ -4,7 +4,8 @@ A response ``f`` maps normalized irradiance ``L`` to brightness ``I = f(L)`` (Li
 al. 2006, eq. 1).  The 201 curves of the Columbia CAVE **DoRF** database (M. D.
 Grossberg and S. K. Nayar, CVPR 2003 and IEEE TPAMI 26(10), 2004; academic research
 data: cite Grossberg & Nayar), as converted by CBDNet, ship in ``nlf_prior.npz``; named
-by **0-based DoRF row** (the paper's 1-based ``crf(i)`` is row ``i - 1``); the paper keeps the 190 "saturated" (:func:`saturated_mask`).
+by **0-based DoRF row** (the paper's 1-based ``crf(i)`` is row ``i - 1``); the paper
+keeps the 190 "saturated" (:func:`saturated_mask`).
 """
 
 from __future__ import annotations
