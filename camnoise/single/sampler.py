@@ -230,7 +230,9 @@ def _importance_fit(logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, 
     Returns (mean, cov, start (n_walkers, d), ESS of the last round), or None.
     """
     d = mean.shape[0]
-    need = max(2 * d, n_walkers)
+    # feasible draws a round needs, and the ESS under which it is tempered; once a round
+    # was tempered, every later one is held to the target ESS
+    need, target = max(2 * d, n_walkers), _IS_DRAWS // 8
     for k in range(_IS_MAX_ROUNDS):
         L = np.linalg.cholesky(cov)
         z = rng.standard_normal((_IS_DRAWS, d))
@@ -241,11 +243,11 @@ def _importance_fit(logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, 
             return None
         lw = np.where(ok, lw - np.max(lw[ok]), -np.inf)
         beta = 1.0
-        if _ess(lw) < need:  # tempered: the largest β (bisected) with an ESS of _IS_DRAWS / 8
-            need, lo, hi = _IS_DRAWS // 8, 2.0**-20, 1.0
+        if _ess(lw) < need:  # tempered: the largest β (bisected) with the target ESS
+            need, lo, hi = target, 2.0**-20, 1.0
             for _ in range(20):
                 beta = 0.5 * (lo + hi)
-                lo, hi = (beta, hi) if _ess(beta * lw) >= need else (lo, beta)
+                lo, hi = (beta, hi) if _ess(beta * lw) >= target else (lo, beta)
             beta = lo
         w = np.exp(beta * lw)
         w /= w.sum()
@@ -254,8 +256,7 @@ def _importance_fit(logp: Callable[[np.ndarray], np.ndarray], mean: np.ndarray, 
         R = X - mean
         cov = _positive((R * w[:, None]).T @ R / (1.0 - np.sum(w * w)))
         start = X[rng.choice(_IS_DRAWS, size=n_walkers, replace=False, p=w)]
-        if beta == 1.0 and k + 1 >= _IS_ROUNDS and (
-                ess >= _IS_DRAWS // 8 or k + 1 == _IS_MAX_ROUNDS):
+        if beta == 1.0 and k + 1 >= _IS_ROUNDS and (ess >= target or k + 1 == _IS_MAX_ROUNDS):
             return mean, cov, start, ess
     return None
 
